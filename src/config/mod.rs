@@ -1,0 +1,539 @@
+//! Typed configuration: a TOML file merged over nothing — every key has its default in the compiled-in
+//! `config/default.toml`, and a user file replaces whole values key by key.
+//!
+//! Unknown keys are errors (`deny_unknown_fields`), and [`Config::validate`] checks the values, so a typo or
+//! an impossible number is reported with the key's dotted path before any data is read.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// The default configuration, as shipped in `config/default.toml`.
+pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
+
+/// A configuration problem, naming the file (or "built-in default") and the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("config {origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("config {origin}: key `{key}`: {message}")]
+    Invalid {
+        origin: String,
+        key: String,
+        message: String,
+    },
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Site code written on every record.
+    pub site_id: String,
+    /// IANA time zone of local timestamps in the logs.
+    pub time_zone: String,
+    pub thresholds: Thresholds,
+    pub payload_policy: PayloadPolicy,
+    pub validation: Validation,
+    pub log: LogFormat,
+    pub recording: Recording,
+    /// Truck model name -> parameters.
+    pub truck_models: BTreeMap<String, TruckModel>,
+    /// Equipment id -> truck model name.
+    pub fleet: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    pub torsion_kpa: f64,
+    pub torsion_release_kpa: f64,
+    pub rough_road_dynamic_kpa: f64,
+    pub rough_road_release_kpa: f64,
+    pub smooth_road_dynamic_kpa: f64,
+    pub baseline_time_constant_s: f64,
+    pub baseline_warmup_samples: u32,
+    pub min_event_duration_s: f64,
+    pub max_sample_gap_s: f64,
+    pub critical_factor: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadPolicy {
+    pub over_factor: f64,
+    pub over_share_limit: f64,
+    pub never_factor: f64,
+    pub imbalance_roll_kpa: f64,
+    pub imbalance_pitch_kpa: f64,
+    pub min_cycle_samples: u32,
+    pub max_cycle_gap_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Validation {
+    pub max_speed_kmh: f64,
+    pub max_payload_factor: f64,
+    pub max_strut_kpa: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PressureUnit {
+    Kpa,
+    Psi,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedUnit {
+    Kmh,
+    Mph,
+    Mps,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PayloadUnit {
+    Tonne,
+    ShortTon,
+}
+
+/// kPa per psi (exact from 1 lbf/in^2 = 6,894.757... Pa).
+pub const KPA_PER_PSI: f64 = 6.894_757_293_168;
+/// Tonnes per US short ton (2,000 lb x 0.45359237 kg).
+pub const TONNE_PER_SHORT_TON: f64 = 0.907_184_74;
+/// Metres per second per mile per hour.
+pub const MPS_PER_MPH: f64 = 0.447_04;
+/// Metres per second per km/h.
+pub const MPS_PER_KMH: f64 = 1.0 / 3.6;
+
+impl PressureUnit {
+    pub fn to_kpa(self) -> f64 {
+        match self {
+            PressureUnit::Kpa => 1.0,
+            PressureUnit::Psi => KPA_PER_PSI,
+        }
+    }
+}
+
+impl SpeedUnit {
+    pub fn to_mps(self) -> f64 {
+        match self {
+            SpeedUnit::Kmh => MPS_PER_KMH,
+            SpeedUnit::Mph => MPS_PER_MPH,
+            SpeedUnit::Mps => 1.0,
+        }
+    }
+}
+
+impl PayloadUnit {
+    pub fn to_tonne(self) -> f64 {
+        match self {
+            PayloadUnit::Tonne => 1.0,
+            PayloadUnit::ShortTon => TONNE_PER_SHORT_TON,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LogFormat {
+    pub pressure_unit: PressureUnit,
+    pub speed_unit: SpeedUnit,
+    pub payload_unit: PayloadUnit,
+    pub loaded_values: Vec<String>,
+    pub empty_values: Vec<String>,
+    pub delimiter: String,
+    pub columns: Columns,
+}
+
+/// Header names of the log's columns; "" marks an optional column as absent.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Columns {
+    pub site: String,
+    pub timestamp: String,
+    pub equipment: String,
+    pub service_hours: String,
+    pub payload_status: String,
+    pub speed: String,
+    pub gear: String,
+    pub payload: String,
+    pub lf: String,
+    pub rf: String,
+    pub lr: String,
+    pub rr: String,
+    pub x: String,
+    pub y: String,
+    pub z: String,
+    pub lat: String,
+    pub lon: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Recording {
+    pub enabled: bool,
+    pub zstd_level: u32,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TruckModel {
+    pub gmw_t: f64,
+    pub rated_payload_t: f64,
+    pub front_share: f64,
+    pub max_static_tire_load_kn: f64,
+    pub front_strut_area_m2: f64,
+    pub rear_strut_area_m2: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::from_toml_str(DEFAULT_TOML, "built-in default")
+            .expect("the compiled-in default config is valid (checked by a unit test)")
+    }
+}
+
+impl Config {
+    /// Load a config file, or the built-in default when `path` is `None`.
+    pub fn load(path: Option<&Path>) -> Result<Config, ConfigError> {
+        match path {
+            None => Ok(Config::default()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                    path: p.display().to_string(),
+                    source,
+                })?;
+                Config::from_toml_str(&text, &p.display().to_string())
+            }
+        }
+    }
+
+    /// Parse a TOML document laid over the defaults: tables merge key by key, every other value replaces
+    /// the default. `fleet` and `truck_models` entries add to (or replace entries of) the defaults' tables,
+    /// except that a user `fleet` table replaces the default fleet whole, since a mine's fleet is its own.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let parse_err = |e: toml::de::Error| ConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        };
+        let user: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        let mut merged: toml::Table =
+            toml::from_str(DEFAULT_TOML).expect("default config is valid TOML");
+        if user.contains_key("fleet") {
+            merged.remove("fleet");
+        }
+        merge_tables(&mut merged, user);
+        let config: Config = toml::Value::Table(merged).try_into().map_err(parse_err)?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Check values that types alone cannot: positive limits, consistent hysteresis, known models.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            origin: origin.to_string(),
+            key: key.to_string(),
+            message,
+        };
+        if self.site_id.trim().is_empty() {
+            return Err(bad("site_id", "must not be empty".into()));
+        }
+        if jiff::tz::TimeZone::get(&self.time_zone).is_err() {
+            return Err(bad(
+                "time_zone",
+                format!("`{}` is not a known IANA time zone", self.time_zone),
+            ));
+        }
+        let t = &self.thresholds;
+        let positive = [
+            ("thresholds.torsion_kpa", t.torsion_kpa),
+            ("thresholds.torsion_release_kpa", t.torsion_release_kpa),
+            (
+                "thresholds.rough_road_dynamic_kpa",
+                t.rough_road_dynamic_kpa,
+            ),
+            (
+                "thresholds.rough_road_release_kpa",
+                t.rough_road_release_kpa,
+            ),
+            (
+                "thresholds.smooth_road_dynamic_kpa",
+                t.smooth_road_dynamic_kpa,
+            ),
+            (
+                "thresholds.baseline_time_constant_s",
+                t.baseline_time_constant_s,
+            ),
+            ("thresholds.max_sample_gap_s", t.max_sample_gap_s),
+            (
+                "payload_policy.over_factor",
+                self.payload_policy.over_factor,
+            ),
+            (
+                "payload_policy.never_factor",
+                self.payload_policy.never_factor,
+            ),
+            (
+                "payload_policy.imbalance_roll_kpa",
+                self.payload_policy.imbalance_roll_kpa,
+            ),
+            (
+                "payload_policy.imbalance_pitch_kpa",
+                self.payload_policy.imbalance_pitch_kpa,
+            ),
+            (
+                "payload_policy.max_cycle_gap_s",
+                self.payload_policy.max_cycle_gap_s,
+            ),
+            ("validation.max_speed_kmh", self.validation.max_speed_kmh),
+            (
+                "validation.max_payload_factor",
+                self.validation.max_payload_factor,
+            ),
+            ("validation.max_strut_kpa", self.validation.max_strut_kpa),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(t.min_event_duration_s.is_finite() && t.min_event_duration_s >= 0.0) {
+            return Err(bad(
+                "thresholds.min_event_duration_s",
+                "must be zero or more".into(),
+            ));
+        }
+        if t.torsion_release_kpa > t.torsion_kpa {
+            return Err(bad(
+                "thresholds.torsion_release_kpa",
+                format!(
+                    "must not exceed thresholds.torsion_kpa ({}), got {}",
+                    t.torsion_kpa, t.torsion_release_kpa
+                ),
+            ));
+        }
+        if t.rough_road_release_kpa > t.rough_road_dynamic_kpa {
+            return Err(bad(
+                "thresholds.rough_road_release_kpa",
+                format!(
+                    "must not exceed thresholds.rough_road_dynamic_kpa ({}), got {}",
+                    t.rough_road_dynamic_kpa, t.rough_road_release_kpa
+                ),
+            ));
+        }
+        if !(t.critical_factor.is_finite() && t.critical_factor >= 1.0) {
+            return Err(bad(
+                "thresholds.critical_factor",
+                "must be at least 1".into(),
+            ));
+        }
+        let p = &self.payload_policy;
+        if p.never_factor < p.over_factor {
+            return Err(bad(
+                "payload_policy.never_factor",
+                "must be at least payload_policy.over_factor".into(),
+            ));
+        }
+        if !(0.0..=1.0).contains(&p.over_share_limit) {
+            return Err(bad(
+                "payload_policy.over_share_limit",
+                "must be a share between 0 and 1".into(),
+            ));
+        }
+        if !(1..=22).contains(&self.recording.zstd_level) {
+            return Err(bad("recording.zstd_level", "must be 1 to 22".into()));
+        }
+        let log = &self.log;
+        if log.delimiter.len() != 1 {
+            return Err(bad(
+                "log.delimiter",
+                "must be exactly one ASCII character".into(),
+            ));
+        }
+        if log.loaded_values.is_empty() || log.empty_values.is_empty() {
+            return Err(bad(
+                "log.loaded_values",
+                "loaded_values and empty_values must each list at least one value".into(),
+            ));
+        }
+        for v in &log.loaded_values {
+            if log.empty_values.iter().any(|e| e.eq_ignore_ascii_case(v)) {
+                return Err(bad(
+                    "log.loaded_values",
+                    format!("`{v}` is listed as both loaded and empty"),
+                ));
+            }
+        }
+        let c = &log.columns;
+        for (key, name) in [
+            ("log.columns.timestamp", &c.timestamp),
+            ("log.columns.equipment", &c.equipment),
+            ("log.columns.payload_status", &c.payload_status),
+            ("log.columns.speed", &c.speed),
+            ("log.columns.payload", &c.payload),
+            ("log.columns.lf", &c.lf),
+            ("log.columns.rf", &c.rf),
+            ("log.columns.lr", &c.lr),
+            ("log.columns.rr", &c.rr),
+        ] {
+            if name.trim().is_empty() {
+                return Err(bad(key, "this column is required and must be named".into()));
+            }
+        }
+        let grid = [&c.x, &c.y].iter().filter(|n| !n.is_empty()).count();
+        let geo = [&c.lat, &c.lon].iter().filter(|n| !n.is_empty()).count();
+        if grid == 1 || geo == 1 {
+            return Err(bad(
+                "log.columns",
+                "position needs both x and y (or both lat and lon), or neither".into(),
+            ));
+        }
+        if grid == 2 && geo == 2 {
+            return Err(bad(
+                "log.columns",
+                "name either mine-grid (x, y) or geodetic (lat, lon) position columns, not both"
+                    .into(),
+            ));
+        }
+        if self.truck_models.is_empty() {
+            return Err(bad(
+                "truck_models",
+                "at least one truck model is needed".into(),
+            ));
+        }
+        for (name, m) in &self.truck_models {
+            let key = |field: &str| format!("truck_models.{name}.{field}");
+            for (field, v) in [
+                ("gmw_t", m.gmw_t),
+                ("rated_payload_t", m.rated_payload_t),
+                ("max_static_tire_load_kn", m.max_static_tire_load_kn),
+                ("front_strut_area_m2", m.front_strut_area_m2),
+                ("rear_strut_area_m2", m.rear_strut_area_m2),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(
+                        &key(field),
+                        format!("must be a positive number, got {v}"),
+                    ));
+                }
+            }
+            if !(m.front_share > 0.0 && m.front_share < 1.0) {
+                return Err(bad(&key("front_share"), "must be between 0 and 1".into()));
+            }
+            if m.rated_payload_t >= m.gmw_t {
+                return Err(bad(
+                    &key("rated_payload_t"),
+                    "must be less than the gross machine weight gmw_t".into(),
+                ));
+            }
+        }
+        if self.fleet.is_empty() {
+            return Err(bad("fleet", "at least one truck is needed".into()));
+        }
+        for (truck, model) in &self.fleet {
+            if !self.truck_models.contains_key(model) {
+                return Err(bad(
+                    &format!("fleet.{truck}"),
+                    format!(
+                        "unknown truck model `{model}` (known: {})",
+                        self.truck_models
+                            .keys()
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The configuration as TOML (for `config print-default` of a merged file and for records).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises to TOML")
+    }
+}
+
+/// Lay `user` over `base`: nested tables merge, other values replace.
+fn merge_tables(base: &mut toml::Table, user: toml::Table) {
+    for (key, value) in user {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(u)) => merge_tables(b, u),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_parses_and_validates() {
+        let c = Config::default();
+        assert_eq!(c.thresholds.torsion_kpa, 8500.0);
+        assert_eq!(c.truck_models["793C"].front_strut_area_m2, 0.126);
+        assert_eq!(c.fleet.len(), 15);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_name() {
+        let err =
+            Config::from_toml_str("[thresholds]\ntorsion_kpaa = 1.0\n", "t.toml").unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("t.toml") && msg.contains("torsion_kpaa"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn partial_file_merges_over_defaults() {
+        let c = Config::from_toml_str("[thresholds]\ntorsion_kpa = 9000.0\n", "t").unwrap();
+        assert_eq!(c.thresholds.torsion_kpa, 9000.0);
+        assert_eq!(c.thresholds.rough_road_dynamic_kpa, 3447.38);
+    }
+
+    #[test]
+    fn user_fleet_replaces_default_fleet_and_models_are_checked() {
+        let c = Config::from_toml_str("[fleet]\nX1 = \"797F\"\n", "t").unwrap();
+        assert_eq!(c.fleet.len(), 1);
+        let err = Config::from_toml_str("[fleet]\nX1 = \"999Z\"\n", "t").unwrap_err();
+        assert!(err.to_string().contains("fleet.X1"), "{err}");
+    }
+
+    #[test]
+    fn inconsistent_hysteresis_names_the_key() {
+        let err =
+            Config::from_toml_str("[thresholds]\ntorsion_release_kpa = 9000.0\n", "t").unwrap_err();
+        assert!(
+            err.to_string().contains("thresholds.torsion_release_kpa"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn bad_time_zone_is_rejected() {
+        let err = Config::from_toml_str("time_zone = \"Mars/Olympus\"\n", "t").unwrap_err();
+        assert!(err.to_string().contains("time_zone"), "{err}");
+    }
+
+    #[test]
+    fn printed_default_round_trips() {
+        let c = Config::default();
+        let again = Config::from_toml_str(&c.to_toml(), "round trip").unwrap();
+        assert_eq!(c, again);
+    }
+}

@@ -1,0 +1,521 @@
+//! Streaming reader for historical VIMS CSV exports (format: replay-data/SCHEMA.md).
+//!
+//! One [`LogReader`] per file. It reads one record at a time into a reused buffer (constant memory for any
+//! file size), maps the configured column names once from the header, converts units to SI at this boundary,
+//! and turns every row into either a [`StrutSample`] or a [`RejectReason`]. It never panics on input.
+
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use csv::ByteRecord;
+
+use super::reject::RejectReason;
+use super::timestamp::{TimestampError, TimestampParser};
+use crate::config::Config;
+use crate::fleet::Fleet;
+use crate::sample::{LoadState, PositionKind, StrutSample};
+
+/// Fatal problems with a log file (the run stops): it cannot be opened or read.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error("cannot open log {path}: {source}")]
+    Open {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("read error in log {path} after line {line}: {source}")]
+    Read {
+        path: String,
+        line: u64,
+        #[source]
+        source: csv::Error,
+    },
+}
+
+/// Everything a reader needs to turn fields into SI samples, shared by all readers of a run.
+pub struct RowSchema {
+    pub fleet: Arc<Fleet>,
+    site_id: String,
+    pressure_to_kpa: f64,
+    speed_to_mps: f64,
+    payload_to_t: f64,
+    loaded_values: Vec<Vec<u8>>,
+    empty_values: Vec<Vec<u8>>,
+    max_speed_mps: f64,
+    max_payload_factor: f64,
+    max_strut_kpa: f64,
+    delimiter: u8,
+    columns: crate::config::Columns,
+    tz: jiff::tz::TimeZone,
+}
+
+impl RowSchema {
+    pub fn new(config: &Config, fleet: Arc<Fleet>) -> RowSchema {
+        let lower = |v: &Vec<String>| {
+            v.iter()
+                .map(|s| s.trim().to_ascii_lowercase().into_bytes())
+                .collect()
+        };
+        RowSchema {
+            fleet,
+            site_id: config.site_id.clone(),
+            pressure_to_kpa: config.log.pressure_unit.to_kpa(),
+            speed_to_mps: config.log.speed_unit.to_mps(),
+            payload_to_t: config.log.payload_unit.to_tonne(),
+            loaded_values: lower(&config.log.loaded_values),
+            empty_values: lower(&config.log.empty_values),
+            max_speed_mps: config.validation.max_speed_kmh / 3.6,
+            max_payload_factor: config.validation.max_payload_factor,
+            max_strut_kpa: config.validation.max_strut_kpa,
+            delimiter: config.log.delimiter.as_bytes()[0],
+            columns: config.log.columns.clone(),
+            // validate() checked the zone exists.
+            tz: jiff::tz::TimeZone::get(&config.time_zone).unwrap_or(jiff::tz::TimeZone::UTC),
+        }
+    }
+}
+
+/// Field indices of the logical columns in one file.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    n_fields: usize,
+    site: Option<usize>,
+    timestamp: usize,
+    equipment: usize,
+    service_hours: Option<usize>,
+    payload_status: usize,
+    speed: usize,
+    gear: Option<usize>,
+    payload: usize,
+    struts: [usize; 4],
+    position: Option<(PositionKind, usize, usize, Option<usize>)>,
+}
+
+impl Layout {
+    fn from_header(header: &ByteRecord, c: &crate::config::Columns) -> Result<Layout, String> {
+        let names: Vec<String> = header
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let s = String::from_utf8_lossy(f);
+                // A UTF-8 byte-order mark before the first name is common in Windows exports.
+                let s = if i == 0 {
+                    s.trim_start_matches('\u{feff}').to_string()
+                } else {
+                    s.to_string()
+                };
+                s.trim().to_string()
+            })
+            .collect();
+        let find = |name: &str| -> Option<usize> {
+            if name.is_empty() {
+                None
+            } else {
+                names.iter().position(|n| n.eq_ignore_ascii_case(name))
+            }
+        };
+        let need = |name: &str| -> Result<usize, String> {
+            find(name).ok_or_else(|| format!("header has no column `{name}`"))
+        };
+        let position = match (find(&c.x), find(&c.y), find(&c.lat), find(&c.lon)) {
+            (Some(x), Some(y), _, _) => Some((PositionKind::Grid, x, y, find(&c.z))),
+            (_, _, Some(lat), Some(lon)) => Some((PositionKind::Geodetic, lat, lon, None)),
+            _ => None,
+        };
+        Ok(Layout {
+            n_fields: header.len(),
+            site: find(&c.site),
+            timestamp: need(&c.timestamp)?,
+            equipment: need(&c.equipment)?,
+            service_hours: find(&c.service_hours),
+            payload_status: need(&c.payload_status)?,
+            speed: need(&c.speed)?,
+            gear: find(&c.gear),
+            payload: need(&c.payload)?,
+            struts: [need(&c.lf)?, need(&c.rf)?, need(&c.lr)?, need(&c.rr)?],
+            position,
+        })
+    }
+}
+
+/// One row read from a file.
+pub struct Row {
+    /// 1-based line number in the file.
+    pub line: u64,
+    pub outcome: Result<StrutSample, RejectReason>,
+}
+
+pub struct LogReader {
+    path: PathBuf,
+    display: Arc<str>,
+    reader: csv::Reader<File>,
+    record: ByteRecord,
+    layout: Result<Layout, String>,
+    /// The header record, kept so a file without a usable header can still be rejected line by line.
+    header_row: Option<ByteRecord>,
+    file_len: u64,
+    ends_with_newline: bool,
+    timestamps: TimestampParser,
+    last_equipment: Option<(Vec<u8>, u32)>,
+    schema: Arc<RowSchema>,
+    /// Line of the row the merge holds as this file's pending sample.
+    pub(crate) current_line: u64,
+}
+
+impl LogReader {
+    pub fn open(path: &Path, schema: Arc<RowSchema>) -> Result<LogReader, LogError> {
+        let display: Arc<str> = Arc::from(path.display().to_string());
+        let open_err = |source| LogError::Open {
+            path: display.to_string(),
+            source,
+        };
+        let mut file = File::open(path).map_err(open_err)?;
+        let file_len = file.metadata().map_err(open_err)?.len();
+        let ends_with_newline = if file_len == 0 {
+            true
+        } else {
+            let mut last = [0u8; 1];
+            file.seek(SeekFrom::End(-1)).map_err(open_err)?;
+            file.read_exact(&mut last).map_err(open_err)?;
+            file.seek(SeekFrom::Start(0)).map_err(open_err)?;
+            last[0] == b'\n' || last[0] == b'\r'
+        };
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .delimiter(schema.delimiter)
+            .buffer_capacity(256 * 1024)
+            .from_reader(file);
+        let mut header = ByteRecord::new();
+        let got = reader
+            .read_byte_record(&mut header)
+            .map_err(|source| LogError::Read {
+                path: display.to_string(),
+                line: 0,
+                source,
+            })?;
+        let (layout, header_row) = if !got {
+            (Err("file is empty".to_string()), None)
+        } else {
+            match Layout::from_header(&header, &schema.columns) {
+                Ok(l) => (Ok(l), None),
+                Err(e) => (Err(e), Some(header)),
+            }
+        };
+        Ok(LogReader {
+            path: path.to_path_buf(),
+            display,
+            reader,
+            record: ByteRecord::new(),
+            layout,
+            header_row,
+            file_len,
+            ends_with_newline,
+            timestamps: TimestampParser::new(schema.tz.clone()),
+            last_equipment: None,
+            schema,
+            current_line: 0,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn display_name(&self) -> &Arc<str> {
+        &self.display
+    }
+
+    /// Why the file is not a usable log, if it is not.
+    pub fn header_problem(&self) -> Option<&str> {
+        self.layout.as_ref().err().map(|s| s.as_str())
+    }
+
+    pub fn bytes_read(&self) -> u64 {
+        self.reader.position().byte()
+    }
+
+    pub fn file_len(&self) -> u64 {
+        self.file_len
+    }
+
+    /// The current row's fields re-joined with the delimiter, for rejected.csv.
+    pub fn raw(&self) -> String {
+        let mut out = Vec::with_capacity(self.record.as_slice().len() + self.record.len());
+        for (i, f) in self.record.iter().enumerate() {
+            if i > 0 {
+                out.push(self.schema.delimiter);
+            }
+            out.extend_from_slice(f);
+        }
+        String::from_utf8_lossy(&out).into_owned()
+    }
+
+    /// Read and convert the next row; `None` at the end of the file.
+    pub fn next_row(&mut self) -> Result<Option<Row>, LogError> {
+        // A file without a usable header: its header line is itself a rejected row, then every line.
+        if let Some(h) = self.header_row.take() {
+            self.record = h;
+            let why = self.header_problem().unwrap_or("").to_string();
+            return Ok(Some(Row {
+                line: 1,
+                outcome: Err(RejectReason::NotALog(why)),
+            }));
+        }
+        let got = self
+            .reader
+            .read_byte_record(&mut self.record)
+            .map_err(|source| LogError::Read {
+                path: self.display.to_string(),
+                line: self.reader.position().line(),
+                source,
+            })?;
+        if !got {
+            return Ok(None);
+        }
+        let line = self.record.position().map_or(0, |p| p.line());
+        let layout = match &self.layout {
+            Ok(l) => l,
+            Err(why) => {
+                return Ok(Some(Row {
+                    line,
+                    outcome: Err(RejectReason::NotALog(why.clone())),
+                }))
+            }
+        };
+        if self.record.len() != layout.n_fields {
+            let is_last = self.reader.position().byte() >= self.file_len;
+            let (expected, found) = (layout.n_fields, self.record.len());
+            let reason = if is_last && !self.ends_with_newline && found < expected {
+                RejectReason::TruncatedLastLine { expected, found }
+            } else {
+                RejectReason::WrongFieldCount { expected, found }
+            };
+            return Ok(Some(Row {
+                line,
+                outcome: Err(reason),
+            }));
+        }
+        let layout = *layout;
+        let outcome = self.convert(&layout);
+        Ok(Some(Row { line, outcome }))
+    }
+
+    fn convert(&mut self, l: &Layout) -> Result<StrutSample, RejectReason> {
+        let rec = &self.record;
+        let s = &*self.schema;
+        if let Some(i) = l.site {
+            let site = trim(&rec[i]);
+            if !site.is_empty() && site != s.site_id.as_bytes() {
+                return Err(RejectReason::SiteMismatch {
+                    found: lossy(site),
+                    expected: s.site_id.clone(),
+                });
+            }
+        }
+        let ts_field = &rec[l.timestamp];
+        let time_ms = self.timestamps.parse_ms(ts_field).map_err(|e| match e {
+            TimestampError::Malformed => RejectReason::BadTimestamp(lossy(ts_field)),
+            TimestampError::Nonexistent => RejectReason::NonexistentLocalTime(lossy(ts_field)),
+        })?;
+        let equipment = trim(&rec[l.equipment]);
+        if equipment.is_empty() {
+            return Err(RejectReason::EmptyField {
+                column: "equipment",
+            });
+        }
+        let truck = match &self.last_equipment {
+            Some((id, idx)) if id.as_slice() == equipment => *idx,
+            _ => {
+                let idx = s
+                    .fleet
+                    .lookup(equipment)
+                    .ok_or_else(|| RejectReason::UnknownEquipment(lossy(equipment)))?;
+                self.last_equipment = Some((equipment.to_vec(), idx));
+                idx
+            }
+        };
+        let status = trim(&rec[l.payload_status]);
+        let load = if s
+            .loaded_values
+            .iter()
+            .any(|v| v.eq_ignore_ascii_case(status))
+        {
+            LoadState::Loaded
+        } else if s
+            .empty_values
+            .iter()
+            .any(|v| v.eq_ignore_ascii_case(status))
+        {
+            LoadState::Empty
+        } else if status.is_empty() {
+            return Err(RejectReason::EmptyField {
+                column: "payload_status",
+            });
+        } else {
+            return Err(RejectReason::BadPayloadStatus(lossy(status)));
+        };
+        let mut strut_kpa = [0f32; 4];
+        for (k, name) in ["lf", "rf", "lr", "rr"].into_iter().enumerate() {
+            let kpa = number(&rec[l.struts[k]], name)? * s.pressure_to_kpa;
+            if kpa < 0.0 {
+                return Err(out_of_range(
+                    name,
+                    kpa,
+                    "strut pressure cannot be negative".into(),
+                ));
+            }
+            if kpa > s.max_strut_kpa {
+                return Err(out_of_range(
+                    name,
+                    kpa,
+                    format!("above validation.max_strut_kpa = {} kPa", s.max_strut_kpa),
+                ));
+            }
+            strut_kpa[k] = kpa as f32;
+        }
+        let speed_mps = number(&rec[l.speed], "speed")? * s.speed_to_mps;
+        if !(0.0..=s.max_speed_mps).contains(&speed_mps) {
+            return Err(out_of_range(
+                "speed",
+                speed_mps * 3.6,
+                format!("km/h, allowed 0 to {:.0}", s.max_speed_mps * 3.6),
+            ));
+        }
+        let payload_t = number(&rec[l.payload], "payload")? * s.payload_to_t;
+        let rated = s.fleet.model_of(truck).rated_payload_t;
+        if payload_t < 0.0 || payload_t > s.max_payload_factor * rated {
+            return Err(out_of_range(
+                "payload",
+                payload_t,
+                format!(
+                    "tonnes, allowed 0 to {} x rated {} t",
+                    s.max_payload_factor, rated
+                ),
+            ));
+        }
+        let service_hours_h = match l.service_hours {
+            Some(i) => {
+                let h = number(&rec[i], "service_hours")?;
+                if h < 0.0 {
+                    return Err(out_of_range(
+                        "service_hours",
+                        h,
+                        "cannot be negative".into(),
+                    ));
+                }
+                h
+            }
+            None => f64::NAN,
+        };
+        let gear = match l.gear {
+            Some(i) => parse_gear(&rec[i])?,
+            None => 0,
+        };
+        let (position_kind, pos_a, pos_b, pos_c) = match l.position {
+            Some((kind, a, b, c)) => {
+                let (fa, fb) = (trim(&rec[a]), trim(&rec[b]));
+                if fa.is_empty() && fb.is_empty() {
+                    (PositionKind::None, f64::NAN, f64::NAN, f64::NAN)
+                } else {
+                    let (na, nb) = match kind {
+                        PositionKind::Geodetic => ("lat", "lon"),
+                        _ => ("x", "y"),
+                    };
+                    let va = number(fa, na)?;
+                    let vb = number(fb, nb)?;
+                    if kind == PositionKind::Geodetic
+                        && (!(-90.0..=90.0).contains(&va) || !(-180.0..=180.0).contains(&vb))
+                    {
+                        return Err(out_of_range(
+                            "lat/lon",
+                            va,
+                            "not a position on Earth".into(),
+                        ));
+                    }
+                    let vc = match c {
+                        Some(ci) if !trim(&rec[ci]).is_empty() => number(&rec[ci], "z")?,
+                        _ => f64::NAN,
+                    };
+                    (kind, va, vb, vc)
+                }
+            }
+            None => (PositionKind::None, f64::NAN, f64::NAN, f64::NAN),
+        };
+        Ok(StrutSample {
+            time_ms,
+            service_hours_h,
+            pos_a,
+            pos_b,
+            pos_c,
+            strut_kpa,
+            speed_mps: speed_mps as f32,
+            payload_t: payload_t as f32,
+            truck,
+            gear,
+            load_state: load as u8,
+            position_kind: position_kind as u8,
+            _reserved: 0,
+        })
+    }
+}
+
+fn trim(s: &[u8]) -> &[u8] {
+    let start = s
+        .iter()
+        .position(|b| !b.is_ascii_whitespace())
+        .unwrap_or(s.len());
+    let end = s
+        .iter()
+        .rposition(|b| !b.is_ascii_whitespace())
+        .map_or(start, |e| e + 1);
+    &s[start..end]
+}
+
+fn lossy(s: &[u8]) -> String {
+    String::from_utf8_lossy(s).into_owned()
+}
+
+fn out_of_range(column: &'static str, value: f64, limit: String) -> RejectReason {
+    RejectReason::OutOfRange {
+        column,
+        value,
+        limit,
+    }
+}
+
+/// A finite number from a field (NaN, inf and empty are rejected).
+fn number(field: &[u8], column: &'static str) -> Result<f64, RejectReason> {
+    let t = trim(field);
+    if t.is_empty() {
+        return Err(RejectReason::EmptyField { column });
+    }
+    let v = std::str::from_utf8(t)
+        .ok()
+        .and_then(|s| s.parse::<f64>().ok())
+        .filter(|v| v.is_finite());
+    v.ok_or_else(|| RejectReason::NotANumber {
+        column,
+        value: lossy(t),
+    })
+}
+
+fn parse_gear(field: &[u8]) -> Result<i8, RejectReason> {
+    let t = trim(field);
+    match t {
+        b"" => Err(RejectReason::EmptyField { column: "gear" }),
+        b"N" | b"n" => Ok(0),
+        b"R" | b"r" => Ok(-1),
+        _ => std::str::from_utf8(t)
+            .ok()
+            .and_then(|s| s.parse::<i8>().ok())
+            .filter(|g| (-3..=10).contains(g))
+            .ok_or_else(|| RejectReason::NotANumber {
+                column: "gear",
+                value: lossy(t),
+            }),
+    }
+}

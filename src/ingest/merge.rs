@@ -1,0 +1,234 @@
+//! Several log files as one stream in time order, with the per-truck order checks.
+//!
+//! Exports come per truck, per day or per fleet, each file in time order. The merge keeps one pending row
+//! per open file and always emits the earliest (ties: the file given first), so memory does not grow with
+//! the data. Files are opened lazily, when the merge clock reaches their first timestamp, so a month of
+//! per-truck-day files does not hold hundreds of files open. A row that goes back in time for its truck, or
+//! repeats an accepted row exactly, is rejected, never reordered or dropped.
+
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, VecDeque};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use super::csv::{LogError, LogReader, RowSchema};
+use super::reject::RejectReason;
+use super::timestamp::format_utc_ms;
+use crate::sample::StrutSample;
+
+/// A rejected row, with everything needed to find and fix it.
+#[derive(Debug, Clone)]
+pub struct RejectedRow {
+    pub file: Arc<str>,
+    pub line: u64,
+    pub reason: RejectReason,
+    /// The row's fields as read, re-joined with the delimiter.
+    pub raw: String,
+}
+
+#[derive(Debug)]
+pub enum Item {
+    Accepted(StrutSample),
+    Rejected(RejectedRow),
+}
+
+struct Pending {
+    order: usize,
+    path: PathBuf,
+    first_ms: i64,
+}
+
+pub struct LogMerge {
+    schema: Arc<RowSchema>,
+    /// Files not opened yet, latest first (so the next one is `pop`ped).
+    pending: Vec<Pending>,
+    readers: Vec<Option<LogReader>>,
+    heads: Vec<Option<StrutSample>>,
+    heap: BinaryHeap<Reverse<(i64, usize)>>,
+    queue: VecDeque<RejectedRow>,
+    order: TruckOrder,
+    bytes_done: u64,
+    pub total_bytes: u64,
+    /// Files whose header was unusable, with the reason (also visible as rejected rows).
+    pub unusable_files: Vec<(String, String)>,
+}
+
+impl LogMerge {
+    pub fn open(paths: &[PathBuf], schema: Arc<RowSchema>) -> Result<LogMerge, LogError> {
+        let mut pending = Vec::with_capacity(paths.len());
+        let mut total_bytes = 0;
+        for (order, path) in paths.iter().enumerate() {
+            // Probe: the first acceptable timestamp decides when the file joins the merge.
+            let mut r = LogReader::open(path, schema.clone())?;
+            total_bytes += r.file_len();
+            let mut first_ms = i64::MIN;
+            if r.header_problem().is_none() {
+                while let Some(row) = r.next_row()? {
+                    if let Ok(s) = row.outcome {
+                        first_ms = s.time_ms;
+                        break;
+                    }
+                }
+            }
+            pending.push(Pending {
+                order,
+                path: path.clone(),
+                first_ms,
+            });
+        }
+        // Latest first; equal times keep the command-line order.
+        pending.sort_by_key(|p| Reverse((p.first_ms, p.order)));
+        let n_trucks = schema.fleet.len();
+        Ok(LogMerge {
+            schema,
+            pending,
+            readers: (0..paths.len()).map(|_| None).collect(),
+            heads: vec![None; paths.len()],
+            heap: BinaryHeap::new(),
+            queue: VecDeque::new(),
+            order: TruckOrder::new(n_trucks),
+            bytes_done: 0,
+            total_bytes,
+            unusable_files: Vec::new(),
+        })
+    }
+
+    /// Bytes of input consumed so far (for progress).
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes_done
+            + self
+                .readers
+                .iter()
+                .flatten()
+                .map(|r| r.bytes_read())
+                .sum::<u64>()
+    }
+
+    /// The next accepted sample or rejected row; `None` when every file is done.
+    pub fn next_item(&mut self) -> Result<Option<Item>, LogError> {
+        loop {
+            if let Some(r) = self.queue.pop_front() {
+                return Ok(Some(Item::Rejected(r)));
+            }
+            // Open every file whose first sample is due before the earliest pending head.
+            let next_due = self.heap.peek().map(|Reverse((t, _))| *t);
+            if let Some(p) = self.pending.last() {
+                if next_due.is_none_or(|t| p.first_ms <= t) {
+                    let p = self.pending.pop().expect("checked non-empty");
+                    let reader = LogReader::open(&p.path, self.schema.clone())?;
+                    if let Some(why) = reader.header_problem() {
+                        self.unusable_files
+                            .push((reader.display_name().to_string(), why.to_string()));
+                    }
+                    self.readers[p.order] = Some(reader);
+                    self.advance(p.order)?;
+                    continue;
+                }
+            }
+            let Some(Reverse((_, idx))) = self.heap.pop() else {
+                return Ok(None);
+            };
+            let sample = self.heads[idx].take().expect("heap entries have heads");
+            let item = match self.order.check(&sample) {
+                Ok(()) => Item::Accepted(sample),
+                Err(reason) => {
+                    let reader = self.readers[idx].as_ref().expect("open reader");
+                    Item::Rejected(RejectedRow {
+                        file: reader.display_name().clone(),
+                        line: reader_line(reader),
+                        reason,
+                        raw: reader.raw(),
+                    })
+                }
+            };
+            self.advance(idx)?;
+            return Ok(Some(item));
+        }
+    }
+
+    /// Read file `idx` up to its next acceptable sample, queueing the rows rejected on the way.
+    fn advance(&mut self, idx: usize) -> Result<(), LogError> {
+        let Some(reader) = self.readers[idx].as_mut() else {
+            return Ok(());
+        };
+        while let Some(row) = reader.next_row()? {
+            match row.outcome {
+                Ok(sample) => {
+                    reader.current_line = row.line;
+                    self.heap.push(Reverse((sample.time_ms, idx)));
+                    self.heads[idx] = Some(sample);
+                    return Ok(());
+                }
+                Err(reason) => self.queue.push_back(RejectedRow {
+                    file: reader.display_name().clone(),
+                    line: row.line,
+                    reason,
+                    raw: reader.raw(),
+                }),
+            }
+        }
+        self.bytes_done += reader.file_len();
+        self.readers[idx] = None;
+        Ok(())
+    }
+}
+
+fn reader_line(r: &LogReader) -> u64 {
+    r.current_line
+}
+
+/// Per-truck time order and exact-duplicate detection.
+struct TruckOrder {
+    last_ms: Vec<i64>,
+    /// Accepted samples at `last_ms`, to recognise an exact repeat (exports sometimes repeat rows, and
+    /// several samples may share one timestamp second).
+    same_time: Vec<Vec<StrutSample>>,
+}
+
+impl TruckOrder {
+    fn new(n: usize) -> TruckOrder {
+        TruckOrder {
+            last_ms: vec![i64::MIN; n],
+            same_time: vec![Vec::new(); n],
+        }
+    }
+
+    fn check(&mut self, s: &StrutSample) -> Result<(), RejectReason> {
+        let t = s.truck as usize;
+        let last = self.last_ms[t];
+        if s.time_ms < last {
+            return Err(RejectReason::TimeBackwards {
+                previous: format_utc_ms(last),
+            });
+        }
+        if s.time_ms == last {
+            if self.same_time[t].iter().any(|prev| bitwise_eq(prev, s)) {
+                return Err(RejectReason::Duplicate);
+            }
+        } else {
+            self.same_time[t].clear();
+            self.last_ms[t] = s.time_ms;
+        }
+        // Bounded: only samples sharing one millisecond timestamp are kept.
+        if self.same_time[t].len() < 64 {
+            self.same_time[t].push(*s);
+        }
+        Ok(())
+    }
+}
+
+/// Field-by-field equality that treats NaN (absent position) as equal to itself.
+fn bitwise_eq(a: &StrutSample, b: &StrutSample) -> bool {
+    a.time_ms == b.time_ms
+        && a.service_hours_h.to_bits() == b.service_hours_h.to_bits()
+        && a.pos_a.to_bits() == b.pos_a.to_bits()
+        && a.pos_b.to_bits() == b.pos_b.to_bits()
+        && a.pos_c.to_bits() == b.pos_c.to_bits()
+        && a.strut_kpa.map(f32::to_bits) == b.strut_kpa.map(f32::to_bits)
+        && a.speed_mps.to_bits() == b.speed_mps.to_bits()
+        && a.payload_t.to_bits() == b.payload_t.to_bits()
+        && a.truck == b.truck
+        && a.gear == b.gear
+        && a.load_state == b.load_state
+        && a.position_kind == b.position_kind
+}

@@ -1,0 +1,9 @@
+//! Ingest: turn logs (and, later, live streams) into batches of [`crate::sample::StrutSample`] in SI units.
+
+pub mod csv;
+pub mod merge;
+pub mod reject;
+pub mod timestamp;
+
+pub use merge::{Item, LogMerge, RejectedRow};
+pub use reject::RejectReason;

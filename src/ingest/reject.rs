@@ -1,0 +1,114 @@
+//! Why a log row was rejected. Every rejected row is kept (rejected.csv) with its file, line and one of these.
+
+use std::fmt;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum RejectReason {
+    /// The file has no usable header: it is not a VIMS log in the configured layout.
+    NotALog(String),
+    /// A row with another number of fields than the header.
+    WrongFieldCount {
+        expected: usize,
+        found: usize,
+    },
+    /// The file's last line ends without a newline and lacks fields: the export was cut off.
+    TruncatedLastLine {
+        expected: usize,
+        found: usize,
+    },
+    EmptyField {
+        column: &'static str,
+    },
+    NotANumber {
+        column: &'static str,
+        value: String,
+    },
+    OutOfRange {
+        column: &'static str,
+        value: f64,
+        limit: String,
+    },
+    BadTimestamp(String),
+    NonexistentLocalTime(String),
+    BadPayloadStatus(String),
+    UnknownEquipment(String),
+    SiteMismatch {
+        found: String,
+        expected: String,
+    },
+    /// Earlier than the truck's previous accepted sample.
+    TimeBackwards {
+        previous: String,
+    },
+    /// Identical to an accepted row of the same truck and time.
+    Duplicate,
+}
+
+impl RejectReason {
+    /// A stable short code, for counting and for the `reason_code` column.
+    pub fn code(&self) -> &'static str {
+        match self {
+            RejectReason::NotALog(_) => "not_a_log",
+            RejectReason::WrongFieldCount { .. } => "wrong_field_count",
+            RejectReason::TruncatedLastLine { .. } => "truncated_last_line",
+            RejectReason::EmptyField { .. } => "empty_field",
+            RejectReason::NotANumber { .. } => "not_a_number",
+            RejectReason::OutOfRange { .. } => "out_of_range",
+            RejectReason::BadTimestamp(_) => "bad_timestamp",
+            RejectReason::NonexistentLocalTime(_) => "nonexistent_local_time",
+            RejectReason::BadPayloadStatus(_) => "bad_payload_status",
+            RejectReason::UnknownEquipment(_) => "unknown_equipment",
+            RejectReason::SiteMismatch { .. } => "site_mismatch",
+            RejectReason::TimeBackwards { .. } => "time_backwards",
+            RejectReason::Duplicate => "duplicate_row",
+        }
+    }
+}
+
+impl fmt::Display for RejectReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RejectReason::NotALog(why) => write!(f, "not a VIMS log: {why}"),
+            RejectReason::WrongFieldCount { expected, found } => {
+                write!(f, "expected {expected} fields, found {found}")
+            }
+            RejectReason::TruncatedLastLine { expected, found } => write!(
+                f,
+                "last line is cut off (no newline, {found} of {expected} fields)"
+            ),
+            RejectReason::EmptyField { column } => write!(f, "`{column}` is empty"),
+            RejectReason::NotANumber { column, value } => {
+                write!(f, "`{column}` is not a finite number: `{value}`")
+            }
+            RejectReason::OutOfRange {
+                column,
+                value,
+                limit,
+            } => {
+                write!(f, "`{column}` = {value} is impossible ({limit})")
+            }
+            RejectReason::BadTimestamp(v) => write!(
+                f,
+                "timestamp `{v}` is not `YYYY-MM-DD HH:MM:SS[.fff][Z|+HH:MM]`"
+            ),
+            RejectReason::NonexistentLocalTime(v) => {
+                write!(
+                    f,
+                    "local time `{v}` does not exist in the site time zone (DST gap)"
+                )
+            }
+            RejectReason::BadPayloadStatus(v) => write!(f, "unknown payload status `{v}`"),
+            RejectReason::UnknownEquipment(v) => {
+                write!(f, "equipment `{v}` is not in the configured fleet")
+            }
+            RejectReason::SiteMismatch { found, expected } => {
+                write!(f, "site `{found}` is not the configured site `{expected}`")
+            }
+            RejectReason::TimeBackwards { previous } => write!(
+                f,
+                "time goes backwards for this truck (previous accepted sample at {previous})"
+            ),
+            RejectReason::Duplicate => write!(f, "duplicate of an accepted row"),
+        }
+    }
+}

@@ -1,0 +1,220 @@
+//! The `haulmon` command line: parses arguments and calls the library. See README.md.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use haulmon::config::Config;
+
+#[derive(Parser)]
+#[command(
+    name = "haulmon",
+    version,
+    about = "Haul truck health and haul road monitoring from VIMS strut pressures"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Replay historical VIMS logs through all analyzers; write alerts, summary, rejected rows and a recording.
+    Replay {
+        /// Log files (CSV, replay-data/SCHEMA.md); any number, merged in time order.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// Config file laid over the built-in defaults.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder (default: a new `haulmon-replay-<UTC time>` folder in the current one).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON on stdout instead of the human table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Configuration.
+    Config {
+        #[command(subcommand)]
+        action: ConfigAction,
+    },
+    /// Write statistical (not physics-based) sample logs, as shipped in replay-data/.
+    GenLog {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Trucks, taken in order from the configured fleet.
+        #[arg(long, default_value_t = 3)]
+        trucks: usize,
+        #[arg(long, default_value_t = 2)]
+        days: u32,
+        /// Operating hours per day, from 06:00 local.
+        #[arg(long, default_value_t = 12.0)]
+        hours: f64,
+        /// First day, YYYY-MM-DD.
+        #[arg(long, default_value = "2019-07-01")]
+        start: String,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Share of rows corrupted on purpose, to exercise rejection.
+        #[arg(long, default_value_t = 0.0)]
+        bad_row_rate: f64,
+        /// Comma-separated equipment ids that load off-centre (heavy right rear).
+        #[arg(long, default_value = "")]
+        imbalanced: String,
+        /// One file per truck instead of one per truck per day.
+        #[arg(long)]
+        single_file: bool,
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum ConfigAction {
+    /// Print the built-in default configuration (TOML).
+    PrintDefault,
+    /// Check a config file; prints `ok` or the first problem with its key.
+    Check { file: PathBuf },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("HAULMON_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("haulmon: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Replay {
+            logs,
+            config,
+            out,
+            json,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let out_dir = out.unwrap_or_else(default_out_dir);
+            let outputs = haulmon::pipeline::replay(
+                &config,
+                &logs,
+                &haulmon::pipeline::ReplayOptions {
+                    out_dir: out_dir.clone(),
+                    progress: true,
+                },
+            )?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&outputs.summary)?);
+            } else {
+                print!("{}", outputs.summary.human());
+                println!("outputs in {}", out_dir.display());
+            }
+            for f in &outputs.summary.unusable_files {
+                eprintln!(
+                    "haulmon: warning: {} is not a usable log ({}); its lines are in rejected.csv",
+                    f.file, f.reason
+                );
+            }
+            Ok(())
+        }
+        Command::Config { action } => match action {
+            ConfigAction::PrintDefault => {
+                print!("{}", haulmon::config::DEFAULT_TOML);
+                Ok(())
+            }
+            ConfigAction::Check { file } => {
+                Config::load(Some(&file))?;
+                println!("ok: {}", file.display());
+                Ok(())
+            }
+        },
+        Command::GenLog {
+            out,
+            trucks,
+            days,
+            hours,
+            start,
+            seed,
+            bad_row_rate,
+            imbalanced,
+            single_file,
+            config,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let fleet = haulmon::fleet::Fleet::from_config(&config);
+            anyhow::ensure!(
+                trucks >= 1 && trucks <= fleet.len(),
+                "--trucks must be 1 to {} (the configured fleet)",
+                fleet.len()
+            );
+            anyhow::ensure!(
+                (0.0..1.0).contains(&bad_row_rate),
+                "--bad-row-rate must be in [0, 1)"
+            );
+            anyhow::ensure!(hours > 0.0 && hours <= 24.0, "--hours must be in (0, 24]");
+            let date = parse_date(&start)
+                .with_context(|| format!("--start `{start}` is not YYYY-MM-DD"))?;
+            let ids: Vec<(String, f64)> = (0..trucks as u32)
+                .map(|t| {
+                    (
+                        fleet.name_of(t).to_string(),
+                        fleet.model_of(t).rated_payload_t,
+                    )
+                })
+                .collect();
+            let imbalanced_idx = imbalanced
+                .split(',')
+                .filter(|s| !s.is_empty())
+                .map(|id| {
+                    ids.iter().position(|(n, _)| n == id).with_context(|| {
+                        format!("--imbalanced: `{id}` is not among the generated trucks")
+                    })
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let spec = haulmon::gen_log::GenSpec {
+                trucks: ids,
+                imbalanced: imbalanced_idx,
+                site: config.site_id.clone(),
+                start_date: date,
+                days,
+                hours_per_day: hours,
+                seed,
+                bad_row_rate,
+                file_per_day: !single_file,
+            };
+            let (files, rows) = haulmon::gen_log::generate(&spec, &out)?;
+            eprintln!(
+                "wrote {rows} rows in {} files to {}",
+                files.len(),
+                out.display()
+            );
+            Ok(())
+        }
+    }
+}
+
+fn parse_date(s: &str) -> Option<(i32, u32, u32)> {
+    let d: jiff::civil::Date = s.parse().ok()?;
+    Some((d.year() as i32, d.month() as u32, d.day() as u32))
+}
+
+fn default_out_dir() -> PathBuf {
+    let now = jiff::Timestamp::now()
+        .strftime("%Y%m%dT%H%M%SZ")
+        .to_string();
+    let _ = std::io::stdout().is_terminal();
+    PathBuf::from(format!("haulmon-replay-{now}"))
+}

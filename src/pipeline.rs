@@ -1,0 +1,230 @@
+//! Replay wiring: logs → merge → batches → analyzers → sinks, on one thread.
+//!
+//! Replay applies back-pressure by construction (one thread pulls the next row only when the previous
+//! batch is done) and never drops. The MCAP writer compresses chunks on zstd's own worker threads.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::analyze::{Analyzers, Event};
+use crate::config::Config;
+use crate::fleet::Fleet;
+use crate::ingest::csv::{LogError, RowSchema};
+use crate::ingest::{Item, LogMerge};
+use crate::sample::{LoadState, StrutSample};
+use crate::sink::alerts::{AlertRecord, AlertWriter};
+use crate::sink::recorder::Recorder;
+use crate::sink::rejected::RejectedWriter;
+use crate::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
+
+/// Samples per batch: large enough to amortise per-batch work, small enough to stay in cache.
+pub const BATCH: usize = 4096;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Log(#[from] LogError),
+    #[error("cannot write {path}: {source}")]
+    Output {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("no log files given")]
+    NoInput,
+}
+
+pub struct ReplayOptions {
+    pub out_dir: PathBuf,
+    /// Show a progress bar (only honoured when stderr is a terminal).
+    pub progress: bool,
+}
+
+/// Where a replay wrote its outputs.
+pub struct ReplayOutputs {
+    pub summary: Summary,
+    pub alerts: PathBuf,
+    pub summary_json: PathBuf,
+    pub recording: Option<PathBuf>,
+    pub rejected: PathBuf,
+}
+
+fn out_err(path: &Path) -> impl Fn(std::io::Error) -> ReplayError + '_ {
+    move |source| ReplayError::Output {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+pub fn replay(
+    config: &Config,
+    logs: &[PathBuf],
+    opts: &ReplayOptions,
+) -> Result<ReplayOutputs, ReplayError> {
+    if logs.is_empty() {
+        return Err(ReplayError::NoInput);
+    }
+    let _span = tracing::info_span!("replay", files = logs.len()).entered();
+    let fleet = Arc::new(Fleet::from_config(config));
+    let schema = Arc::new(RowSchema::new(config, fleet.clone()));
+    let mut merge = LogMerge::open(logs, schema)?;
+
+    let out = &opts.out_dir;
+    std::fs::create_dir_all(out).map_err(out_err(out))?;
+    let alerts_path = out.join("alerts.jsonl");
+    let rejected_path = out.join("rejected.csv");
+    let summary_path = out.join("summary.json");
+    let recording_path = out.join("recording.mcap");
+    let mut alerts = AlertWriter::create(&alerts_path).map_err(out_err(&alerts_path))?;
+    let mut rejected = RejectedWriter::create(&rejected_path)
+        .map_err(|e| std::io::Error::other(e.to_string()))
+        .map_err(out_err(&rejected_path))?;
+    let mut recorder = if config.recording.enabled {
+        Some(
+            Recorder::create(
+                &recording_path,
+                &config.site_id,
+                fleet.len(),
+                config.recording.zstd_level,
+            )
+            .map_err(out_err(&recording_path))?,
+        )
+    } else {
+        None
+    };
+
+    let progress = progress_bar(opts.progress, merge.total_bytes);
+    let mut analyzers = Analyzers::new(config, fleet.clone());
+    let mut rows = RowCounts::default();
+    let mut counts = vec![TruckCounts::default(); fleet.len()];
+    let mut alerts_by_kind: BTreeMap<String, u64> = BTreeMap::new();
+    let mut batch: Vec<StrutSample> = Vec::with_capacity(BATCH);
+    let mut events: Vec<Event> = Vec::new();
+
+    let mut emit = |events: &mut Vec<Event>,
+                    alerts: &mut AlertWriter,
+                    recorder: &mut Option<Recorder>|
+     -> Result<(), ReplayError> {
+        for e in events.drain(..) {
+            let rec = AlertRecord::from_event(&e, &fleet, &config.site_id);
+            *alerts_by_kind.entry(rec.kind.to_string()).or_default() += 1;
+            alerts.write(&rec).map_err(out_err(&alerts_path))?;
+            if let Some(r) = recorder {
+                r.write_alert(&rec, e.start_ms)
+                    .map_err(out_err(&recording_path))?;
+            }
+        }
+        Ok(())
+    };
+
+    let flush = |batch: &mut Vec<StrutSample>,
+                 analyzers: &mut Analyzers,
+                 events: &mut Vec<Event>,
+                 recorder: &mut Option<Recorder>|
+     -> Result<(), ReplayError> {
+        let derived = analyzers.feed(batch, events);
+        if let Some(r) = recorder {
+            r.write_samples(batch, derived, &fleet)
+                .map_err(out_err(&recording_path))?;
+        }
+        batch.clear();
+        Ok(())
+    };
+
+    loop {
+        let item = merge.next_item()?;
+        match item {
+            Some(Item::Accepted(s)) => {
+                rows.read += 1;
+                rows.accepted += 1;
+                let c = &mut counts[s.truck as usize];
+                c.samples += 1;
+                if s.load() == LoadState::Loaded {
+                    c.loaded += 1;
+                }
+                c.first_ms.get_or_insert(s.time_ms);
+                c.last_ms = Some(s.time_ms);
+                batch.push(s);
+                if batch.len() == BATCH {
+                    flush(&mut batch, &mut analyzers, &mut events, &mut recorder)?;
+                    emit(&mut events, &mut alerts, &mut recorder)?;
+                    if let Some(p) = &progress {
+                        p.set_position(merge.bytes_read());
+                    }
+                }
+            }
+            Some(Item::Rejected(r)) => {
+                rows.read += 1;
+                rows.rejected += 1;
+                *rows
+                    .rejected_by_reason
+                    .entry(r.reason.code().to_string())
+                    .or_default() += 1;
+                tracing::debug!(file = %r.file, line = r.line, reason = %r.reason, "rejected row");
+                rejected
+                    .write(&r)
+                    .map_err(|e| std::io::Error::other(e.to_string()))
+                    .map_err(out_err(&rejected_path))?;
+            }
+            None => break,
+        }
+    }
+    flush(&mut batch, &mut analyzers, &mut events, &mut recorder)?;
+    analyzers.finish(&mut events);
+    emit(&mut events, &mut alerts, &mut recorder)?;
+    if let Some(p) = &progress {
+        p.finish_and_clear();
+    }
+
+    let summary = Summary::build(SummaryInputs {
+        site: &config.site_id,
+        inputs: logs.iter().map(|p| p.display().to_string()).collect(),
+        rows,
+        unusable_files: std::mem::take(&mut merge.unusable_files),
+        alerts_by_kind,
+        counts: &counts,
+        analyzers: &analyzers,
+        fleet: &fleet,
+    });
+    let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
+    std::fs::write(&summary_path, format!("{summary_text}\n")).map_err(out_err(&summary_path))?;
+    alerts.finish().map_err(out_err(&alerts_path))?;
+    rejected.finish().map_err(out_err(&rejected_path))?;
+    let recording = match recorder {
+        Some(r) => {
+            r.finish(&summary_text).map_err(out_err(&recording_path))?;
+            Some(recording_path)
+        }
+        None => None,
+    };
+    tracing::info!(
+        read = summary.rows.read,
+        accepted = summary.rows.accepted,
+        rejected = summary.rows.rejected,
+        alerts = summary.alerts_total,
+        "replay finished"
+    );
+    Ok(ReplayOutputs {
+        summary,
+        alerts: alerts_path,
+        summary_json: summary_path,
+        recording,
+        rejected: rejected_path,
+    })
+}
+
+fn progress_bar(wanted: bool, total: u64) -> Option<indicatif::ProgressBar> {
+    if !wanted || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let p = indicatif::ProgressBar::new(total);
+    p.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {bytes}/{total_bytes} {bytes_per_sec} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    Some(p)
+}

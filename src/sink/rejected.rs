@@ -1,0 +1,33 @@
+//! rejected.csv: every rejected row with its file, line and reason, so nothing read is lost.
+
+use std::fs::File;
+use std::path::Path;
+
+use crate::ingest::RejectedRow;
+
+pub struct RejectedWriter {
+    out: csv::Writer<File>,
+}
+
+impl RejectedWriter {
+    pub fn create(path: &Path) -> csv::Result<RejectedWriter> {
+        let mut out = csv::Writer::from_path(path)?;
+        out.write_record(["file", "line", "reason_code", "reason", "raw"])?;
+        Ok(RejectedWriter { out })
+    }
+
+    pub fn write(&mut self, r: &RejectedRow) -> csv::Result<()> {
+        self.out.write_record([
+            &*r.file,
+            &r.line.to_string(),
+            r.reason.code(),
+            &r.reason.to_string(),
+            &r.raw,
+        ])
+    }
+
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        self.out.get_ref().sync_all()
+    }
+}
