@@ -85,7 +85,8 @@ impl fmt::Display for RejectReason {
                 value,
                 limit,
             } => {
-                write!(f, "`{column}` = {value} is impossible ({limit})")
+                let shown = (value * 1000.0).round() / 1000.0;
+                write!(f, "`{column}` = {shown} is impossible ({limit})")
             }
             RejectReason::BadTimestamp(v) => write!(
                 f,
