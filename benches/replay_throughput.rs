@@ -1,1 +1,202 @@
-fn main() {}
+//! Replay throughput against the bare `csv` crate on the same file, and peak memory as the input grows.
+//!
+//! Run: `cargo bench --bench replay_throughput` (env `HAULMON_BENCH_ROWS`, default 10,000,000).
+//! Prints, for one generated log:
+//!   - csv alone: `csv::Reader::read_byte_record` over every record (no field parsing) — the baseline;
+//!   - replay without the MCAP recording, and replay with it, in-process on one thread (zstd may use
+//!     its own workers inside the MCAP writer), as samples/s and as a ratio to the baseline;
+//!   - peak RSS of the `haulmon replay` binary on 1/10 of the rows and on all of them (flat memory check).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use haulmon::config::Config;
+use haulmon::gen_log::{generate, GenSpec};
+use haulmon::pipeline::{replay, ReplayOptions};
+
+fn make_log(dir: &Path, rows_wanted: u64) -> (PathBuf, u64) {
+    // One truck file per ~800k rows/day: 15 trucks, as many 24 h days as needed, one file per truck.
+    let per_truck_day = 54_000.0; // rows per truck per 24 h with the generator's speeds
+    let trucks = 15u64;
+    let days = ((rows_wanted as f64 / (trucks as f64 * per_truck_day)).ceil() as u32).max(1);
+    let config = Config::default();
+    let fleet = haulmon::fleet::Fleet::from_config(&config);
+    let spec = GenSpec {
+        trucks: (0..trucks as u32)
+            .map(|t| {
+                (
+                    fleet.name_of(t).to_string(),
+                    fleet.model_of(t).rated_payload_t,
+                )
+            })
+            .collect(),
+        imbalanced: vec![2, 7],
+        site: config.site_id.clone(),
+        start_date: (2019, 7, 1),
+        days,
+        hours_per_day: 24.0,
+        seed: 42,
+        bad_row_rate: 0.0,
+        file_per_day: false,
+    };
+    let (files, _) = generate(&spec, &dir.join("parts")).expect("generate");
+    // Concatenate into one time-ordered-per-truck file so both readers see exactly the same bytes.
+    let path = dir.join(format!("bench_{rows_wanted}.csv"));
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut rows = 0u64;
+    let mut header_done = false;
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        for (i, line) in text.lines().enumerate() {
+            if i == 0 {
+                if header_done {
+                    continue;
+                }
+                header_done = true;
+            } else {
+                rows += 1;
+                if rows > rows_wanted {
+                    break;
+                }
+            }
+            use std::io::Write;
+            writeln!(out, "{line}").unwrap();
+        }
+        if rows > rows_wanted {
+            rows = rows_wanted;
+            break;
+        }
+    }
+    std::fs::remove_dir_all(dir.join("parts")).ok();
+    (path, rows)
+}
+
+fn csv_alone(path: &Path) -> (u64, f64) {
+    let t = Instant::now();
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .flexible(true)
+        .buffer_capacity(256 * 1024)
+        .from_path(path)
+        .unwrap();
+    let mut rec = csv::ByteRecord::new();
+    let mut n = 0u64;
+    while r.read_byte_record(&mut rec).unwrap() {
+        n += 1;
+    }
+    (n, t.elapsed().as_secs_f64())
+}
+
+fn replay_once(path: &Path, out: &Path, recording: bool) -> (u64, f64) {
+    let mut config = Config::default();
+    config.recording.enabled = recording;
+    let t = Instant::now();
+    let o = replay(
+        &config,
+        &[path.to_path_buf()],
+        &ReplayOptions {
+            out_dir: out.to_path_buf(),
+            progress: false,
+        },
+    )
+    .expect("replay");
+    (o.summary.rows.accepted, t.elapsed().as_secs_f64())
+}
+
+/// Peak RSS (KiB) of a `haulmon replay` child process, from wait4's rusage.
+fn child_peak_rss_kib(path: &Path, out: &Path) -> Option<u64> {
+    let exe = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/haulmon");
+    if !exe.exists() {
+        return None;
+    }
+    let child = Command::new(exe)
+        .arg("replay")
+        .arg(path)
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .ok()?;
+    let pid = child.id() as libc::pid_t;
+    let mut status = 0;
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: pid is our child; status and usage are valid out-pointers.
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    (r == pid).then_some(usage.ru_maxrss as u64)
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; ignore arguments.
+    let rows_wanted: u64 = std::env::var("HAULMON_BENCH_ROWS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10_000_000);
+    let dir = tempfile::tempdir_in(
+        std::env::var("HAULMON_BENCH_DIR").unwrap_or_else(|_| "target".into()),
+    )
+    .expect("temp dir");
+    let t = Instant::now();
+    let (path, rows) = make_log(dir.path(), rows_wanted);
+    let bytes = std::fs::metadata(&path).unwrap().len();
+    println!(
+        "input: {rows} rows, {:.0} MB, generated in {:.1} s",
+        bytes as f64 / 1e6,
+        t.elapsed().as_secs_f64()
+    );
+    // Warm the page cache so every reader sees the file from memory.
+    let _ = csv_alone(&path);
+    let (n_csv, t_csv) = csv_alone(&path);
+    let csv_rate = n_csv as f64 / t_csv;
+    println!(
+        "csv alone            {:>10.0} rows/s  ({t_csv:.2} s)  baseline",
+        csv_rate
+    );
+    for recording in [false, true] {
+        let out = dir.path().join(format!("out_{recording}"));
+        let (n, secs) = replay_once(&path, &out, recording);
+        let rate = n as f64 / secs;
+        println!(
+            "replay, recording {:<5} {:>10.0} samples/s ({secs:.2} s)  {:.0} % of csv alone",
+            if recording { "on" } else { "off" },
+            rate,
+            100.0 * rate / csv_rate
+        );
+        if recording {
+            let mcap = std::fs::metadata(out.join("recording.mcap"))
+                .map(|m| m.len())
+                .unwrap_or(0);
+            println!(
+                "  recording.mcap {:.0} MB ({:.0} bytes/sample)",
+                mcap as f64 / 1e6,
+                mcap as f64 / n as f64
+            );
+        }
+        std::fs::remove_dir_all(&out).ok();
+    }
+    // Flat memory: peak RSS on a tenth of the file against the whole file.
+    let tenth = dir.path().join("tenth.csv");
+    {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cut: String = text
+            .lines()
+            .take((rows / 10) as usize + 1)
+            .map(|l| format!("{l}\n"))
+            .collect();
+        std::fs::write(&tenth, cut).unwrap();
+    }
+    match (
+        child_peak_rss_kib(&tenth, &dir.path().join("m1")),
+        child_peak_rss_kib(&path, &dir.path().join("m2")),
+    ) {
+        (Some(a), Some(b)) => println!(
+            "peak RSS of `haulmon replay`: {:.1} MiB on {} rows, {:.1} MiB on {} rows (ratio {:.2})",
+            a as f64 / 1024.0,
+            rows / 10,
+            b as f64 / 1024.0,
+            rows,
+            b as f64 / a as f64
+        ),
+        _ => println!("peak RSS: build the release binary first (cargo build --release)"),
+    }
+}

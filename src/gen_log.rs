@@ -133,10 +133,11 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
                 out = Some(w);
             }
             let w = out.as_mut().expect("opened above");
-            let date = civil_add_days(spec.start_date, day);
+            // Seconds since local midnight of the first day; a shift may run past midnight.
             // Stagger truck start times so trucks are not in lockstep.
-            let mut t_s = 6.0 * 3600.0 + 97.0 * ti as f64;
-            let end_s = 6.0 * 3600.0 + spec.hours_per_day * 3600.0;
+            let day0 = day as f64 * 86_400.0;
+            let mut t_s = day0 + 6.0 * 3600.0 + 97.0 * ti as f64;
+            let end_s = day0 + 6.0 * 3600.0 + spec.hours_per_day * 3600.0;
             let mut noise = [0.0f64; 4];
             while t_s < end_s {
                 // One haul cycle: loaded travel out, empty travel back, then loading time.
@@ -193,6 +194,8 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
                         };
                         let secs = t_s.floor() as i64;
                         let millis = ((t_s - secs as f64) * 1000.0).floor() as i64;
+                        let date = civil_add_days(spec.start_date, (secs / 86_400) as u32);
+                        let secs = secs % 86_400;
                         let (hh, mm, ss) = (secs / 3600, (secs / 60) % 60, secs % 60);
                         let status = if loaded { "Loaded" } else { "Empty" };
                         let pl = if loaded { payload } else { 0.0 };

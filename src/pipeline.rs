@@ -15,7 +15,7 @@ use crate::ingest::csv::{LogError, RowSchema};
 use crate::ingest::{Item, LogMerge};
 use crate::sample::{LoadState, StrutSample};
 use crate::sink::alerts::{AlertRecord, AlertWriter};
-use crate::sink::recorder::Recorder;
+use crate::sink::recorder::{Recorder, RecorderThread};
 use crate::sink::rejected::RejectedWriter;
 use crate::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
 
@@ -82,15 +82,14 @@ pub fn replay(
         .map_err(|e| std::io::Error::other(e.to_string()))
         .map_err(out_err(&rejected_path))?;
     let mut recorder = if config.recording.enabled {
-        Some(
-            Recorder::create(
-                &recording_path,
-                &config.site_id,
-                fleet.len(),
-                config.recording.zstd_level,
-            )
-            .map_err(out_err(&recording_path))?,
+        let r = Recorder::create(
+            &recording_path,
+            &config.site_id,
+            fleet.len(),
+            config.recording.zstd_level,
         )
+        .map_err(out_err(&recording_path))?;
+        Some(RecorderThread::spawn(r, fleet.clone()))
     } else {
         None
     };
@@ -105,7 +104,7 @@ pub fn replay(
 
     let mut emit = |events: &mut Vec<Event>,
                     alerts: &mut AlertWriter,
-                    recorder: &mut Option<Recorder>|
+                    recorder: &mut Option<RecorderThread>|
      -> Result<(), ReplayError> {
         // Analyzers run one after another over a batch; order what they found by time so the file reads
         // chronologically within each batch.
@@ -125,11 +124,11 @@ pub fn replay(
     let flush = |batch: &mut Vec<StrutSample>,
                  analyzers: &mut Analyzers,
                  events: &mut Vec<Event>,
-                 recorder: &mut Option<Recorder>|
+                 recorder: &mut Option<RecorderThread>|
      -> Result<(), ReplayError> {
         let derived = analyzers.feed(batch, events);
         if let Some(r) = recorder {
-            r.write_samples(batch, derived, &fleet)
+            r.write_samples(batch, derived)
                 .map_err(out_err(&recording_path))?;
         }
         batch.clear();

@@ -25,9 +25,12 @@ def main() -> int:
                 alerts += 1
                 assert body["id"] and body["kind"], body
             else:
-                assert channel.topic.startswith("/truck/"), channel.topic
-                assert body["truck"] == channel.metadata["truck"], (body, channel.metadata)
+                assert channel.topic == f"/truck/{channel.metadata['truck']}/strut", channel.topic
+                assert float(channel.metadata["max_static_tire_load_kn"]) > 0, channel.metadata
                 assert message.log_time == body["time_ms"] * 1_000_000
+                assert body["load_state"] in ("loaded", "empty"), body
+                for strut in ("lf", "rf", "lr", "rr"):
+                    assert body[f"{strut}_kpa"] >= 0 and f"{strut}_dfc" in body, body
                 samples += 1
         meta = [m for m in reader.iter_metadata() if m.name == "haulmon.run_summary"]
         assert len(meta) == 1, "run summary metadata missing"

@@ -110,12 +110,18 @@ fn torsion_events_match_hand_computed_values() {
     assert_eq!(t["torsion"]["rack"]["time_above_s"], 4.0);
     // DFC = pressure x area / max static tire load. Largest: LF 20,000 kPa x 0.126 m^2 / 667.8 kN.
     let max_dfc = t["dfc"]["loaded"]["max"].as_f64().unwrap();
-    assert!((max_dfc - 20000.0 * 0.126 / 667.8).abs() < 1e-5, "{max_dfc}");
+    assert!(
+        (max_dfc - 20000.0 * 0.126 / 667.8).abs() < 1e-5,
+        "{max_dfc}"
+    );
     let max_force = t["dfc"]["max_strut_force_kn"].as_f64().unwrap();
     assert!((max_force - 2520.0).abs() < 1e-3, "{max_force}");
     // Empty samples: front 2,500 kPa x 0.126 / 667.8 and rear 2,400 x 0.114 / 667.8; the max is the front.
     let empty_max = t["dfc"]["empty"]["max"].as_f64().unwrap();
-    assert!((empty_max - 2500.0 * 0.126 / 667.8).abs() < 1e-5, "{empty_max}");
+    assert!(
+        (empty_max - 2500.0 * 0.126 / 667.8).abs() < 1e-5,
+        "{empty_max}"
+    );
     assert_eq!(t["dfc"]["empty"]["count"], 40);
 }
 
@@ -195,7 +201,10 @@ fn fatal_errors_exit_non_zero_with_a_one_line_cause() {
     let (_d, o) = replay(&[fixture("torsion.csv")], &["--config", &cfg_s]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("thresholds.torsion_kpa") && err.contains("bad.toml"), "{err}");
+    assert!(
+        err.contains("thresholds.torsion_kpa") && err.contains("bad.toml"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -217,8 +226,16 @@ fn files_are_merged_in_time_order() {
     let lines: Vec<&str> = text.lines().collect();
     let dir = tempfile::tempdir().unwrap();
     let (first, second) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
-    std::fs::write(&first, format!("{}\n{}\n", lines[0], lines[1..26].join("\n"))).unwrap();
-    std::fs::write(&second, format!("{}\n{}\n", lines[0], lines[26..].join("\n"))).unwrap();
+    std::fs::write(
+        &first,
+        format!("{}\n{}\n", lines[0], lines[1..26].join("\n")),
+    )
+    .unwrap();
+    std::fs::write(
+        &second,
+        format!("{}\n{}\n", lines[0], lines[26..].join("\n")),
+    )
+    .unwrap();
     let (split, o) = replay(
         &[second.display().to_string(), first.display().to_string()],
         &[],
@@ -237,8 +254,14 @@ fn psi_mph_and_short_tons_are_converted_at_the_boundary() {
     // 1,305 psi = 8,997.66 kPa; rack needs LF+RR-RF-LR >= 8,500 kPa.
     let mut s = String::from("site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m\n");
     for t in 0..5 {
-        let (lf, rr) = if (1..=3).contains(&t) { (1812.5, 1812.5) } else { (1160.0, 1160.0) };
-        s += &format!("KUC,2019-07-01 06:00:0{t}.000,HT301,5000,Loaded,30,6,265,{lf},1160,1160,{rr},,,\n");
+        let (lf, rr) = if (1..=3).contains(&t) {
+            (1812.5, 1812.5)
+        } else {
+            (1160.0, 1160.0)
+        };
+        s += &format!(
+            "KUC,2019-07-01 06:00:0{t}.000,HT301,5000,Loaded,30,6,265,{lf},1160,1160,{rr},,,\n"
+        );
     }
     std::fs::write(&log, s).unwrap();
     let cfg = dir.path().join("us.toml");

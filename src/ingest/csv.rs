@@ -488,19 +488,65 @@ fn out_of_range(column: &'static str, value: f64, limit: String) -> RejectReason
 }
 
 /// A finite number from a field (NaN, inf and empty are rejected).
+#[inline]
 fn number(field: &[u8], column: &'static str) -> Result<f64, RejectReason> {
-    let t = trim(field);
+    // Most fields carry no padding; trimming only when needed keeps this hot path short.
+    let padded = matches!((field.first(), field.last()), (Some(a), Some(b)) if a.is_ascii_whitespace() || b.is_ascii_whitespace());
+    let t = if padded { trim(field) } else { field };
     if t.is_empty() {
         return Err(RejectReason::EmptyField { column });
     }
-    let v = std::str::from_utf8(t)
-        .ok()
-        .and_then(|s| s.parse::<f64>().ok())
+    let v = fast_decimal(t)
+        .or_else(|| {
+            std::str::from_utf8(t)
+                .ok()
+                .and_then(|s| s.parse::<f64>().ok())
+        })
         .filter(|v| v.is_finite());
     v.ok_or_else(|| RejectReason::NotANumber {
         column,
         value: lossy(t),
     })
+}
+
+/// Plain decimals (`-1234.5`) with at most 15 significant digits, the form VIMS exports use, parsed
+/// without the general float parser: the digits form an exact integer m < 2^53 and 10^k (k <= 15) is exact,
+/// so m / 10^k is one correctly rounded IEEE division, the same value `str::parse` gives (Clinger's fast
+/// path). Anything else (exponents, more digits) returns `None` and takes the general parser.
+fn fast_decimal(t: &[u8]) -> Option<f64> {
+    const POW10: [f64; 16] = [
+        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+    ];
+    let (neg, digits) = match t.first()? {
+        b'-' => (true, &t[1..]),
+        b'+' => (false, &t[1..]),
+        _ => (false, t),
+    };
+    let mut mantissa: u64 = 0;
+    let mut n_digits = 0usize;
+    let mut frac_digits = 0usize;
+    let mut seen_dot = false;
+    for &b in digits {
+        match b {
+            b'0'..=b'9' => {
+                mantissa = mantissa * 10 + (b - b'0') as u64;
+                n_digits += 1;
+                if seen_dot {
+                    frac_digits += 1;
+                }
+                if n_digits > 15 {
+                    return None;
+                }
+            }
+            b'.' if !seen_dot => seen_dot = true,
+            _ => return None,
+        }
+    }
+    if n_digits == 0 {
+        return None;
+    }
+    let v = mantissa as f64 / POW10[frac_digits];
+    Some(if neg { -v } else { v })
 }
 
 fn parse_gear(field: &[u8]) -> Result<i8, RejectReason> {
@@ -517,5 +563,58 @@ fn parse_gear(field: &[u8]) -> Result<i8, RejectReason> {
                 column: "gear",
                 value: lossy(t),
             }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fast_decimal;
+
+    #[test]
+    fn fast_decimal_agrees_with_the_standard_parser() {
+        let cases = [
+            "0",
+            "8000.1",
+            "-5.0",
+            "+12.25",
+            "0.1",
+            "123456789012345",
+            "1.23456789012345",
+            "24010.38",
+            ".5",
+            "5.",
+            "0.00000000000001",
+            "9999999.9999999",
+        ];
+        for c in cases {
+            let want: f64 = c.parse().unwrap();
+            assert_eq!(fast_decimal(c.as_bytes()), Some(want), "{c}");
+        }
+        // Not plain decimals: left to the general parser.
+        for c in [
+            "1e5",
+            "1234567890123456",
+            "NaN",
+            "inf",
+            "1.2.3",
+            "-",
+            ".",
+            "12a",
+        ] {
+            assert_eq!(fast_decimal(c.as_bytes()), None, "{c}");
+        }
+        // A deterministic sweep of 5-decimal values.
+        let mut x: u64 = 12345;
+        for _ in 0..100_000 {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let s = format!("{}.{:05}", (x >> 40) % 100_000, (x >> 8) % 100_000);
+            assert_eq!(
+                fast_decimal(s.as_bytes()),
+                Some(s.parse::<f64>().unwrap()),
+                "{s}"
+            );
+        }
     }
 }

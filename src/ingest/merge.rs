@@ -125,7 +125,7 @@ impl LogMerge {
                     continue;
                 }
             }
-            let Some(Reverse((_, idx))) = self.heap.pop() else {
+            let Some(&Reverse((_, idx))) = self.heap.peek() else {
                 return Ok(None);
             };
             let sample = self.heads[idx].take().expect("heap entries have heads");
@@ -146,16 +146,26 @@ impl LogMerge {
         }
     }
 
-    /// Read file `idx` up to its next acceptable sample, queueing the rows rejected on the way.
+    /// Read file `idx` up to its next acceptable sample, queueing the rows rejected on the way. When `idx`
+    /// is the heap's top (it just gave its sample), its entry is re-keyed in place: one sift instead of a
+    /// pop and a push, and none at all while one file stays the earliest.
     fn advance(&mut self, idx: usize) -> Result<(), LogError> {
         let Some(reader) = self.readers[idx].as_mut() else {
             return Ok(());
         };
+        let is_top = matches!(self.heap.peek(), Some(Reverse((_, top))) if *top == idx)
+            && self.heads[idx].is_none();
         while let Some(row) = reader.next_row()? {
             match row.outcome {
                 Ok(sample) => {
                     reader.current_line = row.line;
-                    self.heap.push(Reverse((sample.time_ms, idx)));
+                    if is_top {
+                        if let Some(mut top) = self.heap.peek_mut() {
+                            *top = Reverse((sample.time_ms, idx));
+                        }
+                    } else {
+                        self.heap.push(Reverse((sample.time_ms, idx)));
+                    }
                     self.heads[idx] = Some(sample);
                     return Ok(());
                 }
@@ -169,6 +179,9 @@ impl LogMerge {
         }
         self.bytes_done += reader.file_len();
         self.readers[idx] = None;
+        if is_top {
+            self.heap.pop();
+        }
         Ok(())
     }
 }

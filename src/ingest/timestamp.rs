@@ -21,17 +21,23 @@ pub struct TimestampParser {
     tz: TimeZone,
     /// (local hour bucket, offset seconds) of the last hour whose offset is the same throughout.
     cached: Option<(i64, i64)>,
+    /// The last date text (`YYYY-MM-DD`) and its day number: consecutive rows share the date.
+    last_date: Option<([u8; 10], i64)>,
 }
 
 impl TimestampParser {
     pub fn new(tz: TimeZone) -> Self {
-        TimestampParser { tz, cached: None }
+        TimestampParser {
+            tz,
+            cached: None,
+            last_date: None,
+        }
     }
 
     /// Parse a timestamp field into UTC milliseconds since the epoch.
     pub fn parse_ms(&mut self, s: &[u8]) -> Result<i64, TimestampError> {
         let s = trim(s);
-        let civil = parse_civil(s)?;
+        let civil = parse_civil(s, &mut self.last_date)?;
         let local_ms = civil.local_ms;
         if let Some(offset_s) = civil.explicit_offset_s {
             return Ok(local_ms - offset_s * 1000);
@@ -102,25 +108,33 @@ fn expect(s: &[u8], at: usize, what: &[u8]) -> Result<(), TimestampError> {
     }
 }
 
-fn parse_civil(s: &[u8]) -> Result<Civil, TimestampError> {
-    let year = digits(s, 0, 4)?;
-    expect(s, 4, b"-")?;
-    let month = digits(s, 5, 2)?;
-    expect(s, 7, b"-")?;
-    let day = digits(s, 8, 2)?;
+fn parse_civil(s: &[u8], last_date: &mut Option<([u8; 10], i64)>) -> Result<Civil, TimestampError> {
+    let date_text: Option<[u8; 10]> = s.get(..10).and_then(|d| d.try_into().ok());
+    let days = match (date_text, *last_date) {
+        (Some(d), Some((prev, days))) if d == prev => days,
+        _ => {
+            let year = digits(s, 0, 4)?;
+            expect(s, 4, b"-")?;
+            let month = digits(s, 5, 2)?;
+            expect(s, 7, b"-")?;
+            let day = digits(s, 8, 2)?;
+            if !(1..=12).contains(&month) || day < 1 || day > days_in_month(year, month) {
+                return Err(TimestampError::Malformed);
+            }
+            let days = days_from_civil(year, month, day);
+            if let Some(d) = date_text {
+                *last_date = Some((d, days));
+            }
+            days
+        }
+    };
     expect(s, 10, b" T")?;
     let hour = digits(s, 11, 2)?;
     expect(s, 13, b":")?;
     let minute = digits(s, 14, 2)?;
     expect(s, 16, b":")?;
     let second = digits(s, 17, 2)?;
-    if !(1..=12).contains(&month)
-        || day < 1
-        || day > days_in_month(year, month)
-        || hour > 23
-        || minute > 59
-        || second > 59
-    {
+    if hour > 23 || minute > 59 || second > 59 {
         return Err(TimestampError::Malformed);
     }
     let mut i = 19;
@@ -162,7 +176,6 @@ fn parse_civil(s: &[u8]) -> Result<Civil, TimestampError> {
         }
         Some(_) => return Err(TimestampError::Malformed),
     };
-    let days = days_from_civil(year, month, day);
     let local_s = days * 86_400 + hour * 3600 + minute * 60 + second;
     Ok(Civil {
         local_ms: local_s * 1000 + millis,

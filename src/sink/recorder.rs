@@ -1,5 +1,7 @@
-//! recording.mcap: samples with their derived metrics, one topic per truck (`/truck/{id}/strut`), and the
-//! alerts (`/alerts`), as JSON messages with jsonschema schemas so Foxglove can plot any field. Chunks are
+//! recording.mcap: samples with their derived metrics, one topic per truck (`/truck/{id}/strut`, the truck
+//! and model in the channel metadata), and the alerts (`/alerts`), as JSON messages with jsonschema schemas
+//! so Foxglove can plot any field. Values carry fixed decimals (0.1 kPa, 1e-4 DFC); strut force is
+//! DFC x the channel's `max_static_tire_load_kn` and is not repeated per message. Chunks are
 //! zstd-compressed; CRCs are written for chunks, data and summary sections.
 
 use std::collections::BTreeMap;
@@ -7,13 +9,12 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
 
-use mcap::records::MessageHeader;
-use serde::Serialize;
-
 use super::alerts::AlertRecord;
+use super::json_fmt::JsonObject;
 use crate::analyze::Derived;
 use crate::fleet::Fleet;
 use crate::sample::{PositionKind, StrutSample};
+use mcap::records::MessageHeader;
 
 pub const STRUT_SCHEMA_NAME: &str = "haulmon.StrutSample";
 pub const ALERT_SCHEMA_NAME: &str = "haulmon.Alert";
@@ -25,8 +26,6 @@ fn num(description: &str) -> serde_json::Value {
 /// JSON Schema of the per-sample message.
 pub fn strut_schema() -> serde_json::Value {
     let mut props = serde_json::Map::new();
-    props.insert("truck".into(), serde_json::json!({"type": "string"}));
-    props.insert("model".into(), serde_json::json!({"type": "string"}));
     props.insert(
         "time_ms".into(),
         serde_json::json!({"type": "integer", "description": "UTC ms since epoch"}),
@@ -92,47 +91,6 @@ pub fn alert_schema() -> serde_json::Value {
     })
 }
 
-#[derive(Serialize)]
-struct StrutMessage<'a> {
-    truck: &'a str,
-    model: &'a str,
-    time_ms: i64,
-    load_state: &'static str,
-    gear: i8,
-    payload_t: f32,
-    speed_mps: f32,
-    service_hours_h: f64,
-    lf_kpa: f32,
-    rf_kpa: f32,
-    lr_kpa: f32,
-    rr_kpa: f32,
-    rack_kpa: f32,
-    pitch_kpa: f32,
-    roll_kpa: f32,
-    lf_force_kn: f32,
-    rf_force_kn: f32,
-    lr_force_kn: f32,
-    rr_force_kn: f32,
-    lf_dfc: f32,
-    rf_dfc: f32,
-    lr_dfc: f32,
-    rr_dfc: f32,
-    lf_dynamic_kpa: f32,
-    rf_dynamic_kpa: f32,
-    lr_dynamic_kpa: f32,
-    rr_dynamic_kpa: f32,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    x_m: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    y_m: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    z_m: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    lat_deg: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    lon_deg: Option<f64>,
-}
-
 pub struct Recorder {
     writer: mcap::Writer<BufWriter<File>>,
     strut_schema: u16,
@@ -159,6 +117,8 @@ impl Recorder {
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(zstd_level)
+            // The recorder runs on its own thread already; zstd's worker threads would only add locking.
+            .compression_threads(0)
             .chunk_size(Some(4 << 20))
             .profile("")
             .library(concat!("haulmon ", env!("CARGO_PKG_VERSION")))
@@ -203,6 +163,20 @@ impl Recorder {
         meta.insert("site".to_string(), self.site.clone());
         meta.insert("truck".to_string(), fleet.name_of(truck).to_string());
         meta.insert("model".to_string(), fleet.model_name_of(truck).to_string());
+        // Strut force is not repeated in every message: force_kn = dfc x max_static_tire_load_kn.
+        let m = fleet.model_of(truck);
+        meta.insert(
+            "max_static_tire_load_kn".to_string(),
+            m.max_static_tire_load_kn.to_string(),
+        );
+        meta.insert(
+            "front_strut_area_m2".to_string(),
+            m.front_strut_area_m2.to_string(),
+        );
+        meta.insert(
+            "rear_strut_area_m2".to_string(),
+            m.rear_strut_area_m2.to_string(),
+        );
         let topic = format!("/truck/{}/strut", fleet.name_of(truck));
         let id = self
             .writer
@@ -238,44 +212,8 @@ impl Recorder {
     ) -> std::io::Result<()> {
         for (s, d) in batch.iter().zip(derived) {
             let ch = self.channel(s.truck, fleet)?;
-            let grid = s.position_kind == PositionKind::Grid as u8;
-            let geo = s.position_kind == PositionKind::Geodetic as u8;
-            let msg = StrutMessage {
-                truck: fleet.name_of(s.truck),
-                model: fleet.model_name_of(s.truck),
-                time_ms: s.time_ms,
-                load_state: s.load().as_str(),
-                gear: s.gear,
-                payload_t: s.payload_t,
-                speed_mps: s.speed_mps,
-                service_hours_h: s.service_hours_h,
-                lf_kpa: s.strut_kpa[0],
-                rf_kpa: s.strut_kpa[1],
-                lr_kpa: s.strut_kpa[2],
-                rr_kpa: s.strut_kpa[3],
-                rack_kpa: d.torsion.rack_kpa,
-                pitch_kpa: d.torsion.pitch_kpa,
-                roll_kpa: d.torsion.roll_kpa,
-                lf_force_kn: d.force_kn[0],
-                rf_force_kn: d.force_kn[1],
-                lr_force_kn: d.force_kn[2],
-                rr_force_kn: d.force_kn[3],
-                lf_dfc: d.dfc[0],
-                rf_dfc: d.dfc[1],
-                lr_dfc: d.dfc[2],
-                rr_dfc: d.dfc[3],
-                lf_dynamic_kpa: d.dynamic_kpa[0],
-                rf_dynamic_kpa: d.dynamic_kpa[1],
-                lr_dynamic_kpa: d.dynamic_kpa[2],
-                rr_dynamic_kpa: d.dynamic_kpa[3],
-                x_m: grid.then_some(s.pos_a),
-                y_m: grid.then_some(s.pos_b),
-                z_m: (grid && !s.pos_c.is_nan()).then_some(s.pos_c),
-                lat_deg: geo.then_some(s.pos_a),
-                lon_deg: geo.then_some(s.pos_b),
-            };
             self.buf.clear();
-            serde_json::to_writer(&mut self.buf, &msg)?;
+            encode_sample(&mut self.buf, s, d);
             self.put(ch, s.time_ms)?;
         }
         Ok(())
@@ -301,5 +239,129 @@ impl Recorder {
         self.writer.finish().map_err(mcap_err)?;
         let inner = self.writer.into_inner();
         inner.into_inner().map_err(|e| e.into_error())?.sync_all()
+    }
+}
+
+/// One sample and its derived metrics as the JSON message of `/truck/{id}/strut`.
+pub fn encode_sample(buf: &mut Vec<u8>, s: &StrutSample, d: &Derived) {
+    use crate::sample::STRUTS;
+    const KPA: [&str; 4] = ["lf_kpa", "rf_kpa", "lr_kpa", "rr_kpa"];
+    const DFC: [&str; 4] = ["lf_dfc", "rf_dfc", "lr_dfc", "rr_dfc"];
+    const DYN: [&str; 4] = [
+        "lf_dynamic_kpa",
+        "rf_dynamic_kpa",
+        "lr_dynamic_kpa",
+        "rr_dynamic_kpa",
+    ];
+    debug_assert_eq!(STRUTS.len(), 4);
+    let mut o = JsonObject::begin(buf);
+    o.int("time_ms", s.time_ms);
+    o.plain_str("load_state", s.load().as_str());
+    o.int("gear", s.gear as i64);
+    o.fixed("payload_t", s.payload_t as f64, 1);
+    o.fixed("speed_mps", s.speed_mps as f64, 2);
+    o.fixed("service_hours_h", s.service_hours_h, 2);
+    for k in 0..4 {
+        o.fixed(KPA[k], s.strut_kpa[k] as f64, 1);
+    }
+    o.fixed("rack_kpa", d.torsion.rack_kpa as f64, 1);
+    o.fixed("pitch_kpa", d.torsion.pitch_kpa as f64, 1);
+    o.fixed("roll_kpa", d.torsion.roll_kpa as f64, 1);
+    for k in 0..4 {
+        o.fixed(DFC[k], d.dfc[k] as f64, 4);
+    }
+    for k in 0..4 {
+        o.fixed(DYN[k], d.dynamic_kpa[k] as f64, 1);
+    }
+    if s.position_kind == PositionKind::Grid as u8 {
+        o.fixed("x_m", s.pos_a, 1);
+        o.fixed("y_m", s.pos_b, 1);
+        if !s.pos_c.is_nan() {
+            o.fixed("z_m", s.pos_c, 1);
+        }
+    } else if s.position_kind == PositionKind::Geodetic as u8 {
+        o.fixed("lat_deg", s.pos_a, 7);
+        o.fixed("lon_deg", s.pos_b, 7);
+    }
+    o.end();
+}
+
+/// The recorder on its own thread, fed through a bounded channel (blocking when full: replay never drops).
+/// Batches travel in recycled buffers, so the hot path does not allocate.
+pub struct RecorderThread {
+    tx: std::sync::mpsc::SyncSender<RecorderMsg>,
+    recycled: std::sync::mpsc::Receiver<(Vec<StrutSample>, Vec<Derived>)>,
+    handle: std::thread::JoinHandle<std::io::Result<()>>,
+}
+
+enum RecorderMsg {
+    Batch(Vec<StrutSample>, Vec<Derived>),
+    Alert(Box<AlertRecord>, i64),
+    Finish(String),
+}
+
+impl RecorderThread {
+    pub fn spawn(mut recorder: Recorder, fleet: std::sync::Arc<Fleet>) -> RecorderThread {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RecorderMsg>(4);
+        let (back_tx, recycled) = std::sync::mpsc::channel();
+        let handle = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                for msg in rx {
+                    match msg {
+                        RecorderMsg::Batch(mut b, mut d) => {
+                            recorder.write_samples(&b, &d, &fleet)?;
+                            b.clear();
+                            d.clear();
+                            let _ = back_tx.send((b, d));
+                        }
+                        RecorderMsg::Alert(a, start_ms) => recorder.write_alert(&a, start_ms)?,
+                        RecorderMsg::Finish(summary) => return recorder.finish(&summary),
+                    }
+                }
+                Err(std::io::Error::other(
+                    "recorder input closed before the run finished",
+                ))
+            })
+            .expect("spawn recorder thread");
+        RecorderThread {
+            tx,
+            recycled,
+            handle,
+        }
+    }
+
+    fn send(&self, msg: RecorderMsg) -> std::io::Result<()> {
+        // A send fails only when the thread has stopped on an error; `finish` reports that error.
+        self.tx
+            .send(msg)
+            .map_err(|_| std::io::Error::other("recorder stopped (see the following error)"))
+    }
+
+    pub fn write_samples(&self, batch: &[StrutSample], derived: &[Derived]) -> std::io::Result<()> {
+        let (mut b, mut d) = self.recycled.try_recv().unwrap_or_else(|_| {
+            (
+                Vec::with_capacity(batch.len()),
+                Vec::with_capacity(batch.len()),
+            )
+        });
+        b.extend_from_slice(batch);
+        d.extend_from_slice(derived);
+        self.send(RecorderMsg::Batch(b, d))
+    }
+
+    pub fn write_alert(&self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
+        self.send(RecorderMsg::Alert(Box::new(alert.clone()), start_ms))
+    }
+
+    /// Finish the file and wait for the thread; returns the first error the recorder met.
+    pub fn finish(self, summary_json: &str) -> std::io::Result<()> {
+        let sent = self.send(RecorderMsg::Finish(summary_json.to_string()));
+        drop(self.tx);
+        let joined = self
+            .handle
+            .join()
+            .map_err(|_| std::io::Error::other("recorder thread panicked"))?;
+        joined.and(sent)
     }
 }
