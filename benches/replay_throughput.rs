@@ -12,7 +12,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use haulmon::config::Config;
-use haulmon::gen_log::{generate, GenSpec};
+use haulmon::gen_log::{generate, GenSpec, Schedule};
 use haulmon::pipeline::{replay, ReplayOptions};
 
 fn make_log(dir: &Path, rows_wanted: u64) -> (PathBuf, u64) {
@@ -21,25 +21,15 @@ fn make_log(dir: &Path, rows_wanted: u64) -> (PathBuf, u64) {
     let trucks = 15u64;
     let days = ((rows_wanted as f64 / (trucks as f64 * per_truck_day)).ceil() as u32).max(1);
     let config = Config::default();
-    let fleet = haulmon::fleet::Fleet::from_config(&config);
-    let spec = GenSpec {
-        trucks: (0..trucks as u32)
-            .map(|t| {
-                (
-                    fleet.name_of(t).to_string(),
-                    fleet.model_of(t).rated_payload_t,
-                )
-            })
-            .collect(),
-        imbalanced: vec![2, 7],
-        site: config.site_id.clone(),
-        start_date: (2019, 7, 1),
+    let ids: Vec<String> = config.fleet.keys().take(trucks as usize).cloned().collect();
+    let imbalanced = vec![ids[2].clone(), ids[7].clone()];
+    let schedule = Schedule {
+        start: (2019, 7, 1),
         days,
         hours_per_day: 24.0,
-        seed: 42,
-        bad_row_rate: 0.0,
-        file_per_day: false,
     };
+    let spec =
+        GenSpec::for_fleet(&config, &ids, &imbalanced, schedule, 42, 0.0, false).expect("spec");
     let (files, _) = generate(&spec, &dir.join("parts")).expect("generate");
     // Concatenate into one time-ordered-per-truck file so both readers see exactly the same bytes.
     let path = dir.join(format!("bench_{rows_wanted}.csv"));
@@ -104,13 +94,15 @@ fn replay_once(path: &Path, out: &Path, recording: bool) -> (u64, f64) {
     (o.summary.rows.accepted, t.elapsed().as_secs_f64())
 }
 
-/// Peak RSS (KiB) of a `haulmon replay` child process, from wait4's rusage.
+/// Peak RSS (KiB) of a `haulmon replay` child process: its VmHWM (the kernel's high-water mark, which
+/// only grows) read from /proc until it exits. (wait4's ru_maxrss would also count the pages the child
+/// shared with this process before exec.)
 fn child_peak_rss_kib(path: &Path, out: &Path) -> Option<u64> {
     let exe = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/haulmon");
     if !exe.exists() {
         return None;
     }
-    let child = Command::new(exe)
+    let mut child = Command::new(exe)
         .arg("replay")
         .arg(path)
         .arg("--out")
@@ -118,12 +110,24 @@ fn child_peak_rss_kib(path: &Path, out: &Path) -> Option<u64> {
         .stdout(std::process::Stdio::null())
         .spawn()
         .ok()?;
-    let pid = child.id() as libc::pid_t;
-    let mut status = 0;
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: pid is our child; status and usage are valid out-pointers.
-    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    (r == pid).then_some(usage.ru_maxrss as u64)
+    let status_path = format!("/proc/{}/status", child.id());
+    let mut peak = None;
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&status_path) {
+            if let Some(kib) = text
+                .lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<u64>().ok())
+            {
+                peak = Some(kib);
+            }
+        }
+        if child.try_wait().ok()?.is_some() {
+            return peak;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
 }
 
 fn main() {
@@ -177,13 +181,12 @@ fn main() {
     // Flat memory: peak RSS on a tenth of the file against the whole file.
     let tenth = dir.path().join("tenth.csv");
     {
-        let text = std::fs::read_to_string(&path).unwrap();
-        let cut: String = text
-            .lines()
-            .take((rows / 10) as usize + 1)
-            .map(|l| format!("{l}\n"))
-            .collect();
-        std::fs::write(&tenth, cut).unwrap();
+        use std::io::{BufRead, Write};
+        let input = std::io::BufReader::new(std::fs::File::open(&path).unwrap());
+        let mut out = std::io::BufWriter::new(std::fs::File::create(&tenth).unwrap());
+        for line in input.lines().take((rows / 10) as usize + 1) {
+            writeln!(out, "{}", line.unwrap()).unwrap();
+        }
     }
     match (
         child_peak_rss_kib(&tenth, &dir.path().join("m1")),

@@ -55,6 +55,66 @@ pub struct GenSpec {
     pub file_per_day: bool,
 }
 
+/// When the generated trucks run.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    /// First day (local).
+    pub start: (i32, u32, u32),
+    pub days: u32,
+    /// Operating hours per day, from 06:00 local.
+    pub hours_per_day: f64,
+}
+
+impl GenSpec {
+    /// A spec for trucks of the configured fleet, checked: ids must be in the fleet, the rates sensible.
+    pub fn for_fleet(
+        config: &crate::config::Config,
+        ids: &[String],
+        imbalanced: &[String],
+        schedule: Schedule,
+        seed: u64,
+        bad_row_rate: f64,
+        file_per_day: bool,
+    ) -> Result<GenSpec, String> {
+        if ids.is_empty() {
+            return Err("no trucks to generate".into());
+        }
+        if !(0.0..1.0).contains(&bad_row_rate) {
+            return Err("the bad-row rate must be in [0, 1)".into());
+        }
+        if !(schedule.hours_per_day > 0.0 && schedule.hours_per_day <= 24.0) {
+            return Err("hours per day must be in (0, 24]".into());
+        }
+        let mut trucks = Vec::new();
+        for id in ids {
+            let model = config
+                .fleet
+                .get(id)
+                .ok_or_else(|| format!("`{id}` is not in the configured fleet"))?;
+            trucks.push((id.clone(), config.truck_models[model].rated_payload_t));
+        }
+        let imbalanced = imbalanced
+            .iter()
+            .map(|id| {
+                ids.iter().position(|x| x == id).ok_or_else(|| {
+                    format!("imbalanced truck `{id}` is not among the generated trucks")
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(GenSpec {
+            trucks,
+            imbalanced,
+            site: config.site_id.clone(),
+            start_date: schedule.start,
+            days: schedule.days,
+            hours_per_day: schedule.hours_per_day,
+            seed,
+            bad_row_rate,
+            file_per_day,
+        })
+    }
+}
+
 /// Header line of generated logs (the default column names).
 pub const HEADER: &str = "site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m";
 
@@ -140,9 +200,10 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
             let end_s = day0 + 6.0 * 3600.0 + spec.hours_per_day * 3600.0;
             let mut noise = [0.0f64; 4];
             while t_s < end_s {
-                // One haul cycle: loaded travel out, empty travel back, then loading time.
+                // One haul cycle: loaded travel out, empty travel back, then loading time. Payloads
+                // scatter 6 % around 97 % of rated, so most months meet 10/10/20 and some loads do not.
                 let payload =
-                    (rated * (1.0 + 0.06 * rng.normal())).clamp(0.6 * rated, 1.35 * rated);
+                    (rated * (0.97 + 0.06 * rng.normal())).clamp(0.6 * rated, 1.35 * rated);
                 for loaded in [true, false] {
                     let mut s = 0.0;
                     while s < route.length() && t_s < end_s {

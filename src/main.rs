@@ -1,6 +1,5 @@
 //! The `haulmon` command line: parses arguments and calls the library. See README.md.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -46,9 +45,12 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
-        /// Trucks, taken in order from the configured fleet.
+        /// Number of trucks, taken in order from the configured fleet (ignored with --ids).
         #[arg(long, default_value_t = 3)]
         trucks: usize,
+        /// Comma-separated equipment ids from the configured fleet, instead of --trucks.
+        #[arg(long)]
+        ids: Option<String>,
         #[arg(long, default_value_t = 2)]
         days: u32,
         /// Operating hours per day, from 06:00 local.
@@ -144,6 +146,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::GenLog {
             out,
             trucks,
+            ids,
             days,
             hours,
             start,
@@ -154,47 +157,26 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             config,
         } => {
             let config = Config::load(config.as_deref())?;
-            let fleet = haulmon::fleet::Fleet::from_config(&config);
-            anyhow::ensure!(
-                trucks >= 1 && trucks <= fleet.len(),
-                "--trucks must be 1 to {} (the configured fleet)",
-                fleet.len()
-            );
-            anyhow::ensure!(
-                (0.0..1.0).contains(&bad_row_rate),
-                "--bad-row-rate must be in [0, 1)"
-            );
-            anyhow::ensure!(hours > 0.0 && hours <= 24.0, "--hours must be in (0, 24]");
-            let date = parse_date(&start)
+            let ids: Vec<String> = match ids {
+                Some(list) => split_list(&list),
+                None => config.fleet.keys().take(trucks).cloned().collect(),
+            };
+            let start = parse_date(&start)
                 .with_context(|| format!("--start `{start}` is not YYYY-MM-DD"))?;
-            let ids: Vec<(String, f64)> = (0..trucks as u32)
-                .map(|t| {
-                    (
-                        fleet.name_of(t).to_string(),
-                        fleet.model_of(t).rated_payload_t,
-                    )
-                })
-                .collect();
-            let imbalanced_idx = imbalanced
-                .split(',')
-                .filter(|s| !s.is_empty())
-                .map(|id| {
-                    ids.iter().position(|(n, _)| n == id).with_context(|| {
-                        format!("--imbalanced: `{id}` is not among the generated trucks")
-                    })
-                })
-                .collect::<anyhow::Result<Vec<_>>>()?;
-            let spec = haulmon::gen_log::GenSpec {
-                trucks: ids,
-                imbalanced: imbalanced_idx,
-                site: config.site_id.clone(),
-                start_date: date,
-                days,
-                hours_per_day: hours,
+            let spec = haulmon::gen_log::GenSpec::for_fleet(
+                &config,
+                &ids,
+                &split_list(&imbalanced),
+                haulmon::gen_log::Schedule {
+                    start,
+                    days,
+                    hours_per_day: hours,
+                },
                 seed,
                 bad_row_rate,
-                file_per_day: !single_file,
-            };
+                !single_file,
+            )
+            .map_err(anyhow::Error::msg)?;
             let (files, rows) = haulmon::gen_log::generate(&spec, &out)?;
             eprintln!(
                 "wrote {rows} rows in {} files to {}",
@@ -206,6 +188,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+fn split_list(s: &str) -> Vec<String> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|x| !x.is_empty())
+        .map(String::from)
+        .collect()
+}
+
 fn parse_date(s: &str) -> Option<(i32, u32, u32)> {
     let d: jiff::civil::Date = s.parse().ok()?;
     Some((d.year() as i32, d.month() as u32, d.day() as u32))
@@ -215,6 +205,5 @@ fn default_out_dir() -> PathBuf {
     let now = jiff::Timestamp::now()
         .strftime("%Y%m%dT%H%M%SZ")
         .to_string();
-    let _ = std::io::stdout().is_terminal();
     PathBuf::from(format!("haulmon-replay-{now}"))
 }
