@@ -289,9 +289,9 @@ pub fn encode_sample(buf: &mut Vec<u8>, s: &StrutSample, d: &Derived) {
 /// The recorder on its own thread, fed through a bounded channel (blocking when full: replay never drops).
 /// Batches travel in recycled buffers, so the hot path does not allocate.
 pub struct RecorderThread {
-    tx: std::sync::mpsc::SyncSender<RecorderMsg>,
+    tx: Option<std::sync::mpsc::SyncSender<RecorderMsg>>,
     recycled: std::sync::mpsc::Receiver<(Vec<StrutSample>, Vec<Derived>)>,
-    handle: std::thread::JoinHandle<std::io::Result<()>>,
+    handle: Option<std::thread::JoinHandle<std::io::Result<()>>>,
 }
 
 enum RecorderMsg {
@@ -325,20 +325,43 @@ impl RecorderThread {
             })
             .expect("spawn recorder thread");
         RecorderThread {
-            tx,
+            tx: Some(tx),
             recycled,
-            handle,
+            handle: Some(handle),
         }
     }
 
-    fn send(&self, msg: RecorderMsg) -> std::io::Result<()> {
-        // A send fails only when the thread has stopped on an error; `finish` reports that error.
-        self.tx
-            .send(msg)
-            .map_err(|_| std::io::Error::other("recorder stopped (see the following error)"))
+    fn send(&mut self, msg: RecorderMsg) -> std::io::Result<()> {
+        let sent = self
+            .tx
+            .as_ref()
+            .map(|tx| tx.send(msg).is_ok())
+            .unwrap_or(false);
+        if sent {
+            return Ok(());
+        }
+        // The thread stopped on an error (disk full, say): report that error, not the closed channel.
+        Err(self
+            .join()
+            .err()
+            .unwrap_or_else(|| std::io::Error::other("recorder stopped")))
     }
 
-    pub fn write_samples(&self, batch: &[StrutSample], derived: &[Derived]) -> std::io::Result<()> {
+    fn join(&mut self) -> std::io::Result<()> {
+        self.tx = None;
+        match self.handle.take() {
+            Some(h) => h
+                .join()
+                .map_err(|_| std::io::Error::other("recorder thread panicked"))?,
+            None => Err(std::io::Error::other("recorder already stopped")),
+        }
+    }
+
+    pub fn write_samples(
+        &mut self,
+        batch: &[StrutSample],
+        derived: &[Derived],
+    ) -> std::io::Result<()> {
         let (mut b, mut d) = self.recycled.try_recv().unwrap_or_else(|_| {
             (
                 Vec::with_capacity(batch.len()),
@@ -350,18 +373,13 @@ impl RecorderThread {
         self.send(RecorderMsg::Batch(b, d))
     }
 
-    pub fn write_alert(&self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
+    pub fn write_alert(&mut self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
         self.send(RecorderMsg::Alert(Box::new(alert.clone()), start_ms))
     }
 
     /// Finish the file and wait for the thread; returns the first error the recorder met.
-    pub fn finish(self, summary_json: &str) -> std::io::Result<()> {
-        let sent = self.send(RecorderMsg::Finish(summary_json.to_string()));
-        drop(self.tx);
-        let joined = self
-            .handle
-            .join()
-            .map_err(|_| std::io::Error::other("recorder thread panicked"))?;
-        joined.and(sent)
+    pub fn finish(mut self, summary_json: &str) -> std::io::Result<()> {
+        self.send(RecorderMsg::Finish(summary_json.to_string()))?;
+        self.join()
     }
 }
