@@ -88,6 +88,7 @@ fn replay_once(path: &Path, out: &Path, recording: bool) -> (u64, f64) {
         &ReplayOptions {
             out_dir: out.to_path_buf(),
             progress: false,
+            predictors: Vec::new(),
         },
     )
     .expect("replay");

@@ -38,8 +38,7 @@ impl Rng {
 
 #[derive(Debug, Clone)]
 pub struct GenSpec {
-    /// (equipment id, rated payload t) of each truck.
-    pub trucks: Vec<(String, f64)>,
+    pub trucks: Vec<GenTruck>,
     /// Trucks (by index) that load persistently off-centre (heavy right rear).
     pub imbalanced: Vec<usize>,
     pub site: String,
@@ -53,6 +52,14 @@ pub struct GenSpec {
     pub bad_row_rate: f64,
     /// One file per truck per day when true, else one file per truck.
     pub file_per_day: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct GenTruck {
+    pub id: String,
+    pub rated_payload_t: f64,
+    /// Service meter at the start, hours; each truck starts within 2,000 h above it.
+    pub service_hours_h: f64,
 }
 
 /// When the generated trucks run.
@@ -91,7 +98,20 @@ impl GenSpec {
                 .fleet
                 .get(id)
                 .ok_or_else(|| format!("`{id}` is not in the configured fleet"))?;
-            trucks.push((id.clone(), config.truck_models[model].rated_payload_t));
+            // Start the service meter near the seed fleet's mean for the model (the loaded predictor's
+            // centring constant), so the embedded MLR predictors are used inside their range.
+            let service_hours_h = config
+                .mlr
+                .predictors
+                .iter()
+                .find(|p| &p.truck_model == model && p.load_state == "loaded")
+                .and_then(|p| p.centres.sh)
+                .map_or(8_000.0, |c| (c - 1_000.0).max(0.0));
+            trucks.push(GenTruck {
+                id: id.clone(),
+                rated_payload_t: config.truck_models[model].rated_payload_t,
+                service_hours_h,
+            });
         }
         let imbalanced = imbalanced
             .iter()
@@ -170,9 +190,10 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
     let route = Route::new();
     let mut files = Vec::new();
     let mut rows = 0;
-    for (ti, (truck, rated)) in spec.trucks.iter().enumerate() {
+    for (ti, gt) in spec.trucks.iter().enumerate() {
+        let (truck, rated) = (&gt.id, &gt.rated_payload_t);
         let mut rng = Rng::new(spec.seed.wrapping_mul(1_000_003).wrapping_add(ti as u64));
-        let mut service_h = 8_000.0 + 4_000.0 * rng.uniform();
+        let mut service_h = gt.service_hours_h + 2_000.0 * rng.uniform();
         let imbalanced = spec.imbalanced.contains(&ti);
         let mut out: Option<BufWriter<File>> = None;
         for day in 0..spec.days {
@@ -326,7 +347,11 @@ mod tests {
     #[test]
     fn same_spec_same_bytes() {
         let spec = GenSpec {
-            trucks: vec![("HT101".into(), 218.0)],
+            trucks: vec![GenTruck {
+                id: "HT101".into(),
+                rated_payload_t: 218.0,
+                service_hours_h: 10_000.0,
+            }],
             imbalanced: vec![],
             site: "KUC".into(),
             start_date: (2019, 7, 1),

@@ -6,9 +6,11 @@
 
 pub mod analyze;
 pub mod config;
+pub mod fit;
 pub mod fleet;
 pub mod gen_log;
 pub mod ingest;
+pub mod models;
 pub mod pipeline;
 pub mod sample;
 pub mod sink;

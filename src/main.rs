@@ -34,6 +34,38 @@ enum Command {
         /// Print the summary as JSON on stdout instead of the human table.
         #[arg(long)]
         json: bool,
+        /// Predictor files from `haulmon fit`; each replaces the config's predictor for its model and state.
+        #[arg(long = "predictors")]
+        predictors: Vec<PathBuf>,
+    },
+    /// Fit the seed's MLR strut-pressure model (eqs 4.28 / 4.29) for one truck model and load state.
+    Fit {
+        /// Log files, as for replay.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// Truck model (a key of [truck_models]).
+        #[arg(long)]
+        model: String,
+        /// Load state: loaded or empty.
+        #[arg(long, value_parser = ["loaded", "empty"])]
+        state: String,
+        /// Gears to use, comma-separated (default: mlr.gears from the config; "all" for every gear).
+        #[arg(long)]
+        gears: Option<String>,
+        /// Significance level for backward elimination.
+        #[arg(long, default_value_t = 0.05)]
+        alpha: f64,
+        /// Keep every term of the full model.
+        #[arg(long)]
+        no_elimination: bool,
+        /// Predictor file to write (TOML, loadable with `replay --predictors`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the report as JSON instead of the table.
+        #[arg(long)]
+        json: bool,
     },
     /// Configuration.
     Config {
@@ -107,8 +139,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             config,
             out,
             json,
+            predictors,
         } => {
             let config = Config::load(config.as_deref())?;
+            let mut fitted = Vec::new();
+            for f in &predictors {
+                fitted.extend(haulmon::config::load_predictor_file(f)?);
+            }
             let out_dir = out.unwrap_or_else(default_out_dir);
             let outputs = haulmon::pipeline::replay(
                 &config,
@@ -116,6 +153,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &haulmon::pipeline::ReplayOptions {
                     out_dir: out_dir.clone(),
                     progress: true,
+                    predictors: fitted,
                 },
             )?;
             if json {
@@ -129,6 +167,67 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     "haulmon: warning: {} is not a usable log ({}); its lines are in rejected.csv",
                     f.file, f.reason
                 );
+            }
+            Ok(())
+        }
+        Command::Fit {
+            logs,
+            model,
+            state,
+            gears,
+            alpha,
+            no_elimination,
+            out,
+            config,
+            json,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let gears = match gears.as_deref() {
+                None => None,
+                Some("all") => Some(Vec::new()),
+                Some(list) => Some(
+                    split_list(list)
+                        .iter()
+                        .map(|g| {
+                            g.parse::<i8>()
+                                .with_context(|| format!("--gears: `{g}` is not a gear number"))
+                        })
+                        .collect::<anyhow::Result<Vec<_>>>()?,
+                ),
+            };
+            anyhow::ensure!(
+                alpha > 0.0 && alpha < 1.0,
+                "--alpha must be between 0 and 1"
+            );
+            let state = if state == "loaded" {
+                haulmon::sample::LoadState::Loaded
+            } else {
+                haulmon::sample::LoadState::Empty
+            };
+            let report = haulmon::fit::fit_logs(
+                &config,
+                &logs,
+                &haulmon::fit::FitOptions {
+                    truck_model: model.clone(),
+                    state,
+                    gears,
+                    alpha,
+                    eliminate: !no_elimination,
+                },
+            )?;
+            let out = out.unwrap_or_else(|| {
+                PathBuf::from(format!("predictor-{model}-{}.toml", state.as_str()))
+            });
+            let file = haulmon::models::predictor::PredictorFile {
+                predictors: vec![report.predictor.clone()],
+            };
+            std::fs::write(&out, toml::to_string_pretty(&file)?)
+                .with_context(|| format!("cannot write {}", out.display()))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.human());
+                println!("predictor written to {}", out.display());
             }
             Ok(())
         }

@@ -13,6 +13,7 @@ use crate::config::Config;
 use crate::fleet::Fleet;
 use crate::ingest::csv::{LogError, RowSchema};
 use crate::ingest::{Item, LogMerge};
+use crate::models::predictor::{merge_predictors, Predictor};
 use crate::sample::{LoadState, StrutSample};
 use crate::sink::alerts::{AlertRecord, AlertWriter};
 use crate::sink::recorder::{Recorder, RecorderThread};
@@ -40,6 +41,8 @@ pub struct ReplayOptions {
     pub out_dir: PathBuf,
     /// Show a progress bar (only honoured when stderr is a terminal).
     pub progress: bool,
+    /// Fitted predictors (`haulmon fit` output) that replace the config's for the same model and state.
+    pub predictors: Vec<Predictor>,
 }
 
 /// Where a replay wrote its outputs.
@@ -95,7 +98,8 @@ pub fn replay(
     };
 
     let progress = progress_bar(opts.progress, merge.total_bytes);
-    let mut analyzers = Analyzers::new(config, fleet.clone());
+    let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
+    let mut analyzers = Analyzers::new(config, fleet.clone(), &predictors);
     let mut rows = RowCounts::default();
     let mut counts = vec![TruckCounts::default(); fleet.len()];
     let mut alerts_by_kind: BTreeMap<String, u64> = BTreeMap::new();

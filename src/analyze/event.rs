@@ -10,16 +10,18 @@ pub enum EventKind {
     RoughRoad,
     Overload,
     PayloadImbalance,
+    StrutResidual,
 }
 
 impl EventKind {
-    pub const ALL: [EventKind; 6] = [
+    pub const ALL: [EventKind; 7] = [
         EventKind::Rack,
         EventKind::Pitch,
         EventKind::Roll,
         EventKind::RoughRoad,
         EventKind::Overload,
         EventKind::PayloadImbalance,
+        EventKind::StrutResidual,
     ];
     pub fn as_str(self) -> &'static str {
         match self {
@@ -29,6 +31,7 @@ impl EventKind {
             EventKind::RoughRoad => "rough_road",
             EventKind::Overload => "overload",
             EventKind::PayloadImbalance => "payload_imbalance",
+            EventKind::StrutResidual => "strut_residual",
         }
     }
 }
@@ -76,6 +79,10 @@ pub enum Detail {
         mean_pitch_kpa: f64,
         /// "left", "right", "front", "rear" or a combination such as "front-right".
         heavy_side: String,
+    },
+    /// A persistent strut-pressure residual; `peak` is the smoothed residual in kPa.
+    Residual {
+        rmse_kpa: f64,
     },
 }
 

@@ -5,6 +5,7 @@ pub mod derived;
 pub mod dfc;
 pub mod event;
 pub mod exceedance;
+pub mod mlr;
 pub mod payload;
 pub mod rough_road;
 pub mod stats;
@@ -14,6 +15,7 @@ use std::sync::Arc;
 
 use crate::config::Config;
 use crate::fleet::Fleet;
+use crate::models::predictor::Predictor;
 use crate::sample::StrutSample;
 
 pub use derived::Derived;
@@ -26,12 +28,15 @@ pub struct Analyzers {
     pub dfc: dfc::DfcAnalyzer,
     pub rough_road: rough_road::RoughRoadAnalyzer,
     pub payload: payload::PayloadAnalyzer,
+    pub mlr: mlr::MlrAnalyzer,
     derived: Vec<Derived>,
 }
 
 impl Analyzers {
-    pub fn new(config: &Config, fleet: Arc<Fleet>) -> Analyzers {
+    /// `predictors`: the MLR predictors in force (config's, possibly overridden by fitted files).
+    pub fn new(config: &Config, fleet: Arc<Fleet>, predictors: &[Predictor]) -> Analyzers {
         Analyzers {
+            mlr: mlr::MlrAnalyzer::new(config, &fleet, predictors),
             torsion: torsion::TorsionAnalyzer::new(&config.thresholds, fleet.len()),
             dfc: dfc::DfcAnalyzer::new(fleet.len()),
             rough_road: rough_road::RoughRoadAnalyzer::new(&config.thresholds, fleet.len()),
@@ -58,6 +63,7 @@ impl Analyzers {
         self.torsion.feed(batch, &self.derived, events);
         self.dfc.feed(batch, &self.derived);
         self.payload.feed(batch, &self.derived, &self.fleet, events);
+        self.mlr.feed(batch, &self.fleet, events);
         &self.derived
     }
 
@@ -66,5 +72,6 @@ impl Analyzers {
         self.rough_road.finish(events);
         self.torsion.finish(events);
         self.payload.finish(&self.fleet, events);
+        self.mlr.finish(&self.fleet, events);
     }
 }

@@ -43,6 +43,7 @@ pub struct Config {
     pub validation: Validation,
     pub log: LogFormat,
     pub recording: Recording,
+    pub mlr: Mlr,
     /// Truck model name -> parameters.
     pub truck_models: BTreeMap<String, TruckModel>,
     /// Equipment id -> truck model name.
@@ -183,6 +184,20 @@ pub struct Columns {
 pub struct Recording {
     pub enabled: bool,
     pub zstd_level: u32,
+}
+
+/// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Mlr {
+    pub enabled: bool,
+    pub gears: Vec<i8>,
+    pub smoothing_s: f64,
+    pub alert_k: f64,
+    pub release_k: f64,
+    pub min_alert_duration_s: f64,
+    pub max_gap_s: f64,
+    pub predictors: Vec<crate::models::predictor::Predictor>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -437,6 +452,37 @@ impl Config {
                 ));
             }
         }
+        let m = &self.mlr;
+        for (key, v) in [
+            ("mlr.smoothing_s", m.smoothing_s),
+            ("mlr.alert_k", m.alert_k),
+            ("mlr.release_k", m.release_k),
+            ("mlr.max_gap_s", m.max_gap_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(m.min_alert_duration_s.is_finite() && m.min_alert_duration_s >= 0.0) {
+            return Err(bad(
+                "mlr.min_alert_duration_s",
+                "must be zero or more".into(),
+            ));
+        }
+        if m.release_k > m.alert_k {
+            return Err(bad("mlr.release_k", "must not exceed mlr.alert_k".into()));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, p) in m.predictors.iter().enumerate() {
+            let key = format!("mlr.predictors[{i}]");
+            p.check().map_err(|msg| bad(&key, msg))?;
+            if !seen.insert((p.truck_model.clone(), p.load_state.clone())) {
+                return Err(bad(
+                    &key,
+                    format!("a second predictor for {} {}", p.truck_model, p.load_state),
+                ));
+            }
+        }
         if self.fleet.is_empty() {
             return Err(bad("fleet", "at least one truck is needed".into()));
         }
@@ -462,6 +508,30 @@ impl Config {
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("config serialises to TOML")
     }
+}
+
+/// Read a predictor file (`haulmon fit --out`): TOML with `[[predictors]]` tables, each checked.
+pub fn load_predictor_file(
+    path: &Path,
+) -> Result<Vec<crate::models::predictor::Predictor>, ConfigError> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: origin.clone(),
+        source,
+    })?;
+    let file: crate::models::predictor::PredictorFile =
+        toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            origin: origin.clone(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+    for (i, p) in file.predictors.iter().enumerate() {
+        p.check().map_err(|message| ConfigError::Invalid {
+            origin: origin.clone(),
+            key: format!("predictors[{i}]"),
+            message,
+        })?;
+    }
+    Ok(file.predictors)
 }
 
 /// Lay `user` over `base`: nested tables merge, other values replace.

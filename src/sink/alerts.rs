@@ -46,6 +46,8 @@ pub struct AlertRecord {
     pub mean_pitch_kpa: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub heavy_side: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub predictor_rmse_kpa: Option<f64>,
 }
 
 /// Round to a fixed number of decimals so outputs do not carry f32 noise digits.
@@ -81,6 +83,7 @@ impl AlertRecord {
             mean_roll_kpa: None,
             mean_pitch_kpa: None,
             heavy_side: None,
+            predictor_rmse_kpa: None,
         };
         match &e.detail {
             Detail::None => {}
@@ -98,6 +101,7 @@ impl AlertRecord {
                 r.mean_pitch_kpa = Some(round(*mean_pitch_kpa, 2));
                 r.heavy_side = Some(heavy_side.clone());
             }
+            Detail::Residual { rmse_kpa } => r.predictor_rmse_kpa = Some(*rmse_kpa),
         }
         r
     }

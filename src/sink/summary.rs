@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::analyze::dfc::DfcSummary;
+use crate::analyze::mlr::MlrSummary;
 use crate::analyze::payload::{FleetPayload, PayloadStats};
 use crate::analyze::rough_road::RoughRoadStats;
 use crate::analyze::torsion::MetricStats;
@@ -41,6 +42,8 @@ pub struct TruckSummary {
     pub dfc: DfcSummary,
     pub rough_road: RoughRoadStats,
     pub payload: PayloadStats,
+    /// Strut-pressure residuals against the MLR predictors; null when no sample had a predictor.
+    pub mlr: Option<MlrSummary>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -104,6 +107,7 @@ impl Summary {
                     dfc: a.dfc.summary(t),
                     rough_road: a.rough_road.stats(t),
                     payload: a.payload.stats(t, i.fleet),
+                    mlr: a.mlr.summary(t),
                 }
             })
             .collect();
