@@ -4,3 +4,4 @@
 pub mod distributions;
 pub mod predictor;
 pub mod regression;
+pub mod road_profile;
