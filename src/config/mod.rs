@@ -44,6 +44,10 @@ pub struct Config {
     pub log: LogFormat,
     pub recording: Recording,
     pub mlr: Mlr,
+    /// Truck model name -> multibody model data (only models with data can be simulated).
+    pub dynamics: BTreeMap<String, crate::models::mbd::trucks::TruckDynamics>,
+    /// Road section name -> layer stack.
+    pub road_sections: BTreeMap<String, crate::models::mbd::trucks::RoadSection>,
     /// Truck model name -> parameters.
     pub truck_models: BTreeMap<String, TruckModel>,
     /// Equipment id -> truck model name.
@@ -480,6 +484,83 @@ impl Config {
                 return Err(bad(
                     &key,
                     format!("a second predictor for {} {}", p.truck_model, p.load_state),
+                ));
+            }
+        }
+        for (name, d) in &self.dynamics {
+            if !self.truck_models.contains_key(name) {
+                return Err(bad(
+                    &format!("dynamics.{name}"),
+                    "no [truck_models] entry of that name".into(),
+                ));
+            }
+            for (field, v) in [
+                ("body_kg", d.body_kg),
+                ("chassis_kg", d.chassis_kg),
+                ("tire_kg", d.tire_kg),
+                ("wheelbase_m", d.wheelbase_m),
+                ("front_track_m", d.front_track_m),
+                ("rear_track_m", d.rear_track_m),
+                ("chassis_pitch_inertia_kgm2", d.chassis_pitch_inertia_kgm2),
+                ("chassis_roll_inertia_kgm2", d.chassis_roll_inertia_kgm2),
+                ("body_mount_k_n_per_m", d.body_mount_k_n_per_m),
+                ("front_strut_k_n_per_m", d.front_strut_k_n_per_m),
+                ("rear_strut_k_n_per_m", d.rear_strut_k_n_per_m),
+                ("tire_k_n_per_m", d.tire_k_n_per_m),
+                ("tire_inflation_kpa", d.tire_inflation_kpa),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(
+                        &format!("dynamics.{name}.{field}"),
+                        format!("must be a positive number, got {v}"),
+                    ));
+                }
+            }
+            for (field, v) in [
+                ("front_axle_kg", d.front_axle_kg),
+                ("rear_axle_kg", d.rear_axle_kg),
+                ("body_mount_c_ns_per_m", d.body_mount_c_ns_per_m),
+                ("front_strut_c_ns_per_m", d.front_strut_c_ns_per_m),
+                ("rear_strut_c_ns_per_m", d.rear_strut_c_ns_per_m),
+                ("tire_c_ns_per_m", d.tire_c_ns_per_m),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(
+                        &format!("dynamics.{name}.{field}"),
+                        format!("must be zero or more, got {v}"),
+                    ));
+                }
+            }
+            if d.rear_elements_per_side == 0 {
+                return Err(bad(
+                    &format!("dynamics.{name}.rear_elements_per_side"),
+                    "must be at least 1".into(),
+                ));
+            }
+        }
+        for (name, r) in &self.road_sections {
+            if r.layers.is_empty() {
+                return Err(bad(
+                    &format!("road_sections.{name}.layers"),
+                    "needs at least one layer".into(),
+                ));
+            }
+            for (i, l) in r.layers.iter().enumerate() {
+                let key = format!("road_sections.{name}.layers[{i}]");
+                if !(l.thickness_m > 0.0 && l.e_mpa > 0.0 && l.density_kg_m3 > 0.0) {
+                    return Err(bad(
+                        &key,
+                        "thickness_m, e_mpa and density_kg_m3 must be positive".into(),
+                    ));
+                }
+                if !(0.0..0.5).contains(&l.poisson) {
+                    return Err(bad(&key, "poisson must be in [0, 0.5)".into()));
+                }
+            }
+            if !(r.layer_damping_ns_per_m >= 0.0) {
+                return Err(bad(
+                    &format!("road_sections.{name}.layer_damping_ns_per_m"),
+                    "must be zero or more".into(),
                 ));
             }
         }

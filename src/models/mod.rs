@@ -2,6 +2,7 @@
 //! benchmarks call the same code, and each is tested alone against an independent oracle.
 
 pub mod distributions;
+pub mod mbd;
 pub mod predictor;
 pub mod regression;
 pub mod road_profile;

@@ -140,7 +140,13 @@ pub fn coherence_numeric(u: f64, w: f64) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
     for i in 0..=steps {
         let s = i as f64 * h;
-        let weight = if i == 0 || i == steps { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 };
+        let weight = if i == 0 || i == steps {
+            1.0
+        } else if i % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
         let f = s.cosh().powf(-w);
         num += weight * f * (u * s.sinh()).cos();
         den += weight * f;
@@ -160,21 +166,25 @@ pub fn bessel_k1(x: f64) -> f64 {
             * (0.5
                 + t2 * (0.878_905_94
                     + t2 * (0.514_988_69
-                        + t2 * (0.150_849_34 + t2 * (0.026_587_33 + t2 * (0.003_015_32 + t2 * 0.000_324_11))))));
+                        + t2 * (0.150_849_34
+                            + t2 * (0.026_587_33 + t2 * (0.003_015_32 + t2 * 0.000_324_11))))));
         let y = x * x / 4.0;
         (x / 2.0).ln() * i1
             + (1.0 / x)
                 * (1.0
                     + y * (0.154_431_44
                         + y * (-0.672_785_79
-                            + y * (-0.181_568_97 + y * (-0.019_194_02 + y * (-0.001_104_04 + y * (-0.000_046_86)))))))
+                            + y * (-0.181_568_97
+                                + y * (-0.019_194_02
+                                    + y * (-0.001_104_04 + y * (-0.000_046_86)))))))
     } else {
         let y = 2.0 / x;
         (-x).exp() / x.sqrt()
             * (1.253_314_14
                 + y * (0.234_986_19
                     + y * (-0.036_556_20
-                        + y * (0.015_042_68 + y * (-0.007_803_53 + y * (0.003_256_14 + y * (-0.000_682_45)))))))
+                        + y * (0.015_042_68
+                            + y * (-0.007_803_53 + y * (0.003_256_14 + y * (-0.000_682_45)))))))
     }
 }
 
@@ -227,7 +237,11 @@ pub fn generate(spec: &ProfileSpec, length_m: f64, dx_m: f64, seed: u64) -> TwoT
 impl TwoTracks {
     /// Height and slope at `x` (linear interpolation; constant beyond the ends).
     pub fn sample(&self, track: usize, x: f64) -> (f64, f64) {
-        let p = if track == 0 { &self.left_m } else { &self.right_m };
+        let p = if track == 0 {
+            &self.left_m
+        } else {
+            &self.right_m
+        };
         let f = x / self.dx_m;
         if f <= 0.0 {
             return (p[0], 0.0);
@@ -253,8 +267,17 @@ mod tests {
     #[test]
     fn k1_matches_tabulated_values() {
         // Abramowitz & Stegun Table 9.8 / standard tables: K1(0.5), K1(1), K1(2), K1(5).
-        for (x, k) in [(0.5, 1.656_441_120), (1.0, 0.601_907_230), (2.0, 0.139_865_882), (5.0, 0.004_044_613)] {
-            assert!((bessel_k1(x) - k).abs() < 2e-7 * k.max(1e-3) + 1e-9, "K1({x}) = {} vs {k}", bessel_k1(x));
+        for (x, k) in [
+            (0.5, 1.656_441_120),
+            (1.0, 0.601_907_230),
+            (2.0, 0.139_865_882),
+            (5.0, 0.004_044_613),
+        ] {
+            assert!(
+                (bessel_k1(x) - k).abs() < 2e-7 * k.max(1e-3) + 1e-9,
+                "K1({x}) = {} vs {k}",
+                bessel_k1(x)
+            );
         }
     }
 
@@ -330,21 +353,42 @@ mod tests {
         // Variance against the analytic integral of G over the band the grid resolves.
         let mut resolved = spec;
         resolved.n_max = 10.0;
-        assert!((var - resolved.variance_m2()).abs() / resolved.variance_m2() < 0.15, "variance {var}");
+        assert!(
+            (var - resolved.variance_m2()).abs() / resolved.variance_m2() < 0.15,
+            "variance {var}"
+        );
         // Octave bands from 0.1 to 6.4 cycles/m (below 0.1 the 102 m segments hold too few bins).
         let mut lo = 0.1;
         while lo < 6.4 {
             let hi = 2.0 * lo;
-            let ks: Vec<usize> = (1..bins).filter(|&k| (k as f64 * df) >= lo && (k as f64 * df) < hi).collect();
+            let ks: Vec<usize> = (1..bins)
+                .filter(|&k| (k as f64 * df) >= lo && (k as f64 * df) < hi)
+                .collect();
             let model: f64 = ks.iter().map(|&k| spec.psd(k as f64 * df)).sum();
-            let model_x: f64 = ks.iter().map(|&k| spec.psd(k as f64 * df) * spec.coherence(k as f64 * df)).sum();
+            let model_x: f64 = ks
+                .iter()
+                .map(|&k| spec.psd(k as f64 * df) * spec.coherence(k as f64 * df))
+                .sum();
             let l: f64 = ks.iter().map(|&k| pl[k] / segments as f64).sum();
             let r: f64 = ks.iter().map(|&k| pr[k] / segments as f64).sum();
             let x: f64 = ks.iter().map(|&k| cross[k] / segments as f64).sum();
-            assert!((l / model - 1.0).abs() < 0.15, "left PSD band {lo}: {}", l / model);
-            assert!((r / model - 1.0).abs() < 0.15, "right PSD band {lo}: {}", r / model);
+            assert!(
+                (l / model - 1.0).abs() < 0.15,
+                "left PSD band {lo}: {}",
+                l / model
+            );
+            assert!(
+                (r / model - 1.0).abs() < 0.15,
+                "right PSD band {lo}: {}",
+                r / model
+            );
             // Cross-spectrum: absolute error relative to the PSD (coherence is small at high n).
-            assert!((x - model_x).abs() / model < 0.15, "cross band {lo}: {} vs {}", x / model, model_x / model);
+            assert!(
+                (x - model_x).abs() / model < 0.15,
+                "cross band {lo}: {} vs {}",
+                x / model,
+                model_x / model
+            );
             lo = hi;
         }
     }
