@@ -13,6 +13,7 @@ pub mod ingest;
 pub mod models;
 pub mod pipeline;
 pub mod sample;
+pub mod simulate;
 pub mod sink;
 
 #[cfg(test)]

@@ -67,6 +67,53 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the multibody truck model on a generated ISO 8608 road (docs/MBD.md).
+    Simulate {
+        /// half (18-DOF seed model), dual (dual-tire interaction), full (bounce/pitch/roll, 4 struts), single-tire
+        #[arg(long, default_value = "half")]
+        model: String,
+        #[arg(long, default_value = "797F")]
+        truck: String,
+        #[arg(long, default_value_t = 100.0)]
+        payload_pct: f64,
+        /// ISO 8608 class, A to H.
+        #[arg(long, default_value = "D")]
+        road_class: String,
+        #[arg(long, default_value_t = 57.0)]
+        speed_kmh: f64,
+        #[arg(long, default_value_t = 100.0)]
+        length_m: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Dual-tire interaction weights of the outer and inner rear tire (model dual).
+        #[arg(long, default_value_t = 1.0)]
+        alpha: f64,
+        #[arg(long, default_value_t = 1.0)]
+        beta: f64,
+        /// Payload centre of gravity ahead of / left of the chassis centre, m.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        cg_forward_m: f64,
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        cg_left_m: f64,
+        /// Newmark time step, s.
+        #[arg(long, default_value_t = 5e-4)]
+        dt: f64,
+        #[arg(long, default_value = "seed")]
+        road_section: String,
+        /// Harmonics of the road profile.
+        #[arg(long, default_value_t = 2000)]
+        harmonics: usize,
+        /// Write a time series (CSV, every 10 steps) to this file.
+        #[arg(long)]
+        series: Option<PathBuf>,
+        /// Comma-separated payload percentages: print the sweep table instead (seed Table 4.8: 0,80,...,120).
+        #[arg(long)]
+        sweep_payload: Option<String>,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Configuration.
     Config {
         #[command(subcommand)]
@@ -228,6 +275,79 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.human());
                 println!("predictor written to {}", out.display());
+            }
+            Ok(())
+        }
+        Command::Simulate {
+            model,
+            truck,
+            payload_pct,
+            road_class,
+            speed_kmh,
+            length_m,
+            seed,
+            alpha,
+            beta,
+            cg_forward_m,
+            cg_left_m,
+            dt,
+            road_section,
+            harmonics,
+            series,
+            sweep_payload,
+            config,
+            json,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let model = haulmon::simulate::ModelChoice::parse(&model).with_context(|| {
+                format!("--model `{model}` is not half, dual, full or single-tire")
+            })?;
+            let opts = haulmon::simulate::SimulateOptions {
+                model,
+                truck,
+                payload_pct,
+                road_class,
+                speed_kmh,
+                length_m,
+                seed,
+                alpha,
+                beta,
+                cg_forward_m,
+                cg_left_m,
+                dt_s: dt,
+                road_section,
+                dx_m: 0.05,
+                harmonics,
+                record_every: if series.is_some() { 10 } else { 0 },
+            };
+            if let Some(list) = sweep_payload {
+                let pcts = split_list(&list)
+                    .iter()
+                    .map(|p| {
+                        p.parse::<f64>()
+                            .with_context(|| format!("--sweep-payload: `{p}` is not a number"))
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                let rows = haulmon::simulate::sweep(&config, &opts, &pcts)?;
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&rows)?);
+                } else {
+                    print!("{}", haulmon::simulate::sweep_table(&rows));
+                }
+                return Ok(());
+            }
+            let report = haulmon::simulate::simulate(&config, &opts)?;
+            if let Some(path) = series {
+                let csv = report
+                    .series_csv()
+                    .context("this model records no time series")?;
+                std::fs::write(&path, csv)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.human());
             }
             Ok(())
         }

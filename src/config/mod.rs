@@ -508,6 +508,7 @@ impl Config {
                 ("rear_strut_k_n_per_m", d.rear_strut_k_n_per_m),
                 ("tire_k_n_per_m", d.tire_k_n_per_m),
                 ("tire_inflation_kpa", d.tire_inflation_kpa),
+                ("tire_width_m", d.tire_width_m),
             ] {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(bad(

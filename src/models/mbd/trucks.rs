@@ -49,6 +49,8 @@ pub struct TruckDynamics {
     pub rear_elements_per_side: u32,
     pub tire_k_n_per_m: f64,
     pub tire_c_ns_per_m: f64,
+    /// Tire width, m (footprint length = contact area / width).
+    pub tire_width_m: f64,
     /// Sets the contact patch that loads the road units (area = static tire load / pressure).
     pub tire_inflation_kpa: f64,
 }
@@ -269,7 +271,8 @@ fn half_truck(
             &format!("strut_{name}"),
             *k,
             *c,
-            vec![(tire, 1.0), (1, -1.0), (2, -x)],
+            // Extension = chassis point − axle, so a positive force is compression.
+            vec![(1, 1.0), (2, *x), (tire, -1.0)],
             None,
             Role::Strut(si),
         ));
@@ -433,7 +436,8 @@ fn full_truck(truck: &TruckModel, d: &TruckDynamics, load: &Loading) -> Model {
             &format!("strut_{name}"),
             *k,
             *c,
-            vec![(corner, 1.0), (1, -1.0), (2, -x), (3, -y)],
+            // Extension = chassis point − corner, so a positive force is compression.
+            vec![(1, 1.0), (2, *x), (3, *y), (corner, -1.0)],
             None,
             Role::Strut(si),
         ));
@@ -727,29 +731,52 @@ fn finish(
     }
 }
 
-/// The seed's simplified model (section 4.3): the most loaded tire's share of the truck follows the road
-/// exactly, F = m (g + z̈) with z = road height under the tire (no suspension, no tire spring). z̈ by
-/// central differences of the road at the time step. Returns DFC statistics.
+/// The seed's simplified model (section 4.3): the most loaded tire's share of the truck follows the road,
+/// F = m (g + z̈), no suspension, no tire spring. A rigid tire cannot follow texture shorter than its
+/// footprint, and a point following the full ISO band would see unbounded accelerations (the seed's own
+/// tire accelerations stay within ±6 m/s², Fig. 6.3). The road under the tire is therefore the profile
+/// averaged over the footprint length twice (a triangular kernel of base 2 L, the simplest envelope whose
+/// response falls as 1/n², which keeps the acceleration variance finite); L = contact area / tire width,
+/// contact area = static load / inflation pressure.
+/// Returns the static load (kN) and the DFC statistics (force / static load at this payload).
 pub fn single_tire(
     truck: &TruckModel,
+    d: &TruckDynamics,
     tracks: &TwoTracks,
     payload_fraction: f64,
     speed_mps: f64,
-    dt_s: f64,
 ) -> (f64, Stats) {
     let empty_t = truck.gmw_t - truck.rated_payload_t;
     let gmw_now = (empty_t + payload_fraction * truck.rated_payload_t) * 1000.0;
     // The most loaded tire's share of the machine (seed eq 5.20 form).
     let mass = (truck.front_share / 2.0).max((1.0 - truck.front_share) / 4.0) * gmw_now;
     let static_n = mass * G;
-    let steps = ((tracks.length_m() / speed_mps) / dt_s).floor() as usize;
-    let z = |k: usize| tracks.sample(0, speed_mps * k as f64 * dt_s).0;
-    let mut dfc = Vec::with_capacity(steps);
-    for k in 1..steps.saturating_sub(1) {
-        let acc = (z(k + 1) - 2.0 * z(k) + z(k - 1)) / (dt_s * dt_s);
-        dfc.push(mass * (G + acc).max(0.0) / static_n);
-    }
+    let footprint_m = static_n / (d.tire_inflation_kpa * 1000.0) / d.tire_width_m;
+    let w = ((footprint_m / tracks.dx_m).round() as usize).max(1);
+    let q = moving_average(&moving_average(&tracks.left_m, w), w);
+    // z̈ = v² q''(x), central differences on the road grid (one sample per grid point, Δt = Δx / v);
+    // differencing the interpolated profile at a finer time step would only see its kinks.
+    let scale = speed_mps * speed_mps / (tracks.dx_m * tracks.dx_m);
+    let mut dfc: Vec<f64> = (1..q.len().saturating_sub(1))
+        .map(|i| (G + scale * (q[i + 1] - 2.0 * q[i] + q[i - 1])).max(0.0) / G)
+        .collect();
     (static_n / 1000.0, Stats::of(&mut dfc))
+}
+
+/// Centred moving average over `w` samples (shorter windows at the ends).
+fn moving_average(x: &[f64], w: usize) -> Vec<f64> {
+    let half = w / 2;
+    let mut prefix = vec![0.0; x.len() + 1];
+    for (i, v) in x.iter().enumerate() {
+        prefix[i + 1] = prefix[i] + v;
+    }
+    (0..x.len())
+        .map(|i| {
+            let lo = i.saturating_sub(half);
+            let hi = (i + w - half).min(x.len());
+            (prefix[hi] - prefix[lo]) / (hi - lo) as f64
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -1102,6 +1129,71 @@ mod tests {
             }
             assert!(res.contact_changes > 0);
         }
+    }
+
+    /// An off-centre payload (to the right) loads the right struts: roll = (LF+LR)−(RF+RR) goes negative,
+    /// and strut forces are compressive (positive) at rest.
+    #[test]
+    fn off_centre_payload_shows_in_strut_pressures() {
+        let (t, d, r) = setup();
+        let flat = generate(
+            &ProfileSpec::iso(RoadClass::A, d.rear_track_m),
+            30.0,
+            0.05,
+            1,
+        );
+        let run_with = |left: f64| {
+            let m = build(
+                TruckKind::Full,
+                &t,
+                &d,
+                &r,
+                &Loading {
+                    cg_left_m: left,
+                    ..RATED
+                },
+            );
+            run(
+                &m,
+                &flat,
+                &RunSpec {
+                    speed_mps: 5.0,
+                    dt_s: 1e-3,
+                    record_every: 0,
+                },
+            )
+        };
+        let centred = run_with(0.0);
+        let right = run_with(-1.0);
+        let roll = |res: &SimResult| {
+            res.torsion_kpa
+                .iter()
+                .find(|s| s.name == "roll")
+                .unwrap()
+                .stats
+                .mean
+        };
+        assert!(
+            roll(&centred).abs() < 200.0,
+            "centred roll {}",
+            roll(&centred)
+        );
+        assert!(roll(&right) < -2000.0, "right-heavy roll {}", roll(&right));
+        assert!(centred.strut_force_kn.iter().all(|s| s.stats.min > 0.0));
+        // Moment balance: moving the payload 1 m right shifts payload x 1 m / track of load to the right side.
+        let lr =
+            |res: &SimResult| res.strut_force_kn[2].stats.mean + res.strut_force_kn[0].stats.mean;
+        let shift_kn = lr(&centred) - lr(&right);
+        let payload_kn = t.rated_payload_t * 1000.0 * G / 1000.0 + d.body_kg * G / 1000.0;
+        // The whole body load moves by 1 m; front and rear tracks differ slightly, so bound it between them.
+        let (lo, hi) = (
+            payload_kn * 1.0 / d.front_track_m,
+            payload_kn * 1.0 / d.rear_track_m,
+        );
+        assert!(
+            shift_kn > 0.9 * lo && shift_kn < 1.1 * hi,
+            "left-side load shift {shift_kn} kN, expected {lo}..{hi}"
+        );
     }
 
     #[test]

@@ -1,0 +1,72 @@
+//! `haulmon simulate` end to end: the payload sweep and the time series.
+
+use std::process::Command;
+
+use serde_json::Value;
+
+fn haulmon(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(args)
+        .output()
+        .expect("run haulmon")
+}
+
+#[test]
+fn payload_sweep_raises_dfc_with_payload() {
+    let o = haulmon(&[
+        "simulate",
+        "--sweep-payload",
+        "0,80,100,120",
+        "--length-m",
+        "40",
+        "--harmonics",
+        "300",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<Value> = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rows.len(), 4);
+    let dfc: Vec<f64> = rows
+        .iter()
+        .map(|r| r["dfc_max"].as_f64().unwrap())
+        .collect();
+    assert!(dfc.windows(2).all(|w| w[1] > w[0]), "{dfc:?}");
+    assert_eq!(rows[2]["payload_t"], 363.0);
+}
+
+#[test]
+fn series_file_and_json_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("series.csv");
+    let o = haulmon(&[
+        "simulate",
+        "--model",
+        "full",
+        "--length-m",
+        "20",
+        "--harmonics",
+        "200",
+        "--json",
+        "--series",
+        &csv.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["result"]["dofs"], 8);
+    assert_eq!(r["result"]["torsion_kpa"].as_array().unwrap().len(), 3);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header = text.lines().next().unwrap();
+    assert!(
+        header.starts_with("time_s,tire_lf_kn") && header.contains("strut_rr_kn"),
+        "{header}"
+    );
+    assert!(text.lines().count() > 10);
+}
+
+#[test]
+fn a_truck_without_dynamics_data_is_a_clear_error() {
+    let o = haulmon(&["simulate", "--truck", "793C"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("793C") && err.contains("dynamics"), "{err}");
+}
