@@ -509,6 +509,8 @@ impl Config {
                 ("tire_k_n_per_m", d.tire_k_n_per_m),
                 ("tire_inflation_kpa", d.tire_inflation_kpa),
                 ("tire_width_m", d.tire_width_m),
+                ("front_strut_load_ratio", d.front_strut_load_ratio),
+                ("rear_strut_load_ratio", d.rear_strut_load_ratio),
             ] {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(bad(

@@ -53,6 +53,15 @@ pub struct TruckDynamics {
     pub tire_width_m: f64,
     /// Sets the contact patch that loads the road units (area = static tire load / pressure).
     pub tire_inflation_kpa: f64,
+    /// Strut force per unit of suspension force at the wheel (linkage geometry; 1 = the seed's assumption
+    /// that strut force equals the wheel's suspension force). Strut pressure = ratio x force / area.
+    #[serde(default = "one")]
+    pub front_strut_load_ratio: f64,
+    #[serde(default = "one")]
+    pub rear_strut_load_ratio: f64,
+    /// Front share of the static tire loads when empty; absent: as loaded (payload over the chassis CG).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub empty_front_share: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -74,6 +83,10 @@ pub struct RoadSection {
     /// Top down: wearing course, base, subbase, subgrade.
     pub layers: Vec<RoadLayer>,
     pub layer_damping_ns_per_m: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// One road unit of the multibody model.
@@ -139,23 +152,40 @@ fn masses(truck: &TruckModel, d: &TruckDynamics, load: &Loading) -> Masses {
     }
 }
 
-/// Distances of the front and rear axles from the chassis centre of gravity (e ahead, d behind), placed so
-/// that at rated payload the static tire loads split `front_share` / (1 − front_share) (seed: 33/67).
-fn lever_arms(truck: &TruckModel, d: &TruckDynamics) -> (f64, f64) {
-    let rated = masses(
-        truck,
-        d,
-        &Loading {
-            payload_fraction: 1.0,
-            cg_forward_m: 0.0,
-            cg_left_m: 0.0,
-        },
-    );
-    let sprung = rated.body + rated.chassis;
-    let total = sprung + 2.0 * rated.front_corner + 4.0 * rated.rear_corner_per_tire;
-    // Front tires carry front_share x total = sprung x d / L + front unsprung.
-    let behind = d.wheelbase_m * (truck.front_share * total - 2.0 * rated.front_corner) / sprung;
-    (d.wheelbase_m - behind, behind)
+/// Geometry along the truck: the front axle `e` ahead of and the rear axle `d` behind the chassis centre of
+/// gravity, and the body mount (the body and payload centre of gravity) `mount` ahead of it.
+///
+/// Placed so that the static tire loads split `front_share` / (1 − front_share) at rated payload (seed:
+/// 33/67) and, when `empty_front_share` is given, that share when empty. With x measured forward from the
+/// rear axle (X_c chassis CG, X_p body + payload CG, wheelbase L, masses m), the front tires carry
+/// (m_c X_c + m_b X_p) / L plus the front unsprung mass; the two load cases give two linear equations in
+/// X_c and X_p. Without an empty share the payload sits over the chassis CG.
+struct Geometry {
+    e: f64,
+    d: f64,
+    mount: f64,
+}
+
+fn geometry(truck: &TruckModel, d: &TruckDynamics) -> Geometry {
+    let rated = masses(truck, d, &Loading { payload_fraction: 1.0, cg_forward_m: 0.0, cg_left_m: 0.0 });
+    let payload = truck.rated_payload_t * 1000.0;
+    let unsprung = 2.0 * rated.front_corner + 4.0 * rated.rear_corner_per_tire;
+    let l = d.wheelbase_m;
+    let total_loaded = rated.body + rated.chassis + unsprung;
+    let (x_c, x_p) = match d.empty_front_share {
+        Some(share_e) => {
+            let total_empty = total_loaded - payload;
+            let x_p = l * (truck.front_share * total_loaded - share_e * total_empty) / payload;
+            let x_c = (l * (share_e * total_empty - 2.0 * rated.front_corner) - d.body_kg * x_p) / rated.chassis;
+            (x_c, x_p)
+        }
+        None => {
+            let sprung = rated.body + rated.chassis;
+            let x = l * (truck.front_share * total_loaded - 2.0 * rated.front_corner) / sprung;
+            (x, x)
+        }
+    };
+    Geometry { e: l - x_c, d: x_c, mount: x_p - x_c }
 }
 
 fn el(
@@ -213,7 +243,8 @@ fn half_truck(
     dual: Option<(f64, f64)>,
 ) -> Model {
     let m = masses(truck, d, load);
-    let (e, behind) = lever_arms(truck, d);
+    let geo = geometry(truck, d);
+    let (e, behind) = (geo.e, geo.d);
     let units = road_units(
         road,
         max_static_tire_load_n(truck) / (d.tire_inflation_kpa * 1000.0),
@@ -223,7 +254,7 @@ fn half_truck(
         dof("z2_chassis", m.chassis / 2.0, true),
         dof("theta_chassis", d.chassis_pitch_inertia_kgm2 / 2.0, false),
     ];
-    let a = load.cg_forward_m;
+    let a = geo.mount + load.cg_forward_m;
     let mut elements = vec![el(
         "body_mount",
         d.body_mount_k_n_per_m / 2.0,
@@ -346,9 +377,9 @@ fn half_truck(
         strut_names: vec!["front".into(), "rear_outer".into(), "rear_inner".into()],
         tire_names: vec!["front".into(), "rear_outer".into(), "rear_inner".into()],
         strut_areas_m2: vec![
-            truck.front_strut_area_m2,
-            truck.rear_strut_area_m2,
-            truck.rear_strut_area_m2,
+            truck.front_strut_area_m2 / d.front_strut_load_ratio,
+            truck.rear_strut_area_m2 / d.rear_strut_load_ratio,
+            truck.rear_strut_area_m2 / d.rear_strut_load_ratio,
         ],
         extra_loads: vec![],
     }
@@ -357,7 +388,8 @@ fn half_truck(
 /// Full truck: body bounce on the chassis (bounce, pitch, roll), four corners, six tires, rigid road.
 fn full_truck(truck: &TruckModel, d: &TruckDynamics, load: &Loading) -> Model {
     let m = masses(truck, d, load);
-    let (e, behind) = lever_arms(truck, d);
+    let geo = geometry(truck, d);
+    let (e, behind) = (geo.e, geo.d);
     let mut dofs = vec![
         dof("z_body", m.body, true),
         dof("z_chassis", m.chassis, true),
@@ -372,7 +404,7 @@ fn full_truck(truck: &TruckModel, d: &TruckDynamics, load: &Loading) -> Model {
         vec![
             (0, 1.0),
             (1, -1.0),
-            (2, -load.cg_forward_m),
+            (2, -(geo.mount + load.cg_forward_m)),
             (3, -load.cg_left_m),
         ],
         None,
@@ -467,10 +499,10 @@ fn full_truck(truck: &TruckModel, d: &TruckDynamics, load: &Loading) -> Model {
         strut_names: vec!["lf".into(), "rf".into(), "lr".into(), "rr".into()],
         tire_names,
         strut_areas_m2: vec![
-            truck.front_strut_area_m2,
-            truck.front_strut_area_m2,
-            truck.rear_strut_area_m2,
-            truck.rear_strut_area_m2,
+            truck.front_strut_area_m2 / d.front_strut_load_ratio,
+            truck.front_strut_area_m2 / d.front_strut_load_ratio,
+            truck.rear_strut_area_m2 / d.rear_strut_load_ratio,
+            truck.rear_strut_area_m2 / d.rear_strut_load_ratio,
         ],
         extra_loads: vec![],
     }
