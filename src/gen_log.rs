@@ -317,7 +317,7 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
     Ok((files, rows))
 }
 
-fn civil_add_days((y, m, d): (i32, u32, u32), add: u32) -> (i32, u32, u32) {
+pub fn civil_add_days((y, m, d): (i32, u32, u32), add: u32) -> (i32, u32, u32) {
     let days = crate::ingest::timestamp::days_from_civil(y as i64, m as i64, d as i64) + add as i64;
     // Inverse of days_from_civil (H. Hinnant's civil_from_days).
     let z = days + 719_468;

@@ -15,6 +15,7 @@ pub mod pipeline;
 pub mod sample;
 pub mod simulate;
 pub mod sink;
+pub mod synth;
 
 #[cfg(test)]
 pub(crate) mod testutil {

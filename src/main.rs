@@ -114,6 +114,32 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Physics-based synthetic fleet logs with ground truth (docs/SYNTH.md).
+    Synth {
+        /// Number of trucks, taken in order from the configured fleet (ignored with --ids).
+        #[arg(long, default_value_t = 15)]
+        trucks: usize,
+        /// Comma-separated equipment ids from the configured fleet, instead of --trucks.
+        #[arg(long)]
+        ids: Option<String>,
+        #[arg(long, default_value_t = 31)]
+        days: u32,
+        /// Site description (routes, roughness, payload, faults); default: config/site.toml, built in.
+        #[arg(long)]
+        site: Option<PathBuf>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// First day, YYYY-MM-DD.
+        #[arg(long, default_value = "2019-07-01")]
+        start: String,
+        /// One file per truck instead of one per truck per day.
+        #[arg(long)]
+        single_file: bool,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Configuration.
     Config {
         #[command(subcommand)]
@@ -349,6 +375,67 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.human());
             }
+            Ok(())
+        }
+        Command::Synth {
+            trucks,
+            ids,
+            days,
+            site,
+            seed,
+            start,
+            single_file,
+            out,
+            config,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let site = match site {
+                None => haulmon::synth::site::Site::default_site(),
+                Some(p) => {
+                    let text = std::fs::read_to_string(&p)
+                        .with_context(|| format!("cannot read site file {}", p.display()))?;
+                    haulmon::synth::site::Site::parse(&text, &p.display().to_string())
+                        .map_err(anyhow::Error::msg)?
+                }
+            };
+            let start = parse_date(&start)
+                .with_context(|| format!("--start `{start}` is not YYYY-MM-DD"))?;
+            let trucks: Vec<String> = match ids {
+                Some(list) => split_list(&list),
+                None => {
+                    anyhow::ensure!(
+                        trucks >= 1 && trucks <= config.fleet.len(),
+                        "--trucks must be 1 to {} (the configured fleet)",
+                        config.fleet.len()
+                    );
+                    config.fleet.keys().take(trucks).cloned().collect()
+                }
+            };
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("cannot create {}", out.display()))?;
+            let t0 = std::time::Instant::now();
+            let report = haulmon::synth::generate(
+                &config,
+                &site,
+                &haulmon::synth::SynthSpec {
+                    trucks,
+                    days,
+                    start,
+                    seed,
+                    file_per_day: !single_file,
+                },
+                &out,
+            )?;
+            eprintln!(
+                "wrote {} rows ({} hidden by dropouts) in {} files, {} haul cycles, {} gradings, ground truth in {} ({:.1} s)",
+                report.rows,
+                report.dropped_rows,
+                report.files.len(),
+                report.cycles,
+                report.gradings,
+                report.truth_dir,
+                t0.elapsed().as_secs_f64()
+            );
             Ok(())
         }
         Command::Config { action } => match action {

@@ -72,7 +72,13 @@ fn a_truck_without_dynamics_data_is_a_clear_error() {
         "[truck_models.785D]\ngmw_t = 250.0\nrated_payload_t = 136.0\nfront_share = 0.33\nmax_static_tire_load_kn = 411.0\nfront_strut_area_m2 = 0.1\nrear_strut_area_m2 = 0.09\n",
     )
     .unwrap();
-    let o = haulmon(&["simulate", "--truck", "785D", "--config", &cfg.display().to_string()]);
+    let o = haulmon(&[
+        "simulate",
+        "--truck",
+        "785D",
+        "--config",
+        &cfg.display().to_string(),
+    ]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("785D") && err.contains("dynamics"), "{err}");

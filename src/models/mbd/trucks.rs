@@ -167,7 +167,15 @@ struct Geometry {
 }
 
 fn geometry(truck: &TruckModel, d: &TruckDynamics) -> Geometry {
-    let rated = masses(truck, d, &Loading { payload_fraction: 1.0, cg_forward_m: 0.0, cg_left_m: 0.0 });
+    let rated = masses(
+        truck,
+        d,
+        &Loading {
+            payload_fraction: 1.0,
+            cg_forward_m: 0.0,
+            cg_left_m: 0.0,
+        },
+    );
     let payload = truck.rated_payload_t * 1000.0;
     let unsprung = 2.0 * rated.front_corner + 4.0 * rated.rear_corner_per_tire;
     let l = d.wheelbase_m;
@@ -176,7 +184,8 @@ fn geometry(truck: &TruckModel, d: &TruckDynamics) -> Geometry {
         Some(share_e) => {
             let total_empty = total_loaded - payload;
             let x_p = l * (truck.front_share * total_loaded - share_e * total_empty) / payload;
-            let x_c = (l * (share_e * total_empty - 2.0 * rated.front_corner) - d.body_kg * x_p) / rated.chassis;
+            let x_c = (l * (share_e * total_empty - 2.0 * rated.front_corner) - d.body_kg * x_p)
+                / rated.chassis;
             (x_c, x_p)
         }
         None => {
@@ -185,7 +194,11 @@ fn geometry(truck: &TruckModel, d: &TruckDynamics) -> Geometry {
             (x, x)
         }
     };
-    Geometry { e: l - x_c, d: x_c, mount: x_p - x_c }
+    Geometry {
+        e: l - x_c,
+        d: x_c,
+        mount: x_p - x_c,
+    }
 }
 
 fn el(

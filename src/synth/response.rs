@@ -1,0 +1,136 @@
+//! Strut-force response library: the multibody full truck driven once over a long reference road per truck
+//! model, load state and speed band. The truck is linear while its tires stay on the road, so the dynamic
+//! strut force on a road of roughness G(n0) is the reference response scaled by sqrt(G / G_ref), and at a
+//! payload between empty and rated it is interpolated between the two. A truck reads the library at its own
+//! odometer, so successive samples come from one continuous ride. (Tire lift-off on very rough segments is
+//! not captured by the scaling; the reference road is class D, where tires stay in contact.)
+
+use crate::config::{Config, TruckModel};
+use crate::models::mbd::trucks::{
+    build, run, Loading, RoadSection, RunSpec, TruckDynamics, TruckKind,
+};
+use crate::models::road_profile::{generate, ProfileSpec, RoadClass};
+
+/// Speed bands of the library, km/h.
+pub const SPEED_BANDS_KMH: [f64; 5] = [10.0, 20.0, 30.0, 40.0, 50.0];
+/// Distance between stored response samples, m.
+pub const STRIDE_M: f64 = 0.25;
+pub const REFERENCE: RoadClass = RoadClass::D;
+
+pub struct Response {
+    /// [state: 0 empty, 1 loaded][band] -> 4 struts x samples (dynamic strut force, kN).
+    pub dynamic_kn: [Vec<[Vec<f32>; 4]>; 2],
+    pub samples: usize,
+}
+
+impl Response {
+    pub fn build(
+        truck: &TruckModel,
+        dynamics: &TruckDynamics,
+        road: &RoadSection,
+        length_m: f64,
+        seed: u64,
+    ) -> Response {
+        let tracks = generate(
+            &ProfileSpec::iso(REFERENCE, dynamics.rear_track_m),
+            length_m + dynamics.wheelbase_m + 1.0,
+            0.05,
+            seed,
+        );
+        let mut out: [Vec<[Vec<f32>; 4]>; 2] = [Vec::new(), Vec::new()];
+        let samples = (length_m / STRIDE_M) as usize;
+        for (state, fraction) in [(0usize, 0.0), (1, 1.0)] {
+            let model = build(
+                TruckKind::Full,
+                truck,
+                dynamics,
+                road,
+                &Loading {
+                    payload_fraction: fraction,
+                    cg_forward_m: 0.0,
+                    cg_left_m: 0.0,
+                },
+            );
+            for &kmh in &SPEED_BANDS_KMH {
+                let v = kmh / 3.6;
+                let dt = 1e-3;
+                let every = ((STRIDE_M / v) / dt).round().max(1.0) as usize;
+                let res = run(
+                    &model,
+                    &tracks,
+                    &RunSpec {
+                        speed_mps: v,
+                        dt_s: dt,
+                        record_every: every,
+                    },
+                );
+                let series = res.series.expect("recorded");
+                let mut struts: [Vec<f32>; 4] = Default::default();
+                for (k, strut) in struts.iter_mut().enumerate() {
+                    let f = &series.strut_force_kn[k];
+                    let mean = f.iter().sum::<f64>() / f.len().max(1) as f64;
+                    // Resample to the distance stride (the record interval rounds to whole steps).
+                    let step_m = every as f64 * dt * v;
+                    *strut = (0..samples)
+                        .map(|i| {
+                            let j = ((i as f64 * STRIDE_M / step_m) as usize)
+                                .min(f.len().saturating_sub(1));
+                            (f.get(j).copied().unwrap_or(mean) - mean) as f32
+                        })
+                        .collect();
+                }
+                out[state].push(struts);
+            }
+        }
+        Response {
+            dynamic_kn: out,
+            samples,
+        }
+    }
+
+    /// Dynamic strut forces (kN) at odometer `s_m`, speed `kmh`, payload fraction `p` (0 empty .. 1 rated,
+    /// extrapolated beyond), roughness scale `scale` = sqrt(G / G_ref).
+    pub fn at(&self, s_m: f64, kmh: f64, loaded: bool, p: f64, scale: f64) -> [f64; 4] {
+        let band = SPEED_BANDS_KMH
+            .iter()
+            .enumerate()
+            .min_by(|a, b| (a.1 - kmh).abs().total_cmp(&(b.1 - kmh).abs()))
+            .map_or(0, |(i, _)| i);
+        let i = ((s_m / STRIDE_M) as usize) % self.samples.max(1);
+        let e = &self.dynamic_kn[0][band];
+        let l = &self.dynamic_kn[1][band];
+        let w = if loaded { p } else { 0.0 };
+        let mut out = [0.0; 4];
+        for k in 0..4 {
+            let (de, dl) = (e[k][i] as f64, l[k][i] as f64);
+            out[k] = scale * (de + w * (dl - de));
+        }
+        out
+    }
+}
+
+/// Reference G(n0) of the library, m^3.
+pub fn reference_g() -> f64 {
+    REFERENCE.g_n0_m3()
+}
+
+/// Libraries for the truck models in use (one per distinct model), built from the config.
+pub fn library_for(
+    config: &Config,
+    model: &str,
+    section: &str,
+    seed: u64,
+) -> Result<Response, String> {
+    let truck = config
+        .truck_models
+        .get(model)
+        .ok_or_else(|| format!("unknown truck model `{model}`"))?;
+    let d = config.dynamics.get(model).ok_or_else(|| {
+        format!("truck model `{model}` has no [dynamics.{model}] data for the multibody model")
+    })?;
+    let road = config
+        .road_sections
+        .get(section)
+        .ok_or_else(|| format!("unknown road section `{section}`"))?;
+    Ok(Response::build(truck, d, road, 1500.0, seed))
+}

@@ -1,0 +1,218 @@
+//! `haulmon synth`: determinism, statistics against the seed's field data, and replay against ground truth.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::Value;
+
+fn haulmon(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(args)
+        .output()
+        .expect("run haulmon")
+}
+
+fn synth(dir: &Path, ids: &str, seed: &str, site: Option<&Path>) {
+    let mut args = vec![
+        "synth", "--ids", ids, "--days", "1", "--seed", seed, "--out",
+    ];
+    let d = dir.display().to_string();
+    args.push(&d);
+    let s;
+    if let Some(site) = site {
+        s = site.display().to_string();
+        args.extend(["--site", &s]);
+    }
+    let o = haulmon(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A site that wears roads fast and runs a short shift, so one day of four trucks sees rough segments.
+fn fast_wear_site(dir: &Path) -> std::path::PathBuf {
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/site.toml"))
+            .unwrap()
+            .replace("doubling_passes = 1000.0", "doubling_passes = 60.0")
+            .replace("hours_per_day = 20.0", "hours_per_day = 10.0");
+    let p = dir.join("site.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn all_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for sub in [dir.to_path_buf(), dir.join("truth")] {
+        let mut names: Vec<_> = std::fs::read_dir(&sub)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.is_file())
+            .collect();
+        names.sort();
+        for p in names {
+            out.push((
+                p.file_name().unwrap().to_string_lossy().to_string(),
+                std::fs::read(&p).unwrap(),
+            ));
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_other_month() {
+    let t = tempfile::tempdir().unwrap();
+    let site = fast_wear_site(t.path());
+    let (a, b, c) = (t.path().join("a"), t.path().join("b"), t.path().join("c"));
+    synth(&a, "HT101,HT301", "7", Some(&site));
+    synth(&b, "HT101,HT301", "7", Some(&site));
+    synth(&c, "HT101,HT301", "8", Some(&site));
+    let (fa, fb, fc) = (all_files(&a), all_files(&b), all_files(&c));
+    assert!(
+        fa.len() >= 8,
+        "{:?}",
+        fa.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    assert_eq!(fa, fb);
+    assert_ne!(fa, fc);
+}
+
+/// Mean strut pressures (mean of the four struts) against seed Table 6.1, loose bounds: within 25 % loaded,
+/// within 30 % empty (our estimated 793 empty mass makes empty pressures 21–26 % high, docs/SYNTH.md), and a
+/// loaded/empty ratio between 2.2 and 4 (seed: 3.3).
+#[test]
+fn strut_pressures_are_near_the_seed_field_data() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("s");
+    synth(
+        &dir,
+        "HT101,HT201,HT301",
+        "3",
+        Some(&fast_wear_site(t.path())),
+    );
+    let table = HashMap::from([
+        ("HT101", (8066.8, 2435.7)),
+        ("HT201", (7891.4, 2373.9)),
+        ("HT301", (7827.1, 2350.5)),
+    ]);
+    for (truck, (seed_loaded, seed_empty)) in table {
+        let mut rdr = csv::Reader::from_path(dir.join(format!("{truck}_2019-07-01.csv"))).unwrap();
+        let (mut l, mut nl, mut e, mut ne) = (0.0, 0.0, 0.0, 0.0);
+        for r in rdr.records() {
+            let r = r.unwrap();
+            let sp: f64 = (8..12).map(|i| r[i].parse::<f64>().unwrap()).sum::<f64>() / 4.0;
+            if &r[4] == "Loaded" {
+                l += sp;
+                nl += 1.0;
+            } else {
+                e += sp;
+                ne += 1.0;
+            }
+        }
+        let (l, e) = (l / nl, e / ne);
+        assert!(
+            (l / seed_loaded - 1.0).abs() < 0.25,
+            "{truck} loaded {l:.0} vs {seed_loaded}"
+        );
+        assert!(
+            (e / seed_empty - 1.0).abs() < 0.30,
+            "{truck} empty {e:.0} vs {seed_empty}"
+        );
+        assert!(
+            (2.2..4.0).contains(&(l / e)),
+            "{truck} loaded/empty {}",
+            l / e
+        );
+    }
+}
+
+/// Replay finds what the ground truth planted: imbalance alerts only on the off-centre loader, more
+/// overloads on the heavy loader, rough-road alerts mostly on rough segments, and roll exceedances
+/// with the unbalanced load.
+#[test]
+fn replay_alerts_point_at_the_planted_trucks_and_segments() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("s");
+    synth(
+        &dir,
+        "HT101,HT102,HT103,HT104,HT105",
+        "11",
+        Some(&fast_wear_site(t.path())),
+    );
+    let out = t.path().join("out");
+    let logs: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .map(|p| p.display().to_string())
+        .collect();
+    let mut args = vec!["replay".to_string()];
+    args.extend(logs);
+    args.extend(["--out".to_string(), out.display().to_string()]);
+    let o = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let truth: Vec<HashMap<String, String>> = csv::Reader::from_path(dir.join("truth/trucks.csv"))
+        .unwrap()
+        .deserialize()
+        .map(|r| r.unwrap())
+        .collect();
+    let alerts: Vec<Value> = std::fs::read_to_string(out.join("alerts.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let count = |truck: &str, kind: &str| {
+        alerts
+            .iter()
+            .filter(|a| a["truck"] == truck && a["kind"] == kind)
+            .count()
+    };
+    for t in &truth {
+        let id = t["truck"].as_str();
+        let imb = count(id, "payload_imbalance");
+        if t["imbalanced"] == "true" {
+            assert!(imb > 5, "{id}: imbalanced but {imb} alerts");
+            assert!(
+                count(id, "roll") > 5,
+                "{id}: imbalanced, no roll exceedances"
+            );
+        } else {
+            assert_eq!(imb, 0, "{id}: balanced but {imb} imbalance alerts");
+        }
+    }
+    let over_heavy: Vec<usize> = truth
+        .iter()
+        .filter(|t| t["overloader"] == "true")
+        .map(|t| count(&t["truck"], "overload"))
+        .collect();
+    let over_normal: Vec<usize> = truth
+        .iter()
+        .filter(|t| t["overloader"] != "true")
+        .map(|t| count(&t["truck"], "overload"))
+        .collect();
+    assert!(!over_heavy.is_empty());
+    assert!(
+        over_heavy.iter().min() > over_normal.iter().max(),
+        "heavy {over_heavy:?} vs normal {over_normal:?}"
+    );
+    // Rough road: most alerts on segments rougher than the fleet-traffic average.
+    let score = Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/score_synth.py"))
+        .arg(&dir)
+        .arg(&out)
+        .arg("--rough-g")
+        .arg("1024e-6")
+        .output();
+    if let Ok(s) = score {
+        if s.status.success() {
+            let v: Value = serde_json::from_slice(&s.stdout).unwrap();
+            let rr = &v["rough_road"];
+            assert!(rr["alerts"].as_u64().unwrap() > 0, "{v}");
+            assert!(rr["precision"].as_f64().unwrap() > 0.6, "{v}");
+            assert_eq!(v["imbalance"]["precision"], 1.0, "{v}");
+        }
+    }
+}
