@@ -4,8 +4,11 @@
 Usage: python3 scripts/score_synth.py SYNTH_DIR REPLAY_OUT_DIR [--rough-g 2048e-6]
 
 Prints, as JSON:
-- imbalance: truck-level precision/recall of `payload_imbalance` alerts against truth/trucks.csv `imbalanced`;
-- overload: truck-level precision/recall of `overload` alerts (any) against `overloader`;
+- imbalance: truck-level precision/recall against truth/trucks.csv `imbalanced`, a truck being flagged when
+  more than 5 % of its judged haul cycles were unbalanced (summary.json `payload.imbalanced_cycles`);
+- overload: truck-level precision/recall against `overloader`, a truck being flagged when it breaks the
+  10/10/20 policy (summary.json `payload.policy_ok` false);
+- cycle counts behind both (single overload warnings are expected on every truck: 10/10/20 allows 10 %);
 - rough_road: alert-level precision (share of rough_road alerts whose position falls on a segment whose G(n0)
   at that hour is >= --rough-g, default the class E lower limit) and recall (share of rough segment-hours
   with loaded or empty traffic that got at least one rough_road alert).
@@ -15,7 +18,6 @@ import csv
 import json
 import math
 import sys
-from collections import defaultdict
 
 
 def pr(predicted, actual):
@@ -30,12 +32,19 @@ def main():
     rough_g = float(sys.argv[sys.argv.index("--rough-g") + 1]) if "--rough-g" in sys.argv else 2048e-6
     trucks = list(csv.DictReader(open(f"{synth}/truth/trucks.csv")))
     alerts = [json.loads(l) for l in open(f"{out}/alerts.jsonl")]
-    by_kind = defaultdict(set)
-    for a in alerts:
-        by_kind[a["kind"]].add(a["truck"])
+    summary = json.load(open(f"{out}/summary.json"))
+    flagged_imb, flagged_over, cycles = set(), set(), {}
+    for t in summary["trucks"]:
+        p = t["payload"]
+        if p["cycles"] and p["imbalanced_cycles"] / p["cycles"] > 0.05:
+            flagged_imb.add(t["truck"])
+        if p["policy_ok"] is False:
+            flagged_over.add(t["truck"])
+        cycles[t["truck"]] = {"cycles": p["cycles"], "imbalanced": p["imbalanced_cycles"], "over_110": p["over_110"]}
     result = {
-        "imbalance": pr(by_kind["payload_imbalance"], {t["truck"] for t in trucks if t["imbalanced"] == "true"}),
-        "overload": pr(by_kind["overload"], {t["truck"] for t in trucks if t["overloader"] == "true"}),
+        "imbalance": pr(flagged_imb, {t["truck"] for t in trucks if t["imbalanced"] == "true"}),
+        "overload": pr(flagged_over, {t["truck"] for t in trucks if t["overloader"] == "true"}),
+        "cycles_by_truck": cycles,
     }
     segs = list(csv.DictReader(open(f"{synth}/truth/segments.csv")))
     mids = [((float(s["x0"]) + float(s["x1"])) / 2, (float(s["y0"]) + float(s["y1"])) / 2) for s in segs]

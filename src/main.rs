@@ -135,6 +135,9 @@ enum Command {
         /// One file per truck instead of one per truck per day.
         #[arg(long)]
         single_file: bool,
+        /// Operating hours a day, overriding the site's hours_per_day.
+        #[arg(long)]
+        hours: Option<f64>,
         #[arg(long)]
         out: PathBuf,
         #[arg(long)]
@@ -385,6 +388,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             seed,
             start,
             single_file,
+            hours,
             out,
             config,
         } => {
@@ -398,6 +402,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         .map_err(anyhow::Error::msg)?
                 }
             };
+            let mut site = site;
+            if let Some(h) = hours {
+                anyhow::ensure!(h > 0.0 && h <= 24.0, "--hours must be in (0, 24]");
+                site.hours_per_day = h;
+            }
             let start = parse_date(&start)
                 .with_context(|| format!("--start `{start}` is not YYYY-MM-DD"))?;
             let trucks: Vec<String> = match ids {

@@ -213,6 +213,7 @@ fn replay_alerts_point_at_the_planted_trucks_and_segments() {
             assert!(rr["alerts"].as_u64().unwrap() > 0, "{v}");
             assert!(rr["precision"].as_f64().unwrap() > 0.6, "{v}");
             assert_eq!(v["imbalance"]["precision"], 1.0, "{v}");
+            assert_eq!(v["imbalance"]["recall"], 1.0, "{v}");
         }
     }
 }

@@ -417,8 +417,8 @@ fn step_truck(
         t.service_h += (now - t.last_ms).max(0) as f64 / 3_600_000.0;
     }
     t.last_ms = now;
-    let day = now.div_euclid(86_400_000) as u32;
-    let shift_start = day as i64 * 86_400_000 + 6 * 3_600_000;
+    // The shift that is running (it may continue past midnight): set when the truck-day starts.
+    let shift_start = t.day as i64 * 86_400_000 + 6 * 3_600_000;
     let shift_end = shift_start + (site.hours_per_day * 3_600_000.0) as i64;
     match t.phase {
         Phase::Done => Ok(None),
@@ -503,7 +503,8 @@ fn step_truck(
                 segments[seg_next].passes += 1.0;
                 grow(&mut segments[seg_next], site);
                 if next >= shift_end {
-                    let tomorrow = shift_start + 86_400_000;
+                    // Next shift at 06:00 plus a few minutes, so trucks do not start in lockstep.
+                    let tomorrow = shift_start + 86_400_000 + (t.rng.uniform() * 600_000.0) as i64;
                     t.phase = if tomorrow >= spec.days as i64 * 86_400_000 {
                         Phase::Done
                     } else {
