@@ -12,6 +12,7 @@ pub mod gen_log;
 pub mod ingest;
 pub mod models;
 pub mod pipeline;
+pub mod road;
 pub mod sample;
 pub mod simulate;
 pub mod sink;

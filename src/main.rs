@@ -143,6 +143,37 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Road response to a tire load: layered elastic theory (docs/ROAD.md).
+    Road {
+        /// A [road_sections] name.
+        #[arg(long, default_value = "seed")]
+        section: String,
+        /// Tire load, kN (default: --dfc x the truck's maximum static tire load).
+        #[arg(long)]
+        load_kn: Option<f64>,
+        #[arg(long, default_value_t = 1.0)]
+        dfc: f64,
+        #[arg(long, default_value = "797F")]
+        truck: String,
+        #[arg(long, default_value_t = 820.0)]
+        inflation_kpa: f64,
+        /// Centre distance of a second tire of a dual set, m.
+        #[arg(long)]
+        dual_spacing_m: Option<f64>,
+        /// Haul road category for the limiting vertical strain (seed Table 2.1): I, II or III.
+        #[arg(long, default_value = "II")]
+        category: String,
+        /// A rigid base under the last layer instead of an elastic half-space.
+        #[arg(long)]
+        rigid_bottom: bool,
+        /// Only `layered` is built so far.
+        #[arg(long, default_value = "layered")]
+        method: String,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Configuration.
     Config {
         #[command(subcommand)]
@@ -445,6 +476,45 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 report.truth_dir,
                 t0.elapsed().as_secs_f64()
             );
+            Ok(())
+        }
+        Command::Road {
+            section,
+            load_kn,
+            dfc,
+            truck,
+            inflation_kpa,
+            dual_spacing_m,
+            category,
+            rigid_bottom,
+            method,
+            config,
+            json,
+        } => {
+            anyhow::ensure!(
+                method == "layered",
+                "--method `{method}`: only `layered` is available (the finite-element methods are not built yet)"
+            );
+            let config = Config::load(config.as_deref())?;
+            let report = haulmon::road::analyse(
+                &config,
+                &haulmon::road::RoadOptions {
+                    section,
+                    load_kn,
+                    dfc,
+                    truck,
+                    inflation_kpa,
+                    dual_spacing_m,
+                    category,
+                    rigid_bottom,
+                },
+            )
+            .map_err(anyhow::Error::msg)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.human());
+            }
             Ok(())
         }
         Command::Config { action } => match action {
