@@ -267,6 +267,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&outputs.summary)?);
             } else {
                 print!("{}", outputs.summary.human());
+                if !outputs.segments.is_empty() {
+                    print!(
+                        "\nworst segments by grading priority:{}",
+                        haulmon::analyze::segments::worst_table(&outputs.segments, 10)
+                    );
+                }
                 println!("outputs in {}", out_dir.display());
             }
             for f in &outputs.summary.unusable_files {

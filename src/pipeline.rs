@@ -35,6 +35,19 @@ pub enum ReplayError {
     },
     #[error("no log files given")]
     NoInput,
+    #[error("{0}")]
+    Site(String),
+}
+
+/// The site whose routes define the segments: a file, or the built-in one for "".
+fn load_site(path: &str) -> Result<crate::synth::site::Site, ReplayError> {
+    if path.is_empty() {
+        return Ok(crate::synth::site::Site::default_site());
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        ReplayError::Site(format!("cannot read site file {path} (segments.site): {e}"))
+    })?;
+    crate::synth::site::Site::parse(&text, path).map_err(ReplayError::Site)
 }
 
 pub struct ReplayOptions {
@@ -48,6 +61,8 @@ pub struct ReplayOptions {
 /// Where a replay wrote its outputs.
 pub struct ReplayOutputs {
     pub summary: Summary,
+    /// Per-segment report (empty when segments are disabled).
+    pub segments: Vec<crate::analyze::segments::SegmentReport>,
     pub alerts: PathBuf,
     pub summary_json: PathBuf,
     pub recording: Option<PathBuf>,
@@ -99,7 +114,12 @@ pub fn replay(
 
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
-    let mut analyzers = Analyzers::new(config, fleet.clone(), &predictors);
+    let site = if config.segments.enabled {
+        Some(load_site(&config.segments.site)?)
+    } else {
+        None
+    };
+    let mut analyzers = Analyzers::new(config, fleet.clone(), &predictors, site.as_ref());
     let mut rows = RowCounts::default();
     let mut counts = vec![TruckCounts::default(); fleet.len()];
     let mut alerts_by_kind: BTreeMap<String, u64> = BTreeMap::new();
@@ -194,6 +214,20 @@ pub fn replay(
         analyzers: &analyzers,
         fleet: &fleet,
     });
+    let segments = analyzers
+        .segments
+        .as_ref()
+        .map(|s| s.report())
+        .unwrap_or_default();
+    if analyzers.segments.is_some() {
+        let seg_path = out.join("segments.json");
+        let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
+        std::fs::write(&seg_path, format!("{text}\n")).map_err(out_err(&seg_path))?;
+        let geo_path = out.join("segments.geojson");
+        let geo =
+            serde_json::to_string(&crate::analyze::segments::geojson(&segments)).expect("geojson");
+        std::fs::write(&geo_path, format!("{geo}\n")).map_err(out_err(&geo_path))?;
+    }
     let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
     std::fs::write(&summary_path, format!("{summary_text}\n")).map_err(out_err(&summary_path))?;
     alerts.finish().map_err(out_err(&alerts_path))?;
@@ -214,6 +248,7 @@ pub fn replay(
     );
     Ok(ReplayOutputs {
         summary,
+        segments,
         alerts: alerts_path,
         summary_json: summary_path,
         recording,

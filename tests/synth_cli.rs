@@ -198,6 +198,47 @@ fn replay_alerts_point_at_the_planted_trucks_and_segments() {
         over_heavy.iter().min() > over_normal.iter().max(),
         "heavy {over_heavy:?} vs normal {over_normal:?}"
     );
+    // Segment roughness estimates follow the planted roughness: correlate log G(n0) estimated over the
+    // replay with the mean of the hourly truth per segment (one day, so one window per segment).
+    let segs: Vec<Value> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let mut truth_g: HashMap<u64, (f64, f64)> = HashMap::new();
+    for r in csv::Reader::from_path(dir.join("truth/roughness.csv"))
+        .unwrap()
+        .records()
+    {
+        let r = r.unwrap();
+        let e = truth_g.entry(r[1].parse().unwrap()).or_insert((0.0, 0.0));
+        e.0 += r[2].parse::<f64>().unwrap();
+        e.1 += 1.0;
+    }
+    let pairs: Vec<(f64, f64)> = segs
+        .iter()
+        .filter(|s| s["passes"].as_u64().unwrap() >= 20 && !s["g_n0_est_m3"].is_null())
+        .map(|s| {
+            let (sum, n) = truth_g[&s["segment"].as_u64().unwrap()];
+            ((sum / n).ln(), s["g_n0_est_m3"].as_f64().unwrap().ln())
+        })
+        .collect();
+    assert!(pairs.len() > 30, "{} segments with traffic", pairs.len());
+    let n = pairs.len() as f64;
+    let (mx, my) = (
+        pairs.iter().map(|p| p.0).sum::<f64>() / n,
+        pairs.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let cov: f64 = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / n;
+    let (vx, vy) = (
+        pairs.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>() / n,
+        pairs.iter().map(|p| (p.1 - my).powi(2)).sum::<f64>() / n,
+    );
+    let corr = cov / (vx * vy).sqrt();
+    assert!(corr > 0.7, "log G estimate vs truth correlation {corr}");
+    assert!(
+        (my - mx).abs() < 0.7,
+        "estimate/truth mean log ratio {}",
+        my - mx
+    );
+    assert!(out.join("segments.geojson").exists());
     // Rough road: most alerts on segments rougher than the fleet-traffic average.
     let score = Command::new("python3")
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/score_synth.py"))

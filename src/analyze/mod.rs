@@ -8,6 +8,7 @@ pub mod exceedance;
 pub mod mlr;
 pub mod payload;
 pub mod rough_road;
+pub mod segments;
 pub mod stats;
 pub mod torsion;
 
@@ -29,13 +30,21 @@ pub struct Analyzers {
     pub rough_road: rough_road::RoughRoadAnalyzer,
     pub payload: payload::PayloadAnalyzer,
     pub mlr: mlr::MlrAnalyzer,
+    /// Present when segments are enabled (config `[segments]`).
+    pub segments: Option<segments::SegmentAnalyzer>,
     derived: Vec<Derived>,
 }
 
 impl Analyzers {
     /// `predictors`: the MLR predictors in force (config's, possibly overridden by fitted files).
-    pub fn new(config: &Config, fleet: Arc<Fleet>, predictors: &[Predictor]) -> Analyzers {
+    pub fn new(
+        config: &Config,
+        fleet: Arc<Fleet>,
+        predictors: &[Predictor],
+        site: Option<&crate::synth::site::Site>,
+    ) -> Analyzers {
         Analyzers {
+            segments: site.map(|s| segments::SegmentAnalyzer::new(config, s, &fleet)),
             mlr: mlr::MlrAnalyzer::new(config, &fleet, predictors),
             torsion: torsion::TorsionAnalyzer::new(&config.thresholds, fleet.len()),
             dfc: dfc::DfcAnalyzer::new(fleet.len()),
@@ -53,6 +62,7 @@ impl Analyzers {
     /// Feed one batch; events that ended go to `events`. Returns the derived metrics of the batch, one per
     /// sample, for the recorder.
     pub fn feed(&mut self, batch: &[StrutSample], events: &mut Vec<Event>) -> &[Derived] {
+        let first_new = events.len();
         self.derived.clear();
         self.derived.extend(
             batch
@@ -64,14 +74,26 @@ impl Analyzers {
         self.dfc.feed(batch, &self.derived);
         self.payload.feed(batch, &self.derived, &self.fleet, events);
         self.mlr.feed(batch, &self.fleet, events);
+        if let Some(seg) = &mut self.segments {
+            seg.feed(batch, &self.derived, &self.fleet);
+            for e in &events[first_new..] {
+                seg.on_event(e);
+            }
+        }
         &self.derived
     }
 
     /// End of input: close every open event.
     pub fn finish(&mut self, events: &mut Vec<Event>) {
+        let first_new = events.len();
         self.rough_road.finish(events);
         self.torsion.finish(events);
         self.payload.finish(&self.fleet, events);
         self.mlr.finish(&self.fleet, events);
+        if let Some(seg) = &mut self.segments {
+            for e in &events[first_new..] {
+                seg.on_event(e);
+            }
+        }
     }
 }

@@ -44,6 +44,7 @@ pub struct Config {
     pub log: LogFormat,
     pub recording: Recording,
     pub mlr: Mlr,
+    pub segments: Segments,
     /// Truck model name -> multibody model data (only models with data can be simulated).
     pub dynamics: BTreeMap<String, crate::models::mbd::trucks::TruckDynamics>,
     /// Road section name -> layer stack.
@@ -188,6 +189,17 @@ pub struct Columns {
 pub struct Recording {
     pub enabled: bool,
     pub zstd_level: u32,
+}
+
+/// Haul-road segments (docs/CONFIG.md `[segments]`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Segments {
+    pub enabled: bool,
+    pub site: String,
+    pub max_distance_m: f64,
+    pub window_h: f64,
+    pub grading_g_n0_m3: f64,
 }
 
 /// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
@@ -454,6 +466,15 @@ impl Config {
                     &key("rated_payload_t"),
                     "must be less than the gross machine weight gmw_t".into(),
                 ));
+            }
+        }
+        for (key, v) in [
+            ("segments.max_distance_m", self.segments.max_distance_m),
+            ("segments.window_h", self.segments.window_h),
+            ("segments.grading_g_n0_m3", self.segments.grading_g_n0_m3),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
             }
         }
         let m = &self.mlr;

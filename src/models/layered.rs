@@ -307,6 +307,10 @@ impl Solver {
         let g_kpa = layer.e_mpa * 1000.0 / (2.0 * (1.0 + nu));
         let mut out = Response::default();
         for load in loads {
+            debug_assert!(
+                (load.radius_m - self.radius_m).abs() < 1e-9,
+                "the solver is prepared for one load radius"
+            );
             let (dx, dy) = (x - load.x_m, y - load.y_m);
             let r = (dx * dx + dy * dy).sqrt();
             let (mut w, mut sz, mut trz, mut sr, mut st) = (0.0, 0.0, 0.0, 0.0, 0.0);

@@ -8,7 +8,6 @@
 //! disk (one file per truck per day, as VIMS exports come) with the ground truth beside it. Deterministic:
 //! the same seed gives byte-identical files.
 
-pub mod response;
 pub mod site;
 
 use std::cmp::Reverse;
@@ -19,9 +18,9 @@ use std::path::{Path, PathBuf};
 
 use crate::config::Config;
 use crate::gen_log::{civil_add_days, Rng, HEADER};
+use crate::models::mbd::response::{self, Response};
 use crate::models::mbd::trucks::{build, Loading, TruckKind};
 use crate::models::road_profile::RoadClass;
-use response::Response;
 use site::{Route, Site};
 
 /// 30 ft between VIMS samples.

@@ -11,6 +11,7 @@
 //! positive in compression, is −(k δ + c δ̇).
 
 pub mod newmark;
+pub mod response;
 pub mod trucks;
 
 use nalgebra::{DMatrix, DVector};

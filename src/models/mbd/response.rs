@@ -1,14 +1,12 @@
-//! Strut-force response library: the multibody full truck driven once over a long reference road per truck
+//! Strut-force response library (used by `haulmon synth` and the segment roughness estimate): the multibody full truck driven once over a long reference road per truck
 //! model, load state and speed band. The truck is linear while its tires stay on the road, so the dynamic
 //! strut force on a road of roughness G(n0) is the reference response scaled by sqrt(G / G_ref), and at a
 //! payload between empty and rated it is interpolated between the two. A truck reads the library at its own
 //! odometer, so successive samples come from one continuous ride. (Tire lift-off on very rough segments is
 //! not captured by the scaling; the reference road is class D, where tires stay in contact.)
 
+use super::trucks::{build, run, Loading, RoadSection, RunSpec, TruckDynamics, TruckKind};
 use crate::config::{Config, TruckModel};
-use crate::models::mbd::trucks::{
-    build, run, Loading, RoadSection, RunSpec, TruckDynamics, TruckKind,
-};
 use crate::models::road_profile::{generate, ProfileSpec, RoadClass};
 
 /// Speed bands of the library, km/h.
@@ -114,7 +112,52 @@ pub fn reference_g() -> f64 {
     REFERENCE.g_n0_m3()
 }
 
-/// Libraries for the truck models in use (one per distinct model), built from the config.
+/// Mean squares of the reference ride's dynamic strut pressures, for the roughness calibration: per
+/// speed band, summed over the four struts, the empty (e) and rated (l) series' mean squares and their cross
+/// term, so that for a payload fraction w (dynamic = e + w (l − e)) the mean square is
+/// (1−w)² ee + 2 w (1−w) el + w² ll without touching the series again.
+#[derive(Debug, Clone)]
+pub struct ReferenceMeanSquares {
+    /// [band] -> (ee, el, ll), kPa².
+    bands: Vec<(f64, f64, f64)>,
+}
+
+impl ReferenceMeanSquares {
+    pub fn new(lib: &Response, areas_m2: &[f64; 4]) -> ReferenceMeanSquares {
+        let bands = (0..SPEED_BANDS_KMH.len())
+            .map(|band| {
+                let (e, l) = (&lib.dynamic_kn[0][band], &lib.dynamic_kn[1][band]);
+                let (mut ee, mut el, mut ll) = (0.0, 0.0, 0.0);
+                for k in 0..4 {
+                    let n = e[k].len().max(1) as f64;
+                    let a2 = areas_m2[k] * areas_m2[k];
+                    for (x, y) in e[k].iter().zip(&l[k]) {
+                        let (x, y) = (*x as f64, *y as f64);
+                        ee += x * x / a2 / n;
+                        el += x * y / a2 / n;
+                        ll += y * y / a2 / n;
+                    }
+                }
+                (ee, el, ll)
+            })
+            .collect();
+        ReferenceMeanSquares { bands }
+    }
+
+    /// Reference mean square (kPa², four struts summed) at `kmh`, loaded at payload fraction `p` or empty.
+    pub fn at(&self, kmh: f64, loaded: bool, p: f64) -> f64 {
+        let band = SPEED_BANDS_KMH
+            .iter()
+            .enumerate()
+            .min_by(|a, b| (a.1 - kmh).abs().total_cmp(&(b.1 - kmh).abs()))
+            .map_or(0, |(i, _)| i);
+        let w = if loaded { p } else { 0.0 };
+        let (ee, el, ll) = self.bands[band];
+        (1.0 - w) * (1.0 - w) * ee + 2.0 * w * (1.0 - w) * el + w * w * ll
+    }
+}
+
+/// The library for one truck model, built from the config.
 pub fn library_for(
     config: &Config,
     model: &str,
