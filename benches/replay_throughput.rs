@@ -3,8 +3,9 @@
 //! Run: `cargo bench --bench replay_throughput` (env `HAULMON_BENCH_ROWS`, default 10,000,000).
 //! Prints, for one generated log:
 //!   - csv alone: `csv::Reader::read_byte_record` over every record (no field parsing) — the baseline;
-//!   - replay without the MCAP recording, and replay with it, in-process on one thread (zstd may use
-//!     its own workers inside the MCAP writer), as samples/s and as a ratio to the baseline;
+//!   - replay without the MCAP recording and segments, without the recording, and with everything, in
+//!     process (analysis on one thread, the recorder on a second), as samples/s and as a ratio to the
+//!     baseline;
 //!   - peak RSS of the `haulmon replay` binary on 1/10 of the rows and on all of them (flat memory check).
 
 use std::path::{Path, PathBuf};
@@ -78,9 +79,10 @@ fn csv_alone(path: &Path) -> (u64, f64) {
     (n, t.elapsed().as_secs_f64())
 }
 
-fn replay_once(path: &Path, out: &Path, recording: bool) -> (u64, f64) {
+fn replay_once(path: &Path, out: &Path, recording: bool, segments: bool) -> (u64, f64) {
     let mut config = Config::default();
     config.recording.enabled = recording;
+    config.segments.enabled = segments;
     let t = Instant::now();
     let o = replay(
         &config,
@@ -157,25 +159,22 @@ fn main() {
         "csv alone            {:>10.0} rows/s  ({t_csv:.2} s)  baseline",
         csv_rate
     );
-    for recording in [false, true] {
-        let out = dir.path().join(format!("out_{recording}"));
-        let (n, secs) = replay_once(&path, &out, recording);
+    for (label, recording, segments) in [
+        ("recording off, segments off", false, false),
+        ("recording off, segments on ", false, true),
+        ("recording on,  segments on ", true, true),
+    ] {
+        let out = dir.path().join(format!("out_{recording}_{segments}"));
+        let (n, secs) = replay_once(&path, &out, recording, segments);
         let rate = n as f64 / secs;
         println!(
-            "replay, recording {:<5} {:>10.0} samples/s ({secs:.2} s)  {:.0} % of csv alone",
-            if recording { "on" } else { "off" },
+            "replay, {label} {:>10.0} samples/s ({secs:.2} s)  {:.0} % of csv alone",
             rate,
             100.0 * rate / csv_rate
         );
         if recording {
-            let mcap = std::fs::metadata(out.join("recording.mcap"))
-                .map(|m| m.len())
-                .unwrap_or(0);
-            println!(
-                "  recording.mcap {:.0} MB ({:.0} bytes/sample)",
-                mcap as f64 / 1e6,
-                mcap as f64 / n as f64
-            );
+            let mcap = std::fs::metadata(out.join("recording.mcap")).map(|m| m.len()).unwrap_or(0);
+            println!("  recording.mcap {:.0} MB ({:.0} bytes/sample)", mcap as f64 / 1e6, mcap as f64 / n as f64);
         }
         std::fs::remove_dir_all(&out).ok();
     }

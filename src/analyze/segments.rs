@@ -7,7 +7,7 @@
 //! load state and speed band; a sample's ratio r = Σ dynamic² / reference is an estimate of G / G_D, and a
 //! segment's G(n0) estimate is G_D x mean(r) with a standard error from the spread of r over its passes.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::BTreeSet;
 
 use serde::Serialize;
 
@@ -31,10 +31,14 @@ pub struct SegmentDef {
     pub length_m: f64,
 }
 
-/// Segments and a grid index over them for fast nearest-segment lookups.
+/// Segments and a dense grid index over them for fast nearest-segment lookups (one cell list per
+/// `cell_m` square over the routes' bounding box).
 pub struct SegmentMap {
     pub defs: Vec<SegmentDef>,
-    grid: HashMap<(i64, i64), Vec<usize>>,
+    cells: Vec<Vec<usize>>,
+    origin: [f64; 2],
+    nx: usize,
+    ny: usize,
     cell_m: f64,
     gate_m: f64,
 }
@@ -71,38 +75,39 @@ impl SegmentMap {
             first += r.segments;
         }
         let cell_m = site.segment_length_m.max(gate_m);
-        let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
         for d in &defs {
-            let (x0, x1) = (
-                d.start[0].min(d.end[0]) - gate_m,
-                d.start[0].max(d.end[0]) + gate_m,
-            );
-            let (y0, y1) = (
-                d.start[1].min(d.end[1]) - gate_m,
-                d.start[1].max(d.end[1]) + gate_m,
-            );
-            for cx in (x0 / cell_m).floor() as i64..=(x1 / cell_m).floor() as i64 {
-                for cy in (y0 / cell_m).floor() as i64..=(y1 / cell_m).floor() as i64 {
-                    grid.entry((cx, cy)).or_default().push(d.segment);
+            for p in [d.start, d.end] {
+                for i in 0..2 {
+                    lo[i] = lo[i].min(p[i] - gate_m);
+                    hi[i] = hi[i].max(p[i] + gate_m);
                 }
             }
         }
-        SegmentMap {
-            defs,
-            grid,
-            cell_m,
-            gate_m,
+        let nx = (((hi[0] - lo[0]) / cell_m).ceil() as usize).max(1);
+        let ny = (((hi[1] - lo[1]) / cell_m).ceil() as usize).max(1);
+        let mut cells = vec![Vec::new(); nx * ny];
+        for d in &defs {
+            let (x0, x1) = (d.start[0].min(d.end[0]) - gate_m, d.start[0].max(d.end[0]) + gate_m);
+            let (y0, y1) = (d.start[1].min(d.end[1]) - gate_m, d.start[1].max(d.end[1]) + gate_m);
+            let cx = |x: f64| (((x - lo[0]) / cell_m).floor().max(0.0) as usize).min(nx - 1);
+            let cy = |y: f64| (((y - lo[1]) / cell_m).floor().max(0.0) as usize).min(ny - 1);
+            for ix in cx(x0)..=cx(x1) {
+                for iy in cy(y0)..=cy(y1) {
+                    cells[iy * nx + ix].push(d.segment);
+                }
+            }
         }
+        SegmentMap { defs, cells, origin: lo, nx, ny, cell_m, gate_m }
     }
 
     /// The nearest segment within the distance gate.
     pub fn locate(&self, x: f64, y: f64) -> Option<usize> {
-        let key = (
-            (x / self.cell_m).floor() as i64,
-            (y / self.cell_m).floor() as i64,
-        );
-        self.grid
-            .get(&key)?
+        let (fx, fy) = ((x - self.origin[0]) / self.cell_m, (y - self.origin[1]) / self.cell_m);
+        if !(fx >= 0.0 && fy >= 0.0) || fx as usize >= self.nx || fy as usize >= self.ny {
+            return None;
+        }
+        self.cells[fy as usize * self.nx + fx as usize]
             .iter()
             .map(|&s| {
                 (
@@ -171,8 +176,9 @@ pub struct SegmentAnalyzer {
     map: SegmentMap,
     window_ms: i64,
     grading_g: f64,
-    /// [segment] -> window index -> aggregates.
-    windows: Vec<BTreeMap<i64, Window>>,
+    /// [segment] -> (window index, aggregates), in window order (samples arrive in time order per truck
+    /// and nearly so across trucks; an out-of-order window is found by search).
+    windows: Vec<Vec<(i64, Window)>>,
     /// Per truck: (segment, time) of the last mapped sample, to count passes.
     last: Vec<Option<(usize, i64)>>,
     /// Per truck model: the calibration, built on first use.
@@ -209,6 +215,20 @@ pub struct SegmentReport {
     pub windows: Vec<SegmentWindowReport>,
 }
 
+fn window_mut(list: &mut Vec<(i64, Window)>, key: i64) -> &mut Window {
+    let pos = match list.last() {
+        Some((k, _)) if *k == key => list.len() - 1,
+        _ => match list.binary_search_by_key(&key, |(k, _)| *k) {
+            Ok(i) => i,
+            Err(i) => {
+                list.insert(i, (key, Window::default()));
+                i
+            }
+        },
+    };
+    &mut list[pos].1
+}
+
 impl SegmentAnalyzer {
     pub fn new(config: &Config, site: &Site, fleet: &Fleet) -> SegmentAnalyzer {
         let s = &config.segments;
@@ -218,7 +238,7 @@ impl SegmentAnalyzer {
             map,
             window_ms: (s.window_h * 3_600_000.0) as i64,
             grading_g: s.grading_g_n0_m3,
-            windows: vec![BTreeMap::new(); n],
+            windows: vec![Vec::new(); n],
             last: vec![None; fleet.len()],
             calibration: (0..fleet.models.len()).map(|_| None).collect(),
             config: config.clone(),
@@ -283,9 +303,7 @@ impl SegmentAnalyzer {
                     measured / reference.max(1e-9)
                 })
             };
-            let w = self.windows[seg]
-                .entry(s.time_ms.div_euclid(self.window_ms))
-                .or_default();
+            let w = window_mut(&mut self.windows[seg], s.time_ms.div_euclid(self.window_ms));
             w.samples += 1;
             w.speed_sum += kmh;
             if new_pass {
@@ -317,9 +335,7 @@ impl SegmentAnalyzer {
         let Some(seg) = self.map.locate(x_m, y_m) else {
             return;
         };
-        let w = self.windows[seg]
-            .entry(e.peak_ms.div_euclid(self.window_ms))
-            .or_default();
+        let w = window_mut(&mut self.windows[seg], e.peak_ms.div_euclid(self.window_ms));
         match e.kind {
             EventKind::RoughRoad => w.rough_events += 1,
             EventKind::Rack | EventKind::Pitch | EventKind::Roll => w.torsion_events += 1,
@@ -336,7 +352,7 @@ impl SegmentAnalyzer {
             .filter(|(_, w)| !w.is_empty())
             .map(|(def, windows)| {
                 let mut all = Window::default();
-                for w in windows.values() {
+                for (_, w) in windows {
                     all.merge(w);
                 }
                 let (g, se) = all.roughness(g_ref);
