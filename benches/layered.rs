@@ -5,36 +5,17 @@
 use std::time::Instant;
 
 use haulmon::config::Config;
-use haulmon::models::layered::{Bottom, CircularLoad, Layer, LayeredSystem, Solver};
+use haulmon::models::layered::{Bottom, CircularLoad, Solver};
 
 fn main() {
     let c = Config::default();
-    let layers: Vec<Layer> = c.road_sections["seed"]
-        .layers
-        .iter()
-        .map(|l| Layer {
-            e_mpa: l.e_mpa,
-            poisson: l.poisson,
-            thickness_m: l.thickness_m,
-        })
-        .collect();
+    let system = haulmon::road::layered_system(&c.road_sections["seed"], Bottom::HalfSpace);
     let a = 0.631;
     let reps = 20;
     let t = Instant::now();
     let mut solver = None;
     for _ in 0..reps {
-        solver = Some(
-            Solver::new(
-                LayeredSystem {
-                    layers: layers.clone(),
-                    bottom: Bottom::HalfSpace,
-                },
-                a,
-                2.6,
-                1e-3,
-            )
-            .unwrap(),
-        );
+        solver = Some(Solver::new(system.clone(), a, 2.6, 1e-3).unwrap());
     }
     let prep = t.elapsed().as_secs_f64() / reps as f64;
     let solver = solver.unwrap();

@@ -173,8 +173,14 @@ fn main() {
             100.0 * rate / csv_rate
         );
         if recording {
-            let mcap = std::fs::metadata(out.join("recording.mcap")).map(|m| m.len()).unwrap_or(0);
-            println!("  recording.mcap {:.0} MB ({:.0} bytes/sample)", mcap as f64 / 1e6, mcap as f64 / n as f64);
+            let mcap = std::fs::metadata(out.join("recording.mcap"))
+                .map(|m| m.len())
+                .unwrap_or(0);
+            println!(
+                "  recording.mcap {:.0} MB ({:.0} bytes/sample)",
+                mcap as f64 / 1e6,
+                mcap as f64 / n as f64
+            );
         }
         std::fs::remove_dir_all(&out).ok();
     }

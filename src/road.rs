@@ -60,6 +60,23 @@ pub struct RoadReport {
     pub strain_ratio: f64,
 }
 
+/// The layered elastic system of a road section (its layers' moduli, Poisson ratios and thicknesses).
+pub fn layered_system(
+    section: &crate::models::mbd::trucks::RoadSection,
+    bottom: Bottom,
+) -> LayeredSystem {
+    let layers = section
+        .layers
+        .iter()
+        .map(|l| Layer {
+            e_mpa: l.e_mpa,
+            poisson: l.poisson,
+            thickness_m: l.thickness_m,
+        })
+        .collect();
+    LayeredSystem { layers, bottom }
+}
+
 pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadReport, String> {
     let section = config
         .road_sections
@@ -82,23 +99,14 @@ pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadReport, String> {
     }
     // Contact patch: a circle carrying the load at the inflation pressure.
     let radius = (load_kn / (std::f64::consts::PI * o.inflation_kpa)).sqrt();
-    let layers: Vec<Layer> = section
-        .layers
-        .iter()
-        .map(|l| Layer {
-            e_mpa: l.e_mpa,
-            poisson: l.poisson,
-            thickness_m: l.thickness_m,
-        })
-        .collect();
-    let system = LayeredSystem {
-        layers,
-        bottom: if o.rigid_bottom {
+    let system = layered_system(
+        section,
+        if o.rigid_bottom {
             Bottom::Rigid
         } else {
             Bottom::HalfSpace
         },
-    };
+    );
     let spacing = o.dual_spacing_m.unwrap_or(0.0);
     let solver = Solver::new(system, radius, spacing + 1.0, 1e-3)?;
     let mut loads = vec![CircularLoad {

@@ -88,8 +88,14 @@ impl SegmentMap {
         let ny = (((hi[1] - lo[1]) / cell_m).ceil() as usize).max(1);
         let mut cells = vec![Vec::new(); nx * ny];
         for d in &defs {
-            let (x0, x1) = (d.start[0].min(d.end[0]) - gate_m, d.start[0].max(d.end[0]) + gate_m);
-            let (y0, y1) = (d.start[1].min(d.end[1]) - gate_m, d.start[1].max(d.end[1]) + gate_m);
+            let (x0, x1) = (
+                d.start[0].min(d.end[0]) - gate_m,
+                d.start[0].max(d.end[0]) + gate_m,
+            );
+            let (y0, y1) = (
+                d.start[1].min(d.end[1]) - gate_m,
+                d.start[1].max(d.end[1]) + gate_m,
+            );
             let cx = |x: f64| (((x - lo[0]) / cell_m).floor().max(0.0) as usize).min(nx - 1);
             let cy = |y: f64| (((y - lo[1]) / cell_m).floor().max(0.0) as usize).min(ny - 1);
             for ix in cx(x0)..=cx(x1) {
@@ -98,12 +104,23 @@ impl SegmentMap {
                 }
             }
         }
-        SegmentMap { defs, cells, origin: lo, nx, ny, cell_m, gate_m }
+        SegmentMap {
+            defs,
+            cells,
+            origin: lo,
+            nx,
+            ny,
+            cell_m,
+            gate_m,
+        }
     }
 
     /// The nearest segment within the distance gate.
     pub fn locate(&self, x: f64, y: f64) -> Option<usize> {
-        let (fx, fy) = ((x - self.origin[0]) / self.cell_m, (y - self.origin[1]) / self.cell_m);
+        let (fx, fy) = (
+            (x - self.origin[0]) / self.cell_m,
+            (y - self.origin[1]) / self.cell_m,
+        );
         if !(fx >= 0.0 && fy >= 0.0) || fx as usize >= self.nx || fy as usize >= self.ny {
             return None;
         }

@@ -15,6 +15,15 @@ pub const SPEED_BANDS_KMH: [f64; 5] = [10.0, 20.0, 30.0, 40.0, 50.0];
 pub const STRIDE_M: f64 = 0.25;
 pub const REFERENCE: RoadClass = RoadClass::D;
 
+/// The speed band nearest to `kmh`.
+fn band_of(kmh: f64) -> usize {
+    SPEED_BANDS_KMH
+        .iter()
+        .enumerate()
+        .min_by(|a, b| (a.1 - kmh).abs().total_cmp(&(b.1 - kmh).abs()))
+        .map_or(0, |(i, _)| i)
+}
+
 pub struct Response {
     /// [state: 0 empty, 1 loaded][band] -> 4 struts x samples (dynamic strut force, kN).
     pub dynamic_kn: [Vec<[Vec<f32>; 4]>; 2],
@@ -89,11 +98,7 @@ impl Response {
     /// Dynamic strut forces (kN) at odometer `s_m`, speed `kmh`, payload fraction `p` (0 empty .. 1 rated,
     /// extrapolated beyond), roughness scale `scale` = sqrt(G / G_ref).
     pub fn at(&self, s_m: f64, kmh: f64, loaded: bool, p: f64, scale: f64) -> [f64; 4] {
-        let band = SPEED_BANDS_KMH
-            .iter()
-            .enumerate()
-            .min_by(|a, b| (a.1 - kmh).abs().total_cmp(&(b.1 - kmh).abs()))
-            .map_or(0, |(i, _)| i);
+        let band = band_of(kmh);
         let i = ((s_m / STRIDE_M) as usize) % self.samples.max(1);
         let e = &self.dynamic_kn[0][band];
         let l = &self.dynamic_kn[1][band];
@@ -146,11 +151,7 @@ impl ReferenceMeanSquares {
 
     /// Reference mean square (kPa², four struts summed) at `kmh`, loaded at payload fraction `p` or empty.
     pub fn at(&self, kmh: f64, loaded: bool, p: f64) -> f64 {
-        let band = SPEED_BANDS_KMH
-            .iter()
-            .enumerate()
-            .min_by(|a, b| (a.1 - kmh).abs().total_cmp(&(b.1 - kmh).abs()))
-            .map_or(0, |(i, _)| i);
+        let band = band_of(kmh);
         let w = if loaded { p } else { 0.0 };
         let (ee, el, ll) = self.bands[band];
         (1.0 - w) * (1.0 - w) * ee + 2.0 * w * (1.0 - w) * el + w * w * ll
