@@ -320,8 +320,7 @@ impl Solver {
                 if z > 0.0 && k * z > 45.0 {
                     break;
                 }
-                let (mut su, mut sw, mut ss, mut stt, mut sd1, mut sd3) =
-                    (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+                let (mut sw, mut ss, mut stt, mut sd1, mut sd3) = (0.0, 0.0, 0.0, 0.0, 0.0);
                 for j in 0..4 {
                     let c = p.c[4 * li + j];
                     if c == 0.0 {
@@ -329,14 +328,12 @@ impl Solver {
                     }
                     let d = basis(j, k, z, self.tops[li], self.bottoms[li]);
                     let q = uwst(d, nu);
-                    su += c * q[0];
                     sw += c * q[1];
                     ss += c * q[2];
                     stt += c * q[3];
                     sd1 += c * d[1];
                     sd3 += c * d[3];
                 }
-                let _ = su;
                 let load_t = p.weight;
                 let (b0, b1) = (j0(k * r), j1(k * r));
                 let b1_over = if r * k > 1e-9 { b1 / (k * r) } else { 0.5 };

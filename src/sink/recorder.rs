@@ -313,6 +313,7 @@ impl RecorderThread {
                             recorder.write_samples(&b, &d, &fleet)?;
                             b.clear();
                             d.clear();
+                            // The pipeline may have finished taking buffers; then they are just dropped.
                             let _ = back_tx.send((b, d));
                         }
                         RecorderMsg::Alert(a, start_ms) => recorder.write_alert(&a, start_ms)?,

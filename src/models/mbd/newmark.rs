@@ -63,7 +63,6 @@ pub struct Integrator<'m> {
     tires: Vec<(usize, usize)>,
     n: usize,
     n_in: usize,
-    scratch: Vec<f64>,
     /// Steps that needed a change of contact state, and active-set iterations that did not settle.
     pub contact_changes: u64,
     pub unsettled: u64,
@@ -120,7 +119,6 @@ impl<'m> Integrator<'m> {
             tires,
             n: model.n(),
             n_in: model.inputs.len(),
-            scratch: vec![0.0; model.n()],
             contact_changes: 0,
             unsettled: 0,
         }
@@ -225,6 +223,5 @@ impl<'m> Integrator<'m> {
             mask = wanted;
         }
         self.unsettled += 1;
-        let _ = &self.scratch;
     }
 }
