@@ -74,6 +74,7 @@ fn main() {
                 speed_mps: speed,
                 dt_s: dt,
                 record_every: 0,
+                stats: true,
             },
         );
         let secs = start.elapsed().as_secs_f64();
@@ -96,6 +97,7 @@ fn main() {
                     speed_mps: speed,
                     dt_s: dt,
                     record_every: 0,
+                    stats: true,
                 },
             );
             s.elapsed().as_secs_f64()

@@ -174,6 +174,7 @@ pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, Simul
             speed_mps: speed,
             dt_s: o.dt_s,
             record_every: o.record_every,
+            stats: true,
         },
     );
     // The half models carry half the truck on one side: their tires are full tires.

@@ -69,6 +69,7 @@ impl Response {
                         speed_mps: v,
                         dt_s: dt,
                         record_every: every,
+                        stats: false,
                     },
                 );
                 let series = res.series.expect("recorded");

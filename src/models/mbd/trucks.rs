@@ -595,6 +595,9 @@ pub struct RunSpec {
     pub dt_s: f64,
     /// Record a series every this many steps (0: none).
     pub record_every: usize,
+    /// Keep every step's forces for the summary statistics (false: statistics are empty, memory flat —
+    /// for callers that only want the series).
+    pub stats: bool,
 }
 
 /// Drive the model over `tracks` at constant speed from static equilibrium until the front reaches the end.
@@ -636,8 +639,11 @@ pub fn run(model: &Model, tracks: &TwoTracks, spec: &RunSpec) -> SimResult {
     let mut next = s.clone();
     let distance = (tracks.length_m() - back).max(0.0);
     let steps = (distance / spec.speed_mps / spec.dt_s).floor() as u64;
-    let mut tire_f: Vec<Vec<f64>> = vec![Vec::with_capacity(steps as usize); tire_elems.len()];
-    let mut strut_f: Vec<Vec<f64>> = vec![Vec::with_capacity(steps as usize); strut_elems.len()];
+    let keep = if spec.stats { steps as usize } else { 0 };
+    let mut tire_f: Vec<Vec<f64>> = vec![Vec::with_capacity(keep); tire_elems.len()];
+    let mut strut_f: Vec<Vec<f64>> = vec![Vec::with_capacity(keep); strut_elems.len()];
+    let mut last_tire = vec![0.0; tire_elems.len()];
+    let mut last_strut = vec![0.0; strut_elems.len()];
     let mut airborne = vec![0u64; tire_elems.len()];
     let mut series = (spec.record_every > 0).then(Series::default);
     if let Some(se) = &mut series {
@@ -656,19 +662,27 @@ pub fn run(model: &Model, tracks: &TwoTracks, spec: &RunSpec) -> SimResult {
                 airborne[k] += 1;
                 0.0
             };
-            tire_f[k].push(f / 1000.0);
+            last_tire[k] = f / 1000.0;
         }
         for (k, &ei) in strut_elems.iter().enumerate() {
-            strut_f[k].push(model.element_force(&model.elements[ei], &s.z, &s.v, &u, &ud) / 1000.0);
+            last_strut[k] = model.element_force(&model.elements[ei], &s.z, &s.v, &u, &ud) / 1000.0;
+        }
+        if spec.stats {
+            for (k, f) in last_tire.iter().enumerate() {
+                tire_f[k].push(*f);
+            }
+            for (k, f) in last_strut.iter().enumerate() {
+                strut_f[k].push(*f);
+            }
         }
         if let Some(se) = &mut series {
             if step as usize % spec.record_every == 0 {
                 se.time_s.push(t);
-                for k in 0..tire_f.len() {
-                    se.tire_force_kn[k].push(*tire_f[k].last().unwrap_or(&0.0));
+                for (k, f) in last_tire.iter().enumerate() {
+                    se.tire_force_kn[k].push(*f);
                 }
-                for k in 0..strut_f.len() {
-                    se.strut_force_kn[k].push(*strut_f[k].last().unwrap_or(&0.0));
+                for (k, f) in last_strut.iter().enumerate() {
+                    se.strut_force_kn[k].push(*f);
                 }
             }
         }
@@ -1159,6 +1173,7 @@ mod tests {
                     speed_mps: 15.0,
                     dt_s: 5e-4,
                     record_every: 0,
+                    stats: true,
                 },
             );
             assert!(
@@ -1205,6 +1220,7 @@ mod tests {
                     speed_mps: 5.0,
                     dt_s: 1e-3,
                     record_every: 0,
+                    stats: true,
                 },
             )
         };
@@ -1276,6 +1292,7 @@ mod tests {
                     speed_mps: 57.0 / 3.6,
                     dt_s: 5e-4,
                     record_every: 0,
+                    stats: true,
                 },
             );
             // DFC against the rated static load (the seed's eq 3.80 denominators are at rated payload).
