@@ -10,6 +10,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use crate::synth::site::{Route, RouteSpec};
+
 /// SplitMix64: a tiny, well-tested generator; enough for synthetic noise and reproducible across platforms.
 pub struct Rng(u64);
 
@@ -141,53 +143,27 @@ pub const HEADER: &str = "site_code,local_time,equipment_id,service_hours,payloa
 /// Distance between VIMS samples: 30 ft.
 const SAMPLE_SPACING_M: f64 = 9.144;
 
-struct Route {
-    /// Haul route as a closed polyline on the mine grid (loading point at the start, dump half way).
-    points: Vec<(f64, f64, f64)>,
-    cumulative: Vec<f64>,
-}
-
-impl Route {
-    fn new() -> Route {
-        // A pit ramp and a surface road: 4.2 km one way, 80 m of descent into the pit.
-        let points: Vec<(f64, f64, f64)> = vec![
-            (1000.0, 500.0, 1520.0),
-            (1600.0, 520.0, 1540.0),
-            (2100.0, 900.0, 1570.0),
-            (2600.0, 1500.0, 1600.0),
-            (3300.0, 1650.0, 1600.0),
-            (4000.0, 1700.0, 1600.0),
-        ];
-        let mut cumulative = vec![0.0];
-        for w in points.windows(2) {
-            let d = ((w[1].0 - w[0].0).powi(2) + (w[1].1 - w[0].1).powi(2)).sqrt();
-            cumulative.push(cumulative.last().unwrap() + d);
-        }
-        Route { points, cumulative }
-    }
-    fn length(&self) -> f64 {
-        *self.cumulative.last().unwrap()
-    }
-    fn at(&self, s: f64) -> (f64, f64, f64) {
-        let s = s.clamp(0.0, self.length());
-        let i = self
-            .cumulative
-            .partition_point(|&c| c <= s)
-            .clamp(1, self.points.len() - 1);
-        let (a, b) = (self.points[i - 1], self.points[i]);
-        let f = (s - self.cumulative[i - 1]) / (self.cumulative[i] - self.cumulative[i - 1]);
-        (
-            a.0 + f * (b.0 - a.0),
-            a.1 + f * (b.1 - a.1),
-            a.2 + f * (b.2 - a.2),
-        )
-    }
+/// The generator's haul route: a pit ramp and a surface road, 4.2 km one way, 80 m of descent into the pit.
+fn route() -> Route {
+    let spec = RouteSpec {
+        name: "gen-log".into(),
+        section: None,
+        points: vec![
+            [1000.0, 500.0, 1520.0],
+            [1600.0, 520.0, 1540.0],
+            [2100.0, 900.0, 1570.0],
+            [2600.0, 1500.0, 1600.0],
+            [3300.0, 1650.0, 1600.0],
+            [4000.0, 1700.0, 1600.0],
+        ],
+    };
+    Route::new(&spec, "", 50.0, 0)
 }
 
 /// Write the logs for `spec` into `dir`; returns the files written and the number of data rows.
 pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u64)> {
     std::fs::create_dir_all(dir)?;
-    let route = Route::new();
+    let route = route();
     let mut files = Vec::new();
     let mut rows = 0;
     for (ti, gt) in spec.trucks.iter().enumerate() {
@@ -227,7 +203,7 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
                     (rated * (0.97 + 0.06 * rng.normal())).clamp(0.6 * rated, 1.35 * rated);
                 for loaded in [true, false] {
                     let mut s = 0.0;
-                    while s < route.length() && t_s < end_s {
+                    while s < route.length_m() && t_s < end_s {
                         let grade_slow = if loaded { 0.8 } else { 1.0 };
                         let speed_kmh = (grade_slow * (38.0 + 8.0 * rng.normal())).clamp(8.0, 60.0);
                         let gear = ((speed_kmh / 9.0).ceil() as i32).clamp(1, 6);
@@ -269,10 +245,10 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
                         for v in p.iter_mut() {
                             *v = v.max(150.0);
                         }
-                        let (x, y, z) = if loaded {
+                        let ([x, y, z], _) = if loaded {
                             route.at(s)
                         } else {
-                            route.at(route.length() - s)
+                            route.at(route.length_m() - s)
                         };
                         let secs = t_s.floor() as i64;
                         let millis = ((t_s - secs as f64) * 1000.0).floor() as i64;

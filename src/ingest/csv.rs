@@ -12,7 +12,7 @@ use std::sync::Arc;
 use csv::ByteRecord;
 
 use super::reject::RejectReason;
-use super::timestamp::{TimestampError, TimestampParser};
+use super::timestamp::{trim, TimestampError, TimestampParser};
 use crate::config::Config;
 use crate::fleet::Fleet;
 use crate::sample::{LoadState, PositionKind, StrutSample};
@@ -461,18 +461,6 @@ impl LogReader {
             _reserved: 0,
         })
     }
-}
-
-fn trim(s: &[u8]) -> &[u8] {
-    let start = s
-        .iter()
-        .position(|b| !b.is_ascii_whitespace())
-        .unwrap_or(s.len());
-    let end = s
-        .iter()
-        .rposition(|b| !b.is_ascii_whitespace())
-        .map_or(start, |e| e + 1);
-    &s[start..end]
 }
 
 fn lossy(s: &[u8]) -> String {

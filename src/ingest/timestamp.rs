@@ -77,7 +77,8 @@ struct Civil {
     explicit_offset_s: Option<i64>,
 }
 
-fn trim(s: &[u8]) -> &[u8] {
+/// `s` without leading and trailing ASCII whitespace.
+pub(crate) fn trim(s: &[u8]) -> &[u8] {
     let start = s
         .iter()
         .position(|b| !b.is_ascii_whitespace())
