@@ -53,6 +53,8 @@ fn main() {
         "road: 1 km class D, 2000 harmonics, 0.05 m grid, generated in {:.2} s",
         t_road
     );
+    // The half model's run doubles as the end-to-end figure with the road generation.
+    let mut half_secs = 0.0;
     for (name, kind) in [
         ("half (18 DOF)", TruckKind::Half),
         (
@@ -78,6 +80,9 @@ fn main() {
             },
         );
         let secs = start.elapsed().as_secs_f64();
+        if kind == TruckKind::Half {
+            half_secs = secs;
+        }
         let rate = res.steps as f64 / secs;
         let bare = bare_matvec_steps_per_s(n);
         println!(
@@ -87,20 +92,6 @@ fn main() {
     }
     println!(
         "1 km end to end (road + half model): {:.2} s",
-        t_road + {
-            let model = build(TruckKind::Half, t, d, r, &load);
-            let s = Instant::now();
-            run(
-                &model,
-                &tracks,
-                &RunSpec {
-                    speed_mps: speed,
-                    dt_s: dt,
-                    record_every: 0,
-                    stats: true,
-                },
-            );
-            s.elapsed().as_secs_f64()
-        }
+        t_road + half_secs
     );
 }
