@@ -166,9 +166,33 @@ enum Command {
         /// A rigid base under the last layer instead of an elastic half-space.
         #[arg(long)]
         rigid_bottom: bool,
-        /// Only `layered` is built so far.
+        /// layered (Burmister), fe-elastic or fe-mc (3-D finite elements, elastic or Mohr-Coulomb).
         #[arg(long, default_value = "layered")]
         method: String,
+        /// Finite-element mesh: coarse, medium or fine (0.6 / 0.3 / 0.15 m elements under the tire).
+        #[arg(long, default_value = "medium")]
+        mesh: String,
+        /// Finite elements: the road block modelled, length along the road and width, m.
+        #[arg(long, default_value_t = 100.0)]
+        length_m: f64,
+        #[arg(long, default_value_t = 15.0)]
+        width_m: f64,
+        /// Finite elements: far sides and bottom `fixed` (seed 5.7) or on `rollers`.
+        #[arg(long, default_value = "fixed")]
+        sides: String,
+        /// Finite elements: contact patch `circle` or `rectangle`.
+        #[arg(long, default_value = "circle")]
+        patch: String,
+        /// Finite elements: linear solver `auto`, `cholesky` or `pcg`.
+        #[arg(long, default_value = "auto")]
+        solver: String,
+        /// Finite elements: write the field as a VTK unstructured grid (.vtu) for ParaView.
+        #[arg(long)]
+        vtu: Option<PathBuf>,
+        /// Run once per value and print a table: NAME=V1,V2,... with NAME wearing-e, base-e, subbase-e,
+        /// subgrade-e (MPa) or payload (% of rated).
+        #[arg(long)]
+        sweep: Option<String>,
         #[arg(long)]
         config: Option<PathBuf>,
         #[arg(long)]
@@ -494,17 +518,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             category,
             rigid_bottom,
             method,
+            mesh,
+            length_m,
+            width_m,
+            sides,
+            patch,
+            solver,
+            vtu,
+            sweep,
             config,
             json,
         } => {
+            let method = haulmon::road::Method::parse(&method).map_err(anyhow::Error::msg)?;
             anyhow::ensure!(
-                method == "layered",
-                "--method `{method}`: only `layered` is available (the finite-element methods are not built yet)"
+                vtu.is_none() || method != haulmon::road::Method::Layered,
+                "--vtu needs a finite-element method (fe-elastic or fe-mc)"
             );
             let config = Config::load(config.as_deref())?;
-            let report = haulmon::road::analyse(
-                &config,
-                &haulmon::road::RoadOptions {
+            let options = haulmon::road::RoadOptions {
                     section,
                     load_kn,
                     dfc,
@@ -513,9 +544,47 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     dual_spacing_m,
                     category,
                     rigid_bottom,
-                },
-            )
-            .map_err(anyhow::Error::msg)?;
+                    method,
+                    fe: haulmon::road::FeOptions {
+                        mesh,
+                        length_m,
+                        width_m,
+                        sides,
+                        patch,
+                        solver,
+                    },
+            };
+            if let Some(spec) = sweep {
+                anyhow::ensure!(vtu.is_none(), "--vtu writes one field; leave it out of a --sweep");
+                let (name, list) = spec
+                    .split_once('=')
+                    .with_context(|| format!("--sweep `{spec}`: expected NAME=V1,V2,..."))?;
+                let parameter =
+                    haulmon::road::SweepParameter::parse(name).map_err(anyhow::Error::msg)?;
+                let values = list
+                    .split(',')
+                    .map(|v| {
+                        v.trim()
+                            .parse::<f64>()
+                            .with_context(|| format!("--sweep: `{v}` is not a number"))
+                    })
+                    .collect::<anyhow::Result<Vec<f64>>>()?;
+                let rows = haulmon::road::sweep(&config, &options, parameter, &values)
+                    .map_err(anyhow::Error::msg)?;
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&rows)?);
+                } else {
+                    print!("{}", haulmon::road::sweep_table(name, &rows));
+                }
+                return Ok(());
+            }
+            let analysis =
+                haulmon::road::analyse(&config, &options).map_err(anyhow::Error::msg)?;
+            if let (Some(path), Some(field)) = (&vtu, &analysis.field) {
+                haulmon::sink::vtu::write_file(path, field)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            let report = analysis.report;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

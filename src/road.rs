@@ -1,11 +1,13 @@
-//! `haulmon road`: the road response to a tire load. This release has the layered elastic method
-//! (`models::layered`); the 3-D finite-element methods of the design are not built yet (docs/ROAD.md).
+//! `haulmon road`: the road response to a tire load, by layered elastic theory (`models::layered`) or the
+//! 3-D finite-element road (`models::fe`, elastic or Mohr-Coulomb), reported per layer (docs/ROAD.md).
 
 use std::fmt::Write as _;
 
 use serde::Serialize;
 
 use crate::config::Config;
+use crate::models::fe::{self, FeLayer, FeProblem, FeSolution, MeshSpec, Patch, Sides, StepControl, TireLoad};
+use crate::models::fe::sparse::SolverKind;
 use crate::models::layered::{Bottom, CircularLoad, Layer, LayeredSystem, Solver};
 use crate::models::mbd::trucks::max_static_tire_load_n;
 
@@ -19,6 +21,58 @@ pub fn lvs_microstrain(category: &str) -> Option<f64> {
     }
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    Layered,
+    FeElastic,
+    FeMc,
+}
+
+impl Method {
+    pub fn parse(s: &str) -> Result<Method, String> {
+        match s {
+            "layered" => Ok(Method::Layered),
+            "fe-elastic" => Ok(Method::FeElastic),
+            "fe-mc" => Ok(Method::FeMc),
+            _ => Err(format!("--method `{s}`: use layered, fe-elastic or fe-mc")),
+        }
+    }
+}
+
+/// Finite-element settings (ignored by the layered method).
+#[derive(Debug, Clone, Serialize)]
+pub struct FeOptions {
+    /// coarse | medium | fine (0.6 / 0.3 / 0.15 m elements under the tire).
+    pub mesh: String,
+    /// Full road block modelled, m (seed Table 5.6: 100 x 15; depth = the layers).
+    pub length_m: f64,
+    pub width_m: f64,
+    /// fixed | rollers on the far sides and the bottom.
+    pub sides: String,
+    /// circle | rectangle (length / width 1.6 along the road).
+    pub patch: String,
+    /// auto | cholesky | pcg.
+    pub solver: String,
+}
+
+impl Default for FeOptions {
+    fn default() -> Self {
+        FeOptions {
+            mesh: "medium".into(),
+            length_m: 100.0,
+            width_m: 15.0,
+            sides: "fixed".into(),
+            patch: "circle".into(),
+            solver: "auto".into(),
+        }
+    }
+}
+
+/// Above this many equations `auto` takes conjugate gradients instead of the sparse Cholesky factor,
+/// whose fill in 3-D grows as about n^(4/3): at 1.5 M equations the factor would pass ~16 GiB.
+pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 1_500_000;
+
 #[derive(Debug, Clone, Serialize)]
 pub struct RoadOptions {
     pub section: String,
@@ -31,6 +85,8 @@ pub struct RoadOptions {
     pub dual_spacing_m: Option<f64>,
     pub category: String,
     pub rigid_bottom: bool,
+    pub method: Method,
+    pub fe: FeOptions,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -45,6 +101,34 @@ pub struct LayerReport {
     /// axis within the layer, kPa.
     pub max_von_mises_kpa: f64,
     pub max_compressive_principal_kpa: f64,
+    /// Largest equivalent plastic strain in the layer (fe-mc only), microstrain.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_plastic_strain_microstrain: Option<f64>,
+}
+
+/// How a finite-element solve went.
+#[derive(Debug, Clone, Serialize)]
+pub struct FeRunReport {
+    pub nodes: usize,
+    pub elements: usize,
+    pub equations: usize,
+    pub matrix_nonzeros: usize,
+    pub solver: &'static str,
+    /// Load increments (including the gravity step) and the modified-Newton iterations they took.
+    pub increments: usize,
+    pub newton_iterations: usize,
+    pub cutbacks: usize,
+    /// Tire load factor carried (1 = the full load converged).
+    pub load_factor: f64,
+    pub converged: bool,
+    pub plastic_gauss_points: usize,
+    /// Largest Mohr-Coulomb yield function value after the returns, kPa (≤ 0 up to round-off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_yield_value_kpa: Option<f64>,
+    /// Vertical tire load on the quarter block and the support reactions it causes, kN.
+    pub applied_quarter_kn: f64,
+    pub reaction_quarter_kn: f64,
+    pub solve_seconds: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -58,6 +142,8 @@ pub struct RoadReport {
     /// Subgrade-top vertical strain over the category's limiting vertical strain (seed Table 2.1).
     pub lvs_microstrain: f64,
     pub strain_ratio: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fe: Option<FeRunReport>,
 }
 
 /// The layered elastic system of a road section (its layers' moduli, Poisson ratios and thicknesses).
@@ -77,7 +163,13 @@ pub fn layered_system(
     LayeredSystem { layers, bottom }
 }
 
-pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadReport, String> {
+/// A road analysis: the report, and for the finite-element methods the whole field (for a VTU file).
+pub struct RoadAnalysis {
+    pub report: RoadReport,
+    pub field: Option<FeSolution>,
+}
+
+pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadAnalysis, String> {
     let section = config
         .road_sections
         .get(&o.section)
@@ -99,6 +191,39 @@ pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadReport, String> {
     }
     // Contact patch: a circle carrying the load at the inflation pressure.
     let radius = (load_kn / (std::f64::consts::PI * o.inflation_kpa)).sqrt();
+    let (layers, fe_run, field) = match o.method {
+        Method::Layered => (layered_layers(section, o, radius)?, None, None),
+        Method::FeElastic | Method::FeMc => {
+            let (layers, run, field) = fe_layers(section, o, load_kn)?;
+            (layers, Some(run), Some(field))
+        }
+    };
+    let subgrade = layers
+        .last()
+        .map_or(0.0, |r| r.top_vertical_strain_microstrain);
+    let report = RoadReport {
+        options: o.clone(),
+        method: match o.method {
+            Method::Layered => "layered",
+            Method::FeElastic => "fe-elastic",
+            Method::FeMc => "fe-mc",
+        },
+        tire_load_kn: load_kn,
+        contact_radius_m: radius,
+        surface_deflection_mm: layers[0].top_deflection_mm,
+        layers,
+        lvs_microstrain: lvs,
+        strain_ratio: subgrade / lvs,
+        fe: fe_run,
+    };
+    Ok(RoadAnalysis { report, field })
+}
+
+fn layered_layers(
+    section: &crate::models::mbd::trucks::RoadSection,
+    o: &RoadOptions,
+    radius: f64,
+) -> Result<Vec<LayerReport>, String> {
     let system = layered_system(
         section,
         if o.rigid_bottom {
@@ -152,22 +277,152 @@ pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadReport, String> {
             top_deflection_mm: defl * 1000.0,
             max_von_mises_kpa: vm,
             max_compressive_principal_kpa: p1,
+            max_plastic_strain_microstrain: None,
         });
         top += l.thickness_m;
     }
-    let subgrade = reports
-        .last()
-        .map_or(0.0, |r| r.top_vertical_strain_microstrain);
-    Ok(RoadReport {
-        options: o.clone(),
-        method: "layered",
-        tire_load_kn: load_kn,
-        contact_radius_m: radius,
-        surface_deflection_mm: reports[0].top_deflection_mm,
-        layers: reports,
-        lvs_microstrain: lvs,
-        strain_ratio: subgrade / lvs,
+    Ok(reports)
+}
+
+/// The finite-element problem of a road section under one tire (or a dual set) of the options.
+pub fn fe_problem(
+    section: &crate::models::mbd::trucks::RoadSection,
+    o: &RoadOptions,
+    load_kn: f64,
+) -> Result<FeProblem, String> {
+    let f = &o.fe;
+    let mesh = MeshSpec::preset(&f.mesh)
+        .ok_or_else(|| format!("--mesh `{}`: use coarse, medium or fine", f.mesh))?;
+    let sides = match f.sides.as_str() {
+        "fixed" => Sides::Fixed,
+        "rollers" => Sides::Rollers,
+        other => return Err(format!("--sides `{other}`: use fixed or rollers")),
+    };
+    let patch = match f.patch.as_str() {
+        "circle" => Patch::Circle,
+        // A haul truck tire's footprint is longer than wide; 1.6 is a typical ratio for radial earthmover
+        // tires under rated load (stated as a default, not from the seed).
+        "rectangle" => Patch::Rectangle { aspect: 1.6 },
+        other => return Err(format!("--patch `{other}`: use circle or rectangle")),
+    };
+    Ok(FeProblem {
+        layers: section
+            .layers
+            .iter()
+            .map(|l| FeLayer {
+                thickness_m: l.thickness_m,
+                e_mpa: l.e_mpa,
+                poisson: l.poisson,
+                density_kg_m3: l.density_kg_m3,
+                cohesion_kpa: l.cohesion_kpa,
+                friction_deg: l.friction_deg,
+                dilation_deg: l.dilation_deg,
+            })
+            .collect(),
+        length_m: f.length_m,
+        width_m: f.width_m,
+        sides,
+        load: TireLoad {
+            force_kn: load_kn,
+            pressure_kpa: o.inflation_kpa,
+            patch,
+            dual_spacing_m: o.dual_spacing_m,
+        },
+        mesh,
+        plastic: o.method == Method::FeMc,
+        solver: SolverKind::Cholesky,
+        steps: StepControl::default(),
     })
+}
+
+fn fe_layers(
+    section: &crate::models::mbd::trucks::RoadSection,
+    o: &RoadOptions,
+    load_kn: f64,
+) -> Result<(Vec<LayerReport>, FeRunReport, FeSolution), String> {
+    let mut p = fe_problem(section, o, load_kn)?;
+    let mesh = fe::build_mesh(&p);
+    let equations_estimate = 3 * mesh.node_count();
+    p.solver = match o.fe.solver.as_str() {
+        "cholesky" => SolverKind::Cholesky,
+        "pcg" => SolverKind::Pcg,
+        "auto" if equations_estimate > AUTO_PCG_ABOVE_EQUATIONS => SolverKind::Pcg,
+        "auto" => SolverKind::Cholesky,
+        other => return Err(format!("--solver `{other}`: use auto, cholesky or pcg")),
+    };
+    let t = std::time::Instant::now();
+    let s = fe::solve(&p)?;
+    let solve_seconds = t.elapsed().as_secs_f64();
+    let m = &s.mesh;
+    let nz = m.zs.len();
+    let mut reports = Vec::new();
+    let mut top = 0.0;
+    for (li, l) in section.layers.iter().enumerate() {
+        let k_top = m
+            .zs
+            .iter()
+            .position(|&z| (z - top).abs() < 1e-9)
+            .unwrap_or(0)
+            .min(nz - 2);
+        let [ex, ey, ez] = m.elements_per_axis();
+        // Vertical strain of the element row just under the layer top (compression positive).
+        let mut strain = f64::MIN;
+        for j in 0..ey {
+            for i in 0..ex {
+                strain = strain.max(-s.strain[m.element(i, j, k_top)][2]);
+            }
+        }
+        let defl = (0..m.ys.len())
+            .flat_map(|j| (0..m.xs.len()).map(move |i| (i, j)))
+            .map(|(i, j)| s.node_displacement(i, j, k_top)[2])
+            .fold(f64::MIN, f64::max);
+        let (mut vm, mut p1, mut ep) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 0..ez {
+            if m.layer_of_row[k] != li {
+                continue;
+            }
+            for j in 0..ey {
+                for i in 0..ex {
+                    let e = m.element(i, j, k);
+                    let st = s.stress[e];
+                    vm = vm.max(fe::mohr_coulomb::von_mises(&st));
+                    p1 = p1.max(-fe::mohr_coulomb::principal_values(&st)[2]);
+                    ep = ep.max(s.plastic_strain[e]);
+                }
+            }
+        }
+        reports.push(LayerReport {
+            layer: l.name.clone(),
+            top_m: top,
+            top_vertical_strain_microstrain: strain * 1e6,
+            top_deflection_mm: defl * 1000.0,
+            max_von_mises_kpa: vm,
+            max_compressive_principal_kpa: p1,
+            max_plastic_strain_microstrain: p.plastic.then_some(ep * 1e6),
+        });
+        top += l.thickness_m;
+    }
+    let run = FeRunReport {
+        nodes: m.node_count(),
+        elements: m.element_count(),
+        equations: s.dofs,
+        matrix_nonzeros: s.nonzeros,
+        solver: match p.solver {
+            SolverKind::Cholesky => "sparse Cholesky (faer)",
+            SolverKind::Pcg => "Jacobi-preconditioned conjugate gradients",
+        },
+        increments: s.increments.len(),
+        newton_iterations: s.increments.iter().map(|i| i.iterations).sum(),
+        cutbacks: s.increments.iter().filter(|i| !i.converged).count(),
+        load_factor: s.load_factor,
+        converged: s.load_factor >= 1.0,
+        plastic_gauss_points: s.plastic_points,
+        max_yield_value_kpa: p.plastic.then_some(s.max_yield_value_kpa),
+        applied_quarter_kn: s.applied_kn,
+        reaction_quarter_kn: s.reaction_kn,
+        solve_seconds,
+    };
+    Ok((reports, run, s))
 }
 
 impl RoadReport {
@@ -175,7 +430,12 @@ impl RoadReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "layered elastic, section `{}`: tire load {:.1} kN at {:.0} kPa (contact radius {:.3} m){}",
+            "{}, section `{}`: tire load {:.1} kN at {:.0} kPa (contact radius {:.3} m){}",
+            match self.options.method {
+                Method::Layered => "layered elastic",
+                Method::FeElastic => "3-D finite elements, elastic",
+                Method::FeMc => "3-D finite elements, Mohr-Coulomb",
+            },
             self.options.section,
             self.tire_load_kn,
             self.options.inflation_kpa,
@@ -184,19 +444,54 @@ impl RoadReport {
         );
         let _ = writeln!(
             s,
-            "\n{:<16} {:>7} {:>16} {:>14} {:>14} {:>16}",
-            "layer", "top m", "top strain µε", "deflection mm", "max Mises kPa", "max compr. kPa"
+            "\n{:<16} {:>7} {:>16} {:>14} {:>14} {:>16}{}",
+            "layer",
+            "top m",
+            "top strain µε",
+            "deflection mm",
+            "max Mises kPa",
+            "max compr. kPa",
+            if self.options.method == Method::FeMc { "   max plastic µε" } else { "" }
         );
         for l in &self.layers {
             let _ = writeln!(
                 s,
-                "{:<16} {:>7.2} {:>16.0} {:>14.2} {:>14.0} {:>16.0}",
+                "{:<16} {:>7.2} {:>16.0} {:>14.2} {:>14.0} {:>16.0}{}",
                 l.layer,
                 l.top_m,
                 l.top_vertical_strain_microstrain,
                 l.top_deflection_mm,
                 l.max_von_mises_kpa,
-                l.max_compressive_principal_kpa
+                l.max_compressive_principal_kpa,
+                l.max_plastic_strain_microstrain
+                    .map_or(String::new(), |p| format!(" {p:>17.0}"))
+            );
+        }
+        if let Some(f) = &self.fe {
+            let _ = writeln!(
+                s,
+                "\nmesh {} (quarter block {} x {} m): {} elements, {} equations, {} nonzeros; {}",
+                self.options.fe.mesh,
+                self.options.fe.length_m / 2.0,
+                self.options.fe.width_m / 2.0,
+                f.elements,
+                f.equations,
+                f.matrix_nonzeros,
+                f.solver
+            );
+            let _ = writeln!(
+                s,
+                "{} increments ({} cut back), {} Newton iterations, load factor {:.3}{}; {} plastic Gauss points; \
+                 reactions {:.1} kN for {:.1} kN applied (quarter); {:.2} s",
+                f.increments,
+                f.cutbacks,
+                f.newton_iterations,
+                f.load_factor,
+                if f.converged { "" } else { " (NOT converged to the full load)" },
+                f.plastic_gauss_points,
+                f.reaction_quarter_kn,
+                f.applied_quarter_kn,
+                f.solve_seconds
             );
         }
         let _ = writeln!(
@@ -213,4 +508,118 @@ impl RoadReport {
         );
         s
     }
+}
+
+/// What a sweep varies (seed 5.11: the layer moduli of Table 5.8 and the payload).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SweepParameter {
+    /// Elastic modulus of one layer (index from the top), MPa.
+    LayerModulus(usize),
+    /// Payload, % of rated: the tire load is the static tire load at that payload (the front/rear split
+    /// kept) times `--dfc`.
+    PayloadPercent,
+}
+
+impl SweepParameter {
+    /// `wearing-e`, `base-e`, `subbase-e`, `subgrade-e` (the four layers of a section, top down) or
+    /// `payload`.
+    pub fn parse(name: &str) -> Result<SweepParameter, String> {
+        Ok(match name {
+            "wearing-e" => SweepParameter::LayerModulus(0),
+            "base-e" => SweepParameter::LayerModulus(1),
+            "subbase-e" => SweepParameter::LayerModulus(2),
+            "subgrade-e" => SweepParameter::LayerModulus(3),
+            "payload" => SweepParameter::PayloadPercent,
+            _ => {
+                return Err(format!(
+                    "--sweep `{name}`: use wearing-e, base-e, subbase-e, subgrade-e or payload"
+                ))
+            }
+        })
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    pub value: f64,
+    pub report: RoadReport,
+}
+
+/// Run the analysis once per value of the parameter.
+pub fn sweep(
+    config: &Config,
+    o: &RoadOptions,
+    parameter: SweepParameter,
+    values: &[f64],
+) -> Result<Vec<SweepRow>, String> {
+    let mut rows = Vec::new();
+    for &v in values {
+        let mut c = config.clone();
+        let mut opts = o.clone();
+        match parameter {
+            SweepParameter::LayerModulus(i) => {
+                let section = c
+                    .road_sections
+                    .get_mut(&o.section)
+                    .ok_or_else(|| format!("unknown road section `{}`", o.section))?;
+                let n = section.layers.len();
+                let layer = section.layers.get_mut(i).ok_or_else(|| {
+                    format!("section `{}` has {n} layers; cannot vary layer {}", o.section, i + 1)
+                })?;
+                layer.e_mpa = v;
+            }
+            SweepParameter::PayloadPercent => {
+                let t = config
+                    .truck_models
+                    .get(&o.truck)
+                    .ok_or_else(|| format!("unknown truck model `{}`", o.truck))?;
+                let mut at = t.clone();
+                at.gmw_t = t.gmw_t - t.rated_payload_t * (1.0 - v / 100.0);
+                opts.load_kn = Some(o.dfc * max_static_tire_load_n(&at) / 1000.0);
+            }
+        }
+        rows.push(SweepRow {
+            value: v,
+            report: analyse(&c, &opts)?.report,
+        });
+    }
+    Ok(rows)
+}
+
+/// The sweep as a table: the swept value, tire load, surface deflection, top-of-layer strains, the
+/// subgrade strain ratio and (fe-mc) the largest plastic strain.
+pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
+    let mut s = String::new();
+    let Some(first) = rows.first() else {
+        return s;
+    };
+    let _ = write!(s, "{:>10} {:>9} {:>10}", name, "load kN", "defl. mm");
+    for l in &first.report.layers {
+        let _ = write!(s, " {:>16}", format!("{} µε", l.layer));
+    }
+    let _ = writeln!(s, " {:>8} {:>12}", "ratio", "max εp µε");
+    for r in rows {
+        let _ = write!(
+            s,
+            "{:>10} {:>9.1} {:>10.2}",
+            r.value, r.report.tire_load_kn, r.report.surface_deflection_mm
+        );
+        for l in &r.report.layers {
+            let _ = write!(s, " {:>16.0}", l.top_vertical_strain_microstrain);
+        }
+        let plastic = r
+            .report
+            .layers
+            .iter()
+            .filter_map(|l| l.max_plastic_strain_microstrain)
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+        let _ = writeln!(
+            s,
+            " {:>8.2} {:>12}",
+            r.report.strain_ratio,
+            plastic.map_or("-".to_string(), |p| format!("{p:.0}"))
+        );
+    }
+    s
 }

@@ -1,4 +1,4 @@
-//! `haulmon road` end to end (layered elastic).
+//! `haulmon road` end to end (layered elastic and the finite-element road).
 
 use std::process::Command;
 
@@ -43,11 +43,73 @@ fn layered_report_has_every_layer_and_more_load_means_more_strain() {
 }
 
 #[test]
-fn unbuilt_methods_and_bad_categories_are_clear_errors() {
-    let o = road(&["--method", "fe-mc"]);
+fn bad_methods_meshes_and_categories_are_clear_errors() {
+    let o = road(&["--method", "fe-plastic"]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("only `layered`"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("fe-mc"));
+    let o = road(&["--method", "fe-elastic", "--mesh", "huge"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("coarse, medium or fine"));
+    let o = road(&["--vtu", "x.vtu"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("finite-element"));
     let o = road(&["--category", "IV"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("category"));
+}
+
+/// The Mohr-Coulomb road end to end on the coarse mesh: a converged, balanced report with plastic strain,
+/// and a VTU file whose grid matches the reported mesh (checked by counting its cells and values).
+#[test]
+fn fe_mc_reports_converge_and_write_a_vtu_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let vtu = dir.path().join("road.vtu");
+    let o = road(&[
+        "--method",
+        "fe-mc",
+        "--mesh",
+        "coarse",
+        "--dfc",
+        "1.6",
+        "--json",
+        "--vtu",
+        vtu.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["method"], "fe-mc");
+    let fe = &r["fe"];
+    assert_eq!(fe["converged"], true);
+    assert!(fe["plastic_gauss_points"].as_u64().unwrap() > 0);
+    let applied = fe["applied_quarter_kn"].as_f64().unwrap();
+    let reaction = fe["reaction_quarter_kn"].as_f64().unwrap();
+    assert!((reaction / applied - 1.0).abs() < 1e-3, "{reaction} vs {applied}");
+    assert!((applied - r["tire_load_kn"].as_f64().unwrap() / 4.0).abs() < 1e-6);
+    assert!(r["layers"][0]["max_plastic_strain_microstrain"].as_f64().unwrap() > 0.0);
+    let text = std::fs::read_to_string(&vtu).unwrap();
+    let cells = fe["elements"].as_u64().unwrap() as usize;
+    assert!(text.contains(&format!("NumberOfCells=\"{cells}\"")));
+    // One `12` (VTK_HEXAHEDRON) per cell in the types array.
+    let types = text.split("Name=\"types\"").nth(1).unwrap();
+    let types = &types[types.find('>').unwrap() + 1..types.find("</DataArray>").unwrap()];
+    assert_eq!(types.split_whitespace().filter(|t| *t == "12").count(), cells);
+    assert!(text.trim_end().ends_with("</VTKFile>"));
+}
+
+/// A modulus sweep (seed Table 5.8): a stiffer subgrade strains less.
+#[test]
+fn subgrade_modulus_sweep_reduces_subgrade_strain() {
+    let o = road(&["--sweep", "subgrade-e=30,100,600", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let s: Vec<f64> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["report"]["layers"][3]["top_vertical_strain_microstrain"].as_f64().unwrap())
+        .collect();
+    assert!(s[0] > s[1] && s[1] > s[2], "{s:?}");
+    let o = road(&["--sweep", "payload=0,100,120"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).lines().count() == 4);
 }

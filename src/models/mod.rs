@@ -3,6 +3,7 @@
 
 pub mod bessel;
 pub mod distributions;
+pub mod fe;
 pub mod layered;
 pub mod mbd;
 pub mod predictor;

@@ -5,3 +5,4 @@ pub mod json_fmt;
 pub mod recorder;
 pub mod rejected;
 pub mod summary;
+pub mod vtu;
