@@ -169,7 +169,8 @@ enum Command {
         /// layered (Burmister), fe-elastic or fe-mc (3-D finite elements, elastic or Mohr-Coulomb).
         #[arg(long, default_value = "layered")]
         method: String,
-        /// Finite-element mesh: coarse, medium or fine (0.6 / 0.3 / 0.15 m elements under the tire).
+        /// Finite-element mesh: coarse, medium or fine (0.6 / 0.3 / 0.15 m elements under the tire, graded
+        /// away from it) or uniform (0.3 m everywhere, as the seed's own mesh).
         #[arg(long, default_value = "medium")]
         mesh: String,
         /// Finite elements: the road block modelled, length along the road and width, m.
@@ -186,6 +187,9 @@ enum Command {
         /// Finite elements: linear solver `auto`, `cholesky` or `pcg`.
         #[arg(long, default_value = "auto")]
         solver: String,
+        /// Finite elements: the direct solver's elimination order, `nested-dissection` or `amd`.
+        #[arg(long, default_value = "nested-dissection")]
+        ordering: String,
         /// Finite elements: write the field as a VTK unstructured grid (.vtu) for ParaView.
         #[arg(long)]
         vtu: Option<PathBuf>,
@@ -524,6 +528,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             sides,
             patch,
             solver,
+            ordering,
             vtu,
             sweep,
             config,
@@ -552,6 +557,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         sides,
                         patch,
                         solver,
+                        ordering,
                     },
             };
             if let Some(spec) = sweep {

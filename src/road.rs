@@ -6,7 +6,9 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::config::Config;
-use crate::models::fe::{self, FeLayer, FeProblem, FeSolution, MeshSpec, Patch, Sides, StepControl, TireLoad};
+use crate::models::fe::{
+    self, FeLayer, FeProblem, FeSolution, MeshSpec, Ordering, Patch, Sides, StepControl, TireLoad,
+};
 use crate::models::fe::sparse::SolverKind;
 use crate::models::layered::{Bottom, CircularLoad, Layer, LayeredSystem, Solver};
 use crate::models::mbd::trucks::max_static_tire_load_n;
@@ -43,7 +45,8 @@ impl Method {
 /// Finite-element settings (ignored by the layered method).
 #[derive(Debug, Clone, Serialize)]
 pub struct FeOptions {
-    /// coarse | medium | fine (0.6 / 0.3 / 0.15 m elements under the tire).
+    /// coarse | medium | fine (0.6 / 0.3 / 0.15 m elements under the tire, graded away from it) |
+    /// uniform (0.3 m everywhere, the seed's mesh).
     pub mesh: String,
     /// Full road block modelled, m (seed Table 5.6: 100 x 15; depth = the layers).
     pub length_m: f64,
@@ -54,6 +57,8 @@ pub struct FeOptions {
     pub patch: String,
     /// auto | cholesky | pcg.
     pub solver: String,
+    /// nested-dissection | amd: the direct solver's elimination order.
+    pub ordering: String,
 }
 
 impl Default for FeOptions {
@@ -65,6 +70,7 @@ impl Default for FeOptions {
             sides: "fixed".into(),
             patch: "circle".into(),
             solver: "auto".into(),
+            ordering: "nested-dissection".into(),
         }
     }
 }
@@ -114,6 +120,10 @@ pub struct FeRunReport {
     pub equations: usize,
     pub matrix_nonzeros: usize,
     pub solver: &'static str,
+    /// Stored values of the Cholesky factor (absent for conjugate gradients).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub factor_nonzeros: Option<usize>,
+    pub factor_seconds: f64,
     /// Load increments (including the gravity step) and the modified-Newton iterations they took.
     pub increments: usize,
     pub newton_iterations: usize,
@@ -129,6 +139,9 @@ pub struct FeRunReport {
     pub applied_quarter_kn: f64,
     pub reaction_quarter_kn: f64,
     pub solve_seconds: f64,
+    /// Peak resident memory of this process so far (Linux VmHWM), MiB.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_rss_mib: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -284,6 +297,19 @@ fn layered_layers(
     Ok(reports)
 }
 
+/// The kernel's high-water mark of this process's resident memory (Linux; None elsewhere).
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kib: f64 = status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(kib / 1024.0)
+}
+
 /// The finite-element problem of a road section under one tire (or a dual set) of the options.
 pub fn fe_problem(
     section: &crate::models::mbd::trucks::RoadSection,
@@ -292,7 +318,7 @@ pub fn fe_problem(
 ) -> Result<FeProblem, String> {
     let f = &o.fe;
     let mesh = MeshSpec::preset(&f.mesh)
-        .ok_or_else(|| format!("--mesh `{}`: use coarse, medium or fine", f.mesh))?;
+        .ok_or_else(|| format!("--mesh `{}`: use coarse, medium, fine or uniform", f.mesh))?;
     let sides = match f.sides.as_str() {
         "fixed" => Sides::Fixed,
         "rollers" => Sides::Rollers,
@@ -331,6 +357,11 @@ pub fn fe_problem(
         mesh,
         plastic: o.method == Method::FeMc,
         solver: SolverKind::Cholesky,
+        ordering: match f.ordering.as_str() {
+            "nested-dissection" => Ordering::NestedDissection,
+            "amd" => Ordering::Amd,
+            other => return Err(format!("--ordering `{other}`: use nested-dissection or amd")),
+        },
         steps: StepControl::default(),
     })
 }
@@ -411,6 +442,8 @@ fn fe_layers(
             SolverKind::Cholesky => "sparse Cholesky (faer)",
             SolverKind::Pcg => "Jacobi-preconditioned conjugate gradients",
         },
+        factor_nonzeros: s.factor_nonzeros,
+        factor_seconds: s.factor_seconds,
         increments: s.increments.len(),
         newton_iterations: s.increments.iter().map(|i| i.iterations).sum(),
         cutbacks: s.increments.iter().filter(|i| !i.converged).count(),
@@ -421,6 +454,7 @@ fn fe_layers(
         applied_quarter_kn: s.applied_kn,
         reaction_quarter_kn: s.reaction_kn,
         solve_seconds,
+        peak_rss_mib: peak_rss_mib(),
     };
     Ok((reports, run, s))
 }
@@ -470,14 +504,18 @@ impl RoadReport {
         if let Some(f) = &self.fe {
             let _ = writeln!(
                 s,
-                "\nmesh {} (quarter block {} x {} m): {} elements, {} equations, {} nonzeros; {}",
+                "\nmesh {} (quarter block {} x {} m): {} elements, {} equations, {} nonzeros; {}{}",
                 self.options.fe.mesh,
                 self.options.fe.length_m / 2.0,
                 self.options.fe.width_m / 2.0,
                 f.elements,
                 f.equations,
                 f.matrix_nonzeros,
-                f.solver
+                f.solver,
+                f.factor_nonzeros.map_or(String::new(), |n| format!(
+                    " ({} ordering, factor {n} values in {:.2} s)",
+                    self.options.fe.ordering, f.factor_seconds
+                ))
             );
             let _ = writeln!(
                 s,

@@ -49,7 +49,7 @@ fn bad_methods_meshes_and_categories_are_clear_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("fe-mc"));
     let o = road(&["--method", "fe-elastic", "--mesh", "huge"]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("coarse, medium or fine"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("coarse, medium, fine or uniform"));
     let o = road(&["--vtu", "x.vtu"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("finite-element"));

@@ -112,8 +112,16 @@ pub struct MeshSpec {
 
 impl MeshSpec {
     /// `coarse` (0.6 m under the tire), `medium` (0.3 m, the seed's resolution, Table 5.7), `fine`
-    /// (0.15 m).
+    /// (0.15 m), all graded away from the tire; `uniform` is 0.3 m everywhere, like the seed's own mesh
+    /// (its quarter has about a quarter of the seed's 407,592 elements).
     pub fn preset(name: &str) -> Option<MeshSpec> {
+        if name == "uniform" {
+            return Some(MeshSpec {
+                fine_h_m: 0.3,
+                growth: 1.0,
+                max_h_m: 0.3,
+            });
+        }
         let fine_h_m = match name {
             "coarse" => 0.6,
             "medium" => 0.3,
@@ -163,7 +171,17 @@ pub struct FeProblem {
     /// Mohr-Coulomb layers (else linear elastic).
     pub plastic: bool,
     pub solver: SolverKind,
+    /// Elimination order for the direct solver.
+    pub ordering: Ordering,
     pub steps: StepControl,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ordering {
+    /// Geometric nested dissection of the structured mesh (the default; far less fill in 3-D).
+    NestedDissection,
+    /// faer's approximate minimum degree.
+    Amd,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -202,6 +220,10 @@ pub struct FeSolution {
     pub applied_kn: f64,
     pub reaction_kn: f64,
     pub solver_iterations: usize,
+    /// Stored values of the Cholesky factor (None for conjugate gradients).
+    pub factor_nonzeros: Option<usize>,
+    /// Time to factor (or prepare) the stiffness, s.
+    pub factor_seconds: f64,
 }
 
 impl FeSolution {
@@ -364,7 +386,17 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
         k_upper.scatter(&element_equations(&mesh, &dofs, e), &stiffness[id as usize]);
     }
     let nonzeros = k_upper.nnz();
-    let solver = LinearSolver::new(k_upper, p.solver)?;
+    let order = match p.ordering {
+        Ordering::NestedDissection => Some(sparse::nested_dissection(&mesh, &dofs)),
+        Ordering::Amd => None,
+    };
+    let t = std::time::Instant::now();
+    let solver = LinearSolver::new(k_upper, p.solver, order.as_deref())?;
+    let factor_seconds = t.elapsed().as_secs_f64();
+    let factor_nonzeros = match &solver {
+        LinearSolver::Cholesky(f) => Some(f.factor_nonzeros()),
+        LinearSolver::Pcg { .. } => None,
+    };
 
     // External loads on all node dofs: gravity and the tire.
     let nn = mesh.node_count();
@@ -492,6 +524,8 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
         applied_kn,
         reaction_kn,
         solver_iterations: solver.iterations(),
+        factor_nonzeros,
+        factor_seconds,
         mesh,
     })
 }
@@ -620,6 +654,11 @@ impl State<'_> {
             let mut residual = f64::INFINITY;
             let mut iterations = 0;
             let mut result = None;
+            // Aitken relaxation of the modified-Newton fixed point u ← u + ω K0⁻¹ r(u) (Irons & Tuck
+            // 1969; Küttler & Wall 2008): ω from the last two corrections, kept in [0.5, 4]. It only
+            // scales the step; convergence is still judged on the true out-of-balance force.
+            let mut omega = 1.0;
+            let mut previous: Option<Vec<f64>> = None;
             for it in 0..steps.max_iterations {
                 let (stress, alpha, f_int, pp, my) = self.trial(&u);
                 let mut r = vec![0.0; self.dofs.count];
@@ -637,9 +676,21 @@ impl State<'_> {
                     break;
                 }
                 solver.solve(&mut r)?;
-                for &(d, e) in &free {
-                    u[d] += r[e];
+                if let Some(prev) = &previous {
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for (a, b) in prev.iter().zip(&r) {
+                        let diff = b - a;
+                        num += a * diff;
+                        den += diff * diff;
+                    }
+                    if den > 0.0 {
+                        omega = (-omega * num / den).clamp(0.5, 4.0);
+                    }
                 }
+                for &(d, e) in &free {
+                    u[d] += omega * r[e];
+                }
+                previous = Some(r);
             }
             log.push(Increment {
                 load_factor: target,

@@ -3,10 +3,12 @@
 //! its fill-reducing ordering) and, for systems too big to factor, conjugate gradients with a Jacobi
 //! preconditioner on the same stored upper triangle.
 
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
-use faer::Side;
+use faer::{Conj, Par, Side};
 
 use super::mesh::BrickMesh;
 
@@ -145,9 +147,142 @@ pub enum SolverKind {
     Pcg,
 }
 
+/// Geometric nested dissection of a structured node grid: split the box of nodes by the middle plane
+/// of its longest axis, order both halves recursively, the separator plane last. For 3-D meshes this
+/// orders for far less fill than minimum degree (George 1973); for the seed's uniform 0.3 m block it
+/// roughly halves the factor. Returns the free equations in elimination order (new → old).
+pub fn nested_dissection(mesh: &BrickMesh, dofs: &Dofs) -> Vec<usize> {
+    let [nx, ny, nz] = mesh.nodes_per_axis();
+    let mut order = Vec::with_capacity(dofs.count);
+    // Explicit stack: (box, separator-or-region); regions are pushed so that they come out before
+    // their separator.
+    enum Task {
+        Region([usize; 3], [usize; 3]),
+        Plane([usize; 3], [usize; 3]),
+    }
+    let mut stack = vec![Task::Region([0, 0, 0], [nx, ny, nz])];
+    let emit = |lo: [usize; 3], hi: [usize; 3], order: &mut Vec<usize>| {
+        for k in lo[2]..hi[2] {
+            for j in lo[1]..hi[1] {
+                for i in lo[0]..hi[0] {
+                    let n = mesh.node(i, j, k);
+                    for c in 0..3 {
+                        if let Some(e) = dofs.equation[3 * n + c] {
+                            order.push(e);
+                        }
+                    }
+                }
+            }
+        }
+    };
+    while let Some(task) = stack.pop() {
+        match task {
+            Task::Plane(lo, hi) => emit(lo, hi, &mut order),
+            Task::Region(lo, hi) => {
+                let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+                let axis = (0..3).max_by_key(|&a| size[a]).unwrap();
+                if size[0] * size[1] * size[2] <= 64 || size[axis] < 3 {
+                    emit(lo, hi, &mut order);
+                    continue;
+                }
+                let mid = lo[axis] + size[axis] / 2;
+                let (mut left_hi, mut right_lo, mut plane_lo, mut plane_hi) = (hi, lo, lo, hi);
+                left_hi[axis] = mid;
+                right_lo[axis] = mid + 1;
+                plane_lo[axis] = mid;
+                plane_hi[axis] = mid + 1;
+                // Popped in reverse: left, right, then the separator.
+                stack.push(Task::Plane(plane_lo, plane_hi));
+                stack.push(Task::Region(right_lo, hi));
+                stack.push(Task::Region(lo, left_hi));
+            }
+        }
+    }
+    order
+}
+
+/// faer's parallelism for the factor and the solves: every core (rayon), or one thread with
+/// HAULMON_THREADS=1.
+fn parallelism() -> Par {
+    match std::env::var("HAULMON_THREADS").ok().and_then(|v| v.parse::<usize>().ok()) {
+        Some(1) => Par::Seq,
+        Some(n) => Par::rayon(n),
+        None => Par::rayon(0),
+    }
+}
+
+/// A sparse Cholesky factor (faer, supernodal where it pays) and its symbolic structure.
+pub struct CholeskyFactor {
+    symbolic: SymbolicCholesky<usize>,
+    values: Vec<f64>,
+}
+
+impl CholeskyFactor {
+    /// Factor with the given elimination order (new → old), or faer's AMD when `None`.
+    pub fn new(a: UpperMatrix, order: Option<&[usize]>) -> Result<CholeskyFactor, String> {
+        let n = a.n;
+        let symbolic_a = SymbolicSparseColMat::new_checked(n, n, a.col_ptr, None, a.row_idx);
+        let mat = SparseColMat::new(symbolic_a, a.values);
+        let inverse: Vec<usize> = match order {
+            Some(o) => {
+                let mut inv = vec![0; n];
+                for (new, &old) in o.iter().enumerate() {
+                    inv[old] = new;
+                }
+                inv
+            }
+            None => Vec::new(),
+        };
+        let ordering = match order {
+            Some(o) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(o, &inverse, n)),
+            None => SymmetricOrdering::Amd,
+        };
+        let symbolic =
+            factorize_symbolic_cholesky(mat.symbolic(), Side::Upper, ordering, Default::default())
+                .map_err(|e| format!("sparse Cholesky (symbolic): {e:?}"))?;
+        let mut values = Vec::new();
+        values
+            .try_reserve_exact(symbolic.len_val())
+            .map_err(|_| format!("sparse Cholesky: no memory for a factor of {} values", symbolic.len_val()))?;
+        values.resize(symbolic.len_val(), 0.0);
+        let par = parallelism();
+        let mut buffer = MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
+            .map_err(|_| "sparse Cholesky: no memory for the workspace".to_string())?;
+        symbolic
+            .factorize_numeric_llt::<f64>(
+                &mut values,
+                mat.as_ref(),
+                Side::Upper,
+                Default::default(),
+                par,
+                MemStack::new(&mut buffer),
+                Default::default(),
+            )
+            .map_err(|e| format!("sparse Cholesky: the stiffness is not positive definite ({e:?})"))?;
+        Ok(CholeskyFactor { symbolic, values })
+    }
+
+    /// Stored values of the factor.
+    pub fn factor_nonzeros(&self) -> usize {
+        self.values.len()
+    }
+
+    pub fn solve(&self, b: &mut [f64]) {
+        let n = b.len();
+        let par = parallelism();
+        let mut buffer = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, par));
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            faer::MatMut::from_column_major_slice_mut(b, n, 1),
+            par,
+            MemStack::new(&mut buffer),
+        );
+    }
+}
+
 /// A prepared solver for one matrix (factored once; every modified-Newton iteration reuses it).
 pub enum LinearSolver {
-    Cholesky(Llt<usize, f64>),
+    Cholesky(CholeskyFactor),
     Pcg {
         matrix: UpperMatrix,
         inv_diag: Vec<f64>,
@@ -157,23 +292,10 @@ pub enum LinearSolver {
 }
 
 impl LinearSolver {
-    pub fn new(a: UpperMatrix, kind: SolverKind) -> Result<LinearSolver, String> {
+    /// `order`: the elimination order for the direct solver (see `nested_dissection`); None: AMD.
+    pub fn new(a: UpperMatrix, kind: SolverKind, order: Option<&[usize]>) -> Result<LinearSolver, String> {
         match kind {
-            SolverKind::Cholesky => {
-                let symbolic = SymbolicSparseColMat::new_checked(
-                    a.n,
-                    a.n,
-                    a.col_ptr.clone(),
-                    None,
-                    a.row_idx.clone(),
-                );
-                let mat = SparseColMat::new(symbolic, a.values);
-                let sym = SymbolicLlt::try_new(mat.symbolic(), Side::Upper)
-                    .map_err(|e| format!("sparse Cholesky (symbolic): {e:?}"))?;
-                let llt = Llt::try_new_with_symbolic(sym, mat.as_ref(), Side::Upper)
-                    .map_err(|e| format!("sparse Cholesky: the stiffness is not positive definite ({e:?})"))?;
-                Ok(LinearSolver::Cholesky(llt))
-            }
+            SolverKind::Cholesky => Ok(LinearSolver::Cholesky(CholeskyFactor::new(a, order)?)),
             SolverKind::Pcg => {
                 let inv_diag = a.diagonal().iter().map(|d| 1.0 / d).collect();
                 Ok(LinearSolver::Pcg {
@@ -189,9 +311,8 @@ impl LinearSolver {
     /// Solve A x = b in place (b becomes x).
     pub fn solve(&self, b: &mut [f64]) -> Result<(), String> {
         match self {
-            LinearSolver::Cholesky(llt) => {
-                let col = faer::MatMut::from_column_major_slice_mut(b, b.len(), 1);
-                llt.solve_in_place(col);
+            LinearSolver::Cholesky(f) => {
+                f.solve(b);
                 Ok(())
             }
             LinearSolver::Pcg {

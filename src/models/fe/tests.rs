@@ -43,6 +43,7 @@ fn problem(length: f64, width: f64, fine: f64, plastic: bool) -> FeProblem {
         },
         plastic,
         solver: SolverKind::Cholesky,
+        ordering: Ordering::NestedDissection,
         steps: StepControl::default(),
     }
 }
@@ -126,6 +127,13 @@ fn conjugate_gradients_equal_cholesky_and_dual_sets_work() {
     let mut p = problem(16.0, 16.0, 0.5, false);
     p.load.dual_spacing_m = Some(1.7);
     let direct = solve(&p).unwrap();
+    // The elimination order changes the factor, not the answer.
+    p.ordering = Ordering::Amd;
+    let amd = solve(&p).unwrap();
+    assert!(amd.factor_nonzeros.unwrap() > direct.factor_nonzeros.unwrap());
+    for (a, b) in direct.displacement.iter().zip(&amd.displacement) {
+        assert!((a[2] - b[2]).abs() < 1e-9 * direct.displacement[0][2].abs().max(1e-6));
+    }
     p.solver = SolverKind::Pcg;
     let pcg = solve(&p).unwrap();
     assert!(pcg.solver_iterations > 0);
