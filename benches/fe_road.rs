@@ -32,8 +32,9 @@ fn main() {
         layered["wall_seconds"].as_f64().unwrap()
     );
     println!(
-        "\n{:<10} {:<7} {:>9} {:>10} {:>11} {:>8} {:>9} {:>10} {:>10} {:>12} {:>12}",
-        "method", "mesh", "elements", "equations", "nonzeros", "Newton", "solve s", "peak MiB", "mc/elastic", "surface mm", "subgrade µε"
+        "\n{:<10} {:<7} {:>9} {:>10} {:>11} {:>8} {:>9} {:>10} {:>10} {:>11} {:>11} {:>12} {:>11}",
+        "method", "mesh", "elements", "equations", "nonzeros", "Newton", "solve s", "peak MiB", "mc/elastic",
+        "surface mm", "wearing µε", "subgrade µε", "yielded m³"
     );
     let mut meshes = vec!["coarse", "medium", "fine"];
     if std::env::var_os("HAULMON_BENCH_SKIP_UNIFORM").is_none() {
@@ -53,7 +54,7 @@ fn main() {
                 Some(e) => format!("{:.2}", secs / e),
             };
             println!(
-                "{:<10} {:<7} {:>9} {:>10} {:>11} {:>8} {:>9.2} {:>10.0} {:>10} {:>12.2} {:>12.0}",
+                "{:<10} {:<7} {:>9} {:>10} {:>11} {:>8} {:>9.2} {:>10.0} {:>10} {:>11.2} {:>11.0} {:>12.0} {:>11}",
                 method,
                 mesh,
                 fe["elements"].as_u64().unwrap(),
@@ -64,7 +65,15 @@ fn main() {
                 fe["peak_rss_mib"].as_f64().unwrap_or(f64::NAN),
                 ratio,
                 r["surface_deflection_mm"].as_f64().unwrap(),
+                r["layers"][0]["top_vertical_strain_microstrain"].as_f64().unwrap(),
                 r["layers"][3]["top_vertical_strain_microstrain"].as_f64().unwrap(),
+                r["layers"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|l| l["plastic_volume_m3"].as_f64())
+                    .sum::<Option<f64>>()
+                    .map_or("-".to_string(), |v| format!("{v:.2}")),
             );
         }
     }

@@ -148,6 +148,10 @@ enum Command {
         /// A [road_sections] name.
         #[arg(long, default_value = "seed")]
         section: String,
+        /// Layers instead of a named section, top down: `t:E:nu[:rho:c:phi:psi],...` (m, MPa, -, kg/m³,
+        /// kPa, degrees); fe-mc needs all seven fields per layer.
+        #[arg(long, conflicts_with = "section")]
+        layers: Option<String>,
         /// Tire load, kN (default: --dfc x the truck's maximum static tire load).
         #[arg(long)]
         load_kn: Option<f64>,
@@ -513,7 +517,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Road {
-            section,
+            mut section,
+            layers,
             load_kn,
             dfc,
             truck,
@@ -539,7 +544,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 vtu.is_none() || method != haulmon::road::Method::Layered,
                 "--vtu needs a finite-element method (fe-elastic or fe-mc)"
             );
-            let config = Config::load(config.as_deref())?;
+            let mut config = Config::load(config.as_deref())?;
+            if let Some(spec) = layers {
+                let custom = haulmon::road::parse_layers(&spec).map_err(anyhow::Error::msg)?;
+                section = "--layers".to_string();
+                config.road_sections.insert(section.clone(), custom);
+            }
             let options = haulmon::road::RoadOptions {
                     section,
                     load_kn,

@@ -107,9 +107,13 @@ pub struct LayerReport {
     /// axis within the layer, kPa.
     pub max_von_mises_kpa: f64,
     pub max_compressive_principal_kpa: f64,
-    /// Largest equivalent plastic strain in the layer (fe-mc only), microstrain.
+    /// Largest equivalent plastic strain in the layer (fe-mc only), microstrain. A local value at the
+    /// patch edge: it moves by tens of percent with where the edge falls on the mesh.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_plastic_strain_microstrain: Option<f64>,
+    /// Volume of the layer that has yielded, over the whole road (all four quarters), m³ (fe-mc only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plastic_volume_m3: Option<f64>,
 }
 
 /// How a finite-element solve went.
@@ -291,6 +295,7 @@ fn layered_layers(
             max_von_mises_kpa: vm,
             max_compressive_principal_kpa: p1,
             max_plastic_strain_microstrain: None,
+            plastic_volume_m3: None,
         });
         top += l.thickness_m;
     }
@@ -407,7 +412,7 @@ fn fe_layers(
             .flat_map(|j| (0..m.xs.len()).map(move |i| (i, j)))
             .map(|(i, j)| s.node_displacement(i, j, k_top)[2])
             .fold(f64::MIN, f64::max);
-        let (mut vm, mut p1, mut ep) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut vm, mut p1, mut ep, mut pv) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for k in 0..ez {
             if m.layer_of_row[k] != li {
                 continue;
@@ -419,6 +424,8 @@ fn fe_layers(
                     vm = vm.max(fe::mohr_coulomb::von_mises(&st));
                     p1 = p1.max(-fe::mohr_coulomb::principal_values(&st)[2]);
                     ep = ep.max(s.plastic_strain[e]);
+                    let h = m.element_size(e);
+                    pv += 4.0 * s.plastic_share[e] * h[0] * h[1] * h[2];
                 }
             }
         }
@@ -430,6 +437,7 @@ fn fe_layers(
             max_von_mises_kpa: vm,
             max_compressive_principal_kpa: p1,
             max_plastic_strain_microstrain: p.plastic.then_some(ep * 1e6),
+            plastic_volume_m3: p.plastic.then_some(pv),
         });
         top += l.thickness_m;
     }
@@ -485,7 +493,7 @@ impl RoadReport {
             "deflection mm",
             "max Mises kPa",
             "max compr. kPa",
-            if self.options.method == Method::FeMc { "   max plastic µε" } else { "" }
+            if self.options.method == Method::FeMc { "   max plastic µε  yielded m³" } else { "" }
         );
         for l in &self.layers {
             let _ = writeln!(
@@ -498,7 +506,7 @@ impl RoadReport {
                 l.max_von_mises_kpa,
                 l.max_compressive_principal_kpa,
                 l.max_plastic_strain_microstrain
-                    .map_or(String::new(), |p| format!(" {p:>17.0}"))
+                    .map_or(String::new(), |p| format!(" {p:>17.0} {:>11.3}", l.plastic_volume_m3.unwrap_or(0.0)))
             );
         }
         if let Some(f) = &self.fe {
@@ -625,23 +633,27 @@ pub fn sweep(
     Ok(rows)
 }
 
-/// The sweep as a table: the swept value, tire load, surface deflection, top-of-layer strains, the
-/// subgrade strain ratio and (fe-mc) the largest plastic strain.
+/// The sweep as a table: the swept value, tire load, deflection at the surface and at the top of the
+/// bottom layer (the subgrade), top-of-layer strains, the subgrade strain ratio and (fe-mc) the largest
+/// plastic strain and the yielded volume.
 pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
     let mut s = String::new();
     let Some(first) = rows.first() else {
         return s;
     };
-    let _ = write!(s, "{:>10} {:>9} {:>10}", name, "load kN", "defl. mm");
+    let _ = write!(s, "{:>10} {:>9} {:>10} {:>14}", name, "load kN", "defl. mm", "bottom-layer mm");
     for l in &first.report.layers {
         let _ = write!(s, " {:>16}", format!("{} µε", l.layer));
     }
-    let _ = writeln!(s, " {:>8} {:>12}", "ratio", "max εp µε");
+    let _ = writeln!(s, " {:>8} {:>12} {:>14}", "ratio", "max εp µε", "yielded m³");
     for r in rows {
         let _ = write!(
             s,
-            "{:>10} {:>9.1} {:>10.2}",
-            r.value, r.report.tire_load_kn, r.report.surface_deflection_mm
+            "{:>10} {:>9.1} {:>10.2} {:>14.2}",
+            r.value,
+            r.report.tire_load_kn,
+            r.report.surface_deflection_mm,
+            r.report.layers.last().map_or(0.0, |l| l.top_deflection_mm)
         );
         for l in &r.report.layers {
             let _ = write!(s, " {:>16.0}", l.top_vertical_strain_microstrain);
@@ -652,12 +664,62 @@ pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
             .iter()
             .filter_map(|l| l.max_plastic_strain_microstrain)
             .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+        let volume: Option<f64> = r.report.layers.iter().map(|l| l.plastic_volume_m3).sum();
         let _ = writeln!(
             s,
-            " {:>8.2} {:>12}",
+            " {:>8.2} {:>12} {:>14}",
             r.report.strain_ratio,
-            plastic.map_or("-".to_string(), |p| format!("{p:.0}"))
+            plastic.map_or("-".to_string(), |p| format!("{p:.0}")),
+            volume.map_or("-".to_string(), |v| format!("{v:.2}"))
         );
     }
     s
+}
+
+/// A road section from a command-line spec: layers top down separated by commas, each
+/// `thickness_m:e_mpa:poisson` or `thickness_m:e_mpa:poisson:density_kg_m3:cohesion_kpa:friction_deg:dilation_deg`
+/// (the Mohr-Coulomb method needs the long form; with the short one the layer has no weight and no
+/// strength parameters, which the elastic methods' tire response does not use).
+pub fn parse_layers(spec: &str) -> Result<crate::models::mbd::trucks::RoadSection, String> {
+    let mut layers = Vec::new();
+    for (i, part) in spec.split(',').enumerate() {
+        let v: Vec<f64> = part
+            .split(':')
+            .map(|x| {
+                x.trim().parse::<f64>().map_err(|_| {
+                    format!("--layers: layer {}: `{}` is not a number", i + 1, x.trim())
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        if v.len() != 3 && v.len() != 7 {
+            return Err(format!(
+                "--layers: layer {} has {} fields; give thickness_m:e_mpa:poisson, optionally followed by \
+                 :density_kg_m3:cohesion_kpa:friction_deg:dilation_deg",
+                i + 1,
+                v.len()
+            ));
+        }
+        if !(v[0] > 0.0 && v[1] > 0.0 && v[2] > 0.0 && v[2] < 0.5) {
+            return Err(format!(
+                "--layers: layer {}: thickness and modulus must be positive and Poisson's ratio in (0, 0.5)",
+                i + 1
+            ));
+        }
+        let strength = v.len() == 7;
+        layers.push(crate::models::mbd::trucks::RoadLayer {
+            name: format!("layer {}", i + 1),
+            thickness_m: v[0],
+            e_mpa: v[1],
+            poisson: v[2],
+            density_kg_m3: if strength { v[3] } else { 0.0 },
+            cohesion_kpa: if strength { v[4] } else { f64::NAN },
+            friction_deg: if strength { v[5] } else { f64::NAN },
+            dilation_deg: if strength { v[6] } else { f64::NAN },
+        });
+    }
+    Ok(crate::models::mbd::trucks::RoadSection {
+        layers,
+        // Only the multibody model's road units use damping; the road response does not.
+        layer_damping_ns_per_m: 0.0,
+    })
 }

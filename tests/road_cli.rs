@@ -113,3 +113,22 @@ fn subgrade_modulus_sweep_reduces_subgrade_strain() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).lines().count() == 4);
 }
+
+/// `--layers` stands in for a named section: the seed section spelled out gives the seed's answer, and a
+/// layer without strength parameters is refused by the Mohr-Coulomb method with the reason.
+#[test]
+fn layers_spec_replaces_a_section() {
+    let named = road(&["--json"]);
+    let spelled = road(&["--json", "--layers", "0.5:150:0.3,1.5:250:0.3,1.5:150:0.3,3.5:41:0.3"]);
+    assert!(spelled.status.success(), "{}", String::from_utf8_lossy(&spelled.stderr));
+    let a: Value = serde_json::from_slice(&named.stdout).unwrap();
+    let b: Value = serde_json::from_slice(&spelled.stdout).unwrap();
+    assert_eq!(a["surface_deflection_mm"], b["surface_deflection_mm"]);
+    assert_eq!(a["layers"][3]["top_vertical_strain_microstrain"], b["layers"][3]["top_vertical_strain_microstrain"]);
+    let o = road(&["--method", "fe-mc", "--layers", "0.5:150:0.3,3:41:0.3"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("seven fields"));
+    let o = road(&["--layers", "0.5:150"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("layer 1 has 2 fields"));
+}

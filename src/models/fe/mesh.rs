@@ -4,18 +4,22 @@
 //! Coordinates: x along the road, y across it, z depth (positive down, surface at z = 0), metres. The
 //! block is the quarter x >= 0, y >= 0 of the road; the planes x = 0 and y = 0 are symmetry planes.
 
-/// Node coordinates along one axis: `fine_h` up to `fine_until`, then sizes growing by `growth` up to
-/// `max_h`, scaled so the last node lands on `length`.
+/// Node coordinates along one axis: elements of `fine_h` up to (at least) `fine_until`, then sizes
+/// growing by `growth` up to `max_h`, scaled so the last node lands on `length`.
 pub fn graded_axis(length: f64, fine_h: f64, fine_until: f64, growth: f64, max_h: f64) -> Vec<f64> {
-    let fine_until = fine_until.min(length);
-    let n_fine = ((fine_until / fine_h).ceil() as usize).max(usize::from(fine_until > 0.0));
+    // Whole fine elements of exactly `fine_h` covering `fine_until` (so a sweep that moves the patch
+    // edge keeps the element size under the tire), unless the block ends first.
+    let n_fine = (fine_until / fine_h - 1e-9).ceil().max(1.0) as usize;
     let mut nodes = vec![0.0];
     for i in 1..=n_fine {
-        nodes.push(fine_until * i as f64 / n_fine as f64);
+        let x = fine_h * i as f64;
+        if x >= length - 1e-9 {
+            nodes.push(length);
+            return nodes;
+        }
+        nodes.push(x);
     }
-    let start = *nodes.last().unwrap_or(&0.0);
-    let h = if n_fine > 0 { fine_until / n_fine as f64 } else { fine_h };
-    extend_graded(&mut nodes, start, length, h * growth, growth, max_h);
+    extend_graded(&mut nodes, fine_h * n_fine as f64, length, fine_h * growth, growth, max_h);
     nodes
 }
 

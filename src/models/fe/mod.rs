@@ -209,6 +209,8 @@ pub struct FeSolution {
     pub total_stress: Vec<[f64; 6]>,
     /// Largest equivalent plastic strain of the element's Gauss points.
     pub plastic_strain: Vec<f64>,
+    /// Share of the element's Gauss points that have yielded (0 to 1).
+    pub plastic_share: Vec<f64>,
     /// Gauss points whose last return was plastic.
     pub plastic_points: usize,
     /// Largest yield function value over all Gauss points after the last return (≤ 0 up to round-off).
@@ -232,7 +234,7 @@ impl FeSolution {
     }
 }
 
-/// Build the mesh for a problem: fine under the patch (to 1.5 patch half-widths past its edge), graded
+/// Build the mesh for a problem: fine under the patch (to 1.5 patch half-widths from its centre), graded
 /// out to the quarter block's sides and through each layer.
 pub fn build_mesh(p: &FeProblem) -> BrickMesh {
     let [hx, hy] = p.load.half_extent();
@@ -267,7 +269,7 @@ fn validate(p: &FeProblem) -> Result<(), String> {
         }
         if p.plastic && !(l.friction_deg >= 0.0 && l.dilation_deg >= 0.0 && l.dilation_deg <= l.friction_deg && l.cohesion_kpa >= 0.0 && l.friction_deg < 90.0) {
             return Err(format!(
-                "layer {}: Mohr-Coulomb needs cohesion >= 0 and 0 <= dilation <= friction < 90 degrees",
+                "layer {}: Mohr-Coulomb needs cohesion >= 0 and 0 <= dilation <= friction < 90 degrees (with --layers, give all seven fields)",
                 i + 1
             ));
         }
@@ -482,6 +484,7 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
     let mut stress = Vec::with_capacity(ne);
     let mut total_stress = Vec::with_capacity(ne);
     let mut plastic_strain = Vec::with_capacity(ne);
+    let mut plastic_share = Vec::with_capacity(ne);
     for e in 0..ne {
         let nodes = mesh.element_nodes(e);
         let mut ue = [0.0; 24];
@@ -499,7 +502,9 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
         }
         stress.push(s);
         total_stress.push(t);
-        plastic_strain.push(state.alpha[8 * e..8 * e + 8].iter().cloned().fold(0.0, f64::max));
+        let alpha = &state.alpha[8 * e..8 * e + 8];
+        plastic_strain.push(alpha.iter().cloned().fold(0.0, f64::max));
+        plastic_share.push(alpha.iter().filter(|&&a| a > 0.0).count() as f64 / 8.0);
     }
     // Vertical reactions from the tire: internal forces at constrained z dofs, tire state minus geostatic.
     // Internal forces sum to zero over all nodes, so the supports push up with minus their sum over the
@@ -517,6 +522,7 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
         stress,
         total_stress,
         plastic_strain,
+        plastic_share,
         plastic_points: state.plastic_points,
         max_yield_value_kpa: state.max_yield,
         increments,
