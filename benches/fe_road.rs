@@ -33,8 +33,19 @@ fn main() {
     );
     println!(
         "\n{:<10} {:<7} {:>9} {:>10} {:>11} {:>8} {:>9} {:>10} {:>10} {:>11} {:>11} {:>12} {:>11}",
-        "method", "mesh", "elements", "equations", "nonzeros", "Newton", "solve s", "peak MiB", "mc/elastic",
-        "surface mm", "wearing µε", "subgrade µε", "yielded m³"
+        "method",
+        "mesh",
+        "elements",
+        "equations",
+        "nonzeros",
+        "Newton",
+        "solve s",
+        "peak MiB",
+        "mc/elastic",
+        "surface mm",
+        "wearing µε",
+        "subgrade µε",
+        "yielded m³"
     );
     let mut meshes = vec!["coarse", "medium", "fine"];
     if std::env::var_os("HAULMON_BENCH_SKIP_UNIFORM").is_none() {
@@ -77,12 +88,33 @@ fn main() {
             );
         }
     }
-    let direct = run(&["--method", "fe-elastic", "--mesh", "medium", "--solver", "cholesky"]);
-    let pcg = run(&["--method", "fe-elastic", "--mesh", "medium", "--solver", "pcg"]);
+    let direct = run(&[
+        "--method",
+        "fe-elastic",
+        "--mesh",
+        "medium",
+        "--solver",
+        "cholesky",
+    ]);
+    let pcg = run(&[
+        "--method",
+        "fe-elastic",
+        "--mesh",
+        "medium",
+        "--solver",
+        "pcg",
+    ]);
     let d = direct["fe"]["solve_seconds"].as_f64().unwrap();
     let p = pcg["fe"]["solve_seconds"].as_f64().unwrap();
     let nd = run(&["--method", "fe-elastic", "--mesh", "fine"]);
-    let amd = run(&["--method", "fe-elastic", "--mesh", "fine", "--ordering", "amd"]);
+    let amd = run(&[
+        "--method",
+        "fe-elastic",
+        "--mesh",
+        "fine",
+        "--ordering",
+        "amd",
+    ]);
     let f = |v: &Value, k: &str| v["fe"][k].as_f64().unwrap();
     println!(
         "\nfine fe-elastic factor: nested dissection {:.0} values in {:.2} s, AMD {:.0} values in {:.2} s ({:.2} x the values, {:.2} x the time)",

@@ -551,27 +551,30 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 config.road_sections.insert(section.clone(), custom);
             }
             let options = haulmon::road::RoadOptions {
-                    section,
-                    load_kn,
-                    dfc,
-                    truck,
-                    inflation_kpa,
-                    dual_spacing_m,
-                    category,
-                    rigid_bottom,
-                    method,
-                    fe: haulmon::road::FeOptions {
-                        mesh,
-                        length_m,
-                        width_m,
-                        sides,
-                        patch,
-                        solver,
-                        ordering,
-                    },
+                section,
+                load_kn,
+                dfc,
+                truck,
+                inflation_kpa,
+                dual_spacing_m,
+                category,
+                rigid_bottom,
+                method,
+                fe: haulmon::road::FeOptions {
+                    mesh,
+                    length_m,
+                    width_m,
+                    sides,
+                    patch,
+                    solver,
+                    ordering,
+                },
             };
             if let Some(spec) = sweep {
-                anyhow::ensure!(vtu.is_none(), "--vtu writes one field; leave it out of a --sweep");
+                anyhow::ensure!(
+                    vtu.is_none(),
+                    "--vtu writes one field; leave it out of a --sweep"
+                );
                 let (name, list) = spec
                     .split_once('=')
                     .with_context(|| format!("--sweep `{spec}`: expected NAME=V1,V2,..."))?;
@@ -594,8 +597,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 return Ok(());
             }
-            let analysis =
-                haulmon::road::analyse(&config, &options).map_err(anyhow::Error::msg)?;
+            let analysis = haulmon::road::analyse(&config, &options).map_err(anyhow::Error::msg)?;
             if let (Some(path), Some(field)) = (&vtu, &analysis.field) {
                 haulmon::sink::vtu::write_file(path, field)
                     .with_context(|| format!("writing {}", path.display()))?;

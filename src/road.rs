@@ -6,10 +6,10 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::config::Config;
+use crate::models::fe::sparse::SolverKind;
 use crate::models::fe::{
     self, FeLayer, FeProblem, FeSolution, MeshSpec, Ordering, Patch, Sides, StepControl, TireLoad,
 };
-use crate::models::fe::sparse::SolverKind;
 use crate::models::layered::{Bottom, CircularLoad, Layer, LayeredSystem, Solver};
 use crate::models::mbd::trucks::max_static_tire_load_n;
 
@@ -365,7 +365,11 @@ pub fn fe_problem(
         ordering: match f.ordering.as_str() {
             "nested-dissection" => Ordering::NestedDissection,
             "amd" => Ordering::Amd,
-            other => return Err(format!("--ordering `{other}`: use nested-dissection or amd")),
+            other => {
+                return Err(format!(
+                    "--ordering `{other}`: use nested-dissection or amd"
+                ))
+            }
         },
         steps: StepControl::default(),
     })
@@ -394,12 +398,11 @@ fn fe_layers(
     let mut reports = Vec::new();
     let mut top = 0.0;
     for (li, l) in section.layers.iter().enumerate() {
-        let k_top = m
-            .zs
-            .iter()
-            .position(|&z| (z - top).abs() < 1e-9)
-            .unwrap_or(0)
-            .min(nz - 2);
+        let k_top =
+            m.zs.iter()
+                .position(|&z| (z - top).abs() < 1e-9)
+                .unwrap_or(0)
+                .min(nz - 2);
         let [ex, ey, ez] = m.elements_per_axis();
         // Vertical strain of the element row just under the layer top (compression positive).
         let mut strain = f64::MIN;
@@ -482,7 +485,9 @@ impl RoadReport {
             self.tire_load_kn,
             self.options.inflation_kpa,
             self.contact_radius_m,
-            self.options.dual_spacing_m.map_or(String::new(), |d| format!(", dual set {d} m apart"))
+            self.options
+                .dual_spacing_m
+                .map_or(String::new(), |d| format!(", dual set {d} m apart"))
         );
         let _ = writeln!(
             s,
@@ -493,7 +498,11 @@ impl RoadReport {
             "deflection mm",
             "max Mises kPa",
             "max compr. kPa",
-            if self.options.method == Method::FeMc { "   max plastic µε  yielded m³" } else { "" }
+            if self.options.method == Method::FeMc {
+                "   max plastic µε  yielded m³"
+            } else {
+                ""
+            }
         );
         for l in &self.layers {
             let _ = writeln!(
@@ -506,7 +515,10 @@ impl RoadReport {
                 l.max_von_mises_kpa,
                 l.max_compressive_principal_kpa,
                 l.max_plastic_strain_microstrain
-                    .map_or(String::new(), |p| format!(" {p:>17.0} {:>11.3}", l.plastic_volume_m3.unwrap_or(0.0)))
+                    .map_or(String::new(), |p| format!(
+                        " {p:>17.0} {:>11.3}",
+                        l.plastic_volume_m3.unwrap_or(0.0)
+                    ))
             );
         }
         if let Some(f) = &self.fe {
@@ -611,7 +623,11 @@ pub fn sweep(
                     .ok_or_else(|| format!("unknown road section `{}`", o.section))?;
                 let n = section.layers.len();
                 let layer = section.layers.get_mut(i).ok_or_else(|| {
-                    format!("section `{}` has {n} layers; cannot vary layer {}", o.section, i + 1)
+                    format!(
+                        "section `{}` has {n} layers; cannot vary layer {}",
+                        o.section,
+                        i + 1
+                    )
                 })?;
                 layer.e_mpa = v;
             }
@@ -641,11 +657,19 @@ pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
     let Some(first) = rows.first() else {
         return s;
     };
-    let _ = write!(s, "{:>10} {:>9} {:>10} {:>14}", name, "load kN", "defl. mm", "bottom-layer mm");
+    let _ = write!(
+        s,
+        "{:>10} {:>9} {:>10} {:>14}",
+        name, "load kN", "defl. mm", "bottom-layer mm"
+    );
     for l in &first.report.layers {
         let _ = write!(s, " {:>16}", format!("{} µε", l.layer));
     }
-    let _ = writeln!(s, " {:>8} {:>12} {:>14}", "ratio", "max εp µε", "yielded m³");
+    let _ = writeln!(
+        s,
+        " {:>8} {:>12} {:>14}",
+        "ratio", "max εp µε", "yielded m³"
+    );
     for r in rows {
         let _ = write!(
             s,

@@ -83,16 +83,27 @@ fn fe_mc_reports_converge_and_write_a_vtu_field() {
     assert!(fe["plastic_gauss_points"].as_u64().unwrap() > 0);
     let applied = fe["applied_quarter_kn"].as_f64().unwrap();
     let reaction = fe["reaction_quarter_kn"].as_f64().unwrap();
-    assert!((reaction / applied - 1.0).abs() < 1e-3, "{reaction} vs {applied}");
+    assert!(
+        (reaction / applied - 1.0).abs() < 1e-3,
+        "{reaction} vs {applied}"
+    );
     assert!((applied - r["tire_load_kn"].as_f64().unwrap() / 4.0).abs() < 1e-6);
-    assert!(r["layers"][0]["max_plastic_strain_microstrain"].as_f64().unwrap() > 0.0);
+    assert!(
+        r["layers"][0]["max_plastic_strain_microstrain"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
     let text = std::fs::read_to_string(&vtu).unwrap();
     let cells = fe["elements"].as_u64().unwrap() as usize;
     assert!(text.contains(&format!("NumberOfCells=\"{cells}\"")));
     // One `12` (VTK_HEXAHEDRON) per cell in the types array.
     let types = text.split("Name=\"types\"").nth(1).unwrap();
     let types = &types[types.find('>').unwrap() + 1..types.find("</DataArray>").unwrap()];
-    assert_eq!(types.split_whitespace().filter(|t| *t == "12").count(), cells);
+    assert_eq!(
+        types.split_whitespace().filter(|t| *t == "12").count(),
+        cells
+    );
     assert!(text.trim_end().ends_with("</VTKFile>"));
 }
 
@@ -106,7 +117,11 @@ fn subgrade_modulus_sweep_reduces_subgrade_strain() {
         .as_array()
         .unwrap()
         .iter()
-        .map(|r| r["report"]["layers"][3]["top_vertical_strain_microstrain"].as_f64().unwrap())
+        .map(|r| {
+            r["report"]["layers"][3]["top_vertical_strain_microstrain"]
+                .as_f64()
+                .unwrap()
+        })
         .collect();
     assert!(s[0] > s[1] && s[1] > s[2], "{s:?}");
     let o = road(&["--sweep", "payload=0,100,120"]);
@@ -119,12 +134,23 @@ fn subgrade_modulus_sweep_reduces_subgrade_strain() {
 #[test]
 fn layers_spec_replaces_a_section() {
     let named = road(&["--json"]);
-    let spelled = road(&["--json", "--layers", "0.5:150:0.3,1.5:250:0.3,1.5:150:0.3,3.5:41:0.3"]);
-    assert!(spelled.status.success(), "{}", String::from_utf8_lossy(&spelled.stderr));
+    let spelled = road(&[
+        "--json",
+        "--layers",
+        "0.5:150:0.3,1.5:250:0.3,1.5:150:0.3,3.5:41:0.3",
+    ]);
+    assert!(
+        spelled.status.success(),
+        "{}",
+        String::from_utf8_lossy(&spelled.stderr)
+    );
     let a: Value = serde_json::from_slice(&named.stdout).unwrap();
     let b: Value = serde_json::from_slice(&spelled.stdout).unwrap();
     assert_eq!(a["surface_deflection_mm"], b["surface_deflection_mm"]);
-    assert_eq!(a["layers"][3]["top_vertical_strain_microstrain"], b["layers"][3]["top_vertical_strain_microstrain"]);
+    assert_eq!(
+        a["layers"][3]["top_vertical_strain_microstrain"],
+        b["layers"][3]["top_vertical_strain_microstrain"]
+    );
     let o = road(&["--method", "fe-mc", "--layers", "0.5:150:0.3,3:41:0.3"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("seven fields"));

@@ -175,7 +175,11 @@ mod tests {
     fn brick_passes_the_patch_test_and_has_six_rigid_modes() {
         let h = [0.7, 1.3, 0.4];
         let kin = BrickKinematics::new(h);
-        let a = [[1e-3, 2e-4, -3e-4], [5e-4, -1e-3, 7e-4], [-2e-4, 4e-4, 2e-3]];
+        let a = [
+            [1e-3, 2e-4, -3e-4],
+            [5e-4, -1e-3, 7e-4],
+            [-2e-4, 4e-4, 2e-3],
+        ];
         let mut u = [0.0; 24];
         for l in 0..8 {
             let x = [

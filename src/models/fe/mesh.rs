@@ -19,7 +19,14 @@ pub fn graded_axis(length: f64, fine_h: f64, fine_until: f64, growth: f64, max_h
         }
         nodes.push(x);
     }
-    extend_graded(&mut nodes, fine_h * n_fine as f64, length, fine_h * growth, growth, max_h);
+    extend_graded(
+        &mut nodes,
+        fine_h * n_fine as f64,
+        length,
+        fine_h * growth,
+        growth,
+        max_h,
+    );
     nodes
 }
 
@@ -195,9 +202,17 @@ mod tests {
     fn depth_axis_has_every_interface() {
         let z = layered_depth_axis(&[0.5, 1.5, 1.5, 3.5], 0.3, 1.4, 1.0);
         for t in [0.0, 0.5, 2.0, 3.5, 7.0] {
-            assert!(z.iter().any(|&v| (v - t).abs() < 1e-12), "{t} missing from {z:?}");
+            assert!(
+                z.iter().any(|&v| (v - t).abs() < 1e-12),
+                "{t} missing from {z:?}"
+            );
         }
-        let m = BrickMesh::new(vec![0.0, 1.0], vec![0.0, 1.0], z.clone(), &[0.0, 0.5, 2.0, 3.5]);
+        let m = BrickMesh::new(
+            vec![0.0, 1.0],
+            vec![0.0, 1.0],
+            z.clone(),
+            &[0.0, 0.5, 2.0, 3.5],
+        );
         assert_eq!(m.layer_of_row[0], 0);
         assert_eq!(*m.layer_of_row.last().unwrap(), 3);
         let e = m.element(0, 0, 0);

@@ -44,7 +44,9 @@ pub enum Sides {
 pub enum Patch {
     Circle,
     /// A rectangle of the patch area with length (along the road, x) / width (across, y) = aspect.
-    Rectangle { aspect: f64 },
+    Rectangle {
+        aspect: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -267,7 +269,13 @@ fn validate(p: &FeProblem) -> Result<(), String> {
                 i + 1
             ));
         }
-        if p.plastic && !(l.friction_deg >= 0.0 && l.dilation_deg >= 0.0 && l.dilation_deg <= l.friction_deg && l.cohesion_kpa >= 0.0 && l.friction_deg < 90.0) {
+        if p.plastic
+            && !(l.friction_deg >= 0.0
+                && l.dilation_deg >= 0.0
+                && l.dilation_deg <= l.friction_deg
+                && l.cohesion_kpa >= 0.0
+                && l.friction_deg < 90.0)
+        {
             return Err(format!(
                 "layer {}: Mohr-Coulomb needs cohesion >= 0 and 0 <= dilation <= friction < 90 degrees (with --layers, give all seven fields)",
                 i + 1
@@ -323,7 +331,8 @@ fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Vec<(usize, f64)> {
             }
             for (c, v) in corner.iter().enumerate() {
                 if *v != 0.0 {
-                    *f.entry(mesh.node(i + (c & 1), j + (c >> 1), 0)).or_default() += v;
+                    *f.entry(mesh.node(i + (c & 1), j + (c >> 1), 0))
+                        .or_default() += v;
                 }
             }
         }
@@ -346,7 +355,9 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
         let sym = (i == 0 && c == 0) || (j == 0 && c == 1);
         let far = match sides {
             Sides::Fixed => i == nx - 1 || j == ny - 1 || k == nz - 1,
-            Sides::Rollers => (i == nx - 1 && c == 0) || (j == ny - 1 && c == 1) || (k == nz - 1 && c == 2),
+            Sides::Rollers => {
+                (i == nx - 1 && c == 0) || (j == ny - 1 && c == 1) || (k == nz - 1 && c == 2)
+            }
         };
         sym || far
     });
@@ -405,7 +416,9 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
     let mut gravity = vec![0.0; 3 * nn];
     for e in 0..ne {
         let h = mesh.element_size(e);
-        let w = p.layers[mesh.element_layer(e)].density_kg_m3 * GRAVITY / 1000.0 * h[0] * h[1] * h[2] / 8.0;
+        let w =
+            p.layers[mesh.element_layer(e)].density_kg_m3 * GRAVITY / 1000.0 * h[0] * h[1] * h[2]
+                / 8.0;
         for n in mesh.element_nodes(e) {
             gravity[3 * n + 2] += w;
         }
@@ -457,7 +470,9 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
     let zero = vec![0.0; 3 * nn];
     let reached = state.load_path(&solver, &gravity, &zero, steps, &mut increments)?;
     if reached < 1.0 {
-        return Err("the road does not carry its own weight (the geostatic step failed to converge)".into());
+        return Err(
+            "the road does not carry its own weight (the geostatic step failed to converge)".into(),
+        );
     }
     for inc in increments.iter_mut() {
         inc.load_factor = 0.0;
@@ -602,7 +617,12 @@ impl State<'_> {
                 let mut s = self.stress[8 * e + q];
                 for i in 0..6 {
                     let row = &d[i];
-                    s[i] += row[0] * de[0] + row[1] * de[1] + row[2] * de[2] + row[3] * de[3] + row[4] * de[4] + row[5] * de[5];
+                    s[i] += row[0] * de[0]
+                        + row[1] * de[1]
+                        + row[2] * de[2]
+                        + row[3] * de[3]
+                        + row[4] * de[4]
+                        + row[5] * de[5];
                 }
                 if let Some(mats) = self.plastic {
                     let (ret, r) = mohr_coulomb::update(&mats[layer], &s);
@@ -650,7 +670,11 @@ impl State<'_> {
         // Convergence is measured against the load being applied (the tire), or against the base
         // load where nothing is added (the geostatic step).
         let norm = |v: &[f64]| free.iter().map(|&(d, _)| v[d] * v[d]).sum::<f64>().sqrt();
-        let norm_ref = if norm(extra) > 0.0 { norm(extra) } else { norm(base).max(1e-30) };
+        let norm_ref = if norm(extra) > 0.0 {
+            norm(extra)
+        } else {
+            norm(base).max(1e-30)
+        };
         let mut lambda = 0.0;
         let mut dl = steps.first_increment.min(1.0);
         while lambda < 1.0 - 1e-12 {

@@ -42,7 +42,10 @@ pub struct ReturnResult {
 impl MohrCoulomb {
     fn lame(&self) -> (f64, f64) {
         let (e, nu) = (self.e_kpa, self.poisson);
-        (e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), e / (2.0 * (1.0 + nu)))
+        (
+            e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)),
+            e / (2.0 * (1.0 + nu)),
+        )
     }
 
     fn angles(&self) -> (f64, f64, f64) {
@@ -98,7 +101,9 @@ impl MohrCoulomb {
             ]
         };
         let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-        let ordered = |s: [f64; 3]| s[0] >= s[1] - 1e-9 * s[1].abs().max(1.0) && s[1] >= s[2] - 1e-9 * s[2].abs().max(1.0);
+        let ordered = |s: [f64; 3]| {
+            s[0] >= s[1] - 1e-9 * s[1].abs().max(1.0) && s[1] >= s[2] - 1e-9 * s[2].abs().max(1.0)
+        };
         let finish = |s: [f64; 3], kind: Return| {
             // Plastic strain increment from the stress correction: Δεp = De⁻¹ (σ_trial − σ).
             let ds = [trial[0] - s[0], trial[1] - s[1], trial[2] - s[2]];
@@ -132,8 +137,14 @@ impl MohrCoulomb {
         // Edges: the main-plane result broke the order on one side. σ2 > σ1: the edge σ1 = σ2 (planes
         // (1, 3) and (2, 3), the triaxial-compression meridian); σ3 > σ2: the edge σ2 = σ3 (planes (1, 3)
         // and (1, 2), triaxial extension). The other edge is tried second.
-        let compression = [(plane(1, 2), Return::EdgeCompression), (plane(0, 1), Return::EdgeExtension)];
-        let extension = [(plane(0, 1), Return::EdgeExtension), (plane(1, 2), Return::EdgeCompression)];
+        let compression = [
+            (plane(1, 2), Return::EdgeCompression),
+            (plane(0, 1), Return::EdgeExtension),
+        ];
+        let extension = [
+            (plane(0, 1), Return::EdgeExtension),
+            (plane(1, 2), Return::EdgeCompression),
+        ];
         let edges = if s[1] > s[0] { compression } else { extension };
         for ((ab, nb), kind) in edges {
             let dnb = de(nb);
@@ -273,7 +284,10 @@ mod tests {
         for i in 0..3 {
             assert!((got[i] - want[i]).abs() < 1e-9, "{got:?} {want:?}");
         }
-        assert_eq!(principal_values(&[5.0, 5.0, 5.0, 0.0, 0.0, 0.0]), [5.0, 5.0, 5.0]);
+        assert_eq!(
+            principal_values(&[5.0, 5.0, 5.0, 0.0, 0.0, 0.0]),
+            [5.0, 5.0, 5.0]
+        );
     }
 
     /// Every return lands on (or, for the apex, at) the surface, keeps the order, and each kind of
@@ -295,7 +309,11 @@ mod tests {
             assert_eq!(r.kind, kind, "{trial:?} -> {r:?}");
             let s = r.stress;
             assert!(s[0] >= s[1] - 1e-6 && s[1] >= s[2] - 1e-6, "{s:?}");
-            assert!(m.yield_value(s).abs() < 1e-6, "{trial:?}: F = {}", m.yield_value(s));
+            assert!(
+                m.yield_value(s).abs() < 1e-6,
+                "{trial:?}: F = {}",
+                m.yield_value(s)
+            );
             match kind {
                 Return::EdgeCompression => assert!((s[0] - s[1]).abs() < 1e-6),
                 Return::EdgeExtension => assert!((s[1] - s[2]).abs() < 1e-6),
@@ -347,7 +365,8 @@ mod tests {
     #[test]
     fn triaxial_compression_fails_at_the_analytic_stress() {
         let m = soil();
-        let kp = (1.0 + m.friction_deg.to_radians().sin()) / (1.0 - m.friction_deg.to_radians().sin());
+        let kp =
+            (1.0 + m.friction_deg.to_radians().sin()) / (1.0 - m.friction_deg.to_radians().sin());
         let d = super::super::brick::elasticity(m.e_kpa, m.poisson);
         for confining in [0.0, 50.0, 200.0, 600.0] {
             let failure = confining * kp + 2.0 * m.cohesion_kpa * kp.sqrt();
@@ -381,7 +400,10 @@ mod tests {
                     }
                     dl -= residual / (d[0][0] + d[0][1]);
                 }
-                assert!(residual.abs() < 1e-6 * (1.0 + confining), "mixed control: {residual}");
+                assert!(
+                    residual.abs() < 1e-6 * (1.0 + confining),
+                    "mixed control: {residual}"
+                );
                 kinds.insert(kind);
                 stress = out;
                 last = -stress[2];

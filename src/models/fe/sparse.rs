@@ -204,7 +204,10 @@ pub fn nested_dissection(mesh: &BrickMesh, dofs: &Dofs) -> Vec<usize> {
 /// faer's parallelism for the factor and the solves: every core (rayon), or one thread with
 /// HAULMON_THREADS=1.
 fn parallelism() -> Par {
-    match std::env::var("HAULMON_THREADS").ok().and_then(|v| v.parse::<usize>().ok()) {
+    match std::env::var("HAULMON_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
         Some(1) => Par::Seq,
         Some(n) => Par::rayon(n),
         None => Par::rayon(0),
@@ -241,13 +244,18 @@ impl CholeskyFactor {
             factorize_symbolic_cholesky(mat.symbolic(), Side::Upper, ordering, Default::default())
                 .map_err(|e| format!("sparse Cholesky (symbolic): {e:?}"))?;
         let mut values = Vec::new();
-        values
-            .try_reserve_exact(symbolic.len_val())
-            .map_err(|_| format!("sparse Cholesky: no memory for a factor of {} values", symbolic.len_val()))?;
+        values.try_reserve_exact(symbolic.len_val()).map_err(|_| {
+            format!(
+                "sparse Cholesky: no memory for a factor of {} values",
+                symbolic.len_val()
+            )
+        })?;
         values.resize(symbolic.len_val(), 0.0);
         let par = parallelism();
-        let mut buffer = MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
-            .map_err(|_| "sparse Cholesky: no memory for the workspace".to_string())?;
+        let mut buffer = MemBuffer::try_new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        )
+        .map_err(|_| "sparse Cholesky: no memory for the workspace".to_string())?;
         symbolic
             .factorize_numeric_llt::<f64>(
                 &mut values,
@@ -258,7 +266,9 @@ impl CholeskyFactor {
                 MemStack::new(&mut buffer),
                 Default::default(),
             )
-            .map_err(|e| format!("sparse Cholesky: the stiffness is not positive definite ({e:?})"))?;
+            .map_err(|e| {
+                format!("sparse Cholesky: the stiffness is not positive definite ({e:?})")
+            })?;
         Ok(CholeskyFactor { symbolic, values })
     }
 
@@ -293,7 +303,11 @@ pub enum LinearSolver {
 
 impl LinearSolver {
     /// `order`: the elimination order for the direct solver (see `nested_dissection`); None: AMD.
-    pub fn new(a: UpperMatrix, kind: SolverKind, order: Option<&[usize]>) -> Result<LinearSolver, String> {
+    pub fn new(
+        a: UpperMatrix,
+        kind: SolverKind,
+        order: Option<&[usize]>,
+    ) -> Result<LinearSolver, String> {
         match kind {
             SolverKind::Cholesky => Ok(LinearSolver::Cholesky(CholeskyFactor::new(a, order)?)),
             SolverKind::Pcg => {
@@ -358,7 +372,9 @@ impl LinearSolver {
                         p[i] = z[i] + beta * p[i];
                     }
                 }
-                Err(format!("conjugate gradients did not converge in {max_iter} iterations"))
+                Err(format!(
+                    "conjugate gradients did not converge in {max_iter} iterations"
+                ))
             }
         }
     }

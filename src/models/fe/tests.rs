@@ -82,18 +82,40 @@ fn elastic_fe_matches_layered_theory_on_a_wide_block() {
     let (ls, loads) = layered(&p);
     let w_fe = s.node_displacement(0, 0, 0)[2];
     let w_le = ls.response(&loads, 0.0, 0.0, 0.0).w_m;
-    eprintln!("surface deflection FE {w_fe} layered {w_le}: {:+.2} %", 100.0 * (w_fe / w_le - 1.0));
-    assert!((w_fe / w_le - 1.0).abs() < 0.03, "surface deflection FE {w_fe} vs layered {w_le}");
+    eprintln!(
+        "surface deflection FE {w_fe} layered {w_le}: {:+.2} %",
+        100.0 * (w_fe / w_le - 1.0)
+    );
+    assert!(
+        (w_fe / w_le - 1.0).abs() < 0.03,
+        "surface deflection FE {w_fe} vs layered {w_le}"
+    );
     // The subgrade's first element row under the tire: compare at the element's centroid.
-    let k = s.mesh.zs.iter().position(|&z| (z - 3.5).abs() < 1e-9).unwrap();
+    let k = s
+        .mesh
+        .zs
+        .iter()
+        .position(|&z| (z - 3.5).abs() < 1e-9)
+        .unwrap();
     let e = s.mesh.element(0, 0, k);
     let [x, y, z] = s.mesh.element_centroid(e);
     let ez_fe = s.strain[e][2];
     let ez_le = ls.response(&loads, x, y, z).ezz;
-    eprintln!("subgrade-top strain FE {ez_fe} layered {ez_le} at z {z}: {:+.2} %", 100.0 * (ez_fe / ez_le - 1.0));
-    assert!((ez_fe / ez_le - 1.0).abs() < 0.03, "subgrade-top strain FE {ez_fe} vs layered {ez_le} at z {z}");
+    eprintln!(
+        "subgrade-top strain FE {ez_fe} layered {ez_le} at z {z}: {:+.2} %",
+        100.0 * (ez_fe / ez_le - 1.0)
+    );
+    assert!(
+        (ez_fe / ez_le - 1.0).abs() < 0.03,
+        "subgrade-top strain FE {ez_fe} vs layered {ez_le} at z {z}"
+    );
     // Global equilibrium: the vertical reactions carry the applied tire load.
-    assert!((s.reaction_kn / s.applied_kn - 1.0).abs() < 1e-6, "{} vs {}", s.reaction_kn, s.applied_kn);
+    assert!(
+        (s.reaction_kn / s.applied_kn - 1.0).abs() < 1e-6,
+        "{} vs {}",
+        s.reaction_kn,
+        s.applied_kn
+    );
     assert_eq!(s.load_factor, 1.0);
 }
 
@@ -108,8 +130,17 @@ fn mohr_coulomb_road_yields_stays_admissible_and_balances() {
     assert_eq!(s.load_factor, 1.0, "{:?}", s.increments);
     assert!(s.plastic_points > 0);
     // Yield function values are kPa; round-off of the return is far below 1e-6 of the stresses.
-    assert!(s.max_yield_value_kpa < 1e-6, "F max {}", s.max_yield_value_kpa);
-    assert!((s.reaction_kn / s.applied_kn - 1.0).abs() < 2e-4, "{} vs {}", s.reaction_kn, s.applied_kn);
+    assert!(
+        s.max_yield_value_kpa < 1e-6,
+        "F max {}",
+        s.max_yield_value_kpa
+    );
+    assert!(
+        (s.reaction_kn / s.applied_kn - 1.0).abs() < 2e-4,
+        "{} vs {}",
+        s.reaction_kn,
+        s.applied_kn
+    );
     // Plasticity makes the road softer than the elastic one under the same load.
     let mut e = p.clone();
     e.plastic = false;
@@ -164,4 +195,32 @@ fn invalid_problems_are_refused() {
     let mut p = problem(20.0, 15.0, 0.4, true);
     p.layers[1].dilation_deg = 60.0;
     assert!(solve(&p).unwrap_err().contains("dilation"));
+}
+
+/// A rectangular patch of the same area and pressure carries the same force and deflects the road
+/// almost as the circle does (the far field sees only the resultant).
+#[test]
+fn rectangular_patch_carries_the_same_load() {
+    let p = problem(20.0, 15.0, 0.4, false);
+    let mut r = p.clone();
+    r.load.patch = Patch::Rectangle { aspect: 1.6 };
+    let (c, q) = (solve(&p).unwrap(), solve(&r).unwrap());
+    assert!((q.applied_kn - 250.0).abs() < 1e-9);
+    let w = |s: &FeSolution| s.node_displacement(0, 0, 0)[2];
+    assert!((w(&q) / w(&c) - 1.0).abs() < 0.05, "{} vs {}", w(&q), w(&c));
+    // At the bottom of the base (2 m) the two agree more closely than at the surface.
+    let k = c
+        .mesh
+        .zs
+        .iter()
+        .position(|&z| (z - 2.0).abs() < 1e-9)
+        .unwrap();
+    let kq = q
+        .mesh
+        .zs
+        .iter()
+        .position(|&z| (z - 2.0).abs() < 1e-9)
+        .unwrap();
+    let wd = |s: &FeSolution, k| s.node_displacement(0, 0, k)[2];
+    assert!((wd(&q, kq) / wd(&c, k) - 1.0).abs() <= (w(&q) / w(&c) - 1.0).abs() + 1e-3);
 }
