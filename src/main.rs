@@ -304,6 +304,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         "\nworst segments by grading priority:{}",
                         haulmon::analyze::segments::worst_table(&outputs.segments, 10)
                     );
+                    print!(
+                        "\nsegments taking structural damage fastest:{}",
+                        haulmon::analyze::segments::structural_table(&outputs.segments, 5)
+                    );
                 }
                 println!("outputs in {}", out_dir.display());
             }

@@ -745,5 +745,7 @@ pub fn parse_layers(spec: &str) -> Result<crate::models::mbd::trucks::RoadSectio
         layers,
         // Only the multibody model's road units use damping; the road response does not.
         layer_damping_ns_per_m: 0.0,
+        // `--category` applies.
+        category: "II".to_string(),
     })
 }

@@ -258,3 +258,122 @@ fn replay_alerts_point_at_the_planted_trucks_and_segments() {
         }
     }
 }
+
+/// Road damage end to end: two identical, parallel routes, one on the seed's section and one on a weak
+/// subgrade (15 MPa, subbase 80 MPa), one truck of the same model on each. Under the same traffic every
+/// segment of the weak route takes more structural damage per day than its twin on the strong route, the
+/// weak route's segments head the structural ranking, and both exceed nothing they should not.
+#[test]
+fn structurally_weak_sections_rank_above_strong_ones_under_the_same_traffic() {
+    let dir = tempfile::tempdir().unwrap();
+    let base =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/site.toml"))
+            .unwrap();
+    let head = &base[..base.find("[[routes]]").unwrap()];
+    let site_text = format!(
+        "{}\n[[routes]]\nname = \"strong\"\nsection = \"seed\"\npoints = [[1000.0, 500.0, 1420.0], [1600.0, 520.0, 1440.0], [2200.0, 700.0, 1460.0]]\n\n\
+         [[routes]]\nname = \"weak\"\nsection = \"weak\"\npoints = [[1000.0, 2500.0, 1420.0], [1600.0, 2520.0, 1440.0], [2200.0, 2700.0, 1460.0]]\n",
+        head.replace("hours_per_day = 20.0", "hours_per_day = 4.0")
+            .replace("late_share = 0.15", "late_share = 0.0")
+    );
+    let site = dir.path().join("site.toml");
+    std::fs::write(&site, site_text).unwrap();
+    let seed_section = {
+        let d = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("config/default.toml"),
+        )
+        .unwrap();
+        let start = d.find("[road_sections.seed]").unwrap();
+        let end = start + d[start..].find("\n\n").unwrap();
+        d[start..end].to_string()
+    };
+    let weak = seed_section
+        .replace("[road_sections.seed]", "[road_sections.weak]")
+        .replace(
+            "e_mpa = 150.0, poisson = 0.3, density_kg_m3 = 2200.0",
+            "e_mpa = 80.0, poisson = 0.3, density_kg_m3 = 2200.0",
+        )
+        .replace("e_mpa = 41.0", "e_mpa = 15.0");
+    assert_ne!(
+        weak,
+        seed_section.replace("[road_sections.seed]", "[road_sections.weak]")
+    );
+    let config = dir.path().join("config.toml");
+    std::fs::write(
+        &config,
+        format!("[segments]\nsite = \"{}\"\n\n{weak}\n", site.display()),
+    )
+    .unwrap();
+    let logs = dir.path().join("logs");
+    let o = haulmon(&[
+        "synth",
+        "--ids",
+        "HT101,HT102",
+        "--days",
+        "1",
+        "--seed",
+        "7",
+        "--site",
+        site.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        logs.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut files: Vec<String> = std::fs::read_dir(&logs)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            (p.extension().is_some_and(|x| x == "csv")).then(|| p.display().to_string())
+        })
+        .collect();
+    files.sort();
+    let out = dir.path().join("out");
+    let mut args = vec!["replay".to_string()];
+    args.extend(files);
+    args.extend([
+        "--config".into(),
+        config.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ]);
+    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    let o = haulmon(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let segs: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let mut rate: HashMap<(String, u64), f64> = HashMap::new();
+    for s in segs.as_array().unwrap() {
+        let Some(x) = s.get("structure") else {
+            continue;
+        };
+        assert!(x["damage"].as_f64().unwrap() > 0.0);
+        assert!(x["yielded_volume_m3_at_max"].as_f64().unwrap() >= 0.0);
+        rate.insert(
+            (
+                s["route"].as_str().unwrap().to_string(),
+                s["index"].as_u64().unwrap(),
+            ),
+            x["damage_per_day"].as_f64().unwrap(),
+        );
+    }
+    let mut twins = 0;
+    for ((route, index), strong) in rate.iter().filter(|((r, _), _)| r == "strong") {
+        if let Some(weak) = rate.get(&("weak".to_string(), *index)) {
+            twins += 1;
+            assert!(
+                weak > strong,
+                "segment {index}: weak {weak} vs strong {strong} ({route})"
+            );
+        }
+    }
+    assert!(
+        twins >= 10,
+        "only {twins} segment pairs with traffic on both routes"
+    );
+    // The structural ranking's top ten are all on the weak route.
+    let mut ranked: Vec<(&(String, u64), &f64)> = rate.iter().collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(a.1));
+    assert!(ranked.iter().take(10).all(|((r, _), _)| r == "weak"));
+}

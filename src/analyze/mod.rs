@@ -10,6 +10,7 @@ pub mod payload;
 pub mod rough_road;
 pub mod segments;
 pub mod stats;
+pub mod structure;
 pub mod torsion;
 
 use std::sync::Arc;
@@ -94,6 +95,7 @@ impl Analyzers {
             for e in &events[first_new..] {
                 seg.on_event(e);
             }
+            seg.finish();
         }
     }
 }

@@ -6,12 +6,18 @@
 //! reference road (the response library of `models::mbd::response`) gives that mean square per truck model,
 //! load state and speed band; a sample's ratio r = Σ dynamic² / reference is an estimate of G / G_D, and a
 //! segment's G(n0) estimate is G_D x mean(r) with a standard error from the spread of r over its passes.
+//!
+//! Structure: each pass's peak tire loads (front single tire, rear dual set, from the strut forces through
+//! the suspension's strut load ratios) give the subgrade-top vertical strain by layered elastic theory
+//! (`structure::unit_strains`), the damage per pass by the transfer function, and, at report time, the
+//! yielded volume from the finite-element Mohr-Coulomb surrogate of the segment's road section.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 use serde::Serialize;
 
 use super::event::{Event, EventKind};
+use super::structure::{self, FeSurrogate, TransferFunction, UnitStrains};
 use super::Derived;
 use crate::config::Config;
 use crate::fleet::Fleet;
@@ -25,6 +31,8 @@ use crate::synth::site::{Route, Site};
 pub struct SegmentDef {
     pub segment: usize,
     pub route: String,
+    /// The route's road section (a `[road_sections]` name).
+    pub section: String,
     pub index: usize,
     pub start: [f64; 2],
     pub end: [f64; 2],
@@ -66,6 +74,7 @@ impl SegmentMap {
                 defs.push(SegmentDef {
                     segment: first + k,
                     route: r.name.clone(),
+                    section: r.section.clone(),
                     index: k,
                     start: [a[0], a[1]],
                     end: [b[0], b[1]],
@@ -153,6 +162,16 @@ struct Window {
     ratio_n: u64,
     rough_events: u64,
     torsion_events: u64,
+    /// First and last sample time, ms.
+    span: Option<(i64, i64)>,
+    /// Passes with a structural evaluation, and their peak tire loads, strains and damage.
+    struct_passes: u64,
+    peak_load_sum_kn: f64,
+    peak_load_max_kn: f64,
+    strain_max: f64,
+    damage: f64,
+    /// Subgrade strain under the seed's maximum design force (eq 6.1) of the models that passed.
+    design_strain_max: f64,
 }
 
 impl Window {
@@ -170,6 +189,16 @@ impl Window {
         self.ratio_n += o.ratio_n;
         self.rough_events += o.rough_events;
         self.torsion_events += o.torsion_events;
+        self.span = match (self.span, o.span) {
+            (Some(a), Some(b)) => Some((a.0.min(b.0), a.1.max(b.1))),
+            (a, b) => a.or(b),
+        };
+        self.struct_passes += o.struct_passes;
+        self.peak_load_sum_kn += o.peak_load_sum_kn;
+        self.peak_load_max_kn = self.peak_load_max_kn.max(o.peak_load_max_kn);
+        self.strain_max = self.strain_max.max(o.strain_max);
+        self.damage += o.damage;
+        self.design_strain_max = self.design_strain_max.max(o.design_strain_max);
     }
 
     /// G(n0) estimate and its standard error (passes as the independent units), m^3.
@@ -189,6 +218,56 @@ struct Calibration {
     reference: ReferenceMeanSquares,
 }
 
+/// A truck's pass over a segment while it lasts: its peak tire loads so far.
+#[derive(Debug, Clone, Copy)]
+struct OpenPass {
+    segment: usize,
+    window: i64,
+    model: usize,
+    front_tire_kn: f64,
+    rear_tire_kn: f64,
+}
+
+/// What the structural evaluation needs of a truck model: strut force → tire load and the dual set.
+#[derive(Debug, Clone, Copy)]
+struct ModelLoading {
+    front_strut_load_ratio: f64,
+    rear_strut_load_ratio: f64,
+    dual_spacing_m: f64,
+    inflation_kpa: f64,
+    static_tire_kn: f64,
+}
+
+/// Structural state of a segment over the run (absent when no pass could be evaluated).
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentStructure {
+    pub section: String,
+    pub category: String,
+    /// Limiting vertical strain of the category (seed Table 2.1), µε.
+    pub lvs_microstrain: f64,
+    /// Passes evaluated, and their peak tire loads (the heavier of the front tire and a rear dual tire).
+    pub passes: u64,
+    pub max_tire_load_kn: f64,
+    pub mean_peak_tire_load_kn: f64,
+    /// Largest subgrade-top vertical strain of a pass, µε, and over the limiting strain.
+    pub max_subgrade_strain_microstrain: f64,
+    pub strain_ratio: f64,
+    /// Design check (seed eqs 6.1, 6.5): the strain under the seed's maximum design force 2.86 x static
+    /// (rear dual set) and over the limiting strain.
+    pub seed_design_strain_microstrain: f64,
+    pub seed_design_strain_ratio: f64,
+    /// Miner's sum of the passes' damage over the run, its rate per day (over the segment's time span,
+    /// at least an hour), and the days left at that rate (damage before the run is not known: from the
+    /// road as it was at the start of the log).
+    pub damage: f64,
+    pub damage_per_day: f64,
+    pub remaining_life_days: Option<f64>,
+    /// Finite-element surrogate (`segments.fe_surrogate_loads_kn`): yielded volume of the road under one
+    /// tire at the segment's largest and mean peak pass load, m³.
+    pub yielded_volume_m3_at_max: Option<f64>,
+    pub yielded_volume_m3_at_mean: Option<f64>,
+}
+
 pub struct SegmentAnalyzer {
     map: SegmentMap,
     window_ms: i64,
@@ -200,6 +279,13 @@ pub struct SegmentAnalyzer {
     last: Vec<Option<(usize, i64)>>,
     /// Per truck model: the calibration, built on first use.
     calibration: Vec<Option<Option<Calibration>>>,
+    /// Per truck: the pass in progress.
+    open: Vec<Option<OpenPass>>,
+    /// Per truck model: strut force to tire load (None without multibody data).
+    loading: Vec<Option<ModelLoading>>,
+    /// Per (road section, truck model): subgrade-top strain per kN, built on first use.
+    units: BTreeMap<(String, usize), Option<UnitStrains>>,
+    transfer: TransferFunction,
     config: Config,
 }
 
@@ -209,6 +295,8 @@ pub struct SegmentWindowReport {
     pub passes: u64,
     pub g_n0_est_m3: Option<f64>,
     pub iso_class: Option<String>,
+    /// Structural damage of the window's passes (Miner's sum).
+    pub damage: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -229,6 +317,8 @@ pub struct SegmentReport {
     pub iso_class: Option<String>,
     /// G(n0) estimate over the grading threshold, plus rough-road events per pass.
     pub grading_priority: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub structure: Option<SegmentStructure>,
     pub windows: Vec<SegmentWindowReport>,
 }
 
@@ -258,7 +348,71 @@ impl SegmentAnalyzer {
             windows: vec![Vec::new(); n],
             last: vec![None; fleet.len()],
             calibration: (0..fleet.models.len()).map(|_| None).collect(),
+            open: vec![None; fleet.len()],
+            loading: fleet
+                .model_names
+                .iter()
+                .map(|name| {
+                    let d = config.dynamics.get(name)?;
+                    let t = config.truck_models.get(name)?;
+                    Some(ModelLoading {
+                        front_strut_load_ratio: d.front_strut_load_ratio,
+                        rear_strut_load_ratio: d.rear_strut_load_ratio,
+                        dual_spacing_m: s.dual_spacing_tire_widths * d.tire_width_m,
+                        inflation_kpa: d.tire_inflation_kpa,
+                        static_tire_kn: t.max_static_tire_load_kn,
+                    })
+                })
+                .collect(),
+            units: BTreeMap::new(),
+            transfer: TransferFunction {
+                k_microstrain: s.transfer_k_microstrain,
+                exponent: s.transfer_exponent,
+            },
             config: config.clone(),
+        }
+    }
+
+    fn unit_strains(&mut self, section: &str, model: usize) -> Option<UnitStrains> {
+        let key = (section.to_string(), model);
+        if !self.units.contains_key(&key) {
+            let built = (|| {
+                let l = self.loading[model]?;
+                let road = self.config.road_sections.get(section)?;
+                structure::unit_strains(road, l.static_tire_kn, l.inflation_kpa, l.dual_spacing_m)
+                    .ok()
+            })();
+            self.units.insert(key.clone(), built);
+        }
+        self.units[&key]
+    }
+
+    /// Close a pass: its peak loads become a strain and a damage increment in its window.
+    fn commit(&mut self, p: OpenPass) {
+        let section = self.map.defs[p.segment].section.clone();
+        let (Some(u), Some(l)) = (self.unit_strains(&section, p.model), self.loading[p.model])
+        else {
+            return;
+        };
+        let strain = (p.front_tire_kn * u.single_per_kn).max(p.rear_tire_kn * u.dual_per_kn);
+        let damage = self.transfer.damage(strain);
+        let design = 2.86 * l.static_tire_kn * u.dual_per_kn;
+        let w = window_mut(&mut self.windows[p.segment], p.window);
+        w.struct_passes += 1;
+        let peak = p.front_tire_kn.max(p.rear_tire_kn);
+        w.peak_load_sum_kn += peak;
+        w.peak_load_max_kn = w.peak_load_max_kn.max(peak);
+        w.strain_max = w.strain_max.max(strain);
+        w.damage += damage;
+        w.design_strain_max = w.design_strain_max.max(design);
+    }
+
+    /// Close every pass still open (at the end of the input).
+    pub fn finish(&mut self) {
+        for t in 0..self.open.len() {
+            if let Some(p) = self.open[t].take() {
+                self.commit(p);
+            }
         }
     }
 
@@ -306,8 +460,30 @@ impl SegmentAnalyzer {
             let new_pass =
                 !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
             self.last[t] = Some((seg, s.time_ms));
-            let kmh = s.speed_mps as f64 * 3.6;
             let model = fleet.truck_model[t];
+            if new_pass {
+                if let Some(p) = self.open[t].take() {
+                    self.commit(p);
+                }
+                self.open[t] = Some(OpenPass {
+                    segment: seg,
+                    window: s.time_ms.div_euclid(self.window_ms),
+                    model,
+                    front_tire_kn: 0.0,
+                    rear_tire_kn: 0.0,
+                });
+            }
+            if let (Some(p), Some(l)) = (self.open[t].as_mut(), self.loading[model]) {
+                // A front strut carries one tire, a rear strut the dual set of two.
+                let f = &d.force_kn;
+                p.front_tire_kn = p
+                    .front_tire_kn
+                    .max(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
+                p.rear_tire_kn = p
+                    .rear_tire_kn
+                    .max(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
+            }
+            let kmh = s.speed_mps as f64 * 3.6;
             let ratio = if d.dynamic_kpa[0].is_nan() || kmh < 5.0 {
                 None
             } else {
@@ -323,6 +499,9 @@ impl SegmentAnalyzer {
             let w = window_mut(&mut self.windows[seg], s.time_ms.div_euclid(self.window_ms));
             w.samples += 1;
             w.speed_sum += kmh;
+            w.span = Some(w.span.map_or((s.time_ms, s.time_ms), |(a, b)| {
+                (a.min(s.time_ms), b.max(s.time_ms))
+            }));
             if new_pass {
                 w.passes += 1;
                 w.trucks.insert(s.truck);
@@ -360,8 +539,77 @@ impl SegmentAnalyzer {
         }
     }
 
+    /// The finite-element surrogate of each road section that has evaluated passes (a few coarse fe-mc
+    /// solves per section, at report time).
+    fn surrogates(&self) -> BTreeMap<String, FeSurrogate> {
+        let loads = &self.config.segments.fe_surrogate_loads_kn;
+        let mut out = BTreeMap::new();
+        if loads.is_empty() {
+            return out;
+        }
+        let pressure = self
+            .loading
+            .iter()
+            .flatten()
+            .map(|l| l.inflation_kpa)
+            .next()
+            .unwrap_or(820.0);
+        for (def, windows) in self.map.defs.iter().zip(&self.windows) {
+            if out.contains_key(&def.section) || windows.iter().all(|(_, w)| w.struct_passes == 0) {
+                continue;
+            }
+            let Some(road) = self.config.road_sections.get(&def.section) else {
+                continue;
+            };
+            match FeSurrogate::build(road, loads, pressure) {
+                Ok(s) => {
+                    out.insert(def.section.clone(), s);
+                }
+                Err(e) => tracing::warn!(section = %def.section, "finite-element surrogate: {e}"),
+            }
+        }
+        out
+    }
+
+    fn structure(
+        &self,
+        def: &SegmentDef,
+        all: &Window,
+        fe: &BTreeMap<String, FeSurrogate>,
+    ) -> Option<SegmentStructure> {
+        if all.struct_passes == 0 {
+            return None;
+        }
+        let road = self.config.road_sections.get(&def.section)?;
+        let lvs = crate::road::lvs_microstrain(&road.category)?;
+        let (t0, t1) = all.span?;
+        let days = ((t1 - t0) as f64 / 86_400_000.0).max(1.0 / 24.0);
+        let rate = all.damage / days;
+        let mean_load = all.peak_load_sum_kn / all.struct_passes as f64;
+        let surrogate = fe.get(&def.section);
+        Some(SegmentStructure {
+            section: def.section.clone(),
+            category: road.category.clone(),
+            lvs_microstrain: lvs,
+            passes: all.struct_passes,
+            max_tire_load_kn: all.peak_load_max_kn,
+            mean_peak_tire_load_kn: mean_load,
+            max_subgrade_strain_microstrain: all.strain_max,
+            strain_ratio: all.strain_max / lvs,
+            seed_design_strain_microstrain: all.design_strain_max,
+            seed_design_strain_ratio: all.design_strain_max / lvs,
+            damage: all.damage,
+            damage_per_day: rate,
+            remaining_life_days: (rate > 0.0).then(|| ((1.0 - all.damage) / rate).max(0.0)),
+            yielded_volume_m3_at_max: surrogate.map(|s| s.yielded_at(all.peak_load_max_kn)),
+            yielded_volume_m3_at_mean: surrogate.map(|s| s.yielded_at(mean_load)),
+        })
+    }
+
+    /// The per-segment report (call `finish` first so that passes still open are counted).
     pub fn report(&self) -> Vec<SegmentReport> {
         let g_ref = response::reference_g();
+        let fe = self.surrogates();
         self.map
             .defs
             .iter()
@@ -391,6 +639,7 @@ impl SegmentAnalyzer {
                     g_n0_se_m3: se,
                     iso_class: g.map(|g| RoadClass::classify(g).letter()),
                     grading_priority: priority,
+                    structure: self.structure(def, &all, &fe),
                     windows: windows
                         .iter()
                         .map(|(k, w)| {
@@ -400,6 +649,7 @@ impl SegmentAnalyzer {
                                 passes: w.passes,
                                 g_n0_est_m3: g,
                                 iso_class: g.map(|g| RoadClass::classify(g).letter()),
+                                damage: (w.struct_passes > 0).then_some(w.damage),
                             }
                         })
                         .collect(),
@@ -421,6 +671,10 @@ pub fn geojson(reports: &[SegmentReport]) -> serde_json::Value {
                     "segment": r.def.segment, "route": r.def.route, "index": r.def.index,
                     "passes": r.passes, "g_n0_est_m3": r.g_n0_est_m3, "iso_class": r.iso_class,
                     "rough_road_events": r.rough_road_events, "grading_priority": r.grading_priority,
+                    "section": r.def.section,
+                    "strain_ratio": r.structure.as_ref().map(|x| x.strain_ratio),
+                    "damage_per_day": r.structure.as_ref().map(|x| x.damage_per_day),
+                    "remaining_life_days": r.structure.as_ref().and_then(|x| x.remaining_life_days),
                 }
             })
         })
@@ -455,6 +709,52 @@ pub fn worst_table(reports: &[SegmentReport], n: usize) -> String {
             r.iso_class.clone().unwrap_or_else(|| "-".into()),
             r.rough_road_events,
             r.grading_priority
+        );
+    }
+    s
+}
+
+/// The segments taking structural damage fastest, as a short table.
+pub fn structural_table(reports: &[SegmentReport], n: usize) -> String {
+    use std::fmt::Write as _;
+    let mut v: Vec<(&SegmentReport, &SegmentStructure)> = reports
+        .iter()
+        .filter_map(|r| r.structure.as_ref().map(|x| (r, x)))
+        .collect();
+    v.sort_by(|a, b| b.1.damage_per_day.total_cmp(&a.1.damage_per_day));
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n{:<8} {:<8} {:>5} {:<10} {:>7} {:>10} {:>11} {:>7} {:>12} {:>11} {:>10}",
+        "segment",
+        "route",
+        "index",
+        "section",
+        "passes",
+        "max kN",
+        "strain µε",
+        "ratio",
+        "damage/day",
+        "life days",
+        "yield m³"
+    );
+    for (r, x) in v.into_iter().take(n) {
+        let _ = writeln!(
+            s,
+            "{:<8} {:<8} {:>5} {:<10} {:>7} {:>10.0} {:>11.0} {:>7.2} {:>12.3e} {:>11} {:>10}",
+            r.def.segment,
+            r.def.route,
+            r.def.index,
+            x.section,
+            x.passes,
+            x.max_tire_load_kn,
+            x.max_subgrade_strain_microstrain,
+            x.strain_ratio,
+            x.damage_per_day,
+            x.remaining_life_days
+                .map_or("-".into(), |d| format!("{d:.0}")),
+            x.yielded_volume_m3_at_max
+                .map_or("-".into(), |v| format!("{v:.2}"))
         );
     }
     s

@@ -200,6 +200,13 @@ pub struct Segments {
     pub max_distance_m: f64,
     pub window_h: f64,
     pub grading_g_n0_m3: f64,
+    /// Structural damage: transfer function N = (k / ε)^b on the subgrade-top strain (µε).
+    pub transfer_k_microstrain: f64,
+    pub transfer_exponent: f64,
+    /// Centre distance of the rear dual tires in tire widths (dynamics `tire_width_m`).
+    pub dual_spacing_tire_widths: f64,
+    /// Tire loads (kN) of the finite-element Mohr-Coulomb surrogate runs per road section; empty = off.
+    pub fe_surrogate_loads_kn: Vec<f64>,
 }
 
 /// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
@@ -472,10 +479,33 @@ impl Config {
             ("segments.max_distance_m", self.segments.max_distance_m),
             ("segments.window_h", self.segments.window_h),
             ("segments.grading_g_n0_m3", self.segments.grading_g_n0_m3),
+            (
+                "segments.transfer_k_microstrain",
+                self.segments.transfer_k_microstrain,
+            ),
+            (
+                "segments.transfer_exponent",
+                self.segments.transfer_exponent,
+            ),
+            (
+                "segments.dual_spacing_tire_widths",
+                self.segments.dual_spacing_tire_widths,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, format!("must be a positive number, got {v}")));
             }
+        }
+        if let Some(v) = self
+            .segments
+            .fe_surrogate_loads_kn
+            .iter()
+            .find(|v| !(v.is_finite() && **v > 0.0))
+        {
+            return Err(bad(
+                "segments.fe_surrogate_loads_kn",
+                format!("every load must be a positive number, got {v}"),
+            ));
         }
         let m = &self.mlr;
         for (key, v) in [
@@ -585,6 +615,15 @@ impl Config {
                 return Err(bad(
                     &format!("road_sections.{name}.layer_damping_ns_per_m"),
                     "must be zero or more".into(),
+                ));
+            }
+            if crate::road::lvs_microstrain(&r.category).is_none() {
+                return Err(bad(
+                    &format!("road_sections.{name}.category"),
+                    format!(
+                        "must be I, II or III (seed Table 2.1), got `{}`",
+                        r.category
+                    ),
                 ));
             }
         }

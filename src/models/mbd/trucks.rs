@@ -83,6 +83,13 @@ pub struct RoadSection {
     /// Top down: wearing course, base, subbase, subgrade.
     pub layers: Vec<RoadLayer>,
     pub layer_damping_ns_per_m: f64,
+    /// Haul road category for the limiting vertical strain (seed Table 2.1): I, II or III.
+    #[serde(default = "category_ii")]
+    pub category: String,
+}
+
+fn category_ii() -> String {
+    "II".to_string()
 }
 
 fn one() -> f64 {
