@@ -11,6 +11,7 @@ pub mod fleet;
 pub mod gen_log;
 pub mod ingest;
 pub mod models;
+pub mod orders;
 pub mod pipeline;
 pub mod road;
 pub mod sample;

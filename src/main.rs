@@ -37,6 +37,9 @@ enum Command {
         /// Predictor files from `haulmon fit`; each replaces the config's predictor for its model and state.
         #[arg(long = "predictors")]
         predictors: Vec<PathBuf>,
+        /// Work-order database (SQLite): open orders for segments that need grading, verify done ones.
+        #[arg(long)]
+        orders: Option<PathBuf>,
     },
     /// Fit the seed's MLR strut-pressure model (eqs 4.28 / 4.29) for one truck model and load state.
     Fit {
@@ -206,6 +209,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Grading work orders in a SQLite file (docs/SEGMENTS.md).
+    Orders {
+        /// The work-order database, as given to `replay --orders`.
+        #[arg(long)]
+        db: PathBuf,
+        #[command(subcommand)]
+        action: OrdersAction,
+    },
     /// Configuration.
     Config {
         #[command(subcommand)]
@@ -247,6 +258,32 @@ enum Command {
 }
 
 #[derive(Subcommand)]
+enum OrdersAction {
+    /// List the active orders (all with --all).
+    List {
+        #[arg(long)]
+        all: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The crew has seen order ID.
+    Ack {
+        id: i64,
+        /// When (RFC 3339, e.g. 2019-07-02T06:00:00Z); default now.
+        #[arg(long)]
+        at: Option<String>,
+    },
+    /// Segment of order ID graded at --at (RFC 3339; default now); the next passes verify it.
+    Done {
+        id: i64,
+        #[arg(long)]
+        at: Option<String>,
+    },
+    /// The state changes of order ID.
+    History { id: i64 },
+}
+
+#[derive(Subcommand)]
 enum ConfigAction {
     /// Print the built-in default configuration (TOML).
     PrintDefault,
@@ -279,6 +316,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             json,
             predictors,
+            orders,
         } => {
             let config = Config::load(config.as_deref())?;
             let mut fitted = Vec::new();
@@ -310,6 +348,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     );
                 }
                 println!("outputs in {}", out_dir.display());
+            }
+            if let Some(db) = &orders {
+                let mut store = haulmon::orders::Store::open(db)?;
+                let policy = haulmon::orders::Policy::from_config(&config);
+                let changes = haulmon::orders::reconcile(&store.all()?, &outputs.segments, &policy);
+                store.apply(&changes)?;
+                // On stderr with --json, so stdout stays one JSON document.
+                let text = format!(
+                    "work orders ({}): {} change(s)\n{}",
+                    db.display(),
+                    changes.len(),
+                    haulmon::orders::describe(&changes)
+                );
+                if json {
+                    eprint!("{text}");
+                } else {
+                    print!("\n{text}");
+                }
             }
             for f in &outputs.summary.unusable_files {
                 eprintln!(
@@ -611,6 +667,56 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print!("{}", report.human());
+            }
+            Ok(())
+        }
+        Command::Orders { db, action } => {
+            anyhow::ensure!(
+                db.exists(),
+                "{}: no work-order database (replay --orders creates it)",
+                db.display()
+            );
+            let store = haulmon::orders::Store::open(&db)?;
+            let at_ms = |at: Option<String>| -> anyhow::Result<i64> {
+                Ok(match at {
+                    None => jiff::Timestamp::now().as_millisecond(),
+                    Some(t) => t
+                        .parse::<jiff::Timestamp>()
+                        .with_context(|| {
+                            format!("--at `{t}`: expected RFC 3339, e.g. 2019-07-02T06:00:00Z")
+                        })?
+                        .as_millisecond(),
+                })
+            };
+            match action {
+                OrdersAction::List { all, json } => {
+                    let list: Vec<_> = store
+                        .all()?
+                        .into_iter()
+                        .filter(|o| all || o.state.active())
+                        .collect();
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&list)?);
+                    } else {
+                        print!("{}", haulmon::orders::table(&list));
+                    }
+                }
+                OrdersAction::Ack { id, at } => {
+                    let o = store.acknowledge(id, at_ms(at)?)?;
+                    print!("{}", haulmon::orders::table(&[o]));
+                }
+                OrdersAction::Done { id, at } => {
+                    let o = store.done(id, at_ms(at)?)?;
+                    print!("{}", haulmon::orders::table(&[o]));
+                }
+                OrdersAction::History { id } => {
+                    store.get(id)?;
+                    for (t, state, note) in store.history(id)? {
+                        let when = jiff::Timestamp::from_millisecond(t)
+                            .map_or_else(|_| t.to_string(), |t| format!("{t:.0}"));
+                        println!("{when}  {state:<13} {note}");
+                    }
+                }
             }
             Ok(())
         }

@@ -303,6 +303,9 @@ pub struct SegmentWindowReport {
 pub struct SegmentReport {
     #[serde(flatten)]
     pub def: SegmentDef,
+    /// First and last sample time on the segment, Unix ms.
+    pub first_ms: Option<i64>,
+    pub last_ms: Option<i64>,
     pub samples: u64,
     pub passes: u64,
     pub trucks: usize,
@@ -625,6 +628,8 @@ impl SegmentAnalyzer {
                     + all.rough_events as f64 / all.passes.max(1) as f64;
                 SegmentReport {
                     def: def.clone(),
+                    first_ms: all.span.map(|s| s.0),
+                    last_ms: all.span.map(|s| s.1),
                     samples: all.samples,
                     passes: all.passes,
                     trucks: all.trucks.len(),

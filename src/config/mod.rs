@@ -207,6 +207,11 @@ pub struct Segments {
     pub dual_spacing_tire_widths: f64,
     /// Tire loads (kN) of the finite-element Mohr-Coulomb surrogate runs per road section; empty = off.
     pub fe_surrogate_loads_kn: Vec<f64>,
+    /// Work orders (`replay --orders`): open at this grading priority; verify a grading on this many
+    /// passes; it worked if G(n0) fell to this share of its value at opening.
+    pub work_order_priority: f64,
+    pub verify_passes: u64,
+    pub verify_fraction: f64,
 }
 
 /// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
