@@ -76,8 +76,9 @@ impl Default for FeOptions {
 }
 
 /// Above this many equations `auto` takes conjugate gradients instead of the sparse Cholesky factor,
-/// whose fill in 3-D grows as about n^(4/3): at 1.5 M equations the factor would pass ~16 GiB.
-pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 1_500_000;
+/// whose fill in 3-D grows as about n^(4/3): measured 338 M factor values (2.7 GB) at 296 k equations on
+/// the uniform mesh, so about 1.5 G values (12 GB) at 0.9 M, half of this machine's 24 GiB.
+pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 900_000;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct RoadOptions {

@@ -307,7 +307,7 @@ fn validate(p: &FeProblem) -> Result<(), String> {
 /// Consistent nodal forces (z, down) of the contact pressure on the surface, scaled so their sum is
 /// exactly the quarter block's share of the tire force (the patch outline is resolved by sampling each
 /// surface face on a 10 x 10 grid).
-fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Vec<(usize, f64)> {
+fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Result<Vec<(usize, f64)>, String> {
     let mut f: HashMap<usize, f64> = HashMap::new();
     let [ex, ey, _] = mesh.elements_per_axis();
     const S: usize = 10;
@@ -338,10 +338,16 @@ fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Vec<(usize, f64)> {
         }
     }
     let total: f64 = f.values().sum();
+    if !(total > 0.0) {
+        return Err(format!(
+            "the contact patch ({:.3} m) is too small for the mesh to resolve; use a finer mesh",
+            2.0 * load.half_extent()[0]
+        ));
+    }
     let scale = load.quarter_force_kn() / total;
     let mut out: Vec<(usize, f64)> = f.into_iter().map(|(n, v)| (n, v * scale)).collect();
     out.sort_by_key(|&(n, _)| n);
-    out
+    Ok(out)
 }
 
 /// Solve a problem. Errors: invalid input, a singular stiffness, a linear solver failure.
@@ -424,7 +430,7 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, String> {
         }
     }
     let mut tire = vec![0.0; 3 * nn];
-    for (n, f) in tire_forces(&mesh, &p.load) {
+    for (n, f) in tire_forces(&mesh, &p.load)? {
         tire[3 * n + 2] += f;
     }
 
@@ -676,7 +682,12 @@ impl State<'_> {
             norm(base).max(1e-30)
         };
         let mut lambda = 0.0;
-        let mut dl = steps.first_increment.min(1.0);
+        // Nothing added (the geostatic equilibrium check): one increment.
+        let mut dl = if norm(extra) > 0.0 {
+            steps.first_increment.min(1.0)
+        } else {
+            1.0
+        };
         while lambda < 1.0 - 1e-12 {
             let target = (lambda + dl).min(1.0);
             let mut u = self.u.clone();
