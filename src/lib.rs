@@ -15,6 +15,7 @@ pub mod orders;
 pub mod pipeline;
 pub mod road;
 pub mod sample;
+pub mod serve;
 pub mod simulate;
 pub mod sink;
 pub mod synth;

@@ -209,6 +209,22 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Serve a replay's segments, alerts and work orders over HTTP: JSON API, Server-Sent Events and a
+    /// dashboard (docs/SEGMENTS.md).
+    Serve {
+        /// A `haulmon replay` output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// The work-order database (created if absent).
+        #[arg(long)]
+        orders: PathBuf,
+        /// Address to listen on; anything but loopback needs --token.
+        #[arg(long, default_value = "127.0.0.1:8642")]
+        bind: std::net::SocketAddr,
+        /// Required of every request (Authorization: Bearer TOKEN, or ?token=TOKEN).
+        #[arg(long)]
+        token: Option<String>,
+    },
     /// Grading work orders in a SQLite file (docs/SEGMENTS.md).
     Orders {
         /// The work-order database, as given to `replay --orders`.
@@ -668,6 +684,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.human());
             }
+            Ok(())
+        }
+        Command::Serve {
+            out,
+            orders,
+            bind,
+            token,
+        } => {
+            haulmon::serve::serve(
+                haulmon::serve::ServeOptions {
+                    out_dir: out,
+                    orders_db: orders,
+                    bind,
+                    token,
+                },
+                |addr| {
+                    // The first line of stdout, for scripts and tests that let the system pick the port.
+                    println!("listening on http://{addr}/");
+                    use std::io::Write as _;
+                    let _ = std::io::stdout().flush();
+                },
+            )
+            .map_err(anyhow::Error::msg)?;
             Ok(())
         }
         Command::Orders { db, action } => {
