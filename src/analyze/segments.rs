@@ -9,7 +9,8 @@
 //!
 //! Structure: each pass's peak tire loads (front single tire, rear dual set, from the strut forces through
 //! the suspension's strut load ratios) give the subgrade-top vertical strain by layered elastic theory
-//! (`structure::unit_strains`), the damage per pass by the transfer function, and, at report time, the
+//! (`structure::unit_strains`), the damage per pass by the transfer function, and, from a worker thread per
+//! road section, the
 //! yielded volume from the finite-element Mohr-Coulomb surrogate of the segment's road section.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -286,6 +287,10 @@ pub struct SegmentAnalyzer {
     /// Per (road section, truck model): subgrade-top strain per kN, built on first use.
     units: BTreeMap<(String, usize), Option<UnitStrains>>,
     transfer: TransferFunction,
+    /// Finite-element surrogate runs, one worker thread per road section, started with its first
+    /// evaluated pass so that ingest never waits for them; joined by `finish`.
+    fe_jobs: BTreeMap<String, std::thread::JoinHandle<Result<FeSurrogate, String>>>,
+    fe_done: BTreeMap<String, FeSurrogate>,
     config: Config,
 }
 
@@ -372,6 +377,8 @@ impl SegmentAnalyzer {
                 k_microstrain: s.transfer_k_microstrain,
                 exponent: s.transfer_exponent,
             },
+            fe_jobs: BTreeMap::new(),
+            fe_done: BTreeMap::new(),
             config: config.clone(),
         }
     }
@@ -408,13 +415,43 @@ impl SegmentAnalyzer {
         w.strain_max = w.strain_max.max(strain);
         w.damage += damage;
         w.design_strain_max = w.design_strain_max.max(design);
+        self.start_surrogate(&section, l.inflation_kpa);
     }
 
-    /// Close every pass still open (at the end of the input).
+    /// Start the section's finite-element surrogate on a worker thread, once.
+    fn start_surrogate(&mut self, section: &str, pressure_kpa: f64) {
+        let loads = self.config.segments.fe_surrogate_loads_kn.clone();
+        if loads.is_empty() || self.fe_jobs.contains_key(section) || self.fe_done.contains_key(section) {
+            return;
+        }
+        let Some(road) = self.config.road_sections.get(section).cloned() else {
+            return;
+        };
+        let job = std::thread::Builder::new()
+            .name(format!("fe-surrogate-{section}"))
+            .spawn(move || FeSurrogate::build(&road, &loads, pressure_kpa));
+        match job {
+            Ok(handle) => {
+                self.fe_jobs.insert(section.to_string(), handle);
+            }
+            Err(e) => tracing::warn!(section, "cannot start the finite-element surrogate: {e}"),
+        }
+    }
+
+    /// Close every pass still open (at the end of the input) and collect the surrogate runs.
     pub fn finish(&mut self) {
         for t in 0..self.open.len() {
             if let Some(p) = self.open[t].take() {
                 self.commit(p);
+            }
+        }
+        for (section, job) in std::mem::take(&mut self.fe_jobs) {
+            match job.join() {
+                Ok(Ok(s)) => {
+                    self.fe_done.insert(section, s);
+                }
+                Ok(Err(e)) => tracing::warn!(section = %section, "finite-element surrogate: {e}"),
+                Err(_) => tracing::warn!(section = %section, "finite-element surrogate thread panicked"),
             }
         }
     }
@@ -542,38 +579,6 @@ impl SegmentAnalyzer {
         }
     }
 
-    /// The finite-element surrogate of each road section that has evaluated passes (a few coarse fe-mc
-    /// solves per section, at report time).
-    fn surrogates(&self) -> BTreeMap<String, FeSurrogate> {
-        let loads = &self.config.segments.fe_surrogate_loads_kn;
-        let mut out = BTreeMap::new();
-        if loads.is_empty() {
-            return out;
-        }
-        let pressure = self
-            .loading
-            .iter()
-            .flatten()
-            .map(|l| l.inflation_kpa)
-            .next()
-            .unwrap_or(820.0);
-        for (def, windows) in self.map.defs.iter().zip(&self.windows) {
-            if out.contains_key(&def.section) || windows.iter().all(|(_, w)| w.struct_passes == 0) {
-                continue;
-            }
-            let Some(road) = self.config.road_sections.get(&def.section) else {
-                continue;
-            };
-            match FeSurrogate::build(road, loads, pressure) {
-                Ok(s) => {
-                    out.insert(def.section.clone(), s);
-                }
-                Err(e) => tracing::warn!(section = %def.section, "finite-element surrogate: {e}"),
-            }
-        }
-        out
-    }
-
     fn structure(
         &self,
         def: &SegmentDef,
@@ -609,10 +614,11 @@ impl SegmentAnalyzer {
         })
     }
 
-    /// The per-segment report (call `finish` first so that passes still open are counted).
+    /// The per-segment report (call `finish` first so that passes still open are counted and the
+    /// surrogate runs are in).
     pub fn report(&self) -> Vec<SegmentReport> {
         let g_ref = response::reference_g();
-        let fe = self.surrogates();
+        let fe = &self.fe_done;
         self.map
             .defs
             .iter()
@@ -644,7 +650,7 @@ impl SegmentAnalyzer {
                     g_n0_se_m3: se,
                     iso_class: g.map(|g| RoadClass::classify(g).letter()),
                     grading_priority: priority,
-                    structure: self.structure(def, &all, &fe),
+                    structure: self.structure(def, &all, fe),
                     windows: windows
                         .iter()
                         .map(|(k, w)| {
