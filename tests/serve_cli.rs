@@ -400,27 +400,39 @@ fn dashboard_in_headless_chromium() {
     // Click "acknowledge" on the first open order; the row updates and the database has it.
     let id = run("const r = document.querySelector('#orders tr[data-state=\"open\"]'); return r ? Number(r.dataset.id) : null;");
     let id = id.as_i64().expect("an open order in the table");
-    let button = wd(
-        port,
-        "POST",
-        &format!("/session/{sid}/element"),
-        json!({"using": "css selector", "value": format!("#orders tr[data-id=\"{id}\"] button.ack")}),
-    );
-    let element = button
-        .as_object()
-        .unwrap()
-        .values()
-        .next()
-        .unwrap()
-        .as_str()
-        .unwrap()
-        .to_string();
-    wd(
-        port,
-        "POST",
-        &format!("/session/{sid}/element/{element}/click"),
-        json!({}),
-    );
+    // Find and click; a row redrawn by a live update between the two is found again.
+    let css = format!("#orders tr[data-id=\"{id}\"] button.ack");
+    let mut clicked = false;
+    for _ in 0..10 {
+        let found = wd(
+            port,
+            "POST",
+            &format!("/session/{sid}/element"),
+            json!({"using": "css selector", "value": css}),
+        );
+        let element = found
+            .as_object()
+            .unwrap()
+            .values()
+            .next()
+            .unwrap()
+            .as_str()
+            .unwrap()
+            .to_string();
+        let (status, _) = http(
+            &format!("127.0.0.1:{port}"),
+            "POST",
+            &format!("/session/{sid}/element/{element}/click"),
+            &[],
+            Some("{}"),
+        );
+        if status == 200 {
+            clicked = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(clicked, "could not click {css}");
     wait_for("the row to show acknowledged", || {
         run(&format!(
             "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"

@@ -10,8 +10,7 @@
 //! Structure: each pass's peak tire loads (front single tire, rear dual set, from the strut forces through
 //! the suspension's strut load ratios) give the subgrade-top vertical strain by layered elastic theory
 //! (`structure::unit_strains`), the damage per pass by the transfer function, and, from a worker thread per
-//! road section, the
-//! yielded volume from the finite-element Mohr-Coulomb surrogate of the segment's road section.
+//! road section, the yielded volume from the finite-element Mohr-Coulomb surrogate of that section.
 
 use std::collections::{BTreeMap, BTreeSet};
 
