@@ -377,3 +377,105 @@ fn structurally_weak_sections_rank_above_strong_ones_under_the_same_traffic() {
     ranked.sort_by(|a, b| b.1.total_cmp(a.1));
     assert!(ranked.iter().take(10).all(|((r, _), _)| r == "weak"));
 }
+
+/// Trucks without positions: the shipped sample with its x/y/z columns removed, each truck given its
+/// route (from the ground truth) in `segments.truck_routes`, maps onto the same segments by distance
+/// travelled as with positions: every segment seen, pass counts within 20 %, the same roughness picture.
+#[test]
+fn samples_without_positions_map_by_distance_along_the_route() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    let stripped = dir.path().join("nopos");
+    std::fs::create_dir(&stripped).unwrap();
+    let mut with_pos = Vec::new();
+    let mut without = Vec::new();
+    for e in std::fs::read_dir(&data).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "csv") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&p).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let keep: Vec<usize> = (0..header.len())
+            .filter(|&i| !["x_m", "y_m", "z_m"].contains(&header[i]))
+            .collect();
+        assert!(keep.len() + 3 == header.len());
+        let mut out = String::new();
+        for line in std::iter::once(header.join(",")).chain(lines.map(str::to_string)) {
+            let f: Vec<&str> = line.split(',').collect();
+            out.push_str(&keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(","));
+            out.push('\n');
+        }
+        let q = stripped.join(p.file_name().unwrap());
+        std::fs::write(&q, out).unwrap();
+        with_pos.push(p.display().to_string());
+        without.push(q.display().to_string());
+    }
+    with_pos.sort();
+    without.sort();
+    let truth = std::fs::read_to_string(data.join("truth/trucks.csv")).unwrap();
+    let routes: Vec<String> = truth
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            format!("{} = \"{}\"", f[0], f[2])
+        })
+        .collect();
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        format!("[segments]\ntruck_routes = {{ {} }}\n", routes.join(", ")),
+    )
+    .unwrap();
+    let run = |files: &[String], out: &Path| -> HashMap<u64, Value> {
+        let mut args: Vec<String> = vec!["replay".into()];
+        args.extend(files.iter().cloned());
+        args.extend([
+            "--config".into(),
+            config.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ]);
+        let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+        let o = haulmon(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap())
+                .unwrap();
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|s| (s["segment"].as_u64().unwrap(), s.clone()))
+            .collect()
+    };
+    let a = run(&with_pos, &dir.path().join("a"));
+    let b = run(&without, &dir.path().join("b"));
+    assert_eq!(a.len(), b.len(), "segments seen with and without positions");
+    let mut within = 0;
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for (k, sa) in &a {
+        let sb = &b[k];
+        let r = sb["passes"].as_f64().unwrap() / sa["passes"].as_f64().unwrap();
+        if (0.8..=1.25).contains(&r) {
+            within += 1;
+        }
+        if let (Some(ga), Some(gb)) = (sa["g_n0_est_m3"].as_f64(), sb["g_n0_est_m3"].as_f64()) {
+            xs.push(ga.ln());
+            ys.push(gb.ln());
+        }
+    }
+    assert!(
+        within as f64 >= 0.9 * a.len() as f64,
+        "{within} of {} segments within 20 % passes",
+        a.len()
+    );
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let cov: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let vx: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
+    let vy: f64 = ys.iter().map(|y| (y - my).powi(2)).sum();
+    let corr = cov / (vx * vy).sqrt();
+    assert!(corr > 0.9, "log G(n0) correlation {corr}");
+}

@@ -43,6 +43,8 @@ pub struct SegmentDef {
 /// `cell_m` square over the routes' bounding box).
 pub struct SegmentMap {
     pub defs: Vec<SegmentDef>,
+    /// Per route: name, first segment, segment count, segment length (m).
+    pub routes: Vec<(String, usize, usize, f64)>,
     cells: Vec<Vec<usize>>,
     origin: [f64; 2],
     nx: usize,
@@ -65,9 +67,11 @@ fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
 impl SegmentMap {
     pub fn from_site(site: &Site, gate_m: f64) -> SegmentMap {
         let mut defs = Vec::new();
+        let mut routes = Vec::new();
         let mut first = 0;
         for spec in &site.routes {
             let r = Route::new(spec, &site.section, site.segment_length_m, first);
+            routes.push((r.name.clone(), first, r.segments, r.segment_length_m));
             for k in 0..r.segments {
                 let (a, _) = r.at(k as f64 * r.segment_length_m);
                 let (b, _) = r.at((k + 1) as f64 * r.segment_length_m);
@@ -115,6 +119,7 @@ impl SegmentMap {
         }
         SegmentMap {
             defs,
+            routes,
             cells,
             origin: lo,
             nx,
@@ -122,6 +127,12 @@ impl SegmentMap {
             cell_m,
             gate_m,
         }
+    }
+
+    /// The segment at a distance along a route (clamped to the route).
+    pub fn at_chainage(&self, route: usize, chainage_m: f64) -> usize {
+        let (_, first, n, len) = self.routes[route];
+        first + ((chainage_m / len).max(0.0) as usize).min(n - 1)
     }
 
     /// The nearest segment within the distance gate.
@@ -218,6 +229,20 @@ struct Calibration {
     reference: ReferenceMeanSquares,
 }
 
+/// Where a truck without positions is on its route, by distance travelled.
+#[derive(Debug, Clone, Copy)]
+struct Chainage {
+    /// Known since the last load or dump (and no long gap since).
+    known: bool,
+    chainage_m: f64,
+    last_ms: i64,
+    last_speed_mps: f64,
+    loaded: bool,
+}
+
+/// A gap in a truck's log longer than this loses its place on the route, ms.
+const CHAINAGE_GAP_MS: i64 = 120_000;
+
 /// A truck's pass over a segment while it lasts: its peak tire loads so far.
 #[derive(Debug, Clone, Copy)]
 struct OpenPass {
@@ -281,6 +306,9 @@ pub struct SegmentAnalyzer {
     calibration: Vec<Option<Option<Calibration>>>,
     /// Per truck: the pass in progress.
     open: Vec<Option<OpenPass>>,
+    /// Per truck without positions: its route (`segments.truck_routes`) and place on it.
+    truck_route: Vec<Option<usize>>,
+    chainage: Vec<Option<Chainage>>,
     /// Per truck model: strut force to tire load (None without multibody data).
     loading: Vec<Option<ModelLoading>>,
     /// Per (road section, truck model): subgrade-top strain per kN, built on first use.
@@ -347,6 +375,14 @@ impl SegmentAnalyzer {
     pub fn new(config: &Config, site: &Site, fleet: &Fleet) -> SegmentAnalyzer {
         let s = &config.segments;
         let map = SegmentMap::from_site(site, s.max_distance_m);
+        let truck_route = fleet
+            .trucks
+            .iter()
+            .map(|id| {
+                let name = s.truck_routes.get(id)?;
+                map.routes.iter().position(|r| &r.0 == name)
+            })
+            .collect();
         let n = map.defs.len();
         SegmentAnalyzer {
             map,
@@ -356,6 +392,8 @@ impl SegmentAnalyzer {
             last: vec![None; fleet.len()],
             calibration: (0..fleet.models.len()).map(|_| None).collect(),
             open: vec![None; fleet.len()],
+            truck_route,
+            chainage: vec![None; fleet.len()],
             loading: fleet
                 .model_names
                 .iter()
@@ -420,7 +458,10 @@ impl SegmentAnalyzer {
     /// Start the section's finite-element surrogate on a worker thread, once.
     fn start_surrogate(&mut self, section: &str, pressure_kpa: f64) {
         let loads = self.config.segments.fe_surrogate_loads_kn.clone();
-        if loads.is_empty() || self.fe_jobs.contains_key(section) || self.fe_done.contains_key(section) {
+        if loads.is_empty()
+            || self.fe_jobs.contains_key(section)
+            || self.fe_done.contains_key(section)
+        {
             return;
         }
         let Some(road) = self.config.road_sections.get(section).cloned() else {
@@ -450,7 +491,9 @@ impl SegmentAnalyzer {
                     self.fe_done.insert(section, s);
                 }
                 Ok(Err(e)) => tracing::warn!(section = %section, "finite-element surrogate: {e}"),
-                Err(_) => tracing::warn!(section = %section, "finite-element surrogate thread panicked"),
+                Err(_) => {
+                    tracing::warn!(section = %section, "finite-element surrogate thread panicked")
+                }
             }
         }
     }
@@ -487,12 +530,48 @@ impl SegmentAnalyzer {
         self.calibration[model].as_ref().and_then(|c| c.as_ref())
     }
 
+    /// The segment of a sample without a grid position, from its truck's distance along its route.
+    fn by_chainage(&mut self, s: &StrutSample) -> Option<usize> {
+        let t = s.truck as usize;
+        let route = self.truck_route[t]?;
+        let (_, _, n, len) = self.map.routes[route];
+        let length = n as f64 * len;
+        let loaded = s.load() == crate::sample::LoadState::Loaded;
+        let speed = s.speed_mps as f64;
+        let c = self.chainage[t].get_or_insert(Chainage {
+            known: false,
+            chainage_m: 0.0,
+            last_ms: s.time_ms,
+            last_speed_mps: speed,
+            loaded,
+        });
+        let dt_ms = s.time_ms - c.last_ms;
+        if c.loaded != loaded {
+            // Loading ends at the route's start (the loading point), dumping at its end.
+            c.known = true;
+            c.chainage_m = if loaded { 0.0 } else { length };
+        } else if dt_ms > CHAINAGE_GAP_MS {
+            c.known = false;
+        } else if c.known {
+            // Trapezoidal distance between the two samples: forward loaded, back empty.
+            let d = 0.5 * (c.last_speed_mps + speed) * dt_ms as f64 / 1000.0;
+            c.chainage_m = (c.chainage_m + if loaded { d } else { -d }).clamp(0.0, length);
+        }
+        c.last_ms = s.time_ms;
+        c.last_speed_mps = speed;
+        c.loaded = loaded;
+        let (known, ch) = (c.known, c.chainage_m);
+        known.then(|| self.map.at_chainage(route, ch))
+    }
+
     pub fn feed(&mut self, batch: &[StrutSample], derived: &[Derived], fleet: &Fleet) {
         for (s, d) in batch.iter().zip(derived) {
-            if s.position_kind != PositionKind::Grid as u8 {
-                continue;
-            }
-            let Some(seg) = self.map.locate(s.pos_a, s.pos_b) else {
+            let seg = if s.position_kind == PositionKind::Grid as u8 {
+                self.map.locate(s.pos_a, s.pos_b)
+            } else {
+                self.by_chainage(s)
+            };
+            let Some(seg) = seg else {
                 continue;
             };
             let t = s.truck as usize;

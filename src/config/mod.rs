@@ -212,6 +212,9 @@ pub struct Segments {
     pub work_order_priority: f64,
     pub verify_passes: u64,
     pub verify_fraction: f64,
+    /// Equipment id -> route name, for trucks whose logs have no position: their samples are placed on
+    /// the route by distance travelled (speed x time) from the loading point.
+    pub truck_routes: BTreeMap<String, String>,
 }
 
 /// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
