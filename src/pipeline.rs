@@ -115,7 +115,17 @@ pub fn replay(
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
     let site = if config.segments.enabled {
-        Some(load_site(&config.segments.site)?)
+        let site = load_site(&config.segments.site)?;
+        for (truck, route) in &config.segments.truck_routes {
+            if !site.routes.iter().any(|r| &r.name == route) {
+                let names: Vec<&str> = site.routes.iter().map(|r| r.name.as_str()).collect();
+                return Err(ReplayError::Site(format!(
+                    "segments.truck_routes.{truck} = `{route}`: the site has no such route (it has {})",
+                    names.join(", ")
+                )));
+            }
+        }
+        Some(site)
     } else {
         None
     };

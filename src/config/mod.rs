@@ -504,6 +504,17 @@ impl Config {
                 return Err(bad(key, format!("must be a positive number, got {v}")));
             }
         }
+        if let Some(id) = self
+            .segments
+            .truck_routes
+            .keys()
+            .find(|id| !self.fleet.contains_key(*id))
+        {
+            return Err(bad(
+                &format!("segments.truck_routes.{id}"),
+                "is not an equipment id of [fleet]".into(),
+            ));
+        }
         if let Some(v) = self
             .segments
             .fe_surrogate_loads_kn
