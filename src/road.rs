@@ -338,19 +338,7 @@ pub fn fe_problem(
         other => return Err(format!("--patch `{other}`: use circle or rectangle")),
     };
     Ok(FeProblem {
-        layers: section
-            .layers
-            .iter()
-            .map(|l| FeLayer {
-                thickness_m: l.thickness_m,
-                e_mpa: l.e_mpa,
-                poisson: l.poisson,
-                density_kg_m3: l.density_kg_m3,
-                cohesion_kpa: l.cohesion_kpa,
-                friction_deg: l.friction_deg,
-                dilation_deg: l.dilation_deg,
-            })
-            .collect(),
+        layers: section.layers.iter().map(FeLayer::from).collect(),
         length_m: f.length_m,
         width_m: f.width_m,
         sides,
@@ -428,8 +416,7 @@ fn fe_layers(
                     vm = vm.max(fe::mohr_coulomb::von_mises(&st));
                     p1 = p1.max(-fe::mohr_coulomb::principal_values(&st)[2]);
                     ep = ep.max(s.plastic_strain[e]);
-                    let h = m.element_size(e);
-                    pv += 4.0 * s.plastic_share[e] * h[0] * h[1] * h[2];
+                    pv += s.yielded_volume_m3(e);
                 }
             }
         }

@@ -11,7 +11,7 @@
 use serde::Serialize;
 
 use crate::models::fe::{self, FeLayer, FeProblem, MeshSpec, Patch, Sides, StepControl, TireLoad};
-use crate::models::layered::{Bottom, CircularLoad, Layer, LayeredSystem, Solver};
+use crate::models::layered::{Bottom, CircularLoad, Solver};
 use crate::models::mbd::trucks::RoadSection;
 
 /// Damage per load repetition: 1 / N with N = (k / ε)^b, ε the subgrade-top vertical strain in
@@ -60,18 +60,7 @@ pub fn unit_strains(
     inflation_kpa: f64,
     dual_spacing_m: f64,
 ) -> Result<UnitStrains, String> {
-    let system = LayeredSystem {
-        layers: section
-            .layers
-            .iter()
-            .map(|l| Layer {
-                e_mpa: l.e_mpa,
-                poisson: l.poisson,
-                thickness_m: l.thickness_m,
-            })
-            .collect(),
-        bottom: Bottom::HalfSpace,
-    };
+    let system = crate::road::layered_system(section, Bottom::HalfSpace);
     let radius = (static_tire_kn / (std::f64::consts::PI * inflation_kpa)).sqrt();
     let z = subgrade_top_m(section) + 1e-3;
     let solver = Solver::new(system, radius, dual_spacing_m + 1.0, z)?;
@@ -115,19 +104,7 @@ impl FeSurrogate {
         loads_kn: &[f64],
         pressure_kpa: f64,
     ) -> Result<FeSurrogate, String> {
-        let layers: Vec<FeLayer> = section
-            .layers
-            .iter()
-            .map(|l| FeLayer {
-                thickness_m: l.thickness_m,
-                e_mpa: l.e_mpa,
-                poisson: l.poisson,
-                density_kg_m3: l.density_kg_m3,
-                cohesion_kpa: l.cohesion_kpa,
-                friction_deg: l.friction_deg,
-                dilation_deg: l.dilation_deg,
-            })
-            .collect();
+        let layers: Vec<FeLayer> = section.layers.iter().map(FeLayer::from).collect();
         let mut loads: Vec<f64> = loads_kn.to_vec();
         loads.sort_by(f64::total_cmp);
         let mut yielded = Vec::with_capacity(loads.len());
@@ -151,12 +128,8 @@ impl FeSurrogate {
                 steps: StepControl::default(),
             };
             let s = fe::solve(&p)?;
-            let m = &s.mesh;
-            let v: f64 = (0..m.element_count())
-                .map(|e| {
-                    let h = m.element_size(e);
-                    4.0 * s.plastic_share[e] * h[0] * h[1] * h[2]
-                })
+            let v: f64 = (0..s.mesh.element_count())
+                .map(|e| s.yielded_volume_m3(e))
                 .sum();
             yielded.push(v);
         }

@@ -32,6 +32,20 @@ pub struct FeLayer {
     pub dilation_deg: f64,
 }
 
+impl From<&crate::models::mbd::trucks::RoadLayer> for FeLayer {
+    fn from(l: &crate::models::mbd::trucks::RoadLayer) -> FeLayer {
+        FeLayer {
+            thickness_m: l.thickness_m,
+            e_mpa: l.e_mpa,
+            poisson: l.poisson,
+            density_kg_m3: l.density_kg_m3,
+            cohesion_kpa: l.cohesion_kpa,
+            friction_deg: l.friction_deg,
+            dilation_deg: l.dilation_deg,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Sides {
     /// All displacements fixed on the far sides and the bottom (seed section 5.7).
@@ -233,6 +247,12 @@ pub struct FeSolution {
 impl FeSolution {
     pub fn node_displacement(&self, i: usize, j: usize, k: usize) -> [f64; 3] {
         self.displacement[self.mesh.node(i, j, k)]
+    }
+
+    /// Yielded volume of element e over the whole road (the quarter block mirrored four times), m³.
+    pub fn yielded_volume_m3(&self, e: usize) -> f64 {
+        let h = self.mesh.element_size(e);
+        4.0 * self.plastic_share[e] * h[0] * h[1] * h[2]
     }
 }
 
