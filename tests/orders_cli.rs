@@ -6,49 +6,24 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::Value;
 
-fn haulmon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
-}
+mod common;
+use common::{haulmon, ok, replay, sample_logs};
 
-fn ok(o: &std::process::Output) -> String {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn day_files(day: &str) -> Vec<String> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
-    let mut v: Vec<String> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.to_string_lossy().ends_with(&format!("{day}.csv")))
-        .map(|p| p.display().to_string())
-        .collect();
-    v.sort();
-    v
-}
-
-fn replay(files: &[String], config: &Path, out: PathBuf, db: &Path) -> String {
-    let mut args: Vec<String> = vec!["replay".into()];
-    args.extend(files.iter().cloned());
-    for a in [
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--orders",
-        db.to_str().unwrap(),
-    ] {
-        args.push(a.into());
-    }
-    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    ok(&haulmon(&args))
+fn replay_into(files: &[String], config: &Path, out: PathBuf, db: &Path) -> String {
+    replay(
+        files,
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+        ],
+    )
 }
 
 #[test]
@@ -63,8 +38,8 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
     )
     .unwrap();
     let db = dir.path().join("orders.sqlite");
-    let text = replay(
-        &day_files("2019-07-01"),
+    let text = replay_into(
+        &sample_logs("2019-07-01.csv"),
         &config,
         dir.path().join("o1"),
         &db,
@@ -172,8 +147,8 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("is done"));
 
-    replay(
-        &day_files("2019-07-02"),
+    replay_into(
+        &sample_logs("2019-07-02.csv"),
         &config,
         dir.path().join("o2"),
         &db,

@@ -11,12 +11,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-fn haulmon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
-}
+mod common;
+use common::{haulmon, replay, sample_logs};
 
 /// Kills the child when dropped, so a failing assertion leaves no server behind.
 struct Killed(Child);
@@ -117,30 +113,18 @@ fn free_port() -> u16 {
 fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let config = dir.join("c.toml");
     std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
-    let mut logs: Vec<String> = std::fs::read_dir(&data)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
-        .map(|p| p.display().to_string())
-        .collect();
-    logs.sort();
     let (out, db) = (dir.join("out"), dir.join("orders.sqlite"));
-    let mut args = vec!["replay".to_string()];
-    args.extend(logs);
-    for a in [
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--orders",
-        db.to_str().unwrap(),
-    ] {
-        args.push(a.to_string());
-    }
-    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = haulmon(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    replay(
+        &sample_logs(".csv"),
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+        ],
+    );
     (out, db)
 }
 

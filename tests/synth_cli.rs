@@ -6,11 +6,21 @@ use std::process::Command;
 
 use serde_json::Value;
 
-fn haulmon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
+mod common;
+use common::{haulmon, replay};
+
+/// Replay `files` with `config` into `out` and read its segments.json.
+fn replay_segments(files: &[String], config: &Path, out: &Path) -> Value {
+    replay(
+        files,
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap()
 }
 
 fn synth(dir: &Path, ids: &str, seed: &str, site: Option<&Path>) {
@@ -329,20 +339,7 @@ fn structurally_weak_sections_rank_above_strong_ones_under_the_same_traffic() {
         })
         .collect();
     files.sort();
-    let out = dir.path().join("out");
-    let mut args = vec!["replay".to_string()];
-    args.extend(files);
-    args.extend([
-        "--config".into(),
-        config.display().to_string(),
-        "--out".into(),
-        out.display().to_string(),
-    ]);
-    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = haulmon(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let segs: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let segs = replay_segments(&files, &config, &dir.path().join("out"));
     let mut rate: HashMap<(String, u64), f64> = HashMap::new();
     for s in segs.as_array().unwrap() {
         let Some(x) = s.get("structure") else {
@@ -430,21 +427,8 @@ fn samples_without_positions_map_by_distance_along_the_route() {
     )
     .unwrap();
     let run = |files: &[String], out: &Path| -> HashMap<u64, Value> {
-        let mut args: Vec<String> = vec!["replay".into()];
-        args.extend(files.iter().cloned());
-        args.extend([
-            "--config".into(),
-            config.display().to_string(),
-            "--out".into(),
-            out.display().to_string(),
-        ]);
-        let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-        let o = haulmon(&args);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap())
-                .unwrap();
-        v.as_array()
+        replay_segments(files, &config, out)
+            .as_array()
             .unwrap()
             .iter()
             .map(|s| (s["segment"].as_u64().unwrap(), s.clone()))
