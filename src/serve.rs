@@ -84,10 +84,13 @@ fn alerts_array(path: &Path) -> Result<String, String> {
     Ok(format!("[{}]", lines.join(",")))
 }
 
-fn orders_json(db: &Path) -> Result<String, String> {
-    let store = Store::open(db).map_err(|e| e.to_string())?;
+fn orders_json(store: &Store) -> Result<String, String> {
     let all = store.all().map_err(|e| e.to_string())?;
     serde_json::to_string(&all).map_err(|e| e.to_string())
+}
+
+fn open_store(db: &Path) -> Result<Store, String> {
+    Store::open(db).map_err(|e| e.to_string())
 }
 
 fn handle(mut req: Request, o: &ServeOptions) {
@@ -123,7 +126,7 @@ fn handle(mut req: Request, o: &ServeOptions) {
             )),
             (Method::Get, "/api/orders") => Ok(json_response(
                 200,
-                orders_json(&o.orders_db).map_err(internal)?,
+                orders_json(&open_store(&o.orders_db).map_err(internal)?).map_err(internal)?,
             )),
             (Method::Post, p) if p.starts_with("/api/orders/") => {
                 let rest = &p["/api/orders/".len()..];
@@ -144,7 +147,7 @@ fn handle(mut req: Request, o: &ServeOptions) {
                         .as_i64()
                         .unwrap_or_else(|| jiff::Timestamp::now().as_millisecond())
                 };
-                let store = Store::open(&o.orders_db).map_err(|e| (500, e.to_string()))?;
+                let store = open_store(&o.orders_db).map_err(|e| (500, e))?;
                 let result = match action {
                     "ack" => store.acknowledge(id, at_ms),
                     "done" => store.done(id, at_ms),
@@ -179,6 +182,10 @@ fn events(req: Request, o: &ServeOptions) {
     if w.write_all(head.as_bytes()).is_err() {
         return;
     }
+    // One connection for the stream's life; WAL lets it read while others write.
+    let Ok(store) = open_store(&o.orders_db) else {
+        return;
+    };
     let alerts = o.out_dir.join("alerts.jsonl");
     // Alerts already in the file are history (GET /api/alerts); the stream sends what arrives after.
     let mut alert_offset = std::fs::metadata(&alerts).map_or(0, |m| m.len());
@@ -186,7 +193,7 @@ fn events(req: Request, o: &ServeOptions) {
     let mut ticks = 0u64;
     loop {
         let mut out = String::new();
-        if let Ok(now) = orders_json(&o.orders_db) {
+        if let Ok(now) = orders_json(&store) {
             if now != last_orders {
                 out.push_str(&format!("event: orders\ndata: {now}\n\n"));
                 last_orders = now;
@@ -231,7 +238,7 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Stri
         ));
     }
     // Create the database (and its tables) up front so the first request finds it.
-    Store::open(&o.orders_db).map_err(|e| e.to_string())?;
+    open_store(&o.orders_db)?;
     let server = Server::http(o.bind).map_err(|e| format!("cannot listen on {}: {e}", o.bind))?;
     let addr = server
         .server_addr()
