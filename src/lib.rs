@@ -10,6 +10,7 @@ pub mod fit;
 pub mod fleet;
 pub mod gen_log;
 pub mod ingest;
+pub mod live;
 pub mod models;
 pub mod orders;
 pub mod pipeline;

@@ -209,6 +209,41 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Send logs as a live stream over iceoryx2 shared memory, for `haulmon run` (docs/LIVE.md).
+    Publish {
+        /// Log files, as for replay (same checks; rejected rows are counted, not sent).
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// realtime (the samples' own pace), Nx (N times that), N/s (samples per second) or max.
+        #[arg(long, default_value = "realtime")]
+        rate: String,
+        /// Service prefix (default: live.service_prefix); names are PREFIX/SITE/samples, ...
+        #[arg(long)]
+        service: Option<String>,
+        /// Samples per batch (at most live.max_batch_samples).
+        #[arg(long, default_value_t = 256)]
+        batch: usize,
+        /// Seconds to wait for a subscriber before giving up (also after it went away).
+        #[arg(long, default_value_t = 60.0)]
+        wait_s: f64,
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// The live daemon: receive samples over iceoryx2, analyse them as replay does, write and publish
+    /// alerts, serve Prometheus metrics; crash-safe (docs/LIVE.md). Stops cleanly on SIGINT/SIGTERM.
+    Run {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder (default: live.out_dir).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Service prefix (default: live.service_prefix).
+        #[arg(long)]
+        service: Option<String>,
+        /// Predictor files from `haulmon fit`, as for replay.
+        #[arg(long = "predictors")]
+        predictors: Vec<PathBuf>,
+    },
     /// Serve a replay's segments, alerts and work orders over HTTP: JSON API, Server-Sent Events and a
     /// dashboard (docs/SEGMENTS.md).
     Serve {
@@ -684,6 +719,57 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.human());
             }
+            Ok(())
+        }
+        Command::Publish {
+            logs,
+            rate,
+            service,
+            batch,
+            wait_s,
+            config,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let rate = rate
+                .parse::<haulmon::live::publish::Rate>()
+                .map_err(|e| anyhow::anyhow!("--rate {e}"))?;
+            anyhow::ensure!(
+                wait_s.is_finite() && wait_s >= 0.0,
+                "--wait-s must be 0 or more"
+            );
+            let report = haulmon::live::publish::publish(
+                &config,
+                &logs,
+                &haulmon::live::publish::PublishOptions {
+                    rate,
+                    batch,
+                    prefix: service,
+                    wait_for_subscriber: std::time::Duration::from_secs_f64(wait_s),
+                },
+            )?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(())
+        }
+        Command::Run {
+            config,
+            out,
+            service,
+            predictors,
+        } => {
+            let config = Config::load(config.as_deref())?;
+            let mut fitted = Vec::new();
+            for f in &predictors {
+                fitted.extend(haulmon::config::load_predictor_file(f)?);
+            }
+            let report = haulmon::live::daemon::run(
+                &config,
+                &haulmon::live::daemon::RunOptions {
+                    out_dir: out,
+                    prefix: service,
+                    predictors: fitted,
+                },
+            )?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(())
         }
         Command::Serve {

@@ -14,7 +14,7 @@ use crate::fleet::Fleet;
 use crate::ingest::csv::{LogError, RowSchema};
 use crate::ingest::{Item, LogMerge};
 use crate::models::predictor::{merge_predictors, Predictor};
-use crate::sample::{LoadState, StrutSample};
+use crate::sample::StrutSample;
 use crate::sink::alerts::{AlertRecord, AlertWriter};
 use crate::sink::recorder::{Recorder, RecorderThread};
 use crate::sink::rejected::RejectedWriter;
@@ -37,6 +37,44 @@ pub enum ReplayError {
     NoInput,
     #[error("{0}")]
     Site(String),
+}
+
+/// The site of the segment analysis when `[segments]` is enabled, with `truck_routes` checked against its
+/// routes. Replay and the live daemon both use it.
+pub fn segment_site(config: &Config) -> Result<Option<crate::synth::site::Site>, ReplayError> {
+    if !config.segments.enabled {
+        return Ok(None);
+    }
+    let site = load_site(&config.segments.site)?;
+    for (truck, route) in &config.segments.truck_routes {
+        if !site.routes.iter().any(|r| &r.name == route) {
+            let names: Vec<&str> = site.routes.iter().map(|r| r.name.as_str()).collect();
+            return Err(ReplayError::Site(format!(
+                "segments.truck_routes.{truck} = `{route}`: the site has no such route (it has {})",
+                names.join(", ")
+            )));
+        }
+    }
+    Ok(Some(site))
+}
+
+/// Write segments.json and segments.geojson into `out` (when segments are on); returns the report.
+pub fn write_segment_reports(
+    out: &Path,
+    analyzers: &Analyzers,
+) -> Result<Vec<crate::analyze::segments::SegmentReport>, ReplayError> {
+    let Some(seg) = analyzers.segments.as_ref() else {
+        return Ok(Vec::new());
+    };
+    let segments = seg.report();
+    let seg_path = out.join("segments.json");
+    let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
+    std::fs::write(&seg_path, format!("{text}\n")).map_err(out_err(&seg_path))?;
+    let geo_path = out.join("segments.geojson");
+    let geo =
+        serde_json::to_string(&crate::analyze::segments::geojson(&segments)).expect("geojson");
+    std::fs::write(&geo_path, format!("{geo}\n")).map_err(out_err(&geo_path))?;
+    Ok(segments)
 }
 
 /// The site whose routes define the segments: a file, or the built-in one for "".
@@ -114,21 +152,7 @@ pub fn replay(
 
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
-    let site = if config.segments.enabled {
-        let site = load_site(&config.segments.site)?;
-        for (truck, route) in &config.segments.truck_routes {
-            if !site.routes.iter().any(|r| &r.name == route) {
-                let names: Vec<&str> = site.routes.iter().map(|r| r.name.as_str()).collect();
-                return Err(ReplayError::Site(format!(
-                    "segments.truck_routes.{truck} = `{route}`: the site has no such route (it has {})",
-                    names.join(", ")
-                )));
-            }
-        }
-        Some(site)
-    } else {
-        None
-    };
+    let site = segment_site(config)?;
     let mut analyzers = Analyzers::new(config, fleet.clone(), &predictors, site.as_ref());
     let mut rows = RowCounts::default();
     let mut counts = vec![TruckCounts::default(); fleet.len()];
@@ -175,13 +199,7 @@ pub fn replay(
             Some(Item::Accepted(s)) => {
                 rows.read += 1;
                 rows.accepted += 1;
-                let c = &mut counts[s.truck as usize];
-                c.samples += 1;
-                if s.load() == LoadState::Loaded {
-                    c.loaded += 1;
-                }
-                c.first_ms.get_or_insert(s.time_ms);
-                c.last_ms = Some(s.time_ms);
+                counts[s.truck as usize].count(&s);
                 batch.push(s);
                 if batch.len() == BATCH {
                     flush(&mut batch, &mut analyzers, &mut events, &mut recorder)?;
@@ -224,20 +242,7 @@ pub fn replay(
         analyzers: &analyzers,
         fleet: &fleet,
     });
-    let segments = analyzers
-        .segments
-        .as_ref()
-        .map(|s| s.report())
-        .unwrap_or_default();
-    if analyzers.segments.is_some() {
-        let seg_path = out.join("segments.json");
-        let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
-        std::fs::write(&seg_path, format!("{text}\n")).map_err(out_err(&seg_path))?;
-        let geo_path = out.join("segments.geojson");
-        let geo =
-            serde_json::to_string(&crate::analyze::segments::geojson(&segments)).expect("geojson");
-        std::fs::write(&geo_path, format!("{geo}\n")).map_err(out_err(&geo_path))?;
-    }
+    let segments = write_segment_reports(out, &analyzers)?;
     let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
     std::fs::write(&summary_path, format!("{summary_text}\n")).map_err(out_err(&summary_path))?;
     alerts.finish().map_err(out_err(&alerts_path))?;

@@ -45,6 +45,7 @@ pub struct Config {
     pub recording: Recording,
     pub mlr: Mlr,
     pub segments: Segments,
+    pub live: Live,
     /// Truck model name -> multibody model data (only models with data can be simulated).
     pub dynamics: BTreeMap<String, crate::models::mbd::trucks::TruckDynamics>,
     /// Road section name -> layer stack.
@@ -189,6 +190,29 @@ pub struct Columns {
 pub struct Recording {
     pub enabled: bool,
     pub zstd_level: u32,
+}
+
+/// Live ingest: `haulmon run` and `haulmon publish` (docs/CONFIG.md `[live]`, docs/LIVE.md).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Live {
+    /// The daemon's folder: journal, alerts.jsonl, rejected.csv, recordings, counters.
+    pub out_dir: String,
+    /// First part of every iceoryx2 service name: `{prefix}/{site_id}/samples`, ...
+    pub service_prefix: String,
+    /// iceoryx2 config file; "" = iceoryx2's defaults (and its global config file, if any).
+    pub iceoryx2_config: String,
+    /// Batches a subscriber can hold before a publisher must wait (or, if it gave up, drops).
+    pub subscriber_buffer_batches: usize,
+    /// Largest batch a publisher may send, samples.
+    pub max_batch_samples: usize,
+    pub max_publishers: usize,
+    /// Prometheus metrics address; port 0 picks a free one (written to `metrics.addr`); "" = off.
+    pub metrics_addr: String,
+    /// How often the daemon looks for dead nodes, syncs the journal and alerts to disk.
+    pub housekeeping_interval_ms: u64,
+    /// How long `haulmon publish` waits for a full subscriber buffer before dropping that batch for it.
+    pub publish_block_timeout_s: f64,
 }
 
 /// Haul-road segments (docs/CONFIG.md `[segments]`).
@@ -394,6 +418,46 @@ impl Config {
             return Err(bad(
                 "payload_policy.over_share_limit",
                 "must be a share between 0 and 1".into(),
+            ));
+        }
+        let l = &self.live;
+        if l.out_dir.trim().is_empty() {
+            return Err(bad("live.out_dir", "must not be empty".into()));
+        }
+        if l.service_prefix.is_empty() || l.service_prefix.len() > 128 {
+            return Err(bad(
+                "live.service_prefix",
+                "must be 1 to 128 characters".into(),
+            ));
+        }
+        for (key, v) in [
+            (
+                "live.subscriber_buffer_batches",
+                l.subscriber_buffer_batches,
+            ),
+            ("live.max_batch_samples", l.max_batch_samples),
+            ("live.max_publishers", l.max_publishers),
+        ] {
+            if v == 0 {
+                return Err(bad(key, "must be at least 1".into()));
+            }
+        }
+        if l.housekeeping_interval_ms == 0 {
+            return Err(bad(
+                "live.housekeeping_interval_ms",
+                "must be at least 1".into(),
+            ));
+        }
+        if !l.metrics_addr.is_empty() && l.metrics_addr.parse::<std::net::SocketAddr>().is_err() {
+            return Err(bad(
+                "live.metrics_addr",
+                format!("`{}` is not an address like 127.0.0.1:9187", l.metrics_addr),
+            ));
+        }
+        if !(l.publish_block_timeout_s.is_finite() && l.publish_block_timeout_s >= 0.0) {
+            return Err(bad(
+                "live.publish_block_timeout_s",
+                "must be 0 or more".into(),
             ));
         }
         if !(1..=22).contains(&self.recording.zstd_level) {

@@ -11,6 +11,7 @@ use std::sync::Arc;
 
 use csv::ByteRecord;
 
+use super::check::SampleLimits;
 use super::reject::RejectReason;
 use super::timestamp::{trim, TimestampError, TimestampParser};
 use crate::config::Config;
@@ -44,9 +45,7 @@ pub struct RowSchema {
     payload_to_t: f64,
     loaded_values: Vec<Vec<u8>>,
     empty_values: Vec<Vec<u8>>,
-    max_speed_mps: f64,
-    max_payload_factor: f64,
-    max_strut_kpa: f64,
+    limits: SampleLimits,
     delimiter: u8,
     columns: crate::config::Columns,
     tz: jiff::tz::TimeZone,
@@ -67,9 +66,7 @@ impl RowSchema {
             payload_to_t: config.log.payload_unit.to_tonne(),
             loaded_values: lower(&config.log.loaded_values),
             empty_values: lower(&config.log.empty_values),
-            max_speed_mps: config.validation.max_speed_kmh / 3.6,
-            max_payload_factor: config.validation.max_payload_factor,
-            max_strut_kpa: config.validation.max_strut_kpa,
+            limits: SampleLimits::from_config(config),
             delimiter: config.log.delimiter.as_bytes()[0],
             columns: config.log.columns.clone(),
             // validate() checked the zone exists.
@@ -361,52 +358,18 @@ impl LogReader {
         let mut strut_kpa = [0f32; 4];
         for (k, name) in ["lf", "rf", "lr", "rr"].into_iter().enumerate() {
             let kpa = number(&rec[l.struts[k]], name)? * s.pressure_to_kpa;
-            if kpa < 0.0 {
-                return Err(out_of_range(
-                    name,
-                    kpa,
-                    "strut pressure cannot be negative".into(),
-                ));
-            }
-            if kpa > s.max_strut_kpa {
-                return Err(out_of_range(
-                    name,
-                    kpa,
-                    format!("above validation.max_strut_kpa = {} kPa", s.max_strut_kpa),
-                ));
-            }
+            s.limits.strut(name, kpa)?;
             strut_kpa[k] = kpa as f32;
         }
         let speed_mps = number(&rec[l.speed], "speed")? * s.speed_to_mps;
-        if !(0.0..=s.max_speed_mps).contains(&speed_mps) {
-            return Err(out_of_range(
-                "speed",
-                speed_mps * 3.6,
-                format!("km/h, allowed 0 to {:.0}", s.max_speed_mps * 3.6),
-            ));
-        }
+        s.limits.speed(speed_mps)?;
         let payload_t = number(&rec[l.payload], "payload")? * s.payload_to_t;
-        let rated = s.fleet.model_of(truck).rated_payload_t;
-        if payload_t < 0.0 || payload_t > s.max_payload_factor * rated {
-            return Err(out_of_range(
-                "payload",
-                payload_t,
-                format!(
-                    "tonnes, allowed 0 to {} x rated {} t",
-                    s.max_payload_factor, rated
-                ),
-            ));
-        }
+        s.limits
+            .payload(payload_t, s.fleet.model_of(truck).rated_payload_t)?;
         let service_hours_h = match l.service_hours {
             Some(i) => {
                 let h = number(&rec[i], "service_hours")?;
-                if h < 0.0 {
-                    return Err(out_of_range(
-                        "service_hours",
-                        h,
-                        "cannot be negative".into(),
-                    ));
-                }
+                s.limits.service_hours(h)?;
                 h
             }
             None => f64::NAN,
@@ -427,14 +390,8 @@ impl LogReader {
                     };
                     let va = number(fa, na)?;
                     let vb = number(fb, nb)?;
-                    if kind == PositionKind::Geodetic
-                        && (!(-90.0..=90.0).contains(&va) || !(-180.0..=180.0).contains(&vb))
-                    {
-                        return Err(out_of_range(
-                            "lat/lon",
-                            va,
-                            "not a position on Earth".into(),
-                        ));
+                    if kind == PositionKind::Geodetic {
+                        s.limits.geodetic(va, vb)?;
                     }
                     let vc = match c {
                         Some(ci) if !trim(&rec[ci]).is_empty() => number(&rec[ci], "z")?,
@@ -465,14 +422,6 @@ impl LogReader {
 
 fn lossy(s: &[u8]) -> String {
     String::from_utf8_lossy(s).into_owned()
-}
-
-fn out_of_range(column: &'static str, value: f64, limit: String) -> RejectReason {
-    RejectReason::OutOfRange {
-        column,
-        value,
-        limit,
-    }
 }
 
 /// A finite number from a field (NaN, inf and empty are rejected).

@@ -11,9 +11,9 @@ use std::collections::{BinaryHeap, VecDeque};
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use super::check::TruckOrder;
 use super::csv::{LogError, LogReader, RowSchema};
 use super::reject::RejectReason;
-use super::timestamp::format_utc_ms;
 use crate::sample::StrutSample;
 
 /// A rejected row, with everything needed to find and fix it.
@@ -188,60 +188,4 @@ impl LogMerge {
 
 fn reader_line(r: &LogReader) -> u64 {
     r.current_line
-}
-
-/// Per-truck time order and exact-duplicate detection.
-struct TruckOrder {
-    last_ms: Vec<i64>,
-    /// Accepted samples at `last_ms`, to recognise an exact repeat (exports sometimes repeat rows, and
-    /// several samples may share one timestamp second).
-    same_time: Vec<Vec<StrutSample>>,
-}
-
-impl TruckOrder {
-    fn new(n: usize) -> TruckOrder {
-        TruckOrder {
-            last_ms: vec![i64::MIN; n],
-            same_time: vec![Vec::new(); n],
-        }
-    }
-
-    fn check(&mut self, s: &StrutSample) -> Result<(), RejectReason> {
-        let t = s.truck as usize;
-        let last = self.last_ms[t];
-        if s.time_ms < last {
-            return Err(RejectReason::TimeBackwards {
-                previous: format_utc_ms(last),
-            });
-        }
-        if s.time_ms == last {
-            if self.same_time[t].iter().any(|prev| bitwise_eq(prev, s)) {
-                return Err(RejectReason::Duplicate);
-            }
-        } else {
-            self.same_time[t].clear();
-            self.last_ms[t] = s.time_ms;
-        }
-        // Bounded: only samples sharing one millisecond timestamp are kept.
-        if self.same_time[t].len() < 64 {
-            self.same_time[t].push(*s);
-        }
-        Ok(())
-    }
-}
-
-/// Field-by-field equality that treats NaN (absent position) as equal to itself.
-fn bitwise_eq(a: &StrutSample, b: &StrutSample) -> bool {
-    a.time_ms == b.time_ms
-        && a.service_hours_h.to_bits() == b.service_hours_h.to_bits()
-        && a.pos_a.to_bits() == b.pos_a.to_bits()
-        && a.pos_b.to_bits() == b.pos_b.to_bits()
-        && a.pos_c.to_bits() == b.pos_c.to_bits()
-        && a.strut_kpa.map(f32::to_bits) == b.strut_kpa.map(f32::to_bits)
-        && a.speed_mps.to_bits() == b.speed_mps.to_bits()
-        && a.payload_t.to_bits() == b.payload_t.to_bits()
-        && a.truck == b.truck
-        && a.gear == b.gear
-        && a.load_state == b.load_state
-        && a.position_kind == b.position_kind
 }

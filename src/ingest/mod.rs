@@ -1,5 +1,6 @@
-//! Ingest: turn logs (and, later, live streams) into batches of [`crate::sample::StrutSample`] in SI units.
+//! Ingest: turn logs (and live streams) into batches of [`crate::sample::StrutSample`] in SI units.
 
+pub mod check;
 pub mod csv;
 pub mod merge;
 pub mod reject;

@@ -120,6 +120,28 @@ impl AlertWriter {
         })
     }
 
+    /// Open for appending (the live daemon keeps one alerts.jsonl across restarts).
+    pub fn append(path: &Path) -> std::io::Result<AlertWriter> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        Ok(AlertWriter {
+            out: BufWriter::new(file),
+            written: 0,
+        })
+    }
+
+    /// Hand what was written to the OS, so a killed process loses none of it.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+
+    pub fn sync(&mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        self.out.get_ref().sync_data()
+    }
+
     pub fn write(&mut self, r: &AlertRecord) -> std::io::Result<()> {
         serde_json::to_writer(&mut self.out, r)?;
         self.out.write_all(b"\n")?;

@@ -16,6 +16,24 @@ impl RejectedWriter {
         Ok(RejectedWriter { out })
     }
 
+    /// Open for appending (the live daemon keeps one file across restarts); the header only when new.
+    pub fn append(path: &Path) -> csv::Result<RejectedWriter> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        let fresh = file.metadata()?.len() == 0;
+        let mut out = csv::Writer::from_writer(file);
+        if fresh {
+            out.write_record(["file", "line", "reason_code", "reason", "raw"])?;
+        }
+        Ok(RejectedWriter { out })
+    }
+
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+
     pub fn write(&mut self, r: &RejectedRow) -> csv::Result<()> {
         self.out.write_record([
             &*r.file,

@@ -76,6 +76,17 @@ pub struct TruckCounts {
     pub last_ms: Option<i64>,
 }
 
+impl TruckCounts {
+    pub fn count(&mut self, s: &crate::sample::StrutSample) {
+        self.samples += 1;
+        if s.load() == crate::sample::LoadState::Loaded {
+            self.loaded += 1;
+        }
+        self.first_ms.get_or_insert(s.time_ms);
+        self.last_ms = Some(s.time_ms);
+    }
+}
+
 pub struct SummaryInputs<'a> {
     pub site: &'a str,
     pub inputs: Vec<String>,

@@ -1,0 +1,300 @@
+//! `haulmon publish`: a log (or several) as a live stream of [`StrutSample`] batches over iceoryx2.
+//!
+//! It reads with the replay's own ingest (same validation, same per-truck time merge), so what it sends is
+//! what a replay would analyse. Rows the ingest rejects are counted and reported, not sent. It waits for a
+//! subscriber before sending and pauses while there is none, because a log replayed into the void is lost.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+
+use super::{ipc, BatchHeader, LiveError, ServiceNames};
+use crate::config::Config;
+use crate::fleet::Fleet;
+use crate::ingest::csv::RowSchema;
+use crate::ingest::{Item, LogMerge};
+use crate::sample::StrutSample;
+
+/// How fast to send.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    /// At the pace of the samples' own timestamps.
+    Realtime,
+    /// N times the samples' own pace.
+    Speedup(f64),
+    /// A fixed number of samples per second, whatever their timestamps.
+    PerSecond(f64),
+    /// As fast as the subscriber takes them.
+    Max,
+}
+
+impl std::str::FromStr for Rate {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Rate, String> {
+        let bad = || format!("`{s}`: expected realtime, max, Nx (e.g. 60x) or N/s (e.g. 10000/s)");
+        let positive = |v: &str| {
+            v.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .ok_or_else(bad)
+        };
+        match s {
+            "realtime" => Ok(Rate::Realtime),
+            "max" => Ok(Rate::Max),
+            _ if s.ends_with("/s") => positive(&s[..s.len() - 2]).map(Rate::PerSecond),
+            _ if s.ends_with('x') => positive(&s[..s.len() - 1]).map(Rate::Speedup),
+            _ => Err(bad()),
+        }
+    }
+}
+
+pub struct PublishOptions {
+    pub rate: Rate,
+    /// Samples per batch (at most `live.max_batch_samples`).
+    pub batch: usize,
+    /// Overrides `live.service_prefix`.
+    pub prefix: Option<String>,
+    /// Give up if no subscriber appears within this long (also after one went away).
+    pub wait_for_subscriber: Duration,
+}
+
+#[derive(Debug, Default, Clone, serde::Serialize)]
+pub struct PublishReport {
+    pub service: String,
+    pub rows_read: u64,
+    pub samples_sent: u64,
+    pub batches_sent: u64,
+    pub rows_rejected: u64,
+    /// Batches a subscriber's full buffer kept out after `live.publish_block_timeout_s`.
+    pub batches_dropped_for_a_subscriber: u64,
+    pub elapsed_s: f64,
+}
+
+/// When sample `i` (time `t_ms`) is due, relative to the start.
+struct Pacer {
+    rate: Rate,
+    start: Instant,
+    first_ms: Option<i64>,
+    sent: u64,
+}
+
+impl Pacer {
+    fn due(&mut self, t_ms: i64) -> Option<Instant> {
+        let first = *self.first_ms.get_or_insert(t_ms);
+        let since = |s: f64| self.start + Duration::from_secs_f64(s.max(0.0));
+        let due = match self.rate {
+            Rate::Max => None,
+            Rate::Realtime => Some(since((t_ms - first) as f64 / 1000.0)),
+            Rate::Speedup(k) => Some(since((t_ms - first) as f64 / 1000.0 / k)),
+            Rate::PerSecond(r) => Some(since(self.sent as f64 / r)),
+        };
+        self.sent += 1;
+        due
+    }
+}
+
+pub fn publish(
+    config: &Config,
+    logs: &[PathBuf],
+    opts: &PublishOptions,
+) -> Result<PublishReport, LiveError> {
+    if logs.is_empty() {
+        return Err(LiveError::State("no log files given".into()));
+    }
+    if opts.batch == 0 || opts.batch > config.live.max_batch_samples {
+        return Err(LiveError::State(format!(
+            "--batch {} must be 1 to live.max_batch_samples = {}",
+            opts.batch, config.live.max_batch_samples
+        )));
+    }
+    let fleet = Arc::new(Fleet::from_config(config));
+    let schema = Arc::new(RowSchema::new(config, fleet));
+    let mut merge = LogMerge::open(logs, schema)?;
+
+    let names = ServiceNames::new(config, opts.prefix.as_deref());
+    let node = super::node(config, "haulmon-publish")?;
+    let service = super::samples_service(&node, config, &names)?;
+    let given_up = Arc::new(AtomicU64::new(0));
+    let block_timeout = Duration::from_secs_f64(config.live.publish_block_timeout_s);
+    let handler_count = given_up.clone();
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(opts.batch)
+        .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+        .set_backpressure_handler(move |info: &BackpressureInfo| {
+            // Wait for a slow subscriber, but not forever: a hung or dead one must not stop the others.
+            if info.elapsed_time > block_timeout {
+                handler_count.fetch_add(1, Relaxed);
+                BackpressureAction::DiscardData
+            } else {
+                if info.retries > 100 {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                BackpressureAction::Retry
+            }
+        })
+        .create()
+        .map_err(ipc("create publisher"))?;
+    let notifier = super::event_service(&node, &names.samples_wake)?
+        .notifier_builder()
+        .create()
+        .map_err(ipc("create notifier"))?;
+
+    let mut report = PublishReport {
+        service: names.samples.clone(),
+        ..Default::default()
+    };
+    let started = Instant::now();
+    let mut pacer = Pacer {
+        rate: opts.rate,
+        start: started,
+        first_ms: None,
+        sent: 0,
+    };
+    let mut batch: Vec<StrutSample> = Vec::with_capacity(opts.batch);
+    let mut header = BatchHeader::default();
+    let mut first_rejects: Vec<String> = Vec::new();
+
+    let send = |batch: &mut Vec<StrutSample>,
+                header: &mut BatchHeader,
+                report: &mut PublishReport|
+     -> Result<(), LiveError> {
+        if batch.is_empty() {
+            return Ok(());
+        }
+        wait_for_subscriber(&node, &service, opts.wait_for_subscriber, &names.samples)?;
+        let before = given_up.load(Relaxed);
+        let mut sample = publisher
+            .loan_slice_uninit(batch.len())
+            .map_err(ipc("loan"))?;
+        header.sent_unix_ns = super::unix_ns();
+        *sample.user_header_mut() = *header;
+        let sample = sample.write_from_slice(batch);
+        sample.send().map_err(ipc("send"))?;
+        let _ = notifier.notify();
+        if given_up.load(Relaxed) > before {
+            // A subscriber stayed full past the timeout: it may be dead. Clean up so that the next batch
+            // waits for a live one instead of timing out again.
+            super::clean_dead_nodes(&node);
+        }
+        report.batches_sent += 1;
+        report.samples_sent += batch.len() as u64;
+        header.seq += 1;
+        header.samples_before += batch.len() as u64;
+        batch.clear();
+        Ok(())
+    };
+
+    loop {
+        match merge.next_item()? {
+            Some(Item::Accepted(s)) => {
+                report.rows_read += 1;
+                if let Some(due) = pacer.due(s.time_ms) {
+                    let now = Instant::now();
+                    if due > now {
+                        send(&mut batch, &mut header, &mut report)?;
+                        // Sleep in the node so that SIGINT/SIGTERM end the publisher cleanly.
+                        if node.wait(due - now).is_err() {
+                            break;
+                        }
+                    }
+                }
+                batch.push(s);
+                if batch.len() == opts.batch {
+                    send(&mut batch, &mut header, &mut report)?;
+                }
+            }
+            Some(Item::Rejected(r)) => {
+                report.rows_read += 1;
+                report.rows_rejected += 1;
+                if first_rejects.len() < 5 {
+                    first_rejects.push(format!("{}:{}: {}", r.file, r.line, r.reason));
+                }
+            }
+            None => break,
+        }
+    }
+    send(&mut batch, &mut header, &mut report)?;
+    for r in &first_rejects {
+        tracing::warn!("not sent, rejected by ingest: {r}");
+    }
+    report.batches_dropped_for_a_subscriber = given_up.load(Relaxed);
+    report.elapsed_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// Block until the service has a subscriber (cleaning up dead ones on the way), or time out.
+fn wait_for_subscriber(
+    node: &Node<ipc::Service>,
+    service: &super::IpcSamplesService,
+    limit: Duration,
+    name: &str,
+) -> Result<(), LiveError> {
+    if service.dynamic_config().number_of_subscribers() > 0 {
+        return Ok(());
+    }
+    tracing::info!(
+        service = name,
+        "waiting for a subscriber (is `haulmon run` up?)"
+    );
+    let start = Instant::now();
+    let mut last_clean = Instant::now() - Duration::from_secs(1);
+    while service.dynamic_config().number_of_subscribers() == 0 {
+        if last_clean.elapsed() >= Duration::from_millis(500) {
+            super::clean_dead_nodes(node);
+            last_clean = Instant::now();
+        }
+        if start.elapsed() > limit {
+            return Err(LiveError::State(format!(
+                "no subscriber on {name} after {:.0} s",
+                limit.as_secs_f64()
+            )));
+        }
+        if node.wait(Duration::from_millis(20)).is_err() {
+            return Err(LiveError::State("interrupted".into()));
+        }
+    }
+    tracing::info!(service = name, "subscriber present, sending");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_parse() {
+        assert_eq!("realtime".parse::<Rate>(), Ok(Rate::Realtime));
+        assert_eq!("max".parse::<Rate>(), Ok(Rate::Max));
+        assert_eq!("60x".parse::<Rate>(), Ok(Rate::Speedup(60.0)));
+        assert_eq!("10000/s".parse::<Rate>(), Ok(Rate::PerSecond(10000.0)));
+        assert!("0x".parse::<Rate>().is_err());
+        assert!("fast".parse::<Rate>().is_err());
+    }
+
+    #[test]
+    fn pacing_follows_sample_time_or_count() {
+        let start = Instant::now();
+        let mut p = Pacer {
+            rate: Rate::Speedup(10.0),
+            start,
+            first_ms: None,
+            sent: 0,
+        };
+        assert_eq!(p.due(5_000), Some(start));
+        assert_eq!(p.due(15_000), Some(start + Duration::from_secs(1)));
+        let mut p = Pacer {
+            rate: Rate::PerSecond(4.0),
+            start,
+            first_ms: None,
+            sent: 0,
+        };
+        p.due(0);
+        p.due(0);
+        assert_eq!(p.due(0), Some(start + Duration::from_millis(500)));
+    }
+}
