@@ -414,9 +414,21 @@ fn raw_sample(s: &StrutSample) -> String {
 struct AlertPublisher {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    progress: iceoryx2::port::publisher::Publisher<ipc::Service, super::Progress, ()>,
 }
 
 impl AlertPublisher {
+    fn receipt(&self, publisher: u128, samples_through: u64) {
+        let p = super::Progress {
+            publisher_hi: (publisher >> 64) as u64,
+            publisher_lo: publisher as u64,
+            samples_through,
+        };
+        if let Err(e) = self.progress.send_copy(p) {
+            tracing::debug!("progress not published: {e:?}");
+        }
+    }
+
     fn send(&self, rec: &AlertRecord) {
         let line = serde_json::to_vec(rec).expect("alert serialises");
         let sent = self
@@ -580,6 +592,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             .notifier_builder()
             .create()
             .map_err(ipc("create alerts notifier"))?,
+        progress: super::progress_service(&node, &names)?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(ipc("create progress publisher"))?,
     };
 
     if !config.live.metrics_addr.is_empty() {
@@ -605,7 +622,9 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         while let Some(sample) = subscriber.receive().map_err(ipc("receive"))? {
             let publisher = sample.header().publisher_id().value();
             let header = *sample.user_header();
+            let n = sample.payload().len() as u64;
             st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)?;
+            alerts_out.receipt(publisher, header.samples_before + n);
         }
         Ok(())
     };

@@ -7,6 +7,9 @@
 //!   `haulmon::StrutSample`), user header [`BatchHeader`] (`haulmon::BatchHeader`);
 //! - `{prefix}/{site}/samples/wake`: event; a publisher notifies after each batch so the daemon sleeps in a
 //!   WaitSet instead of polling;
+//! - `{prefix}/{site}/progress`: publish-subscribe, payload [`Progress`] (`haulmon::Progress`): after each
+//!   batch the daemon says how far it has taken each publisher's stream, so a publisher knows when its
+//!   last batch is safe (a publisher that exits takes its undelivered batches with it);
 //! - `{prefix}/{site}/alerts`: publish-subscribe, payload a slice of bytes, one alerts.jsonl line each;
 //! - `{prefix}/{site}/alerts/wake`: event, notified after each alert.
 
@@ -37,6 +40,25 @@ pub struct BatchHeader {
 
 const _: () = assert!(std::mem::size_of::<BatchHeader>() == 24);
 
+/// The daemon's receipt: all of this publisher's samples before `samples_through` were received (and
+/// the accepted ones journaled).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C)]
+pub struct Progress {
+    /// The iceoryx2 publisher id, high and low 64 bits.
+    pub publisher_hi: u64,
+    pub publisher_lo: u64,
+    pub samples_through: u64,
+}
+
+const _: () = assert!(std::mem::size_of::<Progress>() == 24);
+
+impl Progress {
+    pub fn publisher(&self) -> u128 {
+        ((self.publisher_hi as u128) << 64) | self.publisher_lo as u128
+    }
+}
+
 // SAFETY: both types are `#[repr(C)]`, hold only plain numbers (no pointers, handles or padding that
 // carries meaning), and their layouts are pinned by the size asserts; the type names are the cross-language
 // identifiers documented in docs/LIVE.md.
@@ -52,11 +74,18 @@ unsafe impl ZeroCopySend for BatchHeader {
     }
 }
 
+unsafe impl ZeroCopySend for Progress {
+    unsafe fn type_name() -> &'static str {
+        "haulmon::Progress"
+    }
+}
+
 /// The four service names of a site.
 #[derive(Debug, Clone)]
 pub struct ServiceNames {
     pub samples: String,
     pub samples_wake: String,
+    pub progress: String,
     pub alerts: String,
     pub alerts_wake: String,
 }
@@ -72,6 +101,7 @@ impl ServiceNames {
         ServiceNames {
             samples: format!("{base}/samples"),
             samples_wake: format!("{base}/samples/wake"),
+            progress: format!("{base}/progress"),
             alerts: format!("{base}/alerts"),
             alerts_wake: format!("{base}/alerts/wake"),
         }
@@ -138,6 +168,25 @@ pub fn samples_service(
         .max_subscribers(4)
         .open_or_create()
         .map_err(ipc(&names.samples))
+}
+
+pub type IpcProgressService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Progress, ()>;
+
+pub fn progress_service(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<IpcProgressService, LiveError> {
+    let name = ServiceName::new(&names.progress).map_err(ipc("service name"))?;
+    node.service_builder(&name)
+        .publish_subscribe::<Progress>()
+        // Receipts only matter as the latest; old ones may be overwritten.
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(64)
+        .max_publishers(2)
+        .max_subscribers(64)
+        .open_or_create()
+        .map_err(ipc(&names.progress))
 }
 
 pub fn event_service(

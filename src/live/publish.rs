@@ -71,6 +71,8 @@ pub struct PublishReport {
     pub rows_rejected: u64,
     /// Batches a subscriber's full buffer kept out after `live.publish_block_timeout_s`.
     pub batches_dropped_for_a_subscriber: u64,
+    /// Samples the daemon confirmed it received (its receipt on the progress service).
+    pub samples_confirmed: u64,
     pub elapsed_s: f64,
 }
 
@@ -144,6 +146,11 @@ pub fn publish(
         .create()
         .map_err(ipc("create notifier"))?;
 
+    let receipts = super::progress_service(&node, &names)?
+        .subscriber_builder()
+        .create()
+        .map_err(ipc("create progress subscriber"))?;
+    let my_id = publisher.id().value();
     let mut report = PublishReport {
         service: names.samples.clone(),
         ..Default::default()
@@ -221,6 +228,28 @@ pub fn publish(
     send(&mut batch, &mut header, &mut report)?;
     for r in &first_rejects {
         tracing::warn!("not sent, rejected by ingest: {r}");
+    }
+    // Exiting drops the publisher and, with it, batches the daemon has not taken yet: wait for its receipt.
+    let deadline = Instant::now() + opts.wait_for_subscriber;
+    while report.samples_confirmed < report.samples_sent {
+        while let Ok(Some(r)) = receipts.receive() {
+            if r.publisher() == my_id {
+                report.samples_confirmed = report.samples_confirmed.max(r.samples_through);
+            }
+        }
+        if report.samples_confirmed >= report.samples_sent
+            || Instant::now() > deadline
+            || node.wait(Duration::from_millis(5)).is_err()
+        {
+            break;
+        }
+    }
+    if report.samples_confirmed < report.samples_sent {
+        tracing::warn!(
+            sent = report.samples_sent,
+            confirmed = report.samples_confirmed,
+            "the daemon did not confirm every sample before the wait ran out"
+        );
     }
     report.batches_dropped_for_a_subscriber = given_up.load(Relaxed);
     report.elapsed_s = started.elapsed().as_secs_f64();

@@ -1,0 +1,133 @@
+"""A third-party publisher for `haulmon run`, in Python with the PyPI package `iceoryx2`.
+
+It mirrors haulmon's wire types with ctypes (docs/LIVE.md gives the layout) and sends one truck's samples:
+a quiet minute, then 20 s racked past the +/-8,500 kPa limit, then a quiet minute, plus one impossible
+sample (negative strut pressure) that the daemon must reject. The end-to-end test in tests/live_cli.rs runs
+it; it also serves as an example for gateways written in other languages.
+
+usage: publish_strut_samples.py SERVICE_PREFIX SITE TRUCK_INDEX
+"""
+
+import ctypes
+import sys
+import time
+
+import iceoryx2 as iox2
+
+
+class StrutSample(ctypes.Structure):
+    """haulmon::StrutSample, 72 bytes, #[repr(C)]."""
+
+    _fields_ = [
+        ("time_ms", ctypes.c_int64),
+        ("service_hours_h", ctypes.c_double),
+        ("pos_a", ctypes.c_double),
+        ("pos_b", ctypes.c_double),
+        ("pos_c", ctypes.c_double),
+        ("strut_kpa", ctypes.c_float * 4),
+        ("speed_mps", ctypes.c_float),
+        ("payload_t", ctypes.c_float),
+        ("truck", ctypes.c_uint32),
+        ("gear", ctypes.c_int8),
+        ("load_state", ctypes.c_uint8),
+        ("position_kind", ctypes.c_uint8),
+        ("_reserved", ctypes.c_uint8),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "haulmon::StrutSample"
+
+
+class BatchHeader(ctypes.Structure):
+    """haulmon::BatchHeader, 24 bytes, #[repr(C)]."""
+
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("samples_before", ctypes.c_uint64),
+        ("sent_unix_ns", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "haulmon::BatchHeader"
+
+
+assert ctypes.sizeof(StrutSample) == 72 and ctypes.sizeof(BatchHeader) == 24
+
+NAN = float("nan")
+T0_MS = 1_561_939_200_000  # 2019-07-01T00:00:00Z
+
+
+def samples(truck: int):
+    out = []
+    for i in range(140):
+        racked = 60 <= i < 80
+        # rack = (LF + RR) - (RF + LR): 12,000 kPa while racked, 0 otherwise.
+        lf, rf, lr, rr = (9000.0, 3000.0, 3000.0, 9000.0) if racked else (6000.0,) * 4
+        out.append(
+            StrutSample(
+                time_ms=T0_MS + i * 1000,
+                service_hours_h=12_000.0 + i / 3600.0,
+                pos_a=NAN,
+                pos_b=NAN,
+                pos_c=NAN,
+                strut_kpa=(ctypes.c_float * 4)(lf, rf, lr, rr),
+                speed_mps=8.0,
+                payload_t=200.0,
+                truck=truck,
+                gear=2,
+                load_state=1,
+                position_kind=0,
+                _reserved=0,
+            )
+        )
+    # An impossible sample the daemon must reject (and keep in rejected.csv).
+    bad = StrutSample.from_buffer_copy(out[-1])
+    bad.time_ms += 1000
+    bad.strut_kpa[0] = -50.0
+    out.append(bad)
+    return out
+
+
+def main() -> None:
+    prefix, site, truck = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+    node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+    service = (
+        node.service_builder(iox2.ServiceName.new(f"{prefix}/{site}/samples"))
+        .publish_subscribe(iox2.Slice[StrutSample])
+        .user_header(BatchHeader)
+        .open()
+    )
+    publisher = service.publisher_builder().initial_max_slice_len(64).create()
+    notifier = (
+        node.service_builder(iox2.ServiceName.new(f"{prefix}/{site}/samples/wake"))
+        .event()
+        .open_or_create()
+        .notifier_builder()
+        .create()
+    )
+    data = samples(truck)
+    sent = 0
+    for seq, start in enumerate(range(0, len(data), 50)):
+        chunk = data[start : start + 50]
+        sample = publisher.loan_slice_uninit(len(chunk))
+        header = sample.user_header().contents
+        header.seq = seq
+        header.samples_before = sent
+        header.sent_unix_ns = time.time_ns()
+        payload = sample.payload()
+        for i, s in enumerate(chunk):
+            payload[i] = s
+        sample.assume_init().send()
+        notifier.notify()
+        sent += len(chunk)
+    # The publisher takes batches the daemon has not received yet with it when it goes away; haulmon publish
+    # waits for the daemon's receipt on {prefix}/{site}/progress, this example simply gives it a second.
+    time.sleep(1.0)
+    print(sent)
+
+
+if __name__ == "__main__":
+    main()
