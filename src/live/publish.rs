@@ -5,7 +5,6 @@
 //! subscriber before sending and pauses while there is none, because a log replayed into the void is lost.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -69,8 +68,10 @@ pub struct PublishReport {
     pub samples_sent: u64,
     pub batches_sent: u64,
     pub rows_rejected: u64,
-    /// Batches a subscriber's full buffer kept out after `live.publish_block_timeout_s`.
+    /// Batches (and their samples) that did not reach every subscriber: a full buffer past
+    /// `live.publish_block_timeout_s`, or a subscriber that went away.
     pub batches_dropped_for_a_subscriber: u64,
+    pub samples_dropped_for_a_subscriber: u64,
     /// Samples the daemon confirmed it received (its receipt on the progress service).
     pub samples_confirmed: u64,
     pub elapsed_s: f64,
@@ -120,9 +121,7 @@ pub fn publish(
     let names = ServiceNames::new(config, opts.prefix.as_deref());
     let node = super::node(config, "haulmon-publish")?;
     let service = super::samples_service(&node, config, &names)?;
-    let given_up = Arc::new(AtomicU64::new(0));
     let block_timeout = Duration::from_secs_f64(config.live.publish_block_timeout_s);
-    let handler_count = given_up.clone();
     let publisher = service
         .publisher_builder()
         .initial_max_slice_len(opts.batch)
@@ -130,7 +129,6 @@ pub fn publish(
         .set_backpressure_handler(move |info: &BackpressureInfo| {
             // Wait for a slow subscriber, but not forever: a hung or dead one must not stop the others.
             if info.elapsed_time > block_timeout {
-                handler_count.fetch_add(1, Relaxed);
                 BackpressureAction::DiscardData
             } else {
                 if info.retries > 100 {
@@ -165,28 +163,35 @@ pub fn publish(
     let mut batch: Vec<StrutSample> = Vec::with_capacity(opts.batch);
     let mut header = BatchHeader::default();
     let mut first_rejects: Vec<String> = Vec::new();
+    let mut batch_first_due: Option<Instant> = None;
+    // Samples through the last batch that reached the subscriber's buffer: what the receipt must cover.
+    let mut delivered_through = 0u64;
 
-    let send = |batch: &mut Vec<StrutSample>,
-                header: &mut BatchHeader,
-                report: &mut PublishReport|
+    let mut send = |batch: &mut Vec<StrutSample>,
+                    header: &mut BatchHeader,
+                    report: &mut PublishReport|
      -> Result<(), LiveError> {
         if batch.is_empty() {
             return Ok(());
         }
         wait_for_subscriber(&node, &service, opts.wait_for_subscriber, &names.samples)?;
-        let before = given_up.load(Relaxed);
+        let subscribers = service.dynamic_config().number_of_subscribers();
         let mut sample = publisher
             .loan_slice_uninit(batch.len())
             .map_err(ipc("loan"))?;
         header.sent_unix_ns = super::unix_ns();
         *sample.user_header_mut() = *header;
         let sample = sample.write_from_slice(batch);
-        sample.send().map_err(ipc("send"))?;
+        let delivered = sample.send().map_err(ipc("send"))?;
         let _ = notifier.notify();
-        if given_up.load(Relaxed) > before {
+        if delivered < subscribers {
             // A subscriber stayed full past the timeout: it may be dead. Clean up so that the next batch
             // waits for a live one instead of timing out again.
             super::clean_dead_nodes(&node);
+            report.batches_dropped_for_a_subscriber += 1;
+            report.samples_dropped_for_a_subscriber += batch.len() as u64;
+        } else {
+            delivered_through = header.samples_before + batch.len() as u64;
         }
         report.batches_sent += 1;
         report.samples_sent += batch.len() as u64;
@@ -203,16 +208,22 @@ pub fn publish(
                 if let Some(due) = pacer.due(s.time_ms) {
                     let now = Instant::now();
                     if due > now {
-                        send(&mut batch, &mut header, &mut report)?;
-                        // Sleep in the node so that SIGINT/SIGTERM end the publisher cleanly.
-                        if node.wait(due - now).is_err() {
+                        // Send what is ready, unless the next sample is due so soon after the batch's first
+                        // that waiting for it costs less than another batch (at most COALESCE of latency).
+                        if batch_first_due.is_some_and(|f| due.duration_since(f) >= COALESCE) {
+                            send(&mut batch, &mut header, &mut report)?;
+                            batch_first_due = None;
+                        }
+                        if !sleep_until(&node, due) {
                             break;
                         }
                     }
+                    batch_first_due.get_or_insert(due);
                 }
                 batch.push(s);
                 if batch.len() == opts.batch {
                     send(&mut batch, &mut header, &mut report)?;
+                    batch_first_due = None;
                 }
             }
             Some(Item::Rejected(r)) => {
@@ -230,30 +241,52 @@ pub fn publish(
         tracing::warn!("not sent, rejected by ingest: {r}");
     }
     // Exiting drops the publisher and, with it, batches the daemon has not taken yet: wait for its receipt.
+    drop(send);
     let deadline = Instant::now() + opts.wait_for_subscriber;
-    while report.samples_confirmed < report.samples_sent {
+    while report.samples_confirmed < delivered_through {
         while let Ok(Some(r)) = receipts.receive() {
             if r.publisher() == my_id {
                 report.samples_confirmed = report.samples_confirmed.max(r.samples_through);
             }
         }
-        if report.samples_confirmed >= report.samples_sent
+        if report.samples_confirmed >= delivered_through
             || Instant::now() > deadline
             || node.wait(Duration::from_millis(5)).is_err()
         {
             break;
         }
     }
-    if report.samples_confirmed < report.samples_sent {
+    if report.samples_confirmed < delivered_through {
         tracing::warn!(
             sent = report.samples_sent,
             confirmed = report.samples_confirmed,
             "the daemon did not confirm every sample before the wait ran out"
         );
     }
-    report.batches_dropped_for_a_subscriber = given_up.load(Relaxed);
     report.elapsed_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Longest a paced sample waits for company in its batch.
+const COALESCE: Duration = Duration::from_millis(1);
+
+/// Sleep until `due`; false when SIGINT or SIGTERM asks the publisher to stop. Short waits use the
+/// thread sleep (fine-grained); long ones the node's wait, which returns on a termination signal.
+fn sleep_until(node: &Node<ipc::Service>, due: Instant) -> bool {
+    loop {
+        let now = Instant::now();
+        if now >= due {
+            return true;
+        }
+        let left = due - now;
+        if left < Duration::from_millis(50) {
+            std::thread::sleep(left);
+            return true;
+        }
+        if node.wait(left - Duration::from_millis(20)).is_err() {
+            return false;
+        }
+    }
 }
 
 /// Block until the service has a subscriber (cleaning up dead ones on the way), or time out.
