@@ -227,3 +227,44 @@ pub fn unix_ns() -> u64 {
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_iceoryx2_config_loads() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/iceoryx2.toml");
+        let c = iceoryx2::config::Config::from_file(&FilePath::new(path.as_bytes()).unwrap())
+            .expect("deploy/iceoryx2.toml is a valid iceoryx2 0.10 config");
+        assert_eq!(c.global.root_path().to_string(), "/run/iceoryx2/");
+        assert_eq!(c.defaults.publish_subscribe.max_publishers, 16);
+    }
+
+    #[test]
+    fn wire_types_have_the_documented_layout() {
+        // docs/LIVE.md and tests/python/publish_strut_samples.py mirror these offsets.
+        let s = std::mem::MaybeUninit::<StrutSample>::uninit();
+        let base = s.as_ptr() as usize;
+        // SAFETY: only field addresses are taken, nothing is read.
+        let off = |p: *const u8| p as usize - base;
+        unsafe {
+            let p = s.as_ptr();
+            assert_eq!(off(std::ptr::addr_of!((*p).time_ms).cast()), 0);
+            assert_eq!(off(std::ptr::addr_of!((*p).pos_c).cast()), 32);
+            assert_eq!(off(std::ptr::addr_of!((*p).strut_kpa).cast()), 40);
+            assert_eq!(off(std::ptr::addr_of!((*p).speed_mps).cast()), 56);
+            assert_eq!(off(std::ptr::addr_of!((*p).truck).cast()), 64);
+            assert_eq!(off(std::ptr::addr_of!((*p).gear).cast()), 68);
+            assert_eq!(off(std::ptr::addr_of!((*p)._reserved).cast()), 71);
+        }
+        assert_eq!(std::mem::align_of::<StrutSample>(), 8);
+        assert_eq!(std::mem::size_of::<BatchHeader>(), 24);
+        let p = Progress {
+            publisher_hi: 1,
+            publisher_lo: 2,
+            samples_through: 0,
+        };
+        assert_eq!(p.publisher(), (1u128 << 64) | 2);
+    }
+}
