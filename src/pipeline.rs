@@ -143,6 +143,7 @@ pub fn replay(
             &config.site_id,
             fleet.len(),
             config.recording.zstd_level,
+            4 << 20,
         )
         .map_err(out_err(&recording_path))?;
         Some(RecorderThread::spawn(r, fleet.clone()))

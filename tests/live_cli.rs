@@ -288,11 +288,44 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
     // 3. kill -9 with every sample journaled and events still open.
     second.kill();
 
+    // The killed run's recording has no index, but its complete chunks read as a stream.
+    let mut recordings: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    recordings.sort();
+    if let Some(n) = streamed_messages(recordings.last().unwrap()) {
+        assert!(n > 10_000, "only {n} messages survived the kill");
+    }
+
     // 4. A third start rebuilds everything from the journal; a clean stop closes the open events.
     let third = Daemon::start(&config, &out, &[]);
     assert_eq!(third.counter("journal_replayed_samples"), SAMPLE_ROWS);
     third.stop();
     assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
+/// Messages the `mcap` Python package reads from an unfinished recording, chunk by chunk, up to the cut;
+/// None when the package is missing (CI installs it and sets HAULMON_REQUIRE_PY_MCAP).
+fn streamed_messages(path: &Path) -> Option<u64> {
+    let script = "import sys\nfrom mcap.stream_reader import StreamReader\nfrom mcap.records import Message\n\
+                  n = 0\ntry:\n    for r in StreamReader(open(sys.argv[1], 'rb')).records:\n\
+                  \x20       n += isinstance(r, Message)\nexcept Exception:\n    pass\nprint(n)\n";
+    let o = Command::new("python3")
+        .args(["-c", script])
+        .arg(path)
+        .output()
+        .ok()?;
+    if !o.status.success() {
+        assert!(
+            std::env::var_os("HAULMON_REQUIRE_PY_MCAP").is_none(),
+            "python mcap failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        return None;
+    }
+    String::from_utf8_lossy(&o.stdout).trim().parse().ok()
 }
 
 #[test]

@@ -213,6 +213,10 @@ pub struct Live {
     pub housekeeping_interval_ms: u64,
     /// How long `haulmon publish` waits for a full subscriber buffer before dropping that batch for it.
     pub publish_block_timeout_s: f64,
+    /// The daemon starts a new recording file this often (each one finished and indexed); 0 = never.
+    pub recording_rotate_minutes: u64,
+    /// MCAP chunk size of the daemon's recordings: at most this much is lost when it is killed.
+    pub recording_chunk_kib: u64,
 }
 
 /// Haul-road segments (docs/CONFIG.md `[segments]`).
@@ -441,6 +445,9 @@ impl Config {
             if v == 0 {
                 return Err(bad(key, "must be at least 1".into()));
             }
+        }
+        if l.recording_chunk_kib == 0 {
+            return Err(bad("live.recording_chunk_kib", "must be at least 1".into()));
         }
         if l.housekeeping_interval_ms == 0 {
             return Err(bad(

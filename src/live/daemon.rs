@@ -410,6 +410,32 @@ fn raw_sample(s: &StrutSample) -> String {
     )
 }
 
+/// A new recording file, named by its UTC start.
+fn new_recording(
+    out: &Path,
+    config: &Config,
+    fleet: &Arc<Fleet>,
+) -> Result<RecorderThread, LiveError> {
+    let stamp = jiff::Timestamp::now()
+        .strftime("%Y%m%dT%H%M%SZ")
+        .to_string();
+    let mut path = out.join(format!("recording-{stamp}.mcap"));
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = out.join(format!("recording-{stamp}-{n}.mcap"));
+    }
+    let r = Recorder::create(
+        &path,
+        &config.site_id,
+        fleet.len(),
+        config.recording.zstd_level,
+        config.live.recording_chunk_kib * 1024,
+    )
+    .map_err(io(&path))?;
+    Ok(RecorderThread::spawn(r, fleet.clone()))
+}
+
 /// The alerts service: one alerts.jsonl line per sample, and a wake-up event.
 struct AlertPublisher {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
@@ -546,19 +572,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     }
 
     if config.recording.enabled {
-        let stamp = jiff::Timestamp::now()
-            .strftime("%Y%m%dT%H%M%SZ")
-            .to_string();
-        let path = out.join(format!("recording-{stamp}.mcap"));
-        let r = Recorder::create(
-            &path,
-            &config.site_id,
-            fleet.len(),
-            config.recording.zstd_level,
-        )
-        .map_err(io(&path))?;
-        st.recorder = Some(RecorderThread::spawn(r, fleet.clone()));
+        st.recorder = Some(new_recording(&out, config, &fleet)?);
     }
+    let mut recording_started = Instant::now();
+    let rotate = Duration::from_secs(config.live.recording_rotate_minutes * 60);
 
     let node = super::node(config, "haulmon-run")?;
     metrics
@@ -641,6 +658,15 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                     .fetch_add(super::clean_dead_nodes(&node), Relaxed);
                 journal.sync()?;
                 st.alerts.sync().map_err(io(&st.alerts_path))?;
+                if !rotate.is_zero() && recording_started.elapsed() >= rotate {
+                    if let Some(r) = st.recorder.take() {
+                        let note = serde_json::json!({"rotated": true, "accepted_samples": st.rows.accepted});
+                        r.finish(&note.to_string())
+                            .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
+                        st.recorder = Some(new_recording(&out, &st.config, &fleet)?);
+                    }
+                    recording_started = Instant::now();
+                }
             }
             Ok(())
         };

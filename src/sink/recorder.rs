@@ -112,6 +112,7 @@ impl Recorder {
         site: &str,
         n_trucks: usize,
         zstd_level: u32,
+        chunk_bytes: u64,
     ) -> std::io::Result<Recorder> {
         let file = BufWriter::with_capacity(1 << 20, File::create(path)?);
         let mut writer = mcap::WriteOptions::new()
@@ -119,7 +120,8 @@ impl Recorder {
             .compression_level(zstd_level)
             // The recorder runs on its own thread already; zstd's worker threads would only add locking.
             .compression_threads(0)
-            .chunk_size(Some(4 << 20))
+            // A chunk is the unit a killed writer loses: the chunks before it stay readable.
+            .chunk_size(Some(chunk_bytes))
             .profile("")
             .library(concat!("haulmon ", env!("CARGO_PKG_VERSION")))
             .create(file)
