@@ -402,12 +402,12 @@ fn a_full_subscriber_buffer_is_counted_never_silent() {
     let sent = report["samples_sent"].as_u64().unwrap();
     let dropped_at_source = report["samples_dropped_for_a_subscriber"].as_u64().unwrap();
     assert!(dropped_at_source > 0, "the buffer overflowed: {report}");
-    // Every sample is either accepted or counted as dropped (a gap the daemon saw in the batch numbers);
-    // only drops at the very end, with no later batch to reveal them, are known to the publisher alone.
+    // Every sample is either accepted or counted as dropped by the daemon (a gap in the batch numbers; the
+    // publisher's closing marker reveals drops at the very end), exactly as the publisher counted.
     let accepted = run["accepted_samples"].as_u64().unwrap();
     let dropped = run["dropped_samples"].as_u64().unwrap();
-    assert!(dropped > 0 && dropped <= dropped_at_source, "{run}");
-    assert_eq!(accepted + dropped_at_source, sent, "{run} {report}");
+    assert_eq!(dropped, dropped_at_source, "{run} {report}");
+    assert_eq!(accepted + dropped, sent, "{run} {report}");
     let gaps: u64 = lines(&out.join("ingest_gaps.jsonl"))
         .iter()
         .map(|l| {

@@ -122,13 +122,22 @@ pub fn publish(
     let node = super::node(config, "haulmon-publish")?;
     let service = super::samples_service(&node, config, &names)?;
     let block_timeout = Duration::from_secs_f64(config.live.publish_block_timeout_s);
+    // Set for the closing marker, which waits as long as --wait-s allows.
+    let patient = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let patient_in_handler = patient.clone();
+    let patient_timeout = opts.wait_for_subscriber;
     let publisher = service
         .publisher_builder()
         .initial_max_slice_len(opts.batch)
         .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
         .set_backpressure_handler(move |info: &BackpressureInfo| {
             // Wait for a slow subscriber, but not forever: a hung or dead one must not stop the others.
-            if info.elapsed_time > block_timeout {
+            let limit = if patient_in_handler.load(std::sync::atomic::Ordering::Relaxed) {
+                patient_timeout
+            } else {
+                block_timeout
+            };
+            if info.elapsed_time > limit {
                 BackpressureAction::DiscardData
             } else {
                 if info.retries > 100 {
@@ -166,12 +175,14 @@ pub fn publish(
     let mut batch_first_due: Option<Instant> = None;
     // Samples through the last batch that reached the subscriber's buffer: what the receipt must cover.
     let mut delivered_through = 0u64;
+    let last_dropped = std::cell::Cell::new(false);
 
     let mut send = |batch: &mut Vec<StrutSample>,
                     header: &mut BatchHeader,
-                    report: &mut PublishReport|
+                    report: &mut PublishReport,
+                    closing_marker: bool|
      -> Result<(), LiveError> {
-        if batch.is_empty() {
+        if batch.is_empty() && !closing_marker {
             return Ok(());
         }
         wait_for_subscriber(&node, &service, opts.wait_for_subscriber, &names.samples)?;
@@ -190,8 +201,10 @@ pub fn publish(
             super::clean_dead_nodes(&node);
             report.batches_dropped_for_a_subscriber += 1;
             report.samples_dropped_for_a_subscriber += batch.len() as u64;
+            last_dropped.set(true);
         } else {
             delivered_through = header.samples_before + batch.len() as u64;
+            last_dropped.set(false);
         }
         report.batches_sent += 1;
         report.samples_sent += batch.len() as u64;
@@ -211,7 +224,7 @@ pub fn publish(
                         // Send what is ready, unless the next sample is due so soon after the batch's first
                         // that waiting for it costs less than another batch (at most COALESCE of latency).
                         if batch_first_due.is_some_and(|f| due.duration_since(f) >= COALESCE) {
-                            send(&mut batch, &mut header, &mut report)?;
+                            send(&mut batch, &mut header, &mut report, false)?;
                             batch_first_due = None;
                         }
                         if !sleep_until(&node, due) {
@@ -222,7 +235,7 @@ pub fn publish(
                 }
                 batch.push(s);
                 if batch.len() == opts.batch {
-                    send(&mut batch, &mut header, &mut report)?;
+                    send(&mut batch, &mut header, &mut report, false)?;
                     batch_first_due = None;
                 }
             }
@@ -236,7 +249,14 @@ pub fn publish(
             None => break,
         }
     }
-    send(&mut batch, &mut header, &mut report)?;
+    send(&mut batch, &mut header, &mut report, false)?;
+    if last_dropped.get() {
+        // The daemon sees a drop only from the next batch's number; after the last batch there is none, so
+        // send an empty one that waits for room, and the daemon counts the gap before it.
+        patient.store(true, std::sync::atomic::Ordering::Relaxed);
+        send(&mut batch, &mut header, &mut report, true)?;
+        report.batches_sent -= 1; // the marker carries no samples; it is not one of the log's batches
+    }
     for r in &first_rejects {
         tracing::warn!("not sent, rejected by ingest: {r}");
     }
