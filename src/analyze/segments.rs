@@ -500,34 +500,28 @@ impl SegmentAnalyzer {
 
     fn calibration(&mut self, fleet: &Fleet, model: usize) -> Option<&Calibration> {
         if self.calibration[model].is_none() {
-            let config = &self.config;
-            let name = &fleet.model_names[model];
-            let built = (|| {
-                let d = config.dynamics.get(name)?;
-                let section = config.road_sections.keys().next()?;
-                // A fixed reference road (seed 1): calibration must not depend on the data.
-                let lib = response::library_for(config, name, section, 1).ok()?;
-                let truck = &config.truck_models[name];
-                let road = &config.road_sections[section];
-                let m = build(
-                    TruckKind::Full,
-                    truck,
-                    d,
-                    road,
-                    &Loading {
-                        payload_fraction: 1.0,
-                        cg_forward_m: 0.0,
-                        cg_left_m: 0.0,
-                    },
-                );
-                let a = &m.strut_areas_m2;
-                Some(Calibration {
-                    reference: ReferenceMeanSquares::new(&lib, &[a[0], a[1], a[2], a[3]]),
-                })
-            })();
-            self.calibration[model] = Some(built);
+            self.calibration[model] =
+                Some(build_calibration(&self.config, &fleet.model_names[model]));
         }
         self.calibration[model].as_ref().and_then(|c| c.as_ref())
+    }
+
+    /// Build every truck model's calibration now, in parallel, instead of on first use. A first use costs
+    /// a multibody run (about 1.5 s per model on this machine), which a live daemon must not spend while
+    /// batches wait; replay builds them lazily, only for the models in its data.
+    pub fn prepare(&mut self, fleet: &Fleet) {
+        let config = &self.config;
+        let built: Vec<Option<Calibration>> = std::thread::scope(|scope| {
+            let jobs: Vec<_> = fleet
+                .model_names
+                .iter()
+                .map(|name| scope.spawn(move || build_calibration(config, name)))
+                .collect();
+            jobs.into_iter().map(|j| j.join().ok().flatten()).collect()
+        });
+        for (slot, b) in self.calibration.iter_mut().zip(built) {
+            slot.get_or_insert(b);
+        }
     }
 
     /// The segment of a sample without a grid position, from its truck's distance along its route.
@@ -847,4 +841,29 @@ pub fn structural_table(reports: &[SegmentReport], n: usize) -> String {
         );
     }
     s
+}
+
+/// The roughness calibration of one truck model: reference mean squares of its strut pressures on a fixed
+/// reference road (seed 1), from the multibody response library, so it never depends on the data.
+fn build_calibration(config: &Config, name: &str) -> Option<Calibration> {
+    let d = config.dynamics.get(name)?;
+    let section = config.road_sections.keys().next()?;
+    let lib = response::library_for(config, name, section, 1).ok()?;
+    let truck = &config.truck_models[name];
+    let road = &config.road_sections[section];
+    let m = build(
+        TruckKind::Full,
+        truck,
+        d,
+        road,
+        &Loading {
+            payload_fraction: 1.0,
+            cg_forward_m: 0.0,
+            cg_left_m: 0.0,
+        },
+    );
+    let a = &m.strut_areas_m2;
+    Some(Calibration {
+        reference: ReferenceMeanSquares::new(&lib, &[a[0], a[1], a[2], a[3]]),
+    })
 }

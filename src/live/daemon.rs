@@ -536,6 +536,12 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     st.rows.rejected = rejected_total;
     st.rows.rejected_by_reason = rejected_by_reason;
     metrics.rejected_samples.store(rejected_total, Relaxed);
+    // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
+    let warm = Instant::now();
+    if let Some(seg) = st.analyzers.segments.as_mut() {
+        seg.prepare(&fleet);
+    }
+    tracing::info!(seconds = warm.elapsed().as_secs_f64(), "analyzers prepared");
     let rebuild_start = Instant::now();
     let mut rebuild_error = None;
     let (mut journal, recovered) =
