@@ -255,23 +255,26 @@ impl State {
             self.counts[s.truck as usize].count(s);
         }
         let derived = self.analyzers.feed(samples, &mut self.events);
-        if let (Some(r), Some(_)) = (&mut self.recorder, sent_unix_ns) {
+        let replaying = sent_unix_ns.is_none();
+        if let (Some(r), false) = (&mut self.recorder, replaying) {
             r.write_samples(samples, derived)
                 .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
         }
-        self.emit(sent_unix_ns, alerts_out)
+        self.emit(sent_unix_ns, replaying, alerts_out)
     }
 
+    /// Write (and publish) the new alerts among the pending events. `sent_unix_ns`: when the batch that
+    /// completed them was sent, for the latency histogram; `replaying`: rebuilding from the journal.
     fn emit(
         &mut self,
         sent_unix_ns: Option<u64>,
+        replaying: bool,
         alerts_out: Option<&AlertPublisher>,
     ) -> Result<(), LiveError> {
         if self.events.is_empty() {
             return Ok(());
         }
         self.events.sort_by_key(|e| (e.start_ms, e.truck, e.kind));
-        let replaying = sent_unix_ns.is_none();
         for e in std::mem::take(&mut self.events) {
             let rec = AlertRecord::from_event(&e, &self.fleet, &self.config.site_id);
             *self.alerts_by_kind.entry(rec.kind.to_string()).or_default() += 1;
@@ -702,7 +705,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // Close open events (an event still running at shutdown is reported with its last sample as end; after
     // a restart its continuation has the same id and is not reported twice) and write the reports.
     st.analyzers.finish(&mut st.events);
-    st.emit(Some(super::unix_ns()), Some(&alerts_out))?;
+    st.emit(None, false, Some(&alerts_out))?;
     let summary = Summary::build(SummaryInputs {
         site: &config.site_id,
         inputs: vec![format!("iceoryx2:{}", names.samples)],

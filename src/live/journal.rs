@@ -104,7 +104,11 @@ impl Journal {
             .map_err(|e| err(path, "cannot stat", e))?
             .len();
         let mut rec = Recovered::default();
-        if len == 0 {
+        // Shorter than a header: a crash while the journal was being created; nothing was accepted yet.
+        if len < FILE_HEADER as u64 {
+            file.set_len(0)
+                .map_err(|e| err(path, "cannot truncate", e))?;
+            rec.truncated_bytes = len;
             let mut h = [0u8; FILE_HEADER];
             h[..8].copy_from_slice(FILE_MAGIC);
             h[8..12].copy_from_slice(&(RECORD as u32).to_ne_bytes());
@@ -333,6 +337,20 @@ mod tests {
         std::fs::write(&path, &bytes).unwrap();
         let (got, rec) = read_back(&path, 7);
         assert_eq!((got.len(), rec.samples), (1, 3));
+    }
+
+    #[test]
+    fn a_journal_cut_inside_its_header_starts_afresh() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.bin");
+        std::fs::write(&path, &FILE_MAGIC[..5]).unwrap();
+        let (mut j, rec) = Journal::open(&path, 3, |_, _| panic!("no blocks")).unwrap();
+        assert_eq!((rec.blocks, rec.truncated_bytes), (0, 5));
+        j.append(1, &BatchHeader::default(), 1, &[sample(1, 0)])
+            .unwrap();
+        drop(j);
+        let (got, _) = read_back(&path, 3);
+        assert_eq!(got.len(), 1);
     }
 
     #[test]
