@@ -243,6 +243,9 @@ enum Command {
         /// Predictor files from `haulmon fit`, as for replay.
         #[arg(long = "predictors")]
         predictors: Vec<PathBuf>,
+        /// Work-order database (SQLite), updated with every report (live.report_interval_minutes).
+        #[arg(long)]
+        orders: Option<PathBuf>,
     },
     /// Serve a replay's segments, alerts and work orders over HTTP: JSON API, Server-Sent Events and a
     /// dashboard (docs/SEGMENTS.md).
@@ -755,6 +758,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             service,
             predictors,
+            orders,
         } => {
             let config = Config::load(config.as_deref())?;
             let mut fitted = Vec::new();
@@ -767,6 +771,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     out_dir: out,
                     prefix: service,
                     predictors: fitted,
+                    orders,
                 },
             )?;
             println!("{}", serde_json::to_string_pretty(&report)?);

@@ -69,12 +69,22 @@ pub fn write_segment_reports(
     let segments = seg.report();
     let seg_path = out.join("segments.json");
     let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
-    std::fs::write(&seg_path, format!("{text}\n")).map_err(out_err(&seg_path))?;
+    write_atomically(&seg_path, format!("{text}\n").as_bytes()).map_err(out_err(&seg_path))?;
     let geo_path = out.join("segments.geojson");
     let geo =
         serde_json::to_string(&crate::analyze::segments::geojson(&segments)).expect("geojson");
-    std::fs::write(&geo_path, format!("{geo}\n")).map_err(out_err(&geo_path))?;
+    write_atomically(&geo_path, format!("{geo}\n").as_bytes()).map_err(out_err(&geo_path))?;
     Ok(segments)
+}
+
+/// Write through a temporary file and a rename, so a reader (`haulmon serve` on the live daemon's folder)
+/// never sees half a report.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
 }
 
 /// The site whose routes define the segments: a file, or the built-in one for "".

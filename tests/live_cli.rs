@@ -48,6 +48,10 @@ impl Drop for Daemon {
 
 impl Daemon {
     fn start(config: &Path, out: &Path, env: &[(&str, &str)]) -> Daemon {
+        Daemon::start_with(config, out, env, &[])
+    }
+
+    fn start_with(config: &Path, out: &Path, env: &[(&str, &str)], args: &[&str]) -> Daemon {
         let _ = std::fs::remove_file(out.join("metrics.addr"));
         let stderr = out.with_file_name(format!(
             "daemon-{}.err",
@@ -58,6 +62,7 @@ impl Daemon {
             .arg(config)
             .arg("--out")
             .arg(out)
+            .args(args)
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&stderr).unwrap());
         for (k, v) in env {
@@ -179,11 +184,16 @@ fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
 }
 
 #[test]
-fn live_stream_gives_the_replay_alerts_summary_and_segments() {
+fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let dir = tempfile::tempdir().unwrap();
     let config = live_config(dir.path(), "equal");
+    // A grading threshold low enough that the sample opens work orders, for both sides.
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str("[segments]\nwork_order_priority = 0.2\n");
+    std::fs::write(&config, text).unwrap();
     let out = dir.path().join("live");
-    let daemon = Daemon::start(&config, &out, &[]);
+    let live_db = dir.path().join("live-orders.db");
+    let daemon = Daemon::start_with(&config, &out, &[], &["--orders", live_db.to_str().unwrap()]);
     let report: serde_json::Value =
         serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
     assert_eq!(report["samples_sent"], SAMPLE_ROWS);
@@ -193,7 +203,20 @@ fn live_stream_gives_the_replay_alerts_summary_and_segments() {
     assert_eq!(run["accepted_samples"], SAMPLE_ROWS);
     assert_eq!(run["dropped_samples"], 0);
 
-    let expected = replay_alerts(dir.path());
+    let replay_out = dir.path().join("replay");
+    let replay_db = dir.path().join("replay-orders.db");
+    replay(
+        &sample_logs(".csv"),
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            replay_out.to_str().unwrap(),
+            "--orders",
+            replay_db.to_str().unwrap(),
+        ],
+    );
+    let expected = lines(&replay_out.join("alerts.jsonl"));
     assert!(expected.len() > 100, "the sample has alerts to compare");
     assert_same_alerts(&out, &expected);
     // The summary and the segment report are the replay's, but for the input names.
@@ -201,14 +224,28 @@ fn live_stream_gives_the_replay_alerts_summary_and_segments() {
         serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
     };
     let mut live = read(out.join("summary.json"));
-    let mut rep = read(dir.path().join("replay/summary.json"));
+    let mut rep = read(replay_out.join("summary.json"));
     live["inputs"] = serde_json::Value::Null;
     rep["inputs"] = serde_json::Value::Null;
     assert_eq!(live, rep);
     assert_eq!(
         read(out.join("segments.json")),
-        read(dir.path().join("replay/segments.json"))
+        read(replay_out.join("segments.json"))
     );
+    // The same work orders, opened at the same sample times.
+    let orders = |db: &Path| -> serde_json::Value {
+        serde_json::from_str(&ok(&common::haulmon(&[
+            "orders",
+            "--db",
+            db.to_str().unwrap(),
+            "list",
+            "--json",
+        ])))
+        .unwrap()
+    };
+    let (lo, ro) = (orders(&live_db), orders(&replay_db));
+    assert!(ro.as_array().unwrap().len() >= 3, "{ro}");
+    assert_eq!(lo, ro);
 }
 
 #[test]

@@ -478,6 +478,37 @@ impl SegmentAnalyzer {
         }
     }
 
+    /// Collect the surrogate runs that have finished, without waiting for the others (live reports).
+    pub fn collect_finished_surrogates(&mut self) {
+        let ready: Vec<String> = self
+            .fe_jobs
+            .iter()
+            .filter(|(_, j)| j.is_finished())
+            .map(|(s, _)| s.clone())
+            .collect();
+        for section in ready {
+            if let Some(job) = self.fe_jobs.remove(&section) {
+                self.store_surrogate(section, job);
+            }
+        }
+    }
+
+    fn store_surrogate(
+        &mut self,
+        section: String,
+        job: std::thread::JoinHandle<Result<FeSurrogate, String>>,
+    ) {
+        match job.join() {
+            Ok(Ok(s)) => {
+                self.fe_done.insert(section, s);
+            }
+            Ok(Err(e)) => tracing::warn!(section = %section, "finite-element surrogate: {e}"),
+            Err(_) => {
+                tracing::warn!(section = %section, "finite-element surrogate thread panicked")
+            }
+        }
+    }
+
     /// Close every pass still open (at the end of the input) and collect the surrogate runs.
     pub fn finish(&mut self) {
         for t in 0..self.open.len() {
@@ -486,15 +517,7 @@ impl SegmentAnalyzer {
             }
         }
         for (section, job) in std::mem::take(&mut self.fe_jobs) {
-            match job.join() {
-                Ok(Ok(s)) => {
-                    self.fe_done.insert(section, s);
-                }
-                Ok(Err(e)) => tracing::warn!(section = %section, "finite-element surrogate: {e}"),
-                Err(_) => {
-                    tracing::warn!(section = %section, "finite-element surrogate thread panicked")
-                }
-            }
+            self.store_surrogate(section, job);
         }
     }
 

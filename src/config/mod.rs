@@ -217,6 +217,9 @@ pub struct Live {
     pub recording_rotate_minutes: u64,
     /// MCAP chunk size of the daemon's recordings: at most this much is lost when it is killed.
     pub recording_chunk_kib: u64,
+    /// The daemon rewrites summary.json and the segment reports (and updates `--orders`) this often;
+    /// 0 = only at shutdown.
+    pub report_interval_minutes: u64,
 }
 
 /// Haul-road segments (docs/CONFIG.md `[segments]`).

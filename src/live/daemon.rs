@@ -42,6 +42,8 @@ pub struct RunOptions {
     /// Overrides `live.service_prefix`.
     pub prefix: Option<String>,
     pub predictors: Vec<Predictor>,
+    /// Work-order database, updated with every report (as `replay --orders`).
+    pub orders: Option<PathBuf>,
 }
 
 /// What a run did, written to summary.json's side as run.json and returned to the CLI.
@@ -303,6 +305,48 @@ impl State {
         }
         // Hand the lines to the OS now: a kill from here on loses none of them.
         self.alerts.flush().map_err(io(&self.alerts_path))
+    }
+
+    /// summary.json, segments.json, segments.geojson (written atomically, for `haulmon serve` on this
+    /// folder) and, with `--orders`, the work orders, over everything accepted so far. Returns the
+    /// summary's text.
+    fn write_reports(&mut self, out: &Path, orders: Option<&Path>) -> Result<String, LiveError> {
+        if let Some(seg) = self.analyzers.segments.as_mut() {
+            seg.collect_finished_surrogates();
+        }
+        let summary = Summary::build(SummaryInputs {
+            site: &self.config.site_id,
+            inputs: vec![format!("iceoryx2:{}", self.service)],
+            rows: self.rows.clone(),
+            unusable_files: Vec::new(),
+            alerts_by_kind: self.alerts_by_kind.clone(),
+            counts: &self.counts,
+            analyzers: &self.analyzers,
+            fleet: &self.fleet,
+        });
+        let segments = crate::pipeline::write_segment_reports(out, &self.analyzers)
+            .map_err(|e| LiveError::Io(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        let path = out.join("summary.json");
+        crate::pipeline::write_atomically(&path, format!("{text}\n").as_bytes())
+            .map_err(io(&path))?;
+        if let Some(db) = orders {
+            let db_err =
+                |e: crate::orders::OrderError| LiveError::Io(format!("{}: {e}", db.display()));
+            let mut store = crate::orders::Store::open(db).map_err(db_err)?;
+            let policy = crate::orders::Policy::from_config(&self.config);
+            let changes =
+                crate::orders::reconcile(&store.all().map_err(db_err)?, &segments, &policy);
+            store.apply(&changes).map_err(db_err)?;
+            if !changes.is_empty() {
+                tracing::info!(
+                    "work orders: {} change(s)\n{}",
+                    changes.len(),
+                    crate::orders::describe(&changes)
+                );
+            }
+        }
+        Ok(text)
     }
 
     /// One batch from a publisher: check, journal, analyse.
@@ -584,6 +628,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         st.recorder = Some(new_recording(&out, config, &fleet)?);
     }
     let mut recording_started = Instant::now();
+    let report_every = Duration::from_secs(config.live.report_interval_minutes * 60);
+    let mut reported = Instant::now();
     let rotate = Duration::from_secs(config.live.recording_rotate_minutes * 60);
 
     let node = super::node(config, "haulmon-run")?;
@@ -667,6 +713,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                     .fetch_add(super::clean_dead_nodes(&node), Relaxed);
                 journal.sync()?;
                 st.alerts.sync().map_err(io(&st.alerts_path))?;
+                if !report_every.is_zero() && reported.elapsed() >= report_every {
+                    st.write_reports(&out, opts.orders.as_deref())?;
+                    reported = Instant::now();
+                }
                 if !rotate.is_zero() && recording_started.elapsed() >= rotate {
                     if let Some(r) = st.recorder.take() {
                         let note = serde_json::json!({"rotated": true, "accepted_samples": st.rows.accepted});
@@ -706,21 +756,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // a restart its continuation has the same id and is not reported twice) and write the reports.
     st.analyzers.finish(&mut st.events);
     st.emit(None, false, Some(&alerts_out))?;
-    let summary = Summary::build(SummaryInputs {
-        site: &config.site_id,
-        inputs: vec![format!("iceoryx2:{}", names.samples)],
-        rows: st.rows.clone(),
-        unusable_files: Vec::new(),
-        alerts_by_kind: st.alerts_by_kind.clone(),
-        counts: &st.counts,
-        analyzers: &st.analyzers,
-        fleet: &fleet,
-    });
-    crate::pipeline::write_segment_reports(&out, &st.analyzers)
-        .map_err(|e| LiveError::Io(e.to_string()))?;
-    let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
-    let summary_path = out.join("summary.json");
-    std::fs::write(&summary_path, format!("{summary_text}\n")).map_err(io(&summary_path))?;
+    let summary_text = st.write_reports(&out, opts.orders.as_deref())?;
     journal.sync()?;
     st.alerts.sync().map_err(io(&alerts_path))?;
     st.rejected
