@@ -366,7 +366,7 @@ fn streamed_messages(path: &Path) -> Option<u64> {
 }
 
 #[test]
-fn a_python_publisher_is_received() {
+fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
     let have = Command::new("python3")
         .args(["-c", "import iceoryx2"])
         .status()
@@ -397,7 +397,16 @@ fn a_python_publisher_is_received() {
         "{}",
         String::from_utf8_lossy(&py.stderr)
     );
-    assert_eq!(String::from_utf8_lossy(&py.stdout).trim(), "141");
+    // Samples sent, then the alert kinds the script received on the daemon's alerts service.
+    let stdout = String::from_utf8_lossy(&py.stdout).to_string();
+    let printed: Vec<&str> = stdout.lines().collect();
+    assert_eq!(printed.first(), Some(&"141"), "{stdout}");
+    assert!(
+        printed
+            .get(1)
+            .is_some_and(|k| k.split(',').any(|k| k == "rack")),
+        "the Python subscriber got the rack alert over iceoryx2: {stdout}"
+    );
     daemon.wait_for("received_samples", 141);
     let run = daemon.stop();
     assert_eq!(run["accepted_samples"], 140);

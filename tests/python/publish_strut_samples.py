@@ -2,13 +2,17 @@
 
 It mirrors haulmon's wire types with ctypes (docs/LIVE.md gives the layout) and sends one truck's samples:
 a quiet minute, then 20 s racked past the +/-8,500 kPa limit, then a quiet minute, plus one impossible
-sample (negative strut pressure) that the daemon must reject. The end-to-end test in tests/live_cli.rs runs
-it; it also serves as an example for gateways written in other languages.
+sample (negative strut pressure) that the daemon must reject. It also subscribes to the daemon's alerts
+service and prints the kinds of the alerts it receives. The end-to-end test in tests/live_cli.rs runs it;
+it also serves as an example for gateways and alert consumers written in other languages.
+
+Prints two lines: the number of samples sent, then the alert kinds received (comma-separated).
 
 usage: publish_strut_samples.py SERVICE_PREFIX SITE TRUCK_INDEX
 """
 
 import ctypes
+import json
 import sys
 import time
 
@@ -108,6 +112,14 @@ def main() -> None:
         .notifier_builder()
         .create()
     )
+    # Subscribe to alerts before sending: a subscriber only sees what is published after it connects.
+    alerts = (
+        node.service_builder(iox2.ServiceName.new(f"{prefix}/{site}/alerts"))
+        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
+        .open()
+        .subscriber_builder()
+        .create()
+    )
     data = samples(truck)
     sent = 0
     for seq, start in enumerate(range(0, len(data), 50)):
@@ -123,10 +135,21 @@ def main() -> None:
         sample.assume_init().send()
         notifier.notify()
         sent += len(chunk)
-    # The publisher takes batches the daemon has not received yet with it when it goes away; haulmon publish
-    # waits for the daemon's receipt on {prefix}/{site}/progress, this example simply gives it a second.
-    time.sleep(1.0)
+    # The rack event closes when the pressures fall back (sample 80); its alert arrives within moments.
+    # Waiting for it also keeps this publisher alive until the daemon has taken every batch (a publisher
+    # that goes away takes undelivered batches with it; haulmon publish waits for the daemon's receipt).
+    kinds = []
+    deadline = time.time() + 20.0
+    while time.time() < deadline and "rack" not in kinds:
+        sample = alerts.receive()
+        if sample is None:
+            time.sleep(0.01)
+            continue
+        line = bytes(sample.payload().as_memory_view())
+        kinds.append(json.loads(line)["kind"])
+    time.sleep(0.5)
     print(sent)
+    print(",".join(kinds))
 
 
 if __name__ == "__main__":
