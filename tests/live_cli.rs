@@ -194,6 +194,20 @@ fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let out = dir.path().join("live");
     let live_db = dir.path().join("live-orders.db");
     let daemon = Daemon::start_with(&config, &out, &[], &["--orders", live_db.to_str().unwrap()]);
+    // One daemon per folder.
+    let second = common::haulmon(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!second.status.success());
+    assert!(
+        String::from_utf8_lossy(&second.stderr).contains("another `haulmon run` is using"),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
     let report: serde_json::Value =
         serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
     assert_eq!(report["samples_sent"], SAMPLE_ROWS);

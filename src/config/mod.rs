@@ -832,6 +832,34 @@ mod tests {
     }
 
     #[test]
+    fn bad_live_settings_name_the_key() {
+        for (text, key) in [
+            (
+                "[live]\nmetrics_addr = \"localhost\"\n",
+                "live.metrics_addr",
+            ),
+            (
+                "[live]\nsubscriber_buffer_batches = 0\n",
+                "live.subscriber_buffer_batches",
+            ),
+            (
+                "[live]\npublish_block_timeout_s = -1.0\n",
+                "live.publish_block_timeout_s",
+            ),
+            (
+                "[live]\nrecording_chunk_kib = 0\n",
+                "live.recording_chunk_kib",
+            ),
+        ] {
+            let err = Config::from_toml_str(text, "t").unwrap_err();
+            assert!(err.to_string().contains(key), "{text}: {err}");
+        }
+        // Off and any-port are valid.
+        Config::from_toml_str("[live]\nmetrics_addr = \"\"\n", "t").unwrap();
+        Config::from_toml_str("[live]\nmetrics_addr = \"127.0.0.1:0\"\n", "t").unwrap();
+    }
+
+    #[test]
     fn bad_time_zone_is_rejected() {
         let err = Config::from_toml_str("time_zone = \"Mars/Olympus\"\n", "t").unwrap_err();
         assert!(err.to_string().contains("time_zone"), "{err}");

@@ -91,7 +91,7 @@ struct State {
     alert_ids: HashSet<String>,
     alerts: AlertWriter,
     alerts_path: PathBuf,
-    ingest_gaps: AlertWriterRaw,
+    ingest_gaps: GapLog,
     rejected: RejectedWriter,
     recorder: Option<RecorderThread>,
     expect: HashMap<u128, Expect>,
@@ -105,17 +105,17 @@ struct State {
 }
 
 /// ingest_gaps.jsonl: one line per detected sequence gap.
-struct AlertWriterRaw {
+struct GapLog {
     out: std::io::BufWriter<File>,
 }
 
-impl AlertWriterRaw {
-    fn append(path: &Path) -> std::io::Result<AlertWriterRaw> {
+impl GapLog {
+    fn append(path: &Path) -> std::io::Result<GapLog> {
         let f = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)?;
-        Ok(AlertWriterRaw {
+        Ok(GapLog {
             out: std::io::BufWriter::new(f),
         })
     }
@@ -564,7 +564,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         alert_ids,
         alerts: AlertWriter::append(&alerts_path).map_err(io(&alerts_path))?,
         alerts_path: alerts_path.clone(),
-        ingest_gaps: AlertWriterRaw::append(&gaps_path).map_err(io(&gaps_path))?,
+        ingest_gaps: GapLog::append(&gaps_path).map_err(io(&gaps_path))?,
         rejected: RejectedWriter::append(&rejected_path)
             .map_err(|e| LiveError::Io(format!("{}: {e}", rejected_path.display())))?,
         recorder: None,
