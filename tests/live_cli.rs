@@ -456,10 +456,36 @@ fn a_full_subscriber_buffer_is_counted_never_silent() {
     std::fs::write(&config, text).unwrap();
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);
+    // A consumer of the daemon's alerts service, as a dashboard would be.
+    use iceoryx2::prelude::*;
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let name = format!("hmtest-overflow-{}/KUC/alerts", std::process::id());
+    let alerts = node
+        .service_builder(&ServiceName::new(&name).unwrap())
+        .publish_subscribe::<[u8]>()
+        .open()
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(1024)
+        .create()
+        .unwrap();
     let report: serde_json::Value =
         serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
-    let run = daemon.stop();
     let sent = report["samples_sent"].as_u64().unwrap();
+    let start = Instant::now();
+    while daemon.counter("accepted_samples") + daemon.counter("dropped_samples") < sent {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "samples unaccounted for"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut gaps_published = 0;
+    while let Some(s) = alerts.receive().unwrap() {
+        let v: serde_json::Value = serde_json::from_slice(s.payload()).unwrap();
+        gaps_published += (v["kind"] == "ingest_gap") as usize;
+    }
+    let run = daemon.stop();
     let dropped_at_source = report["samples_dropped_for_a_subscriber"].as_u64().unwrap();
     assert!(dropped_at_source > 0, "the buffer overflowed: {report}");
     // Every sample is either accepted or counted as dropped by the daemon (a gap in the batch numbers; the
@@ -477,4 +503,10 @@ fn a_full_subscriber_buffer_is_counted_never_silent() {
         })
         .sum();
     assert_eq!(gaps, dropped);
+    let gap_lines = lines(&out.join("ingest_gaps.jsonl")).len();
+    assert!(gap_lines > 0);
+    assert_eq!(
+        gaps_published, gap_lines,
+        "every gap is also published on the alerts service"
+    );
 }

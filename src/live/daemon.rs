@@ -204,8 +204,16 @@ fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveErro
 }
 
 impl State {
-    /// Note a batch's place in its publisher's sequence; a gap means batches that never arrived.
-    fn track_sequence(&mut self, publisher: u128, meta: &BlockMeta, n: usize, live: bool) {
+    /// Note a batch's place in its publisher's sequence; a gap means batches that never arrived, and
+    /// its record (also in ingest_gaps.jsonl) is returned for the alerts service.
+    fn track_sequence(
+        &mut self,
+        publisher: u128,
+        meta: &BlockMeta,
+        n: usize,
+        live: bool,
+    ) -> Option<serde_json::Value> {
+        let mut found = None;
         let exp = self.expect.entry(publisher).or_default();
         if meta.seq > exp.seq && live {
             let batches = meta.seq - exp.seq;
@@ -240,9 +248,11 @@ impl State {
             if let Err(e) = self.ingest_gaps.line(&gap) {
                 tracing::error!("cannot write ingest_gaps.jsonl: {e}");
             }
+            found = Some(gap);
         }
         exp.seq = meta.seq + 1;
         exp.samples_before = meta.samples_before + n as u64;
+        found
     }
 
     /// Analyse accepted samples and write the alerts that are new. `replaying`: rebuilding from the
@@ -371,7 +381,9 @@ impl State {
             seq: header.seq,
             samples_before: header.samples_before,
         };
-        self.track_sequence(publisher, &meta, samples.len(), true);
+        if let Some(gap) = self.track_sequence(publisher, &meta, samples.len(), true) {
+            alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
+        }
         if let Ok(mut p) = self.metrics.publishers.lock() {
             let st: &mut PublisherStats = p.entry(publisher).or_default();
             st.batches += 1;
@@ -503,13 +515,17 @@ impl AlertPublisher {
     }
 
     fn send(&self, rec: &AlertRecord) {
-        let line = serde_json::to_vec(rec).expect("alert serialises");
+        self.send_line(&serde_json::to_vec(rec).expect("alert serialises"));
+    }
+
+    /// One JSON line: an alert, or an `ingest_gap` record.
+    fn send_line(&self, line: &[u8]) {
         let sent = self
             .publisher
             .loan_slice_uninit(line.len())
             .map_err(|e| format!("{e:?}"))
             .and_then(|s| {
-                s.write_from_slice(&line)
+                s.write_from_slice(line)
                     .send()
                     .map_err(|e| format!("{e:?}"))
             });
@@ -596,7 +612,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             if rebuild_error.is_some() {
                 return;
             }
-            st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
+            let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
             for s in samples {
                 // The journal holds only accepted samples; this restores the order check's state.
                 let _ = st.order.check(s);
@@ -650,6 +666,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let alerts_service = node
         .service_builder(&ServiceName::new(&names.alerts).map_err(ipc("service name"))?)
         .publish_subscribe::<[u8]>()
+        // Room for a burst of alerts per consumer; a consumer that falls further behind loses the oldest
+        // (alerts.jsonl is the record).
+        .subscriber_max_buffer_size(1024)
+        .max_subscribers(16)
         .open_or_create()
         .map_err(ipc(&names.alerts))?;
     let alerts_out = AlertPublisher {
