@@ -329,6 +329,10 @@ impl Store {
         // so a crash loses nothing that was committed.
         conn.pragma_update(None, "journal_mode", "WAL")
             .map_err(db)?;
+        // Two writers share the file (the live daemon reconciles while `haulmon serve` or the CLI records
+        // an acknowledgement): a writer waits for the other's short transaction instead of failing.
+        conn.busy_timeout(std::time::Duration::from_secs(10))
+            .map_err(db)?;
         conn.execute_batch(SCHEMA).map_err(db)?;
         Ok(Store { conn, path: p })
     }
@@ -642,5 +646,35 @@ mod tests {
         drop(store);
         let store = Store::open(&path).unwrap();
         assert_eq!(store.count().unwrap(), 1);
+    }
+
+    #[test]
+    fn a_second_writer_waits_for_the_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        let policy = Policy::default();
+        let mut daemon = Store::open(&path).unwrap();
+        let changes = reconcile(&[], &[report(3, 2.0, &[(0, 40, 4000e-6)])], &policy);
+        daemon.apply(&changes).unwrap();
+        // An operator's write holds the database for a moment ...
+        let holder = Store::open(&path).unwrap();
+        holder.conn.execute_batch("BEGIN IMMEDIATE").unwrap();
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            holder.conn.execute_batch("COMMIT").unwrap();
+        });
+        // ... and the daemon's next change waits for it rather than failing with "database is locked".
+        let more = reconcile(
+            &daemon.all().unwrap(),
+            &[
+                report(3, 2.0, &[(0, 40, 4000e-6)]),
+                report(5, 2.5, &[(0, 40, 4000e-6)]),
+            ],
+            &policy,
+        );
+        assert_eq!(more.len(), 1);
+        daemon.apply(&more).unwrap();
+        release.join().unwrap();
+        assert_eq!(daemon.count().unwrap(), 2);
     }
 }

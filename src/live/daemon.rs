@@ -185,6 +185,26 @@ fn existing_alert_ids(path: &Path) -> Result<HashSet<String>, LiveError> {
     Ok(ids)
 }
 
+/// Reconcile the work orders in `db` with a segment report (as `replay --orders`).
+fn update_orders(
+    db: &Path,
+    segments: &[crate::analyze::segments::SegmentReport],
+    config: &Config,
+) -> Result<(), crate::orders::OrderError> {
+    let mut store = crate::orders::Store::open(db)?;
+    let policy = crate::orders::Policy::from_config(config);
+    let changes = crate::orders::reconcile(&store.all()?, segments, &policy);
+    store.apply(&changes)?;
+    if !changes.is_empty() {
+        tracing::info!(
+            "work orders: {} change(s)\n{}",
+            changes.len(),
+            crate::orders::describe(&changes)
+        );
+    }
+    Ok(())
+}
+
 /// Rejected rows already in rejected.csv, in all and by reason code.
 fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
     let mut by = BTreeMap::new();
@@ -341,19 +361,10 @@ impl State {
         crate::pipeline::write_atomically(&path, format!("{text}\n").as_bytes())
             .map_err(io(&path))?;
         if let Some(db) = orders {
-            let db_err =
-                |e: crate::orders::OrderError| LiveError::Io(format!("{}: {e}", db.display()));
-            let mut store = crate::orders::Store::open(db).map_err(db_err)?;
-            let policy = crate::orders::Policy::from_config(&self.config);
-            let changes =
-                crate::orders::reconcile(&store.all().map_err(db_err)?, &segments, &policy);
-            store.apply(&changes).map_err(db_err)?;
-            if !changes.is_empty() {
-                tracing::info!(
-                    "work orders: {} change(s)\n{}",
-                    changes.len(),
-                    crate::orders::describe(&changes)
-                );
+            // The work orders are a side output: a database problem is reported and retried with the
+            // next report, never a reason to stop ingest.
+            if let Err(e) = update_orders(db, &segments, &self.config) {
+                tracing::error!("work orders not updated ({}): {e}", db.display());
             }
         }
         Ok(text)
