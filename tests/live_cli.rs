@@ -12,18 +12,19 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{ok, replay, sample_logs};
+use common::{ok, replay, replay_to, sample_logs};
 
 const SAMPLE_ROWS: u64 = 32_270;
 
 /// A config with its own service names, a free metrics port and short timeouts, so tests run side by side.
-fn live_config(dir: &Path, name: &str) -> PathBuf {
+/// `extra` is TOML appended after the `[live]` keys (more `[live]` keys, or other tables).
+fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
     let path = dir.join("live.toml");
     std::fs::write(
         &path,
         format!(
             "[live]\nservice_prefix = \"hmtest-{name}-{}\"\nmetrics_addr = \"127.0.0.1:0\"\n\
-             housekeeping_interval_ms = 100\n",
+             housekeeping_interval_ms = 100\n{extra}",
             std::process::id()
         ),
     )
@@ -186,11 +187,12 @@ fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
 #[test]
 fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "equal");
     // A grading threshold low enough that the sample opens work orders, for both sides.
-    let mut text = std::fs::read_to_string(&config).unwrap();
-    text.push_str("[segments]\nwork_order_priority = 0.2\n");
-    std::fs::write(&config, text).unwrap();
+    let config = live_config(
+        dir.path(),
+        "equal",
+        "[segments]\nwork_order_priority = 0.2\n",
+    );
     let out = dir.path().join("live");
     let live_db = dir.path().join("live-orders.db");
     let daemon = Daemon::start_with(&config, &out, &[], &["--orders", live_db.to_str().unwrap()]);
@@ -219,17 +221,7 @@ fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
 
     let replay_out = dir.path().join("replay");
     let replay_db = dir.path().join("replay-orders.db");
-    replay(
-        &sample_logs(".csv"),
-        &[
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            replay_out.to_str().unwrap(),
-            "--orders",
-            replay_db.to_str().unwrap(),
-        ],
-    );
+    replay_to(&sample_logs(".csv"), &config, &replay_out, Some(&replay_db));
     let expected = lines(&replay_out.join("alerts.jsonl"));
     assert!(expected.len() > 100, "the sample has alerts to compare");
     assert_same_alerts(&out, &expected);
@@ -265,7 +257,7 @@ fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
 #[test]
 fn a_killed_publisher_is_cleaned_up_and_a_new_one_carries_on() {
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "pubkill");
+    let config = live_config(dir.path(), "pubkill", "");
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);
     let mut first = publish(&config, "20000/s")
@@ -304,7 +296,7 @@ fn a_killed_publisher_is_cleaned_up_and_a_new_one_carries_on() {
 #[test]
 fn daemon_crashes_lose_and_duplicate_no_alert() {
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "crash");
+    let config = live_config(dir.path(), "crash", "");
     let out = dir.path().join("live");
 
     // 1. The daemon aborts right after journaling a batch, before analysing it, mid-stream.
@@ -363,38 +355,37 @@ fn streamed_messages(path: &Path) -> Option<u64> {
     let script = "import sys\nfrom mcap.stream_reader import StreamReader\nfrom mcap.records import Message\n\
                   n = 0\ntry:\n    for r in StreamReader(open(sys.argv[1], 'rb')).records:\n\
                   \x20       n += isinstance(r, Message)\nexcept Exception:\n    pass\nprint(n)\n";
+    if !common::python_module(
+        "mcap.stream_reader",
+        "HAULMON_REQUIRE_PY_MCAP",
+        "pip install mcap",
+    ) {
+        return None;
+    }
     let o = Command::new("python3")
         .args(["-c", script])
         .arg(path)
         .output()
-        .ok()?;
-    if !o.status.success() {
-        assert!(
-            std::env::var_os("HAULMON_REQUIRE_PY_MCAP").is_none(),
-            "python mcap failed: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        return None;
-    }
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "python mcap failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     String::from_utf8_lossy(&o.stdout).trim().parse().ok()
 }
 
 #[test]
 fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
-    let have = Command::new("python3")
-        .args(["-c", "import iceoryx2"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !have {
-        assert!(
-            std::env::var_os("HAULMON_REQUIRE_PY_ICEORYX2").is_none(),
-            "HAULMON_REQUIRE_PY_ICEORYX2 is set but python3 cannot import iceoryx2"
-        );
-        eprintln!("skipped: python3 has no iceoryx2 (pip install iceoryx2==0.10.0)");
+    if !common::python_module(
+        "iceoryx2",
+        "HAULMON_REQUIRE_PY_ICEORYX2",
+        "pip install iceoryx2==0.10.0",
+    ) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "python");
+    let config = live_config(dir.path(), "python", "");
     let prefix = format!("hmtest-python-{}", std::process::id());
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);
@@ -449,11 +440,12 @@ fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
 #[test]
 fn a_full_subscriber_buffer_is_counted_never_silent() {
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "overflow");
     // One batch of buffer and no patience: a max-rate publisher outruns the daemon and must drop.
-    let mut text = std::fs::read_to_string(&config).unwrap();
-    text.push_str("subscriber_buffer_batches = 1\npublish_block_timeout_s = 0.0\n");
-    std::fs::write(&config, text).unwrap();
+    let config = live_config(
+        dir.path(),
+        "overflow",
+        "subscriber_buffer_batches = 1\npublish_block_timeout_s = 0.0\n",
+    );
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);
     // A consumer of the daemon's alerts service, as a dashboard would be.

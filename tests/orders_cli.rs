@@ -10,20 +10,10 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 
 mod common;
-use common::{haulmon, ok, replay, sample_logs};
+use common::{haulmon, ok, replay_to, sample_logs};
 
 fn replay_into(files: &[String], config: &Path, out: PathBuf, db: &Path) -> String {
-    replay(
-        files,
-        &[
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--orders",
-            db.to_str().unwrap(),
-        ],
-    )
+    replay_to(files, config, &out, Some(db))
 }
 
 #[test]

@@ -5,12 +5,8 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-fn haulmon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
-}
+mod common;
+use common::haulmon;
 
 fn fixture(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -298,17 +294,7 @@ fn json_flag_prints_the_summary_on_stdout() {
 /// (.ci/run) and sets HAULMON_REQUIRE_PY_MCAP=1 so a missing package fails instead of skipping.
 #[test]
 fn recording_validates_in_the_python_mcap_package() {
-    let have = Command::new("python3")
-        .args(["-c", "import mcap.reader"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !have {
-        assert!(
-            std::env::var_os("HAULMON_REQUIRE_PY_MCAP").is_none(),
-            "python3 with the `mcap` package is required (pip install mcap)"
-        );
-        eprintln!("skipping: python3 `mcap` package not installed");
+    if !common::python_module("mcap.reader", "HAULMON_REQUIRE_PY_MCAP", "pip install mcap") {
         return;
     }
     let (dir, o) = replay(&[fixture("torsion.csv")], &[]);

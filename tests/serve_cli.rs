@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 mod common;
-use common::{haulmon, replay, sample_logs};
+use common::{haulmon, replay_to, sample_logs};
 
 /// Kills the child when dropped, so a failing assertion leaves no server behind.
 struct Killed(Child);
@@ -114,17 +114,7 @@ fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let config = dir.join("c.toml");
     std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
     let (out, db) = (dir.join("out"), dir.join("orders.sqlite"));
-    replay(
-        &sample_logs(".csv"),
-        &[
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--orders",
-            db.to_str().unwrap(),
-        ],
-    );
+    replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
     (out, db)
 }
 

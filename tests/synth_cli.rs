@@ -7,19 +7,11 @@ use std::process::Command;
 use serde_json::Value;
 
 mod common;
-use common::{haulmon, replay};
+use common::{haulmon, replay_to};
 
 /// Replay `files` with `config` into `out` and read its segments.json.
 fn replay_segments(files: &[String], config: &Path, out: &Path) -> Value {
-    replay(
-        files,
-        &[
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    replay_to(files, config, out, None);
     serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap()
 }
 

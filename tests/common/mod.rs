@@ -38,3 +38,34 @@ pub fn replay(files: &[String], extra: &[&str]) -> String {
     args.extend(extra);
     ok(&haulmon(&args))
 }
+
+/// `haulmon replay FILES --config CONFIG --out OUT [--orders DB]`, which must succeed; returns its stdout.
+pub fn replay_to(files: &[String], config: &Path, out: &Path, orders: Option<&Path>) -> String {
+    let mut extra = vec![
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    if let Some(db) = orders {
+        extra.extend(["--orders", db.to_str().unwrap()]);
+    }
+    replay(files, &extra)
+}
+
+/// Whether `python3 -c "import MODULE"` works. When it does not and the environment variable `require`
+/// is set (as `.ci/run` sets it after installing the package), the test fails instead of skipping.
+pub fn python_module(module: &str, require: &str, install: &str) -> bool {
+    let have = Command::new("python3")
+        .args(["-c", &format!("import {module}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var_os(require).is_none(),
+            "{require} is set but python3 cannot import {module} ({install})"
+        );
+        eprintln!("skipped: python3 has no {module} ({install})");
+    }
+    have
+}
