@@ -22,7 +22,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
 use super::journal::{fleet_hash, BlockMeta, Journal};
-use super::metrics::{LiveMetrics, PublisherStats};
+use super::metrics::LiveMetrics;
 use super::{ipc, BatchHeader, LiveError, ServiceNames};
 use crate::analyze::{Analyzers, Event};
 use crate::config::Config;
@@ -241,9 +241,7 @@ impl State {
             self.metrics.dropped_batches.fetch_add(batches, Relaxed);
             self.metrics.dropped_samples.fetch_add(samples, Relaxed);
             if let Ok(mut p) = self.metrics.publishers.lock() {
-                let st = p.entry(publisher).or_default();
-                st.dropped_batches += batches;
-                st.dropped_samples += samples;
+                p.entry(publisher).or_default().dropped_samples += samples;
             }
             tracing::warn!(
                 publisher = format!("{publisher:032x}"),
@@ -396,9 +394,7 @@ impl State {
             alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
         }
         if let Ok(mut p) = self.metrics.publishers.lock() {
-            let st: &mut PublisherStats = p.entry(publisher).or_default();
-            st.batches += 1;
-            st.samples += samples.len() as u64;
+            p.entry(publisher).or_default().samples += samples.len() as u64;
         }
 
         let mut accepted = std::mem::take(&mut self.accepted);

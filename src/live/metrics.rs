@@ -83,11 +83,9 @@ impl Histogram {
 /// What the daemon knows about one publisher (by its iceoryx2 publisher id).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct PublisherStats {
-    pub batches: u64,
     pub samples: u64,
-    /// Batches and samples that never arrived (sequence gaps: a full buffer the publisher gave up on, or
-    /// batches sent while the daemon was down).
-    pub dropped_batches: u64,
+    /// Samples that never arrived (sequence gaps: a full buffer the publisher gave up on, or batches sent
+    /// while the daemon was down).
     pub dropped_samples: u64,
 }
 
@@ -195,21 +193,26 @@ impl LiveMetrics {
             self.started_unix_s.load(Relaxed)
         );
         if let Ok(pubs) = self.publishers.lock() {
-            let _ = writeln!(out, "# HELP haulmon_publisher_samples_total Samples received per publisher.\n# TYPE haulmon_publisher_samples_total counter");
-            for (id, p) in pubs.iter() {
+            let series: [(&str, &str, fn(&PublisherStats) -> u64); 2] = [
+                ("samples", "Samples received per publisher.", |p| p.samples),
+                (
+                    "dropped_samples",
+                    "Samples lost per publisher (buffer overflow or daemon down).",
+                    |p| p.dropped_samples,
+                ),
+            ];
+            for (name, help, value) in series {
                 let _ = writeln!(
                     out,
-                    "haulmon_publisher_samples_total{{publisher=\"{id:032x}\"}} {}",
-                    p.samples
+                    "# HELP haulmon_publisher_{name}_total {help}\n# TYPE haulmon_publisher_{name}_total counter"
                 );
-            }
-            let _ = writeln!(out, "# HELP haulmon_publisher_dropped_samples_total Samples lost per publisher (buffer overflow or daemon down).\n# TYPE haulmon_publisher_dropped_samples_total counter");
-            for (id, p) in pubs.iter() {
-                let _ = writeln!(
-                    out,
-                    "haulmon_publisher_dropped_samples_total{{publisher=\"{id:032x}\"}} {}",
-                    p.dropped_samples
-                );
+                for (id, p) in pubs.iter() {
+                    let _ = writeln!(
+                        out,
+                        "haulmon_publisher_{name}_total{{publisher=\"{id:032x}\"}} {}",
+                        value(p)
+                    );
+                }
             }
         }
         self.transport.render(

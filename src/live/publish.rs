@@ -185,8 +185,8 @@ pub fn publish(
         if batch.is_empty() && !closing_marker {
             return Ok(());
         }
-        wait_for_subscriber(&node, &service, opts.wait_for_subscriber, &names.samples)?;
-        let subscribers = service.dynamic_config().number_of_subscribers();
+        let subscribers =
+            wait_for_subscriber(&node, &service, opts.wait_for_subscriber, &names.samples)?;
         let mut sample = publisher
             .loan_slice_uninit(batch.len())
             .map_err(ipc("loan"))?;
@@ -206,7 +206,8 @@ pub fn publish(
             delivered_through = header.samples_before + batch.len() as u64;
             last_dropped.set(false);
         }
-        report.batches_sent += 1;
+        // The closing marker carries no samples; it is not one of the log's batches.
+        report.batches_sent += u64::from(!closing_marker);
         report.samples_sent += batch.len() as u64;
         header.seq += 1;
         header.samples_before += batch.len() as u64;
@@ -255,7 +256,6 @@ pub fn publish(
         // send an empty one that waits for room, and the daemon counts the gap before it.
         patient.store(true, std::sync::atomic::Ordering::Relaxed);
         send(&mut batch, &mut header, &mut report, true)?;
-        report.batches_sent -= 1; // the marker carries no samples; it is not one of the log's batches
     }
     for r in &first_rejects {
         tracing::warn!("not sent, rejected by ingest: {r}");
@@ -309,15 +309,17 @@ fn sleep_until(node: &Node<ipc::Service>, due: Instant) -> bool {
     }
 }
 
-/// Block until the service has a subscriber (cleaning up dead ones on the way), or time out.
+/// Block until the service has a subscriber (cleaning up dead ones on the way), or time out; returns
+/// how many there are.
 fn wait_for_subscriber(
     node: &Node<ipc::Service>,
     service: &super::IpcSamplesService,
     limit: Duration,
     name: &str,
-) -> Result<(), LiveError> {
-    if service.dynamic_config().number_of_subscribers() > 0 {
-        return Ok(());
+) -> Result<usize, LiveError> {
+    let now = service.dynamic_config().number_of_subscribers();
+    if now > 0 {
+        return Ok(now);
     }
     tracing::info!(
         service = name,
@@ -325,7 +327,12 @@ fn wait_for_subscriber(
     );
     let start = Instant::now();
     let mut last_clean = Instant::now() - Duration::from_secs(1);
-    while service.dynamic_config().number_of_subscribers() == 0 {
+    loop {
+        let now = service.dynamic_config().number_of_subscribers();
+        if now > 0 {
+            tracing::info!(service = name, "subscriber present, sending");
+            return Ok(now);
+        }
         if last_clean.elapsed() >= Duration::from_millis(500) {
             super::clean_dead_nodes(node);
             last_clean = Instant::now();
@@ -340,8 +347,6 @@ fn wait_for_subscriber(
             return Err(LiveError::State("interrupted".into()));
         }
     }
-    tracing::info!(service = name, "subscriber present, sending");
-    Ok(())
 }
 
 #[cfg(test)]
