@@ -177,7 +177,7 @@ pub fn replay(
      -> Result<(), ReplayError> {
         // Analyzers run one after another over a batch; order what they found by time so the file reads
         // chronologically within each batch.
-        events.sort_by_key(|e| (e.start_ms, e.truck, e.kind));
+        crate::analyze::event::sort_chronologically(events);
         for e in events.drain(..) {
             let rec = AlertRecord::from_event(&e, &fleet, &config.site_id);
             *alerts_by_kind.entry(rec.kind.to_string()).or_default() += 1;

@@ -104,3 +104,9 @@ pub struct Event {
     pub payload_t: f64,
     pub detail: Detail,
 }
+
+/// Events of one batch in the order the alert files list them: by start, then truck, then kind. Replay
+/// and the live daemon both write in this order.
+pub fn sort_chronologically(events: &mut [Event]) {
+    events.sort_by_key(|e| (e.start_ms, e.truck, e.kind));
+}

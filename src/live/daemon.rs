@@ -91,7 +91,8 @@ struct State {
     alert_ids: HashSet<String>,
     alerts: AlertWriter,
     alerts_path: PathBuf,
-    ingest_gaps: GapLog,
+    /// ingest_gaps.jsonl: one line per detected sequence gap.
+    ingest_gaps: AlertWriter,
     rejected: RejectedWriter,
     recorder: Option<RecorderThread>,
     expect: HashMap<u128, Expect>,
@@ -102,29 +103,6 @@ struct State {
     service: String,
     failpoint: Option<u64>,
     accepted: Vec<StrutSample>,
-}
-
-/// ingest_gaps.jsonl: one line per detected sequence gap.
-struct GapLog {
-    out: std::io::BufWriter<File>,
-}
-
-impl GapLog {
-    fn append(path: &Path) -> std::io::Result<GapLog> {
-        let f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)?;
-        Ok(GapLog {
-            out: std::io::BufWriter::new(f),
-        })
-    }
-    fn line(&mut self, v: &serde_json::Value) -> std::io::Result<()> {
-        use std::io::Write;
-        serde_json::to_writer(&mut self.out, v)?;
-        self.out.write_all(b"\n")?;
-        self.out.flush()
-    }
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
@@ -263,7 +241,11 @@ impl State {
                     (super::unix_ns() / 1_000_000) as i64
                 ),
             });
-            if let Err(e) = self.ingest_gaps.line(&gap) {
+            if let Err(e) = self
+                .ingest_gaps
+                .write(&gap)
+                .and_then(|()| self.ingest_gaps.flush())
+            {
                 tracing::error!("cannot write ingest_gaps.jsonl: {e}");
             }
             found = Some(gap);
@@ -304,7 +286,7 @@ impl State {
         if self.events.is_empty() {
             return Ok(());
         }
-        self.events.sort_by_key(|e| (e.start_ms, e.truck, e.kind));
+        crate::analyze::event::sort_chronologically(&mut self.events);
         for e in std::mem::take(&mut self.events) {
             let rec = AlertRecord::from_event(&e, &self.fleet, &self.config.site_id);
             *self.alerts_by_kind.entry(rec.kind.to_string()).or_default() += 1;
@@ -587,7 +569,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         alert_ids,
         alerts: AlertWriter::append(&alerts_path).map_err(io(&alerts_path))?,
         alerts_path: alerts_path.clone(),
-        ingest_gaps: GapLog::append(&gaps_path).map_err(io(&gaps_path))?,
+        ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
         rejected: RejectedWriter::append(&rejected_path)
             .map_err(|e| LiveError::Io(format!("{}: {e}", rejected_path.display())))?,
         recorder: None,

@@ -188,8 +188,6 @@ impl Journal {
                 file.set_len(good_end)
                     .map_err(|e| err(path, "cannot truncate", e))?;
             }
-            file.seek(SeekFrom::Start(good_end))
-                .map_err(|e| err(path, "cannot seek", e))?;
         }
         file.seek(SeekFrom::End(0))
             .map_err(|e| err(path, "cannot seek", e))?;

@@ -142,7 +142,9 @@ impl AlertWriter {
         self.out.get_ref().sync_data()
     }
 
-    pub fn write(&mut self, r: &AlertRecord) -> std::io::Result<()> {
+    /// One JSON line: an [`AlertRecord`], or another record of the alert stream (the daemon's
+    /// `ingest_gap` records in ingest_gaps.jsonl).
+    pub fn write<T: Serialize>(&mut self, r: &T) -> std::io::Result<()> {
         serde_json::to_writer(&mut self.out, r)?;
         self.out.write_all(b"\n")?;
         self.written += 1;
