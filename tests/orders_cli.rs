@@ -79,29 +79,25 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
         format!("{:.0}", dt.to_zoned(tz.clone()).unwrap().timestamp())
     };
     let db_s = db.to_str().unwrap();
+    // `haulmon orders --db DB ACTION ID --at T`, which must succeed.
+    let order = |action: &str, id: i64, at: &str| {
+        ok(&haulmon(&[
+            "orders",
+            "--db",
+            db_s,
+            action,
+            &id.to_string(),
+            "--at",
+            at,
+        ]));
+    };
     let mut graded = BTreeSet::new();
     for (t, seg) in &gradings {
         // Graded after day 1's shift and before day 2's (which starts 06:12).
         if t.as_str() > "2019-07-01 12:00" && t.as_str() < "2019-07-02 06:00" {
             if let Some(id) = by_segment.get(seg).filter(|id| clearly_rough.contains(id)) {
-                ok(&haulmon(&[
-                    "orders",
-                    "--db",
-                    db_s,
-                    "ack",
-                    &id.to_string(),
-                    "--at",
-                    &to_utc(t),
-                ]));
-                ok(&haulmon(&[
-                    "orders",
-                    "--db",
-                    db_s,
-                    "done",
-                    &id.to_string(),
-                    "--at",
-                    &to_utc(t),
-                ]));
+                order("ack", *id, &to_utc(t));
+                order("done", *id, &to_utc(t));
                 graded.insert(*id);
             }
         }
@@ -118,15 +114,7 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
         .take(4)
         .collect();
     for id in &fake {
-        ok(&haulmon(&[
-            "orders",
-            "--db",
-            db_s,
-            "done",
-            &id.to_string(),
-            "--at",
-            "2019-07-02T11:00:00Z",
-        ]));
+        order("done", *id, "2019-07-02T11:00:00Z");
     }
     assert!(
         graded.len() >= 3 && fake.len() == 4,
