@@ -26,69 +26,86 @@ impl SampleLimits {
         }
     }
 
+    // Each check is an inlined comparison that NaN fails; the reason is built out of line (`#[cold]`), so
+    // the per-field cost in the CSV reader's hot loop is a compare and a predicted branch.
+
+    #[inline]
     pub fn strut(&self, name: &'static str, kpa: f64) -> Result<(), RejectReason> {
+        if (0.0..=self.max_strut_kpa).contains(&kpa) {
+            Ok(())
+        } else {
+            Err(self.strut_error(name, kpa))
+        }
+    }
+
+    #[cold]
+    fn strut_error(&self, name: &'static str, kpa: f64) -> RejectReason {
         if !kpa.is_finite() {
-            return Err(not_finite(name, kpa));
+            return not_finite(name, kpa);
         }
         if kpa < 0.0 {
-            return Err(out_of_range(
-                name,
-                kpa,
-                "strut pressure cannot be negative".into(),
-            ));
+            return out_of_range(name, kpa, "strut pressure cannot be negative".into());
         }
-        if kpa > self.max_strut_kpa {
-            return Err(out_of_range(
-                name,
-                kpa,
-                format!(
-                    "above validation.max_strut_kpa = {} kPa",
-                    self.max_strut_kpa
-                ),
-            ));
-        }
-        Ok(())
+        out_of_range(
+            name,
+            kpa,
+            format!(
+                "above validation.max_strut_kpa = {} kPa",
+                self.max_strut_kpa
+            ),
+        )
     }
 
+    #[inline]
     pub fn speed(&self, speed_mps: f64) -> Result<(), RejectReason> {
-        if !speed_mps.is_finite() {
-            return Err(not_finite("speed", speed_mps));
+        if (0.0..=self.max_speed_mps).contains(&speed_mps) {
+            Ok(())
+        } else {
+            Err(self.speed_error(speed_mps))
         }
-        if !(0.0..=self.max_speed_mps).contains(&speed_mps) {
-            return Err(out_of_range(
-                "speed",
-                speed_mps * 3.6,
-                format!("km/h, allowed 0 to {:.0}", self.max_speed_mps * 3.6),
-            ));
-        }
-        Ok(())
     }
 
+    #[cold]
+    fn speed_error(&self, speed_mps: f64) -> RejectReason {
+        if !speed_mps.is_finite() {
+            return not_finite("speed", speed_mps);
+        }
+        out_of_range(
+            "speed",
+            speed_mps * 3.6,
+            format!("km/h, allowed 0 to {:.0}", self.max_speed_mps * 3.6),
+        )
+    }
+
+    #[inline]
     pub fn payload(&self, payload_t: f64, rated_t: f64) -> Result<(), RejectReason> {
+        if (0.0..=self.max_payload_factor * rated_t).contains(&payload_t) {
+            Ok(())
+        } else {
+            Err(self.payload_error(payload_t, rated_t))
+        }
+    }
+
+    #[cold]
+    fn payload_error(&self, payload_t: f64, rated_t: f64) -> RejectReason {
         if !payload_t.is_finite() {
-            return Err(not_finite("payload", payload_t));
+            return not_finite("payload", payload_t);
         }
-        if payload_t < 0.0 || payload_t > self.max_payload_factor * rated_t {
-            return Err(out_of_range(
-                "payload",
-                payload_t,
-                format!(
-                    "tonnes, allowed 0 to {} x rated {} t",
-                    self.max_payload_factor, rated_t
-                ),
-            ));
-        }
-        Ok(())
+        out_of_range(
+            "payload",
+            payload_t,
+            format!(
+                "tonnes, allowed 0 to {} x rated {} t",
+                self.max_payload_factor, rated_t
+            ),
+        )
     }
 
     /// Service hours may be absent (NaN), never negative.
+    #[inline]
     pub fn service_hours(&self, h: f64) -> Result<(), RejectReason> {
         if h < 0.0 || h.is_infinite() {
-            return Err(out_of_range(
-                "service_hours",
-                h,
-                "cannot be negative".into(),
-            ));
+            return Err(service_hours_error(h));
         }
         Ok(())
     }
@@ -145,6 +162,11 @@ impl SampleLimits {
         }
         Ok(())
     }
+}
+
+#[cold]
+fn service_hours_error(h: f64) -> RejectReason {
+    out_of_range("service_hours", h, "cannot be negative".into())
 }
 
 fn out_of_range(column: &'static str, value: f64, limit: String) -> RejectReason {

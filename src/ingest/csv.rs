@@ -5,13 +5,11 @@
 //! and turns every row into either a [`StrutSample`] or a [`RejectReason`]. It never panics on input.
 
 use std::fs::File;
-use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use csv::ByteRecord;
-
 use super::check::SampleLimits;
+use super::records::Records;
 use super::reject::RejectReason;
 use super::timestamp::{trim, TimestampError, TimestampParser};
 use crate::config::Config;
@@ -32,7 +30,7 @@ pub enum LogError {
         path: String,
         line: u64,
         #[source]
-        source: csv::Error,
+        source: std::io::Error,
     },
 }
 
@@ -92,7 +90,7 @@ struct Layout {
 }
 
 impl Layout {
-    fn from_header(header: &ByteRecord, c: &crate::config::Columns) -> Result<Layout, String> {
+    fn from_header(header: &[&[u8]], c: &crate::config::Columns) -> Result<Layout, String> {
         let names: Vec<String> = header
             .iter()
             .enumerate()
@@ -148,15 +146,15 @@ pub struct Row {
 pub struct LogReader {
     path: PathBuf,
     display: Arc<str>,
-    reader: csv::Reader<File>,
-    record: ByteRecord,
+    records: Records<File>,
     layout: Result<Layout, String>,
-    /// The header record, kept so a file without a usable header can still be rejected line by line.
-    header_row: Option<ByteRecord>,
+    /// A file without a usable header rejects its header line first, then every other line.
+    reject_header: bool,
     file_len: u64,
-    ends_with_newline: bool,
     timestamps: TimestampParser,
     last_equipment: Option<(Vec<u8>, u32)>,
+    /// Per column, the previous row's number and its bytes (see [`number_at`]).
+    last_numbers: Vec<LastNumber>,
     schema: Arc<RowSchema>,
     /// Line of the row the merge holds as this file's pending sample.
     pub(crate) current_line: u64,
@@ -169,50 +167,33 @@ impl LogReader {
             path: display.to_string(),
             source,
         };
-        let mut file = File::open(path).map_err(open_err)?;
+        let file = File::open(path).map_err(open_err)?;
         let file_len = file.metadata().map_err(open_err)?.len();
-        let ends_with_newline = if file_len == 0 {
-            true
+        let mut records = Records::new(file, schema.delimiter);
+        let got = records.read().map_err(|source| LogError::Read {
+            path: display.to_string(),
+            line: 0,
+            source,
+        })?;
+        let (layout, reject_header) = if !got {
+            (Err("file is empty".to_string()), false)
         } else {
-            let mut last = [0u8; 1];
-            file.seek(SeekFrom::End(-1)).map_err(open_err)?;
-            file.read_exact(&mut last).map_err(open_err)?;
-            file.seek(SeekFrom::Start(0)).map_err(open_err)?;
-            last[0] == b'\n' || last[0] == b'\r'
-        };
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(false)
-            .flexible(true)
-            .delimiter(schema.delimiter)
-            .buffer_capacity(256 * 1024)
-            .from_reader(file);
-        let mut header = ByteRecord::new();
-        let got = reader
-            .read_byte_record(&mut header)
-            .map_err(|source| LogError::Read {
-                path: display.to_string(),
-                line: 0,
-                source,
-            })?;
-        let (layout, header_row) = if !got {
-            (Err("file is empty".to_string()), None)
-        } else {
-            match Layout::from_header(&header, &schema.columns) {
-                Ok(l) => (Ok(l), None),
-                Err(e) => (Err(e), Some(header)),
+            let names: Vec<&[u8]> = (0..records.len()).map(|i| records.field(i)).collect();
+            match Layout::from_header(&names, &schema.columns) {
+                Ok(l) => (Ok(l), false),
+                Err(e) => (Err(e), true),
             }
         };
         Ok(LogReader {
             path: path.to_path_buf(),
             display,
-            reader,
-            record: ByteRecord::new(),
+            records,
             layout,
-            header_row,
+            reject_header,
             file_len,
-            ends_with_newline,
             timestamps: TimestampParser::new(schema.tz.clone()),
             last_equipment: None,
+            last_numbers: Vec::new(),
             schema,
             current_line: 0,
         })
@@ -232,7 +213,7 @@ impl LogReader {
     }
 
     pub fn bytes_read(&self) -> u64 {
-        self.reader.position().byte()
+        self.records.byte_position()
     }
 
     pub fn file_len(&self) -> u64 {
@@ -241,39 +222,23 @@ impl LogReader {
 
     /// The current row's fields re-joined with the delimiter, for rejected.csv.
     pub fn raw(&self) -> String {
-        let mut out = Vec::with_capacity(self.record.as_slice().len() + self.record.len());
-        for (i, f) in self.record.iter().enumerate() {
-            if i > 0 {
-                out.push(self.schema.delimiter);
-            }
-            out.extend_from_slice(f);
-        }
-        String::from_utf8_lossy(&out).into_owned()
+        lossy(&self.records.joined())
     }
 
     /// Read and convert the next row; `None` at the end of the file.
     pub fn next_row(&mut self) -> Result<Option<Row>, LogError> {
         // A file without a usable header: its header line is itself a rejected row, then every line.
-        if let Some(h) = self.header_row.take() {
-            self.record = h;
-            let why = self.header_problem().unwrap_or("").to_string();
-            return Ok(Some(Row {
-                line: 1,
-                outcome: Err(RejectReason::NotALog(why)),
-            }));
-        }
-        let got = self
-            .reader
-            .read_byte_record(&mut self.record)
-            .map_err(|source| LogError::Read {
+        // (The header is still the current record, so `raw()` gives it.)
+        let got = std::mem::take(&mut self.reject_header)
+            || self.records.read().map_err(|source| LogError::Read {
                 path: self.display.to_string(),
-                line: self.reader.position().line(),
+                line: self.records.line(),
                 source,
             })?;
         if !got {
             return Ok(None);
         }
-        let line = self.record.position().map_or(0, |p| p.line());
+        let line = self.records.line();
         let layout = match &self.layout {
             Ok(l) => l,
             Err(why) => {
@@ -283,10 +248,9 @@ impl LogReader {
                 }))
             }
         };
-        if self.record.len() != layout.n_fields {
-            let is_last = self.reader.position().byte() >= self.file_len;
-            let (expected, found) = (layout.n_fields, self.record.len());
-            let reason = if is_last && !self.ends_with_newline && found < expected {
+        if self.records.len() != layout.n_fields {
+            let (expected, found) = (layout.n_fields, self.records.len());
+            let reason = if !self.records.terminated() && found < expected {
                 RejectReason::TruncatedLastLine { expected, found }
             } else {
                 RejectReason::WrongFieldCount { expected, found }
@@ -302,10 +266,14 @@ impl LogReader {
     }
 
     fn convert(&mut self, l: &Layout) -> Result<StrutSample, RejectReason> {
-        let rec = &self.record;
+        let rec = &self.records;
         let s = &*self.schema;
+        if self.last_numbers.len() != l.n_fields {
+            self.last_numbers = vec![LastNumber::NONE; l.n_fields];
+        }
+        let last = &mut self.last_numbers[..];
         if let Some(i) = l.site {
-            let site = trim(&rec[i]);
+            let site = trim(rec.field(i));
             if !site.is_empty() && site != s.site_id.as_bytes() {
                 return Err(RejectReason::SiteMismatch {
                     found: lossy(site),
@@ -313,12 +281,12 @@ impl LogReader {
                 });
             }
         }
-        let ts_field = &rec[l.timestamp];
+        let ts_field = rec.field(l.timestamp);
         let time_ms = self.timestamps.parse_ms(ts_field).map_err(|e| match e {
             TimestampError::Malformed => RejectReason::BadTimestamp(lossy(ts_field)),
             TimestampError::Nonexistent => RejectReason::NonexistentLocalTime(lossy(ts_field)),
         })?;
-        let equipment = trim(&rec[l.equipment]);
+        let equipment = trim(rec.field(l.equipment));
         if equipment.is_empty() {
             return Err(RejectReason::EmptyField {
                 column: "equipment",
@@ -335,7 +303,7 @@ impl LogReader {
                 idx
             }
         };
-        let status = trim(&rec[l.payload_status]);
+        let status = trim(rec.field(l.payload_status));
         let load = if s
             .loaded_values
             .iter()
@@ -357,30 +325,30 @@ impl LogReader {
         };
         let mut strut_kpa = [0f32; 4];
         for (k, name) in ["lf", "rf", "lr", "rr"].into_iter().enumerate() {
-            let kpa = number(&rec[l.struts[k]], name)? * s.pressure_to_kpa;
+            let kpa = number_at(rec, last, l.struts[k], name)? * s.pressure_to_kpa;
             s.limits.strut(name, kpa)?;
             strut_kpa[k] = kpa as f32;
         }
-        let speed_mps = number(&rec[l.speed], "speed")? * s.speed_to_mps;
+        let speed_mps = number_at(rec, last, l.speed, "speed")? * s.speed_to_mps;
         s.limits.speed(speed_mps)?;
-        let payload_t = number(&rec[l.payload], "payload")? * s.payload_to_t;
+        let payload_t = number_at(rec, last, l.payload, "payload")? * s.payload_to_t;
         s.limits
             .payload(payload_t, s.fleet.model_of(truck).rated_payload_t)?;
         let service_hours_h = match l.service_hours {
             Some(i) => {
-                let h = number(&rec[i], "service_hours")?;
+                let h = number_at(rec, last, i, "service_hours")?;
                 s.limits.service_hours(h)?;
                 h
             }
             None => f64::NAN,
         };
         let gear = match l.gear {
-            Some(i) => parse_gear(&rec[i])?,
+            Some(i) => parse_gear(rec.field(i))?,
             None => 0,
         };
         let (position_kind, pos_a, pos_b, pos_c) = match l.position {
             Some((kind, a, b, c)) => {
-                let (fa, fb) = (trim(&rec[a]), trim(&rec[b]));
+                let (fa, fb) = (trim(rec.field(a)), trim(rec.field(b)));
                 if fa.is_empty() && fb.is_empty() {
                     (PositionKind::None, f64::NAN, f64::NAN, f64::NAN)
                 } else {
@@ -388,13 +356,15 @@ impl LogReader {
                         PositionKind::Geodetic => ("lat", "lon"),
                         _ => ("x", "y"),
                     };
-                    let va = number(fa, na)?;
-                    let vb = number(fb, nb)?;
+                    let va = number_at(rec, last, a, na)?;
+                    let vb = number_at(rec, last, b, nb)?;
                     if kind == PositionKind::Geodetic {
                         s.limits.geodetic(va, vb)?;
                     }
                     let vc = match c {
-                        Some(ci) if !trim(&rec[ci]).is_empty() => number(&rec[ci], "z")?,
+                        Some(ci) if !trim(rec.field(ci)).is_empty() => {
+                            number_at(rec, last, ci, "z")?
+                        }
                         _ => f64::NAN,
                     };
                     (kind, va, vb, vc)
@@ -424,69 +394,151 @@ fn lossy(s: &[u8]) -> String {
     String::from_utf8_lossy(s).into_owned()
 }
 
-/// A finite number from a field (NaN, inf and empty are rejected).
+/// A column's number in the previous row, keyed by its bytes.
+#[derive(Clone, Copy)]
+struct LastNumber {
+    /// The field's bytes (at most 8), little-endian, zero above its length.
+    bytes: u64,
+    len: usize,
+    value: f64,
+}
+
+impl LastNumber {
+    const NONE: LastNumber = LastNumber {
+        bytes: 0,
+        len: usize::MAX,
+        value: f64::NAN,
+    };
+}
+
+/// Field `i` as a finite number. Service hours, payload, gear and elevation change slowly along a haul, so
+/// a field of up to eight bytes that equals the same column's field in the previous row (one word compare)
+/// reuses its value; everything else is parsed by [`number`]. The value depends on the bytes alone, so the
+/// reuse is exact.
 #[inline]
-fn number(field: &[u8], column: &'static str) -> Result<f64, RejectReason> {
-    // Most fields carry no padding; trimming only when needed keeps this hot path short.
-    let padded = matches!((field.first(), field.last()), (Some(a), Some(b)) if a.is_ascii_whitespace() || b.is_ascii_whitespace());
-    let t = if padded { trim(field) } else { field };
-    if t.is_empty() {
-        return Err(RejectReason::EmptyField { column });
+fn number_at(
+    rec: &Records<File>,
+    last: &mut [LastNumber],
+    i: usize,
+    column: &'static str,
+) -> Result<f64, RejectReason> {
+    // The value travels in a register; the reason is only built, out of line, for a bad field.
+    match number_value(rec, last, i) {
+        Some(v) => Ok(v),
+        None => Err(not_a_number(rec.field(i), column)),
     }
-    let v = fast_decimal(t)
-        .or_else(|| {
-            std::str::from_utf8(t)
-                .ok()
-                .and_then(|s| s.parse::<f64>().ok())
-        })
-        .filter(|v| v.is_finite());
-    v.ok_or_else(|| RejectReason::NotANumber {
-        column,
-        value: lossy(t),
-    })
+}
+
+#[inline]
+fn number_value(rec: &Records<File>, last: &mut [LastNumber], i: usize) -> Option<f64> {
+    let Some((word, len)) = rec.field_word(i).filter(|&(_, len)| len <= 8) else {
+        return parse_number(rec.field(i));
+    };
+    let bytes = if len == 8 {
+        word
+    } else {
+        word & ((1u64 << (8 * len)) - 1)
+    };
+    let slot = &mut last[i];
+    if slot.len == len && slot.bytes == bytes {
+        return Some(slot.value);
+    }
+    let value = parse_number(rec.field(i))?;
+    *slot = LastNumber { bytes, len, value };
+    Some(value)
+}
+
+/// A field's finite value, if it has one. Unpadded plain decimals, nearly every field, are finished
+/// inline; the rest goes out of line.
+#[inline]
+fn parse_number(field: &[u8]) -> Option<f64> {
+    match fast_decimal(field) {
+        Some(v) => Some(v),
+        None => parse_number_general(field),
+    }
+}
+
+/// Padded fields, exponents and long mantissas.
+#[cold]
+#[inline(never)]
+fn parse_number_general(field: &[u8]) -> Option<f64> {
+    let t = trim(field);
+    fast_decimal(t)
+        .or_else(|| std::str::from_utf8(t).ok()?.parse::<f64>().ok())
+        .filter(|v| v.is_finite())
+}
+
+/// Why a field has no finite value.
+#[cold]
+fn not_a_number(field: &[u8], column: &'static str) -> RejectReason {
+    let t = trim(field);
+    if t.is_empty() {
+        RejectReason::EmptyField { column }
+    } else {
+        RejectReason::NotANumber {
+            column,
+            value: lossy(t),
+        }
+    }
 }
 
 /// Plain decimals (`-1234.5`) with at most 15 significant digits, the form VIMS exports use, parsed
 /// without the general float parser: the digits form an exact integer m < 2^53 and 10^k (k <= 15) is exact,
 /// so m / 10^k is one correctly rounded IEEE division, the same value `str::parse` gives (Clinger's fast
 /// path). Anything else (exponents, more digits) returns `None` and takes the general parser.
+#[inline]
 fn fast_decimal(t: &[u8]) -> Option<f64> {
     const POW10: [f64; 16] = [
         1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
     ];
-    let (neg, digits) = match t.first()? {
+    let (neg, t) = match t.first()? {
         b'-' => (true, &t[1..]),
         b'+' => (false, &t[1..]),
         _ => (false, t),
     };
-    let mut mantissa: u64 = 0;
-    let mut n_digits = 0usize;
-    let mut frac_digits = 0usize;
-    let mut seen_dot = false;
-    for &b in digits {
-        match b {
-            b'0'..=b'9' => {
-                mantissa = mantissa * 10 + (b - b'0') as u64;
-                n_digits += 1;
-                if seen_dot {
-                    frac_digits += 1;
-                }
-                if n_digits > 15 {
-                    return None;
-                }
-            }
-            b'.' if !seen_dot => seen_dot = true,
-            _ => return None,
-        }
-    }
-    if n_digits == 0 {
+    // Integer digits, then fraction digits: two tight loops, the digit count checked once at the end
+    // (a u64 cannot overflow within the 16-byte limit checked first).
+    if t.len() > 16 {
         return None;
     }
-    let v = mantissa as f64 / POW10[frac_digits];
+    let mut mantissa: u64 = 0;
+    let mut i = 0;
+    while let Some(d) = t.get(i).map(|b| b.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+        mantissa = mantissa * 10 + d as u64;
+        i += 1;
+    }
+    let mut n_digits = i;
+    let mut frac_digits = 0;
+    if t.get(i) == Some(&b'.') {
+        let first = i + 1;
+        i = first;
+        while let Some(d) = t.get(i).map(|b| b.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+            mantissa = mantissa * 10 + d as u64;
+            i += 1;
+        }
+        frac_digits = i - first;
+        n_digits += frac_digits;
+    }
+    if i != t.len() || n_digits == 0 || n_digits > 15 {
+        return None;
+    }
+    // (mantissa < 10^15 fits i64, whose conversion is one instruction; u64's is several.)
+    let v = mantissa as i64 as f64 / POW10[frac_digits];
     Some(if neg { -v } else { v })
 }
 
+/// Gear: `N`, `R` or a number from -3 to 10.
+#[inline]
 fn parse_gear(field: &[u8]) -> Result<i8, RejectReason> {
+    // One digit, nearly every row.
+    if let [d @ b'0'..=b'9'] = field {
+        return Ok((d - b'0') as i8);
+    }
+    parse_gear_general(field)
+}
+
+#[cold]
+fn parse_gear_general(field: &[u8]) -> Result<i8, RejectReason> {
     let t = trim(field);
     match t {
         b"" => Err(RejectReason::EmptyField { column: "gear" }),

@@ -3,6 +3,7 @@
 pub mod check;
 pub mod csv;
 pub mod merge;
+pub mod records;
 pub mod reject;
 pub mod timestamp;
 

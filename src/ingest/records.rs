@@ -1,0 +1,486 @@
+//! CSV records from a byte stream, fast for the quote-free rows VIMS exports are made of.
+//!
+//! A VIMS export row is ~125 bytes of short unquoted fields. The general CSV state machine (`csv_core`)
+//! costs about one table step per byte, which on its own took a quarter of replay's time. This reader scans
+//! eight bytes at a time for the delimiter, the record terminators and the quote character (SWAR: a few
+//! integer operations per word find every matching byte). A row without a quote is split in place, with
+//! no copy. A row that contains a quote is handed to `csv_core` from its first byte, so quoted fields,
+//! doubled quotes and line breaks inside quotes still read exactly as the `csv` crate reads them.
+//!
+//! Conventions match the `csv` crate's defaults (which the reader used before): `\n`, `\r` and `\r\n` end a
+//! record, blank lines are skipped, a UTF-8 byte-order mark at the start of the file is dropped, and rows
+//! may have any number of fields. Line numbers count `\n` and name the line a record starts on.
+
+use std::io::{self, Read};
+
+/// Bytes read from the source at a time; a record longer than this grows the buffer.
+const CHUNK: usize = 256 * 1024;
+
+/// Bit k set where byte k of `chunk` is the delimiter, and where it ends or quotes a row (`\n`, `\r`,
+/// `"`). On x86-64, SSE2 (part of the base instruction set, so always there): four byte compares and two
+/// byte masks for all sixteen bytes.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn masks16(chunk: &[u8; 16], delimiter: u8) -> (u32, u32) {
+    use std::arch::x86_64::{
+        __m128i, _mm_cmpeq_epi8, _mm_loadu_si128, _mm_movemask_epi8, _mm_or_si128, _mm_set1_epi8,
+    };
+    // SAFETY: SSE2 is in every x86-64 CPU (the target's baseline, enabled at compile time), and `chunk`
+    // is 16 readable bytes, which is all an unaligned load (`_mm_loadu_si128`) reads.
+    let (delims, stops) = unsafe {
+        let v = _mm_loadu_si128(chunk.as_ptr().cast::<__m128i>());
+        let eq = |b: u8| _mm_cmpeq_epi8(v, _mm_set1_epi8(b as i8));
+        let stop = _mm_or_si128(_mm_or_si128(eq(b'\n'), eq(b'\r')), eq(b'"'));
+        (_mm_movemask_epi8(eq(delimiter)), _mm_movemask_epi8(stop))
+    };
+    let (delims, stops) = (delims as u32, stops as u32);
+    (delims, stops)
+}
+
+/// The same masks one byte at a time, for other targets.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn masks16(chunk: &[u8; 16], delimiter: u8) -> (u32, u32) {
+    let mut delims = 0u32;
+    let mut stops = 0u32;
+    for (k, &b) in chunk.iter().enumerate() {
+        delims |= ((b == delimiter) as u32) << k;
+        stops |= ((b == b'\n' || b == b'\r' || b == b'"') as u32) << k;
+    }
+    (delims, stops)
+}
+
+/// Where the current record's fields live.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Backing {
+    /// In the read buffer, split in place (quote-free row).
+    Buffer,
+    /// In `csv_core`'s output (a row with quotes, unquoted by it).
+    Unquoted,
+}
+
+pub struct Records<R> {
+    src: R,
+    buf: Vec<u8>,
+    /// Unconsumed data is `buf[pos..len]`.
+    pos: usize,
+    len: usize,
+    eof: bool,
+    /// Bytes of the source before `buf[0]`.
+    offset: u64,
+    /// Line number of `buf[pos]`.
+    line: u64,
+    started: bool,
+    delimiter: u8,
+    core: csv_core::Reader,
+    unquoted: Vec<u8>,
+    unquoted_ends: Vec<usize>,
+    // The current record.
+    backing: Backing,
+    /// (start, end) of each field in the backing bytes.
+    fields: Vec<(usize, usize)>,
+    record_line: u64,
+    terminated: bool,
+}
+
+impl<R: Read> Records<R> {
+    pub fn new(src: R, delimiter: u8) -> Records<R> {
+        Records {
+            src,
+            buf: vec![0; CHUNK],
+            pos: 0,
+            len: 0,
+            eof: false,
+            offset: 0,
+            line: 1,
+            started: false,
+            delimiter,
+            core: csv_core::ReaderBuilder::new().delimiter(delimiter).build(),
+            unquoted: vec![0; 1024],
+            unquoted_ends: vec![0; 64],
+            backing: Backing::Buffer,
+            fields: Vec::with_capacity(32),
+            record_line: 0,
+            terminated: true,
+        }
+    }
+
+    /// Number of fields in the current record.
+    pub fn len(&self) -> usize {
+        self.fields.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.fields.is_empty()
+    }
+
+    /// Field `i` of the current record (panics if `i >= len()`, like slice indexing).
+    #[inline]
+    pub fn field(&self, i: usize) -> &[u8] {
+        let (s, e) = self.fields[i];
+        &self.backing_bytes()[s..e]
+    }
+
+    /// Field `i` as its length and the eight bytes starting at its first byte (bytes past the field's end
+    /// are whatever follows it), for word-at-a-time number parsing; `None` where eight bytes are not there.
+    #[inline]
+    pub fn field_word(&self, i: usize) -> Option<(u64, usize)> {
+        let (s, e) = self.fields[i];
+        let bytes = self.backing_bytes().get(s..s + 8)?;
+        let word = u64::from_le_bytes(bytes.try_into().ok()?);
+        Some((word, e - s))
+    }
+
+    fn backing_bytes(&self) -> &[u8] {
+        match self.backing {
+            Backing::Buffer => &self.buf,
+            Backing::Unquoted => &self.unquoted,
+        }
+    }
+
+    /// The line the current record starts on (1-based).
+    pub fn line(&self) -> u64 {
+        self.record_line
+    }
+
+    /// Whether the current record ended with a line terminator (false only for a last line cut short).
+    pub fn terminated(&self) -> bool {
+        self.terminated
+    }
+
+    /// Bytes of the source consumed so far.
+    pub fn byte_position(&self) -> u64 {
+        self.offset + self.pos as u64
+    }
+
+    /// The current record's fields re-joined with the delimiter (the row itself, for a quote-free row).
+    pub fn joined(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        for i in 0..self.len() {
+            if i > 0 {
+                out.push(self.delimiter);
+            }
+            out.extend_from_slice(self.field(i));
+        }
+        out
+    }
+
+    /// Read the next record; `false` at the end of the input.
+    pub fn read(&mut self) -> io::Result<bool> {
+        if !self.started {
+            self.started = true;
+            self.fill_at_least(3)?;
+            if self.buf[self.pos..self.len].starts_with(b"\xEF\xBB\xBF") {
+                self.pos += 3;
+            }
+        }
+        // Skip blank lines (csv_core does the same).
+        loop {
+            while self.pos < self.len && matches!(self.buf[self.pos], b'\n' | b'\r') {
+                if self.buf[self.pos] == b'\n' {
+                    self.line += 1;
+                }
+                self.pos += 1;
+            }
+            if self.pos < self.len {
+                break;
+            }
+            if !self.refill()? {
+                return Ok(false);
+            }
+        }
+        self.record_line = self.line;
+        loop {
+            match self.split_in_place() {
+                Scan::Record => return Ok(true),
+                Scan::Quoted => return self.read_quoted(),
+                Scan::NeedMore => {
+                    if !self.refill()? {
+                        // End of input inside a row: the row ends here, unterminated.
+                        self.split_to_end();
+                        return Ok(true);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Split the row at `buf[pos..]` on the delimiter, if its terminator is buffered and it has no quote.
+    fn split_in_place(&mut self) -> Scan {
+        let delimiter = self.delimiter;
+        let buf = &self.buf[..self.len];
+        let fields = &mut self.fields;
+        fields.clear();
+        let mut field_start = self.pos;
+        let mut i = self.pos;
+        while let Some(chunk) = buf.get(i..i + 16) {
+            let chunk: &[u8; 16] = chunk.try_into().expect("16 bytes");
+            let (mut delims, stops) = masks16(chunk, delimiter);
+            let stop_at = stops.trailing_zeros() as usize; // 32 when none
+            if stop_at < 16 {
+                // Only the delimiters before the stop belong to this row.
+                delims &= (1u32 << stop_at) - 1;
+            }
+            while delims != 0 {
+                let at = i + delims.trailing_zeros() as usize;
+                fields.push((field_start, at));
+                field_start = at + 1;
+                delims &= delims - 1;
+            }
+            if stop_at < 16 {
+                return self.finish_row(field_start, i + stop_at);
+            }
+            i += 16;
+        }
+        while let Some(&b) = buf.get(i) {
+            if b == delimiter {
+                fields.push((field_start, i));
+                field_start = i + 1;
+            } else if matches!(b, b'\n' | b'\r' | b'"') {
+                return self.finish_row(field_start, i);
+            }
+            i += 1;
+        }
+        Scan::NeedMore
+    }
+
+    /// The row's terminator or quote is at `stop`.
+    fn finish_row(&mut self, field_start: usize, stop: usize) -> Scan {
+        if self.buf[stop] == b'"' {
+            // `pos` stays at the row's start, where csv_core begins.
+            return Scan::Quoted;
+        }
+        self.fields.push((field_start, stop));
+        if self.buf[stop] == b'\n' {
+            self.line += 1;
+        }
+        self.pos = stop + 1;
+        self.backing = Backing::Buffer;
+        self.terminated = true;
+        Scan::Record
+    }
+
+    /// At end of input: the rest of the buffer is one unterminated row.
+    fn split_to_end(&mut self) {
+        self.fields.clear();
+        let mut field_start = self.pos;
+        for i in self.pos..self.len {
+            if self.buf[i] == self.delimiter {
+                self.fields.push((field_start, i));
+                field_start = i + 1;
+            }
+        }
+        self.fields.push((field_start, self.len));
+        self.pos = self.len;
+        self.backing = Backing::Buffer;
+        self.terminated = false;
+    }
+
+    /// Read the row at `buf[pos..]` with csv_core (it has quotes).
+    fn read_quoted(&mut self) -> io::Result<bool> {
+        use csv_core::ReadRecordResult as R;
+        let (mut nout, mut nends) = (0, 0);
+        loop {
+            let input = &self.buf[self.pos..self.len];
+            let (res, nin, o, e) = self.core.read_record(
+                input,
+                &mut self.unquoted[nout..],
+                &mut self.unquoted_ends[nends..],
+            );
+            self.line += input[..nin].iter().filter(|&&b| b == b'\n').count() as u64;
+            self.pos += nin;
+            nout += o;
+            nends += e;
+            match res {
+                R::InputEmpty => {
+                    // At the end of the input the next turn passes csv_core an empty slice, which tells it
+                    // the input ended; it then closes the row (Record) or reports End. An empty slice is
+                    // never answered with InputEmpty, but if it were, the row ends here.
+                    if input.is_empty() {
+                        break;
+                    }
+                    self.refill()?;
+                }
+                R::OutputFull => {
+                    let n = self.unquoted.len() * 2;
+                    self.unquoted.resize(n, 0);
+                }
+                R::OutputEndsFull => {
+                    let n = self.unquoted_ends.len() * 2;
+                    self.unquoted_ends.resize(n, 0);
+                }
+                R::Record => break,
+                R::End => return Ok(false),
+            }
+        }
+        if self.pos < self.len || !self.eof {
+            self.terminated = true;
+        } else {
+            // Consumed to the end of the input: terminated only if the last byte ended a line.
+            self.terminated = self.len > 0 && matches!(self.buf[self.len - 1], b'\n' | b'\r');
+        }
+        self.fields.clear();
+        let mut s = 0;
+        for &e in &self.unquoted_ends[..nends] {
+            self.fields.push((s, e));
+            s = e;
+        }
+        self.backing = Backing::Unquoted;
+        Ok(true)
+    }
+
+    /// Move the unconsumed bytes to the front and read more after them (growing the buffer when one row
+    /// fills it). `false` when the source has nothing more.
+    fn refill(&mut self) -> io::Result<bool> {
+        if self.eof {
+            return Ok(false);
+        }
+        if self.pos > 0 {
+            self.buf.copy_within(self.pos..self.len, 0);
+            self.offset += self.pos as u64;
+            self.len -= self.pos;
+            self.pos = 0;
+        }
+        if self.len == self.buf.len() {
+            let n = self.buf.len() * 2;
+            self.buf.resize(n, 0);
+        }
+        loop {
+            match self.src.read(&mut self.buf[self.len..]) {
+                Ok(0) => {
+                    self.eof = true;
+                    return Ok(false);
+                }
+                Ok(n) => {
+                    self.len += n;
+                    return Ok(true);
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    fn fill_at_least(&mut self, n: usize) -> io::Result<()> {
+        while self.len - self.pos < n && self.refill()? {}
+        Ok(())
+    }
+}
+
+enum Scan {
+    Record,
+    Quoted,
+    NeedMore,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Records;
+
+    /// Every record as fields, with its line and whether it was terminated.
+    fn read_all(input: &[u8], chunk: usize) -> Vec<(u64, bool, Vec<String>)> {
+        // A reader that hands out `chunk` bytes at a time exercises every refill path.
+        struct Trickle<'a>(&'a [u8], usize);
+        impl std::io::Read for Trickle<'_> {
+            fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+                let n = self.0.len().min(out.len()).min(self.1);
+                out[..n].copy_from_slice(&self.0[..n]);
+                self.0 = &self.0[n..];
+                Ok(n)
+            }
+        }
+        let mut r = Records::new(Trickle(input, chunk), b',');
+        let mut out = Vec::new();
+        while r.read().unwrap() {
+            let fields = (0..r.len())
+                .map(|i| String::from_utf8_lossy(r.field(i)).into_owned())
+                .collect();
+            out.push((r.line(), r.terminated(), fields));
+        }
+        out
+    }
+
+    /// The same records as the `csv` crate with the settings the log reader used to have (the oracle).
+    fn csv_crate(input: &[u8]) -> Vec<(u64, Vec<String>)> {
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .from_reader(input);
+        let mut rec = csv::ByteRecord::new();
+        let mut out = Vec::new();
+        while r.read_byte_record(&mut rec).unwrap() {
+            let fields = rec
+                .iter()
+                .map(|f| String::from_utf8_lossy(f).into_owned())
+                .collect();
+            out.push((rec.position().unwrap().line(), fields));
+        }
+        out
+    }
+
+    #[test]
+    fn reads_what_the_csv_crate_reads() {
+        let cases: [&[u8]; 12] = [
+            b"a,b,c\n1,2,3\n",
+            b"a,b,c\r\n1,2,3\r\n4,5,6",
+            b"\xEF\xBB\xBFa,b\n1,2\n",
+            b"a,b\n\n\n1,2\n\r\n3,4\n",
+            b"site,\"quoted, with comma\",x\n\"a\"\"b\",2,3\n4,5,6\n",
+            b"a,\"two\nlines\",c\n1,2,3\n",
+            b"only one field\n,\n,,\n",
+            b"1234567,89012345,6789,0123456789abcdef,x\nlong,row,with,many,fields,1,2,3,4,5,6,7,8,9,10\n",
+            b"cut,short,la",
+            b"quote at end,\"open",
+            b"a\rb\rc",
+            b"",
+        ];
+        for case in cases {
+            let want = csv_crate(case);
+            for chunk in [1, 3, 7, 8, 9, 64, 1 << 20] {
+                let got = read_all(case, chunk);
+                let fields: Vec<_> = got.iter().map(|(_, _, f)| f.clone()).collect();
+                let want_fields: Vec<_> = want.iter().map(|(_, f)| f.clone()).collect();
+                assert_eq!(
+                    fields,
+                    want_fields,
+                    "{:?} chunk {chunk}",
+                    String::from_utf8_lossy(case)
+                );
+                // The csv crate names the line where it began looking for a record: after a blank line
+                // or the `\r` of a `\r\n`, that is the line before the record's. This reader names the
+                // line the record starts on, so lines are compared only where the two agree by design.
+                if !case.contains(&b'\r') && !case.windows(2).any(|w| w == b"\n\n") {
+                    let lines: Vec<_> = got.iter().map(|(l, _, _)| *l).collect();
+                    let want_lines: Vec<_> = want.iter().map(|(l, _)| *l).collect();
+                    assert_eq!(lines, want_lines, "{:?}", String::from_utf8_lossy(case));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn knows_an_unterminated_last_row() {
+        let got = read_all(b"a,b\n1,2\n3,", 4);
+        assert_eq!(
+            got.iter().map(|(_, t, _)| *t).collect::<Vec<_>>(),
+            [true, true, false]
+        );
+        let got = read_all(b"a,b\n1,2\n", 4);
+        assert!(got.iter().all(|(_, t, _)| *t));
+        let got = read_all(b"a,\"b\"\n1,\"2", 4);
+        assert_eq!(
+            got.iter().map(|(_, t, _)| *t).collect::<Vec<_>>(),
+            [true, false]
+        );
+        let got = read_all(b"a,\"b\"\n1,\"2\"\n", 4);
+        assert!(got.iter().all(|(_, t, _)| *t));
+    }
+
+    #[test]
+    fn counts_lines_past_blank_lines_crlf_and_quoted_breaks() {
+        let lines =
+            |input: &[u8]| -> Vec<u64> { read_all(input, 5).iter().map(|(l, _, _)| *l).collect() };
+        assert_eq!(lines(b"h\n\n1\n\"x\ny\"\n2\n"), [1, 3, 4, 6]);
+        assert_eq!(lines(b"h\r\n1\r\n\r\n2\r\n"), [1, 2, 4]);
+    }
+}
