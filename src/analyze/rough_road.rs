@@ -45,10 +45,52 @@ pub struct RoughRoadAnalyzer {
     limits: Limits,
     threshold: f64,
     smooth_kpa: f64,
-    tau_ms: f64,
     warmup: u32,
     critical_factor: f64,
     trucks: Vec<TruckState>,
+    alphas: AlphaTable,
+}
+
+/// The baseline's weight `alpha = 1 - exp(-dt / tau)` per whole-millisecond `dt`, each computed once on
+/// first use. Samples come every couple of seconds, so the same few thousand `dt` values recur; a lookup
+/// replaces a division and an `exp` per sample, with the very same value.
+struct AlphaTable {
+    tau_ms: f64,
+    /// Index: dt in ms; NaN until computed.
+    by_ms: Vec<f64>,
+}
+
+impl AlphaTable {
+    /// dt up to a minute is tabled (480 KiB, touched only where used); longer gaps are computed.
+    const MAX_MS: usize = 60_000;
+
+    fn new(tau_ms: f64) -> AlphaTable {
+        AlphaTable {
+            tau_ms,
+            by_ms: Vec::new(),
+        }
+    }
+
+    fn compute(&self, dt_ms: i64) -> f64 {
+        1.0 - (-(dt_ms as f64) / self.tau_ms).exp()
+    }
+
+    #[inline]
+    fn alpha(&mut self, dt_ms: i64) -> f64 {
+        let Some(slot) = usize::try_from(dt_ms).ok().filter(|&i| i < Self::MAX_MS) else {
+            return self.compute(dt_ms);
+        };
+        if self.by_ms.is_empty() {
+            self.by_ms = vec![f64::NAN; Self::MAX_MS];
+        }
+        let cached = self.by_ms[slot];
+        if !cached.is_nan() {
+            return cached;
+        }
+        let a = self.compute(dt_ms);
+        self.by_ms[slot] = a;
+        a
+    }
 }
 
 impl RoughRoadAnalyzer {
@@ -62,10 +104,10 @@ impl RoughRoadAnalyzer {
             },
             threshold: t.rough_road_dynamic_kpa,
             smooth_kpa: t.smooth_road_dynamic_kpa,
-            tau_ms: t.baseline_time_constant_s * 1000.0,
             warmup: t.baseline_warmup_samples,
             critical_factor: t.critical_factor,
             trucks: vec![TruckState::default(); n_trucks],
+            alphas: AlphaTable::new(t.baseline_time_constant_s * 1000.0),
         }
     }
 
@@ -108,8 +150,7 @@ impl RoughRoadAnalyzer {
                     b.mean_kpa[k] = s.strut_kpa[k] as f64;
                 }
             } else {
-                let dt = (s.time_ms - b.last_ms).max(0) as f64;
-                let alpha = 1.0 - (-dt / self.tau_ms).exp();
+                let alpha = self.alphas.alpha((s.time_ms - b.last_ms).max(0));
                 for k in 0..4 {
                     b.mean_kpa[k] += alpha * (s.strut_kpa[k] as f64 - b.mean_kpa[k]);
                 }
