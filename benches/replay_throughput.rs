@@ -3,9 +3,10 @@
 //! Run: `cargo bench --bench replay_throughput` (env `HAULMON_BENCH_ROWS`, default 10,000,000).
 //! Prints, for one generated log:
 //!   - csv alone: `csv::Reader::read_byte_record` over every record (no field parsing) — the baseline;
-//!   - replay without the MCAP recording and segments, without the recording, and with everything, in
-//!     process (analysis on one thread, the recorder on a second), as samples/s and as a ratio to the
-//!     baseline;
+//!   - replay without the MCAP recording and segments (alternating with the baseline, best of three
+//!     each, since this shared machine's speed drifts), then without the recording, and with everything
+//!     (one run each), in process (analysis on one thread, the recorder on a second), as samples/s and as
+//!     a ratio to the baseline;
 //!   - peak RSS of the `haulmon replay` binary on 1/10 of the rows and on all of them (flat memory check).
 
 use std::path::{Path, PathBuf};
@@ -153,14 +154,34 @@ fn main() {
     );
     // Warm the page cache so every reader sees the file from memory.
     let _ = csv_alone(&path);
-    let (n_csv, t_csv) = csv_alone(&path);
-    let csv_rate = n_csv as f64 / t_csv;
+    // This is a shared 2-core machine whose speed drifts between runs: the baseline and the fast replay
+    // alternate, three times each, and the best of each is compared (the ratio is the figure of merit).
+    let mut best_csv = f64::MAX;
+    let mut best_replay = f64::MAX;
+    let mut n_csv = 0;
+    let mut n_replay = 0;
+    for round in 0..3 {
+        let (n, secs) = csv_alone(&path);
+        n_csv = n;
+        best_csv = best_csv.min(secs);
+        let out = dir.path().join(format!("out_fast_{round}"));
+        let (n, secs) = replay_once(&path, &out, false, false);
+        n_replay = n;
+        best_replay = best_replay.min(secs);
+        std::fs::remove_dir_all(&out).ok();
+    }
+    let csv_rate = n_csv as f64 / best_csv;
     println!(
-        "csv alone            {:>10.0} rows/s  ({t_csv:.2} s)  baseline",
+        "csv alone                          {:>10.0} rows/s    ({best_csv:.2} s, best of 3)  baseline",
         csv_rate
     );
+    let rate = n_replay as f64 / best_replay;
+    println!(
+        "replay, recording off, segments off {:>10.0} samples/s ({best_replay:.2} s, best of 3)  {:.0} % of csv alone",
+        rate,
+        100.0 * rate / csv_rate
+    );
     for (label, recording, segments) in [
-        ("recording off, segments off", false, false),
         ("recording off, segments on ", false, true),
         ("recording on,  segments on ", true, true),
     ] {
@@ -168,7 +189,7 @@ fn main() {
         let (n, secs) = replay_once(&path, &out, recording, segments);
         let rate = n as f64 / secs;
         println!(
-            "replay, {label} {:>10.0} samples/s ({secs:.2} s)  {:.0} % of csv alone",
+            "replay, {label} {:>10.0} samples/s ({secs:.2} s, one run)  {:.0} % of csv alone",
             rate,
             100.0 * rate / csv_rate
         );
