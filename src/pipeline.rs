@@ -12,7 +12,7 @@ use crate::analyze::{Analyzers, Event};
 use crate::config::Config;
 use crate::fleet::Fleet;
 use crate::ingest::csv::{LogError, RowSchema};
-use crate::ingest::{Item, LogMerge};
+use crate::ingest::{LogMerge, Next};
 use crate::models::predictor::{merge_predictors, Predictor};
 use crate::sample::StrutSample;
 use crate::sink::alerts::{AlertRecord, AlertWriter};
@@ -205,13 +205,14 @@ pub fn replay(
     };
 
     loop {
-        let item = merge.next_item()?;
-        match item {
-            Some(Item::Accepted(s)) => {
+        // Accepted samples go straight into the batch.
+        match merge.next_into(&mut batch)? {
+            Some(Next::Accepted) => {
                 rows.read += 1;
                 rows.accepted += 1;
-                counts[s.truck as usize].count(&s);
-                batch.push(s);
+                if let Some(s) = batch.last() {
+                    counts[s.truck as usize].count(s);
+                }
                 if batch.len() == BATCH {
                     flush(&mut batch, &mut analyzers, &mut events, &mut recorder)?;
                     emit(&mut events, &mut alerts, &mut recorder)?;
@@ -220,7 +221,7 @@ pub fn replay(
                     }
                 }
             }
-            Some(Item::Rejected(r)) => {
+            Some(Next::Rejected(r)) => {
                 rows.read += 1;
                 rows.rejected += 1;
                 *rows

@@ -40,7 +40,7 @@ pub enum PositionKind {
 pub const STRUTS: [&str; 4] = ["lf", "rf", "lr", "rr"];
 
 /// One VIMS sample (about every 30 ft of travel) in SI units.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C)]
 pub struct StrutSample {
     /// UTC time, milliseconds since the Unix epoch.

@@ -140,7 +140,8 @@ impl Layout {
 pub struct Row {
     /// 1-based line number in the file.
     pub line: u64,
-    pub outcome: Result<StrutSample, RejectReason>,
+    /// Accepted (the sample is in the caller's slot) or why not.
+    pub outcome: Result<(), RejectReason>,
 }
 
 pub struct LogReader {
@@ -225,8 +226,10 @@ impl LogReader {
         lossy(&self.records.joined())
     }
 
-    /// Read and convert the next row; `None` at the end of the file.
-    pub fn next_row(&mut self) -> Result<Option<Row>, LogError> {
+    /// Read and convert the next row; `None` at the end of the file. An accepted row's sample is written
+    /// into `sample`, the slot where the caller keeps it: building it in place, rather than returning it
+    /// and copying it, spares the hot path a copy (and a stalled load) per row.
+    pub fn next_row(&mut self, sample: &mut StrutSample) -> Result<Option<Row>, LogError> {
         // A file without a usable header: its header line is itself a rejected row, then every line.
         // (The header is still the current record, so `raw()` gives it.)
         let got = std::mem::take(&mut self.reject_header)
@@ -261,11 +264,11 @@ impl LogReader {
             }));
         }
         let layout = *layout;
-        let outcome = self.convert(&layout);
+        let outcome = self.convert(&layout, sample);
         Ok(Some(Row { line, outcome }))
     }
 
-    fn convert(&mut self, l: &Layout) -> Result<StrutSample, RejectReason> {
+    fn convert(&mut self, l: &Layout, out: &mut StrutSample) -> Result<(), RejectReason> {
         let rec = &self.records;
         let s = &*self.schema;
         if self.last_numbers.len() != l.n_fields {
@@ -372,7 +375,7 @@ impl LogReader {
             }
             None => (PositionKind::None, f64::NAN, f64::NAN, f64::NAN),
         };
-        Ok(StrutSample {
+        *out = StrutSample {
             time_ms,
             service_hours_h,
             pos_a,
@@ -386,7 +389,8 @@ impl LogReader {
             load_state: load as u8,
             position_kind: position_kind as u8,
             _reserved: 0,
-        })
+        };
+        Ok(())
     }
 }
 

@@ -32,6 +32,14 @@ pub enum Item {
     Rejected(RejectedRow),
 }
 
+/// What [`LogMerge::next_into`] did with the next row.
+#[derive(Debug)]
+pub enum Next {
+    /// Its sample was appended to the batch.
+    Accepted,
+    Rejected(RejectedRow),
+}
+
 struct Pending {
     order: usize,
     path: PathBuf,
@@ -43,7 +51,11 @@ pub struct LogMerge {
     /// Files not opened yet, latest first (so the next one is `pop`ped).
     pending: Vec<Pending>,
     readers: Vec<Option<LogReader>>,
-    heads: Vec<Option<StrutSample>>,
+    /// Each open file's pending sample, valid where `has_head`.
+    heads: Vec<StrutSample>,
+    has_head: Vec<bool>,
+    /// The one-sample batch behind [`LogMerge::next_item`].
+    one: Vec<StrutSample>,
     heap: BinaryHeap<Reverse<(i64, usize)>>,
     queue: VecDeque<RejectedRow>,
     order: TruckOrder,
@@ -63,8 +75,9 @@ impl LogMerge {
             total_bytes += r.file_len();
             let mut first_ms = i64::MIN;
             if r.header_problem().is_none() {
-                while let Some(row) = r.next_row()? {
-                    if let Ok(s) = row.outcome {
+                let mut s = StrutSample::default();
+                while let Some(row) = r.next_row(&mut s)? {
+                    if row.outcome.is_ok() {
                         first_ms = s.time_ms;
                         break;
                     }
@@ -83,7 +96,9 @@ impl LogMerge {
             schema,
             pending,
             readers: (0..paths.len()).map(|_| None).collect(),
-            heads: vec![None; paths.len()],
+            heads: vec![StrutSample::default(); paths.len()],
+            has_head: vec![false; paths.len()],
+            one: Vec::with_capacity(1),
             heap: BinaryHeap::new(),
             queue: VecDeque::new(),
             order: TruckOrder::new(n_trucks),
@@ -106,9 +121,25 @@ impl LogMerge {
 
     /// The next accepted sample or rejected row; `None` when every file is done.
     pub fn next_item(&mut self) -> Result<Option<Item>, LogError> {
+        let mut one = std::mem::take(&mut self.one);
+        one.clear();
+        let next = self.next_into(&mut one);
+        let item = match next {
+            Ok(Some(Next::Accepted)) => Ok(one.pop().map(Item::Accepted)),
+            Ok(Some(Next::Rejected(r))) => Ok(Some(Item::Rejected(r))),
+            Ok(None) => Ok(None),
+            Err(e) => Err(e),
+        };
+        self.one = one;
+        item
+    }
+
+    /// The next row: an accepted sample is appended to `batch` (copied there from the file's pending slot,
+    /// once), a rejected row is returned; `None` when every file is done.
+    pub fn next_into(&mut self, batch: &mut Vec<StrutSample>) -> Result<Option<Next>, LogError> {
         loop {
             if let Some(r) = self.queue.pop_front() {
-                return Ok(Some(Item::Rejected(r)));
+                return Ok(Some(Next::Rejected(r)));
             }
             // Open every file whose first sample is due before the earliest pending head.
             let next_due = self.heap.peek().map(|Reverse((t, _))| *t);
@@ -128,12 +159,16 @@ impl LogMerge {
             let Some(&Reverse((_, idx))) = self.heap.peek() else {
                 return Ok(None);
             };
-            let sample = self.heads[idx].take().expect("heap entries have heads");
-            let item = match self.order.check(&sample) {
-                Ok(()) => Item::Accepted(sample),
+            debug_assert!(self.has_head[idx], "heap entries have heads");
+            self.has_head[idx] = false;
+            let next = match self.order.check(&self.heads[idx]) {
+                Ok(()) => {
+                    batch.push(self.heads[idx]);
+                    Next::Accepted
+                }
                 Err(reason) => {
                     let reader = self.readers[idx].as_ref().expect("open reader");
-                    Item::Rejected(RejectedRow {
+                    Next::Rejected(RejectedRow {
                         file: reader.display_name().clone(),
                         line: reader_line(reader),
                         reason,
@@ -142,7 +177,7 @@ impl LogMerge {
                 }
             };
             self.advance(idx)?;
-            return Ok(Some(item));
+            return Ok(Some(next));
         }
     }
 
@@ -154,19 +189,20 @@ impl LogMerge {
             return Ok(());
         };
         let is_top = matches!(self.heap.peek(), Some(Reverse((_, top))) if *top == idx)
-            && self.heads[idx].is_none();
-        while let Some(row) = reader.next_row()? {
+            && !self.has_head[idx];
+        let head = &mut self.heads[idx];
+        while let Some(row) = reader.next_row(head)? {
             match row.outcome {
-                Ok(sample) => {
+                Ok(()) => {
                     reader.current_line = row.line;
                     if is_top {
                         if let Some(mut top) = self.heap.peek_mut() {
-                            *top = Reverse((sample.time_ms, idx));
+                            *top = Reverse((head.time_ms, idx));
                         }
                     } else {
-                        self.heap.push(Reverse((sample.time_ms, idx)));
+                        self.heap.push(Reverse((head.time_ms, idx)));
                     }
-                    self.heads[idx] = Some(sample);
+                    self.has_head[idx] = true;
                     return Ok(());
                 }
                 Err(reason) => self.queue.push_back(RejectedRow {

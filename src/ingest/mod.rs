@@ -7,5 +7,5 @@ pub mod records;
 pub mod reject;
 pub mod timestamp;
 
-pub use merge::{Item, LogMerge, RejectedRow};
+pub use merge::{Item, LogMerge, Next, RejectedRow};
 pub use reject::RejectReason;
