@@ -69,7 +69,7 @@ pub struct Records<R> {
     /// Bytes of the source before `buf[0]`.
     offset: u64,
     /// Line number of `buf[pos]`.
-    line: u64,
+    next_line: u64,
     started: bool,
     delimiter: u8,
     core: csv_core::Reader,
@@ -92,7 +92,7 @@ impl<R: Read> Records<R> {
             len: 0,
             eof: false,
             offset: 0,
-            line: 1,
+            next_line: 1,
             started: false,
             delimiter,
             core: csv_core::ReaderBuilder::new().delimiter(delimiter).build(),
@@ -178,7 +178,7 @@ impl<R: Read> Records<R> {
         loop {
             while self.pos < self.len && matches!(self.buf[self.pos], b'\n' | b'\r') {
                 if self.buf[self.pos] == b'\n' {
-                    self.line += 1;
+                    self.next_line += 1;
                 }
                 self.pos += 1;
             }
@@ -189,7 +189,7 @@ impl<R: Read> Records<R> {
                 return Ok(false);
             }
         }
-        self.record_line = self.line;
+        self.record_line = self.next_line;
         loop {
             match self.split_in_place() {
                 Scan::Record => return Ok(true),
@@ -252,7 +252,7 @@ impl<R: Read> Records<R> {
         }
         self.fields.push((field_start, stop));
         if self.buf[stop] == b'\n' {
-            self.line += 1;
+            self.next_line += 1;
         }
         self.pos = stop + 1;
         self.backing = Backing::Buffer;
@@ -287,7 +287,7 @@ impl<R: Read> Records<R> {
                 &mut self.unquoted[nout..],
                 &mut self.unquoted_ends[nends..],
             );
-            self.line += input[..nin].iter().filter(|&&b| b == b'\n').count() as u64;
+            self.next_line += input[..nin].iter().filter(|&&b| b == b'\n').count() as u64;
             self.pos += nin;
             nout += o;
             nends += e;

@@ -1,0 +1,69 @@
+//! What the benches share: the generated log they read.
+
+use std::path::{Path, PathBuf};
+
+use haulmon::config::Config;
+use haulmon::gen_log::{generate, GenSpec, Schedule};
+
+/// Rows wanted (env `HAULMON_BENCH_ROWS`, else `default`) and a scratch folder under
+/// `HAULMON_BENCH_DIR` (default `target`), removed when dropped.
+pub fn rows_and_dir(default: u64) -> (u64, tempfile::TempDir) {
+    let rows = std::env::var("HAULMON_BENCH_ROWS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default);
+    let dir = tempfile::tempdir_in(
+        std::env::var("HAULMON_BENCH_DIR").unwrap_or_else(|_| "target".into()),
+    )
+    .expect("temp dir");
+    (rows, dir)
+}
+
+/// A generated log of about `rows_wanted` rows in one file, time-ordered per truck (15 trucks), so that
+/// every reader sees exactly the same bytes; returns its path and row count.
+pub fn make_log(dir: &Path, rows_wanted: u64) -> (PathBuf, u64) {
+    // One truck file per ~800k rows/day: 15 trucks, as many 24 h days as needed, one file per truck.
+    let per_truck_day = 54_000.0; // rows per truck per 24 h with the generator's speeds
+    let trucks = 15u64;
+    let days = ((rows_wanted as f64 / (trucks as f64 * per_truck_day)).ceil() as u32).max(1);
+    let config = Config::default();
+    let ids: Vec<String> = config.fleet.keys().take(trucks as usize).cloned().collect();
+    let imbalanced = vec![ids[2].clone(), ids[7].clone()];
+    let schedule = Schedule {
+        start: (2019, 7, 1),
+        days,
+        hours_per_day: 24.0,
+    };
+    let spec =
+        GenSpec::for_fleet(&config, &ids, &imbalanced, schedule, 42, 0.0, false).expect("spec");
+    let (files, _) = generate(&spec, &dir.join("parts")).expect("generate");
+    // Concatenate into one time-ordered-per-truck file so both readers see exactly the same bytes.
+    let path = dir.join(format!("bench_{rows_wanted}.csv"));
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut rows = 0u64;
+    let mut header_done = false;
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        for (i, line) in text.lines().enumerate() {
+            if i == 0 {
+                if header_done {
+                    continue;
+                }
+                header_done = true;
+            } else {
+                rows += 1;
+                if rows > rows_wanted {
+                    break;
+                }
+            }
+            use std::io::Write;
+            writeln!(out, "{line}").unwrap();
+        }
+        if rows > rows_wanted {
+            rows = rows_wanted;
+            break;
+        }
+    }
+    std::fs::remove_dir_all(dir.join("parts")).ok();
+    (path, rows)
+}
