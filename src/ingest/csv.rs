@@ -447,9 +447,44 @@ fn number_value(rec: &Records<File>, last: &mut [LastNumber], i: usize) -> Optio
     if slot.len == len && slot.bytes == bytes {
         return Some(slot.value);
     }
-    let value = parse_number(rec.field(i))?;
+    let value = one_decimal(word, len).or_else(|| parse_number(rec.field(i)))?;
     *slot = LastNumber { bytes, len, value };
     Some(value)
+}
+
+/// `d.d` to `dddddd.d` (one to six integer digits, one decimal: how VIMS exports pressures, speeds,
+/// payloads, service hours and grid positions), from the eight bytes at the field's start (`len` of them are
+/// the field). Without a loop whose exit depends on the number of digits, a branch the processor keeps
+/// mispredicting when values cross a power of ten, as strut pressures do around 10,000 kPa: the integer
+/// digits are moved to the top of a word, padded with '0's, checked and combined eight at a time with
+/// three multiplications (the method of Lemire's fast_float). The integer is exact and so is 10, so the
+/// one division rounds correctly: the same f64 as `str::parse`. `None` for any other shape.
+#[inline]
+fn one_decimal(word: u64, len: usize) -> Option<f64> {
+    const ASCII_ZEROS: u64 = 0x3030_3030_3030_3030;
+    if !(3..=8).contains(&len) {
+        return None;
+    }
+    let point = (word >> (8 * (len - 2))) as u8;
+    let frac = ((word >> (8 * (len - 1))) as u8).wrapping_sub(b'0');
+    if point != b'.' || frac > 9 {
+        return None;
+    }
+    let n = len - 2;
+    let eight = (word << (8 * (8 - n))) | (ASCII_ZEROS >> (8 * n));
+    let all_digits = (eight & 0xF0F0_F0F0_F0F0_F0F0)
+        | (((eight.wrapping_add(0x0606_0606_0606_0606)) & 0xF0F0_F0F0_F0F0_F0F0) >> 4)
+        == 0x3333_3333_3333_3333;
+    if !all_digits {
+        return None;
+    }
+    let mut v = eight.wrapping_sub(ASCII_ZEROS);
+    v = v.wrapping_mul(10).wrapping_add(v >> 8);
+    v = ((v & 0x0000_00FF_0000_00FF)
+        .wrapping_mul(0x000F_4240_0000_0064)
+        .wrapping_add(((v >> 16) & 0x0000_00FF_0000_00FF).wrapping_mul(0x0000_2710_0000_0001)))
+        >> 32;
+    Some((v * 10 + frac as u64) as i64 as f64 / 10.0)
 }
 
 /// A field's finite value, if it has one. Unpadded plain decimals, nearly every field, are finished
@@ -561,7 +596,53 @@ fn parse_gear_general(field: &[u8]) -> Result<i8, RejectReason> {
 
 #[cfg(test)]
 mod tests {
-    use super::fast_decimal;
+    use super::{fast_decimal, one_decimal};
+
+    /// The field's first eight bytes as `one_decimal` gets them, with junk after the field.
+    fn word(field: &str) -> (u64, usize) {
+        let mut b = *b"\xAA,9.9,\xFF\xFF\xFF\xFF\xFF\xFF\xFF\xFF";
+        b[..field.len()].copy_from_slice(field.as_bytes());
+        (u64::from_le_bytes(b[..8].try_into().unwrap()), field.len())
+    }
+
+    #[test]
+    fn one_decimal_agrees_with_the_standard_parser_and_refuses_other_shapes() {
+        let mut x: u64 = 99;
+        for i in 0..200_000u64 {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let int = (x >> 20) % 10u64.pow(1 + (i % 6) as u32);
+            let s = format!("{int}.{}", (x >> 8) % 10);
+            let (w, len) = word(&s);
+            assert_eq!(one_decimal(w, len), Some(s.parse::<f64>().unwrap()), "{s}");
+        }
+        for s in ["0.0", "9.9", "999999.9", "000012.5"] {
+            let (w, len) = word(s);
+            assert_eq!(one_decimal(w, len), Some(s.parse::<f64>().unwrap()), "{s}");
+        }
+        // Left to the general parser (which `fast_decimal` and `str::parse` then judge).
+        for s in [
+            "12",
+            "1.25",
+            "-7.5",
+            "+7.5",
+            ".5",
+            "5.",
+            "1e5.0",
+            "12a4.5",
+            "1.2.3",
+            " 12.5",
+            "12.5 ",
+            "1234567.8",
+            "nan",
+            "",
+            "1.",
+        ] {
+            let (w, len) = if s.len() <= 8 { word(s) } else { (0, s.len()) };
+            assert_eq!(one_decimal(w, len), None, "{s:?}");
+        }
+    }
 
     #[test]
     fn fast_decimal_agrees_with_the_standard_parser() {
