@@ -23,6 +23,10 @@ pub struct TimestampParser {
     cached: Option<(i64, i64)>,
     /// The last date text (`YYYY-MM-DD`) and its day number: consecutive rows share the date.
     last_date: Option<([u8; 10], i64)>,
+    /// The text up to the minute (`YYYY-MM-DD HH:MM`) of the last zone-converted timestamp and the UTC
+    /// milliseconds at that minute's start, set only within an hour of constant offset (`cached`).
+    /// Rows come every couple of seconds, so most share their minute with the row before.
+    last_minute: Option<([u8; 16], i64)>,
 }
 
 impl TimestampParser {
@@ -31,12 +35,20 @@ impl TimestampParser {
             tz,
             cached: None,
             last_date: None,
+            last_minute: None,
         }
     }
 
     /// Parse a timestamp field into UTC milliseconds since the epoch.
     pub fn parse_ms(&mut self, s: &[u8]) -> Result<i64, TimestampError> {
         let s = trim(s);
+        if let (Some((prefix, minute_utc_ms)), Some(head)) = (&self.last_minute, s.get(..16)) {
+            if head == prefix {
+                if let Some(ms) = seconds_and_millis(&s[16..]) {
+                    return Ok(minute_utc_ms + ms);
+                }
+            }
+        }
         let civil = parse_civil(s, &mut self.last_date)?;
         let local_ms = civil.local_ms;
         if let Some(offset_s) = civil.explicit_offset_s {
@@ -46,6 +58,12 @@ impl TimestampParser {
         let bucket = local_s.div_euclid(3600);
         if let Some((b, off)) = self.cached {
             if b == bucket {
+                // The whole hour has this offset, so the whole minute does.
+                let minute_local_ms = local_ms - local_ms.rem_euclid(60_000);
+                self.last_minute = s
+                    .get(..16)
+                    .and_then(|h| h.try_into().ok())
+                    .map(|h| (h, minute_local_ms - off * 1000));
                 return Ok(local_ms - off * 1000);
             }
         }
@@ -69,6 +87,35 @@ impl TimestampParser {
             AmbiguousOffset::Fold { before, .. } => Ok(before.seconds() as i64),
             AmbiguousOffset::Gap { .. } => Err(TimestampError::Nonexistent),
         }
+    }
+}
+
+/// `:SS` or `:SS.f…` and nothing after it (an explicit offset takes the full parser): milliseconds into the
+/// minute, with the same digits rule as [`parse_civil`] (digits past the third are ignored).
+fn seconds_and_millis(rest: &[u8]) -> Option<i64> {
+    let [b':', s1, s2, tail @ ..] = rest else {
+        return None;
+    };
+    let (s1, s2) = (s1.wrapping_sub(b'0'), s2.wrapping_sub(b'0'));
+    if s1 > 5 || s2 > 9 {
+        return None;
+    }
+    let mut ms = (s1 as i64 * 10 + s2 as i64) * 1000;
+    match tail {
+        [] => Some(ms),
+        [b'.', frac @ ..] if !frac.is_empty() => {
+            let mut scale = 100;
+            for &b in frac {
+                let d = b.wrapping_sub(b'0');
+                if d > 9 {
+                    return None;
+                }
+                ms += d as i64 * scale;
+                scale /= 10;
+            }
+            Some(ms)
+        }
+        _ => None,
     }
 }
 
@@ -279,6 +326,31 @@ mod tests {
             p.parse_ms(b"2019-11-03 01:30:00").unwrap(),
             p.parse_ms(b"2019-11-03T07:30:00Z").unwrap()
         );
+    }
+
+    #[test]
+    fn the_minute_cache_gives_what_a_fresh_parser_gives() {
+        // A day across the autumn fold, every 7.3 s, with some forms the fast path must refuse.
+        let mut cached = parser("America/Denver");
+        for i in 0..12_000 {
+            let ms = i * 7_300;
+            let (h, m, sec, milli) = (ms / 3_600_000, ms / 60_000 % 60, ms / 1000 % 60, ms % 1000);
+            let mut texts = vec![
+                format!("2019-11-03 {h:02}:{m:02}:{sec:02}.{milli:03}"),
+                format!("2019-11-03 {h:02}:{m:02}:{sec:02}"),
+                format!("2019-11-03T{h:02}:{m:02}:{sec:02}.{milli:03}1"),
+            ];
+            if i % 5 == 0 {
+                texts.push(format!("2019-11-03 {h:02}:{m:02}:{sec:02}Z"));
+                texts.push(format!("2019-11-03 {h:02}:{m:02}:{sec:02}+02:00"));
+                texts.push(format!("2019-11-03 {h:02}:{m:02}:{sec:02}."));
+                texts.push(format!("2019-11-03 {h:02}:{m:02}:6{sec}"));
+            }
+            for t in texts {
+                let want = parser("America/Denver").parse_ms(t.as_bytes());
+                assert_eq!(cached.parse_ms(t.as_bytes()), want, "{t}");
+            }
+        }
     }
 
     #[test]
