@@ -127,15 +127,13 @@ impl RoughRoadAnalyzer {
                 for k in 0..4 {
                     let dynamic = (s.strut_kpa[k] as f64 - b.mean_kpa[k]) as f32;
                     d.dynamic_kpa[k] = dynamic;
-                    if dynamic.abs() > peak.abs() {
-                        peak = dynamic;
-                        peak_strut = k as u8;
-                    }
+                    // Selects, not branches: which strut swings most is as good as random.
+                    let larger = dynamic.abs() > peak.abs();
+                    peak = if larger { dynamic } else { peak };
+                    peak_strut = if larger { k as u8 } else { peak_strut };
                 }
                 st.stats.judged_samples += 1;
-                if (peak as f64).abs() <= self.smooth_kpa {
-                    st.stats.smooth_samples += 1;
-                }
+                st.stats.smooth_samples += ((peak as f64).abs() <= self.smooth_kpa) as u64;
                 if (peak as f64).abs() > st.stats.max_dynamic_kpa.abs() {
                     st.stats.max_dynamic_kpa = peak as f64;
                 }
