@@ -180,7 +180,7 @@ pub fn replay(
         crate::analyze::event::sort_chronologically(events);
         for e in events.drain(..) {
             let rec = AlertRecord::from_event(&e, &fleet, &config.site_id);
-            *alerts_by_kind.entry(rec.kind.to_string()).or_default() += 1;
+            crate::sink::alerts::count_kind(&mut alerts_by_kind, rec.kind);
             alerts.write(&rec).map_err(out_err(&alerts_path))?;
             if let Some(r) = recorder {
                 r.write_alert(&rec, e.start_ms)

@@ -289,7 +289,7 @@ impl State {
         crate::analyze::event::sort_chronologically(&mut self.events);
         for e in std::mem::take(&mut self.events) {
             let rec = AlertRecord::from_event(&e, &self.fleet, &self.config.site_id);
-            *self.alerts_by_kind.entry(rec.kind.to_string()).or_default() += 1;
+            crate::sink::alerts::count_kind(&mut self.alerts_by_kind, rec.kind);
             if self.alert_ids.contains(&rec.id) {
                 self.metrics.alerts_deduplicated.fetch_add(1, Relaxed);
                 continue;

@@ -50,6 +50,17 @@ pub struct AlertRecord {
     pub predictor_rmse_kpa: Option<f64>,
 }
 
+/// Count one alert of `kind` (the summary's `alerts_by_kind`); a kind's key is allocated once, not per
+/// alert.
+pub fn count_kind(by_kind: &mut std::collections::BTreeMap<String, u64>, kind: &str) {
+    match by_kind.get_mut(kind) {
+        Some(n) => *n += 1,
+        None => {
+            by_kind.insert(kind.to_string(), 1);
+        }
+    }
+}
+
 /// Round to a fixed number of decimals so outputs do not carry f32 noise digits.
 pub fn round(v: f64, decimals: i32) -> f64 {
     let f = 10f64.powi(decimals);
