@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::check::SampleLimits;
-use super::records::Records;
+use super::records::{Fields, Records};
 use super::reject::RejectReason;
 use super::timestamp::{trim, TimestampError, TimestampParser};
 use crate::config::Config;
@@ -269,14 +269,14 @@ impl LogReader {
     }
 
     fn convert(&mut self, l: &Layout, out: &mut StrutSample) -> Result<(), RejectReason> {
-        let rec = &self.records;
+        let rec = self.records.fields();
         let s = &*self.schema;
         if self.last_numbers.len() != l.n_fields {
             self.last_numbers = vec![LastNumber::NONE; l.n_fields];
         }
         let last = &mut self.last_numbers[..];
         if let Some(i) = l.site {
-            let site = trim(rec.field(i));
+            let site = trim(rec.get(i));
             if !site.is_empty() && site != s.site_id.as_bytes() {
                 return Err(RejectReason::SiteMismatch {
                     found: lossy(site),
@@ -284,12 +284,12 @@ impl LogReader {
                 });
             }
         }
-        let ts_field = rec.field(l.timestamp);
+        let ts_field = rec.get(l.timestamp);
         let time_ms = self.timestamps.parse_ms(ts_field).map_err(|e| match e {
             TimestampError::Malformed => RejectReason::BadTimestamp(lossy(ts_field)),
             TimestampError::Nonexistent => RejectReason::NonexistentLocalTime(lossy(ts_field)),
         })?;
-        let equipment = trim(rec.field(l.equipment));
+        let equipment = trim(rec.get(l.equipment));
         if equipment.is_empty() {
             return Err(RejectReason::EmptyField {
                 column: "equipment",
@@ -306,7 +306,7 @@ impl LogReader {
                 idx
             }
         };
-        let status = trim(rec.field(l.payload_status));
+        let status = trim(rec.get(l.payload_status));
         let load = if s
             .loaded_values
             .iter()
@@ -346,12 +346,12 @@ impl LogReader {
             None => f64::NAN,
         };
         let gear = match l.gear {
-            Some(i) => parse_gear(rec.field(i))?,
+            Some(i) => parse_gear(rec.get(i))?,
             None => 0,
         };
         let (position_kind, pos_a, pos_b, pos_c) = match l.position {
             Some((kind, a, b, c)) => {
-                let (fa, fb) = (trim(rec.field(a)), trim(rec.field(b)));
+                let (fa, fb) = (trim(rec.get(a)), trim(rec.get(b)));
                 if fa.is_empty() && fb.is_empty() {
                     (PositionKind::None, f64::NAN, f64::NAN, f64::NAN)
                 } else {
@@ -365,9 +365,7 @@ impl LogReader {
                         s.limits.geodetic(va, vb)?;
                     }
                     let vc = match c {
-                        Some(ci) if !trim(rec.field(ci)).is_empty() => {
-                            number_at(rec, last, ci, "z")?
-                        }
+                        Some(ci) if !trim(rec.get(ci)).is_empty() => number_at(rec, last, ci, "z")?,
                         _ => f64::NAN,
                     };
                     (kind, va, vb, vc)
@@ -421,7 +419,7 @@ impl LastNumber {
 /// reuse is exact.
 #[inline]
 fn number_at(
-    rec: &Records<File>,
+    rec: Fields<'_>,
     last: &mut [LastNumber],
     i: usize,
     column: &'static str,
@@ -429,14 +427,14 @@ fn number_at(
     // The value travels in a register; the reason is only built, out of line, for a bad field.
     match number_value(rec, last, i) {
         Some(v) => Ok(v),
-        None => Err(not_a_number(rec.field(i), column)),
+        None => Err(not_a_number(rec.get(i), column)),
     }
 }
 
 #[inline]
-fn number_value(rec: &Records<File>, last: &mut [LastNumber], i: usize) -> Option<f64> {
-    let Some((word, len)) = rec.field_word(i).filter(|&(_, len)| len <= 8) else {
-        return parse_number(rec.field(i));
+fn number_value(rec: Fields<'_>, last: &mut [LastNumber], i: usize) -> Option<f64> {
+    let Some((word, len)) = rec.word(i).filter(|&(_, len)| len <= 8) else {
+        return parse_number(rec.get(i));
     };
     let bytes = if len == 8 {
         word
@@ -447,7 +445,7 @@ fn number_value(rec: &Records<File>, last: &mut [LastNumber], i: usize) -> Optio
     if slot.len == len && slot.bytes == bytes {
         return Some(slot.value);
     }
-    let value = one_decimal(word, len).or_else(|| parse_number(rec.field(i)))?;
+    let value = one_decimal(word, len).or_else(|| parse_number(rec.get(i)))?;
     *slot = LastNumber { bytes, len, value };
     Some(value)
 }

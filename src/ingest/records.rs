@@ -50,6 +50,32 @@ fn masks16(chunk: &[u8; 16], delimiter: u8) -> (u32, u32) {
     (delims, stops)
 }
 
+/// A record's fields: where they live and their (start, end) spans there.
+#[derive(Clone, Copy)]
+pub struct Fields<'a> {
+    bytes: &'a [u8],
+    spans: &'a [(usize, usize)],
+}
+
+impl<'a> Fields<'a> {
+    /// Field `i` (panics if `i` is not a field, like slice indexing).
+    #[inline]
+    pub fn get(&self, i: usize) -> &'a [u8] {
+        let (s, e) = self.spans[i];
+        &self.bytes[s..e]
+    }
+
+    /// Field `i` as its length and the eight bytes starting at its first byte (bytes past the field's end
+    /// are whatever follows it), for word-at-a-time number parsing; `None` where eight bytes are not there.
+    #[inline]
+    pub fn word(&self, i: usize) -> Option<(u64, usize)> {
+        let (s, e) = self.spans[i];
+        let bytes = self.bytes.get(s..s + 8)?;
+        let word = u64::from_le_bytes(bytes.try_into().ok()?);
+        Some((word, e - s))
+    }
+}
+
 /// Where the current record's fields live.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Backing {
@@ -121,14 +147,13 @@ impl<R: Read> Records<R> {
         &self.backing_bytes()[s..e]
     }
 
-    /// Field `i` as its length and the eight bytes starting at its first byte (bytes past the field's end
-    /// are whatever follows it), for word-at-a-time number parsing; `None` where eight bytes are not there.
+    /// The current record's fields, resolved once for a row's many field reads.
     #[inline]
-    pub fn field_word(&self, i: usize) -> Option<(u64, usize)> {
-        let (s, e) = self.fields[i];
-        let bytes = self.backing_bytes().get(s..s + 8)?;
-        let word = u64::from_le_bytes(bytes.try_into().ok()?);
-        Some((word, e - s))
+    pub fn fields(&self) -> Fields<'_> {
+        Fields {
+            bytes: self.backing_bytes(),
+            spans: &self.fields,
+        }
     }
 
     fn backing_bytes(&self) -> &[u8] {
