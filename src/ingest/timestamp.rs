@@ -91,7 +91,7 @@ impl TimestampParser {
 }
 
 /// `:SS` or `:SS.f…` and nothing after it (an explicit offset takes the full parser): milliseconds into the
-/// minute, with the same digits rule as [`parse_civil`] (digits past the third are ignored).
+/// minute, with [`parse_civil`]'s fraction rule ([`fraction_ms`]).
 fn seconds_and_millis(rest: &[u8]) -> Option<i64> {
     let [b':', s1, s2, tail @ ..] = rest else {
         return None;
@@ -100,23 +100,29 @@ fn seconds_and_millis(rest: &[u8]) -> Option<i64> {
     if s1 > 5 || s2 > 9 {
         return None;
     }
-    let mut ms = (s1 as i64 * 10 + s2 as i64) * 1000;
+    let ms = (s1 as i64 * 10 + s2 as i64) * 1000;
     match tail {
         [] => Some(ms),
-        [b'.', frac @ ..] if !frac.is_empty() => {
-            let mut scale = 100;
-            for &b in frac {
-                let d = b.wrapping_sub(b'0');
-                if d > 9 {
-                    return None;
-                }
-                ms += d as i64 * scale;
-                scale /= 10;
-            }
-            Some(ms)
-        }
+        [b'.', frac @ ..] => match fraction_ms(frac) {
+            (f, digits) if digits > 0 && digits == frac.len() => Some(ms + f),
+            _ => None,
+        },
         _ => None,
     }
+}
+
+/// The leading digits of a fraction of a second as milliseconds (digits past the third are read and
+/// ignored), and how many digits there were.
+fn fraction_ms(frac: &[u8]) -> (i64, usize) {
+    let mut ms = 0;
+    let mut scale = 100;
+    let mut digits = 0;
+    for &b in frac.iter().take_while(|b| b.is_ascii_digit()) {
+        ms += (b - b'0') as i64 * scale;
+        scale /= 10;
+        digits += 1;
+    }
+    (ms, digits)
 }
 
 struct Civil {
@@ -188,17 +194,12 @@ fn parse_civil(s: &[u8], last_date: &mut Option<([u8; 10], i64)>) -> Result<Civi
     let mut i = 19;
     let mut millis = 0i64;
     if s.get(i) == Some(&b'.') {
-        i += 1;
-        let start = i;
-        let mut scale = 100;
-        while let Some(b) = s.get(i).filter(|b| b.is_ascii_digit()) {
-            millis += (b - b'0') as i64 * scale;
-            scale /= 10;
-            i += 1;
-        }
-        if i == start {
+        let (ms, digits) = fraction_ms(&s[i + 1..]);
+        if digits == 0 {
             return Err(TimestampError::Malformed);
         }
+        millis = ms;
+        i += 1 + digits;
     }
     let explicit_offset_s = match s.get(i) {
         None => None,
