@@ -56,40 +56,38 @@ pub struct RoughRoadAnalyzer {
 /// replaces a division and an `exp` per sample, with the very same value.
 struct AlphaTable {
     tau_ms: f64,
-    /// Index: dt in ms; NaN until computed.
+    /// Index: dt in ms; 0.0 until computed. Zeroed memory is mapped lazily, so only the pages of the `dt`
+    /// values that occur are ever touched. (The one weight that is itself 0, at dt = 0, is just recomputed.)
     by_ms: Vec<f64>,
 }
 
 impl AlphaTable {
-    /// dt up to a minute is tabled (480 KiB, touched only where used); longer gaps are computed.
+    /// dt up to a minute is tabled (480 KiB of address space); longer gaps are computed.
     const MAX_MS: usize = 60_000;
 
     fn new(tau_ms: f64) -> AlphaTable {
         AlphaTable {
             tau_ms,
-            by_ms: Vec::new(),
+            by_ms: vec![0.0; Self::MAX_MS],
         }
     }
 
-    fn compute(&self, dt_ms: i64) -> f64 {
-        1.0 - (-(dt_ms as f64) / self.tau_ms).exp()
+    fn compute(tau_ms: f64, dt_ms: i64) -> f64 {
+        1.0 - (-(dt_ms as f64) / tau_ms).exp()
     }
 
     #[inline]
     fn alpha(&mut self, dt_ms: i64) -> f64 {
-        let Some(slot) = usize::try_from(dt_ms).ok().filter(|&i| i < Self::MAX_MS) else {
-            return self.compute(dt_ms);
+        let Some(slot) = usize::try_from(dt_ms)
+            .ok()
+            .and_then(|i| self.by_ms.get_mut(i))
+        else {
+            return Self::compute(self.tau_ms, dt_ms);
         };
-        if self.by_ms.is_empty() {
-            self.by_ms = vec![f64::NAN; Self::MAX_MS];
+        if *slot == 0.0 {
+            *slot = Self::compute(self.tau_ms, dt_ms);
         }
-        let cached = self.by_ms[slot];
-        if !cached.is_nan() {
-            return cached;
-        }
-        let a = self.compute(dt_ms);
-        self.by_ms[slot] = a;
-        a
+        *slot
     }
 }
 
