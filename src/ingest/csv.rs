@@ -185,6 +185,8 @@ impl LogReader {
                 Err(e) => (Err(e), true),
             }
         };
+        // One slot per column; rows with another field count are rejected before conversion.
+        let last_numbers = vec![LastNumber::NONE; layout.as_ref().map_or(0, |l| l.n_fields)];
         Ok(LogReader {
             path: path.to_path_buf(),
             display,
@@ -194,7 +196,7 @@ impl LogReader {
             file_len,
             timestamps: TimestampParser::new(schema.tz.clone()),
             last_equipment: None,
-            last_numbers: Vec::new(),
+            last_numbers,
             schema,
             current_line: 0,
         })
@@ -271,9 +273,6 @@ impl LogReader {
     fn convert(&mut self, l: &Layout, out: &mut StrutSample) -> Result<(), RejectReason> {
         let rec = self.records.fields();
         let s = &*self.schema;
-        if self.last_numbers.len() != l.n_fields {
-            self.last_numbers = vec![LastNumber::NONE; l.n_fields];
-        }
         let last = &mut self.last_numbers[..];
         if let Some(i) = l.site {
             let site = trim(rec.get(i));
