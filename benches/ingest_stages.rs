@@ -21,7 +21,6 @@ use haulmon::fleet::Fleet;
 use haulmon::ingest::csv::{LogReader, RowSchema};
 use haulmon::ingest::records::Records;
 use haulmon::ingest::{Item, LogMerge};
-use haulmon::pipeline::{replay, ReplayOptions};
 use haulmon::sample::StrutSample;
 
 mod common;
@@ -109,16 +108,7 @@ fn main() {
     });
     let whole = best_ns(ROUNDS, || {
         let out = dir.path().join("out");
-        let o = replay(
-            &config,
-            &[path.to_path_buf()],
-            &ReplayOptions {
-                out_dir: out.clone(),
-                progress: false,
-                predictors: Vec::new(),
-            },
-        )
-        .expect("replay");
+        let o = common::replay_file(&config, path, &out);
         std::fs::remove_dir_all(&out).ok();
         o.summary.rows.read
     });

@@ -14,7 +14,6 @@ use std::process::Command;
 use std::time::Instant;
 
 use haulmon::config::Config;
-use haulmon::pipeline::{replay, ReplayOptions};
 
 mod common;
 use common::make_log;
@@ -40,16 +39,7 @@ fn replay_once(path: &Path, out: &Path, recording: bool, segments: bool) -> (u64
     config.recording.enabled = recording;
     config.segments.enabled = segments;
     let t = Instant::now();
-    let o = replay(
-        &config,
-        &[path.to_path_buf()],
-        &ReplayOptions {
-            out_dir: out.to_path_buf(),
-            progress: false,
-            predictors: Vec::new(),
-        },
-    )
-    .expect("replay");
+    let o = common::replay_file(&config, path, out);
     (o.summary.rows.accepted, t.elapsed().as_secs_f64())
 }
 

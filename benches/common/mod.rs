@@ -4,6 +4,21 @@ use std::path::{Path, PathBuf};
 
 use haulmon::config::Config;
 use haulmon::gen_log::{generate, GenSpec, Schedule};
+use haulmon::pipeline::{replay, ReplayOptions, ReplayOutputs};
+
+/// `haulmon replay` of one log in process, without a progress bar or fitted predictors.
+pub fn replay_file(config: &Config, path: &Path, out: &Path) -> ReplayOutputs {
+    replay(
+        config,
+        &[path.to_path_buf()],
+        &ReplayOptions {
+            out_dir: out.to_path_buf(),
+            progress: false,
+            predictors: Vec::new(),
+        },
+    )
+    .expect("replay")
+}
 
 /// Rows wanted (env `HAULMON_BENCH_ROWS`, else `default`) and a scratch folder under
 /// `HAULMON_BENCH_DIR` (default `target`), removed when dropped.
