@@ -15,13 +15,13 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use haulmon::analyze::Analyzers;
-use haulmon::config::Config;
-use haulmon::fleet::Fleet;
-use haulmon::ingest::csv::{LogReader, RowSchema};
-use haulmon::ingest::records::Records;
-use haulmon::ingest::{Item, LogMerge};
-use haulmon::sample::StrutSample;
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::StrutSample;
+use haulmon_engine::analyze::Analyzers;
+use haulmon_ingest::csv::{LogReader, RowSchema};
+use haulmon_ingest::records::Records;
+use haulmon_ingest::{Item, LogMerge};
 
 mod common;
 

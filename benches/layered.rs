@@ -4,12 +4,15 @@
 
 use std::time::Instant;
 
-use haulmon::config::Config;
-use haulmon::models::layered::{Bottom, CircularLoad, Solver};
+use haulmon_core::config::Config;
+use haulmon_models::layered::{Bottom, CircularLoad, Solver};
 
 fn main() {
     let c = Config::default();
-    let system = haulmon::road::layered_system(&c.road_sections["seed"], Bottom::HalfSpace);
+    let system = haulmon_models::pavement::layered_system(
+        &c.road_sections["seed"].layers,
+        Bottom::HalfSpace,
+    );
     let a = 0.631;
     let reps = 20;
     let t = Instant::now();

@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use haulmon::config::Config;
-use haulmon::gen_log::{generate, GenSpec, Schedule};
+use haulmon_core::config::Config;
+use haulmon_synth::gen_log::{generate, GenSpec, Schedule};
 
 const BIN: &str = env!("CARGO_BIN_EXE_haulmon");
 

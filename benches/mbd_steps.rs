@@ -4,9 +4,9 @@
 
 use std::time::Instant;
 
-use haulmon::config::Config;
-use haulmon::models::mbd::trucks::{build, run, Loading, RunSpec, TruckKind};
-use haulmon::models::road_profile::{generate, ProfileSpec, RoadClass};
+use haulmon_core::config::Config;
+use haulmon_models::mbd::trucks::{build, run, Loading, RunSpec, TruckKind};
+use haulmon_models::road_profile::{generate, ProfileSpec, RoadClass};
 
 fn bare_matvec_steps_per_s(n: usize) -> f64 {
     let a: Vec<f64> = (0..n * n).map(|i| (i % 7) as f64 * 1e-3).collect();

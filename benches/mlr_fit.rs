@@ -6,8 +6,8 @@
 
 use std::time::Instant;
 
-use haulmon::gen_log::Rng;
-use haulmon::models::regression::{backward_eliminate, fit, full_factorial, Data};
+use haulmon_models::regression::{backward_eliminate, fit, full_factorial, Data};
+use haulmon_models::rng::Rng;
 
 fn main() {
     let n: usize = std::env::var("HAULMON_BENCH_FIT_ROWS")

@@ -13,7 +13,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use haulmon::config::Config;
+use haulmon_core::config::Config;
 
 mod common;
 use common::make_log;

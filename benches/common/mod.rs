@@ -2,9 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use haulmon::config::Config;
-use haulmon::gen_log::{generate, GenSpec, Schedule};
-use haulmon::pipeline::{replay, ReplayOptions, ReplayOutputs};
+use haulmon_core::config::Config;
+use haulmon_engine::pipeline::{replay, ReplayOptions, ReplayOutputs};
+use haulmon_synth::gen_log::{generate, GenSpec, Schedule};
 
 /// `haulmon replay` of one log in process, without a progress bar or fitted predictors.
 pub fn replay_file(config: &Config, path: &Path, out: &Path) -> ReplayOutputs {

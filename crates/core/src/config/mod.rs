@@ -1,0 +1,926 @@
+//! Typed configuration: a TOML file merged over nothing — every key has its default in the compiled-in
+//! `config/default.toml`, and a user file replaces whole values key by key.
+//!
+//! Unknown keys are errors (`deny_unknown_fields`), and [`Config::validate`] checks the values, so a typo or
+//! an impossible number is reported with the key's dotted path before any data is read.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use haulmon_models::mbd::response::Response;
+use serde::{Deserialize, Serialize};
+
+pub use haulmon_models::truck::TruckModel;
+
+/// The default configuration, as shipped in `config/default.toml`.
+pub const DEFAULT_TOML: &str = include_str!("../../../../config/default.toml");
+
+/// A configuration problem, naming the file (or "built-in default") and the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("config {origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("config {origin}: key `{key}`: {message}")]
+    Invalid {
+        origin: String,
+        key: String,
+        message: String,
+    },
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Site code written on every record.
+    pub site_id: String,
+    /// IANA time zone of local timestamps in the logs.
+    pub time_zone: String,
+    pub thresholds: Thresholds,
+    pub payload_policy: PayloadPolicy,
+    pub validation: Validation,
+    pub log: LogFormat,
+    pub recording: Recording,
+    pub mlr: Mlr,
+    pub segments: Segments,
+    pub live: Live,
+    /// Truck model name -> multibody model data (only models with data can be simulated).
+    pub dynamics: BTreeMap<String, haulmon_models::mbd::trucks::TruckDynamics>,
+    /// Road section name -> layer stack.
+    pub road_sections: BTreeMap<String, haulmon_models::pavement::RoadSection>,
+    /// Truck model name -> parameters.
+    pub truck_models: BTreeMap<String, TruckModel>,
+    /// Equipment id -> truck model name.
+    pub fleet: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    pub torsion_kpa: f64,
+    pub torsion_release_kpa: f64,
+    pub rough_road_dynamic_kpa: f64,
+    pub rough_road_release_kpa: f64,
+    pub smooth_road_dynamic_kpa: f64,
+    pub baseline_time_constant_s: f64,
+    pub baseline_warmup_samples: u32,
+    pub min_event_duration_s: f64,
+    pub max_sample_gap_s: f64,
+    pub critical_factor: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadPolicy {
+    pub over_factor: f64,
+    pub over_share_limit: f64,
+    pub never_factor: f64,
+    pub imbalance_roll_kpa: f64,
+    pub imbalance_pitch_kpa: f64,
+    pub min_cycle_samples: u32,
+    pub max_cycle_gap_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Validation {
+    pub max_speed_kmh: f64,
+    pub max_payload_factor: f64,
+    pub max_strut_kpa: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PressureUnit {
+    Kpa,
+    Psi,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedUnit {
+    Kmh,
+    Mph,
+    Mps,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PayloadUnit {
+    Tonne,
+    ShortTon,
+}
+
+/// kPa per psi (exact from 1 lbf/in^2 = 6,894.757... Pa).
+pub const KPA_PER_PSI: f64 = 6.894_757_293_168;
+/// Tonnes per US short ton (2,000 lb x 0.45359237 kg).
+pub const TONNE_PER_SHORT_TON: f64 = 0.907_184_74;
+/// Metres per second per mile per hour.
+pub const MPS_PER_MPH: f64 = 0.447_04;
+/// Metres per second per km/h.
+pub const MPS_PER_KMH: f64 = 1.0 / 3.6;
+
+impl PressureUnit {
+    pub fn to_kpa(self) -> f64 {
+        match self {
+            PressureUnit::Kpa => 1.0,
+            PressureUnit::Psi => KPA_PER_PSI,
+        }
+    }
+}
+
+impl SpeedUnit {
+    pub fn to_mps(self) -> f64 {
+        match self {
+            SpeedUnit::Kmh => MPS_PER_KMH,
+            SpeedUnit::Mph => MPS_PER_MPH,
+            SpeedUnit::Mps => 1.0,
+        }
+    }
+}
+
+impl PayloadUnit {
+    pub fn to_tonne(self) -> f64 {
+        match self {
+            PayloadUnit::Tonne => 1.0,
+            PayloadUnit::ShortTon => TONNE_PER_SHORT_TON,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LogFormat {
+    pub pressure_unit: PressureUnit,
+    pub speed_unit: SpeedUnit,
+    pub payload_unit: PayloadUnit,
+    pub loaded_values: Vec<String>,
+    pub empty_values: Vec<String>,
+    pub delimiter: String,
+    pub columns: Columns,
+}
+
+/// Header names of the log's columns; "" marks an optional column as absent.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Columns {
+    pub site: String,
+    pub timestamp: String,
+    pub equipment: String,
+    pub service_hours: String,
+    pub payload_status: String,
+    pub speed: String,
+    pub gear: String,
+    pub payload: String,
+    pub lf: String,
+    pub rf: String,
+    pub lr: String,
+    pub rr: String,
+    pub x: String,
+    pub y: String,
+    pub z: String,
+    pub lat: String,
+    pub lon: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Recording {
+    pub enabled: bool,
+    pub zstd_level: u32,
+}
+
+/// Live ingest: `haulmon run` and `haulmon publish` (docs/CONFIG.md `[live]`, docs/LIVE.md).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Live {
+    /// The daemon's folder: journal, alerts.jsonl, rejected.csv, recordings, counters.
+    pub out_dir: String,
+    /// First part of every iceoryx2 service name: `{prefix}/{site_id}/samples`, ...
+    pub service_prefix: String,
+    /// iceoryx2 config file; "" = iceoryx2's defaults (and its global config file, if any).
+    pub iceoryx2_config: String,
+    /// Batches a subscriber can hold before a publisher must wait (or, if it gave up, drops).
+    pub subscriber_buffer_batches: usize,
+    /// Largest batch a publisher may send, samples.
+    pub max_batch_samples: usize,
+    pub max_publishers: usize,
+    /// Prometheus metrics address; port 0 picks a free one (written to `metrics.addr`); "" = off.
+    pub metrics_addr: String,
+    /// How often the daemon looks for dead nodes, syncs the journal and alerts to disk.
+    pub housekeeping_interval_ms: u64,
+    /// How long `haulmon publish` waits for a full subscriber buffer before dropping that batch for it.
+    pub publish_block_timeout_s: f64,
+    /// The daemon starts a new recording file this often (each one finished and indexed); 0 = never.
+    pub recording_rotate_minutes: u64,
+    /// MCAP chunk size of the daemon's recordings: at most this much is lost when it is killed.
+    pub recording_chunk_kib: u64,
+    /// The daemon rewrites summary.json and the segment reports (and updates `--orders`) this often;
+    /// 0 = only at shutdown.
+    pub report_interval_minutes: u64,
+}
+
+/// Haul-road segments (docs/CONFIG.md `[segments]`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Segments {
+    pub enabled: bool,
+    pub site: String,
+    pub max_distance_m: f64,
+    pub window_h: f64,
+    pub grading_g_n0_m3: f64,
+    /// Structural damage: transfer function N = (k / ε)^b on the subgrade-top strain (µε).
+    pub transfer_k_microstrain: f64,
+    pub transfer_exponent: f64,
+    /// Centre distance of the rear dual tires in tire widths (dynamics `tire_width_m`).
+    pub dual_spacing_tire_widths: f64,
+    /// Tire loads (kN) of the finite-element Mohr-Coulomb surrogate runs per road section; empty = off.
+    pub fe_surrogate_loads_kn: Vec<f64>,
+    /// Work orders (`replay --orders`): open at this grading priority; verify a grading on this many
+    /// passes; it worked if G(n0) fell to this share of its value at opening.
+    pub work_order_priority: f64,
+    pub verify_passes: u64,
+    pub verify_fraction: f64,
+    /// Equipment id -> route name, for trucks whose logs have no position: their samples are placed on
+    /// the route by distance travelled (speed x time) from the loading point.
+    pub truck_routes: BTreeMap<String, String>,
+}
+
+/// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Mlr {
+    pub enabled: bool,
+    pub gears: Vec<i8>,
+    pub smoothing_s: f64,
+    pub alert_k: f64,
+    pub release_k: f64,
+    pub min_alert_duration_s: f64,
+    pub max_gap_s: f64,
+    pub predictors: Vec<haulmon_models::predictor::Predictor>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::from_toml_str(DEFAULT_TOML, "built-in default")
+            .expect("the compiled-in default config is valid (checked by a unit test)")
+    }
+}
+
+impl Config {
+    /// Load a config file, or the built-in default when `path` is `None`.
+    pub fn load(path: Option<&Path>) -> Result<Config, ConfigError> {
+        match path {
+            None => Ok(Config::default()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                    path: p.display().to_string(),
+                    source,
+                })?;
+                Config::from_toml_str(&text, &p.display().to_string())
+            }
+        }
+    }
+
+    /// Parse a TOML document laid over the defaults: tables merge key by key, every other value replaces
+    /// the default. `fleet` and `truck_models` entries add to (or replace entries of) the defaults' tables,
+    /// except that a user `fleet` table replaces the default fleet whole, since a mine's fleet is its own.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let parse_err = |e: toml::de::Error| ConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        };
+        let user: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        let mut merged: toml::Table =
+            toml::from_str(DEFAULT_TOML).expect("default config is valid TOML");
+        if user.contains_key("fleet") {
+            merged.remove("fleet");
+        }
+        merge_tables(&mut merged, user);
+        let config: Config = toml::Value::Table(merged).try_into().map_err(parse_err)?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Check values that types alone cannot: positive limits, consistent hysteresis, known models.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            origin: origin.to_string(),
+            key: key.to_string(),
+            message,
+        };
+        if self.site_id.trim().is_empty() {
+            return Err(bad("site_id", "must not be empty".into()));
+        }
+        if jiff::tz::TimeZone::get(&self.time_zone).is_err() {
+            return Err(bad(
+                "time_zone",
+                format!("`{}` is not a known IANA time zone", self.time_zone),
+            ));
+        }
+        let t = &self.thresholds;
+        let positive = [
+            ("thresholds.torsion_kpa", t.torsion_kpa),
+            ("thresholds.torsion_release_kpa", t.torsion_release_kpa),
+            (
+                "thresholds.rough_road_dynamic_kpa",
+                t.rough_road_dynamic_kpa,
+            ),
+            (
+                "thresholds.rough_road_release_kpa",
+                t.rough_road_release_kpa,
+            ),
+            (
+                "thresholds.smooth_road_dynamic_kpa",
+                t.smooth_road_dynamic_kpa,
+            ),
+            (
+                "thresholds.baseline_time_constant_s",
+                t.baseline_time_constant_s,
+            ),
+            ("thresholds.max_sample_gap_s", t.max_sample_gap_s),
+            (
+                "payload_policy.over_factor",
+                self.payload_policy.over_factor,
+            ),
+            (
+                "payload_policy.never_factor",
+                self.payload_policy.never_factor,
+            ),
+            (
+                "payload_policy.imbalance_roll_kpa",
+                self.payload_policy.imbalance_roll_kpa,
+            ),
+            (
+                "payload_policy.imbalance_pitch_kpa",
+                self.payload_policy.imbalance_pitch_kpa,
+            ),
+            (
+                "payload_policy.max_cycle_gap_s",
+                self.payload_policy.max_cycle_gap_s,
+            ),
+            ("validation.max_speed_kmh", self.validation.max_speed_kmh),
+            (
+                "validation.max_payload_factor",
+                self.validation.max_payload_factor,
+            ),
+            ("validation.max_strut_kpa", self.validation.max_strut_kpa),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(t.min_event_duration_s.is_finite() && t.min_event_duration_s >= 0.0) {
+            return Err(bad(
+                "thresholds.min_event_duration_s",
+                "must be zero or more".into(),
+            ));
+        }
+        if t.torsion_release_kpa > t.torsion_kpa {
+            return Err(bad(
+                "thresholds.torsion_release_kpa",
+                format!(
+                    "must not exceed thresholds.torsion_kpa ({}), got {}",
+                    t.torsion_kpa, t.torsion_release_kpa
+                ),
+            ));
+        }
+        if t.rough_road_release_kpa > t.rough_road_dynamic_kpa {
+            return Err(bad(
+                "thresholds.rough_road_release_kpa",
+                format!(
+                    "must not exceed thresholds.rough_road_dynamic_kpa ({}), got {}",
+                    t.rough_road_dynamic_kpa, t.rough_road_release_kpa
+                ),
+            ));
+        }
+        if !(t.critical_factor.is_finite() && t.critical_factor >= 1.0) {
+            return Err(bad(
+                "thresholds.critical_factor",
+                "must be at least 1".into(),
+            ));
+        }
+        let p = &self.payload_policy;
+        if p.never_factor < p.over_factor {
+            return Err(bad(
+                "payload_policy.never_factor",
+                "must be at least payload_policy.over_factor".into(),
+            ));
+        }
+        if !(0.0..=1.0).contains(&p.over_share_limit) {
+            return Err(bad(
+                "payload_policy.over_share_limit",
+                "must be a share between 0 and 1".into(),
+            ));
+        }
+        let l = &self.live;
+        if l.out_dir.trim().is_empty() {
+            return Err(bad("live.out_dir", "must not be empty".into()));
+        }
+        if l.service_prefix.is_empty() || l.service_prefix.len() > 128 {
+            return Err(bad(
+                "live.service_prefix",
+                "must be 1 to 128 characters".into(),
+            ));
+        }
+        for (key, v) in [
+            (
+                "live.subscriber_buffer_batches",
+                l.subscriber_buffer_batches,
+            ),
+            ("live.max_batch_samples", l.max_batch_samples),
+            ("live.max_publishers", l.max_publishers),
+        ] {
+            if v == 0 {
+                return Err(bad(key, "must be at least 1".into()));
+            }
+        }
+        if l.recording_chunk_kib == 0 {
+            return Err(bad("live.recording_chunk_kib", "must be at least 1".into()));
+        }
+        if l.housekeeping_interval_ms == 0 {
+            return Err(bad(
+                "live.housekeeping_interval_ms",
+                "must be at least 1".into(),
+            ));
+        }
+        if !l.metrics_addr.is_empty() && l.metrics_addr.parse::<std::net::SocketAddr>().is_err() {
+            return Err(bad(
+                "live.metrics_addr",
+                format!("`{}` is not an address like 127.0.0.1:9187", l.metrics_addr),
+            ));
+        }
+        if !(l.publish_block_timeout_s.is_finite() && l.publish_block_timeout_s >= 0.0) {
+            return Err(bad(
+                "live.publish_block_timeout_s",
+                "must be 0 or more".into(),
+            ));
+        }
+        if !(1..=22).contains(&self.recording.zstd_level) {
+            return Err(bad("recording.zstd_level", "must be 1 to 22".into()));
+        }
+        let log = &self.log;
+        if log.delimiter.len() != 1 {
+            return Err(bad(
+                "log.delimiter",
+                "must be exactly one ASCII character".into(),
+            ));
+        }
+        if log.loaded_values.is_empty() || log.empty_values.is_empty() {
+            return Err(bad(
+                "log.loaded_values",
+                "loaded_values and empty_values must each list at least one value".into(),
+            ));
+        }
+        for v in &log.loaded_values {
+            if log.empty_values.iter().any(|e| e.eq_ignore_ascii_case(v)) {
+                return Err(bad(
+                    "log.loaded_values",
+                    format!("`{v}` is listed as both loaded and empty"),
+                ));
+            }
+        }
+        let c = &log.columns;
+        for (key, name) in [
+            ("log.columns.timestamp", &c.timestamp),
+            ("log.columns.equipment", &c.equipment),
+            ("log.columns.payload_status", &c.payload_status),
+            ("log.columns.speed", &c.speed),
+            ("log.columns.payload", &c.payload),
+            ("log.columns.lf", &c.lf),
+            ("log.columns.rf", &c.rf),
+            ("log.columns.lr", &c.lr),
+            ("log.columns.rr", &c.rr),
+        ] {
+            if name.trim().is_empty() {
+                return Err(bad(key, "this column is required and must be named".into()));
+            }
+        }
+        let grid = [&c.x, &c.y].iter().filter(|n| !n.is_empty()).count();
+        let geo = [&c.lat, &c.lon].iter().filter(|n| !n.is_empty()).count();
+        if grid == 1 || geo == 1 {
+            return Err(bad(
+                "log.columns",
+                "position needs both x and y (or both lat and lon), or neither".into(),
+            ));
+        }
+        if grid == 2 && geo == 2 {
+            return Err(bad(
+                "log.columns",
+                "name either mine-grid (x, y) or geodetic (lat, lon) position columns, not both"
+                    .into(),
+            ));
+        }
+        if self.truck_models.is_empty() {
+            return Err(bad(
+                "truck_models",
+                "at least one truck model is needed".into(),
+            ));
+        }
+        for (name, m) in &self.truck_models {
+            let key = |field: &str| format!("truck_models.{name}.{field}");
+            for (field, v) in [
+                ("gmw_t", m.gmw_t),
+                ("rated_payload_t", m.rated_payload_t),
+                ("max_static_tire_load_kn", m.max_static_tire_load_kn),
+                ("front_strut_area_m2", m.front_strut_area_m2),
+                ("rear_strut_area_m2", m.rear_strut_area_m2),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(
+                        &key(field),
+                        format!("must be a positive number, got {v}"),
+                    ));
+                }
+            }
+            if !(m.front_share > 0.0 && m.front_share < 1.0) {
+                return Err(bad(&key("front_share"), "must be between 0 and 1".into()));
+            }
+            if m.rated_payload_t >= m.gmw_t {
+                return Err(bad(
+                    &key("rated_payload_t"),
+                    "must be less than the gross machine weight gmw_t".into(),
+                ));
+            }
+        }
+        for (key, v) in [
+            ("segments.max_distance_m", self.segments.max_distance_m),
+            ("segments.window_h", self.segments.window_h),
+            ("segments.grading_g_n0_m3", self.segments.grading_g_n0_m3),
+            (
+                "segments.transfer_k_microstrain",
+                self.segments.transfer_k_microstrain,
+            ),
+            (
+                "segments.transfer_exponent",
+                self.segments.transfer_exponent,
+            ),
+            (
+                "segments.dual_spacing_tire_widths",
+                self.segments.dual_spacing_tire_widths,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        if let Some(id) = self
+            .segments
+            .truck_routes
+            .keys()
+            .find(|id| !self.fleet.contains_key(*id))
+        {
+            return Err(bad(
+                &format!("segments.truck_routes.{id}"),
+                "is not an equipment id of [fleet]".into(),
+            ));
+        }
+        if let Some(v) = self
+            .segments
+            .fe_surrogate_loads_kn
+            .iter()
+            .find(|v| !(v.is_finite() && **v > 0.0))
+        {
+            return Err(bad(
+                "segments.fe_surrogate_loads_kn",
+                format!("every load must be a positive number, got {v}"),
+            ));
+        }
+        let m = &self.mlr;
+        for (key, v) in [
+            ("mlr.smoothing_s", m.smoothing_s),
+            ("mlr.alert_k", m.alert_k),
+            ("mlr.release_k", m.release_k),
+            ("mlr.max_gap_s", m.max_gap_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(m.min_alert_duration_s.is_finite() && m.min_alert_duration_s >= 0.0) {
+            return Err(bad(
+                "mlr.min_alert_duration_s",
+                "must be zero or more".into(),
+            ));
+        }
+        if m.release_k > m.alert_k {
+            return Err(bad("mlr.release_k", "must not exceed mlr.alert_k".into()));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, p) in m.predictors.iter().enumerate() {
+            let key = format!("mlr.predictors[{i}]");
+            p.check().map_err(|e| bad(&key, e.to_string()))?;
+            if !seen.insert((p.truck_model.clone(), p.load_state.clone())) {
+                return Err(bad(
+                    &key,
+                    format!("a second predictor for {} {}", p.truck_model, p.load_state),
+                ));
+            }
+        }
+        for (name, d) in &self.dynamics {
+            if !self.truck_models.contains_key(name) {
+                return Err(bad(
+                    &format!("dynamics.{name}"),
+                    "no [truck_models] entry of that name".into(),
+                ));
+            }
+            for (field, v) in [
+                ("body_kg", d.body_kg),
+                ("chassis_kg", d.chassis_kg),
+                ("tire_kg", d.tire_kg),
+                ("wheelbase_m", d.wheelbase_m),
+                ("front_track_m", d.front_track_m),
+                ("rear_track_m", d.rear_track_m),
+                ("chassis_pitch_inertia_kgm2", d.chassis_pitch_inertia_kgm2),
+                ("chassis_roll_inertia_kgm2", d.chassis_roll_inertia_kgm2),
+                ("body_mount_k_n_per_m", d.body_mount_k_n_per_m),
+                ("front_strut_k_n_per_m", d.front_strut_k_n_per_m),
+                ("rear_strut_k_n_per_m", d.rear_strut_k_n_per_m),
+                ("tire_k_n_per_m", d.tire_k_n_per_m),
+                ("tire_inflation_kpa", d.tire_inflation_kpa),
+                ("tire_width_m", d.tire_width_m),
+                ("front_strut_load_ratio", d.front_strut_load_ratio),
+                ("rear_strut_load_ratio", d.rear_strut_load_ratio),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(
+                        &format!("dynamics.{name}.{field}"),
+                        format!("must be a positive number, got {v}"),
+                    ));
+                }
+            }
+            for (field, v) in [
+                ("front_axle_kg", d.front_axle_kg),
+                ("rear_axle_kg", d.rear_axle_kg),
+                ("body_mount_c_ns_per_m", d.body_mount_c_ns_per_m),
+                ("front_strut_c_ns_per_m", d.front_strut_c_ns_per_m),
+                ("rear_strut_c_ns_per_m", d.rear_strut_c_ns_per_m),
+                ("tire_c_ns_per_m", d.tire_c_ns_per_m),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(
+                        &format!("dynamics.{name}.{field}"),
+                        format!("must be zero or more, got {v}"),
+                    ));
+                }
+            }
+            if d.rear_elements_per_side == 0 {
+                return Err(bad(
+                    &format!("dynamics.{name}.rear_elements_per_side"),
+                    "must be at least 1".into(),
+                ));
+            }
+        }
+        for (name, r) in &self.road_sections {
+            if r.layers.is_empty() {
+                return Err(bad(
+                    &format!("road_sections.{name}.layers"),
+                    "needs at least one layer".into(),
+                ));
+            }
+            for (i, l) in r.layers.iter().enumerate() {
+                let key = format!("road_sections.{name}.layers[{i}]");
+                if !(l.thickness_m > 0.0 && l.e_mpa > 0.0 && l.density_kg_m3 > 0.0) {
+                    return Err(bad(
+                        &key,
+                        "thickness_m, e_mpa and density_kg_m3 must be positive".into(),
+                    ));
+                }
+                if !(0.0..0.5).contains(&l.poisson) {
+                    return Err(bad(&key, "poisson must be in [0, 0.5)".into()));
+                }
+            }
+            if !(r.layer_damping_ns_per_m >= 0.0) {
+                return Err(bad(
+                    &format!("road_sections.{name}.layer_damping_ns_per_m"),
+                    "must be zero or more".into(),
+                ));
+            }
+            if haulmon_models::pavement::lvs_microstrain(&r.category).is_none() {
+                return Err(bad(
+                    &format!("road_sections.{name}.category"),
+                    format!(
+                        "must be I, II or III (seed Table 2.1), got `{}`",
+                        r.category
+                    ),
+                ));
+            }
+        }
+        if self.fleet.is_empty() {
+            return Err(bad("fleet", "at least one truck is needed".into()));
+        }
+        for (truck, model) in &self.fleet {
+            if !self.truck_models.contains_key(model) {
+                return Err(bad(
+                    &format!("fleet.{truck}"),
+                    format!(
+                        "unknown truck model `{model}` (known: {})",
+                        self.truck_models
+                            .keys()
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The configuration as TOML (for `config print-default` of a merged file and for records).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises to TOML")
+    }
+}
+
+/// Read a predictor file (`haulmon fit --out`): TOML with `[[predictors]]` tables, each checked.
+pub fn load_predictor_file(
+    path: &Path,
+) -> Result<Vec<haulmon_models::predictor::Predictor>, ConfigError> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: origin.clone(),
+        source,
+    })?;
+    let file: haulmon_models::predictor::PredictorFile =
+        toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            origin: origin.clone(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+    for (i, p) in file.predictors.iter().enumerate() {
+        p.check().map_err(|e| ConfigError::Invalid {
+            origin: origin.clone(),
+            key: format!("predictors[{i}]"),
+            message: e.to_string(),
+        })?;
+    }
+    Ok(file.predictors)
+}
+
+/// Lay `user` over `base`: nested tables merge, other values replace.
+fn merge_tables(base: &mut toml::Table, user: toml::Table) {
+    for (key, value) in user {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(u)) => merge_tables(b, u),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+/// A name the config does not define, looked up for a model run.
+#[derive(Debug, thiserror::Error)]
+pub enum LookupError {
+    #[error("unknown truck model `{0}`")]
+    TruckModel(String),
+    #[error("truck model `{0}` has no [dynamics.{0}] data for the multibody model")]
+    Dynamics(String),
+    #[error("unknown road section `{0}`")]
+    RoadSection(String),
+}
+
+impl Config {
+    /// The strut-force response library of one truck model on one road section (a multibody run per
+    /// speed band; see `mbd::response`).
+    pub fn response_library(
+        &self,
+        model: &str,
+        section: &str,
+        seed: u64,
+    ) -> Result<Response, LookupError> {
+        let truck = self
+            .truck_models
+            .get(model)
+            .ok_or_else(|| LookupError::TruckModel(model.to_string()))?;
+        let d = self
+            .dynamics
+            .get(model)
+            .ok_or_else(|| LookupError::Dynamics(model.to_string()))?;
+        let road = self
+            .road_sections
+            .get(section)
+            .ok_or_else(|| LookupError::RoadSection(section.to_string()))?;
+        Ok(Response::build(truck, d, road, 1500.0, seed))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_parses_and_validates() {
+        let c = Config::default();
+        assert_eq!(c.thresholds.torsion_kpa, 8500.0);
+        assert_eq!(c.truck_models["793C"].front_strut_area_m2, 0.126);
+        assert_eq!(c.fleet.len(), 15);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_name() {
+        let err =
+            Config::from_toml_str("[thresholds]\ntorsion_kpaa = 1.0\n", "t.toml").unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("t.toml") && msg.contains("torsion_kpaa"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn partial_file_merges_over_defaults() {
+        let c = Config::from_toml_str("[thresholds]\ntorsion_kpa = 9000.0\n", "t").unwrap();
+        assert_eq!(c.thresholds.torsion_kpa, 9000.0);
+        assert_eq!(c.thresholds.rough_road_dynamic_kpa, 3447.38);
+    }
+
+    #[test]
+    fn user_fleet_replaces_default_fleet_and_models_are_checked() {
+        let c = Config::from_toml_str("[fleet]\nX1 = \"797F\"\n", "t").unwrap();
+        assert_eq!(c.fleet.len(), 1);
+        let err = Config::from_toml_str("[fleet]\nX1 = \"999Z\"\n", "t").unwrap_err();
+        assert!(err.to_string().contains("fleet.X1"), "{err}");
+    }
+
+    #[test]
+    fn inconsistent_hysteresis_names_the_key() {
+        let err =
+            Config::from_toml_str("[thresholds]\ntorsion_release_kpa = 9000.0\n", "t").unwrap_err();
+        assert!(
+            err.to_string().contains("thresholds.torsion_release_kpa"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn bad_live_settings_name_the_key() {
+        for (text, key) in [
+            (
+                "[live]\nmetrics_addr = \"localhost\"\n",
+                "live.metrics_addr",
+            ),
+            (
+                "[live]\nsubscriber_buffer_batches = 0\n",
+                "live.subscriber_buffer_batches",
+            ),
+            (
+                "[live]\npublish_block_timeout_s = -1.0\n",
+                "live.publish_block_timeout_s",
+            ),
+            (
+                "[live]\nrecording_chunk_kib = 0\n",
+                "live.recording_chunk_kib",
+            ),
+        ] {
+            let err = Config::from_toml_str(text, "t").unwrap_err();
+            assert!(err.to_string().contains(key), "{text}: {err}");
+        }
+        // Off and any-port are valid.
+        Config::from_toml_str("[live]\nmetrics_addr = \"\"\n", "t").unwrap();
+        Config::from_toml_str("[live]\nmetrics_addr = \"127.0.0.1:0\"\n", "t").unwrap();
+    }
+
+    #[test]
+    fn bad_time_zone_is_rejected() {
+        let err = Config::from_toml_str("time_zone = \"Mars/Olympus\"\n", "t").unwrap_err();
+        assert!(err.to_string().contains("time_zone"), "{err}");
+    }
+
+    #[test]
+    fn printed_default_round_trips() {
+        let c = Config::default();
+        let again = Config::from_toml_str(&c.to_toml(), "round trip").unwrap();
+        assert_eq!(c, again);
+    }
+
+    /// Seed Table 6.1: at the mean inputs each embedded predictor returns the reported mean strut pressure.
+    /// JMP centres interactions on the means, so at the means only the intercept and main effects remain.
+    /// Tolerance 2 % (the seed's coefficients are rounded; 793B's sh coefficient is printed as -0.02).
+    #[test]
+    fn embedded_predictors_reproduce_seed_table_6_1_means_within_2_percent() {
+        let c = Config::default();
+        assert_eq!(c.mlr.predictors.len(), 6);
+        for p in &c.mlr.predictors {
+            p.check().unwrap();
+            let want = p
+                .mean_sp_kpa
+                .expect("embedded predictors carry Table 6.1 means");
+            let got = p.predict(&p.mean_inputs());
+            let rel = (got - want).abs() / want;
+            assert!(
+                rel < 0.02,
+                "{} {}: {got:.1} vs {want:.1} kPa ({:.2} %)",
+                p.truck_model,
+                p.load_state,
+                rel * 100.0
+            );
+        }
+    }
+}

@@ -1,0 +1,101 @@
+//! Analyzers: pure state machines fed batches of samples, returning events. Time comes from the samples,
+//! never the wall clock, so a replay is deterministic and the live daemon runs the very same code.
+
+pub mod derived;
+pub mod dfc;
+pub mod event;
+pub mod exceedance;
+pub mod mlr;
+pub mod payload;
+pub mod rough_road;
+pub mod segments;
+pub mod stats;
+pub mod structure;
+pub mod torsion;
+
+use std::sync::Arc;
+
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::StrutSample;
+use haulmon_models::predictor::Predictor;
+
+pub use derived::Derived;
+pub use event::{Detail, Event, EventKind, Severity};
+
+/// All analyzers of a run, fed in a fixed order so that the events of one batch come out deterministically.
+pub struct Analyzers {
+    pub fleet: Arc<Fleet>,
+    pub torsion: torsion::TorsionAnalyzer,
+    pub dfc: dfc::DfcAnalyzer,
+    pub rough_road: rough_road::RoughRoadAnalyzer,
+    pub payload: payload::PayloadAnalyzer,
+    pub mlr: mlr::MlrAnalyzer,
+    /// Present when segments are enabled (config `[segments]`).
+    pub segments: Option<segments::SegmentAnalyzer>,
+    derived: Vec<Derived>,
+}
+
+impl Analyzers {
+    /// `predictors`: the MLR predictors in force (config's, possibly overridden by fitted files).
+    pub fn new(
+        config: &Config,
+        fleet: Arc<Fleet>,
+        predictors: &[Predictor],
+        site: Option<&haulmon_core::site::Site>,
+    ) -> Analyzers {
+        Analyzers {
+            segments: site.map(|s| segments::SegmentAnalyzer::new(config, s, &fleet)),
+            mlr: mlr::MlrAnalyzer::new(config, &fleet, predictors),
+            torsion: torsion::TorsionAnalyzer::new(&config.thresholds, fleet.len()),
+            dfc: dfc::DfcAnalyzer::new(fleet.len()),
+            rough_road: rough_road::RoughRoadAnalyzer::new(&config.thresholds, fleet.len()),
+            payload: payload::PayloadAnalyzer::new(
+                &config.payload_policy,
+                config.thresholds.torsion_kpa,
+                fleet.len(),
+            ),
+            fleet,
+            derived: Vec::new(),
+        }
+    }
+
+    /// Feed one batch; events that ended go to `events`. Returns the derived metrics of the batch, one per
+    /// sample, for the recorder.
+    pub fn feed(&mut self, batch: &[StrutSample], events: &mut Vec<Event>) -> &[Derived] {
+        let first_new = events.len();
+        self.derived.clear();
+        self.derived.extend(
+            batch
+                .iter()
+                .map(|s| Derived::of(s, self.fleet.model_of(s.truck))),
+        );
+        self.rough_road.feed(batch, &mut self.derived, events);
+        self.torsion.feed(batch, &self.derived, events);
+        self.dfc.feed(batch, &self.derived);
+        self.payload.feed(batch, &self.derived, &self.fleet, events);
+        self.mlr.feed(batch, &self.fleet, events);
+        if let Some(seg) = &mut self.segments {
+            seg.feed(batch, &self.derived, &self.fleet);
+            for e in &events[first_new..] {
+                seg.on_event(e);
+            }
+        }
+        &self.derived
+    }
+
+    /// End of input: close every open event.
+    pub fn finish(&mut self, events: &mut Vec<Event>) {
+        let first_new = events.len();
+        self.rough_road.finish(events);
+        self.torsion.finish(events);
+        self.payload.finish(&self.fleet, events);
+        self.mlr.finish(&self.fleet, events);
+        if let Some(seg) = &mut self.segments {
+            for e in &events[first_new..] {
+                seg.on_event(e);
+            }
+            seg.finish();
+        }
+    }
+}

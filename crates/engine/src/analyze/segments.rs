@@ -1,0 +1,893 @@
+//! Haul-road segments: samples mapped to fixed-length segments of the site's routes, per-segment and
+//! per-window aggregates, and a roughness estimate from the measured dynamic strut pressures.
+//!
+//! Roughness: the trucks' suspension response is linear in the road input, so the mean square dynamic
+//! strut pressure is proportional to the road's G(n0). The multibody full truck driven over a class D
+//! reference road (the response library of `models::mbd::response`) gives that mean square per truck model,
+//! load state and speed band; a sample's ratio r = Σ dynamic² / reference is an estimate of G / G_D, and a
+//! segment's G(n0) estimate is G_D x mean(r) with a standard error from the spread of r over its passes.
+//!
+//! Structure: each pass's peak tire loads (front single tire, rear dual set, from the strut forces through
+//! the suspension's strut load ratios) give the subgrade-top vertical strain by layered elastic theory
+//! (`structure::unit_strains`), the damage per pass by the transfer function, and, from a worker thread per
+//! road section, the yielded volume from the finite-element Mohr-Coulomb surrogate of that section.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use serde::Serialize;
+
+use super::event::{Event, EventKind};
+use super::structure::{self, FeSurrogate, TransferFunction, UnitStrains};
+use super::Derived;
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::{PositionKind, StrutSample};
+use haulmon_core::site::{Route, Site};
+use haulmon_models::fe::FeError;
+use haulmon_models::mbd::response::{self, ReferenceMeanSquares};
+use haulmon_models::mbd::trucks::{build, Loading, TruckKind};
+use haulmon_models::road_profile::RoadClass;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentDef {
+    pub segment: usize,
+    pub route: String,
+    /// The route's road section (a `[road_sections]` name).
+    pub section: String,
+    pub index: usize,
+    pub start: [f64; 2],
+    pub end: [f64; 2],
+    pub length_m: f64,
+}
+
+/// Segments and a dense grid index over them for fast nearest-segment lookups (one cell list per
+/// `cell_m` square over the routes' bounding box).
+pub struct SegmentMap {
+    pub defs: Vec<SegmentDef>,
+    /// Per route: name, first segment, segment count, segment length (m).
+    pub routes: Vec<(String, usize, usize, f64)>,
+    cells: Vec<Vec<usize>>,
+    origin: [f64; 2],
+    nx: usize,
+    ny: usize,
+    cell_m: f64,
+    gate_m: f64,
+}
+
+fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+}
+
+impl SegmentMap {
+    pub fn from_site(site: &Site, gate_m: f64) -> SegmentMap {
+        let mut defs = Vec::new();
+        let mut routes = Vec::new();
+        let mut first = 0;
+        for spec in &site.routes {
+            let r = Route::new(spec, &site.section, site.segment_length_m, first);
+            routes.push((r.name.clone(), first, r.segments, r.segment_length_m));
+            for k in 0..r.segments {
+                let (a, _) = r.at(k as f64 * r.segment_length_m);
+                let (b, _) = r.at((k + 1) as f64 * r.segment_length_m);
+                defs.push(SegmentDef {
+                    segment: first + k,
+                    route: r.name.clone(),
+                    section: r.section.clone(),
+                    index: k,
+                    start: [a[0], a[1]],
+                    end: [b[0], b[1]],
+                    length_m: r.segment_length_m,
+                });
+            }
+            first += r.segments;
+        }
+        let cell_m = site.segment_length_m.max(gate_m);
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for d in &defs {
+            for p in [d.start, d.end] {
+                for i in 0..2 {
+                    lo[i] = lo[i].min(p[i] - gate_m);
+                    hi[i] = hi[i].max(p[i] + gate_m);
+                }
+            }
+        }
+        let nx = (((hi[0] - lo[0]) / cell_m).ceil() as usize).max(1);
+        let ny = (((hi[1] - lo[1]) / cell_m).ceil() as usize).max(1);
+        let mut cells = vec![Vec::new(); nx * ny];
+        for d in &defs {
+            let (x0, x1) = (
+                d.start[0].min(d.end[0]) - gate_m,
+                d.start[0].max(d.end[0]) + gate_m,
+            );
+            let (y0, y1) = (
+                d.start[1].min(d.end[1]) - gate_m,
+                d.start[1].max(d.end[1]) + gate_m,
+            );
+            let cx = |x: f64| (((x - lo[0]) / cell_m).floor().max(0.0) as usize).min(nx - 1);
+            let cy = |y: f64| (((y - lo[1]) / cell_m).floor().max(0.0) as usize).min(ny - 1);
+            for ix in cx(x0)..=cx(x1) {
+                for iy in cy(y0)..=cy(y1) {
+                    cells[iy * nx + ix].push(d.segment);
+                }
+            }
+        }
+        SegmentMap {
+            defs,
+            routes,
+            cells,
+            origin: lo,
+            nx,
+            ny,
+            cell_m,
+            gate_m,
+        }
+    }
+
+    /// The segment at a distance along a route (clamped to the route).
+    pub fn at_chainage(&self, route: usize, chainage_m: f64) -> usize {
+        let (_, first, n, len) = self.routes[route];
+        first + ((chainage_m / len).max(0.0) as usize).min(n - 1)
+    }
+
+    /// The nearest segment within the distance gate.
+    pub fn locate(&self, x: f64, y: f64) -> Option<usize> {
+        let (fx, fy) = (
+            (x - self.origin[0]) / self.cell_m,
+            (y - self.origin[1]) / self.cell_m,
+        );
+        if !(fx >= 0.0 && fy >= 0.0) || fx as usize >= self.nx || fy as usize >= self.ny {
+            return None;
+        }
+        self.cells[fy as usize * self.nx + fx as usize]
+            .iter()
+            .map(|&s| {
+                (
+                    s,
+                    dist_to_segment([x, y], self.defs[s].start, self.defs[s].end),
+                )
+            })
+            .filter(|(_, d)| *d <= self.gate_m)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(s, _)| s)
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+struct Window {
+    samples: u64,
+    passes: u64,
+    trucks: BTreeSet<u32>,
+    tonnage_t: f64,
+    speed_sum: f64,
+    dfc_loaded_sum: f64,
+    dfc_loaded_n: u64,
+    dfc_loaded_max: f64,
+    ratio_sum: f64,
+    ratio_sq_sum: f64,
+    ratio_n: u64,
+    rough_events: u64,
+    torsion_events: u64,
+    /// First and last sample time, ms.
+    span: Option<(i64, i64)>,
+    /// Passes with a structural evaluation, and their peak tire loads, strains and damage.
+    struct_passes: u64,
+    peak_load_sum_kn: f64,
+    peak_load_max_kn: f64,
+    strain_max: f64,
+    damage: f64,
+    /// Subgrade strain under the seed's maximum design force (eq 6.1) of the models that passed.
+    design_strain_max: f64,
+}
+
+impl Window {
+    fn merge(&mut self, o: &Window) {
+        self.samples += o.samples;
+        self.passes += o.passes;
+        self.trucks.extend(o.trucks.iter().copied());
+        self.tonnage_t += o.tonnage_t;
+        self.speed_sum += o.speed_sum;
+        self.dfc_loaded_sum += o.dfc_loaded_sum;
+        self.dfc_loaded_n += o.dfc_loaded_n;
+        self.dfc_loaded_max = self.dfc_loaded_max.max(o.dfc_loaded_max);
+        self.ratio_sum += o.ratio_sum;
+        self.ratio_sq_sum += o.ratio_sq_sum;
+        self.ratio_n += o.ratio_n;
+        self.rough_events += o.rough_events;
+        self.torsion_events += o.torsion_events;
+        self.span = match (self.span, o.span) {
+            (Some(a), Some(b)) => Some((a.0.min(b.0), a.1.max(b.1))),
+            (a, b) => a.or(b),
+        };
+        self.struct_passes += o.struct_passes;
+        self.peak_load_sum_kn += o.peak_load_sum_kn;
+        self.peak_load_max_kn = self.peak_load_max_kn.max(o.peak_load_max_kn);
+        self.strain_max = self.strain_max.max(o.strain_max);
+        self.damage += o.damage;
+        self.design_strain_max = self.design_strain_max.max(o.design_strain_max);
+    }
+
+    /// G(n0) estimate and its standard error (passes as the independent units), m^3.
+    fn roughness(&self, g_ref: f64) -> (Option<f64>, Option<f64>) {
+        if self.ratio_n == 0 {
+            return (None, None);
+        }
+        let n = self.ratio_n as f64;
+        let mean = self.ratio_sum / n;
+        let var = (self.ratio_sq_sum / n - mean * mean).max(0.0);
+        let units = self.passes.max(1) as f64;
+        (Some(g_ref * mean), Some(g_ref * (var / units).sqrt()))
+    }
+}
+
+struct Calibration {
+    reference: ReferenceMeanSquares,
+}
+
+/// Where a truck without positions is on its route, by distance travelled.
+#[derive(Debug, Clone, Copy)]
+struct Chainage {
+    /// Known since the last load or dump (and no long gap since).
+    known: bool,
+    chainage_m: f64,
+    last_ms: i64,
+    last_speed_mps: f64,
+    loaded: bool,
+}
+
+/// A gap in a truck's log longer than this loses its place on the route, ms.
+const CHAINAGE_GAP_MS: i64 = 120_000;
+
+/// A truck's pass over a segment while it lasts: its peak tire loads so far.
+#[derive(Debug, Clone, Copy)]
+struct OpenPass {
+    segment: usize,
+    window: i64,
+    model: usize,
+    front_tire_kn: f64,
+    rear_tire_kn: f64,
+}
+
+/// What the structural evaluation needs of a truck model: strut force → tire load and the dual set.
+#[derive(Debug, Clone, Copy)]
+struct ModelLoading {
+    front_strut_load_ratio: f64,
+    rear_strut_load_ratio: f64,
+    dual_spacing_m: f64,
+    inflation_kpa: f64,
+    static_tire_kn: f64,
+}
+
+/// Structural state of a segment over the run (absent when no pass could be evaluated).
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentStructure {
+    pub section: String,
+    pub category: String,
+    /// Limiting vertical strain of the category (seed Table 2.1), µε.
+    pub lvs_microstrain: f64,
+    /// Passes evaluated, and their peak tire loads (the heavier of the front tire and a rear dual tire).
+    pub passes: u64,
+    pub max_tire_load_kn: f64,
+    pub mean_peak_tire_load_kn: f64,
+    /// Largest subgrade-top vertical strain of a pass, µε, and over the limiting strain.
+    pub max_subgrade_strain_microstrain: f64,
+    pub strain_ratio: f64,
+    /// Design check (seed eqs 6.1, 6.5): the strain under the seed's maximum design force 2.86 x static
+    /// (rear dual set) and over the limiting strain.
+    pub seed_design_strain_microstrain: f64,
+    pub seed_design_strain_ratio: f64,
+    /// Miner's sum of the passes' damage over the run, its rate per day (over the segment's time span,
+    /// at least an hour), and the days left at that rate (damage before the run is not known: from the
+    /// road as it was at the start of the log).
+    pub damage: f64,
+    pub damage_per_day: f64,
+    pub remaining_life_days: Option<f64>,
+    /// Finite-element surrogate (`segments.fe_surrogate_loads_kn`): yielded volume of the road under one
+    /// tire at the segment's largest and mean peak pass load, m³.
+    pub yielded_volume_m3_at_max: Option<f64>,
+    pub yielded_volume_m3_at_mean: Option<f64>,
+}
+
+pub struct SegmentAnalyzer {
+    map: SegmentMap,
+    window_ms: i64,
+    grading_g: f64,
+    /// [segment] -> (window index, aggregates), in window order (samples arrive in time order per truck
+    /// and nearly so across trucks; an out-of-order window is found by search).
+    windows: Vec<Vec<(i64, Window)>>,
+    /// Per truck: (segment, time) of the last mapped sample, to count passes.
+    last: Vec<Option<(usize, i64)>>,
+    /// Per truck model: the calibration, built on first use.
+    calibration: Vec<Option<Option<Calibration>>>,
+    /// Per truck: the pass in progress.
+    open: Vec<Option<OpenPass>>,
+    /// Per truck without positions: its route (`segments.truck_routes`) and place on it.
+    truck_route: Vec<Option<usize>>,
+    chainage: Vec<Option<Chainage>>,
+    /// Per truck model: strut force to tire load (None without multibody data).
+    loading: Vec<Option<ModelLoading>>,
+    /// Per (road section, truck model): subgrade-top strain per kN, built on first use.
+    units: BTreeMap<(String, usize), Option<UnitStrains>>,
+    transfer: TransferFunction,
+    /// Finite-element surrogate runs, one worker thread per road section, started with its first
+    /// evaluated pass so that ingest never waits for them; joined by `finish`.
+    fe_jobs: BTreeMap<String, std::thread::JoinHandle<Result<FeSurrogate, FeError>>>,
+    fe_done: BTreeMap<String, FeSurrogate>,
+    config: Config,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentWindowReport {
+    pub window_start_ms: i64,
+    pub passes: u64,
+    pub g_n0_est_m3: Option<f64>,
+    pub iso_class: Option<String>,
+    /// Structural damage of the window's passes (Miner's sum).
+    pub damage: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SegmentReport {
+    #[serde(flatten)]
+    pub def: SegmentDef,
+    /// First and last sample time on the segment, Unix ms.
+    pub first_ms: Option<i64>,
+    pub last_ms: Option<i64>,
+    pub samples: u64,
+    pub passes: u64,
+    pub trucks: usize,
+    pub tonnage_t: f64,
+    pub mean_speed_kmh: Option<f64>,
+    pub dfc_loaded_mean: Option<f64>,
+    pub dfc_loaded_max: Option<f64>,
+    pub rough_road_events: u64,
+    pub torsion_events: u64,
+    pub g_n0_est_m3: Option<f64>,
+    pub g_n0_se_m3: Option<f64>,
+    pub iso_class: Option<String>,
+    /// G(n0) estimate over the grading threshold, plus rough-road events per pass.
+    pub grading_priority: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub structure: Option<SegmentStructure>,
+    pub windows: Vec<SegmentWindowReport>,
+}
+
+fn window_mut(list: &mut Vec<(i64, Window)>, key: i64) -> &mut Window {
+    let pos = match list.last() {
+        Some((k, _)) if *k == key => list.len() - 1,
+        _ => match list.binary_search_by_key(&key, |(k, _)| *k) {
+            Ok(i) => i,
+            Err(i) => {
+                list.insert(i, (key, Window::default()));
+                i
+            }
+        },
+    };
+    &mut list[pos].1
+}
+
+impl SegmentAnalyzer {
+    pub fn new(config: &Config, site: &Site, fleet: &Fleet) -> SegmentAnalyzer {
+        let s = &config.segments;
+        let map = SegmentMap::from_site(site, s.max_distance_m);
+        let truck_route = fleet
+            .trucks
+            .iter()
+            .map(|id| {
+                let name = s.truck_routes.get(id)?;
+                map.routes.iter().position(|r| &r.0 == name)
+            })
+            .collect();
+        let n = map.defs.len();
+        SegmentAnalyzer {
+            map,
+            window_ms: (s.window_h * 3_600_000.0) as i64,
+            grading_g: s.grading_g_n0_m3,
+            windows: vec![Vec::new(); n],
+            last: vec![None; fleet.len()],
+            calibration: (0..fleet.models.len()).map(|_| None).collect(),
+            open: vec![None; fleet.len()],
+            truck_route,
+            chainage: vec![None; fleet.len()],
+            loading: fleet
+                .model_names
+                .iter()
+                .map(|name| {
+                    let d = config.dynamics.get(name)?;
+                    let t = config.truck_models.get(name)?;
+                    Some(ModelLoading {
+                        front_strut_load_ratio: d.front_strut_load_ratio,
+                        rear_strut_load_ratio: d.rear_strut_load_ratio,
+                        dual_spacing_m: s.dual_spacing_tire_widths * d.tire_width_m,
+                        inflation_kpa: d.tire_inflation_kpa,
+                        static_tire_kn: t.max_static_tire_load_kn,
+                    })
+                })
+                .collect(),
+            units: BTreeMap::new(),
+            transfer: TransferFunction {
+                k_microstrain: s.transfer_k_microstrain,
+                exponent: s.transfer_exponent,
+            },
+            fe_jobs: BTreeMap::new(),
+            fe_done: BTreeMap::new(),
+            config: config.clone(),
+        }
+    }
+
+    fn unit_strains(&mut self, section: &str, model: usize) -> Option<UnitStrains> {
+        let key = (section.to_string(), model);
+        if !self.units.contains_key(&key) {
+            let built = (|| {
+                let l = self.loading[model]?;
+                let road = self.config.road_sections.get(section)?;
+                structure::unit_strains(road, l.static_tire_kn, l.inflation_kpa, l.dual_spacing_m)
+                    .ok()
+            })();
+            self.units.insert(key.clone(), built);
+        }
+        self.units[&key]
+    }
+
+    /// Close a pass: its peak loads become a strain and a damage increment in its window.
+    fn commit(&mut self, p: OpenPass) {
+        let section = self.map.defs[p.segment].section.clone();
+        let (Some(u), Some(l)) = (self.unit_strains(&section, p.model), self.loading[p.model])
+        else {
+            return;
+        };
+        let strain = (p.front_tire_kn * u.single_per_kn).max(p.rear_tire_kn * u.dual_per_kn);
+        let damage = self.transfer.damage(strain);
+        let design = 2.86 * l.static_tire_kn * u.dual_per_kn;
+        let w = window_mut(&mut self.windows[p.segment], p.window);
+        w.struct_passes += 1;
+        let peak = p.front_tire_kn.max(p.rear_tire_kn);
+        w.peak_load_sum_kn += peak;
+        w.peak_load_max_kn = w.peak_load_max_kn.max(peak);
+        w.strain_max = w.strain_max.max(strain);
+        w.damage += damage;
+        w.design_strain_max = w.design_strain_max.max(design);
+        self.start_surrogate(&section, l.inflation_kpa);
+    }
+
+    /// Start the section's finite-element surrogate on a worker thread, once.
+    fn start_surrogate(&mut self, section: &str, pressure_kpa: f64) {
+        let loads = self.config.segments.fe_surrogate_loads_kn.clone();
+        if loads.is_empty()
+            || self.fe_jobs.contains_key(section)
+            || self.fe_done.contains_key(section)
+        {
+            return;
+        }
+        let Some(road) = self.config.road_sections.get(section).cloned() else {
+            return;
+        };
+        let job = std::thread::Builder::new()
+            .name(format!("fe-surrogate-{section}"))
+            .spawn(move || FeSurrogate::build(&road, &loads, pressure_kpa));
+        match job {
+            Ok(handle) => {
+                self.fe_jobs.insert(section.to_string(), handle);
+            }
+            Err(e) => tracing::warn!(section, "cannot start the finite-element surrogate: {e}"),
+        }
+    }
+
+    /// Collect the surrogate runs that have finished, without waiting for the others (live reports).
+    pub fn collect_finished_surrogates(&mut self) {
+        let ready: Vec<String> = self
+            .fe_jobs
+            .iter()
+            .filter(|(_, j)| j.is_finished())
+            .map(|(s, _)| s.clone())
+            .collect();
+        for section in ready {
+            if let Some(job) = self.fe_jobs.remove(&section) {
+                self.store_surrogate(section, job);
+            }
+        }
+    }
+
+    fn store_surrogate(
+        &mut self,
+        section: String,
+        job: std::thread::JoinHandle<Result<FeSurrogate, FeError>>,
+    ) {
+        match job.join() {
+            Ok(Ok(s)) => {
+                self.fe_done.insert(section, s);
+            }
+            Ok(Err(e)) => tracing::warn!(section = %section, "finite-element surrogate: {e}"),
+            Err(_) => {
+                tracing::warn!(section = %section, "finite-element surrogate thread panicked")
+            }
+        }
+    }
+
+    /// Close every pass still open (at the end of the input) and collect the surrogate runs.
+    pub fn finish(&mut self) {
+        for t in 0..self.open.len() {
+            if let Some(p) = self.open[t].take() {
+                self.commit(p);
+            }
+        }
+        for (section, job) in std::mem::take(&mut self.fe_jobs) {
+            self.store_surrogate(section, job);
+        }
+    }
+
+    fn calibration(&mut self, fleet: &Fleet, model: usize) -> Option<&Calibration> {
+        if self.calibration[model].is_none() {
+            self.calibration[model] =
+                Some(build_calibration(&self.config, &fleet.model_names[model]));
+        }
+        self.calibration[model].as_ref().and_then(|c| c.as_ref())
+    }
+
+    /// Build every truck model's calibration now, in parallel, instead of on first use. A first use costs
+    /// a multibody run (about 1.5 s per model on this machine), which a live daemon must not spend while
+    /// batches wait; replay builds them lazily, only for the models in its data.
+    pub fn prepare(&mut self, fleet: &Fleet) {
+        let config = &self.config;
+        let built: Vec<Option<Calibration>> = std::thread::scope(|scope| {
+            let jobs: Vec<_> = fleet
+                .model_names
+                .iter()
+                .map(|name| scope.spawn(move || build_calibration(config, name)))
+                .collect();
+            jobs.into_iter().map(|j| j.join().ok().flatten()).collect()
+        });
+        for (slot, b) in self.calibration.iter_mut().zip(built) {
+            slot.get_or_insert(b);
+        }
+    }
+
+    /// The segment of a sample without a grid position, from its truck's distance along its route.
+    fn by_chainage(&mut self, s: &StrutSample) -> Option<usize> {
+        let t = s.truck as usize;
+        let route = self.truck_route[t]?;
+        let (_, _, n, len) = self.map.routes[route];
+        let length = n as f64 * len;
+        let loaded = s.load() == haulmon_core::sample::LoadState::Loaded;
+        let speed = s.speed_mps as f64;
+        let c = self.chainage[t].get_or_insert(Chainage {
+            known: false,
+            chainage_m: 0.0,
+            last_ms: s.time_ms,
+            last_speed_mps: speed,
+            loaded,
+        });
+        let dt_ms = s.time_ms - c.last_ms;
+        if c.loaded != loaded {
+            // Loading ends at the route's start (the loading point), dumping at its end.
+            c.known = true;
+            c.chainage_m = if loaded { 0.0 } else { length };
+        } else if dt_ms > CHAINAGE_GAP_MS {
+            c.known = false;
+        } else if c.known {
+            // Trapezoidal distance between the two samples: forward loaded, back empty.
+            let d = 0.5 * (c.last_speed_mps + speed) * dt_ms as f64 / 1000.0;
+            c.chainage_m = (c.chainage_m + if loaded { d } else { -d }).clamp(0.0, length);
+        }
+        c.last_ms = s.time_ms;
+        c.last_speed_mps = speed;
+        c.loaded = loaded;
+        let (known, ch) = (c.known, c.chainage_m);
+        known.then(|| self.map.at_chainage(route, ch))
+    }
+
+    pub fn feed(&mut self, batch: &[StrutSample], derived: &[Derived], fleet: &Fleet) {
+        for (s, d) in batch.iter().zip(derived) {
+            let seg = if s.position_kind == PositionKind::Grid as u8 {
+                self.map.locate(s.pos_a, s.pos_b)
+            } else {
+                self.by_chainage(s)
+            };
+            let Some(seg) = seg else {
+                continue;
+            };
+            let t = s.truck as usize;
+            let new_pass =
+                !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
+            self.last[t] = Some((seg, s.time_ms));
+            let model = fleet.truck_model[t];
+            if new_pass {
+                if let Some(p) = self.open[t].take() {
+                    self.commit(p);
+                }
+                self.open[t] = Some(OpenPass {
+                    segment: seg,
+                    window: s.time_ms.div_euclid(self.window_ms),
+                    model,
+                    front_tire_kn: 0.0,
+                    rear_tire_kn: 0.0,
+                });
+            }
+            if let (Some(p), Some(l)) = (self.open[t].as_mut(), self.loading[model]) {
+                // A front strut carries one tire, a rear strut the dual set of two.
+                let f = &d.force_kn;
+                p.front_tire_kn = p
+                    .front_tire_kn
+                    .max(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
+                p.rear_tire_kn = p
+                    .rear_tire_kn
+                    .max(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
+            }
+            let kmh = s.speed_mps as f64 * 3.6;
+            let ratio = if d.dynamic_kpa[0].is_nan() || kmh < 5.0 {
+                None
+            } else {
+                let rated = fleet.model_of(s.truck).rated_payload_t;
+                let p = s.payload_t as f64 / rated;
+                let loaded = s.load() == haulmon_core::sample::LoadState::Loaded;
+                self.calibration(fleet, model).map(|c| {
+                    let reference = c.reference.at(kmh, loaded, p);
+                    let measured: f64 = d.dynamic_kpa.iter().map(|v| (*v as f64).powi(2)).sum();
+                    measured / reference.max(1e-9)
+                })
+            };
+            let w = window_mut(&mut self.windows[seg], s.time_ms.div_euclid(self.window_ms));
+            w.samples += 1;
+            w.speed_sum += kmh;
+            w.span = Some(w.span.map_or((s.time_ms, s.time_ms), |(a, b)| {
+                (a.min(s.time_ms), b.max(s.time_ms))
+            }));
+            if new_pass {
+                w.passes += 1;
+                w.trucks.insert(s.truck);
+                if s.load() == haulmon_core::sample::LoadState::Loaded {
+                    w.tonnage_t += s.payload_t as f64;
+                }
+            }
+            if s.load() == haulmon_core::sample::LoadState::Loaded {
+                let m = d.dfc.iter().fold(0f32, |a, b| a.max(*b)) as f64;
+                w.dfc_loaded_sum += m;
+                w.dfc_loaded_n += 1;
+                w.dfc_loaded_max = w.dfc_loaded_max.max(m);
+            }
+            if let Some(r) = ratio {
+                w.ratio_sum += r;
+                w.ratio_sq_sum += r * r;
+                w.ratio_n += 1;
+            }
+        }
+    }
+
+    /// Count an event against the segment where it happened.
+    pub fn on_event(&mut self, e: &Event) {
+        let haulmon_core::sample::Position::Grid { x_m, y_m, .. } = e.position else {
+            return;
+        };
+        let Some(seg) = self.map.locate(x_m, y_m) else {
+            return;
+        };
+        let w = window_mut(&mut self.windows[seg], e.peak_ms.div_euclid(self.window_ms));
+        match e.kind {
+            EventKind::RoughRoad => w.rough_events += 1,
+            EventKind::Rack | EventKind::Pitch | EventKind::Roll => w.torsion_events += 1,
+            _ => {}
+        }
+    }
+
+    fn structure(
+        &self,
+        def: &SegmentDef,
+        all: &Window,
+        fe: &BTreeMap<String, FeSurrogate>,
+    ) -> Option<SegmentStructure> {
+        if all.struct_passes == 0 {
+            return None;
+        }
+        let road = self.config.road_sections.get(&def.section)?;
+        let lvs = haulmon_models::pavement::lvs_microstrain(&road.category)?;
+        let (t0, t1) = all.span?;
+        let days = ((t1 - t0) as f64 / 86_400_000.0).max(1.0 / 24.0);
+        let rate = all.damage / days;
+        let mean_load = all.peak_load_sum_kn / all.struct_passes as f64;
+        let surrogate = fe.get(&def.section);
+        Some(SegmentStructure {
+            section: def.section.clone(),
+            category: road.category.clone(),
+            lvs_microstrain: lvs,
+            passes: all.struct_passes,
+            max_tire_load_kn: all.peak_load_max_kn,
+            mean_peak_tire_load_kn: mean_load,
+            max_subgrade_strain_microstrain: all.strain_max,
+            strain_ratio: all.strain_max / lvs,
+            seed_design_strain_microstrain: all.design_strain_max,
+            seed_design_strain_ratio: all.design_strain_max / lvs,
+            damage: all.damage,
+            damage_per_day: rate,
+            remaining_life_days: (rate > 0.0).then(|| ((1.0 - all.damage) / rate).max(0.0)),
+            yielded_volume_m3_at_max: surrogate.map(|s| s.yielded_at(all.peak_load_max_kn)),
+            yielded_volume_m3_at_mean: surrogate.map(|s| s.yielded_at(mean_load)),
+        })
+    }
+
+    /// The per-segment report (call `finish` first so that passes still open are counted and the
+    /// surrogate runs are in).
+    pub fn report(&self) -> Vec<SegmentReport> {
+        let g_ref = response::reference_g();
+        let fe = &self.fe_done;
+        self.map
+            .defs
+            .iter()
+            .zip(&self.windows)
+            .filter(|(_, w)| !w.is_empty())
+            .map(|(def, windows)| {
+                let mut all = Window::default();
+                for (_, w) in windows {
+                    all.merge(w);
+                }
+                let (g, se) = all.roughness(g_ref);
+                let priority = g.map_or(0.0, |g| g / self.grading_g)
+                    + all.rough_events as f64 / all.passes.max(1) as f64;
+                SegmentReport {
+                    def: def.clone(),
+                    first_ms: all.span.map(|s| s.0),
+                    last_ms: all.span.map(|s| s.1),
+                    samples: all.samples,
+                    passes: all.passes,
+                    trucks: all.trucks.len(),
+                    tonnage_t: all.tonnage_t,
+                    mean_speed_kmh: (all.samples > 0).then(|| all.speed_sum / all.samples as f64),
+                    dfc_loaded_mean: (all.dfc_loaded_n > 0)
+                        .then(|| all.dfc_loaded_sum / all.dfc_loaded_n as f64),
+                    dfc_loaded_max: (all.dfc_loaded_n > 0).then_some(all.dfc_loaded_max),
+                    rough_road_events: all.rough_events,
+                    torsion_events: all.torsion_events,
+                    g_n0_est_m3: g,
+                    g_n0_se_m3: se,
+                    iso_class: g.map(|g| RoadClass::classify(g).letter()),
+                    grading_priority: priority,
+                    structure: self.structure(def, &all, fe),
+                    windows: windows
+                        .iter()
+                        .map(|(k, w)| {
+                            let (g, _) = w.roughness(g_ref);
+                            SegmentWindowReport {
+                                window_start_ms: k * self.window_ms,
+                                passes: w.passes,
+                                g_n0_est_m3: g,
+                                iso_class: g.map(|g| RoadClass::classify(g).letter()),
+                                damage: (w.struct_passes > 0).then_some(w.damage),
+                            }
+                        })
+                        .collect(),
+                }
+            })
+            .collect()
+    }
+}
+
+/// The segments as GeoJSON (mine-grid coordinates, not WGS84: a `crs`-less local plane).
+pub fn geojson(reports: &[SegmentReport]) -> serde_json::Value {
+    let features: Vec<serde_json::Value> = reports
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "type": "Feature",
+                "geometry": {"type": "LineString", "coordinates": [r.def.start, r.def.end]},
+                "properties": {
+                    "segment": r.def.segment, "route": r.def.route, "index": r.def.index,
+                    "passes": r.passes, "g_n0_est_m3": r.g_n0_est_m3, "iso_class": r.iso_class,
+                    "rough_road_events": r.rough_road_events, "grading_priority": r.grading_priority,
+                    "section": r.def.section,
+                    "strain_ratio": r.structure.as_ref().map(|x| x.strain_ratio),
+                    "damage_per_day": r.structure.as_ref().map(|x| x.damage_per_day),
+                    "remaining_life_days": r.structure.as_ref().and_then(|x| x.remaining_life_days),
+                }
+            })
+        })
+        .collect();
+    serde_json::json!({"type": "FeatureCollection", "features": features})
+}
+
+/// The worst segments by grading priority, as a short table.
+pub fn worst_table(reports: &[SegmentReport], n: usize) -> String {
+    use std::fmt::Write as _;
+    let mut v: Vec<&SegmentReport> = reports.iter().collect();
+    v.sort_by(|a, b| b.grading_priority.total_cmp(&a.grading_priority));
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n{:<8} {:<8} {:>5} {:>7} {:>12} {:>6} {:>7} {:>9}",
+        "segment", "route", "index", "passes", "G(n0) 1e-6", "class", "rough", "priority"
+    );
+    for r in v.into_iter().take(n) {
+        let _ = writeln!(
+            s,
+            "{:<8} {:<8} {:>5} {:>7} {:>12} {:>6} {:>7} {:>9.2}",
+            r.def.segment,
+            r.def.route,
+            r.def.index,
+            r.passes,
+            r.g_n0_est_m3.map_or("-".into(), |g| format!(
+                "{:.0}±{:.0}",
+                g * 1e6,
+                r.g_n0_se_m3.unwrap_or(0.0) * 1e6
+            )),
+            r.iso_class.clone().unwrap_or_else(|| "-".into()),
+            r.rough_road_events,
+            r.grading_priority
+        );
+    }
+    s
+}
+
+/// The segments taking structural damage fastest, as a short table.
+pub fn structural_table(reports: &[SegmentReport], n: usize) -> String {
+    use std::fmt::Write as _;
+    let mut v: Vec<(&SegmentReport, &SegmentStructure)> = reports
+        .iter()
+        .filter_map(|r| r.structure.as_ref().map(|x| (r, x)))
+        .collect();
+    v.sort_by(|a, b| b.1.damage_per_day.total_cmp(&a.1.damage_per_day));
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n{:<8} {:<8} {:>5} {:<10} {:>7} {:>10} {:>11} {:>7} {:>12} {:>11} {:>10}",
+        "segment",
+        "route",
+        "index",
+        "section",
+        "passes",
+        "max kN",
+        "strain µε",
+        "ratio",
+        "damage/day",
+        "life days",
+        "yield m³"
+    );
+    for (r, x) in v.into_iter().take(n) {
+        let _ = writeln!(
+            s,
+            "{:<8} {:<8} {:>5} {:<10} {:>7} {:>10.0} {:>11.0} {:>7.2} {:>12.3e} {:>11} {:>10}",
+            r.def.segment,
+            r.def.route,
+            r.def.index,
+            x.section,
+            x.passes,
+            x.max_tire_load_kn,
+            x.max_subgrade_strain_microstrain,
+            x.strain_ratio,
+            x.damage_per_day,
+            x.remaining_life_days
+                .map_or("-".into(), |d| format!("{d:.0}")),
+            x.yielded_volume_m3_at_max
+                .map_or("-".into(), |v| format!("{v:.2}"))
+        );
+    }
+    s
+}
+
+/// The roughness calibration of one truck model: reference mean squares of its strut pressures on a fixed
+/// reference road (seed 1), from the multibody response library, so it never depends on the data.
+fn build_calibration(config: &Config, name: &str) -> Option<Calibration> {
+    let d = config.dynamics.get(name)?;
+    let section = config.road_sections.keys().next()?;
+    let lib = config.response_library(name, section, 1).ok()?;
+    let truck = &config.truck_models[name];
+    let road = &config.road_sections[section];
+    let m = build(
+        TruckKind::Full,
+        truck,
+        d,
+        road,
+        &Loading {
+            payload_fraction: 1.0,
+            cg_forward_m: 0.0,
+            cg_left_m: 0.0,
+        },
+    );
+    let a = &m.strut_areas_m2;
+    Some(Calibration {
+        reference: ReferenceMeanSquares::new(&lib, &[a[0], a[1], a[2], a[3]]),
+    })
+}

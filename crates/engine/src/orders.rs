@@ -1,0 +1,680 @@
+//! Grading work orders: opened for segments whose grading priority reaches 1, acknowledged and marked done
+//! (graded) by the grader crew, then verified on the passes after the grading: closed when the roughness
+//! estimate has fallen enough, reopened with the evidence when it has not. Persisted in SQLite (one file,
+//! bundled library) with an audit trail of every state change.
+//!
+//! The decisions (`reconcile`) are a pure function of the stored orders and a replay's segment report; the
+//! `Store` only reads and writes them, so the lifecycle is tested without a database and the database
+//! without the lifecycle.
+
+use rusqlite::{params, Connection, OptionalExtension};
+use serde::Serialize;
+
+use crate::analyze::segments::SegmentReport;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum State {
+    Open,
+    Acknowledged,
+    /// Graded by the crew; waiting for passes to verify.
+    Done,
+    /// Verified: the grading worked.
+    Closed,
+}
+
+impl State {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            State::Open => "open",
+            State::Acknowledged => "acknowledged",
+            State::Done => "done",
+            State::Closed => "closed",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<State> {
+        Some(match s {
+            "open" => State::Open,
+            "acknowledged" => State::Acknowledged,
+            "done" => State::Done,
+            "closed" => State::Closed,
+            _ => return None,
+        })
+    }
+
+    /// Open, acknowledged and done orders are active: a segment has at most one.
+    pub fn active(self) -> bool {
+        self != State::Closed
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorkOrder {
+    pub id: i64,
+    pub segment: usize,
+    pub route: String,
+    pub index: usize,
+    pub state: State,
+    /// Log time of the evidence that opened it (the segment's last sample), Unix ms.
+    pub opened_ms: i64,
+    pub priority: f64,
+    /// Roughness estimate when opened (or last reopened), m³.
+    pub g_n0_at_open_m3: Option<f64>,
+    pub acknowledged_ms: Option<i64>,
+    pub graded_ms: Option<i64>,
+    pub closed_ms: Option<i64>,
+    pub reopen_count: u32,
+    /// The last verification: G(n0) after grading and the passes it rests on, as text.
+    pub evidence: Option<String>,
+}
+
+/// When to open and how to verify.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Policy {
+    /// Open an order at this grading priority (1 = the roughness threshold reached).
+    pub open_priority: f64,
+    /// Passes after the grading needed before judging it.
+    pub verify_passes: u64,
+    /// The grading worked if G(n0) after it is at most this share of G(n0) at opening.
+    pub verify_fraction: f64,
+}
+
+impl Default for Policy {
+    fn default() -> Self {
+        Policy {
+            open_priority: 1.0,
+            verify_passes: 20,
+            verify_fraction: 0.5,
+        }
+    }
+}
+
+impl Policy {
+    pub fn from_config(c: &haulmon_core::config::Config) -> Policy {
+        Policy {
+            open_priority: c.segments.work_order_priority,
+            verify_passes: c.segments.verify_passes,
+            verify_fraction: c.segments.verify_fraction,
+        }
+    }
+}
+
+fn utc(ms: i64) -> String {
+    jiff::Timestamp::from_millisecond(ms).map_or_else(|_| ms.to_string(), |t| format!("{t:.0}"))
+}
+
+/// Orders as a short table (times UTC).
+pub fn table(orders: &[WorkOrder]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:>4} {:<13} {:>7} {:<8} {:>5} {:<20} {:>8} {:>11} {:>7}  evidence",
+        "id",
+        "state",
+        "segment",
+        "route",
+        "index",
+        "opened (UTC)",
+        "priority",
+        "G(n0) 1e-6",
+        "reopen"
+    );
+    for o in orders {
+        let _ = writeln!(
+            s,
+            "{:>4} {:<13} {:>7} {:<8} {:>5} {:<20} {:>8.2} {:>11} {:>7}  {}",
+            o.id,
+            o.state.as_str(),
+            o.segment,
+            o.route,
+            o.index,
+            utc(o.opened_ms),
+            o.priority,
+            o.g_n0_at_open_m3
+                .map_or("-".into(), |g| format!("{:.0}", g * 1e6)),
+            o.reopen_count,
+            o.evidence.as_deref().unwrap_or("")
+        );
+    }
+    s
+}
+
+/// One line per change, for the replay's output.
+pub fn describe(changes: &[Change]) -> String {
+    let mut s = String::new();
+    for c in changes {
+        let line = match c {
+            Change::Open {
+                segment,
+                route,
+                index,
+                priority,
+                ..
+            } => {
+                format!(
+                    "opened: segment {segment} ({route} #{index}), grading priority {priority:.2}"
+                )
+            }
+            Change::Close { id, evidence, .. } => {
+                format!("closed {id}: grading verified: {evidence}")
+            }
+            Change::Reopen { id, evidence, .. } => {
+                format!("reopened {id}: grading not verified: {evidence}")
+            }
+        };
+        s.push_str(&line);
+        s.push('\n');
+    }
+    s
+}
+
+/// A change `reconcile` decided.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum Change {
+    Open {
+        segment: usize,
+        route: String,
+        index: usize,
+        at_ms: i64,
+        priority: f64,
+        g_n0_m3: Option<f64>,
+    },
+    Close {
+        id: i64,
+        at_ms: i64,
+        evidence: String,
+    },
+    Reopen {
+        id: i64,
+        at_ms: i64,
+        evidence: String,
+        g_n0_m3: Option<f64>,
+    },
+}
+
+/// Roughness after a time: pass-weighted mean of the windows that start at or after it, and their passes.
+fn after(report: &SegmentReport, t_ms: i64) -> (Option<f64>, u64) {
+    let (mut sum, mut w, mut passes) = (0.0, 0.0, 0u64);
+    for win in report.windows.iter().filter(|w| w.window_start_ms >= t_ms) {
+        passes += win.passes;
+        if let Some(g) = win.g_n0_est_m3 {
+            sum += g * win.passes as f64;
+            w += win.passes as f64;
+        }
+    }
+    ((w > 0.0).then(|| sum / w), passes)
+}
+
+/// Decide what a segment report means for the orders: open orders for segments at or above the opening
+/// priority that have no active order; verify done orders whose segment has enough passes after the
+/// grading (close if the roughness fell to `verify_fraction` of its value at opening, else reopen).
+pub fn reconcile(orders: &[WorkOrder], report: &[SegmentReport], policy: &Policy) -> Vec<Change> {
+    let mut changes = Vec::new();
+    for r in report {
+        let active = orders
+            .iter()
+            .find(|o| o.segment == r.def.segment && o.state.active());
+        match active {
+            None => {
+                if r.grading_priority >= policy.open_priority {
+                    if let Some(at) = r.last_ms {
+                        changes.push(Change::Open {
+                            segment: r.def.segment,
+                            route: r.def.route.clone(),
+                            index: r.def.index,
+                            at_ms: at,
+                            priority: r.grading_priority,
+                            g_n0_m3: r.g_n0_est_m3,
+                        });
+                    }
+                }
+            }
+            Some(o) if o.state == State::Done => {
+                let graded = o.graded_ms.unwrap_or(i64::MAX);
+                let (g_after, passes) = after(r, graded);
+                if passes < policy.verify_passes {
+                    continue;
+                }
+                let (Some(g_after), Some(g_before)) = (g_after, o.g_n0_at_open_m3) else {
+                    continue;
+                };
+                let at = r.last_ms.unwrap_or(graded);
+                let evidence = format!(
+                    "G(n0) {:.0}e-6 m³ over {passes} passes after grading, {:.0}e-6 at opening (ratio {:.2}, pass at <= {:.2})",
+                    g_after * 1e6,
+                    g_before * 1e6,
+                    g_after / g_before,
+                    policy.verify_fraction
+                );
+                if g_after <= policy.verify_fraction * g_before {
+                    changes.push(Change::Close {
+                        id: o.id,
+                        at_ms: at,
+                        evidence,
+                    });
+                } else {
+                    changes.push(Change::Reopen {
+                        id: o.id,
+                        at_ms: at,
+                        evidence,
+                        g_n0_m3: Some(g_after),
+                    });
+                }
+            }
+            Some(_) => {}
+        }
+    }
+    changes
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OrderError {
+    #[error("work-order database {path}: {source}")]
+    Db {
+        path: String,
+        source: rusqlite::Error,
+    },
+    #[error("no work order {0}")]
+    NotFound(i64),
+    #[error("work order {id} is {state}; {action} needs {needs}")]
+    BadTransition {
+        id: i64,
+        state: &'static str,
+        action: &'static str,
+        needs: &'static str,
+    },
+}
+
+/// The SQLite store.
+pub struct Store {
+    conn: Connection,
+    path: String,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS work_orders (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    segment INTEGER NOT NULL,
+    route TEXT NOT NULL,
+    segment_index INTEGER NOT NULL,
+    state TEXT NOT NULL,
+    opened_ms INTEGER NOT NULL,
+    priority REAL NOT NULL,
+    g_n0_at_open_m3 REAL,
+    acknowledged_ms INTEGER,
+    graded_ms INTEGER,
+    closed_ms INTEGER,
+    reopen_count INTEGER NOT NULL DEFAULT 0,
+    evidence TEXT
+);
+CREATE TABLE IF NOT EXISTS order_events (
+    order_id INTEGER NOT NULL REFERENCES work_orders(id),
+    at_ms INTEGER NOT NULL,
+    state TEXT NOT NULL,
+    note TEXT
+);
+";
+
+impl Store {
+    pub fn open(path: &std::path::Path) -> Result<Store, OrderError> {
+        let p = path.display().to_string();
+        let db = |source| OrderError::Db {
+            path: p.clone(),
+            source,
+        };
+        let conn = Connection::open(path).map_err(db)?;
+        // WAL: a reader (the dashboard, a CLI) never blocks the writer; each change is one transaction,
+        // so a crash loses nothing that was committed.
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(db)?;
+        // Two writers share the file (the live daemon reconciles while `haulmon serve` or the CLI records
+        // an acknowledgement): a writer waits for the other's short transaction instead of failing.
+        conn.busy_timeout(std::time::Duration::from_secs(10))
+            .map_err(db)?;
+        conn.execute_batch(SCHEMA).map_err(db)?;
+        Ok(Store { conn, path: p })
+    }
+
+    fn db(&self, source: rusqlite::Error) -> OrderError {
+        OrderError::Db {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    pub fn all(&self) -> Result<Vec<WorkOrder>, OrderError> {
+        let mut st = self
+            .conn
+            .prepare(
+                "SELECT id, segment, route, segment_index, state, opened_ms, priority, g_n0_at_open_m3,
+                        acknowledged_ms, graded_ms, closed_ms, reopen_count, evidence
+                 FROM work_orders ORDER BY id",
+            )
+            .map_err(|e| self.db(e))?;
+        let rows = st
+            .query_map([], |r| {
+                let state: String = r.get(4)?;
+                Ok(WorkOrder {
+                    id: r.get(0)?,
+                    segment: r.get::<_, i64>(1)? as usize,
+                    route: r.get(2)?,
+                    index: r.get::<_, i64>(3)? as usize,
+                    state: State::parse(&state).unwrap_or(State::Open),
+                    opened_ms: r.get(5)?,
+                    priority: r.get(6)?,
+                    g_n0_at_open_m3: r.get(7)?,
+                    acknowledged_ms: r.get(8)?,
+                    graded_ms: r.get(9)?,
+                    closed_ms: r.get(10)?,
+                    reopen_count: r.get::<_, i64>(11)? as u32,
+                    evidence: r.get(12)?,
+                })
+            })
+            .map_err(|e| self.db(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.db(e))
+    }
+
+    pub fn get(&self, id: i64) -> Result<WorkOrder, OrderError> {
+        self.all()?
+            .into_iter()
+            .find(|o| o.id == id)
+            .ok_or(OrderError::NotFound(id))
+    }
+
+    fn event(&self, id: i64, at_ms: i64, state: State, note: &str) -> Result<(), OrderError> {
+        self.conn
+            .execute(
+                "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, ?3, ?4)",
+                params![id, at_ms, state.as_str(), note],
+            )
+            .map(|_| ())
+            .map_err(|e| self.db(e))
+    }
+
+    /// Apply `reconcile`'s changes, each in its own transaction. Returns the ids touched.
+    pub fn apply(&mut self, changes: &[Change]) -> Result<Vec<i64>, OrderError> {
+        let mut ids = Vec::new();
+        let path = self.path.clone();
+        let db = |source| OrderError::Db {
+            path: path.clone(),
+            source,
+        };
+        for c in changes {
+            let tx = self.conn.transaction().map_err(db)?;
+            let id = match c {
+                Change::Open {
+                    segment,
+                    route,
+                    index,
+                    at_ms,
+                    priority,
+                    g_n0_m3,
+                } => {
+                    tx.execute(
+                        "INSERT INTO work_orders (segment, route, segment_index, state, opened_ms, priority, g_n0_at_open_m3)
+                         VALUES (?1, ?2, ?3, 'open', ?4, ?5, ?6)",
+                        params![*segment as i64, route, *index as i64, at_ms, priority, g_n0_m3],
+                    )
+                    .map_err(db)?;
+                    let id = tx.last_insert_rowid();
+                    tx.execute(
+                        "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, 'open', ?3)",
+                        params![id, at_ms, format!("grading priority {priority:.2}")],
+                    )
+                    .map_err(db)?;
+                    id
+                }
+                Change::Close {
+                    id,
+                    at_ms,
+                    evidence,
+                } => {
+                    tx.execute(
+                        "UPDATE work_orders SET state = 'closed', closed_ms = ?2, evidence = ?3 WHERE id = ?1",
+                        params![id, at_ms, evidence],
+                    )
+                    .map_err(db)?;
+                    tx.execute(
+                        "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, 'closed', ?3)",
+                        params![id, at_ms, evidence],
+                    )
+                    .map_err(db)?;
+                    *id
+                }
+                Change::Reopen {
+                    id,
+                    at_ms,
+                    evidence,
+                    g_n0_m3,
+                } => {
+                    tx.execute(
+                        "UPDATE work_orders SET state = 'open', evidence = ?3, reopen_count = reopen_count + 1,
+                                acknowledged_ms = NULL, graded_ms = NULL, g_n0_at_open_m3 = ?4, opened_ms = ?2
+                         WHERE id = ?1",
+                        params![id, at_ms, evidence, g_n0_m3],
+                    )
+                    .map_err(db)?;
+                    tx.execute(
+                        "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, 'open', ?3)",
+                        params![id, at_ms, format!("reopened: {evidence}")],
+                    )
+                    .map_err(db)?;
+                    *id
+                }
+            };
+            tx.commit().map_err(db)?;
+            ids.push(id);
+        }
+        Ok(ids)
+    }
+
+    /// The crew has seen the order.
+    pub fn acknowledge(&self, id: i64, at_ms: i64) -> Result<WorkOrder, OrderError> {
+        let o = self.get(id)?;
+        if o.state != State::Open {
+            return Err(OrderError::BadTransition {
+                id,
+                state: o.state.as_str(),
+                action: "acknowledge",
+                needs: "open",
+            });
+        }
+        self.conn
+            .execute(
+                "UPDATE work_orders SET state = 'acknowledged', acknowledged_ms = ?2 WHERE id = ?1",
+                params![id, at_ms],
+            )
+            .map_err(|e| self.db(e))?;
+        self.event(id, at_ms, State::Acknowledged, "")?;
+        self.get(id)
+    }
+
+    /// The segment was graded at `graded_ms` (log time); the next passes verify it.
+    pub fn done(&self, id: i64, graded_ms: i64) -> Result<WorkOrder, OrderError> {
+        let o = self.get(id)?;
+        if !matches!(o.state, State::Open | State::Acknowledged) {
+            return Err(OrderError::BadTransition {
+                id,
+                state: o.state.as_str(),
+                action: "done",
+                needs: "open or acknowledged",
+            });
+        }
+        self.conn
+            .execute(
+                "UPDATE work_orders SET state = 'done', graded_ms = ?2 WHERE id = ?1",
+                params![id, graded_ms],
+            )
+            .map_err(|e| self.db(e))?;
+        self.event(id, graded_ms, State::Done, "graded")?;
+        self.get(id)
+    }
+
+    /// The audit trail of one order: (time, state, note).
+    pub fn history(&self, id: i64) -> Result<Vec<(i64, String, String)>, OrderError> {
+        let mut st = self
+            .conn
+            .prepare("SELECT at_ms, state, COALESCE(note, '') FROM order_events WHERE order_id = ?1 ORDER BY rowid")
+            .map_err(|e| self.db(e))?;
+        let rows = st
+            .query_map([id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(|e| self.db(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.db(e))
+    }
+
+    /// Whether the file holds any order (for messages).
+    pub fn count(&self) -> Result<i64, OrderError> {
+        self.conn
+            .query_row("SELECT COUNT(*) FROM work_orders", [], |r| r.get(0))
+            .optional()
+            .map(|v| v.unwrap_or(0))
+            .map_err(|e| self.db(e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analyze::segments::{SegmentDef, SegmentReport, SegmentWindowReport};
+
+    const DAY: i64 = 86_400_000;
+
+    fn report(segment: usize, priority: f64, windows: &[(i64, u64, f64)]) -> SegmentReport {
+        SegmentReport {
+            def: SegmentDef {
+                segment,
+                route: "ore".into(),
+                section: "seed".into(),
+                index: segment,
+                start: [0.0, 0.0],
+                end: [50.0, 0.0],
+                length_m: 50.0,
+            },
+            first_ms: windows.first().map(|w| w.0),
+            last_ms: windows.last().map(|w| w.0 + DAY - 1),
+            samples: 0,
+            passes: windows.iter().map(|w| w.1).sum(),
+            trucks: 1,
+            tonnage_t: 0.0,
+            mean_speed_kmh: None,
+            dfc_loaded_mean: None,
+            dfc_loaded_max: None,
+            rough_road_events: 0,
+            torsion_events: 0,
+            g_n0_est_m3: windows.last().map(|w| w.2),
+            g_n0_se_m3: None,
+            iso_class: None,
+            grading_priority: priority,
+            structure: None,
+            windows: windows
+                .iter()
+                .map(|&(t, passes, g)| SegmentWindowReport {
+                    window_start_ms: t,
+                    passes,
+                    g_n0_est_m3: Some(g),
+                    iso_class: None,
+                    damage: None,
+                })
+                .collect(),
+        }
+    }
+
+    /// The whole lifecycle through the store: open, acknowledge, done, a grading that did not work
+    /// (reopen with evidence), done again, a grading that worked (close); and it all survives closing and
+    /// reopening the database file.
+    #[test]
+    fn lifecycle_with_reopen_persists_across_a_restart() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        let policy = Policy::default();
+        let day1 = [(0, 40, 4000e-6)];
+        {
+            let mut store = Store::open(&path).unwrap();
+            // A rough segment opens an order; a smooth one does not.
+            let changes = reconcile(
+                &[],
+                &[report(3, 2.0, &day1), report(4, 0.3, &day1)],
+                &policy,
+            );
+            assert_eq!(changes.len(), 1);
+            store.apply(&changes).unwrap();
+            // A second run on the same evidence opens nothing new.
+            let again = reconcile(&store.all().unwrap(), &[report(3, 2.0, &day1)], &policy);
+            assert!(again.is_empty(), "{again:?}");
+            let o = store.acknowledge(1, DAY).unwrap();
+            assert_eq!(o.state, State::Acknowledged);
+            assert!(store.acknowledge(1, DAY).is_err());
+            store.done(1, DAY).unwrap();
+        }
+        // Restart: the state is on disk.
+        let mut store = Store::open(&path).unwrap();
+        let o = store.get(1).unwrap();
+        assert_eq!((o.state, o.graded_ms), (State::Done, Some(DAY)));
+        // Too few passes after the grading: wait.
+        let few = [(0, 40, 4000e-6), (DAY, 5, 3900e-6)];
+        assert!(reconcile(&store.all().unwrap(), &[report(3, 2.0, &few)], &policy).is_empty());
+        // Still rough after enough passes: reopen, with the evidence.
+        let rough = [(0, 40, 4000e-6), (DAY, 30, 3500e-6)];
+        let c = reconcile(&store.all().unwrap(), &[report(3, 1.7, &rough)], &policy);
+        assert!(matches!(c[..], [Change::Reopen { id: 1, .. }]), "{c:?}");
+        store.apply(&c).unwrap();
+        let o = store.get(1).unwrap();
+        assert_eq!((o.state, o.reopen_count), (State::Open, 1));
+        assert!(
+            o.evidence.as_deref().unwrap().contains("ratio 0.88"),
+            "{:?}",
+            o.evidence
+        );
+        // Graded again on day 2; day 3 is smooth: close.
+        store.done(1, 2 * DAY).unwrap();
+        let smooth = [(0, 40, 4000e-6), (DAY, 30, 3500e-6), (2 * DAY, 25, 600e-6)];
+        let c = reconcile(&store.all().unwrap(), &[report(3, 0.3, &smooth)], &policy);
+        assert!(matches!(c[..], [Change::Close { id: 1, .. }]), "{c:?}");
+        store.apply(&c).unwrap();
+        assert_eq!(store.get(1).unwrap().state, State::Closed);
+        assert!(store.done(1, 3 * DAY).is_err());
+        let states: Vec<String> = store.history(1).unwrap().into_iter().map(|h| h.1).collect();
+        assert_eq!(
+            states,
+            ["open", "acknowledged", "done", "open", "done", "closed"]
+        );
+        // A closed order leaves the segment free for a new one when it gets rough again.
+        let c = reconcile(&store.all().unwrap(), &[report(3, 1.5, &smooth)], &policy);
+        assert!(matches!(c[..], [Change::Open { segment: 3, .. }]));
+        drop(store);
+        let store = Store::open(&path).unwrap();
+        assert_eq!(store.count().unwrap(), 1);
+    }
+
+    #[test]
+    fn a_second_writer_waits_for_the_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        let policy = Policy::default();
+        let mut daemon = Store::open(&path).unwrap();
+        let changes = reconcile(&[], &[report(3, 2.0, &[(0, 40, 4000e-6)])], &policy);
+        daemon.apply(&changes).unwrap();
+        // An operator's write holds the database for a moment ...
+        let holder = Store::open(&path).unwrap();
+        holder.conn.execute_batch("BEGIN IMMEDIATE").unwrap();
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            holder.conn.execute_batch("COMMIT").unwrap();
+        });
+        // ... and the daemon's next change waits for it rather than failing with "database is locked".
+        let more = reconcile(
+            &daemon.all().unwrap(),
+            &[
+                report(3, 2.0, &[(0, 40, 4000e-6)]),
+                report(5, 2.5, &[(0, 40, 4000e-6)]),
+            ],
+            &policy,
+        );
+        assert_eq!(more.len(), 1);
+        daemon.apply(&more).unwrap();
+        release.join().unwrap();
+        assert_eq!(daemon.count().unwrap(), 2);
+    }
+}

@@ -1,0 +1,169 @@
+//! Alerts as JSON Lines (alerts.jsonl). The record layout is a stable interface: docs/OUTPUTS.md.
+//!
+//! The id is `{site}-{truck}-{kind}-{start_ms}`: unique (one event of a kind per truck can start at a given
+//! millisecond), stable across reruns of the same input, and readable by a person on the radio.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::analyze::{Detail, Event};
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::Position;
+use haulmon_core::time::format_utc_ms;
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct AlertRecord {
+    pub id: String,
+    pub site: String,
+    pub kind: &'static str,
+    pub severity: &'static str,
+    pub truck: String,
+    pub model: String,
+    pub start: String,
+    pub end: String,
+    pub duration_s: f64,
+    pub samples: u32,
+    pub peak: f64,
+    pub peak_time: String,
+    pub threshold: f64,
+    pub unit: &'static str,
+    /// Position at the peak (or at the start of a haul cycle); null when the log has none.
+    pub position: Option<Position>,
+    pub load_state: &'static str,
+    pub payload_t: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub strut: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rated_payload_t: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub payload_ratio: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_roll_kpa: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_pitch_kpa: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub heavy_side: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub predictor_rmse_kpa: Option<f64>,
+}
+
+/// Count one alert of `kind` (the summary's `alerts_by_kind`); a kind's key is allocated once, not per
+/// alert.
+pub fn count_kind(by_kind: &mut std::collections::BTreeMap<String, u64>, kind: &str) {
+    match by_kind.get_mut(kind) {
+        Some(n) => *n += 1,
+        None => {
+            by_kind.insert(kind.to_string(), 1);
+        }
+    }
+}
+
+/// Round to a fixed number of decimals so outputs do not carry f32 noise digits.
+pub fn round(v: f64, decimals: i32) -> f64 {
+    let f = 10f64.powi(decimals);
+    (v * f).round() / f
+}
+
+impl AlertRecord {
+    pub fn from_event(e: &Event, fleet: &Fleet, site: &str) -> AlertRecord {
+        let truck = fleet.name_of(e.truck).to_string();
+        let mut r = AlertRecord {
+            id: format!("{site}-{truck}-{}-{}", e.kind.as_str(), e.start_ms),
+            site: site.to_string(),
+            kind: e.kind.as_str(),
+            severity: e.severity.as_str(),
+            model: fleet.model_name_of(e.truck).to_string(),
+            truck,
+            start: format_utc_ms(e.start_ms),
+            end: format_utc_ms(e.end_ms),
+            duration_s: (e.end_ms - e.start_ms) as f64 / 1000.0,
+            samples: e.samples,
+            peak: round(e.peak, 2),
+            peak_time: format_utc_ms(e.peak_ms),
+            threshold: round(e.threshold, 2),
+            unit: e.unit,
+            position: (!e.position.is_none()).then_some(e.position),
+            load_state: e.load.as_str(),
+            payload_t: round(e.payload_t, 2),
+            strut: None,
+            rated_payload_t: None,
+            payload_ratio: None,
+            mean_roll_kpa: None,
+            mean_pitch_kpa: None,
+            heavy_side: None,
+            predictor_rmse_kpa: None,
+        };
+        match &e.detail {
+            Detail::None => {}
+            Detail::Strut { strut } => r.strut = Some(strut),
+            Detail::Payload { rated_t, ratio, .. } => {
+                r.rated_payload_t = Some(*rated_t);
+                r.payload_ratio = Some(round(*ratio, 4));
+            }
+            Detail::Imbalance {
+                mean_roll_kpa,
+                mean_pitch_kpa,
+                heavy_side,
+            } => {
+                r.mean_roll_kpa = Some(round(*mean_roll_kpa, 2));
+                r.mean_pitch_kpa = Some(round(*mean_pitch_kpa, 2));
+                r.heavy_side = Some(heavy_side.clone());
+            }
+            Detail::Residual { rmse_kpa } => r.predictor_rmse_kpa = Some(*rmse_kpa),
+        }
+        r
+    }
+}
+
+pub struct AlertWriter {
+    out: BufWriter<File>,
+    pub written: u64,
+}
+
+impl AlertWriter {
+    pub fn create(path: &Path) -> std::io::Result<AlertWriter> {
+        Ok(AlertWriter {
+            out: BufWriter::new(File::create(path)?),
+            written: 0,
+        })
+    }
+
+    /// Open for appending (the live daemon keeps one alerts.jsonl across restarts).
+    pub fn append(path: &Path) -> std::io::Result<AlertWriter> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        Ok(AlertWriter {
+            out: BufWriter::new(file),
+            written: 0,
+        })
+    }
+
+    /// Hand what was written to the OS, so a killed process loses none of it.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+
+    pub fn sync(&mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        self.out.get_ref().sync_data()
+    }
+
+    /// One JSON line: an [`AlertRecord`], or another record of the alert stream (the daemon's
+    /// `ingest_gap` records in ingest_gaps.jsonl).
+    pub fn write<T: Serialize>(&mut self, r: &T) -> std::io::Result<()> {
+        serde_json::to_writer(&mut self.out, r)?;
+        self.out.write_all(b"\n")?;
+        self.written += 1;
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        self.out.get_ref().sync_all()
+    }
+}

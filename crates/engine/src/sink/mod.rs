@@ -1,0 +1,7 @@
+//! Sinks: where analysis results go. Each writes one documented output (docs/OUTPUTS.md).
+
+pub mod alerts;
+pub mod json_fmt;
+pub mod recorder;
+pub mod rejected;
+pub mod summary;

@@ -1,0 +1,388 @@
+//! recording.mcap: samples with their derived metrics, one topic per truck (`/truck/{id}/strut`, the truck
+//! and model in the channel metadata), and the alerts (`/alerts`), as JSON messages with jsonschema schemas
+//! so Foxglove can plot any field. Values carry fixed decimals (0.1 kPa, 1e-4 DFC); strut force is
+//! DFC x the channel's `max_static_tire_load_kn` and is not repeated per message. Chunks are
+//! zstd-compressed; CRCs are written for chunks, data and summary sections.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+use super::alerts::AlertRecord;
+use super::json_fmt::JsonObject;
+use crate::analyze::Derived;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::{PositionKind, StrutSample};
+use mcap::records::MessageHeader;
+
+pub const STRUT_SCHEMA_NAME: &str = "haulmon.StrutSample";
+pub const ALERT_SCHEMA_NAME: &str = "haulmon.Alert";
+
+fn num(description: &str) -> serde_json::Value {
+    serde_json::json!({ "type": ["number", "null"], "description": description })
+}
+
+/// JSON Schema of the per-sample message.
+pub fn strut_schema() -> serde_json::Value {
+    let mut props = serde_json::Map::new();
+    props.insert(
+        "time_ms".into(),
+        serde_json::json!({"type": "integer", "description": "UTC ms since epoch"}),
+    );
+    props.insert(
+        "load_state".into(),
+        serde_json::json!({"type": "string", "enum": ["loaded", "empty"]}),
+    );
+    props.insert("gear".into(), serde_json::json!({"type": "integer"}));
+    for (k, d) in [
+        ("payload_t", "payload, tonnes"),
+        ("speed_mps", "ground speed, m/s"),
+        ("service_hours_h", "service meter, hours"),
+        ("rack_kpa", "(LF+RR)-(RF+LR), kPa"),
+        ("pitch_kpa", "(LF+RF)-(LR+RR), kPa"),
+        ("roll_kpa", "(LF+LR)-(RF+RR), kPa"),
+        ("x_m", "mine grid x, m"),
+        ("y_m", "mine grid y, m"),
+        ("z_m", "mine grid z, m"),
+        ("lat_deg", "latitude, degrees"),
+        ("lon_deg", "longitude, degrees"),
+    ] {
+        props.insert(k.into(), num(d));
+    }
+    for s in haulmon_core::sample::STRUTS {
+        props.insert(format!("{s}_kpa"), num("strut pressure, kPa"));
+        props.insert(
+            format!("{s}_force_kn"),
+            num("strut force = pressure x area, kN"),
+        );
+        props.insert(
+            format!("{s}_dfc"),
+            num("strut force / max static tire load"),
+        );
+        props.insert(
+            format!("{s}_dynamic_kpa"),
+            num("pressure minus running baseline, kPa"),
+        );
+    }
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": STRUT_SCHEMA_NAME,
+        "type": "object",
+        "properties": props,
+    })
+}
+
+/// JSON Schema of the alert message (the alerts.jsonl record).
+pub fn alert_schema() -> serde_json::Value {
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": ALERT_SCHEMA_NAME,
+        "type": "object",
+        "properties": {
+            "id": {"type": "string"}, "site": {"type": "string"}, "kind": {"type": "string"},
+            "severity": {"type": "string"}, "truck": {"type": "string"}, "model": {"type": "string"},
+            "start": {"type": "string"}, "end": {"type": "string"}, "duration_s": {"type": "number"},
+            "samples": {"type": "integer"}, "peak": {"type": "number"}, "peak_time": {"type": "string"},
+            "threshold": {"type": "number"}, "unit": {"type": "string"},
+            "position": {"type": ["object", "null"]}, "load_state": {"type": "string"},
+            "payload_t": {"type": "number"}
+        }
+    })
+}
+
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    strut_schema: u16,
+    truck_channels: Vec<Option<u16>>,
+    alert_channel: u16,
+    sequence: u32,
+    buf: Vec<u8>,
+    site: String,
+    pub messages: u64,
+}
+
+fn mcap_err(e: mcap::McapError) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+impl Recorder {
+    pub fn create(
+        path: &Path,
+        site: &str,
+        n_trucks: usize,
+        zstd_level: u32,
+        chunk_bytes: u64,
+    ) -> std::io::Result<Recorder> {
+        let file = BufWriter::with_capacity(1 << 20, File::create(path)?);
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(zstd_level)
+            // The recorder runs on its own thread already; zstd's worker threads would only add locking.
+            .compression_threads(0)
+            // A chunk is the unit a killed writer loses: the chunks before it stay readable.
+            .chunk_size(Some(chunk_bytes))
+            .profile("")
+            .library(concat!("haulmon ", env!("CARGO_PKG_VERSION")))
+            .create(file)
+            .map_err(mcap_err)?;
+        let strut_schema = writer
+            .add_schema(
+                STRUT_SCHEMA_NAME,
+                "jsonschema",
+                strut_schema().to_string().as_bytes(),
+            )
+            .map_err(mcap_err)?;
+        let alert_schema = writer
+            .add_schema(
+                ALERT_SCHEMA_NAME,
+                "jsonschema",
+                alert_schema().to_string().as_bytes(),
+            )
+            .map_err(mcap_err)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("site".to_string(), site.to_string());
+        let alert_channel = writer
+            .add_channel(alert_schema, "/alerts", "json", &meta)
+            .map_err(mcap_err)?;
+        Ok(Recorder {
+            writer,
+            strut_schema,
+            truck_channels: vec![None; n_trucks],
+            alert_channel,
+            sequence: 0,
+            buf: Vec::with_capacity(1024),
+            site: site.to_string(),
+            messages: 0,
+        })
+    }
+
+    fn channel(&mut self, truck: u32, fleet: &Fleet) -> std::io::Result<u16> {
+        if let Some(id) = self.truck_channels[truck as usize] {
+            return Ok(id);
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("site".to_string(), self.site.clone());
+        meta.insert("truck".to_string(), fleet.name_of(truck).to_string());
+        meta.insert("model".to_string(), fleet.model_name_of(truck).to_string());
+        // Strut force is not repeated in every message: force_kn = dfc x max_static_tire_load_kn.
+        let m = fleet.model_of(truck);
+        meta.insert(
+            "max_static_tire_load_kn".to_string(),
+            m.max_static_tire_load_kn.to_string(),
+        );
+        meta.insert(
+            "front_strut_area_m2".to_string(),
+            m.front_strut_area_m2.to_string(),
+        );
+        meta.insert(
+            "rear_strut_area_m2".to_string(),
+            m.rear_strut_area_m2.to_string(),
+        );
+        let topic = format!("/truck/{}/strut", fleet.name_of(truck));
+        let id = self
+            .writer
+            .add_channel(self.strut_schema, &topic, "json", &meta)
+            .map_err(mcap_err)?;
+        self.truck_channels[truck as usize] = Some(id);
+        Ok(id)
+    }
+
+    fn put(&mut self, channel_id: u16, time_ms: i64) -> std::io::Result<()> {
+        let t = (time_ms.max(0) as u64) * 1_000_000;
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(
+                &MessageHeader {
+                    channel_id,
+                    sequence: self.sequence,
+                    log_time: t,
+                    publish_time: t,
+                },
+                &self.buf,
+            )
+            .map_err(mcap_err)?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    pub fn write_samples(
+        &mut self,
+        batch: &[StrutSample],
+        derived: &[Derived],
+        fleet: &Fleet,
+    ) -> std::io::Result<()> {
+        for (s, d) in batch.iter().zip(derived) {
+            let ch = self.channel(s.truck, fleet)?;
+            self.buf.clear();
+            encode_sample(&mut self.buf, s, d);
+            self.put(ch, s.time_ms)?;
+        }
+        Ok(())
+    }
+
+    /// Alerts are logged at their start time, so Foxglove shows them where they happened.
+    pub fn write_alert(&mut self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, alert)?;
+        self.put(self.alert_channel, start_ms)
+    }
+
+    /// Write the run summary as MCAP metadata and finish the file (summary section, CRCs).
+    pub fn finish(mut self, summary_json: &str) -> std::io::Result<()> {
+        let mut m = BTreeMap::new();
+        m.insert("summary_json".to_string(), summary_json.to_string());
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "haulmon.run_summary".to_string(),
+                metadata: m,
+            })
+            .map_err(mcap_err)?;
+        self.writer.finish().map_err(mcap_err)?;
+        let inner = self.writer.into_inner();
+        inner.into_inner().map_err(|e| e.into_error())?.sync_all()
+    }
+}
+
+/// One sample and its derived metrics as the JSON message of `/truck/{id}/strut`.
+pub fn encode_sample(buf: &mut Vec<u8>, s: &StrutSample, d: &Derived) {
+    use haulmon_core::sample::STRUTS;
+    const KPA: [&str; 4] = ["lf_kpa", "rf_kpa", "lr_kpa", "rr_kpa"];
+    const DFC: [&str; 4] = ["lf_dfc", "rf_dfc", "lr_dfc", "rr_dfc"];
+    const DYN: [&str; 4] = [
+        "lf_dynamic_kpa",
+        "rf_dynamic_kpa",
+        "lr_dynamic_kpa",
+        "rr_dynamic_kpa",
+    ];
+    debug_assert_eq!(STRUTS.len(), 4);
+    let mut o = JsonObject::begin(buf);
+    o.int("time_ms", s.time_ms);
+    o.plain_str("load_state", s.load().as_str());
+    o.int("gear", s.gear as i64);
+    o.fixed("payload_t", s.payload_t as f64, 1);
+    o.fixed("speed_mps", s.speed_mps as f64, 2);
+    o.fixed("service_hours_h", s.service_hours_h, 2);
+    for k in 0..4 {
+        o.fixed(KPA[k], s.strut_kpa[k] as f64, 1);
+    }
+    o.fixed("rack_kpa", d.torsion.rack_kpa as f64, 1);
+    o.fixed("pitch_kpa", d.torsion.pitch_kpa as f64, 1);
+    o.fixed("roll_kpa", d.torsion.roll_kpa as f64, 1);
+    for k in 0..4 {
+        o.fixed(DFC[k], d.dfc[k] as f64, 4);
+    }
+    for k in 0..4 {
+        o.fixed(DYN[k], d.dynamic_kpa[k] as f64, 1);
+    }
+    if s.position_kind == PositionKind::Grid as u8 {
+        o.fixed("x_m", s.pos_a, 1);
+        o.fixed("y_m", s.pos_b, 1);
+        if !s.pos_c.is_nan() {
+            o.fixed("z_m", s.pos_c, 1);
+        }
+    } else if s.position_kind == PositionKind::Geodetic as u8 {
+        o.fixed("lat_deg", s.pos_a, 7);
+        o.fixed("lon_deg", s.pos_b, 7);
+    }
+    o.end();
+}
+
+/// The recorder on its own thread, fed through a bounded channel (blocking when full: replay never drops).
+/// Batches travel in recycled buffers, so the hot path does not allocate.
+pub struct RecorderThread {
+    tx: Option<std::sync::mpsc::SyncSender<RecorderMsg>>,
+    recycled: std::sync::mpsc::Receiver<(Vec<StrutSample>, Vec<Derived>)>,
+    handle: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+}
+
+enum RecorderMsg {
+    Batch(Vec<StrutSample>, Vec<Derived>),
+    Alert(Box<AlertRecord>, i64),
+    Finish(String),
+}
+
+impl RecorderThread {
+    pub fn spawn(mut recorder: Recorder, fleet: std::sync::Arc<Fleet>) -> RecorderThread {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RecorderMsg>(4);
+        let (back_tx, recycled) = std::sync::mpsc::channel();
+        let handle = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                for msg in rx {
+                    match msg {
+                        RecorderMsg::Batch(mut b, mut d) => {
+                            recorder.write_samples(&b, &d, &fleet)?;
+                            b.clear();
+                            d.clear();
+                            // The pipeline may have finished taking buffers; then they are just dropped.
+                            let _ = back_tx.send((b, d));
+                        }
+                        RecorderMsg::Alert(a, start_ms) => recorder.write_alert(&a, start_ms)?,
+                        RecorderMsg::Finish(summary) => return recorder.finish(&summary),
+                    }
+                }
+                Err(std::io::Error::other(
+                    "recorder input closed before the run finished",
+                ))
+            })
+            .expect("spawn recorder thread");
+        RecorderThread {
+            tx: Some(tx),
+            recycled,
+            handle: Some(handle),
+        }
+    }
+
+    fn send(&mut self, msg: RecorderMsg) -> std::io::Result<()> {
+        let sent = self
+            .tx
+            .as_ref()
+            .map(|tx| tx.send(msg).is_ok())
+            .unwrap_or(false);
+        if sent {
+            return Ok(());
+        }
+        // The thread stopped on an error (disk full, say): report that error, not the closed channel.
+        Err(self
+            .join()
+            .err()
+            .unwrap_or_else(|| std::io::Error::other("recorder stopped")))
+    }
+
+    fn join(&mut self) -> std::io::Result<()> {
+        self.tx = None;
+        match self.handle.take() {
+            Some(h) => h
+                .join()
+                .map_err(|_| std::io::Error::other("recorder thread panicked"))?,
+            None => Err(std::io::Error::other("recorder already stopped")),
+        }
+    }
+
+    pub fn write_samples(
+        &mut self,
+        batch: &[StrutSample],
+        derived: &[Derived],
+    ) -> std::io::Result<()> {
+        let (mut b, mut d) = self.recycled.try_recv().unwrap_or_else(|_| {
+            (
+                Vec::with_capacity(batch.len()),
+                Vec::with_capacity(batch.len()),
+            )
+        });
+        b.extend_from_slice(batch);
+        d.extend_from_slice(derived);
+        self.send(RecorderMsg::Batch(b, d))
+    }
+
+    pub fn write_alert(&mut self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
+        self.send(RecorderMsg::Alert(Box::new(alert.clone()), start_ms))
+    }
+
+    /// Finish the file and wait for the thread; returns the first error the recorder met.
+    pub fn finish(mut self, summary_json: &str) -> std::io::Result<()> {
+        self.send(RecorderMsg::Finish(summary_json.to_string()))?;
+        self.join()
+    }
+}

@@ -1,0 +1,233 @@
+//! The run summary: summary.json (machine-readable, docs/OUTPUTS.md) and a short human table.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::analyze::dfc::DfcSummary;
+use crate::analyze::mlr::MlrSummary;
+use crate::analyze::payload::{FleetPayload, PayloadStats};
+use crate::analyze::rough_road::RoughRoadStats;
+use crate::analyze::torsion::MetricStats;
+use crate::analyze::Analyzers;
+use haulmon_core::fleet::Fleet;
+
+/// Row counts; `read == accepted + rejected` always.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct RowCounts {
+    pub read: u64,
+    pub accepted: u64,
+    pub rejected: u64,
+    /// Rejected rows by reason code.
+    pub rejected_by_reason: BTreeMap<String, u64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TorsionSummary {
+    pub rack: MetricStats,
+    pub pitch: MetricStats,
+    pub roll: MetricStats,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TruckSummary {
+    pub truck: String,
+    pub model: String,
+    pub samples: u64,
+    pub loaded_share: Option<f64>,
+    pub first_sample: Option<String>,
+    pub last_sample: Option<String>,
+    pub torsion: TorsionSummary,
+    pub dfc: DfcSummary,
+    pub rough_road: RoughRoadStats,
+    pub payload: PayloadStats,
+    /// Strut-pressure residuals against the MLR predictors; null when no sample had a predictor.
+    pub mlr: Option<MlrSummary>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub haulmon_version: &'static str,
+    pub site: String,
+    pub inputs: Vec<String>,
+    pub rows: RowCounts,
+    /// Files whose header was unusable, with the reason; their lines are in rejected.csv.
+    pub unusable_files: Vec<UnusableFile>,
+    pub alerts_total: u64,
+    pub alerts_by_kind: BTreeMap<String, u64>,
+    pub fleet_payload: FleetPayload,
+    /// Trucks with at least one accepted sample, in equipment-id order.
+    pub trucks: Vec<TruckSummary>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct UnusableFile {
+    pub file: String,
+    pub reason: String,
+}
+
+/// Per-truck sample counters kept by the pipeline.
+#[derive(Debug, Clone, Default)]
+pub struct TruckCounts {
+    pub samples: u64,
+    pub loaded: u64,
+    pub first_ms: Option<i64>,
+    pub last_ms: Option<i64>,
+}
+
+impl TruckCounts {
+    pub fn count(&mut self, s: &haulmon_core::sample::StrutSample) {
+        self.samples += 1;
+        if s.load() == haulmon_core::sample::LoadState::Loaded {
+            self.loaded += 1;
+        }
+        self.first_ms.get_or_insert(s.time_ms);
+        self.last_ms = Some(s.time_ms);
+    }
+}
+
+pub struct SummaryInputs<'a> {
+    pub site: &'a str,
+    pub inputs: Vec<String>,
+    pub rows: RowCounts,
+    pub unusable_files: Vec<(String, String)>,
+    pub alerts_by_kind: BTreeMap<String, u64>,
+    pub counts: &'a [TruckCounts],
+    pub analyzers: &'a Analyzers,
+    pub fleet: &'a Fleet,
+}
+
+impl Summary {
+    pub fn build(i: SummaryInputs<'_>) -> Summary {
+        use haulmon_core::time::format_utc_ms;
+        let a = i.analyzers;
+        let trucks = (0..i.fleet.len() as u32)
+            .filter(|&t| i.counts[t as usize].samples > 0)
+            .map(|t| {
+                let c = &i.counts[t as usize];
+                let [rack, pitch, roll] = *a.torsion.stats(t);
+                TruckSummary {
+                    truck: i.fleet.name_of(t).to_string(),
+                    model: i.fleet.model_name_of(t).to_string(),
+                    samples: c.samples,
+                    loaded_share: Some(c.loaded as f64 / c.samples as f64),
+                    first_sample: c.first_ms.map(format_utc_ms),
+                    last_sample: c.last_ms.map(format_utc_ms),
+                    torsion: TorsionSummary { rack, pitch, roll },
+                    dfc: a.dfc.summary(t),
+                    rough_road: a.rough_road.stats(t),
+                    payload: a.payload.stats(t, i.fleet),
+                    mlr: a.mlr.summary(t),
+                }
+            })
+            .collect();
+        Summary {
+            haulmon_version: env!("CARGO_PKG_VERSION"),
+            site: i.site.to_string(),
+            inputs: i.inputs,
+            rows: i.rows,
+            unusable_files: i
+                .unusable_files
+                .into_iter()
+                .map(|(file, reason)| UnusableFile { file, reason })
+                .collect(),
+            alerts_total: i.alerts_by_kind.values().sum(),
+            alerts_by_kind: i.alerts_by_kind,
+            fleet_payload: a.payload.fleet_stats(i.fleet),
+            trucks,
+        }
+    }
+
+    /// A short table for a terminal.
+    pub fn human(&self) -> String {
+        let mut s = String::new();
+        let r = &self.rows;
+        let _ = writeln!(
+            s,
+            "site {}: {} rows read = {} accepted + {} rejected; {} alerts",
+            self.site, r.read, r.accepted, r.rejected, self.alerts_total
+        );
+        if !r.rejected_by_reason.is_empty() {
+            let reasons: Vec<String> = r
+                .rejected_by_reason
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            let _ = writeln!(s, "rejected: {}", reasons.join(", "));
+        }
+        for f in &self.unusable_files {
+            let _ = writeln!(s, "unusable file {}: {}", f.file, f.reason);
+        }
+        if !self.alerts_by_kind.is_empty() {
+            let kinds: Vec<String> = self
+                .alerts_by_kind
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            let _ = writeln!(s, "alerts: {}", kinds.join(", "));
+        }
+        let _ = writeln!(
+            s,
+            "\n{:<8} {:<5} {:>8} {:>6} | {:>13} {:>13} {:>13} | {:>16} {:>16} {:>16} | {:>9} {:>8} | {:>6} {:>5} {:>5} {:>4}",
+            "truck", "model", "samples", "loaded",
+            "rack ev/min", "pitch ev/min", "roll ev/min",
+            "max|rack| kPa", "max|pitch| kPa", "max|roll| kPa",
+            "DFC p95", "DFC max", "cycles", ">110%", ">120%", "imb"
+        );
+        for t in &self.trucks {
+            let ev = |m: &MetricStats| format!("{}/{:.1}", m.events, m.time_above_s / 60.0);
+            let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            let p95 = self.p95_both(t);
+            let max = t
+                .dfc
+                .loaded
+                .max
+                .into_iter()
+                .chain(t.dfc.empty.max)
+                .reduce(f64::max);
+            let _ = writeln!(
+                s,
+                "{:<8} {:<5} {:>8} {:>5.0}% | {:>13} {:>13} {:>13} | {:>16.0} {:>16.0} {:>16.0} | {:>9} {:>8} | {:>6} {:>5} {:>5} {:>4}",
+                t.truck,
+                t.model,
+                t.samples,
+                t.loaded_share.unwrap_or(0.0) * 100.0,
+                ev(&t.torsion.rack),
+                ev(&t.torsion.pitch),
+                ev(&t.torsion.roll),
+                t.torsion.rack.max_abs_kpa.abs(),
+                t.torsion.pitch.max_abs_kpa.abs(),
+                t.torsion.roll.max_abs_kpa.abs(),
+                opt(p95),
+                opt(max),
+                t.payload.cycles,
+                t.payload.over_110,
+                t.payload.over_120,
+                t.payload.imbalanced_cycles,
+            );
+        }
+        let fp = &self.fleet_payload;
+        let _ = writeln!(
+            s,
+            "\nfleet 10/10/20: {} cycles, mean {} of rated, {} above 110 % ({}), {} above 120 % -> {}",
+            fp.cycles,
+            fp.mean_payload_ratio.map_or("-".into(), |v| format!("{:.1} %", v * 100.0)),
+            fp.over_110,
+            fp.over_110_share.map_or("-".into(), |v| format!("{:.1} %", v * 100.0)),
+            fp.over_120,
+            match fp.policy_ok {
+                Some(true) => "compliant",
+                Some(false) => "NOT compliant",
+                None => "no cycles",
+            }
+        );
+        let _ = writeln!(s, "(ev/min: exceedance events / minutes beyond the limit; DFC over all four struts, loaded p95)");
+        s
+    }
+
+    /// DFC p95 shown in the table: the loaded distribution when there is one (the road-loading case), else empty.
+    fn p95_both(&self, t: &TruckSummary) -> Option<f64> {
+        t.dfc.loaded.p95.or(t.dfc.empty.p95)
+    }
+}

@@ -1,0 +1,227 @@
+//! Several log files as one stream in time order, with the per-truck order checks.
+//!
+//! Exports come per truck, per day or per fleet, each file in time order. The merge keeps one pending row
+//! per open file and always emits the earliest (ties: the file given first), so memory does not grow with
+//! the data. Files are opened lazily, when the merge clock reaches their first timestamp, so a month of
+//! per-truck-day files does not hold hundreds of files open. A row that goes back in time for its truck, or
+//! repeats an accepted row exactly, is rejected, never reordered or dropped.
+
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, VecDeque};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use super::check::TruckOrder;
+use super::csv::{LogError, LogReader, RowSchema};
+use super::reject::RejectReason;
+use haulmon_core::sample::StrutSample;
+
+/// A rejected row, with everything needed to find and fix it.
+#[derive(Debug, Clone)]
+pub struct RejectedRow {
+    pub file: Arc<str>,
+    pub line: u64,
+    pub reason: RejectReason,
+    /// The row's fields as read, re-joined with the delimiter.
+    pub raw: String,
+}
+
+#[derive(Debug)]
+pub enum Item {
+    Accepted(StrutSample),
+    Rejected(RejectedRow),
+}
+
+/// What [`LogMerge::next_into`] did with the next row.
+#[derive(Debug)]
+pub enum Next {
+    /// Its sample was appended to the batch.
+    Accepted,
+    Rejected(RejectedRow),
+}
+
+struct Pending {
+    order: usize,
+    path: PathBuf,
+    first_ms: i64,
+}
+
+pub struct LogMerge {
+    schema: Arc<RowSchema>,
+    /// Files not opened yet, latest first (so the next one is `pop`ped).
+    pending: Vec<Pending>,
+    readers: Vec<Option<LogReader>>,
+    /// Each open file's pending sample, valid where `has_head`.
+    heads: Vec<StrutSample>,
+    has_head: Vec<bool>,
+    /// The one-sample batch behind [`LogMerge::next_item`].
+    one: Vec<StrutSample>,
+    heap: BinaryHeap<Reverse<(i64, usize)>>,
+    queue: VecDeque<RejectedRow>,
+    order: TruckOrder,
+    bytes_done: u64,
+    pub total_bytes: u64,
+    /// Files whose header was unusable, with the reason (also visible as rejected rows).
+    pub unusable_files: Vec<(String, String)>,
+}
+
+impl LogMerge {
+    pub fn open(paths: &[PathBuf], schema: Arc<RowSchema>) -> Result<LogMerge, LogError> {
+        let mut pending = Vec::with_capacity(paths.len());
+        let mut total_bytes = 0;
+        for (order, path) in paths.iter().enumerate() {
+            // Probe: the first acceptable timestamp decides when the file joins the merge.
+            let mut r = LogReader::open(path, schema.clone())?;
+            total_bytes += r.file_len();
+            let mut first_ms = i64::MIN;
+            if r.header_problem().is_none() {
+                let mut s = StrutSample::default();
+                while let Some(row) = r.next_row(&mut s)? {
+                    if row.outcome.is_ok() {
+                        first_ms = s.time_ms;
+                        break;
+                    }
+                }
+            }
+            pending.push(Pending {
+                order,
+                path: path.clone(),
+                first_ms,
+            });
+        }
+        // Latest first; equal times keep the command-line order.
+        pending.sort_by_key(|p| Reverse((p.first_ms, p.order)));
+        let n_trucks = schema.fleet.len();
+        Ok(LogMerge {
+            schema,
+            pending,
+            readers: (0..paths.len()).map(|_| None).collect(),
+            heads: vec![StrutSample::default(); paths.len()],
+            has_head: vec![false; paths.len()],
+            one: Vec::with_capacity(1),
+            heap: BinaryHeap::new(),
+            queue: VecDeque::new(),
+            order: TruckOrder::new(n_trucks),
+            bytes_done: 0,
+            total_bytes,
+            unusable_files: Vec::new(),
+        })
+    }
+
+    /// Bytes of input consumed so far (for progress).
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes_done
+            + self
+                .readers
+                .iter()
+                .flatten()
+                .map(|r| r.bytes_read())
+                .sum::<u64>()
+    }
+
+    /// The next accepted sample or rejected row; `None` when every file is done.
+    pub fn next_item(&mut self) -> Result<Option<Item>, LogError> {
+        let mut one = std::mem::take(&mut self.one);
+        one.clear();
+        let next = self.next_into(&mut one);
+        let item = match next {
+            Ok(Some(Next::Accepted)) => Ok(one.pop().map(Item::Accepted)),
+            Ok(Some(Next::Rejected(r))) => Ok(Some(Item::Rejected(r))),
+            Ok(None) => Ok(None),
+            Err(e) => Err(e),
+        };
+        self.one = one;
+        item
+    }
+
+    /// The next row: an accepted sample is appended to `batch` (copied there from the file's pending slot,
+    /// once), a rejected row is returned; `None` when every file is done.
+    pub fn next_into(&mut self, batch: &mut Vec<StrutSample>) -> Result<Option<Next>, LogError> {
+        loop {
+            if let Some(r) = self.queue.pop_front() {
+                return Ok(Some(Next::Rejected(r)));
+            }
+            // Open every file whose first sample is due before the earliest pending head.
+            let next_due = self.heap.peek().map(|Reverse((t, _))| *t);
+            if let Some(p) = self.pending.last() {
+                if next_due.is_none_or(|t| p.first_ms <= t) {
+                    let p = self.pending.pop().expect("checked non-empty");
+                    let reader = LogReader::open(&p.path, self.schema.clone())?;
+                    if let Some(why) = reader.header_problem() {
+                        self.unusable_files
+                            .push((reader.display_name().to_string(), why.to_string()));
+                    }
+                    self.readers[p.order] = Some(reader);
+                    self.advance(p.order)?;
+                    continue;
+                }
+            }
+            let Some(&Reverse((_, idx))) = self.heap.peek() else {
+                return Ok(None);
+            };
+            debug_assert!(self.has_head[idx], "heap entries have heads");
+            self.has_head[idx] = false;
+            let next = match self.order.check(&self.heads[idx]) {
+                Ok(()) => {
+                    batch.push(self.heads[idx]);
+                    Next::Accepted
+                }
+                Err(reason) => {
+                    let reader = self.readers[idx].as_ref().expect("open reader");
+                    Next::Rejected(RejectedRow {
+                        file: reader.display_name().clone(),
+                        line: reader_line(reader),
+                        reason,
+                        raw: reader.raw(),
+                    })
+                }
+            };
+            self.advance(idx)?;
+            return Ok(Some(next));
+        }
+    }
+
+    /// Read file `idx` up to its next acceptable sample, queueing the rows rejected on the way. When `idx`
+    /// is the heap's top (it just gave its sample), its entry is re-keyed in place: one sift instead of a
+    /// pop and a push, and none at all while one file stays the earliest.
+    fn advance(&mut self, idx: usize) -> Result<(), LogError> {
+        let Some(reader) = self.readers[idx].as_mut() else {
+            return Ok(());
+        };
+        let is_top = matches!(self.heap.peek(), Some(Reverse((_, top))) if *top == idx)
+            && !self.has_head[idx];
+        let head = &mut self.heads[idx];
+        while let Some(row) = reader.next_row(head)? {
+            match row.outcome {
+                Ok(()) => {
+                    reader.current_line = row.line;
+                    if is_top {
+                        if let Some(mut top) = self.heap.peek_mut() {
+                            *top = Reverse((head.time_ms, idx));
+                        }
+                    } else {
+                        self.heap.push(Reverse((head.time_ms, idx)));
+                    }
+                    self.has_head[idx] = true;
+                    return Ok(());
+                }
+                Err(reason) => self.queue.push_back(RejectedRow {
+                    file: reader.display_name().clone(),
+                    line: row.line,
+                    reason,
+                    raw: reader.raw(),
+                }),
+            }
+        }
+        self.bytes_done += reader.file_len();
+        self.readers[idx] = None;
+        if is_top {
+            self.heap.pop();
+        }
+        Ok(())
+    }
+}
+
+fn reader_line(r: &LogReader) -> u64 {
+    r.current_line
+}

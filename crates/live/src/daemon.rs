@@ -1,0 +1,803 @@
+//! `haulmon run`: the live daemon. Samples arrive over iceoryx2, pass the replay's checks, are journaled,
+//! and go through the replay's analyzers; alerts go to alerts.jsonl and out on an iceoryx2 service.
+//!
+//! Order of work per batch, which is what makes a crash safe: check → journal (accepted) → analyse →
+//! write and flush alerts → publish alerts. A kill at any point leaves the journal as the record of what
+//! was accepted; at start the daemon replays it through fresh analyzers, writes the alerts the crash kept
+//! back and skips those already written (alert ids are stable).
+//!
+//! One thread does the work, woken by a WaitSet (the publishers' event, or the housekeeping interval); it
+//! never polls. SIGINT and SIGTERM end the wait: the daemon drains what arrived, closes open events, and
+//! finishes the MCAP file, summary and segment reports.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering::Relaxed;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+
+use super::journal::{fleet_hash, BlockMeta, Journal};
+use super::metrics::LiveMetrics;
+use super::{ipc, BatchHeader, LiveError, ServiceNames};
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::StrutSample;
+use haulmon_engine::analyze::{Analyzers, Event};
+use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
+use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
+use haulmon_engine::sink::rejected::RejectedWriter;
+use haulmon_engine::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
+use haulmon_ingest::check::{SampleLimits, TruckOrder};
+use haulmon_ingest::RejectedRow;
+use haulmon_models::predictor::{merge_predictors, Predictor};
+
+pub struct RunOptions {
+    /// Overrides `live.out_dir`.
+    pub out_dir: Option<PathBuf>,
+    /// Overrides `live.service_prefix`.
+    pub prefix: Option<String>,
+    pub predictors: Vec<Predictor>,
+    /// Work-order database, updated with every report (as `replay --orders`).
+    pub orders: Option<PathBuf>,
+}
+
+/// What a run did, written to summary.json's side as run.json and returned to the CLI.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunReport {
+    pub out_dir: String,
+    pub service: String,
+    pub journal_replayed_samples: u64,
+    pub received_samples: u64,
+    pub accepted_samples: u64,
+    pub rejected_samples: u64,
+    pub dropped_samples: u64,
+    pub alerts_written: u64,
+    pub alerts_recovered: u64,
+    pub alerts_deduplicated: u64,
+    pub dead_nodes_cleaned: u64,
+}
+
+/// Test hook: `HAULMON_FAILPOINT=abort-after-journal:N` aborts the process (as kill -9 would) right after
+/// the journal holds N or more samples and before they are analysed: the one window where accepted data
+/// has no alerts yet. Only the crash-safety test sets it.
+fn failpoint() -> Option<u64> {
+    std::env::var("HAULMON_FAILPOINT")
+        .ok()?
+        .strip_prefix("abort-after-journal:")?
+        .parse()
+        .ok()
+}
+
+/// Per-publisher sequence tracking: the next batch number and sample count each publisher should send.
+#[derive(Debug, Default, Clone, Copy)]
+struct Expect {
+    seq: u64,
+    samples_before: u64,
+}
+
+/// Everything the per-batch work touches.
+struct State {
+    config: Config,
+    fleet: Arc<Fleet>,
+    limits: SampleLimits,
+    order: TruckOrder,
+    analyzers: Analyzers,
+    events: Vec<Event>,
+    alert_ids: HashSet<String>,
+    alerts: AlertWriter,
+    alerts_path: PathBuf,
+    /// ingest_gaps.jsonl: one line per detected sequence gap.
+    ingest_gaps: AlertWriter,
+    rejected: RejectedWriter,
+    recorder: Option<RecorderThread>,
+    expect: HashMap<u128, Expect>,
+    rows: RowCounts,
+    counts: Vec<TruckCounts>,
+    alerts_by_kind: BTreeMap<String, u64>,
+    metrics: Arc<LiveMetrics>,
+    service: String,
+    failpoint: Option<u64>,
+    accepted: Vec<StrutSample>,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
+    move |e| LiveError::Io(format!("{}: {e}", path.display()))
+}
+
+/// Read the ids of the alerts already written, cutting off a last line that a crash left half-written.
+fn existing_alert_ids(path: &Path) -> Result<HashSet<String>, LiveError> {
+    let mut ids = HashSet::new();
+    let Ok(file) = File::open(path) else {
+        return Ok(ids);
+    };
+    let mut good_len = 0u64;
+    let mut reader = BufReader::new(file);
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = reader.read_line(&mut line).map_err(io(path))?;
+        if n == 0 {
+            break;
+        }
+        if !line.ends_with('\n') {
+            break;
+        }
+        match serde_json::from_str::<serde_json::Value>(&line) {
+            Ok(v) => match v.get("id").and_then(|i| i.as_str()) {
+                Some(id) => {
+                    ids.insert(id.to_string());
+                }
+                None => {
+                    return Err(LiveError::State(format!(
+                        "{}: line without an id; not a haulmon alerts file",
+                        path.display()
+                    )))
+                }
+            },
+            Err(e) => {
+                return Err(LiveError::State(format!(
+                    "{}: a complete line that is not JSON ({e}); not a haulmon alerts file",
+                    path.display()
+                )))
+            }
+        }
+        good_len += n as u64;
+    }
+    let len = std::fs::metadata(path).map_err(io(path))?.len();
+    if good_len < len {
+        tracing::warn!(
+            bytes = len - good_len,
+            "alerts.jsonl ends in a half-written line; cutting it off"
+        );
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io(path))?;
+        f.set_len(good_len).map_err(io(path))?;
+    }
+    Ok(ids)
+}
+
+/// Reconcile the work orders in `db` with a segment report (as `replay --orders`).
+fn update_orders(
+    db: &Path,
+    segments: &[haulmon_engine::analyze::segments::SegmentReport],
+    config: &Config,
+) -> Result<(), haulmon_engine::orders::OrderError> {
+    let mut store = haulmon_engine::orders::Store::open(db)?;
+    let policy = haulmon_engine::orders::Policy::from_config(config);
+    let changes = haulmon_engine::orders::reconcile(&store.all()?, segments, &policy);
+    store.apply(&changes)?;
+    if !changes.is_empty() {
+        tracing::info!(
+            "work orders: {} change(s)\n{}",
+            changes.len(),
+            haulmon_engine::orders::describe(&changes)
+        );
+    }
+    Ok(())
+}
+
+/// Rejected rows already in rejected.csv, in all and by reason code.
+fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
+    let mut by = BTreeMap::new();
+    let mut total = 0;
+    let Ok(mut r) = csv::Reader::from_path(path) else {
+        return Ok((0, by));
+    };
+    for rec in r.records() {
+        // A half-written last row (a kill during the write) still counts: the row was seen.
+        let Ok(rec) = rec else { continue };
+        if let Some(code) = rec.get(2) {
+            *by.entry(code.to_string()).or_default() += 1;
+            total += 1;
+        }
+    }
+    Ok((total, by))
+}
+
+impl State {
+    /// Note a batch's place in its publisher's sequence; a gap means batches that never arrived, and
+    /// its record (also in ingest_gaps.jsonl) is returned for the alerts service.
+    fn track_sequence(
+        &mut self,
+        publisher: u128,
+        meta: &BlockMeta,
+        n: usize,
+        live: bool,
+    ) -> Option<serde_json::Value> {
+        let mut found = None;
+        let exp = self.expect.entry(publisher).or_default();
+        if meta.seq > exp.seq && live {
+            let batches = meta.seq - exp.seq;
+            let samples = meta.samples_before.saturating_sub(exp.samples_before);
+            self.metrics.dropped_batches.fetch_add(batches, Relaxed);
+            self.metrics.dropped_samples.fetch_add(samples, Relaxed);
+            if let Ok(mut p) = self.metrics.publishers.lock() {
+                p.entry(publisher).or_default().dropped_samples += samples;
+            }
+            tracing::warn!(
+                publisher = format!("{publisher:032x}"),
+                batches,
+                samples,
+                "samples never arrived (subscriber buffer overflow, or sent while the daemon was down)"
+            );
+            let gap = serde_json::json!({
+                "id": format!("{}-ingest_gap-{publisher:032x}-{}", self.config.site_id, exp.seq),
+                "kind": "ingest_gap",
+                "severity": "warning",
+                "site": self.config.site_id,
+                "service": self.service,
+                "publisher": format!("{publisher:032x}"),
+                "first_missing_batch": exp.seq,
+                "batches": batches,
+                "samples": samples,
+                "detected": haulmon_core::time::format_utc_ms(
+                    (super::unix_ns() / 1_000_000) as i64
+                ),
+            });
+            if let Err(e) = self
+                .ingest_gaps
+                .write(&gap)
+                .and_then(|()| self.ingest_gaps.flush())
+            {
+                tracing::error!("cannot write ingest_gaps.jsonl: {e}");
+            }
+            found = Some(gap);
+        }
+        exp.seq = meta.seq + 1;
+        exp.samples_before = meta.samples_before + n as u64;
+        found
+    }
+
+    /// Analyse accepted samples and write the alerts that are new. `replaying`: rebuilding from the
+    /// journal at start (nothing is recorded; already-written alerts are expected).
+    fn analyse(
+        &mut self,
+        samples: &[StrutSample],
+        sent_unix_ns: Option<u64>,
+        alerts_out: Option<&AlertPublisher>,
+    ) -> Result<(), LiveError> {
+        for s in samples {
+            self.counts[s.truck as usize].count(s);
+        }
+        let derived = self.analyzers.feed(samples, &mut self.events);
+        let replaying = sent_unix_ns.is_none();
+        if let (Some(r), false) = (&mut self.recorder, replaying) {
+            r.write_samples(samples, derived)
+                .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
+        }
+        self.emit(sent_unix_ns, replaying, alerts_out)
+    }
+
+    /// Write (and publish) the new alerts among the pending events. `sent_unix_ns`: when the batch that
+    /// completed them was sent, for the latency histogram; `replaying`: rebuilding from the journal.
+    fn emit(
+        &mut self,
+        sent_unix_ns: Option<u64>,
+        replaying: bool,
+        alerts_out: Option<&AlertPublisher>,
+    ) -> Result<(), LiveError> {
+        if self.events.is_empty() {
+            return Ok(());
+        }
+        haulmon_engine::analyze::event::sort_chronologically(&mut self.events);
+        for e in std::mem::take(&mut self.events) {
+            let rec = AlertRecord::from_event(&e, &self.fleet, &self.config.site_id);
+            haulmon_engine::sink::alerts::count_kind(&mut self.alerts_by_kind, rec.kind);
+            if self.alert_ids.contains(&rec.id) {
+                self.metrics.alerts_deduplicated.fetch_add(1, Relaxed);
+                continue;
+            }
+            self.alerts.write(&rec).map_err(io(&self.alerts_path))?;
+            self.alert_ids.insert(rec.id.clone());
+            self.metrics.alerts_written.fetch_add(1, Relaxed);
+            if replaying {
+                self.metrics.alerts_recovered.fetch_add(1, Relaxed);
+            }
+            if let Some(r) = &mut self.recorder {
+                r.write_alert(&rec, e.start_ms)
+                    .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
+            }
+            if let Some(p) = alerts_out {
+                p.send(&rec);
+                if let Some(sent) = sent_unix_ns {
+                    self.metrics
+                        .publish_to_alert
+                        .observe_ns(super::unix_ns().saturating_sub(sent));
+                }
+            }
+        }
+        // Hand the lines to the OS now: a kill from here on loses none of them.
+        self.alerts.flush().map_err(io(&self.alerts_path))
+    }
+
+    /// summary.json, segments.json, segments.geojson (written atomically, for `haulmon serve` on this
+    /// folder) and, with `--orders`, the work orders, over everything accepted so far. Returns the
+    /// summary's text.
+    fn write_reports(&mut self, out: &Path, orders: Option<&Path>) -> Result<String, LiveError> {
+        if let Some(seg) = self.analyzers.segments.as_mut() {
+            seg.collect_finished_surrogates();
+        }
+        let summary = Summary::build(SummaryInputs {
+            site: &self.config.site_id,
+            inputs: vec![format!("iceoryx2:{}", self.service)],
+            rows: self.rows.clone(),
+            unusable_files: Vec::new(),
+            alerts_by_kind: self.alerts_by_kind.clone(),
+            counts: &self.counts,
+            analyzers: &self.analyzers,
+            fleet: &self.fleet,
+        });
+        let segments = haulmon_engine::pipeline::write_segment_reports(out, &self.analyzers)
+            .map_err(|e| LiveError::Io(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        let path = out.join("summary.json");
+        haulmon_engine::pipeline::write_atomically(&path, format!("{text}\n").as_bytes())
+            .map_err(io(&path))?;
+        if let Some(db) = orders {
+            // The work orders are a side output: a database problem is reported and retried with the
+            // next report, never a reason to stop ingest.
+            if let Err(e) = update_orders(db, &segments, &self.config) {
+                tracing::error!("work orders not updated ({}): {e}", db.display());
+            }
+        }
+        Ok(text)
+    }
+
+    /// One batch from a publisher: check, journal, analyse.
+    fn on_batch(
+        &mut self,
+        publisher: u128,
+        header: &BatchHeader,
+        samples: &[StrutSample],
+        journal: &mut Journal,
+        alerts_out: &AlertPublisher,
+    ) -> Result<(), LiveError> {
+        let received_ns = super::unix_ns();
+        let t0 = Instant::now();
+        let m = &self.metrics;
+        m.received_batches.fetch_add(1, Relaxed);
+        m.received_samples.fetch_add(samples.len() as u64, Relaxed);
+        m.transport
+            .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
+        let meta = BlockMeta {
+            publisher,
+            received: samples.len() as u32,
+            seq: header.seq,
+            samples_before: header.samples_before,
+        };
+        if let Some(gap) = self.track_sequence(publisher, &meta, samples.len(), true) {
+            alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
+        }
+        if let Ok(mut p) = self.metrics.publishers.lock() {
+            p.entry(publisher).or_default().samples += samples.len() as u64;
+        }
+
+        let mut accepted = std::mem::take(&mut self.accepted);
+        accepted.clear();
+        for (i, s) in samples.iter().enumerate() {
+            self.rows.read += 1;
+            let verdict = self
+                .limits
+                .check(s, &self.fleet)
+                .and_then(|()| self.order.check(s));
+            match verdict {
+                Ok(()) => accepted.push(*s),
+                Err(reason) => {
+                    self.rows.rejected += 1;
+                    *self
+                        .rows
+                        .rejected_by_reason
+                        .entry(reason.code().to_string())
+                        .or_default() += 1;
+                    self.metrics.rejected_samples.fetch_add(1, Relaxed);
+                    let row = RejectedRow {
+                        file: format!("iceoryx2:{}/{publisher:032x}", self.service).into(),
+                        line: header.samples_before + i as u64 + 1,
+                        reason,
+                        raw: raw_sample(s),
+                    };
+                    self.rejected
+                        .write(&row)
+                        .map_err(|e| LiveError::Io(format!("rejected.csv: {e}")))?;
+                }
+            }
+        }
+        if accepted.len() < samples.len() {
+            self.rejected
+                .flush()
+                .map_err(|e| LiveError::Io(format!("rejected.csv: {e}")))?;
+        }
+        // Journal even an empty batch: its sequence number is part of the record.
+        journal.append(publisher, header, samples.len(), &accepted)?;
+        self.rows.accepted += accepted.len() as u64;
+        self.metrics.journal_samples.store(journal.samples, Relaxed);
+        if let Some(n) = self.failpoint {
+            if journal.samples >= n {
+                tracing::error!("HAULMON_FAILPOINT reached: aborting after the journal write");
+                std::process::abort();
+            }
+        }
+        let result = self.analyse(&accepted, Some(header.sent_unix_ns), Some(alerts_out));
+        self.metrics
+            .accepted_samples
+            .fetch_add(accepted.len() as u64, Relaxed);
+        self.accepted = accepted;
+        self.metrics
+            .processing
+            .observe_ns(t0.elapsed().as_nanos() as u64);
+        result
+    }
+}
+
+/// The sample's fields, for rejected.csv's `raw` column.
+fn raw_sample(s: &StrutSample) -> String {
+    format!(
+        "time_ms={};truck={};lf={};rf={};lr={};rr={};speed_mps={};payload_t={};load_state={};gear={};position_kind={};pos=({},{},{});service_hours_h={}",
+        s.time_ms,
+        s.truck,
+        s.strut_kpa[0],
+        s.strut_kpa[1],
+        s.strut_kpa[2],
+        s.strut_kpa[3],
+        s.speed_mps,
+        s.payload_t,
+        s.load_state,
+        s.gear,
+        s.position_kind,
+        s.pos_a,
+        s.pos_b,
+        s.pos_c,
+        s.service_hours_h
+    )
+}
+
+/// A new recording file, named by its UTC start.
+fn new_recording(
+    out: &Path,
+    config: &Config,
+    fleet: &Arc<Fleet>,
+) -> Result<RecorderThread, LiveError> {
+    let stamp = jiff::Timestamp::now()
+        .strftime("%Y%m%dT%H%M%SZ")
+        .to_string();
+    let mut path = out.join(format!("recording-{stamp}.mcap"));
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = out.join(format!("recording-{stamp}-{n}.mcap"));
+    }
+    let r = Recorder::create(
+        &path,
+        &config.site_id,
+        fleet.len(),
+        config.recording.zstd_level,
+        config.live.recording_chunk_kib * 1024,
+    )
+    .map_err(io(&path))?;
+    Ok(RecorderThread::spawn(r, fleet.clone()))
+}
+
+/// The alerts service: one alerts.jsonl line per sample, and a wake-up event.
+struct AlertPublisher {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    progress: iceoryx2::port::publisher::Publisher<ipc::Service, super::Progress, ()>,
+}
+
+impl AlertPublisher {
+    fn receipt(&self, publisher: u128, samples_through: u64) {
+        let p = super::Progress {
+            publisher_hi: (publisher >> 64) as u64,
+            publisher_lo: publisher as u64,
+            samples_through,
+        };
+        if let Err(e) = self.progress.send_copy(p) {
+            tracing::debug!("progress not published: {e:?}");
+        }
+    }
+
+    fn send(&self, rec: &AlertRecord) {
+        self.send_line(&serde_json::to_vec(rec).expect("alert serialises"));
+    }
+
+    /// One JSON line: an alert, or an `ingest_gap` record.
+    fn send_line(&self, line: &[u8]) {
+        let sent = self
+            .publisher
+            .loan_slice_uninit(line.len())
+            .map_err(|e| format!("{e:?}"))
+            .and_then(|s| {
+                s.write_from_slice(line)
+                    .send()
+                    .map_err(|e| format!("{e:?}"))
+            });
+        match sent {
+            Ok(_) => {
+                let _ = self.notifier.notify();
+            }
+            // The file is the record; a subscriber that is gone or full must not stop analysis.
+            Err(e) => tracing::warn!("alert not published on iceoryx2: {e}"),
+        }
+    }
+}
+
+pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
+    let out = opts
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&config.live.out_dir));
+    std::fs::create_dir_all(&out).map_err(io(&out))?;
+    // One daemon per folder: the OS drops the lock with the process, also after kill -9.
+    let lock_path = out.join("daemon.lock");
+    let lock = File::create(&lock_path).map_err(io(&lock_path))?;
+    if lock.try_lock().is_err() {
+        return Err(LiveError::State(format!(
+            "another `haulmon run` is using {}",
+            out.display()
+        )));
+    }
+
+    let fleet = Arc::new(Fleet::from_config(config));
+    let names = ServiceNames::new(config, opts.prefix.as_deref());
+    let metrics = Arc::new(LiveMetrics::default());
+    metrics
+        .started_unix_s
+        .store(super::unix_ns() / 1_000_000_000, Relaxed);
+    let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
+    let site = haulmon_engine::pipeline::segment_site(config)
+        .map_err(|e| LiveError::State(e.to_string()))?;
+    let alerts_path = out.join("alerts.jsonl");
+    let alert_ids = existing_alert_ids(&alerts_path)?;
+    let rejected_path = out.join("rejected.csv");
+    let gaps_path = out.join("ingest_gaps.jsonl");
+
+    // Rebuild the analyzers from the journal before anything new arrives.
+    let journal_path = out.join("journal.bin");
+    let mut st = State {
+        config: config.clone(),
+        limits: SampleLimits::from_config(config),
+        order: TruckOrder::new(fleet.len()),
+        analyzers: Analyzers::new(config, fleet.clone(), &predictors, site.as_ref()),
+        events: Vec::new(),
+        alert_ids,
+        alerts: AlertWriter::append(&alerts_path).map_err(io(&alerts_path))?,
+        alerts_path: alerts_path.clone(),
+        ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
+        rejected: RejectedWriter::append(&rejected_path)
+            .map_err(|e| LiveError::Io(format!("{}: {e}", rejected_path.display())))?,
+        recorder: None,
+        expect: HashMap::new(),
+        rows: RowCounts::default(),
+        counts: vec![TruckCounts::default(); fleet.len()],
+        alerts_by_kind: BTreeMap::new(),
+        metrics: metrics.clone(),
+        service: names.samples.clone(),
+        failpoint: failpoint(),
+        accepted: Vec::new(),
+        fleet: fleet.clone(),
+    };
+    // Rows read = accepted (the journal) + rejected (rejected.csv, written before the journal block).
+    let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
+    st.rows.rejected = rejected_total;
+    st.rows.rejected_by_reason = rejected_by_reason;
+    metrics.rejected_samples.store(rejected_total, Relaxed);
+    // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
+    let warm = Instant::now();
+    if let Some(seg) = st.analyzers.segments.as_mut() {
+        seg.prepare(&fleet);
+    }
+    tracing::info!(seconds = warm.elapsed().as_secs_f64(), "analyzers prepared");
+    let rebuild_start = Instant::now();
+    let mut rebuild_error = None;
+    let (mut journal, recovered) =
+        Journal::open(&journal_path, fleet_hash(&fleet), |meta, samples| {
+            if rebuild_error.is_some() {
+                return;
+            }
+            let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
+            for s in samples {
+                // The journal holds only accepted samples; this restores the order check's state.
+                let _ = st.order.check(s);
+            }
+            st.rows.accepted += samples.len() as u64;
+            if let Err(e) = st.analyse(samples, None, None) {
+                rebuild_error = Some(e);
+            }
+        })?;
+    if let Some(e) = rebuild_error {
+        return Err(e);
+    }
+    st.rows.read = st.rows.accepted + st.rows.rejected;
+    metrics
+        .journal_replayed_samples
+        .store(recovered.samples, Relaxed);
+    metrics.journal_samples.store(recovered.samples, Relaxed);
+    if recovered.samples > 0 {
+        tracing::info!(
+            samples = recovered.samples,
+            blocks = recovered.blocks,
+            seconds = rebuild_start.elapsed().as_secs_f64(),
+            recovered_alerts = metrics.alerts_recovered.load(Relaxed),
+            "state rebuilt from the journal"
+        );
+    }
+
+    if config.recording.enabled {
+        st.recorder = Some(new_recording(&out, config, &fleet)?);
+    }
+    let mut recording_started = Instant::now();
+    let report_every = Duration::from_secs(config.live.report_interval_minutes * 60);
+    let mut reported = Instant::now();
+    let rotate = Duration::from_secs(config.live.recording_rotate_minutes * 60);
+
+    let node = super::node(config, "haulmon-run")?;
+    metrics
+        .dead_nodes_cleaned
+        .fetch_add(super::clean_dead_nodes(&node), Relaxed);
+    let service = super::samples_service(&node, config, &names)?;
+    let subscriber = service
+        .subscriber_builder()
+        .buffer_size(config.live.subscriber_buffer_batches)
+        .create()
+        .map_err(ipc("create subscriber"))?;
+    let wake = super::event_service(&node, &names.samples_wake)?;
+    let listener = wake
+        .listener_builder()
+        .create()
+        .map_err(ipc("create listener"))?;
+    let alerts_service = node
+        .service_builder(&ServiceName::new(&names.alerts).map_err(ipc("service name"))?)
+        .publish_subscribe::<[u8]>()
+        // Room for a burst of alerts per consumer; a consumer that falls further behind loses the oldest
+        // (alerts.jsonl is the record).
+        .subscriber_max_buffer_size(1024)
+        .max_subscribers(16)
+        .open_or_create()
+        .map_err(ipc(&names.alerts))?;
+    let alerts_out = AlertPublisher {
+        publisher: alerts_service
+            .publisher_builder()
+            .initial_max_slice_len(4096)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(ipc("create alerts publisher"))?,
+        notifier: super::event_service(&node, &names.alerts_wake)?
+            .notifier_builder()
+            .create()
+            .map_err(ipc("create alerts notifier"))?,
+        progress: super::progress_service(&node, &names)?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(ipc("create progress publisher"))?,
+    };
+
+    if !config.live.metrics_addr.is_empty() {
+        let bound = super::metrics::serve(&config.live.metrics_addr, metrics.clone())?;
+        let p = out.join("metrics.addr");
+        std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
+        tracing::info!(%bound, "metrics at http://{bound}/metrics");
+    }
+
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(ipc("create waitset"))?;
+    let wake_guard = waitset
+        .attach_notification(&listener)
+        .map_err(ipc("attach listener"))?;
+    let tick = waitset
+        .attach_interval(Duration::from_millis(config.live.housekeeping_interval_ms))
+        .map_err(ipc("attach interval"))?;
+    tracing::info!(service = %names.samples, out = %out.display(), "haulmon run: waiting for samples");
+
+    let mut failure: Option<LiveError> = None;
+    let drain = |st: &mut State, journal: &mut Journal| -> Result<(), LiveError> {
+        while let Some(sample) = subscriber.receive().map_err(ipc("receive"))? {
+            let publisher = sample.header().publisher_id().value();
+            let header = *sample.user_header();
+            let n = sample.payload().len() as u64;
+            st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)?;
+            alerts_out.receipt(publisher, header.samples_before + n);
+        }
+        Ok(())
+    };
+    let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+        if id.has_event_from(&wake_guard) {
+            // Consume the wake-ups; the samples themselves are in the subscriber's buffer.
+            let _ = listener.try_wait(|_| {});
+        }
+        let mut step = || -> Result<(), LiveError> {
+            drain(&mut st, &mut journal)?;
+            if id.has_event_from(&tick) {
+                metrics
+                    .dead_nodes_cleaned
+                    .fetch_add(super::clean_dead_nodes(&node), Relaxed);
+                journal.sync()?;
+                st.alerts.sync().map_err(io(&st.alerts_path))?;
+                if !report_every.is_zero() && reported.elapsed() >= report_every {
+                    st.write_reports(&out, opts.orders.as_deref())?;
+                    reported = Instant::now();
+                }
+                if !rotate.is_zero() && recording_started.elapsed() >= rotate {
+                    if let Some(r) = st.recorder.take() {
+                        let note = serde_json::json!({"rotated": true, "accepted_samples": st.rows.accepted});
+                        r.finish(&note.to_string())
+                            .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
+                        st.recorder = Some(new_recording(&out, &st.config, &fleet)?);
+                    }
+                    recording_started = Instant::now();
+                }
+            }
+            Ok(())
+        };
+        match step() {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    };
+    let result = waitset.wait_and_process(on_event);
+    drop(tick);
+    drop(wake_guard);
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    match result {
+        Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+            tracing::info!("termination requested: draining and finishing")
+        }
+        Ok(other) => tracing::info!(?other, "wait loop ended"),
+        Err(e) => return Err(LiveError::Ipc(format!("wait: {e:?}"))),
+    }
+    drain(&mut st, &mut journal)?;
+
+    // Close open events (an event still running at shutdown is reported with its last sample as end; after
+    // a restart its continuation has the same id and is not reported twice) and write the reports.
+    st.analyzers.finish(&mut st.events);
+    st.emit(None, false, Some(&alerts_out))?;
+    let summary_text = st.write_reports(&out, opts.orders.as_deref())?;
+    journal.sync()?;
+    st.alerts.sync().map_err(io(&alerts_path))?;
+    st.rejected
+        .flush()
+        .map_err(|e| LiveError::Io(format!("rejected.csv: {e}")))?;
+    if let Some(r) = st.recorder.take() {
+        r.finish(&summary_text)
+            .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
+    }
+    let m = &metrics;
+    let report = RunReport {
+        out_dir: out.display().to_string(),
+        service: names.samples.clone(),
+        journal_replayed_samples: m.journal_replayed_samples.load(Relaxed),
+        received_samples: m.received_samples.load(Relaxed),
+        accepted_samples: m.accepted_samples.load(Relaxed),
+        rejected_samples: m.rejected_samples.load(Relaxed),
+        dropped_samples: m.dropped_samples.load(Relaxed),
+        alerts_written: m.alerts_written.load(Relaxed),
+        alerts_recovered: m.alerts_recovered.load(Relaxed),
+        alerts_deduplicated: m.alerts_deduplicated.load(Relaxed),
+        dead_nodes_cleaned: m.dead_nodes_cleaned.load(Relaxed),
+    };
+    let p = out.join("run.json");
+    std::fs::write(
+        &p,
+        format!(
+            "{}\n",
+            serde_json::to_string_pretty(&report).expect("report")
+        ),
+    )
+    .map_err(io(&p))?;
+    drop(lock);
+    Ok(report)
+}

@@ -1,0 +1,264 @@
+//! Live ingest over iceoryx2 shared memory: `haulmon publish` (a log as a live stream) and `haulmon run`
+//! (the daemon). The daemon feeds the replay's analyzers with the very same batches of [`StrutSample`], so
+//! a live stream and a replay of the same log give the same alerts.
+//!
+//! Wire format (docs/LIVE.md has the byte layout for other languages):
+//! - `{prefix}/{site}/samples`: publish-subscribe, payload a slice of [`StrutSample`] (type name
+//!   `haulmon::StrutSample`), user header [`BatchHeader`] (`haulmon::BatchHeader`);
+//! - `{prefix}/{site}/samples/wake`: event; a publisher notifies after each batch so the daemon sleeps in a
+//!   WaitSet instead of polling;
+//! - `{prefix}/{site}/progress`: publish-subscribe, payload [`Progress`] (`haulmon::Progress`): after each
+//!   batch the daemon says how far it has taken each publisher's stream, so a publisher knows when its
+//!   last batch is safe (a publisher that exits takes its undelivered batches with it);
+//! - `{prefix}/{site}/alerts`: publish-subscribe, payload a slice of bytes, one alerts.jsonl line each;
+//! - `{prefix}/{site}/alerts/wake`: event, notified after each alert.
+
+pub mod daemon;
+pub mod journal;
+pub mod metrics;
+pub mod publish;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+use haulmon_core::config::Config;
+use haulmon_core::sample::StrutSample;
+
+/// Sent with every batch. A publisher numbers its batches from 0 and counts the samples it sent before
+/// each, so a subscriber can see exactly how many were lost to a full buffer or a restart in between.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C)]
+pub struct BatchHeader {
+    /// Batch number of this publisher, from 0.
+    pub seq: u64,
+    /// Samples this publisher sent before this batch.
+    pub samples_before: u64,
+    /// Publisher's wall clock at send, ns since the Unix epoch (latency metrics only; analysis uses the
+    /// samples' own times).
+    pub sent_unix_ns: u64,
+}
+
+const _: () = assert!(std::mem::size_of::<BatchHeader>() == 24);
+
+/// The daemon's receipt: all of this publisher's samples before `samples_through` were received (and
+/// the accepted ones journaled).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[repr(C)]
+pub struct Progress {
+    /// The iceoryx2 publisher id, high and low 64 bits.
+    pub publisher_hi: u64,
+    pub publisher_lo: u64,
+    pub samples_through: u64,
+}
+
+const _: () = assert!(std::mem::size_of::<Progress>() == 24);
+
+impl Progress {
+    pub fn publisher(&self) -> u128 {
+        ((self.publisher_hi as u128) << 64) | self.publisher_lo as u128
+    }
+}
+
+// SAFETY: both types (and `StrutSample`, whose impl sits beside it in haulmon-core) are `#[repr(C)]`, hold only plain numbers (no pointers, handles or padding that
+// carries meaning), and their layouts are pinned by the size asserts; the type names are the cross-language
+// identifiers documented in docs/LIVE.md.
+unsafe impl ZeroCopySend for BatchHeader {
+    unsafe fn type_name() -> &'static str {
+        "haulmon::BatchHeader"
+    }
+}
+
+unsafe impl ZeroCopySend for Progress {
+    unsafe fn type_name() -> &'static str {
+        "haulmon::Progress"
+    }
+}
+
+/// The four service names of a site.
+#[derive(Debug, Clone)]
+pub struct ServiceNames {
+    pub samples: String,
+    pub samples_wake: String,
+    pub progress: String,
+    pub alerts: String,
+    pub alerts_wake: String,
+}
+
+impl ServiceNames {
+    /// `prefix` overrides `live.service_prefix` (`--service`).
+    pub fn new(config: &Config, prefix: Option<&str>) -> ServiceNames {
+        let base = format!(
+            "{}/{}",
+            prefix.unwrap_or(&config.live.service_prefix),
+            config.site_id
+        );
+        ServiceNames {
+            samples: format!("{base}/samples"),
+            samples_wake: format!("{base}/samples/wake"),
+            progress: format!("{base}/progress"),
+            alerts: format!("{base}/alerts"),
+            alerts_wake: format!("{base}/alerts/wake"),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    #[error("{0}")]
+    Io(String),
+    #[error(transparent)]
+    Log(#[from] haulmon_ingest::csv::LogError),
+    #[error("{0}")]
+    State(String),
+}
+
+/// iceoryx2's errors are many types; the daemon only reports them.
+pub fn ipc<E: std::fmt::Debug>(what: &str) -> impl Fn(E) -> LiveError + '_ {
+    move |e| LiveError::Ipc(format!("{what}: {e:?}"))
+}
+
+pub type IpcSamplesService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    [StrutSample],
+    BatchHeader,
+>;
+
+/// A node with the configured iceoryx2 config (or its defaults).
+pub fn node(config: &Config, name: &str) -> Result<Node<ipc::Service>, LiveError> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let mut builder = NodeBuilder::new().name(&NodeName::new(name).map_err(ipc("node name"))?);
+    let ice_config;
+    if !config.live.iceoryx2_config.is_empty() {
+        let path = FilePath::new(config.live.iceoryx2_config.as_bytes())
+            .map_err(ipc("live.iceoryx2_config"))?;
+        ice_config = iceoryx2::config::Config::from_file(&path).map_err(|e| {
+            LiveError::Ipc(format!(
+                "cannot load live.iceoryx2_config {}: {e:?}",
+                config.live.iceoryx2_config
+            ))
+        })?;
+        builder = builder.config(&ice_config);
+    }
+    builder.create::<ipc::Service>().map_err(ipc("create node"))
+}
+
+/// Open the samples service, creating it with the configured sizes if it does not exist yet. Publisher and
+/// daemon ask for the same sizes, so whichever starts first creates it.
+pub fn samples_service(
+    node: &Node<ipc::Service>,
+    config: &Config,
+    names: &ServiceNames,
+) -> Result<IpcSamplesService, LiveError> {
+    let name = ServiceName::new(&names.samples).map_err(ipc("service name"))?;
+    node.service_builder(&name)
+        .publish_subscribe::<[StrutSample]>()
+        .user_header::<BatchHeader>()
+        // A full buffer makes the publisher wait (then drop, counted) rather than overwrite silently.
+        .enable_safe_overflow(false)
+        .subscriber_max_buffer_size(config.live.subscriber_buffer_batches)
+        .max_publishers(config.live.max_publishers)
+        .max_subscribers(4)
+        .open_or_create()
+        .map_err(ipc(&names.samples))
+}
+
+pub type IpcProgressService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Progress, ()>;
+
+pub fn progress_service(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<IpcProgressService, LiveError> {
+    let name = ServiceName::new(&names.progress).map_err(ipc("service name"))?;
+    node.service_builder(&name)
+        .publish_subscribe::<Progress>()
+        // Receipts only matter as the latest; old ones may be overwritten.
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(64)
+        .max_publishers(2)
+        .max_subscribers(64)
+        .open_or_create()
+        .map_err(ipc(&names.progress))
+}
+
+pub fn event_service(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, LiveError> {
+    let sname = ServiceName::new(name).map_err(ipc("service name"))?;
+    node.service_builder(&sname)
+        .event()
+        .open_or_create()
+        .map_err(ipc(name))
+}
+
+/// Remove what crashed processes left behind (their ports, buffers, data segments). Returns how many dead
+/// nodes were cleaned up.
+pub fn clean_dead_nodes(node: &Node<ipc::Service>) -> u64 {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(node.config(), |state| {
+        if let NodeState::Dead(view) = state {
+            let id = format!("{:?}", view.id());
+            match view.try_remove_stale_resources() {
+                Ok(_) => {
+                    cleaned += 1;
+                    tracing::warn!(node = %id, "a dead iceoryx2 node (crashed process) was cleaned up");
+                }
+                Err(e) => tracing::debug!(node = %id, error = ?e, "dead node not cleaned yet"),
+            }
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+/// Wall clock in ns since the epoch, for latency figures only.
+pub fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_iceoryx2_config_loads() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/iceoryx2.toml");
+        let c = iceoryx2::config::Config::from_file(&FilePath::new(path.as_bytes()).unwrap())
+            .expect("deploy/iceoryx2.toml is a valid iceoryx2 0.10 config");
+        assert_eq!(c.global.root_path().to_string(), "/run/iceoryx2/");
+        assert_eq!(c.defaults.publish_subscribe.max_publishers, 16);
+    }
+
+    #[test]
+    fn wire_types_have_the_documented_layout() {
+        // docs/LIVE.md and tests/python/publish_strut_samples.py mirror these offsets.
+        let s = std::mem::MaybeUninit::<StrutSample>::uninit();
+        let base = s.as_ptr() as usize;
+        // SAFETY: only field addresses are taken, nothing is read.
+        let off = |p: *const u8| p as usize - base;
+        unsafe {
+            let p = s.as_ptr();
+            assert_eq!(off(std::ptr::addr_of!((*p).time_ms).cast()), 0);
+            assert_eq!(off(std::ptr::addr_of!((*p).pos_c).cast()), 32);
+            assert_eq!(off(std::ptr::addr_of!((*p).strut_kpa).cast()), 40);
+            assert_eq!(off(std::ptr::addr_of!((*p).speed_mps).cast()), 56);
+            assert_eq!(off(std::ptr::addr_of!((*p).truck).cast()), 64);
+            assert_eq!(off(std::ptr::addr_of!((*p).gear).cast()), 68);
+            assert_eq!(off(std::ptr::addr_of!((*p)._reserved).cast()), 71);
+        }
+        assert_eq!(std::mem::align_of::<StrutSample>(), 8);
+        assert_eq!(std::mem::size_of::<BatchHeader>(), 24);
+        let p = Progress {
+            publisher_hi: 1,
+            publisher_lo: 2,
+            samples_through: 0,
+        };
+        assert_eq!(p.publisher(), (1u128 << 64) | 2);
+    }
+}

@@ -1,0 +1,392 @@
+//! The global stiffness of a brick mesh: the sparsity pattern from the mesh's node neighbourhoods (upper
+//! triangle, compressed columns), element scatter, and two linear solvers: faer's sparse Cholesky (with
+//! its fill-reducing ordering) and, for systems too big to factor, conjugate gradients with a Jacobi
+//! preconditioner on the same stored upper triangle.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use faer::{Conj, Par, Side};
+
+use super::mesh::BrickMesh;
+use super::FeError;
+
+/// Equation numbers of the free degrees of freedom (node * 3 + component); `None` where constrained.
+#[derive(Debug, Clone)]
+pub struct Dofs {
+    pub equation: Vec<Option<usize>>,
+    pub count: usize,
+}
+
+impl Dofs {
+    pub fn new(node_count: usize, constrained: impl Fn(usize, usize) -> bool) -> Dofs {
+        let mut equation = Vec::with_capacity(node_count * 3);
+        let mut count = 0;
+        for n in 0..node_count {
+            for c in 0..3 {
+                if constrained(n, c) {
+                    equation.push(None);
+                } else {
+                    equation.push(Some(count));
+                    count += 1;
+                }
+            }
+        }
+        Dofs { equation, count }
+    }
+}
+
+/// The upper triangle of a symmetric matrix on a brick mesh's free dofs, in compressed columns.
+#[derive(Debug, Clone)]
+pub struct UpperMatrix {
+    pub n: usize,
+    pub col_ptr: Vec<usize>,
+    pub row_idx: Vec<usize>,
+    pub values: Vec<f64>,
+}
+
+impl UpperMatrix {
+    /// The pattern: every pair of free dofs of nodes that share an element (the 27-node stencil).
+    pub fn pattern(mesh: &BrickMesh, dofs: &Dofs) -> UpperMatrix {
+        let [nx, ny, nz] = mesh.nodes_per_axis();
+        let mut col_ptr = vec![0usize];
+        let mut row_idx = Vec::new();
+        let mut rows = Vec::with_capacity(81);
+        // Equations are numbered node by node, so walking nodes in order walks columns in order.
+        for n in 0..mesh.node_count() {
+            let [i, j, k] = mesh.node_ijk(n);
+            for c in 0..3 {
+                let Some(col) = dofs.equation[3 * n + c] else {
+                    continue;
+                };
+                rows.clear();
+                for kk in k.saturating_sub(1)..=(k + 1).min(nz - 1) {
+                    for jj in j.saturating_sub(1)..=(j + 1).min(ny - 1) {
+                        for ii in i.saturating_sub(1)..=(i + 1).min(nx - 1) {
+                            let m = mesh.node(ii, jj, kk);
+                            for cc in 0..3 {
+                                if let Some(r) = dofs.equation[3 * m + cc] {
+                                    if r <= col {
+                                        rows.push(r);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                rows.sort_unstable();
+                row_idx.extend_from_slice(&rows);
+                col_ptr.push(row_idx.len());
+            }
+        }
+        let nnz = row_idx.len();
+        UpperMatrix {
+            n: dofs.count,
+            col_ptr,
+            row_idx,
+            values: vec![0.0; nnz],
+        }
+    }
+
+    /// Add a dense element matrix (24 x 24, row-major) for the element's 24 global dofs.
+    pub fn scatter(&mut self, eqs: &[Option<usize>; 24], ke: &[f64]) {
+        for (a, ea) in eqs.iter().enumerate() {
+            let Some(r) = *ea else { continue };
+            for (b, eb) in eqs.iter().enumerate() {
+                let Some(c) = *eb else { continue };
+                if r > c {
+                    continue;
+                }
+                let (lo, hi) = (self.col_ptr[c], self.col_ptr[c + 1]);
+                let pos = lo + self.row_idx[lo..hi].partition_point(|&x| x < r);
+                debug_assert_eq!(self.row_idx[pos], r);
+                self.values[pos] += ke[a * 24 + b];
+            }
+        }
+    }
+
+    /// y = A x for the symmetric matrix whose upper triangle this is.
+    pub fn mul(&self, x: &[f64], y: &mut [f64]) {
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for c in 0..self.n {
+            let xc = x[c];
+            let mut acc = 0.0;
+            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let r = self.row_idx[p];
+                let v = self.values[p];
+                y[r] += v * xc;
+                if r != c {
+                    acc += v * x[r];
+                }
+            }
+            y[c] += acc;
+        }
+    }
+
+    pub fn diagonal(&self) -> Vec<f64> {
+        (0..self.n)
+            .map(|c| {
+                let last = self.col_ptr[c + 1] - 1;
+                debug_assert_eq!(self.row_idx[last], c);
+                self.values[last]
+            })
+            .collect()
+    }
+
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+}
+
+/// Which linear solver to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolverKind {
+    Cholesky,
+    /// Jacobi-preconditioned conjugate gradients to the given relative residual.
+    Pcg,
+}
+
+/// Geometric nested dissection of a structured node grid: split the box of nodes by the middle plane
+/// of its longest axis, order both halves recursively, the separator plane last. For 3-D meshes this
+/// orders for far less fill than minimum degree (George 1973); for the seed's uniform 0.3 m block it
+/// roughly halves the factor. Returns the free equations in elimination order (new → old).
+pub fn nested_dissection(mesh: &BrickMesh, dofs: &Dofs) -> Vec<usize> {
+    let [nx, ny, nz] = mesh.nodes_per_axis();
+    let mut order = Vec::with_capacity(dofs.count);
+    // Explicit stack: (box, separator-or-region); regions are pushed so that they come out before
+    // their separator.
+    enum Task {
+        Region([usize; 3], [usize; 3]),
+        Plane([usize; 3], [usize; 3]),
+    }
+    let mut stack = vec![Task::Region([0, 0, 0], [nx, ny, nz])];
+    let emit = |lo: [usize; 3], hi: [usize; 3], order: &mut Vec<usize>| {
+        for k in lo[2]..hi[2] {
+            for j in lo[1]..hi[1] {
+                for i in lo[0]..hi[0] {
+                    let n = mesh.node(i, j, k);
+                    for c in 0..3 {
+                        if let Some(e) = dofs.equation[3 * n + c] {
+                            order.push(e);
+                        }
+                    }
+                }
+            }
+        }
+    };
+    while let Some(task) = stack.pop() {
+        match task {
+            Task::Plane(lo, hi) => emit(lo, hi, &mut order),
+            Task::Region(lo, hi) => {
+                let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+                let axis = (0..3).max_by_key(|&a| size[a]).unwrap();
+                if size[0] * size[1] * size[2] <= 64 || size[axis] < 3 {
+                    emit(lo, hi, &mut order);
+                    continue;
+                }
+                let mid = lo[axis] + size[axis] / 2;
+                let (mut left_hi, mut right_lo, mut plane_lo, mut plane_hi) = (hi, lo, lo, hi);
+                left_hi[axis] = mid;
+                right_lo[axis] = mid + 1;
+                plane_lo[axis] = mid;
+                plane_hi[axis] = mid + 1;
+                // Popped in reverse: left, right, then the separator.
+                stack.push(Task::Plane(plane_lo, plane_hi));
+                stack.push(Task::Region(right_lo, hi));
+                stack.push(Task::Region(lo, left_hi));
+            }
+        }
+    }
+    order
+}
+
+/// faer's parallelism for the factor and the solves: every core (rayon), or one thread with
+/// HAULMON_THREADS=1.
+fn parallelism() -> Par {
+    match std::env::var("HAULMON_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        Some(1) => Par::Seq,
+        Some(n) => Par::rayon(n),
+        None => Par::rayon(0),
+    }
+}
+
+/// A sparse Cholesky factor (faer, supernodal where it pays) and its symbolic structure.
+pub struct CholeskyFactor {
+    symbolic: SymbolicCholesky<usize>,
+    values: Vec<f64>,
+}
+
+impl CholeskyFactor {
+    /// Factor with the given elimination order (new → old), or faer's AMD when `None`.
+    pub fn new(a: UpperMatrix, order: Option<&[usize]>) -> Result<CholeskyFactor, FeError> {
+        let n = a.n;
+        let symbolic_a = SymbolicSparseColMat::new_checked(n, n, a.col_ptr, None, a.row_idx);
+        let mat = SparseColMat::new(symbolic_a, a.values);
+        let inverse: Vec<usize> = match order {
+            Some(o) => {
+                let mut inv = vec![0; n];
+                for (new, &old) in o.iter().enumerate() {
+                    inv[old] = new;
+                }
+                inv
+            }
+            None => Vec::new(),
+        };
+        let ordering = match order {
+            Some(o) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(o, &inverse, n)),
+            None => SymmetricOrdering::Amd,
+        };
+        let symbolic =
+            factorize_symbolic_cholesky(mat.symbolic(), Side::Upper, ordering, Default::default())
+                .map_err(|e| FeError::Solver(format!("sparse Cholesky (symbolic): {e:?}")))?;
+        let mut values = Vec::new();
+        values.try_reserve_exact(symbolic.len_val()).map_err(|_| {
+            FeError::Solver(format!(
+                "sparse Cholesky: no memory for a factor of {} values",
+                symbolic.len_val()
+            ))
+        })?;
+        values.resize(symbolic.len_val(), 0.0);
+        let par = parallelism();
+        let mut buffer = MemBuffer::try_new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        )
+        .map_err(|_| FeError::Solver("sparse Cholesky: no memory for the workspace".to_string()))?;
+        symbolic
+            .factorize_numeric_llt::<f64>(
+                &mut values,
+                mat.as_ref(),
+                Side::Upper,
+                Default::default(),
+                par,
+                MemStack::new(&mut buffer),
+                Default::default(),
+            )
+            .map_err(|e| {
+                FeError::Solver(format!(
+                    "sparse Cholesky: the stiffness is not positive definite ({e:?})"
+                ))
+            })?;
+        Ok(CholeskyFactor { symbolic, values })
+    }
+
+    /// Stored values of the factor.
+    pub fn factor_nonzeros(&self) -> usize {
+        self.values.len()
+    }
+
+    pub fn solve(&self, b: &mut [f64]) {
+        let n = b.len();
+        let par = parallelism();
+        let mut buffer = MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(1, par));
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            faer::MatMut::from_column_major_slice_mut(b, n, 1),
+            par,
+            MemStack::new(&mut buffer),
+        );
+    }
+}
+
+/// A prepared solver for one matrix (factored once; every modified-Newton iteration reuses it).
+pub enum LinearSolver {
+    Cholesky(CholeskyFactor),
+    Pcg {
+        matrix: UpperMatrix,
+        inv_diag: Vec<f64>,
+        tolerance: f64,
+        iterations: std::cell::Cell<usize>,
+    },
+}
+
+impl LinearSolver {
+    /// `order`: the elimination order for the direct solver (see `nested_dissection`); None: AMD.
+    pub fn new(
+        a: UpperMatrix,
+        kind: SolverKind,
+        order: Option<&[usize]>,
+    ) -> Result<LinearSolver, FeError> {
+        match kind {
+            SolverKind::Cholesky => Ok(LinearSolver::Cholesky(CholeskyFactor::new(a, order)?)),
+            SolverKind::Pcg => {
+                let inv_diag = a.diagonal().iter().map(|d| 1.0 / d).collect();
+                Ok(LinearSolver::Pcg {
+                    matrix: a,
+                    inv_diag,
+                    tolerance: 1e-10,
+                    iterations: std::cell::Cell::new(0),
+                })
+            }
+        }
+    }
+
+    /// Solve A x = b in place (b becomes x).
+    pub fn solve(&self, b: &mut [f64]) -> Result<(), FeError> {
+        match self {
+            LinearSolver::Cholesky(f) => {
+                f.solve(b);
+                Ok(())
+            }
+            LinearSolver::Pcg {
+                matrix,
+                inv_diag,
+                tolerance,
+                iterations,
+            } => {
+                let n = b.len();
+                let bnorm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let mut x = vec![0.0; n];
+                if bnorm == 0.0 {
+                    b.copy_from_slice(&x);
+                    return Ok(());
+                }
+                let mut r = b.to_vec();
+                let mut z: Vec<f64> = r.iter().zip(inv_diag).map(|(r, d)| r * d).collect();
+                let mut p = z.clone();
+                let mut ap = vec![0.0; n];
+                let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+                let max_iter = 20 * n.max(100);
+                for it in 0..max_iter {
+                    matrix.mul(&p, &mut ap);
+                    let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
+                    let alpha = rz / pap;
+                    for i in 0..n {
+                        x[i] += alpha * p[i];
+                        r[i] -= alpha * ap[i];
+                    }
+                    let rnorm = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    if rnorm <= tolerance * bnorm {
+                        iterations.set(iterations.get() + it + 1);
+                        b.copy_from_slice(&x);
+                        return Ok(());
+                    }
+                    for i in 0..n {
+                        z[i] = r[i] * inv_diag[i];
+                    }
+                    let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+                    let beta = rz_new / rz;
+                    rz = rz_new;
+                    for i in 0..n {
+                        p[i] = z[i] + beta * p[i];
+                    }
+                }
+                Err(FeError::Solver(format!(
+                    "conjugate gradients did not converge in {max_iter} iterations"
+                )))
+            }
+        }
+    }
+
+    /// Total conjugate-gradient iterations so far (0 for the direct solver).
+    pub fn iterations(&self) -> usize {
+        match self {
+            LinearSolver::Cholesky(_) => 0,
+            LinearSolver::Pcg { iterations, .. } => iterations.get(),
+        }
+    }
+}

@@ -1,0 +1,33 @@
+//! `haulmon config`: the built-in configuration and checks of config files.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+use haulmon_core::config::{Config, DEFAULT_TOML};
+
+#[derive(Args)]
+pub struct ConfigArgs {
+    #[command(subcommand)]
+    action: ConfigAction,
+}
+
+#[derive(Subcommand)]
+enum ConfigAction {
+    /// Print the built-in default configuration (TOML).
+    PrintDefault,
+    /// Check a config file; prints `ok` or the first problem with its key.
+    Check { file: PathBuf },
+}
+
+impl ConfigArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        match self.action {
+            ConfigAction::PrintDefault => print!("{DEFAULT_TOML}"),
+            ConfigAction::Check { file } => {
+                Config::load(Some(&file))?;
+                println!("ok: {}", file.display());
+            }
+        }
+        Ok(())
+    }
+}

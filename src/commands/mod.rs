@@ -1,0 +1,134 @@
+//! One module per command: a `#[derive(Args)]` struct of its arguments and its `run`. Flags that several
+//! commands share are `#[derive(Args)]` structs flattened into them.
+
+mod config;
+mod fit;
+mod gen_log;
+mod orders;
+mod publish;
+mod replay;
+mod road;
+mod run;
+mod serve;
+mod simulate;
+mod synth;
+
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use clap::{Args, Parser, Subcommand};
+use haulmon_core::config::Config;
+use haulmon_models::predictor::Predictor;
+
+#[derive(Parser)]
+#[command(
+    name = "haulmon",
+    version,
+    about = "Haul truck health and haul road monitoring from VIMS strut pressures"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Replay historical VIMS logs through all analyzers; write alerts, summary, rejected rows and a recording.
+    Replay(replay::ReplayArgs),
+    /// Fit the seed's MLR strut-pressure model (eqs 4.28 / 4.29) for one truck model and load state.
+    Fit(fit::FitArgs),
+    /// Run the multibody truck model on a generated ISO 8608 road (docs/MBD.md).
+    Simulate(simulate::SimulateArgs),
+    /// Physics-based synthetic fleet logs with ground truth (docs/SYNTH.md).
+    Synth(synth::SynthArgs),
+    /// Road response to a tire load: layered elastic theory (docs/ROAD.md).
+    Road(road::RoadArgs),
+    /// Send logs as a live stream over iceoryx2 shared memory, for `haulmon run` (docs/LIVE.md).
+    Publish(publish::PublishArgs),
+    /// The live daemon: receive samples over iceoryx2, analyse them as replay does, write and publish
+    /// alerts, serve Prometheus metrics; crash-safe (docs/LIVE.md). Stops cleanly on SIGINT/SIGTERM.
+    Run(run::RunArgs),
+    /// Serve a replay's segments, alerts and work orders over HTTP: JSON API, Server-Sent Events and a
+    /// dashboard (docs/SEGMENTS.md).
+    Serve(serve::ServeArgs),
+    /// Grading work orders in a SQLite file (docs/SEGMENTS.md).
+    Orders(orders::OrdersArgs),
+    /// Configuration.
+    Config(config::ConfigArgs),
+    /// Write statistical (not physics-based) sample logs of any size, fast (the benchmarks' input).
+    GenLog(gen_log::GenLogArgs),
+}
+
+impl Command {
+    pub fn run(self) -> anyhow::Result<()> {
+        match self {
+            Command::Replay(a) => a.run(),
+            Command::Fit(a) => a.run(),
+            Command::Simulate(a) => a.run(),
+            Command::Synth(a) => a.run(),
+            Command::Road(a) => a.run(),
+            Command::Publish(a) => a.run(),
+            Command::Run(a) => a.run(),
+            Command::Serve(a) => a.run(),
+            Command::Orders(a) => a.run(),
+            Command::Config(a) => a.run(),
+            Command::GenLog(a) => a.run(),
+        }
+    }
+}
+
+/// `--config FILE`, shared by every command that reads the configuration.
+#[derive(Args)]
+pub struct ConfigFile {
+    /// Config file laid over the built-in defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+impl ConfigFile {
+    pub fn load(&self) -> anyhow::Result<Config> {
+        Ok(Config::load(self.config.as_deref())?)
+    }
+}
+
+/// `--predictors FILE...`, shared by replay and the daemon.
+#[derive(Args)]
+pub struct PredictorFiles {
+    /// Predictor files from `haulmon fit`; each replaces the config's predictor for its model and state.
+    #[arg(long = "predictors")]
+    pub predictors: Vec<PathBuf>,
+}
+
+impl PredictorFiles {
+    pub fn load(&self) -> anyhow::Result<Vec<Predictor>> {
+        let mut fitted = Vec::new();
+        for f in &self.predictors {
+            fitted.extend(haulmon_core::config::load_predictor_file(f)?);
+        }
+        Ok(fitted)
+    }
+}
+
+/// A comma-separated list as one argument (`--ids HT101,HT102`): items trimmed, empty ones dropped.
+#[derive(Debug, Clone, Default)]
+pub struct List<T>(pub Vec<T>);
+
+impl<T: FromStr> FromStr for List<T> {
+    type Err = String;
+    fn from_str(s: &str) -> Result<List<T>, String> {
+        s.split(',')
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+            .map(|x| {
+                x.parse::<T>()
+                    .map_err(|_| format!("`{x}` is not valid here"))
+            })
+            .collect::<Result<Vec<T>, String>>()
+            .map(List)
+    }
+}
+
+/// A day, `YYYY-MM-DD`, as the generators take it.
+pub fn civil_date(d: jiff::civil::Date) -> (i32, u32, u32) {
+    (d.year() as i32, d.month() as u32, d.day() as u32)
+}

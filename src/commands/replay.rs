@@ -1,0 +1,94 @@
+//! `haulmon replay`: historical logs through every analyzer into an output folder.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use haulmon_engine::analyze::segments::{structural_table, worst_table};
+use haulmon_engine::orders::{self, Policy, Store};
+use haulmon_engine::pipeline::{replay, ReplayOptions};
+
+use super::{ConfigFile, PredictorFiles};
+
+#[derive(Args)]
+pub struct ReplayArgs {
+    /// Log files (CSV, replay-data/SCHEMA.md); any number, merged in time order.
+    #[arg(required = true)]
+    logs: Vec<PathBuf>,
+    #[command(flatten)]
+    config: ConfigFile,
+    /// Output folder (default: a new `haulmon-replay-<UTC time>` folder in the current one).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the summary as JSON on stdout instead of the human table.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    predictors: PredictorFiles,
+    /// Work-order database (SQLite): open orders for segments that need grading, verify done ones.
+    #[arg(long)]
+    orders: Option<PathBuf>,
+}
+
+impl ReplayArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        let config = self.config.load()?;
+        let out_dir = self.out.unwrap_or_else(default_out_dir);
+        let outputs = replay(
+            &config,
+            &self.logs,
+            &ReplayOptions {
+                out_dir: out_dir.clone(),
+                progress: true,
+                predictors: self.predictors.load()?,
+            },
+        )?;
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&outputs.summary)?);
+        } else {
+            print!("{}", outputs.summary.human());
+            if !outputs.segments.is_empty() {
+                print!(
+                    "\nworst segments by grading priority:{}",
+                    worst_table(&outputs.segments, 10)
+                );
+                print!(
+                    "\nsegments taking structural damage fastest:{}",
+                    structural_table(&outputs.segments, 5)
+                );
+            }
+            println!("outputs in {}", out_dir.display());
+        }
+        if let Some(db) = &self.orders {
+            let mut store = Store::open(db)?;
+            let policy = Policy::from_config(&config);
+            let changes = orders::reconcile(&store.all()?, &outputs.segments, &policy);
+            store.apply(&changes)?;
+            // On stderr with --json, so stdout stays one JSON document.
+            let text = format!(
+                "work orders ({}): {} change(s)\n{}",
+                db.display(),
+                changes.len(),
+                orders::describe(&changes)
+            );
+            if self.json {
+                eprint!("{text}");
+            } else {
+                print!("\n{text}");
+            }
+        }
+        for f in &outputs.summary.unusable_files {
+            eprintln!(
+                "haulmon: warning: {} is not a usable log ({}); its lines are in rejected.csv",
+                f.file, f.reason
+            );
+        }
+        Ok(())
+    }
+}
+
+fn default_out_dir() -> PathBuf {
+    let now = jiff::Timestamp::now()
+        .strftime("%Y%m%dT%H%M%SZ")
+        .to_string();
+    PathBuf::from(format!("haulmon-replay-{now}"))
+}

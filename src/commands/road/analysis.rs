@@ -1,0 +1,793 @@
+//! `haulmon road`: the road response to a tire load, by layered elastic theory (`models::layered`) or the
+//! 3-D finite-element road (`models::fe`, elastic or Mohr-Coulomb), reported per layer (docs/ROAD.md).
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use haulmon_core::config::Config;
+use haulmon_models::fe::sparse::SolverKind;
+use haulmon_models::fe::{
+    self, FeError, FeProblem, FeSolution, MeshSpec, Ordering, Patch, Sides, StepControl, TireLoad,
+};
+use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
+use haulmon_models::mbd::trucks::max_static_tire_load_n;
+use haulmon_models::pavement::{layered_system, lvs_microstrain, RoadLayer, RoadSection};
+
+/// Why a road analysis could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum RoadError {
+    #[error("unknown road section `{0}`")]
+    UnknownSection(String),
+    #[error("unknown truck model `{0}`")]
+    UnknownTruck(String),
+    #[error("the tire load and inflation pressure must be positive")]
+    NonPositiveLoad,
+    #[error("section `{section}` has {layers} layers; cannot vary layer {layer}")]
+    NoSuchLayer {
+        section: String,
+        layers: usize,
+        layer: usize,
+    },
+    #[error("--layers: {0}")]
+    Layers(String),
+    #[error(transparent)]
+    Layered(#[from] LayeredError),
+    #[error(transparent)]
+    Fe(#[from] FeError),
+}
+
+/// How the road is modelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Layered elastic theory (Burmister).
+    Layered,
+    /// 3-D finite elements, elastic.
+    FeElastic,
+    /// 3-D finite elements, Mohr-Coulomb layers.
+    FeMc,
+}
+
+/// Finite-element mesh density under the tire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum MeshLevel {
+    Coarse,
+    Medium,
+    Fine,
+    Uniform,
+}
+
+impl MeshLevel {
+    fn spec(self) -> MeshSpec {
+        let name = match self {
+            MeshLevel::Coarse => "coarse",
+            MeshLevel::Medium => "medium",
+            MeshLevel::Fine => "fine",
+            MeshLevel::Uniform => "uniform",
+        };
+        MeshSpec::preset(name).expect("every MeshLevel is a mesh preset")
+    }
+}
+
+/// Support of the finite-element block's far sides and bottom.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SideSupport {
+    Fixed,
+    Rollers,
+}
+
+/// Shape of the tire contact patch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum PatchShape {
+    Circle,
+    Rectangle,
+}
+
+/// The finite-element linear solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SolverChoice {
+    /// Cholesky up to AUTO_PCG_ABOVE_EQUATIONS equations, conjugate gradients above.
+    Auto,
+    Cholesky,
+    Pcg,
+}
+
+/// The direct solver's elimination order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum OrderingChoice {
+    NestedDissection,
+    Amd,
+}
+
+/// Haul road category for the limiting vertical strain (seed Table 2.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+pub enum Category {
+    #[value(name = "I")]
+    I,
+    #[value(name = "II")]
+    II,
+    #[value(name = "III")]
+    III,
+}
+
+impl Category {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Category::I => "I",
+            Category::II => "II",
+            Category::III => "III",
+        }
+    }
+}
+
+/// The value enums print as they are spelled on the command line.
+macro_rules! display_as_value {
+    ($($t:ty),*) => {$(
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                let v = clap::ValueEnum::to_possible_value(self).expect("no variant is skipped");
+                f.write_str(v.get_name())
+            }
+        }
+    )*};
+}
+
+display_as_value!(Category, MeshLevel, OrderingChoice);
+
+/// Finite-element settings (ignored by the layered method).
+#[derive(Debug, Clone, Serialize)]
+pub struct FeOptions {
+    /// coarse | medium | fine (0.6 / 0.3 / 0.15 m elements under the tire, graded away from it) |
+    /// uniform (0.3 m everywhere, the seed's mesh).
+    pub mesh: MeshLevel,
+    /// Full road block modelled, m (seed Table 5.6: 100 x 15; depth = the layers).
+    pub length_m: f64,
+    pub width_m: f64,
+    /// fixed | rollers on the far sides and the bottom.
+    pub sides: SideSupport,
+    /// circle | rectangle (length / width 1.6 along the road).
+    pub patch: PatchShape,
+    pub solver: SolverChoice,
+    pub ordering: OrderingChoice,
+}
+
+/// Above this many equations `auto` takes conjugate gradients instead of the sparse Cholesky factor,
+/// whose fill in 3-D grows as about n^(4/3): measured 338 M factor values (2.7 GB) at 296 k equations on
+/// the uniform mesh, so about 1.5 G values (12 GB) at 0.9 M, half of this machine's 24 GiB.
+pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 900_000;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RoadOptions {
+    pub section: String,
+    /// Tire load, kN; if absent, `dfc` x the truck's maximum static tire load.
+    pub load_kn: Option<f64>,
+    pub dfc: f64,
+    pub truck: String,
+    pub inflation_kpa: f64,
+    /// Centre distance of a second tire (a dual set), m; none for a single tire.
+    pub dual_spacing_m: Option<f64>,
+    pub category: Category,
+    pub rigid_bottom: bool,
+    pub method: Method,
+    pub fe: FeOptions,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LayerReport {
+    pub layer: String,
+    pub top_m: f64,
+    /// Vertical strain just below the layer top under the load centre, microstrain, compression positive.
+    pub top_vertical_strain_microstrain: f64,
+    /// Vertical deflection at the layer top, mm.
+    pub top_deflection_mm: f64,
+    /// Largest von Mises stress and major principal (most compressive, positive) stress along the load
+    /// axis within the layer, kPa.
+    pub max_von_mises_kpa: f64,
+    pub max_compressive_principal_kpa: f64,
+    /// Largest equivalent plastic strain in the layer (fe-mc only), microstrain. A local value at the
+    /// patch edge: it moves by tens of percent with where the edge falls on the mesh.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_plastic_strain_microstrain: Option<f64>,
+    /// Volume of the layer that has yielded, over the whole road (all four quarters), m³ (fe-mc only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plastic_volume_m3: Option<f64>,
+}
+
+/// How a finite-element solve went.
+#[derive(Debug, Clone, Serialize)]
+pub struct FeRunReport {
+    pub nodes: usize,
+    pub elements: usize,
+    pub equations: usize,
+    pub matrix_nonzeros: usize,
+    pub solver: &'static str,
+    /// Stored values of the Cholesky factor (absent for conjugate gradients).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub factor_nonzeros: Option<usize>,
+    pub factor_seconds: f64,
+    /// Load increments (including the gravity step) and the modified-Newton iterations they took.
+    pub increments: usize,
+    pub newton_iterations: usize,
+    pub cutbacks: usize,
+    /// Tire load factor carried (1 = the full load converged).
+    pub load_factor: f64,
+    pub converged: bool,
+    pub plastic_gauss_points: usize,
+    /// Largest Mohr-Coulomb yield function value after the returns, kPa (≤ 0 up to round-off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_yield_value_kpa: Option<f64>,
+    /// Vertical tire load on the quarter block and the support reactions it causes, kN.
+    pub applied_quarter_kn: f64,
+    pub reaction_quarter_kn: f64,
+    pub solve_seconds: f64,
+    /// Peak resident memory of this process so far (Linux VmHWM), MiB.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_rss_mib: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RoadReport {
+    pub options: RoadOptions,
+    pub method: &'static str,
+    pub tire_load_kn: f64,
+    pub contact_radius_m: f64,
+    pub surface_deflection_mm: f64,
+    pub layers: Vec<LayerReport>,
+    /// Subgrade-top vertical strain over the category's limiting vertical strain (seed Table 2.1).
+    pub lvs_microstrain: f64,
+    pub strain_ratio: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fe: Option<FeRunReport>,
+}
+
+/// A road analysis: the report, and for the finite-element methods the whole field (for a VTU file).
+pub struct RoadAnalysis {
+    pub report: RoadReport,
+    pub field: Option<FeSolution>,
+}
+
+pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadAnalysis, RoadError> {
+    let section = config
+        .road_sections
+        .get(&o.section)
+        .ok_or_else(|| RoadError::UnknownSection(o.section.clone()))?;
+    let lvs = lvs_microstrain(o.category.as_str()).expect("every Category has a limiting strain");
+    let load_kn = match o.load_kn {
+        Some(f) => f,
+        None => {
+            let t = config
+                .truck_models
+                .get(&o.truck)
+                .ok_or_else(|| RoadError::UnknownTruck(o.truck.clone()))?;
+            o.dfc * max_static_tire_load_n(t) / 1000.0
+        }
+    };
+    if !(load_kn > 0.0 && o.inflation_kpa > 0.0) {
+        return Err(RoadError::NonPositiveLoad);
+    }
+    // Contact patch: a circle carrying the load at the inflation pressure.
+    let radius = (load_kn / (std::f64::consts::PI * o.inflation_kpa)).sqrt();
+    let (layers, fe_run, field) = match o.method {
+        Method::Layered => (layered_layers(section, o, radius)?, None, None),
+        Method::FeElastic | Method::FeMc => {
+            let (layers, run, field) = fe_layers(section, o, load_kn)?;
+            (layers, Some(run), Some(field))
+        }
+    };
+    let subgrade = layers
+        .last()
+        .map_or(0.0, |r| r.top_vertical_strain_microstrain);
+    let report = RoadReport {
+        options: o.clone(),
+        method: match o.method {
+            Method::Layered => "layered",
+            Method::FeElastic => "fe-elastic",
+            Method::FeMc => "fe-mc",
+        },
+        tire_load_kn: load_kn,
+        contact_radius_m: radius,
+        surface_deflection_mm: layers[0].top_deflection_mm,
+        layers,
+        lvs_microstrain: lvs,
+        strain_ratio: subgrade / lvs,
+        fe: fe_run,
+    };
+    Ok(RoadAnalysis { report, field })
+}
+
+fn layered_layers(
+    section: &RoadSection,
+    o: &RoadOptions,
+    radius: f64,
+) -> Result<Vec<LayerReport>, RoadError> {
+    let system = layered_system(
+        &section.layers,
+        if o.rigid_bottom {
+            Bottom::Rigid
+        } else {
+            Bottom::HalfSpace
+        },
+    );
+    let spacing = o.dual_spacing_m.unwrap_or(0.0);
+    let solver = Solver::new(system, radius, spacing + 1.0, 1e-3)?;
+    let mut loads = vec![CircularLoad {
+        x_m: 0.0,
+        y_m: 0.0,
+        pressure_kpa: o.inflation_kpa,
+        radius_m: radius,
+    }];
+    if let Some(s) = o.dual_spacing_m {
+        loads.push(CircularLoad { x_m: s, ..loads[0] });
+    }
+    // Under a dual set the governing point may be under a tire or between them: take the worse of both.
+    let xs: Vec<f64> = if o.dual_spacing_m.is_some() {
+        vec![0.0, spacing / 2.0]
+    } else {
+        vec![0.0]
+    };
+    let mut reports = Vec::new();
+    let mut top = 0.0;
+    for l in section.layers.iter() {
+        let z_top = top + 1e-3;
+        let strain = xs
+            .iter()
+            .map(|&x| -solver.response(&loads, x, 0.0, z_top).ezz)
+            .fold(f64::MIN, f64::max);
+        let defl = xs
+            .iter()
+            .map(|&x| solver.response(&loads, x, 0.0, top).w_m)
+            .fold(f64::MIN, f64::max);
+        let (mut vm, mut p1) = (0.0f64, 0.0f64);
+        for i in 0..=8 {
+            let z = z_top + (l.thickness_m - 2e-3) * i as f64 / 8.0;
+            for &x in &xs {
+                let r = solver.response(&loads, x, 0.0, z);
+                vm = vm.max(r.von_mises_kpa());
+                p1 = p1.max(-r.principal_kpa()[2]);
+            }
+        }
+        reports.push(LayerReport {
+            layer: l.name.clone(),
+            top_m: top,
+            top_vertical_strain_microstrain: strain * 1e6,
+            top_deflection_mm: defl * 1000.0,
+            max_von_mises_kpa: vm,
+            max_compressive_principal_kpa: p1,
+            max_plastic_strain_microstrain: None,
+            plastic_volume_m3: None,
+        });
+        top += l.thickness_m;
+    }
+    Ok(reports)
+}
+
+/// The kernel's high-water mark of this process's resident memory (Linux; None elsewhere).
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kib: f64 = status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(kib / 1024.0)
+}
+
+/// The finite-element problem of a road section under one tire (or a dual set) of the options.
+pub fn fe_problem(section: &RoadSection, o: &RoadOptions, load_kn: f64) -> FeProblem {
+    let f = &o.fe;
+    let sides = match f.sides {
+        SideSupport::Fixed => Sides::Fixed,
+        SideSupport::Rollers => Sides::Rollers,
+    };
+    let patch = match f.patch {
+        PatchShape::Circle => Patch::Circle,
+        // A haul truck tire's footprint is longer than wide; 1.6 is a typical ratio for radial earthmover
+        // tires under rated load (stated as a default, not from the seed).
+        PatchShape::Rectangle => Patch::Rectangle { aspect: 1.6 },
+    };
+    FeProblem {
+        layers: section.layers.clone(),
+        length_m: f.length_m,
+        width_m: f.width_m,
+        sides,
+        load: TireLoad {
+            force_kn: load_kn,
+            pressure_kpa: o.inflation_kpa,
+            patch,
+            dual_spacing_m: o.dual_spacing_m,
+        },
+        mesh: f.mesh.spec(),
+        plastic: o.method == Method::FeMc,
+        solver: SolverKind::Cholesky,
+        ordering: match f.ordering {
+            OrderingChoice::NestedDissection => Ordering::NestedDissection,
+            OrderingChoice::Amd => Ordering::Amd,
+        },
+        steps: StepControl::default(),
+    }
+}
+
+fn fe_layers(
+    section: &RoadSection,
+    o: &RoadOptions,
+    load_kn: f64,
+) -> Result<(Vec<LayerReport>, FeRunReport, FeSolution), RoadError> {
+    let mut p = fe_problem(section, o, load_kn);
+    let mesh = fe::build_mesh(&p);
+    let equations_estimate = 3 * mesh.node_count();
+    p.solver = match o.fe.solver {
+        SolverChoice::Cholesky => SolverKind::Cholesky,
+        SolverChoice::Pcg => SolverKind::Pcg,
+        SolverChoice::Auto if equations_estimate > AUTO_PCG_ABOVE_EQUATIONS => SolverKind::Pcg,
+        SolverChoice::Auto => SolverKind::Cholesky,
+    };
+    let t = std::time::Instant::now();
+    let s = fe::solve(&p)?;
+    let solve_seconds = t.elapsed().as_secs_f64();
+    let m = &s.mesh;
+    let nz = m.zs.len();
+    let mut reports = Vec::new();
+    let mut top = 0.0;
+    for (li, l) in section.layers.iter().enumerate() {
+        let k_top =
+            m.zs.iter()
+                .position(|&z| (z - top).abs() < 1e-9)
+                .unwrap_or(0)
+                .min(nz - 2);
+        let [ex, ey, ez] = m.elements_per_axis();
+        // Vertical strain of the element row just under the layer top (compression positive).
+        let mut strain = f64::MIN;
+        for j in 0..ey {
+            for i in 0..ex {
+                strain = strain.max(-s.strain[m.element(i, j, k_top)][2]);
+            }
+        }
+        let defl = (0..m.ys.len())
+            .flat_map(|j| (0..m.xs.len()).map(move |i| (i, j)))
+            .map(|(i, j)| s.node_displacement(i, j, k_top)[2])
+            .fold(f64::MIN, f64::max);
+        let (mut vm, mut p1, mut ep, mut pv) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for k in 0..ez {
+            if m.layer_of_row[k] != li {
+                continue;
+            }
+            for j in 0..ey {
+                for i in 0..ex {
+                    let e = m.element(i, j, k);
+                    let st = s.stress[e];
+                    vm = vm.max(fe::mohr_coulomb::von_mises(&st));
+                    p1 = p1.max(-fe::mohr_coulomb::principal_values(&st)[2]);
+                    ep = ep.max(s.plastic_strain[e]);
+                    pv += s.yielded_volume_m3(e);
+                }
+            }
+        }
+        reports.push(LayerReport {
+            layer: l.name.clone(),
+            top_m: top,
+            top_vertical_strain_microstrain: strain * 1e6,
+            top_deflection_mm: defl * 1000.0,
+            max_von_mises_kpa: vm,
+            max_compressive_principal_kpa: p1,
+            max_plastic_strain_microstrain: p.plastic.then_some(ep * 1e6),
+            plastic_volume_m3: p.plastic.then_some(pv),
+        });
+        top += l.thickness_m;
+    }
+    let run = FeRunReport {
+        nodes: m.node_count(),
+        elements: m.element_count(),
+        equations: s.dofs,
+        matrix_nonzeros: s.nonzeros,
+        solver: match p.solver {
+            SolverKind::Cholesky => "sparse Cholesky (faer)",
+            SolverKind::Pcg => "Jacobi-preconditioned conjugate gradients",
+        },
+        factor_nonzeros: s.factor_nonzeros,
+        factor_seconds: s.factor_seconds,
+        increments: s.increments.len(),
+        newton_iterations: s.increments.iter().map(|i| i.iterations).sum(),
+        cutbacks: s.increments.iter().filter(|i| !i.converged).count(),
+        load_factor: s.load_factor,
+        converged: s.load_factor >= 1.0,
+        plastic_gauss_points: s.plastic_points,
+        max_yield_value_kpa: p.plastic.then_some(s.max_yield_value_kpa),
+        applied_quarter_kn: s.applied_kn,
+        reaction_quarter_kn: s.reaction_kn,
+        solve_seconds,
+        peak_rss_mib: peak_rss_mib(),
+    };
+    Ok((reports, run, s))
+}
+
+impl RoadReport {
+    pub fn human(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{}, section `{}`: tire load {:.1} kN at {:.0} kPa (contact radius {:.3} m){}",
+            match self.options.method {
+                Method::Layered => "layered elastic",
+                Method::FeElastic => "3-D finite elements, elastic",
+                Method::FeMc => "3-D finite elements, Mohr-Coulomb",
+            },
+            self.options.section,
+            self.tire_load_kn,
+            self.options.inflation_kpa,
+            self.contact_radius_m,
+            self.options
+                .dual_spacing_m
+                .map_or(String::new(), |d| format!(", dual set {d} m apart"))
+        );
+        let _ = writeln!(
+            s,
+            "\n{:<16} {:>7} {:>16} {:>14} {:>14} {:>16}{}",
+            "layer",
+            "top m",
+            "top strain µε",
+            "deflection mm",
+            "max Mises kPa",
+            "max compr. kPa",
+            if self.options.method == Method::FeMc {
+                "   max plastic µε  yielded m³"
+            } else {
+                ""
+            }
+        );
+        for l in &self.layers {
+            let _ = writeln!(
+                s,
+                "{:<16} {:>7.2} {:>16.0} {:>14.2} {:>14.0} {:>16.0}{}",
+                l.layer,
+                l.top_m,
+                l.top_vertical_strain_microstrain,
+                l.top_deflection_mm,
+                l.max_von_mises_kpa,
+                l.max_compressive_principal_kpa,
+                l.max_plastic_strain_microstrain
+                    .map_or(String::new(), |p| format!(
+                        " {p:>17.0} {:>11.3}",
+                        l.plastic_volume_m3.unwrap_or(0.0)
+                    ))
+            );
+        }
+        if let Some(f) = &self.fe {
+            let _ = writeln!(
+                s,
+                "\nmesh {} (quarter block {} x {} m): {} elements, {} equations, {} nonzeros; {}{}",
+                self.options.fe.mesh,
+                self.options.fe.length_m / 2.0,
+                self.options.fe.width_m / 2.0,
+                f.elements,
+                f.equations,
+                f.matrix_nonzeros,
+                f.solver,
+                f.factor_nonzeros.map_or(String::new(), |n| format!(
+                    " ({} ordering, factor {n} values in {:.2} s)",
+                    self.options.fe.ordering, f.factor_seconds
+                ))
+            );
+            let _ = writeln!(
+                s,
+                "{} increments ({} cut back), {} Newton iterations, load factor {:.3}{}; {} plastic Gauss points; \
+                 reactions {:.1} kN for {:.1} kN applied (quarter); {:.2} s",
+                f.increments,
+                f.cutbacks,
+                f.newton_iterations,
+                f.load_factor,
+                if f.converged { "" } else { " (NOT converged to the full load)" },
+                f.plastic_gauss_points,
+                f.reaction_quarter_kn,
+                f.applied_quarter_kn,
+                f.solve_seconds
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nsubgrade-top strain / limiting vertical strain (category {}, {:.0} µε): {:.2}{}",
+            self.options.category,
+            self.lvs_microstrain,
+            self.strain_ratio,
+            if self.strain_ratio > 1.0 {
+                "  -> EXCEEDS the limit"
+            } else {
+                ""
+            }
+        );
+        s
+    }
+}
+
+/// What a sweep varies (seed 5.11: the layer moduli of Table 5.8 and the payload).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SweepParameter {
+    /// Elastic modulus of one layer (index from the top), MPa.
+    LayerModulus(usize),
+    /// Payload, % of rated: the tire load is the static tire load at that payload (the front/rear split
+    /// kept) times `--dfc`.
+    PayloadPercent,
+}
+
+/// A sweep's name on the command line: `--sweep NAME=V1,V2,...`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SweepName {
+    /// Modulus of the wearing course (first layer), MPa.
+    WearingE,
+    BaseE,
+    SubbaseE,
+    /// Modulus of the subgrade (fourth layer), MPa.
+    SubgradeE,
+    /// Payload, % of rated.
+    Payload,
+}
+
+impl From<SweepName> for SweepParameter {
+    fn from(n: SweepName) -> SweepParameter {
+        match n {
+            SweepName::WearingE => SweepParameter::LayerModulus(0),
+            SweepName::BaseE => SweepParameter::LayerModulus(1),
+            SweepName::SubbaseE => SweepParameter::LayerModulus(2),
+            SweepName::SubgradeE => SweepParameter::LayerModulus(3),
+            SweepName::Payload => SweepParameter::PayloadPercent,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    pub value: f64,
+    pub report: RoadReport,
+}
+
+/// Run the analysis once per value of the parameter.
+pub fn sweep(
+    config: &Config,
+    o: &RoadOptions,
+    parameter: SweepParameter,
+    values: &[f64],
+) -> Result<Vec<SweepRow>, RoadError> {
+    let mut rows = Vec::new();
+    for &v in values {
+        let mut c = config.clone();
+        let mut opts = o.clone();
+        match parameter {
+            SweepParameter::LayerModulus(i) => {
+                let section = c
+                    .road_sections
+                    .get_mut(&o.section)
+                    .ok_or_else(|| RoadError::UnknownSection(o.section.clone()))?;
+                let layers = section.layers.len();
+                let layer = section
+                    .layers
+                    .get_mut(i)
+                    .ok_or_else(|| RoadError::NoSuchLayer {
+                        section: o.section.clone(),
+                        layers,
+                        layer: i + 1,
+                    })?;
+                layer.e_mpa = v;
+            }
+            SweepParameter::PayloadPercent => {
+                let t = config
+                    .truck_models
+                    .get(&o.truck)
+                    .ok_or_else(|| RoadError::UnknownTruck(o.truck.clone()))?;
+                let mut at = t.clone();
+                at.gmw_t = t.gmw_t - t.rated_payload_t * (1.0 - v / 100.0);
+                opts.load_kn = Some(o.dfc * max_static_tire_load_n(&at) / 1000.0);
+            }
+        }
+        rows.push(SweepRow {
+            value: v,
+            report: analyse(&c, &opts)?.report,
+        });
+    }
+    Ok(rows)
+}
+
+/// The sweep as a table: the swept value, tire load, deflection at the surface and at the top of the
+/// bottom layer (the subgrade), top-of-layer strains, the subgrade strain ratio and (fe-mc) the largest
+/// plastic strain and the yielded volume.
+pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
+    let mut s = String::new();
+    let Some(first) = rows.first() else {
+        return s;
+    };
+    let _ = write!(
+        s,
+        "{:>10} {:>9} {:>10} {:>14}",
+        name, "load kN", "defl. mm", "bottom-layer mm"
+    );
+    for l in &first.report.layers {
+        let _ = write!(s, " {:>16}", format!("{} µε", l.layer));
+    }
+    let _ = writeln!(
+        s,
+        " {:>8} {:>12} {:>14}",
+        "ratio", "max εp µε", "yielded m³"
+    );
+    for r in rows {
+        let _ = write!(
+            s,
+            "{:>10} {:>9.1} {:>10.2} {:>14.2}",
+            r.value,
+            r.report.tire_load_kn,
+            r.report.surface_deflection_mm,
+            r.report.layers.last().map_or(0.0, |l| l.top_deflection_mm)
+        );
+        for l in &r.report.layers {
+            let _ = write!(s, " {:>16.0}", l.top_vertical_strain_microstrain);
+        }
+        let plastic = r
+            .report
+            .layers
+            .iter()
+            .filter_map(|l| l.max_plastic_strain_microstrain)
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+        let volume: Option<f64> = r.report.layers.iter().map(|l| l.plastic_volume_m3).sum();
+        let _ = writeln!(
+            s,
+            " {:>8.2} {:>12} {:>14}",
+            r.report.strain_ratio,
+            plastic.map_or("-".to_string(), |p| format!("{p:.0}")),
+            volume.map_or("-".to_string(), |v| format!("{v:.2}"))
+        );
+    }
+    s
+}
+
+/// A road section from a command-line spec: layers top down separated by commas, each
+/// `thickness_m:e_mpa:poisson` or `thickness_m:e_mpa:poisson:density_kg_m3:cohesion_kpa:friction_deg:dilation_deg`
+/// (the Mohr-Coulomb method needs the long form; with the short one the layer has no weight and no
+/// strength parameters, which the elastic methods' tire response does not use).
+pub fn parse_layers(spec: &str) -> Result<RoadSection, RoadError> {
+    let mut layers = Vec::new();
+    for (i, part) in spec.split(',').enumerate() {
+        let v: Vec<f64> = part
+            .split(':')
+            .map(|x| {
+                x.trim().parse::<f64>().map_err(|_| {
+                    RoadError::Layers(format!("layer {}: `{}` is not a number", i + 1, x.trim()))
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        if v.len() != 3 && v.len() != 7 {
+            return Err(RoadError::Layers(format!(
+                "layer {} has {} fields; give thickness_m:e_mpa:poisson, optionally followed by \
+                 :density_kg_m3:cohesion_kpa:friction_deg:dilation_deg",
+                i + 1,
+                v.len()
+            )));
+        }
+        if !(v[0] > 0.0 && v[1] > 0.0 && v[2] > 0.0 && v[2] < 0.5) {
+            return Err(RoadError::Layers(format!(
+                "layer {}: thickness and modulus must be positive and Poisson's ratio in (0, 0.5)",
+                i + 1
+            )));
+        }
+        let mut layer = RoadLayer::elastic(&format!("layer {}", i + 1), v[0], v[1], v[2]);
+        if let [_, _, _, density, cohesion, friction, dilation] = v[..] {
+            layer.density_kg_m3 = density;
+            layer.cohesion_kpa = cohesion;
+            layer.friction_deg = friction;
+            layer.dilation_deg = dilation;
+        }
+        layers.push(layer);
+    }
+    Ok(RoadSection {
+        layers,
+        // Only the multibody model's road units use damping; the road response does not.
+        layer_damping_ns_per_m: 0.0,
+        // `--category` applies.
+        category: "II".to_string(),
+    })
+}

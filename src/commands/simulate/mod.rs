@@ -1,0 +1,136 @@
+//! `haulmon simulate`: the multibody truck on a generated ISO 8608 road.
+
+mod scenario;
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::{Args, ValueEnum};
+use haulmon_models::road_profile::RoadClass;
+
+use super::{ConfigFile, List};
+use scenario::{ModelChoice, SimulateOptions};
+
+/// An ISO 8608 class on the command line (either case).
+#[derive(Clone, Copy, ValueEnum)]
+#[value(rename_all = "UPPER")]
+enum RoadClassArg {
+    A,
+    B,
+    C,
+    D,
+    E,
+    F,
+    G,
+    H,
+}
+
+impl From<RoadClassArg> for RoadClass {
+    fn from(c: RoadClassArg) -> RoadClass {
+        match c {
+            RoadClassArg::A => RoadClass::A,
+            RoadClassArg::B => RoadClass::B,
+            RoadClassArg::C => RoadClass::C,
+            RoadClassArg::D => RoadClass::D,
+            RoadClassArg::E => RoadClass::E,
+            RoadClassArg::F => RoadClass::F,
+            RoadClassArg::G => RoadClass::G,
+            RoadClassArg::H => RoadClass::H,
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// The multibody model.
+    #[arg(long, value_enum, default_value_t = ModelChoice::Half)]
+    model: ModelChoice,
+    #[arg(long, default_value = "797F")]
+    truck: String,
+    #[arg(long, default_value_t = 100.0)]
+    payload_pct: f64,
+    /// ISO 8608 class, A to H.
+    #[arg(long, value_enum, ignore_case = true, default_value_t = RoadClassArg::D)]
+    road_class: RoadClassArg,
+    #[arg(long, default_value_t = 57.0)]
+    speed_kmh: f64,
+    #[arg(long, default_value_t = 100.0)]
+    length_m: f64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Dual-tire interaction weights of the outer and inner rear tire (model dual).
+    #[arg(long, default_value_t = 1.0)]
+    alpha: f64,
+    #[arg(long, default_value_t = 1.0)]
+    beta: f64,
+    /// Payload centre of gravity ahead of / left of the chassis centre, m.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    cg_forward_m: f64,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    cg_left_m: f64,
+    /// Newmark time step, s.
+    #[arg(long, default_value_t = 5e-4)]
+    dt: f64,
+    #[arg(long, default_value = "seed")]
+    road_section: String,
+    /// Harmonics of the road profile.
+    #[arg(long, default_value_t = 2000)]
+    harmonics: usize,
+    /// Write a time series (CSV, every 10 steps) to this file.
+    #[arg(long)]
+    series: Option<PathBuf>,
+    /// Comma-separated payload percentages: print the sweep table instead (seed Table 4.8: 0,80,...,120).
+    #[arg(long)]
+    sweep_payload: Option<List<f64>>,
+    #[command(flatten)]
+    config: ConfigFile,
+    #[arg(long)]
+    json: bool,
+}
+
+impl SimulateArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        let config = self.config.load()?;
+        let opts = SimulateOptions {
+            model: self.model,
+            truck: self.truck,
+            payload_pct: self.payload_pct,
+            road_class: self.road_class.into(),
+            speed_kmh: self.speed_kmh,
+            length_m: self.length_m,
+            seed: self.seed,
+            alpha: self.alpha,
+            beta: self.beta,
+            cg_forward_m: self.cg_forward_m,
+            cg_left_m: self.cg_left_m,
+            dt_s: self.dt,
+            road_section: self.road_section,
+            dx_m: 0.05,
+            harmonics: self.harmonics,
+            record_every: if self.series.is_some() { 10 } else { 0 },
+        };
+        if let Some(List(pcts)) = self.sweep_payload {
+            let rows = scenario::sweep(&config, &opts, &pcts)?;
+            if self.json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                print!("{}", scenario::sweep_table(&rows));
+            }
+            return Ok(());
+        }
+        let report = scenario::simulate(&config, &opts)?;
+        if let Some(path) = self.series {
+            let csv = report
+                .series_csv()
+                .context("this model records no time series")?;
+            std::fs::write(&path, csv)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        } else {
+            print!("{}", report.human());
+        }
+        Ok(())
+    }
+}

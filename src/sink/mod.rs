@@ -1,8 +1,0 @@
-//! Sinks: where analysis results go. Each writes one documented output (docs/OUTPUTS.md).
-
-pub mod alerts;
-pub mod json_fmt;
-pub mod recorder;
-pub mod rejected;
-pub mod summary;
-pub mod vtu;

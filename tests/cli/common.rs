@@ -1,0 +1,69 @@
+//! Helpers shared by the integration tests that run the binary on the shipped sample.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+pub fn haulmon(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(args)
+        .output()
+        .expect("run haulmon")
+}
+
+/// Stdout of a run that must succeed (else its stderr is the failure).
+pub fn ok(o: &Output) -> String {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// The shipped sample logs whose names end with `suffix` (".csv" for all), sorted.
+pub fn sample_logs(suffix: &str) -> Vec<String> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    let mut v: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().ends_with(suffix))
+        .map(|p| p.display().to_string())
+        .collect();
+    v.sort();
+    v
+}
+
+/// `haulmon replay FILES... EXTRA...`, which must succeed; returns its stdout.
+pub fn replay(files: &[String], extra: &[&str]) -> String {
+    let mut args: Vec<&str> = vec!["replay"];
+    args.extend(files.iter().map(|s| s.as_str()));
+    args.extend(extra);
+    ok(&haulmon(&args))
+}
+
+/// `haulmon replay FILES --config CONFIG --out OUT [--orders DB]`, which must succeed; returns its stdout.
+pub fn replay_to(files: &[String], config: &Path, out: &Path, orders: Option<&Path>) -> String {
+    let mut extra = vec![
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    if let Some(db) = orders {
+        extra.extend(["--orders", db.to_str().unwrap()]);
+    }
+    replay(files, &extra)
+}
+
+/// Whether `python3 -c "import MODULE"` works. When it does not and the environment variable `require`
+/// is set (as `.ci/run` sets it after installing the package), the test fails instead of skipping.
+pub fn python_module(module: &str, require: &str, install: &str) -> bool {
+    let have = Command::new("python3")
+        .args(["-c", &format!("import {module}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var_os(require).is_none(),
+            "{require} is set but python3 cannot import {module} ({install})"
+        );
+        eprintln!("skipped: python3 has no {module} ({install})");
+    }
+    have
+}

@@ -1,0 +1,502 @@
+//! End-to-end tests of live ingest: `haulmon publish` (and a Python publisher) into `haulmon run` over
+//! iceoryx2 shared memory, with publishers and the daemon killed along the way.
+//!
+//! The oracle is `haulmon replay` of the same logs: the daemon must end with exactly its alerts (as a set:
+//! batches arrive in another grouping, so lines within a batch may come in another order), none twice.
+
+use std::collections::BTreeSet;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{ok, replay, replay_to, sample_logs};
+
+const SAMPLE_ROWS: u64 = 32_270;
+
+/// A config with its own service names, a free metrics port and short timeouts, so tests run side by side.
+/// `extra` is TOML appended after the `[live]` keys (more `[live]` keys, or other tables).
+fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
+    let path = dir.join("live.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[live]\nservice_prefix = \"hmtest-{name}-{}\"\nmetrics_addr = \"127.0.0.1:0\"\n\
+             housekeeping_interval_ms = 100\n{extra}",
+            std::process::id()
+        ),
+    )
+    .unwrap();
+    path
+}
+
+struct Daemon {
+    child: Child,
+    out: PathBuf,
+    addr: String,
+    stderr: PathBuf,
+}
+
+/// A test that fails must not leave a daemon behind.
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Daemon {
+    fn start(config: &Path, out: &Path, env: &[(&str, &str)]) -> Daemon {
+        Daemon::start_with(config, out, env, &[])
+    }
+
+    fn start_with(config: &Path, out: &Path, env: &[(&str, &str)], args: &[&str]) -> Daemon {
+        let _ = std::fs::remove_file(out.join("metrics.addr"));
+        let stderr = out.with_file_name(format!(
+            "daemon-{}.err",
+            std::fs::read_dir(out.parent().unwrap()).unwrap().count()
+        ));
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_haulmon"));
+        cmd.args(["run", "--config"])
+            .arg(config)
+            .arg("--out")
+            .arg(out)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr).unwrap());
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let child = cmd.spawn().expect("start haulmon run");
+        let start = Instant::now();
+        loop {
+            if let Ok(a) = std::fs::read_to_string(out.join("metrics.addr")) {
+                if a.ends_with('\n') {
+                    return Daemon {
+                        child,
+                        out: out.to_path_buf(),
+                        addr: a.trim().to_string(),
+                        stderr,
+                    };
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "daemon did not come up"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// A counter from /metrics (`haulmon_{name}_total`).
+    fn counter(&self, name: &str) -> u64 {
+        let mut s = std::net::TcpStream::connect(&self.addr).expect("metrics port");
+        write!(s, "GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n").unwrap();
+        let mut text = String::new();
+        s.read_to_string(&mut text).unwrap();
+        let key = format!("haulmon_{name}_total ");
+        text.lines()
+            .find_map(|l| l.strip_prefix(&key))
+            .unwrap_or_else(|| panic!("no {key} in metrics"))
+            .trim()
+            .parse()
+            .unwrap()
+    }
+
+    fn wait_for(&self, name: &str, at_least: u64) {
+        let start = Instant::now();
+        while self.counter(name) < at_least {
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "{name} stayed at {} < {at_least}",
+                self.counter(name)
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM, and the run's report (run.json), after a clean exit.
+    fn stop(mut self) -> serde_json::Value {
+        let pid = self.child.id().to_string();
+        assert!(Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success());
+        let status = self.child.wait().unwrap();
+        assert!(
+            status.success(),
+            "daemon failed: {}",
+            std::fs::read_to_string(&self.stderr).unwrap_or_default()
+        );
+        serde_json::from_str(&std::fs::read_to_string(self.out.join("run.json")).unwrap()).unwrap()
+    }
+
+    /// kill -9 (done by Drop).
+    fn kill(self) {}
+}
+
+fn publish(config: &Path, rate: &str) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_haulmon"));
+    cmd.arg("publish")
+        .args(sample_logs(".csv"))
+        .args(["--rate", rate, "--wait-s", "30", "--config"])
+        .arg(config);
+    cmd
+}
+
+fn lines(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+/// Alerts of a replay of the sample, the oracle.
+fn replay_alerts(dir: &Path) -> Vec<String> {
+    let out = dir.join("replay");
+    replay(&sample_logs(".csv"), &["--out", out.to_str().unwrap()]);
+    lines(&out.join("alerts.jsonl"))
+}
+
+/// The daemon's alerts equal the replay's as a set, and no alert id appears twice.
+fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
+    let got = lines(&daemon_out.join("alerts.jsonl"));
+    let ids: Vec<String> = got
+        .iter()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["id"].as_str().unwrap().to_string()
+        })
+        .collect();
+    let unique: BTreeSet<&String> = ids.iter().collect();
+    assert_eq!(unique.len(), ids.len(), "an alert id was written twice");
+    let got: BTreeSet<&String> = got.iter().collect();
+    let want: BTreeSet<&String> = expected.iter().collect();
+    let missing: Vec<_> = want.difference(&got).take(3).collect();
+    let extra: Vec<_> = got.difference(&want).take(3).collect();
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "missing {missing:?}\nextra {extra:?}"
+    );
+}
+
+#[test]
+fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
+    let dir = tempfile::tempdir().unwrap();
+    // A grading threshold low enough that the sample opens work orders, for both sides.
+    let config = live_config(
+        dir.path(),
+        "equal",
+        "[segments]\nwork_order_priority = 0.2\n",
+    );
+    let out = dir.path().join("live");
+    let live_db = dir.path().join("live-orders.db");
+    let daemon = Daemon::start_with(&config, &out, &[], &["--orders", live_db.to_str().unwrap()]);
+    // One daemon per folder.
+    let second = crate::common::haulmon(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!second.status.success());
+    assert!(
+        String::from_utf8_lossy(&second.stderr).contains("another `haulmon run` is using"),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
+    assert_eq!(report["samples_sent"], SAMPLE_ROWS);
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS);
+    daemon.wait_for("accepted_samples", SAMPLE_ROWS);
+    let run = daemon.stop();
+    assert_eq!(run["accepted_samples"], SAMPLE_ROWS);
+    assert_eq!(run["dropped_samples"], 0);
+
+    let replay_out = dir.path().join("replay");
+    let replay_db = dir.path().join("replay-orders.db");
+    replay_to(&sample_logs(".csv"), &config, &replay_out, Some(&replay_db));
+    let expected = lines(&replay_out.join("alerts.jsonl"));
+    assert!(expected.len() > 100, "the sample has alerts to compare");
+    assert_same_alerts(&out, &expected);
+    // The summary and the segment report are the replay's, but for the input names.
+    let read = |p: PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let mut live = read(out.join("summary.json"));
+    let mut rep = read(replay_out.join("summary.json"));
+    live["inputs"] = serde_json::Value::Null;
+    rep["inputs"] = serde_json::Value::Null;
+    assert_eq!(live, rep);
+    assert_eq!(
+        read(out.join("segments.json")),
+        read(replay_out.join("segments.json"))
+    );
+    // The same work orders, opened at the same sample times.
+    let orders = |db: &Path| -> serde_json::Value {
+        serde_json::from_str(&ok(&crate::common::haulmon(&[
+            "orders",
+            "--db",
+            db.to_str().unwrap(),
+            "list",
+            "--json",
+        ])))
+        .unwrap()
+    };
+    let (lo, ro) = (orders(&live_db), orders(&replay_db));
+    assert!(ro.as_array().unwrap().len() >= 3, "{ro}");
+    assert_eq!(lo, ro);
+}
+
+#[test]
+fn a_killed_publisher_is_cleaned_up_and_a_new_one_carries_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "pubkill", "");
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let mut first = publish(&config, "20000/s")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    daemon.wait_for("accepted_samples", 4_000);
+    first.kill().unwrap(); // kill -9, mid-stream
+    first.wait().unwrap();
+    let accepted_before = daemon.counter("accepted_samples");
+    assert!(accepted_before < SAMPLE_ROWS, "the kill came mid-stream");
+    daemon.wait_for("dead_nodes_cleaned", 1);
+
+    // The new publisher resends the whole log: what was accepted already is rejected as a repeat (time
+    // order per truck), the rest is accepted, so every sample is taken exactly once.
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS);
+    let run = daemon.stop();
+    assert_eq!(run["accepted_samples"], SAMPLE_ROWS);
+    let rejected = run["rejected_samples"].as_u64().unwrap();
+    assert!(
+        rejected >= accepted_before,
+        "{rejected} < {accepted_before}"
+    );
+    for row in lines(&out.join("rejected.csv")).iter().skip(1) {
+        assert!(
+            row.contains(",time_backwards,") || row.contains(",duplicate_row,"),
+            "{row}"
+        );
+    }
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
+#[test]
+fn daemon_crashes_lose_and_duplicate_no_alert() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "crash", "");
+    let out = dir.path().join("live");
+
+    // 1. The daemon aborts right after journaling a batch, before analysing it, mid-stream.
+    let mut crashing = Daemon::start(
+        &config,
+        &out,
+        &[("HAULMON_FAILPOINT", "abort-after-journal:15000")],
+    );
+    let mut first = publish(&config, "max")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let status = crashing.child.wait().unwrap();
+    assert!(!status.success(), "the failpoint aborts the daemon");
+    let written_before = lines(&out.join("alerts.jsonl")).len();
+    let _ = first.kill();
+    let _ = first.wait();
+
+    // 2. Restart: the journal is replayed; the whole log is sent again and only the rest is taken.
+    let second = Daemon::start(&config, &out, &[]);
+    assert!(second.counter("journal_replayed_samples") >= 15_000);
+    // Every alert written before the crash is derived again from the journal and recognised by its id.
+    assert_eq!(
+        second.counter("alerts_deduplicated") as usize,
+        written_before
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS);
+    second.wait_for("journal_samples", SAMPLE_ROWS);
+    // 3. kill -9 with every sample journaled and events still open.
+    second.kill();
+
+    // The killed run's recording has no index, but its complete chunks read as a stream.
+    let mut recordings: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    recordings.sort();
+    if let Some(n) = streamed_messages(recordings.last().unwrap()) {
+        assert!(n > 10_000, "only {n} messages survived the kill");
+    }
+
+    // 4. A third start rebuilds everything from the journal; a clean stop closes the open events.
+    let third = Daemon::start(&config, &out, &[]);
+    assert_eq!(third.counter("journal_replayed_samples"), SAMPLE_ROWS);
+    third.stop();
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
+/// Messages the `mcap` Python package reads from an unfinished recording, chunk by chunk, up to the cut;
+/// None when the package is missing (CI installs it and sets HAULMON_REQUIRE_PY_MCAP).
+fn streamed_messages(path: &Path) -> Option<u64> {
+    let script = "import sys\nfrom mcap.stream_reader import StreamReader\nfrom mcap.records import Message\n\
+                  n = 0\ntry:\n    for r in StreamReader(open(sys.argv[1], 'rb')).records:\n\
+                  \x20       n += isinstance(r, Message)\nexcept Exception:\n    pass\nprint(n)\n";
+    if !crate::common::python_module(
+        "mcap.stream_reader",
+        "HAULMON_REQUIRE_PY_MCAP",
+        "pip install mcap",
+    ) {
+        return None;
+    }
+    let o = Command::new("python3")
+        .args(["-c", script])
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "python mcap failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).trim().parse().ok()
+}
+
+#[test]
+fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
+    if !crate::common::python_module(
+        "iceoryx2",
+        "HAULMON_REQUIRE_PY_ICEORYX2",
+        "pip install iceoryx2==0.10.0",
+    ) {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "python", "");
+    let prefix = format!("hmtest-python-{}", std::process::id());
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/publish_strut_samples.py");
+    // Truck index 0 is the first equipment id in sorted order: HT101 in the default fleet.
+    let py = Command::new("python3")
+        .arg(&script)
+        .args([&prefix, "KUC", "0"])
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    // Samples sent, then the alert kinds the script received on the daemon's alerts service.
+    let stdout = String::from_utf8_lossy(&py.stdout).to_string();
+    let printed: Vec<&str> = stdout.lines().collect();
+    assert_eq!(printed.first(), Some(&"141"), "{stdout}");
+    assert!(
+        printed
+            .get(1)
+            .is_some_and(|k| k.split(',').any(|k| k == "rack")),
+        "the Python subscriber got the rack alert over iceoryx2: {stdout}"
+    );
+    daemon.wait_for("received_samples", 141);
+    let run = daemon.stop();
+    assert_eq!(run["accepted_samples"], 140);
+    assert_eq!(run["rejected_samples"], 1);
+    let alerts = lines(&out.join("alerts.jsonl"));
+    let rack: Vec<serde_json::Value> = alerts
+        .iter()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|a| a["kind"] == "rack")
+        .collect();
+    assert_eq!(rack.len(), 1, "{alerts:?}");
+    let a = &rack[0];
+    assert_eq!(a["truck"], "HT101");
+    assert_eq!(a["peak"], 12000.0);
+    assert_eq!(a["start"], "2019-07-01T00:01:00.000Z");
+    assert_eq!(a["end"], "2019-07-01T00:01:19.000Z");
+    let rejected = lines(&out.join("rejected.csv"));
+    assert_eq!(rejected.len(), 2);
+    assert!(
+        rejected[1].contains("strut pressure cannot be negative"),
+        "{}",
+        rejected[1]
+    );
+}
+
+#[test]
+fn a_full_subscriber_buffer_is_counted_never_silent() {
+    let dir = tempfile::tempdir().unwrap();
+    // One batch of buffer and no patience: a max-rate publisher outruns the daemon and must drop.
+    let config = live_config(
+        dir.path(),
+        "overflow",
+        "subscriber_buffer_batches = 1\npublish_block_timeout_s = 0.0\n",
+    );
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    // A consumer of the daemon's alerts service, as a dashboard would be.
+    use iceoryx2::prelude::*;
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let name = format!("hmtest-overflow-{}/KUC/alerts", std::process::id());
+    let alerts = node
+        .service_builder(&ServiceName::new(&name).unwrap())
+        .publish_subscribe::<[u8]>()
+        .open()
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(1024)
+        .create()
+        .unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
+    let sent = report["samples_sent"].as_u64().unwrap();
+    let start = Instant::now();
+    while daemon.counter("accepted_samples") + daemon.counter("dropped_samples") < sent {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "samples unaccounted for"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut gaps_published = 0;
+    while let Some(s) = alerts.receive().unwrap() {
+        let v: serde_json::Value = serde_json::from_slice(s.payload()).unwrap();
+        gaps_published += (v["kind"] == "ingest_gap") as usize;
+    }
+    let run = daemon.stop();
+    let dropped_at_source = report["samples_dropped_for_a_subscriber"].as_u64().unwrap();
+    assert!(dropped_at_source > 0, "the buffer overflowed: {report}");
+    // Every sample is either accepted or counted as dropped by the daemon (a gap in the batch numbers; the
+    // publisher's closing marker reveals drops at the very end), exactly as the publisher counted.
+    let accepted = run["accepted_samples"].as_u64().unwrap();
+    let dropped = run["dropped_samples"].as_u64().unwrap();
+    assert_eq!(dropped, dropped_at_source, "{run} {report}");
+    assert_eq!(accepted + dropped, sent, "{run} {report}");
+    let gaps: u64 = lines(&out.join("ingest_gaps.jsonl"))
+        .iter()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["samples"]
+                .as_u64()
+                .unwrap()
+        })
+        .sum();
+    assert_eq!(gaps, dropped);
+    let gap_lines = lines(&out.join("ingest_gaps.jsonl")).len();
+    assert!(gap_lines > 0);
+    assert_eq!(
+        gaps_published, gap_lines,
+        "every gap is also published on the alerts service"
+    );
+}

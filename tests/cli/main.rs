@@ -1,0 +1,13 @@
+//! End-to-end tests of the `haulmon` binary, one module per command, in one test binary so the crate
+//! graph is linked once (not once per file).
+
+mod common;
+mod help;
+mod live;
+mod mlr;
+mod orders;
+mod replay;
+mod road;
+mod serve;
+mod simulate;
+mod synth;

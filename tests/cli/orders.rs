@@ -1,0 +1,179 @@
+//! Grading work orders end to end against the sample's ground truth: day 1 opens orders for rough
+//! segments; the crew marks done the orders of segments the truth says were graded before day 2's shift
+//! (at the true grading times), and a few orders of segments that were not graded at all (a false
+//! "done"); replaying day 2 closes every truly graded one and reopens every false one, with the evidence,
+//! in the same SQLite file across separate runs.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use crate::common::{haulmon, ok, replay_to, sample_logs};
+
+fn replay_into(files: &[String], config: &Path, out: PathBuf, db: &Path) -> String {
+    replay_to(files, config, &out, Some(db))
+}
+
+#[test]
+fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    // The sample's segments are class C (300-500e-6 m³): a lower grading threshold opens orders, and
+    // half-hour windows let day 2's short shift verify gradings done before it.
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        "[segments]\ngrading_g_n0_m3 = 300e-6\nwindow_h = 0.5\nverify_passes = 5\nverify_fraction = 0.8\n",
+    )
+    .unwrap();
+    let db = dir.path().join("orders.sqlite");
+    let text = replay_into(
+        &sample_logs("2019-07-01.csv"),
+        &config,
+        dir.path().join("o1"),
+        &db,
+    );
+    assert!(text.contains("work orders"), "{text}");
+    let list: Value = serde_json::from_str(&ok(&haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "list",
+        "--json",
+    ])))
+    .unwrap();
+    let by_segment: BTreeMap<u64, i64> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| (o["segment"].as_u64().unwrap(), o["id"].as_i64().unwrap()))
+        .collect();
+    // A grading is only distinguishable from estimate noise (±10-15 % per segment-day) where the road was
+    // clearly rougher than a fresh grading (256e-6 m³) when the order opened.
+    let clearly_rough: BTreeSet<i64> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["g_n0_at_open_m3"].as_f64().unwrap() >= 350e-6)
+        .map(|o| o["id"].as_i64().unwrap())
+        .collect();
+    assert!(by_segment.len() >= 10, "{} orders", by_segment.len());
+
+    // Ground truth: gradings (local site time, America/Denver).
+    let truth = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/truth/gradings.csv"),
+    )
+    .unwrap();
+    let gradings: Vec<(String, u64)> = truth
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), f[1].parse().unwrap())
+        })
+        .collect();
+    let tz = jiff::tz::TimeZone::get("America/Denver").unwrap();
+    let to_utc = |local: &str| {
+        let dt: jiff::civil::DateTime = local.replace(' ', "T").parse().unwrap();
+        format!("{:.0}", dt.to_zoned(tz.clone()).unwrap().timestamp())
+    };
+    let db_s = db.to_str().unwrap();
+    // `haulmon orders --db DB ACTION ID --at T`, which must succeed.
+    let order = |action: &str, id: i64, at: &str| {
+        ok(&haulmon(&[
+            "orders",
+            "--db",
+            db_s,
+            action,
+            &id.to_string(),
+            "--at",
+            at,
+        ]));
+    };
+    let mut graded = BTreeSet::new();
+    for (t, seg) in &gradings {
+        // Graded after day 1's shift and before day 2's (which starts 06:12).
+        if t.as_str() > "2019-07-01 12:00" && t.as_str() < "2019-07-02 06:00" {
+            if let Some(id) = by_segment.get(seg).filter(|id| clearly_rough.contains(id)) {
+                order("ack", *id, &to_utc(t));
+                order("done", *id, &to_utc(t));
+                graded.insert(*id);
+            }
+        }
+    }
+    let touched: BTreeSet<u64> = gradings
+        .iter()
+        .filter(|(t, _)| t.as_str() > "2019-07-01 12:00")
+        .map(|(_, s)| *s)
+        .collect();
+    let fake: Vec<i64> = by_segment
+        .iter()
+        .filter(|(s, _)| !touched.contains(s))
+        .map(|(_, id)| *id)
+        .take(4)
+        .collect();
+    for id in &fake {
+        order("done", *id, "2019-07-02T11:00:00Z");
+    }
+    assert!(
+        graded.len() >= 3 && fake.len() == 4,
+        "graded {graded:?}, fake {fake:?}"
+    );
+    // Marking a done order done again is refused, naming the state.
+    let o = haulmon(&["orders", "--db", db_s, "done", &fake[0].to_string()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is done"));
+
+    replay_into(
+        &sample_logs("2019-07-02.csv"),
+        &config,
+        dir.path().join("o2"),
+        &db,
+    );
+    let all: Value = serde_json::from_str(&ok(&haulmon(&[
+        "orders", "--db", db_s, "list", "--all", "--json",
+    ])))
+    .unwrap();
+    let state = |id: i64| {
+        all.as_array()
+            .unwrap()
+            .iter()
+            .find(|o| o["id"] == id)
+            .map(|o| {
+                (
+                    o["state"].as_str().unwrap().to_string(),
+                    o["reopen_count"].as_u64().unwrap(),
+                    o["evidence"].as_str().unwrap_or("").to_string(),
+                )
+            })
+            .unwrap()
+    };
+    for id in &graded {
+        let (s, _, evidence) = state(*id);
+        assert_eq!(s, "closed", "truly graded order {id}: {evidence}");
+        assert!(evidence.contains("after grading"));
+    }
+    for id in &fake {
+        let (s, reopened, evidence) = state(*id);
+        assert_eq!(
+            (s.as_str(), reopened),
+            ("open", 1),
+            "falsely done order {id}: {evidence}"
+        );
+    }
+    let history = ok(&haulmon(&[
+        "orders",
+        "--db",
+        db_s,
+        "history",
+        &fake[0].to_string(),
+    ]));
+    assert!(history.contains("reopened"), "{history}");
+}
+
+#[test]
+fn missing_database_is_a_clear_error() {
+    let o = haulmon(&["orders", "--db", "/nonexistent/orders.sqlite", "list"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("replay --orders creates it"));
+}

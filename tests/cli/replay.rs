@@ -1,0 +1,332 @@
+//! End-to-end tests of `haulmon replay` on checked-in fixtures, against hand-computed expectations.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+use crate::common::haulmon;
+
+fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+fn replay(inputs: &[String], extra: &[&str]) -> (tempfile::TempDir, Output) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out").display().to_string();
+    let mut args: Vec<&str> = vec!["replay"];
+    args.extend(inputs.iter().map(|s| s.as_str()));
+    args.extend(["--out", &out]);
+    args.extend(extra);
+    let o = haulmon(&args);
+    (dir, o)
+}
+
+fn alerts(dir: &Path) -> Vec<Value> {
+    std::fs::read_to_string(dir.join("out/alerts.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap()).unwrap()
+}
+
+fn of_kind<'a>(alerts: &'a [Value], kind: &str) -> Vec<&'a Value> {
+    alerts.iter().filter(|a| a["kind"] == kind).collect()
+}
+
+fn assert_ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "haulmon failed: {}\n{}",
+        String::from_utf8_lossy(&o.stderr),
+        String::from_utf8_lossy(&o.stdout)
+    );
+}
+
+/// tests/fixtures/torsion.csv: HT201 (793C), loaded at 250 t, 1 s apart, 06:00:00 local (MDT) = 12:00:00Z.
+/// Baseline 8,000 kPa on every strut, so rack = pitch = roll = 0 except:
+///   t=10..12 LF=RR=12,500/12,800/12,500  -> rack 9,000 / 9,600 / 9,000
+///   t=20..21 LF=LR=12,600                -> roll 9,200
+///   t=30     LF=20,000 RR=16,000 (1 sample: rack 20,000, must not alert)
+///   t=40..42 LR=RR=12,500                -> pitch -9,000
+#[test]
+fn torsion_events_match_hand_computed_values() {
+    let (dir, o) = replay(&[fixture("torsion.csv")], &[]);
+    assert_ok(&o);
+    let a = alerts(dir.path());
+
+    let rack = of_kind(&a, "rack");
+    assert_eq!(rack.len(), 1, "{rack:?}");
+    let r = rack[0];
+    assert_eq!(r["id"], "KUC-HT201-rack-1561982410000");
+    assert_eq!(r["start"], "2019-07-01T12:00:10.000Z");
+    assert_eq!(r["end"], "2019-07-01T12:00:12.000Z");
+    assert_eq!(r["duration_s"], 2.0);
+    assert_eq!(r["samples"], 3);
+    assert_eq!(r["peak"], 9600.0);
+    assert_eq!(r["peak_time"], "2019-07-01T12:00:11.000Z");
+    assert_eq!(r["threshold"], 8500.0);
+    assert_eq!(r["severity"], "warning");
+    assert_eq!(r["load_state"], "loaded");
+    assert_eq!(r["payload_t"], 250.0);
+    assert_eq!(r["position"]["x_m"], 1110.0);
+
+    let roll = of_kind(&a, "roll");
+    assert_eq!(roll.len(), 1);
+    assert_eq!(roll[0]["peak"], 9200.0);
+    assert_eq!(roll[0]["samples"], 2);
+
+    let pitch = of_kind(&a, "pitch");
+    assert_eq!(pitch.len(), 1);
+    assert_eq!(pitch[0]["peak"], -9000.0);
+    assert_eq!(pitch[0]["start"], "2019-07-01T12:00:40.000Z");
+
+    // One loaded cycle at 250 t against the 793C's 218 t rated: 114.68 %, a 10/10/20 warning.
+    let over = of_kind(&a, "overload");
+    assert_eq!(over.len(), 1);
+    assert_eq!(over[0]["severity"], "warning");
+    assert_eq!(over[0]["payload_ratio"], 1.1468);
+
+    let s = summary(dir.path());
+    let t = &s["trucks"][0];
+    assert_eq!(t["truck"], "HT201");
+    assert_eq!(t["samples"], 60);
+    assert_eq!(t["torsion"]["rack"]["max_abs_kpa"], 20000.0);
+    assert_eq!(t["torsion"]["rack"]["events"], 1);
+    // Rack above the limit at t=10, 11, 12 and 30, each counted until the next sample 1 s later.
+    assert_eq!(t["torsion"]["rack"]["time_above_s"], 4.0);
+    // DFC = pressure x area / max static tire load. Largest: LF 20,000 kPa x 0.126 m^2 / 667.8 kN.
+    let max_dfc = t["dfc"]["loaded"]["max"].as_f64().unwrap();
+    assert!(
+        (max_dfc - 20000.0 * 0.126 / 667.8).abs() < 1e-5,
+        "{max_dfc}"
+    );
+    let max_force = t["dfc"]["max_strut_force_kn"].as_f64().unwrap();
+    assert!((max_force - 2520.0).abs() < 1e-3, "{max_force}");
+    // Empty samples: front 2,500 kPa x 0.126 / 667.8 and rear 2,400 x 0.114 / 667.8; the max is the front.
+    let empty_max = t["dfc"]["empty"]["max"].as_f64().unwrap();
+    assert!(
+        (empty_max - 2500.0 * 0.126 / 667.8).abs() < 1e-5,
+        "{empty_max}"
+    );
+    assert_eq!(t["dfc"]["empty"]["count"], 40);
+}
+
+#[test]
+fn bad_rows_are_rejected_with_file_line_and_reason_and_counts_reconcile() {
+    let (dir, o) = replay(&[fixture("bad_rows.csv")], &[]);
+    assert_ok(&o);
+    let s = summary(dir.path());
+    let rows = &s["rows"];
+    assert_eq!(rows["read"], 16);
+    assert_eq!(rows["accepted"], 3);
+    assert_eq!(rows["rejected"], 13);
+    assert_eq!(
+        rows["read"].as_u64(),
+        Some(rows["accepted"].as_u64().unwrap() + rows["rejected"].as_u64().unwrap())
+    );
+    let mut rdr = csv::Reader::from_path(dir.path().join("out/rejected.csv")).unwrap();
+    let got: Vec<(u64, String)> = rdr
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            assert!(r[0].ends_with("bad_rows.csv"));
+            (r[1].parse().unwrap(), r[2].to_string())
+        })
+        .collect();
+    let want: Vec<(u64, &str)> = vec![
+        (3, "wrong_field_count"),
+        (4, "empty_field"),
+        (5, "not_a_number"),
+        (6, "out_of_range"),
+        (7, "out_of_range"),
+        (8, "out_of_range"),
+        (9, "unknown_equipment"),
+        (10, "bad_timestamp"),
+        (12, "time_backwards"),
+        (13, "duplicate_row"),
+        (14, "bad_payload_status"),
+        (15, "site_mismatch"),
+        (17, "truncated_last_line"),
+    ];
+    let got_ref: Vec<(u64, &str)> = got.iter().map(|(l, c)| (*l, c.as_str())).collect();
+    assert_eq!(got_ref, want);
+}
+
+#[test]
+fn a_file_that_is_not_csv_is_rejected_line_by_line_without_failing() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("photo.jpg");
+    let mut bytes = vec![0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x10, b'J', b'F', b'I', b'F'];
+    bytes.extend((0..2000u32).map(|i| (i * 7919 % 251) as u8));
+    std::fs::write(&junk, &bytes).unwrap();
+    let (out, o) = replay(&[junk.display().to_string(), fixture("torsion.csv")], &[]);
+    assert_ok(&o);
+    let s = summary(out.path());
+    assert_eq!(s["rows"]["accepted"], 60);
+    assert!(s["rows"]["rejected"].as_u64().unwrap() >= 1);
+    assert_eq!(
+        s["rows"]["rejected"].as_u64(),
+        s["rows"]["rejected_by_reason"]["not_a_log"].as_u64()
+    );
+    assert_eq!(s["unusable_files"][0]["file"], junk.display().to_string());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a usable log"));
+}
+
+#[test]
+fn fatal_errors_exit_non_zero_with_a_one_line_cause() {
+    let (_d, o) = replay(&["/nonexistent/day1.csv".to_string()], &[]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/day1.csv"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[thresholds]\ntorsion_kpa = -1.0\n").unwrap();
+    let cfg_s = cfg.display().to_string();
+    let (_d, o) = replay(&[fixture("torsion.csv")], &["--config", &cfg_s]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("thresholds.torsion_kpa") && err.contains("bad.toml"),
+        "{err}"
+    );
+}
+
+#[test]
+fn two_runs_give_byte_identical_alerts() {
+    let (a, o1) = replay(&[fixture("torsion.csv"), fixture("bad_rows.csv")], &[]);
+    let (b, o2) = replay(&[fixture("torsion.csv"), fixture("bad_rows.csv")], &[]);
+    assert_ok(&o1);
+    assert_ok(&o2);
+    let x = std::fs::read(a.path().join("out/alerts.jsonl")).unwrap();
+    let y = std::fs::read(b.path().join("out/alerts.jsonl")).unwrap();
+    assert!(!x.is_empty());
+    assert_eq!(x, y);
+}
+
+/// A truck's day split into two files and given in reverse order replays as the whole day does.
+#[test]
+fn files_are_merged_in_time_order() {
+    let text = std::fs::read_to_string(fixture("torsion.csv")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let dir = tempfile::tempdir().unwrap();
+    let (first, second) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+    std::fs::write(
+        &first,
+        format!("{}\n{}\n", lines[0], lines[1..26].join("\n")),
+    )
+    .unwrap();
+    std::fs::write(
+        &second,
+        format!("{}\n{}\n", lines[0], lines[26..].join("\n")),
+    )
+    .unwrap();
+    let (split, o) = replay(
+        &[second.display().to_string(), first.display().to_string()],
+        &[],
+    );
+    assert_ok(&o);
+    let (whole, o) = replay(&[fixture("torsion.csv")], &[]);
+    assert_ok(&o);
+    assert_eq!(summary(split.path())["rows"]["rejected"], 0);
+    assert_eq!(alerts(split.path()), alerts(whole.path()));
+}
+
+#[test]
+fn psi_mph_and_short_tons_are_converted_at_the_boundary() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("us.csv");
+    // 1,305 psi = 8,997.66 kPa; rack needs LF+RR-RF-LR >= 8,500 kPa.
+    let mut s = String::from("site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m\n");
+    for t in 0..5 {
+        let (lf, rr) = if (1..=3).contains(&t) {
+            (1812.5, 1812.5)
+        } else {
+            (1160.0, 1160.0)
+        };
+        s += &format!(
+            "KUC,2019-07-01 06:00:0{t}.000,HT301,5000,Loaded,30,6,265,{lf},1160,1160,{rr},,,\n"
+        );
+    }
+    std::fs::write(&log, s).unwrap();
+    let cfg = dir.path().join("us.toml");
+    std::fs::write(
+        &cfg,
+        "[log]\npressure_unit = \"psi\"\nspeed_unit = \"mph\"\npayload_unit = \"short_ton\"\n",
+    )
+    .unwrap();
+    let (out, o) = replay(
+        &[log.display().to_string()],
+        &["--config", &cfg.display().to_string()],
+    );
+    assert_ok(&o);
+    let a = alerts(out.path());
+    let rack = of_kind(&a, "rack");
+    assert_eq!(rack.len(), 1, "{a:?}");
+    // rack = 2 x (1812.5 - 1160) psi = 1,305 psi = 8,997.66 kPa
+    let peak = rack[0]["peak"].as_f64().unwrap();
+    assert!((peak - 1305.0 * 6.894_757).abs() < 0.05, "{peak}");
+    // 265 short tons = 240.4 t
+    assert!((rack[0]["payload_t"].as_f64().unwrap() - 240.40).abs() < 0.01);
+    assert!(rack[0]["position"].is_null());
+}
+
+#[test]
+fn json_flag_prints_the_summary_on_stdout() {
+    let (_d, o) = replay(&[fixture("torsion.csv")], &["--json"]);
+    assert_ok(&o);
+    let v: Value = serde_json::from_slice(&o.stdout).expect("stdout is JSON");
+    assert_eq!(v["rows"]["accepted"], 60);
+}
+
+/// The recording opens with CRC validation in the reference `mcap` Python package. CI installs it
+/// (.ci/run) and sets HAULMON_REQUIRE_PY_MCAP=1 so a missing package fails instead of skipping.
+#[test]
+fn recording_validates_in_the_python_mcap_package() {
+    if !crate::common::python_module("mcap.reader", "HAULMON_REQUIRE_PY_MCAP", "pip install mcap") {
+        return;
+    }
+    let (dir, o) = replay(&[fixture("torsion.csv")], &[]);
+    assert_ok(&o);
+    let n_alerts = alerts(dir.path()).len().to_string();
+    let rec: PathBuf = dir.path().join("out/recording.mcap");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_mcap.py");
+    let check = Command::new("python3")
+        .arg(script)
+        .arg(&rec)
+        .arg("60")
+        .arg(&n_alerts)
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+}
+
+#[test]
+fn config_commands_print_and_check() {
+    let o = haulmon(&["config", "print-default"]);
+    assert_ok(&o);
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("c.toml");
+    std::fs::write(&f, &o.stdout).unwrap();
+    let o = haulmon(&["config", "check", &f.display().to_string()]);
+    assert_ok(&o);
+    std::fs::write(&f, "site_idd = \"X\"\n").unwrap();
+    let o = haulmon(&["config", "check", &f.display().to_string()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("site_idd"));
+}

@@ -1,0 +1,438 @@
+//! `haulmon serve` end to end: the JSON API and its work-order actions, Server-Sent Events, the token
+//! rule, and the dashboard in a real headless Chromium driven over WebDriver (chromedriver). The browser
+//! part needs Debian's `chromium` and `chromium-driver`; `.ci/run` installs them and sets
+//! HAULMON_REQUIRE_BROWSER=1 so that their absence fails the test there instead of skipping it.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+use crate::common::{haulmon, replay_to, sample_logs};
+
+/// Kills the child when dropped, so a failing assertion leaves no server behind.
+struct Killed(Child);
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// One HTTP/1.1 request (Connection: close); returns status and body.
+fn http(
+    addr: &str,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> (u16, String) {
+    let mut s = TcpStream::connect(addr).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+    for (k, v) in headers {
+        req.push_str(&format!("{k}: {v}\r\n"));
+    }
+    let body = body.unwrap_or("");
+    req.push_str(&format!(
+        "Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    ));
+    s.write_all(req.as_bytes()).unwrap();
+    // Read the head, then Content-Length bytes if given (chromedriver keeps connections open), else to
+    // the end.
+    let mut raw = Vec::new();
+    let mut buf = [0u8; 65536];
+    let head_end = loop {
+        if let Some(i) = raw.windows(4).position(|w| w == b"\r\n\r\n") {
+            break i + 4;
+        }
+        let n = s.read(&mut buf).unwrap();
+        assert!(n > 0, "connection closed before the response head");
+        raw.extend_from_slice(&buf[..n]);
+    };
+    let head_text = String::from_utf8_lossy(&raw[..head_end]).to_ascii_lowercase();
+    let length = head_text
+        .lines()
+        .find_map(|l| l.strip_prefix("content-length:"))
+        .and_then(|v| v.trim().parse::<usize>().ok());
+    match length {
+        Some(n) => {
+            while raw.len() < head_end + n {
+                let k = s.read(&mut buf).unwrap();
+                assert!(k > 0, "connection closed before the body ended");
+                raw.extend_from_slice(&buf[..k]);
+            }
+        }
+        None => {
+            let _ = s.read_to_end(&mut raw);
+        }
+    }
+    let text = String::from_utf8_lossy(&raw).into_owned();
+    let (head, rest) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let status = head
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    // Undo chunked transfer encoding if the server used it.
+    let body = if head
+        .to_ascii_lowercase()
+        .contains("transfer-encoding: chunked")
+    {
+        let mut out = String::new();
+        let mut r = rest;
+        while let Some((size, after)) = r.split_once("\r\n") {
+            let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+            if n == 0 || after.len() < n {
+                break;
+            }
+            out.push_str(&after[..n]);
+            r = &after[n..].trim_start_matches("\r\n");
+        }
+        out
+    } else {
+        rest.to_string()
+    };
+    (status, body)
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A replay of the sample with work orders open (as in tests/orders_cli.rs).
+fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let config = dir.join("c.toml");
+    std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
+    let (out, db) = (dir.join("out"), dir.join("orders.sqlite"));
+    replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
+    (out, db)
+}
+
+/// Start `haulmon serve` on a free port; returns the process and "127.0.0.1:PORT".
+fn serve(out: &Path, db: &Path, extra: &[&str]) -> (Killed, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args([
+            "serve",
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+            "--bind",
+            "127.0.0.1:0",
+        ])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start haulmon serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on http://")
+        .and_then(|a| a.strip_suffix('/'))
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (Killed(child), addr)
+}
+
+#[test]
+fn api_actions_events_and_the_token_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let (status, body) = http(&addr, "GET", "/api/orders", &[], None);
+    assert_eq!(status, 200);
+    let orders: Value = serde_json::from_str(&body).unwrap();
+    let first = orders
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["state"] == "open")
+        .expect("an open order");
+    let id = first["id"].as_i64().unwrap();
+    let (status, body) = http(
+        &addr,
+        "POST",
+        &format!("/api/orders/{id}/ack"),
+        &[],
+        Some(r#"{"at_ms": 1561990000000}"#),
+    );
+    assert_eq!(status, 200, "{body}");
+    let acked: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        (acked["state"].as_str(), acked["acknowledged_ms"].as_i64()),
+        (Some("acknowledged"), Some(1561990000000))
+    );
+    // Acknowledging twice is a conflict, an unknown order a 404.
+    assert_eq!(
+        http(&addr, "POST", &format!("/api/orders/{id}/ack"), &[], None).0,
+        409
+    );
+    assert_eq!(
+        http(&addr, "POST", "/api/orders/99999/done", &[], None).0,
+        404
+    );
+    let (status, geo) = http(&addr, "GET", "/api/segments.geojson", &[], None);
+    assert_eq!(status, 200);
+    assert_eq!(
+        serde_json::from_str::<Value>(&geo).unwrap()["type"],
+        "FeatureCollection"
+    );
+    assert_eq!(http(&addr, "GET", "/api/alerts", &[], None).0, 200);
+
+    // The event stream opens with the order list, and a change made elsewhere (the CLI, on the same
+    // database) arrives as a new `orders` event.
+    let mut s = TcpStream::connect(&addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    s.write_all(format!("GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes())
+        .unwrap();
+    let mut seen = String::new();
+    let mut buf = [0u8; 65536];
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !seen.contains("event: orders") && Instant::now() < deadline {
+        let n = s.read(&mut buf).unwrap();
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+    }
+    assert!(
+        seen.contains("text/event-stream") && seen.contains("event: orders"),
+        "{seen}"
+    );
+    let o = haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "done",
+        &id.to_string(),
+        "--at",
+        "2019-07-02T12:00:00Z",
+    ]);
+    assert!(o.status.success());
+    seen.clear();
+    while !seen.contains(r#""state":"done""#) && Instant::now() < deadline + Duration::from_secs(5)
+    {
+        let n = s.read(&mut buf).unwrap();
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+    }
+    assert!(
+        seen.contains("event: orders") && seen.contains(r#""state":"done""#),
+        "{seen}"
+    );
+
+    // The token rule: another address needs a token; with one, every request must carry it.
+    let o = haulmon(&[
+        "serve",
+        "--out",
+        out.to_str().unwrap(),
+        "--orders",
+        db.to_str().unwrap(),
+        "--bind",
+        "0.0.0.0:0",
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--token"));
+    let (_guarded, gaddr) = serve(&out, &db, &["--token", "s3cret"]);
+    assert_eq!(http(&gaddr, "GET", "/api/orders", &[], None).0, 401);
+    assert_eq!(http(&gaddr, "GET", "/", &[], None).0, 401);
+    assert_eq!(
+        http(
+            &gaddr,
+            "GET",
+            "/api/orders",
+            &[("Authorization", "Bearer wrong")],
+            None
+        )
+        .0,
+        401
+    );
+    assert_eq!(
+        http(
+            &gaddr,
+            "GET",
+            "/api/orders",
+            &[("Authorization", "Bearer s3cret")],
+            None
+        )
+        .0,
+        200
+    );
+    assert_eq!(
+        http(&gaddr, "GET", "/api/orders?token=s3cret", &[], None).0,
+        200
+    );
+}
+
+/// WebDriver call: returns the `value` of the response.
+fn wd(port: u16, method: &str, path: &str, body: Value) -> Value {
+    let (status, text) = http(
+        &format!("127.0.0.1:{port}"),
+        method,
+        path,
+        &[],
+        Some(&body.to_string()),
+    );
+    let v: Value =
+        serde_json::from_str(&text).unwrap_or_else(|_| panic!("webdriver {path}: {status} {text}"));
+    assert!(status == 200, "webdriver {method} {path}: {status} {text}");
+    v["value"].clone()
+}
+
+fn wait_for(what: &str, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn dashboard_in_headless_chromium() {
+    let (chromium, driver) = ("/usr/bin/chromium", "/usr/bin/chromedriver");
+    if !(Path::new(chromium).exists() && Path::new(driver).exists()) {
+        assert!(
+            std::env::var_os("HAULMON_REQUIRE_BROWSER").is_none(),
+            "HAULMON_REQUIRE_BROWSER is set but {chromium} or {driver} is missing (apt-get install chromium chromium-driver)"
+        );
+        eprintln!("skipping the browser test: install chromium and chromium-driver to run it");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let port = free_port();
+    let _driver = Killed(
+        Command::new(driver)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver"),
+    );
+    wait_for("chromedriver", || {
+        TcpStream::connect(("127.0.0.1", port)).is_ok()
+    });
+    let session = wd(
+        port,
+        "POST",
+        "/session",
+        json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
+            "binary": chromium,
+            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]}}}}),
+    );
+    let sid = session["sessionId"].as_str().unwrap().to_string();
+    let run = |script: &str| {
+        wd(
+            port,
+            "POST",
+            &format!("/session/{sid}/execute/sync"),
+            json!({"script": script, "args": []}),
+        )
+    };
+    wd(
+        port,
+        "POST",
+        &format!("/session/{sid}/url"),
+        json!({"url": format!("http://{addr}/")}),
+    );
+
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let n_segments = segments.as_array().unwrap().len() as i64;
+    let (_, orders) = http(&addr, "GET", "/api/orders", &[], None);
+    let n_orders = serde_json::from_str::<Value>(&orders)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .len() as i64;
+    // Every segment drawn on the mine grid, every work order listed, and the live stream connected.
+    wait_for("the dashboard to draw", || {
+        run("return document.querySelectorAll('#map line').length") == json!(n_segments)
+            && run("return document.querySelectorAll('#orders tr[data-id]').length")
+                == json!(n_orders)
+            && run("return document.getElementById('status').textContent")
+                .as_str()
+                .unwrap_or("")
+                .ends_with("live")
+    });
+    // A rough segment is drawn in its class colour, not the no-estimate grey.
+    assert_ne!(
+        run("return document.querySelector('#map line').getAttribute('stroke')"),
+        json!("#9e9e9e")
+    );
+
+    // Click "acknowledge" on the first open order; the row updates and the database has it.
+    let id = run("const r = document.querySelector('#orders tr[data-state=\"open\"]'); return r ? Number(r.dataset.id) : null;");
+    let id = id.as_i64().expect("an open order in the table");
+    // Find and click; a row redrawn by a live update between the two is found again.
+    let css = format!("#orders tr[data-id=\"{id}\"] button.ack");
+    let mut clicked = false;
+    for _ in 0..10 {
+        let found = wd(
+            port,
+            "POST",
+            &format!("/session/{sid}/element"),
+            json!({"using": "css selector", "value": css}),
+        );
+        let element = found
+            .as_object()
+            .unwrap()
+            .values()
+            .next()
+            .unwrap()
+            .as_str()
+            .unwrap()
+            .to_string();
+        let (status, _) = http(
+            &format!("127.0.0.1:{port}"),
+            "POST",
+            &format!("/session/{sid}/element/{element}/click"),
+            &[],
+            Some("{}"),
+        );
+        if status == 200 {
+            clicked = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(clicked, "could not click {css}");
+    wait_for("the row to show acknowledged", || {
+        run(&format!(
+            "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"
+        )) == json!("acknowledged")
+    });
+    let (_, now) = http(&addr, "GET", "/api/orders", &[], None);
+    let now: Value = serde_json::from_str(&now).unwrap();
+    let o = now
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["id"] == id)
+        .unwrap();
+    assert_eq!(o["state"], "acknowledged");
+    // A change from outside (the CLI marks it graded) reaches the open page through the event stream.
+    let out_cli = haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "done",
+        &id.to_string(),
+    ]);
+    assert!(out_cli.status.success());
+    wait_for("the live update", || {
+        run(&format!(
+            "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"
+        )) == json!("done")
+    });
+    wd(port, "DELETE", &format!("/session/{sid}"), json!({}));
+}
