@@ -10,6 +10,16 @@ pub fn haulmon(args: &[&str]) -> Output {
         .expect("run haulmon")
 }
 
+/// A run that must succeed (else its stderr and stdout are the failure).
+pub fn assert_ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "haulmon failed: {}\n{}",
+        String::from_utf8_lossy(&o.stderr),
+        String::from_utf8_lossy(&o.stdout)
+    );
+}
+
 /// Stdout of a run that must succeed (else its stderr is the failure).
 pub fn ok(o: &Output) -> String {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -2,26 +2,11 @@
 //! residual analyzer's alerts in replay.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use haulmon_models::regression::{fit, full_factorial, Data};
 use serde_json::Value;
 
-fn haulmon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
-}
-
-fn assert_ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "haulmon failed: {}\n{}",
-        String::from_utf8_lossy(&o.stderr),
-        String::from_utf8_lossy(&o.stdout)
-    );
-}
+use crate::common::{assert_ok, haulmon};
 
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1e-300)

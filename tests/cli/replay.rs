@@ -5,7 +5,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-use crate::common::haulmon;
+use crate::common::{assert_ok, haulmon};
 
 fn fixture(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -42,14 +42,6 @@ fn of_kind<'a>(alerts: &'a [Value], kind: &str) -> Vec<&'a Value> {
     alerts.iter().filter(|a| a["kind"] == kind).collect()
 }
 
-fn assert_ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "haulmon failed: {}\n{}",
-        String::from_utf8_lossy(&o.stderr),
-        String::from_utf8_lossy(&o.stdout)
-    );
-}
 
 /// tests/fixtures/torsion.csv: HT201 (793C), loaded at 250 t, 1 s apart, 06:00:00 local (MDT) = 12:00:00Z.
 /// Baseline 8,000 kPa on every strut, so rack = pitch = roll = 0 except:

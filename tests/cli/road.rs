@@ -1,15 +1,11 @@
 //! `haulmon road` end to end (layered elastic and the finite-element road).
 
-use std::process::Command;
-
 use serde_json::Value;
 
+use crate::common::haulmon;
+
 fn road(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .arg("road")
-        .args(args)
-        .output()
-        .expect("run haulmon")
+    haulmon(&[&["road"], args].concat())
 }
 
 #[test]
@@ -49,7 +45,7 @@ fn bad_methods_meshes_and_categories_are_clear_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("fe-mc"));
     let o = road(&["--method", "fe-elastic", "--mesh", "huge"]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("coarse, medium, fine or uniform"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("coarse, medium, fine, uniform"));
     let o = road(&["--vtu", "x.vtu"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("finite-element"));

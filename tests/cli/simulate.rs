@@ -1,15 +1,9 @@
 //! `haulmon simulate` end to end: the payload sweep and the time series.
 
-use std::process::Command;
-
 use serde_json::Value;
 
-fn haulmon(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
-}
+use crate::common::haulmon;
+
 
 #[test]
 fn payload_sweep_raises_dfc_with_payload() {

@@ -228,7 +228,7 @@ mod tests {
 
     #[test]
     fn the_shipped_iceoryx2_config_loads() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/iceoryx2.toml");
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/iceoryx2.toml");
         let c = iceoryx2::config::Config::from_file(&FilePath::new(path.as_bytes()).unwrap())
             .expect("deploy/iceoryx2.toml is a valid iceoryx2 0.10 config");
         assert_eq!(c.global.root_path().to_string(), "/run/iceoryx2/");
