@@ -9,6 +9,7 @@
 //!   - analyzers: `Analyzers::feed` over the accepted samples, in batches of 4,096 (segments off);
 //!   - replay: `pipeline::replay`, recording and segments off (everything above, plus alerts, rejected
 //!     rows and the summary), with its ratio to csv alone.
+//!
 //! The stages nest, so differences are each stage's own cost.
 
 use std::path::Path;

@@ -76,7 +76,9 @@ struct Daemon {
 }
 
 fn start_daemon(config: &Path, out: &Path) -> Daemon {
-    let child = Command::new(BIN)
+    // Reaped by `stop` (SIGTERM, then wait), or below when it never comes up.
+    #[allow(clippy::zombie_processes)]
+    let mut child = Command::new(BIN)
         .args(["run", "--config"])
         .arg(config)
         .arg("--out")
@@ -95,7 +97,11 @@ fn start_daemon(config: &Path, out: &Path) -> Daemon {
                 };
             }
         }
-        assert!(t.elapsed() < Duration::from_secs(60));
+        if t.elapsed() >= Duration::from_secs(60) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("daemon did not come up");
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
 }

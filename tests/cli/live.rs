@@ -67,7 +67,9 @@ impl Daemon {
         for (k, v) in env {
             cmd.env(k, v);
         }
-        let child = cmd.spawn().expect("start haulmon run");
+        // Reaped by `Daemon`'s Drop, or below when it never comes up.
+        #[allow(clippy::zombie_processes)]
+        let mut child = cmd.spawn().expect("start haulmon run");
         let start = Instant::now();
         loop {
             if let Ok(a) = std::fs::read_to_string(out.join("metrics.addr")) {
@@ -80,10 +82,12 @@ impl Daemon {
                     };
                 }
             }
-            assert!(
-                start.elapsed() < Duration::from_secs(60),
-                "daemon did not come up"
-            );
+            if start.elapsed() >= Duration::from_secs(60) {
+                // Not left running behind a failed test.
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("daemon did not come up");
+            }
             std::thread::sleep(Duration::from_millis(20));
         }
     }

@@ -42,7 +42,6 @@ fn of_kind<'a>(alerts: &'a [Value], kind: &str) -> Vec<&'a Value> {
     alerts.iter().filter(|a| a["kind"] == kind).collect()
 }
 
-
 /// tests/fixtures/torsion.csv: HT201 (793C), loaded at 250 t, 1 s apart, 06:00:00 local (MDT) = 12:00:00Z.
 /// Baseline 8,000 kPa on every strut, so rack = pitch = roll = 0 except:
 ///   t=10..12 LF=RR=12,500/12,800/12,500  -> rack 9,000 / 9,600 / 9,000

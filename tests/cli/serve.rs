@@ -91,7 +91,7 @@ fn http(
                 break;
             }
             out.push_str(&after[..n]);
-            r = &after[n..].trim_start_matches("\r\n");
+            r = after[n..].trim_start_matches("\r\n");
         }
         out
     } else {

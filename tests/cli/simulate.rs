@@ -4,7 +4,6 @@ use serde_json::Value;
 
 use crate::common::haulmon;
 
-
 #[test]
 fn payload_sweep_raises_dfc_with_payload() {
     let o = haulmon(&[

@@ -250,7 +250,7 @@ fn events(req: Request, o: &ServeOptions) {
             }
         }
         ticks += 1;
-        if out.is_empty() && ticks % 30 == 0 {
+        if out.is_empty() && ticks.is_multiple_of(30) {
             // A comment line every 15 s keeps proxies from closing an idle stream.
             out.push_str(": keep-alive\n\n");
         }

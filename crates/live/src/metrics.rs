@@ -8,6 +8,9 @@ use std::fmt::Write as _;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
 
+/// One per-publisher series of /metrics: name, help text and the value it reads.
+type PublisherSeries = (&'static str, &'static str, fn(&PublisherStats) -> u64);
+
 /// Latency histogram with buckets 1 µs × 1.25^k (k = 0..=80, up to about 57 s): fine enough to read p50
 /// and p99 off within 25 %.
 pub struct Histogram {
@@ -193,7 +196,7 @@ impl LiveMetrics {
             self.started_unix_s.load(Relaxed)
         );
         if let Ok(pubs) = self.publishers.lock() {
-            let series: [(&str, &str, fn(&PublisherStats) -> u64); 2] = [
+            let series: [PublisherSeries; 2] = [
                 ("samples", "Samples received per publisher.", |p| p.samples),
                 (
                     "dropped_samples",

@@ -266,7 +266,6 @@ pub fn publish(
         tracing::warn!("not sent, rejected by ingest: {r}");
     }
     // Exiting drops the publisher and, with it, batches the daemon has not taken yet: wait for its receipt.
-    drop(send);
     let deadline = Instant::now() + opts.wait_for_subscriber;
     while report.samples_confirmed < delivered_through {
         while let Ok(Some(r)) = receipts.receive() {

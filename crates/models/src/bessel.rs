@@ -17,6 +17,8 @@ pub fn j0(x: f64) -> f64 {
                 + y * (-0.005_527_40
                     + y * (-0.000_095_12
                         + y * (0.001_372_37 + y * (-0.000_728_05 + y * 0.000_144_76)))));
+        // A coefficient of the approximation (Abramowitz & Stegun 9.4.3), not the constant pi/4.
+        #[allow(clippy::approx_constant)]
         let t0 = ax - 0.785_398_16
             + y * (-0.041_663_97
                 + y * (-0.000_039_54

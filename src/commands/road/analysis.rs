@@ -107,6 +107,8 @@ pub enum OrderingChoice {
 
 /// Haul road category for the limiting vertical strain (seed Table 2.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+// Roman numerals, as the seed names the categories.
+#[allow(clippy::upper_case_acronyms)]
 pub enum Category {
     #[value(name = "I")]
     I,

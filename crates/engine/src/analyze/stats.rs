@@ -92,7 +92,7 @@ mod tests {
         let mut values: Vec<f64> = (0..10_000)
             .map(|i| {
                 let u = ((i as f64) * 0.618_033_988_75).fract();
-                -1.0_f64 * (1.0 - u).ln() * 0.8 + 0.2
+                -(1.0 - u).ln() * 0.8 + 0.2
             })
             .collect();
         for &v in &values {

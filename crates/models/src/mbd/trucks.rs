@@ -656,7 +656,7 @@ pub fn run(model: &Model, tracks: &TwoTracks, spec: &RunSpec) -> SimResult {
             }
         }
         if let Some(se) = &mut series {
-            if step as usize % spec.record_every == 0 {
+            if (step as usize).is_multiple_of(spec.record_every) {
                 se.time_s.push(t);
                 for (k, f) in last_tire.iter().enumerate() {
                     se.tire_force_kn[k].push(*f);
