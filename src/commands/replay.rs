@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use haulmon_engine::analyze::segments::{structural_table, worst_table};
-use haulmon_engine::orders::{self, Policy, Store};
+use haulmon_engine::orders;
 use haulmon_engine::pipeline::{replay, ReplayOptions};
 
 use super::{ConfigFile, PredictorFiles};
@@ -59,10 +59,7 @@ impl ReplayArgs {
             println!("outputs in {}", out_dir.display());
         }
         if let Some(db) = &self.orders {
-            let mut store = Store::open(db)?;
-            let policy = Policy::from_config(&config);
-            let changes = orders::reconcile(&store.all()?, &outputs.segments, &policy);
-            store.apply(&changes)?;
+            let changes = orders::update(db, &outputs.segments, &config)?;
             // On stderr with --json, so stdout stays one JSON document.
             let text = format!(
                 "work orders ({}): {} change(s)\n{}",

@@ -3,6 +3,7 @@
 //! replay's wiring of ingest → analyzers → sinks (docs/ARCHITECTURE.md).
 
 pub mod analyze;
+pub mod engine;
 pub mod orders;
 pub mod pipeline;
 pub mod sink;

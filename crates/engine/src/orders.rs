@@ -7,7 +7,7 @@
 //! `Store` only reads and writes them, so the lifecycle is tested without a database and the database
 //! without the lifecycle.
 
-use rusqlite::{params, Connection, OptionalExtension};
+use rusqlite::{params, Connection, OptionalExtension, Transaction, TransactionBehavior};
 use serde::Serialize;
 
 use crate::analyze::segments::SegmentReport;
@@ -285,6 +285,27 @@ pub enum OrderError {
         action: &'static str,
         needs: &'static str,
     },
+    #[error("time {0} ms is not a time between 1970 and 9999 (milliseconds since 1970-01-01 UTC)")]
+    BadTime(i64),
+    #[error(
+        "work-order database {path} has schema version {found}; this haulmon knows up to {known}"
+    )]
+    NewerSchema {
+        path: String,
+        found: i64,
+        known: i64,
+    },
+}
+
+/// The latest time an order may carry: 9999-12-31T23:59:59.999Z.
+const LAST_MS: i64 = 253_402_300_799_999;
+
+fn check_time(at_ms: i64) -> Result<(), OrderError> {
+    if (0..=LAST_MS).contains(&at_ms) {
+        Ok(())
+    } else {
+        Err(OrderError::BadTime(at_ms))
+    }
 }
 
 /// The SQLite store.
@@ -293,7 +314,10 @@ pub struct Store {
     path: String,
 }
 
-const SCHEMA: &str = "
+/// The schema, as ordered migrations: entry `i` takes a database from `PRAGMA user_version` i to i + 1.
+/// Version 1 is the first schema (a database from before versions were kept holds the same tables, and
+/// `IF NOT EXISTS` makes the step a no-op there). Append a step for each change; never edit one.
+const MIGRATIONS: &[&str] = &["
 CREATE TABLE IF NOT EXISTS work_orders (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     segment INTEGER NOT NULL,
@@ -315,7 +339,107 @@ CREATE TABLE IF NOT EXISTS order_events (
     state TEXT NOT NULL,
     note TEXT
 );
-";
+"];
+
+/// Bring the database to the latest schema, each step in one transaction with its version bump.
+fn migrate(conn: &mut Connection, path: &str) -> Result<(), OrderError> {
+    let db = |source| OrderError::Db {
+        path: path.to_string(),
+        source,
+    };
+    let known = MIGRATIONS.len() as i64;
+    let found: i64 = conn
+        .query_row("PRAGMA user_version", [], |r| r.get(0))
+        .map_err(db)?;
+    if found > known {
+        return Err(OrderError::NewerSchema {
+            path: path.to_string(),
+            found,
+            known,
+        });
+    }
+    for (v, step) in MIGRATIONS.iter().enumerate().skip(found as usize) {
+        let tx = conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(db)?;
+        tx.execute_batch(step).map_err(db)?;
+        tx.pragma_update(None, "user_version", v as i64 + 1)
+            .map_err(db)?;
+        tx.commit().map_err(db)?;
+    }
+    Ok(())
+}
+
+/// A crew's state change: the states it starts from, the update (`?1` the id, `?2` the time) and the
+/// audit event it leaves.
+struct CrewAction {
+    name: &'static str,
+    from: &'static [State],
+    needs: &'static str,
+    update: &'static str,
+    to: State,
+    note: &'static str,
+}
+
+const ACKNOWLEDGE: CrewAction = CrewAction {
+    name: "acknowledge",
+    from: &[State::Open],
+    needs: "open",
+    update: "UPDATE work_orders SET state = 'acknowledged', acknowledged_ms = ?2 WHERE id = ?1",
+    to: State::Acknowledged,
+    note: "",
+};
+
+const DONE: CrewAction = CrewAction {
+    name: "done",
+    from: &[State::Open, State::Acknowledged],
+    needs: "open or acknowledged",
+    update: "UPDATE work_orders SET state = 'done', graded_ms = ?2 WHERE id = ?1",
+    to: State::Done,
+    note: "graded",
+};
+
+const SELECT_ORDER: &str =
+    "SELECT id, segment, route, segment_index, state, opened_ms, priority, g_n0_at_open_m3,
+            acknowledged_ms, graded_ms, closed_ms, reopen_count, evidence
+     FROM work_orders";
+
+fn order_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<WorkOrder> {
+    let state: String = r.get(4)?;
+    Ok(WorkOrder {
+        id: r.get(0)?,
+        segment: r.get::<_, i64>(1)? as usize,
+        route: r.get(2)?,
+        index: r.get::<_, i64>(3)? as usize,
+        state: State::parse(&state).unwrap_or(State::Open),
+        opened_ms: r.get(5)?,
+        priority: r.get(6)?,
+        g_n0_at_open_m3: r.get(7)?,
+        acknowledged_ms: r.get(8)?,
+        graded_ms: r.get(9)?,
+        closed_ms: r.get(10)?,
+        reopen_count: r.get::<_, i64>(11)? as u32,
+        evidence: r.get(12)?,
+    })
+}
+
+fn get_order(conn: &Connection, id: i64) -> rusqlite::Result<Option<WorkOrder>> {
+    conn.query_row(&format!("{SELECT_ORDER} WHERE id = ?1"), [id], order_row)
+        .optional()
+}
+
+/// Reconcile the orders stored in `db` with a segment report and store the changes (what `replay
+/// --orders` and the daemon's reports do); returns the changes.
+pub fn update(
+    db: &std::path::Path,
+    report: &[SegmentReport],
+    config: &haulmon_core::config::Config,
+) -> Result<Vec<Change>, OrderError> {
+    let mut store = Store::open(db)?;
+    let changes = reconcile(&store.all()?, report, &Policy::from_config(config));
+    store.apply(&changes)?;
+    Ok(changes)
+}
 
 impl Store {
     pub fn open(path: &std::path::Path) -> Result<Store, OrderError> {
@@ -324,7 +448,7 @@ impl Store {
             path: p.clone(),
             source,
         };
-        let conn = Connection::open(path).map_err(db)?;
+        let mut conn = Connection::open(path).map_err(db)?;
         // WAL: a reader (the dashboard, a CLI) never blocks the writer; each change is one transaction,
         // so a crash loses nothing that was committed.
         conn.pragma_update(None, "journal_mode", "WAL")
@@ -333,7 +457,7 @@ impl Store {
         // an acknowledgement): a writer waits for the other's short transaction instead of failing.
         conn.busy_timeout(std::time::Duration::from_secs(10))
             .map_err(db)?;
-        conn.execute_batch(SCHEMA).map_err(db)?;
+        migrate(&mut conn, &p)?;
         Ok(Store { conn, path: p })
     }
 
@@ -347,50 +471,48 @@ impl Store {
     pub fn all(&self) -> Result<Vec<WorkOrder>, OrderError> {
         let mut st = self
             .conn
-            .prepare(
-                "SELECT id, segment, route, segment_index, state, opened_ms, priority, g_n0_at_open_m3,
-                        acknowledged_ms, graded_ms, closed_ms, reopen_count, evidence
-                 FROM work_orders ORDER BY id",
-            )
+            .prepare(&format!("{SELECT_ORDER} ORDER BY id"))
             .map_err(|e| self.db(e))?;
-        let rows = st
-            .query_map([], |r| {
-                let state: String = r.get(4)?;
-                Ok(WorkOrder {
-                    id: r.get(0)?,
-                    segment: r.get::<_, i64>(1)? as usize,
-                    route: r.get(2)?,
-                    index: r.get::<_, i64>(3)? as usize,
-                    state: State::parse(&state).unwrap_or(State::Open),
-                    opened_ms: r.get(5)?,
-                    priority: r.get(6)?,
-                    g_n0_at_open_m3: r.get(7)?,
-                    acknowledged_ms: r.get(8)?,
-                    graded_ms: r.get(9)?,
-                    closed_ms: r.get(10)?,
-                    reopen_count: r.get::<_, i64>(11)? as u32,
-                    evidence: r.get(12)?,
-                })
-            })
-            .map_err(|e| self.db(e))?;
+        let rows = st.query_map([], order_row).map_err(|e| self.db(e))?;
         rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.db(e))
     }
 
     pub fn get(&self, id: i64) -> Result<WorkOrder, OrderError> {
-        self.all()?
-            .into_iter()
-            .find(|o| o.id == id)
+        get_order(&self.conn, id)
+            .map_err(|e| self.db(e))?
             .ok_or(OrderError::NotFound(id))
     }
 
-    fn event(&self, id: i64, at_ms: i64, state: State, note: &str) -> Result<(), OrderError> {
-        self.conn
-            .execute(
-                "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, ?3, ?4)",
-                params![id, at_ms, state.as_str(), note],
-            )
-            .map(|_| ())
-            .map_err(|e| self.db(e))
+    /// One crew action in a single IMMEDIATE transaction (the write lock taken before the read): check
+    /// that the order is in one of the action's states, move it on, and log the event. Two crews acting
+    /// on one order at once: exactly one succeeds, the other is told the order's new state.
+    fn transition(&self, id: i64, at_ms: i64, a: &CrewAction) -> Result<WorkOrder, OrderError> {
+        check_time(at_ms)?;
+        let db = |e| self.db(e);
+        let tx =
+            Transaction::new_unchecked(&self.conn, TransactionBehavior::Immediate).map_err(db)?;
+        let o = get_order(&tx, id)
+            .map_err(db)?
+            .ok_or(OrderError::NotFound(id))?;
+        if !a.from.contains(&o.state) {
+            return Err(OrderError::BadTransition {
+                id,
+                state: o.state.as_str(),
+                action: a.name,
+                needs: a.needs,
+            });
+        }
+        tx.execute(a.update, params![id, at_ms]).map_err(db)?;
+        tx.execute(
+            "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, ?3, ?4)",
+            params![id, at_ms, a.to.as_str(), a.note],
+        )
+        .map_err(db)?;
+        let o = get_order(&tx, id)
+            .map_err(db)?
+            .ok_or(OrderError::NotFound(id))?;
+        tx.commit().map_err(db)?;
+        Ok(o)
     }
 
     /// Apply `reconcile`'s changes, each in its own transaction. Returns the ids touched.
@@ -472,44 +594,12 @@ impl Store {
 
     /// The crew has seen the order.
     pub fn acknowledge(&self, id: i64, at_ms: i64) -> Result<WorkOrder, OrderError> {
-        let o = self.get(id)?;
-        if o.state != State::Open {
-            return Err(OrderError::BadTransition {
-                id,
-                state: o.state.as_str(),
-                action: "acknowledge",
-                needs: "open",
-            });
-        }
-        self.conn
-            .execute(
-                "UPDATE work_orders SET state = 'acknowledged', acknowledged_ms = ?2 WHERE id = ?1",
-                params![id, at_ms],
-            )
-            .map_err(|e| self.db(e))?;
-        self.event(id, at_ms, State::Acknowledged, "")?;
-        self.get(id)
+        self.transition(id, at_ms, &ACKNOWLEDGE)
     }
 
     /// The segment was graded at `graded_ms` (log time); the next passes verify it.
     pub fn done(&self, id: i64, graded_ms: i64) -> Result<WorkOrder, OrderError> {
-        let o = self.get(id)?;
-        if !matches!(o.state, State::Open | State::Acknowledged) {
-            return Err(OrderError::BadTransition {
-                id,
-                state: o.state.as_str(),
-                action: "done",
-                needs: "open or acknowledged",
-            });
-        }
-        self.conn
-            .execute(
-                "UPDATE work_orders SET state = 'done', graded_ms = ?2 WHERE id = ?1",
-                params![id, graded_ms],
-            )
-            .map_err(|e| self.db(e))?;
-        self.event(id, graded_ms, State::Done, "graded")?;
-        self.get(id)
+        self.transition(id, graded_ms, &DONE)
     }
 
     /// The audit trail of one order: (time, state, note).
@@ -676,5 +766,110 @@ mod tests {
         daemon.apply(&more).unwrap();
         release.join().unwrap();
         assert_eq!(daemon.count().unwrap(), 2);
+    }
+
+    /// One open order in a fresh database at `path`.
+    fn one_open_order(path: &std::path::Path) {
+        let mut store = Store::open(path).unwrap();
+        let changes = reconcile(
+            &[],
+            &[report(3, 2.0, &[(0, 40, 4000e-6)])],
+            &Policy::default(),
+        );
+        store.apply(&changes).unwrap();
+    }
+
+    /// Twenty crews acknowledge (then mark done) the same order at once, each over its own connection:
+    /// exactly one of each succeeds and leaves one audit event; the others are told the order moved on.
+    #[test]
+    fn concurrent_crew_actions_on_one_order_succeed_exactly_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        one_open_order(&path);
+        for action in ["ack", "done"] {
+            let barrier = std::sync::Arc::new(std::sync::Barrier::new(20));
+            let results: Vec<Result<WorkOrder, OrderError>> = (0..20)
+                .map(|i| {
+                    let (path, barrier) = (path.clone(), barrier.clone());
+                    std::thread::spawn(move || {
+                        let store = Store::open(&path).unwrap();
+                        barrier.wait();
+                        match action {
+                            "ack" => store.acknowledge(1, DAY + i),
+                            _ => store.done(1, 2 * DAY + i),
+                        }
+                    })
+                })
+                .collect::<Vec<_>>()
+                .into_iter()
+                .map(|t| t.join().unwrap())
+                .collect();
+            let ok = results.iter().filter(|r| r.is_ok()).count();
+            assert_eq!(ok, 1, "{action}: {ok} of 20 succeeded");
+            for r in results.iter().filter_map(|r| r.as_ref().err()) {
+                assert!(
+                    matches!(r, OrderError::BadTransition { .. }),
+                    "{action}: {r}"
+                );
+            }
+        }
+        let history = Store::open(&path).unwrap().history(1).unwrap();
+        let states: Vec<&str> = history.iter().map(|(_, s, _)| s.as_str()).collect();
+        assert_eq!(states, ["open", "acknowledged", "done"]);
+    }
+
+    /// A crew time outside 1970..=9999 is refused, and the order is left as it was.
+    #[test]
+    fn crew_times_outside_the_calendar_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        one_open_order(&path);
+        let store = Store::open(&path).unwrap();
+        for t in [i64::MAX, i64::MIN, -1, LAST_MS + 1] {
+            assert!(matches!(
+                store.acknowledge(1, t),
+                Err(OrderError::BadTime(_))
+            ));
+            assert!(matches!(store.done(1, t), Err(OrderError::BadTime(_))));
+        }
+        assert_eq!(store.get(1).unwrap().state, State::Open);
+        assert_eq!(store.history(1).unwrap().len(), 1);
+        assert_eq!(
+            store.acknowledge(1, LAST_MS).unwrap().acknowledged_ms,
+            Some(LAST_MS)
+        );
+    }
+
+    /// The schema carries its version: a new file is at the latest, a file from before versions were kept
+    /// (same tables, user_version 0) is migrated in place with its orders, and a newer file is refused.
+    #[test]
+    fn the_schema_is_versioned_and_migrated() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        let version = |p: &std::path::Path| -> i64 {
+            Connection::open(p)
+                .unwrap()
+                .query_row("PRAGMA user_version", [], |r| r.get(0))
+                .unwrap()
+        };
+        one_open_order(&path);
+        assert_eq!(version(&path), MIGRATIONS.len() as i64);
+        // As today's main left it: the tables without a version.
+        Connection::open(&path)
+            .unwrap()
+            .pragma_update(None, "user_version", 0)
+            .unwrap();
+        let store = Store::open(&path).unwrap();
+        assert_eq!(store.all().unwrap().len(), 1);
+        assert_eq!(version(&path), MIGRATIONS.len() as i64);
+        drop(store);
+        Connection::open(&path)
+            .unwrap()
+            .pragma_update(None, "user_version", 99)
+            .unwrap();
+        assert!(matches!(
+            Store::open(&path),
+            Err(OrderError::NewerSchema { found: 99, .. })
+        ));
     }
 }

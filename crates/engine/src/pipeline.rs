@@ -1,20 +1,20 @@
-//! Replay wiring: logs → merge → batches → analyzers → sinks.
+//! Replay: logs → merge → batches of accepted samples and rejected rows → the [`Engine`] (analyzers,
+//! sinks, reports), the same engine the live daemon drives.
 //!
 //! Reading, the analyzers and the alert and rejected-row writers run on the calling thread; the MCAP
 //! recorder has a thread of its own behind a bounded channel (zstd compresses on that thread, without
 //! worker threads of its own). Replay applies back-pressure (the reader pulls the next row only when the
 //! previous batch is done, and a full recorder channel blocks) and never drops.
 
-use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use crate::analyze::{Analyzers, Event};
-use crate::sink::alerts::{AlertRecord, AlertWriter};
+use crate::engine::{Engine, EngineError, Recording, Sinks};
+use crate::sink::alerts::AlertWriter;
 use crate::sink::recorder::{Recorder, RecorderThread};
 use crate::sink::rejected::RejectedWriter;
-use crate::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
+use crate::sink::summary::Summary;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
@@ -29,6 +29,8 @@ pub const BATCH: usize = 4096;
 pub enum ReplayError {
     #[error(transparent)]
     Log(#[from] LogError),
+    #[error(transparent)]
+    Engine(#[from] EngineError),
     #[error("cannot write {path}: {source}")]
     Output {
         path: String,
@@ -73,35 +75,6 @@ pub fn segment_site(config: &Config) -> Result<Option<haulmon_core::site::Site>,
         }
     }
     Ok(Some(site))
-}
-
-/// Write segments.json and segments.geojson into `out` (when segments are on); returns the report.
-pub fn write_segment_reports(
-    out: &Path,
-    analyzers: &Analyzers,
-) -> Result<Vec<crate::analyze::segments::SegmentReport>, ReplayError> {
-    let Some(seg) = analyzers.segments.as_ref() else {
-        return Ok(Vec::new());
-    };
-    let segments = seg.report();
-    let seg_path = out.join("segments.json");
-    let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
-    write_atomically(&seg_path, format!("{text}\n").as_bytes()).map_err(out_err(&seg_path))?;
-    let geo_path = out.join("segments.geojson");
-    let geo =
-        serde_json::to_string(&crate::analyze::segments::geojson(&segments)).expect("geojson");
-    write_atomically(&geo_path, format!("{geo}\n").as_bytes()).map_err(out_err(&geo_path))?;
-    Ok(segments)
-}
-
-/// Write through a temporary file and a rename, so a reader (`haulmon serve` on the live daemon's folder)
-/// never sees half a report.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
 }
 
 /// The site whose routes define the segments: a file, or the built-in one for "".
@@ -161,11 +134,11 @@ pub fn replay(
     let rejected_path = out.join("rejected.csv");
     let summary_path = out.join("summary.json");
     let recording_path = out.join("recording.mcap");
-    let mut alerts = AlertWriter::create(&alerts_path).map_err(out_err(&alerts_path))?;
-    let mut rejected = RejectedWriter::create(&rejected_path)
+    let alerts = AlertWriter::create(&alerts_path).map_err(out_err(&alerts_path))?;
+    let rejected = RejectedWriter::create(&rejected_path)
         .map_err(|e| std::io::Error::other(e.to_string()))
         .map_err(out_err(&rejected_path))?;
-    let mut recorder = if config.recording.enabled {
+    let recording = if config.recording.enabled {
         let r = Recorder::create(
             &recording_path,
             &config.site_id,
@@ -174,7 +147,10 @@ pub fn replay(
             4 << 20,
         )
         .map_err(out_err(&recording_path))?;
-        Some(RecorderThread::spawn(r, fleet.clone()))
+        Some(Recording {
+            thread: RecorderThread::spawn(r, fleet.clone()),
+            path: recording_path.clone(),
+        })
     } else {
         None
     };
@@ -182,108 +158,45 @@ pub fn replay(
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
     let site = segment_site(config)?;
-    let mut analyzers = Analyzers::new(config, fleet.clone(), &predictors, site.as_ref());
-    let mut rows = RowCounts::default();
-    let mut counts = vec![TruckCounts::default(); fleet.len()];
-    let mut alerts_by_kind: BTreeMap<String, u64> = BTreeMap::new();
+    let mut engine = Engine::new(
+        config,
+        fleet.clone(),
+        &predictors,
+        site.as_ref(),
+        Sinks {
+            alerts,
+            alerts_path: alerts_path.clone(),
+            rejected,
+            rejected_path: rejected_path.clone(),
+            recording,
+        },
+    );
     let mut batch: Vec<StrutSample> = Vec::with_capacity(BATCH);
-    let mut events: Vec<Event> = Vec::new();
-
-    let mut emit = |events: &mut Vec<Event>,
-                    alerts: &mut AlertWriter,
-                    recorder: &mut Option<RecorderThread>|
-     -> Result<(), ReplayError> {
-        // Analyzers run one after another over a batch; order what they found by time so the file reads
-        // chronologically within each batch.
-        crate::analyze::event::sort_chronologically(events);
-        for e in events.drain(..) {
-            let rec = AlertRecord::from_event(&e, &fleet, &config.site_id);
-            crate::sink::alerts::count_kind(&mut alerts_by_kind, rec.kind);
-            alerts.write(&rec).map_err(out_err(&alerts_path))?;
-            if let Some(r) = recorder {
-                r.write_alert(&rec, e.start_ms)
-                    .map_err(out_err(&recording_path))?;
-            }
-        }
-        Ok(())
-    };
-
-    let flush = |batch: &mut Vec<StrutSample>,
-                 analyzers: &mut Analyzers,
-                 events: &mut Vec<Event>,
-                 recorder: &mut Option<RecorderThread>|
-     -> Result<(), ReplayError> {
-        let derived = analyzers.feed(batch, events);
-        if let Some(r) = recorder {
-            r.write_samples(batch, derived)
-                .map_err(out_err(&recording_path))?;
-        }
-        batch.clear();
-        Ok(())
-    };
-
     loop {
         // Accepted samples go straight into the batch.
         match merge.next_into(&mut batch)? {
             Some(Next::Accepted) => {
-                rows.read += 1;
-                rows.accepted += 1;
-                if let Some(s) = batch.last() {
-                    counts[s.truck as usize].count(s);
-                }
                 if batch.len() == BATCH {
-                    flush(&mut batch, &mut analyzers, &mut events, &mut recorder)?;
-                    emit(&mut events, &mut alerts, &mut recorder)?;
+                    engine.accept(&batch)?;
+                    batch.clear();
                     if let Some(p) = &progress {
                         p.set_position(merge.bytes_read());
                     }
                 }
             }
-            Some(Next::Rejected(r)) => {
-                rows.read += 1;
-                rows.rejected += 1;
-                *rows
-                    .rejected_by_reason
-                    .entry(r.reason.code().to_string())
-                    .or_default() += 1;
-                tracing::debug!(file = %r.file, line = r.line, reason = %r.reason, "rejected row");
-                rejected
-                    .write(&r)
-                    .map_err(|e| std::io::Error::other(e.to_string()))
-                    .map_err(out_err(&rejected_path))?;
-            }
+            Some(Next::Rejected(r)) => engine.reject(&r)?,
             None => break,
         }
     }
-    flush(&mut batch, &mut analyzers, &mut events, &mut recorder)?;
-    analyzers.finish(&mut events);
-    emit(&mut events, &mut alerts, &mut recorder)?;
+    engine.finish(&batch)?;
     if let Some(p) = &progress {
         p.finish_and_clear();
     }
 
-    let summary = Summary::build(SummaryInputs {
-        site: &config.site_id,
-        inputs: logs.iter().map(|p| p.display().to_string()).collect(),
-        rows,
-        unusable_files: std::mem::take(&mut merge.unusable_files),
-        alerts_by_kind,
-        counts: &counts,
-        analyzers: &analyzers,
-        fleet: &fleet,
-    });
-    let segments = write_segment_reports(out, &analyzers)?;
-    let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
-    std::fs::write(&summary_path, format!("{summary_text}\n")).map_err(out_err(&summary_path))?;
-    alerts.finish().map_err(out_err(&alerts_path))?;
-    rejected.finish().map_err(out_err(&rejected_path))?;
-    let recording = match recorder {
-        Some(r) => {
-            r.finish(&summary_text).map_err(out_err(&recording_path))?;
-            Some(recording_path)
-        }
-        None => None,
-    };
+    let inputs = logs.iter().map(|p| p.display().to_string()).collect();
+    let reports = engine.write_reports(out, inputs, std::mem::take(&mut merge.unusable_files))?;
+    engine.close(&reports.summary_text)?;
+    let summary = reports.summary;
     tracing::info!(
         read = summary.rows.read,
         accepted = summary.rows.accepted,
@@ -293,10 +206,10 @@ pub fn replay(
     );
     Ok(ReplayOutputs {
         summary,
-        segments,
+        segments: reports.segments,
         alerts: alerts_path,
         summary_json: summary_path,
-        recording,
+        recording: config.recording.enabled.then_some(recording_path),
         rejected: rejected_path,
     })
 }

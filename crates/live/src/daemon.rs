@@ -27,11 +27,10 @@ use super::{ipc, BatchHeader, LiveError, ServiceNames};
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
-use haulmon_engine::analyze::{Analyzers, Event};
+use haulmon_engine::engine::{Engine, Recording, Sinks};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
 use haulmon_engine::sink::rejected::RejectedWriter;
-use haulmon_engine::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
 use haulmon_ingest::RejectedRow;
 use haulmon_models::predictor::{merge_predictors, Predictor};
@@ -86,19 +85,11 @@ struct State {
     fleet: Arc<Fleet>,
     limits: SampleLimits,
     order: TruckOrder,
-    analyzers: Analyzers,
-    events: Vec<Event>,
-    alert_ids: HashSet<String>,
-    alerts: AlertWriter,
-    alerts_path: PathBuf,
+    /// The analysis, alerts, rejected rows and recording: the same engine replay drives.
+    engine: Engine,
     /// ingest_gaps.jsonl: one line per detected sequence gap.
     ingest_gaps: AlertWriter,
-    rejected: RejectedWriter,
-    recorder: Option<RecorderThread>,
     expect: HashMap<u128, Expect>,
-    rows: RowCounts,
-    counts: Vec<TruckCounts>,
-    alerts_by_kind: BTreeMap<String, u64>,
     metrics: Arc<LiveMetrics>,
     service: String,
     failpoint: Option<u64>,
@@ -169,10 +160,7 @@ fn update_orders(
     segments: &[haulmon_engine::analyze::segments::SegmentReport],
     config: &Config,
 ) -> Result<(), haulmon_engine::orders::OrderError> {
-    let mut store = haulmon_engine::orders::Store::open(db)?;
-    let policy = haulmon_engine::orders::Policy::from_config(config);
-    let changes = haulmon_engine::orders::reconcile(&store.all()?, segments, &policy);
-    store.apply(&changes)?;
+    let changes = haulmon_engine::orders::update(db, segments, config)?;
     if !changes.is_empty() {
         tracing::info!(
             "work orders: {} change(s)\n{}",
@@ -255,99 +243,61 @@ impl State {
         found
     }
 
-    /// Analyse accepted samples and write the alerts that are new. `replaying`: rebuilding from the
-    /// journal at start (nothing is recorded; already-written alerts are expected).
+    /// Analyse accepted samples (the engine writes the alerts that are new), then publish those alerts.
+    /// `sent_unix_ns`: when the batch was sent, for the latency histogram; `None` while rebuilding from
+    /// the journal at start (nothing is recorded then, and already-written alerts are expected).
     fn analyse(
         &mut self,
         samples: &[StrutSample],
         sent_unix_ns: Option<u64>,
         alerts_out: Option<&AlertPublisher>,
     ) -> Result<(), LiveError> {
-        for s in samples {
-            self.counts[s.truck as usize].count(s);
-        }
-        let derived = self.analyzers.feed(samples, &mut self.events);
-        let replaying = sent_unix_ns.is_none();
-        if let (Some(r), false) = (&mut self.recorder, replaying) {
-            r.write_samples(samples, derived)
-                .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
-        }
-        self.emit(sent_unix_ns, replaying, alerts_out)
+        self.engine.accept(samples)?;
+        self.publish_new_alerts(sent_unix_ns, alerts_out);
+        Ok(())
     }
 
-    /// Write (and publish) the new alerts among the pending events. `sent_unix_ns`: when the batch that
-    /// completed them was sent, for the latency histogram; `replaying`: rebuilding from the journal.
-    fn emit(
+    /// Count and publish what the engine's last step wrote to alerts.jsonl.
+    fn publish_new_alerts(
         &mut self,
         sent_unix_ns: Option<u64>,
-        replaying: bool,
         alerts_out: Option<&AlertPublisher>,
-    ) -> Result<(), LiveError> {
-        if self.events.is_empty() {
-            return Ok(());
+    ) {
+        let m = &self.metrics;
+        let new = self.engine.new_alerts();
+        m.alerts_written.fetch_add(new.len() as u64, Relaxed);
+        if sent_unix_ns.is_none() && alerts_out.is_none() {
+            m.alerts_recovered.fetch_add(new.len() as u64, Relaxed);
         }
-        haulmon_engine::analyze::event::sort_chronologically(&mut self.events);
-        for e in std::mem::take(&mut self.events) {
-            let rec = AlertRecord::from_event(&e, &self.fleet, &self.config.site_id);
-            haulmon_engine::sink::alerts::count_kind(&mut self.alerts_by_kind, rec.kind);
-            if self.alert_ids.contains(&rec.id) {
-                self.metrics.alerts_deduplicated.fetch_add(1, Relaxed);
-                continue;
-            }
-            self.alerts.write(&rec).map_err(io(&self.alerts_path))?;
-            self.alert_ids.insert(rec.id.clone());
-            self.metrics.alerts_written.fetch_add(1, Relaxed);
-            if replaying {
-                self.metrics.alerts_recovered.fetch_add(1, Relaxed);
-            }
-            if let Some(r) = &mut self.recorder {
-                r.write_alert(&rec, e.start_ms)
-                    .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
-            }
-            if let Some(p) = alerts_out {
-                p.send(&rec);
-                if let Some(sent) = sent_unix_ns {
-                    self.metrics
-                        .publish_to_alert
-                        .observe_ns(super::unix_ns().saturating_sub(sent));
-                }
+        m.alerts_deduplicated
+            .store(self.engine.deduplicated(), Relaxed);
+        let Some(p) = alerts_out else { return };
+        for rec in new {
+            p.send(rec);
+            if let Some(sent) = sent_unix_ns {
+                m.publish_to_alert
+                    .observe_ns(super::unix_ns().saturating_sub(sent));
             }
         }
-        // Hand the lines to the OS now: a kill from here on loses none of them.
-        self.alerts.flush().map_err(io(&self.alerts_path))
     }
 
     /// summary.json, segments.json, segments.geojson (written atomically, for `haulmon serve` on this
     /// folder) and, with `--orders`, the work orders, over everything accepted so far. Returns the
     /// summary's text.
     fn write_reports(&mut self, out: &Path, orders: Option<&Path>) -> Result<String, LiveError> {
-        if let Some(seg) = self.analyzers.segments.as_mut() {
-            seg.collect_finished_surrogates();
-        }
-        let summary = Summary::build(SummaryInputs {
-            site: &self.config.site_id,
-            inputs: vec![format!("iceoryx2:{}", self.service)],
-            rows: self.rows.clone(),
-            unusable_files: Vec::new(),
-            alerts_by_kind: self.alerts_by_kind.clone(),
-            counts: &self.counts,
-            analyzers: &self.analyzers,
-            fleet: &self.fleet,
-        });
-        let segments = haulmon_engine::pipeline::write_segment_reports(out, &self.analyzers)
-            .map_err(|e| LiveError::Io(e.to_string()))?;
-        let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
-        let path = out.join("summary.json");
-        haulmon_engine::pipeline::write_atomically(&path, format!("{text}\n").as_bytes())
-            .map_err(io(&path))?;
+        let reports = self.engine.write_reports(
+            out,
+            vec![format!("iceoryx2:{}", self.service)],
+            Vec::new(),
+        )?;
         if let Some(db) = orders {
             // The work orders are a side output: a database problem is reported and retried with the
             // next report, never a reason to stop ingest.
-            if let Err(e) = update_orders(db, &segments, &self.config) {
+            if let Err(e) = update_orders(db, &reports.segments, &self.config) {
                 tracing::error!("work orders not updated ({}): {e}", db.display());
             }
         }
-        Ok(text)
+        Ok(reports.summary_text)
     }
 
     /// One batch from a publisher: check, journal, analyse.
@@ -382,7 +332,6 @@ impl State {
         let mut accepted = std::mem::take(&mut self.accepted);
         accepted.clear();
         for (i, s) in samples.iter().enumerate() {
-            self.rows.read += 1;
             let verdict = self
                 .limits
                 .check(s, &self.fleet)
@@ -390,12 +339,6 @@ impl State {
             match verdict {
                 Ok(()) => accepted.push(*s),
                 Err(reason) => {
-                    self.rows.rejected += 1;
-                    *self
-                        .rows
-                        .rejected_by_reason
-                        .entry(reason.code().to_string())
-                        .or_default() += 1;
                     self.metrics.rejected_samples.fetch_add(1, Relaxed);
                     let row = RejectedRow {
                         file: format!("iceoryx2:{}/{publisher:032x}", self.service).into(),
@@ -403,20 +346,15 @@ impl State {
                         reason,
                         raw: raw_sample(s),
                     };
-                    self.rejected
-                        .write(&row)
-                        .map_err(|e| LiveError::Io(format!("rejected.csv: {e}")))?;
+                    self.engine.reject(&row)?;
                 }
             }
         }
         if accepted.len() < samples.len() {
-            self.rejected
-                .flush()
-                .map_err(|e| LiveError::Io(format!("rejected.csv: {e}")))?;
+            self.engine.flush_rejected()?;
         }
         // Journal even an empty batch: its sequence number is part of the record.
         journal.append(publisher, header, samples.len(), &accepted)?;
-        self.rows.accepted += accepted.len() as u64;
         self.metrics.journal_samples.store(journal.samples, Relaxed);
         if let Some(n) = self.failpoint {
             if journal.samples >= n {
@@ -459,11 +397,7 @@ fn raw_sample(s: &StrutSample) -> String {
 }
 
 /// A new recording file, named by its UTC start.
-fn new_recording(
-    out: &Path,
-    config: &Config,
-    fleet: &Arc<Fleet>,
-) -> Result<RecorderThread, LiveError> {
+fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Recording, LiveError> {
     let stamp = jiff::Timestamp::now()
         .strftime("%Y%m%dT%H%M%SZ")
         .to_string();
@@ -481,7 +415,10 @@ fn new_recording(
         config.live.recording_chunk_kib * 1024,
     )
     .map_err(io(&path))?;
-    Ok(RecorderThread::spawn(r, fleet.clone()))
+    Ok(Recording {
+        thread: RecorderThread::spawn(r, fleet.clone()),
+        path,
+    })
 }
 
 /// The alerts service: one alerts.jsonl line per sample, and a wake-up event.
@@ -560,23 +497,29 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
 
     // Rebuild the analyzers from the journal before anything new arrives.
     let journal_path = out.join("journal.bin");
+    let mut engine = Engine::new(
+        config,
+        fleet.clone(),
+        &predictors,
+        site.as_ref(),
+        Sinks {
+            alerts: AlertWriter::append(&alerts_path).map_err(io(&alerts_path))?,
+            alerts_path: alerts_path.clone(),
+            rejected: RejectedWriter::append(&rejected_path)
+                .map_err(|e| LiveError::Io(format!("{}: {e}", rejected_path.display())))?,
+            rejected_path: rejected_path.clone(),
+            // Started after the rebuild: the journal's samples are recorded already.
+            recording: None,
+        },
+    );
+    engine.skip_written(alert_ids);
     let mut st = State {
         config: config.clone(),
         limits: SampleLimits::from_config(config),
         order: TruckOrder::new(fleet.len()),
-        analyzers: Analyzers::new(config, fleet.clone(), &predictors, site.as_ref()),
-        events: Vec::new(),
-        alert_ids,
-        alerts: AlertWriter::append(&alerts_path).map_err(io(&alerts_path))?,
-        alerts_path: alerts_path.clone(),
+        engine,
         ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
-        rejected: RejectedWriter::append(&rejected_path)
-            .map_err(|e| LiveError::Io(format!("{}: {e}", rejected_path.display())))?,
-        recorder: None,
         expect: HashMap::new(),
-        rows: RowCounts::default(),
-        counts: vec![TruckCounts::default(); fleet.len()],
-        alerts_by_kind: BTreeMap::new(),
         metrics: metrics.clone(),
         service: names.samples.clone(),
         failpoint: failpoint(),
@@ -585,14 +528,12 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     };
     // Rows read = accepted (the journal) + rejected (rejected.csv, written before the journal block).
     let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
-    st.rows.rejected = rejected_total;
-    st.rows.rejected_by_reason = rejected_by_reason;
+    st.engine
+        .restore_rejected(rejected_total, rejected_by_reason);
     metrics.rejected_samples.store(rejected_total, Relaxed);
     // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
     let warm = Instant::now();
-    if let Some(seg) = st.analyzers.segments.as_mut() {
-        seg.prepare(&fleet);
-    }
+    st.engine.prepare();
     tracing::info!(seconds = warm.elapsed().as_secs_f64(), "analyzers prepared");
     let rebuild_start = Instant::now();
     let mut rebuild_error = None;
@@ -606,7 +547,6 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                 // The journal holds only accepted samples; this restores the order check's state.
                 let _ = st.order.check(s);
             }
-            st.rows.accepted += samples.len() as u64;
             if let Err(e) = st.analyse(samples, None, None) {
                 rebuild_error = Some(e);
             }
@@ -614,7 +554,6 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     if let Some(e) = rebuild_error {
         return Err(e);
     }
-    st.rows.read = st.rows.accepted + st.rows.rejected;
     metrics
         .journal_replayed_samples
         .store(recovered.samples, Relaxed);
@@ -630,7 +569,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     }
 
     if config.recording.enabled {
-        st.recorder = Some(new_recording(&out, config, &fleet)?);
+        st.engine
+            .replace_recording(Some(new_recording(&out, config, &fleet)?));
     }
     let mut recording_started = Instant::now();
     let report_every = Duration::from_secs(config.live.report_interval_minutes * 60);
@@ -721,17 +661,17 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                     .dead_nodes_cleaned
                     .fetch_add(super::clean_dead_nodes(&node), Relaxed);
                 journal.sync()?;
-                st.alerts.sync().map_err(io(&st.alerts_path))?;
+                st.engine.sync_alerts()?;
                 if !report_every.is_zero() && reported.elapsed() >= report_every {
                     st.write_reports(&out, opts.orders.as_deref())?;
                     reported = Instant::now();
                 }
                 if !rotate.is_zero() && recording_started.elapsed() >= rotate {
-                    if let Some(r) = st.recorder.take() {
-                        let note = serde_json::json!({"rotated": true, "accepted_samples": st.rows.accepted});
-                        r.finish(&note.to_string())
-                            .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
-                        st.recorder = Some(new_recording(&out, &st.config, &fleet)?);
+                    if let Some(r) = st.engine.replace_recording(None) {
+                        let note = serde_json::json!({"rotated": true, "accepted_samples": st.engine.rows().accepted});
+                        r.finish(&note.to_string())?;
+                        st.engine
+                            .replace_recording(Some(new_recording(&out, &st.config, &fleet)?));
                     }
                     recording_started = Instant::now();
                 }
@@ -763,18 +703,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
 
     // Close open events (an event still running at shutdown is reported with its last sample as end; after
     // a restart its continuation has the same id and is not reported twice) and write the reports.
-    st.analyzers.finish(&mut st.events);
-    st.emit(None, false, Some(&alerts_out))?;
+    st.engine.finish(&[])?;
+    st.publish_new_alerts(None, Some(&alerts_out));
     let summary_text = st.write_reports(&out, opts.orders.as_deref())?;
     journal.sync()?;
-    st.alerts.sync().map_err(io(&alerts_path))?;
-    st.rejected
-        .flush()
-        .map_err(|e| LiveError::Io(format!("rejected.csv: {e}")))?;
-    if let Some(r) = st.recorder.take() {
-        r.finish(&summary_text)
-            .map_err(|e| LiveError::Io(format!("recording: {e}")))?;
-    }
+    st.engine.close(&summary_text)?;
     let m = &metrics;
     let report = RunReport {
         out_dir: out.display().to_string(),

@@ -110,6 +110,8 @@ pub enum LiveError {
     Io(String),
     #[error(transparent)]
     Log(#[from] haulmon_ingest::csv::LogError),
+    #[error(transparent)]
+    Engine(#[from] haulmon_engine::engine::EngineError),
     #[error("{0}")]
     State(String),
 }

@@ -1,0 +1,435 @@
+//! The run engine: the one code path from accepted and rejected samples to alerts, rejected rows, the
+//! recording, the counters and the reports. Replay and the live daemon are two loops over their sources
+//! that drive it (docs/ARCHITECTURE.md), so "live gives the same alerts as replay" rests on one piece of
+//! code, not two copies kept equal.
+//!
+//! Per batch: [`Engine::accept`] counts the samples, runs the analyzers, records the samples, and writes
+//! the alerts the batch completed, in time order ([`Engine::new_alerts`] lists them for a caller that also
+//! publishes them). [`Engine::reject`] counts and keeps a rejected row. [`Engine::finish`] closes the
+//! events still open at the end of input; [`Engine::write_reports`] writes summary.json and the
+//! segment reports (atomically, so a reader never sees half a file).
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::StrutSample;
+use haulmon_core::site::Site;
+use haulmon_ingest::RejectedRow;
+use haulmon_models::predictor::Predictor;
+
+use crate::analyze::segments::{geojson, SegmentReport};
+use crate::analyze::{event, Analyzers, Event};
+use crate::sink::alerts::{count_kind, AlertRecord, AlertWriter};
+use crate::sink::recorder::RecorderThread;
+use crate::sink::rejected::RejectedWriter;
+use crate::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
+
+/// An output the engine could not write, with the file and the OS cause.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {path}: {source}")]
+pub struct EngineError {
+    pub path: String,
+    #[source]
+    pub source: std::io::Error,
+}
+
+fn out_err(path: &Path) -> impl Fn(std::io::Error) -> EngineError + '_ {
+    move |source| EngineError {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// The files an engine writes as it goes: alerts.jsonl, rejected.csv and (optionally) the recording.
+pub struct Sinks {
+    pub alerts: AlertWriter,
+    pub alerts_path: PathBuf,
+    pub rejected: RejectedWriter,
+    pub rejected_path: PathBuf,
+    /// The recording; `None` with `recording.enabled = false` (or until the daemon has rebuilt its state,
+    /// see [`Engine::replace_recording`]).
+    pub recording: Option<Recording>,
+}
+
+/// An MCAP recording being written on its own thread, and its file.
+pub struct Recording {
+    pub thread: RecorderThread,
+    pub path: PathBuf,
+}
+
+pub struct Engine {
+    site_id: String,
+    fleet: Arc<Fleet>,
+    analyzers: Analyzers,
+    events: Vec<Event>,
+    rows: RowCounts,
+    counts: Vec<TruckCounts>,
+    alerts_by_kind: BTreeMap<String, u64>,
+    sinks: Sinks,
+    /// Ids already in alerts.jsonl (a restarted daemon): such alerts are counted, not written again.
+    written_ids: Option<HashSet<String>>,
+    /// The alerts the last `accept` or `finish` wrote.
+    new_alerts: Vec<AlertRecord>,
+    /// Alerts not written because alerts.jsonl already held them, since the start.
+    deduplicated: u64,
+}
+
+impl Engine {
+    pub fn new(
+        config: &Config,
+        fleet: Arc<Fleet>,
+        predictors: &[Predictor],
+        site: Option<&Site>,
+        sinks: Sinks,
+    ) -> Engine {
+        Engine {
+            site_id: config.site_id.clone(),
+            analyzers: Analyzers::new(config, fleet.clone(), predictors, site),
+            counts: vec![TruckCounts::default(); fleet.len()],
+            fleet,
+            events: Vec::new(),
+            rows: RowCounts::default(),
+            alerts_by_kind: BTreeMap::new(),
+            sinks,
+            written_ids: None,
+            new_alerts: Vec::new(),
+            deduplicated: 0,
+        }
+    }
+
+    /// Alerts with these ids are already written (a restart): they are counted, not written again.
+    pub fn skip_written(&mut self, ids: HashSet<String>) {
+        self.written_ids = Some(ids);
+    }
+
+    /// Rejected rows already kept in rejected.csv by an earlier run of the same output folder, in all and
+    /// by reason code: they count as read and rejected.
+    pub fn restore_rejected(&mut self, total: u64, by_reason: BTreeMap<String, u64>) {
+        self.rows.read += total;
+        self.rows.rejected += total;
+        for (code, n) in by_reason {
+            *self.rows.rejected_by_reason.entry(code).or_default() += n;
+        }
+    }
+
+    /// Warm-up: build what the analyzers would otherwise build on first use, so no batch waits for it.
+    pub fn prepare(&mut self) {
+        if let Some(seg) = self.analyzers.segments.as_mut() {
+            seg.prepare(&self.fleet);
+        }
+    }
+
+    /// A batch of accepted samples: counted, analysed, recorded; the alerts it completes are written.
+    pub fn accept(&mut self, batch: &[StrutSample]) -> Result<(), EngineError> {
+        self.feed(batch)?;
+        self.emit()
+    }
+
+    fn feed(&mut self, batch: &[StrutSample]) -> Result<(), EngineError> {
+        self.rows.read += batch.len() as u64;
+        self.rows.accepted += batch.len() as u64;
+        for s in batch {
+            self.counts[s.truck as usize].count(s);
+        }
+        let derived = self.analyzers.feed(batch, &mut self.events);
+        if let Some(r) = &mut self.sinks.recording {
+            r.thread
+                .write_samples(batch, derived)
+                .map_err(out_err(&r.path))?;
+        }
+        Ok(())
+    }
+
+    /// A row or sample that failed the checks: counted by reason and kept in rejected.csv.
+    pub fn reject(&mut self, row: &RejectedRow) -> Result<(), EngineError> {
+        self.rows.read += 1;
+        self.rows.rejected += 1;
+        *self
+            .rows
+            .rejected_by_reason
+            .entry(row.reason.code().to_string())
+            .or_default() += 1;
+        tracing::debug!(file = %row.file, line = row.line, reason = %row.reason, "rejected row");
+        self.sinks
+            .rejected
+            .write(row)
+            .map_err(|e| std::io::Error::other(e.to_string()))
+            .map_err(out_err(&self.sinks.rejected_path))
+    }
+
+    /// Hand the rejected rows written so far to the OS (the daemon does after each batch with rejects).
+    pub fn flush_rejected(&mut self) -> Result<(), EngineError> {
+        self.sinks
+            .rejected
+            .flush()
+            .map_err(out_err(&self.sinks.rejected_path))
+    }
+
+    /// End of input: the last (partial) batch, then every open event closed; the alerts of both are
+    /// written together, in time order.
+    pub fn finish(&mut self, last: &[StrutSample]) -> Result<(), EngineError> {
+        self.feed(last)?;
+        self.analyzers.finish(&mut self.events);
+        self.emit()
+    }
+
+    /// Write the new alerts among the pending events, in time order (the analyzers run one after another
+    /// over a batch). A kill after this returns loses none of them: the lines are with the OS.
+    fn emit(&mut self) -> Result<(), EngineError> {
+        self.new_alerts.clear();
+        if self.events.is_empty() {
+            return Ok(());
+        }
+        event::sort_chronologically(&mut self.events);
+        for e in self.events.drain(..) {
+            let rec = AlertRecord::from_event(&e, &self.fleet, &self.site_id);
+            count_kind(&mut self.alerts_by_kind, rec.kind);
+            if let Some(ids) = &mut self.written_ids {
+                if !ids.insert(rec.id.clone()) {
+                    self.deduplicated += 1;
+                    continue;
+                }
+            }
+            self.sinks
+                .alerts
+                .write(&rec)
+                .map_err(out_err(&self.sinks.alerts_path))?;
+            if let Some(r) = &mut self.sinks.recording {
+                r.thread
+                    .write_alert(&rec, e.start_ms)
+                    .map_err(out_err(&r.path))?;
+            }
+            self.new_alerts.push(rec);
+        }
+        self.sinks
+            .alerts
+            .flush()
+            .map_err(out_err(&self.sinks.alerts_path))
+    }
+
+    /// The alerts written by the last [`Engine::accept`] or [`Engine::finish`].
+    pub fn new_alerts(&self) -> &[AlertRecord] {
+        &self.new_alerts
+    }
+
+    /// Alerts skipped since the start because alerts.jsonl already held them.
+    pub fn deduplicated(&self) -> u64 {
+        self.deduplicated
+    }
+
+    pub fn rows(&self) -> &RowCounts {
+        &self.rows
+    }
+
+    /// fsync alerts.jsonl (the daemon's housekeeping).
+    pub fn sync_alerts(&mut self) -> Result<(), EngineError> {
+        self.sinks
+            .alerts
+            .sync()
+            .map_err(out_err(&self.sinks.alerts_path))
+    }
+
+    /// Swap the recording (the daemon starts one after rebuilding its state, and rotates them); returns
+    /// the previous one for the caller to finish.
+    pub fn replace_recording(&mut self, next: Option<Recording>) -> Option<Recording> {
+        std::mem::replace(&mut self.sinks.recording, next)
+    }
+
+    /// The run summary over everything accepted and rejected so far.
+    pub fn summary(&self, inputs: Vec<String>, unusable_files: Vec<(String, String)>) -> Summary {
+        Summary::build(SummaryInputs {
+            site: &self.site_id,
+            inputs,
+            rows: self.rows.clone(),
+            unusable_files,
+            alerts_by_kind: self.alerts_by_kind.clone(),
+            counts: &self.counts,
+            analyzers: &self.analyzers,
+            fleet: &self.fleet,
+        })
+    }
+
+    /// summary.json, segments.json and segments.geojson into `out`, each written atomically; returns the
+    /// summary, its JSON text and the segment report (empty with segments off).
+    pub fn write_reports(
+        &mut self,
+        out: &Path,
+        inputs: Vec<String>,
+        unusable_files: Vec<(String, String)>,
+    ) -> Result<Reports, EngineError> {
+        if let Some(seg) = self.analyzers.segments.as_mut() {
+            seg.collect_finished_surrogates();
+        }
+        let summary = self.summary(inputs, unusable_files);
+        let segments = match self.analyzers.segments.as_ref() {
+            None => Vec::new(),
+            Some(seg) => {
+                let segments = seg.report();
+                let path = out.join("segments.json");
+                let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
+                write_atomically(&path, format!("{text}\n").as_bytes()).map_err(out_err(&path))?;
+                let path = out.join("segments.geojson");
+                let geo = serde_json::to_string(&geojson(&segments)).expect("geojson");
+                write_atomically(&path, format!("{geo}\n").as_bytes()).map_err(out_err(&path))?;
+                segments
+            }
+        };
+        let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        let path = out.join("summary.json");
+        write_atomically(&path, format!("{summary_text}\n").as_bytes()).map_err(out_err(&path))?;
+        Ok(Reports {
+            summary,
+            summary_text,
+            segments,
+        })
+    }
+
+    /// Close the files: alerts.jsonl and rejected.csv flushed, the recording finished with the summary in
+    /// its metadata.
+    pub fn close(self, summary_text: &str) -> Result<(), EngineError> {
+        let Sinks {
+            alerts,
+            alerts_path,
+            rejected,
+            rejected_path,
+            recording,
+        } = self.sinks;
+        alerts.finish().map_err(out_err(&alerts_path))?;
+        rejected.finish().map_err(out_err(&rejected_path))?;
+        if let Some(r) = recording {
+            r.finish(summary_text)?;
+        }
+        Ok(())
+    }
+}
+
+impl Recording {
+    /// Finish the file, with `note` (the run summary, or a rotation note) in its metadata.
+    pub fn finish(self, note: &str) -> Result<(), EngineError> {
+        self.thread.finish(note).map_err(out_err(&self.path))
+    }
+}
+
+/// What [`Engine::write_reports`] wrote.
+pub struct Reports {
+    pub summary: Summary,
+    pub summary_text: String,
+    pub segments: Vec<SegmentReport>,
+}
+
+/// Write through a temporary file and a rename, so a reader (the feed on the live daemon's folder) never
+/// sees half a report.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haulmon_ingest::RejectReason;
+
+    /// Config without the segment analyzer and the recording (no model warm-up in a unit test).
+    fn config() -> Config {
+        let mut c = Config::default();
+        c.segments.enabled = false;
+        c.recording.enabled = false;
+        c
+    }
+
+    fn engine(dir: &Path, c: &Config) -> Engine {
+        let alerts_path = dir.join("alerts.jsonl");
+        let rejected_path = dir.join("rejected.csv");
+        Engine::new(
+            c,
+            Arc::new(Fleet::from_config(c)),
+            &c.mlr.predictors,
+            None,
+            Sinks {
+                alerts: AlertWriter::create(&alerts_path).unwrap(),
+                alerts_path,
+                rejected: RejectedWriter::create(&rejected_path).unwrap(),
+                rejected_path,
+                recording: None,
+            },
+        )
+    }
+
+    /// Three seconds of truck 0 racked at (LF + RR) - (RF + LR) = 15,000 kPa, beyond the 8,500 threshold.
+    fn racked() -> Vec<StrutSample> {
+        (0..7)
+            .map(|i| {
+                let mut s = crate::testutil::sample(0, 1_561_960_800_000 + i * 500);
+                s.strut_kpa = [10_000.0, 2_500.0, 2_500.0, 10_000.0];
+                s
+            })
+            .collect()
+    }
+
+    fn lines(path: &Path) -> usize {
+        std::fs::read_to_string(path).unwrap().lines().count()
+    }
+
+    #[test]
+    fn counts_reconcile_and_alerts_are_written_as_the_batch_completes_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = config();
+        let mut e = engine(dir.path(), &c);
+        e.accept(&racked()).unwrap();
+        e.reject(&RejectedRow {
+            file: "log.csv".into(),
+            line: 9,
+            reason: RejectReason::WrongFieldCount {
+                expected: 20,
+                found: 3,
+            },
+            raw: "a,b,c".into(),
+        })
+        .unwrap();
+        e.restore_rejected(2, BTreeMap::from([("bad_timestamp".to_string(), 2)]));
+        // The rack event is still open; the end of input closes it.
+        assert!(e.new_alerts().is_empty());
+        e.finish(&[]).unwrap();
+        assert_eq!(e.new_alerts().len(), 1);
+        assert_eq!(e.new_alerts()[0].kind, "rack");
+        let rows = e.rows().clone();
+        assert_eq!((rows.read, rows.accepted, rows.rejected), (7 + 1 + 2, 7, 3));
+        assert_eq!(rows.rejected_by_reason.values().sum::<u64>(), 3);
+        let summary = e.summary(vec!["log.csv".into()], Vec::new());
+        assert_eq!(summary.alerts_total, 1);
+        e.close("{}").unwrap();
+        assert_eq!(lines(&dir.path().join("alerts.jsonl")), 1);
+        assert_eq!(
+            lines(&dir.path().join("rejected.csv")),
+            2,
+            "header and the row"
+        );
+    }
+
+    /// A restarted daemon rebuilds from its journal: alerts already in alerts.jsonl are counted, not
+    /// written a second time, and the summary still counts them.
+    #[test]
+    fn alerts_already_written_are_skipped_and_counted() {
+        let c = config();
+        let first = tempfile::tempdir().unwrap();
+        let mut a = engine(first.path(), &c);
+        a.finish(&racked()).unwrap();
+        let ids: HashSet<String> = a.new_alerts().iter().map(|r| r.id.clone()).collect();
+        assert_eq!(ids.len(), 1);
+        let second = tempfile::tempdir().unwrap();
+        let mut b = engine(second.path(), &c);
+        b.skip_written(ids);
+        b.finish(&racked()).unwrap();
+        assert!(b.new_alerts().is_empty());
+        assert_eq!(b.deduplicated(), 1);
+        assert_eq!(b.summary(Vec::new(), Vec::new()).alerts_total, 1);
+        b.close("{}").unwrap();
+        assert_eq!(lines(&second.path().join("alerts.jsonl")), 0);
+    }
+}
