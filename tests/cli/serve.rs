@@ -183,6 +183,32 @@ fn api_actions_events_and_the_token_rule() {
         http(&addr, "POST", "/api/orders/99999/done", &[], None).0,
         404
     );
+    // A body must carry an integer time within the calendar: otherwise 400, and the order is untouched.
+    for bad in [
+        "{}",
+        r#"{"at_ms": "soon"}"#,
+        r#"{"at_ms": 1.5e12}"#,
+        r#"{"at_ms": 9223372036854775807}"#,
+        r#"{"at_ms": -9223372036854775808}"#,
+    ] {
+        let (status, body) = http(
+            &addr,
+            "POST",
+            &format!("/api/orders/{id}/done"),
+            &[],
+            Some(bad),
+        );
+        assert_eq!(status, 400, "{bad}: {body}");
+    }
+    let (_, body) = http(&addr, "GET", "/api/orders", &[], None);
+    let still: Value = serde_json::from_str(&body).unwrap();
+    let order = still
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["id"] == id)
+        .unwrap();
+    assert_eq!(order["state"], "acknowledged");
     let (status, geo) = http(&addr, "GET", "/api/segments.geojson", &[], None);
     assert_eq!(status, 200);
     assert_eq!(

@@ -171,14 +171,18 @@ fn handle(mut req: Request, o: &ServeOptions) {
                     .map_err(|_| (400, format!("`{id}` is not an order id")))?;
                 let mut body = String::new();
                 let _ = req.as_reader().take(64 * 1024).read_to_string(&mut body);
+                // No body: the crew acts now. A body must give the time: a missing or non-integer `at_ms`
+                // is the client's mistake, not "now".
                 let at_ms = if body.trim().is_empty() {
                     jiff::Timestamp::now().as_millisecond()
                 } else {
                     let v: serde_json::Value =
                         serde_json::from_str(&body).map_err(|e| (400, format!("body: {e}")))?;
-                    v["at_ms"]
-                        .as_i64()
-                        .unwrap_or_else(|| jiff::Timestamp::now().as_millisecond())
+                    v.get("at_ms").and_then(serde_json::Value::as_i64).ok_or((
+                        400,
+                        "body: `at_ms` must be an integer (milliseconds since 1970-01-01 UTC)"
+                            .to_string(),
+                    ))?
                 };
                 let store = open_store(&o.orders_db).map_err(internal)?;
                 let result = match action {
@@ -196,6 +200,9 @@ fn handle(mut req: Request, o: &ServeOptions) {
                     }
                     Err(e @ haulmon_engine::orders::OrderError::BadTransition { .. }) => {
                         Err((409, e.to_string()))
+                    }
+                    Err(e @ haulmon_engine::orders::OrderError::BadTime(_)) => {
+                        Err((400, e.to_string()))
                     }
                     Err(e) => Err((500, e.to_string())),
                 }
