@@ -212,6 +212,9 @@ pub struct Live {
     pub max_publishers: usize,
     /// Prometheus metrics address; port 0 picks a free one (written to `metrics.addr`); "" = off.
     pub metrics_addr: String,
+    /// Serve the metrics on an address other than loopback (the network can read them): an explicit
+    /// opt-in, as the feed's token is for the feed.
+    pub metrics_allow_remote: bool,
     /// How often the daemon looks for dead nodes, syncs the journal and alerts to disk.
     pub housekeeping_interval_ms: u64,
     /// How long `haulmon publish` waits for a full subscriber buffer before dropping that batch for it.
@@ -450,11 +453,22 @@ impl Config {
                 "must be at least 1".into(),
             ));
         }
-        if !l.metrics_addr.is_empty() && l.metrics_addr.parse::<std::net::SocketAddr>().is_err() {
-            return Err(bad(
-                "live.metrics_addr",
-                format!("`{}` is not an address like 127.0.0.1:9187", l.metrics_addr),
-            ));
+        if !l.metrics_addr.is_empty() {
+            let Ok(addr) = l.metrics_addr.parse::<std::net::SocketAddr>() else {
+                return Err(bad(
+                    "live.metrics_addr",
+                    format!("`{}` is not an address like 127.0.0.1:9187", l.metrics_addr),
+                ));
+            };
+            if !addr.ip().is_loopback() && !l.metrics_allow_remote {
+                return Err(bad(
+                    "live.metrics_addr",
+                    format!(
+                        "`{addr}` is not a loopback address: anyone on the network could read the \
+                         metrics; set live.metrics_allow_remote = true to serve them there"
+                    ),
+                ));
+            }
         }
         if !(l.publish_block_timeout_s.is_finite() && l.publish_block_timeout_s >= 0.0) {
             return Err(bad(
@@ -867,6 +881,14 @@ mod tests {
                 "live.metrics_addr",
             ),
             (
+                "[live]\nmetrics_addr = \"0.0.0.0:0\"\n",
+                "live.metrics_allow_remote",
+            ),
+            (
+                "[live]\nmetrics_addr = \"[::]:9187\"\n",
+                "live.metrics_allow_remote",
+            ),
+            (
                 "[live]\nsubscriber_buffer_batches = 0\n",
                 "live.subscriber_buffer_batches",
             ),
@@ -885,6 +907,12 @@ mod tests {
         // Off and any-port are valid.
         Config::from_toml_str("[live]\nmetrics_addr = \"\"\n", "t").unwrap();
         Config::from_toml_str("[live]\nmetrics_addr = \"127.0.0.1:0\"\n", "t").unwrap();
+        // Off loopback with the explicit opt-in.
+        Config::from_toml_str(
+            "[live]\nmetrics_addr = \"0.0.0.0:9187\"\nmetrics_allow_remote = true\n",
+            "t",
+        )
+        .unwrap();
     }
 
     #[test]
