@@ -108,7 +108,7 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// A replay of the sample with work orders open (as in tests/orders_cli.rs).
+/// A replay of the sample with work orders open (as in tests/cli/orders.rs).
 fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let config = dir.join("c.toml");
     std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();

@@ -3,7 +3,7 @@
 It mirrors haulmon's wire types with ctypes (docs/LIVE.md gives the layout) and sends one truck's samples:
 a quiet minute, then 20 s racked past the +/-8,500 kPa limit, then a quiet minute, plus one impossible
 sample (negative strut pressure) that the daemon must reject. It also subscribes to the daemon's alerts
-service and prints the kinds of the alerts it receives. The end-to-end test in tests/live_cli.rs runs it;
+service and prints the kinds of the alerts it receives. The end-to-end test in tests/cli/live.rs runs it;
 it also serves as an example for gateways and alert consumers written in other languages.
 
 Prints two lines: the number of samples sent, then the alert kinds received (comma-separated).
