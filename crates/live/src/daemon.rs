@@ -266,7 +266,8 @@ impl State {
         let m = &self.metrics;
         let new = self.engine.new_alerts();
         m.alerts_written.fetch_add(new.len() as u64, Relaxed);
-        if sent_unix_ns.is_none() && alerts_out.is_none() {
+        // No alerts service yet: the rebuild from the journal at start, whose new alerts a crash held back.
+        if alerts_out.is_none() {
             m.alerts_recovered.fetch_add(new.len() as u64, Relaxed);
         }
         m.alerts_deduplicated
