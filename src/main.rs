@@ -6,17 +6,35 @@ mod commands;
 
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
+use tracing_subscriber::EnvFilter;
+
+/// The diagnostic log on stderr: level from `HAULMON_LOG` (default warn), lines as text or, with
+/// `HAULMON_LOG_FORMAT=json`, one JSON object each (for journald and log shippers).
+fn init_log() -> Result<(), String> {
+    let filter = EnvFilter::try_from_env("HAULMON_LOG").unwrap_or_else(|_| EnvFilter::new("warn"));
+    let log = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match std::env::var("HAULMON_LOG_FORMAT").as_deref() {
+        Ok("json") => log.json().init(),
+        Ok("text") | Err(std::env::VarError::NotPresent) => log.init(),
+        Ok(other) => return Err(format!("HAULMON_LOG_FORMAT is `{other}`: use text or json")),
+        Err(e) => return Err(format!("HAULMON_LOG_FORMAT: {e}")),
+    }
+    Ok(())
+}
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("HAULMON_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    match commands::Cli::parse().command.run() {
+    if let Err(e) = init_log() {
+        eprintln!("haulmon: {e}");
+        return ExitCode::FAILURE;
+    }
+    let matches = commands::Cli::command().get_matches();
+    let cli = commands::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    // Every log line of a run carries the command it belongs to.
+    let _span = tracing::info_span!("haulmon", command = matches.subcommand_name()).entered();
+    match cli.command.run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("haulmon: {e:#}");

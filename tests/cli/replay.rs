@@ -321,3 +321,46 @@ fn config_commands_print_and_check() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("site_idd"));
 }
+
+/// `HAULMON_LOG_FORMAT=json`: every stderr line is one JSON object, and the replay's lines carry the
+/// command span. An unknown format is a one-line error.
+#[test]
+fn json_log_format_writes_one_object_per_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(["replay", &fixture("torsion.csv"), "--json", "--out"])
+        .arg(dir.path())
+        .env("HAULMON_LOG", "info")
+        .env("HAULMON_LOG_FORMAT", "json")
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let lines: Vec<Value> = stderr
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    let finished = lines
+        .iter()
+        .find(|l| l["fields"]["message"] == "replay finished")
+        .unwrap_or_else(|| panic!("no `replay finished` line in {stderr}"));
+    assert_eq!(finished["level"], "INFO");
+    assert!(finished["fields"]["accepted"].as_u64().unwrap() > 0);
+    assert!(
+        finished["spans"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s["name"] == "haulmon" && s["command"] == "replay"),
+        "{finished}"
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(["config", "print-default"])
+        .env("HAULMON_LOG_FORMAT", "xml")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("HAULMON_LOG_FORMAT"), "{err}");
+}

@@ -286,6 +286,7 @@ impl State {
     /// folder) and, with `--orders`, the work orders, over everything accepted so far. Returns the
     /// summary's text.
     fn write_reports(&mut self, out: &Path, orders: Option<&Path>) -> Result<String, LiveError> {
+        let _span = tracing::info_span!("report", accepted = self.engine.rows().accepted).entered();
         let reports = self.engine.write_reports(
             out,
             vec![format!("iceoryx2:{}", self.service)],
@@ -310,6 +311,13 @@ impl State {
         journal: &mut Journal,
         alerts_out: &AlertPublisher,
     ) -> Result<(), LiveError> {
+        let _span = tracing::debug_span!(
+            "batch",
+            publisher = %format_args!("{publisher:032x}"),
+            seq = header.seq,
+            samples = samples.len()
+        )
+        .entered();
         let received_ns = super::unix_ns();
         let t0 = Instant::now();
         let m = &self.metrics;
