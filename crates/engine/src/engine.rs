@@ -54,6 +54,42 @@ pub struct Sinks {
     pub recording: Option<Recording>,
 }
 
+/// How [`Sinks::in_folder`] opens alerts.jsonl and rejected.csv.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OpenMode {
+    /// New files (replay).
+    Create,
+    /// Appended to, kept across restarts (the daemon).
+    Append,
+}
+
+impl Sinks {
+    /// alerts.jsonl and rejected.csv in the output folder `out`, without a recording yet.
+    pub fn in_folder(out: &Path, mode: OpenMode) -> Result<Sinks, EngineError> {
+        let alerts_path = out.join("alerts.jsonl");
+        let rejected_path = out.join("rejected.csv");
+        let (alerts, rejected) = match mode {
+            OpenMode::Create => (
+                AlertWriter::create(&alerts_path),
+                RejectedWriter::create(&rejected_path),
+            ),
+            OpenMode::Append => (
+                AlertWriter::append(&alerts_path),
+                RejectedWriter::append(&rejected_path),
+            ),
+        };
+        Ok(Sinks {
+            alerts: alerts.map_err(out_err(&alerts_path))?,
+            rejected: rejected
+                .map_err(|e| std::io::Error::other(e.to_string()))
+                .map_err(out_err(&rejected_path))?,
+            alerts_path,
+            rejected_path,
+            recording: None,
+        })
+    }
+}
+
 /// An MCAP recording being written on its own thread, and its file.
 pub struct Recording {
     pub thread: RecorderThread,

@@ -10,10 +10,8 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use crate::engine::{Engine, EngineError, Recording, Sinks};
-use crate::sink::alerts::AlertWriter;
+use crate::engine::{Engine, EngineError, OpenMode, Recording, Sinks};
 use crate::sink::recorder::{Recorder, RecorderThread};
-use crate::sink::rejected::RejectedWriter;
 use crate::sink::summary::Summary;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
@@ -130,15 +128,11 @@ pub fn replay(
 
     let out = &opts.out_dir;
     std::fs::create_dir_all(out).map_err(out_err(out))?;
-    let alerts_path = out.join("alerts.jsonl");
-    let rejected_path = out.join("rejected.csv");
+    let mut sinks = Sinks::in_folder(out, OpenMode::Create)?;
+    let (alerts_path, rejected_path) = (sinks.alerts_path.clone(), sinks.rejected_path.clone());
     let summary_path = out.join("summary.json");
     let recording_path = out.join("recording.mcap");
-    let alerts = AlertWriter::create(&alerts_path).map_err(out_err(&alerts_path))?;
-    let rejected = RejectedWriter::create(&rejected_path)
-        .map_err(|e| std::io::Error::other(e.to_string()))
-        .map_err(out_err(&rejected_path))?;
-    let recording = if config.recording.enabled {
+    sinks.recording = if config.recording.enabled {
         let r = Recorder::create(
             &recording_path,
             &config.site_id,
@@ -158,19 +152,7 @@ pub fn replay(
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
     let site = segment_site(config)?;
-    let mut engine = Engine::new(
-        config,
-        fleet.clone(),
-        &predictors,
-        site.as_ref(),
-        Sinks {
-            alerts,
-            alerts_path: alerts_path.clone(),
-            rejected,
-            rejected_path: rejected_path.clone(),
-            recording,
-        },
-    );
+    let mut engine = Engine::new(config, fleet.clone(), &predictors, site.as_ref(), sinks);
     let mut batch: Vec<StrutSample> = Vec::with_capacity(BATCH);
     loop {
         // Accepted samples go straight into the batch.

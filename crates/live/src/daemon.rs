@@ -27,10 +27,9 @@ use super::{ipc, BatchHeader, LiveError, ServiceNames};
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
-use haulmon_engine::engine::{Engine, Recording, Sinks};
+use haulmon_engine::engine::{Engine, OpenMode, Recording, Sinks};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
-use haulmon_engine::sink::rejected::RejectedWriter;
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
 use haulmon_ingest::RejectedRow;
 use haulmon_models::predictor::{merge_predictors, Predictor};
@@ -511,15 +510,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         fleet.clone(),
         &predictors,
         site.as_ref(),
-        Sinks {
-            alerts: AlertWriter::append(&alerts_path).map_err(io(&alerts_path))?,
-            alerts_path: alerts_path.clone(),
-            rejected: RejectedWriter::append(&rejected_path)
-                .map_err(|e| LiveError::Io(format!("{}: {e}", rejected_path.display())))?,
-            rejected_path: rejected_path.clone(),
-            // Started after the rebuild: the journal's samples are recorded already.
-            recording: None,
-        },
+        // The recording starts after the rebuild: the journal's samples are recorded already.
+        Sinks::in_folder(&out, OpenMode::Append)?,
     );
     engine.skip_written(alert_ids);
     let mut st = State {
