@@ -290,7 +290,7 @@ pub enum OrderError {
     #[error(
         "work-order database {path} has schema version {found}; this haulmon knows up to {known}"
     )]
-    NewerSchema {
+    UnknownSchema {
         path: String,
         found: i64,
         known: i64,
@@ -341,33 +341,41 @@ CREATE TABLE IF NOT EXISTS order_events (
 );
 "];
 
-/// Bring the database to the latest schema, each step in one transaction with its version bump.
+/// Bring the database to the latest schema, each step in one IMMEDIATE transaction with its version bump.
+/// The version is read again inside each transaction, so two processes opening a new file at once do not
+/// both run a step.
 fn migrate(conn: &mut Connection, path: &str) -> Result<(), OrderError> {
     let db = |source| OrderError::Db {
         path: path.to_string(),
         source,
     };
     let known = MIGRATIONS.len() as i64;
-    let found: i64 = conn
-        .query_row("PRAGMA user_version", [], |r| r.get(0))
-        .map_err(db)?;
-    if found > known {
-        return Err(OrderError::NewerSchema {
-            path: path.to_string(),
-            found,
-            known,
-        });
+    let version = |c: &Connection| c.query_row("PRAGMA user_version", [], |r| r.get::<_, i64>(0));
+    // Up to date (every open but the first): no write lock taken.
+    if version(conn).map_err(db)? == known {
+        return Ok(());
     }
-    for (v, step) in MIGRATIONS.iter().enumerate().skip(found as usize) {
+    loop {
         let tx = conn
             .transaction_with_behavior(TransactionBehavior::Immediate)
             .map_err(db)?;
-        tx.execute_batch(step).map_err(db)?;
-        tx.pragma_update(None, "user_version", v as i64 + 1)
+        let found = version(&tx).map_err(db)?;
+        // Newer than this binary, or not a version haulmon ever wrote (negative).
+        if !(0..=known).contains(&found) {
+            return Err(OrderError::UnknownSchema {
+                path: path.to_string(),
+                found,
+                known,
+            });
+        }
+        if found == known {
+            return Ok(());
+        }
+        tx.execute_batch(MIGRATIONS[found as usize]).map_err(db)?;
+        tx.pragma_update(None, "user_version", found + 1)
             .map_err(db)?;
         tx.commit().map_err(db)?;
     }
-    Ok(())
 }
 
 /// A crew's state change: the states it starts from, the update (`?1` the id, `?2` the time) and the
@@ -869,7 +877,15 @@ mod tests {
             .unwrap();
         assert!(matches!(
             Store::open(&path),
-            Err(OrderError::NewerSchema { found: 99, .. })
+            Err(OrderError::UnknownSchema { found: 99, .. })
+        ));
+        Connection::open(&path)
+            .unwrap()
+            .pragma_update(None, "user_version", -3)
+            .unwrap();
+        assert!(matches!(
+            Store::open(&path),
+            Err(OrderError::UnknownSchema { found: -3, .. })
         ));
     }
 }
