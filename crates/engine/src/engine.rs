@@ -36,7 +36,7 @@ pub struct EngineError {
     pub source: std::io::Error,
 }
 
-fn out_err(path: &Path) -> impl Fn(std::io::Error) -> EngineError + '_ {
+pub(crate) fn out_err(path: &Path) -> impl Fn(std::io::Error) -> EngineError + '_ {
     move |source| EngineError {
         path: path.display().to_string(),
         source,

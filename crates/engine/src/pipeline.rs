@@ -7,10 +7,10 @@
 //! previous batch is done, and a full recorder channel blocks) and never drops.
 
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
-use crate::engine::{Engine, EngineError, OpenMode, Recording, Sinks};
+use crate::engine::{out_err, Engine, EngineError, OpenMode, Recording, Sinks};
 use crate::sink::recorder::{Recorder, RecorderThread};
 use crate::sink::summary::Summary;
 use haulmon_core::config::Config;
@@ -27,14 +27,9 @@ pub const BATCH: usize = 4096;
 pub enum ReplayError {
     #[error(transparent)]
     Log(#[from] LogError),
+    /// An output that cannot be written (the folder, a file of the engine's, the recording).
     #[error(transparent)]
     Engine(#[from] EngineError),
-    #[error("cannot write {path}: {source}")]
-    Output {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
     #[error("no log files given")]
     NoInput,
     #[error("cannot read site file {path} (segments.site): {source}")]
@@ -104,13 +99,6 @@ pub struct ReplayOutputs {
     pub summary_json: PathBuf,
     pub recording: Option<PathBuf>,
     pub rejected: PathBuf,
-}
-
-fn out_err(path: &Path) -> impl Fn(std::io::Error) -> ReplayError + '_ {
-    move |source| ReplayError::Output {
-        path: path.display().to_string(),
-        source,
-    }
 }
 
 pub fn replay(
