@@ -30,12 +30,18 @@ enum OrdersAction {
         /// When (RFC 3339, e.g. 2019-07-02T06:00:00Z); default now.
         #[arg(long)]
         at: Option<String>,
+        /// Who acknowledged it (recorded in the history).
+        #[arg(long)]
+        by: Option<String>,
     },
     /// Segment of order ID graded at --at (RFC 3339; default now); the next passes verify it.
     Done {
         id: i64,
         #[arg(long)]
         at: Option<String>,
+        /// Who graded it (recorded in the history).
+        #[arg(long)]
+        by: Option<String>,
     },
     /// The state changes of order ID.
     History { id: i64 },
@@ -73,12 +79,12 @@ impl OrdersArgs {
                     print!("{}", orders::table(&list));
                 }
             }
-            OrdersAction::Ack { id, at } => {
-                let o = store.acknowledge(id, at_ms(at)?)?;
+            OrdersAction::Ack { id, at, by } => {
+                let o = store.acknowledge(id, at_ms(at)?, by.as_deref())?;
                 print!("{}", orders::table(&[o]));
             }
-            OrdersAction::Done { id, at } => {
-                let o = store.done(id, at_ms(at)?)?;
+            OrdersAction::Done { id, at, by } => {
+                let o = store.done(id, at_ms(at)?, by.as_deref())?;
                 print!("{}", orders::table(&[o]));
             }
             OrdersAction::History { id } => {

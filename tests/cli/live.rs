@@ -14,7 +14,8 @@ use crate::common::{ok, replay, replay_to, sample_logs};
 
 const SAMPLE_ROWS: u64 = 32_270;
 
-/// A config with its own service names, a free metrics port and short timeouts, so tests run side by side.
+/// A config with its own service names, free metrics and feed ports and short timeouts, so tests run side
+/// by side.
 /// `extra` is TOML appended after the `[live]` keys (more `[live]` keys, or other tables).
 fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
     let path = dir.join("live.toml");
@@ -22,7 +23,7 @@ fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
         &path,
         format!(
             "[live]\nservice_prefix = \"hmtest-{name}-{}\"\nmetrics_addr = \"127.0.0.1:0\"\n\
-             housekeeping_interval_ms = 100\n{extra}",
+             housekeeping_interval_ms = 100\n{extra}\n[feed]\nbind = \"127.0.0.1:0\"\n",
             std::process::id()
         ),
     )

@@ -300,8 +300,8 @@ impl Engine {
             seg.collect_finished_surrogates();
         }
         let summary = self.summary(inputs, unusable_files);
-        let segments = match self.analyzers.segments.as_ref() {
-            None => Vec::new(),
+        let (segments, segment_texts) = match self.analyzers.segments.as_ref() {
+            None => (Vec::new(), None),
             Some(seg) => {
                 let segments = seg.report();
                 let path = out.join("segments.json");
@@ -310,7 +310,7 @@ impl Engine {
                 let path = out.join("segments.geojson");
                 let geo = serde_json::to_string(&geojson(&segments)).expect("geojson");
                 write_atomically(&path, format!("{geo}\n").as_bytes()).map_err(out_err(&path))?;
-                segments
+                (segments, Some((text, geo)))
             }
         };
         let summary_text = serde_json::to_string_pretty(&summary).expect("summary serialises");
@@ -320,6 +320,7 @@ impl Engine {
             summary,
             summary_text,
             segments,
+            segment_texts,
         })
     }
 
@@ -354,6 +355,8 @@ pub struct Reports {
     pub summary: Summary,
     pub summary_text: String,
     pub segments: Vec<SegmentReport>,
+    /// segments.json and segments.geojson as written (for the daemon's feed); None with segments off.
+    pub segment_texts: Option<(String, String)>,
 }
 
 /// Write through a temporary file and a rename, so a reader (the feed on the live daemon's folder) never

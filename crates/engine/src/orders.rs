@@ -298,7 +298,7 @@ pub enum OrderError {
 }
 
 /// The latest time an order may carry: 9999-12-31T23:59:59.999Z.
-const LAST_MS: i64 = 253_402_300_799_999;
+pub const LAST_MS: i64 = 253_402_300_799_999;
 
 fn check_time(at_ms: i64) -> Result<(), OrderError> {
     if (0..=LAST_MS).contains(&at_ms) {
@@ -317,7 +317,8 @@ pub struct Store {
 /// The schema, as ordered migrations: entry `i` takes a database from `PRAGMA user_version` i to i + 1.
 /// Version 1 is the first schema (a database from before versions were kept holds the same tables, and
 /// `IF NOT EXISTS` makes the step a no-op there). Append a step for each change; never edit one.
-const MIGRATIONS: &[&str] = &["
+const MIGRATIONS: &[&str] = &[
+    "
 CREATE TABLE IF NOT EXISTS work_orders (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     segment INTEGER NOT NULL,
@@ -339,7 +340,12 @@ CREATE TABLE IF NOT EXISTS order_events (
     state TEXT NOT NULL,
     note TEXT
 );
-"];
+",
+    "
+-- Who acted: the name a crew member gave on the dashboard or with `orders ack|done --by`.
+ALTER TABLE order_events ADD COLUMN actor TEXT;
+",
+];
 
 /// Bring the database to the latest schema, each step in one IMMEDIATE transaction with its version bump.
 /// The version is read again inside each transaction, so two processes opening a new file at once do not
@@ -494,7 +500,13 @@ impl Store {
     /// One crew action in a single IMMEDIATE transaction (the write lock taken before the read): check
     /// that the order is in one of the action's states, move it on, and log the event. Two crews acting
     /// on one order at once: exactly one succeeds, the other is told the order's new state.
-    fn transition(&self, id: i64, at_ms: i64, a: &CrewAction) -> Result<WorkOrder, OrderError> {
+    fn transition(
+        &self,
+        id: i64,
+        at_ms: i64,
+        a: &CrewAction,
+        by: Option<&str>,
+    ) -> Result<WorkOrder, OrderError> {
         check_time(at_ms)?;
         let db = |e| self.db(e);
         let tx =
@@ -512,8 +524,8 @@ impl Store {
         }
         tx.execute(a.update, params![id, at_ms]).map_err(db)?;
         tx.execute(
-            "INSERT INTO order_events (order_id, at_ms, state, note) VALUES (?1, ?2, ?3, ?4)",
-            params![id, at_ms, a.to.as_str(), a.note],
+            "INSERT INTO order_events (order_id, at_ms, state, note, actor) VALUES (?1, ?2, ?3, ?4, ?5)",
+            params![id, at_ms, a.to.as_str(), a.note, by],
         )
         .map_err(db)?;
         let o = get_order(&tx, id)
@@ -600,21 +612,34 @@ impl Store {
         Ok(ids)
     }
 
-    /// The crew has seen the order.
-    pub fn acknowledge(&self, id: i64, at_ms: i64) -> Result<WorkOrder, OrderError> {
-        self.transition(id, at_ms, &ACKNOWLEDGE)
+    /// The crew has seen the order; `by` names who, for the audit trail.
+    pub fn acknowledge(
+        &self,
+        id: i64,
+        at_ms: i64,
+        by: Option<&str>,
+    ) -> Result<WorkOrder, OrderError> {
+        self.transition(id, at_ms, &ACKNOWLEDGE, by)
     }
 
     /// The segment was graded at `graded_ms` (log time); the next passes verify it.
-    pub fn done(&self, id: i64, graded_ms: i64) -> Result<WorkOrder, OrderError> {
-        self.transition(id, graded_ms, &DONE)
+    pub fn done(&self, id: i64, graded_ms: i64, by: Option<&str>) -> Result<WorkOrder, OrderError> {
+        self.transition(id, graded_ms, &DONE, by)
     }
 
-    /// The audit trail of one order: (time, state, note).
+    /// SQLite's `data_version`: changes whenever another connection commits to the file, so that a
+    /// watcher learns of a change without reading the tables.
+    pub fn data_version(&self) -> Result<i64, OrderError> {
+        self.conn
+            .query_row("PRAGMA data_version", [], |r| r.get(0))
+            .map_err(|e| self.db(e))
+    }
+
+    /// The audit trail of one order: (time, state, note and who acted).
     pub fn history(&self, id: i64) -> Result<Vec<(i64, String, String)>, OrderError> {
         let mut st = self
             .conn
-            .prepare("SELECT at_ms, state, COALESCE(note, '') FROM order_events WHERE order_id = ?1 ORDER BY rowid")
+            .prepare("SELECT at_ms, state, ltrim(COALESCE(note, '') || COALESCE(' by ' || actor, '')) FROM order_events WHERE order_id = ?1 ORDER BY rowid")
             .map_err(|e| self.db(e))?;
         let rows = st
             .query_map([id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
@@ -701,10 +726,10 @@ mod tests {
             // A second run on the same evidence opens nothing new.
             let again = reconcile(&store.all().unwrap(), &[report(3, 2.0, &day1)], &policy);
             assert!(again.is_empty(), "{again:?}");
-            let o = store.acknowledge(1, DAY).unwrap();
+            let o = store.acknowledge(1, DAY, None).unwrap();
             assert_eq!(o.state, State::Acknowledged);
-            assert!(store.acknowledge(1, DAY).is_err());
-            store.done(1, DAY).unwrap();
+            assert!(store.acknowledge(1, DAY, None).is_err());
+            store.done(1, DAY, None).unwrap();
         }
         // Restart: the state is on disk.
         let mut store = Store::open(&path).unwrap();
@@ -726,13 +751,13 @@ mod tests {
             o.evidence
         );
         // Graded again on day 2; day 3 is smooth: close.
-        store.done(1, 2 * DAY).unwrap();
+        store.done(1, 2 * DAY, None).unwrap();
         let smooth = [(0, 40, 4000e-6), (DAY, 30, 3500e-6), (2 * DAY, 25, 600e-6)];
         let c = reconcile(&store.all().unwrap(), &[report(3, 0.3, &smooth)], &policy);
         assert!(matches!(c[..], [Change::Close { id: 1, .. }]), "{c:?}");
         store.apply(&c).unwrap();
         assert_eq!(store.get(1).unwrap().state, State::Closed);
-        assert!(store.done(1, 3 * DAY).is_err());
+        assert!(store.done(1, 3 * DAY, None).is_err());
         let states: Vec<String> = store.history(1).unwrap().into_iter().map(|h| h.1).collect();
         assert_eq!(
             states,
@@ -803,8 +828,8 @@ mod tests {
                         let store = Store::open(&path).unwrap();
                         barrier.wait();
                         match action {
-                            "ack" => store.acknowledge(1, DAY + i),
-                            _ => store.done(1, 2 * DAY + i),
+                            "ack" => store.acknowledge(1, DAY + i, None),
+                            _ => store.done(1, 2 * DAY + i, None),
                         }
                     })
                 })
@@ -835,15 +860,18 @@ mod tests {
         let store = Store::open(&path).unwrap();
         for t in [i64::MAX, i64::MIN, -1, LAST_MS + 1] {
             assert!(matches!(
-                store.acknowledge(1, t),
+                store.acknowledge(1, t, None),
                 Err(OrderError::BadTime(_))
             ));
-            assert!(matches!(store.done(1, t), Err(OrderError::BadTime(_))));
+            assert!(matches!(
+                store.done(1, t, None),
+                Err(OrderError::BadTime(_))
+            ));
         }
         assert_eq!(store.get(1).unwrap().state, State::Open);
         assert_eq!(store.history(1).unwrap().len(), 1);
         assert_eq!(
-            store.acknowledge(1, LAST_MS).unwrap().acknowledged_ms,
+            store.acknowledge(1, LAST_MS, None).unwrap().acknowledged_ms,
             Some(LAST_MS)
         );
     }

@@ -1,42 +1,41 @@
-//! `haulmon serve`: the grader feed over HTTP for a replay's outputs and a work-order database — a JSON
-//! API, Server-Sent Events for alerts and work orders, GeoJSON of the segments and a small dashboard.
+//! The grader feed: work orders, alerts and haul-road segments over HTTP as JSON, Server-Sent Events and a
+//! small dashboard (docs/FEED.md). `haulmon run` serves it from inside the daemon, where the engine hands
+//! each alert and segment report to [`Feed`] as it makes them; `haulmon serve` serves a replay folder
+//! with the same routes and rules.
 //!
-//! Localhost by default. Binding any other address requires a token, and then every request must carry
-//! it (`Authorization: Bearer TOKEN`, or `?token=TOKEN` for the browser's EventSource, which cannot set
-//! headers). One thread per request (tiny_http); each event stream polls the work-order database and the
-//! alerts file twice a second and sends what changed.
+//! Localhost by default. Any other address needs a token, and then every request must carry it
+//! (`Authorization: Bearer TOKEN`, the dashboard's cookie, or `?token=TOKEN` on its first load).
 //!
-//! API: `GET /` dashboard; `GET /api/segments` (segments.json), `GET /api/segments.geojson`,
-//! `GET /api/alerts` (alerts.jsonl as an array), `GET /api/orders` (all orders), `POST
-//! /api/orders/ID/ack`, `POST /api/orders/ID/done` (body optional `{"at_ms": T}`; default now),
-//! `GET /api/events` (SSE: `orders` with the full list whenever it changes, `alert` per new alert line).
+//! Threads: the tokio workers the caller's runtime has, plus one that watches the work-order database
+//! (for changes the CLI or another process makes) and, for `haulmon serve`, one that follows the folder.
+//! Neither grows with the number of clients.
 
-use std::io::{Read, Write};
+pub mod alert_log;
+pub mod bus;
+pub mod guard;
+pub mod routes;
+pub mod server;
+
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex, PoisonError, RwLock, Weak};
+use std::time::{Duration, SystemTime};
 
-use tiny_http::{Header, Method, Request, Response, Server};
+use tokio::sync::watch;
 
-use haulmon_engine::orders::Store;
+use haulmon_engine::orders::{OrderError, Store};
+use haulmon_engine::sink::alerts::AlertRecord;
 
-pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
+pub use routes::DASHBOARD_HTML;
+pub use server::Limits;
 
-#[derive(Debug, Clone)]
-pub struct ServeOptions {
-    /// A `haulmon replay` output folder (segments.json, segments.geojson, alerts.jsonl).
-    pub out_dir: PathBuf,
-    pub orders_db: PathBuf,
-    pub bind: SocketAddr,
-    pub token: Option<String>,
-}
-
-/// Why the feed cannot start or answer.
+/// Why the feed cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum FeedError {
     #[error(
-        "--bind {0} is not a loopback address: give --token so that only holders of it can read and \
-         change work orders"
+        "{0} is not a loopback address: give a token (--token, feed.token or HAULMON_FEED_TOKEN) so \
+         that only holders of it can read and change work orders"
     )]
     NeedsToken(SocketAddr),
     #[error("{}: no segments.json (give a `haulmon replay` output folder)", .0.display())]
@@ -45,10 +44,10 @@ pub enum FeedError {
     Listen {
         addr: SocketAddr,
         #[source]
-        source: Box<dyn std::error::Error + Send + Sync>,
+        source: std::io::Error,
     },
-    #[error("the server has no IP address")]
-    NoAddress,
+    #[error("cannot start the feed's runtime: {0}")]
+    Runtime(#[source] std::io::Error),
     #[error("{}: {source}", path.display())]
     Read {
         path: PathBuf,
@@ -56,7 +55,7 @@ pub enum FeedError {
         source: std::io::Error,
     },
     #[error(transparent)]
-    Orders(#[from] haulmon_engine::orders::OrderError),
+    Orders(#[from] OrderError),
 }
 
 /// The token rule: loopback needs none; any other address needs one.
@@ -67,226 +66,318 @@ pub fn check_bind(bind: &SocketAddr, token: &Option<String>) -> Result<(), FeedE
     Ok(())
 }
 
-fn header(name: &str, value: &str) -> Header {
-    Header::from_bytes(name.as_bytes(), value.as_bytes()).expect("valid header")
+/// The token from the environment (HAULMON_FEED_TOKEN) or the config; None when neither sets one.
+pub fn token_from(config: &haulmon_core::config::Feed) -> Option<String> {
+    std::env::var("HAULMON_FEED_TOKEN")
+        .ok()
+        .filter(|t| !t.is_empty())
+        .or_else(|| Some(config.token.clone()).filter(|t| !t.is_empty()))
 }
 
-fn json_response(status: u16, body: String) -> Response<std::io::Cursor<Vec<u8>>> {
-    Response::from_string(body)
-        .with_status_code(status)
-        .with_header(header("Content-Type", "application/json"))
+/// What the feed shows, and where events enter it: shared by the routes and whatever produces events
+/// (the daemon's engine, or the folder watcher of `haulmon serve`).
+pub struct Feed {
+    pub(crate) bus: bus::Bus,
+    pub(crate) orders_db: PathBuf,
+    pub(crate) alerts: alert_log::AlertLog,
+    /// segments.json and segments.geojson as last reported.
+    segments: RwLock<(Arc<str>, Arc<str>)>,
+    /// Wakes the order watcher at once (after a change made here) instead of at its next look.
+    poke: Mutex<mpsc::Sender<()>>,
 }
 
-fn error(status: u16, message: &str) -> Response<std::io::Cursor<Vec<u8>>> {
-    json_response(status, serde_json::json!({ "error": message }).to_string())
-}
+/// How often the order watcher looks at the database for changes made by other processes.
+const ORDERS_EVERY: Duration = Duration::from_millis(250);
+const EMPTY_GEOJSON: &str = r#"{"type":"FeatureCollection","features":[]}"#;
 
-fn authorised(req: &Request, token: &Option<String>) -> bool {
-    let Some(t) = token else { return true };
-    let bearer = format!("Bearer {t}");
-    let by_header = req
-        .headers()
-        .iter()
-        .any(|h| h.field.equiv("Authorization") && h.value.as_str() == bearer);
-    let by_query = req
-        .url()
-        .split_once('?')
-        .is_some_and(|(_, q)| q.split('&').any(|kv| kv == format!("token={t}")));
-    by_header || by_query
-}
-
-fn read_file(path: &Path) -> Result<String, FeedError> {
-    std::fs::read_to_string(path).map_err(|source| FeedError::Read {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
-fn alerts_array(path: &Path) -> Result<String, FeedError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
-        Err(source) => {
-            return Err(FeedError::Read {
-                path: path.to_path_buf(),
-                source,
-            })
-        }
-    };
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    Ok(format!("[{}]", lines.join(",")))
-}
-
-fn orders_json(store: &Store) -> Result<String, FeedError> {
-    let all = store.all()?;
-    Ok(serde_json::to_string(&all).expect("orders serialise"))
-}
-
-fn open_store(db: &Path) -> Result<Store, FeedError> {
-    Ok(Store::open(db)?)
-}
-
-fn handle(mut req: Request, o: &ServeOptions) {
-    if !authorised(&req, &o.token) {
-        let _ = req.respond(error(401, "missing or wrong token"));
-        return;
+impl Feed {
+    /// A feed over the alerts in `out_dir/alerts.jsonl` and the orders in `orders_db` (created if
+    /// absent), keeping `history` events for reconnecting clients. Starts the order watcher.
+    pub fn new(out_dir: &Path, orders_db: &Path, history: usize) -> Result<Arc<Feed>, FeedError> {
+        // Create the database (and its tables) up front so the first request finds it.
+        let store = Store::open(orders_db)?;
+        let epoch = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64);
+        let (tx, rx) = mpsc::channel();
+        let feed = Arc::new(Feed {
+            bus: bus::Bus::new(history, epoch),
+            orders_db: orders_db.to_path_buf(),
+            alerts: alert_log::AlertLog::new(&out_dir.join("alerts.jsonl")),
+            segments: RwLock::new((Arc::from("[]"), Arc::from(EMPTY_GEOJSON))),
+            poke: Mutex::new(tx),
+        });
+        let weak = Arc::downgrade(&feed);
+        std::thread::Builder::new()
+            .name("feed-orders".into())
+            .spawn(move || watch_orders(weak, store, rx))
+            .map_err(FeedError::Runtime)?;
+        Ok(feed)
     }
-    let path = req.url().split('?').next().unwrap_or("").to_string();
-    let method = req.method().clone();
-    if method == Method::Get && path == "/api/events" {
-        events(req, o);
-        return;
+
+    /// An alert the engine just wrote.
+    pub fn publish_alert(&self, rec: &AlertRecord) {
+        self.publish(
+            "alert",
+            serde_json::to_string(rec).expect("alert serialises"),
+        );
     }
-    let result: Result<Response<std::io::Cursor<Vec<u8>>>, (u16, String)> = (|| {
-        let internal = |e: FeedError| (500u16, e.to_string());
-        match (&method, path.as_str()) {
-            (Method::Get, "/") | (Method::Get, "/index.html") => {
-                Ok(Response::from_string(DASHBOARD_HTML)
-                    .with_header(header("Content-Type", "text/html; charset=utf-8")))
-            }
-            (Method::Get, "/api/segments") => Ok(json_response(
-                200,
-                read_file(&o.out_dir.join("segments.json")).map_err(internal)?,
-            )),
-            (Method::Get, "/api/segments.geojson") => Ok(json_response(
-                200,
-                read_file(&o.out_dir.join("segments.geojson")).map_err(internal)?,
-            )
-            .with_header(header("Content-Type", "application/geo+json"))),
-            (Method::Get, "/api/alerts") => Ok(json_response(
-                200,
-                alerts_array(&o.out_dir.join("alerts.jsonl")).map_err(internal)?,
-            )),
-            (Method::Get, "/api/orders") => Ok(json_response(
-                200,
-                orders_json(&open_store(&o.orders_db).map_err(internal)?).map_err(internal)?,
-            )),
-            (Method::Post, p) if p.starts_with("/api/orders/") => {
-                let rest = &p["/api/orders/".len()..];
-                let (id, action) = rest
-                    .split_once('/')
-                    .ok_or((404, "no such endpoint".to_string()))?;
-                let id: i64 = id
-                    .parse()
-                    .map_err(|_| (400, format!("`{id}` is not an order id")))?;
-                let mut body = String::new();
-                let _ = req.as_reader().take(64 * 1024).read_to_string(&mut body);
-                // No body: the crew acts now. A body must give the time: a missing or non-integer `at_ms`
-                // is the client's mistake, not "now".
-                let at_ms = if body.trim().is_empty() {
-                    jiff::Timestamp::now().as_millisecond()
-                } else {
-                    let v: serde_json::Value =
-                        serde_json::from_str(&body).map_err(|e| (400, format!("body: {e}")))?;
-                    v.get("at_ms").and_then(serde_json::Value::as_i64).ok_or((
-                        400,
-                        "body: `at_ms` must be an integer (milliseconds since 1970-01-01 UTC)"
-                            .to_string(),
-                    ))?
-                };
-                let store = open_store(&o.orders_db).map_err(internal)?;
-                let result = match action {
-                    "ack" => store.acknowledge(id, at_ms),
-                    "done" => store.done(id, at_ms),
-                    _ => return Err((404, format!("unknown action `{action}` (ack or done)"))),
-                };
-                match result {
-                    Ok(order) => Ok(json_response(
-                        200,
-                        serde_json::to_string(&order).expect("order serialises"),
-                    )),
-                    Err(haulmon_engine::orders::OrderError::NotFound(_)) => {
-                        Err((404, format!("no work order {id}")))
-                    }
-                    Err(e @ haulmon_engine::orders::OrderError::BadTransition { .. }) => {
-                        Err((409, e.to_string()))
-                    }
-                    Err(e @ haulmon_engine::orders::OrderError::BadTime(_)) => {
-                        Err((400, e.to_string()))
-                    }
-                    Err(e) => Err((500, e.to_string())),
-                }
-            }
-            _ => Err((404, format!("no such endpoint: {method} {path}"))),
-        }
-    })();
-    let response = result.unwrap_or_else(|(status, message)| error(status, &message));
-    let _ = req.respond(response);
+
+    /// Any other event: `kind` names it on the stream, `json` is one line of JSON.
+    pub fn publish(&self, kind: &'static str, json: String) {
+        self.bus.publish(kind, json);
+    }
+
+    /// A new segment report: served at once, and announced with a `segments` event (the dashboard then
+    /// fetches the GeoJSON; the event itself stays small for the reconnect history).
+    pub fn set_segments(&self, json: String, geojson: String, segments: usize) {
+        *self
+            .segments
+            .write()
+            .unwrap_or_else(PoisonError::into_inner) = (Arc::from(json), Arc::from(geojson));
+        self.publish("segments", format!("{{\"segments\":{segments}}}"));
+    }
+
+    /// The work orders changed here (an action, or the engine's update): tell the streams now.
+    pub fn orders_changed(&self) {
+        let _ = self
+            .poke
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .send(());
+    }
+
+    pub(crate) fn segments(&self) -> (Arc<str>, Arc<str>) {
+        self.segments
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    pub(crate) fn orders_json(&self) -> Result<String, OrderError> {
+        orders_text(&Store::open(&self.orders_db)?)
+    }
 }
 
-/// Server-Sent Events: the order list on connect and whenever it changes; each new alert line.
-fn events(req: Request, o: &ServeOptions) {
-    let mut w = req.into_writer();
-    let head = "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-cache\r\n\
-                Connection: keep-alive\r\n\r\n";
-    if w.write_all(head.as_bytes()).is_err() {
-        return;
-    }
-    // One connection for the stream's life; WAL lets it read while others write.
-    let Ok(store) = open_store(&o.orders_db) else {
-        return;
-    };
-    let alerts = o.out_dir.join("alerts.jsonl");
-    // Alerts already in the file are history (GET /api/alerts); the stream sends what arrives after.
-    let mut alert_offset = std::fs::metadata(&alerts).map_or(0, |m| m.len());
-    let mut last_orders = String::new();
-    let mut ticks = 0u64;
+fn orders_text(store: &Store) -> Result<String, OrderError> {
+    Ok(serde_json::to_string(&store.all()?).expect("orders serialise"))
+}
+
+/// One thread for all clients: SQLite's `data_version` tells when another connection (the API, the
+/// daemon, `haulmon orders`) committed; then the order list goes out as an `orders` event if it changed.
+fn watch_orders(feed: Weak<Feed>, store: Store, poke: mpsc::Receiver<()>) {
+    let mut version = store.data_version().ok();
+    let mut last = orders_text(&store).unwrap_or_default();
     loop {
-        let mut out = String::new();
-        if let Ok(now) = orders_json(&store) {
-            if now != last_orders {
-                out.push_str(&format!("event: orders\ndata: {now}\n\n"));
-                last_orders = now;
+        match poke.recv_timeout(ORDERS_EVERY) {
+            Ok(()) | Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => return,
+        }
+        let Some(feed) = feed.upgrade() else { return };
+        let now = store.data_version().ok();
+        if now == version {
+            continue;
+        }
+        version = now;
+        match orders_text(&store) {
+            Ok(text) if text != last => {
+                feed.publish("orders", text.clone());
+                last = text;
             }
+            Ok(_) => {}
+            Err(e) => tracing::warn!("feed: work orders not read: {e}"),
         }
-        if let Ok(mut f) = std::fs::File::open(&alerts) {
-            let len = f.metadata().map_or(0, |m| m.len());
-            if len > alert_offset {
-                use std::io::Seek;
-                let mut buf = String::new();
-                if f.seek(std::io::SeekFrom::Start(alert_offset)).is_ok()
-                    && f.read_to_string(&mut buf).is_ok()
-                {
-                    // Only whole lines; a line being written waits for the next tick.
-                    let complete = buf.rfind('\n').map_or(0, |i| i + 1);
-                    for line in buf[..complete].lines().filter(|l| !l.trim().is_empty()) {
-                        out.push_str(&format!("event: alert\ndata: {line}\n\n"));
-                    }
-                    alert_offset += complete as u64;
-                }
-            }
-        }
-        ticks += 1;
-        if out.is_empty() && ticks.is_multiple_of(30) {
-            // A comment line every 15 s keeps proxies from closing an idle stream.
-            out.push_str(": keep-alive\n\n");
-        }
-        if !out.is_empty() && (w.write_all(out.as_bytes()).is_err() || w.flush().is_err()) {
-            return; // the client went away
-        }
-        std::thread::sleep(Duration::from_millis(500));
     }
 }
 
-/// Run the server until the process ends. `ready` gets the bound address (port 0 picks one).
+/// A running feed server; [`Running::stop`] ends it.
+pub struct Running {
+    pub addr: SocketAddr,
+    stop: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Running {
+    /// Stop accepting, let requests in flight finish (5 s at most), end the event streams.
+    pub async fn stop(self) {
+        let _ = self.stop.send(true);
+        let _ = self.task.await;
+    }
+}
+
+/// Bind `bind` and serve `feed` on the runtime `rt` (the caller's; the server's tasks run there).
+pub fn start(
+    rt: &tokio::runtime::Handle,
+    feed: Arc<Feed>,
+    bind: SocketAddr,
+    token: Option<String>,
+    config: &haulmon_core::config::Feed,
+) -> Result<Running, FeedError> {
+    let token = token.filter(|t| !t.is_empty());
+    check_bind(&bind, &token)?;
+    let limits = Limits::from_config(config);
+    let (stop, stopped) = watch::channel(false);
+    let router = routes::router(
+        feed,
+        guard::Guard::new(token, &config.hosts),
+        &limits,
+        stopped.clone(),
+    );
+    start_router(rt, router, bind, limits, (stop, stopped))
+}
+
+/// Serve any router (the daemon's metrics too) with the same server, limits and shutdown.
+pub fn start_router(
+    rt: &tokio::runtime::Handle,
+    router: axum::Router,
+    bind: SocketAddr,
+    limits: Limits,
+    (stop, stopped): (watch::Sender<bool>, watch::Receiver<bool>),
+) -> Result<Running, FeedError> {
+    let listener = listen(rt, bind)?;
+    let addr = listener
+        .local_addr()
+        .map_err(|source| FeedError::Listen { addr: bind, source })?;
+    let task = rt.spawn(server::run(listener, router, limits, stopped));
+    Ok(Running { addr, stop, task })
+}
+
+/// A listening socket with room for a burst of connections (the accept loop keeps up; the backlog only
+/// has to hold what arrives between two accepts).
+pub fn listen(
+    rt: &tokio::runtime::Handle,
+    bind: SocketAddr,
+) -> Result<tokio::net::TcpListener, FeedError> {
+    let _inside = rt.enter();
+    let err = |source| FeedError::Listen { addr: bind, source };
+    let socket = if bind.is_ipv4() {
+        tokio::net::TcpSocket::new_v4()
+    } else {
+        tokio::net::TcpSocket::new_v6()
+    }
+    .map_err(err)?;
+    socket.set_reuseaddr(true).map_err(err)?;
+    socket.bind(bind).map_err(err)?;
+    socket.listen(4096).map_err(err)
+}
+
+/// The runtime a feed runs on when the caller has none: two workers (the feed's work is small; the
+/// blocking pool takes SQLite and file reads).
+pub fn runtime() -> Result<tokio::runtime::Runtime, FeedError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .max_blocking_threads(8)
+        .thread_name("feed")
+        .enable_all()
+        .build()
+        .map_err(FeedError::Runtime)
+}
+
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// A `haulmon replay` output folder (segments.json, segments.geojson, alerts.jsonl).
+    pub out_dir: PathBuf,
+    pub orders_db: PathBuf,
+    pub bind: SocketAddr,
+    pub token: Option<String>,
+    pub config: haulmon_core::config::Feed,
+}
+
+/// Follow a replay folder for `haulmon serve`: alerts appended to alerts.jsonl and rewritten segment
+/// reports (a replay still running, or an old daemon's folder) become events. One look a second.
+fn watch_folder(feed: Weak<Feed>, out: PathBuf) {
+    let alerts = out.join("alerts.jsonl");
+    let segments = out.join("segments.json");
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let mut seen_segments = None;
+    // Alerts already in the file are history (GET /api/alerts); the stream sends what arrives after.
+    let mut offset = std::fs::metadata(&alerts).map_or(0, |m| m.len());
+    loop {
+        let Some(feed) = feed.upgrade() else { return };
+        let now = modified(&segments);
+        if now != seen_segments {
+            seen_segments = now;
+            match load_segments(&out) {
+                Ok((json, geo, n)) => feed.set_segments(json, geo, n),
+                Err(e) => tracing::warn!("feed: {e}"),
+            }
+        }
+        if let Ok(text) = read_from(&alerts, &mut offset) {
+            for line in text.lines().filter(|l| !l.trim().is_empty()) {
+                feed.publish("alert", line.to_string());
+            }
+        }
+        drop(feed);
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+/// Whole lines appended to `path` after `offset`; moves `offset` past them.
+fn read_from(path: &Path, offset: &mut u64) -> std::io::Result<String> {
+    use std::io::{Read, Seek};
+    let mut f = std::fs::File::open(path)?;
+    let len = f.metadata()?.len();
+    if len < *offset {
+        *offset = 0; // a new file
+    }
+    f.seek(std::io::SeekFrom::Start(*offset))?;
+    let mut buf = Vec::new();
+    f.take(len - *offset).read_to_end(&mut buf)?;
+    let complete = buf.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    *offset += complete as u64;
+    Ok(String::from_utf8_lossy(&buf[..complete]).into_owned())
+}
+
+fn load_segments(out: &Path) -> Result<(String, String, usize), FeedError> {
+    let read = |name: &str| {
+        let path = out.join(name);
+        std::fs::read_to_string(&path).map_err(|source| FeedError::Read { path, source })
+    };
+    let json = read("segments.json")?;
+    let n = serde_json::from_str::<serde_json::Value>(&json)
+        .ok()
+        .and_then(|v| v.as_array().map(Vec::len))
+        .unwrap_or(0);
+    Ok((json, read("segments.geojson")?, n))
+}
+
+/// `haulmon serve`: run the feed for a replay folder until SIGINT or SIGTERM. `ready` gets the bound
+/// address (port 0 picks one).
 pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), FeedError> {
     check_bind(&o.bind, &o.token)?;
     if !o.out_dir.join("segments.json").exists() {
         return Err(FeedError::NotAReplayFolder(o.out_dir.clone()));
     }
-    // Create the database (and its tables) up front so the first request finds it.
-    open_store(&o.orders_db)?;
-    let server = Server::http(o.bind).map_err(|source| FeedError::Listen {
-        addr: o.bind,
-        source,
-    })?;
-    let addr = server.server_addr().to_ip().ok_or(FeedError::NoAddress)?;
-    ready(addr);
-    for req in server.incoming_requests() {
-        let o = o.clone();
-        std::thread::spawn(move || handle(req, &o));
-    }
+    let feed = Feed::new(&o.out_dir, &o.orders_db, o.config.event_history)?;
+    let (json, geo, n) = load_segments(&o.out_dir)?;
+    feed.set_segments(json, geo, n);
+    let (weak, out) = (Arc::downgrade(&feed), o.out_dir.clone());
+    std::thread::Builder::new()
+        .name("feed-folder".into())
+        .spawn(move || watch_folder(weak, out))
+        .map_err(FeedError::Runtime)?;
+    let rt = runtime()?;
+    let running = start(rt.handle(), feed, o.bind, o.token.clone(), &o.config)?;
+    ready(running.addr);
+    rt.block_on(async {
+        wait_for_signal().await;
+        tracing::info!("feed: stopping");
+        running.stop().await;
+    });
     Ok(())
+}
+
+async fn wait_for_signal() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async {
+            match term.as_mut() {
+                Some(t) => { t.recv().await; }
+                None => std::future::pending::<()>().await,
+            }
+        } => {}
+    }
 }
 
 #[cfg(test)]

@@ -6,6 +6,10 @@
 //! was accepted; at start the daemon replays it through fresh analyzers, writes the alerts the crash kept
 //! back and skips those already written (alert ids are stable).
 //!
+//! The grader feed (`[feed]`, docs/FEED.md) runs inside the daemon on a small tokio runtime: each alert
+//! the engine writes, each sequence gap and each segment report goes to its event stream the moment it is
+//! made, and the API reads the same work-order database the daemon updates.
+//!
 //! One thread does the work, woken by a WaitSet (the publishers' event, or the housekeeping interval); it
 //! never polls. SIGINT and SIGTERM end the wait: the daemon drains what arrived, closes open events, and
 //! finishes the MCAP file, summary and segment reports.
@@ -40,7 +44,8 @@ pub struct RunOptions {
     /// Overrides `live.service_prefix`.
     pub prefix: Option<String>,
     pub predictors: Vec<Predictor>,
-    /// Work-order database, updated with every report (as `replay --orders`).
+    /// Work-order database, updated with every report (as `replay --orders`). With the feed on, the
+    /// default is `orders.sqlite` in the daemon's folder.
     pub orders: Option<PathBuf>,
 }
 
@@ -93,6 +98,8 @@ struct State {
     service: String,
     failpoint: Option<u64>,
     accepted: Vec<StrutSample>,
+    /// The grader feed's event entry (None with `feed.bind = ""`, and while rebuilding from the journal).
+    feed: Option<Arc<haulmon_feed::Feed>>,
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
@@ -235,6 +242,9 @@ impl State {
             {
                 tracing::error!("cannot write ingest_gaps.jsonl: {e}");
             }
+            if let Some(feed) = &self.feed {
+                feed.publish("ingest_gap", gap.to_string());
+            }
             found = Some(gap);
         }
         exp.seq = meta.seq + 1;
@@ -273,6 +283,9 @@ impl State {
             .store(self.engine.deduplicated(), Relaxed);
         let Some(p) = alerts_out else { return };
         for rec in new {
+            if let Some(feed) = &self.feed {
+                feed.publish_alert(rec);
+            }
             p.send(rec);
             if let Some(sent) = sent_unix_ns {
                 m.publish_to_alert
@@ -291,11 +304,17 @@ impl State {
             vec![format!("iceoryx2:{}", self.service)],
             Vec::new(),
         )?;
+        if let (Some(feed), Some((json, geo))) = (&self.feed, reports.segment_texts) {
+            feed.set_segments(json, geo, reports.segments.len());
+        }
         if let Some(db) = orders {
             // The work orders are a side output: a database problem is reported and retried with the
             // next report, never a reason to stop ingest.
             if let Err(e) = update_orders(db, &reports.segments, &self.config) {
                 tracing::error!("work orders not updated ({}): {e}", db.display());
+            }
+            if let Some(feed) = &self.feed {
+                feed.orders_changed();
             }
         }
         Ok(reports.summary_text)
@@ -404,6 +423,17 @@ fn raw_sample(s: &StrutSample) -> String {
     )
 }
 
+/// segments.json and segments.geojson of an earlier run in `out` (and the segment count), if both are there.
+fn last_segments(out: &Path) -> Option<(String, String, usize)> {
+    let json = std::fs::read_to_string(out.join("segments.json")).ok()?;
+    let geo = std::fs::read_to_string(out.join("segments.geojson")).ok()?;
+    let n = serde_json::from_str::<serde_json::Value>(&json)
+        .ok()?
+        .as_array()
+        .map_or(0, Vec::len);
+    Some((json, geo, n))
+}
+
 /// A new recording file, named by its UTC start.
 fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Recording, LiveError> {
     let stamp = jiff::Timestamp::now()
@@ -491,6 +521,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
 
     let fleet = Arc::new(Fleet::from_config(config));
     let names = ServiceNames::new(config, opts.prefix.as_deref());
+    // With the feed on, the daemon keeps the work orders the feed shows, in its folder unless told.
+    let orders_db = opts
+        .orders
+        .clone()
+        .or_else(|| (!config.feed.bind.is_empty()).then(|| out.join("orders.sqlite")));
     let metrics = Arc::new(LiveMetrics::default());
     metrics
         .started_unix_s
@@ -526,6 +561,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         failpoint: failpoint(),
         accepted: Vec::new(),
         fleet: fleet.clone(),
+        feed: None,
     };
     // Rows read = accepted (the journal) + rejected (rejected.csv, written before the journal block).
     let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
@@ -621,11 +657,51 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             .map_err(ipc("create progress publisher"))?,
     };
 
+    // The feed and the metrics: tokio tasks beside this thread, which keeps doing the ingest alone.
+    let runtime = haulmon_feed::runtime().map_err(|e| LiveError::State(e.to_string()))?;
+    let mut servers = Vec::new();
     if !config.live.metrics_addr.is_empty() {
-        let bound = super::metrics::serve(&config.live.metrics_addr, metrics.clone())?;
+        let running = super::metrics::serve(
+            runtime.handle(),
+            &config.live.metrics_addr,
+            haulmon_feed::Limits::from_config(&config.feed),
+            metrics.clone(),
+        )?;
+        let bound = running.addr;
         let p = out.join("metrics.addr");
         std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
         tracing::info!(%bound, "metrics at http://{bound}/metrics");
+        servers.push(running);
+    }
+    if let Some(db) = &orders_db {
+        if !config.feed.bind.is_empty() {
+            let bind = config.feed.bind.parse().map_err(|_| {
+                LiveError::State(format!(
+                    "feed.bind `{}` is not an address",
+                    config.feed.bind
+                ))
+            })?;
+            let feed = haulmon_feed::Feed::new(&out, db, config.feed.event_history)
+                .map_err(|e| LiveError::State(e.to_string()))?;
+            let running = haulmon_feed::start(
+                runtime.handle(),
+                feed.clone(),
+                bind,
+                haulmon_feed::token_from(&config.feed),
+                &config.feed,
+            )
+            .map_err(|e| LiveError::State(format!("feed.bind: {e}")))?;
+            let bound = running.addr;
+            // The last report, until the first one of this run.
+            if let Some(texts) = last_segments(&out) {
+                feed.set_segments(texts.0, texts.1, texts.2);
+            }
+            let p = out.join("feed.addr");
+            std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
+            tracing::info!(%bound, "grader feed at http://{bound}/");
+            st.feed = Some(feed);
+            servers.push(running);
+        }
     }
 
     let waitset = WaitSetBuilder::new()
@@ -664,7 +740,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                 journal.sync()?;
                 st.engine.sync_alerts()?;
                 if !report_every.is_zero() && reported.elapsed() >= report_every {
-                    st.write_reports(&out, opts.orders.as_deref())?;
+                    st.write_reports(&out, orders_db.as_deref())?;
                     reported = Instant::now();
                 }
                 if !rotate.is_zero() && recording_started.elapsed() >= rotate {
@@ -706,8 +782,14 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // a restart its continuation has the same id and is not reported twice) and write the reports.
     st.engine.finish(&[])?;
     st.publish_new_alerts(None, Some(&alerts_out));
-    let summary_text = st.write_reports(&out, opts.orders.as_deref())?;
+    let summary_text = st.write_reports(&out, orders_db.as_deref())?;
     journal.sync()?;
+    runtime.block_on(async {
+        for s in servers {
+            s.stop().await;
+        }
+    });
+    runtime.shutdown_timeout(Duration::from_secs(1));
     st.engine.close(&summary_text)?;
     let m = &metrics;
     let report = RunReport {

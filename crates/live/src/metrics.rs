@@ -237,37 +237,36 @@ impl LiveMetrics {
     }
 }
 
-/// Serve `/metrics` on `addr` from a background thread. Returns the bound address (port 0 picks one).
+/// Serve `/metrics` on `addr` on the feed's runtime, with the feed's server and limits. Returns the
+/// running server (its address: port 0 picks one).
 pub fn serve(
+    rt: &tokio::runtime::Handle,
     addr: &str,
+    limits: haulmon_feed::Limits,
     metrics: Arc<LiveMetrics>,
-) -> Result<std::net::SocketAddr, super::LiveError> {
-    let server = tiny_http::Server::http(addr).map_err(|e| {
-        super::LiveError::Io(format!("cannot listen on {addr} (live.metrics_addr): {e}"))
+) -> Result<haulmon_feed::Running, super::LiveError> {
+    use axum::http::header;
+    use axum::response::IntoResponse;
+    let bind: std::net::SocketAddr = addr.parse().map_err(|_| {
+        super::LiveError::Io(format!("live.metrics_addr `{addr}` is not an address"))
     })?;
-    let bound = server
-        .server_addr()
-        .to_ip()
-        .ok_or_else(|| super::LiveError::Io(format!("{addr} is not an IP address")))?;
-    std::thread::Builder::new()
-        .name("metrics".into())
-        .spawn(move || {
-            for req in server.incoming_requests() {
-                let resp = if req.url() == "/metrics" {
-                    let header = tiny_http::Header::from_bytes(
-                        &b"Content-Type"[..],
-                        &b"text/plain; version=0.0.4"[..],
+    let router = axum::Router::new()
+        .route(
+            "/metrics",
+            axum::routing::get(move || {
+                let metrics = metrics.clone();
+                async move {
+                    (
+                        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+                        metrics.render(),
                     )
-                    .expect("static header");
-                    tiny_http::Response::from_string(metrics.render()).with_header(header)
-                } else {
-                    tiny_http::Response::from_string("see /metrics\n").with_status_code(404)
-                };
-                let _ = req.respond(resp);
-            }
-        })
-        .map_err(|e| super::LiveError::Io(format!("cannot start the metrics thread: {e}")))?;
-    Ok(bound)
+                        .into_response()
+                }
+            }),
+        )
+        .fallback(|| async { (axum::http::StatusCode::NOT_FOUND, "see /metrics\n") });
+    haulmon_feed::start_router(rt, router, bind, limits, tokio::sync::watch::channel(false))
+        .map_err(|e| super::LiveError::Io(format!("live.metrics_addr: {e}")))
 }
 
 #[cfg(test)]

@@ -49,6 +49,7 @@ pub struct Config {
     pub mlr: Mlr,
     pub segments: Segments,
     pub live: Live,
+    pub feed: Feed,
     /// Truck model name -> multibody model data (only models with data can be simulated).
     pub dynamics: BTreeMap<String, haulmon_models::mbd::trucks::TruckDynamics>,
     /// Road section name -> layer stack.
@@ -226,6 +227,41 @@ pub struct Live {
     /// The daemon rewrites summary.json and the segment reports (and updates `--orders`) this often;
     /// 0 = only at shutdown.
     pub report_interval_minutes: u64,
+}
+
+/// The grader feed: the HTTP API, Server-Sent Events and dashboard that `haulmon run` serves itself and
+/// `haulmon serve` serves for a replay folder (docs/CONFIG.md `[feed]`, docs/FEED.md).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Feed {
+    /// Address the daemon serves the feed on; port 0 picks a free one (written to `feed.addr`); "" = the
+    /// daemon serves no feed.
+    pub bind: String,
+    /// Required of every request when not empty, and when `bind` is not loopback. The environment
+    /// variable HAULMON_FEED_TOKEN overrides it, so the secret can stay out of the file.
+    pub token: String,
+    /// Host names (with port, as a browser sends them in `Host`) the feed answers to besides IP
+    /// addresses and `localhost`: the name a reverse proxy or the mine's DNS gives it. Any other `Host`
+    /// is refused, which stops DNS-rebinding pages.
+    pub hosts: Vec<String>,
+    /// Open connections at most; one more is answered 503 and closed.
+    pub max_connections: usize,
+    /// Open event streams (`/api/events`) at most; one more is answered 503.
+    pub max_event_streams: usize,
+    /// A client has this long to send a request's head (and, idle, the next one) before it is closed.
+    pub header_timeout_s: f64,
+    /// A client has this long to send a request's body.
+    pub body_timeout_s: f64,
+    /// Request head (request line and headers) at most, bytes; more is answered 431.
+    pub max_header_bytes: usize,
+    /// Headers per request at most; more is answered 431.
+    pub max_headers: usize,
+    /// Request target (path and query) at most, bytes; longer is answered 414.
+    pub max_url_bytes: usize,
+    /// Request body at most, bytes; more (or a larger Content-Length) is answered 413.
+    pub max_body_bytes: usize,
+    /// Events kept for clients that reconnect with `Last-Event-ID`.
+    pub event_history: usize,
 }
 
 /// Haul-road segments (docs/CONFIG.md `[segments]`).
@@ -468,6 +504,52 @@ impl Config {
                          metrics; set live.metrics_allow_remote = true to serve them there"
                     ),
                 ));
+            }
+        }
+        let f = &self.feed;
+        if !f.bind.is_empty() {
+            let Ok(addr) = f.bind.parse::<std::net::SocketAddr>() else {
+                return Err(bad(
+                    "feed.bind",
+                    format!("`{}` is not an address like 127.0.0.1:8642", f.bind),
+                ));
+            };
+            if !addr.ip().is_loopback() && f.token.is_empty() {
+                return Err(bad(
+                    "feed.bind",
+                    format!(
+                        "`{addr}` is not a loopback address: set feed.token (or HAULMON_FEED_TOKEN) so \
+                         that only holders of it can read and change work orders"
+                    ),
+                ));
+            }
+        }
+        for (key, v, least) in [
+            ("feed.max_connections", f.max_connections, 1),
+            ("feed.max_event_streams", f.max_event_streams, 1),
+            ("feed.max_header_bytes", f.max_header_bytes, 1024),
+            ("feed.max_headers", f.max_headers, 8),
+            ("feed.max_url_bytes", f.max_url_bytes, 256),
+            ("feed.max_body_bytes", f.max_body_bytes, 256),
+            ("feed.event_history", f.event_history, 1),
+        ] {
+            if v < least {
+                return Err(bad(key, format!("must be at least {least}")));
+            }
+        }
+        if f.max_url_bytes >= f.max_header_bytes {
+            return Err(bad(
+                "feed.max_url_bytes",
+                "must be less than feed.max_header_bytes (the request line is part of the head)"
+                    .into(),
+            ));
+        }
+        for (key, v) in [
+            ("feed.header_timeout_s", f.header_timeout_s),
+            ("feed.body_timeout_s", f.body_timeout_s),
+        ] {
+            if !(v.is_finite() && (0.1..=3600.0).contains(&v)) {
+                return Err(bad(key, "must be 0.1 to 3600 seconds".into()));
             }
         }
         if !(l.publish_block_timeout_s.is_finite() && l.publish_block_timeout_s >= 0.0) {

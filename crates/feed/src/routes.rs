@@ -1,0 +1,454 @@
+//! The feed's HTTP API (docs/FEED.md): the routes, their guards, and the event stream.
+
+use std::collections::VecDeque;
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::body::Body;
+use axum::extract::{Path, RawQuery, Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use tokio::sync::{broadcast, watch, OwnedSemaphorePermit, Semaphore};
+
+use crate::alert_log::AlertQuery;
+use crate::bus::{Event, Resume};
+use crate::guard::{Guard, Proof};
+use crate::server::Limits;
+use crate::Feed;
+use haulmon_engine::orders::{OrderError, Store};
+
+pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
+
+/// Alerts per page at most (`limit`), and when none is asked for.
+const MAX_ALERTS: usize = 5000;
+const DEFAULT_ALERTS: usize = 100;
+
+#[derive(Clone)]
+struct App {
+    feed: Arc<Feed>,
+    guard: Arc<Guard>,
+    limits: Arc<Limits>,
+    streams: Arc<Semaphore>,
+    shutdown: watch::Receiver<bool>,
+}
+
+fn json(status: u16, body: String) -> Response {
+    let mut r = Response::new(Body::from(body));
+    *r.status_mut() = StatusCode::from_u16(status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    r
+}
+
+fn error(status: u16, message: &str) -> Response {
+    json(status, serde_json::json!({ "error": message }).to_string())
+}
+
+/// Blocking work (SQLite, the alerts file) off the async workers.
+async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, Response> + Send + 'static,
+) -> Result<T, Response> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .unwrap_or_else(|e| Err(error(500, &format!("internal error: {e}"))))
+}
+
+fn order_error(e: OrderError) -> Response {
+    match e {
+        OrderError::NotFound(id) => error(404, &format!("no work order {id}")),
+        e @ OrderError::BadTransition { .. } => error(409, &e.to_string()),
+        e @ OrderError::BadTime(_) => error(400, &e.to_string()),
+        e => error(500, &e.to_string()),
+    }
+}
+
+/// Every request: the target's length (a keep-alive request the first-line check did not see), the
+/// Host, the token, and for state changes the forgery checks. The first load with `?token=` gets the
+/// cookie.
+async fn check(State(app): State<App>, req: Request, next: Next) -> Response {
+    let target = req.uri().path_and_query().map_or(0, |p| p.as_str().len());
+    if target > app.limits.max_url_bytes {
+        return error(414, "request target too long");
+    }
+    let headers = req.headers();
+    let host = headers.get(header::HOST).and_then(|v| v.to_str().ok());
+    if !app.guard.host_allowed(host) {
+        return error(
+            403,
+            &format!(
+                "Host {} is not one this feed answers to (feed.hosts)",
+                host.unwrap_or("")
+            ),
+        );
+    }
+    let Some(proof) = app.guard.authorise(headers, req.uri().query()) else {
+        return error(401, "missing or wrong token");
+    };
+    if let Some((status, message)) = app.guard.forgery(req.method(), headers) {
+        return error(status, &message);
+    }
+    let secure = headers
+        .get("x-forwarded-proto")
+        .is_some_and(|v| v.as_bytes() == b"https");
+    let mut response = next.run(req).await;
+    if proof == Proof::Query {
+        if let Some(c) = app
+            .guard
+            .cookie(secure)
+            .and_then(|c| HeaderValue::from_str(&c).ok())
+        {
+            response.headers_mut().insert(header::SET_COOKIE, c);
+        }
+    }
+    response
+}
+
+async fn dashboard() -> Response {
+    let mut r = Response::new(Body::from(DASHBOARD_HTML));
+    let h = r.headers_mut();
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("text/html; charset=utf-8"),
+    );
+    // The token may be in this page's URL: never send it on as a Referer.
+    h.insert(
+        header::REFERRER_POLICY,
+        HeaderValue::from_static("no-referrer"),
+    );
+    r
+}
+
+async fn segments(State(app): State<App>) -> Response {
+    json(200, app.feed.segments().0.to_string())
+}
+
+async fn segments_geojson(State(app): State<App>) -> Response {
+    let mut r = json(200, app.feed.segments().1.to_string());
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/geo+json"),
+    );
+    r
+}
+
+/// A time parameter: milliseconds since 1970 or RFC 3339, as the alerts' `start` text.
+fn time_param(key: &str, v: &str) -> Result<String, Response> {
+    let ms = match v.parse::<i64>() {
+        Ok(ms) => ms,
+        Err(_) => v
+            .parse::<jiff::Timestamp>()
+            .map_err(|e| {
+                error(
+                    400,
+                    &format!("`{key}`: {e} (give ms since 1970 or RFC 3339)"),
+                )
+            })?
+            .as_millisecond(),
+    };
+    if !(0..=haulmon_engine::orders::LAST_MS).contains(&ms) {
+        return Err(error(400, &format!("`{key}` {ms} is outside 1970..9999")));
+    }
+    Ok(haulmon_core::time::format_utc_ms(ms))
+}
+
+fn alert_query(raw: Option<&str>) -> Result<AlertQuery, Response> {
+    let mut q = AlertQuery {
+        limit: DEFAULT_ALERTS,
+        ..Default::default()
+    };
+    for (k, v) in form_urlencoded::parse(raw.unwrap_or("").as_bytes()) {
+        match &*k {
+            "since" => q.since = Some(time_param("since", &v)?),
+            "until" => q.until = Some(time_param("until", &v)?),
+            "truck" => q.truck = Some(v.into_owned()),
+            "kind" => q.kind = Some(v.into_owned()),
+            "limit" => {
+                q.limit = v
+                    .parse()
+                    .ok()
+                    .filter(|n| (1..=MAX_ALERTS).contains(n))
+                    .ok_or_else(|| error(400, &format!("`limit` must be 1 to {MAX_ALERTS}")))?
+            }
+            "from" => {
+                q.from = Some(
+                    v.parse()
+                        .map_err(|_| error(400, "`from` must be the `next` of an earlier page"))?,
+                )
+            }
+            "token" => {}
+            other => return Err(error(400, &format!("unknown parameter `{other}`"))),
+        }
+    }
+    Ok(q)
+}
+
+async fn alerts(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let q = match alert_query(raw.as_deref()) {
+        Ok(q) => q,
+        Err(r) => return r,
+    };
+    let feed = app.feed.clone();
+    let page = blocking(move || {
+        feed.alerts.query(&q).map_err(|e| match e {
+            e @ crate::alert_log::AlertLogError::BadOffset(_) => error(400, &e.to_string()),
+            e => error(500, &e.to_string()),
+        })
+    })
+    .await;
+    match page {
+        Ok(p) => json(
+            200,
+            format!(
+                "{{\"alerts\":[{}],\"next\":{}}}",
+                p.alerts.join(","),
+                p.next.map_or("null".to_string(), |n| n.to_string())
+            ),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn orders(State(app): State<App>) -> Response {
+    let feed = app.feed.clone();
+    match blocking(move || feed.orders_json().map_err(order_error)).await {
+        Ok(text) => json(200, text),
+        Err(r) => r,
+    }
+}
+
+/// The body of a crew action: none (the crew acts now, as the CLI without --at), or `{"at_ms": T}` with
+/// an optional `"by": NAME` for the audit trail.
+fn crew_body(body: &[u8]) -> Result<(i64, Option<String>), Response> {
+    if body.iter().all(u8::is_ascii_whitespace) {
+        return Ok((jiff::Timestamp::now().as_millisecond(), None));
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(body).map_err(|e| error(400, &format!("body: {e}")))?;
+    let at = v
+        .get("at_ms")
+        .and_then(serde_json::Value::as_i64)
+        .ok_or_else(|| {
+            error(
+                400,
+                "body: `at_ms` must be an integer (milliseconds since 1970-01-01 UTC)",
+            )
+        })?;
+    let by = match v.get("by") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(serde_json::Value::String(s)) if !s.trim().is_empty() && s.len() <= 64 => {
+            Some(s.trim().to_string())
+        }
+        Some(_) => {
+            return Err(error(
+                400,
+                "body: `by` must be a name of 1 to 64 characters",
+            ))
+        }
+    };
+    Ok((at, by))
+}
+
+async fn act(
+    State(app): State<App>,
+    Path((id, action)): Path<(String, String)>,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    let Ok(id) = id.parse::<i64>() else {
+        return error(400, &format!("`{id}` is not an order id"));
+    };
+    if !matches!(action.as_str(), "ack" | "done") {
+        return error(404, &format!("unknown action `{action}` (ack or done)"));
+    }
+    let max = app.limits.max_body_bytes;
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > max as u64) {
+        return error(413, &format!("body larger than {max} bytes"));
+    }
+    let bytes = match tokio::time::timeout(app.limits.body_timeout, axum::body::to_bytes(body, max))
+        .await
+    {
+        Err(_) => return error(408, "the body did not arrive in time"),
+        Ok(Err(_)) => return error(413, &format!("body larger than {max} bytes")),
+        Ok(Ok(b)) => b,
+    };
+    let (at_ms, by) = match crew_body(&bytes) {
+        Ok(v) => v,
+        Err(r) => return r,
+    };
+    let feed = app.feed.clone();
+    let done = blocking(move || {
+        let store = Store::open(&feed.orders_db).map_err(order_error)?;
+        let order = match action.as_str() {
+            "ack" => store.acknowledge(id, at_ms, by.as_deref()),
+            _ => store.done(id, at_ms, by.as_deref()),
+        }
+        .map_err(order_error)?;
+        Ok(serde_json::to_string(&order).expect("order serialises"))
+    })
+    .await;
+    match done {
+        Ok(text) => {
+            app.feed.orders_changed();
+            json(200, text)
+        }
+        Err(r) => r,
+    }
+}
+
+/// An event stream's state between events.
+struct Stream {
+    feed: Arc<Feed>,
+    rx: broadcast::Receiver<Arc<Event>>,
+    pending: VecDeque<SseEvent>,
+    last: u64,
+    shutdown: watch::Receiver<bool>,
+    _slot: OwnedSemaphorePermit,
+}
+
+impl Stream {
+    fn queue(&mut self, e: &Event) {
+        if e.n > self.last {
+            self.last = e.n;
+            self.pending.push_back(
+                SseEvent::default()
+                    .id(self.feed.bus.id(e.n))
+                    .event(e.kind)
+                    .data(&e.data),
+            );
+        }
+    }
+
+    /// Fell behind the live channel: catch up from the history, or tell the client to reload.
+    fn catch_up(&mut self) {
+        match self.feed.bus.since(self.last) {
+            Some(missed) => missed.iter().for_each(|e| self.queue(e)),
+            None => {
+                self.last = self.feed.bus.last();
+                self.pending
+                    .push_back(SseEvent::default().event("resync").data("{}"));
+            }
+        }
+    }
+
+    async fn next(mut self) -> Option<(Result<SseEvent, Infallible>, Stream)> {
+        loop {
+            if let Some(e) = self.pending.pop_front() {
+                return Some((Ok(e), self));
+            }
+            let got = tokio::select! {
+                got = self.rx.recv() => got,
+                _ = crate::server::stopped(&mut self.shutdown) => return None,
+            };
+            match got {
+                Ok(e) => self.queue(&e),
+                Err(broadcast::error::RecvError::Lagged(_)) => self.catch_up(),
+                Err(broadcast::error::RecvError::Closed) => return None,
+            }
+        }
+    }
+}
+
+/// `GET /api/events`: Server-Sent Events. A fresh client first gets the order list; one that reconnects
+/// with `Last-Event-ID` gets the events it missed, or `resync` (reload) when they are no longer held.
+async fn events(State(app): State<App>, headers: HeaderMap) -> Response {
+    let Ok(slot) = app.streams.clone().try_acquire_owned() else {
+        return error(503, "too many event streams (feed.max_event_streams)");
+    };
+    let last_id = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string);
+    let sub = app.feed.bus.subscribe(last_id.as_deref());
+    let mut pending = VecDeque::new();
+    let snapshot = |pending: &mut VecDeque<SseEvent>, text: String| {
+        pending.push_back(
+            SseEvent::default()
+                .id(app.feed.bus.id(sub.last))
+                .event("orders")
+                .data(text),
+        );
+    };
+    match sub.resume {
+        Resume::Missed(missed) => {
+            let mut s = Stream {
+                feed: app.feed.clone(),
+                rx: sub.rx,
+                pending,
+                last: missed.first().map_or(sub.last, |e| e.n - 1),
+                shutdown: app.shutdown.clone(),
+                _slot: slot,
+            };
+            missed.iter().for_each(|e| s.queue(e));
+            return sse(s);
+        }
+        Resume::TooOld => pending.push_back(SseEvent::default().event("resync").data("{}")),
+        Resume::Fresh => {}
+    }
+    let feed = app.feed.clone();
+    match blocking(move || feed.orders_json().map_err(order_error)).await {
+        Ok(text) => snapshot(&mut pending, text),
+        Err(r) => return r,
+    }
+    sse(Stream {
+        feed: app.feed.clone(),
+        rx: sub.rx,
+        pending,
+        last: sub.last,
+        shutdown: app.shutdown.clone(),
+        _slot: slot,
+    })
+}
+
+fn sse(s: Stream) -> Response {
+    let stream = futures_util::stream::unfold(s, Stream::next);
+    // A comment every 15 s keeps proxies from closing an idle stream.
+    Sse::new(stream)
+        .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
+        .into_response()
+}
+
+async fn not_found(req: Request) -> Response {
+    error(
+        404,
+        &format!("no such endpoint: {} {}", req.method(), req.uri().path()),
+    )
+}
+
+/// The feed's routes over `feed`, guarded by `guard`.
+pub fn router(
+    feed: Arc<Feed>,
+    guard: Guard,
+    limits: &Limits,
+    shutdown: watch::Receiver<bool>,
+) -> Router {
+    let app = App {
+        feed,
+        guard: Arc::new(guard),
+        limits: Arc::new(limits.clone()),
+        streams: Arc::new(Semaphore::new(limits.max_event_streams)),
+        shutdown,
+    };
+    Router::new()
+        .route("/", get(dashboard))
+        .route("/index.html", get(dashboard))
+        .route("/api/segments", get(segments))
+        .route("/api/segments.geojson", get(segments_geojson))
+        .route("/api/alerts", get(alerts))
+        .route("/api/orders", get(orders))
+        .route("/api/orders/{id}/{action}", post(act))
+        .route("/api/events", get(events))
+        .fallback(not_found)
+        .layer(middleware::from_fn_with_state(app.clone(), check))
+        .with_state(app)
+}

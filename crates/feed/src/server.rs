@@ -1,0 +1,277 @@
+//! The HTTP/1.1 server under the feed's routes: our own accept loop on tokio, so that the connection cap,
+//! the request-line checks and hyper's limits and timeouts hold for every connection.
+//!
+//! Per connection: a permit from the connection cap (none left: a fixed 503 and close), then the request
+//! line read here within the header timeout (414 when too long, 505 for any version but HTTP/1.0 and 1.1,
+//! which hyper would answer 400), then hyper with the head-size, header-count and header-timeout limits.
+//! Nothing a client sends is buffered beyond those limits, so no request can make the process allocate
+//! what it declares.
+
+use std::io;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::task::{Context, Poll};
+use std::time::Duration;
+
+use axum::Router;
+use hyper_util::rt::{TokioIo, TokioTimer};
+use hyper_util::service::TowerToHyperService;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{watch, Semaphore};
+
+/// The limits every connection gets (from `[feed]`).
+#[derive(Debug, Clone)]
+pub struct Limits {
+    pub max_connections: usize,
+    pub max_event_streams: usize,
+    pub header_timeout: Duration,
+    pub body_timeout: Duration,
+    pub max_header_bytes: usize,
+    pub max_headers: usize,
+    pub max_url_bytes: usize,
+    pub max_body_bytes: usize,
+}
+
+impl Limits {
+    pub fn from_config(f: &haulmon_core::config::Feed) -> Limits {
+        Limits {
+            max_connections: f.max_connections,
+            max_event_streams: f.max_event_streams,
+            header_timeout: Duration::from_secs_f64(f.header_timeout_s),
+            body_timeout: Duration::from_secs_f64(f.body_timeout_s),
+            max_header_bytes: f.max_header_bytes,
+            max_headers: f.max_headers,
+            max_url_bytes: f.max_url_bytes,
+            max_body_bytes: f.max_body_bytes,
+        }
+    }
+}
+
+/// A response hyper never sees: written straight to the socket before closing it.
+fn plain(status: &str, message: &str) -> Vec<u8> {
+    let body = format!("{{\"error\":\"{message}\"}}");
+    format!(
+        "HTTP/1.1 {status}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .into_bytes()
+}
+
+/// The stream with the bytes already read from it put back in front, for hyper to parse.
+struct Rewound {
+    prefix: Vec<u8>,
+    at: usize,
+    inner: TcpStream,
+}
+
+impl AsyncRead for Rewound {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<io::Result<()>> {
+        if self.at < self.prefix.len() {
+            let n = (self.prefix.len() - self.at).min(buf.remaining());
+            let at = self.at;
+            buf.put_slice(&self.prefix[at..at + n]);
+            self.at += n;
+            return Poll::Ready(Ok(()));
+        }
+        Pin::new(&mut self.inner).poll_read(cx, buf)
+    }
+}
+
+impl AsyncWrite for Rewound {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.inner).poll_write(cx, buf)
+    }
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.inner).poll_flush(cx)
+    }
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
+    fn poll_write_vectored(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[io::IoSlice<'_>],
+    ) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.inner).poll_write_vectored(cx, bufs)
+    }
+    fn is_write_vectored(&self) -> bool {
+        self.inner.is_write_vectored()
+    }
+}
+
+/// What the first request line allows.
+#[derive(Debug, PartialEq)]
+enum FirstLine {
+    Http1,
+    /// Answer this and close.
+    Refuse(&'static str, &'static str),
+    /// The client closed or sent nothing in time.
+    Gone,
+}
+
+/// Judge a complete request line (without CRLF).
+fn judge(line: &[u8], max_url: usize) -> FirstLine {
+    let mut parts = line.split(|&b| b == b' ').filter(|p| !p.is_empty());
+    let (_method, target, version) = (parts.next(), parts.next(), parts.next());
+    match (target, version) {
+        (Some(t), _) if t.len() > max_url => {
+            FirstLine::Refuse("414 URI Too Long", "request target too long")
+        }
+        (Some(_), Some(b"HTTP/1.1" | b"HTTP/1.0")) => FirstLine::Http1,
+        (Some(_), Some(v)) if v.starts_with(b"HTTP/") => FirstLine::Refuse(
+            "505 HTTP Version Not Supported",
+            "only HTTP/1.0 and HTTP/1.1 are served",
+        ),
+        _ => FirstLine::Refuse("400 Bad Request", "malformed request line"),
+    }
+}
+
+/// Read up to the end of the first request line (the method, the target and the version).
+async fn first_line(stream: &mut TcpStream, limits: &Limits) -> (FirstLine, Vec<u8>) {
+    // Method, two spaces, "HTTP/1.1", CRLF: a target at the limit fits.
+    let cap = limits.max_url_bytes + 64;
+    let mut buf = Vec::with_capacity(1024);
+    let read = async {
+        let mut chunk = [0u8; 2048];
+        loop {
+            if let Some(end) = buf.windows(2).position(|w| w == b"\r\n") {
+                return judge(&buf[..end], limits.max_url_bytes);
+            }
+            if buf.len() > cap {
+                return FirstLine::Refuse("414 URI Too Long", "request target too long");
+            }
+            match stream.read(&mut chunk).await {
+                Ok(0) | Err(_) => return FirstLine::Gone,
+                Ok(n) => buf.extend_from_slice(&chunk[..n]),
+            }
+        }
+    };
+    let verdict = tokio::time::timeout(limits.header_timeout, read)
+        .await
+        .unwrap_or(FirstLine::Gone);
+    (verdict, buf)
+}
+
+async fn connection(
+    mut stream: TcpStream,
+    app: Router,
+    limits: Arc<Limits>,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let (verdict, prefix) = first_line(&mut stream, &limits).await;
+    match verdict {
+        FirstLine::Http1 => {}
+        FirstLine::Gone => return,
+        FirstLine::Refuse(status, message) => {
+            let _ = tokio::time::timeout(
+                Duration::from_secs(1),
+                stream.write_all(&plain(status, message)),
+            )
+            .await;
+            return;
+        }
+    }
+    let io = TokioIo::new(Rewound {
+        prefix,
+        at: 0,
+        inner: stream,
+    });
+    let mut http = hyper::server::conn::http1::Builder::new();
+    http.timer(TokioTimer::new())
+        .header_read_timeout(limits.header_timeout)
+        .max_headers(limits.max_headers)
+        .max_header_size(limits.max_header_bytes)
+        .keep_alive(true);
+    let conn = http.serve_connection(io, TowerToHyperService::new(app));
+    let mut conn = std::pin::pin!(conn);
+    tokio::select! {
+        _ = conn.as_mut() => {}
+        _ = stopped(&mut shutdown) => {
+            // Finish the request in flight, take no new one.
+            conn.as_mut().graceful_shutdown();
+            let _ = tokio::time::timeout(Duration::from_secs(5), conn).await;
+        }
+    }
+}
+
+/// Resolves when the stop flag turns true (or its sender is gone).
+pub async fn stopped(flag: &mut watch::Receiver<bool>) {
+    let _ = flag.wait_for(|stop| *stop).await;
+}
+
+/// Serve `app` on `listener` until `shutdown` turns true; then stop accepting and let open requests
+/// finish (5 s at most; event streams end at once).
+pub async fn run(
+    listener: TcpListener,
+    app: Router,
+    limits: Limits,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let limits = Arc::new(limits);
+    let slots = Arc::new(Semaphore::new(limits.max_connections));
+    loop {
+        let accepted = tokio::select! {
+            a = listener.accept() => a,
+            _ = stopped(&mut shutdown) => break,
+        };
+        let mut stream = match accepted {
+            Ok((s, _)) => s,
+            Err(e) => {
+                // Out of file descriptors (or a connection reset before accept): wait instead of spinning.
+                tracing::warn!("feed: accept failed: {e}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let _ = stream.set_nodelay(true);
+        match slots.clone().try_acquire_owned() {
+            Ok(permit) => {
+                let (app, limits, shutdown) = (app.clone(), limits.clone(), shutdown.clone());
+                tokio::spawn(async move {
+                    connection(stream, app, limits, shutdown).await;
+                    drop(permit);
+                });
+            }
+            Err(_) => {
+                tokio::spawn(async move {
+                    let reply = plain("503 Service Unavailable", "too many connections");
+                    let _ = tokio::time::timeout(Duration::from_secs(1), stream.write_all(&reply))
+                        .await;
+                });
+            }
+        }
+    }
+    // Drain: every connection gives its permit back when done.
+    let all = limits.max_connections as u32;
+    let _ = tokio::time::timeout(Duration::from_secs(6), slots.acquire_many(all)).await;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn request_lines_are_judged_before_hyper() {
+        assert_eq!(judge(b"GET / HTTP/1.1", 10), FirstLine::Http1);
+        assert_eq!(judge(b"GET /api HTTP/1.0", 10), FirstLine::Http1);
+        assert!(
+            matches!(judge(b"GET / HTTP/2.0", 10), FirstLine::Refuse(s, _) if s.starts_with("505"))
+        );
+        assert!(
+            matches!(judge(b"PRI * HTTP/2.0", 10), FirstLine::Refuse(s, _) if s.starts_with("505"))
+        );
+        assert!(
+            matches!(judge(b"GET /01234567890 HTTP/1.1", 10), FirstLine::Refuse(s, _) if s.starts_with("414"))
+        );
+        assert!(matches!(judge(b"hello", 10), FirstLine::Refuse(s, _) if s.starts_with("400")));
+    }
+}
