@@ -505,3 +505,131 @@ fn a_full_subscriber_buffer_is_counted_never_silent() {
         "every gap is also published on the alerts service"
     );
 }
+
+/// The file a daemon writes once its feed listens, read when it is there.
+fn feed_addr(out: &Path) -> String {
+    let start = Instant::now();
+    loop {
+        if let Ok(a) = std::fs::read_to_string(out.join("feed.addr")) {
+            if a.ends_with('\n') {
+                return a.trim().to_string();
+            }
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "no feed.addr");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Milliseconds since 1970 of a `format_utc_ms` time.
+fn utc_ms(t: &str) -> i64 {
+    t.parse::<jiff::Timestamp>().unwrap().as_millisecond()
+}
+
+/// The daemon serves the grader feed itself: an event-stream client gets each alert within 1 s of the
+/// batch that closed it being published (the bound below is conservative: it takes the publisher's
+/// start as the moment it was spawned, and the event's last sample as the closing one). One request
+/// with an absurd Content-Length costs the metrics listener nothing.
+#[test]
+fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "feed", "");
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let addr = feed_addr(&out);
+
+    // The metrics listener (8111aae aborted: "memory allocation of 1000000000000000 bytes failed").
+    let mut s = std::net::TcpStream::connect(&daemon.addr).unwrap();
+    s.write_all(
+        b"POST /metrics HTTP/1.1\r\nHost: x\r\nContent-Length: 1000000000000000\r\n\r\n0123456789",
+    )
+    .unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut reply = [0u8; 12];
+    let _ = s.read(&mut reply);
+    assert!(
+        daemon.counter("received_samples") == 0,
+        "the daemon still answers"
+    );
+
+    let mut sse = std::net::TcpStream::connect(&addr).unwrap();
+    write!(sse, "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+    sse.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<(Instant, String)>();
+    let reader = std::thread::spawn(move || {
+        let mut r = std::io::BufReader::new(sse);
+        let mut line = String::new();
+        let mut kind = String::new();
+        let idle_until = Instant::now() + Duration::from_secs(120);
+        while Instant::now() < idle_until {
+            line.clear();
+            match std::io::BufRead::read_line(&mut r, &mut line) {
+                Ok(0) => return,
+                Ok(_) => {}
+                Err(_) => continue, // read timeout: keep listening
+            }
+            if let Some(k) = line.strip_prefix("event: ") {
+                kind = k.trim().to_string();
+            } else if let Some(d) = line.strip_prefix("data: ") {
+                if kind == "alert" && tx.send((Instant::now(), d.trim().to_string())).is_err() {
+                    return;
+                }
+            }
+        }
+    });
+
+    let speedup = 10_000.0;
+    let spawned = Instant::now();
+    let published = publish(&config, &format!("{speedup}x")).output().unwrap();
+    assert!(
+        published.status.success(),
+        "{}",
+        String::from_utf8_lossy(&published.stderr)
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let received: Vec<(Instant, String)> = rx.try_iter().collect();
+    let _ = daemon.stop();
+    drop(rx);
+    let _ = reader.join();
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let trucks = summary["trucks"].as_array().unwrap();
+    let first_ms = trucks
+        .iter()
+        .map(|t| utc_ms(t["first_sample"].as_str().unwrap()))
+        .min()
+        .unwrap();
+    let last_of = |truck: &str| {
+        let t = trucks.iter().find(|t| t["truck"] == truck).unwrap();
+        utc_ms(t["last_sample"].as_str().unwrap())
+    };
+    let by_id: std::collections::HashMap<String, Instant> = received
+        .iter()
+        .map(|(at, d)| {
+            let v: serde_json::Value = serde_json::from_str(d).unwrap();
+            (v["id"].as_str().unwrap().to_string(), *at)
+        })
+        .collect();
+    let mut worst = Duration::ZERO;
+    let mut checked = 0;
+    for l in lines(&out.join("alerts.jsonl")) {
+        let v: serde_json::Value = serde_json::from_str(&l).unwrap();
+        let end = utc_ms(v["end"].as_str().unwrap());
+        if end >= last_of(v["truck"].as_str().unwrap()) {
+            continue; // still open at the truck's last sample: closed at shutdown, after the stream
+        }
+        let at = by_id
+            .get(v["id"].as_str().unwrap())
+            .unwrap_or_else(|| panic!("alert {} never reached the event stream", v["id"]));
+        let due = spawned + Duration::from_secs_f64((end - first_ms) as f64 / 1000.0 / speedup);
+        worst = worst.max(at.saturating_duration_since(due));
+        checked += 1;
+    }
+    assert!(checked > 400, "only {checked} alerts checked");
+    assert!(
+        worst < Duration::from_secs(1),
+        "an alert took up to {worst:?} to reach the stream"
+    );
+    eprintln!("{checked} alerts; worst publish-to-event bound {worst:?}");
+}

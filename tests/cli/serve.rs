@@ -462,3 +462,374 @@ fn dashboard_in_headless_chromium() {
     });
     wd(port, "DELETE", &format!("/session/{sid}"), json!({}));
 }
+
+/// Send raw bytes (write errors ignored: the server may answer before reading everything) and return
+/// the status code of the answer, 0 when there is none.
+fn raw_status(addr: &str, request: &[u8]) -> u16 {
+    let mut s = TcpStream::connect(addr).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let _ = s.write_all(request);
+    let mut head = Vec::new();
+    let mut buf = [0u8; 4096];
+    while !head.windows(2).any(|w| w == b"\r\n") {
+        match s.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => head.extend_from_slice(&buf[..n]),
+        }
+    }
+    String::from_utf8_lossy(&head)
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0)
+}
+
+fn order_state(addr: &str, id: i64) -> String {
+    let (_, body) = http(addr, "GET", "/api/orders", &[], None);
+    let all: Value = serde_json::from_str(&body).unwrap();
+    all.as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["id"] == id)
+        .unwrap()["state"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+fn open_ids(addr: &str) -> Vec<i64> {
+    let (_, body) = http(addr, "GET", "/api/orders", &[], None);
+    let all: Value = serde_json::from_str(&body).unwrap();
+    all.as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["state"] == "open")
+        .map(|o| o["id"].as_i64().unwrap())
+        .collect()
+}
+
+/// Each of these killed, fooled or flooded `haulmon serve` at 8111aae: a declared body of a petabyte
+/// (abort), oversize heads, URLs and bodies (200), an HTTP/2.0 request line (no reply), a forged form
+/// post from another origin and a foreign Host (200), 20 racing acknowledgements (up to 11 succeeded).
+#[test]
+fn no_request_kills_floods_or_fools_the_feed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let host = format!("Host: {addr}\r\n");
+
+    let huge = format!(
+        "POST /api/orders/1/ack HTTP/1.1\r\n{host}Content-Type: application/json\r\nContent-Length: 1000000000000000\r\n\r\n0123456789"
+    );
+    assert_eq!(raw_status(&addr, huge.as_bytes()), 413);
+    let big_header = format!(
+        "GET /api/orders HTTP/1.1\r\n{host}X-Big: {}\r\n\r\n",
+        "a".repeat(20_000)
+    );
+    assert_eq!(raw_status(&addr, big_header.as_bytes()), 431);
+    let many: String = (0..200).map(|i| format!("X-H{i}: v\r\n")).collect();
+    let many_headers = format!("GET /api/orders HTTP/1.1\r\n{host}{many}\r\n");
+    assert_eq!(raw_status(&addr, many_headers.as_bytes()), 431);
+    let long_url = format!(
+        "GET /api/orders?x={} HTTP/1.1\r\n{host}\r\n",
+        "a".repeat(20_000)
+    );
+    assert_eq!(raw_status(&addr, long_url.as_bytes()), 414);
+    let big_body = format!(
+        "POST /api/orders/1/ack HTTP/1.1\r\n{host}Content-Type: application/json\r\nContent-Length: 100000\r\n\r\n{}",
+        " ".repeat(100_000)
+    );
+    assert_eq!(raw_status(&addr, big_body.as_bytes()), 413);
+    assert_eq!(
+        raw_status(&addr, format!("GET / HTTP/2.0\r\n{host}\r\n").as_bytes()),
+        505
+    );
+    assert_eq!(raw_status(&addr, b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"), 505);
+    // Still serving after all of that.
+    assert_eq!(http(&addr, "GET", "/api/orders", &[], None).0, 200);
+
+    // Cross-site forgery: a form from another page, JSON from another origin, a rebinding Host.
+    let id = open_ids(&addr)[0];
+    let form = format!(
+        "POST /api/orders/{id}/ack HTTP/1.1\r\n{host}Origin: http://evil.example\r\nContent-Type: application/x-www-form-urlencoded\r\nContent-Length: 17\r\n\r\nat_ms=1561990000000"
+    );
+    assert_eq!(raw_status(&addr, form.as_bytes()), 415);
+    let path = format!("/api/orders/{id}/done");
+    let body = Some(r#"{"at_ms": 1561990000000}"#);
+    assert_eq!(
+        http(
+            &addr,
+            "POST",
+            &path,
+            &[("Origin", "http://evil.example")],
+            body
+        )
+        .0,
+        403
+    );
+    assert_eq!(
+        http(
+            &addr,
+            "POST",
+            &path,
+            &[("Sec-Fetch-Site", "cross-site")],
+            body
+        )
+        .0,
+        403
+    );
+    let rebound = format!("GET /api/orders HTTP/1.1\r\nHost: evil.example:8642\r\n\r\n");
+    assert_eq!(raw_status(&addr, rebound.as_bytes()), 403);
+    assert_eq!(order_state(&addr, id), "open");
+
+    // 20 racing acknowledgements of one order: exactly one succeeds, and the history has one.
+    let racers: Vec<_> = (0..20)
+        .map(|i| {
+            let (addr, path) = (addr.clone(), format!("/api/orders/{id}/ack"));
+            std::thread::spawn(move || {
+                let body = format!(r#"{{"at_ms": {}, "by": "crew {i}"}}"#, 1561990000000i64 + i);
+                http(
+                    &addr,
+                    "POST",
+                    &path,
+                    &[("Origin", &format!("http://{addr}"))],
+                    Some(&body),
+                )
+                .0
+            })
+        })
+        .collect();
+    let codes: Vec<u16> = racers.into_iter().map(|t| t.join().unwrap()).collect();
+    assert_eq!(codes.iter().filter(|&&c| c == 200).count(), 1, "{codes:?}");
+    assert_eq!(codes.iter().filter(|&&c| c == 409).count(), 19, "{codes:?}");
+    let history = haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "history",
+        &id.to_string(),
+    ]);
+    let text = String::from_utf8_lossy(&history.stdout);
+    assert_eq!(text.matches("acknowledged").count(), 1, "{text}");
+    assert!(
+        text.contains("by crew "),
+        "the audit names who acted: {text}"
+    );
+}
+
+/// Read an event stream until `until` holds of what arrived; returns it.
+fn read_stream(s: &mut TcpStream, until: impl Fn(&str) -> bool) -> String {
+    let mut seen = String::new();
+    let mut buf = [0u8; 65536];
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !until(&seen) {
+        assert!(
+            Instant::now() < deadline,
+            "stream gave only {}",
+            &seen[..seen.len().min(500)]
+        );
+        if let Ok(n) = s.read(&mut buf) {
+            assert!(n > 0, "stream closed after {seen}");
+            seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    }
+    seen
+}
+
+fn stream(addr: &str, last_event_id: Option<&str>) -> TcpStream {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let resume = last_event_id.map_or(String::new(), |id| format!("Last-Event-ID: {id}\r\n"));
+    write!(
+        s,
+        "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n{resume}\r\n"
+    )
+    .unwrap();
+    s
+}
+
+/// The last `id:` in what a stream sent.
+fn last_id(seen: &str) -> String {
+    seen.lines()
+        .filter_map(|l| l.strip_prefix("id: "))
+        .last()
+        .unwrap()
+        .trim()
+        .to_string()
+}
+
+/// Caps on connections and event streams (503 beyond, and served again once the idle ones time out),
+/// event ids that let a reconnecting client catch up, paged alerts, and a token with URL characters
+/// that works from the URL once and then from an HttpOnly cookie.
+#[test]
+fn caps_resumable_events_paged_alerts_and_the_token_cookie() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let config = dir.path().join("feed.toml");
+    std::fs::write(
+        &config,
+        "[feed]\nmax_connections = 6\nmax_event_streams = 2\nheader_timeout_s = 1.0\n",
+    )
+    .unwrap();
+    let (_server, addr) = serve(&out, &db, &["--config", config.to_str().unwrap()]);
+
+    // Event streams: ids on every event; a reconnect with Last-Event-ID gets what it missed first.
+    let mut a = stream(&addr, None);
+    let first = read_stream(&mut a, |s| {
+        s.contains("event: orders") && s.contains("id: ")
+    });
+    let seen_id = last_id(&first);
+    let mut b = stream(&addr, None);
+    read_stream(&mut b, |s| s.contains("event: orders"));
+    assert_eq!(
+        raw_status(
+            &addr,
+            format!("GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()
+        ),
+        503
+    );
+    drop(b);
+    let id = open_ids(&addr)[0];
+    let (status, _) = http(
+        &addr,
+        "POST",
+        &format!("/api/orders/{id}/ack"),
+        &[],
+        Some(r#"{"at_ms": 1561990000000}"#),
+    );
+    assert_eq!(status, 200);
+    let change = read_stream(&mut a, |s| s.contains("event: orders"));
+    let change_id = last_id(&change);
+    assert_ne!(change_id, seen_id);
+    drop(a);
+    let mut again = stream(&addr, Some(&seen_id));
+    let resumed = read_stream(&mut again, |s| s.contains("event: orders"));
+    assert_eq!(
+        resumed
+            .lines()
+            .find_map(|l| l.strip_prefix("id: "))
+            .map(str::trim),
+        Some(change_id.as_str()),
+        "{resumed}"
+    );
+    drop(again);
+    let mut stale = stream(&addr, Some("1-1"));
+    read_stream(&mut stale, |s| {
+        s.contains("event: resync") && s.contains("event: orders")
+    });
+    drop(stale);
+
+    // Connections: with the cap taken by idle sockets the next one is refused at once, and served
+    // again once the idle ones run out of header time.
+    std::thread::sleep(Duration::from_millis(300));
+    let idle: Vec<TcpStream> = (0..6).map(|_| TcpStream::connect(&addr).unwrap()).collect();
+    std::thread::sleep(Duration::from_millis(200));
+    let t = Instant::now();
+    assert_eq!(
+        raw_status(
+            &addr,
+            format!(
+                "GET /api/orders HTTP/1.1\r\n{}\r\n\r\n",
+                format!("Host: {addr}")
+            )
+            .as_bytes()
+        ),
+        503
+    );
+    assert!(
+        t.elapsed() < Duration::from_secs(1),
+        "refusal took {:?}",
+        t.elapsed()
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(http(&addr, "GET", "/api/orders", &[], None).0, 200);
+    drop(idle);
+
+    // Alerts: the latest page, then every alert by following `next` from the start.
+    let total = std::fs::read_to_string(out.join("alerts.jsonl"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(total > 100);
+    let (_, body) = http(&addr, "GET", "/api/alerts?limit=5", &[], None);
+    let page: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(page["alerts"].as_array().unwrap().len(), 5);
+    let (mut seen, mut url) = (0, "/api/alerts?since=0&limit=64".to_string());
+    loop {
+        let (status, body) = http(&addr, "GET", &url, &[], None);
+        assert_eq!(status, 200, "{body}");
+        let page: Value = serde_json::from_str(&body).unwrap();
+        seen += page["alerts"].as_array().unwrap().len();
+        match page["next"].as_u64() {
+            Some(n) => url = format!("/api/alerts?limit=64&from={n}"),
+            None => break,
+        }
+    }
+    assert_eq!(seen, total);
+    assert_eq!(http(&addr, "GET", "/api/alerts?limit=0", &[], None).0, 400);
+    assert_eq!(
+        http(&addr, "GET", "/api/alerts?since=soon", &[], None).0,
+        400
+    );
+
+    // A token with '+', '/' and '=': from the URL (encoded, as the dashboard link has it), then the
+    // cookie that first load set; never a wrong one.
+    let token = "a+b/c==";
+    let (_guarded, gaddr) = serve(&out, &db, &["--token", token]);
+    let mut s = TcpStream::connect(&gaddr).unwrap();
+    write!(
+        s,
+        "GET /?token=a%2Bb%2Fc%3D%3D HTTP/1.1\r\nHost: {gaddr}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut page = String::new();
+    let _ = s.read_to_string(&mut page);
+    assert!(
+        page.starts_with("HTTP/1.1 200"),
+        "{}",
+        &page[..page.len().min(200)]
+    );
+    let cookie = page
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("set-cookie: ")
+                .or_else(|| l.strip_prefix("Set-Cookie: "))
+        })
+        .expect("a cookie");
+    assert!(
+        cookie.contains("HttpOnly") && cookie.contains("SameSite=Strict"),
+        "{cookie}"
+    );
+    let pair = cookie.split(';').next().unwrap();
+    assert_eq!(
+        http(&gaddr, "GET", "/api/orders", &[("Cookie", pair)], None).0,
+        200
+    );
+    assert_eq!(
+        http(
+            &gaddr,
+            "GET",
+            "/api/orders",
+            &[("Authorization", "Bearer a+b/c==")],
+            None
+        )
+        .0,
+        200
+    );
+    assert_eq!(
+        http(
+            &gaddr,
+            "GET",
+            "/api/orders",
+            &[("Cookie", "haulmon_token=a+b/c")],
+            None
+        )
+        .0,
+        401
+    );
+    assert_eq!(
+        http(&gaddr, "GET", "/api/orders?token=a+b/c==", &[], None).0,
+        401
+    );
+}

@@ -289,7 +289,8 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf) {
     let alerts = out.join("alerts.jsonl");
     let segments = out.join("segments.json");
     let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    let mut seen_segments = None;
+    // Loaded by `serve` before this starts.
+    let mut seen_segments = modified(&segments);
     // Alerts already in the file are history (GET /api/alerts); the stream sends what arrives after.
     let mut offset = std::fs::metadata(&alerts).map_or(0, |m| m.len());
     loop {

@@ -58,6 +58,26 @@ fn plain(status: &str, message: &str) -> Vec<u8> {
     .into_bytes()
 }
 
+/// Answer and close without hyper. The rest of what the client sent is read and dropped for a moment
+/// first (a "lingering close"): closing with unread data would reset the connection, and the client
+/// could lose the answer.
+async fn refuse(mut stream: TcpStream, status: &str, message: &str) {
+    let linger = async {
+        stream.write_all(&plain(status, message)).await?;
+        stream.shutdown().await?;
+        let mut sink = [0u8; 8192];
+        let mut left = 1 << 20;
+        while left > 0 {
+            match stream.read(&mut sink).await? {
+                0 => break,
+                n => left -= n.min(left),
+            }
+        }
+        Ok::<(), io::Error>(())
+    };
+    let _ = tokio::time::timeout(Duration::from_secs(1), linger).await;
+}
+
 /// The stream with the bytes already read from it put back in front, for hyper to parse.
 struct Rewound {
     prefix: Vec<u8>,
@@ -171,14 +191,7 @@ async fn connection(
     match verdict {
         FirstLine::Http1 => {}
         FirstLine::Gone => return,
-        FirstLine::Refuse(status, message) => {
-            let _ = tokio::time::timeout(
-                Duration::from_secs(1),
-                stream.write_all(&plain(status, message)),
-            )
-            .await;
-            return;
-        }
+        FirstLine::Refuse(status, message) => return refuse(stream, status, message).await,
     }
     let io = TokioIo::new(Rewound {
         prefix,
@@ -223,7 +236,7 @@ pub async fn run(
             a = listener.accept() => a,
             _ = stopped(&mut shutdown) => break,
         };
-        let mut stream = match accepted {
+        let stream = match accepted {
             Ok((s, _)) => s,
             Err(e) => {
                 // Out of file descriptors (or a connection reset before accept): wait instead of spinning.
@@ -242,11 +255,11 @@ pub async fn run(
                 });
             }
             Err(_) => {
-                tokio::spawn(async move {
-                    let reply = plain("503 Service Unavailable", "too many connections");
-                    let _ = tokio::time::timeout(Duration::from_secs(1), stream.write_all(&reply))
-                        .await;
-                });
+                tokio::spawn(refuse(
+                    stream,
+                    "503 Service Unavailable",
+                    "too many connections",
+                ));
             }
         }
     }
