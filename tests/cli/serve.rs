@@ -578,7 +578,7 @@ fn no_request_kills_floods_or_fools_the_feed() {
         .0,
         403
     );
-    let rebound = format!("GET /api/orders HTTP/1.1\r\nHost: evil.example:8642\r\n\r\n");
+    let rebound = "GET /api/orders HTTP/1.1\r\nHost: evil.example:8642\r\n\r\n".to_string();
     assert_eq!(raw_status(&addr, rebound.as_bytes()), 403);
     assert_eq!(order_state(&addr, id), "open");
 
@@ -652,8 +652,8 @@ fn stream(addr: &str, last_event_id: Option<&str>) -> TcpStream {
 /// The last `id:` in what a stream sent.
 fn last_id(seen: &str) -> String {
     seen.lines()
-        .filter_map(|l| l.strip_prefix("id: "))
-        .last()
+        .rev()
+        .find_map(|l| l.strip_prefix("id: "))
         .unwrap()
         .trim()
         .to_string()
@@ -729,11 +729,7 @@ fn caps_resumable_events_paged_alerts_and_the_token_cookie() {
     assert_eq!(
         raw_status(
             &addr,
-            format!(
-                "GET /api/orders HTTP/1.1\r\n{}\r\n\r\n",
-                format!("Host: {addr}")
-            )
-            .as_bytes()
+            format!("GET /api/orders HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()
         ),
         503
     );
