@@ -329,7 +329,9 @@ fn read_from(path: &Path, offset: &mut u64) -> std::io::Result<String> {
     Ok(String::from_utf8_lossy(&buf[..complete]).into_owned())
 }
 
-fn load_segments(out: &Path) -> Result<(String, String, usize), FeedError> {
+/// segments.json and segments.geojson in `out` (a replay's, or a daemon's last report) and the number of
+/// segments.
+pub fn load_segments(out: &Path) -> Result<(String, String, usize), FeedError> {
     let read = |name: &str| {
         let path = out.join(name);
         std::fs::read_to_string(&path).map_err(|source| FeedError::Read { path, source })

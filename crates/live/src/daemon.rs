@@ -423,17 +423,6 @@ fn raw_sample(s: &StrutSample) -> String {
     )
 }
 
-/// segments.json and segments.geojson of an earlier run in `out` (and the segment count), if both are there.
-fn last_segments(out: &Path) -> Option<(String, String, usize)> {
-    let json = std::fs::read_to_string(out.join("segments.json")).ok()?;
-    let geo = std::fs::read_to_string(out.join("segments.geojson")).ok()?;
-    let n = serde_json::from_str::<serde_json::Value>(&json)
-        .ok()?
-        .as_array()
-        .map_or(0, Vec::len);
-    Some((json, geo, n))
-}
-
 /// A new recording file, named by its UTC start.
 fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Recording, LiveError> {
     let stamp = jiff::Timestamp::now()
@@ -693,8 +682,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             .map_err(|e| LiveError::State(format!("feed.bind: {e}")))?;
             let bound = running.addr;
             // The last report, until the first one of this run.
-            if let Some(texts) = last_segments(&out) {
-                feed.set_segments(texts.0, texts.1, texts.2);
+            if let Ok((json, geo, n)) = haulmon_feed::load_segments(&out) {
+                feed.set_segments(json, geo, n);
             }
             let p = out.join("feed.addr");
             std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
