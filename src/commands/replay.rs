@@ -59,7 +59,7 @@ impl ReplayArgs {
             println!("outputs in {}", out_dir.display());
         }
         if let Some(db) = &self.orders {
-            let changes = orders::update(db, &outputs.segments, &config)?;
+            let changes = orders::update(db, &outputs.crossings, &outputs.segments, &config)?;
             // On stderr with --json, so stdout stays one JSON document.
             let text = format!(
                 "work orders ({}): {} change(s)\n{}",

@@ -527,12 +527,18 @@ fn utc_ms(t: &str) -> i64 {
 
 /// The daemon serves the grader feed itself: an event-stream client gets each alert within 1 s of the
 /// batch that closed it being published (the bound below is conservative: it takes the publisher's
-/// start as the moment it was spawned, and the event's last sample as the closing one). One request
-/// with an absurd Content-Length costs the metrics listener nothing.
+/// start as the moment it was spawned, and the event's last sample as the closing one), and the work
+/// orders the engine opens as segments cross the threshold, within 1 s as well, with no report in
+/// between (the first is due after 10 minutes). One request with an absurd Content-Length costs the
+/// metrics listener nothing.
 #[test]
 fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "feed", "");
+    let config = live_config(
+        dir.path(),
+        "feed",
+        "[segments]\nwork_order_priority = 0.2\n",
+    );
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);
     let addr = feed_addr(&out);
@@ -555,7 +561,7 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
     write!(sse, "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
     sse.set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
-    let (tx, rx) = std::sync::mpsc::channel::<(Instant, String)>();
+    let (tx, rx) = std::sync::mpsc::channel::<(Instant, String, String)>();
     let reader = std::thread::spawn(move || {
         let mut r = std::io::BufReader::new(sse);
         let mut line = String::new();
@@ -571,7 +577,10 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
             if let Some(k) = line.strip_prefix("event: ") {
                 kind = k.trim().to_string();
             } else if let Some(d) = line.strip_prefix("data: ") {
-                if kind == "alert" && tx.send((Instant::now(), d.trim().to_string())).is_err() {
+                if tx
+                    .send((Instant::now(), kind.clone(), d.trim().to_string()))
+                    .is_err()
+                {
                     return;
                 }
             }
@@ -587,7 +596,12 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
         String::from_utf8_lossy(&published.stderr)
     );
     std::thread::sleep(Duration::from_millis(1500));
-    let received: Vec<(Instant, String)> = rx.try_iter().collect();
+    let events: Vec<(Instant, String, String)> = rx.try_iter().collect();
+    let received: Vec<(Instant, String)> = events
+        .iter()
+        .filter(|e| e.1 == "alert")
+        .map(|e| (e.0, e.2.clone()))
+        .collect();
     let _ = daemon.stop();
     drop(rx);
     let _ = reader.join();
@@ -627,9 +641,42 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
         checked += 1;
     }
     assert!(checked > 400, "only {checked} alerts checked");
+
+    // Work orders: each one the engine opened reached the stream (in an `orders` list) within 1 s of
+    // the batch holding its crossing sample, before the daemon stopped.
+    let mut first_seen: std::collections::HashMap<i64, (Instant, i64)> = Default::default();
+    for (at, _, data) in events.iter().filter(|e| e.1 == "orders") {
+        for o in serde_json::from_str::<serde_json::Value>(data)
+            .unwrap()
+            .as_array()
+            .unwrap()
+        {
+            let opened = o["opened_ms"].as_i64().unwrap();
+            first_seen
+                .entry(o["id"].as_i64().unwrap())
+                .or_insert((*at, opened));
+        }
+    }
+    assert!(
+        first_seen.len() >= 3,
+        "orders on the stream: {}",
+        first_seen.len()
+    );
+    let mut worst_order = Duration::ZERO;
+    for (at, opened) in first_seen.values() {
+        let due = spawned + Duration::from_secs_f64((opened - first_ms) as f64 / 1000.0 / speedup);
+        worst_order = worst_order.max(at.saturating_duration_since(due));
+    }
+    assert!(
+        worst_order < Duration::from_secs(1),
+        "an order took up to {worst_order:?}"
+    );
     assert!(
         worst < Duration::from_secs(1),
         "an alert took up to {worst:?} to reach the stream"
     );
-    eprintln!("{checked} alerts; worst publish-to-event bound {worst:?}");
+    eprintln!(
+        "{checked} alerts; worst publish-to-event bound {worst:?}; {} orders, worst {worst_order:?}",
+        first_seen.len()
+    );
 }

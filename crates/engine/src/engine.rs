@@ -251,6 +251,15 @@ impl Engine {
         &self.new_alerts
     }
 
+    /// Segments whose grading priority reached `segments.work_order_priority` since the last call, in
+    /// sample order (none with segments off): where work orders open without waiting for a report.
+    pub fn take_crossings(&mut self) -> Vec<crate::analyze::segments::Crossing> {
+        self.analyzers
+            .segments
+            .as_mut()
+            .map_or_else(Vec::new, |s| s.take_crossings())
+    }
+
     /// Alerts skipped since the start because alerts.jsonl already held them.
     pub fn deduplicated(&self) -> u64 {
         self.deduplicated

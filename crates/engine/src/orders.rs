@@ -10,7 +10,7 @@
 use rusqlite::{params, Connection, OptionalExtension, Transaction, TransactionBehavior};
 use serde::Serialize;
 
-use crate::analyze::segments::SegmentReport;
+use crate::analyze::segments::{Crossing, SegmentReport};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -316,9 +316,22 @@ pub struct Store {
 
 /// The schema, as ordered migrations: entry `i` takes a database from `PRAGMA user_version` i to i + 1.
 /// Version 1 is the first schema (a database from before versions were kept holds the same tables, and
-/// `IF NOT EXISTS` makes the step a no-op there). Append a step for each change; never edit one.
-const MIGRATIONS: &[&str] = &[
-    "
+/// `IF NOT EXISTS` makes the step a no-op there). Append a step for each change; never edit one. Every
+/// step is a no-op where its change is already there, so a file whose version was lost or reset is
+/// brought up to date too.
+enum Step {
+    Sql(&'static str),
+    /// `ALTER TABLE table ADD COLUMN column decl`, unless the column exists.
+    AddColumn {
+        table: &'static str,
+        column: &'static str,
+        decl: &'static str,
+    },
+}
+
+const MIGRATIONS: &[Step] = &[
+    Step::Sql(
+        "
 CREATE TABLE IF NOT EXISTS work_orders (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     segment INTEGER NOT NULL,
@@ -341,11 +354,39 @@ CREATE TABLE IF NOT EXISTS order_events (
     note TEXT
 );
 ",
-    "
--- Who acted: the name a crew member gave on the dashboard or with `orders ack|done --by`.
-ALTER TABLE order_events ADD COLUMN actor TEXT;
-",
+    ),
+    // Who acted: the name a crew member gave on the dashboard or with `orders ack|done --by`.
+    Step::AddColumn {
+        table: "order_events",
+        column: "actor",
+        decl: "TEXT",
+    },
 ];
+
+impl Step {
+    fn run(&self, tx: &Connection) -> rusqlite::Result<()> {
+        match self {
+            Step::Sql(sql) => tx.execute_batch(sql),
+            Step::AddColumn {
+                table,
+                column,
+                decl,
+            } => {
+                let exists: bool = tx.query_row(
+                    &format!(
+                        "SELECT COUNT(*) > 0 FROM pragma_table_info('{table}') WHERE name = ?1"
+                    ),
+                    [column],
+                    |r| r.get(0),
+                )?;
+                if !exists {
+                    tx.execute_batch(&format!("ALTER TABLE {table} ADD COLUMN {column} {decl}"))?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
 
 /// Bring the database to the latest schema, each step in one IMMEDIATE transaction with its version bump.
 /// The version is read again inside each transaction, so two processes opening a new file at once do not
@@ -377,7 +418,7 @@ fn migrate(conn: &mut Connection, path: &str) -> Result<(), OrderError> {
         if found == known {
             return Ok(());
         }
-        tx.execute_batch(MIGRATIONS[found as usize]).map_err(db)?;
+        MIGRATIONS[found as usize].run(&tx).map_err(db)?;
         tx.pragma_update(None, "user_version", found + 1)
             .map_err(db)?;
         tx.commit().map_err(db)?;
@@ -442,16 +483,82 @@ fn get_order(conn: &Connection, id: i64) -> rusqlite::Result<Option<WorkOrder>> 
         .optional()
 }
 
-/// Reconcile the orders stored in `db` with a segment report and store the changes (what `replay
-/// --orders` and the daemon's reports do); returns the changes.
+/// Orders for segments that crossed the opening priority and have no active order, opened at the
+/// crossing's sample time.
+pub fn open_for(orders: &[WorkOrder], crossings: &[Crossing]) -> Vec<Change> {
+    let mut opened: Vec<usize> = Vec::new();
+    let mut changes = Vec::new();
+    for c in crossings {
+        let active = orders
+            .iter()
+            .any(|o| o.segment == c.segment && o.state.active());
+        if active || opened.contains(&c.segment) {
+            continue;
+        }
+        opened.push(c.segment);
+        changes.push(Change::Open {
+            segment: c.segment,
+            route: c.route.clone(),
+            index: c.index,
+            at_ms: c.at_ms,
+            priority: c.priority,
+            g_n0_m3: c.g_n0_m3,
+        });
+    }
+    changes
+}
+
+/// Open orders for `crossings` in `db` at once (the daemon, after each batch); returns the changes.
+pub fn open_crossed(
+    db: &std::path::Path,
+    crossings: &[Crossing],
+) -> Result<Vec<Change>, OrderError> {
+    if crossings.is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut store = Store::open(db)?;
+    let changes = open_for(&store.all()?, crossings);
+    store.apply(&changes)?;
+    Ok(changes)
+}
+
+/// The estimate an order waiting for its grading is judged against, as the latest report has it:
+/// (id, priority, G(n0)) for each open or acknowledged order whose segment is in the report. A first
+/// order takes the segment's whole history; a reopened one the windows since it reopened (its failed
+/// grading's result until those have passes).
+pub fn refresh(orders: &[WorkOrder], report: &[SegmentReport]) -> Vec<(i64, f64, Option<f64>)> {
+    orders
+        .iter()
+        .filter(|o| matches!(o.state, State::Open | State::Acknowledged))
+        .filter_map(|o| {
+            let r = report.iter().find(|r| r.def.segment == o.segment)?;
+            let g = if o.reopen_count == 0 {
+                r.g_n0_est_m3
+            } else {
+                after(r, o.opened_ms).0.or(o.g_n0_at_open_m3)
+            };
+            let changed = o.priority != r.grading_priority || o.g_n0_at_open_m3 != g;
+            changed.then_some((o.id, r.grading_priority, g))
+        })
+        .collect()
+}
+
+/// Bring the orders stored in `db` up to date (what `replay --orders` and the daemon's reports do):
+/// orders for `crossings` first, in sample order, then the reconciliation with the segment report, then
+/// the waiting orders' estimates refreshed. Returns the state changes.
 pub fn update(
     db: &std::path::Path,
+    crossings: &[Crossing],
     report: &[SegmentReport],
     config: &haulmon_core::config::Config,
 ) -> Result<Vec<Change>, OrderError> {
     let mut store = Store::open(db)?;
-    let changes = reconcile(&store.all()?, report, &Policy::from_config(config));
+    let mut changes = open_for(&store.all()?, crossings);
     store.apply(&changes)?;
+    let reconciled = reconcile(&store.all()?, report, &Policy::from_config(config));
+    store.apply(&reconciled)?;
+    changes.extend(reconciled);
+    store.refresh(&refresh(&store.all()?, report))?;
     Ok(changes)
 }
 
@@ -533,6 +640,29 @@ impl Store {
             .ok_or(OrderError::NotFound(id))?;
         tx.commit().map_err(db)?;
         Ok(o)
+    }
+
+    /// Store refreshed estimates of waiting orders (no state change, so no audit event).
+    pub fn refresh(&mut self, refreshed: &[(i64, f64, Option<f64>)]) -> Result<(), OrderError> {
+        if refreshed.is_empty() {
+            return Ok(());
+        }
+        let path = self.path.clone();
+        let db = |source| OrderError::Db {
+            path: path.clone(),
+            source,
+        };
+        let tx = self.conn.transaction().map_err(db)?;
+        for (id, priority, g) in refreshed {
+            // A crew action may have moved the order on since it was read: only a waiting order changes.
+            tx.execute(
+                "UPDATE work_orders SET priority = ?2, g_n0_at_open_m3 = ?3
+                 WHERE id = ?1 AND state IN ('open', 'acknowledged')",
+                params![id, priority, g],
+            )
+            .map_err(db)?;
+        }
+        tx.commit().map_err(db)
     }
 
     /// Apply `reconcile`'s changes, each in its own transaction. Returns the ids touched.
@@ -769,6 +899,72 @@ mod tests {
         drop(store);
         let store = Store::open(&path).unwrap();
         assert_eq!(store.count().unwrap(), 1);
+    }
+
+    /// A file as 8111aae wrote it (the first schema, no version) gains the audit's `actor` column.
+    #[test]
+    fn a_file_of_the_first_schema_gains_the_actor_column() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        MIGRATIONS[0].run(&Connection::open(&path).unwrap()).unwrap();
+        one_open_order(&path);
+        let store = Store::open(&path).unwrap();
+        store.acknowledge(1, DAY, Some("Ann")).unwrap();
+        let history = store.history(1).unwrap();
+        assert_eq!(history[1].1, "acknowledged");
+        assert_eq!(history[1].2, "by Ann");
+    }
+
+    fn crossing(segment: usize, at_ms: i64, g: f64) -> Crossing {
+        Crossing {
+            segment,
+            route: "ore".into(),
+            index: segment,
+            at_ms,
+            priority: 1.0,
+            g_n0_m3: Some(g),
+        }
+    }
+
+    /// Crossings open an order at their sample time (one per segment, none where one is active); the
+    /// report then refreshes what a waiting order is judged against, and a done order keeps its own.
+    #[test]
+    fn crossings_open_at_once_and_reports_refresh_waiting_orders() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        let crossings = [
+            crossing(3, 1000, 3000e-6),
+            crossing(3, 5000, 3100e-6),
+            crossing(4, 2000, 3000e-6),
+        ];
+        let opened = open_crossed(&path, &crossings).unwrap();
+        assert_eq!(opened.len(), 2, "{opened:?}");
+        let store = Store::open(&path).unwrap();
+        let o = store.all().unwrap();
+        assert_eq!(
+            o.iter()
+                .map(|o| (o.segment, o.opened_ms))
+                .collect::<Vec<_>>(),
+            [(3, 1000), (4, 2000)]
+        );
+        // Again: both segments have an active order.
+        assert!(open_crossed(&path, &crossings).unwrap().is_empty());
+        // Segment 4's order is graded; the report's later estimate refreshes only segment 3's.
+        store.done(2, DAY, None).unwrap();
+        let config = haulmon_core::config::Config::default();
+        let day = [(0, 40, 4000e-6)];
+        let changes = update(
+            &path,
+            &[],
+            &[report(3, 1.3, &day), report(4, 1.3, &day)],
+            &config,
+        )
+        .unwrap();
+        assert!(changes.is_empty(), "{changes:?}");
+        let o = store.all().unwrap();
+        assert_eq!((o[0].priority, o[0].g_n0_at_open_m3), (1.3, Some(4000e-6)));
+        assert_eq!((o[1].priority, o[1].g_n0_at_open_m3), (1.0, Some(3000e-6)));
+        assert_eq!(o[0].opened_ms, 1000, "the opening time stays");
     }
 
     #[test]

@@ -95,6 +95,8 @@ pub struct ReplayOutputs {
     pub summary: Summary,
     /// Per-segment report (empty when segments are disabled).
     pub segments: Vec<crate::analyze::segments::SegmentReport>,
+    /// Segments that reached the work-order priority during the replay, in sample order.
+    pub crossings: Vec<crate::analyze::segments::Crossing>,
     pub alerts: PathBuf,
     pub summary_json: PathBuf,
     pub recording: Option<PathBuf>,
@@ -159,6 +161,7 @@ pub fn replay(
         }
     }
     engine.finish(&batch)?;
+    let crossings = engine.take_crossings();
     if let Some(p) = &progress {
         p.finish_and_clear();
     }
@@ -177,6 +180,7 @@ pub fn replay(
     Ok(ReplayOutputs {
         summary,
         segments: reports.segments,
+        crossings,
         alerts: alerts_path,
         summary_json: summary_path,
         recording: config.recording.enabled.then_some(recording_path),
@@ -196,4 +200,68 @@ fn progress_bar(wanted: bool, total: u64) -> Option<indicatif::ProgressBar> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     Some(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    /// The shipped sample's accepted samples, in replay's order.
+    fn sample_samples(config: &Config) -> Vec<StrutSample> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../replay-data");
+        let mut logs: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+            .collect();
+        logs.sort();
+        let fleet = Arc::new(Fleet::from_config(config));
+        let mut merge = LogMerge::open(&logs, Arc::new(RowSchema::new(config, fleet))).unwrap();
+        let mut all = Vec::new();
+        while merge.next_into(&mut all).unwrap().is_some() {}
+        all
+    }
+
+    /// Where a segment reaches the work-order priority must not depend on how the samples were cut into
+    /// batches (replay's 4096, the daemon's publisher batches): with rough-road events made common, so
+    /// that events closing across a batch edge are among what tips segments over.
+    #[test]
+    fn segments_cross_the_order_priority_at_the_same_sample_whatever_the_batches() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = Config::default();
+        config.recording.enabled = false;
+        config.segments.work_order_priority = 0.3;
+        config.thresholds.rough_road_dynamic_kpa = 600.0;
+        config.thresholds.rough_road_release_kpa = 400.0;
+        let samples = sample_samples(&config);
+        let site = segment_site(&config).unwrap();
+        let fleet = Arc::new(Fleet::from_config(&config));
+        let run = |batch: usize| {
+            let out = dir.path().join(format!("b{batch}"));
+            std::fs::create_dir_all(&out).unwrap();
+            let mut engine = Engine::new(
+                &config,
+                fleet.clone(),
+                &config.mlr.predictors,
+                site.as_ref(),
+                Sinks::in_folder(&out, OpenMode::Create).unwrap(),
+            );
+            for chunk in samples.chunks(batch) {
+                engine.accept(chunk).unwrap();
+            }
+            engine.finish(&[]).unwrap();
+            let rough = engine.summary(Vec::new(), Vec::new()).alerts_by_kind;
+            (engine.take_crossings(), rough)
+        };
+        let (whole, kinds) = run(BATCH);
+        assert!(
+            kinds.get("rough_road").copied().unwrap_or(0) > 50,
+            "rough-road events to interleave: {kinds:?}"
+        );
+        assert!(whole.len() >= 5, "{} crossings", whole.len());
+        for batch in [1, 97, 256] {
+            assert_eq!(run(batch).0, whole, "batches of {batch}");
+        }
+    }
 }

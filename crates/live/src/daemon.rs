@@ -100,6 +100,8 @@ struct State {
     accepted: Vec<StrutSample>,
     /// The grader feed's event entry (None with `feed.bind = ""`, and while rebuilding from the journal).
     feed: Option<Arc<haulmon_feed::Feed>>,
+    /// The work-order database (`--orders`, or the feed's default).
+    orders: Option<PathBuf>,
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
@@ -166,7 +168,7 @@ fn update_orders(
     segments: &[haulmon_engine::analyze::segments::SegmentReport],
     config: &Config,
 ) -> Result<(), haulmon_engine::orders::OrderError> {
-    let changes = haulmon_engine::orders::update(db, segments, config)?;
+    let changes = haulmon_engine::orders::update(db, &[], segments, config)?;
     if !changes.is_empty() {
         tracing::info!(
             "work orders: {} change(s)\n{}",
@@ -263,7 +265,39 @@ impl State {
     ) -> Result<(), LiveError> {
         self.engine.accept(samples)?;
         self.publish_new_alerts(sent_unix_ns, alerts_out);
+        if alerts_out.is_some() {
+            self.open_crossed();
+        } else {
+            // Rebuilding from the journal: these segments crossed before the restart, and their orders
+            // were opened then (or, after a crash between the journal and the database, open with the
+            // next report's reconciliation).
+            self.engine.take_crossings();
+        }
         Ok(())
+    }
+
+    /// Work orders for the segments the last batch took over the opening priority, at once: the feed's
+    /// stream has them before the next report.
+    fn open_crossed(&mut self) {
+        let crossings = self.engine.take_crossings();
+        let Some(db) = self.orders.as_deref().filter(|_| !crossings.is_empty()) else {
+            return;
+        };
+        match haulmon_engine::orders::open_crossed(db, &crossings) {
+            Ok(changes) if !changes.is_empty() => {
+                tracing::info!(
+                    "work orders: {} opened\n{}",
+                    changes.len(),
+                    haulmon_engine::orders::describe(&changes)
+                );
+                if let Some(feed) = &self.feed {
+                    feed.orders_changed();
+                }
+            }
+            Ok(_) => {}
+            // A side output, as with the reports: logged, and the next report reconciles.
+            Err(e) => tracing::error!("work orders not opened ({}): {e}", db.display()),
+        }
     }
 
     /// Count and publish what the engine's last step wrote to alerts.jsonl.
@@ -551,6 +585,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         accepted: Vec::new(),
         fleet: fleet.clone(),
         feed: None,
+        orders: orders_db.clone(),
     };
     // Rows read = accepted (the journal) + rejected (rejected.csv, written before the journal block).
     let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
@@ -771,6 +806,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // a restart its continuation has the same id and is not reported twice) and write the reports.
     st.engine.finish(&[])?;
     st.publish_new_alerts(None, Some(&alerts_out));
+    st.open_crossed();
     let summary_text = st.write_reports(&out, orders_db.as_deref())?;
     journal.sync()?;
     runtime.block_on(async {

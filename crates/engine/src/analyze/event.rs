@@ -93,6 +93,10 @@ pub struct Event {
     pub truck: u32,
     pub start_ms: i64,
     pub end_ms: i64,
+    /// The sample that closed it (the event became known then); None when the end of input closed it.
+    /// The segments count rough-road events at this point, so that live batches and replay batches
+    /// reach a grading threshold at the same sample.
+    pub closed_ms: Option<i64>,
     pub samples: u32,
     /// Signed peak value (kPa for torsion and rough road, tonnes for overload, kPa mean bias for imbalance).
     pub peak: f64,

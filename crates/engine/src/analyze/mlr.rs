@@ -203,7 +203,7 @@ impl MlrAnalyzer {
                 let normalised = (sm.mean / rmse) as f32;
                 if let Some(x) = st.detector.update(&self.limits, s, normalised, 0) {
                     st.alerts += 1;
-                    events.push(self.event(s.truck, rmse, &x));
+                    events.push(self.event(s.truck, rmse, &x, Some(s.time_ms)));
                 }
             }
         }
@@ -216,12 +216,12 @@ impl MlrAnalyzer {
                 let model = fleet.truck_model[t];
                 let rmse = self.by_model[model][x.load.index()]
                     .map_or(1.0, |i| self.predictors[i].rmse_kpa);
-                events.push(self.event(t as u32, rmse, &x));
+                events.push(self.event(t as u32, rmse, &x, None));
             }
         }
     }
 
-    fn event(&self, truck: u32, rmse: f64, x: &Excursion) -> Event {
+    fn event(&self, truck: u32, rmse: f64, x: &Excursion, closed_ms: Option<i64>) -> Event {
         let peak_kpa = x.peak as f64 * rmse;
         Event {
             kind: EventKind::StrutResidual,
@@ -229,6 +229,7 @@ impl MlrAnalyzer {
             truck,
             start_ms: x.start_ms,
             end_ms: x.last_ms,
+            closed_ms,
             samples: x.samples,
             peak: peak_kpa,
             peak_ms: x.peak_ms,

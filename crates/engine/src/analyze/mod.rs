@@ -76,10 +76,7 @@ impl Analyzers {
         self.payload.feed(batch, &self.derived, &self.fleet, events);
         self.mlr.feed(batch, &self.fleet, events);
         if let Some(seg) = &mut self.segments {
-            seg.feed(batch, &self.derived, &self.fleet);
-            for e in &events[first_new..] {
-                seg.on_event(e);
-            }
+            seg.feed(batch, &self.derived, &self.fleet, &events[first_new..]);
         }
         &self.derived
     }
@@ -93,7 +90,7 @@ impl Analyzers {
         self.mlr.finish(&self.fleet, events);
         if let Some(seg) = &mut self.segments {
             for e in &events[first_new..] {
-                seg.on_event(e);
+                seg.on_event(e, e.closed_ms.unwrap_or(e.end_ms));
             }
             seg.finish();
         }

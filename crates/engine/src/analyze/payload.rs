@@ -79,7 +79,7 @@ impl PayloadAnalyzer {
                 None => false,
             };
             if ends {
-                self.close(s.truck, fleet, events);
+                self.close(s.truck, fleet, events, Some(s.time_ms));
             }
             if s.load() == LoadState::Loaded {
                 let c = self.trucks[t].cycle.get_or_insert(Cycle {
@@ -102,11 +102,17 @@ impl PayloadAnalyzer {
 
     pub fn finish(&mut self, fleet: &Fleet, events: &mut Vec<Event>) {
         for t in 0..self.trucks.len() {
-            self.close(t as u32, fleet, events);
+            self.close(t as u32, fleet, events, None);
         }
     }
 
-    fn close(&mut self, truck: u32, fleet: &Fleet, events: &mut Vec<Event>) {
+    fn close(
+        &mut self,
+        truck: u32,
+        fleet: &Fleet,
+        events: &mut Vec<Event>,
+        closed_ms: Option<i64>,
+    ) {
         let st = &mut self.trucks[truck as usize];
         let Some(c) = st.cycle.take() else { return };
         if c.samples < self.policy.min_cycle_samples {
@@ -124,6 +130,7 @@ impl PayloadAnalyzer {
             truck,
             start_ms: c.start_ms,
             end_ms: c.last_ms,
+            closed_ms,
             samples: c.samples,
             peak,
             peak_ms: c.start_ms,

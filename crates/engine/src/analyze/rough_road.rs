@@ -137,7 +137,13 @@ impl RoughRoadAnalyzer {
                 }
                 if let Some(x) = st.detector.update(&self.limits, s, peak, peak_strut) {
                     st.stats.events += 1;
-                    events.push(event(self.threshold, self.critical_factor, s.truck, &x));
+                    events.push(event(
+                        self.threshold,
+                        self.critical_factor,
+                        s.truck,
+                        &x,
+                        Some(s.time_ms),
+                    ));
                 }
             }
             // Update the baseline with this sample: alpha = 1 - exp(-dt / tau).
@@ -165,6 +171,7 @@ impl RoughRoadAnalyzer {
                     self.critical_factor,
                     truck as u32,
                     &x,
+                    None,
                 ));
             }
         }
@@ -178,13 +185,20 @@ impl RoughRoadAnalyzer {
     }
 }
 
-fn event(threshold: f64, critical_factor: f64, truck: u32, x: &Excursion) -> Event {
+fn event(
+    threshold: f64,
+    critical_factor: f64,
+    truck: u32,
+    x: &Excursion,
+    closed_ms: Option<i64>,
+) -> Event {
     Event {
         kind: EventKind::RoughRoad,
         severity: Severity::grade(x.peak as f64, threshold, critical_factor),
         truck,
         start_ms: x.start_ms,
         end_ms: x.last_ms,
+        closed_ms,
         samples: x.samples,
         peak: x.peak as f64,
         peak_ms: x.peak_ms,

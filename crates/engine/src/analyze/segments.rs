@@ -320,6 +320,50 @@ pub struct SegmentAnalyzer {
     fe_jobs: BTreeMap<String, std::thread::JoinHandle<Result<FeSurrogate, FeError>>>,
     fe_done: BTreeMap<String, FeSurrogate>,
     config: Config,
+    /// [segment] -> what the grading priority is made of, over all windows: kept up to date with every
+    /// sample and event, so that the priority can be judged where it changes.
+    totals: Vec<Totals>,
+    /// [segment] -> whether its priority was at or above `segments.work_order_priority`.
+    above: Vec<bool>,
+    open_priority: f64,
+    g_ref: f64,
+    /// Segments that reached the opening priority, in sample order, until the engine takes them.
+    crossings: Vec<Crossing>,
+}
+
+/// The grading priority's ingredients for one segment (the report's priority, kept as it changes).
+#[derive(Debug, Clone, Copy, Default)]
+struct Totals {
+    ratio_sum: f64,
+    ratio_n: u64,
+    passes: u64,
+    rough_events: u64,
+}
+
+impl Totals {
+    fn g(&self, g_ref: f64) -> Option<f64> {
+        (self.ratio_n > 0).then(|| g_ref * self.ratio_sum / self.ratio_n as f64)
+    }
+
+    /// As [`SegmentAnalyzer::report`] computes `grading_priority`.
+    fn priority(&self, g_ref: f64, grading_g: f64) -> f64 {
+        self.g(g_ref).map_or(0.0, |g| g / grading_g)
+            + self.rough_events as f64 / self.passes.max(1) as f64
+    }
+}
+
+/// A segment whose grading priority reached `segments.work_order_priority`: where a work order opens at
+/// once, without waiting for a report. Found at the sample (or the closing sample of the rough-road
+/// event) that made it so, which replay's batches and the daemon's batches see alike.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Crossing {
+    pub segment: usize,
+    pub route: String,
+    pub index: usize,
+    /// Sample time, ms.
+    pub at_ms: i64,
+    pub priority: f64,
+    pub g_n0_m3: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -418,7 +462,36 @@ impl SegmentAnalyzer {
             fe_jobs: BTreeMap::new(),
             fe_done: BTreeMap::new(),
             config: config.clone(),
+            totals: vec![Totals::default(); n],
+            above: vec![false; n],
+            open_priority: s.work_order_priority,
+            g_ref: response::reference_g(),
+            crossings: Vec::new(),
         }
+    }
+
+    /// Note a change of `seg`'s priority at `at_ms`; an upward crossing of the opening priority is kept.
+    fn judge(&mut self, seg: usize, at_ms: i64) {
+        let t = self.totals[seg];
+        let priority = t.priority(self.g_ref, self.grading_g);
+        let above = priority >= self.open_priority;
+        if above && !self.above[seg] {
+            let def = &self.map.defs[seg];
+            self.crossings.push(Crossing {
+                segment: seg,
+                route: def.route.clone(),
+                index: def.index,
+                at_ms,
+                priority,
+                g_n0_m3: t.g(self.g_ref),
+            });
+        }
+        self.above[seg] = above;
+    }
+
+    /// The crossings found since the last call.
+    pub fn take_crossings(&mut self) -> Vec<Crossing> {
+        std::mem::take(&mut self.crossings)
     }
 
     fn unit_strains(&mut self, section: &str, model: usize) -> Option<UnitStrains> {
@@ -582,85 +655,127 @@ impl SegmentAnalyzer {
         known.then(|| self.map.at_chainage(route, ch))
     }
 
-    pub fn feed(&mut self, batch: &[StrutSample], derived: &[Derived], fleet: &Fleet) {
+    /// One batch, and the events the batch closed: each event is counted right after the sample that
+    /// closed it, so that the priority is judged at the same points whatever the batch boundaries.
+    pub fn feed(
+        &mut self,
+        batch: &[StrutSample],
+        derived: &[Derived],
+        fleet: &Fleet,
+        events: &[Event],
+    ) {
+        let mut closing: Vec<(u32, i64, usize)> = events
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| e.closed_ms.map(|at| (e.truck, at, i)))
+            .collect();
+        closing.sort_unstable();
+        let mut counted = vec![false; events.len()];
         for (s, d) in batch.iter().zip(derived) {
-            let seg = if s.position_kind == PositionKind::Grid as u8 {
-                self.map.locate(s.pos_a, s.pos_b)
-            } else {
-                self.by_chainage(s)
-            };
-            let Some(seg) = seg else {
-                continue;
-            };
-            let t = s.truck as usize;
-            let new_pass =
-                !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
-            self.last[t] = Some((seg, s.time_ms));
-            let model = fleet.truck_model[t];
-            if new_pass {
-                if let Some(p) = self.open[t].take() {
-                    self.commit(p);
-                }
-                self.open[t] = Some(OpenPass {
-                    segment: seg,
-                    window: s.time_ms.div_euclid(self.window_ms),
-                    model,
-                    front_tire_kn: 0.0,
-                    rear_tire_kn: 0.0,
-                });
+            self.sample(s, d, fleet);
+            let first = closing.partition_point(|c| (c.0, c.1) < (s.truck, s.time_ms));
+            for &(_, _, i) in closing[first..]
+                .iter()
+                .take_while(|c| (c.0, c.1) == (s.truck, s.time_ms))
+            {
+                self.on_event(&events[i], s.time_ms);
+                counted[i] = true;
             }
-            if let (Some(p), Some(l)) = (self.open[t].as_mut(), self.loading[model]) {
-                // A front strut carries one tire, a rear strut the dual set of two.
-                let f = &d.force_kn;
-                p.front_tire_kn = p
-                    .front_tire_kn
-                    .max(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
-                p.rear_tire_kn = p
-                    .rear_tire_kn
-                    .max(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
-            }
-            let kmh = s.speed_mps as f64 * 3.6;
-            let ratio = if d.dynamic_kpa[0].is_nan() || kmh < 5.0 {
-                None
-            } else {
-                let rated = fleet.model_of(s.truck).rated_payload_t;
-                let p = s.payload_t as f64 / rated;
-                let loaded = s.load() == haulmon_core::sample::LoadState::Loaded;
-                self.calibration(fleet, model).map(|c| {
-                    let reference = c.reference.at(kmh, loaded, p);
-                    let measured: f64 = d.dynamic_kpa.iter().map(|v| (*v as f64).powi(2)).sum();
-                    measured / reference.max(1e-9)
-                })
-            };
-            let w = window_mut(&mut self.windows[seg], s.time_ms.div_euclid(self.window_ms));
-            w.samples += 1;
-            w.speed_sum += kmh;
-            w.span = Some(w.span.map_or((s.time_ms, s.time_ms), |(a, b)| {
-                (a.min(s.time_ms), b.max(s.time_ms))
-            }));
-            if new_pass {
-                w.passes += 1;
-                w.trucks.insert(s.truck);
-                if s.load() == haulmon_core::sample::LoadState::Loaded {
-                    w.tonnage_t += s.payload_t as f64;
-                }
-            }
-            if s.load() == haulmon_core::sample::LoadState::Loaded {
-                let m = d.dfc.iter().fold(0f32, |a, b| a.max(*b)) as f64;
-                w.dfc_loaded_sum += m;
-                w.dfc_loaded_n += 1;
-                w.dfc_loaded_max = w.dfc_loaded_max.max(m);
-            }
-            if let Some(r) = ratio {
-                w.ratio_sum += r;
-                w.ratio_sq_sum += r * r;
-                w.ratio_n += 1;
+        }
+        // Closed by the end of input, or (never, but safely) by a sample not in this batch.
+        for (e, done) in events.iter().zip(counted) {
+            if !done {
+                self.on_event(e, e.closed_ms.unwrap_or(e.end_ms));
             }
         }
     }
 
-    /// Count an event against the segment where it happened.
-    pub fn on_event(&mut self, e: &Event) {
+    fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) {
+        let seg = if s.position_kind == PositionKind::Grid as u8 {
+            self.map.locate(s.pos_a, s.pos_b)
+        } else {
+            self.by_chainage(s)
+        };
+        let Some(seg) = seg else {
+            return;
+        };
+        let t = s.truck as usize;
+        let new_pass =
+            !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
+        self.last[t] = Some((seg, s.time_ms));
+        let model = fleet.truck_model[t];
+        if new_pass {
+            if let Some(p) = self.open[t].take() {
+                self.commit(p);
+            }
+            self.open[t] = Some(OpenPass {
+                segment: seg,
+                window: s.time_ms.div_euclid(self.window_ms),
+                model,
+                front_tire_kn: 0.0,
+                rear_tire_kn: 0.0,
+            });
+        }
+        if let (Some(p), Some(l)) = (self.open[t].as_mut(), self.loading[model]) {
+            // A front strut carries one tire, a rear strut the dual set of two.
+            let f = &d.force_kn;
+            p.front_tire_kn = p
+                .front_tire_kn
+                .max(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
+            p.rear_tire_kn = p
+                .rear_tire_kn
+                .max(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
+        }
+        let kmh = s.speed_mps as f64 * 3.6;
+        let ratio = if d.dynamic_kpa[0].is_nan() || kmh < 5.0 {
+            None
+        } else {
+            let rated = fleet.model_of(s.truck).rated_payload_t;
+            let p = s.payload_t as f64 / rated;
+            let loaded = s.load() == haulmon_core::sample::LoadState::Loaded;
+            self.calibration(fleet, model).map(|c| {
+                let reference = c.reference.at(kmh, loaded, p);
+                let measured: f64 = d.dynamic_kpa.iter().map(|v| (*v as f64).powi(2)).sum();
+                measured / reference.max(1e-9)
+            })
+        };
+        let w = window_mut(&mut self.windows[seg], s.time_ms.div_euclid(self.window_ms));
+        w.samples += 1;
+        w.speed_sum += kmh;
+        w.span = Some(w.span.map_or((s.time_ms, s.time_ms), |(a, b)| {
+            (a.min(s.time_ms), b.max(s.time_ms))
+        }));
+        if new_pass {
+            w.passes += 1;
+            w.trucks.insert(s.truck);
+            if s.load() == haulmon_core::sample::LoadState::Loaded {
+                w.tonnage_t += s.payload_t as f64;
+            }
+        }
+        if s.load() == haulmon_core::sample::LoadState::Loaded {
+            let m = d.dfc.iter().fold(0f32, |a, b| a.max(*b)) as f64;
+            w.dfc_loaded_sum += m;
+            w.dfc_loaded_n += 1;
+            w.dfc_loaded_max = w.dfc_loaded_max.max(m);
+        }
+        if let Some(r) = ratio {
+            w.ratio_sum += r;
+            w.ratio_sq_sum += r * r;
+            w.ratio_n += 1;
+        }
+        let t = &mut self.totals[seg];
+        t.passes += new_pass as u64;
+        if let Some(r) = ratio {
+            t.ratio_sum += r;
+            t.ratio_n += 1;
+        }
+        if new_pass || ratio.is_some() {
+            self.judge(seg, s.time_ms);
+        }
+    }
+
+    /// Count an event against the segment where it happened; `at_ms` is when it became known.
+    pub fn on_event(&mut self, e: &Event, at_ms: i64) {
         let haulmon_core::sample::Position::Grid { x_m, y_m, .. } = e.position else {
             return;
         };
@@ -669,7 +784,11 @@ impl SegmentAnalyzer {
         };
         let w = window_mut(&mut self.windows[seg], e.peak_ms.div_euclid(self.window_ms));
         match e.kind {
-            EventKind::RoughRoad => w.rough_events += 1,
+            EventKind::RoughRoad => {
+                w.rough_events += 1;
+                self.totals[seg].rough_events += 1;
+                self.judge(seg, at_ms);
+            }
             EventKind::Rack | EventKind::Pitch | EventKind::Roll => w.torsion_events += 1,
             _ => {}
         }

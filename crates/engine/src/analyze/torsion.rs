@@ -72,6 +72,7 @@ impl TorsionAnalyzer {
                         metric,
                         s.truck,
                         &x,
+                        Some(s.time_ms),
                     ));
                 }
             }
@@ -90,6 +91,7 @@ impl TorsionAnalyzer {
                         metric,
                         truck as u32,
                         &x,
+                        None,
                     ));
                 }
             }
@@ -108,6 +110,7 @@ fn event(
     metric: TorsionMetric,
     truck: u32,
     x: &Excursion,
+    closed_ms: Option<i64>,
 ) -> Event {
     {
         let kind = match metric {
@@ -121,6 +124,7 @@ fn event(
             truck,
             start_ms: x.start_ms,
             end_ms: x.last_ms,
+            closed_ms,
             samples: x.samples,
             peak: x.peak as f64,
             peak_ms: x.peak_ms,
