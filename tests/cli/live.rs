@@ -680,3 +680,49 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
         first_seen.len()
     );
 }
+
+/// The dashboard in headless Chromium against the daemon itself: the sample published into `haulmon
+/// run`, whose feed then shows its segments (reports every 0.6 s here), the orders its engine opened and
+/// the stream, and takes the crew's click into the daemon's own database.
+#[test]
+fn the_dashboard_runs_against_the_daemon() {
+    if !crate::serve::browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(
+        dir.path(),
+        "dash",
+        "report_interval_minutes = 0.01\n[segments]\nwork_order_priority = 0.2\n",
+    );
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let addr = feed_addr(&out);
+    ok(&publish(&config, "max").output().unwrap());
+    daemon.wait_for("accepted_samples", SAMPLE_ROWS);
+    // A report after the last sample: the segments of the whole sample.
+    let written = std::fs::metadata(out.join("segments.json")).and_then(|m| m.modified());
+    let start = Instant::now();
+    while std::fs::metadata(out.join("segments.json"))
+        .and_then(|m| m.modified())
+        .ok()
+        == written.as_ref().ok().copied()
+    {
+        assert!(start.elapsed() < Duration::from_secs(30), "no report");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let mut s = std::net::TcpStream::connect(&addr).unwrap();
+    write!(s, "GET /api/segments HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let body = text.split_once("\r\n\r\n").unwrap().1;
+    let n = serde_json::from_str::<serde_json::Value>(body)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .len();
+    assert!(n > 50, "{n} segments");
+    crate::serve::drive_dashboard(&addr, &out.join("orders.sqlite"), n as i64);
+    let _ = daemon.stop();
+}

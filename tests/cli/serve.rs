@@ -321,20 +321,40 @@ fn wait_for(what: &str, mut f: impl FnMut() -> bool) {
     }
 }
 
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+
+/// Whether the browser tests can run here; where HAULMON_REQUIRE_BROWSER is set (CI), they must.
+pub(crate) fn browser_available() -> bool {
+    if Path::new(CHROMIUM).exists() && Path::new(CHROMEDRIVER).exists() {
+        return true;
+    }
+    assert!(
+        std::env::var_os("HAULMON_REQUIRE_BROWSER").is_none(),
+        "HAULMON_REQUIRE_BROWSER is set but {CHROMIUM} or {CHROMEDRIVER} is missing (apt-get install chromium chromium-driver)"
+    );
+    eprintln!("skipping the browser test: install chromium and chromium-driver to run it");
+    false
+}
+
 #[test]
 fn dashboard_in_headless_chromium() {
-    let (chromium, driver) = ("/usr/bin/chromium", "/usr/bin/chromedriver");
-    if !(Path::new(chromium).exists() && Path::new(driver).exists()) {
-        assert!(
-            std::env::var_os("HAULMON_REQUIRE_BROWSER").is_none(),
-            "HAULMON_REQUIRE_BROWSER is set but {chromium} or {driver} is missing (apt-get install chromium chromium-driver)"
-        );
-        eprintln!("skipping the browser test: install chromium and chromium-driver to run it");
+    if !browser_available() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
     let (out, db) = prepared(dir.path());
     let (_server, addr) = serve(&out, &db, &[]);
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    drive_dashboard(&addr, &db, segments.as_array().unwrap().len() as i64);
+}
+
+/// The dashboard at `addr` in headless Chromium over WebDriver: every one of `n_segments` segments drawn
+/// in a class colour, every work order listed, the stream connected; *acknowledge* clicked updates the
+/// row and `db`; a change made from the CLI reaches the open page.
+pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64) {
+    let (chromium, driver) = (CHROMIUM, CHROMEDRIVER);
     let port = free_port();
     let _driver = Killed(
         Command::new(driver)
@@ -371,10 +391,7 @@ fn dashboard_in_headless_chromium() {
         json!({"url": format!("http://{addr}/")}),
     );
 
-    let segments: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
-    let n_segments = segments.as_array().unwrap().len() as i64;
-    let (_, orders) = http(&addr, "GET", "/api/orders", &[], None);
+    let (_, orders) = http(addr, "GET", "/api/orders", &[], None);
     let n_orders = serde_json::from_str::<Value>(&orders)
         .unwrap()
         .as_array()

@@ -906,7 +906,9 @@ mod tests {
     fn a_file_of_the_first_schema_gains_the_actor_column() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("orders.sqlite");
-        MIGRATIONS[0].run(&Connection::open(&path).unwrap()).unwrap();
+        MIGRATIONS[0]
+            .run(&Connection::open(&path).unwrap())
+            .unwrap();
         one_open_order(&path);
         let store = Store::open(&path).unwrap();
         store.acknowledge(1, DAY, Some("Ann")).unwrap();

@@ -634,7 +634,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             .replace_recording(Some(new_recording(&out, config, &fleet)?));
     }
     let mut recording_started = Instant::now();
-    let report_every = Duration::from_secs(config.live.report_interval_minutes * 60);
+    let report_every = Duration::from_secs_f64(config.live.report_interval_minutes * 60.0);
     let mut reported = Instant::now();
     let rotate = Duration::from_secs(config.live.recording_rotate_minutes * 60);
 

@@ -226,7 +226,7 @@ pub struct Live {
     pub recording_chunk_kib: u64,
     /// The daemon rewrites summary.json and the segment reports (and updates `--orders`) this often;
     /// 0 = only at shutdown.
-    pub report_interval_minutes: u64,
+    pub report_interval_minutes: f64,
 }
 
 /// The grader feed: the HTTP API, Server-Sent Events and dashboard that `haulmon run` serves itself and
@@ -482,6 +482,15 @@ impl Config {
         }
         if l.recording_chunk_kib == 0 {
             return Err(bad("live.recording_chunk_kib", "must be at least 1".into()));
+        }
+        // Minutes, fractions allowed (a test or a small site may want seconds); a week at most.
+        if !(l.report_interval_minutes.is_finite()
+            && (0.0..=10_080.0).contains(&l.report_interval_minutes))
+        {
+            return Err(bad(
+                "live.report_interval_minutes",
+                "must be 0 (at shutdown only) to 10080 minutes".into(),
+            ));
         }
         if l.housekeeping_interval_ms == 0 {
             return Err(bad(
