@@ -454,7 +454,7 @@ pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64) {
             "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"
         )) == json!("acknowledged")
     });
-    let (_, now) = http(&addr, "GET", "/api/orders", &[], None);
+    let (_, now) = http(addr, "GET", "/api/orders", &[], None);
     let now: Value = serde_json::from_str(&now).unwrap();
     let o = now
         .as_array()
