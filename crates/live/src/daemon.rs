@@ -18,7 +18,6 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering::Relaxed;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -212,11 +211,9 @@ impl State {
         if meta.seq > exp.seq && live {
             let batches = meta.seq - exp.seq;
             let samples = meta.samples_before.saturating_sub(exp.samples_before);
-            self.metrics.dropped_batches.fetch_add(batches, Relaxed);
-            self.metrics.dropped_samples.fetch_add(samples, Relaxed);
-            if let Ok(mut p) = self.metrics.publishers.lock() {
-                p.entry(publisher).or_default().dropped_samples += samples;
-            }
+            self.metrics.dropped_batches.inc_by(batches);
+            self.metrics.dropped_samples.inc_by(samples);
+            self.metrics.publisher_dropped(publisher, samples);
             tracing::warn!(
                 publisher = format!("{publisher:032x}"),
                 batches,
@@ -308,13 +305,12 @@ impl State {
     ) {
         let m = &self.metrics;
         let new = self.engine.new_alerts();
-        m.alerts_written.fetch_add(new.len() as u64, Relaxed);
+        m.alerts_written.inc_by(new.len() as u64);
         // No alerts service yet: the rebuild from the journal at start, whose new alerts a crash held back.
         if alerts_out.is_none() {
-            m.alerts_recovered.fetch_add(new.len() as u64, Relaxed);
+            m.alerts_recovered.inc_by(new.len() as u64);
         }
-        m.alerts_deduplicated
-            .store(self.engine.deduplicated(), Relaxed);
+        super::metrics::raise_to(&m.alerts_deduplicated, self.engine.deduplicated());
         let Some(p) = alerts_out else { return };
         for rec in new {
             if let Some(feed) = &self.feed {
@@ -373,8 +369,8 @@ impl State {
         let received_ns = super::unix_ns();
         let t0 = Instant::now();
         let m = &self.metrics;
-        m.received_batches.fetch_add(1, Relaxed);
-        m.received_samples.fetch_add(samples.len() as u64, Relaxed);
+        m.received_batches.inc_by(1);
+        m.received_samples.inc_by(samples.len() as u64);
         m.transport
             .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
         let meta = BlockMeta {
@@ -386,9 +382,8 @@ impl State {
         if let Some(gap) = self.track_sequence(publisher, &meta, samples.len(), true) {
             alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
         }
-        if let Ok(mut p) = self.metrics.publishers.lock() {
-            p.entry(publisher).or_default().samples += samples.len() as u64;
-        }
+        self.metrics
+            .publisher_samples(publisher, samples.len() as u64);
 
         let mut accepted = std::mem::take(&mut self.accepted);
         accepted.clear();
@@ -400,7 +395,7 @@ impl State {
             match verdict {
                 Ok(()) => accepted.push(*s),
                 Err(reason) => {
-                    self.metrics.rejected_samples.fetch_add(1, Relaxed);
+                    self.metrics.rejected_samples.inc_by(1);
                     let row = RejectedRow {
                         file: format!("iceoryx2:{}/{publisher:032x}", self.service).into(),
                         line: header.samples_before + i as u64 + 1,
@@ -416,7 +411,7 @@ impl State {
         }
         // Journal even an empty batch: its sequence number is part of the record.
         journal.append(publisher, header, samples.len(), &accepted)?;
-        self.metrics.journal_samples.store(journal.samples, Relaxed);
+        super::metrics::raise_to(&self.metrics.journal_samples, journal.samples);
         if let Some(n) = self.failpoint {
             if journal.samples >= n {
                 tracing::error!("HAULMON_FAILPOINT reached: aborting after the journal write");
@@ -424,9 +419,7 @@ impl State {
             }
         }
         let result = self.analyse(&accepted, Some(header.sent_unix_ns), Some(alerts_out));
-        self.metrics
-            .accepted_samples
-            .fetch_add(accepted.len() as u64, Relaxed);
+        self.metrics.accepted_samples.inc_by(accepted.len() as u64);
         self.accepted = accepted;
         self.metrics
             .processing
@@ -552,7 +545,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let metrics = Arc::new(LiveMetrics::default());
     metrics
         .started_unix_s
-        .store(super::unix_ns() / 1_000_000_000, Relaxed);
+        .set((super::unix_ns() / 1_000_000_000) as i64);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
     let site = haulmon_engine::pipeline::segment_site(config)
         .map_err(|e| LiveError::State(e.to_string()))?;
@@ -591,7 +584,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
     st.engine
         .restore_rejected(rejected_total, rejected_by_reason);
-    metrics.rejected_samples.store(rejected_total, Relaxed);
+    super::metrics::raise_to(&metrics.rejected_samples, rejected_total);
     // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
     let warm = Instant::now();
     st.engine.prepare();
@@ -615,16 +608,14 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     if let Some(e) = rebuild_error {
         return Err(e);
     }
-    metrics
-        .journal_replayed_samples
-        .store(recovered.samples, Relaxed);
-    metrics.journal_samples.store(recovered.samples, Relaxed);
+    super::metrics::raise_to(&metrics.journal_replayed_samples, recovered.samples);
+    super::metrics::raise_to(&metrics.journal_samples, recovered.samples);
     if recovered.samples > 0 {
         tracing::info!(
             samples = recovered.samples,
             blocks = recovered.blocks,
             seconds = rebuild_start.elapsed().as_secs_f64(),
-            recovered_alerts = metrics.alerts_recovered.load(Relaxed),
+            recovered_alerts = metrics.alerts_recovered.get(),
             "state rebuilt from the journal"
         );
     }
@@ -641,7 +632,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let node = super::node(config, "haulmon-run")?;
     metrics
         .dead_nodes_cleaned
-        .fetch_add(super::clean_dead_nodes(&node), Relaxed);
+        .inc_by(super::clean_dead_nodes(&node));
     let service = super::samples_service(&node, config, &names)?;
     let subscriber = service
         .subscriber_builder()
@@ -760,7 +751,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             if id.has_event_from(&tick) {
                 metrics
                     .dead_nodes_cleaned
-                    .fetch_add(super::clean_dead_nodes(&node), Relaxed);
+                    .inc_by(super::clean_dead_nodes(&node));
                 journal.sync()?;
                 st.engine.sync_alerts()?;
                 if !report_every.is_zero() && reported.elapsed() >= report_every {
@@ -820,15 +811,15 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let report = RunReport {
         out_dir: out.display().to_string(),
         service: names.samples.clone(),
-        journal_replayed_samples: m.journal_replayed_samples.load(Relaxed),
-        received_samples: m.received_samples.load(Relaxed),
-        accepted_samples: m.accepted_samples.load(Relaxed),
-        rejected_samples: m.rejected_samples.load(Relaxed),
-        dropped_samples: m.dropped_samples.load(Relaxed),
-        alerts_written: m.alerts_written.load(Relaxed),
-        alerts_recovered: m.alerts_recovered.load(Relaxed),
-        alerts_deduplicated: m.alerts_deduplicated.load(Relaxed),
-        dead_nodes_cleaned: m.dead_nodes_cleaned.load(Relaxed),
+        journal_replayed_samples: m.journal_replayed_samples.get(),
+        received_samples: m.received_samples.get(),
+        accepted_samples: m.accepted_samples.get(),
+        rejected_samples: m.rejected_samples.get(),
+        dropped_samples: m.dropped_samples.get(),
+        alerts_written: m.alerts_written.get(),
+        alerts_recovered: m.alerts_recovered.get(),
+        alerts_deduplicated: m.alerts_deduplicated.get(),
+        dead_nodes_cleaned: m.dead_nodes_cleaned.get(),
     };
     let p = out.join("run.json");
     std::fs::write(

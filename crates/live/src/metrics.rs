@@ -1,127 +1,97 @@
-//! The daemon's counters and latency histograms, served as Prometheus text (docs/LIVE.md lists them).
+//! The daemon's counters and latency histograms (docs/LIVE.md lists them), kept in prometheus-client's
+//! types and served in the OpenMetrics text format, which Prometheus scrapes.
 //!
-//! Counters are atomics the ingest thread bumps; the HTTP thread only reads them, so serving metrics never
-//! slows ingest down.
+//! The metrics are atomics the ingest thread bumps; the HTTP task only encodes them, so serving metrics
+//! never slows ingest down.
 
-use std::collections::BTreeMap;
-use std::fmt::Write as _;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
-/// One per-publisher series of /metrics: name, help text and the value it reads.
-type PublisherSeries = (&'static str, &'static str, fn(&PublisherStats) -> u64);
+use prometheus_client::encoding::text::encode;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
+use prometheus_client::registry::Registry;
 
-/// Latency histogram with buckets 1 µs × 1.25^k (k = 0..=80, up to about 57 s): fine enough to read p50
-/// and p99 off within 25 %.
-pub struct Histogram {
-    counts: Vec<AtomicU64>,
-    sum_ns: AtomicU64,
-    total: AtomicU64,
-}
+/// A latency histogram in seconds, with buckets 1 µs × 1.25^k (k = 0..81, up to about 57 s): fine enough
+/// to read p50 and p99 off within 25 %.
+#[derive(Clone)]
+pub struct Latency(Histogram);
 
-const RATIO: f64 = 1.25;
-const BUCKETS: usize = 81;
-
-fn bound_ns(k: usize) -> f64 {
-    1_000.0 * RATIO.powi(k as i32)
-}
-
-impl Default for Histogram {
+impl Default for Latency {
     fn default() -> Self {
-        Histogram {
-            counts: (0..=BUCKETS).map(|_| AtomicU64::new(0)).collect(),
-            sum_ns: AtomicU64::new(0),
-            total: AtomicU64::new(0),
-        }
+        Latency(Histogram::new(exponential_buckets(1e-6, 1.25, 81)))
     }
 }
 
-impl Histogram {
+impl Latency {
     pub fn observe_ns(&self, ns: u64) {
-        let k = if ns <= 1_000 {
-            0
-        } else {
-            (((ns as f64 / 1_000.0).ln() / RATIO.ln()).ceil() as usize).min(BUCKETS)
-        };
-        self.counts[k].fetch_add(1, Relaxed);
-        self.sum_ns.fetch_add(ns, Relaxed);
-        self.total.fetch_add(1, Relaxed);
-    }
-
-    pub fn count(&self) -> u64 {
-        self.total.load(Relaxed)
-    }
-
-    /// The upper bound (s) of the bucket holding quantile `q`; None when empty.
-    pub fn quantile_s(&self, q: f64) -> Option<f64> {
-        let total = self.count();
-        if total == 0 {
-            return None;
-        }
-        let want = (q * total as f64).ceil().max(1.0) as u64;
-        let mut seen = 0;
-        for (k, c) in self.counts.iter().enumerate() {
-            seen += c.load(Relaxed);
-            if seen >= want {
-                return Some(bound_ns(k) / 1e9);
-            }
-        }
-        Some(f64::INFINITY)
-    }
-
-    fn render(&self, out: &mut String, name: &str, help: &str) {
-        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} histogram");
-        let mut cum = 0;
-        for k in 0..BUCKETS {
-            cum += self.counts[k].load(Relaxed);
-            let _ = writeln!(out, "{name}_bucket{{le=\"{:e}\"}} {cum}", bound_ns(k) / 1e9);
-        }
-        cum += self.counts[BUCKETS].load(Relaxed);
-        let _ = writeln!(out, "{name}_bucket{{le=\"+Inf\"}} {cum}");
-        let _ = writeln!(out, "{name}_sum {}", self.sum_ns.load(Relaxed) as f64 / 1e9);
-        let _ = writeln!(out, "{name}_count {}", self.count());
+        self.0.observe(ns as f64 / 1e9);
     }
 }
 
-/// What the daemon knows about one publisher (by its iceoryx2 publisher id).
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct PublisherStats {
-    pub samples: u64,
-    /// Samples that never arrived (sequence gaps: a full buffer the publisher gave up on, or batches sent
-    /// while the daemon was down).
-    pub dropped_samples: u64,
+/// The `publisher` label: the iceoryx2 publisher id in hex.
+type PublisherLabel = [(&'static str, String); 1];
+
+fn publisher(id: u128) -> PublisherLabel {
+    [("publisher", format!("{id:032x}"))]
 }
 
 #[derive(Default)]
 pub struct LiveMetrics {
-    pub received_samples: AtomicU64,
-    pub accepted_samples: AtomicU64,
-    pub rejected_samples: AtomicU64,
-    pub dropped_samples: AtomicU64,
-    pub dropped_batches: AtomicU64,
-    pub received_batches: AtomicU64,
-    pub alerts_written: AtomicU64,
+    pub received_samples: Counter,
+    pub accepted_samples: Counter,
+    pub rejected_samples: Counter,
+    pub dropped_samples: Counter,
+    pub dropped_batches: Counter,
+    pub received_batches: Counter,
+    pub alerts_written: Counter,
     /// Alerts derived again from the journal after a restart and found already written.
-    pub alerts_deduplicated: AtomicU64,
+    pub alerts_deduplicated: Counter,
     /// Alerts a crash had kept from being written, written after the restart from the journal.
-    pub alerts_recovered: AtomicU64,
-    pub dead_nodes_cleaned: AtomicU64,
-    pub journal_samples: AtomicU64,
-    pub journal_replayed_samples: AtomicU64,
-    pub started_unix_s: AtomicU64,
+    pub alerts_recovered: Counter,
+    pub dead_nodes_cleaned: Counter,
+    pub journal_samples: Counter,
+    pub journal_replayed_samples: Counter,
+    pub started_unix_s: Gauge,
     /// Publisher send → batch received by the daemon.
-    pub transport: Histogram,
-    /// Batch received → validated, journaled and analysed, alerts written.
-    pub processing: Histogram,
+    pub transport: Latency,
+    /// Batch received → validated, journaled and analysed, alerts written and handed to the feed.
+    pub processing: Latency,
     /// Publisher send of the batch that completed an event → the alert published.
-    pub publish_to_alert: Histogram,
-    pub publishers: Mutex<BTreeMap<u128, PublisherStats>>,
+    pub publish_to_alert: Latency,
+    /// Samples received per publisher.
+    pub publisher_samples: Family<PublisherLabel, Counter>,
+    /// Samples lost per publisher (sequence gaps: a full buffer the publisher gave up on, or batches sent
+    /// while the daemon was down).
+    pub publisher_dropped: Family<PublisherLabel, Counter>,
+}
+
+/// Raise a counter to `total` (a count kept elsewhere, such as the journal's); it never goes down.
+pub fn raise_to(c: &Counter, total: u64) {
+    let now = c.get();
+    if total > now {
+        c.inc_by(total - now);
+    }
 }
 
 impl LiveMetrics {
-    pub fn render(&self) -> String {
-        let mut out = String::with_capacity(16 << 10);
-        let counters: [(&str, &str, &AtomicU64); 12] = [
+    pub fn publisher_samples(&self, id: u128, n: u64) {
+        self.publisher_samples
+            .get_or_create(&publisher(id))
+            .inc_by(n);
+    }
+
+    pub fn publisher_dropped(&self, id: u128, n: u64) {
+        self.publisher_dropped
+            .get_or_create(&publisher(id))
+            .inc_by(n);
+    }
+
+    /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
+    fn registry(&self) -> Registry {
+        let mut r = Registry::with_prefix("haulmon");
+        let counters: [(&str, &str, &Counter); 12] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -183,56 +153,50 @@ impl LiveMetrics {
                 &self.journal_replayed_samples,
             ),
         ];
-        for (name, help, v) in counters {
-            let _ = writeln!(
-                out,
-                "# HELP haulmon_{name}_total {help}\n# TYPE haulmon_{name}_total counter\nhaulmon_{name}_total {}",
-                v.load(Relaxed)
-            );
+        for (name, help, c) in counters {
+            r.register(name, help, c.clone());
         }
-        let _ = writeln!(
-            out,
-            "# HELP haulmon_start_time_seconds Daemon start, Unix time.\n# TYPE haulmon_start_time_seconds gauge\nhaulmon_start_time_seconds {}",
-            self.started_unix_s.load(Relaxed)
+        r.register(
+            "start_time_seconds",
+            "Daemon start, Unix time.",
+            self.started_unix_s.clone(),
         );
-        if let Ok(pubs) = self.publishers.lock() {
-            let series: [PublisherSeries; 2] = [
-                ("samples", "Samples received per publisher.", |p| p.samples),
-                (
-                    "dropped_samples",
-                    "Samples lost per publisher (buffer overflow or daemon down).",
-                    |p| p.dropped_samples,
-                ),
-            ];
-            for (name, help, value) in series {
-                let _ = writeln!(
-                    out,
-                    "# HELP haulmon_publisher_{name}_total {help}\n# TYPE haulmon_publisher_{name}_total counter"
-                );
-                for (id, p) in pubs.iter() {
-                    let _ = writeln!(
-                        out,
-                        "haulmon_publisher_{name}_total{{publisher=\"{id:032x}\"}} {}",
-                        value(p)
-                    );
-                }
-            }
+        r.register(
+            "publisher_samples",
+            "Samples received per publisher.",
+            self.publisher_samples.clone(),
+        );
+        r.register(
+            "publisher_dropped_samples",
+            "Samples lost per publisher (buffer overflow or daemon down).",
+            self.publisher_dropped.clone(),
+        );
+        for (name, help, h) in [
+            (
+                "transport_latency_seconds",
+                "Publisher send to daemon receive, per batch.",
+                &self.transport,
+            ),
+            (
+                "processing_latency_seconds",
+                "Receive to analysed and written, per batch.",
+                &self.processing,
+            ),
+            (
+                "publish_to_alert_latency_seconds",
+                "Publisher send of the completing batch to alert published.",
+                &self.publish_to_alert,
+            ),
+        ] {
+            r.register(name, help, h.0.clone());
         }
-        self.transport.render(
-            &mut out,
-            "haulmon_transport_latency_seconds",
-            "Publisher send to daemon receive, per batch.",
-        );
-        self.processing.render(
-            &mut out,
-            "haulmon_processing_latency_seconds",
-            "Receive to analysed and written, per batch.",
-        );
-        self.publish_to_alert.render(
-            &mut out,
-            "haulmon_publish_to_alert_latency_seconds",
-            "Publisher send of the completing batch to alert published.",
-        );
+        r
+    }
+
+    /// The OpenMetrics text of every metric.
+    pub fn render(&self) -> String {
+        let mut out = String::with_capacity(16 << 10);
+        encode(&mut out, &self.registry()).expect("writing to a String cannot fail");
         out
     }
 }
@@ -257,7 +221,10 @@ pub fn serve(
                 let metrics = metrics.clone();
                 async move {
                     (
-                        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+                        [(
+                            header::CONTENT_TYPE,
+                            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+                        )],
                         metrics.render(),
                     )
                         .into_response()
@@ -273,24 +240,59 @@ pub fn serve(
 mod tests {
     use super::*;
 
+    /// The upper bound (s) of the bucket holding quantile `q` of histogram `name` in OpenMetrics text.
+    fn quantile_s(text: &str, name: &str, q: f64) -> f64 {
+        let buckets: Vec<(f64, u64)> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix(&format!("{name}_bucket{{le=\"")))
+            .map(|rest| {
+                let (le, count) = rest.split_once("\"} ").unwrap();
+                let le = if le == "+Inf" {
+                    f64::INFINITY
+                } else {
+                    le.parse().unwrap()
+                };
+                (le, count.trim().parse().unwrap())
+            })
+            .collect();
+        let total = buckets.last().unwrap().1;
+        let want = (q * total as f64).ceil().max(1.0) as u64;
+        buckets.iter().find(|(_, c)| *c >= want).unwrap().0
+    }
+
     #[test]
     fn quantiles_come_from_the_right_bucket() {
-        let h = Histogram::default();
+        let m = LiveMetrics::default();
         for _ in 0..98 {
-            h.observe_ns(50_000); // 50 µs
+            m.processing.observe_ns(50_000); // 50 µs
         }
-        h.observe_ns(10_000_000); // 10 ms
-        h.observe_ns(10_000_000);
-        let p50 = h.quantile_s(0.5).unwrap();
+        m.processing.observe_ns(10_000_000); // 10 ms
+        m.processing.observe_ns(10_000_000);
+        let text = m.render();
+        let name = "haulmon_processing_latency_seconds";
+        let p50 = quantile_s(&text, name, 0.5);
         assert!((50e-6..50e-6 * 1.25).contains(&p50), "{p50}");
-        let p99 = h.quantile_s(0.99).unwrap();
+        let p99 = quantile_s(&text, name, 0.99);
         assert!((10e-3..10e-3 * 1.25).contains(&p99), "{p99}");
-        let text = {
-            let mut s = String::new();
-            h.render(&mut s, "x", "y");
-            s
-        };
-        assert!(text.contains("x_count 100"), "{text}");
-        assert!(text.contains("x_bucket{le=\"+Inf\"} 100"));
+        assert!(text.contains(&format!("{name}_count 100")), "{text}");
+        assert!(text.contains(&format!("{name}_bucket{{le=\"+Inf\"}} 100")));
+    }
+
+    #[test]
+    fn counters_and_publishers_keep_their_names() {
+        let m = LiveMetrics::default();
+        m.accepted_samples.inc_by(7);
+        raise_to(&m.journal_samples, 9);
+        raise_to(&m.journal_samples, 4);
+        m.publisher_samples(0xab, 3);
+        let text = m.render();
+        for line in [
+            "haulmon_accepted_samples_total 7",
+            "haulmon_journal_samples_total 9",
+            "haulmon_publisher_samples_total{publisher=\"000000000000000000000000000000ab\"} 3",
+            "# EOF",
+        ] {
+            assert!(text.lines().any(|l| l == line), "{line} not in\n{text}");
+        }
     }
 }
