@@ -364,3 +364,30 @@ fn json_log_format_writes_one_object_per_line() {
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("HAULMON_LOG_FORMAT"), "{err}");
 }
+
+/// One row stamped in the year 9999 (a broken clock) is rejected as `time_jump` and the truck's later
+/// rows are accepted. At 8111aae it became the truck's time and every later row was `time_backwards`.
+#[test]
+fn one_far_future_row_is_rejected_and_does_not_poison_its_truck() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv"),
+    )
+    .unwrap();
+    let mut lines: Vec<String> = src.lines().take(400).map(str::to_string).collect();
+    let mut fields: Vec<String> = lines[100].split(',').map(str::to_string).collect();
+    fields[1] = "9999-12-31 23:59:59.000".into();
+    lines[100] = fields.join(",");
+    let log = dir.path().join("HT101_broken_clock.csv");
+    std::fs::write(&log, lines.join("\n") + "\n").unwrap();
+    let (out, o) = replay(&[log.display().to_string()], &[]);
+    assert_ok(&o);
+    let rows = &summary(out.path())["rows"];
+    assert_eq!(
+        (rows["accepted"].as_u64(), rows["rejected"].as_u64()),
+        (Some(398), Some(1)),
+        "{rows}"
+    );
+    let rejected = std::fs::read_to_string(out.path().join("out/rejected.csv")).unwrap();
+    assert!(rejected.contains(",101,time_jump,"), "{rejected}");
+}

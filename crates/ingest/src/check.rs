@@ -15,6 +15,7 @@ pub struct SampleLimits {
     pub max_speed_mps: f64,
     pub max_payload_factor: f64,
     pub max_strut_kpa: f64,
+    pub max_forward_jump_ms: i64,
 }
 
 impl SampleLimits {
@@ -23,6 +24,7 @@ impl SampleLimits {
             max_speed_mps: config.validation.max_speed_kmh / 3.6,
             max_payload_factor: config.validation.max_payload_factor,
             max_strut_kpa: config.validation.max_strut_kpa,
+            max_forward_jump_ms: (config.validation.max_forward_jump_s * 1000.0) as i64,
         }
     }
 
@@ -184,19 +186,31 @@ fn not_finite(column: &'static str, value: f64) -> RejectReason {
     }
 }
 
-/// Per-truck time order and exact-duplicate detection.
+/// Samples in a row, each within the jump limit of the one before, that make a jump real (a clock reset
+/// or a long stop): the last of them is accepted and becomes the truck's time; the ones before it are
+/// rejected as `time_jump`.
+pub const JUMP_CONFIRMATIONS: u32 = 3;
+
+/// Per-truck time order, forward jumps and exact-duplicate detection.
 pub struct TruckOrder {
     last_ms: Vec<i64>,
     /// Accepted samples at `last_ms`, to recognise an exact repeat (exports sometimes repeat rows, and
     /// several samples may share one timestamp second).
     same_time: Vec<Vec<StrutSample>>,
+    max_jump_ms: i64,
+    /// Per truck: the latest of a run of samples beyond the jump limit that agree with each other, and
+    /// how many there were.
+    ahead: Vec<Option<(i64, u32)>>,
 }
 
 impl TruckOrder {
-    pub fn new(n: usize) -> TruckOrder {
+    /// For `n` trucks; a sample more than `max_forward_jump_ms` ahead of its truck's last is a jump.
+    pub fn new(n: usize, max_forward_jump_ms: i64) -> TruckOrder {
         TruckOrder {
             last_ms: vec![i64::MIN; n],
             same_time: vec![Vec::new(); n],
+            max_jump_ms: max_forward_jump_ms,
+            ahead: vec![None; n],
         }
     }
 
@@ -208,11 +222,49 @@ impl TruckOrder {
                 previous: format_utc_ms(last),
             });
         }
-        if s.time_ms == last {
-            if self.same_time[t].iter().any(|prev| bitwise_eq(prev, s)) {
-                return Err(RejectReason::Duplicate);
+        // i128: `time_ms` may be anything an export or a sender puts there, i64::MAX included.
+        let gap = s.time_ms as i128 - last as i128;
+        if last != i64::MIN && gap > self.max_jump_ms as i128 {
+            let run = match self.ahead[t] {
+                Some((prev, n))
+                    if s.time_ms >= prev
+                        && s.time_ms as i128 - prev as i128 <= self.max_jump_ms as i128 =>
+                {
+                    n + 1
+                }
+                _ => 1,
+            };
+            if run < JUMP_CONFIRMATIONS {
+                self.ahead[t] = Some((s.time_ms, run));
+                return Err(RejectReason::TimeJump {
+                    previous: format_utc_ms(last),
+                    ahead_s: gap as f64 / 1000.0,
+                    limit_s: self.max_jump_ms as f64 / 1000.0,
+                });
             }
-        } else {
+        }
+        // In order (or a confirmed jump): any run of jumps before it was a glitch, or is now the time.
+        self.ahead[t] = None;
+        if s.time_ms == last && self.same_time[t].iter().any(|prev| bitwise_eq(prev, s)) {
+            return Err(RejectReason::Duplicate);
+        }
+        self.take(s);
+        Ok(())
+    }
+
+    /// An already accepted sample (the daemon's journal, at start) becomes its truck's latest, unchecked:
+    /// the journal holds what passed these checks, confirmed jumps included.
+    pub fn restore(&mut self, s: &StrutSample) {
+        let t = s.truck as usize;
+        if s.time_ms >= self.last_ms[t] {
+            self.ahead[t] = None;
+            self.take(s);
+        }
+    }
+
+    fn take(&mut self, s: &StrutSample) {
+        let t = s.truck as usize;
+        if s.time_ms != self.last_ms[t] {
             self.same_time[t].clear();
             self.last_ms[t] = s.time_ms;
         }
@@ -220,7 +272,6 @@ impl TruckOrder {
         if self.same_time[t].len() < 64 {
             self.same_time[t].push(*s);
         }
-        Ok(())
     }
 }
 
@@ -238,4 +289,100 @@ fn bitwise_eq(a: &StrutSample, b: &StrutSample) -> bool {
         && a.gear == b.gear
         && a.load_state == b.load_state
         && a.position_kind == b.position_kind
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(truck: u32, time_ms: i64) -> StrutSample {
+        StrutSample {
+            time_ms,
+            truck,
+            ..StrutSample::default()
+        }
+    }
+
+    const DAY: i64 = 86_400_000;
+
+    fn codes(order: &mut TruckOrder, times: &[i64]) -> Vec<&'static str> {
+        times
+            .iter()
+            .map(|&t| order.check(&at(0, t)).map_or_else(|r| r.code(), |()| "ok"))
+            .collect()
+    }
+
+    /// One sample at the end of time must not become the truck's time (8111aae took it, and rejected
+    /// every later sample of the truck as `time_backwards`).
+    #[test]
+    fn one_far_future_sample_does_not_poison_its_truck() {
+        let mut order = TruckOrder::new(2, 7 * DAY);
+        assert_eq!(
+            codes(
+                &mut order,
+                &[
+                    1_000,
+                    2_000,
+                    i64::MAX,
+                    3_000,
+                    4_000,
+                    i64::MAX,
+                    i64::MAX,
+                    5_000
+                ]
+            ),
+            [
+                "ok",
+                "ok",
+                "time_jump",
+                "ok",
+                "ok",
+                "time_jump",
+                "time_jump",
+                "ok"
+            ]
+        );
+        // Another truck is not affected; a first sample has nothing to jump from.
+        assert!(order.check(&at(1, i64::MAX - 1)).is_ok());
+    }
+
+    /// A real jump (the clock reset forward, or a long stop) is taken once three samples in a row agree;
+    /// the two before are rejected and kept.
+    #[test]
+    fn a_jump_that_three_samples_agree_on_is_taken() {
+        let mut order = TruckOrder::new(1, 7 * DAY);
+        let far = 30 * DAY;
+        assert_eq!(
+            codes(
+                &mut order,
+                &[0, 1_000, far, far + 1_000, far + 2_000, far + 3_000, 2_000]
+            ),
+            [
+                "ok",
+                "ok",
+                "time_jump",
+                "time_jump",
+                "ok",
+                "ok",
+                "time_backwards"
+            ]
+        );
+        // Within the limit is no jump at all.
+        let mut order = TruckOrder::new(1, 7 * DAY);
+        assert_eq!(
+            codes(&mut order, &[0, 6 * DAY, 13 * DAY]),
+            ["ok", "ok", "ok"]
+        );
+    }
+
+    #[test]
+    fn restored_samples_set_the_time_unchecked() {
+        let mut order = TruckOrder::new(1, 7 * DAY);
+        order.restore(&at(0, 0));
+        order.restore(&at(0, 30 * DAY)); // a jump confirmed before the restart
+        assert_eq!(
+            codes(&mut order, &[30 * DAY + 1, 1]),
+            ["ok", "time_backwards"]
+        );
+    }
 }

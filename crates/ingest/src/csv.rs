@@ -50,6 +50,10 @@ pub struct RowSchema {
 }
 
 impl RowSchema {
+    pub fn limits(&self) -> &SampleLimits {
+        &self.limits
+    }
+
     pub fn new(config: &Config, fleet: Arc<Fleet>) -> RowSchema {
         let lower = |v: &Vec<String>| {
             v.iter()

@@ -92,6 +92,7 @@ impl LogMerge {
         // Latest first; equal times keep the command-line order.
         pending.sort_by_key(|p| Reverse((p.first_ms, p.order)));
         let n_trucks = schema.fleet.len();
+        let schema_jump_ms = schema.limits().max_forward_jump_ms;
         Ok(LogMerge {
             schema,
             pending,
@@ -101,7 +102,7 @@ impl LogMerge {
             one: Vec::with_capacity(1),
             heap: BinaryHeap::new(),
             queue: VecDeque::new(),
-            order: TruckOrder::new(n_trucks),
+            order: TruckOrder::new(n_trucks, schema_jump_ms),
             bytes_done: 0,
             total_bytes,
             unusable_files: Vec::new(),

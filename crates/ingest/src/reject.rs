@@ -42,6 +42,13 @@ pub enum RejectReason {
     },
     /// Identical to an accepted row of the same truck and time.
     Duplicate,
+    /// Further ahead of the truck's previous accepted sample than `validation.max_forward_jump_s`: a
+    /// broken clock (or a hostile sender) that must not become the truck's new time.
+    TimeJump {
+        previous: String,
+        ahead_s: f64,
+        limit_s: f64,
+    },
 }
 
 impl RejectReason {
@@ -61,6 +68,7 @@ impl RejectReason {
             RejectReason::SiteMismatch { .. } => "site_mismatch",
             RejectReason::TimeBackwards { .. } => "time_backwards",
             RejectReason::Duplicate => "duplicate_row",
+            RejectReason::TimeJump { .. } => "time_jump",
         }
     }
 }
@@ -110,6 +118,15 @@ impl fmt::Display for RejectReason {
                 "time goes backwards for this truck (previous accepted sample at {previous})"
             ),
             RejectReason::Duplicate => write!(f, "duplicate of an accepted row"),
+            RejectReason::TimeJump {
+                previous,
+                ahead_s,
+                limit_s,
+            } => write!(
+                f,
+                "time jumps {ahead_s:.0} s ahead of this truck's previous accepted sample at {previous} \
+                 (validation.max_forward_jump_s = {limit_s:.0})"
+            ),
         }
     }
 }

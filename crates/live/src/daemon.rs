@@ -82,6 +82,39 @@ struct Expect {
     samples_before: u64,
 }
 
+/// A sequence gap larger than this many batches is not a loss but a broken or hostile header (at 100
+/// batches a second it would be 1.4 years of batches).
+const MAX_GAP_BATCHES: u64 = 1 << 32;
+
+/// Why a batch is refused whole, by its header alone, before anything of it is taken; None when it may
+/// go on. `exp` is what its publisher should send next. A refused batch changes no counter but the
+/// refusals', and no expectation: the publisher's real next batch is still judged against the truth.
+fn header_problem(
+    exp: Expect,
+    h: &BatchHeader,
+    samples: usize,
+    max_batch: usize,
+) -> Option<&'static str> {
+    if samples > max_batch {
+        return Some("more samples than live.max_batch_samples");
+    }
+    if h.seq < exp.seq {
+        return Some("sequence number repeats or goes back");
+    }
+    let batches = h.seq - exp.seq;
+    if batches > MAX_GAP_BATCHES || h.seq == u64::MAX {
+        return Some("sequence number jumps impossibly far");
+    }
+    let Some(missing) = h.samples_before.checked_sub(exp.samples_before) else {
+        return Some("sample count goes back");
+    };
+    // The batches that never arrived can have held at most max_batch samples each.
+    if missing > batches.saturating_mul(max_batch as u64) {
+        return Some("sample count jumps beyond what the missing batches could hold");
+    }
+    None
+}
+
 /// Everything the per-batch work touches.
 struct State {
     config: Config,
@@ -208,7 +241,9 @@ impl State {
     ) -> Option<serde_json::Value> {
         let mut found = None;
         let exp = self.expect.entry(publisher).or_default();
-        if meta.seq > exp.seq && live {
+        // A gap of batches without samples (empty batches, which are not journaled) loses nothing.
+        let lost = meta.samples_before > exp.samples_before;
+        if meta.seq > exp.seq && live && lost {
             let batches = meta.seq - exp.seq;
             let samples = meta.samples_before.saturating_sub(exp.samples_before);
             self.metrics.dropped_batches.inc_by(batches);
@@ -350,7 +385,8 @@ impl State {
         Ok(reports.summary_text)
     }
 
-    /// One batch from a publisher: check, journal, analyse.
+    /// One batch from a publisher: check, journal, analyse. Returns whether the batch was taken (a
+    /// refused one gets no receipt).
     fn on_batch(
         &mut self,
         publisher: u128,
@@ -358,7 +394,7 @@ impl State {
         samples: &[StrutSample],
         journal: &mut Journal,
         alerts_out: &AlertPublisher,
-    ) -> Result<(), LiveError> {
+    ) -> Result<bool, LiveError> {
         let _span = tracing::debug_span!(
             "batch",
             publisher = %format_args!("{publisher:032x}"),
@@ -373,6 +409,20 @@ impl State {
         m.received_samples.inc_by(samples.len() as u64);
         m.transport
             .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
+        let exp = self.expect.get(&publisher).copied().unwrap_or_default();
+        let max_batch = self.config.live.max_batch_samples;
+        if let Some(problem) = header_problem(exp, header, samples.len(), max_batch) {
+            m.rejected_batches.inc();
+            tracing::warn!(
+                publisher = %format_args!("{publisher:032x}"),
+                seq = header.seq,
+                samples_before = header.samples_before,
+                samples = samples.len(),
+                expected_seq = exp.seq,
+                "batch refused: {problem}"
+            );
+            return Ok(false);
+        }
         let meta = BlockMeta {
             publisher,
             received: samples.len() as u32,
@@ -409,7 +459,13 @@ impl State {
         if accepted.len() < samples.len() {
             self.engine.flush_rejected()?;
         }
-        // Journal even an empty batch: its sequence number is part of the record.
+        // An empty batch holds nothing to keep: its place in the sequence is kept in memory only (after a
+        // restart, the gap it leaves has no samples and is no loss).
+        if samples.is_empty() {
+            self.accepted = accepted;
+            return Ok(true);
+        }
+        // Journal a batch even when all of it was rejected: its sequence number is part of the record.
         journal.append(publisher, header, samples.len(), &accepted)?;
         super::metrics::raise_to(&self.metrics.journal_samples, journal.samples);
         if let Some(n) = self.failpoint {
@@ -424,7 +480,7 @@ impl State {
         self.metrics
             .processing
             .observe_ns(t0.elapsed().as_nanos() as u64);
-        result
+        result.map(|()| true)
     }
 }
 
@@ -568,7 +624,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let mut st = State {
         config: config.clone(),
         limits: SampleLimits::from_config(config),
-        order: TruckOrder::new(fleet.len()),
+        order: TruckOrder::new(
+            fleet.len(),
+            (config.validation.max_forward_jump_s * 1000.0) as i64,
+        ),
         engine,
         ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
         expect: HashMap::new(),
@@ -599,7 +658,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
             for s in samples {
                 // The journal holds only accepted samples; this restores the order check's state.
-                let _ = st.order.check(s);
+                st.order.restore(s);
             }
             if let Err(e) = st.analyse(samples, None, None) {
                 rebuild_error = Some(e);
@@ -736,8 +795,9 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             let publisher = sample.header().publisher_id().value();
             let header = *sample.user_header();
             let n = sample.payload().len() as u64;
-            st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)?;
-            alerts_out.receipt(publisher, header.samples_before + n);
+            if st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)? {
+                alerts_out.receipt(publisher, header.samples_before + n);
+            }
         }
         Ok(())
     };
@@ -832,4 +892,53 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     .map_err(io(&p))?;
     drop(lock);
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(seq: u64, samples_before: u64) -> BatchHeader {
+        BatchHeader {
+            seq,
+            samples_before,
+            sent_unix_ns: 0,
+        }
+    }
+
+    /// 8111aae took these, and its counters went wrong (a drop of 18446744073709551614 samples, a
+    /// counter going backwards, duplicate gap ids) or its memory grew (a 1,000,000-sample batch).
+    #[test]
+    fn hostile_headers_are_refused_and_honest_gaps_are_not() {
+        let exp = Expect {
+            seq: 10,
+            samples_before: 2_560,
+        };
+        let problem = |h: BatchHeader, n: usize| header_problem(exp, &h, n, 4096);
+        // The next batch, and an honest gap of 3 batches (up to 3 × 4096 samples never arrived).
+        assert_eq!(problem(header(10, 2_560), 256), None);
+        assert_eq!(problem(header(13, 2_560 + 768), 256), None);
+        assert_eq!(problem(header(13, 2_560 + 3 * 4096), 0), None);
+        for (h, n, why) in [
+            (header(9, 2_304), 256, "repeats or goes back"),
+            (header(3, 768), 256, "repeats or goes back"),
+            (header(u64::MAX, 2_816), 256, "jumps impossibly far"),
+            (header(u64::MAX - 1, 2_816), 256, "jumps impossibly far"),
+            (header(11, 100), 256, "sample count goes back"),
+            (
+                header(10, u64::MAX - 5),
+                256,
+                "beyond what the missing batches",
+            ),
+            (
+                header(11, 2_560 + 4097),
+                256,
+                "beyond what the missing batches",
+            ),
+            (header(10, 2_560), 1_000_000, "max_batch_samples"),
+        ] {
+            let got = problem(h, n);
+            assert!(got.is_some_and(|g| g.contains(why)), "{h:?}: {got:?}");
+        }
+    }
 }

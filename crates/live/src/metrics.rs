@@ -45,6 +45,8 @@ pub struct LiveMetrics {
     pub dropped_samples: Counter,
     pub dropped_batches: Counter,
     pub received_batches: Counter,
+    /// Batches refused whole (their header: see `daemon::header_problem`).
+    pub rejected_batches: Counter,
     pub alerts_written: Counter,
     /// Alerts derived again from the journal after a restart and found already written.
     pub alerts_deduplicated: Counter,
@@ -91,7 +93,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 12] = [
+        let counters: [(&str, &str, &Counter); 13] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -106,6 +108,12 @@ impl LiveMetrics {
                 "accepted_samples",
                 "Samples accepted and journaled.",
                 &self.accepted_samples,
+            ),
+            (
+                "rejected_batches",
+                "Batches refused whole: a sequence number that repeats, goes back or jumps \
+                 impossibly, or more samples than live.max_batch_samples.",
+                &self.rejected_batches,
             ),
             (
                 "rejected_samples",

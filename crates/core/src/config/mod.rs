@@ -93,6 +93,9 @@ pub struct Validation {
     pub max_speed_kmh: f64,
     pub max_payload_factor: f64,
     pub max_strut_kpa: f64,
+    /// A sample further ahead of its truck's previous one than this is rejected (`time_jump`) until
+    /// three in a row agree with each other; seconds.
+    pub max_forward_jump_s: f64,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -409,6 +412,10 @@ impl Config {
                 self.validation.max_payload_factor,
             ),
             ("validation.max_strut_kpa", self.validation.max_strut_kpa),
+            (
+                "validation.max_forward_jump_s",
+                self.validation.max_forward_jump_s,
+            ),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
