@@ -211,6 +211,48 @@ fn update_orders(
     Ok(())
 }
 
+/// Append to `path` (journal_faults.jsonl) the faults not recorded there yet: damage stays in the file,
+/// and every start finds it again.
+fn record_journal_faults(
+    path: &Path,
+    journal: &Path,
+    faults: &[super::journal::Fault],
+) -> Result<(), LiveError> {
+    if faults.is_empty() {
+        return Ok(());
+    }
+    let known: HashSet<String> = std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| v["id"].as_str().map(str::to_string))
+        .collect();
+    let mut lines = String::new();
+    for f in faults {
+        let id = match f {
+            super::journal::Fault::BadBlock { offset, .. } => format!("bad_block@{offset}"),
+            super::journal::Fault::Unreadable { moved_to, .. } => format!("unreadable@{moved_to}"),
+        };
+        if known.contains(&id) {
+            continue;
+        }
+        let mut v = serde_json::to_value(f).expect("fault serialises");
+        v["id"] = id.into();
+        v["journal"] = journal.display().to_string().into();
+        v["detected"] =
+            haulmon_core::time::format_utc_ms(jiff::Timestamp::now().as_millisecond()).into();
+        lines.push_str(&format!("{v}\n"));
+    }
+    use std::io::Write as _;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io(path))?;
+    f.write_all(lines.as_bytes()).map_err(io(path))?;
+    f.sync_all().map_err(io(path))
+}
+
 /// Rejected rows already in rejected.csv, in all and by reason code.
 fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
     let mut by = BTreeMap::new();
@@ -669,6 +711,12 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     }
     super::metrics::raise_to(&metrics.journal_replayed_samples, recovered.samples);
     super::metrics::raise_to(&metrics.journal_samples, recovered.samples);
+    metrics.journal_faults.inc_by(recovered.faults.len() as u64);
+    record_journal_faults(
+        &out.join("journal_faults.jsonl"),
+        &journal_path,
+        &recovered.faults,
+    )?;
     if recovered.samples > 0 {
         tracing::info!(
             samples = recovered.samples,

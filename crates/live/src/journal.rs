@@ -13,8 +13,14 @@
 //!   block, samples the batch had as received, rejected ones included (u32), publisher id (u128), [`BatchHeader::seq`] (u64), [`BatchHeader::samples_before`]
 //!   (u64), then n × 72-byte [`StrutSample`] records.
 //!
-//! A block cut short or failing its CRC ends the journal: it can only be the tail of a write that a crash
-//! interrupted, so it is truncated away (those samples were never acknowledged as accepted).
+//! A bad block (cut short, a wrong magic, an impossible count, a failed CRC) with no good block after it
+//! can only be the tail of a write that a crash interrupted: it is truncated away (those samples were never
+//! acknowledged as accepted). A bad block with good blocks after it is damage in the middle: the reader
+//! reports it ([`Fault`]) and resynchronises on the next block that checks out, so one bad byte costs one
+//! block, not the rest of the file. A block's sample count is checked against what the file still holds
+//! and [`MAX_BLOCK_SAMPLES`] before anything is allocated. A read error is an error, never the end of the
+//! file. A file that is not a journal at all is moved aside (`journal.bin.unreadable-<ms>`), not
+//! overwritten.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufReader, Read, Seek, SeekFrom, Write};
@@ -29,6 +35,19 @@ const FILE_HEADER: usize = 32;
 const BLOCK_MAGIC: u32 = 0x4A4D_4842;
 const BLOCK_HEADER: usize = 48;
 const RECORD: usize = std::mem::size_of::<StrutSample>();
+/// The largest block a reader believes: far above any batch the daemon takes (`live.max_batch_samples` is
+/// validated against it), far below what a corrupt count could ask for.
+pub const MAX_BLOCK_SAMPLES: usize = 1 << 20;
+
+/// Damage found while opening the journal (each is logged, counted and recorded in journal_faults.jsonl).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Fault {
+    /// Bytes between two good blocks that are no block: skipped.
+    BadBlock { offset: u64, bytes: u64 },
+    /// The file was not a journal (or not one of this version): moved aside, and a new one started.
+    Unreadable { moved_to: String, bytes: u64 },
+}
 
 /// Where a journaled batch came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -41,12 +60,13 @@ pub struct BlockMeta {
 }
 
 /// What opening found.
-#[derive(Debug, Default, Clone, Copy)]
+#[derive(Debug, Default, Clone)]
 pub struct Recovered {
     pub blocks: u64,
     pub samples: u64,
     /// Bytes of an interrupted last write that were cut off.
     pub truncated_bytes: u64,
+    pub faults: Vec<Fault>,
 }
 
 pub struct Journal {
@@ -84,51 +104,189 @@ fn err(path: &Path, what: &str, e: std::io::Error) -> super::LiveError {
     super::LiveError::Io(format!("journal {}: {what}: {e}", path.display()))
 }
 
+/// What is at an offset of the journal.
+enum Block {
+    /// A block that checks out; the next one starts at `next`.
+    Good { meta: BlockMeta, next: u64 },
+    /// No block: cut short, a wrong magic, an impossible count or a failed CRC.
+    Bad,
+    /// The end of the file, exactly.
+    End,
+}
+
+/// Reads blocks at given offsets, seeking only when the offset is not where the last read ended.
+struct BlockReader<'a> {
+    r: BufReader<&'a mut File>,
+    at: u64,
+    len: u64,
+    /// The samples of the last good block.
+    samples: Vec<StrutSample>,
+    bytes: Vec<u8>,
+}
+
+impl BlockReader<'_> {
+    fn read_exact(&mut self, pos: u64, buf: &mut [u8]) -> std::io::Result<()> {
+        if self.at != pos {
+            self.r.seek(SeekFrom::Start(pos))?;
+        }
+        self.r.read_exact(buf)?;
+        self.at = pos + buf.len() as u64;
+        Ok(())
+    }
+
+    fn block(&mut self, pos: u64) -> std::io::Result<Block> {
+        if pos == self.len {
+            return Ok(Block::End);
+        }
+        if self.len - pos < BLOCK_HEADER as u64 {
+            return Ok(Block::Bad);
+        }
+        let mut bh = [0u8; BLOCK_HEADER];
+        self.read_exact(pos, &mut bh)?;
+        let word = |i: usize| u32::from_ne_bytes(bh[i..i + 4].try_into().expect("4"));
+        let long = |i: usize| u64::from_ne_bytes(bh[i..i + 8].try_into().expect("8"));
+        let n = word(4) as usize;
+        // Bounded before anything is allocated: by the file and by the largest believable block.
+        let body = (n * RECORD) as u64;
+        if word(0) != BLOCK_MAGIC
+            || n > MAX_BLOCK_SAMPLES
+            || body > self.len - pos - BLOCK_HEADER as u64
+        {
+            return Ok(Block::Bad);
+        }
+        let mut bytes = std::mem::take(&mut self.bytes);
+        bytes.resize(n * RECORD, 0);
+        let read = self.read_exact(pos + BLOCK_HEADER as u64, &mut bytes);
+        let mut hasher = crc32fast::Hasher::new();
+        hasher.update(&bh[12..]);
+        hasher.update(&bytes);
+        let good = hasher.finalize() == word(8);
+        if good {
+            self.samples.clear();
+            self.samples.extend(bytes.chunks_exact(RECORD).map(|c| {
+                // SAFETY: any 72 bytes are a valid StrutSample (numbers and u8 codes only).
+                unsafe { std::ptr::read_unaligned(c.as_ptr().cast::<StrutSample>()) }
+            }));
+        }
+        self.bytes = bytes;
+        read?;
+        if !good {
+            return Ok(Block::Bad);
+        }
+        Ok(Block::Good {
+            meta: BlockMeta {
+                received: word(12),
+                publisher: u128::from_ne_bytes(bh[16..32].try_into().expect("16")),
+                seq: long(32),
+                samples_before: long(40),
+            },
+            next: pos + BLOCK_HEADER as u64 + body,
+        })
+    }
+
+    /// The offset of the first good block after `from`, if any: candidates are where the block magic
+    /// appears.
+    fn next_good(&mut self, from: u64) -> std::io::Result<Option<u64>> {
+        let magic = BLOCK_MAGIC.to_ne_bytes();
+        let mut chunk = vec![0u8; 1 << 16];
+        let mut base = from;
+        while base + (BLOCK_HEADER as u64) <= self.len {
+            let want = ((self.len - base) as usize).min(chunk.len());
+            self.read_exact(base, &mut chunk[..want])?;
+            let candidates: Vec<u64> = chunk[..want]
+                .windows(4)
+                .enumerate()
+                .filter(|(_, w)| *w == magic)
+                .map(|(i, _)| base + i as u64)
+                .collect();
+            for c in candidates {
+                if matches!(self.block(c)?, Block::Good { .. }) {
+                    return Ok(Some(c));
+                }
+            }
+            // Overlap by 3 so that a magic split across two chunks is still seen.
+            base += (want as u64).saturating_sub(3).max(1);
+        }
+        Ok(None)
+    }
+}
+
+fn write_header(file: &mut File, path: &Path, fleet_hash: u64) -> Result<(), super::LiveError> {
+    let mut h = [0u8; FILE_HEADER];
+    h[..8].copy_from_slice(FILE_MAGIC);
+    h[8..12].copy_from_slice(&(RECORD as u32).to_ne_bytes());
+    h[16..24].copy_from_slice(&fleet_hash.to_ne_bytes());
+    file.write_all(&h)
+        .map_err(|e| err(path, "cannot write header", e))?;
+    file.sync_all().map_err(|e| err(path, "cannot sync", e))
+}
+
+fn open_rw(path: &Path) -> Result<File, super::LiveError> {
+    OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| err(path, "cannot open", e))
+}
+
 impl Journal {
-    /// Open (or create) the journal, handing every intact block to `each` in order, and truncate an
-    /// interrupted tail.
+    /// Open (or create) the journal, handing every good block to `each` in order, skipping (and
+    /// reporting) damage in the middle, and truncating an interrupted tail.
     pub fn open(
         path: &Path,
         fleet_hash: u64,
         mut each: impl FnMut(BlockMeta, &[StrutSample]),
     ) -> Result<(Journal, Recovered), super::LiveError> {
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(path)
-            .map_err(|e| err(path, "cannot open", e))?;
-        let len = file
+        let mut file = open_rw(path)?;
+        let mut len = file
             .metadata()
             .map_err(|e| err(path, "cannot stat", e))?
             .len();
         let mut rec = Recovered::default();
-        // Shorter than a header: a crash while the journal was being created; nothing was accepted yet.
+        let mut h = [0u8; FILE_HEADER];
+        let head = (len as usize).min(FILE_HEADER);
+        file.read_exact(&mut h[..head])
+            .map_err(|e| err(path, "cannot read the header", e))?;
+        // A header cut short where it matches ours: a crash while the journal was being created, before
+        // anything was accepted. Anything else that is not our header is not ours to overwrite.
+        let created_torn =
+            len < FILE_HEADER as u64 && h[..head.min(8)] == FILE_MAGIC[..head.min(8)];
+        let ours = len >= FILE_HEADER as u64
+            && &h[..8] == FILE_MAGIC
+            && u32::from_ne_bytes(h[8..12].try_into().expect("4 bytes")) as usize == RECORD;
+        if !created_torn && !ours {
+            let moved = path.with_extension(format!(
+                "bin.unreadable-{}",
+                jiff::Timestamp::now().as_millisecond()
+            ));
+            drop(file);
+            std::fs::rename(path, &moved).map_err(|e| err(path, "cannot move aside", e))?;
+            tracing::error!(
+                journal = %path.display(),
+                moved_to = %moved.display(),
+                bytes = len,
+                "the journal is not a haulmon journal of this version; moved aside, starting a new one"
+            );
+            rec.faults.push(Fault::Unreadable {
+                moved_to: moved.display().to_string(),
+                bytes: len,
+            });
+            file = open_rw(path)?;
+            len = 0;
+        }
         if len < FILE_HEADER as u64 {
+            if len > 0 {
+                tracing::warn!(journal = %path.display(), bytes = len, "the journal's header was cut short while it was created; starting it again");
+            }
             file.set_len(0)
                 .map_err(|e| err(path, "cannot truncate", e))?;
+            file.seek(SeekFrom::Start(0))
+                .map_err(|e| err(path, "cannot seek", e))?;
             rec.truncated_bytes = len;
-            let mut h = [0u8; FILE_HEADER];
-            h[..8].copy_from_slice(FILE_MAGIC);
-            h[8..12].copy_from_slice(&(RECORD as u32).to_ne_bytes());
-            h[16..24].copy_from_slice(&fleet_hash.to_ne_bytes());
-            file.write_all(&h)
-                .map_err(|e| err(path, "cannot write header", e))?;
-            file.sync_all().map_err(|e| err(path, "cannot sync", e))?;
+            write_header(&mut file, path, fleet_hash)?;
         } else {
-            let mut r = BufReader::with_capacity(1 << 20, &mut file);
-            let mut h = [0u8; FILE_HEADER];
-            r.read_exact(&mut h)
-                .map_err(|e| err(path, "no header", e))?;
-            if &h[..8] != FILE_MAGIC
-                || u32::from_ne_bytes(h[8..12].try_into().expect("4 bytes")) as usize != RECORD
-            {
-                return Err(super::LiveError::State(format!(
-                    "{} is not a haulmon journal of this version",
-                    path.display()
-                )));
-            }
             if u64::from_ne_bytes(h[16..24].try_into().expect("8 bytes")) != fleet_hash {
                 return Err(super::LiveError::State(format!(
                     "{} was written for another fleet table (the [fleet] or [truck_models] changed); \
@@ -136,56 +294,51 @@ impl Journal {
                     path.display()
                 )));
             }
-            let mut good_end = FILE_HEADER as u64;
-            let mut samples: Vec<StrutSample> = Vec::new();
-            let mut bytes = Vec::new();
+            let mut r = BlockReader {
+                r: BufReader::with_capacity(1 << 20, &mut file),
+                at: FILE_HEADER as u64,
+                len,
+                samples: Vec::new(),
+                bytes: Vec::new(),
+            };
+            let io = |e| err(path, "cannot read", e);
+            let mut pos = FILE_HEADER as u64;
             loop {
-                let mut bh = [0u8; BLOCK_HEADER];
-                if read_full(&mut r, &mut bh) != BLOCK_HEADER {
-                    break;
+                match r.block(pos).map_err(io)? {
+                    Block::End => break,
+                    Block::Good { meta, next } => {
+                        each(meta, &r.samples);
+                        rec.blocks += 1;
+                        rec.samples += r.samples.len() as u64;
+                        pos = next;
+                    }
+                    Block::Bad => match r.next_good(pos + 1).map_err(io)? {
+                        Some(good) => {
+                            tracing::error!(
+                                journal = %path.display(),
+                                offset = pos,
+                                bytes = good - pos,
+                                "damaged journal block skipped; reading on from the next good one"
+                            );
+                            rec.faults.push(Fault::BadBlock {
+                                offset: pos,
+                                bytes: good - pos,
+                            });
+                            pos = good;
+                        }
+                        None => break,
+                    },
                 }
-                let word = |i: usize| u32::from_ne_bytes(bh[i..i + 4].try_into().expect("4"));
-                let long = |i: usize| u64::from_ne_bytes(bh[i..i + 8].try_into().expect("8"));
-                if word(0) != BLOCK_MAGIC {
-                    break;
-                }
-                let n = word(4) as usize;
-                let crc = word(8);
-                bytes.resize(n * RECORD, 0);
-                if read_full(&mut r, &mut bytes) != bytes.len() {
-                    break;
-                }
-                let mut hasher = crc32fast::Hasher::new();
-                hasher.update(&bh[12..]);
-                hasher.update(&bytes);
-                if hasher.finalize() != crc {
-                    break;
-                }
-                samples.clear();
-                samples.extend(bytes.chunks_exact(RECORD).map(|c| {
-                    // SAFETY: any 72 bytes are a valid StrutSample (numbers and u8 codes only).
-                    unsafe { std::ptr::read_unaligned(c.as_ptr().cast::<StrutSample>()) }
-                }));
-                let meta = BlockMeta {
-                    received: word(12),
-                    publisher: u128::from_ne_bytes(bh[16..32].try_into().expect("16")),
-                    seq: long(32),
-                    samples_before: long(40),
-                };
-                each(meta, &samples);
-                rec.blocks += 1;
-                rec.samples += n as u64;
-                good_end += (BLOCK_HEADER + n * RECORD) as u64;
             }
             drop(r);
-            if good_end < len {
-                rec.truncated_bytes = len - good_end;
+            if pos < len {
+                rec.truncated_bytes = len - pos;
                 tracing::warn!(
                     journal = %path.display(),
                     bytes = rec.truncated_bytes,
                     "the journal ends in an interrupted write; cutting it off"
                 );
-                file.set_len(good_end)
+                file.set_len(pos)
                     .map_err(|e| err(path, "cannot truncate", e))?;
             }
         }
@@ -239,20 +392,6 @@ impl Journal {
             .sync_data()
             .map_err(|e| err(&self.path, "cannot sync", e))
     }
-}
-
-/// Read until `buf` is full or the file ends; returns the bytes read.
-fn read_full(r: &mut impl Read, buf: &mut [u8]) -> usize {
-    let mut got = 0;
-    while got < buf.len() {
-        match r.read(&mut buf[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(_) => break,
-        }
-    }
-    got
 }
 
 #[cfg(test)]
@@ -349,6 +488,111 @@ mod tests {
         drop(j);
         let (got, _) = read_back(&path, 3);
         assert_eq!(got.len(), 1);
+    }
+
+    /// Something done to a journal's bytes from an offset on.
+    type Damage = dyn Fn(&mut [u8]);
+
+    /// Three blocks of `per` samples each (publisher 5, seq 0..3) in a fresh journal; returns the byte
+    /// offset where each block starts.
+    fn three_blocks(path: &Path, per: usize) -> Vec<u64> {
+        let (mut j, _) = Journal::open(path, 9, |_, _| {}).unwrap();
+        let mut starts = Vec::new();
+        for seq in 0..3u64 {
+            starts.push(std::fs::metadata(path).unwrap().len());
+            let s: Vec<_> = (0..per)
+                .map(|i| sample((seq as usize * per + i) as i64, 0))
+                .collect();
+            let h = BatchHeader {
+                seq,
+                samples_before: seq * per as u64,
+                sent_unix_ns: 0,
+            };
+            j.append(5, &h, per, &s).unwrap();
+        }
+        starts
+    }
+
+    /// One flipped byte in the middle block, or a count of 0xFFFFFFF0 there, costs that block only: the
+    /// blocks after it come back, the damage is reported, nothing is truncated and nothing huge is
+    /// allocated. At 8111aae the first truncated everything after it and the second aborted every start
+    /// ("memory allocation of 309237644160 bytes failed").
+    #[test]
+    fn damage_in_the_middle_costs_one_block_and_is_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        // (what, offset in the block, the damage done there)
+        let flip = |b: &mut [u8]| b[0] ^= 0x5A;
+        let huge = |b: &mut [u8]| b[..4].copy_from_slice(&0xFFFF_FFF0u32.to_ne_bytes());
+        let cases: [(&str, usize, &Damage); 2] = [
+            ("flipped byte", 48 + 72 * 3, &flip),
+            ("huge count", 4, &huge),
+        ];
+        for (what, at, damage) in cases {
+            let path = dir.path().join(format!("{}.bin", what.replace(' ', "_")));
+            let starts = three_blocks(&path, 10);
+            let mut raw = std::fs::read(&path).unwrap();
+            let len = raw.len();
+            damage(&mut raw[starts[1] as usize + at..]);
+            std::fs::write(&path, &raw).unwrap();
+            let (got, rec) = read_back(&path, 9);
+            let seqs: Vec<u64> = got.iter().map(|(m, _)| m.seq).collect();
+            assert_eq!(seqs, [0, 2], "{what}");
+            assert_eq!(rec.truncated_bytes, 0, "{what}");
+            assert_eq!(
+                rec.faults,
+                [Fault::BadBlock {
+                    offset: starts[1],
+                    bytes: starts[2] - starts[1]
+                }],
+                "{what}"
+            );
+            assert_eq!(
+                std::fs::metadata(&path).unwrap().len() as usize,
+                len,
+                "{what}"
+            );
+        }
+    }
+
+    /// A huge count in the last block is an interrupted tail: cut, without allocating it.
+    #[test]
+    fn a_huge_count_at_the_end_is_cut_without_allocating_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.bin");
+        let starts = three_blocks(&path, 4);
+        let mut raw = std::fs::read(&path).unwrap();
+        let o = starts[2] as usize + 4;
+        raw[o..o + 4].copy_from_slice(&0xFFFF_FFF0u32.to_ne_bytes());
+        std::fs::write(&path, &raw).unwrap();
+        let (got, rec) = read_back(&path, 9);
+        assert_eq!((got.len(), rec.faults.len()), (2, 0));
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), starts[2]);
+    }
+
+    /// A file that is no journal (20 bytes of something else, or a whole file with another magic) is
+    /// moved aside, not overwritten, and reported; a new journal starts. At 8111aae the 20-byte file was
+    /// silently overwritten.
+    #[test]
+    fn a_file_that_is_no_journal_is_moved_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, content) in [("short", vec![7u8; 20]), ("foreign", vec![1u8; 4096])] {
+            let path = dir.path().join(format!("{name}.bin"));
+            std::fs::write(&path, &content).unwrap();
+            let (mut j, rec) = Journal::open(&path, 9, |_, _| panic!("no blocks")).unwrap();
+            let [Fault::Unreadable { moved_to, bytes }] = &rec.faults[..] else {
+                panic!("{name}: {:?}", rec.faults)
+            };
+            assert_eq!(*bytes, content.len() as u64);
+            assert_eq!(
+                std::fs::read(moved_to).unwrap(),
+                content,
+                "{name}: kept as it was"
+            );
+            j.append(1, &BatchHeader::default(), 1, &[sample(1, 0)])
+                .unwrap();
+            drop(j);
+            assert_eq!(read_back(&path, 9).0.len(), 1, "{name}: a new journal");
+        }
     }
 
     #[test]

@@ -55,6 +55,8 @@ pub struct LiveMetrics {
     pub dead_nodes_cleaned: Counter,
     pub journal_samples: Counter,
     pub journal_replayed_samples: Counter,
+    /// Damage found in the journal at start (journal_faults.jsonl).
+    pub journal_faults: Counter,
     pub started_unix_s: Gauge,
     /// Publisher send → batch received by the daemon.
     pub transport: Latency,
@@ -93,7 +95,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 13] = [
+        let counters: [(&str, &str, &Counter); 14] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -154,6 +156,11 @@ impl LiveMetrics {
                 "journal_samples",
                 "Samples in the journal.",
                 &self.journal_samples,
+            ),
+            (
+                "journal_faults",
+                "Damaged journal blocks skipped, or unreadable journals moved aside, at start.",
+                &self.journal_faults,
             ),
             (
                 "journal_replayed_samples",

@@ -487,6 +487,13 @@ impl Config {
                 return Err(bad(key, "must be at least 1".into()));
             }
         }
+        // The journal's reader believes no block larger than this (live::journal::MAX_BLOCK_SAMPLES).
+        if l.max_batch_samples > 1 << 20 {
+            return Err(bad(
+                "live.max_batch_samples",
+                "must be at most 1048576".into(),
+            ));
+        }
         if l.recording_chunk_kib == 0 {
             return Err(bad("live.recording_chunk_kib", "must be at least 1".into()));
         }
