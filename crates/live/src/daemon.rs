@@ -447,10 +447,7 @@ impl State {
         let received_ns = super::unix_ns();
         let t0 = Instant::now();
         let m = &self.metrics;
-        m.received_batches.inc_by(1);
-        m.received_samples.inc_by(samples.len() as u64);
-        m.transport
-            .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
+        // Refused before anything is counted as received: received = accepted + rejected samples.
         let exp = self.expect.get(&publisher).copied().unwrap_or_default();
         let max_batch = self.config.live.max_batch_samples;
         if let Some(problem) = header_problem(exp, header, samples.len(), max_batch) {
@@ -465,6 +462,10 @@ impl State {
             );
             return Ok(false);
         }
+        m.received_batches.inc_by(1);
+        m.received_samples.inc_by(samples.len() as u64);
+        m.transport
+            .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
         let meta = BlockMeta {
             publisher,
             received: samples.len() as u32,
