@@ -369,13 +369,28 @@ pub struct Reports {
 }
 
 /// Write through a temporary file and a rename, so a reader (the feed on the live daemon's folder) never
-/// sees half a report.
+/// sees half a report; durable: the file's contents reach the disk before the rename, and the rename (the
+/// folder's entry) after it, so a power cut leaves the old file or the new one, never an empty one.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write as _;
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
+    let mut f = std::fs::File::create(&tmp)?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&tmp, path)?;
+    sync_dir(path)
+}
+
+/// fsync the folder holding `path`, so that a rename or a new file in it survives a power cut.
+pub fn sync_dir(path: &Path) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::File::open(dir)?.sync_all()
 }
 
 #[cfg(test)]

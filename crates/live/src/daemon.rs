@@ -931,12 +931,13 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         dead_nodes_cleaned: m.dead_nodes_cleaned.get(),
     };
     let p = out.join("run.json");
-    std::fs::write(
+    haulmon_engine::engine::write_atomically(
         &p,
         format!(
             "{}\n",
             serde_json::to_string_pretty(&report).expect("report")
-        ),
+        )
+        .as_bytes(),
     )
     .map_err(io(&p))?;
     drop(lock);

@@ -263,6 +263,8 @@ impl Journal {
             ));
             drop(file);
             std::fs::rename(path, &moved).map_err(|e| err(path, "cannot move aside", e))?;
+            haulmon_engine::engine::sync_dir(path)
+                .map_err(|e| err(path, "cannot sync its folder", e))?;
             tracing::error!(
                 journal = %path.display(),
                 moved_to = %moved.display(),
@@ -286,6 +288,9 @@ impl Journal {
                 .map_err(|e| err(path, "cannot seek", e))?;
             rec.truncated_bytes = len;
             write_header(&mut file, path, fleet_hash)?;
+            // A new journal's folder entry, too.
+            haulmon_engine::engine::sync_dir(path)
+                .map_err(|e| err(path, "cannot sync its folder", e))?;
         } else {
             if u64::from_ne_bytes(h[16..24].try_into().expect("8 bytes")) != fleet_hash {
                 return Err(super::LiveError::State(format!(
