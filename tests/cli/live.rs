@@ -726,3 +726,64 @@ fn the_dashboard_runs_against_the_daemon() {
     crate::serve::drive_dashboard(&addr, &out.join("orders.sqlite"), n as i64);
     let _ = daemon.stop();
 }
+
+/// A broken or hostile publisher (tests/python/publish_strut_samples.py `hostile`): a repeated sequence
+/// number, one at u64::MAX and a sample count going back are refused whole, and a sample stamped at
+/// i64::MAX is rejected as `time_jump`, so the truck's next real sample is still taken. No drop is
+/// counted and no counter goes wrong; at 8111aae the i64::MAX sample became the truck's time and the
+/// headers made `dropped_samples_total` 18446744073709551614.
+#[test]
+fn a_hostile_publisher_cannot_corrupt_the_counters_or_poison_a_truck() {
+    if !crate::common::python_module(
+        "iceoryx2",
+        "HAULMON_REQUIRE_PY_ICEORYX2",
+        "pip install iceoryx2==0.10.0",
+    ) {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "hostile", "");
+    let prefix = format!("hmtest-hostile-{}", std::process::id());
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/publish_strut_samples.py");
+    let py = Command::new("python3")
+        .arg(&script)
+        .args([&prefix, "KUC", "0", "hostile"])
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&py.stdout).lines().next(),
+        Some("143")
+    );
+    daemon.wait_for("received_samples", 143);
+    daemon.wait_for("rejected_batches", 3);
+    assert_eq!(daemon.counter("dropped_samples"), 0);
+    assert_eq!(daemon.counter("dropped_batches"), 0);
+    let run = daemon.stop();
+    assert_eq!(
+        (
+            run["accepted_samples"].as_u64(),
+            run["rejected_samples"].as_u64()
+        ),
+        (Some(141), Some(2))
+    );
+    let rejected = lines(&out.join("rejected.csv"));
+    assert!(
+        rejected.iter().any(|l| l.contains(",time_jump,")),
+        "{rejected:?}"
+    );
+    assert!(
+        !rejected.iter().any(|l| l.contains("time_backwards")),
+        "{rejected:?}"
+    );
+    assert!(std::fs::read_to_string(out.join("ingest_gaps.jsonl"))
+        .unwrap_or_default()
+        .is_empty());
+}

@@ -6,9 +6,15 @@ sample (negative strut pressure) that the daemon must reject. It also subscribes
 service and prints the kinds of the alerts it receives. The end-to-end test in tests/cli/live.rs runs it;
 it also serves as an example for gateways and alert consumers written in other languages.
 
-Prints two lines: the number of samples sent, then the alert kinds received (comma-separated).
+Prints two lines: the number of samples sent in batches the daemon should take, then the alert kinds
+received (comma-separated).
 
-usage: publish_strut_samples.py SERVICE_PREFIX SITE TRUCK_INDEX
+With `hostile` it then sends what a broken or hostile publisher might, which the daemon must refuse without
+a wrong counter: a batch whose sequence number repeats, one at u64::MAX, one whose sample count goes back
+(all three refused whole), then a correct batch holding one sample stamped at i64::MAX (rejected as
+`time_jump`) and a correct batch with the truck's next real sample (accepted).
+
+usage: publish_strut_samples.py SERVICE_PREFIX SITE TRUCK_INDEX [hostile]
 """
 
 import ctypes
@@ -120,21 +126,40 @@ def main() -> None:
         .subscriber_builder()
         .create()
     )
-    data = samples(truck)
-    sent = 0
-    for seq, start in enumerate(range(0, len(data), 50)):
-        chunk = data[start : start + 50]
+    def send(seq: int, samples_before: int, chunk) -> None:
         sample = publisher.loan_slice_uninit(len(chunk))
         header = sample.user_header().contents
         header.seq = seq
-        header.samples_before = sent
+        header.samples_before = samples_before
         header.sent_unix_ns = time.time_ns()
         payload = sample.payload()
         for i, s in enumerate(chunk):
             payload[i] = s
         sample.assume_init().send()
         notifier.notify()
+
+    data = samples(truck)
+    sent = 0
+    seq = 0
+    for start in range(0, len(data), 50):
+        chunk = data[start : start + 50]
+        send(seq, sent, chunk)
+        seq += 1
         sent += len(chunk)
+    if len(sys.argv) > 4 and sys.argv[4] == "hostile":
+        later = StrutSample.from_buffer_copy(data[-2])
+        later.time_ms += 2000
+        send(seq - 1, sent, [later])  # repeats the last sequence number
+        send(2**64 - 1, sent, [later])  # nothing could follow it
+        send(seq, 0, [later])  # the sample count goes back
+        future = StrutSample.from_buffer_copy(later)
+        future.time_ms = 2**63 - 1
+        send(seq, sent, [future])  # a correct header, a broken clock
+        seq += 1
+        sent += 1
+        send(seq, sent, [later])  # the truck's next real sample
+        seq += 1
+        sent += 1
     # The rack event closes when the pressures fall back (sample 80); its alert arrives within moments.
     # Waiting for it also keeps this publisher alive until the daemon has taken every batch (a publisher
     # that goes away takes undelivered batches with it; haulmon publish waits for the daemon's receipt).
