@@ -7,7 +7,7 @@
 use std::collections::BTreeSet;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::common::{ok, replay, replay_to, sample_logs};
@@ -378,26 +378,27 @@ fn streamed_messages(path: &Path) -> Option<u64> {
     String::from_utf8_lossy(&o.stdout).trim().parse().ok()
 }
 
-#[test]
-fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
+/// A fresh daemon in `dir`, and tests/python/publish_strut_samples.py run against it with `extra`
+/// arguments to its end (it must succeed); None where Python's iceoryx2 is missing and not required.
+fn python_publisher(dir: &Path, name: &str, extra: &[&str]) -> Option<(Daemon, PathBuf, Output)> {
     if !crate::common::python_module(
         "iceoryx2",
         "HAULMON_REQUIRE_PY_ICEORYX2",
         "pip install iceoryx2==0.10.0",
     ) {
-        return;
+        return None;
     }
-    let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "python", "");
-    let prefix = format!("hmtest-python-{}", std::process::id());
-    let out = dir.path().join("live");
+    let config = live_config(dir, name, "");
+    let prefix = format!("hmtest-{name}-{}", std::process::id());
+    let out = dir.join("live");
     let daemon = Daemon::start(&config, &out, &[]);
     let script =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/publish_strut_samples.py");
     // Truck index 0 is the first equipment id in sorted order: HT101 in the default fleet.
     let py = Command::new("python3")
         .arg(&script)
-        .args([&prefix, "KUC", "0"])
+        .args([prefix.as_str(), "KUC", "0"])
+        .args(extra)
         .output()
         .unwrap();
     assert!(
@@ -405,6 +406,15 @@ fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
         "{}",
         String::from_utf8_lossy(&py.stderr)
     );
+    Some((daemon, out, py))
+}
+
+#[test]
+fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((daemon, out, py)) = python_publisher(dir.path(), "python", &[]) else {
+        return;
+    };
     // Samples sent, then the alert kinds the script received on the daemon's alerts service.
     let stdout = String::from_utf8_lossy(&py.stdout).to_string();
     let printed: Vec<&str> = stdout.lines().collect();
@@ -734,30 +744,10 @@ fn the_dashboard_runs_against_the_daemon() {
 /// headers made `dropped_samples_total` 18446744073709551614.
 #[test]
 fn a_hostile_publisher_cannot_corrupt_the_counters_or_poison_a_truck() {
-    if !crate::common::python_module(
-        "iceoryx2",
-        "HAULMON_REQUIRE_PY_ICEORYX2",
-        "pip install iceoryx2==0.10.0",
-    ) {
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
-    let config = live_config(dir.path(), "hostile", "");
-    let prefix = format!("hmtest-hostile-{}", std::process::id());
-    let out = dir.path().join("live");
-    let daemon = Daemon::start(&config, &out, &[]);
-    let script =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/publish_strut_samples.py");
-    let py = Command::new("python3")
-        .arg(&script)
-        .args([&prefix, "KUC", "0", "hostile"])
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
+    let Some((daemon, out, py)) = python_publisher(dir.path(), "hostile", &["hostile"]) else {
+        return;
+    };
     assert_eq!(
         String::from_utf8_lossy(&py.stdout).lines().next(),
         Some("143")

@@ -200,15 +200,7 @@ fn api_actions_events_and_the_token_rule() {
         );
         assert_eq!(status, 400, "{bad}: {body}");
     }
-    let (_, body) = http(&addr, "GET", "/api/orders", &[], None);
-    let still: Value = serde_json::from_str(&body).unwrap();
-    let order = still
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|o| o["id"] == id)
-        .unwrap();
-    assert_eq!(order["state"], "acknowledged");
+    assert_eq!(order_state(&addr, id), "acknowledged");
     let (status, geo) = http(&addr, "GET", "/api/segments.geojson", &[], None);
     assert_eq!(status, 200);
     assert_eq!(
@@ -454,15 +446,7 @@ pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64) {
             "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"
         )) == json!("acknowledged")
     });
-    let (_, now) = http(addr, "GET", "/api/orders", &[], None);
-    let now: Value = serde_json::from_str(&now).unwrap();
-    let o = now
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|o| o["id"] == id)
-        .unwrap();
-    assert_eq!(o["state"], "acknowledged");
+    assert_eq!(order_state(addr, id), "acknowledged");
     // A change from outside (the CLI marks it graded) reaches the open page through the event stream.
     let out_cli = haulmon(&[
         "orders",
