@@ -298,9 +298,9 @@ pub enum OrderError {
 }
 
 /// The latest time an order may carry: 9999-12-31T23:59:59.999Z.
-pub const LAST_MS: i64 = 253_402_300_799_999;
+const LAST_MS: i64 = 253_402_300_799_999;
 
-fn check_time(at_ms: i64) -> Result<(), OrderError> {
+pub fn check_time(at_ms: i64) -> Result<(), OrderError> {
     if (0..=LAST_MS).contains(&at_ms) {
         Ok(())
     } else {

@@ -152,9 +152,7 @@ fn time_param(key: &str, v: &str) -> Result<String, Response> {
             })?
             .as_millisecond(),
     };
-    if !(0..=haulmon_engine::orders::LAST_MS).contains(&ms) {
-        return Err(error(400, &format!("`{key}` {ms} is outside 1970..9999")));
-    }
+    haulmon_engine::orders::check_time(ms).map_err(|e| error(400, &format!("`{key}`: {e}")))?;
     Ok(haulmon_core::time::format_utc_ms(ms))
 }
 
@@ -370,44 +368,40 @@ async fn events(State(app): State<App>, headers: HeaderMap) -> Response {
         .and_then(|v| v.to_str().ok())
         .map(str::to_string);
     let sub = app.feed.bus.subscribe(last_id.as_deref());
-    let mut pending = VecDeque::new();
-    let snapshot = |pending: &mut VecDeque<SseEvent>, text: String| {
-        pending.push_back(
-            SseEvent::default()
-                .id(app.feed.bus.id(sub.last))
-                .event("orders")
-                .data(text),
-        );
-    };
-    match sub.resume {
-        Resume::Missed(missed) => {
-            let mut s = Stream {
-                feed: app.feed.clone(),
-                rx: sub.rx,
-                pending,
-                last: missed.first().map_or(sub.last, |e| e.n - 1),
-                shutdown: app.shutdown.clone(),
-                _slot: slot,
-            };
-            missed.iter().for_each(|e| s.queue(e));
-            return sse(s);
-        }
-        Resume::TooOld => pending.push_back(SseEvent::default().event("resync").data("{}")),
-        Resume::Fresh => {}
-    }
-    let feed = app.feed.clone();
-    match blocking(move || feed.orders_json().map_err(order_error)).await {
-        Ok(text) => snapshot(&mut pending, text),
-        Err(r) => return r,
-    }
-    sse(Stream {
+    let mut s = Stream {
         feed: app.feed.clone(),
         rx: sub.rx,
-        pending,
+        pending: VecDeque::new(),
         last: sub.last,
         shutdown: app.shutdown.clone(),
         _slot: slot,
-    })
+    };
+    match sub.resume {
+        Resume::Missed(missed) => {
+            if let Some(first) = missed.first() {
+                s.last = first.n - 1;
+            }
+            missed.iter().for_each(|e| s.queue(e));
+            return sse(s);
+        }
+        Resume::TooOld => s
+            .pending
+            .push_back(SseEvent::default().event("resync").data("{}")),
+        Resume::Fresh => {}
+    }
+    let feed = app.feed.clone();
+    let text = match blocking(move || feed.orders_json().map_err(order_error)).await {
+        Ok(text) => text,
+        Err(r) => return r,
+    };
+    // The list as of the subscription: its id lets a reconnect resume right after it.
+    s.pending.push_back(
+        SseEvent::default()
+            .id(app.feed.bus.id(sub.last))
+            .event("orders")
+            .data(text),
+    );
+    sse(s)
 }
 
 fn sse(s: Stream) -> Response {

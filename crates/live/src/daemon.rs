@@ -404,7 +404,7 @@ impl State {
     /// summary.json, segments.json, segments.geojson (written atomically, for `haulmon serve` on this
     /// folder) and, with `--orders`, the work orders, over everything accepted so far. Returns the
     /// summary's text.
-    fn write_reports(&mut self, out: &Path, orders: Option<&Path>) -> Result<String, LiveError> {
+    fn write_reports(&mut self, out: &Path) -> Result<String, LiveError> {
         let _span = tracing::info_span!("report", accepted = self.engine.rows().accepted).entered();
         let reports = self.engine.write_reports(
             out,
@@ -414,7 +414,7 @@ impl State {
         if let (Some(feed), Some((json, geo))) = (&self.feed, reports.segment_texts) {
             feed.set_segments(json, geo, reports.segments.len());
         }
-        if let Some(db) = orders {
+        if let Some(db) = self.orders.as_deref() {
             // The work orders are a side output: a database problem is reported and retried with the
             // next report, never a reason to stop ingest.
             if let Err(e) = update_orders(db, &reports.segments, &self.config) {
@@ -664,13 +664,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         Sinks::in_folder(&out, OpenMode::Append)?,
     );
     engine.skip_written(alert_ids);
+    let limits = SampleLimits::from_config(config);
     let mut st = State {
         config: config.clone(),
-        limits: SampleLimits::from_config(config),
-        order: TruckOrder::new(
-            fleet.len(),
-            (config.validation.max_forward_jump_s * 1000.0) as i64,
-        ),
+        limits,
+        order: TruckOrder::new(fleet.len(), limits.max_forward_jump_ms),
         engine,
         ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
         expect: HashMap::new(),
@@ -864,7 +862,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                 journal.sync()?;
                 st.engine.sync_alerts()?;
                 if !report_every.is_zero() && reported.elapsed() >= report_every {
-                    st.write_reports(&out, orders_db.as_deref())?;
+                    st.write_reports(&out)?;
                     reported = Instant::now();
                 }
                 if !rotate.is_zero() && recording_started.elapsed() >= rotate {
@@ -907,7 +905,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     st.engine.finish(&[])?;
     st.publish_new_alerts(None, Some(&alerts_out));
     st.open_crossed();
-    let summary_text = st.write_reports(&out, orders_db.as_deref())?;
+    let summary_text = st.write_reports(&out)?;
     journal.sync()?;
     runtime.block_on(async {
         for s in servers {
