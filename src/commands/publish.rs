@@ -25,6 +25,15 @@ pub struct PublishArgs {
     /// Seconds to wait for a subscriber before giving up (also after it went away).
     #[arg(long, default_value_t = 60.0)]
     wait_s: f64,
+    /// A stable publisher identity (a name, or a number): the daemon knows this publisher by it across
+    /// restarts of either side, and the publisher continues its batch numbering where the daemon's
+    /// journal ends. Without it the daemon knows it by its iceoryx2 port id, new with every start.
+    #[arg(long)]
+    publisher_id: Option<String>,
+    /// With --publisher-id: skip the log's first samples that the daemon already confirmed, so a
+    /// publisher restarted on the same logs sends each sample once.
+    #[arg(long, requires = "publisher_id")]
+    resume: bool,
     #[command(flatten)]
     config: ConfigFile,
 }
@@ -44,6 +53,8 @@ impl PublishArgs {
                 batch: self.batch,
                 prefix: self.service,
                 wait_for_subscriber: Duration::from_secs_f64(self.wait_s),
+                publisher_id: self.publisher_id,
+                resume: self.resume,
             },
         )?;
         println!("{}", serde_json::to_string_pretty(&report)?);

@@ -352,6 +352,129 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
     assert_same_alerts(&out, &replay_alerts(dir.path()));
 }
 
+/// The summary without its input names, which differ between a replay and a live stream.
+fn summary_of(out: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    v["inputs"] = serde_json::Value::Null;
+    v
+}
+
+/// Acknowledged delivery (docs/LIVE.md, "Delivery"): the daemon is killed with -9 and later stopped with
+/// SIGTERM while one publisher keeps sending, and restarted each time; the publisher resends what the
+/// daemon had not confirmed, and the daemon skips what its journal holds. Nothing is republished by
+/// hand, and the end is the replay's. At 8111aae each restart lost one subscriber buffer of samples
+/// (558 at 2,000 samples/s) and 26 of 520 alerts, while the publisher counted them confirmed.
+#[test]
+fn daemon_restarts_under_a_running_publisher_lose_and_duplicate_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "restarts", "");
+    let out = dir.path().join("live");
+    let first = Daemon::start(&config, &out, &[]);
+    let publisher = publish(&config, "4000/s")
+        .args(["--publisher-id", "gw-restarts"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    first.wait_for("journal_samples", SAMPLE_ROWS / 4);
+    first.kill();
+    let second = Daemon::start(&config, &out, &[]);
+    let replayed = second.counter("journal_replayed_samples");
+    assert!(
+        replayed < SAMPLE_ROWS / 2,
+        "the kill came early: {replayed}"
+    );
+    second.wait_for("journal_samples", SAMPLE_ROWS / 2);
+    let graceful = second.stop();
+    assert_eq!(graceful["rejected_samples"], 0, "{graceful}");
+    let third = Daemon::start(&config, &out, &[]);
+    assert!(
+        third.counter("journal_replayed_samples") < SAMPLE_ROWS,
+        "the stop came mid-stream"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_sent"], SAMPLE_ROWS, "{report}");
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    assert!(report["resends"].as_u64().unwrap() >= 1, "{report}");
+    let run = third.stop();
+    // Each sample taken once: nothing rejected as a repeat, nothing counted lost.
+    assert_eq!(
+        run["journal_replayed_samples"].as_u64().unwrap()
+            + run["accepted_samples"].as_u64().unwrap(),
+        SAMPLE_ROWS,
+        "{run}"
+    );
+    assert_eq!(run["rejected_samples"], 0, "{run}");
+    assert_eq!(run["dropped_samples"], 0, "{run}");
+    assert!(std::fs::read_to_string(out.join("ingest_gaps.jsonl"))
+        .unwrap_or_default()
+        .is_empty());
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_eq!(summary_of(&out), summary_of(&dir.path().join("replay")));
+}
+
+/// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon
+/// did not confirm: every sample is taken once, none rejected as a repeat.
+#[test]
+fn a_resumed_publisher_sends_each_sample_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "resume", "");
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let mut first = publish(&config, "8000/s")
+        .args(["--publisher-id", "gw-resume"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    daemon.wait_for("accepted_samples", SAMPLE_ROWS / 3);
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let report: serde_json::Value = serde_json::from_str(&ok(&publish(&config, "max")
+        .args(["--publisher-id", "gw-resume", "--resume"])
+        .output()
+        .unwrap()))
+    .unwrap();
+    let skipped = report["samples_skipped_as_confirmed"].as_u64().unwrap();
+    assert!(
+        (SAMPLE_ROWS / 3..SAMPLE_ROWS).contains(&skipped),
+        "{report}"
+    );
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    let run = daemon.stop();
+    assert_eq!(run["accepted_samples"], SAMPLE_ROWS, "{run}");
+    assert_eq!(run["rejected_samples"], 0, "{run}");
+    assert_eq!(run["dropped_samples"], 0, "{run}");
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
+/// The full buffer of the test above, with the publisher's spool (the default): the dropped batches
+/// are sent again when the daemon asks, and none is lost.
+#[test]
+fn a_full_subscriber_buffer_loses_nothing_with_a_spool() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(
+        dir.path(),
+        "overflow-spool",
+        "subscriber_buffer_batches = 1\npublish_block_timeout_s = 0.0\n",
+    );
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publish(&config, "max").output().unwrap())).unwrap();
+    assert!(
+        report["batches_dropped_for_a_subscriber"].as_u64().unwrap() > 0,
+        "the buffer overflowed: {report}"
+    );
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    let run = daemon.stop();
+    assert_eq!(run["accepted_samples"], SAMPLE_ROWS, "{run}");
+    assert_eq!(run["dropped_samples"], 0, "{run}");
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
 /// Messages the `mcap` Python package reads from an unfinished recording, chunk by chunk, up to the cut;
 /// None when the package is missing (CI installs it and sets HAULMON_REQUIRE_PY_MCAP).
 fn streamed_messages(path: &Path) -> Option<u64> {
@@ -453,11 +576,12 @@ fn a_python_publisher_is_received_and_its_subscriber_gets_the_alert() {
 #[test]
 fn a_full_subscriber_buffer_is_counted_never_silent() {
     let dir = tempfile::tempdir().unwrap();
-    // One batch of buffer and no patience: a max-rate publisher outruns the daemon and must drop.
+    // One batch of buffer and no patience: a max-rate publisher outruns the daemon and must drop. It
+    // keeps no spool, as a publisher that cannot resend (the spool's resends are tested below).
     let config = live_config(
         dir.path(),
         "overflow",
-        "subscriber_buffer_batches = 1\npublish_block_timeout_s = 0.0\n",
+        "subscriber_buffer_batches = 1\npublish_block_timeout_s = 0.0\npublisher_spool_samples = 0\n",
     );
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);

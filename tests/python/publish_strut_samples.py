@@ -6,6 +6,11 @@ sample (negative strut pressure) that the daemon must reject. It also subscribes
 service and prints the kinds of the alerts it receives. The end-to-end test in tests/cli/live.rs runs it;
 it also serves as an example for gateways and alert consumers written in other languages.
 
+It follows the delivery protocol of docs/LIVE.md ("Delivery"): a stable publisher id in every header, an
+empty batch 0 as its hello (the daemon's receipt says where its journal has this publisher's stream, and
+the numbering continues there), every batch kept until a receipt confirms it, a resend from the batch a
+receipt names when it asks for one, and no exit before every sample is confirmed.
+
 Prints two lines: the number of samples sent in batches the daemon should take, then the alert kinds
 received (comma-separated).
 
@@ -50,12 +55,15 @@ class StrutSample(ctypes.Structure):
 
 
 class BatchHeader(ctypes.Structure):
-    """haulmon::BatchHeader, 24 bytes, #[repr(C)]."""
+    """haulmon::BatchHeader, 48 bytes, #[repr(C)]."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),
         ("samples_before", ctypes.c_uint64),
         ("sent_unix_ns", ctypes.c_uint64),
+        ("publisher_id", ctypes.c_uint64),
+        ("oldest_kept_seq", ctypes.c_uint64),
+        ("flags", ctypes.c_uint64),  # 1 = END_OF_STREAM; this example's stream goes on
     ]
 
     @staticmethod
@@ -63,7 +71,27 @@ class BatchHeader(ctypes.Structure):
         return "haulmon::BatchHeader"
 
 
-assert ctypes.sizeof(StrutSample) == 72 and ctypes.sizeof(BatchHeader) == 24
+class Progress(ctypes.Structure):
+    """haulmon::Progress, 40 bytes, #[repr(C)]: the daemon's receipt."""
+
+    _fields_ = [
+        ("publisher_hi", ctypes.c_uint64),
+        ("publisher_lo", ctypes.c_uint64),
+        ("samples_through", ctypes.c_uint64),
+        ("next_seq", ctypes.c_uint64),
+        ("resend", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "haulmon::Progress"
+
+
+assert ctypes.sizeof(StrutSample) == 72 and ctypes.sizeof(BatchHeader) == 48
+assert ctypes.sizeof(Progress) == 40
+
+# This publisher's stable identity: the daemon knows it by this number across restarts of either side.
+PUBLISHER_ID = 4242
 
 NAN = float("nan")
 T0_MS = 1_561_939_200_000  # 2019-07-01T00:00:00Z
@@ -126,24 +154,66 @@ def main() -> None:
         .subscriber_builder()
         .create()
     )
+    receipts = (
+        node.service_builder(iox2.ServiceName.new(f"{prefix}/{site}/progress"))
+        .publish_subscribe(Progress)
+        .open()
+        .subscriber_builder()
+        .create()
+    )
+    kept = {}  # seq -> (samples_before, samples): sent, not yet confirmed
+
     def send(seq: int, samples_before: int, chunk) -> None:
         sample = publisher.loan_slice_uninit(len(chunk))
         header = sample.user_header().contents
         header.seq = seq
         header.samples_before = samples_before
         header.sent_unix_ns = time.time_ns()
+        header.publisher_id = PUBLISHER_ID
+        header.oldest_kept_seq = min([seq] + list(kept))
+        header.flags = 0
         payload = sample.payload()
         for i, s in enumerate(chunk):
             payload[i] = s
         sample.assume_init().send()
         notifier.notify()
 
+    def send_kept(seq: int, samples_before: int, chunk) -> None:
+        kept[seq] = (samples_before, chunk)
+        send(seq, samples_before, chunk)
+
+    def follow_receipts():
+        """Forget what the receipts confirm, resend when asked; the latest receipt, or None."""
+        latest = None
+        while True:
+            sample = receipts.receive()
+            if sample is None:
+                return latest
+            r = sample.payload().contents
+            if r.publisher_hi != 0 or r.publisher_lo != PUBLISHER_ID:
+                continue
+            latest = (r.samples_through, r.next_seq)
+            for seq in [q for q in kept if q < r.next_seq]:
+                del kept[seq]
+            if r.resend:
+                for seq in sorted(q for q in kept if q >= r.next_seq):
+                    send(seq, *kept[seq])
+
+    # Hello: an empty batch 0, until the daemon says how far its journal has this publisher.
+    deadline = time.time() + 20.0
+    known = None
+    while known is None and time.time() < deadline:
+        send(0, 0, [])
+        time.sleep(0.2)
+        known = follow_receipts()
+    if known is None:
+        sys.exit("no receipt from the daemon")
+    sent, seq = known[0], max(known[1], 1)
+
     data = samples(truck)
-    sent = 0
-    seq = 0
     for start in range(0, len(data), 50):
         chunk = data[start : start + 50]
-        send(seq, sent, chunk)
+        send_kept(seq, sent, chunk)
         seq += 1
         sent += len(chunk)
     if len(sys.argv) > 4 and sys.argv[4] == "hostile":
@@ -154,15 +224,23 @@ def main() -> None:
         send(seq, 0, [later])  # the sample count goes back
         future = StrutSample.from_buffer_copy(later)
         future.time_ms = 2**63 - 1
-        send(seq, sent, [future])  # a correct header, a broken clock
+        send_kept(seq, sent, [future])  # a correct header, a broken clock
         seq += 1
         sent += 1
-        send(seq, sent, [later])  # the truck's next real sample
+        send_kept(seq, sent, [later])  # the truck's next real sample
         seq += 1
         sent += 1
+    # Stay until the daemon confirms every sample journaled: a publisher that goes away takes the
+    # batches the daemon has not taken yet with it.
+    confirmed = known[0]
+    while confirmed < sent and time.time() < deadline:
+        latest = follow_receipts()
+        if latest is not None:
+            confirmed = max(confirmed, latest[0])
+        time.sleep(0.01)
+    if confirmed < sent:
+        sys.exit(f"the daemon confirmed {confirmed} of {sent} samples")
     # The rack event closes when the pressures fall back (sample 80); its alert arrives within moments.
-    # Waiting for it also keeps this publisher alive until the daemon has taken every batch (a publisher
-    # that goes away takes undelivered batches with it; haulmon publish waits for the daemon's receipt).
     kinds = []
     deadline = time.time() + 20.0
     while time.time() < deadline and "rack" not in kinds:

@@ -208,7 +208,14 @@ impl Engine {
     /// written together, in time order.
     pub fn finish(&mut self, last: &[StrutSample]) -> Result<(), EngineError> {
         self.feed(last)?;
-        self.analyzers.finish(&mut self.events);
+        self.analyzers.finish(&|_| true, &mut self.events);
+        self.emit()
+    }
+
+    /// The input of the trucks `only` picks ended (a live publisher's stream): close their open events
+    /// and write the alerts, as [`Engine::finish`] does for all at the end of a replay.
+    pub fn finish_trucks(&mut self, only: &dyn Fn(u32) -> bool) -> Result<(), EngineError> {
+        self.analyzers.finish(only, &mut self.events);
         self.emit()
     }
 

@@ -86,34 +86,58 @@ struct Expect {
 /// batches a second it would be 1.4 years of batches).
 const MAX_GAP_BATCHES: u64 = 1 << 32;
 
-/// Why a batch is refused whole, by its header alone, before anything of it is taken; None when it may
-/// go on. `exp` is what its publisher should send next. A refused batch changes no counter but the
-/// refusals', and no expectation: the publisher's real next batch is still judged against the truth.
-fn header_problem(
-    exp: Expect,
-    h: &BatchHeader,
-    samples: usize,
-    max_batch: usize,
-) -> Option<&'static str> {
+/// What to do with a batch, judged by its header alone before anything of it is taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// The next batch, or one after an honest gap: check, journal, analyse.
+    Take,
+    /// A batch the journal already holds, sent again (after either side restarted): skipped, and the
+    /// receipt repeated so the publisher can forget it.
+    Duplicate,
+    /// Samples are missing before this batch and its publisher says it still keeps them: skipped, and
+    /// the publisher asked to resend from the first missing batch.
+    AwaitResend,
+    /// Broken or hostile: refused whole, no receipt.
+    Refuse(&'static str),
+}
+
+/// Judge a batch's header against what its publisher should send next (`exp`). Only `Take` changes
+/// an expectation: the publisher's real next batch is still judged against the truth.
+fn judge(exp: Expect, h: &BatchHeader, samples: usize, max_batch: usize) -> Verdict {
     if samples > max_batch {
-        return Some("more samples than live.max_batch_samples");
+        return Verdict::Refuse("more samples than live.max_batch_samples");
     }
     if h.seq < exp.seq {
-        return Some("sequence number repeats or goes back");
+        // A resend of a batch already taken ends where the journal's stream does, or before.
+        let end = h.samples_before.checked_add(samples as u64);
+        return match end {
+            Some(end) if end <= exp.samples_before => Verdict::Duplicate,
+            _ => Verdict::Refuse("sequence number repeats or goes back"),
+        };
     }
     let batches = h.seq - exp.seq;
     if batches > MAX_GAP_BATCHES || h.seq == u64::MAX {
-        return Some("sequence number jumps impossibly far");
+        return Verdict::Refuse("sequence number jumps impossibly far");
     }
     let Some(missing) = h.samples_before.checked_sub(exp.samples_before) else {
-        return Some("sample count goes back");
+        return Verdict::Refuse("sample count goes back");
     };
     // The batches that never arrived can have held at most max_batch samples each.
     if missing > batches.saturating_mul(max_batch as u64) {
-        return Some("sample count jumps beyond what the missing batches could hold");
+        return Verdict::Refuse("sample count jumps beyond what the missing batches could hold");
     }
-    None
+    if missing > 0 && h.oldest_kept_seq <= exp.seq {
+        return Verdict::AwaitResend;
+    }
+    Verdict::Take
 }
+
+/// A publisher asked to resend is asked again at most this often (the batches already on their way
+/// after the first ask would each ask again).
+const RESEND_ASK_EVERY: Duration = Duration::from_millis(250);
+
+/// During a long drain, receipts go out (after a journal sync) at least every this many batches.
+const RECEIPT_EVERY_BATCHES: usize = 64;
 
 /// Everything the per-batch work touches.
 struct State {
@@ -126,6 +150,12 @@ struct State {
     /// ingest_gaps.jsonl: one line per detected sequence gap.
     ingest_gaps: AlertWriter,
     expect: HashMap<u128, Expect>,
+    /// Publishers owed a receipt at the next journal sync, and whether it asks for a resend.
+    receipts_due: HashMap<u128, bool>,
+    /// When each publisher was last asked to resend.
+    resend_asked: HashMap<u128, Instant>,
+    /// The trucks each publisher's stream carried since it began (indexed by truck), for its end.
+    trucks_of: HashMap<u128, Vec<bool>>,
     metrics: Arc<LiveMetrics>,
     service: String,
     failpoint: Option<u64>,
@@ -350,6 +380,51 @@ impl State {
         Ok(())
     }
 
+    /// Remember which trucks a publisher's stream carries, for the end of that stream.
+    fn note_trucks(&mut self, publisher: u128, samples: &[StrutSample]) {
+        if samples.is_empty() {
+            return;
+        }
+        let n = self.fleet.len();
+        let seen = self
+            .trucks_of
+            .entry(publisher)
+            .or_insert_with(|| vec![false; n]);
+        for s in samples {
+            // Accepted samples only: their truck index is within the fleet.
+            seen[s.truck as usize] = true;
+        }
+    }
+
+    /// A publisher's stream ended (END_OF_STREAM): close the open events of the trucks it carried, as a
+    /// replay does at the end of its input, and publish their alerts (`alerts_out`, None while
+    /// rebuilding from the journal).
+    fn end_stream(
+        &mut self,
+        publisher: u128,
+        alerts_out: Option<&AlertPublisher>,
+    ) -> Result<(), LiveError> {
+        let Some(seen) = self.trucks_of.remove(&publisher) else {
+            return Ok(());
+        };
+        self.engine
+            .finish_trucks(&|t| seen.get(t as usize).copied().unwrap_or(false))?;
+        if alerts_out.is_some() {
+            tracing::info!(
+                publisher = %format_args!("{publisher:032x}"),
+                trucks = seen.iter().filter(|&&s| s).count(),
+                "stream ended: the open events of its trucks are closed"
+            );
+        }
+        self.publish_new_alerts(None, alerts_out);
+        if alerts_out.is_some() {
+            self.open_crossed();
+        } else {
+            self.engine.take_crossings();
+        }
+        Ok(())
+    }
+
     /// Work orders for the segments the last batch took over the opening priority, at once: the feed's
     /// stream has them before the next report.
     fn open_crossed(&mut self) {
@@ -427,8 +502,8 @@ impl State {
         Ok(reports.summary_text)
     }
 
-    /// One batch from a publisher: check, journal, analyse. Returns whether the batch was taken (a
-    /// refused one gets no receipt).
+    /// One batch from a publisher (by its [`super::publisher_key`]): judge its header, then check,
+    /// journal, analyse. Owes the publisher a receipt unless the batch was refused.
     fn on_batch(
         &mut self,
         publisher: u128,
@@ -436,7 +511,7 @@ impl State {
         samples: &[StrutSample],
         journal: &mut Journal,
         alerts_out: &AlertPublisher,
-    ) -> Result<bool, LiveError> {
+    ) -> Result<(), LiveError> {
         let _span = tracing::debug_span!(
             "batch",
             publisher = %format_args!("{publisher:032x}"),
@@ -447,30 +522,58 @@ impl State {
         let received_ns = super::unix_ns();
         let t0 = Instant::now();
         let m = &self.metrics;
-        // Refused before anything is counted as received: received = accepted + rejected samples.
+        // Judged before anything is counted as received: received = accepted + rejected samples.
         let exp = self.expect.get(&publisher).copied().unwrap_or_default();
         let max_batch = self.config.live.max_batch_samples;
-        if let Some(problem) = header_problem(exp, header, samples.len(), max_batch) {
-            m.rejected_batches.inc();
-            tracing::warn!(
-                publisher = %format_args!("{publisher:032x}"),
-                seq = header.seq,
-                samples_before = header.samples_before,
-                samples = samples.len(),
-                expected_seq = exp.seq,
-                "batch refused: {problem}"
-            );
-            return Ok(false);
+        match judge(exp, header, samples.len(), max_batch) {
+            Verdict::Take => {}
+            Verdict::Duplicate => {
+                m.duplicate_batches.inc();
+                self.receipts_due.entry(publisher).or_insert(false);
+                return Ok(());
+            }
+            Verdict::AwaitResend => {
+                m.awaiting_resend_batches.inc();
+                let now = Instant::now();
+                let asked = self.resend_asked.get(&publisher);
+                if asked.is_none_or(|t| now.duration_since(*t) >= RESEND_ASK_EVERY) {
+                    tracing::info!(
+                        publisher = %format_args!("{publisher:032x}"),
+                        from_seq = exp.seq,
+                        seq = header.seq,
+                        "batches missing before this one, which the publisher keeps: asking it to resend"
+                    );
+                    m.resend_requests.inc();
+                    self.resend_asked.insert(publisher, now);
+                    self.receipts_due.insert(publisher, true);
+                }
+                return Ok(());
+            }
+            Verdict::Refuse(problem) => {
+                m.rejected_batches.inc();
+                tracing::warn!(
+                    publisher = %format_args!("{publisher:032x}"),
+                    seq = header.seq,
+                    samples_before = header.samples_before,
+                    samples = samples.len(),
+                    expected_seq = exp.seq,
+                    "batch refused: {problem}"
+                );
+                return Ok(());
+            }
         }
+        self.receipts_due.entry(publisher).or_insert(false);
         m.received_batches.inc_by(1);
         m.received_samples.inc_by(samples.len() as u64);
         m.transport
             .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
+        let end_of_stream = header.flags & super::END_OF_STREAM != 0;
         let meta = BlockMeta {
             publisher,
             received: samples.len() as u32,
             seq: header.seq,
             samples_before: header.samples_before,
+            end_of_stream,
         };
         if let Some(gap) = self.track_sequence(publisher, &meta, samples.len(), true) {
             alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
@@ -503,10 +606,11 @@ impl State {
             self.engine.flush_rejected()?;
         }
         // An empty batch holds nothing to keep: its place in the sequence is kept in memory only (after a
-        // restart, the gap it leaves has no samples and is no loss).
-        if samples.is_empty() {
+        // restart, the gap it leaves has no samples and is no loss). The end of a stream is kept: a
+        // rebuild must close the same events at the same place.
+        if samples.is_empty() && !end_of_stream {
             self.accepted = accepted;
-            return Ok(true);
+            return Ok(());
         }
         // Journal a batch even when all of it was rejected: its sequence number is part of the record.
         journal.append(publisher, header, samples.len(), &accepted)?;
@@ -517,13 +621,41 @@ impl State {
                 std::process::abort();
             }
         }
-        let result = self.analyse(&accepted, Some(header.sent_unix_ns), Some(alerts_out));
+        self.note_trucks(publisher, &accepted);
+        let mut result = self.analyse(&accepted, Some(header.sent_unix_ns), Some(alerts_out));
+        if end_of_stream && result.is_ok() {
+            result = self.end_stream(publisher, Some(alerts_out));
+        }
         self.metrics.accepted_samples.inc_by(accepted.len() as u64);
         self.accepted = accepted;
         self.metrics
             .processing
             .observe_ns(t0.elapsed().as_nanos() as u64);
-        result.map(|()| true)
+        result
+    }
+
+    /// Sync the journal, then send the receipts owed: a receipt never confirms what a power cut could
+    /// still take. One sync covers every batch since the last (group commit).
+    fn confirm(
+        &mut self,
+        journal: &mut Journal,
+        alerts_out: &AlertPublisher,
+    ) -> Result<(), LiveError> {
+        if self.receipts_due.is_empty() {
+            return Ok(());
+        }
+        journal.sync()?;
+        for (publisher, resend) in self.receipts_due.drain() {
+            let exp = self.expect.get(&publisher).copied().unwrap_or_default();
+            alerts_out.receipt(super::Progress {
+                publisher_hi: (publisher >> 64) as u64,
+                publisher_lo: publisher as u64,
+                samples_through: exp.samples_before,
+                next_seq: exp.seq,
+                resend: resend as u64,
+            });
+        }
+        Ok(())
     }
 }
 
@@ -582,12 +714,7 @@ struct AlertPublisher {
 }
 
 impl AlertPublisher {
-    fn receipt(&self, publisher: u128, samples_through: u64) {
-        let p = super::Progress {
-            publisher_hi: (publisher >> 64) as u64,
-            publisher_lo: publisher as u64,
-            samples_through,
-        };
+    fn receipt(&self, p: super::Progress) {
         if let Err(e) = self.progress.send_copy(p) {
             tracing::debug!("progress not published: {e:?}");
         }
@@ -672,6 +799,9 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         engine,
         ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
         expect: HashMap::new(),
+        receipts_due: HashMap::new(),
+        resend_asked: HashMap::new(),
+        trucks_of: HashMap::new(),
         metrics: metrics.clone(),
         service: names.samples.clone(),
         failpoint: failpoint(),
@@ -701,7 +831,12 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                 // The journal holds only accepted samples; this restores the order check's state.
                 st.order.restore(s);
             }
-            if let Err(e) = st.analyse(samples, None, None) {
+            st.note_trucks(meta.publisher, samples);
+            let mut result = st.analyse(samples, None, None);
+            if meta.end_of_stream && result.is_ok() {
+                result = st.end_stream(meta.publisher, None);
+            }
+            if let Err(e) = result {
                 rebuild_error = Some(e);
             }
         })?;
@@ -837,16 +972,20 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     tracing::info!(service = %names.samples, out = %out.display(), "haulmon run: waiting for samples");
 
     let mut failure: Option<LiveError> = None;
+    // Everything in the buffer, then one journal sync and the receipts it allows.
     let drain = |st: &mut State, journal: &mut Journal| -> Result<(), LiveError> {
+        let mut since_confirm = 0;
         while let Some(sample) = subscriber.receive().map_err(ipc("receive"))? {
-            let publisher = sample.header().publisher_id().value();
             let header = *sample.user_header();
-            let n = sample.payload().len() as u64;
-            if st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)? {
-                alerts_out.receipt(publisher, header.samples_before + n);
+            let publisher = super::publisher_key(sample.header().publisher_id().value(), &header);
+            st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)?;
+            since_confirm += 1;
+            if since_confirm == RECEIPT_EVERY_BATCHES {
+                st.confirm(journal, &alerts_out)?;
+                since_confirm = 0;
             }
         }
-        Ok(())
+        st.confirm(journal, &alerts_out)
     };
     let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
         if id.has_event_from(&wake_guard) {
@@ -900,11 +1039,9 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     }
     drain(&mut st, &mut journal)?;
 
-    // Close open events (an event still running at shutdown is reported with its last sample as end; after
-    // a restart its continuation has the same id and is not reported twice) and write the reports.
-    st.engine.finish(&[])?;
-    st.publish_new_alerts(None, Some(&alerts_out));
-    st.open_crossed();
+    // Open events stay open: the trucks go on while the daemon restarts, and the journal brings the
+    // events back to continue (a stream's end, END_OF_STREAM, is what closes them). The reports cover
+    // what closed so far.
     let summary_text = st.write_reports(&out)?;
     journal.sync()?;
     runtime.block_on(async {
@@ -946,11 +1083,13 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
 mod tests {
     use super::*;
 
+    /// A header from a publisher that keeps no batch before this one.
     fn header(seq: u64, samples_before: u64) -> BatchHeader {
         BatchHeader {
             seq,
             samples_before,
-            sent_unix_ns: 0,
+            oldest_kept_seq: seq,
+            ..Default::default()
         }
     }
 
@@ -962,14 +1101,16 @@ mod tests {
             seq: 10,
             samples_before: 2_560,
         };
-        let problem = |h: BatchHeader, n: usize| header_problem(exp, &h, n, 4096);
+        let verdict = |h: BatchHeader, n: usize| judge(exp, &h, n, 4096);
         // The next batch, and an honest gap of 3 batches (up to 3 × 4096 samples never arrived).
-        assert_eq!(problem(header(10, 2_560), 256), None);
-        assert_eq!(problem(header(13, 2_560 + 768), 256), None);
-        assert_eq!(problem(header(13, 2_560 + 3 * 4096), 0), None);
+        assert_eq!(verdict(header(10, 2_560), 256), Verdict::Take);
+        assert_eq!(verdict(header(13, 2_560 + 768), 256), Verdict::Take);
+        assert_eq!(verdict(header(13, 2_560 + 3 * 4096), 0), Verdict::Take);
         for (h, n, why) in [
-            (header(9, 2_304), 256, "repeats or goes back"),
-            (header(3, 768), 256, "repeats or goes back"),
+            // A repeated number whose samples run past what was taken: no resend, a lie.
+            (header(9, 2_560), 1, "repeats or goes back"),
+            (header(3, 2_500), 256, "repeats or goes back"),
+            (header(9, u64::MAX - 5), 256, "repeats or goes back"),
             (header(u64::MAX, 2_816), 256, "jumps impossibly far"),
             (header(u64::MAX - 1, 2_816), 256, "jumps impossibly far"),
             (header(11, 100), 256, "sample count goes back"),
@@ -985,8 +1126,47 @@ mod tests {
             ),
             (header(10, 2_560), 1_000_000, "max_batch_samples"),
         ] {
-            let got = problem(h, n);
-            assert!(got.is_some_and(|g| g.contains(why)), "{h:?}: {got:?}");
+            let got = verdict(h, n);
+            assert!(
+                matches!(got, Verdict::Refuse(g) if g.contains(why)),
+                "{h:?}: {got:?}"
+            );
         }
+    }
+
+    /// Acknowledged delivery: what the journal holds is skipped when sent again, and a gap whose
+    /// batches the publisher still keeps is filled by a resend instead of counted as a loss.
+    #[test]
+    fn resends_are_skipped_and_kept_gaps_wait_for_them() {
+        let exp = Expect {
+            seq: 10,
+            samples_before: 2_560,
+        };
+        let verdict = |h: BatchHeader, n: usize| judge(exp, &h, n, 4096);
+        // Batches 3 and 9 again, as a publisher resends them after a restart.
+        assert_eq!(verdict(header(9, 2_304), 256), Verdict::Duplicate);
+        assert_eq!(verdict(header(3, 768), 256), Verdict::Duplicate);
+        // The publisher's hello: an empty batch 0.
+        assert_eq!(verdict(header(0, 0), 0), Verdict::Duplicate);
+        // Batch 12 arrives first; 10 and 11 are missing but still kept from batch 8 on: wait for them.
+        let kept_from = |seq, h: BatchHeader| BatchHeader {
+            oldest_kept_seq: seq,
+            ..h
+        };
+        assert_eq!(
+            verdict(kept_from(8, header(12, 2_560 + 512)), 256),
+            Verdict::AwaitResend
+        );
+        assert_eq!(
+            verdict(kept_from(10, header(12, 2_560 + 512)), 256),
+            Verdict::AwaitResend
+        );
+        // Kept only from 11: batch 10 is gone for good, a gap to count.
+        assert_eq!(
+            verdict(kept_from(11, header(12, 2_560 + 512)), 256),
+            Verdict::Take
+        );
+        // Missing batches that held no samples (empty ones, never kept) are no loss to wait for.
+        assert_eq!(verdict(kept_from(0, header(12, 2_560)), 256), Verdict::Take);
     }
 }

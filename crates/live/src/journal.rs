@@ -57,7 +57,13 @@ pub struct BlockMeta {
     pub received: u32,
     pub seq: u64,
     pub samples_before: u64,
+    /// The publisher's stream ended with this batch ([`super::END_OF_STREAM`]).
+    pub end_of_stream: bool,
 }
+
+/// In the block's received count (at most [`MAX_BLOCK_SAMPLES`], so the top bit is free): the
+/// publisher's stream ended with this batch.
+const END_BIT: u32 = 1 << 31;
 
 /// What opening found.
 #[derive(Debug, Default, Clone)]
@@ -75,6 +81,8 @@ pub struct Journal {
     pub blocks: u64,
     pub samples: u64,
     scratch: Vec<u8>,
+    /// Appended since the last sync: a receipt must wait for one.
+    unsynced: bool,
 }
 
 /// A stable hash of the fleet table (FNV-1a over ids and models), so a journal is never read against
@@ -175,7 +183,8 @@ impl BlockReader<'_> {
         }
         Ok(Block::Good {
             meta: BlockMeta {
-                received: word(12),
+                received: word(12) & !END_BIT,
+                end_of_stream: word(12) & END_BIT != 0,
                 publisher: u128::from_ne_bytes(bh[16..32].try_into().expect("16")),
                 seq: long(32),
                 samples_before: long(40),
@@ -356,6 +365,9 @@ impl Journal {
                 blocks: rec.blocks,
                 samples: rec.samples,
                 scratch: Vec::new(),
+                // What the last process wrote may still be in the page cache only (it was killed before its
+                // sync): sync before the first receipt.
+                unsynced: true,
             },
             rec,
         ))
@@ -376,7 +388,12 @@ impl Journal {
         b.extend_from_slice(&BLOCK_MAGIC.to_ne_bytes());
         b.extend_from_slice(&(samples.len() as u32).to_ne_bytes());
         b.extend_from_slice(&[0; 4]); // CRC, filled below
-        b.extend_from_slice(&(received as u32).to_ne_bytes());
+        let end = if header.flags & super::END_OF_STREAM != 0 {
+            END_BIT
+        } else {
+            0
+        };
+        b.extend_from_slice(&(received as u32 | end).to_ne_bytes());
         b.extend_from_slice(&publisher.to_ne_bytes());
         b.extend_from_slice(&header.seq.to_ne_bytes());
         b.extend_from_slice(&header.samples_before.to_ne_bytes());
@@ -388,20 +405,28 @@ impl Journal {
             .map_err(|e| err(&self.path, "cannot append", e))?;
         self.blocks += 1;
         self.samples += samples.len() as u64;
+        self.unsynced = true;
         Ok(())
     }
 
     /// Force what was appended to disk (power loss; a killed process loses nothing that was written).
+    /// Nothing to do when nothing was appended since the last sync.
     pub fn sync(&mut self) -> Result<(), super::LiveError> {
+        if !self.unsynced {
+            return Ok(());
+        }
         self.file
             .sync_data()
-            .map_err(|e| err(&self.path, "cannot sync", e))
+            .map_err(|e| err(&self.path, "cannot sync", e))?;
+        self.unsynced = false;
+        Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::END_OF_STREAM;
 
     fn sample(t: i64, truck: u32) -> StrutSample {
         StrutSample {
@@ -435,13 +460,14 @@ mod tests {
         assert_eq!(rec.blocks, 0);
         let a: Vec<_> = (0..3).map(|i| sample(i, 0)).collect();
         let b: Vec<_> = (3..8).map(|i| sample(i, 1)).collect();
-        let h = |seq, before| BatchHeader {
+        let h = |seq, before, flags| BatchHeader {
             seq,
             samples_before: before,
-            sent_unix_ns: 0,
+            flags,
+            ..Default::default()
         };
-        j.append(11, &h(0, 0), 3, &a).unwrap();
-        j.append(11, &h(1, 3), 6, &b).unwrap();
+        j.append(11, &h(0, 0, 0), 3, &a).unwrap();
+        j.append(11, &h(1, 3, END_OF_STREAM), 6, &b).unwrap();
         drop(j);
         let (got, rec) = read_back(&path, 7);
         assert_eq!((rec.blocks, rec.samples, rec.truncated_bytes), (2, 8, 0));
@@ -451,9 +477,11 @@ mod tests {
                 publisher: 11,
                 received: 6,
                 seq: 1,
-                samples_before: 3
+                samples_before: 3,
+                end_of_stream: true,
             }
         );
+        assert!(!got[0].0.end_of_stream);
         assert_eq!(got[1].1.len(), 5);
         assert_eq!(got[1].1[4].time_ms, 7);
         assert!(got[1].1[4].pos_a.is_nan());
@@ -511,7 +539,7 @@ mod tests {
             let h = BatchHeader {
                 seq,
                 samples_before: seq * per as u64,
-                sent_unix_ns: 0,
+                ..Default::default()
             };
             j.append(5, &h, per, &s).unwrap();
         }

@@ -36,22 +36,69 @@ pub struct BatchHeader {
     /// Publisher's wall clock at send, ns since the Unix epoch (latency metrics only; analysis uses the
     /// samples' own times).
     pub sent_unix_ns: u64,
+    /// The publisher's stable identity (`haulmon publish --publisher-id`), the same across its restarts
+    /// and the daemon's; 0 for none, and the daemon then knows the publisher by its iceoryx2 port id,
+    /// which is new with every publisher start.
+    pub publisher_id: u64,
+    /// The oldest batch this publisher still keeps for resending (its spool of unconfirmed batches), or
+    /// `seq` itself when it keeps none before this one. The daemon asks for a resend of missing batches
+    /// only when this says the publisher still has them; otherwise they are lost and counted as a gap.
+    pub oldest_kept_seq: u64,
+    /// Bit flags: [`END_OF_STREAM`]; the other bits are 0.
+    pub flags: u64,
 }
 
-const _: () = assert!(std::mem::size_of::<BatchHeader>() == 24);
+const _: () = assert!(std::mem::size_of::<BatchHeader>() == 48);
 
-/// The daemon's receipt: all of this publisher's samples before `samples_through` were received (and
-/// the accepted ones journaled).
+/// In [`BatchHeader::flags`]: this publisher's stream ends with this batch (the end of a log). The
+/// daemon closes the open events of the trucks the stream carried, as a replay does at the end of its
+/// input. A daemon that stops does not: the trucks have not stopped, and their events go on after the
+/// restart.
+pub const END_OF_STREAM: u64 = 1;
+
+/// The key the daemon knows a publisher by: its stable id when it has one (the upper 64 bits zero),
+/// otherwise its iceoryx2 port id.
+pub fn publisher_key(port_id: u128, header: &BatchHeader) -> u128 {
+    if header.publisher_id != 0 {
+        header.publisher_id as u128
+    } else {
+        port_id
+    }
+}
+
+/// A stable publisher id from a name (`--publisher-id`): a number is taken as it is, anything else is
+/// hashed (FNV-1a, 64 bits), so "haul-gw-north" gives the same id on every host and start. Never 0.
+pub fn stable_publisher_id(name: &str) -> u64 {
+    if let Ok(n) = name.parse::<u64>() {
+        if n != 0 {
+            return n;
+        }
+    }
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in name.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h.max(1)
+}
+
+/// The daemon's receipt: every batch of this publisher before `next_seq`, and every sample before
+/// `samples_through`, is in the journal and synced to disk (or was an empty batch, which holds nothing
+/// to keep). A publisher may forget those batches. With `resend` = 1 the daemon also asks the publisher
+/// to send again, in order, every batch it keeps from `next_seq` on: it refused a later batch because
+/// these were missing.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 #[repr(C)]
 pub struct Progress {
-    /// The iceoryx2 publisher id, high and low 64 bits.
+    /// The publisher's key ([`publisher_key`]), high and low 64 bits.
     pub publisher_hi: u64,
     pub publisher_lo: u64,
     pub samples_through: u64,
+    pub next_seq: u64,
+    pub resend: u64,
 }
 
-const _: () = assert!(std::mem::size_of::<Progress>() == 24);
+const _: () = assert!(std::mem::size_of::<Progress>() == 40);
 
 impl Progress {
     pub fn publisher(&self) -> u128 {
@@ -255,12 +302,32 @@ mod tests {
             assert_eq!(off(std::ptr::addr_of!((*p)._reserved).cast()), 71);
         }
         assert_eq!(std::mem::align_of::<StrutSample>(), 8);
-        assert_eq!(std::mem::size_of::<BatchHeader>(), 24);
+        assert_eq!(std::mem::size_of::<BatchHeader>(), 48);
+        assert_eq!(std::mem::size_of::<Progress>(), 40);
         let p = Progress {
             publisher_hi: 1,
             publisher_lo: 2,
-            samples_through: 0,
+            ..Default::default()
         };
         assert_eq!(p.publisher(), (1u128 << 64) | 2);
+    }
+
+    #[test]
+    fn stable_ids_are_stable_and_never_zero() {
+        assert_eq!(stable_publisher_id("42"), 42);
+        assert_eq!(stable_publisher_id("0"), stable_publisher_id("0"));
+        assert_ne!(stable_publisher_id("0"), 0);
+        // FNV-1a of "a", the published test vector.
+        assert_eq!(stable_publisher_id("a"), 0xaf63_dc4c_8601_ec8c);
+        assert_ne!(
+            stable_publisher_id("gw-north"),
+            stable_publisher_id("gw-south")
+        );
+        let h = BatchHeader {
+            publisher_id: 7,
+            ..Default::default()
+        };
+        assert_eq!(publisher_key(99 << 64, &h), 7);
+        assert_eq!(publisher_key(99 << 64, &BatchHeader::default()), 99 << 64);
     }
 }

@@ -45,8 +45,14 @@ pub struct LiveMetrics {
     pub dropped_samples: Counter,
     pub dropped_batches: Counter,
     pub received_batches: Counter,
-    /// Batches refused whole (their header: see `daemon::header_problem`).
+    /// Batches refused whole (their header: see `daemon::judge`).
     pub rejected_batches: Counter,
+    /// Batches the journal already held, sent again after a restart: skipped.
+    pub duplicate_batches: Counter,
+    /// Batches skipped because batches before them were missing and their publisher keeps those.
+    pub awaiting_resend_batches: Counter,
+    /// Times a publisher was asked to resend from its first missing batch.
+    pub resend_requests: Counter,
     pub alerts_written: Counter,
     /// Alerts derived again from the journal after a restart and found already written.
     pub alerts_deduplicated: Counter,
@@ -95,7 +101,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 14] = [
+        let counters: [(&str, &str, &Counter); 17] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -116,6 +122,23 @@ impl LiveMetrics {
                 "Batches refused whole: a sequence number that repeats, goes back or jumps \
                  impossibly, or more samples than live.max_batch_samples.",
                 &self.rejected_batches,
+            ),
+            (
+                "duplicate_batches",
+                "Batches the journal already held, sent again by their publisher after a restart \
+                 (of the daemon or the publisher): skipped, and their receipt repeated.",
+                &self.duplicate_batches,
+            ),
+            (
+                "awaiting_resend_batches",
+                "Batches skipped because batches before them were missing and their publisher still \
+                 keeps those; they come again after the resend.",
+                &self.awaiting_resend_batches,
+            ),
+            (
+                "resend_requests",
+                "Receipts that asked a publisher to resend from its first missing batch.",
+                &self.resend_requests,
             ),
             (
                 "rejected_samples",

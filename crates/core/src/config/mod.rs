@@ -223,6 +223,9 @@ pub struct Live {
     pub housekeeping_interval_ms: u64,
     /// How long `haulmon publish` waits for a full subscriber buffer before dropping that batch for it.
     pub publish_block_timeout_s: f64,
+    /// Samples `haulmon publish` keeps, in memory, until the daemon confirms them journaled, to send
+    /// again after a daemon restart or a full buffer; 0 = keep none (a drop is then a loss, counted).
+    pub publisher_spool_samples: usize,
     /// The daemon starts a new recording file this often (each one finished and indexed); 0 = never.
     pub recording_rotate_minutes: u64,
     /// MCAP chunk size of the daemon's recordings: at most this much is lost when it is killed.
@@ -486,6 +489,13 @@ impl Config {
             if v == 0 {
                 return Err(bad(key, "must be at least 1".into()));
             }
+        }
+        // 2^28 samples are 19 GiB of memory: more is a typo, not a plan.
+        if l.publisher_spool_samples > 1 << 28 {
+            return Err(bad(
+                "live.publisher_spool_samples",
+                "must be at most 268435456".into(),
+            ));
         }
         // The journal's reader believes no block larger than this (live::journal::MAX_BLOCK_SAMPLES).
         if l.max_batch_samples > 1 << 20 {

@@ -209,8 +209,9 @@ impl MlrAnalyzer {
         }
     }
 
-    pub fn finish(&mut self, fleet: &Fleet, events: &mut Vec<Event>) {
-        for t in 0..self.trucks.len() {
+    /// Close the open excursions of the trucks `only` picks.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool, fleet: &Fleet, events: &mut Vec<Event>) {
+        for t in (0..self.trucks.len()).filter(|&t| only(t as u32)) {
             if let Some(x) = self.trucks[t].detector.close(&self.limits) {
                 self.trucks[t].alerts += 1;
                 let model = fleet.truck_model[t];

@@ -81,18 +81,19 @@ impl Analyzers {
         &self.derived
     }
 
-    /// End of input: close every open event.
-    pub fn finish(&mut self, events: &mut Vec<Event>) {
+    /// End of the input of the trucks `only` picks (every truck, at the end of a replay): close their
+    /// open events.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool, events: &mut Vec<Event>) {
         let first_new = events.len();
-        self.rough_road.finish(events);
-        self.torsion.finish(events);
-        self.payload.finish(&self.fleet, events);
-        self.mlr.finish(&self.fleet, events);
+        self.rough_road.finish(only, events);
+        self.torsion.finish(only, events);
+        self.payload.finish(only, &self.fleet, events);
+        self.mlr.finish(only, &self.fleet, events);
         if let Some(seg) = &mut self.segments {
             for e in &events[first_new..] {
                 seg.on_event(e, e.closed_ms.unwrap_or(e.end_ms));
             }
-            seg.finish();
+            seg.finish(only);
         }
     }
 }

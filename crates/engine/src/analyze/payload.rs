@@ -100,8 +100,9 @@ impl PayloadAnalyzer {
         }
     }
 
-    pub fn finish(&mut self, fleet: &Fleet, events: &mut Vec<Event>) {
-        for t in 0..self.trucks.len() {
+    /// Close the open cycles of the trucks `only` picks.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool, fleet: &Fleet, events: &mut Vec<Event>) {
+        for t in (0..self.trucks.len()).filter(|&t| only(t as u32)) {
             self.close(t as u32, fleet, events, None);
         }
     }
@@ -289,7 +290,7 @@ mod tests {
             let d: Vec<Derived> = batch.iter().map(|s| Derived::of(s, &model)).collect();
             a.feed(&batch, &d, &fleet, &mut events);
         }
-        a.finish(&fleet, &mut events);
+        a.finish(&|_| true, &fleet, &mut events);
         (events, a.stats(0, &fleet))
     }
 

@@ -162,8 +162,12 @@ impl RoughRoadAnalyzer {
         }
     }
 
-    pub fn finish(&mut self, events: &mut Vec<Event>) {
+    /// Close the open events of the trucks `only` picks.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool, events: &mut Vec<Event>) {
         for (truck, st) in self.trucks.iter_mut().enumerate() {
+            if !only(truck as u32) {
+                continue;
+            }
             if let Some(x) = st.detector.close(&self.limits) {
                 st.stats.events += 1;
                 events.push(event(
@@ -237,7 +241,7 @@ mod tests {
             .collect();
         let mut events = Vec::new();
         a.feed(&batch, &mut derived, &mut events);
-        a.finish(&mut events);
+        a.finish(&|_| true, &mut events);
         assert_eq!(events.len(), 1, "{events:?}");
         assert_eq!(events[0].detail, Detail::Strut { strut: "lr" });
         assert_eq!(events[0].start_ms, 100 * 500);

@@ -583,9 +583,10 @@ impl SegmentAnalyzer {
         }
     }
 
-    /// Close every pass still open (at the end of the input) and collect the surrogate runs.
-    pub fn finish(&mut self) {
-        for t in 0..self.open.len() {
+    /// Close the passes still open of the trucks `only` picks (at the end of their input) and collect
+    /// the surrogate runs.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool) {
+        for t in (0..self.open.len()).filter(|&t| only(t as u32)) {
             if let Some(p) = self.open[t].take() {
                 self.commit(p);
             }

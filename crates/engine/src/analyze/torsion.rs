@@ -80,8 +80,9 @@ impl TorsionAnalyzer {
         }
     }
 
-    pub fn finish(&mut self, events: &mut Vec<Event>) {
-        for truck in 0..self.trucks.len() {
+    /// Close the open events of the trucks `only` picks.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool, events: &mut Vec<Event>) {
+        for truck in (0..self.trucks.len()).filter(|&t| only(t as u32)) {
             for (m, metric) in TorsionMetric::ALL.into_iter().enumerate() {
                 if let Some(x) = self.trucks[truck].detectors[m].close(&self.limits) {
                     self.trucks[truck].stats[m].events += 1;
