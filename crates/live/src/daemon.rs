@@ -1,18 +1,20 @@
 //! `haulmon run`: the live daemon. Samples arrive over iceoryx2, pass the replay's checks, are journaled,
 //! and go through the replay's analyzers; alerts go to alerts.jsonl and out on an iceoryx2 service.
 //!
-//! Order of work per batch, which is what makes a crash safe: check → journal (accepted) → analyse →
-//! write and flush alerts → publish alerts. A kill at any point leaves the journal as the record of what
-//! was accepted; at start the daemon replays it through fresh analyzers, writes the alerts the crash kept
-//! back and skips those already written (alert ids are stable).
+//! Order of work per batch, which is what makes a crash safe: judge the header → check → journal
+//! (accepted) → analyse → write and flush alerts → publish alerts; after each drain of the buffer, one
+//! journal sync and then the receipts, so a receipt confirms only what is on disk and the publisher
+//! keeps the rest (docs/LIVE.md, "Delivery"). A kill at any point leaves the journal as the record of
+//! what was accepted; at start the daemon replays it through fresh analyzers, writes the alerts the crash
+//! kept back and skips those already written (alert ids are stable).
 //!
 //! The grader feed (`[feed]`, docs/FEED.md) runs inside the daemon on a small tokio runtime: each alert
 //! the engine writes, each sequence gap and each segment report goes to its event stream the moment it is
 //! made, and the API reads the same work-order database the daemon updates.
 //!
 //! One thread does the work, woken by a WaitSet (the publishers' event, or the housekeeping interval); it
-//! never polls. SIGINT and SIGTERM end the wait: the daemon drains what arrived, closes open events, and
-//! finishes the MCAP file, summary and segment reports.
+//! never polls. SIGINT and SIGTERM end the wait: the daemon drains, journals and confirms what arrived,
+//! and finishes the MCAP file, summary and segment reports. Open events stay open for the restart.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::File;

@@ -8,8 +8,9 @@
 //! - `{prefix}/{site}/samples/wake`: event; a publisher notifies after each batch so the daemon sleeps in a
 //!   WaitSet instead of polling;
 //! - `{prefix}/{site}/progress`: publish-subscribe, payload [`Progress`] (`haulmon::Progress`): after each
-//!   batch the daemon says how far it has taken each publisher's stream, so a publisher knows when its
-//!   last batch is safe (a publisher that exits takes its undelivered batches with it);
+//!   journal sync the daemon says how far it holds each publisher's stream on disk, so a publisher can
+//!   forget what is safe, and asks for a resend of what a restart or a drop lost (docs/LIVE.md,
+//!   "Delivery");
 //! - `{prefix}/{site}/alerts`: publish-subscribe, payload a slice of bytes, one alerts.jsonl line each;
 //! - `{prefix}/{site}/alerts/wake`: event, notified after each alert.
 
