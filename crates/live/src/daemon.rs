@@ -138,6 +138,19 @@ fn judge(exp: Expect, h: &BatchHeader, samples: usize, max_batch: usize) -> Verd
 /// after the first ask would each ask again).
 const RESEND_ASK_EVERY: Duration = Duration::from_millis(250);
 
+/// A publisher that has not filled a gap this long after the first ask is not going to (it claims to keep
+/// batches it does not resend): the next batch is taken and the gap counted as lost, so a broken
+/// publisher cannot stall its own stream for good.
+const RESEND_PATIENCE: Duration = Duration::from_secs(10);
+
+/// An open resend request.
+#[derive(Debug, Clone, Copy)]
+struct ResendAsk {
+    from_seq: u64,
+    first: Instant,
+    last: Instant,
+}
+
 /// During a long drain, receipts go out (after a journal sync) at least every this many batches.
 const RECEIPT_EVERY_BATCHES: usize = 64;
 
@@ -154,8 +167,8 @@ struct State {
     expect: HashMap<u128, Expect>,
     /// Publishers owed a receipt at the next journal sync, and whether it asks for a resend.
     receipts_due: HashMap<u128, bool>,
-    /// When each publisher was last asked to resend.
-    resend_asked: HashMap<u128, Instant>,
+    /// Each publisher's open resend request: from which batch, when first and last asked.
+    resend_asked: HashMap<u128, ResendAsk>,
     /// The trucks each publisher's stream carried since it began (indexed by truck), for its end.
     trucks_of: HashMap<u128, Vec<bool>>,
     metrics: Arc<LiveMetrics>,
@@ -535,21 +548,41 @@ impl State {
                 return Ok(());
             }
             Verdict::AwaitResend => {
-                m.awaiting_resend_batches.inc();
                 let now = Instant::now();
-                let asked = self.resend_asked.get(&publisher);
-                if asked.is_none_or(|t| now.duration_since(*t) >= RESEND_ASK_EVERY) {
-                    tracing::info!(
+                let ask = self
+                    .resend_asked
+                    .get(&publisher)
+                    .copied()
+                    .filter(|a| a.from_seq == exp.seq);
+                if ask.is_some_and(|a| now.duration_since(a.first) >= RESEND_PATIENCE) {
+                    tracing::warn!(
                         publisher = %format_args!("{publisher:032x}"),
                         from_seq = exp.seq,
-                        seq = header.seq,
-                        "batches missing before this one, which the publisher keeps: asking it to resend"
+                        "the publisher did not resend what it claims to keep: taking the next batch, the gap is lost"
                     );
-                    m.resend_requests.inc();
-                    self.resend_asked.insert(publisher, now);
-                    self.receipts_due.insert(publisher, true);
+                    self.resend_asked.remove(&publisher);
+                } else {
+                    m.awaiting_resend_batches.inc();
+                    if ask.is_none_or(|a| now.duration_since(a.last) >= RESEND_ASK_EVERY) {
+                        tracing::info!(
+                            publisher = %format_args!("{publisher:032x}"),
+                            from_seq = exp.seq,
+                            seq = header.seq,
+                            "batches missing before this one, which the publisher keeps: asking it to resend"
+                        );
+                        m.resend_requests.inc();
+                        self.resend_asked.insert(
+                            publisher,
+                            ResendAsk {
+                                from_seq: exp.seq,
+                                first: ask.map_or(now, |a| a.first),
+                                last: now,
+                            },
+                        );
+                        self.receipts_due.insert(publisher, true);
+                    }
+                    return Ok(());
                 }
-                return Ok(());
             }
             Verdict::Refuse(problem) => {
                 m.rejected_batches.inc();
