@@ -618,7 +618,7 @@ fn a_full_subscriber_buffer_is_counted_never_silent() {
     let dropped_at_source = report["samples_dropped_for_a_subscriber"].as_u64().unwrap();
     assert!(dropped_at_source > 0, "the buffer overflowed: {report}");
     // Every sample is either accepted or counted as dropped by the daemon (a gap in the batch numbers; the
-    // publisher's closing marker reveals drops at the very end), exactly as the publisher counted.
+    // publisher's end-of-stream batch reveals drops at the very end), exactly as the publisher counted.
     let accepted = run["accepted_samples"].as_u64().unwrap();
     let dropped = run["dropped_samples"].as_u64().unwrap();
     assert_eq!(dropped, dropped_at_source, "{run} {report}");
