@@ -415,6 +415,46 @@ fn daemon_restarts_under_a_running_publisher_lose_and_duplicate_nothing() {
     assert_eq!(summary_of(&out), summary_of(&dir.path().join("replay")));
 }
 
+/// A full disk under the journal (simulated by the test hook `journal-full-while`, as the real one is
+/// needed by everything else): the daemon takes no batch and sends no receipt while its journal refuses
+/// writes, keeps running, and takes everything once space returns, from the publisher's spool. At 8111aae
+/// a failed append stopped the daemon, and the batches in its buffer were lost.
+#[test]
+fn a_full_journal_takes_nothing_until_space_returns_and_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "diskfull", "");
+    let out = dir.path().join("live");
+    let full = dir.path().join("disk-is-full");
+    let hook = format!("journal-full-while:{}", full.display());
+    let daemon = Daemon::start(&config, &out, &[("HAULMON_FAILPOINT", &hook)]);
+    let mut publisher = publish(&config, "4000/s")
+        .args(["--publisher-id", "gw-diskfull"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    daemon.wait_for("accepted_samples", SAMPLE_ROWS / 4);
+    std::fs::write(&full, b"").unwrap();
+    daemon.wait_for("journal_write_errors", 1);
+    let held = daemon.counter("accepted_samples");
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(daemon.counter("accepted_samples"), held, "taken while full");
+    assert!(daemon.counter("journal_write_errors") >= 2, "asked again");
+    assert!(
+        publisher.try_wait().unwrap().is_none(),
+        "the publisher waits"
+    );
+    std::fs::remove_file(&full).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    let run = daemon.stop();
+    assert_eq!(run["accepted_samples"], SAMPLE_ROWS, "{run}");
+    assert_eq!(run["rejected_samples"], 0, "{run}");
+    assert_eq!(run["dropped_samples"], 0, "{run}");
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
 /// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon
 /// did not confirm: every sample is taken once, none rejected as a repeat.
 #[test]

@@ -262,6 +262,34 @@ impl TruckOrder {
         }
     }
 
+    /// The state of the trucks `batch` touches, so that its checks can be undone when the batch cannot
+    /// be kept (the daemon's journal refused the write): the resent batch is then judged as the first
+    /// time.
+    pub fn checkpoint(&self, batch: &[StrutSample]) -> OrderCheckpoint {
+        let mut saved: Vec<SavedTruck> = Vec::new();
+        for s in batch {
+            let t = s.truck as usize;
+            if t < self.last_ms.len() && !saved.iter().any(|e| e.truck == t) {
+                saved.push(SavedTruck {
+                    truck: t,
+                    last_ms: self.last_ms[t],
+                    same_time: self.same_time[t].clone(),
+                    ahead: self.ahead[t],
+                });
+            }
+        }
+        OrderCheckpoint(saved)
+    }
+
+    /// Undo every check since `checkpoint`.
+    pub fn roll_back(&mut self, checkpoint: OrderCheckpoint) {
+        for e in checkpoint.0 {
+            self.last_ms[e.truck] = e.last_ms;
+            self.same_time[e.truck] = e.same_time;
+            self.ahead[e.truck] = e.ahead;
+        }
+    }
+
     fn take(&mut self, s: &StrutSample) {
         let t = s.truck as usize;
         if s.time_ms != self.last_ms[t] {
@@ -273,6 +301,16 @@ impl TruckOrder {
             self.same_time[t].push(*s);
         }
     }
+}
+
+/// What [`TruckOrder::checkpoint`] saved.
+pub struct OrderCheckpoint(Vec<SavedTruck>);
+
+struct SavedTruck {
+    truck: usize,
+    last_ms: i64,
+    same_time: Vec<StrutSample>,
+    ahead: Option<(i64, u32)>,
 }
 
 /// Field-by-field equality that treats NaN (absent position) as equal to itself.
@@ -294,6 +332,28 @@ fn bitwise_eq(a: &StrutSample, b: &StrutSample) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rolled_back_batch_is_judged_again_as_the_first_time() {
+        let mut order = TruckOrder::new(2, 1_000);
+        order.check(&at(0, 100)).unwrap();
+        let batch = [at(0, 200), at(1, 50), at(0, 200), at(0, 5_000), at(9, 1)];
+        let judge = |order: &mut TruckOrder| -> Vec<bool> {
+            batch
+                .iter()
+                .filter(|s| s.truck < 2)
+                .map(|s| order.check(s).is_ok())
+                .collect()
+        };
+        let cp = order.checkpoint(&batch);
+        let first = judge(&mut order);
+        // The repeat is a duplicate and the far sample a jump.
+        assert_eq!(first, [true, true, false, false]);
+        order.roll_back(cp);
+        assert_eq!(judge(&mut order), first);
+        // Without the roll-back the same batch would be all repeats.
+        assert_eq!(judge(&mut order), [false, false, false, false]);
+    }
 
     fn at(truck: u32, time_ms: i64) -> StrutSample {
         StrutSample {

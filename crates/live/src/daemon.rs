@@ -174,6 +174,10 @@ struct State {
     metrics: Arc<LiveMetrics>,
     service: String,
     failpoint: Option<u64>,
+    /// Test hook: journal appends fail while this file exists.
+    full_while: Option<PathBuf>,
+    /// The last journal append failed (a full disk): batches are refused until one succeeds.
+    journal_blocked: bool,
     accepted: Vec<StrutSample>,
     /// The grader feed's event entry (None with `feed.bind = ""`, and while rebuilding from the journal).
     feed: Option<Arc<haulmon_feed::Feed>>,
@@ -554,7 +558,19 @@ impl State {
                     .get(&publisher)
                     .copied()
                     .filter(|a| a.from_seq == exp.seq);
-                if ask.is_some_and(|a| now.duration_since(a.first) >= RESEND_PATIENCE) {
+                // While the journal refuses writes, a resend could not be taken anyway: ask once per
+                // housekeeping tick, to find out when it takes them again, and never give up on the
+                // publisher for it.
+                let ask_every = if self.journal_blocked {
+                    RESEND_ASK_EVERY.max(Duration::from_millis(
+                        self.config.live.housekeeping_interval_ms,
+                    ))
+                } else {
+                    RESEND_ASK_EVERY
+                };
+                if !self.journal_blocked
+                    && ask.is_some_and(|a| now.duration_since(a.first) >= RESEND_PATIENCE)
+                {
                     tracing::warn!(
                         publisher = %format_args!("{publisher:032x}"),
                         from_seq = exp.seq,
@@ -563,7 +579,7 @@ impl State {
                     self.resend_asked.remove(&publisher);
                 } else {
                     m.awaiting_resend_batches.inc();
-                    if ask.is_none_or(|a| now.duration_since(a.last) >= RESEND_ASK_EVERY) {
+                    if ask.is_none_or(|a| now.duration_since(a.last) >= ask_every) {
                         tracing::info!(
                             publisher = %format_args!("{publisher:032x}"),
                             from_seq = exp.seq,
@@ -597,11 +613,6 @@ impl State {
                 return Ok(());
             }
         }
-        self.receipts_due.entry(publisher).or_insert(false);
-        m.received_batches.inc_by(1);
-        m.received_samples.inc_by(samples.len() as u64);
-        m.transport
-            .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
         let end_of_stream = header.flags & super::END_OF_STREAM != 0;
         let meta = BlockMeta {
             publisher,
@@ -610,14 +621,12 @@ impl State {
             samples_before: header.samples_before,
             end_of_stream,
         };
-        if let Some(gap) = self.track_sequence(publisher, &meta, samples.len(), true) {
-            alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
-        }
-        self.metrics
-            .publisher_samples(publisher, samples.len() as u64);
 
+        // Check every sample, keeping what the checks change undoable until the journal holds the batch.
+        let checkpoint = self.order.checkpoint(samples);
         let mut accepted = std::mem::take(&mut self.accepted);
         accepted.clear();
+        let mut rejected = Vec::new();
         for (i, s) in samples.iter().enumerate() {
             let verdict = self
                 .limits
@@ -625,30 +634,64 @@ impl State {
                 .and_then(|()| self.order.check(s));
             match verdict {
                 Ok(()) => accepted.push(*s),
-                Err(reason) => {
-                    self.metrics.rejected_samples.inc_by(1);
-                    let row = RejectedRow {
-                        file: format!("iceoryx2:{}/{publisher:032x}", self.service).into(),
-                        line: header.samples_before + i as u64 + 1,
-                        reason,
-                        raw: raw_sample(s),
-                    };
-                    self.engine.reject(&row)?;
-                }
+                Err(reason) => rejected.push((i, reason)),
             }
+        }
+        // An empty batch holds nothing to keep: its place in the sequence is kept in memory only (after a
+        // restart, the gap it leaves has no samples and is no loss). The end of a stream is kept: a
+        // rebuild must close the same events at the same place. A batch all of whose samples were
+        // rejected is kept too: its sequence number is part of the record.
+        let keep = !samples.is_empty() || end_of_stream;
+        if keep {
+            if let Err(e) = self.append(journal, publisher, header, samples.len(), &accepted) {
+                // Not taken: no receipt, no count, the checks undone. The publisher keeps the batch and
+                // resends it when asked; the daemon asks again at each housekeeping tick until the
+                // journal takes writes again.
+                self.order.roll_back(checkpoint);
+                self.accepted = accepted;
+                m.journal_write_errors.inc();
+                if !self.journal_blocked {
+                    tracing::error!(
+                        "the journal refused a write; taking no batch until it accepts one: {e}"
+                    );
+                    self.journal_blocked = true;
+                }
+                return Ok(());
+            }
+            if self.journal_blocked {
+                tracing::info!("the journal takes writes again");
+                self.journal_blocked = false;
+            }
+        }
+
+        // Taken: count it, note its place in the sequence, keep the rejected samples.
+        self.receipts_due.entry(publisher).or_insert(false);
+        m.received_batches.inc_by(1);
+        m.received_samples.inc_by(samples.len() as u64);
+        m.transport
+            .observe_ns(received_ns.saturating_sub(header.sent_unix_ns));
+        if let Some(gap) = self.track_sequence(publisher, &meta, samples.len(), true) {
+            alerts_out.send_line(&serde_json::to_vec(&gap).expect("gap serialises"));
+        }
+        self.metrics
+            .publisher_samples(publisher, samples.len() as u64);
+        for (i, reason) in rejected.drain(..) {
+            self.metrics.rejected_samples.inc_by(1);
+            let row = RejectedRow {
+                file: format!("iceoryx2:{}/{publisher:032x}", self.service).into(),
+                line: header.samples_before + i as u64 + 1,
+                reason,
+                raw: raw_sample(&samples[i]),
+            };
+            self.engine.reject(&row)?;
         }
         if accepted.len() < samples.len() {
             self.engine.flush_rejected()?;
         }
-        // An empty batch holds nothing to keep: its place in the sequence is kept in memory only (after a
-        // restart, the gap it leaves has no samples and is no loss). The end of a stream is kept: a
-        // rebuild must close the same events at the same place.
-        if samples.is_empty() && !end_of_stream {
+        if !keep {
             self.accepted = accepted;
             return Ok(());
         }
-        // Journal a batch even when all of it was rejected: its sequence number is part of the record.
-        journal.append(publisher, header, samples.len(), &accepted)?;
         super::metrics::raise_to(&self.metrics.journal_samples, journal.samples);
         if let Some(n) = self.failpoint {
             if journal.samples >= n {
@@ -667,6 +710,25 @@ impl State {
             .processing
             .observe_ns(t0.elapsed().as_nanos() as u64);
         result
+    }
+
+    /// Append a batch's block to the journal (`HAULMON_FAILPOINT=journal-full-while:PATH` makes the
+    /// append fail as a full disk would while PATH exists).
+    fn append(
+        &self,
+        journal: &mut Journal,
+        publisher: u128,
+        header: &BatchHeader,
+        received: usize,
+        accepted: &[StrutSample],
+    ) -> Result<(), LiveError> {
+        if self.full_while.as_deref().is_some_and(Path::exists) {
+            return Err(LiveError::Io(format!(
+                "journal: cannot append: {} (HAULMON_FAILPOINT)",
+                std::io::Error::from_raw_os_error(28)
+            )));
+        }
+        journal.append(publisher, header, received, accepted)
     }
 
     /// Sync the journal, then send the receipts owed: a receipt never confirms what a power cut could
@@ -840,6 +902,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         metrics: metrics.clone(),
         service: names.samples.clone(),
         failpoint: failpoint(),
+        full_while: std::env::var("HAULMON_FAILPOINT")
+            .ok()
+            .and_then(|f| f.strip_prefix("journal-full-while:").map(PathBuf::from)),
+        journal_blocked: false,
         accepted: Vec::new(),
         fleet: fleet.clone(),
         feed: None,

@@ -77,6 +77,9 @@ pub struct Recovered {
 
 pub struct Journal {
     file: File,
+    /// Bytes through the last whole block: where the next block goes, and where a failed append is cut
+    /// back to.
+    len: u64,
     path: PathBuf,
     pub blocks: u64,
     pub samples: u64,
@@ -356,11 +359,13 @@ impl Journal {
                     .map_err(|e| err(path, "cannot truncate", e))?;
             }
         }
-        file.seek(SeekFrom::End(0))
+        let len = file
+            .seek(SeekFrom::End(0))
             .map_err(|e| err(path, "cannot seek", e))?;
         Ok((
             Journal {
                 file,
+                len,
                 path: path.to_path_buf(),
                 blocks: rec.blocks,
                 samples: rec.samples,
@@ -400,9 +405,19 @@ impl Journal {
         b.extend_from_slice(body);
         let crc = crc32fast::hash(&b[12..]);
         b[8..12].copy_from_slice(&crc.to_ne_bytes());
-        self.file
-            .write_all(b)
-            .map_err(|e| err(&self.path, "cannot append", e))?;
+        if let Err(e) = self.file.write_all(b) {
+            // A full disk can take part of the block: cut it off, so the next block follows the last
+            // whole one instead of damage the reader would have to skip.
+            if let Err(cut) = self
+                .file
+                .set_len(self.len)
+                .and_then(|()| self.file.seek(SeekFrom::Start(self.len)).map(|_| ()))
+            {
+                tracing::error!(journal = %self.path.display(), "cannot cut a failed append back: {cut}");
+            }
+            return Err(err(&self.path, "cannot append", e));
+        }
+        self.len += b.len() as u64;
         self.blocks += 1;
         self.samples += samples.len() as u64;
         self.unsynced = true;

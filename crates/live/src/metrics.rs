@@ -53,6 +53,8 @@ pub struct LiveMetrics {
     pub awaiting_resend_batches: Counter,
     /// Times a publisher was asked to resend from its first missing batch.
     pub resend_requests: Counter,
+    /// Journal appends that failed (a full disk): each batch refused, to be resent.
+    pub journal_write_errors: Counter,
     pub alerts_written: Counter,
     /// Alerts derived again from the journal after a restart and found already written.
     pub alerts_deduplicated: Counter,
@@ -101,7 +103,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 17] = [
+        let counters: [(&str, &str, &Counter); 18] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -139,6 +141,12 @@ impl LiveMetrics {
                 "resend_requests",
                 "Receipts that asked a publisher to resend from its first missing batch.",
                 &self.resend_requests,
+            ),
+            (
+                "journal_write_errors",
+                "Journal appends that failed (a full disk): the batch was not taken and gets no \
+                 receipt; its publisher resends it.",
+                &self.journal_write_errors,
             ),
             (
                 "rejected_samples",
