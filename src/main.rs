@@ -30,12 +30,40 @@ fn main() -> ExitCode {
         eprintln!("haulmon: {e}");
         return ExitCode::FAILURE;
     }
-    let matches = commands::Cli::command().get_matches();
+    let matches = match commands::Cli::command().try_get_matches() {
+        Ok(m) => m,
+        // Help and version go through the same checked write as every other output.
+        Err(e)
+            if matches!(
+                e.kind(),
+                clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
+            ) =>
+        {
+            return match commands::write_stdout(format_args!("{}", e.render())) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) if e.is_broken_pipe() => ExitCode::from(141),
+                Err(e) => {
+                    eprintln!("haulmon: {e}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
+        Err(e) => e.exit(),
+    };
     let cli = commands::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     // Every log line of a run carries the command it belongs to.
     let _span = tracing::info_span!("haulmon", command = matches.subcommand_name()).entered();
     match cli.command.run() {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader of our stdout went away (`| head`): end quietly, with the status a shell gives a
+        // process that SIGPIPE ended (Rust ignores the signal, so the write fails instead).
+        Err(e)
+            if e.chain()
+                .filter_map(|c| c.downcast_ref::<commands::StdoutError>())
+                .any(commands::StdoutError::is_broken_pipe) =>
+        {
+            ExitCode::from(141)
+        }
         Err(e) => {
             eprintln!("haulmon: {e:#}");
             ExitCode::FAILURE

@@ -22,10 +22,10 @@ enum ConfigAction {
 impl ConfigArgs {
     pub fn run(self) -> anyhow::Result<()> {
         match self.action {
-            ConfigAction::PrintDefault => print!("{DEFAULT_TOML}"),
+            ConfigAction::PrintDefault => say!("{DEFAULT_TOML}")?,
             ConfigAction::Check { file } => {
                 Config::load(Some(&file))?;
-                println!("ok: {}", file.display());
+                say!("ok: {}\n", file.display())?;
             }
         }
         Ok(())

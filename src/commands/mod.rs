@@ -1,6 +1,14 @@
 //! One module per command: a `#[derive(Args)]` struct of its arguments and its `run`. Flags that several
 //! commands share are `#[derive(Args)]` structs flattened into them.
 
+/// `print!` that returns a write error instead of panicking: stdout may be a closed pipe (`| head`) or a
+/// full disk. `main` ends quietly on a broken pipe and names any other error once.
+macro_rules! say {
+    ($($arg:tt)*) => {
+        $crate::commands::write_stdout(format_args!($($arg)*))
+    };
+}
+
 mod config;
 mod fit;
 mod gen_log;
@@ -15,6 +23,27 @@ mod synth;
 
 use std::path::PathBuf;
 use std::str::FromStr;
+
+/// Stdout could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write to standard output: {0}")]
+pub struct StdoutError(pub std::io::Error);
+
+impl StdoutError {
+    /// The reader went away (`| head`): the conventional quiet end, not a failure to report.
+    pub fn is_broken_pipe(&self) -> bool {
+        self.0.kind() == std::io::ErrorKind::BrokenPipe
+    }
+}
+
+/// What [`say!`] calls: write and flush, so the error surfaces here and not in a later implicit flush.
+pub fn write_stdout(args: std::fmt::Arguments) -> Result<(), StdoutError> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(args)
+        .and_then(|()| out.flush())
+        .map_err(StdoutError)
+}
 
 use clap::{Args, Parser, Subcommand};
 use haulmon_core::config::Config;

@@ -74,25 +74,25 @@ impl OrdersArgs {
                     .filter(|o| all || o.state.active())
                     .collect();
                 if json {
-                    println!("{}", serde_json::to_string_pretty(&list)?);
+                    say!("{}\n", serde_json::to_string_pretty(&list)?)?;
                 } else {
-                    print!("{}", orders::table(&list));
+                    say!("{}", orders::table(&list))?;
                 }
             }
             OrdersAction::Ack { id, at, by } => {
                 let o = store.acknowledge(id, at_ms(at)?, by.as_deref())?;
-                print!("{}", orders::table(&[o]));
+                say!("{}", orders::table(&[o]))?;
             }
             OrdersAction::Done { id, at, by } => {
                 let o = store.done(id, at_ms(at)?, by.as_deref())?;
-                print!("{}", orders::table(&[o]));
+                say!("{}", orders::table(&[o]))?;
             }
             OrdersAction::History { id } => {
                 store.get(id)?;
                 for (t, state, note) in store.history(id)? {
                     let when = jiff::Timestamp::from_millisecond(t)
                         .map_or_else(|_| t.to_string(), |t| format!("{t:.0}"));
-                    println!("{when}  {state:<13} {note}");
+                    say!("{when}  {state:<13} {note}\n")?;
                 }
             }
         }

@@ -57,7 +57,7 @@ impl PublishArgs {
                 resume: self.resume,
             },
         )?;
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        say!("{}\n", serde_json::to_string_pretty(&report)?)?;
         Ok(())
     }
 }

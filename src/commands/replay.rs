@@ -43,20 +43,20 @@ impl ReplayArgs {
             },
         )?;
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&outputs.summary)?);
+            say!("{}\n", serde_json::to_string_pretty(&outputs.summary)?)?;
         } else {
-            print!("{}", outputs.summary.human());
+            say!("{}", outputs.summary.human())?;
             if !outputs.segments.is_empty() {
-                print!(
+                say!(
                     "\nworst segments by grading priority:{}",
                     worst_table(&outputs.segments, 10)
-                );
-                print!(
+                )?;
+                say!(
                     "\nsegments taking structural damage fastest:{}",
                     structural_table(&outputs.segments, 5)
-                );
+                )?;
             }
-            println!("outputs in {}", out_dir.display());
+            say!("outputs in {}\n", out_dir.display())?;
         }
         if let Some(db) = &self.orders {
             let changes = orders::update(db, &outputs.crossings, &outputs.segments, &config)?;
@@ -70,7 +70,7 @@ impl ReplayArgs {
             if self.json {
                 eprint!("{text}");
             } else {
-                print!("\n{text}");
+                say!("\n{text}")?;
             }
         }
         for f in &outputs.summary.unusable_files {

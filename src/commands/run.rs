@@ -36,7 +36,7 @@ impl RunArgs {
                 orders: self.orders,
             },
         )?;
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        say!("{}\n", serde_json::to_string_pretty(&report)?)?;
         Ok(())
     }
 }

@@ -1,6 +1,5 @@
 //! `haulmon serve`: the grader feed for a replay folder.
 
-use std::io::Write as _;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -53,8 +52,10 @@ impl ServeArgs {
             },
             |addr| {
                 // The first line of stdout, for scripts and tests that let the system pick the port.
-                println!("listening on http://{addr}/");
-                let _ = std::io::stdout().flush();
+                // The server runs on without it: its address is in the log too.
+                if let Err(e) = say!("listening on http://{addr}/\n") {
+                    tracing::warn!("{e}");
+                }
             },
         )?;
         Ok(())

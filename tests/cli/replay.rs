@@ -391,3 +391,54 @@ fn one_far_future_row_is_rejected_and_does_not_poison_its_truck() {
     let rejected = std::fs::read_to_string(out.path().join("out/rejected.csv")).unwrap();
     assert!(rejected.contains(",101,time_jump,"), "{rejected}");
 }
+
+/// #16 item 1: stdout that cannot be written. At 8111aae each of these panicked (exit 101): a full
+/// disk behind `> /dev/full`, and a reader that went away (`| head -c 10`). Now a full stdout is one
+/// line naming the cause, and a closed pipe ends quietly with 141, as a process that SIGPIPE ended.
+#[test]
+fn stdout_that_cannot_be_written_is_one_line_or_a_quiet_end_never_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out").display().to_string();
+    let logs = crate::common::sample_logs(".csv");
+    let mut replay_args: Vec<&str> = vec!["replay"];
+    replay_args.extend(logs.iter().map(String::as_str));
+    replay_args.extend(["--out", &out, "--json"]);
+    let run = |args: &[&str], stdout: std::process::Stdio| {
+        Command::new(env!("CARGO_BIN_EXE_haulmon"))
+            .args(args)
+            .stdout(stdout)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    for args in [
+        &replay_args[..],
+        &["config", "print-default"],
+        &["replay", "--help"],
+    ] {
+        let full = std::fs::File::create("/dev/full").unwrap();
+        let o = run(args, full.into()).wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(
+            err.trim_end().lines().collect::<Vec<_>>(),
+            ["haulmon: cannot write to standard output: No space left on device (os error 28)"],
+            "{args:?}"
+        );
+    }
+    // The reader closes its end before anything is written.
+    let mut child = run(&replay_args, std::process::Stdio::piped());
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(141),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

@@ -103,10 +103,10 @@ impl FitArgs {
         std::fs::write(&out, toml::to_string_pretty(&file)?)
             .with_context(|| format!("cannot write {}", out.display()))?;
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&report)?);
+            say!("{}\n", serde_json::to_string_pretty(&report)?)?;
         } else {
-            print!("{}", report.human());
-            println!("predictor written to {}", out.display());
+            say!("{}", report.human())?;
+            say!("predictor written to {}\n", out.display())?;
         }
         Ok(())
     }

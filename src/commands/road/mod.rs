@@ -145,9 +145,9 @@ impl RoadArgs {
             );
             let rows = analysis::sweep(&config, &options, sweep.name.into(), &sweep.values)?;
             if self.json {
-                println!("{}", serde_json::to_string_pretty(&rows)?);
+                say!("{}\n", serde_json::to_string_pretty(&rows)?)?;
             } else {
-                print!("{}", analysis::sweep_table(&sweep.label, &rows));
+                say!("{}", analysis::sweep_table(&sweep.label, &rows))?;
             }
             return Ok(());
         }
@@ -156,9 +156,9 @@ impl RoadArgs {
             vtu::write_file(path, field).with_context(|| format!("writing {}", path.display()))?;
         }
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&analysis.report)?);
+            say!("{}\n", serde_json::to_string_pretty(&analysis.report)?)?;
         } else {
-            print!("{}", analysis.report.human());
+            say!("{}", analysis.report.human())?;
         }
         Ok(())
     }

@@ -112,9 +112,9 @@ impl SimulateArgs {
         if let Some(List(pcts)) = self.sweep_payload {
             let rows = scenario::sweep(&config, &opts, &pcts)?;
             if self.json {
-                println!("{}", serde_json::to_string_pretty(&rows)?);
+                say!("{}\n", serde_json::to_string_pretty(&rows)?)?;
             } else {
-                print!("{}", scenario::sweep_table(&rows));
+                say!("{}", scenario::sweep_table(&rows))?;
             }
             return Ok(());
         }
@@ -127,9 +127,9 @@ impl SimulateArgs {
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&report)?);
+            say!("{}\n", serde_json::to_string_pretty(&report)?)?;
         } else {
-            print!("{}", report.human());
+            say!("{}", report.human())?;
         }
         Ok(())
     }
