@@ -442,3 +442,36 @@ fn stdout_that_cannot_be_written_is_one_line_or_a_quiet_end_never_a_panic() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// #16 item 7, in part: the OS cause is named once (8111aae printed "No such file or directory (os
+/// error 2): No such file or directory (os error 2)"), and an `--out` that names a file says so (it
+/// said only "File exists").
+#[test]
+fn errors_name_the_file_and_the_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.csv").display().to_string();
+    let out = dir.path().join("out").display().to_string();
+    let file = dir.path().join("a-file").display().to_string();
+    std::fs::write(&file, "x").unwrap();
+    let sample = crate::common::sample_logs(".csv");
+    for (args, names, cause) in [
+        (
+            vec!["replay", &missing, "--out", &out],
+            &missing,
+            "(os error 2)",
+        ),
+        (vec!["config", "check", &missing], &missing, "(os error 2)"),
+        (
+            vec!["replay", &sample[0], "--out", &file],
+            &file,
+            "it is a file, and the output must go to a folder",
+        ),
+    ] {
+        let o = haulmon(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(names.as_str()), "{err}");
+        assert_eq!(err.matches(cause).count(), 1, "{err}");
+    }
+}

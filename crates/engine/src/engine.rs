@@ -36,6 +36,21 @@ pub struct EngineError {
     pub source: std::io::Error,
 }
 
+/// Create the output folder `path` (`--out`), with a plain answer when it names an existing file
+/// (the OS would say only "File exists").
+pub fn create_out_dir(path: &Path) -> Result<(), EngineError> {
+    if path.exists() && !path.is_dir() {
+        return Err(EngineError {
+            path: path.display().to_string(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::NotADirectory,
+                "it is a file, and the output must go to a folder",
+            ),
+        });
+    }
+    std::fs::create_dir_all(path).map_err(out_err(path))
+}
+
 pub(crate) fn out_err(path: &Path) -> impl Fn(std::io::Error) -> EngineError + '_ {
     move |source| EngineError {
         path: path.display().to_string(),

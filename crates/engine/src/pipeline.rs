@@ -117,7 +117,7 @@ pub fn replay(
     let mut merge = LogMerge::open(logs, schema)?;
 
     let out = &opts.out_dir;
-    std::fs::create_dir_all(out).map_err(out_err(out))?;
+    crate::engine::create_out_dir(out)?;
     let mut sinks = Sinks::in_folder(out, OpenMode::Create)?;
     let (alerts_path, rejected_path) = (sinks.alerts_path.clone(), sinks.rejected_path.clone());
     let summary_path = out.join("summary.json");

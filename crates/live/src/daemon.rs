@@ -847,7 +847,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         .out_dir
         .clone()
         .unwrap_or_else(|| PathBuf::from(&config.live.out_dir));
-    std::fs::create_dir_all(&out).map_err(io(&out))?;
+    haulmon_engine::engine::create_out_dir(&out)?;
     // One daemon per folder: the OS drops the lock with the process, also after kill -9.
     let lock_path = out.join("daemon.lock");
     let lock = File::create(&lock_path).map_err(io(&lock_path))?;
