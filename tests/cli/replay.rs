@@ -475,3 +475,26 @@ fn errors_name_the_file_and_the_cause_once() {
         assert_eq!(err.matches(cause).count(), 1, "{err}");
     }
 }
+
+/// #16 item 7, in part: a row of delimiters only is `empty_field` (8111aae: `bad_timestamp`).
+#[test]
+fn an_all_empty_row_is_an_empty_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = crate::common::sample_logs(".csv");
+    let text = std::fs::read_to_string(&sample[0]).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let empty = ",".repeat(header.matches(',').count());
+    let log = dir.path().join("log.csv");
+    let body: Vec<&str> = lines.take(3).collect();
+    std::fs::write(&log, format!("{header}\n{empty}\n{}\n", body.join("\n"))).unwrap();
+    let (out, o) = replay(&[log.display().to_string()], &[]);
+    assert_ok(&o);
+    let rejected = std::fs::read_to_string(out.path().join("out/rejected.csv")).unwrap();
+    let rows: Vec<&str> = rejected.lines().skip(1).collect();
+    assert_eq!(rows.len(), 1, "{rejected}");
+    assert!(
+        rows[0].contains(",2,empty_field,`timestamp` is empty,"),
+        "{rejected}"
+    );
+}

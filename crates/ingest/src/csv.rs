@@ -300,6 +300,12 @@ impl LogReader {
             }
         }
         let ts_field = rec.get(l.timestamp);
+        // An empty row (only delimiters) is empty, not a malformed time.
+        if trim(ts_field).is_empty() {
+            return Err(RejectReason::EmptyField {
+                column: "timestamp",
+            });
+        }
         let time_ms = self.timestamps.parse_ms(ts_field).map_err(|e| match e {
             TimestampError::Malformed => RejectReason::BadTimestamp(lossy(ts_field)),
             TimestampError::Nonexistent => RejectReason::NonexistentLocalTime(lossy(ts_field)),
