@@ -1,42 +1,54 @@
 //! rejected.csv: every rejected row with its file, line and reason, so nothing read is lost.
+//!
+//! Written by hand rather than through the csv crate's writer: its quoting re-scans the rest of a field
+//! for every output chunk, which made a multi-megabyte rejected row quadratic (20 MB took 2.1 s, 5 MB
+//! 0.19 s). The format is the same: comma-separated, `\n`-terminated, a field quoted (quotes doubled)
+//! only when it holds a comma, a quote or a line break.
 
 use std::fs::File;
+use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use haulmon_ingest::RejectedRow;
 
+const HEADER: [&str; 5] = ["file", "line", "reason_code", "reason", "raw"];
+
 pub struct RejectedWriter {
-    out: csv::Writer<File>,
+    out: BufWriter<File>,
 }
 
 impl RejectedWriter {
-    pub fn create(path: &Path) -> csv::Result<RejectedWriter> {
-        let mut out = csv::Writer::from_path(path)?;
-        out.write_record(["file", "line", "reason_code", "reason", "raw"])?;
-        Ok(RejectedWriter { out })
+    pub fn create(path: &Path) -> std::io::Result<RejectedWriter> {
+        let mut w = RejectedWriter {
+            out: BufWriter::new(File::create(path)?),
+        };
+        w.record(&HEADER)?;
+        Ok(w)
     }
 
     /// Open for appending (the live daemon keeps one file across restarts); the header only when new.
-    pub fn append(path: &Path) -> csv::Result<RejectedWriter> {
+    pub fn append(path: &Path) -> std::io::Result<RejectedWriter> {
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)?;
         let fresh = file.metadata()?.len() == 0;
-        let mut out = csv::Writer::from_writer(file);
+        let mut w = RejectedWriter {
+            out: BufWriter::new(file),
+        };
         if fresh {
-            out.write_record(["file", "line", "reason_code", "reason", "raw"])?;
+            w.record(&HEADER)?;
         }
-        Ok(RejectedWriter { out })
+        Ok(w)
     }
 
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
     }
 
-    pub fn write(&mut self, r: &RejectedRow) -> csv::Result<()> {
-        self.out.write_record([
-            &*r.file,
+    pub fn write(&mut self, r: &RejectedRow) -> std::io::Result<()> {
+        self.record(&[
+            &r.file,
             &r.line.to_string(),
             r.reason.code(),
             &r.reason.to_string(),
@@ -44,8 +56,69 @@ impl RejectedWriter {
         ])
     }
 
+    fn record(&mut self, fields: &[&str]) -> std::io::Result<()> {
+        for (i, f) in fields.iter().enumerate() {
+            if i > 0 {
+                self.out.write_all(b",")?;
+            }
+            write_field(&mut self.out, f.as_bytes())?;
+        }
+        self.out.write_all(b"\n")
+    }
+
     pub fn finish(mut self) -> std::io::Result<()> {
         self.out.flush()?;
         self.out.get_ref().sync_all()
+    }
+}
+
+/// One CSV field, quoted when it must be, in one pass over it.
+fn write_field(out: &mut impl Write, field: &[u8]) -> std::io::Result<()> {
+    if !field.iter().any(|b| matches!(b, b',' | b'"' | b'\n' | b'\r')) {
+        return out.write_all(field);
+    }
+    out.write_all(b"\"")?;
+    for part in field.split_inclusive(|&b| b == b'"') {
+        out.write_all(part)?;
+        if part.ends_with(b"\"") {
+            out.write_all(b"\"")?;
+        }
+    }
+    out.write_all(b"\"")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The csv crate reads back what this writes, field for field, whatever the field holds.
+    #[test]
+    fn fields_round_trip_through_the_csv_reader() {
+        let fields = [
+            "plain",
+            "",
+            "a,b",
+            "say \"hi\"",
+            "\"",
+            "line\nbreak\r\n",
+            "  spaced  ",
+            "ünïcode,\"",
+        ];
+        let mut bytes = Vec::new();
+        for f in fields {
+            write_field(&mut bytes, f.as_bytes()).unwrap();
+            bytes.push(b',');
+        }
+        bytes.pop();
+        bytes.push(b'\n');
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .from_reader(&bytes[..]);
+        let rec = r.records().next().unwrap().unwrap();
+        assert_eq!(rec.iter().collect::<Vec<_>>(), fields);
+        // What the csv crate's writer made of the same fields, byte for byte.
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(fields).unwrap();
+        assert_eq!(w.into_inner().unwrap(), bytes);
     }
 }
