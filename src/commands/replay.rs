@@ -11,7 +11,8 @@ use super::{ConfigFile, PredictorFiles};
 
 #[derive(Args)]
 pub struct ReplayArgs {
-    /// Log files (CSV, replay-data/SCHEMA.md); any number, merged in time order.
+    /// Log files (CSV, replay-data/SCHEMA.md); any number, merged in time order. `-` is stdin; pipes,
+    /// FIFOs and process substitution are read once, as streams.
     #[arg(required = true)]
     logs: Vec<PathBuf>,
     #[command(flatten)]

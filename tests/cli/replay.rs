@@ -498,3 +498,43 @@ fn an_all_empty_row_is_an_empty_field() {
         "{rejected}"
     );
 }
+
+/// #16 item 2: logs read once, as streams. At 8111aae the merge probed each file and opened it again,
+/// so `cat LOG | haulmon replay /dev/stdin` read 4,671 rows, all `not_a_log`, and `<(head -41 LOG)`
+/// was "empty". Now stdin (`-`) and process substitution give what the file gives.
+#[test]
+fn stdin_and_pipes_give_what_the_file_gives() {
+    let log = crate::common::sample_logs(".csv").remove(0);
+    let run = |shell: &str| -> (tempfile::TempDir, Value) {
+        let dir = tempfile::tempdir().unwrap();
+        let o = Command::new("bash")
+            .arg("-c")
+            .arg(format!(
+                "{shell} --out {} --json",
+                dir.path().join("out").display()
+            ))
+            .env("HAULMON", env!("CARGO_BIN_EXE_haulmon"))
+            .env("LOG", &log)
+            .output()
+            .unwrap();
+        assert_ok(&o);
+        let mut summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+        summary["inputs"] = Value::Null;
+        (dir, summary)
+    };
+    let (file, by_path) = run(r#""$HAULMON" replay "$LOG""#);
+    assert!(by_path["rows"]["accepted"].as_u64().unwrap() > 5_000);
+    for shell in [
+        r#"cat "$LOG" | "$HAULMON" replay -"#,
+        r#"cat "$LOG" | "$HAULMON" replay /dev/stdin"#,
+        r#""$HAULMON" replay <(cat "$LOG")"#,
+    ] {
+        let (piped, summary) = run(shell);
+        assert_eq!(summary, by_path, "{shell}");
+        let alerts =
+            |d: &tempfile::TempDir| std::fs::read(d.path().join("out/alerts.jsonl")).unwrap();
+        assert_eq!(alerts(&piped), alerts(&file), "{shell}");
+    }
+    let (_, head) = run(r#""$HAULMON" replay <(head -41 "$LOG")"#);
+    assert_eq!(head["rows"]["accepted"], 40, "{head}");
+}

@@ -184,7 +184,13 @@ impl LogReader {
             path: display.to_string(),
             source,
         };
-        let file = File::open(path).map_err(open_err)?;
+        // `-` is stdin, as for most command-line tools.
+        let file = if path.as_os_str() == "-" {
+            File::open("/dev/stdin")
+        } else {
+            File::open(path)
+        }
+        .map_err(open_err)?;
         let file_len = file.metadata().map_err(open_err)?.len();
         let mut records = Records::new(file, schema.delimiter);
         let got = records.read().map_err(|source| LogError::Read {

@@ -70,6 +70,17 @@ impl LogMerge {
         let mut pending = Vec::with_capacity(paths.len());
         let mut total_bytes = 0;
         for (order, path) in paths.iter().enumerate() {
+            // A stream (stdin, a pipe, a FIFO, process substitution) can be read only once: it is not
+            // probed and joins the merge from the start. That changes when its rows are read, not the
+            // order in which samples are judged, which the heap keeps by time and argument order.
+            if is_stream(path) {
+                pending.push(Pending {
+                    order,
+                    path: path.clone(),
+                    first_ms: i64::MIN,
+                });
+                continue;
+            }
             // Probe: the first acceptable timestamp decides when the file joins the merge.
             let mut r = LogReader::open(path, schema.clone())?;
             total_bytes += r.file_len();
@@ -221,6 +232,17 @@ impl LogMerge {
         }
         Ok(())
     }
+}
+
+/// `-` (stdin), or a path that is a pipe, a FIFO, a socket or a character device: input that can be
+/// read only once. A path that cannot be examined is not one (opening it reports why).
+pub fn is_stream(path: &std::path::Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    path.as_os_str() == "-"
+        || std::fs::metadata(path).is_ok_and(|m| {
+            let t = m.file_type();
+            t.is_fifo() || t.is_socket() || t.is_char_device()
+        })
 }
 
 fn reader_line(r: &LogReader) -> u64 {

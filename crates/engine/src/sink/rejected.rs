@@ -74,7 +74,10 @@ impl RejectedWriter {
 
 /// One CSV field, quoted when it must be, in one pass over it.
 fn write_field(out: &mut impl Write, field: &[u8]) -> std::io::Result<()> {
-    if !field.iter().any(|b| matches!(b, b',' | b'"' | b'\n' | b'\r')) {
+    if !field
+        .iter()
+        .any(|b| matches!(b, b',' | b'"' | b'\n' | b'\r'))
+    {
         return out.write_all(field);
     }
     out.write_all(b"\"")?;
