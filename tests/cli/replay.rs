@@ -538,3 +538,63 @@ fn stdin_and_pipes_give_what_the_file_gives() {
     let (_, head) = run(r#""$HAULMON" replay <(head -41 "$LOG")"#);
     assert_eq!(head["rows"]["accepted"], 40, "{head}");
 }
+
+/// #16 item 3: a row longer than `log.max_record_bytes` (64 KiB) is rejected as `record_too_long`
+/// with its start kept, and the next line reads as ever; memory stays bounded on input without line
+/// ends. At 8111aae `haulmon replay /dev/zero` passed 4 GB in 7 s, and a 200 MB line took 2.5 GB.
+#[test]
+fn an_overlong_row_is_rejected_and_memory_stays_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = crate::common::sample_logs(".csv").remove(0);
+    let text = std::fs::read_to_string(&sample).unwrap();
+    let lines: Vec<&str> = text.lines().take(101).collect();
+    let plain = dir.path().join("plain.csv");
+    std::fs::write(&plain, format!("{}\n", lines.join("\n"))).unwrap();
+    let long = dir.path().join("long.csv");
+    let huge = format!("{},{}", lines[50], "9".repeat(3 << 20));
+    let mut with_long = lines.clone();
+    with_long.insert(51, &huge);
+    std::fs::write(&long, format!("{}\n", with_long.join("\n"))).unwrap();
+    let (p, o) = replay(&[plain.display().to_string()], &["--json"]);
+    assert_ok(&o);
+    let want: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (l, o) = replay(&[long.display().to_string()], &["--json"]);
+    assert_ok(&o);
+    let got: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(got["rows"]["accepted"], want["rows"]["accepted"]);
+    assert_eq!(
+        got["rows"]["rejected_by_reason"]["record_too_long"], 1,
+        "{got}"
+    );
+    let rejected = std::fs::read_to_string(l.path().join("out/rejected.csv")).unwrap();
+    let row = rejected.lines().nth(1).unwrap();
+    assert!(row.contains(",52,record_too_long,"), "{}", &row[..200]);
+    assert!(
+        row.len() < 2_000,
+        "only the start is kept: {} bytes",
+        row.len()
+    );
+    assert_eq!(
+        std::fs::read(l.path().join("out/alerts.jsonl")).unwrap(),
+        std::fs::read(p.path().join("out/alerts.jsonl")).unwrap()
+    );
+
+    // Endless input without a line end: the peak memory after two seconds stays small.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        .args(["replay", "/dev/zero", "--out"])
+        .arg(dir.path().join("zero"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let status = std::fs::read_to_string(format!("/proc/{}/status", child.id())).unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    let peak_kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap();
+    assert!(peak_kb < 100_000, "peak {peak_kb} kB on /dev/zero");
+}

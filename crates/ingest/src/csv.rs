@@ -45,6 +45,7 @@ pub struct RowSchema {
     empty_values: Vec<Vec<u8>>,
     limits: SampleLimits,
     delimiter: u8,
+    max_record_bytes: usize,
     columns: haulmon_core::config::Columns,
     tz: jiff::tz::TimeZone,
 }
@@ -70,6 +71,7 @@ impl RowSchema {
             empty_values: lower(&config.log.empty_values),
             limits: SampleLimits::from_config(config),
             delimiter: config.log.delimiter.as_bytes()[0],
+            max_record_bytes: config.log.max_record_bytes,
             columns: config.log.columns.clone(),
             // validate() checked the zone exists.
             tz: jiff::tz::TimeZone::get(&config.time_zone).unwrap_or(jiff::tz::TimeZone::UTC),
@@ -192,7 +194,7 @@ impl LogReader {
         }
         .map_err(open_err)?;
         let file_len = file.metadata().map_err(open_err)?.len();
-        let mut records = Records::new(file, schema.delimiter);
+        let mut records = Records::new(file, schema.delimiter).max_record(schema.max_record_bytes);
         let got = records.read().map_err(|source| LogError::Read {
             path: display.to_string(),
             line: 0,
@@ -266,6 +268,15 @@ impl LogReader {
             return Ok(None);
         }
         let line = self.records.line();
+        if let Some(bytes) = self.records.overlong() {
+            return Ok(Some(Row {
+                line,
+                outcome: Err(RejectReason::RecordTooLong {
+                    bytes,
+                    limit: self.schema.max_record_bytes,
+                }),
+            }));
+        }
         let layout = match &self.layout {
             Ok(l) => l,
             Err(why) => {

@@ -13,8 +13,13 @@
 
 use std::io::{self, Read};
 
-/// Bytes read from the source at a time; a record longer than this grows the buffer.
+/// Bytes read from the source at a time; a record longer than this grows the buffer (up to the record
+/// limit).
 const CHUNK: usize = 256 * 1024;
+
+/// Bytes of an over-long record kept, for rejected.csv (a quarter of the record limit when that is
+/// less: what the reader surely holds when it sees the limit passed, however the input arrives).
+pub const OVERLONG_KEPT: usize = 1024;
 
 /// Bit k set where byte k of `chunk` is the delimiter, and where it ends or quotes a row (`\n`, `\r`,
 /// `"`). On x86-64, SSE2 (part of the base instruction set, so always there): four byte compares and two
@@ -107,6 +112,11 @@ pub struct Records<R> {
     fields: Vec<(usize, usize)>,
     record_line: u64,
     terminated: bool,
+    /// Longest record read whole, bytes; a longer one is skipped to its line end (see [`Records::overlong`]).
+    max_record: usize,
+    /// The current record was longer than `max_record`: its length in bytes (its fields are then its
+    /// first [`OVERLONG_KEPT`] bytes, as one field).
+    overlong: Option<u64>,
 }
 
 impl<R: Read> Records<R> {
@@ -128,7 +138,20 @@ impl<R: Read> Records<R> {
             fields: Vec::with_capacity(32),
             record_line: 0,
             terminated: true,
+            max_record: usize::MAX,
+            overlong: None,
         }
+    }
+
+    /// Records longer than `bytes` are not read whole: memory stays bounded on a file without line ends.
+    pub fn max_record(mut self, bytes: usize) -> Records<R> {
+        self.max_record = bytes.max(1);
+        self
+    }
+
+    /// The current record's length in bytes when it was longer than the limit and skipped.
+    pub fn overlong(&self) -> Option<u64> {
+        self.overlong
     }
 
     /// Number of fields in the current record.
@@ -215,11 +238,16 @@ impl<R: Read> Records<R> {
             }
         }
         self.record_line = self.next_line;
+        self.overlong = None;
         loop {
             match self.split_in_place() {
                 Scan::Record => return Ok(true),
                 Scan::Quoted => return self.read_quoted(),
                 Scan::NeedMore => {
+                    // Too long to buffer whole: csv_core reads it to its end, keeping only its start.
+                    if self.len - self.pos > self.max_record {
+                        return self.read_quoted();
+                    }
                     if !self.refill()? {
                         // End of input inside a row: the row ends here, unterminated.
                         self.split_to_end();
@@ -271,8 +299,8 @@ impl<R: Read> Records<R> {
 
     /// The row's terminator or quote is at `stop`.
     fn finish_row(&mut self, field_start: usize, stop: usize) -> Scan {
-        if self.buf[stop] == b'"' {
-            // `pos` stays at the row's start, where csv_core begins.
+        // A quote, or a row longer than the limit: csv_core reads it, from the row's start at `pos`.
+        if self.buf[stop] == b'"' || stop - self.pos > self.max_record {
             return Scan::Quoted;
         }
         self.fields.push((field_start, stop));
@@ -301,11 +329,19 @@ impl<R: Read> Records<R> {
         self.terminated = false;
     }
 
-    /// Read the row at `buf[pos..]` with csv_core (it has quotes).
+    /// Read the row at `buf[pos..]` with csv_core (it has quotes, or is longer than the limit). A row
+    /// longer than the limit is read to its end as the csv crate would read it, but only its first
+    /// [`OVERLONG_KEPT`] bytes are kept: memory stays bounded, and where it ends does not depend on how
+    /// the input arrives.
     fn read_quoted(&mut self) -> io::Result<bool> {
         use csv_core::ReadRecordResult as R;
         let (mut nout, mut nends) = (0, 0);
+        let start = self.byte_position();
+        let mut kept: Option<Vec<u8>> = None;
         loop {
+            if kept.is_none() && self.byte_position() - start > self.max_record as u64 {
+                kept = Some(self.joined_prefix(nout, nends));
+            }
             let input = &self.buf[self.pos..self.len];
             let (res, nin, o, e) = self.core.read_record(
                 input,
@@ -326,6 +362,9 @@ impl<R: Read> Records<R> {
                     }
                     self.refill()?;
                 }
+                // Past the limit the output is dropped as it comes.
+                R::OutputFull if kept.is_some() => nout = 0,
+                R::OutputEndsFull if kept.is_some() => nends = 0,
                 R::OutputFull => {
                     let n = self.unquoted.len() * 2;
                     self.unquoted.resize(n, 0);
@@ -344,7 +383,18 @@ impl<R: Read> Records<R> {
             // Consumed to the end of the input: terminated only if the last byte ended a line.
             self.terminated = self.len > 0 && matches!(self.buf[self.len - 1], b'\n' | b'\r');
         }
+        let length = self.byte_position() - start;
+        if kept.is_none() && length > self.max_record as u64 {
+            kept = Some(self.joined_prefix(nout, nends));
+        }
         self.fields.clear();
+        self.backing = Backing::Unquoted;
+        if let Some(kept) = kept {
+            self.overlong = Some(length);
+            self.unquoted[..kept.len()].copy_from_slice(&kept);
+            self.fields.push((0, kept.len()));
+            return Ok(true);
+        }
         let mut s = 0;
         for &e in &self.unquoted_ends[..nends] {
             self.fields.push((s, e));
@@ -352,6 +402,30 @@ impl<R: Read> Records<R> {
         }
         self.backing = Backing::Unquoted;
         Ok(true)
+    }
+
+    /// The first [`Records::kept_bytes`] of csv_core's output so far (`nout` bytes, `nends` field ends),
+    /// the fields joined with the delimiter again.
+    fn joined_prefix(&self, nout: usize, nends: usize) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut s = 0;
+        for &e in self.unquoted_ends[..nends].iter().chain([&nout]) {
+            if s > 0 || !out.is_empty() {
+                out.push(self.delimiter);
+            }
+            out.extend_from_slice(&self.unquoted[s..e.max(s)]);
+            s = e;
+            if out.len() >= self.kept_bytes() {
+                break;
+            }
+        }
+        out.truncate(self.kept_bytes());
+        out
+    }
+
+    /// How much of an over-long record is kept.
+    fn kept_bytes(&self) -> usize {
+        OVERLONG_KEPT.min(self.max_record / 4)
     }
 
     /// Move the unconsumed bytes to the front and read more after them (growing the buffer when one row
@@ -401,6 +475,7 @@ enum Scan {
 #[cfg(test)]
 mod tests {
     use super::Records;
+    use std::io::Read;
 
     /// Every record as fields, with its line and whether it was terminated.
     fn read_all(input: &[u8], chunk: usize) -> Vec<(u64, bool, Vec<String>)> {
@@ -441,6 +516,73 @@ mod tests {
             out.push((rec.position().unwrap().line(), fields));
         }
         out
+    }
+
+    /// Records of `input` read `chunk` bytes at a time with a record limit: (line, overlong length,
+    /// fields).
+    fn read_capped(
+        input: &[u8],
+        chunk: usize,
+        max: usize,
+    ) -> Vec<(u64, Option<u64>, Vec<Vec<u8>>)> {
+        struct Trickle<'a>(&'a [u8], usize);
+        impl Read for Trickle<'_> {
+            fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+                let n = self.0.len().min(out.len()).min(self.1);
+                out[..n].copy_from_slice(&self.0[..n]);
+                self.0 = &self.0[n..];
+                Ok(n)
+            }
+        }
+        let mut r = Records::new(Trickle(input, chunk), b',').max_record(max);
+        let mut out = Vec::new();
+        while r.read().unwrap() {
+            let fields = (0..r.len()).map(|i| r.field(i).to_vec()).collect();
+            out.push((r.line(), r.overlong(), fields));
+        }
+        out
+    }
+
+    /// A row longer than the limit, plain or quoted, is one record of its first bytes, and the next
+    /// line reads as ever, with its own line number, however the input arrives.
+    #[test]
+    fn an_overlong_row_is_skipped_to_its_line_end() {
+        let long = "x,".repeat(3000);
+        let quoted = format!("\"{}\nstill quoted\",b", "y".repeat(5000));
+        for row in [long.as_str(), quoted.as_str()] {
+            let input = format!("a,b\n{row}\n1,2\n");
+            for chunk in [1, 7, 64, 4096, 1 << 20] {
+                let got = read_capped(input.as_bytes(), chunk, 1000);
+                assert_eq!(got.len(), 3, "chunk {chunk}");
+                assert_eq!(got[0], (1, None, vec![b"a".to_vec(), b"b".to_vec()]));
+                let (line, overlong, fields) = &got[1];
+                assert_eq!(*line, 2);
+                // The whole row and its line end, quotes respected, as the csv crate reads it.
+                assert_eq!(*overlong, Some(row.len() as u64 + 1), "chunk {chunk}");
+                assert_eq!(fields.len(), 1);
+                // Its first bytes, as the csv crate unquotes them.
+                let unquoted: Vec<u8> = row.bytes().filter(|&b| b != b'"').take(1000 / 4).collect();
+                assert_eq!(fields[0].len(), unquoted.len(), "chunk {chunk}");
+                assert_eq!(fields[0], unquoted, "chunk {chunk}");
+                let next_line = if row.contains('\n') { 4 } else { 3 };
+                let last = got.last().unwrap();
+                assert_eq!(last.0, next_line, "chunk {chunk}: {got:?}");
+                assert_eq!(last.2, vec![b"1".to_vec(), b"2".to_vec()]);
+            }
+        }
+        // Rows within the limit read as without one.
+        let input = b"a,b\n\"q,1\",2\n3,4";
+        let got: Vec<_> = read_capped(input, 3, 256)
+            .into_iter()
+            .map(|r| r.2)
+            .collect();
+        assert_eq!(
+            got,
+            read_capped(input, 3, usize::MAX)
+                .into_iter()
+                .map(|r| r.2)
+                .collect::<Vec<_>>()
+        );
     }
 
     #[test]

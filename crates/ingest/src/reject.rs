@@ -49,6 +49,11 @@ pub enum RejectReason {
         ahead_s: f64,
         limit_s: f64,
     },
+    /// Longer than `log.max_record_bytes`: not read whole (its first bytes are kept).
+    RecordTooLong {
+        bytes: u64,
+        limit: usize,
+    },
 }
 
 impl RejectReason {
@@ -56,6 +61,7 @@ impl RejectReason {
     pub fn code(&self) -> &'static str {
         match self {
             RejectReason::NotALog(_) => "not_a_log",
+            RejectReason::RecordTooLong { .. } => "record_too_long",
             RejectReason::WrongFieldCount { .. } => "wrong_field_count",
             RejectReason::TruncatedLastLine { .. } => "truncated_last_line",
             RejectReason::EmptyField { .. } => "empty_field",
@@ -77,6 +83,10 @@ impl fmt::Display for RejectReason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             RejectReason::NotALog(why) => write!(f, "not a VIMS log: {why}"),
+            RejectReason::RecordTooLong { bytes, limit } => write!(
+                f,
+                "the row is {bytes} bytes, longer than log.max_record_bytes = {limit}; only its start is kept"
+            ),
             RejectReason::WrongFieldCount { expected, found } => {
                 write!(f, "expected {expected} fields, found {found}")
             }

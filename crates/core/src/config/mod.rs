@@ -166,6 +166,9 @@ pub struct LogFormat {
     pub loaded_values: Vec<String>,
     pub empty_values: Vec<String>,
     pub delimiter: String,
+    /// Longest row read whole, bytes; a longer one is rejected (`record_too_long`) with its first bytes
+    /// kept, and reading goes on at the next line end, so memory stays bounded on any input.
+    pub max_record_bytes: usize,
     pub columns: Columns,
 }
 
@@ -599,6 +602,12 @@ impl Config {
             return Err(bad(
                 "log.delimiter",
                 "must be exactly one ASCII character".into(),
+            ));
+        }
+        if !(256..=1 << 30).contains(&log.max_record_bytes) {
+            return Err(bad(
+                "log.max_record_bytes",
+                "must be 256 to 1073741824".into(),
             ));
         }
         if log.loaded_values.is_empty() || log.empty_values.is_empty() {
