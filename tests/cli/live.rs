@@ -902,8 +902,9 @@ fn the_dashboard_runs_against_the_daemon() {
 }
 
 /// A broken or hostile publisher (tests/python/publish_strut_samples.py `hostile`): a repeated sequence
-/// number, one at u64::MAX and a sample count going back are refused whole, and a sample stamped at
-/// i64::MAX is rejected as `time_jump`, so the truck's next real sample is still taken. No drop is
+/// number, one at u64::MAX and a sample count going back are refused whole, a sample stamped at
+/// i64::MAX is rejected as out of range (no plausible year) and one in 2149 as `time_jump`, so the
+/// truck's next real sample is still taken. No drop is
 /// counted and no counter goes wrong; at 8111aae the i64::MAX sample became the truck's time and the
 /// headers made `dropped_samples_total` 18446744073709551614.
 #[test]
@@ -914,9 +915,9 @@ fn a_hostile_publisher_cannot_corrupt_the_counters_or_poison_a_truck() {
     };
     assert_eq!(
         String::from_utf8_lossy(&py.stdout).lines().next(),
-        Some("143")
+        Some("144")
     );
-    daemon.wait_for("received_samples", 143);
+    daemon.wait_for("received_samples", 144);
     daemon.wait_for("rejected_batches", 3);
     assert_eq!(daemon.counter("dropped_samples"), 0);
     assert_eq!(daemon.counter("dropped_batches"), 0);
@@ -926,11 +927,17 @@ fn a_hostile_publisher_cannot_corrupt_the_counters_or_poison_a_truck() {
             run["accepted_samples"].as_u64(),
             run["rejected_samples"].as_u64()
         ),
-        (Some(141), Some(2))
+        (Some(141), Some(3))
     );
     let rejected = lines(&out.join("rejected.csv"));
     assert!(
         rejected.iter().any(|l| l.contains(",time_jump,")),
+        "{rejected:?}"
+    );
+    assert!(
+        rejected
+            .iter()
+            .any(|l| l.contains(",out_of_range,\"`time` = ")),
         "{rejected:?}"
     );
     assert!(

@@ -365,8 +365,10 @@ fn json_log_format_writes_one_object_per_line() {
     assert!(err.contains("HAULMON_LOG_FORMAT"), "{err}");
 }
 
-/// One row stamped in the year 9999 (a broken clock) is rejected as `time_jump` and the truck's later
-/// rows are accepted. At 8111aae it became the truck's time and every later row was `time_backwards`.
+/// One row stamped in the year 2150 (a broken clock, far ahead of its truck but within the plausible
+/// years) is rejected as `time_jump`, one in 9999 and one in 0000 as out of range (`time`,
+/// `validation.earliest_year`/`latest_year`), and the truck's later rows are accepted. At 8111aae the
+/// 9999 row became the truck's time and every later row was `time_backwards`, and year 0000 was accepted.
 #[test]
 fn one_far_future_row_is_rejected_and_does_not_poison_its_truck() {
     let dir = tempfile::tempdir().unwrap();
@@ -375,9 +377,15 @@ fn one_far_future_row_is_rejected_and_does_not_poison_its_truck() {
     )
     .unwrap();
     let mut lines: Vec<String> = src.lines().take(400).map(str::to_string).collect();
-    let mut fields: Vec<String> = lines[100].split(',').map(str::to_string).collect();
-    fields[1] = "9999-12-31 23:59:59.000".into();
-    lines[100] = fields.join(",");
+    for (line, time) in [
+        (100, "2150-12-31 23:59:59.000"),
+        (200, "9999-12-31 23:59:59.000"),
+        (300, "0000-01-01 00:00:00.000"),
+    ] {
+        let mut fields: Vec<String> = lines[line].split(',').map(str::to_string).collect();
+        fields[1] = time.into();
+        lines[line] = fields.join(",");
+    }
     let log = dir.path().join("HT101_broken_clock.csv");
     std::fs::write(&log, lines.join("\n") + "\n").unwrap();
     let (out, o) = replay(&[log.display().to_string()], &[]);
@@ -385,11 +393,19 @@ fn one_far_future_row_is_rejected_and_does_not_poison_its_truck() {
     let rows = &summary(out.path())["rows"];
     assert_eq!(
         (rows["accepted"].as_u64(), rows["rejected"].as_u64()),
-        (Some(398), Some(1)),
+        (Some(396), Some(3)),
         "{rows}"
     );
     let rejected = std::fs::read_to_string(out.path().join("out/rejected.csv")).unwrap();
     assert!(rejected.contains(",101,time_jump,"), "{rejected}");
+    assert!(
+        rejected.contains(",201,out_of_range,\"`time` = 9999 "),
+        "{rejected}"
+    );
+    assert!(
+        rejected.contains(",301,out_of_range,\"`time` = 0 "),
+        "{rejected}"
+    );
 }
 
 /// #16 item 1: stdout that cannot be written. At 8111aae each of these panicked (exit 101): a full

@@ -16,8 +16,9 @@ received (comma-separated).
 
 With `hostile` it then sends what a broken or hostile publisher might, which the daemon must refuse without
 a wrong counter: a batch whose sequence number repeats, one at u64::MAX, one whose sample count goes back
-(all three refused whole), then a correct batch holding one sample stamped at i64::MAX (rejected as
-`time_jump`) and a correct batch with the truck's next real sample (accepted).
+(all three refused whole), then correct batches holding one sample stamped at i64::MAX (rejected as out of
+range: no plausible year), one in 2149 (rejected as `time_jump`: far ahead of the truck) and the truck's
+next real sample (accepted).
 
 usage: publish_strut_samples.py SERVICE_PREFIX SITE TRUCK_INDEX [hostile]
 """
@@ -224,7 +225,12 @@ def main() -> None:
         send(seq, 0, [later])  # the sample count goes back
         future = StrutSample.from_buffer_copy(later)
         future.time_ms = 2**63 - 1
-        send_kept(seq, sent, [future])  # a correct header, a broken clock
+        send_kept(seq, sent, [future])  # a correct header, a clock beyond any plausible year
+        seq += 1
+        sent += 1
+        ahead = StrutSample.from_buffer_copy(later)
+        ahead.time_ms = 5_680_000_000_000  # 2149: plausible, but far ahead of this truck
+        send_kept(seq, sent, [ahead])
         seq += 1
         sent += 1
         send_kept(seq, sent, [later])  # the truck's next real sample

@@ -16,6 +16,11 @@ pub struct SampleLimits {
     pub max_payload_factor: f64,
     pub max_strut_kpa: f64,
     pub max_forward_jump_ms: i64,
+    pub max_service_hours: f64,
+    pub max_grid_m: f64,
+    /// Sample times allowed, ms since the epoch: [start of earliest_year, end of latest_year).
+    pub time_ms: (i64, i64),
+    pub years: (i16, i16),
 }
 
 impl SampleLimits {
@@ -25,7 +30,57 @@ impl SampleLimits {
             max_payload_factor: config.validation.max_payload_factor,
             max_strut_kpa: config.validation.max_strut_kpa,
             max_forward_jump_ms: (config.validation.max_forward_jump_s * 1000.0) as i64,
+            max_service_hours: config.validation.max_service_hours,
+            max_grid_m: config.validation.max_grid_coordinate_m,
+            time_ms: (
+                year_start_ms(config.validation.earliest_year),
+                year_start_ms(config.validation.latest_year.saturating_add(1)),
+            ),
+            years: (
+                config.validation.earliest_year,
+                config.validation.latest_year,
+            ),
         }
+    }
+
+    /// A sample time within `validation.earliest_year` to `latest_year`.
+    #[inline]
+    pub fn time(&self, time_ms: i64) -> Result<(), RejectReason> {
+        if (self.time_ms.0..self.time_ms.1).contains(&time_ms) {
+            return Ok(());
+        }
+        Err(self.time_error(time_ms))
+    }
+
+    #[cold]
+    fn time_error(&self, time_ms: i64) -> RejectReason {
+        let year = jiff::Timestamp::from_millisecond(time_ms)
+            .map(|t| t.to_zoned(jiff::tz::TimeZone::UTC).year() as f64)
+            .unwrap_or(time_ms as f64 / 3.156e10 + 1970.0);
+        out_of_range(
+            "time",
+            year.floor(),
+            format!(
+                "year, allowed validation.earliest_year {} to latest_year {}",
+                self.years.0, self.years.1
+            ),
+        )
+    }
+
+    /// A grid coordinate within ± `validation.max_grid_coordinate_m` (NaN, an absent z, passes).
+    #[inline]
+    pub fn grid(&self, name: &'static str, v: f64) -> Result<(), RejectReason> {
+        if v.is_nan() || v.abs() <= self.max_grid_m {
+            return Ok(());
+        }
+        Err(out_of_range(
+            name,
+            v,
+            format!(
+                "m, beyond validation.max_grid_coordinate_m = {}",
+                self.max_grid_m
+            ),
+        ))
     }
 
     // Each check is an inlined comparison that NaN fails; the reason is built out of line (`#[cold]`), so
@@ -106,10 +161,25 @@ impl SampleLimits {
     /// Service hours may be absent (NaN), never negative.
     #[inline]
     pub fn service_hours(&self, h: f64) -> Result<(), RejectReason> {
-        if h < 0.0 || h.is_infinite() {
-            return Err(service_hours_error(h));
+        if h < 0.0 || h.is_infinite() || h > self.max_service_hours {
+            return Err(self.service_hours_error(h));
         }
         Ok(())
+    }
+
+    #[cold]
+    fn service_hours_error(&self, h: f64) -> RejectReason {
+        if h < 0.0 {
+            return out_of_range("service_hours", h, "cannot be negative".into());
+        }
+        out_of_range(
+            "service_hours",
+            h,
+            format!(
+                "h, above validation.max_service_hours = {}",
+                self.max_service_hours
+            ),
+        )
     }
 
     pub fn geodetic(&self, lat: f64, lon: f64) -> Result<(), RejectReason> {
@@ -138,6 +208,7 @@ impl SampleLimits {
                 s.load_state
             )));
         }
+        self.time(s.time_ms)?;
         for (k, name) in ["lf", "rf", "lr", "rr"].into_iter().enumerate() {
             self.strut(name, s.strut_kpa[k] as f64)?;
         }
@@ -151,6 +222,9 @@ impl SampleLimits {
                     if !v.is_finite() {
                         return Err(not_finite(name, v));
                     }
+                }
+                for (name, v) in [("x", s.pos_a), ("y", s.pos_b), ("z", s.pos_c)] {
+                    self.grid(name, v)?;
                 }
             }
             k if k == PositionKind::Geodetic as u8 => self.geodetic(s.pos_a, s.pos_b)?,
@@ -166,9 +240,12 @@ impl SampleLimits {
     }
 }
 
-#[cold]
-fn service_hours_error(h: f64) -> RejectReason {
-    out_of_range("service_hours", h, "cannot be negative".into())
+/// 00:00 UTC on 1 January of `year`, ms since the epoch (a year past 9999 is the end of time).
+fn year_start_ms(year: i16) -> i64 {
+    jiff::civil::Date::new(year, 1, 1)
+        .ok()
+        .and_then(|d| d.to_zoned(jiff::tz::TimeZone::UTC).ok())
+        .map_or(i64::MAX, |z| z.timestamp().as_millisecond())
 }
 
 fn out_of_range(column: &'static str, value: f64, limit: String) -> RejectReason {
@@ -332,6 +409,34 @@ fn bitwise_eq(a: &StrutSample, b: &StrutSample) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// #16 item 5: values no truck can have are out of range, never a baseline or `inf`. At 8111aae
+    /// year 0000, `service_hours = 1e308` and `x_m = 1e308` were accepted.
+    #[test]
+    fn impossible_times_hours_and_positions_are_out_of_range() {
+        let limits = SampleLimits::from_config(&Config::default());
+        let year = |y: i16| year_start_ms(y);
+        assert!(limits.time(year(2019)).is_ok());
+        assert!(limits.time(year(2201) - 1).is_ok(), "the last ms of 2200");
+        for t in [
+            year(2201),
+            year(1979),
+            i64::MAX,
+            i64::MIN,
+            -62_167_219_200_000,
+        ] {
+            let e = limits.time(t).unwrap_err();
+            assert_eq!(e.code(), "out_of_range", "{t}");
+        }
+        assert!(limits.service_hours(168_805.8).is_ok());
+        assert_eq!(
+            limits.service_hours(1e308).unwrap_err().code(),
+            "out_of_range"
+        );
+        assert!(limits.grid("x", 2_500.0).is_ok() && limits.grid("z", f64::NAN).is_ok());
+        let e = limits.grid("x", 1e308).unwrap_err();
+        assert_eq!(e.to_string().split(" is ").next(), Some("`x` = 1e308"));
+    }
 
     #[test]
     fn a_rolled_back_batch_is_judged_again_as_the_first_time() {

@@ -327,6 +327,7 @@ impl LogReader {
             TimestampError::Malformed => RejectReason::BadTimestamp(lossy(ts_field)),
             TimestampError::Nonexistent => RejectReason::NonexistentLocalTime(lossy(ts_field)),
         })?;
+        s.limits.time(time_ms)?;
         let equipment = trim(rec.get(l.equipment));
         if equipment.is_empty() {
             return Err(RejectReason::EmptyField {
@@ -406,6 +407,11 @@ impl LogReader {
                         Some(ci) if !trim(rec.get(ci)).is_empty() => number_at(rec, last, ci, "z")?,
                         _ => f64::NAN,
                     };
+                    if kind == PositionKind::Grid {
+                        s.limits.grid("x", va)?;
+                        s.limits.grid("y", vb)?;
+                        s.limits.grid("z", vc)?;
+                    }
                     (kind, va, vb, vc)
                 }
             }

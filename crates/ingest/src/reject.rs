@@ -103,8 +103,13 @@ impl fmt::Display for RejectReason {
                 value,
                 limit,
             } => {
-                let shown = (value * 1000.0).round() / 1000.0;
-                write!(f, "`{column}` = {shown} is impossible ({limit})")
+                // Rounded to 3 decimals; a huge value in exponent form (1e308, not inf, not 309 digits).
+                if value.abs() < 1e15 {
+                    let shown = (value * 1000.0).round() / 1000.0;
+                    write!(f, "`{column}` = {shown} is impossible ({limit})")
+                } else {
+                    write!(f, "`{column}` = {value:e} is impossible ({limit})")
+                }
             }
             RejectReason::BadTimestamp(v) => write!(
                 f,

@@ -96,6 +96,13 @@ pub struct Validation {
     /// A sample further ahead of its truck's previous one than this is rejected (`time_jump`) until
     /// three in a row agree with each other; seconds.
     pub max_forward_jump_s: f64,
+    /// Service meter readings above this are impossible, hours (a truck's whole life is under 200,000).
+    pub max_service_hours: f64,
+    /// Grid coordinates (x, y, z) beyond ± this are impossible, metres (UTM northings stay under 10^7).
+    pub max_grid_coordinate_m: f64,
+    /// Sample times outside these years (UTC) are impossible: a clock reset to year 0, or a date typo.
+    pub earliest_year: i16,
+    pub latest_year: i16,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -422,7 +429,28 @@ impl Config {
                 "validation.max_forward_jump_s",
                 self.validation.max_forward_jump_s,
             ),
+            (
+                "validation.max_service_hours",
+                self.validation.max_service_hours,
+            ),
+            (
+                "validation.max_grid_coordinate_m",
+                self.validation.max_grid_coordinate_m,
+            ),
         ];
+        let v = &self.validation;
+        if !(1970..=9999).contains(&v.earliest_year)
+            || !(1970..=9999).contains(&v.latest_year)
+            || v.earliest_year > v.latest_year
+        {
+            return Err(bad(
+                "validation.earliest_year",
+                format!(
+                    "earliest_year {} and latest_year {} must be 1970 to 9999, earliest first",
+                    v.earliest_year, v.latest_year
+                ),
+            ));
+        }
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, format!("must be a positive number, got {v}")));
@@ -1019,6 +1047,19 @@ mod tests {
             (
                 "[live]\npublish_block_timeout_s = -1.0\n",
                 "live.publish_block_timeout_s",
+            ),
+            (
+                "[validation]\nearliest_year = 2300\n",
+                "validation.earliest_year",
+            ),
+            (
+                "[validation]\nmax_service_hours = 0.0\n",
+                "validation.max_service_hours",
+            ),
+            ("[log]\nmax_record_bytes = 10\n", "log.max_record_bytes"),
+            (
+                "[live]\npublisher_spool_samples = 1000000000\n",
+                "live.publisher_spool_samples",
             ),
             (
                 "[live]\nrecording_chunk_kib = 0\n",
