@@ -67,20 +67,35 @@ impl SampleLimits {
         )
     }
 
-    /// A grid coordinate within ± `validation.max_grid_coordinate_m` (NaN, an absent z, passes).
+    /// A grid position within ± `validation.max_grid_coordinate_m` (a NaN z, absent, passes): one
+    /// branch on the hot path.
     #[inline]
-    pub fn grid(&self, name: &'static str, v: f64) -> Result<(), RejectReason> {
-        if v.is_nan() || v.abs() <= self.max_grid_m {
+    pub fn grid(&self, x: f64, y: f64, z: f64) -> Result<(), RejectReason> {
+        let m = self.max_grid_m;
+        if x.abs() <= m && y.abs() <= m && !(z.abs() > m) {
             return Ok(());
         }
-        Err(out_of_range(
+        Err(self.grid_error(x, y, z))
+    }
+
+    #[cold]
+    fn grid_error(&self, x: f64, y: f64, z: f64) -> RejectReason {
+        let (name, v) = [("x", x), ("y", y), ("z", z)]
+            .into_iter()
+            // The first one out of bounds (a NaN z never gets here: grid passes it).
+            .find(|(_, v)| !(v.abs() <= self.max_grid_m))
+            .unwrap_or(("x", x));
+        if !v.is_finite() {
+            return not_finite(name, v);
+        }
+        out_of_range(
             name,
             v,
             format!(
                 "m, beyond validation.max_grid_coordinate_m = {}",
                 self.max_grid_m
             ),
-        ))
+        )
     }
 
     // Each check is an inlined comparison that NaN fails; the reason is built out of line (`#[cold]`), so
@@ -218,14 +233,7 @@ impl SampleLimits {
         match s.position_kind {
             k if k == PositionKind::None as u8 => {}
             k if k == PositionKind::Grid as u8 => {
-                for (name, v) in [("x", s.pos_a), ("y", s.pos_b)] {
-                    if !v.is_finite() {
-                        return Err(not_finite(name, v));
-                    }
-                }
-                for (name, v) in [("x", s.pos_a), ("y", s.pos_b), ("z", s.pos_c)] {
-                    self.grid(name, v)?;
-                }
+                self.grid(s.pos_a, s.pos_b, s.pos_c)?;
             }
             k if k == PositionKind::Geodetic as u8 => self.geodetic(s.pos_a, s.pos_b)?,
             k => {
@@ -433,9 +441,15 @@ mod tests {
             limits.service_hours(1e308).unwrap_err().code(),
             "out_of_range"
         );
-        assert!(limits.grid("x", 2_500.0).is_ok() && limits.grid("z", f64::NAN).is_ok());
-        let e = limits.grid("x", 1e308).unwrap_err();
+        assert!(limits.grid(2_500.0, -40.0, f64::NAN).is_ok());
+        let e = limits.grid(1e308, 0.0, 0.0).unwrap_err();
         assert_eq!(e.to_string().split(" is ").next(), Some("`x` = 1e308"));
+        let e = limits.grid(0.0, 0.0, -2e8).unwrap_err();
+        assert_eq!(e.to_string().split(" is ").next(), Some("`z` = -200000000"));
+        assert_eq!(
+            limits.grid(0.0, f64::NAN, 0.0).unwrap_err().code(),
+            "not_a_number"
+        );
     }
 
     #[test]

@@ -408,9 +408,7 @@ impl LogReader {
                         _ => f64::NAN,
                     };
                     if kind == PositionKind::Grid {
-                        s.limits.grid("x", va)?;
-                        s.limits.grid("y", vb)?;
-                        s.limits.grid("z", vc)?;
+                        s.limits.grid(va, vb, vc)?;
                     }
                     (kind, va, vb, vc)
                 }
