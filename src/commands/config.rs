@@ -15,7 +15,8 @@ pub struct ConfigArgs {
 enum ConfigAction {
     /// Print the built-in default configuration (TOML).
     PrintDefault,
-    /// Check a config file; prints `ok` or the first problem with its key.
+    /// Check a config file as replay and run would use it (the files it names too: `segments.site`,
+    /// relative to the working directory); prints `ok` or the first problem with its key.
     Check { file: PathBuf },
 }
 
@@ -24,7 +25,9 @@ impl ConfigArgs {
         match self.action {
             ConfigAction::PrintDefault => say!("{DEFAULT_TOML}")?,
             ConfigAction::Check { file } => {
-                Config::load(Some(&file))?;
+                let config = Config::load(Some(&file))?;
+                // What replay and run load beyond the file itself.
+                haulmon_engine::pipeline::segment_site(&config)?;
                 say!("ok: {}\n", file.display())?;
             }
         }

@@ -614,3 +614,23 @@ fn an_overlong_row_is_rejected_and_memory_stays_bounded() {
         .unwrap();
     assert!(peak_kb < 100_000, "peak {peak_kb} kB on /dev/zero");
 }
+
+/// #16 item 6, in part: `config check` loads what replay and run would, so a `segments.site` that does
+/// not exist fails the check (at 8111aae the check said ok and replay then failed on it). Relative paths
+/// resolve against the working directory, as in replay.
+#[test]
+fn config_check_fails_on_a_missing_site_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("site.toml");
+    std::fs::write(&config, "[segments]\nsite = \"no-such-site.toml\"\n").unwrap();
+    let o = haulmon(&["config", "check", config.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no-such-site.toml") && err.contains("segments.site"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    std::fs::write(&config, "[segments]\nsite = \"\"\n").unwrap();
+    assert_ok(&haulmon(&["config", "check", config.to_str().unwrap()]));
+}

@@ -87,6 +87,8 @@ pub enum PredictorError {
     NoCentre(&'static str),
     #[error("unknown predictor variable `{0}`")]
     UnknownVariable(String),
+    #[error("{0} must be a finite number")]
+    NotFinite(&'static str),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -141,6 +143,25 @@ impl Predictor {
         }
         if !(self.rmse_kpa.is_finite() && self.rmse_kpa > 0.0) {
             return Err(PredictorError::Rmse);
+        }
+        // A NaN or infinite coefficient would make every residual NaN: no alert, ever, and no error.
+        let finite = |v: Option<f64>| v.is_none_or(f64::is_finite);
+        if !self.intercept.is_finite() {
+            return Err(PredictorError::NotFinite("intercept"));
+        }
+        if !self.terms.iter().all(|t| t.estimate.is_finite()) {
+            return Err(PredictorError::NotFinite("every term's estimate"));
+        }
+        if ![
+            self.centres.sh,
+            self.centres.p,
+            self.centres.gs,
+            self.mean_sp_kpa,
+        ]
+        .into_iter()
+        .all(finite)
+        {
+            return Err(PredictorError::NotFinite("every centre and mean_sp_kpa"));
         }
         for t in &self.terms {
             if t.factors.is_empty() {

@@ -632,6 +632,43 @@ impl Config {
                 "must be exactly one ASCII character".into(),
             ));
         }
+        if matches!(log.delimiter.as_str(), "\"" | "\n" | "\r") {
+            return Err(bad(
+                "log.delimiter",
+                "cannot be a quote or a line break, which CSV gives their own meaning".into(),
+            ));
+        }
+        let c = &log.columns;
+        let named = [
+            ("site", &c.site),
+            ("timestamp", &c.timestamp),
+            ("equipment", &c.equipment),
+            ("service_hours", &c.service_hours),
+            ("payload_status", &c.payload_status),
+            ("speed", &c.speed),
+            ("gear", &c.gear),
+            ("payload", &c.payload),
+            ("lf", &c.lf),
+            ("rf", &c.rf),
+            ("lr", &c.lr),
+            ("rr", &c.rr),
+            ("x", &c.x),
+            ("y", &c.y),
+            ("z", &c.z),
+            ("lat", &c.lat),
+            ("lon", &c.lon),
+        ];
+        for (i, (key, name)) in named.iter().enumerate() {
+            if let Some((other, _)) = named[..i]
+                .iter()
+                .find(|(_, n)| !name.is_empty() && n.eq_ignore_ascii_case(name))
+            {
+                return Err(bad(
+                    &format!("log.columns.{key}"),
+                    format!("`{name}` is already the column of log.columns.{other}"),
+                ));
+            }
+        }
         if !(256..=1 << 30).contains(&log.max_record_bytes) {
             return Err(bad(
                 "log.max_record_bytes",
@@ -778,10 +815,25 @@ impl Config {
         if m.release_k > m.alert_k {
             return Err(bad("mlr.release_k", "must not exceed mlr.alert_k".into()));
         }
+        if let Some(g) = m.gears.iter().find(|g| !(-10..=10).contains(*g)) {
+            return Err(bad(
+                "mlr.gears",
+                format!("gear {g} is no haul truck's: gears are -10 to 10 (negative = reverse)"),
+            ));
+        }
         let mut seen = std::collections::BTreeSet::new();
         for (i, p) in m.predictors.iter().enumerate() {
             let key = format!("mlr.predictors[{i}]");
             p.check().map_err(|e| bad(&key, e.to_string()))?;
+            if !self.truck_models.contains_key(&p.truck_model) {
+                return Err(bad(
+                    &key,
+                    format!(
+                        "truck model `{}` has no [truck_models] entry, so no truck would use it",
+                        p.truck_model
+                    ),
+                ));
+            }
             if !seen.insert((p.truck_model.clone(), p.load_state.clone())) {
                 return Err(bad(
                     &key,
@@ -1057,6 +1109,14 @@ mod tests {
                 "validation.max_service_hours",
             ),
             ("[log]\nmax_record_bytes = 10\n", "log.max_record_bytes"),
+            // #16 item 6: configs that `config check` passed at 8111aae and that cannot work.
+            ("[log]\ndelimiter = \"\\n\"\n", "log.delimiter"),
+            ("[log]\ndelimiter = '\"'\n", "log.delimiter"),
+            (
+                "[log.columns]\nspeed = \"payload\"\n",
+                "log.columns.payload",
+            ),
+            ("[mlr]\ngears = [100, -100]\n", "mlr.gears"),
             (
                 "[live]\npublisher_spool_samples = 1000000000\n",
                 "live.publisher_spool_samples",
@@ -1091,6 +1151,28 @@ mod tests {
         let c = Config::default();
         let again = Config::from_toml_str(&c.to_toml(), "round trip").unwrap();
         assert_eq!(c, again);
+    }
+
+    /// #16 item 6: a predictor for a truck model the config does not have, or with a NaN or infinite
+    /// coefficient, passed `config check` at 8111aae and then never alerted.
+    #[test]
+    fn predictors_must_be_usable() {
+        let key_of = |c: &Config| match c.validate("test") {
+            Err(ConfigError::Invalid { key, .. }) => key,
+            other => panic!("{other:?}"),
+        };
+        let mut c = Config::default();
+        c.mlr.predictors[0].truck_model = "797Z".into();
+        assert_eq!(key_of(&c), "mlr.predictors[0]");
+        for poison in [f64::NAN, f64::INFINITY] {
+            let mut c = Config::default();
+            c.mlr.predictors[1].terms[0].estimate = poison;
+            assert_eq!(key_of(&c), "mlr.predictors[1]");
+            let mut c = Config::default();
+            c.mlr.predictors[2].intercept = poison;
+            assert_eq!(key_of(&c), "mlr.predictors[2]");
+        }
+        assert!(Config::default().validate("test").is_ok());
     }
 
     /// Seed Table 6.1: at the mean inputs each embedded predictor returns the reported mean strut pressure.
