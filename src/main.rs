@@ -39,24 +39,24 @@ fn main() -> ExitCode {
                 clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
             ) =>
         {
-            return match commands::write_stdout(format_args!("{}", e.render())) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) if e.is_broken_pipe() => ExitCode::from(141),
-                Err(e) => {
-                    eprintln!("haulmon: {e}");
-                    ExitCode::FAILURE
-                }
-            };
+            return exit_status(
+                commands::write_stdout(format_args!("{}", e.render())).map_err(Into::into),
+            );
         }
         Err(e) => e.exit(),
     };
     let cli = commands::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     // Every log line of a run carries the command it belongs to.
     let _span = tracing::info_span!("haulmon", command = matches.subcommand_name()).entered();
-    match cli.command.run() {
+    exit_status(cli.command.run())
+}
+
+/// 0 for success. When the reader of our stdout went away (`| head`): a quiet 141, the status a shell
+/// gives a process that SIGPIPE ended (Rust ignores the signal, so the write fails instead). Any other
+/// error: 1, with the error on one line.
+fn exit_status(result: anyhow::Result<()>) -> ExitCode {
+    match result {
         Ok(()) => ExitCode::SUCCESS,
-        // The reader of our stdout went away (`| head`): end quietly, with the status a shell gives a
-        // process that SIGPIPE ended (Rust ignores the signal, so the write fails instead).
         Err(e)
             if e.chain()
                 .filter_map(|c| c.downcast_ref::<commands::StdoutError>())

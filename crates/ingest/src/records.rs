@@ -112,10 +112,11 @@ pub struct Records<R> {
     fields: Vec<(usize, usize)>,
     record_line: u64,
     terminated: bool,
-    /// Longest record read whole, bytes; a longer one is skipped to its line end (see [`Records::overlong`]).
+    /// Longest record read whole, bytes; a longer one is read to its end but only its start is kept
+    /// (see [`Records::overlong`]).
     max_record: usize,
-    /// The current record was longer than `max_record`: its length in bytes (its fields are then its
-    /// first [`OVERLONG_KEPT`] bytes, as one field).
+    /// The current record was longer than `max_record`: its length in bytes (its one field is then its
+    /// start, at most [`OVERLONG_KEPT`] bytes).
     overlong: Option<u64>,
 }
 
@@ -149,7 +150,7 @@ impl<R: Read> Records<R> {
         self
     }
 
-    /// The current record's length in bytes when it was longer than the limit and skipped.
+    /// The current record's length in bytes when it was longer than the limit (and not kept whole).
     pub fn overlong(&self) -> Option<u64> {
         self.overlong
     }
@@ -330,9 +331,9 @@ impl<R: Read> Records<R> {
     }
 
     /// Read the row at `buf[pos..]` with csv_core (it has quotes, or is longer than the limit). A row
-    /// longer than the limit is read to its end as the csv crate would read it, but only its first
-    /// [`OVERLONG_KEPT`] bytes are kept: memory stays bounded, and where it ends does not depend on how
-    /// the input arrives.
+    /// longer than the limit is read to its end as the csv crate would read it, but only its start
+    /// ([`Records::kept_bytes`]) is kept: memory stays bounded, and neither where it ends nor what is
+    /// kept depends on how the input arrives.
     fn read_quoted(&mut self) -> io::Result<bool> {
         use csv_core::ReadRecordResult as R;
         let (mut nout, mut nends) = (0, 0);
