@@ -360,6 +360,17 @@ fn summary_of(out: &Path) -> serde_json::Value {
     v
 }
 
+/// Every sample of the sample logs taken exactly once, counting those the last start rebuilt from the
+/// journal: none rejected as a repeat, none counted lost, and the alerts are a replay's.
+fn assert_each_sample_once(run: &serde_json::Value, dir: &Path, out: &Path) {
+    let taken = run["journal_replayed_samples"].as_u64().unwrap()
+        + run["accepted_samples"].as_u64().unwrap();
+    assert_eq!(taken, SAMPLE_ROWS, "{run}");
+    assert_eq!(run["rejected_samples"], 0, "{run}");
+    assert_eq!(run["dropped_samples"], 0, "{run}");
+    assert_same_alerts(out, &replay_alerts(dir));
+}
+
 /// Acknowledged delivery (docs/LIVE.md, "Delivery"): the daemon is killed with -9 and later stopped with
 /// SIGTERM while one publisher keeps sending, and restarted each time; the publisher resends what the
 /// daemon had not confirmed, and the daemon skips what its journal holds. Nothing is republished by
@@ -399,19 +410,10 @@ fn daemon_restarts_under_a_running_publisher_lose_and_duplicate_nothing() {
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
     assert!(report["resends"].as_u64().unwrap() >= 1, "{report}");
     let run = third.stop();
-    // Each sample taken once: nothing rejected as a repeat, nothing counted lost.
-    assert_eq!(
-        run["journal_replayed_samples"].as_u64().unwrap()
-            + run["accepted_samples"].as_u64().unwrap(),
-        SAMPLE_ROWS,
-        "{run}"
-    );
-    assert_eq!(run["rejected_samples"], 0, "{run}");
-    assert_eq!(run["dropped_samples"], 0, "{run}");
+    assert_each_sample_once(&run, dir.path(), &out);
     assert!(std::fs::read_to_string(out.join("ingest_gaps.jsonl"))
         .unwrap_or_default()
         .is_empty());
-    assert_same_alerts(&out, &replay_alerts(dir.path()));
     assert_eq!(summary_of(&out), summary_of(&dir.path().join("replay")));
 }
 
@@ -448,11 +450,7 @@ fn a_full_journal_takes_nothing_until_space_returns_and_loses_nothing() {
     let report: serde_json::Value =
         serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
-    let run = daemon.stop();
-    assert_eq!(run["accepted_samples"], SAMPLE_ROWS, "{run}");
-    assert_eq!(run["rejected_samples"], 0, "{run}");
-    assert_eq!(run["dropped_samples"], 0, "{run}");
-    assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_each_sample_once(&daemon.stop(), dir.path(), &out);
 }
 
 /// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon
@@ -483,11 +481,7 @@ fn a_resumed_publisher_sends_each_sample_once() {
         "{report}"
     );
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
-    let run = daemon.stop();
-    assert_eq!(run["accepted_samples"], SAMPLE_ROWS, "{run}");
-    assert_eq!(run["rejected_samples"], 0, "{run}");
-    assert_eq!(run["dropped_samples"], 0, "{run}");
-    assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_each_sample_once(&daemon.stop(), dir.path(), &out);
 }
 
 /// The full buffer of the test above, with the publisher's spool (the default): the dropped batches
@@ -509,10 +503,7 @@ fn a_full_subscriber_buffer_loses_nothing_with_a_spool() {
         "the buffer overflowed: {report}"
     );
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
-    let run = daemon.stop();
-    assert_eq!(run["accepted_samples"], SAMPLE_ROWS, "{run}");
-    assert_eq!(run["dropped_samples"], 0, "{run}");
-    assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_each_sample_once(&daemon.stop(), dir.path(), &out);
 }
 
 /// Messages the `mcap` Python package reads from an unfinished recording, chunk by chunk, up to the cut;
