@@ -408,14 +408,18 @@ impl<R: Read> Records<R> {
     /// The first [`Records::kept_bytes`] of csv_core's output so far (`nout` bytes, `nends` field ends),
     /// the fields joined with the delimiter again.
     fn joined_prefix(&self, nout: usize, nends: usize) -> Vec<u8> {
+        let ends = &self.unquoted_ends[..nends];
+        // The fields ended so far, then the one csv_core is still reading, if it has begun one.
+        let last = ends.last().copied().unwrap_or(0);
+        let reading = (nends == 0 || nout > last).then_some(nout);
         let mut out = Vec::new();
-        let mut s = 0;
-        for &e in self.unquoted_ends[..nends].iter().chain([&nout]) {
-            if s > 0 || !out.is_empty() {
+        let mut start = 0;
+        for (i, &end) in ends.iter().chain(reading.iter()).enumerate() {
+            if i > 0 {
                 out.push(self.delimiter);
             }
-            out.extend_from_slice(&self.unquoted[s..e.max(s)]);
-            s = e;
+            out.extend_from_slice(&self.unquoted[start..end]);
+            start = end;
             if out.len() >= self.kept_bytes() {
                 break;
             }
@@ -549,8 +553,10 @@ mod tests {
     #[test]
     fn an_overlong_row_is_skipped_to_its_line_end() {
         let long = "x,".repeat(3000);
+        // Empty fields first: their delimiters are kept too.
+        let empty_first = format!(",,{}", ",x".repeat(3000));
         let quoted = format!("\"{}\nstill quoted\",b", "y".repeat(5000));
-        for row in [long.as_str(), quoted.as_str()] {
+        for row in [long.as_str(), empty_first.as_str(), quoted.as_str()] {
             let input = format!("a,b\n{row}\n1,2\n");
             for chunk in [1, 7, 64, 4096, 1 << 20] {
                 let got = read_capped(input.as_bytes(), chunk, 1000);
