@@ -66,15 +66,28 @@ pub struct RunReport {
     pub dead_nodes_cleaned: u64,
 }
 
-/// Test hook: `HAULMON_FAILPOINT=abort-after-journal:N` aborts the process (as kill -9 would) right after
-/// the journal holds N or more samples and before they are analysed: the one window where accepted data
-/// has no alerts yet. Only the crash-safety test sets it.
-fn failpoint() -> Option<u64> {
-    std::env::var("HAULMON_FAILPOINT")
-        .ok()?
-        .strip_prefix("abort-after-journal:")?
-        .parse()
-        .ok()
+/// Test hooks from `HAULMON_FAILPOINT`, set only by tests/cli/live.rs.
+#[derive(Debug, Default)]
+struct Failpoint {
+    /// `abort-after-journal:N`: abort the process (as kill -9 would) right after the journal holds N or
+    /// more samples and before they are analysed: the one window where accepted data has no alerts yet.
+    abort_after_journal: Option<u64>,
+    /// `journal-full-while:PATH`: journal appends fail as on a full disk while PATH exists.
+    journal_full_while: Option<PathBuf>,
+}
+
+impl Failpoint {
+    fn from_env() -> Failpoint {
+        let Ok(v) = std::env::var("HAULMON_FAILPOINT") else {
+            return Failpoint::default();
+        };
+        Failpoint {
+            abort_after_journal: v
+                .strip_prefix("abort-after-journal:")
+                .and_then(|n| n.parse().ok()),
+            journal_full_while: v.strip_prefix("journal-full-while:").map(PathBuf::from),
+        }
+    }
 }
 
 /// Per-publisher sequence tracking: the next batch number and sample count each publisher should send.
@@ -173,9 +186,7 @@ struct State {
     trucks_of: HashMap<u128, Vec<bool>>,
     metrics: Arc<LiveMetrics>,
     service: String,
-    failpoint: Option<u64>,
-    /// Test hook: journal appends fail while this file exists.
-    full_while: Option<PathBuf>,
+    failpoint: Failpoint,
     /// The last journal append failed (a full disk): batches are refused until one succeeds.
     journal_blocked: bool,
     accepted: Vec<StrutSample>,
@@ -693,7 +704,7 @@ impl State {
             return Ok(());
         }
         super::metrics::raise_to(&self.metrics.journal_samples, journal.samples);
-        if let Some(n) = self.failpoint {
+        if let Some(n) = self.failpoint.abort_after_journal {
             if journal.samples >= n {
                 tracing::error!("HAULMON_FAILPOINT reached: aborting after the journal write");
                 std::process::abort();
@@ -722,7 +733,12 @@ impl State {
         received: usize,
         accepted: &[StrutSample],
     ) -> Result<(), LiveError> {
-        if self.full_while.as_deref().is_some_and(Path::exists) {
+        if self
+            .failpoint
+            .journal_full_while
+            .as_deref()
+            .is_some_and(Path::exists)
+        {
             return Err(LiveError::Io(format!(
                 "journal: cannot append: {} (HAULMON_FAILPOINT)",
                 std::io::Error::from_raw_os_error(28)
@@ -901,10 +917,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         trucks_of: HashMap::new(),
         metrics: metrics.clone(),
         service: names.samples.clone(),
-        failpoint: failpoint(),
-        full_while: std::env::var("HAULMON_FAILPOINT")
-            .ok()
-            .and_then(|f| f.strip_prefix("journal-full-while:").map(PathBuf::from)),
+        failpoint: Failpoint::from_env(),
         journal_blocked: false,
         accepted: Vec::new(),
         fleet: fleet.clone(),
