@@ -17,6 +17,7 @@ use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
 use haulmon_core::site::Site;
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use haulmon_ingest::RejectedRow;
 use haulmon_models::predictor::Predictor;
 
@@ -164,6 +165,30 @@ impl Engine {
         for (code, n) in by_reason {
             *self.rows.rejected_by_reason.entry(code).or_default() += n;
         }
+    }
+
+    /// The analysis state, for the live daemon's snapshot: accepted rows, per-truck counts, alerts by
+    /// kind and every analyzer's state. Between batches only (no event is pending then). Rejected rows
+    /// are not in it: rejected.csv is their record ([`Engine::restore_rejected`]).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        debug_assert!(self.events.is_empty(), "between batches");
+        Snap::save(&self.rows.accepted, out);
+        Snap::save(&self.counts, out);
+        Snap::save(&self.alerts_by_kind, out);
+        self.analyzers.save_state(out);
+    }
+
+    /// Take the state [`Engine::save_state`] wrote, into an engine built from the same config and fleet
+    /// that has accepted nothing yet.
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        debug_assert_eq!(self.rows.accepted, 0, "a fresh engine");
+        let accepted: u64 = Snap::load(r)?;
+        self.counts = load_exactly(r, self.fleet.len(), "trucks")?;
+        self.alerts_by_kind = Snap::load(r)?;
+        self.analyzers.load_state(r)?;
+        self.rows.read += accepted;
+        self.rows.accepted += accepted;
+        Ok(())
     }
 
     /// Warm-up: build what the analyzers would otherwise build on first use, so no batch waits for it.

@@ -264,4 +264,90 @@ mod tests {
             assert_eq!(run(batch).0, whole, "batches of {batch}");
         }
     }
+
+    /// The daemon's snapshot must bring the analysis back bit for bit: a run cut at a batch edge, its
+    /// state saved and loaded into a fresh engine that goes on with the rest, writes the alerts, summary
+    /// and segment report that one uninterrupted run writes, and ends in the same state. The cuts fall
+    /// where events, payload cycles and segment passes are open, with rough-road events made common.
+    #[test]
+    fn a_run_restored_from_its_saved_state_ends_as_an_uninterrupted_one() {
+        use haulmon_core::snapshot::Reader;
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = Config::default();
+        config.recording.enabled = false;
+        config.segments.work_order_priority = 0.3;
+        config.thresholds.rough_road_dynamic_kpa = 600.0;
+        config.thresholds.rough_road_release_kpa = 400.0;
+        let samples = sample_samples(&config);
+        let site = segment_site(&config).unwrap();
+        let fleet = Arc::new(Fleet::from_config(&config));
+        let engine = |name: &str| {
+            let out = dir.path().join(name);
+            std::fs::create_dir_all(&out).unwrap();
+            let e = Engine::new(
+                &config,
+                fleet.clone(),
+                &config.mlr.predictors,
+                site.as_ref(),
+                Sinks::in_folder(&out, OpenMode::Create).unwrap(),
+            );
+            (e, out)
+        };
+        let state = |e: &Engine| {
+            let mut b = Vec::new();
+            e.save_state(&mut b);
+            b
+        };
+        // Reports and the final state of one uninterrupted run.
+        let finish = |mut e: Engine, out: &std::path::Path| {
+            e.finish(&[]).unwrap();
+            let end = state(&e);
+            let r = e.write_reports(out, Vec::new(), Vec::new()).unwrap();
+            let (segments, _) = r.segment_texts.unwrap();
+            e.close(&r.summary_text).unwrap();
+            (end, r.summary_text, segments)
+        };
+        let (mut whole, whole_out) = engine("whole");
+        for chunk in samples.chunks(256) {
+            whole.accept(chunk).unwrap();
+        }
+        // As a set: where a batch edge falls changes the order of one batch's alerts, nothing else.
+        let alerts = |out: &std::path::Path| {
+            let text = std::fs::read_to_string(out.join("alerts.jsonl")).unwrap();
+            text.lines().map(str::to_string).collect::<Vec<_>>()
+        };
+        let (whole_end, whole_summary, whole_segments) = finish(whole, &whole_out);
+        let mut whole_alerts = alerts(&whole_out);
+        whole_alerts.sort();
+        for cut in [
+            samples.len() / 3 / 256 * 256,
+            samples.len() / 2 / 256 * 256 + 97,
+        ] {
+            let (mut before, before_out) = engine(&format!("before{cut}"));
+            for chunk in samples[..cut].chunks(256) {
+                before.accept(chunk).unwrap();
+            }
+            let saved = state(&before);
+            before.close("{}").unwrap();
+            let (mut after, after_out) = engine(&format!("after{cut}"));
+            let mut r = Reader::new(&saved);
+            after.load_state(&mut r).unwrap();
+            assert_eq!(r.remaining(), 0);
+            assert!(state(&after) == saved, "saved again, it must not change");
+            for chunk in samples[cut..].chunks(256) {
+                after.accept(chunk).unwrap();
+            }
+            let (end, summary, segments) = finish(after, &after_out);
+            let mut got = alerts(&before_out);
+            got.extend(alerts(&after_out));
+            got.sort();
+            let first_difference = got.iter().zip(&whole_alerts).find(|(a, b)| a != b);
+            assert_eq!(first_difference, None, "cut at {cut}");
+            assert_eq!(got.len(), whole_alerts.len(), "cut at {cut}");
+            assert_eq!(summary, whole_summary, "cut at {cut}");
+            assert_eq!(segments, whole_segments, "cut at {cut}");
+            assert!(end == whole_end, "cut at {cut}: the final states differ");
+        }
+        assert!(whole_alerts.len() > 50);
+    }
 }

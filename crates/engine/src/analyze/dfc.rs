@@ -1,5 +1,6 @@
 //! Strut force and dynamic force coefficient distributions per truck, loaded and empty (seed 4.8.2.4).
 
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
 use super::stats::{Distribution, Histogram};
@@ -61,5 +62,20 @@ impl DfcAnalyzer {
             empty: empty.summary(),
             max_strut_force_kn: mf.is_finite().then_some(mf),
         }
+    }
+}
+
+impl DfcAnalyzer {
+    /// The histograms and maxima, for a snapshot.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.hist, out);
+        Snap::save(&self.max_force_kn, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        let n = self.hist.len();
+        self.hist = load_exactly(r, n, "DFC trucks")?;
+        self.max_force_kn = load_exactly(r, n, "DFC trucks")?;
+        Ok(())
     }
 }

@@ -84,6 +84,20 @@ impl Exceedance {
     }
 }
 
+// Snapshots (haulmon_core::snapshot): an open excursion continues after a restart.
+haulmon_core::snapshot_fields!(Excursion {
+    start_ms,
+    last_ms,
+    samples,
+    peak,
+    peak_ms,
+    peak_position,
+    peak_payload_t,
+    peak_tag,
+    load,
+});
+haulmon_core::snapshot_fields!(Exceedance { open });
+
 #[cfg(test)]
 mod tests {
     use super::*;

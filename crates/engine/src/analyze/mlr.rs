@@ -8,6 +8,7 @@
 //! `min_alert_duration_s`, that is a `strut_residual` alert. A single rough patch does not move a two-minute
 //! mean by an RMSE; a drift does.
 
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
 use super::event::{Detail, Event, EventKind, Severity};
@@ -269,4 +270,36 @@ fn format_day(days_since_epoch: i64) -> String {
         .ok()
         .and_then(|d| d.checked_add(jiff::Span::new().days(days_since_epoch)).ok())
         .map_or_else(|| days_since_epoch.to_string(), |d| d.to_string())
+}
+
+haulmon_core::snapshot_fields!(ResidualStats {
+    samples,
+    mean_residual_kpa,
+    rms_residual_kpa,
+    sum,
+    sum_sq,
+});
+haulmon_core::snapshot_fields!(Smoother {
+    mean,
+    warm_ms,
+    last_ms,
+});
+haulmon_core::snapshot_fields!(TruckState {
+    stats,
+    days,
+    smoothers,
+    detector,
+    alerts,
+});
+
+impl MlrAnalyzer {
+    /// The per-truck state, for a snapshot (the predictors and the day cache are rebuilt).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.trucks, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        self.trucks = load_exactly(r, self.trucks.len(), "MLR trucks")?;
+        Ok(())
+    }
 }

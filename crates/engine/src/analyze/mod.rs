@@ -18,6 +18,7 @@ use std::sync::Arc;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
+use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_models::predictor::Predictor;
 
 pub use derived::Derived;
@@ -79,6 +80,37 @@ impl Analyzers {
             seg.feed(batch, &self.derived, &self.fleet, &events[first_new..]);
         }
         &self.derived
+    }
+
+    /// The analysis state, for a snapshot: each analyzer's, in feeding order. Between batches only:
+    /// nothing is pending then.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        self.rough_road.save_state(out);
+        self.torsion.save_state(out);
+        self.dfc.save_state(out);
+        self.payload.save_state(out);
+        self.mlr.save_state(out);
+        Snap::save(&self.segments.is_some(), out);
+        if let Some(seg) = &self.segments {
+            seg.save_state(out);
+        }
+    }
+
+    /// Analyzers built from the same config and fleet take the state [`Analyzers::save_state`] wrote.
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        self.rough_road.load_state(r)?;
+        self.torsion.load_state(r)?;
+        self.dfc.load_state(r)?;
+        self.payload.load_state(r)?;
+        self.mlr.load_state(r)?;
+        let had_segments: bool = Snap::load(r)?;
+        match (&mut self.segments, had_segments) {
+            (Some(seg), true) => seg.load_state(r),
+            (None, false) => Ok(()),
+            _ => Err(SnapError(
+                "the segment analyzer was on in one and off in the other".into(),
+            )),
+        }
     }
 
     /// End of the input of the trucks `only` picks (every truck, at the end of a replay): close their

@@ -6,6 +6,7 @@
 //! is a critical overload alert, above `over_factor` a warning; the policy verdict is in the summary. A cycle
 //! whose mean roll or mean pitch stays beyond the imbalance limits is a payload-imbalance alert.
 
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
 use super::event::{Detail, Event, EventKind, Severity};
@@ -258,6 +259,40 @@ pub struct FleetPayload {
     pub over_110_share: Option<f64>,
     pub over_120: u64,
     pub policy_ok: Option<bool>,
+}
+
+haulmon_core::snapshot_fields!(PayloadStats {
+    cycles,
+    mean_payload_t,
+    rated_payload_t,
+    over_110,
+    over_110_share,
+    over_120,
+    imbalanced_cycles,
+    policy_ok,
+    payload_sum_t,
+});
+haulmon_core::snapshot_fields!(Cycle {
+    start_ms,
+    last_ms,
+    samples,
+    payload_sum,
+    roll_sum,
+    pitch_sum,
+    position,
+});
+haulmon_core::snapshot_fields!(TruckState { cycle, stats });
+
+impl PayloadAnalyzer {
+    /// The per-truck state (an open cycle included), for a snapshot.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.trucks, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        self.trucks = load_exactly(r, self.trucks.len(), "payload trucks")?;
+        Ok(())
+    }
 }
 
 #[cfg(test)]

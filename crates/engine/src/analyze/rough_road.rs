@@ -6,6 +6,7 @@
 //! weighted by the time between samples so that it does not depend on speed; it is updated after each
 //! sample is judged, and events start only once the baseline has seen `baseline_warmup_samples` samples.
 
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
 use super::event::{Detail, Event, EventKind, Severity};
@@ -214,6 +215,36 @@ fn event(
         detail: Detail::Strut {
             strut: STRUTS[x.peak_tag as usize],
         },
+    }
+}
+
+haulmon_core::snapshot_fields!(RoughRoadStats {
+    events,
+    judged_samples,
+    smooth_share,
+    max_dynamic_kpa,
+    smooth_samples,
+});
+haulmon_core::snapshot_fields!(Baseline {
+    mean_kpa,
+    samples,
+    last_ms,
+});
+haulmon_core::snapshot_fields!(TruckState {
+    baselines,
+    detector,
+    stats,
+});
+
+impl RoughRoadAnalyzer {
+    /// The per-truck state, for a snapshot (the weight table is a cache, rebuilt on use).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.trucks, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        self.trucks = load_exactly(r, self.trucks.len(), "rough-road trucks")?;
+        Ok(())
     }
 }
 

@@ -14,6 +14,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
 use super::event::{Event, EventKind};
@@ -319,6 +320,9 @@ pub struct SegmentAnalyzer {
     /// evaluated pass so that ingest never waits for them; joined by `finish`.
     fe_jobs: BTreeMap<String, std::thread::JoinHandle<Result<FeSurrogate, FeError>>>,
     fe_done: BTreeMap<String, FeSurrogate>,
+    /// The tire pressure each started surrogate runs at (its first evaluated pass's model), so that a
+    /// restart from a snapshot starts the same runs.
+    fe_pressure_kpa: BTreeMap<String, f64>,
     config: Config,
     /// [segment] -> what the grading priority is made of, over all windows: kept up to date with every
     /// sample and event, so that the priority can be judged where it changes.
@@ -461,6 +465,7 @@ impl SegmentAnalyzer {
             },
             fe_jobs: BTreeMap::new(),
             fe_done: BTreeMap::new(),
+            fe_pressure_kpa: BTreeMap::new(),
             config: config.clone(),
             totals: vec![Totals::default(); n],
             above: vec![false; n],
@@ -547,6 +552,8 @@ impl SegmentAnalyzer {
         match job {
             Ok(handle) => {
                 self.fe_jobs.insert(section.to_string(), handle);
+                self.fe_pressure_kpa
+                    .insert(section.to_string(), pressure_kpa);
             }
             Err(e) => tracing::warn!(section, "cannot start the finite-element surrogate: {e}"),
         }
@@ -1010,4 +1017,88 @@ fn build_calibration(config: &Config, name: &str) -> Option<Calibration> {
     Some(Calibration {
         reference: ReferenceMeanSquares::new(&lib, &[a[0], a[1], a[2], a[3]]),
     })
+}
+
+haulmon_core::snapshot_fields!(Window {
+    samples,
+    passes,
+    trucks,
+    tonnage_t,
+    speed_sum,
+    dfc_loaded_sum,
+    dfc_loaded_n,
+    dfc_loaded_max,
+    ratio_sum,
+    ratio_sq_sum,
+    ratio_n,
+    rough_events,
+    torsion_events,
+    span,
+    struct_passes,
+    peak_load_sum_kn,
+    peak_load_max_kn,
+    strain_max,
+    damage,
+    design_strain_max,
+});
+haulmon_core::snapshot_fields!(Chainage {
+    known,
+    chainage_m,
+    last_ms,
+    last_speed_mps,
+    loaded,
+});
+haulmon_core::snapshot_fields!(OpenPass {
+    segment,
+    window,
+    model,
+    front_tire_kn,
+    rear_tire_kn,
+});
+haulmon_core::snapshot_fields!(Crossing {
+    segment,
+    route,
+    index,
+    at_ms,
+    priority,
+    g_n0_m3,
+});
+haulmon_core::snapshot_fields!(Totals {
+    ratio_sum,
+    ratio_n,
+    passes,
+    rough_events,
+});
+
+impl SegmentAnalyzer {
+    /// The segments' windows and totals and the trucks' passes in progress, for a snapshot. The
+    /// calibrations, unit strains and surrogate tables are functions of the config, rebuilt on use;
+    /// only which surrogates were started (and at what pressure) is state.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.windows, out);
+        Snap::save(&self.last, out);
+        Snap::save(&self.open, out);
+        Snap::save(&self.chainage, out);
+        Snap::save(&self.totals, out);
+        Snap::save(&self.above, out);
+        Snap::save(&self.fe_pressure_kpa, out);
+        // Empty in the daemon, which takes them after each batch; replay takes them at the end.
+        Snap::save(&self.crossings, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        let (segments, trucks) = (self.map.defs.len(), self.last.len());
+        self.windows = load_exactly(r, segments, "segments")?;
+        self.last = load_exactly(r, trucks, "segment trucks")?;
+        self.open = load_exactly(r, trucks, "segment trucks")?;
+        self.chainage = load_exactly(r, trucks, "segment trucks")?;
+        self.totals = load_exactly(r, segments, "segments")?;
+        self.above = load_exactly(r, segments, "segments")?;
+        let started: BTreeMap<String, f64> = Snap::load(r)?;
+        for (section, pressure_kpa) in started {
+            self.start_surrogate(&section, pressure_kpa);
+        }
+        self.crossings = Snap::load(r)?;
+        Ok(())
+    }
 }

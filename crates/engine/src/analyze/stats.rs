@@ -80,6 +80,15 @@ impl Histogram {
     }
 }
 
+haulmon_core::snapshot_fields!(Histogram {
+    width,
+    bins,
+    overflow,
+    count,
+    sum,
+    max,
+});
+
 #[cfg(test)]
 mod tests {
     use super::*;

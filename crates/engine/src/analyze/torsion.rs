@@ -1,6 +1,7 @@
 //! Rack, pitch and roll against the +/-8,500 kPa limit (seed 4.11, 6.3): located exceedance events and the
 //! per-truck time spent beyond the limit.
 
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
 use super::event::{Detail, Event, EventKind, Severity};
@@ -136,5 +137,29 @@ fn event(
             payload_t: x.peak_payload_t as f64,
             detail: Detail::None,
         }
+    }
+}
+
+haulmon_core::snapshot_fields!(MetricStats {
+    events,
+    time_above_s,
+    max_abs_kpa,
+});
+haulmon_core::snapshot_fields!(TruckState {
+    detectors,
+    stats,
+    prev_ms,
+    prev_above,
+});
+
+impl TorsionAnalyzer {
+    /// The per-truck state, for a snapshot (the limits come from the config).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.trucks, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        self.trucks = load_exactly(r, self.trucks.len(), "torsion trucks")?;
+        Ok(())
     }
 }

@@ -76,6 +76,13 @@ pub struct TruckCounts {
     pub last_ms: Option<i64>,
 }
 
+haulmon_core::snapshot_fields!(TruckCounts {
+    samples,
+    loaded,
+    first_ms,
+    last_ms,
+});
+
 impl TruckCounts {
     pub fn count(&mut self, s: &haulmon_core::sample::StrutSample) {
         self.samples += 1;
