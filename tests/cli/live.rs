@@ -360,10 +360,12 @@ fn summary_of(out: &Path) -> serde_json::Value {
     v
 }
 
-/// Every sample of the sample logs taken exactly once, counting those the last start rebuilt from the
-/// journal: none rejected as a repeat, none counted lost, and the alerts are a replay's.
+/// Every sample of the sample logs taken exactly once, counting those the last start restored from a
+/// snapshot or rebuilt from the journal: none rejected as a repeat, none counted lost, and the alerts
+/// are a replay's.
 fn assert_each_sample_once(run: &serde_json::Value, dir: &Path, out: &Path) {
-    let taken = run["journal_replayed_samples"].as_u64().unwrap()
+    let taken = run["snapshot_restored_samples"].as_u64().unwrap()
+        + run["journal_replayed_samples"].as_u64().unwrap()
         + run["accepted_samples"].as_u64().unwrap();
     assert_eq!(taken, SAMPLE_ROWS, "{run}");
     assert_eq!(run["rejected_samples"], 0, "{run}");
@@ -451,6 +453,92 @@ fn a_full_journal_takes_nothing_until_space_returns_and_loses_nothing() {
         serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
     assert_each_sample_once(&daemon.stop(), dir.path(), &out);
+}
+
+fn generations(out: &Path, prefix: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_str().unwrap();
+            name.starts_with(prefix) && name.ends_with(".bin") && name != "journal.bin"
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Snapshots (docs/LIVE.md, "Snapshots"): with one every 4,000 samples, a restart after kill -9 loads
+/// the newest snapshot and replays only the journal after it; a damaged newest snapshot falls back to
+/// the one before (recorded in journal_faults.jsonl); a SIGTERM restart replays nothing; covered
+/// journal files are deleted; and the end is still the replay's, every sample once. A changed config
+/// does not load the snapshot and, with the journal files it would need deleted, records the
+/// discontinuity. At 8111aae every restart replayed the whole journal, which grew without end.
+#[test]
+fn restarts_load_the_newest_snapshot_and_replay_only_the_journal_after_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(
+        dir.path(),
+        "snapshots",
+        "snapshot_every_samples = 4000\njournal_keep_days = 0\n",
+    );
+    let out = dir.path().join("live");
+    let first = Daemon::start(&config, &out, &[]);
+    let publisher = publish(&config, "4000/s")
+        .args(["--publisher-id", "gw-snapshots"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    first.wait_for("snapshots_written", 3);
+    first.wait_for("journal_samples", SAMPLE_ROWS / 2);
+    first.kill();
+    let snapshots = generations(&out, "snapshot.");
+    assert_eq!(snapshots.len(), 2, "the newest two are kept: {snapshots:?}");
+    let journals = generations(&out, "journal.");
+    // One, or two when the kill fell between a journal rotation and its snapshot.
+    assert!(
+        journals.len() <= 2,
+        "only what the fallback needs: {journals:?}"
+    );
+
+    // The newest snapshot damaged: the one before it, and two journal files, bring the state back.
+    let newest = snapshots.last().unwrap();
+    let mut bytes = std::fs::read(newest).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(newest, &bytes).unwrap();
+    let second = Daemon::start(&config, &out, &[]);
+    let restored = second.counter("snapshot_restored_samples");
+    let replayed = second.counter("journal_replayed_samples");
+    assert!(restored >= 8000, "restored {restored}");
+    assert!(replayed < 3 * 4000, "replayed {replayed}");
+    let faults = std::fs::read_to_string(out.join("journal_faults.jsonl")).unwrap();
+    assert!(faults.contains("snapshot_unusable"), "{faults}");
+
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    second.wait_for("journal_samples", SAMPLE_ROWS);
+    second.stop();
+    // Stopped with SIGTERM: the last snapshot covers everything.
+    let third = Daemon::start(&config, &out, &[]);
+    assert_eq!(third.counter("journal_replayed_samples"), 0);
+    assert_eq!(third.counter("snapshot_restored_samples"), SAMPLE_ROWS);
+    let run = third.stop();
+    assert_each_sample_once(&run, dir.path(), &out);
+    assert_eq!(summary_of(&out), summary_of(&dir.path().join("replay")));
+
+    // Another analysis config: the snapshot is not used, and the journal it would need is gone.
+    let changed =
+        std::fs::read_to_string(&config).unwrap() + "[thresholds]\ncritical_factor = 1.3\n";
+    let changed_config = dir.path().join("changed.toml");
+    std::fs::write(&changed_config, changed).unwrap();
+    let fourth = Daemon::start(&changed_config, &out, &[]);
+    assert_eq!(fourth.counter("snapshot_restored_samples"), 0);
+    fourth.stop();
+    let faults = std::fs::read_to_string(out.join("journal_faults.jsonl")).unwrap();
+    assert!(faults.contains("discontinuity"), "{faults}");
 }
 
 /// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon

@@ -347,6 +347,27 @@ impl TruckOrder {
         }
     }
 
+    /// The per-truck state, for the daemon's snapshot (the jump limit comes from the config).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        use haulmon_core::snapshot::Snap;
+        self.last_ms.save(out);
+        self.same_time.save(out);
+        self.ahead.save(out);
+    }
+
+    /// Take the state [`TruckOrder::save_state`] wrote, for the same fleet.
+    pub fn load_state(
+        &mut self,
+        r: &mut haulmon_core::snapshot::Reader<'_>,
+    ) -> Result<(), haulmon_core::snapshot::SnapError> {
+        use haulmon_core::snapshot::load_exactly;
+        let n = self.last_ms.len();
+        self.last_ms = load_exactly(r, n, "trucks")?;
+        self.same_time = load_exactly(r, n, "trucks")?;
+        self.ahead = load_exactly(r, n, "trucks")?;
+        Ok(())
+    }
+
     /// The state of the trucks `batch` touches, so that its checks can be undone when the batch cannot
     /// be kept (the daemon's journal refused the write): the resent batch is then judged as the first
     /// time.

@@ -26,12 +26,14 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use super::journal::{fleet_hash, BlockMeta, Journal};
+use super::journal::{fleet_hash, BlockMeta, Fault, Journal, Recovered};
 use super::metrics::LiveMetrics;
+use super::snapshot;
 use super::{ipc, BatchHeader, LiveError, ServiceNames};
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
+use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_engine::engine::{Engine, OpenMode, Recording, Sinks};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
@@ -55,6 +57,8 @@ pub struct RunOptions {
 pub struct RunReport {
     pub out_dir: String,
     pub service: String,
+    /// Samples whose analysis this start loaded from a snapshot.
+    pub snapshot_restored_samples: u64,
     pub journal_replayed_samples: u64,
     pub received_samples: u64,
     pub accepted_samples: u64,
@@ -189,6 +193,8 @@ struct State {
     failpoint: Failpoint,
     /// The last journal append failed (a full disk): batches are refused until one succeeds.
     journal_blocked: bool,
+    /// Samples journaled before the active journal file (the snapshot's and the archived files').
+    journal_base: u64,
     accepted: Vec<StrutSample>,
     /// The grader feed's event entry (None with `feed.bind = ""`, and while rebuilding from the journal).
     feed: Option<Arc<haulmon_feed::Feed>>,
@@ -271,13 +277,9 @@ fn update_orders(
     Ok(())
 }
 
-/// Append to `path` (journal_faults.jsonl) the faults not recorded there yet: damage stays in the file,
-/// and every start finds it again.
-fn record_journal_faults(
-    path: &Path,
-    journal: &Path,
-    faults: &[super::journal::Fault],
-) -> Result<(), LiveError> {
+/// Append to `path` (journal_faults.jsonl) the faults not recorded there yet, each with the file it is
+/// in: damage stays in the file, and every start finds it again.
+fn record_journal_faults(path: &Path, faults: &[(PathBuf, Fault)]) -> Result<(), LiveError> {
     if faults.is_empty() {
         return Ok(());
     }
@@ -288,17 +290,14 @@ fn record_journal_faults(
         .filter_map(|v| v["id"].as_str().map(str::to_string))
         .collect();
     let mut lines = String::new();
-    for f in faults {
-        let id = match f {
-            super::journal::Fault::BadBlock { offset, .. } => format!("bad_block@{offset}"),
-            super::journal::Fault::Unreadable { moved_to, .. } => format!("unreadable@{moved_to}"),
-        };
+    for (file, f) in faults {
+        let id = f.id(file);
         if known.contains(&id) {
             continue;
         }
         let mut v = serde_json::to_value(f).expect("fault serialises");
         v["id"] = id.into();
-        v["journal"] = journal.display().to_string().into();
+        v["journal"] = file.display().to_string().into();
         v["detected"] =
             haulmon_core::time::format_utc_ms(jiff::Timestamp::now().as_millisecond()).into();
         lines.push_str(&format!("{v}\n"));
@@ -332,6 +331,61 @@ fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveErro
 }
 
 impl State {
+    /// The whole analysis state, for a snapshot: the engine's, the order checks, each publisher's
+    /// expected sequence and the trucks its stream carried, and `journal_samples` (all ever journaled).
+    fn save_state(&self, journal_samples: u64) -> Vec<u8> {
+        let mut out = Vec::new();
+        self.engine.save_state(&mut out);
+        self.order.save_state(&mut out);
+        let mut expect: Vec<(u128, (u64, u64))> = self
+            .expect
+            .iter()
+            .map(|(&p, e)| (p, (e.seq, e.samples_before)))
+            .collect();
+        expect.sort_unstable();
+        expect.save(&mut out);
+        let mut trucks: Vec<(u128, Vec<bool>)> = self
+            .trucks_of
+            .iter()
+            .map(|(&p, t)| (p, t.clone()))
+            .collect();
+        trucks.sort_unstable();
+        trucks.save(&mut out);
+        journal_samples.save(&mut out);
+        out
+    }
+
+    /// Take what [`State::save_state`] wrote, into a state that has taken nothing yet; returns the
+    /// samples journaled up to the snapshot.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<u64, SnapError> {
+        let mut r = Reader::new(bytes);
+        self.engine.load_state(&mut r)?;
+        self.order.load_state(&mut r)?;
+        let expect: Vec<(u128, (u64, u64))> = Snap::load(&mut r)?;
+        self.expect = expect
+            .into_iter()
+            .map(|(p, (seq, samples_before))| {
+                (
+                    p,
+                    Expect {
+                        seq,
+                        samples_before,
+                    },
+                )
+            })
+            .collect();
+        let trucks: Vec<(u128, Vec<bool>)> = Snap::load(&mut r)?;
+        if trucks.iter().any(|(_, t)| t.len() != self.fleet.len()) {
+            return Err(SnapError("a stream's trucks are of another fleet".into()));
+        }
+        self.trucks_of = trucks.into_iter().collect();
+        let journal_samples = Snap::load(&mut r)?;
+        if r.remaining() != 0 {
+            return Err(SnapError(format!("{} bytes after the end", r.remaining())));
+        }
+        Ok(journal_samples)
+    }
+
     /// Note a batch's place in its publisher's sequence; a gap means batches that never arrived, and
     /// its record (also in ingest_gaps.jsonl) is returned for the alerts service.
     fn track_sequence(
@@ -703,9 +757,10 @@ impl State {
             self.accepted = accepted;
             return Ok(());
         }
-        super::metrics::raise_to(&self.metrics.journal_samples, journal.samples);
+        let journaled = self.journal_base + journal.samples;
+        super::metrics::raise_to(&self.metrics.journal_samples, journaled);
         if let Some(n) = self.failpoint.abort_after_journal {
-            if journal.samples >= n {
+            if journaled >= n {
                 tracing::error!("HAULMON_FAILPOINT reached: aborting after the journal write");
                 std::process::abort();
             }
@@ -769,6 +824,73 @@ impl State {
             });
         }
         Ok(())
+    }
+}
+
+/// When and where the daemon snapshots its analysis state (docs/LIVE.md, "Snapshots").
+struct Snapshots {
+    out: PathBuf,
+    key: u64,
+    fleet_hash: u64,
+    /// The last generation in the folder (snapshot or archived journal); the next is one more.
+    generation: u64,
+    /// The last snapshot (or the start).
+    taken: Instant,
+    every_samples: u64,
+    every: Duration,
+    keep: Duration,
+}
+
+impl Snapshots {
+    /// A snapshot is due: the journal holds `live.snapshot_every_samples`, or it holds something and
+    /// `live.snapshot_interval_minutes` have passed.
+    fn due(&self, journal: &Journal) -> bool {
+        let held = journal.len_samples();
+        (self.every_samples > 0 && held >= self.every_samples)
+            || (!self.every.is_zero() && held > 0 && self.taken.elapsed() >= self.every)
+    }
+
+    /// Archive the journal as the next generation, start a new one, write the snapshot of `st` for
+    /// that generation and prune what is no longer needed. Between batches only. A failure (a full
+    /// disk) is logged and counted, and the daemon goes on: the journal still holds everything, and the
+    /// next snapshot is tried when due.
+    fn take(&mut self, st: &mut State, journal: &mut Journal) {
+        self.taken = Instant::now();
+        let start = Instant::now();
+        let journaled = st.journal_base + journal.len_samples();
+        let state = st.save_state(journaled);
+        let gen = self.generation + 1;
+        let archived = journal
+            .rotate(&snapshot::archive_path(&self.out, gen), self.fleet_hash)
+            .map(|()| self.generation = gen);
+        let written = archived.and_then(|()| {
+            st.journal_base = journaled;
+            snapshot::write(&self.out, gen, self.key, &state).map_err(io(&self.out))
+        });
+        match written {
+            Ok(path) => {
+                st.metrics.snapshots_written.inc();
+                tracing::info!(
+                    snapshot = %path.display(),
+                    samples = journaled,
+                    bytes = state.len(),
+                    seconds = start.elapsed().as_secs_f64(),
+                    "analysis state snapshotted; a new journal file begun"
+                );
+                match snapshot::prune(&self.out, gen, self.keep) {
+                    Ok(deleted) => {
+                        for p in deleted {
+                            tracing::info!(file = %p.display(), "deleted: no snapshot kept needs it");
+                        }
+                    }
+                    Err(e) => tracing::warn!("cannot delete old snapshots and journal files: {e}"),
+                }
+            }
+            Err(e) => {
+                st.metrics.snapshot_errors.inc();
+                tracing::error!("snapshot not taken (the journal still holds everything): {e}");
+            }
+        }
     }
 }
 
@@ -893,87 +1015,168 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let rejected_path = out.join("rejected.csv");
     let gaps_path = out.join("ingest_gaps.jsonl");
 
-    // Rebuild the analyzers from the journal before anything new arrives.
+    // Rebuild the analysis before anything new arrives: the newest snapshot that checks out, then the
+    // journal files after it.
     let journal_path = out.join("journal.bin");
-    let mut engine = Engine::new(
-        config,
-        fleet.clone(),
-        &predictors,
-        site.as_ref(),
-        // The recording starts after the rebuild: the journal's samples are recorded already.
-        Sinks::in_folder(&out, OpenMode::Append)?,
-    );
-    engine.skip_written(alert_ids);
     let limits = SampleLimits::from_config(config);
-    let mut st = State {
-        config: config.clone(),
-        limits,
-        order: TruckOrder::new(fleet.len(), limits.max_forward_jump_ms),
-        engine,
-        ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
-        expect: HashMap::new(),
-        receipts_due: HashMap::new(),
-        resend_asked: HashMap::new(),
-        trucks_of: HashMap::new(),
-        metrics: metrics.clone(),
-        service: names.samples.clone(),
-        failpoint: Failpoint::from_env(),
-        journal_blocked: false,
-        accepted: Vec::new(),
-        fleet: fleet.clone(),
-        feed: None,
-        orders: orders_db.clone(),
-    };
-    // Rows read = accepted (the journal) + rejected (rejected.csv, written before the journal block).
+    // Rows read = accepted (snapshot and journal) + rejected (rejected.csv, written before the journal
+    // block).
     let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
-    st.engine
-        .restore_rejected(rejected_total, rejected_by_reason);
     super::metrics::raise_to(&metrics.rejected_samples, rejected_total);
+    let fresh_state = || -> Result<State, LiveError> {
+        let mut engine = Engine::new(
+            config,
+            fleet.clone(),
+            &predictors,
+            site.as_ref(),
+            // The recording starts after the rebuild: the journal's samples are recorded already.
+            Sinks::in_folder(&out, OpenMode::Append)?,
+        );
+        engine.skip_written(alert_ids.clone());
+        engine.restore_rejected(rejected_total, rejected_by_reason.clone());
+        Ok(State {
+            config: config.clone(),
+            limits,
+            order: TruckOrder::new(fleet.len(), limits.max_forward_jump_ms),
+            engine,
+            ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
+            expect: HashMap::new(),
+            receipts_due: HashMap::new(),
+            resend_asked: HashMap::new(),
+            trucks_of: HashMap::new(),
+            metrics: metrics.clone(),
+            service: names.samples.clone(),
+            failpoint: Failpoint::from_env(),
+            journal_blocked: false,
+            journal_base: 0,
+            accepted: Vec::new(),
+            fleet: fleet.clone(),
+            feed: None,
+            orders: orders_db.clone(),
+        })
+    };
+    let mut st = fresh_state()?;
+    let analysis_key = snapshot::analysis_key(config, &predictors, site.as_ref());
+    let generations = snapshot::list(&out).map_err(io(&out))?;
+    let mut faults: Vec<(PathBuf, super::journal::Fault)> = Vec::new();
+    let load_start = Instant::now();
+    let mut restored: Option<(u64, u64)> = None;
+    for &gen in generations.snapshots.iter().rev() {
+        let path = snapshot::snapshot_path(&out, gen);
+        match snapshot::read(&out, gen, analysis_key) {
+            Ok(state) => match st.load_state(&state) {
+                Ok(journal_samples) => {
+                    restored = Some((gen, journal_samples));
+                    break;
+                }
+                Err(e) => {
+                    tracing::error!(snapshot = %path.display(), "snapshot not loaded: {e}");
+                    faults.push((path, Fault::SnapshotUnusable { why: e.to_string() }));
+                    st = fresh_state()?;
+                }
+            },
+            Err(snapshot::Unusable::OtherAnalysis) => tracing::warn!(
+                snapshot = %path.display(),
+                "the snapshot was taken with another config, predictors, site or haulmon version; \
+                 rebuilding the analysis from the journal files kept"
+            ),
+            Err(snapshot::Unusable::Damaged(why)) => {
+                tracing::error!(snapshot = %path.display(), "snapshot not loaded: {why}");
+                faults.push((path, Fault::SnapshotUnusable { why }));
+            }
+        }
+    }
+    let (from_gen, snapshot_samples) = restored.unwrap_or((0, 0));
+    if restored.is_some() {
+        tracing::info!(
+            generation = from_gen,
+            samples = snapshot_samples,
+            seconds = load_start.elapsed().as_secs_f64(),
+            "analysis state loaded from its snapshot"
+        );
+    }
+    super::metrics::raise_to(&metrics.snapshot_restored_samples, snapshot_samples);
     // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
     let warm = Instant::now();
     st.engine.prepare();
     tracing::info!(seconds = warm.elapsed().as_secs_f64(), "analyzers prepared");
     let rebuild_start = Instant::now();
     let mut rebuild_error = None;
-    let (mut journal, recovered) =
-        Journal::open(&journal_path, fleet_hash(&fleet), |meta, samples| {
-            if rebuild_error.is_some() {
-                return;
-            }
-            let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
-            for s in samples {
-                // The journal holds only accepted samples; this restores the order check's state.
-                st.order.restore(s);
-            }
-            st.note_trucks(meta.publisher, samples);
-            let mut result = st.analyse(samples, None, None);
-            if meta.end_of_stream && result.is_ok() {
-                result = st.end_stream(meta.publisher, None);
-            }
-            if let Err(e) = result {
-                rebuild_error = Some(e);
-            }
-        })?;
+    let mut rebuild = |meta: BlockMeta, samples: &[StrutSample]| {
+        if rebuild_error.is_some() {
+            return;
+        }
+        let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
+        for s in samples {
+            // The journal holds only accepted samples; this restores the order check's state.
+            st.order.restore(s);
+        }
+        st.note_trucks(meta.publisher, samples);
+        let mut result = st.analyse(samples, None, None);
+        if meta.end_of_stream && result.is_ok() {
+            result = st.end_stream(meta.publisher, None);
+        }
+        if let Err(e) = result {
+            rebuild_error = Some(e);
+        }
+    };
+    // The archived generations after the snapshot, in order; a missing one is a discontinuity.
+    let mut replayed = Recovered::default();
+    let mut expected_gen = from_gen + 1;
+    for &gen in generations.journals.iter().filter(|&&g| g > from_gen) {
+        let path = snapshot::archive_path(&out, gen);
+        if gen != expected_gen {
+            tracing::error!(
+                missing_from = expected_gen,
+                missing_to = gen - 1,
+                "journal files are missing after the snapshot (deleted, or kept too briefly for a \
+                 changed config): the analysis goes on without their samples"
+            );
+            faults.push((
+                path.clone(),
+                Fault::Discontinuity {
+                    missing_generations: format!("{expected_gen}..{}", gen - 1),
+                },
+            ));
+        }
+        expected_gen = gen + 1;
+        let (_, recovered) = Journal::open(&path, fleet_hash(&fleet), &mut rebuild)?;
+        replayed.add(recovered, &path, &mut faults);
+    }
+    let archived_samples = replayed.samples;
+    let (journal, recovered) = Journal::open(&journal_path, fleet_hash(&fleet), &mut rebuild)?;
+    let mut journal = journal;
+    replayed.add(recovered, &journal_path, &mut faults);
     if let Some(e) = rebuild_error {
         return Err(e);
     }
-    super::metrics::raise_to(&metrics.journal_replayed_samples, recovered.samples);
-    super::metrics::raise_to(&metrics.journal_samples, recovered.samples);
-    metrics.journal_faults.inc_by(recovered.faults.len() as u64);
-    record_journal_faults(
-        &out.join("journal_faults.jsonl"),
-        &journal_path,
-        &recovered.faults,
-    )?;
-    if recovered.samples > 0 {
+    st.journal_base = snapshot_samples + archived_samples;
+    super::metrics::raise_to(&metrics.journal_replayed_samples, replayed.samples);
+    super::metrics::raise_to(
+        &metrics.journal_samples,
+        snapshot_samples + replayed.samples,
+    );
+    metrics.journal_faults.inc_by(faults.len() as u64);
+    record_journal_faults(&out.join("journal_faults.jsonl"), &faults)?;
+    if replayed.samples > 0 {
         tracing::info!(
-            samples = recovered.samples,
-            blocks = recovered.blocks,
+            samples = replayed.samples,
+            blocks = replayed.blocks,
             seconds = rebuild_start.elapsed().as_secs_f64(),
             recovered_alerts = metrics.alerts_recovered.get(),
             "state rebuilt from the journal"
         );
     }
+    let mut snapshots = Snapshots {
+        out: out.clone(),
+        key: analysis_key,
+        fleet_hash: fleet_hash(&fleet),
+        generation: generations.last(),
+        taken: Instant::now(),
+        every_samples: config.live.snapshot_every_samples,
+        every: Duration::from_secs_f64(config.live.snapshot_interval_minutes * 60.0),
+        keep: Duration::from_secs_f64(config.live.journal_keep_days * 86_400.0),
+    };
 
     if config.recording.enabled {
         st.engine
@@ -1114,6 +1317,9 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                     .inc_by(super::clean_dead_nodes(&node));
                 journal.sync()?;
                 st.engine.sync_alerts()?;
+                if snapshots.due(&journal) {
+                    snapshots.take(&mut st, &mut journal);
+                }
                 if !report_every.is_zero() && reported.elapsed() >= report_every {
                     st.write_reports(&out)?;
                     reported = Instant::now();
@@ -1152,6 +1358,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         Err(e) => return Err(LiveError::Ipc(format!("wait: {e:?}"))),
     }
     drain(&mut st, &mut journal)?;
+    // A snapshot now makes the next start quick: it loads instead of replaying this run's journal.
+    if journal.len_samples() > 0 && (snapshots.every_samples > 0 || !snapshots.every.is_zero()) {
+        snapshots.take(&mut st, &mut journal);
+    }
 
     // Open events stay open: the trucks go on while the daemon restarts, and the journal brings the
     // events back to continue (a stream's end, END_OF_STREAM, is what closes them). The reports cover
@@ -1169,6 +1379,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let report = RunReport {
         out_dir: out.display().to_string(),
         service: names.samples.clone(),
+        snapshot_restored_samples: m.snapshot_restored_samples.get(),
         journal_replayed_samples: m.journal_replayed_samples.get(),
         received_samples: m.received_samples.get(),
         accepted_samples: m.accepted_samples.get(),

@@ -47,6 +47,24 @@ pub enum Fault {
     BadBlock { offset: u64, bytes: u64 },
     /// The file was not a journal (or not one of this version): moved aside, and a new one started.
     Unreadable { moved_to: String, bytes: u64 },
+    /// A snapshot that did not check out or did not load: an older one, or the journal, is used.
+    SnapshotUnusable { why: String },
+    /// Journal generations after the snapshot are missing: their samples are not in the analysis.
+    Discontinuity { missing_generations: String },
+}
+
+impl Fault {
+    /// The same damage found at every start has the same id (journal_faults.jsonl records it once).
+    pub fn id(&self, file: &Path) -> String {
+        match self {
+            Fault::BadBlock { offset, .. } => format!("bad_block@{offset}@{}", file.display()),
+            Fault::Unreadable { moved_to, .. } => format!("unreadable@{moved_to}"),
+            Fault::SnapshotUnusable { .. } => format!("snapshot_unusable@{}", file.display()),
+            Fault::Discontinuity {
+                missing_generations,
+            } => format!("discontinuity@{missing_generations}"),
+        }
+    }
 }
 
 /// Where a journaled batch came from.
@@ -73,6 +91,16 @@ pub struct Recovered {
     /// Bytes of an interrupted last write that were cut off.
     pub truncated_bytes: u64,
     pub faults: Vec<Fault>,
+}
+
+impl Recovered {
+    /// Add what another journal file held; its faults go to `faults` with the file they are in.
+    pub fn add(&mut self, other: Recovered, file: &Path, faults: &mut Vec<(PathBuf, Fault)>) {
+        self.blocks += other.blocks;
+        self.samples += other.samples;
+        self.truncated_bytes += other.truncated_bytes;
+        faults.extend(other.faults.into_iter().map(|f| (file.to_path_buf(), f)));
+    }
 }
 
 pub struct Journal {
@@ -421,6 +449,36 @@ impl Journal {
         self.blocks += 1;
         self.samples += samples.len() as u64;
         self.unsynced = true;
+        Ok(())
+    }
+
+    /// Samples appended to this file (a journal file begun after a snapshot holds only what came since).
+    pub fn len_samples(&self) -> u64 {
+        self.samples
+    }
+
+    /// Move this file to `archive` and go on in a new, empty one at the same path (after a snapshot,
+    /// which covers everything in this one). What was appended is synced first. The new file is made
+    /// beside it before anything is renamed, so a full disk fails the rotation, not the journal: on an
+    /// error this journal is as it was (or, if only the second rename failed, renamed back).
+    pub fn rotate(&mut self, archive: &Path, fleet_hash: u64) -> Result<(), super::LiveError> {
+        self.sync()?;
+        let mut next_path = self.path.as_os_str().to_owned();
+        next_path.push(".next");
+        let next_path = PathBuf::from(next_path);
+        let _ = std::fs::remove_file(&next_path);
+        let (next, _) = Journal::open(&next_path, fleet_hash, |_, _| {})?;
+        std::fs::rename(&self.path, archive).map_err(|e| err(&self.path, "cannot archive", e))?;
+        if let Err(e) = std::fs::rename(&next_path, &self.path) {
+            let _ = std::fs::rename(archive, &self.path);
+            return Err(err(&self.path, "cannot start the next journal file", e));
+        }
+        haulmon_engine::engine::sync_dir(&self.path)
+            .map_err(|e| err(&self.path, "cannot sync its folder", e))?;
+        *self = Journal {
+            path: self.path.clone(),
+            ..next
+        };
         Ok(())
     }
 

@@ -18,6 +18,7 @@ pub mod daemon;
 pub mod journal;
 pub mod metrics;
 pub mod publish;
+pub mod snapshot;
 
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;

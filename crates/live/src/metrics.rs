@@ -65,6 +65,11 @@ pub struct LiveMetrics {
     pub journal_replayed_samples: Counter,
     /// Damage found in the journal at start (journal_faults.jsonl).
     pub journal_faults: Counter,
+    /// Samples whose analysis came back from a snapshot at start instead of a journal replay.
+    pub snapshot_restored_samples: Counter,
+    pub snapshots_written: Counter,
+    /// Snapshots or journal rotations that failed (a full disk): retried at the next one due.
+    pub snapshot_errors: Counter,
     pub started_unix_s: Gauge,
     /// Publisher send → batch received by the daemon.
     pub transport: Latency,
@@ -103,7 +108,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 18] = [
+        let counters: [(&str, &str, &Counter); 21] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -185,13 +190,28 @@ impl LiveMetrics {
             ),
             (
                 "journal_samples",
-                "Samples in the journal.",
+                "Samples journaled since the daemon's folder began (snapshotted ones included).",
                 &self.journal_samples,
             ),
             (
                 "journal_faults",
                 "Damaged journal blocks skipped, or unreadable journals moved aside, at start.",
                 &self.journal_faults,
+            ),
+            (
+                "snapshot_restored_samples",
+                "Samples whose analysis was restored from a snapshot at start, not replayed.",
+                &self.snapshot_restored_samples,
+            ),
+            (
+                "snapshots_written",
+                "Snapshots of the analysis state written.",
+                &self.snapshots_written,
+            ),
+            (
+                "snapshot_errors",
+                "Snapshots or journal rotations that failed (retried when the next is due).",
+                &self.snapshot_errors,
             ),
             (
                 "journal_replayed_samples",

@@ -243,6 +243,14 @@ pub struct Live {
     /// The daemon rewrites summary.json and the segment reports (and updates `--orders`) this often;
     /// 0 = only at shutdown.
     pub report_interval_minutes: f64,
+    /// The daemon snapshots its whole analysis state, and starts a new journal file, once the journal
+    /// holds this many samples since the last snapshot; 0 = never by count.
+    pub snapshot_every_samples: u64,
+    /// ... and at least this often while samples arrive, minutes; 0 = never by time.
+    pub snapshot_interval_minutes: f64,
+    /// Journal files a snapshot covers are kept this many days (a changed config rebuilds from them),
+    /// then deleted; those the previous snapshot still needs are kept in any case.
+    pub journal_keep_days: f64,
 }
 
 /// The grader feed: the HTTP API, Server-Sent Events and dashboard that `haulmon run` serves itself and
@@ -545,6 +553,20 @@ impl Config {
             return Err(bad(
                 "live.report_interval_minutes",
                 "must be 0 (at shutdown only) to 10080 minutes".into(),
+            ));
+        }
+        if !(l.snapshot_interval_minutes.is_finite()
+            && (0.0..=10_080.0).contains(&l.snapshot_interval_minutes))
+        {
+            return Err(bad(
+                "live.snapshot_interval_minutes",
+                "must be 0 (never by time) to 10080 minutes".into(),
+            ));
+        }
+        if !(l.journal_keep_days.is_finite() && (0.0..=3_650.0).contains(&l.journal_keep_days)) {
+            return Err(bad(
+                "live.journal_keep_days",
+                "must be 0 to 3650 days".into(),
             ));
         }
         if l.housekeeping_interval_ms == 0 {
