@@ -5,8 +5,9 @@
 //! (accepted) → analyse → write and flush alerts → publish alerts; after each drain of the buffer, one
 //! journal sync and then the receipts, so a receipt confirms only what is on disk and the publisher
 //! keeps the rest (docs/LIVE.md, "Delivery"). A kill at any point leaves the journal as the record of
-//! what was accepted; at start the daemon replays it through fresh analyzers, writes the alerts the crash
-//! kept back and skips those already written (alert ids are stable).
+//! what was accepted; at start the daemon loads its newest snapshot of the analysis state (module
+//! [`super::snapshot`]) and replays the journal after it, writes the alerts the crash kept back and skips
+//! those already written (alert ids are stable).
 //!
 //! The grader feed (`[feed]`, docs/FEED.md) runs inside the daemon on a small tokio runtime: each alert
 //! the engine writes, each sequence gap and each segment report goes to its event stream the moment it is
@@ -95,7 +96,7 @@ impl Failpoint {
 }
 
 /// Per-publisher sequence tracking: the next batch number and sample count each publisher should send.
-#[derive(Debug, Default, Clone, Copy)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 struct Expect {
     seq: u64,
     samples_before: u64,
@@ -171,6 +172,75 @@ struct ResendAsk {
 /// During a long drain, receipts go out (after a journal sync) at least every this many batches.
 const RECEIPT_EVERY_BATCHES: usize = 64;
 
+/// Each stable publisher's current run (docs/LIVE.md, "Delivery"): a publisher restarted with
+/// `--resume` is a new run of the same publisher, under the same key.
+#[derive(Debug, Default)]
+struct Runs {
+    /// The iceoryx2 port of each publisher's current run.
+    ports: HashMap<u128, u128>,
+    /// Publishers whose new run has said hello and had no samples taken yet.
+    restarted: HashSet<u128>,
+}
+
+impl Runs {
+    /// Whether a stable publisher's batch comes from its current run. A hello (an empty batch 0) from
+    /// another iceoryx2 port than the last one is a restart: that port becomes the current run, and
+    /// what the previous run's port still had in the buffer is dropped (counted as stale), since the
+    /// new run sends everything after the receipt it got.
+    fn admit(
+        &mut self,
+        publisher: u128,
+        port: u128,
+        header: &BatchHeader,
+        samples: &[StrutSample],
+    ) -> bool {
+        let hello = header.seq == 0 && samples.is_empty() && header.flags == 0;
+        match self.ports.get(&publisher) {
+            Some(&current) if current == port => true,
+            Some(_) if !hello => {
+                tracing::debug!(
+                    publisher = %format_args!("{publisher:032x}"),
+                    seq = header.seq,
+                    "batch of a publisher's previous run, after the new run said hello: dropped"
+                );
+                false
+            }
+            known => {
+                if hello && known.is_some() {
+                    tracing::info!(
+                        publisher = %format_args!("{publisher:032x}"),
+                        "publisher restarted: its new run replaces the previous one"
+                    );
+                }
+                self.ports.insert(publisher, port);
+                if hello {
+                    self.restarted.insert(publisher);
+                }
+                true
+            }
+        }
+    }
+
+    /// A restarted run goes on from the receipt answering its hello, which can be older than what its
+    /// predecessor's last batches, still in the buffer then, brought. It cuts the rest of the log into
+    /// other batches and numbers them on from that receipt: the same samples at the same places
+    /// (`samples_before`), in other batches. So its first batch that brings anything new has the head
+    /// the journal holds skipped (the count returned), and its numbering is followed from there (the
+    /// expectation returned). A run that has had samples taken since its hello gets no such leeway.
+    fn rebase(&self, publisher: u128, exp: Expect, h: &BatchHeader, n: usize) -> (usize, Expect) {
+        let end = h.samples_before.saturating_add(n as u64);
+        if self.restarted.contains(&publisher)
+            && h.samples_before <= exp.samples_before
+            && end > exp.samples_before
+        {
+            let skip = (exp.samples_before - h.samples_before) as usize;
+            (skip, Expect { seq: h.seq, ..exp })
+        } else {
+            (0, exp)
+        }
+    }
+}
+
 /// Everything the per-batch work touches.
 struct State {
     config: Config,
@@ -188,6 +258,8 @@ struct State {
     resend_asked: HashMap<u128, ResendAsk>,
     /// The trucks each publisher's stream carried since it began (indexed by truck), for its end.
     trucks_of: HashMap<u128, Vec<bool>>,
+    /// Each stable publisher's current run.
+    runs: Runs,
     metrics: Arc<LiveMetrics>,
     service: String,
     failpoint: Failpoint,
@@ -591,11 +663,23 @@ impl State {
     fn on_batch(
         &mut self,
         publisher: u128,
+        port: u128,
         header: &BatchHeader,
         samples: &[StrutSample],
         journal: &mut Journal,
         alerts_out: &AlertPublisher,
     ) -> Result<(), LiveError> {
+        if header.publisher_id != 0 && !self.runs.admit(publisher, port, header, samples) {
+            self.metrics.stale_batches.inc();
+            return Ok(());
+        }
+        let exp = self.expect.get(&publisher).copied().unwrap_or_default();
+        let (skip, exp) = self.runs.rebase(publisher, exp, header, samples.len());
+        let rebased = BatchHeader {
+            samples_before: header.samples_before + skip as u64,
+            ..*header
+        };
+        let (header, samples) = (&rebased, &samples[skip..]);
         let _span = tracing::debug_span!(
             "batch",
             publisher = %format_args!("{publisher:032x}"),
@@ -607,10 +691,13 @@ impl State {
         let t0 = Instant::now();
         let m = &self.metrics;
         // Judged before anything is counted as received: received = accepted + rejected samples.
-        let exp = self.expect.get(&publisher).copied().unwrap_or_default();
         let max_batch = self.config.live.max_batch_samples;
         match judge(exp, header, samples.len(), max_batch) {
-            Verdict::Take => {}
+            Verdict::Take => {
+                if !samples.is_empty() {
+                    self.runs.restarted.remove(&publisher);
+                }
+            }
             Verdict::Duplicate => {
                 m.duplicate_batches.inc();
                 self.receipts_due.entry(publisher).or_insert(false);
@@ -1044,6 +1131,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             receipts_due: HashMap::new(),
             resend_asked: HashMap::new(),
             trucks_of: HashMap::new(),
+            runs: Runs::default(),
             metrics: metrics.clone(),
             service: names.samples.clone(),
             failpoint: Failpoint::from_env(),
@@ -1283,8 +1371,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let wake_guard = waitset
         .attach_notification(&listener)
         .map_err(ipc("attach listener"))?;
+    let housekeeping_every = Duration::from_millis(config.live.housekeeping_interval_ms);
+    let mut housekept = Instant::now();
     let tick = waitset
-        .attach_interval(Duration::from_millis(config.live.housekeeping_interval_ms))
+        .attach_interval(housekeeping_every)
         .map_err(ipc("attach interval"))?;
     tracing::info!(service = %names.samples, out = %out.display(), "haulmon run: waiting for samples");
 
@@ -1295,7 +1385,15 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         while let Some(sample) = subscriber.receive().map_err(ipc("receive"))? {
             let header = *sample.user_header();
             let publisher = super::publisher_key(sample.header().publisher_id().value(), &header);
-            st.on_batch(publisher, &header, sample.payload(), journal, &alerts_out)?;
+            let port = sample.header().publisher_id().value();
+            st.on_batch(
+                publisher,
+                port,
+                &header,
+                sample.payload(),
+                journal,
+                &alerts_out,
+            )?;
             since_confirm += 1;
             if since_confirm == RECEIPT_EVERY_BATCHES {
                 st.confirm(journal, &alerts_out)?;
@@ -1311,7 +1409,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         }
         let mut step = || -> Result<(), LiveError> {
             drain(&mut st, &mut journal)?;
-            if id.has_event_from(&tick) {
+            // By the clock as well as by the interval's event: under a stream that wakes the daemon
+            // without pause, the WaitSet may report only the publishers' events, and the housekeeping
+            // (snapshots, reports, recording rotation) must not wait for a quiet moment.
+            if id.has_event_from(&tick) || housekept.elapsed() >= housekeeping_every {
+                housekept = Instant::now();
                 metrics
                     .dead_nodes_cleaned
                     .inc_by(super::clean_dead_nodes(&node));
@@ -1493,5 +1595,49 @@ mod tests {
         );
         // Missing batches that held no samples (empty ones, never kept) are no loss to wait for.
         assert_eq!(verdict(kept_from(0, header(12, 2_560)), 256), Verdict::Take);
+    }
+
+    /// The restart of a publisher with `--resume` while its previous run's last batches were still in
+    /// the daemon's buffer (found by scripts/restart_soak.sh at 100,000 samples/s): the daemon took
+    /// those (to seq 50279), the new run resumed from the older receipt and sent seq 50208 with other
+    /// batch edges, each refused as going back, and the publisher stalled until its spool overflowed.
+    /// Now the new run's hello makes it the current run, the old run's leftovers are dropped, and its
+    /// first batch has the head the journal holds skipped.
+    #[test]
+    fn a_restarted_run_replaces_the_previous_one_mid_buffer() {
+        let (old_port, new_port, key) = (7u128, 8u128, 42u128);
+        let mut runs = Runs::default();
+        let batch = |seq: u64, before: u64| BatchHeader {
+            publisher_id: 42,
+            ..header(seq, before)
+        };
+        let hundred = vec![StrutSample::default(); 100];
+        assert!(runs.admit(key, old_port, &batch(50278, 5_660_321), &hundred));
+        // What the old run's batches brought: 100 samples past the receipt of 5,660,421.
+        let exp = Expect {
+            seq: 50279,
+            samples_before: 5_660_521,
+        };
+        let resumed = batch(50208, 5_660_421);
+        assert!(
+            matches!(judge(exp, &resumed, 256, 4096), Verdict::Refuse(_)),
+            "judged as one run"
+        );
+        assert!(runs.admit(key, new_port, &batch(0, 0), &[]), "the hello");
+        assert!(
+            !runs.admit(key, old_port, &batch(50279, 5_660_521), &hundred),
+            "the old run's leftover"
+        );
+        assert!(runs.admit(key, new_port, &resumed, &[]));
+        let (skip, rebased) = runs.rebase(key, exp, &resumed, 256);
+        assert_eq!(skip, 100);
+        let tail = BatchHeader {
+            samples_before: resumed.samples_before + 100,
+            ..resumed
+        };
+        assert_eq!(judge(rebased, &tail, 156, 4096), Verdict::Take);
+        // Once the new run has had samples taken, it is judged strictly again.
+        runs.restarted.remove(&key);
+        assert_eq!(runs.rebase(key, exp, &resumed, 256), (0, exp));
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! Every batch the daemon accepts is appended here *before* it is analysed. The analyzers are deterministic
 //! functions of the sample sequence, so after a crash (kill -9 included) the daemon replays the journal
-//! through fresh analyzers and gets back exactly the state it had: alerts that were derived but not yet
+//! (the files after its newest snapshot, [`super::snapshot`]) and gets back exactly the state it had: alerts that were derived but not yet
 //! written are written then, and alerts already in alerts.jsonl are recognised by their stable id and not
 //! written twice.
 //!

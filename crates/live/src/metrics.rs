@@ -49,6 +49,9 @@ pub struct LiveMetrics {
     pub rejected_batches: Counter,
     /// Batches the journal already held, sent again after a restart: skipped.
     pub duplicate_batches: Counter,
+    /// Batches of a publisher's previous run that arrived after its restarted run said hello: dropped
+    /// (the new run sends what they held).
+    pub stale_batches: Counter,
     /// Batches skipped because batches before them were missing and their publisher keeps those.
     pub awaiting_resend_batches: Counter,
     /// Times a publisher was asked to resend from its first missing batch.
@@ -108,7 +111,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 21] = [
+        let counters: [(&str, &str, &Counter); 22] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -197,6 +200,11 @@ impl LiveMetrics {
                 "journal_faults",
                 "Damaged journal blocks skipped, or unreadable journals moved aside, at start.",
                 &self.journal_faults,
+            ),
+            (
+                "stale_batches",
+                "Batches of a restarted publisher's previous run, dropped.",
+                &self.stale_batches,
             ),
             (
                 "snapshot_restored_samples",
