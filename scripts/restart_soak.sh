@@ -70,6 +70,7 @@ for i in $(seq "$KILLS"); do
     fi
 done
 wait "$P"
+echo "publisher done at $(metric journal_samples) samples journaled; daemon peak RSS $(awk '/VmHWM/ {print $2}' "/proc/$D/status") kB"
 kill -TERM "$D"; wait "$D"
 echo "stopped; journal + snapshots $( (du -cb "$W"/out/journal*.bin "$W"/out/snapshot*.bin || true) | tail -1 | cut -f1) bytes: $(cd "$W/out" && ls journal*.bin snapshot*.bin | tr "\n" " ")"
 python3 - "$W" <<'PY'

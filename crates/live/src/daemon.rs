@@ -926,13 +926,21 @@ struct Snapshots {
     every_samples: u64,
     every: Duration,
     keep: Duration,
+    /// After a failed snapshot, the next try waits until then (a full disk is not retried every tick).
+    retry_at: Option<Instant>,
 }
+
+/// How long a failed snapshot waits before the next try.
+const SNAPSHOT_RETRY: Duration = Duration::from_secs(60);
 
 impl Snapshots {
     /// A snapshot is due: the journal holds `live.snapshot_every_samples`, or it holds something and
     /// `live.snapshot_interval_minutes` have passed.
     fn due(&self, journal: &Journal) -> bool {
         let held = journal.len_samples();
+        if self.retry_at.is_some_and(|t| Instant::now() < t) {
+            return false;
+        }
         (self.every_samples > 0 && held >= self.every_samples)
             || (!self.every.is_zero() && held > 0 && self.taken.elapsed() >= self.every)
     }
@@ -954,6 +962,7 @@ impl Snapshots {
             st.journal_base = journaled;
             snapshot::write(&self.out, gen, self.key, &state).map_err(io(&self.out))
         });
+        self.retry_at = written.is_err().then(|| Instant::now() + SNAPSHOT_RETRY);
         match written {
             Ok(path) => {
                 st.metrics.snapshots_written.inc();
@@ -975,7 +984,10 @@ impl Snapshots {
             }
             Err(e) => {
                 st.metrics.snapshot_errors.inc();
-                tracing::error!("snapshot not taken (the journal still holds everything): {e}");
+                tracing::error!(
+                    "snapshot not taken (the journal still holds everything; next try in {} s): {e}",
+                    SNAPSHOT_RETRY.as_secs()
+                );
             }
         }
     }
@@ -1264,6 +1276,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         every_samples: config.live.snapshot_every_samples,
         every: Duration::from_secs_f64(config.live.snapshot_interval_minutes * 60.0),
         keep: Duration::from_secs_f64(config.live.journal_keep_days * 86_400.0),
+        retry_at: None,
     };
 
     if config.recording.enabled {
