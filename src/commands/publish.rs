@@ -47,7 +47,7 @@ impl PublishArgs {
         );
         let report = publish::publish(
             &config,
-            &self.logs,
+            &haulmon_ingest::merge::expand_folders(&self.logs)?,
             &PublishOptions {
                 rate: self.rate,
                 batch: self.batch,

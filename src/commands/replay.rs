@@ -11,8 +11,9 @@ use super::{ConfigFile, PredictorFiles};
 
 #[derive(Args)]
 pub struct ReplayArgs {
-    /// Log files (CSV, replay-data/SCHEMA.md); any number, merged in time order. `-` is stdin; pipes,
-    /// FIFOs and process substitution are read once, as streams.
+    /// Log files (CSV, replay-data/SCHEMA.md); any number, merged in time order. A folder stands for the
+    /// .csv files in it (sorted by name, not its subfolders). `-` is stdin; pipes, FIFOs and process
+    /// substitution are read once, as streams.
     #[arg(required = true)]
     logs: Vec<PathBuf>,
     #[command(flatten)]
@@ -36,7 +37,7 @@ impl ReplayArgs {
         let out_dir = self.out.unwrap_or_else(default_out_dir);
         let outputs = replay(
             &config,
-            &self.logs,
+            &haulmon_ingest::merge::expand_folders(&self.logs)?,
             &ReplayOptions {
                 out_dir: out_dir.clone(),
                 progress: true,

@@ -555,6 +555,45 @@ fn stdin_and_pipes_give_what_the_file_gives() {
     assert_eq!(head["rows"]["accepted"], 40, "{head}");
 }
 
+/// #16 item 2: a folder argument stands for the .csv logs directly in it, sorted. At 8111aae `haulmon
+/// replay FOLDER` failed on reading the folder as a file; a folder with no log is a clear error.
+#[test]
+fn a_folder_argument_is_its_csv_logs() {
+    let logs = crate::common::sample_logs(".csv");
+    let folder = tempfile::tempdir().unwrap();
+    for log in &logs {
+        let name = Path::new(log).file_name().unwrap();
+        std::fs::copy(log, folder.path().join(name)).unwrap();
+    }
+    std::fs::write(folder.path().join("README.txt"), "not a log").unwrap();
+    std::fs::create_dir(folder.path().join("old")).unwrap();
+    std::fs::copy(&logs[0], folder.path().join("old/again.csv")).unwrap();
+    let (by_files, o) = replay(&logs, &["--json"]);
+    assert_ok(&o);
+    let mut want: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (by_folder, o) = replay(&[folder.path().display().to_string()], &["--json"]);
+    assert_ok(&o);
+    let mut got: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let inputs = got["inputs"].as_array().unwrap().clone();
+    assert_eq!(inputs.len(), logs.len(), "{inputs:?}");
+    assert!(inputs
+        .iter()
+        .all(|i| i.as_str().unwrap().ends_with(".csv") && !i.as_str().unwrap().contains("old")));
+    want["inputs"] = Value::Null;
+    got["inputs"] = Value::Null;
+    assert_eq!(got, want);
+    assert_eq!(alerts(by_folder.path()), alerts(by_files.path()));
+
+    let empty = tempfile::tempdir().unwrap();
+    let (_, o) = replay(&[empty.path().display().to_string()], &[]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&empty.path().display().to_string()) && err.contains("no .csv"),
+        "{err}"
+    );
+}
+
 /// #16 item 3: a row longer than `log.max_record_bytes` (64 KiB) is rejected as `record_too_long`
 /// with its start kept, and the next line reads as ever; memory stays bounded on input without line
 /// ends. At 8111aae `haulmon replay /dev/zero` passed 4 GB in 7 s, and a 200 MB line took 2.5 GB.

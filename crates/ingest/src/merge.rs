@@ -234,6 +234,43 @@ impl LogMerge {
     }
 }
 
+/// The log arguments with each folder replaced by the `.csv` files directly in it, sorted by name (an
+/// export folder holds one file per truck and day). Files and streams stay as given. A folder without
+/// any `.csv` file is an error naming it, not a run over nothing.
+pub fn expand_folders(paths: &[PathBuf]) -> Result<Vec<PathBuf>, LogError> {
+    let mut out = Vec::with_capacity(paths.len());
+    for p in paths {
+        if is_stream(p) || !p.is_dir() {
+            out.push(p.clone());
+            continue;
+        }
+        let open = |source| LogError::Open {
+            path: p.display().to_string(),
+            source,
+        };
+        let mut logs = Vec::new();
+        for entry in std::fs::read_dir(p).map_err(open)? {
+            let path = entry.map_err(open)?.path();
+            if path
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+                && path.is_file()
+            {
+                logs.push(path);
+            }
+        }
+        if logs.is_empty() {
+            return Err(open(std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "it is a folder with no .csv log in it",
+            )));
+        }
+        logs.sort();
+        out.extend(logs);
+    }
+    Ok(out)
+}
+
 /// `-` (stdin), or a path that is a pipe, a FIFO, a socket or a character device: input that can be
 /// read only once. A path that cannot be examined is not one (opening it reports why).
 pub fn is_stream(path: &std::path::Path) -> bool {

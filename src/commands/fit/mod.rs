@@ -82,7 +82,7 @@ impl FitArgs {
         };
         let report = fit_logs(
             &config,
-            &self.logs,
+            &haulmon_ingest::merge::expand_folders(&self.logs)?,
             &FitOptions {
                 truck_model: self.model.clone(),
                 state,
