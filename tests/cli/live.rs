@@ -131,7 +131,7 @@ impl Daemon {
         let status = self.child.wait().unwrap();
         assert!(
             status.success(),
-            "daemon failed: {}",
+            "daemon failed ({status}): {}",
             std::fs::read_to_string(&self.stderr).unwrap_or_default()
         );
         serde_json::from_str(&std::fs::read_to_string(self.out.join("run.json")).unwrap()).unwrap()
@@ -539,6 +539,62 @@ fn restarts_load_the_newest_snapshot_and_replay_only_the_journal_after_it() {
     fourth.stop();
     let faults = std::fs::read_to_string(out.join("journal_faults.jsonl")).unwrap();
     assert!(faults.contains("discontinuity"), "{faults}");
+}
+
+/// Recordings older than `live.recording_keep_days` are deleted (at 8111aae they stayed for good); newer
+/// ones, and the one being written, are kept.
+#[test]
+fn recordings_older_than_the_keep_days_are_deleted() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "recording-keep", "recording_keep_days = 30\n");
+    let out = dir.path().join("live");
+    std::fs::create_dir_all(&out).unwrap();
+    let aged = |name: &str, days: u64| {
+        let p = out.join(name);
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_modified(std::time::SystemTime::now() - Duration::from_secs(days * 86_400))
+            .unwrap();
+        p
+    };
+    let old = aged("recording-20190601T000000Z.mcap", 40);
+    let recent = aged("recording-20190620T000000Z.mcap", 10);
+    let other = aged("notes-20190601.mcap", 40);
+    let daemon = Daemon::start(&config, &out, &[]);
+    daemon.stop();
+    assert!(!old.exists(), "40 days old");
+    assert!(recent.exists() && other.exists());
+    let recordings = std::fs::read_dir(&out)
+        .unwrap()
+        .filter(|e| {
+            let name = e.as_ref().unwrap().file_name();
+            let name = name.to_str().unwrap();
+            name.starts_with("recording-") && name.ends_with(".mcap")
+        })
+        .count();
+    assert_eq!(recordings, 2, "the recent one and this run's");
+}
+
+/// A SIGTERM the moment the daemon says it is up (metrics.addr written) is a graceful stop, exit 0. Before,
+/// iceoryx2 installed its signal handler only at the first wait, and a SIGTERM in between killed the
+/// daemon with the default action (seen once in CI as a failed stop, status "signal: 15").
+/// Four daemons at once, each stopped three times, so that the load widens the window as in CI.
+#[test]
+fn a_sigterm_right_after_start_is_a_graceful_stop() {
+    let runs: Vec<_> = (0..4)
+        .map(|i| {
+            std::thread::spawn(move || {
+                let dir = tempfile::tempdir().unwrap();
+                let config = live_config(dir.path(), &format!("early-term-{i}"), "");
+                let out = dir.path().join("live");
+                for _ in 0..3 {
+                    Daemon::start(&config, &out, &[]).stop();
+                }
+            })
+        })
+        .collect();
+    for r in runs {
+        r.join().expect("every stop was graceful");
+    }
 }
 
 /// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon

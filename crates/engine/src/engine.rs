@@ -324,6 +324,11 @@ impl Engine {
             .map_err(out_err(&self.sinks.alerts_path))
     }
 
+    /// The file of the recording being written, if any.
+    pub fn recording_path(&self) -> Option<&Path> {
+        self.sinks.recording.as_ref().map(|r| r.path.as_path())
+    }
+
     /// Swap the recording (the daemon starts one after rebuilding its state, and rotates them); returns
     /// the previous one for the caller to finish.
     pub fn replace_recording(&mut self, next: Option<Recording>) -> Option<Recording> {

@@ -955,11 +955,15 @@ impl Snapshots {
         let journaled = st.journal_base + journal.len_samples();
         let state = st.save_state(journaled);
         let gen = self.generation + 1;
-        let archived = journal
-            .rotate(&snapshot::archive_path(&self.out, gen), self.fleet_hash)
-            .map(|()| self.generation = gen);
-        let written = archived.and_then(|()| {
+        let archive = snapshot::archive_path(&self.out, gen);
+        let rotated = journal.rotate(&archive, self.fleet_hash);
+        // Once archived, generation `gen` is used, and the new journal file holds only what follows,
+        // even when the rotation reports an error after its renames.
+        if archive.exists() {
+            self.generation = gen;
             st.journal_base = journaled;
+        }
+        let written = rotated.and_then(|()| {
             snapshot::write(&self.out, gen, self.key, &state).map_err(io(&self.out))
         });
         self.retry_at = written.is_err().then(|| Instant::now() + SNAPSHOT_RETRY);
@@ -1038,6 +1042,39 @@ fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Reco
         thread: RecorderThread::spawn(r, fleet.clone()),
         path,
     })
+}
+
+/// Delete the recordings (`recording-*.mcap`) in `out` last written more than `keep` ago, except
+/// `current`; returns how many. A file that cannot be deleted is logged and kept for the next try.
+fn delete_old_recordings(out: &Path, keep: Duration, current: Option<&Path>) -> usize {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return 0;
+    };
+    let mut deleted = 0;
+    for path in entries.filter_map(|e| e.ok()).map(|e| e.path()) {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if !(name.starts_with("recording-") && name.ends_with(".mcap"))
+            || current.is_some_and(|c| c == path)
+        {
+            continue;
+        }
+        let age = std::fs::metadata(&path)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| std::time::SystemTime::now().duration_since(t).ok());
+        if age.is_some_and(|a| a >= keep) {
+            match std::fs::remove_file(&path) {
+                Ok(()) => {
+                    tracing::info!(file = %path.display(), "recording older than live.recording_keep_days deleted");
+                    deleted += 1;
+                }
+                Err(e) => {
+                    tracing::warn!(file = %path.display(), "cannot delete an old recording: {e}")
+                }
+            }
+        }
+    }
+    deleted
 }
 
 /// The alerts service: one alerts.jsonl line per sample, and a wake-up event.
@@ -1283,12 +1320,23 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         st.engine
             .replace_recording(Some(new_recording(&out, config, &fleet)?));
     }
+    let recording_keep = Duration::from_secs_f64(config.live.recording_keep_days * 86_400.0);
+    let prune_recordings = |st: &State| {
+        if !recording_keep.is_zero() {
+            delete_old_recordings(&out, recording_keep, st.engine.recording_path());
+        }
+    };
+    prune_recordings(&st);
     let mut recording_started = Instant::now();
     let report_every = Duration::from_secs_f64(config.live.report_interval_minutes * 60.0);
     let mut reported = Instant::now();
     let rotate = Duration::from_secs(config.live.recording_rotate_minutes * 60);
 
     let node = super::node(config, "haulmon-run")?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler on its first look for a termination request. Look
+    // now, before metrics.addr tells that the daemon is up: a SIGTERM between that and the first wait
+    // would otherwise kill the process with the default action, and the stop would not be graceful.
+    let stopped_early = node.wait(Duration::ZERO).is_err();
     metrics
         .dead_nodes_cleaned
         .inc_by(super::clean_dead_nodes(&node));
@@ -1446,6 +1494,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                         st.engine
                             .replace_recording(Some(new_recording(&out, &st.config, &fleet)?));
                     }
+                    prune_recordings(&st);
                     recording_started = Instant::now();
                 }
             }
@@ -1459,7 +1508,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             }
         }
     };
-    let result = waitset.wait_and_process(on_event);
+    let result = if stopped_early {
+        Ok(WaitSetRunResult::TerminationRequest)
+    } else {
+        waitset.wait_and_process(on_event)
+    };
     drop(tick);
     drop(wake_guard);
     if let Some(e) = failure {

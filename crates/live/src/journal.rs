@@ -2,9 +2,9 @@
 //!
 //! Every batch the daemon accepts is appended here *before* it is analysed. The analyzers are deterministic
 //! functions of the sample sequence, so after a crash (kill -9 included) the daemon replays the journal
-//! (the files after its newest snapshot, [`super::snapshot`]) and gets back exactly the state it had: alerts that were derived but not yet
-//! written are written then, and alerts already in alerts.jsonl are recognised by their stable id and not
-//! written twice.
+//! (the files after its newest snapshot, [`super::snapshot`]) and gets back exactly the state it had:
+//! alerts that were derived but not yet written are written then, and alerts already in alerts.jsonl are
+//! recognised by their stable id and not written twice.
 //!
 //! Layout (host byte order; a local file, not a transfer format):
 //! - file header, 32 bytes: magic `HMJRNL\0\x01`, record size (u32, 72), reserved (u32), fleet hash (u64),
@@ -460,7 +460,8 @@ impl Journal {
     /// Move this file to `archive` and go on in a new, empty one at the same path (after a snapshot,
     /// which covers everything in this one). What was appended is synced first. The new file is made
     /// beside it before anything is renamed, so a full disk fails the rotation, not the journal: on an
-    /// error this journal is as it was (or, if only the second rename failed, renamed back).
+    /// error before the renames (or if only the second failed, renamed back) this journal is as it was;
+    /// after them, `archive` exists and this journal is the new file.
     pub fn rotate(&mut self, archive: &Path, fleet_hash: u64) -> Result<(), super::LiveError> {
         self.sync()?;
         let mut next_path = self.path.as_os_str().to_owned();
@@ -473,13 +474,14 @@ impl Journal {
             let _ = std::fs::rename(archive, &self.path);
             return Err(err(&self.path, "cannot start the next journal file", e));
         }
-        haulmon_engine::engine::sync_dir(&self.path)
-            .map_err(|e| err(&self.path, "cannot sync its folder", e))?;
+        // Renamed: from here on this journal is the new file, whatever the folder's sync says (an
+        // error still fails the rotation, so that no snapshot relies on renames not yet on disk).
         *self = Journal {
             path: self.path.clone(),
             ..next
         };
-        Ok(())
+        haulmon_engine::engine::sync_dir(&self.path)
+            .map_err(|e| err(&self.path, "cannot sync its folder", e))
     }
 
     /// Force what was appended to disk (power loss; a killed process loses nothing that was written).

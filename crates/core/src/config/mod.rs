@@ -240,6 +240,8 @@ pub struct Live {
     pub recording_rotate_minutes: u64,
     /// MCAP chunk size of the daemon's recordings: at most this much is lost when it is killed.
     pub recording_chunk_kib: u64,
+    /// The daemon deletes its recordings last written more than this many days ago; 0 = keeps all.
+    pub recording_keep_days: f64,
     /// The daemon rewrites summary.json and the segment reports (and updates `--orders`) this often;
     /// 0 = only at shutdown.
     pub report_interval_minutes: f64,
@@ -561,6 +563,13 @@ impl Config {
             return Err(bad(
                 "live.snapshot_interval_minutes",
                 "must be 0 (never by time) to 10080 minutes".into(),
+            ));
+        }
+        if !(l.recording_keep_days.is_finite() && (0.0..=3_650.0).contains(&l.recording_keep_days))
+        {
+            return Err(bad(
+                "live.recording_keep_days",
+                "must be 0 (keep all) to 3650 days".into(),
             ));
         }
         if !(l.journal_keep_days.is_finite() && (0.0..=3_650.0).contains(&l.journal_keep_days)) {
