@@ -1058,11 +1058,7 @@ fn delete_old_recordings(out: &Path, keep: Duration, current: Option<&Path>) -> 
         {
             continue;
         }
-        let age = std::fs::metadata(&path)
-            .and_then(|m| m.modified())
-            .ok()
-            .and_then(|t| std::time::SystemTime::now().duration_since(t).ok());
-        if age.is_some_and(|a| a >= keep) {
+        if snapshot::older_than(&path, keep) {
             match std::fs::remove_file(&path) {
                 Ok(()) => {
                     tracing::info!(file = %path.display(), "recording older than live.recording_keep_days deleted");

@@ -167,7 +167,9 @@ pub fn read(out: &Path, gen: u64, key: u64) -> Result<Vec<u8>, Unusable> {
     Ok(bytes[HEADER..].to_vec())
 }
 
-fn older_than(path: &Path, age: Duration) -> bool {
+/// Whether the file at `path` was last written at least `age` ago (false when that cannot be told).
+/// Retention here goes by the last write, as a dispatch office reads "kept N days".
+pub fn older_than(path: &Path, age: Duration) -> bool {
     std::fs::metadata(path)
         .and_then(|m| m.modified())
         .ok()
