@@ -223,17 +223,24 @@ mod tests {
         all
     }
 
+    /// The default config without a recording, with rough-road events made common (a lower
+    /// threshold) and an opening priority that many segments reach.
+    fn common_rough_roads() -> Config {
+        let mut config = Config::default();
+        config.recording.enabled = false;
+        config.segments.work_order_priority = 0.3;
+        config.thresholds.rough_road_dynamic_kpa = 600.0;
+        config.thresholds.rough_road_release_kpa = 400.0;
+        config
+    }
+
     /// Where a segment reaches the work-order priority must not depend on how the samples were cut into
     /// batches (replay's 4096, the daemon's publisher batches): with rough-road events made common, so
     /// that events closing across a batch edge are among what tips segments over.
     #[test]
     fn segments_cross_the_order_priority_at_the_same_sample_whatever_the_batches() {
         let dir = tempfile::tempdir().unwrap();
-        let mut config = Config::default();
-        config.recording.enabled = false;
-        config.segments.work_order_priority = 0.3;
-        config.thresholds.rough_road_dynamic_kpa = 600.0;
-        config.thresholds.rough_road_release_kpa = 400.0;
+        let config = common_rough_roads();
         let samples = sample_samples(&config);
         let site = segment_site(&config).unwrap();
         let fleet = Arc::new(Fleet::from_config(&config));
@@ -273,11 +280,7 @@ mod tests {
     fn a_run_restored_from_its_saved_state_ends_as_an_uninterrupted_one() {
         use haulmon_core::snapshot::Reader;
         let dir = tempfile::tempdir().unwrap();
-        let mut config = Config::default();
-        config.recording.enabled = false;
-        config.segments.work_order_priority = 0.3;
-        config.thresholds.rough_road_dynamic_kpa = 600.0;
-        config.thresholds.rough_road_release_kpa = 400.0;
+        let config = common_rough_roads();
         let samples = sample_samples(&config);
         let site = segment_site(&config).unwrap();
         let fleet = Arc::new(Fleet::from_config(&config));
