@@ -637,6 +637,40 @@ fn read_stream(s: &mut TcpStream, until: impl Fn(&str) -> bool) -> String {
     seen
 }
 
+/// A new event stream once a slot is free, read until `until` holds. The server frees a dropped
+/// stream's slot when its connection task sees the close, which can come after the next connect; a
+/// 503 "too many event streams" is retried until then, within a deadline.
+fn stream_when_free(
+    addr: &str,
+    last_event_id: Option<&str>,
+    until: impl Fn(&str) -> bool,
+) -> (TcpStream, String) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let mut s = stream(addr, last_event_id);
+        let mut seen = String::new();
+        let mut buf = [0u8; 65536];
+        while !until(&seen) {
+            if seen.starts_with("HTTP/1.1 503") && seen.contains("\r\n\r\n") {
+                break;
+            }
+            assert!(Instant::now() < deadline, "stream gave only {seen}");
+            if let Ok(n) = s.read(&mut buf) {
+                assert!(n > 0, "stream closed after {seen}");
+                seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        }
+        if until(&seen) {
+            return (s, seen);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no event stream slot came free: {seen}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 fn stream(addr: &str, last_event_id: Option<&str>) -> TcpStream {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_millis(500)))
@@ -704,8 +738,7 @@ fn caps_resumable_events_paged_alerts_and_the_token_cookie() {
     let change_id = last_id(&change);
     assert_ne!(change_id, seen_id);
     drop(a);
-    let mut again = stream(&addr, Some(&seen_id));
-    let resumed = read_stream(&mut again, |s| s.contains("event: orders"));
+    let (again, resumed) = stream_when_free(&addr, Some(&seen_id), |s| s.contains("event: orders"));
     assert_eq!(
         resumed
             .lines()
@@ -715,8 +748,7 @@ fn caps_resumable_events_paged_alerts_and_the_token_cookie() {
         "{resumed}"
     );
     drop(again);
-    let mut stale = stream(&addr, Some("1-1"));
-    read_stream(&mut stale, |s| {
+    let (stale, _) = stream_when_free(&addr, Some("1-1"), |s| {
         s.contains("event: resync") && s.contains("event: orders")
     });
     drop(stale);
