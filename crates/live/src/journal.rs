@@ -154,8 +154,8 @@ enum Block {
 }
 
 /// Reads blocks at given offsets, seeking only when the offset is not where the last read ended.
-struct BlockReader<'a> {
-    r: BufReader<&'a mut File>,
+struct BlockReader<R> {
+    r: BufReader<R>,
     at: u64,
     len: u64,
     /// The samples of the last good block.
@@ -163,7 +163,7 @@ struct BlockReader<'a> {
     bytes: Vec<u8>,
 }
 
-impl BlockReader<'_> {
+impl<R: Read + Seek> BlockReader<R> {
     fn read_exact(&mut self, pos: u64, buf: &mut [u8]) -> std::io::Result<()> {
         if self.at != pos {
             self.r.seek(SeekFrom::Start(pos))?;
@@ -249,6 +249,58 @@ impl BlockReader<'_> {
         }
         Ok(None)
     }
+}
+
+/// Hand every good block of a journal of `len` bytes (its header checked) to `each` in order, skipping
+/// damage in the middle (recorded in `rec`); returns where the good blocks end. A read error is an
+/// error, never taken for the end of the file: the caller then truncates nothing.
+fn read_blocks<R: Read + Seek>(
+    file: R,
+    path: &Path,
+    len: u64,
+    each: &mut impl FnMut(BlockMeta, &[StrutSample]),
+    rec: &mut Recovered,
+) -> Result<u64, super::LiveError> {
+    let mut r = BlockReader {
+        r: BufReader::with_capacity(1 << 20, file),
+        at: 0,
+        len,
+        samples: Vec::new(),
+        bytes: Vec::new(),
+    };
+    r.r.seek(SeekFrom::Start(FILE_HEADER as u64))
+        .map_err(|e| err(path, "cannot seek", e))?;
+    r.at = FILE_HEADER as u64;
+    let io = |e| err(path, "cannot read", e);
+    let mut pos = FILE_HEADER as u64;
+    loop {
+        match r.block(pos).map_err(io)? {
+            Block::End => break,
+            Block::Good { meta, next } => {
+                each(meta, &r.samples);
+                rec.blocks += 1;
+                rec.samples += r.samples.len() as u64;
+                pos = next;
+            }
+            Block::Bad => match r.next_good(pos + 1).map_err(io)? {
+                Some(good) => {
+                    tracing::error!(
+                        journal = %path.display(),
+                        offset = pos,
+                        bytes = good - pos,
+                        "damaged journal block skipped; reading on from the next good one"
+                    );
+                    rec.faults.push(Fault::BadBlock {
+                        offset: pos,
+                        bytes: good - pos,
+                    });
+                    pos = good;
+                }
+                None => break,
+            },
+        }
+    }
+    Ok(pos)
 }
 
 fn write_header(file: &mut File, path: &Path, fleet_hash: u64) -> Result<(), super::LiveError> {
@@ -339,43 +391,7 @@ impl Journal {
                     path.display()
                 )));
             }
-            let mut r = BlockReader {
-                r: BufReader::with_capacity(1 << 20, &mut file),
-                at: FILE_HEADER as u64,
-                len,
-                samples: Vec::new(),
-                bytes: Vec::new(),
-            };
-            let io = |e| err(path, "cannot read", e);
-            let mut pos = FILE_HEADER as u64;
-            loop {
-                match r.block(pos).map_err(io)? {
-                    Block::End => break,
-                    Block::Good { meta, next } => {
-                        each(meta, &r.samples);
-                        rec.blocks += 1;
-                        rec.samples += r.samples.len() as u64;
-                        pos = next;
-                    }
-                    Block::Bad => match r.next_good(pos + 1).map_err(io)? {
-                        Some(good) => {
-                            tracing::error!(
-                                journal = %path.display(),
-                                offset = pos,
-                                bytes = good - pos,
-                                "damaged journal block skipped; reading on from the next good one"
-                            );
-                            rec.faults.push(Fault::BadBlock {
-                                offset: pos,
-                                bytes: good - pos,
-                            });
-                            pos = good;
-                        }
-                        None => break,
-                    },
-                }
-            }
-            drop(r);
+            let pos = read_blocks(&mut file, path, len, &mut each, &mut rec)?;
             if pos < len {
                 rec.truncated_bytes = len - pos;
                 tracing::warn!(
@@ -582,6 +598,71 @@ mod tests {
         std::fs::write(&path, &bytes).unwrap();
         let (got, rec) = read_back(&path, 7);
         assert_eq!((got.len(), rec.samples), (1, 3));
+    }
+
+    /// A file with a bad sector at `fail_at`, as the kernel reads one: a read gives the bytes before it
+    /// (a short read), and the next read fails with EIO.
+    struct BadSector {
+        bytes: std::io::Cursor<Vec<u8>>,
+        fail_at: u64,
+    }
+
+    impl Read for BadSector {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let at = self.bytes.position();
+            if at >= self.fail_at {
+                return Err(std::io::Error::from_raw_os_error(5));
+            }
+            let n = buf.len().min((self.fail_at - at) as usize);
+            self.bytes.read(&mut buf[..n])
+        }
+    }
+
+    impl Seek for BadSector {
+        fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+            self.bytes.seek(to)
+        }
+    }
+
+    /// A read error is an error, not the end of the journal: the blocks before it are handed on, and
+    /// nothing is returned as the good end to truncate at. At 8111aae a read error ended the read like
+    /// the end of the file, and the daemon cut the journal there.
+    #[test]
+    fn a_read_error_is_an_error_not_the_end_of_the_journal() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.bin");
+        let (mut j, _) = Journal::open(&path, 7, |_, _| panic!("empty")).unwrap();
+        let mut block_ends = Vec::new();
+        for b in 0..3 {
+            let samples: Vec<_> = (0..100).map(|i| sample(b * 100 + i, 0)).collect();
+            let header = BatchHeader {
+                seq: b as u64,
+                ..Default::default()
+            };
+            j.append(1, &header, samples.len(), &samples).unwrap();
+            j.sync().unwrap();
+            block_ends.push(std::fs::metadata(&path).unwrap().len());
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        let len = bytes.len() as u64;
+        // The bad sector is in the middle of the second block.
+        let fail_at = (block_ends[0] + block_ends[1]) / 2;
+        let file = BadSector {
+            bytes: std::io::Cursor::new(bytes.clone()),
+            fail_at,
+        };
+        let mut got = Vec::new();
+        let mut rec = Recovered::default();
+        let result = read_blocks(file, &path, len, &mut |m, _| got.push(m.seq), &mut rec);
+        let e = result.expect_err("a read error must not end the read quietly");
+        assert!(e.to_string().contains("cannot read"), "{e}");
+        assert!(e.to_string().contains("journal.bin"), "{e}");
+        assert_eq!(got, [0]);
+        // The same bytes without the bad sector read to the end.
+        let whole = std::io::Cursor::new(bytes);
+        let mut rec = Recovered::default();
+        let end = read_blocks(whole, &path, len, &mut |_, _| {}, &mut rec).unwrap();
+        assert_eq!((end, rec.blocks), (len, 3));
     }
 
     #[test]
