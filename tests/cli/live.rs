@@ -165,9 +165,38 @@ fn replay_alerts(dir: &Path) -> Vec<String> {
     lines(&out.join("alerts.jsonl"))
 }
 
-/// The daemon's alerts equal the replay's as a set, and no alert id appears twice.
+/// The lines of a log the daemon rotates (`alerts.jsonl` and its parts `alerts.NNNNNNNN.jsonl`), in
+/// order: the numbered parts, then the active file.
+fn log_lines(out: &Path, stem: &str, ext: &str) -> Vec<String> {
+    let mut parts = log_parts(out, stem, ext);
+    parts.push(out.join(format!("{stem}.{ext}")));
+    parts
+        .iter()
+        .filter(|p| p.exists())
+        .flat_map(|p| lines(p))
+        .collect()
+}
+
+/// The rotated parts of a log, in order.
+fn log_parts(out: &Path, stem: &str, ext: &str) -> Vec<PathBuf> {
+    let mut parts: Vec<PathBuf> = std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_str().unwrap();
+            name.strip_prefix(&format!("{stem}."))
+                .and_then(|r| r.strip_suffix(&format!(".{ext}")))
+                .is_some_and(|n| n.len() == 8 && n.bytes().all(|b| b.is_ascii_digit()))
+        })
+        .collect();
+    parts.sort();
+    parts
+}
+
+/// The daemon's alerts (across the rotated parts) equal the replay's as a set, and no alert id appears
+/// twice.
 fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
-    let got = lines(&daemon_out.join("alerts.jsonl"));
+    let got = log_lines(daemon_out, "alerts", "jsonl");
     let ids: Vec<String> = got
         .iter()
         .map(|l| {
@@ -539,6 +568,90 @@ fn restarts_load_the_newest_snapshot_and_replay_only_the_journal_after_it() {
     fourth.stop();
     let faults = std::fs::read_to_string(out.join("journal_faults.jsonl")).unwrap();
     assert!(faults.contains("discontinuity"), "{faults}");
+}
+
+/// alerts.jsonl, rejected.csv and ingest_gaps.jsonl rotate (`live.log_rotate_mb`, and a new UTC day)
+/// and their old parts are deleted (`live.log_keep_days`); a restart after kill -9 and the feed read
+/// across the parts. A restart takes the alert ids to skip only from the snapshot's place in the log on.
+/// At 8111aae the files grew without bound: one alerts.jsonl, never rotated or pruned.
+#[test]
+fn logs_rotate_and_a_restart_and_the_feed_read_across_their_parts() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(
+        dir.path(),
+        "log-rotation",
+        "snapshot_every_samples = 4000\nlog_rotate_mb = 0.03\nlog_keep_days = 90\n",
+    );
+    let out = dir.path().join("live");
+    std::fs::create_dir_all(&out).unwrap();
+    // A gap record from two days ago: its file is rotated at the daemon's first look.
+    let old_gaps = out.join("ingest_gaps.jsonl");
+    std::fs::write(&old_gaps, "{\"kind\":\"ingest_gap\",\"id\":\"old\"}\n").unwrap();
+    std::fs::File::options()
+        .write(true)
+        .open(&old_gaps)
+        .unwrap()
+        .set_modified(std::time::SystemTime::now() - Duration::from_secs(2 * 86_400))
+        .unwrap();
+
+    let first = Daemon::start(&config, &out, &[]);
+    let publisher = publish(&config, "4000/s")
+        .args(["--publisher-id", "gw-log-rotation"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    first.wait_for("snapshots_written", 2);
+    first.wait_for("journal_samples", SAMPLE_ROWS / 2);
+    first.kill();
+    let parts = log_parts(&out, "alerts", "jsonl");
+    assert!(!parts.is_empty(), "alerts.jsonl never rotated");
+    let gap_parts = log_parts(&out, "ingest_gaps", "jsonl");
+    assert_eq!(gap_parts.len(), 1, "{gap_parts:?}");
+    assert!(std::fs::read_to_string(&gap_parts[0])
+        .unwrap()
+        .contains("\"old\""));
+
+    let second = Daemon::start(&config, &out, &[]);
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    second.wait_for("journal_samples", SAMPLE_ROWS);
+    // The feed pages through every part as one log, in order.
+    let addr = feed_addr(&out);
+    let (mut paged, mut url) = (Vec::new(), "/api/alerts?from=0&limit=50".to_string());
+    loop {
+        let (status, body) = crate::serve::http(&addr, "GET", &url, &[], None);
+        assert_eq!(status, 200, "{body}");
+        let page: serde_json::Value = serde_json::from_str(&body).unwrap();
+        paged.extend(page["alerts"].as_array().unwrap().iter().cloned());
+        match page["next"].as_u64() {
+            Some(n) => url = format!("/api/alerts?from={n}&limit=50"),
+            None => break,
+        }
+    }
+    let run = second.stop();
+    let written: Vec<serde_json::Value> = log_lines(&out, "alerts", "jsonl")
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(log_parts(&out, "alerts", "jsonl").len() >= 3);
+    assert_eq!(paged, written);
+    assert_each_sample_once(&run, dir.path(), &out);
+    assert_eq!(summary_of(&out), summary_of(&dir.path().join("replay")));
+
+    // The oldest part, aged past log_keep_days, is deleted at the next start; the counts, kept in the
+    // snapshot, do not depend on it.
+    let oldest = log_parts(&out, "alerts", "jsonl").remove(0);
+    std::fs::File::options()
+        .write(true)
+        .open(&oldest)
+        .unwrap()
+        .set_modified(std::time::SystemTime::now() - Duration::from_secs(100 * 86_400))
+        .unwrap();
+    Daemon::start(&config, &out, &[]).stop();
+    assert!(!oldest.exists());
+    assert_eq!(summary_of(&out), summary_of(&dir.path().join("replay")));
 }
 
 /// Recordings older than `live.recording_keep_days` are deleted (at 8111aae they stayed for good); newer

@@ -23,7 +23,7 @@ impl Drop for Killed {
 }
 
 /// One HTTP/1.1 request (Connection: close); returns status and body.
-fn http(
+pub(crate) fn http(
     addr: &str,
     method: &str,
     path: &str,

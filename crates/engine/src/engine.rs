@@ -26,6 +26,7 @@ use crate::analyze::{event, Analyzers, Event};
 use crate::sink::alerts::{count_kind, AlertRecord, AlertWriter};
 use crate::sink::recorder::RecorderThread;
 use crate::sink::rejected::RejectedWriter;
+use crate::sink::rotated::{LogPosition, RotatedLog, Rotation};
 use crate::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
 
 /// An output the engine could not write, with the file and the OS cause.
@@ -168,11 +169,12 @@ impl Engine {
     }
 
     /// The analysis state, for the live daemon's snapshot: accepted rows, per-truck counts, alerts by
-    /// kind and every analyzer's state. Between batches only (no event is pending then). Rejected rows
-    /// are not in it: rejected.csv is their record ([`Engine::restore_rejected`]).
+    /// kind, rejected rows by reason and every analyzer's state. Between batches only (no event is
+    /// pending then).
     pub fn save_state(&self, out: &mut Vec<u8>) {
         debug_assert!(self.events.is_empty(), "between batches");
         Snap::save(&self.rows.accepted, out);
+        Snap::save(&self.rows.rejected_by_reason, out);
         Snap::save(&self.counts, out);
         Snap::save(&self.alerts_by_kind, out);
         self.analyzers.save_state(out);
@@ -183,11 +185,13 @@ impl Engine {
     pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
         debug_assert_eq!(self.rows.accepted, 0, "a fresh engine");
         let accepted: u64 = Snap::load(r)?;
+        let rejected: BTreeMap<String, u64> = Snap::load(r)?;
         self.counts = load_exactly(r, self.fleet.len(), "trucks")?;
         self.alerts_by_kind = Snap::load(r)?;
         self.analyzers.load_state(r)?;
         self.rows.read += accepted;
         self.rows.accepted += accepted;
+        self.restore_rejected(rejected.values().sum(), rejected);
         Ok(())
     }
 
@@ -314,6 +318,51 @@ impl Engine {
 
     pub fn rows(&self) -> &RowCounts {
         &self.rows
+    }
+
+    /// Rotate alerts.jsonl and rejected.csv where `when` says so (the daemon's housekeeping); returns
+    /// the parts written, as files.
+    pub fn rotate_logs(&mut self, when: Rotation) -> Result<Vec<PathBuf>, EngineError> {
+        let mut rotated = Vec::new();
+        let s = &mut self.sinks;
+        if let Some(n) = s
+            .alerts
+            .rotate_if(&s.alerts_path, when)
+            .map_err(out_err(&s.alerts_path))?
+        {
+            rotated.push(RotatedLog::at(&s.alerts_path).part_path(n));
+        }
+        if let Some(n) = s
+            .rejected
+            .rotate_if(&s.rejected_path, when)
+            .map_err(out_err(&s.rejected_path))?
+        {
+            rotated.push(RotatedLog::at(&s.rejected_path).part_path(n));
+        }
+        Ok(rotated)
+    }
+
+    /// Where alerts.jsonl and rejected.csv end, both synced first: a snapshot keeps them, so that a
+    /// restart reads only what was written after it.
+    pub fn log_positions(&mut self) -> Result<(LogPosition, LogPosition), EngineError> {
+        let s = &mut self.sinks;
+        let alerts = (|| {
+            s.alerts.sync()?;
+            Ok(LogPosition {
+                part: RotatedLog::at(&s.alerts_path).active_number()?,
+                offset: s.alerts.bytes()?,
+            })
+        })()
+        .map_err(out_err(&s.alerts_path))?;
+        let rejected = (|| {
+            s.rejected.sync()?;
+            Ok(LogPosition {
+                part: RotatedLog::at(&s.rejected_path).active_number()?,
+                offset: s.rejected.bytes()?,
+            })
+        })()
+        .map_err(out_err(&s.rejected_path))?;
+        Ok((alerts, rejected))
     }
 
     /// fsync alerts.jsonl (the daemon's housekeeping).

@@ -1,11 +1,16 @@
 //! `GET /api/alerts`: pages of alerts.jsonl, filtered by time, truck and kind, without reading a month
 //! of alerts for each request.
 //!
-//! The file only grows (the engine appends), so an index is built once and extended on each query: every
-//! [`BLOCK`] lines a checkpoint holds the byte offset and the latest `start` of all lines before it. A
-//! query from time S starts at the last checkpoint whose latest start is before S (every line before it
-//! started earlier), and a query for the latest alerts reads blocks backwards from the end. The index is
-//! 1/1024 of the lines (about 300 entries a month).
+//! The log is alerts.jsonl and, in a daemon's folder, its rotated parts (`alerts.00000001.jsonl`, ...,
+//! [`RotatedLog`]), read as one. It only grows at its end (the engine appends; a rotation renames the
+//! active file without moving a byte), so an index is built once and extended on each query: every
+//! [`BLOCK`] lines of a part a checkpoint holds the byte offset and the latest `start` of all lines before
+//! it in the whole log. A query from time S starts at the last checkpoint whose latest start is before S
+//! (every line before it started earlier), and a query for the latest alerts reads blocks backwards from
+//! the end. The index is 1/1024 of the lines (about 300 entries a month).
+//!
+//! A place in the log, the `next` of a page, is one number: (part - 1) × 2^40 + the byte offset in the
+//! part, so a folder with one file has plain byte offsets.
 
 use std::borrow::Cow;
 use std::fs::File;
@@ -13,8 +18,13 @@ use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
+use haulmon_engine::sink::rotated::RotatedLog;
+
 /// Lines per index block.
 const BLOCK: u64 = 1024;
+
+/// Bits of a position that hold the offset in its part (a part is at most 1 TiB).
+const OFFSET_BITS: u32 = 40;
 
 /// One query. Times compare as the alert's `start` (UTC, `format_utc_ms`): `since` inclusive, `until`
 /// exclusive.
@@ -25,7 +35,7 @@ pub struct AlertQuery {
     pub truck: Option<String>,
     pub kind: Option<String>,
     pub limit: usize,
-    /// Continue from this byte offset (the `next` of the previous page).
+    /// Continue from this place in the log (the `next` of the previous page).
     pub from: Option<u64>,
 }
 
@@ -33,7 +43,7 @@ pub struct AlertQuery {
 #[derive(Debug, Default)]
 pub struct AlertPage {
     pub alerts: Vec<String>,
-    /// Byte offset to pass as `from` for the next page; None when this page reached the end.
+    /// The place to pass as `from` for the next page; None when this page reached the end.
     pub next: Option<u64>,
 }
 
@@ -45,22 +55,32 @@ pub enum AlertLogError {
         #[source]
         source: std::io::Error,
     },
-    #[error("`from` {0} is not the start of a line of alerts.jsonl")]
+    #[error("`from` {0} is not the start of a line of the alerts log (or its part was deleted)")]
     BadOffset(u64),
 }
 
-#[derive(Debug, Default)]
-struct Index {
-    /// (offset of the block's first line, latest start of the lines before it).
+/// The index of one part of the log.
+#[derive(Debug, Clone)]
+struct PartIndex {
+    number: u64,
+    active: bool,
+    /// Indexed to its end after its rotation: it does not change any more.
+    sealed: bool,
+    /// (offset of the block's first line, latest start of the lines before it in the whole log).
     checkpoints: Vec<(u64, String)>,
     /// Bytes indexed: the end of the last whole line seen.
     end: u64,
     lines: u64,
+}
+
+#[derive(Debug, Default)]
+struct Index {
+    parts: Vec<PartIndex>,
     latest: String,
 }
 
 pub struct AlertLog {
-    path: PathBuf,
+    log: RotatedLog,
     index: Mutex<Index>,
 }
 
@@ -83,6 +103,17 @@ fn head(line: &str) -> Head<'_> {
     })
 }
 
+fn position(part: u64, offset: u64) -> u64 {
+    ((part - 1) << OFFSET_BITS) | offset
+}
+
+fn split(position: u64) -> (u64, u64) {
+    (
+        (position >> OFFSET_BITS) + 1,
+        position & ((1 << OFFSET_BITS) - 1),
+    )
+}
+
 impl AlertQuery {
     fn matches(&self, h: &Head) -> bool {
         self.since.as_deref().is_none_or(|s| *h.start >= *s)
@@ -93,126 +124,204 @@ impl AlertQuery {
 }
 
 impl AlertLog {
+    /// The log whose active file is `path` (`out/alerts.jsonl`).
     pub fn new(path: &Path) -> AlertLog {
         AlertLog {
-            path: path.to_path_buf(),
+            log: RotatedLog::at(path),
             index: Mutex::new(Index::default()),
         }
     }
 
-    fn io(&self) -> impl Fn(std::io::Error) -> AlertLogError + '_ {
+    fn io<'a>(&self, path: &'a Path) -> impl Fn(std::io::Error) -> AlertLogError + 'a {
         move |source| AlertLogError::Io {
-            path: self.path.clone(),
+            path: path.to_path_buf(),
             source,
         }
     }
 
-    fn open(&self) -> Result<Option<File>, AlertLogError> {
-        match File::open(&self.path) {
-            Ok(f) => Ok(Some(f)),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(self.io()(e)),
-        }
+    fn open_part(&self, number: u64, active: bool) -> Result<Option<File>, AlertLogError> {
+        self.log
+            .open_part(number, active)
+            .map_err(self.io(&self.log.part_path(number)))
     }
 
-    /// Index what the engine appended since the last query (whole lines only).
-    fn extend(&self, index: &mut Index, file: &mut File) -> Result<(), AlertLogError> {
-        let len = file.metadata().map_err(self.io())?.len();
-        if len < index.end {
-            *index = Index::default(); // replaced by a shorter file: start over
+    /// Index what the engine appended since the last query (whole lines only), and the parts rotated or
+    /// deleted since.
+    fn extend(&self, index: &mut Index) -> Result<(), AlertLogError> {
+        let dir = self.log.active_path();
+        let listing = self.log.parts().map_err(self.io(&dir))?;
+        let first = listing.first().map_or(1, |p| p.number);
+        index.parts.retain(|p| p.number >= first);
+        for part in &listing {
+            let at = match index.parts.iter().position(|p| p.number == part.number) {
+                Some(at) => at,
+                None => {
+                    index.parts.push(PartIndex {
+                        number: part.number,
+                        active: part.active,
+                        sealed: false,
+                        checkpoints: Vec::new(),
+                        end: 0,
+                        lines: 0,
+                    });
+                    index.parts.sort_by_key(|p| p.number);
+                    index
+                        .parts
+                        .iter()
+                        .position(|p| p.number == part.number)
+                        .unwrap()
+                }
+            };
+            let p = &mut index.parts[at];
+            p.active = part.active;
+            if p.sealed {
+                continue;
+            }
+            let Some(mut file) = self.open_part(part.number, part.active)? else {
+                continue;
+            };
+            let path = if part.active { &dir } else { &part.path };
+            let len = file.metadata().map_err(self.io(path))?.len();
+            if len < p.end {
+                // Replaced by a shorter file (a replay rewrote the folder): start over.
+                *index = Index::default();
+                return self.extend(index);
+            }
+            file.seek(SeekFrom::Start(p.end)).map_err(self.io(path))?;
+            let mut r = BufReader::new(file.take(len - p.end));
+            let mut line = String::new();
+            loop {
+                line.clear();
+                let n = r.read_line(&mut line).map_err(self.io(path))?;
+                if n == 0 || !line.ends_with('\n') {
+                    break;
+                }
+                if p.lines.is_multiple_of(BLOCK) {
+                    p.checkpoints.push((p.end, index.latest.clone()));
+                }
+                let h = head(&line);
+                if *h.start > *index.latest {
+                    index.latest = h.start.into_owned();
+                }
+                p.end += n as u64;
+                p.lines += 1;
+            }
+            p.sealed = !part.active;
         }
-        file.seek(SeekFrom::Start(index.end)).map_err(self.io())?;
-        let mut r = BufReader::new(file.take(len - index.end));
-        let mut line = String::new();
-        loop {
-            line.clear();
-            let n = r.read_line(&mut line).map_err(self.io())?;
-            if n == 0 || !line.ends_with('\n') {
-                return Ok(());
-            }
-            if index.lines.is_multiple_of(BLOCK) {
-                index.checkpoints.push((index.end, index.latest.clone()));
-            }
-            let h = head(&line);
-            if *h.start > *index.latest {
-                index.latest = h.start.into_owned();
-            }
-            index.end += n as u64;
-            index.lines += 1;
-        }
+        Ok(())
     }
 
-    /// Matching lines in [from, to), at most `limit` of them; returns them and the offset after the last.
+    /// Matching lines from `from` (a position) on, at most `limit` of them, over the parts in `parts`
+    /// up to each one's indexed end; returns them and the position after the last line read.
     fn scan(
         &self,
-        file: &mut File,
+        parts: &[PartIndex],
         from: u64,
-        to: u64,
         q: &AlertQuery,
         limit: usize,
     ) -> Result<(Vec<String>, u64), AlertLogError> {
-        file.seek(SeekFrom::Start(from)).map_err(self.io())?;
-        let mut r = BufReader::new(file.take(to - from));
-        let (mut out, mut at, mut line) = (Vec::new(), from, String::new());
-        while out.len() < limit {
-            line.clear();
-            let n = r.read_line(&mut line).map_err(self.io())?;
-            if n == 0 {
-                break;
+        let (from_part, from_offset) = split(from);
+        let (mut out, mut at) = (Vec::new(), from);
+        for p in parts.iter().filter(|p| p.number >= from_part) {
+            let start = if p.number == from_part {
+                from_offset
+            } else {
+                0
+            };
+            at = position(p.number, start);
+            if start >= p.end {
+                continue;
             }
-            at += n as u64;
-            let text = line.trim_end();
-            if !text.is_empty() && q.matches(&head(text)) {
-                out.push(text.to_string());
+            let Some(mut file) = self.open_part(p.number, p.active)? else {
+                continue;
+            };
+            let path = self.log.part_path(p.number);
+            file.seek(SeekFrom::Start(start)).map_err(self.io(&path))?;
+            let mut r = BufReader::new(file.take(p.end - start));
+            let (mut offset, mut line) = (start, String::new());
+            while out.len() < limit {
+                line.clear();
+                let n = r.read_line(&mut line).map_err(self.io(&path))?;
+                if n == 0 {
+                    break;
+                }
+                offset += n as u64;
+                let text = line.trim_end();
+                if !text.is_empty() && q.matches(&head(text)) {
+                    out.push(text.to_string());
+                }
+            }
+            at = position(p.number, offset);
+            if out.len() >= limit {
+                break;
             }
         }
         Ok((out, at))
     }
 
     /// The alerts `q` asks for. With `since` or `from`: the first `limit` matches from there on, in
-    /// file order, and `next` to continue. Without either: the latest `limit` matches (the dashboard's
+    /// log order, and `next` to continue. Without either: the latest `limit` matches (the dashboard's
     /// list), oldest first.
     pub fn query(&self, q: &AlertQuery) -> Result<AlertPage, AlertLogError> {
-        let Some(mut file) = self.open()? else {
+        let mut index = self.index.lock().unwrap_or_else(|p| p.into_inner());
+        self.extend(&mut index)?;
+        let parts = index.parts.clone();
+        let Some(last) = parts.last() else {
             return Ok(AlertPage::default());
         };
-        let mut index = self.index.lock().unwrap_or_else(|p| p.into_inner());
-        self.extend(&mut index, &mut file)?;
-        let end = index.end;
+        let end = position(last.number, last.end);
         if let Some(from) = q.from {
-            if from > end || (from > 0 && !self.after_newline(&mut file, from)?) {
+            let (part, offset) = split(from);
+            let known = parts.iter().find(|p| p.number == part);
+            let line_start = match known {
+                Some(p) if offset <= p.end => offset == 0 || self.after_newline(p, offset)?,
+                _ => false,
+            };
+            if !line_start {
                 return Err(AlertLogError::BadOffset(from));
             }
         }
         if q.from.is_some() || q.since.is_some() {
             let start = match (q.from, &q.since) {
                 (Some(from), _) => from,
-                (None, Some(since)) => index
-                    .checkpoints
+                (None, Some(since)) => parts
                     .iter()
+                    .flat_map(|p| {
+                        p.checkpoints
+                            .iter()
+                            .map(|(at, l)| (position(p.number, *at), l))
+                    })
                     .rev()
-                    .find(|(_, latest)| latest < since)
-                    .map_or(0, |(at, _)| *at),
+                    .find(|(_, latest)| *latest < since)
+                    .map_or(position(parts[0].number, 0), |(at, _)| at),
                 (None, None) => 0,
             };
             drop(index);
-            let (alerts, at) = self.scan(&mut file, start, end, q, q.limit)?;
+            let (alerts, at) = self.scan(&parts, start, q, q.limit)?;
             let next = (alerts.len() == q.limit && at < end).then_some(at);
             return Ok(AlertPage { alerts, next });
         }
-        // The latest matches: blocks from the end backwards until there are enough.
-        let starts: Vec<u64> = index.checkpoints.iter().map(|(at, _)| *at).collect();
         drop(index);
+        // The latest matches: blocks from the end backwards until there are enough.
         let mut found: Vec<String> = Vec::new();
-        let mut block_end = end;
-        for &block_start in starts.iter().rev() {
-            let (mut block, _) = self.scan(&mut file, block_start, block_end, q, usize::MAX)?;
-            block.append(&mut found);
-            found = block;
-            if found.len() >= q.limit {
-                break;
+        'parts: for p in parts.iter().rev() {
+            let mut block_end = p.end;
+            for &(block_start, _) in p.checkpoints.iter().rev() {
+                let mut one = p.clone();
+                one.end = block_end;
+                let (mut block, _) = self.scan(
+                    std::slice::from_ref(&one),
+                    position(p.number, block_start),
+                    q,
+                    usize::MAX,
+                )?;
+                block.append(&mut found);
+                found = block;
+                if found.len() >= q.limit {
+                    break 'parts;
+                }
+                block_end = block_start;
             }
-            block_end = block_start;
         }
         let skip = found.len().saturating_sub(q.limit);
         found.drain(..skip);
@@ -222,10 +331,14 @@ impl AlertLog {
         })
     }
 
-    fn after_newline(&self, file: &mut File, at: u64) -> Result<bool, AlertLogError> {
+    fn after_newline(&self, part: &PartIndex, at: u64) -> Result<bool, AlertLogError> {
+        let path = self.log.part_path(part.number);
+        let Some(mut file) = self.open_part(part.number, part.active)? else {
+            return Ok(false);
+        };
         let mut b = [0u8; 1];
-        file.seek(SeekFrom::Start(at - 1)).map_err(self.io())?;
-        file.read_exact(&mut b).map_err(self.io())?;
+        file.seek(SeekFrom::Start(at - 1)).map_err(self.io(&path))?;
+        file.read_exact(&mut b).map_err(self.io(&path))?;
         Ok(b[0] == b'\n')
     }
 }
@@ -318,5 +431,97 @@ mod tests {
             }),
             Err(AlertLogError::BadOffset(5))
         ));
+    }
+
+    /// The log across rotated parts reads as one file: pages by `from` and by `since` and the latest
+    /// matches agree with a scan of all lines, and a `next` taken before a rotation stays valid after it.
+    #[test]
+    fn rotated_parts_read_as_one_log() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("alerts.jsonl");
+        let rotated = RotatedLog::at(&path);
+        let all: Vec<String> = (0..5000)
+            .map(|i| {
+                line(
+                    i,
+                    ["T1", "T2"][i as usize % 2],
+                    ["rack", "roll"][i as usize % 2],
+                )
+            })
+            .collect();
+        // Parts of 1,500 and 1,800 lines (past block edges), then the active file.
+        let append = |lines: &[String]| {
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .unwrap();
+            lines
+                .iter()
+                .for_each(|l| f.write_all(l.as_bytes()).unwrap());
+        };
+        append(&all[..1500]);
+        rotated.rotate().unwrap();
+        append(&all[1500..3300]);
+        let log = AlertLog::new(&path);
+        let q = AlertQuery {
+            kind: Some("rack".into()),
+            limit: 333,
+            from: Some(0),
+            ..Default::default()
+        };
+        let first = log.query(&q).unwrap();
+        rotated.rotate().unwrap();
+        append(&all[3300..]);
+        let oracle = |q: &AlertQuery| -> Vec<String> {
+            all.iter()
+                .map(|l| l.trim_end().to_string())
+                .filter(|l| q.matches(&head(l)))
+                .collect()
+        };
+        let mut got = first.alerts;
+        let mut next = first.next;
+        while let Some(from) = next {
+            let page = log
+                .query(&AlertQuery {
+                    from: Some(from),
+                    ..q.clone()
+                })
+                .unwrap();
+            got.extend(page.alerts);
+            next = page.next;
+        }
+        assert_eq!(got, oracle(&q));
+        let since = AlertQuery {
+            since: Some(haulmon_core_time(2_000_000)),
+            limit: 10,
+            ..Default::default()
+        };
+        assert_eq!(log.query(&since).unwrap().alerts, oracle(&since)[..10]);
+        let latest = AlertQuery {
+            truck: Some("T2".into()),
+            limit: 1600,
+            ..Default::default()
+        };
+        let want = oracle(&latest);
+        assert_eq!(
+            log.query(&latest).unwrap().alerts,
+            want[want.len() - 1600..]
+        );
+        // The oldest part deleted: its places are refused, the rest still reads.
+        std::fs::remove_file(rotated.part_path(1)).unwrap();
+        assert!(matches!(
+            log.query(&AlertQuery {
+                from: Some(0),
+                limit: 1,
+                ..Default::default()
+            }),
+            Err(AlertLogError::BadOffset(0))
+        ));
+        let all_left = AlertQuery {
+            limit: 5000,
+            ..Default::default()
+        };
+        assert_eq!(log.query(&all_left).unwrap().alerts.len(), 3500);
     }
 }

@@ -26,6 +26,7 @@ use tokio::sync::watch;
 
 use haulmon_engine::orders::{OrderError, Store};
 use haulmon_engine::sink::alerts::AlertRecord;
+use haulmon_engine::sink::rotated::RotatedLog;
 
 pub use routes::DASHBOARD_HTML;
 pub use server::Limits;
@@ -291,8 +292,13 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf) {
     let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
     // Loaded by `serve` before this starts.
     let mut seen_segments = modified(&segments);
-    // Alerts already in the file are history (GET /api/alerts); the stream sends what arrives after.
-    let mut offset = std::fs::metadata(&alerts).map_or(0, |m| m.len());
+    // Alerts already in the log are history (GET /api/alerts); the stream sends what arrives after,
+    // following the log across a daemon's rotations: (part, offset) read so far.
+    let log = RotatedLog::at(&alerts);
+    let mut at = (
+        log.active_number().unwrap_or(1),
+        std::fs::metadata(&alerts).map_or(0, |m| m.len()),
+    );
     loop {
         let Some(feed) = feed.upgrade() else { return };
         let now = modified(&segments);
@@ -303,20 +309,26 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf) {
                 Err(e) => tracing::warn!("feed: {e}"),
             }
         }
-        if let Ok(text) = read_from(&alerts, &mut offset) {
-            for line in text.lines().filter(|l| !l.trim().is_empty()) {
-                feed.publish("alert", line.to_string());
+        for part in log.parts_from(at.0).unwrap_or_default() {
+            let mut offset = if part.number == at.0 { at.1 } else { 0 };
+            let Ok(Some(file)) = log.open_part(part.number, part.active) else {
+                continue;
+            };
+            if let Ok(text) = read_from(file, &mut offset) {
+                for line in text.lines().filter(|l| !l.trim().is_empty()) {
+                    feed.publish("alert", line.to_string());
+                }
             }
+            at = (part.number, offset);
         }
         drop(feed);
         std::thread::sleep(Duration::from_secs(1));
     }
 }
 
-/// Whole lines appended to `path` after `offset`; moves `offset` past them.
-fn read_from(path: &Path, offset: &mut u64) -> std::io::Result<String> {
+/// Whole lines appended to `f` after `offset`; moves `offset` past them.
+fn read_from(mut f: std::fs::File, offset: &mut u64) -> std::io::Result<String> {
     use std::io::{Read, Seek};
-    let mut f = std::fs::File::open(path)?;
     let len = f.metadata()?.len();
     if len < *offset {
         *offset = 0; // a new file

@@ -19,7 +19,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -38,6 +38,7 @@ use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_engine::engine::{Engine, OpenMode, Recording, Sinks};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
+use haulmon_engine::sink::rotated::{LogPosition, RotatedLog, Rotation};
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
 use haulmon_ingest::RejectedRow;
 use haulmon_models::predictor::{merge_predictors, Predictor};
@@ -241,6 +242,62 @@ impl Runs {
     }
 }
 
+/// When each publisher last sent, so that the per-publisher state (sequence, receipts, resend requests,
+/// trucks, runs) stays bounded: a sender that keeps changing its stable id, or publishers without one
+/// (keyed by their iceoryx2 port, new at every start), would otherwise add keys forever.
+/// `live.max_known_publishers` are kept; a new one past that takes the place of the one idle longest, if it
+/// has been idle for `live.publisher_forget_hours`, and is refused otherwise (nothing known is lost).
+struct PublisherBook {
+    last_seen: HashMap<u128, Instant>,
+    max: usize,
+    forget_after: Duration,
+}
+
+/// What [`PublisherBook::admit`] decided for a batch.
+#[derive(Debug, PartialEq, Eq)]
+enum Admission {
+    /// Known, or there is room.
+    Taken,
+    /// Taken in the place of this publisher, idle long enough: forget its state.
+    Replaces(u128),
+    /// No room: the batch is refused (no receipt; the publisher keeps it).
+    Full,
+}
+
+impl PublisherBook {
+    fn new(config: &Config) -> PublisherBook {
+        PublisherBook {
+            last_seen: HashMap::new(),
+            max: config.live.max_known_publishers,
+            forget_after: Duration::from_secs_f64(config.live.publisher_forget_hours * 3_600.0),
+        }
+    }
+
+    fn admit(&mut self, publisher: u128, now: Instant) -> Admission {
+        if let Some(seen) = self.last_seen.get_mut(&publisher) {
+            *seen = now;
+            return Admission::Taken;
+        }
+        if self.last_seen.len() < self.max {
+            self.last_seen.insert(publisher, now);
+            return Admission::Taken;
+        }
+        let idlest = self
+            .last_seen
+            .iter()
+            .min_by_key(|(_, &t)| t)
+            .map(|(&p, &t)| (p, t));
+        match idlest {
+            Some((p, t)) if now.saturating_duration_since(t) >= self.forget_after => {
+                self.last_seen.remove(&p);
+                self.last_seen.insert(publisher, now);
+                Admission::Replaces(p)
+            }
+            _ => Admission::Full,
+        }
+    }
+}
+
 /// Everything the per-batch work touches.
 struct State {
     config: Config,
@@ -260,6 +317,7 @@ struct State {
     trucks_of: HashMap<u128, Vec<bool>>,
     /// Each stable publisher's current run.
     runs: Runs,
+    publishers: PublisherBook,
     metrics: Arc<LiveMetrics>,
     service: String,
     failpoint: Failpoint,
@@ -278,56 +336,105 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
     move |e| LiveError::Io(format!("{}: {e}", path.display()))
 }
 
-/// Read the ids of the alerts already written, cutting off a last line that a crash left half-written.
-fn existing_alert_ids(path: &Path) -> Result<HashSet<String>, LiveError> {
-    let mut ids = HashSet::new();
-    let Ok(file) = File::open(path) else {
-        return Ok(ids);
+/// The parts of a rotated log to read from `from` on (the bytes before `from.offset` in its part are
+/// skipped): all of them without a position, or when the position is past the log (parts deleted by
+/// hand), which then reads everything that is left.
+fn parts_after(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<Vec<(PathBuf, u64)>, LiveError> {
+    let dir = log.active_path();
+    let parts = log.parts().map_err(io(&dir))?;
+    let active = parts.last().map_or(1, |p| p.number);
+    let from = match from {
+        Some(p) if p.part > active => {
+            tracing::warn!(
+                log = %dir.display(),
+                part = p.part,
+                "the snapshot's place in this log is past its end (files removed?); reading all of it"
+            );
+            LogPosition::default()
+        }
+        Some(p) => p,
+        None => LogPosition::default(),
     };
-    let mut good_len = 0u64;
-    let mut reader = BufReader::new(file);
-    let mut line = String::new();
-    loop {
-        line.clear();
-        let n = reader.read_line(&mut line).map_err(io(path))?;
-        if n == 0 {
-            break;
-        }
-        if !line.ends_with('\n') {
-            break;
-        }
-        match serde_json::from_str::<serde_json::Value>(&line) {
-            Ok(v) => match v.get("id").and_then(|i| i.as_str()) {
-                Some(id) => {
-                    ids.insert(id.to_string());
-                }
-                None => {
+    Ok(parts
+        .into_iter()
+        .filter(|p| p.number >= from.part)
+        .map(|p| {
+            let skip = if p.number == from.part {
+                from.offset
+            } else {
+                0
+            };
+            (p.path, skip)
+        })
+        .collect())
+}
+
+/// The ids of the alerts written after `from` (the snapshot's place in alerts.jsonl; all without one),
+/// across its rotated parts, cutting off a last line that a crash left half-written in the active file.
+/// Only these can come again from the journal after the snapshot; the set stays as small as one
+/// snapshot interval's alerts.
+fn existing_alert_ids(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<HashSet<String>, LiveError> {
+    let mut ids = HashSet::new();
+    let parts = parts_after(log, from)?;
+    let last = parts.len().saturating_sub(1);
+    for (i, (path, skip)) in parts.iter().enumerate() {
+        let path = path.as_path();
+        let mut file = match File::open(path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(io(path)(e)),
+        };
+        let len = file.metadata().map_err(io(path))?.len();
+        let skip = (*skip).min(len);
+        file.seek(SeekFrom::Start(skip)).map_err(io(path))?;
+        let mut good_len = skip;
+        let mut reader = BufReader::new(file);
+        let mut line = String::new();
+        loop {
+            line.clear();
+            let n = reader.read_line(&mut line).map_err(io(path))?;
+            if n == 0 || !line.ends_with('\n') {
+                break;
+            }
+            match serde_json::from_str::<serde_json::Value>(&line) {
+                Ok(v) => match v.get("id").and_then(|i| i.as_str()) {
+                    Some(id) => {
+                        ids.insert(id.to_string());
+                    }
+                    None => {
+                        return Err(LiveError::State(format!(
+                            "{}: line without an id; not a haulmon alerts file",
+                            path.display()
+                        )))
+                    }
+                },
+                Err(e) => {
                     return Err(LiveError::State(format!(
-                        "{}: line without an id; not a haulmon alerts file",
+                        "{}: a complete line that is not JSON ({e}); not a haulmon alerts file",
                         path.display()
                     )))
                 }
-            },
-            Err(e) => {
-                return Err(LiveError::State(format!(
-                    "{}: a complete line that is not JSON ({e}); not a haulmon alerts file",
-                    path.display()
-                )))
             }
+            good_len += n as u64;
         }
-        good_len += n as u64;
-    }
-    let len = std::fs::metadata(path).map_err(io(path))?.len();
-    if good_len < len {
-        tracing::warn!(
-            bytes = len - good_len,
-            "alerts.jsonl ends in a half-written line; cutting it off"
-        );
-        let f = std::fs::OpenOptions::new()
-            .write(true)
-            .open(path)
-            .map_err(io(path))?;
-        f.set_len(good_len).map_err(io(path))?;
+        if good_len < len && i == last {
+            tracing::warn!(
+                file = %path.display(),
+                bytes = len - good_len,
+                "alerts file ends in a half-written line; cutting it off"
+            );
+            let f = std::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .map_err(io(path))?;
+            f.set_len(good_len).map_err(io(path))?;
+        }
     }
     Ok(ids)
 }
@@ -384,19 +491,33 @@ fn record_journal_faults(path: &Path, faults: &[(PathBuf, Fault)]) -> Result<(),
     f.sync_all().map_err(io(path))
 }
 
-/// Rejected rows already in rejected.csv, in all and by reason code.
-fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
+/// Rejected rows kept in rejected.csv after `from` (the snapshot's place in it; all without one),
+/// across its rotated parts, in all and by reason code.
+fn rejected_counts(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
     let mut by = BTreeMap::new();
     let mut total = 0;
-    let Ok(mut r) = csv::Reader::from_path(path) else {
-        return Ok((0, by));
-    };
-    for rec in r.records() {
-        // A half-written last row (a kill during the write) still counts: the row was seen.
-        let Ok(rec) = rec else { continue };
-        if let Some(code) = rec.get(2) {
-            *by.entry(code.to_string()).or_default() += 1;
-            total += 1;
+    for (path, skip) in parts_after(log, from)? {
+        let mut file = match File::open(&path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(io(&path)(e)),
+        };
+        // Past the snapshot's place the rows follow at once; from the start, a header comes first.
+        file.seek(SeekFrom::Start(skip)).map_err(io(&path))?;
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(skip == 0)
+            .flexible(true)
+            .from_reader(BufReader::new(file));
+        for rec in r.records() {
+            // A half-written last row (a kill during the write) still counts: the row was seen.
+            let Ok(rec) = rec else { continue };
+            if let Some(code) = rec.get(2) {
+                *by.entry(code.to_string()).or_default() += 1;
+                total += 1;
+            }
         }
     }
     Ok((total, by))
@@ -405,7 +526,8 @@ fn rejected_counts(path: &Path) -> Result<(u64, BTreeMap<String, u64>), LiveErro
 impl State {
     /// The whole analysis state, for a snapshot: the engine's, the order checks, each publisher's
     /// expected sequence and the trucks its stream carried, and `journal_samples` (all ever journaled).
-    fn save_state(&self, journal_samples: u64) -> Vec<u8> {
+    /// `logs` is where alerts.jsonl and rejected.csv end ([`Engine::log_positions`]).
+    fn save_state(&self, journal_samples: u64, logs: (LogPosition, LogPosition)) -> Vec<u8> {
         let mut out = Vec::new();
         self.engine.save_state(&mut out);
         self.order.save_state(&mut out);
@@ -424,12 +546,15 @@ impl State {
         trucks.sort_unstable();
         trucks.save(&mut out);
         journal_samples.save(&mut out);
+        for at in [logs.0, logs.1] {
+            (at.part, at.offset).save(&mut out);
+        }
         out
     }
 
     /// Take what [`State::save_state`] wrote, into a state that has taken nothing yet; returns the
-    /// samples journaled up to the snapshot.
-    fn load_state(&mut self, bytes: &[u8]) -> Result<u64, SnapError> {
+    /// samples journaled up to the snapshot and where alerts.jsonl and rejected.csv ended then.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(u64, (LogPosition, LogPosition)), SnapError> {
         let mut r = Reader::new(bytes);
         self.engine.load_state(&mut r)?;
         self.order.load_state(&mut r)?;
@@ -452,10 +577,15 @@ impl State {
         }
         self.trucks_of = trucks.into_iter().collect();
         let journal_samples = Snap::load(&mut r)?;
+        let mut at = || -> Result<LogPosition, SnapError> {
+            let (part, offset) = Snap::load(&mut r)?;
+            Ok(LogPosition { part, offset })
+        };
+        let logs = (at()?, at()?);
         if r.remaining() != 0 {
             return Err(SnapError(format!("{} bytes after the end", r.remaining())));
         }
-        Ok(journal_samples)
+        Ok((journal_samples, logs))
     }
 
     /// Note a batch's place in its publisher's sequence; a gap means batches that never arrived, and
@@ -534,6 +664,16 @@ impl State {
             self.engine.take_crossings();
         }
         Ok(())
+    }
+
+    /// Drop everything kept about a publisher (its place went to a new one, [`PublisherBook`]).
+    fn forget_publisher(&mut self, publisher: u128) {
+        self.expect.remove(&publisher);
+        self.receipts_due.remove(&publisher);
+        self.resend_asked.remove(&publisher);
+        self.trucks_of.remove(&publisher);
+        self.runs.ports.remove(&publisher);
+        self.runs.restarted.remove(&publisher);
     }
 
     /// Remember which trucks a publisher's stream carries, for the end of that stream.
@@ -669,6 +809,27 @@ impl State {
         journal: &mut Journal,
         alerts_out: &AlertPublisher,
     ) -> Result<(), LiveError> {
+        match self.publishers.admit(publisher, Instant::now()) {
+            Admission::Taken => {}
+            Admission::Replaces(idle) => {
+                tracing::warn!(
+                    forgotten = %format_args!("{idle:032x}"),
+                    publisher = %format_args!("{publisher:032x}"),
+                    "live.max_known_publishers reached: the publisher idle longest is forgotten"
+                );
+                self.forget_publisher(idle);
+                self.metrics.publishers_forgotten.inc();
+            }
+            Admission::Full => {
+                tracing::warn!(
+                    publisher = %format_args!("{publisher:032x}"),
+                    "batch refused: live.max_known_publishers publishers are known and none has been idle \
+                     for live.publisher_forget_hours"
+                );
+                self.metrics.rejected_batches.inc();
+                return Ok(());
+            }
+        }
         if header.publisher_id != 0 && !self.runs.admit(publisher, port, header, samples) {
             self.metrics.stale_batches.inc();
             return Ok(());
@@ -930,6 +1091,94 @@ struct Snapshots {
     retry_at: Option<Instant>,
 }
 
+/// The rotation of alerts.jsonl, rejected.csv and ingest_gaps.jsonl (`live.log_rotate_mb`,
+/// `live.log_keep_days`): a new file at each new UTC day and past the size, old parts deleted.
+struct LogRotation {
+    logs: [RotatedLog; 3],
+    max_bytes: u64,
+    keep: Duration,
+    /// The UTC day (days since the epoch) the active files began in, as far as known.
+    day: i64,
+}
+
+fn utc_day(t: std::time::SystemTime) -> i64 {
+    t.duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| (d.as_secs() / 86_400) as i64)
+}
+
+impl LogRotation {
+    fn new(config: &Config, logs: [RotatedLog; 3]) -> LogRotation {
+        // A file last written on an earlier day than today is rotated at the first look.
+        let day = logs
+            .iter()
+            .filter_map(|l| {
+                std::fs::metadata(l.active_path())
+                    .and_then(|m| m.modified())
+                    .ok()
+            })
+            .map(utc_day)
+            .min()
+            .unwrap_or_else(|| utc_day(std::time::SystemTime::now()));
+        LogRotation {
+            logs,
+            max_bytes: (config.live.log_rotate_mb * 1_048_576.0) as u64,
+            keep: Duration::from_secs_f64(config.live.log_keep_days * 86_400.0),
+            day,
+        }
+    }
+
+    /// Rotate what is due and delete old parts (housekeeping). A failure is logged and counted, and the
+    /// files go on as they are.
+    fn look(&mut self, st: &mut State, gaps_path: &Path) {
+        let today = utc_day(std::time::SystemTime::now());
+        let when = Rotation {
+            max_bytes: self.max_bytes,
+            new_day: today != self.day,
+        };
+        self.day = today;
+        let mut rotated = match st.engine.rotate_logs(when) {
+            Ok(parts) => parts,
+            Err(e) => {
+                st.metrics.log_rotation_errors.inc();
+                tracing::error!("log not rotated: {e}");
+                Vec::new()
+            }
+        };
+        match st.ingest_gaps.rotate_if(gaps_path, when) {
+            Ok(Some(n)) => rotated.push(RotatedLog::at(gaps_path).part_path(n)),
+            Ok(None) => {}
+            Err(e) => {
+                st.metrics.log_rotation_errors.inc();
+                tracing::error!("log not rotated: {}: {e}", gaps_path.display());
+            }
+        }
+        for part in &rotated {
+            tracing::info!(part = %part.display(), "log rotated");
+        }
+        if !rotated.is_empty() {
+            self.prune(st);
+        }
+    }
+
+    /// Delete the rotated parts older than `live.log_keep_days` (at start and after a rotation).
+    fn prune(&self, st: &State) {
+        if self.keep.is_zero() {
+            return;
+        }
+        for log in &self.logs {
+            match log.prune(self.keep) {
+                Ok(deleted) => deleted.iter().for_each(
+                    |p| tracing::info!(file = %p.display(), "deleted: older than log_keep_days"),
+                ),
+                Err(e) => {
+                    st.metrics.log_rotation_errors.inc();
+                    tracing::error!(log = %log.active_path().display(), "old parts not deleted: {e}");
+                }
+            }
+        }
+    }
+}
+
 /// How long a failed snapshot waits before the next try.
 const SNAPSHOT_RETRY: Duration = Duration::from_secs(60);
 
@@ -953,7 +1202,16 @@ impl Snapshots {
         self.taken = Instant::now();
         let start = Instant::now();
         let journaled = st.journal_base + journal.len_samples();
-        let state = st.save_state(journaled);
+        let logs = match st.engine.log_positions() {
+            Ok(logs) => logs,
+            Err(e) => {
+                st.metrics.snapshot_errors.inc();
+                self.retry_at = Some(Instant::now() + SNAPSHOT_RETRY);
+                tracing::error!("snapshot not taken: {e}");
+                return;
+            }
+        };
+        let state = st.save_state(journaled, logs);
         let gen = self.generation + 1;
         let archive = snapshot::archive_path(&self.out, gen);
         let rotated = journal.rotate(&archive, self.fleet_hash);
@@ -1142,21 +1400,16 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
     let site = haulmon_engine::pipeline::segment_site(config)
         .map_err(|e| LiveError::State(e.to_string()))?;
-    let alerts_path = out.join("alerts.jsonl");
-    let alert_ids = existing_alert_ids(&alerts_path)?;
-    let rejected_path = out.join("rejected.csv");
+    let alerts_log = RotatedLog::at(&out.join("alerts.jsonl"));
+    let rejected_log = RotatedLog::at(&out.join("rejected.csv"));
     let gaps_path = out.join("ingest_gaps.jsonl");
 
     // Rebuild the analysis before anything new arrives: the newest snapshot that checks out, then the
     // journal files after it.
     let journal_path = out.join("journal.bin");
     let limits = SampleLimits::from_config(config);
-    // Rows read = accepted (snapshot and journal) + rejected (rejected.csv, written before the journal
-    // block).
-    let (rejected_total, rejected_by_reason) = rejected_counts(&rejected_path)?;
-    super::metrics::raise_to(&metrics.rejected_samples, rejected_total);
     let fresh_state = || -> Result<State, LiveError> {
-        let mut engine = Engine::new(
+        let engine = Engine::new(
             config,
             fleet.clone(),
             &predictors,
@@ -1164,8 +1417,6 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             // The recording starts after the rebuild: the journal's samples are recorded already.
             Sinks::in_folder(&out, OpenMode::Append)?,
         );
-        engine.skip_written(alert_ids.clone());
-        engine.restore_rejected(rejected_total, rejected_by_reason.clone());
         Ok(State {
             config: config.clone(),
             limits,
@@ -1177,6 +1428,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             resend_asked: HashMap::new(),
             trucks_of: HashMap::new(),
             runs: Runs::default(),
+            publishers: PublisherBook::new(config),
             metrics: metrics.clone(),
             service: names.samples.clone(),
             failpoint: Failpoint::from_env(),
@@ -1194,12 +1446,14 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let mut faults: Vec<(PathBuf, super::journal::Fault)> = Vec::new();
     let load_start = Instant::now();
     let mut restored: Option<(u64, u64)> = None;
+    let mut logs_at: Option<(LogPosition, LogPosition)> = None;
     for &gen in generations.snapshots.iter().rev() {
         let path = snapshot::snapshot_path(&out, gen);
         match snapshot::read(&out, gen, analysis_key) {
             Ok(state) => match st.load_state(&state) {
-                Ok(journal_samples) => {
+                Ok((journal_samples, logs)) => {
                     restored = Some((gen, journal_samples));
+                    logs_at = Some(logs);
                     break;
                 }
                 Err(e) => {
@@ -1229,6 +1483,16 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         );
     }
     super::metrics::raise_to(&metrics.snapshot_restored_samples, snapshot_samples);
+    // What the files hold beyond the snapshot: alerts the journal after it may bring again (counted,
+    // not written twice), and rejected rows (rows read = accepted + rejected; a batch's rejected rows
+    // are written before its journal block).
+    st.engine
+        .skip_written(existing_alert_ids(&alerts_log, logs_at.map(|l| l.0))?);
+    let (rejected_total, rejected_by_reason) =
+        rejected_counts(&rejected_log, logs_at.map(|l| l.1))?;
+    st.engine
+        .restore_rejected(rejected_total, rejected_by_reason);
+    super::metrics::raise_to(&metrics.rejected_samples, st.engine.rows().rejected);
     // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
     let warm = Instant::now();
     st.engine.prepare();
@@ -1324,6 +1588,15 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     };
     prune_recordings(&st);
     let mut recording_started = Instant::now();
+    let mut log_rotation = LogRotation::new(
+        config,
+        [
+            alerts_log.clone(),
+            rejected_log.clone(),
+            RotatedLog::at(&gaps_path),
+        ],
+    );
+    log_rotation.prune(&st);
     let report_every = Duration::from_secs_f64(config.live.report_interval_minutes * 60.0);
     let mut reported = Instant::now();
     let rotate = Duration::from_secs(config.live.recording_rotate_minutes * 60);
@@ -1479,6 +1752,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                 if snapshots.due(&journal) {
                     snapshots.take(&mut st, &mut journal);
                 }
+                log_rotation.look(&mut st, &gaps_path);
                 if !report_every.is_zero() && reported.elapsed() >= report_every {
                     st.write_reports(&out)?;
                     reported = Instant::now();
@@ -1571,6 +1845,120 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The per-publisher state is bounded: past `max_known_publishers` a new publisher replaces the one idle
+    /// longest once that has been idle for the forget time, and is refused before; known ones always
+    /// pass.
+    #[test]
+    fn publishers_past_the_cap_replace_the_idlest_or_are_refused() {
+        let mut book = PublisherBook {
+            last_seen: HashMap::new(),
+            max: 2,
+            forget_after: Duration::from_secs(3_600),
+        };
+        let t0 = Instant::now();
+        assert_eq!(book.admit(1, t0), Admission::Taken);
+        assert_eq!(
+            book.admit(2, t0 + Duration::from_secs(10)),
+            Admission::Taken
+        );
+        assert_eq!(book.admit(3, t0 + Duration::from_secs(20)), Admission::Full);
+        assert_eq!(
+            book.admit(1, t0 + Duration::from_secs(30)),
+            Admission::Taken
+        );
+        // Publisher 2 is now the idlest; once idle for the hour, 3 takes its place.
+        let later = t0 + Duration::from_secs(10 + 3_600);
+        assert_eq!(book.admit(3, later), Admission::Replaces(2));
+        assert_eq!(book.admit(2, later), Admission::Full);
+        assert_eq!(book.last_seen.len(), 2);
+    }
+
+    /// From a snapshot's place, the restart reads only what follows it, across rotated parts: the alert
+    /// ids after it, and the rejected rows after it (their counts before it are in the snapshot).
+    /// Without a place, or with one past the log, everything left is read.
+    #[test]
+    fn a_restart_reads_the_logs_after_the_snapshots_place_across_parts() {
+        use haulmon_engine::sink::rejected::RejectedWriter;
+        use haulmon_ingest::{RejectReason, RejectedRow};
+        use std::io::Write as _;
+        let dir = tempfile::tempdir().unwrap();
+        let alerts = RotatedLog::at(&dir.path().join("alerts.jsonl"));
+        let rejected = RotatedLog::at(&dir.path().join("rejected.csv"));
+        let mut a = AlertWriter::append(&alerts.active_path()).unwrap();
+        let mut r = RejectedWriter::append(&rejected.active_path()).unwrap();
+        let every = Rotation {
+            max_bytes: 0,
+            new_day: true,
+        };
+        let row = |line: u64, reason: RejectReason| RejectedRow {
+            file: "f.csv".into(),
+            line,
+            reason,
+            raw: "1,2".into(),
+        };
+        let mut at = None;
+        for i in 0..6u64 {
+            if i == 4 {
+                // The snapshot's place: mid-part (part 3 holds line 3), after 4 alerts and 4 rows.
+                a.flush().unwrap();
+                r.flush().unwrap();
+                at = Some((
+                    LogPosition {
+                        part: alerts.active_number().unwrap(),
+                        offset: a.bytes().unwrap(),
+                    },
+                    LogPosition {
+                        part: rejected.active_number().unwrap(),
+                        offset: r.bytes().unwrap(),
+                    },
+                ));
+            }
+            a.write(&serde_json::json!({ "id": format!("a{i}") }))
+                .unwrap();
+            let reason = if i % 2 == 0 {
+                RejectReason::TimeBackwards {
+                    previous: "2019-07-01T00:00:00.000Z".into(),
+                }
+            } else {
+                RejectReason::Duplicate
+            };
+            r.write(&row(i, reason)).unwrap();
+            if i % 2 == 0 {
+                a.rotate_if(&alerts.active_path(), every).unwrap();
+                r.rotate_if(&rejected.active_path(), every).unwrap();
+            }
+        }
+        a.flush().unwrap();
+        r.flush().unwrap();
+        // A half-written last alert line is cut off.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(alerts.active_path())
+            .unwrap()
+            .write_all(b"{\"id\":\"a6")
+            .unwrap();
+        let (at_alerts, at_rejected) = at.unwrap();
+        let ids = existing_alert_ids(&alerts, Some(at_alerts)).unwrap();
+        let want: HashSet<String> = ["a4", "a5"].map(String::from).into();
+        assert_eq!(ids, want);
+        assert_eq!(at_alerts.part, 3);
+        assert!(at_alerts.offset > 0);
+        let (n, by) = rejected_counts(&rejected, Some(at_rejected)).unwrap();
+        assert_eq!(n, 2);
+        assert_eq!(by["time_backwards"], 1);
+        assert_eq!(by["duplicate_row"], 1);
+        assert_eq!(rejected_counts(&rejected, None).unwrap().0, 6);
+        assert_eq!(existing_alert_ids(&alerts, None).unwrap().len(), 6);
+        let past = LogPosition {
+            part: 99,
+            offset: 0,
+        };
+        assert_eq!(existing_alert_ids(&alerts, Some(past)).unwrap().len(), 6);
+        assert!(std::fs::read_to_string(alerts.active_path())
+            .unwrap()
+            .ends_with('\n'));
+    }
 
     /// A header from a publisher that keeps no batch before this one.
     fn header(seq: u64, samples_before: u64) -> BatchHeader {

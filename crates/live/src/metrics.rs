@@ -73,6 +73,11 @@ pub struct LiveMetrics {
     pub snapshots_written: Counter,
     /// Snapshots or journal rotations that failed (a full disk): retried at the next one due.
     pub snapshot_errors: Counter,
+    /// Rotations or deletions of old parts of alerts.jsonl, rejected.csv or ingest_gaps.jsonl that
+    /// failed: the file goes on growing, and the next housekeeping tries again.
+    pub log_rotation_errors: Counter,
+    /// Publishers whose state was dropped to make room for a new one (`live.max_known_publishers`).
+    pub publishers_forgotten: Counter,
     pub started_unix_s: Gauge,
     /// Publisher send → batch received by the daemon.
     pub transport: Latency,
@@ -111,7 +116,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 22] = [
+        let counters: [(&str, &str, &Counter); 24] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -220,6 +225,16 @@ impl LiveMetrics {
                 "snapshot_errors",
                 "Snapshots or journal rotations that failed (retried when the next is due).",
                 &self.snapshot_errors,
+            ),
+            (
+                "log_rotation_errors",
+                "Rotations or deletions of old log parts that failed (tried again at the next look).",
+                &self.log_rotation_errors,
+            ),
+            (
+                "publishers_forgotten",
+                "Publishers idle past live.publisher_forget_hours forgotten to make room for a new one.",
+                &self.publishers_forgotten,
             ),
             (
                 "journal_replayed_samples",

@@ -253,6 +253,16 @@ pub struct Live {
     /// Journal files a snapshot covers are kept this many days (a changed config rebuilds from them),
     /// then deleted; those the previous snapshot still needs are kept in any case.
     pub journal_keep_days: f64,
+    /// The daemon's alerts.jsonl, rejected.csv and ingest_gaps.jsonl start a new file (the old one
+    /// renamed to its next numbered part) at each new UTC day and once past this many MB.
+    pub log_rotate_mb: f64,
+    /// Rotated parts of those logs last written more than this many days ago are deleted; 0 = keep all.
+    pub log_keep_days: f64,
+    /// Publishers the daemon keeps state for (sequence, receipts, trucks); a new one past this takes the
+    /// place of one idle for `publisher_forget_hours`, or is refused.
+    pub max_known_publishers: usize,
+    /// Hours a publisher must have sent nothing before its place can go to a new one.
+    pub publisher_forget_hours: f64,
 }
 
 /// The grader feed: the HTTP API, Server-Sent Events and dashboard that `haulmon run` serves itself and
@@ -576,6 +586,32 @@ impl Config {
             return Err(bad(
                 "live.journal_keep_days",
                 "must be 0 to 3650 days".into(),
+            ));
+        }
+        if !(l.log_rotate_mb.is_finite() && (0.001..=1_048_576.0).contains(&l.log_rotate_mb)) {
+            return Err(bad(
+                "live.log_rotate_mb",
+                "must be 0.001 to 1048576 MB".into(),
+            ));
+        }
+        if !(l.log_keep_days.is_finite() && (0.0..=3_650.0).contains(&l.log_keep_days)) {
+            return Err(bad(
+                "live.log_keep_days",
+                "must be 0 (keep all) to 3650 days".into(),
+            ));
+        }
+        if !(l.max_publishers..=1_000_000).contains(&l.max_known_publishers) {
+            return Err(bad(
+                "live.max_known_publishers",
+                "must be live.max_publishers (the publishers connected at once) to 1000000".into(),
+            ));
+        }
+        if !(l.publisher_forget_hours.is_finite()
+            && (0.0..=87_600.0).contains(&l.publisher_forget_hours))
+        {
+            return Err(bad(
+                "live.publisher_forget_hours",
+                "must be 0 to 87600 hours".into(),
             ));
         }
         if l.housekeeping_interval_ms == 0 {

@@ -9,6 +9,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::rotated::{RotatedLog, Rotation};
 use crate::analyze::{Detail, Event};
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::Position;
@@ -160,6 +161,24 @@ impl AlertWriter {
         self.out.write_all(b"\n")?;
         self.written += 1;
         Ok(())
+    }
+
+    /// Bytes in the file, after handing it what is buffered.
+    pub fn bytes(&mut self) -> std::io::Result<u64> {
+        self.out.flush()?;
+        Ok(self.out.get_ref().metadata()?.len())
+    }
+
+    /// Rotate the file at `path` (which this writer appends to) when `when` says so: synced, renamed
+    /// to its next part, and a new file opened. Returns the part's number.
+    pub fn rotate_if(&mut self, path: &Path, when: Rotation) -> std::io::Result<Option<u64>> {
+        if !when.due(self.bytes()?, 0) {
+            return Ok(None);
+        }
+        self.sync()?;
+        let part = RotatedLog::at(path).rotate()?;
+        *self = AlertWriter::append(path)?;
+        Ok(Some(part))
     }
 
     pub fn finish(mut self) -> std::io::Result<()> {

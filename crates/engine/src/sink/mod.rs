@@ -4,4 +4,5 @@ pub mod alerts;
 pub mod json_fmt;
 pub mod recorder;
 pub mod rejected;
+pub mod rotated;
 pub mod summary;

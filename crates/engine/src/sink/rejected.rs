@@ -11,7 +11,14 @@ use std::path::Path;
 
 use haulmon_ingest::RejectedRow;
 
+use super::rotated::{RotatedLog, Rotation};
+
 const HEADER: [&str; 5] = ["file", "line", "reason_code", "reason", "raw"];
+
+/// Bytes of the header line: a file of this length holds no row.
+pub fn header_len() -> u64 {
+    HEADER.iter().map(|f| f.len() as u64 + 1).sum()
+}
 
 pub struct RejectedWriter {
     out: BufWriter<File>,
@@ -44,6 +51,29 @@ impl RejectedWriter {
 
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
+    }
+
+    pub fn sync(&mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        self.out.get_ref().sync_data()
+    }
+
+    /// Bytes in the file, after handing it what is buffered.
+    pub fn bytes(&mut self) -> std::io::Result<u64> {
+        self.out.flush()?;
+        Ok(self.out.get_ref().metadata()?.len())
+    }
+
+    /// Rotate the file at `path` (which this writer appends to) when `when` says so: synced, renamed
+    /// to its next part, and a new file with its header opened. Returns the part's number.
+    pub fn rotate_if(&mut self, path: &Path, when: Rotation) -> std::io::Result<Option<u64>> {
+        if !when.due(self.bytes()?, header_len()) {
+            return Ok(None);
+        }
+        self.sync()?;
+        let part = RotatedLog::at(path).rotate()?;
+        *self = RejectedWriter::append(path)?;
+        Ok(Some(part))
     }
 
     pub fn write(&mut self, r: &RejectedRow) -> std::io::Result<()> {
