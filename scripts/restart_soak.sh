@@ -4,16 +4,18 @@
 # and the publisher is killed twice and restarted with --resume. At the end the daemon's alerts and
 # segment report must equal a plain replay's, with no alert id twice, no sample lost and none rejected.
 #
-#   scripts/restart_soak.sh [BIN] (env: SEED=7 KILLS=6 DAYS=1 TRUCKS=15 RATE=30000/s GAP_S=3)
+#   scripts/restart_soak.sh [BIN] (env: SEED=7 KILLS=6 DAYS=1 TRUCKS=15 RATE=30000/s GAP_S=3 LOG_MB=8)
 #
 # BIN defaults to target/release/haulmon. The daemon is killed every 1 to GAP_S seconds. Prints the seed,
 # each kill (with the samples journaled by then, the daemon's peak RSS and the folder's journal and
 # snapshot bytes), each daemon start's time to ready (its metrics address written), split into the
 # snapshot load, the models' warm-up and the journal replay from its log, and the comparison. Exits 1 on
-# a mismatch.
+# a mismatch. alerts.jsonl and rejected.csv rotate every LOG_MB (docs/LIVE.md, "Rotated logs"), and the
+# comparison reads the parts as one log.
 set -euo pipefail
 B=${1:-target/release/haulmon}
 SEED=${SEED:-7} KILLS=${KILLS:-6} DAYS=${DAYS:-1} TRUCKS=${TRUCKS:-15} RATE=${RATE:-30000/s} GAP_S=${GAP_S:-3}
+LOG_MB=${LOG_MB:-8}
 W=$(mktemp -d /tmp/haulmon-soak.XXXXXX)
 echo "seed $SEED, $KILLS daemon kills, 2 publisher kills; haulmon synth --trucks $TRUCKS --days $DAYS --seed 1; folder $W"
 "$B" synth --trucks "$TRUCKS" --days "$DAYS" --seed 1 --out "$W/log" > /dev/null
@@ -22,6 +24,7 @@ cat > "$W/live.toml" <<T
 service_prefix = "hmsoak$$"
 metrics_addr = "127.0.0.1:0"
 journal_keep_days = 0
+log_rotate_mb = $LOG_MB
 [feed]
 bind = ""
 T
@@ -74,12 +77,17 @@ echo "publisher done at $(metric journal_samples) samples journaled; daemon peak
 kill -TERM "$D"; wait "$D"
 echo "stopped; journal + snapshots $( (du -cb "$W"/out/journal*.bin "$W"/out/snapshot*.bin || true) | tail -1 | cut -f1) bytes: $(cd "$W/out" && ls journal*.bin snapshot*.bin | tr "\n" " ")"
 python3 - "$W" <<'PY'
-import json, sys
+import glob, json, sys
 w = sys.argv[1]
+def text(p):
+    # A daemon's log is its numbered parts in order, then the plain file.
+    parts = sorted(glob.glob(p.replace(".jsonl", ".[0-9]*.jsonl"))) + [p]
+    return "".join(open(f).read() for f in parts)
 def ids(p):
-    return [json.loads(l)["id"] for l in open(p)]
+    return [json.loads(l)["id"] for l in text(p).splitlines()]
 live, rep = ids(f"{w}/out/alerts.jsonl"), ids(f"{w}/replay/alerts.jsonl")
-lines = lambda p: set(open(p).read().splitlines())
+lines = lambda p: set(text(p).splitlines())
+print(f"alerts.jsonl parts in the daemon's folder: {len(glob.glob(f'{w}/out/alerts.[0-9]*.jsonl'))} + the active file")
 seg = lambda p: json.load(open(p))
 def summary(folder):
     # The publisher rejects a log's bad rows before sending (its report counts them), so the daemon's

@@ -408,6 +408,46 @@ fn one_far_future_row_is_rejected_and_does_not_poison_its_truck() {
     );
 }
 
+/// #16, local time at the autumn fold: a log in the default zone (America/Denver) through the night the
+/// clocks went back (2019-11-03, 02:00 MDT became 01:00 MST), a row every 4 s, so the hour from 01:00 to
+/// 02:00 local comes twice. The rows' order resolves it: every row is accepted, in one UTC run without
+/// a gap or a repeat. At 8111aae the second pass took the first one's times and its 900 rows were
+/// rejected as `time_backwards`.
+#[test]
+fn the_repeated_hour_at_the_autumn_fold_loses_no_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv"),
+    )
+    .unwrap();
+    let mut local: Vec<u32> = (40 * 60..2 * 3600).step_by(4).collect();
+    local.extend((3600..2 * 3600).step_by(4));
+    local.extend((2 * 3600..2 * 3600 + 10 * 60).step_by(4));
+    let mut lines = vec![src.lines().next().unwrap().to_string()];
+    for (row, s) in src.lines().skip(1).zip(&local) {
+        let mut fields: Vec<String> = row.split(',').map(str::to_string).collect();
+        fields[1] = format!(
+            "2019-11-03 {:02}:{:02}:{:02}.000",
+            s / 3600,
+            s / 60 % 60,
+            s % 60
+        );
+        lines.push(fields.join(","));
+    }
+    assert_eq!(lines.len(), local.len() + 1, "the sample has enough rows");
+    let log = dir.path().join("HT101_fall_back.csv");
+    std::fs::write(&log, lines.join("\n") + "\n").unwrap();
+    let (out, o) = replay(&[log.display().to_string()], &[]);
+    assert_ok(&o);
+    let rows = &summary(out.path())["rows"];
+    assert_eq!(rows["rejected"], 0, "{rows}");
+    assert_eq!(
+        rows["accepted"].as_u64(),
+        Some(local.len() as u64),
+        "{rows}"
+    );
+}
+
 /// #16 item 1: stdout that cannot be written. At 8111aae each of these panicked (exit 101): a full
 /// disk behind `> /dev/full`, and a reader that went away (`| head -c 10`). Now a full stdout is one
 /// line naming the cause, and a closed pipe ends quietly with 141, as a process that SIGPIPE ended.
@@ -553,6 +593,86 @@ fn stdin_and_pipes_give_what_the_file_gives() {
     }
     let (_, head) = run(r#""$HAULMON" replay <(head -41 "$LOG")"#);
     assert_eq!(head["rows"]["accepted"], 40, "{head}");
+}
+
+/// #16, compressed and odd encodings. A gzipped log (`.csv.gz`, by its content, so also on stdin, and
+/// with two members as `cat a.gz b.gz` makes) gives what the plain file gives. A UTF-16 file, with or
+/// without its byte-order mark, is an unusable file whose reason names the encoding. A Latin-1 export
+/// reads: its accented header names and equipment ids match the config's. At 8111aae a .csv.gz was one
+/// `not_a_log` row per binary line, UTF-16 was "header has no column `local_time`", and a Latin-1 id
+/// was an unknown equipment shown with replacement characters.
+#[test]
+fn compressed_logs_read_and_odd_encodings_read_or_say_which() {
+    let log = crate::common::sample_logs(".csv").remove(0);
+    let dir = tempfile::tempdir().unwrap();
+    let run = |shell: &str, config: Option<&Path>| -> (Value, Vec<u8>) {
+        let out = dir.path().join(format!(
+            "out{}",
+            std::fs::read_dir(dir.path()).unwrap().count()
+        ));
+        let config = config.map_or(String::new(), |c| format!(" --config {}", c.display()));
+        let o = Command::new("bash")
+            .arg("-c")
+            .arg(format!("{shell} --out {}{config} --json", out.display()))
+            .env("HAULMON", env!("CARGO_BIN_EXE_haulmon"))
+            .env("LOG", &log)
+            .env("D", dir.path())
+            .output()
+            .unwrap();
+        assert_ok(&o);
+        let mut summary: Value = serde_json::from_slice(&o.stdout).unwrap();
+        summary["inputs"] = Value::Null;
+        (summary, std::fs::read(out.join("alerts.jsonl")).unwrap())
+    };
+    let plain = run(r#""$HAULMON" replay "$LOG""#, None);
+    assert!(plain.0["rows"]["accepted"].as_u64().unwrap() > 5_000);
+    for shell in [
+        r#"gzip -c "$LOG" > "$D/log.csv.gz" && "$HAULMON" replay "$D/log.csv.gz""#,
+        r#"gzip -c "$LOG" | "$HAULMON" replay -"#,
+        r#"(head -2000 "$LOG" | gzip -c; tail -n +2001 "$LOG" | gzip -c) > "$D/two.csv.gz" && "$HAULMON" replay "$D/two.csv.gz""#,
+    ] {
+        assert_eq!(run(shell, None), plain, "{shell}");
+    }
+    for (to, why) in [
+        ("UTF-16", "little-endian, with a byte-order mark"),
+        ("UTF-16LE", "NUL bytes between the letters"),
+    ] {
+        let (summary, _) = run(
+            &format!(
+                r#"iconv -f UTF-8 -t {to} "$LOG" > "$D/{to}.csv" && "$HAULMON" replay "$D/{to}.csv""#
+            ),
+            None,
+        );
+        let reason = summary["unusable_files"][0]["reason"]
+            .as_str()
+            .unwrap_or_default();
+        assert!(
+            reason.contains("UTF-16") && reason.contains(why),
+            "{summary}"
+        );
+        assert_eq!(summary["rows"]["accepted"], 0);
+    }
+    // Latin-1: the header's `equipment_id` renamed `equipo_nº` and the id HT101 renamed `CAMIÓN1`,
+    // in ISO 8859-1 bytes; the config names both in UTF-8.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let latin1: Vec<u8> = text
+        .replacen("equipment_id", "equipo_nº", 1)
+        .replace("HT101", "CAMIÓN1")
+        .chars()
+        .map(|c| u8::try_from(u32::from(c)).unwrap())
+        .collect();
+    std::fs::write(dir.path().join("latin1.csv"), latin1).unwrap();
+    let config = dir.path().join("latin1.toml");
+    std::fs::write(
+        &config,
+        "[log.columns]\nequipment = \"equipo_nº\"\n[fleet]\n\"CAMIÓN1\" = \"793B\"\n",
+    )
+    .unwrap();
+    let (summary, _) = run(r#""$HAULMON" replay "$D/latin1.csv""#, Some(&config));
+    assert_eq!(
+        summary["rows"]["accepted"], plain.0["rows"]["accepted"],
+        "{summary}"
+    );
 }
 
 /// #16 item 2: a folder argument stands for the .csv logs directly in it, sorted. At 8111aae `haulmon

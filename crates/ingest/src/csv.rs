@@ -11,6 +11,7 @@ use std::sync::Arc;
 use super::check::SampleLimits;
 use super::records::{Fields, Records};
 use super::reject::RejectReason;
+use super::source::Source;
 use super::timestamp::{trim, TimestampError, TimestampParser};
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
@@ -102,6 +103,38 @@ pub enum HeaderProblem {
     Empty,
     #[error("header has no column `{0}`")]
     MissingColumn(String),
+    /// UTF-16 text: every other byte of an ASCII header is NUL. Logs are read as UTF-8 (ASCII and
+    /// Latin-1 names read as well).
+    #[error("the file is UTF-16 ({0}), not UTF-8: convert it, e.g. `iconv -f UTF-16 -t UTF-8`")]
+    Utf16(&'static str),
+}
+
+/// Whether a header is UTF-16: its byte-order mark, or NUL bytes between the letters (one without).
+fn utf16(header: &[&[u8]]) -> Option<HeaderProblem> {
+    let first = header.first().copied().unwrap_or_default();
+    if first.starts_with(b"\xFF\xFE") {
+        return Some(HeaderProblem::Utf16(
+            "little-endian, with a byte-order mark",
+        ));
+    }
+    if first.starts_with(b"\xFE\xFF") {
+        return Some(HeaderProblem::Utf16("big-endian, with a byte-order mark"));
+    }
+    header
+        .iter()
+        .any(|f| f.contains(&0))
+        .then_some(HeaderProblem::Utf16(
+            "NUL bytes between the letters, no byte-order mark",
+        ))
+}
+
+/// Text that is not UTF-8 read as Latin-1 (ISO 8859-1, each byte one character), the other encoding
+/// Windows exports come in; UTF-8 as it is.
+fn decode(bytes: &[u8]) -> std::borrow::Cow<'_, str> {
+    match std::str::from_utf8(bytes) {
+        Ok(s) => std::borrow::Cow::Borrowed(s),
+        Err(_) => std::borrow::Cow::Owned(bytes.iter().map(|&b| b as char).collect()),
+    }
 }
 
 impl Layout {
@@ -113,7 +146,7 @@ impl Layout {
             .iter()
             .enumerate()
             .map(|(i, f)| {
-                let s = String::from_utf8_lossy(f);
+                let s = decode(f);
                 // A UTF-8 byte-order mark before the first name is common in Windows exports.
                 let s = if i == 0 {
                     s.trim_start_matches('\u{feff}').to_string()
@@ -165,7 +198,7 @@ pub struct Row {
 pub struct LogReader {
     path: PathBuf,
     display: Arc<str>,
-    records: Records<File>,
+    records: Records<Source>,
     layout: Result<Layout, HeaderProblem>,
     /// A file without a usable header rejects its header line first, then every other line.
     reject_header: bool,
@@ -194,7 +227,9 @@ impl LogReader {
         }
         .map_err(open_err)?;
         let file_len = file.metadata().map_err(open_err)?.len();
-        let mut records = Records::new(file, schema.delimiter).max_record(schema.max_record_bytes);
+        let source = Source::new(file).map_err(open_err)?;
+        let mut records =
+            Records::new(source, schema.delimiter).max_record(schema.max_record_bytes);
         let got = records.read().map_err(|source| LogError::Read {
             path: display.to_string(),
             line: 0,
@@ -204,7 +239,7 @@ impl LogReader {
             (Err(HeaderProblem::Empty), false)
         } else {
             let names: Vec<&[u8]> = (0..records.len()).map(|i| records.field(i)).collect();
-            match Layout::from_header(&names, &schema.columns) {
+            match utf16(&names).map_or_else(|| Layout::from_header(&names, &schema.columns), Err) {
                 Ok(l) => (Ok(l), false),
                 Err(e) => (Err(e), true),
             }
@@ -239,8 +274,12 @@ impl LogReader {
         self.layout.as_ref().err()
     }
 
+    /// Bytes of the file read so far (of the compressed file, for a gzipped log).
     pub fn bytes_read(&self) -> u64 {
-        self.records.byte_position()
+        self.records
+            .source()
+            .compressed_bytes()
+            .unwrap_or_else(|| self.records.byte_position())
     }
 
     pub fn file_len(&self) -> u64 {
@@ -337,10 +376,19 @@ impl LogReader {
         let truck = match &self.last_equipment {
             Some((id, idx)) if id.as_slice() == equipment => *idx,
             _ => {
+                // A Latin-1 id (an accented name in a Windows export) is looked up as its UTF-8.
                 let idx = s
                     .fleet
                     .lookup(equipment)
-                    .ok_or_else(|| RejectReason::UnknownEquipment(lossy(equipment)))?;
+                    .or_else(|| {
+                        let text = decode(equipment);
+                        matches!(text, std::borrow::Cow::Owned(_))
+                            .then(|| s.fleet.lookup(text.as_bytes()))
+                            .flatten()
+                    })
+                    .ok_or_else(|| {
+                        RejectReason::UnknownEquipment(decode(equipment).into_owned())
+                    })?;
                 self.last_equipment = Some((equipment.to_vec(), idx));
                 idx
             }

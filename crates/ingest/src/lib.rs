@@ -5,6 +5,7 @@ pub mod csv;
 pub mod merge;
 pub mod records;
 pub mod reject;
+pub mod source;
 pub mod timestamp;
 
 pub use merge::{Item, LogMerge, Next, RejectedRow};

@@ -198,6 +198,11 @@ impl<R: Read> Records<R> {
     }
 
     /// Bytes of the source consumed so far.
+    /// What the records are read from.
+    pub fn source(&self) -> &R {
+        &self.src
+    }
+
     pub fn byte_position(&self) -> u64 {
         self.offset + self.pos as u64
     }

@@ -28,6 +28,14 @@ pub struct TimestampParser {
     /// milliseconds at that minute's start, set only within an hour of constant offset (`cached`).
     /// Rows come every couple of seconds, so most share their minute with the row before.
     last_minute: Option<([u8; 16], i64)>,
+    /// The UTC milliseconds of the last zone-converted timestamp: it resolves a repeated local time.
+    last_utc_ms: Option<i64>,
+}
+
+/// A local time's UTC offset (seconds): one, or two in the autumn fold (first and second occurrence).
+enum Offset {
+    One(i64),
+    Fold { before: i64, after: i64 },
 }
 
 impl TimestampParser {
@@ -37,6 +45,7 @@ impl TimestampParser {
             cached: None,
             last_date: None,
             last_minute: None,
+            last_utc_ms: None,
         }
     }
 
@@ -46,6 +55,7 @@ impl TimestampParser {
         if let (Some((prefix, minute_utc_ms)), Some(head)) = (&self.last_minute, s.get(..16)) {
             if head == prefix {
                 if let Some(ms) = seconds_and_millis(&s[16..]) {
+                    self.last_utc_ms = Some(minute_utc_ms + ms);
                     return Ok(minute_utc_ms + ms);
                 }
             }
@@ -65,27 +75,48 @@ impl TimestampParser {
                     .get(..16)
                     .and_then(|h| h.try_into().ok())
                     .map(|h| (h, minute_local_ms - off * 1000));
+                self.last_utc_ms = Some(local_ms - off * 1000);
                 return Ok(local_ms - off * 1000);
             }
         }
-        let off = self.offset_at(local_s)?;
-        // Cache only hours whose offset is the same at both ends and unambiguous throughout the hour.
-        let start = bucket * 3600;
-        if let (Ok(a), Ok(b)) = (self.offset_at(start), self.offset_at(start + 3599)) {
-            if a == b && a == off {
-                self.cached = Some((bucket, off));
+        let utc_ms = match self.offset_at(local_s)? {
+            Offset::One(off) => {
+                // Cache only hours whose offset is the same at both ends and unambiguous throughout.
+                let start = bucket * 3600;
+                if let (Ok(Offset::One(a)), Ok(Offset::One(b))) =
+                    (self.offset_at(start), self.offset_at(start + 3599))
+                {
+                    if a == b && a == off {
+                        self.cached = Some((bucket, off));
+                    }
+                }
+                local_ms - off * 1000
             }
-        }
-        Ok(local_ms - off * 1000)
+            // The clocks went back, and this local time came twice: the occurrence nearer the
+            // previous row's time, so a log in time order runs through the repeated hour twice (first
+            // pass, second pass) instead of its second pass landing on the first one's times. With no
+            // row before it, the first occurrence.
+            Offset::Fold { before, after } => {
+                let (first, second) = (local_ms - before * 1000, local_ms - after * 1000);
+                match self.last_utc_ms {
+                    Some(prev) if (second - prev).abs() < (first - prev).abs() => second,
+                    _ => first,
+                }
+            }
+        };
+        self.last_utc_ms = Some(utc_ms);
+        Ok(utc_ms)
     }
 
     /// UTC offset in seconds for a local civil time given as seconds since 1970-01-01T00:00 local.
-    /// A repeated local time (autumn fold) takes the earlier offset, i.e. its first occurrence.
-    fn offset_at(&self, local_s: i64) -> Result<i64, TimestampError> {
+    fn offset_at(&self, local_s: i64) -> Result<Offset, TimestampError> {
         let dt = civil_from_local_seconds(local_s).ok_or(TimestampError::Malformed)?;
         match self.tz.to_ambiguous_timestamp(dt).offset() {
-            AmbiguousOffset::Unambiguous { offset } => Ok(offset.seconds() as i64),
-            AmbiguousOffset::Fold { before, .. } => Ok(before.seconds() as i64),
+            AmbiguousOffset::Unambiguous { offset } => Ok(Offset::One(offset.seconds() as i64)),
+            AmbiguousOffset::Fold { before, after } => Ok(Offset::Fold {
+                before: before.seconds() as i64,
+                after: after.seconds() as i64,
+            }),
             AmbiguousOffset::Gap { .. } => Err(TimestampError::Nonexistent),
         }
     }
@@ -297,7 +328,7 @@ mod tests {
     }
 
     #[test]
-    fn dst_gap_is_rejected_and_fold_takes_first_occurrence() {
+    fn dst_gap_is_rejected_and_a_fold_alone_takes_the_first_occurrence() {
         let mut p = parser("America/Denver");
         // 2019-03-10 02:30 local never happened.
         assert_eq!(
@@ -309,6 +340,51 @@ mod tests {
             p.parse_ms(b"2019-11-03 01:30:00").unwrap(),
             p.parse_ms(b"2019-11-03T07:30:00Z").unwrap()
         );
+    }
+
+    /// A log in local time through the autumn fold (America/Denver, 2019-11-03: 02:00 MDT became 01:00
+    /// MST), a row every 10 s: the repeated hour comes twice in the log, and its second pass must get
+    /// the second occurrence's times. At 8111aae both passes got the first occurrence, and the second
+    /// pass (360 rows a truck) was rejected as `time_backwards`. A row a second out of order in the
+    /// first pass stays in the first pass.
+    #[test]
+    fn the_repeated_autumn_hour_is_resolved_from_the_rows_order() {
+        let mut p = parser("America/Denver");
+        let mut local = Vec::new();
+        for s in (30 * 60..2 * 3600).step_by(10) {
+            local.push(s); // 00:30:00 to 01:59:50, the first time
+        }
+        for s in (3600..2 * 3600).step_by(10) {
+            local.push(s); // 01:00:00 to 01:59:50 again
+        }
+        for s in (2 * 3600..=2 * 3600 + 30 * 60).step_by(10) {
+            local.push(s);
+        }
+        let text = |s: i64| {
+            format!(
+                "2019-11-03 {:02}:{:02}:{:02}",
+                s / 3600,
+                s / 60 % 60,
+                s % 60
+            )
+        };
+        // 00:30 MDT is 06:30 UTC.
+        let start = p.parse_ms(b"2019-11-03T06:30:00Z").unwrap();
+        for (i, &s) in local.iter().enumerate() {
+            let got = p.parse_ms(text(s).as_bytes()).unwrap();
+            assert_eq!(got, start + i as i64 * 10_000, "{}", text(s));
+        }
+        // Jitter in the first pass: 01:30:00, then 01:29:59, then on.
+        let mut p = parser("America/Denver");
+        let first = |t: &str| parser("America/Denver").parse_ms(t.as_bytes()).unwrap();
+        for t in [
+            "2019-11-03 00:59:50",
+            "2019-11-03 01:30:00",
+            "2019-11-03 01:29:59",
+            "2019-11-03 01:30:10",
+        ] {
+            assert_eq!(p.parse_ms(t.as_bytes()).unwrap(), first(t), "{t}");
+        }
     }
 
     #[test]
