@@ -532,6 +532,44 @@ fn errors_name_the_file_and_the_cause_once() {
     }
 }
 
+/// #16 item 7, the rest: a full disk under an output (the file made a link to /dev/full, which refuses
+/// every write with ENOSPC). The error names the file and the OS cause once, and a summary.json is not
+/// written when alerts.jsonl or rejected.csv could not be: the summary never claims alerts that are not
+/// in alerts.jsonl. At 8111aae summary.json was written beside an empty alerts.jsonl, and a full
+/// recording.mcap said only "I/O error from writing, or reading a compression stream".
+#[test]
+fn a_full_disk_names_the_file_and_its_cause_and_no_summary_claims_what_is_not_written() {
+    let sample = crate::common::sample_logs(".csv");
+    for file in ["alerts.jsonl", "rejected.csv", "recording.mcap"] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        std::fs::create_dir_all(&out).unwrap();
+        std::os::unix::fs::symlink("/dev/full", out.join(file)).unwrap();
+        // A row the checks reject, so rejected.csv has more than its header to write.
+        let bad = dir.path().join("HT101_bad.csv");
+        let text = std::fs::read_to_string(&sample[0]).unwrap();
+        let header = text.lines().next().unwrap();
+        std::fs::write(&bad, format!("{header}\nnot,a,row\n")).unwrap();
+        let mut args = vec!["replay".to_string()];
+        args.extend(sample.iter().cloned());
+        args.push(bad.display().to_string());
+        args.extend(["--out".to_string(), out.display().to_string()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = haulmon(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{file}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(file), "{err}");
+        assert_eq!(err.matches("No space left on device").count(), 1, "{err}");
+        if file != "recording.mcap" {
+            assert!(
+                !out.join("summary.json").exists(),
+                "{file}: a summary was written"
+            );
+        }
+    }
+}
+
 /// #16 item 7, in part: a row of delimiters only is `empty_field` (8111aae: `bad_timestamp`).
 #[test]
 fn an_all_empty_row_is_an_empty_field() {

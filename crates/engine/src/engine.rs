@@ -365,6 +365,15 @@ impl Engine {
         Ok((alerts, rejected))
     }
 
+    /// fsync alerts.jsonl and rejected.csv.
+    pub fn sync_logs(&mut self) -> Result<(), EngineError> {
+        self.sync_alerts()?;
+        self.sinks
+            .rejected
+            .sync()
+            .map_err(out_err(&self.sinks.rejected_path))
+    }
+
     /// fsync alerts.jsonl (the daemon's housekeeping).
     pub fn sync_alerts(&mut self) -> Result<(), EngineError> {
         self.sinks
@@ -406,6 +415,9 @@ impl Engine {
         inputs: Vec<String>,
         unusable_files: Vec<(String, String)>,
     ) -> Result<Reports, EngineError> {
+        // What the summary counts must be on disk before it: an alerts.jsonl or rejected.csv that cannot
+        // be written (a full disk) fails here, before a summary.json could claim what they lack.
+        self.sync_logs()?;
         if let Some(seg) = self.analyzers.segments.as_mut() {
             seg.collect_finished_surrogates();
         }

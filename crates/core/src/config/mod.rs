@@ -1033,8 +1033,17 @@ pub fn load_predictor_file(
         path: origin.clone(),
         source,
     })?;
+    parse_predictor_file(&text, &origin)
+}
+
+/// The predictors of a predictor file's text, each checked; `origin` names it in errors.
+pub fn parse_predictor_file(
+    text: &str,
+    origin: &str,
+) -> Result<Vec<haulmon_models::predictor::Predictor>, ConfigError> {
+    let origin = origin.to_string();
     let file: haulmon_models::predictor::PredictorFile =
-        toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
             origin: origin.clone(),
             message: e.to_string().trim_end().replace('\n', " "),
         })?;
@@ -1191,6 +1200,16 @@ mod tests {
             (
                 "[live]\nrecording_chunk_kib = 0\n",
                 "live.recording_chunk_kib",
+            ),
+            ("[live]\nlog_rotate_mb = 0.0\n", "live.log_rotate_mb"),
+            ("[live]\nlog_keep_days = -1.0\n", "live.log_keep_days"),
+            (
+                "[live]\nmax_known_publishers = 4\n",
+                "live.max_known_publishers",
+            ),
+            (
+                "[live]\npublisher_forget_hours = nan\n",
+                "live.publisher_forget_hours",
             ),
         ] {
             let err = Config::from_toml_str(text, "t").unwrap_err();

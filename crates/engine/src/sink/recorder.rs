@@ -102,8 +102,13 @@ pub struct Recorder {
     pub messages: u64,
 }
 
+/// The OS error itself when the MCAP writer failed on I/O (a full disk reads "No space left on device",
+/// not the crate's "I/O error from writing"); its own message otherwise.
 fn mcap_err(e: mcap::McapError) -> std::io::Error {
-    std::io::Error::other(e.to_string())
+    match e {
+        mcap::McapError::Io(io) => io,
+        other => std::io::Error::other(other.to_string()),
+    }
 }
 
 impl Recorder {
