@@ -99,8 +99,10 @@ pub struct Records<R> {
     eof: bool,
     /// Bytes of the source before `buf[0]`.
     offset: u64,
-    /// Line number of `buf[pos]`.
+    /// Line number of `buf[pos]`. A line ends at `\n`, `\r\n` or a lone `\r` (old Mac exports).
     next_line: u64,
+    /// The last byte consumed was `\r`: a `\n` right after it ends no second line.
+    after_cr: bool,
     started: bool,
     delimiter: u8,
     core: csv_core::Reader,
@@ -120,6 +122,23 @@ pub struct Records<R> {
     overlong: Option<u64>,
 }
 
+/// Count in `line` the line that byte `b` ends, if it ends one: `\n` (unless right after `\r`) or `\r`.
+fn line_end(line: &mut u64, after_cr: &mut bool, b: u8) {
+    match b {
+        b'\r' => {
+            *line += 1;
+            *after_cr = true;
+        }
+        b'\n' => {
+            if !*after_cr {
+                *line += 1;
+            }
+            *after_cr = false;
+        }
+        _ => *after_cr = false,
+    }
+}
+
 impl<R: Read> Records<R> {
     pub fn new(src: R, delimiter: u8) -> Records<R> {
         Records {
@@ -130,6 +149,7 @@ impl<R: Read> Records<R> {
             eof: false,
             offset: 0,
             next_line: 1,
+            after_cr: false,
             started: false,
             delimiter,
             core: csv_core::ReaderBuilder::new().delimiter(delimiter).build(),
@@ -231,9 +251,7 @@ impl<R: Read> Records<R> {
         // Skip blank lines (csv_core does the same).
         loop {
             while self.pos < self.len && matches!(self.buf[self.pos], b'\n' | b'\r') {
-                if self.buf[self.pos] == b'\n' {
-                    self.next_line += 1;
-                }
+                self.count_line_end(self.buf[self.pos]);
                 self.pos += 1;
             }
             if self.pos < self.len {
@@ -310,13 +328,18 @@ impl<R: Read> Records<R> {
             return Scan::Quoted;
         }
         self.fields.push((field_start, stop));
-        if self.buf[stop] == b'\n' {
-            self.next_line += 1;
-        }
+        // The row's bytes before the stop hold no line end; the byte before it is not `\r`.
+        self.after_cr = false;
+        self.count_line_end(self.buf[stop]);
         self.pos = stop + 1;
         self.backing = Backing::Buffer;
         self.terminated = true;
         Scan::Record
+    }
+
+    /// Count the line a consumed byte ends, if it ends one.
+    fn count_line_end(&mut self, b: u8) {
+        line_end(&mut self.next_line, &mut self.after_cr, b);
     }
 
     /// At end of input: the rest of the buffer is one unterminated row.
@@ -354,7 +377,9 @@ impl<R: Read> Records<R> {
                 &mut self.unquoted[nout..],
                 &mut self.unquoted_ends[nends..],
             );
-            self.next_line += input[..nin].iter().filter(|&&b| b == b'\n').count() as u64;
+            for &b in &input[..nin] {
+                line_end(&mut self.next_line, &mut self.after_cr, b);
+            }
             self.pos += nin;
             nout += o;
             nends += e;
@@ -551,6 +576,24 @@ mod tests {
             out.push((r.line(), r.overlong(), fields));
         }
         out
+    }
+
+    /// Line numbers with every line end the format allows, however the input arrives: `\n`, `\r\n`
+    /// and a lone `\r` each end one line, in plain and quoted rows, and blank lines count. Found by the
+    /// `records` fuzz target: rows ended by a lone `\r` all had the first one's line number, so an
+    /// old-Mac export's rejected rows were all "line 1".
+    #[test]
+    fn every_line_end_counts_one_line() {
+        let input = b"a,b\r1,2\r\n\"q\rq\",3\r\r5,6\n\n8,9\r\n10,11";
+        // The quoted row spans lines 3 and 4 (a `\r` inside its quotes), then a blank line 5.
+        let want = [1, 2, 3, 6, 8, 9];
+        for chunk in [1, 2, 3, 7, 4096] {
+            let lines: Vec<u64> = read_capped(input, chunk, 1000)
+                .iter()
+                .map(|r| r.0)
+                .collect();
+            assert_eq!(lines, want, "chunk {chunk}");
+        }
     }
 
     /// A row longer than the limit, plain or quoted, is one record of its first bytes, and the next
