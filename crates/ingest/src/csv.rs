@@ -128,6 +128,17 @@ fn utf16(header: &[&[u8]]) -> Option<HeaderProblem> {
         ))
 }
 
+/// An equipment id not in the fleet as it is: a Latin-1 id (an accented name in a Windows export) is
+/// looked up as its UTF-8; otherwise it is unknown. Off the hot path: ids repeat row after row.
+#[cold]
+fn latin1_lookup(fleet: &Fleet, equipment: &[u8]) -> Result<u32, RejectReason> {
+    let text = decode(equipment);
+    matches!(text, std::borrow::Cow::Owned(_))
+        .then(|| fleet.lookup(text.as_bytes()))
+        .flatten()
+        .ok_or_else(|| RejectReason::UnknownEquipment(text.into_owned()))
+}
+
 /// Text that is not UTF-8 read as Latin-1 (ISO 8859-1, each byte one character), the other encoding
 /// Windows exports come in; UTF-8 as it is.
 fn decode(bytes: &[u8]) -> std::borrow::Cow<'_, str> {
@@ -376,19 +387,10 @@ impl LogReader {
         let truck = match &self.last_equipment {
             Some((id, idx)) if id.as_slice() == equipment => *idx,
             _ => {
-                // A Latin-1 id (an accented name in a Windows export) is looked up as its UTF-8.
-                let idx = s
-                    .fleet
-                    .lookup(equipment)
-                    .or_else(|| {
-                        let text = decode(equipment);
-                        matches!(text, std::borrow::Cow::Owned(_))
-                            .then(|| s.fleet.lookup(text.as_bytes()))
-                            .flatten()
-                    })
-                    .ok_or_else(|| {
-                        RejectReason::UnknownEquipment(decode(equipment).into_owned())
-                    })?;
+                let idx = match s.fleet.lookup(equipment) {
+                    Some(idx) => idx,
+                    None => latin1_lookup(&s.fleet, equipment)?,
+                };
                 self.last_equipment = Some((equipment.to_vec(), idx));
                 idx
             }

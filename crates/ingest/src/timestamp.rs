@@ -28,7 +28,8 @@ pub struct TimestampParser {
     /// milliseconds at that minute's start, set only within an hour of constant offset (`cached`).
     /// Rows come every couple of seconds, so most share their minute with the row before.
     last_minute: Option<([u8; 16], i64)>,
-    /// The UTC milliseconds of the last zone-converted timestamp: it resolves a repeated local time.
+    /// The UTC milliseconds of the last zone-converted timestamp (of the minute's first row on the
+    /// minute cache's path): it resolves a repeated local time.
     last_utc_ms: Option<i64>,
 }
 
@@ -54,8 +55,9 @@ impl TimestampParser {
         let s = trim(s);
         if let (Some((prefix, minute_utc_ms)), Some(head)) = (&self.last_minute, s.get(..16)) {
             if head == prefix {
+                // `last_utc_ms` is left at this minute's first row (the hot path stays a load and an
+                // add): a minute off is nothing against the hour between a fold's two occurrences.
                 if let Some(ms) = seconds_and_millis(&s[16..]) {
-                    self.last_utc_ms = Some(minute_utc_ms + ms);
                     return Ok(minute_utc_ms + ms);
                 }
             }
