@@ -713,6 +713,89 @@ fn compressed_logs_read_and_odd_encodings_read_or_say_which() {
     );
 }
 
+/// #20 item 4 ("loud when it cannot match"): the summary counts, per truck and for the fleet, the moving
+/// samples matched to a road, those off every road and those without a position, with stationary
+/// samples apart; a truck whose moving samples mostly match no road gets a warning naming the cause. At
+/// 8111aae the HT101 log moved 25 km east and 7 km south gave 0 road segments without a word, and so did
+/// the log with its positions removed.
+#[test]
+fn a_log_from_another_mine_or_without_positions_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv"),
+    )
+    .unwrap();
+    let mut lines = src.lines();
+    let header = lines.next().unwrap();
+    let col = |name: &str| header.split(',').position(|c| c == name).unwrap();
+    let (x, y, z) = (col("x_m"), col("y_m"), col("z_m"));
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let write = |name: &str, edit: &dyn Fn(&mut Vec<String>)| {
+        let mut text = format!("{header}\n");
+        for r in &rows {
+            let mut r = r.clone();
+            edit(&mut r);
+            text.push_str(&r.join(","));
+            text.push('\n');
+        }
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+    let shift = |v: &str, by: f64| format!("{:.1}", v.parse::<f64>().unwrap() + by);
+    let as_is = write("HT101_here.csv", &|_| {});
+    let moved = write("HT101_moved.csv", &|r| {
+        r[x] = shift(&r[x], 25_000.0);
+        r[y] = shift(&r[y], -7_000.0);
+    });
+    let blind = write("HT101_no_position.csv", &|r| {
+        r[x].clear();
+        r[y].clear();
+        r[z].clear();
+    });
+    let road = |log: &str| -> (Value, String) {
+        let (out, o) = replay(&[log.to_string()], &[]);
+        assert_ok(&o);
+        let s = summary(out.path());
+        assert_eq!(
+            s["trucks"][0]["road"], s["road"],
+            "one truck: its counts are the fleet's"
+        );
+        (
+            s["road"].clone(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (here, quiet) = road(&as_is);
+    let moving = |r: &Value| {
+        r["matched"].as_u64().unwrap()
+            + r["unmatched"].as_u64().unwrap()
+            + r["no_position"].as_u64().unwrap()
+    };
+    assert!(moving(&here) > 1_000, "{here}");
+    assert!(here["unmatched_share"].as_f64().unwrap() < 0.2, "{here}");
+    assert!(!quiet.contains("match no road"), "{quiet}");
+    let (there, warned) = road(&moved);
+    assert_eq!(there["matched"], 0, "{there}");
+    assert_eq!(there["unmatched"].as_u64(), Some(moving(&here)), "{there}");
+    assert_eq!(there["stationary"], here["stationary"]);
+    assert_eq!(there["unmatched_share"], 1.0);
+    assert!(
+        warned.contains("HT101")
+            && warned.contains("match no road")
+            && warned.contains("another mine"),
+        "{warned}"
+    );
+    let (none, warned) = road(&blind);
+    assert_eq!(none["no_position"].as_u64(), Some(moving(&here)), "{none}");
+    assert!(
+        warned.contains("match no road") && warned.contains("no position"),
+        "{warned}"
+    );
+}
+
 /// #16 item 2: a folder argument stands for the .csv logs directly in it, sorted. At 8111aae `haulmon
 /// replay FOLDER` failed on reading the folder as a file; a folder with no log is a clear error.
 #[test]

@@ -128,6 +128,8 @@ pub struct Engine {
     new_alerts: Vec<AlertRecord>,
     /// Alerts not written because alerts.jsonl already held them, since the start.
     deduplicated: u64,
+    /// `segments.max_unmatched_share` (None with segments off or at 1: never warn).
+    unmatched_limit: Option<f64>,
 }
 
 impl Engine {
@@ -150,6 +152,8 @@ impl Engine {
             written_ids: None,
             new_alerts: Vec::new(),
             deduplicated: 0,
+            unmatched_limit: (config.segments.enabled && config.segments.max_unmatched_share < 1.0)
+                .then_some(config.segments.max_unmatched_share),
         }
     }
 
@@ -365,6 +369,39 @@ impl Engine {
         Ok((alerts, rejected))
     }
 
+    /// A warning for each truck whose moving samples mostly match no road of the site
+    /// (`segments.max_unmatched_share`): its segments get nothing, and without a word that looks like a
+    /// smooth road.
+    fn warn_unmatched(&self, summary: &Summary) {
+        let Some(limit) = self.unmatched_limit else {
+            return;
+        };
+        for t in &summary.trucks {
+            let Some(road) = &t.road else { continue };
+            let c = &road.counts;
+            let moving = c.matched + c.unmatched + c.no_position;
+            match road.unmatched_share {
+                Some(share) if moving >= 100 && share > limit => {
+                    let cause = if c.no_position >= c.unmatched {
+                        "they have no position (x_m/y_m or lat/lon) and the truck has no route in \
+                         segments.truck_routes"
+                    } else {
+                        "they are farther than segments.max_distance_m from every road of the site \
+                         file (segments.site): is this log from another mine?"
+                    };
+                    tracing::warn!(
+                        truck = %t.truck,
+                        moving_samples = moving,
+                        matched = c.matched,
+                        "{:.1} % of the truck's moving samples match no road segment: {cause}",
+                        share * 100.0
+                    );
+                }
+                _ => {}
+            }
+        }
+    }
+
     /// fsync alerts.jsonl and rejected.csv.
     pub fn sync_logs(&mut self) -> Result<(), EngineError> {
         self.sync_alerts()?;
@@ -422,6 +459,7 @@ impl Engine {
             seg.collect_finished_surrogates();
         }
         let summary = self.summary(inputs, unusable_files);
+        self.warn_unmatched(&summary);
         let (segments, segment_texts) = match self.analyzers.segments.as_ref() {
             None => (Vec::new(), None),
             Some(seg) => {

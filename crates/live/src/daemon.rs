@@ -785,6 +785,13 @@ impl State {
         if let (Some(feed), Some((json, geo))) = (&self.feed, reports.segment_texts) {
             feed.set_segments(json, geo, reports.segments.len());
         }
+        if let Some(road) = &reports.summary.road {
+            let m = &self.metrics;
+            super::metrics::raise_to(&m.road_matched_samples, road.counts.matched);
+            super::metrics::raise_to(&m.road_unmatched_samples, road.counts.unmatched);
+            super::metrics::raise_to(&m.road_no_position_samples, road.counts.no_position);
+            super::metrics::raise_to(&m.road_stationary_samples, road.counts.stationary);
+        }
         if let Some(db) = self.orders.as_deref() {
             // The work orders are a side output: a database problem is reported and retried with the
             // next report, never a reason to stop ingest.

@@ -78,6 +78,12 @@ pub struct LiveMetrics {
     pub log_rotation_errors: Counter,
     /// Publishers whose state was dropped to make room for a new one (`live.max_known_publishers`).
     pub publishers_forgotten: Counter,
+    /// Road matching as of the last report (summary.json `road`): moving samples on a segment, off
+    /// every road, without a position; stationary samples.
+    pub road_matched_samples: Counter,
+    pub road_unmatched_samples: Counter,
+    pub road_no_position_samples: Counter,
+    pub road_stationary_samples: Counter,
     pub started_unix_s: Gauge,
     /// Publisher send → batch received by the daemon.
     pub transport: Latency,
@@ -116,7 +122,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 24] = [
+        let counters: [(&str, &str, &Counter); 28] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -235,6 +241,26 @@ impl LiveMetrics {
                 "publishers_forgotten",
                 "Publishers idle past live.publisher_forget_hours forgotten to make room for a new one.",
                 &self.publishers_forgotten,
+            ),
+            (
+                "road_matched_samples",
+                "Moving samples placed on a road segment, as of the last report.",
+                &self.road_matched_samples,
+            ),
+            (
+                "road_unmatched_samples",
+                "Moving samples with a position that matched no road segment, as of the last report.",
+                &self.road_unmatched_samples,
+            ),
+            (
+                "road_no_position_samples",
+                "Moving samples without a position or a route, as of the last report.",
+                &self.road_no_position_samples,
+            ),
+            (
+                "road_stationary_samples",
+                "Samples slower than 5 km/h (not matched to a road), as of the last report.",
+                &self.road_stationary_samples,
             ),
             (
                 "journal_replayed_samples",

@@ -307,6 +307,9 @@ pub struct Segments {
     pub enabled: bool,
     pub site: String,
     pub max_distance_m: f64,
+    /// A truck whose moving samples match no road more often than this share gets a warning (the site
+    /// file is not this log's mine, or positions are missing); 1 = never.
+    pub max_unmatched_share: f64,
     pub window_h: f64,
     pub grading_g_n0_m3: f64,
     /// Structural damage: transfer function N = (k / ε)^b on the subgrade-top strain (µε).
@@ -818,6 +821,12 @@ impl Config {
                     "must be less than the gross machine weight gmw_t".into(),
                 ));
             }
+        }
+        if !(0.0..=1.0).contains(&self.segments.max_unmatched_share) {
+            return Err(bad(
+                "segments.max_unmatched_share",
+                "must be a share from 0 to 1".into(),
+            ));
         }
         for (key, v) in [
             ("segments.max_distance_m", self.segments.max_distance_m),

@@ -295,8 +295,52 @@ pub struct SegmentStructure {
     pub yielded_volume_m3_at_mean: Option<f64>,
 }
 
+/// Below this speed a sample is stationary (parked, loading, queueing): it is counted apart in the
+/// road matching and gives no roughness ratio.
+const STATIONARY_KMH: f64 = 5.0;
+
+/// How one truck's samples met the road network: whether the site file's roads are this log's roads
+/// (summary.json `trucks[].road`, docs/SEGMENTS.md "Matching").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RoadMatch {
+    /// Moving samples placed on a segment.
+    pub matched: u64,
+    /// Moving samples with a position (or a route) that no segment matched: farther than
+    /// `segments.max_distance_m` from every road, or on a route before the truck's place is known.
+    pub unmatched: u64,
+    /// Samples slower than 5 km/h, not judged.
+    pub stationary: u64,
+    /// Moving samples without a position, of a truck without a route in `segments.truck_routes`.
+    pub no_position: u64,
+}
+
+haulmon_core::snapshot_fields!(RoadMatch {
+    matched,
+    unmatched,
+    stationary,
+    no_position,
+});
+
+impl RoadMatch {
+    fn add(&mut self, o: &RoadMatch) {
+        self.matched += o.matched;
+        self.unmatched += o.unmatched;
+        self.stationary += o.stationary;
+        self.no_position += o.no_position;
+    }
+
+    /// The share of the moving samples that matched no road (those without a position included); None
+    /// when none moved.
+    pub fn unmatched_share(&self) -> Option<f64> {
+        let moving = self.matched + self.unmatched + self.no_position;
+        (moving > 0).then(|| (self.unmatched + self.no_position) as f64 / moving as f64)
+    }
+}
+
 pub struct SegmentAnalyzer {
     map: SegmentMap,
+    /// Per truck: how its samples met the road network.
+    road: Vec<RoadMatch>,
     window_ms: i64,
     grading_g: f64,
     /// [segment] -> (window index, aggregates), in window order (samples arrive in time order per truck
@@ -435,6 +479,7 @@ impl SegmentAnalyzer {
         let n = map.defs.len();
         SegmentAnalyzer {
             map,
+            road: vec![RoadMatch::default(); fleet.len()],
             window_ms: (s.window_h * 3_600_000.0) as i64,
             grading_g: s.grading_g_n0_m3,
             windows: vec![Vec::new(); n],
@@ -699,15 +744,26 @@ impl SegmentAnalyzer {
     }
 
     fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) {
-        let seg = if s.position_kind == PositionKind::Grid as u8 {
+        let t = s.truck as usize;
+        let grid = s.position_kind == PositionKind::Grid as u8;
+        let seg = if grid {
             self.map.locate(s.pos_a, s.pos_b)
         } else {
             self.by_chainage(s)
         };
+        let road = &mut self.road[t];
+        if (s.speed_mps as f64) * 3.6 < STATIONARY_KMH {
+            road.stationary += 1;
+        } else if seg.is_some() {
+            road.matched += 1;
+        } else if grid || self.truck_route[t].is_some() {
+            road.unmatched += 1;
+        } else {
+            road.no_position += 1;
+        }
         let Some(seg) = seg else {
             return;
         };
-        let t = s.truck as usize;
         let new_pass =
             !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
         self.last[t] = Some((seg, s.time_ms));
@@ -735,7 +791,7 @@ impl SegmentAnalyzer {
                 .max(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
         }
         let kmh = s.speed_mps as f64 * 3.6;
-        let ratio = if d.dynamic_kpa[0].is_nan() || kmh < 5.0 {
+        let ratio = if d.dynamic_kpa[0].is_nan() || kmh < STATIONARY_KMH {
             None
         } else {
             let rated = fleet.model_of(s.truck).rated_payload_t;
@@ -1084,6 +1140,19 @@ impl SegmentAnalyzer {
         Snap::save(&self.fe_pressure_kpa, out);
         // Empty in the daemon, which takes them after each batch; replay takes them at the end.
         Snap::save(&self.crossings, out);
+        Snap::save(&self.road, out);
+    }
+
+    /// How truck `t`'s samples met the road network.
+    pub fn road_match(&self, t: u32) -> RoadMatch {
+        self.road[t as usize]
+    }
+
+    /// The fleet's road matching, all trucks together.
+    pub fn road_total(&self) -> RoadMatch {
+        let mut total = RoadMatch::default();
+        self.road.iter().for_each(|r| total.add(r));
+        total
     }
 
     pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
@@ -1099,6 +1168,7 @@ impl SegmentAnalyzer {
             self.start_surrogate(&section, pressure_kpa);
         }
         self.crossings = Snap::load(r)?;
+        self.road = load_exactly(r, trucks, "segment trucks")?;
         Ok(())
     }
 }

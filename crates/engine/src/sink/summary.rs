@@ -9,6 +9,7 @@ use crate::analyze::dfc::DfcSummary;
 use crate::analyze::mlr::MlrSummary;
 use crate::analyze::payload::{FleetPayload, PayloadStats};
 use crate::analyze::rough_road::RoughRoadStats;
+use crate::analyze::segments::RoadMatch;
 use crate::analyze::torsion::MetricStats;
 use crate::analyze::Analyzers;
 use haulmon_core::fleet::Fleet;
@@ -44,6 +45,26 @@ pub struct TruckSummary {
     pub payload: PayloadStats,
     /// Strut-pressure residuals against the MLR predictors; null when no sample had a predictor.
     pub mlr: Option<MlrSummary>,
+    /// How its samples met the site's roads; null with `segments.enabled = false`.
+    pub road: Option<RoadMatching>,
+}
+
+/// Road matching counts with the unmatched share of the moving samples (docs/OUTPUTS.md).
+#[derive(Debug, Clone, Serialize)]
+pub struct RoadMatching {
+    #[serde(flatten)]
+    pub counts: RoadMatch,
+    /// (unmatched + no_position) / moving samples; null when none moved.
+    pub unmatched_share: Option<f64>,
+}
+
+impl From<RoadMatch> for RoadMatching {
+    fn from(counts: RoadMatch) -> RoadMatching {
+        RoadMatching {
+            unmatched_share: counts.unmatched_share().map(|v| (v * 1e4).round() / 1e4),
+            counts,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -57,6 +78,8 @@ pub struct Summary {
     pub alerts_total: u64,
     pub alerts_by_kind: BTreeMap<String, u64>,
     pub fleet_payload: FleetPayload,
+    /// The whole fleet's road matching; null with `segments.enabled = false`.
+    pub road: Option<RoadMatching>,
     /// Trucks with at least one accepted sample, in equipment-id order.
     pub trucks: Vec<TruckSummary>,
 }
@@ -126,6 +149,7 @@ impl Summary {
                     rough_road: a.rough_road.stats(t),
                     payload: a.payload.stats(t, i.fleet),
                     mlr: a.mlr.summary(t),
+                    road: a.segments.as_ref().map(|seg| seg.road_match(t).into()),
                 }
             })
             .collect();
@@ -142,6 +166,7 @@ impl Summary {
             alerts_total: i.alerts_by_kind.values().sum(),
             alerts_by_kind: i.alerts_by_kind,
             fleet_payload: a.payload.fleet_stats(i.fleet),
+            road: a.segments.as_ref().map(|seg| seg.road_total().into()),
             trucks,
         }
     }
@@ -165,6 +190,15 @@ impl Summary {
         }
         for f in &self.unusable_files {
             let _ = writeln!(s, "unusable file {}: {}", f.file, f.reason);
+        }
+        if let Some(road) = &self.road {
+            let c = &road.counts;
+            let _ = writeln!(
+                s,
+                "road matching: {} moving samples on a road segment, {} off every road, {} without a \
+                 position; {} stationary",
+                c.matched, c.unmatched, c.no_position, c.stationary
+            );
         }
         if !self.alerts_by_kind.is_empty() {
             let kinds: Vec<String> = self
