@@ -273,6 +273,14 @@ impl PublisherBook {
         }
     }
 
+    /// Publishers known from before this start (the snapshot and the journal), as seen `now`: they
+    /// keep their state, and count against the cap.
+    fn seed(&mut self, publishers: impl IntoIterator<Item = u128>, now: Instant) {
+        for p in publishers {
+            self.last_seen.entry(p).or_insert(now);
+        }
+    }
+
     fn admit(&mut self, publisher: u128, now: Instant) -> Admission {
         if let Some(seen) = self.last_seen.get_mut(&publisher) {
             *seen = now;
@@ -1555,6 +1563,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         return Err(e);
     }
     st.journal_base = snapshot_samples + archived_samples;
+    // The publishers the snapshot and the journal brought back count against the cap from now on,
+    // so that restarts cannot add publishers beyond it.
+    let now = Instant::now();
+    let known: Vec<u128> = st.expect.keys().copied().collect();
+    st.publishers.seed(known, now);
     super::metrics::raise_to(&metrics.journal_replayed_samples, replayed.samples);
     super::metrics::raise_to(
         &metrics.journal_samples,
@@ -1879,6 +1892,22 @@ mod tests {
         assert_eq!(book.admit(3, later), Admission::Replaces(2));
         assert_eq!(book.admit(2, later), Admission::Full);
         assert_eq!(book.last_seen.len(), 2);
+        // Publishers restored at a start count against the cap: a new one waits for one to go idle.
+        let mut restarted = PublisherBook {
+            last_seen: HashMap::new(),
+            max: 2,
+            forget_after: Duration::from_secs(3_600),
+        };
+        restarted.seed([1, 3], t0);
+        assert_eq!(restarted.admit(4, t0), Admission::Full);
+        assert_eq!(
+            restarted.admit(3, t0 + Duration::from_secs(10)),
+            Admission::Taken
+        );
+        assert_eq!(
+            restarted.admit(4, t0 + Duration::from_secs(3_600)),
+            Admission::Replaces(1)
+        );
     }
 
     /// From a snapshot's place, the restart reads only what follows it, across rotated parts: the alert
