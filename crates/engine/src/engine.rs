@@ -350,22 +350,14 @@ impl Engine {
     /// restart reads only what was written after it.
     pub fn log_positions(&mut self) -> Result<(LogPosition, LogPosition), EngineError> {
         let s = &mut self.sinks;
-        let alerts = (|| {
-            s.alerts.sync()?;
-            Ok(LogPosition {
-                part: RotatedLog::at(&s.alerts_path).active_number()?,
-                offset: s.alerts.bytes()?,
-            })
-        })()
-        .map_err(out_err(&s.alerts_path))?;
-        let rejected = (|| {
-            s.rejected.sync()?;
-            Ok(LogPosition {
-                part: RotatedLog::at(&s.rejected_path).active_number()?,
-                offset: s.rejected.bytes()?,
-            })
-        })()
-        .map_err(out_err(&s.rejected_path))?;
+        let alerts = log_end(
+            &s.alerts_path,
+            s.alerts.sync().and_then(|()| s.alerts.bytes()),
+        )?;
+        let rejected = log_end(
+            &s.rejected_path,
+            s.rejected.sync().and_then(|()| s.rejected.bytes()),
+        )?;
         Ok((alerts, rejected))
     }
 
@@ -533,6 +525,18 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     drop(f);
     std::fs::rename(&tmp, path)?;
     sync_dir(path)
+}
+
+/// Where the rotated log whose active file is `path` ends: its active part and `synced_len`, the length
+/// its writer reported after a sync.
+fn log_end(path: &Path, synced_len: std::io::Result<u64>) -> Result<LogPosition, EngineError> {
+    let at = synced_len.and_then(|offset| {
+        Ok(LogPosition {
+            part: RotatedLog::at(path).active_number()?,
+            offset,
+        })
+    });
+    at.map_err(out_err(path))
 }
 
 /// fsync the folder holding `path`, so that a rename or a new file in it survives a power cut.

@@ -38,7 +38,7 @@ use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_engine::engine::{Engine, OpenMode, Recording, Sinks};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
-use haulmon_engine::sink::rotated::{LogPosition, RotatedLog, Rotation};
+use haulmon_engine::sink::rotated::{LogPosition, Part, RotatedLog, Rotation};
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
 use haulmon_ingest::RejectedRow;
 use haulmon_models::predictor::{merge_predictors, Predictor};
@@ -347,10 +347,7 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
 /// The parts of a rotated log to read from `from` on (the bytes before `from.offset` in its part are
 /// skipped): all of them without a position, or when the position is past the log (parts deleted by
 /// hand), which then reads everything that is left.
-fn parts_after(
-    log: &RotatedLog,
-    from: Option<LogPosition>,
-) -> Result<Vec<(PathBuf, u64)>, LiveError> {
+fn parts_after(log: &RotatedLog, from: Option<LogPosition>) -> Result<Vec<(Part, u64)>, LiveError> {
     let dir = log.active_path();
     let parts = log.parts().map_err(io(&dir))?;
     let active = parts.last().map_or(1, |p| p.number);
@@ -375,7 +372,7 @@ fn parts_after(
             } else {
                 0
             };
-            (p.path, skip)
+            (p, skip)
         })
         .collect())
 }
@@ -391,12 +388,10 @@ fn existing_alert_ids(
     let mut ids = HashSet::new();
     let parts = parts_after(log, from)?;
     let last = parts.len().saturating_sub(1);
-    for (i, (path, skip)) in parts.iter().enumerate() {
-        let path = path.as_path();
-        let mut file = match File::open(path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
-            Err(e) => return Err(io(path)(e)),
+    for (i, (part, skip)) in parts.iter().enumerate() {
+        let path = part.path.as_path();
+        let Some(mut file) = log.open_part(part.number, part.active).map_err(io(path))? else {
+            continue;
         };
         let len = file.metadata().map_err(io(path))?.len();
         let skip = (*skip).min(len);
@@ -507,11 +502,10 @@ fn rejected_counts(
 ) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
     let mut by = BTreeMap::new();
     let mut total = 0;
-    for (path, skip) in parts_after(log, from)? {
-        let mut file = match File::open(&path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
-            Err(e) => return Err(io(&path)(e)),
+    for (part, skip) in parts_after(log, from)? {
+        let path = part.path;
+        let Some(mut file) = log.open_part(part.number, part.active).map_err(io(&path))? else {
+            continue;
         };
         // Past the snapshot's place the rows follow at once; from the start, a header comes first.
         file.seek(SeekFrom::Start(skip)).map_err(io(&path))?;
