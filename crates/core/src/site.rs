@@ -1,4 +1,11 @@
-//! The synthetic mine: routes, their segments, and the generator's knobs (config/site.toml).
+//! A mine's haul-road network and the synthetic generator's knobs (config/site.toml).
+//!
+//! Two kinds of roads define the segments: `[[routes]]`, a truck's cycle from loading point to dump as
+//! one polyline (the synthetic generator drives them), and `[[roads]]`, a road network's edges between
+//! junctions with stable ids (what `haulmon site learn` writes from the trucks' positions, docs/ROADS.md).
+//! The generator's knobs default to the built-in site's, so a learned file holds only its network.
+
+use std::sync::OnceLock;
 
 use serde::{Deserialize, Serialize};
 
@@ -8,13 +15,58 @@ pub const DEFAULT_SITE_TOML: &str = include_str!("../../../config/site.toml");
 #[serde(deny_unknown_fields)]
 pub struct Site {
     pub segment_length_m: f64,
+    #[serde(default = "defaults::hours_per_day")]
     pub hours_per_day: f64,
     pub section: String,
+    /// Standard deviation of the generator's position noise (per axis, m).
+    #[serde(default = "defaults::gps_noise_m")]
+    pub gps_noise_m: f64,
+    #[serde(default = "defaults::roughness")]
     pub roughness: Roughness,
+    #[serde(default = "defaults::payload")]
     pub payload: Payload,
+    #[serde(default = "defaults::speed")]
     pub speed: Speed,
+    #[serde(default = "defaults::faults")]
     pub faults: Faults,
+    #[serde(default)]
     pub routes: Vec<RouteSpec>,
+    #[serde(default)]
+    pub roads: Vec<RoadSpec>,
+    #[serde(default)]
+    pub nodes: Vec<NodeSpec>,
+    #[serde(default)]
+    pub areas: Vec<AreaSpec>,
+}
+
+/// Defaults of the keys a site file may leave out: the built-in site's values.
+mod defaults {
+    use super::*;
+
+    fn builtin() -> &'static Site {
+        static SITE: OnceLock<Site> = OnceLock::new();
+        // The built-in file sets every key, so parsing it never calls these defaults.
+        SITE.get_or_init(Site::default_site)
+    }
+    pub fn hours_per_day() -> f64 {
+        builtin().hours_per_day
+    }
+    /// The generator's default position noise, a typical autonomous GNSS fix on a haul truck (m).
+    pub fn gps_noise_m() -> f64 {
+        3.0
+    }
+    pub fn roughness() -> Roughness {
+        builtin().roughness.clone()
+    }
+    pub fn payload() -> Payload {
+        builtin().payload.clone()
+    }
+    pub fn speed() -> Speed {
+        builtin().speed.clone()
+    }
+    pub fn faults() -> Faults {
+        builtin().faults.clone()
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,6 +117,129 @@ pub struct RouteSpec {
     #[serde(default)]
     pub section: Option<String>,
     pub points: Vec<[f64; 3]>,
+    /// First day (from 0) the generator sends trucks on this route; absent: from the start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub open_day: Option<u32>,
+    /// First day the route is closed (no more trucks); absent: never.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub close_day: Option<u32>,
+}
+
+impl RouteSpec {
+    /// Whether the generator sends trucks on this route on `day` (from 0).
+    pub fn open_on(&self, day: u32) -> bool {
+        self.open_day.is_none_or(|d| day >= d) && self.close_day.is_none_or(|d| day < d)
+    }
+}
+
+/// An edge of the road network: a centre line between two nodes, with an id that stays the same when the
+/// network is learned again (docs/ROADS.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoadSpec {
+    /// Stable id (`R0001`, ...), never reused; work orders and segment history follow it.
+    pub id: String,
+    /// A name for people (default: the id); kept when the network is learned again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Road section (a `[road_sections]` name); absent: the site's `section`. Kept when learned again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub section: Option<String>,
+    #[serde(default)]
+    pub kind: RoadKind,
+    /// A pinned road keeps its centre line, name and section whatever learning finds.
+    #[serde(default)]
+    pub pinned: bool,
+    /// A retired road keeps its segments (their history) but matches no sample.
+    #[serde(default)]
+    pub retired: bool,
+    /// Number of segments, fixed when the road was first learned so that segment ids stay put when its
+    /// centre line is refined; absent: length / `segment_length_m`, rounded up.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub segments: Option<usize>,
+    /// Node ids of the two ends (informational; learning recomputes them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<String>,
+    /// Log time of the traces that first showed the road, and of its retirement (RFC 3339, informational).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_seen: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retired_at: Option<String>,
+    pub points: Vec<[f64; 3]>,
+}
+
+impl RoadSpec {
+    pub fn display_name(&self) -> &str {
+        self.name.as_deref().unwrap_or(&self.id)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RoadKind {
+    /// A haul road on the level (mean grade under 4 %).
+    #[default]
+    Haul,
+    /// A ramp: mean grade of 4 % or more end to end.
+    Ramp,
+}
+
+impl RoadKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RoadKind::Haul => "haul",
+            RoadKind::Ramp => "ramp",
+        }
+    }
+}
+
+/// A node of the road network: where roads meet, or a road's open end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeSpec {
+    pub id: String,
+    pub kind: NodeKind,
+    pub point: [f64; 3],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NodeKind {
+    /// Three or more road ends, or a road end on another road.
+    Junction,
+    /// One road end (a dead end, or the edge of a loading or dump area).
+    End,
+}
+
+/// A loading or dump area: where the trucks' payload state flips.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AreaSpec {
+    pub id: String,
+    pub kind: AreaKind,
+    pub centre: [f64; 3],
+    pub radius_m: f64,
+    /// Payload flips seen there when learned (informational).
+    #[serde(default)]
+    pub events: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AreaKind {
+    Loading,
+    Dump,
+}
+
+impl AreaKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AreaKind::Loading => "loading",
+            AreaKind::Dump => "dump",
+        }
+    }
 }
 
 /// A site file that cannot be used, naming the file (or "built-in default") and the problem.
@@ -134,16 +309,57 @@ impl Site {
                 )));
             }
         }
-        if self.routes.is_empty() {
+        if !(self.gps_noise_m.is_finite() && self.gps_noise_m >= 0.0) {
             return Err(SiteProblem(
-                "at least one [[routes]] entry is needed".into(),
+                "`gps_noise_m` must be zero or a positive number".into(),
             ));
         }
+        if self.routes.is_empty() && self.roads.is_empty() {
+            return Err(SiteProblem(
+                "at least one [[routes]] or [[roads]] entry is needed".into(),
+            ));
+        }
+        let finite = |p: &[f64; 3]| p[0].is_finite() && p[1].is_finite() && p[2].is_finite();
         for r in &self.routes {
             if r.points.len() < 2 {
                 return Err(SiteProblem(format!(
                     "route `{}` needs at least two points",
                     r.name
+                )));
+            }
+            if !r.points.iter().all(finite) {
+                return Err(SiteProblem(format!(
+                    "route `{}` has a point that is not a finite number",
+                    r.name
+                )));
+            }
+        }
+        let mut ids = std::collections::BTreeSet::new();
+        for r in &self.roads {
+            if !ids.insert(r.id.as_str()) {
+                return Err(SiteProblem(format!(
+                    "road id `{}` is used twice (ids are unique)",
+                    r.id
+                )));
+            }
+            if r.points.len() < 2 || !r.points.iter().all(finite) {
+                return Err(SiteProblem(format!(
+                    "road `{}` needs at least two points of finite numbers",
+                    r.id
+                )));
+            }
+            if r.segments == Some(0) {
+                return Err(SiteProblem(format!(
+                    "road `{}`: `segments` must be at least 1",
+                    r.id
+                )));
+            }
+        }
+        for a in &self.areas {
+            if !(a.radius_m.is_finite() && a.radius_m > 0.0 && finite(&a.centre)) {
+                return Err(SiteProblem(format!(
+                    "area `{}` needs a finite centre and a positive `radius_m`",
+                    a.id
                 )));
             }
         }
@@ -165,6 +381,27 @@ pub struct Route {
     pub segment_length_m: f64,
 }
 
+/// The point of the straight piece a–b nearest to `p`, and its distance (mine grid, m).
+pub fn closest_on_piece(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> ([f64; 2], f64) {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (ex, ey) = (p[0] - a[0] - t * dx, p[1] - a[1] - t * dy);
+    ([p[0] - ex, p[1] - ey], (ex.powi(2) + ey.powi(2)).sqrt())
+}
+
+/// Horizontal length of a polyline, m.
+pub fn polyline_length_m(points: &[[f64; 3]]) -> f64 {
+    points
+        .windows(2)
+        .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+        .sum()
+}
+
 impl Route {
     pub fn new(
         spec: &RouteSpec,
@@ -172,20 +409,50 @@ impl Route {
         segment_length_m: f64,
         first_segment: usize,
     ) -> Route {
+        let section = spec.section.as_deref().unwrap_or(default_section);
+        Route::cut(&spec.name, section, &spec.points, first_segment, |length| {
+            ((length / segment_length_m).ceil() as usize).max(1)
+        })
+    }
+
+    /// A road of the network as a route: its fixed segment count, or its length in segments.
+    pub fn from_road(
+        spec: &RoadSpec,
+        default_section: &str,
+        segment_length_m: f64,
+        first_segment: usize,
+    ) -> Route {
+        let section = spec.section.as_deref().unwrap_or(default_section);
+        Route::cut(
+            spec.display_name(),
+            section,
+            &spec.points,
+            first_segment,
+            |length| {
+                spec.segments
+                    .unwrap_or(((length / segment_length_m).ceil() as usize).max(1))
+            },
+        )
+    }
+
+    fn cut(
+        name: &str,
+        section: &str,
+        points: &[[f64; 3]],
+        first_segment: usize,
+        segments: impl Fn(f64) -> usize,
+    ) -> Route {
         let mut chainage = vec![0.0];
-        for w in spec.points.windows(2) {
+        for w in points.windows(2) {
             let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
             chainage.push(chainage.last().unwrap() + d);
         }
         let length = *chainage.last().unwrap();
-        let segments = ((length / segment_length_m).ceil() as usize).max(1);
+        let segments = segments(length).max(1);
         Route {
-            name: spec.name.clone(),
-            section: spec
-                .section
-                .clone()
-                .unwrap_or_else(|| default_section.to_string()),
-            points: spec.points.clone(),
+            name: name.to_string(),
+            section: section.to_string(),
+            points: points.to_vec(),
             chainage,
             first_segment,
             segments,

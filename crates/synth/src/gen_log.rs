@@ -138,6 +138,8 @@ fn route() -> Route {
             [3300.0, 1650.0, 1600.0],
             [4000.0, 1700.0, 1600.0],
         ],
+        open_day: None,
+        close_day: None,
     };
     Route::new(&spec, "", 50.0, 0)
 }

@@ -97,8 +97,14 @@ struct DayFaults {
 struct TruckSim {
     id: String,
     model: String,
+    /// The route driven today, and the one given at the start (driven whenever it is open).
     route: usize,
+    home_route: usize,
     rng: Rng,
+    /// Position noise: its own stream (so that a noiseless site draws nothing), and its current
+    /// offset, which wanders like a GNSS fix's multipath error (first order, correlation 0.9 per sample).
+    gps_rng: Rng,
+    gps_offset: [f64; 2],
     service_h: f64,
     odometer_m: f64,
     overloader: bool,
@@ -158,6 +164,13 @@ pub fn generate(
     if spec.days == 0 {
         return Err(SynthError::Spec("--days must be at least 1".into()));
     }
+    if site.routes.is_empty() {
+        return Err(SynthError::Spec(
+            "the site has no [[routes]] to drive (a learned road network has only [[roads]]; \
+             synth needs a site file with routes, docs/SYNTH.md)"
+                .into(),
+        ));
+    }
     let truth_dir = out.join("truth");
     std::fs::create_dir_all(&truth_dir).map_err(io_err(&truth_dir))?;
     // Routes and segments.
@@ -196,6 +209,7 @@ pub fn generate(
         }
     }
     write_segments(&truth_dir, &routes)?;
+    write_centre_lines(&truth_dir, site)?;
     // Response libraries, one per distinct truck model in use.
     let ids = &spec.trucks;
     let mut libraries: HashMap<String, Response> = HashMap::new();
@@ -246,6 +260,9 @@ pub fn generate(
             id: id.clone(),
             model,
             route,
+            home_route: route,
+            gps_rng: Rng::new(spec.seed ^ 0x6E55_0000 ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9)),
+            gps_offset: [0.0; 2],
             service_h: sh0 + 2_000.0 * rng.uniform(),
             rng,
             odometer_m: 0.0,
@@ -397,6 +414,27 @@ fn write_segments(dir: &Path, routes: &[Route]) -> Result<(), SynthError> {
     std::fs::write(dir.join("segments.csv"), s).map_err(io_err(dir))
 }
 
+/// The routes' centre lines as driven, with the days they are open (truth/centre_lines.csv), the
+/// reference `haulmon site learn` is checked against.
+fn write_centre_lines(dir: &Path, site: &Site) -> Result<(), SynthError> {
+    let mut s = String::from("route,point,x_m,y_m,z_m,open_day,close_day\n");
+    for r in &site.routes {
+        let day = |d: Option<u32>| d.map_or(String::new(), |d| d.to_string());
+        for (k, p) in r.points.iter().enumerate() {
+            s += &format!(
+                "{},{k},{:.1},{:.1},{:.1},{},{}\n",
+                r.name,
+                p[0],
+                p[1],
+                p[2],
+                day(r.open_day),
+                day(r.close_day)
+            );
+        }
+    }
+    std::fs::write(dir.join("centre_lines.csv"), s).map_err(io_err(dir))
+}
+
 /// Advance one truck at time `now`; returns when it next needs attention.
 #[allow(clippy::too_many_arguments)]
 fn step_truck(
@@ -428,6 +466,10 @@ fn step_truck(
                 return Ok(Some(until_ms));
             }
             start_day(t, site, spec, now, truth)?;
+            if !choose_route(t, site) {
+                // Every route is closed today: the truck stays parked until tomorrow's shift.
+                return Ok(off_until(t, spec, shift_start + 86_400_000));
+            }
             begin_loading(t, site, config, now);
             Ok(Some(match t.phase {
                 Phase::Loading { until_ms } => until_ms,
@@ -506,15 +548,7 @@ fn step_truck(
                 if next >= shift_end {
                     // Next shift at 06:00 plus a few minutes, so trucks do not start in lockstep.
                     let tomorrow = shift_start + 86_400_000 + (t.rng.uniform() * 600_000.0) as i64;
-                    t.phase = if tomorrow >= spec.days as i64 * 86_400_000 {
-                        Phase::Done
-                    } else {
-                        Phase::OffShift { until_ms: tomorrow }
-                    };
-                    return Ok(match t.phase {
-                        Phase::OffShift { until_ms } => Some(until_ms),
-                        _ => None,
-                    });
+                    return Ok(off_until(t, spec, tomorrow));
                 }
                 begin_loading(t, site, config, next);
                 return Ok(Some(next));
@@ -522,6 +556,34 @@ fn step_truck(
             Ok(Some(next))
         }
     }
+}
+
+/// Off shift until `tomorrow`, or done when that is past the last day; when the truck next needs attention.
+fn off_until(t: &mut TruckSim, spec: &SynthSpec, tomorrow: i64) -> Option<i64> {
+    if tomorrow >= spec.days as i64 * 86_400_000 {
+        t.phase = Phase::Done;
+        None
+    } else {
+        t.phase = Phase::OffShift { until_ms: tomorrow };
+        Some(tomorrow)
+    }
+}
+
+/// The route of the truck-day starting: its home route while that is open, else one of the open ones
+/// (spread by the truck's index); false when every route is closed.
+fn choose_route(t: &mut TruckSim, site: &Site) -> bool {
+    let open: Vec<usize> = (0..site.routes.len())
+        .filter(|&r| site.routes[r].open_on(t.day))
+        .collect();
+    if open.is_empty() {
+        return false;
+    }
+    t.route = if open.contains(&t.home_route) {
+        t.home_route
+    } else {
+        open[t.home_route % open.len()]
+    };
+    true
 }
 
 fn grow(sg: &mut Segment, site: &Site) {
@@ -647,7 +709,14 @@ fn emit_sample(
     files: &mut Vec<PathBuf>,
 ) -> Result<f64, SynthError> {
     let sp = &site.speed;
-    let (pos, route_grade) = route.at(t.s_m);
+    let (mut pos, route_grade) = route.at(t.s_m);
+    if site.gps_noise_m > 0.0 {
+        for k in 0..2 {
+            t.gps_offset[k] = 0.9 * t.gps_offset[k]
+                + (1.0f64 - 0.81).sqrt() * site.gps_noise_m * t.gps_rng.normal();
+            pos[k] += t.gps_offset[k];
+        }
+    }
     let grade = if t.loaded { route_grade } else { -route_grade };
     let mut kmh = if t.loaded {
         if grade > 0.0 {
