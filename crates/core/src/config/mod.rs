@@ -48,6 +48,7 @@ pub struct Config {
     pub recording: Recording,
     pub mlr: Mlr,
     pub segments: Segments,
+    pub roads: Roads,
     pub live: Live,
     pub feed: Feed,
     /// Truck model name -> multibody model data (only models with data can be simulated).
@@ -327,6 +328,47 @@ pub struct Segments {
     /// Equipment id -> route name, for trucks whose logs have no position: their samples are placed on
     /// the route by distance travelled (speed x time) from the loading point.
     pub truck_routes: BTreeMap<String, String>,
+}
+
+/// The road network learned from the trucks' positions (docs/CONFIG.md `[roads]`, docs/ROADS.md).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Roads {
+    /// Grid cell of the trace density, m.
+    pub cell_m: f64,
+    /// Samples slower than this are not traces (parked, queueing, loading, dumping), km/h.
+    pub min_speed_kmh: f64,
+    /// Consecutive samples farther apart than this, or further apart in time, are not joined.
+    pub max_step_m: f64,
+    pub max_gap_s: f64,
+    /// A cell is road where the smoothed density reaches this many traversals.
+    pub min_traversals: f64,
+    /// Standard deviation of the Gaussian smoothing, m.
+    pub blur_m: f64,
+    /// Dead-end branches shorter than this are noise, m.
+    pub spur_m: f64,
+    /// Half a road's width: how far across it its centre line is looked for, m.
+    pub half_width_m: f64,
+    /// A previous road is still driven where the learned network passes within this, m.
+    pub match_m: f64,
+    /// A kept road's centre line is replaced when it moved on average more than this, m.
+    pub move_m: f64,
+    /// A previous road is kept when this share of it is still driven, else retired.
+    pub keep_share: f64,
+    /// Learned road that no previous road explains becomes a new road from this length, m.
+    pub min_new_road_m: f64,
+    /// A road of this mean grade end to end or more is a ramp.
+    pub ramp_grade: f64,
+    /// Payload flips within this of an area's centre belong to it, m.
+    pub area_join_m: f64,
+    /// An area needs at least this many payload flips.
+    pub min_area_events: usize,
+}
+
+impl Default for Roads {
+    fn default() -> Self {
+        Config::default().roads
+    }
 }
 
 /// Strut-pressure residuals against MLR predictors (docs/CONFIG.md `[mlr]`).
@@ -869,6 +911,47 @@ impl Config {
             return Err(bad(
                 "segments.fe_surrogate_loads_kn",
                 format!("every load must be a positive number, got {v}"),
+            ));
+        }
+        let r = &self.roads;
+        for (key, v) in [
+            ("roads.cell_m", r.cell_m),
+            ("roads.max_step_m", r.max_step_m),
+            ("roads.max_gap_s", r.max_gap_s),
+            ("roads.min_traversals", r.min_traversals),
+            ("roads.half_width_m", r.half_width_m),
+            ("roads.match_m", r.match_m),
+            ("roads.min_new_road_m", r.min_new_road_m),
+            ("roads.area_join_m", r.area_join_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        for (key, v) in [
+            ("roads.min_speed_kmh", r.min_speed_kmh),
+            ("roads.blur_m", r.blur_m),
+            ("roads.spur_m", r.spur_m),
+            ("roads.move_m", r.move_m),
+            ("roads.ramp_grade", r.ramp_grade),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(
+                    key,
+                    format!("must be zero or a positive number, got {v}"),
+                ));
+            }
+        }
+        if !(r.keep_share > 0.0 && r.keep_share <= 1.0) {
+            return Err(bad(
+                "roads.keep_share",
+                "must be a share above 0, at most 1".into(),
+            ));
+        }
+        if r.cell_m < 0.5 {
+            return Err(bad(
+                "roads.cell_m",
+                "must be at least 0.5 m (finer than a GNSS fix is noise)".into(),
             ));
         }
         let m = &self.mlr;

@@ -1,0 +1,471 @@
+//! The skeleton as a graph: junction and end nodes joined by centre-line polylines, spurs pruned, and
+//! each centre line moved onto the middle of its traces (the density's centroid across the road).
+
+use std::collections::{BTreeSet, HashMap};
+
+use crate::raster::{Mask, Raster};
+
+/// A centre line between two nodes (indices into [`Graph::nodes`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Edge {
+    pub a: usize,
+    pub b: usize,
+    pub points: Vec<[f64; 2]>,
+}
+
+impl Edge {
+    pub fn length_m(&self) -> f64 {
+        length(&self.points)
+    }
+}
+
+pub fn length(points: &[[f64; 2]]) -> f64 {
+    points
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum()
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Graph {
+    pub nodes: Vec<[f64; 2]>,
+    pub edges: Vec<Edge>,
+}
+
+impl Graph {
+    /// Nodes from the skeleton's cells with other than two neighbours (8-connected clusters of them
+    /// make one node), edges by walking the two-neighbour cells between them.
+    pub fn from_skeleton(mask: &Mask, raster: &Raster) -> Graph {
+        let on: Vec<usize> = (0..mask.on.len()).filter(|&i| mask.on[i]).collect();
+        let degree: HashMap<usize, usize> = on
+            .iter()
+            .map(|&i| (i, mask.neighbours(i).count()))
+            .collect();
+        let centre = |i: usize| raster.centre(i % mask.nx, i / mask.nx);
+        let mut node_of: HashMap<usize, usize> = HashMap::new();
+        let mut g = Graph::default();
+        for &i in &on {
+            if degree[&i] == 2 || node_of.contains_key(&i) {
+                continue;
+            }
+            // One node per 8-connected cluster of non-line cells.
+            let id = g.nodes.len();
+            let mut cluster = vec![i];
+            node_of.insert(i, id);
+            let mut k = 0;
+            while k < cluster.len() {
+                let c = cluster[k];
+                k += 1;
+                for n in mask.neighbours(c) {
+                    if degree[&n] != 2 && !node_of.contains_key(&n) {
+                        node_of.insert(n, id);
+                        cluster.push(n);
+                    }
+                }
+            }
+            let mut p = [0.0; 2];
+            for &c in &cluster {
+                let q = centre(c);
+                p[0] += q[0] / cluster.len() as f64;
+                p[1] += q[1] / cluster.len() as f64;
+            }
+            g.nodes.push(p);
+        }
+        let mut visited: BTreeSet<usize> = BTreeSet::new();
+        let mut direct: BTreeSet<(usize, usize)> = BTreeSet::new();
+        let node_cells: Vec<usize> = on
+            .iter()
+            .copied()
+            .filter(|i| node_of.contains_key(i))
+            .collect();
+        for &i in &node_cells {
+            for n in mask.neighbours(i).collect::<Vec<_>>() {
+                match node_of.get(&n) {
+                    Some(&b) if b == node_of[&i] => {}
+                    Some(&b) => {
+                        if direct.insert((i.min(n), i.max(n))) {
+                            let a = node_of[&i];
+                            let points = vec![g.nodes[a], g.nodes[b]];
+                            g.edges.push(Edge { a, b, points });
+                        }
+                    }
+                    None => {
+                        if visited.insert(n) {
+                            g.walk(mask, raster, &node_of, &mut visited, i, n);
+                        }
+                    }
+                }
+            }
+        }
+        // Closed loops without a node: one of their cells becomes the node.
+        for &i in &on {
+            if degree[&i] == 2 && !visited.contains(&i) {
+                let id = g.nodes.len();
+                g.nodes.push(centre(i));
+                node_of.insert(i, id);
+                visited.insert(i);
+                if let Some(n) = mask.neighbours(i).find(|n| !visited.contains(n)) {
+                    visited.insert(n);
+                    g.walk(mask, raster, &node_of, &mut visited, i, n);
+                }
+            }
+        }
+        g
+    }
+
+    /// Follow the line cells from node cell `from` through `first` to the next node cell: one edge.
+    fn walk(
+        &mut self,
+        mask: &Mask,
+        raster: &Raster,
+        node_of: &HashMap<usize, usize>,
+        visited: &mut BTreeSet<usize>,
+        from: usize,
+        first: usize,
+    ) {
+        let centre = |i: usize| raster.centre(i % mask.nx, i / mask.nx);
+        let mut path = vec![from, first];
+        let (mut prev, mut cur) = (from, first);
+        loop {
+            if let Some(&b) = node_of.get(&cur) {
+                let a = node_of[&from];
+                let mut points: Vec<[f64; 2]> = path.iter().map(|&c| centre(c)).collect();
+                points[0] = self.nodes[a];
+                *points.last_mut().unwrap() = self.nodes[b];
+                self.edges.push(Edge { a, b, points });
+                return;
+            }
+            let next = mask
+                .neighbours(cur)
+                .find(|n| *n != prev && (node_of.contains_key(n) || !visited.contains(n)));
+            let Some(next) = next else {
+                // Never on a clean skeleton (a line cell has two neighbours).
+                return;
+            };
+            if !node_of.contains_key(&next) {
+                visited.insert(next);
+            }
+            path.push(next);
+            prev = cur;
+            cur = next;
+        }
+    }
+
+    fn degrees(&self) -> Vec<usize> {
+        let mut d = vec![0; self.nodes.len()];
+        for e in &self.edges {
+            d[e.a] += 1;
+            d[e.b] += 1;
+        }
+        d
+    }
+
+    /// Remove spurs (an edge to a dead end shorter than `spur_m`, unless `keep_end` says the end is a
+    /// real one: a loading or dump area), fragments shorter than `min_fragment_m`, edges shorter than
+    /// `collapse_m` between two junctions (their nodes merge), and join edges through nodes that are
+    /// left with two.
+    pub fn prune(
+        &mut self,
+        spur_m: f64,
+        min_fragment_m: f64,
+        collapse_m: f64,
+        keep_end: &dyn Fn([f64; 2]) -> bool,
+    ) {
+        loop {
+            let before = (self.edges.len(), self.nodes.len());
+            let d = self.degrees();
+            let dead_end = |n: usize| d[n] == 1 && !keep_end(self.nodes[n]);
+            let mut remove = vec![false; self.edges.len()];
+            for (k, e) in self.edges.iter().enumerate() {
+                let len = e.length_m();
+                let spur = (dead_end(e.a) && d[e.b] >= 3) || (dead_end(e.b) && d[e.a] >= 3);
+                let fragment = d[e.a] == 1 && d[e.b] == 1;
+                let self_loop = e.a == e.b;
+                remove[k] = (spur && len < spur_m)
+                    || (fragment && len < min_fragment_m)
+                    || (self_loop && len < spur_m.max(collapse_m * 4.0));
+            }
+            let mut k = 0;
+            self.edges.retain(|_| {
+                k += 1;
+                !remove[k - 1]
+            });
+            // Collapse one short junction-to-junction edge at a time (merging renumbers nothing).
+            let d = self.degrees();
+            if let Some(k) = self
+                .edges
+                .iter()
+                .position(|e| e.a != e.b && d[e.a] >= 3 && d[e.b] >= 3 && e.length_m() < collapse_m)
+            {
+                let e = self.edges.remove(k);
+                let (a, b) = (e.a, e.b);
+                self.nodes[a] = [
+                    0.5 * (self.nodes[a][0] + self.nodes[b][0]),
+                    0.5 * (self.nodes[a][1] + self.nodes[b][1]),
+                ];
+                let pa = self.nodes[a];
+                for e in &mut self.edges {
+                    if e.a == b {
+                        e.a = a;
+                    }
+                    if e.b == b {
+                        e.b = a;
+                    }
+                    if e.a == a {
+                        e.points[0] = pa;
+                    }
+                    if e.b == a {
+                        *e.points.last_mut().unwrap() = pa;
+                    }
+                }
+            }
+            self.join_through_pass_nodes();
+            self.drop_unused_nodes();
+            if (self.edges.len(), self.nodes.len()) == before {
+                break;
+            }
+        }
+    }
+
+    /// Join the two edges at every node that has exactly two (and is not a loop's only node).
+    fn join_through_pass_nodes(&mut self) {
+        loop {
+            let d = self.degrees();
+            let Some(n) = (0..self.nodes.len()).find(|&n| {
+                d[n] == 2 && {
+                    let at: Vec<&Edge> =
+                        self.edges.iter().filter(|e| e.a == n || e.b == n).collect();
+                    at.len() == 2
+                }
+            }) else {
+                return;
+            };
+            let idx: Vec<usize> = (0..self.edges.len())
+                .filter(|&k| self.edges[k].a == n || self.edges[k].b == n)
+                .collect();
+            let (i, j) = (idx[0], idx[1]);
+            let mut e1 = self.edges[i].clone();
+            let mut e2 = self.edges[j].clone();
+            // Orient e1 to end at n and e2 to start at n.
+            if e1.a == n {
+                e1.points.reverse();
+                std::mem::swap(&mut e1.a, &mut e1.b);
+            }
+            if e2.b == n {
+                e2.points.reverse();
+                std::mem::swap(&mut e2.a, &mut e2.b);
+            }
+            let mut points = e1.points;
+            points.extend_from_slice(&e2.points[1..]);
+            let joined = Edge {
+                a: e1.a,
+                b: e2.b,
+                points,
+            };
+            self.edges.remove(j.max(i));
+            self.edges.remove(j.min(i));
+            self.edges.push(joined);
+        }
+    }
+
+    fn drop_unused_nodes(&mut self) {
+        let d = self.degrees();
+        let mut new_index = vec![usize::MAX; self.nodes.len()];
+        let mut nodes = Vec::new();
+        for (n, p) in self.nodes.iter().enumerate() {
+            if d[n] > 0 {
+                new_index[n] = nodes.len();
+                nodes.push(*p);
+            }
+        }
+        for e in &mut self.edges {
+            e.a = new_index[e.a];
+            e.b = new_index[e.b];
+        }
+        self.nodes = nodes;
+    }
+}
+
+/// Points every `step_m` along a polyline, ends included.
+pub fn resample(points: &[[f64; 2]], step_m: f64) -> Vec<[f64; 2]> {
+    let flat: Vec<[f64; 3]> = points.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    resample_xyz(&flat, step_m)
+        .iter()
+        .map(|p| [p[0], p[1]])
+        .collect()
+}
+
+/// Points every `step_m` (horizontally) along a 3-D polyline, ends included, z interpolated.
+pub fn resample_xyz(points: &[[f64; 3]], step_m: f64) -> Vec<[f64; 3]> {
+    let total = haulmon_core::site::polyline_length_m(points);
+    let n = ((total / step_m).round() as usize).max(1);
+    let step = total / n as f64;
+    let len = |i: usize| (points[i + 1][0] - points[i][0]).hypot(points[i + 1][1] - points[i][1]);
+    let mut out = Vec::with_capacity(n + 1);
+    let mut seg = 0;
+    let mut seg_start = 0.0;
+    for k in 0..=n {
+        let s = k as f64 * step;
+        while seg + 2 < points.len() && seg_start + len(seg) < s {
+            seg_start += len(seg);
+            seg += 1;
+        }
+        let (a, b) = (points[seg], points[(seg + 1).min(points.len() - 1)]);
+        let l = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let f = if l > 0.0 {
+            ((s - seg_start) / l).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        out.push([0, 1, 2].map(|i| a[i] + f * (b[i] - a[i])));
+    }
+    out
+}
+
+/// Move each interior point of a centre line across the road to the centroid of the trace density
+/// within `half_width_m` (above `floor`, so that a neighbouring road's tail does not pull), then smooth.
+/// The ends (the nodes) stay.
+pub fn centre_on_traces(
+    points: &[[f64; 2]],
+    density: &Raster,
+    half_width_m: f64,
+    floor: f32,
+) -> Vec<[f64; 2]> {
+    let mut p = resample(points, 5.0);
+    if p.len() < 3 {
+        return p;
+    }
+    for _round in 0..2 {
+        let mut moved = p.clone();
+        for i in 1..p.len() - 1 {
+            let (a, b) = (p[i.saturating_sub(2)], p[(i + 2).min(p.len() - 1)]);
+            let (tx, ty) = (b[0] - a[0], b[1] - a[1]);
+            let tl = tx.hypot(ty);
+            if tl == 0.0 {
+                continue;
+            }
+            let (nx, ny) = (-ty / tl, tx / tl);
+            let (mut sw, mut so) = (0.0f64, 0.0f64);
+            let steps = half_width_m.round() as i32;
+            for k in -steps..=steps {
+                let o = k as f64;
+                let d = (density.at(p[i][0] + o * nx, p[i][1] + o * ny) - floor).max(0.0) as f64;
+                sw += d;
+                so += d * o;
+            }
+            if sw > 0.0 {
+                let o = so / sw;
+                moved[i] = [p[i][0] + o * nx, p[i][1] + o * ny];
+            }
+        }
+        p = moved;
+    }
+    // Two passes of a three-point average take out the cell-size wiggle.
+    for _ in 0..2 {
+        let q = p.clone();
+        for i in 1..p.len() - 1 {
+            p[i] = [
+                (q[i - 1][0] + 2.0 * q[i][0] + q[i + 1][0]) / 4.0,
+                (q[i - 1][1] + 2.0 * q[i][1] + q[i + 1][1]) / 4.0,
+            ];
+        }
+    }
+    p
+}
+
+/// Douglas-Peucker simplification to within `tolerance_m`.
+pub fn simplify(points: &[[f64; 2]], tolerance_m: f64) -> Vec<[f64; 2]> {
+    if points.len() <= 2 {
+        return points.to_vec();
+    }
+    let mut keep = vec![false; points.len()];
+    keep[0] = true;
+    keep[points.len() - 1] = true;
+    let mut stack = vec![(0, points.len() - 1)];
+    while let Some((i, j)) = stack.pop() {
+        let (mut worst, mut at) = (0.0, i);
+        for k in i + 1..j {
+            let d = distance_to_piece(points[k], points[i], points[j]);
+            if d > worst {
+                worst = d;
+                at = k;
+            }
+        }
+        if worst > tolerance_m {
+            keep[at] = true;
+            stack.push((i, at));
+            stack.push((at, j));
+        }
+    }
+    points
+        .iter()
+        .zip(keep)
+        .filter_map(|(p, k)| k.then_some(*p))
+        .collect()
+}
+
+/// Distance from `p` to the straight piece a–b, m.
+pub fn distance_to_piece(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    closest_on_piece(p, a, b).1
+}
+
+pub use haulmon_core::site::closest_on_piece;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The graph of a one-cell skeleton on a 60 x 40 grid of 4 m cells: a line along row 20 from column 2
+    /// to 57, and a stem in column 30 over the rows `stem`.
+    fn skeleton_with_stem(stem: std::ops::Range<usize>) -> Graph {
+        let (nx, ny) = (60, 40);
+        let mut on = vec![false; nx * ny];
+        for x in 2..58 {
+            on[20 * nx + x] = true;
+        }
+        for y in stem {
+            on[y * nx + 30] = true;
+        }
+        let raster = Raster {
+            nx,
+            ny,
+            origin: (0, 0),
+            cell_m: 4.0,
+            data: vec![0.0; nx * ny],
+        };
+        Graph::from_skeleton(&Mask { nx, ny, on }, &raster)
+    }
+
+    #[test]
+    fn a_t_of_three_lines_gives_one_junction_and_three_edges() {
+        let mut g = skeleton_with_stem(2..20);
+        g.prune(10.0, 10.0, 6.0, &|_| false);
+        assert_eq!(g.edges.len(), 3, "{:?}", g.edges);
+        let d = g.degrees();
+        assert_eq!(d.iter().filter(|v| **v == 3).count(), 1);
+        assert_eq!(d.iter().filter(|v| **v == 1).count(), 3);
+        let total: f64 = g.edges.iter().map(|e| e.length_m()).sum();
+        assert!((total - (55.0 + 18.0) * 4.0).abs() < 12.0, "{total}");
+    }
+
+    #[test]
+    fn a_short_spur_goes_and_its_edges_join() {
+        let mut g = skeleton_with_stem(21..24);
+        g.prune(40.0, 10.0, 6.0, &|_| false);
+        assert_eq!(g.edges.len(), 1, "{:?}", g.edges);
+        assert!((g.edges[0].length_m() - 55.0 * 4.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn simplify_keeps_corners_and_drops_collinear_points() {
+        let p: Vec<[f64; 2]> = (0..=10)
+            .map(|k| [k as f64 * 10.0, 0.0])
+            .chain((1..=10).map(|k| [100.0, k as f64 * 10.0]))
+            .collect();
+        let s = simplify(&p, 0.5);
+        assert_eq!(s, vec![[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]]);
+        let r = resample(&s, 20.0);
+        assert_eq!(r.len(), 11);
+        assert_eq!(r[5], [100.0, 0.0]);
+    }
+}

@@ -1,0 +1,405 @@
+//! The road network learned from the trucks' position traces: haul roads with stable ids, the junctions
+//! between them, and the loading and dump areas at their ends (docs/ROADS.md).
+//!
+//! Method: kernel density estimation and skeletonisation, the family of map-construction methods of
+//! Davies, Beresford & Hopper (2006, "Scalable, distributed, real-time map generation", IEEE Pervasive
+//! Computing 5(4)) and Biagioni & Eriksson (2012, "Map inference in the face of noise and disparity",
+//! ACM SIGSPATIAL), compared with the other families in Ahmed et al. (2015, GeoInformatica 19(3)). It
+//! suits a mine: the traffic is dense and repeated (hundreds of passes a day on the same few kilometres),
+//! the roads are wide (two lanes of a 9 m wide truck), and the density averages the GNSS noise away.
+//! Samples below walking pace are left out (parked, queueing, loading, dumping), and the payload flips
+//! locate the loading and dump areas, whose blobs of turning traffic are cut out of the skeleton.
+//!
+//! Steps: [`traces`] draws each truck's moving samples into a grid; [`raster`] smooths it, thresholds it
+//! at a number of traversals and thins it to a one-cell skeleton; [`graph`] walks the skeleton into
+//! nodes and edges, prunes spurs and re-centres each edge on the traces; [`network`] matches the result
+//! to the previous network so that ids, names, sections and segment counts stay put, and writes the
+//! site file and a GeoJSON view.
+
+pub mod graph;
+pub mod network;
+pub mod raster;
+pub mod traces;
+
+use graph::Graph;
+use raster::{Mask, Raster};
+pub use traces::{TraceParams, Traces};
+
+use haulmon_core::site::AreaKind;
+
+/// The learner's parameters: config `[roads]` (docs/CONFIG.md), checked by the config's validation.
+pub use haulmon_core::config::Roads as LearnParams;
+
+/// An edge of the learned network, before it is matched to the previous one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnedRoad {
+    /// Centre line, mine grid x, y, z (m); z is the traces' mean height there (NaN without one).
+    pub points: Vec<[f64; 3]>,
+}
+
+/// A cluster of payload flips.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnedArea {
+    pub kind: AreaKind,
+    pub centre: [f64; 3],
+    pub radius_m: f64,
+    pub events: u64,
+}
+
+/// What the traces show, before matching.
+#[derive(Debug, Clone)]
+pub struct Learned {
+    pub roads: Vec<LearnedRoad>,
+    pub areas: Vec<LearnedArea>,
+    /// Skeleton cells, and the grid the traces covered.
+    pub skeleton_cells: usize,
+    pub road_cells: usize,
+}
+
+/// Learn the road network from accumulated traces.
+pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
+    let cell = params.cell_m;
+    let sigma = params.blur_m / cell;
+    let margin = (3.0 * sigma).ceil() as usize + 2;
+    let weights = Raster::from_traces(traces, margin, false)?;
+    let heights = Raster::from_traces(traces, margin, true)?;
+    let density = weights.blurred(sigma);
+
+    let areas = areas(traces, params);
+    let mut mask = Mask::threshold(&density, params.min_traversals as f32);
+    let width_cells = (2.0 * params.half_width_m / cell).ceil() as usize;
+    mask.clean(
+        width_cells * width_cells,
+        ((params.min_new_road_m / cell).ceil() as usize) * 2,
+    );
+    let road_cells = mask.on.iter().filter(|v| **v).count();
+    mask.thin();
+    // Turning and queueing traffic makes blobs in the loading and dump areas: the roads end at their rim.
+    for iy in 0..mask.ny {
+        for ix in 0..mask.nx {
+            let p = weights.centre(ix, iy);
+            if areas.iter().any(|a| inside(a, p, 0.0)) {
+                mask.on[iy * mask.nx + ix] = false;
+            }
+        }
+    }
+    let skeleton_cells = mask.on.iter().filter(|v| **v).count();
+    let mut g = Graph::from_skeleton(&mask, &weights);
+    let keep_end = |p: [f64; 2]| areas.iter().any(|a| inside(a, p, 3.0 * cell));
+    g.prune(
+        params.spur_m,
+        params.min_new_road_m,
+        params.half_width_m,
+        &keep_end,
+    );
+    let floor = 0.5 * params.min_traversals as f32;
+    let mut roads = Vec::with_capacity(g.edges.len());
+    for e in &g.edges {
+        let centred = graph::centre_on_traces(&e.points, &density, params.half_width_m, floor);
+        let line = graph::simplify(&centred, 0.5);
+        if graph::length(&line) < params.min_new_road_m.min(params.spur_m) {
+            continue;
+        }
+        let points = line
+            .iter()
+            .map(|p| [p[0], p[1], height_near(&heights, *p)])
+            .collect();
+        roads.push(LearnedRoad { points });
+    }
+    Ok(Learned {
+        roads,
+        areas,
+        skeleton_cells,
+        road_cells,
+    })
+}
+
+fn inside(a: &LearnedArea, p: [f64; 2], slack_m: f64) -> bool {
+    (p[0] - a.centre[0]).hypot(p[1] - a.centre[1]) <= a.radius_m + slack_m
+}
+
+/// Mean of the heights recorded within two cells of `p` (NaN when none was).
+fn height_near(heights: &Raster, p: [f64; 2]) -> f64 {
+    let fx = (p[0] / heights.cell_m).floor() as i64 - heights.origin.0 as i64;
+    let fy = (p[1] / heights.cell_m).floor() as i64 - heights.origin.1 as i64;
+    let (mut sum, mut n) = (0.0, 0u32);
+    for dy in -2..=2 {
+        for dx in -2..=2 {
+            let (x, y) = (fx + dx, fy + dy);
+            if x < 0 || y < 0 || x as usize >= heights.nx || y as usize >= heights.ny {
+                continue;
+            }
+            let v = heights.data[y as usize * heights.nx + x as usize];
+            if v.is_finite() {
+                sum += v as f64;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// Loading and dump areas: the payload flips of each kind clustered by distance (each flip joins the
+/// nearest centre within `area_join_m`, centres are the means; three rounds settle them).
+fn areas(traces: &Traces, params: &LearnParams) -> Vec<LearnedArea> {
+    let mut out = Vec::new();
+    for kind in [AreaKind::Loading, AreaKind::Dump] {
+        let flips: Vec<[f64; 3]> = traces
+            .flips
+            .iter()
+            .filter(|f| f.loading == (kind == AreaKind::Loading))
+            .map(|f| [f.x_m, f.y_m, f.z_m])
+            .collect();
+        let mut centres: Vec<[f64; 3]> = Vec::new();
+        let mut member = vec![usize::MAX; flips.len()];
+        for _round in 0..3 {
+            for (i, f) in flips.iter().enumerate() {
+                let near = centres
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| (k, (f[0] - c[0]).hypot(f[1] - c[1])))
+                    .filter(|(_, d)| *d <= params.area_join_m)
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                member[i] = match near {
+                    Some((k, _)) => k,
+                    None => {
+                        centres.push(*f);
+                        centres.len() - 1
+                    }
+                };
+            }
+            let mut sums = vec![([0.0f64; 3], 0usize); centres.len()];
+            for (i, f) in flips.iter().enumerate() {
+                let s = &mut sums[member[i]];
+                for k in 0..3 {
+                    s.0[k] += f[k];
+                }
+                s.1 += 1;
+            }
+            centres = sums
+                .iter()
+                .filter(|s| s.1 > 0)
+                .map(|s| s.0.map(|v| v / s.1 as f64))
+                .collect();
+        }
+        // Final membership against the settled centres.
+        let mut members: Vec<Vec<f64>> = vec![Vec::new(); centres.len()];
+        for f in &flips {
+            if let Some((k, d)) = centres
+                .iter()
+                .enumerate()
+                .map(|(k, c)| (k, (f[0] - c[0]).hypot(f[1] - c[1])))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+            {
+                if d <= params.area_join_m {
+                    members[k].push(d);
+                }
+            }
+        }
+        for (c, mut d) in centres.into_iter().zip(members) {
+            if d.len() < params.min_area_events {
+                continue;
+            }
+            d.sort_by(f64::total_cmp);
+            let p90 = d[(d.len() * 9 / 10).min(d.len() - 1)];
+            out.push(LearnedArea {
+                kind,
+                centre: c,
+                // The flips mark where trucks stop; the area is at least a turning circle wide.
+                radius_m: (p90 + params.half_width_m).max(2.0 * params.half_width_m),
+                events: d.len() as u64,
+            });
+        }
+    }
+    out.sort_by(|a, b| {
+        (a.kind as u8, a.centre[0], a.centre[1])
+            .partial_cmp(&(b.kind as u8, b.centre[0], b.centre[1]))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haulmon_core::sample::{PositionKind, StrutSample};
+    use haulmon_core::site::{RoadKind, Site};
+
+    /// A deterministic uniform in [0, 1) (xorshift), and a normal from twelve of them.
+    struct Noise(u64);
+    impl Noise {
+        fn uniform(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn normal(&mut self) -> f64 {
+            (0..12).map(|_| self.uniform()).sum::<f64>() - 6.0
+        }
+    }
+
+    /// A T: a trunk road from the loading area at (0, 0) to the junction at (500, 0), and two roads on
+    /// to dumps at (1000, 0) and (500, 600) rising 30 m (a ramp). Trucks drive there and back at
+    /// 30 km/h, 1 Hz, with 3 m of GNSS noise, stopping at each end to load or dump.
+    fn t_traces(cycles: usize, with_b: bool) -> Traces {
+        let a = [[0.0, 0.0, 100.0], [500.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
+        let b = [
+            [0.0, 0.0, 100.0],
+            [500.0, 0.0, 100.0],
+            [500.0, 600.0, 130.0],
+        ];
+        let mut t = Traces::new(TraceParams::from(&LearnParams::default()));
+        let mut noise = Noise(0x9e37_79b9_7f4a_7c15);
+        let mut time_ms = 0i64;
+        for cycle in 0..cycles {
+            let path = if with_b && cycle % 2 == 1 { &b } else { &a };
+            for (leg, loaded) in [(0, true), (1, false)] {
+                let mut pts: Vec<[f64; 3]> = path.to_vec();
+                if leg == 1 {
+                    pts.reverse();
+                }
+                let mut drive = |x: f64, y: f64, z: f64, kmh: f32, t: &mut Traces| {
+                    t.add(&StrutSample {
+                        time_ms,
+                        pos_a: x + 3.0 * noise.normal(),
+                        pos_b: y + 3.0 * noise.normal(),
+                        pos_c: z,
+                        speed_mps: kmh / 3.6,
+                        truck: (cycle % 3) as u32,
+                        load_state: loaded as u8,
+                        position_kind: PositionKind::Grid as u8,
+                        ..Default::default()
+                    });
+                    time_ms += 1000;
+                };
+                // Stopped at the start, where the payload flips.
+                for _ in 0..5 {
+                    drive(pts[0][0], pts[0][1], pts[0][2], 0.0, &mut t);
+                }
+                for w in pts.windows(2) {
+                    let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                    let n = (len / 8.33).ceil() as usize;
+                    for k in 0..n {
+                        let f = k as f64 / n as f64;
+                        let p = [0, 1, 2].map(|i| w[0][i] + f * (w[1][i] - w[0][i]));
+                        drive(p[0], p[1], p[2], 30.0, &mut t);
+                    }
+                }
+            }
+        }
+        t
+    }
+
+    fn deviation(road: &[[f64; 3]], truth: &[[f64; 2]; 2]) -> f64 {
+        road.iter()
+            .map(|p| graph::distance_to_piece([p[0], p[1]], truth[0], truth[1]))
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_t_junction_is_learned_with_its_areas_and_a_ramp() {
+        let params = LearnParams::default();
+        let learned = learn(&t_traces(60, true), &params).unwrap();
+        assert_eq!(learned.roads.len(), 3, "{:?}", learned.roads);
+        let truths = [
+            [[0.0, 0.0], [500.0, 0.0]],
+            [[500.0, 0.0], [1000.0, 0.0]],
+            [[500.0, 0.0], [500.0, 600.0]],
+        ];
+        for truth in &truths {
+            let best = learned
+                .roads
+                .iter()
+                .map(|r| deviation(&r.points, truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
+        }
+        assert_eq!(
+            learned
+                .areas
+                .iter()
+                .filter(|a| a.kind == AreaKind::Loading)
+                .count(),
+            1
+        );
+        assert_eq!(
+            learned
+                .areas
+                .iter()
+                .filter(|a| a.kind == AreaKind::Dump)
+                .count(),
+            2
+        );
+        let base = Site::default_site();
+        let merged = network::merge(None, &base, &learned, &params, ("day 1", "day 1"));
+        assert_eq!(merged.site.roads.len(), 3);
+        let ramps = merged
+            .site
+            .roads
+            .iter()
+            .filter(|r| r.kind == RoadKind::Ramp)
+            .count();
+        assert_eq!(ramps, 1);
+        let junctions = merged
+            .site
+            .nodes
+            .iter()
+            .filter(|n| n.kind == haulmon_core::site::NodeKind::Junction)
+            .count();
+        assert_eq!(junctions, 1, "{:?}", merged.site.nodes);
+        // The written file parses back to the same network.
+        let text = network::site_toml(&merged.site, &["test".into()]);
+        let back = Site::parse(&text, "learned").unwrap();
+        assert_eq!(back.roads.len(), 3);
+        assert_eq!(back.roads[0].id, "R0001");
+    }
+
+    #[test]
+    fn learning_again_keeps_ids_retires_a_closed_road_and_numbers_a_new_one_after() {
+        let params = LearnParams::default();
+        let base = Site::default_site();
+        let first = learn(&t_traces(60, false), &params).unwrap();
+        let first = network::merge(None, &base, &first, &params, ("day 1", "day 1")).site;
+        assert_eq!(first.roads.len(), 1, "{:?}", first.roads);
+        // The same traffic again: nothing changes.
+        let again = learn(&t_traces(60, false), &params).unwrap();
+        let again = network::merge(Some(&first), &base, &again, &params, ("day 2", "day 2"));
+        assert!(again.changes.is_empty(), "{:?}", again.changes);
+        assert_eq!(again.site.roads, first.roads);
+        // The branch opens: the old road keeps its id and segments, the branch gets R0002.
+        let both = learn(&t_traces(60, true), &params).unwrap();
+        let both = network::merge(Some(&first), &base, &both, &params, ("day 3", "day 3"));
+        assert_eq!(both.site.roads[0].id, "R0001");
+        assert_eq!(both.site.roads[0].segments, first.roads[0].segments);
+        assert!(!both.site.roads[0].retired);
+        let new: Vec<&str> = both.site.roads[1..].iter().map(|r| r.id.as_str()).collect();
+        assert_eq!(new, ["R0002"], "{:?}", both.changes);
+        // The branch closes again: R0002 retires, keeping its place and segments.
+        let mut without_b = learn(&t_traces(60, true), &params).unwrap();
+        without_b
+            .roads
+            .retain(|r| r.points.iter().all(|p| p[1] < 100.0));
+        assert_eq!(without_b.roads.len(), 2);
+        let closed = network::merge(
+            Some(&both.site),
+            &base,
+            &without_b,
+            &params,
+            ("day 4", "day 4"),
+        );
+        let retired: Vec<&str> = closed
+            .site
+            .roads
+            .iter()
+            .filter(|r| r.retired)
+            .map(|r| r.id.as_str())
+            .collect();
+        assert_eq!(retired, ["R0002"], "{:?}", closed.changes);
+        assert_eq!(closed.site.roads.len(), both.site.roads.len());
+    }
+}

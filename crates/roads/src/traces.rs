@@ -1,0 +1,259 @@
+//! The trucks' moving traces, accumulated on a grid: how often trucks crossed each cell, at what
+//! height, and where their payload state flipped (loading and dump areas).
+//!
+//! Consecutive moving samples of one truck are joined by a straight line and the line is drawn into the
+//! grid cell by cell (the length inside each), so a cell's weight counts traversals (one per truck pass
+//! across it) whatever the sampling rate. Memory grows with the area the trucks drove on, not with the
+//! number of samples.
+
+use std::collections::HashMap;
+
+use haulmon_core::sample::{LoadState, PositionKind, StrutSample};
+
+/// How traces are drawn into the grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceParams {
+    /// Grid cell size, m.
+    pub cell_m: f64,
+    /// Samples slower than this are not traces (parked, loading, queueing, dumping), km/h.
+    pub min_speed_kmh: f64,
+    /// Two consecutive samples farther apart than this are not joined (a gap, a jump), m.
+    pub max_step_m: f64,
+    /// ... nor those further apart in time, ms.
+    pub max_gap_ms: i64,
+}
+
+impl From<&haulmon_core::config::Roads> for TraceParams {
+    fn from(r: &haulmon_core::config::Roads) -> Self {
+        TraceParams {
+            cell_m: r.cell_m,
+            min_speed_kmh: r.min_speed_kmh,
+            max_step_m: r.max_step_m,
+            max_gap_ms: (r.max_gap_s * 1000.0).round() as i64,
+        }
+    }
+}
+
+impl Default for TraceParams {
+    fn default() -> Self {
+        TraceParams::from(&haulmon_core::config::Roads::default())
+    }
+}
+
+/// One grid cell's accumulated traces.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Cell {
+    /// Traversals (drawn length over the cell size).
+    pub weight: f32,
+    /// Weighted sum of heights, and the weight that had a height.
+    pub z_sum: f64,
+    pub z_weight: f32,
+}
+
+/// Where a truck's payload state flipped: to loaded at a loading area, to empty at a dump.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlipEvent {
+    pub loading: bool,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub time_ms: i64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LastPoint {
+    x: f64,
+    y: f64,
+    z: f64,
+    time_ms: i64,
+    moving: bool,
+    load: LoadState,
+}
+
+/// Traces of a fleet, fed sample by sample (in each truck's time order).
+#[derive(Debug, Clone)]
+pub struct Traces {
+    pub params: TraceParams,
+    pub cells: HashMap<(i32, i32), Cell>,
+    pub flips: Vec<FlipEvent>,
+    last: Vec<Option<LastPoint>>,
+    /// Samples seen, and those with a mine-grid position that were moving.
+    pub samples: u64,
+    pub moving_with_position: u64,
+    /// Log time of the first and last sample with a position, ms.
+    pub span_ms: Option<(i64, i64)>,
+}
+
+impl Traces {
+    pub fn new(params: TraceParams) -> Traces {
+        Traces {
+            params,
+            cells: HashMap::new(),
+            flips: Vec::new(),
+            last: Vec::new(),
+            samples: 0,
+            moving_with_position: 0,
+            span_ms: None,
+        }
+    }
+
+    /// Cell index of a point.
+    pub fn cell_of(&self, x: f64, y: f64) -> (i32, i32) {
+        let c = self.params.cell_m;
+        ((x / c).floor() as i32, (y / c).floor() as i32)
+    }
+
+    pub fn add(&mut self, s: &StrutSample) {
+        self.samples += 1;
+        if s.position_kind != PositionKind::Grid as u8 {
+            return;
+        }
+        let (x, y) = (s.pos_a, s.pos_b);
+        if !(x.is_finite() && y.is_finite()) {
+            return;
+        }
+        let z = s.pos_c;
+        let t = s.truck as usize;
+        if self.last.len() <= t {
+            self.last.resize(t + 1, None);
+        }
+        self.span_ms = Some(self.span_ms.map_or((s.time_ms, s.time_ms), |(a, b)| {
+            (a.min(s.time_ms), b.max(s.time_ms))
+        }));
+        let moving = s.speed_mps as f64 * 3.6 >= self.params.min_speed_kmh;
+        let load = s.load();
+        let prev = self.last[t];
+        if let Some(p) = prev {
+            if p.load != load {
+                self.flips.push(FlipEvent {
+                    loading: load == LoadState::Loaded,
+                    x_m: x,
+                    y_m: y,
+                    z_m: z,
+                    time_ms: s.time_ms,
+                });
+            }
+        }
+        if moving {
+            self.moving_with_position += 1;
+            match prev {
+                Some(p)
+                    if p.moving
+                        && s.time_ms >= p.time_ms
+                        && s.time_ms - p.time_ms <= self.params.max_gap_ms
+                        && (x - p.x).hypot(y - p.y) <= self.params.max_step_m =>
+                {
+                    self.draw([p.x, p.y, p.z], [x, y, z]);
+                }
+                _ => self.deposit(x, y, z, 1.0),
+            }
+        }
+        self.last[t] = Some(LastPoint {
+            x,
+            y,
+            z,
+            time_ms: s.time_ms,
+            moving,
+            load,
+        });
+    }
+
+    /// Draw the line a → b: each cell it crosses gets the length inside it, in cells (the line is cut
+    /// where it crosses the grid lines, so the weight is exact whatever the sampling rate).
+    fn draw(&mut self, a: [f64; 3], b: [f64; 3]) {
+        let c = self.params.cell_m;
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if len == 0.0 {
+            return;
+        }
+        let mut cuts = vec![0.0, 1.0];
+        for axis in 0..2 {
+            let (lo, hi) = (a[axis].min(b[axis]), a[axis].max(b[axis]));
+            let mut k = (lo / c).floor() + 1.0;
+            while k * c < hi {
+                cuts.push((k * c - a[axis]) / (b[axis] - a[axis]));
+                k += 1.0;
+            }
+        }
+        cuts.sort_by(f64::total_cmp);
+        for w in cuts.windows(2) {
+            let (t0, t1) = (w[0], w[1]);
+            if t1 <= t0 {
+                continue;
+            }
+            let f = 0.5 * (t0 + t1);
+            self.deposit(
+                a[0] + f * (b[0] - a[0]),
+                a[1] + f * (b[1] - a[1]),
+                a[2] + f * (b[2] - a[2]),
+                ((t1 - t0) * len / c) as f32,
+            );
+        }
+    }
+
+    fn deposit(&mut self, x: f64, y: f64, z: f64, w: f32) {
+        let key = self.cell_of(x, y);
+        let c = self.cells.entry(key).or_default();
+        c.weight += w;
+        if z.is_finite() {
+            c.z_sum += z * w as f64;
+            c.z_weight += w;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(truck: u32, t_s: i64, x: f64, y: f64, kmh: f32, loaded: bool) -> StrutSample {
+        StrutSample {
+            time_ms: t_s * 1000,
+            pos_a: x,
+            pos_b: y,
+            pos_c: 100.0,
+            speed_mps: kmh / 3.6,
+            truck,
+            load_state: loaded as u8,
+            position_kind: PositionKind::Grid as u8,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_straight_pass_weighs_one_traversal_per_cell_whatever_the_sampling() {
+        for spacing in [3.0, 9.0, 27.0] {
+            let mut t = Traces::new(TraceParams::default());
+            let mut x = 0.0;
+            let mut k = 0;
+            while x <= 400.0 {
+                t.add(&sample(0, k, x + 0.01, 2.0, 30.0, false));
+                x += spacing;
+                k += 1;
+            }
+            // Cells well inside the line.
+            for cx in 10..80 {
+                let w = t.cells.get(&(cx, 0)).map_or(0.0, |c| c.weight);
+                assert!(
+                    (w - 1.0).abs() < 0.2,
+                    "spacing {spacing}: cell {cx} weighs {w}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn slow_samples_and_jumps_draw_nothing_and_flips_are_kept() {
+        let mut t = Traces::new(TraceParams::default());
+        t.add(&sample(0, 0, 0.0, 0.0, 2.0, false));
+        t.add(&sample(0, 10, 0.0, 0.0, 2.0, true));
+        assert!(t.cells.is_empty());
+        assert_eq!(t.flips.len(), 1);
+        assert!(t.flips[0].loading);
+        t.add(&sample(0, 11, 10.0, 0.0, 20.0, true));
+        t.add(&sample(0, 12, 500.0, 0.0, 20.0, true));
+        // Two lone points, no line across the 490 m jump.
+        let total: f32 = t.cells.values().map(|c| c.weight).sum();
+        assert!((total - 2.0).abs() < 1e-6, "{total}");
+    }
+}
