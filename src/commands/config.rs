@@ -26,8 +26,10 @@ impl ConfigArgs {
             ConfigAction::PrintDefault => say!("{DEFAULT_TOML}")?,
             ConfigAction::Check { file } => {
                 let config = Config::load(Some(&file))?;
-                // What replay and run load beyond the file itself.
-                haulmon_engine::pipeline::segment_site(&config)?;
+                // What replay and run load beyond the file itself (a learned site is made by replay).
+                if config.segments.site != haulmon_engine::pipeline::LEARN_SITE {
+                    haulmon_engine::pipeline::segment_site(&config)?;
+                }
                 say!("ok: {}\n", file.display())?;
             }
         }

@@ -19,6 +19,7 @@ mod road;
 mod run;
 mod serve;
 mod simulate;
+mod site;
 mod synth;
 
 use std::path::PathBuf;
@@ -82,6 +83,8 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Grading work orders in a SQLite file (docs/SEGMENTS.md).
     Orders(orders::OrdersArgs),
+    /// The mine's road network: learn it from the trucks' positions (docs/ROADS.md).
+    Site(site::SiteArgs),
     /// Configuration.
     Config(config::ConfigArgs),
     /// Write statistical (not physics-based) sample logs of any size, fast (the benchmarks' input).
@@ -100,6 +103,7 @@ impl Command {
             Command::Run(a) => a.run(),
             Command::Serve(a) => a.run(),
             Command::Orders(a) => a.run(),
+            Command::Site(a) => a.run(),
             Command::Config(a) => a.run(),
             Command::GenLog(a) => a.run(),
         }

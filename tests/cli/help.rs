@@ -25,6 +25,8 @@ const COMMANDS: &[&[&str]] = &[
     &["config"],
     &["config", "print-default"],
     &["config", "check"],
+    &["site"],
+    &["site", "learn"],
     &["gen-log"],
 ];
 

@@ -10,4 +10,5 @@ mod replay;
 mod road;
 mod serve;
 mod simulate;
+mod site;
 mod synth;

@@ -4,6 +4,7 @@
 
 pub mod analyze;
 pub mod engine;
+pub mod learn;
 pub mod orders;
 pub mod pipeline;
 pub mod sink;

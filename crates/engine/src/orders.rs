@@ -804,6 +804,8 @@ mod tests {
                 start: [0.0, 0.0],
                 end: [50.0, 0.0],
                 length_m: 50.0,
+                road: None,
+                retired: false,
             },
             first_ms: windows.first().map(|w| w.0),
             last_ms: windows.last().map(|w| w.0 + DAY - 1),

@@ -48,7 +48,18 @@ pub enum ReplayError {
         route: String,
         routes: String,
     },
+    #[error(transparent)]
+    Learn(#[from] crate::learn::LearnError),
+    #[error(
+        "segments.site = \"learn\" learns the road network from the logs of a replay; the live daemon \
+         needs a site file: learn one with `haulmon site learn LOG... --out site.toml` and set \
+         segments.site to it (docs/ROADS.md)"
+    )]
+    LearnOnlyInReplay,
 }
+
+/// The `segments.site` value that learns the road network from the replayed logs.
+pub const LEARN_SITE: &str = "learn";
 
 /// The site of the segment analysis when `[segments]` is enabled, with `truck_routes` checked against its
 /// routes. Replay and the live daemon both use it.
@@ -56,10 +67,24 @@ pub fn segment_site(config: &Config) -> Result<Option<haulmon_core::site::Site>,
     if !config.segments.enabled {
         return Ok(None);
     }
+    if config.segments.site == LEARN_SITE {
+        return Err(ReplayError::LearnOnlyInReplay);
+    }
     let site = load_site(&config.segments.site)?;
+    check_truck_routes(config, &site)?;
+    Ok(Some(site))
+}
+
+/// Every `segments.truck_routes` value names a route or road of the site.
+fn check_truck_routes(config: &Config, site: &haulmon_core::site::Site) -> Result<(), ReplayError> {
+    let names: Vec<&str> = site
+        .routes
+        .iter()
+        .map(|r| r.name.as_str())
+        .chain(site.roads.iter().map(|r| r.display_name()))
+        .collect();
     for (truck, route) in &config.segments.truck_routes {
-        if !site.routes.iter().any(|r| &r.name == route) {
-            let names: Vec<&str> = site.routes.iter().map(|r| r.name.as_str()).collect();
+        if !names.contains(&route.as_str()) {
             return Err(ReplayError::NoSuchRoute {
                 truck: truck.clone(),
                 route: route.clone(),
@@ -67,6 +92,51 @@ pub fn segment_site(config: &Config) -> Result<Option<haulmon_core::site::Site>,
             });
         }
     }
+    Ok(())
+}
+
+/// The site of a replay: [`segment_site`], or with `segments.site = "learn"` the network learned from
+/// `logs` (a pass over them before the replay's), merged into the folder's earlier `site.learned.toml`
+/// so that ids stay put when the same folder is replayed again, and written there with a GeoJSON view.
+pub fn replay_site(
+    config: &Config,
+    logs: &[PathBuf],
+    out: &std::path::Path,
+) -> Result<Option<haulmon_core::site::Site>, ReplayError> {
+    if !(config.segments.enabled && config.segments.site == LEARN_SITE) {
+        return segment_site(config);
+    }
+    let site_path = out.join("site.learned.toml");
+    let previous = match std::fs::read_to_string(&site_path) {
+        Ok(text) => Some(haulmon_core::site::Site::parse(
+            &text,
+            &site_path.display().to_string(),
+        )?),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(source) => {
+            return Err(ReplayError::SiteFile {
+                path: site_path.display().to_string(),
+                source,
+            })
+        }
+    };
+    let outcome = crate::learn::learn_from_logs(
+        config,
+        logs,
+        previous.as_ref(),
+        &crate::learn::base_site(config),
+    )?;
+    crate::learn::write(
+        &outcome,
+        logs.len(),
+        &site_path,
+        Some(&out.join("site.learned.geojson")),
+    )?;
+    for change in &outcome.merged.changes {
+        tracing::info!(%change, "road network");
+    }
+    let site = outcome.merged.site;
+    check_truck_routes(config, &site)?;
     Ok(Some(site))
 }
 
@@ -141,7 +211,7 @@ pub fn replay(
 
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
-    let site = segment_site(config)?;
+    let site = replay_site(config, logs, out)?;
     let mut engine = Engine::new(config, fleet.clone(), &predictors, site.as_ref(), sinks);
     let mut batch: Vec<StrutSample> = Vec::with_capacity(BATCH);
     loop {
@@ -206,6 +276,17 @@ fn progress_bar(wanted: bool, total: u64) -> Option<indicatif::ProgressBar> {
 mod tests {
     use super::*;
     use std::path::Path;
+
+    #[test]
+    fn a_learned_site_is_made_by_replay_and_refused_where_there_are_no_logs_to_learn_from() {
+        let mut config = Config::default();
+        config.segments.site = LEARN_SITE.into();
+        // The daemon and `config check` call segment_site: a clear error that names the way out.
+        let e = segment_site(&config).unwrap_err().to_string();
+        assert!(e.contains("haulmon site learn"), "{e}");
+        config.segments.enabled = false;
+        assert!(segment_site(&config).unwrap().is_none());
+    }
 
     /// The shipped sample's accepted samples, in replay's order.
     fn sample_samples(config: &Config) -> Vec<StrutSample> {

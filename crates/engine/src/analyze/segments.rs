@@ -39,6 +39,13 @@ pub struct SegmentDef {
     pub start: [f64; 2],
     pub end: [f64; 2],
     pub length_m: f64,
+    /// The road's id when the segment is on a `[[roads]]` road of the network (its `route` is the
+    /// road's name); absent on a `[[routes]]` route.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub road: Option<String>,
+    /// A retired road's segment: kept for its history, matched by no sample.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub retired: bool,
 }
 
 /// Segments and a dense grid index over them for fast nearest-segment lookups (one cell list per
@@ -56,23 +63,29 @@ pub struct SegmentMap {
 }
 
 fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = dx * dx + dy * dy;
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+    haulmon_core::site::closest_on_piece(p, a, b).1
 }
 
 impl SegmentMap {
     pub fn from_site(site: &Site, gate_m: f64) -> SegmentMap {
-        let mut defs = Vec::new();
-        let mut routes = Vec::new();
+        // Roads after routes, in file order: a learned file appends new roads, so every segment keeps
+        // its global index when the network is learned again (docs/ROADS.md).
+        let mut cut: Vec<(Route, Option<&haulmon_core::site::RoadSpec>)> = Vec::new();
         let mut first = 0;
         for spec in &site.routes {
             let r = Route::new(spec, &site.section, site.segment_length_m, first);
+            first += r.segments;
+            cut.push((r, None));
+        }
+        for spec in &site.roads {
+            let r = Route::from_road(spec, &site.section, site.segment_length_m, first);
+            first += r.segments;
+            cut.push((r, Some(spec)));
+        }
+        let mut defs = Vec::new();
+        let mut routes = Vec::new();
+        for (r, road) in cut {
+            let first = r.first_segment;
             routes.push((r.name.clone(), first, r.segments, r.segment_length_m));
             for k in 0..r.segments {
                 let (a, _) = r.at(k as f64 * r.segment_length_m);
@@ -85,9 +98,10 @@ impl SegmentMap {
                     start: [a[0], a[1]],
                     end: [b[0], b[1]],
                     length_m: r.segment_length_m,
+                    road: road.map(|s| s.id.clone()),
+                    retired: road.is_some_and(|s| s.retired),
                 });
             }
-            first += r.segments;
         }
         let cell_m = site.segment_length_m.max(gate_m);
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
@@ -102,7 +116,7 @@ impl SegmentMap {
         let nx = (((hi[0] - lo[0]) / cell_m).ceil() as usize).max(1);
         let ny = (((hi[1] - lo[1]) / cell_m).ceil() as usize).max(1);
         let mut cells = vec![Vec::new(); nx * ny];
-        for d in &defs {
+        for d in defs.iter().filter(|d| !d.retired) {
             let (x0, x1) = (
                 d.start[0].min(d.end[0]) - gate_m,
                 d.start[0].max(d.end[0]) + gate_m,

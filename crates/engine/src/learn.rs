@@ -1,0 +1,167 @@
+//! Learning the road network from logs (`haulmon site learn`, `segments.site = "learn"`): one pass over
+//! the logs' accepted samples into the traces, the learner, the merge with the previous network, and the
+//! site file and GeoJSON written from it (docs/ROADS.md). Rejected rows are skipped here; replay counts
+//! them on its own pass.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::site::Site;
+use haulmon_core::time::format_utc_ms;
+use haulmon_ingest::csv::{LogError, RowSchema};
+use haulmon_ingest::{LogMerge, Next};
+use haulmon_roads::network::{self, Merged};
+use haulmon_roads::{Learned, TraceParams, Traces};
+
+/// Why a network could not be learned.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    #[error(transparent)]
+    Log(#[from] LogError),
+    #[error("cannot learn a road network from {logs}: {problem}")]
+    Traces { logs: String, problem: String },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// A learned and merged network, with what it was learned from.
+pub struct Outcome {
+    pub merged: Merged,
+    pub learned: Learned,
+    pub samples: u64,
+    pub moving_with_position: u64,
+    /// Log time of the first and last sample with a position, ms.
+    pub span_ms: (i64, i64),
+}
+
+impl Outcome {
+    /// The comment lines on top of the written file.
+    pub fn header(&self, logs: usize) -> Vec<String> {
+        vec![
+            "Road network learned by `haulmon site learn` (docs/ROADS.md) from the trucks' positions:".into(),
+            format!(
+                "{logs} log file(s), {} samples ({} moving with a position), {} to {}.",
+                self.samples,
+                self.moving_with_position,
+                format_utc_ms(self.span_ms.0),
+                format_utc_ms(self.span_ms.1)
+            ),
+            format!(
+                "{} roads ({} retired), {} nodes, {} areas.",
+                self.merged.site.roads.len(),
+                self.merged.site.roads.iter().filter(|r| r.retired).count(),
+                self.merged.site.nodes.len(),
+                self.merged.site.areas.len()
+            ),
+        ]
+    }
+}
+
+/// Learn from `logs` and merge into `previous` (ids kept, docs/ROADS.md); a fresh network takes its
+/// segment length and road section from `base`.
+pub fn learn_from_logs(
+    config: &Config,
+    logs: &[PathBuf],
+    previous: Option<&Site>,
+    base: &Site,
+) -> Result<Outcome, LearnError> {
+    let _span = tracing::info_span!("learn roads", files = logs.len()).entered();
+    let fleet = Arc::new(Fleet::from_config(config));
+    let schema = Arc::new(RowSchema::new(config, fleet));
+    let mut merge = LogMerge::open(logs, schema)?;
+    let mut traces = Traces::new(TraceParams::from(&config.roads));
+    let mut batch = Vec::with_capacity(crate::pipeline::BATCH);
+    loop {
+        match merge.next_into(&mut batch)? {
+            Some(Next::Accepted) => {
+                if batch.len() == crate::pipeline::BATCH {
+                    batch.drain(..).for_each(|s| traces.add(&s));
+                }
+            }
+            Some(Next::Rejected(_)) => {}
+            None => break,
+        }
+    }
+    batch.drain(..).for_each(|s| traces.add(&s));
+    let names = || {
+        logs.iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let learned =
+        haulmon_roads::learn(&traces, &config.roads).map_err(|problem| LearnError::Traces {
+            logs: names(),
+            problem,
+        })?;
+    let span_ms = traces
+        .span_ms
+        .expect("learning needs samples with a position");
+    let merged = network::merge(
+        previous,
+        base,
+        &learned,
+        &config.roads,
+        (&format_utc_ms(span_ms.0), &format_utc_ms(span_ms.1)),
+    );
+    tracing::info!(
+        roads = merged.site.roads.len(),
+        changes = merged.changes.len(),
+        "road network learned"
+    );
+    Ok(Outcome {
+        merged,
+        learned,
+        samples: traces.samples,
+        moving_with_position: traces.moving_with_position,
+        span_ms,
+    })
+}
+
+/// Write the network's site file and, given a path, its GeoJSON view (each through a temporary file
+/// renamed into place, so a reader never sees half a file).
+pub fn write(
+    outcome: &Outcome,
+    logs: usize,
+    site_path: &Path,
+    geojson_path: Option<&Path>,
+) -> Result<(), LearnError> {
+    let text = network::site_toml(&outcome.merged.site, &outcome.header(logs));
+    write_atomically(site_path, text.as_bytes())?;
+    if let Some(p) = geojson_path {
+        let json = serde_json::to_vec_pretty(&network::geojson(&outcome.merged.site))
+            .expect("GeoJSON serialises");
+        write_atomically(p, &json)?;
+    }
+    Ok(())
+}
+
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
+    let err = |source| LearnError::Write {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+/// The base of a fresh network: the built-in site's segment length, and its road section when the
+/// config has it, else the config's first.
+pub fn base_site(config: &Config) -> Site {
+    let mut base = Site::default_site();
+    if !config.road_sections.contains_key(&base.section) {
+        if let Some(first) = config.road_sections.keys().next() {
+            base.section = first.clone();
+        }
+    }
+    base
+}

@@ -1,0 +1,338 @@
+//! `haulmon site learn` and `segments.site = "learn"`: the road network learned from a synthetic mine's
+//! noisy positions against its true centre lines, ids kept when it is learned again, roads that close and
+//! open, and a replay of a mine that is not the built-in one.
+
+use std::path::{Path, PathBuf};
+
+use haulmon_core::site::{polyline_length_m, Site};
+use serde_json::Value;
+
+use crate::common::{haulmon, ok, replay_to};
+
+/// The network test mine with its changes brought forward: dump A closes and dump B and loading area L3
+/// open on day 2, so four days show the network before and after.
+fn changing_mine(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("config/mines/network.toml"),
+    )
+    .unwrap()
+    .replace("close_day = 15", "close_day = 2")
+    .replace("open_day = 15", "open_day = 2")
+    .replace("open_day = 8", "open_day = 2");
+    let p = dir.join("mine.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Eight trucks, four days of eight hours.
+fn synth(dir: &Path) -> PathBuf {
+    let logs = dir.join("logs");
+    let mine = changing_mine(dir);
+    ok(&haulmon(&[
+        "synth",
+        "--site",
+        mine.to_str().unwrap(),
+        "--trucks",
+        "8",
+        "--days",
+        "4",
+        "--hours",
+        "8",
+        "--out",
+        logs.to_str().unwrap(),
+    ]));
+    logs
+}
+
+/// Log files of the given days (from 1).
+fn days(logs: &Path, days: &[u32]) -> Vec<String> {
+    let mut files: Vec<String> = std::fs::read_dir(logs)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().to_string();
+            days.iter()
+                .any(|d| name.ends_with(&format!("2019-07-0{d}.csv")))
+        })
+        .map(|p| p.display().to_string())
+        .collect();
+    files.sort();
+    files
+}
+
+/// The true centre lines (truth/centre_lines.csv) of the routes open on any of `days` (from 0).
+fn truth(logs: &Path, days: &[u32]) -> Vec<Vec<[f64; 2]>> {
+    let text = std::fs::read_to_string(logs.join("truth/centre_lines.csv")).unwrap();
+    let mut lines: Vec<(String, bool, Vec<[f64; 2]>)> = Vec::new();
+    for row in text.lines().skip(1) {
+        let f: Vec<&str> = row.split(',').collect();
+        let open = |d: u32| {
+            f[5].parse::<u32>().map_or(true, |o| d >= o)
+                && f[6].parse::<u32>().map_or(true, |c| d < c)
+        };
+        let p = [f[2].parse().unwrap(), f[3].parse().unwrap()];
+        match lines.last_mut() {
+            Some(l) if l.0 == f[0] => l.2.push(p),
+            _ => lines.push((f[0].to_string(), days.iter().any(|&d| open(d)), vec![p])),
+        }
+    }
+    lines.into_iter().filter(|l| l.1).map(|l| l.2).collect()
+}
+
+fn distance_to(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
+    line.windows(2)
+        .map(|w| {
+            let (a, b) = (w[0], w[1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let t =
+                (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+            (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Points every 5 m along a polyline.
+fn every_5m(line: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut out = vec![line[0]];
+    for w in line.windows(2) {
+        let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+        let n = (len / 5.0).ceil().max(1.0) as usize;
+        for k in 1..=n {
+            let f = k as f64 / n as f64;
+            out.push([
+                w[0][0] + f * (w[1][0] - w[0][0]),
+                w[0][1] + f * (w[1][1] - w[0][1]),
+            ]);
+        }
+    }
+    out
+}
+
+fn read_site(path: &Path) -> Site {
+    Site::parse(&std::fs::read_to_string(path).unwrap(), "learned").unwrap()
+}
+
+fn active_lines(site: &Site) -> Vec<Vec<[f64; 2]>> {
+    site.roads
+        .iter()
+        .filter(|r| !r.retired)
+        .map(|r| r.points.iter().map(|p| [p[0], p[1]]).collect())
+        .collect()
+}
+
+/// The learned centre lines against the truth: every learned point near a true road (mean within 5 m,
+/// 95 % within 15 m), and every true road learned (80 % of it within 15 m of a learned road).
+fn assert_matches_truth(site: &Site, truth: &[Vec<[f64; 2]>], what: &str) {
+    let learned = active_lines(site);
+    let mut d: Vec<f64> = learned
+        .iter()
+        .flat_map(|l| every_5m(l))
+        .map(|p| {
+            truth
+                .iter()
+                .map(|t| distance_to(p, t))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    let p95 = d[d.len() * 95 / 100];
+    assert!(
+        mean <= 5.0 && p95 <= 15.0,
+        "{what}: learned roads lie {mean:.1} m (p95 {p95:.1} m) from the truth"
+    );
+    let mut worst_share: f64 = 1.0;
+    for t in truth {
+        let pts = every_5m(t);
+        let near = pts
+            .iter()
+            .filter(|p| learned.iter().any(|l| distance_to(**p, l) <= 15.0))
+            .count();
+        let share = near as f64 / pts.len() as f64;
+        assert!(
+            share >= 0.8,
+            "{what}: only {:.0} % of a true road learned",
+            share * 100.0
+        );
+        worst_share = worst_share.min(share);
+    }
+    eprintln!(
+        "{what}: learned roads {mean:.2} m from the truth on average, p95 {p95:.2} m; the least \
+         learned true road {:.1} % covered",
+        worst_share * 100.0
+    );
+}
+
+fn learn(files: &[String], out: &Path, extra: &[&str]) -> String {
+    let mut args = vec!["site", "learn"];
+    args.extend(files.iter().map(|s| s.as_str()));
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.extend(extra);
+    ok(&haulmon(&args))
+}
+
+fn summary_road(out: &Path) -> Value {
+    let s: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    s["road"].clone()
+}
+
+#[test]
+fn a_network_is_learned_from_noisy_positions_and_keeps_its_ids_when_roads_close_and_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = synth(dir.path());
+
+    // Days 1 and 2: ore and waste A.
+    let first = dir.path().join("first.toml");
+    let printed = learn(
+        &days(&logs, &[1, 2]),
+        &first,
+        &[
+            "--geojson",
+            dir.path().join("first.geojson").to_str().unwrap(),
+        ],
+    );
+    assert!(printed.contains("a fresh network"), "{printed}");
+    let n1 = read_site(&first);
+    assert_matches_truth(&n1, &truth(&logs, &[0, 1]), "days 1-2");
+    // Loading areas L1, L2 and dumps at the crusher and dump A.
+    let kinds: Vec<&str> = n1.areas.iter().map(|a| a.kind.as_str()).collect();
+    assert_eq!(
+        kinds.iter().filter(|k| **k == "loading").count(),
+        2,
+        "{:?}",
+        n1.areas
+    );
+    assert_eq!(
+        kinds.iter().filter(|k| **k == "dump").count(),
+        2,
+        "{:?}",
+        n1.areas
+    );
+    assert!(
+        n1.roads.iter().any(|r| r.kind.as_str() == "ramp"),
+        "the ramp is a ramp"
+    );
+    let geo: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("first.geojson")).unwrap())
+            .unwrap();
+    assert_eq!(geo["type"], "FeatureCollection");
+
+    // The same days again against the first file: nothing changes.
+    let again = dir.path().join("again.toml");
+    learn(
+        &days(&logs, &[1, 2]),
+        &again,
+        &["--previous", first.to_str().unwrap()],
+    );
+    assert_eq!(read_site(&again).roads, n1.roads);
+
+    // Days 1-4 against the first file: the first roads, all still driven, keep their ids and segments.
+    let longer = dir.path().join("longer.toml");
+    learn(
+        &days(&logs, &[1, 2, 3, 4]),
+        &longer,
+        &["--previous", first.to_str().unwrap()],
+    );
+    let n14 = read_site(&longer);
+    for (a, b) in n1.roads.iter().zip(&n14.roads) {
+        assert_eq!((&a.id, a.segments, b.retired), (&b.id, b.segments, false));
+    }
+    assert!(n14.roads.len() > n1.roads.len());
+
+    // Days 3 and 4: dump A closed, dump B and L3 open.
+    let second = dir.path().join("second.toml");
+    let printed = learn(
+        &days(&logs, &[3, 4]),
+        &second,
+        &["--previous", first.to_str().unwrap()],
+    );
+    let n2 = read_site(&second);
+    assert_matches_truth(&n2, &truth(&logs, &[2, 3]), "days 3-4");
+    // Every first road is still there, in its place, with its id and segment count.
+    assert!(n2.roads.len() > n1.roads.len(), "{printed}");
+    for (a, b) in n1.roads.iter().zip(&n2.roads) {
+        assert_eq!((&a.id, a.segments), (&b.id, b.segments));
+    }
+    // Exactly one retired (the road to dump A), and new roads numbered after the first file's.
+    let retired: Vec<&str> = n2
+        .roads
+        .iter()
+        .filter(|r| r.retired)
+        .map(|r| r.id.as_str())
+        .collect();
+    assert_eq!(retired.len(), 1, "{printed}");
+    let dump_a = n2.roads.iter().find(|r| r.retired).unwrap();
+    let far_end = dump_a
+        .points
+        .iter()
+        .map(|p| (p[0] - 3500.0).hypot(p[1] - 600.0))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        far_end < 60.0,
+        "the retired road is not dump A's: {printed}"
+    );
+    let last = n1.roads.last().unwrap().id[1..].parse::<u32>().unwrap();
+    for r in &n2.roads[n1.roads.len()..] {
+        assert!(r.id[1..].parse::<u32>().unwrap() > last);
+        assert!(polyline_length_m(&r.points) >= 60.0);
+    }
+
+    // A replay of days 3-4 on the learned file matches nearly every moving sample to a road.
+    let config = dir.path().join("config.toml");
+    std::fs::write(
+        &config,
+        format!("[segments]\nsite = {:?}\n", second.display().to_string()),
+    )
+    .unwrap();
+    let out = dir.path().join("replay");
+    replay_to(&days(&logs, &[3, 4]), &config, &out, None);
+    let road = summary_road(&out);
+    let share = road["unmatched_share"].as_f64().unwrap();
+    eprintln!("replay of days 3-4 on the learned network: {share} of moving samples unmatched");
+    assert!(
+        share <= 0.02,
+        "{share} of the moving samples match no road: {road}"
+    );
+}
+
+#[test]
+fn replay_learns_the_network_of_a_mine_that_is_not_the_built_in_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = synth(dir.path());
+    let files = days(&logs, &[1, 2]);
+    // On the built-in site nothing of this mine matches.
+    let out = dir.path().join("builtin");
+    let config = dir.path().join("builtin.toml");
+    std::fs::write(&config, "").unwrap();
+    replay_to(&files, &config, &out, None);
+    let share = summary_road(&out)["unmatched_share"].as_f64().unwrap();
+    assert!(share > 0.5, "{share}");
+    // With segments.site = "learn" the replay learns the roads first, and writes them beside its outputs.
+    let config = dir.path().join("learn.toml");
+    std::fs::write(&config, "[segments]\nsite = \"learn\"\n").unwrap();
+    let out = dir.path().join("learn");
+    replay_to(&files, &config, &out, None);
+    let share = summary_road(&out)["unmatched_share"].as_f64().unwrap();
+    assert!(share <= 0.02, "{share}");
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let on_roads = segments
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["road"].is_string())
+        .count();
+    assert!(on_roads > 50, "{on_roads} segments on learned roads");
+    let learned = std::fs::read_to_string(out.join("site.learned.toml")).unwrap();
+    assert!(out.join("site.learned.geojson").exists());
+    // Replayed again into the same folder, the network is the previous one: the same roads and ids.
+    replay_to(&files, &config, &out, None);
+    assert_eq!(
+        read_site(&out.join("site.learned.toml")).roads,
+        Site::parse(&learned, "first").unwrap().roads
+    );
+    // `config check` accepts the value (replay makes the site; the daemon refuses it, a unit test).
+    let o = haulmon(&["config", "check", config.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
