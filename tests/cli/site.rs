@@ -332,6 +332,77 @@ fn replay_learns_the_network_of_a_mine_that_is_not_the_built_in_one() {
         read_site(&out.join("site.learned.toml")).roads,
         Site::parse(&learned, "first").unwrap().roads
     );
+
+    // Learned again every two days, the replay of all four days analyses days 3-4 on their own roads:
+    // the road to dump A retires with its history, the new roads get segments and passes.
+    let config = dir.path().join("relearn.toml");
+    std::fs::write(
+        &config,
+        "[segments]\nsite = \"learn\"\n[roads]\nrelearn_days = 2.0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("relearn");
+    replay_to(&days(&logs, &[1, 2, 3, 4]), &config, &out, None);
+    let share = summary_road(&out)["unmatched_share"].as_f64().unwrap();
+    assert!(share <= 0.02, "{share}");
+    let changes = std::fs::read_to_string(out.join("road_changes.jsonl")).unwrap();
+    let changes: Vec<Value> = changes
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let later: Vec<&Value> = changes
+        .iter()
+        .filter(|c| c["from"].as_str().unwrap() >= "2019-07-03")
+        .collect();
+    let retired: Vec<&str> = later
+        .iter()
+        .filter(|c| c["change"] == "retired")
+        .map(|c| c["road"].as_str().unwrap())
+        .collect();
+    let new: Vec<&str> = later
+        .iter()
+        .filter(|c| c["change"] == "new")
+        .map(|c| c["road"].as_str().unwrap())
+        .collect();
+    assert_eq!(retired.len(), 1, "{changes:?}");
+    assert!(new.len() >= 2, "{changes:?}");
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let passes = |road: &str| -> u64 {
+        segments
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["road"] == road)
+            .map(|s| s["passes"].as_u64().unwrap())
+            .sum()
+    };
+    assert!(passes(retired[0]) > 0, "the retired road keeps its history");
+    assert!(segments
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|s| s["road"] == retired[0] && s["retired"] == true));
+    for id in &new {
+        assert!(passes(id) > 0, "new road {id} has no passes");
+    }
+
+    // A stream cannot be read twice: a clear error, not a replay of nothing.
+    let o = haulmon(&[
+        "replay",
+        "-",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        dir.path().join("stream").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("is a stream"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
     // `config check` accepts the value (replay makes the site; the daemon refuses it, a unit test).
     let o = haulmon(&["config", "check", config.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

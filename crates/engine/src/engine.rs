@@ -206,6 +206,15 @@ impl Engine {
         }
     }
 
+    /// Take the road network learned again (see `SegmentAnalyzer::update_site`); without the segment
+    /// analysis, nothing to do.
+    pub fn update_site(&mut self, site: &haulmon_core::site::Site) -> Result<(), String> {
+        match &mut self.analyzers.segments {
+            Some(seg) => seg.update_site(site),
+            None => Ok(()),
+        }
+    }
+
     /// A batch of accepted samples: counted, analysed, recorded; the alerts it completes are written.
     pub fn accept(&mut self, batch: &[StrutSample]) -> Result<(), EngineError> {
         self.feed(batch)?;

@@ -71,57 +71,109 @@ pub fn learn_from_logs(
     previous: Option<&Site>,
     base: &Site,
 ) -> Result<Outcome, LearnError> {
+    let mut steps = learn_by_window(config, logs, previous, base, None)?;
+    Ok(steps
+        .pop()
+        .expect("one window without a window length")
+        .outcome)
+}
+
+/// A network learned from one window of the logs, for the samples from `from_ms` on.
+pub struct Step {
+    pub from_ms: i64,
+    pub outcome: Outcome,
+}
+
+/// Learn from consecutive windows of `window_ms` of log time (from the first sample's), each merged
+/// into the network before it, so that a replay of a month sees each week's roads; `None`: one window.
+/// A window without moving positioned samples keeps the network before it (no step), unless it is the
+/// only one.
+pub fn learn_by_window(
+    config: &Config,
+    logs: &[PathBuf],
+    previous: Option<&Site>,
+    base: &Site,
+    window_ms: Option<i64>,
+) -> Result<Vec<Step>, LearnError> {
     let _span = tracing::info_span!("learn roads", files = logs.len()).entered();
     let fleet = Arc::new(Fleet::from_config(config));
     let schema = Arc::new(RowSchema::new(config, fleet));
     let mut merge = LogMerge::open(logs, schema)?;
-    let mut traces = Traces::new(TraceParams::from(&config.roads));
-    let mut batch = Vec::with_capacity(crate::pipeline::BATCH);
-    loop {
-        match merge.next_into(&mut batch)? {
-            Some(Next::Accepted) => {
-                if batch.len() == crate::pipeline::BATCH {
-                    batch.drain(..).for_each(|s| traces.add(&s));
-                }
-            }
-            Some(Next::Rejected(_)) => {}
-            None => break,
-        }
-    }
-    batch.drain(..).for_each(|s| traces.add(&s));
     let names = || {
         logs.iter()
             .map(|p| p.display().to_string())
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let learned =
-        haulmon_roads::learn(&traces, &config.roads).map_err(|problem| LearnError::Traces {
-            logs: names(),
-            problem,
-        })?;
-    let span_ms = traces
-        .span_ms
-        .expect("learning needs samples with a position");
-    let merged = network::merge(
-        previous,
-        base,
-        &learned,
-        &config.roads,
-        (&format_utc_ms(span_ms.0), &format_utc_ms(span_ms.1)),
-    );
-    tracing::info!(
-        roads = merged.site.roads.len(),
-        changes = merged.changes.len(),
-        "road network learned"
-    );
-    Ok(Outcome {
-        merged,
-        learned,
-        samples: traces.samples,
-        moving_with_position: traces.moving_with_position,
-        span_ms,
-    })
+    let mut steps: Vec<Step> = Vec::new();
+    let mut window: Option<(i64, Traces)> = None;
+    let close = |start_ms: i64, traces: Traces, steps: &mut Vec<Step>, last: bool| {
+        if traces.moving_with_position == 0 && !(last && steps.is_empty()) {
+            return Ok(());
+        }
+        let learned =
+            haulmon_roads::learn(&traces, &config.roads).map_err(|problem| LearnError::Traces {
+                logs: names(),
+                problem,
+            })?;
+        let span_ms = traces.span_ms.expect("moving samples have positions");
+        let before = steps.last().map(|s| &s.outcome.merged.site).or(previous);
+        let merged = network::merge(
+            before,
+            base,
+            &learned,
+            &config.roads,
+            (&format_utc_ms(span_ms.0), &format_utc_ms(span_ms.1)),
+        );
+        tracing::info!(
+            from = %format_utc_ms(start_ms),
+            roads = merged.site.roads.len(),
+            changes = merged.changes.len(),
+            "road network learned"
+        );
+        steps.push(Step {
+            from_ms: start_ms,
+            outcome: Outcome {
+                merged,
+                learned,
+                samples: traces.samples,
+                moving_with_position: traces.moving_with_position,
+                span_ms,
+            },
+        });
+        Ok::<(), LearnError>(())
+    };
+    let mut batch = Vec::with_capacity(crate::pipeline::BATCH);
+    let mut ended = false;
+    while !ended {
+        match merge.next_into(&mut batch)? {
+            Some(Next::Accepted) if batch.len() < crate::pipeline::BATCH => continue,
+            Some(Next::Accepted) => {}
+            Some(Next::Rejected(_)) => continue,
+            None => ended = true,
+        }
+        for s in batch.drain(..) {
+            let (start, traces) = window
+                .get_or_insert_with(|| (s.time_ms, Traces::new(TraceParams::from(&config.roads))));
+            if let Some(w) = window_ms.filter(|&w| s.time_ms >= *start + w) {
+                let k = (s.time_ms - *start) / w;
+                let done = std::mem::replace(traces, Traces::new(TraceParams::from(&config.roads)));
+                close(*start, done, &mut steps, false)?;
+                *start += k * w;
+            }
+            traces.add(&s);
+        }
+    }
+    match window {
+        Some((start, traces)) => close(start, traces, &mut steps, true)?,
+        None => {
+            return Err(LearnError::Traces {
+                logs: names(),
+                problem: "no accepted samples".into(),
+            })
+        }
+    }
+    Ok(steps)
 }
 
 /// Write the network's site file and, given a path, its GeoJSON view (each through a temporary file

@@ -51,6 +51,13 @@ pub enum ReplayError {
     #[error(transparent)]
     Learn(#[from] crate::learn::LearnError),
     #[error(
+        "segments.site = \"learn\" reads the logs twice (learn, then analyse), and {path} is a stream \
+         that can be read once: give files, or learn a site file first with `haulmon site learn`"
+    )]
+    LearnFromStream { path: String },
+    #[error("the road network learned again cannot be used: {problem}")]
+    SiteUpdate { problem: String },
+    #[error(
         "segments.site = \"learn\" learns the road network from the logs of a replay; the live daemon \
          needs a site file: learn one with `haulmon site learn LOG... --out site.toml` and set \
          segments.site to it (docs/ROADS.md)"
@@ -95,16 +102,32 @@ fn check_truck_routes(config: &Config, site: &haulmon_core::site::Site) -> Resul
     Ok(())
 }
 
-/// The site of a replay: [`segment_site`], or with `segments.site = "learn"` the network learned from
-/// `logs` (a pass over them before the replay's), merged into the folder's earlier `site.learned.toml`
-/// so that ids stay put when the same folder is replayed again, and written there with a GeoJSON view.
-pub fn replay_site(
+/// The road networks of a replay: the one its first samples are analysed on, and with
+/// `segments.site = "learn"` the later ones, each from the log time it applies (`roads.relearn_days`).
+pub struct ReplaySites {
+    pub first: Option<haulmon_core::site::Site>,
+    pub later: Vec<(i64, haulmon_core::site::Site)>,
+}
+
+/// The sites of a replay: [`segment_site`], or with `segments.site = "learn"` the networks learned from
+/// `logs` (a pass over them before the replay's), window by window, merged into the folder's earlier
+/// `site.learned.toml` so that ids stay put when the same folder is replayed again; the last network is
+/// written there with a GeoJSON view, and every window's changes to `road_changes.jsonl`.
+pub fn replay_sites(
     config: &Config,
     logs: &[PathBuf],
     out: &std::path::Path,
-) -> Result<Option<haulmon_core::site::Site>, ReplayError> {
+) -> Result<ReplaySites, ReplayError> {
     if !(config.segments.enabled && config.segments.site == LEARN_SITE) {
-        return segment_site(config);
+        return Ok(ReplaySites {
+            first: segment_site(config)?,
+            later: Vec::new(),
+        });
+    }
+    if let Some(p) = logs.iter().find(|p| haulmon_ingest::merge::is_stream(p)) {
+        return Err(ReplayError::LearnFromStream {
+            path: p.display().to_string(),
+        });
     }
     let site_path = out.join("site.learned.toml");
     let previous = match std::fs::read_to_string(&site_path) {
@@ -120,24 +143,44 @@ pub fn replay_site(
             })
         }
     };
-    let outcome = crate::learn::learn_from_logs(
+    let window_ms = (config.roads.relearn_days > 0.0)
+        .then(|| (config.roads.relearn_days * 86_400_000.0).round() as i64);
+    let steps = crate::learn::learn_by_window(
         config,
         logs,
         previous.as_ref(),
         &crate::learn::base_site(config),
+        window_ms,
     )?;
+    let last = steps.last().expect("learning gives a network or an error");
     crate::learn::write(
-        &outcome,
+        &last.outcome,
         logs.len(),
         &site_path,
         Some(&out.join("site.learned.geojson")),
     )?;
-    for change in &outcome.merged.changes {
-        tracing::info!(%change, "road network");
+    let changes_path = out.join("road_changes.jsonl");
+    let mut lines = String::new();
+    for step in &steps {
+        for change in &step.outcome.merged.changes {
+            tracing::info!(%change, from = %haulmon_core::time::format_utc_ms(step.from_ms), "road network");
+            let mut line = change.to_json();
+            line["from"] = haulmon_core::time::format_utc_ms(step.from_ms).into();
+            lines += &format!("{line}\n");
+        }
     }
-    let site = outcome.merged.site;
-    check_truck_routes(config, &site)?;
-    Ok(Some(site))
+    std::fs::write(&changes_path, lines).map_err(crate::engine::out_err(&changes_path))?;
+    let mut sites = steps
+        .into_iter()
+        .map(|s| (s.from_ms, s.outcome.merged.site));
+    let first = sites.next().map(|(_, s)| s);
+    if let Some(site) = &first {
+        check_truck_routes(config, site)?;
+    }
+    Ok(ReplaySites {
+        first,
+        later: sites.collect(),
+    })
 }
 
 /// The site whose routes define the segments: a file, or the built-in one for "".
@@ -211,13 +254,33 @@ pub fn replay(
 
     let progress = progress_bar(opts.progress, merge.total_bytes);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
-    let site = replay_site(config, logs, out)?;
-    let mut engine = Engine::new(config, fleet.clone(), &predictors, site.as_ref(), sinks);
+    let sites = replay_sites(config, logs, out)?;
+    let mut engine = Engine::new(
+        config,
+        fleet.clone(),
+        &predictors,
+        sites.first.as_ref(),
+        sinks,
+    );
+    let mut later = sites.later.into_iter().peekable();
     let mut batch: Vec<StrutSample> = Vec::with_capacity(BATCH);
     loop {
         // Accepted samples go straight into the batch.
         match merge.next_into(&mut batch)? {
             Some(Next::Accepted) => {
+                // A network learned again applies from its window's first sample on.
+                if let Some(&(from_ms, _)) = later.peek() {
+                    if batch.last().is_some_and(|s| s.time_ms >= from_ms) {
+                        let s = batch.pop().expect("just appended");
+                        engine.accept(&batch)?;
+                        batch.clear();
+                        batch.push(s);
+                        let (_, site) = later.next().expect("peeked");
+                        engine
+                            .update_site(&site)
+                            .map_err(|problem| ReplayError::SiteUpdate { problem })?;
+                    }
+                }
                 if batch.len() == BATCH {
                     engine.accept(&batch)?;
                     batch.clear();

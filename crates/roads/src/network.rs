@@ -48,6 +48,24 @@ impl std::fmt::Display for Change {
     }
 }
 
+impl Change {
+    /// One line of `road_changes.jsonl` (docs/OUTPUTS.md).
+    pub fn to_json(&self) -> serde_json::Value {
+        match self {
+            Change::New { id, length_m } => {
+                serde_json::json!({"change": "new", "road": id, "length_m": (length_m * 10.0).round() / 10.0})
+            }
+            Change::Moved { id, mean_shift_m } => {
+                serde_json::json!({"change": "moved", "road": id, "mean_shift_m": (mean_shift_m * 100.0).round() / 100.0})
+            }
+            Change::Retired { id, coverage } => {
+                serde_json::json!({"change": "retired", "road": id, "coverage": (coverage * 1000.0).round() / 1000.0})
+            }
+            Change::Reopened { id } => serde_json::json!({"change": "reopened", "road": id}),
+        }
+    }
+}
+
 /// The merged network and what changed.
 #[derive(Debug, Clone)]
 pub struct Merged {

@@ -363,6 +363,8 @@ pub struct Roads {
     pub area_join_m: f64,
     /// An area needs at least this many payload flips.
     pub min_area_events: usize,
+    /// Replay with `segments.site = "learn"` learns again every this many days of log time; 0 = once.
+    pub relearn_days: f64,
 }
 
 impl Default for Roads {
@@ -934,6 +936,7 @@ impl Config {
             ("roads.spur_m", r.spur_m),
             ("roads.move_m", r.move_m),
             ("roads.ramp_grade", r.ramp_grade),
+            ("roads.relearn_days", r.relearn_days),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(

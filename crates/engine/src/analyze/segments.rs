@@ -534,6 +534,33 @@ impl SegmentAnalyzer {
         }
     }
 
+    /// Take a newer road network of the same site (learned again, docs/ROADS.md): every present segment
+    /// keeps its global index, route and index (a moved road's segments move, a retired road's stop
+    /// matching), new roads' segments are appended with empty history. A network that would renumber
+    /// present segments is refused.
+    pub fn update_site(&mut self, site: &Site) -> Result<(), String> {
+        let map = SegmentMap::from_site(site, self.config.segments.max_distance_m);
+        let same = map.defs.len() >= self.map.defs.len()
+            && self
+                .map
+                .defs
+                .iter()
+                .zip(&map.defs)
+                .all(|(a, b)| a.route == b.route && a.index == b.index && a.road == b.road);
+        if !same {
+            return Err(
+                "the new road network renumbers present segments (it is not this network learned again)"
+                    .into(),
+            );
+        }
+        let n = map.defs.len();
+        self.windows.resize_with(n, Vec::new);
+        self.totals.resize(n, Totals::default());
+        self.above.resize(n, false);
+        self.map = map;
+        Ok(())
+    }
+
     /// Note a change of `seg`'s priority at `at_ms`; an upward crossing of the opening priority is kept.
     fn judge(&mut self, seg: usize, at_ms: i64) {
         let t = self.totals[seg];
@@ -1184,5 +1211,47 @@ impl SegmentAnalyzer {
         self.crossings = Snap::load(r)?;
         self.road = load_exactly(r, trucks, "segment trucks")?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn network(roads: &[(&str, [f64; 2])]) -> Site {
+        let mut text = String::from("segment_length_m = 50.0\nsection = \"seed\"\n");
+        for (id, end) in roads {
+            text += &format!(
+                "[[roads]]\nid = \"{id}\"\npoints = [[0.0, 0.0, 0.0], [{}, {}, 0.0]]\n",
+                end[0], end[1]
+            );
+        }
+        Site::parse(&text, "test").unwrap()
+    }
+
+    #[test]
+    fn a_network_learned_again_appends_segments_and_refuses_a_renumbering() {
+        let config = Config::default();
+        let fleet = Fleet::from_config(&config);
+        let first = network(&[("R0001", [500.0, 0.0])]);
+        let mut a = SegmentAnalyzer::new(&config, &first, &fleet);
+        assert_eq!(a.map.defs.len(), 10);
+        // A new road: its segments come after, the first road's keep their indices.
+        let more = network(&[("R0001", [500.0, 0.0]), ("R0002", [0.0, 300.0])]);
+        a.update_site(&more).unwrap();
+        let defs = &a.map.defs;
+        assert_eq!((defs.len(), a.totals.len(), a.windows.len()), (16, 16, 16));
+        assert_eq!(defs[9].road.as_deref(), Some("R0001"));
+        assert_eq!(defs[10].road.as_deref(), Some("R0002"));
+        assert_eq!(a.map.locate(1.0, 270.0), Some(15));
+        // A file in another order would move history to other segments: refused.
+        let reordered = network(&[("R0002", [0.0, 300.0]), ("R0001", [500.0, 0.0])]);
+        assert!(a.update_site(&reordered).is_err());
+        // Retired, a road keeps its segments and matches no sample.
+        let mut retired = more.clone();
+        retired.roads[1].retired = true;
+        a.update_site(&retired).unwrap();
+        assert!(a.map.defs[10].retired && a.map.defs.len() == 16);
+        assert_eq!(a.map.locate(1.0, 270.0), None);
     }
 }
