@@ -61,8 +61,9 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
     let cell = params.cell_m;
     let sigma = params.blur_m / cell;
     let margin = (3.0 * sigma).ceil() as usize + 2;
-    let weights = Raster::from_traces(traces, margin, false)?;
-    let heights = Raster::from_traces(traces, margin, true)?;
+    let road = params.min_traversals as f32;
+    let weights = Raster::from_traces(traces, margin, false, road)?;
+    let heights = Raster::from_traces(traces, margin, true, road)?;
     let density = weights.blurred(sigma);
 
     let areas = areas(traces, params);
@@ -201,7 +202,7 @@ fn areas(traces: &Traces, params: &LearnParams) -> Vec<LearnedArea> {
             }
         }
         for (c, mut d) in centres.into_iter().zip(members) {
-            if d.len() < params.min_area_events {
+            if d.is_empty() || d.len() < params.min_area_events {
                 continue;
             }
             d.sort_by(f64::total_cmp);
@@ -357,6 +358,42 @@ mod tests {
         let back = Site::parse(&text, "learned").unwrap();
         assert_eq!(back.roads.len(), 3);
         assert_eq!(back.roads[0].id, "R0001");
+    }
+
+    #[test]
+    fn a_previous_files_routes_and_knobs_are_written_back() {
+        let params = LearnParams::default();
+        let mut previous = Site::default_site();
+        previous.roughness.doubling_passes = 60.0;
+        previous.hours_per_day = 10.0;
+        let learned = learn(&t_traces(30, false), &params).unwrap();
+        let merged = network::merge(Some(&previous), &previous, &learned, &params, ("a", "b"));
+        let back = Site::parse(&network::site_toml(&merged.site, &[]), "written").unwrap();
+        assert_eq!(back.routes.len(), previous.routes.len());
+        assert_eq!(back.routes[0].name, previous.routes[0].name);
+        assert_eq!(
+            (back.roughness, back.hours_per_day),
+            (previous.roughness, 10.0)
+        );
+        assert_eq!(back.roads.len(), 1);
+    }
+
+    #[test]
+    fn a_stray_fix_far_away_does_not_blow_the_raster_up() {
+        let mut traces = t_traces(20, false);
+        for k in 0..3 {
+            traces.add(&StrutSample {
+                time_ms: 1_000_000_000 + k * 1000,
+                pos_a: 9.0e6 + 10.0 * k as f64,
+                pos_b: -4.0e6,
+                speed_mps: 10.0,
+                truck: 7,
+                position_kind: PositionKind::Grid as u8,
+                ..Default::default()
+            });
+        }
+        let learned = learn(&traces, &LearnParams::default()).unwrap();
+        assert_eq!(learned.roads.len(), 1);
     }
 
     #[test]

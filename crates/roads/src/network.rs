@@ -234,10 +234,13 @@ pub fn merge(
         + 1;
     let mut new_roads: Vec<Vec<[f64; 3]>> = Vec::new();
     for learned_road in &learned_roads {
+        // A previous file's hand-drawn [[routes]] stay as they are and explain the roads they cover.
+        let routes = previous.map_or(&[][..], |p| &p.routes[..]);
         let active: Vec<Line> = roads
             .iter()
             .filter(|r| !r.retired)
             .map(|r| Line { points: &r.points })
+            .chain(routes.iter().map(|r| Line { points: &r.points }))
             .chain(new_roads.iter().map(|p| Line { points: p }))
             .collect();
         let probe = crate::graph::resample_xyz(learned_road, STEP_M);
@@ -300,11 +303,10 @@ pub fn merge(
     let nodes = nodes(&mut roads, params.match_m);
     let areas = match_areas(previous, learned, params);
     let site = Site {
-        routes: Vec::new(),
+        routes: previous.map_or_else(Vec::new, |p| p.routes.clone()),
         roads,
         nodes,
         areas,
-        gps_noise_m: 0.0,
         ..template.clone()
     };
     Merged {
@@ -436,8 +438,9 @@ fn quoted(s: &str) -> String {
     serde_json::to_string(s).expect("a string serialises")
 }
 
-/// The site file of a network: the segment length and section, then roads, nodes and areas, with
-/// `header` as comment lines on top. Parses back with [`Site::parse`] to the same network (points to
+/// The site file of a network: the segment length and section (and the generator's knobs where they
+/// are not the built-in site's), the previous file's routes, then roads, nodes and areas, with `header`
+/// as comment lines on top. Parses back with [`Site::parse`] to the same network (points to
 /// 0.1 m).
 pub fn site_toml(site: &Site, header: &[String]) -> String {
     let mut s = String::new();
@@ -451,6 +454,51 @@ pub fn site_toml(site: &Site, header: &[String]) -> String {
     let _ = writeln!(s, "segment_length_m = {:?}", site.segment_length_m);
     let _ = writeln!(s, "section = {}", quoted(&site.section));
     let _ = writeln!(s, "gps_noise_m = {:?}", site.gps_noise_m);
+    // The generator's knobs only where a previous file set them otherwise than the built-in site.
+    let builtin = Site::default_site();
+    if site.hours_per_day != builtin.hours_per_day {
+        let _ = writeln!(s, "hours_per_day = {:?}", site.hours_per_day);
+    }
+    let knobs = [
+        (
+            "roughness",
+            site.roughness != builtin.roughness,
+            toml::to_string(&site.roughness),
+        ),
+        (
+            "payload",
+            site.payload != builtin.payload,
+            toml::to_string(&site.payload),
+        ),
+        (
+            "speed",
+            site.speed != builtin.speed,
+            toml::to_string(&site.speed),
+        ),
+        (
+            "faults",
+            site.faults != builtin.faults,
+            toml::to_string(&site.faults),
+        ),
+    ];
+    for (table, differs, text) in knobs {
+        if let (true, Ok(text)) = (differs, text) {
+            let _ = write!(s, "\n[{table}]\n{text}");
+        }
+    }
+    for r in &site.routes {
+        let _ = writeln!(s, "\n[[routes]]\nname = {}", quoted(&r.name));
+        if let Some(n) = &r.section {
+            let _ = writeln!(s, "section = {}", quoted(n));
+        }
+        for (key, day) in [("open_day", r.open_day), ("close_day", r.close_day)] {
+            if let Some(d) = day {
+                let _ = writeln!(s, "{key} = {d}");
+            }
+        }
+        let points: Vec<String> = r.points.iter().map(point).collect();
+        let _ = writeln!(s, "points = [{}]", points.join(", "));
+    }
     for r in &site.roads {
         let _ = writeln!(s, "\n[[roads]]");
         let _ = writeln!(s, "id = {}", quoted(&r.id));

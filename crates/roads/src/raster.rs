@@ -14,19 +14,37 @@ pub struct Raster {
     pub data: Vec<f32>,
 }
 
-/// A raster larger than this many cells is refused: raise the cell size, or learn a smaller area.
-pub const MAX_CELLS: usize = 64 << 20;
+/// A raster larger than this many cells (32 x 16 km at 4 m; about 600 MB for the learner's rasters) is
+/// refused: raise the cell size, or learn a smaller area.
+pub const MAX_CELLS: usize = 32 << 20;
 
 impl Raster {
-    /// The traces' weights (`z: false`) or mean heights (`z: true`, NaN without one).
-    pub fn from_traces(traces: &Traces, margin: usize, z: bool) -> Result<Raster, String> {
+    /// The traces' weights (`z: false`) or mean heights (`z: true`, NaN without one), over the bounding
+    /// box of the cells that weigh `min_weight` or more (and `margin` cells around it). Smoothing never
+    /// lifts a cell above the heaviest around it, so lighter cells outside cannot become road; leaving
+    /// them out keeps a stray fix kilometres away (a GNSS glitch) from blowing the raster up.
+    pub fn from_traces(
+        traces: &Traces,
+        margin: usize,
+        z: bool,
+        min_weight: f32,
+    ) -> Result<Raster, String> {
         let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
-        for &(x, y) in traces.cells.keys() {
-            lo = (lo.0.min(x), lo.1.min(y));
-            hi = (hi.0.max(x), hi.1.max(y));
+        for (&(x, y), c) in &traces.cells {
+            if c.weight >= min_weight {
+                lo = (lo.0.min(x), lo.1.min(y));
+                hi = (hi.0.max(x), hi.1.max(y));
+            }
         }
-        if traces.cells.is_empty() {
-            return Err("no moving samples with a mine-grid position".into());
+        if lo.0 > hi.0 {
+            return Err(if traces.cells.is_empty() {
+                "no moving samples with a mine-grid position".into()
+            } else {
+                format!(
+                    "no place was driven {min_weight} times or more (roads.min_traversals): too few \
+                     moving samples with a mine-grid position"
+                )
+            });
         }
         let m = margin as i32;
         let origin = (lo.0 - m, lo.1 - m);
@@ -43,7 +61,11 @@ impl Raster {
         }
         let mut data = vec![if z { f32::NAN } else { 0.0 }; nx * ny];
         for (&(x, y), c) in &traces.cells {
-            let i = (y - origin.1) as usize * nx + (x - origin.0) as usize;
+            let (ix, iy) = (x - origin.0, y - origin.1);
+            if ix < 0 || iy < 0 || ix as usize >= nx || iy as usize >= ny {
+                continue;
+            }
+            let i = iy as usize * nx + ix as usize;
             data[i] = if !z {
                 c.weight
             } else if c.z_weight > 0.0 {

@@ -145,7 +145,8 @@ impl Traces {
                 {
                     self.draw([p.x, p.y, p.z], [x, y, z]);
                 }
-                _ => self.deposit(x, y, z, 1.0),
+                // A lone sample (after a gap or a jump) is no line: it draws nothing.
+                _ => {}
             }
         }
         self.last[t] = Some(LastPoint {
@@ -252,8 +253,8 @@ mod tests {
         assert!(t.flips[0].loading);
         t.add(&sample(0, 11, 10.0, 0.0, 20.0, true));
         t.add(&sample(0, 12, 500.0, 0.0, 20.0, true));
-        // Two lone points, no line across the 490 m jump.
+        // Two lone points, no line across the 490 m jump: nothing drawn.
         let total: f32 = t.cells.values().map(|c| c.weight).sum();
-        assert!((total - 2.0).abs() < 1e-6, "{total}");
+        assert_eq!(total, 0.0);
     }
 }

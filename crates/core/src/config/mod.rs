@@ -951,6 +951,9 @@ impl Config {
                 "must be a share above 0, at most 1".into(),
             ));
         }
+        if r.min_area_events == 0 {
+            return Err(bad("roads.min_area_events", "must be at least 1".into()));
+        }
         if r.cell_m < 0.5 {
             return Err(bad(
                 "roads.cell_m",
