@@ -56,7 +56,8 @@ pub struct Learned {
     pub road_cells: usize,
 }
 
-/// Learn the road network from accumulated traces.
+/// Learn the road network from accumulated traces. Roads that end at a loading or dump area end at its
+/// centre.
 pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
     let cell = params.cell_m;
     let sigma = params.blur_m / cell;
@@ -101,10 +102,31 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
         if graph::length(&line) < params.min_new_road_m.min(params.spur_m) {
             continue;
         }
-        let points = line
+        let mut points: Vec<[f64; 3]> = line
             .iter()
             .map(|p| [p[0], p[1], height_near(&heights, *p)])
             .collect();
+        // A road that ends at a loading or dump area runs on to its centre, where the trucks load or
+        // dump, as a surveyed route does: the area's traffic is on the road's last segments.
+        for at_start in [true, false] {
+            let end = if at_start {
+                points[0]
+            } else {
+                points[points.len() - 1]
+            };
+            if let Some(a) = areas
+                .iter()
+                .find(|a| inside(a, [end[0], end[1]], 3.0 * cell))
+            {
+                if (a.centre[0] - end[0]).hypot(a.centre[1] - end[1]) > cell {
+                    if at_start {
+                        points.insert(0, a.centre);
+                    } else {
+                        points.push(a.centre);
+                    }
+                }
+            }
+        }
         roads.push(LearnedRoad { points });
     }
     Ok(Learned {
