@@ -387,6 +387,26 @@ fn replay_learns_the_network_of_a_mine_that_is_not_the_built_in_one() {
         assert!(passes(id) > 0, "new road {id} has no passes");
     }
 
+    // A window with too few samples to show a road (three rows a week later) keeps the network before it.
+    let day1 = days(&logs, &[1]).into_iter().next().unwrap();
+    let text = std::fs::read_to_string(&day1).unwrap();
+    let late: Vec<String> = text
+        .lines()
+        .take(4)
+        .map(|l| l.replace("2019-07-01", "2019-07-10"))
+        .collect();
+    let late_log = dir.path().join("late.csv");
+    std::fs::write(&late_log, late.join("\n") + "\n").unwrap();
+    let mut files = days(&logs, &[1, 2]);
+    files.push(late_log.display().to_string());
+    let out = dir.path().join("sparse");
+    replay_to(&files, &config, &out, None);
+    let changes = std::fs::read_to_string(out.join("road_changes.jsonl")).unwrap();
+    assert!(
+        !changes.contains("2019-07-09") && !changes.contains("2019-07-1"),
+        "{changes}"
+    );
+
     // A stream cannot be read twice: a clear error, not a replay of nothing.
     let o = haulmon(&[
         "replay",

@@ -86,8 +86,8 @@ pub struct Step {
 
 /// Learn from consecutive windows of `window_ms` of log time (from the first sample's), each merged
 /// into the network before it, so that a replay of a month sees each week's roads; `None`: one window.
-/// A window without moving positioned samples keeps the network before it (no step), unless it is the
-/// only one.
+/// A window that shows no road (no or too few moving positioned samples) keeps the network before it
+/// (no step, a warning); when no window shows one, the error says why.
 pub fn learn_by_window(
     config: &Config,
     logs: &[PathBuf],
@@ -107,15 +107,25 @@ pub fn learn_by_window(
     };
     let mut steps: Vec<Step> = Vec::new();
     let mut window: Option<(i64, Traces)> = None;
-    let close = |start_ms: i64, traces: Traces, steps: &mut Vec<Step>, last: bool| {
-        if traces.moving_with_position == 0 && !(last && steps.is_empty()) {
-            return Ok(());
+    // A window that shows no road (too few moving samples) keeps the network before it; only when no
+    // window shows one is it an error.
+    let mut problem: Option<String> = None;
+    let mut close = |start_ms: i64, traces: Traces, steps: &mut Vec<Step>| {
+        if traces.moving_with_position == 0 {
+            return;
         }
-        let learned =
-            haulmon_roads::learn(&traces, &config.roads).map_err(|problem| LearnError::Traces {
-                logs: names(),
-                problem,
-            })?;
+        let learned = match haulmon_roads::learn(&traces, &config.roads) {
+            Ok(l) => l,
+            Err(p) => {
+                tracing::warn!(
+                    from = %format_utc_ms(start_ms),
+                    problem = %p,
+                    "no road network learned from this window; the one before it stays"
+                );
+                problem = Some(p);
+                return;
+            }
+        };
         let span_ms = traces.span_ms.expect("moving samples have positions");
         let before = steps.last().map(|s| &s.outcome.merged.site).or(previous);
         let merged = network::merge(
@@ -141,7 +151,6 @@ pub fn learn_by_window(
                 span_ms,
             },
         });
-        Ok::<(), LearnError>(())
     };
     let mut batch = Vec::with_capacity(crate::pipeline::BATCH);
     let mut ended = false;
@@ -158,20 +167,21 @@ pub fn learn_by_window(
             if let Some(w) = window_ms.filter(|&w| s.time_ms >= *start + w) {
                 let k = (s.time_ms - *start) / w;
                 let done = std::mem::replace(traces, Traces::new(TraceParams::from(&config.roads)));
-                close(*start, done, &mut steps, false)?;
+                close(*start, done, &mut steps);
                 *start += k * w;
             }
             traces.add(&s);
         }
     }
-    match window {
-        Some((start, traces)) => close(start, traces, &mut steps, true)?,
-        None => {
-            return Err(LearnError::Traces {
-                logs: names(),
-                problem: "no accepted samples".into(),
-            })
-        }
+    if let Some((start, traces)) = window {
+        close(start, traces, &mut steps);
+    }
+    if steps.is_empty() {
+        return Err(LearnError::Traces {
+            logs: names(),
+            problem: problem
+                .unwrap_or_else(|| "no moving samples with a mine-grid position".into()),
+        });
     }
     Ok(steps)
 }
