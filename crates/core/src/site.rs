@@ -44,9 +44,7 @@ mod defaults {
     use super::*;
 
     fn builtin() -> &'static Site {
-        static SITE: OnceLock<Site> = OnceLock::new();
-        // The built-in file sets every key, so parsing it never calls these defaults.
-        SITE.get_or_init(Site::default_site)
+        Site::builtin()
     }
     pub fn hours_per_day() -> f64 {
         builtin().hours_per_day
@@ -264,6 +262,13 @@ impl Site {
             toml::from_str(text).map_err(|e| bad(e.to_string().trim_end().replace('\n', " ")))?;
         site.check().map_err(|p| bad(p.0))?;
         Ok(site)
+    }
+
+    /// The built-in site, parsed once. The built-in file sets every key, so parsing it never calls the
+    /// serde defaults that read from it.
+    pub fn builtin() -> &'static Site {
+        static SITE: OnceLock<Site> = OnceLock::new();
+        SITE.get_or_init(Site::default_site)
     }
 
     pub fn default_site() -> Site {

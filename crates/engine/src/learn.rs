@@ -13,7 +13,7 @@ use haulmon_core::time::format_utc_ms;
 use haulmon_ingest::csv::{LogError, RowSchema};
 use haulmon_ingest::{LogMerge, Next};
 use haulmon_roads::network::{self, Merged};
-use haulmon_roads::{Learned, TraceParams, Traces};
+use haulmon_roads::{TraceParams, Traces};
 
 /// Why a network could not be learned.
 #[derive(Debug, thiserror::Error)]
@@ -33,7 +33,6 @@ pub enum LearnError {
 /// A learned and merged network, with what it was learned from.
 pub struct Outcome {
     pub merged: Merged,
-    pub learned: Learned,
     pub samples: u64,
     pub moving_with_position: u64,
     /// Log time of the first and last sample with a position, ms.
@@ -145,7 +144,6 @@ pub fn learn_by_window(
             from_ms: start_ms,
             outcome: Outcome {
                 merged,
-                learned,
                 samples: traces.samples,
                 moving_with_position: traces.moving_with_position,
                 span_ms,
@@ -204,16 +202,13 @@ pub fn write(
     Ok(())
 }
 
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
-    let err = |source| LearnError::Write {
+/// [`crate::engine::write_atomically`] (temporary file, fsync, rename, fsync of the folder), its error
+/// naming the file.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
+    crate::engine::write_atomically(path, bytes).map_err(|source| LearnError::Write {
         path: path.display().to_string(),
         source,
-    };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    })
 }
 
 /// The base of a fresh network: the built-in site's segment length, and its road section when the

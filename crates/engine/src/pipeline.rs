@@ -169,7 +169,7 @@ pub fn replay_sites(
             lines += &format!("{line}\n");
         }
     }
-    std::fs::write(&changes_path, lines).map_err(crate::engine::out_err(&changes_path))?;
+    crate::learn::write_atomically(&changes_path, lines.as_bytes())?;
     let mut sites = steps
         .into_iter()
         .map(|s| (s.from_ms, s.outcome.merged.site));

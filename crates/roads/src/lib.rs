@@ -51,9 +51,6 @@ pub struct LearnedArea {
 pub struct Learned {
     pub roads: Vec<LearnedRoad>,
     pub areas: Vec<LearnedArea>,
-    /// Skeleton cells, and the grid the traces covered.
-    pub skeleton_cells: usize,
-    pub road_cells: usize,
 }
 
 /// Learn the road network from accumulated traces. Roads that end at a loading or dump area end at its
@@ -74,7 +71,6 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
         width_cells * width_cells,
         ((params.min_new_road_m / cell).ceil() as usize) * 2,
     );
-    let road_cells = mask.on.iter().filter(|v| **v).count();
     mask.thin();
     // Turning and queueing traffic makes blobs in the loading and dump areas: the roads end at their rim.
     for iy in 0..mask.ny {
@@ -85,7 +81,6 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
             }
         }
     }
-    let skeleton_cells = mask.on.iter().filter(|v| **v).count();
     let mut g = Graph::from_skeleton(&mask, &weights);
     let keep_end = |p: [f64; 2]| areas.iter().any(|a| inside(a, p, 3.0 * cell));
     g.prune(
@@ -129,12 +124,7 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
         }
         roads.push(LearnedRoad { points });
     }
-    Ok(Learned {
-        roads,
-        areas,
-        skeleton_cells,
-        road_cells,
-    })
+    Ok(Learned { roads, areas })
 }
 
 fn inside(a: &LearnedArea, p: [f64; 2], slack_m: f64) -> bool {

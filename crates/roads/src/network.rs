@@ -455,7 +455,7 @@ pub fn site_toml(site: &Site, header: &[String]) -> String {
     let _ = writeln!(s, "section = {}", quoted(&site.section));
     let _ = writeln!(s, "gps_noise_m = {:?}", site.gps_noise_m);
     // The generator's knobs only where a previous file set them otherwise than the built-in site.
-    let builtin = Site::default_site();
+    let builtin = Site::builtin();
     if site.hours_per_day != builtin.hours_per_day {
         let _ = writeln!(s, "hours_per_day = {:?}", site.hours_per_day);
     }

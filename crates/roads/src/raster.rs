@@ -250,6 +250,12 @@ impl Mask {
     /// Zhang-Suen thinning (Zhang & Suen 1984, CACM 27(3)) to an 8-connected skeleton one cell wide,
     /// with the neighbour-count condition of Lü & Wang (1986, CACM 29(3)), 3 <= B <= 6, which keeps the
     /// plain algorithm from eating diagonal lines two cells thick away altogether.
+    /// The eight neighbours of cell `i`, clockwise from north (the order of `NEIGHBOURS`).
+    fn ring(&self, i: usize) -> [bool; 8] {
+        let (x, y) = ((i % self.nx) as isize, (i / self.nx) as isize);
+        NEIGHBOURS.map(|(dx, dy)| self.get(x + dx, y + dy))
+    }
+
     pub fn thin(&mut self) {
         let mut candidates: Vec<usize> = (0..self.on.len()).filter(|&i| self.on[i]).collect();
         loop {
@@ -260,8 +266,7 @@ impl Mask {
                     if !self.on[i] {
                         continue;
                     }
-                    let (x, y) = ((i % self.nx) as isize, (i / self.nx) as isize);
-                    let p: [bool; 8] = NEIGHBOURS.map(|(dx, dy)| self.get(x + dx, y + dy));
+                    let p = self.ring(i);
                     let b = p.iter().filter(|v| **v).count();
                     if !(3..=6).contains(&b) {
                         continue;
@@ -300,8 +305,7 @@ impl Mask {
                 if !self.on[i] {
                     continue;
                 }
-                let (x, y) = ((i % self.nx) as isize, (i / self.nx) as isize);
-                let p: [bool; 8] = NEIGHBOURS.map(|(dx, dy)| self.get(x + dx, y + dy));
+                let p = self.ring(i);
                 let b = p.iter().filter(|v| **v).count();
                 let open_side = [0usize, 2, 4, 6].iter().any(|&k| !p[k]);
                 if b >= 3 && open_side && ring_groups(&p) == 1 {

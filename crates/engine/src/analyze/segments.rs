@@ -62,11 +62,18 @@ pub struct SegmentMap {
     gate_m: f64,
 }
 
-fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    haulmon_core::site::closest_on_piece(p, a, b).1
-}
-
 impl SegmentMap {
+    /// The index in `routes` of each name (None where absent or not named).
+    fn resolve(&self, names: &[Option<String>]) -> Vec<Option<usize>> {
+        names
+            .iter()
+            .map(|name| {
+                let name = name.as_ref()?;
+                self.routes.iter().position(|r| &r.0 == name)
+            })
+            .collect()
+    }
+
     pub fn from_site(site: &Site, gate_m: f64) -> SegmentMap {
         // Roads after routes, in file order: a learned file appends new roads, so every segment keeps
         // its global index when the network is learned again (docs/ROADS.md).
@@ -165,7 +172,12 @@ impl SegmentMap {
             .map(|&s| {
                 (
                     s,
-                    dist_to_segment([x, y], self.defs[s].start, self.defs[s].end),
+                    haulmon_core::site::closest_on_piece(
+                        [x, y],
+                        self.defs[s].start,
+                        self.defs[s].end,
+                    )
+                    .1,
                 )
             })
             .filter(|(_, d)| *d <= self.gate_m)
@@ -368,6 +380,9 @@ pub struct SegmentAnalyzer {
     open: Vec<Option<OpenPass>>,
     /// Per truck without positions: its route (`segments.truck_routes`) and place on it.
     truck_route: Vec<Option<usize>>,
+    /// Per truck: the route or road name `segments.truck_routes` gives it, resolved again when the
+    /// network changes (a road may appear in a later window).
+    truck_route_names: Vec<Option<String>>,
     chainage: Vec<Option<Chainage>>,
     /// Per truck model: strut force to tire load (None without multibody data).
     loading: Vec<Option<ModelLoading>>,
@@ -482,14 +497,12 @@ impl SegmentAnalyzer {
     pub fn new(config: &Config, site: &Site, fleet: &Fleet) -> SegmentAnalyzer {
         let s = &config.segments;
         let map = SegmentMap::from_site(site, s.max_distance_m);
-        let truck_route = fleet
+        let truck_route_names: Vec<Option<String>> = fleet
             .trucks
             .iter()
-            .map(|id| {
-                let name = s.truck_routes.get(id)?;
-                map.routes.iter().position(|r| &r.0 == name)
-            })
+            .map(|id| s.truck_routes.get(id).cloned())
             .collect();
+        let truck_route = map.resolve(&truck_route_names);
         let n = map.defs.len();
         SegmentAnalyzer {
             map,
@@ -501,6 +514,7 @@ impl SegmentAnalyzer {
             calibration: (0..fleet.models.len()).map(|_| None).collect(),
             open: vec![None; fleet.len()],
             truck_route,
+            truck_route_names,
             chainage: vec![None; fleet.len()],
             loading: fleet
                 .model_names
@@ -557,6 +571,7 @@ impl SegmentAnalyzer {
         self.windows.resize_with(n, Vec::new);
         self.totals.resize(n, Totals::default());
         self.above.resize(n, false);
+        self.truck_route = map.resolve(&self.truck_route_names);
         self.map = map;
         Ok(())
     }
