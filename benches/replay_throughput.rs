@@ -4,16 +4,17 @@
 //! Prints, for one generated log:
 //!   - csv alone: `csv::Reader::read_byte_record` over every record (no field parsing) — the baseline;
 //!   - replay without the MCAP recording and segments (alternating with the baseline, best of three
-//!     each, since this shared machine's speed drifts), then without the recording, and with everything
-//!     (one run each), in process (analysis on one thread, the recorder on a second), as samples/s and as
-//!     a ratio to the baseline;
+//!     each, since this shared machine's speed drifts), then without the recording, with the recording
+//!     (protobuf, the default) but without segments, with everything (the default config), and with
+//!     everything but a JSON recording (one run each), in process (analysis on one thread, the recorder
+//!     on a second), as samples/s and as a ratio to the baseline, with the recording's size;
 //!   - peak RSS of the `haulmon replay` binary on 1/10 of the rows and on all of them (flat memory check).
 
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use haulmon_core::config::Config;
+use haulmon_core::config::{Config, RecordingEncoding};
 
 mod common;
 use common::make_log;
@@ -34,9 +35,17 @@ fn csv_alone(path: &Path) -> (u64, f64) {
     (n, t.elapsed().as_secs_f64())
 }
 
-fn replay_once(path: &Path, out: &Path, recording: bool, segments: bool) -> (u64, f64) {
+fn replay_once(
+    path: &Path,
+    out: &Path,
+    recording: Option<RecordingEncoding>,
+    segments: bool,
+) -> (u64, f64) {
     let mut config = Config::default();
-    config.recording.enabled = recording;
+    config.recording.enabled = recording.is_some();
+    if let Some(encoding) = recording {
+        config.recording.encoding = encoding;
+    }
     config.segments.enabled = segments;
     let t = Instant::now();
     let o = common::replay_file(&config, path, out);
@@ -103,7 +112,7 @@ fn main() {
         n_csv = n;
         best_csv = best_csv.min(secs);
         let out = dir.path().join(format!("out_fast_{round}"));
-        let (n, secs) = replay_once(&path, &out, false, false);
+        let (n, secs) = replay_once(&path, &out, None, false);
         n_replay = n;
         best_replay = best_replay.min(secs);
         std::fs::remove_dir_all(&out).ok();
@@ -119,11 +128,17 @@ fn main() {
         rate,
         100.0 * rate / csv_rate
     );
+    let (protobuf, json) = (
+        Some(RecordingEncoding::Protobuf),
+        Some(RecordingEncoding::Json),
+    );
     for (label, recording, segments) in [
-        ("recording off, segments on ", false, true),
-        ("recording on,  segments on ", true, true),
+        ("recording off,      segments on ", None, true),
+        ("recording protobuf, segments off", protobuf, false),
+        ("recording protobuf, segments on ", protobuf, true),
+        ("recording json,     segments on ", json, true),
     ] {
-        let out = dir.path().join(format!("out_{recording}_{segments}"));
+        let out = dir.path().join(format!("out_{recording:?}_{segments}"));
         let (n, secs) = replay_once(&path, &out, recording, segments);
         let rate = n as f64 / secs;
         println!(
@@ -131,7 +146,7 @@ fn main() {
             rate,
             100.0 * rate / csv_rate
         );
-        if recording {
+        if recording.is_some() {
             let mcap = std::fs::metadata(out.join("recording.mcap"))
                 .map(|m| m.len())
                 .unwrap_or(0);

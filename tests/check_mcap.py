@@ -1,43 +1,160 @@
 """Validate a haulmon recording with the reference `mcap` Python package: CRCs, schemas, message counts.
 
-Usage: python3 tests/check_mcap.py RECORDING.mcap EXPECTED_SAMPLES EXPECTED_ALERTS
+Usage: python3 tests/check_mcap.py RECORDING.mcap EXPECTED_SAMPLES EXPECTED_ALERTS [JSON_RECORDING.mcap]
+
+A protobuf recording is decoded with `mcap-protobuf-support` from the FileDescriptorSets embedded in it; its
+`foxglove.Log` schema must be the Foxglove SDK's (`foxglove-schemas-protobuf`), and given JSON_RECORDING (the
+same run with `recording.encoding = "json"`), every field of every message must agree with it: exactly for
+integers and strings, within the JSON's fixed decimals for numbers.
 Exits non-zero with a message on any problem.
 """
 import json
+import math
 import sys
 
 from mcap.reader import make_reader
 
+STRUTS = ("lf", "rf", "lr", "rr")
+# Decimals of the JSON recording's numbers (crates/engine/src/sink/recorder.rs, encode_sample).
+JSON_DECIMALS = {"payload_t": 1, "speed_mps": 2, "service_hours_h": 2, "rack_kpa": 1, "pitch_kpa": 1,
+                 "roll_kpa": 1, "x_m": 1, "y_m": 1, "z_m": 1, "lat_deg": 7, "lon_deg": 7}
+for s in STRUTS:
+    JSON_DECIMALS.update({f"{s}_kpa": 1, f"{s}_dfc": 4, f"{s}_dynamic_kpa": 1})
 
-def main() -> int:
-    path, want_samples, want_alerts = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    samples = alerts = 0
+
+def read(path):
+    """(schema encodings by name, [(topic, channel metadata, log_time, body as a dict)], metadata names)."""
+    messages, schemas = [], {}
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         summary = reader.get_summary()
         assert summary is not None, "no summary section"
         for schema in summary.schemas.values():
-            assert schema.encoding == "jsonschema", schema.encoding
-            json.loads(schema.data)
+            schemas[schema.name] = (schema.encoding, schema.data)
+        decoders = {}
         for schema, channel, message in reader.iter_messages():
-            body = json.loads(message.data)
-            if channel.topic == "/alerts":
-                alerts += 1
-                assert body["id"] and body["kind"], body
+            if channel.message_encoding == "json":
+                body = json.loads(message.data)
             else:
-                assert channel.topic == f"/truck/{channel.metadata['truck']}/strut", channel.topic
-                assert float(channel.metadata["max_static_tire_load_kn"]) > 0, channel.metadata
-                assert message.log_time == body["time_ms"] * 1_000_000
-                assert body["load_state"] in ("loaded", "empty"), body
-                for strut in ("lf", "rf", "lr", "rr"):
-                    assert body[f"{strut}_kpa"] >= 0 and f"{strut}_dfc" in body, body
-                samples += 1
-        meta = [m for m in reader.iter_metadata() if m.name == "haulmon.run_summary"]
-        assert len(meta) == 1, "run summary metadata missing"
+                if schema.id not in decoders:
+                    from mcap_protobuf.decoder import DecoderFactory
+                    decoders[schema.id] = DecoderFactory().decoder_for(channel.message_encoding, schema)
+                body = as_dict(decoders[schema.id](message.data))
+            messages.append((channel.topic, channel.metadata, channel.message_encoding, message.log_time, body))
+        meta = [m.name for m in reader.iter_metadata()]
+    return schemas, messages, meta
+
+
+def as_dict(decoded):
+    """A decoded message as the JSON recording's dict: absent optional fields left out, enums by name, the
+    timestamp as `time_ms`."""
+    if isinstance(decoded, dict):
+        return decoded
+    body = {}
+    for field in decoded.DESCRIPTOR.fields:
+        if field.has_presence and not decoded.HasField(field.name):
+            continue
+        value = getattr(decoded, field.name)
+        if field.name == "timestamp":
+            body["time_ms"] = value.seconds * 1000 + value.nanos // 1_000_000
+        elif field.enum_type is not None:
+            body[field.name] = field.enum_type.values_by_number[value].name
+        else:
+            body[field.name] = value
+    return body
+
+
+def check_protobuf_schemas(schemas):
+    from google.protobuf import descriptor_pb2
+    for name, (encoding, data) in schemas.items():
+        assert encoding == "protobuf", (name, encoding)
+        assert name.startswith("foxglove.") or name.startswith("haulmon."), name
+        fds = descriptor_pb2.FileDescriptorSet.FromString(data)
+        assert any(f"{f.package}.{m.name}" == name for f in fds.file for m in f.message_type), name
+    from foxglove_schemas_protobuf.Log_pb2 import Log
+    official = descriptor_pb2.FileDescriptorProto()
+    Log.DESCRIPTOR.file.CopyToProto(official)
+    ours = [f for f in descriptor_pb2.FileDescriptorSet.FromString(schemas["foxglove.Log"][1]).file
+            if f.name == official.name]
+    assert ours and ours[0].message_type == official.message_type, "foxglove.Log differs from the SDK's"
+
+
+def close(a, b, decimals):
+    if a is None or b is None or (isinstance(a, float) and math.isnan(a)):
+        # JSON writes a NaN (a baseline still warming up) as null.
+        return (a is None or math.isnan(a)) and (b is None or math.isnan(b))
+    return abs(a - b) <= 0.5 * 10 ** -decimals + 1e-6 * abs(b)
+
+
+def compare(binary, json_run):
+    """Every field of the protobuf recording against the JSON one of the same run."""
+    samples = [m for m in binary if m[0].endswith("/strut")]
+    json_samples = [m for m in json_run if m[0].endswith("/strut")]
+    assert len(samples) == len(json_samples), (len(samples), len(json_samples))
+    for (topic, _, _, t, body), (jtopic, _, _, jt, jbody) in zip(samples, json_samples):
+        assert (topic, t) == (jtopic, jt), (topic, t, jtopic, jt)
+        assert body["time_ms"] == jbody["time_ms"], (body, jbody)
+        assert body["load_state"].lower() == jbody["load_state"], (body["load_state"], jbody["load_state"])
+        assert body.get("gear", 0) == jbody["gear"], (body, jbody)
+        fields = set(jbody) - {"time_ms", "load_state", "gear"}
+        extra = {k for k in body if k in JSON_DECIMALS and body[k] is not None} - fields
+        assert not extra, f"fields only in protobuf: {extra}"
+        for k in fields:
+            assert close(body.get(k), jbody[k], JSON_DECIMALS[k]), (topic, t, k, body.get(k), jbody[k])
+    records = [m[4] for m in binary if m[0] == "/alerts/record"]
+    logs = [m for m in binary if m[0] == "/alerts"]
+    json_alerts = [m[4] for m in json_run if m[0] == "/alerts"]
+    assert len(records) == len(json_alerts) == len(logs), (len(records), len(json_alerts), len(logs))
+    for rec, log, alert in zip(records, logs, json_alerts):
+        assert alert["id"] in log[4]["message"] and log[4]["name"] == alert["truck"], (log, alert)
+        for k, v in alert.items():
+            if k == "position":
+                for pk, pv in (v or {}).items():
+                    assert close(rec.get(pk), pv, 9), (k, pk, rec, v)
+            elif isinstance(v, float):
+                assert close(rec.get(k), v, 9), (k, rec.get(k), v)
+            elif isinstance(v, int):
+                assert int(rec.get(k, 0)) == v, (k, rec.get(k), v)
+            else:
+                assert rec.get(k) == v, (k, rec.get(k), v)
+    return len(samples)
+
+
+def main() -> int:
+    path, want_samples, want_alerts = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    schemas, messages, meta = read(path)
+    protobuf = any(enc == "protobuf" for enc, _ in schemas.values())
+    if protobuf:
+        check_protobuf_schemas(schemas)
+    else:
+        for encoding, data in schemas.values():
+            assert encoding == "jsonschema", encoding
+            json.loads(data)
+    samples = alerts = 0
+    for topic, metadata, encoding, log_time, body in messages:
+        assert encoding == ("protobuf" if protobuf else "json"), encoding
+        if topic == "/alerts":
+            alerts += 1
+            assert body["message"] if protobuf else (body["id"] and body["kind"]), body
+        elif topic == "/alerts/record":
+            assert protobuf and body["id"] and body["kind"], body
+        else:
+            assert topic == f"/truck/{metadata['truck']}/strut", topic
+            assert float(metadata["max_static_tire_load_kn"]) > 0, metadata
+            assert log_time == body["time_ms"] * 1_000_000
+            assert body["load_state"].lower() in ("loaded", "empty"), body
+            for strut in STRUTS:
+                assert body[f"{strut}_kpa"] >= 0 and f"{strut}_dfc" in body, body
+            samples += 1
+    assert meta.count("haulmon.run_summary") == 1, "run summary metadata missing"
     if (samples, alerts) != (want_samples, want_alerts):
         print(f"expected {want_samples} samples and {want_alerts} alerts, found {samples} and {alerts}")
         return 1
-    print(f"ok: {samples} samples, {alerts} alerts, CRCs valid")
+    if len(sys.argv) > 4:
+        _, json_messages, _ = read(sys.argv[4])
+        compared = compare(messages, json_messages)
+        print(f"every field of {compared} samples and {alerts} alerts agrees with the JSON recording")
+    print(f"ok: {samples} samples, {alerts} alerts, CRCs valid, {'protobuf' if protobuf else 'json'}")
     return 0
 
 

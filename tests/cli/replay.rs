@@ -280,31 +280,64 @@ fn json_flag_prints_the_summary_on_stdout() {
     assert_eq!(v["rows"]["accepted"], 60);
 }
 
-/// The recording opens with CRC validation in the reference `mcap` Python package. CI installs it
-/// (.ci/run) and sets HAULMON_REQUIRE_PY_MCAP=1 so a missing package fails instead of skipping.
+/// The recording opens with CRC validation in the reference `mcap` Python package, in both encodings; the
+/// default protobuf one decodes with `mcap-protobuf-support` from its embedded schemas, its `foxglove.Log`
+/// is the Foxglove SDK's, and every field of every message agrees with the JSON recording of the same run.
+/// CI installs the packages (.ci/run) and sets HAULMON_REQUIRE_PY_MCAP=1 so a missing one fails instead of
+/// skipping.
 #[test]
 fn recording_validates_in_the_python_mcap_package() {
-    if !crate::common::python_module("mcap.reader", "HAULMON_REQUIRE_PY_MCAP", "pip install mcap") {
-        return;
+    for (module, install) in [
+        ("mcap.reader", "pip install mcap"),
+        ("mcap_protobuf.decoder", "pip install mcap-protobuf-support"),
+        (
+            "foxglove_schemas_protobuf.Log_pb2",
+            "pip install foxglove-schemas-protobuf",
+        ),
+    ] {
+        if !crate::common::python_module(module, "HAULMON_REQUIRE_PY_MCAP", install) {
+            return;
+        }
     }
     let (dir, o) = replay(&[fixture("torsion.csv")], &[]);
     assert_ok(&o);
+    let json_config = dir.path().join("json.toml");
+    std::fs::write(&json_config, "[recording]\nencoding = \"json\"\n").unwrap();
+    let json_out = dir.path().join("json-out");
+    let o = haulmon(&[
+        "replay",
+        &fixture("torsion.csv"),
+        "--config",
+        &json_config.display().to_string(),
+        "--out",
+        &json_out.display().to_string(),
+    ]);
+    assert_ok(&o);
     let n_alerts = alerts(dir.path()).len().to_string();
     let rec: PathBuf = dir.path().join("out/recording.mcap");
+    let json_rec = json_out.join("recording.mcap");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_mcap.py");
-    let check = Command::new("python3")
-        .arg(script)
-        .arg(&rec)
-        .arg("60")
-        .arg(&n_alerts)
-        .output()
-        .unwrap();
-    assert!(
-        check.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&check.stdout),
-        String::from_utf8_lossy(&check.stderr)
-    );
+    for args in [vec![&rec, &json_rec], vec![&json_rec]] {
+        let check = Command::new("python3")
+            .arg(&script)
+            .arg(args[0])
+            .arg("60")
+            .arg(&n_alerts)
+            .args(&args[1..])
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&check.stdout);
+        assert!(
+            check.status.success(),
+            "{said}{}",
+            String::from_utf8_lossy(&check.stderr)
+        );
+        let encoding = if args.len() == 2 { "protobuf" } else { "json" };
+        assert!(said.contains(encoding), "{said}");
+        if args.len() == 2 {
+            assert!(said.contains("every field of 60 samples"), "{said}");
+        }
+    }
 }
 
 #[test]

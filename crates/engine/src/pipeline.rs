@@ -240,7 +240,7 @@ pub fn replay(
             &recording_path,
             &config.site_id,
             fleet.len(),
-            config.recording.zstd_level,
+            &config.recording,
             4 << 20,
         )
         .map_err(out_err(&recording_path))?;

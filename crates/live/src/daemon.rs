@@ -1301,7 +1301,7 @@ fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Reco
         &path,
         &config.site_id,
         fleet.len(),
-        config.recording.zstd_level,
+        &config.recording,
         config.live.recording_chunk_kib * 1024,
     )
     .map_err(io(&path))?;

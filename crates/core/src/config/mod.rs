@@ -208,6 +208,19 @@ pub struct Columns {
 pub struct Recording {
     pub enabled: bool,
     pub zstd_level: u32,
+    /// How the recording's messages are encoded (docs/OUTPUTS.md `recording.mcap`).
+    pub encoding: RecordingEncoding,
+}
+
+/// The message encoding of recording.mcap.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RecordingEncoding {
+    /// Protobuf with the schemas (FileDescriptorSets) embedded: alerts as `foxglove.Log`, samples as
+    /// `haulmon.StrutSample`. About a third of the JSON's size and cost.
+    Protobuf,
+    /// JSON messages with JSON Schemas, as before protobuf became the default.
+    Json,
 }
 
 /// Live ingest: `haulmon run` and `haulmon publish` (docs/CONFIG.md `[live]`, docs/LIVE.md).

@@ -2,6 +2,8 @@
 
 pub mod alerts;
 pub mod json_fmt;
+pub mod mcap_writer;
+pub mod proto;
 pub mod recorder;
 pub mod rejected;
 pub mod rotated;

@@ -1,8 +1,11 @@
 //! recording.mcap: samples with their derived metrics, one topic per truck (`/truck/{id}/strut`, the truck
-//! and model in the channel metadata), and the alerts (`/alerts`), as JSON messages with jsonschema schemas
-//! so Foxglove can plot any field. Values carry fixed decimals (0.1 kPa, 1e-4 DFC); strut force is
-//! DFC x the channel's `max_static_tire_load_kn` and is not repeated per message. Chunks are
-//! zstd-compressed; CRCs are written for chunks, data and summary sections.
+//! and model in the channel metadata), and the alerts (`/alerts`), so Foxglove can plot any field.
+//! `recording.encoding` picks the messages: protobuf with the schemas embedded (the default, sink/proto.rs:
+//! samples as `haulmon.StrutSample` at full precision, alerts as `foxglove.Log` on `/alerts` and as
+//! `haulmon.Alert` on `/alerts/record`), or JSON with JSON Schemas (values with fixed decimals, 0.1 kPa,
+//! 1e-4 DFC; the alerts.jsonl record on `/alerts`). Strut force is DFC x the channel's
+//! `max_static_tire_load_kn` and is not repeated per message. Chunks are zstd-compressed; CRCs are
+//! written for chunks, data and summary sections.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -11,10 +14,12 @@ use std::path::Path;
 
 use super::alerts::AlertRecord;
 use super::json_fmt::JsonObject;
+use super::mcap_writer::McapWriter;
+use super::proto;
 use crate::analyze::Derived;
+use haulmon_core::config::RecordingEncoding;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::{PositionKind, StrutSample};
-use mcap::records::MessageHeader;
 
 pub const STRUT_SCHEMA_NAME: &str = "haulmon.StrutSample";
 pub const ALERT_SCHEMA_NAME: &str = "haulmon.Alert";
@@ -92,23 +97,18 @@ pub fn alert_schema() -> serde_json::Value {
 }
 
 pub struct Recorder {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: McapWriter<BufWriter<File>>,
+    encoding: RecordingEncoding,
     strut_schema: u16,
     truck_channels: Vec<Option<u16>>,
+    /// `/alerts`: the JSON record, or foxglove.Log.
     alert_channel: u16,
+    /// `/alerts/record` (protobuf only): haulmon.Alert.
+    record_channel: Option<u16>,
     sequence: u32,
     buf: Vec<u8>,
     site: String,
     pub messages: u64,
-}
-
-/// The OS error itself when the MCAP writer failed on I/O (a full disk reads "No space left on device",
-/// not the crate's "I/O error from writing"); its own message otherwise.
-fn mcap_err(e: mcap::McapError) -> std::io::Error {
-    match e {
-        mcap::McapError::Io(io) => io,
-        other => std::io::Error::other(other.to_string()),
-    }
 }
 
 impl Recorder {
@@ -116,45 +116,51 @@ impl Recorder {
         path: &Path,
         site: &str,
         n_trucks: usize,
-        zstd_level: u32,
+        options: &haulmon_core::config::Recording,
         chunk_bytes: u64,
     ) -> std::io::Result<Recorder> {
         let file = BufWriter::with_capacity(1 << 20, File::create(path)?);
-        let mut writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(zstd_level)
-            // The recorder runs on its own thread already; zstd's worker threads would only add locking.
-            .compression_threads(0)
-            // A chunk is the unit a killed writer loses: the chunks before it stay readable.
-            .chunk_size(Some(chunk_bytes))
-            .profile("")
-            .library(concat!("haulmon ", env!("CARGO_PKG_VERSION")))
-            .create(file)
-            .map_err(mcap_err)?;
-        let strut_schema = writer
-            .add_schema(
-                STRUT_SCHEMA_NAME,
-                "jsonschema",
-                strut_schema().to_string().as_bytes(),
-            )
-            .map_err(mcap_err)?;
-        let alert_schema = writer
-            .add_schema(
-                ALERT_SCHEMA_NAME,
-                "jsonschema",
-                alert_schema().to_string().as_bytes(),
-            )
-            .map_err(mcap_err)?;
-        let mut meta = BTreeMap::new();
-        meta.insert("site".to_string(), site.to_string());
-        let alert_channel = writer
-            .add_channel(alert_schema, "/alerts", "json", &meta)
-            .map_err(mcap_err)?;
+        // A chunk is the unit a killed writer loses: the chunks before it stay readable.
+        let mut writer = McapWriter::new(
+            file,
+            concat!("haulmon ", env!("CARGO_PKG_VERSION")),
+            options.zstd_level as i32,
+            chunk_bytes as usize,
+        )?;
+        let meta = vec![("site".to_string(), site.to_string())];
+        let (strut_schema, alert_channel, record_channel) = match options.encoding {
+            RecordingEncoding::Json => {
+                let strut = writer.add_schema(
+                    STRUT_SCHEMA_NAME,
+                    "jsonschema",
+                    strut_schema().to_string().as_bytes(),
+                )?;
+                let alert = writer.add_schema(
+                    ALERT_SCHEMA_NAME,
+                    "jsonschema",
+                    alert_schema().to_string().as_bytes(),
+                )?;
+                let alerts = writer.add_channel(alert, "/alerts", "json", &meta)?;
+                (strut, alerts, None)
+            }
+            RecordingEncoding::Protobuf => {
+                let mut schema =
+                    |name: &str| writer.add_schema(name, "protobuf", &proto::schema_data(name));
+                let strut = schema(STRUT_SCHEMA_NAME)?;
+                let log = schema(proto::LOG_SCHEMA_NAME)?;
+                let alert = schema(ALERT_SCHEMA_NAME)?;
+                let alerts = writer.add_channel(log, "/alerts", "protobuf", &meta)?;
+                let records = writer.add_channel(alert, "/alerts/record", "protobuf", &meta)?;
+                (strut, alerts, Some(records))
+            }
+        };
         Ok(Recorder {
             writer,
+            encoding: options.encoding,
             strut_schema,
             truck_channels: vec![None; n_trucks],
             alert_channel,
+            record_channel,
             sequence: 0,
             buf: Vec::with_capacity(1024),
             site: site.to_string(),
@@ -185,28 +191,27 @@ impl Recorder {
             m.rear_strut_area_m2.to_string(),
         );
         let topic = format!("/truck/{}/strut", fleet.name_of(truck));
-        let id = self
-            .writer
-            .add_channel(self.strut_schema, &topic, "json", &meta)
-            .map_err(mcap_err)?;
+        let id = self.writer.add_channel(
+            self.strut_schema,
+            &topic,
+            self.message_encoding(),
+            &meta.into_iter().collect::<Vec<_>>(),
+        )?;
         self.truck_channels[truck as usize] = Some(id);
         Ok(id)
+    }
+
+    fn message_encoding(&self) -> &'static str {
+        match self.encoding {
+            RecordingEncoding::Json => "json",
+            RecordingEncoding::Protobuf => "protobuf",
+        }
     }
 
     fn put(&mut self, channel_id: u16, time_ms: i64) -> std::io::Result<()> {
         let t = (time_ms.max(0) as u64) * 1_000_000;
         self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(
-                &MessageHeader {
-                    channel_id,
-                    sequence: self.sequence,
-                    log_time: t,
-                    publish_time: t,
-                },
-                &self.buf,
-            )
-            .map_err(mcap_err)?;
+        self.writer.write(channel_id, self.sequence, t, &self.buf)?;
         self.messages += 1;
         Ok(())
     }
@@ -220,7 +225,10 @@ impl Recorder {
         for (s, d) in batch.iter().zip(derived) {
             let ch = self.channel(s.truck, fleet)?;
             self.buf.clear();
-            encode_sample(&mut self.buf, s, d);
+            match self.encoding {
+                RecordingEncoding::Json => encode_sample(&mut self.buf, s, d),
+                RecordingEncoding::Protobuf => proto::encode_sample(&mut self.buf, s, d),
+            }
             self.put(ch, s.time_ms)?;
         }
         Ok(())
@@ -229,23 +237,27 @@ impl Recorder {
     /// Alerts are logged at their start time, so Foxglove shows them where they happened.
     pub fn write_alert(&mut self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, alert)?;
-        self.put(self.alert_channel, start_ms)
+        match self.encoding {
+            RecordingEncoding::Json => serde_json::to_writer(&mut self.buf, alert)?,
+            RecordingEncoding::Protobuf => proto::encode_log(&mut self.buf, alert, start_ms),
+        }
+        self.put(self.alert_channel, start_ms)?;
+        if let Some(records) = self.record_channel {
+            self.buf.clear();
+            proto::encode_alert(&mut self.buf, alert, start_ms);
+            self.put(records, start_ms)?;
+        }
+        Ok(())
     }
 
     /// Write the run summary as MCAP metadata and finish the file (summary section, CRCs).
     pub fn finish(mut self, summary_json: &str) -> std::io::Result<()> {
-        let mut m = BTreeMap::new();
-        m.insert("summary_json".to_string(), summary_json.to_string());
-        self.writer
-            .write_metadata(&mcap::records::Metadata {
-                name: "haulmon.run_summary".to_string(),
-                metadata: m,
-            })
-            .map_err(mcap_err)?;
-        self.writer.finish().map_err(mcap_err)?;
-        let inner = self.writer.into_inner();
-        inner.into_inner().map_err(|e| e.into_error())?.sync_all()
+        self.writer.write_metadata(
+            "haulmon.run_summary",
+            &[("summary_json".to_string(), summary_json.to_string())],
+        )?;
+        let file = self.writer.finish()?;
+        file.into_inner().map_err(|e| e.into_error())?.sync_all()
     }
 }
 
@@ -309,7 +321,9 @@ enum RecorderMsg {
 
 impl RecorderThread {
     pub fn spawn(mut recorder: Recorder, fleet: std::sync::Arc<Fleet>) -> RecorderThread {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<RecorderMsg>(4);
+        // 32 batches (at most 32 x 4,096 samples, ~15 MB) smooth out the analysis thread's uneven pace;
+        // with 4 the two threads mostly took turns (synth week, segments off: 8.6 s against 7.1 s).
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RecorderMsg>(32);
         let (back_tx, recycled) = std::sync::mpsc::channel();
         let handle = std::thread::Builder::new()
             .name("recorder".into())
