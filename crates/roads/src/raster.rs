@@ -247,15 +247,15 @@ impl Mask {
         }
     }
 
-    /// Zhang-Suen thinning (Zhang & Suen 1984, CACM 27(3)) to an 8-connected skeleton one cell wide,
-    /// with the neighbour-count condition of Lü & Wang (1986, CACM 29(3)), 3 <= B <= 6, which keeps the
-    /// plain algorithm from eating diagonal lines two cells thick away altogether.
     /// The eight neighbours of cell `i`, clockwise from north (the order of `NEIGHBOURS`).
     fn ring(&self, i: usize) -> [bool; 8] {
         let (x, y) = ((i % self.nx) as isize, (i / self.nx) as isize);
         NEIGHBOURS.map(|(dx, dy)| self.get(x + dx, y + dy))
     }
 
+    /// Zhang-Suen thinning (Zhang & Suen 1984, CACM 27(3)) to an 8-connected skeleton one cell wide,
+    /// with the neighbour-count condition of Lü & Wang (1986, CACM 29(3)), 3 <= B <= 6, which keeps the
+    /// plain algorithm from eating diagonal lines two cells thick away altogether.
     pub fn thin(&mut self) {
         let mut candidates: Vec<usize> = (0..self.on.len()).filter(|&i| self.on[i]).collect();
         loop {

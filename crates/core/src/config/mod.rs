@@ -217,7 +217,8 @@ pub struct Recording {
 #[serde(rename_all = "snake_case")]
 pub enum RecordingEncoding {
     /// Protobuf with the schemas (FileDescriptorSets) embedded: alerts as `foxglove.Log`, samples as
-    /// `haulmon.StrutSample`. About a third of the JSON's size and cost.
+    /// `haulmon.StrutSample` at full precision. About half the JSON's cost to write, 5 % larger
+    /// (docs/OUTPUTS.md).
     Protobuf,
     /// JSON messages with JSON Schemas, as before protobuf became the default.
     Json,

@@ -184,45 +184,10 @@ fn timestamp(time_ms: i64) -> Timestamp {
     }
 }
 
-/// The sample as the [`StrutSampleMsg`] it encodes.
-pub fn sample_message(s: &StrutSample, d: &Derived) -> StrutSampleMsg {
-    let grid = s.position_kind == PositionKind::Grid as u8;
-    let geodetic = s.position_kind == PositionKind::Geodetic as u8;
-    StrutSampleMsg {
-        timestamp: Some(timestamp(s.time_ms)),
-        load_state: load_state(s) as i32,
-        gear: s.gear as i32,
-        payload_t: s.payload_t,
-        speed_mps: s.speed_mps,
-        service_hours_h: s.service_hours_h,
-        lf_kpa: s.strut_kpa[0],
-        rf_kpa: s.strut_kpa[1],
-        lr_kpa: s.strut_kpa[2],
-        rr_kpa: s.strut_kpa[3],
-        rack_kpa: d.torsion.rack_kpa,
-        pitch_kpa: d.torsion.pitch_kpa,
-        roll_kpa: d.torsion.roll_kpa,
-        lf_dfc: d.dfc[0],
-        rf_dfc: d.dfc[1],
-        lr_dfc: d.dfc[2],
-        rr_dfc: d.dfc[3],
-        lf_dynamic_kpa: d.dynamic_kpa[0],
-        rf_dynamic_kpa: d.dynamic_kpa[1],
-        lr_dynamic_kpa: d.dynamic_kpa[2],
-        rr_dynamic_kpa: d.dynamic_kpa[3],
-        x_m: grid.then_some(s.pos_a),
-        y_m: grid.then_some(s.pos_b),
-        z_m: (grid && !s.pos_c.is_nan()).then_some(s.pos_c),
-        lat_deg: geodetic.then_some(s.pos_a),
-        lon_deg: geodetic.then_some(s.pos_b),
-    }
-}
-
 fn load_state(s: &StrutSample) -> LoadState {
-    if s.load().as_str() == "loaded" {
-        LoadState::Loaded
-    } else {
-        LoadState::Empty
+    match s.load() {
+        haulmon_core::sample::LoadState::Loaded => LoadState::Loaded,
+        haulmon_core::sample::LoadState::Empty => LoadState::Empty,
     }
 }
 
@@ -748,6 +713,40 @@ mod tests {
             let full = format!("{}.{}", own.package(), own.message_type[0].name());
             assert_eq!(full, name);
             assert_eq!(set.file[0].name(), "google/protobuf/timestamp.proto");
+        }
+    }
+
+    /// The sample as the [`StrutSampleMsg`] that [`encode_sample`] writes, built field by field.
+    fn sample_message(s: &StrutSample, d: &Derived) -> StrutSampleMsg {
+        let grid = s.position_kind == PositionKind::Grid as u8;
+        let geodetic = s.position_kind == PositionKind::Geodetic as u8;
+        StrutSampleMsg {
+            timestamp: Some(timestamp(s.time_ms)),
+            load_state: load_state(s) as i32,
+            gear: s.gear as i32,
+            payload_t: s.payload_t,
+            speed_mps: s.speed_mps,
+            service_hours_h: s.service_hours_h,
+            lf_kpa: s.strut_kpa[0],
+            rf_kpa: s.strut_kpa[1],
+            lr_kpa: s.strut_kpa[2],
+            rr_kpa: s.strut_kpa[3],
+            rack_kpa: d.torsion.rack_kpa,
+            pitch_kpa: d.torsion.pitch_kpa,
+            roll_kpa: d.torsion.roll_kpa,
+            lf_dfc: d.dfc[0],
+            rf_dfc: d.dfc[1],
+            lr_dfc: d.dfc[2],
+            rr_dfc: d.dfc[3],
+            lf_dynamic_kpa: d.dynamic_kpa[0],
+            rf_dynamic_kpa: d.dynamic_kpa[1],
+            lr_dynamic_kpa: d.dynamic_kpa[2],
+            rr_dynamic_kpa: d.dynamic_kpa[3],
+            x_m: grid.then_some(s.pos_a),
+            y_m: grid.then_some(s.pos_b),
+            z_m: (grid && !s.pos_c.is_nan()).then_some(s.pos_c),
+            lat_deg: geodetic.then_some(s.pos_a),
+            lon_deg: geodetic.then_some(s.pos_b),
         }
     }
 
