@@ -7,6 +7,7 @@ pub mod distributions;
 pub mod fe;
 pub mod layered;
 pub mod mbd;
+pub mod parallel;
 pub mod pavement;
 pub mod predictor;
 pub mod regression;

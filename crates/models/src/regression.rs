@@ -170,8 +170,75 @@ impl Fit {
     }
 }
 
+/// Design matrices smaller than this (rows x columns) are factored on one thread. `cargo bench --bench
+/// mlr_fit` on 2 cores, best of five, 8 columns: two threads were slower at every size, 1.22 x at 50,000
+/// rows, 1.06 x at 500,000, 1.12 x at 2 M and 1.08 x at 8 M (64 M cells); #18 saw single 500,000-row fits
+/// on two threads take up to 4.6 s against 0.11 s (rayon's workers waiting on each other over panels this
+/// narrow). The fits here have at most a few dozen columns, so only matrices beyond what was measured get
+/// more threads.
+pub const FIT_PARALLEL_CELLS: usize = 100_000_000;
+
+/// Threads for a least-squares fit of a `rows` x `cols` design matrix: one below
+/// [`FIT_PARALLEL_CELLS`], else `crate::parallel::threads()` (HAULMON_THREADS, or every core).
+pub fn fit_threads(rows: usize, cols: usize) -> usize {
+    if rows.saturating_mul(cols) < FIT_PARALLEL_CELLS {
+        1
+    } else {
+        crate::parallel::threads()
+    }
+}
+
+/// Householder QR of `x` (rows >= cols) and the least-squares solution of `x b = y`, with `par`: the upper
+/// triangle R (cols x cols) and b.
+fn qr_lstsq(x: MatRef<'_, f64>, y: &[f64], par: Par) -> (Mat<f64>, Vec<f64>) {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::qr::no_pivoting::{factor, solve};
+    let (m, n) = x.shape();
+    let mut qr = x.to_owned();
+    let block = factor::recommended_block_size::<f64>(m, n);
+    let mut q_coeff = Mat::<f64>::zeros(block, n.min(m));
+    factor::qr_in_place(
+        qr.as_mut(),
+        q_coeff.as_mut(),
+        par,
+        MemStack::new(&mut MemBuffer::new(factor::qr_in_place_scratch::<f64>(
+            m,
+            n,
+            block,
+            par,
+            Default::default(),
+        ))),
+        Default::default(),
+    );
+    let r = Mat::<f64>::from_fn(n, n, |i, j| if i <= j { qr[(i, j)] } else { 0.0 });
+    let mut rhs = Mat::<f64>::from_fn(m, 1, |i, _| y[i]);
+    solve::solve_lstsq_in_place_with_conj(
+        qr.as_ref(),
+        q_coeff.as_ref(),
+        r.as_ref(),
+        faer::Conj::No,
+        rhs.as_mut(),
+        par,
+        MemStack::new(&mut MemBuffer::new(solve::solve_lstsq_in_place_scratch::<
+            f64,
+        >(m, n, block, 1, par))),
+    );
+    let beta = (0..n).map(|j| rhs[(j, 0)]).collect();
+    (r, beta)
+}
+
 /// Least-squares fit of `y = b0 + sum b_j term_j(x)`, centring interactions on the sample means.
 pub fn fit(data: &Data, terms: &[Term]) -> Result<Fit, RegressionError> {
+    fit_on_threads(data, terms, fit_threads(data.len(), terms.len() + 1))
+}
+
+/// [`fit`] on a given number of threads (the bench compares them).
+pub fn fit_on_threads(data: &Data, terms: &[Term], threads: usize) -> Result<Fit, RegressionError> {
+    let par = if threads <= 1 {
+        Par::Seq
+    } else {
+        Par::rayon(threads)
+    };
     let n = data.len();
     let k = terms.len() + 1;
     if n <= k {
@@ -197,21 +264,17 @@ pub fn fit(data: &Data, terms: &[Term]) -> Result<Fit, RegressionError> {
             terms[j - 1].value(&row, &centres)
         }
     });
-    let y = Mat::<f64>::from_fn(n, 1, |i, _| data.y[i]);
-    let qr = x.as_ref().qr();
-    let r = qr.thin_R();
+    let (r, beta) = qr_lstsq(x.as_ref(), &data.y, par);
     let max_diag = (0..k).map(|i| r[(i, i)].abs()).fold(0.0, f64::max);
     if (0..k).any(|i| r[(i, i)].abs() <= 1e-12 * max_diag) {
         return Err(RegressionError::RankDeficient);
     }
-    let beta_m = qr.solve_lstsq(&y);
-    let beta: Vec<f64> = (0..k).map(|j| beta_m[(j, 0)]).collect();
 
-    let fitted = &x * &beta_m;
     let mean_y = data.y.iter().sum::<f64>() / n as f64;
     let (mut sse, mut sst, mut ape, mut ape_n) = (0.0, 0.0, 0.0, 0usize);
     for i in 0..n {
-        let res = data.y[i] - fitted[(i, 0)];
+        let fitted: f64 = (0..k).map(|j| x[(i, j)] * beta[j]).sum();
+        let res = data.y[i] - fitted;
         sse += res * res;
         sst += (data.y[i] - mean_y).powi(2);
         if data.y[i] != 0.0 {
@@ -422,6 +485,35 @@ mod tests {
         let ym = Mat::<f64>::from_fn(d.len(), 1, |i, _| d.y[i]);
         let beta = xm.as_ref().qr().solve_lstsq(&ym);
         (0..k).map(|j| beta[(j, 0)]).collect()
+    }
+
+    /// #18 (5): fits below the measured break-even run on one thread, whatever the cores; larger ones
+    /// get `parallel::threads()`; one thread or two give the same fit to round-off.
+    #[test]
+    fn small_fits_run_on_one_thread() {
+        assert_eq!(fit_threads(500_000, 8), 1);
+        assert_eq!(fit_threads(8_000_000, 8), 1);
+        assert_eq!(fit_threads(usize::MAX, 8), crate::parallel::threads());
+        assert_eq!(
+            fit_threads(FIT_PARALLEL_CELLS / 10, 10),
+            crate::parallel::threads()
+        );
+        let mut d = Data::new(&["a", "b"]);
+        let mut rng = crate::rng::Rng::new(4);
+        for _ in 0..5_000 {
+            let (a, b) = (rng.normal(), 3.0 + rng.normal());
+            d.push(
+                &[a, b],
+                2.0 + a - 0.5 * b + 0.3 * a * (b - 3.0) + 0.1 * rng.normal(),
+            );
+        }
+        let terms = full_factorial(2);
+        let one = fit_on_threads(&d, &terms, 1).unwrap();
+        let two = fit_on_threads(&d, &terms, 2).unwrap();
+        for (a, b) in one.estimates.iter().zip(&two.estimates) {
+            assert!((a.estimate - b.estimate).abs() <= 1e-12 * a.estimate.abs().max(1.0));
+            assert!((a.std_error - b.std_error).abs() <= 1e-12 * a.std_error);
+        }
     }
 
     #[test]

@@ -45,10 +45,9 @@ impl Response {
             0.05,
             seed,
         );
-        let mut out: [Vec<[Vec<f32>; 4]>; 2] = [Vec::new(), Vec::new()];
         let samples = (length_m / STRIDE_M) as usize;
-        for (state, fraction) in [(0usize, 0.0), (1, 1.0)] {
-            let model = build(
+        let models = [0.0, 1.0].map(|fraction| {
+            build(
                 TruckKind::Full,
                 truck,
                 dynamics,
@@ -58,38 +57,46 @@ impl Response {
                     cg_forward_m: 0.0,
                     cg_left_m: 0.0,
                 },
+            )
+        });
+        // Ten independent rides (load state x speed band), run in parallel: a cold calibration is this.
+        let rides: Vec<(usize, f64)> = (0..2)
+            .flat_map(|state| SPEED_BANDS_KMH.iter().map(move |&kmh| (state, kmh)))
+            .collect();
+        let ridden = crate::parallel::map(&rides, |&(state, kmh)| {
+            let v = kmh / 3.6;
+            let dt = 1e-3;
+            let every = ((STRIDE_M / v) / dt).round().max(1.0) as usize;
+            let res = run(
+                &models[state],
+                &tracks,
+                &RunSpec {
+                    speed_mps: v,
+                    dt_s: dt,
+                    record_every: every,
+                    stats: false,
+                },
             );
-            for &kmh in &SPEED_BANDS_KMH {
-                let v = kmh / 3.6;
-                let dt = 1e-3;
-                let every = ((STRIDE_M / v) / dt).round().max(1.0) as usize;
-                let res = run(
-                    &model,
-                    &tracks,
-                    &RunSpec {
-                        speed_mps: v,
-                        dt_s: dt,
-                        record_every: every,
-                        stats: false,
-                    },
-                );
-                let series = res.series.expect("recorded");
-                let mut struts: [Vec<f32>; 4] = Default::default();
-                for (k, strut) in struts.iter_mut().enumerate() {
-                    let f = &series.strut_force_kn[k];
-                    let mean = f.iter().sum::<f64>() / f.len().max(1) as f64;
-                    // Resample to the distance stride (the record interval rounds to whole steps).
-                    let step_m = every as f64 * dt * v;
-                    *strut = (0..samples)
-                        .map(|i| {
-                            let j = ((i as f64 * STRIDE_M / step_m) as usize)
-                                .min(f.len().saturating_sub(1));
-                            (f.get(j).copied().unwrap_or(mean) - mean) as f32
-                        })
-                        .collect();
-                }
-                out[state].push(struts);
+            let series = res.series.expect("recorded");
+            let mut struts: [Vec<f32>; 4] = Default::default();
+            for (k, strut) in struts.iter_mut().enumerate() {
+                let f = &series.strut_force_kn[k];
+                let mean = f.iter().sum::<f64>() / f.len().max(1) as f64;
+                // Resample to the distance stride (the record interval rounds to whole steps).
+                let step_m = every as f64 * dt * v;
+                *strut = (0..samples)
+                    .map(|i| {
+                        let j = ((i as f64 * STRIDE_M / step_m) as usize)
+                            .min(f.len().saturating_sub(1));
+                        (f.get(j).copied().unwrap_or(mean) - mean) as f32
+                    })
+                    .collect();
             }
+            struts
+        });
+        let mut out: [Vec<[Vec<f32>; 4]>; 2] = [Vec::new(), Vec::new()];
+        for ((state, _), struts) in rides.iter().zip(ridden) {
+            out[*state].push(struts);
         }
         Response {
             dynamic_kn: out,
@@ -149,6 +156,16 @@ impl ReferenceMeanSquares {
             })
             .collect();
         ReferenceMeanSquares { bands }
+    }
+
+    /// The (ee, el, ll) mean squares per speed band, kPa².
+    pub fn bands(&self) -> &[(f64, f64, f64)] {
+        &self.bands
+    }
+
+    /// Mean squares stored from [`bands`](Self::bands); None unless one triple per speed band.
+    pub fn from_bands(bands: Vec<(f64, f64, f64)>) -> Option<ReferenceMeanSquares> {
+        (bands.len() == SPEED_BANDS_KMH.len()).then_some(ReferenceMeanSquares { bands })
     }
 
     /// Reference mean square (kPa², four struts summed) at `kmh`, loaded at payload fraction `p` or empty.
