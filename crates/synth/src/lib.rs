@@ -9,14 +9,17 @@
 //! the same seed gives byte-identical files.
 
 pub mod gen_log;
+mod text;
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 use crate::gen_log::{civil_add_days, HEADER};
+use crate::text::{local_text, push_int, push_local_time, push_tenths};
 use haulmon_core::config::Config;
 use haulmon_core::site::{Route, Site};
 use haulmon_models::mbd::response::{self, Response};
@@ -122,20 +125,8 @@ struct TruckSim {
     faults: DayFaults,
     payload_t: f64,
     file: Option<(u32, BufWriter<File>)>,
-}
-
-fn local_text(start: (i32, u32, u32), t_ms: i64) -> String {
-    let days = t_ms.div_euclid(86_400_000);
-    let ms = t_ms.rem_euclid(86_400_000);
-    let (y, m, d) = civil_add_days(start, days.max(0) as u32);
-    let s = ms / 1000;
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{:03}",
-        s / 3600,
-        (s / 60) % 60,
-        s % 60,
-        ms % 1000
-    )
+    /// The row being written (reused).
+    line: Vec<u8>,
 }
 
 struct Truth {
@@ -210,16 +201,24 @@ pub fn generate(
     }
     write_segments(&truth_dir, &routes)?;
     write_centre_lines(&truth_dir, site)?;
-    // Response libraries, one per distinct truck model in use.
+    // Response libraries, one per distinct truck model in use; a model whose truck data and dynamics
+    // equal an earlier one's (the 793 variants) rides exactly as it does and shares its library.
     let ids = &spec.trucks;
-    let mut libraries: HashMap<String, Response> = HashMap::new();
+    let mut libraries: HashMap<String, Rc<Response>> = HashMap::new();
     for id in ids {
         let model = &config.fleet[id];
-        if !libraries.contains_key(model) {
-            let section = &routes[0].section;
-            let lib = config.response_library(model, section, spec.seed)?;
-            libraries.insert(model.clone(), lib);
+        if libraries.contains_key(model) {
+            continue;
         }
+        let twin = libraries.iter().find(|(other, _)| {
+            config.truck_models.get(*other) == config.truck_models.get(model)
+                && config.dynamics.get(*other) == config.dynamics.get(model)
+        });
+        let lib = match twin {
+            Some((_, lib)) => lib.clone(),
+            None => Rc::new(config.response_library(model, &routes[0].section, spec.seed)?),
+        };
+        libraries.insert(model.clone(), lib);
     }
     // Truck roles: overloaders and off-centre loaders, distinct, chosen by the seed.
     let mut order: Vec<usize> = (0..ids.len()).collect();
@@ -281,6 +280,7 @@ pub fn generate(
             faults: DayFaults::default(),
             payload_t: 0.0,
             file: None,
+            line: Vec::with_capacity(160),
         });
     }
     std::fs::write(truth_dir.join("trucks.csv"), trucks_csv).map_err(io_err(&truth_dir))?;
@@ -444,7 +444,7 @@ fn step_truck(
     site: &Site,
     spec: &SynthSpec,
     config: &Config,
-    libs: &HashMap<String, Response>,
+    libs: &HashMap<String, Rc<Response>>,
     now: i64,
     truth: &mut Truth,
     report: &mut SynthReport,
@@ -702,7 +702,7 @@ fn emit_sample(
     segments: &[Segment],
     site: &Site,
     spec: &SynthSpec,
-    libs: &HashMap<String, Response>,
+    libs: &HashMap<String, Rc<Response>>,
     now: i64,
     report: &mut SynthReport,
     out: &Path,
@@ -795,21 +795,28 @@ fn emit_sample(
         ("Empty", 0.0)
     };
     let (_, w) = t.file.as_mut().expect("opened above");
-    writeln!(
-        w,
-        "KUC,{},{},{:.1},{status},{kmh:.1},{gear},{payload_t:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}",
-        local_text(spec.start, stamp),
-        t.id,
-        t.service_h,
-        kpa[0],
-        kpa[1],
-        kpa[2],
-        kpa[3],
-        pos[0],
-        pos[1],
-        pos[2]
-    )
-    .map_err(io_err(out))?;
+    let line = &mut t.line;
+    line.clear();
+    line.extend_from_slice(b"KUC,");
+    push_local_time(line, spec.start, stamp);
+    line.push(b',');
+    line.extend_from_slice(t.id.as_bytes());
+    line.push(b',');
+    push_tenths(line, t.service_h);
+    line.push(b',');
+    line.extend_from_slice(status.as_bytes());
+    line.push(b',');
+    push_tenths(line, kmh);
+    line.push(b',');
+    push_int(line, gear as i64);
+    for v in [
+        payload_t, kpa[0], kpa[1], kpa[2], kpa[3], pos[0], pos[1], pos[2],
+    ] {
+        line.push(b',');
+        push_tenths(line, v);
+    }
+    line.push(b'\n');
+    w.write_all(line).map_err(io_err(out))?;
     report.rows += 1;
     Ok(kmh)
 }
