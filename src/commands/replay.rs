@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 use haulmon_engine::analyze::segments::{structural_table, worst_table};
 use haulmon_engine::orders;
-use haulmon_engine::pipeline::{replay, ReplayOptions};
+use haulmon_engine::pipeline::{replay, ReadAhead, ReplayOptions};
 
 use super::{ConfigFile, PredictorFiles};
 
@@ -42,6 +42,7 @@ impl ReplayArgs {
                 out_dir: out_dir.clone(),
                 progress: true,
                 predictors: self.predictors.load()?,
+                read_ahead: ReadAhead::Auto,
             },
         )?;
         if self.json {

@@ -3,11 +3,21 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+/// The binary, with its calibration cache in one folder the tests share (under cargo's target folder, so
+/// a test run never writes the user's cache): the first test to need a calibration builds it.
+pub fn command() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_haulmon"));
+    c.env("XDG_CACHE_HOME", cache_home());
+    c
+}
+
+/// The XDG_CACHE_HOME of every haulmon the tests run.
+pub fn cache_home() -> std::path::PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibration-cache-home")
+}
+
 pub fn haulmon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(args)
-        .output()
-        .expect("run haulmon")
+    command().args(args).output().expect("run haulmon")
 }
 
 /// A run that must succeed (else its stderr and stdout are the failure).

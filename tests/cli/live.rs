@@ -57,7 +57,7 @@ impl Daemon {
             "daemon-{}.err",
             std::fs::read_dir(out.parent().unwrap()).unwrap().count()
         ));
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_haulmon"));
+        let mut cmd = crate::common::command();
         cmd.args(["run", "--config"])
             .arg(config)
             .arg("--out")
@@ -142,7 +142,7 @@ impl Daemon {
 }
 
 fn publish(config: &Path, rate: &str) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_haulmon"));
+    let mut cmd = crate::common::command();
     cmd.arg("publish")
         .args(sample_logs(".csv"))
         .args(["--rate", rate, "--wait-s", "30", "--config"])
@@ -250,6 +250,14 @@ fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let run = daemon.stop();
     assert_eq!(run["accepted_samples"], SAMPLE_ROWS);
     assert_eq!(run["dropped_samples"], 0);
+    // The daemon keeps its calibrations under its own folder (`calibration_cache.dir` = "").
+    let cached: Vec<String> = std::fs::read_dir(out.join("calibrations"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    for kind in ["roughness-", "unit-strains-", "fe-surrogate-"] {
+        assert!(cached.iter().any(|k| k.starts_with(kind)), "{cached:?}");
+    }
 
     let replay_out = dir.path().join("replay");
     let replay_db = dir.path().join("replay-orders.db");
@@ -369,7 +377,17 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
         .collect();
-    recordings.sort();
+    // In the daemon's order: a second file started within the same second is `recording-{T}-2.mcap`,
+    // which sorts before `recording-{T}.mcap` by name (a warm start is that quick).
+    recordings.sort_by_key(|p| {
+        let stem = p.file_stem().unwrap().to_string_lossy().into_owned();
+        match stem.rsplit_once('-') {
+            Some((t, n)) if n.bytes().all(|b| b.is_ascii_digit()) && t.contains('T') => {
+                (t.to_string(), n.parse::<u32>().unwrap())
+            }
+            _ => (stem, 1),
+        }
+    });
     if let Some(n) = streamed_messages(recordings.last().unwrap()) {
         assert!(n > 10_000, "only {n} messages survived the kill");
     }

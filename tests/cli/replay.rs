@@ -278,6 +278,12 @@ fn json_flag_prints_the_summary_on_stdout() {
     assert_ok(&o);
     let v: Value = serde_json::from_slice(&o.stdout).expect("stdout is JSON");
     assert_eq!(v["rows"]["accepted"], 60);
+    // #18: the summary says which models produced it.
+    let model = v["model_version"].as_str().unwrap();
+    assert!(
+        model.len() == 64 && model.bytes().all(|b| b.is_ascii_hexdigit()),
+        "{model}"
+    );
 }
 
 /// The recording opens with CRC validation in the reference `mcap` Python package, in both encodings; the
@@ -360,7 +366,7 @@ fn config_commands_print_and_check() {
 #[test]
 fn json_log_format_writes_one_object_per_line() {
     let dir = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+    let o = crate::common::command()
         .args(["replay", &fixture("torsion.csv"), "--json", "--out"])
         .arg(dir.path())
         .env("HAULMON_LOG", "info")
@@ -387,7 +393,7 @@ fn json_log_format_writes_one_object_per_line() {
             .any(|s| s["name"] == "haulmon" && s["command"] == "replay"),
         "{finished}"
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+    let o = crate::common::command()
         .args(["config", "print-default"])
         .env("HAULMON_LOG_FORMAT", "xml")
         .output()
@@ -493,7 +499,7 @@ fn stdout_that_cannot_be_written_is_one_line_or_a_quiet_end_never_a_panic() {
     replay_args.extend(logs.iter().map(String::as_str));
     replay_args.extend(["--out", &out, "--json"]);
     let run = |args: &[&str], stdout: std::process::Stdio| {
-        Command::new(env!("CARGO_BIN_EXE_haulmon"))
+        crate::common::command()
             .args(args)
             .stdout(stdout)
             .stderr(std::process::Stdio::piped())
@@ -641,6 +647,7 @@ fn stdin_and_pipes_give_what_the_file_gives() {
                 dir.path().join("out").display()
             ))
             .env("HAULMON", env!("CARGO_BIN_EXE_haulmon"))
+            .env("XDG_CACHE_HOME", crate::common::cache_home())
             .env("LOG", &log)
             .output()
             .unwrap();
@@ -686,6 +693,7 @@ fn compressed_logs_read_and_odd_encodings_read_or_say_which() {
             .arg("-c")
             .arg(format!("{shell} --out {}{config} --json", out.display()))
             .env("HAULMON", env!("CARGO_BIN_EXE_haulmon"))
+            .env("XDG_CACHE_HOME", crate::common::cache_home())
             .env("LOG", &log)
             .env("D", dir.path())
             .output()
@@ -909,7 +917,7 @@ fn an_overlong_row_is_rejected_and_memory_stays_bounded() {
     );
 
     // Endless input without a line end: the peak memory after two seconds stays small.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+    let mut child = crate::common::command()
         .args(["replay", "/dev/zero", "--out"])
         .arg(dir.path().join("zero"))
         .stdout(std::process::Stdio::null())
@@ -946,4 +954,92 @@ fn config_check_fails_on_a_missing_site_file() {
     assert_eq!(err.lines().count(), 1, "{err}");
     std::fs::write(&config, "[segments]\nsite = \"\"\n").unwrap();
     assert_ok(&haulmon(&["config", "check", config.to_str().unwrap()]));
+}
+
+/// #19, calibrations cached on disk. A replay with `calibration_cache.dir` writes one entry per distinct
+/// calibration there; a second replay reads them (a warm cache) and writes byte for byte what the first
+/// wrote and what a run without the cache writes; an entry made corrupt is reported by name, rebuilt and
+/// replaced, and changes nothing in the outputs. At 72fc0fc every replay ran the multibody rides again.
+#[test]
+fn calibrations_are_cached_and_a_corrupt_entry_is_rebuilt() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cal");
+    let with_cache = dir.path().join("cache.toml");
+    std::fs::write(
+        &with_cache,
+        format!(
+            "[calibration_cache]\ndir = {:?}\n",
+            cache.display().to_string()
+        ),
+    )
+    .unwrap();
+    let without = dir.path().join("off.toml");
+    std::fs::write(&without, "[calibration_cache]\nenabled = false\n").unwrap();
+    let logs = crate::common::sample_logs(".csv");
+    let run = |config: &Path, name: &str| -> (Vec<Vec<u8>>, String) {
+        let out = dir.path().join(name);
+        let mut args: Vec<&str> = vec!["replay"];
+        args.extend(logs.iter().map(|s| s.as_str()));
+        args.extend([
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let o = haulmon(&args);
+        assert_ok(&o);
+        let files = ["alerts.jsonl", "summary.json", "segments.json"]
+            .map(|f| std::fs::read(out.join(f)).unwrap())
+            .to_vec();
+        (files, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let entries = || -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&cache)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v
+    };
+    let (cold, _) = run(&with_cache, "cold");
+    let made = entries();
+    let kinds: Vec<String> = made
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    for kind in ["roughness-", "unit-strains-", "fe-surrogate-"] {
+        assert!(kinds.iter().any(|k| k.starts_with(kind)), "{kinds:?}");
+    }
+    assert!(kinds.iter().all(|k| k.ends_with(".bin")), "{kinds:?}");
+    let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let stamps: Vec<_> = made.iter().map(|p| stamp(p)).collect();
+    let (warm, _) = run(&with_cache, "warm");
+    assert_eq!(warm, cold, "a warm cache writes what a cold one writes");
+    assert_eq!(entries(), made);
+    let after: Vec<_> = made.iter().map(|p| stamp(p)).collect();
+    assert_eq!(
+        after, stamps,
+        "a warm run reads the entries, it does not rewrite them"
+    );
+    let (off, _) = run(&without, "off");
+    assert_eq!(off, cold, "the cache changes nothing in the outputs");
+    let roughness = made
+        .iter()
+        .find(|p| p.to_string_lossy().contains("roughness-"))
+        .unwrap();
+    let good = std::fs::read(roughness).unwrap();
+    let mut bad = good.clone();
+    bad[20] ^= 0x01;
+    std::fs::write(roughness, &bad).unwrap();
+    let (mended, stderr) = run(&with_cache, "mended");
+    assert_eq!(mended, cold);
+    assert!(
+        stderr.contains("checksum") && stderr.contains(&roughness.display().to_string()),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read(roughness).unwrap(),
+        good,
+        "rebuilt and replaced"
+    );
 }

@@ -119,7 +119,7 @@ fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
 
 /// Start `haulmon serve` on a free port; returns the process and "127.0.0.1:PORT".
 fn serve(out: &Path, db: &Path, extra: &[&str]) -> (Killed, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_haulmon"))
+    let mut child = crate::common::command()
         .args([
             "serve",
             "--out",

@@ -150,10 +150,7 @@ fn replay_alerts_point_at_the_planted_trucks_and_segments() {
     let mut args = vec!["replay".to_string()];
     args.extend(logs);
     args.extend(["--out".to_string(), out.display().to_string()]);
-    let o = Command::new(env!("CARGO_BIN_EXE_haulmon"))
-        .args(&args)
-        .output()
-        .unwrap();
+    let o = crate::common::command().args(&args).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let truth: Vec<HashMap<String, String>> = csv::Reader::from_path(dir.join("truth/trucks.csv"))
         .unwrap()

@@ -199,6 +199,14 @@ impl Engine {
         Ok(())
     }
 
+    /// Read and keep the segment analysis's calibrations in `cache` (`[calibration_cache]`); an engine
+    /// starts without one.
+    pub fn set_calibration_cache(&mut self, cache: crate::calibration_cache::CalibrationCache) {
+        if let Some(seg) = self.analyzers.segments.as_mut() {
+            seg.set_calibration_cache(cache);
+        }
+    }
+
     /// Warm-up: build what the analyzers would otherwise build on first use, so no batch waits for it.
     pub fn prepare(&mut self) {
         if let Some(seg) = self.analyzers.segments.as_mut() {
@@ -284,6 +292,9 @@ impl Engine {
             return Ok(());
         }
         event::sort_chronologically(&mut self.events);
+        // The batch's alerts go to the recorder as one message: one each filled its queue with alerts
+        // (the synth week has 57 a batch), so the analysis waited out every chunk's compression.
+        let mut recorded = Vec::new();
         for e in self.events.drain(..) {
             let rec = AlertRecord::from_event(&e, &self.fleet, &self.site_id);
             count_kind(&mut self.alerts_by_kind, rec.kind);
@@ -297,12 +308,15 @@ impl Engine {
                 .alerts
                 .write(&rec)
                 .map_err(out_err(&self.sinks.alerts_path))?;
-            if let Some(r) = &mut self.sinks.recording {
-                r.thread
-                    .write_alert(&rec, e.start_ms)
-                    .map_err(out_err(&r.path))?;
+            if self.sinks.recording.is_some() {
+                recorded.push((rec.clone(), e.start_ms));
             }
             self.new_alerts.push(rec);
+        }
+        if let Some(r) = &mut self.sinks.recording {
+            if !recorded.is_empty() {
+                r.thread.write_alerts(recorded).map_err(out_err(&r.path))?;
+            }
         }
         self.sinks
             .alerts

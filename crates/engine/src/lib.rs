@@ -3,6 +3,7 @@
 //! replay's wiring of ingest → analyzers → sinks (docs/ARCHITECTURE.md).
 
 pub mod analyze;
+pub mod calibration_cache;
 pub mod engine;
 pub mod learn;
 pub mod orders;

@@ -1,15 +1,18 @@
 //! Replay: logs → merge → batches of accepted samples and rejected rows → the [`Engine`] (analyzers,
 //! sinks, reports), the same engine the live daemon drives.
 //!
-//! Reading, the analyzers and the alert and rejected-row writers run on the calling thread; the MCAP
-//! recorder has a thread of its own behind a bounded channel (zstd compresses on that thread, without
-//! worker threads of its own). Replay applies back-pressure (the reader pulls the next row only when the
-//! previous batch is done, and a full recorder channel blocks) and never drops.
+//! Three stages behind bounded channels: reading (parse, check, merge) on a reader thread when a core is
+//! free for it ([`ReadAhead`]), else on the calling thread; the analyzers and the alert and rejected-row
+//! writers on the calling thread; the MCAP recorder on a thread of its own (zstd compresses there,
+//! without worker threads of its own). Replay applies
+//! back-pressure (a full channel blocks the stage before it) and never drops. The calling thread cuts the
+//! samples into the very batches one thread would, so outputs do not depend on the threads.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use crate::calibration_cache::CalibrationCache;
 use crate::engine::{out_err, Engine, EngineError, OpenMode, Recording, Sinks};
 use crate::sink::recorder::{Recorder, RecorderThread};
 use crate::sink::summary::Summary;
@@ -17,7 +20,7 @@ use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
 use haulmon_ingest::csv::{LogError, RowSchema};
-use haulmon_ingest::{LogMerge, Next};
+use haulmon_ingest::{LogMerge, Next, RejectedRow};
 use haulmon_models::predictor::{merge_predictors, Predictor};
 
 /// Samples per batch: large enough to amortise per-batch work, small enough to stay in cache.
@@ -195,10 +198,26 @@ fn load_site(path: &str) -> Result<haulmon_core::site::Site, ReplayError> {
     Ok(haulmon_core::site::Site::parse(&text, path)?)
 }
 
+/// Where replay reads its logs (parse, check, merge).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReadAhead {
+    /// On a thread of its own when there is a core for it: with the recording off (two busy threads),
+    /// or with three cores or more. With the recorder too on two cores, three busy threads were slower
+    /// than two (synth week, default config: 4.2-4.8 s against 4.0-4.1 s).
+    #[default]
+    Auto,
+    /// On the analysis thread.
+    Inline,
+    /// On a thread of its own.
+    Thread,
+}
+
 pub struct ReplayOptions {
     pub out_dir: PathBuf,
     /// Show a progress bar (only honoured when stderr is a terminal).
     pub progress: bool,
+    /// Where the logs are read; outputs are the same either way.
+    pub read_ahead: ReadAhead,
     /// Fitted predictors (`haulmon fit` output) that replace the config's for the same model and state.
     pub predictors: Vec<Predictor>,
 }
@@ -227,7 +246,7 @@ pub fn replay(
     let _span = tracing::info_span!("replay", files = logs.len()).entered();
     let fleet = Arc::new(Fleet::from_config(config));
     let schema = Arc::new(RowSchema::new(config, fleet.clone()));
-    let mut merge = LogMerge::open(logs, schema)?;
+    let merge = LogMerge::open(logs, schema)?;
 
     let out = &opts.out_dir;
     crate::engine::create_out_dir(out)?;
@@ -262,37 +281,55 @@ pub fn replay(
         sites.first.as_ref(),
         sinks,
     );
+    engine.set_calibration_cache(CalibrationCache::from_config(
+        &config.calibration_cache,
+        None,
+    ));
     let mut later = sites.later.into_iter().peekable();
+    // Read ahead only now: a learning pass (`replay_sites`) has read the logs already.
+    let threaded = match opts.read_ahead {
+        ReadAhead::Thread => true,
+        ReadAhead::Inline => false,
+        ReadAhead::Auto => {
+            !config.recording.enabled
+                || std::thread::available_parallelism().is_ok_and(|n| n.get() >= 3)
+        }
+    };
+    let mut reader = if threaded {
+        Reader::Thread(ReaderThread::spawn(merge))
+    } else {
+        Reader::Inline(Box::new(merge), None)
+    };
     let mut batch: Vec<StrutSample> = Vec::with_capacity(BATCH);
-    loop {
-        // Accepted samples go straight into the batch.
-        match merge.next_into(&mut batch)? {
-            Some(Next::Accepted) => {
-                // A network learned again applies from its window's first sample on.
-                if let Some(&(from_ms, _)) = later.peek() {
-                    if batch.last().is_some_and(|s| s.time_ms >= from_ms) {
-                        let s = batch.pop().expect("just appended");
-                        engine.accept(&batch)?;
-                        batch.clear();
-                        batch.push(s);
-                        let (_, site) = later.next().expect("peeked");
-                        engine
-                            .update_site(&site)
-                            .map_err(|problem| ReplayError::SiteUpdate { problem })?;
-                    }
-                }
-                if batch.len() == BATCH {
+    while let Some(chunk) = reader.next_chunk() {
+        // Rows rejected while the chunk was read: they go to rejected.csv, whose order is the reader's.
+        for r in &chunk.rejected {
+            engine.reject(r)?;
+        }
+        for &s in &chunk.samples {
+            // A network learned again applies from its window's first sample on.
+            if let Some(&(from_ms, _)) = later.peek() {
+                if s.time_ms >= from_ms {
                     engine.accept(&batch)?;
                     batch.clear();
-                    if let Some(p) = &progress {
-                        p.set_position(merge.bytes_read());
-                    }
+                    let (_, site) = later.next().expect("peeked");
+                    engine
+                        .update_site(&site)
+                        .map_err(|problem| ReplayError::SiteUpdate { problem })?;
                 }
             }
-            Some(Next::Rejected(r)) => engine.reject(&r)?,
-            None => break,
+            batch.push(s);
+            if batch.len() == BATCH {
+                engine.accept(&batch)?;
+                batch.clear();
+                if let Some(p) = &progress {
+                    p.set_position(chunk.bytes_read);
+                }
+            }
         }
     }
+    // The reader's end: the merge (for its unusable files), or the error that stopped it.
+    let mut merge = reader.finish()?;
     engine.finish(&batch)?;
     let crossings = engine.take_crossings();
     if let Some(p) = &progress {
@@ -319,6 +356,112 @@ pub fn replay(
         recording: config.recording.enabled.then_some(recording_path),
         rejected: rejected_path,
     })
+}
+
+/// What the reader thread hands the analysis: up to [`BATCH`] accepted samples in merge order, the rows
+/// rejected while they were read, and how far into the input it was.
+struct Chunk {
+    samples: Vec<StrutSample>,
+    rejected: Vec<RejectedRow>,
+    bytes_read: u64,
+}
+
+/// Read the next chunk: full, or the last one (then `true`).
+fn read_chunk(merge: &mut LogMerge) -> Result<(Chunk, bool), LogError> {
+    let mut chunk = Chunk {
+        samples: Vec::with_capacity(BATCH),
+        rejected: Vec::new(),
+        bytes_read: 0,
+    };
+    let last = loop {
+        match merge.next_into(&mut chunk.samples)? {
+            Some(Next::Accepted) if chunk.samples.len() == BATCH => break false,
+            Some(Next::Accepted) => {}
+            Some(Next::Rejected(r)) => {
+                chunk.rejected.push(r);
+                // A file of rejected rows holds no more of them in memory than of samples.
+                if chunk.rejected.len() == BATCH {
+                    break false;
+                }
+            }
+            None => break true,
+        }
+    };
+    chunk.bytes_read = merge.bytes_read();
+    Ok((chunk, last))
+}
+
+/// The logs' chunks, read on the analysis thread or ahead of it on a thread of their own.
+enum Reader {
+    /// The merge, and once it is done the outcome of its last read.
+    Inline(Box<LogMerge>, Option<Result<(), LogError>>),
+    Thread(ReaderThread),
+}
+
+impl Reader {
+    /// The next chunk; None at the end of the input or at a read error ([`Reader::finish`] says which).
+    fn next_chunk(&mut self) -> Option<Chunk> {
+        match self {
+            Reader::Inline(_, Some(_)) => None,
+            Reader::Inline(merge, end) => match read_chunk(merge) {
+                Ok((chunk, last)) => {
+                    if last {
+                        *end = Some(Ok(()));
+                    }
+                    Some(chunk)
+                }
+                Err(e) => {
+                    *end = Some(Err(e));
+                    None
+                }
+            },
+            Reader::Thread(t) => t.chunks.recv().ok(),
+        }
+    }
+
+    /// The merge (for its unusable files), or the error that stopped the reading.
+    fn finish(self) -> Result<LogMerge, LogError> {
+        match self {
+            Reader::Inline(merge, end) => end.unwrap_or(Ok(())).map(|()| *merge),
+            Reader::Thread(t) => t.join(),
+        }
+    }
+}
+
+/// The merge of the logs read on a thread of its own, ahead of the analysis by at most a few chunks.
+struct ReaderThread {
+    chunks: std::sync::mpsc::Receiver<Chunk>,
+    handle: std::thread::JoinHandle<Result<LogMerge, LogError>>,
+}
+
+impl ReaderThread {
+    /// Chunks in flight at most (each up to 4,096 samples, ~0.4 MB, and as many rejected rows).
+    const DEPTH: usize = 4;
+
+    fn spawn(mut merge: LogMerge) -> ReaderThread {
+        let (tx, chunks) = std::sync::mpsc::sync_channel::<Chunk>(Self::DEPTH);
+        let handle = std::thread::Builder::new()
+            .name("reader".into())
+            .spawn(move || {
+                loop {
+                    let (chunk, last) = read_chunk(&mut merge)?;
+                    // A closed channel: the analysis stopped on an error of its own.
+                    if tx.send(chunk).is_err() || last {
+                        return Ok(merge);
+                    }
+                }
+            })
+            .expect("spawn the reader thread");
+        ReaderThread { chunks, handle }
+    }
+
+    /// Wait for the reader: its merge, or the error that ended the reading.
+    fn join(self) -> Result<LogMerge, LogError> {
+        drop(self.chunks);
+        self.handle
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+    }
 }
 
 fn progress_bar(wanted: bool, total: u64) -> Option<indicatif::ProgressBar> {
@@ -351,8 +494,8 @@ mod tests {
         assert!(segment_site(&config).unwrap().is_none());
     }
 
-    /// The shipped sample's accepted samples, in replay's order.
-    fn sample_samples(config: &Config) -> Vec<StrutSample> {
+    /// The shipped sample's logs, sorted.
+    fn sample_logs() -> Vec<PathBuf> {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../replay-data");
         let mut logs: Vec<PathBuf> = std::fs::read_dir(&dir)
             .unwrap()
@@ -360,6 +503,89 @@ mod tests {
             .filter(|p| p.extension().is_some_and(|x| x == "csv"))
             .collect();
         logs.sort();
+        logs
+    }
+
+    /// The logs read ahead on their own thread give, byte for byte, what reading them on the analysis
+    /// thread gives: every output file, with rejected rows among the samples (a log with broken rows
+    /// between good ones) and with the road network learned again mid-run (a batch cut where the next
+    /// window starts).
+    #[test]
+    fn reading_ahead_on_a_thread_changes_no_output() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut logs = sample_logs();
+        let first = std::fs::read_to_string(&logs[0]).unwrap();
+        let mut lines = first.lines();
+        let mut broken = format!("{}\n", lines.next().unwrap());
+        for (i, line) in lines.take(9_000).enumerate() {
+            if i % 7 == 3 {
+                broken += &line.replacen(',', ",garbage,", 3);
+            } else {
+                broken += line;
+            }
+            broken.push('\n');
+        }
+        let broken_log = dir.path().join("HT101_broken.csv");
+        std::fs::write(&broken_log, broken).unwrap();
+        logs.push(broken_log);
+        let mut plain = Config::default();
+        plain.calibration_cache.dir = dir.path().join("cal").display().to_string();
+        let mut learn = plain.clone();
+        learn.segments.site = LEARN_SITE.into();
+        learn.roads.relearn_days = 1.0;
+        for (name, config) in [("default", plain), ("learn", learn)] {
+            let run = |mode: ReadAhead| {
+                let out = dir.path().join(format!("{name}-{mode:?}"));
+                let o = replay(
+                    &config,
+                    &logs,
+                    &ReplayOptions {
+                        out_dir: out.clone(),
+                        progress: false,
+                        predictors: Vec::new(),
+                        read_ahead: mode,
+                    },
+                )
+                .unwrap();
+                let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(&out)
+                    .unwrap()
+                    .map(|e| e.unwrap())
+                    .map(|e| {
+                        let name = e.file_name().to_string_lossy().into_owned();
+                        (name, std::fs::read(e.path()).unwrap())
+                    })
+                    .collect();
+                files.sort();
+                (o.summary.rows.rejected, files)
+            };
+            let (rejected, inline) = run(ReadAhead::Inline);
+            assert!(rejected > 1_000, "{name}: {rejected} rejected rows");
+            assert!(inline.iter().any(|(f, _)| f == "recording.mcap"), "{name}");
+            if name == "learn" {
+                let scratch = dir.path().join("sites");
+                std::fs::create_dir_all(&scratch).unwrap();
+                let later = replay_sites(&config, &logs, &scratch).unwrap().later;
+                assert_eq!(
+                    later.len(),
+                    1,
+                    "the network learned again for the second day"
+                );
+            }
+            let (_, thread) = run(ReadAhead::Thread);
+            assert_eq!(
+                thread.iter().map(|f| &f.0).collect::<Vec<_>>(),
+                inline.iter().map(|f| &f.0).collect::<Vec<_>>(),
+                "{name}"
+            );
+            for (a, b) in thread.iter().zip(&inline) {
+                assert!(a.1 == b.1, "{name}: {} differs", a.0);
+            }
+        }
+    }
+
+    /// The shipped sample's accepted samples, in replay's order.
+    fn sample_samples(config: &Config) -> Vec<StrutSample> {
+        let logs = sample_logs();
         let fleet = Arc::new(Fleet::from_config(config));
         let mut merge = LogMerge::open(&logs, Arc::new(RowSchema::new(config, fleet))).unwrap();
         let mut all = Vec::new();

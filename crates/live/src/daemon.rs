@@ -35,6 +35,7 @@ use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
 use haulmon_core::snapshot::{Reader, Snap, SnapError};
+use haulmon_engine::calibration_cache::CalibrationCache;
 use haulmon_engine::engine::{Engine, OpenMode, Recording, Sinks};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_engine::sink::recorder::{Recorder, RecorderThread};
@@ -1418,7 +1419,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let journal_path = out.join("journal.bin");
     let limits = SampleLimits::from_config(config);
     let fresh_state = || -> Result<State, LiveError> {
-        let engine = Engine::new(
+        let mut engine = Engine::new(
             config,
             fleet.clone(),
             &predictors,
@@ -1426,6 +1427,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             // The recording starts after the rebuild: the journal's samples are recorded already.
             Sinks::in_folder(&out, OpenMode::Append)?,
         );
+        engine.set_calibration_cache(CalibrationCache::from_config(
+            &config.calibration_cache,
+            Some(&out),
+        ));
         Ok(State {
             config: config.clone(),
             limits,

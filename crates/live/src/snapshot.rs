@@ -94,13 +94,14 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 }
 
 /// A hash of what the analysis state depends on besides the samples: the config without the sections
-/// that only say where and how the daemon runs (`[live]`, `[feed]`, `[recording]`, `[log]`), the MLR
+/// that only say where and how the daemon runs (`[live]`, `[feed]`, `[recording]`, `[log]`,
+/// `[calibration_cache]`), the MLR
 /// predictors in force (fitted files included), the segment site, haulmon's version and
 /// [`STATE_VERSION`]. A change to any of them makes a snapshot unusable (docs/LIVE.md lists them).
 pub fn analysis_key(config: &Config, predictors: &[Predictor], site: Option<&Site>) -> u64 {
     let mut v = serde_json::to_value(config).expect("the config serialises");
     if let Some(m) = v.as_object_mut() {
-        for runtime_only in ["live", "feed", "recording", "log"] {
+        for runtime_only in ["live", "feed", "recording", "log", "calibration_cache"] {
             m.remove(runtime_only);
         }
     }

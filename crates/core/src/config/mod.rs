@@ -49,6 +49,7 @@ pub struct Config {
     pub mlr: Mlr,
     pub segments: Segments,
     pub roads: Roads,
+    pub calibration_cache: CalibrationCacheConfig,
     pub live: Live,
     pub feed: Feed,
     /// Truck model name -> multibody model data (only models with data can be simulated).
@@ -222,6 +223,18 @@ pub enum RecordingEncoding {
     Protobuf,
     /// JSON messages with JSON Schemas, as before protobuf became the default.
     Json,
+}
+
+/// Where the fixed model runs' results are kept between runs (docs/CONFIG.md `[calibration_cache]`): the
+/// roughness calibrations, the finite-element surrogate tables and the unit strains.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationCacheConfig {
+    /// false = every run builds its calibrations again.
+    pub enabled: bool,
+    /// The cache folder; "" = `{live.out_dir}/calibrations` for `haulmon run`, and for every other command
+    /// `$XDG_CACHE_HOME/haulmon/calibrations` (else `$HOME/.cache/haulmon/calibrations`).
+    pub dir: String,
 }
 
 /// Live ingest: `haulmon run` and `haulmon publish` (docs/CONFIG.md `[live]`, docs/LIVE.md).

@@ -1,6 +1,7 @@
 //! Analyzers: pure state machines fed batches of samples, returning events. Time comes from the samples,
 //! never the wall clock, so a replay is deterministic and the live daemon runs the very same code.
 
+pub mod calibrate;
 pub mod derived;
 pub mod dfc;
 pub mod event;

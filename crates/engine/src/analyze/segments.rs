@@ -17,16 +17,17 @@ use std::collections::{BTreeMap, BTreeSet};
 use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
 use serde::Serialize;
 
+use super::calibrate;
 use super::event::{Event, EventKind};
-use super::structure::{self, FeSurrogate, TransferFunction, UnitStrains};
+use super::structure::{FeSurrogate, TransferFunction, UnitStrains};
 use super::Derived;
+use crate::calibration_cache::CalibrationCache;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::{PositionKind, StrutSample};
 use haulmon_core::site::{Route, Site};
 use haulmon_models::fe::FeError;
 use haulmon_models::mbd::response::{self, ReferenceMeanSquares};
-use haulmon_models::mbd::trucks::{build, Loading, TruckKind};
 use haulmon_models::road_profile::RoadClass;
 
 #[derive(Debug, Clone, Serialize)]
@@ -397,6 +398,9 @@ pub struct SegmentAnalyzer {
     /// restart from a snapshot starts the same runs.
     fe_pressure_kpa: BTreeMap<String, f64>,
     config: Config,
+    /// Where the calibrations, unit strains and surrogate tables are read from and kept (off unless the
+    /// caller sets one: `set_calibration_cache`).
+    cache: CalibrationCache,
     /// [segment] -> what the grading priority is made of, over all windows: kept up to date with every
     /// sample and event, so that the priority can be judged where it changes.
     totals: Vec<Totals>,
@@ -540,12 +544,18 @@ impl SegmentAnalyzer {
             fe_done: BTreeMap::new(),
             fe_pressure_kpa: BTreeMap::new(),
             config: config.clone(),
+            cache: CalibrationCache::off(),
             totals: vec![Totals::default(); n],
             above: vec![false; n],
             open_priority: s.work_order_priority,
             g_ref: response::reference_g(),
             crossings: Vec::new(),
         }
+    }
+
+    /// Read and keep the calibrations in `cache` (replay and the daemon set the one their config names).
+    pub fn set_calibration_cache(&mut self, cache: CalibrationCache) {
+        self.cache = cache;
     }
 
     /// Take a newer road network of the same site (learned again, docs/ROADS.md): every present segment
@@ -606,8 +616,14 @@ impl SegmentAnalyzer {
             let built = (|| {
                 let l = self.loading[model]?;
                 let road = self.config.road_sections.get(section)?;
-                structure::unit_strains(road, l.static_tire_kn, l.inflation_kpa, l.dual_spacing_m)
-                    .ok()
+                calibrate::unit_strains(
+                    &self.cache,
+                    road,
+                    l.static_tire_kn,
+                    l.inflation_kpa,
+                    l.dual_spacing_m,
+                )
+                .ok()
             })();
             self.units.insert(key.clone(), built);
         }
@@ -647,9 +663,10 @@ impl SegmentAnalyzer {
         let Some(road) = self.config.road_sections.get(section).cloned() else {
             return;
         };
+        let cache = self.cache.clone();
         let job = std::thread::Builder::new()
             .name(format!("fe-surrogate-{section}"))
-            .spawn(move || FeSurrogate::build(&road, &loads, pressure_kpa));
+            .spawn(move || calibrate::fe_surrogate(&cache, &road, &loads, pressure_kpa));
         match job {
             Ok(handle) => {
                 self.fe_jobs.insert(section.to_string(), handle);
@@ -706,27 +723,22 @@ impl SegmentAnalyzer {
 
     fn calibration(&mut self, fleet: &Fleet, model: usize) -> Option<&Calibration> {
         if self.calibration[model].is_none() {
-            self.calibration[model] =
-                Some(build_calibration(&self.config, &fleet.model_names[model]));
+            self.calibration[model] = Some(build_calibration(
+                &self.config,
+                &self.cache,
+                &fleet.model_names[model],
+            ));
         }
         self.calibration[model].as_ref().and_then(|c| c.as_ref())
     }
 
-    /// Build every truck model's calibration now, in parallel, instead of on first use. A first use costs
-    /// a multibody run (about 1.5 s per model on this machine), which a live daemon must not spend while
-    /// batches wait; replay builds them lazily, only for the models in its data.
+    /// Build (or read from the cache) every truck model's calibration now instead of on first use. A cold
+    /// first use costs the multibody rides (about 1.5 s of CPU per model, spread over the cores), which a
+    /// live daemon must not spend while batches wait; replay builds them lazily, only for the models in
+    /// its data.
     pub fn prepare(&mut self, fleet: &Fleet) {
-        let config = &self.config;
-        let built: Vec<Option<Calibration>> = std::thread::scope(|scope| {
-            let jobs: Vec<_> = fleet
-                .model_names
-                .iter()
-                .map(|name| scope.spawn(move || build_calibration(config, name)))
-                .collect();
-            jobs.into_iter().map(|j| j.join().ok().flatten()).collect()
-        });
-        for (slot, b) in self.calibration.iter_mut().zip(built) {
-            slot.get_or_insert(b);
+        for model in 0..fleet.model_names.len() {
+            self.calibration(fleet, model);
         }
     }
 
@@ -1106,28 +1118,14 @@ pub fn structural_table(reports: &[SegmentReport], n: usize) -> String {
     s
 }
 
-/// The roughness calibration of one truck model: reference mean squares of its strut pressures on a fixed
-/// reference road (seed 1), from the multibody response library, so it never depends on the data.
-fn build_calibration(config: &Config, name: &str) -> Option<Calibration> {
-    let d = config.dynamics.get(name)?;
-    let section = config.road_sections.keys().next()?;
-    let lib = config.response_library(name, section, 1).ok()?;
-    let truck = &config.truck_models[name];
-    let road = &config.road_sections[section];
-    let m = build(
-        TruckKind::Full,
-        truck,
-        d,
-        road,
-        &Loading {
-            payload_fraction: 1.0,
-            cg_forward_m: 0.0,
-            cg_left_m: 0.0,
-        },
-    );
-    let a = &m.strut_areas_m2;
+/// The roughness calibration of one truck model (`calibrate::roughness_reference`) on the config's first
+/// road section; None without multibody data for the model.
+fn build_calibration(config: &Config, cache: &CalibrationCache, name: &str) -> Option<Calibration> {
+    let dynamics = config.dynamics.get(name)?;
+    let road = config.road_sections.values().next()?;
+    let truck = config.truck_models.get(name)?;
     Some(Calibration {
-        reference: ReferenceMeanSquares::new(&lib, &[a[0], a[1], a[2], a[3]]),
+        reference: calibrate::roughness_reference(cache, truck, dynamics, road),
     })
 }
 

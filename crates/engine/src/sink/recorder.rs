@@ -315,14 +315,16 @@ pub struct RecorderThread {
 
 enum RecorderMsg {
     Batch(Vec<StrutSample>, Vec<Derived>),
-    Alert(Box<AlertRecord>, i64),
+    /// Alerts with their start times, in order.
+    Alerts(Vec<(AlertRecord, i64)>),
     Finish(String),
 }
 
 impl RecorderThread {
     pub fn spawn(mut recorder: Recorder, fleet: std::sync::Arc<Fleet>) -> RecorderThread {
-        // 32 batches (at most 32 x 4,096 samples, ~15 MB) smooth out the analysis thread's uneven pace;
-        // with 4 the two threads mostly took turns (synth week, segments off: 8.6 s against 7.1 s).
+        // 32 messages (a batch's samples are one, its alerts another; at most 32 x 4,096 samples, ~15 MB)
+        // cover a chunk's compression (~20 ms, about five batches of analysis), so the analysis thread
+        // does not wait it out: synth week, default config, 5.4-5.6 s with 4 against 4.2 s with 32.
         let (tx, rx) = std::sync::mpsc::sync_channel::<RecorderMsg>(32);
         let (back_tx, recycled) = std::sync::mpsc::channel();
         let handle = std::thread::Builder::new()
@@ -337,7 +339,11 @@ impl RecorderThread {
                             // The pipeline may have finished taking buffers; then they are just dropped.
                             let _ = back_tx.send((b, d));
                         }
-                        RecorderMsg::Alert(a, start_ms) => recorder.write_alert(&a, start_ms)?,
+                        RecorderMsg::Alerts(alerts) => {
+                            for (a, start_ms) in &alerts {
+                                recorder.write_alert(a, *start_ms)?;
+                            }
+                        }
                         RecorderMsg::Finish(summary) => return recorder.finish(&summary),
                     }
                 }
@@ -395,8 +401,9 @@ impl RecorderThread {
         self.send(RecorderMsg::Batch(b, d))
     }
 
-    pub fn write_alert(&mut self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
-        self.send(RecorderMsg::Alert(Box::new(alert.clone()), start_ms))
+    /// Record alerts (a batch's, in order) after what was sent before.
+    pub fn write_alerts(&mut self, alerts: Vec<(AlertRecord, i64)>) -> std::io::Result<()> {
+        self.send(RecorderMsg::Alerts(alerts))
     }
 
     /// Finish the file and wait for the thread; returns the first error the recorder met.

@@ -70,6 +70,9 @@ impl From<RoadMatch> for RoadMatching {
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub haulmon_version: &'static str,
+    /// Which models produced the figures: the hash of the model sources that also keys the calibration
+    /// cache (`calibration_cache::model_version`).
+    pub model_version: &'static str,
     pub site: String,
     pub inputs: Vec<String>,
     pub rows: RowCounts,
@@ -155,6 +158,7 @@ impl Summary {
             .collect();
         Summary {
             haulmon_version: env!("CARGO_PKG_VERSION"),
+            model_version: crate::calibration_cache::model_version(),
             site: i.site.to_string(),
             inputs: i.inputs,
             rows: i.rows,
