@@ -3,17 +3,17 @@
 //! Baseline in the same run: one pass accumulating the normal equations X'X, X'y (the least work any
 //! least-squares fit must do over the data); haulmon's fit is a Householder QR of the 500,000 x 8 design
 //! matrix plus inference, and backward elimination refits once per dropped term.
+//!
+//! Then the fit on one thread against two (faer's rayon), best of five each, from 50,000 to 8,000,000 rows:
+//! where `regression::FIT_PARALLEL_CELLS` comes from.
 
 use std::time::Instant;
 
-use haulmon_models::regression::{backward_eliminate, fit, full_factorial, Data};
+use haulmon_models::regression::{backward_eliminate, fit, fit_on_threads, full_factorial, Data};
 use haulmon_models::rng::Rng;
 
-fn main() {
-    let n: usize = std::env::var("HAULMON_BENCH_FIT_ROWS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(500_000);
+/// The loaded model's data (seed eq 4.28 with noise), `n` rows.
+fn make_data(n: usize) -> Data {
     let mut rng = Rng::new(1);
     let mut d = Data::new(&["sh", "p", "gs"]);
     for _ in 0..n {
@@ -28,6 +28,25 @@ fn main() {
             + 550.0 * rng.normal();
         d.push(&[sh, p, gs], y);
     }
+    d
+}
+
+fn best_of(runs: usize, mut f: impl FnMut()) -> f64 {
+    (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::MAX, f64::min)
+}
+
+fn main() {
+    let n: usize = std::env::var("HAULMON_BENCH_FIT_ROWS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(500_000);
+    let d = make_data(n);
     let terms = full_factorial(3);
 
     let t = Instant::now();
@@ -81,4 +100,22 @@ fn main() {
         ef.r_squared
     );
     println!("full-model RMSE {:.1} kPa (simulated noise 550)", f.rmse);
+
+    println!("fit on one thread against two (best of 5; 8 columns):");
+    for rows in [50_000, 500_000, 2_000_000, 8_000_000] {
+        let d = make_data(rows);
+        let one = best_of(5, || {
+            std::hint::black_box(fit_on_threads(&d, &terms, 1).expect("fit"));
+        });
+        let two = best_of(5, || {
+            std::hint::black_box(fit_on_threads(&d, &terms, 2).expect("fit"));
+        });
+        println!(
+            "  {rows:>9} rows ({:>4.0} M cells): one thread {:>7.1} ms, two {:>7.1} ms ({:.2} x)",
+            rows as f64 * 8.0 / 1e6,
+            one * 1e3,
+            two * 1e3,
+            two / one
+        );
+    }
 }

@@ -11,7 +11,6 @@
 //!   - peak RSS of the `haulmon replay` binary on 1/10 of the rows and on all of them (flat memory check).
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Instant;
 
 use haulmon_core::config::{Config, RecordingEncoding};
@@ -50,42 +49,6 @@ fn replay_once(
     let t = Instant::now();
     let o = common::replay_file(&config, path, out);
     (o.summary.rows.accepted, t.elapsed().as_secs_f64())
-}
-
-/// Peak RSS (KiB) of a `haulmon replay` child process: its VmHWM (the kernel's high-water mark, which
-/// only grows) read from /proc until it exits. (wait4's ru_maxrss would also count the pages the child
-/// shared with this process before exec.)
-fn child_peak_rss_kib(path: &Path, out: &Path) -> Option<u64> {
-    let exe = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/haulmon");
-    if !exe.exists() {
-        return None;
-    }
-    let mut child = Command::new(exe)
-        .arg("replay")
-        .arg(path)
-        .arg("--out")
-        .arg(out)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .ok()?;
-    let status_path = format!("/proc/{}/status", child.id());
-    let mut peak = None;
-    loop {
-        if let Ok(text) = std::fs::read_to_string(&status_path) {
-            if let Some(kib) = text
-                .lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|v| v.parse::<u64>().ok())
-            {
-                peak = Some(kib);
-            }
-        }
-        if child.try_wait().ok()?.is_some() {
-            return peak;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
 }
 
 fn main() {
@@ -169,8 +132,8 @@ fn main() {
         }
     }
     match (
-        child_peak_rss_kib(&tenth, &dir.path().join("m1")),
-        child_peak_rss_kib(&path, &dir.path().join("m2")),
+        common::child_peak_rss_kib(std::slice::from_ref(&tenth), None, &dir.path().join("m1")),
+        common::child_peak_rss_kib(std::slice::from_ref(&path), None, &dir.path().join("m2")),
     ) {
         (Some(a), Some(b)) => println!(
             "peak RSS of `haulmon replay`: {:.1} MiB on {} rows, {:.1} MiB on {} rows (ratio {:.2})",

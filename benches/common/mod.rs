@@ -1,9 +1,12 @@
-//! What the benches share: the generated log they read.
+//! What the benches share: the generated log they read, replay in process, a child's peak RSS.
+
+// Each bench compiles this module and uses a part of it.
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 
 use haulmon_core::config::Config;
-use haulmon_engine::pipeline::{replay, ReplayOptions, ReplayOutputs};
+use haulmon_engine::pipeline::{replay, ReadAhead, ReplayOptions, ReplayOutputs};
 use haulmon_synth::gen_log::{generate, GenSpec, Schedule};
 
 /// `haulmon replay` of one log in process, without a progress bar or fitted predictors.
@@ -15,6 +18,7 @@ pub fn replay_file(config: &Config, path: &Path, out: &Path) -> ReplayOutputs {
             out_dir: out.to_path_buf(),
             progress: false,
             predictors: Vec::new(),
+            read_ahead: ReadAhead::Auto,
         },
     )
     .expect("replay")
@@ -81,4 +85,44 @@ pub fn make_log(dir: &Path, rows_wanted: u64) -> (PathBuf, u64) {
     }
     std::fs::remove_dir_all(dir.join("parts")).ok();
     (path, rows)
+}
+
+/// Peak RSS (KiB) of `haulmon replay FILES [--config CONFIG] --out OUT` as a child process (the release
+/// binary; None before `cargo build --release`): its VmHWM (the kernel's high-water mark, which only grows)
+/// read from /proc until it exits. (wait4's ru_maxrss would also count the pages the child shared with
+/// this process before exec.)
+pub fn child_peak_rss_kib(files: &[PathBuf], config: Option<&Path>, out: &Path) -> Option<u64> {
+    let exe = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/haulmon");
+    if !exe.exists() {
+        return None;
+    }
+    let mut cmd = std::process::Command::new(exe);
+    cmd.arg("replay").args(files);
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    let mut child = cmd
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .ok()?;
+    let status_path = format!("/proc/{}/status", child.id());
+    let mut peak = None;
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&status_path) {
+            if let Some(kib) = text
+                .lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<u64>().ok())
+            {
+                peak = Some(kib);
+            }
+        }
+        if child.try_wait().ok()?.is_some() {
+            return peak;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
 }

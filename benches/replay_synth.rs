@@ -1,0 +1,180 @@
+//! The path users run, on the issue's logs: `haulmon synth --trucks 15 --seed 11 --single-file --days N`
+//! replayed with the default config, beside the bare `csv` crate reading the same 15 files, in one run.
+//!
+//! Run: `cargo build --release && cargo bench --bench replay_synth` (env `HAULMON_BENCH_DAYS`, a
+//! comma-separated list of day counts, default `7`; `7,31` is the week and the month of #19; scratch
+//! space under `HAULMON_BENCH_DIR`, default `target`: the month is 2 GB of logs and 2.4 GB of recording).
+//! For each day count it prints:
+//!   - the synth rate (rows/s);
+//!   - csv alone: `csv::Reader::read_byte_record` over every record of the 15 files, one after the other,
+//!     on one thread (no field parsing): the baseline, best of two, page cache warm;
+//!   - replay in process (the analysis on the calling thread, the recorder on a second one, the
+//!     finite-element surrogate on a third while it runs) with everything off, the recording off, the
+//!     segments off, and the default config with a cold and then a warm calibration cache (its own
+//!     folder, emptied first), each as samples/s and as a share of csv alone;
+//!   - the recording's size per sample, protobuf (the default) and JSON;
+//!   - peak RSS of the `haulmon replay` binary with the default config (flat memory: compare the days).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use haulmon_core::config::{Config, RecordingEncoding};
+use haulmon_core::site::Site;
+use haulmon_engine::pipeline::{replay, ReadAhead, ReplayOptions};
+use haulmon_synth::SynthSpec;
+
+mod common;
+
+fn csv_alone(files: &[PathBuf]) -> (u64, f64) {
+    let t = Instant::now();
+    let mut n = 0u64;
+    let mut rec = csv::ByteRecord::new();
+    for f in files {
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .flexible(true)
+            .buffer_capacity(256 * 1024)
+            .from_path(f)
+            .unwrap();
+        while r.read_byte_record(&mut rec).unwrap() {
+            n += 1;
+        }
+    }
+    (n, t.elapsed().as_secs_f64())
+}
+
+fn replay_timed(config: &Config, files: &[PathBuf], out: &Path) -> (u64, f64, u64) {
+    let t = Instant::now();
+    let o = replay(
+        config,
+        files,
+        &ReplayOptions {
+            out_dir: out.to_path_buf(),
+            progress: false,
+            predictors: Vec::new(),
+            read_ahead: ReadAhead::Auto,
+        },
+    )
+    .expect("replay");
+    let secs = t.elapsed().as_secs_f64();
+    let mcap = std::fs::metadata(out.join("recording.mcap")).map_or(0, |m| m.len());
+    std::fs::remove_dir_all(out).ok();
+    (o.summary.rows.accepted, secs, mcap)
+}
+
+fn main() {
+    let days: Vec<u32> = std::env::var("HAULMON_BENCH_DAYS")
+        .unwrap_or_else(|_| "7".into())
+        .split(',')
+        .filter_map(|d| d.trim().parse().ok())
+        .collect();
+    let scratch = tempfile::tempdir_in(
+        std::env::var("HAULMON_BENCH_DIR").unwrap_or_else(|_| "target".into()),
+    )
+    .expect("scratch folder");
+    let base = Config::default();
+    println!(
+        "threads: csv alone 1; haulmon replay 2 (analysis + recorder; + a finite-element worker while \
+         it runs), on {} cores",
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    for d in days {
+        let logs = scratch.path().join(format!("synth-{d}d"));
+        std::fs::create_dir_all(&logs).unwrap();
+        let t = Instant::now();
+        let report = haulmon_synth::generate(
+            &base,
+            &Site::default_site(),
+            &SynthSpec {
+                trucks: base.fleet.keys().take(15).cloned().collect(),
+                days: d,
+                start: (2019, 7, 1),
+                seed: 11,
+                file_per_day: false,
+            },
+            &logs,
+        )
+        .expect("synth");
+        let synth_secs = t.elapsed().as_secs_f64();
+        let files: Vec<PathBuf> = report.files.iter().map(PathBuf::from).collect();
+        let bytes: u64 = files
+            .iter()
+            .map(|f| std::fs::metadata(f).unwrap().len())
+            .sum();
+        println!(
+            "\n== {d} days: {} rows, {:.0} MB; haulmon synth {:.2} M rows/s ({synth_secs:.1} s)",
+            report.rows,
+            bytes as f64 / 1e6,
+            report.rows as f64 / synth_secs / 1e6
+        );
+        let _ = csv_alone(&files); // page cache
+        let (n_csv, csv_secs) = {
+            let (n, a) = csv_alone(&files);
+            let (_, b) = csv_alone(&files);
+            (n, a.min(b))
+        };
+        let csv_rate = n_csv as f64 / csv_secs;
+        println!(
+            "{:<44} {:>6.2} s {:>6.2} M rows/s  baseline",
+            "csv alone (best of 2)",
+            csv_secs,
+            csv_rate / 1e6
+        );
+        let cache = scratch.path().join(format!("calibrations-{d}d"));
+        let mut runs: Vec<(&str, Config)> = Vec::new();
+        let mut off = base.clone();
+        off.recording.enabled = false;
+        off.segments.enabled = false;
+        runs.push(("replay, everything off", off.clone()));
+        let mut no_rec = base.clone();
+        no_rec.recording.enabled = false;
+        runs.push(("replay, recording off", no_rec));
+        let mut no_seg = base.clone();
+        no_seg.segments.enabled = false;
+        runs.push(("replay, segments off", no_seg));
+        let mut default = base.clone();
+        default.calibration_cache.dir = cache.display().to_string();
+        runs.push(("replay, default config, cold cache", default.clone()));
+        runs.push(("replay, default config, warm cache", default.clone()));
+        let mut json = default.clone();
+        json.recording.encoding = RecordingEncoding::Json;
+        runs.push(("replay, default config but a JSON recording", json));
+        for (label, config) in runs {
+            if label.contains("cold") {
+                std::fs::remove_dir_all(&cache).ok();
+            }
+            let (n, secs, mcap) = replay_timed(&config, &files, &scratch.path().join("out"));
+            let rate = n as f64 / secs;
+            let size = if mcap > 0 {
+                format!("  recording {:.0} bytes/sample", mcap as f64 / n as f64)
+            } else {
+                String::new()
+            };
+            println!(
+                "{label:<44} {secs:>6.2} s {:>6.2} M samples/s {:>4.1} % of csv alone{size}",
+                rate / 1e6,
+                100.0 * rate / csv_rate
+            );
+        }
+        let config_file = scratch.path().join("default.toml");
+        std::fs::write(
+            &config_file,
+            format!(
+                "[calibration_cache]\ndir = {:?}\n",
+                cache.display().to_string()
+            ),
+        )
+        .unwrap();
+        let rss_out = scratch.path().join("rss");
+        let peak = common::child_peak_rss_kib(&files, Some(&config_file), &rss_out);
+        std::fs::remove_dir_all(&rss_out).ok();
+        match peak {
+            Some(kib) => println!(
+                "peak RSS of `haulmon replay`, default config: {:.1} MiB",
+                kib as f64 / 1024.0
+            ),
+            None => println!("peak RSS: build the release binary first (cargo build --release)"),
+        }
+        std::fs::remove_dir_all(&logs).ok();
+    }
+}
