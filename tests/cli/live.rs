@@ -17,7 +17,7 @@ const SAMPLE_ROWS: u64 = 32_270;
 /// A config with its own service names, free metrics and feed ports and short timeouts, so tests run side
 /// by side.
 /// `extra` is TOML appended after the `[live]` keys (more `[live]` keys, or other tables).
-fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
+pub(crate) fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
     let path = dir.join("live.toml");
     std::fs::write(
         &path,
@@ -31,7 +31,7 @@ fn live_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
     path
 }
 
-struct Daemon {
+pub(crate) struct Daemon {
     child: Child,
     out: PathBuf,
     addr: String,
@@ -47,7 +47,7 @@ impl Drop for Daemon {
 }
 
 impl Daemon {
-    fn start(config: &Path, out: &Path, env: &[(&str, &str)]) -> Daemon {
+    pub(crate) fn start(config: &Path, out: &Path, env: &[(&str, &str)]) -> Daemon {
         Daemon::start_with(config, out, env, &[])
     }
 
@@ -94,7 +94,7 @@ impl Daemon {
     }
 
     /// A counter from /metrics (`haulmon_{name}_total`).
-    fn counter(&self, name: &str) -> u64 {
+    pub(crate) fn counter(&self, name: &str) -> u64 {
         let mut s = std::net::TcpStream::connect(&self.addr).expect("metrics port");
         write!(s, "GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n").unwrap();
         let mut text = String::new();
@@ -108,7 +108,7 @@ impl Daemon {
             .unwrap()
     }
 
-    fn wait_for(&self, name: &str, at_least: u64) {
+    pub(crate) fn wait_for(&self, name: &str, at_least: u64) {
         let start = Instant::now();
         while self.counter(name) < at_least {
             assert!(
@@ -121,7 +121,7 @@ impl Daemon {
     }
 
     /// SIGTERM, and the run's report (run.json), after a clean exit.
-    fn stop(mut self) -> serde_json::Value {
+    pub(crate) fn stop(mut self) -> serde_json::Value {
         let pid = self.child.id().to_string();
         assert!(Command::new("kill")
             .args(["-TERM", &pid])
@@ -138,7 +138,7 @@ impl Daemon {
     }
 
     /// kill -9 (done by Drop).
-    fn kill(self) {}
+    pub(crate) fn kill(self) {}
 }
 
 fn publish(config: &Path, rate: &str) -> Command {

@@ -427,3 +427,203 @@ fn replay_learns_the_network_of_a_mine_that_is_not_the_built_in_one() {
     let o = haulmon(&["config", "check", config.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// One publisher's logs into the daemon, all of them confirmed; at 100,000 samples/s, so the daemon
+/// snapshots mid-stream.
+fn publish_days(config: &Path, files: &[String], id: &str) {
+    let o = crate::common::command()
+        .arg("publish")
+        .args(files)
+        .args(["--rate", "100000/s", "--batch", "1024", "--wait-s", "30"])
+        .args(["--publisher-id", id, "--config"])
+        .arg(config)
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_str(&ok(&o)).unwrap();
+    assert_eq!(
+        report["samples_confirmed"], report["samples_sent"],
+        "{report}"
+    );
+}
+
+fn http_get(addr: &str, path: &str) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    write!(s, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    text.split_once("\r\n\r\n").unwrap().1.to_string()
+}
+
+fn network_files(out: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(out.join("networks"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    names.sort();
+    names
+}
+
+/// What a rebuild must give back: the segment report and the summary (without its inputs and times).
+fn analysis_of(out: &Path) -> (String, Value) {
+    let mut summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    summary["inputs"] = Value::Null;
+    (
+        std::fs::read_to_string(out.join("segments.json")).unwrap(),
+        summary,
+    )
+}
+
+/// `segments.site = "learn"` in the daemon (#20): the network is learned from the live stream, off the
+/// ingest thread: first from the first hours' traces, then from each day's (`relearn_days = 1`) when
+/// the day ends. Restarts rebuild the same analysis from the network files and the snapshot (traces
+/// included), from the newest snapshot, an older one or none; the day the mine changes retires the
+/// closed road and adds the new ones, ids kept; the feed serves the network. Before, the daemon refused
+/// `segments.site = "learn"`.
+#[test]
+fn the_daemon_learns_the_network_from_the_stream_and_a_restart_keeps_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = synth(dir.path());
+    let config = crate::live::live_config(
+        dir.path(),
+        "roads",
+        "snapshot_every_samples = 50000\njournal_keep_days = 30\n\
+         [segments]\nsite = \"learn\"\n[roads]\nrelearn_days = 1.0\nfirst_learn_hours = 1.0\n",
+    );
+    let out = dir.path().join("live");
+    let first = crate::live::Daemon::start(&config, &out, &[]);
+    publish_days(&config, &days(&logs, &[1, 2]), "gw-days-1-2");
+    // The day-2 window is open: the first hours' network and day 1's are in force by now (their
+    // learns finish between batches, or at the next housekeeping tick).
+    let start = std::time::Instant::now();
+    while first.counter("road_learns") < 2 {
+        assert!(start.elapsed().as_secs() < 60, "no second network");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    first.stop();
+    let taken = network_files(&out);
+    assert_eq!(taken.len(), 2, "{taken:?}");
+    let day_1 = read_site(&out.join("site.learned.toml"));
+    assert_matches_truth(&day_1, &truth(&logs, &[0]), "the daemon, day 1");
+    let before = analysis_of(&out);
+    let passes: u64 = serde_json::from_str::<Value>(&before.0)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["passes"].as_u64().unwrap())
+        .sum();
+    assert!(passes > 1000, "{passes} passes on the learned segments");
+    // The samples before the first network (journaled before it: its file's index) match no road;
+    // after it, next to none.
+    let first_index: f64 = taken[0][1..17].parse().unwrap();
+    let road = &before.1["road"];
+    let (matched, unmatched) = (
+        road["matched"].as_f64().unwrap(),
+        road["unmatched"].as_f64().unwrap(),
+    );
+    assert!(
+        unmatched <= first_index + 0.02 * matched,
+        "{road}, the first network from sample {first_index}"
+    );
+    eprintln!(
+        "the daemon, days 1-2: {} of {} moving samples unmatched, {first_index} before the first \
+         network",
+        unmatched,
+        matched + unmatched
+    );
+
+    // Rebuilt from every journal file, no snapshot: the same analysis, no network learned again.
+    let snapshots: Vec<PathBuf> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("snapshot.")
+        })
+        .collect();
+    assert!(snapshots.len() >= 2, "{snapshots:?}");
+    let hidden = dir.path().join("snapshots");
+    std::fs::create_dir(&hidden).unwrap();
+    for p in &snapshots {
+        std::fs::rename(p, hidden.join(p.file_name().unwrap())).unwrap();
+    }
+    let rebuilt = crate::live::Daemon::start(&config, &out, &[]);
+    assert_eq!(rebuilt.counter("snapshot_restored_samples"), 0);
+    rebuilt.stop();
+    assert_eq!(network_files(&out), taken);
+    assert!(analysis_of(&out) == before, "rebuilt from the journal");
+
+    // From the older of the two snapshots (mid-stream: traces of an open window), then the journal.
+    for p in std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().path()) {
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("snapshot.")
+        {
+            std::fs::remove_file(p).unwrap();
+        }
+    }
+    let mut kept: Vec<PathBuf> = snapshots.clone();
+    kept.sort();
+    let older = &kept[kept.len() - 2];
+    std::fs::rename(hidden.join(older.file_name().unwrap()), older).unwrap();
+    let from_older = crate::live::Daemon::start(&config, &out, &[]);
+    assert!(from_older.counter("snapshot_restored_samples") > 0);
+    assert!(from_older.counter("journal_replayed_samples") > 0);
+    // kill -9 this time: the next start rebuilds from the snapshot the stop did not write.
+    from_older.kill();
+    let second = crate::live::Daemon::start(&config, &out, &[]);
+    assert_eq!(network_files(&out), taken);
+
+    // Days 3 and 4: the mine changed on day 3, and day 3's network (learned when day 4 begins) retires
+    // the road to dump A and adds those to dump B and from L3, the first roads keeping their ids.
+    publish_days(&config, &days(&logs, &[3, 4]), "gw-days-3-4");
+    let start = std::time::Instant::now();
+    while network_files(&out).len() < 4 {
+        assert!(start.elapsed().as_secs() < 60, "no network from day 3");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // The feed serves the network in force.
+    let feed = std::fs::read_to_string(out.join("feed.addr")).unwrap();
+    let served: Value = serde_json::from_str(&http_get(feed.trim(), "/api/roads.geojson")).unwrap();
+    second.stop();
+    let day_3 = read_site(&out.join("site.learned.toml"));
+    assert_matches_truth(&day_3, &truth(&logs, &[2]), "the daemon, day 3");
+    for road in &day_1.roads {
+        let again = day_3
+            .roads
+            .iter()
+            .find(|r| r.id == road.id)
+            .unwrap_or_else(|| {
+                panic!(
+                    "{} gone: {}",
+                    road.id,
+                    std::fs::read_to_string(out.join("road_changes.jsonl")).unwrap()
+                )
+            });
+        assert_eq!(again.segments, road.segments, "{}", road.id);
+    }
+    let changes = std::fs::read_to_string(out.join("road_changes.jsonl")).unwrap();
+    let retired = changes
+        .lines()
+        .filter(|l| l.contains("\"retired\""))
+        .count();
+    let new_later = changes
+        .lines()
+        .filter(|l| l.contains("\"new\"") && l.contains("2019-07-04"))
+        .count();
+    assert_eq!(retired, 1, "{changes}");
+    assert!(new_later >= 2, "{changes}");
+    assert_eq!(day_3.roads.iter().filter(|r| r.retired).count(), 1);
+    let lines = served["features"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{served}"))
+        .iter()
+        .filter(|f| f["geometry"]["type"] == "LineString")
+        .count();
+    assert_eq!(lines, day_3.roads.len(), "{served}");
+}

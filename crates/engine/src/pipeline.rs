@@ -61,9 +61,9 @@ pub enum ReplayError {
     #[error("the road network learned again cannot be used: {problem}")]
     SiteUpdate { problem: String },
     #[error(
-        "segments.site = \"learn\" learns the road network from the logs of a replay; the live daemon \
-         needs a site file: learn one with `haulmon site learn LOG... --out site.toml` and set \
-         segments.site to it (docs/ROADS.md)"
+        "segments.site = \"learn\" names no site file: replay and `haulmon run` learn the road network \
+         from the samples themselves, and `haulmon site learn LOG... --out site.toml` writes one to review \
+         (docs/ROADS.md)"
     )]
     LearnOnlyInReplay,
 }
@@ -487,7 +487,7 @@ mod tests {
     fn a_learned_site_is_made_by_replay_and_refused_where_there_are_no_logs_to_learn_from() {
         let mut config = Config::default();
         config.segments.site = LEARN_SITE.into();
-        // The daemon and `config check` call segment_site: a clear error that names the way out.
+        // A caller that needs a file (not replay, not the daemon, which learn): a clear error.
         let e = segment_site(&config).unwrap_err().to_string();
         assert!(e.contains("haulmon site learn"), "{e}");
         config.segments.enabled = false;

@@ -83,6 +83,8 @@ pub struct Feed {
     pub(crate) alerts: alert_log::AlertLog,
     /// segments.json and segments.geojson as last reported.
     segments: RwLock<(Arc<str>, Arc<str>)>,
+    /// The learned road network in force, GeoJSON (`segments.site = "learn"`; empty otherwise).
+    roads: RwLock<Arc<str>>,
     /// Wakes the order watcher at once (after a change made here) instead of at its next look.
     poke: Mutex<mpsc::Sender<()>>,
 }
@@ -106,6 +108,7 @@ impl Feed {
             orders_db: orders_db.to_path_buf(),
             alerts: alert_log::AlertLog::new(&out_dir.join("alerts.jsonl")),
             segments: RwLock::new((Arc::from("[]"), Arc::from(EMPTY_GEOJSON))),
+            roads: RwLock::new(Arc::from(EMPTY_GEOJSON)),
             poke: Mutex::new(tx),
         });
         let weak = Arc::downgrade(&feed);
@@ -137,6 +140,26 @@ impl Feed {
             .write()
             .unwrap_or_else(PoisonError::into_inner) = (Arc::from(json), Arc::from(geojson));
         self.publish("segments", format!("{{\"segments\":{segments}}}"));
+    }
+
+    /// A road network learned and taken: served at once, and announced with a `roads` event that
+    /// carries the roads in force and the changes (docs/FEED.md).
+    pub fn set_roads(&self, geojson: String, roads: usize, changes: Vec<serde_json::Value>) {
+        self.set_roads_quietly(geojson);
+        let event = serde_json::json!({"roads": roads, "changes": changes});
+        self.publish("roads", event.to_string());
+    }
+
+    /// The network in force at start (site.learned.geojson), without an event.
+    pub fn set_roads_quietly(&self, geojson: String) {
+        *self.roads.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(geojson);
+    }
+
+    pub(crate) fn roads(&self) -> Arc<str> {
+        self.roads
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 
     /// The work orders changed here (an action, or the engine's update): tell the streams now.

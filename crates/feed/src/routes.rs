@@ -138,6 +138,16 @@ async fn segments_geojson(State(app): State<App>) -> Response {
     r
 }
 
+/// The learned road network in force (an empty collection without one).
+async fn roads_geojson(State(app): State<App>) -> Response {
+    let mut r = json(200, app.feed.roads().to_string());
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/geo+json"),
+    );
+    r
+}
+
 /// A time parameter: milliseconds since 1970 or RFC 3339, as the alerts' `start` text.
 fn time_param(key: &str, v: &str) -> Result<String, Response> {
     let ms = match v.parse::<i64>() {
@@ -438,6 +448,7 @@ pub fn router(
         .route("/index.html", get(dashboard))
         .route("/api/segments", get(segments))
         .route("/api/segments.geojson", get(segments_geojson))
+        .route("/api/roads.geojson", get(roads_geojson))
         .route("/api/alerts", get(alerts))
         .route("/api/orders", get(orders))
         .route("/api/orders/{id}/{action}", post(act))

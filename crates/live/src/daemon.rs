@@ -29,6 +29,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 
 use super::journal::{fleet_hash, BlockMeta, Fault, Journal, Recovered};
 use super::metrics::LiveMetrics;
+use super::road_learning::RoadLearning;
 use super::snapshot;
 use super::{ipc, BatchHeader, LiveError, ServiceNames};
 use haulmon_core::config::Config;
@@ -339,6 +340,17 @@ struct State {
     feed: Option<Arc<haulmon_feed::Feed>>,
     /// The work-order database (`--orders`, or the feed's default).
     orders: Option<PathBuf>,
+    /// The road network learned from the samples (`segments.site = "learn"`).
+    roads: Option<RoadLearning>,
+}
+
+/// A fresh state on the road network a snapshot's state was taken on (its first field).
+fn on_network_in_force(
+    state: &[u8],
+    fresh_state: &dyn Fn(Option<u64>) -> Result<State, LiveError>,
+) -> Result<State, String> {
+    let in_force: Option<u64> = Snap::load(&mut Reader::new(state)).map_err(|e| e.to_string())?;
+    fresh_state(in_force).map_err(|e| e.to_string())
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
@@ -532,6 +544,11 @@ impl State {
     /// `logs` is where alerts.jsonl and rejected.csv end ([`Engine::log_positions`]).
     fn save_state(&self, journal_samples: u64, logs: (LogPosition, LogPosition)) -> Vec<u8> {
         let mut out = Vec::new();
+        // First, so that a restart can build the engine on the network in force before loading it.
+        self.roads
+            .as_ref()
+            .and_then(RoadLearning::in_force)
+            .save(&mut out);
         self.engine.save_state(&mut out);
         self.order.save_state(&mut out);
         let mut expect: Vec<(u128, (u64, u64))> = self
@@ -552,6 +569,9 @@ impl State {
         for at in [logs.0, logs.1] {
             (at.part, at.offset).save(&mut out);
         }
+        if let Some(l) = &self.roads {
+            l.save_state(&mut out);
+        }
         out
     }
 
@@ -559,6 +579,10 @@ impl State {
     /// samples journaled up to the snapshot and where alerts.jsonl and rejected.csv ended then.
     fn load_state(&mut self, bytes: &[u8]) -> Result<(u64, (LogPosition, LogPosition)), SnapError> {
         let mut r = Reader::new(bytes);
+        let in_force: Option<u64> = Snap::load(&mut r)?;
+        if in_force != self.roads.as_ref().and_then(RoadLearning::in_force) {
+            return Err(SnapError("the road network in force is another".into()));
+        }
         self.engine.load_state(&mut r)?;
         self.order.load_state(&mut r)?;
         let expect: Vec<(u128, (u64, u64))> = Snap::load(&mut r)?;
@@ -585,6 +609,9 @@ impl State {
             Ok(LogPosition { part, offset })
         };
         let logs = (at()?, at()?);
+        if let Some(l) = &mut self.roads {
+            l.load_state(&mut r)?;
+        }
         if r.remaining() != 0 {
             return Err(SnapError(format!("{} bytes after the end", r.remaining())));
         }
@@ -645,6 +672,62 @@ impl State {
         exp.seq = meta.seq + 1;
         exp.samples_before = meta.samples_before + n as u64;
         found
+    }
+
+    /// Before a batch is analysed, the road network: live, a learn that has finished is taken from
+    /// `index` (the samples journaled before the batch); rebuilding from the journal, the networks the
+    /// run before took by then. Then the batch's samples go into the traces.
+    fn learn_roads(&mut self, index: u64, samples: &[StrutSample], live: bool) {
+        if live {
+            self.take_learned(index);
+        } else if let Some(l) = self.roads.as_mut() {
+            for site in l.due_files(index) {
+                let taken = site.and_then(|site| self.engine.update_site(&site));
+                if let Err(problem) = taken {
+                    tracing::error!("a road network of the run before not taken again: {problem}");
+                }
+            }
+        }
+        if let Some(l) = self.roads.as_mut() {
+            l.observe(samples);
+        }
+    }
+
+    /// Live: a learn that has finished goes to the engine from `index` (never waits for one).
+    fn take_learned(&mut self, index: u64) {
+        let Some(l) = self.roads.as_mut() else {
+            return;
+        };
+        let engine = &mut self.engine;
+        let Some(outcome) = l.poll(index, &mut |site| engine.update_site(site)) else {
+            return;
+        };
+        let m = &self.metrics;
+        let taken = match outcome {
+            Ok(t) => t,
+            Err(_) => {
+                m.road_learn_failures.inc();
+                return;
+            }
+        };
+        m.road_learns.inc();
+        m.road_changes.inc_by(taken.changes.len() as u64);
+        let in_force = l.roads_in_force();
+        m.road_network_roads.set(in_force as i64);
+        for change in &taken.changes {
+            tracing::info!(%change, "road network");
+        }
+        tracing::info!(
+            roads = in_force,
+            changes = taken.changes.len(),
+            from_sample = index,
+            "road network learned and in force"
+        );
+        if let Some(feed) = &self.feed {
+            let changes: Vec<serde_json::Value> =
+                taken.changes.iter().map(|c| c.to_json()).collect();
+            feed.set_roads(taken.geojson, in_force, changes);
+        }
     }
 
     /// Analyse accepted samples (the engine writes the alerts that are new), then publish those alerts.
@@ -1024,6 +1107,7 @@ impl State {
             }
         }
         self.note_trucks(publisher, &accepted);
+        self.learn_roads(journaled - accepted.len() as u64, &accepted, true);
         let mut result = self.analyse(&accepted, Some(header.sent_unix_ns), Some(alerts_out));
         if end_of_stream && result.is_ok() {
             result = self.end_stream(publisher, Some(alerts_out));
@@ -1408,8 +1492,15 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         .started_unix_s
         .set((super::unix_ns() / 1_000_000_000) as i64);
     let predictors = merge_predictors(&config.mlr.predictors, &opts.predictors);
-    let site = haulmon_engine::pipeline::segment_site(config)
-        .map_err(|e| LiveError::State(e.to_string()))?;
+    // `segments.site = "learn"`: the network is learned from the samples as they come (RoadLearning).
+    let learning =
+        config.segments.enabled && config.segments.site == haulmon_engine::pipeline::LEARN_SITE;
+    let site = if learning {
+        None
+    } else {
+        haulmon_engine::pipeline::segment_site(config)
+            .map_err(|e| LiveError::State(e.to_string()))?
+    };
     let alerts_log = RotatedLog::at(&out.join("alerts.jsonl"));
     let rejected_log = RotatedLog::at(&out.join("rejected.csv"));
     let gaps_path = out.join("ingest_gaps.jsonl");
@@ -1418,12 +1509,22 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // journal files after it.
     let journal_path = out.join("journal.bin");
     let limits = SampleLimits::from_config(config);
-    let fresh_state = || -> Result<State, LiveError> {
+    // `in_force`: learning, the network file a snapshot was taken on (None: none yet).
+    let fresh_state = |in_force: Option<u64>| -> Result<State, LiveError> {
+        let mut roads = learning
+            .then(|| RoadLearning::new(config, &out))
+            .transpose()
+            .map_err(LiveError::State)?;
+        let learned_site = roads
+            .as_mut()
+            .map(|l| l.restore_in_force(in_force))
+            .transpose()
+            .map_err(LiveError::State)?;
         let mut engine = Engine::new(
             config,
             fleet.clone(),
             &predictors,
-            site.as_ref(),
+            learned_site.as_ref().or(site.as_ref()),
             // The recording starts after the rebuild: the journal's samples are recorded already.
             Sinks::in_folder(&out, OpenMode::Append)?,
         );
@@ -1452,9 +1553,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             fleet: fleet.clone(),
             feed: None,
             orders: orders_db.clone(),
+            roads,
         })
     };
-    let mut st = fresh_state()?;
+    let mut st = fresh_state(None)?;
+    // Learning, the networks are in the snapshot's state and the network files, not in the key.
     let analysis_key = snapshot::analysis_key(config, &predictors, site.as_ref());
     let generations = snapshot::list(&out).map_err(io(&out))?;
     let mut faults: Vec<(PathBuf, super::journal::Fault)> = Vec::new();
@@ -1464,7 +1567,10 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     for &gen in generations.snapshots.iter().rev() {
         let path = snapshot::snapshot_path(&out, gen);
         match snapshot::read(&out, gen, analysis_key) {
-            Ok(state) => match st.load_state(&state) {
+            Ok(state) => match on_network_in_force(&state, &fresh_state).and_then(|fresh| {
+                st = fresh;
+                st.load_state(&state).map_err(|e| e.to_string())
+            }) {
                 Ok((journal_samples, logs)) => {
                     restored = Some((gen, journal_samples));
                     logs_at = Some(logs);
@@ -1472,8 +1578,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                 }
                 Err(e) => {
                     tracing::error!(snapshot = %path.display(), "snapshot not loaded: {e}");
-                    faults.push((path, Fault::SnapshotUnusable { why: e.to_string() }));
-                    st = fresh_state()?;
+                    faults.push((path, Fault::SnapshotUnusable { why: e }));
+                    st = fresh_state(None)?;
                 }
             },
             Err(snapshot::Unusable::OtherAnalysis) => tracing::warn!(
@@ -1513,10 +1619,14 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     tracing::info!(seconds = warm.elapsed().as_secs_f64(), "analyzers prepared");
     let rebuild_start = Instant::now();
     let mut rebuild_error = None;
+    // Samples journaled before the block being replayed: where the run before took its networks.
+    let mut rebuilt_index = snapshot_samples;
     let mut rebuild = |meta: BlockMeta, samples: &[StrutSample]| {
         if rebuild_error.is_some() {
             return;
         }
+        st.learn_roads(rebuilt_index, samples, false);
+        rebuilt_index += samples.len() as u64;
         let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
         for s in samples {
             // The journal holds only accepted samples; this restores the order check's state.
@@ -1562,6 +1672,16 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         return Err(e);
     }
     st.journal_base = snapshot_samples + archived_samples;
+    if let Some(l) = st.roads.as_mut() {
+        // Networks beyond the journal (a power cut took its tail after they were taken) hold now.
+        for site in l.remaining_files() {
+            if let Err(problem) = site.and_then(|site| st.engine.update_site(&site)) {
+                tracing::error!("a road network of the run before not taken again: {problem}");
+            }
+        }
+        l.go_live();
+        metrics.road_network_roads.set(l.roads_in_force() as i64);
+    }
     // The publishers the snapshot and the journal brought back count against the cap from now on,
     // so that restarts cannot add publishers beyond it.
     let now = Instant::now();
@@ -1706,6 +1826,9 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             if let Ok((json, geo, n)) = haulmon_feed::load_segments(&out) {
                 feed.set_segments(json, geo, n);
             }
+            if let Ok(geo) = std::fs::read_to_string(out.join("site.learned.geojson")) {
+                feed.set_roads_quietly(geo);
+            }
             let p = out.join("feed.addr");
             std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
             tracing::info!(%bound, "grader feed at http://{bound}/");
@@ -1768,6 +1891,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
                     .inc_by(super::clean_dead_nodes(&node));
                 journal.sync()?;
                 st.engine.sync_alerts()?;
+                // A learn that finished while no batch came.
+                st.take_learned(st.journal_base + journal.len_samples());
                 if snapshots.due(&journal) {
                     snapshots.take(&mut st, &mut journal);
                 }

@@ -18,6 +18,7 @@ pub mod daemon;
 pub mod journal;
 pub mod metrics;
 pub mod publish;
+pub mod road_learning;
 pub mod snapshot;
 
 use iceoryx2::node::NodeView;

@@ -84,6 +84,12 @@ pub struct LiveMetrics {
     pub road_unmatched_samples: Counter,
     pub road_no_position_samples: Counter,
     pub road_stationary_samples: Counter,
+    /// `segments.site = "learn"`: networks learned and taken, learns that gave none (too little traffic,
+    /// or refused), road changes they brought, and roads in force (not retired).
+    pub road_learns: Counter,
+    pub road_learn_failures: Counter,
+    pub road_changes: Counter,
+    pub road_network_roads: Gauge,
     pub started_unix_s: Gauge,
     /// Publisher send → batch received by the daemon.
     pub transport: Latency,
@@ -122,7 +128,7 @@ impl LiveMetrics {
     /// Every metric under the `haulmon_` prefix. The registry holds clones, which share the atomics.
     fn registry(&self) -> Registry {
         let mut r = Registry::with_prefix("haulmon");
-        let counters: [(&str, &str, &Counter); 28] = [
+        let counters: [(&str, &str, &Counter); 31] = [
             (
                 "received_samples",
                 "Samples received over iceoryx2.",
@@ -267,6 +273,21 @@ impl LiveMetrics {
                 "Samples replayed from the journal at start.",
                 &self.journal_replayed_samples,
             ),
+            (
+                "road_learns",
+                "Road networks learned from the traces and taken (segments.site = \"learn\").",
+                &self.road_learns,
+            ),
+            (
+                "road_learn_failures",
+                "Road learns that gave no network (too little traffic) or were refused.",
+                &self.road_learn_failures,
+            ),
+            (
+                "road_changes",
+                "Roads added, moved, retired or reopened by the learns taken.",
+                &self.road_changes,
+            ),
         ];
         for (name, help, c) in counters {
             r.register(name, help, c.clone());
@@ -275,6 +296,11 @@ impl LiveMetrics {
             "start_time_seconds",
             "Daemon start, Unix time.",
             self.started_unix_s.clone(),
+        );
+        r.register(
+            "road_network_roads",
+            "Roads of the learned network in force, not retired.",
+            self.road_network_roads.clone(),
         );
         r.register(
             "publisher_samples",

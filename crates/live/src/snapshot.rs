@@ -26,8 +26,9 @@ const HEADER: usize = 40;
 
 /// Bumped with every change to what an analyzer keeps as state or how it is encoded, so that an
 /// upgraded daemon rebuilds from the journal instead of misreading an old snapshot.
-/// 2: rejected rows by reason, and where alerts.jsonl and rejected.csv ended; 3: road matching counts.
-pub const STATE_VERSION: u64 = 3;
+/// 2: rejected rows by reason, and where alerts.jsonl and rejected.csv ended; 3: road matching counts;
+/// 4: the road network in force and the learning's traces (`segments.site = "learn"`).
+pub const STATE_VERSION: u64 = 4;
 
 /// The snapshot of generation `gen` in the daemon's folder.
 pub fn snapshot_path(out: &Path, gen: u64) -> PathBuf {

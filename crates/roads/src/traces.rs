@@ -9,6 +9,8 @@
 use std::collections::HashMap;
 
 use haulmon_core::sample::{LoadState, PositionKind, StrutSample};
+use haulmon_core::snapshot::{Reader, Snap, SnapError};
+use haulmon_core::snapshot_fields;
 
 /// How traces are drawn into the grid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -203,9 +205,107 @@ impl Traces {
     }
 }
 
+snapshot_fields!(Cell {
+    weight,
+    z_sum,
+    z_weight
+});
+snapshot_fields!(FlipEvent {
+    loading,
+    x_m,
+    y_m,
+    z_m,
+    time_ms
+});
+snapshot_fields!(LastPoint {
+    x,
+    y,
+    z,
+    time_ms,
+    moving,
+    load
+});
+
+/// Traces go into the live daemon's snapshots (the window it is learning from), so that a restart
+/// learns from the same samples as an uninterrupted run. The parameters are the config's and are not
+/// saved: a snapshot of another config is not loaded. Cells are saved in key order, so equal traces
+/// give equal bytes.
+impl Traces {
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        let mut cells: Vec<(&(i32, i32), &Cell)> = self.cells.iter().collect();
+        cells.sort_unstable_by_key(|(k, _)| **k);
+        cells.len().save(out);
+        for ((cx, cy), c) in cells {
+            (*cx, *cy).save(out);
+            c.save(out);
+        }
+        self.flips.save(out);
+        self.last.save(out);
+        self.samples.save(out);
+        self.moving_with_position.save(out);
+        self.span_ms.save(out);
+    }
+
+    pub fn load_state(params: TraceParams, r: &mut Reader<'_>) -> Result<Traces, SnapError> {
+        let n: usize = Snap::load(r)?;
+        if n > r.remaining() {
+            return Err(SnapError(format!(
+                "{n} trace cells with {} bytes left",
+                r.remaining()
+            )));
+        }
+        let mut cells = HashMap::with_capacity(n);
+        for _ in 0..n {
+            let key: (i32, i32) = Snap::load(r)?;
+            cells.insert(key, Cell::load(r)?);
+        }
+        Ok(Traces {
+            params,
+            cells,
+            flips: Snap::load(r)?,
+            last: Snap::load(r)?,
+            samples: Snap::load(r)?,
+            moving_with_position: Snap::load(r)?,
+            span_ms: Snap::load(r)?,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn traces_come_back_from_their_snapshot_and_go_on_the_same() {
+        let mut a = Traces::new(TraceParams::default());
+        for k in 0..200 {
+            let x = k as f64 * 7.3;
+            a.add(&sample(k % 3, k as i64, x, 0.4 * x, 25.0, k % 50 < 25));
+        }
+        let mut bytes = Vec::new();
+        a.save_state(&mut bytes);
+        let mut r = Reader::new(&bytes);
+        let mut b = Traces::load_state(TraceParams::default(), &mut r).unwrap();
+        assert_eq!(r.remaining(), 0);
+        let mut again = Vec::new();
+        b.save_state(&mut again);
+        assert_eq!(bytes, again);
+        // The per-truck last points came back too: the next samples draw the same lines.
+        for t in [&mut a, &mut b] {
+            t.add(&sample(0, 300, 1500.0, 600.0, 25.0, false));
+            t.add(&sample(0, 301, 1510.0, 604.0, 25.0, false));
+        }
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        a.save_state(&mut x);
+        b.save_state(&mut y);
+        assert_eq!(x, y);
+        // Cut short: an error, not a panic.
+        let cut = Traces::load_state(
+            TraceParams::default(),
+            &mut Reader::new(&bytes[..bytes.len() / 2]),
+        );
+        assert!(cut.is_err());
+    }
 
     fn sample(truck: u32, t_s: i64, x: f64, y: f64, kmh: f32, loaded: bool) -> StrutSample {
         StrutSample {

@@ -390,8 +390,10 @@ pub struct Roads {
     pub area_join_m: f64,
     /// An area needs at least this many payload flips.
     pub min_area_events: usize,
-    /// Replay with `segments.site = "learn"` learns again every this many days of log time; 0 = once.
+    /// `segments.site = "learn"` learns again every this many days of log time; 0 = once.
     pub relearn_days: f64,
+    /// The daemon without a network yet tries the traces so far every this many hours of log time.
+    pub first_learn_hours: f64,
 }
 
 impl Default for Roads {
@@ -952,6 +954,7 @@ impl Config {
             ("roads.match_m", r.match_m),
             ("roads.min_new_road_m", r.min_new_road_m),
             ("roads.area_join_m", r.area_join_m),
+            ("roads.first_learn_hours", r.first_learn_hours),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, format!("must be a positive number, got {v}")));
