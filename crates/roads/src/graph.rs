@@ -373,6 +373,148 @@ pub fn centre_on_traces(
     p
 }
 
+/// Move each junction (three or more road ends within `join_m`) to the least-squares intersection of
+/// its roads' directions, each fitted to the road between `near_m` and `near_m + 50 m` off the junction;
+/// each road's last `near_m` then runs straight to it.
+///
+/// The skeleton of a density blob puts a junction where the blob is thickest, which is pulled towards
+/// the side most of its roads come from: 14 m along the ramp on the network test mine's three-way
+/// junction below it, so that segments were cut in other places than the surveyed ones and the passes
+/// next to the junction fell on the neighbouring road (docs/ROADS.md). The roads' own lines, away from
+/// the blob, meet where the traffic turns. A junction whose roads run nearly parallel (no well-defined
+/// intersection) or whose intersection lies further than `near_m` away stays where it is.
+pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
+    let mut ends: Vec<(usize, bool, [f64; 2])> = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        if l.len() >= 2 {
+            ends.push((i, true, l[0]));
+            ends.push((i, false, l[l.len() - 1]));
+        }
+    }
+    let mut taken = vec![false; ends.len()];
+    let mut moves: Vec<(usize, bool, [f64; 2])> = Vec::new();
+    for a in 0..ends.len() {
+        if taken[a] {
+            continue;
+        }
+        let group: Vec<usize> = (a..ends.len())
+            .filter(|&b| {
+                !taken[b]
+                    && (ends[b].2[0] - ends[a].2[0]).hypot(ends[b].2[1] - ends[a].2[1]) <= join_m
+            })
+            .collect();
+        if group.len() < 3 {
+            continue;
+        }
+        group.iter().for_each(|&b| taken[b] = true);
+        let fits: Option<Vec<([f64; 2], [f64; 2])>> = group
+            .iter()
+            .map(|&b| {
+                let (i, at_start, _) = ends[b];
+                let mut l = lines[i].clone();
+                if !at_start {
+                    l.reverse();
+                }
+                direction_between(&l, near_m, near_m + 50.0)
+            })
+            .collect();
+        let Some(fits) = fits else { continue };
+        let Some(x) = least_squares_meet(&fits) else {
+            continue;
+        };
+        if (x[0] - ends[a].2[0]).hypot(x[1] - ends[a].2[1]) > near_m {
+            continue;
+        }
+        for &b in &group {
+            moves.push((ends[b].0, ends[b].1, x));
+        }
+    }
+    for (i, at_start, x) in moves {
+        let l = &mut lines[i];
+        if !at_start {
+            l.reverse();
+        }
+        let cut = cut_from_start(l, near_m);
+        let mut moved = vec![x];
+        moved.extend(cut);
+        *l = moved;
+        if !at_start {
+            l.reverse();
+        }
+    }
+}
+
+/// The centroid and unit direction (principal axis) of a polyline between `from_m` and `to_m` along it
+/// (to at most half its length); None when that stretch is shorter than 10 m.
+fn direction_between(line: &[[f64; 2]], from_m: f64, to_m: f64) -> Option<([f64; 2], [f64; 2])> {
+    let to_m = to_m.min(0.5 * length(line));
+    if to_m - from_m < 10.0 {
+        return None;
+    }
+    let pts: Vec<[f64; 2]> = resample(line, 2.0)
+        .into_iter()
+        .enumerate()
+        .filter(|(k, _)| (*k as f64 * 2.0) >= from_m && (*k as f64 * 2.0) <= to_m)
+        .map(|(_, p)| p)
+        .collect();
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let c = [
+        pts.iter().map(|p| p[0]).sum::<f64>() / n,
+        pts.iter().map(|p| p[1]).sum::<f64>() / n,
+    ];
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in &pts {
+        let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    Some((c, [angle.cos(), angle.sin()]))
+}
+
+/// The point nearest, in the least-squares sense, to every line (a point and a unit direction): the
+/// solution of Σ (I − d dᵀ) x = Σ (I − d dᵀ) c. None when the lines are too near parallel for it to be
+/// well defined (the smaller eigenvalue of the sum under a tenth of the number of lines: all within about
+/// 18° of one direction).
+fn least_squares_meet(lines: &[([f64; 2], [f64; 2])]) -> Option<[f64; 2]> {
+    let (mut a, mut b, mut d, mut r0, mut r1) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (c, u) in lines {
+        let (m00, m01, m11) = (1.0 - u[0] * u[0], -u[0] * u[1], 1.0 - u[1] * u[1]);
+        a += m00;
+        b += m01;
+        d += m11;
+        r0 += m00 * c[0] + m01 * c[1];
+        r1 += m01 * c[0] + m11 * c[1];
+    }
+    let det = a * d - b * b;
+    let smaller = 0.5 * (a + d) - (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    if smaller < 0.1 * lines.len() as f64 || det <= 0.0 {
+        return None;
+    }
+    Some([(d * r0 - b * r1) / det, (a * r1 - b * r0) / det])
+}
+
+/// The polyline from `from_m` along it to its end (its first point interpolated).
+fn cut_from_start(line: &[[f64; 2]], from_m: f64) -> Vec<[f64; 2]> {
+    let mut run = 0.0;
+    for k in 0..line.len().saturating_sub(1) {
+        let (a, b) = (line[k], line[k + 1]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if run + len >= from_m && len > 0.0 {
+            let f = (from_m - run) / len;
+            let mut out = vec![[a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]];
+            out.extend_from_slice(&line[k + 1..]);
+            return out;
+        }
+        run += len;
+    }
+    line[line.len().saturating_sub(1)..].to_vec()
+}
+
 /// Douglas-Peucker simplification to within `tolerance_m`.
 pub fn simplify(points: &[[f64; 2]], tolerance_m: f64) -> Vec<[f64; 2]> {
     if points.len() <= 2 {
@@ -467,5 +609,60 @@ mod tests {
         let r = resample(&s, 20.0);
         assert_eq!(r.len(), 11);
         assert_eq!(r[5], [100.0, 0.0]);
+    }
+}
+
+#[cfg(test)]
+mod junction_tests {
+    use super::*;
+
+    /// A straight road from `far` to the junction at the origin whose last 12 m bend to `node` instead,
+    /// as a skeleton pulled off the junction draws it.
+    fn bent(far: [f64; 2], node: [f64; 2]) -> Vec<[f64; 2]> {
+        let len = far[0].hypot(far[1]);
+        let u = [-far[0] / len, -far[1] / len];
+        let off = [far[0] + u[0] * (len - 12.0), far[1] + u[1] * (len - 12.0)];
+        vec![far, off, node]
+    }
+
+    #[test]
+    fn a_junction_moves_to_where_its_roads_lines_meet() {
+        // Three roads into the origin from 200 m off (west, north-west, south-west) and one out to the
+        // north-east, their ends pulled to a node 9 m west of the junction.
+        let node = [-9.0, 1.0];
+        let mut lines = vec![
+            bent([-200.0, 0.0], node),
+            bent([-150.0, 130.0], node),
+            bent([-140.0, -150.0], node),
+            bent([160.0, 120.0], node),
+        ];
+        // The outgoing road runs from the junction.
+        lines[3].reverse();
+        refine_junctions(&mut lines, 15.0, 15.0);
+        let ends = [lines[0][2], lines[1][2], lines[2][2], lines[3][0]];
+        for e in ends {
+            assert!(e[0].hypot(e[1]) < 0.5, "junction end at {e:?}");
+        }
+        // The far ends stay.
+        assert_eq!(lines[0][0], [-200.0, 0.0]);
+        assert_eq!(lines[3][lines[3].len() - 1], [160.0, 120.0]);
+    }
+
+    #[test]
+    fn nearly_parallel_roads_or_a_far_meeting_leave_the_junction_alone() {
+        assert!(least_squares_meet(&[
+            ([0.0, 0.0], [1.0, 0.0]),
+            ([0.0, 5.0], [1.0, 0.0]),
+            ([0.0, -5.0], [0.999, 0.0447]),
+        ])
+        .is_none());
+        // Two ends only (a road that goes on after a spur was pruned): not a junction.
+        let mut two = vec![
+            bent([-200.0, 0.0], [-9.0, 1.0]),
+            bent([0.0, 200.0], [-9.0, 1.0]),
+        ];
+        let before = two.clone();
+        refine_junctions(&mut two, 15.0, 15.0);
+        assert_eq!(two, before);
     }
 }

@@ -90,13 +90,18 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
         &keep_end,
     );
     let floor = 0.5 * params.min_traversals as f32;
-    let mut roads = Vec::with_capacity(g.edges.len());
-    for e in &g.edges {
-        let centred = graph::centre_on_traces(&e.points, &density, params.half_width_m, floor);
-        let line = graph::simplify(&centred, 0.5);
-        if graph::length(&line) < params.min_new_road_m.min(params.spur_m) {
-            continue;
-        }
+    let mut lines: Vec<Vec<[f64; 2]>> = g
+        .edges
+        .iter()
+        .map(|e| {
+            let centred = graph::centre_on_traces(&e.points, &density, params.half_width_m, floor);
+            graph::simplify(&centred, 0.5)
+        })
+        .filter(|line| graph::length(line) >= params.min_new_road_m.min(params.spur_m))
+        .collect();
+    graph::refine_junctions(&mut lines, params.half_width_m, params.half_width_m);
+    let mut roads = Vec::with_capacity(lines.len());
+    for line in &lines {
         let mut points: Vec<[f64; 3]> = line
             .iter()
             .map(|p| [p[0], p[1], height_near(&heights, *p)])
@@ -365,11 +370,46 @@ mod tests {
             .filter(|n| n.kind == haulmon_core::site::NodeKind::Junction)
             .count();
         assert_eq!(junctions, 1, "{:?}", merged.site.nodes);
+        // Where the three roads' lines meet, not where the skeleton of their blob put it.
+        let j = merged
+            .site
+            .nodes
+            .iter()
+            .find(|n| n.kind == haulmon_core::site::NodeKind::Junction)
+            .unwrap();
+        let off = (j.point[0] - 500.0).hypot(j.point[1]);
+        assert!(off < 2.0, "the junction is {off:.1} m off: {:?}", j.point);
         // The written file parses back to the same network.
         let text = network::site_toml(&merged.site, &["test".into()]);
         let back = Site::parse(&text, "learned").unwrap();
         assert_eq!(back.roads.len(), 3);
         assert_eq!(back.roads[0].id, "R0001");
+    }
+
+    /// A road that leaves a junction less than 90 degrees from another joins at the junction, not at the
+    /// other road's nearest point a few metres down it (6 m at the network test mine's upper junction).
+    #[test]
+    fn a_road_learned_after_the_others_at_a_junction_joins_at_the_junction() {
+        let params = LearnParams::default();
+        let j = [300.0, 0.0, 100.0];
+        let road = |points: Vec<[f64; 3]>| LearnedRoad { points };
+        let learned = Learned {
+            roads: vec![
+                road(vec![[0.0, 0.0, 100.0], j]),
+                road(vec![j, [500.0, 150.0, 100.0]]),
+                road(vec![j, [500.0, -115.0, 100.0]]),
+            ],
+            areas: Vec::new(),
+        };
+        let merged = network::merge(None, &Site::default_site(), &learned, &params, ("a", "b"));
+        assert_eq!(merged.site.roads.len(), 3);
+        for r in &merged.site.roads {
+            let near = [r.points[0], r.points[r.points.len() - 1]]
+                .iter()
+                .map(|p| (p[0] - j[0]).hypot(p[1] - j[1]))
+                .fold(f64::INFINITY, f64::min);
+            assert!(near < 1e-9, "{} ends {near:.2} m from the junction", r.id);
+        }
     }
 
     #[test]

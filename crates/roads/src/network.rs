@@ -260,13 +260,18 @@ pub fn merge(
                 i += 1;
             }
             let mut run: Vec<[f64; 3]> = Vec::new();
-            // Join the new stretch to the road it leaves and the road it reaches.
+            // Join the new stretch to the road it leaves and the road it reaches: at that road's end
+            // when the join is near one (a junction the learner placed), else where it is nearest.
             if start > 0 {
-                run.push(near[start - 1].unwrap().0);
+                run.push(at_an_end(
+                    near[start - 1].unwrap().0,
+                    &active,
+                    params.match_m,
+                ));
             }
             run.extend_from_slice(&probe[start..i]);
             if i < probe.len() {
-                run.push(near[i].unwrap().0);
+                run.push(at_an_end(near[i].unwrap().0, &active, params.match_m));
             }
             runs.push(run);
         }
@@ -314,6 +319,21 @@ pub fn merge(
         changes,
         unchanged,
     }
+}
+
+/// The end of an active line nearest to `q` within `within_m`, else `q`. A new stretch that leaves a
+/// road near its end meets it there: without this, a road learned after the others at a junction was
+/// joined to the nearest point of the first one, a few metres down it (6 m at the network test mine's
+/// junction at the top of the ramp), and the segments there were cut in other places than the junction.
+fn at_an_end(q: [f64; 3], active: &[Line<'_>], within_m: f64) -> [f64; 3] {
+    active
+        .iter()
+        .flat_map(|l| [l.points.first(), l.points.last()])
+        .flatten()
+        .map(|e| (*e, (e[0] - q[0]).hypot(e[1] - q[1])))
+        .filter(|(_, d)| *d <= within_m)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(q, |(e, _)| e)
 }
 
 fn segments_for(points: &[[f64; 3]], site: &Site) -> usize {
