@@ -335,6 +335,9 @@ pub struct Segments {
     pub enabled: bool,
     pub site: String,
     pub max_distance_m: f64,
+    /// A truck stays on the road it is on while that road's segment is at most this much farther than
+    /// the nearest other road's (m), so that GNSS noise at a junction does not hop it across roads.
+    pub switch_margin_m: f64,
     /// A truck whose moving samples match no road more often than this share gets a warning (the site
     /// file is not this log's mine, or positions are missing); 1 = never.
     pub max_unmatched_share: f64,
@@ -894,6 +897,13 @@ impl Config {
                     "must be less than the gross machine weight gmw_t".into(),
                 ));
             }
+        }
+        let margin = self.segments.switch_margin_m;
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(bad(
+                "segments.switch_margin_m",
+                format!("must be zero or a positive number, got {margin}"),
+            ));
         }
         if !(0.0..=1.0).contains(&self.segments.max_unmatched_share) {
             return Err(bad(

@@ -159,18 +159,52 @@ impl SegmentMap {
         first + ((chainage_m / len).max(0.0) as usize).min(n - 1)
     }
 
-    /// The nearest segment within the distance gate.
-    pub fn locate(&self, x: f64, y: f64) -> Option<usize> {
+    /// The segment a truck on `current` (its segment a moment ago) is on now: the nearest within the
+    /// distance gate, unless that is on another road (or route) and `current` is within the gate and at
+    /// most `margin_m` farther. Noise near a junction, where the roads' end segments meet, then does not
+    /// hop the truck onto another road for a sample, each hop a pass there and another on its way back.
+    pub fn locate_from(
+        &self,
+        x: f64,
+        y: f64,
+        current: Option<usize>,
+        margin_m: f64,
+    ) -> Option<usize> {
+        let mut best: Option<(usize, f64)> = None;
+        let mut on_current: Option<f64> = None;
+        for (s, d) in self.candidates(x, y) {
+            if Some(s) == current {
+                on_current = Some(d);
+            }
+            if best.is_none_or(|(_, bd)| d < bd) {
+                best = Some((s, d));
+            }
+        }
+        let (b, bd) = best?;
+        match (current, on_current) {
+            (Some(c), Some(dc))
+                if self.defs[c].route != self.defs[b].route && dc <= bd + margin_m =>
+            {
+                Some(c)
+            }
+            _ => Some(b),
+        }
+    }
+
+    /// The segments within the distance gate of a point, with their distances.
+    fn candidates(&self, x: f64, y: f64) -> impl Iterator<Item = (usize, f64)> + '_ {
         let (fx, fy) = (
             (x - self.origin[0]) / self.cell_m,
             (y - self.origin[1]) / self.cell_m,
         );
-        if !(fx >= 0.0 && fy >= 0.0) || fx as usize >= self.nx || fy as usize >= self.ny {
-            return None;
-        }
-        self.cells[fy as usize * self.nx + fx as usize]
-            .iter()
-            .map(|&s| {
+        let cell: &[usize] =
+            if !(fx >= 0.0 && fy >= 0.0) || fx as usize >= self.nx || fy as usize >= self.ny {
+                &[]
+            } else {
+                &self.cells[fy as usize * self.nx + fx as usize]
+            };
+        cell.iter()
+            .map(move |&s| {
                 (
                     s,
                     haulmon_core::site::closest_on_piece(
@@ -182,6 +216,11 @@ impl SegmentMap {
                 )
             })
             .filter(|(_, d)| *d <= self.gate_m)
+    }
+
+    /// The nearest segment within the distance gate.
+    pub fn locate(&self, x: f64, y: f64) -> Option<usize> {
+        self.candidates(x, y)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(s, _)| s)
     }
@@ -815,7 +854,16 @@ impl SegmentAnalyzer {
         let t = s.truck as usize;
         let grid = s.position_kind == PositionKind::Grid as u8;
         let seg = if grid {
-            self.map.locate(s.pos_a, s.pos_b)
+            // The segment it was on a moment ago (as for a pass, under a minute).
+            let current = self.last[t]
+                .filter(|&(_, at)| s.time_ms - at < 60_000)
+                .map(|(seg, _)| seg);
+            self.map.locate_from(
+                s.pos_a,
+                s.pos_b,
+                current,
+                self.config.segments.switch_margin_m,
+            )
         } else {
             self.by_chainage(s)
         };
@@ -1240,6 +1288,35 @@ mod tests {
             );
         }
         Site::parse(&text, "test").unwrap()
+    }
+
+    /// At a junction the roads' end segments meet, and GNSS noise puts a passing truck's sample nearer
+    /// another road's end segment now and then: each such hop was a pass there (20-105 % more passes
+    /// than traffic on the network test mine's junction segments). The road it is on keeps it within
+    /// `switch_margin_m`; along its own road it moves on as before.
+    #[test]
+    fn noise_at_a_junction_does_not_hop_a_truck_onto_another_road() {
+        let site = network(&[("R0001", [500.0, 0.0]), ("R0002", [400.0, 300.0])]);
+        let map = SegmentMap::from_site(&site, 25.0);
+        let on_a = map.locate(30.0, 0.0).unwrap();
+        // 0.2 m from R0002, 2.5 m from R0001.
+        let (x, y) = (3.0, 2.5);
+        let b = map.locate(x, y).unwrap();
+        assert_ne!(map.defs[b].route, map.defs[on_a].route);
+        assert_eq!(map.locate_from(x, y, Some(on_a), 8.0), Some(on_a));
+        assert_eq!(map.locate_from(x, y, Some(on_a), 0.0), Some(b));
+        assert_eq!(map.locate_from(x, y, None, 8.0), Some(b));
+        // 50 m along R0002, 30 m from R0001: it has turned.
+        assert_eq!(
+            map.locate_from(40.0, 30.0, Some(on_a), 8.0),
+            map.locate(40.0, 30.0)
+        );
+        // On along its own road: the next segment, no margin.
+        let next = map.locate_from(60.0, 0.0, Some(on_a), 8.0).unwrap();
+        assert_eq!(
+            (map.defs[next].route.as_str(), map.defs[next].index),
+            ("R0001", 1)
+        );
     }
 
     #[test]
