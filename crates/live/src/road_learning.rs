@@ -213,8 +213,7 @@ impl RoadLearning {
                 let due_ms = start + w;
                 let traces = std::mem::replace(&mut self.traces, Traces::new(params));
                 self.window_start_ms = Some(align_down(t, w));
-                // A window closes with a network or without: attempts stop either way once one is
-                // in force or asked for.
+                // Without a network in force yet, the tries go on, from the new window's traces.
                 self.next_attempt_ms = self
                     .next_attempt_ms
                     .map(|_| align_down(t, self.attempt_ms) + self.attempt_ms);
