@@ -127,8 +127,9 @@ struct KPoint {
     k: f64,
     /// Quadrature weight x load transform a J1(k a) (the same for every load of this radius).
     weight: f64,
-    /// Solution coefficients, 4 per layer (unused ones zero).
-    c: Vec<f64>,
+    /// Where this node's solution coefficients start in `Solver::coefficients` (4 per layer, unused ones
+    /// zero); nodes past the decoupling wavenumber share the last solved row.
+    row: usize,
 }
 
 /// A layered system prepared for loads of one radius: the k quadrature and the solution at every node.
@@ -138,7 +139,25 @@ pub struct Solver {
     bottoms: Vec<f64>,
     radius_m: f64,
     points: Vec<KPoint>,
+    coefficients: Vec<f64>,
+    /// Past this wavenumber the surface's responses are not integrated (see `SURFACE_KA`).
+    k_surface: f64,
 }
+
+/// How far in k·z the Hankel integrals run below the surface: every kernel at depth z decays at least as
+/// e^{-k z} times a low power of k z, and e^{-45} ≈ 3e-20 is far below round-off. The integration limit
+/// follows from the shallowest depth asked for (45 / z_min), so a point 1 mm down is integrated as
+/// accurately as one 1 m down; with a fixed limit in k·a it was not (+3.6 % vertical strain at 1 mm).
+const DECAY_SPAN: f64 = 45.0;
+
+/// At the surface (z = 0) nothing decays: the deflection's integrand falls only as (k a)^{-3/2} while it
+/// oscillates, and is cut at k a = 600 (within 0.05 % of the closed form).
+const SURFACE_KA: f64 = 600.0;
+
+/// Coupling between two interfaces (or the surface and an interface) a thickness h apart goes as e^{-k h}:
+/// past k h = 40 (4e-18) each interface is a bimaterial half-space problem whose coefficients in this
+/// basis no longer depend on k, so the last solution is reused instead of solving again.
+const DECOUPLED_KH: f64 = 40.0;
 
 /// 8-point Gauss–Legendre nodes and weights on [−1, 1].
 const GL8: [(f64, f64); 8] = [
@@ -155,7 +174,7 @@ const GL8: [(f64, f64); 8] = [
 impl Solver {
     /// `r_max_m`: the largest horizontal distance from a load at which responses are wanted (sets the
     /// quadrature step); `z_min_m`: the shallowest depth wanted below the surface other than 0 (sets how far
-    /// in k to integrate; at z = 0 the deflection integrand decays as k^-2 and is cut at k a = 600).
+    /// in k to integrate, `DECAY_SPAN` / z_min; the surface itself is integrated to `SURFACE_KA` / a).
     pub fn new(
         system: LayeredSystem,
         radius_m: f64,
@@ -184,7 +203,16 @@ impl Solver {
             bottoms.push(if last_open { f64::INFINITY } else { z });
         }
         let a = radius_m;
-        let k_max = (600.0 / a).min(60.0 / z_min_m.max(1e-6)).max(60.0 / a);
+        let k_surface = SURFACE_KA / a;
+        let k_max = k_surface.max(DECAY_SPAN / z_min_m.max(1e-6));
+        let thinnest = system
+            .layers
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i + 1 < n || system.bottom == Bottom::Rigid)
+            .map(|(_, l)| l.thickness_m)
+            .fold(f64::INFINITY, f64::min);
+        let k_decoupled = DECOUPLED_KH / thinnest;
         let step = std::f64::consts::PI / (a + r_max_m.max(0.0)) / 2.0;
         let intervals = (k_max / step).ceil() as usize;
         let mut solver = Solver {
@@ -193,16 +221,21 @@ impl Solver {
             bottoms,
             radius_m,
             points: Vec::with_capacity(intervals * 8),
+            coefficients: Vec::new(),
+            k_surface,
         };
         for iv in 0..intervals {
             let (lo, hi) = (iv as f64 * step, (iv + 1) as f64 * step);
             for &(x, w) in &GL8 {
                 let k = 0.5 * (lo + hi) + 0.5 * (hi - lo) * x;
-                let c = solver.solve_k(k)?;
+                if solver.coefficients.is_empty() || k <= k_decoupled {
+                    let c = solver.solve_k(k)?;
+                    solver.coefficients.extend_from_slice(&c);
+                }
                 solver.points.push(KPoint {
                     k,
                     weight: 0.5 * (hi - lo) * w * a * j1(k * a),
-                    c,
+                    row: solver.coefficients.len() - 4 * n,
                 });
             }
         }
@@ -318,12 +351,13 @@ impl Solver {
             for p in &self.points {
                 let k = p.k;
                 // Below the surface every kernel decays at least as e^{-k z}: stop where it is negligible.
-                if z > 0.0 && k * z > 45.0 {
+                if (z > 0.0 && k * z > DECAY_SPAN) || (z <= 0.0 && k > self.k_surface) {
                     break;
                 }
+                let coefficients = &self.coefficients[p.row..];
                 let (mut sw, mut ss, mut stt, mut sd1, mut sd3) = (0.0, 0.0, 0.0, 0.0, 0.0);
                 for j in 0..4 {
-                    let c = p.c[4 * li + j];
+                    let c = coefficients[4 * li + j];
                     if c == 0.0 {
                         continue;
                     }
@@ -420,6 +454,71 @@ mod tests {
         // Surface deflection at the centre: 2 (1 − ν²) q a / E.
         let w0 = solver.response(&load, 0.0, 0.0, 0.0).w_m;
         assert!((w0 / (2.0 * (1.0 - nu * nu) * q * a / (e * 1000.0)) - 1.0).abs() < 0.005);
+    }
+
+    /// Vertical strain and stress on the axis of a homogeneous half-space 1 mm, 1 cm and 10 cm down, against
+    /// the closed form within 0.1 %: the integration limit follows the evaluation depth (at 1 mm a limit
+    /// fixed at k a = 600 gave εz 3.6 % high).
+    #[test]
+    fn near_surface_strain_equals_the_closed_form_within_a_tenth_of_a_percent() {
+        let (q, a, e, nu) = (820.0, 0.62, 150.0, 0.3);
+        let load = [CircularLoad {
+            x_m: 0.0,
+            y_m: 0.0,
+            pressure_kpa: q,
+            radius_m: a,
+        }];
+        let solver = Solver::new(half_space(e, nu), a, 1.0, 1e-3).unwrap();
+        for z in [1e-3, 1e-2, 0.1] {
+            let r = solver.response(&load, 0.0, 0.0, z);
+            let (_, sz) = boussinesq_axis(q, a, e * 1000.0, nu, z);
+            let s3 = (a * a + z * z).sqrt();
+            let sr = -q / 2.0 * ((1.0 + 2.0 * nu) - 2.0 * (1.0 + nu) * z / s3 + (z / s3).powi(3));
+            let ez = (sz - 2.0 * nu * sr) / (e * 1000.0);
+            assert!(
+                (r.ezz / ez - 1.0).abs() < 1e-3,
+                "z {z}: ezz {} vs {ez} ({:+.3} %)",
+                r.ezz,
+                100.0 * (r.ezz / ez - 1.0)
+            );
+            assert!(
+                (r.szz / sz - 1.0).abs() < 1e-3,
+                "z {z}: szz {} vs {sz}",
+                r.szz
+            );
+        }
+    }
+
+    /// Past the decoupling wavenumber the solution is reused, not solved again: a layered system of one
+    /// material still equals the half-space a millimetre under the surface and under each interface.
+    #[test]
+    fn reused_coefficients_keep_shallow_points_exact_in_layers() {
+        let (q, a) = (700.0, 0.5);
+        let l = RoadLayer::elastic("test", 0.1, 200.0, 0.35);
+        let layered = LayeredSystem {
+            layers: vec![
+                l.clone(),
+                l.clone(),
+                RoadLayer {
+                    thickness_m: 0.0,
+                    ..l
+                },
+            ],
+            bottom: Bottom::HalfSpace,
+        };
+        let load = [CircularLoad {
+            x_m: 0.0,
+            y_m: 0.0,
+            pressure_kpa: q,
+            radius_m: a,
+        }];
+        let s1 = Solver::new(layered, a, 1.0, 1e-3).unwrap();
+        let s2 = Solver::new(half_space(200.0, 0.35), a, 1.0, 1e-3).unwrap();
+        for (x, z) in [(0.0, 1e-3), (0.4, 0.101), (0.0, 0.201), (0.5, 0.05)] {
+            let (r1, r2) = (s1.response(&load, x, 0.0, z), s2.response(&load, x, 0.0, z));
+            assert!((r1.ezz / r2.ezz - 1.0).abs() < 1e-6, "x {x} z {z}");
+            assert!((r1.szz - r2.szz).abs() < 1e-6 * q, "x {x} z {z}");
+        }
     }
 
     /// Four bonded layers of one material are a half-space: the interface conditions must be transparent.
