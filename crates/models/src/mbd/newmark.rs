@@ -206,11 +206,17 @@ impl<'m> Integrator<'m> {
                 let e = &self.model.elements[ei];
                 let (d, dd) = self.model.extension(e, &next.z, &next.v, u, udot);
                 let bit = 1u64 << t;
+                // One criterion both ways, the force the tire would carry: in contact it stays while that
+                // force is compressive; off the road it lands when it reaches into the road and the force
+                // would be compressive. Landing on reach alone chattered where the spring was still
+                // compressed but the damper pulled (a released tire landed, pulled, was released, ...) until
+                // the iterations ran out and a tensile force stood.
+                let compressive = -(e.k_n_per_m * d + e.c_ns_per_m * dd) >= 0.0;
                 if mask & bit != 0 {
-                    if -(e.k_n_per_m * d + e.c_ns_per_m * dd) < 0.0 {
+                    if !compressive {
                         wanted &= !bit;
                     }
-                } else if d < 0.0 {
+                } else if d < 0.0 && compressive {
                     wanted |= bit;
                 }
             }

@@ -776,7 +776,9 @@ fn finish(
 /// tire accelerations stay within ±6 m/s², Fig. 6.3). The road under the tire is therefore the profile
 /// averaged over the footprint length twice (a triangular kernel of base 2 L, the simplest envelope whose
 /// response falls as 1/n², which keeps the acceleration variance finite); L = contact area / tire width,
-/// contact area = static load / inflation pressure.
+/// contact area = static load / inflation pressure. Only points where both averages have their whole
+/// window are used: shortened windows at the road's ends had made the maximum an end artefact (3.05 /
+/// 6.33 / 4.79 / 3.15 / 3.05 on 0.3 / 0.5 / 1 / 1.5 / 2 km of one road at 57 km/h).
 /// Returns the static load (kN) and the DFC statistics (force / static load at this payload).
 pub fn single_tire(
     truck: &TruckModel,
@@ -793,6 +795,7 @@ pub fn single_tire(
     let footprint_m = static_n / (d.tire_inflation_kpa * 1000.0) / d.tire_width_m;
     let w = ((footprint_m / tracks.dx_m).round() as usize).max(1);
     let q = moving_average(&moving_average(&tracks.left_m, w), w);
+    // q[j] is centred on the road's sample j + w - 1.
     // z̈ = v² q''(x), central differences on the road grid (one sample per grid point, Δt = Δx / v);
     // differencing the interpolated profile at a finer time step would only see its kinks.
     let scale = speed_mps * speed_mps / (tracks.dx_m * tracks.dx_m);
@@ -802,19 +805,15 @@ pub fn single_tire(
     (static_n / 1000.0, Stats::of(&mut dfc))
 }
 
-/// Centred moving average over `w` samples (shorter windows at the ends).
+/// Moving average over whole windows of `w` samples: element j is the mean of x[j..j + w], so the result
+/// is w − 1 shorter than `x` (empty when `x` is shorter than the window).
 fn moving_average(x: &[f64], w: usize) -> Vec<f64> {
-    let half = w / 2;
     let mut prefix = vec![0.0; x.len() + 1];
     for (i, v) in x.iter().enumerate() {
         prefix[i + 1] = prefix[i] + v;
     }
-    (0..x.len())
-        .map(|i| {
-            let lo = i.saturating_sub(half);
-            let hi = (i + w - half).min(x.len());
-            (prefix[hi] - prefix[lo]) / (hi - lo) as f64
-        })
+    (0..(x.len() + 1).saturating_sub(w))
+        .map(|j| (prefix[j + w] - prefix[j]) / w as f64)
         .collect()
 }
 
@@ -1170,6 +1169,45 @@ mod tests {
         }
     }
 
+    /// Tires land and leave by one criterion, the force they would carry, so the contact settles and no
+    /// tensile force stands: on class H roads of seeds 1–39, empty, 15 m/s, half and full trucks. Landing
+    /// whenever a released tire reached into the road chattered where its damper pulled, and 10 of these
+    /// 78 runs ended with a tensile tire force (down to −10.1 kN).
+    #[test]
+    fn contact_settles_without_tensile_forces_on_rough_roads() {
+        let (t, d, r) = setup();
+        let mut spec = ProfileSpec::iso(RoadClass::H, d.rear_track_m);
+        spec.harmonics = 400;
+        let empty = Loading {
+            payload_fraction: 0.0,
+            ..RATED
+        };
+        for seed in 1..40 {
+            let tracks = generate(&spec, 60.0, 0.05, seed);
+            for kind in [TruckKind::Half, TruckKind::Full] {
+                let res = run(
+                    &build(kind, &t, &d, &r, &empty),
+                    &tracks,
+                    &RunSpec {
+                        speed_mps: 15.0,
+                        dt_s: 5e-4,
+                        record_every: 0,
+                        stats: true,
+                    },
+                );
+                let min = res
+                    .tire_force_kn
+                    .iter()
+                    .map(|f| f.stats.min)
+                    .fold(f64::MAX, f64::min);
+                assert!(
+                    min >= 0.0,
+                    "seed {seed} {kind:?}: tensile tire force {min} kN"
+                );
+            }
+        }
+    }
+
     /// An off-centre payload (to the right) loads the right struts: roll = (LF+LR)−(RF+RR) goes negative,
     /// and strut forces are compressive (positive) at rest.
     #[test]
@@ -1244,6 +1282,32 @@ mod tests {
         assert!((u[0].k_n_per_m - 4.5e8).abs() < 1.0);
         assert!((u[0].mass_kg - 1800.0 * (3.375 - 1.0) / 3.0).abs() < 1e-9);
         assert_eq!(u.len(), 4);
+    }
+
+    /// The single-tire maximum DFC is a property of the road, not of where it ends: on longer stretches of
+    /// one road (the shorter a prefix of the longer) the maximum can only grow or stay. The shortened end
+    /// windows had given 3.05 / 6.33 / 4.79 / 3.15 / 3.05 for 0.3 / 0.5 / 1 / 1.5 / 2 km.
+    #[test]
+    fn single_tire_maximum_does_not_come_from_the_road_ends() {
+        let (t, d, _) = setup();
+        let spec = ProfileSpec::iso(RoadClass::D, d.rear_track_m);
+        let road = generate(&spec, 2000.0, 0.05, 1);
+        let mut last = 0.0;
+        for km in [0.3, 0.5, 1.0, 1.5, 2.0] {
+            let points = (km * 1000.0 / road.dx_m).round() as usize + 1;
+            let tracks = TwoTracks {
+                dx_m: road.dx_m,
+                left_m: road.left_m[..points].to_vec(),
+                right_m: road.right_m[..points].to_vec(),
+            };
+            let (_, dfc) = single_tire(&t, &d, &tracks, 1.0, 57.0 / 3.6);
+            assert!(
+                dfc.max >= last,
+                "{km} km: maximum DFC {} below the {last} of a shorter stretch",
+                dfc.max
+            );
+            last = dfc.max;
+        }
     }
 
     #[test]
