@@ -451,3 +451,92 @@ fn samples_without_positions_map_by_distance_along_the_route() {
     let corr = cov / (vx * vy).sqrt();
     assert!(corr > 0.9, "log G(n0) correlation {corr}");
 }
+
+/// Planted sensor spikes do not change the segments' damage ranking (#18 finding 7): the shipped sample
+/// (physics-based synth logs) replayed as it is and with a +15,000 kPa spike on one strut in eight moving
+/// samples (what `haulmon synth` plants at `spike_per_sample`). A pass's peak load is its second-largest
+/// sample, so a spike no longer sets its strain: with the largest sample, spiked segments' damage grew by
+/// up to 21 % and two of them entered the ten most damaged.
+#[test]
+fn planted_spikes_do_not_change_the_damage_ranking() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    let spiked_dir = dir.path().join("spiked");
+    std::fs::create_dir(&spiked_dir).unwrap();
+    let (mut clean, mut spiked) = (Vec::new(), Vec::new());
+    for e in std::fs::read_dir(&data).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "csv") {
+            continue;
+        }
+        let mut text = std::fs::read_to_string(&p).unwrap();
+        if p.file_name().unwrap() == "HT101_2019-07-01.csv" {
+            let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+            let header: Vec<&str> = lines[0].split(',').collect();
+            let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+            let (speed, lf) = (col("ground_speed"), col("lf_strut"));
+            let mut planted = 0;
+            let step = lines.len() / 9;
+            for i in (step..lines.len()).step_by(step) {
+                let mut f: Vec<String> = lines[i].split(',').map(str::to_string).collect();
+                if f[speed].parse::<f64>().unwrap() < 10.0 {
+                    continue;
+                }
+                let v: f64 = f[lf].parse().unwrap();
+                f[lf] = format!("{:.1}", v + 15_000.0);
+                lines[i] = f.join(",");
+                planted += 1;
+            }
+            assert!(planted >= 6, "{planted} spikes planted");
+            text = lines.join("\n") + "\n";
+        }
+        let q = spiked_dir.join(p.file_name().unwrap());
+        std::fs::write(&q, text).unwrap();
+        clean.push(p.display().to_string());
+        spiked.push(q.display().to_string());
+    }
+    clean.sort();
+    spiked.sort();
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "").unwrap();
+    let damage = |files: &[String], out: &str| -> Vec<(u64, f64)> {
+        let segs = replay_segments(files, &config, &dir.path().join(out));
+        let mut d: Vec<(u64, f64)> = segs
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|s| {
+                let x = s.get("structure")?;
+                Some((
+                    s["segment"].as_u64().unwrap(),
+                    x["damage"].as_f64().unwrap(),
+                ))
+            })
+            .collect();
+        d.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        d
+    };
+    let (a, b) = (damage(&clean, "clean"), damage(&spiked, "spiked"));
+    assert_eq!(a.len(), b.len());
+    assert!(a.len() >= 50, "{} segments with damage", a.len());
+    // Spearman's rank correlation of the two rankings.
+    let rank_b: HashMap<u64, usize> = b.iter().enumerate().map(|(i, s)| (s.0, i)).collect();
+    let n = a.len() as f64;
+    let d2: f64 = a
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (i as f64 - rank_b[&s.0] as f64).powi(2))
+        .sum();
+    let spearman = 1.0 - 6.0 * d2 / (n * (n * n - 1.0));
+    let top = |v: &[(u64, f64)]| v.iter().take(10).map(|s| s.0).collect::<Vec<_>>();
+    assert!(spearman > 0.99, "Spearman {spearman}");
+    let clean_damage: HashMap<u64, f64> = a.iter().copied().collect();
+    for (segment, d) in &b {
+        let ratio = d / clean_damage[segment];
+        assert!(
+            (ratio - 1.0).abs() < 0.05,
+            "segment {segment}: damage {d} with the spikes, {ratio:.3} x without"
+        );
+    }
+    assert_eq!(top(&a), top(&b), "the ten most damaged segments");
+}

@@ -27,8 +27,9 @@ const HEADER: usize = 40;
 /// Bumped with every change to what an analyzer keeps as state or how it is encoded, so that an
 /// upgraded daemon rebuilds from the journal instead of misreading an old snapshot.
 /// 2: rejected rows by reason, and where alerts.jsonl and rejected.csv ended; 3: road matching counts;
-/// 4: the road network in force and the learning's traces (`segments.site = "learn"`).
-pub const STATE_VERSION: u64 = 4;
+/// 4: the road network in force and the learning's traces (`segments.site = "learn"`); 5: a pass keeps its
+/// two largest tire loads (the second is its peak).
+pub const STATE_VERSION: u64 = 5;
 
 /// The snapshot of generation `gen` in the daemon's folder.
 pub fn snapshot_path(out: &Path, gen: u64) -> PathBuf {
@@ -97,7 +98,8 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 /// A hash of what the analysis state depends on besides the samples: the config without the sections
 /// that only say where and how the daemon runs (`[live]`, `[feed]`, `[recording]`, `[log]`,
 /// `[calibration_cache]`), the MLR
-/// predictors in force (fitted files included), the segment site, haulmon's version and
+/// predictors in force (fitted files included), the segment site, haulmon's version, the models' version
+/// (`calibration_cache::model_version`: a state summed under other models is not continued) and
 /// [`STATE_VERSION`]. A change to any of them makes a snapshot unusable (docs/LIVE.md lists them).
 pub fn analysis_key(config: &Config, predictors: &[Predictor], site: Option<&Site>) -> u64 {
     let mut v = serde_json::to_value(config).expect("the config serialises");
@@ -112,6 +114,7 @@ pub fn analysis_key(config: &Config, predictors: &[Predictor], site: Option<&Sit
         serde_json::to_string(predictors).expect("predictors serialise"),
         serde_json::to_string(&site).expect("the site serialises"),
         env!("CARGO_PKG_VERSION").to_string(),
+        haulmon_engine::calibration_cache::model_version().to_string(),
         STATE_VERSION.to_string(),
     ] {
         fnv(&mut h, part.as_bytes());

@@ -311,14 +311,48 @@ struct Chainage {
 /// A gap in a truck's log longer than this loses its place on the route, ms.
 const CHAINAGE_GAP_MS: i64 = 120_000;
 
-/// A truck's pass over a segment while it lasts: its peak tire loads so far.
+/// A truck's pass over a segment while it lasts: its two largest tire loads so far, front and rear.
 #[derive(Debug, Clone, Copy)]
 struct OpenPass {
     segment: usize,
     window: i64,
     model: usize,
-    front_tire_kn: f64,
-    rear_tire_kn: f64,
+    front_tire_kn: TopTwo,
+    rear_tire_kn: TopTwo,
+}
+
+/// The largest and second-largest of a pass's samples. A pass's peak load is its second-largest sample
+/// (its only one on a one-sample pass): damage goes with strain to a high power (7 for the default
+/// transfer function), so a single spiking pressure sample would otherwise own its segment's damage (one
+/// +15,000 kPa spike is a tire load several times the truck's). A real impact lasts longer than the ~9 m
+/// between VIMS samples at speed, so it still shows on two of them; the choice against a short-window
+/// mean is that it leaves unspiked passes with their own largest values.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct TopTwo {
+    first: f64,
+    second: f64,
+    samples: u32,
+}
+
+impl TopTwo {
+    fn push(&mut self, v: f64) {
+        if self.samples == 0 || v > self.first {
+            self.second = self.first;
+            self.first = v;
+        } else if self.samples == 1 || v > self.second {
+            self.second = v;
+        }
+        self.samples = self.samples.saturating_add(1);
+    }
+
+    /// The pass's peak: the second-largest sample, or the only one.
+    fn peak(&self) -> f64 {
+        match self.samples {
+            0 => 0.0,
+            1 => self.first,
+            _ => self.second,
+        }
+    }
 }
 
 /// What the structural evaluation needs of a truck model: strut force → tire load and the dual set.
@@ -676,12 +710,13 @@ impl SegmentAnalyzer {
         else {
             return;
         };
-        let strain = (p.front_tire_kn * u.single_per_kn).max(p.rear_tire_kn * u.dual_per_kn);
+        let (front, rear) = (p.front_tire_kn.peak(), p.rear_tire_kn.peak());
+        let strain = (front * u.single_per_kn).max(rear * u.dual_per_kn);
         let damage = self.transfer.damage(strain);
         let design = 2.86 * l.static_tire_kn * u.dual_per_kn;
         let w = window_mut(&mut self.windows[p.segment], p.window);
         w.struct_passes += 1;
-        let peak = p.front_tire_kn.max(p.rear_tire_kn);
+        let peak = front.max(rear);
         w.peak_load_sum_kn += peak;
         w.peak_load_max_kn = w.peak_load_max_kn.max(peak);
         w.strain_max = w.strain_max.max(strain);
@@ -892,19 +927,17 @@ impl SegmentAnalyzer {
                 segment: seg,
                 window: s.time_ms.div_euclid(self.window_ms),
                 model,
-                front_tire_kn: 0.0,
-                rear_tire_kn: 0.0,
+                front_tire_kn: TopTwo::default(),
+                rear_tire_kn: TopTwo::default(),
             });
         }
         if let (Some(p), Some(l)) = (self.open[t].as_mut(), self.loading[model]) {
             // A front strut carries one tire, a rear strut the dual set of two.
             let f = &d.force_kn;
-            p.front_tire_kn = p
-                .front_tire_kn
-                .max(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
-            p.rear_tire_kn = p
-                .rear_tire_kn
-                .max(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
+            p.front_tire_kn
+                .push(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
+            p.rear_tire_kn
+                .push(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
         }
         let kmh = s.speed_mps as f64 * 3.6;
         let ratio = if d.dynamic_kpa[0].is_nan() || kmh < STATIONARY_KMH {
@@ -1205,6 +1238,11 @@ haulmon_core::snapshot_fields!(Chainage {
     last_ms,
     last_speed_mps,
     loaded,
+});
+haulmon_core::snapshot_fields!(TopTwo {
+    first,
+    second,
+    samples,
 });
 haulmon_core::snapshot_fields!(OpenPass {
     segment,
