@@ -154,3 +154,39 @@ fn layers_spec_replaces_a_section() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("layer 1 has 2 fields"));
 }
+
+/// `--sides` and `--bottom` set the finite-element block's supports apart (#18): roller sides over a fixed
+/// bottom, the usual verification case, is its own problem, stiffer than rollers all round (which `--sides
+/// rollers` alone used to mean) and softer than everything fixed; the report says which supports it used.
+#[test]
+fn fe_sides_and_bottom_are_set_apart() {
+    let deflection = |sides: &str, bottom: &str| -> f64 {
+        let o = road(&[
+            "--method",
+            "fe-elastic",
+            "--mesh",
+            "coarse",
+            "--length-m",
+            "30",
+            "--width-m",
+            "15",
+            "--sides",
+            sides,
+            "--bottom",
+            bottom,
+            "--json",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(r["options"]["fe"]["sides"], sides, "{r}");
+        assert_eq!(r["options"]["fe"]["bottom"], bottom, "{r}");
+        r["surface_deflection_mm"].as_f64().unwrap()
+    };
+    let fixed = deflection("fixed", "fixed");
+    let roller_sides = deflection("rollers", "fixed");
+    let rollers = deflection("rollers", "rollers");
+    assert!(
+        fixed < roller_sides && roller_sides < rollers,
+        "fixed {fixed}, roller sides over a fixed bottom {roller_sides}, rollers {rollers} mm"
+    );
+}

@@ -8,7 +8,7 @@ use serde::Serialize;
 use haulmon_core::config::Config;
 use haulmon_models::fe::sparse::SolverKind;
 use haulmon_models::fe::{
-    self, FeError, FeProblem, FeSolution, MeshSpec, Ordering, Patch, Sides, StepControl, TireLoad,
+    self, FeError, FeProblem, FeSolution, MeshSpec, Ordering, Patch, StepControl, Support, TireLoad,
 };
 use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::mbd::trucks::max_static_tire_load_n;
@@ -71,7 +71,7 @@ impl MeshLevel {
     }
 }
 
-/// Support of the finite-element block's far sides and bottom.
+/// Support of a face of the finite-element block (the far sides, the bottom).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum SideSupport {
@@ -151,8 +151,10 @@ pub struct FeOptions {
     /// Full road block modelled, m (seed Table 5.6: 100 x 15; depth = the layers).
     pub length_m: f64,
     pub width_m: f64,
-    /// fixed | rollers on the far sides and the bottom.
+    /// fixed | rollers on the far sides.
     pub sides: SideSupport,
+    /// fixed | rollers on the bottom.
+    pub bottom: SideSupport,
     /// circle | rectangle (length / width 1.6 along the road).
     pub patch: PatchShape,
     pub solver: SolverChoice,
@@ -385,9 +387,9 @@ fn peak_rss_mib() -> Option<f64> {
 /// The finite-element problem of a road section under one tire (or a dual set) of the options.
 pub fn fe_problem(section: &RoadSection, o: &RoadOptions, load_kn: f64) -> FeProblem {
     let f = &o.fe;
-    let sides = match f.sides {
-        SideSupport::Fixed => Sides::Fixed,
-        SideSupport::Rollers => Sides::Rollers,
+    let support = |s: SideSupport| match s {
+        SideSupport::Fixed => Support::Fixed,
+        SideSupport::Rollers => Support::Rollers,
     };
     let patch = match f.patch {
         PatchShape::Circle => Patch::Circle,
@@ -399,7 +401,8 @@ pub fn fe_problem(section: &RoadSection, o: &RoadOptions, load_kn: f64) -> FePro
         layers: section.layers.clone(),
         length_m: f.length_m,
         width_m: f.width_m,
-        sides,
+        sides: support(f.sides),
+        bottom: support(f.bottom),
         load: TireLoad {
             force_kn: load_kn,
             pressure_kpa: o.inflation_kpa,

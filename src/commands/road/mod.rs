@@ -80,9 +80,12 @@ pub struct RoadArgs {
     length_m: f64,
     #[arg(long, default_value_t = 15.0)]
     width_m: f64,
-    /// Finite elements: far sides and bottom `fixed` (seed 5.7) or on `rollers`.
+    /// Finite elements: the far sides `fixed` (seed 5.7) or on `rollers` (normal displacement only).
     #[arg(long, value_enum, default_value_t = SideSupport::Fixed)]
     sides: SideSupport,
+    /// Finite elements: the bottom `fixed` (seed 5.7) or on `rollers`.
+    #[arg(long, value_enum, default_value_t = SideSupport::Fixed)]
+    bottom: SideSupport,
     /// Finite elements: contact patch.
     #[arg(long, value_enum, default_value_t = PatchShape::Circle)]
     patch: PatchShape,
@@ -133,6 +136,7 @@ impl RoadArgs {
                 length_m: self.length_m,
                 width_m: self.width_m,
                 sides: self.sides,
+                bottom: self.bottom,
                 patch: self.patch,
                 solver: self.solver,
                 ordering: self.ordering,

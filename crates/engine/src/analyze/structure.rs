@@ -10,7 +10,9 @@
 
 use serde::Serialize;
 
-use haulmon_models::fe::{self, FeError, FeProblem, MeshSpec, Patch, Sides, StepControl, TireLoad};
+use haulmon_models::fe::{
+    self, FeError, FeProblem, MeshSpec, Patch, StepControl, Support, TireLoad,
+};
 use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::pavement::RoadSection;
 
@@ -113,7 +115,8 @@ impl FeSurrogate {
                 // The seed's road block (Table 5.6).
                 length_m: 100.0,
                 width_m: 15.0,
-                sides: Sides::Fixed,
+                sides: Support::Fixed,
+                bottom: Support::Fixed,
                 load: TireLoad {
                     force_kn: f,
                     pressure_kpa,

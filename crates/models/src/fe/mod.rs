@@ -35,11 +35,13 @@ pub enum FeError {
     Solver(String),
 }
 
+/// How a face of the road block is held: the far sides (x = length/2, y = width/2) and the bottom are set
+/// apart, so that e.g. roller sides over a fixed bottom, a common verification case, can be modelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Sides {
-    /// All displacements fixed on the far sides and the bottom (seed section 5.7).
+pub enum Support {
+    /// All displacements fixed (seed section 5.7: sides and bottom).
     Fixed,
-    /// Only the normal displacement fixed there.
+    /// Only the normal displacement fixed.
     Rollers,
 }
 
@@ -170,7 +172,10 @@ pub struct FeProblem {
     /// Full road block length (x) and width (y), m (seed Table 5.6: 100 x 15); the model is the quarter.
     pub length_m: f64,
     pub width_m: f64,
-    pub sides: Sides,
+    /// The far sides' support.
+    pub sides: Support,
+    /// The bottom's support.
+    pub bottom: Support,
     pub load: TireLoad,
     pub mesh: MeshSpec,
     /// Mohr-Coulomb layers (else linear elastic).
@@ -370,17 +375,19 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, FeError> {
     validate(p)?;
     let mesh = build_mesh(p);
     let [nx, ny, nz] = mesh.nodes_per_axis();
-    let sides = p.sides;
+    let (sides, bottom) = (p.sides, p.bottom);
     let dofs = Dofs::new(mesh.node_count(), |n, c| {
         let [i, j, k] = mesh.node_ijk(n);
         let sym = (i == 0 && c == 0) || (j == 0 && c == 1);
-        let far = match sides {
-            Sides::Fixed => i == nx - 1 || j == ny - 1 || k == nz - 1,
-            Sides::Rollers => {
-                (i == nx - 1 && c == 0) || (j == ny - 1 && c == 1) || (k == nz - 1 && c == 2)
-            }
+        let side = match sides {
+            Support::Fixed => i == nx - 1 || j == ny - 1,
+            Support::Rollers => (i == nx - 1 && c == 0) || (j == ny - 1 && c == 1),
         };
-        sym || far
+        let base = match bottom {
+            Support::Fixed => k == nz - 1,
+            Support::Rollers => k == nz - 1 && c == 2,
+        };
+        sym || side || base
     });
 
     // Materials and per-element kinematics (shared by elements of one size and layer).

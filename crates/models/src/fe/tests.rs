@@ -31,7 +31,8 @@ fn problem(length: f64, width: f64, fine: f64, plastic: bool) -> FeProblem {
         layers: seed_layers(),
         length_m: length,
         width_m: width,
-        sides: Sides::Fixed,
+        sides: Support::Fixed,
+        bottom: Support::Fixed,
         load: TireLoad {
             force_kn: 1000.0,
             pressure_kpa: 820.0,
@@ -214,4 +215,43 @@ fn rectangular_patch_carries_the_same_load() {
         .unwrap();
     let wd = |s: &FeSolution, k| s.node_displacement(0, 0, k)[2];
     assert!((wd(&q, kq) / wd(&c, k) - 1.0).abs() <= (w(&q) / w(&c) - 1.0).abs() + 1e-3);
+}
+
+/// Roller sides over a fixed bottom, the common verification case: on the wide block the sides hardly
+/// matter, and the bottom is the bonded rigid base of layered elastic theory, so the surface deflection
+/// under the tire matches it within 3 %, as with everything fixed.
+#[test]
+fn roller_sides_over_a_fixed_bottom_match_layered_theory_on_a_wide_block() {
+    let mut p = problem(60.0, 60.0, 0.25, false);
+    p.sides = Support::Rollers;
+    p.bottom = Support::Fixed;
+    let s = solve(&p).unwrap();
+    let (ls, loads) = layered(&p);
+    let w_fe = s.node_displacement(0, 0, 0)[2];
+    let w_le = ls.response(&loads, 0.0, 0.0, 0.0).w_m;
+    assert!(
+        (w_fe / w_le - 1.0).abs() < 0.03,
+        "surface deflection FE {w_fe} vs layered {w_le}"
+    );
+    assert!((s.reaction_kn / s.applied_kn - 1.0).abs() < 1e-6);
+}
+
+/// Sides and bottom are held independently, and each constraint stiffens the block: under the tire, the
+/// deflection with everything fixed is below roller sides over a fixed bottom and fixed sides over a
+/// roller bottom, and both are below rollers everywhere.
+#[test]
+fn sides_and_bottom_supports_are_independent() {
+    let w = |sides, bottom| {
+        let mut p = problem(12.0, 12.0, 0.6, false);
+        p.sides = sides;
+        p.bottom = bottom;
+        solve(&p).unwrap().node_displacement(0, 0, 0)[2]
+    };
+    let fixed = w(Support::Fixed, Support::Fixed);
+    let roller_sides = w(Support::Rollers, Support::Fixed);
+    let roller_bottom = w(Support::Fixed, Support::Rollers);
+    let rollers = w(Support::Rollers, Support::Rollers);
+    assert!(fixed < roller_sides && fixed < roller_bottom);
+    assert!(roller_sides < rollers && roller_bottom < rollers);
+    assert!(roller_sides != roller_bottom);
 }
