@@ -79,6 +79,9 @@ pub struct SimulateArgs {
     /// Write a time series (CSV, every 10 steps) to this file.
     #[arg(long)]
     series: Option<PathBuf>,
+    /// Write the generated road to this file (CSV: x_m, left_m, right_m on the 0.05 m grid).
+    #[arg(long)]
+    profile: Option<PathBuf>,
     /// Comma-separated payload percentages: print the sweep table instead (seed Table 4.8: 0,80,...,120).
     #[arg(long)]
     sweep_payload: Option<List<f64>>,
@@ -109,8 +112,17 @@ impl SimulateArgs {
             harmonics: self.harmonics,
             record_every: if self.series.is_some() { 10 } else { 0 },
         };
-        if let Some(List(pcts)) = self.sweep_payload {
-            let rows = scenario::sweep(&config, &opts, &pcts)?;
+        // The road is written once the run has checked the options.
+        let write_profile = |opts: &SimulateOptions| -> anyhow::Result<()> {
+            if let Some(path) = &self.profile {
+                std::fs::write(path, scenario::profile_csv(&config, opts)?)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            Ok(())
+        };
+        if let Some(List(pcts)) = &self.sweep_payload {
+            let rows = scenario::sweep(&config, &opts, pcts)?;
+            write_profile(&opts)?;
             if self.json {
                 say!("{}\n", serde_json::to_string_pretty(&rows)?)?;
             } else {
@@ -119,11 +131,12 @@ impl SimulateArgs {
             return Ok(());
         }
         let report = scenario::simulate(&config, &opts)?;
-        if let Some(path) = self.series {
+        write_profile(&opts)?;
+        if let Some(path) = &self.series {
             let csv = report
                 .series_csv()
                 .context("this model records no time series")?;
-            std::fs::write(&path, csv)
+            std::fs::write(path, csv)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
         if self.json {

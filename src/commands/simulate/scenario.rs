@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use haulmon_core::config::Config;
 use haulmon_models::mbd::trucks::{self, Loading, RunSpec, SimResult, Stats, TruckKind};
-use haulmon_models::road_profile::{generate, ProfileSpec, RoadClass};
+use haulmon_models::road_profile::{generate, ProfileSpec, RoadClass, TwoTracks};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimulateError {
@@ -115,11 +115,7 @@ pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, Simul
             "payload must be 0 to 200 % of rated".into(),
         ));
     }
-    let mut spec = ProfileSpec::iso(class, dynamics.rear_track_m);
-    spec.harmonics = o.harmonics.max(1);
-    let wheelbase = dynamics.wheelbase_m;
-    // The road is long enough for the rear axle to cover `length_m`.
-    let tracks = generate(&spec, o.length_m + wheelbase + 1.0, o.dx_m, o.seed);
+    let (spec, tracks) = road_of(o, dynamics);
     let rms =
         (tracks.left_m.iter().map(|v| v * v).sum::<f64>() / tracks.left_m.len() as f64).sqrt();
     let speed = o.speed_kmh / 3.6;
@@ -182,6 +178,36 @@ pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, Simul
         result: Some(result),
         single_tire_dfc: None,
     })
+}
+
+/// The road a run drives: the ISO 8608 tracks of the options' class and seed, long enough for the rear axle
+/// to cover `length_m`, with the truck's rear track as their spacing.
+fn road_of(o: &SimulateOptions, dynamics: &trucks::TruckDynamics) -> (ProfileSpec, TwoTracks) {
+    let mut spec = ProfileSpec::iso(o.road_class, dynamics.rear_track_m);
+    spec.harmonics = o.harmonics.max(1);
+    let tracks = generate(
+        &spec,
+        o.length_m + dynamics.wheelbase_m + 1.0,
+        o.dx_m,
+        o.seed,
+    );
+    (spec, tracks)
+}
+
+/// The road of these options as CSV: `x_m,left_m,right_m` (distance along the road, the two tracks'
+/// heights), every grid point, heights in the shortest form that reads back exactly.
+pub fn profile_csv(config: &Config, o: &SimulateOptions) -> Result<String, SimulateError> {
+    let dynamics = config
+        .dynamics
+        .get(&o.truck)
+        .ok_or_else(|| SimulateError::UnknownTruck(o.truck.clone()))?;
+    let (_, t) = road_of(o, dynamics);
+    let mut s = String::with_capacity(40 * t.left_m.len() + 20);
+    s.push_str("x_m,left_m,right_m\n");
+    for (k, (l, r)) in t.left_m.iter().zip(&t.right_m).enumerate() {
+        let _ = writeln!(s, "{:.3},{l},{r}", k as f64 * t.dx_m);
+    }
+    Ok(s)
 }
 
 /// One row of the payload sweep (seed Table 4.8 design).
