@@ -121,3 +121,61 @@ fn profile_file_is_the_road_driven() {
     assert_eq!(run("3", "b.csv").1, rows);
     assert_ne!(run("4", "c.csv").1, rows);
 }
+
+/// `--model quarter-car` (#18): the parameters given on the command line are the ones that run (the
+/// static tire load is the two masses' weight), a stiffer tire raises the dynamic tire force, and the
+/// quarter car's flags on another model are refused.
+#[test]
+fn quarter_car_runs_with_its_parameters_from_the_command_line() {
+    let run = |tire_k: &str| -> Value {
+        let o = haulmon(&[
+            "simulate",
+            "--model",
+            "quarter-car",
+            "--length-m",
+            "60",
+            "--harmonics",
+            "300",
+            "--sprung-kg",
+            "40000",
+            "--unsprung-kg",
+            "5000",
+            "--suspension-k",
+            "1.927e7",
+            "--suspension-c",
+            "5e5",
+            "--tire-k",
+            tire_k,
+            "--tire-c",
+            "2e4",
+            "--json",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let soft = run("8e6");
+    assert_eq!(soft["quarter_car"]["sprung_kg"], 40000.0);
+    assert_eq!(soft["quarter_car"]["tire_k_n_per_m"], 8e6);
+    assert_eq!(soft["result"]["dofs"], 2);
+    let static_kn = soft["result"]["static_tire_load_kn"][0].as_f64().unwrap();
+    // The models take g = 9.81 m/s².
+    assert!(
+        (static_kn - 45_000.0 * 9.81 / 1000.0).abs() < 1e-6,
+        "{static_kn}"
+    );
+    let stiff = run("3e7");
+    let max = |r: &Value| {
+        r["result"]["tire_force_kn"][0]["stats"]["max"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        max(&stiff) > max(&soft),
+        "{} vs {}",
+        max(&stiff),
+        max(&soft)
+    );
+    let o = haulmon(&["simulate", "--model", "full", "--tire-k", "1e6"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--model quarter-car"));
+}

@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use haulmon_models::road_profile::RoadClass;
 
 use super::{ConfigFile, List};
-use scenario::{ModelChoice, SimulateOptions};
+use scenario::{ModelChoice, QuarterCarOverrides, SimulateOptions};
 
 /// An ISO 8608 class on the command line (either case).
 #[derive(Clone, Copy, ValueEnum)]
@@ -79,6 +79,24 @@ pub struct SimulateArgs {
     /// Write a time series (CSV, every 10 steps) to this file.
     #[arg(long)]
     series: Option<PathBuf>,
+    /// Quarter car (model quarter-car): sprung mass, kg (default: the truck's front corner at this payload).
+    #[arg(long)]
+    sprung_kg: Option<f64>,
+    /// Quarter car: unsprung mass, kg (default: half the front axle and a tire).
+    #[arg(long)]
+    unsprung_kg: Option<f64>,
+    /// Quarter car: suspension stiffness, N/m (default: the front strut's).
+    #[arg(long)]
+    suspension_k: Option<f64>,
+    /// Quarter car: suspension damping, N s/m (default: the front strut's).
+    #[arg(long)]
+    suspension_c: Option<f64>,
+    /// Quarter car: tire stiffness, N/m (default: the truck's tire).
+    #[arg(long)]
+    tire_k: Option<f64>,
+    /// Quarter car: tire damping, N s/m (default: the truck's tire).
+    #[arg(long)]
+    tire_c: Option<f64>,
     /// Write the generated road to this file (CSV: x_m, left_m, right_m on the 0.05 m grid).
     #[arg(long)]
     profile: Option<PathBuf>,
@@ -111,7 +129,29 @@ impl SimulateArgs {
             dx_m: 0.05,
             harmonics: self.harmonics,
             record_every: if self.series.is_some() { 10 } else { 0 },
+            quarter_car: QuarterCarOverrides {
+                sprung_kg: self.sprung_kg,
+                unsprung_kg: self.unsprung_kg,
+                suspension_k_n_per_m: self.suspension_k,
+                suspension_c_ns_per_m: self.suspension_c,
+                tire_k_n_per_m: self.tire_k,
+                tire_c_ns_per_m: self.tire_c,
+            },
         };
+        anyhow::ensure!(
+            self.model == ModelChoice::QuarterCar
+                || [
+                    self.sprung_kg,
+                    self.unsprung_kg,
+                    self.suspension_k,
+                    self.suspension_c,
+                    self.tire_k,
+                    self.tire_c
+                ]
+                .iter()
+                .all(Option::is_none),
+            "--sprung-kg, --unsprung-kg, --suspension-k/-c and --tire-k/-c are the quarter car's (--model quarter-car)"
+        );
         // The road is written once the run has checked the options.
         let write_profile = |opts: &SimulateOptions| -> anyhow::Result<()> {
             if let Some(path) = &self.profile {

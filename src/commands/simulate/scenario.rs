@@ -5,7 +5,9 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use haulmon_core::config::Config;
-use haulmon_models::mbd::trucks::{self, Loading, RunSpec, SimResult, Stats, TruckKind};
+use haulmon_models::mbd::trucks::{
+    self, Loading, QuarterCar, RunSpec, SimResult, Stats, TruckKind,
+};
 use haulmon_models::road_profile::{generate, ProfileSpec, RoadClass, TwoTracks};
 
 #[derive(Debug, thiserror::Error)]
@@ -32,6 +34,20 @@ pub enum ModelChoice {
     Full,
     /// The most loaded tire alone (seed 4.3).
     SingleTire,
+    /// A front corner as a quarter car (sprung and unsprung mass, suspension, tire), its parameters
+    /// from the truck's data unless given.
+    QuarterCar,
+}
+
+/// Quarter-car parameters given on the command line (absent: the truck's front corner).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct QuarterCarOverrides {
+    pub sprung_kg: Option<f64>,
+    pub unsprung_kg: Option<f64>,
+    pub suspension_k_n_per_m: Option<f64>,
+    pub suspension_c_ns_per_m: Option<f64>,
+    pub tire_k_n_per_m: Option<f64>,
+    pub tire_c_ns_per_m: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -54,6 +70,8 @@ pub struct SimulateOptions {
     pub harmonics: usize,
     /// Record a time series every this many steps (0: none).
     pub record_every: usize,
+    /// The quarter car's parameters (model quarter-car).
+    pub quarter_car: QuarterCarOverrides,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -77,6 +95,9 @@ pub struct SimReport {
     pub result: Option<SimResult>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub single_tire_dfc: Option<Stats>,
+    /// The quarter car that ran (model quarter-car).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quarter_car: Option<QuarterCar>,
 }
 
 pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, SimulateError> {
@@ -138,7 +159,42 @@ pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, Simul
             dfc_vs_rated: dfc.max * static_now / rated_static_n,
             result: None,
             single_tire_dfc: Some(dfc),
+            quarter_car: None,
         });
+    }
+    let quarter_car = (o.model == ModelChoice::QuarterCar).then(|| {
+        let mut q = QuarterCar::front_corner(truck, dynamics, o.payload_pct / 100.0);
+        let g = &o.quarter_car;
+        for (value, given) in [
+            (&mut q.sprung_kg, g.sprung_kg),
+            (&mut q.unsprung_kg, g.unsprung_kg),
+            (&mut q.suspension_k_n_per_m, g.suspension_k_n_per_m),
+            (&mut q.suspension_c_ns_per_m, g.suspension_c_ns_per_m),
+            (&mut q.tire_k_n_per_m, g.tire_k_n_per_m),
+            (&mut q.tire_c_ns_per_m, g.tire_c_ns_per_m),
+        ] {
+            if let Some(v) = given {
+                *value = v;
+            }
+        }
+        q
+    });
+    if let Some(q) = &quarter_car {
+        let masses_and_springs = [
+            q.sprung_kg,
+            q.unsprung_kg,
+            q.suspension_k_n_per_m,
+            q.tire_k_n_per_m,
+        ];
+        let valid = masses_and_springs.iter().all(|v| v.is_finite() && *v > 0.0)
+            && q.suspension_c_ns_per_m >= 0.0
+            && q.tire_c_ns_per_m >= 0.0;
+        if !valid {
+            return Err(SimulateError::Invalid(
+                "quarter car: masses and stiffnesses must be positive, dampings zero or more"
+                    .into(),
+            ));
+        }
     }
     let kind = match o.model {
         ModelChoice::Half => TruckKind::Half,
@@ -153,7 +209,10 @@ pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, Simul
         cg_forward_m: o.cg_forward_m,
         cg_left_m: o.cg_left_m,
     };
-    let model = trucks::build(kind, truck, dynamics, road, &loading);
+    let model = match &quarter_car {
+        Some(q) => q.model(),
+        None => trucks::build(kind, truck, dynamics, road, &loading),
+    };
     let result = trucks::run(
         &model,
         &tracks,
@@ -177,6 +236,7 @@ pub fn simulate(config: &Config, o: &SimulateOptions) -> Result<SimReport, Simul
         dfc_vs_rated: max_force * 1000.0 / rated_static_n,
         result: Some(result),
         single_tire_dfc: None,
+        quarter_car,
     })
 }
 

@@ -207,6 +207,81 @@ fn dof(name: &str, inertia: f64, weighted: bool) -> Dof {
     }
 }
 
+/// A quarter car: a sprung mass on a suspension spring-damper over an unsprung mass on a tire spring-damper
+/// (one-sided) that follows the left track. The classic check of a vehicle model against the frequency
+/// domain; `haulmon simulate --model quarter-car` runs it with its parameters on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct QuarterCar {
+    pub sprung_kg: f64,
+    pub unsprung_kg: f64,
+    pub suspension_k_n_per_m: f64,
+    pub suspension_c_ns_per_m: f64,
+    pub tire_k_n_per_m: f64,
+    pub tire_c_ns_per_m: f64,
+    /// Strut bearing area (strut pressure = suspension force / area), m^2.
+    pub strut_area_m2: f64,
+}
+
+impl QuarterCar {
+    /// One front corner of the truck at a payload: the front tire's share of the machine's mass above the
+    /// strut (its static load / g less the unsprung mass), the unsprung mass of half the front axle and a
+    /// tire, the front strut and the tire spring-dampers.
+    pub fn front_corner(
+        truck: &TruckModel,
+        d: &TruckDynamics,
+        payload_fraction: f64,
+    ) -> QuarterCar {
+        let machine_kg = (truck.gmw_t - truck.rated_payload_t * (1.0 - payload_fraction)) * 1000.0;
+        let unsprung_kg = d.front_axle_kg / 2.0 + d.tire_kg;
+        QuarterCar {
+            sprung_kg: (truck.front_share / 2.0 * machine_kg - unsprung_kg).max(1.0),
+            unsprung_kg,
+            suspension_k_n_per_m: d.front_strut_k_n_per_m,
+            suspension_c_ns_per_m: d.front_strut_c_ns_per_m,
+            tire_k_n_per_m: d.tire_k_n_per_m,
+            tire_c_ns_per_m: d.tire_c_ns_per_m,
+            strut_area_m2: truck.front_strut_area_m2 / d.front_strut_load_ratio,
+        }
+    }
+
+    /// The two-DOF model (DOF 0 sprung, 1 unsprung; z down as in every model here).
+    pub fn model(&self) -> Model {
+        Model {
+            name: "quarter-car".into(),
+            dofs: vec![
+                dof("sprung", self.sprung_kg, true),
+                dof("unsprung", self.unsprung_kg, true),
+            ],
+            elements: vec![
+                el(
+                    "suspension",
+                    self.suspension_k_n_per_m,
+                    self.suspension_c_ns_per_m,
+                    vec![(0, 1.0), (1, -1.0)],
+                    None,
+                    Role::Strut(0),
+                ),
+                el(
+                    "tire",
+                    self.tire_k_n_per_m,
+                    self.tire_c_ns_per_m,
+                    vec![(1, 1.0)],
+                    Some((0, -1.0)),
+                    Role::Tire(0),
+                ),
+            ],
+            inputs: vec![InputChannel {
+                track: 0,
+                offset_m: 0.0,
+            }],
+            strut_names: vec!["suspension".into()],
+            tire_names: vec!["tire".into()],
+            strut_areas_m2: vec![self.strut_area_m2],
+            extra_loads: vec![],
+        }
+    }
+}
+
 /// Static load of the most loaded tire at rated payload, N (seed eq 5.20).
 pub fn max_static_tire_load_n(truck: &TruckModel) -> f64 {
     let gmw = truck.gmw_t * 1000.0 * G;
@@ -1023,39 +1098,16 @@ mod tests {
     /// dynamic tire force from Newmark equals the frequency-domain sum |H(ω_i)|² A_i² / 2 within 1 %.
     #[test]
     fn quarter_car_rms_tire_force_matches_the_frequency_domain() {
-        let model = Model {
-            name: "quarter".into(),
-            dofs: vec![
-                dof("sprung", 40_000.0, true),
-                dof("unsprung", 5_000.0, true),
-            ],
-            elements: vec![
-                el(
-                    "suspension",
-                    1.927e7,
-                    5.0e5,
-                    vec![(0, 1.0), (1, -1.0)],
-                    None,
-                    Role::Strut(0),
-                ),
-                el(
-                    "tire",
-                    8.0e6,
-                    2.0e4,
-                    vec![(1, 1.0)],
-                    Some((0, -1.0)),
-                    Role::Tire(0),
-                ),
-            ],
-            inputs: vec![InputChannel {
-                track: 0,
-                offset_m: 0.0,
-            }],
-            strut_names: vec!["s".into()],
-            tire_names: vec!["t".into()],
-            strut_areas_m2: vec![0.1],
-            extra_loads: vec![],
-        };
+        let model = QuarterCar {
+            sprung_kg: 40_000.0,
+            unsprung_kg: 5_000.0,
+            suspension_k_n_per_m: 1.927e7,
+            suspension_c_ns_per_m: 5.0e5,
+            tire_k_n_per_m: 8.0e6,
+            tire_c_ns_per_m: 2.0e4,
+            strut_area_m2: 0.1,
+        }
+        .model();
         // Harmonics with whole numbers of periods in the 20 s window: f_i = i / 20 Hz x 4.
         let window = 20.0;
         let harmonics: Vec<(f64, f64, f64)> = (1..=24)
