@@ -190,3 +190,41 @@ fn fe_sides_and_bottom_are_set_apart() {
         "fixed {fixed}, roller sides over a fixed bottom {roller_sides}, rollers {rollers} mm"
     );
 }
+
+/// `haulmon road --method triaxial` (#18): each layer of the seed section in drained triaxial compression
+/// at each confining stress levels off at the closed-form failure stress σ3 Kp + 2 c √Kp within 0.1 %, and
+/// first yields once the axial stress has risen elastically to it, at (σ1f − σ3) / E. A layer without
+/// strength is a clear error.
+#[test]
+fn triaxial_tests_each_layer_against_the_closed_form() {
+    let o = road(&[
+        "--method",
+        "triaxial",
+        "--confining-kpa",
+        "0,150",
+        "--axial-strain-pct",
+        "4",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<Value> = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rows.len(), 8);
+    // The seed section's moduli, MPa (config/default.toml).
+    let e_kpa = [150e3, 250e3, 150e3, 41e3];
+    for (i, r) in rows.iter().enumerate() {
+        let failure = r["failure_axial_kpa"].as_f64().unwrap();
+        let peak = r["peak_axial_kpa"].as_f64().unwrap();
+        assert!((peak / failure - 1.0).abs() < 1e-3, "{r}");
+        let confining = r["confining_kpa"].as_f64().unwrap();
+        let elastic = 100.0 * (failure - confining) / e_kpa[i / 2];
+        let at = r["yield_axial_strain_pct"].as_f64().unwrap();
+        // Yield comes on the first step past the elastic strain (steps of 4 % / 2,000).
+        assert!(
+            at >= elastic && at < elastic + 0.002 + 1e-9,
+            "{r}: elastic {elastic}"
+        );
+    }
+    let o = road(&["--method", "triaxial", "--layers", "1:100:0.3,2:50:0.3"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no Mohr-Coulomb strength"));
+}

@@ -31,6 +31,8 @@ pub enum RoadError {
     },
     #[error("--layers: {0}")]
     Layers(String),
+    #[error("the triaxial test loads no road: it runs alone (haulmon road --method triaxial), not in a --sweep")]
+    TriaxialIsNoRoadLoad,
     #[error(transparent)]
     Layered(#[from] LayeredError),
     #[error(transparent)]
@@ -47,6 +49,8 @@ pub enum Method {
     FeElastic,
     /// 3-D finite elements, Mohr-Coulomb layers.
     FeMc,
+    /// A drained triaxial compression test of each layer's Mohr-Coulomb material (no tire).
+    Triaxial,
 }
 
 /// Finite-element mesh density under the tire.
@@ -283,6 +287,7 @@ pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadAnalysis, RoadErr
             let (layers, run, field) = fe_layers(section, o, load_kn)?;
             (layers, Some(run), Some(field))
         }
+        Method::Triaxial => return Err(RoadError::TriaxialIsNoRoadLoad),
     };
     let subgrade = layers
         .last()
@@ -293,6 +298,7 @@ pub fn analyse(config: &Config, o: &RoadOptions) -> Result<RoadAnalysis, RoadErr
             Method::Layered => "layered",
             Method::FeElastic => "fe-elastic",
             Method::FeMc => "fe-mc",
+            Method::Triaxial => "triaxial",
         },
         tire_load_kn: load_kn,
         contact_radius_m: radius,
@@ -523,6 +529,7 @@ impl RoadReport {
                 Method::Layered => "layered elastic",
                 Method::FeElastic => "3-D finite elements, elastic",
                 Method::FeMc => "3-D finite elements, Mohr-Coulomb",
+                Method::Triaxial => "triaxial",
             },
             self.options.section,
             self.tire_load_kn,

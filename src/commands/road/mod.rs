@@ -1,6 +1,7 @@
 //! `haulmon road`: the road response to a tire load, by layered elastic theory or the finite-element road.
 
 mod analysis;
+mod triaxial;
 mod vtu;
 
 use std::path::PathBuf;
@@ -98,6 +99,12 @@ pub struct RoadArgs {
     /// Finite elements: write the field as a VTK unstructured grid (.vtu) for ParaView.
     #[arg(long)]
     vtu: Option<PathBuf>,
+    /// Triaxial test: confining stresses, kPa (compression positive).
+    #[arg(long, default_value = "0,100,300")]
+    confining_kpa: List<f64>,
+    /// Triaxial test: the axial strain it is driven to, %, in 2,000 steps.
+    #[arg(long, default_value_t = 5.0)]
+    axial_strain_pct: f64,
     /// Run once per value and print a table: NAME=V1,V2,... with NAME wearing-e, base-e, subbase-e,
     /// subgrade-e (MPa) or payload (% of rated).
     #[arg(long)]
@@ -142,6 +149,25 @@ impl RoadArgs {
                 ordering: self.ordering,
             },
         };
+        if self.method == Method::Triaxial && self.sweep.is_none() {
+            anyhow::ensure!(self.vtu.is_none(), "--vtu needs a finite-element method");
+            let section = config
+                .road_sections
+                .get(&options.section)
+                .with_context(|| format!("unknown road section `{}`", options.section))?;
+            let rows = triaxial::run(
+                &options.section,
+                section,
+                &self.confining_kpa.0,
+                self.axial_strain_pct,
+            )?;
+            if self.json {
+                say!("{}\n", serde_json::to_string_pretty(&rows)?)?;
+            } else {
+                say!("{}", triaxial::table(&options.section, &rows))?;
+            }
+            return Ok(());
+        }
         if let Some(sweep) = self.sweep {
             anyhow::ensure!(
                 self.vtu.is_none(),

@@ -255,6 +255,96 @@ pub fn update(m: &MohrCoulomb, trial: &[f64; 6]) -> ([f64; 6], ReturnResult) {
     (out, r)
 }
 
+/// One state of a drained triaxial compression test (compression positive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriaxialPoint {
+    /// Axial strain, shortening positive.
+    pub axial_strain: f64,
+    /// Lateral strain, shortening positive (negative: the sample bulges).
+    pub lateral_strain: f64,
+    /// Axial stress σ1, kPa.
+    pub axial_kpa: f64,
+    pub kind: Return,
+}
+
+/// Drained triaxial compression at confining stress σc (compression positive) of one material point:
+/// strain-controlled axial compression in `steps` increments of `axial_step`, the lateral stresses held at
+/// σc (mixed control: Newton on the two equal lateral strain increments with the elastic slope), from the
+/// isotropic state σc. Err when the mixed control does not converge (it does for any admissible material).
+pub fn triaxial_compression(
+    m: &MohrCoulomb,
+    confining_kpa: f64,
+    axial_step: f64,
+    steps: usize,
+) -> Result<Vec<TriaxialPoint>, String> {
+    let d = super::brick::elasticity(m.e_kpa, m.poisson);
+    // Tension positive inside the update: the isotropic start is −σc.
+    let mut stress = [
+        -confining_kpa,
+        -confining_kpa,
+        -confining_kpa,
+        0.0,
+        0.0,
+        0.0,
+    ];
+    let (mut axial, mut lateral) = (0.0, 0.0);
+    let mut path = Vec::with_capacity(steps);
+    let tolerance = 1e-8 * (1.0 + confining_kpa.abs());
+    for _ in 0..steps {
+        let mut dl = 0.0;
+        let mut done = None;
+        // Secant steps after a first elastic one: on a yielding point the lateral stress answers the
+        // lateral strain far more weakly than elastically, where elastic-slope steps crawl.
+        let mut previous: Option<(f64, f64)> = None;
+        for _ in 0..200 {
+            let de = [dl, dl, -axial_step, 0.0, 0.0, 0.0];
+            let mut trial = stress;
+            for i in 0..6 {
+                for j in 0..6 {
+                    trial[i] += d[i][j] * de[j];
+                }
+            }
+            let (out, r) = update(m, &trial);
+            let residual = out[0] + confining_kpa;
+            if residual.abs() < tolerance {
+                done = Some((out, r.kind));
+                break;
+            }
+            let elastic = d[0][0] + d[0][1];
+            let slope = match previous {
+                Some((x, f)) if (residual - f).abs() > 1e-14 * elastic && dl != x => {
+                    (residual - f) / (dl - x)
+                }
+                _ => elastic,
+            };
+            previous = Some((dl, residual));
+            dl -= residual / slope;
+        }
+        let (out, kind) = done.ok_or_else(|| {
+            format!("the lateral stress did not settle at σ3 = {confining_kpa} kPa")
+        })?;
+        stress = out;
+        axial += axial_step;
+        lateral -= dl;
+        path.push(TriaxialPoint {
+            axial_strain: axial,
+            lateral_strain: lateral,
+            axial_kpa: -stress[2],
+            kind,
+        });
+    }
+    Ok(path)
+}
+
+/// σ1 at failure in triaxial compression at σ3 (compression positive): σ3 Kp + 2 c √Kp with
+/// Kp = (1 + sin φ) / (1 − sin φ), the closed form of the Mohr-Coulomb criterion on the compression
+/// meridian.
+pub fn triaxial_failure_kpa(m: &MohrCoulomb, confining_kpa: f64) -> f64 {
+    let sp = m.friction_deg.to_radians().sin();
+    let kp = (1.0 + sp) / (1.0 - sp);
+    confining_kpa * kp + 2.0 * m.cohesion_kpa * kp.sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -360,55 +450,20 @@ mod tests {
     }
 
     /// Drained triaxial compression at confining stress σc: strain-controlled axial compression with the
-    /// lateral stresses held at σc (mixed control solved by the elastic compliance). The axial stress
-    /// must level off at the analytic failure σ1 = σ3 Kp + 2 c √Kp (compression positive).
+    /// lateral stresses held at σc. The axial stress must level off at the analytic failure
+    /// σ1 = σ3 Kp + 2 c √Kp (compression positive), and the sample dilate at the flow rule's rate.
     #[test]
     fn triaxial_compression_fails_at_the_analytic_stress() {
         let m = soil();
         let kp =
             (1.0 + m.friction_deg.to_radians().sin()) / (1.0 - m.friction_deg.to_radians().sin());
-        let d = super::super::brick::elasticity(m.e_kpa, m.poisson);
         for confining in [0.0, 50.0, 200.0, 600.0] {
             let failure = confining * kp + 2.0 * m.cohesion_kpa * kp.sqrt();
-            // Start isotropic at −σc (tension positive).
-            let mut stress = [-confining, -confining, -confining, 0.0, 0.0, 0.0];
-            let de_axial = -5e-5;
-            let mut peak: f64 = 0.0;
-            let mut last = 0.0;
-            let mut kinds = std::collections::HashSet::new();
-            for _ in 0..2000 {
-                // Unknown lateral strain increments (equal by symmetry) so that σxx = σyy = −σc after
-                // the return: Newton with the elastic slope.
-                let mut dl = 0.0;
-                let mut out = stress;
-                let mut kind = Return::Elastic;
-                let mut residual = f64::INFINITY;
-                for _ in 0..200 {
-                    let de = [dl, dl, de_axial, 0.0, 0.0, 0.0];
-                    let mut trial = stress;
-                    for i in 0..6 {
-                        for j in 0..6 {
-                            trial[i] += d[i][j] * de[j];
-                        }
-                    }
-                    let (s, r) = update(&m, &trial);
-                    out = s;
-                    kind = r.kind;
-                    residual = s[0] + confining;
-                    if residual.abs() < 1e-8 * (1.0 + confining) {
-                        break;
-                    }
-                    dl -= residual / (d[0][0] + d[0][1]);
-                }
-                assert!(
-                    residual.abs() < 1e-6 * (1.0 + confining),
-                    "mixed control: {residual}"
-                );
-                kinds.insert(kind);
-                stress = out;
-                last = -stress[2];
-                peak = peak.max(last);
-            }
+            assert!((triaxial_failure_kpa(&m, confining) / failure - 1.0).abs() < 1e-12);
+            let path = triaxial_compression(&m, confining, 5e-5, 2000).unwrap();
+            let peak = path.iter().map(|p| p.axial_kpa).fold(0.0, f64::max);
+            let last = path.last().unwrap().axial_kpa;
+            let kinds: std::collections::HashSet<Return> = path.iter().map(|p| p.kind).collect();
             assert!(
                 (peak - failure).abs() < 1e-3 * failure,
                 "σc {confining}: peak {peak} vs analytic {failure}"
@@ -416,6 +471,17 @@ mod tests {
             assert!((last - failure).abs() < 1e-3 * failure);
             // Triaxial compression returns to the compression edge (σ1 = σ2, the lateral stresses).
             assert!(kinds.contains(&Return::EdgeCompression), "{kinds:?}");
+            // At failure the stress stands still, so the strain increments are plastic: flow on both
+            // planes of the edge gives Δεv / Δεa = −2 sin ψ / (1 − sin ψ) (compression positive).
+            let (a, b) = (path[1800], path[1999]);
+            let volumetric = |p: TriaxialPoint| p.axial_strain + 2.0 * p.lateral_strain;
+            let ratio = (volumetric(b) - volumetric(a)) / (b.axial_strain - a.axial_strain);
+            let sp = m.dilation_deg.to_radians().sin();
+            let want = -2.0 * sp / (1.0 - sp);
+            assert!(
+                (ratio - want).abs() < 1e-6 * want.abs().max(1.0),
+                "σc {confining}: dilatancy {ratio} vs {want}"
+            );
         }
     }
 }
