@@ -147,11 +147,11 @@ pub struct Solver {
 /// How far in k·z the Hankel integrals run below the surface: every kernel at depth z decays at least as
 /// e^{-k z} times a low power of k z, and e^{-45} ≈ 3e-20 is far below round-off. The integration limit
 /// follows from the shallowest depth asked for (45 / z_min), so a point 1 mm down is integrated as
-/// accurately as one 1 m down; with a fixed limit in k·a it was not (+3.6 % vertical strain at 1 mm).
+/// accurately as one 1 m down; with a fixed limit in k·a it was not (+4 % vertical strain at 1 mm).
 const DECAY_SPAN: f64 = 45.0;
 
 /// At the surface (z = 0) nothing decays: the deflection's integrand falls only as (k a)^{-3/2} while it
-/// oscillates, and is cut at k a = 600 (within 0.05 % of the closed form).
+/// oscillates, and is cut at k a = 600 (the surface deflection within 0.005 % of the closed form, tested).
 const SURFACE_KA: f64 = 600.0;
 
 /// Coupling between two interfaces (or the surface and an interface) a thickness h apart goes as e^{-k h}:
@@ -458,7 +458,7 @@ mod tests {
 
     /// Vertical strain and stress on the axis of a homogeneous half-space 1 mm, 1 cm and 10 cm down, against
     /// the closed form within 0.1 %: the integration limit follows the evaluation depth (at 1 mm a limit
-    /// fixed at k a = 600 gave εz 3.6 % high).
+    /// fixed at k a = 600 gave εz 4.1 % high).
     #[test]
     fn near_surface_strain_equals_the_closed_form_within_a_tenth_of_a_percent() {
         let (q, a, e, nu) = (820.0, 0.62, 150.0, 0.3);
