@@ -1317,6 +1317,24 @@ impl SegmentAnalyzer {
 mod tests {
     use super::*;
 
+    /// A pass's peak is its second-largest sample whatever the order (a spike first, last or in the
+    /// middle), its only sample on a one-sample pass, and ties count twice.
+    #[test]
+    fn a_pass_peak_is_its_second_largest_sample() {
+        let peak = |v: &[f64]| {
+            let mut t = TopTwo::default();
+            v.iter().for_each(|&x| t.push(x));
+            t.peak()
+        };
+        assert_eq!(peak(&[]), 0.0);
+        assert_eq!(peak(&[700.0]), 700.0);
+        assert_eq!(peak(&[9000.0, 700.0, 720.0, 690.0]), 720.0);
+        assert_eq!(peak(&[700.0, 720.0, 690.0, 9000.0]), 720.0);
+        assert_eq!(peak(&[700.0, 9000.0, 720.0]), 720.0);
+        assert_eq!(peak(&[650.0, 700.0]), 650.0);
+        assert_eq!(peak(&[800.0, 800.0, 600.0]), 800.0);
+    }
+
     fn network(roads: &[(&str, [f64; 2])]) -> Site {
         let mut text = String::from("segment_length_m = 50.0\nsection = \"seed\"\n");
         for (id, end) in roads {
