@@ -363,6 +363,28 @@ fn structurally_weak_sections_rank_above_strong_ones_under_the_same_traffic() {
     assert!(ranked.iter().take(10).all(|((r, _), _)| r == "weak"));
 }
 
+/// The shipped sample's logs copied into `to`, each through `edit` (its file name, its text): the
+/// originals' and the copies' paths, each sorted.
+fn edited_sample(to: &Path, edit: impl Fn(&str, String) -> String) -> (Vec<String>, Vec<String>) {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    std::fs::create_dir(to).unwrap();
+    let (mut originals, mut copies) = (Vec::new(), Vec::new());
+    for e in std::fs::read_dir(&data).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "csv") {
+            continue;
+        }
+        let name = p.file_name().unwrap().to_str().unwrap().to_string();
+        let q = to.join(&name);
+        std::fs::write(&q, edit(&name, std::fs::read_to_string(&p).unwrap())).unwrap();
+        originals.push(p.display().to_string());
+        copies.push(q.display().to_string());
+    }
+    originals.sort();
+    copies.sort();
+    (originals, copies)
+}
+
 /// Trucks without positions: the shipped sample with its x/y/z columns removed, each truck given its
 /// route (from the ground truth) in `segments.truck_routes`, maps onto the same segments by distance
 /// travelled as with positions: every segment seen, pass counts within 20 %, the same roughness picture.
@@ -370,16 +392,7 @@ fn structurally_weak_sections_rank_above_strong_ones_under_the_same_traffic() {
 fn samples_without_positions_map_by_distance_along_the_route() {
     let dir = tempfile::tempdir().unwrap();
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
-    let stripped = dir.path().join("nopos");
-    std::fs::create_dir(&stripped).unwrap();
-    let mut with_pos = Vec::new();
-    let mut without = Vec::new();
-    for e in std::fs::read_dir(&data).unwrap() {
-        let p = e.unwrap().path();
-        if p.extension().is_none_or(|x| x != "csv") {
-            continue;
-        }
-        let text = std::fs::read_to_string(&p).unwrap();
+    let (with_pos, without) = edited_sample(&dir.path().join("nopos"), |_, text| {
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
         let keep: Vec<usize> = (0..header.len())
@@ -392,13 +405,8 @@ fn samples_without_positions_map_by_distance_along_the_route() {
             out.push_str(&keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(","));
             out.push('\n');
         }
-        let q = stripped.join(p.file_name().unwrap());
-        std::fs::write(&q, out).unwrap();
-        with_pos.push(p.display().to_string());
-        without.push(q.display().to_string());
-    }
-    with_pos.sort();
-    without.sort();
+        out
+    });
     let truth = std::fs::read_to_string(data.join("truth/trucks.csv")).unwrap();
     let routes: Vec<String> = truth
         .lines()
@@ -460,43 +468,29 @@ fn samples_without_positions_map_by_distance_along_the_route() {
 #[test]
 fn planted_spikes_do_not_change_the_damage_ranking() {
     let dir = tempfile::tempdir().unwrap();
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
-    let spiked_dir = dir.path().join("spiked");
-    std::fs::create_dir(&spiked_dir).unwrap();
-    let (mut clean, mut spiked) = (Vec::new(), Vec::new());
-    for e in std::fs::read_dir(&data).unwrap() {
-        let p = e.unwrap().path();
-        if p.extension().is_none_or(|x| x != "csv") {
-            continue;
+    let (clean, spiked) = edited_sample(&dir.path().join("spiked"), |name, text| {
+        if name != "HT101_2019-07-01.csv" {
+            return text;
         }
-        let mut text = std::fs::read_to_string(&p).unwrap();
-        if p.file_name().unwrap() == "HT101_2019-07-01.csv" {
-            let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
-            let header: Vec<&str> = lines[0].split(',').collect();
-            let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-            let (speed, lf) = (col("ground_speed"), col("lf_strut"));
-            let mut planted = 0;
-            let step = lines.len() / 9;
-            for i in (step..lines.len()).step_by(step) {
-                let mut f: Vec<String> = lines[i].split(',').map(str::to_string).collect();
-                if f[speed].parse::<f64>().unwrap() < 10.0 {
-                    continue;
-                }
-                let v: f64 = f[lf].parse().unwrap();
-                f[lf] = format!("{:.1}", v + 15_000.0);
-                lines[i] = f.join(",");
-                planted += 1;
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        let header: Vec<&str> = lines[0].split(',').collect();
+        let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        let (speed, lf) = (col("ground_speed"), col("lf_strut"));
+        let mut planted = 0;
+        let step = lines.len() / 9;
+        for i in (step..lines.len()).step_by(step) {
+            let mut f: Vec<String> = lines[i].split(',').map(str::to_string).collect();
+            if f[speed].parse::<f64>().unwrap() < 10.0 {
+                continue;
             }
-            assert!(planted >= 6, "{planted} spikes planted");
-            text = lines.join("\n") + "\n";
+            let v: f64 = f[lf].parse().unwrap();
+            f[lf] = format!("{:.1}", v + 15_000.0);
+            lines[i] = f.join(",");
+            planted += 1;
         }
-        let q = spiked_dir.join(p.file_name().unwrap());
-        std::fs::write(&q, text).unwrap();
-        clean.push(p.display().to_string());
-        spiked.push(q.display().to_string());
-    }
-    clean.sort();
-    spiked.sort();
+        assert!(planted >= 6, "{planted} spikes planted");
+        lines.join("\n") + "\n"
+    });
     let config = dir.path().join("c.toml");
     std::fs::write(&config, "").unwrap();
     let damage = |files: &[String], out: &str| -> Vec<(u64, f64)> {

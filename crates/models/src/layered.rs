@@ -411,12 +411,14 @@ mod tests {
         }
     }
 
-    /// Boussinesq, uniform circular load q, radius a, on the axis (Huang eqs 2.1–2.3; Timoshenko & Goodier).
-    fn boussinesq_axis(q: f64, a: f64, e_kpa: f64, nu: f64, z: f64) -> (f64, f64) {
+    /// Boussinesq, uniform circular load q, radius a, on the axis (Huang eqs 2.1–2.3; Timoshenko & Goodier):
+    /// deflection, vertical stress, and the radial (= tangential) stress, tension positive.
+    fn boussinesq_axis(q: f64, a: f64, e_kpa: f64, nu: f64, z: f64) -> (f64, f64, f64) {
         let s = (a * a + z * z).sqrt();
         let sz = -q * (1.0 - z.powi(3) / s.powi(3));
+        let sr = -q / 2.0 * ((1.0 + 2.0 * nu) - 2.0 * (1.0 + nu) * z / s + (z / s).powi(3));
         let w = (1.0 + nu) * q * a / e_kpa * (a / s + (1.0 - 2.0 * nu) / a * (s - z));
-        (w, sz)
+        (w, sz, sr)
     }
 
     #[test]
@@ -431,7 +433,7 @@ mod tests {
         let solver = Solver::new(half_space(e, nu), a, 0.0, 0.05).unwrap();
         for z in [0.0, 0.05, 0.3, 1.0, 3.0] {
             let r = solver.response(&load, 0.0, 0.0, z);
-            let (w, sz) = boussinesq_axis(q, a, e * 1000.0, nu, z);
+            let (w, sz, sr) = boussinesq_axis(q, a, e * 1000.0, nu, z);
             assert!((r.w_m / w - 1.0).abs() < 0.005, "z {z}: w {} vs {w}", r.w_m);
             if z > 0.0 {
                 assert!(
@@ -440,9 +442,6 @@ mod tests {
                     r.szz
                 );
                 // Radial = tangential stress on the axis.
-                let s3 = (a * a + z * z).sqrt();
-                let sr =
-                    -q / 2.0 * ((1.0 + 2.0 * nu) - 2.0 * (1.0 + nu) * z / s3 + (z / s3).powi(3));
                 assert!(
                     (r.sxx - sr).abs() < 0.005 * sr.abs().max(0.02 * q),
                     "z {z}: sr {} vs {sr}",
@@ -471,9 +470,7 @@ mod tests {
         let solver = Solver::new(half_space(e, nu), a, 1.0, 1e-3).unwrap();
         for z in [1e-3, 1e-2, 0.1] {
             let r = solver.response(&load, 0.0, 0.0, z);
-            let (_, sz) = boussinesq_axis(q, a, e * 1000.0, nu, z);
-            let s3 = (a * a + z * z).sqrt();
-            let sr = -q / 2.0 * ((1.0 + 2.0 * nu) - 2.0 * (1.0 + nu) * z / s3 + (z / s3).powi(3));
+            let (_, sz, sr) = boussinesq_axis(q, a, e * 1000.0, nu, z);
             let ez = (sz - 2.0 * nu * sr) / (e * 1000.0);
             assert!(
                 (r.ezz / ez - 1.0).abs() < 1e-3,

@@ -363,20 +363,15 @@ mod tests {
             .filter(|r| r.kind == RoadKind::Ramp)
             .count();
         assert_eq!(ramps, 1);
-        let junctions = merged
+        let junctions: Vec<_> = merged
             .site
             .nodes
             .iter()
             .filter(|n| n.kind == haulmon_core::site::NodeKind::Junction)
-            .count();
-        assert_eq!(junctions, 1, "{:?}", merged.site.nodes);
+            .collect();
+        assert_eq!(junctions.len(), 1, "{:?}", merged.site.nodes);
         // Where the three roads' lines meet, not where the skeleton of their blob put it.
-        let j = merged
-            .site
-            .nodes
-            .iter()
-            .find(|n| n.kind == haulmon_core::site::NodeKind::Junction)
-            .unwrap();
+        let j = junctions[0];
         let off = (j.point[0] - 500.0).hypot(j.point[1]);
         assert!(off < 2.0, "the junction is {off:.1} m off: {:?}", j.point);
         // The written file parses back to the same network.
