@@ -28,8 +28,9 @@ const HEADER: usize = 40;
 /// upgraded daemon rebuilds from the journal instead of misreading an old snapshot.
 /// 2: rejected rows by reason, and where alerts.jsonl and rejected.csv ended; 3: road matching counts;
 /// 4: the road network in force and the learning's traces (`segments.site = "learn"`); 5: a pass keeps its
-/// two largest tire loads (the second is its peak).
-pub const STATE_VERSION: u64 = 5;
+/// two largest tire loads (the second is its peak); 6: the largest front and rear strut forces per truck
+/// apart (the tire-load estimate needs both).
+pub const STATE_VERSION: u64 = 6;
 
 /// The snapshot of generation `gen` in the daemon's folder.
 pub fn snapshot_path(out: &Path, gen: u64) -> PathBuf {

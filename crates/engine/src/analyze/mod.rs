@@ -50,7 +50,7 @@ impl Analyzers {
             segments: site.map(|s| segments::SegmentAnalyzer::new(config, s, &fleet)),
             mlr: mlr::MlrAnalyzer::new(config, &fleet, predictors),
             torsion: torsion::TorsionAnalyzer::new(&config.thresholds, fleet.len()),
-            dfc: dfc::DfcAnalyzer::new(fleet.len()),
+            dfc: dfc::DfcAnalyzer::new(config, &fleet),
             rough_road: rough_road::RoughRoadAnalyzer::new(&config.thresholds, fleet.len()),
             payload: payload::PayloadAnalyzer::new(
                 &config.payload_policy,

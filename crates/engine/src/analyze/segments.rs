@@ -7,8 +7,9 @@
 //! load state and speed band; a sample's ratio r = Σ dynamic² / reference is an estimate of G / G_D, and a
 //! segment's G(n0) estimate is G_D x mean(r) with a standard error from the spread of r over its passes.
 //!
-//! Structure: each pass's peak tire loads (front single tire, rear dual set, from the strut forces through
-//! the suspension's strut load ratios) give the subgrade-top vertical strain by layered elastic theory
+//! Structure: each pass's peak tire loads (front single tire, each tire of the rear dual set: the strut
+//! force through the suspension's strut load ratio plus the unsprung weight per tire,
+//! `TireLoadEstimate`) give the subgrade-top vertical strain by layered elastic theory
 //! (`structure::unit_strains`), the damage per pass by the transfer function, and, from a worker thread per
 //! road section, the yielded volume from the finite-element Mohr-Coulomb surrogate of that section.
 
@@ -28,6 +29,7 @@ use haulmon_core::sample::{PositionKind, StrutSample};
 use haulmon_core::site::{Route, Site};
 use haulmon_models::fe::FeError;
 use haulmon_models::mbd::response::{self, ReferenceMeanSquares};
+use haulmon_models::mbd::trucks::TireLoadEstimate;
 use haulmon_models::road_profile::RoadClass;
 
 #[derive(Debug, Clone, Serialize)]
@@ -358,8 +360,7 @@ impl TopTwo {
 /// What the structural evaluation needs of a truck model: strut force → tire load and the dual set.
 #[derive(Debug, Clone, Copy)]
 struct ModelLoading {
-    front_strut_load_ratio: f64,
-    rear_strut_load_ratio: f64,
+    tire: TireLoadEstimate,
     dual_spacing_m: f64,
     inflation_kpa: f64,
     static_tire_kn: f64,
@@ -600,8 +601,7 @@ impl SegmentAnalyzer {
                     let d = config.dynamics.get(name)?;
                     let t = config.truck_models.get(name)?;
                     Some(ModelLoading {
-                        front_strut_load_ratio: d.front_strut_load_ratio,
-                        rear_strut_load_ratio: d.rear_strut_load_ratio,
+                        tire: TireLoadEstimate::of(d),
                         dual_spacing_m: s.dual_spacing_tire_widths * d.tire_width_m,
                         inflation_kpa: d.tire_inflation_kpa,
                         static_tire_kn: t.max_static_tire_load_kn,
@@ -935,9 +935,9 @@ impl SegmentAnalyzer {
             // A front strut carries one tire, a rear strut the dual set of two.
             let f = &d.force_kn;
             p.front_tire_kn
-                .push(f[0].max(f[1]) as f64 / l.front_strut_load_ratio);
+                .push(l.tire.front_tire_kn(f[0].max(f[1]) as f64));
             p.rear_tire_kn
-                .push(f[2].max(f[3]) as f64 / l.rear_strut_load_ratio / 2.0);
+                .push(l.tire.rear_tire_kn(f[2].max(f[3]) as f64));
         }
         let kmh = s.speed_mps as f64 * 3.6;
         let ratio = if d.dynamic_kpa[0].is_nan() || kmh < STATIONARY_KMH {
@@ -1333,6 +1333,52 @@ mod tests {
         assert_eq!(peak(&[700.0, 9000.0, 720.0]), 720.0);
         assert_eq!(peak(&[650.0, 700.0]), 650.0);
         assert_eq!(peak(&[800.0, 800.0, 600.0]), 800.0);
+    }
+
+    /// A loaded 793C driving a road at rest-like constant strut pressures (those of the multibody full
+    /// truck at rated payload) loads the road with the full truck's static tire load: the heavier of a
+    /// front tire and a rear dual tire, unsprung weight included. Strut force over the load ratio alone
+    /// fell short by that weight (576 kN against 631 kN, -8.7 %).
+    #[test]
+    fn a_pass_loads_the_road_with_the_multibody_static_tire_load() {
+        let mut config = Config::default();
+        config.segments.fe_surrogate_loads_kn.clear();
+        let fleet = Fleet::from_config(&config);
+        let truck = fleet.lookup(b"HT201").unwrap();
+        assert_eq!(fleet.model_name_of(truck), "793C");
+        let site = network(&[("R0001", [500.0, 0.0])]);
+        let mut a = SegmentAnalyzer::new(&config, &site, &fleet);
+        let (kpa, tires) = crate::testutil::static_full_truck("793C", 1.0);
+        let heaviest = tires.iter().copied().fold(f64::MIN, f64::max);
+        let batch: Vec<StrutSample> = (0..40)
+            .map(|i| {
+                let mut s = crate::testutil::sample(truck, i * 1000);
+                s.strut_kpa = kpa;
+                s.load_state = haulmon_core::sample::LoadState::Loaded as u8;
+                s.payload_t = 218.0;
+                s.position_kind = PositionKind::Grid as u8;
+                (s.pos_a, s.pos_b, s.pos_c) = (5.0 + 10.0 * i as f64, 0.0, 0.0);
+                s
+            })
+            .collect();
+        let derived: Vec<Derived> = batch
+            .iter()
+            .map(|s| Derived::of(s, fleet.model_of(truck)))
+            .collect();
+        a.feed(&batch, &derived, &fleet, &[]);
+        a.finish(&|_| true);
+        let report = a.report();
+        assert!(!report.is_empty());
+        for r in &report {
+            let st = r.structure.as_ref().expect("a structural evaluation");
+            for load in [st.max_tire_load_kn, st.mean_peak_tire_load_kn] {
+                assert!(
+                    (load - heaviest).abs() < 1e-4 * heaviest,
+                    "segment {}: {load} kN against the static {heaviest} kN",
+                    r.def.segment
+                );
+            }
+        }
     }
 
     fn network(roads: &[(&str, [f64; 2])]) -> Site {

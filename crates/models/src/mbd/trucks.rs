@@ -123,12 +123,70 @@ struct Masses {
 }
 
 fn masses(truck: &TruckModel, d: &TruckDynamics, load: &Loading) -> Masses {
+    let (front_corner, rear_corner_per_tire) = d.unsprung_kg_per_tire();
     Masses {
         body: d.body_kg + load.payload_fraction * truck.rated_payload_t * 1000.0,
         chassis: d.chassis_kg,
-        // Front axle shared by two tires, rear axle by four.
-        front_corner: d.tire_kg + d.front_axle_kg / 2.0,
-        rear_corner_per_tire: d.tire_kg + d.rear_axle_kg / 4.0,
+        front_corner,
+        rear_corner_per_tire,
+    }
+}
+
+impl TruckDynamics {
+    /// Mass below the struts per tire, kg: (front, rear) = a tire and its share of the axle (the front
+    /// axle shared by two tires, the rear axle and final drives by four).
+    pub fn unsprung_kg_per_tire(&self) -> (f64, f64) {
+        (
+            self.tire_kg + self.front_axle_kg / 2.0,
+            self.tire_kg + self.rear_axle_kg / 4.0,
+        )
+    }
+}
+
+/// The tire load under each strut from the strut force a truck measures (pressure x bearing area): the
+/// strut force over the strut load ratio is the suspension force at the wheel, shared by the tires under
+/// that strut (one at the front, the dual set of two at the rear), plus the weight of the unsprung mass
+/// per tire, which rests on the tires but not on the struts. The unsprung mass's own inertia (m z̈ of the
+/// axle) is left out: no sensor on the truck measures the axle's acceleration. At rest it is exact, the
+/// multibody model's static tire loads (the test below); in motion it misses the axle's inertial force.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TireLoadEstimate {
+    pub front_strut_load_ratio: f64,
+    pub rear_strut_load_ratio: f64,
+    /// Weight of the unsprung mass per front tire and per rear tire, kN.
+    pub front_unsprung_kn: f64,
+    pub rear_unsprung_kn: f64,
+}
+
+impl TireLoadEstimate {
+    pub fn of(d: &TruckDynamics) -> TireLoadEstimate {
+        let (front, rear) = d.unsprung_kg_per_tire();
+        TireLoadEstimate {
+            front_strut_load_ratio: d.front_strut_load_ratio,
+            rear_strut_load_ratio: d.rear_strut_load_ratio,
+            front_unsprung_kn: front * G / 1000.0,
+            rear_unsprung_kn: rear * G / 1000.0,
+        }
+    }
+
+    /// Tire load of the front tire under a front strut of force `strut_kn`, kN.
+    pub fn front_tire_kn(&self, strut_kn: f64) -> f64 {
+        strut_kn / self.front_strut_load_ratio + self.front_unsprung_kn
+    }
+
+    /// Load of each tire of the dual set under a rear strut of force `strut_kn`, kN.
+    pub fn rear_tire_kn(&self, strut_kn: f64) -> f64 {
+        strut_kn / self.rear_strut_load_ratio / 2.0 + self.rear_unsprung_kn
+    }
+
+    /// Per strut in LF, RF, LR, RR order: the load of a tire under it, kN.
+    pub fn tire_kn(&self, strut_kn: [f64; 4]) -> [f64; 4] {
+        [
+            self.front_tire_kn(strut_kn[0]),
+            self.front_tire_kn(strut_kn[1]),
+            self.rear_tire_kn(strut_kn[2]),
+            self.rear_tire_kn(strut_kn[3]),
+        ]
     }
 }
 
@@ -988,6 +1046,69 @@ mod tests {
                 "{kind:?}: front share {}",
                 front / total
             );
+        }
+    }
+
+    /// The tire-load estimate from measured strut forces equals the full truck's static tire loads from
+    /// its own equilibrium, for the 797F (strut load ratios 1) and the 793C (1.674 / 0.803), empty, at
+    /// rated payload and with the payload off centre. (Strut force over the ratio alone, the road models'
+    /// tire load before, is low by the unsprung weight: on the 793C 7.4 % of a front and 9.6 % of a rear
+    /// tire's load at rated payload, 17-22 % empty; on the 797F 4.5-5.3 % at rated payload.)
+    #[test]
+    fn tire_loads_from_strut_forces_are_the_full_trucks_static_tire_loads() {
+        for name in ["797F", "793C"] {
+            let (t, d, r) = (
+                testdata::truck_model(name),
+                testdata::dynamics(name),
+                testdata::road_section("seed"),
+            );
+            let estimate = TireLoadEstimate::of(&d);
+            for load in [
+                Loading {
+                    payload_fraction: 0.0,
+                    ..RATED
+                },
+                RATED,
+                Loading {
+                    payload_fraction: 1.1,
+                    cg_forward_m: 0.4,
+                    cg_left_m: -0.3,
+                },
+            ] {
+                let m = build(TruckKind::Full, &t, &d, &r, &load);
+                let z: Vec<f64> = m
+                    .static_state(&vec![0.0; m.inputs.len()])
+                    .unwrap()
+                    .iter()
+                    .copied()
+                    .collect();
+                let (v, u) = (vec![0.0; m.n()], vec![0.0; m.inputs.len()]);
+                let force_kn = |role: Role| {
+                    let e = m.elements.iter().find(|e| e.role == role).unwrap();
+                    m.element_force(e, &z, &v, &u, &u) / 1000.0
+                };
+                // What the truck measures: strut pressure (element force over the model's bearing
+                // area, which carries the load ratio) times the strut's own area.
+                let areas = [
+                    t.front_strut_area_m2,
+                    t.front_strut_area_m2,
+                    t.rear_strut_area_m2,
+                    t.rear_strut_area_m2,
+                ];
+                let measured: [f64; 4] = std::array::from_fn(|k| {
+                    force_kn(Role::Strut(k)) / m.strut_areas_m2[k] * areas[k]
+                });
+                let tires = estimate.tire_kn(measured);
+                // Tires in model order: lf, rf, lr outer and inner, rr outer and inner.
+                for (k, tire) in [(0, 0), (1, 1), (2, 2), (2, 3), (3, 4), (3, 5)] {
+                    let truth = force_kn(Role::Tire(tire));
+                    assert!(
+                        (tires[k] - truth).abs() < 1e-9 * truth,
+                        "{name} {load:?} tire {tire}: {} vs {truth}",
+                        tires[k]
+                    );
+                }
+            }
         }
     }
 
