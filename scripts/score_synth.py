@@ -11,7 +11,11 @@ Prints, as JSON:
 - cycle counts behind both (single overload warnings are expected on every truck: 10/10/20 allows 10 %);
 - rough_road: alert-level precision (share of rough_road alerts whose position falls on a segment whose G(n0)
   at that hour is >= --rough-g, default the class E lower limit) and recall (share of rough segment-hours
-  with loaded or empty traffic that got at least one rough_road alert).
+  with loaded or empty traffic that got at least one rough_road alert);
+- segment_roughness: the per-segment window estimates (segments.json `windows[].g_n0_est_m3`, windows with
+  at least --min-passes passes, default 20) against the planted G(n0) averaged over the window's hours:
+  correlation of the logs, mean estimate / truth, mean and spread of log(estimate / truth), and precision /
+  recall of flagging windows at --rough-g.
 Standard library only.
 """
 import csv
@@ -69,7 +73,54 @@ def main():
         "rough_segment_hours": len(rough_hours),
         "recall": len(rough_hours & alerted) / len(rough_hours) if rough_hours else None,
     }
+    min_passes = int(sys.argv[sys.argv.index("--min-passes") + 1]) if "--min-passes" in sys.argv else 20
+    result["segment_roughness"] = segment_roughness(out, g, rough_g, min_passes)
     print(json.dumps(result, indent=1))
+
+
+def segment_roughness(out, truth, rough_g, min_passes):
+    """Window estimates against the truth's mean over the window (truth hours are local, -6 h)."""
+    from datetime import datetime, timedelta, timezone
+    by_segment = {}
+    for (hour, seg), v in truth.items():
+        by_segment.setdefault(seg, {})[hour] = v
+    pairs = []
+    for s in json.load(open(f"{out}/segments.json")):
+        hours = by_segment.get(s["segment"])
+        if not hours:
+            continue
+        for w in s.get("windows", []):
+            est = w.get("g_n0_est_m3")
+            if est is None or w["passes"] < min_passes:
+                continue
+            start = datetime.fromtimestamp(w["window_start_ms"] / 1000, timezone.utc) - timedelta(hours=6)
+            vals = [hours[k] for k in ((start + timedelta(hours=h)).strftime("%Y-%m-%d %H") for h in range(24)) if k in hours]
+            if vals:
+                pairs.append((est, sum(vals) / len(vals)))
+    if len(pairs) < 2:
+        return {"windows": len(pairs)}
+    le = [math.log(e) for e, _ in pairs]
+    lt = [math.log(t) for _, t in pairs]
+    n = len(pairs)
+    me, mt = sum(le) / n, sum(lt) / n
+    cov = sum((a - me) * (b - mt) for a, b in zip(le, lt))
+    corr = cov / math.sqrt(sum((a - me) ** 2 for a in le) * sum((b - mt) ** 2 for b in lt))
+    lr = [a - b for a, b in zip(le, lt)]
+    mlr = sum(lr) / n
+    flagged = {i for i, (e, _) in enumerate(pairs) if e >= rough_g}
+    actual = {i for i, (_, t) in enumerate(pairs) if t >= rough_g}
+    p = pr(flagged, actual)
+    return {
+        "windows": n,
+        "log_correlation": round(corr, 4),
+        "mean_ratio": round(sum(e / t for e, t in pairs) / n, 4),
+        "mean_log_ratio": round(mlr, 4),
+        "sd_log_ratio": round(math.sqrt(sum((x - mlr) ** 2 for x in lr) / (n - 1)), 4),
+        "flag_precision": p["precision"],
+        "flag_recall": p["recall"],
+        "flagged": p["predicted"],
+        "rough_windows": p["actual"],
+    }
 
 
 def local_hour(utc_hour, offset_h):

@@ -48,22 +48,49 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
         .iter()
         .map(|o| (o["segment"].as_u64().unwrap(), o["id"].as_i64().unwrap()))
         .collect();
+    assert!(by_segment.len() >= 10, "{} orders", by_segment.len());
+    let tz = jiff::tz::TimeZone::get("America/Denver").unwrap();
+    let truth_file = |name: &str| {
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("replay-data/truth")
+                .join(name),
+        )
+        .unwrap()
+    };
+    // The planted G(n0) of each segment per hour (local site time).
+    let planted: BTreeMap<(String, u64), f64> = truth_file("roughness.csv")
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                (f[0][..13].to_string(), f[1].parse().unwrap()),
+                f[2].parse().unwrap(),
+            )
+        })
+        .collect();
     // A grading is only distinguishable from estimate noise (±10-15 % per segment-day) where the road was
-    // clearly rougher than a fresh grading (256e-6 m³) when the order opened.
+    // clearly rougher than a fresh grading (256e-6 m³) when the order opened: by the planted roughness
+    // in that hour, not the estimate, which carries the estimator's bias (+10 % on the sample, -18 %
+    // on the repeating road before #18).
     let clearly_rough: BTreeSet<i64> = list
         .as_array()
         .unwrap()
         .iter()
-        .filter(|o| o["g_n0_at_open_m3"].as_f64().unwrap() >= 350e-6)
+        .filter(|o| {
+            let opened = jiff::Timestamp::from_millisecond(o["opened_ms"].as_i64().unwrap())
+                .unwrap()
+                .to_zoned(tz.clone());
+            let hour = opened.strftime("%Y-%m-%d %H").to_string();
+            let segment = o["segment"].as_u64().unwrap();
+            planted.get(&(hour, segment)).is_some_and(|g| *g >= 350e-6)
+        })
         .map(|o| o["id"].as_i64().unwrap())
         .collect();
-    assert!(by_segment.len() >= 10, "{} orders", by_segment.len());
 
     // Ground truth: gradings (local site time, America/Denver).
-    let truth = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/truth/gradings.csv"),
-    )
-    .unwrap();
+    let truth = truth_file("gradings.csv");
     let gradings: Vec<(String, u64)> = truth
         .lines()
         .skip(1)
@@ -72,7 +99,6 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
             (f[0].to_string(), f[1].parse().unwrap())
         })
         .collect();
-    let tz = jiff::tz::TimeZone::get("America/Denver").unwrap();
     let to_utc = |local: &str| {
         let dt: jiff::civil::DateTime = local.replace(' ', "T").parse().unwrap();
         format!("{:.0}", dt.to_zoned(tz.clone()).unwrap().timestamp())
@@ -101,9 +127,11 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
             }
         }
     }
+    // A false "done": a segment not graded at all once day 1's shift began (06:04), when its order
+    // could first open; one graded between the shifts (08:43-12:00) was graded after its order opened.
     let touched: BTreeSet<u64> = gradings
         .iter()
-        .filter(|(t, _)| t.as_str() > "2019-07-01 12:00")
+        .filter(|(t, _)| t.as_str() > "2019-07-01 06:00")
         .map(|(_, s)| *s)
         .collect();
     let fake: Vec<i64> = by_segment

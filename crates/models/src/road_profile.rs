@@ -6,8 +6,17 @@
 //! g(n) = ∫ (1+t²)^-(w+1)/2 cos(2π n B t) dt / ∫ (1+t²)^-(w+1)/2 dt   (B = track spacing),
 //! which for w = 2 is the closed form g = u K1(u), u = 2π n B. The seed's eq 3.73 would give the right
 //! track the PSD 2G − Gx; here the right track is
-//!   Zr = Σ A_i [ g_i cos(2π n_i x + φ_i) + sqrt(1 − g_i²) cos(2π n_i x + θ_i) ],   A_i = sqrt(2 G(n_i) Δn),
+//!   Zr = Σ A_i [ g_i cos(2π n_i x + φ_i) + sqrt(1 − g_i²) cos(2π n_i x + θ_i) ],
 //! so that both tracks have PSD G and their cross-spectrum is g G (tested on generated tracks).
+//!
+//! Frequencies and amplitudes: band i is [n_min + i Δn, n_min + (i + 1) Δn]; its harmonic has a frequency
+//! drawn uniformly within the band and the amplitude A_i = sqrt(2 ∫band G dn), so the ensemble variance
+//! Σ A_i² / 2 is the analytic band integral exactly. The seed (eq 3.66) puts each harmonic at its band's
+//! mid-point with A_i = sqrt(2 G(n_i) Δn): the frequencies are then odd multiples of Δn / 2 (n_min = 2 Δn
+//! with the ISO defaults), the profile repeats every 2 / Δn (400 m for 2,000 harmonics over 0.01–10
+//! cycles/m, and is its own negative at 200 m), and the mid-point rule leaves the variance 1.9 % low on the
+//! steep n^-2 spectrum. Random frequencies within the bands are the remedy of Shinozuka & Jan (1972),
+//! "Digital simulation of random processes and its applications", J. Sound Vib. 25(1), 111–128.
 
 use crate::rng::Rng;
 
@@ -102,13 +111,38 @@ impl ProfileSpec {
 
     /// Variance of a track: ∫ G(n) dn over the band, m^2 (closed form).
     pub fn variance_m2(&self) -> f64 {
+        self.band_variance_m2(self.n_min, self.n_max)
+    }
+
+    /// ∫ G(n) dn from `lo` to `hi`, m^2 (closed form).
+    pub fn band_variance_m2(&self, lo: f64, hi: f64) -> f64 {
         let w = self.waviness;
         let c = self.g_n0_m3 * self.n0.powf(w);
         if (w - 1.0).abs() < 1e-12 {
-            c * (self.n_max / self.n_min).ln()
+            c * (hi / lo).ln()
         } else {
-            c * (self.n_max.powf(1.0 - w) - self.n_min.powf(1.0 - w)) / (1.0 - w)
+            c * (hi.powf(1.0 - w) - lo.powf(1.0 - w)) / (1.0 - w)
         }
+    }
+
+    /// The harmonics of the road of `seed`, one per band of width Δn (see the module notes).
+    pub fn harmonics(&self, seed: u64) -> Vec<Harmonic> {
+        let dn = (self.n_max - self.n_min) / self.harmonics as f64;
+        let tau = std::f64::consts::TAU;
+        let mut rng = Rng::new(seed);
+        (0..self.harmonics)
+            .map(|i| {
+                let lo = self.n_min + i as f64 * dn;
+                let n = lo + rng.uniform() * dn;
+                Harmonic {
+                    n,
+                    amplitude_m: (2.0 * self.band_variance_m2(lo, lo + dn)).sqrt(),
+                    coherence: self.coherence(n).clamp(-1.0, 1.0),
+                    phase_left: tau * rng.uniform(),
+                    phase_other: tau * rng.uniform(),
+                }
+            })
+            .collect()
     }
 
     /// Coherence g(n) between the tracks (isotropic surface).
@@ -188,6 +222,17 @@ pub fn bessel_k1(x: f64) -> f64 {
     }
 }
 
+/// One harmonic of a generated road: cycles/m, amplitude, the tracks' coherence at its frequency, the
+/// left track's phase and the phase of the right track's part not coherent with the left.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Harmonic {
+    pub n: f64,
+    pub amplitude_m: f64,
+    pub coherence: f64,
+    pub phase_left: f64,
+    pub phase_other: f64,
+}
+
 /// Two tracks sampled on a uniform grid.
 #[derive(Debug, Clone)]
 pub struct TwoTracks {
@@ -199,17 +244,12 @@ pub struct TwoTracks {
 /// Generate two tracks of `length_m` sampled every `dx_m` from `seed` (same seed, same road).
 pub fn generate(spec: &ProfileSpec, length_m: f64, dx_m: f64, seed: u64) -> TwoTracks {
     let n_points = (length_m / dx_m).round() as usize + 1;
-    let dn = (spec.n_max - spec.n_min) / spec.harmonics as f64;
-    let mut rng = Rng::new(seed);
     let mut left = vec![0.0; n_points];
     let mut right = vec![0.0; n_points];
     let tau = std::f64::consts::TAU;
-    for i in 0..spec.harmonics {
-        // Mid-point of each band of width Δn.
-        let n = spec.n_min + (i as f64 + 0.5) * dn;
-        let a = (2.0 * spec.psd(n) * dn).sqrt();
-        let g = spec.coherence(n).clamp(-1.0, 1.0);
-        let (phi, theta) = (tau * rng.uniform(), tau * rng.uniform());
+    for h in spec.harmonics(seed) {
+        let (n, a, g) = (h.n, h.amplitude_m, h.coherence);
+        let (phi, theta) = (h.phase_left, h.phase_other);
         let (al, ar1, ar2) = (a, a * g, a * (1.0 - g * g).sqrt());
         // cos(kx + p) on the grid by rotating a phasor: two multiplications per point instead of a cos.
         let (step_c, step_s) = ((tau * n * dx_m).cos(), (tau * n * dx_m).sin());
@@ -390,6 +430,64 @@ mod tests {
                 model_x / model
             );
             lo = hi;
+        }
+    }
+
+    /// The ensemble variance Σ A² / 2 is the analytic integral of G over the band (the seed's mid-point
+    /// amplitudes left it 1.9 % low with 2,000 harmonics, 0.13 % with 8,000).
+    #[test]
+    fn harmonic_variance_is_the_band_integral() {
+        for (harmonics, seed) in [(2000, 1), (8000, 2), (400, 3)] {
+            let mut spec = ProfileSpec::iso(RoadClass::D, 2.0);
+            spec.harmonics = harmonics;
+            let h = spec.harmonics(seed);
+            assert_eq!(h.len(), harmonics);
+            let ensemble: f64 = h.iter().map(|h| h.amplitude_m.powi(2) / 2.0).sum();
+            let exact = spec.variance_m2();
+            assert!(
+                (ensemble / exact - 1.0).abs() < 1e-9,
+                "{harmonics}: {ensemble} vs {exact}"
+            );
+            // Each frequency lies within its own band.
+            let dn = (spec.n_max - spec.n_min) / harmonics as f64;
+            for (i, h) in h.iter().enumerate() {
+                let lo = spec.n_min + i as f64 * dn;
+                assert!(h.n >= lo && h.n <= lo + dn);
+            }
+        }
+    }
+
+    /// No period within the road: on a 2 km class D road, seeds 1-5, the sample autocorrelation of the
+    /// slope (the first difference on a 0.25 m grid, the response library's stride) stays below 0.2 at
+    /// every lag from 150 m to 1,200 m. Estimator: r(L) = Σ_k d_k d_(k+L) / Σ_k d_k² over the mean-removed
+    /// differences (the biased estimator, |r| <= 1). The seed's mid-point frequencies gave −0.745 at
+    /// 200.25 m and +0.48 at 400.5 m (this grid misses the 400.4 m period by 0.1 m, which dephases the
+    /// short waves); random frequencies stay within ±0.095 (seed 1: 0.003 at 200.25 m, −0.015 at 400.5 m).
+    #[test]
+    fn a_generated_road_does_not_repeat() {
+        let dx = 0.25;
+        let spec = ProfileSpec::iso(RoadClass::D, 2.0);
+        for seed in 1..=5 {
+            let t = generate(&spec, 2000.0, dx, seed);
+            let mut d: Vec<f64> = t.left_m.windows(2).map(|w| w[1] - w[0]).collect();
+            let mean = d.iter().sum::<f64>() / d.len() as f64;
+            d.iter_mut().for_each(|v| *v -= mean);
+            let zero: f64 = d.iter().map(|v| v * v).sum();
+            let (first, last) = ((150.0 / dx) as usize, (1200.0 / dx) as usize);
+            let (worst_lag, worst) = (first..=last)
+                .map(|lag| {
+                    let r: f64 = d.iter().zip(&d[lag..]).map(|(a, b)| a * b).sum();
+                    (lag, r / zero)
+                })
+                .fold(
+                    (0, 0.0f64),
+                    |a, b| if b.1.abs() > a.1.abs() { b } else { a },
+                );
+            assert!(
+                worst.abs() < 0.2,
+                "seed {seed}: r = {worst:.3} at {} m",
+                worst_lag as f64 * dx
+            );
         }
     }
 
