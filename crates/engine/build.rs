@@ -6,9 +6,10 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 /// Sources of the cached computations, relative to this crate.
-const SOURCES: [&str; 4] = [
+const SOURCES: [&str; 5] = [
     "../models/src",
     "src/analyze/structure.rs",
+    "src/analyze/fe_surrogate.rs",
     "src/analyze/calibrate.rs",
     "../../Cargo.lock",
 ];
@@ -27,9 +28,19 @@ fn files(path: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-fn main() {
+/// Sources of the finite-element surrogate alone (the shipped fine-mesh table, src/analyze/fe_table.rs):
+/// the FE road, the layer data it reads, the surrogate's problem and the dependency versions.
+const FE_SOURCES: [&str; 4] = [
+    "../models/src/fe",
+    "../models/src/pavement.rs",
+    "src/analyze/fe_surrogate.rs",
+    "../../Cargo.lock",
+];
+
+/// SHA-256 over the files under `sources`, as lowercase hex.
+fn digest(sources: &[&str]) -> String {
     let mut hash = Sha256::new();
-    for source in SOURCES {
+    for source in sources {
         // Cargo scans a folder named here for changes to any file in it.
         println!("cargo:rerun-if-changed={source}");
         let mut list = Vec::new();
@@ -41,7 +52,16 @@ fn main() {
             hash.update([0]);
         }
     }
-    let digest = hash.finalize();
-    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
-    println!("cargo:rustc-env=HAULMON_MODEL_SOURCES_SHA256={hex}");
+    hash.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn main() {
+    println!(
+        "cargo:rustc-env=HAULMON_MODEL_SOURCES_SHA256={}",
+        digest(&SOURCES)
+    );
+    println!(
+        "cargo:rustc-env=HAULMON_FE_SOURCES_SHA256={}",
+        digest(&FE_SOURCES)
+    );
 }

@@ -219,11 +219,13 @@ fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
 #[test]
 fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let dir = tempfile::tempdir().unwrap();
-    // A grading threshold low enough that the sample opens work orders, for both sides.
+    // A grading threshold low enough that the sample opens work orders, for both sides; a surrogate
+    // load grid other than the built-in one, whose tables ship with haulmon and are never cached, so
+    // that the daemon's cache holds a surrogate entry to check.
     let config = live_config(
         dir.path(),
         "equal",
-        "[segments]\nwork_order_priority = 0.2\n",
+        "[segments]\nwork_order_priority = 0.2\nfe_surrogate_loads_kn = [500.0]\n",
     );
     let out = dir.path().join("live");
     let live_db = dir.path().join("live-orders.db");

@@ -965,16 +965,23 @@ fn calibrations_are_cached_and_a_corrupt_entry_is_rebuilt() {
     let dir = tempfile::tempdir().unwrap();
     let cache = dir.path().join("cal");
     let with_cache = dir.path().join("cache.toml");
+    // A surrogate load grid other than the built-in one: the built-in grid's tables for the built-in
+    // section ship with haulmon and never enter the cache (checked at the end).
+    let grid = "[segments]\nfe_surrogate_loads_kn = [500.0]\n";
     std::fs::write(
         &with_cache,
         format!(
-            "[calibration_cache]\ndir = {:?}\n",
+            "{grid}[calibration_cache]\ndir = {:?}\n",
             cache.display().to_string()
         ),
     )
     .unwrap();
     let without = dir.path().join("off.toml");
-    std::fs::write(&without, "[calibration_cache]\nenabled = false\n").unwrap();
+    std::fs::write(
+        &without,
+        format!("{grid}[calibration_cache]\nenabled = false\n"),
+    )
+    .unwrap();
     let logs = crate::common::sample_logs(".csv");
     let run = |config: &Path, name: &str| -> (Vec<Vec<u8>>, String) {
         let out = dir.path().join(name);
@@ -1041,5 +1048,29 @@ fn calibrations_are_cached_and_a_corrupt_entry_is_rebuilt() {
         std::fs::read(roughness).unwrap(),
         good,
         "rebuilt and replaced"
+    );
+    // The built-in grid: the shipped surrogate, no new cache entry.
+    let builtin = dir.path().join("builtin.toml");
+    let cache2 = dir.path().join("cal2");
+    std::fs::write(
+        &builtin,
+        format!(
+            "[calibration_cache]\ndir = {:?}\n",
+            cache2.display().to_string()
+        ),
+    )
+    .unwrap();
+    run(&builtin, "builtin");
+    let kinds: Vec<String> = std::fs::read_dir(&cache2)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        kinds.iter().any(|k| k.starts_with("roughness-")),
+        "{kinds:?}"
+    );
+    assert!(
+        !kinds.iter().any(|k| k.starts_with("fe-surrogate-")),
+        "{kinds:?}"
     );
 }

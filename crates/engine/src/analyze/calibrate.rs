@@ -6,7 +6,9 @@
 
 use serde::Serialize;
 
-use super::structure::{self, FeSurrogate, UnitStrains};
+use super::fe_surrogate::{FeSurrogate, SURROGATE_MESH};
+use super::fe_table;
+use super::structure::{self, UnitStrains};
 use crate::calibration_cache::{Cached, CalibrationCache};
 use haulmon_core::config::TruckModel;
 use haulmon_models::fe::FeError;
@@ -130,16 +132,20 @@ pub fn unit_strains(
     })
 }
 
-/// The finite-element surrogate table of a section (`FeSurrogate::build`).
+/// The finite-element surrogate table of a section: the shipped one of a built-in section
+/// (`fe_table`), else from the cache or built on the surrogate's mesh (`FeSurrogate::build`).
 pub fn fe_surrogate(
     cache: &CalibrationCache,
     section: &RoadSection,
     loads_kn: &[f64],
     pressure_kpa: f64,
 ) -> Result<FeSurrogate, FeError> {
+    if let Some(shipped) = fe_table::lookup(section, loads_kn, pressure_kpa) {
+        return Ok(shipped);
+    }
     let inputs = (section, loads_kn, pressure_kpa);
     cache.get_or_build(&inputs, || {
-        FeSurrogate::build(section, loads_kn, pressure_kpa)
+        FeSurrogate::build(section, loads_kn, pressure_kpa, SURROGATE_MESH)
     })
 }
 

@@ -6,6 +6,8 @@ pub mod derived;
 pub mod dfc;
 pub mod event;
 pub mod exceedance;
+pub mod fe_surrogate;
+pub mod fe_table;
 pub mod mlr;
 pub mod payload;
 pub mod rough_road;

@@ -20,7 +20,8 @@ use serde::Serialize;
 
 use super::calibrate;
 use super::event::{Event, EventKind};
-use super::structure::{FeSurrogate, TransferFunction, UnitStrains};
+use super::fe_surrogate::FeSurrogate;
+use super::structure::{TransferFunction, UnitStrains};
 use super::Derived;
 use crate::calibration_cache::CalibrationCache;
 use haulmon_core::config::Config;

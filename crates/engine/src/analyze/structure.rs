@@ -1,6 +1,7 @@
 //! Structural response of a haul-road section to the measured tire loads: subgrade-top vertical strain per
 //! pass from layered elastic theory, damage by a strain-based transfer function (Miner's sum), and a
-//! finite-element Mohr-Coulomb surrogate for the elastoplastic part (yielded volume against tire load).
+//! finite-element Mohr-Coulomb surrogate for the elastoplastic part (yielded volume against tire load,
+//! `fe_surrogate`).
 //!
 //! Linear elasticity makes the strain proportional to the load for a fixed contact patch, so each (section,
 //! truck model) needs two layered solutions, not one per pass: the subgrade-top strain per kN of a single
@@ -10,9 +11,6 @@
 
 use serde::Serialize;
 
-use haulmon_models::fe::{
-    self, FeError, FeProblem, MeshSpec, Patch, StepControl, Support, TireLoad,
-};
 use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::pavement::RoadSection;
 
@@ -92,74 +90,6 @@ pub fn unit_strains(
     })
 }
 
-/// The finite-element surrogate of one section: yielded volume of the road (m³, all layers) under a single
-/// tire at each grid load, from fe-mc on the coarse mesh; interpolated linearly in load.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FeSurrogate {
-    pub loads_kn: Vec<f64>,
-    pub yielded_m3: Vec<f64>,
-}
-
-impl FeSurrogate {
-    pub fn build(
-        section: &RoadSection,
-        loads_kn: &[f64],
-        pressure_kpa: f64,
-    ) -> Result<FeSurrogate, FeError> {
-        let mut loads: Vec<f64> = loads_kn.to_vec();
-        loads.sort_by(f64::total_cmp);
-        let mut yielded = Vec::with_capacity(loads.len());
-        for &f in &loads {
-            let p = FeProblem {
-                layers: section.layers.clone(),
-                // The seed's road block (Table 5.6).
-                length_m: 100.0,
-                width_m: 15.0,
-                sides: Support::Fixed,
-                bottom: Support::Fixed,
-                load: TireLoad {
-                    force_kn: f,
-                    pressure_kpa,
-                    patch: Patch::Circle,
-                    dual_spacing_m: None,
-                },
-                mesh: MeshSpec::preset("coarse").expect("coarse is a mesh preset"),
-                plastic: true,
-                solver: fe::sparse::SolverKind::Cholesky,
-                ordering: fe::Ordering::NestedDissection,
-                steps: StepControl::default(),
-            };
-            let s = fe::solve(&p)?;
-            let v: f64 = (0..s.mesh.element_count())
-                .map(|e| s.yielded_volume_m3(e))
-                .sum();
-            yielded.push(v);
-        }
-        Ok(FeSurrogate {
-            loads_kn: loads,
-            yielded_m3: yielded,
-        })
-    }
-
-    /// Yielded volume at a tire load (0 below the grid's first load, held at the last above it).
-    pub fn yielded_at(&self, load_kn: f64) -> f64 {
-        let (l, v) = (&self.loads_kn, &self.yielded_m3);
-        if l.is_empty() || load_kn <= 0.0 {
-            return 0.0;
-        }
-        if load_kn <= l[0] {
-            return v[0] * load_kn / l[0];
-        }
-        for i in 1..l.len() {
-            if load_kn <= l[i] {
-                let t = (load_kn - l[i - 1]) / (l[i] - l[i - 1]);
-                return v[i - 1] + t * (v[i] - v[i - 1]);
-            }
-        }
-        *v.last().unwrap_or(&0.0)
-    }
-}
-
 /// The seed's empirical design forces (eqs 6.1–6.4): maximum 2.86 and average 1.75 x the static tire
 /// force, scaled by the payload ratio (100 ± P) / 100; eq 6.5 turns a force into tonnes.
 pub fn seed_design_forces_kn(static_tire_kn: f64, payload_ratio: f64) -> (f64, f64) {
@@ -214,21 +144,6 @@ mod tests {
             w.single_per_kn,
             u.single_per_kn
         );
-    }
-
-    #[test]
-    fn fe_surrogate_yields_more_under_more_load() {
-        let c = Config::default();
-        let s =
-            FeSurrogate::build(&c.road_sections["seed"], &[2000.0, 500.0, 1000.0], 820.0).unwrap();
-        assert_eq!(s.loads_kn, vec![500.0, 1000.0, 2000.0]);
-        assert!(s.yielded_m3[2] > s.yielded_m3[0], "{:?}", s.yielded_m3);
-        let mid = s.yielded_at(1500.0);
-        assert!(
-            mid >= s.yielded_m3[1].min(s.yielded_m3[2])
-                && mid <= s.yielded_m3[1].max(s.yielded_m3[2])
-        );
-        assert_eq!(s.yielded_at(5000.0), s.yielded_m3[2]);
     }
 
     #[test]
