@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use haulmon_core::geodesy::GeodeticOrigin;
 use haulmon_core::site::{polyline_length_m, Site};
 use serde_json::Value;
 
@@ -626,4 +627,206 @@ fn the_daemon_learns_the_network_from_the_stream_and_a_restart_keeps_it() {
         .filter(|f| f["geometry"]["type"] == "LineString")
         .count();
     assert_eq!(lines, day_3.roads.len(), "{served}");
+}
+
+/// The test mine's logs with latitude and longitude instead of x/y/z: the mine-grid position taken as
+/// metres east and north of `origin` (a Pilbara pit), to 1e-7 degrees (1 cm) as a GPS export writes
+/// them, in columns named `latitude` and `longitude`.
+fn geodetic_logs(files: &[String], to: &Path, origin: &GeodeticOrigin) -> Vec<String> {
+    std::fs::create_dir_all(to).unwrap();
+    files
+        .iter()
+        .map(|f| {
+            let text = std::fs::read_to_string(f).unwrap();
+            let mut lines = text.lines();
+            let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+            let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+            let (x, y, z) = (col("x_m"), col("y_m"), col("z_m"));
+            let keep = |row: &[&str]| -> Vec<String> {
+                (0..row.len())
+                    .filter(|&i| i != x && i != y && i != z)
+                    .map(|i| row[i].to_string())
+                    .collect()
+            };
+            let mut out = keep(&header).join(",") + ",latitude,longitude\n";
+            for line in lines {
+                let row: Vec<&str> = line.split(',').collect();
+                let mut fields = keep(&row);
+                match (row[x].parse::<f64>(), row[y].parse::<f64>()) {
+                    (Ok(e), Ok(n)) => {
+                        let (lat, lon) = origin.to_geodetic(e, n);
+                        fields.extend([format!("{lat:.7}"), format!("{lon:.7}")]);
+                    }
+                    _ => fields.extend([String::new(), String::new()]),
+                }
+                out += &(fields.join(",") + "\n");
+            }
+            let p = to.join(Path::new(f).file_name().unwrap());
+            std::fs::write(&p, out).unwrap();
+            p.display().to_string()
+        })
+        .collect()
+}
+
+/// A learned site's roads in the plane of `pit` (where the test mine's truth is).
+fn in_plane_of(site: &Site, pit: &GeodeticOrigin) -> Site {
+    let origin = site.geodetic_origin.expect("a geodetic origin");
+    let mut moved = site.clone();
+    for p in moved.roads.iter_mut().flat_map(|r| r.points.iter_mut()) {
+        let (lat, lon) = origin.to_geodetic(p[0], p[1]);
+        [p[0], p[1]] = pit.to_local(lat, lon);
+    }
+    moved
+}
+
+const PIT: GeodeticOrigin = GeodeticOrigin {
+    lat_deg: -23.36,
+    lon_deg: 119.73,
+};
+
+/// `[log.columns]` of [`geodetic_logs`].
+const GEODETIC_COLUMNS: &str =
+    "[log.columns]\nx = \"\"\ny = \"\"\nz = \"\"\nlat = \"latitude\"\nlon = \"longitude\"\n";
+
+/// A mine whose logs give latitude and longitude (#20: before, only x/y positions were learned, and such
+/// a log got no road network, no segments, and its samples were counted as having no position): `site
+/// learn` sets a geodetic origin near the first sample and learns the roads in its plane, as close to the
+/// truth as from x/y; replay with `segments.site = "learn"` matches its samples to them and writes the
+/// GeoJSON in longitude and latitude.
+#[test]
+fn a_mine_that_logs_latitude_and_longitude_gets_its_network_and_segments() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = synth(dir.path());
+    let pit = PIT;
+    let files = geodetic_logs(&days(&logs, &[1, 2]), &dir.path().join("geo"), &pit);
+    let columns = GEODETIC_COLUMNS;
+    let config = dir.path().join("geo.toml");
+    std::fs::write(&config, columns).unwrap();
+
+    let site_file = dir.path().join("geo-site.toml");
+    let mut args = vec!["--config", config.to_str().unwrap()];
+    let geojson = dir.path().join("geo-site.geojson");
+    args.extend(["--geojson", geojson.to_str().unwrap()]);
+    learn(&files, &site_file, &args);
+    let text = std::fs::read_to_string(&site_file).unwrap();
+    assert!(text.contains("[geodetic_origin]"), "{text}");
+    let site = read_site(&site_file);
+    let origin = site.geodetic_origin.expect("an origin");
+    assert!(
+        (origin.lat_deg - pit.lat_deg).abs() < 0.05 && (origin.lon_deg - pit.lon_deg).abs() < 0.05,
+        "{origin:?}"
+    );
+    assert_matches_truth(
+        &in_plane_of(&site, &pit),
+        &truth(&logs, &[0, 1]),
+        "learned from lat/lon",
+    );
+    let geo: Value = serde_json::from_str(&std::fs::read_to_string(&geojson).unwrap()).unwrap();
+    let first = &geo["features"][0]["geometry"]["coordinates"][0];
+    let (lon, lat) = (first[0].as_f64().unwrap(), first[1].as_f64().unwrap());
+    assert!(
+        (lon - pit.lon_deg).abs() < 0.1 && (lat - pit.lat_deg).abs() < 0.1,
+        "GeoJSON in longitude, latitude: {first}"
+    );
+
+    // Replay learns the same way and matches the lat/lon samples to the roads.
+    let config = dir.path().join("geo-learn.toml");
+    std::fs::write(&config, format!("{columns}[segments]\nsite = \"learn\"\n")).unwrap();
+    let out = dir.path().join("geo-learn");
+    replay_to(&files, &config, &out, None);
+    let road = summary_road(&out);
+    let share = road["unmatched_share"].as_f64().unwrap();
+    assert!(share <= 0.02, "{road}");
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let passes: u64 = segments
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["road"].is_string())
+        .map(|s| s["passes"].as_u64().unwrap())
+        .sum();
+    // The same logs with x/y give the passes to compare with.
+    let grid_config = dir.path().join("grid-learn.toml");
+    std::fs::write(&grid_config, "[segments]\nsite = \"learn\"\n").unwrap();
+    let grid_out = dir.path().join("grid-learn");
+    replay_to(&days(&logs, &[1, 2]), &grid_config, &grid_out, None);
+    let grid: Value =
+        serde_json::from_str(&std::fs::read_to_string(grid_out.join("segments.json")).unwrap())
+            .unwrap();
+    let grid_passes: u64 = grid
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["road"].is_string())
+        .map(|s| s["passes"].as_u64().unwrap())
+        .sum();
+    eprintln!(
+        "lat/lon replay: unmatched share {share:.4}, {passes} passes on learned roads (x/y: {grid_passes})"
+    );
+    assert!(
+        (passes as f64 - grid_passes as f64).abs() <= 0.03 * grid_passes as f64,
+        "passes on learned roads: {passes} from lat/lon, {grid_passes} from x/y"
+    );
+    let geo: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.geojson")).unwrap())
+            .unwrap();
+    let first = &geo["features"][0]["geometry"]["coordinates"][0];
+    assert!(
+        (first[0].as_f64().unwrap() - pit.lon_deg).abs() < 0.1,
+        "{first}"
+    );
+
+    // On a site without a geodetic origin (the built-in one) the samples cannot be placed: counted and
+    // warned about, not matched.
+    let out = dir.path().join("geo-builtin");
+    let config = dir.path().join("geo-builtin.toml");
+    std::fs::write(&config, columns).unwrap();
+    replay_to(&files, &config, &out, None);
+    let share = summary_road(&out)["unmatched_share"].as_f64().unwrap();
+    assert!(share > 0.5, "{share}");
+}
+
+/// The daemon learns a lat/lon mine's network from the stream as replay does (#20): the traces set the
+/// origin, the network files carry it, the samples match the learned roads, and a restart from the
+/// snapshot (the traces' origin in it) gives the same analysis.
+#[test]
+fn the_daemon_learns_a_latitude_and_longitude_mine() {
+    let dir = tempfile::tempdir().unwrap();
+    let logs = synth(dir.path());
+    let files = geodetic_logs(&days(&logs, &[1, 2]), &dir.path().join("geo"), &PIT);
+    let config = crate::live::live_config(
+        dir.path(),
+        "geo-roads",
+        &format!(
+            "snapshot_every_samples = 50000\n{GEODETIC_COLUMNS}[segments]\nsite = \"learn\"\n\
+             [roads]\nrelearn_days = 1.0\nfirst_learn_hours = 1.0\n"
+        ),
+    );
+    let out = dir.path().join("live");
+    let daemon = crate::live::Daemon::start(&config, &out, &[]);
+    publish_days(&config, &files, "gw-geo");
+    let start = std::time::Instant::now();
+    while daemon.counter("road_learns") < 2 {
+        assert!(start.elapsed().as_secs() < 60, "no second network");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    daemon.stop();
+    let day_1 = read_site(&out.join("site.learned.toml"));
+    assert_matches_truth(
+        &in_plane_of(&day_1, &PIT),
+        &truth(&logs, &[0]),
+        "the daemon, lat/lon, day 1",
+    );
+    let before = analysis_of(&out);
+    let road = &before.1["road"];
+    let (matched, unmatched) = (
+        road["matched"].as_f64().unwrap(),
+        road["unmatched"].as_f64().unwrap(),
+    );
+    assert!(matched > 10.0 * unmatched, "{road}");
+    let again = crate::live::Daemon::start(&config, &out, &[]);
+    assert!(again.counter("snapshot_restored_samples") > 0);
+    again.stop();
+    assert!(analysis_of(&out) == before, "restored from the snapshot");
 }

@@ -5,6 +5,7 @@
 
 pub mod config;
 pub mod fleet;
+pub mod geodesy;
 pub mod sample;
 pub mod site;
 pub mod snapshot;

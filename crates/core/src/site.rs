@@ -37,6 +37,11 @@ pub struct Site {
     pub nodes: Vec<NodeSpec>,
     #[serde(default)]
     pub areas: Vec<AreaSpec>,
+    /// Where the logs give latitude and longitude: the point of the local east-north plane their
+    /// positions are taken to (metres, as the roads' points are); `haulmon site learn` sets it from the
+    /// first geodetic sample. Absent: positions are mine-grid x and y.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geodetic_origin: Option<crate::geodesy::GeodeticOrigin>,
 }
 
 /// Defaults of the keys a site file may leave out: the built-in site's values.
@@ -319,12 +324,21 @@ impl Site {
                 "`gps_noise_m` must be zero or a positive number".into(),
             ));
         }
+        if let Some(o) = self.geodetic_origin.filter(|o| !o.is_valid()) {
+            return Err(SiteProblem(format!(
+                "`geodetic_origin` must be a latitude in [-90, 90] and a longitude in [-180, 180] \
+                 (degrees), got {}, {}",
+                o.lat_deg, o.lon_deg
+            )));
+        }
         if self.routes.is_empty() && self.roads.is_empty() {
             return Err(SiteProblem(
                 "at least one [[routes]] or [[roads]] entry is needed".into(),
             ));
         }
         let finite = |p: &[f64; 3]| p[0].is_finite() && p[1].is_finite() && p[2].is_finite();
+        // A learned network's height is `nan` where the logs gave none (no z column, or lat/lon).
+        let placed = |p: &[f64; 3]| p[0].is_finite() && p[1].is_finite() && !p[2].is_infinite();
         for r in &self.routes {
             if r.points.len() < 2 {
                 return Err(SiteProblem(format!(
@@ -347,9 +361,9 @@ impl Site {
                     r.id
                 )));
             }
-            if r.points.len() < 2 || !r.points.iter().all(finite) {
+            if r.points.len() < 2 || !r.points.iter().all(placed) {
                 return Err(SiteProblem(format!(
-                    "road `{}` needs at least two points of finite numbers",
+                    "road `{}` needs at least two points of finite numbers (a height may be `nan`)",
                     r.id
                 )));
             }
@@ -361,9 +375,9 @@ impl Site {
             }
         }
         for a in &self.areas {
-            if !(a.radius_m.is_finite() && a.radius_m > 0.0 && finite(&a.centre)) {
+            if !(a.radius_m.is_finite() && a.radius_m > 0.0 && placed(&a.centre)) {
                 return Err(SiteProblem(format!(
-                    "area `{}` needs a finite centre and a positive `radius_m`",
+                    "area `{}` needs a finite centre (its height may be `nan`) and a positive `radius_m`",
                     a.id
                 )));
             }

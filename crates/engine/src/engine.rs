@@ -398,8 +398,8 @@ impl Engine {
             match road.unmatched_share {
                 Some(share) if moving >= 100 && share > limit => {
                     let cause = if c.no_position >= c.unmatched {
-                        "they have no position (x_m/y_m or lat/lon) and the truck has no route in \
-                         segments.truck_routes"
+                        "they have no position the site can place (x_m/y_m, or lat/lon on a site with \
+                         a geodetic_origin) and the truck has no route in segments.truck_routes"
                     } else {
                         "they are farther than segments.max_distance_m from every road of the site \
                          file (segments.site): is this log from another mine?"
@@ -483,7 +483,8 @@ impl Engine {
                 let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
                 write_atomically(&path, format!("{text}\n").as_bytes()).map_err(out_err(&path))?;
                 let path = out.join("segments.geojson");
-                let geo = serde_json::to_string(&geojson(&segments)).expect("geojson");
+                let origin = seg.geodetic_origin();
+                let geo = serde_json::to_string(&geojson(&segments, origin)).expect("geojson");
                 write_atomically(&path, format!("{geo}\n").as_bytes()).map_err(out_err(&path))?;
                 (segments, Some((text, geo)))
             }

@@ -127,10 +127,11 @@ pub fn learn_by_window(
         };
         let span_ms = traces.span_ms.expect("moving samples have positions");
         let before = steps.last().map(|s| &s.outcome.merged.site).or(previous);
-        let merged = network::merge(
+        let merged = network::merge_learned(
             before,
             base,
             &learned,
+            traces.origin,
             &config.roads,
             (&format_utc_ms(span_ms.0), &format_utc_ms(span_ms.1)),
         );
@@ -150,6 +151,7 @@ pub fn learn_by_window(
             },
         });
     };
+    let params = TraceParams::from(&config.roads);
     let mut batch = Vec::with_capacity(crate::pipeline::BATCH);
     let mut ended = false;
     while !ended {
@@ -160,11 +162,14 @@ pub fn learn_by_window(
             None => ended = true,
         }
         for s in batch.drain(..) {
-            let (start, traces) = window
-                .get_or_insert_with(|| (s.time_ms, Traces::new(TraceParams::from(&config.roads))));
+            let (start, traces) = window.get_or_insert_with(|| {
+                let origin = previous.and_then(|p| p.geodetic_origin);
+                (s.time_ms, Traces::with_origin(params, origin))
+            });
             if let Some(w) = window_ms.filter(|&w| s.time_ms >= *start + w) {
                 let k = (s.time_ms - *start) / w;
-                let done = std::mem::replace(traces, Traces::new(TraceParams::from(&config.roads)));
+                let next = Traces::with_origin(params, traces.origin);
+                let done = std::mem::replace(traces, next);
                 close(*start, done, &mut steps);
                 *start += k * w;
             }
@@ -178,7 +183,7 @@ pub fn learn_by_window(
         return Err(LearnError::Traces {
             logs: names(),
             problem: problem
-                .unwrap_or_else(|| "no moving samples with a mine-grid position".into()),
+                .unwrap_or_else(|| "no moving samples with a position (x/y or lat/lon)".into()),
         });
     }
     Ok(steps)

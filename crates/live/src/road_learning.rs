@@ -211,7 +211,8 @@ impl RoadLearning {
         if let (Some(w), Some(start)) = (self.window_ms, self.window_start_ms) {
             if t >= start + w {
                 let due_ms = start + w;
-                let traces = std::mem::replace(&mut self.traces, Traces::new(params));
+                let next = Traces::with_origin(params, self.traces.origin);
+                let traces = std::mem::replace(&mut self.traces, next);
                 self.window_start_ms = Some(align_down(t, w));
                 // Without a network in force yet, the tries go on, from the new window's traces.
                 self.next_attempt_ms = self
@@ -281,10 +282,11 @@ impl RoadLearning {
                 let started = std::time::Instant::now();
                 let learned = haulmon_roads::learn(&traces, &roads)?;
                 let span = traces.span_ms.expect("moving samples have positions");
-                let merged = network::merge(
+                let merged = network::merge_learned(
                     previous.as_ref(),
                     &base,
                     &learned,
+                    traces.origin,
                     &roads,
                     (&format_utc_ms(span.0), &format_utc_ms(span.1)),
                 );

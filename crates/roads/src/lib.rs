@@ -265,6 +265,15 @@ mod tests {
     /// to dumps at (1000, 0) and (500, 600) rising 30 m (a ramp). Trucks drive there and back at
     /// 30 km/h, 1 Hz, with 3 m of GNSS noise, stopping at each end to load or dump.
     fn t_traces(cycles: usize, with_b: bool) -> Traces {
+        t_traces_as(cycles, with_b, |s| s)
+    }
+
+    /// [`t_traces`] with each sample's position rewritten by `position` (noise added first).
+    fn t_traces_as(
+        cycles: usize,
+        with_b: bool,
+        position: impl Fn(StrutSample) -> StrutSample,
+    ) -> Traces {
         let a = [[0.0, 0.0, 100.0], [500.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
         let b = [
             [0.0, 0.0, 100.0],
@@ -282,7 +291,7 @@ mod tests {
                     pts.reverse();
                 }
                 let mut drive = |x: f64, y: f64, z: f64, kmh: f32, t: &mut Traces| {
-                    t.add(&StrutSample {
+                    t.add(&position(StrutSample {
                         time_ms,
                         pos_a: x + 3.0 * noise.normal(),
                         pos_b: y + 3.0 * noise.normal(),
@@ -292,7 +301,7 @@ mod tests {
                         load_state: loaded as u8,
                         position_kind: PositionKind::Grid as u8,
                         ..Default::default()
-                    });
+                    }));
                     time_ms += 1000;
                 };
                 // Stopped at the start, where the payload flips.
@@ -405,6 +414,103 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(near < 1e-9, "{} ends {near:.2} m from the junction", r.id);
         }
+    }
+
+    /// Logs with x and y but no height, and logs with latitude and longitude (no height either): before,
+    /// the learned file held `NaN` heights, which TOML does not read back, so `site learn` wrote a file
+    /// no one could load; and geodetic positions were not learned at all.
+    #[test]
+    fn positions_without_height_and_geodetic_ones_learn_the_same_network() {
+        let params = LearnParams::default();
+        let grid = learn(
+            &t_traces_as(60, true, |s| StrutSample {
+                pos_c: f64::NAN,
+                ..s
+            }),
+            &params,
+        )
+        .unwrap();
+        let merged = network::merge(None, &Site::default_site(), &grid, &params, ("a", "b"));
+        let back = Site::parse(&network::site_toml(&merged.site, &[]), "written").unwrap();
+        assert_eq!(back.roads.len(), 3);
+        assert!(back.roads.iter().all(|r| r.kind != RoadKind::Ramp));
+        // Roads take height 0 where no trace had one; the areas' centres keep theirs unknown.
+        assert!(back.areas.iter().all(|a| a.centre[2].is_nan()));
+        let geo = network::geojson(&back);
+        for f in geo["features"].as_array().unwrap() {
+            if f["properties"]["area"].is_string() {
+                let c = &f["geometry"]["coordinates"];
+                assert_eq!(c.as_array().unwrap().len(), 2, "no height: {c}");
+            }
+        }
+
+        // The same traces in latitude and longitude, the T at a Pilbara pit: the first sample sets the
+        // plane's origin (0.001 degrees, so here the T's own origin), and the roads are those above.
+        let pit = haulmon_core::geodesy::GeodeticOrigin {
+            lat_deg: -23.36,
+            lon_deg: 119.73,
+        };
+        let traces = t_traces_as(60, true, |s| {
+            let (lat, lon) = pit.to_geodetic(s.pos_a, s.pos_b);
+            StrutSample {
+                pos_a: lat,
+                pos_b: lon,
+                pos_c: f64::NAN,
+                position_kind: PositionKind::Geodetic as u8,
+                ..s
+            }
+        });
+        assert_eq!(traces.origin, Some(pit));
+        let geodetic = learn(&traces, &params).unwrap();
+        assert_eq!(geodetic.roads.len(), grid.roads.len());
+        for (g, r) in geodetic.roads.iter().zip(&grid.roads) {
+            assert_eq!(g.points.len(), r.points.len());
+            for (p, q) in g.points.iter().zip(&r.points) {
+                assert!(
+                    (p[0] - q[0]).hypot(p[1] - q[1]) < 0.01,
+                    "{p:?} against {q:?}"
+                );
+            }
+        }
+        // Written with its origin, and read back with it; the GeoJSON in longitude and latitude.
+        let mut site =
+            network::merge(None, &Site::default_site(), &geodetic, &params, ("a", "b")).site;
+        site.geodetic_origin = traces.origin;
+        let text = network::site_toml(&site, &[]);
+        let back = Site::parse(&text, "written").unwrap();
+        assert_eq!(back.geodetic_origin, Some(pit), "{text}");
+        let geo = network::geojson(&back);
+        let first = &geo["features"][0]["geometry"]["coordinates"][0];
+        let (lon, lat) = (first[0].as_f64().unwrap(), first[1].as_f64().unwrap());
+        let [e, n] = pit.to_local(lat, lon);
+        let p = back.roads[0].points[0];
+        assert!((e - p[0]).hypot(n - p[1]) < 0.01, "{first} is not {p:?}");
+
+        // Learned again into a network with another origin (edited by hand, 1.1 km north and 1 km
+        // east): the roads are drawn in its plane, and keep their ids.
+        let mut edited = back.clone();
+        let other = haulmon_core::geodesy::GeodeticOrigin {
+            lat_deg: -23.35,
+            lon_deg: 119.74,
+        };
+        edited.geodetic_origin = Some(other);
+        for r in &mut edited.roads {
+            for p in &mut r.points {
+                let (lat, lon) = pit.to_geodetic(p[0], p[1]);
+                [p[0], p[1]] = other.to_local(lat, lon);
+            }
+        }
+        let again = network::merge_learned(
+            Some(&edited),
+            &Site::default_site(),
+            &geodetic,
+            traces.origin,
+            &params,
+            ("c", "d"),
+        );
+        assert!(again.changes.is_empty(), "{:?}", again.changes);
+        assert_eq!(again.site.geodetic_origin, Some(other));
+        assert_eq!(again.site.roads, edited.roads);
     }
 
     #[test]

@@ -12,6 +12,7 @@
 
 use std::fmt::Write as _;
 
+use haulmon_core::geodesy::{geojson_xy, GeodeticOrigin};
 use haulmon_core::site::{
     polyline_length_m, AreaKind, AreaSpec, NodeKind, NodeSpec, RoadKind, RoadSpec, Site,
 };
@@ -152,6 +153,41 @@ fn kind_of(points: &[[f64; 3]], params: &LearnParams) -> RoadKind {
     } else {
         RoadKind::Haul
     }
+}
+
+/// [`merge`] for a network learned from traces in the plane of `learned_origin` (their geodetic origin,
+/// None for mine-grid traces): drawn into the previous site's plane where that has another origin (a
+/// hand-edited one, say), and the merged site keeps the previous origin, else takes the traces'.
+pub fn merge_learned(
+    previous: Option<&Site>,
+    base: &Site,
+    learned: &Learned,
+    learned_origin: Option<GeodeticOrigin>,
+    params: &LearnParams,
+    span: (&str, &str),
+) -> Merged {
+    let target = previous.and_then(|p| p.geodetic_origin);
+    let moved;
+    let learned = match (learned_origin, target) {
+        (Some(from), Some(to)) if from != to => {
+            let to_target = |p: &mut [f64; 3]| {
+                let (lat, lon) = from.to_geodetic(p[0], p[1]);
+                [p[0], p[1]] = to.to_local(lat, lon);
+            };
+            let mut l = learned.clone();
+            l.roads
+                .iter_mut()
+                .flat_map(|r| r.points.iter_mut())
+                .for_each(to_target);
+            l.areas.iter_mut().for_each(|a| to_target(&mut a.centre));
+            moved = l;
+            &moved
+        }
+        _ => learned,
+    };
+    let mut merged = merge(previous, base, learned, params, span);
+    merged.site.geodetic_origin = target.or(learned_origin);
+    merged
 }
 
 /// Merge a learned network into the previous site (or start one from `base`: its segment length and
@@ -450,8 +486,14 @@ fn match_areas(previous: Option<&Site>, learned: &Learned, params: &LearnParams)
     out
 }
 
+/// A point as TOML; a height the logs did not give (no z column, or lat/lon) as `nan`, which TOML reads
+/// back (Rust's `NaN` it does not).
 fn point(p: &[f64; 3]) -> String {
-    format!("[{:.1}, {:.1}, {:.1}]", p[0], p[1], p[2])
+    if p[2].is_nan() {
+        format!("[{:.1}, {:.1}, nan]", p[0], p[1])
+    } else {
+        format!("[{:.1}, {:.1}, {:.1}]", p[0], p[1], p[2])
+    }
 }
 
 fn quoted(s: &str) -> String {
@@ -505,6 +547,14 @@ pub fn site_toml(site: &Site, header: &[String]) -> String {
         if let (true, Ok(text)) = (differs, text) {
             let _ = write!(s, "\n[{table}]\n{text}");
         }
+    }
+    if let Some(o) = &site.geodetic_origin {
+        let _ = writeln!(
+            s,
+            "\n# The logs give latitude and longitude: points are metres east and north of this one.\n\
+             [geodetic_origin]\nlat_deg = {:?}\nlon_deg = {:?}",
+            o.lat_deg, o.lon_deg
+        );
     }
     for r in &site.routes {
         let _ = writeln!(s, "\n[[routes]]\nname = {}", quoted(&r.name));
@@ -581,13 +631,25 @@ pub fn site_toml(site: &Site, header: &[String]) -> String {
     s
 }
 
-/// The network as GeoJSON (RFC 7946 layout, but in mine-grid metres: load it with a local CRS).
+/// The network as GeoJSON: in longitude and latitude (RFC 7946) where the site has a geodetic origin,
+/// else in its mine-grid metres (the RFC's layout: load it with a local CRS).
 pub fn geojson(site: &Site) -> serde_json::Value {
+    let origin = site.geodetic_origin.as_ref();
+    // A height only where the logs gave one (GeoJSON has no "unknown" in a position).
+    let at = |p: &[f64; 3]| {
+        let [x, y] = geojson_xy(origin, p[0], p[1]);
+        if p[2].is_finite() {
+            vec![x, y, p[2]]
+        } else {
+            vec![x, y]
+        }
+    };
     let mut features = Vec::new();
     for r in &site.roads {
+        let line: Vec<Vec<f64>> = r.points.iter().map(at).collect();
         features.push(serde_json::json!({
             "type": "Feature",
-            "geometry": {"type": "LineString", "coordinates": r.points},
+            "geometry": {"type": "LineString", "coordinates": line},
             "properties": {
                 "id": r.id, "name": r.display_name(), "kind": r.kind.as_str(),
                 "section": r.section.as_deref().unwrap_or(&site.section),
@@ -600,14 +662,14 @@ pub fn geojson(site: &Site) -> serde_json::Value {
     for n in &site.nodes {
         features.push(serde_json::json!({
             "type": "Feature",
-            "geometry": {"type": "Point", "coordinates": n.point},
+            "geometry": {"type": "Point", "coordinates": at(&n.point)},
             "properties": {"id": n.id, "node": match n.kind { NodeKind::Junction => "junction", NodeKind::End => "end" }},
         }));
     }
     for a in &site.areas {
         features.push(serde_json::json!({
             "type": "Feature",
-            "geometry": {"type": "Point", "coordinates": a.centre},
+            "geometry": {"type": "Point", "coordinates": at(&a.centre)},
             "properties": {"id": a.id, "area": a.kind.as_str(), "radius_m": a.radius_m, "events": a.events},
         }));
     }

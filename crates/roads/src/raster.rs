@@ -38,11 +38,11 @@ impl Raster {
         }
         if lo.0 > hi.0 {
             return Err(if traces.cells.is_empty() {
-                "no moving samples with a mine-grid position".into()
+                "no moving samples with a position (x/y or lat/lon)".into()
             } else {
                 format!(
                     "no place was driven {min_weight} times or more (roads.min_traversals): too few \
-                     moving samples with a mine-grid position"
+                     moving samples with a position"
                 )
             });
         }

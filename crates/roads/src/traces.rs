@@ -8,6 +8,7 @@
 
 use std::collections::HashMap;
 
+use haulmon_core::geodesy::{plane_position, GeodeticOrigin};
 use haulmon_core::sample::{LoadState, PositionKind, StrutSample};
 use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_core::snapshot_fields;
@@ -79,16 +80,26 @@ pub struct Traces {
     pub cells: HashMap<(i32, i32), Cell>,
     pub flips: Vec<FlipEvent>,
     last: Vec<Option<LastPoint>>,
-    /// Samples seen, and those with a mine-grid position that were moving.
+    /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of `origin`) that were moving.
     pub samples: u64,
     pub moving_with_position: u64,
     /// Log time of the first and last sample with a position, ms.
     pub span_ms: Option<(i64, i64)>,
+    /// The plane geodetic positions are drawn in: given (the network's), or set near the first
+    /// geodetic sample.
+    pub origin: Option<GeodeticOrigin>,
 }
 
 impl Traces {
     pub fn new(params: TraceParams) -> Traces {
+        Traces::with_origin(params, None)
+    }
+
+    /// Traces whose geodetic positions are taken to the plane of `origin` (that of the network they
+    /// will be merged into); without one, the first geodetic sample sets it.
+    pub fn with_origin(params: TraceParams, origin: Option<GeodeticOrigin>) -> Traces {
         Traces {
+            origin,
             params,
             cells: HashMap::new(),
             flips: Vec::new(),
@@ -107,14 +118,19 @@ impl Traces {
 
     pub fn add(&mut self, s: &StrutSample) {
         self.samples += 1;
-        if s.position_kind != PositionKind::Grid as u8 {
-            return;
+        if self.origin.is_none()
+            && s.position_kind == PositionKind::Geodetic as u8
+            && s.pos_a.is_finite()
+            && s.pos_b.is_finite()
+        {
+            self.origin = Some(GeodeticOrigin::near(s.pos_a, s.pos_b));
         }
-        let (x, y) = (s.pos_a, s.pos_b);
+        let Some([x, y, z]) = plane_position(s, self.origin.as_ref()) else {
+            return;
+        };
         if !(x.is_finite() && y.is_finite()) {
             return;
         }
-        let z = s.pos_c;
         let t = s.truck as usize;
         if self.last.len() <= t {
             self.last.resize(t + 1, None);
@@ -244,6 +260,7 @@ impl Traces {
         self.samples.save(out);
         self.moving_with_position.save(out);
         self.span_ms.save(out);
+        self.origin.map(|o| (o.lat_deg, o.lon_deg)).save(out);
     }
 
     pub fn load_state(params: TraceParams, r: &mut Reader<'_>) -> Result<Traces, SnapError> {
@@ -267,6 +284,8 @@ impl Traces {
             samples: Snap::load(r)?,
             moving_with_position: Snap::load(r)?,
             span_ms: Snap::load(r)?,
+            origin: Option::<(f64, f64)>::load(r)?
+                .map(|(lat_deg, lon_deg)| GeodeticOrigin { lat_deg, lon_deg }),
         })
     }
 }

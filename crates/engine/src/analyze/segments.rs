@@ -26,7 +26,8 @@ use super::Derived;
 use crate::calibration_cache::CalibrationCache;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
-use haulmon_core::sample::{PositionKind, StrutSample};
+use haulmon_core::geodesy::{geojson_xy, plane_position, GeodeticOrigin};
+use haulmon_core::sample::StrutSample;
 use haulmon_core::site::{Route, Site};
 use haulmon_models::fe::FeError;
 use haulmon_models::mbd::response::{self, ReferenceMeanSquares};
@@ -64,6 +65,8 @@ pub struct SegmentMap {
     ny: usize,
     cell_m: f64,
     gate_m: f64,
+    /// The plane geodetic positions are taken to (the site's `geodetic_origin`).
+    pub geodetic_origin: Option<GeodeticOrigin>,
 }
 
 impl SegmentMap {
@@ -145,6 +148,7 @@ impl SegmentMap {
             }
         }
         SegmentMap {
+            geodetic_origin: site.geodetic_origin,
             defs,
             routes,
             cells,
@@ -627,6 +631,11 @@ impl SegmentAnalyzer {
         }
     }
 
+    /// The plane of the site's geodetic positions, where it has one.
+    pub fn geodetic_origin(&self) -> Option<&GeodeticOrigin> {
+        self.map.geodetic_origin.as_ref()
+    }
+
     /// Read and keep the calibrations in `cache` (replay and the daemon set the one their config names).
     pub fn set_calibration_cache(&mut self, cache: CalibrationCache) {
         self.cache = cache;
@@ -888,18 +897,16 @@ impl SegmentAnalyzer {
 
     fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) {
         let t = s.truck as usize;
-        let grid = s.position_kind == PositionKind::Grid as u8;
-        let seg = if grid {
+        // Mine-grid positions as they are, geodetic ones in the site's plane.
+        let position = plane_position(s, self.map.geodetic_origin.as_ref());
+        let grid = position.is_some();
+        let seg = if let Some([x, y, _]) = position {
             // The segment it was on a moment ago (as for a pass, under a minute).
             let current = self.last[t]
                 .filter(|&(_, at)| s.time_ms - at < 60_000)
                 .map(|(seg, _)| seg);
-            self.map.locate_from(
-                s.pos_a,
-                s.pos_b,
-                current,
-                self.config.segments.switch_margin_m,
-            )
+            self.map
+                .locate_from(x, y, current, self.config.segments.switch_margin_m)
         } else {
             self.by_chainage(s)
         };
@@ -1099,14 +1106,16 @@ impl SegmentAnalyzer {
     }
 }
 
-/// The segments as GeoJSON (mine-grid coordinates, not WGS84: a `crs`-less local plane).
-pub fn geojson(reports: &[SegmentReport]) -> serde_json::Value {
+/// The segments as GeoJSON: in longitude and latitude (RFC 7946) on a site with a geodetic origin, else
+/// in mine-grid metres (a `crs`-less local plane).
+pub fn geojson(reports: &[SegmentReport], origin: Option<&GeodeticOrigin>) -> serde_json::Value {
     let features: Vec<serde_json::Value> = reports
         .iter()
         .map(|r| {
+            let line = [r.def.start, r.def.end].map(|p| geojson_xy(origin, p[0], p[1]));
             serde_json::json!({
                 "type": "Feature",
-                "geometry": {"type": "LineString", "coordinates": [r.def.start, r.def.end]},
+                "geometry": {"type": "LineString", "coordinates": line},
                 "properties": {
                     "segment": r.def.segment, "route": r.def.route, "index": r.def.index,
                     "passes": r.passes, "g_n0_est_m3": r.g_n0_est_m3, "iso_class": r.iso_class,
@@ -1357,7 +1366,7 @@ mod tests {
                 s.strut_kpa = kpa;
                 s.load_state = haulmon_core::sample::LoadState::Loaded as u8;
                 s.payload_t = 218.0;
-                s.position_kind = PositionKind::Grid as u8;
+                s.position_kind = haulmon_core::sample::PositionKind::Grid as u8;
                 (s.pos_a, s.pos_b, s.pos_c) = (5.0 + 10.0 * i as f64, 0.0, 0.0);
                 s
             })

@@ -1,0 +1,211 @@
+//! Latitude and longitude in metres: a local east-north plane around a site's origin, so that logs with
+//! geodetic positions get the same road geometry (learning, matching, 50 m segments) as mine-grid ones.
+//!
+//! The plane is the local tangent plane (east, north, up) of the WGS84 ellipsoid at the origin: a point on
+//! the ellipsoid is taken to Earth-centred coordinates and rotated into the origin's frame, and the up
+//! component is dropped. Horizontal distances are exact at the origin and shrink by about d³/(6R²) at a
+//! distance d (4 mm at 10 km), far below GPS noise over a mine; heights do not enter (the logs' latitude
+//! and longitude come without one, and a pit's relief moves the point by its height times the angle off
+//! the vertical, under a millimetre for 300 m of relief at 10 km). Checked against PROJ's `topocentric`
+//! conversion (pyproj 3.7.2) in the tests.
+
+use serde::{Deserialize, Serialize};
+
+/// WGS84 semi-major axis, m, and first eccentricity squared.
+const A_M: f64 = 6_378_137.0;
+const E2: f64 = 6.694_379_990_141_33e-3;
+
+/// The point a site's local plane is centred on. Written in the site file as `[geodetic_origin]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeodeticOrigin {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+}
+
+/// Earth-centred, Earth-fixed coordinates of a point on the ellipsoid, m.
+fn ecef(lat_deg: f64, lon_deg: f64) -> [f64; 3] {
+    let (sl, cl) = lat_deg.to_radians().sin_cos();
+    let (so, co) = lon_deg.to_radians().sin_cos();
+    let n = A_M / (1.0 - E2 * sl * sl).sqrt();
+    [n * cl * co, n * cl * so, n * (1.0 - E2) * sl]
+}
+
+impl GeodeticOrigin {
+    /// An origin near `lat_deg`, `lon_deg`, rounded to a thousandth of a degree (about 100 m), so that
+    /// a learned site file shows a readable one and the same logs always give the same.
+    pub fn near(lat_deg: f64, lon_deg: f64) -> GeodeticOrigin {
+        let round = |v: f64| (v * 1000.0).round() / 1000.0;
+        GeodeticOrigin {
+            lat_deg: round(lat_deg),
+            lon_deg: round(lon_deg),
+        }
+    }
+
+    /// Whether it is a latitude and longitude at all.
+    pub fn is_valid(&self) -> bool {
+        self.lat_deg.is_finite()
+            && self.lon_deg.is_finite()
+            && (-90.0..=90.0).contains(&self.lat_deg)
+            && (-180.0..=180.0).contains(&self.lon_deg)
+    }
+
+    /// East and north of the origin, m.
+    pub fn to_local(&self, lat_deg: f64, lon_deg: f64) -> [f64; 2] {
+        let p = ecef(lat_deg, lon_deg);
+        let o = ecef(self.lat_deg, self.lon_deg);
+        let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+        let (sl, cl) = self.lat_deg.to_radians().sin_cos();
+        let (so, co) = self.lon_deg.to_radians().sin_cos();
+        let east = -so * d[0] + co * d[1];
+        let north = -sl * co * d[0] - sl * so * d[1] + cl * d[2];
+        [east, north]
+    }
+
+    /// The latitude and longitude (degrees) of a point `east_m`, `north_m` of the origin: the inverse of
+    /// [`GeodeticOrigin::to_local`], by Newton's method on it (three steps reach 1e-6 m within 50 km).
+    pub fn to_geodetic(&self, east_m: f64, north_m: f64) -> (f64, f64) {
+        // Degrees per metre at the origin, for the first guess and as the Jacobian's inverse: the
+        // plane's scale changes by under 1e-5 over a mine, which the iteration corrects.
+        let m_per_deg_lat = {
+            let s = self.lat_deg.to_radians().sin();
+            let w = 1.0 - E2 * s * s;
+            A_M * (1.0 - E2) / (w * w.sqrt()) * std::f64::consts::PI / 180.0
+        };
+        let m_per_deg_lon = {
+            let s = self.lat_deg.to_radians().sin();
+            A_M / (1.0 - E2 * s * s).sqrt() * self.lat_deg.to_radians().cos() * std::f64::consts::PI
+                / 180.0
+        };
+        let (mut lat, mut lon) = (
+            self.lat_deg + north_m / m_per_deg_lat,
+            self.lon_deg + east_m / m_per_deg_lon.max(1e-9),
+        );
+        for _ in 0..8 {
+            let [e, n] = self.to_local(lat, lon);
+            let (de, dn) = (east_m - e, north_m - n);
+            lat += dn / m_per_deg_lat;
+            lon += de / m_per_deg_lon.max(1e-9);
+            if de.abs() < 1e-7 && dn.abs() < 1e-7 {
+                break;
+            }
+        }
+        (lat, lon)
+    }
+}
+
+/// A sample's position in a site's plane, m (x east, y north, z up or NaN): a mine-grid position as it is,
+/// a geodetic one taken to the plane of `origin`; None without a position, or geodetic without an origin.
+#[inline]
+pub fn plane_position(
+    s: &crate::sample::StrutSample,
+    origin: Option<&GeodeticOrigin>,
+) -> Option<[f64; 3]> {
+    use crate::sample::PositionKind;
+    if s.position_kind == PositionKind::Grid as u8 {
+        Some([s.pos_a, s.pos_b, s.pos_c])
+    } else if s.position_kind == PositionKind::Geodetic as u8 {
+        let [x, y] = origin?.to_local(s.pos_a, s.pos_b);
+        Some([x, y, f64::NAN])
+    } else {
+        None
+    }
+}
+
+/// A point of a site's plane as GeoJSON coordinates: longitude and latitude (RFC 7946, WGS84; to 1e-8
+/// degrees, about a millimetre) where the site has a geodetic origin, else the plane's own metres.
+pub fn geojson_xy(origin: Option<&GeodeticOrigin>, x: f64, y: f64) -> [f64; 2] {
+    match origin {
+        Some(o) => {
+            let (lat, lon) = o.to_geodetic(x, y);
+            let round = |v: f64| (v * 1e8).round() / 1e8;
+            [round(lon), round(lat)]
+        }
+        None => [x, y],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A point's latitude and longitude (degrees) and its east and north of the origin (m).
+    type Case = (f64, f64, f64, f64);
+
+    /// (lat, lon, east, north) from PROJ: `+proj=pipeline +step +proj=cart +ellps=WGS84 +step
+    /// +proj=topocentric +ellps=WGS84 +lat_0=.. +lon_0=.. +h_0=0`, points at height 0 (pyproj 3.7.2).
+    const PILBARA: (f64, f64, [Case; 4]) = (
+        -23.360,
+        119.730,
+        [
+            (-23.3512345, 119.7456789, 1603.2515, 970.6835),
+            (-23.41, 119.69, -4088.4108, -5538.0364),
+            (-23.30, 119.80, 7160.6180, 6643.1832),
+            (-23.36, 119.83, 10224.8587, -3.5380),
+        ],
+    );
+    const ALASKA: (f64, f64, [Case; 2]) = (
+        61.5,
+        -148.2,
+        [
+            (61.55, -148.1, 5316.9408, 5575.9669),
+            (61.43, -148.31, -5871.1942, -7795.6219),
+        ],
+    );
+
+    #[test]
+    fn local_plane_equals_proj_topocentric_within_a_millimetre() {
+        let cases = PILBARA
+            .2
+            .iter()
+            .map(|c| (PILBARA.0, PILBARA.1, *c))
+            .chain(ALASKA.2.iter().map(|c| (ALASKA.0, ALASKA.1, *c)));
+        for (lat0, lon0, (lat, lon, east, north)) in cases {
+            let o = GeodeticOrigin {
+                lat_deg: lat0,
+                lon_deg: lon0,
+            };
+            let [e, n] = o.to_local(lat, lon);
+            assert!(
+                (e - east).abs() < 1e-3 && (n - north).abs() < 1e-3,
+                "({lat}, {lon}) from ({lat0}, {lon0}): ({e:.4}, {n:.4}) against PROJ ({east}, {north})"
+            );
+            assert_eq!(o.to_local(lat0, lon0), [0.0, 0.0]);
+        }
+    }
+
+    #[test]
+    fn the_inverse_returns_the_point_within_a_micrometre() {
+        let o = GeodeticOrigin {
+            lat_deg: PILBARA.0,
+            lon_deg: PILBARA.1,
+        };
+        for (east, north) in [
+            (0.0, 0.0),
+            (1603.25, 970.68),
+            (-25_000.0, 40_000.0),
+            (3.0, -7.5),
+        ] {
+            let (lat, lon) = o.to_geodetic(east, north);
+            let [e, n] = o.to_local(lat, lon);
+            assert!(
+                (e - east).abs() < 1e-6 && (n - north).abs() < 1e-6,
+                "({east}, {north}) -> ({lat}, {lon}) -> ({e}, {n})"
+            );
+        }
+        let (lat, lon) = o.to_geodetic(1603.2515, 970.6835);
+        assert!((lat - -23.3512345).abs() < 1e-8 && (lon - 119.7456789).abs() < 1e-8);
+    }
+
+    #[test]
+    fn an_origin_near_a_point_is_rounded_to_a_thousandth_of_a_degree() {
+        let o = GeodeticOrigin::near(-23.35123, 119.74568);
+        assert_eq!((o.lat_deg, o.lon_deg), (-23.351, 119.746));
+        assert!(o.is_valid());
+        assert!(!GeodeticOrigin {
+            lat_deg: 95.0,
+            lon_deg: 0.0
+        }
+        .is_valid());
+    }
+}
