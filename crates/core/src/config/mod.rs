@@ -208,7 +208,7 @@ pub struct Columns {
 #[serde(deny_unknown_fields)]
 pub struct Recording {
     pub enabled: bool,
-    pub zstd_level: u32,
+    pub zstd_level: i32,
     /// How the recording's messages are encoded (docs/OUTPUTS.md `recording.mcap`).
     pub encoding: RecordingEncoding,
 }
@@ -768,8 +768,12 @@ impl Config {
                 "must be 0 or more".into(),
             ));
         }
-        if !(1..=22).contains(&self.recording.zstd_level) {
-            return Err(bad("recording.zstd_level", "must be 1 to 22".into()));
+        // zstd reads 0 as its default level (3); a config says which it means.
+        if !(-50..=22).contains(&self.recording.zstd_level) || self.recording.zstd_level == 0 {
+            return Err(bad(
+                "recording.zstd_level",
+                "must be -50 to -1 (zstd's fast levels) or 1 to 22".into(),
+            ));
         }
         let log = &self.log;
         if log.delimiter.len() != 1 {
@@ -1339,6 +1343,9 @@ mod tests {
                 "[live]\nrecording_chunk_kib = 0\n",
                 "live.recording_chunk_kib",
             ),
+            ("[recording]\nzstd_level = 0\n", "recording.zstd_level"),
+            ("[recording]\nzstd_level = -51\n", "recording.zstd_level"),
+            ("[recording]\nzstd_level = 23\n", "recording.zstd_level"),
             ("[live]\nlog_rotate_mb = 0.0\n", "live.log_rotate_mb"),
             ("[live]\nlog_keep_days = -1.0\n", "live.log_keep_days"),
             (

@@ -65,8 +65,49 @@ pub struct SegmentMap {
     ny: usize,
     cell_m: f64,
     gate_m: f64,
+    /// Per segment, what locating a point needs, packed: the candidates of a cell are tested for every
+    /// positioned sample, and reaching into the full definitions (and comparing route names) for each
+    /// was most of the segment analyzer's per-sample cost.
+    pieces: Vec<Piece>,
     /// The plane geodetic positions are taken to (the site's `geodetic_origin`).
     pub geodetic_origin: Option<GeodeticOrigin>,
+}
+
+/// A segment as a straight piece: start, start to end, and a number per route name.
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    a: [f64; 2],
+    d: [f64; 2],
+    route: u32,
+}
+
+impl Piece {
+    /// Distance from `p` where it is within `gate_m`, as [`haulmon_core::site::closest_on_piece`]
+    /// computes it (the same bits), else None. Cheaper than it: where the projection falls beyond an end
+    /// the division is not needed (it would be clamped to 0 or 1 exactly), and a point well outside the
+    /// gate needs no square root.
+    #[inline]
+    fn distance_within(&self, p: [f64; 2], gate_m: f64) -> Option<f64> {
+        let [dx, dy] = self.d;
+        let (px, py) = (p[0] - self.a[0], p[1] - self.a[1]);
+        let len2 = dx * dx + dy * dy;
+        let along = px * dx + py * dy;
+        let t = if !(len2 > 0.0) || along <= 0.0 {
+            0.0
+        } else if along >= len2 {
+            1.0
+        } else {
+            along / len2
+        };
+        let (ex, ey) = (px - t * dx, py - t * dy);
+        let e2 = ex.powi(2) + ey.powi(2);
+        // Beyond the gate by more than rounding: no root needed to know.
+        if e2 > gate_m * gate_m * (1.0 + 1e-9) {
+            return None;
+        }
+        let d = e2.sqrt();
+        (d <= gate_m).then_some(d)
+    }
 }
 
 impl SegmentMap {
@@ -147,7 +188,20 @@ impl SegmentMap {
                 }
             }
         }
+        let mut route_numbers: BTreeMap<&str, u32> = BTreeMap::new();
+        let pieces = defs
+            .iter()
+            .map(|d| {
+                let next = route_numbers.len() as u32;
+                Piece {
+                    a: d.start,
+                    d: [d.end[0] - d.start[0], d.end[1] - d.start[1]],
+                    route: *route_numbers.entry(d.route.as_str()).or_insert(next),
+                }
+            })
+            .collect();
         SegmentMap {
+            pieces,
             geodetic_origin: site.geodetic_origin,
             defs,
             routes,
@@ -190,7 +244,7 @@ impl SegmentMap {
         let (b, bd) = best?;
         match (current, on_current) {
             (Some(c), Some(dc))
-                if self.defs[c].route != self.defs[b].route && dc <= bd + margin_m =>
+                if self.pieces[c].route != self.pieces[b].route && dc <= bd + margin_m =>
             {
                 Some(c)
             }
@@ -211,18 +265,7 @@ impl SegmentMap {
                 &self.cells[fy as usize * self.nx + fx as usize]
             };
         cell.iter()
-            .map(move |&s| {
-                (
-                    s,
-                    haulmon_core::site::closest_on_piece(
-                        [x, y],
-                        self.defs[s].start,
-                        self.defs[s].end,
-                    )
-                    .1,
-                )
-            })
-            .filter(|(_, d)| *d <= self.gate_m)
+            .filter_map(move |&s| Some((s, self.pieces[s].distance_within([x, y], self.gate_m)?)))
     }
 
     /// The nearest segment within the distance gate.
@@ -1326,6 +1369,56 @@ impl SegmentAnalyzer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The packed piece gives the distance of `closest_on_piece` to the bit, inside the gate, and None
+    /// outside it: points along, beside and beyond both ends, on the gate's edge, and a piece of zero
+    /// length (the segment analysis's outputs must not move with the faster locate).
+    #[test]
+    fn a_packed_piece_measures_as_closest_on_piece() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let gate = 25.0;
+        for k in 0..20_000 {
+            let a = [1000.0 * uniform(), 1000.0 * uniform()];
+            let b = if k % 100 == 0 {
+                a
+            } else {
+                [
+                    a[0] + 100.0 * uniform() - 50.0,
+                    a[1] + 100.0 * uniform() - 50.0,
+                ]
+            };
+            let piece = Piece {
+                a,
+                d: [b[0] - a[0], b[1] - a[1]],
+                route: 0,
+            };
+            let mut p = [
+                a[0] + 200.0 * uniform() - 75.0,
+                a[1] + 200.0 * uniform() - 75.0,
+            ];
+            if k % 7 == 0 {
+                // On the gate's edge, off the start.
+                p = [a[0] - gate, a[1]];
+            }
+            let d = haulmon_core::site::closest_on_piece(p, a, b).1;
+            let got = piece.distance_within(p, gate);
+            if d <= gate {
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    Some(d.to_bits()),
+                    "{p:?} on {a:?}-{b:?}"
+                );
+            } else {
+                assert_eq!(got, None, "{p:?} on {a:?}-{b:?}: {d}");
+            }
+        }
+    }
 
     /// A pass's peak is its second-largest sample whatever the order (a spike first, last or in the
     /// middle), its only sample on a one-sample pass, and ties count twice.

@@ -160,6 +160,10 @@ impl AlertWriter {
         serde_json::to_writer(&mut self.out, r)?;
         self.out.write_all(b"\n")?;
         self.written += 1;
+        // Some 0.8 MB of lines: start their write-back, so that a sync waits for little.
+        if self.written.is_multiple_of(2048) {
+            super::write_back::start_write_back(self.out.get_ref(), 0);
+        }
         Ok(())
     }
 

@@ -141,6 +141,16 @@ impl<W: Write> McapWriter<W> {
         })
     }
 
+    /// The output, e.g. to start its write-back.
+    pub fn get_ref(&self) -> &W {
+        &self.out
+    }
+
+    /// Bytes handed to the output so far.
+    pub fn bytes_written(&self) -> u64 {
+        self.pos
+    }
+
     /// Bytes into the data section, outside any chunk.
     fn write_data(&mut self, bytes: &[u8]) -> io::Result<()> {
         self.out.write_all(bytes)?;

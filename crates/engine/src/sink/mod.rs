@@ -8,3 +8,4 @@ pub mod recorder;
 pub mod rejected;
 pub mod rotated;
 pub mod summary;
+pub mod write_back;

@@ -109,7 +109,12 @@ pub struct Recorder {
     buf: Vec<u8>,
     site: String,
     pub messages: u64,
+    /// Where the last write-back hint started, bytes ([`Recorder::start_write_back`]).
+    written_back: u64,
 }
+
+/// Bytes between write-back hints.
+const WRITE_BACK_EVERY: u64 = 8 << 20;
 
 impl Recorder {
     pub fn create(
@@ -124,7 +129,7 @@ impl Recorder {
         let mut writer = McapWriter::new(
             file,
             concat!("haulmon ", env!("CARGO_PKG_VERSION")),
-            options.zstd_level as i32,
+            options.zstd_level,
             chunk_bytes as usize,
         )?;
         let meta = vec![("site".to_string(), site.to_string())];
@@ -165,6 +170,7 @@ impl Recorder {
             buf: Vec::with_capacity(1024),
             site: site.to_string(),
             messages: 0,
+            written_back: 0,
         })
     }
 
@@ -231,7 +237,20 @@ impl Recorder {
             }
             self.put(ch, s.time_ms)?;
         }
+        self.start_write_back();
         Ok(())
+    }
+
+    /// Every few MiB, start the write-back of what the file got since the last time
+    /// ([`super::write_back`]).
+    fn start_write_back(&mut self) {
+        let written = self.writer.bytes_written();
+        if written < self.written_back + WRITE_BACK_EVERY + (1 << 20) {
+            return;
+        }
+        super::write_back::start_write_back(self.writer.get_ref().get_ref(), self.written_back);
+        // The next hint starts before what the 1 MiB write buffer may still have held.
+        self.written_back = written.saturating_sub(1 << 20);
     }
 
     /// Alerts are logged at their start time, so Foxglove shows them where they happened.
