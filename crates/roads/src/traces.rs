@@ -80,7 +80,8 @@ pub struct Traces {
     pub cells: HashMap<(i32, i32), Cell>,
     pub flips: Vec<FlipEvent>,
     last: Vec<Option<LastPoint>>,
-    /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of `origin`) that were moving.
+    /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of `origin`) that
+    /// were moving.
     pub samples: u64,
     pub moving_with_position: u64,
     /// Log time of the first and last sample with a position, ms.
