@@ -1165,7 +1165,7 @@ fn the_dashboard_runs_against_the_daemon() {
         .unwrap()
         .len();
     assert!(n > 50, "{n} segments");
-    crate::serve::drive_dashboard(&addr, &out.join("orders.sqlite"), n as i64);
+    crate::serve::drive_dashboard(&addr, &out.join("orders.sqlite"), n as i64, 0);
     let _ = daemon.stop();
 }
 

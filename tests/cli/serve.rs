@@ -339,13 +339,54 @@ fn dashboard_in_headless_chromium() {
     let (_server, addr) = serve(&out, &db, &[]);
     let segments: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
-    drive_dashboard(&addr, &db, segments.as_array().unwrap().len() as i64);
+    drive_dashboard(&addr, &db, segments.as_array().unwrap().len() as i64, 0);
+}
+
+/// A replay that learned its road network (`segments.site = "learn"`): `haulmon serve` serves the
+/// network it wrote (site.learned.geojson) and the dashboard draws each road under the segments. Before,
+/// the dashboard drew segments only, and `serve` served an empty network for such a folder.
+#[test]
+fn the_dashboard_draws_the_learned_road_network() {
+    if !browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        "[segments]\nsite = \"learn\"\ngrading_g_n0_m3 = 300e-6\n",
+    )
+    .unwrap();
+    let (out, db) = (dir.path().join("out"), dir.path().join("orders.sqlite"));
+    replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
+    let roads: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("site.learned.geojson")).unwrap())
+            .unwrap();
+    let n_roads = roads["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["geometry"]["type"] == "LineString")
+        .count() as i64;
+    assert!(n_roads >= 2, "{roads}");
+    let (_server, addr) = serve(&out, &db, &[]);
+    let (_, served) = http(&addr, "GET", "/api/roads.geojson", &[], None);
+    assert_eq!(serde_json::from_str::<Value>(&served).unwrap(), roads);
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    drive_dashboard(
+        &addr,
+        &db,
+        segments.as_array().unwrap().len() as i64,
+        n_roads,
+    );
 }
 
 /// The dashboard at `addr` in headless Chromium over WebDriver: every one of `n_segments` segments drawn
-/// in a class colour, every work order listed, the stream connected; *acknowledge* clicked updates the
-/// row and `db`; a change made from the CLI reaches the open page.
-pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64) {
+/// in a class colour, each of `n_roads` learned roads drawn, every work order listed, the stream
+/// connected; *acknowledge* clicked updates the row and `db`; a change made from the CLI reaches the open
+/// page.
+pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64, n_roads: i64) {
     let (chromium, driver) = (CHROMIUM, CHROMEDRIVER);
     let port = free_port();
     let _driver = Killed(
@@ -392,6 +433,8 @@ pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64) {
     // Every segment drawn on the mine grid, every work order listed, and the live stream connected.
     wait_for("the dashboard to draw", || {
         run("return document.querySelectorAll('#map line').length") == json!(n_segments)
+            && run("return document.querySelectorAll('#map polyline.road').length")
+                == json!(n_roads)
             && run("return document.querySelectorAll('#orders tr[data-id]').length")
                 == json!(n_orders)
             && run("return document.getElementById('status').textContent")

@@ -389,6 +389,10 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
     let feed = Feed::new(&o.out_dir, &o.orders_db, o.config.event_history)?;
     let (json, geo, n) = load_segments(&o.out_dir)?;
     feed.set_segments(json, geo, n);
+    // A replay with `segments.site = "learn"` wrote the road network it learned beside its segments.
+    if let Ok(roads) = std::fs::read_to_string(o.out_dir.join("site.learned.geojson")) {
+        feed.set_roads_quietly(roads);
+    }
     let (weak, out) = (Arc::downgrade(&feed), o.out_dir.clone());
     std::thread::Builder::new()
         .name("feed-folder".into())
