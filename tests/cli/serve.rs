@@ -110,8 +110,17 @@ fn free_port() -> u16 {
 
 /// A replay of the sample with work orders open (as in tests/cli/orders.rs).
 fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    prepared_with(dir, "")
+}
+
+/// [`prepared`] with more `[segments]` keys.
+fn prepared_with(dir: &Path, segments: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let config = dir.join("c.toml");
-    std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
+    std::fs::write(
+        &config,
+        format!("[segments]\ngrading_g_n0_m3 = 300e-6\n{segments}"),
+    )
+    .unwrap();
     let (out, db) = (dir.join("out"), dir.join("orders.sqlite"));
     replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
     (out, db)
@@ -351,14 +360,7 @@ fn the_dashboard_draws_the_learned_road_network() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("c.toml");
-    std::fs::write(
-        &config,
-        "[segments]\nsite = \"learn\"\ngrading_g_n0_m3 = 300e-6\n",
-    )
-    .unwrap();
-    let (out, db) = (dir.path().join("out"), dir.path().join("orders.sqlite"));
-    replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
+    let (out, db) = prepared_with(dir.path(), "site = \"learn\"\n");
     let roads: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("site.learned.geojson")).unwrap())
             .unwrap();

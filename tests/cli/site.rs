@@ -668,13 +668,25 @@ fn geodetic_logs(files: &[String], to: &Path, origin: &GeodeticOrigin) -> Vec<St
         .collect()
 }
 
+/// Passes counted on the segments of learned roads (`[[roads]]`) in a replay's segments.json.
+fn passes_on_learned_roads(out: &Path) -> u64 {
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    segments
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["road"].is_string())
+        .map(|s| s["passes"].as_u64().unwrap())
+        .sum()
+}
+
 /// A learned site's roads in the plane of `pit` (where the test mine's truth is).
 fn in_plane_of(site: &Site, pit: &GeodeticOrigin) -> Site {
     let origin = site.geodetic_origin.expect("a geodetic origin");
     let mut moved = site.clone();
     for p in moved.roads.iter_mut().flat_map(|r| r.points.iter_mut()) {
-        let (lat, lon) = origin.to_geodetic(p[0], p[1]);
-        [p[0], p[1]] = pit.to_local(lat, lon);
+        [p[0], p[1]] = pit.from_plane_of(&origin, p[0], p[1]);
     }
     moved
 }
@@ -737,30 +749,13 @@ fn a_mine_that_logs_latitude_and_longitude_gets_its_network_and_segments() {
     let road = summary_road(&out);
     let share = road["unmatched_share"].as_f64().unwrap();
     assert!(share <= 0.02, "{road}");
-    let segments: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
-    let passes: u64 = segments
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|s| s["road"].is_string())
-        .map(|s| s["passes"].as_u64().unwrap())
-        .sum();
+    let passes = passes_on_learned_roads(&out);
     // The same logs with x/y give the passes to compare with.
     let grid_config = dir.path().join("grid-learn.toml");
     std::fs::write(&grid_config, "[segments]\nsite = \"learn\"\n").unwrap();
     let grid_out = dir.path().join("grid-learn");
     replay_to(&days(&logs, &[1, 2]), &grid_config, &grid_out, None);
-    let grid: Value =
-        serde_json::from_str(&std::fs::read_to_string(grid_out.join("segments.json")).unwrap())
-            .unwrap();
-    let grid_passes: u64 = grid
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|s| s["road"].is_string())
-        .map(|s| s["passes"].as_u64().unwrap())
-        .sum();
+    let grid_passes = passes_on_learned_roads(&grid_out);
     eprintln!(
         "lat/lon replay: unmatched share {share:.4}, {passes} passes on learned roads (x/y: {grid_passes})"
     );

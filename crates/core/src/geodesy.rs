@@ -65,18 +65,14 @@ impl GeodeticOrigin {
     /// The latitude and longitude (degrees) of a point `east_m`, `north_m` of the origin: the inverse of
     /// [`GeodeticOrigin::to_local`], by Newton's method on it (three steps reach 1e-6 m within 50 km).
     pub fn to_geodetic(&self, east_m: f64, north_m: f64) -> (f64, f64) {
-        // Degrees per metre at the origin, for the first guess and as the Jacobian's inverse: the
-        // plane's scale changes by under 1e-5 over a mine, which the iteration corrects.
-        let m_per_deg_lat = {
-            let s = self.lat_deg.to_radians().sin();
-            let w = 1.0 - E2 * s * s;
-            A_M * (1.0 - E2) / (w * w.sqrt()) * std::f64::consts::PI / 180.0
-        };
-        let m_per_deg_lon = {
-            let s = self.lat_deg.to_radians().sin();
-            A_M / (1.0 - E2 * s * s).sqrt() * self.lat_deg.to_radians().cos() * std::f64::consts::PI
-                / 180.0
-        };
+        // Metres per degree at the origin (meridian and prime-vertical radii), for the first guess and as
+        // the inverse of the Jacobian: the plane's scale changes by under 1e-5 over a mine, which the
+        // iteration corrects.
+        let (s, c) = self.lat_deg.to_radians().sin_cos();
+        let w = 1.0 - E2 * s * s;
+        let rad = std::f64::consts::PI / 180.0;
+        let m_per_deg_lat = A_M * (1.0 - E2) / (w * w.sqrt()) * rad;
+        let m_per_deg_lon = A_M / w.sqrt() * c * rad;
         let (mut lat, mut lon) = (
             self.lat_deg + north_m / m_per_deg_lat,
             self.lon_deg + east_m / m_per_deg_lon.max(1e-9),
@@ -91,6 +87,14 @@ impl GeodeticOrigin {
             }
         }
         (lat, lon)
+    }
+}
+
+impl GeodeticOrigin {
+    /// A point `east_m`, `north_m` of `other`'s plane in this one's.
+    pub fn from_plane_of(&self, other: &GeodeticOrigin, east_m: f64, north_m: f64) -> [f64; 2] {
+        let (lat, lon) = other.to_geodetic(east_m, north_m);
+        self.to_local(lat, lon)
     }
 }
 

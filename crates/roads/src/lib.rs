@@ -496,8 +496,7 @@ mod tests {
         edited.geodetic_origin = Some(other);
         for r in &mut edited.roads {
             for p in &mut r.points {
-                let (lat, lon) = pit.to_geodetic(p[0], p[1]);
-                [p[0], p[1]] = other.to_local(lat, lon);
+                [p[0], p[1]] = other.from_plane_of(&pit, p[0], p[1]);
             }
         }
         let again = network::merge_learned(

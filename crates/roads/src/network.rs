@@ -170,10 +170,7 @@ pub fn merge_learned(
     let moved;
     let learned = match (learned_origin, target) {
         (Some(from), Some(to)) if from != to => {
-            let to_target = |p: &mut [f64; 3]| {
-                let (lat, lon) = from.to_geodetic(p[0], p[1]);
-                [p[0], p[1]] = to.to_local(lat, lon);
-            };
+            let to_target = |p: &mut [f64; 3]| [p[0], p[1]] = to.from_plane_of(&from, p[0], p[1]);
             let mut l = learned.clone();
             l.roads
                 .iter_mut()
