@@ -50,16 +50,10 @@ impl GeodeticOrigin {
             && (-180.0..=180.0).contains(&self.lon_deg)
     }
 
-    /// East and north of the origin, m.
+    /// East and north of the origin, m ([`LocalPlane::to_local`]; build the plane once where many
+    /// points are taken to it).
     pub fn to_local(&self, lat_deg: f64, lon_deg: f64) -> [f64; 2] {
-        let p = ecef(lat_deg, lon_deg);
-        let o = ecef(self.lat_deg, self.lon_deg);
-        let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
-        let (sl, cl) = self.lat_deg.to_radians().sin_cos();
-        let (so, co) = self.lon_deg.to_radians().sin_cos();
-        let east = -so * d[0] + co * d[1];
-        let north = -sl * co * d[0] - sl * so * d[1] + cl * d[2];
-        [east, north]
+        LocalPlane::new(*self).to_local(lat_deg, lon_deg)
     }
 
     /// The latitude and longitude (degrees) of a point `east_m`, `north_m` of the origin: the inverse of
@@ -77,8 +71,9 @@ impl GeodeticOrigin {
             self.lat_deg + north_m / m_per_deg_lat,
             self.lon_deg + east_m / m_per_deg_lon.max(1e-9),
         );
+        let plane = LocalPlane::new(*self);
         for _ in 0..8 {
-            let [e, n] = self.to_local(lat, lon);
+            let [e, n] = plane.to_local(lat, lon);
             let (de, dn) = (east_m - e, north_m - n);
             lat += dn / m_per_deg_lat;
             lon += de / m_per_deg_lon.max(1e-9);
@@ -87,6 +82,46 @@ impl GeodeticOrigin {
             }
         }
         (lat, lon)
+    }
+}
+
+/// The plane of an origin with what every point needs of it computed once: the origin's Earth-centred
+/// coordinates and the sines and cosines of its latitude and longitude (half the trigonometry of a
+/// point taken to the plane, which the segment analyzer and the traces do for every lat/lon sample).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalPlane {
+    pub origin: GeodeticOrigin,
+    ecef: [f64; 3],
+    sin_lat: f64,
+    cos_lat: f64,
+    sin_lon: f64,
+    cos_lon: f64,
+}
+
+impl LocalPlane {
+    pub fn new(origin: GeodeticOrigin) -> LocalPlane {
+        let (sin_lat, cos_lat) = origin.lat_deg.to_radians().sin_cos();
+        let (sin_lon, cos_lon) = origin.lon_deg.to_radians().sin_cos();
+        LocalPlane {
+            origin,
+            ecef: ecef(origin.lat_deg, origin.lon_deg),
+            sin_lat,
+            cos_lat,
+            sin_lon,
+            cos_lon,
+        }
+    }
+
+    /// East and north of the origin, m: the point's Earth-centred offset from the origin rotated into
+    /// the origin's east-north-up frame, up dropped.
+    pub fn to_local(&self, lat_deg: f64, lon_deg: f64) -> [f64; 2] {
+        let p = ecef(lat_deg, lon_deg);
+        let o = self.ecef;
+        let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+        let (sl, cl, so, co) = (self.sin_lat, self.cos_lat, self.sin_lon, self.cos_lon);
+        let east = -so * d[0] + co * d[1];
+        let north = -sl * co * d[0] - sl * so * d[1] + cl * d[2];
+        [east, north]
     }
 }
 
@@ -99,17 +134,17 @@ impl GeodeticOrigin {
 }
 
 /// A sample's position in a site's plane, m (x east, y north, z up or NaN): a mine-grid position as it is,
-/// a geodetic one taken to the plane of `origin`; None without a position, or geodetic without an origin.
+/// a geodetic one taken to `plane`; None without a position, or geodetic without a plane.
 #[inline]
 pub fn plane_position(
     s: &crate::sample::StrutSample,
-    origin: Option<&GeodeticOrigin>,
+    plane: Option<&LocalPlane>,
 ) -> Option<[f64; 3]> {
     use crate::sample::PositionKind;
     if s.position_kind == PositionKind::Grid as u8 {
         Some([s.pos_a, s.pos_b, s.pos_c])
     } else if s.position_kind == PositionKind::Geodetic as u8 {
-        let [x, y] = origin?.to_local(s.pos_a, s.pos_b);
+        let [x, y] = plane?.to_local(s.pos_a, s.pos_b);
         Some([x, y, f64::NAN])
     } else {
         None

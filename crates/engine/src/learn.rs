@@ -131,7 +131,7 @@ pub fn learn_by_window(
             before,
             base,
             &learned,
-            traces.origin,
+            traces.origin(),
             &config.roads,
             (&format_utc_ms(span_ms.0), &format_utc_ms(span_ms.1)),
         );
@@ -168,7 +168,7 @@ pub fn learn_by_window(
             });
             if let Some(w) = window_ms.filter(|&w| s.time_ms >= *start + w) {
                 let k = (s.time_ms - *start) / w;
-                let next = Traces::with_origin(params, traces.origin);
+                let next = Traces::with_origin(params, traces.origin());
                 let done = std::mem::replace(traces, next);
                 close(*start, done, &mut steps);
                 *start += k * w;

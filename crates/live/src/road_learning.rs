@@ -211,7 +211,7 @@ impl RoadLearning {
         if let (Some(w), Some(start)) = (self.window_ms, self.window_start_ms) {
             if t >= start + w {
                 let due_ms = start + w;
-                let next = Traces::with_origin(params, self.traces.origin);
+                let next = Traces::with_origin(params, self.traces.origin());
                 let traces = std::mem::replace(&mut self.traces, next);
                 self.window_start_ms = Some(align_down(t, w));
                 // Without a network in force yet, the tries go on, from the new window's traces.
@@ -286,7 +286,7 @@ impl RoadLearning {
                     previous.as_ref(),
                     &base,
                     &learned,
-                    traces.origin,
+                    traces.origin(),
                     &roads,
                     (&format_utc_ms(span.0), &format_utc_ms(span.1)),
                 );

@@ -460,7 +460,7 @@ mod tests {
                 ..s
             }
         });
-        assert_eq!(traces.origin, Some(pit));
+        assert_eq!(traces.origin(), Some(pit));
         let geodetic = learn(&traces, &params).unwrap();
         assert_eq!(geodetic.roads.len(), grid.roads.len());
         for (g, r) in geodetic.roads.iter().zip(&grid.roads) {
@@ -475,7 +475,7 @@ mod tests {
         // Written with its origin, and read back with it; the GeoJSON in longitude and latitude.
         let mut site =
             network::merge(None, &Site::default_site(), &geodetic, &params, ("a", "b")).site;
-        site.geodetic_origin = traces.origin;
+        site.geodetic_origin = traces.origin();
         let text = network::site_toml(&site, &[]);
         let back = Site::parse(&text, "written").unwrap();
         assert_eq!(back.geodetic_origin, Some(pit), "{text}");
@@ -503,7 +503,7 @@ mod tests {
             Some(&edited),
             &Site::default_site(),
             &geodetic,
-            traces.origin,
+            traces.origin(),
             &params,
             ("c", "d"),
         );

@@ -8,7 +8,7 @@
 
 use std::collections::HashMap;
 
-use haulmon_core::geodesy::{plane_position, GeodeticOrigin};
+use haulmon_core::geodesy::{plane_position, GeodeticOrigin, LocalPlane};
 use haulmon_core::sample::{LoadState, PositionKind, StrutSample};
 use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_core::snapshot_fields;
@@ -80,15 +80,15 @@ pub struct Traces {
     pub cells: HashMap<(i32, i32), Cell>,
     pub flips: Vec<FlipEvent>,
     last: Vec<Option<LastPoint>>,
-    /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of `origin`) that
+    /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of [`Traces::origin`]) that
     /// were moving.
     pub samples: u64,
     pub moving_with_position: u64,
     /// Log time of the first and last sample with a position, ms.
     pub span_ms: Option<(i64, i64)>,
     /// The plane geodetic positions are drawn in: given (the network's), or set near the first
-    /// geodetic sample.
-    pub origin: Option<GeodeticOrigin>,
+    /// geodetic sample ([`Traces::origin`]).
+    plane: Option<LocalPlane>,
 }
 
 impl Traces {
@@ -98,9 +98,14 @@ impl Traces {
 
     /// Traces whose geodetic positions are taken to the plane of `origin` (that of the network they
     /// will be merged into); without one, the first geodetic sample sets it.
+    /// The origin of the plane geodetic positions are drawn in, once there is one.
+    pub fn origin(&self) -> Option<GeodeticOrigin> {
+        self.plane.map(|p| p.origin)
+    }
+
     pub fn with_origin(params: TraceParams, origin: Option<GeodeticOrigin>) -> Traces {
         Traces {
-            origin,
+            plane: origin.map(LocalPlane::new),
             params,
             cells: HashMap::new(),
             flips: Vec::new(),
@@ -119,14 +124,14 @@ impl Traces {
 
     pub fn add(&mut self, s: &StrutSample) {
         self.samples += 1;
-        if self.origin.is_none()
+        if self.plane.is_none()
             && s.position_kind == PositionKind::Geodetic as u8
             && s.pos_a.is_finite()
             && s.pos_b.is_finite()
         {
-            self.origin = Some(GeodeticOrigin::near(s.pos_a, s.pos_b));
+            self.plane = Some(LocalPlane::new(GeodeticOrigin::near(s.pos_a, s.pos_b)));
         }
-        let Some([x, y, z]) = plane_position(s, self.origin.as_ref()) else {
+        let Some([x, y, z]) = plane_position(s, self.plane.as_ref()) else {
             return;
         };
         if !(x.is_finite() && y.is_finite()) {
@@ -261,7 +266,7 @@ impl Traces {
         self.samples.save(out);
         self.moving_with_position.save(out);
         self.span_ms.save(out);
-        self.origin.map(|o| (o.lat_deg, o.lon_deg)).save(out);
+        self.origin().map(|o| (o.lat_deg, o.lon_deg)).save(out);
     }
 
     pub fn load_state(params: TraceParams, r: &mut Reader<'_>) -> Result<Traces, SnapError> {
@@ -285,8 +290,8 @@ impl Traces {
             samples: Snap::load(r)?,
             moving_with_position: Snap::load(r)?,
             span_ms: Snap::load(r)?,
-            origin: Option::<(f64, f64)>::load(r)?
-                .map(|(lat_deg, lon_deg)| GeodeticOrigin { lat_deg, lon_deg }),
+            plane: Option::<(f64, f64)>::load(r)?
+                .map(|(lat_deg, lon_deg)| LocalPlane::new(GeodeticOrigin { lat_deg, lon_deg })),
         })
     }
 }

@@ -26,7 +26,7 @@ use super::Derived;
 use crate::calibration_cache::CalibrationCache;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
-use haulmon_core::geodesy::{geojson_xy, plane_position, GeodeticOrigin};
+use haulmon_core::geodesy::{geojson_xy, plane_position, GeodeticOrigin, LocalPlane};
 use haulmon_core::sample::StrutSample;
 use haulmon_core::site::{Route, Site};
 use haulmon_models::fe::FeError;
@@ -70,7 +70,7 @@ pub struct SegmentMap {
     /// was most of the segment analyzer's per-sample cost.
     pieces: Vec<Piece>,
     /// The plane geodetic positions are taken to (the site's `geodetic_origin`).
-    pub geodetic_origin: Option<GeodeticOrigin>,
+    pub plane: Option<LocalPlane>,
 }
 
 /// A segment as a straight piece: start, start to end, and a number per route name.
@@ -202,7 +202,7 @@ impl SegmentMap {
             .collect();
         SegmentMap {
             pieces,
-            geodetic_origin: site.geodetic_origin,
+            plane: site.geodetic_origin.map(LocalPlane::new),
             defs,
             routes,
             cells,
@@ -676,7 +676,7 @@ impl SegmentAnalyzer {
 
     /// The plane of the site's geodetic positions, where it has one.
     pub fn geodetic_origin(&self) -> Option<&GeodeticOrigin> {
-        self.map.geodetic_origin.as_ref()
+        self.map.plane.as_ref().map(|p| &p.origin)
     }
 
     /// Read and keep the calibrations in `cache` (replay and the daemon set the one their config names).
@@ -941,7 +941,7 @@ impl SegmentAnalyzer {
     fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) {
         let t = s.truck as usize;
         // Mine-grid positions as they are, geodetic ones in the site's plane.
-        let position = plane_position(s, self.map.geodetic_origin.as_ref());
+        let position = plane_position(s, self.map.plane.as_ref());
         let grid = position.is_some();
         let seg = if let Some([x, y, _]) = position {
             // The segment it was on a moment ago (as for a pass, under a minute).
