@@ -382,7 +382,16 @@ pub fn centre_on_traces(
 /// junction below it, so that segments were cut in other places than the surveyed ones and the passes
 /// next to the junction fell on the neighbouring road (docs/ROADS.md). The roads' own lines, away from
 /// the blob, meet where the traffic turns. A junction whose roads run nearly parallel (no well-defined
-/// intersection) or whose intersection lies further than `near_m` away stays where it is.
+/// intersection) stays where it is.
+///
+/// Where two of a junction's roads run in nearly straight (the road from a loading area joining the ramp
+/// 22° off its line on that mine), their traces stay one blob well past the junction and the skeleton
+/// forks where they part, 37 m up the ramp: the ramp's first metres are the other road's. Such a meeting
+/// lies further than `near_m` off, on one of the junction's roads (the trunk) within `TRUNK_MAX_M` of
+/// it; every road's direction is then fitted beyond the meeting's distance, and the junction moves to
+/// the new meeting when every road's line passes within a quarter of `near_m` of it, each road running
+/// straight to it from where its direction was fitted. Any other intersection further than `near_m`
+/// away leaves the junction alone.
 pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
     let mut ends: Vec<(usize, bool, [f64; 2])> = Vec::new();
     for (i, l) in lines.iter().enumerate() {
@@ -392,7 +401,8 @@ pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
         }
     }
     let mut taken = vec![false; ends.len()];
-    let mut moves: Vec<(usize, bool, [f64; 2])> = Vec::new();
+    // (road, at its start, the junction's new place, how far along the road its old end part goes).
+    let mut moves: Vec<(usize, bool, [f64; 2], f64)> = Vec::new();
     for a in 0..ends.len() {
         if taken[a] {
             continue;
@@ -407,7 +417,8 @@ pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
             continue;
         }
         group.iter().for_each(|&b| taken[b] = true);
-        let fits: Option<Vec<([f64; 2], [f64; 2])>> = group
+        // Each road as it runs from the junction.
+        let from_junction: Vec<Vec<[f64; 2]>> = group
             .iter()
             .map(|&b| {
                 let (i, at_start, _) = ends[b];
@@ -415,26 +426,39 @@ pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
                 if !at_start {
                     l.reverse();
                 }
-                direction_between(&l, near_m, near_m + 50.0)
+                l
             })
             .collect();
-        let Some(fits) = fits else { continue };
-        let Some(x) = least_squares_meet(&fits) else {
+        let Some(mut fits) = from_junction
+            .iter()
+            .map(|l| direction_between(l, near_m, near_m + 50.0))
+            .collect::<Option<Vec<_>>>()
+        else {
             continue;
         };
-        if (x[0] - ends[a].2[0]).hypot(x[1] - ends[a].2[1]) > near_m {
+        let Some(mut x) = least_squares_meet(&fits) else {
             continue;
+        };
+        // Each road runs straight to the junction from where its direction was fitted.
+        let mut cut_m = near_m;
+        if (x[0] - ends[a].2[0]).hypot(x[1] - ends[a].2[1]) > near_m {
+            let Some((meet, along)) = meeting_on_a_trunk(&from_junction, &mut fits, x, near_m)
+            else {
+                continue;
+            };
+            x = meet;
+            cut_m = along + near_m;
         }
         for &b in &group {
-            moves.push((ends[b].0, ends[b].1, x));
+            moves.push((ends[b].0, ends[b].1, x, cut_m));
         }
     }
-    for (i, at_start, x) in moves {
+    for (i, at_start, x, cut_m) in moves {
         let l = &mut lines[i];
         if !at_start {
             l.reverse();
         }
-        let cut = cut_from_start(l, near_m);
+        let cut = cut_from_start(l, cut_m);
         let mut moved = vec![x];
         moved.extend(cut);
         *l = moved;
@@ -442,6 +466,64 @@ pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
             l.reverse();
         }
     }
+}
+
+/// How far along its trunk a junction may move (see `refine_junctions`), m.
+const TRUNK_MAX_M: f64 = 100.0;
+
+/// A junction's roads' lines meeting at `x`, further than `near_m` from it: when `x` lies within
+/// `near_m / 4` of exactly one road (`roads` as they run from the junction), between `near_m` and
+/// `TRUNK_MAX_M` along it, every road's direction is fitted again beyond the meeting's distance (the
+/// blob reaches that far: the road from L2 on the network test mine bends to the fork for 48 m), twice,
+/// and the meeting found again; it is kept when every road's line passes within `near_m / 4` of it and
+/// it still lies on the trunk. Returns the meeting and how far along the trunk it lies; `fits` holds the
+/// last fits.
+fn meeting_on_a_trunk(
+    roads: &[Vec<[f64; 2]>],
+    fits: &mut [([f64; 2], [f64; 2])],
+    mut x: [f64; 2],
+    near_m: f64,
+) -> Option<([f64; 2], f64)> {
+    let tolerance = 0.25 * near_m;
+    let on_road = |x: [f64; 2], road: &[[f64; 2]]| -> Option<f64> {
+        let (along, off) = nearest_along(road, x)?;
+        (off <= tolerance && along >= near_m && along <= TRUNK_MAX_M).then_some(along)
+    };
+    let mut on: Vec<(usize, f64)> = roads
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| on_road(x, r).map(|along| (k, along)))
+        .collect();
+    if on.len() != 1 {
+        return None;
+    }
+    let (trunk, mut along) = on.pop()?;
+    for _ in 0..2 {
+        for (fit, road) in fits.iter_mut().zip(roads) {
+            *fit = direction_between(road, along + near_m, along + near_m + 50.0)?;
+        }
+        x = least_squares_meet(fits)?;
+        along = on_road(x, &roads[trunk])?;
+    }
+    let passes_near = fits.iter().all(|(c, u)| {
+        let (dx, dy) = (x[0] - c[0], x[1] - c[1]);
+        (dx * u[1] - dy * u[0]).abs() <= tolerance
+    });
+    passes_near.then_some((x, along))
+}
+
+/// How far along a polyline its point nearest to `p` lies, and how far that point is from `p`.
+fn nearest_along(line: &[[f64; 2]], p: [f64; 2]) -> Option<(f64, f64)> {
+    let mut best: Option<(f64, f64)> = None;
+    let mut run = 0.0;
+    for w in line.windows(2) {
+        let (q, off) = closest_on_piece(p, w[0], w[1]);
+        if best.is_none_or(|(_, b)| off < b) {
+            best = Some((run + (q[0] - w[0][0]).hypot(q[1] - w[0][1]), off));
+        }
+        run += (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+    }
+    best
 }
 
 /// The centroid and unit direction (principal axis) of a polyline between `from_m` and `to_m` along it
@@ -646,6 +728,59 @@ mod junction_tests {
         // The far ends stay.
         assert_eq!(lines[0][0], [-200.0, 0.0]);
         assert_eq!(lines[3][lines[3].len() - 1], [160.0, 120.0]);
+    }
+
+    /// A point `d` m from the origin at `deg` degrees.
+    fn at(deg: f64, d: f64) -> [f64; 2] {
+        let a = deg.to_radians();
+        [d * a.cos(), d * a.sin()]
+    }
+
+    #[test]
+    fn a_junction_forked_up_a_road_moves_back_along_it() {
+        // The junction at the origin: the road on runs east; the road in from L3 comes 22.5 degrees off
+        // its line, those from L1 and L2 35 degrees either side of that one. The skeleton forked 37 m
+        // out on L3's line: the road on starts there, and L1's and L2's roads bend to the fork from their
+        // own lines 45 and 60 m out.
+        let fork = at(157.5, 37.0);
+        let mut lines = vec![
+            vec![fork, [0.0, 0.0], [400.0, 0.0]],
+            vec![fork, at(157.5, 300.0)],
+            vec![fork, at(122.5, 45.0), at(122.5, 300.0)],
+            vec![fork, at(192.5, 60.0), at(192.5, 300.0)],
+        ];
+        refine_junctions(&mut lines, 15.0, 15.0);
+        for l in &lines {
+            assert!(l[0][0].hypot(l[0][1]) < 0.5, "junction end at {:?}", l[0]);
+        }
+        // The road on runs from the junction east; the others keep their far ends.
+        assert!(
+            lines[0][1][1].abs() < 1e-9 && lines[0][1][0] > 15.0,
+            "{:?}",
+            lines[0]
+        );
+        assert_eq!(lines[1][lines[1].len() - 1], at(157.5, 300.0));
+        assert_eq!(lines[3][lines[3].len() - 1], at(192.5, 300.0));
+    }
+
+    #[test]
+    fn a_far_meeting_off_every_road_leaves_the_junction_alone() {
+        // Three roads whose lines meet 40 m north of their common end (at -30, 150 and -150 degrees from
+        // there), none of them running through it.
+        let meet = [0.0, 40.0];
+        let away = |deg: f64| {
+            let p = at(deg, 300.0);
+            let q = at(deg, 20.0);
+            vec![
+                [0.0, 0.0],
+                [meet[0] + q[0], meet[1] + q[1]],
+                [meet[0] + p[0], meet[1] + p[1]],
+            ]
+        };
+        let mut lines = vec![away(-30.0), away(150.0), away(-150.0)];
+        let before = lines.clone();
+        refine_junctions(&mut lines, 15.0, 15.0);
+        assert_eq!(lines, before);
     }
 
     #[test]

@@ -280,11 +280,22 @@ mod tests {
             [500.0, 0.0, 100.0],
             [500.0, 600.0, 130.0],
         ];
+        let paths: &[&[[f64; 3]]] = if with_b { &[&a, &b] } else { &[&a] };
+        traces_along(paths, cycles, position)
+    }
+
+    /// Trucks driving `paths` there and back in turn (cycle k drives path k modulo their number, truck k
+    /// modulo 3) at 30 km/h, 1 Hz, with 3 m of GNSS noise, stopping at each end to load or dump.
+    fn traces_along(
+        paths: &[&[[f64; 3]]],
+        cycles: usize,
+        position: impl Fn(StrutSample) -> StrutSample,
+    ) -> Traces {
         let mut t = Traces::new(TraceParams::from(&LearnParams::default()));
         let mut noise = Noise(0x9e37_79b9_7f4a_7c15);
         let mut time_ms = 0i64;
         for cycle in 0..cycles {
-            let path = if with_b && cycle % 2 == 1 { &b } else { &a };
+            let path = paths[cycle % paths.len()];
             for (leg, loaded) in [(0, true), (1, false)] {
                 let mut pts: Vec<[f64; 3]> = path.to_vec();
                 if leg == 1 {
@@ -320,6 +331,25 @@ mod tests {
             }
         }
         t
+    }
+
+    /// The site's one junction node (asserted to be the only one).
+    fn only_junction(site: &Site) -> &haulmon_core::site::NodeSpec {
+        let junctions: Vec<_> = site
+            .nodes
+            .iter()
+            .filter(|n| n.kind == haulmon_core::site::NodeKind::Junction)
+            .collect();
+        assert_eq!(junctions.len(), 1, "{:?}", site.nodes);
+        junctions[0]
+    }
+
+    /// How far a road's end nearer to `p` is from it, m.
+    fn end_nearest_m(road: &haulmon_core::site::RoadSpec, p: [f64; 3]) -> f64 {
+        [road.points[0], road.points[road.points.len() - 1]]
+            .iter()
+            .map(|e| (e[0] - p[0]).hypot(e[1] - p[1]))
+            .fold(f64::INFINITY, f64::min)
     }
 
     fn deviation(road: &[[f64; 3]], truth: &[[f64; 2]; 2]) -> f64 {
@@ -372,15 +402,8 @@ mod tests {
             .filter(|r| r.kind == RoadKind::Ramp)
             .count();
         assert_eq!(ramps, 1);
-        let junctions: Vec<_> = merged
-            .site
-            .nodes
-            .iter()
-            .filter(|n| n.kind == haulmon_core::site::NodeKind::Junction)
-            .collect();
-        assert_eq!(junctions.len(), 1, "{:?}", merged.site.nodes);
         // Where the three roads' lines meet, not where the skeleton of their blob put it.
-        let j = junctions[0];
+        let j = only_junction(&merged.site);
         let off = (j.point[0] - 500.0).hypot(j.point[1]);
         assert!(off < 2.0, "the junction is {off:.1} m off: {:?}", j.point);
         // The written file parses back to the same network.
@@ -388,6 +411,33 @@ mod tests {
         let back = Site::parse(&text, "learned").unwrap();
         assert_eq!(back.roads.len(), 3);
         assert_eq!(back.roads[0].id, "R0001");
+    }
+
+    /// Three roads from loading areas into one junction, one of them 22 degrees off the line of the road
+    /// on from it and the others 35 degrees either side of that one (the network test mine's junction
+    /// below its ramp): the traces of the nearly straight pair stay one blob past the junction, and the
+    /// skeleton forked where they part, 37 m up the road on (docs/ROADS.md), so its first segment took the
+    /// other road's traffic and the roads beside joined that one, not the junction.
+    #[test]
+    fn a_shallow_meeting_is_learned_where_the_roads_lines_meet() {
+        let params = LearnParams::default();
+        let (j, on) = ([1300.0, 350.0, 100.0], [1700.0, 600.0, 100.0]);
+        let dump = [2100.0, 900.0, 100.0];
+        let from_l1 = [[1000.0, 500.0, 100.0], [1150.0, 420.0, 100.0], j, on, dump];
+        let from_l2 = [[1100.0, 150.0, 100.0], [1200.0, 250.0, 100.0], j, on, dump];
+        let from_l3 = [[700.0, 250.0, 100.0], [1000.0, 300.0, 100.0], j, on, dump];
+        let traces = traces_along(&[&from_l1, &from_l2, &from_l3], 60, |s| s);
+        let learned = learn(&traces, &params).unwrap();
+        let merged = network::merge(None, &Site::default_site(), &learned, &params, ("a", "b"));
+        let junction = only_junction(&merged.site);
+        let off = (junction.point[0] - j[0]).hypot(junction.point[1] - j[1]);
+        assert!(off < 3.0, "the junction is {off:.1} m off: {junction:?}");
+        // Four roads, each from the junction: the road on starts there, not on the road from L3.
+        assert_eq!(merged.site.roads.len(), 4, "{:?}", merged.site.roads);
+        for r in &merged.site.roads {
+            let end = end_nearest_m(r, j);
+            assert!(end < 3.0, "{} ends {end:.1} m from the junction", r.id);
+        }
     }
 
     /// A road that leaves a junction less than 90 degrees from another joins at the junction, not at the
@@ -408,10 +458,7 @@ mod tests {
         let merged = network::merge(None, &Site::default_site(), &learned, &params, ("a", "b"));
         assert_eq!(merged.site.roads.len(), 3);
         for r in &merged.site.roads {
-            let near = [r.points[0], r.points[r.points.len() - 1]]
-                .iter()
-                .map(|p| (p[0] - j[0]).hypot(p[1] - j[1]))
-                .fold(f64::INFINITY, f64::min);
+            let near = end_nearest_m(r, j);
             assert!(near < 1e-9, "{} ends {near:.2} m from the junction", r.id);
         }
     }

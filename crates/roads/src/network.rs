@@ -288,23 +288,43 @@ pub fn merge(
                 i += 1;
                 continue;
             }
-            let start = i;
+            let mut start = i;
             while i < probe.len() && near[i].is_none() {
                 i += 1;
             }
-            let mut run: Vec<[f64; 3]> = Vec::new();
+            // A learned road that meets another at a shallow angle runs within match_m of it for a few
+            // tens of metres before the junction the learner placed where their lines meet (26 m for
+            // the roads from L1 and L2 beside the road from L3 on the network test mine): that stretch
+            // is the new road's own, and it joins at the junction, not where it leaves the other.
+            let shallow = SHALLOW_JOIN_STEPS.min(probe.len());
+            let from_own_start =
+                start > 0 && start <= shallow && ends_at_junction(probe[0], &active, params);
+            let to_own_end = i < probe.len()
+                && probe.len() - i <= shallow
+                && ends_at_junction(probe[probe.len() - 1], &active, params);
+            if from_own_start {
+                start = 0;
+            }
+            if to_own_end {
+                i = probe.len();
+            }
             // Join the new stretch to the road it leaves and the road it reaches: at that road's end
             // when the join is near one (a junction the learner placed), else where it is nearest.
+            let join = |q: [f64; 3]| at_an_end(q, &active, params.match_m);
+            let mut run: Vec<[f64; 3]> = Vec::new();
             if start > 0 {
-                run.push(at_an_end(
-                    near[start - 1].unwrap().0,
-                    &active,
-                    params.match_m,
-                ));
+                run.push(join(near[start - 1].unwrap().0));
             }
             run.extend_from_slice(&probe[start..i]);
             if i < probe.len() {
-                run.push(at_an_end(near[i].unwrap().0, &active, params.match_m));
+                run.push(join(near[i].unwrap().0));
+            }
+            if from_own_start {
+                run[0] = join(run[0]);
+            }
+            if to_own_end {
+                let last = run.len() - 1;
+                run[last] = join(run[last]);
             }
             runs.push(run);
         }
@@ -352,6 +372,19 @@ pub fn merge(
         changes,
         unchanged,
     }
+}
+
+/// The longest stretch, in probe steps, at a learned road's end that still counts as its own when another
+/// road explains it (`merge`): four times the default match_m.
+const SHALLOW_JOIN_STEPS: usize = (60.0 / STEP_M) as usize;
+
+/// Whether `p`, a learned road's end, is the end of an active line too (within match_m): a junction.
+fn ends_at_junction(p: [f64; 3], active: &[Line<'_>], params: &LearnParams) -> bool {
+    active
+        .iter()
+        .flat_map(|l| [l.points.first(), l.points.last()])
+        .flatten()
+        .any(|e| (e[0] - p[0]).hypot(e[1] - p[1]) <= params.match_m)
 }
 
 /// The end of an active line nearest to `q` within `within_m`, else `q`. A new stretch that leaves a
