@@ -384,7 +384,7 @@ pub fn centre_on_traces(
 /// the blob, meet where the traffic turns. A junction whose roads run nearly parallel (no well-defined
 /// intersection) stays where it is.
 ///
-/// Where two of a junction's roads run in nearly straight (the road from a loading area joining the ramp
+/// Where two of a junction's roads meet nearly straight (the road from a loading area joining the ramp
 /// 22° off its line on that mine), their traces stay one blob well past the junction and the skeleton
 /// forks where they part, 37 m up the ramp: the ramp's first metres are the other road's. Such a meeting
 /// lies further than `near_m` off, on one of the junction's roads (the trunk) within `TRUNK_MAX_M` of
