@@ -83,6 +83,12 @@ impl GeodeticOrigin {
         }
         (lat, lon)
     }
+
+    /// A point `east_m`, `north_m` of `other`'s plane in this one's.
+    pub fn from_plane_of(&self, other: &GeodeticOrigin, east_m: f64, north_m: f64) -> [f64; 2] {
+        let (lat, lon) = other.to_geodetic(east_m, north_m);
+        self.to_local(lat, lon)
+    }
 }
 
 /// The plane of an origin with what every point needs of it computed once: the origin's Earth-centred
@@ -122,14 +128,6 @@ impl LocalPlane {
         let east = -so * d[0] + co * d[1];
         let north = -sl * co * d[0] - sl * so * d[1] + cl * d[2];
         [east, north]
-    }
-}
-
-impl GeodeticOrigin {
-    /// A point `east_m`, `north_m` of `other`'s plane in this one's.
-    pub fn from_plane_of(&self, other: &GeodeticOrigin, east_m: f64, north_m: f64) -> [f64; 2] {
-        let (lat, lon) = other.to_geodetic(east_m, north_m);
-        self.to_local(lat, lon)
     }
 }
 

@@ -297,15 +297,17 @@ pub fn merge(
             // the roads from L1 and L2 beside the road from L3 on the network test mine): that stretch
             // is the new road's own, and it joins at the junction, not where it leaves the other.
             let shallow = SHALLOW_JOIN_STEPS.min(probe.len());
-            let from_own_start =
-                start > 0 && start <= shallow && ends_at_junction(probe[0], &active, params);
-            let to_own_end = i < probe.len()
-                && probe.len() - i <= shallow
-                && ends_at_junction(probe[probe.len() - 1], &active, params);
-            if from_own_start {
+            let last = probe.len() - 1;
+            let own_start = (start > 0 && start <= shallow)
+                .then(|| nearest_end(probe[0], &active, params.match_m))
+                .flatten();
+            let own_end = (i < probe.len() && probe.len() - i <= shallow)
+                .then(|| nearest_end(probe[last], &active, params.match_m))
+                .flatten();
+            if own_start.is_some() {
                 start = 0;
             }
-            if to_own_end {
+            if own_end.is_some() {
                 i = probe.len();
             }
             // Join the new stretch to the road it leaves and the road it reaches: at that road's end
@@ -319,12 +321,11 @@ pub fn merge(
             if i < probe.len() {
                 run.push(join(near[i].unwrap().0));
             }
-            if from_own_start {
-                run[0] = join(run[0]);
+            if let Some(e) = own_start {
+                run[0] = e;
             }
-            if to_own_end {
-                let last = run.len() - 1;
-                run[last] = join(run[last]);
+            if let (Some(e), Some(end)) = (own_end, run.last_mut()) {
+                *end = e;
             }
             runs.push(run);
         }
@@ -378,20 +379,16 @@ pub fn merge(
 /// road explains it (`merge`): four times the default match_m.
 const SHALLOW_JOIN_STEPS: usize = (60.0 / STEP_M) as usize;
 
-/// Whether `p`, a learned road's end, is the end of an active line too (within match_m): a junction.
-fn ends_at_junction(p: [f64; 3], active: &[Line<'_>], params: &LearnParams) -> bool {
-    active
-        .iter()
-        .flat_map(|l| [l.points.first(), l.points.last()])
-        .flatten()
-        .any(|e| (e[0] - p[0]).hypot(e[1] - p[1]) <= params.match_m)
-}
-
 /// The end of an active line nearest to `q` within `within_m`, else `q`. A new stretch that leaves a
 /// road near its end meets it there: without this, a road learned after the others at a junction was
 /// joined to the nearest point of the first one, a few metres down it (6 m at the network test mine's
 /// junction at the top of the ramp), and the segments there were cut in other places than the junction.
 fn at_an_end(q: [f64; 3], active: &[Line<'_>], within_m: f64) -> [f64; 3] {
+    nearest_end(q, active, within_m).unwrap_or(q)
+}
+
+/// The end of an active line nearest to `q`, where one is within `within_m`: a junction there.
+fn nearest_end(q: [f64; 3], active: &[Line<'_>], within_m: f64) -> Option<[f64; 3]> {
     active
         .iter()
         .flat_map(|l| [l.points.first(), l.points.last()])
@@ -399,7 +396,7 @@ fn at_an_end(q: [f64; 3], active: &[Line<'_>], within_m: f64) -> [f64; 3] {
         .map(|e| (*e, (e[0] - q[0]).hypot(e[1] - q[1])))
         .filter(|(_, d)| *d <= within_m)
         .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map_or(q, |(e, _)| e)
+        .map(|(e, _)| e)
 }
 
 fn segments_for(points: &[[f64; 3]], site: &Site) -> usize {

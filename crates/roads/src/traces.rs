@@ -96,13 +96,13 @@ impl Traces {
         Traces::with_origin(params, None)
     }
 
-    /// Traces whose geodetic positions are taken to the plane of `origin` (that of the network they
-    /// will be merged into); without one, the first geodetic sample sets it.
     /// The origin of the plane geodetic positions are drawn in, once there is one.
     pub fn origin(&self) -> Option<GeodeticOrigin> {
         self.plane.map(|p| p.origin)
     }
 
+    /// Traces whose geodetic positions are taken to the plane of `origin` (that of the network they
+    /// will be merged into); without one, the first geodetic sample sets it.
     pub fn with_origin(params: TraceParams, origin: Option<GeodeticOrigin>) -> Traces {
         Traces {
             plane: origin.map(LocalPlane::new),

@@ -253,14 +253,16 @@ impl SegmentMap {
         // until one other road is the clear choice: just past a junction the roads on diverge only a
         // few metres a sample, and the nearest of two at a sample is noise (2,200 passes, 17 %, on the
         // end segment of the network test mine's road from L3 were trucks bound elsewhere).
-        let rival = self
-            .candidates(x, y)
-            .filter(|&(s, _)| {
-                let r = self.pieces[s].route;
-                r != route_b && r != route_c
-            })
-            .any(|(_, d)| d <= bd + margin_m);
-        if dc <= bd + margin_m || rival {
+        // Looked for only where the margin alone does not keep it.
+        let rival = || {
+            self.candidates(x, y)
+                .filter(|&(s, _)| {
+                    let r = self.pieces[s].route;
+                    r != route_b && r != route_c
+                })
+                .any(|(_, d)| d <= bd + margin_m)
+        };
+        if dc <= bd + margin_m || rival() {
             Some(c)
         } else {
             Some(b)
