@@ -10,6 +10,7 @@
 
 pub mod gen_log;
 mod text;
+mod writer;
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap};
@@ -18,8 +19,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
-use crate::gen_log::{civil_add_days, HEADER};
-use crate::text::{local_text, push_int, push_local_time, push_tenths};
+use crate::gen_log::civil_add_days;
+use crate::text::local_text;
+use crate::writer::{LogWriter, Row};
 use haulmon_core::config::Config;
 use haulmon_core::site::{Route, Site};
 use haulmon_models::mbd::response::{self, Response};
@@ -98,6 +100,8 @@ struct DayFaults {
 }
 
 struct TruckSim {
+    /// In `SynthSpec::trucks`.
+    index: u32,
     id: String,
     model: String,
     /// The route driven today, and the one given at the start (driven whenever it is open).
@@ -124,9 +128,8 @@ struct TruckSim {
     day: u32,
     faults: DayFaults,
     payload_t: f64,
-    file: Option<(u32, BufWriter<File>)>,
-    /// The row being written (reused).
-    line: Vec<u8>,
+    /// The day of the file its rows go to, once one is open (0 for the one file of `--single-file`).
+    file_day: Option<u32>,
 }
 
 struct Truth {
@@ -256,6 +259,7 @@ pub fn generate(
             .map_or(8_000.0, |c| (c - 1_000.0).max(0.0));
         let start_ms = 6 * 3_600_000 + (i as i64) * 97_000;
         trucks.push(TruckSim {
+            index: i as u32,
             id: id.clone(),
             model,
             route,
@@ -279,8 +283,7 @@ pub fn generate(
             day: 0,
             faults: DayFaults::default(),
             payload_t: 0.0,
-            file: None,
-            line: Vec::with_capacity(160),
+            file_day: None,
         });
     }
     std::fs::write(truth_dir.join("trucks.csv"), trucks_csv).map_err(io_err(&truth_dir))?;
@@ -312,6 +315,7 @@ pub fn generate(
         .collect();
     let mut next_snapshot_ms = 6 * 3_600_000;
     let mut files = Vec::new();
+    let mut writer = LogWriter::spawn(ids.clone(), spec.start);
     while let Some(Reverse((now, ti))) = heap.pop() {
         if now >= end_ms {
             continue;
@@ -367,16 +371,13 @@ pub fn generate(
             &mut report,
             out,
             &mut files,
+            &mut writer,
         )?;
         if let Some(n) = next {
             heap.push(Reverse((n, ti)));
         }
     }
-    for t in &mut trucks {
-        if let Some((_, mut w)) = t.file.take() {
-            w.flush().map_err(io_err(out))?;
-        }
-    }
+    writer.finish()?;
     for w in [
         &mut truth.roughness,
         &mut truth.gradings,
@@ -450,6 +451,7 @@ fn step_truck(
     report: &mut SynthReport,
     out: &Path,
     files: &mut Vec<PathBuf>,
+    writer: &mut LogWriter,
 ) -> Result<Option<i64>, SynthError> {
     let on_shift = !matches!(t.phase, Phase::OffShift { .. } | Phase::Done);
     if on_shift {
@@ -502,7 +504,7 @@ fn step_truck(
         Phase::Hauling | Phase::Returning => {
             let forward = t.phase == Phase::Hauling;
             let kmh = emit_sample(
-                t, route, segments, site, spec, libs, now, report, out, files,
+                t, route, segments, site, spec, libs, now, report, out, files, writer,
             )?;
             let v = kmh / 3.6;
             let dt_ms = (SAMPLE_SPACING_M / v * 1000.0).round().max(1.0) as i64;
@@ -707,6 +709,7 @@ fn emit_sample(
     report: &mut SynthReport,
     out: &Path,
     files: &mut Vec<PathBuf>,
+    writer: &mut LogWriter,
 ) -> Result<f64, SynthError> {
     let sp = &site.speed;
     let (mut pos, route_grade) = route.at(t.s_m);
@@ -772,10 +775,7 @@ fn emit_sample(
     } else {
         0
     };
-    if t.file.as_ref().map(|(d, _)| *d) != Some(day) {
-        if let Some((_, mut w)) = t.file.take() {
-            w.flush().map_err(io_err(out))?;
-        }
+    if t.file_day != Some(day) {
         let name = if spec.file_per_day {
             let (y, m, d) = civil_add_days(spec.start, day);
             format!("{}_{y:04}-{m:02}-{d:02}.csv", t.id)
@@ -783,40 +783,23 @@ fn emit_sample(
             format!("{}.csv", t.id)
         };
         let path = out.join(name);
-        let mut w = BufWriter::with_capacity(1 << 20, File::create(&path).map_err(io_err(&path))?);
-        writeln!(w, "{HEADER}").map_err(io_err(&path))?;
+        writer.open(t.index, path.clone())?;
         files.push(path);
-        t.file = Some((day, w));
+        t.file_day = Some(day);
     }
     let gear = ((kmh / 8.5).ceil() as i32).clamp(1, 6);
-    let (status, payload_t) = if t.loaded {
-        ("Loaded", t.payload_t)
-    } else {
-        ("Empty", 0.0)
-    };
-    let (_, w) = t.file.as_mut().expect("opened above");
-    let line = &mut t.line;
-    line.clear();
-    line.extend_from_slice(b"KUC,");
-    push_local_time(line, spec.start, stamp);
-    line.push(b',');
-    line.extend_from_slice(t.id.as_bytes());
-    line.push(b',');
-    push_tenths(line, t.service_h);
-    line.push(b',');
-    line.extend_from_slice(status.as_bytes());
-    line.push(b',');
-    push_tenths(line, kmh);
-    line.push(b',');
-    push_int(line, gear as i64);
-    for v in [
-        payload_t, kpa[0], kpa[1], kpa[2], kpa[3], pos[0], pos[1], pos[2],
-    ] {
-        line.push(b',');
-        push_tenths(line, v);
-    }
-    line.push(b'\n');
-    w.write_all(line).map_err(io_err(out))?;
+    let payload_t = if t.loaded { t.payload_t } else { 0.0 };
+    writer.push(Row {
+        truck: t.index,
+        stamp_ms: stamp,
+        service_h: t.service_h,
+        loaded: t.loaded,
+        kmh,
+        gear,
+        values: [
+            payload_t, kpa[0], kpa[1], kpa[2], kpa[3], pos[0], pos[1], pos[2],
+        ],
+    })?;
     report.rows += 1;
     Ok(kmh)
 }
