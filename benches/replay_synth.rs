@@ -11,7 +11,8 @@
 //!   - replay in process (the analysis on the calling thread, the recorder on a second one, the
 //!     finite-element surrogate on a third while it runs) with everything off, the recording off, the
 //!     segments off, and the default config with a cold and then a warm calibration cache (its own
-//!     folder, emptied first), each as samples/s and as a share of csv alone;
+//!     folder, emptied first), each as samples/s and as a share of csv alone, with the CPU time the
+//!     run took on all its threads (user + system): on two cores, the wall time cannot go below half of it;
 //!   - the recording's size per sample, protobuf (the default) and JSON;
 //!   - peak RSS of the `haulmon replay` binary with the default config (flat memory: compare the days).
 
@@ -43,7 +44,18 @@ fn csv_alone(files: &[PathBuf]) -> (u64, f64) {
     (n, t.elapsed().as_secs_f64())
 }
 
-fn replay_timed(config: &Config, files: &[PathBuf], out: &Path) -> (u64, f64, u64) {
+/// CPU time of this process so far (user + system, all threads), s.
+fn cpu_secs() -> f64 {
+    // SAFETY: getrusage writes the struct it is given, which is zeroed plain data.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(u.ru_utime) + s(u.ru_stime)
+}
+
+/// Samples accepted, wall time (s), CPU time (s) and the recording's size (bytes).
+fn replay_timed(config: &Config, files: &[PathBuf], out: &Path) -> (u64, f64, f64, u64) {
+    let cpu = cpu_secs();
     let t = Instant::now();
     let o = replay(
         config,
@@ -57,9 +69,10 @@ fn replay_timed(config: &Config, files: &[PathBuf], out: &Path) -> (u64, f64, u6
     )
     .expect("replay");
     let secs = t.elapsed().as_secs_f64();
+    let cpu = cpu_secs() - cpu;
     let mcap = std::fs::metadata(out.join("recording.mcap")).map_or(0, |m| m.len());
     std::fs::remove_dir_all(out).ok();
-    (o.summary.rows.accepted, secs, mcap)
+    (o.summary.rows.accepted, secs, cpu, mcap)
 }
 
 fn main() {
@@ -143,7 +156,7 @@ fn main() {
             if label.contains("cold") {
                 std::fs::remove_dir_all(&cache).ok();
             }
-            let (n, secs, mcap) = replay_timed(&config, &files, &scratch.path().join("out"));
+            let (n, secs, cpu, mcap) = replay_timed(&config, &files, &scratch.path().join("out"));
             let rate = n as f64 / secs;
             let size = if mcap > 0 {
                 format!("  recording {:.0} bytes/sample", mcap as f64 / n as f64)
@@ -151,7 +164,7 @@ fn main() {
                 String::new()
             };
             println!(
-                "{label:<44} {secs:>6.2} s {:>6.2} M samples/s {:>4.1} % of csv alone{size}",
+                "{label:<44} {secs:>6.2} s {:>6.2} M samples/s {:>4.1} % of csv alone  CPU {cpu:.2} s{size}",
                 rate / 1e6,
                 100.0 * rate / csv_rate
             );
