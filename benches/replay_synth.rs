@@ -7,7 +7,8 @@
 //! For each day count it prints:
 //!   - the synth rate (rows/s);
 //!   - csv alone: `csv::Reader::read_byte_record` over every record of the 15 files, one after the other,
-//!     on one thread (no field parsing): the baseline, best of two, page cache warm;
+//!     on one thread (no field parsing): the baseline, best of three reads before the replays and one
+//!     after them, page cache warm;
 //!   - replay in process (the analysis on the calling thread, the recorder on a second one, the
 //!     finite-element surrogate on a third while it runs) with everything off, the recording off, the
 //!     segments off, and the default config with a cold and then a warm calibration cache (its own
@@ -121,18 +122,12 @@ fn main() {
             report.rows as f64 / synth_secs / 1e6
         );
         let _ = csv_alone(&files); // page cache
-        let (n_csv, csv_secs) = {
-            let (n, a) = csv_alone(&files);
-            let (_, b) = csv_alone(&files);
-            (n, a.min(b))
-        };
-        let csv_rate = n_csv as f64 / csv_secs;
-        println!(
-            "{:<44} {:>6.2} s {:>6.2} M rows/s  baseline",
-            "csv alone (best of 2)",
-            csv_secs,
-            csv_rate / 1e6
-        );
+                                   // The baseline is the best of three reads before the replays and one after: a slow moment of this
+                                   // shared machine during the baseline would flatter every ratio; the best of four cannot.
+        let (n_csv, mut csv_secs) = csv_alone(&files);
+        for _ in 0..2 {
+            csv_secs = csv_secs.min(csv_alone(&files).1);
+        }
         let cache = scratch.path().join(format!("calibrations-{d}d"));
         let mut runs: Vec<(&str, Config)> = Vec::new();
         let mut off = base.clone();
@@ -152,11 +147,27 @@ fn main() {
         let mut json = default.clone();
         json.recording.encoding = RecordingEncoding::Json;
         runs.push(("replay, default config but a JSON recording", json));
-        for (label, config) in runs {
-            if label.contains("cold") {
-                std::fs::remove_dir_all(&cache).ok();
-            }
-            let (n, secs, cpu, mcap) = replay_timed(&config, &files, &scratch.path().join("out"));
+        let timed: Vec<_> = runs
+            .into_iter()
+            .map(|(label, config)| {
+                if label.contains("cold") {
+                    std::fs::remove_dir_all(&cache).ok();
+                }
+                (
+                    label,
+                    replay_timed(&config, &files, &scratch.path().join("out")),
+                )
+            })
+            .collect();
+        csv_secs = csv_secs.min(csv_alone(&files).1);
+        let csv_rate = n_csv as f64 / csv_secs;
+        println!(
+            "{:<44} {:>6.2} s {:>6.2} M rows/s  baseline",
+            "csv alone (best of 3 before, 1 after)",
+            csv_secs,
+            csv_rate / 1e6
+        );
+        for (label, (n, secs, cpu, mcap)) in timed {
             let rate = n as f64 / secs;
             let size = if mcap > 0 {
                 format!("  recording {:.0} bytes/sample", mcap as f64 / n as f64)
