@@ -121,9 +121,10 @@ fn main() {
             bytes as f64 / 1e6,
             report.rows as f64 / synth_secs / 1e6
         );
-        let _ = csv_alone(&files); // page cache
-                                   // The baseline is the best of three reads before the replays and one after: a slow moment of this
-                                   // shared machine during the baseline would flatter every ratio; the best of four cannot.
+        // The baseline is the best of three reads before the replays (after one that fills the page
+        // cache) and one after them: a slow moment of this shared machine during the baseline would
+        // flatter every ratio; the best of four cannot.
+        let _ = csv_alone(&files);
         let (n_csv, mut csv_secs) = csv_alone(&files);
         for _ in 0..2 {
             csv_secs = csv_secs.min(csv_alone(&files).1);

@@ -3,8 +3,9 @@
 //! Formatting the numbers and writing the files was over a quarter of `haulmon synth`'s time, all on the
 //! one thread that advances the fleet (the trucks share the segments' wear, so the simulation is one
 //! sequence). Here the simulation hands over each row's values, in batches, and a second thread writes
-//! them in the order given, with the same text functions: the files are byte for byte those written
-//! inline (the CLI test `same_seed_same_bytes_other_seed_other_month`).
+//! them in the order given, with the same text functions: the files are byte for byte those the inline
+//! writer wrote (checked against the build before with `diff -r`; the CLI test
+//! `same_seed_same_bytes_other_seed_other_month` keeps a seed's files the same from run to run).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
