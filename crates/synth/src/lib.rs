@@ -66,7 +66,7 @@ pub enum SynthError {
     },
 }
 
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SynthError + '_ {
+pub(crate) fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SynthError + '_ {
     move |source| SynthError::Io {
         path: path.display().to_string(),
         source,

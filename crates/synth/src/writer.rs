@@ -14,7 +14,7 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 
 use crate::gen_log::HEADER;
 use crate::text::{push_int, push_local_time, push_tenths};
-use crate::SynthError;
+use crate::{io_err, SynthError};
 
 /// One log row's values, as the simulation produced them.
 pub(crate) struct Row {
@@ -120,13 +120,6 @@ impl LogWriter {
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
             None => Ok(()),
         }
-    }
-}
-
-fn io_err(path: &std::path::Path) -> impl Fn(std::io::Error) -> SynthError + '_ {
-    move |source| SynthError::Io {
-        path: path.display().to_string(),
-        source,
     }
 }
 
