@@ -417,11 +417,11 @@ impl LogReader {
         };
         let mut strut_kpa = [0f32; 4];
         for (k, name) in ["lf", "rf", "lr", "rr"].into_iter().enumerate() {
-            let kpa = number_at(rec, last, l.struts[k], name)? * s.pressure_to_kpa;
+            let kpa = changing_number_at(rec, l.struts[k], name)? * s.pressure_to_kpa;
             s.limits.strut(name, kpa)?;
             strut_kpa[k] = kpa as f32;
         }
-        let speed_mps = number_at(rec, last, l.speed, "speed")? * s.speed_to_mps;
+        let speed_mps = changing_number_at(rec, l.speed, "speed")? * s.speed_to_mps;
         s.limits.speed(speed_mps)?;
         let payload_t = number_at(rec, last, l.payload, "payload")? * s.payload_to_t;
         s.limits
@@ -448,8 +448,8 @@ impl LogReader {
                         PositionKind::Geodetic => ("lat", "lon"),
                         _ => ("x", "y"),
                     };
-                    let va = number_at(rec, last, a, na)?;
-                    let vb = number_at(rec, last, b, nb)?;
+                    let va = changing_number_at(rec, a, na)?;
+                    let vb = changing_number_at(rec, b, nb)?;
                     if kind == PositionKind::Geodetic {
                         s.limits.geodetic(va, vb)?;
                     }
@@ -523,7 +523,25 @@ fn number_at(
     }
 }
 
+/// Field `i` as a finite number, for a column that changes nearly every row (strut pressures, speed, the
+/// horizontal position): parsed without [`number_at`]'s reuse check, which costs more than it saves there.
 #[inline]
+fn changing_number_at(
+    rec: Fields<'_>,
+    i: usize,
+    column: &'static str,
+) -> Result<f64, RejectReason> {
+    let value = match rec.word(i).filter(|&(_, len)| len <= 8) {
+        Some((word, len)) => one_decimal(word, len).or_else(|| parse_number(rec.get(i))),
+        None => parse_number(rec.get(i)),
+    };
+    match value {
+        Some(v) => Ok(v),
+        None => Err(not_a_number(rec.get(i), column)),
+    }
+}
+
+#[inline(always)]
 fn number_value(rec: Fields<'_>, last: &mut [LastNumber], i: usize) -> Option<f64> {
     let Some((word, len)) = rec.word(i).filter(|&(_, len)| len <= 8) else {
         return parse_number(rec.get(i));

@@ -164,17 +164,19 @@ struct Civil {
     explicit_offset_s: Option<i64>,
 }
 
-/// `s` without leading and trailing ASCII whitespace.
+/// `s` without leading and trailing ASCII whitespace. Nearly every field has none, which two byte
+/// tests tell inline; only the rest takes the scan.
+#[inline]
 pub(crate) fn trim(s: &[u8]) -> &[u8] {
-    let start = s
-        .iter()
-        .position(|b| !b.is_ascii_whitespace())
-        .unwrap_or(s.len());
-    let end = s
-        .iter()
-        .rposition(|b| !b.is_ascii_whitespace())
-        .map_or(start, |e| e + 1);
-    &s[start..end]
+    match (s.first(), s.last()) {
+        (Some(a), Some(b)) if !a.is_ascii_whitespace() && !b.is_ascii_whitespace() => s,
+        _ => trim_ends(s),
+    }
+}
+
+#[cold]
+fn trim_ends(s: &[u8]) -> &[u8] {
+    s.trim_ascii()
 }
 
 fn digits(s: &[u8], at: usize, n: usize) -> Result<i64, TimestampError> {
@@ -300,6 +302,33 @@ mod tests {
 
     fn parser(tz: &str) -> TimestampParser {
         TimestampParser::new(TimeZone::get(tz).unwrap())
+    }
+
+    /// The inline fast path gives what a scan from both ends gives, with and without whitespace at either end.
+    #[test]
+    fn trim_matches_the_scan() {
+        for s in [
+            &b""[..],
+            b" ",
+            b"\t \r",
+            b"x",
+            b" x",
+            b"x ",
+            b"\tKUC\t",
+            b"7263.6",
+            b" 7263.6",
+            b"2019-07-01 06:03:14.166 ",
+            b"a b",
+        ] {
+            let scanned = match s.iter().position(|b| !b.is_ascii_whitespace()) {
+                Some(start) => {
+                    let end = s.iter().rposition(|b| !b.is_ascii_whitespace()).unwrap();
+                    &s[start..=end]
+                }
+                None => &b""[..],
+            };
+            assert_eq!(trim(s), scanned, "{:?}", String::from_utf8_lossy(s));
+        }
     }
 
     #[test]
