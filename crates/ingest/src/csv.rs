@@ -206,6 +206,15 @@ pub struct Row {
     pub outcome: Result<(), RejectReason>,
 }
 
+/// What converting a row keeps from the rows before it, apart from the reader (so that a row's
+/// conversion borrows the layout instead of copying it).
+struct RowMemory {
+    timestamps: TimestampParser,
+    last_equipment: Option<(Vec<u8>, u32)>,
+    /// Per column, the previous row's number and its bytes (see [`number_at`]).
+    last_numbers: Vec<LastNumber>,
+}
+
 pub struct LogReader {
     path: PathBuf,
     display: Arc<str>,
@@ -214,10 +223,7 @@ pub struct LogReader {
     /// A file without a usable header rejects its header line first, then every other line.
     reject_header: bool,
     file_len: u64,
-    timestamps: TimestampParser,
-    last_equipment: Option<(Vec<u8>, u32)>,
-    /// Per column, the previous row's number and its bytes (see [`number_at`]).
-    last_numbers: Vec<LastNumber>,
+    memory: RowMemory,
     schema: Arc<RowSchema>,
     /// Line of the row the merge holds as this file's pending sample.
     pub(crate) current_line: u64,
@@ -264,9 +270,11 @@ impl LogReader {
             layout,
             reject_header,
             file_len,
-            timestamps: TimestampParser::new(schema.tz.clone()),
-            last_equipment: None,
-            last_numbers,
+            memory: RowMemory {
+                timestamps: TimestampParser::new(schema.tz.clone()),
+                last_equipment: None,
+                last_numbers,
+            },
             schema,
             current_line: 0,
         })
@@ -348,14 +356,21 @@ impl LogReader {
                 outcome: Err(reason),
             }));
         }
-        let layout = *layout;
-        let outcome = self.convert(&layout, sample);
+        let outcome = self
+            .memory
+            .convert(layout, self.records.fields(), &self.schema, sample);
         Ok(Some(Row { line, outcome }))
     }
+}
 
-    fn convert(&mut self, l: &Layout, out: &mut StrutSample) -> Result<(), RejectReason> {
-        let rec = self.records.fields();
-        let s = &*self.schema;
+impl RowMemory {
+    fn convert(
+        &mut self,
+        l: &Layout,
+        rec: Fields<'_>,
+        s: &RowSchema,
+        out: &mut StrutSample,
+    ) -> Result<(), RejectReason> {
         let last = &mut self.last_numbers[..];
         if let Some(i) = l.site {
             let site = trim(rec.get(i));
@@ -525,7 +540,7 @@ fn number_at(
 
 /// Field `i` as a finite number, for a column that changes nearly every row (strut pressures, speed, the
 /// horizontal position): parsed without [`number_at`]'s reuse check, which costs more than it saves there.
-#[inline]
+#[inline(always)]
 fn changing_number_at(
     rec: Fields<'_>,
     i: usize,
@@ -567,7 +582,7 @@ fn number_value(rec: Fields<'_>, last: &mut [LastNumber], i: usize) -> Option<f6
 /// digits are moved to the top of a word, padded with '0's, checked and combined eight at a time with
 /// three multiplications (the method of Lemire's fast_float). The integer is exact and so is 10, so the
 /// one division rounds correctly: the same f64 as `str::parse`. `None` for any other shape.
-#[inline]
+#[inline(always)]
 fn one_decimal(word: u64, len: usize) -> Option<f64> {
     const ASCII_ZEROS: u64 = 0x3030_3030_3030_3030;
     if !(3..=8).contains(&len) {

@@ -72,7 +72,7 @@ impl<'a> Fields<'a> {
 
     /// Field `i` as its length and the eight bytes starting at its first byte (bytes past the field's end
     /// are whatever follows it), for word-at-a-time number parsing; `None` where eight bytes are not there.
-    #[inline]
+    #[inline(always)]
     pub fn word(&self, i: usize) -> Option<(u64, usize)> {
         let (s, e) = self.spans[i];
         let bytes = self.bytes.get(s..s + 8)?;
