@@ -111,6 +111,12 @@ fn main() {
         .expect("synth");
         let synth_secs = t.elapsed().as_secs_f64();
         let files: Vec<PathBuf> = report.files.iter().map(PathBuf::from).collect();
+        // The logs just written are still going to disk: without waiting for that here, the write-back
+        // of the week's 458 MB ran through its first replays and slowed them by up to half (not the
+        // month's, whose longer csv-alone reads outlast it).
+        for f in &files {
+            std::fs::File::open(f).and_then(|f| f.sync_all()).expect("sync the logs");
+        }
         let bytes: u64 = files
             .iter()
             .map(|f| std::fs::metadata(f).unwrap().len())
