@@ -115,7 +115,9 @@ fn main() {
         // of the week's 458 MB ran through its first replays and slowed them by up to half (not the
         // month's, whose longer csv-alone reads outlast it).
         for f in &files {
-            std::fs::File::open(f).and_then(|f| f.sync_all()).expect("sync the logs");
+            std::fs::File::open(f)
+                .and_then(|f| f.sync_all())
+                .expect("sync the logs");
         }
         let bytes: u64 = files
             .iter()

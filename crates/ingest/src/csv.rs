@@ -213,6 +213,12 @@ struct RowMemory {
     last_equipment: Option<(Vec<u8>, u32)>,
     /// Per column, the previous row's number and its bytes (see [`number_at`]).
     last_numbers: Vec<LastNumber>,
+    /// The previous row's payload status field as its bytes (see [`short_field`]) and what it read as:
+    /// a status stays the same for a whole haul, and one word compare then stands for the list lookups.
+    last_status: Option<((u64, usize), LoadState)>,
+    /// The same for the equipment id and the fleet index it named, and for a site field that matched.
+    last_equipment_key: Option<((u64, usize), u32)>,
+    last_site_key: Option<(u64, usize)>,
 }
 
 pub struct LogReader {
@@ -274,6 +280,9 @@ impl LogReader {
                 timestamps: TimestampParser::new(schema.tz.clone()),
                 last_equipment: None,
                 last_numbers,
+                last_status: None,
+                last_equipment_key: None,
+                last_site_key: None,
             },
             schema,
             current_line: 0,
@@ -364,6 +373,27 @@ impl LogReader {
 }
 
 impl RowMemory {
+    /// The fleet index an equipment field names.
+    fn truck_of(&mut self, s: &RowSchema, field: &[u8]) -> Result<u32, RejectReason> {
+        let equipment = trim(field);
+        if equipment.is_empty() {
+            return Err(RejectReason::EmptyField {
+                column: "equipment",
+            });
+        }
+        Ok(match &self.last_equipment {
+            Some((id, idx)) if id.as_slice() == equipment => *idx,
+            _ => {
+                let idx = match s.fleet.lookup(equipment) {
+                    Some(idx) => idx,
+                    None => latin1_lookup(&s.fleet, equipment)?,
+                };
+                self.last_equipment = Some((equipment.to_vec(), idx));
+                idx
+            }
+        })
+    }
+
     fn convert(
         &mut self,
         l: &Layout,
@@ -371,14 +401,17 @@ impl RowMemory {
         s: &RowSchema,
         out: &mut StrutSample,
     ) -> Result<(), RejectReason> {
-        let last = &mut self.last_numbers[..];
         if let Some(i) = l.site {
-            let site = trim(rec.get(i));
-            if !site.is_empty() && site != s.site_id.as_bytes() {
-                return Err(RejectReason::SiteMismatch {
-                    found: lossy(site),
-                    expected: s.site_id.clone(),
-                });
+            let key = short_field(rec, i);
+            if key.is_none() || key != self.last_site_key {
+                let site = trim(rec.get(i));
+                if !site.is_empty() && site != s.site_id.as_bytes() {
+                    return Err(RejectReason::SiteMismatch {
+                        found: lossy(site),
+                        expected: s.site_id.clone(),
+                    });
+                }
+                self.last_site_key = key;
             }
         }
         let ts_field = rec.get(l.timestamp);
@@ -393,42 +426,24 @@ impl RowMemory {
             TimestampError::Nonexistent => RejectReason::NonexistentLocalTime(lossy(ts_field)),
         })?;
         s.limits.time(time_ms)?;
-        let equipment = trim(rec.get(l.equipment));
-        if equipment.is_empty() {
-            return Err(RejectReason::EmptyField {
-                column: "equipment",
-            });
-        }
-        let truck = match &self.last_equipment {
-            Some((id, idx)) if id.as_slice() == equipment => *idx,
+        let equipment_key = short_field(rec, l.equipment);
+        let truck = match self.last_equipment_key {
+            Some((key, idx)) if equipment_key == Some(key) => idx,
             _ => {
-                let idx = match s.fleet.lookup(equipment) {
-                    Some(idx) => idx,
-                    None => latin1_lookup(&s.fleet, equipment)?,
-                };
-                self.last_equipment = Some((equipment.to_vec(), idx));
+                let idx = self.truck_of(s, rec.get(l.equipment))?;
+                self.last_equipment_key = equipment_key.map(|key| (key, idx));
                 idx
             }
         };
-        let status = trim(rec.get(l.payload_status));
-        let load = if s
-            .loaded_values
-            .iter()
-            .any(|v| v.eq_ignore_ascii_case(status))
-        {
-            LoadState::Loaded
-        } else if s
-            .empty_values
-            .iter()
-            .any(|v| v.eq_ignore_ascii_case(status))
-        {
-            LoadState::Empty
-        } else if status.is_empty() {
-            return Err(RejectReason::EmptyField {
-                column: "payload_status",
-            });
-        } else {
-            return Err(RejectReason::BadPayloadStatus(lossy(status)));
+        let status_key = short_field(rec, l.payload_status);
+        let load = match self.last_status {
+            // The same bytes read the same way.
+            Some((key, load)) if status_key == Some(key) => load,
+            _ => {
+                let load = load_state(s, rec.get(l.payload_status))?;
+                self.last_status = status_key.map(|key| (key, load));
+                load
+            }
         };
         let mut strut_kpa = [0f32; 4];
         for (k, name) in ["lf", "rf", "lr", "rr"].into_iter().enumerate() {
@@ -438,6 +453,7 @@ impl RowMemory {
         }
         let speed_mps = changing_number_at(rec, l.speed, "speed")? * s.speed_to_mps;
         s.limits.speed(speed_mps)?;
+        let last = &mut self.last_numbers[..];
         let payload_t = number_at(rec, last, l.payload, "payload")? * s.payload_to_t;
         s.limits
             .payload(payload_t, s.fleet.model_of(truck).rated_payload_t)?;
@@ -496,6 +512,30 @@ impl RowMemory {
             _reserved: 0,
         };
         Ok(())
+    }
+}
+
+/// A payload status field as the config's `log.loaded_values` and `log.empty_values` read it (any case,
+/// surrounding whitespace ignored).
+fn load_state(s: &RowSchema, field: &[u8]) -> Result<LoadState, RejectReason> {
+    let status = trim(field);
+    if s.loaded_values
+        .iter()
+        .any(|v| v.eq_ignore_ascii_case(status))
+    {
+        Ok(LoadState::Loaded)
+    } else if s
+        .empty_values
+        .iter()
+        .any(|v| v.eq_ignore_ascii_case(status))
+    {
+        Ok(LoadState::Empty)
+    } else if status.is_empty() {
+        Err(RejectReason::EmptyField {
+            column: "payload_status",
+        })
+    } else {
+        Err(RejectReason::BadPayloadStatus(lossy(status)))
     }
 }
 
@@ -561,11 +601,7 @@ fn number_value(rec: Fields<'_>, last: &mut [LastNumber], i: usize) -> Option<f6
     let Some((word, len)) = rec.word(i).filter(|&(_, len)| len <= 8) else {
         return parse_number(rec.get(i));
     };
-    let bytes = if len == 8 {
-        word
-    } else {
-        word & ((1u64 << (8 * len)) - 1)
-    };
+    let bytes = low_bytes(word, len);
     let slot = &mut last[i];
     if slot.len == len && slot.bytes == bytes {
         return Some(slot.value);
@@ -573,6 +609,24 @@ fn number_value(rec: Fields<'_>, last: &mut [LastNumber], i: usize) -> Option<f6
     let value = one_decimal(word, len).or_else(|| parse_number(rec.get(i)))?;
     *slot = LastNumber { bytes, len, value };
     Some(value)
+}
+
+/// The low `len` bytes of `word` (at most 8), the rest zero: a field of up to eight bytes as one number.
+#[inline(always)]
+fn low_bytes(word: u64, len: usize) -> u64 {
+    if len == 8 {
+        word
+    } else {
+        word & ((1u64 << (8 * len)) - 1)
+    }
+}
+
+/// Field `i` as (its bytes as one word, its length), when it has at most eight bytes and eight are
+/// readable from its start: two fields with the same key have the same bytes.
+#[inline(always)]
+fn short_field(rec: Fields<'_>, i: usize) -> Option<(u64, usize)> {
+    let (word, len) = rec.word(i).filter(|&(_, len)| len <= 8)?;
+    Some((low_bytes(word, len), len))
 }
 
 /// `d.d` to `dddddd.d` (one to six integer digits, one decimal: how VIMS exports pressures, speeds,
@@ -719,7 +773,90 @@ fn parse_gear_general(field: &[u8]) -> Result<i8, RejectReason> {
 
 #[cfg(test)]
 mod tests {
-    use super::{fast_decimal, one_decimal};
+    use super::{fast_decimal, one_decimal, LogReader, RowSchema};
+    use haulmon_core::config::Config;
+    use haulmon_core::fleet::Fleet;
+    use haulmon_core::sample::StrutSample;
+    use std::sync::Arc;
+
+    /// Every row of `text` as the reader converts it: its outcome and sample, printed.
+    fn converted(text: &str, name: &str) -> Vec<String> {
+        let config = Config::default();
+        let schema = Arc::new(RowSchema::new(
+            &config,
+            Arc::new(Fleet::from_config(&config)),
+        ));
+        let path = std::env::temp_dir().join(format!("haulmon-{}-{name}.csv", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let mut reader = LogReader::open(&path, schema).unwrap();
+        let mut out = Vec::new();
+        let mut sample = StrutSample::default();
+        while let Some(row) = reader.next_row(&mut sample).unwrap() {
+            out.push(match row.outcome {
+                Ok(()) => format!("{sample:?}"),
+                Err(why) => format!("{why:?}"),
+            });
+        }
+        std::fs::remove_file(&path).unwrap();
+        out
+    }
+
+    /// What a row reads as does not depend on the rows before it: the previous row's site, equipment and
+    /// payload status are reused only for the same bytes. Each row of a log that mixes values, case and
+    /// whitespace converts as it does alone, after a header.
+    #[test]
+    fn rows_convert_as_they_do_alone() {
+        let header =
+            "site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,\
+                      payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m\n";
+        let sites = ["KUC", " KUC", "KUC ", "kuc", "XYZ", ""];
+        let trucks = [
+            "HT101",
+            "HT201",
+            " HT101",
+            "HT101 ",
+            "ht101",
+            "HT999",
+            "",
+            "HT1010000",
+        ];
+        let states = [
+            "Loaded", "Empty", "LOADED", " empty", "Loaded ", "bogus", "",
+        ];
+        let mut text = header.to_string();
+        let mut x: u64 = 7;
+        for i in 0..400 {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let pick = |n: usize, shift: u32| (x >> shift) as usize % n;
+            text += &format!(
+                "{},2019-07-01 06:{:02}:{:02}.000,{},169222.0,{},15.7,2,212.9,7263.6,7832.1,7789.0,7797.4,1000.0,500.0,1420.0\n",
+                sites[pick(sites.len(), 20)],
+                i / 60,
+                i % 60,
+                trucks[pick(trucks.len(), 30)],
+                states[pick(states.len(), 40)],
+            );
+        }
+        let together = converted(&text, "together");
+        assert_eq!(together.len(), 400);
+        let lines: Vec<&str> = text.lines().skip(1).collect();
+        for (k, line) in lines.iter().enumerate() {
+            let alone = converted(&format!("{header}{line}\n"), "alone");
+            assert_eq!(together[k], alone[0], "row {}: {line}", k + 1);
+        }
+        // The mix covers accepted rows and each kind of rejection it can give.
+        for kind in [
+            "SiteMismatch",
+            "UnknownEquipment",
+            "BadPayloadStatus",
+            "EmptyField",
+            "StrutSample",
+        ] {
+            assert!(together.iter().any(|r| r.starts_with(kind)), "no {kind}");
+        }
+    }
 
     /// The field's first eight bytes as `one_decimal` gets them, with junk after the field.
     fn word(field: &str) -> (u64, usize) {
