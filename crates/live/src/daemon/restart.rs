@@ -1,0 +1,636 @@
+//! A start of the daemon: the newest snapshot of the analysis state that checks out, then the journal
+//! files after it replayed through the analyzers, and the logs after the snapshot's place read for what
+//! they already hold (alert ids, rejected rows), so that nothing is written twice (docs/LIVE.md,
+//! "Restart" and "Snapshots").
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::io::{BufRead, BufReader, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use super::delivery::{Expect, PublisherBook, Runs};
+use super::state::State;
+use super::{io, Failpoint};
+use crate::journal::{fleet_hash, BlockMeta, Fault, Journal, Recovered};
+use crate::metrics::LiveMetrics;
+use crate::road_learning::RoadLearning;
+use crate::{snapshot, LiveError};
+use haulmon_core::config::Config;
+use haulmon_core::fleet::Fleet;
+use haulmon_core::sample::StrutSample;
+use haulmon_core::site::Site;
+use haulmon_core::snapshot::{Reader, Snap, SnapError};
+use haulmon_engine::calibration_cache::CalibrationCache;
+use haulmon_engine::engine::{Engine, OpenMode, Sinks};
+use haulmon_engine::sink::alerts::AlertWriter;
+use haulmon_engine::sink::rotated::{LogPosition, Part, RotatedLog};
+use haulmon_ingest::check::{SampleLimits, TruckOrder};
+use haulmon_models::predictor::Predictor;
+
+/// What a start builds its analysis state from, fixed for the run.
+#[derive(Clone, Copy)]
+pub(super) struct Start<'a> {
+    pub config: &'a Config,
+    pub out: &'a Path,
+    pub fleet: &'a Arc<Fleet>,
+    pub predictors: &'a [Predictor],
+    /// The configured site (None when learning, `segments.site = "learn"`, or with segments off).
+    pub site: Option<&'a Site>,
+    pub learning: bool,
+    pub metrics: &'a Arc<LiveMetrics>,
+    /// The samples service's name, for the logs.
+    pub service: &'a str,
+    /// The work-order database.
+    pub orders: Option<&'a Path>,
+}
+
+impl Start<'_> {
+    /// A state that has taken nothing yet. `in_force`: learning, the network file a snapshot was taken
+    /// on (None: none yet).
+    pub fn fresh_state(&self, in_force: Option<u64>) -> Result<State, LiveError> {
+        let Start {
+            config,
+            out,
+            fleet,
+            predictors,
+            site,
+            learning,
+            metrics,
+            service,
+            orders,
+        } = *self;
+        let limits = SampleLimits::from_config(config);
+        let gaps_path = out.join("ingest_gaps.jsonl");
+        let mut roads = learning
+            .then(|| RoadLearning::new(config, out))
+            .transpose()
+            .map_err(LiveError::State)?;
+        let learned_site = roads
+            .as_mut()
+            .map(|l| l.restore_in_force(in_force))
+            .transpose()
+            .map_err(LiveError::State)?;
+        let mut engine = Engine::new(
+            config,
+            fleet.clone(),
+            predictors,
+            learned_site.as_ref().or(site),
+            // The recording starts after the rebuild: the journal's samples are recorded already.
+            Sinks::in_folder(out, OpenMode::Append)?,
+        );
+        engine.set_calibration_cache(CalibrationCache::from_config(
+            &config.calibration_cache,
+            Some(out),
+        ));
+        Ok(State {
+            config: config.clone(),
+            limits,
+            order: TruckOrder::new(fleet.len(), limits.max_forward_jump_ms),
+            engine,
+            ingest_gaps: AlertWriter::append(&gaps_path).map_err(io(&gaps_path))?,
+            expect: HashMap::new(),
+            receipts_due: HashMap::new(),
+            resend_asked: HashMap::new(),
+            trucks_of: HashMap::new(),
+            runs: Runs::default(),
+            publishers: PublisherBook::new(config),
+            metrics: metrics.clone(),
+            service: service.to_string(),
+            failpoint: Failpoint::from_env(),
+            journal_blocked: false,
+            journal_base: 0,
+            accepted: Vec::new(),
+            fleet: fleet.clone(),
+            feed: None,
+            orders: orders.map(Path::to_path_buf),
+            roads,
+        })
+    }
+}
+
+/// What a start rebuilt: the analysis state as the last run left it, and the journal open after its end.
+pub(super) struct Restored {
+    pub st: State,
+    pub journal: Journal,
+    /// The last generation in the folder (snapshot or archived journal).
+    pub last_generation: u64,
+}
+
+/// The state a snapshot holds, loaded into a fresh state on the road network it was taken on (its
+/// first field); with the samples journaled up to it and where the logs ended then.
+fn load_snapshot(
+    start: &Start,
+    bytes: &[u8],
+) -> Result<(State, u64, (LogPosition, LogPosition)), LiveError> {
+    let in_force: Option<u64> =
+        Snap::load(&mut Reader::new(bytes)).map_err(|e| LiveError::State(e.to_string()))?;
+    let mut st = start.fresh_state(in_force)?;
+    let (journal_samples, logs) = st
+        .load_state(bytes)
+        .map_err(|e| LiveError::State(e.to_string()))?;
+    Ok((st, journal_samples, logs))
+}
+
+/// Rebuild the analysis before anything new arrives: the newest snapshot that checks out (made with
+/// `analysis_key`), then the journal files after it.
+pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, LiveError> {
+    let Start {
+        out,
+        fleet,
+        metrics,
+        ..
+    } = *start;
+    let mut st = start.fresh_state(None)?;
+    let generations = snapshot::list(out).map_err(io(&out))?;
+    let mut faults: Vec<(PathBuf, crate::journal::Fault)> = Vec::new();
+    let load_start = Instant::now();
+    let mut restored: Option<(u64, u64)> = None;
+    let mut logs_at: Option<(LogPosition, LogPosition)> = None;
+    for &gen in generations.snapshots.iter().rev() {
+        let path = snapshot::snapshot_path(out, gen);
+        match snapshot::read(out, gen, analysis_key) {
+            Ok(state) => match load_snapshot(start, &state) {
+                Ok((loaded, journal_samples, logs)) => {
+                    st = loaded;
+                    restored = Some((gen, journal_samples));
+                    logs_at = Some(logs);
+                    break;
+                }
+                Err(e) => {
+                    tracing::error!(snapshot = %path.display(), "snapshot not loaded: {e}");
+                    faults.push((path, Fault::SnapshotUnusable { why: e.to_string() }));
+                }
+            },
+            Err(snapshot::Unusable::OtherAnalysis) => tracing::warn!(
+                snapshot = %path.display(),
+                "the snapshot was taken with another config, predictors, site or haulmon version; \
+                 rebuilding the analysis from the journal files kept"
+            ),
+            Err(snapshot::Unusable::Damaged(why)) => {
+                tracing::error!(snapshot = %path.display(), "snapshot not loaded: {why}");
+                faults.push((path, Fault::SnapshotUnusable { why }));
+            }
+        }
+    }
+    let (from_gen, snapshot_samples) = restored.unwrap_or((0, 0));
+    if restored.is_some() {
+        tracing::info!(
+            generation = from_gen,
+            samples = snapshot_samples,
+            seconds = load_start.elapsed().as_secs_f64(),
+            "analysis state loaded from its snapshot"
+        );
+    }
+    crate::metrics::raise_to(&metrics.snapshot_restored_samples, snapshot_samples);
+    // What the files hold beyond the snapshot: alerts the journal after it may bring again (counted,
+    // not written twice), and rejected rows (rows read = accepted + rejected; a batch's rejected rows
+    // are written before its journal block).
+    st.engine.skip_written(existing_alert_ids(
+        &RotatedLog::at(&out.join("alerts.jsonl")),
+        logs_at.map(|l| l.0),
+    )?);
+    let (rejected_total, rejected_by_reason) = rejected_counts(
+        &RotatedLog::at(&out.join("rejected.csv")),
+        logs_at.map(|l| l.1),
+    )?;
+    st.engine
+        .restore_rejected(rejected_total, rejected_by_reason);
+    crate::metrics::raise_to(&metrics.rejected_samples, st.engine.rows().rejected);
+    // Warm-up: what the analyzers would otherwise build on first use, so no live batch waits for it.
+    let warm = Instant::now();
+    st.engine.prepare();
+    tracing::info!(seconds = warm.elapsed().as_secs_f64(), "analyzers prepared");
+    let rebuild_start = Instant::now();
+    let mut rebuild_error = None;
+    // Samples journaled before the block being replayed: where the run before took its networks.
+    let mut rebuilt_index = snapshot_samples;
+    let mut rebuild = |meta: BlockMeta, samples: &[StrutSample]| {
+        if rebuild_error.is_some() {
+            return;
+        }
+        st.learn_roads(rebuilt_index, samples, false);
+        rebuilt_index += samples.len() as u64;
+        let _ = st.track_sequence(meta.publisher, &meta, meta.received as usize, false);
+        for s in samples {
+            // The journal holds only accepted samples; this restores the order check's state.
+            st.order.restore(s);
+        }
+        st.note_trucks(meta.publisher, samples);
+        let mut result = st.analyse(samples, None, None);
+        if meta.end_of_stream && result.is_ok() {
+            result = st.end_stream(meta.publisher, None);
+        }
+        if let Err(e) = result {
+            rebuild_error = Some(e);
+        }
+    };
+    // The archived generations after the snapshot, in order; a missing one is a discontinuity.
+    let mut replayed = Recovered::default();
+    let mut expected_gen = from_gen + 1;
+    for &gen in generations.journals.iter().filter(|&&g| g > from_gen) {
+        let path = snapshot::archive_path(out, gen);
+        if gen != expected_gen {
+            tracing::error!(
+                missing_from = expected_gen,
+                missing_to = gen - 1,
+                "journal files are missing after the snapshot (deleted, or kept too briefly for a \
+                 changed config): the analysis goes on without their samples"
+            );
+            faults.push((
+                path.clone(),
+                Fault::Discontinuity {
+                    missing_generations: format!("{expected_gen}..{}", gen - 1),
+                },
+            ));
+        }
+        expected_gen = gen + 1;
+        let (_, recovered) = Journal::open(&path, fleet_hash(fleet), &mut rebuild)?;
+        replayed.add(recovered, &path, &mut faults);
+    }
+    let archived_samples = replayed.samples;
+    let (journal, recovered) =
+        Journal::open(&out.join("journal.bin"), fleet_hash(fleet), &mut rebuild)?;
+    replayed.add(recovered, &out.join("journal.bin"), &mut faults);
+    if let Some(e) = rebuild_error {
+        return Err(e);
+    }
+    st.journal_base = snapshot_samples + archived_samples;
+    if let Some(l) = st.roads.as_mut() {
+        // Networks beyond the journal (a power cut took its tail after they were taken) hold now.
+        for site in l.remaining_files() {
+            if let Err(problem) = site.and_then(|site| st.engine.update_site(&site)) {
+                tracing::error!("a road network of the run before not taken again: {problem}");
+            }
+        }
+        l.go_live();
+        metrics.road_network_roads.set(l.roads_in_force() as i64);
+    }
+    // The publishers the snapshot and the journal brought back count against the cap from now on,
+    // so that restarts cannot add publishers beyond it.
+    let now = Instant::now();
+    let known: Vec<u128> = st.expect.keys().copied().collect();
+    st.publishers.seed(known, now);
+    crate::metrics::raise_to(&metrics.journal_replayed_samples, replayed.samples);
+    crate::metrics::raise_to(
+        &metrics.journal_samples,
+        snapshot_samples + replayed.samples,
+    );
+    metrics.journal_faults.inc_by(faults.len() as u64);
+    record_journal_faults(&out.join("journal_faults.jsonl"), &faults)?;
+    if replayed.samples > 0 {
+        tracing::info!(
+            samples = replayed.samples,
+            blocks = replayed.blocks,
+            seconds = rebuild_start.elapsed().as_secs_f64(),
+            recovered_alerts = metrics.alerts_recovered.get(),
+            "state rebuilt from the journal"
+        );
+    }
+    Ok(Restored {
+        st,
+        journal,
+        last_generation: generations.last(),
+    })
+}
+
+/// The parts of a rotated log to read from `from` on (the bytes before `from.offset` in its part are
+/// skipped): all of them without a position, or when the position is past the log (parts deleted by
+/// hand), which then reads everything that is left.
+fn parts_after(log: &RotatedLog, from: Option<LogPosition>) -> Result<Vec<(Part, u64)>, LiveError> {
+    let dir = log.active_path();
+    let parts = log.parts().map_err(io(&dir))?;
+    let active = parts.last().map_or(1, |p| p.number);
+    let from = match from {
+        Some(p) if p.part > active => {
+            tracing::warn!(
+                log = %dir.display(),
+                part = p.part,
+                "the snapshot's place in this log is past its end (files removed?); reading all of it"
+            );
+            LogPosition::default()
+        }
+        Some(p) => p,
+        None => LogPosition::default(),
+    };
+    Ok(parts
+        .into_iter()
+        .filter(|p| p.number >= from.part)
+        .map(|p| {
+            let skip = if p.number == from.part {
+                from.offset
+            } else {
+                0
+            };
+            (p, skip)
+        })
+        .collect())
+}
+
+/// The ids of the alerts written after `from` (the snapshot's place in alerts.jsonl; all without one),
+/// across its rotated parts, cutting off a last line that a crash left half-written in the active file.
+/// Only these can come again from the journal after the snapshot; the set stays as small as one
+/// snapshot interval's alerts.
+fn existing_alert_ids(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<HashSet<String>, LiveError> {
+    let mut ids = HashSet::new();
+    let parts = parts_after(log, from)?;
+    let last = parts.len().saturating_sub(1);
+    for (i, (part, skip)) in parts.iter().enumerate() {
+        let path = part.path.as_path();
+        let Some(mut file) = log.open_part(part.number, part.active).map_err(io(path))? else {
+            continue;
+        };
+        let len = file.metadata().map_err(io(path))?.len();
+        let skip = (*skip).min(len);
+        file.seek(SeekFrom::Start(skip)).map_err(io(path))?;
+        let mut good_len = skip;
+        let mut reader = BufReader::new(file);
+        let mut line = String::new();
+        loop {
+            line.clear();
+            let n = reader.read_line(&mut line).map_err(io(path))?;
+            if n == 0 || !line.ends_with('\n') {
+                break;
+            }
+            match serde_json::from_str::<serde_json::Value>(&line) {
+                Ok(v) => match v.get("id").and_then(|i| i.as_str()) {
+                    Some(id) => {
+                        ids.insert(id.to_string());
+                    }
+                    None => {
+                        return Err(LiveError::State(format!(
+                            "{}: line without an id; not a haulmon alerts file",
+                            path.display()
+                        )))
+                    }
+                },
+                Err(e) => {
+                    return Err(LiveError::State(format!(
+                        "{}: a complete line that is not JSON ({e}); not a haulmon alerts file",
+                        path.display()
+                    )))
+                }
+            }
+            good_len += n as u64;
+        }
+        if good_len < len && i == last {
+            tracing::warn!(
+                file = %path.display(),
+                bytes = len - good_len,
+                "alerts file ends in a half-written line; cutting it off"
+            );
+            let f = std::fs::OpenOptions::new()
+                .write(true)
+                .open(path)
+                .map_err(io(path))?;
+            f.set_len(good_len).map_err(io(path))?;
+        }
+    }
+    Ok(ids)
+}
+
+/// Append to `path` (journal_faults.jsonl) the faults not recorded there yet, each with the file it is
+/// in: damage stays in the file, and every start finds it again.
+fn record_journal_faults(path: &Path, faults: &[(PathBuf, Fault)]) -> Result<(), LiveError> {
+    if faults.is_empty() {
+        return Ok(());
+    }
+    let known: HashSet<String> = std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| v["id"].as_str().map(str::to_string))
+        .collect();
+    let mut lines = String::new();
+    for (file, f) in faults {
+        let id = f.id(file);
+        if known.contains(&id) {
+            continue;
+        }
+        let mut v = serde_json::to_value(f).expect("fault serialises");
+        v["id"] = id.into();
+        v["journal"] = file.display().to_string().into();
+        v["detected"] =
+            haulmon_core::time::format_utc_ms(jiff::Timestamp::now().as_millisecond()).into();
+        lines.push_str(&format!("{v}\n"));
+    }
+    use std::io::Write as _;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io(path))?;
+    f.write_all(lines.as_bytes()).map_err(io(path))?;
+    f.sync_all().map_err(io(path))
+}
+
+/// Rejected rows kept in rejected.csv after `from` (the snapshot's place in it; all without one),
+/// across its rotated parts, in all and by reason code.
+fn rejected_counts(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<(u64, BTreeMap<String, u64>), LiveError> {
+    let mut by = BTreeMap::new();
+    let mut total = 0;
+    for (part, skip) in parts_after(log, from)? {
+        let path = part.path;
+        let Some(mut file) = log.open_part(part.number, part.active).map_err(io(&path))? else {
+            continue;
+        };
+        // Past the snapshot's place the rows follow at once; from the start, a header comes first.
+        file.seek(SeekFrom::Start(skip)).map_err(io(&path))?;
+        let mut r = csv::ReaderBuilder::new()
+            .has_headers(skip == 0)
+            .flexible(true)
+            .from_reader(BufReader::new(file));
+        for rec in r.records() {
+            // A half-written last row (a kill during the write) still counts: the row was seen.
+            let Ok(rec) = rec else { continue };
+            if let Some(code) = rec.get(2) {
+                *by.entry(code.to_string()).or_default() += 1;
+                total += 1;
+            }
+        }
+    }
+    Ok((total, by))
+}
+
+impl State {
+    /// The whole analysis state, for a snapshot: the engine's, the order checks, each publisher's
+    /// expected sequence and the trucks its stream carried, and `journal_samples` (all ever journaled).
+    /// `logs` is where alerts.jsonl and rejected.csv end ([`Engine::log_positions`]).
+    pub(super) fn save_state(
+        &self,
+        journal_samples: u64,
+        logs: (LogPosition, LogPosition),
+    ) -> Vec<u8> {
+        let mut out = Vec::new();
+        // First, so that a restart can build the engine on the network in force before loading it.
+        self.roads
+            .as_ref()
+            .and_then(RoadLearning::in_force)
+            .save(&mut out);
+        self.engine.save_state(&mut out);
+        self.order.save_state(&mut out);
+        let mut expect: Vec<(u128, (u64, u64))> = self
+            .expect
+            .iter()
+            .map(|(&p, e)| (p, (e.seq, e.samples_before)))
+            .collect();
+        expect.sort_unstable();
+        expect.save(&mut out);
+        let mut trucks: Vec<(u128, Vec<bool>)> = self
+            .trucks_of
+            .iter()
+            .map(|(&p, t)| (p, t.clone()))
+            .collect();
+        trucks.sort_unstable();
+        trucks.save(&mut out);
+        journal_samples.save(&mut out);
+        for at in [logs.0, logs.1] {
+            (at.part, at.offset).save(&mut out);
+        }
+        if let Some(l) = &self.roads {
+            l.save_state(&mut out);
+        }
+        out
+    }
+
+    /// Take what [`State::save_state`] wrote, into a state that has taken nothing yet; returns the
+    /// samples journaled up to the snapshot and where alerts.jsonl and rejected.csv ended then.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(u64, (LogPosition, LogPosition)), SnapError> {
+        let mut r = Reader::new(bytes);
+        let in_force: Option<u64> = Snap::load(&mut r)?;
+        if in_force != self.roads.as_ref().and_then(RoadLearning::in_force) {
+            return Err(SnapError("the road network in force is another".into()));
+        }
+        self.engine.load_state(&mut r)?;
+        self.order.load_state(&mut r)?;
+        let expect: Vec<(u128, (u64, u64))> = Snap::load(&mut r)?;
+        self.expect = expect
+            .into_iter()
+            .map(|(p, (seq, samples_before))| {
+                (
+                    p,
+                    Expect {
+                        seq,
+                        samples_before,
+                    },
+                )
+            })
+            .collect();
+        let trucks: Vec<(u128, Vec<bool>)> = Snap::load(&mut r)?;
+        if trucks.iter().any(|(_, t)| t.len() != self.fleet.len()) {
+            return Err(SnapError("a stream's trucks are of another fleet".into()));
+        }
+        self.trucks_of = trucks.into_iter().collect();
+        let journal_samples = Snap::load(&mut r)?;
+        let mut at = || -> Result<LogPosition, SnapError> {
+            let (part, offset) = Snap::load(&mut r)?;
+            Ok(LogPosition { part, offset })
+        };
+        let logs = (at()?, at()?);
+        if let Some(l) = &mut self.roads {
+            l.load_state(&mut r)?;
+        }
+        if r.remaining() != 0 {
+            return Err(SnapError(format!("{} bytes after the end", r.remaining())));
+        }
+        Ok((journal_samples, logs))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haulmon_engine::sink::rotated::Rotation;
+
+    /// From a snapshot's place, the restart reads only what follows it, across rotated parts: the alert
+    /// ids after it, and the rejected rows after it (their counts before it are in the snapshot).
+    /// Without a place, or with one past the log, everything left is read.
+    #[test]
+    fn a_restart_reads_the_logs_after_the_snapshots_place_across_parts() {
+        use haulmon_engine::sink::rejected::RejectedWriter;
+        use haulmon_ingest::{RejectReason, RejectedRow};
+        use std::io::Write as _;
+        let dir = tempfile::tempdir().unwrap();
+        let alerts = RotatedLog::at(&dir.path().join("alerts.jsonl"));
+        let rejected = RotatedLog::at(&dir.path().join("rejected.csv"));
+        let mut a = AlertWriter::append(&alerts.active_path()).unwrap();
+        let mut r = RejectedWriter::append(&rejected.active_path()).unwrap();
+        let every = Rotation {
+            max_bytes: 0,
+            new_day: true,
+        };
+        let row = |line: u64, reason: RejectReason| RejectedRow {
+            file: "f.csv".into(),
+            line,
+            reason,
+            raw: "1,2".into(),
+        };
+        let mut at = None;
+        for i in 0..6u64 {
+            if i == 4 {
+                // The snapshot's place: mid-part (part 3 holds line 3), after 4 alerts and 4 rows.
+                a.flush().unwrap();
+                r.flush().unwrap();
+                at = Some((
+                    LogPosition {
+                        part: alerts.active_number().unwrap(),
+                        offset: a.bytes().unwrap(),
+                    },
+                    LogPosition {
+                        part: rejected.active_number().unwrap(),
+                        offset: r.bytes().unwrap(),
+                    },
+                ));
+            }
+            a.write(&serde_json::json!({ "id": format!("a{i}") }))
+                .unwrap();
+            let reason = if i % 2 == 0 {
+                RejectReason::TimeBackwards {
+                    previous: "2019-07-01T00:00:00.000Z".into(),
+                }
+            } else {
+                RejectReason::Duplicate
+            };
+            r.write(&row(i, reason)).unwrap();
+            if i % 2 == 0 {
+                a.rotate_if(&alerts.active_path(), every).unwrap();
+                r.rotate_if(&rejected.active_path(), every).unwrap();
+            }
+        }
+        a.flush().unwrap();
+        r.flush().unwrap();
+        // A half-written last alert line is cut off.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(alerts.active_path())
+            .unwrap()
+            .write_all(b"{\"id\":\"a6")
+            .unwrap();
+        let (at_alerts, at_rejected) = at.unwrap();
+        let ids = existing_alert_ids(&alerts, Some(at_alerts)).unwrap();
+        let want: HashSet<String> = ["a4", "a5"].map(String::from).into();
+        assert_eq!(ids, want);
+        assert_eq!(at_alerts.part, 3);
+        assert!(at_alerts.offset > 0);
+        let (n, by) = rejected_counts(&rejected, Some(at_rejected)).unwrap();
+        assert_eq!(n, 2);
+        assert_eq!(by["time_backwards"], 1);
+        assert_eq!(by["duplicate_row"], 1);
+        assert_eq!(rejected_counts(&rejected, None).unwrap().0, 6);
+        assert_eq!(existing_alert_ids(&alerts, None).unwrap().len(), 6);
+        let past = LogPosition {
+            part: 99,
+            offset: 0,
+        };
+        assert_eq!(existing_alert_ids(&alerts, Some(past)).unwrap().len(), 6);
+        assert!(std::fs::read_to_string(alerts.active_path())
+            .unwrap()
+            .ends_with('\n'));
+    }
+}
