@@ -730,6 +730,56 @@ fn a_sigterm_right_after_start_is_a_graceful_stop() {
     }
 }
 
+/// Only SIGINT and SIGTERM stop the daemon. At 0bddbb9 a SIGCONT (alone, or after a SIGSTOP), SIGTSTP,
+/// SIGUSR1, SIGUSR2, SIGQUIT, SIGURG, SIGTTIN or SIGTTOU ended it with exit 0 ("termination requested"),
+/// and SIGHUP and SIGALRM killed it (status 129 and 142): a supervisor with `Restart=on-failure` left it
+/// down. Here every signal of the list, a stop and a continue among them, goes to the daemon twice while a
+/// publisher streams: the daemon stays up, takes the whole stream once, and stops on SIGTERM with exit 0.
+#[test]
+fn signals_other_than_int_and_term_leave_the_daemon_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "signals", "");
+    let out = dir.path().join("live");
+    let mut daemon = Daemon::start(&config, &out, &[]);
+    let publisher = publish(&config, "8000/s")
+        .args(["--publisher-id", "gw-signals"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = daemon.child.id().to_string();
+    let signals = [
+        "HUP", "ALRM", "CONT", "TSTP", "TTIN", "TTOU", "USR1", "USR2", "QUIT", "URG", "WINCH",
+        "PIPE", "CHLD", "STOP", "CONT",
+    ];
+    for round in 0..2 {
+        for name in signals {
+            assert!(Command::new("kill")
+                .args(["-s", name, &pid])
+                .status()
+                .unwrap()
+                .success());
+            std::thread::sleep(Duration::from_millis(60));
+            if name == "STOP" {
+                continue;
+            }
+            assert!(
+                daemon.child.try_wait().unwrap().is_none(),
+                "SIG{name} (round {round}) ended the daemon: {}",
+                std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
+            );
+        }
+        // Still serving, and still taking samples.
+        let before = daemon.counter("received_samples");
+        daemon.wait_for("received_samples", before + 1);
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    assert!(daemon.child.try_wait().unwrap().is_none());
+    assert_each_sample_once(&daemon.stop(), dir.path(), &out);
+}
+
 /// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon
 /// did not confirm: every sample is taken once, none rejected as a repeat.
 #[test]

@@ -21,6 +21,7 @@ mod batch;
 mod delivery;
 mod housekeeping;
 mod restart;
+mod signals;
 mod state;
 
 use std::fs::File;
@@ -163,6 +164,8 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // now, before metrics.addr tells that the daemon is up: a SIGTERM between that and the first wait
     // would otherwise kill the process with the default action, and the stop would not be graceful.
     let stopped_early = node.wait(Duration::ZERO).is_err();
+    // With iceoryx2's handler in place, every signal but SIGINT and SIGTERM leaves the daemon running.
+    signals::ignore_all_but_stop()?;
     metrics
         .dead_nodes_cleaned
         .inc_by(super::clean_dead_nodes(&node));
@@ -319,10 +322,20 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             }
         }
     };
-    let result = if stopped_early {
-        Ok(WaitSetRunResult::TerminationRequest)
-    } else {
-        waitset.wait_and_process(&mut on_event)
+    let result = loop {
+        if stopped_early {
+            break Ok(WaitSetRunResult::TerminationRequest);
+        }
+        match waitset.wait_and_process(&mut on_event) {
+            // Any signal but SIGINT and SIGTERM, or a stop and continue (SIGSTOP or SIGTSTP, then
+            // SIGCONT), can end the wait early: the daemon waits again.
+            Ok(WaitSetRunResult::Interrupt) => {
+                tracing::debug!(
+                    "the wait was interrupted by a signal that is no stop: waiting again"
+                )
+            }
+            other => break other,
+        }
     };
     drop(tick);
     drop(wake_guard);
@@ -330,7 +343,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         return Err(e);
     }
     match result {
-        Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+        Ok(WaitSetRunResult::TerminationRequest) => {
             tracing::info!("termination requested: draining and finishing")
         }
         Ok(other) => tracing::info!(?other, "wait loop ended"),
