@@ -504,6 +504,49 @@ fn a_full_journal_takes_nothing_until_space_returns_and_loses_nothing() {
     assert_each_sample_once(&daemon.stop(), dir.path(), &out);
 }
 
+/// Honest receipts when an outage outlasts the publisher's spool (#34): the journal refuses writes for
+/// 8 s while a publisher with a 5,000-sample spool and a 2 s block timeout streams at 4,000 samples/s, so
+/// it forgets its oldest batches. The daemon loses exactly those: it asks for the batches the publisher
+/// kept after them instead of writing them off with the gap, the publisher's `spool_dropped_samples` is
+/// the daemon's `dropped_samples`, and its `samples_confirmed` is what the journal holds. At 0bddbb9 the
+/// batch after the forgotten ones was taken with the whole gap written off, the kept batches in it
+/// included (772 samples forgotten, 5,516 counted lost), and `samples_confirmed` said 32,270.
+#[test]
+fn a_spool_that_overflows_loses_exactly_what_it_forgot_and_both_sides_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(
+        dir.path(),
+        "spooloverflow",
+        "publisher_spool_samples = 5000\npublish_block_timeout_s = 2\n",
+    );
+    let out = dir.path().join("live");
+    let full = dir.path().join("disk-is-full");
+    let hook = format!("journal-full-while:{}", full.display());
+    let daemon = Daemon::start(&config, &out, &[("HAULMON_FAILPOINT", &hook)]);
+    let publisher = publish(&config, "4000/s")
+        .args(["--publisher-id", "gw-overflow"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    daemon.wait_for("accepted_samples", SAMPLE_ROWS / 4);
+    std::fs::write(&full, b"").unwrap();
+    std::thread::sleep(Duration::from_secs(8));
+    std::fs::remove_file(&full).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    let run = daemon.stop();
+    let forgot = report["spool_dropped_samples"].as_u64().unwrap();
+    assert!(forgot > 0, "the spool never overflowed: {report}");
+    assert_eq!(run["dropped_samples"], forgot, "{run}\n{report}");
+    let journaled = run["snapshot_restored_samples"].as_u64().unwrap()
+        + run["journal_replayed_samples"].as_u64().unwrap()
+        + run["accepted_samples"].as_u64().unwrap()
+        + run["rejected_samples"].as_u64().unwrap();
+    assert_eq!(report["samples_confirmed"], journaled, "{run}\n{report}");
+    assert_eq!(journaled + forgot, SAMPLE_ROWS, "{run}\n{report}");
+}
+
 fn generations(out: &Path, prefix: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(out)
         .unwrap()

@@ -98,7 +98,9 @@ pub struct PublishReport {
     pub spool_dropped_samples: u64,
     /// Most samples the spool held at once.
     pub spool_peak_samples: u64,
-    /// Samples of this publisher's stream the daemon confirmed journaled and synced (its receipt).
+    /// Samples of this publisher's stream the daemon confirmed journaled and synced (its receipts'
+    /// `samples_through`, less the samples this publisher forgot for a full spool before that point:
+    /// those the daemon counted lost, and they are in no journal).
     pub samples_confirmed: u64,
     pub elapsed_s: f64,
 }
@@ -213,7 +215,14 @@ struct Link<'a> {
     spool: Spool,
     /// Makes the backpressure handler wait up to `wait` instead of `block_timeout`.
     patient: Arc<std::sync::atomic::AtomicBool>,
+    /// The receipts' highest `samples_through`: where the daemon's journal has this stream, the
+    /// samples this publisher forgot before that point (a full spool) included.
     confirmed_samples: u64,
+    /// Forgotten: the stream ranges (`samples_before` to its end) of the batches the spool forgot that
+    /// no receipt has passed yet, adjacent ranges merged; one entry per overflow, as a rule.
+    forgotten: std::collections::VecDeque<(u64, u64)>,
+    /// Samples forgotten before `confirmed_samples`: receipts pass them, the journal never got them.
+    forgotten_passed: u64,
     /// The receipts' highest `next_seq`: every batch before it is confirmed.
     confirmed_seq: u64,
     /// The last resend followed: from which batch, and when.
@@ -262,10 +271,40 @@ impl Link<'_> {
                 resend_from = Some(r.next_seq);
             }
         }
-        report.samples_confirmed = self.confirmed_samples;
+        report.samples_confirmed = self.samples_in_journal();
         match resend_from {
             Some(from) => self.resend(from, report),
             None => Ok(()),
+        }
+    }
+
+    /// The samples of this stream the daemon confirmed holding: the receipts' `samples_through`, less
+    /// what this publisher forgot before it (a gap the daemon counted lost, never journaled).
+    fn samples_in_journal(&mut self) -> u64 {
+        while let Some(&(start, end)) = self.forgotten.front() {
+            if end > self.confirmed_samples {
+                break;
+            }
+            self.forgotten_passed += end - start;
+            self.forgotten.pop_front();
+        }
+        self.confirmed_samples - self.forgotten_passed.min(self.confirmed_samples)
+    }
+
+    /// Note a batch the spool forgot, for [`Link::samples_in_journal`].
+    fn forget(&mut self, k: &Kept, report: &mut PublishReport) {
+        report.spool_dropped_batches += 1;
+        report.spool_dropped_samples += k.samples.len() as u64;
+        let (start, end) = (
+            k.header.samples_before,
+            k.header.samples_before + k.samples.len() as u64,
+        );
+        if start == end {
+            return;
+        }
+        match self.forgotten.back_mut() {
+            Some(last) if last.1 == start => last.1 = end,
+            _ => self.forgotten.push_back((start, end)),
         }
     }
 
@@ -327,8 +366,7 @@ impl Link<'_> {
                         "spool full (live.publisher_spool_samples) and no receipt: forgetting the oldest unconfirmed batch"
                     );
                 }
-                report.spool_dropped_batches += 1;
-                report.spool_dropped_samples += k.samples.len() as u64;
+                self.forget(&k, report);
                 continue;
             }
             if self.node.wait(Duration::from_millis(1)).is_err() {
@@ -453,6 +491,8 @@ pub fn publish(
         spool: Spool::new(config.live.publisher_spool_samples),
         patient: patient.clone(),
         confirmed_samples: 0,
+        forgotten: std::collections::VecDeque::new(),
+        forgotten_passed: 0,
         confirmed_seq: 0,
         last_resend: None,
     };
@@ -601,9 +641,9 @@ pub fn publish(
     if link.spool.enabled() {
         delivered_through.set(header.samples_before);
     }
-    report.samples_confirmed = link.confirmed_samples;
+    report.samples_confirmed = link.samples_in_journal();
     report.spool_peak_samples = link.spool.peak as u64;
-    if report.samples_confirmed < delivered_through.get() {
+    if link.confirmed_samples < delivered_through.get() {
         tracing::warn!(
             sent = report.samples_sent,
             confirmed = report.samples_confirmed,

@@ -175,7 +175,12 @@ impl State {
                             publisher,
                             ResendAsk {
                                 from_seq: exp.seq,
-                                first: ask.map_or(now, |a| a.first),
+                                // The patience counts from the first ask the journal could
+                                // have answered: asks while it refused writes do not use it up.
+                                first: match ask {
+                                    Some(a) if !self.journal_blocked => a.first,
+                                    _ => now,
+                                },
                                 last: now,
                             },
                         );

@@ -28,8 +28,9 @@ pub(super) enum Verdict {
     /// A batch the journal already holds, sent again (after either side restarted): skipped, and the
     /// receipt repeated so the publisher can forget it.
     Duplicate,
-    /// Samples are missing before this batch and its publisher says it still keeps them: skipped, and
-    /// the publisher asked to resend from the first missing batch.
+    /// Samples are missing before this batch and its publisher says it still keeps batches before it:
+    /// skipped, and the publisher asked to resend from the first missing batch (it sends what it kept
+    /// from there on).
     AwaitResend,
     /// Broken or hostile: refused whole, no receipt.
     Refuse(&'static str),
@@ -60,7 +61,11 @@ pub(super) fn judge(exp: Expect, h: &BatchHeader, samples: usize, max_batch: usi
     if missing > batches.saturating_mul(max_batch as u64) {
         return Verdict::Refuse("sample count jumps beyond what the missing batches could hold");
     }
-    if missing > 0 && h.oldest_kept_seq <= exp.seq {
+    // A publisher that still keeps any batch before this one resends it first: the batches it kept
+    // from the first missing one on, or, when its spool overflowed and it forgot the oldest, those it
+    // kept after what it forgot. Only the batch at the start of what it keeps is taken after a gap,
+    // and the gap written off is then exactly what the publisher forgot.
+    if missing > 0 && h.oldest_kept_seq < h.seq {
         return Verdict::AwaitResend;
     }
     Verdict::Take
@@ -350,9 +355,16 @@ mod tests {
             verdict(kept_from(10, header(12, 2_560 + 512)), 256),
             Verdict::AwaitResend
         );
-        // Kept only from 11: batch 10 is gone for good, a gap to count.
+        // Kept only from 11: batch 10 is gone for good, but 11 is still kept. At 0bddbb9 batch 12 was
+        // taken and the gap written off with batch 11 in it, which its publisher still held: the
+        // receipt then covered samples the journal never got. Batch 11 is asked for first, and taken
+        // when it comes, with batch 10 alone counted lost.
         assert_eq!(
             verdict(kept_from(11, header(12, 2_560 + 512)), 256),
+            Verdict::AwaitResend
+        );
+        assert_eq!(
+            verdict(kept_from(11, header(11, 2_560 + 256)), 256),
             Verdict::Take
         );
         // Missing batches that held no samples (empty ones, never kept) are no loss to wait for.
