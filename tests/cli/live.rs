@@ -727,7 +727,9 @@ fn recordings_older_than_the_keep_days_are_deleted() {
     std::fs::create_dir_all(&out).unwrap();
     let aged = |name: &str, days: u64| {
         let p = out.join(name);
-        let f = std::fs::File::create(&p).unwrap();
+        // Not empty: an empty recording is deleted whatever its age (the next test).
+        std::fs::write(&p, b"\x89MCAP0\r\n").unwrap();
+        let f = std::fs::File::options().append(true).open(&p).unwrap();
         f.set_modified(std::time::SystemTime::now() - Duration::from_secs(days * 86_400))
             .unwrap();
         p
@@ -748,6 +750,40 @@ fn recordings_older_than_the_keep_days_are_deleted() {
         })
         .count();
     assert_eq!(recordings, 2, "the recent one and this run's");
+}
+
+/// A daemon killed before its recording's first chunk leaves an empty `recording-*.mcap` (the header
+/// waits in the write buffer); at 0bddbb9 these stayed for good (19 in a tester's folders), for a
+/// Foxglove user to open. The next start deletes them, and a graceful stop leaves no empty one.
+#[test]
+fn a_daemon_killed_before_its_first_chunk_leaves_no_empty_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "empty-recording", "");
+    let out = dir.path().join("live");
+    let recordings = || -> Vec<(PathBuf, u64)> {
+        std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| {
+                let name = p.file_name().unwrap().to_str().unwrap();
+                name.starts_with("recording-") && name.ends_with(".mcap")
+            })
+            .map(|p| {
+                let len = std::fs::metadata(&p).unwrap().len();
+                (p, len)
+            })
+            .collect()
+    };
+    Daemon::start(&config, &out, &[]).kill();
+    let left = recordings();
+    assert!(
+        left.iter().any(|&(_, len)| len == 0),
+        "a kill -9 before the first chunk leaves an empty recording: {left:?}"
+    );
+    let daemon = Daemon::start(&config, &out, &[]);
+    daemon.stop();
+    let after = recordings();
+    assert!(!after.is_empty() && after.iter().all(|&(_, len)| len > 0), "{after:?}");
 }
 
 /// A SIGTERM the moment the daemon says it is up (metrics.addr written) is a graceful stop, exit 0. Before,

@@ -84,9 +84,8 @@ impl Housekeeping {
     }
 
     fn prune_recordings(&self, st: &State) {
-        if !self.recording_keep.is_zero() {
-            delete_old_recordings(&self.out, self.recording_keep, st.engine.recording_path());
-        }
+        let keep = (!self.recording_keep.is_zero()).then_some(self.recording_keep);
+        delete_old_recordings(&self.out, keep, st.engine.recording_path());
     }
 
     /// One tick (`live.housekeeping_interval_ms`): the journal and alerts synced, a finished road learn
@@ -337,9 +336,12 @@ fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Reco
     })
 }
 
-/// Delete the recordings (`recording-*.mcap`) in `out` last written more than `keep` ago, except
-/// `current`; returns how many. A file that cannot be deleted is logged and kept for the next try.
-fn delete_old_recordings(out: &Path, keep: Duration, current: Option<&Path>) -> usize {
+/// Delete the recordings (`recording-*.mcap`) in `out` last written more than `keep` ago (None: kept
+/// for good), and the empty ones, except `current`; returns how many. An empty recording is what a
+/// daemon killed before its first chunk leaves (the header waits in the write buffer until then): no
+/// tool can open it, and a Foxglove user would only be puzzled by it. A file that cannot be deleted is
+/// logged and kept for the next try.
+fn delete_old_recordings(out: &Path, keep: Option<Duration>, current: Option<&Path>) -> usize {
     let Ok(entries) = std::fs::read_dir(out) else {
         return 0;
     };
@@ -351,10 +353,15 @@ fn delete_old_recordings(out: &Path, keep: Duration, current: Option<&Path>) -> 
         {
             continue;
         }
-        if snapshot::older_than(&path, keep) {
+        let empty = std::fs::metadata(&path).is_ok_and(|m| m.is_file() && m.len() == 0);
+        if empty || keep.is_some_and(|keep| snapshot::older_than(&path, keep)) {
             match std::fs::remove_file(&path) {
                 Ok(()) => {
-                    tracing::info!(file = %path.display(), "recording older than live.recording_keep_days deleted");
+                    if empty {
+                        tracing::info!(file = %path.display(), "empty recording (its daemon was killed before the first chunk) deleted");
+                    } else {
+                        tracing::info!(file = %path.display(), "recording older than live.recording_keep_days deleted");
+                    }
                     deleted += 1;
                 }
                 Err(e) => {
