@@ -237,7 +237,7 @@ fn write_entry(path: &Path, key: &[u8; DIGEST], values: &[f64]) -> std::io::Resu
         f.sync_all()?;
         drop(f);
         std::fs::rename(&tmp, path)?;
-        crate::engine::sync_dir(path)
+        crate::durable::sync_dir(path)
     })();
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);

@@ -23,6 +23,7 @@ use haulmon_models::predictor::Predictor;
 
 use crate::analyze::segments::{geojson, SegmentReport};
 use crate::analyze::{event, Analyzers, Event};
+use crate::durable::write_atomically;
 use crate::sink::alerts::{count_kind, AlertRecord, AlertWriter};
 use crate::sink::recorder::RecorderThread;
 use crate::sink::rejected::RejectedWriter;
@@ -216,7 +217,10 @@ impl Engine {
 
     /// Take the road network learned again (see `SegmentAnalyzer::update_site`); without the segment
     /// analysis, nothing to do.
-    pub fn update_site(&mut self, site: &haulmon_core::site::Site) -> Result<(), String> {
+    pub fn update_site(
+        &mut self,
+        site: &haulmon_core::site::Site,
+    ) -> Result<(), crate::analyze::segments::SiteUpdateError> {
         match &mut self.analyzers.segments {
             Some(seg) => seg.update_site(site),
             None => Ok(()),
@@ -535,22 +539,6 @@ pub struct Reports {
     pub segment_texts: Option<(String, String)>,
 }
 
-/// Write through a temporary file and a rename, so a reader (the feed on the live daemon's folder) never
-/// sees half a report; durable: the file's contents reach the disk before the rename, and the rename (the
-/// folder's entry) after it, so a power cut leaves the old file or the new one, never an empty one.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write as _;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let mut f = std::fs::File::create(&tmp)?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    drop(f);
-    std::fs::rename(&tmp, path)?;
-    sync_dir(path)
-}
-
 /// Where the rotated log whose active file is `path` ends: its active part and `synced_len`, the length
 /// its writer reported after a sync.
 fn log_end(path: &Path, synced_len: std::io::Result<u64>) -> Result<LogPosition, EngineError> {
@@ -561,15 +549,6 @@ fn log_end(path: &Path, synced_len: std::io::Result<u64>) -> Result<LogPosition,
         })
     });
     at.map_err(out_err(path))
-}
-
-/// fsync the folder holding `path`, so that a rename or a new file in it survives a power cut.
-pub fn sync_dir(path: &Path) -> std::io::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    std::fs::File::open(dir)?.sync_all()
 }
 
 #[cfg(test)]

@@ -21,7 +21,11 @@ pub enum LearnError {
     #[error(transparent)]
     Log(#[from] LogError),
     #[error("cannot learn a road network from {logs}: {problem}")]
-    Traces { logs: String, problem: String },
+    Traces {
+        logs: String,
+        #[source]
+        problem: haulmon_roads::TraceError,
+    },
     #[error("cannot write {path}: {source}")]
     Write {
         path: String,
@@ -108,7 +112,7 @@ pub fn learn_by_window(
     let mut window: Option<(i64, Traces)> = None;
     // A window that shows no road (too few moving samples) keeps the network before it; only when no
     // window shows one is it an error.
-    let mut problem: Option<String> = None;
+    let mut problem: Option<haulmon_roads::TraceError> = None;
     let mut close = |start_ms: i64, traces: Traces, steps: &mut Vec<Step>| {
         if traces.moving_with_position == 0 {
             return;
@@ -182,8 +186,7 @@ pub fn learn_by_window(
     if steps.is_empty() {
         return Err(LearnError::Traces {
             logs: names(),
-            problem: problem
-                .unwrap_or_else(|| "no moving samples with a position (x/y or lat/lon)".into()),
+            problem: problem.unwrap_or(haulmon_roads::TraceError::NoPositions),
         });
     }
     Ok(steps)
@@ -207,10 +210,10 @@ pub fn write(
     Ok(())
 }
 
-/// [`crate::engine::write_atomically`] (temporary file, fsync, rename, fsync of the folder), its error
+/// [`crate::durable::write_atomically`] (temporary file, fsync, rename, fsync of the folder), its error
 /// naming the file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
-    crate::engine::write_atomically(path, bytes).map_err(|source| LearnError::Write {
+    crate::durable::write_atomically(path, bytes).map_err(|source| LearnError::Write {
         path: path.display().to_string(),
         source,
     })

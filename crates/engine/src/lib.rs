@@ -4,6 +4,7 @@
 
 pub mod analyze;
 pub mod calibration_cache;
+pub mod durable;
 pub mod engine;
 pub mod learn;
 pub mod orders;

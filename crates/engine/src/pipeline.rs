@@ -58,8 +58,8 @@ pub enum ReplayError {
          that can be read once: give files, or learn a site file first with `haulmon site learn`"
     )]
     LearnFromStream { path: String },
-    #[error("the road network learned again cannot be used: {problem}")]
-    SiteUpdate { problem: String },
+    #[error("the road network learned again cannot be used: {0}")]
+    SiteUpdate(#[from] crate::analyze::segments::SiteUpdateError),
     #[error(
         "segments.site = \"learn\" names no site file: replay and `haulmon run` learn the road network \
          from the samples themselves, and `haulmon site learn LOG... --out site.toml` writes one to review \
@@ -172,7 +172,8 @@ pub fn replay_sites(
             lines += &format!("{line}\n");
         }
     }
-    crate::learn::write_atomically(&changes_path, lines.as_bytes())?;
+    crate::durable::write_atomically(&changes_path, lines.as_bytes())
+        .map_err(out_err(&changes_path))?;
     let mut sites = steps
         .into_iter()
         .map(|s| (s.from_ms, s.outcome.merged.site));
@@ -313,9 +314,7 @@ pub fn replay(
                     engine.accept(&batch)?;
                     batch.clear();
                     let (_, site) = later.next().expect("peeked");
-                    engine
-                        .update_site(&site)
-                        .map_err(|problem| ReplayError::SiteUpdate { problem })?;
+                    engine.update_site(&site)?;
                 }
             }
             batch.push(s);

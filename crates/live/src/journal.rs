@@ -355,7 +355,7 @@ impl Journal {
             ));
             drop(file);
             std::fs::rename(path, &moved).map_err(|e| err(path, "cannot move aside", e))?;
-            haulmon_engine::engine::sync_dir(path)
+            haulmon_engine::durable::sync_dir(path)
                 .map_err(|e| err(path, "cannot sync its folder", e))?;
             tracing::error!(
                 journal = %path.display(),
@@ -381,7 +381,7 @@ impl Journal {
             rec.truncated_bytes = len;
             write_header(&mut file, path, fleet_hash)?;
             // A new journal's folder entry, too.
-            haulmon_engine::engine::sync_dir(path)
+            haulmon_engine::durable::sync_dir(path)
                 .map_err(|e| err(path, "cannot sync its folder", e))?;
         } else {
             if u64::from_ne_bytes(h[16..24].try_into().expect("8 bytes")) != fleet_hash {
@@ -496,7 +496,7 @@ impl Journal {
             path: self.path.clone(),
             ..next
         };
-        haulmon_engine::engine::sync_dir(&self.path)
+        haulmon_engine::durable::sync_dir(&self.path)
             .map_err(|e| err(&self.path, "cannot sync its folder", e))
     }
 

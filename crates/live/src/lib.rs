@@ -162,6 +162,8 @@ pub enum LiveError {
     Log(#[from] haulmon_ingest::csv::LogError),
     #[error(transparent)]
     Engine(#[from] haulmon_engine::engine::EngineError),
+    #[error(transparent)]
+    RoadLearning(#[from] crate::road_learning::RoadLearningError),
     #[error("{0}")]
     State(String),
 }

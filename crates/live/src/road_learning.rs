@@ -20,11 +20,58 @@ use std::sync::Arc;
 
 use haulmon_core::config::Config;
 use haulmon_core::sample::StrutSample;
-use haulmon_core::site::Site;
+use haulmon_core::site::{Site, SiteError};
 use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_core::time::format_utc_ms;
+use haulmon_engine::analyze::segments::SiteUpdateError;
+use haulmon_engine::durable::write_atomically;
 use haulmon_roads::network::{self, Change};
-use haulmon_roads::{TraceParams, Traces};
+use haulmon_roads::{TraceError, TraceParams, Traces};
+
+/// Why a network was not learned, kept, taken or read back.
+#[derive(Debug, thiserror::Error)]
+pub enum RoadLearningError {
+    /// A network file, or the `networks/` folder, that cannot be read, listed or created.
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A network file that does not parse.
+    #[error(transparent)]
+    Site(#[from] SiteError),
+    #[error("the network in force at the snapshot (index {index}) is not in {dir}")]
+    NotInForce { index: u64, dir: String },
+    #[error("no road network learned from these traces: {0}")]
+    Learn(#[from] TraceError),
+    #[error("the road learning thread panicked")]
+    Panicked,
+    /// The engine refused the network.
+    #[error(transparent)]
+    Refused(#[from] SiteUpdateError),
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> RoadLearningError + '_ {
+    move |source| RoadLearningError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// [`write_atomically`], its error naming the file.
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RoadLearningError> {
+    write_atomically(path, bytes).map_err(|source| RoadLearningError::Write {
+        path: path.display().to_string(),
+        source,
+    })
+}
 
 /// One network file of `networks/`.
 #[derive(Debug, Clone)]
@@ -45,7 +92,7 @@ struct Job {
 struct Running {
     job: Job,
     /// The merged network and the seconds the learn took.
-    handle: std::thread::JoinHandle<Result<(network::Merged, f64), String>>,
+    handle: std::thread::JoinHandle<Result<(network::Merged, f64), TraceError>>,
 }
 
 /// A network the daemon has just taken: apply it to the engine and tell the feed.
@@ -119,16 +166,16 @@ fn list_files(dir: &Path) -> std::io::Result<Vec<NetworkFile>> {
     Ok(files)
 }
 
-fn read_site(path: &Path) -> Result<Site, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    Site::parse(&text, &path.display().to_string()).map_err(|e| e.to_string())
+fn read_site(path: &Path) -> Result<Site, RoadLearningError> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    Ok(Site::parse(&text, &path.display().to_string())?)
 }
 
 impl RoadLearning {
     /// The learning of the daemon in `out`, with the network files found there.
-    pub fn new(config: &Config, out: &Path) -> Result<RoadLearning, String> {
+    pub fn new(config: &Config, out: &Path) -> Result<RoadLearning, RoadLearningError> {
         let dir = out.join("networks");
-        let files = list_files(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let files = list_files(&dir).map_err(io_err(&dir))?;
         let mut base = haulmon_engine::learn::base_site(config);
         base.routes.clear();
         base.roads.clear();
@@ -167,16 +214,16 @@ impl RoadLearning {
     }
 
     /// The network the snapshot says was in force, and mark it (and every file before it) as taken.
-    pub fn restore_in_force(&mut self, index: Option<u64>) -> Result<Site, String> {
+    pub fn restore_in_force(&mut self, index: Option<u64>) -> Result<Site, RoadLearningError> {
         let Some(index) = index else {
             self.applied = 0;
             return Ok(self.empty_site());
         };
         let Some(at) = self.files.iter().position(|f| f.index == index) else {
-            return Err(format!(
-                "the network in force at the snapshot (index {index}) is not in {}",
-                self.dir.display()
-            ));
+            return Err(RoadLearningError::NotInForce {
+                index,
+                dir: self.dir.display().to_string(),
+            });
         };
         self.applied = at + 1;
         let site = read_site(&self.files[at].path)?;
@@ -307,8 +354,8 @@ impl RoadLearning {
     pub fn poll(
         &mut self,
         index: u64,
-        take: &mut dyn FnMut(&Site) -> Result<(), String>,
-    ) -> Option<Result<Taken, String>> {
+        take: &mut dyn FnMut(&Site) -> Result<(), SiteUpdateError>,
+    ) -> Option<Result<Taken, RoadLearningError>> {
         if !self.running.as_ref()?.handle.is_finished() {
             return None;
         }
@@ -323,10 +370,8 @@ impl RoadLearning {
                 );
                 self.keep(index, &job, merged, take)
             }
-            Ok(Err(problem)) => Err(format!(
-                "no road network learned from these traces: {problem}"
-            )),
-            Err(_) => Err("the road learning thread panicked".into()),
+            Ok(Err(problem)) => Err(problem.into()),
+            Err(_) => Err(RoadLearningError::Panicked),
         };
         if let Err(problem) = &outcome {
             tracing::warn!(
@@ -346,9 +391,9 @@ impl RoadLearning {
         index: u64,
         job: &Job,
         merged: network::Merged,
-        take: &mut dyn FnMut(&Site) -> Result<(), String>,
-    ) -> Result<Taken, String> {
-        std::fs::create_dir_all(&self.dir).map_err(|e| format!("{}: {e}", self.dir.display()))?;
+        take: &mut dyn FnMut(&Site) -> Result<(), SiteUpdateError>,
+    ) -> Result<Taken, RoadLearningError> {
+        std::fs::create_dir_all(&self.dir).map_err(io_err(&self.dir))?;
         let span = job.traces.span_ms.unwrap_or_default();
         let header = vec![
             "Road network learned by `haulmon run` (docs/ROADS.md) from the trucks' positions:".into(),
@@ -362,12 +407,11 @@ impl RoadLearning {
         ];
         let text = network::site_toml(&merged.site, &header);
         let path = self.dir.join(format!("n{index:016}-d{}.toml", job.due_ms));
-        let site = Site::parse(&text, &path.display().to_string()).map_err(|e| e.to_string())?;
-        haulmon_engine::learn::write_atomically(&path, text.as_bytes())
-            .map_err(|e| e.to_string())?;
+        let site = Site::parse(&text, &path.display().to_string())?;
+        write_file(&path, text.as_bytes())?;
         if let Err(problem) = take(&site) {
             let _ = std::fs::remove_file(&path);
-            return Err(problem);
+            return Err(problem.into());
         }
         self.files.push(NetworkFile {
             index,
@@ -383,7 +427,7 @@ impl RoadLearning {
             ("site.learned.geojson", geojson.as_bytes()),
         ];
         for (name, bytes) in views {
-            if let Err(e) = haulmon_engine::learn::write_atomically(&self.out.join(name), bytes) {
+            if let Err(e) = write_file(&self.out.join(name), bytes) {
                 tracing::error!("{e}");
             }
         }
@@ -399,7 +443,7 @@ impl RoadLearning {
     }
 
     /// While rebuilding: the files due by `index` (taken then by the run before the restart).
-    pub fn due_files(&mut self, index: u64) -> Vec<Result<Site, String>> {
+    pub fn due_files(&mut self, index: u64) -> Vec<Result<Site, RoadLearningError>> {
         let mut due = Vec::new();
         while self.applied < self.files.len() && self.files[self.applied].index <= index {
             let site = read_site(&self.files[self.applied].path);
@@ -413,7 +457,7 @@ impl RoadLearning {
     }
 
     /// After the rebuild: files left (their index beyond the journal a power cut shortened) are taken now.
-    pub fn remaining_files(&mut self) -> Vec<Result<Site, String>> {
+    pub fn remaining_files(&mut self) -> Vec<Result<Site, RoadLearningError>> {
         self.due_files(u64::MAX)
     }
 

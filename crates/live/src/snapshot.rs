@@ -135,7 +135,7 @@ pub fn write(out: &Path, gen: u64, key: u64, state: &[u8]) -> std::io::Result<Pa
     bytes.extend_from_slice(&[0; 4]);
     bytes.extend_from_slice(state);
     let path = snapshot_path(out, gen);
-    haulmon_engine::engine::write_atomically(&path, &bytes)?;
+    haulmon_engine::durable::write_atomically(&path, &bytes)?;
     Ok(path)
 }
 

@@ -22,6 +22,7 @@ pub mod raster;
 pub mod traces;
 
 use graph::Graph;
+pub use raster::TraceError;
 use raster::{Mask, Raster};
 pub use traces::{TraceParams, Traces};
 
@@ -55,7 +56,7 @@ pub struct Learned {
 
 /// Learn the road network from accumulated traces. Roads that end at a loading or dump area end at its
 /// centre.
-pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, String> {
+pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, TraceError> {
     let cell = params.cell_m;
     let sigma = params.blur_m / cell;
     let margin = (3.0 * sigma).ceil() as usize + 2;

@@ -18,6 +18,24 @@ pub struct Raster {
 /// refused: raise the cell size, or learn a smaller area.
 pub const MAX_CELLS: usize = 32 << 20;
 
+/// Why the traces give no raster, so no road network.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TraceError {
+    #[error("no moving samples with a position (x/y or lat/lon)")]
+    NoPositions,
+    #[error(
+        "no place was driven {min_traversals} times or more (roads.min_traversals): too few moving \
+         samples with a position"
+    )]
+    TooFewTraversals { min_traversals: f32 },
+    #[error(
+        "the traces span {x_km:.1} x {y_km:.1} km, more than {max} cells of {cell_m} m: raise \
+         roads.cell_m",
+        max = MAX_CELLS
+    )]
+    TooLarge { x_km: f64, y_km: f64, cell_m: f64 },
+}
+
 impl Raster {
     /// The traces' weights (`z: false`) or mean heights (`z: true`, NaN without one), over the bounding
     /// box of the cells that weigh `min_weight` or more (and `margin` cells around it). Smoothing never
@@ -28,7 +46,7 @@ impl Raster {
         margin: usize,
         z: bool,
         min_weight: f32,
-    ) -> Result<Raster, String> {
+    ) -> Result<Raster, TraceError> {
         let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
         for (&(x, y), c) in &traces.cells {
             if c.weight >= min_weight {
@@ -38,12 +56,11 @@ impl Raster {
         }
         if lo.0 > hi.0 {
             return Err(if traces.cells.is_empty() {
-                "no moving samples with a position (x/y or lat/lon)".into()
+                TraceError::NoPositions
             } else {
-                format!(
-                    "no place was driven {min_weight} times or more (roads.min_traversals): too few \
-                     moving samples with a position"
-                )
+                TraceError::TooFewTraversals {
+                    min_traversals: min_weight,
+                }
             });
         }
         let m = margin as i32;
@@ -51,13 +68,11 @@ impl Raster {
         let nx = (hi.0 - lo.0) as usize + 1 + 2 * margin;
         let ny = (hi.1 - lo.1) as usize + 1 + 2 * margin;
         if nx.saturating_mul(ny) > MAX_CELLS {
-            return Err(format!(
-                "the traces span {:.1} x {:.1} km, more than {} cells of {} m: raise roads.cell_m",
-                nx as f64 * traces.params.cell_m / 1000.0,
-                ny as f64 * traces.params.cell_m / 1000.0,
-                MAX_CELLS,
-                traces.params.cell_m
-            ));
+            return Err(TraceError::TooLarge {
+                x_km: nx as f64 * traces.params.cell_m / 1000.0,
+                y_km: ny as f64 * traces.params.cell_m / 1000.0,
+                cell_m: traces.params.cell_m,
+            });
         }
         let mut data = vec![if z { f32::NAN } else { 0.0 }; nx * ny];
         for (&(x, y), c) in &traces.cells {

@@ -503,6 +503,11 @@ impl RoadMatch {
     }
 }
 
+/// A road network that [`SegmentAnalyzer::update_site`] refuses: it would renumber present segments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the new road network renumbers present segments (it is not this network learned again)")]
+pub struct SiteUpdateError;
+
 pub struct SegmentAnalyzer {
     map: SegmentMap,
     /// Per truck: how its samples met the road network.
@@ -705,7 +710,7 @@ impl SegmentAnalyzer {
     /// keeps its global index, route and index (a moved road's segments move, a retired road's stop
     /// matching), new roads' segments are appended with empty history. A network that would renumber
     /// present segments is refused.
-    pub fn update_site(&mut self, site: &Site) -> Result<(), String> {
+    pub fn update_site(&mut self, site: &Site) -> Result<(), SiteUpdateError> {
         let map = SegmentMap::from_site(site, self.config.segments.max_distance_m);
         let same = map.defs.len() >= self.map.defs.len()
             && self
@@ -715,10 +720,7 @@ impl SegmentAnalyzer {
                 .zip(&map.defs)
                 .all(|(a, b)| a.route == b.route && a.index == b.index && a.road == b.road);
         if !same {
-            return Err(
-                "the new road network renumbers present segments (it is not this network learned again)"
-                    .into(),
-            );
+            return Err(SiteUpdateError);
         }
         let n = map.defs.len();
         self.windows.resize_with(n, Vec::new);

@@ -169,7 +169,7 @@ impl RotatedLog {
         let number = self.active_number()?;
         let to = self.part_path(number);
         std::fs::rename(self.active_path(), &to)?;
-        crate::engine::sync_dir(&to)?;
+        crate::durable::sync_dir(&to)?;
         Ok(number)
     }
 

@@ -380,7 +380,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         dead_nodes_cleaned: m.dead_nodes_cleaned.get(),
     };
     let p = out.join("run.json");
-    haulmon_engine::engine::write_atomically(
+    haulmon_engine::durable::write_atomically(
         &p,
         format!(
             "{}\n",

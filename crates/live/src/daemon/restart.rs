@@ -64,13 +64,11 @@ impl Start<'_> {
         let gaps_path = out.join("ingest_gaps.jsonl");
         let mut roads = learning
             .then(|| RoadLearning::new(config, out))
-            .transpose()
-            .map_err(LiveError::State)?;
+            .transpose()?;
         let learned_site = roads
             .as_mut()
             .map(|l| l.restore_in_force(in_force))
-            .transpose()
-            .map_err(LiveError::State)?;
+            .transpose()?;
         let mut engine = Engine::new(
             config,
             fleet.clone(),
@@ -142,7 +140,7 @@ pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, Live
         ..
     } = *start;
     let mut st = start.fresh_state(None)?;
-    let generations = snapshot::list(out).map_err(io(&out))?;
+    let generations = snapshot::list(out).map_err(io(out))?;
     let mut faults: Vec<(PathBuf, crate::journal::Fault)> = Vec::new();
     let load_start = Instant::now();
     let mut restored: Option<(u64, u64)> = None;
@@ -259,7 +257,7 @@ pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, Live
     if let Some(l) = st.roads.as_mut() {
         // Networks beyond the journal (a power cut took its tail after they were taken) hold now.
         for site in l.remaining_files() {
-            if let Err(problem) = site.and_then(|site| st.engine.update_site(&site)) {
+            if let Err(problem) = site.and_then(|site| Ok(st.engine.update_site(&site)?)) {
                 tracing::error!("a road network of the run before not taken again: {problem}");
             }
         }

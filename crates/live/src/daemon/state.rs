@@ -79,7 +79,7 @@ impl State {
             self.take_learned(index);
         } else if let Some(l) = self.roads.as_mut() {
             for site in l.due_files(index) {
-                let taken = site.and_then(|site| self.engine.update_site(&site));
+                let taken = site.and_then(|site| Ok(self.engine.update_site(&site)?));
                 if let Err(problem) = taken {
                     tracing::error!("a road network of the run before not taken again: {problem}");
                 }

@@ -267,6 +267,13 @@ pub struct TriaxialPoint {
     pub kind: Return,
 }
 
+/// A triaxial test whose mixed control did not converge.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("the lateral stress did not settle at σ3 = {confining_kpa} kPa")]
+pub struct TriaxialError {
+    pub confining_kpa: f64,
+}
+
 /// Drained triaxial compression at confining stress σc (compression positive) of one material point:
 /// strain-controlled axial compression in `steps` increments of `axial_step`, the lateral stresses held at
 /// σc (mixed control: Newton on the two equal lateral strain increments with the elastic slope), from the
@@ -276,7 +283,7 @@ pub fn triaxial_compression(
     confining_kpa: f64,
     axial_step: f64,
     steps: usize,
-) -> Result<Vec<TriaxialPoint>, String> {
+) -> Result<Vec<TriaxialPoint>, TriaxialError> {
     let d = super::brick::elasticity(m.e_kpa, m.poisson);
     // Tension positive inside the update: the isotropic start is −σc.
     let mut stress = [
@@ -320,9 +327,7 @@ pub fn triaxial_compression(
             previous = Some((dl, residual));
             dl -= residual / slope;
         }
-        let (out, kind) = done.ok_or_else(|| {
-            format!("the lateral stress did not settle at σ3 = {confining_kpa} kPa")
-        })?;
+        let (out, kind) = done.ok_or(TriaxialError { confining_kpa })?;
         stress = out;
         axial += axial_step;
         lateral -= dl;
