@@ -35,7 +35,7 @@ pub_s=time.perf_counter()-t0
 time.sleep(1.5)
 m=socket.create_connection(open(f'{W}/out/metrics.addr').read().strip().split(':')); 
 mh,mp=open(f'{W}/out/metrics.addr').read().strip().split(':')
-m=socket.create_connection((mh,int(mp))); m.sendall(b'GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n'); text=b''
+m=socket.create_connection((mh,int(mp))); m.sendall(b'GET /metrics HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n'); text=b''
 while True:
     c=m.recv(65536)
     if not c: break

@@ -96,7 +96,7 @@ impl Daemon {
     /// A counter from /metrics (`haulmon_{name}_total`).
     pub(crate) fn counter(&self, name: &str) -> u64 {
         let mut s = std::net::TcpStream::connect(&self.addr).expect("metrics port");
-        write!(s, "GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n").unwrap();
+        write!(s, "GET /metrics HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
         let mut text = String::new();
         s.read_to_string(&mut text).unwrap();
         let key = format!("haulmon_{name}_total ");
@@ -1117,7 +1117,7 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
     // The metrics listener (8111aae aborted: "memory allocation of 1000000000000000 bytes failed").
     let mut s = std::net::TcpStream::connect(&daemon.addr).unwrap();
     s.write_all(
-        b"POST /metrics HTTP/1.1\r\nHost: x\r\nContent-Length: 1000000000000000\r\n\r\n0123456789",
+        b"POST /metrics HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000000000000000\r\n\r\n0123456789",
     )
     .unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();

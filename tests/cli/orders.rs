@@ -205,3 +205,83 @@ fn missing_database_is_a_clear_error() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("replay --orders creates it"));
 }
+
+/// `orders ack|done --by NAME --at T` take the feed's rules: a name with a control character (a line
+/// break that would forge a line of `orders history`, a terminal escape) or over 64 characters is
+/// refused, and so is a time before the order opened or a grading before its acknowledgement, naming
+/// the order and both times; nothing is recorded. At 0bddbb9 all of these were recorded.
+#[test]
+fn crew_names_and_times_are_checked_on_the_cli() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
+    let db = dir.path().join("orders.sqlite");
+    replay_into(
+        &sample_logs("2019-07-01.csv"),
+        &config,
+        dir.path().join("o"),
+        &db,
+    );
+    let db_s = db.to_str().unwrap();
+    let list: Value =
+        serde_json::from_str(&ok(&haulmon(&["orders", "--db", db_s, "list", "--json"]))).unwrap();
+    let first = &list.as_array().unwrap()[0];
+    let (id, opened) = (
+        first["id"].as_i64().unwrap().to_string(),
+        first["opened_ms"].as_i64().unwrap(),
+    );
+    let time = |ms: i64| jiff::Timestamp::from_millisecond(ms).unwrap().to_string();
+    let refused = |args: &[&str], says: &[&str]| {
+        let mut all = vec!["orders", "--db", db_s];
+        all.extend(args);
+        let o = haulmon(&all);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        for s in says {
+            assert!(err.contains(s), "{args:?}: {err}");
+        }
+    };
+    let later = time(opened + 60_000);
+    for by in [
+        "Bob\n2019-07-01T13:00:00Z  closed        forged",
+        "\u{1b}]0;pwned\u{7}",
+        "Bob\r",
+    ] {
+        refused(
+            &["ack", &id, "--at", &later, "--by", by],
+            &["`by`", "control characters"],
+        );
+    }
+    let long = "x".repeat(65);
+    refused(
+        &["done", &id, "--at", &later, "--by", &long],
+        &["1 to 64 characters"],
+    );
+    let before = time(opened - 1000);
+    for action in ["ack", "done"] {
+        refused(
+            &[action, &id, "--at", &before],
+            &[&format!("work order {id}"), "before the order opened at"],
+        );
+    }
+    let history = || ok(&haulmon(&["orders", "--db", db_s, "history", &id]));
+    assert_eq!(
+        history().lines().count(),
+        1,
+        "only the opening: {}",
+        history()
+    );
+    ok(&haulmon(&[
+        "orders", "--db", db_s, "ack", &id, "--at", &later, "--by", " Bob ",
+    ]));
+    refused(
+        &["done", &id, "--at", &time(opened + 30_000)],
+        &["before the order was acknowledged at"],
+    );
+    ok(&haulmon(&[
+        "orders", "--db", db_s, "done", &id, "--at", &later,
+    ]));
+    let text = history();
+    assert_eq!(text.lines().count(), 3, "{text}");
+    assert!(text.lines().nth(1).unwrap().ends_with(" by Bob"), "{text}");
+}

@@ -30,6 +30,18 @@ pub(crate) fn http(
     headers: &[(&str, &str)],
     body: Option<&str>,
 ) -> (u16, String) {
+    let (status, _, body) = http_full(addr, method, path, headers, body);
+    (status, body)
+}
+
+/// [`http`] with the response head as well (lower case, as `name: value` lines).
+fn http_full(
+    addr: &str,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> (u16, String, String) {
     let mut s = TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
     let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
@@ -97,7 +109,7 @@ pub(crate) fn http(
     } else {
         rest.to_string()
     };
-    (status, body)
+    (status, head.to_ascii_lowercase(), body)
 }
 
 fn free_port() -> u16 {
@@ -389,42 +401,10 @@ fn the_dashboard_draws_the_learned_road_network() {
 /// connected; *acknowledge* clicked updates the row and `db`; a change made from the CLI reaches the open
 /// page.
 pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64, n_roads: i64) {
-    let (chromium, driver) = (CHROMIUM, CHROMEDRIVER);
-    let port = free_port();
-    let _driver = Killed(
-        Command::new(driver)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start chromedriver"),
-    );
-    wait_for("chromedriver", || {
-        TcpStream::connect(("127.0.0.1", port)).is_ok()
-    });
-    let session = wd(
-        port,
-        "POST",
-        "/session",
-        json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
-            "binary": chromium,
-            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]}}}}),
-    );
-    let sid = session["sessionId"].as_str().unwrap().to_string();
-    let run = |script: &str| {
-        wd(
-            port,
-            "POST",
-            &format!("/session/{sid}/execute/sync"),
-            json!({"script": script, "args": []}),
-        )
-    };
-    wd(
-        port,
-        "POST",
-        &format!("/session/{sid}/url"),
-        json!({"url": format!("http://{addr}/")}),
-    );
+    let browser = Browser::start();
+    let (port, sid) = (browser.port, browser.sid.clone());
+    let run = |script: &str| browser.run(script);
+    browser.go(&format!("http://{addr}/"));
 
     let (_, orders) = http(addr, "GET", "/api/orders", &[], None);
     let n_orders = serde_json::from_str::<Value>(&orders)
@@ -444,6 +424,16 @@ pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64, n_roads: i
                 .unwrap_or("")
                 .ends_with("live")
     });
+    // The styles come from /dashboard.css (the Content-Security-Policy applies no inline style): the
+    // legend in its class colours, the map at its height.
+    assert_eq!(
+        run("return getComputedStyle(document.querySelector('.legend .iso-abc')).backgroundColor"),
+        json!("rgb(46, 125, 50)")
+    );
+    assert_eq!(
+        run("return getComputedStyle(document.getElementById('map')).height"),
+        json!("460px")
+    );
     // A rough segment is drawn in its class colour, not the no-estimate grey.
     assert_ne!(
         run("return document.querySelector('#map line').getAttribute('stroke')"),
@@ -506,7 +496,79 @@ pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64, n_roads: i
             "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"
         )) == json!("done")
     });
-    wd(port, "DELETE", &format!("/session/{sid}"), json!({}));
+}
+
+/// Headless Chromium under chromedriver, one WebDriver session; both end when this is dropped.
+struct Browser {
+    port: u16,
+    sid: String,
+    _driver: Killed,
+}
+
+impl Browser {
+    fn start() -> Browser {
+        let port = free_port();
+        let driver = Killed(
+            Command::new(CHROMEDRIVER)
+                .arg(format!("--port={port}"))
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("start chromedriver"),
+        );
+        wait_for("chromedriver", || {
+            TcpStream::connect(("127.0.0.1", port)).is_ok()
+        });
+        let session = wd(
+            port,
+            "POST",
+            "/session",
+            json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
+                "binary": CHROMIUM,
+                "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]}}}}),
+        );
+        let sid = session["sessionId"].as_str().unwrap().to_string();
+        Browser {
+            port,
+            sid,
+            _driver: driver,
+        }
+    }
+
+    /// A WebDriver command of this session (`path` after `/session/ID`); its `value`.
+    fn call(&self, method: &str, path: &str, body: Value) -> Value {
+        wd(
+            self.port,
+            method,
+            &format!("/session/{}{path}", self.sid),
+            body,
+        )
+    }
+
+    /// Run `script` in the current page (or frame); what it returns.
+    fn run(&self, script: &str) -> Value {
+        self.call(
+            "POST",
+            "/execute/sync",
+            json!({"script": script, "args": []}),
+        )
+    }
+
+    fn go(&self, url: &str) {
+        self.call("POST", "/url", json!({ "url": url }));
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        let _ = http(
+            &format!("127.0.0.1:{}", self.port),
+            "DELETE",
+            &format!("/session/{}", self.sid),
+            &[],
+            Some("{}"),
+        );
+    }
 }
 
 /// Send raw bytes (write errors ignored: the server may answer before reading everything) and return
@@ -906,4 +968,421 @@ fn caps_resumable_events_paged_alerts_and_the_token_cookie() {
         http(&gaddr, "GET", "/api/orders?token=a+b/c==", &[], None).0,
         401
     );
+}
+
+/// The value of header `name` (lower case) in a head from [`http_full`].
+fn header<'a>(head: &'a str, name: &str) -> Option<&'a str> {
+    head.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(':'))
+        .map(str::trim)
+}
+
+const CSP: &str = "default-src 'self'; frame-ancestors 'none'; script-src 'self'";
+
+/// The headers every answer of the feed carries, and `Cache-Control: no-store` on the API's.
+fn assert_guarded_head(what: &str, head: &str, api: bool) {
+    assert_eq!(
+        header(head, "content-security-policy"),
+        Some(CSP),
+        "{what}: {head}"
+    );
+    assert_eq!(header(head, "x-frame-options"), Some("deny"), "{what}");
+    assert_eq!(
+        header(head, "x-content-type-options"),
+        Some("nosniff"),
+        "{what}"
+    );
+    if api {
+        assert_eq!(header(head, "cache-control"), Some("no-store"), "{what}");
+    }
+}
+
+/// Every answer says that no other page may frame the feed, that only the feed's own files run and
+/// style its pages (the dashboard has no inline script or style left), and not to sniff content types;
+/// the API's answers are not to be stored; a 401 names the Bearer scheme. At 0bddbb9 none of these
+/// headers was sent, the dashboard's script and styles were inline, and a 401 had no WWW-Authenticate.
+#[test]
+fn every_answer_forbids_framing_inline_script_and_caching() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let (status, head, page) = http_full(&addr, "GET", "/", &[], None);
+    assert_eq!(status, 200);
+    assert_guarded_head("/", &head, false);
+    assert!(page.contains(r#"<script src="/dashboard.js"></script>"#));
+    assert!(page.contains(r#"<link rel="stylesheet" href="/dashboard.css">"#));
+    assert_eq!(page.matches("<script").count(), 1, "one script, a file");
+    assert!(
+        !page.contains("<style")
+            && !page.contains("style=")
+            && !page
+                .split_whitespace()
+                .any(|w| w.starts_with("on") && w.contains('=')),
+        "no inline style or handler: {page}"
+    );
+    for (path, ty, has) in [
+        (
+            "/dashboard.js",
+            "text/javascript; charset=utf-8",
+            "EventSource",
+        ),
+        ("/dashboard.css", "text/css; charset=utf-8", "#map"),
+    ] {
+        let (status, head, body) = http_full(&addr, "GET", path, &[], None);
+        assert_eq!(status, 200, "{path}");
+        assert_eq!(header(&head, "content-type"), Some(ty), "{path}");
+        assert_guarded_head(path, &head, false);
+        assert!(body.contains(has), "{path}");
+    }
+    for path in [
+        "/api/orders",
+        "/api/segments",
+        "/api/segments.geojson",
+        "/api/roads.geojson",
+        "/api/alerts?limit=1",
+        "/api/nothing-here",
+    ] {
+        let (status, head, _) = http_full(&addr, "GET", path, &[], None);
+        assert!(status == 200 || path.ends_with("here"), "{path}: {status}");
+        assert_guarded_head(path, &head, true);
+    }
+    // Refusals too: an action refused (400), a rebinding Host (403), an unknown page (404).
+    let (status, head, _) = http_full(&addr, "POST", "/api/orders/1/ack", &[], Some("{}"));
+    assert_eq!(status, 400);
+    assert_guarded_head("400", &head, true);
+    let (status, head, _) = http_full(&addr, "GET", "/nope", &[], None);
+    assert_eq!(status, 404);
+    assert_guarded_head("404", &head, false);
+    let mut s = TcpStream::connect(&addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    s.write_all(b"GET / HTTP/1.1\r\nHost: evil.example\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut answer = String::new();
+    let _ = s.read_to_string(&mut answer);
+    let answer = answer.to_ascii_lowercase();
+    assert!(answer.starts_with("http/1.1 403"), "{answer}");
+    assert_guarded_head("403", &answer, false);
+    // The server's own refusals, written before any route (505 here).
+    let mut s = TcpStream::connect(&addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    s.write_all(format!("GET / HTTP/2.0\r\nHost: {addr}\r\n\r\n").as_bytes())
+        .unwrap();
+    let mut answer = String::new();
+    let _ = s.read_to_string(&mut answer);
+    let answer = answer.to_ascii_lowercase();
+    assert!(answer.starts_with("http/1.1 505"), "{answer}");
+    assert_guarded_head("505", &answer, true);
+
+    // With a token: every 401 says which scheme would do.
+    let (_guarded, gaddr) = serve(&out, &db, &["--token", "s3cret"]);
+    for (path, headers) in [
+        ("/", vec![]),
+        ("/dashboard.js", vec![]),
+        ("/api/orders", vec![("Authorization", "Bearer wrong")]),
+        ("/api/orders?token=wrong", vec![]),
+    ] {
+        let (status, head, _) = http_full(&gaddr, "GET", path, &headers, None);
+        assert_eq!(status, 401, "{path}");
+        assert_eq!(header(&head, "www-authenticate"), Some("bearer"), "{path}");
+        assert_guarded_head(path, &head, path.starts_with("/api/"));
+    }
+    let (status, head, _) = http_full(&gaddr, "GET", "/dashboard.js?token=s3cret", &[], None);
+    assert_eq!(status, 200);
+    assert_eq!(header(&head, "www-authenticate"), None);
+}
+
+/// Serve `page` to every request on `listener` for 60 s at most, or until `stop` is set.
+fn serve_page(
+    listener: std::net::TcpListener,
+    page: String,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) {
+    listener.set_nonblocking(true).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline && !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        let Ok((mut s, _)) = listener.accept() else {
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        };
+        let _ = s.set_nonblocking(false);
+        let _ = s.set_read_timeout(Some(Duration::from_secs(2)));
+        let mut head = Vec::new();
+        let mut buf = [0u8; 4096];
+        while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+            match s.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => head.extend_from_slice(&buf[..n]),
+            }
+        }
+        let _ = write!(
+            s,
+            "HTTP/1.1 200 OK\r\nContent-Type: text/html\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{page}",
+            page.len()
+        );
+    }
+}
+
+/// A page on another local origin frames the dashboard nearly invisibly, as the outside tester's did
+/// (a 5 %-opacity frame got one click through to *acknowledge*): Chromium refuses to show the feed in
+/// it, so there is nothing to click. At 0bddbb9 the frame held the whole dashboard.
+#[test]
+fn another_origin_cannot_frame_the_dashboard() {
+    if !browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let evil = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let evil_addr = evil.local_addr().unwrap();
+    // The frame's load event fires for the dashboard and for the error page that replaces it alike.
+    let page = format!(
+        "<!doctype html><title>evil</title><iframe src=\"http://{addr}/\" width=\"900\" height=\"700\" \
+         style=\"opacity:0.05\" onload=\"document.title='framed'\"></iframe>"
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let serving = {
+        let stop = stop.clone();
+        std::thread::spawn(move || serve_page(evil, page, stop))
+    };
+    let browser = Browser::start();
+    browser.go(&format!("http://{evil_addr}/"));
+    wait_for("the frame to load", || {
+        browser.run("return document.title") == json!("framed")
+    });
+    browser.call("POST", "/frame", json!({"id": 0}));
+    let inside = browser.run(
+        "return {orders: document.querySelectorAll('#orders').length, \
+         buttons: document.querySelectorAll('button').length, url: location.href}",
+    );
+    browser.call("POST", "/frame/parent", json!({}));
+    assert_eq!(
+        inside["orders"],
+        json!(0),
+        "the dashboard showed in the frame: {inside}"
+    );
+    assert_eq!(inside["buttons"], json!(0), "{inside}");
+    // Opened by itself, the dashboard works in the same browser.
+    browser.go(&format!("http://{addr}/"));
+    wait_for("the dashboard to list orders", || {
+        browser
+            .run("return document.querySelectorAll('#orders tr[data-id]').length")
+            .as_i64()
+            .unwrap_or(0)
+            > 0
+    });
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    serving.join().unwrap();
+}
+
+/// On the API, the name of who acted is one line of at most 64 characters: ESC, CR, LF and NUL are
+/// refused with a 400 that says why, 64 two-byte characters are a name. A time before the order opened,
+/// or a grading before its acknowledgement, is a 400 naming the order and both times; a field the action
+/// does not know is a 400 too. At 0bddbb9 every control character went into the history, 33 two-byte
+/// characters were refused (bytes were counted), and such times and unknown fields were taken.
+/// (`haulmon orders ack|done`: tests/cli/orders.rs.)
+#[test]
+fn crew_names_and_times_are_checked_on_the_api() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let ids = open_ids(&addr);
+    let (id, other) = (ids[0], ids[1]);
+    let action = |id: i64, what: &str, body: Value| {
+        http(
+            &addr,
+            "POST",
+            &format!("/api/orders/{id}/{what}"),
+            &[],
+            Some(&body.to_string()),
+        )
+    };
+    let at = 1561990000000i64;
+    for by in [
+        "Ann\n2019-07-01T13:00:00Z  closed        forged by boss",
+        "Ann\r",
+        "\u{1b}[2J\u{1b}[31mAnn",
+        "Ann\u{0}",
+        "",
+        "  ",
+        &"x".repeat(65),
+    ] {
+        let (status, body) = action(id, "ack", json!({"at_ms": at, "by": by}));
+        assert_eq!(status, 400, "{by:?}: {body}");
+        assert!(body.contains("`by`"), "{body}");
+    }
+    let (_, body) = action(id, "ack", json!({"at_ms": at, "by": "Ann\u{1b}"}));
+    assert!(body.contains("control characters"), "{body}");
+    let (status, body) = action(id, "ack", json!({"at_ms": at, "who": "Ann"}));
+    assert_eq!(status, 400, "{body}");
+    assert!(body.contains("unknown field `who`"), "{body}");
+    assert_eq!(order_state(&addr, id), "open");
+    // 64 characters, 128 bytes: a name, kept trimmed.
+    let name = "é".repeat(64);
+    let (status, body) = action(id, "ack", json!({"at_ms": at, "by": format!(" {name} ")}));
+    assert_eq!(status, 200, "{body}");
+    let history = crate::common::ok(&haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "history",
+        &id.to_string(),
+    ]));
+    assert!(history.ends_with(&format!("by {name}\n")), "{history}");
+
+    // Times: not before the opening, a grading not before the acknowledgement.
+    let (status, body) = action(id, "done", json!({"at_ms": at - 1}));
+    assert_eq!(status, 400, "{body}");
+    assert!(
+        body.contains(&format!("work order {id}"))
+            && body.contains("before the order was acknowledged at 2019-07-01T14:06:40Z"),
+        "{body}"
+    );
+    let (_, list) = http(&addr, "GET", "/api/orders", &[], None);
+    let opened = serde_json::from_str::<Value>(&list)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["id"] == other)
+        .unwrap()["opened_ms"]
+        .as_i64()
+        .unwrap();
+    for what in ["ack", "done"] {
+        let (status, body) = action(other, what, json!({"at_ms": opened - 1}));
+        assert_eq!(status, 400, "{body}");
+        assert!(
+            body.contains("before the order opened at 2019-07-01T"),
+            "{body}"
+        );
+    }
+    assert_eq!(order_state(&addr, other), "open");
+    let (status, body) = action(other, "ack", json!({"at_ms": opened}));
+    assert_eq!(status, 200, "the opening time itself is not before: {body}");
+    let (status, body) = action(id, "done", json!({"at_ms": at}));
+    assert_eq!(status, 200, "nor the acknowledgement's: {body}");
+}
+
+/// A body that cannot be decoded (a broken chunked encoding) is a 400, not the 413 of a body over
+/// the limit, which stays 413 however it arrives. At 0bddbb9 every body read error was 413.
+#[test]
+fn a_body_that_cannot_be_decoded_is_a_bad_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let id = open_ids(&addr)[0];
+    let head = format!(
+        "POST /api/orders/{id}/ack HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n"
+    );
+    for broken in ["zz\r\nabc\r\n0\r\n\r\n", "3\r\nabcdef\r\n0\r\n\r\n"] {
+        let request = format!("{head}{broken}");
+        assert_eq!(raw_status(&addr, request.as_bytes()), 400, "{broken:?}");
+    }
+    let chunk = "x".repeat(8000);
+    let big: String = (0..3)
+        .map(|_| format!("{:x}\r\n{chunk}\r\n", chunk.len()))
+        .collect();
+    assert_eq!(
+        raw_status(&addr, format!("{head}{big}0\r\n\r\n").as_bytes()),
+        413
+    );
+    assert_eq!(order_state(&addr, id), "open");
+    let body = r#"{"at_ms": 1561990000000}"#;
+    let good = format!("{head}{:x}\r\n{body}\r\n0\r\n\r\n", body.len());
+    assert_eq!(raw_status(&addr, good.as_bytes()), 200);
+}
+
+/// SIGTERM while clients hold connections that sent nothing, half a request line, or sit idle after a
+/// request: the server ends at once, within the documented 5 s. At 0bddbb9 the first-line read did not
+/// watch the stop, and the stop waited 6 s for such a connection.
+#[test]
+fn a_stop_is_not_held_up_by_silent_connections() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (mut server, addr) = serve(&out, &db, &[]);
+    let silent: Vec<TcpStream> = (0..3).map(|_| TcpStream::connect(&addr).unwrap()).collect();
+    let mut half = TcpStream::connect(&addr).unwrap();
+    half.write_all(b"GET /api/ord").unwrap();
+    let mut idle = TcpStream::connect(&addr).unwrap();
+    idle.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    write!(idle, "GET /api/segments HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut answer = [0u8; 16];
+    idle.read_exact(&mut answer).unwrap();
+    assert!(answer.starts_with(b"HTTP/1.1 200"));
+    std::thread::sleep(Duration::from_millis(300));
+    let t = Instant::now();
+    let pid = server.0.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = loop {
+        if let Some(status) = server.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(15),
+            "still running after a SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let took = t.elapsed();
+    assert!(status.success(), "{status}");
+    assert!(took < Duration::from_secs(2), "the stop took {took:?}");
+    drop((silent, half, idle));
+}
+
+/// A token that is empty or only whitespace is no token: off loopback `serve` refuses to start as
+/// without one (from --token, HAULMON_FEED_TOKEN or feed.token). At 0bddbb9 `--token " "` started on
+/// 0.0.0.0 and `?token=+` opened every route.
+#[test]
+fn a_blank_token_is_no_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let config = dir.path().join("blank.toml");
+    std::fs::write(&config, "[feed]\ntoken = \" \\t \"\n").unwrap();
+    let base = [
+        "serve",
+        "--out",
+        out.to_str().unwrap(),
+        "--orders",
+        db.to_str().unwrap(),
+        "--bind",
+        "0.0.0.0:0",
+    ];
+    let run = |extra: &[&str], env: Option<&str>| {
+        let mut c = crate::common::command();
+        c.args(base).args(extra).env_remove("HAULMON_FEED_TOKEN");
+        if let Some(t) = env {
+            c.env("HAULMON_FEED_TOKEN", t);
+        }
+        // A bug would start a server: bounded by a timeout, not left running.
+        let mut child = c
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t = Instant::now();
+        while child.try_wait().unwrap().is_none() && t.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = child.kill();
+        child.wait_with_output().unwrap()
+    };
+    for (extra, env) in [
+        (&["--token", " "][..], None),
+        (&["--token", "\t \n"][..], None),
+        (&[][..], Some("   ")),
+        (&["--config", config.to_str().unwrap()][..], None),
+    ] {
+        let o = run(extra, env);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("give a token"),
+            "{extra:?} {env:?}: {} / {err}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+    }
 }

@@ -287,6 +287,21 @@ pub enum OrderError {
     },
     #[error("time {0} ms is not a time between 1970 and 9999 (milliseconds since 1970-01-01 UTC)")]
     BadTime(i64),
+    /// A crew action dated before the order's last step (it opened, or was acknowledged).
+    #[error(
+        "work order {id}: {action} at {} is before the order {what} at {}",
+        utc(*at_ms),
+        utc(*before_ms)
+    )]
+    BeforeTimeline {
+        id: i64,
+        action: &'static str,
+        at_ms: i64,
+        what: &'static str,
+        before_ms: i64,
+    },
+    #[error("`by` {0}")]
+    BadActor(&'static str),
     #[error(
         "work-order database {path} has schema version {found}; this haulmon knows up to {known}"
     )]
@@ -306,6 +321,25 @@ pub fn check_time(at_ms: i64) -> Result<(), OrderError> {
     } else {
         Err(OrderError::BadTime(at_ms))
     }
+}
+
+/// The most characters a `by` name may have (after trimming).
+pub const MAX_ACTOR_CHARS: usize = 64;
+
+/// The name of who acted (`by`), as kept in the audit trail: trimmed, 1 to [`MAX_ACTOR_CHARS`]
+/// characters, and no control character anywhere (ESC, CR, LF, NUL and the rest of `char::is_control`),
+/// so that `orders history` prints one line per event and nothing a terminal would act on.
+pub fn check_actor(by: &str) -> Result<&str, OrderError> {
+    if by.chars().any(char::is_control) {
+        return Err(OrderError::BadActor(
+            "must not hold control characters (newlines, escapes, NUL)",
+        ));
+    }
+    let name = by.trim();
+    if name.is_empty() || name.chars().count() > MAX_ACTOR_CHARS {
+        return Err(OrderError::BadActor("must be a name of 1 to 64 characters"));
+    }
+    Ok(name)
 }
 
 /// The SQLite store.
@@ -605,8 +639,9 @@ impl Store {
     }
 
     /// One crew action in a single IMMEDIATE transaction (the write lock taken before the read): check
-    /// that the order is in one of the action's states, move it on, and log the event. Two crews acting
-    /// on one order at once: exactly one succeeds, the other is told the order's new state.
+    /// that the order is in one of the action's states and that `at_ms` is not before its opening (nor,
+    /// for done, before its acknowledgement), move it on, and log the event. Two crews acting on one
+    /// order at once: exactly one succeeds, the other is told the order's new state.
     fn transition(
         &self,
         id: i64,
@@ -615,6 +650,7 @@ impl Store {
         by: Option<&str>,
     ) -> Result<WorkOrder, OrderError> {
         check_time(at_ms)?;
+        let by = by.map(check_actor).transpose()?;
         let db = |e| self.db(e);
         let tx =
             Transaction::new_unchecked(&self.conn, TransactionBehavior::Immediate).map_err(db)?;
@@ -627,6 +663,19 @@ impl Store {
                 state: o.state.as_str(),
                 action: a.name,
                 needs: a.needs,
+            });
+        }
+        let (what, before_ms) = match o.acknowledged_ms {
+            Some(ack) if ack > o.opened_ms => ("was acknowledged", ack),
+            _ => ("opened", o.opened_ms),
+        };
+        if at_ms < before_ms {
+            return Err(OrderError::BeforeTimeline {
+                id,
+                action: a.name,
+                at_ms,
+                what,
+                before_ms,
             });
         }
         tx.execute(a.update, params![id, at_ms]).map_err(db)?;
@@ -1074,6 +1123,80 @@ mod tests {
             store.acknowledge(1, LAST_MS, None).unwrap().acknowledged_ms,
             Some(LAST_MS)
         );
+    }
+
+    /// `by` as the audit keeps it: trimmed, 1 to 64 characters (not bytes), no control character. At
+    /// 0bddbb9 the store took any text, so that ESC, CR, LF and NUL reached `orders history`.
+    #[test]
+    fn crew_names_are_one_line_of_at_most_64_characters() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        one_open_order(&path);
+        let store = Store::open(&path).unwrap();
+        let forged = [
+            "Ann\n2019-07-01T00:00:00Z  closed        forged",
+            "Ann\r",
+            "\u{1b}[2J\u{1b}[31mAnn",
+            "Ann\0",
+            "Ann\tB",
+            "\u{85}Ann",
+            "",
+            "   ",
+        ];
+        for by in forged.iter().copied().chain([&*"x".repeat(65)]) {
+            for r in [
+                store.acknowledge(1, DAY, Some(by)),
+                store.done(1, DAY, Some(by)),
+            ] {
+                assert!(matches!(r, Err(OrderError::BadActor(_))), "{by:?}: {r:?}");
+            }
+        }
+        assert_eq!(store.history(1).unwrap().len(), 1, "nothing recorded");
+        // 64 characters of two bytes each (128 bytes) are a name; trimmed before counting.
+        let long = "é".repeat(64);
+        let o = store.acknowledge(1, DAY, Some(&format!("  {long} ")));
+        assert_eq!(o.unwrap().state, State::Acknowledged);
+        assert_eq!(store.history(1).unwrap()[1].2, format!("by {long}"));
+    }
+
+    /// A crew time before the order opened, or a grading before its acknowledgement, is refused with
+    /// both times; the same time is not before. At 0bddbb9 either was recorded.
+    #[test]
+    fn crew_times_follow_the_orders_timeline() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("orders.sqlite");
+        let mut store = Store::open(&path).unwrap();
+        open_crossed(&path, &[crossing(3, DAY, 3000e-6)]).unwrap();
+        let e = store.acknowledge(1, DAY - 1, None).unwrap_err();
+        assert!(matches!(e, OrderError::BeforeTimeline { id: 1, .. }), "{e}");
+        let text = e.to_string();
+        assert!(
+            text.contains("work order 1")
+                && text.contains("1970-01-01T23:59:59Z")
+                && text.contains("opened at 1970-01-02T00:00:00Z"),
+            "{text}"
+        );
+        assert!(store.done(1, DAY - 1, None).is_err());
+        store.acknowledge(1, 2 * DAY, None).unwrap();
+        let e = store.done(1, 2 * DAY - 1, None).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("before the order was acknowledged at 1970-01-03"),
+            "{e}"
+        );
+        assert_eq!(store.get(1).unwrap().state, State::Acknowledged);
+        assert_eq!(store.done(1, 2 * DAY, None).unwrap().state, State::Done);
+        // Reopened: its new opening time is the one that counts.
+        store
+            .apply(&[Change::Reopen {
+                id: 1,
+                at_ms: 3 * DAY,
+                evidence: "still rough".into(),
+                g_n0_m3: None,
+            }])
+            .unwrap();
+        assert!(store.acknowledge(1, 3 * DAY - 1, None).is_err());
+        assert!(store.acknowledge(1, 3 * DAY, None).is_ok());
     }
 
     /// The schema carries its version: a new file is at the latest, a file from before versions were kept

@@ -9,13 +9,20 @@
 //! (every line before it started earlier), and a query for the latest alerts reads blocks backwards from
 //! the end. The index is 1/1024 of the lines (about 300 entries a month).
 //!
+//! Each block also records what its lines hold: the earliest and latest `start`, and which (truck, kind)
+//! pairs occur, as bits over the pairs of the whole log. A query reads only the blocks that can hold a
+//! match, so a filter that matches nothing (a truck or kind never seen, a pair that never occurs, a time
+//! outside the log) reads no line at all, however long the log.
+//!
 //! A place in the log, the `next` of a page, is one number: (part - 1) × 2^40 + the byte offset in the
 //! part, so a folder with one file has plain byte offsets.
 
 use std::borrow::Cow;
+use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use haulmon_engine::sink::rotated::RotatedLog;
@@ -59,6 +66,41 @@ pub enum AlertLogError {
     BadOffset(u64),
 }
 
+/// [`BLOCK`] lines of a part (the last block of the active file: the lines so far).
+#[derive(Debug, Clone)]
+struct Block {
+    /// Offset of its first line in the part.
+    start: u64,
+    /// The latest start of the lines before it in the whole log.
+    latest_before: String,
+    /// The earliest and latest start of its own lines.
+    first: String,
+    last: String,
+    /// The (truck, kind) pairs of its lines: bit i is [`Index::pairs`] entry i.
+    pairs: Bits,
+}
+
+/// A set of small numbers.
+#[derive(Debug, Clone, Default)]
+struct Bits(Vec<u64>);
+
+impl Bits {
+    fn insert(&mut self, i: usize) {
+        if self.0.len() <= i / 64 {
+            self.0.resize(i / 64 + 1, 0);
+        }
+        self.0[i / 64] |= 1 << (i % 64);
+    }
+
+    fn meets(&self, other: &Bits) -> bool {
+        self.0.iter().zip(&other.0).any(|(a, b)| a & b != 0)
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.iter().all(|w| *w == 0)
+    }
+}
+
 /// The index of one part of the log.
 #[derive(Debug, Clone)]
 struct PartIndex {
@@ -66,22 +108,50 @@ struct PartIndex {
     active: bool,
     /// Indexed to its end after its rotation: it does not change any more.
     sealed: bool,
-    /// (offset of the block's first line, latest start of the lines before it in the whole log).
-    checkpoints: Vec<(u64, String)>,
+    blocks: Vec<Block>,
     /// Bytes indexed: the end of the last whole line seen.
     end: u64,
     lines: u64,
+}
+
+impl PartIndex {
+    /// Where block `i` ends: the next one's start, or the indexed end.
+    fn block_end(&self, i: usize) -> u64 {
+        self.blocks.get(i + 1).map_or(self.end, |b| b.start)
+    }
 }
 
 #[derive(Debug, Default)]
 struct Index {
     parts: Vec<PartIndex>,
     latest: String,
+    /// Every (truck, kind) pair seen in the log, numbered in order of first sight.
+    pairs: HashMap<(String, String), usize>,
+}
+
+impl Index {
+    /// The pairs a query's truck and kind admit; None without either filter (every line can match).
+    fn wanted(&self, q: &AlertQuery) -> Option<Bits> {
+        if q.truck.is_none() && q.kind.is_none() {
+            return None;
+        }
+        let mut bits = Bits::default();
+        for ((truck, kind), &i) in &self.pairs {
+            if q.truck.as_ref().is_none_or(|t| t == truck)
+                && q.kind.as_ref().is_none_or(|k| k == kind)
+            {
+                bits.insert(i);
+            }
+        }
+        Some(bits)
+    }
 }
 
 pub struct AlertLog {
     log: RotatedLog,
     index: Mutex<Index>,
+    /// Bytes of alert lines read to answer queries (not to index them).
+    scanned: AtomicU64,
 }
 
 #[derive(serde::Deserialize)]
@@ -114,6 +184,14 @@ fn split(position: u64) -> (u64, u64) {
     )
 }
 
+/// Whether block `b` may hold a line `q` matches: a (truck, kind) pair `wanted` admits (None: any), and
+/// starts that reach into [since, until).
+fn can_match(b: &Block, q: &AlertQuery, wanted: Option<&Bits>) -> bool {
+    wanted.is_none_or(|w| b.pairs.meets(w))
+        && q.since.as_deref().is_none_or(|s| *b.last >= *s)
+        && q.until.as_deref().is_none_or(|u| *b.first < *u)
+}
+
 impl AlertQuery {
     fn matches(&self, h: &Head) -> bool {
         self.since.as_deref().is_none_or(|s| *h.start >= *s)
@@ -129,7 +207,13 @@ impl AlertLog {
         AlertLog {
             log: RotatedLog::at(path),
             index: Mutex::new(Index::default()),
+            scanned: AtomicU64::new(0),
         }
+    }
+
+    /// Bytes of the log read to answer queries so far, besides indexing each line once as it arrives.
+    pub fn bytes_scanned(&self) -> u64 {
+        self.scanned.load(Ordering::Relaxed)
     }
 
     fn io<'a>(&self, path: &'a Path) -> impl Fn(std::io::Error) -> AlertLogError + 'a {
@@ -160,7 +244,7 @@ impl AlertLog {
                         number: part.number,
                         active: part.active,
                         sealed: false,
-                        checkpoints: Vec::new(),
+                        blocks: Vec::new(),
                         end: 0,
                         lines: 0,
                     });
@@ -172,7 +256,12 @@ impl AlertLog {
                         .unwrap()
                 }
             };
-            let p = &mut index.parts[at];
+            let Index {
+                parts,
+                latest,
+                pairs,
+            } = index;
+            let p = &mut parts[at];
             p.active = part.active;
             if p.sealed {
                 continue;
@@ -196,12 +285,30 @@ impl AlertLog {
                 if n == 0 || !line.ends_with('\n') {
                     break;
                 }
-                if p.lines.is_multiple_of(BLOCK) {
-                    p.checkpoints.push((p.end, index.latest.clone()));
-                }
                 let h = head(&line);
-                if *h.start > *index.latest {
-                    index.latest = h.start.into_owned();
+                if p.lines.is_multiple_of(BLOCK) {
+                    p.blocks.push(Block {
+                        start: p.end,
+                        latest_before: latest.clone(),
+                        first: h.start.to_string(),
+                        last: h.start.to_string(),
+                        pairs: Bits::default(),
+                    });
+                }
+                let block = p.blocks.last_mut().expect("a block was just begun");
+                if *h.start < *block.first {
+                    block.first = h.start.to_string();
+                }
+                if *h.start > *block.last {
+                    block.last = h.start.to_string();
+                }
+                let next = pairs.len();
+                let pair = *pairs
+                    .entry((h.truck.into_owned(), h.kind.into_owned()))
+                    .or_insert(next);
+                block.pairs.insert(pair);
+                if *h.start > **latest {
+                    *latest = h.start.into_owned();
                 }
                 p.end += n as u64;
                 p.lines += 1;
@@ -212,12 +319,14 @@ impl AlertLog {
     }
 
     /// Matching lines from `from` (a position) on, at most `limit` of them, over the parts in `parts`
-    /// up to each one's indexed end; returns them and the position after the last line read.
+    /// up to each one's indexed end; returns them and the position after the last line read. Blocks
+    /// that cannot hold a match (`can_match`) are passed over unread.
     fn scan(
         &self,
         parts: &[PartIndex],
         from: u64,
         q: &AlertQuery,
+        wanted: Option<&Bits>,
         limit: usize,
     ) -> Result<(Vec<String>, u64), AlertLogError> {
         let (from_part, from_offset) = split(from);
@@ -228,35 +337,53 @@ impl AlertLog {
             } else {
                 0
             };
-            at = position(p.number, start);
-            if start >= p.end {
-                continue;
-            }
-            let Some(mut file) = self.open_part(p.number, p.active)? else {
-                continue;
-            };
-            let path = self.log.part_path(p.number);
-            file.seek(SeekFrom::Start(start)).map_err(self.io(&path))?;
-            let mut r = BufReader::new(file.take(p.end - start));
-            let (mut offset, mut line) = (start, String::new());
-            while out.len() < limit {
-                line.clear();
-                let n = r.read_line(&mut line).map_err(self.io(&path))?;
-                if n == 0 {
-                    break;
+            for (i, b) in p.blocks.iter().enumerate() {
+                let end = p.block_end(i);
+                if end <= start || !can_match(b, q, wanted) {
+                    continue;
                 }
-                offset += n as u64;
-                let text = line.trim_end();
-                if !text.is_empty() && q.matches(&head(text)) {
-                    out.push(text.to_string());
+                let offset = self.read_lines(p, b.start.max(start), end, q, limit, &mut out)?;
+                if out.len() >= limit {
+                    return Ok((out, position(p.number, offset)));
                 }
             }
-            at = position(p.number, offset);
-            if out.len() >= limit {
-                break;
-            }
+            at = position(p.number, p.end.max(start));
         }
         Ok((out, at))
+    }
+
+    /// Matching lines of part `p` between offsets `from` and `to` (line starts) onto `out` until it
+    /// holds `limit`; returns the offset after the last line read.
+    fn read_lines(
+        &self,
+        p: &PartIndex,
+        from: u64,
+        to: u64,
+        q: &AlertQuery,
+        limit: usize,
+        out: &mut Vec<String>,
+    ) -> Result<u64, AlertLogError> {
+        let Some(mut file) = self.open_part(p.number, p.active)? else {
+            return Ok(to);
+        };
+        let path = self.log.part_path(p.number);
+        file.seek(SeekFrom::Start(from)).map_err(self.io(&path))?;
+        let mut r = BufReader::new(file.take(to - from));
+        let (mut offset, mut line) = (from, String::new());
+        while out.len() < limit {
+            line.clear();
+            let n = r.read_line(&mut line).map_err(self.io(&path))?;
+            if n == 0 {
+                break;
+            }
+            offset += n as u64;
+            let text = line.trim_end();
+            if !text.is_empty() && q.matches(&head(text)) {
+                out.push(text.to_string());
+            }
+        }
+        self.scanned.fetch_add(offset - from, Ordering::Relaxed);
+        Ok(offset)
     }
 
     /// The alerts `q` asks for. With `since` or `from`: the first `limit` matches from there on, in
@@ -265,14 +392,13 @@ impl AlertLog {
     pub fn query(&self, q: &AlertQuery) -> Result<AlertPage, AlertLogError> {
         let mut index = self.index.lock().unwrap_or_else(|p| p.into_inner());
         self.extend(&mut index)?;
-        let parts = index.parts.clone();
-        let Some(last) = parts.last() else {
+        let Some(last) = index.parts.last() else {
             return Ok(AlertPage::default());
         };
         let end = position(last.number, last.end);
         if let Some(from) = q.from {
             let (part, offset) = split(from);
-            let known = parts.iter().find(|p| p.number == part);
+            let known = index.parts.iter().find(|p| p.number == part);
             let line_start = match known {
                 Some(p) if offset <= p.end => offset == 0 || self.after_newline(p, offset)?,
                 _ => false,
@@ -281,15 +407,25 @@ impl AlertLog {
                 return Err(AlertLogError::BadOffset(from));
             }
         }
+        let wanted = index.wanted(q);
+        let never = wanted.as_ref().is_some_and(Bits::is_empty)
+            || q.since.as_deref().is_some_and(|s| *s > *index.latest)
+            || matches!((&q.since, &q.until), (Some(s), Some(u)) if s >= u);
+        if never {
+            // No line of the log can match (a truck, kind or pair never seen, a time after them all):
+            // answered from the index alone.
+            return Ok(AlertPage::default());
+        }
+        let parts = index.parts.clone();
         if q.from.is_some() || q.since.is_some() {
             let start = match (q.from, &q.since) {
                 (Some(from), _) => from,
                 (None, Some(since)) => parts
                     .iter()
                     .flat_map(|p| {
-                        p.checkpoints
+                        p.blocks
                             .iter()
-                            .map(|(at, l)| (position(p.number, *at), l))
+                            .map(|b| (position(p.number, b.start), &b.latest_before))
                     })
                     .rev()
                     .find(|(_, latest)| *latest < since)
@@ -297,7 +433,7 @@ impl AlertLog {
                 (None, None) => 0,
             };
             drop(index);
-            let (alerts, at) = self.scan(&parts, start, q, q.limit)?;
+            let (alerts, at) = self.scan(&parts, start, q, wanted.as_ref(), q.limit)?;
             let next = (alerts.len() == q.limit && at < end).then_some(at);
             return Ok(AlertPage { alerts, next });
         }
@@ -305,22 +441,17 @@ impl AlertLog {
         // The latest matches: blocks from the end backwards until there are enough.
         let mut found: Vec<String> = Vec::new();
         'parts: for p in parts.iter().rev() {
-            let mut block_end = p.end;
-            for &(block_start, _) in p.checkpoints.iter().rev() {
-                let mut one = p.clone();
-                one.end = block_end;
-                let (mut block, _) = self.scan(
-                    std::slice::from_ref(&one),
-                    position(p.number, block_start),
-                    q,
-                    usize::MAX,
-                )?;
+            for (i, b) in p.blocks.iter().enumerate().rev() {
+                if !can_match(b, q, wanted.as_ref()) {
+                    continue;
+                }
+                let mut block = Vec::new();
+                self.read_lines(p, b.start, p.block_end(i), q, usize::MAX, &mut block)?;
                 block.append(&mut found);
                 found = block;
                 if found.len() >= q.limit {
                     break 'parts;
                 }
-                block_end = block_start;
             }
         }
         let skip = found.len().saturating_sub(q.limit);
@@ -431,6 +562,86 @@ mod tests {
             }),
             Err(AlertLogError::BadOffset(5))
         ));
+    }
+
+    /// A filter that matches nothing is answered from the index: no line is read, however often it is
+    /// asked (at 0bddbb9 each such request read the whole log, 0.12 s at 105 MB). A filter that matches
+    /// a few lines reads only the blocks that hold them, and every answer agrees with a full scan.
+    #[test]
+    fn filters_that_match_nothing_read_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("alerts.jsonl");
+        let mut f = File::create(&path).unwrap();
+        // T1..T3 raise rack and roll alerts; T9 raises one `pitch` alert, in line 4000 of 6000.
+        let all: Vec<String> = (0..6000)
+            .map(|i| match i {
+                4000 => line(i, "T9", "pitch"),
+                _ => line(
+                    i,
+                    ["T1", "T2", "T3"][i as usize % 3],
+                    ["rack", "roll"][i as usize % 2],
+                ),
+            })
+            .collect();
+        all.iter().for_each(|l| f.write_all(l.as_bytes()).unwrap());
+        let log = AlertLog::new(&path);
+        let oracle = |q: &AlertQuery| -> Vec<String> {
+            all.iter()
+                .map(|l| l.trim_end().to_string())
+                .filter(|l| q.matches(&head(l)))
+                .collect()
+        };
+        let q = |truck: Option<&str>, kind: Option<&str>| AlertQuery {
+            truck: truck.map(String::from),
+            kind: kind.map(String::from),
+            limit: 100,
+            ..Default::default()
+        };
+        let nothing = [
+            q(Some("T404"), None),
+            q(None, Some("no-such-kind")),
+            // Both seen, never together.
+            q(Some("T9"), Some("rack")),
+            q(Some("T1"), Some("pitch")),
+            AlertQuery {
+                since: Some(haulmon_core_time(7_000_000)),
+                ..q(None, None)
+            },
+            AlertQuery {
+                until: Some(haulmon_core_time(0)),
+                ..q(Some("T1"), None)
+            },
+            AlertQuery {
+                from: Some(0),
+                ..q(Some("T404"), None)
+            },
+        ];
+        for round in 0..3 {
+            for n in &nothing {
+                let page = log.query(n).unwrap();
+                assert!(page.alerts.is_empty() && page.next.is_none(), "{n:?}");
+            }
+            assert_eq!(log.bytes_scanned(), 0, "round {round}");
+        }
+        // T9's one alert: its block only (1/6 of the log), from the latest end and from the start.
+        for from in [None, Some(0)] {
+            let one = AlertQuery {
+                from,
+                ..q(Some("T9"), None)
+            };
+            let before = log.bytes_scanned();
+            assert_eq!(log.query(&one).unwrap().alerts, oracle(&one));
+            let read = log.bytes_scanned() - before;
+            let size = std::fs::metadata(&path).unwrap().len();
+            assert!(read > 0 && read < size / 5, "read {read} of {size} bytes");
+        }
+        // Lines appended later are indexed as they come: a pair new to the log is found, and one
+        // still absent reads nothing.
+        f.write_all(line(6000, "T404", "rack").as_bytes()).unwrap();
+        assert_eq!(log.query(&nothing[0]).unwrap().alerts.len(), 1);
+        let before = log.bytes_scanned();
+        assert!(log.query(&nothing[2]).unwrap().alerts.is_empty());
+        assert_eq!(log.bytes_scanned(), before);
     }
 
     /// The log across rotated parts reads as one file: pages by `from` and by `since` and the latest

@@ -65,7 +65,7 @@ fn host_name(host: &str) -> &str {
 impl Guard {
     pub fn new(token: Option<String>, hosts: &[String]) -> Guard {
         Guard {
-            token: token.filter(|t| !t.is_empty()),
+            token: crate::given(token),
             hosts: hosts.iter().map(|h| h.to_ascii_lowercase()).collect(),
         }
     }

@@ -35,8 +35,8 @@ pub use server::Limits;
 #[derive(Debug, thiserror::Error)]
 pub enum FeedError {
     #[error(
-        "{0} is not a loopback address: give a token (--token, feed.token or HAULMON_FEED_TOKEN) so \
-         that only holders of it can read and change work orders"
+        "{0} is not a loopback address: give a token, not blank (--token, feed.token or \
+         HAULMON_FEED_TOKEN), so that only holders of it can read and change work orders"
     )]
     NeedsToken(SocketAddr),
     #[error("{}: no segments.json (give a `haulmon replay` output folder)", .0.display())]
@@ -59,9 +59,15 @@ pub enum FeedError {
     Orders(#[from] OrderError),
 }
 
-/// The token rule: loopback needs none; any other address needs one.
+/// A token as given, or None where it is empty or only whitespace: such a token is no token (`?token=+`
+/// would otherwise open everything).
+pub fn given(token: Option<String>) -> Option<String> {
+    token.filter(|t| !t.trim().is_empty())
+}
+
+/// The token rule: loopback needs none; any other address needs one (not empty, not only whitespace).
 pub fn check_bind(bind: &SocketAddr, token: &Option<String>) -> Result<(), FeedError> {
-    if !bind.ip().is_loopback() && token.as_deref().is_none_or(str::is_empty) {
+    if !bind.ip().is_loopback() && given(token.clone()).is_none() {
         return Err(FeedError::NeedsToken(*bind));
     }
     Ok(())
@@ -69,10 +75,7 @@ pub fn check_bind(bind: &SocketAddr, token: &Option<String>) -> Result<(), FeedE
 
 /// The token from the environment (HAULMON_FEED_TOKEN) or the config; None when neither sets one.
 pub fn token_from(config: &haulmon_core::config::Feed) -> Option<String> {
-    std::env::var("HAULMON_FEED_TOKEN")
-        .ok()
-        .filter(|t| !t.is_empty())
-        .or_else(|| Some(config.token.clone()).filter(|t| !t.is_empty()))
+    given(std::env::var("HAULMON_FEED_TOKEN").ok()).or_else(|| given(Some(config.token.clone())))
 }
 
 /// What the feed shows, and where events enter it: shared by the routes and whatever produces events
@@ -237,7 +240,7 @@ pub fn start(
     token: Option<String>,
     config: &haulmon_core::config::Feed,
 ) -> Result<Running, FeedError> {
-    let token = token.filter(|t| !t.is_empty());
+    let token = given(token);
     check_bind(&bind, &token)?;
     let limits = Limits::from_config(config);
     let (stop, stopped) = watch::channel(false);
@@ -250,7 +253,8 @@ pub fn start(
     start_router(rt, router, bind, limits, (stop, stopped))
 }
 
-/// Serve any router (the daemon's metrics too) with the same server, limits and shutdown.
+/// Serve any router (the daemon's metrics too) with the same server, limits and shutdown, the same Host
+/// check (`limits.hosts`) and the same response headers (routes::served).
 pub fn start_router(
     rt: &tokio::runtime::Handle,
     router: axum::Router,
@@ -262,6 +266,7 @@ pub fn start_router(
     let addr = listener
         .local_addr()
         .map_err(|source| FeedError::Listen { addr: bind, source })?;
+    let router = routes::served(router, &limits.hosts);
     let task = rt.spawn(server::run(listener, router, limits, stopped));
     Ok(Running { addr, stop, task })
 }
@@ -437,5 +442,29 @@ mod tests {
             .contains("--token"));
         assert!(check_bind(&any, &Some(String::new())).is_err());
         assert!(check_bind(&any, &Some("s3cret".into())).is_ok());
+        // Whitespace is no token (at 0bddbb9 it was one, and `?token=+` opened the feed).
+        for blank in [" ", "\t", " \n ", "\u{3000}"] {
+            assert!(check_bind(&any, &Some(blank.into())).is_err(), "{blank:?}");
+        }
+        assert!(check_bind(&local, &Some(" ".into())).is_ok());
+    }
+
+    /// The daemon's way in (`start`, with its `[feed]` section): a whitespace token off loopback is
+    /// refused as if none were given, and on loopback the feed runs open, as without a token.
+    #[test]
+    fn the_daemon_refuses_a_blank_token_off_loopback() {
+        let dir = tempfile::tempdir().unwrap();
+        let rt = runtime().unwrap();
+        let feed = Feed::new(dir.path(), &dir.path().join("o.sqlite"), 10).unwrap();
+        let config = haulmon_core::config::Feed {
+            token: "  ".into(),
+            ..haulmon_core::config::Config::default().feed
+        };
+        let any: SocketAddr = "0.0.0.0:0".parse().unwrap();
+        let refused = start(rt.handle(), feed.clone(), any, token_from(&config), &config);
+        assert!(matches!(refused, Err(FeedError::NeedsToken(_))));
+        let refused = start(rt.handle(), feed.clone(), any, Some(" ".into()), &config);
+        assert!(matches!(refused, Err(FeedError::NeedsToken(_))));
+        assert_eq!(token_from(&config), None);
     }
 }

@@ -20,9 +20,18 @@ use crate::bus::{Event, Resume};
 use crate::guard::{Guard, Proof};
 use crate::server::Limits;
 use crate::Feed;
-use haulmon_engine::orders::{OrderError, Store};
+use haulmon_engine::orders::{self, OrderError, Store};
 
 pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
+/// The dashboard's script and styles, files of their own: the Content-Security-Policy runs no inline
+/// script and applies no inline style.
+pub const DASHBOARD_JS: &str = include_str!("dashboard.js");
+pub const DASHBOARD_CSS: &str = include_str!("dashboard.css");
+
+/// What a page of the feed may load and who may frame it: only the feed's own files, no inline script
+/// or style, no frame anywhere (clickjacking).
+pub const CONTENT_SECURITY_POLICY: &str =
+    "default-src 'self'; frame-ancestors 'none'; script-src 'self'";
 
 /// Alerts per page at most (`limit`), and when none is asked for.
 const MAX_ALERTS: usize = 5000;
@@ -48,7 +57,13 @@ fn json(status: u16, body: String) -> Response {
 }
 
 fn error(status: u16, message: &str) -> Response {
-    json(status, serde_json::json!({ "error": message }).to_string())
+    let mut r = json(status, serde_json::json!({ "error": message }).to_string());
+    if status == 401 {
+        // RFC 9110 §11.6.1: a 401 names the scheme that would do.
+        r.headers_mut()
+            .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+    }
+    r
 }
 
 /// Blocking work (SQLite, the alerts file) off the async workers.
@@ -64,30 +79,22 @@ fn order_error(e: OrderError) -> Response {
     match e {
         OrderError::NotFound(id) => error(404, &format!("no work order {id}")),
         e @ OrderError::BadTransition { .. } => error(409, &e.to_string()),
-        e @ OrderError::BadTime(_) => error(400, &e.to_string()),
+        e @ (OrderError::BadTime(_)
+        | OrderError::BadActor(_)
+        | OrderError::BeforeTimeline { .. }) => error(400, &e.to_string()),
         e => error(500, &e.to_string()),
     }
 }
 
-/// Every request: the target's length (a keep-alive request the first-line check did not see), the
-/// Host, the token, and for state changes the forgery checks. The first load with `?token=` gets the
-/// cookie.
+/// Every request of the feed (the Host is checked before, by [`served`]): the target's length (a
+/// keep-alive request the first-line check did not see), the token, and for state changes the forgery
+/// checks. The first load with `?token=` gets the cookie.
 async fn check(State(app): State<App>, req: Request, next: Next) -> Response {
     let target = req.uri().path_and_query().map_or(0, |p| p.as_str().len());
     if target > app.limits.max_url_bytes {
         return error(414, "request target too long");
     }
     let headers = req.headers();
-    let host = headers.get(header::HOST).and_then(|v| v.to_str().ok());
-    if !app.guard.host_allowed(host) {
-        return error(
-            403,
-            &format!(
-                "Host {} is not one this feed answers to (feed.hosts)",
-                host.unwrap_or("")
-            ),
-        );
-    }
     let Some(proof) = app.guard.authorise(headers, req.uri().query()) else {
         return error(401, "missing or wrong token");
     };
@@ -110,19 +117,29 @@ async fn check(State(app): State<App>, req: Request, next: Next) -> Response {
     response
 }
 
-async fn dashboard() -> Response {
-    let mut r = Response::new(Body::from(DASHBOARD_HTML));
+/// A file of the dashboard, embedded in the binary.
+fn file(body: &'static str, content_type: &'static str) -> Response {
+    let mut r = Response::new(Body::from(body));
     let h = r.headers_mut();
-    h.insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("text/html; charset=utf-8"),
-    );
-    // The token may be in this page's URL: never send it on as a Referer.
+    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
+    // The token may be in the page's URL: never send it on as a Referer.
     h.insert(
         header::REFERRER_POLICY,
         HeaderValue::from_static("no-referrer"),
     );
     r
+}
+
+async fn dashboard() -> Response {
+    file(DASHBOARD_HTML, "text/html; charset=utf-8")
+}
+
+async fn dashboard_js() -> Response {
+    file(DASHBOARD_JS, "text/javascript; charset=utf-8")
+}
+
+async fn dashboard_css() -> Response {
+    file(DASHBOARD_CSS, "text/css; charset=utf-8")
 }
 
 async fn segments(State(app): State<App>) -> Response {
@@ -232,13 +249,23 @@ async fn orders(State(app): State<App>) -> Response {
 }
 
 /// The body of a crew action: none (the crew acts now, as the CLI without --at), or `{"at_ms": T}` with
-/// an optional `"by": NAME` for the audit trail.
+/// an optional `"by": NAME` for the audit trail (the store's rule: `orders::check_actor`). Any other
+/// field is refused, so that a misspelt `by` is not dropped unseen.
 fn crew_body(body: &[u8]) -> Result<(i64, Option<String>), Response> {
     if body.iter().all(u8::is_ascii_whitespace) {
         return Ok((jiff::Timestamp::now().as_millisecond(), None));
     }
     let v: serde_json::Value =
         serde_json::from_slice(body).map_err(|e| error(400, &format!("body: {e}")))?;
+    if let Some(other) = v
+        .as_object()
+        .and_then(|o| o.keys().find(|k| !matches!(k.as_str(), "at_ms" | "by")))
+    {
+        return Err(error(
+            400,
+            &format!("body: unknown field `{other}` (at_ms and by are known)"),
+        ));
+    }
     let at = v
         .get("at_ms")
         .and_then(serde_json::Value::as_i64)
@@ -250,17 +277,35 @@ fn crew_body(body: &[u8]) -> Result<(i64, Option<String>), Response> {
         })?;
     let by = match v.get("by") {
         None | Some(serde_json::Value::Null) => None,
-        Some(serde_json::Value::String(s)) if !s.trim().is_empty() && s.len() <= 64 => {
-            Some(s.trim().to_string())
-        }
-        Some(_) => {
-            return Err(error(
-                400,
-                "body: `by` must be a name of 1 to 64 characters",
-            ))
-        }
+        Some(serde_json::Value::String(s)) => Some(
+            orders::check_actor(s)
+                .map_err(|e| error(400, &format!("body: {e}")))?
+                .to_string(),
+        ),
+        Some(_) => return Err(error(400, "body: `by` must be a string")),
     };
     Ok((at, by))
+}
+
+/// The body, at most `max` bytes: 413 beyond, 400 when it cannot be read (a broken chunked encoding, a
+/// connection cut short), 408 when it does not arrive within `timeout`.
+async fn read_body(body: Body, max: usize, timeout: Duration) -> Result<Vec<u8>, Response> {
+    use futures_util::StreamExt as _;
+    let read = async {
+        let mut frames = body.into_data_stream();
+        let mut bytes = Vec::new();
+        while let Some(frame) = frames.next().await {
+            let frame = frame.map_err(|e| error(400, &format!("body: cannot be read: {e}")))?;
+            if bytes.len() + frame.len() > max {
+                return Err(error(413, &format!("body larger than {max} bytes")));
+            }
+            bytes.extend_from_slice(&frame);
+        }
+        Ok(bytes)
+    };
+    tokio::time::timeout(timeout, read)
+        .await
+        .unwrap_or_else(|_| Err(error(408, "the body did not arrive in time")))
 }
 
 async fn act(
@@ -283,12 +328,9 @@ async fn act(
     if declared.is_some_and(|n| n > max as u64) {
         return error(413, &format!("body larger than {max} bytes"));
     }
-    let bytes = match tokio::time::timeout(app.limits.body_timeout, axum::body::to_bytes(body, max))
-        .await
-    {
-        Err(_) => return error(408, "the body did not arrive in time"),
-        Ok(Err(_)) => return error(413, &format!("body larger than {max} bytes")),
-        Ok(Ok(b)) => b,
+    let bytes = match read_body(body, max, app.limits.body_timeout).await {
+        Ok(b) => b,
+        Err(r) => return r,
     };
     let (at_ms, by) = match crew_body(&bytes) {
         Ok(v) => v,
@@ -446,6 +488,8 @@ pub fn router(
     Router::new()
         .route("/", get(dashboard))
         .route("/index.html", get(dashboard))
+        .route("/dashboard.js", get(dashboard_js))
+        .route("/dashboard.css", get(dashboard_css))
         .route("/api/segments", get(segments))
         .route("/api/segments.geojson", get(segments_geojson))
         .route("/api/roads.geojson", get(roads_geojson))
@@ -456,4 +500,55 @@ pub fn router(
         .fallback(not_found)
         .layer(middleware::from_fn_with_state(app.clone(), check))
         .with_state(app)
+}
+
+/// Refuse a request whose `Host` is not one the server answers to (DNS rebinding): an IP address,
+/// localhost, or one of `feed.hosts`.
+async fn host(State(guard): State<Arc<Guard>>, req: Request, next: Next) -> Response {
+    let host = req
+        .headers()
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok());
+    if !guard.host_allowed(host) {
+        return error(
+            403,
+            &format!(
+                "Host {} is not one this feed answers to (feed.hosts)",
+                host.unwrap_or("")
+            ),
+        );
+    }
+    next.run(req).await
+}
+
+/// On every response: no framing (clickjacking), no inline script or style, no sniffing of content
+/// types; and no caching of the API's answers (work orders and alerts change, and may need the token).
+async fn answer_headers(req: Request, next: Next) -> Response {
+    let api = req.uri().path().starts_with("/api/");
+    let mut r = next.run(req).await;
+    let h = r.headers_mut();
+    h.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static(CONTENT_SECURITY_POLICY),
+    );
+    h.insert(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY"));
+    h.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    if api {
+        h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    }
+    r
+}
+
+/// What every router the feed's server serves gets (the feed's and the daemon's metrics): the Host
+/// check, then the response headers on everything, refusals included.
+pub(crate) fn served(router: Router, hosts: &[String]) -> Router {
+    router
+        .layer(middleware::from_fn_with_state(
+            Arc::new(Guard::new(None, hosts)),
+            host,
+        ))
+        .layer(middleware::from_fn(answer_headers))
 }

@@ -31,7 +31,12 @@ pub struct Limits {
     pub max_headers: usize,
     pub max_url_bytes: usize,
     pub max_body_bytes: usize,
+    /// Host names answered besides IP addresses and localhost (`feed.hosts`; DNS rebinding).
+    pub hosts: Vec<String>,
 }
+
+/// How long a stop waits for the requests in flight (docs/FEED.md: "5 s at most").
+pub const DRAIN: Duration = Duration::from_secs(5);
 
 impl Limits {
     pub fn from_config(f: &haulmon_core::config::Feed) -> Limits {
@@ -44,16 +49,21 @@ impl Limits {
             max_headers: f.max_headers,
             max_url_bytes: f.max_url_bytes,
             max_body_bytes: f.max_body_bytes,
+            hosts: f.hosts.clone(),
         }
     }
 }
 
-/// A response hyper never sees: written straight to the socket before closing it.
+/// A response hyper never sees: written straight to the socket before closing it, with the headers
+/// every answer of the feed carries (routes::answer_headers).
 fn plain(status: &str, message: &str) -> Vec<u8> {
     let body = format!("{{\"error\":\"{message}\"}}");
     format!(
-        "HTTP/1.1 {status}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
+        "HTTP/1.1 {status}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\
+         Content-Security-Policy: {}\r\nX-Frame-Options: DENY\r\nX-Content-Type-Options: nosniff\r\n\
+         Cache-Control: no-store\r\nConnection: close\r\n\r\n{body}",
+        body.len(),
+        crate::routes::CONTENT_SECURITY_POLICY,
     )
     .into_bytes()
 }
@@ -155,8 +165,13 @@ fn judge(line: &[u8], max_url: usize) -> FirstLine {
     }
 }
 
-/// Read up to the end of the first request line (the method, the target and the version).
-async fn first_line(stream: &mut TcpStream, limits: &Limits) -> (FirstLine, Vec<u8>) {
+/// Read up to the end of the first request line (the method, the target and the version), until the
+/// header timeout or a stop, whichever comes first: a client that sends nothing holds up neither.
+async fn first_line(
+    stream: &mut TcpStream,
+    limits: &Limits,
+    shutdown: &mut watch::Receiver<bool>,
+) -> (FirstLine, Vec<u8>) {
     // Method, two spaces, "HTTP/1.1", CRLF: a target at the limit fits.
     let cap = limits.max_url_bytes + 64;
     let mut buf = Vec::with_capacity(1024);
@@ -175,9 +190,10 @@ async fn first_line(stream: &mut TcpStream, limits: &Limits) -> (FirstLine, Vec<
             }
         }
     };
-    let verdict = tokio::time::timeout(limits.header_timeout, read)
-        .await
-        .unwrap_or(FirstLine::Gone);
+    let verdict = tokio::select! {
+        v = tokio::time::timeout(limits.header_timeout, read) => v.unwrap_or(FirstLine::Gone),
+        _ = stopped(shutdown) => FirstLine::Gone,
+    };
     (verdict, buf)
 }
 
@@ -187,7 +203,7 @@ async fn connection(
     limits: Arc<Limits>,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    let (verdict, prefix) = first_line(&mut stream, &limits).await;
+    let (verdict, prefix) = first_line(&mut stream, &limits, &mut shutdown).await;
     match verdict {
         FirstLine::Http1 => {}
         FirstLine::Gone => return,
@@ -209,9 +225,10 @@ async fn connection(
     tokio::select! {
         _ = conn.as_mut() => {}
         _ = stopped(&mut shutdown) => {
-            // Finish the request in flight, take no new one.
+            // Finish the request in flight, take no new one: hyper closes an idle keep-alive
+            // connection at once; one whose head or body is still arriving gets DRAIN.
             conn.as_mut().graceful_shutdown();
-            let _ = tokio::time::timeout(Duration::from_secs(5), conn).await;
+            let _ = tokio::time::timeout(DRAIN, conn).await;
         }
     }
 }
@@ -263,9 +280,9 @@ pub async fn run(
             }
         }
     }
-    // Drain: every connection gives its permit back when done.
+    // Drain: every connection gives its permit back when done (each has DRAIN from the same stop).
     let all = limits.max_connections as u32;
-    let _ = tokio::time::timeout(Duration::from_secs(6), slots.acquire_many(all)).await;
+    let _ = tokio::time::timeout(DRAIN, slots.acquire_many(all)).await;
 }
 
 #[cfg(test)]

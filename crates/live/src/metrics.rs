@@ -419,6 +419,57 @@ mod tests {
         assert!(text.contains(&format!("{name}_bucket{{le=\"+Inf\"}} 100")));
     }
 
+    /// The status of `GET /metrics` sent to `addr` with `Host: host`, over a real socket.
+    fn metrics_status(addr: std::net::SocketAddr, host: &str) -> u16 {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+            .unwrap();
+        write!(
+            s,
+            "GET /metrics HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut answer = String::new();
+        let _ = s.read_to_string(&mut answer);
+        answer
+            .split_whitespace()
+            .nth(1)
+            .and_then(|c| c.parse().ok())
+            .unwrap_or(0)
+    }
+
+    /// `/metrics` answers the names the feed answers (an IP address, localhost, `feed.hosts`) and refuses
+    /// any other Host with 403, as the feed does: a page on a rebinding name cannot read the counters.
+    /// At 0bddbb9 it answered every Host.
+    #[test]
+    fn metrics_refuse_a_rebinding_host() {
+        let rt = haulmon_feed::runtime().unwrap();
+        let config = haulmon_core::config::Feed {
+            hosts: vec!["dispatch.mine.example".into()],
+            ..haulmon_core::config::Config::default().feed
+        };
+        let limits = haulmon_feed::Limits::from_config(&config);
+        let m = Arc::new(LiveMetrics::default());
+        let running = serve(rt.handle(), "127.0.0.1:0", limits, m).unwrap();
+        let addr = running.addr;
+        for host in [
+            addr.to_string(),
+            format!("localhost:{}", addr.port()),
+            "dispatch.mine.example".into(),
+        ] {
+            assert_eq!(metrics_status(addr, &host), 200, "{host}");
+        }
+        for host in [
+            "evil.example",
+            "evil.example:9187",
+            "dispatch.mine.example.evil",
+        ] {
+            assert_eq!(metrics_status(addr, host), 403, "{host}");
+        }
+        rt.block_on(running.stop());
+    }
+
     #[test]
     fn counters_and_publishers_keep_their_names() {
         let m = LiveMetrics::default();
