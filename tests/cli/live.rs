@@ -547,6 +547,214 @@ fn a_spool_that_overflows_loses_exactly_what_it_forgot_and_both_sides_agree() {
     assert_eq!(journaled + forgot, SAMPLE_ROWS, "{run}\n{report}");
 }
 
+/// A small tmpfs the test mounts (as root; unmounted when dropped), for a disk that really fills.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    /// None where mounting is not allowed (not root, or no CAP_SYS_ADMIN): the full-disk test skips
+    /// then, unless `HAULMON_REQUIRE_TMPFS` is set (as .ci/run does), which makes it fail instead.
+    fn mount(path: &Path, mib: u32) -> Option<Tmpfs> {
+        std::fs::create_dir_all(path).unwrap();
+        let mounted = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={mib}m"), "tmpfs"])
+            .arg(path)
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !mounted {
+            assert!(
+                std::env::var_os("HAULMON_REQUIRE_TMPFS").is_none(),
+                "HAULMON_REQUIRE_TMPFS is set and a tmpfs cannot be mounted at {}",
+                path.display()
+            );
+            eprintln!("skipped: cannot mount a tmpfs (not root?)");
+            return None;
+        }
+        Some(Tmpfs(path.to_path_buf()))
+    }
+
+    /// Fill it with one file until `leave` bytes are free (0: to the last byte); the file is returned
+    /// for the test to delete ("space returns").
+    fn fill(&self, leave: u64) -> PathBuf {
+        let n = std::fs::read_dir(&self.0).unwrap().count();
+        let path = self.0.join(format!("filler-{n}"));
+        let mut f = std::fs::File::create(&path).unwrap();
+        let df = Command::new("df")
+            .args(["-B1", "--output=avail"])
+            .arg(&self.0)
+            .output()
+            .unwrap();
+        let avail: u64 = String::from_utf8_lossy(&df.stdout)
+            .lines()
+            .nth(1)
+            .and_then(|l| l.trim().parse().ok())
+            .expect("df gives the free bytes");
+        let mut left = avail.saturating_sub(leave);
+        let chunk = vec![0u8; 1 << 20];
+        while left > 0 {
+            let n = left.min(chunk.len() as u64) as usize;
+            if f.write_all(&chunk[..n]).is_err() {
+                break;
+            }
+            left -= n as u64;
+        }
+        if leave == 0 {
+            for size in [4096, 1] {
+                while f.write_all(&chunk[..size]).is_ok() {}
+            }
+        }
+        path
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
+    }
+}
+
+/// The sum of a labelled counter's series (`haulmon_{name}_total{...}`), 0 before its first.
+fn labelled_counter(daemon: &Daemon, name: &str) -> BTreeSet<(String, u64)> {
+    let mut s = std::net::TcpStream::connect(&daemon.addr).expect("metrics port");
+    write!(s, "GET /metrics HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let key = format!("haulmon_{name}_total{{");
+    text.lines()
+        .filter_map(|l| l.strip_prefix(&key))
+        .filter_map(|l| {
+            let (labels, n) = l.split_once("} ")?;
+            Some((labels.to_string(), n.trim().parse().ok()?))
+        })
+        .collect()
+}
+
+/// A real full disk (#34 item 2): the daemon's folder is a 64 MiB tmpfs, filled while a publisher
+/// streams, first to 256 KiB (the recording's 1 MiB writes fail while the journal's still pass), then to
+/// the last byte, for some seconds, then emptied; later filled again and the daemon stopped with SIGTERM.
+/// At 0bddbb9 the recording's first failed write ended the daemon with exit 1 ("cannot write
+/// …/recording-*.mcap"), and with the recording off the next report did ("cannot write segments.json"),
+/// as did a SIGTERM while full. Now every writer waits or retries: the daemon stays up, counts the
+/// failures per file, pauses the recording and resumes it in a new file that notes the gap, stops with
+/// exit 0 on the full disk, and after space returns its alerts and summary are a replay's, every sample
+/// taken once.
+#[test]
+fn a_full_disk_stops_nothing_and_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live");
+    let Some(disk) = Tmpfs::mount(&out, 64) else {
+        return;
+    };
+    let config = live_config(
+        dir.path(),
+        "fulldisk",
+        // A big recording in small chunks: it meets the full disk before the journal does.
+        "report_interval_minutes = 0.005\nsnapshot_interval_minutes = 0.02\nrecording_chunk_kib = 64\n\
+         [recording]\nencoding = \"json\"\nzstd_level = -50\n",
+    );
+    let mut daemon = Daemon::start(&config, &out, &[]);
+    let publisher = publish(&config, "4000/s")
+        .args(["--publisher-id", "gw-fulldisk"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    daemon.wait_for("accepted_samples", SAMPLE_ROWS / 5);
+    // Full to the last byte but for ballast files of 32 KiB, given back one at a time: each lets the
+    // journal take a batch or two, never enough for a 64 KiB chunk of the recording, whose next write
+    // then fails.
+    let ballast: Vec<PathBuf> = (0..64)
+        .map(|i| {
+            let p = disk.0.join(format!("ballast-{i}"));
+            std::fs::write(&p, vec![0u8; 32 << 10]).unwrap();
+            p
+        })
+        .collect();
+    let filler = disk.fill(0);
+    let counted = |file: &str| {
+        labelled_counter(&daemon, "write_errors")
+            .iter()
+            .any(|(labels, _)| labels == &format!("file=\"{file}\""))
+    };
+    let mut given_back = ballast.iter();
+    while !counted("recording") {
+        let Some(b) = given_back.next() else {
+            panic!(
+                "the recording never met the full disk: {}",
+                std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
+            );
+        };
+        std::fs::remove_file(b).unwrap();
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    // And full for a while: the journal refuses, the reports fail.
+    disk.fill(0);
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(
+        daemon.child.try_wait().unwrap().is_none(),
+        "the full disk stopped the daemon: {}",
+        std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
+    );
+    let failing: BTreeSet<String> = labelled_counter(&daemon, "write_errors")
+        .into_iter()
+        .map(|(labels, _)| labels)
+        .collect();
+    for file in ["journal", "recording", "reports"] {
+        assert!(
+            failing.contains(&format!("file=\"{file}\"")),
+            "no write error counted for {file}: {failing:?}\n{}",
+            std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
+        );
+    }
+    for f in std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().path()) {
+        let name = f.file_name().unwrap().to_str().unwrap();
+        if name.starts_with("ballast-") || name.starts_with("filler-") {
+            std::fs::remove_file(&f).unwrap();
+        }
+    }
+    let _ = filler;
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    assert_each_sample_once(&daemon.stop(), dir.path(), &out);
+    // The recording resumed in a new file whose metadata says what the paused one lacks.
+    let noted = std::fs::read_dir(&out).unwrap().any(|e| {
+        let p = e.unwrap().path();
+        p.extension().is_some_and(|x| x == "mcap")
+            && std::fs::read(&p)
+                .unwrap()
+                .windows(21)
+                .any(|w| w == b"haulmon.recording_gap")
+    });
+    assert!(noted, "no recording notes the gap");
+
+    // A stop on a full disk is a clean stop, and the next start, with space, has everything.
+    let mut daemon = Daemon::start(&config, &out, &[]);
+    let filler = disk.fill(0);
+    std::thread::sleep(Duration::from_millis(500));
+    let pid = daemon.child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = daemon.child.wait().unwrap();
+    assert!(
+        status.success(),
+        "a stop on a full disk failed ({status}): {}",
+        std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
+    );
+    std::fs::remove_file(&filler).unwrap();
+    let run = Daemon::start(&config, &out, &[]).stop();
+    assert_eq!(
+        run["snapshot_restored_samples"].as_u64().unwrap()
+            + run["journal_replayed_samples"].as_u64().unwrap(),
+        SAMPLE_ROWS,
+        "{run}"
+    );
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+}
+
 fn generations(out: &Path, prefix: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(out)
         .unwrap()
@@ -783,7 +991,10 @@ fn a_daemon_killed_before_its_first_chunk_leaves_no_empty_recording() {
     let daemon = Daemon::start(&config, &out, &[]);
     daemon.stop();
     let after = recordings();
-    assert!(!after.is_empty() && after.iter().all(|&(_, len)| len > 0), "{after:?}");
+    assert!(
+        !after.is_empty() && after.iter().all(|&(_, len)| len > 0),
+        "{after:?}"
+    );
 }
 
 /// A SIGTERM the moment the daemon says it is up (metrics.addr written) is a graceful stop, exit 0. Before,

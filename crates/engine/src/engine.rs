@@ -39,6 +39,27 @@ pub struct EngineError {
     pub source: std::io::Error,
 }
 
+/// A write of the files an engine writes as it goes that failed while it holds what it cannot write
+/// ([`Engine::hold_what_cannot_be_written`], the daemon): nothing was lost, and the caller counts it.
+#[derive(Debug)]
+pub struct WriteFault {
+    /// Which output: `alerts`, `rejected` or `recording` (the `file` label of the daemon's
+    /// `haulmon_write_errors_total`).
+    pub file: &'static str,
+    pub path: PathBuf,
+    pub error: std::io::Error,
+}
+
+/// A recording the engine stopped after its writer failed (a full disk), for the caller to resume in a
+/// new file ([`Engine::take_stopped_recording`]).
+#[derive(Debug)]
+pub struct StoppedRecording {
+    pub path: PathBuf,
+    pub error: std::io::Error,
+    /// Samples accepted when it stopped: the ones after it are not in it.
+    pub accepted_samples: u64,
+}
+
 /// Create the output folder `path` (`--out`), with a plain answer when it names an existing file
 /// (the OS would say only "File exists").
 pub fn create_out_dir(path: &Path) -> Result<(), EngineError> {
@@ -131,6 +152,11 @@ pub struct Engine {
     deduplicated: u64,
     /// `segments.max_unmatched_share` (None with segments off or at 1: never warn).
     unmatched_limit: Option<f64>,
+    /// The daemon's mode: a failed write of alerts.jsonl, rejected.csv or the recording is held and
+    /// reported in `faults` instead of returned (replay returns it and stops).
+    hold: bool,
+    faults: Vec<WriteFault>,
+    stopped_recording: Option<StoppedRecording>,
 }
 
 impl Engine {
@@ -155,7 +181,102 @@ impl Engine {
             deduplicated: 0,
             unmatched_limit: (config.segments.enabled && config.segments.max_unmatched_share < 1.0)
                 .then_some(config.segments.max_unmatched_share),
+            hold: false,
+            faults: Vec::new(),
+            stopped_recording: None,
         }
+    }
+
+    /// The daemon's mode, for a service that must outlast a full disk: a write of alerts.jsonl or
+    /// rejected.csv that fails keeps what it could not write in memory, in order, for the next flush
+    /// ([`Engine::retry_writes`], [`Engine::held_bytes`]); a recording whose writer fails is stopped
+    /// (its chunks so far stay readable) for the caller to resume in a new file. Each failure is
+    /// reported in [`Engine::take_write_faults`] instead of returned, so the analysis goes on.
+    pub fn hold_what_cannot_be_written(&mut self) {
+        self.hold = true;
+    }
+
+    /// The write failures since the last call (in the daemon's mode).
+    pub fn take_write_faults(&mut self) -> Vec<WriteFault> {
+        std::mem::take(&mut self.faults)
+    }
+
+    /// The recording stopped by a failed write since the last call (in the daemon's mode), also one
+    /// whose writer failed while no batch came.
+    pub fn take_stopped_recording(&mut self) -> Option<StoppedRecording> {
+        if self.hold {
+            let failed = self.sinks.recording.as_mut().and_then(|r| {
+                let path = r.path.clone();
+                r.thread.stopped_on_error().map(|e| out_err(&path)(e))
+            });
+            if let Some(e) = failed {
+                // In the daemon's mode this stops the recording and records it; it cannot fail.
+                let _ = self.recording_failed(e);
+            }
+        }
+        self.stopped_recording.take()
+    }
+
+    /// Bytes of alerts and rejected rows written but not yet taken by their files (a full disk).
+    pub fn held_bytes(&self) -> usize {
+        self.sinks.alerts.held_bytes() + self.sinks.rejected.held_bytes()
+    }
+
+    /// Hand alerts.jsonl and rejected.csv what they hold; the first that fails, with the rest still
+    /// held.
+    pub fn retry_writes(&mut self) -> Result<(), WriteFault> {
+        let fault = |file, path: &Path, error| WriteFault {
+            file,
+            path: path.to_path_buf(),
+            error,
+        };
+        let alerts = self.sinks.alerts.flush();
+        let alerts = alerts.map_err(|e| fault("alerts", &self.sinks.alerts_path, e));
+        let rejected = self.sinks.rejected.flush();
+        let rejected = rejected.map_err(|e| fault("rejected", &self.sinks.rejected_path, e));
+        alerts.and(rejected)
+    }
+
+    /// In the daemon's mode, a failed write of `file` becomes a fault to report; otherwise the error.
+    fn held(
+        &mut self,
+        file: &'static str,
+        result: Result<(), EngineError>,
+    ) -> Result<(), EngineError> {
+        match result {
+            Err(e) if self.hold => {
+                self.faults.push(WriteFault {
+                    file,
+                    path: PathBuf::from(e.path),
+                    error: e.source,
+                });
+                Ok(())
+            }
+            other => other,
+        }
+    }
+
+    /// In the daemon's mode, a recording whose writer failed is stopped and reported; otherwise the
+    /// error.
+    fn recording_failed(&mut self, e: EngineError) -> Result<(), EngineError> {
+        if !self.hold {
+            return Err(e);
+        }
+        if let Some(r) = self.sinks.recording.take() {
+            // The writer thread has ended on the error; what it wrote before stays readable as a stream.
+            let _ = r.thread.finish("");
+        }
+        self.stopped_recording = Some(StoppedRecording {
+            path: PathBuf::from(&e.path),
+            error: std::io::Error::new(e.source.kind(), e.source.to_string()),
+            accepted_samples: self.rows.accepted,
+        });
+        self.faults.push(WriteFault {
+            file: "recording",
+            path: PathBuf::from(e.path),
+            error: e.source,
+        });
+        Ok(())
     }
 
     /// Alerts with these ids are already written (a restart): they are counted, not written again.
@@ -241,9 +362,13 @@ impl Engine {
         }
         let derived = self.analyzers.feed(batch, &mut self.events);
         if let Some(r) = &mut self.sinks.recording {
-            r.thread
+            if let Err(e) = r
+                .thread
                 .write_samples(batch, derived)
-                .map_err(out_err(&r.path))?;
+                .map_err(out_err(&r.path))
+            {
+                self.recording_failed(e)?;
+            }
         }
         Ok(())
     }
@@ -258,19 +383,22 @@ impl Engine {
             .entry(row.reason.code().to_string())
             .or_default() += 1;
         tracing::debug!(file = %row.file, line = row.line, reason = %row.reason, "rejected row");
-        self.sinks
+        let written = self
+            .sinks
             .rejected
             .write(row)
-            .map_err(|e| std::io::Error::other(e.to_string()))
-            .map_err(out_err(&self.sinks.rejected_path))
+            .map_err(out_err(&self.sinks.rejected_path));
+        self.held("rejected", written)
     }
 
     /// Hand the rejected rows written so far to the OS (the daemon does after each batch with rejects).
     pub fn flush_rejected(&mut self) -> Result<(), EngineError> {
-        self.sinks
+        let flushed = self
+            .sinks
             .rejected
             .flush()
-            .map_err(out_err(&self.sinks.rejected_path))
+            .map_err(out_err(&self.sinks.rejected_path));
+        self.held("rejected", flushed)
     }
 
     /// End of input: the last (partial) batch, then every open event closed; the alerts of both are
@@ -319,13 +447,17 @@ impl Engine {
         }
         if let Some(r) = &mut self.sinks.recording {
             if !recorded.is_empty() {
-                r.thread.write_alerts(recorded).map_err(out_err(&r.path))?;
+                if let Err(e) = r.thread.write_alerts(recorded).map_err(out_err(&r.path)) {
+                    self.recording_failed(e)?;
+                }
             }
         }
-        self.sinks
+        let flushed = self
+            .sinks
             .alerts
             .flush()
-            .map_err(out_err(&self.sinks.alerts_path))
+            .map_err(out_err(&self.sinks.alerts_path));
+        self.held("alerts", flushed)
     }
 
     /// The alerts written by the last [`Engine::accept`] or [`Engine::finish`].

@@ -30,6 +30,9 @@ impl Latency {
     }
 }
 
+/// The `file` label of `write_errors_total`.
+type FileLabel = [(&'static str, &'static str); 1];
+
 /// The `publisher` label: the iceoryx2 publisher id in hex.
 type PublisherLabel = [(&'static str, String); 1];
 
@@ -56,8 +59,13 @@ pub struct LiveMetrics {
     pub awaiting_resend_batches: Counter,
     /// Times a publisher was asked to resend from its first missing batch.
     pub resend_requests: Counter,
-    /// Journal appends that failed (a full disk): each batch refused, to be resent.
+    /// Journal appends and syncs that failed (a full disk): each batch refused, to be resent. The
+    /// `file="journal"` series of `write_errors`, kept under this name for one release.
     pub journal_write_errors: Counter,
+    /// Failed writes per output file (`file`: journal, alerts, rejected, recording, reports, snapshot,
+    /// rotation, ingest_gaps, run_json): what could not be written waits or is retried
+    /// (docs/LIVE.md, "A full disk").
+    pub write_errors: Family<FileLabel, Counter>,
     pub alerts_written: Counter,
     /// Alerts derived again from the journal after a restart and found already written.
     pub alerts_deduplicated: Counter,
@@ -119,6 +127,14 @@ impl LiveMetrics {
             .inc_by(n);
     }
 
+    /// A write of `file` failed; the journal's also counts under its old name.
+    pub fn write_error(&self, file: &'static str) {
+        self.write_errors.get_or_create(&[("file", file)]).inc();
+        if file == "journal" {
+            self.journal_write_errors.inc();
+        }
+    }
+
     pub fn publisher_dropped(&self, id: u128, n: u64) {
         self.publisher_dropped
             .get_or_create(&publisher(id))
@@ -169,8 +185,8 @@ impl LiveMetrics {
             ),
             (
                 "journal_write_errors",
-                "Journal appends that failed (a full disk): the batch was not taken and gets no \
-                 receipt; its publisher resends it.",
+                "Journal appends and syncs that failed (a full disk): the batch was not taken and \
+                 gets no receipt; its publisher resends it. Deprecated: write_errors{file=\"journal\"}.",
                 &self.journal_write_errors,
             ),
             (
@@ -306,6 +322,12 @@ impl LiveMetrics {
             "publisher_samples",
             "Samples received per publisher.",
             self.publisher_samples.clone(),
+        );
+        r.register(
+            "write_errors",
+            "Failed writes per output file (a full disk): nothing is lost, the write waits or is \
+             retried.",
+            self.write_errors.clone(),
         );
         r.register(
             "publisher_dropped_samples",

@@ -3,12 +3,11 @@
 //! The id is `{site}-{truck}-{kind}-{start_ms}`: unique (one event of a kind per truck can start at a given
 //! millisecond), stable across reruns of the same input, and readable by a person on the radio.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use serde::Serialize;
 
+use super::held::HeldFile;
 use super::rotated::{RotatedLog, Rotation};
 use crate::analyze::{Detail, Event};
 use haulmon_core::fleet::Fleet;
@@ -119,15 +118,17 @@ impl AlertRecord {
     }
 }
 
+/// alerts.jsonl (or another JSON Lines file of the alert stream). Lines wait in memory until the file
+/// takes them ([`HeldFile`]): a full disk delays them, whole and in order, and loses none.
 pub struct AlertWriter {
-    out: BufWriter<File>,
+    out: HeldFile,
     pub written: u64,
 }
 
 impl AlertWriter {
     pub fn create(path: &Path) -> std::io::Result<AlertWriter> {
         Ok(AlertWriter {
-            out: BufWriter::new(File::create(path)?),
+            out: HeldFile::new(std::fs::File::create(path)?),
             written: 0,
         })
     }
@@ -139,38 +140,51 @@ impl AlertWriter {
             .append(true)
             .open(path)?;
         Ok(AlertWriter {
-            out: BufWriter::new(file),
+            out: HeldFile::new(file),
             written: 0,
         })
     }
 
-    /// Hand what was written to the OS, so a killed process loses none of it.
+    /// Hand what was written to the OS, so a killed process loses none of it. On an error (a full
+    /// disk) the lines the file did not take stay held for the next flush.
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
     }
 
     pub fn sync(&mut self) -> std::io::Result<()> {
-        self.out.flush()?;
-        self.out.get_ref().sync_data()
+        self.out.sync()
+    }
+
+    /// Bytes of lines written but not yet taken by the file (a full disk).
+    pub fn held_bytes(&self) -> usize {
+        self.out.held_bytes()
     }
 
     /// One JSON line: an [`AlertRecord`], or another record of the alert stream (the daemon's
     /// `ingest_gap` records in ingest_gaps.jsonl).
+    /// The line is held whole (a record that does not serialise leaves nothing behind); a failure to
+    /// hand held lines to the file shows at the next flush.
     pub fn write<T: Serialize>(&mut self, r: &T) -> std::io::Result<()> {
-        serde_json::to_writer(&mut self.out, r)?;
-        self.out.write_all(b"\n")?;
+        let buf = self.out.buffer();
+        let start = buf.len();
+        if let Err(e) = serde_json::to_writer(&mut *buf, r) {
+            buf.truncate(start);
+            return Err(e.into());
+        }
+        buf.push(b'\n');
         self.written += 1;
         // Some 0.8 MB of lines: start their write-back, so that a sync waits for little.
         if self.written.is_multiple_of(2048) {
-            super::write_back::start_write_back(self.out.get_ref(), 0);
+            super::write_back::start_write_back(self.out.file(), 0);
         }
+        self.out.record_done();
         Ok(())
     }
 
     /// Bytes in the file, after handing it what is buffered.
     pub fn bytes(&mut self) -> std::io::Result<u64> {
         self.out.flush()?;
-        Ok(self.out.get_ref().metadata()?.len())
+        Ok(self.out.file().metadata()?.len())
     }
 
     /// Rotate the file at `path` (which this writer appends to) when `when` says so: synced, renamed
@@ -187,6 +201,6 @@ impl AlertWriter {
 
     pub fn finish(mut self) -> std::io::Result<()> {
         self.out.flush()?;
-        self.out.get_ref().sync_all()
+        self.out.file().sync_all()
     }
 }

@@ -1,6 +1,7 @@
 //! Sinks: where analysis results go. Each writes one documented output (docs/OUTPUTS.md).
 
 pub mod alerts;
+pub mod held;
 pub mod json_fmt;
 pub mod mcap_writer;
 pub mod proto;

@@ -124,7 +124,10 @@ impl Recorder {
         options: &haulmon_core::config::Recording,
         chunk_bytes: u64,
     ) -> std::io::Result<Recorder> {
-        let file = BufWriter::with_capacity(1 << 20, File::create(path)?);
+        // 1 MiB, or one chunk when chunks are smaller: each chunk then reaches the file as it closes,
+        // and a failed write (a full disk) shows at the chunk that met it.
+        let capacity = (chunk_bytes as usize).clamp(64 << 10, 1 << 20);
+        let file = BufWriter::with_capacity(capacity, File::create(path)?);
         // A chunk is the unit a killed writer loses: the chunks before it stay readable.
         let mut writer = McapWriter::new(
             file,
@@ -270,6 +273,11 @@ impl Recorder {
     }
 
     /// Write the run summary as MCAP metadata and finish the file (summary section, CRCs).
+    /// A metadata record `name` in the file now (the daemon's note of a gap before this file).
+    pub fn write_note(&mut self, name: &str, pairs: &[(String, String)]) -> std::io::Result<()> {
+        self.writer.write_metadata(name, pairs)
+    }
+
     pub fn finish(mut self, summary_json: &str) -> std::io::Result<()> {
         self.writer.write_metadata(
             "haulmon.run_summary",
@@ -392,6 +400,16 @@ impl RecorderThread {
             .join()
             .err()
             .unwrap_or_else(|| std::io::Error::other("recorder stopped")))
+    }
+
+    /// The error the thread stopped on, if it has stopped (a failed write), without waiting; None while
+    /// it runs. The daemon looks between batches, so that a recording that failed while no batch came
+    /// is known to have stopped.
+    pub fn stopped_on_error(&mut self) -> Option<std::io::Error> {
+        if !self.handle.as_ref().is_some_and(|h| h.is_finished()) {
+            return None;
+        }
+        self.join().err()
     }
 
     fn join(&mut self) -> std::io::Result<()> {

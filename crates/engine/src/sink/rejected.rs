@@ -6,11 +6,12 @@
 //! only when it holds a comma, a quote or a line break.
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::Path;
 
 use haulmon_ingest::RejectedRow;
 
+use super::held::HeldFile;
 use super::rotated::{RotatedLog, Rotation};
 
 const HEADER: [&str; 5] = ["file", "line", "reason_code", "reason", "raw"];
@@ -20,14 +21,16 @@ pub fn header_len() -> u64 {
     HEADER.iter().map(|f| f.len() as u64 + 1).sum()
 }
 
+/// rejected.csv. Rows wait in memory until the file takes them ([`HeldFile`]): a full disk delays them,
+/// whole and in order, and loses none.
 pub struct RejectedWriter {
-    out: BufWriter<File>,
+    out: HeldFile,
 }
 
 impl RejectedWriter {
     pub fn create(path: &Path) -> std::io::Result<RejectedWriter> {
         let mut w = RejectedWriter {
-            out: BufWriter::new(File::create(path)?),
+            out: HeldFile::new(File::create(path)?),
         };
         w.record(&HEADER)?;
         Ok(w)
@@ -41,7 +44,7 @@ impl RejectedWriter {
             .open(path)?;
         let fresh = file.metadata()?.len() == 0;
         let mut w = RejectedWriter {
-            out: BufWriter::new(file),
+            out: HeldFile::new(file),
         };
         if fresh {
             w.record(&HEADER)?;
@@ -54,14 +57,18 @@ impl RejectedWriter {
     }
 
     pub fn sync(&mut self) -> std::io::Result<()> {
-        self.out.flush()?;
-        self.out.get_ref().sync_data()
+        self.out.sync()
+    }
+
+    /// Bytes of rows written but not yet taken by the file (a full disk).
+    pub fn held_bytes(&self) -> usize {
+        self.out.held_bytes()
     }
 
     /// Bytes in the file, after handing it what is buffered.
     pub fn bytes(&mut self) -> std::io::Result<u64> {
         self.out.flush()?;
-        Ok(self.out.get_ref().metadata()?.len())
+        Ok(self.out.file().metadata()?.len())
     }
 
     /// Rotate the file at `path` (which this writer appends to) when `when` says so: synced, renamed
@@ -86,19 +93,23 @@ impl RejectedWriter {
         ])
     }
 
+    /// The row is held whole; a failure to hand held rows to the file shows at the next flush.
     fn record(&mut self, fields: &[&str]) -> std::io::Result<()> {
+        let buf = self.out.buffer();
         for (i, f) in fields.iter().enumerate() {
             if i > 0 {
-                self.out.write_all(b",")?;
+                buf.push(b',');
             }
-            write_field(&mut self.out, f.as_bytes())?;
+            write_field(&mut *buf, f.as_bytes())?;
         }
-        self.out.write_all(b"\n")
+        buf.push(b'\n');
+        self.out.record_done();
+        Ok(())
     }
 
     pub fn finish(mut self) -> std::io::Result<()> {
         self.out.flush()?;
-        self.out.get_ref().sync_all()
+        self.out.file().sync_all()
     }
 }
 

@@ -52,12 +52,18 @@ impl State {
                     (crate::unix_ns() / 1_000_000) as i64
                 ),
             });
-            if let Err(e) = self
+            // A full disk holds the line for the next flush (each gap and housekeeping tick).
+            match self
                 .ingest_gaps
                 .write(&gap)
                 .and_then(|()| self.ingest_gaps.flush())
             {
-                tracing::error!("cannot write ingest_gaps.jsonl: {e}");
+                Ok(()) => self.writes.succeeded("ingest_gaps"),
+                Err(e) => self.writes.failed(
+                    "ingest_gaps",
+                    &format!("ingest_gaps.jsonl: {e}"),
+                    "the line waits in memory for the next try",
+                ),
             }
             if let Some(feed) = &self.feed {
                 feed.publish("ingest_gap", gap.to_string());
@@ -145,14 +151,14 @@ impl State {
                 // While the journal refuses writes, a resend could not be taken anyway: ask once per
                 // housekeeping tick, to find out when it takes them again, and never give up on the
                 // publisher for it.
-                let ask_every = if self.journal_blocked {
+                let ask_every = if self.writes_blocked {
                     RESEND_ASK_EVERY.max(Duration::from_millis(
                         self.config.live.housekeeping_interval_ms,
                     ))
                 } else {
                     RESEND_ASK_EVERY
                 };
-                if !self.journal_blocked
+                if !self.writes_blocked
                     && ask.is_some_and(|a| now.duration_since(a.first) >= RESEND_PATIENCE)
                 {
                     tracing::warn!(
@@ -178,7 +184,7 @@ impl State {
                                 // The patience counts from the first ask the journal could
                                 // have answered: asks while it refused writes do not use it up.
                                 first: match ask {
-                                    Some(a) if !self.journal_blocked => a.first,
+                                    Some(a) if !self.writes_blocked => a.first,
                                     _ => now,
                                 },
                                 last: now,
@@ -232,24 +238,36 @@ impl State {
         // rejected is kept too: its sequence number is part of the record.
         let keep = !samples.is_empty() || end_of_stream;
         if keep {
-            if let Err(e) = self.append(journal, publisher, header, samples.len(), &accepted) {
+            // Alerts or rejected rows an earlier batch could not write yet (a full disk) go first: while
+            // any wait, no batch is taken, so what waits in memory stays one batch's worth.
+            let taken = self
+                .engine
+                .retry_writes()
+                .map_err(|f| (f.file, f.error.to_string()))
+                .and_then(|()| {
+                    self.append(journal, publisher, header, samples.len(), &accepted)
+                        .map_err(|e| ("journal", e.to_string()))
+                });
+            if let Err((file, e)) = taken {
                 // Not taken: no receipt, no count, the checks undone. The publisher keeps the batch and
                 // resends it when asked; the daemon asks again at each housekeeping tick until the
-                // journal takes writes again.
+                // files take writes again.
                 self.order.roll_back(checkpoint);
                 self.accepted = accepted;
-                m.journal_write_errors.inc();
-                if !self.journal_blocked {
-                    tracing::error!(
-                        "the journal refused a write; taking no batch until it accepts one: {e}"
-                    );
-                    self.journal_blocked = true;
-                }
+                self.writes.failed(
+                    file,
+                    &e,
+                    "taking no batch until it takes writes again (the publishers keep them)",
+                );
+                self.writes_blocked = true;
                 return Ok(());
             }
-            if self.journal_blocked {
-                tracing::info!("the journal takes writes again");
-                self.journal_blocked = false;
+            if self.writes_blocked {
+                self.writes.succeeded("journal");
+                self.writes.succeeded("alerts");
+                self.writes.succeeded("rejected");
+                tracing::info!("the files take writes again: taking batches");
+                self.writes_blocked = false;
             }
         }
 
@@ -297,6 +315,7 @@ impl State {
         }
         self.metrics.accepted_samples.inc_by(accepted.len() as u64);
         self.accepted = accepted;
+        self.take_write_faults();
         self.metrics
             .processing
             .observe_ns(t0.elapsed().as_nanos() as u64);
@@ -337,7 +356,16 @@ impl State {
         if self.receipts_due.is_empty() {
             return Ok(());
         }
-        journal.sync()?;
+        if let Err(e) = journal.sync() {
+            // No receipt for what may not be on disk: they stay owed, and the publishers keep the
+            // batches, until a sync succeeds.
+            self.writes.failed(
+                "journal",
+                &e,
+                "no receipt until a journal sync succeeds (the publishers keep the batches)",
+            );
+            return Ok(());
+        }
         for (publisher, resend) in self.receipts_due.drain() {
             let exp = self.expect.get(&publisher).copied().unwrap_or_default();
             alerts_out.receipt(crate::Progress {

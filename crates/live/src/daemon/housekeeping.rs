@@ -74,8 +74,8 @@ impl Housekeeping {
     /// At start, after the rebuild: the first recording file, and what is past its keep time deleted.
     pub fn start(&mut self, st: &mut State) -> Result<(), LiveError> {
         if st.config.recording.enabled {
-            st.engine
-                .replace_recording(Some(new_recording(&self.out, &st.config, &self.fleet)?));
+            // On a full disk the daemon starts without one, and resumes it when space returns.
+            self.start_recording(st, None);
         }
         self.prune_recordings(st);
         self.recording_started = Instant::now();
@@ -89,10 +89,15 @@ impl Housekeeping {
     }
 
     /// One tick (`live.housekeeping_interval_ms`): the journal and alerts synced, a finished road learn
-    /// taken, then whatever is due: a snapshot, log rotation, the reports, a new recording file.
+    /// taken, then whatever is due: a snapshot, log rotation, the reports, a new recording file. A
+    /// write that fails (a full disk) is counted and tried again at a later tick; it never stops the
+    /// daemon (docs/LIVE.md, "A full disk").
     pub fn tick(&mut self, st: &mut State, journal: &mut Journal) -> Result<(), LiveError> {
-        journal.sync()?;
-        st.engine.sync_alerts()?;
+        if let Err(e) = journal.sync() {
+            st.writes
+                .failed("journal", &e, "no receipt until a journal sync succeeds");
+        }
+        self.sync_outputs(st);
         // A learn that finished while no batch came.
         st.take_learned(st.journal_base + journal.len_samples());
         if self.snapshots.due(journal) {
@@ -100,25 +105,134 @@ impl Housekeeping {
         }
         self.log_rotation.look(st, &self.gaps_path);
         if !self.report_every.is_zero() && self.reported.elapsed() >= self.report_every {
-            st.write_reports(&self.out)?;
-            self.reported = Instant::now();
+            // Tried again at every tick until it succeeds.
+            match st.write_reports(&self.out) {
+                Ok(_) => {
+                    st.writes.succeeded("reports");
+                    self.reported = Instant::now();
+                }
+                Err(e) => st.writes.failed(
+                    "reports",
+                    &e,
+                    "the reports are tried again at each housekeeping tick",
+                ),
+            }
         }
         if !self.recording_rotate.is_zero()
             && self.recording_started.elapsed() >= self.recording_rotate
         {
             if let Some(r) = st.engine.replace_recording(None) {
                 let note = serde_json::json!({"rotated": true, "accepted_samples": st.engine.rows().accepted});
-                r.finish(&note.to_string())?;
-                st.engine.replace_recording(Some(new_recording(
-                    &self.out,
-                    &st.config,
-                    &self.fleet,
-                )?));
+                if let Err(e) = r.finish(&note.to_string()) {
+                    st.writes.failed(
+                        "recording",
+                        &e,
+                        "its chunks so far stay readable; a new file begins",
+                    );
+                }
+                self.start_recording(st, None);
             }
             self.prune_recordings(st);
             self.recording_started = Instant::now();
         }
+        st.take_write_faults();
+        self.resume_recording(st);
         Ok(())
+    }
+
+    /// Hand alerts.jsonl, rejected.csv and ingest_gaps.jsonl what they hold, and fsync alerts.jsonl.
+    fn sync_outputs(&mut self, st: &mut State) {
+        match st.engine.retry_writes() {
+            Ok(()) => {
+                st.writes.succeeded("alerts");
+                st.writes.succeeded("rejected");
+            }
+            Err(f) => {
+                let problem = format!("{}: {}", f.path.display(), f.error);
+                st.writes
+                    .failed(f.file, &problem, "held in memory for the next try");
+            }
+        }
+        if let Err(e) = st.engine.sync_alerts() {
+            st.writes
+                .failed("alerts", &e, "held in memory for the next try");
+        }
+        if st.ingest_gaps.held_bytes() > 0 {
+            match st.ingest_gaps.flush() {
+                Ok(()) => st.writes.succeeded("ingest_gaps"),
+                Err(e) => st.writes.failed(
+                    "ingest_gaps",
+                    &format!("{}: {e}", self.gaps_path.display()),
+                    "held in memory for the next try",
+                ),
+            }
+        }
+    }
+
+    /// A recording stopped by a failed write goes on in a new file once the folder has room for a few
+    /// chunks again; the new file's metadata (`haulmon.recording_gap`) and the log say what it lacks.
+    fn resume_recording(&mut self, st: &mut State) {
+        let Some(stopped) = st.recording_stopped.as_ref() else {
+            return;
+        };
+        let room = 4 * st.config.live.recording_chunk_kib * 1024 + (1 << 20);
+        if free_bytes(&self.out).is_some_and(|free| free < room) {
+            return;
+        }
+        let gap = vec![
+            ("previous_file".to_string(), stopped.path.display().to_string()),
+            ("stopped_because".to_string(), stopped.error.to_string()),
+            (
+                "first_sample_not_recorded".to_string(),
+                stopped.accepted_samples.to_string(),
+            ),
+            (
+                "first_sample_recorded_again".to_string(),
+                st.engine.rows().accepted.to_string(),
+            ),
+            (
+                "note".to_string(),
+                "samples between the two counts (accepted samples since the daemon's folder began) \
+                 are in the journal, not in a recording"
+                    .to_string(),
+            ),
+        ];
+        if self.start_recording(st, Some(&gap)) {
+            let stopped = st.recording_stopped.take().expect("checked above");
+            tracing::info!(
+                recording = %st.engine.recording_path().map_or(String::new(), |p| p.display().to_string()),
+                not_recorded = st.engine.rows().accepted - stopped.accepted_samples,
+                "recording resumed in a new file; the samples in between are in the journal only"
+            );
+            self.recording_started = Instant::now();
+        }
+    }
+
+    /// A new recording file in the engine (with the note of a gap before it); false, counted and
+    /// logged, when it cannot be made.
+    fn start_recording(&mut self, st: &mut State, gap: Option<&[(String, String)]>) -> bool {
+        match new_recording(&self.out, &st.config, &self.fleet, gap) {
+            Ok(r) => {
+                st.engine.replace_recording(Some(r));
+                st.writes.succeeded("recording");
+                true
+            }
+            Err(e) => {
+                st.writes.failed(
+                    "recording",
+                    &e,
+                    "the recording resumes in a new file when space returns",
+                );
+                if st.recording_stopped.is_none() {
+                    st.recording_stopped = Some(haulmon_engine::engine::StoppedRecording {
+                        path: self.out.join("recording-*.mcap"),
+                        error: std::io::Error::other(e.to_string()),
+                        accepted_samples: st.engine.rows().accepted,
+                    });
+                }
+                false
+            }
+        }
     }
 
     /// At a stop: a snapshot now makes the next start quick (it loads instead of replaying this run's
@@ -192,11 +306,17 @@ impl LogRotation {
             new_day: today != self.day,
         };
         self.day = today;
+        let mut failed = false;
         let mut rotated = match st.engine.rotate_logs(when) {
             Ok(parts) => parts,
             Err(e) => {
+                failed = true;
                 st.metrics.log_rotation_errors.inc();
-                tracing::error!("log not rotated: {e}");
+                st.writes.failed(
+                    "rotation",
+                    &format!("log not rotated: {e}"),
+                    "the file goes on as it is; the next tick tries again",
+                );
                 Vec::new()
             }
         };
@@ -204,9 +324,17 @@ impl LogRotation {
             Ok(Some(n)) => rotated.push(RotatedLog::at(gaps_path).part_path(n)),
             Ok(None) => {}
             Err(e) => {
+                failed = true;
                 st.metrics.log_rotation_errors.inc();
-                tracing::error!("log not rotated: {}: {e}", gaps_path.display());
+                st.writes.failed(
+                    "rotation",
+                    &format!("log not rotated: {}: {e}", gaps_path.display()),
+                    "the file goes on as it is; the next tick tries again",
+                );
             }
+        }
+        if !failed {
+            st.writes.succeeded("rotation");
         }
         for part in &rotated {
             tracing::info!(part = %part.display(), "log rotated");
@@ -228,6 +356,7 @@ impl LogRotation {
                 ),
                 Err(e) => {
                     st.metrics.log_rotation_errors.inc();
+                    st.metrics.write_error("rotation");
                     tracing::error!(log = %log.active_path().display(), "old parts not deleted: {e}");
                 }
             }
@@ -262,6 +391,7 @@ impl Snapshots {
             Ok(logs) => logs,
             Err(e) => {
                 st.metrics.snapshot_errors.inc();
+                st.metrics.write_error("snapshot");
                 self.retry_at = Some(Instant::now() + SNAPSHOT_RETRY);
                 tracing::error!("snapshot not taken: {e}");
                 return;
@@ -302,6 +432,7 @@ impl Snapshots {
             }
             Err(e) => {
                 st.metrics.snapshot_errors.inc();
+                st.metrics.write_error("snapshot");
                 tracing::error!(
                     "snapshot not taken (the journal still holds everything; next try in {} s): {e}",
                     SNAPSHOT_RETRY.as_secs()
@@ -312,7 +443,26 @@ impl Snapshots {
 }
 
 /// A new recording file, named by its UTC start.
-fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Recording, LiveError> {
+/// Bytes free to this process in the folder `dir` (None when the OS does not say).
+fn free_bytes(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt as _;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs writes only into the struct passed, which is zeroed plain data of its type, and
+    // reads the NUL-terminated path, which lives across the call.
+    let stat = unsafe {
+        let mut stat: libc::statvfs = std::mem::zeroed();
+        (libc::statvfs(path.as_ptr(), &mut stat) == 0).then_some(stat)
+    }?;
+    Some((stat.f_bavail as u64).saturating_mul(stat.f_frsize as u64))
+}
+
+/// A new recording file, named by its UTC start; `gap`, the note of what the file before it lacks.
+fn new_recording(
+    out: &Path,
+    config: &Config,
+    fleet: &Arc<Fleet>,
+    gap: Option<&[(String, String)]>,
+) -> Result<Recording, LiveError> {
     let stamp = jiff::Timestamp::now()
         .strftime("%Y%m%dT%H%M%SZ")
         .to_string();
@@ -322,7 +472,7 @@ fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Reco
         n += 1;
         path = out.join(format!("recording-{stamp}-{n}.mcap"));
     }
-    let r = Recorder::create(
+    let mut r = Recorder::create(
         &path,
         &config.site_id,
         fleet.len(),
@@ -330,6 +480,10 @@ fn new_recording(out: &Path, config: &Config, fleet: &Arc<Fleet>) -> Result<Reco
         config.live.recording_chunk_kib * 1024,
     )
     .map_err(io(&path))?;
+    if let Some(gap) = gap {
+        r.write_note("haulmon.recording_gap", gap)
+            .map_err(io(&path))?;
+    }
     Ok(Recording {
         thread: RecorderThread::spawn(r, fleet.clone()),
         path,

@@ -23,6 +23,7 @@ mod housekeeping;
 mod restart;
 mod signals;
 mod state;
+mod write_faults;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -42,6 +43,7 @@ use haulmon_models::predictor::{merge_predictors, Predictor};
 use housekeeping::Housekeeping;
 use restart::{Restored, Start};
 use state::{AlertPublisher, State};
+use write_faults::WriteFaults;
 
 pub struct RunOptions {
     /// Overrides `live.out_dir`.
@@ -93,6 +95,14 @@ impl Failpoint {
                 .and_then(|n| n.parse().ok()),
             journal_full_while: v.strip_prefix("journal-full-while:").map(PathBuf::from),
         }
+    }
+}
+
+/// The address a server listens on, in `path` (metrics.addr, feed.addr) for the tools that find the
+/// daemon by its folder. A full disk at start costs the file, not the daemon: the address is logged too.
+fn write_addr(path: &Path, bound: std::net::SocketAddr, writes: &mut WriteFaults) {
+    if let Err(e) = std::fs::write(path, format!("{bound}\n")) {
+        writes.failed("addr", &io(path)(e), "the address is in the log only");
     }
 }
 
@@ -219,8 +229,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             metrics.clone(),
         )?;
         let bound = running.addr;
-        let p = out.join("metrics.addr");
-        std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
+        write_addr(&out.join("metrics.addr"), bound, &mut st.writes);
         tracing::info!(%bound, "metrics at http://{bound}/metrics");
         servers.push(running);
     }
@@ -250,8 +259,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             if let Ok(geo) = std::fs::read_to_string(out.join("site.learned.geojson")) {
                 feed.set_roads_quietly(geo);
             }
-            let p = out.join("feed.addr");
-            std::fs::write(&p, format!("{bound}\n")).map_err(io(&p))?;
+            write_addr(&out.join("feed.addr"), bound, &mut st.writes);
             tracing::info!(%bound, "grader feed at http://{bound}/");
             st.feed = Some(feed);
             servers.push(running);
@@ -355,15 +363,41 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // Open events stay open: the trucks go on while the daemon restarts, and the journal brings the
     // events back to continue (a stream's end, END_OF_STREAM, is what closes them). The reports cover
     // what closed so far.
-    let summary_text = st.write_reports(&out)?;
-    journal.sync()?;
+    // On a full disk the stop writes what it can, logs what it cannot, and still exits 0: the journal
+    // holds every confirmed sample, and the next start rebuilds the rest from it.
+    let summary_text = match st.write_reports(&out) {
+        Ok(text) => text,
+        Err(e) => {
+            st.writes
+                .failed("reports", &e, "the next start writes them from the journal");
+            String::new()
+        }
+    };
+    if let Err(e) = journal.sync() {
+        st.writes.failed(
+            "journal",
+            &e,
+            "what it did not take was never confirmed; its publishers resend it",
+        );
+    }
     runtime.block_on(async {
         for s in servers {
             s.stop().await;
         }
     });
     runtime.shutdown_timeout(Duration::from_secs(1));
-    st.engine.close(&summary_text)?;
+    let held = st.engine.held_bytes() + st.ingest_gaps.held_bytes();
+    if held > 0 {
+        tracing::error!(
+            bytes = held,
+            "stopping with alerts or rejected rows the disk did not take: the next start writes the \
+             alerts again from the journal (rejected rows are counted, their text is lost)"
+        );
+    }
+    let mut writes = std::mem::replace(&mut st.writes, WriteFaults::new(metrics.clone()));
+    if let Err(e) = st.engine.close(&summary_text) {
+        writes.failed("close", &e, "stopping with what could be written");
+    }
     let m = &metrics;
     let report = RunReport {
         out_dir: out.display().to_string(),
@@ -380,15 +414,17 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         dead_nodes_cleaned: m.dead_nodes_cleaned.get(),
     };
     let p = out.join("run.json");
-    haulmon_engine::durable::write_atomically(
-        &p,
-        format!(
-            "{}\n",
-            serde_json::to_string_pretty(&report).expect("report")
-        )
-        .as_bytes(),
-    )
-    .map_err(io(&p))?;
+    let text = format!(
+        "{}\n",
+        serde_json::to_string_pretty(&report).expect("report")
+    );
+    if let Err(e) = haulmon_engine::durable::write_atomically(&p, text.as_bytes()) {
+        writes.failed(
+            "run_json",
+            &io(&p)(e),
+            "the report is on standard output only",
+        );
+    }
     drop(lock);
     Ok(report)
 }

@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use super::delivery::{Expect, PublisherBook, Runs};
 use super::state::State;
+use super::write_faults::WriteFaults;
 use super::{io, Failpoint};
 use crate::journal::{fleet_hash, BlockMeta, Fault, Journal, Recovered};
 use crate::metrics::LiveMetrics;
@@ -81,6 +82,8 @@ impl Start<'_> {
             &config.calibration_cache,
             Some(out),
         ));
+        // A full disk delays what the engine writes; it never stops the daemon.
+        engine.hold_what_cannot_be_written();
         Ok(State {
             config: config.clone(),
             limits,
@@ -96,7 +99,9 @@ impl Start<'_> {
             metrics: metrics.clone(),
             service: service.to_string(),
             failpoint: Failpoint::from_env(),
-            journal_blocked: false,
+            writes_blocked: false,
+            writes: WriteFaults::new(metrics.clone()),
+            recording_stopped: None,
             journal_base: 0,
             accepted: Vec::new(),
             fleet: fleet.clone(),
@@ -219,6 +224,7 @@ pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, Live
         if meta.end_of_stream && result.is_ok() {
             result = st.end_stream(meta.publisher, None);
         }
+        st.take_write_faults();
         if let Err(e) = result {
             rebuild_error = Some(e);
         }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::delivery::{Expect, PublisherBook, ResendAsk, Runs};
+use super::write_faults::WriteFaults;
 use super::Failpoint;
 use crate::metrics::LiveMetrics;
 use crate::road_learning::RoadLearning;
@@ -13,7 +14,7 @@ use crate::{ipc, LiveError};
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
-use haulmon_engine::engine::Engine;
+use haulmon_engine::engine::{Engine, StoppedRecording};
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
 
@@ -41,7 +42,11 @@ pub(super) struct State {
     pub(super) service: String,
     pub(super) failpoint: Failpoint,
     /// The last journal append failed (a full disk): batches are refused until one succeeds.
-    pub(super) journal_blocked: bool,
+    pub(super) writes_blocked: bool,
+    /// Failed writes, per file, counted and logged once per episode.
+    pub(super) writes: WriteFaults,
+    /// The recording a failed write stopped, until a new file takes over (housekeeping).
+    pub(super) recording_stopped: Option<StoppedRecording>,
     /// Samples journaled before the active journal file (the snapshot's and the archived files').
     pub(super) journal_base: u64,
     pub(super) accepted: Vec<StrutSample>,
@@ -124,6 +129,34 @@ impl State {
             let changes: Vec<serde_json::Value> =
                 taken.changes.iter().map(|c| c.to_json()).collect();
             feed.set_roads(taken.geojson, in_force, changes);
+        }
+    }
+
+    /// Count and log what the engine could not write since the last look (it holds alerts and rejected
+    /// rows for the next try), and take over a recording it stopped, for the housekeeping to resume.
+    pub(super) fn take_write_faults(&mut self) {
+        // First: it also notices a recording whose writer failed while no batch came.
+        let stopped = self.engine.take_stopped_recording();
+        for f in self.engine.take_write_faults() {
+            let then = match f.file {
+                "recording" => "the recording pauses and resumes in a new file when space returns",
+                _ => {
+                    "held in memory and written when the file takes it; no batch is taken meanwhile"
+                }
+            };
+            let problem = format!("{}: {}", f.path.display(), f.error);
+            self.writes.failed(f.file, &problem, then);
+            if f.file != "recording" {
+                self.writes_blocked = true;
+            }
+        }
+        if let Some(stopped) = stopped {
+            tracing::warn!(
+                recording = %stopped.path.display(),
+                accepted_samples = stopped.accepted_samples,
+                "recording paused after a failed write; its chunks so far stay readable"
+            );
+            self.recording_stopped.get_or_insert(stopped);
         }
     }
 
