@@ -14,15 +14,15 @@
 //! made, and the API reads the same work-order database the daemon updates.
 //!
 //! One thread does the work, woken by a WaitSet (the publishers' event, or the housekeeping interval); it
-//! never polls. SIGINT and SIGTERM end the wait (no other signal does, [`signals`]): the daemon drains,
+//! never polls. SIGINT and SIGTERM end the wait (no other signal does, `signals`): the daemon drains,
 //! journals and confirms what arrived, and finishes the MCAP file, summary and segment reports. Open
 //! events stay open for the restart. A full disk stops nothing: every writer waits or retries
-//! ([`write_faults`], docs/LIVE.md "A full disk").
+//! (`write_faults`, docs/LIVE.md "A full disk").
 //!
-//! The parts, by what a reader looks for: this module sets up and runs the wait loop; [`delivery`] is
+//! The parts, by what a reader looks for: this module sets up and runs the wait loop; `delivery` is
 //! the protocol's bookkeeping (the header judge, restarted publishers' runs, the publisher book);
-//! [`batch`] is a batch's way in and the receipts; [`state`] what accepted samples go to; [`restart`]
-//! and [`after_snapshot`] the rebuild at start; [`housekeeping`] the snapshots, rotation, retention,
+//! `batch` is a batch's way in and the receipts; `state` what accepted samples go to; `restart`
+//! and `after_snapshot` the rebuild at start; `housekeeping` the snapshots, rotation, retention,
 //! reports and the recording's files.
 
 mod after_snapshot;
