@@ -120,20 +120,30 @@ impl Daemon {
         }
     }
 
-    /// SIGTERM, and the run's report (run.json), after a clean exit.
-    pub(crate) fn stop(mut self) -> serde_json::Value {
+    /// Send the daemon signal `name` (as `kill -s NAME`).
+    fn signal(&self, name: &str) {
         let pid = self.child.id().to_string();
         assert!(Command::new("kill")
-            .args(["-TERM", &pid])
+            .args(["-s", name, &pid])
             .status()
             .unwrap()
             .success());
+    }
+
+    /// SIGTERM, and a clean exit.
+    fn terminate(&mut self) {
+        self.signal("TERM");
         let status = self.child.wait().unwrap();
         assert!(
             status.success(),
             "daemon failed ({status}): {}",
             std::fs::read_to_string(&self.stderr).unwrap_or_default()
         );
+    }
+
+    /// SIGTERM, and the run's report (run.json), after a clean exit.
+    pub(crate) fn stop(mut self) -> serde_json::Value {
+        self.terminate();
         serde_json::from_str(&std::fs::read_to_string(self.out.join("run.json")).unwrap()).unwrap()
     }
 
@@ -732,18 +742,7 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
     let mut daemon = Daemon::start(&config, &out, &[]);
     let filler = disk.fill(0);
     std::thread::sleep(Duration::from_millis(500));
-    let pid = daemon.child.id().to_string();
-    assert!(Command::new("kill")
-        .args(["-TERM", &pid])
-        .status()
-        .unwrap()
-        .success());
-    let status = daemon.child.wait().unwrap();
-    assert!(
-        status.success(),
-        "a stop on a full disk failed ({status}): {}",
-        std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
-    );
+    daemon.terminate();
     std::fs::remove_file(&filler).unwrap();
     let run = Daemon::start(&config, &out, &[]).stop();
     assert_eq!(
@@ -1037,18 +1036,13 @@ fn signals_other_than_int_and_term_leave_the_daemon_running() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let pid = daemon.child.id().to_string();
     let signals = [
         "HUP", "ALRM", "CONT", "TSTP", "TTIN", "TTOU", "USR1", "USR2", "QUIT", "URG", "WINCH",
         "PIPE", "CHLD", "STOP", "CONT",
     ];
     for round in 0..2 {
         for name in signals {
-            assert!(Command::new("kill")
-                .args(["-s", name, &pid])
-                .status()
-                .unwrap()
-                .success());
+            daemon.signal(name);
             std::thread::sleep(Duration::from_millis(60));
             if name == "STOP" {
                 continue;
