@@ -1386,3 +1386,241 @@ fn a_blank_token_is_no_token() {
         );
     }
 }
+
+/// The server's resident memory (VmRSS of /proc/PID/status), MB.
+fn rss_mb(pid: u32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    kb / 1024.0
+}
+
+/// The highest RSS over `for_`, sampled every 100 ms, with `meanwhile` run between samples.
+fn peak_rss_mb(pid: u32, for_: Duration, mut meanwhile: impl FnMut()) -> f64 {
+    let (t, mut peak) = (Instant::now(), 0.0f64);
+    while t.elapsed() < for_ {
+        peak = peak.max(rss_mb(pid));
+        meanwhile();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    peak
+}
+
+/// The epoch and number of the last event the feed published: the id of a fresh stream's order list.
+fn newest_event(addr: &str) -> (String, u64) {
+    let mut s = stream(addr, None);
+    let seen = read_stream(&mut s, |s| s.contains("event: orders"));
+    // The list is a fresh stream's first event, its id line before its `event:` line (later events
+    // may be cut short at the end of what was read).
+    let id = seen.lines().find_map(|l| l.strip_prefix("id: ")).unwrap();
+    let (epoch, n) = id.trim().split_once('-').unwrap();
+    (epoch.to_string(), n.parse().unwrap())
+}
+
+/// Append `n` alerts (copies of the replay's own lines, about 400 bytes each) to the folder's
+/// alerts.jsonl, which `serve` follows.
+fn append_alerts(out: &Path, n: usize) {
+    let log = out.join("alerts.jsonl");
+    let sample: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let mut f = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+    let text: String = (0..n).map(|i| sample[i % sample.len()].as_str()).collect();
+    f.write_all(text.as_bytes()).unwrap();
+}
+
+/// Append `n` alerts and wait until the feed has published them; returns the newest event then.
+fn hold_alerts(out: &Path, addr: &str, n: u64) -> (String, u64) {
+    let (_, before) = newest_event(addr);
+    append_alerts(out, n as usize);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let (epoch, last) = newest_event(addr);
+        if last >= before + n {
+            return (epoch, last);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{last} of {} published",
+            before + n
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// 200 event streams resume (Last-Event-ID) from the oldest of 10,000 held alerts and never read: the
+/// server grows by less than 100 MB over the idle server's (the history is held once; each stream holds
+/// a cursor into it and what its socket buffers). At 0bddbb9 each stream got its own copy of the history
+/// (about 5 MB) and the server grew by about a GB.
+#[test]
+fn streams_that_resume_and_never_read_share_the_history() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let config = dir.path().join("feed.toml");
+    std::fs::write(&config, "[feed]\nevent_history = 10000\n").unwrap();
+    let (server, addr) = serve(&out, &db, &["--config", config.to_str().unwrap()]);
+    let pid = server.0.id();
+    let (epoch, last) = hold_alerts(&out, &addr, 10_000);
+    std::thread::sleep(Duration::from_millis(300));
+    let idle = rss_mb(pid);
+    let before_oldest = format!("{epoch}-{}", last - 10_000);
+    let mut streams: Vec<TcpStream> = (0..200)
+        .map(|_| stream(&addr, Some(&before_oldest)))
+        .collect();
+    let peak = peak_rss_mb(pid, Duration::from_secs(4), || {});
+    // Each was served from the history: its first event is the oldest held.
+    let oldest = format!("id: {epoch}-{}", last - 9_999);
+    for s in &mut streams {
+        let seen = read_stream(s, |seen| seen.contains("id: "));
+        assert!(seen.starts_with("HTTP/1.1 200"), "{seen:.200}");
+        assert!(seen.contains(&oldest), "{seen:.400}");
+    }
+    assert!(
+        peak - idle < 100.0,
+        "200 resumed streams that never read took the server from {idle:.1} MB to {peak:.1} MB"
+    );
+}
+
+/// 100 event streams read about 4 KB/s each while a burst of 5,000 alerts (a replay writing its log)
+/// and then about 200 a second arrive: they fall thousands of events behind, the server grows by less
+/// than 100 MB over the idle server's, and none is closed (each write makes progress within
+/// feed.write_timeout_s). At 0bddbb9 a stream that fell 1,024 events behind got a copy of every held
+/// event it had not sent (+315 MB measured).
+#[test]
+fn slow_streams_share_the_history() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (server, addr) = serve(&out, &db, &[]);
+    let pid = server.0.id();
+    let mut streams: Vec<TcpStream> = (0..100).map(|_| stream(&addr, None)).collect();
+    for s in &mut streams {
+        read_stream(s, |seen| seen.contains("event: orders"));
+        s.set_nonblocking(true).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let idle = rss_mb(pid);
+    append_alerts(&out, 5_000);
+    let (t, mut next_second, mut read, mut closed) = (Instant::now(), 1, 0usize, 0usize);
+    let (mut next_read, mut buf) = (t, [0u8; 1024]);
+    let peak = peak_rss_mb(pid, Duration::from_secs(10), || {
+        // 1 KB per stream every 250 ms (the samples come every 100 ms).
+        if Instant::now() >= next_read {
+            next_read += Duration::from_millis(250);
+            for s in &mut streams {
+                match s.read(&mut buf) {
+                    Ok(0) => closed += 1,
+                    Ok(n) => read += n,
+                    Err(e) => assert_eq!(e.kind(), std::io::ErrorKind::WouldBlock, "{e}"),
+                }
+            }
+        }
+        if t.elapsed() >= Duration::from_secs(next_second) {
+            append_alerts(&out, 200);
+            next_second += 1;
+        }
+    });
+    assert_eq!(closed, 0, "slow streams were closed");
+    assert!(read > 100 * 20_000, "the streams read only {read} bytes");
+    assert!(
+        peak - idle < 100.0,
+        "100 slow streams took the server from {idle:.1} MB to {peak:.1} MB"
+    );
+}
+
+/// Send `request` `times` times on a new connection without reading any answer: as much as the socket
+/// takes at once (a client that pipelines and never reads).
+fn pipeline_unread(addr: &str, request: &str, times: usize) -> TcpStream {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_write_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let _ = s.write_all(request.repeat(times).as_bytes());
+    s
+}
+
+/// A new request until one gets 200 (a 503 means the connection cap is still taken), within `within`;
+/// returns how long it took.
+fn served_again_within(addr: &str, within: Duration) -> Duration {
+    let t = Instant::now();
+    let ask =
+        format!("GET /api/roads.geojson HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    loop {
+        let status = raw_status(addr, ask.as_bytes());
+        if status == 200 {
+            return t.elapsed();
+        }
+        assert_eq!(status, 503);
+        assert!(
+            t.elapsed() < within,
+            "still refused after {:?}: the clients that do not read hold the connection cap",
+            t.elapsed()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Clients that do not read give their slots back. With `max_connections = 4` taken by three clients
+/// that pipeline large requests and never read, and an event stream that never reads its 10,000
+/// missed events, a new client gets 503; within write_timeout_s (2 s) and a margin it gets 200, and the
+/// stream has been closed (its socket ends once read). Clients that pipeline small requests and never
+/// read (the answers fit the socket buffers, so no write waits) are closed after max_pipelined answers,
+/// long before the header timeout (30 s here). At 0bddbb9 every one of them held its slot for good.
+#[test]
+fn clients_that_do_not_read_give_their_slots_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let config = dir.path().join("feed.toml");
+    std::fs::write(
+        &config,
+        "[feed]\nmax_connections = 4\nwrite_timeout_s = 2.0\nheader_timeout_s = 30.0\n\
+         max_pipelined = 32\n",
+    )
+    .unwrap();
+    let (_server, addr) = serve(&out, &db, &["--config", config.to_str().unwrap()]);
+    let (epoch, last) = hold_alerts(&out, &addr, 10_000);
+    std::thread::sleep(Duration::from_millis(300));
+
+    // Writes that wait: about 2 MB of alerts per answer, and an event stream with all 10,000 to send.
+    let large = format!("GET /api/alerts?since=0&limit=5000 HTTP/1.1\r\nHost: {addr}\r\n\r\n");
+    let unread: Vec<TcpStream> = (0..3).map(|_| pipeline_unread(&addr, &large, 50)).collect();
+    let mut sse = stream(&addr, Some(&format!("{epoch}-{}", last - 10_000)));
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(
+        raw_status(
+            &addr,
+            format!("GET /api/roads.geojson HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()
+        ),
+        503
+    );
+    let took = served_again_within(&addr, Duration::from_secs(8));
+    assert!(took > Duration::from_millis(1000), "freed after {took:?}");
+    // The stream was closed: what it had sent, then the end.
+    let (t, mut buf, mut total) = (Instant::now(), vec![0u8; 1 << 16], 0usize);
+    loop {
+        match sse.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => total += n,
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => break,
+            Err(_) => {}
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the unread stream is still open after {total} bytes"
+        );
+    }
+    drop(unread);
+
+    // Small answers: they all fit the socket buffers, nothing waits to be written, and the client sends
+    // no more; only the pipelining bound frees these slots before the 30 s header timeout.
+    let small = format!("GET /api/roads.geojson HTTP/1.1\r\nHost: {addr}\r\n\r\n");
+    let unread: Vec<TcpStream> = (0..4)
+        .map(|_| pipeline_unread(&addr, &small, 100))
+        .collect();
+    served_again_within(&addr, Duration::from_secs(5));
+    drop(unread);
+}

@@ -1,6 +1,13 @@
 //! The event bus between what produces events (the engine's alerts, work-order changes, segment reports)
-//! and the event streams: a broadcast channel for the live path and a bounded history, so that a client
-//! that reconnects with `Last-Event-ID` gets what it missed instead of a gap.
+//! and the event streams: one bounded history that every stream reads from, so that a client that
+//! reconnects with `Last-Event-ID` gets what it missed instead of a gap, and a slow client catches up
+//! from the same events.
+//!
+//! The history is held once, whatever the number of streams: a stream holds a cursor into it (the number
+//! of the next event it must send) and takes one event at a time, as fast as its client reads. A stream
+//! whose cursor fell off the history (its client read slower than events arrived, for longer than the
+//! history holds) is told to reload (`resync`) instead of getting a copy. Memory is the history plus what
+//! each connection's writes buffer, never a copy of the history per stream.
 //!
 //! Event ids are `EPOCH-N`: EPOCH is the bus's start (Unix ms), N counts from 1. A restarted server has a
 //! new epoch, so an id from before the restart is recognised as such and not compared with new ones.
@@ -8,7 +15,7 @@
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use tokio::sync::broadcast;
+use tokio::sync::watch;
 
 /// One event as the stream sends it: `id: EPOCH-N`, `event: KIND`, `data: DATA` (one line of JSON).
 #[derive(Debug)]
@@ -18,42 +25,60 @@ pub struct Event {
     pub data: String,
 }
 
-/// Where a reconnecting client resumes.
-#[derive(Debug)]
+/// Where a new stream starts.
+#[derive(Debug, PartialEq, Eq)]
 pub enum Resume {
     /// A fresh client: no history, just what comes next.
     Fresh,
-    /// The events after the client's last id, all still held.
-    Missed(Vec<Arc<Event>>),
+    /// A reconnect whose missed events are all still held: the stream's cursor is at the first of them.
+    Missed,
     /// The client's last id is from another epoch or older than the history: it must reload.
     TooOld,
 }
 
-/// A new stream's start: the live channel, what to send first, and the last event number before it.
+/// A new stream's start: its cursor (the next event it must send), what it resumes, the last event
+/// number before the subscription, and the signal of new events.
 pub struct Subscription {
-    pub rx: broadcast::Receiver<Arc<Event>>,
+    pub cursor: u64,
     pub resume: Resume,
     pub last: u64,
+    pub published: watch::Receiver<u64>,
+}
+
+/// What a stream's cursor finds in the history.
+#[derive(Debug)]
+pub enum At {
+    /// The event at the cursor.
+    Event(Arc<Event>),
+    /// Not published yet: wait for [`Subscription::published`] to pass the cursor.
+    Ahead,
+    /// No longer held (the stream fell behind by more than the history): reload; `next` is the number
+    /// the stream goes on from.
+    Gone { next: u64 },
 }
 
 struct History {
     next: u64,
+    /// Events `next - events.len()` to `next - 1`, in order.
     events: VecDeque<Arc<Event>>,
     cap: usize,
+}
+
+impl History {
+    fn first(&self) -> u64 {
+        self.next - self.events.len() as u64
+    }
 }
 
 pub struct Bus {
     epoch: u64,
     history: Mutex<History>,
-    tx: broadcast::Sender<Arc<Event>>,
+    /// The number of the last event published (0 before the first): streams wait on it.
+    published: watch::Sender<u64>,
 }
-
-/// Events a slow stream may fall behind the live channel before it catches up from the history.
-const CHANNEL: usize = 1024;
 
 impl Bus {
     pub fn new(history: usize, epoch_ms: u64) -> Bus {
-        let (tx, _) = broadcast::channel(CHANNEL);
         Bus {
             epoch: epoch_ms,
             history: Mutex::new(History {
@@ -61,7 +86,7 @@ impl Bus {
                 events: VecDeque::new(),
                 cap: history.max(1),
             }),
-            tx,
+            published: watch::Sender::new(0),
         }
     }
 
@@ -70,18 +95,19 @@ impl Bus {
         self.history.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    /// Send an event to every stream and keep it for reconnects. Never blocks on a slow client.
+    /// Keep an event for every stream and wake the streams waiting for it. Never blocks on a slow
+    /// client: streams read the history at their own pace.
     pub fn publish(&self, kind: &'static str, data: String) -> u64 {
         let mut h = self.lock();
         let n = h.next;
         h.next += 1;
-        let e = Arc::new(Event { n, kind, data });
         if h.events.len() == h.cap {
             h.events.pop_front();
         }
-        h.events.push_back(e.clone());
-        // Under the lock, so that a subscriber's history and its channel neither overlap nor leave a gap.
-        let _ = self.tx.send(e);
+        h.events.push_back(Arc::new(Event { n, kind, data }));
+        drop(h);
+        // Numbers only grow: a late store of an older number never hides a newer one.
+        self.published.send_modify(|last| *last = (*last).max(n));
         n
     }
 
@@ -89,44 +115,36 @@ impl Bus {
         format!("{}-{n}", self.epoch)
     }
 
-    /// The number of the last event sent (0 before the first).
-    pub fn last(&self) -> u64 {
-        self.lock().next - 1
-    }
-
-    /// Subscribe to what comes next and, for `last_event_id` (the header a reconnecting EventSource
-    /// sends), what the client missed.
+    /// Start a stream at what comes next or, for `last_event_id` (the header a reconnecting
+    /// EventSource sends), at the first event the client missed.
     pub fn subscribe(&self, last_event_id: Option<&str>) -> Subscription {
         let h = self.lock();
-        let rx = self.tx.subscribe();
-        let resume = match last_event_id {
-            None => Resume::Fresh,
-            Some(id) => match self.parse_id(id) {
-                Some(n) => Self::after(&h, n).map_or(Resume::TooOld, Resume::Missed),
-                None => Resume::TooOld,
-            },
+        let last = h.next - 1;
+        let from = last_event_id.map(|id| self.parse_id(id));
+        let (cursor, resume) = match from {
+            None => (h.next, Resume::Fresh),
+            // From this bus, not from the future, and every event after it still held.
+            Some(Some(n)) if n < h.next && n + 1 >= h.first() => (n + 1, Resume::Missed),
+            Some(_) => (h.next, Resume::TooOld),
         };
         Subscription {
-            rx,
+            cursor,
             resume,
-            last: h.next - 1,
+            last,
+            published: self.published.subscribe(),
         }
     }
 
-    /// The held events after number `n`; None when the history no longer reaches back to it.
-    pub fn since(&self, n: u64) -> Option<Vec<Arc<Event>>> {
-        Self::after(&self.lock(), n)
-    }
-
-    fn after(h: &History, n: u64) -> Option<Vec<Arc<Event>>> {
+    /// The event numbered `n`, if published and still held.
+    pub fn at(&self, n: u64) -> At {
+        let h = self.lock();
         if n >= h.next {
-            return None; // from the future: not an id of this bus
+            return At::Ahead;
         }
-        let first = h.events.front().map_or(h.next, |e| e.n);
-        if n + 1 < first {
-            return None;
+        match n.checked_sub(h.first()) {
+            Some(i) => At::Event(h.events[i as usize].clone()),
+            None => At::Gone { next: h.next },
         }
-        Some(h.events.iter().filter(|e| e.n > n).cloned().collect())
     }
 
     fn parse_id(&self, id: &str) -> Option<u64> {
@@ -140,39 +158,46 @@ impl Bus {
 mod tests {
     use super::*;
 
-    fn numbers(r: &Resume) -> Vec<u64> {
-        match r {
-            Resume::Missed(v) => v.iter().map(|e| e.n).collect(),
-            other => panic!("{other:?}"),
+    /// The numbers a stream at `cursor` reads until it is level with the bus.
+    fn read(bus: &Bus, mut cursor: u64) -> Vec<u64> {
+        let mut seen = Vec::new();
+        while let At::Event(e) = bus.at(cursor) {
+            seen.push(e.n);
+            cursor = e.n + 1;
         }
+        seen
     }
 
     #[test]
     fn a_reconnect_gets_exactly_what_it_missed_or_is_told_to_reload() {
         let bus = Bus::new(3, 1700);
-        let mut live = bus.subscribe(None).rx;
+        let live = bus.subscribe(None);
+        assert_eq!(
+            (live.cursor, live.last, &live.resume),
+            (1, 0, &Resume::Fresh)
+        );
         for i in 0..5 {
             bus.publish("alert", format!("{{\"i\":{i}}}"));
         }
-        assert_eq!(live.try_recv().unwrap().n, 1);
+        assert_eq!(*live.published.borrow(), 5);
         // History holds 3..=5: after 2 all of it, after 4 only 5, after 5 nothing.
-        assert_eq!(
-            numbers(&bus.subscribe(Some("1700-2")).resume),
-            vec![3, 4, 5]
-        );
-        assert_eq!(numbers(&bus.subscribe(Some("1700-4")).resume), vec![5]);
-        assert_eq!(
-            numbers(&bus.subscribe(Some("1700-5")).resume),
-            Vec::<u64>::new()
-        );
-        // Older than the history, another epoch, the future or garbage: reload.
-        for id in ["1700-1", "1699-4", "1700-9", "x", "1700-"] {
-            assert!(
-                matches!(bus.subscribe(Some(id)).resume, Resume::TooOld),
-                "{id}"
-            );
+        for (id, want) in [
+            ("1700-2", vec![3, 4, 5]),
+            ("1700-4", vec![5]),
+            ("1700-5", vec![]),
+        ] {
+            let sub = bus.subscribe(Some(id));
+            assert_eq!(sub.resume, Resume::Missed, "{id}");
+            assert_eq!(read(&bus, sub.cursor), want, "{id}");
         }
+        // Older than the history, another epoch, the future or garbage: reload, from what comes next.
+        for id in ["1700-1", "1699-4", "1700-9", "x", "1700-"] {
+            let sub = bus.subscribe(Some(id));
+            assert_eq!((sub.resume, sub.cursor), (Resume::TooOld, 6), "{id}");
+        }
+        // The fresh stream that read nothing fell off the history: it is told where to go on from.
+        assert!(matches!(bus.at(live.cursor), At::Gone { next: 6 }));
+        assert!(matches!(bus.at(6), At::Ahead));
         assert_eq!(bus.id(5), "1700-5");
-        assert_eq!(bus.last(), 5);
     }
 }

@@ -467,4 +467,97 @@ mod tests {
         assert!(matches!(refused, Err(FeedError::NeedsToken(_))));
         assert_eq!(token_from(&config), None);
     }
+
+    /// The status of a plain request on a new connection (0 when none came).
+    fn status(addr: SocketAddr, path: &str) -> u16 {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let request =
+            format!("GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
+        let _ = s.write_all(request.as_bytes());
+        let mut head = [0u8; 12];
+        match s.read_exact(&mut head) {
+            Ok(()) => std::str::from_utf8(&head[9..12]).unwrap().parse().unwrap(),
+            Err(_) => 0,
+        }
+    }
+
+    /// A connection that sends `request` `times` times and never reads an answer.
+    fn pipeline_unread(addr: SocketAddr, request: &str, times: usize) -> std::net::TcpStream {
+        use std::io::Write;
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_write_timeout(Some(Duration::from_millis(300)))
+            .unwrap();
+        let _ = s.write_all(request.repeat(times).as_bytes());
+        s
+    }
+
+    /// How long until a new client is served (200) instead of refused (503), within `within`.
+    fn served_again(addr: SocketAddr, within: Duration) -> Duration {
+        let t = std::time::Instant::now();
+        loop {
+            match status(addr, "/small") {
+                200 => return t.elapsed(),
+                503 => {}
+                other => panic!("answered {other}"),
+            }
+            assert!(t.elapsed() < within, "still refused after {within:?}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Any router served by `start_router` (the daemon's /metrics is one) gets the write timeout and the
+    /// pipelining bound: clients that pipeline requests for a large answer and never read hold their
+    /// slots for write_timeout_s, clients that pipeline small ones for max_pipelined answers (the header
+    /// timeout, 30 s, is not what frees them).
+    #[test]
+    fn any_router_frees_the_slots_of_clients_that_do_not_read() {
+        let rt = runtime().unwrap();
+        let config = haulmon_core::config::Feed {
+            max_connections: 2,
+            write_timeout_s: 0.5,
+            header_timeout_s: 30.0,
+            max_pipelined: 8,
+            ..haulmon_core::config::Config::default().feed
+        };
+        let large: Arc<str> = Arc::from("x".repeat(4 << 20));
+        let router = axum::Router::new()
+            .route(
+                "/metrics",
+                axum::routing::get(move || {
+                    let body = large.to_string();
+                    async move { body }
+                }),
+            )
+            .route("/small", axum::routing::get(|| async { "ok" }));
+        let bind: SocketAddr = "127.0.0.1:0".parse().unwrap();
+        let limits = Limits::from_config(&config);
+        let running =
+            start_router(rt.handle(), router, bind, limits, watch::channel(false)).unwrap();
+        let addr = running.addr;
+        assert_eq!(status(addr, "/small"), 200);
+
+        let large = "GET /metrics HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+        let unread: Vec<_> = (0..2).map(|_| pipeline_unread(addr, large, 20)).collect();
+        assert_eq!(status(addr, "/small"), 503);
+        let took = served_again(addr, Duration::from_secs(5));
+        assert!(took >= Duration::from_millis(200), "freed after {took:?}");
+        drop(unread);
+
+        let small = "GET /small HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+        let unread: Vec<_> = (0..2).map(|_| pipeline_unread(addr, small, 200)).collect();
+        served_again(addr, Duration::from_secs(5));
+        // Each got the answers to max_pipelined + 1 requests, the last with `Connection: close`, and
+        // then the end (a lingering close: no reset under the answers it had not read).
+        for mut s in unread {
+            use std::io::Read;
+            s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+            let mut answers = String::new();
+            s.read_to_string(&mut answers).unwrap();
+            assert_eq!(answers.matches("HTTP/1.1 200").count(), 9, "{answers}");
+            assert_eq!(answers.matches("connection: close").count(), 1, "{answers}");
+        }
+        rt.block_on(running.stop());
+    }
 }

@@ -13,10 +13,10 @@ use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::Router;
-use tokio::sync::{broadcast, watch, OwnedSemaphorePermit, Semaphore};
+use tokio::sync::{watch, OwnedSemaphorePermit, Semaphore};
 
 use crate::alert_log::AlertQuery;
-use crate::bus::{Event, Resume};
+use crate::bus::{At, Resume};
 use crate::guard::{Guard, Proof};
 use crate::server::Limits;
 use crate::Feed;
@@ -356,54 +356,54 @@ async fn act(
     }
 }
 
-/// An event stream's state between events.
+/// An event stream's state between events: a cursor into the feed's one history (crate::bus), never a
+/// copy of it, so that a stream whose client reads slowly, or not at all, holds no more than the event
+/// being sent and what its connection's writes buffer.
 struct Stream {
     feed: Arc<Feed>,
-    rx: broadcast::Receiver<Arc<Event>>,
-    pending: VecDeque<SseEvent>,
-    last: u64,
+    /// The number of the next event to send.
+    cursor: u64,
+    published: watch::Receiver<u64>,
+    /// What goes first: `resync` and the order list (two events at most).
+    first: VecDeque<SseEvent>,
     shutdown: watch::Receiver<bool>,
     _slot: OwnedSemaphorePermit,
 }
 
+fn resync() -> SseEvent {
+    SseEvent::default().event("resync").data("{}")
+}
+
 impl Stream {
-    fn queue(&mut self, e: &Event) {
-        if e.n > self.last {
-            self.last = e.n;
-            self.pending.push_back(
-                SseEvent::default()
-                    .id(self.feed.bus.id(e.n))
-                    .event(e.kind)
-                    .data(&e.data),
-            );
-        }
-    }
-
-    /// Fell behind the live channel: catch up from the history, or tell the client to reload.
-    fn catch_up(&mut self) {
-        match self.feed.bus.since(self.last) {
-            Some(missed) => missed.iter().for_each(|e| self.queue(e)),
-            None => {
-                self.last = self.feed.bus.last();
-                self.pending
-                    .push_back(SseEvent::default().event("resync").data("{}"));
-            }
-        }
-    }
-
     async fn next(mut self) -> Option<(Result<SseEvent, Infallible>, Stream)> {
         loop {
-            if let Some(e) = self.pending.pop_front() {
+            if let Some(e) = self.first.pop_front() {
                 return Some((Ok(e), self));
             }
-            let got = tokio::select! {
-                got = self.rx.recv() => got,
+            match self.feed.bus.at(self.cursor) {
+                At::Event(e) => {
+                    self.cursor = e.n + 1;
+                    let event = SseEvent::default()
+                        .id(self.feed.bus.id(e.n))
+                        .event(e.kind)
+                        .data(&e.data);
+                    return Some((Ok(event), self));
+                }
+                // Fell behind by more than the history holds: the client must reload.
+                At::Gone { next } => {
+                    self.cursor = next;
+                    return Some((Ok(resync()), self));
+                }
+                At::Ahead => {}
+            }
+            let cursor = self.cursor;
+            tokio::select! {
+                got = self.published.wait_for(|&last| last >= cursor) => {
+                    if got.is_err() {
+                        return None;
+                    }
+                }
                 _ = crate::server::stopped(&mut self.shutdown) => return None,
-            };
-            match got {
-                Ok(e) => self.queue(&e),
-                Err(broadcast::error::RecvError::Lagged(_)) => self.catch_up(),
-                Err(broadcast::error::RecvError::Closed) => return None,
             }
         }
     }
@@ -422,23 +422,15 @@ async fn events(State(app): State<App>, headers: HeaderMap) -> Response {
     let sub = app.feed.bus.subscribe(last_id.as_deref());
     let mut s = Stream {
         feed: app.feed.clone(),
-        rx: sub.rx,
-        pending: VecDeque::new(),
-        last: sub.last,
+        cursor: sub.cursor,
+        published: sub.published,
+        first: VecDeque::new(),
         shutdown: app.shutdown.clone(),
         _slot: slot,
     };
     match sub.resume {
-        Resume::Missed(missed) => {
-            if let Some(first) = missed.first() {
-                s.last = first.n - 1;
-            }
-            missed.iter().for_each(|e| s.queue(e));
-            return sse(s);
-        }
-        Resume::TooOld => s
-            .pending
-            .push_back(SseEvent::default().event("resync").data("{}")),
+        Resume::Missed => return sse(s),
+        Resume::TooOld => s.first.push_back(resync()),
         Resume::Fresh => {}
     }
     let feed = app.feed.clone();
@@ -447,7 +439,7 @@ async fn events(State(app): State<App>, headers: HeaderMap) -> Response {
         Err(r) => return r,
     };
     // The list as of the subscription: its id lets a reconnect resume right after it.
-    s.pending.push_back(
+    s.first.push_back(
         SseEvent::default()
             .id(app.feed.bus.id(sub.last))
             .event("orders")

@@ -6,19 +6,29 @@
 //! which hyper would answer 400), then hyper with the head-size, header-count and header-timeout limits.
 //! Nothing a client sends is buffered beyond those limits, so no request can make the process allocate
 //! what it declares.
+//!
+//! A client that does not read cannot keep its slot either: every write must make progress within the
+//! write timeout (each write, not the whole response, so that an event stream lives as long as its
+//! client reads), and a client that sends requests ahead of the answers it has not taken gets at most
+//! `max_pipelined` of them answered before the connection is closed.
 
+use std::convert::Infallible;
+use std::future::Future;
 use std::io;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::task::{Context, Poll};
+use std::task::{ready, Context, Poll};
 use std::time::Duration;
 
+use axum::http::{header, HeaderValue};
 use axum::Router;
 use hyper_util::rt::{TokioIo, TokioTimer};
-use hyper_util::service::TowerToHyperService;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{watch, Semaphore};
+use tokio::time::Sleep;
+use tower::ServiceExt as _;
 
 /// The limits every connection gets (from `[feed]`).
 #[derive(Debug, Clone)]
@@ -31,6 +41,11 @@ pub struct Limits {
     pub max_headers: usize,
     pub max_url_bytes: usize,
     pub max_body_bytes: usize,
+    /// How long one write to a client may wait for it to read before the connection is closed.
+    pub write_timeout: Duration,
+    /// Requests a client may send ahead of the answer it waits for; the answer to the last one closes
+    /// the connection.
+    pub max_pipelined: usize,
     /// Host names answered besides IP addresses and localhost (`feed.hosts`; DNS rebinding).
     pub hosts: Vec<String>,
 }
@@ -49,6 +64,8 @@ impl Limits {
             max_headers: f.max_headers,
             max_url_bytes: f.max_url_bytes,
             max_body_bytes: f.max_body_bytes,
+            write_timeout: Duration::from_secs_f64(f.write_timeout_s),
+            max_pipelined: f.max_pipelined,
             hosts: f.hosts.clone(),
         }
     }
@@ -68,15 +85,19 @@ fn plain(status: &str, message: &str) -> Vec<u8> {
     .into_bytes()
 }
 
-/// Answer and close without hyper. The rest of what the client sent is read and dropped for a moment
-/// first (a "lingering close"): closing with unread data would reset the connection, and the client
+/// How long a closing connection reads and drops what its client still sends, at most, and how much.
+const LINGER: Duration = Duration::from_secs(1);
+const LINGER_BYTES: usize = 1 << 20;
+
+/// Answer and close without hyper, with a lingering close: the rest of what the client sent is read and
+/// dropped for a moment first, as closing with unread data would reset the connection, and the client
 /// could lose the answer.
 async fn refuse(mut stream: TcpStream, status: &str, message: &str) {
     let linger = async {
         stream.write_all(&plain(status, message)).await?;
         stream.shutdown().await?;
         let mut sink = [0u8; 8192];
-        let mut left = 1 << 20;
+        let mut left = LINGER_BYTES;
         while left > 0 {
             match stream.read(&mut sink).await? {
                 0 => break,
@@ -85,17 +106,95 @@ async fn refuse(mut stream: TcpStream, status: &str, message: &str) {
         }
         Ok::<(), io::Error>(())
     };
-    let _ = tokio::time::timeout(Duration::from_secs(1), linger).await;
+    let _ = tokio::time::timeout(LINGER, linger).await;
 }
 
-/// The stream with the bytes already read from it put back in front, for hyper to parse.
-struct Rewound {
+/// What a connection's socket and its requests share: the pipelining count.
+#[derive(Default)]
+struct Pipeline {
+    /// Requests read since the client last had nothing more waiting to be read (a read that found
+    /// nothing): the first is the one it waits on, the others were sent ahead of its answer.
+    requests: AtomicUsize,
+    /// The bound was reached: the connection closes after this answer, lingering.
+    closing: AtomicBool,
+}
+
+impl Pipeline {
+    /// Count a request; true when it is the last this connection answers (`max_pipelined` ahead).
+    fn take(&self, max_pipelined: usize) -> bool {
+        let n = self.requests.fetch_add(1, Ordering::Relaxed) + 1;
+        let last = n > max_pipelined;
+        if last {
+            self.closing.store(true, Ordering::Relaxed);
+        }
+        last
+    }
+}
+
+/// A connection's socket as hyper sees it: the bytes already read from it put back in front, for hyper
+/// to parse; every write bounded by the write timeout; reads that find nothing reset the pipelining
+/// count; and a lingering close once the pipelining bound closed the connection.
+struct Socket {
     prefix: Vec<u8>,
     at: usize,
     inner: TcpStream,
+    write_timeout: Duration,
+    /// Runs while a write waits for the client to read (armed), from the first write that could not go
+    /// on: any progress disarms it, its end fails the write. Reused from stall to stall.
+    stall: Option<Pin<Box<Sleep>>>,
+    armed: bool,
+    pipeline: Arc<Pipeline>,
+    /// During a lingering close: its deadline and the bytes dropped so far.
+    linger: Option<(Pin<Box<Sleep>>, usize)>,
 }
 
-impl AsyncRead for Rewound {
+impl Socket {
+    fn new(
+        prefix: Vec<u8>,
+        inner: TcpStream,
+        write_timeout: Duration,
+        pipeline: Arc<Pipeline>,
+    ) -> Self {
+        Socket {
+            prefix,
+            at: 0,
+            inner,
+            write_timeout,
+            stall: None,
+            armed: false,
+            pipeline,
+            linger: None,
+        }
+    }
+
+    /// A write's outcome under the write timeout: progress disarms the timer; waiting arms it (once per
+    /// stall) and fails the write when it runs out.
+    fn timed<T>(
+        &mut self,
+        cx: &mut Context<'_>,
+        written: Poll<io::Result<T>>,
+    ) -> Poll<io::Result<T>> {
+        if written.is_ready() {
+            self.armed = false;
+            return written;
+        }
+        let deadline = tokio::time::Instant::now() + self.write_timeout;
+        let stall = self
+            .stall
+            .get_or_insert_with(|| Box::pin(tokio::time::sleep_until(deadline)));
+        if !self.armed {
+            stall.as_mut().reset(deadline);
+            self.armed = true;
+        }
+        ready!(stall.as_mut().poll(cx));
+        Poll::Ready(Err(io::Error::new(
+            io::ErrorKind::TimedOut,
+            "the client read nothing within feed.write_timeout_s",
+        )))
+    }
+}
+
+impl AsyncRead for Socket {
     fn poll_read(
         mut self: Pin<&mut Self>,
         cx: &mut Context<'_>,
@@ -108,30 +207,63 @@ impl AsyncRead for Rewound {
             self.at += n;
             return Poll::Ready(Ok(()));
         }
-        Pin::new(&mut self.inner).poll_read(cx, buf)
+        let read = Pin::new(&mut self.inner).poll_read(cx, buf);
+        if read.is_pending() {
+            // Nothing more sent: the client waits for its answers (or sends slowly), it does not
+            // pipeline.
+            self.pipeline.requests.store(0, Ordering::Relaxed);
+        }
+        read
     }
 }
 
-impl AsyncWrite for Rewound {
+impl AsyncWrite for Socket {
     fn poll_write(
         mut self: Pin<&mut Self>,
         cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.inner).poll_write(cx, buf)
+        let written = Pin::new(&mut self.inner).poll_write(cx, buf);
+        self.timed(cx, written)
     }
     fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
         Pin::new(&mut self.inner).poll_flush(cx)
     }
+    /// Shut the write side; after the pipelining bound, linger: read and drop what the client still
+    /// sends (LINGER and LINGER_BYTES at most), so that the close does not reset the connection under
+    /// the answers it has not read yet.
     fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.inner).poll_shutdown(cx)
+        if !self.pipeline.closing.load(Ordering::Relaxed) {
+            return Pin::new(&mut self.inner).poll_shutdown(cx);
+        }
+        if self.linger.is_none() {
+            ready!(Pin::new(&mut self.inner).poll_shutdown(cx))?;
+            self.linger = Some((Box::pin(tokio::time::sleep(LINGER)), 0));
+        }
+        let this = &mut *self;
+        let (deadline, dropped) = this.linger.as_mut().expect("set above");
+        if deadline.as_mut().poll(cx).is_ready() {
+            return Poll::Ready(Ok(()));
+        }
+        let mut sink = [0u8; 8192];
+        loop {
+            let mut buf = ReadBuf::new(&mut sink);
+            match ready!(Pin::new(&mut this.inner).poll_read(cx, &mut buf)) {
+                Ok(()) if !buf.filled().is_empty() && *dropped < LINGER_BYTES => {
+                    *dropped += buf.filled().len();
+                }
+                // The client closed, failed, or sent too much: done.
+                _ => return Poll::Ready(Ok(())),
+            }
+        }
     }
     fn poll_write_vectored(
         mut self: Pin<&mut Self>,
         cx: &mut Context<'_>,
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
-        Pin::new(&mut self.inner).poll_write_vectored(cx, bufs)
+        let written = Pin::new(&mut self.inner).poll_write_vectored(cx, bufs);
+        self.timed(cx, written)
     }
     fn is_write_vectored(&self) -> bool {
         self.inner.is_write_vectored()
@@ -209,18 +341,34 @@ async fn connection(
         FirstLine::Gone => return,
         FirstLine::Refuse(status, message) => return refuse(stream, status, message).await,
     }
-    let io = TokioIo::new(Rewound {
+    let pipeline = Arc::new(Pipeline::default());
+    let io = TokioIo::new(Socket::new(
         prefix,
-        at: 0,
-        inner: stream,
-    });
+        stream,
+        limits.write_timeout,
+        pipeline.clone(),
+    ));
     let mut http = hyper::server::conn::http1::Builder::new();
     http.timer(TokioTimer::new())
         .header_read_timeout(limits.header_timeout)
         .max_headers(limits.max_headers)
         .max_header_size(limits.max_header_bytes)
         .keep_alive(true);
-    let conn = http.serve_connection(io, TowerToHyperService::new(app));
+    let max_pipelined = limits.max_pipelined;
+    let service = hyper::service::service_fn(move |req: hyper::Request<hyper::body::Incoming>| {
+        let last = pipeline.take(max_pipelined);
+        let answer = app.clone().oneshot(req);
+        async move {
+            let Ok(mut response) = answer.await;
+            if last {
+                response
+                    .headers_mut()
+                    .insert(header::CONNECTION, HeaderValue::from_static("close"));
+            }
+            Ok::<_, Infallible>(response)
+        }
+    });
+    let conn = http.serve_connection(io, service);
     let mut conn = std::pin::pin!(conn);
     tokio::select! {
         _ = conn.as_mut() => {}

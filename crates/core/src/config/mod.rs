@@ -316,6 +316,12 @@ pub struct Feed {
     pub header_timeout_s: f64,
     /// A client has this long to send a request's body.
     pub body_timeout_s: f64,
+    /// Each write to a client may wait this long for it to read; then the connection is closed (an
+    /// event stream too: the limit is per write, not per response).
+    pub write_timeout_s: f64,
+    /// Requests a client may send ahead of the answer it waits for (HTTP/1.1 pipelining); the answer
+    /// to the last one closes the connection.
+    pub max_pipelined: usize,
     /// Request head (request line and headers) at most, bytes; more is answered 431.
     pub max_header_bytes: usize,
     /// Headers per request at most; more is answered 431.
@@ -742,6 +748,7 @@ impl Config {
             ("feed.max_url_bytes", f.max_url_bytes, 256),
             ("feed.max_body_bytes", f.max_body_bytes, 256),
             ("feed.event_history", f.event_history, 1),
+            ("feed.max_pipelined", f.max_pipelined, 1),
         ] {
             if v < least {
                 return Err(bad(key, format!("must be at least {least}")));
@@ -757,6 +764,7 @@ impl Config {
         for (key, v) in [
             ("feed.header_timeout_s", f.header_timeout_s),
             ("feed.body_timeout_s", f.body_timeout_s),
+            ("feed.write_timeout_s", f.write_timeout_s),
         ] {
             if !(v.is_finite() && (0.1..=3600.0).contains(&v)) {
                 return Err(bad(key, "must be 0.1 to 3600 seconds".into()));
@@ -1356,6 +1364,9 @@ mod tests {
                 "[live]\npublisher_forget_hours = nan\n",
                 "live.publisher_forget_hours",
             ),
+            ("[feed]\nwrite_timeout_s = 0.0\n", "feed.write_timeout_s"),
+            ("[feed]\nwrite_timeout_s = inf\n", "feed.write_timeout_s"),
+            ("[feed]\nmax_pipelined = 0\n", "feed.max_pipelined"),
         ] {
             let err = Config::from_toml_str(text, "t").unwrap_err();
             assert!(err.to_string().contains(key), "{text}: {err}");
