@@ -300,6 +300,19 @@ pub enum OrderError {
         what: &'static str,
         before_ms: i64,
     },
+    /// A crew action dated more than a day past both the clock and the order's last step.
+    #[error(
+        "work order {id}: {action} at {} is more than a day ahead of the clock and of the order's \
+         last step (latest {})",
+        utc(*at_ms),
+        utc(*latest_ms)
+    )]
+    TooFarAhead {
+        id: i64,
+        action: &'static str,
+        at_ms: i64,
+        latest_ms: i64,
+    },
     #[error("`by` {0}")]
     BadActor(&'static str),
     #[error(
@@ -335,12 +348,51 @@ pub fn check_actor(by: &str) -> Result<&str, OrderError> {
             "must not hold control characters (newlines, escapes, NUL)",
         ));
     }
+    if by.chars().any(invisible) {
+        return Err(OrderError::BadActor(
+            "must not hold invisible or direction-changing characters (zero-width spaces, bidi \
+             overrides, line separators)",
+        ));
+    }
     let name = by.trim();
     if name.is_empty() || name.chars().count() > MAX_ACTOR_CHARS {
         return Err(OrderError::BadActor("must be a name of 1 to 64 characters"));
     }
     Ok(name)
 }
+
+/// Characters that print as nothing or reorder what follows (Unicode format characters, the line and
+/// paragraph separators, fillers, variation selectors, tags): in an audit trail they hide or disguise
+/// who acted (found from outside: U+202E and U+200B were taken, and the history printed an invisible
+/// actor).
+fn invisible(c: char) -> bool {
+    matches!(
+        c,
+        '\u{00AD}'
+            | '\u{034F}'
+            | '\u{061C}'
+            | '\u{115F}'
+            | '\u{1160}'
+            | '\u{17B4}'
+            | '\u{17B5}'
+            | '\u{180B}'..='\u{180F}'
+            | '\u{200B}'..='\u{200F}'
+            | '\u{2028}'..='\u{202E}'
+            | '\u{2060}'..='\u{206F}'
+            | '\u{3164}'
+            | '\u{FE00}'..='\u{FE0F}'
+            | '\u{FEFF}'
+            | '\u{FFA0}'
+            | '\u{FFF0}'..='\u{FFFB}'
+            | '\u{1D173}'..='\u{1D17A}'
+            | '\u{E0000}'..='\u{E0FFF}'
+    )
+}
+
+/// How far past the later of the wall clock and the order's last step a crew action may be dated: a
+/// tablet's clock can run ahead, but an action dated in 9999 would lock the order (found from outside:
+/// an ack at 9999-12-31 made every later `done` "before the acknowledgement").
+const AHEAD_MS: i64 = 86_400_000;
 
 /// The SQLite store.
 pub struct Store {
@@ -676,6 +728,16 @@ impl Store {
                 at_ms,
                 what,
                 before_ms,
+            });
+        }
+        let now_ms = jiff::Timestamp::now().as_millisecond();
+        let latest = now_ms.max(before_ms).saturating_add(AHEAD_MS);
+        if at_ms > latest {
+            return Err(OrderError::TooFarAhead {
+                id,
+                action: a.name,
+                at_ms,
+                latest_ms: latest,
             });
         }
         tx.execute(a.update, params![id, at_ms]).map_err(db)?;
@@ -1119,10 +1181,14 @@ mod tests {
         }
         assert_eq!(store.get(1).unwrap().state, State::Open);
         assert_eq!(store.history(1).unwrap().len(), 1);
-        assert_eq!(
-            store.acknowledge(1, LAST_MS, None).unwrap().acknowledged_ms,
-            Some(LAST_MS)
-        );
+        // The calendar's last millisecond is a time; an order cannot be acted on then any more (more
+        // than a day ahead of the clock, TooFarAhead): before #34's outside check it was taken, and
+        // locked the order.
+        assert!(check_time(LAST_MS).is_ok());
+        assert!(matches!(
+            store.acknowledge(1, LAST_MS, None),
+            Err(OrderError::TooFarAhead { .. })
+        ));
     }
 
     /// `by` as the audit keeps it: trimmed, 1 to 64 characters (not bytes), no control character. At
@@ -1142,6 +1208,12 @@ mod tests {
             "\u{85}Ann",
             "",
             "   ",
+            // Invisible or reordering (found from outside after the first fix).
+            "\u{200b}",
+            "Ann\u{202e}nnA",
+            "Ann\u{2028}Bob",
+            "\u{feff}Ann",
+            "An\u{2066}n",
         ];
         for by in forged.iter().copied().chain([&*"x".repeat(65)]) {
             for r in [
@@ -1177,6 +1249,15 @@ mod tests {
             "{text}"
         );
         assert!(store.done(1, DAY - 1, None).is_err());
+        // Far ahead of the clock and of the order: refused, so that it cannot lock the order.
+        let e = store.acknowledge(1, 253_402_300_799_999, None).unwrap_err();
+        assert!(matches!(e, OrderError::TooFarAhead { id: 1, .. }), "{e}");
+        let now = jiff::Timestamp::now().as_millisecond();
+        assert!(matches!(
+            store.acknowledge(1, now + 2 * AHEAD_MS, None),
+            Err(OrderError::TooFarAhead { .. })
+        ));
+        assert_eq!(store.get(1).unwrap().state, State::Open);
         store.acknowledge(1, 2 * DAY, None).unwrap();
         let e = store.done(1, 2 * DAY - 1, None).unwrap_err();
         assert!(

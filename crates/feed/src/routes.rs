@@ -81,7 +81,8 @@ fn order_error(e: OrderError) -> Response {
         e @ OrderError::BadTransition { .. } => error(409, &e.to_string()),
         e @ (OrderError::BadTime(_)
         | OrderError::BadActor(_)
-        | OrderError::BeforeTimeline { .. }) => error(400, &e.to_string()),
+        | OrderError::BeforeTimeline { .. }
+        | OrderError::TooFarAhead { .. }) => error(400, &e.to_string()),
         e => error(500, &e.to_string()),
     }
 }

@@ -730,7 +730,7 @@ impl Config {
                     format!("`{}` is not an address like 127.0.0.1:8642", f.bind),
                 ));
             };
-            if !addr.ip().is_loopback() && f.token.is_empty() {
+            if !addr.ip().is_loopback() && f.token.trim().is_empty() {
                 return Err(bad(
                     "feed.bind",
                     format!(
@@ -1317,6 +1317,15 @@ mod tests {
             (
                 "[live]\nmetrics_addr = \"[::]:9187\"\n",
                 "live.metrics_allow_remote",
+            ),
+            // A blank token is no token (found from outside: `config check` said ok, run refused it).
+            (
+                "[feed]\nbind = \"0.0.0.0:0\"\ntoken = \"  \"\n",
+                "feed.bind",
+            ),
+            (
+                "[feed]\nbind = \"0.0.0.0:0\"\ntoken = \"\\u00a0\\t\"\n",
+                "feed.bind",
             ),
             (
                 "[live]\nsubscriber_buffer_batches = 0\n",
