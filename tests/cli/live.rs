@@ -623,7 +623,7 @@ impl Drop for Tmpfs {
     }
 }
 
-/// The sum of a labelled counter's series (`haulmon_{name}_total{...}`), 0 before its first.
+/// The series of a labelled counter (`haulmon_{name}_total{...}`): labels and count.
 fn labelled_counter(daemon: &Daemon, name: &str) -> BTreeSet<(String, u64)> {
     let mut s = std::net::TcpStream::connect(&daemon.addr).expect("metrics port");
     write!(s, "GET /metrics HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
@@ -684,7 +684,7 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
     let counted = |file: &str| {
         labelled_counter(&daemon, "write_errors")
             .iter()
-            .any(|(labels, _)| labels == &format!("file=\"{file}\""))
+            .any(|(labels, n)| *n > 0 && labels == &format!("file=\"{file}\""))
     };
     let mut given_back = ballast.iter();
     while !counted("recording") {
@@ -705,8 +705,12 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
         "the full disk stopped the daemon: {}",
         std::fs::read_to_string(&daemon.stderr).unwrap_or_default()
     );
-    let failing: BTreeSet<String> = labelled_counter(&daemon, "write_errors")
+    let series = labelled_counter(&daemon, "write_errors");
+    // Every file's series is there from the start, at 0.
+    assert!(series.len() >= 8, "{series:?}");
+    let failing: BTreeSet<String> = series
         .into_iter()
+        .filter(|&(_, n)| n > 0)
         .map(|(labels, _)| labels)
         .collect();
     for file in ["journal", "recording", "reports"] {
@@ -726,6 +730,7 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
     let report: serde_json::Value =
         serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    let stderr = daemon.stderr.clone();
     assert_each_sample_once(&daemon.stop(), dir.path(), &out);
     // The recording resumed in a new file whose metadata says what the paused one lacks.
     let noted = std::fs::read_dir(&out).unwrap().any(|e| {
@@ -736,7 +741,11 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
                 .windows(21)
                 .any(|w| w == b"haulmon.recording_gap")
     });
-    assert!(noted, "no recording notes the gap");
+    assert!(
+        noted,
+        "no recording notes the gap: {}",
+        std::fs::read_to_string(&stderr).unwrap_or_default()
+    );
 
     // A stop on a full disk is a clean stop, and the next start, with space, has everything.
     let mut daemon = Daemon::start(&config, &out, &[]);
@@ -1062,6 +1071,83 @@ fn signals_other_than_int_and_term_leave_the_daemon_running() {
     assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
     assert!(daemon.child.try_wait().unwrap().is_none());
     assert_each_sample_once(&daemon.stop(), dir.path(), &out);
+}
+
+/// Signals during the start (the rebuild takes a second or more with a cold calibration cache): found
+/// from outside after the fix above, HUP, USR1, USR2, ALRM, VTALRM and PROF killed the daemon before its
+/// handlers were in place (129-155), and a TERM was the default kill (143) instead of a graceful stop.
+/// Each is sent 150 ms after the spawn, in a new folder with a cold calibration cache (so that the
+/// rebuild is under way); the daemon comes up, and a TERM then, or one during the start, is a stop with
+/// exit 0.
+#[test]
+fn signals_during_the_start_do_not_end_the_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "start-signals", "");
+    let spawn = |out: &Path| {
+        crate::common::command()
+            .env("XDG_CACHE_HOME", out.with_extension("cache"))
+            .args(["run", "--config"])
+            .arg(&config)
+            .arg("--out")
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let kill = |child: &Child, name: &str| {
+        assert!(Command::new("kill")
+            .args(["-s", name, &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success());
+    };
+    for (i, name) in ["HUP", "USR1", "USR2", "ALRM", "VTALRM", "PROF"]
+        .into_iter()
+        .enumerate()
+    {
+        let out = dir.path().join(format!("live-{i}"));
+        let mut child = spawn(&out);
+        std::thread::sleep(Duration::from_millis(150));
+        kill(&child, name);
+        let start = Instant::now();
+        while !std::fs::read_to_string(out.join("metrics.addr")).is_ok_and(|a| a.ends_with('\n')) {
+            if let Some(status) = child.try_wait().unwrap() {
+                panic!("SIG{name} during the start ended the daemon: {status}");
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "did not come up");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        kill(&child, "TERM");
+        assert!(child.wait().unwrap().success(), "after SIG{name}");
+    }
+    let mut child = spawn(&dir.path().join("live-term"));
+    std::thread::sleep(Duration::from_millis(150));
+    kill(&child, "TERM");
+    let status = child.wait().unwrap();
+    assert!(status.success(), "a TERM during the start: {status}");
+}
+
+/// The feed and /metrics drain side by side at a stop: with a half-sent request head on each (each
+/// listener waits its 5 s drain for one), the stop took 10 s at a1b0417, the two drains in turn.
+#[test]
+fn a_stop_drains_the_feed_and_metrics_side_by_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "drain", "");
+    let out = dir.path().join("live");
+    let mut daemon = Daemon::start(&config, &out, &[]);
+    let half = |addr: &str| {
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        write!(s, "GET /api/orders HTTP/1.1\r\nHost: 127.0.0.1\r\nX-A: b").unwrap();
+        s
+    };
+    let _feed = half(&feed_addr(&out));
+    let _metrics = half(&daemon.addr);
+    std::thread::sleep(Duration::from_millis(200));
+    let t = Instant::now();
+    daemon.terminate();
+    let took = t.elapsed();
+    assert!(took < Duration::from_secs(8), "the stop took {took:?}");
 }
 
 /// A publisher killed with -9 mid-stream and started again with `--resume` sends only what the daemon

@@ -170,12 +170,21 @@ impl State {
                 } else {
                     m.awaiting_resend_batches.inc();
                     if ask.is_none_or(|a| now.duration_since(a.last) >= ask_every) {
-                        tracing::info!(
-                            publisher = %format_args!("{publisher:032x}"),
-                            from_seq = exp.seq,
-                            seq = header.seq,
-                            "batches missing before this one, which the publisher keeps: asking it to resend"
-                        );
+                        // While writes are refused this repeats every tick: the write fault said it.
+                        if self.writes_blocked {
+                            tracing::debug!(
+                                publisher = %format_args!("{publisher:032x}"),
+                                from_seq = exp.seq,
+                                "asking for a resend, to see whether the disk takes writes again"
+                            );
+                        } else {
+                            tracing::info!(
+                                publisher = %format_args!("{publisher:032x}"),
+                                from_seq = exp.seq,
+                                seq = header.seq,
+                                "batches missing before this one, which the publisher keeps: asking it to resend"
+                            );
+                        }
                         m.resend_requests.inc();
                         self.resend_asked.insert(
                             publisher,
@@ -353,6 +362,7 @@ impl State {
         journal: &mut Journal,
         alerts_out: &AlertPublisher,
     ) -> Result<(), LiveError> {
+        self.publish_unpublished(alerts_out);
         if self.receipts_due.is_empty() {
             return Ok(());
         }

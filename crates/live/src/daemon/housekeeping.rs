@@ -103,7 +103,10 @@ impl Housekeeping {
         if self.snapshots.due(journal) {
             self.snapshots.take(st, journal);
         }
-        self.log_rotation.look(st, &self.gaps_path);
+        // Nothing to rotate while the disk has not taken what the logs hold.
+        if st.engine.held_bytes() == 0 && st.ingest_gaps.held_bytes() == 0 {
+            self.log_rotation.look(st, &self.gaps_path);
+        }
         if !self.report_every.is_zero() && self.reported.elapsed() >= self.report_every {
             // Tried again at every tick until it succeeds.
             match st.write_reports(&self.out) {
@@ -171,7 +174,7 @@ impl Housekeeping {
 
     /// A recording stopped by a failed write goes on in a new file once the folder has room for a few
     /// chunks again; the new file's metadata (`haulmon.recording_gap`) and the log say what it lacks.
-    fn resume_recording(&mut self, st: &mut State) {
+    pub(super) fn resume_recording(&mut self, st: &mut State) {
         let Some(stopped) = st.recording_stopped.as_ref() else {
             return;
         };

@@ -120,6 +120,8 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> LiveError + '_ {
 }
 
 pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
+    // From the first moment: a signal during the start (the rebuild) must not end the daemon either.
+    signals::ignore_all_but_stop()?;
     let out = opts
         .out_dir
         .clone()
@@ -134,6 +136,16 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             out.display()
         )));
     }
+
+    let node = super::node(config, "haulmon-run")?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler on its first look for a termination request. Look
+    // now, before the rebuild (seconds with a cold calibration cache): a SIGTERM during it is then a
+    // graceful stop at the first wait, not the default action's kill, and neither is one between
+    // metrics.addr telling that the daemon is up and that wait.
+    let stopped_early = node.wait(Duration::ZERO).is_err();
+    // With iceoryx2's handler in place (it catches some of them), every signal but SIGINT and SIGTERM
+    // is ignored again.
+    signals::ignore_all_but_stop()?;
 
     let fleet = Arc::new(Fleet::from_config(config));
     let names = ServiceNames::new(config, opts.prefix.as_deref());
@@ -178,13 +190,6 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     let mut housekeeping = Housekeeping::new(config, &out, &fleet, analysis_key, last_generation);
     housekeeping.start(&mut st)?;
 
-    let node = super::node(config, "haulmon-run")?;
-    // iceoryx2 installs its SIGINT/SIGTERM handler on its first look for a termination request. Look
-    // now, before metrics.addr tells that the daemon is up: a SIGTERM between that and the first wait
-    // would otherwise kill the process with the default action, and the stop would not be graceful.
-    let stopped_early = node.wait(Duration::ZERO).is_err();
-    // With iceoryx2's handler in place, every signal but SIGINT and SIGTERM leaves the daemon running.
-    signals::ignore_all_but_stop()?;
     metrics
         .dead_nodes_cleaned
         .inc_by(super::clean_dead_nodes(&node));
@@ -290,12 +295,20 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
 
     let mut failure: Option<LiveError> = None;
     // Everything in the buffer, then one journal sync and the receipts it allows.
-    let drain = |st: &mut State, journal: &mut Journal| -> Result<(), LiveError> {
+    let drain = |st: &mut State,
+                 journal: &mut Journal,
+                 housekeeping: &mut Housekeeping|
+     -> Result<(), LiveError> {
         let mut since_confirm = 0;
         while let Some(sample) = subscriber.receive().map_err(ipc("receive"))? {
             let header = *sample.user_header();
             let publisher = super::publisher_key(sample.header().publisher_id().value(), &header);
             let port = sample.header().publisher_id().value();
+            // A recording a full disk stopped goes on before the next batch is recorded, not only at
+            // the next tick: the backlog the publishers resend once space returns is recorded too.
+            if st.recording_stopped.is_some() {
+                housekeeping.resume_recording(st);
+            }
             st.on_batch(
                 publisher,
                 port,
@@ -318,7 +331,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             let _ = listener.try_wait(|_| {});
         }
         let mut step = || -> Result<(), LiveError> {
-            drain(&mut st, &mut journal)?;
+            drain(&mut st, &mut journal, &mut housekeeping)?;
             // By the clock as well as by the interval's event: under a stream that wakes the daemon
             // without pause, the WaitSet may report only the publishers' events, and the housekeeping
             // (snapshots, reports, recording rotation) must not wait for a quiet moment.
@@ -366,7 +379,11 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         Ok(other) => tracing::info!(?other, "wait loop ended"),
         Err(e) => return Err(LiveError::Ipc(format!("wait: {e:?}"))),
     }
-    drain(&mut st, &mut journal)?;
+    drain(&mut st, &mut journal, &mut housekeeping)?;
+    // A recording stopped by a full disk that has room again says what it lacks before the stop.
+    if st.recording_stopped.is_some() {
+        housekeeping.resume_recording(&mut st);
+    }
     housekeeping.finish(&mut st, &mut journal);
 
     // Open events stay open: the trucks go on while the daemon restarts, and the journal brings the
@@ -389,9 +406,14 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             "what it did not take was never confirmed; its publishers resend it",
         );
     }
+    // The feed and /metrics drain side by side: the stop waits for the slower, not for both in turn.
     runtime.block_on(async {
-        for s in servers {
-            s.stop().await;
+        let stops: Vec<_> = servers
+            .into_iter()
+            .map(|s| tokio::spawn(s.stop()))
+            .collect();
+        for stop in stops {
+            let _ = stop.await;
         }
     });
     runtime.shutdown_timeout(Duration::from_secs(1));

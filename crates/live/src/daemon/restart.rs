@@ -102,6 +102,7 @@ impl Start<'_> {
             writes_blocked: false,
             writes: WriteFaults::new(metrics.clone()),
             recording_stopped: None,
+            unpublished: Vec::new(),
             journal_base: 0,
             accepted: Vec::new(),
             fleet: fleet.clone(),

@@ -33,8 +33,9 @@ const IGNORED: [(libc::c_int, &str); 14] = [
     (libc::SIGVTALRM, "SIGVTALRM"),
 ];
 
-/// Ignore every signal of [`IGNORED`]. Called once iceoryx2's handler is in place (it is set up on the
-/// first look for a termination request), so that it cannot put its own back. SIGCHLD keeps its default
+/// Ignore every signal of [`IGNORED`]. Called first thing, so that no signal ends the start, and again
+/// once iceoryx2's handler is in place (it is set up on the first look for a termination request, and
+/// catches some of these), so that it cannot keep its own. SIGCHLD keeps its default
 /// (ignored, without changing how children are reaped), and SIGINT and SIGTERM stay with iceoryx2.
 pub(super) fn ignore_all_but_stop() -> Result<(), LiveError> {
     for (signal, name) in IGNORED {

@@ -47,6 +47,9 @@ pub(super) struct State {
     pub(super) writes: WriteFaults,
     /// The recording a failed write stopped, until a new file takes over (housekeeping).
     pub(super) recording_stopped: Option<StoppedRecording>,
+    /// Alerts made while alerts.jsonl could not take them, to publish once it has (a batch's worth:
+    /// no batch is taken meanwhile).
+    pub(super) unpublished: Vec<AlertRecord>,
     /// Samples journaled before the active journal file (the snapshot's and the archived files').
     pub(super) journal_base: u64,
     pub(super) accepted: Vec<StrutSample>,
@@ -269,13 +272,21 @@ impl State {
     ) {
         let m = &self.metrics;
         let new = self.engine.new_alerts();
-        m.alerts_written.inc_by(new.len() as u64);
-        // No alerts service yet: the rebuild from the journal at start, whose new alerts a crash held back.
-        if alerts_out.is_none() {
-            m.alerts_recovered.inc_by(new.len() as u64);
-        }
         crate::metrics::raise_to(&m.alerts_deduplicated, self.engine.deduplicated());
-        let Some(p) = alerts_out else { return };
+        let Some(p) = alerts_out else {
+            // No alerts service yet: the rebuild from the journal at start, whose new alerts a crash
+            // held back.
+            m.alerts_written.inc_by(new.len() as u64);
+            m.alerts_recovered.inc_by(new.len() as u64);
+            return;
+        };
+        if self.engine.held_bytes() > 0 || !self.unpublished.is_empty() {
+            // alerts.jsonl has not taken them yet (a full disk): they go out, in order, once it has
+            // ([`State::publish_unpublished`]), so that nothing is published that is not on disk.
+            self.unpublished.extend(new.iter().cloned());
+            return;
+        }
+        m.alerts_written.inc_by(new.len() as u64);
         for rec in new {
             if let Some(feed) = &self.feed {
                 feed.publish_alert(rec);
@@ -285,6 +296,22 @@ impl State {
                 m.publish_to_alert
                     .observe_ns(crate::unix_ns().saturating_sub(sent));
             }
+        }
+    }
+
+    /// Publish the alerts kept back while alerts.jsonl could not take them, once it has (each drain).
+    pub(super) fn publish_unpublished(&mut self, alerts_out: &AlertPublisher) {
+        if self.unpublished.is_empty() || self.engine.held_bytes() > 0 {
+            return;
+        }
+        self.metrics
+            .alerts_written
+            .inc_by(self.unpublished.len() as u64);
+        for rec in self.unpublished.drain(..) {
+            if let Some(feed) = &self.feed {
+                feed.publish_alert(&rec);
+            }
+            alerts_out.send(&rec);
         }
     }
 
