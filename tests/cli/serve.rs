@@ -34,6 +34,18 @@ pub(crate) fn http(
     (status, body)
 }
 
+/// One read of what the server sent, again when a signal interrupted it: the test process has
+/// iceoryx2's signal handlers once a live test has made a node in it, and a signal to it (SIGCONT,
+/// SIGURG and others) then ends a blocking read with EINTR.
+fn read_some(s: &mut TcpStream, buf: &mut [u8]) -> usize {
+    loop {
+        match s.read(buf) {
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            other => return other.unwrap(),
+        }
+    }
+}
+
 /// [`http`] with the response head as well (lower case, as `name: value` lines).
 fn http_full(
     addr: &str,
@@ -62,7 +74,7 @@ fn http_full(
         if let Some(i) = raw.windows(4).position(|w| w == b"\r\n\r\n") {
             break i + 4;
         }
-        let n = s.read(&mut buf).unwrap();
+        let n = read_some(&mut s, &mut buf);
         assert!(n > 0, "connection closed before the response head");
         raw.extend_from_slice(&buf[..n]);
     };
@@ -74,7 +86,7 @@ fn http_full(
     match length {
         Some(n) => {
             while raw.len() < head_end + n {
-                let k = s.read(&mut buf).unwrap();
+                let k = read_some(&mut s, &mut buf);
                 assert!(k > 0, "connection closed before the body ended");
                 raw.extend_from_slice(&buf[..k]);
             }
@@ -240,7 +252,7 @@ fn api_actions_events_and_the_token_rule() {
     let mut buf = [0u8; 65536];
     let deadline = Instant::now() + Duration::from_secs(10);
     while !seen.contains("event: orders") && Instant::now() < deadline {
-        let n = s.read(&mut buf).unwrap();
+        let n = read_some(&mut s, &mut buf);
         seen.push_str(&String::from_utf8_lossy(&buf[..n]));
     }
     assert!(
@@ -260,7 +272,7 @@ fn api_actions_events_and_the_token_rule() {
     seen.clear();
     while !seen.contains(r#""state":"done""#) && Instant::now() < deadline + Duration::from_secs(5)
     {
-        let n = s.read(&mut buf).unwrap();
+        let n = read_some(&mut s, &mut buf);
         seen.push_str(&String::from_utf8_lossy(&buf[..n]));
     }
     assert!(
