@@ -1346,6 +1346,53 @@ fn a_stop_is_not_held_up_by_silent_connections() {
     drop((silent, half, idle));
 }
 
+/// Only SIGINT and SIGTERM stop `serve`, as for the daemon: found from outside, SIGHUP, SIGUSR1 and
+/// SIGALRM killed it (129, 138, 142). Each signal of the daemon's list goes to it; it still answers, and
+/// SIGTERM stops it with exit 0.
+#[test]
+fn signals_other_than_int_and_term_leave_serve_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (mut server, addr) = serve(&out, &db, &[]);
+    let pid = server.0.id().to_string();
+    let kill = |name: &str| {
+        assert!(Command::new("kill")
+            .args(["-s", name, &pid])
+            .status()
+            .unwrap()
+            .success());
+    };
+    for name in [
+        "HUP", "USR1", "USR2", "ALRM", "QUIT", "TSTP", "TTIN", "TTOU", "PROF", "VTALRM", "URG",
+        "WINCH", "PIPE", "CHLD", "CONT",
+    ] {
+        kill(name);
+        std::thread::sleep(Duration::from_millis(50));
+        assert!(
+            server.0.try_wait().unwrap().is_none(),
+            "SIG{name} ended serve"
+        );
+        assert_eq!(
+            http(&addr, "GET", "/api/segments", &[], None).0,
+            200,
+            "after SIG{name}"
+        );
+    }
+    kill("TERM");
+    let t = Instant::now();
+    let status = loop {
+        if let Some(status) = server.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(15),
+            "still running after a SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status}");
+}
+
 /// A token that is empty or only whitespace is no token: off loopback `serve` refuses to start as
 /// without one (from --token, HAULMON_FEED_TOKEN or feed.token). At 0bddbb9 `--token " "` started on
 /// 0.0.0.0 and `?token=+` opened every route.

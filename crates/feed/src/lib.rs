@@ -407,11 +407,38 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
     let running = start(rt.handle(), feed, o.bind, o.token.clone(), &o.config)?;
     ready(running.addr);
     rt.block_on(async {
+        drop_other_signals();
         wait_for_signal().await;
         tracing::info!("feed: stopping");
         running.stop().await;
     });
     Ok(())
+}
+
+/// Signals whose default action would end or suspend `serve` but that mean nothing to it: caught and
+/// dropped, so that only SIGINT and SIGTERM stop it, as they do the daemon (docs/FEED.md). Found from
+/// outside: SIGHUP, SIGUSR1 and SIGALRM killed it (129, 138, 142).
+fn drop_other_signals() {
+    use tokio::signal::unix::{signal, SignalKind};
+    for raw in [
+        libc::SIGHUP,
+        libc::SIGUSR1,
+        libc::SIGUSR2,
+        libc::SIGALRM,
+        libc::SIGQUIT,
+        libc::SIGTSTP,
+        libc::SIGTTIN,
+        libc::SIGTTOU,
+        libc::SIGPROF,
+        libc::SIGVTALRM,
+    ] {
+        match signal(SignalKind::from_raw(raw)) {
+            Ok(mut s) => {
+                tokio::spawn(async move { while s.recv().await.is_some() {} });
+            }
+            Err(e) => tracing::warn!(signal = raw, "cannot catch this signal: {e}"),
+        }
+    }
 }
 
 async fn wait_for_signal() {
