@@ -763,6 +763,95 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
     assert_same_alerts(&out, &replay_alerts(dir.path()));
 }
 
+/// An alert is published (the feed's event stream, `haulmon_alerts_total`) only once alerts.jsonl holds
+/// it. Found from outside: with alerts.jsonl on a full disk (a symlink onto a full tmpfs, while the
+/// journal's disk has room) the alert went out on the event stream while it was only in memory. Here
+/// nothing is published while the file refuses, intake waits, and once space returns the alerts reach
+/// the file and the stream, the file ending as a replay's.
+#[test]
+fn an_alert_is_published_only_once_alerts_jsonl_holds_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(disk) = Tmpfs::mount(&dir.path().join("alerts-disk"), 1) else {
+        return;
+    };
+    let config = live_config(dir.path(), "alerts-order", "");
+    let out = dir.path().join("live");
+    std::fs::create_dir_all(&out).unwrap();
+    std::os::unix::fs::symlink(disk.0.join("alerts.jsonl"), out.join("alerts.jsonl")).unwrap();
+    let filler = disk.fill(0);
+    let daemon = Daemon::start(&config, &out, &[]);
+    let addr = feed_addr(&out);
+    let mut sse = std::net::TcpStream::connect(&addr).unwrap();
+    write!(sse, "GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+    sse.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let alerts_seen = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let seen = alerts_seen.clone();
+    std::thread::spawn(move || {
+        let mut r = std::io::BufReader::new(sse);
+        let mut line = String::new();
+        let until = Instant::now() + Duration::from_secs(120);
+        while Instant::now() < until {
+            line.clear();
+            match std::io::BufRead::read_line(&mut r, &mut line) {
+                Ok(0) => return,
+                Ok(_) if line.trim_end() == "event: alert" => {
+                    seen.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+                _ => {}
+            }
+        }
+    });
+    let publisher = publish(&config, "max")
+        .args(["--publisher-id", "gw-alerts-order"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let counted = |file: &str| {
+        labelled_counter(&daemon, "write_errors")
+            .iter()
+            .any(|(labels, n)| *n > 0 && labels == &format!("file=\"{file}\""))
+    };
+    let start = Instant::now();
+    while !counted("alerts") {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no alert met the full file"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    let taken = daemon.counter("accepted_samples");
+    assert!(
+        taken < SAMPLE_ROWS,
+        "intake did not wait for the alerts file"
+    );
+    assert_eq!(
+        daemon.counter("alerts"),
+        0,
+        "alerts counted while not on disk"
+    );
+    assert_eq!(
+        alerts_seen.load(std::sync::atomic::Ordering::Relaxed),
+        0,
+        "alerts streamed while not on disk"
+    );
+    std::fs::remove_file(&filler).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    let start = Instant::now();
+    while alerts_seen.load(std::sync::atomic::Ordering::Relaxed) == 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no alert streamed after space returned"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_each_sample_once(&daemon.stop(), dir.path(), &out);
+}
+
 fn generations(out: &Path, prefix: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(out)
         .unwrap()
