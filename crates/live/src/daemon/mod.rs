@@ -422,7 +422,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         tracing::error!(
             bytes = held,
             "stopping with alerts or rejected rows the disk did not take: the next start writes the \
-             alerts again from the journal (rejected rows are counted, their text is lost)"
+             alerts again from the journal; rejected rows still held are lost, text and count"
         );
     }
     let mut writes = std::mem::replace(&mut st.writes, WriteFaults::new(metrics.clone()));
