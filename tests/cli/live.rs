@@ -160,6 +160,17 @@ fn publish(config: &Path, rate: &str) -> Command {
     cmd
 }
 
+/// `haulmon publish` of the sample logs under a stable publisher id, running: its JSON report comes on
+/// stdout at the end (`ok(&child.wait_with_output().unwrap())`).
+fn spawn_publisher(config: &Path, rate: &str, id: &str) -> Child {
+    publish(config, rate)
+        .args(["--publisher-id", id])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 fn lines(path: &Path) -> Vec<String> {
     std::fs::read_to_string(path)
         .unwrap()
@@ -443,12 +454,7 @@ fn daemon_restarts_under_a_running_publisher_lose_and_duplicate_nothing() {
     let config = live_config(dir.path(), "restarts", "");
     let out = dir.path().join("live");
     let first = Daemon::start(&config, &out, &[]);
-    let publisher = publish(&config, "4000/s")
-        .args(["--publisher-id", "gw-restarts"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let publisher = spawn_publisher(&config, "4000/s", "gw-restarts");
     first.wait_for("journal_samples", SAMPLE_ROWS / 4);
     first.kill();
     let second = Daemon::start(&config, &out, &[]);
@@ -490,12 +496,7 @@ fn a_full_journal_takes_nothing_until_space_returns_and_loses_nothing() {
     let full = dir.path().join("disk-is-full");
     let hook = format!("journal-full-while:{}", full.display());
     let daemon = Daemon::start(&config, &out, &[("HAULMON_FAILPOINT", &hook)]);
-    let mut publisher = publish(&config, "4000/s")
-        .args(["--publisher-id", "gw-diskfull"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut publisher = spawn_publisher(&config, "4000/s", "gw-diskfull");
     daemon.wait_for("accepted_samples", SAMPLE_ROWS / 4);
     std::fs::write(&full, b"").unwrap();
     daemon.wait_for("journal_write_errors", 1);
@@ -533,12 +534,7 @@ fn a_spool_that_overflows_loses_exactly_what_it_forgot_and_both_sides_agree() {
     let full = dir.path().join("disk-is-full");
     let hook = format!("journal-full-while:{}", full.display());
     let daemon = Daemon::start(&config, &out, &[("HAULMON_FAILPOINT", &hook)]);
-    let publisher = publish(&config, "4000/s")
-        .args(["--publisher-id", "gw-overflow"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let publisher = spawn_publisher(&config, "4000/s", "gw-overflow");
     daemon.wait_for("accepted_samples", SAMPLE_ROWS / 4);
     std::fs::write(&full, b"").unwrap();
     std::thread::sleep(Duration::from_secs(8));
@@ -639,6 +635,13 @@ fn labelled_counter(daemon: &Daemon, name: &str) -> BTreeSet<(String, u64)> {
         .collect()
 }
 
+/// Whether the daemon counted a failed write of `file` (`haulmon_write_errors_total{file}` above 0).
+fn write_errors_counted(daemon: &Daemon, file: &str) -> bool {
+    labelled_counter(daemon, "write_errors")
+        .iter()
+        .any(|(labels, n)| *n > 0 && labels == &format!("file=\"{file}\""))
+}
+
 /// A real full disk (#34 item 2): the daemon's folder is a 64 MiB tmpfs, filled while a publisher
 /// streams, first to 256 KiB (the recording's 1 MiB writes fail while the journal's still pass), then to
 /// the last byte, for some seconds, then emptied; later filled again and the daemon stopped with SIGTERM.
@@ -663,12 +666,7 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
          [recording]\nencoding = \"json\"\nzstd_level = -50\n",
     );
     let mut daemon = Daemon::start(&config, &out, &[]);
-    let publisher = publish(&config, "4000/s")
-        .args(["--publisher-id", "gw-fulldisk"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let publisher = spawn_publisher(&config, "4000/s", "gw-fulldisk");
     daemon.wait_for("accepted_samples", SAMPLE_ROWS / 5);
     // Full to the last byte but for ballast files of 32 KiB, given back one at a time: each lets the
     // journal take a batch or two, never enough for a 64 KiB chunk of the recording, whose next write
@@ -681,13 +679,8 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
         })
         .collect();
     let filler = disk.fill(0);
-    let counted = |file: &str| {
-        labelled_counter(&daemon, "write_errors")
-            .iter()
-            .any(|(labels, n)| *n > 0 && labels == &format!("file=\"{file}\""))
-    };
     let mut given_back = ballast.iter();
-    while !counted("recording") {
+    while !write_errors_counted(&daemon, "recording") {
         let Some(b) = given_back.next() else {
             panic!(
                 "the recording never met the full disk: {}",
@@ -802,19 +795,9 @@ fn an_alert_is_published_only_once_alerts_jsonl_holds_it() {
             }
         }
     });
-    let publisher = publish(&config, "max")
-        .args(["--publisher-id", "gw-alerts-order"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let counted = |file: &str| {
-        labelled_counter(&daemon, "write_errors")
-            .iter()
-            .any(|(labels, n)| *n > 0 && labels == &format!("file=\"{file}\""))
-    };
+    let publisher = spawn_publisher(&config, "max", "gw-alerts-order");
     let start = Instant::now();
-    while !counted("alerts") {
+    while !write_errors_counted(&daemon, "alerts") {
         assert!(
             start.elapsed() < Duration::from_secs(60),
             "no alert met the full file"
@@ -881,12 +864,7 @@ fn restarts_load_the_newest_snapshot_and_replay_only_the_journal_after_it() {
     );
     let out = dir.path().join("live");
     let first = Daemon::start(&config, &out, &[]);
-    let publisher = publish(&config, "4000/s")
-        .args(["--publisher-id", "gw-snapshots"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let publisher = spawn_publisher(&config, "4000/s", "gw-snapshots");
     first.wait_for("snapshots_written", 3);
     first.wait_for("journal_samples", SAMPLE_ROWS / 2);
     first.kill();
@@ -963,12 +941,7 @@ fn logs_rotate_and_a_restart_and_the_feed_read_across_their_parts() {
         .unwrap();
 
     let first = Daemon::start(&config, &out, &[]);
-    let publisher = publish(&config, "4000/s")
-        .args(["--publisher-id", "gw-log-rotation"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let publisher = spawn_publisher(&config, "4000/s", "gw-log-rotation");
     first.wait_for("snapshots_written", 2);
     first.wait_for("journal_samples", SAMPLE_ROWS / 2);
     first.kill();
@@ -1128,12 +1101,7 @@ fn signals_other_than_int_and_term_leave_the_daemon_running() {
     let config = live_config(dir.path(), "signals", "");
     let out = dir.path().join("live");
     let mut daemon = Daemon::start(&config, &out, &[]);
-    let publisher = publish(&config, "8000/s")
-        .args(["--publisher-id", "gw-signals"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let publisher = spawn_publisher(&config, "8000/s", "gw-signals");
     let signals = [
         "HUP", "ALRM", "CONT", "TSTP", "TTIN", "TTOU", "USR1", "USR2", "QUIT", "URG", "WINCH",
         "PIPE", "CHLD", "STOP", "CONT",
