@@ -554,6 +554,9 @@ pub struct SegmentAnalyzer {
     g_ref: f64,
     /// Segments that reached the opening priority, in sample order, until the engine takes them.
     crossings: Vec<Crossing>,
+    /// The segment of each sample of the last batch (`u32::MAX`: none), for the analyses that
+    /// attribute per-sample quantities to segments (frame fatigue).
+    batch_segments: Vec<u32>,
 }
 
 /// The grading priority's ingredients for one segment (the report's priority, kept as it changes).
@@ -693,7 +696,27 @@ impl SegmentAnalyzer {
             open_priority: s.work_order_priority,
             g_ref: response::reference_g(),
             crossings: Vec::new(),
+            batch_segments: Vec::new(),
         }
+    }
+
+    /// The segment at an event's position (mine grid), as [`SegmentAnalyzer::on_event`] counts it:
+    /// where the incident layer files road incidents.
+    pub fn segment_at(&self, position: &haulmon_core::sample::Position) -> Option<usize> {
+        let haulmon_core::sample::Position::Grid { x_m, y_m, .. } = *position else {
+            return None;
+        };
+        self.map.locate(x_m, y_m)
+    }
+
+    /// A segment's definition (route, index on it, section).
+    pub fn segment_def(&self, segment: usize) -> &SegmentDef {
+        &self.map.defs[segment]
+    }
+
+    /// The segment of each sample of the last batch fed (`u32::MAX` where none), in batch order.
+    pub fn batch_segments(&self) -> &[u32] {
+        &self.batch_segments
     }
 
     /// The plane of the site's geodetic positions, where it has one.
@@ -938,8 +961,10 @@ impl SegmentAnalyzer {
             .collect();
         closing.sort_unstable();
         let mut counted = vec![false; events.len()];
+        self.batch_segments.clear();
         for (s, d) in batch.iter().zip(derived) {
-            self.sample(s, d, fleet);
+            let seg = self.sample(s, d, fleet);
+            self.batch_segments.push(seg.map_or(u32::MAX, |g| g as u32));
             let first = closing.partition_point(|c| (c.0, c.1) < (s.truck, s.time_ms));
             for &(_, _, i) in closing[first..]
                 .iter()
@@ -957,7 +982,8 @@ impl SegmentAnalyzer {
         }
     }
 
-    fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) {
+    /// One sample; returns its segment.
+    fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) -> Option<usize> {
         let t = s.truck as usize;
         // Mine-grid positions as they are, geodetic ones in the site's plane.
         let position = plane_position(s, self.map.plane.as_ref());
@@ -982,9 +1008,7 @@ impl SegmentAnalyzer {
         } else {
             road.no_position += 1;
         }
-        let Some(seg) = seg else {
-            return;
-        };
+        let seg = seg?;
         let new_pass =
             !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
         self.last[t] = Some((seg, s.time_ms));
@@ -1055,6 +1079,7 @@ impl SegmentAnalyzer {
         if new_pass || ratio.is_some() {
             self.judge(seg, s.time_ms);
         }
+        Some(seg)
     }
 
     /// Count an event against the segment where it happened; `at_ms` is when it became known.
