@@ -10,6 +10,7 @@ pub mod mbd;
 pub mod parallel;
 pub mod pavement;
 pub mod predictor;
+pub mod rainflow;
 pub mod regression;
 pub mod rng;
 pub mod road_profile;
