@@ -29,6 +29,8 @@ pub struct Site {
     pub speed: Speed,
     #[serde(default = "defaults::faults")]
     pub faults: Faults,
+    #[serde(default = "defaults::truck_faults")]
+    pub truck_faults: TruckFaults,
     #[serde(default)]
     pub routes: Vec<RouteSpec>,
     #[serde(default)]
@@ -70,6 +72,30 @@ mod defaults {
     pub fn faults() -> Faults {
         builtin().faults.clone()
     }
+    pub fn truck_faults() -> TruckFaults {
+        builtin().truck_faults.clone()
+    }
+    pub fn neglected_share() -> f64 {
+        builtin().roughness.neglected_share
+    }
+    pub fn neglected_g_n0_m3() -> f64 {
+        builtin().roughness.neglected_g_n0_m3
+    }
+    pub fn neglected_until_h() -> f64 {
+        builtin().roughness.neglected_until_h
+    }
+    pub fn truck_fault_share() -> f64 {
+        builtin().truck_faults.share
+    }
+    pub fn offset_kpa_min() -> f64 {
+        builtin().truck_faults.offset_kpa_min
+    }
+    pub fn offset_kpa_max() -> f64 {
+        builtin().truck_faults.offset_kpa_max
+    }
+    pub fn onset_day_max() -> u32 {
+        builtin().truck_faults.onset_day_max
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -81,6 +107,14 @@ pub struct Roughness {
     pub grading_interval_h: f64,
     pub late_share: f64,
     pub late_factor: f64,
+    /// Share of segments (at least one when above 0) left rough on purpose: they start the run at
+    /// `neglected_g_n0_m3` and miss every grading before `neglected_until_h` hours from the start.
+    #[serde(default = "defaults::neglected_share")]
+    pub neglected_share: f64,
+    #[serde(default = "defaults::neglected_g_n0_m3")]
+    pub neglected_g_n0_m3: f64,
+    #[serde(default = "defaults::neglected_until_h")]
+    pub neglected_until_h: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,6 +145,22 @@ pub struct Faults {
     pub dropout_per_truck_day: f64,
     pub clock_jump_per_truck_day: f64,
     pub spike_per_sample: f64,
+}
+
+/// Truck faults of the generator: strut charge faults, a static offset on one strut of a `share` of the
+/// trucks, from a day in [0, `onset_day_max`] to the end of the run (docs/SYNTH.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruckFaults {
+    #[serde(default = "defaults::truck_fault_share")]
+    pub share: f64,
+    /// Size of the offset, kPa (its sign is drawn: + over-charged, - under-charged).
+    #[serde(default = "defaults::offset_kpa_min")]
+    pub offset_kpa_min: f64,
+    #[serde(default = "defaults::offset_kpa_max")]
+    pub offset_kpa_max: f64,
+    #[serde(default = "defaults::onset_day_max")]
+    pub onset_day_max: u32,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

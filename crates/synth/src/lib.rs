@@ -88,6 +88,17 @@ struct Segment {
     passes: f64,
     next_grading_ms: i64,
     late: bool,
+    /// A neglected segment (`roughness.neglected_share`): its gradings before this time are missed.
+    neglected_until_ms: Option<i64>,
+}
+
+/// A strut charge fault (`[truck_faults]`, ground truth in truth/trucks.csv): a static offset on one
+/// strut's pressure from `from_ms` to the end of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StrutFault {
+    strut: usize,
+    offset_kpa: f64,
+    from_ms: i64,
 }
 
 /// A truck-day's sensor faults (ground truth in truth/faults.csv).
@@ -130,6 +141,7 @@ struct TruckSim {
     payload_t: f64,
     /// The day of the file its rows go to, once one is open (0 for the one file of `--single-file`).
     file_day: Option<u32>,
+    strut_fault: Option<StrutFault>,
 }
 
 struct Truth {
@@ -158,6 +170,7 @@ pub fn generate(
     if spec.days == 0 {
         return Err(SynthError::Spec("--days must be at least 1".into()));
     }
+    check_generator_keys(site)?;
     if site.routes.is_empty() {
         return Err(SynthError::Spec(
             "the site has no [[routes]] to drive (a learned road network has only [[roads]]; \
@@ -199,9 +212,11 @@ pub fn generate(
                         0
                     },
                 late,
+                neglected_until_ms: None,
             });
         }
     }
+    neglect_segments(&mut segments, site, spec.seed);
     write_segments(&truth_dir, &routes)?;
     write_centre_lines(&truth_dir, site)?;
     // Response libraries, one per distinct truck model in use; a model whose truck data and dynamics
@@ -233,7 +248,12 @@ pub fn generate(
     let n_imb = (site.payload.imbalanced_share * ids.len() as f64).round() as usize;
     let overloaders: Vec<usize> = order.iter().take(n_over).copied().collect();
     let imbalanced: Vec<usize> = order.iter().skip(n_over).take(n_imb).copied().collect();
-    let mut trucks_csv = String::from("truck,model,route,overloader,imbalanced,cg_left_m\n");
+    let strut_faults = draw_strut_faults(site, spec, ids.len(), |i| {
+        overloaders.contains(&i) || imbalanced.contains(&i)
+    });
+    let mut trucks_csv = String::from(
+        "truck,model,route,overloader,imbalanced,cg_left_m,strut_fault,strut_offset_kpa,fault_from\n",
+    );
     let mut trucks: Vec<TruckSim> = Vec::new();
     for (i, id) in ids.iter().enumerate() {
         let model = config.fleet[id].clone();
@@ -244,8 +264,17 @@ pub fn generate(
             0.0
         };
         let overloader = overloaders.contains(&i);
+        let strut_fault = strut_faults[i];
+        let (fault_strut, fault_offset, fault_from) = match strut_fault {
+            Some(f) => (
+                haulmon_core::sample::STRUTS[f.strut],
+                format!("{:.1}", f.offset_kpa),
+                local_text(spec.start, f.from_ms),
+            ),
+            None => ("", "0".to_string(), String::new()),
+        };
         trucks_csv += &format!(
-            "{id},{model},{},{overloader},{},{cg_left_m}\n",
+            "{id},{model},{},{overloader},{},{cg_left_m},{fault_strut},{fault_offset},{fault_from}\n",
             routes[route].name,
             cg_left_m != 0.0
         );
@@ -284,6 +313,7 @@ pub fn generate(
             faults: DayFaults::default(),
             payload_t: 0.0,
             file_day: None,
+            strut_fault,
         });
     }
     std::fs::write(truth_dir.join("trucks.csv"), trucks_csv).map_err(io_err(&truth_dir))?;
@@ -337,16 +367,23 @@ pub fn generate(
         }
         for (k, sg) in segments.iter_mut().enumerate() {
             while sg.next_grading_ms <= now {
-                writeln!(
-                    truth.gradings,
-                    "{},{k},{}",
-                    local_text(spec.start, sg.next_grading_ms),
-                    sg.late
-                )
-                .map_err(io_err(&truth_dir))?;
-                report.gradings += 1;
-                sg.g_n0 = site.roughness.graded_g_n0_m3;
-                sg.passes = 0.0;
+                // A neglected segment misses its gradings until its time is up (the schedule and its
+                // draws go on as for any segment, so that the other segments' gradings stay as they are).
+                let missed = sg
+                    .neglected_until_ms
+                    .is_some_and(|until| sg.next_grading_ms < until);
+                if !missed {
+                    writeln!(
+                        truth.gradings,
+                        "{},{k},{}",
+                        local_text(spec.start, sg.next_grading_ms),
+                        sg.late
+                    )
+                    .map_err(io_err(&truth_dir))?;
+                    report.gradings += 1;
+                    sg.g_n0 = site.roughness.graded_g_n0_m3;
+                    sg.passes = 0.0;
+                }
                 let late = sg.late && site_rng.uniform() < 0.5;
                 sg.next_grading_ms += interval_ms
                     * if late {
@@ -391,6 +428,117 @@ pub fn generate(
         .map(|p: &PathBuf| p.display().to_string())
         .collect();
     Ok(report)
+}
+
+/// The generator's keys that the site parser takes as they come (`[truck_faults]`, the neglected
+/// segments of `[roughness]`): the first impossible value, naming the key.
+fn check_generator_keys(site: &Site) -> Result<(), SynthError> {
+    let bad = |m: String| Err(SynthError::Spec(format!("site: {m}")));
+    let r = &site.roughness;
+    let f = &site.truck_faults;
+    for (k, v) in [
+        ("roughness.neglected_share", r.neglected_share),
+        ("truck_faults.share", f.share),
+    ] {
+        if !(0.0..=1.0).contains(&v) {
+            return bad(format!("`{k}` must be a share between 0 and 1, got {v}"));
+        }
+    }
+    if !(r.neglected_g_n0_m3.is_finite() && r.neglected_g_n0_m3 > 0.0) {
+        return bad(format!(
+            "`roughness.neglected_g_n0_m3` must be a positive number, got {}",
+            r.neglected_g_n0_m3
+        ));
+    }
+    if !(r.neglected_until_h.is_finite() && r.neglected_until_h >= 0.0) {
+        return bad(format!(
+            "`roughness.neglected_until_h` must be zero or a positive number, got {}",
+            r.neglected_until_h
+        ));
+    }
+    if !(f.offset_kpa_min.is_finite() && f.offset_kpa_min >= 0.0) {
+        return bad(format!(
+            "`truck_faults.offset_kpa_min` must be zero or a positive number (the sign is drawn), got {}",
+            f.offset_kpa_min
+        ));
+    }
+    if !(f.offset_kpa_max.is_finite() && f.offset_kpa_max >= f.offset_kpa_min) {
+        return bad(format!(
+            "`truck_faults.offset_kpa_max` must be a number not below `offset_kpa_min` ({}), got {}",
+            f.offset_kpa_min, f.offset_kpa_max
+        ));
+    }
+    Ok(())
+}
+
+/// Neglected segments (`roughness.neglected_share`, at least one when it is above 0), chosen from a
+/// random stream of their own: they start at `neglected_g_n0_m3` and miss their gradings before
+/// `neglected_until_h`.
+fn neglect_segments(segments: &mut [Segment], site: &Site, seed: u64) {
+    let r = &site.roughness;
+    if r.neglected_share <= 0.0 || segments.is_empty() {
+        return;
+    }
+    let n = ((r.neglected_share * segments.len() as f64).round() as usize).clamp(1, segments.len());
+    let mut rng = Rng::new(seed ^ 0x4E61_EC7E_D0AD_0002);
+    let mut order: Vec<usize> = (0..segments.len()).collect();
+    for i in 0..n {
+        let j = i + (rng.next_u64() % (order.len() - i) as u64) as usize;
+        order.swap(i, j);
+    }
+    let until_ms = (r.neglected_until_h * 3_600_000.0) as i64;
+    for &k in &order[..n] {
+        segments[k].g_n0 = r.neglected_g_n0_m3;
+        segments[k].neglected_until_ms = Some(until_ms);
+    }
+}
+
+/// Strut charge faults (`[truck_faults]`), per truck, from a random stream of their own: a `share` of
+/// the trucks (rounded), taken first from those without another role (`busy`), then, when the fleet is
+/// too small, from the others; for each a strut, a sign, a size in the range and an onset.
+fn draw_strut_faults(
+    site: &Site,
+    spec: &SynthSpec,
+    n_trucks: usize,
+    busy: impl Fn(usize) -> bool,
+) -> Vec<Option<StrutFault>> {
+    let f = &site.truck_faults;
+    let mut faults = vec![None; n_trucks];
+    let n = ((f.share * n_trucks as f64).round() as usize).min(n_trucks);
+    if n == 0 {
+        return faults;
+    }
+    let mut rng = Rng::new(spec.seed ^ 0xF417_5C4A_26E0_0001);
+    let mut shuffled = |mut v: Vec<usize>| {
+        for i in (1..v.len()).rev() {
+            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+            v.swap(i, j);
+        }
+        v
+    };
+    let free = shuffled((0..n_trucks).filter(|&i| !busy(i)).collect());
+    let others = shuffled((0..n_trucks).filter(|&i| busy(i)).collect());
+    let mut chosen: Vec<usize> = free.into_iter().chain(others).take(n).collect();
+    chosen.sort_unstable();
+    let last_day = f.onset_day_max.min(spec.days.saturating_sub(1));
+    for i in chosen {
+        let strut = (rng.next_u64() % 4) as usize;
+        let sign = if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
+        let size = f.offset_kpa_min + rng.uniform() * (f.offset_kpa_max - f.offset_kpa_min);
+        let day = rng.next_u64() % (last_day as u64 + 1);
+        let within_shift = rng.uniform() * site.hours_per_day * 3_600_000.0;
+        let from_ms = if day == 0 {
+            0
+        } else {
+            day as i64 * 86_400_000 + 6 * 3_600_000 + within_shift as i64
+        };
+        faults[i] = Some(StrutFault {
+            strut,
+            offset_kpa: sign * size,
+            from_ms,
+        });
+    }
+    faults
 }
 
 fn write_segments(dir: &Path, routes: &[Route]) -> Result<(), SynthError> {
@@ -504,7 +652,7 @@ fn step_truck(
         Phase::Hauling | Phase::Returning => {
             let forward = t.phase == Phase::Hauling;
             let kmh = emit_sample(
-                t, route, segments, site, spec, libs, now, report, out, files, writer,
+                t, route, segments, site, spec, libs, now, truth, report, out, files, writer,
             )?;
             let v = kmh / 3.6;
             let dt_ms = (SAMPLE_SPACING_M / v * 1000.0).round().max(1.0) as i64;
@@ -706,6 +854,7 @@ fn emit_sample(
     spec: &SynthSpec,
     libs: &HashMap<String, Rc<Response>>,
     now: i64,
+    truth: &mut Truth,
     report: &mut SynthReport,
     out: &Path,
     files: &mut Vec<PathBuf>,
@@ -749,6 +898,11 @@ fn emit_sample(
     for k in 0..4 {
         kpa[k] = ((t.static_kn[k] + dynamic[k]) / t.areas_m2[k]).max(50.0);
     }
+    // A strut charge fault: its static offset, empty and loaded, under the sensor faults.
+    if let Some(f) = t.strut_fault.filter(|f| now >= f.from_ms) {
+        let k = f.strut;
+        kpa[k] = ((t.static_kn[k] + dynamic[k]) / t.areas_m2[k] + f.offset_kpa).max(50.0);
+    }
     // Sensor faults.
     if let Some((strut, a, b)) = t.faults.stuck {
         if now >= a && now < b {
@@ -756,14 +910,31 @@ fn emit_sample(
             kpa[strut] = v;
         }
     }
+    let mut spike = None;
     if t.rng.uniform() < site.faults.spike_per_sample {
-        kpa[(t.rng.next_u64() % 4) as usize] += 15_000.0;
+        let strut = (t.rng.next_u64() % 4) as usize;
+        kpa[strut] += 15_000.0;
+        spike = Some(strut);
     }
     if let Some((a, b)) = t.faults.dropout {
         if now >= a && now < b {
             report.dropped_rows += 1;
             return Ok(kmh);
         }
+    }
+    // A spike in a row the log has (one a dropout hides is no fault of the log), at the true time.
+    if let Some(strut) = spike {
+        let at = local_text(spec.start, now);
+        writeln!(
+            truth.faults,
+            "{},spike,{},{at},{at}",
+            t.id,
+            haulmon_core::sample::STRUTS[strut]
+        )
+        .map_err(|source| SynthError::Io {
+            path: "truth/faults.csv".into(),
+            source,
+        })?;
     }
     let stamp = match t.faults.clock_jump_at {
         Some(a) if now >= a => now - 300_000,
