@@ -29,16 +29,40 @@ fn synth(dir: &Path, ids: &str, seed: &str, site: Option<&Path>) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
+/// The built-in site's text (config/site.toml).
+fn builtin_site() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/site.toml")).unwrap()
+}
+
+/// `text` with `from` replaced by `to`, which must be there once.
+fn set(text: &str, from: &str, to: &str) -> String {
+    assert_eq!(text.matches(from).count(), 1, "`{from}` once in the site");
+    text.replace(from, to)
+}
+
 /// A site that wears roads fast and runs a short shift, so one day of four trucks sees rough segments.
-fn fast_wear_site(dir: &Path) -> std::path::PathBuf {
-    let text =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/site.toml"))
-            .unwrap()
-            .replace("doubling_passes = 1000.0", "doubling_passes = 60.0")
-            .replace("hours_per_day = 20.0", "hours_per_day = 10.0");
+/// Without strut charge faults unless asked: the tests that take it score loads and pressures, which a
+/// strut's static offset would shift (the strut fault tests below).
+fn fast_wear_site_with(dir: &Path, strut_faults: bool) -> std::path::PathBuf {
+    let mut text = set(
+        &set(
+            &builtin_site(),
+            "doubling_passes = 1000.0",
+            "doubling_passes = 60.0",
+        ),
+        "hours_per_day = 20.0",
+        "hours_per_day = 10.0",
+    );
+    if !strut_faults {
+        text = set(&text, "\nshare = 0.2\n", "\nshare = 0.0\n");
+    }
     let p = dir.join("site.toml");
     std::fs::write(&p, text).unwrap();
     p
+}
+
+fn fast_wear_site(dir: &Path) -> std::path::PathBuf {
+    fast_wear_site_with(dir, false)
 }
 
 fn all_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -63,7 +87,7 @@ fn all_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 #[test]
 fn same_seed_same_bytes_other_seed_other_month() {
     let t = tempfile::tempdir().unwrap();
-    let site = fast_wear_site(t.path());
+    let site = fast_wear_site_with(t.path(), true);
     let (a, b, c) = (t.path().join("a"), t.path().join("b"), t.path().join("c"));
     synth(&a, "HT101,HT301", "7", Some(&site));
     synth(&b, "HT101,HT301", "7", Some(&site));
@@ -533,4 +557,458 @@ fn planted_spikes_do_not_change_the_damage_ranking() {
         );
     }
     assert_eq!(top(&a), top(&b), "the ten most damaged segments");
+}
+
+/// `haulmon synth ARGS... --out DIR` (with `--site SITE`), which must succeed.
+fn synth_with(dir: &Path, site: &Path, args: &[&str]) {
+    let mut all = vec!["synth"];
+    all.extend(args);
+    all.extend([
+        "--site",
+        site.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let o = haulmon(&all);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A CSV file as rows of fields, the header first.
+fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+/// The log rows of `truck` in `dir` (its files in date order), header left out.
+fn truck_rows(dir: &Path, truck: &str) -> Vec<Vec<String>> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy().to_string();
+            n.ends_with(".csv")
+                && (n == format!("{truck}.csv") || n.starts_with(&format!("{truck}_")))
+        })
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no log of {truck}");
+    files
+        .iter()
+        .flat_map(|f| csv_rows(f).into_iter().skip(1))
+        .collect()
+}
+
+const STRUT_COLUMNS: [usize; 4] = [8, 9, 10, 11];
+const STRUT_NAMES: [&str; 4] = ["lf", "rf", "lr", "rr"];
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Strut charge faults (`[truck_faults]`): half of four balanced 793Bs get one, from the start. The
+/// truth (truck/trucks.csv) names the strut and a signed offset in the configured range; in the logs,
+/// over the loaded samples of the day, the median of (strut - the other strut of its axle) of a faulted
+/// truck differs from the unfaulted trucks' by the planted offset within 250 kPa (we see 10-20 kPa); the
+/// faulted truck's log is the same truck's log without the fault with the offset added to that strut
+/// (empty and loaded, down to the log's 50 kPa floor), every other field alike; and the unfaulted trucks'
+/// logs and every other truth file are byte-identical to a run with `share = 0`.
+#[test]
+fn strut_charge_faults_are_in_the_truth_and_show_as_a_static_offset() {
+    let t = tempfile::tempdir().unwrap();
+    let base = set(
+        &set(
+            &set(
+                &set(
+                    &builtin_site(),
+                    "hours_per_day = 20.0",
+                    "hours_per_day = 4.0",
+                ),
+                "overloader_share = 0.2",
+                "overloader_share = 0.0",
+            ),
+            "imbalanced_share = 0.2",
+            "imbalanced_share = 0.0",
+        ),
+        "onset_day_max = 15",
+        "onset_day_max = 0",
+    );
+    let with = t.path().join("with.toml");
+    let without = t.path().join("without.toml");
+    std::fs::write(&with, set(&base, "\nshare = 0.2\n", "\nshare = 0.5\n")).unwrap();
+    std::fs::write(&without, set(&base, "\nshare = 0.2\n", "\nshare = 0.0\n")).unwrap();
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    let args = [
+        "--ids",
+        "HT101,HT102,HT103,HT104",
+        "--days",
+        "1",
+        "--seed",
+        "5",
+    ];
+    synth_with(&a, &with, &args);
+    synth_with(&b, &without, &args);
+
+    let trucks = csv_rows(&a.join("truth/trucks.csv"));
+    assert_eq!(
+        trucks[0].join(","),
+        "truck,model,route,overloader,imbalanced,cg_left_m,strut_fault,strut_offset_kpa,fault_from"
+    );
+    let plain = csv_rows(&b.join("truth/trucks.csv"));
+    let mut faulted = Vec::new();
+    for (row, clean) in trucks.iter().zip(&plain).skip(1) {
+        assert_eq!(
+            row[..6],
+            clean[..6],
+            "the first columns do not depend on the faults"
+        );
+        assert_eq!(clean[6..], ["", "0", ""]);
+        if row[6].is_empty() {
+            assert_eq!(row[6..], ["", "0", ""]);
+            continue;
+        }
+        let strut = STRUT_NAMES
+            .iter()
+            .position(|s| *s == row[6])
+            .expect("a strut name");
+        let offset: f64 = row[7].parse().unwrap();
+        assert!(
+            (2500.0..=5000.0).contains(&offset.abs()),
+            "{}: offset {offset} outside the configured range",
+            row[0]
+        );
+        assert_eq!(
+            row[8], "2019-07-01 00:00:00.000",
+            "onset_day_max = 0: from the start"
+        );
+        faulted.push((row[0].clone(), strut, offset));
+    }
+    assert_eq!(faulted.len(), 2, "share 0.5 of four trucks");
+
+    // Median over the loaded samples of each strut less the other strut of its axle.
+    let axle_medians = |dir: &Path, truck: &str| -> [f64; 4] {
+        let rows: Vec<[f64; 4]> = truck_rows(dir, truck)
+            .iter()
+            .filter(|r| r[4] == "Loaded")
+            .map(|r| STRUT_COLUMNS.map(|c| r[c].parse::<f64>().unwrap()))
+            .collect();
+        std::array::from_fn(|k| median(rows.iter().map(|p| p[k] - p[k ^ 1]).collect()))
+    };
+    let unfaulted: Vec<[f64; 4]> = trucks[1..]
+        .iter()
+        .filter(|r| r[6].is_empty())
+        .map(|r| axle_medians(&a, &r[0]))
+        .collect();
+    for (truck, strut, offset) in &faulted {
+        let m = axle_medians(&a, truck)[*strut];
+        let reference = unfaulted.iter().map(|u| u[*strut]).sum::<f64>() / unfaulted.len() as f64;
+        assert!(
+            (m - reference - offset).abs() < 250.0,
+            "{truck} {}: median {m:.0} against unfaulted {reference:.0}, planted {offset}",
+            STRUT_NAMES[*strut]
+        );
+        // Row by row against the same truck without its fault.
+        let (fa, fb) = (truck_rows(&a, truck), truck_rows(&b, truck));
+        assert_eq!(fa.len(), fb.len());
+        let c = STRUT_COLUMNS[*strut];
+        let mut floored = 0;
+        for (x, y) in fa.iter().zip(&fb) {
+            for i in (0..x.len()).filter(|&i| i != c) {
+                assert_eq!(
+                    x[i], y[i],
+                    "{truck}: field {i} other than the faulted strut"
+                );
+            }
+            let (vx, vy): (f64, f64) = (x[c].parse().unwrap(), y[c].parse().unwrap());
+            if vy <= 50.0 {
+                continue; // the clean reading is floored: its true value is not in the log
+            }
+            let expected = (vy + offset).max(50.0);
+            floored += usize::from(expected == 50.0);
+            assert!(
+                (vx - expected).abs() <= 0.11,
+                "{truck} at {}: {vx} against {vy} + {offset}",
+                x[1]
+            );
+        }
+        if *offset > 0.0 {
+            assert_eq!(floored, 0);
+        }
+    }
+    for (truck, ..) in &faulted {
+        assert_ne!(
+            std::fs::read(a.join(format!("{truck}_2019-07-01.csv"))).unwrap(),
+            std::fs::read(b.join(format!("{truck}_2019-07-01.csv"))).unwrap()
+        );
+    }
+    // Everything else as without the faults, byte for byte.
+    let (fa, fb) = (all_files(&a), all_files(&b));
+    assert_eq!(fa.len(), fb.len());
+    for ((name, x), (other, y)) in fa.iter().zip(&fb) {
+        assert_eq!(name, other);
+        if name == "trucks.csv" || faulted.iter().any(|f| name.starts_with(&f.0)) {
+            continue;
+        }
+        assert!(x == y, "{name} differs with the strut faults");
+    }
+}
+
+/// The log time of a truth time `at` of `truck`: 5 minutes back after a clock jump of its day.
+fn log_time(at: &str, truck: &str, jumps: &[(String, String)]) -> String {
+    let jumped = jumps
+        .iter()
+        .any(|(t, j)| t == truck && j[..10] == at[..10] && j.as_str() <= at);
+    if !jumped {
+        return at.to_string();
+    }
+    let dt: jiff::civil::DateTime = at.replace(' ', "T").parse().unwrap();
+    let back = dt.checked_sub(jiff::SignedDuration::from_mins(5)).unwrap();
+    back.strftime("%Y-%m-%d %H:%M:%S%.3f").to_string()
+}
+
+/// Single-sample spikes are in truth/faults.csv (`truck,spike,STRUT,time,time`), each at a row of the log
+/// whose strut reads at least 8,000 kPa above the mean of its two neighbours (the spike is +15,000 kPa on
+/// the reading; the ride moves the neighbours by up to about 5,000 kPa on graded roads, so the test's
+/// site neglects no segment: on class E the ride alone swings by 10,000 kPa between samples), and no
+/// other row of the logs does. A spike that a dropout hides is not in the truth; one after a clock jump
+/// is at its true time, which the log shows 5 minutes earlier. High fault rates, so that every case shows.
+#[test]
+fn spikes_in_the_truth_are_the_spikes_in_the_logs() {
+    let t = tempfile::tempdir().unwrap();
+    let mut text = builtin_site();
+    for (from, to) in [
+        ("hours_per_day = 20.0", "hours_per_day = 6.0"),
+        ("spike_per_sample = 2e-5", "spike_per_sample = 2e-3"),
+        (
+            "clock_jump_per_truck_day = 0.03",
+            "clock_jump_per_truck_day = 0.5",
+        ),
+        ("dropout_per_truck_day = 0.1", "dropout_per_truck_day = 1.0"),
+        ("stuck_per_truck_day = 0.05", "stuck_per_truck_day = 0.5"),
+        ("neglected_share = 0.03", "neglected_share = 0.0"),
+    ] {
+        text = set(&text, from, to);
+    }
+    let site = t.path().join("site.toml");
+    std::fs::write(&site, text).unwrap();
+    let dir = t.path().join("s");
+    let ids = ["HT101", "HT201", "HT301"];
+    synth_with(
+        &dir,
+        &site,
+        &["--ids", &ids.join(","), "--days", "2", "--seed", "3"],
+    );
+    let faults = csv_rows(&dir.join("truth/faults.csv"));
+    assert_eq!(faults[0].join(","), "truck,kind,strut,start,end");
+    let jumps: Vec<(String, String)> = faults
+        .iter()
+        .filter(|r| r[1] == "clock_jump_back_5min")
+        .map(|r| (r[0].clone(), r[3].clone()))
+        .collect();
+    let mut planted = std::collections::BTreeSet::new();
+    let mut shifted = 0;
+    for r in faults.iter().filter(|r| r[1] == "spike") {
+        assert_eq!(r[3], r[4], "a spike is one sample");
+        assert!(STRUT_NAMES.contains(&r[2].as_str()), "{r:?}");
+        let at = log_time(&r[3], &r[0], &jumps);
+        shifted += usize::from(at != r[3]);
+        planted.insert((r[0].clone(), r[2].clone(), at));
+    }
+    assert!(planted.len() >= 50, "{} spikes", planted.len());
+    assert!(
+        shifted > 0 && !jumps.is_empty(),
+        "a spike after a clock jump"
+    );
+    let mut found = std::collections::BTreeSet::new();
+    for truck in ids {
+        let rows = truck_rows(&dir, truck);
+        let v = |i: usize, k: usize| rows[i][STRUT_COLUMNS[k]].parse::<f64>().unwrap();
+        for i in 1..rows.len() - 1 {
+            for k in 0..4 {
+                if v(i, k) - (v(i - 1, k) + v(i + 1, k)) / 2.0 >= 8_000.0 {
+                    found.insert((
+                        truck.to_string(),
+                        STRUT_NAMES[k].to_string(),
+                        rows[i][1].clone(),
+                    ));
+                }
+            }
+        }
+    }
+    assert_eq!(found, planted);
+}
+
+/// Neglected segments (`roughness.neglected_share`): the share of segments (at least one) starts at
+/// `neglected_g_n0_m3`, at or above haulmon's grading level (2048e-6 m³), misses the gradings before
+/// `neglected_until_h` and keeps its later ones; every other segment's roughness and gradings are as
+/// without them. The shipped sample's command plants some on roads its trucks drive.
+#[test]
+fn neglected_segments_start_rough_and_wait_for_their_grading() {
+    let t = tempfile::tempdir().unwrap();
+    let base = set(
+        &set(
+            &builtin_site(),
+            "hours_per_day = 20.0",
+            "hours_per_day = 2.0",
+        ),
+        "neglected_until_h = 96.0",
+        "neglected_until_h = 30.0",
+    );
+    let run = |name: &str, share: &str, days: &str| -> std::path::PathBuf {
+        let site = t.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &site,
+            set(
+                &base,
+                "neglected_share = 0.03",
+                &format!("neglected_share = {share}"),
+            ),
+        )
+        .unwrap();
+        let dir = t.path().join(name);
+        synth_with(
+            &dir,
+            &site,
+            &["--ids", "HT101,HT201", "--days", days, "--seed", "9"],
+        );
+        dir
+    };
+    let (a, b) = (run("a", "0.05", "4"), run("b", "0.0", "4"));
+    let segments = csv_rows(&a.join("truth/segments.csv")).len() - 1;
+    let (ra, rb) = (
+        csv_rows(&a.join("truth/roughness.csv")),
+        csv_rows(&b.join("truth/roughness.csv")),
+    );
+    assert_eq!(ra.len(), rb.len());
+    let first = |r: &[Vec<String>]| -> Vec<f64> {
+        r[1..=segments]
+            .iter()
+            .map(|x| x[2].parse().unwrap())
+            .collect()
+    };
+    let neglected: Vec<usize> = (0..segments)
+        .filter(|&k| first(&ra)[k] != first(&rb)[k])
+        .collect();
+    assert_eq!(neglected.len(), (0.05 * segments as f64).round() as usize);
+    for &k in &neglected {
+        assert!(
+            first(&ra)[k] >= 2048e-6 && first(&ra)[k] == 4096e-6,
+            "segment {k}"
+        );
+        assert!(first(&rb)[k] < 2048e-6);
+    }
+    for (x, y) in ra.iter().zip(&rb).skip(1) {
+        let k: usize = x[1].parse().unwrap();
+        if !neglected.contains(&k) {
+            assert_eq!(x, y, "segment {k} is not neglected");
+        }
+    }
+    // Gradings: those of the neglected segments before 30 h are missed, the rest kept.
+    let until = "2019-07-02 06:00:00.000";
+    let ga = csv_rows(&a.join("truth/gradings.csv"));
+    let gb: Vec<Vec<String>> = csv_rows(&b.join("truth/gradings.csv"))
+        .into_iter()
+        .filter(|g| {
+            g[0] == "time" || !(neglected.contains(&g[1].parse().unwrap()) && g[0].as_str() < until)
+        })
+        .collect();
+    assert_eq!(ga, gb);
+    let graded_later = neglected
+        .iter()
+        .filter(|k| ga.iter().any(|g| g[1] == k.to_string()))
+        .count();
+    assert!(graded_later > 0, "a neglected segment graded after 30 h");
+
+    // At least one segment when the share is above 0.
+    let c = run("c", "0.0001", "1");
+    let rc = csv_rows(&c.join("truth/roughness.csv"));
+    assert_eq!(first(&rc).iter().filter(|g| **g >= 2048e-6).count(), 1);
+
+    // The shipped sample's command (replay-data/SCHEMA.md): segments above the grading level that the
+    // trucks drive over all through both short shifts.
+    let s = t.path().join("sample");
+    let o = haulmon(&[
+        "synth",
+        "--ids",
+        "HT101,HT201,HT301",
+        "--days",
+        "2",
+        "--hours",
+        "2.5",
+        "--seed",
+        "2019",
+        "--out",
+        s.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rs = csv_rows(&s.join("truth/roughness.csv"));
+    let mut rough: HashMap<String, (f64, f64)> = HashMap::new();
+    for r in &rs[1..] {
+        let e = rough.entry(r[1].clone()).or_insert((f64::INFINITY, 0.0));
+        e.0 = e.0.min(r[2].parse().unwrap());
+        e.1 = e.1.max(r[4].parse().unwrap());
+    }
+    let driven_rough = rough
+        .values()
+        .filter(|(g_min, passes)| *g_min >= 2048e-6 && *passes >= 30.0)
+        .count();
+    assert!(driven_rough >= 1, "{rough:?}");
+}
+
+/// The generator's new keys are checked, naming the key.
+#[test]
+fn bad_truck_fault_and_neglect_keys_name_the_key() {
+    let t = tempfile::tempdir().unwrap();
+    for (from, to, key) in [
+        ("\nshare = 0.2\n", "\nshare = 1.5\n", "truck_faults.share"),
+        (
+            "offset_kpa_max = 5000.0",
+            "offset_kpa_max = 1000.0",
+            "truck_faults.offset_kpa_max",
+        ),
+        (
+            "offset_kpa_min = 2500.0",
+            "offset_kpa_min = -1.0",
+            "truck_faults.offset_kpa_min",
+        ),
+        (
+            "neglected_share = 0.03",
+            "neglected_share = -0.1",
+            "roughness.neglected_share",
+        ),
+        (
+            "neglected_g_n0_m3 = 4096e-6",
+            "neglected_g_n0_m3 = 0.0",
+            "roughness.neglected_g_n0_m3",
+        ),
+        (
+            "neglected_until_h = 96.0",
+            "neglected_until_h = -1.0",
+            "roughness.neglected_until_h",
+        ),
+        (
+            "onset_day_max = 15",
+            "onset_day_max = 15\nrepair_day = 3",
+            "repair_day",
+        ),
+    ] {
+        let site = t.path().join("bad.toml");
+        std::fs::write(&site, set(&builtin_site(), from, to)).unwrap();
+        let o = haulmon(&[
+            "synth",
+            "--ids",
+            "HT101",
+            "--days",
+            "1",
+            "--site",
+            site.to_str().unwrap(),
+            "--out",
+            t.path().join("o").to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(key), "{to}: {err}");
+    }
 }
