@@ -88,6 +88,9 @@ pub struct Sinks {
     pub alerts_path: PathBuf,
     pub rejected: RejectedWriter,
     pub rejected_path: PathBuf,
+    /// incidents.jsonl (docs/INCIDENTS.md).
+    pub incidents: AlertWriter,
+    pub incidents_path: PathBuf,
     /// The recording; `None` with `recording.enabled = false` (or until the daemon has rebuilt its state,
     /// see [`Engine::replace_recording`]).
     pub recording: Option<Recording>,
@@ -107,17 +110,22 @@ impl Sinks {
     pub fn in_folder(out: &Path, mode: OpenMode) -> Result<Sinks, EngineError> {
         let alerts_path = out.join("alerts.jsonl");
         let rejected_path = out.join("rejected.csv");
-        let (alerts, rejected) = match mode {
+        let incidents_path = out.join("incidents.jsonl");
+        let (alerts, rejected, incidents) = match mode {
             OpenMode::Create => (
                 AlertWriter::create(&alerts_path),
                 RejectedWriter::create(&rejected_path),
+                AlertWriter::create(&incidents_path),
             ),
             OpenMode::Append => (
                 AlertWriter::append(&alerts_path),
                 RejectedWriter::append(&rejected_path),
+                AlertWriter::append(&incidents_path),
             ),
         };
         Ok(Sinks {
+            incidents: incidents.map_err(out_err(&incidents_path))?,
+            incidents_path,
             alerts: alerts.map_err(out_err(&alerts_path))?,
             rejected: rejected
                 .map_err(|e| std::io::Error::other(e.to_string()))
@@ -139,6 +147,9 @@ pub struct Engine {
     site_id: String,
     fleet: Arc<Fleet>,
     analyzers: Analyzers,
+    incidents: crate::incidents::IncidentLayer,
+    /// The incident records the last `accept` or `finish` wrote.
+    new_incidents: Vec<crate::incidents::IncidentRecord>,
     events: Vec<Event>,
     rows: RowCounts,
     counts: Vec<TruckCounts>,
@@ -157,6 +168,15 @@ pub struct Engine {
     hold: bool,
     faults: Vec<WriteFault>,
     stopped_recording: Option<StoppedRecording>,
+    /// Incident record keys (`id#seq`) already in incidents.jsonl (a restarted daemon).
+    written_incidents: Option<HashSet<String>>,
+    /// The trucks whose input is ending, while `finish` / `finish_trucks` emits.
+    finishing: Option<HashSet<u32>>,
+}
+
+/// The trucks `only` picks, as a set.
+fn only_set(only: &dyn Fn(u32) -> bool, n: usize) -> HashSet<u32> {
+    (0..n as u32).filter(|&t| only(t)).collect()
 }
 
 impl Engine {
@@ -167,9 +187,17 @@ impl Engine {
         site: Option<&Site>,
         sinks: Sinks,
     ) -> Engine {
+        let analyzers = Analyzers::new(config, fleet.clone(), predictors, site);
+        let mut incidents =
+            crate::incidents::IncidentLayer::new(config, &config.site_id, fleet.len());
+        if let Some(seg) = &analyzers.segments {
+            incidents.set_segment_names(seg.segment_names());
+        }
         Engine {
             site_id: config.site_id.clone(),
-            analyzers: Analyzers::new(config, fleet.clone(), predictors, site),
+            analyzers,
+            incidents,
+            new_incidents: Vec::new(),
             counts: vec![TruckCounts::default(); fleet.len()],
             fleet,
             events: Vec::new(),
@@ -184,6 +212,8 @@ impl Engine {
             hold: false,
             faults: Vec::new(),
             stopped_recording: None,
+            written_incidents: None,
+            finishing: None,
         }
     }
 
@@ -219,7 +249,9 @@ impl Engine {
 
     /// Bytes of alerts and rejected rows written but not yet taken by their files (a full disk).
     pub fn held_bytes(&self) -> usize {
-        self.sinks.alerts.held_bytes() + self.sinks.rejected.held_bytes()
+        self.sinks.alerts.held_bytes()
+            + self.sinks.rejected.held_bytes()
+            + self.sinks.incidents.held_bytes()
     }
 
     /// Hand alerts.jsonl and rejected.csv what they hold; the first that fails, with the rest still
@@ -234,7 +266,10 @@ impl Engine {
         let alerts = alerts.map_err(|e| fault("alerts", &self.sinks.alerts_path, e));
         let rejected = self.sinks.rejected.flush();
         let rejected = rejected.map_err(|e| fault("rejected", &self.sinks.rejected_path, e));
-        alerts.and(rejected)
+        let incidents = self.sinks.incidents.flush();
+        let incidents =
+            incidents.map_err(|e| fault("incidents", &self.sinks.incidents_path, e));
+        alerts.and(rejected).and(incidents)
     }
 
     /// In the daemon's mode, a failed write of `file` becomes a fault to report; otherwise the error.
@@ -304,6 +339,7 @@ impl Engine {
         Snap::save(&self.counts, out);
         Snap::save(&self.alerts_by_kind, out);
         self.analyzers.save_state(out);
+        self.incidents.save_state(out);
     }
 
     /// Take the state [`Engine::save_state`] wrote, into an engine built from the same config and fleet
@@ -315,6 +351,7 @@ impl Engine {
         self.counts = load_exactly(r, self.fleet.len(), "trucks")?;
         self.alerts_by_kind = Snap::load(r)?;
         self.analyzers.load_state(r)?;
+        self.incidents.load_state(r)?;
         self.rows.read += accepted;
         self.rows.accepted += accepted;
         self.restore_rejected(rejected.values().sum(), rejected);
@@ -383,6 +420,11 @@ impl Engine {
             .entry(row.reason.code().to_string())
             .or_default() += 1;
         tracing::debug!(file = %row.file, line = row.line, reason = %row.reason, "rejected row");
+        if let (Some(truck), haulmon_ingest::RejectReason::TimeBackwards { previous_ms, .. }) =
+            (row.truck, &row.reason)
+        {
+            self.analyzers.sensor.time_went_back(truck, *previous_ms);
+        }
         let written = self
             .sinks
             .rejected
@@ -406,20 +448,30 @@ impl Engine {
     pub fn finish(&mut self, last: &[StrutSample]) -> Result<(), EngineError> {
         self.feed(last)?;
         self.analyzers.finish(&|_| true, &mut self.events);
-        self.emit()
+        self.emit_finishing(&|_| true)
     }
 
     /// The input of the trucks `only` picks ended (a live publisher's stream): close their open events
     /// and write the alerts, as [`Engine::finish`] does for all at the end of a replay.
     pub fn finish_trucks(&mut self, only: &dyn Fn(u32) -> bool) -> Result<(), EngineError> {
         self.analyzers.finish(only, &mut self.events);
-        self.emit()
+        self.emit_finishing(only)
+    }
+
+    /// [`Engine::emit`] at the end of the input of the trucks `only` picks: the incident layer lets
+    /// go of what it held for them.
+    fn emit_finishing(&mut self, only: &dyn Fn(u32) -> bool) -> Result<(), EngineError> {
+        self.finishing = Some(only_set(only, self.fleet.len()));
+        let r = self.emit();
+        self.finishing = None;
+        r
     }
 
     /// Write the new alerts among the pending events, in time order (the analyzers run one after another
     /// over a batch). A kill after this returns loses none of them: the lines are with the OS.
     fn emit(&mut self) -> Result<(), EngineError> {
         self.new_alerts.clear();
+        self.judge_incidents()?;
         if self.events.is_empty() {
             return Ok(());
         }
@@ -458,6 +510,69 @@ impl Engine {
             .flush()
             .map_err(out_err(&self.sinks.alerts_path));
         self.held("alerts", flushed)
+    }
+
+    /// Give the batch's events, sensor findings, static-bias runs and judged cycles to the incident
+    /// layer, and write the incident records it makes (before the alerts: a record names only alerts
+    /// of the same batch or earlier, which are written in the same flush).
+    fn judge_incidents(&mut self) -> Result<(), EngineError> {
+        self.new_incidents.clear();
+        let a = &mut self.analyzers;
+        let seg = a.segments.as_ref();
+        let segment_of = |p: &haulmon_core::sample::Position| seg.and_then(|s| s.segment_at(p));
+        self.incidents.update(
+            crate::incidents::Inputs {
+                events: &self.events,
+                findings: &a.sensor.findings,
+                runs: &a.bias.runs,
+                cycles: &a.payload.closed,
+                segment_of: &segment_of,
+                clock_ms: a.clock_ms,
+            },
+            &self.fleet,
+        );
+        a.sensor.findings.clear();
+        a.bias.runs.clear();
+        a.payload.closed.clear();
+        if let Some(only) = &self.finishing {
+            self.incidents.finish(&|t| only.contains(&t), &self.fleet);
+        }
+        for rec in self.incidents.take_records() {
+            if let Some(keys) = &mut self.written_incidents {
+                if !keys.insert(format!("{}#{}", rec.id, rec.seq)) {
+                    continue;
+                }
+            }
+            self.sinks
+                .incidents
+                .write(&rec)
+                .map_err(out_err(&self.sinks.incidents_path))?;
+            self.new_incidents.push(rec);
+        }
+        if self.new_incidents.is_empty() {
+            return Ok(());
+        }
+        let flushed = self
+            .sinks
+            .incidents
+            .flush()
+            .map_err(out_err(&self.sinks.incidents_path));
+        self.held("incidents", flushed)
+    }
+
+    /// The incident records written by the last [`Engine::accept`] or [`Engine::finish`].
+    pub fn new_incidents(&self) -> &[crate::incidents::IncidentRecord] {
+        &self.new_incidents
+    }
+
+    /// The incident layer (its open incidents and counts).
+    pub fn incident_layer(&self) -> &crate::incidents::IncidentLayer {
+        &self.incidents
+    }
+
+    /// Incident records already in incidents.jsonl (a restart), as `id#seq`: counted, not written again.
+    pub fn skip_written_incidents(&mut self, keys: HashSet<String>) {
+        self.written_incidents = Some(keys);
     }
 
     /// The alerts written by the last [`Engine::accept`] or [`Engine::finish`].
@@ -501,6 +616,13 @@ impl Engine {
             .map_err(out_err(&s.rejected_path))?
         {
             rotated.push(RotatedLog::at(&s.rejected_path).part_path(n));
+        }
+        if let Some(n) = s
+            .incidents
+            .rotate_if(&s.incidents_path, when)
+            .map_err(out_err(&s.incidents_path))?
+        {
+            rotated.push(RotatedLog::at(&s.incidents_path).part_path(n));
         }
         Ok(rotated)
     }
@@ -556,6 +678,10 @@ impl Engine {
     /// fsync alerts.jsonl and rejected.csv.
     pub fn sync_logs(&mut self) -> Result<(), EngineError> {
         self.sync_alerts()?;
+        self.sinks
+            .incidents
+            .sync()
+            .map_err(out_err(&self.sinks.incidents_path))?;
         self.sinks
             .rejected
             .sync()
@@ -644,8 +770,11 @@ impl Engine {
             alerts_path,
             rejected,
             rejected_path,
+            incidents,
+            incidents_path,
             recording,
         } = self.sinks;
+        incidents.finish().map_err(out_err(&incidents_path))?;
         alerts.finish().map_err(out_err(&alerts_path))?;
         rejected.finish().map_err(out_err(&rejected_path))?;
         if let Some(r) = recording {
@@ -709,6 +838,8 @@ mod tests {
                 alerts_path,
                 rejected: RejectedWriter::create(&rejected_path).unwrap(),
                 rejected_path,
+                incidents: AlertWriter::create(&dir.join("incidents.jsonl")).unwrap(),
+                incidents_path: dir.join("incidents.jsonl"),
                 recording: None,
             },
         )
@@ -738,6 +869,7 @@ mod tests {
         e.reject(&RejectedRow {
             file: "log.csv".into(),
             line: 9,
+            truck: None,
             reason: RejectReason::WrongFieldCount {
                 expected: 20,
                 found: 3,

@@ -305,6 +305,7 @@ impl TruckOrder {
         if s.time_ms < last {
             return Err(RejectReason::TimeBackwards {
                 previous: format_utc_ms(last),
+                previous_ms: last,
             });
         }
         // i128: `time_ms` may be anything an export or a sender puts there, i64::MAX included.

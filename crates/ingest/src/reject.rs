@@ -39,6 +39,8 @@ pub enum RejectReason {
     /// Earlier than the truck's previous accepted sample.
     TimeBackwards {
         previous: String,
+        /// The same, ms (the incident layer's clock-jump finding).
+        previous_ms: i64,
     },
     /// Identical to an accepted row of the same truck and time.
     Duplicate,
@@ -128,7 +130,7 @@ impl fmt::Display for RejectReason {
             RejectReason::SiteMismatch { found, expected } => {
                 write!(f, "site `{found}` is not the configured site `{expected}`")
             }
-            RejectReason::TimeBackwards { previous } => write!(
+            RejectReason::TimeBackwards { previous, .. } => write!(
                 f,
                 "time goes backwards for this truck (previous accepted sample at {previous})"
             ),

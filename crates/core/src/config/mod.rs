@@ -52,6 +52,7 @@ pub struct Config {
     pub calibration_cache: CalibrationCacheConfig,
     pub live: Live,
     pub feed: Feed,
+    pub incidents: Incidents,
     /// Truck model name -> multibody model data (only models with data can be simulated).
     pub dynamics: BTreeMap<String, haulmon_models::mbd::trucks::TruckDynamics>,
     /// Road section name -> layer stack.
@@ -87,6 +88,99 @@ pub struct PayloadPolicy {
     pub imbalance_pitch_kpa: f64,
     pub min_cycle_samples: u32,
     pub max_cycle_gap_s: f64,
+}
+
+impl Incidents {
+    fn validate(
+        &self,
+        bad: &dyn Fn(&str, String) -> ConfigError,
+    ) -> Result<(), ConfigError> {
+        let positive = [
+            ("incidents.road_window_h", self.road_window_h),
+            ("incidents.road_quiet_h", self.road_quiet_h),
+            ("incidents.truck_bias_kpa", self.truck_bias_kpa),
+            ("incidents.truck_release_kpa", self.truck_release_kpa),
+            ("incidents.spike_kpa", self.spike_kpa),
+            ("incidents.dropout_min_s", self.dropout_min_s),
+            ("incidents.dropout_max_s", self.dropout_max_s),
+            (
+                "incidents.dropout_min_distance_m",
+                self.dropout_min_distance_m,
+            ),
+            ("incidents.sensor_quiet_h", self.sensor_quiet_h),
+            ("incidents.update_interval_min", self.update_interval_min),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        let counts = [
+            ("incidents.road_min_trucks", self.road_min_trucks),
+            ("incidents.road_min_events", self.road_min_events),
+            ("incidents.load_clean_cycles", self.load_clean_cycles),
+            ("incidents.truck_runs", self.truck_runs),
+            ("incidents.truck_min_run_samples", self.truck_min_run_samples),
+            ("incidents.stuck_samples", self.stuck_samples),
+            ("incidents.spikes_for_warning", self.spikes_for_warning),
+        ];
+        for (key, n) in counts {
+            if !(1..=100_000).contains(&n) {
+                return Err(bad(key, format!("must be 1 to 100000, got {n}")));
+            }
+        }
+        if self.truck_release_kpa > self.truck_bias_kpa {
+            return Err(bad(
+                "incidents.truck_release_kpa",
+                "must not exceed incidents.truck_bias_kpa".into(),
+            ));
+        }
+        if self.dropout_max_s < self.dropout_min_s {
+            return Err(bad(
+                "incidents.dropout_max_s",
+                "must be at least incidents.dropout_min_s".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The incident layer's rules (docs/INCIDENTS.md): what makes a cause of the raw events.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Incidents {
+    /// A road incident opens on a segment where at least `road_min_trucks` trucks raised
+    /// `road_min_events` road events within `road_window_h`, and closes after `road_quiet_h` without one.
+    pub road_min_trucks: u32,
+    pub road_min_events: u32,
+    pub road_window_h: f64,
+    pub road_quiet_h: f64,
+    /// A load incident closes after this many consecutive loaded cycles within the policy and balanced.
+    pub load_clean_cycles: u32,
+    /// A truck incident opens when the median static rack or roll of the truck's last `truck_runs` empty
+    /// runs is beyond ± this, kPa; it closes when it is back within `truck_release_kpa`.
+    pub truck_bias_kpa: f64,
+    pub truck_release_kpa: f64,
+    pub truck_runs: u32,
+    /// An empty or loaded run with fewer moving samples gives no static bias.
+    pub truck_min_run_samples: u32,
+    /// A strut reading the same value for this many samples in a row while another strut's reading
+    /// changes is stuck.
+    pub stuck_samples: u32,
+    /// A single sample this far from both its neighbours (which agree within half of it) is a spike, kPa.
+    pub spike_kpa: f64,
+    /// A gap in a moving truck's samples from `dropout_min_s` to `dropout_max_s` is a dropout.
+    pub dropout_min_s: f64,
+    pub dropout_max_s: f64,
+    /// ... and where the truck's positions either side are at least this far apart, m (a truck standing
+    /// to load or dump logs nothing: VIMS samples by distance travelled).
+    pub dropout_min_distance_m: f64,
+    /// A sensor incident closes after this long without a new finding of its kind on its strut.
+    pub sensor_quiet_h: f64,
+    /// Spikes on one strut before its incident is a warning (fewer: info).
+    pub spikes_for_warning: u32,
+    /// An open incident that keeps gaining evidence is written again at most this often (data time).
+    pub update_interval_min: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -543,6 +637,7 @@ impl Config {
                 self.validation.max_grid_coordinate_m,
             ),
         ];
+        self.incidents.validate(&bad)?;
         let v = &self.validation;
         if !(1970..=9999).contains(&v.earliest_year)
             || !(1970..=9999).contains(&v.latest_year)

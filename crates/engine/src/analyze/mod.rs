@@ -12,6 +12,8 @@ pub mod mlr;
 pub mod payload;
 pub mod rough_road;
 pub mod segments;
+pub mod sensor_health;
+pub mod static_bias;
 pub mod stats;
 pub mod structure;
 pub mod torsion;
@@ -37,6 +39,11 @@ pub struct Analyzers {
     pub mlr: mlr::MlrAnalyzer,
     /// Present when segments are enabled (config `[segments]`).
     pub segments: Option<segments::SegmentAnalyzer>,
+    /// For the incident layer: sensor findings, static bias runs.
+    pub sensor: sensor_health::SensorHealth,
+    pub bias: static_bias::StaticBias,
+    /// The latest sample time fed (the data clock of the incident layer's timers), ms.
+    pub clock_ms: i64,
     derived: Vec<Derived>,
 }
 
@@ -59,6 +66,17 @@ impl Analyzers {
                 config.thresholds.torsion_kpa,
                 fleet.len(),
             ),
+            sensor: sensor_health::SensorHealth::new(
+                &config.incidents,
+                config.thresholds.max_sample_gap_s,
+                fleet.len(),
+            ),
+            bias: static_bias::StaticBias::new(
+                config.payload_policy.max_cycle_gap_s,
+                config.incidents.truck_min_run_samples,
+                fleet.len(),
+            ),
+            clock_ms: i64::MIN,
             fleet,
             derived: Vec::new(),
         }
@@ -79,6 +97,11 @@ impl Analyzers {
         self.dfc.feed(batch, &self.derived);
         self.payload.feed(batch, &self.derived, &self.fleet, events);
         self.mlr.feed(batch, &self.fleet, events);
+        self.sensor.feed(batch);
+        self.bias.feed(batch, &self.derived);
+        if let Some(last) = batch.iter().map(|s| s.time_ms).max() {
+            self.clock_ms = self.clock_ms.max(last);
+        }
         if let Some(seg) = &mut self.segments {
             seg.feed(batch, &self.derived, &self.fleet, &events[first_new..]);
         }
@@ -93,6 +116,9 @@ impl Analyzers {
         self.dfc.save_state(out);
         self.payload.save_state(out);
         self.mlr.save_state(out);
+        self.sensor.save_state(out);
+        self.bias.save_state(out);
+        Snap::save(&self.clock_ms, out);
         Snap::save(&self.segments.is_some(), out);
         if let Some(seg) = &self.segments {
             seg.save_state(out);
@@ -106,6 +132,9 @@ impl Analyzers {
         self.dfc.load_state(r)?;
         self.payload.load_state(r)?;
         self.mlr.load_state(r)?;
+        self.sensor.load_state(r)?;
+        self.bias.load_state(r)?;
+        self.clock_ms = Snap::load(r)?;
         let had_segments: bool = Snap::load(r)?;
         match (&mut self.segments, had_segments) {
             (Some(seg), true) => seg.load_state(r),
@@ -124,6 +153,8 @@ impl Analyzers {
         self.torsion.finish(only, events);
         self.payload.finish(only, &self.fleet, events);
         self.mlr.finish(only, &self.fleet, events);
+        self.sensor.finish(only);
+        self.bias.finish(only);
         if let Some(seg) = &mut self.segments {
             for e in &events[first_new..] {
                 seg.on_event(e, e.closed_ms.unwrap_or(e.end_ms));

@@ -50,10 +50,27 @@ struct TruckState {
     stats: PayloadStats,
 }
 
+/// A judged loaded cycle and its verdict, for the incident layer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClosedCycle {
+    pub truck: u32,
+    pub start_ms: i64,
+    pub end_ms: i64,
+    /// The sample that closed it (its end, at the end of input).
+    pub known_ms: i64,
+    pub payload_ratio: f64,
+    pub overloaded: bool,
+    pub imbalanced: bool,
+    pub mean_roll_kpa: f64,
+    pub mean_pitch_kpa: f64,
+}
+
 pub struct PayloadAnalyzer {
     policy: PayloadPolicy,
     torsion_kpa: f64,
     trucks: Vec<TruckState>,
+    /// The cycles judged since the caller last cleared it, in the order they closed.
+    pub closed: Vec<ClosedCycle>,
 }
 
 impl PayloadAnalyzer {
@@ -62,6 +79,7 @@ impl PayloadAnalyzer {
             policy: policy.clone(),
             torsion_kpa,
             trucks: vec![TruckState::default(); n_trucks],
+            closed: Vec::new(),
         }
     }
 
@@ -169,6 +187,17 @@ impl PayloadAnalyzer {
         let pitch = c.pitch_sum / n;
         let roll_out = roll.abs() > p.imbalance_roll_kpa;
         let pitch_out = pitch.abs() > p.imbalance_pitch_kpa;
+        self.closed.push(ClosedCycle {
+            truck,
+            start_ms: c.start_ms,
+            end_ms: c.last_ms,
+            known_ms: closed_ms.unwrap_or(c.last_ms),
+            payload_ratio: ratio,
+            overloaded: ratio > p.over_factor,
+            imbalanced: roll_out || pitch_out,
+            mean_roll_kpa: roll,
+            mean_pitch_kpa: pitch,
+        });
         if roll_out || pitch_out {
             st.stats.imbalanced_cycles += 1;
             // Report the bias that is furthest beyond its limit.

@@ -709,6 +709,15 @@ impl SegmentAnalyzer {
         self.map.locate(x_m, y_m)
     }
 
+    /// Each segment's route and index on it, by segment number (the incident records name them).
+    pub fn segment_names(&self) -> Vec<(String, usize)> {
+        self.map
+            .defs
+            .iter()
+            .map(|d| (d.route.clone(), d.index))
+            .collect()
+    }
+
     /// A segment's definition (route, index on it, section).
     pub fn segment_def(&self, segment: usize) -> &SegmentDef {
         &self.map.defs[segment]

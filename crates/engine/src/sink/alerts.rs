@@ -67,11 +67,16 @@ pub fn round(v: f64, decimals: i32) -> f64 {
     (v * f).round() / f
 }
 
+/// An event's alert id: `{site}-{truck}-{kind}-{start_ms}`.
+pub fn alert_id(site: &str, truck: &str, e: &Event) -> String {
+    format!("{site}-{truck}-{}-{}", e.kind.as_str(), e.start_ms)
+}
+
 impl AlertRecord {
     pub fn from_event(e: &Event, fleet: &Fleet, site: &str) -> AlertRecord {
         let truck = fleet.name_of(e.truck).to_string();
         let mut r = AlertRecord {
-            id: format!("{site}-{truck}-{}-{}", e.kind.as_str(), e.start_ms),
+            id: alert_id(site, &truck, e),
             site: site.to_string(),
             kind: e.kind.as_str(),
             severity: e.severity.as_str(),

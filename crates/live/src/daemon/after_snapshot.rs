@@ -164,6 +164,7 @@ mod tests {
         let row = |line: u64, reason: RejectReason| RejectedRow {
             file: "f.csv".into(),
             line,
+            truck: None,
             reason,
             raw: "1,2".into(),
         };
@@ -188,6 +189,7 @@ mod tests {
                 .unwrap();
             let reason = if i % 2 == 0 {
                 RejectReason::TimeBackwards {
+                    previous_ms: 0,
                     previous: "2019-07-01T00:00:00.000Z".into(),
                 }
             } else {

@@ -1,0 +1,440 @@
+//! Strut sensor health: stuck channels, single-sample spikes, dropouts and clocks that jumped back. Each
+//! is a [`SensorFinding`] for the incident layer (docs/INCIDENTS.md, "sensor"); none is an alert.
+//!
+//! The checks look at what a failing channel does that a working one never does: a live strut's reading
+//! moves with the road by at least a fraction of a kPa every sample, so the same value many samples in a
+//! row while another strut moves is a stuck sensor; a road cannot lift one strut by thousands of kPa for
+//! one sample and put it back the next while the other struts hold (the suspension's own period is about
+//! a second, and a bump moves an axle or a side); a truck that drives on does not stop logging for
+//! minutes.
+
+use haulmon_core::config::Incidents;
+use haulmon_core::sample::StrutSample;
+use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
+
+/// What is wrong with a channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum SensorFault {
+    Stuck,
+    Spike,
+    Dropout,
+    ClockJump,
+}
+
+impl SensorFault {
+    pub const ALL: [SensorFault; 4] = [
+        SensorFault::Stuck,
+        SensorFault::Spike,
+        SensorFault::Dropout,
+        SensorFault::ClockJump,
+    ];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SensorFault::Stuck => "stuck_strut",
+            SensorFault::Spike => "spike",
+            SensorFault::Dropout => "dropout",
+            SensorFault::ClockJump => "clock_jump",
+        }
+    }
+}
+
+/// One finding: a channel of a truck misbehaved from `start_ms` to `end_ms`, known at `known_ms`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFinding {
+    pub truck: u32,
+    pub fault: SensorFault,
+    /// Strut index (LF RF LR RR) for stuck and spike; None for dropouts and clock jumps (the logger's).
+    pub strut: Option<u8>,
+    pub start_ms: i64,
+    pub end_ms: i64,
+    /// The sample time at which it became known (the replay and the daemon see it at the same sample).
+    pub known_ms: i64,
+    /// Samples stuck, rows rejected for the clock, or 1.
+    pub samples: u32,
+    /// The spike's height over its neighbours, kPa (0 for the others).
+    pub size_kpa: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Channel {
+    /// Readings of the two samples before this one (older first).
+    prev: [f32; 2],
+    /// Same value as the sample before, in a row.
+    run: u32,
+    run_start_ms: i64,
+    run_last_ms: i64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+struct TruckState {
+    channels: [Channel; 4],
+    /// Times of the last two samples (older first); i64::MIN before any.
+    times: [i64; 2],
+    seen: u32,
+    last_speed_mps: f32,
+    /// Where the last sample was, metres on a local plane (NaN without a position).
+    last_xy: [f64; 2],
+    /// The clock jump being rejected: (time of the last accepted sample, rows rejected so far).
+    clock_jump: Option<(i64, u32)>,
+}
+
+pub struct SensorHealth {
+    stuck_samples: u32,
+    spike_kpa: f32,
+    dropout_min_ms: i64,
+    dropout_max_ms: i64,
+    dropout_min_m: f64,
+    max_gap_ms: i64,
+    trucks: Vec<TruckState>,
+    /// Findings of the last batch (and of rejected rows since), in the order found.
+    pub findings: Vec<SensorFinding>,
+}
+
+/// Moving at least this fast (m/s) both sides of a gap makes it a dropout, not a stop.
+const MOVING_MPS: f32 = 2.0;
+
+impl SensorHealth {
+    pub fn new(c: &Incidents, max_sample_gap_s: f64, n_trucks: usize) -> SensorHealth {
+        SensorHealth {
+            stuck_samples: c.stuck_samples,
+            spike_kpa: c.spike_kpa as f32,
+            dropout_min_ms: (c.dropout_min_s * 1000.0) as i64,
+            dropout_max_ms: (c.dropout_max_s * 1000.0) as i64,
+            dropout_min_m: c.dropout_min_distance_m,
+            max_gap_ms: (max_sample_gap_s * 1000.0) as i64,
+            trucks: vec![
+                TruckState {
+                    times: [i64::MIN; 2],
+                    last_xy: [f64::NAN; 2],
+                    ..TruckState::default()
+                };
+                n_trucks
+            ],
+            findings: Vec::new(),
+        }
+    }
+
+    pub fn feed(&mut self, batch: &[StrutSample]) {
+        for s in batch {
+            self.sample(s);
+        }
+    }
+
+    fn sample(&mut self, s: &StrutSample) {
+        let (stuck_samples, spike, max_gap) = (self.stuck_samples, self.spike_kpa, self.max_gap_ms);
+        let truck = s.truck;
+        let st = &mut self.trucks[truck as usize];
+        if let Some((last_ms, rows)) = st.clock_jump.take() {
+            self.findings.push(SensorFinding {
+                truck,
+                fault: SensorFault::ClockJump,
+                strut: None,
+                start_ms: last_ms,
+                end_ms: s.time_ms,
+                known_ms: s.time_ms,
+                samples: rows,
+                size_kpa: 0.0,
+            });
+        }
+        let last = st.times[1];
+        let gap = if st.seen > 0 { s.time_ms - last } else { 0 };
+        let xy = plane_xy(s);
+        // VIMS logs by distance travelled: a truck that stands (loading, dumping, queueing) logs
+        // nothing, so a gap is a dropout only where the truck moved meanwhile — its positions either
+        // side apart, or, without positions, its speed up on both sides.
+        let moved_across = if xy[0].is_nan() || st.last_xy[0].is_nan() {
+            st.last_speed_mps >= MOVING_MPS && s.speed_mps >= MOVING_MPS
+        } else {
+            (xy[0] - st.last_xy[0]).hypot(xy[1] - st.last_xy[1]) >= self.dropout_min_m
+        };
+        if st.seen > 0 && (self.dropout_min_ms..=self.dropout_max_ms).contains(&gap) && moved_across
+        {
+            self.findings.push(SensorFinding {
+                truck,
+                fault: SensorFault::Dropout,
+                strut: None,
+                start_ms: last,
+                end_ms: s.time_ms,
+                known_ms: s.time_ms,
+                samples: 1,
+                size_kpa: 0.0,
+            });
+        }
+        let continuous = st.seen > 0 && gap <= max_gap;
+        if !continuous {
+            // A gap ends every run: nothing spans it.
+            for (k, ch) in st.channels.iter_mut().enumerate() {
+                close_run(ch, truck, k, stuck_samples, last, &mut self.findings);
+            }
+            st.seen = 0;
+        }
+        // The other struts' step at the sample before this one: a road bump moves an axle or a side,
+        // a bad reading one channel.
+        let step: [f32; 4] = std::array::from_fn(|k| {
+            let ch = &st.channels[k];
+            (ch.prev[1] - ch.prev[0]).abs()
+        });
+        let moved: [bool; 4] =
+            std::array::from_fn(|k| st.seen > 0 && s.strut_kpa[k] != st.channels[k].prev[1]);
+        let any_moved = moved.iter().any(|&m| m);
+        for k in 0..4 {
+            let ch = &mut st.channels[k];
+            let v = s.strut_kpa[k];
+            // Spike check of the sample before this one, now that both its neighbours are known.
+            if st.seen >= 2 && s.time_ms - st.times[0] <= 2 * max_gap {
+                let (a, b) = (ch.prev[0], ch.prev[1]);
+                let (up, back) = (b - a, b - v);
+                // The jump must stand well above what the ride does to the other channels at
+                // that moment (on a rough road they move thousands of kPa a sample).
+                let others = (0..4)
+                    .filter(|&j| j != k)
+                    .map(|j| step[j])
+                    .fold(0f32, f32::max);
+                let others_still = 3.0 * others <= up.abs().min(back.abs());
+                if up.abs() >= spike && back.abs() >= spike && up.signum() == back.signum() {
+                    if (v - a).abs() < spike / 2.0 && others_still {
+                        self.findings.push(SensorFinding {
+                            truck,
+                            fault: SensorFault::Spike,
+                            strut: Some(k as u8),
+                            start_ms: st.times[1],
+                            end_ms: st.times[1],
+                            known_ms: s.time_ms,
+                            samples: 1,
+                            size_kpa: (up.abs().min(back.abs())) as f64,
+                        });
+                    }
+                }
+            }
+            if st.seen > 0 && !moved[k] && any_moved {
+                if ch.run == 0 {
+                    ch.run_start_ms = st.times[1];
+                }
+                ch.run += 1;
+                ch.run_last_ms = s.time_ms;
+            } else if moved[k] {
+                close_run(ch, truck, k, stuck_samples, s.time_ms, &mut self.findings);
+            }
+            ch.prev = [ch.prev[1], v];
+        }
+        st.times = [st.times[1], s.time_ms];
+        st.seen = st.seen.saturating_add(1);
+        st.last_speed_mps = s.speed_mps;
+        st.last_xy = xy;
+    }
+
+    /// A row of `truck` rejected because its time went back (`time_backwards`), behind the truck's last
+    /// accepted sample at `previous_ms`: the rows of one jump are one finding, made when the truck's
+    /// samples are accepted again.
+    pub fn time_went_back(&mut self, truck: u32, previous_ms: i64) {
+        let Some(st) = self.trucks.get_mut(truck as usize) else {
+            return;
+        };
+        match &mut st.clock_jump {
+            Some((at, rows)) if *at == previous_ms => *rows += 1,
+            other => *other = Some((previous_ms, 1)),
+        }
+    }
+
+    /// End of the input of the trucks `only` picks: runs still going are judged.
+    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool) {
+        for (t, st) in self.trucks.iter_mut().enumerate() {
+            if !only(t as u32) {
+                continue;
+            }
+            let last = st.times[1];
+            for (k, ch) in st.channels.iter_mut().enumerate() {
+                close_run(ch, t as u32, k, self.stuck_samples, last, &mut self.findings);
+            }
+            if let Some((at, rows)) = st.clock_jump.take() {
+                self.findings.push(SensorFinding {
+                    truck: t as u32,
+                    fault: SensorFault::ClockJump,
+                    strut: None,
+                    start_ms: at,
+                    end_ms: at,
+                    known_ms: at,
+                    samples: rows,
+                    size_kpa: 0.0,
+                });
+            }
+        }
+    }
+
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        Snap::save(&self.trucks, out);
+    }
+
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
+        self.trucks = load_exactly(r, self.trucks.len(), "sensor health trucks")?;
+        Ok(())
+    }
+}
+
+/// A sample's position in metres on a plane: the mine grid as it is, latitude and longitude on a local
+/// equirectangular plane (good to a fraction of a percent over a mine); NaN without one.
+fn plane_xy(s: &StrutSample) -> [f64; 2] {
+    use haulmon_core::sample::PositionKind;
+    match s.position_kind {
+        k if k == PositionKind::Grid as u8 => [s.pos_a, s.pos_b],
+        k if k == PositionKind::Geodetic as u8 => {
+            let lat = s.pos_a.to_radians();
+            [s.pos_b * 111_320.0 * lat.cos(), s.pos_a * 110_540.0]
+        }
+        _ => [f64::NAN; 2],
+    }
+}
+
+/// The end of a channel's run of repeated readings: long enough, it was stuck.
+fn close_run(
+    ch: &mut Channel,
+    truck: u32,
+    strut: usize,
+    stuck_samples: u32,
+    known_ms: i64,
+    findings: &mut Vec<SensorFinding>,
+) {
+    if ch.run + 1 >= stuck_samples {
+        findings.push(SensorFinding {
+            truck,
+            fault: SensorFault::Stuck,
+            strut: Some(strut as u8),
+            start_ms: ch.run_start_ms,
+            end_ms: ch.run_last_ms,
+            known_ms,
+            samples: ch.run + 1,
+            size_kpa: 0.0,
+        });
+    }
+    ch.run = 0;
+}
+
+haulmon_core::snapshot_fields!(Channel {
+    prev,
+    run,
+    run_start_ms,
+    run_last_ms,
+});
+haulmon_core::snapshot_fields!(TruckState {
+    channels,
+    times,
+    seen,
+    last_speed_mps,
+    last_xy,
+    clock_jump,
+});
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use haulmon_core::config::Config;
+
+    fn health() -> SensorHealth {
+        let c = Config::default();
+        SensorHealth::new(&c.incidents, c.thresholds.max_sample_gap_s, 1)
+    }
+
+    /// A moving truck's samples every 2 s whose struts move a little each sample.
+    fn moving(n: usize) -> Vec<StrutSample> {
+        (0..n)
+            .map(|i| {
+                let mut s = crate::testutil::sample(0, 1_000_000 + i as i64 * 2000);
+                let w = (i as f32 * 0.7).sin() * 300.0;
+                s.strut_kpa = [5000.0 + w, 5100.0 - w, 6000.0 + w * 0.5, 6100.0 - w * 0.5];
+                s
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_healthy_moving_truck_gives_no_finding() {
+        let mut h = health();
+        h.feed(&moving(2000));
+        h.finish(&|_| true);
+        assert!(h.findings.is_empty(), "{:?}", h.findings);
+    }
+
+    #[test]
+    fn a_strut_stuck_for_a_minute_is_found_with_its_span() {
+        let mut h = health();
+        let mut s = moving(300);
+        for x in &mut s[100..160] {
+            x.strut_kpa[2] = 6123.4;
+        }
+        h.feed(&s);
+        h.finish(&|_| true);
+        assert_eq!(h.findings.len(), 1, "{:?}", h.findings);
+        let f = h.findings[0];
+        assert_eq!((f.fault, f.strut), (SensorFault::Stuck, Some(2)));
+        assert_eq!((f.start_ms, f.end_ms), (s[100].time_ms, s[159].time_ms));
+        assert_eq!(f.samples, 60);
+        // Known at the sample that moved again.
+        assert_eq!(f.known_ms, s[160].time_ms);
+    }
+
+    #[test]
+    fn a_stationary_truck_whose_struts_all_hold_still_is_not_stuck() {
+        let mut h = health();
+        let s: Vec<StrutSample> = (0..200)
+            .map(|i| crate::testutil::sample(0, i * 2000))
+            .collect();
+        h.feed(&s);
+        h.finish(&|_| true);
+        assert!(h.findings.is_empty());
+    }
+
+    #[test]
+    fn one_sample_spike_is_found_and_a_step_is_not() {
+        let mut h = health();
+        let mut s = moving(50);
+        s[20].strut_kpa[1] += 15_000.0;
+        // A step that stays: not a spike.
+        for x in &mut s[35..] {
+            x.strut_kpa[3] += 12_000.0;
+        }
+        h.feed(&s);
+        h.finish(&|_| true);
+        assert_eq!(h.findings.len(), 1, "{:?}", h.findings);
+        let f = h.findings[0];
+        assert_eq!((f.fault, f.strut, f.start_ms), (SensorFault::Spike, Some(1), s[20].time_ms));
+        assert!(f.size_kpa > 14_000.0);
+    }
+
+    #[test]
+    fn a_gap_while_moving_is_a_dropout_and_a_stop_is_not() {
+        let mut h = health();
+        let mut s = moving(100);
+        for x in &mut s[50..] {
+            x.time_ms += 300_000;
+        }
+        h.feed(&s);
+        assert_eq!(h.findings.len(), 1);
+        assert_eq!(h.findings[0].fault, SensorFault::Dropout);
+        assert_eq!(h.findings[0].end_ms - h.findings[0].start_ms, 302_000);
+        // Parked (speed 0) on both sides: a stop.
+        let mut h = health();
+        let mut s = moving(100);
+        for (i, x) in s.iter_mut().enumerate() {
+            x.speed_mps = 0.0;
+            if i >= 50 {
+                x.time_ms += 300_000;
+            }
+        }
+        h.feed(&s);
+        assert!(h.findings.is_empty());
+    }
+
+    #[test]
+    fn rows_rejected_for_one_clock_jump_are_one_finding() {
+        let mut h = health();
+        let s = moving(10);
+        h.feed(&s[..5]);
+        for _ in 0..150 {
+            h.time_went_back(0, s[4].time_ms);
+        }
+        h.feed(&s[5..]);
+        assert_eq!(h.findings.len(), 1);
+        let f = h.findings[0];
+        assert_eq!((f.fault, f.start_ms, f.samples), (SensorFault::ClockJump, s[4].time_ms, 150));
+    }
+}
