@@ -717,6 +717,7 @@ impl Engine {
             alerts_by_kind: self.alerts_by_kind.clone(),
             counts: &self.counts,
             analyzers: &self.analyzers,
+            incidents: &self.incidents,
             fleet: &self.fleet,
         })
     }

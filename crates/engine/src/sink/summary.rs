@@ -47,6 +47,51 @@ pub struct TruckSummary {
     pub mlr: Option<MlrSummary>,
     /// How its samples met the site's roads; null with `segments.enabled = false`.
     pub road: Option<RoadMatching>,
+    /// Static rack, pitch and roll of its runs by load state: the suspension's condition
+    /// (docs/INCIDENTS.md, "truck").
+    pub condition: TruckCondition,
+}
+
+/// A truck's static bias per load state: each metric's last run median, mean over the runs and trend.
+#[derive(Debug, Clone, Serialize)]
+pub struct TruckCondition {
+    pub empty: BiasSummary,
+    pub loaded: BiasSummary,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BiasSummary {
+    /// Runs judged (at least `incidents.truck_min_run_samples` moving samples).
+    pub runs: u64,
+    pub rack: MetricTrend,
+    pub pitch: MetricTrend,
+    pub roll: MetricTrend,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricTrend {
+    /// Median of the last run, kPa.
+    pub last_kpa: Option<f64>,
+    /// Mean of the runs' medians, kPa.
+    pub mean_kpa: Option<f64>,
+    /// Least-squares slope of the runs' medians, kPa per day.
+    pub trend_kpa_per_day: Option<f64>,
+}
+
+impl BiasSummary {
+    fn of(trends: &[crate::analyze::static_bias::Trend; 3]) -> BiasSummary {
+        let m = |t: &crate::analyze::static_bias::Trend| MetricTrend {
+            last_kpa: t.last_kpa,
+            mean_kpa: t.mean_kpa().map(|v| super::alerts::round(v, 1)),
+            trend_kpa_per_day: t.slope_kpa_per_day().map(|v| super::alerts::round(v, 2)),
+        };
+        BiasSummary {
+            runs: trends[0].runs(),
+            rack: m(&trends[0]),
+            pitch: m(&trends[1]),
+            roll: m(&trends[2]),
+        }
+    }
 }
 
 /// Road matching counts with the unmatched share of the moving samples (docs/OUTPUTS.md).
@@ -83,6 +128,8 @@ pub struct Summary {
     pub fleet_payload: FleetPayload,
     /// The whole fleet's road matching; null with `segments.enabled = false`.
     pub road: Option<RoadMatching>,
+    /// Incidents by cause (docs/INCIDENTS.md).
+    pub incidents: crate::incidents::IncidentSummary,
     /// Trucks with at least one accepted sample, in equipment-id order.
     pub trucks: Vec<TruckSummary>,
 }
@@ -128,6 +175,7 @@ pub struct SummaryInputs<'a> {
     pub alerts_by_kind: BTreeMap<String, u64>,
     pub counts: &'a [TruckCounts],
     pub analyzers: &'a Analyzers,
+    pub incidents: &'a crate::incidents::IncidentLayer,
     pub fleet: &'a Fleet,
 }
 
@@ -153,9 +201,19 @@ impl Summary {
                     payload: a.payload.stats(t, i.fleet),
                     mlr: a.mlr.summary(t),
                     road: a.segments.as_ref().map(|seg| seg.road_match(t).into()),
+                    condition: {
+                        let tr = a.bias.trends(t);
+                        TruckCondition {
+                            empty: BiasSummary::of(&tr[0]),
+                            loaded: BiasSummary::of(&tr[1]),
+                        }
+                    },
                 }
             })
             .collect();
+        let first = i.counts.iter().filter_map(|c| c.first_ms).min();
+        let last = i.counts.iter().filter_map(|c| c.last_ms).max();
+        let span_ms = first.zip(last).map(|(a, b)| b - a);
         Summary {
             haulmon_version: env!("CARGO_PKG_VERSION"),
             model_version: crate::calibration_cache::model_version(),
@@ -171,6 +229,7 @@ impl Summary {
             alerts_by_kind: i.alerts_by_kind,
             fleet_payload: a.payload.fleet_stats(i.fleet),
             road: a.segments.as_ref().map(|seg| seg.road_total().into()),
+            incidents: i.incidents.summary(i.fleet, span_ms),
             trucks,
         }
     }
@@ -268,7 +327,40 @@ impl Summary {
             }
         );
         let _ = writeln!(s, "(ev/min: exceedance events / minutes beyond the limit; DFC over all four struts, loaded p95)");
+        self.incidents_table(&mut s);
         s
+    }
+
+    /// Incidents by cause and the open ones (the first 15).
+    fn incidents_table(&self, s: &mut String) {
+        let inc = &self.incidents;
+        let by = |m: &BTreeMap<&'static str, u64>| {
+            m.iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let _ = writeln!(
+            s,
+            "\nincidents opened: {}; open now: {}; {} items for the dispatcher{}",
+            by(&inc.opened),
+            by(&inc.open),
+            inc.items,
+            inc.items_per_hour
+                .map_or(String::new(), |v| format!(" ({v:.2} an hour)"))
+        );
+        let _ = writeln!(
+            s,
+            "alerts by cause: {}; without a cause {}",
+            by(&inc.alerts_by_cause),
+            inc.alerts_without_cause
+        );
+        for o in inc.open_incidents.iter().take(15) {
+            let _ = writeln!(s, "  {:<8} {:<6} {}", o.severity, o.cause, o.reason);
+        }
+        if inc.open_incidents.len() > 15 {
+            let _ = writeln!(s, "  ... {} more in summary.json", inc.open_incidents.len() - 15);
+        }
     }
 
     /// DFC p95 shown in the table: the loaded distribution when there is one (the road-loading case), else empty.
