@@ -6,6 +6,7 @@ pub mod analyze;
 pub mod calibration_cache;
 pub mod durable;
 pub mod engine;
+pub mod incident_store;
 pub mod incidents;
 pub mod learn;
 pub mod orders;
