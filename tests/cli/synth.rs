@@ -41,9 +41,9 @@ fn set(text: &str, from: &str, to: &str) -> String {
 }
 
 /// A site that wears roads fast and runs a short shift, so one day of four trucks sees rough segments.
-/// Without strut charge faults unless asked: the tests that take it score loads and pressures, which a
-/// strut's static offset would shift (the strut fault tests below).
-fn fast_wear_site_with(dir: &Path, strut_faults: bool) -> std::path::PathBuf {
+/// Without truck faults unless asked: the tests that take it score strut pressures and roll, which a
+/// warp's diagonal load shift would move (the truck fault tests below).
+fn fast_wear_site_with(dir: &Path, truck_faults: bool) -> std::path::PathBuf {
     let mut text = set(
         &set(
             &builtin_site(),
@@ -53,7 +53,7 @@ fn fast_wear_site_with(dir: &Path, strut_faults: bool) -> std::path::PathBuf {
         "hours_per_day = 20.0",
         "hours_per_day = 10.0",
     );
-    if !strut_faults {
+    if !truck_faults {
         text = set(&text, "\nshare = 0.2\n", "\nshare = 0.0\n");
     }
     let p = dir.join("site.toml");
@@ -609,15 +609,42 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Strut charge faults (`[truck_faults]`): half of four balanced 793Bs get one, from the start. The
-/// truth (truck/trucks.csv) names the strut and a signed offset in the configured range; in the logs,
-/// over the loaded samples of the day, the median of (strut - the other strut of its axle) of a faulted
-/// truck differs from the unfaulted trucks' by the planted offset within 250 kPa (we see 10-20 kPa); the
-/// faulted truck's log is the same truck's log without the fault with the offset added to that strut
-/// (empty and loaded, down to the log's 50 kPa floor), every other field alike; and the unfaulted trucks'
-/// logs and every other truth file are byte-identical to a run with `share = 0`.
+/// The effective strut areas (m², [`STRUT_NAMES`] order) the generator divides a truck model's strut
+/// forces by: the config's strut areas over its strut load ratios (docs/SYNTH.md).
+fn effective_areas_m2(model: &str) -> [f64; 4] {
+    let c = haulmon_core::config::Config::load(None).unwrap();
+    let (t, d) = (&c.truck_models[model], &c.dynamics[model]);
+    let (f, r) = (
+        t.front_strut_area_m2 / d.front_strut_load_ratio,
+        t.rear_strut_area_m2 / d.rear_strut_load_ratio,
+    );
+    [f, f, r, r]
+}
+
+/// Rack, pitch and roll of one row's strut pressures (seed eqs 4.25-4.27), kPa.
+fn rack_pitch_roll(p: &[f64; 4]) -> [f64; 3] {
+    [
+        (p[0] + p[3]) - (p[1] + p[2]),
+        (p[0] + p[1]) - (p[2] + p[3]),
+        (p[0] + p[2]) - (p[1] + p[3]),
+    ]
+}
+
+/// Truck faults (`[truck_faults]`) are diagonal warps: half of four balanced 793Bs get one, from the
+/// start. The truth (truth/trucks.csv) says `warp` and a signed rack offset in the configured range. In
+/// the logs, over the loaded and over the empty samples of the day, a faulted truck's median rack
+/// differs from the unfaulted trucks' (their mean) by the planted offset within 250 kPa (we see 3-14),
+/// its median pitch by less than 150 kPa (we see 8-54, the trucks' own spread), and its median roll
+/// by the planted offset times (A_r - A_f) / (A_r + A_f) (0.31 for the 793B) within 150 kPa (we see
+/// 1-31): the roll moment of the strut forces is unchanged, but the rear struts' larger effective area
+/// makes the same force a smaller pressure, so the pressure roll moves with the rack. Row
+/// by row, the faulted truck's log is the same truck's log without the fault with equal and opposite
+/// force changes on the diagonals (+dF on LF and RR, -dF on RF and LR, dF = offset / sum(1/A)) on every
+/// strut, down to the log's 50 kPa floor, every other field alike: the total load, the pitch moment and
+/// the roll moment do not change. The unfaulted trucks' logs and every other truth file are
+/// byte-identical to a run with `share = 0`.
 #[test]
-fn strut_charge_faults_are_in_the_truth_and_show_as_a_static_offset() {
+fn truck_faults_are_diagonal_warps_in_the_truth_and_the_logs() {
     let t = tempfile::tempdir().unwrap();
     let base = set(
         &set(
@@ -655,7 +682,7 @@ fn strut_charge_faults_are_in_the_truth_and_show_as_a_static_offset() {
     let trucks = csv_rows(&a.join("truth/trucks.csv"));
     assert_eq!(
         trucks[0].join(","),
-        "truck,model,route,overloader,imbalanced,cg_left_m,strut_fault,strut_offset_kpa,fault_from"
+        "truck,model,route,overloader,imbalanced,cg_left_m,truck_fault,rack_offset_kpa,fault_from"
     );
     let plain = csv_rows(&b.join("truth/trucks.csv"));
     let mut faulted = Vec::new();
@@ -670,73 +697,101 @@ fn strut_charge_faults_are_in_the_truth_and_show_as_a_static_offset() {
             assert_eq!(row[6..], ["", "0", ""]);
             continue;
         }
-        let strut = STRUT_NAMES
-            .iter()
-            .position(|s| *s == row[6])
-            .expect("a strut name");
+        assert_eq!(row[6], "warp", "{}: the one kind of truck fault", row[0]);
         let offset: f64 = row[7].parse().unwrap();
         assert!(
             (2500.0..=5000.0).contains(&offset.abs()),
-            "{}: offset {offset} outside the configured range",
+            "{}: rack offset {offset} outside the configured range",
             row[0]
         );
         assert_eq!(
             row[8], "2019-07-01 00:00:00.000",
             "onset_day_max = 0: from the start"
         );
-        faulted.push((row[0].clone(), strut, offset));
+        faulted.push((row[0].clone(), offset));
     }
     assert_eq!(faulted.len(), 2, "share 0.5 of four trucks");
 
-    // Median over the loaded samples of each strut less the other strut of its axle.
-    let axle_medians = |dir: &Path, truck: &str| -> [f64; 4] {
-        let rows: Vec<[f64; 4]> = truck_rows(dir, truck)
+    let areas = effective_areas_m2("793B");
+    let inv: [f64; 4] = areas.map(|x| 1.0 / x);
+    let roll_per_rack = (areas[2] - areas[0]) / (areas[2] + areas[0]);
+    // Medians of rack, pitch and roll over the loaded (true) or the empty (false) samples.
+    let medians = |dir: &Path, truck: &str, loaded: bool| -> [f64; 3] {
+        let rows: Vec<[f64; 3]> = truck_rows(dir, truck)
             .iter()
-            .filter(|r| r[4] == "Loaded")
-            .map(|r| STRUT_COLUMNS.map(|c| r[c].parse::<f64>().unwrap()))
+            .filter(|r| (r[4] == "Loaded") == loaded)
+            .map(|r| rack_pitch_roll(&STRUT_COLUMNS.map(|c| r[c].parse::<f64>().unwrap())))
             .collect();
-        std::array::from_fn(|k| median(rows.iter().map(|p| p[k] - p[k ^ 1]).collect()))
+        std::array::from_fn(|m| median(rows.iter().map(|x| x[m]).collect()))
     };
-    let unfaulted: Vec<[f64; 4]> = trucks[1..]
+    let unfaulted: Vec<&str> = trucks[1..]
         .iter()
         .filter(|r| r[6].is_empty())
-        .map(|r| axle_medians(&a, &r[0]))
+        .map(|r| r[0].as_str())
         .collect();
-    for (truck, strut, offset) in &faulted {
-        let m = axle_medians(&a, truck)[*strut];
-        let reference = unfaulted.iter().map(|u| u[*strut]).sum::<f64>() / unfaulted.len() as f64;
-        assert!(
-            (m - reference - offset).abs() < 250.0,
-            "{truck} {}: median {m:.0} against unfaulted {reference:.0}, planted {offset}",
-            STRUT_NAMES[*strut]
-        );
-        // Row by row against the same truck without its fault.
-        let (fa, fb) = (truck_rows(&a, truck), truck_rows(&b, truck));
-        assert_eq!(fa.len(), fb.len());
-        let c = STRUT_COLUMNS[*strut];
-        let mut floored = 0;
-        for (x, y) in fa.iter().zip(&fb) {
-            for i in (0..x.len()).filter(|&i| i != c) {
-                assert_eq!(
-                    x[i], y[i],
-                    "{truck}: field {i} other than the faulted strut"
-                );
-            }
-            let (vx, vy): (f64, f64) = (x[c].parse().unwrap(), y[c].parse().unwrap());
-            if vy <= 50.0 {
-                continue; // the clean reading is floored: its true value is not in the log
-            }
-            let expected = (vy + offset).max(50.0);
-            floored += usize::from(expected == 50.0);
+    for (truck, offset) in &faulted {
+        for loaded in [true, false] {
+            let m = medians(&a, truck, loaded);
+            let reference: [f64; 3] = std::array::from_fn(|k| {
+                unfaulted
+                    .iter()
+                    .map(|u| medians(&a, u, loaded)[k])
+                    .sum::<f64>()
+                    / unfaulted.len() as f64
+            });
+            let state = if loaded { "loaded" } else { "empty" };
+            let [rack, pitch, roll] = std::array::from_fn(|k| m[k] - reference[k]);
             assert!(
-                (vx - expected).abs() <= 0.11,
-                "{truck} at {}: {vx} against {vy} + {offset}",
-                x[1]
+                (rack - offset).abs() < 250.0,
+                "{truck} {state}: median rack {rack:.0} off the unfaulted trucks', planted {offset}"
+            );
+            assert!(
+                pitch.abs() < 150.0,
+                "{truck} {state}: median pitch {pitch:.0} off the unfaulted trucks'"
+            );
+            assert!(
+                (roll - offset * roll_per_rack).abs() < 150.0,
+                "{truck} {state}: median roll {roll:.0} off the unfaulted trucks', expected {:.0}",
+                offset * roll_per_rack
             );
         }
-        if *offset > 0.0 {
-            assert_eq!(floored, 0);
+        // Row by row against the same truck without its fault: the diagonal force changes.
+        let df = offset / inv.iter().sum::<f64>();
+        let sign = [1.0, -1.0, -1.0, 1.0];
+        let dp: [f64; 4] = std::array::from_fn(|k| sign[k] * df * inv[k]);
+        let total_kn: f64 = (0..4).map(|k| dp[k] * areas[k]).sum();
+        let pitch_kn =
+            (dp[0] * areas[0] + dp[1] * areas[1]) - (dp[2] * areas[2] + dp[3] * areas[3]);
+        let roll_kn = (dp[0] * areas[0] + dp[2] * areas[2]) - (dp[1] * areas[1] + dp[3] * areas[3]);
+        assert!(
+            total_kn.abs() < 1e-9 && pitch_kn.abs() < 1e-9 && roll_kn.abs() < 1e-9,
+            "force-balanced"
+        );
+        assert!((rack_pitch_roll(&dp)[0] - offset).abs() < 1e-9);
+        let (fa, fb) = (truck_rows(&a, truck), truck_rows(&b, truck));
+        assert_eq!(fa.len(), fb.len());
+        let mut compared = 0;
+        for (x, y) in fa.iter().zip(&fb) {
+            for i in (0..x.len()).filter(|i| !STRUT_COLUMNS.contains(i)) {
+                assert_eq!(x[i], y[i], "{truck}: field {i}, not a strut");
+            }
+            for (k, &c) in STRUT_COLUMNS.iter().enumerate() {
+                let (vx, vy): (f64, f64) = (x[c].parse().unwrap(), y[c].parse().unwrap());
+                if vy <= 50.0 {
+                    continue; // the clean reading is floored: its true value is not in the log
+                }
+                let expected = (vy + dp[k]).max(50.0);
+                assert!(
+                    (vx - expected).abs() <= 0.11,
+                    "{truck} {} at {}: {vx} against {vy} + {:.1}",
+                    STRUT_NAMES[k],
+                    x[1],
+                    dp[k]
+                );
+                compared += 1;
+            }
         }
+        assert!(compared > 1000, "{truck}: {compared} readings compared");
     }
     for (truck, ..) in &faulted {
         assert_ne!(
@@ -752,7 +807,7 @@ fn strut_charge_faults_are_in_the_truth_and_show_as_a_static_offset() {
         if name == "trucks.csv" || faulted.iter().any(|f| name.starts_with(&f.0)) {
             continue;
         }
-        assert!(x == y, "{name} differs with the strut faults");
+        assert!(x == y, "{name} differs with the truck faults");
     }
 }
 

@@ -92,13 +92,28 @@ struct Segment {
     neglected_until_ms: Option<i64>,
 }
 
-/// A strut charge fault (`[truck_faults]`, ground truth in truth/trucks.csv): a static offset on one
-/// strut's pressure from `from_ms` to the end of the run.
+/// A truck fault (`[truck_faults]`, ground truth in truth/trucks.csv): a static diagonal warp of the
+/// frame (a strut charge or ride height fault) from `from_ms` to the end of the run. It moves load from
+/// one diagonal to the other, force-balanced: strut forces +dF on LF and RR, -dF on RF and LR (dF < 0:
+/// the other way), so that total load, pitch moment and roll moment stay as they are, and the rack
+/// (LF + RR) - (RF + LR), in kPa, moves by `rack_kpa`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct StrutFault {
-    strut: usize,
-    offset_kpa: f64,
+struct Warp {
+    rack_kpa: f64,
     from_ms: i64,
+}
+
+/// The sign of a warp's force change on each strut ([`haulmon_core::sample::STRUTS`] order): + on the
+/// LF-RR diagonal, - on the RF-LR one.
+const WARP_SIGN: [f64; 4] = [1.0, -1.0, -1.0, 1.0];
+
+impl Warp {
+    /// The diagonal force change dF, kN, that moves the rack by `rack_kpa` on struts of these areas:
+    /// the rack moves by dF (1/A_lf + 1/A_rf + 1/A_lr + 1/A_rr), 2 dF (1/A_f + 1/A_r) for equal
+    /// struts on each axle.
+    fn force_kn(&self, areas_m2: &[f64; 4]) -> f64 {
+        self.rack_kpa / areas_m2.iter().map(|a| 1.0 / a).sum::<f64>()
+    }
 }
 
 /// A truck-day's sensor faults (ground truth in truth/faults.csv).
@@ -141,7 +156,7 @@ struct TruckSim {
     payload_t: f64,
     /// The day of the file its rows go to, once one is open (0 for the one file of `--single-file`).
     file_day: Option<u32>,
-    strut_fault: Option<StrutFault>,
+    warp: Option<Warp>,
 }
 
 struct Truth {
@@ -248,11 +263,11 @@ pub fn generate(
     let n_imb = (site.payload.imbalanced_share * ids.len() as f64).round() as usize;
     let overloaders: Vec<usize> = order.iter().take(n_over).copied().collect();
     let imbalanced: Vec<usize> = order.iter().skip(n_over).take(n_imb).copied().collect();
-    let strut_faults = draw_strut_faults(site, spec, ids.len(), |i| {
+    let warps = draw_warps(site, spec, ids.len(), |i| {
         overloaders.contains(&i) || imbalanced.contains(&i)
     });
     let mut trucks_csv = String::from(
-        "truck,model,route,overloader,imbalanced,cg_left_m,strut_fault,strut_offset_kpa,fault_from\n",
+        "truck,model,route,overloader,imbalanced,cg_left_m,truck_fault,rack_offset_kpa,fault_from\n",
     );
     let mut trucks: Vec<TruckSim> = Vec::new();
     for (i, id) in ids.iter().enumerate() {
@@ -264,17 +279,17 @@ pub fn generate(
             0.0
         };
         let overloader = overloaders.contains(&i);
-        let strut_fault = strut_faults[i];
-        let (fault_strut, fault_offset, fault_from) = match strut_fault {
-            Some(f) => (
-                haulmon_core::sample::STRUTS[f.strut],
-                format!("{:.1}", f.offset_kpa),
-                local_text(spec.start, f.from_ms),
+        let warp = warps[i];
+        let (fault, rack_offset, fault_from) = match warp {
+            Some(w) => (
+                "warp",
+                format!("{:.1}", w.rack_kpa),
+                local_text(spec.start, w.from_ms),
             ),
             None => ("", "0".to_string(), String::new()),
         };
         trucks_csv += &format!(
-            "{id},{model},{},{overloader},{},{cg_left_m},{fault_strut},{fault_offset},{fault_from}\n",
+            "{id},{model},{},{overloader},{},{cg_left_m},{fault},{rack_offset},{fault_from}\n",
             routes[route].name,
             cg_left_m != 0.0
         );
@@ -313,7 +328,7 @@ pub fn generate(
             faults: DayFaults::default(),
             payload_t: 0.0,
             file_day: None,
-            strut_fault,
+            warp,
         });
     }
     std::fs::write(truth_dir.join("trucks.csv"), trucks_csv).map_err(io_err(&truth_dir))?;
@@ -458,7 +473,7 @@ fn check_generator_keys(site: &Site) -> Result<(), SynthError> {
     }
     if !(f.offset_kpa_min.is_finite() && f.offset_kpa_min >= 0.0) {
         return bad(format!(
-            "`truck_faults.offset_kpa_min` must be zero or a positive number (the sign is drawn), got {}",
+            "`truck_faults.offset_kpa_min` must be zero or a positive number (the size of the rack offset; its sign is drawn), got {}",
             f.offset_kpa_min
         ));
     }
@@ -493,15 +508,16 @@ fn neglect_segments(segments: &mut [Segment], site: &Site, seed: u64) {
     }
 }
 
-/// Strut charge faults (`[truck_faults]`), per truck, from a random stream of their own: a `share` of
-/// the trucks (rounded), taken first from those without another role (`busy`), then, when the fleet is
-/// too small, from the others; for each a strut, a sign, a size in the range and an onset.
-fn draw_strut_faults(
+/// Truck faults (`[truck_faults]`: diagonal warps), per truck, from a random stream of their own: a
+/// `share` of the trucks (rounded), taken first from those without another role (`busy`), then, when
+/// the fleet is too small, from the others; for each a sign (the diagonal loaded up), a rack offset in
+/// the range and an onset.
+fn draw_warps(
     site: &Site,
     spec: &SynthSpec,
     n_trucks: usize,
     busy: impl Fn(usize) -> bool,
-) -> Vec<Option<StrutFault>> {
+) -> Vec<Option<Warp>> {
     let f = &site.truck_faults;
     let mut faults = vec![None; n_trucks];
     let n = ((f.share * n_trucks as f64).round() as usize).min(n_trucks);
@@ -522,7 +538,6 @@ fn draw_strut_faults(
     chosen.sort_unstable();
     let last_day = f.onset_day_max.min(spec.days.saturating_sub(1));
     for i in chosen {
-        let strut = (rng.next_u64() % 4) as usize;
         let sign = if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
         let size = f.offset_kpa_min + rng.uniform() * (f.offset_kpa_max - f.offset_kpa_min);
         let day = rng.next_u64() % (last_day as u64 + 1);
@@ -532,9 +547,8 @@ fn draw_strut_faults(
         } else {
             day as i64 * 86_400_000 + 6 * 3_600_000 + within_shift as i64
         };
-        faults[i] = Some(StrutFault {
-            strut,
-            offset_kpa: sign * size,
+        faults[i] = Some(Warp {
+            rack_kpa: sign * size,
             from_ms,
         });
     }
@@ -898,10 +912,12 @@ fn emit_sample(
     for k in 0..4 {
         kpa[k] = ((t.static_kn[k] + dynamic[k]) / t.areas_m2[k]).max(50.0);
     }
-    // A strut charge fault: its static offset, empty and loaded, under the sensor faults.
-    if let Some(f) = t.strut_fault.filter(|f| now >= f.from_ms) {
-        let k = f.strut;
-        kpa[k] = ((t.static_kn[k] + dynamic[k]) / t.areas_m2[k] + f.offset_kpa).max(50.0);
+    // A warp: its diagonal force change, empty and loaded, under the sensor faults.
+    if let Some(w) = t.warp.filter(|w| now >= w.from_ms) {
+        let df = w.force_kn(&t.areas_m2);
+        for k in 0..4 {
+            kpa[k] = ((t.static_kn[k] + dynamic[k] + WARP_SIGN[k] * df) / t.areas_m2[k]).max(50.0);
+        }
     }
     // Sensor faults.
     if let Some((strut, a, b)) = t.faults.stuck {
