@@ -237,6 +237,32 @@ fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
     );
 }
 
+/// The daemon's incident records (across incidents.jsonl's rotated parts) are the replay's in
+/// `replay_out`, and no record (`id`, `seq`) was written twice: a restart resumes the incidents it had,
+/// with the same ids.
+fn assert_same_incidents(daemon_out: &Path, replay_out: &Path) {
+    let got = log_lines(daemon_out, "incidents", "jsonl");
+    let keys: Vec<String> = got
+        .iter()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            format!("{}#{}", v["id"].as_str().unwrap(), v["seq"])
+        })
+        .collect();
+    let unique: BTreeSet<&String> = keys.iter().collect();
+    assert_eq!(unique.len(), keys.len(), "an incident record was written twice");
+    let want = lines(&replay_out.join("incidents.jsonl"));
+    assert!(!want.is_empty(), "the sample has incidents to compare");
+    let got: BTreeSet<&String> = got.iter().collect();
+    let want: BTreeSet<&String> = want.iter().collect();
+    let missing: Vec<_> = want.difference(&got).take(2).collect();
+    let extra: Vec<_> = got.difference(&want).take(2).collect();
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "missing {missing:?}\nextra {extra:?}"
+    );
+}
+
 #[test]
 fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let dir = tempfile::tempdir().unwrap();
@@ -288,6 +314,7 @@ fn live_stream_gives_the_replay_alerts_summary_segments_and_work_orders() {
     let expected = lines(&replay_out.join("alerts.jsonl"));
     assert!(expected.len() > 100, "the sample has alerts to compare");
     assert_same_alerts(&out, &expected);
+    assert_same_incidents(&out, &replay_out);
     // The summary and the segment report are the replay's, but for the input names.
     let read = |p: PathBuf| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
@@ -354,6 +381,8 @@ fn a_killed_publisher_is_cleaned_up_and_a_new_one_carries_on() {
         );
     }
     assert_same_alerts(&out, &replay_alerts(dir.path()));
+    // The resent samples are no clock jump: the incidents are the replay's.
+    assert_same_incidents(&out, &dir.path().join("replay"));
 }
 
 #[test]
@@ -420,6 +449,7 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
     assert_eq!(third.counter("journal_replayed_samples"), SAMPLE_ROWS);
     third.stop();
     assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_same_incidents(&out, &dir.path().join("replay"));
 }
 
 /// The summary without its input names, which differ between a replay and a live stream.
@@ -441,6 +471,7 @@ fn assert_each_sample_once(run: &serde_json::Value, dir: &Path, out: &Path) {
     assert_eq!(run["rejected_samples"], 0, "{run}");
     assert_eq!(run["dropped_samples"], 0, "{run}");
     assert_same_alerts(out, &replay_alerts(dir));
+    assert_same_incidents(out, &dir.join("replay"));
 }
 
 /// Acknowledged delivery (docs/LIVE.md, "Delivery"): the daemon is killed with -9 and later stopped with
@@ -754,6 +785,7 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
         "{run}"
     );
     assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_same_incidents(&out, &dir.path().join("replay"));
 }
 
 /// An alert is published (the feed's event stream, `haulmon_alerts_total`) only once alerts.jsonl holds

@@ -96,6 +96,9 @@ pub struct Sinks {
     pub recording: Option<Recording>,
 }
 
+/// Where alerts.jsonl, rejected.csv and incidents.jsonl end, in that order.
+pub type LogEnds = (LogPosition, LogPosition, LogPosition);
+
 /// How [`Sinks::in_folder`] opens alerts.jsonl and rejected.csv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OpenMode {
@@ -627,9 +630,9 @@ impl Engine {
         Ok(rotated)
     }
 
-    /// Where alerts.jsonl and rejected.csv end, both synced first: a snapshot keeps them, so that a
-    /// restart reads only what was written after it.
-    pub fn log_positions(&mut self) -> Result<(LogPosition, LogPosition), EngineError> {
+    /// Where alerts.jsonl, rejected.csv and incidents.jsonl end, each synced first: a snapshot keeps
+    /// them, so that a restart reads only what was written after it.
+    pub fn log_positions(&mut self) -> Result<LogEnds, EngineError> {
         let s = &mut self.sinks;
         let alerts = log_end(
             &s.alerts_path,
@@ -639,7 +642,11 @@ impl Engine {
             &s.rejected_path,
             s.rejected.sync().and_then(|()| s.rejected.bytes()),
         )?;
-        Ok((alerts, rejected))
+        let incidents = log_end(
+            &s.incidents_path,
+            s.incidents.sync().and_then(|()| s.incidents.bytes()),
+        )?;
+        Ok((alerts, rejected, incidents))
     }
 
     /// A warning for each truck whose moving samples mostly match no road of the site

@@ -92,6 +92,8 @@ pub struct SensorHealth {
 
 /// Moving at least this fast (m/s) both sides of a gap makes it a dropout, not a stop.
 const MOVING_MPS: f32 = 2.0;
+/// No haul truck covers ground faster (m/s, 108 km/h; a CAT 793 tops out near 60 km/h).
+const MAX_TRUCK_MPS: f64 = 30.0;
 
 impl SensorHealth {
     pub fn new(c: &Incidents, max_sample_gap_s: f64, n_trucks: usize) -> SensorHealth {
@@ -124,21 +126,35 @@ impl SensorHealth {
         let (stuck_samples, spike, max_gap) = (self.stuck_samples, self.spike_kpa, self.max_gap_ms);
         let truck = s.truck;
         let st = &mut self.trucks[truck as usize];
-        if let Some((last_ms, rows)) = st.clock_jump.take() {
-            self.findings.push(SensorFinding {
-                truck,
-                fault: SensorFault::ClockJump,
-                strut: None,
-                start_ms: last_ms,
-                end_ms: s.time_ms,
-                known_ms: s.time_ms,
-                samples: rows,
-                size_kpa: 0.0,
-            });
+        let xy = plane_xy(s);
+        // The rows of a clock jump were rejected behind the sample at `last_ms`; the first sample after
+        // it is the first the truck's clock brought past it again. The truck drove on meanwhile, so it
+        // is far from the last one for the time between their stamps. A sender that resends old
+        // samples (a restarted publisher) has none of that: its next new sample follows on.
+        if st.clock_jump.is_some_and(|(last_ms, _)| s.time_ms > last_ms) {
+            let (last_ms, rows) = st.clock_jump.take().expect("checked");
+            let dt_s = ((s.time_ms - last_ms) as f64 / 1000.0).max(1.0);
+            let jumped = if xy[0].is_nan() || st.last_xy[0].is_nan() {
+                true
+            } else {
+                let d = (xy[0] - st.last_xy[0]).hypot(xy[1] - st.last_xy[1]);
+                d >= self.dropout_min_m && d / dt_s > MAX_TRUCK_MPS
+            };
+            if jumped {
+                self.findings.push(SensorFinding {
+                    truck,
+                    fault: SensorFault::ClockJump,
+                    strut: None,
+                    start_ms: last_ms,
+                    end_ms: s.time_ms,
+                    known_ms: s.time_ms,
+                    samples: rows,
+                    size_kpa: 0.0,
+                });
+            }
         }
         let last = st.times[1];
         let gap = if st.seen > 0 { s.time_ms - last } else { 0 };
-        let xy = plane_xy(s);
         // VIMS logs by distance travelled: a truck that stands (loading, dumping, queueing) logs
         // nothing, so a gap is a dropout only where the truck moved meanwhile — its positions either
         // side apart, or, without positions, its speed up on both sides.
@@ -424,10 +440,24 @@ mod tests {
         assert!(h.findings.is_empty());
     }
 
+    /// Samples on the mine grid, 10 m apart every 2 s (18 km/h).
+    fn driving(n: usize) -> Vec<StrutSample> {
+        let mut s = moving(n);
+        for (i, x) in s.iter_mut().enumerate() {
+            x.position_kind = haulmon_core::sample::PositionKind::Grid as u8;
+            (x.pos_a, x.pos_b) = (1000.0 + 10.0 * i as f64, 500.0);
+        }
+        s
+    }
+
     #[test]
     fn rows_rejected_for_one_clock_jump_are_one_finding() {
         let mut h = health();
-        let s = moving(10);
+        let mut s = driving(10);
+        // Five minutes of driving rejected behind the clock: the next accepted sample is 1.5 km on.
+        for x in &mut s[5..] {
+            x.pos_a += 1500.0;
+        }
         h.feed(&s[..5]);
         for _ in 0..150 {
             h.time_went_back(0, s[4].time_ms);
@@ -436,5 +466,28 @@ mod tests {
         assert_eq!(h.findings.len(), 1);
         let f = h.findings[0];
         assert_eq!((f.fault, f.start_ms, f.samples), (SensorFault::ClockJump, s[4].time_ms, 150));
+        // Rows reported before the batch that holds the samples before them (replay's order): the
+        // finding still waits for the first sample after the last accepted one.
+        let mut h = health();
+        for _ in 0..3 {
+            h.time_went_back(0, s[4].time_ms);
+        }
+        h.feed(&s);
+        assert_eq!(h.findings.len(), 1);
+        assert_eq!(h.findings[0].end_ms, s[5].time_ms);
+    }
+
+    #[test]
+    fn old_samples_sent_again_are_no_clock_jump() {
+        // A restarted publisher resends what the daemon has: rejected as going back, then its new
+        // samples follow on from the last accepted one.
+        let mut h = health();
+        let s = driving(10);
+        h.feed(&s[..5]);
+        for _ in 0..5 {
+            h.time_went_back(0, s[4].time_ms);
+        }
+        h.feed(&s[5..]);
+        assert!(h.findings.is_empty(), "{:?}", h.findings);
     }
 }

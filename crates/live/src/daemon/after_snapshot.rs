@@ -50,6 +50,33 @@ pub(super) fn existing_alert_ids(
     log: &RotatedLog,
     from: Option<LogPosition>,
 ) -> Result<HashSet<String>, LiveError> {
+    existing_keys(log, from, "alerts", &|v| {
+        v.get("id").and_then(|i| i.as_str()).map(str::to_string)
+    })
+}
+
+/// The keys (`id#seq`) of the incident records written after `from` (the snapshot's place in
+/// incidents.jsonl), as [`existing_alert_ids`] reads alerts: the journal after the snapshot makes them
+/// again, and they are not written twice.
+pub(super) fn existing_incident_keys(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<HashSet<String>, LiveError> {
+    existing_keys(log, from, "incidents", &|v| {
+        let id = v.get("id")?.as_str()?;
+        let seq = v.get("seq")?.as_u64()?;
+        Some(format!("{id}#{seq}"))
+    })
+}
+
+/// The keys `key` takes from each record of a JSON Lines log written after `from`, cutting off a last
+/// line that a crash left half-written in the active file.
+fn existing_keys(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+    what: &str,
+    key: &dyn Fn(&serde_json::Value) -> Option<String>,
+) -> Result<HashSet<String>, LiveError> {
     let mut ids = HashSet::new();
     let parts = parts_after(log, from)?;
     let last = parts.len().saturating_sub(1);
@@ -71,20 +98,20 @@ pub(super) fn existing_alert_ids(
                 break;
             }
             match serde_json::from_str::<serde_json::Value>(&line) {
-                Ok(v) => match v.get("id").and_then(|i| i.as_str()) {
+                Ok(v) => match key(&v) {
                     Some(id) => {
-                        ids.insert(id.to_string());
+                        ids.insert(id);
                     }
                     None => {
                         return Err(LiveError::State(format!(
-                            "{}: line without an id; not a haulmon alerts file",
+                            "{}: line without an id; not a haulmon {what} file",
                             path.display()
                         )))
                     }
                 },
                 Err(e) => {
                     return Err(LiveError::State(format!(
-                        "{}: a complete line that is not JSON ({e}); not a haulmon alerts file",
+                        "{}: a complete line that is not JSON ({e}); not a haulmon {what} file",
                         path.display()
                     )))
                 }
@@ -95,7 +122,7 @@ pub(super) fn existing_alert_ids(
             tracing::warn!(
                 file = %path.display(),
                 bytes = len - good_len,
-                "alerts file ends in a half-written line; cutting it off"
+                "{what} file ends in a half-written line; cutting it off"
             );
             let f = std::fs::OpenOptions::new()
                 .write(true)

@@ -59,6 +59,7 @@ impl Housekeeping {
                 [
                     RotatedLog::at(&out.join("alerts.jsonl")),
                     RotatedLog::at(&out.join("rejected.csv")),
+                    RotatedLog::at(&out.join("incidents.jsonl")),
                     RotatedLog::at(&gaps_path),
                 ],
             ),
@@ -143,12 +144,14 @@ impl Housekeeping {
         Ok(())
     }
 
-    /// Hand alerts.jsonl, rejected.csv and ingest_gaps.jsonl what they hold, and fsync alerts.jsonl.
+    /// Hand alerts.jsonl, rejected.csv, incidents.jsonl and ingest_gaps.jsonl what they hold, and fsync
+    /// alerts.jsonl.
     fn sync_outputs(&mut self, st: &mut State) {
         match st.engine.retry_writes() {
             Ok(()) => {
                 st.writes.succeeded("alerts");
                 st.writes.succeeded("rejected");
+                st.writes.succeeded("incidents");
             }
             Err(f) => {
                 let problem = format!("{}: {}", f.path.display(), f.error);
@@ -267,7 +270,7 @@ struct Snapshots {
 /// The rotation of alerts.jsonl, rejected.csv and ingest_gaps.jsonl (`live.log_rotate_mb`,
 /// `live.log_keep_days`): a new file at each new UTC day and past the size, old parts deleted.
 struct LogRotation {
-    logs: [RotatedLog; 3],
+    logs: [RotatedLog; 4],
     max_bytes: u64,
     keep: Duration,
     /// The UTC day (days since the epoch) the active files began in, as far as known.
@@ -280,7 +283,7 @@ fn utc_day(t: std::time::SystemTime) -> i64 {
 }
 
 impl LogRotation {
-    fn new(config: &Config, logs: [RotatedLog; 3]) -> LogRotation {
+    fn new(config: &Config, logs: [RotatedLog; 4]) -> LogRotation {
         // A file last written on an earlier day than today is rotated at the first look.
         let day = logs
             .iter()

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use super::after_snapshot::{existing_alert_ids, rejected_counts};
+use super::after_snapshot::{existing_alert_ids, existing_incident_keys, rejected_counts};
 use super::delivery::{Expect, PublisherBook, Runs};
 use super::state::State;
 use super::write_faults::WriteFaults;
@@ -23,7 +23,7 @@ use haulmon_core::sample::StrutSample;
 use haulmon_core::site::Site;
 use haulmon_core::snapshot::{Reader, Snap, SnapError};
 use haulmon_engine::calibration_cache::CalibrationCache;
-use haulmon_engine::engine::{Engine, OpenMode, Sinks};
+use haulmon_engine::engine::{Engine, LogEnds, OpenMode, Sinks};
 use haulmon_engine::sink::alerts::AlertWriter;
 use haulmon_engine::sink::rotated::{LogPosition, RotatedLog};
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
@@ -126,7 +126,7 @@ pub(super) struct Restored {
 fn load_snapshot(
     start: &Start,
     bytes: &[u8],
-) -> Result<(State, u64, (LogPosition, LogPosition)), LiveError> {
+) -> Result<(State, u64, LogEnds), LiveError> {
     let in_force: Option<u64> =
         Snap::load(&mut Reader::new(bytes)).map_err(|e| LiveError::State(e.to_string()))?;
     let mut st = start.fresh_state(in_force)?;
@@ -150,7 +150,7 @@ pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, Live
     let mut faults: Vec<(PathBuf, crate::journal::Fault)> = Vec::new();
     let load_start = Instant::now();
     let mut restored: Option<(u64, u64)> = None;
-    let mut logs_at: Option<(LogPosition, LogPosition)> = None;
+    let mut logs_at: Option<LogEnds> = None;
     for &gen in generations.snapshots.iter().rev() {
         let path = snapshot::snapshot_path(out, gen);
         match snapshot::read(out, gen, analysis_key) {
@@ -193,6 +193,10 @@ pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, Live
     st.engine.skip_written(existing_alert_ids(
         &RotatedLog::at(&out.join("alerts.jsonl")),
         logs_at.map(|l| l.0),
+    )?);
+    st.engine.skip_written_incidents(existing_incident_keys(
+        &RotatedLog::at(&out.join("incidents.jsonl")),
+        logs_at.map(|l| l.2),
     )?);
     let (rejected_total, rejected_by_reason) = rejected_counts(
         &RotatedLog::at(&out.join("rejected.csv")),
@@ -337,12 +341,8 @@ fn record_journal_faults(path: &Path, faults: &[(PathBuf, Fault)]) -> Result<(),
 impl State {
     /// The whole analysis state, for a snapshot: the engine's, the order checks, each publisher's
     /// expected sequence and the trucks its stream carried, and `journal_samples` (all ever journaled).
-    /// `logs` is where alerts.jsonl and rejected.csv end ([`Engine::log_positions`]).
-    pub(super) fn save_state(
-        &self,
-        journal_samples: u64,
-        logs: (LogPosition, LogPosition),
-    ) -> Vec<u8> {
+    /// `logs` is where alerts.jsonl, rejected.csv and incidents.jsonl end ([`Engine::log_positions`]).
+    pub(super) fn save_state(&self, journal_samples: u64, logs: LogEnds) -> Vec<u8> {
         let mut out = Vec::new();
         // First, so that a restart can build the engine on the network in force before loading it.
         self.roads
@@ -366,7 +366,7 @@ impl State {
         trucks.sort_unstable();
         trucks.save(&mut out);
         journal_samples.save(&mut out);
-        for at in [logs.0, logs.1] {
+        for at in [logs.0, logs.1, logs.2] {
             (at.part, at.offset).save(&mut out);
         }
         if let Some(l) = &self.roads {
@@ -377,7 +377,7 @@ impl State {
 
     /// Take what [`State::save_state`] wrote, into a state that has taken nothing yet; returns the
     /// samples journaled up to the snapshot and where alerts.jsonl and rejected.csv ended then.
-    fn load_state(&mut self, bytes: &[u8]) -> Result<(u64, (LogPosition, LogPosition)), SnapError> {
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(u64, LogEnds), SnapError> {
         let mut r = Reader::new(bytes);
         let in_force: Option<u64> = Snap::load(&mut r)?;
         if in_force != self.roads.as_ref().and_then(RoadLearning::in_force) {
@@ -408,7 +408,7 @@ impl State {
             let (part, offset) = Snap::load(&mut r)?;
             Ok(LogPosition { part, offset })
         };
-        let logs = (at()?, at()?);
+        let logs = (at()?, at()?, at()?);
         if let Some(l) = &mut self.roads {
             l.load_state(&mut r)?;
         }

@@ -30,6 +30,7 @@ impl WriteFaults {
             "journal",
             "alerts",
             "rejected",
+            "incidents",
             "ingest_gaps",
             "recording",
             "reports",
