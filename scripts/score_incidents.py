@@ -8,8 +8,9 @@ per cause, with the matching rules of docs/INCIDENTS.md ("Scoring against the tr
 - load: per haul cycle. A cycle is a load fault when its planted payload ratio is above --over (1.10) or
   its truck loads off-centre; found when a load incident lists a cycle of that truck starting within
   --cycle-tol-s (60 s) of it.
-- truck: per planted strut fault (truck and window); found by a truck incident of that truck whose evidence
-  overlaps the window; an incident is right when its truck has a planted fault it overlaps.
+- truck: per planted truck fault (truth/trucks.csv `truck_fault`, from `fault_from` to the end); found by a
+  truck incident of that truck that overlaps the window; an incident is right when its truck has a
+  planted fault it overlaps.
 - sensor: per planted fault window (truth/faults.csv) +/- --sensor-tol-s (300 s); found by a sensor incident
   finding of the same truck and kind in that window; a finding is right when it matches a planted fault.
 - items: incidents opened at warning or above, or raised to it from info, per hour of the logs.
@@ -172,8 +173,7 @@ def main():
     # Truck: planted strut faults.
     faults = []
     for name, t in trucks.items():
-        strut = t.get("strut_fault", "")
-        if strut:
+        if t.get("truck_fault", ""):
             start = local_ms(t["fault_from"], tz) if t.get("fault_from") else first_ms
             faults.append((name, start, last_ms))
     truck_incidents = [
@@ -192,7 +192,7 @@ def main():
         1 for f in faults if any(t == f[0] and overlaps(s, e, f[1], f[2]) for t, s, e in truck_incidents)
     )
     result["truck"] = {
-        "unit": "planted strut fault",
+        "unit": "planted truck fault",
         "planted": len(faults),
         "flagged": len(truck_incidents),
         "true_positive": right,

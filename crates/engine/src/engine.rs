@@ -423,10 +423,10 @@ impl Engine {
             .entry(row.reason.code().to_string())
             .or_default() += 1;
         tracing::debug!(file = %row.file, line = row.line, reason = %row.reason, "rejected row");
-        if let (Some(truck), haulmon_ingest::RejectReason::TimeBackwards { previous_ms, .. }) =
-            (row.truck, &row.reason)
+        if let (Some(s), haulmon_ingest::RejectReason::TimeBackwards { previous_ms, .. }) =
+            (&row.sample, &row.reason)
         {
-            self.analyzers.sensor.time_went_back(truck, *previous_ms);
+            self.analyzers.sensor.time_went_back(s, *previous_ms);
         }
         let written = self
             .sinks
@@ -877,7 +877,7 @@ mod tests {
         e.reject(&RejectedRow {
             file: "log.csv".into(),
             line: 9,
-            truck: None,
+            sample: None,
             reason: RejectReason::WrongFieldCount {
                 expected: 20,
                 found: 3,

@@ -21,9 +21,9 @@ use haulmon_core::sample::StrutSample;
 pub struct RejectedRow {
     pub file: Arc<str>,
     pub line: u64,
-    /// The truck of a row that parsed and failed an order check (its time went back, jumped); None
+    /// The sample of a row that parsed and failed an order check (its time went back, jumped); None
     /// when the row itself is bad.
-    pub truck: Option<u32>,
+    pub sample: Option<StrutSample>,
     pub reason: RejectReason,
     /// The row's fields as read, re-joined with the delimiter.
     pub raw: String,
@@ -186,7 +186,7 @@ impl LogMerge {
                     Next::Rejected(RejectedRow {
                         file: reader.display_name().clone(),
                         line: reader_line(reader),
-                        truck: Some(self.heads[idx].truck),
+                        sample: Some(self.heads[idx]),
                         reason,
                         raw: reader.raw(),
                     })
@@ -224,7 +224,7 @@ impl LogMerge {
                 Err(reason) => self.queue.push_back(RejectedRow {
                     file: reader.display_name().clone(),
                     line: row.line,
-                    truck: None,
+                    sample: None,
                     reason,
                     raw: reader.raw(),
                 }),

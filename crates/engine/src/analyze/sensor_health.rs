@@ -74,8 +74,21 @@ struct TruckState {
     last_speed_mps: f32,
     /// Where the last sample was, metres on a local plane (NaN without a position).
     last_xy: [f64; 2],
-    /// The clock jump being rejected: (time of the last accepted sample, rows rejected so far).
-    clock_jump: Option<(i64, u32)>,
+    /// The ride's level: smoothed second-largest strut step per sample, kPa.
+    ride_kpa: f32,
+    last_service_h: f64,
+    /// The clock jump being rejected.
+    clock_jump: Option<ClockJump>,
+}
+
+/// Rows of a truck rejected because their time went back behind its sample at `last_ms`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct ClockJump {
+    last_ms: i64,
+    rows: u32,
+    /// The first rejected row's place and service meter reading.
+    first_xy: [f64; 2],
+    first_service_h: f64,
 }
 
 pub struct SensorHealth {
@@ -92,8 +105,12 @@ pub struct SensorHealth {
 
 /// Moving at least this fast (m/s) both sides of a gap makes it a dropout, not a stop.
 const MOVING_MPS: f32 = 2.0;
-/// No haul truck covers ground faster (m/s, 108 km/h; a CAT 793 tops out near 60 km/h).
-const MAX_TRUCK_MPS: f64 = 30.0;
+/// The first row behind a clock jump follows on from the last accepted sample: its service meter at
+/// most this much later (h: the meter runs on shift, through a stop to load), never earlier than one
+/// reading's step, and its place within `CLOCK_JUMP_NEAR_M` (m) of it.
+const CLOCK_JUMP_METER_H: f64 = 0.25;
+const METER_READING_H: f64 = 0.01;
+const CLOCK_JUMP_NEAR_M: f64 = 250.0;
 
 impl SensorHealth {
     pub fn new(c: &Incidents, max_sample_gap_s: f64, n_trucks: usize) -> SensorHealth {
@@ -128,27 +145,28 @@ impl SensorHealth {
         let st = &mut self.trucks[truck as usize];
         let xy = plane_xy(s);
         // The rows of a clock jump were rejected behind the sample at `last_ms`; the first sample after
-        // it is the first the truck's clock brought past it again. The truck drove on meanwhile, so it
-        // is far from the last one for the time between their stamps. A sender that resends old
-        // samples (a restarted publisher) has none of that: its next new sample follows on.
-        if st.clock_jump.is_some_and(|(last_ms, _)| s.time_ms > last_ms) {
-            let (last_ms, rows) = st.clock_jump.take().expect("checked");
-            let dt_s = ((s.time_ms - last_ms) as f64 / 1000.0).max(1.0);
-            let jumped = if xy[0].is_nan() || st.last_xy[0].is_nan() {
-                true
-            } else {
-                let d = (xy[0] - st.last_xy[0]).hypot(xy[1] - st.last_xy[1]);
-                d >= self.dropout_min_m && d / dt_s > MAX_TRUCK_MPS
-            };
-            if jumped {
+        // it is the first the truck's clock brought past it again. The first rejected row went on from
+        // that sample (the same service meter reading, near the same place): the logger's clock went
+        // back, not its data. A sender that resends old samples (a restarted publisher) starts from
+        // rows of long before, elsewhere and at an older meter reading.
+        if st.clock_jump.is_some_and(|j| s.time_ms > j.last_ms) {
+            let j = st.clock_jump.take().expect("checked");
+            // The meter never runs back; a stop in between (loading) lets it run on a little.
+            let step_h = j.first_service_h - st.last_service_h;
+            let same_meter = (-METER_READING_H..=CLOCK_JUMP_METER_H).contains(&step_h);
+            let near = j.first_xy[0].is_nan()
+                || st.last_xy[0].is_nan()
+                || (j.first_xy[0] - st.last_xy[0]).hypot(j.first_xy[1] - st.last_xy[1])
+                    <= CLOCK_JUMP_NEAR_M;
+            if same_meter && near {
                 self.findings.push(SensorFinding {
                     truck,
                     fault: SensorFault::ClockJump,
                     strut: None,
-                    start_ms: last_ms,
+                    start_ms: j.last_ms,
                     end_ms: s.time_ms,
                     known_ms: s.time_ms,
-                    samples: rows,
+                    samples: j.rows,
                     size_kpa: 0.0,
                 });
             }
@@ -177,6 +195,50 @@ impl SensorHealth {
             });
         }
         let continuous = st.seen > 0 && gap <= max_gap;
+        // Spike check of the sample before this one (`b`), with the neighbours it has: the one
+        // before if it came without a gap, this one if it does.
+        if st.seen >= 1 {
+            let left = st.seen >= 2;
+            for k in 0..4 {
+                let ch = &st.channels[k];
+                let b = ch.prev[1];
+                let up = left.then(|| b - ch.prev[0]);
+                let back = continuous.then(|| b - s.strut_kpa[k]);
+                // What the ride did to the other channels at that moment (a bump moves an axle or a
+                // side, a bad reading one channel).
+                let others = (0..4)
+                    .filter(|&j| j != k)
+                    .map(|j| {
+                        let c = &st.channels[j];
+                        if left {
+                            (c.prev[1] - c.prev[0]).abs()
+                        } else {
+                            (s.strut_kpa[j] - c.prev[1]).abs()
+                        }
+                    })
+                    .fold(0f32, f32::max);
+                if let Some(size) = spike_size(up, back, spike, others, st.ride_kpa) {
+                    self.findings.push(SensorFinding {
+                        truck,
+                        fault: SensorFault::Spike,
+                        strut: Some(k as u8),
+                        start_ms: st.times[1],
+                        end_ms: st.times[1],
+                        known_ms: s.time_ms,
+                        samples: 1,
+                        size_kpa: size as f64,
+                    });
+                }
+            }
+        }
+        if continuous {
+            // The ride's level: the second largest strut step of the sample (one bad channel does not
+            // raise it), smoothed over some 20 samples.
+            let mut steps: [f32; 4] =
+                std::array::from_fn(|k| (s.strut_kpa[k] - st.channels[k].prev[1]).abs());
+            steps.sort_by(f32::total_cmp);
+            st.ride_kpa += (steps[2] - st.ride_kpa) / 20.0;
+        }
         if !continuous {
             // A gap ends every run: nothing spans it.
             for (k, ch) in st.channels.iter_mut().enumerate() {
@@ -184,44 +246,12 @@ impl SensorHealth {
             }
             st.seen = 0;
         }
-        // The other struts' step at the sample before this one: a road bump moves an axle or a side,
-        // a bad reading one channel.
-        let step: [f32; 4] = std::array::from_fn(|k| {
-            let ch = &st.channels[k];
-            (ch.prev[1] - ch.prev[0]).abs()
-        });
         let moved: [bool; 4] =
             std::array::from_fn(|k| st.seen > 0 && s.strut_kpa[k] != st.channels[k].prev[1]);
         let any_moved = moved.iter().any(|&m| m);
         for k in 0..4 {
             let ch = &mut st.channels[k];
             let v = s.strut_kpa[k];
-            // Spike check of the sample before this one, now that both its neighbours are known.
-            if st.seen >= 2 && s.time_ms - st.times[0] <= 2 * max_gap {
-                let (a, b) = (ch.prev[0], ch.prev[1]);
-                let (up, back) = (b - a, b - v);
-                // The jump must stand well above what the ride does to the other channels at
-                // that moment (on a rough road they move thousands of kPa a sample).
-                let others = (0..4)
-                    .filter(|&j| j != k)
-                    .map(|j| step[j])
-                    .fold(0f32, f32::max);
-                let others_still = 3.0 * others <= up.abs().min(back.abs());
-                if up.abs() >= spike && back.abs() >= spike && up.signum() == back.signum() {
-                    if (v - a).abs() < spike / 2.0 && others_still {
-                        self.findings.push(SensorFinding {
-                            truck,
-                            fault: SensorFault::Spike,
-                            strut: Some(k as u8),
-                            start_ms: st.times[1],
-                            end_ms: st.times[1],
-                            known_ms: s.time_ms,
-                            samples: 1,
-                            size_kpa: (up.abs().min(back.abs())) as f64,
-                        });
-                    }
-                }
-            }
             if st.seen > 0 && !moved[k] && any_moved {
                 if ch.run == 0 {
                     ch.run_start_ms = st.times[1];
@@ -237,18 +267,26 @@ impl SensorHealth {
         st.seen = st.seen.saturating_add(1);
         st.last_speed_mps = s.speed_mps;
         st.last_xy = xy;
+        st.last_service_h = s.service_hours_h;
     }
 
     /// A row of `truck` rejected because its time went back (`time_backwards`), behind the truck's last
     /// accepted sample at `previous_ms`: the rows of one jump are one finding, made when the truck's
     /// samples are accepted again.
-    pub fn time_went_back(&mut self, truck: u32, previous_ms: i64) {
-        let Some(st) = self.trucks.get_mut(truck as usize) else {
+    pub fn time_went_back(&mut self, row: &StrutSample, previous_ms: i64) {
+        let Some(st) = self.trucks.get_mut(row.truck as usize) else {
             return;
         };
         match &mut st.clock_jump {
-            Some((at, rows)) if *at == previous_ms => *rows += 1,
-            other => *other = Some((previous_ms, 1)),
+            Some(j) if j.last_ms == previous_ms => j.rows += 1,
+            other => {
+                *other = Some(ClockJump {
+                    last_ms: previous_ms,
+                    rows: 1,
+                    first_xy: plane_xy(row),
+                    first_service_h: row.service_hours_h,
+                })
+            }
         }
     }
 
@@ -262,18 +300,8 @@ impl SensorHealth {
             for (k, ch) in st.channels.iter_mut().enumerate() {
                 close_run(ch, t as u32, k, self.stuck_samples, last, &mut self.findings);
             }
-            if let Some((at, rows)) = st.clock_jump.take() {
-                self.findings.push(SensorFinding {
-                    truck: t as u32,
-                    fault: SensorFault::ClockJump,
-                    strut: None,
-                    start_ms: at,
-                    end_ms: at,
-                    known_ms: at,
-                    samples: rows,
-                    size_kpa: 0.0,
-                });
-            }
+            // Rows rejected at the very end of the input: no sample came to judge them by.
+            st.clock_jump = None;
         }
     }
 
@@ -285,6 +313,24 @@ impl SensorHealth {
         self.trucks = load_exactly(r, self.trucks.len(), "sensor health trucks")?;
         Ok(())
     }
+}
+
+/// A spike's size when a reading `up` above the sample before and `back` above the sample after (either
+/// unknown across a gap) is one: same sign both sides, the larger at least `spike`, the smaller at least
+/// two thirds of it (with one side, that side at least `spike`); at least three times the other struts'
+/// step at that moment and three times the ride's level, so a rough road's swings are not taken for one.
+fn spike_size(up: Option<f32>, back: Option<f32>, spike: f32, others: f32, ride: f32) -> Option<f32> {
+    let (size, edge) = match (up, back) {
+        (Some(u), Some(b)) => {
+            let ok = u.signum() == b.signum()
+                && u.abs().max(b.abs()) >= spike
+                && u.abs().min(b.abs()) >= spike * 2.0 / 3.0;
+            (ok.then_some(u.abs().min(b.abs())), u.abs())
+        }
+        (Some(one), None) | (None, Some(one)) => ((one.abs() >= spike).then_some(one.abs()), one.abs()),
+        (None, None) => (None, 0.0),
+    };
+    size.filter(|_| edge >= 3.0 * others && edge >= 3.0 * ride)
 }
 
 /// A sample's position in metres on a plane: the mine grid as it is, latitude and longitude on a local
@@ -337,7 +383,15 @@ haulmon_core::snapshot_fields!(TruckState {
     seen,
     last_speed_mps,
     last_xy,
+    ride_kpa,
+    last_service_h,
     clock_jump,
+});
+haulmon_core::snapshot_fields!(ClockJump {
+    last_ms,
+    rows,
+    first_xy,
+    first_service_h,
 });
 
 #[cfg(test)]
@@ -454,13 +508,16 @@ mod tests {
     fn rows_rejected_for_one_clock_jump_are_one_finding() {
         let mut h = health();
         let mut s = driving(10);
-        // Five minutes of driving rejected behind the clock: the next accepted sample is 1.5 km on.
+        // Five minutes of driving rejected behind the clock (the rows go on from s[4]); the next
+        // accepted sample is 1.5 km on.
+        let mut behind = s[4];
+        behind.pos_a += 10.0;
         for x in &mut s[5..] {
             x.pos_a += 1500.0;
         }
         h.feed(&s[..5]);
         for _ in 0..150 {
-            h.time_went_back(0, s[4].time_ms);
+            h.time_went_back(&behind, s[4].time_ms);
         }
         h.feed(&s[5..]);
         assert_eq!(h.findings.len(), 1);
@@ -470,7 +527,7 @@ mod tests {
         // finding still waits for the first sample after the last accepted one.
         let mut h = health();
         for _ in 0..3 {
-            h.time_went_back(0, s[4].time_ms);
+            h.time_went_back(&behind, s[4].time_ms);
         }
         h.feed(&s);
         assert_eq!(h.findings.len(), 1);
@@ -482,10 +539,13 @@ mod tests {
         // A restarted publisher resends what the daemon has: rejected as going back, then its new
         // samples follow on from the last accepted one.
         let mut h = health();
-        let s = driving(10);
+        let mut s = driving(10);
+        for (i, x) in s.iter_mut().enumerate() {
+            x.service_hours_h = 10_000.0 + 0.2 * i as f64;
+        }
         h.feed(&s[..5]);
-        for _ in 0..5 {
-            h.time_went_back(0, s[4].time_ms);
+        for old in &s[..4] {
+            h.time_went_back(old, s[4].time_ms);
         }
         h.feed(&s[5..]);
         assert!(h.findings.is_empty(), "{:?}", h.findings);

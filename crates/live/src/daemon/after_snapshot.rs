@@ -191,7 +191,7 @@ mod tests {
         let row = |line: u64, reason: RejectReason| RejectedRow {
             file: "f.csv".into(),
             line,
-            truck: None,
+            sample: None,
             reason,
             raw: "1,2".into(),
         };

@@ -294,17 +294,17 @@ impl State {
         for (i, reason) in rejected.drain(..) {
             self.metrics.rejected_samples.inc_by(1);
             // Only a sample that passed the value checks has a truck of the fleet.
-            let truck = matches!(
+            let sample = matches!(
                 reason,
                 haulmon_ingest::RejectReason::TimeBackwards { .. }
                     | haulmon_ingest::RejectReason::TimeJump { .. }
                     | haulmon_ingest::RejectReason::Duplicate
             )
-            .then_some(samples[i].truck);
+            .then_some(samples[i]);
             let row = RejectedRow {
                 file: format!("iceoryx2:{}/{publisher:032x}", self.service).into(),
                 line: header.samples_before + i as u64 + 1,
-                truck,
+                sample,
                 reason,
                 raw: raw_sample(&samples[i]),
             };
