@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use haulmon_engine::analyze::segments::{structural_table, worst_table};
+use haulmon_engine::incident_store;
 use haulmon_engine::orders;
 use haulmon_engine::pipeline::{replay, ReadAhead, ReplayOptions};
 
@@ -74,6 +75,22 @@ impl ReplayArgs {
                 eprint!("{text}");
             } else {
                 say!("\n{text}")?;
+            }
+        }
+        if let Some(db) = &self.orders {
+            // The incidents for people: the records this replay wrote, folded into the same database
+            // (again on a second replay: records it holds already change nothing).
+            let folded = incident_store::fold_log(db, &out_dir.join("incidents.jsonl"))?;
+            let text = format!(
+                "incidents ({}): {} new record(s), {} new incident(s)\n",
+                db.display(),
+                folded.records,
+                folded.incidents
+            );
+            if self.json {
+                eprint!("{text}");
+            } else {
+                say!("{text}")?;
             }
         }
         for f in &outputs.summary.unusable_files {
