@@ -12,6 +12,7 @@ macro_rules! say {
 mod config;
 mod fit;
 mod gen_log;
+mod incidents;
 mod orders;
 mod publish;
 mod replay;
@@ -83,6 +84,9 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Grading work orders in a SQLite file (docs/SEGMENTS.md).
     Orders(orders::OrdersArgs),
+    /// Incidents (road, load, truck, sensor) in the work-order database: list, acknowledge, snooze, show
+    /// (docs/FEED.md).
+    Incidents(incidents::IncidentsArgs),
     /// The mine's road network: learn it from the trucks' positions (docs/ROADS.md).
     Site(site::SiteArgs),
     /// Configuration.
@@ -103,6 +107,7 @@ impl Command {
             Command::Run(a) => a.run(),
             Command::Serve(a) => a.run(),
             Command::Orders(a) => a.run(),
+            Command::Incidents(a) => a.run(),
             Command::Site(a) => a.run(),
             Command::Config(a) => a.run(),
             Command::GenLog(a) => a.run(),

@@ -48,7 +48,7 @@ enum OrdersAction {
 }
 
 /// `--at` in milliseconds since the epoch; now when absent.
-fn at_ms(at: Option<String>) -> anyhow::Result<i64> {
+pub(super) fn at_ms(at: Option<String>) -> anyhow::Result<i64> {
     Ok(match at {
         None => jiff::Timestamp::now().as_millisecond(),
         Some(t) => t
