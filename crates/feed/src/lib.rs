@@ -24,6 +24,7 @@ use std::time::{Duration, SystemTime};
 
 use tokio::sync::watch;
 
+use haulmon_engine::incident_store::{self, IncidentError, IncidentStore};
 use haulmon_engine::orders::{OrderError, Store};
 use haulmon_engine::sink::alerts::AlertRecord;
 use haulmon_engine::sink::rotated::RotatedLog;
@@ -57,6 +58,8 @@ pub enum FeedError {
     },
     #[error(transparent)]
     Orders(#[from] OrderError),
+    #[error(transparent)]
+    Incidents(#[from] IncidentError),
 }
 
 /// A token as given, or None where it is empty or only whitespace: such a token is no token (`?token=+`
@@ -102,6 +105,7 @@ impl Feed {
     pub fn new(out_dir: &Path, orders_db: &Path, history: usize) -> Result<Arc<Feed>, FeedError> {
         // Create the database (and its tables) up front so the first request finds it.
         let store = Store::open(orders_db)?;
+        IncidentStore::open(orders_db)?;
         let epoch = SystemTime::now()
             .duration_since(SystemTime::UNIX_EPOCH)
             .map_or(0, |d| d.as_millis() as u64);
@@ -128,6 +132,12 @@ impl Feed {
             "alert",
             serde_json::to_string(rec).expect("alert serialises"),
         );
+    }
+
+    /// An incident record the engine just wrote (its incidents.jsonl line), folded into the store
+    /// already: a client that fetches the incident finds it.
+    pub fn publish_incident(&self, line: String) {
+        self.publish("incident", line);
     }
 
     /// Any other event: `kind` names it on the stream, `json` is one line of JSON.
@@ -312,21 +322,57 @@ pub struct ServeOptions {
     pub config: haulmon_core::config::Feed,
 }
 
-/// Follow a replay folder for `haulmon serve`: alerts appended to alerts.jsonl and rewritten segment
-/// reports (a replay still running, or an old daemon's folder) become events. One look a second.
-fn watch_folder(feed: Weak<Feed>, out: PathBuf) {
-    let alerts = out.join("alerts.jsonl");
+/// A JSON Lines log a folder watcher follows from where it stood when it began, across a daemon's
+/// rotations: what is in it already is history; what arrives after is news.
+struct Follow {
+    log: RotatedLog,
+    /// (part, offset) read so far.
+    at: (u64, u64),
+}
+
+impl Follow {
+    fn from_end(path: &Path) -> Follow {
+        let log = RotatedLog::at(path);
+        let at = (log.active_number().unwrap_or(1), complete_len(path));
+        Follow { log, at }
+    }
+
+    /// The whole lines appended since the last look.
+    fn news(&mut self) -> Vec<String> {
+        let mut lines = Vec::new();
+        for part in self.log.parts_from(self.at.0).unwrap_or_default() {
+            let mut offset = if part.number == self.at.0 {
+                self.at.1
+            } else {
+                0
+            };
+            let Ok(Some(file)) = self.log.open_part(part.number, part.active) else {
+                continue;
+            };
+            if let Ok(text) = read_from(file, &mut offset) {
+                lines.extend(
+                    text.lines()
+                        .filter(|l| !l.trim().is_empty())
+                        .map(str::to_string),
+                );
+            }
+            self.at = (part.number, offset);
+        }
+        lines
+    }
+}
+
+/// Follow a replay folder for `haulmon serve`: alerts appended to alerts.jsonl, incident records
+/// appended to incidents.jsonl (folded into the store first) and rewritten segment reports (a replay
+/// still running, or an old daemon's folder) become events. One look a second. `incidents` starts where
+/// `serve` folded the log to.
+fn watch_folder(feed: Weak<Feed>, out: PathBuf, mut incidents: Follow) {
     let segments = out.join("segments.json");
     let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
     // Loaded by `serve` before this starts.
     let mut seen_segments = modified(&segments);
-    // Alerts already in the log are history (GET /api/alerts); the stream sends what arrives after,
-    // following the log across a daemon's rotations: (part, offset) read so far.
-    let log = RotatedLog::at(&alerts);
-    let mut at = (
-        log.active_number().unwrap_or(1),
-        std::fs::metadata(&alerts).map_or(0, |m| m.len()),
-    );
+    // Alerts already in the log are history (GET /api/alerts); the stream sends what arrives after.
+    let mut alerts = Follow::from_end(&out.join("alerts.jsonl"));
     loop {
         let Some(feed) = feed.upgrade() else { return };
         let now = modified(&segments);
@@ -337,20 +383,48 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf) {
                 Err(e) => tracing::warn!("feed: {e}"),
             }
         }
-        for part in log.parts_from(at.0).unwrap_or_default() {
-            let mut offset = if part.number == at.0 { at.1 } else { 0 };
-            let Ok(Some(file)) = log.open_part(part.number, part.active) else {
-                continue;
-            };
-            if let Ok(text) = read_from(file, &mut offset) {
-                for line in text.lines().filter(|l| !l.trim().is_empty()) {
-                    feed.publish("alert", line.to_string());
-                }
+        for line in alerts.news() {
+            feed.publish("alert", line);
+        }
+        let news = incidents.news();
+        if !news.is_empty() {
+            // Into the store before the event, so that a client that fetches the incident finds it (the
+            // daemon that wrote them folds them too: records the store holds change nothing).
+            match IncidentStore::open(&feed.orders_db).and_then(|mut s| s.fold(&news)) {
+                Ok(f) if f.bad > 0 => tracing::warn!(
+                    "feed: {} line(s) of incidents.jsonl are no incident record: {}",
+                    f.bad,
+                    f.first_bad.unwrap_or_default()
+                ),
+                Ok(_) => {}
+                Err(e) => tracing::warn!("feed: incidents not folded: {e}"),
             }
-            at = (part.number, offset);
+            for line in news {
+                feed.publish_incident(line);
+            }
         }
         drop(feed);
         std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+/// The length of `path` up to its last newline: a line a writer has not finished is not history, it is
+/// read whole once it is (0 when the file is not there; its length when no newline ends its last 64 KiB).
+fn complete_len(path: &Path) -> u64 {
+    use std::io::{Read, Seek};
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return 0;
+    };
+    let len = f.metadata().map_or(0, |m| m.len());
+    let from = len.saturating_sub(64 << 10);
+    let mut tail = Vec::new();
+    if f.seek(std::io::SeekFrom::Start(from)).is_err() || f.read_to_end(&mut tail).is_err() {
+        return len;
+    }
+    match tail.iter().rposition(|&b| b == b'\n') {
+        Some(i) => from + i as u64 + 1,
+        None if from == 0 => 0,
+        None => len,
     }
 }
 
@@ -398,10 +472,15 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
     if let Ok(roads) = std::fs::read_to_string(o.out_dir.join("site.learned.geojson")) {
         feed.set_roads_quietly(roads);
     }
+    // The folder's incidents into the store (a replay without --orders, a daemon's folder): the
+    // watcher goes on from where this read.
+    let incidents_log = o.out_dir.join("incidents.jsonl");
+    let incidents = Follow::from_end(&incidents_log);
+    incident_store::fold_log(&o.orders_db, &incidents_log)?;
     let (weak, out) = (Arc::downgrade(&feed), o.out_dir.clone());
     std::thread::Builder::new()
         .name("feed-folder".into())
-        .spawn(move || watch_folder(weak, out))
+        .spawn(move || watch_folder(weak, out, incidents))
         .map_err(FeedError::Runtime)?;
     let rt = runtime()?;
     let running = start(rt.handle(), feed, o.bind, o.token.clone(), &o.config)?;

@@ -20,6 +20,7 @@ use crate::bus::{At, Resume};
 use crate::guard::{Guard, Proof};
 use crate::server::Limits;
 use crate::Feed;
+use haulmon_engine::incident_store::{self, Act, IncidentError, IncidentStore, Query, StateFilter};
 use haulmon_engine::orders::{self, OrderError, Store};
 
 pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
@@ -249,33 +250,84 @@ async fn orders(State(app): State<App>) -> Response {
     }
 }
 
+/// What a crew action's body takes: the work orders' actions need `at_ms` in any body; the incidents'
+/// take it as optional (now without it), and a snooze needs `until_ms`.
+struct CrewFields {
+    at_required: bool,
+    until: bool,
+}
+
+const ORDER_ACTION: CrewFields = CrewFields {
+    at_required: true,
+    until: false,
+};
+
+/// A crew action's body, checked.
+struct CrewBody {
+    at_ms: i64,
+    by: Option<String>,
+    until_ms: Option<i64>,
+}
+
+/// An integer time field of a body (its calendar check is the store's).
+fn body_time(v: &serde_json::Value, key: &str) -> Result<Option<i64>, Response> {
+    match v.get(key) {
+        None => Ok(None),
+        Some(t) => t.as_i64().map(Some).ok_or_else(|| {
+            error(
+                400,
+                &format!("body: `{key}` must be an integer (milliseconds since 1970-01-01 UTC)"),
+            )
+        }),
+    }
+}
+
 /// The body of a crew action: none (the crew acts now, as the CLI without --at), or `{"at_ms": T}` with
-/// an optional `"by": NAME` for the audit trail (the store's rule: `orders::check_actor`). Any other
-/// field is refused, so that a misspelt `by` is not dropped unseen.
-fn crew_body(body: &[u8]) -> Result<(i64, Option<String>), Response> {
+/// an optional `"by": NAME` for the audit trail (the store's rule: `orders::check_actor`), and for a
+/// snooze `"until_ms": T`. Any other field is refused, so that a misspelt `by` is not dropped unseen.
+fn crew_body(body: &[u8], f: &CrewFields) -> Result<CrewBody, Response> {
+    let now = jiff::Timestamp::now().as_millisecond();
     if body.iter().all(u8::is_ascii_whitespace) {
-        return Ok((jiff::Timestamp::now().as_millisecond(), None));
+        if f.until {
+            return Err(error(400, "body: a snooze needs `until_ms`"));
+        }
+        return Ok(CrewBody {
+            at_ms: now,
+            by: None,
+            until_ms: None,
+        });
     }
     let v: serde_json::Value =
         serde_json::from_slice(body).map_err(|e| error(400, &format!("body: {e}")))?;
+    let known = |k: &str| matches!(k, "at_ms" | "by") || (f.until && k == "until_ms");
     if let Some(other) = v
         .as_object()
-        .and_then(|o| o.keys().find(|k| !matches!(k.as_str(), "at_ms" | "by")))
+        .and_then(|o| o.keys().find(|k| !known(k.as_str())))
     {
+        let names = if f.until {
+            "at_ms, by and until_ms"
+        } else {
+            "at_ms and by"
+        };
         return Err(error(
             400,
-            &format!("body: unknown field `{other}` (at_ms and by are known)"),
+            &format!("body: unknown field `{other}` ({names} are known)"),
         ));
     }
-    let at = v
-        .get("at_ms")
-        .and_then(serde_json::Value::as_i64)
-        .ok_or_else(|| {
-            error(
+    let at_ms = match body_time(&v, "at_ms")? {
+        Some(t) => t,
+        None if f.at_required || !v.is_object() => {
+            return Err(error(
                 400,
                 "body: `at_ms` must be an integer (milliseconds since 1970-01-01 UTC)",
-            )
-        })?;
+            ))
+        }
+        None => now,
+    };
+    let until_ms = body_time(&v, "until_ms")?;
+    if f.until && until_ms.is_none() {
+        return Err(error(400, "body: a snooze needs `until_ms`"));
+    }
     let by = match v.get("by") {
         None | Some(serde_json::Value::Null) => None,
         Some(serde_json::Value::String(s)) => Some(
@@ -285,7 +337,31 @@ fn crew_body(body: &[u8]) -> Result<(i64, Option<String>), Response> {
         ),
         Some(_) => return Err(error(400, "body: `by` must be a string")),
     };
-    Ok((at, by))
+    Ok(CrewBody {
+        at_ms,
+        by,
+        until_ms,
+    })
+}
+
+/// A crew action's request body under the feed's limits (a declared length over `max_body_bytes` is 413
+/// before anything is read), read and checked: what the work orders' and the incidents' actions share.
+async fn crew_request(
+    app: &App,
+    headers: &HeaderMap,
+    body: Body,
+    fields: &CrewFields,
+) -> Result<CrewBody, Response> {
+    let max = app.limits.max_body_bytes;
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > max as u64) {
+        return Err(error(413, &format!("body larger than {max} bytes")));
+    }
+    let bytes = read_body(body, max, app.limits.body_timeout).await?;
+    crew_body(&bytes, fields)
 }
 
 /// The body, at most `max` bytes: 413 beyond, 400 when it cannot be read (a broken chunked encoding, a
@@ -321,19 +397,7 @@ async fn act(
     if !matches!(action.as_str(), "ack" | "done") {
         return error(404, &format!("unknown action `{action}` (ack or done)"));
     }
-    let max = app.limits.max_body_bytes;
-    let declared = headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok());
-    if declared.is_some_and(|n| n > max as u64) {
-        return error(413, &format!("body larger than {max} bytes"));
-    }
-    let bytes = match read_body(body, max, app.limits.body_timeout).await {
-        Ok(b) => b,
-        Err(r) => return r,
-    };
-    let (at_ms, by) = match crew_body(&bytes) {
+    let CrewBody { at_ms, by, .. } = match crew_request(&app, &headers, body, &ORDER_ACTION).await {
         Ok(v) => v,
         Err(r) => return r,
     };
@@ -353,6 +417,152 @@ async fn act(
             app.feed.orders_changed();
             json(200, text)
         }
+        Err(r) => r,
+    }
+}
+
+fn incident_error(e: IncidentError) -> Response {
+    match e {
+        e @ IncidentError::NotFound(_) => error(404, &e.to_string()),
+        e @ (IncidentError::Closed { .. } | IncidentError::AlreadyAcknowledged { .. }) => {
+            error(409, &e.to_string())
+        }
+        e @ (IncidentError::BadTime(_)
+        | IncidentError::BadActor(_)
+        | IncidentError::BeforeTimeline { .. }
+        | IncidentError::TooFarAhead { .. }
+        | IncidentError::BadUntil { .. }) => error(400, &e.to_string()),
+        e => error(500, &e.to_string()),
+    }
+}
+
+/// `GET /api/incidents`' parameters: `cause`, `state`, `view`, `snoozed`, `limit`.
+fn incident_query(raw: Option<&str>) -> Result<Query, Response> {
+    let mut q = Query::default();
+    for (k, v) in form_urlencoded::parse(raw.unwrap_or("").as_bytes()) {
+        match &*k {
+            "cause" => {
+                q.cause = Some(
+                    incident_store::parse_cause(&v)
+                        .ok_or_else(|| error(400, "`cause` must be road, load, truck or sensor"))?,
+                )
+            }
+            "state" => {
+                q.state = StateFilter::parse(&v)
+                    .ok_or_else(|| error(400, "`state` must be open, closed or all"))?
+            }
+            "view" => {
+                q.view = Some(incident_store::View::parse(&v).ok_or_else(|| {
+                    error(400, "`view` must be grader, maintenance or dispatcher")
+                })?)
+            }
+            "snoozed" => {
+                q.snoozed = match &*v {
+                    "hide" => false,
+                    "show" => true,
+                    _ => return Err(error(400, "`snoozed` must be hide or show")),
+                }
+            }
+            "limit" => {
+                let max = incident_store::MAX_LIST;
+                q.limit = v
+                    .parse()
+                    .ok()
+                    .filter(|n| (1..=max).contains(n))
+                    .ok_or_else(|| error(400, &format!("`limit` must be 1 to {max}")))?
+            }
+            "token" => {}
+            other => return Err(error(400, &format!("unknown parameter `{other}`"))),
+        }
+    }
+    Ok(q)
+}
+
+async fn incidents(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let q = match incident_query(raw.as_deref()) {
+        Ok(q) => q,
+        Err(r) => return r,
+    };
+    let feed = app.feed.clone();
+    let listed = blocking(move || {
+        let store = IncidentStore::open(&feed.orders_db).map_err(incident_error)?;
+        let (list, matched) = store.list(&q).map_err(incident_error)?;
+        let list = serde_json::to_string(&list).expect("incidents serialise");
+        Ok(format!("{{\"incidents\":{list},\"matched\":{matched}}}"))
+    })
+    .await;
+    match listed {
+        Ok(text) => json(200, text),
+        Err(r) => r,
+    }
+}
+
+/// `GET /api/incidents/ID`: the incident, its records (the evidence, as incidents.jsonl has them) and
+/// the actions taken on it.
+async fn incident(State(app): State<App>, Path(id): Path<String>) -> Response {
+    let feed = app.feed.clone();
+    let got = blocking(move || {
+        let store = IncidentStore::open(&feed.orders_db).map_err(incident_error)?;
+        let i = store.get(&id).map_err(incident_error)?;
+        // The records as the store keeps them: incidents.jsonl's lines, JSON checked when folded.
+        let records = store.records(&id).map_err(incident_error)?.join(",");
+        let actions = store.actions(&id).map_err(incident_error)?;
+        let item = serde_json::to_string(&i).expect("incident serialises");
+        let fields = item.strip_suffix('}').unwrap_or(&item);
+        let actions = serde_json::to_string(&actions).expect("actions serialise");
+        Ok(format!(
+            "{fields},\"records\":[{records}],\"actions\":{actions}}}"
+        ))
+    })
+    .await;
+    match got {
+        Ok(text) => json(200, text),
+        Err(r) => r,
+    }
+}
+
+/// `POST /api/incidents/ID/ack` and `POST /api/incidents/ID/snooze`: the work orders' checks on who,
+/// when and the body ([`crew_request`]), `at_ms` optional, a snooze with `until_ms`.
+async fn incident_act(
+    State(app): State<App>,
+    Path((id, action)): Path<(String, String)>,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    let fields = match action.as_str() {
+        "ack" => CrewFields {
+            at_required: false,
+            until: false,
+        },
+        "snooze" => CrewFields {
+            at_required: false,
+            until: true,
+        },
+        _ => return error(404, &format!("unknown action `{action}` (ack or snooze)")),
+    };
+    let CrewBody {
+        at_ms,
+        by,
+        until_ms,
+    } = match crew_request(&app, &headers, body, &fields).await {
+        Ok(v) => v,
+        Err(r) => return r,
+    };
+    let act = match until_ms {
+        Some(until_ms) => Act::Snooze { until_ms },
+        None => Act::Acknowledge,
+    };
+    let feed = app.feed.clone();
+    let done = blocking(move || {
+        let store = IncidentStore::open(&feed.orders_db).map_err(incident_error)?;
+        let i = store
+            .act(&id, at_ms, by.as_deref(), act)
+            .map_err(incident_error)?;
+        Ok(serde_json::to_string(&i).expect("incident serialises"))
+    })
+    .await;
+    match done {
+        Ok(text) => json(200, text),
         Err(r) => r,
     }
 }
@@ -489,6 +699,9 @@ pub fn router(
         .route("/api/alerts", get(alerts))
         .route("/api/orders", get(orders))
         .route("/api/orders/{id}/{action}", post(act))
+        .route("/api/incidents", get(incidents))
+        .route("/api/incidents/{id}", get(incident))
+        .route("/api/incidents/{id}/{action}", post(incident_act))
         .route("/api/events", get(events))
         .fallback(not_found)
         .layer(middleware::from_fn_with_state(app.clone(), check))
