@@ -187,6 +187,21 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
         mut journal,
         last_generation,
     } = restart::restore(&start, analysis_key)?;
+    // Incidents the store does not hold yet (a crash between incidents.jsonl and the store, a new
+    // --orders file): the log folded whole; what the store holds changes nothing.
+    if let Some(db) = &orders_db {
+        match haulmon_engine::incident_store::fold_log(db, &out.join("incidents.jsonl")) {
+            Ok(f) if f.records > 0 || f.bad > 0 => tracing::info!(
+                records = f.records,
+                incidents = f.incidents,
+                damaged_lines = f.bad,
+                "incidents.jsonl folded into {}",
+                db.display()
+            ),
+            Ok(_) => {}
+            Err(e) => tracing::error!("incidents not folded into {}: {e}", db.display()),
+        }
+    }
     let mut housekeeping = Housekeeping::new(config, &out, &fleet, analysis_key, last_generation);
     housekeeping.start(&mut st)?;
 

@@ -103,6 +103,7 @@ impl Start<'_> {
             writes: WriteFaults::new(metrics.clone()),
             recording_stopped: None,
             unpublished: Vec::new(),
+            unpublished_incidents: Vec::new(),
             journal_base: 0,
             accepted: Vec::new(),
             fleet: fleet.clone(),

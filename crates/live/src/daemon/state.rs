@@ -15,6 +15,8 @@ use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::StrutSample;
 use haulmon_engine::engine::{Engine, StoppedRecording};
+use haulmon_engine::incident_store::IncidentStore;
+use haulmon_engine::incidents::IncidentRecord;
 use haulmon_engine::sink::alerts::{AlertRecord, AlertWriter};
 use haulmon_ingest::check::{SampleLimits, TruckOrder};
 
@@ -50,6 +52,9 @@ pub(super) struct State {
     /// Alerts made while alerts.jsonl could not take them, to publish once it has (a batch's worth:
     /// no batch is taken meanwhile).
     pub(super) unpublished: Vec<AlertRecord>,
+    /// Incident records made while incidents.jsonl could not take them, to fold into the store and
+    /// publish once it has (as `unpublished`).
+    pub(super) unpublished_incidents: Vec<IncidentRecord>,
     /// Samples journaled before the active journal file (the snapshot's and the archived files').
     pub(super) journal_base: u64,
     pub(super) accepted: Vec<StrutSample>,
@@ -174,6 +179,7 @@ impl State {
     ) -> Result<(), LiveError> {
         self.engine.accept(samples)?;
         self.publish_new_alerts(sent_unix_ns, alerts_out);
+        self.publish_new_incidents();
         if alerts_out.is_some() {
             self.open_crossed();
         } else {
@@ -232,6 +238,7 @@ impl State {
             );
         }
         self.publish_new_alerts(None, alerts_out);
+        self.publish_new_incidents();
         if alerts_out.is_some() {
             self.open_crossed();
         } else {
@@ -299,8 +306,42 @@ impl State {
         }
     }
 
+    /// Fold the incident records the engine's last step wrote into the store (`--orders`) and send each
+    /// on the feed as an `incident` event; while incidents.jsonl has not taken them (a full disk), they
+    /// wait, in order, for [`State::publish_unpublished`]. Rebuilding from the journal, the records a
+    /// crash held back are folded too (there is no feed yet).
+    pub(super) fn publish_new_incidents(&mut self) {
+        self.unpublished_incidents
+            .extend(self.engine.new_incidents().iter().cloned());
+        self.publish_unpublished_incidents();
+    }
+
+    /// The incident records kept back (all made so far, none while the engine holds unwritten lines).
+    fn publish_unpublished_incidents(&mut self) {
+        if self.unpublished_incidents.is_empty() || self.engine.held_bytes() > 0 {
+            return;
+        }
+        let records = std::mem::take(&mut self.unpublished_incidents);
+        let lines: Vec<String> = records
+            .iter()
+            .map(|r| serde_json::to_string(r).expect("incident record serialises"))
+            .collect();
+        if let Some(db) = self.orders.as_deref() {
+            // A side output, as the work orders: logged; the next start folds incidents.jsonl whole.
+            if let Err(e) = IncidentStore::open(db).and_then(|mut s| s.fold(&lines)) {
+                tracing::error!("incidents not folded into {}: {e}", db.display());
+            }
+        }
+        if let Some(feed) = &self.feed {
+            for line in lines {
+                feed.publish_incident(line);
+            }
+        }
+    }
+
     /// Publish the alerts kept back while alerts.jsonl could not take them, once it has (each drain).
     pub(super) fn publish_unpublished(&mut self, alerts_out: &AlertPublisher) {
+        self.publish_unpublished_incidents();
         if self.unpublished.is_empty() || self.engine.held_bytes() > 0 {
             return;
         }
