@@ -3,6 +3,7 @@
 
 mod common;
 mod help;
+mod incidents;
 mod live;
 mod mlr;
 mod orders;

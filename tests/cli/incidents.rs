@@ -1,0 +1,596 @@
+//! Incidents for people, end to end: `replay --orders DB` folds incidents.jsonl into the work-order
+//! database, `haulmon incidents` lists, acknowledges, snoozes and shows them, `haulmon serve` gives them
+//! on the API with the order actions' rules and streams each new record, and the daemon folds and
+//! streams the records it writes (docs/FEED.md, "Incidents").
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+use crate::common::{haulmon, ok, replay_to, sample_logs};
+use crate::serve::http;
+
+const HT301: &str = "KUC-load-off_centre_load-HT301-1561983428184";
+const HT201: &str = "KUC-load-overload-HT201-1561983953547";
+
+fn incidents(db: &Path, args: &[&str]) -> std::process::Output {
+    let mut all = vec!["incidents", "--db", db.to_str().unwrap()];
+    all.extend(args);
+    haulmon(&all)
+}
+
+/// `incidents list --json` (with `extra` flags): the ids listed, in order, and the items by id.
+fn listed(db: &Path, extra: &[&str]) -> (Vec<String>, Vec<Value>) {
+    let mut args = vec!["list", "--json"];
+    args.extend(extra);
+    let list: Value = serde_json::from_str(&ok(&incidents(db, &args))).unwrap();
+    let items = list.as_array().unwrap().clone();
+    (
+        items
+            .iter()
+            .map(|i| i["id"].as_str().unwrap().to_string())
+            .collect(),
+        items,
+    )
+}
+
+/// The lines of `incidents show` that are records (under `records:`, to the blank line).
+fn record_lines(show: &str) -> usize {
+    show.lines()
+        .skip_while(|l| *l != "records:")
+        .skip(1)
+        .take_while(|l| !l.is_empty())
+        .count()
+}
+
+/// The sample's replay with work orders open (a grading level that many segments reach), into `dir`.
+fn replayed(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    let config = dir.join("c.toml");
+    std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
+    let (out, db) = (dir.join("out"), dir.join("orders.sqlite"));
+    let text = replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
+    assert!(
+        text.contains("new incident(s)"),
+        "the replay says what it folded: {text}"
+    );
+    (config, out, db)
+}
+
+/// The sample's two load incidents (HT301 loaded off-centre, HT201 overloaded) reach the database with
+/// `replay --orders`; an acknowledgement names who in `show`; a snooze hides one from `list` and
+/// `--all` shows it; replaying again into the same database adds nothing and keeps what people did; the
+/// CLI takes the work orders' rules for `--by` and `--at`, and a snooze's `--until`.
+#[test]
+fn replay_folds_the_incidents_and_the_cli_acts_on_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (config, out, db) = replayed(dir.path());
+    let (ids, items) = listed(&db, &[]);
+    assert_eq!(ids, [HT301, HT201], "critical first: {items:?}");
+    let records = std::fs::read_to_string(out.join("incidents.jsonl")).unwrap();
+    for i in &items {
+        assert_eq!(i["cause"], "load");
+        assert_eq!(i["state"], "open");
+        assert_eq!(i["acknowledged_ms"], Value::Null);
+        assert_eq!(i["work_order"], Value::Null);
+        // The row is the incident's newest record.
+        let newest = records
+            .lines()
+            .map(|l| serde_json::from_str::<Value>(l).unwrap())
+            .filter(|r| r["id"] == i["id"])
+            .max_by_key(|r| r["seq"].as_u64().unwrap())
+            .unwrap();
+        for k in ["seq", "severity", "reason", "alerts_total", "truck", "kind"] {
+            assert_eq!(i[k], newest[k], "{k}");
+        }
+    }
+    assert_eq!(items[0]["truck"], "HT301");
+    assert_eq!(items[1]["kind"], "overload");
+    let (by_cause, _) = listed(&db, &["--cause", "road"]);
+    assert!(by_cause.is_empty());
+
+    // Acknowledged, by whom: in the list and in `show`, with every record of its evidence.
+    let o = incidents(&db, &["ack", HT201, "--by", "Ana Pérez"]);
+    assert!(ok(&o).contains(HT201));
+    let show = ok(&incidents(&db, &["show", HT201]));
+    assert!(
+        show.contains("acknowledged") && show.contains("by Ana Pérez"),
+        "{show}"
+    );
+    let n_records = records.lines().filter(|l| l.contains(HT201)).count();
+    assert_eq!(record_lines(&show), n_records, "{show}");
+    assert!(show.contains("ack     by Ana Pérez"), "{show}");
+    // Twice is refused, naming who did it first.
+    let again = incidents(&db, &["ack", HT201, "--by", "Ben"]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("by Ana Pérez"));
+
+    // Snoozed: out of the default list, in --all, for 8 hours.
+    let o = incidents(&db, &["snooze", HT301, "--until", "8h", "--by", "Ben"]);
+    assert!(ok(&o).contains("snoozed"));
+    assert_eq!(listed(&db, &[]).0, [HT201]);
+    let (all, items) = listed(&db, &["--all"]);
+    assert_eq!(all, [HT301, HT201]);
+    assert_eq!(items[0]["snoozed"], true);
+    assert_eq!(items[0]["snoozed_by"], "Ben");
+    let until = items[0]["snoozed_until_ms"].as_i64().unwrap();
+    let now = jiff::Timestamp::now().as_millisecond();
+    assert!((until - now - 8 * 3_600_000).abs() < 60_000, "{until}");
+    let show = ok(&incidents(&db, &["show", HT301]));
+    assert!(
+        show.contains("snoozed until") && show.contains("snooze  by Ben until"),
+        "{show}"
+    );
+
+    // Replayed again into the same database: nothing new, what people did kept.
+    let before = listed(&db, &["--all"]).1;
+    let text = replay_to(
+        &sample_logs(".csv"),
+        &config,
+        &dir.path().join("again"),
+        Some(&db),
+    );
+    assert!(
+        text.contains("0 new record(s), 0 new incident(s)"),
+        "{text}"
+    );
+    assert_eq!(listed(&db, &["--all"]).1, before);
+    let show_again = ok(&incidents(&db, &["show", HT201]));
+    assert_eq!(record_lines(&show_again), n_records, "{show_again}");
+    assert_eq!(show_again.matches("ack     by").count(), 1, "{show_again}");
+
+    // The order rules: names with control, invisible or direction characters, blank or too long;
+    // times before the opening, past a day ahead, snoozes that end before they start or after 30 days.
+    for (args, says) in [
+        (vec!["ack", HT301, "--by", "a\nb"], "control"),
+        (vec!["ack", HT301, "--by", "x\u{202E}y"], "invisible"),
+        (vec!["ack", HT301, "--by", "  "], "1 to 64"),
+        (
+            vec!["ack", HT301, "--at", "2019-07-01T00:00:00Z"],
+            "is before the incident",
+        ),
+        (
+            vec!["ack", HT301, "--at", "9999-12-01T00:00:00Z"],
+            "more than a day ahead",
+        ),
+        (vec!["snooze", HT301, "--until", "31d"], "--until"),
+        (vec!["snooze", HT301, "--until", "745h"], "at most 30 days"),
+        (
+            vec!["snooze", HT301, "--until", "2019-07-01T00:00:00Z"],
+            "must be after",
+        ),
+        (
+            vec!["ack", "KUC-nothing", "--by", "Ana"],
+            "no incident KUC-nothing",
+        ),
+    ] {
+        let o = incidents(&db, &args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(says), "{args:?}: {err}");
+    }
+    assert_eq!(listed(&db, &["--all"]).1, before, "nothing recorded");
+}
+
+/// Kills the child when dropped, so a failing assertion leaves no server behind.
+struct Killed(Child);
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `haulmon serve` of `out` on `bind` (port 0); the process and the address to reach it on loopback.
+fn serve(out: &Path, db: &Path, bind: &str, extra: &[&str]) -> (Killed, String) {
+    let mut child = crate::common::command()
+        .args(["serve", "--out", out.to_str().unwrap()])
+        .args(["--orders", db.to_str().unwrap(), "--bind", bind])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start haulmon serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let port = line
+        .trim()
+        .strip_suffix('/')
+        .and_then(|a| a.rsplit(':').next())
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (Killed(child), format!("127.0.0.1:{port}"))
+}
+
+fn get(addr: &str, path: &str) -> Value {
+    let (status, body) = http(addr, "GET", path, &[], None);
+    assert_eq!(status, 200, "{path}: {body}");
+    serde_json::from_str(&body).unwrap()
+}
+
+fn ids(v: &Value) -> Vec<String> {
+    v["incidents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["id"].as_str().unwrap().to_string())
+        .collect()
+}
+
+/// An event stream, read as it comes.
+struct Events {
+    s: TcpStream,
+    seen: String,
+}
+
+impl Events {
+    fn open(addr: &str) -> Events {
+        let mut s = TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(500)))
+            .unwrap();
+        s.write_all(format!("GET /api/events HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes())
+            .unwrap();
+        let mut e = Events {
+            s,
+            seen: String::new(),
+        };
+        e.wait_for("event: orders", Duration::from_secs(10));
+        e
+    }
+
+    /// Read until what was read holds `what`, within `within`.
+    fn wait_for(&mut self, what: &str, within: Duration) {
+        let deadline = Instant::now() + within;
+        let mut buf = [0u8; 65536];
+        while !self.seen.contains(what) {
+            assert!(
+                Instant::now() < deadline,
+                "no {what:?} in the stream: {}",
+                self.seen
+            );
+            match self.s.read(&mut buf) {
+                Ok(0) => panic!("the stream ended: {}", self.seen),
+                Ok(n) => self.seen.push_str(&String::from_utf8_lossy(&buf[..n])),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+    }
+}
+
+/// `haulmon serve` over a replay folder: the incidents on the API by cause, state and view, each with
+/// its acknowledgement and snooze; the detail with every record and the actions; ack and snooze under
+/// the order actions' rules (a hostile `by`, a bad time or `until`, an unknown field: 400, unknown 404,
+/// twice 409, a form post from another origin refused); an `incident` event on the stream for a line
+/// appended to incidents.jsonl, folded first, so that the new road incident is there with its
+/// segment's work order; off loopback a token is needed for the actions.
+#[test]
+fn serve_gives_acts_on_and_streams_the_incidents() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_config, out, db) = replayed(dir.path());
+    let (_server, addr) = serve(&out, &db, "127.0.0.1:0", &[]);
+    let all = get(&addr, "/api/incidents");
+    assert_eq!(ids(&all), [HT301, HT201]);
+    assert_eq!(all["matched"], 2);
+    for (query, want) in [
+        ("?cause=load", vec![HT301, HT201]),
+        ("?cause=road", vec![]),
+        ("?view=dispatcher", vec![HT301, HT201]),
+        ("?view=grader", vec![]),
+        ("?view=maintenance", vec![]),
+        ("?state=closed", vec![]),
+        ("?state=all&limit=1", vec![HT301]),
+    ] {
+        assert_eq!(
+            ids(&get(&addr, &format!("/api/incidents{query}"))),
+            want,
+            "{query}"
+        );
+    }
+    for bad in [
+        "?cause=weather",
+        "?state=gone",
+        "?view=boss",
+        "?limit=0",
+        "?limit=1001",
+        "?x=1",
+    ] {
+        assert_eq!(
+            http(&addr, "GET", &format!("/api/incidents{bad}"), &[], None).0,
+            400,
+            "{bad}"
+        );
+    }
+    let detail = get(&addr, &format!("/api/incidents/{HT201}"));
+    let lines = std::fs::read_to_string(out.join("incidents.jsonl")).unwrap();
+    let records: Vec<Value> = lines
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .filter(|r: &Value| r["id"] == HT201)
+        .collect();
+    assert_eq!(detail["records"].as_array().unwrap(), &records);
+    assert_eq!(detail["actions"], json!([]));
+    assert_eq!(
+        http(&addr, "GET", "/api/incidents/KUC-none", &[], None).0,
+        404
+    );
+
+    // The actions, under the order actions' rules.
+    let ack = format!("/api/incidents/{HT201}/ack");
+    let snooze = format!("/api/incidents/{HT301}/snooze");
+    let now = jiff::Timestamp::now().as_millisecond();
+    for bad in [
+        json!({"by": "x\u{202E}y"}).to_string(),
+        json!({"by": "a\u{1b}[2J"}).to_string(),
+        json!({"by": "x".repeat(65)}).to_string(),
+        json!({"by": 7}).to_string(),
+        json!({"at_ms": "soon"}).to_string(),
+        json!({"at_ms": 1_500_000_000_000i64}).to_string(),
+        json!({"at_ms": 253_402_300_799_999i64}).to_string(),
+        json!({"who": "Ana"}).to_string(),
+        json!({"until_ms": now + 1000}).to_string(),
+        "{\"by\": ".to_string(),
+    ] {
+        let (status, body) = http(&addr, "POST", &ack, &[], Some(&bad));
+        assert_eq!(status, 400, "{bad}: {body}");
+    }
+    for bad in [
+        String::new(),
+        json!({"by": "Ben"}).to_string(),
+        json!({"until_ms": now - 1}).to_string(),
+        json!({"until_ms": now + 31 * 86_400_000}).to_string(),
+        json!({"until_ms": now + 3_600_000, "by": "\u{200B}"}).to_string(),
+    ] {
+        let (status, body) = http(&addr, "POST", &snooze, &[], Some(&bad));
+        assert_eq!(status, 400, "{bad}: {body}");
+    }
+    // A form post from another page is refused before anything is read.
+    let (status, _) = http(
+        &addr,
+        "POST",
+        &ack,
+        &[("Origin", "http://evil.example")],
+        Some("{}"),
+    );
+    assert_eq!(status, 403);
+    assert_eq!(
+        get(&addr, &format!("/api/incidents/{HT201}"))["actions"],
+        json!([])
+    );
+
+    let (status, body) = http(&addr, "POST", &ack, &[], Some(r#"{"by": " Ana "}"#));
+    assert_eq!(status, 200, "{body}");
+    let acked: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(acked["acknowledged_by"], "Ana");
+    assert!(acked["acknowledged_ms"].as_i64().unwrap() >= now);
+    assert_eq!(http(&addr, "POST", &ack, &[], None).0, 409);
+    assert_eq!(
+        http(&addr, "POST", "/api/incidents/KUC-none/ack", &[], None).0,
+        404
+    );
+    assert_eq!(
+        http(
+            &addr,
+            "POST",
+            &format!("/api/incidents/{HT201}/close"),
+            &[],
+            None
+        )
+        .0,
+        404
+    );
+    let body = json!({"until_ms": now + 3_600_000, "by": "Ben"}).to_string();
+    let (status, text) = http(&addr, "POST", &snooze, &[], Some(&body));
+    assert_eq!(status, 200, "{text}");
+    assert_eq!(ids(&get(&addr, "/api/incidents")), [HT201]);
+    let with = get(&addr, "/api/incidents?snoozed=show");
+    assert_eq!(ids(&with), [HT301, HT201]);
+    assert_eq!(with["incidents"][0]["snoozed"], true);
+    assert_eq!(with["incidents"][1]["acknowledged_by"], "Ana");
+    let trail = &get(&addr, &format!("/api/incidents/{HT301}"))["actions"];
+    assert_eq!(trail[0]["action"], "snooze");
+    assert_eq!(trail[0]["by"], "Ben");
+    assert_eq!(trail[0]["until_ms"], now + 3_600_000);
+
+    // A road incident appended to incidents.jsonl (as a replay still running, or a daemon, writes it)
+    // on a segment with an open work order: an `incident` event, and it is in the store by then,
+    // linked to the order.
+    let orders: Value =
+        serde_json::from_str(&http(&addr, "GET", "/api/orders", &[], None).1).unwrap();
+    let order = orders
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["state"] == "open")
+        .expect("an open work order");
+    let segment = order["segment"].as_u64().unwrap();
+    let mut events = Events::open(&addr);
+    let road_id = format!("KUC-road-rough_segment-seg{segment}-1561990000000");
+    let mut road = records[0].clone();
+    let o = road.as_object_mut().unwrap();
+    for k in ["truck", "model"] {
+        o.remove(k);
+    }
+    o.insert("id".into(), json!(road_id));
+    o.insert("cause".into(), json!("road"));
+    o.insert("kind".into(), json!("rough_segment"));
+    o.insert("severity".into(), json!("warning"));
+    o.insert("segment".into(), json!(segment));
+    o.insert("route".into(), order["route"].clone());
+    o.insert("index".into(), order["index"].clone());
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(out.join("incidents.jsonl"))
+        .unwrap();
+    // Half a line first: nothing is sent for it until it is whole.
+    let text = road.to_string();
+    let (head, tail) = text.split_at(40);
+    f.write_all(head.as_bytes()).unwrap();
+    f.flush().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    f.write_all(format!("{tail}\n").as_bytes()).unwrap();
+    drop(f);
+    events.wait_for(&road_id, Duration::from_secs(10));
+    let event = events
+        .seen
+        .split("\n\n")
+        .find(|e| e.contains(&road_id))
+        .unwrap();
+    assert!(event.contains("event: incident"), "{event}");
+    assert_eq!(
+        events.seen.matches("event: incident").count(),
+        1,
+        "nothing for the half line: {}",
+        events.seen
+    );
+    let data = event
+        .lines()
+        .find_map(|l| l.strip_prefix("data: "))
+        .unwrap();
+    assert_eq!(serde_json::from_str::<Value>(data).unwrap(), road);
+    let grader = get(&addr, "/api/incidents?view=grader");
+    assert_eq!(ids(&grader), [road_id.as_str()]);
+    assert_eq!(grader["incidents"][0]["work_order"], order["id"]);
+    assert_eq!(
+        get(&addr, &format!("/api/incidents/{road_id}"))["work_order"],
+        order["id"]
+    );
+    // The CLI reads what `serve` folded.
+    let (cli, _) = listed(&db, &["--cause", "road"]);
+    assert_eq!(cli, [road_id.as_str()]);
+
+    // Off loopback, with a token: the actions need it as the orders' do.
+    let (_guarded, gaddr) = serve(&out, &db, "0.0.0.0:0", &["--token", "s3cret"]);
+    let road_ack = format!("/api/incidents/{road_id}/ack");
+    assert_eq!(http(&gaddr, "GET", "/api/incidents", &[], None).0, 401);
+    assert_eq!(
+        http(&gaddr, "POST", &road_ack, &[], Some(r#"{"by": "Cy"}"#)).0,
+        401
+    );
+    assert_eq!(
+        http(
+            &gaddr,
+            "POST",
+            &road_ack,
+            &[("Authorization", "Bearer wrong")],
+            Some(r#"{"by": "Cy"}"#)
+        )
+        .0,
+        401
+    );
+    let (status, body) = http(
+        &gaddr,
+        "POST",
+        &road_ack,
+        &[("Authorization", "Bearer s3cret")],
+        Some(r#"{"by": "Cy"}"#),
+    );
+    assert_eq!(status, 200, "{body}");
+    assert_eq!(
+        serde_json::from_str::<Value>(&body).unwrap()["acknowledged_by"],
+        "Cy"
+    );
+}
+
+/// The file a daemon writes once its feed listens.
+fn feed_addr(out: &Path) -> String {
+    let start = Instant::now();
+    loop {
+        if let Ok(a) = std::fs::read_to_string(out.join("feed.addr")) {
+            if a.ends_with('\n') {
+                return a.trim().to_string();
+            }
+        }
+        assert!(start.elapsed() < Duration::from_secs(60), "no feed.addr");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The daemon folds each incident record it writes into its database (the feed's default,
+/// orders.sqlite in its folder) and streams it as an `incident` event: the sample published into it
+/// gives the replay's two incidents, every record of incidents.jsonl on the stream; and a start on a
+/// database that lacks them (a new file) folds the log whole.
+#[test]
+fn the_daemon_folds_and_streams_its_incident_records() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = crate::live::live_config(dir.path(), "incidents", "");
+    let out = dir.path().join("live");
+    let daemon = crate::live::Daemon::start(&config, &out, &[]);
+    let mut events = Events::open(&feed_addr(&out));
+    let publish = crate::common::command()
+        .arg("publish")
+        .args(sample_logs(".csv"))
+        .args(["--rate", "max", "--wait-s", "30", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_str(&ok(&publish)).unwrap();
+    assert_eq!(
+        report["samples_confirmed"], report["samples_sent"],
+        "{report}"
+    );
+    // Confirmed: the end of the stream, which closes the open events, was taken, and the records of
+    // its batch written.
+    let written: Vec<String> = std::fs::read_to_string(out.join("incidents.jsonl"))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    assert!(written.len() >= 2, "{written:?}");
+    events.wait_for(&written[written.len() - 1], Duration::from_secs(10));
+    assert_eq!(
+        events.seen.matches("event: incident\n").count(),
+        written.len(),
+        "one event per record written"
+    );
+    for line in &written {
+        assert!(events.seen.contains(&format!("data: {line}\n")), "{line}");
+    }
+    daemon.stop();
+    let db = out.join("orders.sqlite");
+    let (ids, _) = listed(&db, &["--all"]);
+    assert_eq!(ids, [HT301, HT201]);
+    let replay_dir = dir.path().join("replay");
+    crate::common::replay(
+        &sample_logs(".csv"),
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            replay_dir.to_str().unwrap(),
+        ],
+    );
+    let replayed = std::fs::read_to_string(replay_dir.join("incidents.jsonl")).unwrap();
+    assert_eq!(
+        written.len(),
+        replayed.lines().count(),
+        "the daemon wrote the replay's records"
+    );
+
+    // A start on a database without them folds incidents.jsonl whole.
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
+    }
+    let daemon = crate::live::Daemon::start(&config, &out, &[]);
+    feed_addr(&out);
+    let (ids, items) = listed(&db, &["--all"]);
+    assert_eq!(ids, [HT301, HT201]);
+    let newest = written
+        .iter()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|r| r["id"] == HT201)
+        .map(|r| r["seq"].as_u64().unwrap())
+        .max()
+        .unwrap();
+    assert_eq!(items[1]["seq"], newest);
+    daemon.stop();
+}
