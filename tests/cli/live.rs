@@ -250,7 +250,11 @@ fn assert_same_incidents(daemon_out: &Path, replay_out: &Path) {
         })
         .collect();
     let unique: BTreeSet<&String> = keys.iter().collect();
-    assert_eq!(unique.len(), keys.len(), "an incident record was written twice");
+    assert_eq!(
+        unique.len(),
+        keys.len(),
+        "an incident record was written twice"
+    );
     let want = lines(&replay_out.join("incidents.jsonl"));
     assert!(!want.is_empty(), "the sample has incidents to compare");
     let got: BTreeSet<&String> = got.iter().collect();

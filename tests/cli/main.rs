@@ -1,6 +1,7 @@
 //! End-to-end tests of the `haulmon` binary, one module per command, in one test binary so the crate
 //! graph is linked once (not once per file).
 
+mod causes;
 mod common;
 mod help;
 mod incidents;

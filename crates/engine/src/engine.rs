@@ -270,8 +270,7 @@ impl Engine {
         let rejected = self.sinks.rejected.flush();
         let rejected = rejected.map_err(|e| fault("rejected", &self.sinks.rejected_path, e));
         let incidents = self.sinks.incidents.flush();
-        let incidents =
-            incidents.map_err(|e| fault("incidents", &self.sinks.incidents_path, e));
+        let incidents = incidents.map_err(|e| fault("incidents", &self.sinks.incidents_path, e));
         alerts.and(rejected).and(incidents)
     }
 

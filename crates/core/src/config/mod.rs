@@ -91,10 +91,7 @@ pub struct PayloadPolicy {
 }
 
 impl Incidents {
-    fn validate(
-        &self,
-        bad: &dyn Fn(&str, String) -> ConfigError,
-    ) -> Result<(), ConfigError> {
+    fn validate(&self, bad: &dyn Fn(&str, String) -> ConfigError) -> Result<(), ConfigError> {
         let positive = [
             ("incidents.road_window_h", self.road_window_h),
             ("incidents.road_quiet_h", self.road_quiet_h),
@@ -120,7 +117,10 @@ impl Incidents {
             ("incidents.road_min_events", self.road_min_events),
             ("incidents.load_clean_cycles", self.load_clean_cycles),
             ("incidents.truck_runs", self.truck_runs),
-            ("incidents.truck_min_run_samples", self.truck_min_run_samples),
+            (
+                "incidents.truck_min_run_samples",
+                self.truck_min_run_samples,
+            ),
             ("incidents.stuck_samples", self.stuck_samples),
             ("incidents.spikes_for_warning", self.spikes_for_warning),
         ];

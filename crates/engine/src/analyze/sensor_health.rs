@@ -298,7 +298,14 @@ impl SensorHealth {
             }
             let last = st.times[1];
             for (k, ch) in st.channels.iter_mut().enumerate() {
-                close_run(ch, t as u32, k, self.stuck_samples, last, &mut self.findings);
+                close_run(
+                    ch,
+                    t as u32,
+                    k,
+                    self.stuck_samples,
+                    last,
+                    &mut self.findings,
+                );
             }
             // Rows rejected at the very end of the input: no sample came to judge them by.
             st.clock_jump = None;
@@ -319,7 +326,13 @@ impl SensorHealth {
 /// unknown across a gap) is one: same sign both sides, the larger at least `spike`, the smaller at least
 /// two thirds of it (with one side, that side at least `spike`); at least three times the other struts'
 /// step at that moment and three times the ride's level, so a rough road's swings are not taken for one.
-fn spike_size(up: Option<f32>, back: Option<f32>, spike: f32, others: f32, ride: f32) -> Option<f32> {
+fn spike_size(
+    up: Option<f32>,
+    back: Option<f32>,
+    spike: f32,
+    others: f32,
+    ride: f32,
+) -> Option<f32> {
     let (size, edge) = match (up, back) {
         (Some(u), Some(b)) => {
             let ok = u.signum() == b.signum()
@@ -327,7 +340,9 @@ fn spike_size(up: Option<f32>, back: Option<f32>, spike: f32, others: f32, ride:
                 && u.abs().min(b.abs()) >= spike * 2.0 / 3.0;
             (ok.then_some(u.abs().min(b.abs())), u.abs())
         }
-        (Some(one), None) | (None, Some(one)) => ((one.abs() >= spike).then_some(one.abs()), one.abs()),
+        (Some(one), None) | (None, Some(one)) => {
+            ((one.abs() >= spike).then_some(one.abs()), one.abs())
+        }
         (None, None) => (None, 0.0),
     };
     size.filter(|_| edge >= 3.0 * others && edge >= 3.0 * ride)
@@ -466,7 +481,10 @@ mod tests {
         h.finish(&|_| true);
         assert_eq!(h.findings.len(), 1, "{:?}", h.findings);
         let f = h.findings[0];
-        assert_eq!((f.fault, f.strut, f.start_ms), (SensorFault::Spike, Some(1), s[20].time_ms));
+        assert_eq!(
+            (f.fault, f.strut, f.start_ms),
+            (SensorFault::Spike, Some(1), s[20].time_ms)
+        );
         assert!(f.size_kpa > 14_000.0);
     }
 
@@ -522,7 +540,10 @@ mod tests {
         h.feed(&s[5..]);
         assert_eq!(h.findings.len(), 1);
         let f = h.findings[0];
-        assert_eq!((f.fault, f.start_ms, f.samples), (SensorFault::ClockJump, s[4].time_ms, 150));
+        assert_eq!(
+            (f.fault, f.start_ms, f.samples),
+            (SensorFault::ClockJump, s[4].time_ms, 150)
+        );
         // Rows reported before the batch that holds the samples before them (replay's order): the
         // finding still waits for the first sample after the last accepted one.
         let mut h = health();

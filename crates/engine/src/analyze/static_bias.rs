@@ -261,7 +261,12 @@ mod tests {
         let mut sb = StaticBias::new(600.0, 30, 1);
         // LF over-charged by 3,000 kPa: rack +3,000, pitch +3,000, roll +3,000 (LF+LR - RF-RR).
         let mut all = run_of(LoadState::Empty, [3000.0, 0.0, 0.0, 0.0], 0, 400);
-        all.extend(run_of(LoadState::Loaded, [3000.0, 0.0, 0.0, 0.0], 800_000, 400));
+        all.extend(run_of(
+            LoadState::Loaded,
+            [3000.0, 0.0, 0.0, 0.0],
+            800_000,
+            400,
+        ));
         all.extend(run_of(LoadState::Empty, [0.0; 4], 1_600_000, 5));
         let d = derived(&all);
         sb.feed(&all, &d);
@@ -269,8 +274,7 @@ mod tests {
         let r = sb.runs[0];
         assert_eq!((r.load, r.samples), (LoadState::Empty, 400));
         // The static struts (5,000 front, 6,000 rear) plus the offset; the ride term is symmetric.
-        let torsion =
-            haulmon_core::sample::Torsion::from_struts(&[8000.0, 5000.0, 6000.0, 6000.0]);
+        let torsion = haulmon_core::sample::Torsion::from_struts(&[8000.0, 5000.0, 6000.0, 6000.0]);
         for (m, metric) in TorsionMetric::ALL.into_iter().enumerate() {
             let want = torsion.get(metric) as f64;
             // The road term is symmetric about zero; the median is within one 50 kPa bin.

@@ -6,6 +6,8 @@
 //! the daemon, whatever their batches, make the same incidents with the same ids. The rules
 //! ([`rules`]) decide; the layer keeps the incidents and writes their records.
 
+#[cfg(test)]
+mod batch_tests;
 pub mod record;
 pub mod rules;
 
@@ -265,11 +267,7 @@ enum Input<'a> {
 }
 
 impl IncidentLayer {
-    pub fn new(
-        c: &haulmon_core::config::Config,
-        site: &str,
-        n_trucks: usize,
-    ) -> IncidentLayer {
+    pub fn new(c: &haulmon_core::config::Config, site: &str, n_trucks: usize) -> IncidentLayer {
         let i: &Incidents = &c.incidents;
         IncidentLayer {
             site: site.to_string(),
@@ -347,7 +345,7 @@ impl IncidentLayer {
             if only(t as u32) {
                 let pending = std::mem::take(&mut self.trucks[t].pending);
                 for e in pending {
-                    self.to_road(e, fleet);
+                    self.road_evidence(e, fleet);
                 }
             }
         }
@@ -586,7 +584,7 @@ impl IncidentLayer {
             } else if e.start_ms > c.end_ms {
                 self.trucks[t].pending.push(e);
             } else {
-                self.to_road(e, fleet);
+                self.road_evidence(e, fleet);
             }
         }
     }
@@ -606,7 +604,7 @@ impl IncidentLayer {
         if (overloaded || imbalanced) && self.open.contains_key(&subject) {
             self.member(subject, &e, fleet);
         } else {
-            self.to_road(e, fleet);
+            self.road_evidence(e, fleet);
         }
     }
 
@@ -667,10 +665,10 @@ impl IncidentLayer {
                 }
             }
             EventKind::StrutResidual => self.tally.unattributed_alerts += 1,
-            EventKind::RoughRoad => self.to_road(e, fleet),
+            EventKind::RoughRoad => self.road_evidence(e, fleet),
             EventKind::Rack | EventKind::Pitch | EventKind::Roll => {
                 if e.load != LoadState::Loaded {
-                    return self.to_road(e, fleet);
+                    return self.road_evidence(e, fleet);
                 }
                 match self.trucks[t].last_cycle {
                     Some((a, b, over, imb)) if e.start_ms >= a && e.start_ms <= b => {
@@ -681,7 +679,7 @@ impl IncidentLayer {
                         ts.pending.push(e);
                         if ts.pending.len() > MAX_PENDING {
                             let oldest = ts.pending.remove(0);
-                            self.to_road(oldest, fleet);
+                            self.road_evidence(oldest, fleet);
                         }
                     }
                 }
@@ -691,7 +689,7 @@ impl IncidentLayer {
 
     /// A road event: evidence for its segment; the segment's incident opens when the road rule holds,
     /// with the window's events as its first evidence.
-    fn to_road(&mut self, e: PendingEvent, fleet: &Fleet) {
+    fn road_evidence(&mut self, e: PendingEvent, fleet: &Fleet) {
         if e.segment == u32::MAX {
             self.tally.unattributed_alerts += 1;
             return;
@@ -1073,9 +1071,9 @@ impl IncidentLayer {
             closed: by_cause(t.closed),
             open: by_cause(open),
             items: t.items,
-            items_per_hour: span_ms
-                .filter(|&ms| ms >= 3_600_000)
-                .map(|ms| crate::sink::alerts::round(t.items as f64 / (ms as f64 / 3_600_000.0), 3)),
+            items_per_hour: span_ms.filter(|&ms| ms >= 3_600_000).map(|ms| {
+                crate::sink::alerts::round(t.items as f64 / (ms as f64 / 3_600_000.0), 3)
+            }),
             alerts_by_cause: by_cause(t.alerts_by_cause),
             alerts_without_cause: t.unattributed_alerts,
             open_incidents: list.into_iter().map(|x| x.2).collect(),

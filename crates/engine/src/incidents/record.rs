@@ -135,7 +135,9 @@ impl IncidentRecord {
             "{site}-{}-{}-{subject}{}-{}",
             cause.as_str(),
             s.kind.as_str(),
-            strut_upper.as_deref().map_or(String::new(), |x| format!("-{x}")),
+            strut_upper
+                .as_deref()
+                .map_or(String::new(), |x| format!("-{x}")),
             i.opened_ms
         );
         let alerts: std::collections::BTreeMap<&'static str, u64> = i

@@ -88,9 +88,18 @@ pub enum TruckVerdict {
     /// Not enough runs yet.
     Unknown,
     /// The biases (rack, roll), kPa, and whether they are beyond the opening limit / within release.
-    Biased { rack_kpa: f64, roll_kpa: f64 },
-    Within { rack_kpa: f64, roll_kpa: f64 },
-    Between { rack_kpa: f64, roll_kpa: f64 },
+    Biased {
+        rack_kpa: f64,
+        roll_kpa: f64,
+    },
+    Within {
+        rack_kpa: f64,
+        roll_kpa: f64,
+    },
+    Between {
+        rack_kpa: f64,
+        roll_kpa: f64,
+    },
 }
 
 impl TruckRule {
@@ -144,9 +153,12 @@ pub fn suspect_struts(rack_kpa: f64, roll_kpa: f64) -> &'static str {
     }
 }
 
+/// A track entry as the snapshot nests it.
+type TrackEntry = (i64, (u32, (u8, String)));
+
 impl Snap for RoadTrack {
     fn save(&self, out: &mut Vec<u8>) {
-        let v: Vec<(i64, (u32, (u8, String)))> = self
+        let v: Vec<TrackEntry> = self
             .recent
             .iter()
             .map(|(a, b, k, c)| (*a, (*b, (*k, c.clone()))))
@@ -154,7 +166,7 @@ impl Snap for RoadTrack {
         v.save(out);
     }
     fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
-        let v: Vec<(i64, (u32, (u8, String)))> = Snap::load(r)?;
+        let v: Vec<TrackEntry> = Snap::load(r)?;
         Ok(RoadTrack {
             recent: v.into_iter().map(|(a, (b, (k, c)))| (a, b, k, c)).collect(),
         })
@@ -175,7 +187,10 @@ mod tests {
         let h = 3_600_000;
         assert!(!rule.add(&mut t, 0, 1, 0, "a".into()));
         assert!(!rule.add(&mut t, h / 2, 1, 0, "b".into()), "one truck");
-        assert!(rule.add(&mut t, h, 2, 0, "c".into()), "two trucks, three events");
+        assert!(
+            rule.add(&mut t, h, 2, 0, "c".into()),
+            "two trucks, three events"
+        );
         // Three hours on, the first two have left the 2 h window.
         let mut t = RoadTrack::default();
         rule.add(&mut t, 0, 1, 0, "a".into());

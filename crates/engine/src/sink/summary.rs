@@ -359,7 +359,11 @@ impl Summary {
             let _ = writeln!(s, "  {:<8} {:<6} {}", o.severity, o.cause, o.reason);
         }
         if inc.open_incidents.len() > 15 {
-            let _ = writeln!(s, "  ... {} more in summary.json", inc.open_incidents.len() - 15);
+            let _ = writeln!(
+                s,
+                "  ... {} more in summary.json",
+                inc.open_incidents.len() - 15
+            );
         }
     }
 

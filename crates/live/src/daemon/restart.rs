@@ -124,10 +124,7 @@ pub(super) struct Restored {
 
 /// The state a snapshot holds, loaded into a fresh state on the road network it was taken on (its
 /// first field); with the samples journaled up to it and where the logs ended then.
-fn load_snapshot(
-    start: &Start,
-    bytes: &[u8],
-) -> Result<(State, u64, LogEnds), LiveError> {
+fn load_snapshot(start: &Start, bytes: &[u8]) -> Result<(State, u64, LogEnds), LiveError> {
     let in_force: Option<u64> =
         Snap::load(&mut Reader::new(bytes)).map_err(|e| LiveError::State(e.to_string()))?;
     let mut st = start.fresh_state(in_force)?;
