@@ -49,12 +49,11 @@ enum Trend {
         lo: f64,
         hi: f64,
     },
-    /// Heading up; `peak` is the highest sample since the last valley, not yet confirmed.
-    Rising {
-        peak: f64,
-    },
-    Falling {
-        valley: f64,
+    /// Heading up (`dir` 1) or down (`dir` -1); `extreme` is the highest (lowest) sample since the last
+    /// turning point, not yet confirmed.
+    Moving {
+        dir: f64,
+        extreme: f64,
     },
 }
 
@@ -96,37 +95,50 @@ impl Rainflow {
 
     /// Feeds one sample; `sink` gets each cycle it closes (full cycles, and half cycles at the cap).
     /// Non-finite samples are skipped: a dropout is not a reversal.
+    #[inline]
     pub fn push(&mut self, x: f64, mut sink: impl FnMut(Cycle)) {
         if !x.is_finite() {
             return;
         }
         let gate = self.min_range;
+        // Heading up or down, the common case: one code path for both, the signal's sign flipped while
+        // falling. A match over rising and falling compiled to a jump table whose indirect branch the
+        // processor mispredicted on most reversals of a rough road.
+        if let Trend::Moving { dir, extreme } = self.trend {
+            let (y, e) = (dir * x, dir * extreme);
+            if y > e {
+                self.trend = Trend::Moving { dir, extreme: x };
+            } else if e - y > gate {
+                self.turn(extreme, &mut sink);
+                self.trend = Trend::Moving {
+                    dir: -dir,
+                    extreme: x,
+                };
+            }
+            return;
+        }
         let trend = self.trend;
         self.trend = match trend {
             Trend::Empty => Trend::Start { lo: x, hi: x },
             Trend::Start { lo, hi } if x > hi && x - lo > gate => {
                 self.turn(lo, &mut sink);
-                Trend::Rising { peak: x }
+                Trend::Moving {
+                    dir: 1.0,
+                    extreme: x,
+                }
             }
             Trend::Start { lo, hi } if x < lo && hi - x > gate => {
                 self.turn(hi, &mut sink);
-                Trend::Falling { valley: x }
+                Trend::Moving {
+                    dir: -1.0,
+                    extreme: x,
+                }
             }
             Trend::Start { lo, hi } => Trend::Start {
                 lo: lo.min(x),
                 hi: hi.max(x),
             },
-            Trend::Rising { peak } if x > peak => Trend::Rising { peak: x },
-            Trend::Rising { peak } if peak - x > gate => {
-                self.turn(peak, &mut sink);
-                Trend::Falling { valley: x }
-            }
-            Trend::Falling { valley } if x < valley => Trend::Falling { valley: x },
-            Trend::Falling { valley } if x - valley > gate => {
-                self.turn(valley, &mut sink);
-                Trend::Rising { peak: x }
-            }
-            _ => trend,
+            Trend::Moving { .. } => trend,
         };
     }
 
@@ -173,8 +185,7 @@ impl Rainflow {
     /// The peak or valley the signal is heading to, not yet confirmed by a reversal past the gate.
     pub fn pending(&self) -> Option<f64> {
         match self.trend {
-            Trend::Rising { peak } => Some(peak),
-            Trend::Falling { valley } => Some(valley),
+            Trend::Moving { extreme, .. } => Some(extreme),
             Trend::Empty | Trend::Start { .. } => None,
         }
     }
@@ -183,6 +194,62 @@ impl Rainflow {
     pub fn min_range(&self) -> f64 {
         self.min_range
     }
+
+    /// The whole state as plain values, for a snapshot; [`Rainflow::from_state`] brings it back equal.
+    pub fn state(&self) -> RainflowState {
+        let (trend, values) = match self.trend {
+            Trend::Empty => (0, [0.0, 0.0]),
+            Trend::Start { lo, hi } => (1, [lo, hi]),
+            Trend::Moving { dir, extreme } if dir > 0.0 => (2, [extreme, 0.0]),
+            Trend::Moving { extreme, .. } => (3, [extreme, 0.0]),
+        };
+        RainflowState {
+            min_range: self.min_range,
+            max_residue: self.max_residue,
+            residue: self.residue.clone(),
+            trend,
+            trend_values: values,
+        }
+    }
+
+    /// A counter from [`Rainflow::state`]; None for a state no counter can be in (a trend tag above 3, a
+    /// negative or NaN gate, a cap under 2, a residue over its cap).
+    pub fn from_state(s: RainflowState) -> Option<Rainflow> {
+        let [a, b] = s.trend_values;
+        let trend = match s.trend {
+            0 => Trend::Empty,
+            1 => Trend::Start { lo: a, hi: b },
+            2 => Trend::Moving {
+                dir: 1.0,
+                extreme: a,
+            },
+            3 => Trend::Moving {
+                dir: -1.0,
+                extreme: a,
+            },
+            _ => return None,
+        };
+        let valid = s.min_range >= 0.0 && s.max_residue >= 2 && s.residue.len() <= s.max_residue;
+        valid.then_some(Rainflow {
+            min_range: s.min_range,
+            max_residue: s.max_residue,
+            residue: s.residue,
+            trend,
+        })
+    }
+}
+
+/// A [`Rainflow`] counter's state as plain values (see [`Rainflow::state`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RainflowState {
+    pub min_range: f64,
+    pub max_residue: usize,
+    /// Turning points not yet closed, oldest first.
+    pub residue: VecDeque<f64>,
+    /// 0 no sample yet, 1 no turning point yet (`trend_values` = [lo, hi]), 2 rising to the peak
+    /// `trend_values[0]`, 3 falling to the valley `trend_values[0]`.
+    pub trend: u8,
+    pub trend_values: [f64; 2],
 }
 
 /// All cycles of a whole record: streamed, then the residue as half cycles.
@@ -516,6 +583,33 @@ mod tests {
         };
         assert_eq!((near(2.0 * a), near(a)), (19.5, 1.0));
         assert_eq!(cycles.iter().map(|c| c.count).sum::<f64>(), 20.5);
+    }
+
+    #[test]
+    fn rainflow_state_round_trip_continues_the_count() {
+        let mut rng = Rng::new(5);
+        let x: Vec<f64> = (0..400).map(|_| rng.uniform() * 100.0).collect();
+        let (mut whole, mut cut) = (Rainflow::new(3.0), Rainflow::new(3.0));
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (i, &v) in x.iter().enumerate() {
+            whole.push(v, |c| a.push(c));
+            cut.push(v, |c| b.push(c));
+            if i % 37 == 0 {
+                cut = Rainflow::from_state(cut.state()).expect("a valid state");
+                assert_eq!(cut, whole);
+            }
+        }
+        assert_eq!(a, b);
+        let bad = RainflowState {
+            trend: 4,
+            ..whole.state()
+        };
+        assert!(Rainflow::from_state(bad).is_none());
+        let over = RainflowState {
+            max_residue: 1,
+            ..whole.state()
+        };
+        assert!(Rainflow::from_state(over).is_none());
     }
 
     #[test]
