@@ -53,6 +53,7 @@ pub struct Config {
     pub live: Live,
     pub feed: Feed,
     pub incidents: Incidents,
+    pub frame_fatigue: FrameFatigue,
     /// Truck model name -> multibody model data (only models with data can be simulated).
     pub dynamics: BTreeMap<String, haulmon_models::mbd::trucks::TruckDynamics>,
     /// Road section name -> layer stack.
@@ -519,6 +520,75 @@ pub struct Mlr {
     pub predictors: Vec<haulmon_models::predictor::Predictor>,
 }
 
+/// Frame fatigue from rainflow-counted rack, pitch and roll (docs/CONFIG.md `[frame_fatigue]`,
+/// docs/OUTPUTS.md "Frame fatigue"). Miner damage on a Basquin S-N curve in kPa of the torsion metrics:
+/// a relative index unless the curve is calibrated for the frame (1.0 is not a cracked frame).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FrameFatigue {
+    pub enabled: bool,
+    /// m of N = reference_cycles x (reference_range_kpa / S)^m (3: welded steel, IIW / Eurocode 3 FAT).
+    pub slope_m: f64,
+    /// The range of rack, pitch or roll (kPa) at which the curve gives `reference_cycles`.
+    pub reference_range_kpa: f64,
+    pub reference_cycles: f64,
+    /// Rainflow hysteresis gate, kPa: smaller reversals make no cycles.
+    pub min_range_kpa: f64,
+    /// Segments with fewer passes are not ranked by damage per pass.
+    pub min_passes: u64,
+}
+
+impl FrameFatigue {
+    fn validate(&self, bad: &dyn Fn(&str, String) -> ConfigError) -> Result<(), ConfigError> {
+        for (key, v) in [
+            ("frame_fatigue.slope_m", self.slope_m),
+            (
+                "frame_fatigue.reference_range_kpa",
+                self.reference_range_kpa,
+            ),
+            ("frame_fatigue.reference_cycles", self.reference_cycles),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(1.0..=20.0).contains(&self.slope_m) {
+            return Err(bad(
+                "frame_fatigue.slope_m",
+                format!(
+                    "must be 1 to 20 (3 for welded steel, 5 past the knee), got {}",
+                    self.slope_m
+                ),
+            ));
+        }
+        if !(self.min_range_kpa.is_finite() && self.min_range_kpa >= 0.0) {
+            return Err(bad(
+                "frame_fatigue.min_range_kpa",
+                format!(
+                    "must be zero or a positive number, got {}",
+                    self.min_range_kpa
+                ),
+            ));
+        }
+        if self.min_range_kpa >= self.reference_range_kpa {
+            return Err(bad(
+                "frame_fatigue.min_range_kpa",
+                format!(
+                    "must be below frame_fatigue.reference_range_kpa ({}), got {}",
+                    self.reference_range_kpa, self.min_range_kpa
+                ),
+            ));
+        }
+        if !(1..=1_000_000).contains(&self.min_passes) {
+            return Err(bad(
+                "frame_fatigue.min_passes",
+                format!("must be 1 to 1000000, got {}", self.min_passes),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for Config {
     fn default() -> Self {
         Config::from_toml_str(DEFAULT_TOML, "built-in default")
@@ -638,6 +708,7 @@ impl Config {
             ),
         ];
         self.incidents.validate(&bad)?;
+        self.frame_fatigue.validate(&bad)?;
         let v = &self.validation;
         if !(1970..=9999).contains(&v.earliest_year)
             || !(1970..=9999).contains(&v.latest_year)
@@ -1519,6 +1590,42 @@ mod tests {
             assert_eq!(key_of(&c), "mlr.predictors[2]");
         }
         assert!(Config::default().validate("test").is_ok());
+    }
+
+    #[test]
+    fn bad_frame_fatigue_keys_name_the_key() {
+        let key_of = |text: &str| match Config::from_toml_str(text, "t") {
+            Err(ConfigError::Invalid { key, .. }) => key,
+            other => panic!("{text}: {other:?}"),
+        };
+        let d = Config::default().frame_fatigue;
+        assert!(d.enabled);
+        assert_eq!(
+            (d.slope_m, d.reference_range_kpa, d.reference_cycles),
+            (3.0, 17_000.0, 2e6)
+        );
+        assert_eq!((d.min_range_kpa, d.min_passes), (1000.0, 20));
+        for (text, key) in [
+            ("slope_m = 0.0", "frame_fatigue.slope_m"),
+            ("slope_m = 25.0", "frame_fatigue.slope_m"),
+            ("slope_m = nan", "frame_fatigue.slope_m"),
+            (
+                "reference_range_kpa = -1.0",
+                "frame_fatigue.reference_range_kpa",
+            ),
+            ("reference_cycles = inf", "frame_fatigue.reference_cycles"),
+            ("min_range_kpa = -5.0", "frame_fatigue.min_range_kpa"),
+            ("min_range_kpa = 20000.0", "frame_fatigue.min_range_kpa"),
+            ("min_passes = 0", "frame_fatigue.min_passes"),
+        ] {
+            assert_eq!(key_of(&format!("[frame_fatigue]\n{text}\n")), key, "{text}");
+        }
+        let ok = "[frame_fatigue]\nslope_m = 5.0\nmin_range_kpa = 0.0\nenabled = false\n";
+        let c = Config::from_toml_str(ok, "t").unwrap();
+        assert_eq!(
+            (c.frame_fatigue.slope_m, c.frame_fatigue.enabled),
+            (5.0, false)
+        );
     }
 
     /// Seed Table 6.1: at the mean inputs each embedded predictor returns the reported mean strut pressure.
