@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use haulmon_engine::analyze::frame_fatigue::frame_table;
 use haulmon_engine::analyze::segments::{structural_table, worst_table};
 use haulmon_engine::incident_store;
 use haulmon_engine::orders;
@@ -58,6 +59,12 @@ impl ReplayArgs {
                 say!(
                     "\nsegments taking structural damage fastest:{}",
                     structural_table(&outputs.segments, 5)
+                )?;
+            }
+            if !outputs.summary.frame_fatigue_segments.is_empty() {
+                say!(
+                    "\nsegments using up frames fastest (relative frame damage per pass):{}",
+                    frame_table(&outputs.summary.frame_fatigue_segments)
                 )?;
             }
             say!("outputs in {}\n", out_dir.display())?;

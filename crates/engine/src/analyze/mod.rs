@@ -8,6 +8,7 @@ pub mod event;
 pub mod exceedance;
 pub mod fe_surrogate;
 pub mod fe_table;
+pub mod frame_fatigue;
 pub mod mlr;
 pub mod payload;
 pub mod rough_road;
@@ -42,6 +43,8 @@ pub struct Analyzers {
     /// For the incident layer: sensor findings, static bias runs.
     pub sensor: sensor_health::SensorHealth,
     pub bias: static_bias::StaticBias,
+    /// Frame fatigue per truck and segment; None with `frame_fatigue.enabled = false`.
+    pub frame_fatigue: Option<frame_fatigue::FrameFatigue>,
     /// The latest sample time fed (the data clock of the incident layer's timers), ms.
     pub clock_ms: i64,
     derived: Vec<Derived>,
@@ -76,6 +79,7 @@ impl Analyzers {
                 config.incidents.truck_min_run_samples,
                 fleet.len(),
             ),
+            frame_fatigue: frame_fatigue::FrameFatigue::new(config, fleet.len()),
             clock_ms: i64::MIN,
             fleet,
             derived: Vec::new(),
@@ -105,6 +109,14 @@ impl Analyzers {
         if let Some(seg) = &mut self.segments {
             seg.feed(batch, &self.derived, &self.fleet, &events[first_new..]);
         }
+        // After the segments: each sample's segment is known.
+        if let Some(ff) = &mut self.frame_fatigue {
+            let segs = self
+                .segments
+                .as_ref()
+                .map_or(&[][..], |s| s.batch_segments());
+            ff.feed(batch, &self.derived, segs);
+        }
         &self.derived
     }
 
@@ -123,6 +135,10 @@ impl Analyzers {
         if let Some(seg) = &self.segments {
             seg.save_state(out);
         }
+        Snap::save(&self.frame_fatigue.is_some(), out);
+        if let Some(ff) = &self.frame_fatigue {
+            ff.save_state(out);
+        }
     }
 
     /// Analyzers built from the same config and fleet take the state [`Analyzers::save_state`] wrote.
@@ -137,10 +153,20 @@ impl Analyzers {
         self.clock_ms = Snap::load(r)?;
         let had_segments: bool = Snap::load(r)?;
         match (&mut self.segments, had_segments) {
-            (Some(seg), true) => seg.load_state(r),
+            (Some(seg), true) => seg.load_state(r)?,
+            (None, false) => {}
+            _ => {
+                return Err(SnapError(
+                    "the segment analyzer was on in one and off in the other".into(),
+                ))
+            }
+        }
+        let had_fatigue: bool = Snap::load(r)?;
+        match (&mut self.frame_fatigue, had_fatigue) {
+            (Some(ff), true) => ff.load_state(r),
             (None, false) => Ok(()),
             _ => Err(SnapError(
-                "the segment analyzer was on in one and off in the other".into(),
+                "frame fatigue was on in one and off in the other".into(),
             )),
         }
     }
@@ -160,6 +186,9 @@ impl Analyzers {
                 seg.on_event(e, e.closed_ms.unwrap_or(e.end_ms));
             }
             seg.finish(only);
+        }
+        if let Some(ff) = &mut self.frame_fatigue {
+            ff.finish(only);
         }
     }
 }

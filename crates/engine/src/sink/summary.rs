@@ -50,6 +50,9 @@ pub struct TruckSummary {
     /// Static rack, pitch and roll of its runs by load state: the suspension's condition
     /// (docs/INCIDENTS.md, "truck").
     pub condition: TruckCondition,
+    /// Frame damage from rainflow-counted rack, pitch and roll (docs/OUTPUTS.md "Frame fatigue"); null
+    /// with `frame_fatigue.enabled = false`.
+    pub frame_fatigue: Option<crate::analyze::frame_fatigue::TruckFrameFatigue>,
 }
 
 /// A truck's static bias per load state: each metric's last run median, mean over the runs and trend.
@@ -130,6 +133,11 @@ pub struct Summary {
     pub road: Option<RoadMatching>,
     /// Incidents by cause (docs/INCIDENTS.md).
     pub incidents: crate::incidents::IncidentSummary,
+    /// The fleet's frame damage and the S-N curve (docs/OUTPUTS.md "Frame fatigue"); null with
+    /// `frame_fatigue.enabled = false`.
+    pub frame_fatigue: Option<crate::analyze::frame_fatigue::FleetFrameFatigue>,
+    /// The 10 segments with the most frame damage per pass (at least `frame_fatigue.min_passes`).
+    pub frame_fatigue_segments: Vec<crate::analyze::frame_fatigue::SegmentFrameFatigue>,
     /// Trucks with at least one accepted sample, in equipment-id order.
     pub trucks: Vec<TruckSummary>,
 }
@@ -208,12 +216,17 @@ impl Summary {
                             loaded: BiasSummary::of(&tr[1]),
                         }
                     },
+                    frame_fatigue: a.frame_fatigue.as_ref().map(|f| f.truck(t)),
                 }
             })
             .collect();
         let first = i.counts.iter().filter_map(|c| c.first_ms).min();
         let last = i.counts.iter().filter_map(|c| c.last_ms).max();
         let span_ms = first.zip(last).map(|(a, b)| b - a);
+        let segment_names = a
+            .segments
+            .as_ref()
+            .map_or_else(Vec::new, |seg| seg.segment_names());
         Summary {
             haulmon_version: env!("CARGO_PKG_VERSION"),
             model_version: crate::calibration_cache::model_version(),
@@ -230,6 +243,13 @@ impl Summary {
             fleet_payload: a.payload.fleet_stats(i.fleet),
             road: a.segments.as_ref().map(|seg| seg.road_total().into()),
             incidents: i.incidents.summary(i.fleet, span_ms),
+            frame_fatigue: a
+                .frame_fatigue
+                .as_ref()
+                .map(|f| f.fleet(&|k| segment_names.get(k).cloned())),
+            frame_fatigue_segments: a.frame_fatigue.as_ref().map_or_else(Vec::new, |f| {
+                f.worst_segments(10, &|k| segment_names.get(k).cloned())
+            }),
             trucks,
         }
     }
