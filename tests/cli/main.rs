@@ -3,6 +3,7 @@
 
 mod causes;
 mod common;
+mod fatigue;
 mod help;
 mod incidents;
 mod live;
