@@ -176,13 +176,15 @@ impl SensorHealth {
         // VIMS logs by distance travelled: a truck that stands (loading, dumping, queueing) logs
         // nothing, so a gap is a dropout only where the truck moved meanwhile — its positions either
         // side apart, or, without positions, its speed up on both sides.
-        let moved_across = if xy[0].is_nan() || st.last_xy[0].is_nan() {
-            st.last_speed_mps >= MOVING_MPS && s.speed_mps >= MOVING_MPS
-        } else {
-            (xy[0] - st.last_xy[0]).hypot(xy[1] - st.last_xy[1]) >= self.dropout_min_m
+        let in_range = st.seen > 0 && (self.dropout_min_ms..=self.dropout_max_ms).contains(&gap);
+        let moved_across = || {
+            if xy[0].is_nan() || st.last_xy[0].is_nan() {
+                st.last_speed_mps >= MOVING_MPS && s.speed_mps >= MOVING_MPS
+            } else {
+                (xy[0] - st.last_xy[0]).hypot(xy[1] - st.last_xy[1]) >= self.dropout_min_m
+            }
         };
-        if st.seen > 0 && (self.dropout_min_ms..=self.dropout_max_ms).contains(&gap) && moved_across
-        {
+        if in_range && moved_across() {
             self.findings.push(SensorFinding {
                 truck,
                 fault: SensorFault::Dropout,
@@ -204,6 +206,11 @@ impl SensorHealth {
                 let b = ch.prev[1];
                 let up = left.then(|| b - ch.prev[0]);
                 let back = continuous.then(|| b - s.strut_kpa[k]);
+                // Most readings are nowhere near a spike: no need to look at the others.
+                let least = spike * 2.0 / 3.0;
+                if up.is_none_or(|u| u.abs() < least) && back.is_none_or(|v| v.abs() < least) {
+                    continue;
+                }
                 // What the ride did to the other channels at that moment (a bump moves an axle or a
                 // side, a bad reading one channel).
                 let others = (0..4)
@@ -234,10 +241,16 @@ impl SensorHealth {
         if continuous {
             // The ride's level: the second largest strut step of the sample (one bad channel does not
             // raise it), smoothed over some 20 samples.
-            let mut steps: [f32; 4] =
-                std::array::from_fn(|k| (s.strut_kpa[k] - st.channels[k].prev[1]).abs());
-            steps.sort_by(f32::total_cmp);
-            st.ride_kpa += (steps[2] - st.ride_kpa) / 20.0;
+            let (mut first, mut second) = (0f32, 0f32);
+            for k in 0..4 {
+                let step = (s.strut_kpa[k] - st.channels[k].prev[1]).abs();
+                if step > first {
+                    (first, second) = (step, first);
+                } else if step > second {
+                    second = step;
+                }
+            }
+            st.ride_kpa += (second - st.ride_kpa) / 20.0;
         }
         if !continuous {
             // A gap ends every run: nothing spans it.

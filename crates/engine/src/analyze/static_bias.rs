@@ -106,7 +106,9 @@ pub struct StaticBias {
 }
 
 fn bin(v: f32) -> usize {
-    let b = (v as f64 / BIN_KPA).round() as i64 + HALF_BINS as i64;
+    // Offset to positive first, so that truncation rounds to the nearest bin (no libm call per sample);
+    // NaN and values beyond the ends land in the end bins.
+    let b = (v as f64 / BIN_KPA + HALF_BINS as f64 + 0.5) as i64;
     b.clamp(0, BINS as i64 - 1) as usize
 }
 

@@ -103,7 +103,7 @@ pub struct Subject {
 }
 
 /// The most alert ids, cycles and findings one record lists as new evidence (the rest are counted).
-pub const EVIDENCE_PER_RECORD: usize = 50;
+pub const EVIDENCE_PER_RECORD: usize = 20;
 
 /// One cycle of a load incident.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -248,6 +248,8 @@ pub struct IncidentLayer {
     records: Vec<IncidentRecord>,
     /// Names for the records: trucks, models and segments.
     names: record::Names,
+    /// No road or sensor incident's quiet time runs out before this (a lower bound), ms.
+    next_deadline: i64,
 }
 
 /// Most torsion events kept waiting for one truck's cycle verdict (a cycle that never closes releases
@@ -287,6 +289,7 @@ impl IncidentLayer {
             tally: Tally::default(),
             records: Vec::new(),
             names: record::Names::default(),
+            next_deadline: i64::MIN,
         }
     }
 
@@ -375,6 +378,32 @@ impl IncidentLayer {
 
     /// Close the road and sensor incidents whose quiet time ran out before `at_ms`.
     fn expire(&mut self, at_ms: i64, fleet: &Fleet) {
+        // The earliest deadline is kept, so most inputs cost one comparison; it can only be early (an
+        // incident's deadline moves later as evidence comes), which costs one look.
+        if at_ms < self.next_deadline {
+            return;
+        }
+        self.expire_due(at_ms, fleet);
+        self.next_deadline = self
+            .open
+            .iter()
+            .filter_map(|(s, i)| {
+                self.quiet_of(s.kind.cause())
+                    .map(|q| i.last_ms.saturating_add(q))
+            })
+            .min()
+            .unwrap_or(i64::MAX);
+    }
+
+    fn quiet_of(&self, cause: Cause) -> Option<i64> {
+        match cause {
+            Cause::Road => Some(self.road.quiet_ms),
+            Cause::Sensor => Some(self.sensor_quiet_ms),
+            _ => None,
+        }
+    }
+
+    fn expire_due(&mut self, at_ms: i64, fleet: &Fleet) {
         let due: Vec<(i64, Subject)> = self
             .open
             .iter()
@@ -758,6 +787,9 @@ impl IncidentLayer {
             return false;
         }
         let cause = subject.kind.cause();
+        if let Some(q) = self.quiet_of(cause) {
+            self.next_deadline = self.next_deadline.min(start_ms.saturating_add(q));
+        }
         self.tally.opened[cause as usize] += 1;
         if level >= Level::Warning {
             self.tally.items += 1;
@@ -863,6 +895,7 @@ impl IncidentLayer {
         self.tracks = Snap::load(r)?;
         self.trucks = load_exactly(r, self.trucks.len(), "incident trucks")?;
         self.tally = Snap::load(r)?;
+        self.next_deadline = i64::MIN;
         Ok(())
     }
 }

@@ -52,10 +52,17 @@ impl RoadRule {
         if (track.recent.len() as u32) < self.min_events {
             return false;
         }
-        let mut trucks: Vec<u32> = track.recent.iter().map(|r| r.1).collect();
-        trucks.sort_unstable();
-        trucks.dedup();
-        trucks.len() as u32 >= self.min_trucks
+        // Distinct trucks, stopping as soon as there are enough (this runs for every road event).
+        let mut seen: Vec<u32> = Vec::with_capacity(self.min_trucks as usize);
+        for r in &track.recent {
+            if !seen.contains(&r.1) {
+                seen.push(r.1);
+                if seen.len() as u32 >= self.min_trucks {
+                    return true;
+                }
+            }
+        }
+        false
     }
 }
 
