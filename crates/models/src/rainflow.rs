@@ -14,8 +14,6 @@
 //! steel, whose reference range is the FAT value in MPa at 2e6 cycles. Ranges and means are in the units
 //! of the samples.
 
-use std::collections::VecDeque;
-
 /// Residue length, in turning points, past which the oldest is counted and dropped (see [`Rainflow`]).
 pub const MAX_RESIDUE: usize = 4096;
 
@@ -69,7 +67,7 @@ enum Trend {
 pub struct Rainflow {
     min_range: f64,
     max_residue: usize,
-    residue: VecDeque<f64>,
+    residue: Vec<f64>,
     trend: Trend,
 }
 
@@ -88,7 +86,7 @@ impl Rainflow {
         Rainflow {
             min_range,
             max_residue: max_residue.max(2),
-            residue: VecDeque::new(),
+            residue: Vec::new(),
             trend: Trend::Empty,
         }
     }
@@ -146,20 +144,24 @@ impl Rainflow {
     /// cycle when it is no larger than the ranges on either side of it.
     fn turn(&mut self, p: f64, sink: &mut impl FnMut(Cycle)) {
         let r = &mut self.residue;
-        r.push_back(p);
-        while r.len() >= 4 {
-            let n = r.len();
+        r.push(p);
+        let mut n = r.len();
+        while n >= 4 {
             let (a, b, c, d) = (r[n - 4], r[n - 3], r[n - 2], r[n - 1]);
             let inner = (c - b).abs();
             if inner > (b - a).abs() || inner > (d - c).abs() {
                 break;
             }
             sink(Cycle::new(b, c, 1.0));
-            r.truncate(n - 3);
-            r.push_back(d);
+            // b and c go, d takes b's place.
+            r[n - 3] = d;
+            n -= 2;
+            r.truncate(n);
         }
-        if r.len() > self.max_residue {
-            let oldest = r.pop_front().expect("more than max_residue >= 2 points");
+        if n > self.max_residue {
+            // Rare (a residue shrinking throughout), so the shift of a Vec costs less than a deque's
+            // indexing on every turn.
+            let oldest = r.remove(0);
             sink(Cycle::new(oldest, r[0], 0.5));
         }
     }
@@ -178,7 +180,7 @@ impl Rainflow {
     }
 
     /// Turning points not yet closed into full cycles, oldest first.
-    pub fn residue(&self) -> &VecDeque<f64> {
+    pub fn residue(&self) -> &[f64] {
         &self.residue
     }
 
@@ -245,7 +247,7 @@ pub struct RainflowState {
     pub min_range: f64,
     pub max_residue: usize,
     /// Turning points not yet closed, oldest first.
-    pub residue: VecDeque<f64>,
+    pub residue: Vec<f64>,
     /// 0 no sample yet, 1 no turning point yet (`trend_values` = [lo, hi]), 2 rising to the peak
     /// `trend_values[0]`, 3 falling to the valley `trend_values[0]`.
     pub trend: u8,

@@ -141,24 +141,31 @@ struct Network {
 /// Site-local day numbers (days since 1970-01-01 in the site's zone) of sample times.
 struct DayClock {
     tz: jiff::tz::TimeZone,
-    /// (UTC hour, local day) of the last conversion.
-    cache: Option<(i64, i64)>,
+    /// The UTC hour of the last conversion, [start, end) in ms, and its local day.
+    cache: (i64, i64, i64),
 }
 
 impl DayClock {
+    fn new(tz: jiff::tz::TimeZone) -> DayClock {
+        DayClock {
+            tz,
+            cache: (0, 0, 0),
+        }
+    }
+
+    #[inline(always)]
     fn day(&mut self, time_ms: i64) -> i64 {
-        let hour = time_ms.div_euclid(3_600_000);
-        if let Some((h, d)) = self.cache {
-            if h == hour {
-                return d;
-            }
+        let (start, end, day) = self.cache;
+        if (start..end).contains(&time_ms) {
+            return day;
         }
         // Offsets are whole quarter hours, so one lookup per UTC hour (as `analyze::mlr`).
+        let hour = time_ms.div_euclid(3_600_000);
         let offset_s = jiff::Timestamp::from_millisecond(hour * 3_600_000)
             .map(|ts| self.tz.to_offset(ts).seconds() as i64)
             .unwrap_or(0);
         let day = (hour * 3600 + offset_s).div_euclid(86_400);
-        self.cache = Some((hour, day));
+        self.cache = (hour * 3_600_000, (hour + 1) * 3_600_000, day);
         day
     }
 }
@@ -214,6 +221,7 @@ struct Books {
 
 impl Books {
     /// Counts a held sample (cycles it closes are its segment's and day's).
+    #[inline(always)]
     fn count(&mut self, st: &mut TruckState, h: &Held) {
         let at = Place {
             segment: h.segment,
@@ -332,6 +340,7 @@ pub struct FleetFrameFatigue {
 }
 
 /// Credit one cycle of metric `m` closed at `at`.
+#[inline(always)]
 fn credit(
     sn: &Damage,
     c: Cycle,
@@ -417,11 +426,9 @@ impl FrameFatigue {
             books: Books {
                 sn: Damage::new(sn),
                 gate_kpa,
-                clock: DayClock {
-                    tz: jiff::tz::TimeZone::get(&config.time_zone)
-                        .unwrap_or(jiff::tz::TimeZone::UTC),
-                    cache: None,
-                },
+                clock: DayClock::new(
+                    jiff::tz::TimeZone::get(&config.time_zone).unwrap_or(jiff::tz::TimeZone::UTC),
+                ),
                 segments: Vec::new(),
                 network: Network::default(),
             },
