@@ -582,8 +582,9 @@ impl Engine {
         &self.new_alerts
     }
 
-    /// Segments whose grading priority reached `segments.work_order_priority` since the last call, in
-    /// sample order (none with segments off): where work orders open without waiting for a report.
+    /// Segments where a work order became due since the last call (the opening rule of
+    /// docs/SEGMENTS.md), in the order their passes were judged (none with segments off): where work
+    /// orders open without waiting for a report.
     pub fn take_crossings(&mut self) -> Vec<crate::analyze::segments::Crossing> {
         self.analyzers
             .segments

@@ -1,6 +1,7 @@
-//! Grading work orders: opened for segments whose grading priority reaches 1, acknowledged and marked done
-//! (graded) by the grader crew, then verified on the passes after the grading: closed when the roughness
-//! estimate has fallen enough, reopened with the evidence when it has not. Persisted in SQLite (one file,
+//! Grading work orders: opened for segments whose roughness is established above the grading level (the
+//! segment analyzer's rule, `analyze::segments` "Crossing"), acknowledged and marked done (graded) by the
+//! grader crew, then verified on the passes after the grading: closed when the roughness estimate has
+//! fallen enough, reopened with the evidence when it has not. Persisted in SQLite (one file,
 //! bundled library) with an audit trail of every state change.
 //!
 //! The decisions (`reconcile`) are a pure function of the stored orders and a replay's segment report; the
@@ -56,7 +57,8 @@ pub struct WorkOrder {
     pub route: String,
     pub index: usize,
     pub state: State,
-    /// Log time of the evidence that opened it (the segment's last sample), Unix ms.
+    /// Log time of the evidence that opened it (the end of the pass at which the opening rule held),
+    /// Unix ms.
     pub opened_ms: i64,
     pub priority: f64,
     /// Roughness estimate when opened (or last reopened), m³.
@@ -69,11 +71,10 @@ pub struct WorkOrder {
     pub evidence: Option<String>,
 }
 
-/// When to open and how to verify.
+/// How to verify (when to open is the segment analyzer's rule: a report's `work_order.due_ms`, a
+/// crossing).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Policy {
-    /// Open an order at this grading priority (1 = the roughness threshold reached).
-    pub open_priority: f64,
     /// Passes after the grading needed before judging it.
     pub verify_passes: u64,
     /// The grading worked if G(n0) after it is at most this share of G(n0) at opening.
@@ -83,7 +84,6 @@ pub struct Policy {
 impl Default for Policy {
     fn default() -> Self {
         Policy {
-            open_priority: 1.0,
             verify_passes: 20,
             verify_fraction: 0.5,
         }
@@ -93,7 +93,6 @@ impl Default for Policy {
 impl Policy {
     pub fn from_config(c: &haulmon_core::config::Config) -> Policy {
         Policy {
-            open_priority: c.segments.work_order_priority,
             verify_passes: c.segments.verify_passes,
             verify_fraction: c.segments.verify_fraction,
         }
@@ -207,8 +206,10 @@ fn after(report: &SegmentReport, t_ms: i64) -> (Option<f64>, u64) {
     ((w > 0.0).then(|| sum / w), passes)
 }
 
-/// Decide what a segment report means for the orders: open orders for segments at or above the opening
-/// priority that have no active order; verify done orders whose segment has enough passes after the
+/// Decide what a segment report means for the orders: open orders for segments where the report says one
+/// is due (`work_order.due_ms`: the opening rule held and the segment was not re-armed since) and that
+/// have no active order, at the time it became due, unless a grading verified since came after it (the
+/// evidence is older than the road); verify done orders whose segment has enough passes after the
 /// grading (close if the roughness fell to `verify_fraction` of its value at opening, else reopen).
 pub fn reconcile(orders: &[WorkOrder], report: &[SegmentReport], policy: &Policy) -> Vec<Change> {
     let mut changes = Vec::new();
@@ -218,17 +219,23 @@ pub fn reconcile(orders: &[WorkOrder], report: &[SegmentReport], policy: &Policy
             .find(|o| o.segment == r.def.segment && o.state.active());
         match active {
             None => {
-                if r.grading_priority >= policy.open_priority {
-                    if let Some(at) = r.last_ms {
-                        changes.push(Change::Open {
-                            segment: r.def.segment,
-                            route: r.def.route.clone(),
-                            index: r.def.index,
-                            at_ms: at,
-                            priority: r.grading_priority,
-                            g_n0_m3: r.g_n0_est_m3,
-                        });
-                    }
+                let Some(due) = r.work_order.as_ref().and_then(|w| w.due_ms) else {
+                    continue;
+                };
+                let graded = orders
+                    .iter()
+                    .filter(|o| o.segment == r.def.segment && o.state == State::Closed)
+                    .filter_map(|o| o.graded_ms)
+                    .max();
+                if graded.is_none_or(|g| due > g) {
+                    changes.push(Change::Open {
+                        segment: r.def.segment,
+                        route: r.def.route.clone(),
+                        index: r.def.index,
+                        at_ms: due,
+                        priority: r.grading_priority,
+                        g_n0_m3: r.g_n0_est_m3,
+                    });
                 }
             }
             Some(o) if o.state == State::Done => {
@@ -569,8 +576,8 @@ fn get_order(conn: &Connection, id: i64) -> rusqlite::Result<Option<WorkOrder>> 
         .optional()
 }
 
-/// Orders for segments that crossed the opening priority and have no active order, opened at the
-/// crossing's sample time.
+/// Orders for segments where an order became due (crossings) and that have no active order, opened at
+/// the crossing's time (the end of the pass at which the rule held).
 pub fn open_for(orders: &[WorkOrder], crossings: &[Crossing]) -> Vec<Change> {
     let mut opened: Vec<usize> = Vec::new();
     let mut changes = Vec::new();
@@ -901,11 +908,16 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::analyze::segments::{SegmentDef, SegmentReport, SegmentWindowReport};
+    use crate::analyze::segments::{
+        SegmentDef, SegmentReport, SegmentWindowReport, WorkOrderEstimate,
+    };
 
     const DAY: i64 = 86_400_000;
 
+    /// A segment's report whose windows are `(start, passes, G)`; a priority of 1 or more stands for the
+    /// opening rule holding at its last sample.
     fn report(segment: usize, priority: f64, windows: &[(i64, u64, f64)]) -> SegmentReport {
+        let last_ms = windows.last().map(|w| w.0 + DAY - 1);
         SegmentReport {
             def: SegmentDef {
                 segment,
@@ -919,7 +931,7 @@ mod tests {
                 retired: false,
             },
             first_ms: windows.first().map(|w| w.0),
-            last_ms: windows.last().map(|w| w.0 + DAY - 1),
+            last_ms,
             samples: 0,
             passes: windows.iter().map(|w| w.1).sum(),
             trucks: 1,
@@ -933,6 +945,13 @@ mod tests {
             g_n0_se_m3: None,
             iso_class: None,
             grading_priority: priority,
+            work_order: windows.last().map(|w| WorkOrderEstimate {
+                passes: w.1,
+                g_n0_m3: w.2,
+                g_n0_lower_m3: None,
+                g_n0_upper_m3: None,
+                due_ms: last_ms.filter(|_| priority >= 1.0),
+            }),
             structure: None,
             windows: windows
                 .iter()
@@ -1038,7 +1057,67 @@ mod tests {
             at_ms,
             priority: 1.0,
             g_n0_m3: Some(g),
+            g_n0_lower_m3: 0.9 * g,
+            passes: 20,
         }
+    }
+
+    /// A report opens an order only where the segment analyzer's rule says one is due, at the time it
+    /// became due, and not on evidence from before a grading that was verified since: the rough-road
+    /// share of the priority alone, or an estimate above the level whose bound is not, opens nothing.
+    #[test]
+    fn a_report_opens_an_order_where_one_is_due_and_not_on_older_evidence() {
+        let policy = Policy::default();
+        let day = [(0, 40, 4000e-6)];
+        let mut rough = report(3, 2.0, &day);
+        rough.work_order.as_mut().unwrap().due_ms = Some(1234);
+        let c = reconcile(&[], &[rough.clone()], &policy);
+        assert!(
+            matches!(
+                c[..],
+                [Change::Open {
+                    segment: 3,
+                    at_ms: 1234,
+                    ..
+                }]
+            ),
+            "{c:?}"
+        );
+        // Priority over 1 (rough-road events), but the rule does not hold: nothing.
+        let mut events_only = report(4, 1.8, &day);
+        events_only.work_order.as_mut().unwrap().due_ms = None;
+        assert!(reconcile(&[], &[events_only], &policy).is_empty());
+        // An order of the segment was graded at 5000 and verified (closed): due since 1234 is the road
+        // before that grading, so nothing; due again since 6000 is new evidence.
+        let closed = WorkOrder {
+            id: 1,
+            segment: 3,
+            route: "ore".into(),
+            index: 3,
+            state: State::Closed,
+            opened_ms: 1000,
+            priority: 2.0,
+            g_n0_at_open_m3: Some(4000e-6),
+            acknowledged_ms: None,
+            graded_ms: Some(5000),
+            closed_ms: Some(DAY),
+            reopen_count: 0,
+            evidence: None,
+        };
+        assert!(reconcile(std::slice::from_ref(&closed), &[rough.clone()], &policy).is_empty());
+        rough.work_order.as_mut().unwrap().due_ms = Some(6000);
+        let c = reconcile(&[closed], &[rough], &policy);
+        assert!(
+            matches!(
+                c[..],
+                [Change::Open {
+                    segment: 3,
+                    at_ms: 6000,
+                    ..
+                }]
+            ),
+            "{c:?}"
+        );
     }
 
     /// Crossings open an order at their sample time (one per segment, none where one is active); the

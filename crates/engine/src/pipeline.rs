@@ -593,19 +593,20 @@ mod tests {
     }
 
     /// The default config without a recording, with rough-road events made common (a lower
-    /// threshold) and an opening priority that many segments reach.
+    /// threshold) and an opening priority that many segments reach (0.2: about 50 on the sample).
     fn common_rough_roads() -> Config {
         let mut config = Config::default();
         config.recording.enabled = false;
-        config.segments.work_order_priority = 0.3;
+        config.segments.work_order_priority = 0.2;
         config.thresholds.rough_road_dynamic_kpa = 600.0;
         config.thresholds.rough_road_release_kpa = 400.0;
         config
     }
 
-    /// Where a segment reaches the work-order priority must not depend on how the samples were cut into
-    /// batches (replay's 4096, the daemon's publisher batches): with rough-road events made common, so
-    /// that events closing across a batch edge are among what tips segments over.
+    /// Where a work order becomes due must not depend on how the samples were cut into batches
+    /// (replay's 4096, the daemon's publisher batches), with rough-road events made common, closing
+    /// across batch edges (they no longer weigh in the opening rule; how the trucks' samples may
+    /// interleave as well: `analyze::segments` tests).
     #[test]
     fn segments_cross_the_order_priority_at_the_same_sample_whatever_the_batches() {
         let dir = tempfile::tempdir().unwrap();

@@ -451,11 +451,25 @@ pub struct Segments {
     pub dual_spacing_tire_widths: f64,
     /// Tire loads (kN) of the finite-element Mohr-Coulomb surrogate runs per road section; empty = off.
     pub fe_surrogate_loads_kn: Vec<f64>,
-    /// Work orders (`replay --orders`): open at this grading priority; verify a grading on this many
-    /// passes; it worked if G(n0) fell to this share of its value at opening.
+    /// Work orders (`replay --orders`, the daemon): the opening level is this x `grading_g_n0_m3`;
+    /// verify a grading on this many passes; it worked if G(n0) fell to this share of its value at
+    /// opening.
     pub work_order_priority: f64,
     pub verify_passes: u64,
     pub verify_fraction: f64,
+    /// The opening rule (docs/SEGMENTS.md "Work orders"): the G(n0) estimate over the segment's last
+    /// `work_order_window_passes` passes, once it has `work_order_min_passes`, opens an order when its
+    /// one-sided lower confidence bound (level `work_order_confidence`) reaches `work_order_priority` x
+    /// `grading_g_n0_m3`; the segment is judged again only after its upper bound fell below
+    /// `work_order_rearm_fraction` of that level.
+    pub work_order_min_passes: u64,
+    pub work_order_window_passes: u64,
+    pub work_order_confidence: f64,
+    pub work_order_rearm_fraction: f64,
+    /// Passes are judged in the order of their end, once no truck still sending can end one earlier: a
+    /// truck that sent nothing while the other trucks sent this many samples each no longer holds them
+    /// back.
+    pub work_order_silent_samples: u64,
     /// Equipment id -> route name, for trucks whose logs have no position: their samples are placed on
     /// the route by distance travelled (speed x time) from the loading point.
     pub truck_routes: BTreeMap<String, String>,
@@ -1130,6 +1144,49 @@ impl Config {
             return Err(bad(
                 "segments.fe_surrogate_loads_kn",
                 format!("every load must be a positive number, got {v}"),
+            ));
+        }
+        let sg = &self.segments;
+        if !(2..=10_000).contains(&sg.work_order_min_passes) {
+            return Err(bad(
+                "segments.work_order_min_passes",
+                format!("must be 2 to 10000, got {}", sg.work_order_min_passes),
+            ));
+        }
+        if !(sg.work_order_min_passes..=10_000).contains(&sg.work_order_window_passes) {
+            return Err(bad(
+                "segments.work_order_window_passes",
+                format!(
+                    "must be from segments.work_order_min_passes ({}) to 10000, got {}",
+                    sg.work_order_min_passes, sg.work_order_window_passes
+                ),
+            ));
+        }
+        if !(0.5..1.0).contains(&sg.work_order_confidence) {
+            return Err(bad(
+                "segments.work_order_confidence",
+                format!(
+                    "must be a one-sided confidence level from 0.5 (the estimate itself) to below 1, got {}",
+                    sg.work_order_confidence
+                ),
+            ));
+        }
+        if !(sg.work_order_rearm_fraction > 0.0 && sg.work_order_rearm_fraction <= 1.0) {
+            return Err(bad(
+                "segments.work_order_rearm_fraction",
+                format!(
+                    "must be a share above 0 and at most 1, got {}",
+                    sg.work_order_rearm_fraction
+                ),
+            ));
+        }
+        if !(1..=1_000_000_000).contains(&sg.work_order_silent_samples) {
+            return Err(bad(
+                "segments.work_order_silent_samples",
+                format!(
+                    "must be 1 to 1000000000, got {}",
+                    sg.work_order_silent_samples
+                ),
             ));
         }
         let r = &self.roads;

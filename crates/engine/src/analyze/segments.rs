@@ -13,6 +13,8 @@
 //! (`structure::unit_strains`), the damage per pass by the transfer function, and, from a worker thread per
 //! road section, the yielded volume from the finite-element Mohr-Coulomb surrogate of that section.
 
+mod order_rule;
+
 use std::collections::{BTreeMap, BTreeSet};
 
 use haulmon_core::snapshot::{load_exactly, Reader, Snap, SnapError};
@@ -545,53 +547,52 @@ pub struct SegmentAnalyzer {
     /// Where the calibrations, unit strains and surrogate tables are read from and kept (off unless the
     /// caller sets one: `set_calibration_cache`).
     cache: CalibrationCache,
-    /// [segment] -> what the grading priority is made of, over all windows: kept up to date with every
-    /// sample and event, so that the priority can be judged where it changes.
-    totals: Vec<Totals>,
-    /// [segment] -> whether its priority was at or above `segments.work_order_priority`.
-    above: Vec<bool>,
-    open_priority: f64,
+    /// When work orders open: each segment's last passes, judged in the order they ended
+    /// (`order_rule`).
+    rule: order_rule::OrderRule,
+    /// Orders the rule found due at the last sample, for `crossings`.
+    due: Vec<order_rule::Due>,
     g_ref: f64,
-    /// Segments that reached the opening priority, in sample order, until the engine takes them.
+    /// Segments where a work order became due, in judging order, until the engine takes them.
     crossings: Vec<Crossing>,
     /// The segment of each sample of the last batch (`u32::MAX`: none), for the analyses that
     /// attribute per-sample quantities to segments (frame fatigue).
     batch_segments: Vec<u32>,
 }
 
-/// The grading priority's ingredients for one segment (the report's priority, kept as it changes).
-#[derive(Debug, Clone, Copy, Default)]
-struct Totals {
-    ratio_sum: f64,
-    ratio_n: u64,
-    passes: u64,
-    rough_events: u64,
-}
-
-impl Totals {
-    fn g(&self, g_ref: f64) -> Option<f64> {
-        (self.ratio_n > 0).then(|| g_ref * self.ratio_sum / self.ratio_n as f64)
-    }
-
-    /// As [`SegmentAnalyzer::report`] computes `grading_priority`.
-    fn priority(&self, g_ref: f64, grading_g: f64) -> f64 {
-        self.g(g_ref).map_or(0.0, |g| g / grading_g)
-            + self.rough_events as f64 / self.passes.max(1) as f64
-    }
-}
-
-/// A segment whose grading priority reached `segments.work_order_priority`: where a work order opens at
-/// once, without waiting for a report. Found at the sample (or the closing sample of the rough-road
-/// event) that made it so, which replay's batches and the daemon's batches see alike.
+/// A segment where a work order became due (docs/SEGMENTS.md "Work orders"): the lower confidence bound
+/// of the G(n0) estimate over its last passes reached `segments.work_order_priority` x
+/// `grading_g_n0_m3`. Found at the pass that made it so, with passes judged in the order they ended, so
+/// that replay's batches, the daemon's and any interleaving of the trucks' samples find the same ones.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Crossing {
     pub segment: usize,
     pub route: String,
     pub index: usize,
-    /// Sample time, ms.
+    /// The end of that pass (its last sample's time), ms.
     pub at_ms: i64,
+    /// The estimate over the segment's last passes, over `grading_g_n0_m3`.
     pub priority: f64,
     pub g_n0_m3: Option<f64>,
+    /// Its one-sided lower confidence bound (`work_order_confidence`), m³.
+    pub g_n0_lower_m3: f64,
+    /// The passes the estimate rests on.
+    pub passes: u64,
+}
+
+/// The work-order rule's estimate of a segment (docs/SEGMENTS.md "Work orders"): over its last
+/// `work_order_window_passes` passes, each pass one value, as far as they are judged (a pass waits until
+/// no truck still sending can finish one that ends earlier).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorkOrderEstimate {
+    pub passes: u64,
+    pub g_n0_m3: f64,
+    /// One-sided confidence bounds (`work_order_confidence`); null below `work_order_min_passes`.
+    pub g_n0_lower_m3: Option<f64>,
+    pub g_n0_upper_m3: Option<f64>,
+    /// Where the rule held (the end of that pass, Unix ms) and the segment has not been re-armed since:
+    /// an order is due; null otherwise.
+    pub due_ms: Option<i64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -625,6 +626,9 @@ pub struct SegmentReport {
     pub iso_class: Option<String>,
     /// G(n0) estimate over the grading threshold, plus rough-road events per pass.
     pub grading_priority: f64,
+    /// What the work-order rule judges (absent before the segment's first judged pass).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub work_order: Option<WorkOrderEstimate>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub structure: Option<SegmentStructure>,
     pub windows: Vec<SegmentWindowReport>,
@@ -691,9 +695,12 @@ impl SegmentAnalyzer {
             fe_pressure_kpa: BTreeMap::new(),
             config: config.clone(),
             cache: CalibrationCache::off(),
-            totals: vec![Totals::default(); n],
-            above: vec![false; n],
-            open_priority: s.work_order_priority,
+            rule: order_rule::OrderRule::new(
+                order_rule::Params::new(s, response::reference_g()),
+                fleet.len(),
+                n,
+            ),
+            due: Vec::new(),
             g_ref: response::reference_g(),
             crossings: Vec::new(),
             batch_segments: Vec::new(),
@@ -756,30 +763,34 @@ impl SegmentAnalyzer {
         }
         let n = map.defs.len();
         self.windows.resize_with(n, Vec::new);
-        self.totals.resize(n, Totals::default());
-        self.above.resize(n, false);
+        self.rule.resize(n);
         self.truck_route = map.resolve(&self.truck_route_names);
         self.map = map;
         Ok(())
     }
 
-    /// Note a change of `seg`'s priority at `at_ms`; an upward crossing of the opening priority is kept.
-    fn judge(&mut self, seg: usize, at_ms: i64) {
-        let t = self.totals[seg];
-        let priority = t.priority(self.g_ref, self.grading_g);
-        let above = priority >= self.open_priority;
-        if above && !self.above[seg] {
-            let def = &self.map.defs[seg];
+    /// The orders the rule found due, as crossings.
+    fn take_due(&mut self) {
+        for d in self.due.drain(..) {
+            let def = &self.map.defs[d.segment];
+            let g = self.g_ref * d.estimate.mean;
             self.crossings.push(Crossing {
-                segment: seg,
+                segment: d.segment,
                 route: def.route.clone(),
                 index: def.index,
-                at_ms,
-                priority,
-                g_n0_m3: t.g(self.g_ref),
+                at_ms: d.at_ms,
+                priority: g / self.grading_g,
+                g_n0_m3: Some(g),
+                g_n0_lower_m3: self.g_ref * d.estimate.bounds.map_or(f64::NAN, |b| b.0),
+                passes: d.estimate.passes as u64,
             });
         }
-        self.above[seg] = above;
+    }
+
+    /// Passes the work-order rule judged after later ones (a truck whose data came later than
+    /// `work_order_silent_samples` allows): where arrival order could change an order.
+    pub fn late_passes(&self) -> u64 {
+        self.rule.late_passes()
     }
 
     /// The crossings found since the last call.
@@ -894,6 +905,8 @@ impl SegmentAnalyzer {
                 self.commit(p);
             }
         }
+        self.rule.finish(only, &mut self.due);
+        self.take_due();
         for (section, job) in std::mem::take(&mut self.fe_jobs) {
             self.store_surrogate(section, job);
         }
@@ -955,7 +968,7 @@ impl SegmentAnalyzer {
     }
 
     /// One batch, and the events the batch closed: each event is counted right after the sample that
-    /// closed it, so that the priority is judged at the same points whatever the batch boundaries.
+    /// closed it, whatever the batch boundaries.
     pub fn feed(
         &mut self,
         batch: &[StrutSample],
@@ -1017,7 +1030,11 @@ impl SegmentAnalyzer {
         } else {
             road.no_position += 1;
         }
-        let seg = seg?;
+        let Some(seg) = seg else {
+            self.rule.sample(t, s.time_ms, None, None, &mut self.due);
+            self.take_due();
+            return None;
+        };
         let new_pass =
             !matches!(self.last[t], Some((prev, at)) if prev == seg && s.time_ms - at < 60_000);
         self.last[t] = Some((seg, s.time_ms));
@@ -1079,20 +1096,15 @@ impl SegmentAnalyzer {
             w.ratio_sq_sum += r * r;
             w.ratio_n += 1;
         }
-        let t = &mut self.totals[seg];
-        t.passes += new_pass as u64;
-        if let Some(r) = ratio {
-            t.ratio_sum += r;
-            t.ratio_n += 1;
-        }
-        if new_pass || ratio.is_some() {
-            self.judge(seg, s.time_ms);
-        }
+        self.rule
+            .sample(t, s.time_ms, Some(seg), ratio, &mut self.due);
+        self.take_due();
         Some(seg)
     }
 
-    /// Count an event against the segment where it happened; `at_ms` is when it became known.
-    pub fn on_event(&mut self, e: &Event, at_ms: i64) {
+    /// Count an event against the segment where it happened; `_at_ms` is when it became known (the
+    /// counts go by the event's peak; events take no part in when a work order opens).
+    pub fn on_event(&mut self, e: &Event, _at_ms: i64) {
         let haulmon_core::sample::Position::Grid { x_m, y_m, .. } = e.position else {
             return;
         };
@@ -1101,11 +1113,7 @@ impl SegmentAnalyzer {
         };
         let w = window_mut(&mut self.windows[seg], e.peak_ms.div_euclid(self.window_ms));
         match e.kind {
-            EventKind::RoughRoad => {
-                w.rough_events += 1;
-                self.totals[seg].rough_events += 1;
-                self.judge(seg, at_ms);
-            }
+            EventKind::RoughRoad => w.rough_events += 1,
             EventKind::Rack | EventKind::Pitch | EventKind::Roll => w.torsion_events += 1,
             _ => {}
         }
@@ -1164,6 +1172,13 @@ impl SegmentAnalyzer {
                 let (g, se) = all.roughness(g_ref);
                 let priority = g.map_or(0.0, |g| g / self.grading_g)
                     + all.rough_events as f64 / all.passes.max(1) as f64;
+                let work_order = self.rule.estimate(def.segment).map(|e| WorkOrderEstimate {
+                    passes: e.passes as u64,
+                    g_n0_m3: g_ref * e.mean,
+                    g_n0_lower_m3: e.bounds.map(|b| g_ref * b.0),
+                    g_n0_upper_m3: e.bounds.map(|b| g_ref * b.1),
+                    due_ms: e.due_ms,
+                });
                 SegmentReport {
                     def: def.clone(),
                     first_ms: all.span.map(|s| s.0),
@@ -1182,6 +1197,7 @@ impl SegmentAnalyzer {
                     g_n0_se_m3: se,
                     iso_class: g.map(|g| RoadClass::classify(g).letter()),
                     grading_priority: priority,
+                    work_order,
                     structure: self.structure(def, &all, fe),
                     windows: windows
                         .iter()
@@ -1364,12 +1380,8 @@ haulmon_core::snapshot_fields!(Crossing {
     at_ms,
     priority,
     g_n0_m3,
-});
-haulmon_core::snapshot_fields!(Totals {
-    ratio_sum,
-    ratio_n,
+    g_n0_lower_m3,
     passes,
-    rough_events,
 });
 
 impl SegmentAnalyzer {
@@ -1381,8 +1393,7 @@ impl SegmentAnalyzer {
         Snap::save(&self.last, out);
         Snap::save(&self.open, out);
         Snap::save(&self.chainage, out);
-        Snap::save(&self.totals, out);
-        Snap::save(&self.above, out);
+        self.rule.save_state(out);
         Snap::save(&self.fe_pressure_kpa, out);
         // Empty in the daemon, which takes them after each batch; replay takes them at the end.
         Snap::save(&self.crossings, out);
@@ -1407,8 +1418,7 @@ impl SegmentAnalyzer {
         self.last = load_exactly(r, trucks, "segment trucks")?;
         self.open = load_exactly(r, trucks, "segment trucks")?;
         self.chainage = load_exactly(r, trucks, "segment trucks")?;
-        self.totals = load_exactly(r, segments, "segments")?;
-        self.above = load_exactly(r, segments, "segments")?;
+        self.rule.load_state(r)?;
         let started: BTreeMap<String, f64> = Snap::load(r)?;
         for (section, pressure_kpa) in started {
             self.start_surrogate(&section, pressure_kpa);
@@ -1610,6 +1620,157 @@ mod tests {
         );
     }
 
+    /// The shipped sample's accepted samples, one stream per truck, each in the truck's own order.
+    fn sample_streams(config: &Config) -> Vec<Vec<StrutSample>> {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../replay-data");
+        let mut logs: Vec<std::path::PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+            .collect();
+        logs.sort();
+        let fleet = std::sync::Arc::new(Fleet::from_config(config));
+        let schema =
+            std::sync::Arc::new(haulmon_ingest::csv::RowSchema::new(config, fleet.clone()));
+        let mut merge = haulmon_ingest::LogMerge::open(&logs, schema).unwrap();
+        let mut all = Vec::new();
+        while merge.next_into(&mut all).unwrap().is_some() {}
+        let mut streams = vec![Vec::new(); fleet.len()];
+        for s in all {
+            streams[s.truck as usize].push(s);
+        }
+        streams.retain(|s| !s.is_empty());
+        streams
+    }
+
+    /// The crossings (every field, estimates as bits) and each segment's final work-order estimate of
+    /// the analyzers fed `batches` in turn, then finished.
+    fn crossings_of(
+        config: &Config,
+        cache: &CalibrationCache,
+        batches: &mut dyn Iterator<Item = Vec<StrutSample>>,
+    ) -> (Vec<String>, Vec<String>) {
+        let fleet = std::sync::Arc::new(Fleet::from_config(config));
+        let site = Site::default_site();
+        let mut a =
+            crate::analyze::Analyzers::new(config, fleet, &config.mlr.predictors, Some(&site));
+        a.segments
+            .as_mut()
+            .unwrap()
+            .set_calibration_cache(cache.clone());
+        let mut events = Vec::new();
+        let mut crossings = Vec::new();
+        let mut seen = |seg: &mut SegmentAnalyzer| {
+            for c in seg.take_crossings() {
+                crossings.push(format!(
+                    "{} {} {} {:x} {:x} {:x} {}",
+                    c.segment,
+                    c.index,
+                    c.at_ms,
+                    c.priority.to_bits(),
+                    c.g_n0_m3.unwrap().to_bits(),
+                    c.g_n0_lower_m3.to_bits(),
+                    c.passes
+                ));
+            }
+        };
+        for batch in batches {
+            a.feed(&batch, &mut events);
+            events.clear();
+            seen(a.segments.as_mut().unwrap());
+        }
+        a.finish(&|_| true, &mut events);
+        let seg = a.segments.as_mut().unwrap();
+        seen(seg);
+        assert_eq!(seg.late_passes(), 0, "no truck was late");
+        let estimates = seg
+            .report()
+            .iter()
+            .filter_map(|r| {
+                let w = r.work_order.as_ref()?;
+                Some(format!(
+                    "{} {} {:x} {:?} {:?} {:?}",
+                    r.def.segment,
+                    w.passes,
+                    w.g_n0_m3.to_bits(),
+                    w.g_n0_lower_m3.map(f64::to_bits),
+                    w.g_n0_upper_m3.map(f64::to_bits),
+                    w.due_ms
+                ))
+            })
+            .collect();
+        (crossings, estimates)
+    }
+
+    /// The same trucks' samples give the same work orders however they are cut into batches (replay's
+    /// 4,096, the daemon's publishers' batches, one at a time) and however the trucks' samples
+    /// interleave (twenty seeded shuffles that keep each truck's own order, cut into batches of random
+    /// size): the same segments become due at the same pass ends with the same estimates to the bit,
+    /// and every segment ends with the same estimate. With a low opening level and a short window, so
+    /// that many segments become due, and some are re-armed and become due again. Before the rule
+    /// judged whole passes in the order they ended, each crossing fell on whichever sample tipped a
+    /// running mean over the level, and the order of the trucks' samples moved it.
+    #[test]
+    fn work_orders_do_not_depend_on_batches_or_how_the_trucks_interleave() {
+        let mut config = Config::default();
+        config.segments.fe_surrogate_loads_kn.clear();
+        config.segments.work_order_priority = 0.2;
+        config.segments.work_order_min_passes = 10;
+        config.segments.work_order_window_passes = 15;
+        config.segments.work_order_rearm_fraction = 0.95;
+        let dir = tempfile::tempdir().unwrap();
+        let cache = CalibrationCache::at(dir.path());
+        let streams = sample_streams(&config);
+        assert_eq!(streams.len(), 3);
+        // Replay's order: by time across the trucks.
+        let mut merged: Vec<StrutSample> = streams.iter().flatten().copied().collect();
+        merged.sort_by_key(|s| s.time_ms);
+        let batched = |n: usize| merged.chunks(n).map(|c| c.to_vec()).collect::<Vec<_>>();
+        let (whole, estimates) = crossings_of(&config, &cache, &mut batched(4096).into_iter());
+        let segments: BTreeSet<&str> = whole.iter().map(|c| c.split(' ').next().unwrap()).collect();
+        assert!(
+            whole.len() >= 20 && whole.len() > segments.len(),
+            "{} crossings on {} segments: due often, and again after a re-arm",
+            whole.len(),
+            segments.len()
+        );
+        assert!(estimates.len() > 90, "{}", estimates.len());
+        for n in [1, 97] {
+            let got = crossings_of(&config, &cache, &mut batched(n).into_iter());
+            assert_eq!(got.0, whole, "batches of {n}");
+            assert_eq!(got.1, estimates, "batches of {n}");
+        }
+        for seed in 1..=20u64 {
+            let mut state = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+            let mut next = move |n: usize| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state % n as u64) as usize
+            };
+            let mut at = vec![0; streams.len()];
+            let mut shuffled = Vec::with_capacity(merged.len());
+            while shuffled.len() < merged.len() {
+                let left: Vec<usize> = (0..streams.len())
+                    .filter(|&t| at[t] < streams[t].len())
+                    .collect();
+                let t = left[next(left.len())];
+                shuffled.push(streams[t][at[t]]);
+                at[t] += 1;
+            }
+            let mut batches = Vec::new();
+            let mut rest = &shuffled[..];
+            while !rest.is_empty() {
+                let n = (1 + next(600)).min(rest.len());
+                batches.push(rest[..n].to_vec());
+                rest = &rest[n..];
+            }
+            let got = crossings_of(&config, &cache, &mut batches.into_iter());
+            assert_eq!(got.0, whole, "interleaving {seed}");
+            assert_eq!(got.1, estimates, "interleaving {seed}");
+        }
+    }
+
     #[test]
     fn a_network_learned_again_appends_segments_and_refuses_a_renumbering() {
         let config = Config::default();
@@ -1621,7 +1782,10 @@ mod tests {
         let more = network(&[("R0001", [500.0, 0.0]), ("R0002", [0.0, 300.0])]);
         a.update_site(&more).unwrap();
         let defs = &a.map.defs;
-        assert_eq!((defs.len(), a.totals.len(), a.windows.len()), (16, 16, 16));
+        assert_eq!(
+            (defs.len(), a.rule.segments(), a.windows.len()),
+            (16, 16, 16)
+        );
         assert_eq!(defs[9].road.as_deref(), Some("R0001"));
         assert_eq!(defs[10].road.as_deref(), Some("R0002"));
         assert_eq!(a.map.locate(1.0, 270.0), Some(15));
