@@ -7,6 +7,7 @@ mod fatigue;
 mod help;
 mod incidents;
 mod live;
+mod live_orders;
 mod mlr;
 mod orders;
 mod replay;

@@ -285,3 +285,70 @@ fn crew_names_and_times_are_checked_on_the_cli() {
     assert_eq!(text.lines().count(), 3, "{text}");
     assert!(text.lines().nth(1).unwrap().ends_with(" by Bob"), "{text}");
 }
+
+/// With the default config an order opens only where the roughness is established at the grading level
+/// (`grading_g_n0_m3`, class E's lower limit): every order the sample opens is on a segment whose planted
+/// G(n0) reached 0.8 x that level at some hour of the truth. Before the rule judged the lower confidence
+/// bound over at least 20 passes, the sample opened an order on segment 5 (ore #5) at 12:05:09 UTC from
+/// its first passes (priority 1.11), a class C segment whose planted G(n0) never exceeds 369e-6 m³
+/// (a fifth of the level), and that ended the shift at priority 0.18.
+#[test]
+fn the_sample_opens_no_order_below_the_grading_level() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("orders.sqlite");
+    let out = dir.path().join("o");
+    crate::common::replay(
+        &sample_logs(".csv"),
+        &[
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+        ],
+    );
+    let level = 2048e-6;
+    let truth = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/truth/roughness.csv"),
+    )
+    .unwrap();
+    let mut planted_max: BTreeMap<u64, f64> = BTreeMap::new();
+    for l in truth.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let g: f64 = f[2].parse().unwrap();
+        let m = planted_max.entry(f[1].parse().unwrap()).or_insert(0.0);
+        *m = m.max(g);
+    }
+    // The truth the case rests on: segment 5 stays class C, far below the level.
+    assert!(planted_max[&5] < 370e-6, "{}", planted_max[&5]);
+    let all: Value = serde_json::from_str(&ok(&haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "list",
+        "--all",
+        "--json",
+    ])))
+    .unwrap();
+    for o in all.as_array().unwrap() {
+        let segment = o["segment"].as_u64().unwrap();
+        assert_ne!(segment, 5, "an order on segment 5: {o}");
+        let planted = planted_max.get(&segment).copied().unwrap_or(0.0);
+        assert!(
+            planted >= 0.8 * level,
+            "order {o} on a segment planted at most {planted:e} m³"
+        );
+    }
+    // The segment report says why: segment 5's estimate over its last passes is well under the level.
+    let segments: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let five = segments
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["segment"] == 5)
+        .unwrap();
+    let w = &five["work_order"];
+    assert!(w["passes"].as_u64().unwrap() >= 20, "{w}");
+    assert!(w["g_n0_upper_m3"].as_f64().unwrap() < level, "{w}");
+    assert!(w["due_ms"].is_null(), "{w}");
+}
