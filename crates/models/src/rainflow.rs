@@ -104,14 +104,17 @@ impl Rainflow {
         // processor mispredicted on most reversals of a rough road.
         if let Trend::Moving { dir, extreme } = self.trend {
             let (y, e) = (dir * x, dir * extreme);
-            if y > e {
-                self.trend = Trend::Moving { dir, extreme: x };
-            } else if e - y > gate {
+            // A reversal past the gate first: a new extreme (y > e) is never one, the gate being >= 0.
+            // Otherwise the extreme moves on or stays, a select rather than a branch.
+            if e - y > gate {
                 self.turn(extreme, &mut sink);
                 self.trend = Trend::Moving {
                     dir: -dir,
                     extreme: x,
                 };
+            } else {
+                let extreme = if y > e { x } else { extreme };
+                self.trend = Trend::Moving { dir, extreme };
             }
             return;
         }
@@ -177,6 +180,19 @@ impl Rainflow {
         for (a, b) in end.residue.iter().zip(end.residue.iter().skip(1)) {
             sink(Cycle::new(*a, *b, 0.5));
         }
+    }
+
+    /// [`Rainflow::finish`], then a new count from no sample (the residue's memory kept): the end of one
+    /// record and the start of the next.
+    pub fn restart(&mut self, mut sink: impl FnMut(Cycle)) {
+        if let Some(p) = self.pending() {
+            self.turn(p, &mut sink);
+        }
+        for w in self.residue.windows(2) {
+            sink(Cycle::new(w[0], w[1], 0.5));
+        }
+        self.residue.clear();
+        self.trend = Trend::Empty;
     }
 
     /// Turning points not yet closed into full cycles, oldest first.
@@ -585,6 +601,25 @@ mod tests {
         };
         assert_eq!((near(2.0 * a), near(a)), (19.5, 1.0));
         assert_eq!(cycles.iter().map(|c| c.count).sum::<f64>(), 20.5);
+    }
+
+    #[test]
+    fn rainflow_restart_is_finish_then_a_new_counter() {
+        let mut rng = Rng::new(9);
+        let (mut a, mut b) = (Rainflow::new(2.0), Rainflow::new(2.0));
+        let (mut ca, mut cb) = (Vec::new(), Vec::new());
+        for k in 0..5 {
+            for _ in 0..(50 + 40 * k) {
+                let x = rng.uniform() * 60.0;
+                a.push(x, |c| ca.push(c));
+                b.push(x, |c| cb.push(c));
+            }
+            a.restart(|c| ca.push(c));
+            b.finish(|c| cb.push(c));
+            b = Rainflow::new(2.0);
+            assert_eq!(a, b);
+        }
+        assert_eq!(ca, cb);
     }
 
     #[test]

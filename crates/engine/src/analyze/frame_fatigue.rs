@@ -248,8 +248,7 @@ impl Books {
             let tally = &mut st.tally;
             st.counters[m]
                 .0
-                .finish(|c| credit(sn, c, m, at, tally, segments, network));
-            st.counters[m] = Counter(Rainflow::new(self.gate_kpa));
+                .restart(|c| credit(sn, c, m, at, tally, segments, network));
         }
         st.before = None;
     }
