@@ -282,10 +282,31 @@ struct Line {
     reason: String,
 }
 
-fn ms_of(field: &str, text: &str) -> Result<i64, String> {
+/// Why a line of incidents.jsonl is not an incident record the store takes.
+#[derive(Debug, thiserror::Error)]
+enum BadRecord {
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    #[error("`{field}` {text:?}: {why}")]
+    Time {
+        field: &'static str,
+        text: String,
+        why: jiff::Error,
+    },
+    #[error("`{field}` {value:?}")]
+    Value { field: &'static str, value: String },
+    #[error("an empty `id`")]
+    EmptyId,
+}
+
+fn ms_of(field: &'static str, text: &str) -> Result<i64, BadRecord> {
     text.parse::<jiff::Timestamp>()
         .map(|t| t.as_millisecond())
-        .map_err(|e| format!("`{field}` {text:?}: {e}"))
+        .map_err(|why| BadRecord::Time {
+            field,
+            text: text.to_string(),
+            why,
+        })
 }
 
 /// A line of incidents.jsonl as the store takes it, with its times in ms.
@@ -296,19 +317,23 @@ struct Parsed {
     closed_ms: Option<i64>,
 }
 
-fn parse_line(text: &str) -> Result<Parsed, String> {
-    let line: Line = serde_json::from_str(text).map_err(|e| e.to_string())?;
+fn parse_line(text: &str) -> Result<Parsed, BadRecord> {
+    let line: Line = serde_json::from_str(text)?;
+    let bad = |field: &'static str, value: &str| BadRecord::Value {
+        field,
+        value: value.to_string(),
+    };
     if !matches!(line.change.as_str(), "opened" | "updated" | "closed") {
-        return Err(format!("`change` {:?}", line.change));
+        return Err(bad("change", &line.change));
     }
     if parse_cause(&line.cause).is_none() {
-        return Err(format!("`cause` {:?}", line.cause));
+        return Err(bad("cause", &line.cause));
     }
     if !matches!(line.severity.as_str(), "info" | "warning" | "critical") {
-        return Err(format!("`severity` {:?}", line.severity));
+        return Err(bad("severity", &line.severity));
     }
     if line.id.is_empty() {
-        return Err("an empty `id`".into());
+        return Err(BadRecord::EmptyId);
     }
     Ok(Parsed {
         opened_ms: ms_of("opened", &line.opened)?,
@@ -543,7 +568,7 @@ impl IncidentStore {
                 Ok(p) => p,
                 Err(why) => {
                     done.bad += 1;
-                    done.first_bad.get_or_insert(why);
+                    done.first_bad.get_or_insert(why.to_string());
                     continue;
                 }
             };
