@@ -68,6 +68,28 @@ fn incident_records_are_the_same_whatever_the_batches() {
         causes.contains("road") && causes.contains("load"),
         "road and load incidents to compare: {causes:?}"
     );
+    // Each incident's records: `opened` first, then consecutive `seq`, `closed` last if at all.
+    let mut seqs: std::collections::BTreeMap<String, Vec<(u64, String)>> = Default::default();
+    for l in whole.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        seqs.entry(v["id"].as_str().unwrap().to_string())
+            .or_default()
+            .push((
+                v["seq"].as_u64().unwrap(),
+                v["change"].as_str().unwrap().to_string(),
+            ));
+    }
+    for (id, recs) in &seqs {
+        assert_eq!(recs[0].1, "opened", "{id}");
+        assert!(
+            recs.iter().enumerate().all(|(i, r)| r.0 == i as u64),
+            "{id}: {recs:?}"
+        );
+        assert!(
+            recs[..recs.len() - 1].iter().all(|r| r.1 != "closed"),
+            "{id}"
+        );
+    }
     for batch in [1, 97] {
         assert!(
             run(batch) == whole,

@@ -250,6 +250,9 @@ pub struct IncidentLayer {
     names: record::Names,
     /// No road or sensor incident's quiet time runs out before this (a lower bound), ms.
     next_deadline: i64,
+    /// Incidents opened by the input being judged, whose opening record comes once it has added its
+    /// evidence.
+    just_opened: Vec<Subject>,
 }
 
 /// Most torsion events kept waiting for one truck's cycle verdict (a cycle that never closes releases
@@ -290,6 +293,7 @@ impl IncidentLayer {
             records: Vec::new(),
             names: record::Names::default(),
             next_deadline: i64::MIN,
+            just_opened: Vec::new(),
         }
     }
 
@@ -352,6 +356,8 @@ impl IncidentLayer {
                 }
             }
         }
+        // A road incident those events opened gets its opening record first.
+        self.write_opened(fleet);
         // What gained evidence since its last record is written now.
         let subjects: Vec<Subject> = self.open.keys().copied().collect();
         for s in subjects {
@@ -787,6 +793,7 @@ impl IncidentLayer {
             return false;
         }
         let cause = subject.kind.cause();
+        self.just_opened.push(subject);
         if let Some(q) = self.quiet_of(cause) {
             self.next_deadline = self.next_deadline.min(start_ms.saturating_add(q));
         }
@@ -829,15 +836,15 @@ impl IncidentLayer {
 
     /// Write the opening records of the incidents the last input opened.
     fn write_opened(&mut self, fleet: &Fleet) {
-        let new: Vec<Subject> = self
-            .open
-            .iter()
-            .filter(|(_, i)| i.records == 0)
-            .map(|(s, _)| *s)
-            .collect();
-        for s in new {
-            let at = self.open[&s].opened_ms;
-            self.write(s, record::Change::Opened, at, fleet);
+        for s in std::mem::take(&mut self.just_opened) {
+            if let Some(at) = self
+                .open
+                .get(&s)
+                .filter(|i| i.records == 0)
+                .map(|i| i.opened_ms)
+            {
+                self.write(s, record::Change::Opened, at, fleet);
+            }
         }
     }
 
@@ -851,9 +858,15 @@ impl IncidentLayer {
     }
 
     fn close(&mut self, subject: Subject, at_ms: i64, fleet: &Fleet) {
-        let Some(i) = self.open.get_mut(&subject) else {
+        let Some(i) = self.open.get(&subject) else {
             return;
         };
+        if i.records == 0 {
+            // Opened by the same input: its opening record comes first.
+            let opened = i.opened_ms;
+            self.write(subject, record::Change::Opened, opened, fleet);
+        }
+        let i = self.open.get_mut(&subject).expect("open");
         i.closed_ms = Some(at_ms);
         self.tally.closed[subject.kind.cause() as usize] += 1;
         self.write(subject, record::Change::Closed, at_ms, fleet);
