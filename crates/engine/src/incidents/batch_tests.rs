@@ -79,6 +79,14 @@ fn incident_records_are_the_same_whatever_the_batches() {
                 v["change"].as_str().unwrap().to_string(),
             ));
     }
+    // ... and their times never go back.
+    let mut last_at: std::collections::BTreeMap<String, i64> = Default::default();
+    for l in whole.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        let (id, at) = (v["id"].as_str().unwrap(), v["at_ms"].as_i64().unwrap());
+        let before = last_at.insert(id.to_string(), at).unwrap_or(i64::MIN);
+        assert!(at >= before, "{id}: a record at {at} after one at {before}");
+    }
     for (id, recs) in &seqs {
         assert_eq!(recs[0].1, "opened", "{id}");
         assert!(

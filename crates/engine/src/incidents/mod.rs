@@ -362,7 +362,9 @@ impl IncidentLayer {
         let subjects: Vec<Subject> = self.open.keys().copied().collect();
         for s in subjects {
             if only_incident(&self.open[&s], only) && self.open[&s].has_new() {
-                let at = self.open[&s].last_ms;
+                // Not before its previous record (written when evidence became known, after it began).
+                let i = &self.open[&s];
+                let at = i.last_ms.max(i.written_ms);
                 self.write(s, record::Change::Updated, at, fleet);
             }
         }
