@@ -428,7 +428,22 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
     second.kill();
 
     // The killed run's recording has no index, but its complete chunks read as a stream.
-    let mut recordings: Vec<PathBuf> = std::fs::read_dir(&out)
+    let recordings = recordings_in_order(&out);
+    if let Some(n) = streamed_messages(recordings.last().unwrap()) {
+        assert!(n > 10_000, "only {n} messages survived the kill");
+    }
+
+    // 4. A third start rebuilds everything from the journal; a clean stop closes the open events.
+    let third = Daemon::start(&config, &out, &[]);
+    assert_eq!(third.counter("journal_replayed_samples"), SAMPLE_ROWS);
+    third.stop();
+    assert_same_alerts(&out, &replay_alerts(dir.path()));
+    assert_same_incidents(&out, &dir.path().join("replay"));
+}
+
+/// The daemon's recordings (`recording-*.mcap`) in `out`, in the order it wrote them.
+fn recordings_in_order(out: &Path) -> Vec<PathBuf> {
+    let mut recordings: Vec<PathBuf> = std::fs::read_dir(out)
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
@@ -444,16 +459,77 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
             _ => (stem, 1),
         }
     });
-    if let Some(n) = streamed_messages(recordings.last().unwrap()) {
-        assert!(n > 10_000, "only {n} messages survived the kill");
-    }
+    recordings
+}
 
-    // 4. A third start rebuilds everything from the journal; a clean stop closes the open events.
+/// Issue #35 in the daemon: its recordings hold its incident records, each at most once, in the order
+/// of incidents.jsonl, every field the same, across a kill -9 and a SIGTERM restart under a running
+/// publisher (a restart skips the records already written, in the file and in the recording alike). As
+/// for the samples and alerts, the killed daemon's unfinished last chunk is lost, and what a restart
+/// writes while it rebuilds from the journal (before its recording starts) is in incidents.jsonl only:
+/// every record written after the second start, over the SIGTERM restart, is recorded.
+#[test]
+fn daemon_recordings_hold_each_incident_record_once_across_restarts() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "rec-incidents", "");
+    let out = dir.path().join("live");
+    let first = Daemon::start(&config, &out, &[]);
+    let publisher = spawn_publisher(&config, "4000/s", "gw-rec-incidents");
+    first.wait_for("journal_samples", SAMPLE_ROWS / 4);
+    first.kill();
+    let second = Daemon::start(&config, &out, &[]);
+    // Records up to here may be missing from the recordings; none after.
+    let rebuilt = log_lines(&out, "incidents", "jsonl").len();
+    second.wait_for("journal_samples", SAMPLE_ROWS / 2);
+    second.stop();
     let third = Daemon::start(&config, &out, &[]);
-    assert_eq!(third.counter("journal_replayed_samples"), SAMPLE_ROWS);
-    third.stop();
-    assert_same_alerts(&out, &replay_alerts(dir.path()));
-    assert_same_incidents(&out, &dir.path().join("replay"));
+    let report: serde_json::Value =
+        serde_json::from_str(&ok(&publisher.wait_with_output().unwrap())).unwrap();
+    assert_eq!(report["samples_confirmed"], SAMPLE_ROWS, "{report}");
+    let run = third.stop();
+    assert_each_sample_once(&run, dir.path(), &out);
+    if !crate::common::python_module(
+        "mcap_protobuf.decoder",
+        "HAULMON_REQUIRE_PY_MCAP",
+        "pip install mcap mcap-protobuf-support",
+    ) {
+        return;
+    }
+    let all = dir.path().join("incidents-all.jsonl");
+    let lines = log_lines(&out, "incidents", "jsonl");
+    std::fs::write(&all, lines.join("\n") + "\n").unwrap();
+    // The second's and the third's (the first's, killed before its first chunk was full, has no
+    // message and is deleted at the next start).
+    let recordings = recordings_in_order(&out);
+    assert!(recordings.len() >= 2, "{recordings:?}");
+    let check = Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_mcap.py"))
+        .arg("--incidents-across")
+        .arg(&all)
+        .args(&recordings)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        check.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(said.trim()).unwrap();
+    assert_eq!(v["lines"], lines.len(), "{said}");
+    let missing: Vec<u64> = serde_json::from_value(v["missing"].clone()).unwrap();
+    assert_eq!(
+        v["recorded"].as_u64().unwrap() as usize + missing.len(),
+        lines.len()
+    );
+    assert!(
+        missing.iter().all(|&i| (i as usize) < rebuilt),
+        "records written after the second start are missing: {missing:?} (rebuilt {rebuilt}) {said}"
+    );
+    assert!(
+        v["recorded"].as_u64().unwrap() as usize >= lines.len() - rebuilt,
+        "{said}"
+    );
 }
 
 /// The summary without its input names, which differ between a replay and a live stream.

@@ -1074,3 +1074,133 @@ fn calibrations_are_cached_and_a_corrupt_entry_is_rebuilt() {
         "{kinds:?}"
     );
 }
+
+/// Whether the Python packages that read and decode a recording are there (CI: HAULMON_REQUIRE_PY_MCAP=1
+/// makes a missing one fail instead of skipping).
+fn python_mcap() -> bool {
+    [
+        ("mcap.reader", "pip install mcap"),
+        ("mcap_protobuf.decoder", "pip install mcap-protobuf-support"),
+        (
+            "foxglove_schemas_protobuf.Log_pb2",
+            "pip install foxglove-schemas-protobuf",
+        ),
+    ]
+    .into_iter()
+    .all(|(module, install)| {
+        crate::common::python_module(module, "HAULMON_REQUIRE_PY_MCAP", install)
+    })
+}
+
+/// `python3 tests/check_mcap.py ARGS...`, which must succeed; its stdout.
+fn check_mcap(args: &[&Path]) -> String {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_mcap.py");
+    let check = Command::new("python3")
+        .arg(&script)
+        .args(args)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&check.stdout).into_owned();
+    assert!(
+        check.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    said
+}
+
+/// `replay INPUTS --out OUT` with `recording.encoding` = `encoding`, which must succeed.
+fn replay_encoded(inputs: &[String], dir: &Path, encoding: &str) -> PathBuf {
+    let config = dir.join(format!("{encoding}.toml"));
+    std::fs::write(&config, format!("[recording]\nencoding = \"{encoding}\"\n")).unwrap();
+    let out = dir.join(encoding);
+    let mut args: Vec<&str> = vec!["replay"];
+    args.extend(inputs.iter().map(|s| s.as_str()));
+    args.extend(["--config", config.to_str().unwrap()]);
+    args.extend(["--out", out.to_str().unwrap()]);
+    assert_ok(&haulmon(&args));
+    out
+}
+
+/// Issue #35: the incidents are in the recording. Replaying the shipped sample in both encodings, the
+/// `/incidents` messages are exactly the records of incidents.jsonl, one each, in its order, every field
+/// the same (the JSON message is the line itself), each logged at its `at_ms`, with a `foxglove.Log` line
+/// each on `/incidents/log` (protobuf), and the rest of the recording checks as before.
+#[test]
+fn the_recording_holds_every_incident_record_of_the_sample() {
+    if !python_mcap() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let logs = crate::common::sample_logs(".csv");
+    let protobuf = replay_encoded(&logs, dir.path(), "protobuf");
+    let json = replay_encoded(&logs, dir.path(), "json");
+    let incidents = protobuf.join("incidents.jsonl");
+    let n = std::fs::read_to_string(&incidents).unwrap().lines().count();
+    assert!(n > 0, "the sample has incident records");
+    assert_eq!(
+        std::fs::read(&incidents).unwrap(),
+        std::fs::read(json.join("incidents.jsonl")).unwrap()
+    );
+    let samples = Path::new("32270");
+    let alerts = std::fs::read_to_string(protobuf.join("alerts.jsonl"))
+        .unwrap()
+        .lines()
+        .count()
+        .to_string();
+    let alerts = Path::new(&alerts);
+    let flag = Path::new("--incidents");
+    let (pb_rec, json_rec) = (protobuf.join("recording.mcap"), json.join("recording.mcap"));
+    let said = check_mcap(&[&pb_rec, samples, alerts, &json_rec, flag, &incidents]);
+    assert!(
+        said.contains(&format!("{n} incident records, each the same")),
+        "{said}"
+    );
+    let said = check_mcap(&[&json_rec, samples, alerts, flag, &incidents]);
+    assert!(said.contains("json") && said.contains(&format!("{n} incident records")));
+}
+
+/// The same on synthetic logs with incidents of every cause (road, load, truck, sensor; six trucks for
+/// two days, some 470 records): each record of incidents.jsonl is on `/incidents` once, in order, the
+/// same, and none is missing, in both encodings.
+#[test]
+fn the_recording_holds_every_incident_record_of_synthetic_faults() {
+    if !python_mcap() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let logs = dir.path().join("logs");
+    let l = logs.to_str().unwrap();
+    assert_ok(&haulmon(&[
+        "synth",
+        "--out",
+        l,
+        "--trucks",
+        "6",
+        "--days",
+        "2",
+        "--seed",
+        "11",
+        "--single-file",
+    ]));
+    for encoding in ["protobuf", "json"] {
+        let out = replay_encoded(&[l.to_string()], dir.path(), encoding);
+        let incidents = out.join("incidents.jsonl");
+        let text = std::fs::read_to_string(&incidents).unwrap();
+        let causes: std::collections::BTreeSet<String> = text
+            .lines()
+            .map(|l| serde_json::from_str::<Value>(l).unwrap()["cause"].to_string())
+            .collect();
+        assert_eq!(causes.len(), 4, "{causes:?}");
+        let said = check_mcap(&[
+            Path::new("--incidents-across"),
+            &incidents,
+            &out.join("recording.mcap"),
+        ]);
+        let v: Value = serde_json::from_str(said.trim()).unwrap();
+        let n = text.lines().count();
+        assert_eq!(v["lines"], n, "{said}");
+        assert_eq!(v["recorded"], n, "{said}");
+        assert_eq!(v["missing"], serde_json::json!([]), "{said}");
+    }
+}

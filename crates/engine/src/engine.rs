@@ -554,6 +554,14 @@ impl Engine {
         if self.new_incidents.is_empty() {
             return Ok(());
         }
+        // The records just written, and only those (a restart skips the ones already written), go to
+        // the recording too (`/incidents`).
+        if let Some(r) = &mut self.sinks.recording {
+            let records = self.new_incidents.clone();
+            if let Err(e) = r.thread.write_incidents(records).map_err(out_err(&r.path)) {
+                self.recording_failed(e)?;
+            }
+        }
         let flushed = self
             .sinks
             .incidents

@@ -5,6 +5,8 @@
 //!
 //! Alerts go out twice: as the well-known `foxglove.Log` on `/alerts`, so the Log panel lists them without
 //! setup, and as `haulmon.Alert` on `/alerts/record` with every field of the alerts.jsonl record.
+//! Incident records go out the same two ways: as `haulmon.Incident` on `/incidents`, the incidents.jsonl
+//! record field for field, and as `foxglove.Log` on `/incidents/log`.
 
 use prost::Message as _;
 use prost_types::field_descriptor_proto::{Label, Type};
@@ -15,9 +17,10 @@ use prost_types::{
 
 use super::alerts::AlertRecord;
 use crate::analyze::Derived;
+use crate::incidents::IncidentRecord;
 use haulmon_core::sample::{PositionKind, StrutSample};
 
-pub use super::recorder::{ALERT_SCHEMA_NAME, STRUT_SCHEMA_NAME};
+pub use super::recorder::{ALERT_SCHEMA_NAME, INCIDENT_SCHEMA_NAME, STRUT_SCHEMA_NAME};
 pub const LOG_SCHEMA_NAME: &str = "foxglove.Log";
 
 /// One sample of `/truck/{id}/strut` with its derived metrics, at full precision (f32 as read).
@@ -146,6 +149,106 @@ pub struct AlertMsg {
     pub heavy_side: Option<String>,
     #[prost(double, optional, tag = "29")]
     pub predictor_rmse_kpa: Option<f64>,
+}
+
+/// The incidents.jsonl record of `/incidents`, field for field (docs/INCIDENTS.md); logged at `at_ms`.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct IncidentMsg {
+    #[prost(message, optional, tag = "1")]
+    pub timestamp: Option<Timestamp>,
+    #[prost(string, tag = "2")]
+    pub id: String,
+    #[prost(uint32, tag = "3")]
+    pub seq: u32,
+    #[prost(string, tag = "4")]
+    pub change: String,
+    #[prost(string, tag = "5")]
+    pub at: String,
+    #[prost(int64, tag = "6")]
+    pub at_ms: i64,
+    #[prost(string, tag = "7")]
+    pub site: String,
+    #[prost(string, tag = "8")]
+    pub cause: String,
+    #[prost(string, tag = "9")]
+    pub kind: String,
+    #[prost(string, tag = "10")]
+    pub severity: String,
+    #[prost(string, optional, tag = "11")]
+    pub truck: Option<String>,
+    #[prost(string, optional, tag = "12")]
+    pub model: Option<String>,
+    #[prost(uint32, optional, tag = "13")]
+    pub segment: Option<u32>,
+    #[prost(string, optional, tag = "14")]
+    pub route: Option<String>,
+    #[prost(uint64, optional, tag = "15")]
+    pub index: Option<u64>,
+    #[prost(string, optional, tag = "16")]
+    pub strut: Option<String>,
+    #[prost(string, tag = "17")]
+    pub opened: String,
+    #[prost(string, tag = "18")]
+    pub start: String,
+    #[prost(string, tag = "19")]
+    pub last: String,
+    #[prost(string, optional, tag = "20")]
+    pub closed: Option<String>,
+    #[prost(string, repeated, tag = "21")]
+    pub trucks: Vec<String>,
+    #[prost(uint32, repeated, tag = "22")]
+    pub segments: Vec<u32>,
+    #[prost(btree_map = "string, uint64", tag = "23")]
+    pub alerts: std::collections::BTreeMap<String, u64>,
+    #[prost(uint64, tag = "24")]
+    pub alerts_total: u64,
+    #[prost(uint64, tag = "25")]
+    pub cycles: u64,
+    #[prost(uint64, tag = "26")]
+    pub findings: u64,
+    #[prost(double, tag = "27")]
+    pub peak: f64,
+    #[prost(string, tag = "28")]
+    pub reason: String,
+    #[prost(message, optional, tag = "29")]
+    pub evidence: Option<EvidenceMsg>,
+}
+
+/// haulmon.Incident.Evidence: what joined the incident since its previous record.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct EvidenceMsg {
+    #[prost(string, repeated, tag = "1")]
+    pub alerts: Vec<String>,
+    #[prost(message, repeated, tag = "2")]
+    pub cycles: Vec<CycleMsg>,
+    #[prost(message, repeated, tag = "3")]
+    pub spans: Vec<SpanMsg>,
+    #[prost(uint64, tag = "4")]
+    pub more: u64,
+}
+
+/// haulmon.Incident.Cycle: a loaded cycle of a load incident's evidence.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct CycleMsg {
+    #[prost(string, tag = "1")]
+    pub start: String,
+    #[prost(string, tag = "2")]
+    pub end: String,
+    #[prost(double, tag = "3")]
+    pub payload_ratio: f64,
+    #[prost(double, tag = "4")]
+    pub mean_roll_kpa: f64,
+    #[prost(double, tag = "5")]
+    pub mean_pitch_kpa: f64,
+}
+
+/// haulmon.Incident.Span: a sensor finding's or an empty run's span.
+#[derive(Clone, PartialEq, prost::Message)]
+pub struct SpanMsg {
+    #[prost(string, tag = "1")]
+    pub start: String,
+    #[prost(string, tag = "2")]
+    pub end: String,
 }
 
 /// foxglove.Log (foxglove/Log.proto of the Foxglove SDK's schemas).
@@ -378,6 +481,268 @@ pub fn encode_log(buf: &mut Vec<u8>, a: &AlertRecord, start_ms: i64) {
     .encode_raw(buf);
 }
 
+/// The incident record as haulmon.Incident, logged at its `at_ms`.
+pub fn encode_incident(buf: &mut Vec<u8>, r: &IncidentRecord) {
+    let e = &r.evidence;
+    IncidentMsg {
+        timestamp: Some(timestamp(r.at_ms)),
+        id: r.id.clone(),
+        seq: r.seq,
+        change: change_str(r).into(),
+        at: r.at.clone(),
+        at_ms: r.at_ms,
+        site: r.site.clone(),
+        cause: r.cause.into(),
+        kind: r.kind.into(),
+        severity: r.severity.into(),
+        truck: r.truck.clone(),
+        model: r.model.clone(),
+        segment: r.segment,
+        route: r.route.clone(),
+        index: r.index.map(|i| i as u64),
+        strut: r.strut.map(Into::into),
+        opened: r.opened.clone(),
+        start: r.start.clone(),
+        last: r.last.clone(),
+        closed: r.closed.clone(),
+        trucks: r.trucks.clone(),
+        segments: r.segments.clone(),
+        alerts: r.alerts.iter().map(|(k, n)| ((*k).into(), *n)).collect(),
+        alerts_total: r.alerts_total,
+        cycles: r.cycles,
+        findings: r.findings,
+        peak: r.peak,
+        reason: r.reason.clone(),
+        evidence: Some(EvidenceMsg {
+            alerts: e.alerts.clone(),
+            cycles: e
+                .cycles
+                .iter()
+                .map(|c| CycleMsg {
+                    start: c.start.clone(),
+                    end: c.end.clone(),
+                    payload_ratio: c.payload_ratio,
+                    mean_roll_kpa: c.mean_roll_kpa,
+                    mean_pitch_kpa: c.mean_pitch_kpa,
+                })
+                .collect(),
+            spans: e
+                .spans
+                .iter()
+                .map(|s| SpanMsg {
+                    start: s.start.clone(),
+                    end: s.end.clone(),
+                })
+                .collect(),
+            more: e.more,
+        }),
+    }
+    .encode_raw(buf);
+}
+
+/// `opened`, `updated` or `closed`, as incidents.jsonl writes the record's change.
+fn change_str(r: &IncidentRecord) -> &'static str {
+    use crate::incidents::record::Change;
+    match r.change {
+        Change::Opened => "opened",
+        Change::Updated => "updated",
+        Change::Closed => "closed",
+    }
+}
+
+/// The incident record as a foxglove.Log line for the Log panel: info, warning or error (critical) by
+/// severity, the truck or the segment as the name, the change and the reason as the message.
+pub fn encode_incident_log(buf: &mut Vec<u8>, r: &IncidentRecord) {
+    let level = match r.severity {
+        "critical" => LogLevel::Error,
+        "warning" => LogLevel::Warning,
+        _ => LogLevel::Info,
+    };
+    let name = match (&r.truck, &r.route, r.index, r.segment) {
+        (Some(t), ..) => t.clone(),
+        (None, Some(route), Some(index), _) => format!("{route} segment {index}"),
+        (None, _, _, Some(g)) => format!("segment {g}"),
+        _ => String::new(),
+    };
+    LogMsg {
+        timestamp: Some(timestamp(r.at_ms)),
+        level: level as i32,
+        message: format!(
+            "{} incident {} {} ({}): {} [{} #{}]",
+            r.cause,
+            r.kind,
+            change_str(r),
+            r.severity,
+            r.reason,
+            r.id,
+            r.seq
+        ),
+        name,
+        file: String::new(),
+        line: 0,
+    }
+    .encode_raw(buf);
+}
+
+/// Incident records for the tests: every field set (a load incident with cycles, spans and more), and
+/// one with every optional field absent and no evidence (a road incident's first record).
+#[cfg(test)]
+pub(crate) fn test_incident_records() -> Vec<IncidentRecord> {
+    use crate::incidents::record::{Change, CycleRecord, Evidence, SpanRecord};
+    let full = IncidentRecord {
+        id: "KUC-load-overload-HT301-1561983428184".into(),
+        seq: 3,
+        change: Change::Closed,
+        at: "2019-07-01T12:17:08.184Z".into(),
+        at_ms: 1_561_983_428_184,
+        site: "KUC".into(),
+        cause: "load",
+        kind: "overload",
+        severity: "critical",
+        truck: Some("HT301".into()),
+        model: Some("793D".into()),
+        segment: Some(17),
+        route: Some("haul-north".into()),
+        index: Some(4),
+        strut: Some("LR"),
+        opened: "2019-07-01T10:00:00.000Z".into(),
+        start: "2019-07-01T10:00:00.000Z".into(),
+        last: "2019-07-01T12:00:00.500Z".into(),
+        closed: Some("2019-07-01T12:17:08.184Z".into()),
+        trucks: vec!["HT301".into(), "HT302".into()],
+        segments: vec![3, 17],
+        alerts: [("overload", 4), ("roll", 12)].into(),
+        alerts_total: 16,
+        cycles: 4,
+        findings: 2,
+        peak: 1.2345,
+        reason: "HT301: 4 cycles above the overload limit (worst 123 % of rated) in 2.0 h".into(),
+        evidence: Evidence {
+            alerts: vec!["KUC-HT301-overload-1561975200000".into()],
+            cycles: vec![CycleRecord {
+                start: "2019-07-01T10:00:00.000Z".into(),
+                end: "2019-07-01T10:20:00.000Z".into(),
+                payload_ratio: 1.2345,
+                mean_roll_kpa: -1_234.5,
+                mean_pitch_kpa: 0.1,
+            }],
+            spans: vec![SpanRecord {
+                start: "2019-07-01T11:00:00.000Z".into(),
+                end: "2019-07-01T11:00:03.000Z".into(),
+            }],
+            more: 7,
+        },
+    };
+    let bare = IncidentRecord {
+        id: "KUC-road-rough_segment-seg0-0".into(),
+        seq: 0,
+        change: Change::Opened,
+        at: "1970-01-01T00:00:00.000Z".into(),
+        at_ms: 0,
+        cause: "road",
+        kind: "rough_segment",
+        severity: "warning",
+        truck: None,
+        model: None,
+        segment: None,
+        route: None,
+        index: None,
+        strut: None,
+        closed: None,
+        trucks: Vec::new(),
+        segments: Vec::new(),
+        alerts: Default::default(),
+        alerts_total: 0,
+        cycles: 0,
+        findings: 0,
+        peak: 0.0,
+        reason: String::new(),
+        evidence: Evidence {
+            alerts: Vec::new(),
+            cycles: Vec::new(),
+            spans: Vec::new(),
+            more: 0,
+        },
+        ..full.clone()
+    };
+    vec![full, bare]
+}
+
+/// A decoded haulmon.Incident as the incidents.jsonl record it came from (as JSON): absent optional
+/// fields and empty evidence lists left out, as the record's serialisation leaves them out.
+#[cfg(test)]
+pub(crate) fn incident_msg_as_json(m: &IncidentMsg) -> serde_json::Value {
+    use serde_json::{json, Map, Value};
+    let mut o = Map::new();
+    let mut put = |k: &str, v: Value| {
+        o.insert(k.to_string(), v);
+    };
+    put("id", json!(m.id));
+    put("seq", json!(m.seq));
+    put("change", json!(m.change));
+    put("at", json!(m.at));
+    put("at_ms", json!(m.at_ms));
+    put("site", json!(m.site));
+    put("cause", json!(m.cause));
+    put("kind", json!(m.kind));
+    put("severity", json!(m.severity));
+    for (k, v) in [
+        ("truck", &m.truck),
+        ("model", &m.model),
+        ("route", &m.route),
+        ("strut", &m.strut),
+    ] {
+        if let Some(v) = v {
+            put(k, json!(v));
+        }
+    }
+    if let Some(v) = m.segment {
+        put("segment", json!(v));
+    }
+    if let Some(v) = m.index {
+        put("index", json!(v));
+    }
+    put("opened", json!(m.opened));
+    put("start", json!(m.start));
+    put("last", json!(m.last));
+    if let Some(v) = &m.closed {
+        put("closed", json!(v));
+    }
+    put("trucks", json!(m.trucks));
+    put("segments", json!(m.segments));
+    put("alerts", json!(m.alerts));
+    put("alerts_total", json!(m.alerts_total));
+    put("cycles", json!(m.cycles));
+    put("findings", json!(m.findings));
+    put("peak", json!(m.peak));
+    put("reason", json!(m.reason));
+    let e = m.evidence.clone().unwrap_or_default();
+    let mut ev = Map::new();
+    ev.insert("alerts".into(), json!(e.alerts));
+    if !e.cycles.is_empty() {
+        let cycles: Vec<Value> = e
+            .cycles
+            .iter()
+            .map(|c| {
+                json!({"start": c.start, "end": c.end, "payload_ratio": c.payload_ratio,
+                       "mean_roll_kpa": c.mean_roll_kpa, "mean_pitch_kpa": c.mean_pitch_kpa})
+            })
+            .collect();
+        ev.insert("cycles".into(), Value::Array(cycles));
+    }
+    if !e.spans.is_empty() {
+        let spans: Vec<Value> = e
+            .spans
+            .iter()
+            .map(|s| json!({"start": s.start, "end": s.end}))
+            .collect();
+        ev.insert("spans".into(), Value::Array(spans));
+    }
+    ev.insert("more".into(), json!(e.more));
+    put("evidence", Value::Object(ev));
+    Value::Object(o)
+}
+
 /// A field of a descriptor table: name, number, type, and for an enum or message its full name.
 struct Field {
     name: &'static str,
@@ -386,6 +751,8 @@ struct Field {
     type_name: Option<&'static str>,
     /// proto3 `optional` (field presence): the absent value is not zero.
     optional: bool,
+    /// `repeated` (a list, or a map's entries).
+    repeated: bool,
 }
 
 const fn f(name: &'static str, number: i32, ty: Type) -> Field {
@@ -395,6 +762,7 @@ const fn f(name: &'static str, number: i32, ty: Type) -> Field {
         ty,
         type_name: None,
         optional: false,
+        repeated: false,
     }
 }
 
@@ -409,6 +777,20 @@ const fn typed(name: &'static str, number: i32, ty: Type, type_name: &'static st
     Field {
         type_name: Some(type_name),
         ..f(name, number, ty)
+    }
+}
+
+const fn rep(name: &'static str, number: i32, ty: Type) -> Field {
+    Field {
+        repeated: true,
+        ..f(name, number, ty)
+    }
+}
+
+const fn rep_typed(name: &'static str, number: i32, ty: Type, type_name: &'static str) -> Field {
+    Field {
+        repeated: true,
+        ..typed(name, number, ty, type_name)
     }
 }
 
@@ -478,6 +860,58 @@ const ALERT_FIELDS: &[Field] = &[
     opt("predictor_rmse_kpa", 29, Type::Double),
 ];
 
+const INCIDENT_FIELDS: &[Field] = &[
+    typed("timestamp", 1, Type::Message, ".google.protobuf.Timestamp"),
+    f("id", 2, Type::String),
+    f("seq", 3, Type::Uint32),
+    f("change", 4, Type::String),
+    f("at", 5, Type::String),
+    f("at_ms", 6, Type::Int64),
+    f("site", 7, Type::String),
+    f("cause", 8, Type::String),
+    f("kind", 9, Type::String),
+    f("severity", 10, Type::String),
+    opt("truck", 11, Type::String),
+    opt("model", 12, Type::String),
+    opt("segment", 13, Type::Uint32),
+    opt("route", 14, Type::String),
+    opt("index", 15, Type::Uint64),
+    opt("strut", 16, Type::String),
+    f("opened", 17, Type::String),
+    f("start", 18, Type::String),
+    f("last", 19, Type::String),
+    opt("closed", 20, Type::String),
+    rep("trucks", 21, Type::String),
+    rep("segments", 22, Type::Uint32),
+    rep_typed("alerts", 23, Type::Message, ".haulmon.Incident.AlertsEntry"),
+    f("alerts_total", 24, Type::Uint64),
+    f("cycles", 25, Type::Uint64),
+    f("findings", 26, Type::Uint64),
+    f("peak", 27, Type::Double),
+    f("reason", 28, Type::String),
+    typed("evidence", 29, Type::Message, ".haulmon.Incident.Evidence"),
+];
+
+/// The map entry of `alerts` (map<string, uint64>).
+const ALERTS_ENTRY_FIELDS: &[Field] = &[f("key", 1, Type::String), f("value", 2, Type::Uint64)];
+
+const EVIDENCE_FIELDS: &[Field] = &[
+    rep("alerts", 1, Type::String),
+    rep_typed("cycles", 2, Type::Message, ".haulmon.Incident.Cycle"),
+    rep_typed("spans", 3, Type::Message, ".haulmon.Incident.Span"),
+    f("more", 4, Type::Uint64),
+];
+
+const CYCLE_FIELDS: &[Field] = &[
+    f("start", 1, Type::String),
+    f("end", 2, Type::String),
+    f("payload_ratio", 3, Type::Double),
+    f("mean_roll_kpa", 4, Type::Double),
+    f("mean_pitch_kpa", 5, Type::Double),
+];
+
+const SPAN_FIELDS: &[Field] = &[f("start", 1, Type::String), f("end", 2, Type::String)];
+
 const LOG_FIELDS: &[Field] = &[
     typed("timestamp", 1, Type::Message, ".google.protobuf.Timestamp"),
     typed("level", 2, Type::Enum, ".foxglove.Log.Level"),
@@ -497,7 +931,11 @@ fn message(name: &str, fields: &[Field], enums: Vec<EnumDescriptorProto>) -> Des
         .map(|x| FieldDescriptorProto {
             name: Some(x.name.into()),
             number: Some(x.number),
-            label: Some(Label::Optional as i32),
+            label: Some(if x.repeated {
+                Label::Repeated
+            } else {
+                Label::Optional
+            } as i32),
             r#type: Some(x.ty as i32),
             type_name: x.type_name.map(Into::into),
             oneof_index: x.optional.then(|| {
@@ -560,7 +998,7 @@ fn timestamp_file() -> FileDescriptorProto {
     )
 }
 
-/// The FileDescriptorSet of `schema` (one of the three names above): its file and the files it imports.
+/// The FileDescriptorSet of `schema` (one of the four names above): its file and the files it imports.
 pub fn schema_data(schema: &str) -> Vec<u8> {
     const TS: &str = "google/protobuf/timestamp.proto";
     let own = match schema {
@@ -580,6 +1018,21 @@ pub fn schema_data(schema: &str) -> Vec<u8> {
             &[TS],
             vec![message("Alert", ALERT_FIELDS, Vec::new())],
         ),
+        INCIDENT_SCHEMA_NAME => {
+            let mut incident = message("Incident", INCIDENT_FIELDS, Vec::new());
+            let mut entry = message("AlertsEntry", ALERTS_ENTRY_FIELDS, Vec::new());
+            entry.options = Some(prost_types::MessageOptions {
+                map_entry: Some(true),
+                ..Default::default()
+            });
+            incident.nested_type = vec![
+                entry,
+                message("Evidence", EVIDENCE_FIELDS, Vec::new()),
+                message("Cycle", CYCLE_FIELDS, Vec::new()),
+                message("Span", SPAN_FIELDS, Vec::new()),
+            ];
+            file("haulmon/Incident.proto", "haulmon", &[TS], vec![incident])
+        }
         LOG_SCHEMA_NAME => file(
             "foxglove/Log.proto",
             "foxglove",
@@ -633,7 +1086,13 @@ mod tests {
                 .iter()
                 .find(|x| x.number == tag as i32)
                 .unwrap_or_else(|| panic!("tag {tag} not in the schema"));
-            assert_eq!(wire_type(entry.ty), wt, "field {}", entry.name);
+            // A repeated number is packed (proto3's default): one length-delimited field.
+            let want = match wire_type(entry.ty) {
+                WireType::LengthDelimited => WireType::LengthDelimited,
+                _ if entry.repeated => WireType::LengthDelimited,
+                w => w,
+            };
+            assert_eq!(want, wt, "field {}", entry.name);
             seen.push(tag as i32);
             skip_field(wt, tag, &mut buf, DecodeContext::default()).unwrap();
         }
@@ -716,6 +1175,70 @@ mod tests {
             line: 1,
         };
         agrees(&log.encode_to_vec(), LOG_FIELDS);
+        let cycle = CycleMsg {
+            start: s(),
+            end: s(),
+            payload_ratio: 1.0,
+            mean_roll_kpa: 1.0,
+            mean_pitch_kpa: 1.0,
+        };
+        agrees(&cycle.encode_to_vec(), CYCLE_FIELDS);
+        let span = SpanMsg {
+            start: s(),
+            end: s(),
+        };
+        agrees(&span.encode_to_vec(), SPAN_FIELDS);
+        let evidence = EvidenceMsg {
+            alerts: vec![s()],
+            cycles: vec![cycle],
+            spans: vec![span],
+            more: 1,
+        };
+        agrees(&evidence.encode_to_vec(), EVIDENCE_FIELDS);
+        let incident = IncidentMsg {
+            timestamp: ts,
+            id: s(),
+            seq: 1,
+            change: s(),
+            at: s(),
+            at_ms: 1,
+            site: s(),
+            cause: s(),
+            kind: s(),
+            severity: s(),
+            truck: Some(String::new()),
+            model: Some(String::new()),
+            segment: Some(0),
+            route: Some(String::new()),
+            index: Some(0),
+            strut: Some(String::new()),
+            opened: s(),
+            start: s(),
+            last: s(),
+            closed: Some(String::new()),
+            trucks: vec![s()],
+            segments: vec![1],
+            alerts: [(s(), 1)].into(),
+            alerts_total: 1,
+            cycles: 1,
+            findings: 1,
+            peak: 1.0,
+            reason: s(),
+            evidence: Some(evidence),
+        };
+        agrees(&incident.encode_to_vec(), INCIDENT_FIELDS);
+        let mut entry = Vec::new();
+        prost::encoding::btree_map::encode(
+            prost::encoding::string::encode,
+            prost::encoding::string::encoded_len,
+            prost::encoding::uint64::encode,
+            prost::encoding::uint64::encoded_len,
+            1,
+            &std::collections::BTreeMap::from([(s(), 1u64)]),
+            &mut entry,
+        );
+        // The entry without its own key and length.
+        agrees(&entry[2..], ALERTS_ENTRY_FIELDS);
         let t = Timestamp {
             seconds: 1,
             nanos: 1,
@@ -725,7 +1248,12 @@ mod tests {
 
     #[test]
     fn schemas_decode_as_descriptor_sets() {
-        for name in [STRUT_SCHEMA_NAME, ALERT_SCHEMA_NAME, LOG_SCHEMA_NAME] {
+        for name in [
+            STRUT_SCHEMA_NAME,
+            ALERT_SCHEMA_NAME,
+            LOG_SCHEMA_NAME,
+            INCIDENT_SCHEMA_NAME,
+        ] {
             let set = FileDescriptorSet::decode(&schema_data(name)[..]).unwrap();
             let own = set.file.last().unwrap();
             let full = format!("{}.{}", own.package(), own.message_type[0].name());
@@ -820,6 +1348,68 @@ mod tests {
                 "{kind:?} {decoded:?}"
             );
         }
+    }
+
+    /// Every field of an incident record reaches haulmon.Incident and comes back as the record's JSON
+    /// (exact: the doubles are the record's), the timestamp is the record's time, and every field of the
+    /// record's JSON is a field of the schema's tables (a field added to the record without one fails).
+    #[test]
+    fn an_incident_record_round_trips_through_its_message() {
+        for r in test_incident_records() {
+            let mut buf = Vec::new();
+            encode_incident(&mut buf, &r);
+            let m = IncidentMsg::decode(&buf[..]).unwrap();
+            assert_eq!(m.timestamp, Some(timestamp(r.at_ms)));
+            let record = serde_json::to_value(&r).unwrap();
+            assert_eq!(incident_msg_as_json(&m), record);
+            let names = |t: &[Field]| t.iter().map(|x| x.name).collect::<Vec<_>>();
+            let obj = record.as_object().unwrap();
+            for k in obj.keys() {
+                assert!(names(INCIDENT_FIELDS).contains(&k.as_str()), "{k}");
+            }
+            for (k, v) in obj["evidence"].as_object().unwrap() {
+                assert!(names(EVIDENCE_FIELDS).contains(&k.as_str()), "evidence.{k}");
+                let table = match k.as_str() {
+                    "cycles" => CYCLE_FIELDS,
+                    "spans" => SPAN_FIELDS,
+                    _ => continue,
+                };
+                for item in v.as_array().unwrap() {
+                    for k in item.as_object().unwrap().keys() {
+                        assert!(names(table).contains(&k.as_str()), "evidence item {k}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The Log line of an incident: level by severity, the truck or the segment as the name, the id,
+    /// seq and reason in the message.
+    #[test]
+    fn an_incident_log_line_names_the_record() {
+        let records = test_incident_records();
+        let mut buf = Vec::new();
+        encode_incident_log(&mut buf, &records[0]);
+        let log = LogMsg::decode(&buf[..]).unwrap();
+        assert_eq!(log.level, LogLevel::Error as i32);
+        assert_eq!(log.name, "HT301");
+        assert!(log
+            .message
+            .starts_with("load incident overload closed (critical): HT301: 4 cycles"));
+        assert!(log
+            .message
+            .ends_with("[KUC-load-overload-HT301-1561983428184 #3]"));
+        let mut road = records[1].clone();
+        road.segment = Some(12);
+        road.route = Some("main".into());
+        road.index = Some(3);
+        buf.clear();
+        encode_incident_log(&mut buf, &road);
+        let log = LogMsg::decode(&buf[..]).unwrap();
+        assert_eq!(
+            (log.level, log.name.as_str()),
+            (LogLevel::Warning as i32, "main segment 3")
+        );
     }
 
     #[test]

@@ -1,9 +1,12 @@
 //! recording.mcap: samples with their derived metrics, one topic per truck (`/truck/{id}/strut`, the truck
-//! and model in the channel metadata), and the alerts (`/alerts`), so Foxglove can plot any field.
+//! and model in the channel metadata), the alerts (`/alerts`) and the incident records (`/incidents`), so
+//! Foxglove can plot any field.
 //! `recording.encoding` picks the messages: protobuf with the schemas embedded (the default, sink/proto.rs:
 //! samples as `haulmon.StrutSample` at full precision, alerts as `foxglove.Log` on `/alerts` and as
 //! `haulmon.Alert` on `/alerts/record`), or JSON with JSON Schemas (values with fixed decimals, 0.1 kPa,
-//! 1e-4 DFC; the alerts.jsonl record on `/alerts`). Strut force is DFC x the channel's
+//! 1e-4 DFC; the alerts.jsonl record on `/alerts`). Every incidents.jsonl record goes to `/incidents` at
+//! its `at_ms`: as `haulmon.Incident` (protobuf, with a `foxglove.Log` line on `/incidents/log`) or as the
+//! record itself (JSON). Strut force is DFC x the channel's
 //! `max_static_tire_load_kn` and is not repeated per message. Chunks are zstd-compressed; CRCs are
 //! written for chunks, data and summary sections.
 
@@ -17,12 +20,14 @@ use super::json_fmt::JsonObject;
 use super::mcap_writer::McapWriter;
 use super::proto;
 use crate::analyze::Derived;
+use crate::incidents::IncidentRecord;
 use haulmon_core::config::RecordingEncoding;
 use haulmon_core::fleet::Fleet;
 use haulmon_core::sample::{PositionKind, StrutSample};
 
 pub const STRUT_SCHEMA_NAME: &str = "haulmon.StrutSample";
 pub const ALERT_SCHEMA_NAME: &str = "haulmon.Alert";
+pub const INCIDENT_SCHEMA_NAME: &str = "haulmon.Incident";
 
 fn num(description: &str) -> serde_json::Value {
     serde_json::json!({ "type": ["number", "null"], "description": description })
@@ -96,6 +101,47 @@ pub fn alert_schema() -> serde_json::Value {
     })
 }
 
+/// JSON Schema of the incident message (the incidents.jsonl record, docs/INCIDENTS.md).
+pub fn incident_schema() -> serde_json::Value {
+    let span = serde_json::json!({"type": "object", "properties": {
+        "start": {"type": "string"}, "end": {"type": "string"}
+    }});
+    let cycle = serde_json::json!({"type": "object", "properties": {
+        "start": {"type": "string"}, "end": {"type": "string"},
+        "payload_ratio": {"type": "number"}, "mean_roll_kpa": {"type": "number"},
+        "mean_pitch_kpa": {"type": "number"}
+    }});
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": INCIDENT_SCHEMA_NAME,
+        "type": "object",
+        "properties": {
+            "id": {"type": "string"}, "seq": {"type": "integer"},
+            "change": {"type": "string", "enum": ["opened", "updated", "closed"]},
+            "at": {"type": "string"}, "at_ms": {"type": "integer", "description": "UTC ms since epoch"},
+            "site": {"type": "string"},
+            "cause": {"type": "string", "enum": ["road", "load", "truck", "sensor"]},
+            "kind": {"type": "string"},
+            "severity": {"type": "string", "enum": ["info", "warning", "critical"]},
+            "truck": {"type": "string"}, "model": {"type": "string"},
+            "segment": {"type": "integer"}, "route": {"type": "string"}, "index": {"type": "integer"},
+            "strut": {"type": "string"}, "opened": {"type": "string"}, "start": {"type": "string"},
+            "last": {"type": "string"}, "closed": {"type": "string"},
+            "trucks": {"type": "array", "items": {"type": "string"}},
+            "segments": {"type": "array", "items": {"type": "integer"}},
+            "alerts": {"type": "object", "additionalProperties": {"type": "integer"}},
+            "alerts_total": {"type": "integer"}, "cycles": {"type": "integer"},
+            "findings": {"type": "integer"}, "peak": {"type": "number"}, "reason": {"type": "string"},
+            "evidence": {"type": "object", "properties": {
+                "alerts": {"type": "array", "items": {"type": "string"}},
+                "cycles": {"type": "array", "items": cycle},
+                "spans": {"type": "array", "items": span},
+                "more": {"type": "integer"}
+            }}
+        }
+    })
+}
+
 pub struct Recorder {
     writer: McapWriter<BufWriter<File>>,
     encoding: RecordingEncoding,
@@ -105,6 +151,10 @@ pub struct Recorder {
     alert_channel: u16,
     /// `/alerts/record` (protobuf only): haulmon.Alert.
     record_channel: Option<u16>,
+    /// `/incidents`: haulmon.Incident (protobuf) or the JSON record.
+    incident_channel: u16,
+    /// `/incidents/log` (protobuf only): foxglove.Log.
+    incident_log_channel: Option<u16>,
     sequence: u32,
     buf: Vec<u8>,
     site: String,
@@ -136,32 +186,48 @@ impl Recorder {
             chunk_bytes as usize,
         )?;
         let meta = vec![("site".to_string(), site.to_string())];
-        let (strut_schema, alert_channel, record_channel) = match options.encoding {
-            RecordingEncoding::Json => {
-                let strut = writer.add_schema(
-                    STRUT_SCHEMA_NAME,
-                    "jsonschema",
-                    strut_schema().to_string().as_bytes(),
-                )?;
-                let alert = writer.add_schema(
-                    ALERT_SCHEMA_NAME,
-                    "jsonschema",
-                    alert_schema().to_string().as_bytes(),
-                )?;
-                let alerts = writer.add_channel(alert, "/alerts", "json", &meta)?;
-                (strut, alerts, None)
-            }
-            RecordingEncoding::Protobuf => {
-                let mut schema =
-                    |name: &str| writer.add_schema(name, "protobuf", &proto::schema_data(name));
-                let strut = schema(STRUT_SCHEMA_NAME)?;
-                let log = schema(proto::LOG_SCHEMA_NAME)?;
-                let alert = schema(ALERT_SCHEMA_NAME)?;
-                let alerts = writer.add_channel(log, "/alerts", "protobuf", &meta)?;
-                let records = writer.add_channel(alert, "/alerts/record", "protobuf", &meta)?;
-                (strut, alerts, Some(records))
-            }
-        };
+        let (strut_schema, alert_channel, record_channel, incident_channel, incident_log_channel) =
+            match options.encoding {
+                RecordingEncoding::Json => {
+                    let strut = writer.add_schema(
+                        STRUT_SCHEMA_NAME,
+                        "jsonschema",
+                        strut_schema().to_string().as_bytes(),
+                    )?;
+                    let alert = writer.add_schema(
+                        ALERT_SCHEMA_NAME,
+                        "jsonschema",
+                        alert_schema().to_string().as_bytes(),
+                    )?;
+                    let alerts = writer.add_channel(alert, "/alerts", "json", &meta)?;
+                    let incident = writer.add_schema(
+                        INCIDENT_SCHEMA_NAME,
+                        "jsonschema",
+                        incident_schema().to_string().as_bytes(),
+                    )?;
+                    let incidents = writer.add_channel(incident, "/incidents", "json", &meta)?;
+                    (strut, alerts, None, incidents, None)
+                }
+                RecordingEncoding::Protobuf => {
+                    let mut schema =
+                        |name: &str| writer.add_schema(name, "protobuf", &proto::schema_data(name));
+                    let strut = schema(STRUT_SCHEMA_NAME)?;
+                    let log = schema(proto::LOG_SCHEMA_NAME)?;
+                    let alert = schema(ALERT_SCHEMA_NAME)?;
+                    let alerts = writer.add_channel(log, "/alerts", "protobuf", &meta)?;
+                    let records = writer.add_channel(alert, "/alerts/record", "protobuf", &meta)?;
+                    let incident = writer.add_schema(
+                        INCIDENT_SCHEMA_NAME,
+                        "protobuf",
+                        &proto::schema_data(INCIDENT_SCHEMA_NAME),
+                    )?;
+                    let incidents =
+                        writer.add_channel(incident, "/incidents", "protobuf", &meta)?;
+                    let incident_log =
+                        writer.add_channel(log, "/incidents/log", "protobuf", &meta)?;
+                    (strut, alerts, Some(records), incidents, Some(incident_log))
+                }
+            };
         Ok(Recorder {
             writer,
             encoding: options.encoding,
@@ -169,6 +235,8 @@ impl Recorder {
             truck_channels: vec![None; n_trucks],
             alert_channel,
             record_channel,
+            incident_channel,
+            incident_log_channel,
             sequence: 0,
             buf: Vec::with_capacity(1024),
             site: site.to_string(),
@@ -272,6 +340,22 @@ impl Recorder {
         Ok(())
     }
 
+    /// An incident record (as written to incidents.jsonl), logged at its time (`at_ms`).
+    pub fn write_incident(&mut self, record: &IncidentRecord) -> std::io::Result<()> {
+        self.buf.clear();
+        match self.encoding {
+            RecordingEncoding::Json => serde_json::to_writer(&mut self.buf, record)?,
+            RecordingEncoding::Protobuf => proto::encode_incident(&mut self.buf, record),
+        }
+        self.put(self.incident_channel, record.at_ms)?;
+        if let Some(log) = self.incident_log_channel {
+            self.buf.clear();
+            proto::encode_incident_log(&mut self.buf, record);
+            self.put(log, record.at_ms)?;
+        }
+        Ok(())
+    }
+
     /// Write the run summary as MCAP metadata and finish the file (summary section, CRCs).
     /// A metadata record `name` in the file now (the daemon's note of a gap before this file).
     pub fn write_note(&mut self, name: &str, pairs: &[(String, String)]) -> std::io::Result<()> {
@@ -344,6 +428,8 @@ enum RecorderMsg {
     Batch(Vec<StrutSample>, Vec<Derived>),
     /// Alerts with their start times, in order.
     Alerts(Vec<(AlertRecord, i64)>),
+    /// Incident records as incidents.jsonl got them, in order.
+    Incidents(Vec<IncidentRecord>),
     Finish(String),
 }
 
@@ -369,6 +455,11 @@ impl RecorderThread {
                         RecorderMsg::Alerts(alerts) => {
                             for (a, start_ms) in &alerts {
                                 recorder.write_alert(a, *start_ms)?;
+                            }
+                        }
+                        RecorderMsg::Incidents(records) => {
+                            for r in &records {
+                                recorder.write_incident(r)?;
                             }
                         }
                         RecorderMsg::Finish(summary) => return recorder.finish(&summary),
@@ -443,9 +534,93 @@ impl RecorderThread {
         self.send(RecorderMsg::Alerts(alerts))
     }
 
+    /// Record incident records (those just written to incidents.jsonl, in order) after what was sent
+    /// before.
+    pub fn write_incidents(&mut self, records: Vec<IncidentRecord>) -> std::io::Result<()> {
+        self.send(RecorderMsg::Incidents(records))
+    }
+
     /// Finish the file and wait for the thread; returns the first error the recorder met.
     pub fn finish(mut self, summary_json: &str) -> std::io::Result<()> {
         self.send(RecorderMsg::Finish(summary_json.to_string()))?;
         self.join()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message as _;
+
+    /// The incident records given to the recorder come back from `/incidents`, in order, at their time
+    /// (`at_ms`), read by the `mcap` crate: in JSON as the incidents.jsonl line itself, in protobuf as
+    /// haulmon.Incident with every field, with a foxglove.Log line each on `/incidents/log`.
+    #[test]
+    fn incident_records_are_recorded_on_their_topic_in_both_encodings() {
+        let records = proto::test_incident_records();
+        for encoding in [RecordingEncoding::Protobuf, RecordingEncoding::Json] {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("recording.mcap");
+            let options = haulmon_core::config::Recording {
+                enabled: true,
+                zstd_level: 1,
+                encoding,
+            };
+            let mut r = Recorder::create(&path, "KUC", 1, &options, 1 << 20).unwrap();
+            for rec in &records {
+                r.write_incident(rec).unwrap();
+            }
+            r.finish("{}").unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            let mut got = Vec::new();
+            let mut logs = 0;
+            for m in mcap::MessageStream::new(&bytes).unwrap() {
+                let m = m.unwrap();
+                match m.channel.topic.as_str() {
+                    "/incidents" => {
+                        assert_eq!(m.channel.message_encoding, r_encoding(encoding));
+                        let schema = m.channel.schema.as_ref().unwrap();
+                        assert_eq!(schema.name, INCIDENT_SCHEMA_NAME);
+                        got.push((m.log_time, m.data.into_owned()));
+                    }
+                    "/incidents/log" => {
+                        assert_eq!(encoding, RecordingEncoding::Protobuf);
+                        let log = proto::LogMsg::decode(&m.data[..]).unwrap();
+                        assert!(log.message.contains(&records[logs].id), "{log:?}");
+                        assert_eq!(m.log_time, records[logs].at_ms as u64 * 1_000_000);
+                        logs += 1;
+                    }
+                    other => panic!("unexpected topic {other}"),
+                }
+            }
+            assert_eq!(got.len(), records.len());
+            for ((t, data), rec) in got.iter().zip(&records) {
+                assert_eq!(*t, rec.at_ms as u64 * 1_000_000);
+                match encoding {
+                    RecordingEncoding::Json => {
+                        assert_eq!(data, &serde_json::to_vec(rec).unwrap());
+                    }
+                    RecordingEncoding::Protobuf => {
+                        let m = proto::IncidentMsg::decode(&data[..]).unwrap();
+                        assert_eq!(
+                            proto::incident_msg_as_json(&m),
+                            serde_json::to_value(rec).unwrap()
+                        );
+                    }
+                }
+            }
+            let expected_logs = match encoding {
+                RecordingEncoding::Protobuf => records.len(),
+                RecordingEncoding::Json => 0,
+            };
+            assert_eq!(logs, expected_logs);
+        }
+    }
+
+    fn r_encoding(e: RecordingEncoding) -> &'static str {
+        match e {
+            RecordingEncoding::Json => "json",
+            RecordingEncoding::Protobuf => "protobuf",
+        }
     }
 }
