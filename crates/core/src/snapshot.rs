@@ -193,29 +193,34 @@ impl<T: Snap> Snap for Option<T> {
     }
 }
 
+/// A sequence: its length, then its items in order (`Vec` and `VecDeque` alike).
+fn save_seq<'a, T: Snap + 'a>(items: impl ExactSizeIterator<Item = &'a T>, out: &mut Vec<u8>) {
+    put_varint(out, items.len() as u64);
+    for v in items {
+        v.save(out);
+    }
+}
+
+fn load_seq<T: Snap, C: FromIterator<T>>(r: &mut Reader<'_>) -> Result<C, SnapError> {
+    let n = r.len(1)?;
+    (0..n).map(|_| T::load(r)).collect()
+}
+
 impl<T: Snap> Snap for Vec<T> {
     fn save(&self, out: &mut Vec<u8>) {
-        put_varint(out, self.len() as u64);
-        for v in self {
-            v.save(out);
-        }
+        save_seq(self.iter(), out);
     }
     fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
-        let n = r.len(1)?;
-        (0..n).map(|_| T::load(r)).collect()
+        load_seq(r)
     }
 }
 
 impl<T: Snap> Snap for std::collections::VecDeque<T> {
     fn save(&self, out: &mut Vec<u8>) {
-        put_varint(out, self.len() as u64);
-        for v in self {
-            v.save(out);
-        }
+        save_seq(self.iter(), out);
     }
     fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
-        let n = r.len(1)?;
-        (0..n).map(|_| T::load(r)).collect()
+        load_seq(r)
     }
 }
 

@@ -1,6 +1,7 @@
 //! Events the analyzers emit. The alert sink turns them into the documented JSON Lines records.
 
 use haulmon_core::sample::{LoadState, Position};
+use haulmon_core::snapshot::{Reader, Snap, SnapError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum EventKind {
@@ -113,4 +114,18 @@ pub struct Event {
 /// and the live daemon both write in this order.
 pub fn sort_chronologically(events: &mut [Event]) {
     events.sort_by_key(|e| (e.start_ms, e.truck, e.kind));
+}
+
+/// An event kind in a snapshot (the incident layer keeps events it is still judging).
+impl Snap for EventKind {
+    fn save(&self, out: &mut Vec<u8>) {
+        (*self as u8).save(out);
+    }
+    fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
+        let code: u8 = Snap::load(r)?;
+        EventKind::ALL
+            .get(code as usize)
+            .copied()
+            .ok_or_else(|| SnapError(format!("event kind {code}")))
+    }
 }

@@ -10,6 +10,8 @@
 mod batch_tests;
 pub mod record;
 pub mod rules;
+mod snapshot;
+mod summary;
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
@@ -24,6 +26,7 @@ use crate::analyze::static_bias::BiasRun;
 use crate::analyze::{Event, EventKind};
 pub use record::IncidentRecord;
 use rules::{LoadRule, RoadRule, RoadTrack, TruckRule, TruckVerdict};
+pub use summary::{IncidentSummary, OpenIncident};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Cause {
@@ -115,10 +118,25 @@ pub struct CycleEvidence {
     pub mean_pitch_kpa: f64,
 }
 
+/// An alert as evidence: what its id (alerts.jsonl) is made of, written out only into a record (most
+/// events never are: formatting an id per event cost more than the rest of the layer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlertRef {
+    pub truck: u32,
+    pub kind: EventKind,
+    pub start_ms: i64,
+}
+
+impl AlertRef {
+    pub fn id(&self, site: &str, fleet: &Fleet) -> String {
+        crate::sink::alerts::alert_id_of(site, fleet.name_of(self.truck), self.kind, self.start_ms)
+    }
+}
+
 /// Evidence gained since the incident's last record.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct NewEvidence {
-    pub alerts: Vec<String>,
+    pub alerts: Vec<AlertRef>,
     pub cycles: Vec<CycleEvidence>,
     /// Findings (sensor) and runs (truck): their spans.
     pub spans: Vec<(i64, i64)>,
@@ -163,7 +181,7 @@ impl Incident {
         self.start_ms = self.start_ms.min(e.start_ms);
         self.last_ms = self.last_ms.max(e.end_ms);
         if self.new.alerts.len() < EVIDENCE_PER_RECORD {
-            self.new.alerts.push(e.id.clone());
+            self.new.alerts.push(e.alert());
         } else {
             self.new.more += 1;
         }
@@ -187,7 +205,16 @@ pub struct PendingEvent {
     /// Its segment, u32::MAX off the network.
     pub segment: u32,
     pub critical: bool,
-    pub id: String,
+}
+
+impl PendingEvent {
+    fn alert(&self) -> AlertRef {
+        AlertRef {
+            truck: self.truck,
+            kind: self.kind,
+            start_ms: self.start_ms,
+        }
+    }
 }
 
 /// What the analyzers of one batch give the layer.
@@ -327,7 +354,6 @@ impl IncidentLayer {
                 load: e.load,
                 segment,
                 critical: e.severity == crate::analyze::Severity::Critical,
-                id: crate::sink::alerts::alert_id(&self.site, fleet.name_of(e.truck), e),
             };
             all.push((known, 3, e.truck, e.start_ms, Input::Event(p)));
         }
@@ -739,14 +765,14 @@ impl IncidentLayer {
         let track = self.tracks.entry(e.segment).or_default();
         let holds = self
             .road
-            .add(track, e.end_ms, e.truck, e.kind as u8, e.id.clone());
+            .add(track, e.end_ms, e.truck, e.kind as u8, e.start_ms);
         if self.open.contains_key(&subject) {
             return self.member(subject, &e, fleet);
         }
         if !holds {
             return;
         }
-        let members: Vec<(i64, u32, u8, String)> = track.recent.iter().cloned().collect();
+        let members: Vec<(i64, u32, u8, i64)> = track.recent.iter().copied().collect();
         let level = if e.critical {
             Level::Critical
         } else {
@@ -754,13 +780,19 @@ impl IncidentLayer {
         };
         self.open_or_get(subject, e.known_ms, members[0].0, level);
         let i = self.open.get_mut(&subject).expect("open");
-        for (at, truck, kind, id) in &members {
-            *i.alerts.entry(*kind).or_default() += 1;
-            i.trucks.insert(*truck);
-            i.start_ms = i.start_ms.min(*at);
-            i.last_ms = i.last_ms.max(*at);
-            if i.new.alerts.len() < EVIDENCE_PER_RECORD {
-                i.new.alerts.push(id.clone());
+        for &(at, truck, kind, start_ms) in &members {
+            *i.alerts.entry(kind).or_default() += 1;
+            i.trucks.insert(truck);
+            i.start_ms = i.start_ms.min(at);
+            i.last_ms = i.last_ms.max(at);
+            // The track keeps an event's kind by its number (`EventKind as u8`).
+            let kind = EventKind::ALL.get(kind as usize).copied();
+            if let (true, Some(kind)) = (i.new.alerts.len() < EVIDENCE_PER_RECORD, kind) {
+                i.new.alerts.push(AlertRef {
+                    truck,
+                    kind,
+                    start_ms,
+                });
             } else {
                 i.new.more += 1;
             }
@@ -926,205 +958,5 @@ fn only_incident(i: &Incident, only: &dyn Fn(u32) -> bool) -> bool {
     match i.subject.kind.cause() {
         Cause::Road => true,
         _ => only(i.subject.of),
-    }
-}
-
-impl Snap for Kind {
-    fn save(&self, out: &mut Vec<u8>) {
-        let code: u8 = match self {
-            Kind::RoughSegment => 0,
-            Kind::Overload => 1,
-            Kind::OffCentreLoad => 2,
-            Kind::StrutBias => 3,
-            Kind::Sensor(f) => 4 + *f as u8,
-        };
-        code.save(out);
-    }
-    fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
-        let code: u8 = Snap::load(r)?;
-        Ok(match code {
-            0 => Kind::RoughSegment,
-            1 => Kind::Overload,
-            2 => Kind::OffCentreLoad,
-            3 => Kind::StrutBias,
-            c if (4..8).contains(&c) => Kind::Sensor(SensorFault::ALL[(c - 4) as usize]),
-            c => return Err(SnapError(format!("incident kind {c}"))),
-        })
-    }
-}
-
-impl Snap for Level {
-    fn save(&self, out: &mut Vec<u8>) {
-        (*self as u8).save(out);
-    }
-    fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
-        let code: u8 = Snap::load(r)?;
-        Ok(match code {
-            0 => Level::Info,
-            1 => Level::Warning,
-            2 => Level::Critical,
-            c => return Err(SnapError(format!("incident level {c}"))),
-        })
-    }
-}
-
-impl Snap for EventKind {
-    fn save(&self, out: &mut Vec<u8>) {
-        (*self as u8).save(out);
-    }
-    fn load(r: &mut Reader<'_>) -> Result<Self, SnapError> {
-        let code: u8 = Snap::load(r)?;
-        EventKind::ALL
-            .get(code as usize)
-            .copied()
-            .ok_or_else(|| SnapError(format!("event kind {code}")))
-    }
-}
-
-haulmon_core::snapshot_fields!(Subject { kind, of, strut });
-haulmon_core::snapshot_fields!(CycleEvidence {
-    start_ms,
-    end_ms,
-    payload_ratio,
-    mean_roll_kpa,
-    mean_pitch_kpa,
-});
-haulmon_core::snapshot_fields!(NewEvidence {
-    alerts,
-    cycles,
-    spans,
-    more,
-});
-haulmon_core::snapshot_fields!(Incident {
-    subject,
-    opened_ms,
-    level,
-    start_ms,
-    last_ms,
-    closed_ms,
-    trucks,
-    segments,
-    alerts,
-    cycles,
-    findings,
-    peak,
-    records,
-    written_ms,
-    new,
-    detail,
-});
-haulmon_core::snapshot_fields!(PendingEvent {
-    kind,
-    truck,
-    start_ms,
-    end_ms,
-    known_ms,
-    load,
-    segment,
-    critical,
-    id,
-});
-haulmon_core::snapshot_fields!(TruckState {
-    pending,
-    last_cycle,
-    clean,
-    runs,
-    faults,
-});
-haulmon_core::snapshot_fields!(Tally {
-    opened,
-    closed,
-    items,
-    alerts_by_cause,
-    unattributed_alerts,
-});
-
-/// The summary's `incidents` section (docs/INCIDENTS.md, "In the summary").
-#[derive(Debug, Clone, serde::Serialize, PartialEq)]
-pub struct IncidentSummary {
-    /// Incidents opened, closed and still open, by cause.
-    pub opened: BTreeMap<&'static str, u64>,
-    pub closed: BTreeMap<&'static str, u64>,
-    pub open: BTreeMap<&'static str, u64>,
-    /// Items a dispatcher sees: incidents opened at warning or above, or raised to it from info.
-    pub items: u64,
-    /// ... per hour from the first accepted sample to the last (null before an hour of samples).
-    pub items_per_hour: Option<f64>,
-    /// Alerts each cause took in, and alerts no cause explains (off every road, road events below the
-    /// road rule are not counted here: they wait in their segment's window).
-    pub alerts_by_cause: BTreeMap<&'static str, u64>,
-    pub alerts_without_cause: u64,
-    /// The open incidents, most severe first, then oldest.
-    pub open_incidents: Vec<OpenIncident>,
-}
-
-#[derive(Debug, Clone, serde::Serialize, PartialEq)]
-pub struct OpenIncident {
-    pub id: String,
-    pub cause: &'static str,
-    pub kind: &'static str,
-    pub severity: &'static str,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub truck: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub segment: Option<u32>,
-    pub opened: String,
-    pub last: String,
-    pub alerts_total: u64,
-    pub reason: String,
-}
-
-impl IncidentLayer {
-    /// The summary's section; `span_ms` is the time from the first accepted sample to the last.
-    pub fn summary(&self, fleet: &Fleet, span_ms: Option<i64>) -> IncidentSummary {
-        let by_cause = |counts: [u64; 4]| -> BTreeMap<&'static str, u64> {
-            Cause::ALL
-                .iter()
-                .map(|c| (c.as_str(), counts[*c as usize]))
-                .collect()
-        };
-        let mut open = [0u64; 4];
-        let mut list: Vec<(Level, i64, OpenIncident)> = Vec::new();
-        for i in self.open.values() {
-            open[i.subject.kind.cause() as usize] += 1;
-            let r = IncidentRecord::of(
-                i,
-                record::Change::Updated,
-                i.last_ms,
-                &self.site,
-                fleet,
-                &self.names,
-            );
-            list.push((
-                i.level,
-                i.opened_ms,
-                OpenIncident {
-                    id: r.id,
-                    cause: r.cause,
-                    kind: r.kind,
-                    severity: r.severity,
-                    truck: r.truck,
-                    segment: r.segment,
-                    opened: r.opened,
-                    last: r.last,
-                    alerts_total: r.alerts_total,
-                    reason: r.reason,
-                },
-            ));
-        }
-        list.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.id.cmp(&b.2.id)));
-        let t = &self.tally;
-        IncidentSummary {
-            opened: by_cause(t.opened),
-            closed: by_cause(t.closed),
-            open: by_cause(open),
-            items: t.items,
-            items_per_hour: span_ms.filter(|&ms| ms >= 3_600_000).map(|ms| {
-                crate::sink::alerts::round(t.items as f64 / (ms as f64 / 3_600_000.0), 3)
-            }),
-            alerts_by_cause: by_cause(t.alerts_by_cause),
-            alerts_without_cause: t.unattributed_alerts,
-            open_incidents: list.into_iter().map(|x| x.2).collect(),
-        }
     }
 }

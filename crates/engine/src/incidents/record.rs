@@ -184,7 +184,7 @@ impl IncidentRecord {
             peak: round(i.peak, 4),
             reason: reason(i, &subject, seg_name, strut_upper.as_deref()),
             evidence: Evidence {
-                alerts: n.alerts.clone(),
+                alerts: n.alerts.iter().map(|a| a.id(site, fleet)).collect(),
                 cycles: n
                     .cycles
                     .iter()

@@ -15,11 +15,11 @@ pub struct RoadRule {
     pub quiet_ms: i64,
 }
 
-/// A segment's recent road events: (event time, truck, event kind, alert id), oldest first, none older
-/// than the window before the newest.
+/// A segment's recent road events: (event time, truck, event kind, event start — with the truck and
+/// kind, its alert id), oldest first, none older than the window before the newest.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RoadTrack {
-    pub recent: VecDeque<(i64, u32, u8, String)>,
+    pub recent: VecDeque<(i64, u32, u8, i64)>,
 }
 
 impl RoadRule {
@@ -34,10 +34,17 @@ impl RoadRule {
 
     /// Add an event at `at_ms` by `truck` to the segment's track; true when the segment now holds the
     /// road cause (enough trucks and events within the window).
-    pub fn add(&self, track: &mut RoadTrack, at_ms: i64, truck: u32, kind: u8, id: String) -> bool {
+    pub fn add(
+        &self,
+        track: &mut RoadTrack,
+        at_ms: i64,
+        truck: u32,
+        kind: u8,
+        start_ms: i64,
+    ) -> bool {
         // Events come in the order they became known, not quite in time order: keep the newest window.
         let newest = track.recent.back().map_or(at_ms, |b| b.0.max(at_ms));
-        track.recent.push_back((at_ms, truck, kind, id));
+        track.recent.push_back((at_ms, truck, kind, start_ms));
         while track
             .recent
             .front()
@@ -161,14 +168,14 @@ pub fn suspect_struts(rack_kpa: f64, roll_kpa: f64) -> &'static str {
 }
 
 /// A track entry as the snapshot nests it.
-type TrackEntry = (i64, (u32, (u8, String)));
+type TrackEntry = (i64, (u32, (u8, i64)));
 
 impl Snap for RoadTrack {
     fn save(&self, out: &mut Vec<u8>) {
         let v: Vec<TrackEntry> = self
             .recent
             .iter()
-            .map(|(a, b, k, c)| (*a, (*b, (*k, c.clone()))))
+            .map(|&(a, b, k, c)| (a, (b, (k, c))))
             .collect();
         v.save(out);
     }
@@ -192,17 +199,14 @@ mod tests {
         let rule = RoadRule::new(&c);
         let mut t = RoadTrack::default();
         let h = 3_600_000;
-        assert!(!rule.add(&mut t, 0, 1, 0, "a".into()));
-        assert!(!rule.add(&mut t, h / 2, 1, 0, "b".into()), "one truck");
-        assert!(
-            rule.add(&mut t, h, 2, 0, "c".into()),
-            "two trucks, three events"
-        );
+        assert!(!rule.add(&mut t, 0, 1, 0, 1));
+        assert!(!rule.add(&mut t, h / 2, 1, 0, 2), "one truck");
+        assert!(rule.add(&mut t, h, 2, 0, 3), "two trucks, three events");
         // Three hours on, the first two have left the 2 h window.
         let mut t = RoadTrack::default();
-        rule.add(&mut t, 0, 1, 0, "a".into());
-        rule.add(&mut t, 0, 2, 0, "b".into());
-        assert!(!rule.add(&mut t, 3 * h, 3, 0, "c".into()));
+        rule.add(&mut t, 0, 1, 0, 1);
+        rule.add(&mut t, 0, 2, 0, 2);
+        assert!(!rule.add(&mut t, 3 * h, 3, 0, 3));
         assert_eq!(t.recent.len(), 1);
     }
 

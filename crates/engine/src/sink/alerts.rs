@@ -69,7 +69,17 @@ pub fn round(v: f64, decimals: i32) -> f64 {
 
 /// An event's alert id: `{site}-{truck}-{kind}-{start_ms}`.
 pub fn alert_id(site: &str, truck: &str, e: &Event) -> String {
-    format!("{site}-{truck}-{}-{}", e.kind.as_str(), e.start_ms)
+    alert_id_of(site, truck, e.kind, e.start_ms)
+}
+
+/// The alert id of an event of `kind` by `truck` that started at `start_ms` (as [`alert_id`]).
+pub fn alert_id_of(
+    site: &str,
+    truck: &str,
+    kind: crate::analyze::EventKind,
+    start_ms: i64,
+) -> String {
+    format!("{site}-{truck}-{}-{start_ms}", kind.as_str())
 }
 
 impl AlertRecord {

@@ -361,10 +361,16 @@ impl OrderRule {
     }
 
     fn find_holder(&mut self) {
-        self.holder = (0..self.seen.len())
-            .filter(|&t| self.seen[t] && !self.out[t])
-            .min_by_key(|&t| (self.bound[t], t))
-            .map(|t| t as u32);
+        // Called on most samples (the holder is usually the truck that sends next): one plain pass over
+        // the trucks, the first of equal bounds kept, rather than an iterator chain of bounds checks.
+        let (seen, out, bound) = (&self.seen, &self.out, &self.bound[..self.seen.len()]);
+        let mut best: Option<(i64, usize)> = None;
+        for (t, (&b, (&s, &o))) in bound.iter().zip(seen.iter().zip(out)).enumerate() {
+            if s && !o && best.is_none_or(|(least, _)| b < least) {
+                best = Some((b, t));
+            }
+        }
+        self.holder = best.map(|(_, t)| t as u32);
     }
 
     /// Judge the waiting passes that end before the watermark, in order.
