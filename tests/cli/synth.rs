@@ -860,7 +860,7 @@ fn spikes_in_the_truth_are_the_spikes_in_the_logs() {
     assert_eq!(faults[0].join(","), "truck,kind,strut,start,end");
     let jumps: Vec<(String, String)> = faults
         .iter()
-        .filter(|r| r[1] == "clock_jump_back_5min")
+        .filter(|r| r[1].starts_with("clock_jump_back_5min"))
         .map(|r| (r[0].clone(), r[3].clone()))
         .collect();
     let mut planted = std::collections::BTreeSet::new();
@@ -894,6 +894,100 @@ fn spikes_in_the_truth_are_the_spikes_in_the_logs() {
         }
     }
     assert_eq!(found, planted);
+}
+
+/// The truth lists the clock jumps and dropouts that did something to the log: each
+/// `clock_jump_back_5min` is where the log's time goes back (a row stamped before the one before it,
+/// within the 5 minutes after the jump), every such place in the logs is one, and a jump listed
+/// `clock_jump_back_5min_unseen` (inside a longer stop) leaves the times in order; each dropout is a
+/// stretch of the log without rows. On 0bddbb9 the truth listed every jump drawn, also those inside a
+/// stop, which no reader of the log can see (with this site and seed, HT301's on 2019-07-01 at 09:26:51 and
+/// HT201's on 2019-07-02 at 07:36:58),
+/// and dropouts drawn while the truck stood at the shovel, which hid no row (the synthetic month's 2 clock
+/// jumps and 2 dropouts that no incident could find).
+#[test]
+fn the_truth_lists_the_clock_jumps_and_dropouts_the_log_shows() {
+    let t = tempfile::tempdir().unwrap();
+    let mut text = builtin_site();
+    for (from, to) in [
+        ("hours_per_day = 20.0", "hours_per_day = 6.0"),
+        (
+            "clock_jump_per_truck_day = 0.03",
+            "clock_jump_per_truck_day = 0.5",
+        ),
+        ("dropout_per_truck_day = 0.1", "dropout_per_truck_day = 1.0"),
+        ("neglected_share = 0.03", "neglected_share = 0.0"),
+    ] {
+        text = set(&text, from, to);
+    }
+    let site = t.path().join("site.toml");
+    std::fs::write(&site, text).unwrap();
+    let dir = t.path().join("s");
+    let ids = ["HT101", "HT201", "HT301"];
+    synth_with(
+        &dir,
+        &site,
+        &["--ids", &ids.join(","), "--days", "2", "--seed", "3"],
+    );
+    let faults = csv_rows(&dir.join("truth/faults.csv"));
+    let jumps: Vec<(String, String)> = faults
+        .iter()
+        .filter(|r| r[1].starts_with("clock_jump_back_5min"))
+        .map(|r| (r[0].clone(), r[3].clone()))
+        .collect();
+    let civil = |at: &str| -> jiff::civil::DateTime { at.replace(' ', "T").parse().unwrap() };
+    // Where each truck's log goes back in time: the time of the row before.
+    let mut backs: Vec<(String, jiff::civil::DateTime)> = Vec::new();
+    for truck in ids {
+        let rows = truck_rows(&dir, truck);
+        for w in rows.windows(2) {
+            if w[1][1] < w[0][1] {
+                backs.push((truck.to_string(), civil(&w[0][1])));
+            }
+        }
+    }
+    let seen: Vec<&Vec<String>> = faults
+        .iter()
+        .filter(|r| r[1] == "clock_jump_back_5min")
+        .collect();
+    assert!(!seen.is_empty(), "no clock jump to check");
+    let near = |truck: &str, at: &str| {
+        let j = civil(at);
+        backs
+            .iter()
+            .any(|(t, b)| t == truck && b.duration_since(j).as_secs().abs() <= 600)
+    };
+    for r in &seen {
+        assert!(
+            near(&r[0], &r[3]),
+            "{r:?}: the log keeps its time order there"
+        );
+    }
+    for r in faults
+        .iter()
+        .filter(|r| r[1] == "clock_jump_back_5min_unseen")
+    {
+        assert!(!near(&r[0], &r[3]), "{r:?}: the log goes back there");
+    }
+    assert_eq!(
+        backs.len(),
+        seen.len(),
+        "times going back in the logs: {backs:?}"
+    );
+    let drops: Vec<&Vec<String>> = faults.iter().filter(|r| r[1] == "dropout").collect();
+    assert!(drops.len() >= 3, "{} dropouts", drops.len());
+    for r in drops {
+        let (a, b) = (
+            log_time(&r[3], &r[0], &jumps),
+            log_time(&r[4], &r[0], &jumps),
+        );
+        assert!(a <= b, "{r:?}");
+        let inside = truck_rows(&dir, &r[0])
+            .iter()
+            .filter(|row| row[1] >= a && row[1] <= b)
+            .count();
+        assert_eq!(inside, 0, "{r:?}: rows in the log");
+    }
 }
 
 /// Neglected segments (`roughness.neglected_share`): the share of segments (at least one) starts at

@@ -116,13 +116,26 @@ impl Warp {
     }
 }
 
-/// A truck-day's sensor faults (ground truth in truth/faults.csv).
+/// A truck-day's sensor faults (ground truth in truth/faults.csv), and what each did to the log: a fault
+/// drawn in a time the truck logs nothing (standing at the shovel, off shift) leaves no mark on it, and
+/// the truth lists only faults that left one.
 #[derive(Debug, Clone, Default)]
 struct DayFaults {
     stuck: Option<(usize, i64, i64)>,
     stuck_value: Option<f64>,
     dropout: Option<(i64, i64)>,
     clock_jump_at: Option<i64>,
+    /// The first and last rows (true times) the stuck sensor held, and the dropout hid.
+    stuck_rows: Option<(i64, i64)>,
+    hidden_rows: Option<(i64, i64)>,
+    /// Whether the first row after the jump is stamped before the row before it: a jump back within a
+    /// longer stop leaves the log's times in order, and nothing to see.
+    jump_went_back: Option<bool>,
+}
+
+/// Widen a window of rows by the row at `now`.
+fn take_row(rows: &mut Option<(i64, i64)>, now: i64) {
+    *rows = Some(rows.map_or((now, now), |(a, _)| (a, now)));
 }
 
 struct TruckSim {
@@ -153,6 +166,8 @@ struct TruckSim {
     cycle_start_ms: i64,
     day: u32,
     faults: DayFaults,
+    /// The time stamped on its last row (a clock jump stamps rows 5 minutes early).
+    last_stamp_ms: Option<i64>,
     payload_t: f64,
     /// The day of the file its rows go to, once one is open (0 for the one file of `--single-file`).
     file_day: Option<u32>,
@@ -326,6 +341,7 @@ pub fn generate(
             cycle_start_ms: 0,
             day: 0,
             faults: DayFaults::default(),
+            last_stamp_ms: None,
             payload_t: 0.0,
             file_day: None,
             warp,
@@ -430,6 +446,9 @@ pub fn generate(
         }
     }
     writer.finish()?;
+    for t in &trucks {
+        write_day_faults(t, spec, &mut truth)?;
+    }
     for w in [
         &mut truth.roughness,
         &mut truth.gradings,
@@ -770,23 +789,43 @@ fn start_day(
         let a = now + (rng.uniform() * shift_ms * 0.85) as i64;
         (a, a + (min_ms + rng.uniform() * span_ms) as i64)
     };
+    write_day_faults(t, spec, truth)?;
     t.faults = DayFaults::default();
-    let mut rows = Vec::new();
     if t.rng.uniform() < f.stuck_per_truck_day {
         let (a, b) = window(&mut t.rng, 1_800_000.0, 5_400_000.0);
         let strut = (t.rng.next_u64() % 4) as usize;
-        rows.push(("stuck_strut", haulmon_core::sample::STRUTS[strut], a, b));
         t.faults.stuck = Some((strut, a, b));
     }
     if t.rng.uniform() < f.dropout_per_truck_day {
-        let (a, b) = window(&mut t.rng, 120_000.0, 780_000.0);
-        rows.push(("dropout", "", a, b));
-        t.faults.dropout = Some((a, b));
+        t.faults.dropout = Some(window(&mut t.rng, 120_000.0, 780_000.0));
     }
     if t.rng.uniform() < f.clock_jump_per_truck_day {
         let (a, _) = window(&mut t.rng, 0.0, 0.0);
-        rows.push(("clock_jump_back_5min", "", a, a));
         t.faults.clock_jump_at = Some(a);
+    }
+    Ok(())
+}
+
+/// The truth rows of the truck-day's stuck, dropout and clock-jump faults that did something to the log:
+/// a stuck sensor over the rows it held, a dropout over the rows it hid, a clock jump at its moment (apart
+/// when it did not send the log's time back). Written when the day is over (the next one starts, or the
+/// run ends).
+fn write_day_faults(t: &TruckSim, spec: &SynthSpec, truth: &mut Truth) -> Result<(), SynthError> {
+    let f = &t.faults;
+    let mut rows = Vec::new();
+    if let (Some((strut, ..)), Some((a, b))) = (f.stuck, f.stuck_rows) {
+        rows.push(("stuck_strut", haulmon_core::sample::STRUTS[strut], a, b));
+    }
+    if let Some((a, b)) = f.hidden_rows {
+        rows.push(("dropout", "", a, b));
+    }
+    // A jump that stamped no row (the truck logged nothing after it that day) did nothing; one within a
+    // longer stop leaves the times in order, and is listed apart (its day's later times are still 5
+    // minutes early in the log).
+    match (f.clock_jump_at, f.jump_went_back) {
+        (Some(a), Some(true)) => rows.push(("clock_jump_back_5min", "", a, a)),
+        (Some(a), Some(false)) => rows.push(("clock_jump_back_5min_unseen", "", a, a)),
+        _ => {}
     }
     for (kind, strut, a, b) in rows {
         writeln!(
@@ -924,6 +963,7 @@ fn emit_sample(
         if now >= a && now < b {
             let v = *t.faults.stuck_value.get_or_insert(kpa[strut]);
             kpa[strut] = v;
+            take_row(&mut t.faults.stuck_rows, now);
         }
     }
     let mut spike = None;
@@ -935,6 +975,7 @@ fn emit_sample(
     if let Some((a, b)) = t.faults.dropout {
         if now >= a && now < b {
             report.dropped_rows += 1;
+            take_row(&mut t.faults.hidden_rows, now);
             return Ok(kmh);
         }
     }
@@ -953,9 +994,16 @@ fn emit_sample(
         })?;
     }
     let stamp = match t.faults.clock_jump_at {
-        Some(a) if now >= a => now - 300_000,
+        Some(a) if now >= a => {
+            let last = t.last_stamp_ms;
+            t.faults
+                .jump_went_back
+                .get_or_insert(last.is_some_and(|l| now - 300_000 < l));
+            now - 300_000
+        }
         _ => now,
     };
+    t.last_stamp_ms = Some(stamp);
     // One file per truck per day (or per truck), as exports come.
     let day = if spec.file_per_day {
         now.div_euclid(86_400_000) as u32
