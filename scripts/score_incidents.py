@@ -111,6 +111,18 @@ def main():
 
     result = {}
 
+    def scored(unit, planted, flagged, right, found, **extra):
+        """One cause's row: precision = right / flagged, recall = found / planted."""
+        return {
+            "unit": unit,
+            "planted": planted,
+            "flagged": flagged,
+            "true_positive": right,
+            "precision": ratio(right, flagged),
+            "recall": ratio(found, planted),
+            **extra,
+        }
+
     # Road: segment-days.
     rough = set()
     with open(os.path.join(truth, "roughness.csv")) as f:
@@ -127,14 +139,7 @@ def main():
             flagged.add((r["segment"], d))
             d += dt.timedelta(days=1)
     tp = len(flagged & rough)
-    result["road"] = {
-        "unit": "segment-day",
-        "planted": len(rough),
-        "flagged": len(flagged),
-        "true_positive": tp,
-        "precision": ratio(tp, len(flagged)),
-        "recall": ratio(tp, len(rough)),
-    }
+    result["road"] = scored("segment-day", len(rough), len(flagged), tp, tp)
 
     # Load: haul cycles.
     planted = []
@@ -161,14 +166,7 @@ def main():
         found_by_truck[t].append(s)
     tp_found = sum(1 for t, s in found_cycles if near(t, s, by_truck))
     tp_planted = sum(1 for t, s in planted if near(t, s, found_by_truck))
-    result["load"] = {
-        "unit": "haul cycle",
-        "planted": len(planted),
-        "flagged": len(found_cycles),
-        "true_positive": tp_found,
-        "precision": ratio(tp_found, len(found_cycles)),
-        "recall": ratio(tp_planted, len(planted)),
-    }
+    result["load"] = scored("haul cycle", len(planted), len(found_cycles), tp_found, tp_planted)
 
     # Truck: planted strut faults.
     faults = []
@@ -191,14 +189,7 @@ def main():
     found = sum(
         1 for f in faults if any(t == f[0] and overlaps(s, e, f[1], f[2]) for t, s, e in truck_incidents)
     )
-    result["truck"] = {
-        "unit": "planted truck fault",
-        "planted": len(faults),
-        "flagged": len(truck_incidents),
-        "true_positive": right,
-        "precision": ratio(right, len(truck_incidents)),
-        "recall": ratio(found, len(faults)),
-    }
+    result["truck"] = scored("planted truck fault", len(faults), len(truck_incidents), right, found)
 
     # Sensor: planted fault windows.
     planted_sensor = []
@@ -230,15 +221,9 @@ def main():
             "flagged": len(qk),
             "right": sum(1 for q in qk if any(matches(p, q) for p in pk)),
         }
-    result["sensor"] = {
-        "unit": "planted fault window",
-        "planted": len(planted_sensor),
-        "flagged": len(findings),
-        "true_positive": right,
-        "precision": ratio(right, len(findings)),
-        "recall": ratio(found, len(planted_sensor)),
-        "by_kind": by_kind,
-    }
+    result["sensor"] = scored(
+        "planted fault window", len(planted_sensor), len(findings), right, found, by_kind=by_kind
+    )
     result["items"] = {"count": items, "hours": round(hours, 1), "per_hour": items / hours}
 
     if a.json:
