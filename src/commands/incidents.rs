@@ -3,11 +3,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context as _;
 use clap::{Args, Subcommand};
-use haulmon_engine::incident_store::{self, IncidentStore, Query, StateFilter, StoredIncident};
-
-use super::orders::at_ms;
+use haulmon_engine::incident_store::{
+    self, shown, IncidentStore, Query, StateFilter, StoredIncident,
+};
 
 #[derive(Args)]
 pub struct IncidentsArgs {
@@ -64,22 +63,48 @@ enum IncidentsAction {
     },
 }
 
+/// `--at`: RFC 3339 to the millisecond, default now. The message is ours alone: jiff's wording names
+/// its parser's internals ("failed to parse year in date").
+fn at_ms(at: Option<String>) -> anyhow::Result<i64> {
+    Ok(match at {
+        None => jiff::Timestamp::now().as_millisecond(),
+        Some(t) => t
+            .parse::<jiff::Timestamp>()
+            .map_err(|_| {
+                anyhow::anyhow!(
+                    "--at {}: not a time; give RFC 3339, e.g. 2019-07-02T06:00:00Z or \
+                     2019-07-02T06:00:00.250Z",
+                    shown(&t)
+                )
+            })?
+            .as_millisecond(),
+    })
+}
+
 /// `--until`: a time, or a duration after `at_ms`.
 fn until_ms(until: &str, at_ms: i64) -> anyhow::Result<i64> {
     if let Ok(t) = until.parse::<jiff::Timestamp>() {
         return Ok(t.as_millisecond());
     }
-    let d = until.parse::<jiff::SignedDuration>().with_context(|| {
-        format!(
-            "--until `{until}`: expected RFC 3339 (2019-07-02T06:00:00Z) or hours and minutes (8h)"
+    let d = until.parse::<jiff::SignedDuration>().map_err(|_| {
+        anyhow::anyhow!(
+            "--until {}: not a time; give RFC 3339 (2019-07-02T06:00:00Z) or hours and minutes \
+             after --at (8h, 90m)",
+            shown(until)
         )
     })?;
     Ok(at_ms.saturating_add(d.as_millis().clamp(i64::MIN as i128, i64::MAX as i128) as i64))
 }
 
+/// A time of the table's columns, to the second.
 fn when(ms: Option<i64>) -> String {
     ms.and_then(|t| jiff::Timestamp::from_millisecond(t).ok())
         .map_or("-".to_string(), |t| format!("{t:.0}"))
+}
+
+/// A time people gave (`--at`, `--until`), to the millisecond as recorded.
+fn when_ms(ms: Option<i64>) -> String {
+    ms.map_or("-".to_string(), haulmon_core::time::format_utc_ms)
 }
 
 fn subject(i: &StoredIncident) -> String {
@@ -193,14 +218,14 @@ impl IncidentsArgs {
                 if i.acknowledged_ms.is_some() {
                     say!(
                         "acknowledged {} by {}\n",
-                        when(i.acknowledged_ms),
+                        when_ms(i.acknowledged_ms),
                         i.acknowledged_by.as_deref().unwrap_or("-")
                     )?;
                 }
                 if i.snoozed {
                     say!(
                         "snoozed until {} by {}\n",
-                        when(i.snoozed_until_ms),
+                        when_ms(i.snoozed_until_ms),
                         i.snoozed_by.as_deref().unwrap_or("-")
                     )?;
                 }
@@ -225,10 +250,10 @@ impl IncidentsArgs {
                 for a in actions {
                     let until = a
                         .until_ms
-                        .map_or(String::new(), |u| format!(" until {}", when(Some(u))));
+                        .map_or(String::new(), |u| format!(" until {}", when_ms(Some(u))));
                     say!(
                         "  {}  {:<7} by {}{until}\n",
-                        when(Some(a.at_ms)),
+                        when_ms(Some(a.at_ms)),
                         a.action,
                         a.by.as_deref().unwrap_or("-")
                     )?;

@@ -594,3 +594,332 @@ fn the_daemon_folds_and_streams_its_incident_records() {
     assert_eq!(items[1]["seq"], newest);
     daemon.stop();
 }
+
+/// [`serve`] with its log (stderr, warnings and above) in `log`.
+fn serve_logged(out: &Path, db: &Path, log: &Path) -> (Killed, String) {
+    let mut child = crate::common::command()
+        .args(["serve", "--out", out.to_str().unwrap()])
+        .args(["--orders", db.to_str().unwrap(), "--bind", "127.0.0.1:0"])
+        .env("HAULMON_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .expect("start haulmon serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on http://")
+        .and_then(|a| a.strip_suffix('/'))
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (Killed(child), addr)
+}
+
+/// Wait until `log` holds `what` (the server writes it as it goes), within 10 s.
+fn log_says(log: &Path, what: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let text = std::fs::read_to_string(log).unwrap_or_default();
+        if text.contains(what) {
+            return text;
+        }
+        assert!(Instant::now() < deadline, "no {what:?} in the log: {text}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A log line without the colours of the terminal format (`ESC [ … m`), so that what is left is what
+/// the server wrote from the file.
+fn without_colours(line: &str) -> String {
+    let mut out = String::new();
+    let mut rest = line;
+    while let Some(i) = rest.find("\u{1b}[") {
+        out.push_str(&rest[..i]);
+        let after = &rest[i + 2..];
+        match after.find('m') {
+            Some(j) if after[..j].bytes().all(|b| b.is_ascii_digit() || b == b';') => {
+                rest = &after[j + 1..]
+            }
+            _ => {
+                out.push_str(&rest[i..i + 2]);
+                rest = after;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// A record of the sample's, as another incident `id` with the changes `f` makes.
+fn record_like(base: &Value, id: &str, f: impl Fn(&mut serde_json::Map<String, Value>)) -> String {
+    let mut v = base.clone();
+    let o = v.as_object_mut().unwrap();
+    o.insert("id".into(), json!(id));
+    f(o);
+    v.to_string()
+}
+
+/// Lines of incidents.jsonl that are no record the store takes — an id with a bidi override (U+202E)
+/// or an escape sequence, a 5 MB reason, a reason with control characters, no JSON — are refused the
+/// same way whether they were in the log when `serve` started or appended after: each logged with its
+/// file, line number and problem, none stored (404), none streamed; the genuine record after them is
+/// stored and streamed. Found from outside: the refused lines were streamed as `incident` events, the
+/// long and bidi ones stored and served, and those present at the start not logged at all.
+#[test]
+fn serve_refuses_bad_incident_lines_at_start_and_after() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_config, out, db) = replayed(dir.path());
+    let log_path = out.join("incidents.jsonl");
+    let text = std::fs::read_to_string(&log_path).unwrap();
+    let genuine = text.lines().count();
+    let base: Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    let bidi = "KUC-load-overload-HT201\u{202E}-1561990000000";
+    let escape = "KUC-load-overload-\u{1b}[2J-1561990000001";
+    let long = "KUC-load-overload-HT201-1561990000002";
+    let controls = "KUC-load-overload-HT201-1561990000003";
+    let bad_lines = |tag: &str| {
+        vec![
+            record_like(&base, &format!("{bidi}{tag}"), |_| {}),
+            record_like(&base, &format!("{escape}{tag}"), |_| {}),
+            record_like(&base, &format!("{long}{tag}"), |o| {
+                o.insert("reason".into(), json!("r".repeat(5 << 20)));
+            }),
+            record_like(&base, &format!("{controls}{tag}"), |o| {
+                o.insert("reason".into(), json!("red\u{1b}[31m\r\nline"));
+            }),
+            "not json at all".to_string(),
+        ]
+    };
+    // Present when `serve` starts: lines genuine+1 to genuine+5.
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&log_path)
+        .unwrap();
+    for l in bad_lines("0") {
+        writeln!(f, "{l}").unwrap();
+    }
+    drop(f);
+    let stderr = dir.path().join("serve.log");
+    let (_server, addr) = serve_logged(&out, &db, &stderr);
+    let file = log_path.display().to_string();
+    let logged = log_says(&stderr, &format!("{file}: line {}: ", genuine + 5));
+    for (n, what) in [
+        (1, "`id`"),
+        (2, "`id`"),
+        (3, "bytes, more than"),
+        (4, "`reason`"),
+        (5, "not an incident record"),
+    ] {
+        let at = format!("{file}: line {}: ", genuine + n);
+        let line = logged
+            .lines()
+            .find(|l| l.contains(&at))
+            .map(without_colours)
+            .unwrap_or_else(|| panic!("no {at:?}: {logged}"));
+        assert!(line.contains(what), "{line}");
+        assert!(line.len() < 600, "{:.600}", line);
+        assert!(
+            !line.contains('\u{202E}') && !line.contains('\u{1b}'),
+            "{line:?}"
+        );
+    }
+    assert_eq!(ids(&get(&addr, "/api/incidents?state=all")), [HT301, HT201]);
+    for id in [long, controls] {
+        let (status, _) = http(&addr, "GET", &format!("/api/incidents/{id}0"), &[], None);
+        assert_eq!(status, 404, "{id}");
+    }
+
+    // Appended while it runs: lines genuine+6 to genuine+10, then a genuine record.
+    let mut events = Events::open(&addr);
+    let good = "KUC-load-overload-HT201-1561990000009";
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&log_path)
+        .unwrap();
+    let mut appended = bad_lines("1");
+    appended.push(record_like(&base, good, |_| {}));
+    f.write_all(format!("{}\n", appended.join("\n")).as_bytes())
+        .unwrap();
+    drop(f);
+    events.wait_for(good, Duration::from_secs(10));
+    assert_eq!(
+        events.seen.matches("event: incident").count(),
+        1,
+        "only the genuine record is streamed: {:.2000}",
+        events.seen
+    );
+    for id in [long, controls] {
+        assert!(!events.seen.contains(id), "{id} streamed");
+    }
+    assert!(!events.seen.contains('\u{202E}') && !events.seen.contains("not json"));
+    let logged = log_says(&stderr, &format!("{file}: line {}: ", genuine + 10));
+    for n in 6..=10 {
+        assert!(
+            logged.contains(&format!("{file}: line {}: ", genuine + n)),
+            "{logged}"
+        );
+    }
+    assert!(
+        !logged.contains(&format!("line {}: ", genuine + 11)),
+        "{logged}"
+    );
+    let all = get(&addr, "/api/incidents?state=all");
+    assert_eq!(all["matched"], 3, "{all}");
+    assert_eq!(get(&addr, &format!("/api/incidents/{good}"))["id"], good);
+}
+
+/// A repeated query parameter is 400, not the last one winning (`?view=grader&view=maintenance` gave
+/// the maintenance view past the grader's), on every route that takes parameters; a repeated `by` (or
+/// any key) in an action's body is 400 and nothing is recorded; a body of `[]` says the body must be
+/// a JSON object (it spoke of `at_ms`); a bad time parameter is said in the feed's words (jiff's named
+/// its parser's internals); an unknown id with control and bidi characters comes back escaped and cut
+/// short, as do unknown parameters and actions; the CLI's `--at` message keeps the milliseconds and its
+/// parse errors are its own.
+#[test]
+fn repeated_parameters_and_keys_are_refused_and_messages_say_only_what_they_should() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_config, out, db) = replayed(dir.path());
+    let (_server, addr) = serve(&out, &db, "127.0.0.1:0", &[]);
+    for path in [
+        "/api/incidents?view=grader&view=maintenance",
+        "/api/incidents?view=grader&view=grader",
+        "/api/incidents?limit=1&cause=load&limit=2",
+        "/api/incidents?state=all&token=a&token=b",
+        "/api/alerts?truck=HT201&truck=HT301",
+        "/api/alerts?since=0&since=1",
+        "/api/fatigue?token=a&token=a",
+    ] {
+        let (status, body) = http(&addr, "GET", path, &[], None);
+        assert_eq!(status, 400, "{path}: {body}");
+        assert!(body.contains("given more than once"), "{path}: {body}");
+    }
+    assert_eq!(
+        http(&addr, "GET", "/api/incidents?view=grader", &[], None).0,
+        200
+    );
+
+    let ack = format!("/api/incidents/{HT201}/ack");
+    for body in [
+        r#"{"by": "Ana", "by": "Ben"}"#,
+        r#"{"by": "Ana", "at_ms": 1561990000000, "by": "Ana"}"#,
+        r#"{"at_ms": 1561990000000, "at_ms": 1561990000001}"#,
+    ] {
+        let (status, text) = http(&addr, "POST", &ack, &[], Some(body));
+        assert_eq!(status, 400, "{body}: {text}");
+        assert!(text.contains("given more than once"), "{text}");
+    }
+    let snooze = format!("/api/incidents/{HT201}/snooze");
+    let now = jiff::Timestamp::now().as_millisecond();
+    let twice = format!(
+        r#"{{"until_ms": {}, "until_ms": {}}}"#,
+        now + 1000,
+        now + 2000
+    );
+    assert_eq!(http(&addr, "POST", &snooze, &[], Some(&twice)).0, 400);
+    let (status, text) = http(
+        &addr,
+        "POST",
+        "/api/orders/1/ack",
+        &[],
+        Some(r#"{"at_ms": 1561990000000, "by": "A", "by": "B"}"#),
+    );
+    assert_eq!(status, 400, "{text}");
+    assert!(text.contains("given more than once"), "{text}");
+    let detail = get(&addr, &format!("/api/incidents/{HT201}"));
+    assert_eq!(detail["actions"], json!([]), "nothing recorded");
+
+    for body in ["[]", "7", "\"ack\"", "null"] {
+        let (status, text) = http(&addr, "POST", &ack, &[], Some(body));
+        assert_eq!(status, 400, "{body}");
+        let message = serde_json::from_str::<Value>(&text).unwrap()["error"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        assert!(
+            message.contains("must be a JSON object") && !message.contains("`at_ms` must"),
+            "{body}: {message}"
+        );
+    }
+
+    for path in [
+        "/api/alerts?since=garbage",
+        "/api/alerts?until=2019-13-45T00:00:00Z",
+    ] {
+        let (status, text) = http(&addr, "GET", path, &[], None);
+        assert_eq!(status, 400, "{path}");
+        assert!(text.contains("is not a time"), "{text}");
+        assert!(!text.contains("parse"), "jiff's wording: {text}");
+    }
+
+    let hostile = format!("KUC-x%E2%80%AE%1B%5B2J{}", "y".repeat(300));
+    for (method, path) in [
+        ("GET", format!("/api/incidents/{hostile}")),
+        ("POST", format!("/api/incidents/{hostile}/ack")),
+    ] {
+        let (status, text) = http(&addr, method, &path, &[], None);
+        assert_eq!(status, 404, "{text}");
+        let message = serde_json::from_str::<Value>(&text).unwrap()["error"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        assert!(message.contains("\\u{202e}\\u{1b}[2J"), "{message}");
+        assert!(!message.contains('\u{202E}') && !message.contains('\u{1b}'));
+        assert!(message.len() < 120, "{message}");
+    }
+    for path in [
+        "/api/incidents?%E2%80%AEx=1",
+        "/api/alerts?%1B[2J=1",
+        "/api/fatigue?%E2%80%AE=1",
+    ] {
+        let (status, text) = http(&addr, "GET", path, &[], None);
+        assert_eq!(status, 400, "{path}");
+        assert!(text.contains("unknown parameter") && !text.contains('\u{202E}'));
+        assert!(!text.contains("\\u001b"), "the ESC raw in JSON: {text}");
+    }
+    let (status, text) = http(
+        &addr,
+        "POST",
+        &format!("/api/incidents/{HT201}/%E2%80%AEack"),
+        &[],
+        None,
+    );
+    assert_eq!(status, 404);
+    assert!(
+        !text.contains('\u{202E}') && text.contains("\\u{202e}"),
+        "{text}"
+    );
+
+    // The CLI: an action 84 ms before the opening (12:17:08.184) names both times to the ms; a bad
+    // `--at` or `--until` is said in haulmon's words.
+    let o = incidents(&db, &["ack", HT301, "--at", "2019-07-01T12:17:08.100Z"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("2019-07-01T12:17:08.100Z") && err.contains("2019-07-01T12:17:08.184Z"),
+        "{err}"
+    );
+    for args in [
+        vec!["ack", HT301, "--at", "yesterday"],
+        vec!["snooze", HT301, "--until", "soon"],
+        vec!["snooze", HT301, "--until", "8h", "--at", "2019-07-01 noon"],
+    ] {
+        let o = incidents(&db, &args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("not a time"),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("parse"), "jiff's wording: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+    let o = incidents(&db, &["show", "KUC-\u{1b}[2J\u{202E}"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("no incident"), "{err}");
+    assert!(
+        !err.contains('\u{1b}') && !err.contains('\u{202E}'),
+        "{err:?}"
+    );
+}

@@ -1469,17 +1469,6 @@ fn peak_rss_mb(pid: u32, for_: Duration, mut meanwhile: impl FnMut()) -> f64 {
     peak
 }
 
-/// The epoch and number of the last event the feed published: the id of a fresh stream's order list.
-fn newest_event(addr: &str) -> (String, u64) {
-    let mut s = stream(addr, None);
-    let seen = read_stream(&mut s, |s| s.contains("event: orders"));
-    // The list is a fresh stream's first event, its id line before its `event:` line (later events
-    // may be cut short at the end of what was read).
-    let id = seen.lines().find_map(|l| l.strip_prefix("id: ")).unwrap();
-    let (epoch, n) = id.trim().split_once('-').unwrap();
-    (epoch.to_string(), n.parse().unwrap())
-}
-
 /// Append `n` alerts (copies of the replay's own lines, about 400 bytes each) to the folder's
 /// alerts.jsonl, which `serve` follows.
 fn append_alerts(out: &Path, n: usize) {
@@ -1494,22 +1483,75 @@ fn append_alerts(out: &Path, n: usize) {
     f.write_all(text.as_bytes()).unwrap();
 }
 
-/// Append `n` alerts and wait until the feed has published them; returns the newest event then.
+/// A fresh event stream, read to its first event (the order list), and that event's id: the epoch
+/// and the number of the newest event the feed had published.
+fn fresh_stream(addr: &str) -> (TcpStream, String, u64) {
+    let mut s = stream(addr, None);
+    let seen = read_stream(&mut s, |s| s.contains("event: orders"));
+    // The list is a fresh stream's first event, its id line before its `event:` line.
+    let id = seen.lines().find_map(|l| l.strip_prefix("id: ")).unwrap();
+    let (epoch, n) = id.trim().split_once('-').unwrap();
+    (s, epoch.to_string(), n.parse().unwrap())
+}
+
+/// Append `n` alerts and wait until the feed has published them; returns the newest event then. One
+/// stream, opened before the append, sees each event as it is published, and the wait ends the moment
+/// the last alert's id comes (a deadline only ends it if they never come). A stream that falls behind
+/// by more than the history is told `resync`: a fresh stream's first id then says where the feed is.
+/// Before, a new stream every 200 ms asked for the newest event, for 15 s at most; and `serve` took
+/// the point from which alerts.jsonl is news in its watcher's thread, so that alerts appended before
+/// that thread first ran (under load) were history and never published, and the wait ran out (fixed
+/// in crates/feed: `serve` takes that point before it gives its address).
 fn hold_alerts(out: &Path, addr: &str, n: u64) -> (String, u64) {
-    let (_, before) = newest_event(addr);
+    let (mut s, epoch, before) = fresh_stream(addr);
     append_alerts(out, n as usize);
-    let deadline = Instant::now() + Duration::from_secs(15);
+    let last = before + n;
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let (mut line, mut buf, mut newest) = (Vec::new(), [0u8; 65536], before);
     loop {
-        let (epoch, last) = newest_event(addr);
-        if last >= before + n {
-            return (epoch, last);
-        }
         assert!(
             Instant::now() < deadline,
-            "{last} of {} published",
-            before + n
+            "the feed published up to event {newest}, not {last}"
         );
-        std::thread::sleep(Duration::from_millis(200));
+        let k = match s.read(&mut buf) {
+            Ok(0) => panic!("the stream ended at event {newest}"),
+            Ok(k) => k,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                continue
+            }
+            Err(e) => panic!("{e}"),
+        };
+        for &b in &buf[..k] {
+            if b != b'\n' {
+                // Only `id:` and `event:` lines matter; an alert's data line need not be kept whole.
+                if line.len() < 256 {
+                    line.push(b);
+                }
+                continue;
+            }
+            let text = String::from_utf8_lossy(&line).into_owned();
+            line.clear();
+            if let Some((e, k)) = text.strip_prefix("id: ").and_then(|i| i.split_once('-')) {
+                if e == epoch {
+                    newest = newest.max(k.trim().parse().unwrap());
+                }
+            } else if text == "event: resync" {
+                let (fresh, _, now) = fresh_stream(addr);
+                newest = newest.max(now);
+                s = fresh;
+                break;
+            }
+        }
+        if newest >= last {
+            return (epoch, newest);
+        }
     }
 }
 
@@ -1682,4 +1724,91 @@ fn clients_that_do_not_read_give_their_slots_back() {
         .collect();
     served_again_within(&addr, Duration::from_secs(5));
     drop(unread);
+}
+
+/// `GET /api/fatigue` (issue #35): each truck's frame damage to date and the segments using up frames
+/// fastest, with the curve they are on, equal to summary.json's figures; a new summary in the folder
+/// (a replay again, here with frame fatigue off) is served within a look of the folder; a repeated or
+/// unknown parameter is 400.
+#[test]
+fn the_feed_serves_frame_fatigue_as_the_summary_has_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let (status, body) = http(&addr, "GET", "/api/fatigue", &[], None);
+    assert_eq!(status, 200, "{body}");
+    let got: Value = serde_json::from_str(&body).unwrap();
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let fleet = &summary["frame_fatigue"];
+    assert_eq!(
+        (&got["available"], &got["reason"]),
+        (&json!(true), &Value::Null)
+    );
+    for k in [
+        "slope_m",
+        "reference_range_kpa",
+        "reference_cycles",
+        "min_range_kpa",
+    ] {
+        assert_eq!(got["curve"][k], fleet[k], "{k}");
+    }
+    for k in [
+        "damage_to_date",
+        "on_segments",
+        "off_segments",
+        "sequence_ends",
+        "spikes_left_out",
+        "segments_ranked",
+        "min_passes",
+    ] {
+        assert_eq!(got["fleet"][k], fleet[k], "{k}");
+    }
+    let trucks = summary["trucks"].as_array().unwrap();
+    let served = got["trucks"].as_array().unwrap();
+    assert_eq!(served.len(), trucks.len());
+    assert!(!trucks.is_empty());
+    for (s, t) in served.iter().zip(trucks) {
+        for k in ["truck", "model", "last_sample"] {
+            assert_eq!(s[k], t[k], "{k}");
+        }
+        for k in ["damage_to_date", "rack", "pitch", "roll", "cycles"] {
+            assert_eq!(s[k], t["frame_fatigue"][k], "{}: {k}", t["truck"]);
+        }
+        assert!(s["damage_to_date"].as_f64().unwrap() > 0.0, "{s}");
+    }
+    let ranked = summary["frame_fatigue_segments"].as_array().unwrap();
+    assert!(!ranked.is_empty());
+    assert_eq!(got["segments"].as_array().unwrap(), ranked);
+    let per_pass: Vec<f64> = ranked
+        .iter()
+        .map(|s| s["damage_per_pass"].as_f64().unwrap())
+        .collect();
+    assert!(per_pass.windows(2).all(|w| w[0] >= w[1]), "{per_pass:?}");
+    for path in ["/api/fatigue?truck=HT201", "/api/fatigue?token=a&token=a"] {
+        assert_eq!(http(&addr, "GET", path, &[], None).0, 400, "{path}");
+    }
+
+    // A new summary, with frame fatigue off: served once the watcher has looked (once a second).
+    let mut off = summary.clone();
+    off["frame_fatigue"] = Value::Null;
+    off["frame_fatigue_segments"] = json!([]);
+    for t in off["trucks"].as_array_mut().unwrap() {
+        t["frame_fatigue"] = Value::Null;
+    }
+    let tmp = out.join("summary.json.tmp");
+    std::fs::write(&tmp, off.to_string()).unwrap();
+    std::fs::rename(&tmp, out.join("summary.json")).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let got: Value =
+            serde_json::from_str(&http(&addr, "GET", "/api/fatigue", &[], None).1).unwrap();
+        if got["available"] == json!(false) {
+            assert_eq!(got["reason"], "frame_fatigue.enabled = false");
+            assert_eq!((&got["trucks"], &got["segments"]), (&json!([]), &json!([])));
+            break;
+        }
+        assert!(Instant::now() < deadline, "still {got}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }

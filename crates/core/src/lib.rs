@@ -9,4 +9,5 @@ pub mod geodesy;
 pub mod sample;
 pub mod site;
 pub mod snapshot;
+pub mod text;
 pub mod time;

@@ -52,12 +52,15 @@ pub enum IncidentError {
         #[source]
         source: std::io::Error,
     },
-    #[error("no incident {0}")]
+    /// The id as asked for; its message gives it as is when it could be an id, else escaped and cut
+    /// short ([`shown`]).
+    #[error("no incident {}", shown_id(.0))]
     NotFound(String),
-    #[error("incident {id} is closed; {action} needs an open incident")]
+    #[error("incident {} is closed; {action} needs an open incident", shown_id(.id))]
     Closed { id: String, action: &'static str },
     #[error(
-        "incident {id} was acknowledged at {}{}",
+        "incident {} was acknowledged at {}{}",
+        shown_id(.id),
         utc(*at_ms),
         by.as_deref().map_or(String::new(), |b| format!(" by {b}"))
     )]
@@ -72,7 +75,8 @@ pub enum IncidentError {
     BadActor(&'static str),
     /// An action dated before the incident opened, or before its last action.
     #[error(
-        "incident {id}: {action} at {} is before the incident {what} at {}",
+        "incident {}: {action} at {} is before the incident {what} at {}",
+        shown_id(.id),
         utc(*at_ms),
         utc(*before_ms)
     )]
@@ -84,8 +88,9 @@ pub enum IncidentError {
         before_ms: i64,
     },
     #[error(
-        "incident {id}: {action} at {} is more than a day ahead of the clock and of the incident's \
+        "incident {}: {action} at {} is more than a day ahead of the clock and of the incident's \
          last step (latest {})",
+        shown_id(.id),
         utc(*at_ms),
         utc(*latest_ms)
     )]
@@ -96,7 +101,8 @@ pub enum IncidentError {
         latest_ms: i64,
     },
     #[error(
-        "incident {id}: snooze until {} must be after the snooze ({}) and at most 30 days after it",
+        "incident {}: snooze until {} must be after the snooze ({}) and at most 30 days after it",
+        shown_id(.id),
         utc(*until_ms),
         utc(*at_ms)
     )]
@@ -119,8 +125,42 @@ pub enum IncidentError {
     Orders(#[from] OrderError),
 }
 
+/// A time in a message, to the millisecond, as the records and `at_ms` give it: two times in one second
+/// would otherwise read the same ("at 12:17:08Z is before … at 12:17:08Z").
 fn utc(ms: i64) -> String {
-    jiff::Timestamp::from_millisecond(ms).map_or_else(|_| ms.to_string(), |t| format!("{t:.0}"))
+    haulmon_core::time::format_utc_ms(ms)
+}
+
+/// The longest text of a request or a file that a message repeats; longer is cut short with `…`.
+pub const SHOWN_CHARS: usize = 64;
+
+/// An id in a message: as is when it could be one ([`check_id`]), else [`shown`].
+fn shown_id(id: &str) -> String {
+    match check_id(id) {
+        Ok(()) => id.to_string(),
+        Err(_) => shown(id),
+    }
+}
+
+/// `text` as a message may repeat it: quoted, each control, invisible or direction-changing character
+/// (`orders::invisible`) and each quote or backslash escaped as Rust does (`\u{202e}`), and at most
+/// [`SHOWN_CHARS`] characters of it, so that an id of a request or a line of a file cannot turn an
+/// error message (a terminal, a log, the dashboard) around or make it any length.
+pub fn shown(text: &str) -> String {
+    let mut out = String::from("\"");
+    for (n, c) in text.chars().enumerate() {
+        if n == SHOWN_CHARS {
+            out.push('…');
+            break;
+        }
+        if c.is_control() || orders::invisible(c) || c == '"' || c == '\\' {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out.push('"');
+    out
 }
 
 /// What an incident's severity weighs: a record that raises it shows the incident again.
@@ -255,10 +295,73 @@ pub struct Folded {
     pub incidents: usize,
     /// Records it held already (a replay again, a restart).
     pub known: usize,
-    /// Lines that are no incident record (damaged), skipped; the first one's problem.
+    /// Lines that are no incident record (damaged, or out of bounds), refused: counted, neither stored
+    /// nor streamed; the first one's problem (`FILE: line N: problem`).
     pub bad: usize,
     pub first_bad: Option<String>,
+    /// The refused lines' positions in the lines given to [`IncidentStore::fold_lines`] (0 = the
+    /// first), every one: what a caller must not pass on (the feed's `incident` events).
+    pub refused: Vec<usize>,
+    /// The first [`BAD_LINES_KEPT`] refused lines, where and why, for the log.
+    pub bad_lines: Vec<BadLine>,
 }
+
+/// Refused lines a [`Folded`] describes one by one (the rest are counted in `bad`).
+pub const BAD_LINES_KEPT: usize = 20;
+
+/// A line of incidents.jsonl the store refused: the file (None for lines not read from one), its line
+/// number (from 1) and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadLine {
+    pub file: Option<PathBuf>,
+    pub line: u64,
+    pub problem: String,
+}
+
+impl std::fmt::Display for BadLine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.file {
+            Some(file) => write!(
+                f,
+                "{}: line {}: {}",
+                file.display(),
+                self.line,
+                self.problem
+            ),
+            None => write!(f, "line {}: {}", self.line, self.problem),
+        }
+    }
+}
+
+impl Folded {
+    /// Log each refused line (at most [`BAD_LINES_KEPT`], then how many more), one warning each: the
+    /// one wording for a log folded at a start and for the lines followed after.
+    pub fn log_refused(&self) {
+        for b in &self.bad_lines {
+            tracing::warn!("incident record refused: {b}");
+        }
+        if self.bad > self.bad_lines.len() {
+            tracing::warn!(
+                "incident records refused: {} more line(s) not shown ({} in all)",
+                self.bad - self.bad_lines.len(),
+                self.bad
+            );
+        }
+    }
+}
+
+/// The most bytes one incidents.jsonl line may have. The engine's records hold at most 20 pieces of
+/// evidence of each kind (`more` counts the rest), their trucks and their segments: a few KiB, tens of
+/// KiB for a month-long incident on a large network.
+pub const MAX_RECORD_BYTES: usize = 1 << 20;
+/// The most bytes of an `id`: the engine's are `{site}-{cause}-{kind}-{subject}[-{strut}]-{opened_ms}`,
+/// about 45 bytes besides the site id and the truck's name.
+pub const MAX_ID_BYTES: usize = 256;
+/// The most bytes of a `reason`: the engine's sentences are under 300 bytes (a road incident lists
+/// its alerts by kind, at most ten kinds).
+pub const MAX_REASON_BYTES: usize = 4096;
+/// The most bytes of the other names a record carries (`truck`, `route`).
+pub const MAX_NAME_BYTES: usize = 128;
 
 /// The fields of an incidents.jsonl record the store keeps (docs/INCIDENTS.md); the rest stays in the
 /// record's text.
@@ -282,31 +385,109 @@ struct Line {
     reason: String,
 }
 
-/// Why a line of incidents.jsonl is not an incident record the store takes.
+/// Why a line of incidents.jsonl is not an incident record the store takes. The messages repeat
+/// what the line holds only through [`shown`] (escaped, cut short).
 #[derive(Debug, thiserror::Error)]
-enum BadRecord {
-    #[error("{0}")]
-    Json(#[from] serde_json::Error),
-    #[error("`{field}` {text:?}: {why}")]
-    Time {
+pub enum BadRecord {
+    #[error("not an incident record: {0}")]
+    Json(String),
+    #[error("not UTF-8 text")]
+    NotUtf8,
+    #[error("{bytes} bytes, more than {max} for one record")]
+    RecordTooLong { bytes: usize, max: usize },
+    #[error("`{field}` {} is not an RFC 3339 time between 1970 and 9999", shown(.text))]
+    Time { field: &'static str, text: String },
+    #[error("`at_ms` {0} is not a time between 1970 and 9999 (milliseconds since 1970-01-01 UTC)")]
+    AtMs(i64),
+    #[error("`{field}` {} is not one of {known}", shown(.value))]
+    Value {
         field: &'static str,
-        text: String,
-        why: jiff::Error,
+        value: String,
+        known: &'static str,
     },
-    #[error("`{field}` {value:?}")]
-    Value { field: &'static str, value: String },
-    #[error("an empty `id`")]
-    EmptyId,
+    #[error("`kind` {} is not a kind of cause {cause}", shown(.kind))]
+    Kind { kind: String, cause: String },
+    #[error(
+        "`id` {} must be 1 to {MAX_ID_BYTES} bytes without a slash, a control or invisible character, or a space at either end",
+        shown(.0)
+    )]
+    Id(String),
+    #[error("`{field}` is {bytes} bytes, more than {max}")]
+    TooLong {
+        field: &'static str,
+        bytes: usize,
+        max: usize,
+    },
+    #[error("`{field}` {} holds control, invisible or direction-changing characters", shown(.text))]
+    Unprintable { field: &'static str, text: String },
+}
+
+/// The message of a JSON error, cut short (serde repeats the value it did not expect, whole).
+fn json_problem(e: &serde_json::Error) -> String {
+    let text = e.to_string();
+    match text.char_indices().nth(200) {
+        Some((i, _)) => format!("{}…", &text[..i]),
+        None => text,
+    }
 }
 
 fn ms_of(field: &'static str, text: &str) -> Result<i64, BadRecord> {
-    text.parse::<jiff::Timestamp>()
-        .map(|t| t.as_millisecond())
-        .map_err(|why| BadRecord::Time {
+    let bad = || BadRecord::Time {
+        field,
+        text: text.to_string(),
+    };
+    let ms = text
+        .parse::<jiff::Timestamp>()
+        .map_err(|_| bad())?
+        .as_millisecond();
+    orders::check_time(ms).map_err(|_| bad())?;
+    Ok(ms)
+}
+
+/// An `id` as the engine makes them from the config's site and equipment ids
+/// (`haulmon_core::text::name_problem`: any script, no slash, no control or invisible character):
+/// 1 to [`MAX_ID_BYTES`] bytes without a slash (it is a path segment of `/api/incidents/ID`), a control,
+/// an invisible or direction-changing character, or a space at either end.
+fn check_id(id: &str) -> Result<(), BadRecord> {
+    let hidden = |c: char| c == '/' || c.is_control() || orders::invisible(c);
+    if id.is_empty() || id.len() > MAX_ID_BYTES || id.trim() != id || id.chars().any(hidden) {
+        return Err(BadRecord::Id(id.to_string()));
+    }
+    Ok(())
+}
+
+/// A text of a record (a name, the reason): at most `max` bytes, no control, invisible or
+/// direction-changing character (the `by` rule, `orders::invisible`).
+fn check_text(field: &'static str, text: &str, max: usize) -> Result<(), BadRecord> {
+    if text.len() > max {
+        return Err(BadRecord::TooLong {
+            field,
+            bytes: text.len(),
+            max,
+        });
+    }
+    if text.chars().any(|c| c.is_control() || orders::invisible(c)) {
+        return Err(BadRecord::Unprintable {
             field,
             text: text.to_string(),
-            why,
-        })
+        });
+    }
+    Ok(())
+}
+
+/// Whether `kind` is one of `cause`'s kinds (docs/INCIDENTS.md).
+fn kind_of(cause: Cause, kind: &str) -> bool {
+    use crate::analyze::sensor_health::SensorFault;
+    use crate::incidents::Kind;
+    [
+        Kind::RoughSegment,
+        Kind::Overload,
+        Kind::OffCentreLoad,
+        Kind::StrutBias,
+    ]
+    .into_iter()
+    .chain(SensorFault::ALL.into_iter().map(Kind::Sensor))
+    .any(|k| k.cause() == cause && k.as_str() == kind)
 }
 
 /// A line of incidents.jsonl as the store takes it, with its times in ms.
@@ -318,23 +499,42 @@ struct Parsed {
 }
 
 fn parse_line(text: &str) -> Result<Parsed, BadRecord> {
-    let line: Line = serde_json::from_str(text)?;
-    let bad = |field: &'static str, value: &str| BadRecord::Value {
+    if text.len() > MAX_RECORD_BYTES {
+        return Err(BadRecord::RecordTooLong {
+            bytes: text.len(),
+            max: MAX_RECORD_BYTES,
+        });
+    }
+    let line: Line = serde_json::from_str(text).map_err(|e| BadRecord::Json(json_problem(&e)))?;
+    let bad = |field: &'static str, value: &str, known: &'static str| BadRecord::Value {
         field,
         value: value.to_string(),
+        known,
     };
+    check_id(&line.id)?;
     if !matches!(line.change.as_str(), "opened" | "updated" | "closed") {
-        return Err(bad("change", &line.change));
+        return Err(bad("change", &line.change, "opened, updated, closed"));
     }
-    if parse_cause(&line.cause).is_none() {
-        return Err(bad("cause", &line.cause));
+    let Some(cause) = parse_cause(&line.cause) else {
+        return Err(bad("cause", &line.cause, "road, load, truck, sensor"));
+    };
+    if !kind_of(cause, &line.kind) {
+        return Err(BadRecord::Kind {
+            kind: line.kind.clone(),
+            cause: line.cause.clone(),
+        });
     }
     if !matches!(line.severity.as_str(), "info" | "warning" | "critical") {
-        return Err(bad("severity", &line.severity));
+        return Err(bad("severity", &line.severity, "info, warning, critical"));
     }
-    if line.id.is_empty() {
-        return Err(BadRecord::EmptyId);
+    orders::check_time(line.at_ms).map_err(|_| BadRecord::AtMs(line.at_ms))?;
+    if let Some(t) = &line.truck {
+        check_text("truck", t, MAX_NAME_BYTES)?;
     }
+    if let Some(r) = &line.route {
+        check_text("route", r, MAX_NAME_BYTES)?;
+    }
+    check_text("reason", &line.reason, MAX_REASON_BYTES)?;
     Ok(Parsed {
         opened_ms: ms_of("opened", &line.opened)?,
         last_ms: ms_of("last", &line.last)?,
@@ -489,6 +689,14 @@ fn now_ms() -> i64 {
     jiff::Timestamp::now().as_millisecond()
 }
 
+/// Lines of incidents.jsonl to fold, with where they come from: `file` (None for lines made in
+/// memory) and the number of the first (from 1).
+pub struct Lines<'a, S> {
+    pub file: Option<&'a Path>,
+    pub first_line: u64,
+    pub lines: &'a [S],
+}
+
 /// The incident tables of a work-order database.
 pub struct IncidentStore {
     conn: Connection,
@@ -547,8 +755,22 @@ impl IncidentStore {
 
     /// Fold incidents.jsonl lines (one record each) into the store, in one transaction. A record it
     /// holds already (same `id` and `seq`) changes nothing; a line that is no record is counted and
-    /// skipped.
-    pub fn fold<S: AsRef<str>>(&mut self, lines: &[S]) -> Result<Folded, IncidentError> {
+    /// refused (numbered from 1 in its message).
+    pub fn fold<S: AsRef<[u8]>>(&mut self, lines: &[S]) -> Result<Folded, IncidentError> {
+        self.fold_lines(&[Lines {
+            file: None,
+            first_line: 1,
+            lines,
+        }])
+    }
+
+    /// [`IncidentStore::fold`] for lines read from files: each group names its file and the number of
+    /// its first line, so that a refused line is reported where it is. One transaction for all;
+    /// `Folded::refused` numbers the lines across the groups, in order.
+    pub fn fold_lines<S: AsRef<[u8]>>(
+        &mut self,
+        groups: &[Lines<'_, S>],
+    ) -> Result<Folded, IncidentError> {
         let path = self.path.clone();
         let db = |source| IncidentError::Db {
             path: path.clone(),
@@ -559,27 +781,42 @@ impl IncidentStore {
             .conn
             .transaction_with_behavior(TransactionBehavior::Immediate)
             .map_err(db)?;
-        for text in lines {
-            let text = text.as_ref().trim();
-            if text.is_empty() {
-                continue;
-            }
-            let p = match parse_line(text) {
-                Ok(p) => p,
-                Err(why) => {
-                    done.bad += 1;
-                    done.first_bad.get_or_insert(why.to_string());
+        let mut at = 0;
+        for group in groups {
+            for (n, text) in group.lines.iter().enumerate() {
+                let index = at + n;
+                let text = std::str::from_utf8(text.as_ref()).map(str::trim);
+                if text.is_ok_and(str::is_empty) {
                     continue;
                 }
-            };
-            match fold_one(&tx, &p, text).map_err(db)? {
-                Fold::Known => done.known += 1,
-                Fold::NewRecord => done.records += 1,
-                Fold::NewIncident => {
-                    done.records += 1;
-                    done.incidents += 1;
+                let p = match text.map_err(|_| BadRecord::NotUtf8).and_then(parse_line) {
+                    Ok(p) => p,
+                    Err(why) => {
+                        let bad = BadLine {
+                            file: group.file.map(Path::to_path_buf),
+                            line: group.first_line + n as u64,
+                            problem: why.to_string(),
+                        };
+                        done.bad += 1;
+                        done.refused.push(index);
+                        done.first_bad.get_or_insert_with(|| bad.to_string());
+                        if done.bad_lines.len() < BAD_LINES_KEPT {
+                            done.bad_lines.push(bad);
+                        }
+                        continue;
+                    }
+                };
+                let text = text.unwrap_or_default();
+                match fold_one(&tx, &p, text).map_err(db)? {
+                    Fold::Known => done.known += 1,
+                    Fold::NewRecord => done.records += 1,
+                    Fold::NewIncident => {
+                        done.records += 1;
+                        done.incidents += 1;
+                    }
                 }
             }
+            at += group.lines.len();
         }
         tx.commit().map_err(db)?;
         Ok(done)
@@ -952,20 +1189,39 @@ pub fn fold_log(db: &Path, log: &Path) -> Result<Folded, IncidentError> {
         path: log.to_path_buf(),
         source,
     };
-    let mut lines: Vec<String> = Vec::new();
+    let mut parts: Vec<(PathBuf, Vec<Vec<u8>>)> = Vec::new();
     for part in rotated.parts().map_err(read)? {
         let Some(mut f) = rotated.open_part(part.number, part.active).map_err(read)? else {
             continue;
         };
-        let mut text = String::new();
-        std::io::Read::read_to_string(&mut f, &mut text).map_err(|source| IncidentError::Read {
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut f, &mut bytes).map_err(|source| IncidentError::Read {
             path: part.path.clone(),
             source,
         })?;
-        let complete = text.rfind('\n').map_or(0, |i| i + 1);
-        lines.extend(text[..complete].lines().map(str::to_string));
+        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        // Line by line, so that a line that is not UTF-8 is one refused line, not a file refused.
+        let mut lines: Vec<Vec<u8>> = bytes[..complete]
+            .split(|&b| b == b'\n')
+            .map(<[u8]>::to_vec)
+            .collect();
+        lines.pop(); // after the last newline
+        for l in &mut lines {
+            if l.last() == Some(&b'\r') {
+                l.pop();
+            }
+        }
+        parts.push((part.path, lines));
     }
-    IncidentStore::open(db)?.fold(&lines)
+    let groups: Vec<Lines<'_, Vec<u8>>> = parts
+        .iter()
+        .map(|(path, lines)| Lines {
+            file: Some(path.as_path()),
+            first_line: 1,
+            lines,
+        })
+        .collect();
+    IncidentStore::open(db)?.fold_lines(&groups)
 }
 
 #[cfg(test)]
@@ -1228,6 +1484,14 @@ mod tests {
             let mut v: serde_json::Value =
                 serde_json::from_str(&line(id, 0, "opened", severity, T0)).unwrap();
             v["cause"] = cause.into();
+            // A kind of that cause: the store refuses a kind of another.
+            v["kind"] = match cause {
+                "road" => "rough_segment",
+                "truck" => "strut_bias",
+                "sensor" => "spike",
+                _ => "overload",
+            }
+            .into();
             if let Some(g) = segment {
                 v["segment"] = g.into();
                 v["route"] = "ore".into();
@@ -1316,6 +1580,110 @@ mod tests {
             IncidentStore::open(&db),
             Err(IncidentError::UnknownSchema { found: 99, .. })
         ));
+    }
+
+    /// Lines out of bounds are refused, counted and named by file, line and problem, never stored: an
+    /// id with a bidi override, a control character, a slash, a space at its start or over 256 bytes, a 5 MB reason, a
+    /// reason or truck with control or bidi characters, a kind of another cause, a time outside the
+    /// calendar, a line that is not UTF-8. Found from outside: each was taken and served. The messages
+    /// repeat what the line holds only escaped and cut short.
+    #[test]
+    fn records_out_of_bounds_are_refused_with_file_line_and_problem() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("orders.sqlite");
+        let log = dir.path().join("incidents.jsonl");
+        let good = line(
+            "KUC-load-overload-HT201-1561983428184",
+            0,
+            "opened",
+            "warning",
+            T0,
+        );
+        let with = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut v: serde_json::Value = serde_json::from_str(&good).unwrap();
+            f(&mut v);
+            v.to_string()
+        };
+        let bad: Vec<(String, &str)> = vec![
+            (with(&|v| v["id"] = "KUC-load-\u{202E}x-1".into()), "`id`"),
+            (with(&|v| v["id"] = "KUC-load-\u{1b}[31m-1".into()), "`id`"),
+            (with(&|v| v["id"] = " KUC-load-1".into()), "`id`"),
+            (with(&|v| v["id"] = "a/b".into()), "`id`"),
+            (with(&|v| v["id"] = "x".repeat(257).into()), "`id`"),
+            (with(&|v| v["reason"] = "r".repeat(5 << 20).into()), "bytes"),
+            (with(&|v| v["reason"] = "red \u{1b}[31m".into()), "`reason`"),
+            (with(&|v| v["reason"] = "a\u{202E}b".into()), "`reason`"),
+            (with(&|v| v["truck"] = "HT\u{200B}201".into()), "`truck`"),
+            (with(&|v| v["kind"] = "rough_segment".into()), "`kind`"),
+            (
+                with(&|v| v["opened"] = "0000-01-01T00:00:00Z".into()),
+                "`opened`",
+            ),
+            (with(&|v| v["at_ms"] = (-5).into()), "`at_ms`"),
+        ];
+        let mut text = String::new();
+        for (l, _) in &bad {
+            text.push_str(l);
+            text.push('\n');
+        }
+        let mut bytes = text.into_bytes();
+        bytes.extend_from_slice(b"{\"id\": \xff}\n");
+        bytes.extend_from_slice(format!("{good}\n").as_bytes());
+        std::fs::write(&log, bytes).unwrap();
+        let f = fold_log(&db, &log).unwrap();
+        assert_eq!(
+            (f.records, f.incidents, f.bad),
+            (1, 1, bad.len() + 1),
+            "{f:?}"
+        );
+        assert_eq!(f.refused, (0..=bad.len()).collect::<Vec<_>>());
+        for (i, (b, (_, what))) in f.bad_lines.iter().zip(&bad).enumerate() {
+            assert_eq!(
+                (b.file.as_deref(), b.line),
+                (Some(log.as_path()), i as u64 + 1)
+            );
+            let message = b.to_string();
+            assert!(message.contains(what), "{message}");
+            assert!(message.starts_with(&format!("{}: line {}: ", log.display(), i + 1)));
+            assert!(message.len() < 400, "{message:.400}");
+            assert!(
+                !message
+                    .chars()
+                    .any(|c| c.is_control() || orders::invisible(c)),
+                "{message}"
+            );
+        }
+        assert!(f.bad_lines[bad.len()].problem.contains("UTF-8"), "{f:?}");
+        let s = IncidentStore::open(&db).unwrap();
+        assert_eq!(s.count().unwrap(), 1);
+        // The unknown id of a request is echoed escaped and cut short.
+        let e = s.get("x\u{202E}\u{1b}[2J").unwrap_err().to_string();
+        assert_eq!(e, "no incident \"x\\u{202e}\\u{1b}[2J\"");
+        let e = s.get(&"y".repeat(1000)).unwrap_err().to_string();
+        assert!(e.len() < 100 && e.ends_with("…\""), "{e}");
+        // A snooze refused before the id is looked up names it escaped too.
+        let e = s
+            .snooze("x\u{202E}", T0, T0 - 1, None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("incident \"x\\u{202e}\": snooze until"),
+            "{e}"
+        );
+    }
+
+    /// Times in messages keep their milliseconds: an action 84 ms before the opening is not "at
+    /// 12:17:08Z before 12:17:08Z".
+    #[test]
+    fn messages_give_times_to_the_millisecond() {
+        let (_dir, mut s) = store();
+        let a = "KUC-load-overload-HT201-1";
+        s.fold(&[line(a, 0, "opened", "warning", T0)]).unwrap();
+        let e = s.acknowledge(a, T0 - 84, None).unwrap_err().to_string();
+        assert!(
+            e.contains("2019-07-01T12:17:08.100Z") && e.contains("2019-07-01T12:17:08.184Z"),
+            "{e}"
+        );
     }
 
     /// A whole log with rotated parts folds once; a last line without its newline waits.

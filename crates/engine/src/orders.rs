@@ -368,33 +368,7 @@ pub fn check_actor(by: &str) -> Result<&str, OrderError> {
     Ok(name)
 }
 
-/// Characters that print as nothing or reorder what follows (Unicode format characters, the line and
-/// paragraph separators, fillers, variation selectors, tags): in an audit trail they hide or disguise
-/// who acted (found from outside: U+202E and U+200B were taken, and the history printed an invisible
-/// actor).
-fn invisible(c: char) -> bool {
-    matches!(
-        c,
-        '\u{00AD}'
-            | '\u{034F}'
-            | '\u{061C}'
-            | '\u{115F}'
-            | '\u{1160}'
-            | '\u{17B4}'
-            | '\u{17B5}'
-            | '\u{180B}'..='\u{180F}'
-            | '\u{200B}'..='\u{200F}'
-            | '\u{2028}'..='\u{202E}'
-            | '\u{2060}'..='\u{206F}'
-            | '\u{3164}'
-            | '\u{FE00}'..='\u{FE0F}'
-            | '\u{FEFF}'
-            | '\u{FFA0}'
-            | '\u{FFF0}'..='\u{FFFB}'
-            | '\u{1D173}'..='\u{1D17A}'
-            | '\u{E0000}'..='\u{E0FFF}'
-    )
-}
+pub use haulmon_core::text::invisible;
 
 /// How far past the later of the wall clock and the order's last step a crew action may be dated: a
 /// tablet's clock can run ahead, but an action dated in 9999 would lock the order (found from outside:

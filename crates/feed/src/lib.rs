@@ -12,6 +12,7 @@
 
 pub mod alert_log;
 pub mod bus;
+pub mod fatigue;
 pub mod guard;
 pub mod routes;
 pub mod server;
@@ -24,7 +25,7 @@ use std::time::{Duration, SystemTime};
 
 use tokio::sync::watch;
 
-use haulmon_engine::incident_store::{self, IncidentError, IncidentStore};
+use haulmon_engine::incident_store::{self, IncidentError, IncidentStore, Lines};
 use haulmon_engine::orders::{OrderError, Store};
 use haulmon_engine::sink::alerts::AlertRecord;
 use haulmon_engine::sink::rotated::RotatedLog;
@@ -91,6 +92,10 @@ pub struct Feed {
     segments: RwLock<(Arc<str>, Arc<str>)>,
     /// The learned road network in force, GeoJSON (`segments.site = "learn"`; empty otherwise).
     roads: RwLock<Arc<str>>,
+    /// The folder whose summary.json gives the frame fatigue (`GET /api/fatigue`).
+    out_dir: PathBuf,
+    /// `GET /api/fatigue`'s answer, from the newest summary.json (crate::fatigue).
+    fatigue: RwLock<Arc<str>>,
     /// Wakes the order watcher at once (after a change made here) instead of at its next look.
     poke: Mutex<mpsc::Sender<()>>,
 }
@@ -116,8 +121,11 @@ impl Feed {
             alerts: alert_log::AlertLog::new(&out_dir.join("alerts.jsonl")),
             segments: RwLock::new((Arc::from("[]"), Arc::from(EMPTY_GEOJSON))),
             roads: RwLock::new(Arc::from(EMPTY_GEOJSON)),
+            out_dir: out_dir.to_path_buf(),
+            fatigue: RwLock::new(Arc::from(fatigue::unavailable("no summary yet"))),
             poke: Mutex::new(tx),
         });
+        feed.reload_fatigue();
         let weak = Arc::downgrade(&feed);
         std::thread::Builder::new()
             .name("feed-orders".into())
@@ -146,13 +154,36 @@ impl Feed {
     }
 
     /// A new segment report: served at once, and announced with a `segments` event (the dashboard then
-    /// fetches the GeoJSON; the event itself stays small for the reconnect history).
+    /// fetches the GeoJSON; the event itself stays small for the reconnect history). The frame fatigue
+    /// is read again from the folder's summary.json, which the daemon writes with each report.
     pub fn set_segments(&self, json: String, geojson: String, segments: usize) {
         *self
             .segments
             .write()
             .unwrap_or_else(PoisonError::into_inner) = (Arc::from(json), Arc::from(geojson));
+        self.reload_fatigue();
         self.publish("segments", format!("{{\"segments\":{segments}}}"));
+    }
+
+    /// Read the frame fatigue again from the folder's summary.json (kept as it was when that cannot be
+    /// read: a summary being replaced, a damaged one, which the log names).
+    pub fn reload_fatigue(&self) {
+        let text = match fatigue::load(&self.out_dir) {
+            Ok(Some(text)) => text,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::warn!("feed: {e}");
+                return;
+            }
+        };
+        *self.fatigue.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(text);
+    }
+
+    pub(crate) fn fatigue(&self) -> Arc<str> {
+        self.fatigue
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 
     /// A road network learned and taken: served at once, and announced with a `roads` event that
@@ -328,51 +359,178 @@ struct Follow {
     log: RotatedLog,
     /// (part, offset) read so far.
     at: (u64, u64),
+    /// Lines before `at.1` in part `at.0`, so that news names its line numbers (counted only where
+    /// asked: incidents.jsonl, whose refused lines are logged by number).
+    lines: Option<u64>,
+}
+
+/// The whole lines one part of a followed log gained: its file, the number of the first (from 1) when
+/// counted, and the lines (blank ones too, so that the numbers hold).
+struct News {
+    file: PathBuf,
+    first_line: u64,
+    lines: Vec<Vec<u8>>,
 }
 
 impl Follow {
-    fn from_end(path: &Path) -> Follow {
+    /// From the end of the log as it is now; `count_lines` to number the lines that follow.
+    fn from_end(path: &Path, count_lines: bool) -> Follow {
         let log = RotatedLog::at(path);
-        let at = (log.active_number().unwrap_or(1), complete_len(path));
-        Follow { log, at }
+        let end = complete_len(path);
+        let lines = count_lines.then(|| lines_before(path, end));
+        let at = (log.active_number().unwrap_or(1), end);
+        Follow { log, at, lines }
     }
 
-    /// The whole lines appended since the last look.
-    fn news(&mut self) -> Vec<String> {
-        let mut lines = Vec::new();
+    /// The whole lines appended since the last look, by part.
+    fn news(&mut self) -> Vec<News> {
+        let mut news = Vec::new();
         for part in self.log.parts_from(self.at.0).unwrap_or_default() {
-            let mut offset = if part.number == self.at.0 {
-                self.at.1
+            let (mut offset, mut before) = if part.number == self.at.0 {
+                (self.at.1, self.lines)
             } else {
-                0
+                (0, self.lines.map(|_| 0))
             };
             let Ok(Some(file)) = self.log.open_part(part.number, part.active) else {
                 continue;
             };
-            if let Ok(text) = read_from(file, &mut offset) {
-                lines.extend(
-                    text.lines()
-                        .filter(|l| !l.trim().is_empty())
-                        .map(str::to_string),
-                );
+            if let Ok((bytes, fresh)) = read_from(file, &mut offset) {
+                if fresh {
+                    before = before.map(|_| 0);
+                }
+                let mut lines: Vec<Vec<u8>> =
+                    bytes.split(|&b| b == b'\n').map(<[u8]>::to_vec).collect();
+                lines.pop(); // after the last newline
+                let first_line = before.unwrap_or(0) + 1;
+                before = before.map(|n| n + lines.len() as u64);
+                if !lines.is_empty() {
+                    news.push(News {
+                        file: part.path.clone(),
+                        first_line,
+                        lines,
+                    });
+                }
             }
             self.at = (part.number, offset);
+            self.lines = before;
         }
-        lines
+        news
     }
+}
+
+/// The lines of `path` before byte `end` (its newlines), read a block at a time.
+fn lines_before(path: &Path, end: u64) -> u64 {
+    use std::io::Read;
+    let Ok(f) = std::fs::File::open(path) else {
+        return 0;
+    };
+    let (mut r, mut buf, mut n) = (f.take(end), vec![0u8; 64 << 10], 0u64);
+    loop {
+        match r.read(&mut buf) {
+            Ok(0) | Err(_) => return n,
+            Ok(k) => n += buf[..k].iter().filter(|&&b| b == b'\n').count() as u64,
+        }
+    }
+}
+
+/// Incident records a look found and has not passed on yet: folded into the store, then streamed, the
+/// refused lines neither. Kept for the next look while the store cannot take them (a database error),
+/// up to [`MAX_PENDING_LINES`].
+#[derive(Default)]
+struct PendingIncidents {
+    news: Vec<News>,
+}
+
+/// Incident lines kept for a store that could not take them; beyond, the oldest are dropped (the
+/// store gets them at the next `serve` start, which folds the log whole).
+const MAX_PENDING_LINES: usize = 100_000;
+
+impl PendingIncidents {
+    fn lines(&self) -> usize {
+        self.news.iter().map(|n| n.lines.len()).sum()
+    }
+
+    /// Fold what is pending into the store; then the lines it took go out as `incident` events, in
+    /// order, and the refused ones are logged (file, line, problem), neither stored nor streamed.
+    fn fold_and_publish(&mut self, feed: &Feed) {
+        if self.news.is_empty() {
+            return;
+        }
+        let groups: Vec<Lines<'_, Vec<u8>>> = self
+            .news
+            .iter()
+            .map(|n| Lines {
+                file: Some(n.file.as_path()),
+                first_line: n.first_line,
+                lines: &n.lines,
+            })
+            .collect();
+        let folded = IncidentStore::open(&feed.orders_db).and_then(|mut s| s.fold_lines(&groups));
+        let folded = match folded {
+            Ok(f) => f,
+            Err(e) => {
+                tracing::warn!("feed: incidents not folded (tried again in a second): {e}");
+                while self.lines() > MAX_PENDING_LINES && !self.news.is_empty() {
+                    let dropped = self.news.remove(0);
+                    tracing::warn!(
+                        "feed: {} incident line(s) of {} from line {} not streamed; the next start \
+                         folds them",
+                        dropped.lines.len(),
+                        dropped.file.display(),
+                        dropped.first_line
+                    );
+                }
+                return;
+            }
+        };
+        folded.log_refused();
+        let mut refused = folded.refused.iter().copied().peekable();
+        let lines = std::mem::take(&mut self.news)
+            .into_iter()
+            .flat_map(|n| n.lines)
+            .enumerate();
+        for (i, line) in lines {
+            if refused.next_if_eq(&i).is_some() {
+                continue;
+            }
+            // Taken lines are UTF-8 (the store refuses any other); blank ones are nothing.
+            match String::from_utf8(line) {
+                Ok(text) if !text.trim().is_empty() => {
+                    feed.publish_incident(text.trim().to_string())
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+/// Where a folder watcher starts: taken by `serve` before it says it listens, so that whatever a
+/// client appends after that is news, however late the watcher's thread first runs.
+struct FolderStart {
+    alerts: Follow,
+    incidents: Follow,
+    segments: Option<SystemTime>,
+    summary: Option<SystemTime>,
+}
+
+fn modified(p: &Path) -> Option<SystemTime> {
+    std::fs::metadata(p).and_then(|m| m.modified()).ok()
 }
 
 /// Follow a replay folder for `haulmon serve`: alerts appended to alerts.jsonl, incident records
 /// appended to incidents.jsonl (folded into the store first) and rewritten segment reports (a replay
-/// still running, or an old daemon's folder) become events. One look a second. `incidents` starts where
-/// `serve` folded the log to.
-fn watch_folder(feed: Weak<Feed>, out: PathBuf, mut incidents: Follow) {
+/// still running, or an old daemon's folder) become events, and a rewritten summary.json the frame
+/// fatigue. One look a second, from `start`.
+fn watch_folder(feed: Weak<Feed>, out: PathBuf, start: FolderStart) {
     let segments = out.join("segments.json");
-    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    // Loaded by `serve` before this starts.
-    let mut seen_segments = modified(&segments);
-    // Alerts already in the log are history (GET /api/alerts); the stream sends what arrives after.
-    let mut alerts = Follow::from_end(&out.join("alerts.jsonl"));
+    let summary = out.join("summary.json");
+    let FolderStart {
+        mut alerts,
+        mut incidents,
+        segments: mut seen_segments,
+        summary: mut seen_summary,
+    } = start;
+    let mut pending = PendingIncidents::default();
     loop {
         let Some(feed) = feed.upgrade() else { return };
         let now = modified(&segments);
@@ -383,26 +541,23 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf, mut incidents: Follow) {
                 Err(e) => tracing::warn!("feed: {e}"),
             }
         }
-        for line in alerts.news() {
-            feed.publish("alert", line);
+        let now = modified(&summary);
+        if now != seen_summary {
+            seen_summary = now;
+            feed.reload_fatigue();
         }
-        let news = incidents.news();
-        if !news.is_empty() {
-            // Into the store before the event, so that a client that fetches the incident finds it (the
-            // daemon that wrote them folds them too: records the store holds change nothing).
-            match IncidentStore::open(&feed.orders_db).and_then(|mut s| s.fold(&news)) {
-                Ok(f) if f.bad > 0 => tracing::warn!(
-                    "feed: {} line(s) of incidents.jsonl are no incident record: {}",
-                    f.bad,
-                    f.first_bad.unwrap_or_default()
-                ),
-                Ok(_) => {}
-                Err(e) => tracing::warn!("feed: incidents not folded: {e}"),
-            }
-            for line in news {
-                feed.publish_incident(line);
+        for news in alerts.news() {
+            for line in news.lines {
+                let line = String::from_utf8_lossy(&line);
+                if !line.trim().is_empty() {
+                    feed.publish("alert", line.into_owned());
+                }
             }
         }
+        // Into the store before the event, so that a client that fetches the incident finds it (the
+        // daemon that wrote them folds them too: records the store holds change nothing).
+        pending.news.extend(incidents.news());
+        pending.fold_and_publish(&feed);
         drop(feed);
         std::thread::sleep(Duration::from_secs(1));
     }
@@ -428,19 +583,22 @@ fn complete_len(path: &Path) -> u64 {
     }
 }
 
-/// Whole lines appended to `f` after `offset`; moves `offset` past them.
-fn read_from(mut f: std::fs::File, offset: &mut u64) -> std::io::Result<String> {
+/// Whole lines appended to `f` after `offset`, and whether the file is a new one (shorter than
+/// `offset`: read from its start); moves `offset` past them.
+fn read_from(mut f: std::fs::File, offset: &mut u64) -> std::io::Result<(Vec<u8>, bool)> {
     use std::io::{Read, Seek};
     let len = f.metadata()?.len();
-    if len < *offset {
-        *offset = 0; // a new file
+    let fresh = len < *offset;
+    if fresh {
+        *offset = 0;
     }
     f.seek(std::io::SeekFrom::Start(*offset))?;
     let mut buf = Vec::new();
     f.take(len - *offset).read_to_end(&mut buf)?;
     let complete = buf.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
     *offset += complete as u64;
-    Ok(String::from_utf8_lossy(&buf[..complete]).into_owned())
+    buf.truncate(complete);
+    Ok((buf, fresh))
 }
 
 /// segments.json and segments.geojson in `out` (a replay's, or a daemon's last report) and the number of
@@ -465,6 +623,18 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
     if !o.out_dir.join("segments.json").exists() {
         return Err(FeedError::NotAReplayFolder(o.out_dir.clone()));
     }
+    // Where the watcher starts, taken first, before the reports are read and the address goes out:
+    // what is in the logs now is history, what a client appends once it knows the address is news.
+    // (Taken in the watcher's thread, as before, a client that appended before that thread first ran
+    // lost its lines: found as `streams_that_resume_and_never_read_share_the_history` timing out
+    // under load.)
+    let incidents_log = o.out_dir.join("incidents.jsonl");
+    let from = FolderStart {
+        alerts: Follow::from_end(&o.out_dir.join("alerts.jsonl"), false),
+        incidents: Follow::from_end(&incidents_log, true),
+        segments: modified(&o.out_dir.join("segments.json")),
+        summary: modified(&o.out_dir.join("summary.json")),
+    };
     let feed = Feed::new(&o.out_dir, &o.orders_db, o.config.event_history)?;
     let (json, geo, n) = load_segments(&o.out_dir)?;
     feed.set_segments(json, geo, n);
@@ -472,22 +642,38 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
     if let Ok(roads) = std::fs::read_to_string(o.out_dir.join("site.learned.geojson")) {
         feed.set_roads_quietly(roads);
     }
-    // The folder's incidents into the store (a replay without --orders, a daemon's folder): the
-    // watcher goes on from where this read.
-    let incidents_log = o.out_dir.join("incidents.jsonl");
-    let incidents = Follow::from_end(&incidents_log);
-    incident_store::fold_log(&o.orders_db, &incidents_log)?;
+    // The folder's incidents into the store (a replay without --orders, a daemon's folder), the
+    // refused lines logged as the watcher logs those it follows: the watcher goes on from where this
+    // read.
+    let folded = incident_store::fold_log(&o.orders_db, &incidents_log)?;
+    folded.log_refused();
+    if folded.records > 0 || folded.bad > 0 {
+        tracing::info!(
+            records = folded.records,
+            incidents = folded.incidents,
+            refused = folded.bad,
+            "{} folded into {}",
+            incidents_log.display(),
+            o.orders_db.display()
+        );
+    }
     let (weak, out) = (Arc::downgrade(&feed), o.out_dir.clone());
     std::thread::Builder::new()
         .name("feed-folder".into())
-        .spawn(move || watch_folder(weak, out, incidents))
+        .spawn(move || watch_folder(weak, out, from))
         .map_err(FeedError::Runtime)?;
     let rt = runtime()?;
+    // Every signal's handler in place before the address goes out: a client (a test) that signals as
+    // soon as it reads it must not meet a default action (found as
+    // `signals_other_than_int_and_term_leave_serve_running` failing under load: SIGHUP ended serve).
+    let stop = rt.block_on(async {
+        drop_other_signals();
+        StopSignals::new()
+    });
     let running = start(rt.handle(), feed, o.bind, o.token.clone(), &o.config)?;
     ready(running.addr);
     rt.block_on(async {
-        drop_other_signals();
-        wait_for_signal().await;
+        stop.wait().await;
         tracing::info!("feed: stopping");
         running.stop().await;
     });
@@ -520,16 +706,42 @@ fn drop_other_signals() {
     }
 }
 
-async fn wait_for_signal() {
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = async {
-            match term.as_mut() {
-                Some(t) => { t.recv().await; }
+/// SIGINT and SIGTERM, caught from when this is made (a signal stream takes its signal over at once).
+struct StopSignals {
+    int: Option<tokio::signal::unix::Signal>,
+    term: Option<tokio::signal::unix::Signal>,
+}
+
+impl StopSignals {
+    fn new() -> StopSignals {
+        use tokio::signal::unix::{signal, SignalKind};
+        let catch = |kind: SignalKind, name: &str| match signal(kind) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                tracing::warn!("cannot catch {name}: {e}");
+                None
+            }
+        };
+        StopSignals {
+            int: catch(SignalKind::interrupt(), "SIGINT"),
+            term: catch(SignalKind::terminate(), "SIGTERM"),
+        }
+    }
+
+    /// Until either arrives.
+    async fn wait(mut self) {
+        async fn next(s: &mut Option<tokio::signal::unix::Signal>) {
+            match s.as_mut() {
+                Some(s) => {
+                    s.recv().await;
+                }
                 None => std::future::pending::<()>().await,
             }
-        } => {}
+        }
+        tokio::select! {
+            _ = next(&mut self.int) => {}
+            _ = next(&mut self.term) => {}
+        }
     }
 }
 
@@ -572,6 +784,47 @@ mod tests {
         let refused = start(rt.handle(), feed.clone(), any, Some(" ".into()), &config);
         assert!(matches!(refused, Err(FeedError::NeedsToken(_))));
         assert_eq!(token_from(&config), None);
+    }
+
+    /// The daemon's way in (`Feed::new` on its folder, `set_segments` after each report, which writes
+    /// summary.json first): the frame fatigue is the folder's summary at the start and after each
+    /// report; before any summary it says so.
+    #[test]
+    fn the_daemons_feed_serves_the_frame_fatigue_of_each_report() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("o.sqlite");
+        let feed = Feed::new(dir.path(), &db, 10).unwrap();
+        let v = |feed: &Feed| serde_json::from_str::<serde_json::Value>(&feed.fatigue()).unwrap();
+        assert_eq!(v(&feed)["available"], false);
+        assert_eq!(v(&feed)["reason"], "no summary yet");
+        let summary = |damage: &str| {
+            format!(
+                r#"{{"frame_fatigue":{{"slope_m":3.0,"reference_range_kpa":17000.0,
+                "reference_cycles":2000000.0,"min_range_kpa":1000.0,"damage_to_date":{damage},
+                "on_segments":0.0,"off_segments":0.0,"sequence_ends":0.0,"spikes_left_out":0,
+                "segments_ranked":0,"min_passes":20,"segments":[]}},"frame_fatigue_segments":[],
+                "trucks":[{{"truck":"HT101","model":"793B","last_sample":"2019-07-01T00:00:00.000Z",
+                "frame_fatigue":{{"damage_to_date":{damage},"rack":0.0,"pitch":{damage},"roll":0.0,
+                "cycles":3.5,"per_day":[]}}}}]}}"#
+            )
+        };
+        std::fs::write(
+            dir.path().join("summary.json"),
+            summary("1.2345678901234567e-5"),
+        )
+        .unwrap();
+        let feed = Feed::new(dir.path(), &db, 10).unwrap();
+        assert!(feed
+            .fatigue()
+            .contains("\"damage_to_date\":1.2345678901234567e-5"));
+        assert_eq!(v(&feed)["trucks"][0]["truck"], "HT101");
+        std::fs::write(dir.path().join("summary.json"), summary("0.5")).unwrap();
+        feed.set_segments("[]".into(), EMPTY_GEOJSON.into(), 0);
+        assert_eq!(v(&feed)["fleet"]["damage_to_date"], 0.5);
+        // A damaged summary keeps the last good answer.
+        std::fs::write(dir.path().join("summary.json"), "{\"frame_fa").unwrap();
+        feed.set_segments("[]".into(), EMPTY_GEOJSON.into(), 0);
+        assert_eq!(v(&feed)["fleet"]["damage_to_date"], 0.5);
     }
 
     /// The status of a plain request on a new connection (0 when none came).

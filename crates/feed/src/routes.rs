@@ -20,7 +20,9 @@ use crate::bus::{At, Resume};
 use crate::guard::{Guard, Proof};
 use crate::server::Limits;
 use crate::Feed;
-use haulmon_engine::incident_store::{self, Act, IncidentError, IncidentStore, Query, StateFilter};
+use haulmon_engine::incident_store::{
+    self, shown, Act, IncidentError, IncidentStore, Query, StateFilter,
+};
 use haulmon_engine::orders::{self, OrderError, Store};
 
 pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
@@ -167,22 +169,65 @@ async fn roads_geojson(State(app): State<App>) -> Response {
     r
 }
 
-/// A time parameter: milliseconds since 1970 or RFC 3339, as the alerts' `start` text.
+/// A time parameter: milliseconds since 1970 or RFC 3339, as the alerts' `start` text. The message is
+/// the feed's own (jiff's wording names its parser's internals: "failed to parse year in date").
 fn time_param(key: &str, v: &str) -> Result<String, Response> {
+    let bad = || {
+        error(
+            400,
+            &format!(
+                "`{key}` {} is not a time: give ms since 1970 or RFC 3339 \
+                 (2019-07-01T12:00:00Z, 2019-07-01T12:00:00.250+08:00), between 1970 and 9999",
+                shown(v)
+            ),
+        )
+    };
     let ms = match v.parse::<i64>() {
         Ok(ms) => ms,
         Err(_) => v
             .parse::<jiff::Timestamp>()
-            .map_err(|e| {
-                error(
-                    400,
-                    &format!("`{key}`: {e} (give ms since 1970 or RFC 3339)"),
-                )
-            })?
+            .map_err(|_| bad())?
             .as_millisecond(),
     };
-    haulmon_engine::orders::check_time(ms).map_err(|e| error(400, &format!("`{key}`: {e}")))?;
+    haulmon_engine::orders::check_time(ms).map_err(|_| bad())?;
     Ok(haulmon_core::time::format_utc_ms(ms))
+}
+
+/// A name a request gave (a parameter, a field, an action), as a message repeats it: in backticks when
+/// it is short plain ASCII, else quoted and escaped, cut short ([`shown`]): a name with a bidi override
+/// or an escape sequence cannot turn the message around.
+fn named(text: &str) -> String {
+    let plain = |c: char| c.is_ascii_graphic() && c != '`';
+    if text.len() <= incident_store::SHOWN_CHARS && !text.is_empty() && text.chars().all(plain) {
+        format!("`{text}`")
+    } else {
+        shown(text)
+    }
+}
+
+/// A query's parameters, decoded, each given once: a repeated one is 400, not the last one winning
+/// (found from outside: `?view=grader&view=maintenance` gave the maintenance view past the grader's).
+/// Every route that takes parameters reads them through this.
+fn query_pairs(raw: Option<&str>) -> Result<Vec<(String, String)>, Response> {
+    let mut pairs: Vec<(String, String)> = Vec::new();
+    for (k, v) in form_urlencoded::parse(raw.unwrap_or("").as_bytes()) {
+        if pairs.iter().any(|(seen, _)| *seen == k) {
+            return Err(error(
+                400,
+                &format!(
+                    "parameter {} given more than once: give each parameter once",
+                    named(&k)
+                ),
+            ));
+        }
+        pairs.push((k.into_owned(), v.into_owned()));
+    }
+    Ok(pairs)
+}
+
+/// An unknown parameter's answer, its name escaped and cut short.
+fn unknown_parameter(name: &str) -> Response {
+    error(400, &format!("unknown parameter {}", named(name)))
 }
 
 fn alert_query(raw: Option<&str>) -> Result<AlertQuery, Response> {
@@ -190,12 +235,12 @@ fn alert_query(raw: Option<&str>) -> Result<AlertQuery, Response> {
         limit: DEFAULT_ALERTS,
         ..Default::default()
     };
-    for (k, v) in form_urlencoded::parse(raw.unwrap_or("").as_bytes()) {
-        match &*k {
+    for (k, v) in query_pairs(raw)? {
+        match k.as_str() {
             "since" => q.since = Some(time_param("since", &v)?),
             "until" => q.until = Some(time_param("until", &v)?),
-            "truck" => q.truck = Some(v.into_owned()),
-            "kind" => q.kind = Some(v.into_owned()),
+            "truck" => q.truck = Some(v),
+            "kind" => q.kind = Some(v),
             "limit" => {
                 q.limit = v
                     .parse()
@@ -210,7 +255,7 @@ fn alert_query(raw: Option<&str>) -> Result<AlertQuery, Response> {
                 )
             }
             "token" => {}
-            other => return Err(error(400, &format!("unknown parameter `{other}`"))),
+            other => return Err(unknown_parameter(other)),
         }
     }
     Ok(q)
@@ -248,6 +293,19 @@ async fn orders(State(app): State<App>) -> Response {
         Ok(text) => json(200, text),
         Err(r) => r,
     }
+}
+
+/// `GET /api/fatigue`: the frame fatigue of the newest summary (crate::fatigue); no parameter but the
+/// token.
+async fn fatigue(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let pairs = match query_pairs(raw.as_deref()) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    if let Some((other, _)) = pairs.iter().find(|(k, _)| k != "token") {
+        return unknown_parameter(other);
+    }
+    json(200, app.feed.fatigue().to_string())
 }
 
 /// What a crew action's body takes: the work orders' actions need `at_ms` in any body; the incidents'
@@ -299,24 +357,33 @@ fn crew_body(body: &[u8], f: &CrewFields) -> Result<CrewBody, Response> {
     }
     let v: serde_json::Value =
         serde_json::from_slice(body).map_err(|e| error(400, &format!("body: {e}")))?;
+    let names = if f.until {
+        "at_ms, by and until_ms"
+    } else {
+        "at_ms and by"
+    };
+    if !v.is_object() {
+        return Err(error(
+            400,
+            &format!("body: must be a JSON object ({names} are known), or empty"),
+        ));
+    }
+    // serde_json keeps the last of a repeated key: `{"by": "Ana", "by": "Ben"}` must not be taken
+    // as either.
+    serde_json::from_slice::<OnceEach>(body).map_err(|e| error(400, &format!("body: {e}")))?;
     let known = |k: &str| matches!(k, "at_ms" | "by") || (f.until && k == "until_ms");
     if let Some(other) = v
         .as_object()
         .and_then(|o| o.keys().find(|k| !known(k.as_str())))
     {
-        let names = if f.until {
-            "at_ms, by and until_ms"
-        } else {
-            "at_ms and by"
-        };
         return Err(error(
             400,
-            &format!("body: unknown field `{other}` ({names} are known)"),
+            &format!("body: unknown field {} ({names} are known)", named(other)),
         ));
     }
     let at_ms = match body_time(&v, "at_ms")? {
         Some(t) => t,
-        None if f.at_required || !v.is_object() => {
+        None if f.at_required => {
             return Err(error(
                 400,
                 "body: `at_ms` must be an integer (milliseconds since 1970-01-01 UTC)",
@@ -342,6 +409,40 @@ fn crew_body(body: &[u8], f: &CrewFields) -> Result<CrewBody, Response> {
         by,
         until_ms,
     })
+}
+
+/// A JSON object whose keys are each given once (its values are not kept): a repeated key is an error
+/// naming it.
+struct OnceEach;
+
+impl<'de> serde::Deserialize<'de> for OnceEach {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Keys;
+        impl<'de> serde::de::Visitor<'de> for Keys {
+            type Value = OnceEach;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<OnceEach, A::Error> {
+                let mut seen: Vec<String> = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    if seen.contains(&key) {
+                        return Err(serde::de::Error::custom(format_args!(
+                            "field {} given more than once",
+                            named(&key)
+                        )));
+                    }
+                    map.next_value::<serde::de::IgnoredAny>()?;
+                    seen.push(key);
+                }
+                Ok(OnceEach)
+            }
+        }
+        d.deserialize_map(Keys)
+    }
 }
 
 /// A crew action's request body under the feed's limits (a declared length over `max_body_bytes` is 413
@@ -392,10 +493,13 @@ async fn act(
     body: Body,
 ) -> Response {
     let Ok(id) = id.parse::<i64>() else {
-        return error(400, &format!("`{id}` is not an order id"));
+        return error(400, &format!("{} is not an order id", named(&id)));
     };
     if !matches!(action.as_str(), "ack" | "done") {
-        return error(404, &format!("unknown action `{action}` (ack or done)"));
+        return error(
+            404,
+            &format!("unknown action {} (ack or done)", named(&action)),
+        );
     }
     let CrewBody { at_ms, by, .. } = match crew_request(&app, &headers, body, &ORDER_ACTION).await {
         Ok(v) => v,
@@ -439,8 +543,8 @@ fn incident_error(e: IncidentError) -> Response {
 /// `GET /api/incidents`' parameters: `cause`, `state`, `view`, `snoozed`, `limit`.
 fn incident_query(raw: Option<&str>) -> Result<Query, Response> {
     let mut q = Query::default();
-    for (k, v) in form_urlencoded::parse(raw.unwrap_or("").as_bytes()) {
-        match &*k {
+    for (k, v) in query_pairs(raw)? {
+        match k.as_str() {
             "cause" => {
                 q.cause = Some(
                     incident_store::parse_cause(&v)
@@ -457,7 +561,7 @@ fn incident_query(raw: Option<&str>) -> Result<Query, Response> {
                 })?)
             }
             "snoozed" => {
-                q.snoozed = match &*v {
+                q.snoozed = match v.as_str() {
                     "hide" => false,
                     "show" => true,
                     _ => return Err(error(400, "`snoozed` must be hide or show")),
@@ -472,7 +576,7 @@ fn incident_query(raw: Option<&str>) -> Result<Query, Response> {
                     .ok_or_else(|| error(400, &format!("`limit` must be 1 to {max}")))?
             }
             "token" => {}
-            other => return Err(error(400, &format!("unknown parameter `{other}`"))),
+            other => return Err(unknown_parameter(other)),
         }
     }
     Ok(q)
@@ -538,7 +642,12 @@ async fn incident_act(
             at_required: false,
             until: true,
         },
-        _ => return error(404, &format!("unknown action `{action}` (ack or snooze)")),
+        _ => {
+            return error(
+                404,
+                &format!("unknown action {} (ack or snooze)", named(&action)),
+            )
+        }
     };
     let CrewBody {
         at_ms,
@@ -698,6 +807,7 @@ pub fn router(
         .route("/api/roads.geojson", get(roads_geojson))
         .route("/api/alerts", get(alerts))
         .route("/api/orders", get(orders))
+        .route("/api/fatigue", get(fatigue))
         .route("/api/orders/{id}/{action}", post(act))
         .route("/api/incidents", get(incidents))
         .route("/api/incidents/{id}", get(incident))

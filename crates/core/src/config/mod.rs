@@ -655,6 +655,15 @@ impl Config {
         if self.site_id.trim().is_empty() {
             return Err(bad("site_id", "must not be empty".into()));
         }
+        // Site and equipment ids are part of every alert and incident id, and of the feed's paths.
+        if let Some(problem) = crate::text::name_problem(&self.site_id) {
+            return Err(bad("site_id", problem));
+        }
+        for id in self.fleet.keys() {
+            if let Some(problem) = crate::text::name_problem(id) {
+                return Err(bad(&format!("fleet.{}", id.escape_debug()), problem));
+            }
+        }
         if jiff::tz::TimeZone::get(&self.time_zone).is_err() {
             return Err(bad(
                 "time_zone",
@@ -1514,6 +1523,24 @@ mod tests {
         assert_eq!(c.fleet.len(), 1);
         let err = Config::from_toml_str("[fleet]\nX1 = \"999Z\"\n", "t").unwrap_err();
         assert!(err.to_string().contains("fleet.X1"), "{err}");
+    }
+
+    /// Site and equipment ids become part of every alert and incident id and of the feed's paths: the
+    /// feed refuses a record whose id holds a slash or a hidden character, so the config does too (any
+    /// script stays fine). Before, `site_id = "K/UC"` or a fleet id with U+202E were taken, and every
+    /// incident record of such a site was refused by the feed.
+    #[test]
+    fn site_and_equipment_ids_that_would_break_record_ids_are_refused() {
+        assert!(Config::from_toml_str("[fleet]\n\"CAMIÓN1\" = \"793B\"\n", "t").is_ok());
+        for (text, key) in [
+            ("site_id = \"K/UC\"\n", "site_id"),
+            ("site_id = \" KUC\"\n", "site_id"),
+            ("[fleet]\n\"HT\u{202e}1\" = \"793B\"\n", "fleet.HT"),
+            ("[fleet]\n\"a/b\" = \"793B\"\n", "fleet.a/b"),
+        ] {
+            let err = Config::from_toml_str(text, "t").unwrap_err().to_string();
+            assert!(err.contains(key), "{text}: {err}");
+        }
     }
 
     #[test]

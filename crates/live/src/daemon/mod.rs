@@ -191,13 +191,17 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
     // --orders file): the log folded whole; what the store holds changes nothing.
     if let Some(db) = &orders_db {
         match haulmon_engine::incident_store::fold_log(db, &out.join("incidents.jsonl")) {
-            Ok(f) if f.records > 0 || f.bad > 0 => tracing::info!(
-                records = f.records,
-                incidents = f.incidents,
-                damaged_lines = f.bad,
-                "incidents.jsonl folded into {}",
-                db.display()
-            ),
+            Ok(f) if f.records > 0 || f.bad > 0 => {
+                tracing::info!(
+                    records = f.records,
+                    incidents = f.incidents,
+                    damaged_lines = f.bad,
+                    "incidents.jsonl folded into {}",
+                    db.display()
+                );
+                // Each refused line with its file, line and problem, as serve logs them.
+                f.log_refused();
+            }
             Ok(_) => {}
             Err(e) => tracing::error!("incidents not folded into {}: {e}", db.display()),
         }
