@@ -47,10 +47,18 @@ fn record_lines(show: &str) -> usize {
         .count()
 }
 
-/// The sample's replay with work orders open (a grading level that many segments reach), into `dir`.
+/// The sample's replay with work orders open (a grading level that many segments reach), into `dir`,
+/// with its two load incidents only: the road rule wants a third truck and the truck rule a bias beyond
+/// the sample's planted warp (HT101, -2,507 kPa), so that the tests below follow those two. The
+/// sample's road incident is checked in orders.rs, truck incidents in causes.rs.
 fn replayed(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let config = dir.join("c.toml");
-    std::fs::write(&config, "[segments]\ngrading_g_n0_m3 = 300e-6\n").unwrap();
+    std::fs::write(
+        &config,
+        "[segments]\ngrading_g_n0_m3 = 300e-6\n\
+         [incidents]\nroad_min_trucks = 3\ntruck_bias_kpa = 4000.0\ntruck_release_kpa = 3000.0\n",
+    )
+    .unwrap();
     let (out, db) = (dir.join("out"), dir.join("orders.sqlite"));
     let text = replay_to(&sample_logs(".csv"), &config, &out, Some(&db));
     assert!(
@@ -517,7 +525,7 @@ fn feed_addr(out: &Path) -> String {
 
 /// The daemon folds each incident record it writes into its database (the feed's default,
 /// orders.sqlite in its folder) and streams it as an `incident` event: the sample published into it
-/// gives the replay's two incidents, every record of incidents.jsonl on the stream; and a start on a
+/// gives the replay's incidents, every record of incidents.jsonl on the stream; and a start on a
 /// database that lacks them (a new file) folds the log whole.
 #[test]
 fn the_daemon_folds_and_streams_its_incident_records() {
@@ -557,8 +565,29 @@ fn the_daemon_folds_and_streams_its_incident_records() {
     }
     daemon.stop();
     let db = out.join("orders.sqlite");
+    // Every incident of the records written, the sample's two load incidents among them.
+    let of_records = |lines: &[String]| -> std::collections::BTreeSet<String> {
+        lines
+            .iter()
+            .map(|l| {
+                serde_json::from_str::<Value>(l).unwrap()["id"]
+                    .as_str()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect()
+    };
     let (ids, _) = listed(&db, &["--all"]);
-    assert_eq!(ids, [HT301, HT201]);
+    assert_eq!(
+        ids.iter()
+            .cloned()
+            .collect::<std::collections::BTreeSet<_>>(),
+        of_records(&written)
+    );
+    assert!(
+        ids.contains(&HT301.to_string()) && ids.contains(&HT201.to_string()),
+        "{ids:?}"
+    );
     let replay_dir = dir.path().join("replay");
     crate::common::replay(
         &sample_logs(".csv"),
@@ -583,7 +612,12 @@ fn the_daemon_folds_and_streams_its_incident_records() {
     let daemon = crate::live::Daemon::start(&config, &out, &[]);
     feed_addr(&out);
     let (ids, items) = listed(&db, &["--all"]);
-    assert_eq!(ids, [HT301, HT201]);
+    assert_eq!(
+        ids.iter()
+            .cloned()
+            .collect::<std::collections::BTreeSet<_>>(),
+        of_records(&written)
+    );
     let newest = written
         .iter()
         .map(|l| serde_json::from_str::<Value>(l).unwrap())
@@ -591,7 +625,8 @@ fn the_daemon_folds_and_streams_its_incident_records() {
         .map(|r| r["seq"].as_u64().unwrap())
         .max()
         .unwrap();
-    assert_eq!(items[1]["seq"], newest);
+    let ht201 = items.iter().find(|i| i["id"] == HT201).unwrap();
+    assert_eq!(ht201["seq"], newest);
     daemon.stop();
 }
 

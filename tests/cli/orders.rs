@@ -352,3 +352,97 @@ fn the_sample_opens_no_order_below_the_grading_level() {
     assert!(w["g_n0_upper_m3"].as_f64().unwrap() < level, "{w}");
     assert!(w["due_ms"].is_null(), "{w}");
 }
+
+/// The shipped sample plants segments above the grading level (replay-data/SCHEMA.md): with the default
+/// config the replay opens a work order on each segment whose planted G(n0) reached the level
+/// (`grading_g_n0_m3`) and on no other, and the trucks that share such a segment raise a road incident
+/// there that names it. The segments come from the truth files. On main 0bddbb9 the sample planted no
+/// segment above the level (class C at most): its one order was on a smooth road, and no road incident.
+#[test]
+fn the_sample_opens_a_work_order_and_a_road_incident_where_the_truth_is_rough() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("orders.sqlite");
+    let out = dir.path().join("o");
+    crate::common::replay(
+        &sample_logs(".csv"),
+        &[
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+        ],
+    );
+    let level = 2048e-6;
+    let truth = |name: &str| {
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("replay-data/truth")
+                .join(name),
+        )
+        .unwrap()
+    };
+    let mut planted_max: BTreeMap<u64, f64> = BTreeMap::new();
+    for l in truth("roughness.csv").lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let m = planted_max.entry(f[1].parse().unwrap()).or_insert(0.0);
+        *m = m.max(f[2].parse().unwrap());
+    }
+    let rough: BTreeSet<u64> = planted_max
+        .iter()
+        .filter(|(_, g)| **g >= level)
+        .map(|(s, _)| *s)
+        .collect();
+    assert!(
+        !rough.is_empty(),
+        "the sample plants no segment above the level"
+    );
+    let all: Value = serde_json::from_str(&ok(&haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "list",
+        "--all",
+        "--json",
+    ])))
+    .unwrap();
+    let ordered: BTreeSet<u64> = all
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["segment"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ordered, rough, "orders {all}");
+    // Road incidents: only on those segments, and on every one that two trucks of the truth drive
+    // (truth/trucks.csv gives each truck's route, truth/segments.csv each segment's).
+    let routes_of_trucks: Vec<String> = truth("trucks.csv")
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().to_string())
+        .collect();
+    let segments = truth("segments.csv");
+    let header: Vec<&str> = segments.lines().next().unwrap().split(',').collect();
+    let (si, ri) = (
+        header.iter().position(|h| *h == "segment").unwrap(),
+        header.iter().position(|h| *h == "route").unwrap(),
+    );
+    let shared: BTreeSet<u64> = segments
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| routes_of_trucks.iter().filter(|r| **r == f[ri]).count() >= 2)
+        .map(|f| f[si].parse().unwrap())
+        .filter(|s| rough.contains(s))
+        .collect();
+    assert!(!shared.is_empty(), "no rough segment that two trucks drive");
+    let incidents = std::fs::read_to_string(out.join("incidents.jsonl")).unwrap();
+    let mut road: BTreeSet<u64> = BTreeSet::new();
+    for l in incidents.lines() {
+        let r: Value = serde_json::from_str(l).unwrap();
+        if r["cause"] == "road" {
+            let s = r["segment"].as_u64().unwrap();
+            assert!(rough.contains(&s), "a road incident on segment {s}: {r}");
+            road.insert(s);
+        }
+    }
+    assert_eq!(road, shared, "road incidents");
+}
