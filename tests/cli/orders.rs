@@ -50,16 +50,8 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
         .collect();
     assert!(by_segment.len() >= 10, "{} orders", by_segment.len());
     let tz = jiff::tz::TimeZone::get("America/Denver").unwrap();
-    let truth_file = |name: &str| {
-        std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("replay-data/truth")
-                .join(name),
-        )
-        .unwrap()
-    };
     // The planted G(n0) of each segment per hour (local site time).
-    let planted: BTreeMap<(String, u64), f64> = truth_file("roughness.csv")
+    let planted: BTreeMap<(String, u64), f64> = sample_truth("roughness.csv")
         .lines()
         .skip(1)
         .map(|l| {
@@ -90,7 +82,7 @@ fn graded_orders_close_and_false_ones_reopen_against_ground_truth() {
         .collect();
 
     // Ground truth: gradings (local site time, America/Denver).
-    let truth = truth_file("gradings.csv");
+    let truth = sample_truth("gradings.csv");
     let gradings: Vec<(String, u64)> = truth
         .lines()
         .skip(1)
@@ -295,40 +287,11 @@ fn crew_names_and_times_are_checked_on_the_cli() {
 #[test]
 fn the_sample_opens_no_order_below_the_grading_level() {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("orders.sqlite");
-    let out = dir.path().join("o");
-    crate::common::replay(
-        &sample_logs(".csv"),
-        &[
-            "--out",
-            out.to_str().unwrap(),
-            "--orders",
-            db.to_str().unwrap(),
-        ],
-    );
+    let (out, all) = sample_orders(dir.path());
     let level = 2048e-6;
-    let truth = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/truth/roughness.csv"),
-    )
-    .unwrap();
-    let mut planted_max: BTreeMap<u64, f64> = BTreeMap::new();
-    for l in truth.lines().skip(1) {
-        let f: Vec<&str> = l.split(',').collect();
-        let g: f64 = f[2].parse().unwrap();
-        let m = planted_max.entry(f[1].parse().unwrap()).or_insert(0.0);
-        *m = m.max(g);
-    }
+    let planted_max = planted_max();
     // The truth the case rests on: segment 5 stays class C, far below the level.
     assert!(planted_max[&5] < 370e-6, "{}", planted_max[&5]);
-    let all: Value = serde_json::from_str(&ok(&haulmon(&[
-        "orders",
-        "--db",
-        db.to_str().unwrap(),
-        "list",
-        "--all",
-        "--json",
-    ])))
-    .unwrap();
     for o in all.as_array().unwrap() {
         let segment = o["segment"].as_u64().unwrap();
         assert_ne!(segment, 5, "an order on segment 5: {o}");
@@ -361,32 +324,9 @@ fn the_sample_opens_no_order_below_the_grading_level() {
 #[test]
 fn the_sample_opens_a_work_order_and_a_road_incident_where_the_truth_is_rough() {
     let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("orders.sqlite");
-    let out = dir.path().join("o");
-    crate::common::replay(
-        &sample_logs(".csv"),
-        &[
-            "--out",
-            out.to_str().unwrap(),
-            "--orders",
-            db.to_str().unwrap(),
-        ],
-    );
+    let (out, all) = sample_orders(dir.path());
     let level = 2048e-6;
-    let truth = |name: &str| {
-        std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("replay-data/truth")
-                .join(name),
-        )
-        .unwrap()
-    };
-    let mut planted_max: BTreeMap<u64, f64> = BTreeMap::new();
-    for l in truth("roughness.csv").lines().skip(1) {
-        let f: Vec<&str> = l.split(',').collect();
-        let m = planted_max.entry(f[1].parse().unwrap()).or_insert(0.0);
-        *m = m.max(f[2].parse().unwrap());
-    }
+    let planted_max = planted_max();
     let rough: BTreeSet<u64> = planted_max
         .iter()
         .filter(|(_, g)| **g >= level)
@@ -396,15 +336,6 @@ fn the_sample_opens_a_work_order_and_a_road_incident_where_the_truth_is_rough() 
         !rough.is_empty(),
         "the sample plants no segment above the level"
     );
-    let all: Value = serde_json::from_str(&ok(&haulmon(&[
-        "orders",
-        "--db",
-        db.to_str().unwrap(),
-        "list",
-        "--all",
-        "--json",
-    ])))
-    .unwrap();
     let ordered: BTreeSet<u64> = all
         .as_array()
         .unwrap()
@@ -414,12 +345,12 @@ fn the_sample_opens_a_work_order_and_a_road_incident_where_the_truth_is_rough() 
     assert_eq!(ordered, rough, "orders {all}");
     // Road incidents: only on those segments, and on every one that two trucks of the truth drive
     // (truth/trucks.csv gives each truck's route, truth/segments.csv each segment's).
-    let routes_of_trucks: Vec<String> = truth("trucks.csv")
+    let routes_of_trucks: Vec<String> = sample_truth("trucks.csv")
         .lines()
         .skip(1)
         .map(|l| l.split(',').nth(2).unwrap().to_string())
         .collect();
-    let segments = truth("segments.csv");
+    let segments = sample_truth("segments.csv");
     let header: Vec<&str> = segments.lines().next().unwrap().split(',').collect();
     let (si, ri) = (
         header.iter().position(|h| *h == "segment").unwrap(),
@@ -445,4 +376,51 @@ fn the_sample_opens_a_work_order_and_a_road_incident_where_the_truth_is_rough() 
         }
     }
     assert_eq!(road, shared, "road incidents");
+}
+
+/// The shipped sample replayed with the default config and `--orders` into `dir`: the output folder,
+/// and every order (`orders list --all --json`).
+fn sample_orders(dir: &Path) -> (PathBuf, Value) {
+    let db = dir.join("orders.sqlite");
+    let out = dir.join("o");
+    crate::common::replay(
+        &sample_logs(".csv"),
+        &[
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+        ],
+    );
+    let all = serde_json::from_str(&ok(&haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "list",
+        "--all",
+        "--json",
+    ])))
+    .unwrap();
+    (out, all)
+}
+
+/// A file of the sample's ground truth (replay-data/truth).
+fn sample_truth(name: &str) -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("replay-data/truth")
+            .join(name),
+    )
+    .unwrap()
+}
+
+/// The highest planted G(n0) of each segment of the sample (truth/roughness.csv), m³.
+fn planted_max() -> BTreeMap<u64, f64> {
+    let mut max: BTreeMap<u64, f64> = BTreeMap::new();
+    for l in sample_truth("roughness.csv").lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let m = max.entry(f[1].parse().unwrap()).or_insert(0.0);
+        *m = m.max(f[2].parse().unwrap());
+    }
+    max
 }

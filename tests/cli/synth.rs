@@ -824,6 +824,34 @@ fn log_time(at: &str, truck: &str, jumps: &[(String, String)]) -> String {
     back.strftime("%Y-%m-%d %H:%M:%S%.3f").to_string()
 }
 
+/// Three trucks for two short shifts (seed 3) at high sensor-fault rates, clock jumps and dropouts
+/// besides `more` edits of the site, without neglected segments, into `tmp/s`: the folder and the trucks.
+fn faulty_fleet(tmp: &Path, more: &[(&str, &str)]) -> (std::path::PathBuf, [&'static str; 3]) {
+    let mut text = builtin_site();
+    let common = [
+        ("hours_per_day = 20.0", "hours_per_day = 6.0"),
+        (
+            "clock_jump_per_truck_day = 0.03",
+            "clock_jump_per_truck_day = 0.5",
+        ),
+        ("dropout_per_truck_day = 0.1", "dropout_per_truck_day = 1.0"),
+        ("neglected_share = 0.03", "neglected_share = 0.0"),
+    ];
+    for (from, to) in common.iter().chain(more) {
+        text = set(&text, from, to);
+    }
+    let site = tmp.join("site.toml");
+    std::fs::write(&site, text).unwrap();
+    let dir = tmp.join("s");
+    let ids = ["HT101", "HT201", "HT301"];
+    synth_with(
+        &dir,
+        &site,
+        &["--ids", &ids.join(","), "--days", "2", "--seed", "3"],
+    );
+    (dir, ids)
+}
+
 /// Single-sample spikes are in truth/faults.csv (`truck,spike,STRUT,time,time`), each at a row of the log
 /// whose strut reads at least 8,000 kPa above the mean of its two neighbours (the spike is +15,000 kPa on
 /// the reading; the ride moves the neighbours by up to about 5,000 kPa on graded roads, so the test's
@@ -833,28 +861,12 @@ fn log_time(at: &str, truck: &str, jumps: &[(String, String)]) -> String {
 #[test]
 fn spikes_in_the_truth_are_the_spikes_in_the_logs() {
     let t = tempfile::tempdir().unwrap();
-    let mut text = builtin_site();
-    for (from, to) in [
-        ("hours_per_day = 20.0", "hours_per_day = 6.0"),
-        ("spike_per_sample = 2e-5", "spike_per_sample = 2e-3"),
-        (
-            "clock_jump_per_truck_day = 0.03",
-            "clock_jump_per_truck_day = 0.5",
-        ),
-        ("dropout_per_truck_day = 0.1", "dropout_per_truck_day = 1.0"),
-        ("stuck_per_truck_day = 0.05", "stuck_per_truck_day = 0.5"),
-        ("neglected_share = 0.03", "neglected_share = 0.0"),
-    ] {
-        text = set(&text, from, to);
-    }
-    let site = t.path().join("site.toml");
-    std::fs::write(&site, text).unwrap();
-    let dir = t.path().join("s");
-    let ids = ["HT101", "HT201", "HT301"];
-    synth_with(
-        &dir,
-        &site,
-        &["--ids", &ids.join(","), "--days", "2", "--seed", "3"],
+    let (dir, ids) = faulty_fleet(
+        t.path(),
+        &[
+            ("spike_per_sample = 2e-5", "spike_per_sample = 2e-3"),
+            ("stuck_per_truck_day = 0.05", "stuck_per_truck_day = 0.5"),
+        ],
     );
     let faults = csv_rows(&dir.join("truth/faults.csv"));
     assert_eq!(faults[0].join(","), "truck,kind,strut,start,end");
@@ -908,27 +920,7 @@ fn spikes_in_the_truth_are_the_spikes_in_the_logs() {
 #[test]
 fn the_truth_lists_the_clock_jumps_and_dropouts_the_log_shows() {
     let t = tempfile::tempdir().unwrap();
-    let mut text = builtin_site();
-    for (from, to) in [
-        ("hours_per_day = 20.0", "hours_per_day = 6.0"),
-        (
-            "clock_jump_per_truck_day = 0.03",
-            "clock_jump_per_truck_day = 0.5",
-        ),
-        ("dropout_per_truck_day = 0.1", "dropout_per_truck_day = 1.0"),
-        ("neglected_share = 0.03", "neglected_share = 0.0"),
-    ] {
-        text = set(&text, from, to);
-    }
-    let site = t.path().join("site.toml");
-    std::fs::write(&site, text).unwrap();
-    let dir = t.path().join("s");
-    let ids = ["HT101", "HT201", "HT301"];
-    synth_with(
-        &dir,
-        &site,
-        &["--ids", &ids.join(","), "--days", "2", "--seed", "3"],
-    );
+    let (dir, ids) = faulty_fleet(t.path(), &[]);
     let faults = csv_rows(&dir.join("truth/faults.csv"));
     let jumps: Vec<(String, String)> = faults
         .iter()
