@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use super::orders::at_ms;
 use clap::{Args, Subcommand};
 use haulmon_engine::incident_store::{
     self, shown, IncidentStore, Query, StateFilter, StoredIncident,
@@ -61,24 +62,6 @@ enum IncidentsAction {
         /// The incident's id, as `list` gives it.
         id: String,
     },
-}
-
-/// `--at`: RFC 3339 to the millisecond, default now. The message is ours alone: jiff's wording names
-/// its parser's internals ("failed to parse year in date").
-fn at_ms(at: Option<String>) -> anyhow::Result<i64> {
-    Ok(match at {
-        None => jiff::Timestamp::now().as_millisecond(),
-        Some(t) => t
-            .parse::<jiff::Timestamp>()
-            .map_err(|_| {
-                anyhow::anyhow!(
-                    "--at {}: not a time; give RFC 3339, e.g. 2019-07-02T06:00:00Z or \
-                     2019-07-02T06:00:00.250Z",
-                    shown(&t)
-                )
-            })?
-            .as_millisecond(),
-    })
 }
 
 /// `--until`: a time, or a duration after `at_ms`.

@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context as _;
 use clap::{Args, Subcommand};
 use haulmon_engine::orders::{self, Store};
 
@@ -47,13 +46,21 @@ enum OrdersAction {
     History { id: i64 },
 }
 
-/// `--at` in milliseconds since the epoch; now when absent.
+/// `--at` (orders and incidents): RFC 3339 to the millisecond, default now. The message is ours alone:
+/// jiff's wording names its parser's internals ("failed to parse year in date"), and what was given is
+/// repeated escaped and cut short.
 pub(super) fn at_ms(at: Option<String>) -> anyhow::Result<i64> {
     Ok(match at {
         None => jiff::Timestamp::now().as_millisecond(),
         Some(t) => t
             .parse::<jiff::Timestamp>()
-            .with_context(|| format!("--at `{t}`: expected RFC 3339, e.g. 2019-07-02T06:00:00Z"))?
+            .map_err(|_| {
+                anyhow::anyhow!(
+                    "--at {}: not a time; give RFC 3339, e.g. 2019-07-02T06:00:00Z or \
+                     2019-07-02T06:00:00.250Z",
+                    haulmon_engine::incident_store::shown(&t)
+                )
+            })?
             .as_millisecond(),
     })
 }

@@ -256,6 +256,34 @@ fn crew_names_and_times_are_checked_on_the_cli() {
             &[&format!("work order {id}"), "before the order opened at"],
         );
     }
+    // 1 ms early reads so: both times to the millisecond (they printed as the same second before).
+    refused(
+        &["ack", &id, "--at", &time(opened - 1)],
+        &[
+            &haulmon_core::time::format_utc_ms(opened - 1),
+            &haulmon_core::time::format_utc_ms(opened),
+        ],
+    );
+    // A time that is none is said in our words, what was given escaped (jiff's wording named its
+    // parser's internals: "failed to parse year in date").
+    let o = haulmon(&[
+        "orders",
+        "--db",
+        db_s,
+        "ack",
+        &id,
+        "--at",
+        "2019-13-01\u{1b}[2J",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("not a time; give RFC 3339"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("failed to parse") && !err.contains('\u{1b}'),
+        "{err}"
+    );
     let history = || ok(&haulmon(&["orders", "--db", db_s, "history", &id]));
     assert_eq!(
         history().lines().count(),

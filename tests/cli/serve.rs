@@ -1247,7 +1247,7 @@ fn crew_names_and_times_are_checked_on_the_api() {
     assert_eq!(status, 400, "{body}");
     assert!(
         body.contains(&format!("work order {id}"))
-            && body.contains("before the order was acknowledged at 2019-07-01T14:06:40Z"),
+            && body.contains("before the order was acknowledged at 2019-07-01T14:06:40.000Z"),
         "{body}"
     );
     let (_, list) = http(&addr, "GET", "/api/orders", &[], None);

@@ -103,6 +103,12 @@ fn utc(ms: i64) -> String {
     jiff::Timestamp::from_millisecond(ms).map_or_else(|_| ms.to_string(), |t| format!("{t:.0}"))
 }
 
+/// A time in a message, to the millisecond: a crew action refused for being 84 ms early must not read
+/// as dated the same second as what it was before (found from outside on the incidents' messages).
+fn utc_ms(ms: i64) -> String {
+    haulmon_core::time::format_utc_ms(ms)
+}
+
 /// Orders as a short table (times UTC).
 pub fn table(orders: &[WorkOrder]) -> String {
     use std::fmt::Write as _;
@@ -297,8 +303,8 @@ pub enum OrderError {
     /// A crew action dated before the order's last step (it opened, or was acknowledged).
     #[error(
         "work order {id}: {action} at {} is before the order {what} at {}",
-        utc(*at_ms),
-        utc(*before_ms)
+        utc_ms(*at_ms),
+        utc_ms(*before_ms)
     )]
     BeforeTimeline {
         id: i64,
@@ -311,8 +317,8 @@ pub enum OrderError {
     #[error(
         "work order {id}: {action} at {} is more than a day ahead of the clock and of the order's \
          last step (latest {})",
-        utc(*at_ms),
-        utc(*latest_ms)
+        utc_ms(*at_ms),
+        utc_ms(*latest_ms)
     )]
     TooFarAhead {
         id: i64,
@@ -1285,7 +1291,8 @@ mod tests {
     }
 
     /// A crew time before the order opened, or a grading before its acknowledgement, is refused with
-    /// both times; the same time is not before. At 0bddbb9 either was recorded.
+    /// both times, to the millisecond (1 ms early read as the same second as the opening before); the
+    /// same time is not before. At 0bddbb9 either was recorded.
     #[test]
     fn crew_times_follow_the_orders_timeline() {
         let dir = tempfile::tempdir().unwrap();
@@ -1297,8 +1304,8 @@ mod tests {
         let text = e.to_string();
         assert!(
             text.contains("work order 1")
-                && text.contains("1970-01-01T23:59:59Z")
-                && text.contains("opened at 1970-01-02T00:00:00Z"),
+                && text.contains("1970-01-01T23:59:59.999Z")
+                && text.contains("opened at 1970-01-02T00:00:00.000Z"),
             "{text}"
         );
         assert!(store.done(1, DAY - 1, None).is_err());
