@@ -29,6 +29,17 @@ pub enum FatigueError {
     NotASummary { path: PathBuf, why: String },
 }
 
+/// What in a summary.json's text is not as a summary has it (a key missing, a value of another shape).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct NotSummaryShaped(pub String);
+
+impl From<&str> for NotSummaryShaped {
+    fn from(why: &str) -> Self {
+        NotSummaryShaped(why.to_string())
+    }
+}
+
 /// The answer before any summary, or when it has none: `available` false and why.
 pub fn unavailable(reason: &str) -> String {
     serde_json::json!({
@@ -69,13 +80,14 @@ pub fn load(out: &Path) -> Result<Option<String>, FatigueError> {
         .map_err(read)?;
     from_summary(&text)
         .map(Some)
-        .map_err(|why| FatigueError::NotASummary { path, why })
+        .map_err(|why| FatigueError::NotASummary { path, why: why.0 })
 }
 
 /// The answer for the text of a summary.json.
-pub fn from_summary(text: &str) -> Result<String, String> {
+pub fn from_summary(text: &str) -> Result<String, NotSummaryShaped> {
     // Valid JSON first: the scanner below walks text that serde_json has accepted.
-    serde_json::from_str::<serde::de::IgnoredAny>(text).map_err(|e| e.to_string())?;
+    serde_json::from_str::<serde::de::IgnoredAny>(text)
+        .map_err(|e| NotSummaryShaped(e.to_string()))?;
     let top = members(text, 0..text.len()).ok_or("not a JSON object")?;
     let get = |m: &[(String, Range<usize>)], k: &str| {
         m.iter()
@@ -92,10 +104,10 @@ pub fn from_summary(text: &str) -> Result<String, String> {
         .map(|(_, r)| r.clone())
         .ok_or("no `frame_fatigue`")?;
     let fleet = members(text, fleet_at).ok_or("`frame_fatigue` is not an object")?;
-    let pick = |m: &[(String, Range<usize>)], keys: &[&str]| -> Result<String, String> {
+    let pick = |m: &[(String, Range<usize>)], keys: &[&str]| -> Result<String, NotSummaryShaped> {
         let mut out = String::from("{");
         for (i, k) in keys.iter().enumerate() {
-            let v = get(m, k).ok_or_else(|| format!("no `{k}`"))?;
+            let v = get(m, k).ok_or_else(|| NotSummaryShaped(format!("no `{k}`")))?;
             if i > 0 {
                 out.push(',');
             }
