@@ -93,25 +93,48 @@ pub struct PayloadPolicy {
 
 impl Incidents {
     fn validate(&self, bad: &dyn Fn(&str, String) -> ConfigError) -> Result<(), ConfigError> {
+        // Positive, and at most what still means something: a window or a quiet time of 30 days, a
+        // pressure of the strut limit (60,000 kPa, `validation.max_strut_kpa`'s default), a dropout of a
+        // week, a distance of 100 km, an update a day (found from outside: 1e300 was taken for each).
         let positive = [
-            ("incidents.road_window_h", self.road_window_h),
-            ("incidents.road_quiet_h", self.road_quiet_h),
-            ("incidents.truck_bias_kpa", self.truck_bias_kpa),
-            ("incidents.truck_release_kpa", self.truck_release_kpa),
-            ("incidents.spike_kpa", self.spike_kpa),
-            ("incidents.dropout_min_s", self.dropout_min_s),
-            ("incidents.dropout_max_s", self.dropout_max_s),
+            ("incidents.road_window_h", self.road_window_h, 720.0),
+            ("incidents.road_quiet_h", self.road_quiet_h, 720.0),
+            ("incidents.truck_bias_kpa", self.truck_bias_kpa, 60_000.0),
+            (
+                "incidents.truck_release_kpa",
+                self.truck_release_kpa,
+                60_000.0,
+            ),
+            ("incidents.spike_kpa", self.spike_kpa, 60_000.0),
+            ("incidents.dropout_min_s", self.dropout_min_s, 604_800.0),
+            ("incidents.dropout_max_s", self.dropout_max_s, 604_800.0),
             (
                 "incidents.dropout_min_distance_m",
                 self.dropout_min_distance_m,
+                100_000.0,
             ),
-            ("incidents.sensor_quiet_h", self.sensor_quiet_h),
-            ("incidents.update_interval_min", self.update_interval_min),
+            ("incidents.sensor_quiet_h", self.sensor_quiet_h, 720.0),
+            (
+                "incidents.update_interval_min",
+                self.update_interval_min,
+                1440.0,
+            ),
         ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(key, format!("must be a positive number, got {v}")));
+        for (key, v, max) in positive {
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(bad(
+                    key,
+                    format!("must be a positive number of at most {max}, got {v}"),
+                ));
             }
+        }
+        // Two equal readings in a row happen on a smooth road at the log's 0.1 kPa: a stuck channel is
+        // a longer run (found from outside: 1 made every sample a stuck strut).
+        if self.stuck_samples < 3 {
+            return Err(bad(
+                "incidents.stuck_samples",
+                format!("must be at least 3, got {}", self.stuck_samples),
+            ));
         }
         let counts = [
             ("incidents.road_min_trucks", self.road_min_trucks),
@@ -565,6 +588,24 @@ impl FrameFatigue {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(key, format!("must be a positive number, got {v}")));
             }
+        }
+        // Within what an S-N curve of a frame can be, so that damage neither underflows to 0 nor
+        // overflows to inf for the ranges a strut can make (found from outside: 1e300 gave no damage
+        // at all, 0.002 kPa with a slope of 20 gave inf).
+        if !(100.0..=1_000_000.0).contains(&self.reference_range_kpa) {
+            return Err(bad(
+                "frame_fatigue.reference_range_kpa",
+                format!(
+                    "must be 100 to 1000000 kPa, got {}",
+                    self.reference_range_kpa
+                ),
+            ));
+        }
+        if !(1e3..=1e12).contains(&self.reference_cycles) {
+            return Err(bad(
+                "frame_fatigue.reference_cycles",
+                format!("must be 1e3 to 1e12, got {}", self.reference_cycles),
+            ));
         }
         if !(1.0..=20.0).contains(&self.slope_m) {
             return Err(bad(
@@ -1701,6 +1742,17 @@ mod tests {
             ("min_range_kpa = -5.0", "frame_fatigue.min_range_kpa"),
             ("min_range_kpa = 20000.0", "frame_fatigue.min_range_kpa"),
             ("min_passes = 0", "frame_fatigue.min_passes"),
+            // Found from outside: each was taken and gave damage 0, inf or NaN.
+            (
+                "reference_range_kpa = 1e300",
+                "frame_fatigue.reference_range_kpa",
+            ),
+            (
+                "reference_range_kpa = 0.002\nmin_range_kpa = 0.001",
+                "frame_fatigue.reference_range_kpa",
+            ),
+            ("reference_cycles = 1e300", "frame_fatigue.reference_cycles"),
+            ("reference_cycles = 0.5", "frame_fatigue.reference_cycles"),
         ] {
             assert_eq!(key_of(&format!("[frame_fatigue]\n{text}\n")), key, "{text}");
         }
@@ -1710,6 +1762,50 @@ mod tests {
             (c.frame_fatigue.slope_m, c.frame_fatigue.enabled),
             (5.0, false)
         );
+    }
+
+    /// `[incidents]` values out of range name their key: not positive, not finite, beyond what still
+    /// means something (found from outside: 1e300 was taken for the times and pressures, and
+    /// `stuck_samples = 1` made 59,150 sensor incidents of the sample's 32,270 samples), counts out of
+    /// 1..=100000, hysteresis the wrong way round.
+    #[test]
+    fn bad_incident_keys_name_the_key() {
+        let key_of =
+            |text: &str| match Config::from_toml_str(&format!("[incidents]\n{text}\n"), "t") {
+                Err(ConfigError::Invalid { key, .. }) => key,
+                other => panic!("{text}: {other:?}"),
+            };
+        for (text, key) in [
+            ("road_window_h = 0.0", "incidents.road_window_h"),
+            ("road_window_h = 1e300", "incidents.road_window_h"),
+            ("road_quiet_h = inf", "incidents.road_quiet_h"),
+            ("sensor_quiet_h = 721.0", "incidents.sensor_quiet_h"),
+            (
+                "update_interval_min = 1e300",
+                "incidents.update_interval_min",
+            ),
+            ("spike_kpa = 1e300", "incidents.spike_kpa"),
+            (
+                "truck_bias_kpa = 1e300\ntruck_release_kpa = 1000.0",
+                "incidents.truck_bias_kpa",
+            ),
+            ("dropout_max_s = 1e300", "incidents.dropout_max_s"),
+            (
+                "dropout_min_distance_m = nan",
+                "incidents.dropout_min_distance_m",
+            ),
+            ("stuck_samples = 1", "incidents.stuck_samples"),
+            ("stuck_samples = 2", "incidents.stuck_samples"),
+            ("road_min_trucks = 0", "incidents.road_min_trucks"),
+            ("truck_release_kpa = 3000.0", "incidents.truck_release_kpa"),
+        ] {
+            assert_eq!(key_of(text), key, "{text}");
+        }
+        assert!(Config::from_toml_str(
+            "[incidents]\nstuck_samples = 3\nroad_window_h = 720.0\n",
+            "t"
+        )
+        .is_ok());
     }
 
     /// Seed Table 6.1: at the mean inputs each embedded predictor returns the reported mean strut pressure.
