@@ -420,6 +420,8 @@ pub enum BadRecord {
     },
     #[error("`{field}` {} holds control, invisible or direction-changing characters", shown(.text))]
     Unprintable { field: &'static str, text: String },
+    #[error("record {}#{seq} differs from the one stored under that id and seq (a record never changes)", shown_id(.id))]
+    Conflict { id: String, seq: u32 },
 }
 
 /// The message of a JSON error, cut short (serde repeats the value it did not expect, whole).
@@ -789,26 +791,36 @@ impl IncidentStore {
                 if text.is_ok_and(str::is_empty) {
                     continue;
                 }
+                let refuse = |done: &mut Folded, why: BadRecord| {
+                    let bad = BadLine {
+                        file: group.file.map(Path::to_path_buf),
+                        line: group.first_line + n as u64,
+                        problem: why.to_string(),
+                    };
+                    done.bad += 1;
+                    done.refused.push(index);
+                    done.first_bad.get_or_insert_with(|| bad.to_string());
+                    if done.bad_lines.len() < BAD_LINES_KEPT {
+                        done.bad_lines.push(bad);
+                    }
+                };
                 let p = match text.map_err(|_| BadRecord::NotUtf8).and_then(parse_line) {
                     Ok(p) => p,
                     Err(why) => {
-                        let bad = BadLine {
-                            file: group.file.map(Path::to_path_buf),
-                            line: group.first_line + n as u64,
-                            problem: why.to_string(),
-                        };
-                        done.bad += 1;
-                        done.refused.push(index);
-                        done.first_bad.get_or_insert_with(|| bad.to_string());
-                        if done.bad_lines.len() < BAD_LINES_KEPT {
-                            done.bad_lines.push(bad);
-                        }
+                        refuse(&mut done, why);
                         continue;
                     }
                 };
                 let text = text.unwrap_or_default();
                 match fold_one(&tx, &p, text).map_err(db)? {
                     Fold::Known => done.known += 1,
+                    Fold::Conflict => refuse(
+                        &mut done,
+                        BadRecord::Conflict {
+                            id: p.line.id.clone(),
+                            seq: p.line.seq,
+                        },
+                    ),
                     Fold::NewRecord => done.records += 1,
                     Fold::NewIncident => {
                         done.records += 1;
@@ -1099,6 +1111,8 @@ impl IncidentStore {
 
 enum Fold {
     Known,
+    /// Its id and seq are stored with another text: the stored one stays.
+    Conflict,
     NewRecord,
     NewIncident,
 }
@@ -1113,7 +1127,16 @@ fn fold_one(tx: &Transaction<'_>, p: &Parsed, text: &str) -> rusqlite::Result<Fo
         params![l.id, l.seq, l.change, l.at_ms, text],
     )?;
     if added == 0 {
-        return Ok(Fold::Known);
+        let stored: String = tx.query_row(
+            "SELECT record FROM incident_records WHERE incident_id = ?1 AND seq = ?2",
+            params![l.id, l.seq],
+            |r| r.get(0),
+        )?;
+        return Ok(if stored == text {
+            Fold::Known
+        } else {
+            Fold::Conflict
+        });
     }
     let state = if l.change == "closed" {
         "closed"
@@ -1261,6 +1284,28 @@ mod tests {
                 .unwrap()
         };
         (n("incidents"), n("incident_records"), n("incident_actions"))
+    }
+
+    /// A record never changes: a line with a stored id and seq but another text is refused (counted,
+    /// with its problem, and so never streamed), the stored record stays; the same text again is only
+    /// known. Found from outside: a rewrite of seq 18 with another reason was taken, streamed as an
+    /// `incident` event, and the API kept the old one, so the stream and the API disagreed.
+    #[test]
+    fn a_record_rewritten_under_its_id_and_seq_is_refused() {
+        let (_dir, mut s) = store();
+        let a = "KUC-load-overload-HT201-1";
+        let first = line(a, 0, "opened", "warning", T0);
+        s.fold(std::slice::from_ref(&first)).unwrap();
+        let rewritten = first.replace("record 0", "record 0, rewritten");
+        let f = s.fold(&[first.clone(), rewritten]).unwrap();
+        assert_eq!(
+            (f.known, f.bad, f.refused.clone()),
+            (1, 1, vec![1]),
+            "{f:?}"
+        );
+        let problem = &f.bad_lines[0].problem;
+        assert!(problem.contains(&format!("{a}#0 differs")), "{problem}");
+        assert_eq!(s.get(a).unwrap().reason, "record 0");
     }
 
     /// Folding the same records again, in another order or from a second writer, changes nothing; the
