@@ -162,3 +162,51 @@ fn a_daemon_killed_under_three_publishers_opens_the_replay_work_orders() {
     assert!(replayed.len() >= 20, "{replayed:?}");
     assert_eq!(live, replayed);
 }
+
+/// Incidents from three publishers, one per truck, paced on their own clocks, against replay: the same
+/// records (every line of incidents.jsonl, ids and times included; only the order of different
+/// incidents' records in the file may differ), with the default config. The road incident on segment
+/// 47 joins two trucks' events: found from outside, live it opened hours earlier than replay (12:17:57
+/// against 14:10:05), or as two incidents with other ids, because the layer judged each truck's events
+/// as they arrived rather than in time order behind the trucks' watermark.
+#[test]
+fn three_publishers_one_per_truck_give_the_replay_incidents() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = live_config(dir.path(), "incidents3", "");
+    let out = dir.path().join("live");
+    let daemon = Daemon::start(&config, &out, &[]);
+    let day1: Vec<String> = sample_logs("2019-07-01.csv");
+    let publishers: Vec<_> = day1
+        .iter()
+        .enumerate()
+        .map(|(i, log)| spawn_publisher(&config, log, "600x", i))
+        .collect();
+    let sent = samples_sent(publishers);
+    daemon.wait_for("accepted_samples", sent);
+    daemon.stop();
+    let replay_dir = dir.path().join("replay");
+    replay_to(&day1, &config, &replay_dir, None);
+    let lines = |p: &Path| {
+        let mut v: Vec<String> = std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .map(str::to_string)
+            .collect();
+        v.sort();
+        v
+    };
+    let replayed = lines(&replay_dir.join("incidents.jsonl"));
+    assert!(
+        replayed.iter().any(|l| l.contains("\"cause\":\"road\"")),
+        "the sample's day 1 has a road incident"
+    );
+    let live = lines(&out.join("incidents.jsonl"));
+    let only = |a: &[String], b: &[String]| -> Vec<String> {
+        a.iter().filter(|l| !b.contains(l)).cloned().collect()
+    };
+    assert_eq!(
+        (only(&live, &replayed), only(&replayed, &live)),
+        (vec![], vec![]),
+        "live only, replay only"
+    );
+}

@@ -530,6 +530,7 @@ impl Engine {
                 cycles: &a.payload.closed,
                 segment_of: &segment_of,
                 clock_ms: a.clock_ms,
+                watermark_ms: seg.map_or(i64::MAX, |s| s.watermark_ms()),
             },
             &self.fleet,
         );
@@ -537,7 +538,12 @@ impl Engine {
         a.bias.runs.clear();
         a.payload.closed.clear();
         if let Some(only) = &self.finishing {
-            self.incidents.finish(&|t| only.contains(&t), &self.fleet);
+            let sensor = &self.analyzers.sensor;
+            self.incidents.finish(
+                &|t| only.contains(&t),
+                &|t| sensor.last_sample_ms(t),
+                &self.fleet,
+            );
         }
         for rec in self.incidents.take_records() {
             if let Some(keys) = &mut self.written_incidents {

@@ -793,6 +793,11 @@ impl SegmentAnalyzer {
         self.rule.late_passes()
     }
 
+    /// The work-order rule's watermark: every sending truck's samples before it are in.
+    pub fn watermark_ms(&self) -> i64 {
+        self.rule.watermark_ms()
+    }
+
     /// The crossings found since the last call.
     pub fn take_crossings(&mut self) -> Vec<Crossing> {
         std::mem::take(&mut self.crossings)

@@ -332,6 +332,13 @@ impl SensorHealth {
         }
     }
 
+    /// Truck `truck`'s last sample time (i64::MIN before any).
+    pub fn last_sample_ms(&self, truck: u32) -> i64 {
+        self.trucks
+            .get(truck as usize)
+            .map_or(i64::MIN, |st| st.times[1])
+    }
+
     pub fn save_state(&self, out: &mut Vec<u8>) {
         Snap::save(&self.trucks, out);
     }

@@ -227,6 +227,11 @@ pub struct Inputs<'a> {
     pub segment_of: &'a dyn Fn(&Position) -> Option<usize>,
     /// The latest sample time seen (the data clock): timers up to it fire.
     pub clock_ms: i64,
+    /// Every truck's inputs known before this are in (the work-order rule's watermark,
+    /// `analyze::segments`; i64::MAX with segments off): the layer judges inputs, of all trucks
+    /// together, only below it, so that how the trucks' samples interleave (three publishers, a truck
+    /// far ahead) changes nothing.
+    pub watermark_ms: i64,
 }
 
 /// Counts for the summary.
@@ -255,6 +260,8 @@ struct TruckState {
     runs: VecDeque<[f64; 2]>,
     /// Recent sensor findings' spans, for the events they explain.
     faults: VecDeque<(i64, i64, Subject)>,
+    /// Its input ended (and none came since).
+    ended: bool,
 }
 
 pub struct IncidentLayer {
@@ -277,6 +284,11 @@ pub struct IncidentLayer {
     names: record::Names,
     /// No road or sensor incident's quiet time runs out before this (a lower bound), ms.
     next_deadline: i64,
+    /// Inputs not judged yet: known at or after the watermark of the batch that gave them.
+    waiting: Vec<Waiting>,
+    /// The last batch's data clock and watermark (for `finish`).
+    clock_ms: i64,
+    watermark_ms: i64,
     /// Incidents opened by the input being judged, whose opening record comes once it has added its
     /// evidence.
     just_opened: Vec<Subject>,
@@ -290,12 +302,31 @@ const MAX_FAULTS: usize = 32;
 /// A sensor finding explains events this close to it, ms (a sample either side).
 const FAULT_MARGIN_MS: i64 = 3000;
 
-/// Inputs in the order they are judged: known time, then findings, runs, cycles, events.
-enum Input<'a> {
-    Finding(&'a SensorFinding),
-    Run(&'a BiasRun),
-    Cycle(&'a ClosedCycle),
+/// An input waiting for the watermark; judged in the order (known time, rank: findings, runs, cycles,
+/// events; truck; start).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Waiting {
+    pub(crate) known_ms: i64,
+    pub(crate) rank: u8,
+    pub(crate) truck: u32,
+    pub(crate) start_ms: i64,
+    pub(crate) input: Input,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Input {
+    Finding(SensorFinding),
+    Run(BiasRun),
+    Cycle(ClosedCycle),
     Event(PendingEvent),
+    /// The truck's input ended (at its last sample).
+    End,
+}
+
+impl Waiting {
+    fn key(&self) -> (i64, u8, u32, i64) {
+        (self.known_ms, self.rank, self.truck, self.start_ms)
+    }
 }
 
 impl IncidentLayer {
@@ -320,6 +351,9 @@ impl IncidentLayer {
             records: Vec::new(),
             names: record::Names::default(),
             next_deadline: i64::MIN,
+            waiting: Vec::new(),
+            clock_ms: i64::MIN,
+            watermark_ms: i64::MIN,
             just_opened: Vec::new(),
         }
     }
@@ -332,15 +366,24 @@ impl IncidentLayer {
 
     /// Judge one batch's inputs; the records they make are in [`IncidentLayer::take_records`].
     pub fn update(&mut self, inputs: Inputs<'_>, fleet: &Fleet) {
-        let mut all: Vec<(i64, u8, u32, i64, Input<'_>)> = Vec::new();
+        let all = &mut self.waiting;
+        let mut wait = |known_ms: i64, rank: u8, truck: u32, start_ms: i64, input: Input| {
+            all.push(Waiting {
+                known_ms,
+                rank,
+                truck,
+                start_ms,
+                input,
+            })
+        };
         for f in inputs.findings {
-            all.push((f.known_ms, 0, f.truck, f.start_ms, Input::Finding(f)));
+            wait(f.known_ms, 0, f.truck, f.start_ms, Input::Finding(*f));
         }
         for r in inputs.runs {
-            all.push((r.known_ms, 1, r.truck, r.start_ms, Input::Run(r)));
+            wait(r.known_ms, 1, r.truck, r.start_ms, Input::Run(*r));
         }
         for c in inputs.cycles {
-            all.push((c.known_ms, 2, c.truck, c.start_ms, Input::Cycle(c)));
+            wait(c.known_ms, 2, c.truck, c.start_ms, Input::Cycle(*c));
         }
         for e in inputs.events {
             let known = e.closed_ms.unwrap_or(e.end_ms);
@@ -355,39 +398,99 @@ impl IncidentLayer {
                 segment,
                 critical: e.severity == crate::analyze::Severity::Critical,
             };
-            all.push((known, 3, e.truck, e.start_ms, Input::Event(p)));
+            wait(known, 3, e.truck, e.start_ms, Input::Event(p));
         }
-        all.sort_by_key(|a| (a.0, a.1, a.2, a.3));
-        for (at, _, _, _, input) in all {
-            self.expire(at, fleet);
-            match input {
-                Input::Finding(f) => self.on_finding(f, fleet),
-                Input::Run(r) => self.on_run(r, fleet),
-                Input::Cycle(c) => self.on_cycle(c, fleet),
+        self.clock_ms = self.clock_ms.max(inputs.clock_ms);
+        self.watermark_ms = self.watermark_ms.max(inputs.watermark_ms);
+        self.judge_waiting(fleet);
+    }
+
+    /// Judge the waiting inputs known before the watermark, all trucks' together in time order; then
+    /// the timers up to it (not past the data clock).
+    fn judge_waiting(&mut self, fleet: &Fleet) {
+        let bound = self.watermark_ms;
+        self.waiting.sort_by_key(Waiting::key);
+        let n = self.waiting.partition_point(|w| w.known_ms < bound);
+        let ready: Vec<Waiting> = self.waiting.drain(..n).collect();
+        for w in ready {
+            self.expire(w.known_ms, fleet);
+            if !matches!(w.input, Input::End) {
+                // Input again after its end (a publisher started anew): it is sending.
+                if let Some(t) = self.trucks.get_mut(w.truck as usize) {
+                    t.ended = false;
+                }
+            }
+            match w.input {
+                Input::Finding(f) => self.on_finding(&f, fleet),
+                Input::Run(r) => self.on_run(&r, fleet),
+                Input::Cycle(c) => self.on_cycle(&c, fleet),
                 Input::Event(e) => self.on_event(e, fleet),
+                Input::End => self.on_end(w.truck, fleet),
             }
             self.write_opened(fleet);
         }
-        self.expire(inputs.clock_ms, fleet);
+        // Every input known before the bound is judged: a quiet time that ran out before it has.
+        self.expire(self.clock_ms.min(bound.saturating_sub(1)), fleet);
     }
 
     /// End of the input of the trucks `only` picks: events still waiting for a cycle verdict go to the
     /// road (their cycle was never judged).
-    pub fn finish(&mut self, only: &dyn Fn(u32) -> bool, fleet: &Fleet) {
-        for t in 0..self.trucks.len() {
-            if only(t as u32) {
-                let pending = std::mem::take(&mut self.trucks[t].pending);
-                for e in pending {
-                    self.road_evidence(e, fleet);
-                }
+    ///
+    /// A truck's end is an input like the others, at its last sample (`last_ms`), judged in time order
+    /// behind the watermark: where a truck's stream ends among the others' (a publisher that stops
+    /// first) changes nothing. The road incidents' evidence is written when every truck has ended.
+    pub fn finish(
+        &mut self,
+        only: &dyn Fn(u32) -> bool,
+        last_ms: &dyn Fn(u32) -> i64,
+        fleet: &Fleet,
+    ) {
+        for t in 0..self.trucks.len() as u32 {
+            if only(t) {
+                self.waiting.push(Waiting {
+                    known_ms: last_ms(t),
+                    rank: 4,
+                    truck: t,
+                    start_ms: 0,
+                    input: Input::End,
+                });
             }
+        }
+        self.judge_waiting(fleet);
+    }
+
+    /// The end of truck `t`'s input: events still waiting for a cycle verdict go to the road (their
+    /// cycle was never judged), and what its incidents gained since their last record is written — a
+    /// road incident's once every truck in it has ended.
+    fn on_end(&mut self, t: u32, fleet: &Fleet) {
+        self.trucks[t as usize].ended = true;
+        let pending = std::mem::take(&mut self.trucks[t as usize].pending);
+        for e in pending {
+            self.road_evidence(e, fleet);
         }
         // A road incident those events opened gets its opening record first.
         self.write_opened(fleet);
-        // What gained evidence since its last record is written now.
-        let subjects: Vec<Subject> = self.open.keys().copied().collect();
+        let trucks = &self.trucks;
+        let subjects: Vec<Subject> = self
+            .open
+            .iter()
+            .filter(|(s, i)| match s.kind.cause() {
+                Cause::Road => {
+                    i.trucks.contains(&t)
+                        && i.trucks
+                            .iter()
+                            .all(|&u| trucks.get(u as usize).is_some_and(|x| x.ended))
+                }
+                _ => s.of == t,
+            })
+            .map(|(s, _)| *s)
+            .collect();
+        self.flush(subjects, fleet);
+    }
+
+    fn flush(&mut self, subjects: Vec<Subject>, fleet: &Fleet) {
         for s in subjects {
-            if only_incident(&self.open[&s], only) && self.open[&s].has_new() {
+            if self.open[&s].has_new() {
                 // Not before its previous record (written when evidence became known, after it began).
                 let i = &self.open[&s];
                 let at = i.last_ms.max(i.written_ms);
@@ -930,6 +1033,9 @@ impl IncidentLayer {
         Snap::save(&self.tracks, out);
         Snap::save(&self.trucks, out);
         Snap::save(&self.tally, out);
+        Snap::save(&self.waiting, out);
+        Snap::save(&self.clock_ms, out);
+        Snap::save(&self.watermark_ms, out);
     }
 
     pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<(), SnapError> {
@@ -942,6 +1048,9 @@ impl IncidentLayer {
         self.tracks = Snap::load(r)?;
         self.trucks = load_exactly(r, self.trucks.len(), "incident trucks")?;
         self.tally = Snap::load(r)?;
+        self.waiting = Snap::load(r)?;
+        self.clock_ms = Snap::load(r)?;
+        self.watermark_ms = Snap::load(r)?;
         self.next_deadline = i64::MIN;
         Ok(())
     }
@@ -951,12 +1060,5 @@ impl Incident {
     pub fn has_new(&self) -> bool {
         let n = &self.new;
         !(n.alerts.is_empty() && n.cycles.is_empty() && n.spans.is_empty() && n.more == 0)
-    }
-}
-
-fn only_incident(i: &Incident, only: &dyn Fn(u32) -> bool) -> bool {
-    match i.subject.kind.cause() {
-        Cause::Road => true,
-        _ => only(i.subject.of),
     }
 }

@@ -247,6 +247,12 @@ impl OrderRule {
         self.late
     }
 
+    /// Every sending truck's samples before this are in (the trucks never seen or silent left out):
+    /// what later input cannot go back past.
+    pub fn watermark_ms(&self) -> i64 {
+        self.settled_to
+    }
+
     /// Close truck `t`'s pass in progress: it waits for the watermark (a pass without a roughness ratio
     /// gives the estimate nothing).
     fn finish_pass(&mut self, t: usize) {
