@@ -438,7 +438,7 @@ impl IncidentLayer {
     ///
     /// A truck's end is an input like the others, at its last sample (`last_ms`), judged in time order
     /// behind the watermark: where a truck's stream ends among the others' (a publisher that stops
-    /// first) changes nothing. The road incidents' evidence is written when every truck has ended.
+    /// first) changes nothing.
     pub fn finish(
         &mut self,
         only: &dyn Fn(u32) -> bool,
