@@ -95,52 +95,72 @@ impl Rainflow {
     /// Non-finite samples are skipped: a dropout is not a reversal.
     #[inline]
     pub fn push(&mut self, x: f64, mut sink: impl FnMut(Cycle)) {
+        if let (p, true) = self.step(x) {
+            self.turn(p, &mut sink);
+        }
+    }
+
+    /// [`Rainflow::push`] in two halves: the sample's step along the trend, which returns the turning
+    /// point it confirms (a reversal past the gate) as `(point, true)`, or `(_, false)`, without
+    /// counting it; then [`Rainflow::add_turning_point`] with each point, in order, at once or later.
+    /// A caller with many counters can so take the steps of a whole batch without a branch on each
+    /// reversal (on a rough road nearly every other sample reverses, at random, and a branch on it was
+    /// mispredicted about half the time) and count the points after. Between the two halves the counter
+    /// is in no state to snapshot, finish or restart: add the points first.
+    #[inline]
+    pub fn step(&mut self, x: f64) -> (f64, bool) {
         if !x.is_finite() {
-            return;
+            return (0.0, false);
         }
         let gate = self.min_range;
         // Heading up or down, the common case: one code path for both, the signal's sign flipped while
-        // falling. A match over rising and falling compiled to a jump table whose indirect branch the
-        // processor mispredicted on most reversals of a rough road.
+        // falling, and the new state picked without a branch (`select_unpredictable`: plain selects,
+        // and even bit masks, were compiled to branches).
         if let Trend::Moving { dir, extreme } = self.trend {
             let (y, e) = (dir * x, dir * extreme);
-            // A reversal past the gate first: a new extreme (y > e) is never one, the gate being >= 0.
-            // Otherwise the extreme moves on or stays, a select rather than a branch.
-            if e - y > gate {
-                self.turn(extreme, &mut sink);
-                self.trend = Trend::Moving {
-                    dir: -dir,
-                    extreme: x,
-                };
-            } else {
-                let extreme = if y > e { x } else { extreme };
-                self.trend = Trend::Moving { dir, extreme };
-            }
-            return;
+            // A reversal past the gate; a new extreme (y > e) is never one, the gate being >= 0.
+            let reversal = e - y > gate;
+            let moves = reversal | (y > e);
+            self.trend = Trend::Moving {
+                dir: std::hint::select_unpredictable(reversal, -dir, dir),
+                extreme: std::hint::select_unpredictable(moves, x, extreme),
+            };
+            return (extreme, reversal);
         }
-        let trend = self.trend;
-        self.trend = match trend {
-            Trend::Empty => Trend::Start { lo: x, hi: x },
-            Trend::Start { lo, hi } if x > hi && x - lo > gate => {
-                self.turn(lo, &mut sink);
+        let (trend, turned) = match self.trend {
+            Trend::Empty => (Trend::Start { lo: x, hi: x }, None),
+            Trend::Start { lo, hi } if x > hi && x - lo > gate => (
                 Trend::Moving {
                     dir: 1.0,
                     extreme: x,
-                }
-            }
-            Trend::Start { lo, hi } if x < lo && hi - x > gate => {
-                self.turn(hi, &mut sink);
+                },
+                Some(lo),
+            ),
+            Trend::Start { lo, hi } if x < lo && hi - x > gate => (
                 Trend::Moving {
                     dir: -1.0,
                     extreme: x,
-                }
-            }
-            Trend::Start { lo, hi } => Trend::Start {
-                lo: lo.min(x),
-                hi: hi.max(x),
-            },
-            Trend::Moving { .. } => trend,
+                },
+                Some(hi),
+            ),
+            Trend::Start { lo, hi } => (
+                Trend::Start {
+                    lo: lo.min(x),
+                    hi: hi.max(x),
+                },
+                None,
+            ),
+            t @ Trend::Moving { .. } => (t, None),
         };
+        self.trend = trend;
+        (turned.unwrap_or(0.0), turned.is_some())
+    }
+
+    /// The second half of [`Rainflow::push`]: a turning point [`Rainflow::step`] returned, counted;
+    /// `sink` gets the cycles it closes.
+    #[inline]
+    pub fn add_turning_point(&mut self, p: f64, mut sink: impl FnMut(Cycle)) {
+        self.turn(p, &mut sink);
     }
 
     /// Adds a turning point and counts what it closes: the middle range of the last four points is a full
@@ -474,6 +494,41 @@ mod tests {
                 p.push(p[i] + if i % 2 == 0 { step } else { -step });
             }
             assert_eq!(hist(&count(p.iter().copied(), 0.0)), hist(&astm(&p)));
+        }
+    }
+
+    /// The two halves of a push, the turning points of many samples held back and added later, count
+    /// exactly what pushing does, with a gate and without, through starts, flat runs and NaN.
+    #[test]
+    fn rainflow_steps_with_turning_points_added_later_count_as_pushes() {
+        let mut rng = Rng::new(23);
+        for (case, gate) in [0.0, 0.5, 3.0].into_iter().cycle().take(30).enumerate() {
+            let samples: Vec<f64> = (0..2000)
+                .map(|k| match rng.next_u64() % 50 {
+                    0 => f64::NAN,
+                    1 | 2 => (k / 7) as f64,
+                    _ => 10.0 * rng.uniform() - 5.0,
+                })
+                .collect();
+            let (mut pushed, mut pushed_cycles) = (Rainflow::new(gate), Vec::new());
+            let (mut stepped, mut stepped_cycles) = (Rainflow::new(gate), Vec::new());
+            let mut held = Vec::new();
+            for (k, &x) in samples.iter().enumerate() {
+                pushed.push(x, |c| pushed_cycles.push(c));
+                if let (p, true) = stepped.step(x) {
+                    held.push(p);
+                }
+                if k % (1 + case * 37) == 0 {
+                    for p in held.drain(..) {
+                        stepped.add_turning_point(p, |c| stepped_cycles.push(c));
+                    }
+                }
+            }
+            for p in held.drain(..) {
+                stepped.add_turning_point(p, |c| stepped_cycles.push(c));
+            }
+            assert_eq!(stepped_cycles, pushed_cycles, "case {case}");
+            assert_eq!(stepped, pushed, "case {case}");
         }
     }
 

@@ -1729,7 +1729,7 @@ mod tests {
             (d.slope_m, d.reference_range_kpa, d.reference_cycles),
             (3.0, 17_000.0, 2e6)
         );
-        assert_eq!((d.min_range_kpa, d.min_passes), (1000.0, 20));
+        assert_eq!((d.min_range_kpa, d.min_passes), (2000.0, 20));
         for (text, key) in [
             ("slope_m = 0.0", "frame_fatigue.slope_m"),
             ("slope_m = 25.0", "frame_fatigue.slope_m"),

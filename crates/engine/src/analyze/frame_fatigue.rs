@@ -203,10 +203,26 @@ impl Damage {
     #[inline]
     fn of(&self, c: Cycle) -> f64 {
         match self.whole_m {
+            // The default slope, spelt out: `powi` with a slope known only at run time is a call.
+            Some(3) => c.count * (c.range * c.range * c.range) * self.scale,
             Some(m) => c.count * c.range.powi(m) * self.scale,
             None => self.sn.damage(c),
         }
     }
+}
+
+/// A turning point a counted sample confirmed, waiting to be added to its counter (see
+/// [`Books::count`]): where the sample was, so that the cycles it closes are that segment's and day's.
+/// 16 bytes: a batch writes thousands, and a larger entry pushed other analyzers' tables out of the
+/// cache (the torsion metrics are f32, so a turning point, one of their samples, is exactly one).
+#[derive(Debug, Clone, Copy, Default)]
+struct Turn {
+    point: f32,
+    /// Site-local day number.
+    day: i32,
+    segment: u32,
+    /// truck x 3 + metric (rack, pitch, roll).
+    counter: u32,
 }
 
 /// Where counted cycles go.
@@ -217,28 +233,44 @@ struct Books {
     /// By segment number, as long as the highest segment seen.
     segments: Vec<SegmentDamage>,
     network: Network,
+    /// Turning points of the samples counted since the last [`FrameFatigue::add_turns`], in the order
+    /// they came: `turns[..n_turns]` (the rest is room, written over without a branch).
+    turns: Vec<Turn>,
+    n_turns: usize,
 }
 
 impl Books {
-    /// Counts a held sample (cycles it closes are its segment's and day's).
+    /// Counts a held sample of `truck`: the steps of its three counters now, the turning points they
+    /// confirm kept for [`FrameFatigue::add_turns`] (cycles they close are the sample's segment's and
+    /// day's). Nearly every other sample of a rough road reverses one metric or another, at random: a
+    /// branch per counter on it was mispredicted about once a sample, so the points are written
+    /// unconditionally and only the ones that are turning points kept.
     #[inline(always)]
-    fn count(&mut self, st: &mut TruckState, h: &Held) {
-        let at = Place {
-            segment: h.segment,
-            day: self.clock.day(h.time_ms),
-        };
-        let (sn, segments, network) = (&self.sn, &mut self.segments, &mut self.network);
+    fn count(&mut self, truck: u32, st: &mut TruckState, h: &Held) {
+        if self.turns.len() < self.n_turns + 3 {
+            self.turns.resize(2 * self.turns.len() + 3, Turn::default());
+        }
+        let day = self.clock.day(h.time_ms) as i32;
         for m in 0..3 {
-            let tally = &mut st.tally;
-            st.counters[m].0.push(h.torsion_kpa[m] as f64, |c| {
-                credit(sn, c, m, at, tally, segments, network)
-            });
+            let (point, turned) = st.counters[m].0.step(h.torsion_kpa[m] as f64);
+            self.turns[self.n_turns] = Turn {
+                point: point as f32,
+                day,
+                segment: h.segment,
+                counter: 3 * truck + m as u32,
+            };
+            self.n_turns += turned as usize;
         }
     }
 
     /// Ends a truck's sequence, whose last sample was at `last_ms`: its residue as half cycles (the
-    /// truck's and that day's, no segment's), then a fresh count.
+    /// truck's and that day's, no segment's), then a fresh count. After [`FrameFatigue::add_turns`]:
+    /// the truck's turning points first.
     fn end_sequence(&mut self, st: &mut TruckState, last_ms: i64) {
+        debug_assert_eq!(
+            self.n_turns, 0,
+            "turning points not added before a sequence's end"
+        );
         let at = Place {
             segment: SEQUENCE_END,
             day: self.clock.day(last_ms),
@@ -430,6 +462,8 @@ impl FrameFatigue {
                 ),
                 segments: Vec::new(),
                 network: Network::default(),
+                turns: Vec::new(),
+                n_turns: 0,
             },
         })
     }
@@ -441,6 +475,26 @@ impl FrameFatigue {
             let seg = segments.get(i).copied().unwrap_or(OFF);
             self.sample(s, d, seg);
         }
+        self.add_turns();
+    }
+
+    /// The turning points of the samples counted so far added to their counters, in the order they
+    /// came (every truck's), so that each cycle is credited as if counted at its sample.
+    fn add_turns(&mut self) {
+        let books = &mut self.books;
+        let (sn, segments, network) = (&books.sn, &mut books.segments, &mut books.network);
+        for t in &books.turns[..books.n_turns] {
+            let at = Place {
+                segment: t.segment,
+                day: t.day as i64,
+            };
+            let st = &mut self.trucks[t.counter as usize / 3];
+            let (m, tally) = (t.counter as usize % 3, &mut st.tally);
+            st.counters[m].0.add_turning_point(t.point as f64, |c| {
+                credit(sn, c, m, at, tally, segments, network)
+            });
+        }
+        books.n_turns = 0;
     }
 
     fn sample(&mut self, s: &StrutSample, d: &Derived, seg: u32) {
@@ -471,15 +525,19 @@ impl FrameFatigue {
             let dt = s.time_ms - h.time_ms;
             if dt < 0 || dt > self.max_gap_ms || load != h.load {
                 // The held sample is the sequence's last: no neighbour after it to judge it by.
-                books.count(st, &h);
+                books.count(s.truck, st, &h);
+                st.held = Some(next);
+                self.add_turns();
+                let (st, books) = (&mut self.trucks[s.truck as usize], &mut self.books);
                 books.end_sequence(st, h.time_ms);
+                return;
             } else if st
                 .before
                 .is_some_and(|a| is_spike(&a, &h.strut_kpa, &next.strut_kpa, self.spike_kpa))
             {
                 books.network.spikes += 1;
             } else {
-                books.count(st, &h);
+                books.count(s.truck, st, &h);
                 st.before = Some(h.strut_kpa);
             }
         }
@@ -489,13 +547,14 @@ impl FrameFatigue {
     /// End of the input of the trucks `only` picks: their held sample counts, their residues count as
     /// half cycles, and their counts start again.
     pub fn finish(&mut self, only: &dyn Fn(u32) -> bool) {
-        for (t, st) in self.trucks.iter_mut().enumerate() {
+        for t in 0..self.trucks.len() {
             if !only(t as u32) {
                 continue;
             }
-            if let Some(h) = st.held.take() {
-                self.books.count(st, &h);
-                self.books.end_sequence(st, h.time_ms);
+            if let Some(h) = self.trucks[t].held.take() {
+                self.books.count(t as u32, &mut self.trucks[t], &h);
+                self.add_turns();
+                self.books.end_sequence(&mut self.trucks[t], h.time_ms);
             }
         }
     }
@@ -617,6 +676,7 @@ impl FrameFatigue {
     }
 
     pub fn save_state(&self, out: &mut Vec<u8>) {
+        debug_assert_eq!(self.books.n_turns, 0, "a snapshot between batches only");
         Snap::save(&self.trucks, out);
         Snap::save(&self.books.segments, out);
         Snap::save(&self.books.network, out);
@@ -684,8 +744,11 @@ mod tests {
     /// 2019-07-01 06:00 UTC (00:00 in America/Denver, the default zone, UTC-6 in July), ms.
     const T0: i64 = 1_561_960_800_000;
 
+    /// The default config with the gate these cases were drawn for (1,000 kPa), whatever the default.
     fn config() -> Config {
-        Config::default()
+        let mut c = Config::default();
+        c.frame_fatigue.min_range_kpa = 1000.0;
+        c
     }
 
     fn analyzer(n_trucks: usize) -> FrameFatigue {
