@@ -480,7 +480,7 @@ impl Engine {
         event::sort_chronologically(&mut self.events);
         // The batch's alerts go to the recorder as one message: one each filled its queue with alerts
         // (the synth week has 57 a batch), so the analysis waited out every chunk's compression.
-        let mut recorded = Vec::new();
+        let mut starts = Vec::new();
         for e in self.events.drain(..) {
             let rec = AlertRecord::from_event(&e, &self.fleet, &self.site_id);
             count_kind(&mut self.alerts_by_kind, rec.kind);
@@ -494,14 +494,13 @@ impl Engine {
                 .alerts
                 .write(&rec)
                 .map_err(out_err(&self.sinks.alerts_path))?;
-            if self.sinks.recording.is_some() {
-                recorded.push((rec.clone(), e.start_ms));
-            }
+            starts.push(e.start_ms);
             self.new_alerts.push(rec);
         }
         if let Some(r) = &mut self.sinks.recording {
-            if !recorded.is_empty() {
-                if let Err(e) = r.thread.write_alerts(recorded).map_err(out_err(&r.path)) {
+            if !starts.is_empty() {
+                let written = r.thread.write_alerts(&self.new_alerts, &starts);
+                if let Err(e) = written.map_err(out_err(&r.path)) {
                     self.recording_failed(e)?;
                 }
             }
@@ -563,7 +562,7 @@ impl Engine {
         // The records just written, and only those (a restart skips the ones already written), go to
         // the recording too (`/incidents`).
         if let Some(r) = &mut self.sinks.recording {
-            let records = self.new_incidents.clone();
+            let records = &self.new_incidents;
             if let Err(e) = r.thread.write_incidents(records).map_err(out_err(&r.path)) {
                 self.recording_failed(e)?;
             }

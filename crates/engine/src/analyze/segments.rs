@@ -550,7 +550,7 @@ pub struct SegmentAnalyzer {
     /// When work orders open: each segment's last passes, judged in the order they ended
     /// (`order_rule`).
     rule: order_rule::OrderRule,
-    /// Orders the rule found due at the last sample, for `crossings`.
+    /// Orders the rule found due in this batch, for `crossings` (moved there at the batch's end).
     due: Vec<order_rule::Due>,
     g_ref: f64,
     /// Segments where a work order became due, in judging order, until the engine takes them.
@@ -1007,6 +1007,8 @@ impl SegmentAnalyzer {
                 self.on_event(e, e.closed_ms.unwrap_or(e.end_ms));
             }
         }
+        // Once per batch, not per sample: the orders due stay in judging order either way.
+        self.take_due();
     }
 
     /// One sample; returns its segment.
@@ -1037,7 +1039,6 @@ impl SegmentAnalyzer {
         }
         let Some(seg) = seg else {
             self.rule.sample(t, s.time_ms, None, None, &mut self.due);
-            self.take_due();
             return None;
         };
         let new_pass =
@@ -1103,7 +1104,6 @@ impl SegmentAnalyzer {
         }
         self.rule
             .sample(t, s.time_ms, Some(seg), ratio, &mut self.due);
-        self.take_due();
         Some(seg)
     }
 

@@ -199,15 +199,35 @@ impl SensorHealth {
         let continuous = st.seen > 0 && gap <= max_gap;
         // Spike check of the sample before this one (`b`), with the neighbours it has: the one
         // before if it came without a gap, this one if it does.
-        if st.seen >= 1 {
+        // Most samples are nowhere near a spike on any channel: one test for the four (a branch per
+        // channel was a tenth of the analyzer's cost), the channels looked at only past it.
+        let least = spike * 2.0 / 3.0;
+        let near_spike = st.seen >= 1 && {
+            let (left, chs) = (st.seen >= 2, &st.channels);
+            let step: [f32; 4] = std::array::from_fn(|k| {
+                let b = chs[k].prev[1];
+                let up = if left {
+                    (b - chs[k].prev[0]).abs()
+                } else {
+                    0.0
+                };
+                let back = if continuous {
+                    (b - s.strut_kpa[k]).abs()
+                } else {
+                    0.0
+                };
+                up.max(back)
+            });
+            // Not `<`: a NaN step (none is accepted, but safely) is looked at as before.
+            !step.iter().all(|&v| v < least)
+        };
+        if near_spike {
             let left = st.seen >= 2;
             for k in 0..4 {
                 let ch = &st.channels[k];
                 let b = ch.prev[1];
                 let up = left.then(|| b - ch.prev[0]);
                 let back = continuous.then(|| b - s.strut_kpa[k]);
-                // Most readings are nowhere near a spike: no need to look at the others.
-                let least = spike * 2.0 / 3.0;
                 if up.is_none_or(|u| u.abs() < least) && back.is_none_or(|v| v.abs() < least) {
                     continue;
                 }
@@ -269,7 +289,12 @@ impl SensorHealth {
         let moved: [bool; 4] =
             std::array::from_fn(|k| st.seen > 0 && s.strut_kpa[k] != st.channels[k].prev[1]);
         let any_moved = moved.iter().any(|&m| m);
-        for k in 0..4 {
+        // The common case, every channel moving and none in a run: nothing to count or close (a run
+        // of none closes without a finding, `stuck_samples` being at least 3).
+        let quiet = moved.iter().all(|&m| m)
+            && st.channels.iter().all(|ch| ch.run == 0)
+            && stuck_samples > 1;
+        for k in (0..4).filter(|_| !quiet) {
             let ch = &mut st.channels[k];
             let v = s.strut_kpa[k];
             if st.seen > 0 && !moved[k] && any_moved {
@@ -282,6 +307,11 @@ impl SensorHealth {
                 close_run(ch, truck, k, stuck_samples, s.time_ms, &mut self.findings);
             }
             ch.prev = [ch.prev[1], v];
+        }
+        if quiet {
+            for (ch, &v) in st.channels.iter_mut().zip(&s.strut_kpa) {
+                ch.prev = [ch.prev[1], v];
+            }
         }
         st.times = [st.times[1], s.time_ms];
         st.seen = st.seen.saturating_add(1);

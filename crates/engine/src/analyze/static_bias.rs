@@ -116,10 +116,19 @@ fn bin(v: f32) -> usize {
 fn median(hist: &[u32], n: u32) -> f64 {
     let half = n.div_ceil(2);
     let mut seen = 0;
-    for (i, &c) in hist.iter().enumerate() {
-        seen += c;
-        if seen >= half {
-            return (i as f64 - HALF_BINS as f64) * BIN_KPA;
+    // Blocks of bins summed first (a vector sum), then the bins of the block that holds the middle:
+    // a bin at a time, the walk to the middle of 1,001 bins was most of a run's cost.
+    for (b, block) in hist.chunks(32).enumerate() {
+        let in_block: u32 = block.iter().sum();
+        if seen + in_block < half {
+            seen += in_block;
+            continue;
+        }
+        for (i, &c) in block.iter().enumerate() {
+            seen += c;
+            if seen >= half {
+                return ((b * 32 + i) as f64 - HALF_BINS as f64) * BIN_KPA;
+            }
         }
     }
     0.0
@@ -290,6 +299,39 @@ mod tests {
         assert_eq!(sb.runs[1].known_ms, 1_600_000);
         sb.finish(&|_| true);
         assert_eq!(sb.runs.len(), 2, "a run under the minimum gives no bias");
+    }
+
+    /// The median of binned values is the centre of the bin of the sorted values' middle one (the
+    /// upper middle for an even count rounds down: the ceil(n/2)-th value), whatever bins and counts.
+    #[test]
+    fn the_histogram_median_is_the_bin_of_the_sorted_middle_value() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for case in 0..300 {
+            let n = 1 + (next() % 400) as usize;
+            // Some cases all in one bin, some at the ends, most spread around zero.
+            let spread = [1, 3, 60, BINS as u64][case % 4];
+            let centre = (next() % BINS as u64) as i64;
+            let bins: Vec<usize> = (0..n)
+                .map(|_| {
+                    let off = (next() % spread) as i64 - spread as i64 / 2;
+                    (centre + off).clamp(0, BINS as i64 - 1) as usize
+                })
+                .collect();
+            let mut hist = vec![0u32; BINS];
+            for &b in &bins {
+                hist[b] += 1;
+            }
+            let mut sorted = bins.clone();
+            sorted.sort_unstable();
+            let want = (sorted[n.div_ceil(2) - 1] as f64 - HALF_BINS as f64) * BIN_KPA;
+            assert_eq!(median(&hist, n as u32), want, "case {case}: n {n}");
+        }
     }
 
     #[test]

@@ -286,9 +286,16 @@ impl Recorder {
     }
 
     fn put(&mut self, channel_id: u16, time_ms: i64) -> std::io::Result<()> {
+        let buf = std::mem::take(&mut self.buf);
+        let put = self.put_bytes(channel_id, time_ms, &buf);
+        self.buf = buf;
+        put
+    }
+
+    fn put_bytes(&mut self, channel_id: u16, time_ms: i64, data: &[u8]) -> std::io::Result<()> {
         let t = (time_ms.max(0) as u64) * 1_000_000;
         self.sequence = self.sequence.wrapping_add(1);
-        self.writer.write(channel_id, self.sequence, t, &self.buf)?;
+        self.writer.write(channel_id, self.sequence, t, data)?;
         self.messages += 1;
         Ok(())
     }
@@ -326,32 +333,30 @@ impl Recorder {
 
     /// Alerts are logged at their start time, so Foxglove shows them where they happened.
     pub fn write_alert(&mut self, alert: &AlertRecord, start_ms: i64) -> std::io::Result<()> {
-        self.buf.clear();
-        match self.encoding {
-            RecordingEncoding::Json => serde_json::to_writer(&mut self.buf, alert)?,
-            RecordingEncoding::Protobuf => proto::encode_log(&mut self.buf, alert, start_ms),
-        }
-        self.put(self.alert_channel, start_ms)?;
-        if let Some(records) = self.record_channel {
-            self.buf.clear();
-            proto::encode_alert(&mut self.buf, alert, start_ms);
-            self.put(records, start_ms)?;
-        }
-        Ok(())
+        let mut e = Encoded::default();
+        e.alert(alert, start_ms, self.encoding)?;
+        self.write_encoded(&e, self.alert_channel, self.record_channel)
     }
 
     /// An incident record (as written to incidents.jsonl), logged at its time (`at_ms`).
     pub fn write_incident(&mut self, record: &IncidentRecord) -> std::io::Result<()> {
-        self.buf.clear();
-        match self.encoding {
-            RecordingEncoding::Json => serde_json::to_writer(&mut self.buf, record)?,
-            RecordingEncoding::Protobuf => proto::encode_incident(&mut self.buf, record),
-        }
-        self.put(self.incident_channel, record.at_ms)?;
-        if let Some(log) = self.incident_log_channel {
-            self.buf.clear();
-            proto::encode_incident_log(&mut self.buf, record);
-            self.put(log, record.at_ms)?;
+        let mut e = Encoded::default();
+        e.incident(record, self.encoding)?;
+        self.write_encoded(&e, self.incident_channel, self.incident_log_channel)
+    }
+
+    /// Encoded messages: each first on `main`, its second (protobuf only) on `second`.
+    fn write_encoded(
+        &mut self,
+        e: &Encoded,
+        main: u16,
+        second: Option<u16>,
+    ) -> std::io::Result<()> {
+        for &(at_ms, ref first, ref other) in &e.items {
+            self.put_bytes(main, at_ms, &e.bytes[first.clone()])?;
+            if let Some(ch) = second.filter(|_| !other.is_empty()) {
+                self.put_bytes(ch, at_ms, &e.bytes[other.clone()])?;
+            }
         }
         Ok(())
     }
@@ -419,17 +424,69 @@ pub fn encode_sample(buf: &mut Vec<u8>, s: &StrutSample, d: &Derived) {
 /// The recorder on its own thread, fed through a bounded channel (blocking when full: replay never drops).
 /// Batches travel in recycled buffers, so the hot path does not allocate.
 pub struct RecorderThread {
+    encoding: RecordingEncoding,
     tx: Option<std::sync::mpsc::SyncSender<RecorderMsg>>,
     recycled: std::sync::mpsc::Receiver<(Vec<StrutSample>, Vec<Derived>)>,
     handle: Option<std::thread::JoinHandle<std::io::Result<()>>>,
 }
 
+/// A batch's alerts or incident records as messages, encoded where the records are (the analysis
+/// thread), all in one buffer: a record is a dozen small strings (an incident's, dozens), and a copy of
+/// each sent to the recorder thread and dropped there cost more than encoding it (synth week: the
+/// copies and their frees, split between the threads, were some 2 % of the replay's CPU time).
+#[derive(Default)]
+struct Encoded {
+    bytes: Vec<u8>,
+    /// Per record: its log time, its message (`/alerts`, `/incidents`) and its second one in protobuf
+    /// (`/alerts/record`, `/incidents/log`; empty in JSON), as ranges of `bytes`.
+    items: Vec<(i64, std::ops::Range<usize>, std::ops::Range<usize>)>,
+}
+
+impl Encoded {
+    fn alert(
+        &mut self,
+        alert: &AlertRecord,
+        start_ms: i64,
+        encoding: RecordingEncoding,
+    ) -> std::io::Result<()> {
+        let a = self.bytes.len();
+        match encoding {
+            RecordingEncoding::Json => serde_json::to_writer(&mut self.bytes, alert)?,
+            RecordingEncoding::Protobuf => proto::encode_log(&mut self.bytes, alert, start_ms),
+        }
+        let b = self.bytes.len();
+        if encoding == RecordingEncoding::Protobuf {
+            proto::encode_alert(&mut self.bytes, alert, start_ms);
+        }
+        self.items.push((start_ms, a..b, b..self.bytes.len()));
+        Ok(())
+    }
+
+    fn incident(
+        &mut self,
+        record: &IncidentRecord,
+        encoding: RecordingEncoding,
+    ) -> std::io::Result<()> {
+        let a = self.bytes.len();
+        match encoding {
+            RecordingEncoding::Json => serde_json::to_writer(&mut self.bytes, record)?,
+            RecordingEncoding::Protobuf => proto::encode_incident(&mut self.bytes, record),
+        }
+        let b = self.bytes.len();
+        if encoding == RecordingEncoding::Protobuf {
+            proto::encode_incident_log(&mut self.bytes, record);
+        }
+        self.items.push((record.at_ms, a..b, b..self.bytes.len()));
+        Ok(())
+    }
+}
+
 enum RecorderMsg {
     Batch(Vec<StrutSample>, Vec<Derived>),
-    /// Alerts with their start times, in order.
-    Alerts(Vec<(AlertRecord, i64)>),
-    /// Incident records as incidents.jsonl got them, in order.
-    Incidents(Vec<IncidentRecord>),
+    /// Alerts logged at their start times, in order, encoded.
+    Alerts(Encoded),
+    /// Incident records as incidents.jsonl got them, in order, encoded.
+    Incidents(Encoded),
     Finish(String),
 }
 
@@ -440,6 +497,7 @@ impl RecorderThread {
         // does not wait it out: synth week, default config, 5.4-5.6 s with 4 against 4.2 s with 32.
         let (tx, rx) = std::sync::mpsc::sync_channel::<RecorderMsg>(32);
         let (back_tx, recycled) = std::sync::mpsc::channel();
+        let encoding = recorder.encoding;
         let handle = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
@@ -452,15 +510,14 @@ impl RecorderThread {
                             // The pipeline may have finished taking buffers; then they are just dropped.
                             let _ = back_tx.send((b, d));
                         }
-                        RecorderMsg::Alerts(alerts) => {
-                            for (a, start_ms) in &alerts {
-                                recorder.write_alert(a, *start_ms)?;
-                            }
+                        RecorderMsg::Alerts(e) => {
+                            let (main, second) = (recorder.alert_channel, recorder.record_channel);
+                            recorder.write_encoded(&e, main, second)?;
                         }
-                        RecorderMsg::Incidents(records) => {
-                            for r in &records {
-                                recorder.write_incident(r)?;
-                            }
+                        RecorderMsg::Incidents(e) => {
+                            let (main, second) =
+                                (recorder.incident_channel, recorder.incident_log_channel);
+                            recorder.write_encoded(&e, main, second)?;
                         }
                         RecorderMsg::Finish(summary) => return recorder.finish(&summary),
                     }
@@ -471,6 +528,7 @@ impl RecorderThread {
             })
             .expect("spawn recorder thread");
         RecorderThread {
+            encoding,
             tx: Some(tx),
             recycled,
             handle: Some(handle),
@@ -530,14 +588,27 @@ impl RecorderThread {
     }
 
     /// Record alerts (a batch's, in order) after what was sent before.
-    pub fn write_alerts(&mut self, alerts: Vec<(AlertRecord, i64)>) -> std::io::Result<()> {
-        self.send(RecorderMsg::Alerts(alerts))
+    /// `alerts[k]` logged at `start_ms[k]`.
+    pub fn write_alerts(
+        &mut self,
+        alerts: &[AlertRecord],
+        start_ms: &[i64],
+    ) -> std::io::Result<()> {
+        let mut e = Encoded::default();
+        for (a, &at) in alerts.iter().zip(start_ms) {
+            e.alert(a, at, self.encoding)?;
+        }
+        self.send(RecorderMsg::Alerts(e))
     }
 
     /// Record incident records (those just written to incidents.jsonl, in order) after what was sent
     /// before.
-    pub fn write_incidents(&mut self, records: Vec<IncidentRecord>) -> std::io::Result<()> {
-        self.send(RecorderMsg::Incidents(records))
+    pub fn write_incidents(&mut self, records: &[IncidentRecord]) -> std::io::Result<()> {
+        let mut e = Encoded::default();
+        for r in records {
+            e.incident(r, self.encoding)?;
+        }
+        self.send(RecorderMsg::Incidents(e))
     }
 
     /// Finish the file and wait for the thread; returns the first error the recorder met.

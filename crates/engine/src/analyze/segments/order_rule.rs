@@ -380,6 +380,7 @@ impl OrderRule {
     }
 
     /// Judge the waiting passes that end before the watermark, in order.
+    #[inline]
     fn settle(&mut self, due: &mut Vec<Due>) {
         let watermark = if self.unseen_hold && self.unseen > 0 {
             i64::MIN
@@ -389,6 +390,18 @@ impl OrderRule {
                 .map_or(self.latest_ms.saturating_add(1), |a| self.bound[a as usize])
         };
         self.settled_to = self.settled_to.max(watermark);
+        // At most samples no pass is due: the check inline, the judging out of line.
+        if self
+            .heads
+            .peek()
+            .is_some_and(|&Reverse((end_ms, _, _))| end_ms < self.settled_to)
+        {
+            self.judge_settled(due);
+        }
+    }
+
+    #[inline(never)]
+    fn judge_settled(&mut self, due: &mut Vec<Due>) {
         while let Some(&Reverse((end_ms, t, _))) = self.heads.peek() {
             if end_ms >= self.settled_to {
                 break;
