@@ -113,6 +113,11 @@ impl Incidents {
                 self.dropout_min_distance_m,
                 100_000.0,
             ),
+            (
+                "incidents.dropout_through_kmh",
+                self.dropout_through_kmh,
+                200.0,
+            ),
             ("incidents.sensor_quiet_h", self.sensor_quiet_h, 720.0),
             (
                 "incidents.update_interval_min",
@@ -199,6 +204,9 @@ pub struct Incidents {
     /// ... and where the truck's positions either side are at least this far apart, m (a truck standing
     /// to load or dump logs nothing: VIMS samples by distance travelled).
     pub dropout_min_distance_m: f64,
+    /// ... or where the truck was this fast or faster at either end, km/h: too fast to stop from, or to
+    /// start to, within one logging step (a truck back where it was after a trip to the dump).
+    pub dropout_through_kmh: f64,
     /// A sensor incident closes after this long without a new finding of its kind on its strut.
     pub sensor_quiet_h: f64,
     /// Spikes on one strut before its incident is a warning (fewer: info).
@@ -1793,6 +1801,11 @@ mod tests {
             (
                 "dropout_min_distance_m = nan",
                 "incidents.dropout_min_distance_m",
+            ),
+            ("dropout_through_kmh = 0.0", "incidents.dropout_through_kmh"),
+            (
+                "dropout_through_kmh = 1e300",
+                "incidents.dropout_through_kmh",
             ),
             ("stuck_samples = 1", "incidents.stuck_samples"),
             ("stuck_samples = 2", "incidents.stuck_samples"),

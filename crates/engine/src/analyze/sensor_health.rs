@@ -97,6 +97,7 @@ pub struct SensorHealth {
     dropout_min_ms: i64,
     dropout_max_ms: i64,
     dropout_min_m: f64,
+    dropout_through_mps: f32,
     max_gap_ms: i64,
     trucks: Vec<TruckState>,
     /// Findings of the last batch (and of rejected rows since), in the order found.
@@ -120,6 +121,7 @@ impl SensorHealth {
             dropout_min_ms: (c.dropout_min_s * 1000.0) as i64,
             dropout_max_ms: (c.dropout_max_s * 1000.0) as i64,
             dropout_min_m: c.dropout_min_distance_m,
+            dropout_through_mps: (c.dropout_through_kmh / 3.6) as f32,
             max_gap_ms: (max_sample_gap_s * 1000.0) as i64,
             trucks: vec![
                 TruckState {
@@ -178,6 +180,10 @@ impl SensorHealth {
         // side apart, or, without positions, its speed up on both sides.
         let in_range = st.seen > 0 && (self.dropout_min_ms..=self.dropout_max_ms).contains(&gap);
         let moved_across = || {
+            // Too fast at an end to have stood between (a round trip brings it back where it was).
+            if st.last_speed_mps.max(s.speed_mps) >= self.dropout_through_mps {
+                return true;
+            }
             if xy[0].is_nan() || st.last_xy[0].is_nan() {
                 st.last_speed_mps >= MOVING_MPS && s.speed_mps >= MOVING_MPS
             } else {
@@ -600,6 +606,36 @@ mod tests {
             (x.pos_a, x.pos_b) = (1000.0 + 10.0 * i as f64, 500.0);
         }
         s
+    }
+
+    /// A 10-minute gap with the truck back within 40 m of where it was: a stop to load or dump at
+    /// the speeds a truck stops from and starts to, a dropout over a round trip when it logs again at
+    /// 50 km/h (synth's month, HT305 2019-07-20: gone loaded at 21 km/h, back empty at 50).
+    #[test]
+    fn a_gap_back_at_the_same_place_is_a_dropout_only_at_a_speed_no_truck_stands_from() {
+        let gap = |before_kmh: f32, after_kmh: f32| {
+            let mut h = health();
+            let mut s = driving(100);
+            for (i, x) in s.iter_mut().enumerate() {
+                if i >= 50 {
+                    x.time_ms += 600_000;
+                    x.pos_a -= 10.0 + 38.0;
+                }
+                x.speed_mps = if i < 50 { before_kmh } else { after_kmh } / 3.6;
+            }
+            h.feed(&s);
+            h.findings
+        };
+        assert_eq!(gap(20.7, 18.0), vec![], "a stop");
+        assert_eq!(
+            gap(33.0, 25.0),
+            vec![],
+            "a hard stop, as synth's trucks make them"
+        );
+        let f = gap(20.7, 50.4);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert_eq!(f[0].fault, SensorFault::Dropout);
+        assert_eq!(gap(45.0, 18.0).len(), 1, "too fast before it as well");
     }
 
     #[test]
