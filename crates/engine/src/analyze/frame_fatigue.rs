@@ -502,15 +502,15 @@ impl FrameFatigue {
         let st = &mut self.trucks[s.truck as usize];
         let books = &mut self.books;
         if seg != OFF {
-            let new_pass = !matches!(st.on_segment,
-                Some((prev, at)) if prev == seg && s.time_ms - at < PASS_GAP_MS);
-            if new_pass {
-                let k = seg as usize;
-                if k >= books.segments.len() {
-                    books.segments.resize(k + 1, SegmentDamage::default());
-                }
-                books.segments[k].passes += 1;
+            // Counted without a branch on it: with the fleet's samples interleaved, whether this one
+            // starts a pass looked random to the processor.
+            let (prev, at) = st.on_segment.unwrap_or((OFF, i64::MIN));
+            let same_pass = (prev == seg) & (s.time_ms.saturating_sub(at) < PASS_GAP_MS);
+            let k = seg as usize;
+            if k >= books.segments.len() {
+                books.segments.resize(k + 1, SegmentDamage::default());
             }
+            books.segments[k].passes += (!same_pass) as u64;
             st.on_segment = Some((seg, s.time_ms));
         }
         let t = &d.torsion;
