@@ -38,6 +38,36 @@ impl Cycle {
     }
 }
 
+/// `if c { a } else { b }` by a conditional move, never a branch: on a rough road `c` (whether the
+/// signal made a new extreme or reversed) is as good as random, and the compiler turned every plain
+/// form of this select (`if`, `select_unpredictable`, bit masks) into a branch, mispredicted about every
+/// other sample.
+#[inline(always)]
+fn pick(c: bool, a: f64, b: f64) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let mut r = b.to_bits();
+        // SAFETY: a test and a conditional move between registers: no memory, stack or flags the
+        // compiler relies on are touched (`nomem`, `nostack`; the flags are declared clobbered by
+        // default).
+        unsafe {
+            std::arch::asm!(
+                "test {c:e}, {c:e}",
+                "cmovnz {r}, {a}",
+                c = in(reg) c as u32,
+                a = in(reg) a.to_bits(),
+                r = inout(reg) r,
+                options(pure, nomem, nostack),
+            );
+        }
+        f64::from_bits(r)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::hint::select_unpredictable(c, a, b)
+    }
+}
+
 /// Where the signal is between turning points.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Trend {
@@ -114,16 +144,15 @@ impl Rainflow {
         }
         let gate = self.min_range;
         // Heading up or down, the common case: one code path for both, the signal's sign flipped while
-        // falling, and the new state picked without a branch (`select_unpredictable`: plain selects,
-        // and even bit masks, were compiled to branches).
+        // falling, and the new state picked without a branch ([`pick`]).
         if let Trend::Moving { dir, extreme } = self.trend {
             let (y, e) = (dir * x, dir * extreme);
             // A reversal past the gate; a new extreme (y > e) is never one, the gate being >= 0.
             let reversal = e - y > gate;
             let moves = reversal | (y > e);
             self.trend = Trend::Moving {
-                dir: std::hint::select_unpredictable(reversal, -dir, dir),
-                extreme: std::hint::select_unpredictable(moves, x, extreme),
+                dir: f64::from_bits(dir.to_bits() ^ ((reversal as u64) << 63)),
+                extreme: pick(moves, x, extreme),
             };
             return (extreme, reversal);
         }
