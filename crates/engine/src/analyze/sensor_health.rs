@@ -283,7 +283,8 @@ impl SensorHealth {
             let (hi01, lo01) = (step[0].max(step[1]), step[0].min(step[1]));
             let (hi23, lo23) = (step[2].max(step[3]), step[2].min(step[3]));
             let second = hi01.min(hi23).max(lo01.max(lo23));
-            st.ride_kpa += (second - st.ride_kpa) / 20.0;
+            // By 1/20 as a product: a division a sample was a tenth of the analyzer's time.
+            st.ride_kpa += (second - st.ride_kpa) * (1.0 / 20.0);
         }
         if !continuous {
             // A gap ends every run: nothing spans it.
