@@ -108,7 +108,9 @@ pub struct StaticBias {
 fn bin(v: f32) -> usize {
     // Offset to positive first, so that truncation rounds to the nearest bin (no libm call per sample);
     // NaN and values beyond the ends land in the end bins.
-    let b = (v as f64 / BIN_KPA + HALF_BINS as f64 + 0.5) as i64;
+    // A product, not a division (three a sample were most of the run's cost); the same bins: a
+    // value on a bin's edge is a multiple of 25 kPa, where both give the same exact half.
+    let b = (v as f64 * (1.0 / BIN_KPA) + HALF_BINS as f64 + 0.5) as i64;
     b.clamp(0, BINS as i64 - 1) as usize
 }
 
@@ -299,6 +301,23 @@ mod tests {
         assert_eq!(sb.runs[1].known_ms, 1_600_000);
         sb.finish(&|_| true);
         assert_eq!(sb.runs.len(), 2, "a run under the minimum gives no bias");
+    }
+
+    /// Bins by a product land where the division puts them: every 0.1 kPa (the logs' resolution)
+    /// over the range, the bins' edges (odd multiples of 25 kPa) and beyond the ends.
+    #[test]
+    fn bins_by_product_are_the_bins_by_division() {
+        let by_division = |v: f32| {
+            ((v as f64 / BIN_KPA + HALF_BINS as f64 + 0.5) as i64).clamp(0, BINS as i64 - 1)
+                as usize
+        };
+        for tenth in -300_000..=300_000 {
+            let v = tenth as f32 / 10.0;
+            assert_eq!(bin(v), by_division(v), "{v}");
+        }
+        for v in [-1e9f32, 1e9, f32::MAX, f32::MIN, 24_975.0, -24_975.0] {
+            assert_eq!(bin(v), by_division(v), "{v}");
+        }
     }
 
     /// The median of binned values is the centre of the bin of the sorted values' middle one (the
