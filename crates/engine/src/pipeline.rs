@@ -23,8 +23,13 @@ use haulmon_ingest::csv::{LogError, RowSchema};
 use haulmon_ingest::{LogMerge, Next, RejectedRow};
 use haulmon_models::predictor::{merge_predictors, Predictor};
 
-/// Samples per batch: large enough to amortise per-batch work, small enough to stay in cache.
-pub const BATCH: usize = 4096;
+/// Samples per batch: large enough to amortise per-batch work, small enough to stay in cache. A batch
+/// is touched four times over (its samples and derived metrics, 60 bytes each, and the recorder's
+/// copy of both): at 2,048 that is 480 KB, half of a 1 MiB L2, leaving room for the analyzers' tables
+/// (the DFC histograms alone touch some 400 KB). At 4,096 the DFC analyzer ran half as slow again once
+/// the incident layer's analyzers came (synth week, default config: the replay's CPU time 2 % lower at
+/// 2,048; 1,024 gave less).
+pub const BATCH: usize = 2048;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
