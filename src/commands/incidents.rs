@@ -66,8 +66,8 @@ enum IncidentsAction {
 
 /// `--until`: a time, or a duration after `at_ms`.
 fn until_ms(until: &str, at_ms: i64) -> anyhow::Result<i64> {
-    if let Ok(t) = until.parse::<jiff::Timestamp>() {
-        return Ok(t.as_millisecond());
+    if let Some(ms) = haulmon_core::time::parse_rfc3339_ms(until) {
+        return Ok(ms);
     }
     let d = until.parse::<jiff::SignedDuration>().map_err(|_| {
         anyhow::anyhow!(

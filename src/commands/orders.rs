@@ -52,16 +52,13 @@ enum OrdersAction {
 pub(super) fn at_ms(at: Option<String>) -> anyhow::Result<i64> {
     Ok(match at {
         None => jiff::Timestamp::now().as_millisecond(),
-        Some(t) => t
-            .parse::<jiff::Timestamp>()
-            .map_err(|_| {
-                anyhow::anyhow!(
-                    "--at {}: not a time; give RFC 3339, e.g. 2019-07-02T06:00:00Z or \
-                     2019-07-02T06:00:00.250Z",
-                    haulmon_engine::incident_store::shown(&t)
-                )
-            })?
-            .as_millisecond(),
+        Some(t) => haulmon_core::time::parse_rfc3339_ms(&t).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--at {}: not a time; give RFC 3339, e.g. 2019-07-02T06:00:00Z or \
+                 2019-07-02T06:00:00.250Z",
+                haulmon_engine::incident_store::shown(&t)
+            )
+        })?,
     })
 }
 

@@ -882,6 +882,9 @@ fn repeated_parameters_and_keys_are_refused_and_messages_say_only_what_they_shou
     for path in [
         "/api/alerts?since=garbage",
         "/api/alerts?until=2019-13-45T00:00:00Z",
+        // Offsets RFC 3339 has not (jiff's parser takes to ±25:59): a typing error, not a time.
+        "/api/alerts?since=2019-07-01T12:00:00%2B25:00",
+        "/api/alerts?since=2019-07-01T12:00:00%2B0800",
     ] {
         let (status, text) = http(&addr, "GET", path, &[], None);
         assert_eq!(status, 400, "{path}");
@@ -940,6 +943,11 @@ fn repeated_parameters_and_keys_are_refused_and_messages_say_only_what_they_shou
         vec!["ack", HT301, "--at", "yesterday"],
         vec!["snooze", HT301, "--until", "soon"],
         vec!["snooze", HT301, "--until", "8h", "--at", "2019-07-01 noon"],
+        // Accepted before (jiff's parser): offsets past 23 hours, without the colon, with seconds.
+        vec!["ack", HT301, "--at", "2019-07-01T20:00:00+25:00"],
+        vec!["ack", HT301, "--at", "2019-07-01T20:00:00+0800"],
+        vec!["snooze", HT301, "--until", "2019-07-02T06:00:00-24:30"],
+        vec!["ack", HT301, "--at", "2019-07-01T20:00:00+08:00:00"],
     ] {
         let o = incidents(&db, &args);
         let err = String::from_utf8_lossy(&o.stderr);

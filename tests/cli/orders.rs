@@ -284,6 +284,21 @@ fn crew_names_and_times_are_checked_on_the_cli() {
         !err.contains("failed to parse") && !err.contains('\u{1b}'),
         "{err}"
     );
+    // An offset RFC 3339 has not (hours 00 to 23) is no time, though jiff's parser takes it.
+    let o = haulmon(&[
+        "orders",
+        "--db",
+        db_s,
+        "ack",
+        &id,
+        "--at",
+        "2019-07-02T06:00:00+25:00",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("not a time; give RFC 3339"),
+        "{err}"
+    );
     let history = || ok(&haulmon(&["orders", "--db", db_s, "history", &id]));
     assert_eq!(
         history().lines().count(),

@@ -438,10 +438,7 @@ fn ms_of(field: &'static str, text: &str) -> Result<i64, BadRecord> {
         field,
         text: text.to_string(),
     };
-    let ms = text
-        .parse::<jiff::Timestamp>()
-        .map_err(|_| bad())?
-        .as_millisecond();
+    let ms = haulmon_core::time::parse_rfc3339_ms(text).ok_or_else(bad)?;
     orders::check_time(ms).map_err(|_| bad())?;
     Ok(ms)
 }

@@ -184,10 +184,7 @@ fn time_param(key: &str, v: &str) -> Result<String, Response> {
     };
     let ms = match v.parse::<i64>() {
         Ok(ms) => ms,
-        Err(_) => v
-            .parse::<jiff::Timestamp>()
-            .map_err(|_| bad())?
-            .as_millisecond(),
+        Err(_) => haulmon_core::time::parse_rfc3339_ms(v).ok_or_else(bad)?,
     };
     haulmon_engine::orders::check_time(ms).map_err(|_| bad())?;
     Ok(haulmon_core::time::format_utc_ms(ms))
