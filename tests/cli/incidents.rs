@@ -249,6 +249,19 @@ impl Events {
         e
     }
 
+    /// Read what comes within `d`.
+    fn read_for(&mut self, d: Duration) {
+        let deadline = Instant::now() + d;
+        let mut buf = [0u8; 65536];
+        while Instant::now() < deadline {
+            match self.s.read(&mut buf) {
+                Ok(0) => return,
+                Ok(n) => self.seen.push_str(&String::from_utf8_lossy(&buf[..n])),
+                Err(_) => {}
+            }
+        }
+    }
+
     /// Read until what was read holds `what`, within `within`.
     fn wait_for(&mut self, what: &str, within: Duration) {
         let deadline = Instant::now() + within;
@@ -455,7 +468,7 @@ fn serve_gives_acts_on_and_streams_the_incidents() {
         .unwrap();
     assert!(event.contains("event: incident"), "{event}");
     assert_eq!(
-        events.seen.matches("event: incident").count(),
+        events.seen.matches("event: incident\n").count(),
         1,
         "nothing for the half line: {}",
         events.seen
@@ -506,6 +519,63 @@ fn serve_gives_acts_on_and_streams_the_incidents() {
     assert_eq!(
         serde_json::from_str::<Value>(&body).unwrap()["acknowledged_by"],
         "Cy"
+    );
+}
+
+/// An acknowledgement or a snooze reaches the stream as one `incident_action` event with the incident
+/// as it stands after it, whether the API or `haulmon incidents` took it (another process: the feed
+/// sees its commit); a refused action sends none (before, no event came for either, #35's attack).
+#[test]
+fn actions_on_incidents_reach_the_stream_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_config, out, db) = replayed(dir.path());
+    let (_server, addr) = serve(&out, &db, "127.0.0.1:0", &[]);
+    let mut events = Events::open(&addr);
+    let (status, body) = http(
+        &addr,
+        "POST",
+        &format!("/api/incidents/{HT201}/ack"),
+        &[],
+        Some(r#"{"by": "Ana"}"#),
+    );
+    assert_eq!(status, 200, "{body}");
+    let ack_again = http(
+        &addr,
+        "POST",
+        &format!("/api/incidents/{HT201}/ack"),
+        &[],
+        Some(r#"{"by": "Ana"}"#),
+    );
+    assert_eq!(ack_again.0, 409);
+    ok(&incidents(
+        &db,
+        &["snooze", HT301, "--until", "8h", "--by", "Ben"],
+    ));
+    events.wait_for(&format!("\"id\":\"{HT301}\""), Duration::from_secs(10));
+    // Time for the event's end, and for a duplicate to show if one were sent.
+    events.read_for(Duration::from_millis(1500));
+    let sent: Vec<Value> = events
+        .seen
+        .split("\n\n")
+        .filter(|e| e.contains("event: incident_action\n"))
+        .map(|e| {
+            let data = e.lines().find_map(|l| l.strip_prefix("data: ")).unwrap();
+            serde_json::from_str(data).unwrap()
+        })
+        .collect();
+    assert_eq!(sent.len(), 2, "{}", events.seen);
+    assert_eq!(sent[0]["id"], HT201);
+    assert_eq!(sent[0]["action"]["action"], "ack");
+    assert_eq!(sent[0]["action"]["by"], "Ana");
+    assert_eq!(sent[0]["incident"]["acknowledged_by"], "Ana");
+    assert_eq!(sent[1]["id"], HT301);
+    assert_eq!(sent[1]["action"]["action"], "snooze");
+    assert_eq!(sent[1]["action"]["by"], "Ben");
+    assert_eq!(sent[1]["incident"]["snoozed"], true);
+    let until = sent[1]["action"]["until_ms"].as_i64().unwrap();
+    assert_eq!(
+        until - sent[1]["action"]["at_ms"].as_i64().unwrap(),
+        8 * 3_600_000
     );
 }
 

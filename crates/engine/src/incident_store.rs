@@ -651,6 +651,18 @@ const SELECT: &str =
         acknowledged_by, snoozed_until_ms, snoozed_by
     FROM incidents";
 
+/// An action from its four columns (action, at_ms, actor, until_ms) from column `first` on.
+fn action_row(r: &rusqlite::Row<'_>, first: usize) -> rusqlite::Result<Action> {
+    let at_ms: i64 = r.get(first + 1)?;
+    Ok(Action {
+        action: r.get(first)?,
+        at_ms,
+        at: haulmon_core::time::format_utc_ms(at_ms),
+        by: r.get(first + 2)?,
+        until_ms: r.get(first + 3)?,
+    })
+}
+
 fn incident_row(r: &rusqlite::Row<'_>, now_ms: i64) -> rusqlite::Result<StoredIncident> {
     let opened_ms: i64 = r.get(9)?;
     let last_ms: i64 = r.get(10)?;
@@ -949,15 +961,39 @@ impl IncidentStore {
             )
             .map_err(|e| self.db(e))?;
         let rows = st
-            .query_map([id], |r| {
-                let at_ms: i64 = r.get(1)?;
-                Ok(Action {
-                    action: r.get(0)?,
-                    at_ms,
-                    at: haulmon_core::time::format_utc_ms(at_ms),
-                    by: r.get(2)?,
-                    until_ms: r.get(3)?,
-                })
+            .query_map([id], |r| action_row(r, 0))
+            .map_err(|e| self.db(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.db(e))
+    }
+
+    /// The newest action's number (0 before any): where [`IncidentStore::actions_after`] starts.
+    pub fn last_action_number(&self) -> Result<i64, IncidentError> {
+        self.conn
+            .query_row(
+                "SELECT COALESCE(MAX(rowid), 0) FROM incident_actions",
+                [],
+                |r| r.get(0),
+            )
+            .map_err(|e| self.db(e))
+    }
+
+    /// The actions taken after action number `after`, by whatever connection (the feed, `haulmon
+    /// incidents`), oldest first, at most `limit`: (number, incident id, action).
+    pub fn actions_after(
+        &self,
+        after: i64,
+        limit: usize,
+    ) -> Result<Vec<(i64, String, Action)>, IncidentError> {
+        let mut st = self
+            .conn
+            .prepare(
+                "SELECT rowid, incident_id, action, at_ms, actor, until_ms FROM incident_actions
+                 WHERE rowid > ?1 ORDER BY rowid LIMIT ?2",
+            )
+            .map_err(|e| self.db(e))?;
+        let rows = st
+            .query_map(params![after, limit as i64], |r| {
+                Ok((r.get(0)?, r.get(1)?, action_row(r, 2)?))
             })
             .map_err(|e| self.db(e))?;
         rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.db(e))

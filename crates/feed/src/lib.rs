@@ -110,7 +110,7 @@ impl Feed {
     pub fn new(out_dir: &Path, orders_db: &Path, history: usize) -> Result<Arc<Feed>, FeedError> {
         // Create the database (and its tables) up front so the first request finds it.
         let store = Store::open(orders_db)?;
-        IncidentStore::open(orders_db)?;
+        let incidents = IncidentStore::open(orders_db)?;
         let epoch = SystemTime::now()
             .duration_since(SystemTime::UNIX_EPOCH)
             .map_or(0, |d| d.as_millis() as u64);
@@ -129,7 +129,7 @@ impl Feed {
         let weak = Arc::downgrade(&feed);
         std::thread::Builder::new()
             .name("feed-orders".into())
-            .spawn(move || watch_orders(weak, store, rx))
+            .spawn(move || watch_orders(weak, store, incidents, rx))
             .map_err(FeedError::Runtime)?;
         Ok(feed)
     }
@@ -206,7 +206,7 @@ impl Feed {
             .clone()
     }
 
-    /// The work orders changed here (an action, or the engine's update): tell the streams now.
+    /// The work orders or incidents changed here (an action, or the engine's update): tell the streams now.
     pub fn orders_changed(&self) {
         let _ = self
             .poke
@@ -231,11 +231,24 @@ fn orders_text(store: &Store) -> Result<String, OrderError> {
     Ok(serde_json::to_string(&store.all()?).expect("orders serialise"))
 }
 
+/// Incident actions streamed per look at the database: a burst beyond goes out on the next looks.
+const ACTIONS_PER_LOOK: usize = 256;
+
 /// One thread for all clients: SQLite's `data_version` tells when another connection (the API, the
-/// daemon, `haulmon orders`) committed; then the order list goes out as an `orders` event if it changed.
-fn watch_orders(feed: Weak<Feed>, store: Store, poke: mpsc::Receiver<()>) {
+/// daemon, `haulmon orders`, `haulmon incidents`) committed; then the order list goes out as an
+/// `orders` event if it changed, and each incident action taken since the last look as an
+/// `incident_action` event.
+fn watch_orders(
+    feed: Weak<Feed>,
+    store: Store,
+    incidents: IncidentStore,
+    poke: mpsc::Receiver<()>,
+) {
     let mut version = store.data_version().ok();
     let mut last = orders_text(&store).unwrap_or_default();
+    // Actions from before this feed started are in `GET /api/incidents/ID`, not on the stream.
+    let mut actions_seen = incidents.last_action_number().unwrap_or(0);
+    let mut more_actions = false;
     loop {
         match poke.recv_timeout(ORDERS_EVERY) {
             Ok(()) | Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -243,19 +256,54 @@ fn watch_orders(feed: Weak<Feed>, store: Store, poke: mpsc::Receiver<()>) {
         }
         let Some(feed) = feed.upgrade() else { return };
         let now = store.data_version().ok();
-        if now == version {
+        if now == version && !more_actions {
             continue;
         }
-        version = now;
-        match orders_text(&store) {
-            Ok(text) if text != last => {
-                feed.publish("orders", text.clone());
-                last = text;
+        if now != version {
+            version = now;
+            match orders_text(&store) {
+                Ok(text) if text != last => {
+                    feed.publish("orders", text.clone());
+                    last = text;
+                }
+                Ok(_) => {}
+                Err(e) => tracing::warn!("feed: work orders not read: {e}"),
             }
-            Ok(_) => {}
-            Err(e) => tracing::warn!("feed: work orders not read: {e}"),
+        }
+        match incidents.actions_after(actions_seen, ACTIONS_PER_LOOK) {
+            Ok(actions) => {
+                more_actions = actions.len() == ACTIONS_PER_LOOK;
+                for (n, id, action) in actions {
+                    actions_seen = n;
+                    feed.publish(
+                        "incident_action",
+                        incident_action_event(&incidents, &id, action),
+                    );
+                }
+            }
+            Err(e) => tracing::warn!("feed: incident actions not read: {e}"),
         }
     }
+}
+
+/// An `incident_action` event: the action and the incident as it stands after it (`GET
+/// /api/incidents`' item), or without the incident when it cannot be read.
+fn incident_action_event(
+    store: &IncidentStore,
+    id: &str,
+    action: incident_store::Action,
+) -> String {
+    let incident = match store.get(id) {
+        Ok(i) => serde_json::to_value(&i).expect("incident serialises"),
+        Err(e) => {
+            tracing::warn!(
+                "feed: incident {} not read for its action: {e}",
+                incident_store::shown(id)
+            );
+            serde_json::Value::Null
+        }
+    };
+    serde_json::json!({"id": id, "action": action, "incident": incident}).to_string()
 }
 
 /// A running feed server; [`Running::stop`] ends it.

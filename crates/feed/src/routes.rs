@@ -668,7 +668,11 @@ async fn incident_act(
     })
     .await;
     match done {
-        Ok(text) => json(200, text),
+        Ok(text) => {
+            // The stream's `incident_action` event now, not at the watcher's next look.
+            app.feed.orders_changed();
+            json(200, text)
+        }
         Err(r) => r,
     }
 }
