@@ -94,6 +94,29 @@ fn the_samples_off_centre_loader_is_a_load_incident_not_hundreds_of_alerts() {
         .filter(|r| r["change"] == "opened")
         .count();
     assert_eq!(opened as usize, opened_records);
+    alerts_add_up(&out);
+}
+
+/// The summary's alerts by cause, without a cause and not judged yet add up to the alerts raised, and a
+/// replay leaves none unjudged (before, a road event on a segment whose rule never held was in none of
+/// them: #35's attack found the sum short of the total).
+fn alerts_add_up(out: &Path) {
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let inc = &summary["incidents"];
+    let by_cause: u64 = inc["alerts_by_cause"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    let without = inc["alerts_without_cause"].as_u64().unwrap();
+    assert_eq!(inc["alerts_waiting"], 0, "{inc}");
+    assert_eq!(
+        by_cause + without,
+        summary["alerts_total"].as_u64().unwrap(),
+        "{inc}"
+    );
 }
 
 /// A synthetic fleet with every cause planted (off-centre loaders, overloaders, a rough segment, truck
@@ -180,4 +203,5 @@ fn a_synthetic_fleet_scores_its_planted_causes() {
         assert_eq!(stuck["found"], stuck["planted"], "{stuck}");
         assert_eq!(stuck["right"], stuck["flagged"], "{stuck}");
     }
+    alerts_add_up(&out);
 }

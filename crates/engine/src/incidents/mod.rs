@@ -459,6 +459,17 @@ impl IncidentLayer {
         self.judge_waiting(fleet);
     }
 
+    /// Events given and not judged yet: waiting for the watermark, or, loaded, for their cycle's verdict.
+    pub fn events_waiting(&self) -> u64 {
+        let waiting = self
+            .waiting
+            .iter()
+            .filter(|w| matches!(w.input, Input::Event(_)))
+            .count();
+        let pending: usize = self.trucks.iter().map(|t| t.pending.len()).sum();
+        (waiting + pending) as u64
+    }
+
     /// The end of truck `t`'s input: events still waiting for a cycle verdict go to the road (their
     /// cycle was never judged), and what its incidents gained since their last record is written — a
     /// road incident's once every truck in it has ended.
@@ -873,9 +884,18 @@ impl IncidentLayer {
             return self.member(subject, &e, fleet);
         }
         if !holds {
+            // No cause yet: the segment's incident, if its rule comes to hold within the window, takes
+            // it back (below).
+            self.tally.unattributed_alerts += 1;
             return;
         }
         let members: Vec<(i64, u32, u8, i64)> = track.recent.iter().copied().collect();
+        // The window's earlier events were counted without a cause when they came (a closed episode's
+        // track is gone with it, so none of them is a member of another incident).
+        self.tally.unattributed_alerts = self
+            .tally
+            .unattributed_alerts
+            .saturating_sub(members.len() as u64 - 1);
         let level = if e.critical {
             Level::Critical
         } else {

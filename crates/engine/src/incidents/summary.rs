@@ -17,10 +17,13 @@ pub struct IncidentSummary {
     pub items: u64,
     /// ... per hour from the first accepted sample to the last (null before an hour of samples).
     pub items_per_hour: Option<f64>,
-    /// Alerts each cause took in, and alerts no cause explains (off every road, road events below the
-    /// road rule are not counted here: they wait in their segment's window).
+    /// Alerts each cause took in; alerts no incident took (off every road, a sound truck's residuals,
+    /// road events on a segment whose rule did not hold — taken back if it comes to hold within the
+    /// window); alerts not judged yet (a daemon's, waiting for the other trucks' time or their
+    /// cycle's verdict). The three add up to the alerts the run raised.
     pub alerts_by_cause: BTreeMap<&'static str, u64>,
     pub alerts_without_cause: u64,
+    pub alerts_waiting: u64,
     /// The open incidents, most severe first, then oldest.
     pub open_incidents: Vec<OpenIncident>,
 }
@@ -91,6 +94,7 @@ impl IncidentLayer {
             }),
             alerts_by_cause: by_cause(t.alerts_by_cause),
             alerts_without_cause: t.unattributed_alerts,
+            alerts_waiting: self.events_waiting(),
             open_incidents: list.into_iter().map(|x| x.2).collect(),
         }
     }

@@ -371,9 +371,14 @@ impl Summary {
         );
         let _ = writeln!(
             s,
-            "alerts by cause: {}; without a cause {}",
+            "alerts by cause: {}; without a cause {}{}",
             by(&inc.alerts_by_cause),
-            inc.alerts_without_cause
+            inc.alerts_without_cause,
+            if inc.alerts_waiting > 0 {
+                format!("; not judged yet {}", inc.alerts_waiting)
+            } else {
+                String::new()
+            }
         );
         for o in inc.open_incidents.iter().take(15) {
             let _ = writeln!(s, "  {:<8} {:<6} {}", o.severity, o.cause, o.reason);
