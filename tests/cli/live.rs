@@ -1714,7 +1714,8 @@ fn the_daemon_streams_each_alert_within_a_second_of_its_batch() {
 
 /// The dashboard in headless Chromium against the daemon itself: the sample published into `haulmon
 /// run`, whose feed then shows its segments (reports every 0.6 s here), the orders its engine opened and
-/// the stream, and takes the crew's click into the daemon's own database.
+/// the stream, and takes the crew's click into the daemon's own database; then the grader view's checks
+/// (tests/cli/dashboard.rs).
 #[test]
 fn the_dashboard_runs_against_the_daemon() {
     if !crate::serve::browser_available() {
@@ -1755,6 +1756,7 @@ fn the_dashboard_runs_against_the_daemon() {
         .len();
     assert!(n > 50, "{n} segments");
     crate::serve::drive_dashboard(&addr, &out.join("orders.sqlite"), n as i64, 0);
+    crate::dashboard::drive_grader_view(&addr, "daemon");
     let _ = daemon.stop();
 }
 

@@ -3,6 +3,7 @@
 
 mod causes;
 mod common;
+mod dashboard;
 mod fatigue;
 mod help;
 mod incidents;

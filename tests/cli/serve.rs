@@ -14,7 +14,7 @@ use serde_json::{json, Value};
 use crate::common::{haulmon, replay_to, sample_logs};
 
 /// Kills the child when dropped, so a failing assertion leaves no server behind.
-struct Killed(Child);
+pub(crate) struct Killed(Child);
 impl Drop for Killed {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -133,7 +133,7 @@ fn free_port() -> u16 {
 }
 
 /// A replay of the sample with work orders open (as in tests/cli/orders.rs).
-fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+pub(crate) fn prepared(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     prepared_with(dir, "")
 }
 
@@ -151,7 +151,7 @@ fn prepared_with(dir: &Path, segments: &str) -> (std::path::PathBuf, std::path::
 }
 
 /// Start `haulmon serve` on a free port; returns the process and "127.0.0.1:PORT".
-fn serve(out: &Path, db: &Path, extra: &[&str]) -> (Killed, String) {
+pub(crate) fn serve(out: &Path, db: &Path, extra: &[&str]) -> (Killed, String) {
     let mut child = crate::common::command()
         .args([
             "serve",
@@ -324,7 +324,7 @@ fn api_actions_events_and_the_token_rule() {
 }
 
 /// WebDriver call: returns the `value` of the response.
-fn wd(port: u16, method: &str, path: &str, body: Value) -> Value {
+pub(crate) fn wd(port: u16, method: &str, path: &str, body: Value) -> Value {
     let (status, text) = http(
         &format!("127.0.0.1:{port}"),
         method,
@@ -338,7 +338,7 @@ fn wd(port: u16, method: &str, path: &str, body: Value) -> Value {
     v["value"].clone()
 }
 
-fn wait_for(what: &str, mut f: impl FnMut() -> bool) {
+pub(crate) fn wait_for(what: &str, mut f: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(20);
     while !f() {
         assert!(Instant::now() < deadline, "timed out waiting for {what}");
@@ -511,14 +511,14 @@ pub(crate) fn drive_dashboard(addr: &str, db: &Path, n_segments: i64, n_roads: i
 }
 
 /// Headless Chromium under chromedriver, one WebDriver session; both end when this is dropped.
-struct Browser {
-    port: u16,
-    sid: String,
+pub(crate) struct Browser {
+    pub(crate) port: u16,
+    pub(crate) sid: String,
     _driver: Killed,
 }
 
 impl Browser {
-    fn start() -> Browser {
+    pub(crate) fn start() -> Browser {
         let port = free_port();
         let driver = Killed(
             Command::new(CHROMEDRIVER)
@@ -537,7 +537,9 @@ impl Browser {
             "/session",
             json!({"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
                 "binary": CHROMIUM,
-                "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]}}}}),
+                "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]},
+                // The page's console, for the tests that check it has no errors.
+                "goog:loggingPrefs": {"browser": "ALL"}}}}),
         );
         let sid = session["sessionId"].as_str().unwrap().to_string();
         Browser {
@@ -548,7 +550,7 @@ impl Browser {
     }
 
     /// A WebDriver command of this session (`path` after `/session/ID`); its `value`.
-    fn call(&self, method: &str, path: &str, body: Value) -> Value {
+    pub(crate) fn call(&self, method: &str, path: &str, body: Value) -> Value {
         wd(
             self.port,
             method,
@@ -558,7 +560,7 @@ impl Browser {
     }
 
     /// Run `script` in the current page (or frame); what it returns.
-    fn run(&self, script: &str) -> Value {
+    pub(crate) fn run(&self, script: &str) -> Value {
         self.call(
             "POST",
             "/execute/sync",
@@ -566,7 +568,7 @@ impl Browser {
         )
     }
 
-    fn go(&self, url: &str) {
+    pub(crate) fn go(&self, url: &str) {
         self.call("POST", "/url", json!({ "url": url }));
     }
 }
@@ -604,7 +606,7 @@ fn raw_status(addr: &str, request: &[u8]) -> u16 {
         .unwrap_or(0)
 }
 
-fn order_state(addr: &str, id: i64) -> String {
+pub(crate) fn order_state(addr: &str, id: i64) -> String {
     let (_, body) = http(addr, "GET", "/api/orders", &[], None);
     let all: Value = serde_json::from_str(&body).unwrap();
     all.as_array()
@@ -1039,6 +1041,7 @@ fn every_answer_forbids_framing_inline_script_and_caching() {
             "EventSource",
         ),
         ("/dashboard.css", "text/css; charset=utf-8", "#map"),
+        ("/favicon.svg", "image/svg+xml", "<svg"),
     ] {
         let (status, head, body) = http_full(&addr, "GET", path, &[], None);
         assert_eq!(status, 200, "{path}");

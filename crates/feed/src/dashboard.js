@@ -1,10 +1,12 @@
 // The dashboard's script, served as /dashboard.js: the feed's Content-Security-Policy runs only scripts
-// from the feed itself, none inline (docs/FEED.md, "Who may ask").
+// from the feed itself, none inline (docs/FEED.md, "Who may ask"). Nothing is fetched from elsewhere:
+// the page works on a site without internet.
 "use strict";
 // A token (if the server needs one) comes once in the page URL; the server answers that load with an
 // HttpOnly cookie, which every later request carries by itself. The token leaves the address bar at once.
 if (new URLSearchParams(location.search).has("token")) { history.replaceState(null, "", location.pathname); }
-const crew = document.getElementById("crew");
+const $ = (id) => document.getElementById(id);
+const crew = $("crew");
 crew.value = localStorage.getItem("haulmon-crew") || "";
 crew.onchange = () => localStorage.setItem("haulmon-crew", crew.value.trim());
 // A refusal shows with the server's reason (a time before the order opened, a name it cannot take).
@@ -19,86 +21,301 @@ const api = (url, opts) => fetch(url, Object.assign({ credentials: "same-origin"
 const colour = (cls) => !cls ? "#9e9e9e" : "ABC".includes(cls) ? "#2e7d32" : cls === "D" ? "#f9a825"
   : cls === "E" ? "#ef6c00" : "#c62828";
 const text = (v) => (v === null || v === undefined) ? "" : String(v);
+const ns = "http://www.w3.org/2000/svg";
+const svgEl = (name, attrs) => {
+  const e = document.createElementNS(ns, name);
+  for (const [k, v] of Object.entries(attrs)) { e.setAttribute(k, v); }
+  return e;
+};
+const titled = (e, t) => { const s = document.createElementNS(ns, "title"); s.textContent = t; e.appendChild(s); return e; };
 
-// The learned road network (GET /api/roads.geojson; empty on a hand-drawn site), drawn under the
-// segments: its open roads as wide pale lines, retired ones dashed.
+// What the page shows, as last fetched.
+let segmentsGeo = { features: [] };
 let roadsGeo = { features: [] };
-function drawSegments(geo) {
-  const svg = document.getElementById("map");
-  const feats = geo.features;
+let orders = [];
+let roadIncidents = [];
+let selected = null;
+
+// Map units: mine-grid metres, or degrees of longitude and latitude on a lat/lon site
+// (segments.geojson's `coordinate_units`). Metres per unit east and north: on a lat/lon site those of a
+// plane tangent at the map's middle latitude, within 0.5 % over a mine's few kilometres.
+function metresPerUnit() {
+  if (segmentsGeo.coordinate_units !== "deg") { return [1, 1]; }
+  const ys = segmentsGeo.features.flatMap((f) => f.geometry.coordinates.map((c) => c[1]));
+  const lat = ys.length ? (Math.min(...ys) + Math.max(...ys)) / 2 : 0;
+  const phi = lat * Math.PI / 180;
+  return [111412.84 * Math.cos(phi) - 93.5 * Math.cos(3 * phi), 111132.92 - 559.82 * Math.cos(2 * phi)];
+}
+const midpoint = (f) => {
+  const [a, b] = f.geometry.coordinates;
+  return [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2];
+};
+const segmentFeature = (n) => segmentsGeo.features.find((f) => f.properties.segment === n);
+
+// The grader's position in map units (typed, or tapped on the map), kept on this device.
+let grader = null;
+function setGrader(p, from) {
+  grader = p;
+  if (p) { localStorage.setItem("haulmon-grader", JSON.stringify(p)); } else { localStorage.removeItem("haulmon-grader"); }
+  // A tenth of a metre on the mine grid, a millionth of a degree (0.1 m) on a lat/lon site.
+  const digits = segmentsGeo.coordinate_units === "deg" ? 6 : 1;
+  if (from !== "input") { $("grader").value = p ? `${+p[0].toFixed(digits)}, ${+p[1].toFixed(digits)}` : ""; }
+  draw();
+}
+function parseGrader(s) {
+  const m = s.trim().match(/^(-?\d+(?:\.\d+)?)\s*[, ]\s*(-?\d+(?:\.\d+)?)$/);
+  return m ? [Number(m[1]), Number(m[2])] : null;
+}
+try {
+  const kept = JSON.parse(localStorage.getItem("haulmon-grader") || "null");
+  if (Array.isArray(kept) && kept.length === 2 && kept.every(Number.isFinite)) { grader = kept; $("grader").value = `${kept[0]}, ${kept[1]}`; }
+} catch (_) { localStorage.removeItem("haulmon-grader"); }
+$("grader").onchange = () => {
+  const v = $("grader").value;
+  const p = parseGrader(v);
+  if (v.trim() && !p) { status("grader position: give two numbers, east and north (or longitude and latitude)"); return; }
+  setGrader(p, "input");
+};
+let placing = false;
+$("place-grader").onclick = () => { placing = !placing; $("map").classList.toggle("placing", placing); };
+
+// The active orders (open or acknowledged), most urgent first; then the rest, newest first.
+const active = (o) => o.state === "open" || o.state === "acknowledged";
+function queue() {
+  const a = orders.filter(active).sort((x, y) => y.priority - x.priority || x.id - y.id);
+  const rest = orders.filter((o) => !active(o)).sort((x, y) => y.id - x.id);
+  return [a, rest];
+}
+// The stops from the grader: the nearest active order next, then the nearest to it, and so on (straight
+// lines between segment middles, not along the roads). Without a position, the priority order.
+// Returns id -> [stop number, metres from the grader].
+function travel(activeOrders) {
+  const plan = new Map();
+  const [mx, my] = metresPerUnit();
+  const far = (p, q) => Math.hypot((p[0] - q[0]) * mx, (p[1] - q[1]) * my);
+  const left = activeOrders.map((o) => ({ o, at: segmentFeature(o.segment) ? midpoint(segmentFeature(o.segment)) : null }));
+  if (!grader) { left.forEach((l, i) => plan.set(l.o.id, [i + 1, null])); return plan; }
+  let here = grader, stop = 1;
+  const placed = left.filter((l) => l.at), unplaced = left.filter((l) => !l.at);
+  while (placed.length) {
+    let best = 0;
+    for (let i = 1; i < placed.length; i++) { if (far(here, placed[i].at) < far(here, placed[best].at)) { best = i; } }
+    const [l] = placed.splice(best, 1);
+    plan.set(l.o.id, [stop++, far(grader, l.at)]);
+    here = l.at;
+  }
+  for (const l of unplaced) { plan.set(l.o.id, [stop++, null]); }
+  return plan;
+}
+// Stops drawn with their number on the map; the rest as dots.
+const NUMBERED_STOPS = 15;
+const metres = (m) => m === null ? "—" : m < 1000 ? `${m.toFixed(0)} m` : `${(m / 1000).toFixed(2)} km`;
+
+// The map: the learned roads under the segments (pale bands, retired roads dashed), the segments in their
+// class colours, a ring on each road incident's segment, each active order's stop number, the grader.
+// Scale bar and north arrow beside it. Redrawn whole on any change (a mine has hundreds of segments).
+function drawMap(plan) {
+  const svg = $("map");
+  const feats = segmentsGeo.features;
   const roads = roadsGeo.features.filter((f) => f.geometry.type === "LineString");
-  if (!feats.length && !roads.length) { svg.replaceChildren(); return; }
+  svg.replaceChildren();
+  if (!feats.length && !roads.length) { $("scale").hidden = true; return; }
   let xs = [], ys = [];
   for (const f of feats.concat(roads)) { for (const p of f.geometry.coordinates) { xs.push(p[0]); ys.push(p[1]); } }
+  if (grader) { xs.push(grader[0]); ys.push(grader[1]); }
   const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
   // A margin of 4 % of the extent (in the map's own units).
   const pad = 0.04 * Math.max(x1 - x0, y1 - y0, 1e-9);
+  const [vw, vh] = [x1 - x0 + 2 * pad, y1 - y0 + 2 * pad];
   // Mine grid: y north, so the SVG's y axis is flipped.
-  svg.setAttribute("viewBox", `${x0 - pad} ${-y1 - pad} ${x1 - x0 + 2 * pad} ${y1 - y0 + 2 * pad}`);
-  svg.replaceChildren();
-  const ns = "http://www.w3.org/2000/svg";
+  svg.setAttribute("viewBox", `${x0 - pad} ${-y1 - pad} ${vw} ${vh}`);
+  // Screen pixels per map unit (the viewBox is fitted whole, centred).
+  const px = Math.min(svg.clientWidth / vw, svg.clientHeight / vh) || 1;
   for (const f of roads) {
-    const r = document.createElementNS(ns, "polyline"), p = f.properties;
-    r.setAttribute("class", "road");
-    r.setAttribute("points", f.geometry.coordinates.map((c) => `${c[0]},${-c[1]}`).join(" "));
-    r.setAttribute("fill", "none");
-    r.setAttribute("stroke", "#cfd8dc");
+    const p = f.properties;
+    const r = svgEl("polyline", { class: "road", fill: "none", stroke: "#cfd8dc", "data-road": p.id,
+      points: f.geometry.coordinates.map((c) => `${c[0]},${-c[1]}`).join(" ") });
     if (p.retired) { r.setAttribute("stroke-dasharray", "4 4"); }
-    r.setAttribute("data-road", p.id);
-    const t = document.createElementNS(ns, "title");
-    t.textContent = `road ${p.id} (${p.name}, ${p.kind}): ${p.length_m} m${p.retired ? ", retired" : ""}`;
-    r.appendChild(t);
-    svg.appendChild(r);
+    svg.appendChild(titled(r, `road ${p.id} (${p.name}, ${p.kind}): ${p.length_m} m${p.retired ? ", retired" : ""}`));
+  }
+  const selectedFeature = selected === null ? null : segmentFeature(selected);
+  if (selectedFeature) {
+    const [a, b] = selectedFeature.geometry.coordinates;
+    svg.appendChild(svgEl("path", { class: "halo", d: `M${a[0]},${-a[1]} L${b[0]},${-b[1]}`, stroke: "#111",
+      "stroke-width": "15", "vector-effect": "non-scaling-stroke", "stroke-linecap": "round" }));
   }
   for (const f of feats) {
     const [a, b] = f.geometry.coordinates, p = f.properties;
-    const l = document.createElementNS(ns, "line");
-    l.setAttribute("x1", a[0]); l.setAttribute("y1", -a[1]); l.setAttribute("x2", b[0]); l.setAttribute("y2", -b[1]);
-    l.setAttribute("stroke", colour(p.iso_class));
-    l.setAttribute("data-segment", p.segment);
-    const t = document.createElementNS(ns, "title");
-    t.textContent = `segment ${p.segment} (${p.route} #${p.index}): class ${text(p.iso_class)}, ` +
-      `grading priority ${p.grading_priority.toFixed(2)}, damage/day ${text(p.damage_per_day)}`;
-    l.appendChild(t);
-    svg.appendChild(l);
+    const l = svgEl("line", { x1: a[0], y1: -a[1], x2: b[0], y2: -b[1], stroke: colour(p.iso_class), "data-segment": p.segment });
+    if (p.segment === selected) { l.classList.add("selected"); }
+    l.onclick = () => { if (!placing) { select(p.segment); } };
+    l.onpointerenter = () => showCard(p.segment);
+    l.onpointerleave = () => showCard(selected);
+    svg.appendChild(titled(l, `segment ${p.segment} (${p.route} #${p.index}): class ${text(p.iso_class)}, ` +
+      `grading priority ${p.grading_priority.toFixed(2)}, damage/day ${text(p.damage_per_day)}`));
   }
+  for (const inc of roadIncidents) {
+    const f = inc.segment === null ? null : segmentFeature(inc.segment);
+    if (!f) { continue; }
+    const [cx, cy] = midpoint(f);
+    svg.appendChild(titled(svgEl("circle", { class: "incident", cx, cy: -cy, r: 17 / px, "data-incident": inc.id }), inc.reason));
+  }
+  for (const o of orders.filter(active)) {
+    const f = segmentFeature(o.segment);
+    if (!f) { continue; }
+    const [cx, cy] = midpoint(f);
+    const stop = plan.get(o.id)[0];
+    // The next stops numbered; beyond them a dot, so that a long queue does not bury the map.
+    if (stop > NUMBERED_STOPS) {
+      svg.appendChild(titled(svgEl("circle", { class: "order-dot", cx, cy: -cy, r: 3.5 / px, "data-order": o.id }),
+        `order ${o.id}: stop ${stop}`));
+      continue;
+    }
+    svg.appendChild(svgEl("circle", { class: "order-mark", cx, cy: -cy, r: 11 / px, "data-order": o.id }));
+    const t = svgEl("text", { x: cx, y: -cy, "font-size": 13 / px, "data-order": o.id });
+    t.textContent = stop;
+    svg.appendChild(t);
+  }
+  if (grader) {
+    svg.appendChild(titled(svgEl("circle", { class: "grader", cx: grader[0], cy: -grader[1], r: 8 / px }), "grader"));
+  }
+  // A scale bar of a round length (1, 2 or 5 × 10^k m) about 120 px long, east-west.
+  const mPerPx = metresPerUnit()[0] / px;
+  const raw = 120 * mPerPx;
+  const k = Math.pow(10, Math.floor(Math.log10(raw)));
+  const len = [5, 2, 1].map((m) => m * k).find((m) => m <= raw) || k;
+  $("scale").hidden = false;
+  $("scale-bar").style.width = `${len / mPerPx}px`;
+  $("scale-label").textContent = len < 1000 ? `${len} m` : `${len / 1000} km`;
 }
 
-let shownOrders = null;
-function drawOrders(orders) {
-  // The event stream repeats the list on connect and after our own actions: redraw only on a change,
-  // so that rows (and a button being clicked) are not replaced under the user.
-  const key = JSON.stringify(orders);
-  if (key === shownOrders) { return; }
-  shownOrders = key;
+// A segment's card: its estimate and structure as the last report has them, its order, its incidents.
+function showCard(n) {
+  const card = $("card");
+  const f = n === null ? null : segmentFeature(n);
+  if (!f) { card.hidden = true; return; }
+  const p = f.properties;
+  const e6 = (v) => v === null || v === undefined ? "—" : (v * 1e6).toFixed(0);
+  const rows = [
+    ["route", `${p.route} #${p.index}`], ["ISO class", text(p.iso_class) || "no estimate"],
+    ["G(n0) 1e-6 m³", e6(p.g_n0_est_m3)], ["passes", p.passes], ["rough-road events", p.rough_road_events],
+    ["grading priority", p.grading_priority.toFixed(2)],
+    ["damage per day", p.damage_per_day === null ? "—" : p.damage_per_day.toExponential(2)],
+    ["remaining life", p.remaining_life_days === null ? "—" : `${Math.round(p.remaining_life_days)} days`],
+    ["strain ratio", p.strain_ratio === null ? "—" : p.strain_ratio.toFixed(2)],
+  ];
+  const o = orders.find((o) => o.segment === n && active(o));
+  if (o) {
+    rows.push(["work order", `#${o.id}, ${o.state}${o.reopen_count ? `, reopened ${o.reopen_count}×` : ""}`]);
+    if (o.evidence) { rows.push(["evidence", text(o.evidence)]); }
+  }
+  for (const inc of roadIncidents.filter((i) => i.segment === n)) { rows.push([`${inc.severity} incident`, inc.reason]); }
+  const h = document.createElement("strong");
+  h.textContent = `segment ${p.segment}`;
+  const t = document.createElement("table");
+  for (const [k, v] of rows) {
+    const tr = t.insertRow();
+    const th = document.createElement("th"); th.textContent = k; tr.appendChild(th);
+    tr.insertCell().textContent = v;
+  }
+  $("card-body").replaceChildren(h, t);
+  card.dataset.segment = n;
+  card.hidden = false;
+}
+
+$("card-close").onclick = () => { if (selected !== null) { select(selected); } else { $("card").hidden = true; } };
+
+function select(n) {
+  selected = selected === n ? null : n;
+  draw();
+  showCard(selected);
+}
+
+function drawOrders(plan) {
   const body = document.querySelector("#orders tbody");
   body.replaceChildren();
-  for (const o of orders.filter((o) => o.state !== "closed").concat(orders.filter((o) => o.state === "closed"))) {
+  const [a, rest] = queue();
+  for (const o of a.concat(rest)) {
     const tr = document.createElement("tr");
     tr.dataset.id = o.id;
     tr.dataset.state = o.state;
+    tr.dataset.segment = o.segment;
+    if (o.segment === selected) { tr.classList.add("selected"); }
     const g = o.g_n0_at_open_m3 === null ? "" : (o.g_n0_at_open_m3 * 1e6).toFixed(0);
-    for (const v of [o.id, o.state, o.segment, `${o.route} #${o.index}`, o.priority.toFixed(2), g, o.reopen_count, text(o.evidence)]) {
-      const td = document.createElement("td"); td.textContent = v; tr.appendChild(td);
+    const [stop, dist] = plan.get(o.id) || ["", null];
+    const cells = [["stop", stop], ["id", o.id], ["segment", `${o.segment} (${o.route} #${o.index})`],
+      ["priority", o.priority.toFixed(2)], ["g", g], ["distance", active(o) ? metres(dist) : ""], ["state", o.state]];
+    for (const [cls, v] of cells) {
+      const td = document.createElement("td"); td.textContent = v; td.className = cls; tr.appendChild(td);
     }
-    tr.children[1].className = "state";
+    tr.onclick = (e) => { if (e.target.tagName !== "BUTTON") { select(o.segment); } };
     const td = document.createElement("td");
     const button = (label, cls, action) => {
       const b = document.createElement("button");
       b.textContent = label; b.className = cls;
-      // JSON only: the server refuses state changes of any other type (a forged form cannot send it).
-      const body = { at_ms: Date.now() };
-      if (crew.value.trim()) { body.by = crew.value.trim(); }
-      b.onclick = () => api(`/api/orders/${o.id}/${action}`, {
-        method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) })
-        .then(refreshOrders).catch((e) => status(e.message));
+      b.onclick = () => {
+        // JSON only: the server refuses state changes of any other type (a forged form cannot send it).
+        const body = { at_ms: Date.now() };
+        if (crew.value.trim()) { body.by = crew.value.trim(); }
+        api(`/api/orders/${o.id}/${action}`, {
+          method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) })
+          .then(refreshOrders).catch((e) => status(e.message));
+      };
       td.appendChild(b);
     };
     if (o.state === "open") { button("acknowledge", "ack", "ack"); }
-    if (o.state === "open" || o.state === "acknowledged") { button("graded", "done", "done"); }
+    if (active(o)) { button("graded", "done", "done"); }
     tr.appendChild(td);
     body.appendChild(tr);
   }
+}
+
+let segmentsChanged = false;
+// Everything drawn from what was fetched; only when that changed, so that rows (and a button being
+// clicked) are not replaced under the user by the stream's repeats.
+let drawn = null;
+function draw() {
+  const key = JSON.stringify([orders, roadIncidents, grader, selected, segmentsGeo.features.length,
+    roadsGeo.features.length, $("map").clientWidth]);
+  if (key === drawn && !segmentsChanged) { return; }
+  drawn = key;
+  segmentsChanged = false;
+  const plan = travel(queue()[0]);
+  drawMap(plan);
+  drawOrders(plan);
+  if (!$("card").hidden) { showCard(Number($("card").dataset.segment)); }
+}
+$("map").addEventListener("click", (e) => {
+  if (!placing) { return; }
+  const svg = $("map");
+  const pt = svg.createSVGPoint();
+  pt.x = e.clientX; pt.y = e.clientY;
+  const at = pt.matrixTransform(svg.getScreenCTM().inverse());
+  placing = false;
+  svg.classList.remove("placing");
+  setGrader([at.x, -at.y]);
+});
+window.addEventListener("resize", () => draw());
+
+const incidentRow = (body, cells) => {
+  const tr = document.createElement("tr");
+  for (const v of cells) { const td = document.createElement("td"); td.textContent = text(v); tr.appendChild(td); }
+  body.appendChild(tr);
+  return tr;
+};
+function drawIncidents(road, maintenance) {
+  roadIncidents = road;
+  const rb = document.querySelector("#road-incidents tbody");
+  rb.replaceChildren();
+  for (const i of road) {
+    incidentRow(rb, [i.severity, i.segment === null ? "" : `${i.segment} (${i.route} #${i.index})`, i.opened, i.last, i.reason]).dataset.id = i.id;
+  }
+  const mb = document.querySelector("#maintenance tbody");
+  mb.replaceChildren();
+  for (const i of maintenance) {
+    incidentRow(mb, [i.severity, i.cause, i.truck, i.kind, i.opened, i.last, i.reason]).dataset.id = i.id;
+  }
+  draw();
 }
 
 function addAlert(a, top) {
@@ -111,26 +328,37 @@ function addAlert(a, top) {
   while (body.children.length > 50) { body.removeChild(body.lastChild); }
 }
 
-const status = (s) => { document.getElementById("status").textContent = s; };
-const refreshOrders = () => api("/api/orders").then(drawOrders);
+const status = (s) => { $("status").textContent = s; };
+const refreshOrders = () => api("/api/orders").then((o) => { orders = o; draw(); });
+const refreshIncidents = () => Promise.all([api("/api/incidents?view=grader"), api("/api/incidents?view=maintenance")])
+  .then(([road, maintenance]) => drawIncidents(road.incidents, maintenance.incidents));
+// Incident events come in bursts (a replay's fold, a daemon's batch): one refresh a second at most.
+let incidentsDue = null;
+const incidentsChanged = () => {
+  if (incidentsDue) { return; }
+  incidentsDue = setTimeout(() => { incidentsDue = null; refreshIncidents().catch((e) => status(e.message)); }, 1000);
+};
 
-let segmentCount = 0;
-let segmentsGeo = { features: [] };
-const refreshSegments = () => Promise.all([api("/api/segments.geojson"), api("/api/roads.geojson")])
-  .then(([geo, roads]) => {
-    segmentCount = geo.features.length;
-    segmentsGeo = geo;
-    roadsGeo = roads;
-    drawSegments(geo);
-  });
-const refreshRoads = () => api("/api/roads.geojson").then((roads) => {
+// A daemon reports every few minutes, mostly the same segments: redraw only what changed, so that the
+// map and the queue are not replaced under a finger.
+let shownGeo = null;
+const takeGeo = (geo, roads) => {
+  const key = JSON.stringify([geo, roads]);
+  if (key === shownGeo) { return; }
+  shownGeo = key;
+  segmentsGeo = geo;
   roadsGeo = roads;
-  drawSegments(segmentsGeo);
-});
-const live = () => status(`${segmentCount} segments, ${JSON.parse(shownOrders || "[]").length} work orders — live`);
-const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api/alerts?limit=50")])
-  .then(([, orders, page]) => {
-    drawOrders(orders);
+  segmentsChanged = true;
+  draw();
+};
+const refreshSegments = () => Promise.all([api("/api/segments.geojson"), api("/api/roads.geojson")])
+  .then(([geo, roads]) => takeGeo(geo, roads));
+const refreshRoads = () => api("/api/roads.geojson").then((roads) => takeGeo(segmentsGeo, roads));
+const live = () => status(`${segmentsGeo.features.length} segments, ${orders.length} work orders — live`);
+const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api/alerts?limit=50"), refreshIncidents()])
+  .then(([, o, page]) => {
+    orders = o;
+    draw();
     document.querySelector("#alerts tbody").replaceChildren();
     for (const a of page.alerts.reverse()) { addAlert(a, false); }
     live();
@@ -140,8 +368,10 @@ load().then(() => {
   // The browser reconnects by itself and sends Last-Event-ID; the server sends what was missed, or
   // `resync` when that is no longer held, and then everything is fetched again.
   const es = new EventSource("/api/events");
-  es.addEventListener("orders", (e) => { drawOrders(JSON.parse(e.data)); live(); });
+  es.addEventListener("orders", (e) => { orders = JSON.parse(e.data); draw(); live(); });
   es.addEventListener("alert", (e) => addAlert(JSON.parse(e.data), true));
+  es.addEventListener("incident", incidentsChanged);
+  es.addEventListener("incident_action", incidentsChanged);
   es.addEventListener("segments", () => refreshSegments().then(live));
   es.addEventListener("roads", () => refreshRoads().catch((e) => status(e.message)));
   es.addEventListener("resync", () => load().catch((e) => status(e.message)));

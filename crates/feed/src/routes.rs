@@ -30,6 +30,8 @@ pub const DASHBOARD_HTML: &str = include_str!("dashboard.html");
 /// script and applies no inline style.
 pub const DASHBOARD_JS: &str = include_str!("dashboard.js");
 pub const DASHBOARD_CSS: &str = include_str!("dashboard.css");
+/// The dashboard's icon (without one a browser asks for /favicon.ico and logs the 404 as an error).
+pub const DASHBOARD_ICON: &str = include_str!("favicon.svg");
 
 /// What a page of the feed may load and who may frame it: only the feed's own files, no inline script
 /// or style, no frame anywhere (clickjacking).
@@ -144,6 +146,10 @@ async fn dashboard_js() -> Response {
 
 async fn dashboard_css() -> Response {
     file(DASHBOARD_CSS, "text/css; charset=utf-8")
+}
+
+async fn dashboard_icon() -> Response {
+    file(DASHBOARD_ICON, "image/svg+xml")
 }
 
 async fn segments(State(app): State<App>) -> Response {
@@ -803,6 +809,7 @@ pub fn router(
         .route("/index.html", get(dashboard))
         .route("/dashboard.js", get(dashboard_js))
         .route("/dashboard.css", get(dashboard_css))
+        .route("/favicon.svg", get(dashboard_icon))
         .route("/api/segments", get(segments))
         .route("/api/segments.geojson", get(segments_geojson))
         .route("/api/roads.geojson", get(roads_geojson))

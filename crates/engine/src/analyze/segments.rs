@@ -1224,7 +1224,7 @@ impl SegmentAnalyzer {
 }
 
 /// The segments as GeoJSON: in longitude and latitude (RFC 7946) on a site with a geodetic origin, else
-/// in mine-grid metres (a `crs`-less local plane).
+/// in mine-grid metres (a `crs`-less local plane); `coordinate_units` says which (`deg` or `m`).
 pub fn geojson(reports: &[SegmentReport], origin: Option<&GeodeticOrigin>) -> serde_json::Value {
     let features: Vec<serde_json::Value> = reports
         .iter()
@@ -1245,7 +1245,10 @@ pub fn geojson(reports: &[SegmentReport], origin: Option<&GeodeticOrigin>) -> se
             })
         })
         .collect();
-    serde_json::json!({"type": "FeatureCollection", "features": features})
+    // A foreign member (RFC 7946, 6.1): what the coordinates are in, for a reader that draws them to
+    // scale (the dashboard's scale bar and distances).
+    let units = if origin.is_some() { "deg" } else { "m" };
+    serde_json::json!({"type": "FeatureCollection", "coordinate_units": units, "features": features})
 }
 
 /// The worst segments by grading priority, as a short table.

@@ -1,0 +1,440 @@
+//! The dashboard's grader view in headless Chromium (#36): the grading queue by priority with the
+//! travel order and distances from the grader, each order on the map, the segment card, the map's
+//! legend, scale bar and north arrow, road incidents on the map and the maintenance list, touch-sized
+//! buttons, the queue above the fold at 1024 × 768, no console errors, no request off loopback, and
+//! screenshots of the view at 1500 × 1000 and 1024 × 768 in the test's output folder.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{json, Value};
+
+use crate::serve::{browser_available, http, order_state, prepared, serve, wait_for, Browser};
+
+/// Where the screenshots go: `target/tmp/dashboard/` (Cargo's folder for integration tests' files).
+fn shots_dir() -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn get(addr: &str, path: &str) -> Value {
+    let (status, body) = http(addr, "GET", path, &[], None);
+    assert_eq!(status, 200, "{path}: {body}");
+    serde_json::from_str(&body).unwrap()
+}
+
+/// Standard base64 (RFC 4648, with padding), as WebDriver sends screenshots.
+fn base64_decode(s: &str) -> Vec<u8> {
+    let value = |c: u8| -> u32 {
+        match c {
+            b'A'..=b'Z' => (c - b'A') as u32,
+            b'a'..=b'z' => (c - b'a' + 26) as u32,
+            b'0'..=b'9' => (c - b'0' + 52) as u32,
+            b'+' => 62,
+            b'/' => 63,
+            _ => panic!("not base64: {c}"),
+        }
+    };
+    let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=').collect();
+    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
+    for chunk in bytes.chunks(4) {
+        let mut n = 0u32;
+        for (i, &c) in chunk.iter().enumerate() {
+            n |= value(c) << (18 - 6 * i);
+        }
+        let take = chunk.len() - 1;
+        out.extend_from_slice(&n.to_be_bytes()[1..1 + take]);
+    }
+    out
+}
+
+impl Browser {
+    /// The page's viewport, `width` × `height` CSS pixels at one device pixel each (Chrome's device
+    /// emulation through chromedriver: a window's size would include what headless Chrome keeps of its
+    /// frame).
+    fn viewport(&self, width: u32, height: u32) {
+        self.call(
+            "POST",
+            "/goog/cdp/execute",
+            json!({"cmd": "Emulation.setDeviceMetricsOverride", "params": {
+                "width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}}),
+        );
+    }
+
+    /// A PNG of the viewport, written to `path`.
+    fn screenshot(&self, path: &Path) {
+        let b64 = self.call("GET", "/screenshot", json!({}));
+        let png = base64_decode(b64.as_str().unwrap());
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "a PNG");
+        std::fs::write(path, png).unwrap();
+    }
+
+    /// Click the element `css` finds (WebDriver's click: scrolled into view, at its centre); again
+    /// when a live update replaced the element between the find and the click.
+    fn click(&self, css: &str) {
+        for _ in 0..10 {
+            let found = self.call(
+                "POST",
+                "/element",
+                json!({"using": "css selector", "value": css}),
+            );
+            let element = found.as_object().unwrap().values().next().unwrap();
+            let element = element.as_str().unwrap().to_string();
+            let (status, _) = http(
+                &format!("127.0.0.1:{}", self.port),
+                "POST",
+                &format!("/session/{}/element/{element}/click", self.sid),
+                &[],
+                Some("{}"),
+            );
+            if status == 200 {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
+        panic!("could not click {css}");
+    }
+
+    /// The console's messages at level SEVERE since the last call (errors, failed loads).
+    fn console_errors(&self) -> Vec<String> {
+        self.call("POST", "/se/log", json!({"type": "browser"}))
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|m| m["level"] == "SEVERE")
+            .map(|m| m["message"].as_str().unwrap_or("").to_string())
+            .collect()
+    }
+}
+
+/// The middle of each segment of a segments.geojson, by segment number.
+fn midpoints(geo: &Value) -> std::collections::HashMap<i64, [f64; 2]> {
+    geo["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let c = &f["geometry"]["coordinates"];
+            let p = |i: usize, k: usize| c[i][k].as_f64().unwrap();
+            (
+                f["properties"]["segment"].as_i64().unwrap(),
+                [(p(0, 0) + p(1, 0)) / 2.0, (p(0, 1) + p(1, 1)) / 2.0],
+            )
+        })
+        .collect()
+}
+
+/// A distance as the queue shows it ("412 m", "1.27 km"), in metres.
+fn shown_metres(s: &str) -> f64 {
+    if let Some(km) = s.strip_suffix(" km") {
+        km.parse::<f64>().unwrap() * 1000.0
+    } else {
+        s.strip_suffix(" m")
+            .unwrap_or_else(|| panic!("a distance: {s:?}"))
+            .parse()
+            .unwrap()
+    }
+}
+
+#[test]
+fn the_grader_view_on_the_sample() {
+    if !browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    drive_grader_view(&addr, "replay");
+}
+
+/// The grader view's checks on the feed at `addr` (`haulmon serve` or the daemon's), screenshots named
+/// `grader-{name}-WxH.png`.
+pub(crate) fn drive_grader_view(addr: &str, name: &str) {
+    let addr = addr.to_string();
+    let geo = get(&addr, "/api/segments.geojson");
+    assert_eq!(geo["coordinate_units"], "m", "the sample is on a mine grid");
+    let mids = midpoints(&geo);
+    let orders = get(&addr, "/api/orders");
+    let mut active: Vec<&Value> = orders
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["state"] == "open" || o["state"] == "acknowledged")
+        .collect();
+    assert!(active.len() >= 3, "the test needs a queue: {orders}");
+    active.sort_by(|a, b| {
+        let p = |o: &Value| o["priority"].as_f64().unwrap();
+        p(b).total_cmp(&p(a))
+            .then(a["id"].as_i64().cmp(&b["id"].as_i64()))
+    });
+    let by_priority: Vec<i64> = active.iter().map(|o| o["id"].as_i64().unwrap()).collect();
+
+    let browser = Browser::start();
+    browser.viewport(1500, 1000);
+    browser.go(&format!("http://{addr}/"));
+    let run = |script: &str| browser.run(script);
+    let n_orders = orders.as_array().unwrap().len() as i64;
+    wait_for("the grader view to draw", || {
+        run("return document.querySelectorAll('#orders tr[data-id]').length") == json!(n_orders)
+            && run("return document.getElementById('status').textContent")
+                .as_str()
+                .unwrap_or("")
+                .ends_with("live")
+    });
+
+    // The queue: the active orders first, by priority; without a grader position their stops are the
+    // priority order and no distance shows.
+    let rows = |what: &str| -> Vec<Value> {
+        run(&format!(
+            "return [...document.querySelectorAll('#orders tr[data-id]')]
+               .filter((r) => r.dataset.state === 'open' || r.dataset.state === 'acknowledged')
+               .map((r) => {what});"
+        ))
+        .as_array()
+        .unwrap()
+        .clone()
+    };
+    let ids: Vec<i64> = rows("Number(r.dataset.id)")
+        .iter()
+        .map(|v| v.as_i64().unwrap())
+        .collect();
+    assert_eq!(ids, by_priority);
+    let stops: Vec<String> = rows("r.querySelector('.stop').textContent")
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
+    let ranks: Vec<String> = (1..=ids.len()).map(|i| i.to_string()).collect();
+    assert_eq!(stops, ranks);
+    assert!(rows("r.querySelector('.distance').textContent")
+        .iter()
+        .all(|v| v == "—"));
+    // Every active order marked on the map, the next 15 stops with their number; every segment drawn.
+    assert_eq!(
+        run("return document.querySelectorAll('#map circle[data-order]').length"),
+        json!(ids.len())
+    );
+    assert_eq!(
+        run(
+            "return [...document.querySelectorAll('#map text[data-order]')]
+               .map((t) => Number(t.textContent)).sort((a, b) => a - b)"
+        ),
+        json!((1..=ids.len().min(15)).collect::<Vec<_>>())
+    );
+    assert_eq!(
+        run("return document.querySelectorAll('#map line').length"),
+        json!(mids.len())
+    );
+
+    // The grader placed by tapping the map (its middle): the position lands in the map's extent.
+    browser.click("#place-grader");
+    browser.click("#map");
+    let typed = run("return document.getElementById('grader').value");
+    let xy: Vec<f64> = typed
+        .as_str()
+        .unwrap()
+        .split(',')
+        .map(|v| v.trim().parse().unwrap())
+        .collect();
+    let (xs, ys): (Vec<f64>, Vec<f64>) = mids.values().map(|p| (p[0], p[1])).unzip();
+    let within = |v: f64, all: &[f64]| {
+        let (lo, hi) = all
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), &x| (l.min(x), h.max(x)));
+        v > lo - 0.2 * (hi - lo) && v < hi + 0.2 * (hi - lo)
+    };
+    assert!(within(xy[0], &xs) && within(xy[1], &ys), "{typed}");
+    assert_eq!(
+        run("return document.querySelectorAll('#map circle.grader').length"),
+        json!(1)
+    );
+
+    // A typed position: the stops are the nearest-next tour from it, the distances straight lines.
+    let grader = mids[&active.last().unwrap()["segment"].as_i64().unwrap()];
+    run(&format!(
+        "const g = document.getElementById('grader'); g.value = '{}, {}';
+         g.dispatchEvent(new Event('change'));",
+        grader[0], grader[1]
+    ));
+    let at: std::collections::HashMap<i64, [f64; 2]> = active
+        .iter()
+        .map(|o| {
+            (
+                o["id"].as_i64().unwrap(),
+                mids[&o["segment"].as_i64().unwrap()],
+            )
+        })
+        .collect();
+    let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    wait_for("the stops from the grader", || {
+        rows("r.querySelector('.distance').textContent")
+            .iter()
+            .all(|v| v != "—")
+    });
+    let mut shown: Vec<(i64, usize, f64)> = rows(
+        "[Number(r.dataset.id), Number(r.querySelector('.stop').textContent), r.querySelector('.distance').textContent]",
+    )
+    .iter()
+    .map(|v| {
+        (
+            v[0].as_i64().unwrap(),
+            v[1].as_u64().unwrap() as usize,
+            shown_metres(v[2].as_str().unwrap()),
+        )
+    })
+    .collect();
+    shown.sort_by_key(|r| r.1);
+    assert_eq!(
+        shown.iter().map(|r| r.1).collect::<Vec<_>>(),
+        (1..=active.len()).collect::<Vec<_>>()
+    );
+    // Each stop the nearest of those left to the one before (ties, adjacent segments either side, to
+    // a micrometre), and its distance the straight line from the grader.
+    let mut left: Vec<i64> = at.keys().copied().collect();
+    let mut here = grader;
+    for &(id, stop, metres) in &shown {
+        let nearest = left
+            .iter()
+            .map(|i| dist(here, at[i]))
+            .fold(f64::MAX, f64::min);
+        assert!(
+            dist(here, at[&id]) <= nearest + 1e-6,
+            "stop {stop} (order {id}) is not the nearest: {shown:?}"
+        );
+        left.retain(|&i| i != id);
+        here = at[&id];
+        let truth = dist(grader, at[&id]);
+        let tolerance = if truth < 1000.0 { 0.51 } else { 5.1 };
+        assert!(
+            (metres - truth).abs() <= tolerance,
+            "order {id}: {metres} against {truth}"
+        );
+    }
+    // The first stop is the grader's own segment: 0 m.
+    assert_eq!(shown[0].2, 0.0);
+
+    // A row tapped: its segment drawn wider, the row marked, the segment's card open with its order.
+    let (id0, seg0) = (
+        active[0]["id"].as_i64().unwrap(),
+        active[0]["segment"].as_i64().unwrap(),
+    );
+    browser.click(&format!("#orders tr[data-id=\"{id0}\"] td.segment"));
+    wait_for("the selection", || {
+        run(&format!(
+            "return document.querySelector('#map line[data-segment=\"{seg0}\"]').classList.contains('selected')
+               && document.querySelector('#orders tr[data-id=\"{id0}\"]').classList.contains('selected')
+               && !document.getElementById('card').hidden"
+        )) == json!(true)
+    });
+    let card = run("return document.getElementById('card').textContent");
+    let card = card.as_str().unwrap();
+    assert!(card.contains(&format!("segment {seg0}")), "{card}");
+    assert!(card.contains(&format!("#{id0}, open")), "{card}");
+
+    // The map's furniture: the legend, a north arrow, a scale bar whose length is what it says.
+    assert_eq!(
+        run("return getComputedStyle(document.querySelector('.legend .iso-fh')).backgroundColor"),
+        json!("rgb(198, 40, 40)")
+    );
+    assert_eq!(
+        run("return document.getElementById('north').textContent"),
+        json!("N↑")
+    );
+    let scale = run(
+        "const svg = document.getElementById('map'), vb = svg.viewBox.baseVal;
+         const px = Math.min(svg.clientWidth / vb.width, svg.clientHeight / vb.height);
+         return [document.getElementById('scale-label').textContent,
+                 document.getElementById('scale-bar').getBoundingClientRect().width, px];",
+    );
+    let label = scale[0].as_str().unwrap();
+    let (bar_px, px_per_m) = (scale[1].as_f64().unwrap(), scale[2].as_f64().unwrap());
+    let bar_m = shown_metres(label);
+    // The bar's border box: its width plus the 2 px borders either side.
+    assert!(
+        (bar_px - 4.0 - bar_m * px_per_m).abs() < 1.0,
+        "{label}: {bar_px} px at {px_per_m} px/m"
+    );
+    assert!((40.0..=130.0).contains(&bar_px), "{bar_px}");
+
+    // Road incidents: a ring on the map for each, a row each; truck and sensor incidents listed.
+    let road = get(&addr, "/api/incidents?view=grader");
+    let maintenance = get(&addr, "/api/incidents?view=maintenance");
+    let n_road = road["incidents"].as_array().unwrap().len();
+    assert!(n_road >= 1, "the sample's planted rough segment: {road}");
+    assert_eq!(
+        run("return document.querySelectorAll('#road-incidents tbody tr').length"),
+        json!(n_road)
+    );
+    assert_eq!(
+        run("return document.querySelectorAll('#map circle.incident').length"),
+        json!(n_road)
+    );
+    assert_eq!(
+        run("return document.querySelectorAll('#maintenance tbody tr').length"),
+        json!(maintenance["incidents"].as_array().unwrap().len())
+    );
+
+    // Touch targets of 44 px at least.
+    let small = run(
+        "return [...document.querySelectorAll('button')].map((b) => b.getBoundingClientRect())
+           .filter((r) => r.height < 44 || r.width < 44).length",
+    );
+    assert_eq!(small, json!(0));
+    browser.screenshot(&shots_dir().join(format!("grader-{name}-1500x1000.png")));
+
+    // On a 1024 × 768 tablet the map and the queue's first rows are both above the fold.
+    browser.viewport(1024, 768);
+    wait_for("the map at 1024 px", || {
+        run("const r = document.getElementById('map').getBoundingClientRect(); return r.right <= innerWidth && r.top < innerHeight;")
+            == json!(true)
+    });
+    let fold = run(&format!(
+        "window.scrollTo(0, 0); const r = document.querySelector('#orders tr[data-id=\"{}\"]').getBoundingClientRect();
+         return [r.bottom, innerHeight, document.getElementById('map').getBoundingClientRect().bottom];",
+        ids[0]
+    ));
+    assert!(
+        fold[0].as_f64().unwrap() <= fold[1].as_f64().unwrap(),
+        "the first order below the fold: {fold}"
+    );
+    assert!(
+        fold[2].as_f64().unwrap() <= fold[1].as_f64().unwrap(),
+        "{fold}"
+    );
+    // Side by side: the queue's first row beside the map, its buttons within the screen.
+    let beside = run(&format!(
+        "const r = document.querySelector('#orders tr[data-id=\"{}\"]').getBoundingClientRect();
+         const m = document.getElementById('map').getBoundingClientRect();
+         const b = document.querySelector('#orders tr[data-id=\"{}\"] button.done').getBoundingClientRect();
+         return [r.top < m.bottom && r.left >= m.right, b.right <= innerWidth];",
+        ids[0], ids[0]
+    ));
+    assert_eq!(beside, json!([true, true]));
+    browser.screenshot(&shots_dir().join(format!("grader-{name}-1024x768.png")));
+
+    // "graded" from the queue: the database has it, the order leaves the queue, the stops renumber.
+    browser.click(&format!("#orders tr[data-id=\"{id0}\"] button.done"));
+    wait_for("the order graded", || order_state(&addr, id0) == "done");
+    wait_for("the queue without it", || {
+        let ids = rows("Number(r.dataset.id)");
+        ids.len() == by_priority.len() - 1 && !ids.contains(&json!(id0))
+    });
+    let stops: Vec<String> = rows("r.querySelector('.stop').textContent")
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
+    let mut sorted: Vec<usize> = stops.iter().map(|s| s.parse().unwrap()).collect();
+    sorted.sort_unstable();
+    assert_eq!(sorted, (1..=by_priority.len() - 1).collect::<Vec<_>>());
+
+    // Nothing left loopback (every resource the page loaded came from the feed), and the console is
+    // clean.
+    let urls = run("return [location.href].concat(performance.getEntriesByType('resource').map((e) => e.name))");
+    let prefix = format!("http://{addr}/");
+    for u in urls.as_array().unwrap() {
+        assert!(
+            u.as_str().unwrap().starts_with(&prefix),
+            "{u} left the feed"
+        );
+    }
+    assert_eq!(browser.console_errors(), Vec::<String>::new());
+}
