@@ -1,6 +1,7 @@
 //! The dashboard's grader view in headless Chromium (#36): the grading queue by priority with the
 //! travel order and distances from the grader, each order on the map, the segment card, the map's
-//! legend, scale bar and north arrow, road incidents on the map and the maintenance list, touch-sized
+//! legend, scale bar and north arrow, road incidents on the map and the maintenance list, the fleet
+//! table sortable by any column, touch-sized
 //! buttons, the queue above the fold at 1024 × 768, no console errors, no request off loopback, and
 //! screenshots of the view at 1500 × 1000 and 1024 × 768 in the test's output folder.
 
@@ -371,6 +372,64 @@ pub(crate) fn drive_grader_view(addr: &str, name: &str) {
     assert_eq!(
         run("return document.querySelectorAll('#maintenance tbody tr').length"),
         json!(maintenance["incidents"].as_array().unwrap().len())
+    );
+
+    // The fleet table: a row per truck of the summary, sortable by a tap on a heading (numbers as
+    // numbers), up then down.
+    let fleet = get(&addr, "/api/fleet");
+    assert_eq!(fleet["available"], true, "{fleet}");
+    assert_eq!(http(&addr, "GET", "/api/fleet?limit=3", &[], None).0, 400);
+    let trucks = fleet["trucks"].as_array().unwrap();
+    assert!(trucks.len() >= 3, "{fleet}");
+    assert_eq!(
+        run("return document.querySelectorAll('#trucks tbody tr').length"),
+        json!(trucks.len())
+    );
+    let samples_col = run(
+        "return [...document.querySelectorAll('#trucks th')].findIndex((h) => h.textContent === 'samples')",
+    )
+    .as_u64()
+    .unwrap();
+    let column = || -> Vec<(String, u64)> {
+        run(&format!(
+            "return [...document.querySelectorAll('#trucks tbody tr')]
+               .map((r) => [r.dataset.truck, Number(r.children[{samples_col}].textContent)])"
+        ))
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| (v[0].as_str().unwrap().to_string(), v[1].as_u64().unwrap()))
+        .collect()
+    };
+    let mut expected: Vec<(String, u64)> = trucks
+        .iter()
+        .map(|t| {
+            (
+                t["truck"].as_str().unwrap().to_string(),
+                t["samples"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    expected.sort_by(|a, b| a.1.cmp(&b.1).then(a.0.cmp(&b.0)));
+    browser.click(&format!("#trucks th:nth-child({})", samples_col + 1));
+    let up = column();
+    assert_eq!(
+        up.iter().map(|r| r.1).collect::<Vec<_>>(),
+        expected.iter().map(|r| r.1).collect::<Vec<_>>()
+    );
+    for (truck, n) in &up {
+        assert!(expected.contains(&(truck.clone(), *n)), "{truck}: {n}");
+    }
+    browser.click(&format!("#trucks th:nth-child({})", samples_col + 1));
+    let mut down: Vec<u64> = column().iter().map(|r| r.1).collect();
+    down.reverse();
+    assert_eq!(down, expected.iter().map(|r| r.1).collect::<Vec<_>>());
+    assert_eq!(
+        run(&format!(
+            "return document.querySelector('#trucks th:nth-child({})').getAttribute('aria-sort')",
+            samples_col + 1
+        )),
+        json!("descending")
     );
 
     // Touch targets of 44 px at least.

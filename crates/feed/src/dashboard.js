@@ -310,6 +310,8 @@ function drawIncidents(road, maintenance) {
   for (const i of road) {
     incidentRow(rb, [i.severity, i.segment === null ? "" : `${i.segment} (${i.route} #${i.index})`, i.opened, i.last, i.reason]).dataset.id = i.id;
   }
+  maintenanceIncidents = maintenance;
+  drawTrucks();
   const mb = document.querySelector("#maintenance tbody");
   mb.replaceChildren();
   for (const i of maintenance) {
@@ -317,6 +319,76 @@ function drawIncidents(road, maintenance) {
   }
   draw();
 }
+
+// The fleet table (GET /api/fleet: summary.json's trucks): one row a truck, sortable by any column.
+// Each column: heading, the value from the summary's truck (a number sorts as one), its text, and
+// whether the value is out of bounds (marked).
+const fixed = (d) => (v) => v === null || v === undefined ? "—" : v.toFixed(d);
+const openIncidents = (t) => maintenanceIncidents.filter((i) => i.truck === t.truck).length;
+const TRUCK_COLUMNS = [
+  ["truck", (t) => t.truck, text],
+  ["model", (t) => t.model, text],
+  ["samples", (t) => t.samples, text],
+  ["loaded %", (t) => t.loaded_share === null ? null : 100 * t.loaded_share, fixed(0)],
+  ["rack events", (t) => t.torsion.rack.events, text],
+  ["pitch events", (t) => t.torsion.pitch.events, text],
+  ["roll events", (t) => t.torsion.roll.events, text],
+  ["time beyond ±8,500 kPa s", (t) => t.torsion.rack.time_above_s + t.torsion.pitch.time_above_s + t.torsion.roll.time_above_s, fixed(0)],
+  ["DFC loaded p95", (t) => t.dfc.loaded.p95, fixed(2)],
+  ["DFC max", (t) => Math.max(t.dfc.loaded.max ?? 0, t.dfc.empty.max ?? 0), fixed(2)],
+  ["cycles", (t) => t.payload.cycles, text],
+  ["mean payload t", (t) => t.payload.mean_payload_t, fixed(1)],
+  ["over 110 %", (t) => t.payload.over_110, text, (t) => t.payload.over_110_share > 0.1],
+  ["over 120 %", (t) => t.payload.over_120, text, (t) => t.payload.over_120 > 0],
+  ["off-centre cycles", (t) => t.payload.imbalanced_cycles, text, (t) => t.payload.imbalanced_cycles > 0],
+  ["static rack kPa", (t) => t.condition && t.condition.loaded ? t.condition.loaded.rack.last_kpa : null, fixed(0)],
+  ["frame damage", (t) => t.frame_fatigue ? t.frame_fatigue.damage_to_date : null, (v) => v === null ? "—" : v.toExponential(2)],
+  ["open incidents", openIncidents, text, (t) => openIncidents(t) > 0],
+];
+let fleet = { trucks: [] };
+let maintenanceIncidents = [];
+let truckSort = [0, 1];
+function drawTrucks() {
+  const head = document.querySelector("#trucks thead tr");
+  if (!head.children.length) {
+    TRUCK_COLUMNS.forEach(([label], i) => {
+      const th = document.createElement("th");
+      th.textContent = label;
+      th.onclick = () => { truckSort = [i, truckSort[0] === i ? -truckSort[1] : 1]; drawTrucks(); };
+      head.appendChild(th);
+    });
+  }
+  const [col, dir] = truckSort;
+  [...head.children].forEach((th, i) => {
+    if (i === col) { th.setAttribute("aria-sort", dir > 0 ? "ascending" : "descending"); } else { th.removeAttribute("aria-sort"); }
+  });
+  const value = TRUCK_COLUMNS[col][1];
+  const cmp = (a, b) => {
+    const [x, y] = [value(a), value(b)];
+    if (x === null || x === undefined) { return 1; }
+    if (y === null || y === undefined) { return -1; }
+    return (typeof x === "number" ? x - y : String(x).localeCompare(String(y))) * dir;
+  };
+  const body = document.querySelector("#trucks tbody");
+  body.replaceChildren();
+  for (const t of [...fleet.trucks].sort(cmp)) {
+    const tr = document.createElement("tr");
+    tr.dataset.truck = t.truck;
+    for (const [, get, show, bad] of TRUCK_COLUMNS) {
+      const td = document.createElement("td");
+      const v = get(t);
+      td.textContent = show(v);
+      if (typeof v === "number") { td.className = "num"; }
+      if (bad && bad(t)) { td.classList.add("bad"); }
+      tr.appendChild(td);
+    }
+    body.appendChild(tr);
+  }
+  $("fleet-note").textContent = fleet.available ? (fleet.fleet_payload ?
+    `— fleet: ${fleet.fleet_payload.cycles} cycles, ${(100 * fleet.fleet_payload.over_110_share).toFixed(1)} % over 110 %, policy ${fleet.fleet_payload.policy_ok ? "kept" : "not kept"}` : "")
+    : `— ${fleet.reason}`;
+}
+const refreshFleet = () => api("/api/fleet").then((f) => { fleet = f; drawTrucks(); });
 
 function addAlert(a, top) {
   const body = document.querySelector("#alerts tbody");
@@ -355,7 +427,8 @@ const refreshSegments = () => Promise.all([api("/api/segments.geojson"), api("/a
   .then(([geo, roads]) => takeGeo(geo, roads));
 const refreshRoads = () => api("/api/roads.geojson").then((roads) => takeGeo(segmentsGeo, roads));
 const live = () => status(`${segmentsGeo.features.length} segments, ${orders.length} work orders — live`);
-const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api/alerts?limit=50"), refreshIncidents()])
+const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api/alerts?limit=50"), refreshIncidents(),
+  refreshFleet()])
   .then(([, o, page]) => {
     orders = o;
     draw();
@@ -372,7 +445,8 @@ load().then(() => {
   es.addEventListener("alert", (e) => addAlert(JSON.parse(e.data), true));
   es.addEventListener("incident", incidentsChanged);
   es.addEventListener("incident_action", incidentsChanged);
-  es.addEventListener("segments", () => refreshSegments().then(live));
+  // A new report: its segments, and the summary written with it.
+  es.addEventListener("segments", () => Promise.all([refreshSegments(), refreshFleet()]).then(live));
   es.addEventListener("roads", () => refreshRoads().catch((e) => status(e.message)));
   es.addEventListener("resync", () => load().catch((e) => status(e.message)));
   es.onopen = live;

@@ -55,6 +55,19 @@ pub fn unavailable(reason: &str) -> String {
 
 /// The answer for `out/summary.json`; None when there is no summary.json (yet).
 pub fn load(out: &Path) -> Result<Option<String>, FatigueError> {
+    let Some(text) = read_summary(out)? else {
+        return Ok(None);
+    };
+    from_summary(&text)
+        .map(Some)
+        .map_err(|why| FatigueError::NotASummary {
+            path: out.join("summary.json"),
+            why: why.0,
+        })
+}
+
+/// The text of `out/summary.json` (at most [`MAX_SUMMARY_BYTES`]); None when there is none (yet).
+pub fn read_summary(out: &Path) -> Result<Option<String>, FatigueError> {
     use std::io::Read;
     let path = out.join("summary.json");
     let read = |source| FatigueError::Read {
@@ -78,9 +91,7 @@ pub fn load(out: &Path) -> Result<Option<String>, FatigueError> {
     file.take(MAX_SUMMARY_BYTES)
         .read_to_string(&mut text)
         .map_err(read)?;
-    from_summary(&text)
-        .map(Some)
-        .map_err(|why| FatigueError::NotASummary { path, why: why.0 })
+    Ok(Some(text))
 }
 
 /// The answer for the text of a summary.json.
@@ -230,7 +241,7 @@ fn value_end(b: &[u8], i: usize) -> Option<usize> {
 
 /// The members of the object at `at` in `text` (valid JSON): each key and its value's byte range. None
 /// when the value is not an object.
-fn members(text: &str, at: Range<usize>) -> Option<Vec<(String, Range<usize>)>> {
+pub(crate) fn members(text: &str, at: Range<usize>) -> Option<Vec<(String, Range<usize>)>> {
     let b = &text.as_bytes()[..at.end];
     let mut i = skip_ws(b, at.start);
     if b.get(i) != Some(&b'{') {
@@ -261,7 +272,7 @@ fn members(text: &str, at: Range<usize>) -> Option<Vec<(String, Range<usize>)>> 
 }
 
 /// The elements of the array at `at` in `text` (valid JSON): each one's byte range.
-fn elements(text: &str, at: Range<usize>) -> Option<Vec<Range<usize>>> {
+pub(crate) fn elements(text: &str, at: Range<usize>) -> Option<Vec<Range<usize>>> {
     let b = &text.as_bytes()[..at.end];
     let mut i = skip_ws(b, at.start);
     if b.get(i) != Some(&b'[') {

@@ -13,6 +13,7 @@
 pub mod alert_log;
 pub mod bus;
 pub mod fatigue;
+pub mod fleet;
 pub mod guard;
 pub mod routes;
 pub mod server;
@@ -96,6 +97,8 @@ pub struct Feed {
     out_dir: PathBuf,
     /// `GET /api/fatigue`'s answer, from the newest summary.json (crate::fatigue).
     fatigue: RwLock<Arc<str>>,
+    /// `GET /api/fleet`'s answer, from the same summary.json (crate::fleet).
+    fleet: RwLock<Arc<str>>,
     /// Wakes the order watcher at once (after a change made here) instead of at its next look.
     poke: Mutex<mpsc::Sender<()>>,
 }
@@ -123,9 +126,10 @@ impl Feed {
             roads: RwLock::new(Arc::from(EMPTY_GEOJSON)),
             out_dir: out_dir.to_path_buf(),
             fatigue: RwLock::new(Arc::from(fatigue::unavailable("no summary yet"))),
+            fleet: RwLock::new(Arc::from(fleet::unavailable("no summary yet"))),
             poke: Mutex::new(tx),
         });
-        feed.reload_fatigue();
+        feed.reload_summary();
         let weak = Arc::downgrade(&feed);
         std::thread::Builder::new()
             .name("feed-orders".into())
@@ -161,14 +165,14 @@ impl Feed {
             .segments
             .write()
             .unwrap_or_else(PoisonError::into_inner) = (Arc::from(json), Arc::from(geojson));
-        self.reload_fatigue();
+        self.reload_summary();
         self.publish("segments", format!("{{\"segments\":{segments}}}"));
     }
 
-    /// Read the frame fatigue again from the folder's summary.json (kept as it was when that cannot be
-    /// read: a summary being replaced, a damaged one, which the log names).
-    pub fn reload_fatigue(&self) {
-        let text = match fatigue::load(&self.out_dir) {
+    /// Read the frame fatigue and the fleet table again from the folder's summary.json (each kept as it
+    /// was when that cannot be read: a summary being replaced, a damaged one, which the log names).
+    pub fn reload_summary(&self) {
+        let text = match fatigue::read_summary(&self.out_dir) {
             Ok(Some(text)) => text,
             Ok(None) => return,
             Err(e) => {
@@ -176,7 +180,31 @@ impl Feed {
                 return;
             }
         };
-        *self.fatigue.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(text);
+        let path = self.out_dir.join("summary.json");
+        match fatigue::from_summary(&text) {
+            Ok(t) => *self.fatigue.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(t),
+            Err(why) => tracing::warn!(
+                "feed: {}",
+                fatigue::FatigueError::NotASummary {
+                    path: path.clone(),
+                    why: why.0
+                }
+            ),
+        }
+        match fleet::from_summary(&text) {
+            Ok(t) => *self.fleet.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(t),
+            Err(why) => tracing::warn!(
+                "feed: {}",
+                fatigue::FatigueError::NotASummary { path, why: why.0 }
+            ),
+        }
+    }
+
+    pub(crate) fn fleet(&self) -> Arc<str> {
+        self.fleet
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 
     pub(crate) fn fatigue(&self) -> Arc<str> {
@@ -592,7 +620,7 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf, start: FolderStart) {
         let now = modified(&summary);
         if now != seen_summary {
             seen_summary = now;
-            feed.reload_fatigue();
+            feed.reload_summary();
         }
         for news in alerts.news() {
             for line in news.lines {

@@ -311,6 +311,18 @@ async fn fatigue(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
     json(200, app.feed.fatigue().to_string())
 }
 
+/// `GET /api/fleet`: the fleet table of the newest summary (crate::fleet); no parameter but the token.
+async fn fleet(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let pairs = match query_pairs(raw.as_deref()) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    if let Some((other, _)) = pairs.iter().find(|(k, _)| k != "token") {
+        return unknown_parameter(other);
+    }
+    json(200, app.feed.fleet().to_string())
+}
+
 /// What a crew action's body takes: the work orders' actions need `at_ms` in any body; the incidents'
 /// take it as optional (now without it), and a snooze needs `until_ms`.
 struct CrewFields {
@@ -816,6 +828,7 @@ pub fn router(
         .route("/api/alerts", get(alerts))
         .route("/api/orders", get(orders))
         .route("/api/fatigue", get(fatigue))
+        .route("/api/fleet", get(fleet))
         .route("/api/orders/{id}/{action}", post(act))
         .route("/api/incidents", get(incidents))
         .route("/api/incidents/{id}", get(incident))
