@@ -928,6 +928,25 @@ mod tests {
         s
     }
 
+    /// [`pipeline_unread`] that holds one of the server's slots: opened again while the server refused
+    /// it (503), as it does when the slot of a client that just left is not free yet (under load, CI
+    /// saw the first check's connection still counted, and a slot freed after 1 ms, not 0.5 s).
+    fn holding_unread(addr: SocketAddr, request: &str, times: usize) -> std::net::TcpStream {
+        for _ in 0..100 {
+            let s = pipeline_unread(addr, request, times);
+            s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+            let mut head = [0u8; 12];
+            match s.peek(&mut head) {
+                Ok(12) if &head[9..12] == b"503" => {
+                    drop(s);
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                _ => return s,
+            }
+        }
+        panic!("the server refused every connection");
+    }
+
     /// How long until a new client is served (200) instead of refused (503), within `within`.
     fn served_again(addr: SocketAddr, within: Duration) -> Duration {
         let t = std::time::Instant::now();
@@ -974,14 +993,14 @@ mod tests {
         assert_eq!(status(addr, "/small"), 200);
 
         let large = "GET /metrics HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
-        let unread: Vec<_> = (0..2).map(|_| pipeline_unread(addr, large, 20)).collect();
+        let unread: Vec<_> = (0..2).map(|_| holding_unread(addr, large, 20)).collect();
         assert_eq!(status(addr, "/small"), 503);
         let took = served_again(addr, Duration::from_secs(5));
         assert!(took >= Duration::from_millis(200), "freed after {took:?}");
         drop(unread);
 
         let small = "GET /small HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
-        let unread: Vec<_> = (0..2).map(|_| pipeline_unread(addr, small, 200)).collect();
+        let unread: Vec<_> = (0..2).map(|_| holding_unread(addr, small, 200)).collect();
         served_again(addr, Duration::from_secs(5));
         // Each got the answers to max_pipelined + 1 requests, the last with `Connection: close`, and
         // then the end (a lingering close: no reset under the answers it had not read).
