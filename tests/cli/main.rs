@@ -11,6 +11,7 @@ mod live;
 mod live_orders;
 mod mlr;
 mod orders;
+mod projection;
 mod replay;
 mod road;
 mod serve;

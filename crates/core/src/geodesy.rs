@@ -149,16 +149,153 @@ pub fn plane_position(
     }
 }
 
-/// A point of a site's plane as GeoJSON coordinates: longitude and latitude (RFC 7946, WGS84; to 1e-8
-/// degrees, about a millimetre) where the site has a geodetic origin, else the plane's own metres.
-pub fn geojson_xy(origin: Option<&GeodeticOrigin>, x: f64, y: f64) -> [f64; 2] {
-    match origin {
-        Some(o) => {
-            let (lat, lon) = o.to_geodetic(x, y);
-            let round = |v: f64| (v * 1e8).round() / 1e8;
-            [round(lon), round(lat)]
+/// A mine grid tied to the Earth (a site file's `[projection]`): the geodetic position of one grid
+/// point, that point's grid coordinates, the angle from true north to grid north and the grid's scale.
+/// A grid point (E, N) is `scale` grid metres per metre on the ground, rotated by `rotation_deg` from the
+/// local tangent plane at that point (east, north; [`GeodeticOrigin::to_geodetic`]): over a mine's few
+/// kilometres this is a site grid's usual definition (a survey control point, the grid convergence and
+/// the combined scale factor), within a centimetre of the same grid through a map projection. For the
+/// GeoJSON files only: the analysis stays on the grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridProjection {
+    /// Latitude and longitude (WGS84, degrees) of the grid point below.
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// That point's grid coordinates, m (default 0, 0: the grid's own origin).
+    #[serde(default)]
+    pub east_m: f64,
+    #[serde(default)]
+    pub north_m: f64,
+    /// Grid north's bearing from true north at that point, degrees clockwise (default 0).
+    #[serde(default)]
+    pub rotation_deg: f64,
+    /// Grid metres per metre on the ground (default 1).
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// The grid's name, written in the grid GeoJSON files beside the WGS84 ones (default "mine grid").
+    #[serde(default = "mine_grid")]
+    pub name: String,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn mine_grid() -> String {
+    "mine grid".into()
+}
+
+impl GridProjection {
+    /// What is wrong with it, if anything (the site file's check names `[projection]`).
+    pub fn problem(&self) -> Option<String> {
+        let origin = GeodeticOrigin {
+            lat_deg: self.lat_deg,
+            lon_deg: self.lon_deg,
+        };
+        if !origin.is_valid() || self.lat_deg.abs() > 89.0 {
+            return Some(format!(
+                "`lat_deg` and `lon_deg` must be a latitude in [-89, 89] and a longitude in [-180, 180] \
+                 (degrees), got {}, {}",
+                self.lat_deg, self.lon_deg
+            ));
         }
-        None => [x, y],
+        if !(self.east_m.is_finite() && self.north_m.is_finite()) {
+            return Some("`east_m` and `north_m` must be numbers (m)".into());
+        }
+        if !(self.rotation_deg.is_finite() && self.rotation_deg.abs() <= 180.0) {
+            return Some(format!(
+                "`rotation_deg` must be an angle in [-180, 180] degrees, got {}",
+                self.rotation_deg
+            ));
+        }
+        // A grid's combined scale factor is within a few parts in a thousand of 1 (UTM's 0.9996 at its
+        // central meridian); far from it is a typing error.
+        if !(self.scale.is_finite() && (0.9..=1.1).contains(&self.scale)) {
+            return Some(format!(
+                "`scale` (grid metres per metre on the ground) must be within 0.9 and 1.1, got {}",
+                self.scale
+            ));
+        }
+        if self.name.trim().is_empty()
+            || self.name.chars().count() > 64
+            || self.name.chars().any(char::is_control)
+        {
+            return Some("`name` must be one line of 1 to 64 characters".into());
+        }
+        None
+    }
+
+    /// Latitude and longitude (degrees) of grid point `east_m`, `north_m`.
+    pub fn to_geodetic(&self, east_m: f64, north_m: f64) -> (f64, f64) {
+        let (de, dn) = (
+            (east_m - self.east_m) / self.scale,
+            (north_m - self.north_m) / self.scale,
+        );
+        // Grid north points `rotation_deg` east of true north: grid east (1, 0) is (cos, -sin) on the
+        // ground, grid north (0, 1) is (sin, cos).
+        let (s, c) = self.rotation_deg.to_radians().sin_cos();
+        let (e, n) = (de * c + dn * s, -de * s + dn * c);
+        GeodeticOrigin {
+            lat_deg: self.lat_deg,
+            lon_deg: self.lon_deg,
+        }
+        .to_geodetic(e, n)
+    }
+}
+
+/// How a site's plane lies on the Earth, for the GeoJSON files: not at all (a mine grid without a
+/// projection: the files keep its metres), as the tangent plane of a lat/lon site's origin, or as a mine
+/// grid with a `[projection]`.
+#[derive(Debug, Clone, Copy)]
+pub enum Georef<'a> {
+    Grid,
+    Tangent(&'a GeodeticOrigin),
+    Projected(&'a GridProjection),
+}
+
+impl<'a> Georef<'a> {
+    /// A site's: its geodetic origin (lat/lon logs) or else its projection.
+    pub fn of(origin: Option<&'a GeodeticOrigin>, projection: Option<&'a GridProjection>) -> Self {
+        match (origin, projection) {
+            (Some(o), _) => Georef::Tangent(o),
+            (None, Some(p)) => Georef::Projected(p),
+            (None, None) => Georef::Grid,
+        }
+    }
+
+    /// A point of the plane as GeoJSON coordinates: longitude and latitude (RFC 7946, WGS84; to 1e-8
+    /// degrees, about a millimetre), or the grid's own metres.
+    pub fn xy(&self, x: f64, y: f64) -> [f64; 2] {
+        let round = |v: f64| (v * 1e8).round() / 1e8;
+        match self {
+            Georef::Grid => [x, y],
+            Georef::Tangent(o) => {
+                let (lat, lon) = o.to_geodetic(x, y);
+                [round(lon), round(lat)]
+            }
+            Georef::Projected(p) => {
+                let (lat, lon) = p.to_geodetic(x, y);
+                [round(lon), round(lat)]
+            }
+        }
+    }
+
+    /// What [`Georef::xy`] gives: `m` (grid metres) or `deg` (longitude and latitude); a GeoJSON file's
+    /// `coordinate_units`.
+    pub fn units(&self) -> &'static str {
+        match self {
+            Georef::Grid => "m",
+            _ => "deg",
+        }
+    }
+
+    /// The mine grid of a projected site, for the `*.grid.geojson` file beside the WGS84 one.
+    pub fn grid(&self) -> Option<&'a GridProjection> {
+        match self {
+            Georef::Projected(p) => Some(p),
+            _ => None,
+        }
     }
 }
 

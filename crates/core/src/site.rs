@@ -44,6 +44,11 @@ pub struct Site {
     /// first geodetic sample. Absent: positions are mine-grid x and y.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub geodetic_origin: Option<crate::geodesy::GeodeticOrigin>,
+    /// Where positions are mine-grid x and y: how the grid lies on the Earth, so that the GeoJSON files
+    /// are in longitude and latitude (RFC 7946) and a `*.grid.geojson` beside each keeps the grid
+    /// (docs/ROADS.md, "Projection"). Absent: the GeoJSON files are on the grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub projection: Option<crate::geodesy::GridProjection>,
 }
 
 /// Defaults of the keys a site file may leave out: the built-in site's values.
@@ -308,6 +313,11 @@ pub struct SiteError {
 struct SiteProblem(String);
 
 impl Site {
+    /// How the site's plane lies on the Earth, for its GeoJSON files.
+    pub fn georef(&self) -> crate::geodesy::Georef<'_> {
+        crate::geodesy::Georef::of(self.geodetic_origin.as_ref(), self.projection.as_ref())
+    }
+
     pub fn parse(text: &str, origin: &str) -> Result<Site, SiteError> {
         let bad = |message: String| SiteError {
             origin: origin.to_string(),
@@ -380,6 +390,18 @@ impl Site {
                  (degrees), got {}, {}",
                 o.lat_deg, o.lon_deg
             )));
+        }
+        if let Some(p) = &self.projection {
+            if self.geodetic_origin.is_some() {
+                return Err(SiteProblem(
+                    "`[projection]` is for mine-grid positions; a site with `geodetic_origin` (latitude \
+                     and longitude logs) has its GeoJSON in longitude and latitude already"
+                        .into(),
+                ));
+            }
+            if let Some(why) = p.problem() {
+                return Err(SiteProblem(format!("[projection]: {why}")));
+            }
         }
         if self.routes.is_empty() && self.roads.is_empty() {
             return Err(SiteProblem(

@@ -766,9 +766,18 @@ impl Engine {
                 let text = serde_json::to_string_pretty(&segments).expect("segments serialise");
                 write_atomically(&path, format!("{text}\n").as_bytes()).map_err(out_err(&path))?;
                 let path = out.join("segments.geojson");
-                let origin = seg.geodetic_origin();
-                let geo = serde_json::to_string(&geojson(&segments, origin)).expect("geojson");
+                let georef = seg.georef();
+                let geo = serde_json::to_string(&geojson(&segments, georef)).expect("geojson");
                 write_atomically(&path, format!("{geo}\n").as_bytes()).map_err(out_err(&path))?;
+                // A projected mine grid: the grid's own file beside the WGS84 one.
+                if let Some(grid) = georef.grid() {
+                    let mut v = geojson(&segments, haulmon_core::geodesy::Georef::Grid);
+                    v["grid_crs"] = haulmon_roads::network::grid_crs_member(grid);
+                    let path = out.join("segments.grid.geojson");
+                    let text = serde_json::to_string(&v).expect("geojson");
+                    write_atomically(&path, format!("{text}\n").as_bytes())
+                        .map_err(out_err(&path))?;
+                }
                 (segments, Some((text, geo)))
             }
         };

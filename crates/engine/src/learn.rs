@@ -206,8 +206,24 @@ pub fn write(
         let json = serde_json::to_vec_pretty(&network::geojson(&outcome.merged.site))
             .expect("GeoJSON serialises");
         write_atomically(p, &json)?;
+        // A projected mine grid: `NAME.grid.geojson` beside `NAME.geojson`, on the grid.
+        if let Some(grid) = network::grid_geojson(&outcome.merged.site) {
+            let json = serde_json::to_vec_pretty(&grid).expect("GeoJSON serialises");
+            write_atomically(&grid_path(p), &json)?;
+        }
     }
     Ok(())
+}
+
+/// Where a GeoJSON file's mine-grid twin goes: `x.geojson` -> `x.grid.geojson` (`x` + `.grid.geojson`
+/// for another name).
+pub fn grid_path(geojson: &Path) -> std::path::PathBuf {
+    let name = geojson
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.strip_suffix(".geojson").unwrap_or(&name);
+    geojson.with_file_name(format!("{stem}.grid.geojson"))
 }
 
 /// [`crate::durable::write_atomically`] (temporary file, fsync, rename, fsync of the folder), its error

@@ -36,18 +36,31 @@ let orders = [];
 let roadIncidents = [];
 let selected = null;
 
-// Map units: mine-grid metres, or degrees of longitude and latitude on a lat/lon site
-// (segments.geojson's `coordinate_units`). Metres per unit east and north: on a lat/lon site those of a
-// plane tangent at the map's middle latitude, within 0.5 % over a mine's few kilometres.
-function metresPerUnit() {
-  if (segmentsGeo.coordinate_units !== "deg") { return [1, 1]; }
-  const ys = segmentsGeo.features.flatMap((f) => f.geometry.coordinates.map((c) => c[1]));
-  const lat = ys.length ? (Math.min(...ys) + Math.max(...ys)) / 2 : 0;
-  const phi = lat * Math.PI / 180;
-  return [111412.84 * Math.cos(phi) - 93.5 * Math.cos(3 * phi), 111132.92 - 559.82 * Math.cos(2 * phi)];
+// The map is drawn in metres: mine-grid metres as they are; longitude and latitude (a lat/lon site, or a
+// mine grid with a `[projection]`: the files' `coordinate_units` is `deg`) in metres east and north on
+// the plane tangent at the map's middle, within 0.5 % over a mine's few kilometres. `toMap` takes a
+// file's coordinates there, `fromMap` back (a tap on the map, the grader's position).
+let toMap = (c) => [c[0], c[1]];
+let fromMap = (p) => [p[0], p[1]];
+let inDegrees = false;
+function setFrame() {
+  inDegrees = (segmentsGeo.coordinate_units || roadsGeo.coordinate_units) === "deg";
+  if (!inDegrees) { toMap = (c) => [c[0], c[1]]; fromMap = (p) => [p[0], p[1]]; return; }
+  const all = segmentsGeo.features.concat(roadsGeo.features).flatMap((f) =>
+    f.geometry.type === "Point" ? [f.geometry.coordinates] : f.geometry.coordinates);
+  if (!all.length) { return; }
+  const mid = (k) => (Math.min(...all.map((c) => c[k])) + Math.max(...all.map((c) => c[k]))) / 2;
+  const [lon0, lat0] = [mid(0), mid(1)];
+  const phi = lat0 * Math.PI / 180;
+  // Metres per degree of longitude and of latitude on WGS84 at lat0.
+  const mx = 111412.84 * Math.cos(phi) - 93.5 * Math.cos(3 * phi);
+  const my = 111132.92 - 559.82 * Math.cos(2 * phi);
+  toMap = (c) => [(c[0] - lon0) * mx, (c[1] - lat0) * my];
+  fromMap = (p) => [p[0] / mx + lon0, p[1] / my + lat0];
 }
+// A segment's middle on the map.
 const midpoint = (f) => {
-  const [a, b] = f.geometry.coordinates;
+  const [a, b] = f.geometry.coordinates.map(toMap);
   return [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2];
 };
 const segmentFeature = (n) => segmentsGeo.features.find((f) => f.properties.segment === n);
@@ -58,7 +71,7 @@ function setGrader(p, from) {
   grader = p;
   if (p) { localStorage.setItem("haulmon-grader", JSON.stringify(p)); } else { localStorage.removeItem("haulmon-grader"); }
   // A tenth of a metre on the mine grid, a millionth of a degree (0.1 m) on a lat/lon site.
-  const digits = segmentsGeo.coordinate_units === "deg" ? 6 : 1;
+  const digits = inDegrees ? 6 : 1;
   if (from !== "input") { $("grader").value = p ? `${+p[0].toFixed(digits)}, ${+p[1].toFixed(digits)}` : ""; }
   draw();
 }
@@ -91,17 +104,17 @@ function queue() {
 // Returns id -> [stop number, metres from the grader].
 function travel(activeOrders) {
   const plan = new Map();
-  const [mx, my] = metresPerUnit();
-  const far = (p, q) => Math.hypot((p[0] - q[0]) * mx, (p[1] - q[1]) * my);
+  const far = (p, q) => Math.hypot(p[0] - q[0], p[1] - q[1]);
   const left = activeOrders.map((o) => ({ o, at: segmentFeature(o.segment) ? midpoint(segmentFeature(o.segment)) : null }));
   if (!grader) { left.forEach((l, i) => plan.set(l.o.id, [i + 1, null])); return plan; }
-  let here = grader, stop = 1;
+  const g = toMap(grader);
+  let here = g, stop = 1;
   const placed = left.filter((l) => l.at), unplaced = left.filter((l) => !l.at);
   while (placed.length) {
     let best = 0;
     for (let i = 1; i < placed.length; i++) { if (far(here, placed[i].at) < far(here, placed[best].at)) { best = i; } }
     const [l] = placed.splice(best, 1);
-    plan.set(l.o.id, [stop++, far(grader, l.at)]);
+    plan.set(l.o.id, [stop++, far(g, l.at)]);
     here = l.at;
   }
   for (const l of unplaced) { plan.set(l.o.id, [stop++, null]); }
@@ -120,9 +133,12 @@ function drawMap(plan) {
   const roads = roadsGeo.features.filter((f) => f.geometry.type === "LineString");
   svg.replaceChildren();
   if (!feats.length && !roads.length) { $("scale").hidden = true; return; }
+  $("north").title = inDegrees ? "true north" : "grid north";
+  $("grader").placeholder = inDegrees ? "longitude, latitude" : "east, north";
   let xs = [], ys = [];
-  for (const f of feats.concat(roads)) { for (const p of f.geometry.coordinates) { xs.push(p[0]); ys.push(p[1]); } }
-  if (grader) { xs.push(grader[0]); ys.push(grader[1]); }
+  for (const f of feats.concat(roads)) { for (const p of f.geometry.coordinates.map(toMap)) { xs.push(p[0]); ys.push(p[1]); } }
+  const g = grader ? toMap(grader) : null;
+  if (g) { xs.push(g[0]); ys.push(g[1]); }
   const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
   // A margin of 4 % of the extent (in the map's own units).
   const pad = 0.04 * Math.max(x1 - x0, y1 - y0, 1e-9);
@@ -134,18 +150,18 @@ function drawMap(plan) {
   for (const f of roads) {
     const p = f.properties;
     const r = svgEl("polyline", { class: "road", fill: "none", stroke: "#cfd8dc", "data-road": p.id,
-      points: f.geometry.coordinates.map((c) => `${c[0]},${-c[1]}`).join(" ") });
+      points: f.geometry.coordinates.map(toMap).map((c) => `${c[0]},${-c[1]}`).join(" ") });
     if (p.retired) { r.setAttribute("stroke-dasharray", "4 4"); }
     svg.appendChild(titled(r, `road ${p.id} (${p.name}, ${p.kind}): ${p.length_m} m${p.retired ? ", retired" : ""}`));
   }
   const selectedFeature = selected === null ? null : segmentFeature(selected);
   if (selectedFeature) {
-    const [a, b] = selectedFeature.geometry.coordinates;
+    const [a, b] = selectedFeature.geometry.coordinates.map(toMap);
     svg.appendChild(svgEl("path", { class: "halo", d: `M${a[0]},${-a[1]} L${b[0]},${-b[1]}`, stroke: "#111",
       "stroke-width": "15", "vector-effect": "non-scaling-stroke", "stroke-linecap": "round" }));
   }
   for (const f of feats) {
-    const [a, b] = f.geometry.coordinates, p = f.properties;
+    const [a, b] = f.geometry.coordinates.map(toMap), p = f.properties;
     const l = svgEl("line", { x1: a[0], y1: -a[1], x2: b[0], y2: -b[1], stroke: colour(p.iso_class), "data-segment": p.segment });
     if (p.segment === selected) { l.classList.add("selected"); }
     l.onclick = () => { if (!placing) { select(p.segment); } };
@@ -177,10 +193,10 @@ function drawMap(plan) {
     svg.appendChild(t);
   }
   if (grader) {
-    svg.appendChild(titled(svgEl("circle", { class: "grader", cx: grader[0], cy: -grader[1], r: 8 / px }), "grader"));
+    svg.appendChild(titled(svgEl("circle", { class: "grader", cx: g[0], cy: -g[1], r: 8 / px }), "grader"));
   }
   // A scale bar of a round length (1, 2 or 5 × 10^k m) about 120 px long, east-west.
-  const mPerPx = metresPerUnit()[0] / px;
+  const mPerPx = 1 / px;
   const raw = 120 * mPerPx;
   const k = Math.pow(10, Math.floor(Math.log10(raw)));
   const len = [5, 2, 1].map((m) => m * k).find((m) => m <= raw) || k;
@@ -293,7 +309,7 @@ $("map").addEventListener("click", (e) => {
   const at = pt.matrixTransform(svg.getScreenCTM().inverse());
   placing = false;
   svg.classList.remove("placing");
-  setGrader([at.x, -at.y]);
+  setGrader(fromMap([at.x, -at.y]));
 });
 window.addEventListener("resize", () => draw());
 
@@ -420,6 +436,7 @@ const takeGeo = (geo, roads) => {
   shownGeo = key;
   segmentsGeo = geo;
   roadsGeo = roads;
+  setFrame();
   segmentsChanged = true;
   draw();
 };

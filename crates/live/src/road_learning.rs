@@ -422,10 +422,15 @@ impl RoadLearning {
         self.roads_in_force = open_roads(&site);
         let geojson = serde_json::to_string(&network::geojson(&site)).expect("GeoJSON serialises");
         // The views for people: a failure to write them is reported, the network is in force anyway.
-        let views = [
+        let grid = network::grid_geojson(&site)
+            .map(|v| serde_json::to_string(&v).expect("GeoJSON serialises"));
+        let mut views = vec![
             ("site.learned.toml", text.as_bytes()),
             ("site.learned.geojson", geojson.as_bytes()),
         ];
+        if let Some(g) = &grid {
+            views.push(("site.learned.grid.geojson", g.as_bytes()));
+        }
         for (name, bytes) in views {
             if let Err(e) = write_file(&self.out.join(name), bytes) {
                 tracing::error!("{e}");

@@ -12,7 +12,7 @@
 
 use std::fmt::Write as _;
 
-use haulmon_core::geodesy::{geojson_xy, GeodeticOrigin};
+use haulmon_core::geodesy::{GeodeticOrigin, Georef};
 use haulmon_core::site::{
     polyline_length_m, AreaKind, AreaSpec, NodeKind, NodeSpec, RoadKind, RoadSpec, Site,
 };
@@ -184,6 +184,15 @@ pub fn merge_learned(
     };
     let mut merged = merge(previous, base, learned, params, span);
     merged.site.geodetic_origin = target.or(learned_origin);
+    // A mine grid's projection is the site's, not the logs': the previous network's, else the site
+    // file's (lat/lon logs have none).
+    if merged.site.geodetic_origin.is_none() {
+        merged.site.projection = previous
+            .and_then(|p| p.projection.clone())
+            .or_else(|| base.projection.clone());
+    } else {
+        merged.site.projection = None;
+    }
     merged
 }
 
@@ -583,6 +592,21 @@ pub fn site_toml(site: &Site, header: &[String]) -> String {
             o.lat_deg, o.lon_deg
         );
     }
+    if let Some(p) = &site.projection {
+        let _ = writeln!(
+            s,
+            "\n# How the mine grid lies on the Earth (for the GeoJSON files).\n\
+             [projection]\nlat_deg = {:?}\nlon_deg = {:?}\neast_m = {:?}\nnorth_m = {:?}\n\
+             rotation_deg = {:?}\nscale = {:?}\nname = {}",
+            p.lat_deg,
+            p.lon_deg,
+            p.east_m,
+            p.north_m,
+            p.rotation_deg,
+            p.scale,
+            quoted(&p.name)
+        );
+    }
     for r in &site.routes {
         let _ = writeln!(s, "\n[[routes]]\nname = {}", quoted(&r.name));
         if let Some(n) = &r.section {
@@ -658,13 +682,37 @@ pub fn site_toml(site: &Site, header: &[String]) -> String {
     s
 }
 
-/// The network as GeoJSON: in longitude and latitude (RFC 7946) where the site has a geodetic origin,
-/// else in its mine-grid metres (the RFC's layout: load it with a local CRS).
+/// The foreign member a `*.grid.geojson` file names its grid with (RFC 7946 has no `crs`): the grid's
+/// name and how it lies on WGS84 (`[projection]`'s keys).
+pub fn grid_crs_member(p: &haulmon_core::geodesy::GridProjection) -> serde_json::Value {
+    serde_json::json!({
+        "name": p.name,
+        "definition": "grid (E, N) = (east_m, north_m) + scale * rotated(rotation_deg, clockwise from true north) \
+                       (east, north) of the WGS84 local tangent plane at (lat_deg, lon_deg)",
+        "lat_deg": p.lat_deg, "lon_deg": p.lon_deg, "east_m": p.east_m, "north_m": p.north_m,
+        "rotation_deg": p.rotation_deg, "scale": p.scale,
+    })
+}
+
+/// The network as GeoJSON: in longitude and latitude (RFC 7946) where the site has a geodetic origin or
+/// a `[projection]`, else in its mine-grid metres (the RFC's layout: load it with a local CRS).
 pub fn geojson(site: &Site) -> serde_json::Value {
-    let origin = site.geodetic_origin.as_ref();
+    geojson_in(site, site.georef())
+}
+
+/// The network's GeoJSON on its mine grid, naming the grid (`grid_crs`), for a site with a
+/// `[projection]` (`site.learned.grid.geojson` beside the WGS84 file); None for another site.
+pub fn grid_geojson(site: &Site) -> Option<serde_json::Value> {
+    let p = site.georef().grid()?;
+    let mut v = geojson_in(site, Georef::Grid);
+    v["grid_crs"] = grid_crs_member(p);
+    Some(v)
+}
+
+fn geojson_in(site: &Site, georef: Georef<'_>) -> serde_json::Value {
     // A height only where the logs gave one (GeoJSON has no "unknown" in a position).
     let at = |p: &[f64; 3]| {
-        let [x, y] = geojson_xy(origin, p[0], p[1]);
+        let [x, y] = georef.xy(p[0], p[1]);
         if p[2].is_finite() {
             vec![x, y, p[2]]
         } else {
@@ -700,5 +748,5 @@ pub fn geojson(site: &Site) -> serde_json::Value {
             "properties": {"id": a.id, "area": a.kind.as_str(), "radius_m": a.radius_m, "events": a.events},
         }));
     }
-    serde_json::json!({"type": "FeatureCollection", "features": features})
+    serde_json::json!({"type": "FeatureCollection", "coordinate_units": georef.units(), "features": features})
 }

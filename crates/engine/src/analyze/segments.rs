@@ -28,7 +28,7 @@ use super::Derived;
 use crate::calibration_cache::CalibrationCache;
 use haulmon_core::config::Config;
 use haulmon_core::fleet::Fleet;
-use haulmon_core::geodesy::{geojson_xy, plane_position, GeodeticOrigin, LocalPlane};
+use haulmon_core::geodesy::{plane_position, GeodeticOrigin, Georef, GridProjection, LocalPlane};
 use haulmon_core::sample::StrutSample;
 use haulmon_core::site::{Route, Site};
 use haulmon_models::fe::FeError;
@@ -73,6 +73,8 @@ pub struct SegmentMap {
     pieces: Vec<Piece>,
     /// The plane geodetic positions are taken to (the site's `geodetic_origin`).
     pub plane: Option<LocalPlane>,
+    /// How the mine grid lies on the Earth (the site's `[projection]`), for the GeoJSON.
+    pub projection: Option<GridProjection>,
 }
 
 /// A segment as a straight piece: start, start to end, and a number per route name.
@@ -205,6 +207,7 @@ impl SegmentMap {
         SegmentMap {
             pieces,
             plane: site.geodetic_origin.map(LocalPlane::new),
+            projection: site.projection.clone(),
             defs,
             routes,
             cells,
@@ -740,6 +743,11 @@ impl SegmentAnalyzer {
         self.map.plane.as_ref().map(|p| &p.origin)
     }
 
+    /// How the site's plane lies on the Earth, for the GeoJSON ([`geojson`]).
+    pub fn georef(&self) -> Georef<'_> {
+        Georef::of(self.geodetic_origin(), self.map.projection.as_ref())
+    }
+
     /// Read and keep the calibrations in `cache` (replay and the daemon set the one their config names).
     pub fn set_calibration_cache(&mut self, cache: CalibrationCache) {
         self.cache = cache;
@@ -1223,13 +1231,15 @@ impl SegmentAnalyzer {
     }
 }
 
-/// The segments as GeoJSON: in longitude and latitude (RFC 7946) on a site with a geodetic origin, else
-/// in mine-grid metres (a `crs`-less local plane); `coordinate_units` says which (`deg` or `m`).
-pub fn geojson(reports: &[SegmentReport], origin: Option<&GeodeticOrigin>) -> serde_json::Value {
+/// The segments as GeoJSON: in longitude and latitude (RFC 7946) on a site with a geodetic origin or a
+/// `[projection]`, else in mine-grid metres (a `crs`-less local plane); `coordinate_units` says which
+/// (`deg` or `m`). A projected site's grid file (`segments.grid.geojson`) is `geojson(reports,
+/// Georef::Grid)` with the grid named ([`haulmon_roads::network::grid_crs_member`]).
+pub fn geojson(reports: &[SegmentReport], georef: Georef<'_>) -> serde_json::Value {
     let features: Vec<serde_json::Value> = reports
         .iter()
         .map(|r| {
-            let line = [r.def.start, r.def.end].map(|p| geojson_xy(origin, p[0], p[1]));
+            let line = [r.def.start, r.def.end].map(|p| georef.xy(p[0], p[1]));
             serde_json::json!({
                 "type": "Feature",
                 "geometry": {"type": "LineString", "coordinates": line},
@@ -1247,8 +1257,7 @@ pub fn geojson(reports: &[SegmentReport], origin: Option<&GeodeticOrigin>) -> se
         .collect();
     // A foreign member (RFC 7946, 6.1): what the coordinates are in, for a reader that draws them to
     // scale (the dashboard's scale bar and distances).
-    let units = if origin.is_some() { "deg" } else { "m" };
-    serde_json::json!({"type": "FeatureCollection", "coordinate_units": units, "features": features})
+    serde_json::json!({"type": "FeatureCollection", "coordinate_units": georef.units(), "features": features})
 }
 
 /// The worst segments by grading priority, as a short table.
