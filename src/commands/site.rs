@@ -37,7 +37,7 @@ struct LearnArgs {
     /// Learn without a previous network: ids from R0001.
     #[arg(long)]
     fresh: bool,
-    /// Also write the network as GeoJSON (longitude and latitude where the logs give them, else mine-grid metres) to this file.
+    /// Also write the network as GeoJSON (longitude and latitude where the logs give them or the site has a [projection], with the grid in NAME.grid.geojson beside it; else mine-grid metres) to this file.
     #[arg(long)]
     geojson: Option<PathBuf>,
     #[command(flatten)]

@@ -188,3 +188,43 @@ fn dashboard_draws_it_to_scale(out: &Path, db: &Path, grid: &Value) {
         serde_json::json!("true north")
     );
 }
+
+/// `haulmon site learn` on a network file with a `[projection]`: the file keeps it, `--geojson` is WGS84
+/// and its `.grid.geojson` twin is on the grid, the same network.
+#[test]
+fn a_learned_network_keeps_its_projection_and_writes_both_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let (site, geo) = (dir.path().join("net.toml"), dir.path().join("net.geojson"));
+    let logs = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    let learn = || {
+        let o = haulmon(&[
+            "site",
+            "learn",
+            logs.to_str().unwrap(),
+            "--out",
+            site.to_str().unwrap(),
+            "--geojson",
+            geo.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    learn();
+    assert!(!dir.path().join("net.grid.geojson").exists());
+    let text = std::fs::read_to_string(&site).unwrap();
+    std::fs::write(&site, format!("{text}\n{}", projection_table())).unwrap();
+    learn();
+    assert!(std::fs::read_to_string(&site)
+        .unwrap()
+        .contains("name = \"Test pit grid\""));
+    let read =
+        |p: &Path| -> Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let (wgs84, grid) = (read(&geo), read(&dir.path().join("net.grid.geojson")));
+    assert_eq!(wgs84["coordinate_units"], "deg");
+    assert_eq!(grid["grid_crs"]["name"], "Test pit grid");
+    let n = wgs84["features"].as_array().unwrap().len();
+    assert!(n >= 2 && grid["features"].as_array().unwrap().len() == n);
+    let lon = wgs84["features"][0]["geometry"]["coordinates"][0][0]
+        .as_f64()
+        .unwrap();
+    assert!((lon - PROJECTION.1).abs() < 0.1, "{lon}");
+}
