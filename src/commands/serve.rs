@@ -48,6 +48,7 @@ impl ServeArgs {
                 token: self
                     .token
                     .or_else(|| haulmon_feed::token_from(&config.feed)),
+                view: haulmon_feed::View::of(&config),
                 config: config.feed,
             },
             |addr| {

@@ -497,3 +497,77 @@ pub(crate) fn drive_grader_view(addr: &str, name: &str) {
     }
     assert_eq!(browser.console_errors(), Vec::<String>::new());
 }
+
+/// `feed.units = "us"` and the site's `time_zone` on the page: alert times in Perth's time, peaks in
+/// psi, the fleet table's payload in short tons and the torsion limit in psi; `GET /api/view` says so.
+#[test]
+fn the_dashboard_shows_the_configured_units_and_time_zone() {
+    if !browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let shown = dir.path().join("view.toml");
+    std::fs::write(
+        &shown,
+        "time_zone = \"Australia/Perth\"\n[feed]\nunits = \"us\"\n",
+    )
+    .unwrap();
+    let (_server, addr) = serve(&out, &db, &["--config", shown.to_str().unwrap()]);
+    assert_eq!(
+        get(&addr, "/api/view"),
+        json!({"units": "us", "time_zone": "Australia/Perth", "torsion_kpa": 8500.0})
+    );
+    let browser = Browser::start();
+    browser.go(&format!("http://{addr}/"));
+    let run = |script: &str| browser.run(script);
+    wait_for("the page", || {
+        run("return document.querySelectorAll('#alerts tbody tr').length").as_u64() > Some(0)
+            && run("return document.querySelectorAll('#trucks tbody tr').length").as_u64() > Some(0)
+    });
+    let rows = run(
+        "return [...document.querySelectorAll('#alerts tbody tr')].map((r) => [...r.children].map((c) => c.textContent))",
+    );
+    let page = get(&addr, "/api/alerts?limit=50");
+    let perth = jiff::tz::TimeZone::get("Australia/Perth").unwrap();
+    let expected: Vec<Value> = page["alerts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            let ms = haulmon_core::time::parse_rfc3339_ms(a["start"].as_str().unwrap()).unwrap();
+            let local = jiff::Timestamp::from_millisecond(ms)
+                .unwrap()
+                .to_zoned(perth.clone());
+            let peak = a["peak"].as_f64().unwrap();
+            let peak = match a["unit"].as_str().unwrap() {
+                "kPa" => format!("{:.0} psi", peak * 0.1450377377),
+                "t" => format!("{:.1} short tons", peak * 1.1023113109),
+                other => format!("{peak} {other}"),
+            };
+            json!([
+                format!("{} GMT+8", local.strftime("%Y-%m-%d %H:%M:%S")),
+                a["truck"],
+                a["kind"],
+                a["severity"],
+                peak
+            ])
+        })
+        .collect();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), expected.len());
+    for r in rows {
+        assert!(expected.contains(r), "{r} is none of {expected:?}");
+    }
+    let heads =
+        run("return [...document.querySelectorAll('#trucks th')].map((h) => h.textContent)");
+    let heads: Vec<&str> = heads
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h.as_str().unwrap())
+        .collect();
+    assert!(heads.contains(&"mean payload short tons"), "{heads:?}");
+    assert!(heads.contains(&"time beyond ±1,233 psi s"), "{heads:?}");
+    assert!(heads.contains(&"static rack psi"), "{heads:?}");
+}

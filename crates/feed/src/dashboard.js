@@ -21,6 +21,34 @@ const api = (url, opts) => fetch(url, Object.assign({ credentials: "same-origin"
 const colour = (cls) => !cls ? "#9e9e9e" : "ABC".includes(cls) ? "#2e7d32" : cls === "D" ? "#f9a825"
   : cls === "E" ? "#ef6c00" : "#c62828";
 const text = (v) => (v === null || v === undefined) ? "" : String(v);
+// How units and times are shown (GET /api/view: `feed.units` and the site's `time_zone`).
+let view = { units: "si", time_zone: "UTC", torsion_kpa: 8500 };
+const US = () => view.units === "us";
+const pressure = (kpa) => US() ? kpa * 0.1450377377 : kpa;
+const pressureUnit = () => US() ? "psi" : "kPa";
+const mass = (t) => US() ? t * 1.1023113109 : t;
+const massUnit = () => US() ? "short tons" : "t";
+// A value with its unit as the log or the API gives it, in the view's units.
+function quantity(v, unit) {
+  if (typeof v !== "number") { return text(v); }
+  if (unit === "kPa") { return `${pressure(v).toFixed(US() ? 0 : 1)} ${pressureUnit()}`; }
+  if (unit === "t") { return `${mass(v).toFixed(1)} ${massUnit()}`; }
+  return `${v} ${text(unit)}`;
+}
+// An RFC 3339 time in the site's time zone: `2019-07-02 06:37:02 MDT`.
+let timeFormat = null;
+function localTime(iso) {
+  if (!iso) { return ""; }
+  const d = new Date(iso);
+  if (Number.isNaN(d.getTime())) { return text(iso); }
+  try {
+    timeFormat = timeFormat || new Intl.DateTimeFormat("en-US", { timeZone: view.time_zone, hourCycle: "h23",
+      year: "numeric", month: "2-digit", day: "2-digit", hour: "2-digit", minute: "2-digit", second: "2-digit",
+      timeZoneName: "short" });
+  } catch (_) { return text(iso); }
+  const p = Object.fromEntries(timeFormat.formatToParts(d).map((x) => [x.type, x.value]));
+  return `${p.year}-${p.month}-${p.day} ${p.hour}:${p.minute}:${p.second} ${p.timeZoneName}`;
+}
 const ns = "http://www.w3.org/2000/svg";
 const svgEl = (name, attrs) => {
   const e = document.createElementNS(ns, name);
@@ -324,14 +352,15 @@ function drawIncidents(road, maintenance) {
   const rb = document.querySelector("#road-incidents tbody");
   rb.replaceChildren();
   for (const i of road) {
-    incidentRow(rb, [i.severity, i.segment === null ? "" : `${i.segment} (${i.route} #${i.index})`, i.opened, i.last, i.reason]).dataset.id = i.id;
+    incidentRow(rb, [i.severity, i.segment === null ? "" : `${i.segment} (${i.route} #${i.index})`, localTime(i.opened),
+      localTime(i.last), i.reason]).dataset.id = i.id;
   }
   maintenanceIncidents = maintenance;
   drawTrucks();
   const mb = document.querySelector("#maintenance tbody");
   mb.replaceChildren();
   for (const i of maintenance) {
-    incidentRow(mb, [i.severity, i.cause, i.truck, i.kind, i.opened, i.last, i.reason]).dataset.id = i.id;
+    incidentRow(mb, [i.severity, i.cause, i.truck, i.kind, localTime(i.opened), localTime(i.last), i.reason]).dataset.id = i.id;
   }
   draw();
 }
@@ -349,15 +378,15 @@ const TRUCK_COLUMNS = [
   ["rack events", (t) => t.torsion.rack.events, text],
   ["pitch events", (t) => t.torsion.pitch.events, text],
   ["roll events", (t) => t.torsion.roll.events, text],
-  ["time beyond ±8,500 kPa s", (t) => t.torsion.rack.time_above_s + t.torsion.pitch.time_above_s + t.torsion.roll.time_above_s, fixed(0)],
+  [() => `time beyond ±${Math.round(pressure(view.torsion_kpa)).toLocaleString("en-US")} ${pressureUnit()} s`, (t) => t.torsion.rack.time_above_s + t.torsion.pitch.time_above_s + t.torsion.roll.time_above_s, fixed(0)],
   ["DFC loaded p95", (t) => t.dfc.loaded.p95, fixed(2)],
   ["DFC max", (t) => Math.max(t.dfc.loaded.max ?? 0, t.dfc.empty.max ?? 0), fixed(2)],
   ["cycles", (t) => t.payload.cycles, text],
-  ["mean payload t", (t) => t.payload.mean_payload_t, fixed(1)],
+  [() => `mean payload ${massUnit()}`, (t) => t.payload.mean_payload_t === null ? null : mass(t.payload.mean_payload_t), fixed(1)],
   ["over 110 %", (t) => t.payload.over_110, text, (t) => t.payload.over_110_share > 0.1],
   ["over 120 %", (t) => t.payload.over_120, text, (t) => t.payload.over_120 > 0],
   ["off-centre cycles", (t) => t.payload.imbalanced_cycles, text, (t) => t.payload.imbalanced_cycles > 0],
-  ["static rack kPa", (t) => t.condition && t.condition.loaded ? t.condition.loaded.rack.last_kpa : null, fixed(0)],
+  [() => `static rack ${pressureUnit()}`, (t) => t.condition && t.condition.loaded ? pressure(t.condition.loaded.rack.last_kpa) : null, fixed(0)],
   ["frame damage", (t) => t.frame_fatigue ? t.frame_fatigue.damage_to_date : null, (v) => v === null ? "—" : v.toExponential(2)],
   ["open incidents", openIncidents, text, (t) => openIncidents(t) > 0],
 ];
@@ -369,7 +398,7 @@ function drawTrucks() {
   if (!head.children.length) {
     TRUCK_COLUMNS.forEach(([label], i) => {
       const th = document.createElement("th");
-      th.textContent = label;
+      th.textContent = typeof label === "function" ? label() : label;
       th.onclick = () => { truckSort = [i, truckSort[0] === i ? -truckSort[1] : 1]; drawTrucks(); };
       head.appendChild(th);
     });
@@ -409,7 +438,7 @@ const refreshFleet = () => api("/api/fleet").then((f) => { fleet = f; drawTrucks
 function addAlert(a, top) {
   const body = document.querySelector("#alerts tbody");
   const tr = document.createElement("tr");
-  for (const v of [a.start, a.truck, a.kind, a.severity, `${a.peak} ${a.unit}`]) {
+  for (const v of [localTime(a.start), a.truck, a.kind, a.severity, quantity(a.peak, a.unit)]) {
     const td = document.createElement("td"); td.textContent = v; tr.appendChild(td);
   }
   if (top) { body.prepend(tr); } else { body.appendChild(tr); }
@@ -454,7 +483,7 @@ const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api
     live();
   });
 
-load().then(() => {
+api("/api/view").then((v) => { view = v; }).catch((e) => status(e.message)).then(load).then(() => {
   // The browser reconnects by itself and sends Last-Event-ID; the server sends what was missed, or
   // `resync` when that is no longer held, and then everything is fetched again.
   const es = new EventSource("/api/events");

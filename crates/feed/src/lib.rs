@@ -99,6 +99,8 @@ pub struct Feed {
     fatigue: RwLock<Arc<str>>,
     /// `GET /api/fleet`'s answer, from the same summary.json (crate::fleet).
     fleet: RwLock<Arc<str>>,
+    /// `GET /api/view`'s answer: how the dashboard shows units and times ([`View`]).
+    view: RwLock<Arc<str>>,
     /// Wakes the order watcher at once (after a change made here) instead of at its next look.
     poke: Mutex<mpsc::Sender<()>>,
 }
@@ -127,6 +129,7 @@ impl Feed {
             out_dir: out_dir.to_path_buf(),
             fatigue: RwLock::new(Arc::from(fatigue::unavailable("no summary yet"))),
             fleet: RwLock::new(Arc::from(fleet::unavailable("no summary yet"))),
+            view: RwLock::new(Arc::from(View::default().json())),
             poke: Mutex::new(tx),
         });
         feed.reload_summary();
@@ -198,6 +201,18 @@ impl Feed {
                 fatigue::FatigueError::NotASummary { path, why: why.0 }
             ),
         }
+    }
+
+    /// How the dashboard shows units and times (from the config of `haulmon serve` or the daemon).
+    pub fn set_view(&self, view: &View) {
+        *self.view.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(view.json());
+    }
+
+    pub(crate) fn view(&self) -> Arc<str> {
+        self.view
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 
     pub(crate) fn fleet(&self) -> Arc<str> {
@@ -419,6 +434,39 @@ pub fn runtime() -> Result<tokio::runtime::Runtime, FeedError> {
         .map_err(FeedError::Runtime)
 }
 
+/// How the dashboard shows what it shows (`GET /api/view`): `units` `si` (kPa, t) or `us` (psi, short
+/// tons) from `feed.units`, times in the site's `time_zone`, and the torsion limit it names.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct View {
+    pub units: &'static str,
+    pub time_zone: String,
+    pub torsion_kpa: f64,
+}
+
+impl Default for View {
+    fn default() -> Self {
+        View::of(&haulmon_core::config::Config::default())
+    }
+}
+
+impl View {
+    pub fn of(config: &haulmon_core::config::Config) -> View {
+        use haulmon_core::config::DisplayUnits;
+        View {
+            units: match config.display_units() {
+                DisplayUnits::Us => "us",
+                _ => "si",
+            },
+            time_zone: config.time_zone.clone(),
+            torsion_kpa: config.thresholds.torsion_kpa,
+        }
+    }
+
+    fn json(&self) -> String {
+        serde_json::to_string(self).expect("the view serialises")
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct ServeOptions {
     /// A `haulmon replay` output folder (segments.json, segments.geojson, alerts.jsonl).
@@ -427,6 +475,7 @@ pub struct ServeOptions {
     pub bind: SocketAddr,
     pub token: Option<String>,
     pub config: haulmon_core::config::Feed,
+    pub view: View,
 }
 
 /// A JSON Lines log a folder watcher follows from where it stood when it began, across a daemon's
@@ -712,6 +761,7 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
         summary: modified(&o.out_dir.join("summary.json")),
     };
     let feed = Feed::new(&o.out_dir, &o.orders_db, o.config.event_history)?;
+    feed.set_view(&o.view);
     let (json, geo, n) = load_segments(&o.out_dir)?;
     feed.set_segments(json, geo, n);
     // A replay with `segments.site = "learn"` wrote the road network it learned beside its segments.

@@ -311,6 +311,18 @@ async fn fatigue(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
     json(200, app.feed.fatigue().to_string())
 }
 
+/// `GET /api/view`: how the dashboard shows units and times (crate::View); no parameter but the token.
+async fn view(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let pairs = match query_pairs(raw.as_deref()) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    if let Some((other, _)) = pairs.iter().find(|(k, _)| k != "token") {
+        return unknown_parameter(other);
+    }
+    json(200, app.feed.view().to_string())
+}
+
 /// `GET /api/fleet`: the fleet table of the newest summary (crate::fleet); no parameter but the token.
 async fn fleet(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
     let pairs = match query_pairs(raw.as_deref()) {
@@ -829,6 +841,7 @@ pub fn router(
         .route("/api/orders", get(orders))
         .route("/api/fatigue", get(fatigue))
         .route("/api/fleet", get(fleet))
+        .route("/api/view", get(view))
         .route("/api/orders/{id}/{action}", post(act))
         .route("/api/incidents", get(incidents))
         .route("/api/incidents/{id}", get(incident))

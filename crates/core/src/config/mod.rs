@@ -458,6 +458,29 @@ pub struct Feed {
     pub max_body_bytes: usize,
     /// Events kept for clients that reconnect with `Last-Event-ID`.
     pub event_history: usize,
+    /// The units the dashboard shows pressures and masses in: the log's (`log`: psi and short tons
+    /// where its pressures are in psi, else kPa and tonnes), `si` (kPa, t) or `us` (psi, short tons).
+    pub units: DisplayUnits,
+}
+
+/// `feed.units`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum DisplayUnits {
+    Log,
+    Si,
+    Us,
+}
+
+impl Config {
+    /// `feed.units` resolved: `si` or `us` (`log` by the log's pressure unit).
+    pub fn display_units(&self) -> DisplayUnits {
+        match (self.feed.units, self.log.pressure_unit) {
+            (DisplayUnits::Log, PressureUnit::Psi) => DisplayUnits::Us,
+            (DisplayUnits::Log, PressureUnit::Kpa) => DisplayUnits::Si,
+            (u, _) => u,
+        }
+    }
 }
 
 /// Haul-road segments (docs/CONFIG.md `[segments]`).

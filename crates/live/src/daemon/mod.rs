@@ -276,6 +276,7 @@ pub fn run(config: &Config, opts: &RunOptions) -> Result<RunReport, LiveError> {
             })?;
             let feed = haulmon_feed::Feed::new(&out, db, config.feed.event_history)
                 .map_err(|e| LiveError::State(e.to_string()))?;
+            feed.set_view(&haulmon_feed::View::of(config));
             let running = haulmon_feed::start(
                 runtime.handle(),
                 feed.clone(),
