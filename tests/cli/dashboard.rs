@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
-use crate::serve::{browser_available, http, order_state, prepared, serve, wait_for, Browser};
+use crate::common::haulmon;
+use crate::serve::{
+    browser_available, http, order_state, prepared, serve, wait_for, Browser, Killed,
+};
 
 /// Where the screenshots go: `target/tmp/dashboard/` (Cargo's folder for integration tests' files).
 fn shots_dir() -> PathBuf {
@@ -570,4 +573,95 @@ fn the_dashboard_shows_the_configured_units_and_time_zone() {
     assert!(heads.contains(&"mean payload short tons"), "{heads:?}");
     assert!(heads.contains(&"time beyond ±1,233 psi s"), "{heads:?}");
     assert!(heads.contains(&"static rack psi"), "{heads:?}");
+}
+
+/// `haulmon serve` on a fixed port, its address once it listens.
+fn serve_on(out: &Path, db: &Path, port: u16) -> Killed {
+    use std::io::BufRead;
+    let mut child = crate::common::command()
+        .args([
+            "serve",
+            "--out",
+            out.to_str().unwrap(),
+            "--orders",
+            db.to_str().unwrap(),
+        ])
+        .args(["--bind", &format!("127.0.0.1:{port}")])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("start haulmon serve");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("listening on"), "{line}");
+    Killed(child)
+}
+
+/// The server stops and starts again on its port: the open page's stream reconnects by itself, is told
+/// `resync` (its last event came from before the restart), loads everything again and so shows what
+/// changed meanwhile (an order graded from the CLI while no server ran).
+#[test]
+fn after_a_restart_the_page_reconnects_and_catches_up() {
+    if !browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let port = crate::serve::free_port();
+    let server = serve_on(&out, &db, port);
+    let addr = format!("127.0.0.1:{port}");
+    let browser = Browser::start();
+    browser.go(&format!("http://{addr}/"));
+    let run = |script: &str| browser.run(script);
+    let live = || {
+        run("return document.getElementById('status').textContent")
+            .as_str()
+            .unwrap_or("")
+            .ends_with("live")
+    };
+    wait_for("the page", || {
+        live() && run("return document.body.dataset.loads") == json!("1")
+    });
+    let id = get(&addr, "/api/orders")
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["state"] == "open")
+        .unwrap()["id"]
+        .as_i64()
+        .unwrap();
+    drop(server);
+    wait_for("the page to see the server gone", || {
+        run("return document.getElementById('status').textContent")
+            .as_str()
+            .unwrap_or("")
+            .contains("retrying")
+    });
+    let done = haulmon(&[
+        "orders",
+        "--db",
+        db.to_str().unwrap(),
+        "done",
+        &id.to_string(),
+    ]);
+    assert!(done.status.success());
+    let _again = serve_on(&out, &db, port);
+    wait_for("the reload after resync", || {
+        run("return document.body.dataset.loads") == json!("2") && live()
+    });
+    assert_eq!(
+        run(&format!(
+            "return document.querySelector('#orders tr[data-id=\"{id}\"]').dataset.state"
+        )),
+        json!("done")
+    );
+    assert_eq!(
+        browser
+            .console_errors()
+            .iter()
+            .filter(|e| !e.contains("/api/"))
+            .count(),
+        0
+    );
 }

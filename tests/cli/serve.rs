@@ -14,7 +14,7 @@ use serde_json::{json, Value};
 use crate::common::{haulmon, replay_to, sample_logs};
 
 /// Kills the child when dropped, so a failing assertion leaves no server behind.
-pub(crate) struct Killed(Child);
+pub(crate) struct Killed(pub(crate) Child);
 impl Drop for Killed {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -124,7 +124,7 @@ fn http_full(
     (status, head.to_ascii_lowercase(), body)
 }
 
-fn free_port() -> u16 {
+pub(crate) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()

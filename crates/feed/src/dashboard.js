@@ -473,6 +473,8 @@ const refreshSegments = () => Promise.all([api("/api/segments.geojson"), api("/a
   .then(([geo, roads]) => takeGeo(geo, roads));
 const refreshRoads = () => api("/api/roads.geojson").then((roads) => takeGeo(segmentsGeo, roads));
 const live = () => status(`${segmentsGeo.features.length} segments, ${orders.length} work orders — live`);
+// Each full load counted on the page (body data-loads): a `resync` after a restart is one more.
+let loads = 0;
 const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api/alerts?limit=50"), refreshIncidents(),
   refreshFleet()])
   .then(([, o, page]) => {
@@ -480,6 +482,7 @@ const load = () => Promise.all([refreshSegments(), api("/api/orders"), api("/api
     draw();
     document.querySelector("#alerts tbody").replaceChildren();
     for (const a of page.alerts.reverse()) { addAlert(a, false); }
+    document.body.dataset.loads = ++loads;
     live();
   });
 
