@@ -78,14 +78,18 @@ fn samples_sent(publishers: Vec<std::process::Child>) -> u64 {
 /// same times (a pass's end), with the same estimates (to 1e-9: the segment report's running sums,
 /// which the orders' priority and G(n0) are refreshed from, add the trucks' samples in arrival order).
 /// Before the rule judged passes in the order they ended, three publishers opened an order the replay
-/// did not (segment 27) and another 551 s later than the replay.
+/// did not (segment 27) and another 551 s later than the replay. A publisher starved of the CPU for a
+/// second (the others then send the default 350 samples each at 600x) counts as silent and its passes
+/// as late, by design (docs/SEGMENTS.md: the one case where arrival order can change an order): a CI run
+/// under a second heavy load saw segment 23's order open 105 s early that way. This test is about the
+/// interleaving, so a starved publisher keeps its place here (`work_order_silent_samples` a million).
 #[test]
 fn three_publishers_one_per_truck_open_the_replay_work_orders() {
     let dir = tempfile::tempdir().unwrap();
     let config = live_config(
         dir.path(),
         "orders3",
-        "[segments]\nwork_order_priority = 0.2\n",
+        "[segments]\nwork_order_priority = 0.2\nwork_order_silent_samples = 1000000\n",
     );
     let out = dir.path().join("live");
     let daemon = Daemon::start(&config, &out, &[]);
@@ -120,14 +124,16 @@ fn three_publishers_one_per_truck_open_the_replay_work_orders() {
 /// the replay's (those that became due while the journal was replayed open with the next report, at
 /// the time they became due). At 300x: each publisher resends what it paced while the daemon was down
 /// on its own, and a backlog over `work_order_silent_samples` x 2 samples (at 600x, a restart slower
-/// than about 2 s, as under load) makes the trucks it kept waiting late (docs/SEGMENTS.md).
+/// than about 2 s, as under load) makes the trucks it kept waiting late (docs/SEGMENTS.md); as above,
+/// `work_order_silent_samples` is a million here, so that a slow restart or a starved publisher keeps
+/// the trucks' places and the test checks the restart.
 #[test]
 fn a_daemon_killed_under_three_publishers_opens_the_replay_work_orders() {
     let dir = tempfile::tempdir().unwrap();
     let config = live_config(
         dir.path(),
         "orders3kill",
-        "[segments]\nwork_order_priority = 0.2\n",
+        "[segments]\nwork_order_priority = 0.2\nwork_order_silent_samples = 1000000\n",
     );
     let out = dir.path().join("live");
     let day1: Vec<String> = sample_logs("2019-07-01.csv");
