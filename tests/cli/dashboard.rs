@@ -665,3 +665,33 @@ fn after_a_restart_the_page_reconnects_and_catches_up() {
         0
     );
 }
+
+/// A FIFO put in place of summary.json while `serve` runs (found from outside: the folder watcher blocked
+/// in `open` for good, and no later summary or segment report was taken until a restart): it is no
+/// regular file and is skipped, and the next real summary is served.
+#[test]
+fn a_fifo_as_the_summary_does_not_stop_the_feed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let before = get(&addr, "/api/fleet");
+    let samples = before["trucks"][0]["samples"].as_u64().unwrap();
+    let summary = out.join("summary.json");
+    let text = std::fs::read_to_string(&summary).unwrap();
+    std::fs::remove_file(&summary).unwrap();
+    let made = std::process::Command::new("mkfifo")
+        .arg(&summary)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    // The watcher looks once a second: let it find the FIFO.
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let mut v: Value = serde_json::from_str(&text).unwrap();
+    v["trucks"][0]["samples"] = json!(samples + 1);
+    let tmp = out.join("summary.json.new");
+    std::fs::write(&tmp, v.to_string()).unwrap();
+    std::fs::rename(&tmp, &summary).unwrap();
+    wait_for("the new summary", || {
+        get(&addr, "/api/fleet")["trucks"][0]["samples"] == json!(samples + 1)
+    });
+}

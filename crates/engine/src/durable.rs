@@ -25,6 +25,34 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     sync_dir(path)
 }
 
+/// Open `path` to read it only if it is a regular file (a symlink to one is fine): a FIFO put in its
+/// place would block `open` until a writer came, and the reader (the feed's folder watcher) with it
+/// (found from outside: a FIFO as summary.json stopped every reload until a restart); a device or
+/// socket is no file to read either. The open does not block (O_NONBLOCK, which reads of a regular file
+/// ignore); anything else is `InvalidInput`, "not a regular file".
+pub fn open_regular(path: &Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)?;
+    if !f.metadata()?.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file",
+        ));
+    }
+    Ok(f)
+}
+
+/// [`open_regular`] and read it all as UTF-8.
+pub fn read_regular_to_string(path: &Path) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let mut text = String::new();
+    open_regular(path)?.read_to_string(&mut text)?;
+    Ok(text)
+}
+
 /// fsync the folder holding `path`, so that a rename or a new file in it survives a power cut.
 pub fn sync_dir(path: &Path) -> std::io::Result<()> {
     let dir = match path.parent() {

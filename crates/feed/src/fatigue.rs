@@ -74,7 +74,7 @@ pub fn read_summary(out: &Path) -> Result<Option<String>, FatigueError> {
         path: path.clone(),
         source,
     };
-    let file = match std::fs::File::open(&path) {
+    let file = match haulmon_engine::durable::open_regular(&path) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(read(e)),

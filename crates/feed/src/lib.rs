@@ -546,7 +546,7 @@ impl Follow {
 /// The lines of `path` before byte `end` (its newlines), read a block at a time.
 fn lines_before(path: &Path, end: u64) -> u64 {
     use std::io::Read;
-    let Ok(f) = std::fs::File::open(path) else {
+    let Ok(f) = haulmon_engine::durable::open_regular(path) else {
         return 0;
     };
     let (mut r, mut buf, mut n) = (f.take(end), vec![0u8; 64 << 10], 0u64);
@@ -692,7 +692,7 @@ fn watch_folder(feed: Weak<Feed>, out: PathBuf, start: FolderStart) {
 /// read whole once it is (0 when the file is not there; its length when no newline ends its last 64 KiB).
 fn complete_len(path: &Path) -> u64 {
     use std::io::{Read, Seek};
-    let Ok(mut f) = std::fs::File::open(path) else {
+    let Ok(mut f) = haulmon_engine::durable::open_regular(path) else {
         return 0;
     };
     let len = f.metadata().map_or(0, |m| m.len());
@@ -731,7 +731,8 @@ fn read_from(mut f: std::fs::File, offset: &mut u64) -> std::io::Result<(Vec<u8>
 pub fn load_segments(out: &Path) -> Result<(String, String, usize), FeedError> {
     let read = |name: &str| {
         let path = out.join(name);
-        std::fs::read_to_string(&path).map_err(|source| FeedError::Read { path, source })
+        haulmon_engine::durable::read_regular_to_string(&path)
+            .map_err(|source| FeedError::Read { path, source })
     };
     let json = read("segments.json")?;
     let n = serde_json::from_str::<serde_json::Value>(&json)
@@ -765,7 +766,9 @@ pub fn serve(o: ServeOptions, ready: impl FnOnce(SocketAddr)) -> Result<(), Feed
     let (json, geo, n) = load_segments(&o.out_dir)?;
     feed.set_segments(json, geo, n);
     // A replay with `segments.site = "learn"` wrote the road network it learned beside its segments.
-    if let Ok(roads) = std::fs::read_to_string(o.out_dir.join("site.learned.geojson")) {
+    if let Ok(roads) =
+        haulmon_engine::durable::read_regular_to_string(&o.out_dir.join("site.learned.geojson"))
+    {
         feed.set_roads_quietly(roads);
     }
     // The folder's incidents into the store (a replay without --orders, a daemon's folder), the

@@ -143,7 +143,7 @@ impl RotatedLog {
     /// between the listing and the open renames the active file to the part's own name, which is then
     /// what is opened. None when it does not exist (deleted, or nothing written yet).
     pub fn open_part(&self, number: u64, active: bool) -> std::io::Result<Option<File>> {
-        let open = |path: &Path| match File::open(path) {
+        let open = |path: &Path| match crate::durable::open_regular(path) {
             Ok(f) => Ok(Some(f)),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(e),
