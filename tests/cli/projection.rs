@@ -124,6 +124,18 @@ fn a_projection_beside_a_geodetic_origin_or_out_of_bounds_is_refused() {
             format!("{}zone = 50\n", projection_table()),
             "unknown field `zone`",
         ),
+        // UTM coordinates given for the grid point of a local grid (found from outside: the WGS84 file
+        // then had latitudes of -401°).
+        (
+            projection_table()
+                .replace("east_m = 1000.0", "east_m = 500000.0")
+                .replace("north_m = 500.0", "north_m = 7400000.0"),
+            "km from the grid point (500000, 7400000); a mine grid's points lie within 100 km of it",
+        ),
+        (
+            projection_table().replace("Test pit grid", "Test\u{2028}grid"),
+            "[projection]: `name`",
+        ),
     ] {
         let site = site_with(dir.path(), &extra);
         let config = dir.path().join("c.toml");

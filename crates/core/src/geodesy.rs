@@ -178,6 +178,10 @@ pub struct GridProjection {
     pub name: String,
 }
 
+/// How far a projected site's points may lie from its grid point, m: the tangent plane is within a
+/// centimetre of the ellipsoid's distances to 30 km, and a mine's roads span a few kilometres.
+pub const MAX_PROJECTED_DISTANCE_M: f64 = 100_000.0;
+
 fn one() -> f64 {
     1.0
 }
@@ -219,7 +223,10 @@ impl GridProjection {
         }
         if self.name.trim().is_empty()
             || self.name.chars().count() > 64
-            || self.name.chars().any(char::is_control)
+            || self
+                .name
+                .chars()
+                .any(|c| c.is_control() || crate::text::invisible(c))
         {
             return Some("`name` must be one line of 1 to 64 characters".into());
         }
@@ -268,17 +275,22 @@ impl<'a> Georef<'a> {
     /// degrees, about a millimetre), or the grid's own metres.
     pub fn xy(&self, x: f64, y: f64) -> [f64; 2] {
         let round = |v: f64| (v * 1e8).round() / 1e8;
-        match self {
-            Georef::Grid => [x, y],
-            Georef::Tangent(o) => {
-                let (lat, lon) = o.to_geodetic(x, y);
-                [round(lon), round(lat)]
+        // A longitude in [-180, 180] (RFC 7946, 3.1.1): a site by the antimeridian has points on both
+        // sides (found from outside: 180.51 to 181.98 came out).
+        let wrap = |lon: f64| {
+            let w = (lon + 180.0).rem_euclid(360.0) - 180.0;
+            if w == -180.0 && lon > 0.0 {
+                180.0
+            } else {
+                w
             }
-            Georef::Projected(p) => {
-                let (lat, lon) = p.to_geodetic(x, y);
-                [round(lon), round(lat)]
-            }
-        }
+        };
+        let (lat, lon) = match self {
+            Georef::Grid => return [x, y],
+            Georef::Tangent(o) => o.to_geodetic(x, y),
+            Georef::Projected(p) => p.to_geodetic(x, y),
+        };
+        [round(wrap(lon)), round(lat)]
     }
 
     /// What [`Georef::xy`] gives: `m` (grid metres) or `deg` (longitude and latitude); a GeoJSON file's
@@ -302,6 +314,28 @@ impl<'a> Georef<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A projected grid by the antimeridian gives longitudes in [-180, 180] on both sides of it, and a
+    /// grid point's own position back.
+    #[test]
+    fn projected_longitudes_wrap_at_the_antimeridian() {
+        let p = GridProjection {
+            lat_deg: 0.0,
+            lon_deg: 180.0,
+            east_m: 0.0,
+            north_m: 0.0,
+            rotation_deg: 0.0,
+            scale: 1.0,
+            name: "date line".into(),
+        };
+        let g = Georef::Projected(&p);
+        let [lon, lat] = g.xy(0.0, 0.0);
+        assert_eq!((lon.abs(), lat), (180.0, 0.0));
+        let east = g.xy(2000.0, 0.0)[0];
+        let west = g.xy(-2000.0, 0.0)[0];
+        assert!((-180.0..-179.9).contains(&east), "{east}");
+        assert!((179.9..=180.0).contains(&west), "{west}");
+    }
 
     /// A point's latitude and longitude (degrees) and its east and north of the origin (m).
     type Case = (f64, f64, f64, f64);

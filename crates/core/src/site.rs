@@ -402,6 +402,45 @@ impl Site {
             if let Some(why) = p.problem() {
                 return Err(SiteProblem(format!("[projection]: {why}")));
             }
+            // The grid's tie to the Earth holds over a mine (to a centimetre within 30 km), not over a
+            // continent: a point far from the grid point is a typing error (UTM coordinates given for
+            // the grid point of a local grid, found from outside: latitudes of -401° came out).
+            let points = self
+                .routes
+                .iter()
+                .flat_map(|r| {
+                    r.points
+                        .iter()
+                        .map(move |q| (format!("route `{}`", r.name), q))
+                })
+                .chain(self.roads.iter().flat_map(|r| {
+                    r.points
+                        .iter()
+                        .map(move |q| (format!("road `{}`", r.id), q))
+                }))
+                .chain(
+                    self.nodes
+                        .iter()
+                        .map(|n| (format!("node `{}`", n.id), &n.point)),
+                )
+                .chain(
+                    self.areas
+                        .iter()
+                        .map(|a| (format!("area `{}`", a.id), &a.centre)),
+                );
+            for (what, q) in points {
+                let d = (q[0] - p.east_m).hypot(q[1] - p.north_m);
+                if !(d <= crate::geodesy::MAX_PROJECTED_DISTANCE_M) {
+                    return Err(SiteProblem(format!(
+                        "[projection]: {what} has a point {:.0} km from the grid point ({}, {}); a \
+                         mine grid's points lie within {:.0} km of it",
+                        d / 1000.0,
+                        p.east_m,
+                        p.north_m,
+                        crate::geodesy::MAX_PROJECTED_DISTANCE_M / 1000.0
+                    )));
+                }
+            }
         }
         if self.routes.is_empty() && self.roads.is_empty() {
             return Err(SiteProblem(
