@@ -252,6 +252,28 @@ pub(crate) fn drive_grader_view(addr: &str, name: &str) {
         json!(1)
     );
 
+    // A number beyond a double's range is no position (found from outside: 400 nines read as
+    // Infinity and drew Infinity on the map): refused with a message, which a good position clears.
+    let set = |text: &str| {
+        run(&format!(
+            "const g = document.getElementById('grader'); g.value = '{text}';
+             g.dispatchEvent(new Event('change'));"
+        ));
+    };
+    let kept = run("return localStorage.getItem('haulmon-grader')");
+    set(&format!("{}, 5", "9".repeat(400)));
+    let said = run("return document.getElementById('grader-note').textContent");
+    assert!(
+        said.as_str().unwrap().starts_with("give two numbers"),
+        "{said}"
+    );
+    assert_eq!(run("return localStorage.getItem('haulmon-grader')"), kept);
+    set(&format!("{}, {}", xy[0], xy[1]));
+    assert_eq!(
+        run("return document.getElementById('grader-note').textContent"),
+        json!("")
+    );
+
     // A typed position: the stops are the nearest-next tour from it, the distances straight lines.
     let grader = mids[&active.last().unwrap()["segment"].as_i64().unwrap()];
     run(&format!(
@@ -376,6 +398,15 @@ pub(crate) fn drive_grader_view(addr: &str, name: &str) {
         run("return document.querySelectorAll('#maintenance tbody tr').length"),
         json!(maintenance["incidents"].as_array().unwrap().len())
     );
+    // Load incidents listed too (before, the page showed them nowhere), and each truck's open incidents
+    // of every cause but the road's counted in the fleet table.
+    let load = get(&addr, "/api/incidents?cause=load");
+    let load = load["incidents"].as_array().unwrap();
+    assert!(!load.is_empty(), "the sample's off-centre loader");
+    assert_eq!(
+        run("return document.querySelectorAll('#load-incidents tbody tr').length"),
+        json!(load.len())
+    );
 
     // The fleet table: a row per truck of the summary, sortable by a tap on a heading (numbers as
     // numbers), up then down.
@@ -422,6 +453,28 @@ pub(crate) fn drive_grader_view(addr: &str, name: &str) {
     );
     for (truck, n) in &up {
         assert!(expected.contains(&(truck.clone(), *n)), "{truck}: {n}");
+    }
+    let open_col = run(
+        "return [...document.querySelectorAll('#trucks th')].findIndex((h) => h.textContent === 'open incidents')",
+    )
+    .as_u64()
+    .unwrap();
+    for t in trucks {
+        let truck = t["truck"].as_str().unwrap();
+        let open = maintenance["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .chain(load)
+            .filter(|i| i["truck"] == truck)
+            .count();
+        assert_eq!(
+            run(&format!(
+                "return document.querySelector('#trucks tr[data-truck=\"{truck}\"]').children[{open_col}].textContent"
+            )),
+            json!(open.to_string()),
+            "{truck}"
+        );
     }
     browser.click(&format!("#trucks th:nth-child({})", samples_col + 1));
     let mut down: Vec<u64> = column().iter().map(|r| r.1).collect();

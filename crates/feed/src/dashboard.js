@@ -105,7 +105,9 @@ function setGrader(p, from) {
 }
 function parseGrader(s) {
   const m = s.trim().match(/^(-?\d+(?:\.\d+)?)\s*[, ]\s*(-?\d+(?:\.\d+)?)$/);
-  return m ? [Number(m[1]), Number(m[2])] : null;
+  // Digits beyond a double's range read as Infinity (found from outside: 400 nines): no position.
+  const p = m ? [Number(m[1]), Number(m[2])] : null;
+  return p && p.every(Number.isFinite) ? p : null;
 }
 try {
   const kept = JSON.parse(localStorage.getItem("haulmon-grader") || "null");
@@ -114,7 +116,12 @@ try {
 $("grader").onchange = () => {
   const v = $("grader").value;
   const p = parseGrader(v);
-  if (v.trim() && !p) { status("grader position: give two numbers, east and north (or longitude and latitude)"); return; }
+  // Said beside the field (the status line is the stream's, rewritten with each event).
+  if (v.trim() && !p) {
+    $("grader-note").textContent = "give two numbers: east and north (longitude and latitude on a lat/lon map)";
+    return;
+  }
+  $("grader-note").textContent = "";
   setGrader(p, "input");
 };
 let placing = false;
@@ -347,8 +354,14 @@ const incidentRow = (body, cells) => {
   body.appendChild(tr);
   return tr;
 };
-function drawIncidents(road, maintenance) {
+function drawIncidents(road, maintenance, load) {
   roadIncidents = road;
+  loadIncidents = load;
+  const lb = document.querySelector("#load-incidents tbody");
+  lb.replaceChildren();
+  for (const i of load) {
+    incidentRow(lb, [i.severity, i.truck, i.kind, localTime(i.opened), localTime(i.last), i.reason]).dataset.id = i.id;
+  }
   const rb = document.querySelector("#road-incidents tbody");
   rb.replaceChildren();
   for (const i of road) {
@@ -369,7 +382,8 @@ function drawIncidents(road, maintenance) {
 // Each column: heading, the value from the summary's truck (a number sorts as one), its text, and
 // whether the value is out of bounds (marked).
 const fixed = (d) => (v) => v === null || v === undefined ? "—" : v.toFixed(d);
-const openIncidents = (t) => maintenanceIncidents.filter((i) => i.truck === t.truck).length;
+// A truck's open incidents of every cause but the road's (truck, sensor and load).
+const openIncidents = (t) => maintenanceIncidents.concat(loadIncidents).filter((i) => i.truck === t.truck).length;
 const TRUCK_COLUMNS = [
   ["truck", (t) => t.truck, text],
   ["model", (t) => t.model, text],
@@ -392,6 +406,7 @@ const TRUCK_COLUMNS = [
 ];
 let fleet = { trucks: [] };
 let maintenanceIncidents = [];
+let loadIncidents = [];
 let truckSort = [0, 1];
 function drawTrucks() {
   const head = document.querySelector("#trucks thead tr");
@@ -447,8 +462,9 @@ function addAlert(a, top) {
 
 const status = (s) => { $("status").textContent = s; };
 const refreshOrders = () => api("/api/orders").then((o) => { orders = o; draw(); });
-const refreshIncidents = () => Promise.all([api("/api/incidents?view=grader"), api("/api/incidents?view=maintenance")])
-  .then(([road, maintenance]) => drawIncidents(road.incidents, maintenance.incidents));
+const refreshIncidents = () => Promise.all([api("/api/incidents?view=grader"), api("/api/incidents?view=maintenance"),
+  api("/api/incidents?cause=load")])
+  .then(([road, maintenance, load]) => drawIncidents(road.incidents, maintenance.incidents, load.incidents));
 // Incident events come in bursts (a replay's fold, a daemon's batch): one refresh a second at most.
 let incidentsDue = null;
 const incidentsChanged = () => {
