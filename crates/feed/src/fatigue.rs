@@ -53,19 +53,6 @@ pub fn unavailable(reason: &str) -> String {
     .to_string()
 }
 
-/// The answer for `out/summary.json`; None when there is no summary.json (yet).
-pub fn load(out: &Path) -> Result<Option<String>, FatigueError> {
-    let Some(text) = read_summary(out)? else {
-        return Ok(None);
-    };
-    from_summary(&text)
-        .map(Some)
-        .map_err(|why| FatigueError::NotASummary {
-            path: out.join("summary.json"),
-            why: why.0,
-        })
-}
-
 /// The text of `out/summary.json` (at most [`MAX_SUMMARY_BYTES`]); None when there is none (yet).
 pub fn read_summary(out: &Path) -> Result<Option<String>, FatigueError> {
     use std::io::Read;

@@ -298,41 +298,33 @@ async fn orders(State(app): State<App>) -> Response {
     }
 }
 
-/// `GET /api/fatigue`: the frame fatigue of the newest summary (crate::fatigue); no parameter but the
-/// token.
-async fn fatigue(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
-    let pairs = match query_pairs(raw.as_deref()) {
+/// The answer of a route that takes no parameter but the token (`answer`, JSON), or the refusal of
+/// its query: one check for `/api/fatigue`, `/api/fleet` and `/api/view`.
+fn fixed_answer(raw: Option<&str>, answer: impl FnOnce() -> Arc<str>) -> Response {
+    let pairs = match query_pairs(raw) {
         Ok(p) => p,
         Err(r) => return r,
     };
     if let Some((other, _)) = pairs.iter().find(|(k, _)| k != "token") {
         return unknown_parameter(other);
     }
-    json(200, app.feed.fatigue().to_string())
+    json(200, answer().to_string())
+}
+
+/// `GET /api/fatigue`: the frame fatigue of the newest summary (crate::fatigue); no parameter but the
+/// token.
+async fn fatigue(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    fixed_answer(raw.as_deref(), || app.feed.fatigue())
 }
 
 /// `GET /api/view`: how the dashboard shows units and times (crate::View); no parameter but the token.
 async fn view(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
-    let pairs = match query_pairs(raw.as_deref()) {
-        Ok(p) => p,
-        Err(r) => return r,
-    };
-    if let Some((other, _)) = pairs.iter().find(|(k, _)| k != "token") {
-        return unknown_parameter(other);
-    }
-    json(200, app.feed.view().to_string())
+    fixed_answer(raw.as_deref(), || app.feed.view())
 }
 
 /// `GET /api/fleet`: the fleet table of the newest summary (crate::fleet); no parameter but the token.
 async fn fleet(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
-    let pairs = match query_pairs(raw.as_deref()) {
-        Ok(p) => p,
-        Err(r) => return r,
-    };
-    if let Some((other, _)) = pairs.iter().find(|(k, _)| k != "token") {
-        return unknown_parameter(other);
-    }
-    json(200, app.feed.fleet().to_string())
+    fixed_answer(raw.as_deref(), || app.feed.fleet())
 }
 
 /// What a crew action's body takes: the work orders' actions need `at_ms` in any body; the incidents'
