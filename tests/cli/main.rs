@@ -6,6 +6,7 @@ mod common;
 mod dashboard;
 mod fatigue;
 mod help;
+mod hostile;
 mod incidents;
 mod live;
 mod live_orders;

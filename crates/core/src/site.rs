@@ -493,9 +493,30 @@ impl Site {
                 )));
             }
         }
+        // Every segment has its analyzer state and report: a site of millions (a point typed 1e9 m
+        // out, a segment length of a millimetre) took replay past 17 GB before its first sample (found
+        // from outside).
+        let cut = |points: &[[f64; 3]]| (polyline_length_m(points) / self.segment_length_m).ceil();
+        let segments: f64 = self.routes.iter().map(|r| cut(&r.points).max(1.0)).sum::<f64>()
+            + self
+                .roads
+                .iter()
+                .map(|r| r.segments.map_or_else(|| cut(&r.points).max(1.0), |n| n as f64))
+                .sum::<f64>();
+        if !(segments <= MAX_SEGMENTS as f64) {
+            return Err(SiteProblem(format!(
+                "the routes and roads cut into {segments:.0} segments of `segment_length_m` = {} m; \
+                 a site has at most {MAX_SEGMENTS} (a point far off the others, or a segment length \
+                 in the wrong unit?)",
+                self.segment_length_m
+            )));
+        }
         Ok(())
     }
 }
+
+/// The most segments a site may cut into: 5,000 km of road at 50 m, a hundred mines' worth.
+pub const MAX_SEGMENTS: usize = 100_000;
 
 /// A route resolved into segments of about `segment_length_m`.
 #[derive(Debug, Clone)]
