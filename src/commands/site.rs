@@ -64,7 +64,7 @@ impl LearnArgs {
         let previous = previous_path
             .as_ref()
             .map(|p| -> anyhow::Result<Site> {
-                let text = std::fs::read_to_string(p)
+                let text = haulmon_core::side_file::read_to_string(p)
                     .with_context(|| format!("cannot read the previous network {}", p.display()))?;
                 Ok(Site::parse(&text, &p.display().to_string())?)
             })

@@ -45,7 +45,7 @@ impl SynthArgs {
         let mut site = match &self.site {
             None => Site::default_site(),
             Some(p) => {
-                let text = std::fs::read_to_string(p)
+                let text = haulmon_core::side_file::read_to_string(p)
                     .with_context(|| format!("cannot read site file {}", p.display()))?;
                 Site::parse(&text, &p.display().to_string())?
             }

@@ -7,6 +7,7 @@ pub mod config;
 pub mod fleet;
 pub mod geodesy;
 pub mod sample;
+pub mod side_file;
 pub mod site;
 pub mod snapshot;
 pub mod text;

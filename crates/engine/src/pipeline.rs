@@ -138,7 +138,7 @@ pub fn replay_sites(
         });
     }
     let site_path = out.join("site.learned.toml");
-    let previous = match std::fs::read_to_string(&site_path) {
+    let previous = match haulmon_core::side_file::read_to_string(&site_path) {
         Ok(text) => Some(haulmon_core::site::Site::parse(
             &text,
             &site_path.display().to_string(),
@@ -197,7 +197,7 @@ fn load_site(path: &str) -> Result<haulmon_core::site::Site, ReplayError> {
     if path.is_empty() {
         return Ok(haulmon_core::site::Site::default_site());
     }
-    let text = std::fs::read_to_string(path).map_err(|source| ReplayError::SiteFile {
+    let text = haulmon_core::side_file::read_to_string(std::path::Path::new(path)).map_err(|source| ReplayError::SiteFile {
         path: path.to_string(),
         source,
     })?;

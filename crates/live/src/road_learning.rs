@@ -167,7 +167,7 @@ fn list_files(dir: &Path) -> std::io::Result<Vec<NetworkFile>> {
 }
 
 fn read_site(path: &Path) -> Result<Site, RoadLearningError> {
-    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    let text = haulmon_core::side_file::read_to_string(path).map_err(io_err(path))?;
     Ok(Site::parse(&text, &path.display().to_string())?)
 }
 

@@ -24,6 +24,14 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
+    /// Another file the config names (a predictor file), said as what it is.
+    #[error("cannot read {what} {path}: {source}")]
+    ReadFile {
+        what: &'static str,
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("config {origin}: {message}")]
     Parse { origin: String, message: String },
     #[error("config {origin}: key `{key}`: {message}")]
@@ -688,7 +696,7 @@ impl Config {
         match path {
             None => Ok(Config::default()),
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                let text = crate::side_file::read_to_string(p).map_err(|source| ConfigError::Read {
                     path: p.display().to_string(),
                     source,
                 })?;
@@ -1483,7 +1491,8 @@ pub fn load_predictor_file(
     path: &Path,
 ) -> Result<Vec<haulmon_models::predictor::Predictor>, ConfigError> {
     let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+    let text = crate::side_file::read_to_string(path).map_err(|source| ConfigError::ReadFile {
+        what: "predictor file",
         path: origin.clone(),
         source,
     })?;
