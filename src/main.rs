@@ -13,8 +13,10 @@ use tracing_subscriber::EnvFilter;
 /// `HAULMON_LOG_FORMAT=json`, one JSON object each (for journald and log shippers).
 fn init_log() -> Result<(), String> {
     let filter = EnvFilter::try_from_env("HAULMON_LOG").unwrap_or_else(|_| EnvFilter::new("warn"));
+    // Colours only for a person at a terminal: in a file, a pipe or journald they are noise (#37).
     let log = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr);
     match std::env::var("HAULMON_LOG_FORMAT").as_deref() {
         Ok("json") => log.json().init(),

@@ -48,7 +48,10 @@ fn a_site_of_millions_of_segments_is_refused() {
             let o = haulmon(&args);
             let err = String::from_utf8_lossy(&o.stderr);
             assert!(!o.status.success(), "{what}: {args:?}");
-            assert!(err.contains("segments of `segment_length_m`") && err.contains("at most 100000"), "{what}: {err}");
+            assert!(
+                err.contains("segments of `segment_length_m`") && err.contains("at most 100000"),
+                "{what}: {err}"
+            );
             assert!(err.contains("site.toml"), "{what}: {err}");
         }
     }
@@ -93,18 +96,200 @@ fn a_side_file_beyond_16_mib_is_refused_with_one_line() {
     let learned = learned.to_str().unwrap();
     let cases: [(&[&str], &str); 7] = [
         (&["config", "check", "/dev/zero"], "config file /dev/zero"),
-        (&["replay", "--config", "/dev/zero", "--out", out, sample], "config file /dev/zero"),
-        (&["replay", "--predictors", "/dev/zero", "--out", out, sample], "predictor file /dev/zero"),
+        (
+            &["replay", "--config", "/dev/zero", "--out", out, sample],
+            "config file /dev/zero",
+        ),
+        (
+            &["replay", "--predictors", "/dev/zero", "--out", out, sample],
+            "predictor file /dev/zero",
+        ),
         (&["config", "check", site_config], "/dev/zero"),
-        (&["replay", "--config", site_config, "--out", out, sample], "/dev/zero"),
-        (&["site", "learn", "--previous", "/dev/zero", "--out", learned, sample], "previous network /dev/zero"),
-        (&["synth", "--site", "/dev/zero", "--out", out], "site file /dev/zero"),
+        (
+            &["replay", "--config", site_config, "--out", out, sample],
+            "/dev/zero",
+        ),
+        (
+            &[
+                "site",
+                "learn",
+                "--previous",
+                "/dev/zero",
+                "--out",
+                learned,
+                sample,
+            ],
+            "previous network /dev/zero",
+        ),
+        (
+            &["synth", "--site", "/dev/zero", "--out", out],
+            "site file /dev/zero",
+        ),
     ];
     for (args, names) in cases {
         let o = haulmon_capped(args);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains(names) && err.contains("16 MiB"), "{args:?}: {err}");
+        assert!(
+            err.contains(names) && err.contains("16 MiB"),
+            "{args:?}: {err}"
+        );
         assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
     }
+}
+
+/// What a run of `haulmon ARGS` with `stdin` ended with: its exit status, stderr and peak resident
+/// memory in MiB (from wait4, the kernel's own count for this child).
+fn run_measured(args: &[&str], stdin: std::process::Stdio) -> (i32, String, u64) {
+    use std::io::Read as _;
+    let mut child = crate::common::command()
+        .args(args)
+        .stdin(stdin)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run haulmon");
+    let mut stderr = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = stderr.read_to_string(&mut text);
+        text
+    });
+    let (mut status, mut usage) = (0, unsafe { std::mem::zeroed::<libc::rusage>() });
+    // SAFETY: the child is ours and not waited for elsewhere; status and usage are valid out-pointers.
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32, "wait4");
+    let code = if libc::WIFEXITED(status) {
+        libc::WEXITSTATUS(status)
+    } else {
+        128 + libc::WTERMSIG(status)
+    };
+    (code, reader.join().unwrap(), usage.ru_maxrss as u64 / 1024)
+}
+
+/// Endless input that is no log at all — `yes a` on stdin, /dev/urandom, a gzip of rejected rows — is
+/// read in bounded memory and given up after its first 64 MiB of text with one warning naming it, exit
+/// 0; for replay, `fit` and `site learn` alike (on 0bddbb9 every rejected row before the next accepted
+/// one was held: `yes a | haulmon replay -` took 1.8 GB in 1.6 s and kept going).
+#[test]
+fn endless_rejected_rows_are_read_in_bounded_memory_and_given_up() {
+    let dir = tempfile::tempdir().unwrap();
+    // A gzip of a header and one bad row repeated (2.2 M rows, 150 MiB of text).
+    let header = include_str!("../../replay-data/HT101_2019-07-01.csv")
+        .lines()
+        .next()
+        .unwrap();
+    let bad = "KUC,2019-07-01 06:04:44.164,HT101,168805.8,Loaded,fast,2,204.7,7456.4,7458.6,7620.3,7838.8,1000.0,500.0,1420.0\n";
+    let plain = dir.path().join("bad.csv");
+    {
+        use std::io::Write as _;
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&plain).unwrap());
+        writeln!(f, "{header}").unwrap();
+        for _ in 0..1_400_000 {
+            f.write_all(bad.as_bytes()).unwrap();
+        }
+    }
+    let st = std::process::Command::new("gzip")
+        .arg(&plain)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let gz = dir.path().join("bad.csv.gz");
+    let out = dir.path().join("o");
+    let (gz, out) = (gz.to_str().unwrap(), out.to_str().unwrap());
+    let learned = dir.path().join("l.toml");
+    let learned = learned.to_str().unwrap();
+    let fitted = dir.path().join("p.toml");
+    let fitted = fitted.to_str().unwrap();
+    let yes = || {
+        let mut y = std::process::Command::new("yes")
+            .arg("a")
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::process::Stdio::from(y.stdout.take().unwrap())
+    };
+    let null = std::process::Stdio::null;
+    let cases: Vec<(Vec<&str>, std::process::Stdio, &str)> = vec![
+        (vec!["replay", "--out", out, "-"], yes(), "-"),
+        (
+            vec!["replay", "--out", out, "/dev/urandom"],
+            null(),
+            "/dev/urandom",
+        ),
+        (vec!["replay", "--out", out, gz], null(), "bad.csv.gz"),
+        (
+            vec![
+                "fit", "--model", "793C", "--state", "loaded", "--out", fitted, "-",
+            ],
+            yes(),
+            "-",
+        ),
+        (vec!["site", "learn", "--out", learned, "-"], yes(), "-"),
+    ];
+    for (args, stdin, names) in cases {
+        let (code, err, rss_mib) = run_measured(&args, stdin);
+        assert!(rss_mib < 64, "{args:?}: {rss_mib} MiB\n{err}");
+        let said: Vec<&str> = err.lines().filter(|l| l.contains("64 MiB")).collect();
+        assert_eq!(said.len(), 1, "{args:?} (exit {code}): {err}");
+        assert!(
+            said[0].contains(names) && said[0].contains("not read further"),
+            "{args:?}: {err}"
+        );
+        if args[0] == "replay" {
+            assert_eq!(code, 0, "{args:?}: {err}");
+        }
+        // Warnings in a pipe carry no terminal colours (on 0bddbb9 they did).
+        assert!(!err.contains('\u{1b}'), "{args:?}: {err:?}");
+    }
+}
+
+/// A regular file of a million rejected rows ends in bounded memory; rows of a truck outside the fleet
+/// are a real case and read to the end (not given up as "not a log"); rejected.csv keeps the first
+/// `log.max_rejected_rows` and the rest are counted (on 0bddbb9 the file took 270 MB, linearly, and a
+/// gzip of one row repeated wrote an 8 GB rejected.csv).
+#[test]
+fn a_million_rejected_rows_end_in_bounded_memory_and_the_kept_ones_are_capped() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = include_str!("../../replay-data/HT101_2019-07-01.csv");
+    let mut lines = sample.lines();
+    let header = lines.next().unwrap();
+    let row = lines.next().unwrap().replace("HT101", "HT999");
+    let log = dir.path().join("HT999.csv");
+    const ROWS: u64 = 1_000_100;
+    {
+        use std::io::Write as _;
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&log).unwrap());
+        writeln!(f, "{header}").unwrap();
+        for _ in 0..ROWS {
+            writeln!(f, "{row}").unwrap();
+        }
+    }
+    let out = dir.path().join("o");
+    let (code, err, rss_mib) = run_measured(
+        &[
+            "replay",
+            "--out",
+            out.to_str().unwrap(),
+            log.to_str().unwrap(),
+        ],
+        std::process::Stdio::null(),
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(rss_mib < 64, "{rss_mib} MiB");
+    assert!(!err.contains("not read further"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let rows = &summary["rows"];
+    assert_eq!(rows["rejected"], ROWS, "{rows}");
+    assert_eq!(
+        rows["rejected_by_reason"]["unknown_equipment"], ROWS,
+        "{rows}"
+    );
+    assert_eq!(rows["rejected_not_kept"], ROWS - 1_000_000, "{rows}");
+    let kept = std::io::BufRead::lines(std::io::BufReader::new(
+        std::fs::File::open(out.join("rejected.csv")).unwrap(),
+    ))
+    .count();
+    assert_eq!(kept as u64, 1 + 1_000_000);
 }

@@ -40,7 +40,10 @@ mod tests {
         let path = dir.path().join("c.toml");
         let mut text = vec![b'#'; MAX_SIDE_FILE_BYTES as usize];
         std::fs::write(&path, &text).unwrap();
-        assert_eq!(read_to_string(&path).unwrap().len() as u64, MAX_SIDE_FILE_BYTES);
+        assert_eq!(
+            read_to_string(&path).unwrap().len() as u64,
+            MAX_SIDE_FILE_BYTES
+        );
         text.push(b'\n');
         std::fs::write(&path, &text).unwrap();
         let e = read_to_string(&path).unwrap_err();

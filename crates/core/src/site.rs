@@ -497,11 +497,18 @@ impl Site {
         // out, a segment length of a millimetre) took replay past 17 GB before its first sample (found
         // from outside).
         let cut = |points: &[[f64; 3]]| (polyline_length_m(points) / self.segment_length_m).ceil();
-        let segments: f64 = self.routes.iter().map(|r| cut(&r.points).max(1.0)).sum::<f64>()
+        let segments: f64 = self
+            .routes
+            .iter()
+            .map(|r| cut(&r.points).max(1.0))
+            .sum::<f64>()
             + self
                 .roads
                 .iter()
-                .map(|r| r.segments.map_or_else(|| cut(&r.points).max(1.0), |n| n as f64))
+                .map(|r| {
+                    r.segments
+                        .map_or_else(|| cut(&r.points).max(1.0), |n| n as f64)
+                })
                 .sum::<f64>();
         if !(segments <= MAX_SEGMENTS as f64) {
             return Err(SiteProblem(format!(

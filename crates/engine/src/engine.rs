@@ -175,6 +175,8 @@ pub struct Engine {
     written_incidents: Option<HashSet<String>>,
     /// The trucks whose input is ending, while `finish` / `finish_trucks` emits.
     finishing: Option<HashSet<u32>>,
+    /// `log.max_rejected_rows`: rejected rows a replay keeps in rejected.csv (the rest are counted).
+    max_rejected_rows: u64,
 }
 
 /// The trucks `only` picks, as a set.
@@ -217,6 +219,7 @@ impl Engine {
             stopped_recording: None,
             written_incidents: None,
             finishing: None,
+            max_rejected_rows: config.log.max_rejected_rows,
         }
     }
 
@@ -426,6 +429,13 @@ impl Engine {
             (&row.sample, &row.reason)
         {
             self.analyzers.sensor.time_went_back(s, *previous_ms);
+        }
+        // A replay keeps the first `max_rejected_rows` (a gzip of one bad row repeated wrote an 8 GB
+        // rejected.csv, #37); the daemon keeps every one, in rejected.csv's rotated parts (its restart
+        // counts them from the file).
+        if !self.hold && self.rows.rejected > self.max_rejected_rows {
+            self.rows.rejected_not_kept += 1;
+            return Ok(());
         }
         let written = self
             .sinks

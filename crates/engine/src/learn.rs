@@ -183,6 +183,9 @@ pub fn learn_by_window(
     if let Some((start, traces)) = window {
         close(start, traces, &mut steps);
     }
+    for (file, why) in &merge.unusable_files {
+        tracing::warn!("{file} is not a usable log ({why})");
+    }
     if steps.is_empty() {
         return Err(LearnError::Traces {
             logs: names(),

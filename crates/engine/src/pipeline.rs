@@ -197,10 +197,13 @@ fn load_site(path: &str) -> Result<haulmon_core::site::Site, ReplayError> {
     if path.is_empty() {
         return Ok(haulmon_core::site::Site::default_site());
     }
-    let text = haulmon_core::side_file::read_to_string(std::path::Path::new(path)).map_err(|source| ReplayError::SiteFile {
-        path: path.to_string(),
-        source,
-    })?;
+    let text =
+        haulmon_core::side_file::read_to_string(std::path::Path::new(path)).map_err(|source| {
+            ReplayError::SiteFile {
+                path: path.to_string(),
+                source,
+            }
+        })?;
     Ok(haulmon_core::site::Site::parse(&text, path)?)
 }
 

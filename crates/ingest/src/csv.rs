@@ -310,6 +310,11 @@ impl LogReader {
             .unwrap_or_else(|| self.records.byte_position())
     }
 
+    /// Bytes of text read so far (after decompression, unlike [`LogReader::bytes_read`]).
+    pub fn bytes_decoded(&self) -> u64 {
+        self.records.byte_position()
+    }
+
     pub fn file_len(&self) -> u64 {
         self.file_len
     }

@@ -43,6 +43,15 @@ pub enum Next {
     Rejected(RejectedRow),
 }
 
+/// Rows rejected in a row that the merge queues before handing them on: a file of nothing but rejected
+/// rows (`yes a`, /dev/urandom, rows of a truck not in the fleet) is read a slice at a time, not whole
+/// (#37: the queue took 1.8 GB before an abort).
+const MAX_QUEUED_REJECTS: usize = 1024;
+
+/// A file none of whose rows is accepted (or of a truck outside the fleet) in this many bytes of text is
+/// not a log: its reading stops there (#37: `yes a`, /dev/urandom, a gzip of garbage read for good).
+pub const NOT_A_LOG_BYTES: u64 = 64 << 20;
+
 struct Pending {
     order: usize,
     path: PathBuf,
@@ -61,6 +70,13 @@ pub struct LogMerge {
     one: Vec<StrutSample>,
     heap: BinaryHeap<Reverse<(i64, usize)>>,
     queue: VecDeque<RejectedRow>,
+    /// The file whose reading up to its next accepted row was cut short to hand on its rejected rows:
+    /// read on before anything else.
+    resume: Option<usize>,
+    /// Per open file: whether it has had a row of a log (accepted, or only of a truck or site outside
+    /// this fleet: a real case, read to its end), its rejected rows so far and the first's reason.
+    log_like: Vec<bool>,
+    rejected_rows: Vec<(u64, &'static str)>,
     order: TruckOrder,
     bytes_done: u64,
     pub total_bytes: u64,
@@ -95,6 +111,9 @@ impl LogMerge {
                         first_ms = s.time_ms;
                         break;
                     }
+                    if r.bytes_decoded() >= NOT_A_LOG_BYTES {
+                        break;
+                    }
                 }
             }
             pending.push(Pending {
@@ -116,6 +135,9 @@ impl LogMerge {
             one: Vec::with_capacity(1),
             heap: BinaryHeap::new(),
             queue: VecDeque::new(),
+            resume: None,
+            log_like: vec![false; paths.len()],
+            rejected_rows: vec![(0, ""); paths.len()],
             order: TruckOrder::new(n_trucks, schema_jump_ms),
             bytes_done: 0,
             total_bytes,
@@ -155,6 +177,12 @@ impl LogMerge {
         loop {
             if let Some(r) = self.queue.pop_front() {
                 return Ok(Some(Next::Rejected(r)));
+            }
+            // Nothing else moves until that file has its next row (the order of the rows is as if it
+            // had been read on at once).
+            if let Some(idx) = self.resume.take() {
+                self.advance(idx)?;
+                continue;
             }
             // Open every file whose first sample is due before the earliest pending head.
             let next_due = self.heap.peek().map(|Reverse((t, _))| *t);
@@ -210,6 +238,7 @@ impl LogMerge {
         while let Some(row) = reader.next_row(head)? {
             match row.outcome {
                 Ok(()) => {
+                    self.log_like[idx] = true;
                     reader.current_line = row.line;
                     if is_top {
                         if let Some(mut top) = self.heap.peek_mut() {
@@ -221,13 +250,44 @@ impl LogMerge {
                     self.has_head[idx] = true;
                     return Ok(());
                 }
-                Err(reason) => self.queue.push_back(RejectedRow {
-                    file: reader.display_name().clone(),
-                    line: row.line,
-                    sample: None,
-                    reason,
-                    raw: reader.raw(),
-                }),
+                Err(reason) => {
+                    self.log_like[idx] |= matches!(
+                        reason,
+                        RejectReason::UnknownEquipment(_) | RejectReason::SiteMismatch { .. }
+                    );
+                    let seen = &mut self.rejected_rows[idx];
+                    if seen.0 == 0 {
+                        seen.1 = reason.code();
+                    }
+                    seen.0 += 1;
+                    self.queue.push_back(RejectedRow {
+                        file: reader.display_name().clone(),
+                        line: row.line,
+                        sample: None,
+                        reason,
+                        raw: reader.raw(),
+                    });
+                    if !self.log_like[idx] && reader.bytes_decoded() >= NOT_A_LOG_BYTES {
+                        let (rows, first) = self.rejected_rows[idx];
+                        let why = format!(
+                            "no row accepted in its first {} MiB ({rows} rows rejected, the first as \
+                             `{first}`), not read further",
+                            NOT_A_LOG_BYTES >> 20,
+                        );
+                        let name = reader.display_name().to_string();
+                        // A file without a usable header is listed already: one entry, both reasons.
+                        match self.unusable_files.iter_mut().find(|(f, _)| *f == name) {
+                            Some((_, reason)) => *reason = format!("{reason}; {why}"),
+                            None => self.unusable_files.push((name, why)),
+                        }
+                        break;
+                    }
+                    if self.queue.len() >= MAX_QUEUED_REJECTS {
+                        // The heap is left as it is: nothing takes from it before this file reads on.
+                        self.resume = Some(idx);
+                        return Ok(());
+                    }
+                }
             }
         }
         self.bytes_done += reader.file_len();
@@ -289,4 +349,67 @@ pub fn is_stream(path: &std::path::Path) -> bool {
 
 fn reader_line(r: &LogReader) -> u64 {
     r.current_line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Item, LogMerge, RowSchema, MAX_QUEUED_REJECTS};
+    use haulmon_core::config::Config;
+    use haulmon_core::fleet::Fleet;
+    use std::sync::Arc;
+
+    const HEADER: &str =
+        "site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,\
+                          payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m\n";
+
+    fn row(truck: &str, second: u32) -> String {
+        format!(
+            "KUC,2019-07-01 06:{:02}:{:02}.000,{truck},1000.0,Loaded,16.4,2,204.7,7456.4,7458.6,7620.3,7838.8,1000.0,500.0,1420.0\n",
+            second / 60,
+            second % 60
+        )
+    }
+
+    /// Rows rejected in a run longer than the merge queues at once come out in the order of the file,
+    /// all before that file's next accepted row, with the other file's rows where their times put them —
+    /// as when the run was read whole.
+    #[test]
+    fn a_long_run_of_rejected_rows_keeps_its_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let bad = 3 * MAX_QUEUED_REJECTS + 7;
+        let mut a = format!("{HEADER}{}", row("HT101", 0));
+        for _ in 0..bad {
+            a.push_str("KUC,not a time,HT101\n");
+        }
+        a.push_str(&row("HT101", 10));
+        let mut b = HEADER.to_string();
+        for s in [5, 8, 12] {
+            b.push_str(&row("HT201", s));
+        }
+        let (pa, pb) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+        std::fs::write(&pa, a).unwrap();
+        std::fs::write(&pb, b).unwrap();
+        let config = Config::default();
+        let schema = Arc::new(RowSchema::new(
+            &config,
+            Arc::new(Fleet::from_config(&config)),
+        ));
+        let mut merge = LogMerge::open(&[pa, pb], schema).unwrap();
+        let mut seen = Vec::new();
+        while let Some(item) = merge.next_item().unwrap() {
+            seen.push(match item {
+                Item::Accepted(s) => format!("t{}", (s.time_ms / 1000) % 3600),
+                Item::Rejected(r) => format!("{}:{}", &r.file[r.file.len() - 5..], r.line),
+            });
+        }
+        let mut expected = vec!["t0".to_string()];
+        expected.extend((0..bad).map(|k| format!("a.csv:{}", k + 3)));
+        expected.extend(["t5", "t8", "t10", "t12"].map(String::from));
+        let differ = seen.iter().zip(&expected).position(|(a, b)| a != b);
+        assert_eq!(
+            (seen.len(), differ),
+            (expected.len(), None),
+            "first difference"
+        );
+    }
 }

@@ -122,6 +122,9 @@ pub fn fit_logs(
             data.push(&[s.service_hours_h, gs], sp);
         }
     }
+    for (file, why) in &merge.unusable_files {
+        eprintln!("haulmon: warning: {file} is not a usable log ({why})");
+    }
     if data.is_empty() {
         return Err(FitError::NoData {
             model: opts.truck_model.clone(),

@@ -312,6 +312,8 @@ pub struct LogFormat {
     /// Longest row read whole, bytes; a longer one is rejected (`record_too_long`) with its first bytes
     /// kept, and reading goes on at the next line end, so memory stays bounded on any input.
     pub max_record_bytes: usize,
+    /// Rejected rows a replay keeps in rejected.csv; beyond it they are counted only.
+    pub max_rejected_rows: u64,
     pub columns: Columns,
 }
 
@@ -696,10 +698,11 @@ impl Config {
         match path {
             None => Ok(Config::default()),
             Some(p) => {
-                let text = crate::side_file::read_to_string(p).map_err(|source| ConfigError::Read {
-                    path: p.display().to_string(),
-                    source,
-                })?;
+                let text =
+                    crate::side_file::read_to_string(p).map_err(|source| ConfigError::Read {
+                        path: p.display().to_string(),
+                        source,
+                    })?;
                 Config::from_toml_str(&text, &p.display().to_string())
             }
         }
@@ -1095,6 +1098,12 @@ impl Config {
                     format!("`{name}` is already the column of log.columns.{other}"),
                 ));
             }
+        }
+        if log.max_rejected_rows > 1 << 40 {
+            return Err(bad(
+                "log.max_rejected_rows",
+                "must be 0 to 1099511627776".into(),
+            ));
         }
         if !(256..=1 << 30).contains(&log.max_record_bytes) {
             return Err(bad(

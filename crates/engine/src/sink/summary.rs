@@ -22,6 +22,8 @@ pub struct RowCounts {
     pub rejected: u64,
     /// Rejected rows by reason code.
     pub rejected_by_reason: BTreeMap<String, u64>,
+    /// Rejected rows counted but not kept in rejected.csv, beyond `log.max_rejected_rows` (replay).
+    pub rejected_not_kept: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -270,6 +272,14 @@ impl Summary {
                 .map(|(k, v)| format!("{k} {v}"))
                 .collect();
             let _ = writeln!(s, "rejected: {}", reasons.join(", "));
+        }
+        if r.rejected_not_kept > 0 {
+            let _ = writeln!(
+                s,
+                "rejected rows not kept in rejected.csv: {} (beyond log.max_rejected_rows, {} kept)",
+                r.rejected_not_kept,
+                r.rejected - r.rejected_not_kept
+            );
         }
         for f in &self.unusable_files {
             let _ = writeln!(s, "unusable file {}: {}", f.file, f.reason);
