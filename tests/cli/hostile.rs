@@ -293,3 +293,77 @@ fn a_million_rejected_rows_end_in_bounded_memory_and_the_kept_ones_are_capped() 
     .count();
     assert_eq!(kept as u64, 1 + 1_000_000);
 }
+
+/// Outputs written whole (`site learn --out`, `--geojson`, replay's summary and segment files) write
+/// through a symlink to what it names and to a device or FIFO as they are, or refuse: never a regular
+/// file left where a device, FIFO or link was (on 0bddbb9, run as root, `site learn --out /dev/full`
+/// replaced the device with a file and exited 0, and a symlink was replaced by a file).
+#[test]
+fn whole_file_outputs_write_through_links_and_devices_or_refuse() {
+    use std::os::unix::fs::FileTypeExt as _;
+    let dir = tempfile::tempdir().unwrap();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let sample = sample.to_str().unwrap();
+    let at = |name: &str| dir.path().join(name);
+    let kind = |name: &str| std::fs::symlink_metadata(at(name)).unwrap().file_type();
+    // A link to a file not there yet: the file is written, the link stays.
+    std::os::unix::fs::symlink("learned.toml", at("link.toml")).unwrap();
+    let fifo = std::ffi::CString::new(at("fifo.geojson").to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(fifo.as_ptr(), 0o644) }, 0);
+    let link = at("link.toml");
+    let o = haulmon(&["site", "learn", "--out", link.to_str().unwrap(), sample]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(kind("link.toml").is_symlink());
+    assert!(std::fs::read_to_string(at("learned.toml"))
+        .unwrap()
+        .contains("[[roads]]"));
+    // A FIFO nobody reads: refused, and still a FIFO.
+    let out = at("o.toml");
+    let o = haulmon(&[
+        "site",
+        "learn",
+        "--out",
+        out.to_str().unwrap(),
+        "--geojson",
+        at("fifo.geojson").to_str().unwrap(),
+        sample,
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("fifo.geojson"));
+    assert!(kind("fifo.geojson").is_fifo());
+    // Devices (made here, as root can): a full one refuses with its error, a null one takes it (`--fresh`:
+    // an existing `--out` is otherwise read as the previous network).
+    if unsafe { libc::geteuid() } == 0 {
+        for (name, minor) in [("full", 7), ("null", 3)] {
+            let c = std::ffi::CString::new(at(name).to_str().unwrap()).unwrap();
+            let dev = libc::makedev(1, minor);
+            assert_eq!(
+                unsafe { libc::mknod(c.as_ptr(), libc::S_IFCHR | 0o666, dev) },
+                0
+            );
+        }
+        let o = haulmon(&[
+            "site",
+            "learn",
+            "--fresh",
+            "--out",
+            at("full").to_str().unwrap(),
+            sample,
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("No space left on device"),
+            "{err}"
+        );
+        let o = haulmon(&[
+            "site",
+            "learn",
+            "--fresh",
+            "--out",
+            at("null").to_str().unwrap(),
+            sample,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(kind("full").is_char_device() && kind("null").is_char_device());
+    }
+}

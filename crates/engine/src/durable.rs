@@ -6,10 +6,26 @@
 
 use std::path::{Path, PathBuf};
 
-/// Write `bytes` to `path` through `path` + ".tmp": the temporary file's contents reach the disk before
-/// the rename, and the rename after it.
+/// Write `bytes` to `path`. A symlink is followed to what it names (the link stays). Where that is a
+/// regular file or nothing yet, the bytes go through a temporary file beside it + ".tmp": its contents
+/// reach the disk before the rename, and the rename after it. Where it is a device, a FIFO or a socket,
+/// the bytes are written to it as to any file, and its error (a full device, a FIFO without a reader)
+/// is the answer: nothing is ever renamed over it (#37: `site learn --out /dev/full` left a regular
+/// file where the device was, and a symlink was replaced by a file instead of writing to its target).
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write as _;
+    let path = &resolve_links(path)?;
+    if let Ok(m) = std::fs::metadata(path) {
+        if !m.is_file() && !m.is_dir() {
+            use std::os::unix::fs::OpenOptionsExt as _;
+            // O_NONBLOCK: a FIFO nobody reads is refused (ENXIO) rather than waited on for good.
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .custom_flags(libc::O_NONBLOCK)
+                .open(path)?;
+            return f.write_all(bytes).and_then(|()| f.flush());
+        }
+    }
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
@@ -23,6 +39,29 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         return Err(e);
     }
     sync_dir(path)
+}
+
+/// `path` with the symlinks it ends in followed (those of its folders are the folder's business: a
+/// rename within the folder goes through them); a link to nothing yet gives what it names.
+fn resolve_links(path: &Path) -> std::io::Result<PathBuf> {
+    let mut p = path.to_path_buf();
+    // As the kernel's limit (ELOOP) for a path's links.
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&p) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let to = std::fs::read_link(&p)?;
+                p = match p.parent() {
+                    Some(dir) if to.is_relative() => dir.join(to),
+                    _ => to,
+                };
+            }
+            _ => return Ok(p),
+        }
+    }
+    Err(std::io::Error::new(
+        std::io::ErrorKind::InvalidInput,
+        "too many levels of symbolic links",
+    ))
 }
 
 /// Open `path` to read it only if it is a regular file (a symlink to one is fine): a FIFO put in its
