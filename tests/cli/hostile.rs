@@ -367,3 +367,36 @@ fn whole_file_outputs_write_through_links_and_devices_or_refuse() {
         assert!(kind("full").is_char_device() && kind("null").is_char_device());
     }
 }
+
+/// The same stream named twice — `- -`, or a FIFO and a link to it — is refused with one line before a
+/// row is read (on 0bddbb9 two readers split it: of 5,264 rows 593 were accepted, 4,671 discarded as
+/// "not a log", one row cut in two).
+#[test]
+fn the_same_stream_given_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let out = dir.path().join("o");
+    let out = out.to_str().unwrap();
+    let stdin = std::process::Stdio::from(std::fs::File::open(&sample).unwrap());
+    let (code, err, _) = run_measured(&["replay", "--out", out, "-", "-"], stdin);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("same stream") && err.trim_end().lines().count() == 1,
+        "{err}"
+    );
+    let fifo = dir.path().join("feed.fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+    let link = dir.path().join("also.fifo");
+    std::os::unix::fs::symlink(&fifo, &link).unwrap();
+    let (fifo, link) = (fifo.to_str().unwrap(), link.to_str().unwrap());
+    let (code, err, _) = run_measured(
+        &["replay", "--out", out, fifo, link],
+        std::process::Stdio::null(),
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("same stream") && err.contains("also.fifo"),
+        "{err}"
+    );
+}

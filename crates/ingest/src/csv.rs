@@ -33,6 +33,11 @@ pub enum LogError {
         #[source]
         source: std::io::Error,
     },
+    /// A stream can be read once: given twice, two readers would split its rows between them.
+    #[error(
+        "log {path} is the same stream as {first}: a stream can be read only once, give it once"
+    )]
+    StreamTwice { path: String, first: String },
 }
 
 /// Everything a reader needs to turn fields into SI samples, shared by all readers of a run.

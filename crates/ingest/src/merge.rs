@@ -88,6 +88,7 @@ impl LogMerge {
     pub fn open(paths: &[PathBuf], schema: Arc<RowSchema>) -> Result<LogMerge, LogError> {
         let mut pending = Vec::with_capacity(paths.len());
         let mut total_bytes = 0;
+        refuse_a_stream_twice(paths)?;
         for (order, path) in paths.iter().enumerate() {
             // A stream (stdin, a pipe, a FIFO, process substitution) can be read only once: it is not
             // probed and joins the merge from the start. That changes when its rows are read, not the
@@ -345,6 +346,31 @@ pub fn is_stream(path: &std::path::Path) -> bool {
             let t = m.file_type();
             t.is_fifo() || t.is_socket() || t.is_char_device()
         })
+}
+
+/// The same stream named twice (`- -`, one FIFO under two names) is refused: two readers would each
+/// take part of its rows (#37: of 5,264 rows, 593 accepted and 4,671 taken for "not a log").
+fn refuse_a_stream_twice(paths: &[PathBuf]) -> Result<(), LogError> {
+    use std::os::unix::fs::MetadataExt as _;
+    let mut seen: Vec<((u64, u64), &PathBuf)> = Vec::new();
+    for p in paths.iter().filter(|p| is_stream(p)) {
+        // Standard input by what it is, so that `-` and /dev/stdin (or the FIFO it is) meet too.
+        let meta = if p.as_os_str() == "-" {
+            std::fs::metadata("/dev/stdin")
+        } else {
+            std::fs::metadata(p)
+        };
+        let Ok(m) = meta else { continue };
+        let id = (m.dev(), m.ino());
+        if let Some((_, first)) = seen.iter().find(|(known, _)| *known == id) {
+            return Err(LogError::StreamTwice {
+                path: p.display().to_string(),
+                first: first.display().to_string(),
+            });
+        }
+        seen.push((id, p));
+    }
+    Ok(())
 }
 
 fn reader_line(r: &LogReader) -> u64 {
