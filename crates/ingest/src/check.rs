@@ -276,6 +276,11 @@ fn not_finite(column: &'static str, value: f64) -> RejectReason {
 /// rejected as `time_jump`.
 pub const JUMP_CONFIRMATIONS: u32 = 3;
 
+/// The most samples of one truck at one millisecond: a logger writes one or two (two 30 ft samples in
+/// a second at speed share a second, not a millisecond). Each new one is compared with all of them, so
+/// a repeat is caught at any count (#37: after 64 at one timestamp repeats went through).
+pub const MAX_AT_ONE_TIME: usize = 4096;
+
 /// Per-truck time order, forward jumps and exact-duplicate detection.
 pub struct TruckOrder {
     last_ms: Vec<i64>,
@@ -331,8 +336,15 @@ impl TruckOrder {
         }
         // In order (or a confirmed jump): any run of jumps before it was a glitch, or is now the time.
         self.ahead[t] = None;
-        if s.time_ms == last && self.same_time[t].iter().any(|prev| bitwise_eq(prev, s)) {
-            return Err(RejectReason::Duplicate);
+        if s.time_ms == last {
+            if self.same_time[t].iter().any(|prev| bitwise_eq(prev, s)) {
+                return Err(RejectReason::Duplicate);
+            }
+            if self.same_time[t].len() >= MAX_AT_ONE_TIME {
+                return Err(RejectReason::Crowded {
+                    limit: MAX_AT_ONE_TIME,
+                });
+            }
         }
         self.take(s);
         Ok(())
@@ -403,8 +415,9 @@ impl TruckOrder {
             self.same_time[t].clear();
             self.last_ms[t] = s.time_ms;
         }
-        // Bounded: only samples sharing one millisecond timestamp are kept.
-        if self.same_time[t].len() < 64 {
+        // Bounded: only samples sharing one millisecond timestamp are kept, at most MAX_AT_ONE_TIME
+        // (`check` refuses more; the journal's restore takes what it held).
+        if self.same_time[t].len() < MAX_AT_ONE_TIME {
             self.same_time[t].push(*s);
         }
     }
@@ -505,6 +518,29 @@ mod tests {
     }
 
     const DAY: i64 = 86_400_000;
+
+    /// An exact repeat is a duplicate at any count of samples at one millisecond (on 0bddbb9 only the
+    /// first 64 were compared: the 65th's repeat was accepted), and there are at most MAX_AT_ONE_TIME.
+    #[test]
+    fn a_repeat_is_a_duplicate_at_any_count_at_one_time() {
+        let mut order = TruckOrder::new(1, DAY);
+        let nth = |k: usize| StrutSample {
+            speed_mps: k as f32,
+            ..at(0, 1_000)
+        };
+        for k in 0..MAX_AT_ONE_TIME {
+            assert_eq!(order.check(&nth(k)), Ok(()), "{k}");
+        }
+        for k in [0, 63, 64, 65, 1000, MAX_AT_ONE_TIME - 1] {
+            assert_eq!(order.check(&nth(k)), Err(RejectReason::Duplicate), "{k}");
+        }
+        assert_eq!(
+            order.check(&nth(MAX_AT_ONE_TIME)).unwrap_err().code(),
+            "too_many_at_one_time"
+        );
+        // The next millisecond starts afresh.
+        assert_eq!(order.check(&at(0, 1_001)), Ok(()));
+    }
 
     fn codes(order: &mut TruckOrder, times: &[i64]) -> Vec<&'static str> {
         times

@@ -44,6 +44,11 @@ pub enum RejectReason {
     },
     /// Identical to an accepted row of the same truck and time.
     Duplicate,
+    /// More samples of one truck at one millisecond than [`crate::check::MAX_AT_ONE_TIME`]: no logger
+    /// writes that many, and each is compared with the others for the duplicate rule.
+    Crowded {
+        limit: usize,
+    },
     /// Further ahead of the truck's previous accepted sample than `validation.max_forward_jump_s`: a
     /// broken clock (or a hostile sender) that must not become the truck's new time.
     TimeJump {
@@ -76,6 +81,7 @@ impl RejectReason {
             RejectReason::SiteMismatch { .. } => "site_mismatch",
             RejectReason::TimeBackwards { .. } => "time_backwards",
             RejectReason::Duplicate => "duplicate_row",
+            RejectReason::Crowded { .. } => "too_many_at_one_time",
             RejectReason::TimeJump { .. } => "time_jump",
         }
     }
@@ -135,6 +141,10 @@ impl fmt::Display for RejectReason {
                 "time goes backwards for this truck (previous accepted sample at {previous})"
             ),
             RejectReason::Duplicate => write!(f, "duplicate of an accepted row"),
+            RejectReason::Crowded { limit } => write!(
+                f,
+                "the truck has {limit} accepted samples at this millisecond already, the most there may be"
+            ),
             RejectReason::TimeJump {
                 previous,
                 ahead_s,
