@@ -45,9 +45,12 @@ fn main() -> ExitCode {
                 commands::write_stdout(format_args!("{}", e.render())).map_err(Into::into),
             );
         }
-        Err(e) => e.exit(),
+        Err(e) => return usage_error(&e),
     };
-    let cli = commands::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    let cli = match commands::Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(&e),
+    };
     // Every log line of a run carries the command it belongs to.
     let _span = tracing::info_span!("haulmon", command = matches.subcommand_name()).entered();
     exit_status(cli.command.run())
@@ -73,6 +76,37 @@ fn exit_status(result: anyhow::Result<()>) -> ExitCode {
     }
 }
 
+/// A command line clap refused, on one line as every other error (clap's own text is a paragraph: the
+/// error, a tip, the usage, a pointer to --help), with clap's exit status (2).
+fn usage_error(e: &clap::Error) -> ExitCode {
+    let text = e.render().to_string();
+    // The error is the first paragraph (the arguments it names may follow on lines of their own).
+    let what: Vec<&str> = text
+        .trim_start()
+        .lines()
+        .take_while(|l| !l.trim().is_empty())
+        .map(str::trim)
+        .collect();
+    let what = what.join(" ");
+    let what = what.strip_prefix("error: ").unwrap_or(&what);
+    eprintln!("haulmon: {} (see `--help`)", escape_controls(what));
+    ExitCode::from(e.exit_code().clamp(1, 255) as u8)
+}
+
+/// `text` with every control character escaped (`\n`, `\u{1b}`): an error is one line, also when a
+/// path or a config value it quotes holds a line break or a terminal escape (#37).
+fn escape_controls(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_debug().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 /// The error and its causes on one line, each cause once: the typed errors name their OS cause in
 /// their own message (so a log line of `{e}` alone is complete) and also carry it as their source.
 fn one_line(e: &anyhow::Error) -> String {
@@ -87,5 +121,5 @@ fn one_line(e: &anyhow::Error) -> String {
         }
         line.push_str(&text);
     }
-    line
+    escape_controls(&line)
 }

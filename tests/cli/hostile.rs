@@ -400,3 +400,41 @@ fn the_same_stream_given_twice_is_refused() {
         "{err}"
     );
 }
+
+/// Every error is one line: a command line clap refuses (its own text is a paragraph with a tip, the
+/// usage and a pointer to --help), and a path holding a line break or a terminal escape, which is shown
+/// escaped (on 0bddbb9 both took several lines, the escape raw).
+#[test]
+fn errors_are_one_line_with_control_characters_escaped() {
+    let cases: [(&[&str], i32, &str); 5] = [
+        (&["replay", "--bogus"], 2, "'--bogus'"),
+        (&["replay"], 2, "<LOGS>"),
+        (&["simulate", "--speed-kmh", "fast"], 2, "'fast'"),
+        (
+            &["replay", "--config", "/nowhere/a\nb", "x.csv"],
+            1,
+            "/nowhere/a\\nb",
+        ),
+        (
+            &[
+                "replay",
+                "--out",
+                "/nowhere/o",
+                "/nowhere/\u{1b}[31mred.csv",
+            ],
+            1,
+            "\\u{1b}[31mred.csv",
+        ),
+    ];
+    for (args, code, names) in cases {
+        let o = haulmon(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(
+            err.starts_with("haulmon: ") && err.contains(names),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains('\u{1b}'), "{args:?}: {err:?}");
+    }
+}
