@@ -438,3 +438,68 @@ fn errors_are_one_line_with_control_characters_escaped() {
         assert!(!err.contains('\u{1b}'), "{args:?}: {err:?}");
     }
 }
+
+/// A header that names a column the config maps twice is refused naming both fields (an unmapped
+/// repeat stays allowed); NUL bytes that are not UTF-16's pattern are called binary, not UTF-16 (on
+/// 0bddbb9 the first `lf_strut` silently won, and a lone NUL or a gzip of zeros "was UTF-16").
+#[test]
+fn a_mapped_column_named_twice_is_refused_and_binary_is_not_called_utf16() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = include_str!("../../replay-data/HT101_2019-07-01.csv");
+    let (header, rows) = sample.split_once('\n').unwrap();
+    let rows: String = rows
+        .lines()
+        .take(20)
+        .map(|l| format!("{l},7000.0,x\n"))
+        .collect();
+    let write = |name: &str, bytes: &[u8]| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let twice = write(
+        "twice.csv",
+        format!("{header},lf_strut,comment\n{rows}").as_bytes(),
+    );
+    let extra = write(
+        "extra.csv",
+        format!("{header},comment2,comment2\n{rows}").as_bytes(),
+    );
+    let nul = write("nul.csv", b"\0\n");
+    let zeros = write("zeros.csv", &[0u8; 4096]);
+    let out = dir.path().join("o");
+    let o = haulmon(&[
+        "replay",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+        &twice,
+        &extra,
+        &nul,
+        &zeros,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let unusable = summary["unusable_files"].as_array().unwrap();
+    let reason = |file: &str| {
+        unusable
+            .iter()
+            .find(|u| u["file"].as_str().unwrap().ends_with(file))
+            .map(|u| u["reason"].as_str().unwrap().to_string())
+    };
+    let r = reason("twice.csv").expect("twice.csv refused");
+    assert!(
+        r.contains("`lf_strut` twice") && r.contains("fields 9 and 16"),
+        "{r}"
+    );
+    assert_eq!(
+        reason("extra.csv"),
+        None,
+        "an unmapped repeat is allowed: {unusable:?}"
+    );
+    for f in ["nul.csv", "zeros.csv"] {
+        let r = reason(f).unwrap_or_else(|| panic!("{f} refused: {unusable:?}"));
+        assert!(r.contains("binary") && !r.contains("UTF-16"), "{f}: {r}");
+    }
+    assert_eq!(summary["rows"]["accepted"], 20, "extra.csv's rows taken");
+}

@@ -112,6 +112,17 @@ pub enum HeaderProblem {
     /// Latin-1 names read as well).
     #[error("the file is UTF-16 ({0}), not UTF-8: convert it, e.g. `iconv -f UTF-16 -t UTF-8`")]
     Utf16(&'static str),
+    /// NUL bytes in the first line that are not UTF-16's pattern: binary data (a gzip inside a gzip, a
+    /// file of zeros), not text.
+    #[error("the first line holds NUL bytes: binary data, not a text log")]
+    Binary,
+    /// A column the config maps is named twice: which one holds it cannot be told (#37).
+    #[error("header names column `{name}` twice (fields {first} and {second}); the config maps it, so which holds it is unknown")]
+    NamedTwice {
+        name: String,
+        first: usize,
+        second: usize,
+    },
 }
 
 /// Whether a header is UTF-16: its byte-order mark, or NUL bytes between the letters (one without).
@@ -125,12 +136,25 @@ fn utf16(header: &[&[u8]]) -> Option<HeaderProblem> {
     if first.starts_with(b"\xFE\xFF") {
         return Some(HeaderProblem::Utf16("big-endian, with a byte-order mark"));
     }
-    header
+    if !header.iter().any(|f| f.contains(&0)) {
+        return None;
+    }
+    // UTF-16 of a text header without a mark: NUL in about every other byte, never two in a row
+    // (ASCII names). A lone NUL, zeros, or the bytes of a compressed file are binary (#37: they were
+    // all reported as UTF-16).
+    let total: usize = header.iter().map(|f| f.len()).sum();
+    let nul: usize = header
         .iter()
-        .any(|f| f.contains(&0))
-        .then_some(HeaderProblem::Utf16(
-            "NUL bytes between the letters, no byte-order mark",
-        ))
+        .map(|f| f.iter().filter(|&&b| b == 0).count())
+        .sum();
+    let utf16 = total >= 4
+        && (4 * total..=6 * total).contains(&(10 * nul))
+        && !header.iter().any(|f| f.windows(2).any(|w| w == [0, 0]));
+    Some(if utf16 {
+        HeaderProblem::Utf16("NUL bytes between the letters, no byte-order mark")
+    } else {
+        HeaderProblem::Binary
+    })
 }
 
 /// An equipment id not in the fleet as it is: a Latin-1 id (an accented name in a Windows export) is
@@ -179,6 +203,26 @@ impl Layout {
                 names.iter().position(|n| n.eq_ignore_ascii_case(name))
             }
         };
+        // A mapped column named twice: refused, naming both places (unmapped repeats are allowed).
+        for name in c
+            .keyed()
+            .map(|(_, n)| n)
+            .into_iter()
+            .filter(|n| !n.is_empty())
+        {
+            let mut at = names
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| n.eq_ignore_ascii_case(name))
+                .map(|(i, _)| i + 1);
+            if let (Some(first), Some(second)) = (at.next(), at.next()) {
+                return Err(HeaderProblem::NamedTwice {
+                    name: name.to_string(),
+                    first,
+                    second,
+                });
+            }
+        }
         let need = |name: &str| -> Result<usize, HeaderProblem> {
             find(name).ok_or_else(|| HeaderProblem::MissingColumn(name.to_string()))
         };

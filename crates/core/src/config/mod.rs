@@ -340,6 +340,31 @@ pub struct Columns {
     pub lon: String,
 }
 
+impl Columns {
+    /// Each column's key under `log.columns` and the header name it maps ("" for an absent optional one).
+    pub fn keyed(&self) -> [(&'static str, &String); 17] {
+        [
+            ("site", &self.site),
+            ("timestamp", &self.timestamp),
+            ("equipment", &self.equipment),
+            ("service_hours", &self.service_hours),
+            ("payload_status", &self.payload_status),
+            ("speed", &self.speed),
+            ("gear", &self.gear),
+            ("payload", &self.payload),
+            ("lf", &self.lf),
+            ("rf", &self.rf),
+            ("lr", &self.lr),
+            ("rr", &self.rr),
+            ("x", &self.x),
+            ("y", &self.y),
+            ("z", &self.z),
+            ("lat", &self.lat),
+            ("lon", &self.lon),
+        ]
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Recording {
@@ -1068,26 +1093,7 @@ impl Config {
                 "cannot be a quote or a line break, which CSV gives their own meaning".into(),
             ));
         }
-        let c = &log.columns;
-        let named = [
-            ("site", &c.site),
-            ("timestamp", &c.timestamp),
-            ("equipment", &c.equipment),
-            ("service_hours", &c.service_hours),
-            ("payload_status", &c.payload_status),
-            ("speed", &c.speed),
-            ("gear", &c.gear),
-            ("payload", &c.payload),
-            ("lf", &c.lf),
-            ("rf", &c.rf),
-            ("lr", &c.lr),
-            ("rr", &c.rr),
-            ("x", &c.x),
-            ("y", &c.y),
-            ("z", &c.z),
-            ("lat", &c.lat),
-            ("lon", &c.lon),
-        ];
+        let named = log.columns.keyed();
         for (i, (key, name)) in named.iter().enumerate() {
             if let Some((other, _)) = named[..i]
                 .iter()
