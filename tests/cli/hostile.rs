@@ -503,3 +503,83 @@ fn a_mapped_column_named_twice_is_refused_and_binary_is_not_called_utf16() {
     }
     assert_eq!(summary["rows"]["accepted"], 20, "extra.csv's rows taken");
 }
+
+/// `config check` refuses, naming the key, the values that made replay panic or abort on 0bddbb9 (a
+/// sweep of every numeric key at 0, -1, 1e-300, 1e300, NaN, inf and 5e-324, replaying what it accepted:
+/// these were accepted and then panicked, aborted or ran out of memory).
+#[test]
+fn config_check_refuses_what_replay_could_not_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let layers = |n: usize, thick: f64| {
+        let layer = format!(
+            "{{ name = \"L\", thickness_m = {thick}, e_mpa = 150.0, poisson = 0.3, density_kg_m3 = 1800.0, \
+             cohesion_kpa = 40.0, friction_deg = 45.0, dilation_deg = 20.0 }}"
+        );
+        format!(
+            "[road_sections.seed]\nlayers = [{}]\n",
+            vec![layer; n].join(", ")
+        )
+    };
+    let fleet: String = (0..5001).map(|i| format!("T{i} = \"793B\"\n")).collect();
+    let mut cases: Vec<(String, String)> = Vec::new();
+    for (field, v) in [
+        ("front_strut_c_ns_per_m", "1e300"),
+        ("wheelbase_m", "1e19"),
+        ("wheelbase_m", "5e-324"),
+        ("front_strut_k_n_per_m", "1e-300"),
+        ("tire_inflation_kpa", "1e300"),
+        ("tire_kg", "1e300"),
+        ("front_track_m", "1e300"),
+        ("rear_elements_per_side", "1000000000"),
+    ] {
+        for model in ["793B", "797F"] {
+            cases.push((
+                format!("[dynamics.{model}]\n{field} = {v}\n"),
+                format!("dynamics.{model}.{field}"),
+            ));
+        }
+    }
+    for (text, key) in [
+        (
+            "[truck_models.793B]\nmax_static_tire_load_kn = 1e300\n".to_string(),
+            "truck_models.793B.max_static_tire_load_kn",
+        ),
+        (
+            "[truck_models.793B]\nmax_static_tire_load_kn = 1e-300\n".to_string(),
+            "truck_models.793B.max_static_tire_load_kn",
+        ),
+        (
+            "[truck_models.793B]\ngmw_t = 5e-324\n".to_string(),
+            "truck_models.793B.gmw_t",
+        ),
+        (
+            "[segments]\nwindow_h = 1e-300\n".to_string(),
+            "segments.window_h",
+        ),
+        (
+            "[segments]\ndual_spacing_tire_widths = 1e300\n".to_string(),
+            "segments.dual_spacing_tire_widths",
+        ),
+        (
+            "[validation]\nlatest_year = 0\n".to_string(),
+            "validation.latest_year",
+        ),
+        (layers(80, 0.1), "road_sections.seed.layers"),
+        (layers(4, 1e6), "road_sections.seed.layers"),
+        (format!("[fleet]\n{fleet}"), "fleet"),
+    ] {
+        cases.push((text, key.to_string()));
+    }
+    for (text, key) in cases {
+        let path = dir.path().join("c.toml");
+        std::fs::write(&path, &text).unwrap();
+        let o = haulmon(&["config", "check", path.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success(),
+            "accepted: {}",
+            &text[..text.len().min(200)]
+        );
+        assert!(err.contains(&format!("key `{key}`")), "{key}: {err}");
+    }
+}

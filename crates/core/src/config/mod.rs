@@ -340,6 +340,12 @@ pub struct Columns {
     pub lon: String,
 }
 
+/// The most trucks a fleet may have: each analyzer keeps state per truck (some 35 kB a truck).
+pub const MAX_FLEET: usize = 5000;
+/// The most layers of a road section, and their greatest depth together: the models mesh them.
+pub const MAX_ROAD_LAYERS: usize = 8;
+pub const MAX_ROAD_DEPTH_M: f64 = 30.0;
+
 impl Columns {
     /// Each column's key under `log.columns` and the header name it maps ("" for an absent optional one).
     pub fn keyed(&self) -> [(&'static str, &String); 17] {
@@ -845,8 +851,16 @@ impl Config {
             || !(1970..=9999).contains(&v.latest_year)
             || v.earliest_year > v.latest_year
         {
+            // The key named is the one out of range (earliest_year when both are, or they cross).
+            let key = if (1970..=9999).contains(&v.earliest_year)
+                && !(1970..=9999).contains(&v.latest_year)
+            {
+                "validation.latest_year"
+            } else {
+                "validation.earliest_year"
+            };
             return Err(bad(
-                "validation.earliest_year",
+                key,
                 format!(
                     "earliest_year {} and latest_year {} must be 1970 to 9999, earliest first",
                     v.earliest_year, v.latest_year
@@ -1170,17 +1184,24 @@ impl Config {
         }
         for (name, m) in &self.truck_models {
             let key = |field: &str| format!("truck_models.{name}.{field}");
-            for (field, v) in [
-                ("gmw_t", m.gmw_t),
-                ("rated_payload_t", m.rated_payload_t),
-                ("max_static_tire_load_kn", m.max_static_tire_load_kn),
-                ("front_strut_area_m2", m.front_strut_area_m2),
-                ("rear_strut_area_m2", m.rear_strut_area_m2),
+            // Ranges around the haul trucks there are (a 793 is mid-range): the structural and
+            // pavement models take them, and 1e300 or 5e-324 overflowed them (#37).
+            for (field, v, lo, hi) in [
+                ("gmw_t", m.gmw_t, 1.0, 1e4),
+                ("rated_payload_t", m.rated_payload_t, 0.5, 1e4),
+                (
+                    "max_static_tire_load_kn",
+                    m.max_static_tire_load_kn,
+                    1.0,
+                    1e5,
+                ),
+                ("front_strut_area_m2", m.front_strut_area_m2, 1e-4, 10.0),
+                ("rear_strut_area_m2", m.rear_strut_area_m2, 1e-4, 10.0),
             ] {
-                if !(v.is_finite() && v > 0.0) {
+                if !(lo..=hi).contains(&v) {
                     return Err(bad(
                         &key(field),
-                        format!("must be a positive number, got {v}"),
+                        format!("must be {lo:e} to {hi:e}, got {v}"),
                     ));
                 }
             }
@@ -1207,9 +1228,30 @@ impl Config {
                 "must be a share from 0 to 1".into(),
             ));
         }
+        // The estimate's window is cut into buckets: a window of 1e-300 h made billions of them (#37).
+        let (lo, hi) = (0.1, 8784.0);
+        if !(lo..=hi).contains(&self.segments.window_h) {
+            return Err(bad(
+                "segments.window_h",
+                format!(
+                    "must be {lo} to {hi} h (a leap year), got {}",
+                    self.segments.window_h
+                ),
+            ));
+        }
+        // Dual tires side by side: their centres some 1 to 2 widths apart (1e300 overflowed the
+        // pavement model's contact geometry).
+        if !(1.0..=10.0).contains(&self.segments.dual_spacing_tire_widths) {
+            return Err(bad(
+                "segments.dual_spacing_tire_widths",
+                format!(
+                    "must be 1 to 10 tire widths, got {}",
+                    self.segments.dual_spacing_tire_widths
+                ),
+            ));
+        }
         for (key, v) in [
             ("segments.max_distance_m", self.segments.max_distance_m),
-            ("segments.window_h", self.segments.window_h),
             ("segments.grading_g_n0_m3", self.segments.grading_g_n0_m3),
             (
                 "segments.transfer_k_microstrain",
@@ -1218,10 +1260,6 @@ impl Config {
             (
                 "segments.transfer_exponent",
                 self.segments.transfer_exponent,
-            ),
-            (
-                "segments.dual_spacing_tire_widths",
-                self.segments.dual_spacing_tire_widths,
             ),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -1392,73 +1430,121 @@ impl Config {
                     "no [truck_models] entry of that name".into(),
                 ));
             }
-            for (field, v) in [
-                ("body_kg", d.body_kg),
-                ("chassis_kg", d.chassis_kg),
-                ("tire_kg", d.tire_kg),
-                ("wheelbase_m", d.wheelbase_m),
-                ("front_track_m", d.front_track_m),
-                ("rear_track_m", d.rear_track_m),
-                ("chassis_pitch_inertia_kgm2", d.chassis_pitch_inertia_kgm2),
-                ("chassis_roll_inertia_kgm2", d.chassis_roll_inertia_kgm2),
-                ("body_mount_k_n_per_m", d.body_mount_k_n_per_m),
-                ("front_strut_k_n_per_m", d.front_strut_k_n_per_m),
-                ("rear_strut_k_n_per_m", d.rear_strut_k_n_per_m),
-                ("tire_k_n_per_m", d.tire_k_n_per_m),
-                ("tire_inflation_kpa", d.tire_inflation_kpa),
-                ("tire_width_m", d.tire_width_m),
-                ("front_strut_load_ratio", d.front_strut_load_ratio),
-                ("rear_strut_load_ratio", d.rear_strut_load_ratio),
+            // Physical ranges a factor of 100 or more around the mine trucks there are (a 793's masses,
+            // stiffnesses and geometry are mid-range): the multibody model is built and integrated with
+            // them, and values far outside (1e300, 5e-324) overflowed its arrays or its solver (#37).
+            for (field, v, lo, hi) in [
+                ("body_kg", d.body_kg, 100.0, 1e7),
+                ("chassis_kg", d.chassis_kg, 100.0, 1e7),
+                ("tire_kg", d.tire_kg, 10.0, 1e5),
+                ("front_axle_kg", d.front_axle_kg, 0.0, 1e6),
+                ("rear_axle_kg", d.rear_axle_kg, 0.0, 1e6),
+                ("wheelbase_m", d.wheelbase_m, 1.0, 30.0),
+                ("front_track_m", d.front_track_m, 0.5, 20.0),
+                ("rear_track_m", d.rear_track_m, 0.5, 20.0),
+                (
+                    "chassis_pitch_inertia_kgm2",
+                    d.chassis_pitch_inertia_kgm2,
+                    100.0,
+                    1e10,
+                ),
+                (
+                    "chassis_roll_inertia_kgm2",
+                    d.chassis_roll_inertia_kgm2,
+                    100.0,
+                    1e10,
+                ),
+                ("body_mount_k_n_per_m", d.body_mount_k_n_per_m, 1e3, 1e10),
+                ("front_strut_k_n_per_m", d.front_strut_k_n_per_m, 1e3, 1e10),
+                ("rear_strut_k_n_per_m", d.rear_strut_k_n_per_m, 1e3, 1e10),
+                ("tire_k_n_per_m", d.tire_k_n_per_m, 1e3, 1e10),
+                ("body_mount_c_ns_per_m", d.body_mount_c_ns_per_m, 0.0, 1e9),
+                ("front_strut_c_ns_per_m", d.front_strut_c_ns_per_m, 0.0, 1e9),
+                ("rear_strut_c_ns_per_m", d.rear_strut_c_ns_per_m, 0.0, 1e9),
+                ("tire_c_ns_per_m", d.tire_c_ns_per_m, 0.0, 1e9),
+                ("tire_inflation_kpa", d.tire_inflation_kpa, 50.0, 5000.0),
+                ("tire_width_m", d.tire_width_m, 0.05, 5.0),
+                (
+                    "front_strut_load_ratio",
+                    d.front_strut_load_ratio,
+                    0.01,
+                    100.0,
+                ),
+                (
+                    "rear_strut_load_ratio",
+                    d.rear_strut_load_ratio,
+                    0.01,
+                    100.0,
+                ),
             ] {
-                if !(v.is_finite() && v > 0.0) {
+                if !(lo..=hi).contains(&v) {
                     return Err(bad(
                         &format!("dynamics.{name}.{field}"),
-                        format!("must be a positive number, got {v}"),
+                        format!("must be {lo:e} to {hi:e}, got {v}"),
                     ));
                 }
             }
-            for (field, v) in [
-                ("front_axle_kg", d.front_axle_kg),
-                ("rear_axle_kg", d.rear_axle_kg),
-                ("body_mount_c_ns_per_m", d.body_mount_c_ns_per_m),
-                ("front_strut_c_ns_per_m", d.front_strut_c_ns_per_m),
-                ("rear_strut_c_ns_per_m", d.rear_strut_c_ns_per_m),
-                ("tire_c_ns_per_m", d.tire_c_ns_per_m),
-            ] {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(bad(
-                        &format!("dynamics.{name}.{field}"),
-                        format!("must be zero or more, got {v}"),
-                    ));
-                }
-            }
-            if d.rear_elements_per_side == 0 {
+            if !(1..=16).contains(&d.rear_elements_per_side) {
                 return Err(bad(
                     &format!("dynamics.{name}.rear_elements_per_side"),
-                    "must be at least 1".into(),
+                    "must be 1 to 16".into(),
                 ));
             }
         }
         for (name, r) in &self.road_sections {
-            if r.layers.is_empty() {
+            // The models mesh and integrate every layer: 80 layers took 10 GB and 4 minutes (#37). A
+            // haul road has four (seed Table 2.1: wearing course, base, subbase, subgrade).
+            if !(1..=MAX_ROAD_LAYERS).contains(&r.layers.len()) {
                 return Err(bad(
                     &format!("road_sections.{name}.layers"),
-                    "needs at least one layer".into(),
+                    format!(
+                        "needs 1 to {MAX_ROAD_LAYERS} layers, got {}",
+                        r.layers.len()
+                    ),
+                ));
+            }
+            let depth: f64 = r.layers.iter().map(|l| l.thickness_m).sum();
+            if !(depth <= MAX_ROAD_DEPTH_M) {
+                return Err(bad(
+                    &format!("road_sections.{name}.layers"),
+                    format!("are {depth} m deep together; at most {MAX_ROAD_DEPTH_M} m"),
                 ));
             }
             for (i, l) in r.layers.iter().enumerate() {
                 let key = format!("road_sections.{name}.layers[{i}]");
-                if !(l.thickness_m > 0.0 && l.e_mpa > 0.0 && l.density_kg_m3 > 0.0) {
+                if !((0.01..=MAX_ROAD_DEPTH_M).contains(&l.thickness_m)
+                    && (1.0..=1e6).contains(&l.e_mpa)
+                    && (0.0..=1e4).contains(&l.density_kg_m3))
+                {
                     return Err(bad(
                         &key,
-                        "thickness_m, e_mpa and density_kg_m3 must be positive".into(),
+                        format!(
+                            "thickness_m must be 0.01 to {MAX_ROAD_DEPTH_M} m, e_mpa 1 to 1e6 MPa and \
+                             density_kg_m3 0 to 1e4, got {}, {} and {}",
+                            l.thickness_m, l.e_mpa, l.density_kg_m3
+                        ),
+                    ));
+                }
+                // Strength: absent (NaN, elastic methods only) or physical.
+                let strength_ok = [
+                    (l.cohesion_kpa, 0.0, 1e5),
+                    (l.friction_deg, 0.0, 89.0),
+                    (l.dilation_deg, 0.0, 89.0),
+                ]
+                .iter()
+                .all(|&(v, lo, hi)| v.is_nan() || (lo..=hi).contains(&v));
+                if !strength_ok {
+                    return Err(bad(
+                        &key,
+                        "cohesion_kpa must be 0 to 1e5, friction_deg and dilation_deg 0 to 89 (or absent)"
+                            .into(),
                     ));
                 }
                 if !(0.0..0.5).contains(&l.poisson) {
                     return Err(bad(&key, "poisson must be in [0, 0.5)".into()));
                 }
             }
-            if !(r.layer_damping_ns_per_m >= 0.0) {
+            if !(0.0..=1e10).contains(&r.layer_damping_ns_per_m) {
                 return Err(bad(
                     &format!("road_sections.{name}.layer_damping_ns_per_m"),
                     "must be zero or more".into(),
@@ -1476,6 +1562,16 @@ impl Config {
         }
         if self.fleet.is_empty() {
             return Err(bad("fleet", "at least one truck is needed".into()));
+        }
+        // Every analyzer keeps state per truck: a fleet of 100,000 took 10 GB before an abort (#37).
+        if self.fleet.len() > MAX_FLEET {
+            return Err(bad(
+                "fleet",
+                format!(
+                    "has {} trucks; at most {MAX_FLEET} (a few hundred is a large mine)",
+                    self.fleet.len()
+                ),
+            ));
         }
         for (truck, model) in &self.fleet {
             if !self.truck_models.contains_key(model) {
