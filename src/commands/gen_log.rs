@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 use haulmon_synth::gen_log::{generate, GenSpec, Schedule};
 
-use super::{civil_date, ConfigFile, List};
+use super::{civil_date, count_within, ConfigFile, List};
 
 #[derive(Args)]
 pub struct GenLogArgs {
@@ -18,8 +18,9 @@ pub struct GenLogArgs {
     /// Comma-separated equipment ids from the configured fleet, instead of --trucks.
     #[arg(long)]
     ids: Option<List<String>>,
-    #[arg(long, default_value_t = 2)]
-    days: u32,
+    /// Days, 1 to 366.
+    #[arg(long, default_value_t = 2, value_parser = count_within(1, 366))]
+    days: u64,
     /// Operating hours per day, from 06:00 local.
     #[arg(long, default_value_t = 12.0)]
     hours: f64,
@@ -54,7 +55,7 @@ impl GenLogArgs {
             &self.imbalanced.0,
             Schedule {
                 start: civil_date(self.start),
-                days: self.days,
+                days: self.days as u32,
                 hours_per_day: self.hours,
             },
             self.seed,

@@ -147,6 +147,44 @@ impl PredictorFiles {
     }
 }
 
+/// A number option's parser: finite and from `lo` to `hi`, so that no value a model cannot take reaches
+/// it (#37: 1e300, 1e-300 and NaN made `simulate` and `road` panic or abort). Each option states its
+/// range in its help and docs/CLI limits in the README.
+pub fn within(
+    lo: f64,
+    hi: f64,
+) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync + 'static {
+    move |text| {
+        let v: f64 = text
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{text}` is not a number"))?;
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(format!("must be {lo} to {hi}, got {text}"))
+        }
+    }
+}
+
+/// [`within`] for counts.
+pub fn count_within(
+    lo: u64,
+    hi: u64,
+) -> impl Fn(&str) -> Result<u64, String> + Clone + Send + Sync + 'static {
+    move |text| {
+        let v: u64 = text
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{text}` is not a whole number"))?;
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(format!("must be {lo} to {hi}, got {text}"))
+        }
+    }
+}
+
 /// A comma-separated list as one argument (`--ids HT101,HT102`): items trimmed, empty ones dropped.
 #[derive(Debug, Clone, Default)]
 pub struct List<T>(pub Vec<T>);

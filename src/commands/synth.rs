@@ -7,7 +7,7 @@ use clap::Args;
 use haulmon_core::site::Site;
 use haulmon_synth::SynthSpec;
 
-use super::{civil_date, ConfigFile, List};
+use super::{civil_date, count_within, ConfigFile, List};
 
 #[derive(Args)]
 pub struct SynthArgs {
@@ -17,8 +17,9 @@ pub struct SynthArgs {
     /// Comma-separated equipment ids from the configured fleet, instead of --trucks.
     #[arg(long)]
     ids: Option<List<String>>,
-    #[arg(long, default_value_t = 31)]
-    days: u32,
+    /// Days, 1 to 366.
+    #[arg(long, default_value_t = 31, value_parser = count_within(1, 366))]
+    days: u64,
     /// Site description (routes, roughness, payload, faults); default: config/site.toml, built in.
     #[arg(long)]
     site: Option<PathBuf>,
@@ -73,7 +74,7 @@ impl SynthArgs {
             &site,
             &SynthSpec {
                 trucks,
-                days: self.days,
+                days: self.days as u32,
                 start: civil_date(self.start),
                 seed: self.seed,
                 file_per_day: !self.single_file,

@@ -583,3 +583,70 @@ fn config_check_refuses_what_replay_could_not_run() {
         assert!(err.contains(&format!("key `{key}`")), "{key}: {err}");
     }
 }
+
+/// Every numeric option of `simulate`, `road`, `synth` and `gen-log` at values a model cannot take is
+/// refused with one line — never a panic (101) or an abort (134): on 0bddbb9 these panicked or aborted
+/// (`simulate --length-m 1e9`, `--dt 1e-12`, `--harmonics 1e9`, `--speed-kmh 1e-300`, quarter-car
+/// `--suspension-c 1e300`, `--cg-left-m nan`; `road` at 1e300 loads or a 1e6 m block; `synth --days`
+/// and `gen-log --days` of any size wrote gigabytes).
+#[test]
+fn numeric_options_out_of_range_are_refused_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let out = out.to_str().unwrap();
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["simulate", "--length-m", "1e9"],
+        vec!["simulate", "--length-m", "1e308"],
+        vec!["simulate", "--dt", "1e-12"],
+        vec!["simulate", "--harmonics", "1000000000"],
+        vec!["simulate", "--speed-kmh", "1e-300"],
+        vec![
+            "simulate",
+            "--length-m",
+            "10000",
+            "--speed-kmh",
+            "1",
+            "--dt",
+            "1e-5",
+        ],
+        vec![
+            "simulate",
+            "--model",
+            "quarter-car",
+            "--suspension-c",
+            "1e300",
+        ],
+        vec!["simulate", "--cg-left-m", "nan"],
+        vec!["simulate", "--payload-pct", "inf"],
+        vec!["road", "--load-kn", "1e300"],
+        vec!["road", "--dfc", "1e308"],
+        vec!["road", "--dual-spacing-m", "1e300"],
+        vec!["road", "--inflation-kpa", "1e-300"],
+        vec!["road", "--method", "fe-elastic", "--length-m", "1e6"],
+        vec!["road", "--method", "fe-elastic", "--layers", "1e6:150:0.3"],
+        vec![
+            "road",
+            "--method",
+            "fe-elastic",
+            "--length-m",
+            "500",
+            "--width-m",
+            "500",
+            "--mesh",
+            "uniform",
+        ],
+        vec!["synth", "--days", "100000", "--out", out],
+        vec!["gen-log", "--days", "100000", "--out", out],
+    ];
+    for args in cases {
+        let o = haulmon(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        let code = o.status.code();
+        assert!(
+            matches!(code, Some(1) | Some(2)),
+            "{args:?}: {code:?} {err}"
+        );
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}

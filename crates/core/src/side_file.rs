@@ -36,8 +36,8 @@ mod tests {
 
     #[test]
     fn a_file_at_the_bound_is_read_and_one_byte_more_is_refused() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("c.toml");
+        let path =
+            std::env::temp_dir().join(format!("haulmon-side-file-{}.toml", std::process::id()));
         let mut text = vec![b'#'; MAX_SIDE_FILE_BYTES as usize];
         std::fs::write(&path, &text).unwrap();
         assert_eq!(
@@ -49,6 +49,7 @@ mod tests {
         let e = read_to_string(&path).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
         assert!(e.to_string().contains("16 MiB"), "{e}");
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

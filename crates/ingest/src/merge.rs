@@ -401,7 +401,8 @@ mod tests {
     /// as when the run was read whole.
     #[test]
     fn a_long_run_of_rejected_rows_keeps_its_place() {
-        let dir = tempfile::tempdir().unwrap();
+        let dir = std::env::temp_dir().join(format!("haulmon-merge-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
         let bad = 3 * MAX_QUEUED_REJECTS + 7;
         let mut a = format!("{HEADER}{}", row("HT101", 0));
         for _ in 0..bad {
@@ -412,7 +413,7 @@ mod tests {
         for s in [5, 8, 12] {
             b.push_str(&row("HT201", s));
         }
-        let (pa, pb) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+        let (pa, pb) = (dir.join("a.csv"), dir.join("b.csv"));
         std::fs::write(&pa, a).unwrap();
         std::fs::write(&pb, b).unwrap();
         let config = Config::default();
@@ -431,6 +432,7 @@ mod tests {
         let mut expected = vec!["t0".to_string()];
         expected.extend((0..bad).map(|k| format!("a.csv:{}", k + 3)));
         expected.extend(["t5", "t8", "t10", "t12"].map(String::from));
+        std::fs::remove_dir_all(&dir).unwrap();
         let differ = seen.iter().zip(&expected).position(|(a, b)| a != b);
         assert_eq!(
             (seen.len(), differ),

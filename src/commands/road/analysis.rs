@@ -14,6 +14,10 @@ use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::mbd::trucks::max_static_tire_load_n;
 use haulmon_models::pavement::{layered_system, lvs_microstrain, RoadLayer, RoadSection};
 
+/// The most elements of a road block `road` solves: the stiffness of a million 8-node bricks takes
+/// some GB to factor. The seed's uniform mesh is 100,200; a convergence study's refinements stay below.
+pub const MAX_FE_ELEMENTS: usize = 1_000_000;
+
 /// Why a road analysis could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum RoadError {
@@ -31,6 +35,8 @@ pub enum RoadError {
     },
     #[error("--layers: {0}")]
     Layers(String),
+    #[error("the road block meshes into {elements} elements; at most {MAX_FE_ELEMENTS} (a smaller --length-m / --width-m or a coarser --mesh)")]
+    MeshTooLarge { elements: usize },
     #[error("the triaxial test loads no road: it runs alone (haulmon road --method triaxial), not in a --sweep")]
     TriaxialIsNoRoadLoad,
     #[error(transparent)]
@@ -433,6 +439,13 @@ fn fe_layers(
 ) -> Result<(Vec<LayerReport>, FeRunReport, FeSolution), RoadError> {
     let mut p = fe_problem(section, o, load_kn);
     let mesh = fe::build_mesh(&p);
+    // The block's options are each bounded; their product is the mesh (#37: a 1e6 m block allocated
+    // without end). Checked here, not in the models' solver, whose sources key the shipped FE table.
+    if mesh.element_count() > MAX_FE_ELEMENTS {
+        return Err(RoadError::MeshTooLarge {
+            elements: mesh.element_count(),
+        });
+    }
     let equations_estimate = 3 * mesh.node_count();
     p.solver = match o.fe.solver {
         SolverChoice::Cholesky => SolverKind::Cholesky,
@@ -763,6 +776,12 @@ pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
 /// strength parameters, which the elastic methods' tire response does not use).
 pub fn parse_layers(spec: &str) -> Result<RoadSection, RoadError> {
     let mut layers = Vec::new();
+    if spec.split(',').count() > haulmon_core::config::MAX_ROAD_LAYERS {
+        return Err(RoadError::Layers(format!(
+            "at most {} layers",
+            haulmon_core::config::MAX_ROAD_LAYERS
+        )));
+    }
     for (i, part) in spec.split(',').enumerate() {
         let v: Vec<f64> = part
             .split(':')
@@ -780,11 +799,29 @@ pub fn parse_layers(spec: &str) -> Result<RoadSection, RoadError> {
                 v.len()
             )));
         }
-        if !(v[0] > 0.0 && v[1] > 0.0 && v[2] > 0.0 && v[2] < 0.5) {
+        // The same ranges as a config's road section (docs/CONFIG.md): a layer of 1e300 m meshed
+        // without end (#37).
+        if !((0.01..=30.0).contains(&v[0])
+            && (1.0..=1e6).contains(&v[1])
+            && v[2] > 0.0
+            && v[2] < 0.5)
+        {
             return Err(RoadError::Layers(format!(
-                "layer {}: thickness and modulus must be positive and Poisson's ratio in (0, 0.5)",
+                "layer {}: thickness must be 0.01 to 30 m, modulus 1 to 1e6 MPa and Poisson's ratio in (0, 0.5)",
                 i + 1
             )));
+        }
+        if let [_, _, _, density, cohesion, friction, dilation] = v[..] {
+            if !((0.0..=1e4).contains(&density)
+                && (0.0..=1e5).contains(&cohesion)
+                && (0.0..=89.0).contains(&friction)
+                && (0.0..=89.0).contains(&dilation))
+            {
+                return Err(RoadError::Layers(format!(
+                    "layer {}: density must be 0 to 1e4 kg/m³, cohesion 0 to 1e5 kPa, friction and dilation 0 to 89°",
+                    i + 1
+                )));
+            }
         }
         let mut layer = RoadLayer::elastic(&format!("layer {}", i + 1), v[0], v[1], v[2]);
         if let [_, _, _, density, cohesion, friction, dilation] = v[..] {

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 
-use super::{ConfigFile, List};
+use super::{within, ConfigFile, List};
 use analysis::{
     Category, FeOptions, MeshLevel, Method, OrderingChoice, PatchShape, RoadOptions, SideSupport,
     SolverChoice, SweepName,
@@ -52,16 +52,16 @@ pub struct RoadArgs {
     #[arg(long, conflicts_with = "section")]
     layers: Option<String>,
     /// Tire load, kN (default: --dfc x the truck's maximum static tire load).
-    #[arg(long)]
+    #[arg(long, value_parser = within(0.1, 1e5))]
     load_kn: Option<f64>,
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = within(0.01, 10.0))]
     dfc: f64,
     #[arg(long, default_value = "797F")]
     truck: String,
-    #[arg(long, default_value_t = 820.0)]
+    #[arg(long, default_value_t = 820.0, value_parser = within(50.0, 5000.0))]
     inflation_kpa: f64,
     /// Centre distance of a second tire of a dual set, m.
-    #[arg(long)]
+    #[arg(long, value_parser = within(0.1, 10.0))]
     dual_spacing_m: Option<f64>,
     /// Haul road category for the limiting vertical strain (seed Table 2.1).
     #[arg(long, value_enum, default_value_t = Category::II)]
@@ -77,9 +77,9 @@ pub struct RoadArgs {
     #[arg(long, value_enum, default_value_t = MeshLevel::Medium)]
     mesh: MeshLevel,
     /// Finite elements: the road block modelled, length along the road and width, m.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = within(1.0, 500.0))]
     length_m: f64,
-    #[arg(long, default_value_t = 15.0)]
+    #[arg(long, default_value_t = 15.0, value_parser = within(1.0, 500.0))]
     width_m: f64,
     /// Finite elements: the far sides `fixed` (seed 5.7) or on `rollers` (normal displacement only).
     #[arg(long, value_enum, default_value_t = SideSupport::Fixed)]
@@ -103,7 +103,7 @@ pub struct RoadArgs {
     #[arg(long, default_value = "0,100,300")]
     confining_kpa: List<f64>,
     /// Triaxial test: the axial strain it is driven to, %, in 2,000 steps.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = within(0.01, 50.0))]
     axial_strain_pct: f64,
     /// Run once per value and print a table: NAME=V1,V2,... with NAME wearing-e, base-e, subbase-e,
     /// subgrade-e (MPa) or payload (% of rated).

@@ -8,7 +8,7 @@ use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use haulmon_models::road_profile::RoadClass;
 
-use super::{ConfigFile, List};
+use super::{count_within, within, ConfigFile, List};
 use scenario::{ModelChoice, QuarterCarOverrides, SimulateOptions};
 
 /// An ISO 8608 class on the command line (either case).
@@ -40,6 +40,9 @@ impl From<RoadClassArg> for RoadClass {
     }
 }
 
+/// The most time steps a simulation may take (some minutes of the full truck).
+const MAX_STEPS: f64 = 1e7;
+
 #[derive(Args)]
 pub struct SimulateArgs {
     /// The multibody model.
@@ -47,55 +50,57 @@ pub struct SimulateArgs {
     model: ModelChoice,
     #[arg(long, default_value = "797F")]
     truck: String,
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = within(0.0, 200.0))]
     payload_pct: f64,
     /// ISO 8608 class, A to H.
     #[arg(long, value_enum, ignore_case = true, default_value_t = RoadClassArg::D)]
     road_class: RoadClassArg,
-    #[arg(long, default_value_t = 57.0)]
+    /// km/h, 1 to 100.
+    #[arg(long, default_value_t = 57.0, value_parser = within(1.0, 100.0))]
     speed_kmh: f64,
-    #[arg(long, default_value_t = 100.0)]
+    /// m, 1 to 10,000 (and at most 10 million time steps: length / speed / dt).
+    #[arg(long, default_value_t = 100.0, value_parser = within(1.0, 10_000.0))]
     length_m: f64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Dual-tire interaction weights of the outer and inner rear tire (model dual).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = within(0.0, 10.0))]
     alpha: f64,
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = within(0.0, 10.0))]
     beta: f64,
     /// Payload centre of gravity ahead of / left of the chassis centre, m.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = within(-10.0, 10.0))]
     cg_forward_m: f64,
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = within(-10.0, 10.0))]
     cg_left_m: f64,
-    /// Newmark time step, s.
-    #[arg(long, default_value_t = 5e-4)]
+    /// Newmark time step, s (1e-5 to 0.01).
+    #[arg(long, default_value_t = 5e-4, value_parser = within(1e-5, 0.01))]
     dt: f64,
     #[arg(long, default_value = "seed")]
     road_section: String,
-    /// Harmonics of the road profile.
-    #[arg(long, default_value_t = 2000)]
-    harmonics: usize,
+    /// Harmonics of the road profile (1 to 100,000).
+    #[arg(long, default_value_t = 2000, value_parser = count_within(1, 100_000))]
+    harmonics: u64,
     /// Write a time series (CSV, every 10 steps) to this file.
     #[arg(long)]
     series: Option<PathBuf>,
     /// Quarter car (model quarter-car): sprung mass, kg (default: the truck's front corner at this payload).
-    #[arg(long)]
+    #[arg(long, value_parser = within(1.0, 1e7))]
     sprung_kg: Option<f64>,
     /// Quarter car: unsprung mass, kg (default: half the front axle and a tire).
-    #[arg(long)]
+    #[arg(long, value_parser = within(1.0, 1e6))]
     unsprung_kg: Option<f64>,
     /// Quarter car: suspension stiffness, N/m (default: the front strut's).
-    #[arg(long)]
+    #[arg(long, value_parser = within(1e3, 1e10))]
     suspension_k: Option<f64>,
     /// Quarter car: suspension damping, N s/m (default: the front strut's).
-    #[arg(long)]
+    #[arg(long, value_parser = within(0.0, 1e9))]
     suspension_c: Option<f64>,
     /// Quarter car: tire stiffness, N/m (default: the truck's tire).
-    #[arg(long)]
+    #[arg(long, value_parser = within(1e3, 1e10))]
     tire_k: Option<f64>,
     /// Quarter car: tire damping, N s/m (default: the truck's tire).
-    #[arg(long)]
+    #[arg(long, value_parser = within(0.0, 1e9))]
     tire_c: Option<f64>,
     /// Write the generated road to this file (CSV: x_m, left_m, right_m on the 0.05 m grid).
     #[arg(long)]
@@ -127,7 +132,7 @@ impl SimulateArgs {
             dt_s: self.dt,
             road_section: self.road_section,
             dx_m: 0.05,
-            harmonics: self.harmonics,
+            harmonics: self.harmonics as usize,
             record_every: if self.series.is_some() { 10 } else { 0 },
             quarter_car: QuarterCarOverrides {
                 sprung_kg: self.sprung_kg,
@@ -152,6 +157,19 @@ impl SimulateArgs {
                 .all(Option::is_none),
             "--sprung-kg, --unsprung-kg, --suspension-k/-c and --tire-k/-c are the quarter car's (--model quarter-car)"
         );
+        // The integration's length in steps (and its road profile's in samples) is the product of three
+        // options: each in range is not enough (10 km at 1 km/h at 1e-5 s is 3.6e9 steps).
+        let steps = self.length_m / (self.speed_kmh / 3.6) / self.dt;
+        anyhow::ensure!(
+            steps <= MAX_STEPS,
+            "--length-m / (--speed-kmh / 3.6) / --dt is {steps:.3e} time steps; at most {MAX_STEPS:e}"
+        );
+        if let Some(List(p)) = &self.sweep_payload {
+            anyhow::ensure!(
+                p.iter().all(|v| (0.0..=200.0).contains(v)),
+                "--sweep-payload: each percentage must be 0 to 200"
+            );
+        }
         // The road is written once the run has checked the options.
         let write_profile = |opts: &SimulateOptions| -> anyhow::Result<()> {
             if let Some(path) = &self.profile {
