@@ -650,3 +650,69 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+/// A gzip with garbage after its last member, or cut short, gives its rows up to the damage and one
+/// rejected `damaged_compression` row naming it; the run goes on with the other files (on 0bddbb9 it
+/// failed the whole replay with "unexpected end of file").
+#[test]
+fn a_damaged_gzip_gives_its_rows_and_one_rejected_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let plain = dir.path().join("HT101.csv");
+    std::fs::copy(&sample, &plain).unwrap();
+    assert!(std::process::Command::new("gzip")
+        .arg("-k")
+        .arg(&plain)
+        .status()
+        .unwrap()
+        .success());
+    let gz = std::fs::read(dir.path().join("HT101.csv.gz")).unwrap();
+    let rows = std::fs::read_to_string(&sample).unwrap().lines().count() as u64 - 1;
+    let mut trailing = gz.clone();
+    trailing.extend_from_slice(b"\x1f\x8bgarbage after the last member");
+    let cut = gz[..gz.len() / 2].to_vec();
+    let other = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT201_2019-07-01.csv");
+    let other_rows = std::fs::read_to_string(&other).unwrap().lines().count() as u64 - 1;
+    for (name, bytes, whole) in [
+        ("trailing.csv.gz", trailing, true),
+        ("cut.csv.gz", cut, false),
+    ] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let out = dir.path().join(format!("o-{name}"));
+        let o = haulmon(&[
+            "replay",
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+            path.to_str().unwrap(),
+            other.to_str().unwrap(),
+        ]);
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let r = &summary["rows"];
+        assert_eq!(
+            r["rejected_by_reason"]["damaged_compression"], 1,
+            "{name}: {r}"
+        );
+        let accepted = r["accepted"].as_u64().unwrap();
+        if whole {
+            assert_eq!(accepted, rows + other_rows, "{name}: {r}");
+        } else {
+            assert!(
+                accepted > other_rows && accepted < rows + other_rows,
+                "{name}: {r}"
+            );
+        }
+        let kept = std::fs::read_to_string(out.join("rejected.csv")).unwrap();
+        assert!(
+            kept.lines()
+                .any(|l| l.contains(name) && l.contains("damaged_compression")),
+            "{kept}"
+        );
+    }
+}

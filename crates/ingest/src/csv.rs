@@ -386,6 +386,13 @@ impl LogReader {
                 source,
             })?;
         if !got {
+            // The file's text ended early (damaged compressed data): said once, as its last row.
+            if let Some(why) = self.records.source_mut().take_damage() {
+                return Ok(Some(Row {
+                    line: self.records.line(),
+                    outcome: Err(RejectReason::DamagedCompression(why)),
+                }));
+            }
             return Ok(None);
         }
         let line = self.records.line();

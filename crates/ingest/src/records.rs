@@ -219,6 +219,10 @@ impl<R: Read> Records<R> {
 
     /// Bytes of the source consumed so far.
     /// What the records are read from.
+    pub fn source_mut(&mut self) -> &mut R {
+        &mut self.src
+    }
+
     pub fn source(&self) -> &R {
         &self.src
     }

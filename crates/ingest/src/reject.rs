@@ -56,6 +56,9 @@ pub enum RejectReason {
         ahead_s: f64,
         limit_s: f64,
     },
+    /// The compressed file's data is damaged from here on (garbage after its last member, a member cut
+    /// short, a bad checksum): its rows up to here are read, the rest is not.
+    DamagedCompression(String),
     /// Longer than `log.max_record_bytes`: not read whole (its first bytes are kept).
     RecordTooLong {
         bytes: u64,
@@ -69,6 +72,7 @@ impl RejectReason {
         match self {
             RejectReason::NotALog(_) => "not_a_log",
             RejectReason::RecordTooLong { .. } => "record_too_long",
+            RejectReason::DamagedCompression(_) => "damaged_compression",
             RejectReason::WrongFieldCount { .. } => "wrong_field_count",
             RejectReason::TruncatedLastLine { .. } => "truncated_last_line",
             RejectReason::EmptyField { .. } => "empty_field",
@@ -91,6 +95,10 @@ impl fmt::Display for RejectReason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             RejectReason::NotALog(why) => write!(f, "not a VIMS log: {why}"),
+            RejectReason::DamagedCompression(why) => write!(
+                f,
+                "the compressed data is damaged from here on ({why}); the rows before are read"
+            ),
             RejectReason::RecordTooLong { bytes, limit } => write!(
                 f,
                 "the row is {bytes} bytes, longer than log.max_record_bytes = {limit}; only its start is kept"

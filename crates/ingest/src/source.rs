@@ -28,8 +28,9 @@ impl<R: Read> Read for Counted<R> {
 
 pub enum Source {
     Plain(Peeked),
-    /// Multi-member, as `cat a.gz b.gz` and some exporters write.
-    Gzip(Box<MultiGzDecoder<Counted<Peeked>>>),
+    /// Multi-member, as `cat a.gz b.gz` and some exporters write; and what damaged its compressed data,
+    /// once seen.
+    Gzip(Box<MultiGzDecoder<Counted<Peeked>>>, Option<String>),
 }
 
 impl Source {
@@ -48,10 +49,13 @@ impl Source {
         let gzip = head == GZIP_MAGIC;
         let peeked = Cursor::new(head).chain(file);
         Ok(if gzip {
-            Source::Gzip(Box::new(MultiGzDecoder::new(Counted {
-                inner: peeked,
-                bytes: 0,
-            })))
+            Source::Gzip(
+                Box::new(MultiGzDecoder::new(Counted {
+                    inner: peeked,
+                    bytes: 0,
+                })),
+                None,
+            )
         } else {
             Source::Plain(peeked)
         })
@@ -61,7 +65,15 @@ impl Source {
     pub fn compressed_bytes(&self) -> Option<u64> {
         match self {
             Source::Plain(_) => None,
-            Source::Gzip(d) => Some(d.get_ref().bytes),
+            Source::Gzip(d, _) => Some(d.get_ref().bytes),
+        }
+    }
+
+    /// Why the compressed data ended early, once: the file's end as far as its rows go.
+    pub fn take_damage(&mut self) -> Option<String> {
+        match self {
+            Source::Plain(_) => None,
+            Source::Gzip(_, damage) => damage.take(),
         }
     }
 }
@@ -70,7 +82,26 @@ impl Read for Source {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         match self {
             Source::Plain(r) => r.read(buf),
-            Source::Gzip(r) => r.read(buf),
+            // Damaged compressed data — garbage after the last member, a member cut short, a bad
+            // checksum — ends the file's text where it stops decoding, instead of failing the run
+            // (#37: trailing garbage after a good gzip stopped the whole replay with "unexpected end of
+            // file"); the reader reports it as the file's last, rejected, row. An error of the file
+            // itself (the disk) stays an error.
+            Source::Gzip(_, Some(_)) => Ok(0),
+            Source::Gzip(r, damage) => match r.read(buf) {
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::InvalidInput
+                            | std::io::ErrorKind::InvalidData
+                            | std::io::ErrorKind::UnexpectedEof
+                    ) =>
+                {
+                    *damage = Some(e.to_string());
+                    Ok(0)
+                }
+                other => other,
+            },
         }
     }
 }
