@@ -140,6 +140,8 @@ fn a_side_file_beyond_16_mib_is_refused_with_one_line() {
 
 /// What a run of `haulmon ARGS` with `stdin` ended with: its exit status, stderr and peak resident
 /// memory in MiB (from wait4, the kernel's own count for this child).
+// The child is reaped by wait4 (for its rusage), which clippy does not see.
+#[allow(clippy::zombie_processes)]
 fn run_measured(args: &[&str], stdin: std::process::Stdio) -> (i32, String, u64) {
     use std::io::Read as _;
     let mut child = crate::common::command()
@@ -201,13 +203,17 @@ fn endless_rejected_rows_are_read_in_bounded_memory_and_given_up() {
     let learned = learned.to_str().unwrap();
     let fitted = dir.path().join("p.toml");
     let fitted = fitted.to_str().unwrap();
-    let yes = || {
+    // `yes a` feeding a run's stdin; its process is ended and reaped after the run.
+    let mut feeders: Vec<std::process::Child> = Vec::new();
+    let mut yes = || {
         let mut y = std::process::Command::new("yes")
             .arg("a")
             .stdout(std::process::Stdio::piped())
             .spawn()
             .unwrap();
-        std::process::Stdio::from(y.stdout.take().unwrap())
+        let out = std::process::Stdio::from(y.stdout.take().unwrap());
+        feeders.push(y);
+        out
     };
     let null = std::process::Stdio::null;
     let cases: Vec<(Vec<&str>, std::process::Stdio, &str)> = vec![
@@ -241,6 +247,10 @@ fn endless_rejected_rows_are_read_in_bounded_memory_and_given_up() {
         }
         // Warnings in a pipe carry no terminal colours (on 0bddbb9 they did).
         assert!(!err.contains('\u{1b}'), "{args:?}: {err:?}");
+    }
+    for mut y in feeders {
+        let _ = y.kill();
+        let _ = y.wait();
     }
 }
 
