@@ -89,22 +89,11 @@ fn usage_error(e: &clap::Error) -> ExitCode {
         .collect();
     let what = what.join(" ");
     let what = what.strip_prefix("error: ").unwrap_or(&what);
-    eprintln!("haulmon: {} (see `--help`)", escape_controls(what));
+    eprintln!(
+        "haulmon: {} (see `--help`)",
+        commands::escape_controls(what)
+    );
     ExitCode::from(e.exit_code().clamp(1, 255) as u8)
-}
-
-/// `text` with every control character escaped (`\n`, `\u{1b}`): an error is one line, also when a
-/// path or a config value it quotes holds a line break or a terminal escape (#37).
-fn escape_controls(text: &str) -> String {
-    text.chars()
-        .map(|c| {
-            if c.is_control() {
-                c.escape_debug().to_string()
-            } else {
-                c.to_string()
-            }
-        })
-        .collect()
 }
 
 /// The error and its causes on one line, each cause once: the typed errors name their OS cause in
@@ -121,5 +110,5 @@ fn one_line(e: &anyhow::Error) -> String {
         }
         line.push_str(&text);
     }
-    escape_controls(&line)
+    commands::escape_controls(&line)
 }

@@ -147,6 +147,20 @@ impl PredictorFiles {
     }
 }
 
+/// `text` with every control character escaped (`\n`, `\u{1b}`): an error is one line, also when a
+/// path or a config value it quotes holds a line break or a terminal escape (#37).
+pub fn escape_controls(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_debug().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 /// A number option's parser: finite and from `lo` to `hi`, so that no value a model cannot take reaches
 /// it (#37: 1e300, 1e-300 and NaN made `simulate` and `road` panic or abort). Each option states its
 /// range in its help and docs/CLI limits in the README.

@@ -103,7 +103,8 @@ impl ReplayArgs {
         for f in &outputs.summary.unusable_files {
             eprintln!(
                 "haulmon: warning: {} is not a usable log ({}); its lines are in rejected.csv",
-                f.file, f.reason
+                super::escape_controls(&f.file),
+                super::escape_controls(&f.reason)
             );
         }
         Ok(())

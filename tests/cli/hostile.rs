@@ -726,3 +726,26 @@ fn a_damaged_gzip_gives_its_rows_and_one_rejected_row() {
         );
     }
 }
+
+/// A warning that quotes a file's name is one line too when the name holds a line break.
+#[test]
+fn a_warning_naming_a_file_with_a_line_break_is_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let odd = dir.path().join("two\nlines.csv");
+    std::fs::write(&odd, "not a log\n").unwrap();
+    let out = dir.path().join("o");
+    let o = haulmon(&[
+        "replay",
+        "--out",
+        out.to_str().unwrap(),
+        odd.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.contains("warning")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    assert!(
+        warnings[0].contains("two\\nlines.csv") && warnings[0].ends_with("rejected.csv"),
+        "{err}"
+    );
+}

@@ -123,7 +123,11 @@ pub fn fit_logs(
         }
     }
     for (file, why) in &merge.unusable_files {
-        eprintln!("haulmon: warning: {file} is not a usable log ({why})");
+        eprintln!(
+            "haulmon: warning: {} is not a usable log ({})",
+            crate::commands::escape_controls(file),
+            crate::commands::escape_controls(why)
+        );
     }
     if data.is_empty() {
         return Err(FitError::NoData {
