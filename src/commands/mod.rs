@@ -161,6 +161,9 @@ pub fn escape_controls(text: &str) -> String {
         .collect()
 }
 
+/// The most values of a sweep (`simulate --sweep-payload`, `road --sweep`): each is a whole run.
+pub const MAX_SWEEP_VALUES: usize = 50;
+
 /// A number option's parser: finite and from `lo` to `hi`, so that no value a model cannot take reaches
 /// it (#37: 1e300, 1e-300 and NaN made `simulate` and `road` panic or abort). Each option states its
 /// range in its help and docs/CLI limits in the README.

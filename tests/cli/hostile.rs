@@ -577,6 +577,22 @@ fn config_check_refuses_what_replay_could_not_run() {
         (layers(80, 0.1), "road_sections.seed.layers"),
         (layers(4, 1e6), "road_sections.seed.layers"),
         (format!("[fleet]\n{fleet}"), "fleet"),
+        // From the outside attack on this first fixes: 30 FE loads ran past a minute, and a
+        // record limit of 2^30 aborted on a 700 MB line.
+        (
+            format!(
+                "[segments]\nfe_surrogate_loads_kn = [{}]\n",
+                (1..=30)
+                    .map(|k| format!("{}.0", 100 * k))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            "segments.fe_surrogate_loads_kn",
+        ),
+        (
+            "[log]\nmax_record_bytes = 1073741824\n".to_string(),
+            "log.max_record_bytes",
+        ),
     ] {
         cases.push((text, key.to_string()));
     }
@@ -604,6 +620,10 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o");
     let out = out.to_str().unwrap();
+    // A sweep of 51 values (each a whole run): refused, as 5,000 ran for good.
+    let values: Vec<String> = (0..51).map(|k| (100 + k).to_string()).collect();
+    let sweep = format!("wearing-e={}", values.join(","));
+    let sweep_payload = values.join(",");
     let cases: Vec<Vec<&str>> = vec![
         vec!["simulate", "--length-m", "1e9"],
         vec!["simulate", "--length-m", "1e308"],
@@ -645,6 +665,19 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
             "--mesh",
             "uniform",
         ],
+        vec![
+            "road",
+            "--method",
+            "fe-elastic",
+            "--mesh",
+            "uniform",
+            "--length-m",
+            "120",
+            "--width-m",
+            "120",
+        ],
+        vec!["road", "--sweep", &sweep],
+        vec!["simulate", "--sweep-payload", &sweep_payload],
         vec!["synth", "--days", "100000", "--out", out],
         vec!["gen-log", "--days", "100000", "--out", out],
     ];
@@ -746,6 +779,51 @@ fn a_warning_naming_a_file_with_a_line_break_is_one_line() {
     assert_eq!(warnings.len(), 1, "{err}");
     assert!(
         warnings[0].contains("two\\nlines.csv") && warnings[0].ends_with("rejected.csv"),
+        "{err}"
+    );
+}
+
+/// A FIFO in place of a file written whole gets all of it at its reader's pace (the write blocks once
+/// the FIFO is open; non-blocking, it stopped at the pipe's 64 KiB and cut segments.json short — the
+/// outside attack on this first fixes), and stays a FIFO; one nobody reads is refused saying so.
+#[test]
+fn a_fifo_read_while_written_gets_the_whole_file() {
+    use std::os::unix::fs::FileTypeExt as _;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    std::fs::create_dir(&out).unwrap();
+    let fifo = out.join("segments.json");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+    let reading = fifo.clone();
+    // Opening to read waits for the writer; then it reads to the writer's close.
+    let reader = std::thread::spawn(move || std::fs::read_to_string(reading).unwrap());
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let o = haulmon(&[
+        "replay",
+        "--out",
+        out.to_str().unwrap(),
+        sample.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = reader.join().unwrap();
+    assert!(text.len() > 65_536, "{} bytes", text.len());
+    serde_json::from_str::<serde_json::Value>(&text).expect("the whole segments.json");
+    assert!(std::fs::symlink_metadata(&fifo)
+        .unwrap()
+        .file_type()
+        .is_fifo());
+    assert!(out.join("summary.json").is_file());
+    // Nobody reading now: refused, in words.
+    let o = haulmon(&[
+        "replay",
+        "--out",
+        out.to_str().unwrap(),
+        sample.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("a FIFO that nobody reads"),
         "{err}"
     );
 }

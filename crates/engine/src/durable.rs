@@ -22,7 +22,25 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
             let mut f = std::fs::OpenOptions::new()
                 .write(true)
                 .custom_flags(libc::O_NONBLOCK)
-                .open(path)?;
+                .open(path)
+                .map_err(|e| match e.raw_os_error() {
+                    Some(libc::ENXIO) => std::io::Error::new(
+                        e.kind(),
+                        "a FIFO that nobody reads (or a device without its driver)",
+                    ),
+                    _ => e,
+                })?;
+            // Opened: now blocking, so a FIFO's reader takes it all at its own pace (non-blocking
+            // writes stopped at the pipe's 64 KiB with EAGAIN: a cut segments.json, #37's attack).
+            use std::os::fd::AsRawFd as _;
+            // SAFETY: fcntl on a descriptor this function owns; F_GETFL/F_SETFL take and give flags.
+            unsafe {
+                let fd = f.as_raw_fd();
+                let flags = libc::fcntl(fd, libc::F_GETFL);
+                if flags < 0 || libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK) < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
             return f.write_all(bytes).and_then(|()| f.flush());
         }
     }

@@ -184,7 +184,12 @@ pub fn learn_by_window(
         close(start, traces, &mut steps);
     }
     for (file, why) in &merge.unusable_files {
-        tracing::warn!("{file} is not a usable log ({why})");
+        // Escaped: a name with a line break or a terminal escape stays one line.
+        tracing::warn!(
+            "{} is not a usable log ({})",
+            file.escape_debug(),
+            why.escape_debug()
+        );
     }
     if steps.is_empty() {
         return Err(LearnError::Traces {

@@ -14,9 +14,10 @@ use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::mbd::trucks::max_static_tire_load_n;
 use haulmon_models::pavement::{layered_system, lvs_microstrain, RoadLayer, RoadSection};
 
-/// The most elements of a road block `road` solves: the stiffness of a million 8-node bricks takes
-/// some GB to factor. The seed's uniform mesh is 100,200; a convergence study's refinements stay below.
-pub const MAX_FE_ELEMENTS: usize = 1_000_000;
+/// The most elements of a road block `road` solves, for 2 GB: 384,000 (a 100 x 60 m uniform block)
+/// took 1.44 GB and 920,000 aborted out of memory (#37's outside attack). The seed's uniform mesh is
+/// 100,200.
+pub const MAX_FE_ELEMENTS: usize = 400_000;
 
 /// Why a road analysis could not run.
 #[derive(Debug, thiserror::Error)]

@@ -34,6 +34,12 @@ impl std::str::FromStr for Sweep {
             format!("`{label}`: use wearing-e, base-e, subbase-e, subgrade-e or payload")
         })?;
         let List(values) = list.parse::<List<f64>>()?;
+        if values.len() > super::MAX_SWEEP_VALUES {
+            return Err(format!(
+                "`{label}`: at most {} values",
+                super::MAX_SWEEP_VALUES
+            ));
+        }
         Ok(Sweep {
             name,
             label: label.to_string(),

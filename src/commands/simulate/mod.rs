@@ -166,8 +166,9 @@ impl SimulateArgs {
         );
         if let Some(List(p)) = &self.sweep_payload {
             anyhow::ensure!(
-                p.iter().all(|v| (0.0..=200.0).contains(v)),
-                "--sweep-payload: each percentage must be 0 to 200"
+                p.iter().all(|v| (0.0..=200.0).contains(v)) && p.len() <= super::MAX_SWEEP_VALUES,
+                "--sweep-payload: at most {} percentages, each 0 to 200",
+                super::MAX_SWEEP_VALUES
             );
         }
         // The road is written once the run has checked the options.

@@ -1125,10 +1125,12 @@ impl Config {
                 "must be 0 to 1099511627776".into(),
             ));
         }
-        if !(256..=1 << 30).contains(&log.max_record_bytes) {
+        // A row is held whole, with its fields, at about 6x its length at the peak (405 MB for a
+        // 64 MiB row): 2^30 aborted on a 700 MB line within 2 GB (#37's outside attack).
+        if !(256..=1 << 26).contains(&log.max_record_bytes) {
             return Err(bad(
                 "log.max_record_bytes",
-                "must be 256 to 1073741824".into(),
+                "must be 256 to 67108864 (64 MiB)".into(),
             ));
         }
         if log.loaded_values.is_empty() || log.empty_values.is_empty() {
@@ -1277,15 +1279,25 @@ impl Config {
                 "is not an equipment id of [fleet]".into(),
             ));
         }
+        // Each load is a Mohr-Coulomb FE solve on the fine mesh per section when not in the shipped table
+        // or the cache (about 2.3 s each on two cores): a list of 30 ran the sample's replay past a
+        // minute (#37's outside attack).
+        let loads = self.segments.fe_surrogate_loads_kn.len();
+        if loads > 16 {
+            return Err(bad(
+                "segments.fe_surrogate_loads_kn",
+                format!("must list at most 16 loads ([] = off), got {loads}"),
+            ));
+        }
         if let Some(v) = self
             .segments
             .fe_surrogate_loads_kn
             .iter()
-            .find(|v| !(v.is_finite() && **v > 0.0))
+            .find(|v| !(**v > 0.0 && **v <= 1e5))
         {
             return Err(bad(
                 "segments.fe_surrogate_loads_kn",
-                format!("every load must be a positive number, got {v}"),
+                format!("every load must be more than 0 and at most 1e5 kN, got {v}"),
             ));
         }
         let sg = &self.segments;
