@@ -138,6 +138,20 @@ fn a_side_file_beyond_16_mib_is_refused_with_one_line() {
     }
 }
 
+/// The calibrations a replay builds once (the multibody rides, the FE surrogate: some 170 MB on a cold
+/// cache, then cached) made before a run whose memory is measured, so that it measures the reading.
+fn warm_calibration_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let o = haulmon(&[
+        "replay",
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+        sample.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// What a run of `haulmon ARGS` with `stdin` ended with: its exit status, stderr and peak resident
 /// memory in MiB (from wait4, the kernel's own count for this child).
 // The child is reaped by wait4 (for its rusage), which clippy does not see.
@@ -175,6 +189,7 @@ fn run_measured(args: &[&str], stdin: std::process::Stdio) -> (i32, String, u64)
 /// one was held: `yes a | haulmon replay -` took 1.8 GB in 1.6 s and kept going).
 #[test]
 fn endless_rejected_rows_are_read_in_bounded_memory_and_given_up() {
+    warm_calibration_cache();
     let dir = tempfile::tempdir().unwrap();
     // A gzip of a header and one bad row repeated (2.2 M rows, 150 MiB of text).
     let header = include_str!("../../replay-data/HT101_2019-07-01.csv")
@@ -260,6 +275,7 @@ fn endless_rejected_rows_are_read_in_bounded_memory_and_given_up() {
 /// gzip of one row repeated wrote an 8 GB rejected.csv).
 #[test]
 fn a_million_rejected_rows_end_in_bounded_memory_and_the_kept_ones_are_capped() {
+    warm_calibration_cache();
     let dir = tempfile::tempdir().unwrap();
     let sample = include_str!("../../replay-data/HT101_2019-07-01.csv");
     let mut lines = sample.lines();
