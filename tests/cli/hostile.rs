@@ -843,3 +843,57 @@ fn a_fifo_read_while_written_gets_the_whole_file() {
         "{err}"
     );
 }
+
+/// #37 item 5: one far-future row poisons nothing but itself. On 0bddbb9 a truck's first row dated 2150
+/// made the other 199 of 200 rows `time_backwards`, and one such row after line 202 of a day's file,
+/// replayed with the next day's file, gave 1 `time_jump` and 5,063 `time_backwards` (the merge ordered
+/// the rest of the day after the next day).
+#[test]
+fn a_far_future_row_is_the_only_row_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    let day = std::fs::read_to_string(data.join("HT101_2019-07-01.csv")).unwrap();
+    let lines: Vec<&str> = day.lines().collect();
+    let far = |line: &str| {
+        let mut fields: Vec<&str> = line.split(',').collect();
+        fields[1] = "2150-01-01 00:00:00.000";
+        fields.join(",")
+    };
+    let replay = |name: &str, logs: &[&Path]| -> serde_json::Value {
+        let out = dir.path().join(format!("out-{name}"));
+        let mut args = vec!["replay", "--json", "--out", out.to_str().unwrap()];
+        args.extend(logs.iter().map(|p| p.to_str().unwrap()));
+        let o = haulmon(&args);
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        summary["rows"].clone()
+    };
+
+    // The truck's first row.
+    let mut first = vec![lines[0].to_string(), far(lines[1])];
+    first.extend(lines[2..201].iter().map(|l| l.to_string()));
+    let path = dir.path().join("first.csv");
+    std::fs::write(&path, first.join("\n") + "\n").unwrap();
+    let rows = replay("first", &[&path]);
+    assert_eq!(rows["rejected_by_reason"]["time_jump"], 1, "{rows}");
+    assert_eq!(rows["rejected"], 1, "{rows}");
+    assert_eq!(rows["accepted"], 199, "{rows}");
+
+    // A row inside the day, replayed with the next day.
+    let mut inside: Vec<String> = lines[..202].iter().map(|l| l.to_string()).collect();
+    inside.push(far(lines[202]));
+    inside.extend(lines[202..].iter().map(|l| l.to_string()));
+    let path = dir.path().join("HT101_2019-07-01.csv");
+    std::fs::write(&path, inside.join("\n") + "\n").unwrap();
+    let next_day = data.join("HT101_2019-07-02.csv");
+    let clean = replay("clean", &[&data.join("HT101_2019-07-01.csv"), &next_day]);
+    let rows = replay("inside", &[&path, &next_day]);
+    assert_eq!(rows["rejected_by_reason"]["time_jump"], 1, "{rows}");
+    assert_eq!(rows["rejected"].as_u64(), clean["rejected"].as_u64().map(|n| n + 1), "{rows}");
+    assert_eq!(rows["accepted"], clean["accepted"], "{rows}");
+    let kept = std::fs::read_to_string(dir.path().join("out-inside/rejected.csv")).unwrap();
+    assert!(
+        kept.lines().any(|l| l.contains("HT101_2019-07-01.csv,203,") && l.contains("2150-01-01")),
+        "the far row is named by its file and line: {kept}"
+    );
+}

@@ -281,6 +281,41 @@ pub const JUMP_CONFIRMATIONS: u32 = 3;
 /// a repeat is caught at any count (#37: after 64 at one timestamp repeats went through).
 pub const MAX_AT_ONE_TIME: usize = 4096;
 
+/// The forward-jump rule for a sample at `time_ms` after one at `last` (`i64::MIN`: none): further ahead
+/// than `max_jump_ms` is a `time_jump`, until [`JUMP_CONFIRMATIONS`] such samples in a row agree with
+/// each other (`ahead` holds the run). `Ok(true)` when this sample confirms a jump, `Ok(false)` when it
+/// is no jump; either way the run is over. Shared by the merge's per-truck order and each file's own
+/// judgement ([`crate::file_order`]).
+pub fn jump_gate(
+    last: i64,
+    ahead: &mut Option<(i64, u32)>,
+    time_ms: i64,
+    max_jump_ms: i64,
+) -> Result<bool, RejectReason> {
+    // i128: `time_ms` may be anything an export or a sender puts there, i64::MAX included.
+    let gap = time_ms as i128 - last as i128;
+    if last == i64::MIN || gap <= max_jump_ms as i128 {
+        *ahead = None;
+        return Ok(false);
+    }
+    let run = match *ahead {
+        Some((prev, n)) if time_ms >= prev && time_ms as i128 - prev as i128 <= max_jump_ms as i128 => {
+            n + 1
+        }
+        _ => 1,
+    };
+    if run < JUMP_CONFIRMATIONS {
+        *ahead = Some((time_ms, run));
+        return Err(RejectReason::TimeJump {
+            previous: format_utc_ms(last),
+            ahead_s: gap as f64 / 1000.0,
+            limit_s: max_jump_ms as f64 / 1000.0,
+        });
+    }
+    *ahead = None;
+    Ok(true)
+}
+
 /// Per-truck time order, forward jumps and exact-duplicate detection.
 pub struct TruckOrder {
     last_ms: Vec<i64>,
@@ -305,6 +340,13 @@ impl TruckOrder {
     }
 
     pub fn check(&mut self, s: &StrutSample) -> Result<(), RejectReason> {
+        self.check_judged(s, false)
+    }
+
+    /// [`TruckOrder::check`] for a sample its own file confirmed as a real jump ([`crate::file_order`]):
+    /// three rows of the file in a row agreed on it, so the jump gate passes it; order and repeats are
+    /// still judged.
+    pub fn check_judged(&mut self, s: &StrutSample, jump_confirmed: bool) -> Result<(), RejectReason> {
         let t = s.truck as usize;
         let last = self.last_ms[t];
         if s.time_ms < last {
@@ -313,26 +355,8 @@ impl TruckOrder {
                 previous_ms: last,
             });
         }
-        // i128: `time_ms` may be anything an export or a sender puts there, i64::MAX included.
-        let gap = s.time_ms as i128 - last as i128;
-        if last != i64::MIN && gap > self.max_jump_ms as i128 {
-            let run = match self.ahead[t] {
-                Some((prev, n))
-                    if s.time_ms >= prev
-                        && s.time_ms as i128 - prev as i128 <= self.max_jump_ms as i128 =>
-                {
-                    n + 1
-                }
-                _ => 1,
-            };
-            if run < JUMP_CONFIRMATIONS {
-                self.ahead[t] = Some((s.time_ms, run));
-                return Err(RejectReason::TimeJump {
-                    previous: format_utc_ms(last),
-                    ahead_s: gap as f64 / 1000.0,
-                    limit_s: self.max_jump_ms as f64 / 1000.0,
-                });
-            }
+        if !jump_confirmed {
+            jump_gate(last, &mut self.ahead[t], s.time_ms, self.max_jump_ms)?;
         }
         // In order (or a confirmed jump): any run of jumps before it was a glitch, or is now the time.
         self.ahead[t] = None;

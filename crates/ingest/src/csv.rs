@@ -280,8 +280,6 @@ pub struct LogReader {
     file_len: u64,
     memory: RowMemory,
     schema: Arc<RowSchema>,
-    /// Line of the row the merge holds as this file's pending sample.
-    pub(crate) current_line: u64,
 }
 
 impl LogReader {
@@ -334,7 +332,6 @@ impl LogReader {
                 last_site_key: None,
             },
             schema,
-            current_line: 0,
         })
     }
 

@@ -2,6 +2,7 @@
 
 pub mod check;
 pub mod csv;
+pub mod file_order;
 pub mod merge;
 pub mod records;
 pub mod reject;

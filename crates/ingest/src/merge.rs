@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use super::check::TruckOrder;
 use super::csv::{LogError, LogReader, RowSchema};
+use super::file_order::JudgedReader;
 use super::reject::RejectReason;
 use haulmon_core::sample::StrutSample;
 
@@ -62,10 +63,12 @@ pub struct LogMerge {
     schema: Arc<RowSchema>,
     /// Files not opened yet, latest first (so the next one is `pop`ped).
     pending: Vec<Pending>,
-    readers: Vec<Option<LogReader>>,
+    readers: Vec<Option<JudgedReader>>,
     /// Each open file's pending sample, valid where `has_head`.
     heads: Vec<StrutSample>,
     has_head: Vec<bool>,
+    /// Whether that sample confirms a jump its own file agreed on (see [`JudgedReader`]).
+    head_jump_confirmed: Vec<bool>,
     /// The one-sample batch behind [`LogMerge::next_item`].
     one: Vec<StrutSample>,
     heap: BinaryHeap<Reverse<(i64, usize)>>,
@@ -102,17 +105,21 @@ impl LogMerge {
                 continue;
             }
             // Probe: the first acceptable timestamp decides when the file joins the merge.
-            let mut r = LogReader::open(path, schema.clone())?;
-            total_bytes += r.file_len();
+            // Judged as the merge will read it: a first row that the file's next rows contradict does
+            // not decide where the file goes.
+            let reader = LogReader::open(path, schema.clone())?;
+            total_bytes += reader.file_len();
+            let has_header = reader.header_problem().is_none();
+            let mut r = JudgedReader::new(reader, schema.limits().max_forward_jump_ms);
             let mut first_ms = i64::MIN;
-            if r.header_problem().is_none() {
+            if has_header {
                 let mut s = StrutSample::default();
                 while let Some(row) = r.next_row(&mut s)? {
                     if row.outcome.is_ok() {
                         first_ms = s.time_ms;
                         break;
                     }
-                    if r.bytes_decoded() >= NOT_A_LOG_BYTES {
+                    if r.reader().bytes_decoded() >= NOT_A_LOG_BYTES {
                         break;
                     }
                 }
@@ -133,6 +140,7 @@ impl LogMerge {
             readers: (0..paths.len()).map(|_| None).collect(),
             heads: vec![StrutSample::default(); paths.len()],
             has_head: vec![false; paths.len()],
+            head_jump_confirmed: vec![false; paths.len()],
             one: Vec::with_capacity(1),
             heap: BinaryHeap::new(),
             queue: VecDeque::new(),
@@ -153,7 +161,7 @@ impl LogMerge {
                 .readers
                 .iter()
                 .flatten()
-                .map(|r| r.bytes_read())
+                .map(|r| r.reader().bytes_read())
                 .sum::<u64>()
     }
 
@@ -195,7 +203,8 @@ impl LogMerge {
                         self.unusable_files
                             .push((reader.display_name().to_string(), why.to_string()));
                     }
-                    self.readers[p.order] = Some(reader);
+                    let jump_ms = self.schema.limits().max_forward_jump_ms;
+                    self.readers[p.order] = Some(JudgedReader::new(reader, jump_ms));
                     self.advance(p.order)?;
                     continue;
                 }
@@ -205,7 +214,10 @@ impl LogMerge {
             };
             debug_assert!(self.has_head[idx], "heap entries have heads");
             self.has_head[idx] = false;
-            let next = match self.order.check(&self.heads[idx]) {
+            let next = match self
+                .order
+                .check_judged(&self.heads[idx], self.head_jump_confirmed[idx])
+            {
                 Ok(()) => {
                     batch.push(self.heads[idx]);
                     Next::Accepted
@@ -213,8 +225,8 @@ impl LogMerge {
                 Err(reason) => {
                     let reader = self.readers[idx].as_ref().expect("open reader");
                     Next::Rejected(RejectedRow {
-                        file: reader.display_name().clone(),
-                        line: reader_line(reader),
+                        file: reader.reader().display_name().clone(),
+                        line: reader.current_line,
                         sample: Some(self.heads[idx]),
                         reason,
                         raw: reader.raw(),
@@ -238,9 +250,10 @@ impl LogMerge {
         let head = &mut self.heads[idx];
         while let Some(row) = reader.next_row(head)? {
             match row.outcome {
-                Ok(()) => {
+                Ok(jump_confirmed) => {
                     self.log_like[idx] = true;
                     reader.current_line = row.line;
+                    self.head_jump_confirmed[idx] = jump_confirmed;
                     if is_top {
                         if let Some(mut top) = self.heap.peek_mut() {
                             *top = Reverse((head.time_ms, idx));
@@ -262,20 +275,20 @@ impl LogMerge {
                     }
                     seen.0 += 1;
                     self.queue.push_back(RejectedRow {
-                        file: reader.display_name().clone(),
+                        file: reader.reader().display_name().clone(),
                         line: row.line,
                         sample: None,
                         reason,
                         raw: reader.raw(),
                     });
-                    if !self.log_like[idx] && reader.bytes_decoded() >= NOT_A_LOG_BYTES {
+                    if !self.log_like[idx] && reader.reader().bytes_decoded() >= NOT_A_LOG_BYTES {
                         let (rows, first) = self.rejected_rows[idx];
                         let why = format!(
                             "no row accepted in its first {} MiB ({rows} rows rejected, the first as \
                              `{first}`), not read further",
                             NOT_A_LOG_BYTES >> 20,
                         );
-                        let name = reader.display_name().to_string();
+                        let name = reader.reader().display_name().to_string();
                         // A file without a usable header is listed already: one entry, both reasons.
                         match self.unusable_files.iter_mut().find(|(f, _)| *f == name) {
                             Some((_, reason)) => *reason = format!("{reason}; {why}"),
@@ -291,7 +304,7 @@ impl LogMerge {
                 }
             }
         }
-        self.bytes_done += reader.file_len();
+        self.bytes_done += reader.reader().file_len();
         self.readers[idx] = None;
         if is_top {
             self.heap.pop();
@@ -371,10 +384,6 @@ fn refuse_a_stream_twice(paths: &[PathBuf]) -> Result<(), LogError> {
         seen.push((id, p));
     }
     Ok(())
-}
-
-fn reader_line(r: &LogReader) -> u64 {
-    r.current_line
 }
 
 #[cfg(test)]

@@ -56,6 +56,17 @@ pub enum RejectReason {
         ahead_s: f64,
         limit_s: f64,
     },
+    /// A truck's first row in a file that the truck's next rows in the same file contradict: they agree
+    /// with each other and lie further from it than `validation.max_forward_jump_s` (a far-future or
+    /// far-past row from a broken clock, which would otherwise become the truck's time or its file's
+    /// place in the merge). Counted as `time_jump`.
+    TimeApart {
+        /// The first of the next rows' times.
+        next: String,
+        /// How far this row is ahead of them, seconds (negative: behind them).
+        ahead_s: f64,
+        limit_s: f64,
+    },
     /// The compressed file's data is damaged from here on (garbage after its last member, a member cut
     /// short, a bad checksum): its rows up to here are read, the rest is not.
     DamagedCompression(String),
@@ -86,7 +97,7 @@ impl RejectReason {
             RejectReason::TimeBackwards { .. } => "time_backwards",
             RejectReason::Duplicate => "duplicate_row",
             RejectReason::Crowded { .. } => "too_many_at_one_time",
-            RejectReason::TimeJump { .. } => "time_jump",
+            RejectReason::TimeJump { .. } | RejectReason::TimeApart { .. } => "time_jump",
         }
     }
 }
@@ -161,6 +172,17 @@ impl fmt::Display for RejectReason {
                 f,
                 "time jumps {ahead_s:.0} s ahead of this truck's previous accepted sample at {previous} \
                  (validation.max_forward_jump_s = {limit_s:.0})"
+            ),
+            RejectReason::TimeApart {
+                next,
+                ahead_s,
+                limit_s,
+            } => write!(
+                f,
+                "time is {:.0} s {} this truck's next rows in the file, which agree with each other \
+                 (the first at {next}; validation.max_forward_jump_s = {limit_s:.0})",
+                ahead_s.abs(),
+                if *ahead_s >= 0.0 { "ahead of" } else { "behind" },
             ),
         }
     }

@@ -1,0 +1,368 @@
+//! Each file's rows judged against their own neighbours before the merge orders them.
+//!
+//! The merge places a file's rows by their times, so one row from a broken clock decides where the rest
+//! of its file goes: a row dated 2150 in the middle of a day's file held that file back behind every
+//! other file, and the rest of the day came out `time_backwards` (#37: 1 `time_jump` and 5,063
+//! `time_backwards` for one bad row). Judged here first, within its own file, such a row is the one
+//! rejected: a row further ahead of its truck's previous row *in the same file* than the jump limit is a
+//! `time_jump` (the same rule as the merge's, [`crate::check::jump_gate`]), and a truck's *first* row in
+//! the file, which has no row before it, is compared with the truck's next rows: when they agree with
+//! each other and lie beyond the jump limit from it, it is rejected (`time_jump`,
+//! [`RejectReason::TimeApart`]) instead of becoming the truck's time.
+//!
+//! Only a truck's first row in a file reads ahead, a few rows and a bounded number of bytes; every other
+//! row is one lookup and one comparison.
+
+use std::collections::{HashMap, VecDeque};
+
+use super::check::{jump_gate, JUMP_CONFIRMATIONS};
+use super::csv::{LogError, LogReader};
+use super::reject::RejectReason;
+use haulmon_core::sample::StrutSample;
+use haulmon_core::time::format_utc_ms;
+
+/// The most rows read ahead of a truck's first row to find its next ones (a fleet file interleaves
+/// its trucks; one whose first row has no other within this many rows is judged as it is).
+pub const MAX_READ_AHEAD_ROWS: usize = 1024;
+
+/// The most bytes of row text held while reading ahead (rows are kept with their text, for
+/// rejected.csv): 1024 rows of a log are some 100 KiB, and this keeps a file of very long rows bounded.
+pub const MAX_READ_AHEAD_BYTES: usize = 4 << 20;
+
+/// One row read from a file and judged against the file's own rows.
+#[derive(Debug)]
+pub struct JudgedRow {
+    /// 1-based line number in the file.
+    pub line: u64,
+    /// Accepted (the sample is in the caller's slot) or why not. `Ok(true)`: the row confirms a jump
+    /// that the rows before it in the file agreed on, which the merge's jump rule is to pass (see
+    /// [`crate::check::TruckOrder::check_judged`]).
+    pub outcome: Result<bool, RejectReason>,
+}
+
+/// A row read ahead, kept until it is given.
+struct AheadRow {
+    line: u64,
+    outcome: Result<StrutSample, RejectReason>,
+    raw: String,
+}
+
+#[derive(Clone, Copy)]
+struct TruckInFile {
+    truck: u32,
+    /// The latest time of the truck's rows in this file that passed; `i64::MIN` before its first.
+    last_ms: i64,
+    /// A run of rows beyond the jump limit (see [`jump_gate`]).
+    ahead: Option<(i64, u32)>,
+}
+
+/// A [`LogReader`] whose rows are judged against their own file's neighbours.
+pub struct JudgedReader {
+    reader: LogReader,
+    max_jump_ms: i64,
+    /// The trucks of this file (one for a per-truck file): a map only when a file holds several, and
+    /// the last one looked up first.
+    trucks: Vec<TruckInFile>,
+    index: HashMap<u32, usize>,
+    last_slot: usize,
+    read_ahead: VecDeque<AheadRow>,
+    read_ahead_bytes: usize,
+    reader_done: bool,
+    /// The text of the row given last when the reader has moved past it (it came from `read_ahead`,
+    /// or rows were read ahead to judge it).
+    given_raw: Option<String>,
+    /// Line of the row the merge holds as this file's pending sample.
+    pub(crate) current_line: u64,
+}
+
+impl JudgedReader {
+    pub fn new(reader: LogReader, max_jump_ms: i64) -> JudgedReader {
+        JudgedReader {
+            reader,
+            max_jump_ms,
+            trucks: Vec::new(),
+            index: HashMap::new(),
+            last_slot: 0,
+            read_ahead: VecDeque::new(),
+            read_ahead_bytes: 0,
+            reader_done: false,
+            given_raw: None,
+            current_line: 0,
+        }
+    }
+
+    pub fn reader(&self) -> &LogReader {
+        &self.reader
+    }
+
+    /// The text of the row given last, re-joined with the delimiter, for rejected.csv.
+    pub fn raw(&self) -> String {
+        match &self.given_raw {
+            Some(raw) => raw.clone(),
+            None => self.reader.raw(),
+        }
+    }
+
+    /// Read and judge the next row; `None` at the end of the file. An accepted row's sample is written
+    /// into `sample` (see [`LogReader::next_row`]).
+    pub fn next_row(&mut self, sample: &mut StrutSample) -> Result<Option<JudgedRow>, LogError> {
+        let (line, outcome) = match self.read_ahead.pop_front() {
+            Some(row) => {
+                self.read_ahead_bytes -= row.raw.len();
+                self.given_raw = Some(row.raw);
+                match row.outcome {
+                    Ok(s) => {
+                        *sample = s;
+                        (row.line, Ok(()))
+                    }
+                    Err(reason) => (row.line, Err(reason)),
+                }
+            }
+            None => {
+                self.given_raw = None;
+                if self.reader_done {
+                    return Ok(None);
+                }
+                match self.reader.next_row(sample)? {
+                    Some(row) => (row.line, row.outcome),
+                    None => {
+                        self.reader_done = true;
+                        return Ok(None);
+                    }
+                }
+            }
+        };
+        if let Err(reason) = outcome {
+            return Ok(Some(JudgedRow {
+                line,
+                outcome: Err(reason),
+            }));
+        }
+        let slot = self.slot(sample.truck);
+        let state = self.trucks[slot];
+        let outcome = if state.last_ms == i64::MIN {
+            self.judge_first(sample)?
+        } else if sample.time_ms < state.last_ms {
+            // Back in time within its file: the merge's order rule judges it (and says against what).
+            return Ok(Some(JudgedRow {
+                line,
+                outcome: Ok(false),
+            }));
+        } else {
+            let state = &mut self.trucks[slot];
+            jump_gate(state.last_ms, &mut state.ahead, sample.time_ms, self.max_jump_ms)
+        };
+        if outcome.is_ok() {
+            // `judge_first` may have read ahead and met new trucks: the slot is looked up again.
+            let slot = self.slot(sample.truck);
+            self.trucks[slot].last_ms = sample.time_ms;
+        }
+        Ok(Some(JudgedRow { line, outcome }))
+    }
+
+    /// A truck's first row in this file: rejected when the truck's next rows in the file agree with
+    /// each other and lie beyond the jump limit from it, on the same side. With fewer next rows than
+    /// that (the file ends, or the read-ahead bound is reached first) it is taken as it is.
+    fn judge_first(&mut self, first: &StrutSample) -> Result<Result<bool, RejectReason>, LogError> {
+        // Its text, before the reader moves past it.
+        if self.given_raw.is_none() {
+            self.given_raw = Some(self.reader.raw());
+        }
+        let want = JUMP_CONFIRMATIONS as usize - 1;
+        let mut next = [0_i64; JUMP_CONFIRMATIONS as usize - 1];
+        let mut found = 0;
+        let mut scanned = 0;
+        while found < want {
+            if scanned == self.read_ahead.len() && !self.read_one_ahead()? {
+                return Ok(Ok(false));
+            }
+            if let Ok(s) = &self.read_ahead[scanned].outcome {
+                if s.truck == first.truck {
+                    next[found] = s.time_ms;
+                    found += 1;
+                }
+            }
+            scanned += 1;
+        }
+        let limit = self.max_jump_ms as i128;
+        let apart = |t: i64| first.time_ms as i128 - t as i128;
+        let same_side_beyond = next.iter().all(|&t| apart(t) > limit)
+            || next.iter().all(|&t| apart(t) < -limit);
+        let agree = next
+            .windows(2)
+            .all(|w| w[1] >= w[0] && w[1] as i128 - w[0] as i128 <= limit);
+        if same_side_beyond && agree {
+            return Ok(Err(RejectReason::TimeApart {
+                next: format_utc_ms(next[0]),
+                ahead_s: apart(next[0]) as f64 / 1000.0,
+                limit_s: self.max_jump_ms as f64 / 1000.0,
+            }));
+        }
+        Ok(Ok(false))
+    }
+
+    /// Read one more row into `read_ahead`; false at the end of the file or of the read-ahead bounds.
+    fn read_one_ahead(&mut self) -> Result<bool, LogError> {
+        if self.reader_done
+            || self.read_ahead.len() >= MAX_READ_AHEAD_ROWS
+            || self.read_ahead_bytes >= MAX_READ_AHEAD_BYTES
+        {
+            return Ok(false);
+        }
+        let mut s = StrutSample::default();
+        let Some(row) = self.reader.next_row(&mut s)? else {
+            self.reader_done = true;
+            return Ok(false);
+        };
+        let raw = self.reader.raw();
+        self.read_ahead_bytes += raw.len();
+        self.read_ahead.push_back(AheadRow {
+            line: row.line,
+            outcome: row.outcome.map(|()| s),
+            raw,
+        });
+        Ok(true)
+    }
+
+    /// The slot of `truck` in this file, made on its first row.
+    fn slot(&mut self, truck: u32) -> usize {
+        if self.trucks.get(self.last_slot).is_some_and(|t| t.truck == truck) {
+            return self.last_slot;
+        }
+        let slot = match self.index.get(&truck) {
+            Some(&slot) => slot,
+            None => {
+                self.trucks.push(TruckInFile {
+                    truck,
+                    last_ms: i64::MIN,
+                    ahead: None,
+                });
+                self.index.insert(truck, self.trucks.len() - 1);
+                self.trucks.len() - 1
+            }
+        };
+        self.last_slot = slot;
+        slot
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{JudgedReader, LogReader};
+    use crate::csv::RowSchema;
+    use haulmon_core::config::Config;
+    use haulmon_core::fleet::Fleet;
+    use haulmon_core::sample::StrutSample;
+    use std::sync::Arc;
+
+    const HEADER: &str = "site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,\
+                          payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m\n";
+
+    fn row(truck: &str, date: &str, second: u32) -> String {
+        format!(
+            "KUC,{date} 06:{:02}:{:02}.000,{truck},1000.0,Loaded,16.4,2,204.7,7456.4,7458.6,7620.3,7838.8,1000.0,500.0,1420.0\n",
+            second / 60,
+            second % 60
+        )
+    }
+
+    /// Each row of `text` as the judged reader gives it: `line:ok`, `line:jump` (a confirmed jump) or
+    /// `line:code`, and each row's text as given (the raw column of rejected.csv).
+    fn judge(name: &str, text: &str) -> (Vec<String>, Vec<String>) {
+        let dir = std::env::temp_dir().join(format!("haulmon-file-order-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        let config = Config::default();
+        let schema = Arc::new(RowSchema::new(&config, Arc::new(Fleet::from_config(&config))));
+        let jump_ms = schema.limits().max_forward_jump_ms;
+        let mut r = JudgedReader::new(LogReader::open(&path, schema).unwrap(), jump_ms);
+        let (mut seen, mut raws) = (Vec::new(), Vec::new());
+        let mut s = StrutSample::default();
+        while let Some(row) = r.next_row(&mut s).unwrap() {
+            seen.push(match row.outcome {
+                Ok(false) => format!("{}:ok", row.line),
+                Ok(true) => format!("{}:jump", row.line),
+                Err(reason) => format!("{}:{}", row.line, reason.code()),
+            });
+            raws.push(r.raw());
+        }
+        std::fs::remove_file(&path).unwrap();
+        (seen, raws)
+    }
+
+    /// #37 item 5: a truck's first row dated 2150, before 2019 rows, is the one rejected (on 0bddbb9 it
+    /// became the truck's time and the other rows were `time_backwards`); the rows read ahead to judge
+    /// it are given in file order with their own text.
+    #[test]
+    fn a_first_row_its_next_rows_contradict_is_the_one_rejected() {
+        let mut text = format!("{HEADER}{}", row("HT101", "2150-01-01", 0));
+        for k in 0..5 {
+            text.push_str(&row("HT101", "2019-07-01", k));
+        }
+        let (seen, raws) = judge("first.csv", &text);
+        assert_eq!(seen, ["2:time_jump", "3:ok", "4:ok", "5:ok", "6:ok", "7:ok"]);
+        let lines: Vec<&str> = text.lines().skip(1).collect();
+        assert_eq!(raws, lines, "each row's own text");
+    }
+
+    /// Far in the past works the same way; and a first row with only one later row of its truck, or
+    /// whose next rows do not agree with each other, is taken as it is (nothing says which is wrong).
+    #[test]
+    fn a_first_row_is_rejected_only_when_two_later_rows_agree_against_it() {
+        let text = format!(
+            "{HEADER}{}{}{}",
+            row("HT101", "2001-01-01", 0),
+            row("HT101", "2019-07-01", 1),
+            row("HT101", "2019-07-01", 2)
+        );
+        assert_eq!(judge("past.csv", &text).0, ["2:time_jump", "3:ok", "4:ok"]);
+        let text = format!("{HEADER}{}{}", row("HT101", "2150-01-01", 0), row("HT101", "2019-07-01", 1));
+        assert_eq!(judge("two.csv", &text).0, ["2:ok", "3:ok"]);
+        let text = format!(
+            "{HEADER}{}{}{}",
+            row("HT101", "2019-07-01", 0),
+            row("HT101", "2019-08-01", 1),
+            row("HT101", "2019-09-01", 2)
+        );
+        assert_eq!(judge("apart.csv", &text).0, ["2:ok", "3:time_jump", "4:time_jump"]);
+    }
+
+    /// #37 item 5: one far-future row inside a truck's day is a `time_jump` within its own file, so it
+    /// never decides where the file goes in the merge; three rows in a row that agree make the jump
+    /// real, and the third says so (the merge passes it).
+    #[test]
+    fn a_jump_inside_a_file_is_judged_there_and_confirmed_by_three_rows() {
+        let mut text = format!("{HEADER}{}{}", row("HT101", "2019-07-01", 0), row("HT101", "2150-01-01", 1));
+        text.push_str(&row("HT101", "2019-07-01", 2));
+        for k in 3..6 {
+            text.push_str(&row("HT101", "2019-07-20", k));
+        }
+        text.push_str(&row("HT101", "2019-07-20", 9));
+        assert_eq!(
+            judge("inside.csv", &text).0,
+            ["2:ok", "3:time_jump", "4:ok", "5:time_jump", "6:time_jump", "7:jump", "8:ok"]
+        );
+    }
+
+    /// A fleet file interleaves its trucks: each truck's first row is judged by its own truck's next
+    /// rows, the other trucks' rows in between keep their order, text and verdicts, and a bad row read
+    /// ahead stays in its place.
+    #[test]
+    fn trucks_interleaved_in_one_file_are_judged_each_by_its_own_rows() {
+        let mut text = format!("{HEADER}{}", row("HT101", "2150-01-01", 0));
+        text.push_str(&row("HT201", "2019-07-01", 0));
+        text.push_str("KUC,not a time,HT201\n");
+        for k in 1..4 {
+            text.push_str(&row("HT201", "2019-07-01", k));
+            text.push_str(&row("HT101", "2019-07-01", k));
+        }
+        let (seen, raws) = judge("fleet.csv", &text);
+        assert_eq!(
+            seen,
+            ["2:time_jump", "3:ok", "4:wrong_field_count", "5:ok", "6:ok", "7:ok", "8:ok", "9:ok", "10:ok"]
+        );
+        let lines: Vec<&str> = text.lines().skip(1).collect();
+        assert_eq!(raws, lines);
+    }
+}
