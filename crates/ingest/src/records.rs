@@ -120,6 +120,14 @@ pub struct Records<R> {
     /// The current record was longer than `max_record`: its length in bytes (its one field is then its
     /// start, at most [`OVERLONG_KEPT`] bytes).
     overlong: Option<u64>,
+    /// Where the scan of a row not yet ended in the buffer stopped (the next byte to look at, and the
+    /// start of the field it is in): after a refill it goes on from there instead of from the row's
+    /// start, so a long row arriving a pipe's 64 KiB at a time is scanned once (#37: from its start
+    /// after every refill, quadratic in its length).
+    resume: Option<(usize, usize)>,
+    /// Bytes looked at by the in-place scan, for the test that keeps it linear.
+    #[cfg(test)]
+    scanned: u64,
 }
 
 /// Count in `line` the line that byte `b` ends, if it ends one: `\n` (unless right after `\r`) or `\r`.
@@ -161,6 +169,9 @@ impl<R: Read> Records<R> {
             terminated: true,
             max_record: usize::MAX,
             overlong: None,
+            resume: None,
+            #[cfg(test)]
+            scanned: 0,
         }
     }
 
@@ -267,17 +278,23 @@ impl<R: Read> Records<R> {
         }
         self.record_line = self.next_line;
         self.overlong = None;
+        self.resume = None;
         loop {
             match self.split_in_place() {
                 Scan::Record => return Ok(true),
-                Scan::Quoted => return self.read_quoted(),
+                Scan::Quoted => {
+                    self.resume = None;
+                    return self.read_quoted();
+                }
                 Scan::NeedMore => {
                     // Too long to buffer whole: csv_core reads it to its end, keeping only its start.
                     if self.len - self.pos > self.max_record {
+                        self.resume = None;
                         return self.read_quoted();
                     }
                     if !self.refill()? {
                         // End of input inside a row: the row ends here, unterminated.
+                        self.resume = None;
                         self.split_to_end();
                         return Ok(true);
                     }
@@ -286,14 +303,21 @@ impl<R: Read> Records<R> {
         }
     }
 
-    /// Split the row at `buf[pos..]` on the delimiter, if its terminator is buffered and it has no quote.
+    /// Split the row at `buf[pos..]` on the delimiter, if its terminator is buffered and it has no quote
+    /// (going on from where the last scan of this row stopped, if it had to wait for more input).
     fn split_in_place(&mut self) -> Scan {
         let delimiter = self.delimiter;
         let buf = &self.buf[..self.len];
         let fields = &mut self.fields;
-        fields.clear();
-        let mut field_start = self.pos;
-        let mut i = self.pos;
+        let (mut i, mut field_start) = match self.resume.take() {
+            Some(at) => at,
+            None => {
+                fields.clear();
+                (self.pos, self.pos)
+            }
+        };
+        #[cfg(test)]
+        let scan_start = i;
         while let Some(chunk) = buf.get(i..i + 16) {
             let chunk: &[u8; 16] = chunk.try_into().expect("16 bytes");
             let (mut delims, stops) = masks16(chunk, delimiter);
@@ -309,6 +333,10 @@ impl<R: Read> Records<R> {
                 delims &= delims - 1;
             }
             if stop_at < 16 {
+                #[cfg(test)]
+                {
+                    self.scanned += (i + stop_at - scan_start) as u64;
+                }
                 return self.finish_row(field_start, i + stop_at);
             }
             i += 16;
@@ -318,10 +346,20 @@ impl<R: Read> Records<R> {
                 fields.push((field_start, i));
                 field_start = i + 1;
             } else if matches!(b, b'\n' | b'\r' | b'"') {
+                #[cfg(test)]
+                {
+                    self.scanned += (i - scan_start) as u64;
+                }
                 return self.finish_row(field_start, i);
             }
             i += 1;
         }
+        #[cfg(test)]
+        {
+            self.scanned += (i - scan_start) as u64;
+        }
+        // Every byte up to the end of the buffer is looked at (the tail byte by byte).
+        self.resume = Some((i, field_start));
         Scan::NeedMore
     }
 
@@ -477,6 +515,16 @@ impl<R: Read> Records<R> {
             self.buf.copy_within(self.pos..self.len, 0);
             self.offset += self.pos as u64;
             self.len -= self.pos;
+            // A row's scan in progress moves with it. Only a row's first refill moves it (the row then
+            // starts the buffer), so this costs at most one pass over the fields of one buffer.
+            if let Some((i, field_start)) = &mut self.resume {
+                *i -= self.pos;
+                *field_start -= self.pos;
+                for (a, b) in &mut self.fields {
+                    *a -= self.pos;
+                    *b -= self.pos;
+                }
+            }
             self.pos = 0;
         }
         if self.len == self.buf.len() {
@@ -516,18 +564,42 @@ mod tests {
     use super::Records;
     use std::io::Read;
 
+    /// A reader that hands out `chunk` bytes at a time (as a pipe does): it exercises every refill path.
+    struct Trickle<'a>(&'a [u8], usize);
+    impl Read for Trickle<'_> {
+        fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+            let n = self.0.len().min(out.len()).min(self.1);
+            out[..n].copy_from_slice(&self.0[..n]);
+            self.0 = &self.0[n..];
+            Ok(n)
+        }
+    }
+
+    /// #37 item 8: one long row arriving a pipe's worth at a time is scanned once. On 0bddbb9 each
+    /// refill scanned the row again from its start: a 4 MiB row read 4 KiB at a time was scanned some
+    /// 2 GB (1,024 refills), a 64 MiB one through a pipe took minutes.
+    #[test]
+    fn a_long_row_through_a_pipe_is_scanned_once() {
+        let fields = 1 << 20;
+        let mut input = b"a,b\n".to_vec();
+        for k in 0..fields {
+            input.extend_from_slice(if k % 2 == 0 { b"xyz," } else { b"1.5," });
+        }
+        input.extend_from_slice(b"end\n7,8\n");
+        let mut r = Records::new(Trickle(&input, 4096), b',').max_record(64 << 20);
+        assert!(r.read().unwrap());
+        assert!(r.read().unwrap());
+        assert_eq!((r.len(), r.line(), r.overlong()), (fields + 1, 2, None));
+        assert_eq!((r.field(0), r.field(1), r.field(fields)), (&b"xyz"[..], &b"1.5"[..], &b"end"[..]));
+        assert!(r.read().unwrap());
+        assert_eq!((r.len(), r.field(1), r.line()), (2, &b"8"[..], 3));
+        assert!(!r.read().unwrap());
+        let len = input.len() as u64;
+        assert!(r.scanned <= 2 * len, "scanned {} bytes of {len}", r.scanned);
+    }
+
     /// Every record as fields, with its line and whether it was terminated.
     fn read_all(input: &[u8], chunk: usize) -> Vec<(u64, bool, Vec<String>)> {
-        // A reader that hands out `chunk` bytes at a time exercises every refill path.
-        struct Trickle<'a>(&'a [u8], usize);
-        impl std::io::Read for Trickle<'_> {
-            fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
-                let n = self.0.len().min(out.len()).min(self.1);
-                out[..n].copy_from_slice(&self.0[..n]);
-                self.0 = &self.0[n..];
-                Ok(n)
-            }
-        }
         let mut r = Records::new(Trickle(input, chunk), b',');
         let mut out = Vec::new();
         while r.read().unwrap() {
@@ -564,15 +636,6 @@ mod tests {
         chunk: usize,
         max: usize,
     ) -> Vec<(u64, Option<u64>, Vec<Vec<u8>>)> {
-        struct Trickle<'a>(&'a [u8], usize);
-        impl Read for Trickle<'_> {
-            fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
-                let n = self.0.len().min(out.len()).min(self.1);
-                out[..n].copy_from_slice(&self.0[..n]);
-                self.0 = &self.0[n..];
-                Ok(n)
-            }
-        }
         let mut r = Records::new(Trickle(input, chunk), b',').max_record(max);
         let mut out = Vec::new();
         while r.read().unwrap() {
