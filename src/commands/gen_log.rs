@@ -45,10 +45,7 @@ pub struct GenLogArgs {
 impl GenLogArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let config = self.config.load()?;
-        let ids: Vec<String> = match self.ids {
-            Some(List(ids)) => ids,
-            None => config.fleet.keys().take(self.trucks).cloned().collect(),
-        };
+        let ids = super::fleet_ids(&config, self.ids, self.trucks)?;
         let spec = GenSpec::for_fleet(
             &config,
             &ids,

@@ -202,6 +202,26 @@ pub fn count_within(
     }
 }
 
+/// The trucks `synth` and `gen-log` write: `--ids` as given, else the first `--trucks` of the configured
+/// fleet, which must be 1 to the fleet's size (gen-log took `--trucks 1000000` and wrote 15 silently).
+pub fn fleet_ids(
+    config: &Config,
+    ids: Option<List<String>>,
+    trucks: usize,
+) -> anyhow::Result<Vec<String>> {
+    match ids {
+        Some(List(ids)) => Ok(ids),
+        None => {
+            anyhow::ensure!(
+                (1..=config.fleet.len()).contains(&trucks),
+                "--trucks must be 1 to {} (the configured fleet)",
+                config.fleet.len()
+            );
+            Ok(config.fleet.keys().take(trucks).cloned().collect())
+        }
+    }
+}
+
 /// A comma-separated list as one argument (`--ids HT101,HT102`): items trimmed, empty ones dropped.
 #[derive(Debug, Clone, Default)]
 pub struct List<T>(pub Vec<T>);

@@ -55,17 +55,7 @@ impl SynthArgs {
             anyhow::ensure!(h > 0.0 && h <= 24.0, "--hours must be in (0, 24]");
             site.hours_per_day = h;
         }
-        let trucks: Vec<String> = match self.ids {
-            Some(List(ids)) => ids,
-            None => {
-                anyhow::ensure!(
-                    self.trucks >= 1 && self.trucks <= config.fleet.len(),
-                    "--trucks must be 1 to {} (the configured fleet)",
-                    config.fleet.len()
-                );
-                config.fleet.keys().take(self.trucks).cloned().collect()
-            }
-        };
+        let trucks = super::fleet_ids(&config, self.ids, self.trucks)?;
         std::fs::create_dir_all(&self.out)
             .with_context(|| format!("cannot create {}", self.out.display()))?;
         let t0 = std::time::Instant::now();

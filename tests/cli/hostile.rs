@@ -609,6 +609,23 @@ fn config_check_refuses_what_replay_could_not_run() {
             "[log]\nmax_record_bytes = 1073741824\n".to_string(),
             "log.max_record_bytes",
         ),
+        // Taken as they were, and then no work order opened (NaN) or no grading was ever judged.
+        (
+            "[segments]\nwork_order_priority = nan\n".to_string(),
+            "segments.work_order_priority",
+        ),
+        (
+            "[segments]\nverify_fraction = -1.0\n".to_string(),
+            "segments.verify_fraction",
+        ),
+        (
+            "[segments]\nverify_fraction = inf\n".to_string(),
+            "segments.verify_fraction",
+        ),
+        (
+            "[segments]\nverify_passes = 0\n".to_string(),
+            "segments.verify_passes",
+        ),
     ] {
         cases.push((text, key.to_string()));
     }
@@ -696,6 +713,9 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
         vec!["simulate", "--sweep-payload", &sweep_payload],
         vec!["synth", "--days", "100000", "--out", out],
         vec!["gen-log", "--days", "100000", "--out", out],
+        // Wrote the 15 trucks of the fleet, silently (found from outside on this fixes).
+        vec!["gen-log", "--trucks", "1000000", "--out", out],
+        vec!["gen-log", "--trucks", "0", "--out", out],
     ];
     for args in cases {
         let o = haulmon(&args);
@@ -864,7 +884,11 @@ fn a_far_future_row_is_the_only_row_rejected() {
         let mut args = vec!["replay", "--json", "--out", out.to_str().unwrap()];
         args.extend(logs.iter().map(|p| p.to_str().unwrap()));
         let o = haulmon(&args);
-        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         summary["rows"].clone()
     };
@@ -889,11 +913,16 @@ fn a_far_future_row_is_the_only_row_rejected() {
     let clean = replay("clean", &[&data.join("HT101_2019-07-01.csv"), &next_day]);
     let rows = replay("inside", &[&path, &next_day]);
     assert_eq!(rows["rejected_by_reason"]["time_jump"], 1, "{rows}");
-    assert_eq!(rows["rejected"].as_u64(), clean["rejected"].as_u64().map(|n| n + 1), "{rows}");
+    assert_eq!(
+        rows["rejected"].as_u64(),
+        clean["rejected"].as_u64().map(|n| n + 1),
+        "{rows}"
+    );
     assert_eq!(rows["accepted"], clean["accepted"], "{rows}");
     let kept = std::fs::read_to_string(dir.path().join("out-inside/rejected.csv")).unwrap();
     assert!(
-        kept.lines().any(|l| l.contains("HT101_2019-07-01.csv,203,") && l.contains("2150-01-01")),
+        kept.lines()
+            .any(|l| l.contains("HT101_2019-07-01.csv,203,") && l.contains("2150-01-01")),
         "the far row is named by its file and line: {kept}"
     );
 }

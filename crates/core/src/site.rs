@@ -325,7 +325,8 @@ impl Site {
         };
         let site: Site =
             toml::from_str(text).map_err(|e| bad(e.to_string().trim_end().replace('\n', " ")))?;
-        site.check().map_err(|p| bad(p.0))?;
+        site.check()
+            .map_err(|p| bad(crate::text::short_numbers(&p.0)))?;
         Ok(site)
     }
 

@@ -56,6 +56,42 @@ pub fn name_problem(name: &str) -> Option<String> {
     None
 }
 
+/// `message` with each number written out in more than 24 digits put in exponent form: `{}` of an f64
+/// writes every digit (1e300 as 301 of them, 1e-300 as 300 zeros), and an error quoting what it got
+/// stays one readable line (`got 1e300`).
+pub fn short_numbers(message: &str) -> String {
+    const LONGEST: usize = 24;
+    let bytes = message.as_bytes();
+    let mut out = String::with_capacity(message.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let digit = |k: usize| bytes.get(k).is_some_and(u8::is_ascii_digit);
+        if !digit(i) || (i > 0 && (bytes[i - 1].is_ascii_alphanumeric() || bytes[i - 1] == b'.')) {
+            // Not the start of a number (a digit inside a word or after a point is part of what is there).
+            let c = message[i..].chars().next().expect("in bounds");
+            out.push(c);
+            i += c.len_utf8();
+            continue;
+        }
+        let start = i;
+        while digit(i) {
+            i += 1;
+        }
+        if bytes.get(i) == Some(&b'.') && digit(i + 1) {
+            i += 1;
+            while digit(i) {
+                i += 1;
+            }
+        }
+        let number = &message[start..i];
+        match number.parse::<f64>() {
+            Ok(v) if number.len() > LONGEST => out.push_str(&format!("{v:e}")),
+            _ => out.push_str(number),
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -79,5 +115,19 @@ mod tests {
         }
         assert!(name_problem(&"x".repeat(MAX_NAME_BYTES)).is_none());
         assert!(name_problem(&"x".repeat(MAX_NAME_BYTES + 1)).is_some());
+    }
+
+    /// A range error quoting 1e300 or 1e-300 is one short line; ordinary numbers, numbers inside words
+    /// and versions stay as they are.
+    #[test]
+    fn long_numbers_are_written_short() {
+        let huge = format!("got {}, limit {} and {}", 1e300, -1e-300, 5e-324);
+        assert_eq!(short_numbers(&huge), "got 1e300, limit -1e-300 and 5e-324");
+        let plain = "must be 1 to 100000 (v2.5, HT101, 0.25 m, 123456789012345678901234)";
+        assert_eq!(short_numbers(plain), plain);
+        assert_eq!(
+            short_numbers("ünïcode 1234567890123456789012345"),
+            "ünïcode 1.2345678901234568e24"
+        );
     }
 }

@@ -764,7 +764,7 @@ impl Config {
         let bad = |key: &str, message: String| ConfigError::Invalid {
             origin: origin.to_string(),
             key: key.to_string(),
-            message,
+            message: crate::text::short_numbers(&message),
         };
         if self.site_id.trim().is_empty() {
             return Err(bad("site_id", "must not be empty".into()));
@@ -1256,6 +1256,10 @@ impl Config {
             ("segments.max_distance_m", self.segments.max_distance_m),
             ("segments.grading_g_n0_m3", self.segments.grading_g_n0_m3),
             (
+                "segments.work_order_priority",
+                self.segments.work_order_priority,
+            ),
+            (
                 "segments.transfer_k_microstrain",
                 self.segments.transfer_k_microstrain,
             ),
@@ -1323,6 +1327,23 @@ impl Config {
                     "must be a one-sided confidence level from 0.5 (the estimate itself) to below 1, got {}",
                     sg.work_order_confidence
                 ),
+            ));
+        }
+        // A grading worked when G(n0) fell to this share of its value at opening: a share, and a pass
+        // count a segment can reach (NaN, -1 and inf were taken, and no grading was ever judged).
+        if !(sg.verify_fraction > 0.0 && sg.verify_fraction <= 1.0) {
+            return Err(bad(
+                "segments.verify_fraction",
+                format!(
+                    "must be a share above 0 and at most 1, got {}",
+                    sg.verify_fraction
+                ),
+            ));
+        }
+        if !(1..=10_000).contains(&sg.verify_passes) {
+            return Err(bad(
+                "segments.verify_passes",
+                format!("must be 1 to 10000, got {}", sg.verify_passes),
             ));
         }
         if !(sg.work_order_rearm_fraction > 0.0 && sg.work_order_rearm_fraction <= 1.0) {
