@@ -299,7 +299,9 @@ pub fn jump_gate(
         return Ok(false);
     }
     let run = match *ahead {
-        Some((prev, n)) if time_ms >= prev && time_ms as i128 - prev as i128 <= max_jump_ms as i128 => {
+        Some((prev, n))
+            if time_ms >= prev && time_ms as i128 - prev as i128 <= max_jump_ms as i128 =>
+        {
             n + 1
         }
         _ => 1,
@@ -346,7 +348,11 @@ impl TruckOrder {
     /// [`TruckOrder::check`] for a sample its own file confirmed as a real jump ([`crate::file_order`]):
     /// three rows of the file in a row agreed on it, so the jump gate passes it; order and repeats are
     /// still judged.
-    pub fn check_judged(&mut self, s: &StrutSample, jump_confirmed: bool) -> Result<(), RejectReason> {
+    pub fn check_judged(
+        &mut self,
+        s: &StrutSample,
+        jump_confirmed: bool,
+    ) -> Result<(), RejectReason> {
         let t = s.truck as usize;
         let last = self.last_ms[t];
         if s.time_ms < last {

@@ -150,7 +150,12 @@ impl JudgedReader {
             }));
         } else {
             let state = &mut self.trucks[slot];
-            jump_gate(state.last_ms, &mut state.ahead, sample.time_ms, self.max_jump_ms)
+            jump_gate(
+                state.last_ms,
+                &mut state.ahead,
+                sample.time_ms,
+                self.max_jump_ms,
+            )
         };
         if outcome.is_ok() {
             // `judge_first` may have read ahead and met new trucks: the slot is looked up again.
@@ -186,8 +191,8 @@ impl JudgedReader {
         }
         let limit = self.max_jump_ms as i128;
         let apart = |t: i64| first.time_ms as i128 - t as i128;
-        let same_side_beyond = next.iter().all(|&t| apart(t) > limit)
-            || next.iter().all(|&t| apart(t) < -limit);
+        let same_side_beyond =
+            next.iter().all(|&t| apart(t) > limit) || next.iter().all(|&t| apart(t) < -limit);
         let agree = next
             .windows(2)
             .all(|w| w[1] >= w[0] && w[1] as i128 - w[0] as i128 <= limit);
@@ -226,7 +231,11 @@ impl JudgedReader {
 
     /// The slot of `truck` in this file, made on its first row.
     fn slot(&mut self, truck: u32) -> usize {
-        if self.trucks.get(self.last_slot).is_some_and(|t| t.truck == truck) {
+        if self
+            .trucks
+            .get(self.last_slot)
+            .is_some_and(|t| t.truck == truck)
+        {
             return self.last_slot;
         }
         let slot = match self.index.get(&truck) {
@@ -255,7 +264,8 @@ mod tests {
     use haulmon_core::sample::StrutSample;
     use std::sync::Arc;
 
-    const HEADER: &str = "site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,\
+    const HEADER: &str =
+        "site_code,local_time,equipment_id,service_hours,payload_status,ground_speed,gear,\
                           payload,lf_strut,rf_strut,lr_strut,rr_strut,x_m,y_m,z_m\n";
 
     fn row(truck: &str, date: &str, second: u32) -> String {
@@ -274,7 +284,10 @@ mod tests {
         let path = dir.join(name);
         std::fs::write(&path, text).unwrap();
         let config = Config::default();
-        let schema = Arc::new(RowSchema::new(&config, Arc::new(Fleet::from_config(&config))));
+        let schema = Arc::new(RowSchema::new(
+            &config,
+            Arc::new(Fleet::from_config(&config)),
+        ));
         let jump_ms = schema.limits().max_forward_jump_ms;
         let mut r = JudgedReader::new(LogReader::open(&path, schema).unwrap(), jump_ms);
         let (mut seen, mut raws) = (Vec::new(), Vec::new());
@@ -301,7 +314,10 @@ mod tests {
             text.push_str(&row("HT101", "2019-07-01", k));
         }
         let (seen, raws) = judge("first.csv", &text);
-        assert_eq!(seen, ["2:time_jump", "3:ok", "4:ok", "5:ok", "6:ok", "7:ok"]);
+        assert_eq!(
+            seen,
+            ["2:time_jump", "3:ok", "4:ok", "5:ok", "6:ok", "7:ok"]
+        );
         let lines: Vec<&str> = text.lines().skip(1).collect();
         assert_eq!(raws, lines, "each row's own text");
     }
@@ -317,7 +333,11 @@ mod tests {
             row("HT101", "2019-07-01", 2)
         );
         assert_eq!(judge("past.csv", &text).0, ["2:time_jump", "3:ok", "4:ok"]);
-        let text = format!("{HEADER}{}{}", row("HT101", "2150-01-01", 0), row("HT101", "2019-07-01", 1));
+        let text = format!(
+            "{HEADER}{}{}",
+            row("HT101", "2150-01-01", 0),
+            row("HT101", "2019-07-01", 1)
+        );
         assert_eq!(judge("two.csv", &text).0, ["2:ok", "3:ok"]);
         let text = format!(
             "{HEADER}{}{}{}",
@@ -325,7 +345,10 @@ mod tests {
             row("HT101", "2019-08-01", 1),
             row("HT101", "2019-09-01", 2)
         );
-        assert_eq!(judge("apart.csv", &text).0, ["2:ok", "3:time_jump", "4:time_jump"]);
+        assert_eq!(
+            judge("apart.csv", &text).0,
+            ["2:ok", "3:time_jump", "4:time_jump"]
+        );
     }
 
     /// #37 item 5: one far-future row inside a truck's day is a `time_jump` within its own file, so it
@@ -333,7 +356,11 @@ mod tests {
     /// real, and the third says so (the merge passes it).
     #[test]
     fn a_jump_inside_a_file_is_judged_there_and_confirmed_by_three_rows() {
-        let mut text = format!("{HEADER}{}{}", row("HT101", "2019-07-01", 0), row("HT101", "2150-01-01", 1));
+        let mut text = format!(
+            "{HEADER}{}{}",
+            row("HT101", "2019-07-01", 0),
+            row("HT101", "2150-01-01", 1)
+        );
         text.push_str(&row("HT101", "2019-07-01", 2));
         for k in 3..6 {
             text.push_str(&row("HT101", "2019-07-20", k));
@@ -341,7 +368,15 @@ mod tests {
         text.push_str(&row("HT101", "2019-07-20", 9));
         assert_eq!(
             judge("inside.csv", &text).0,
-            ["2:ok", "3:time_jump", "4:ok", "5:time_jump", "6:time_jump", "7:jump", "8:ok"]
+            [
+                "2:ok",
+                "3:time_jump",
+                "4:ok",
+                "5:time_jump",
+                "6:time_jump",
+                "7:jump",
+                "8:ok"
+            ]
         );
     }
 
@@ -360,7 +395,17 @@ mod tests {
         let (seen, raws) = judge("fleet.csv", &text);
         assert_eq!(
             seen,
-            ["2:time_jump", "3:ok", "4:wrong_field_count", "5:ok", "6:ok", "7:ok", "8:ok", "9:ok", "10:ok"]
+            [
+                "2:time_jump",
+                "3:ok",
+                "4:wrong_field_count",
+                "5:ok",
+                "6:ok",
+                "7:ok",
+                "8:ok",
+                "9:ok",
+                "10:ok"
+            ]
         );
         let lines: Vec<&str> = text.lines().skip(1).collect();
         assert_eq!(raws, lines);

@@ -274,10 +274,16 @@ impl LogMerge {
                         seen.1 = reason.code();
                     }
                     seen.0 += 1;
+                    // A row its own file judged (a jump) parsed: its sample is in the slot.
+                    let sample = matches!(
+                        reason,
+                        RejectReason::TimeJump { .. } | RejectReason::TimeApart { .. }
+                    )
+                    .then_some(*head);
                     self.queue.push_back(RejectedRow {
                         file: reader.reader().display_name().clone(),
                         line: row.line,
-                        sample: None,
+                        sample,
                         reason,
                         raw: reader.raw(),
                     });

@@ -590,7 +590,10 @@ mod tests {
         assert!(r.read().unwrap());
         assert!(r.read().unwrap());
         assert_eq!((r.len(), r.line(), r.overlong()), (fields + 1, 2, None));
-        assert_eq!((r.field(0), r.field(1), r.field(fields)), (&b"xyz"[..], &b"1.5"[..], &b"end"[..]));
+        assert_eq!(
+            (r.field(0), r.field(1), r.field(fields)),
+            (&b"xyz"[..], &b"1.5"[..], &b"end"[..])
+        );
         assert!(r.read().unwrap());
         assert_eq!((r.len(), r.field(1), r.line()), (2, &b"8"[..], 3));
         assert!(!r.read().unwrap());
