@@ -1,8 +1,8 @@
 //! The `haulmon` command line: parse the arguments, set up the diagnostic log, run one command.
-//! Each command is a module of [`commands`] with its arguments and its `run`; the work is in the
-//! library crates (docs/ARCHITECTURE.md).
+//! Each command is a module of [`haulmon::commands`] with its arguments and its `run`; the work is in
+//! the library crates (docs/ARCHITECTURE.md).
 
-mod commands;
+use haulmon::commands;
 
 use std::process::ExitCode;
 
