@@ -104,7 +104,9 @@ impl JudgedReader {
     }
 
     /// Read and judge the next row; `None` at the end of the file. An accepted row's sample is written
-    /// into `sample` (see [`LogReader::next_row`]).
+    /// into `sample` (see [`LogReader::next_row`]). Inlined into the merge's loop: this is once per row,
+    /// and its result is a large enum that inlining does not build.
+    #[inline(always)]
     pub fn next_row(&mut self, sample: &mut StrutSample) -> Result<Option<JudgedRow>, LogError> {
         let (line, outcome) = match self.read_ahead.pop_front() {
             Some(row) => {
@@ -158,8 +160,7 @@ impl JudgedReader {
             )
         };
         if outcome.is_ok() {
-            // `judge_first` may have read ahead and met new trucks: the slot is looked up again.
-            let slot = self.slot(sample.truck);
+            // (Reading ahead adds trucks after this one: its slot is the same.)
             self.trucks[slot].last_ms = sample.time_ms;
         }
         Ok(Some(JudgedRow { line, outcome }))
@@ -168,6 +169,7 @@ impl JudgedReader {
     /// A truck's first row in this file: rejected when the truck's next rows in the file agree with
     /// each other and lie beyond the jump limit from it, on the same side. With fewer next rows than
     /// that (the file ends, or the read-ahead bound is reached first) it is taken as it is.
+    #[cold]
     fn judge_first(&mut self, first: &StrutSample) -> Result<Result<bool, RejectReason>, LogError> {
         // Its text, before the reader moves past it.
         if self.given_raw.is_none() {
@@ -229,7 +231,9 @@ impl JudgedReader {
         Ok(true)
     }
 
-    /// The slot of `truck` in this file, made on its first row.
+    /// The slot of `truck` in this file, made on its first row. Slots are only added, so one stays
+    /// valid while rows are read ahead.
+    #[inline]
     fn slot(&mut self, truck: u32) -> usize {
         if self
             .trucks
