@@ -867,7 +867,8 @@ fn a_fifo_read_while_written_gets_the_whole_file() {
 /// #37 item 5: one far-future row poisons nothing but itself. On 0bddbb9 a truck's first row dated 2150
 /// made the other 199 of 200 rows `time_backwards`, and one such row after line 202 of a day's file,
 /// replayed with the next day's file, gave 1 `time_jump` and 5,063 `time_backwards` (the merge ordered
-/// the rest of the day after the next day).
+/// the rest of the day after the next day); so did one row of another truck in the middle of a day's
+/// file (found on this fix: that truck had no other row in the file to judge it by).
 #[test]
 fn a_far_future_row_is_the_only_row_rejected() {
     let dir = tempfile::tempdir().unwrap();
@@ -919,6 +920,28 @@ fn a_far_future_row_is_the_only_row_rejected() {
         "{rows}"
     );
     assert_eq!(rows["accepted"], clean["accepted"], "{rows}");
+    // A fleet file: one row of another truck, dated 2150, in the middle of HT201's day.
+    let other = std::fs::read_to_string(data.join("HT201_2019-07-01.csv")).unwrap();
+    let other: Vec<&str> = other.lines().collect();
+    let mut fleet: Vec<String> = other[..300].iter().map(|l| l.to_string()).collect();
+    fleet.push(far(lines[300]));
+    fleet.extend(other[300..].iter().map(|l| l.to_string()));
+    let path = dir.path().join("fleet.csv");
+    std::fs::write(&path, fleet.join("\n") + "\n").unwrap();
+    let next_day = data.join("HT201_2019-07-02.csv");
+    let clean = replay(
+        "clean-fleet",
+        &[&data.join("HT201_2019-07-01.csv"), &next_day],
+    );
+    let rows = replay("fleet", &[&path, &next_day]);
+    assert_eq!(rows["rejected_by_reason"]["time_jump"], 1, "{rows}");
+    assert_eq!(
+        rows["rejected"].as_u64(),
+        clean["rejected"].as_u64().map(|n| n + 1),
+        "{rows}"
+    );
+    assert_eq!(rows["accepted"], clean["accepted"], "{rows}");
+
     let kept = std::fs::read_to_string(dir.path().join("out-inside/rejected.csv")).unwrap();
     assert!(
         kept.lines()

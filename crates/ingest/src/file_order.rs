@@ -65,6 +65,8 @@ pub struct JudgedReader {
     trucks: Vec<TruckInFile>,
     index: HashMap<u32, usize>,
     last_slot: usize,
+    /// The latest time of the file's rows that passed, any truck (`i64::MIN` before the first).
+    file_last_ms: i64,
     read_ahead: VecDeque<AheadRow>,
     read_ahead_bytes: usize,
     reader_done: bool,
@@ -83,6 +85,7 @@ impl JudgedReader {
             trucks: Vec::new(),
             index: HashMap::new(),
             last_slot: 0,
+            file_last_ms: i64::MIN,
             read_ahead: VecDeque::new(),
             read_ahead_bytes: 0,
             reader_done: false,
@@ -162,50 +165,99 @@ impl JudgedReader {
         if outcome.is_ok() {
             // (Reading ahead adds trucks after this one: its slot is the same.)
             self.trucks[slot].last_ms = sample.time_ms;
+            self.file_last_ms = self.file_last_ms.max(sample.time_ms);
         }
         Ok(Some(JudgedRow { line, outcome }))
     }
 
-    /// A truck's first row in this file: rejected when the truck's next rows in the file agree with
-    /// each other and lie beyond the jump limit from it, on the same side. With fewer next rows than
-    /// that (the file ends, or the read-ahead bound is reached first) it is taken as it is.
+    /// A truck's first row in this file, which has no row of its truck before it. Its truck's next two
+    /// rows in the file decide when there are two within the read-ahead: it is rejected when they agree
+    /// with each other and lie beyond the jump limit from it, on the same side (three rows that agree
+    /// make a jump real, as in the merge). When there are fewer (a truck with a row or two in a fleet
+    /// file), the file's other rows decide: it is rejected beyond the jump limit ahead of the file's
+    /// latest row so far (a fleet file is in time order as a whole, and one row dated 2150 would
+    /// otherwise hold all of it back in the merge), or, as the file's first row, when the file's next
+    /// two rows contradict it as above. Else it is taken as it is. (A row behind the file's latest is no
+    /// fault of its own: files joined truck after truck go back at each join.)
     #[cold]
     fn judge_first(&mut self, first: &StrutSample) -> Result<Result<bool, RejectReason>, LogError> {
         // Its text, before the reader moves past it.
         if self.given_raw.is_none() {
             self.given_raw = Some(self.reader.raw());
         }
-        let want = JUMP_CONFIRMATIONS as usize - 1;
+        if let Some(next) = self.next_times(Some(first.truck))? {
+            return Ok(self.contradicted(
+                first.time_ms,
+                &next,
+                "this truck's next rows in the file",
+            ));
+        }
+        if self.file_last_ms == i64::MIN {
+            return Ok(match self.next_times(None)? {
+                Some(next) => self.contradicted(first.time_ms, &next, "the file's next rows"),
+                None => Ok(false),
+            });
+        }
+        let ahead_ms = first.time_ms as i128 - self.file_last_ms as i128;
+        if ahead_ms > self.max_jump_ms as i128 {
+            return Ok(Err(RejectReason::TimeApart {
+                against: "the file's rows before it",
+                other: format_utc_ms(self.file_last_ms),
+                ahead_s: ahead_ms as f64 / 1000.0,
+                limit_s: self.max_jump_ms as f64 / 1000.0,
+            }));
+        }
+        Ok(Ok(false))
+    }
+
+    /// The times of the next [`JUMP_CONFIRMATIONS`] - 1 accepted rows after the one given, of `truck`
+    /// or of any truck, read ahead as far as needed; `None` when the file or the read-ahead ends first.
+    fn next_times(
+        &mut self,
+        truck: Option<u32>,
+    ) -> Result<Option<[i64; JUMP_CONFIRMATIONS as usize - 1]>, LogError> {
         let mut next = [0_i64; JUMP_CONFIRMATIONS as usize - 1];
         let mut found = 0;
         let mut scanned = 0;
-        while found < want {
+        while found < next.len() {
             if scanned == self.read_ahead.len() && !self.read_one_ahead()? {
-                return Ok(Ok(false));
+                return Ok(None);
             }
             if let Ok(s) = &self.read_ahead[scanned].outcome {
-                if s.truck == first.truck {
+                if truck.is_none_or(|t| s.truck == t) {
                     next[found] = s.time_ms;
                     found += 1;
                 }
             }
             scanned += 1;
         }
+        Ok(Some(next))
+    }
+
+    /// A row at `time_ms` that `next` (later rows, in file order) contradict: they agree with each
+    /// other and all lie beyond the jump limit from it on the same side.
+    fn contradicted(
+        &self,
+        time_ms: i64,
+        next: &[i64],
+        against: &'static str,
+    ) -> Result<bool, RejectReason> {
         let limit = self.max_jump_ms as i128;
-        let apart = |t: i64| first.time_ms as i128 - t as i128;
+        let apart = |t: i64| time_ms as i128 - t as i128;
         let same_side_beyond =
             next.iter().all(|&t| apart(t) > limit) || next.iter().all(|&t| apart(t) < -limit);
         let agree = next
             .windows(2)
             .all(|w| w[1] >= w[0] && w[1] as i128 - w[0] as i128 <= limit);
         if same_side_beyond && agree {
-            return Ok(Err(RejectReason::TimeApart {
-                next: format_utc_ms(next[0]),
+            return Err(RejectReason::TimeApart {
+                against,
+                other: format_utc_ms(next[0]),
                 ahead_s: apart(next[0]) as f64 / 1000.0,
                 limit_s: self.max_jump_ms as f64 / 1000.0,
-            }));
+            });
         }
-        Ok(Ok(false))
+        Ok(false)
     }
 
     /// Read one more row into `read_ahead`; false at the end of the file or of the read-ahead bounds.
@@ -413,5 +465,56 @@ mod tests {
         );
         let lines: Vec<&str> = text.lines().skip(1).collect();
         assert_eq!(raws, lines);
+    }
+
+    /// A truck with one or two rows in a fleet file dated 2150: its own next rows cannot settle them,
+    /// the file's rows do (each would hold the whole file back in the merge); three rows that agree
+    /// make a jump real, of a truck's first rows as of any. A file of trucks joined one after another
+    /// goes back or ahead at each join, which is no fault.
+    #[test]
+    fn a_lone_far_row_in_a_fleet_file_is_judged_by_the_file() {
+        let mut text = HEADER.to_string();
+        for k in 0..3 {
+            text.push_str(&row("HT201", "2019-07-01", k));
+        }
+        text.push_str(&row("HT101", "2150-01-01", 3));
+        for k in 4..6 {
+            text.push_str(&row("HT201", "2019-07-01", k));
+        }
+        for k in 0..2 {
+            text.push_str(&row("HT301", "2150-01-01", 10 + k));
+        }
+        text.push_str(&row("HT201", "2019-07-01", 20));
+        for k in 0..3 {
+            text.push_str(&row("HT102", "2150-01-01", 30 + k));
+        }
+        let mut expected: Vec<String> = (2..14).map(|l| format!("{l}:ok")).collect();
+        for line in [5, 8, 9] {
+            expected[line - 2] = format!("{line}:time_jump");
+        }
+        assert_eq!(judge("lone.csv", &text).0, expected);
+
+        let mut text = format!("{HEADER}{}", row("HT101", "2150-01-01", 0));
+        for k in 1..4 {
+            text.push_str(&row("HT201", "2019-07-01", k));
+        }
+        assert_eq!(
+            judge("lone-first.csv", &text).0,
+            ["2:time_jump", "3:ok", "4:ok", "5:ok"]
+        );
+
+        // Joined truck after truck: back a day, then ahead a month.
+        let mut text = HEADER.to_string();
+        for (truck, date) in [
+            ("HT101", "2019-07-02"),
+            ("HT201", "2019-07-01"),
+            ("HT301", "2019-08-01"),
+        ] {
+            for k in 0..3 {
+                text.push_str(&row(truck, date, k));
+            }
+        }
+        let all_ok: Vec<String> = (2..11).map(|l| format!("{l}:ok")).collect();
+        assert_eq!(judge("joined.csv", &text).0, all_ok);
     }
 }

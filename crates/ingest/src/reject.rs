@@ -56,14 +56,17 @@ pub enum RejectReason {
         ahead_s: f64,
         limit_s: f64,
     },
-    /// A truck's first row in a file that the truck's next rows in the same file contradict: they agree
-    /// with each other and lie further from it than `validation.max_forward_jump_s` (a far-future or
-    /// far-past row from a broken clock, which would otherwise become the truck's time or its file's
-    /// place in the merge). Counted as `time_jump`.
+    /// A truck's first row in a file that the file's own rows contradict (`against` says which): the
+    /// truck's next rows, which agree with each other and lie further from it than
+    /// `validation.max_forward_jump_s`; or, where those do not settle it, the file's rows before it
+    /// (it is that far ahead of them) or the file's next rows. A far-future or far-past row from a
+    /// broken clock, which would otherwise become the truck's time or hold its file back in the merge.
+    /// Counted as `time_jump`.
     TimeApart {
-        /// The first of the next rows' times.
-        next: String,
-        /// How far this row is ahead of them, seconds (negative: behind them).
+        against: &'static str,
+        /// The time of the row it is measured from (the first of the next rows, or the latest before).
+        other: String,
+        /// How far this row is ahead of it, seconds (negative: behind it).
         ahead_s: f64,
         limit_s: f64,
     },
@@ -174,13 +177,13 @@ impl fmt::Display for RejectReason {
                  (validation.max_forward_jump_s = {limit_s:.0})"
             ),
             RejectReason::TimeApart {
-                next,
+                against,
+                other,
                 ahead_s,
                 limit_s,
             } => write!(
                 f,
-                "time is {:.0} s {} this truck's next rows in the file, which agree with each other \
-                 (the first at {next}; validation.max_forward_jump_s = {limit_s:.0})",
+                "time is {:.0} s {} {against} (at {other}; validation.max_forward_jump_s = {limit_s:.0})",
                 ahead_s.abs(),
                 if *ahead_s >= 0.0 { "ahead of" } else { "behind" },
             ),
