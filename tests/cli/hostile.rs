@@ -657,6 +657,7 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
     let values: Vec<String> = (0..51).map(|k| (100 + k).to_string()).collect();
     let sweep = format!("wearing-e={}", values.join(","));
     let sweep_payload = values.join(",");
+    let confining = values.join(",");
     let cases: Vec<Vec<&str>> = vec![
         vec!["simulate", "--length-m", "1e9"],
         vec!["simulate", "--length-m", "1e308"],
@@ -713,6 +714,15 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
         vec!["simulate", "--sweep-payload", &sweep_payload],
         vec!["synth", "--days", "100000", "--out", out],
         vec!["gen-log", "--days", "100000", "--out", out],
+        // 1e300 ran and printed 300-digit stresses; 2,000 values took 14 s (10,000 would take 70).
+        vec!["road", "--method", "triaxial", "--confining-kpa", "1e300"],
+        vec![
+            "road",
+            "--method",
+            "triaxial",
+            "--confining-kpa",
+            &confining,
+        ],
         // Wrote the 15 trucks of the fleet, silently (found from outside on this fixes).
         vec!["gen-log", "--trucks", "1000000", "--out", out],
         vec!["gen-log", "--trucks", "0", "--out", out],

@@ -105,7 +105,7 @@ pub struct RoadArgs {
     /// Finite elements: write the field as a VTK unstructured grid (.vtu) for ParaView.
     #[arg(long)]
     vtu: Option<PathBuf>,
-    /// Triaxial test: confining stresses, kPa (compression positive).
+    /// Triaxial test: confining stresses, kPa (compression positive); 1 to 50 values, each 0 to 100,000.
     #[arg(long, default_value = "0,100,300")]
     confining_kpa: List<f64>,
     /// Triaxial test: the axial strain it is driven to, %, in 2,000 steps.

@@ -31,6 +31,9 @@ pub struct TriaxialRow {
     pub final_volumetric_strain_pct: f64,
 }
 
+/// The highest confining stress, kPa (100 MPa: far beyond any soil test; the model takes it).
+const MAX_CONFINING_KPA: f64 = 1e5;
+
 /// Run the test on every layer of the section at each confining stress, to `axial_strain_pct`.
 pub fn run(
     section_name: &str,
@@ -42,9 +45,16 @@ pub fn run(
         axial_strain_pct.is_finite() && axial_strain_pct > 0.0 && axial_strain_pct <= 50.0,
         "--axial-strain-pct must be above 0 and at most 50"
     );
+    // Each value is a test per layer of 2,000 steps (2,000 values took 14 s), and a triaxial cell holds
+    // at most some megapascals (1e300 ran and printed 300-digit stresses).
     anyhow::ensure!(
-        confining_kpa.iter().all(|c| c.is_finite() && *c >= 0.0),
-        "--confining-kpa values must be 0 or more"
+        !confining_kpa.is_empty()
+            && confining_kpa.len() <= super::super::MAX_SWEEP_VALUES
+            && confining_kpa
+                .iter()
+                .all(|c| (0.0..=MAX_CONFINING_KPA).contains(c)),
+        "--confining-kpa: 1 to {} values, each 0 to {MAX_CONFINING_KPA} kPa",
+        super::super::MAX_SWEEP_VALUES
     );
     let step = axial_strain_pct / 100.0 / STEPS as f64;
     let mut rows = Vec::new();
