@@ -202,15 +202,23 @@ pub fn count_within(
     }
 }
 
-/// The trucks `synth` and `gen-log` write: `--ids` as given, else the first `--trucks` of the configured
-/// fleet, which must be 1 to the fleet's size (gen-log took `--trucks 1000000` and wrote 15 silently).
+/// The trucks `synth` and `gen-log` write: `--ids` as given, each once, else the first `--trucks` of the
+/// configured fleet, which must be 1 to the fleet's size (gen-log took `--trucks 1000000` and wrote 15
+/// silently; `--ids HT101,HT101` wrote one truck's file twice over and counted both).
 pub fn fleet_ids(
     config: &Config,
     ids: Option<List<String>>,
     trucks: usize,
 ) -> anyhow::Result<Vec<String>> {
     match ids {
-        Some(List(ids)) => Ok(ids),
+        Some(List(ids)) => {
+            anyhow::ensure!(!ids.is_empty(), "--ids names no truck");
+            let mut seen = std::collections::BTreeSet::new();
+            if let Some(twice) = ids.iter().find(|id| !seen.insert(id.as_str())) {
+                anyhow::bail!("--ids names `{}` twice", escape_controls(twice));
+            }
+            Ok(ids)
+        }
         None => {
             anyhow::ensure!(
                 (1..=config.fleet.len()).contains(&trucks),

@@ -726,6 +726,10 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
         // Wrote the 15 trucks of the fleet, silently (found from outside on this fixes).
         vec!["gen-log", "--trucks", "1000000", "--out", out],
         vec!["gen-log", "--trucks", "0", "--out", out],
+        // One truck's files written over and over, and counted each time.
+        vec!["gen-log", "--ids", "HT101,HT102,HT101", "--out", out],
+        vec!["synth", "--ids", "HT101,HT101", "--days", "1", "--out", out],
+        vec!["gen-log", "--ids", ",", "--out", out],
     ];
     for args in cases {
         let o = haulmon(&args);
