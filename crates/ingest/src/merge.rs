@@ -77,7 +77,8 @@ pub struct LogMerge {
     /// read on before anything else.
     resume: Option<usize>,
     /// Per open file: whether it has had a row of a log (accepted, or only of a truck or site outside
-    /// this fleet: a real case, read to its end), its rejected rows so far and the first's reason.
+    /// this fleet: a real case, read to its end; or judged by its time), its rejected rows so far and
+    /// the first's reason.
     log_like: Vec<bool>,
     rejected_rows: Vec<(u64, &'static str)>,
     order: TruckOrder,
@@ -267,7 +268,10 @@ impl LogMerge {
                 Err(reason) => {
                     self.log_like[idx] |= matches!(
                         reason,
-                        RejectReason::UnknownEquipment(_) | RejectReason::SiteMismatch { .. }
+                        RejectReason::UnknownEquipment(_)
+                            | RejectReason::SiteMismatch { .. }
+                            | RejectReason::TimeJump { .. }
+                            | RejectReason::TimeApart { .. }
                     );
                     let seen = &mut self.rejected_rows[idx];
                     if seen.0 == 0 {
