@@ -57,6 +57,31 @@ fn a_site_of_millions_of_segments_is_refused() {
     }
 }
 
+/// A site whose points spread over the continent is refused even when its segment count is given (found
+/// from outside on this fixes: a learned road with `segments = 61` and a point typed 1e9 m out
+/// passed `config check`, and replay aborted asking for 6.7 GB for its segment index).
+#[test]
+fn a_site_spread_over_a_continent_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let builtin = include_str!("../../config/site.toml");
+    let text = format!(
+        "{builtin}\n[[roads]]\nid = \"R0001\"\nsegments = 61\npoints = [[1000.0, 500.0, 1420.0], [1.4e9, 500.0, 1420.0]]\n"
+    );
+    let site = dir.path().join("site.toml");
+    std::fs::write(&site, text).unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        format!("[segments]\nsite = {:?}\n", site.display().to_string()),
+    )
+    .unwrap();
+    let o = haulmon(&["config", "check", config.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "accepted");
+    assert!(err.contains("spans at most 200000 m"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+}
+
 /// `haulmon ARGS` under an address-space cap of 2 GiB, so that input read without a bound aborts the
 /// run (as it would run the machine out of memory) instead of taking the test machine down with it.
 fn haulmon_capped(args: &[&str]) -> std::process::Output {
@@ -608,6 +633,20 @@ fn config_check_refuses_what_replay_could_not_run() {
         (
             "[log]\nmax_record_bytes = 1073741824\n".to_string(),
             "log.max_record_bytes",
+        ),
+        // Two files of a 64 MiB line each aborted within 2 GB (the outside attack on the second fixes).
+        (
+            "[log]\nmax_record_bytes = 67108864\n".to_string(),
+            "log.max_record_bytes",
+        ),
+        (
+            "[segments]\nmax_distance_m = 1e308\n".to_string(),
+            "segments.max_distance_m",
+        ),
+        ("[roads]\nblur_m = 1e20\n".to_string(), "roads.blur_m"),
+        (
+            "[roads]\nhalf_width_m = 1.7976931348623157e308\n".to_string(),
+            "roads.half_width_m",
         ),
         // Taken as they were, and then no work order opened (NaN) or no grading was ever judged.
         (

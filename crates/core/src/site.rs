@@ -519,9 +519,36 @@ impl Site {
                 self.segment_length_m
             )));
         }
+        // The roads of one mine lie within some tens of kilometres: a point typed 1e9 m out (with the
+        // segment count given, so that it cuts into few) spread the segment index over the continent
+        // and replay aborted asking for 6.7 GB (found from outside on #37).
+        let points = self
+            .routes
+            .iter()
+            .flat_map(|r| r.points.iter())
+            .chain(self.roads.iter().flat_map(|r| r.points.iter()));
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points {
+            for i in 0..2 {
+                lo[i] = lo[i].min(p[i]);
+                hi[i] = hi[i].max(p[i]);
+            }
+        }
+        if (0..2).any(|i| hi[i] - lo[i] > MAX_EXTENT_M) {
+            return Err(SiteProblem(format!(
+                "the routes and roads spread over {:.0} m east-west and {:.0} m north-south; a site \
+                 spans at most {MAX_EXTENT_M:.0} m each way (a point typed far off the others?)",
+                hi[0] - lo[0],
+                hi[1] - lo[1]
+            )));
+        }
         Ok(())
     }
 }
+
+/// The widest a site's routes and roads may spread, east-west and north-south, m: the largest mines
+/// and their haul roads between pits fit in a tenth of it.
+pub const MAX_EXTENT_M: f64 = 200_000.0;
 
 /// The most segments a site may cut into: 5,000 km of road at 50 m, a hundred mines' worth.
 pub const MAX_SEGMENTS: usize = 100_000;

@@ -1125,12 +1125,13 @@ impl Config {
                 "must be 0 to 1099511627776".into(),
             ));
         }
-        // A row is held whole, with its fields, at about 6x its length at the peak (405 MB for a
-        // 64 MiB row): 2^30 aborted on a 700 MB line within 2 GB (#37's outside attack).
-        if !(256..=1 << 26).contains(&log.max_record_bytes) {
+        // A row is held whole with its fields, at up to 20x its length (a row of nothing but
+        // delimiters) in each open file: 2^30 aborted on one 700 MB line within 2 GB, and 64 MiB on two
+        // files of a 64 MiB line each (#37's outside attacks). At 1 MiB a file holds at most some 20 MB.
+        if !(256..=1 << 20).contains(&log.max_record_bytes) {
             return Err(bad(
                 "log.max_record_bytes",
-                "must be 256 to 67108864 (64 MiB)".into(),
+                "must be 256 to 1048576 (1 MiB)".into(),
             ));
         }
         if log.loaded_values.is_empty() || log.empty_values.is_empty() {
@@ -1251,6 +1252,16 @@ impl Config {
                     self.segments.dual_spacing_tire_widths
                 ),
             ));
+        }
+        // A sample this far from every road is off the roads: metres, not the size of the Earth
+        // (1e308 overflowed the segment grid's size and indexed past it: #37's outside attack).
+        for (key, v) in [
+            ("segments.max_distance_m", self.segments.max_distance_m),
+            ("segments.switch_margin_m", self.segments.switch_margin_m),
+        ] {
+            if v > 1e4 {
+                return Err(bad(key, format!("must be at most 10000 m, got {v}")));
+            }
         }
         for (key, v) in [
             ("segments.max_distance_m", self.segments.max_distance_m),
@@ -1409,6 +1420,30 @@ impl Config {
                 "roads.cell_m",
                 "must be at least 0.5 m (finer than a GNSS fix is noise)".into(),
             ));
+        }
+        // What a mine's roads can be: lengths and distances of roads, not of continents (found from
+        // outside on #37: blur_m = 1e20 overflowed the kernel's size, half_width_m = 1.8e308 learned a
+        // site with radius inf that the program then refused to read).
+        for (key, v, most) in [
+            ("roads.cell_m", r.cell_m, 1e3),
+            ("roads.blur_m", r.blur_m, 1e3),
+            ("roads.half_width_m", r.half_width_m, 1e3),
+            ("roads.match_m", r.match_m, 1e4),
+            ("roads.move_m", r.move_m, 1e4),
+            ("roads.area_join_m", r.area_join_m, 1e4),
+            ("roads.max_step_m", r.max_step_m, 1e5),
+            ("roads.spur_m", r.spur_m, 1e5),
+            ("roads.min_new_road_m", r.min_new_road_m, 1e6),
+            ("roads.min_speed_kmh", r.min_speed_kmh, 100.0),
+            ("roads.ramp_grade", r.ramp_grade, 1.0),
+            ("roads.max_gap_s", r.max_gap_s, 86_400.0),
+            ("roads.min_traversals", r.min_traversals, 1e6),
+            ("roads.first_learn_hours", r.first_learn_hours, 8784.0),
+            ("roads.relearn_days", r.relearn_days, 366.0),
+        ] {
+            if v > most {
+                return Err(bad(key, format!("must be at most {most}, got {v}")));
+            }
         }
         let m = &self.mlr;
         for (key, v) in [

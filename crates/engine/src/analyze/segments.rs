@@ -172,6 +172,9 @@ impl SegmentMap {
                 }
             }
         }
+        // At most MAX_INDEX_CELLS cells (a wide site's cells grow instead): the index stays some
+        // megabytes whatever the site's extent.
+        let cell_m = cell_m.max(((hi[0] - lo[0]) * (hi[1] - lo[1]) / MAX_INDEX_CELLS).sqrt());
         let nx = (((hi[0] - lo[0]) / cell_m).ceil() as usize).max(1);
         let ny = (((hi[1] - lo[1]) / cell_m).ceil() as usize).max(1);
         let mut cells = vec![Vec::new(); nx * ny];
@@ -507,6 +510,9 @@ impl RoadMatch {
         (moving > 0).then(|| (self.unmatched + self.no_position) as f64 / moving as f64)
     }
 }
+
+/// The most cells of the segment index (a grid over the site: each cell lists the segments near it).
+const MAX_INDEX_CELLS: f64 = (1 << 20) as f64;
 
 /// A road network that [`SegmentAnalyzer::update_site`] refuses: it would renumber present segments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
