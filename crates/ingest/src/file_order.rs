@@ -6,16 +6,16 @@
 //! `time_backwards` for one bad row). Judged here first, within its own file, such a row is the one
 //! rejected: a row further ahead of its truck's previous row *in the same file* than the jump limit is a
 //! `time_jump` (the same rule as the merge's, [`crate::check::jump_gate`]), and a truck's *first* row in
-//! the file, which has no row before it, is compared with the truck's next rows: when they agree with
-//! each other and lie beyond the jump limit from it, it is rejected (`time_jump`,
-//! [`RejectReason::TimeApart`]) instead of becoming the truck's time.
+//! the file, which has no row before it, is compared with the truck's next rows (or, where the truck has
+//! too few, with the file's): when most of them agree on a time beyond the jump limit from it, it is
+//! rejected (`time_jump`, [`RejectReason::TimeApart`]) instead of becoming the truck's time.
 //!
 //! Only a truck's first row in a file reads ahead, a few rows and a bounded number of bytes; every other
 //! row is one lookup and one comparison.
 
 use std::collections::{HashMap, VecDeque};
 
-use super::check::{jump_gate, JUMP_CONFIRMATIONS};
+use super::check::jump_gate;
 use super::csv::{LogError, LogReader};
 use super::reject::RejectReason;
 use haulmon_core::sample::StrutSample;
@@ -24,6 +24,12 @@ use haulmon_core::time::format_utc_ms;
 /// The most rows read ahead of a truck's first row to find its next ones (a fleet file interleaves
 /// its trucks; one whose first row has no other within this many rows is judged as it is).
 pub const MAX_READ_AHEAD_ROWS: usize = 1024;
+
+/// How many of a truck's next rows (or a file's) a first row is judged by: three of four that agree
+/// outvote it and one more misdated row (two misdated rows at a file's start are both rejected), while
+/// three rows that agree with it stand, as three rows make a jump real in the merge (so a real jump
+/// after a file's third row costs the two rows after it, not the rows before it).
+pub const WITNESSES: usize = 4;
 
 /// The most bytes of row text held while reading ahead (rows are kept with their text, for
 /// rejected.csv): 1024 rows of a log are some 100 KiB, and this keeps a file of very long rows bounded.
@@ -170,22 +176,23 @@ impl JudgedReader {
         Ok(Some(JudgedRow { line, outcome }))
     }
 
-    /// A truck's first row in this file, which has no row of its truck before it. Its truck's next two
-    /// rows in the file decide when there are two within the read-ahead: it is rejected when they agree
-    /// with each other and lie beyond the jump limit from it, on the same side (three rows that agree
-    /// make a jump real, as in the merge). When there are fewer (a truck with a row or two in a fleet
-    /// file), the file's other rows decide: it is rejected beyond the jump limit ahead of the file's
-    /// latest row so far (a fleet file is in time order as a whole, and one row dated 2150 would
-    /// otherwise hold all of it back in the merge), or, as the file's first row, when the file's next
-    /// two rows contradict it as above. Else it is taken as it is. (A row behind the file's latest is no
-    /// fault of its own: files joined truck after truck go back at each join.)
+    /// A truck's first row in this file, which has no row of its truck before it. Its truck's next rows
+    /// in the file (up to [`WITNESSES`] within the read-ahead) decide when there are two or more: it is
+    /// rejected when most of them agree with each other on a time beyond the jump limit from it
+    /// ([`JudgedReader::contradicted`]). When there are fewer (a truck with a row in a fleet file), the
+    /// file's other rows decide: it is rejected beyond the jump limit ahead of the file's latest row so
+    /// far (a fleet file is in time order as a whole, and one row dated 2150 would otherwise hold all of
+    /// it back in the merge), or, as the file's first row, when the file's next rows contradict it as
+    /// above. Else it is taken as it is. (A row behind the file's latest is no fault of its own: files
+    /// joined truck after truck go back at each join.)
     #[cold]
     fn judge_first(&mut self, first: &StrutSample) -> Result<Result<bool, RejectReason>, LogError> {
         // Its text, before the reader moves past it.
         if self.given_raw.is_none() {
             self.given_raw = Some(self.reader.raw());
         }
-        if let Some(next) = self.next_times(Some(first.truck))? {
+        let next = self.next_times(Some(first.truck))?;
+        if next.len() >= 2 {
             return Ok(self.contradicted(
                 first.time_ms,
                 &next,
@@ -193,10 +200,11 @@ impl JudgedReader {
             ));
         }
         if self.file_last_ms == i64::MIN {
-            return Ok(match self.next_times(None)? {
-                Some(next) => self.contradicted(first.time_ms, &next, "the file's next rows"),
-                None => Ok(false),
-            });
+            let next = self.next_times(None)?;
+            if next.len() < 2 {
+                return Ok(Ok(false));
+            }
+            return Ok(self.contradicted(first.time_ms, &next, "the file's next rows"));
         }
         let ahead_ms = first.time_ms as i128 - self.file_last_ms as i128;
         if ahead_ms > self.max_jump_ms as i128 {
@@ -210,50 +218,47 @@ impl JudgedReader {
         Ok(Ok(false))
     }
 
-    /// The times of the next [`JUMP_CONFIRMATIONS`] - 1 accepted rows after the one given, of `truck`
-    /// or of any truck, read ahead as far as needed; `None` when the file or the read-ahead ends first.
-    fn next_times(
-        &mut self,
-        truck: Option<u32>,
-    ) -> Result<Option<[i64; JUMP_CONFIRMATIONS as usize - 1]>, LogError> {
-        let mut next = [0_i64; JUMP_CONFIRMATIONS as usize - 1];
-        let mut found = 0;
+    /// The times of the next accepted rows after the one given, of `truck` or of any truck: up to
+    /// [`WITNESSES`], fewer where the file or the read-ahead ends first.
+    fn next_times(&mut self, truck: Option<u32>) -> Result<Vec<i64>, LogError> {
+        let mut next = Vec::with_capacity(WITNESSES);
         let mut scanned = 0;
-        while found < next.len() {
+        while next.len() < WITNESSES {
             if scanned == self.read_ahead.len() && !self.read_one_ahead()? {
-                return Ok(None);
+                break;
             }
             if let Ok(s) = &self.read_ahead[scanned].outcome {
                 if truck.is_none_or(|t| s.truck == t) {
-                    next[found] = s.time_ms;
-                    found += 1;
+                    next.push(s.time_ms);
                 }
             }
             scanned += 1;
         }
-        Ok(Some(next))
+        Ok(next)
     }
 
-    /// A row at `time_ms` that `next` (later rows, in file order) contradict: they agree with each
-    /// other and all lie beyond the jump limit from it on the same side.
+    /// A row at `time_ms` that `next` (at least two later rows) contradict: more than half of them
+    /// agree with each other (within the jump limit of their median) on a time beyond the jump limit
+    /// from it. So one or two misdated rows at a file's start are the ones rejected whichever way they
+    /// are dated, and later rows that do not agree among themselves (each a month apart) settle
+    /// nothing.
     fn contradicted(
         &self,
         time_ms: i64,
         next: &[i64],
         against: &'static str,
     ) -> Result<bool, RejectReason> {
+        let mut sorted = next.to_vec();
+        sorted.sort_unstable();
+        let median = sorted[(sorted.len() - 1) / 2];
         let limit = self.max_jump_ms as i128;
-        let apart = |t: i64| time_ms as i128 - t as i128;
-        let same_side_beyond =
-            next.iter().all(|&t| apart(t) > limit) || next.iter().all(|&t| apart(t) < -limit);
-        let agree = next
-            .windows(2)
-            .all(|w| w[1] >= w[0] && w[1] as i128 - w[0] as i128 <= limit);
-        if same_side_beyond && agree {
+        let apart = |a: i64, b: i64| (a as i128 - b as i128).abs();
+        let agreeing = next.iter().filter(|&&t| apart(t, median) <= limit).count();
+        if apart(time_ms, median) > limit && 2 * agreeing > next.len() {
             return Err(RejectReason::TimeApart {
                 against,
-                other: format_utc_ms(next[0]),
-                ahead_s: apart(next[0]) as f64 / 1000.0,
+                other: format_utc_ms(median),
+                ahead_s: (time_ms as i128 - median as i128) as f64 / 1000.0,
                 limit_s: self.max_jump_ms as f64 / 1000.0,
             });
         }
@@ -516,5 +521,47 @@ mod tests {
         }
         let all_ok: Vec<String> = (2..11).map(|l| format!("{l}:ok")).collect();
         assert_eq!(judge("joined.csv", &text).0, all_ok);
+    }
+
+    /// Found from outside on the first fix, which judged a first row by the next two alone: two rows
+    /// dated 2150 at a file's start (the second agreeing with the first), 2150 then 2150 a week on, and
+    /// 2150 followed by a good row and one dated 1990 each made the whole truck `time_backwards`. Each
+    /// misdated row is now the one rejected (the 1990 row is left to the merge's order rule).
+    #[test]
+    fn one_or_two_misdated_rows_at_a_start_are_outvoted() {
+        let good = |text: &mut String, from: u32| {
+            for k in from..from + 6 {
+                text.push_str(&row("HT101", "2019-07-01", k));
+            }
+        };
+        let mut two = format!(
+            "{HEADER}{}{}",
+            row("HT101", "2150-01-01", 0),
+            row("HT101", "2150-01-01", 1)
+        );
+        good(&mut two, 2);
+        let mut week = format!(
+            "{HEADER}{}{}",
+            row("HT101", "2150-01-01", 0),
+            row("HT101", "2150-01-09", 1)
+        );
+        good(&mut week, 2);
+        let mut past = format!(
+            "{HEADER}{}{}{}",
+            row("HT101", "2150-01-01", 0),
+            row("HT101", "2019-07-01", 1),
+            row("HT101", "1990-01-01", 2)
+        );
+        good(&mut past, 3);
+        let rejected = |text: &str, name: &str| -> Vec<String> {
+            judge(name, text)
+                .0
+                .into_iter()
+                .filter(|v| !v.ends_with(":ok"))
+                .collect()
+        };
+        assert_eq!(rejected(&two, "two.csv"), ["2:time_jump", "3:time_jump"]);
+        assert_eq!(rejected(&week, "week.csv"), ["2:time_jump", "3:time_jump"]);
+        assert_eq!(rejected(&past, "past.csv"), ["2:time_jump"]);
     }
 }
