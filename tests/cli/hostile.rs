@@ -1002,3 +1002,40 @@ fn a_far_future_row_is_the_only_row_rejected() {
         "the far row is named by its file and line: {kept}"
     );
 }
+
+/// A rejected row's reason quotes the field it is about, which the raw column holds whole already: a
+/// row of one 60 kB field was written twice over (found from outside on this fixes: 10,000 such
+/// rows from a 1.3 MB gzip wrote 1.2 GB). The reason is cut to 512 bytes; the raw row stays whole.
+#[test]
+fn a_rejected_rows_reason_is_short_and_its_raw_row_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let sample = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv"),
+    )
+    .unwrap();
+    let lines: Vec<&str> = sample.lines().collect();
+    let mut fields: Vec<String> = lines[2].split(',').map(String::from).collect();
+    fields[7] = "9x".repeat(30_000);
+    let wide = fields.join(",");
+    let log = dir.path().join("wide.csv");
+    std::fs::write(&log, format!("{}\n{}\n{wide}\n", lines[0], lines[1])).unwrap();
+    let out = dir.path().join("o");
+    let o = haulmon(&[
+        "replay",
+        "--out",
+        out.to_str().unwrap(),
+        log.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut rdr = csv::Reader::from_path(out.join("rejected.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 1);
+    let (reason, raw) = (&rows[0][3], &rows[0][4]);
+    assert!(
+        reason.len() <= 512,
+        "{} bytes: {}",
+        reason.len(),
+        &reason[..80]
+    );
+    assert_eq!(raw, wide, "the raw row is whole");
+}

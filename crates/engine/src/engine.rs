@@ -30,6 +30,10 @@ use crate::sink::rejected::RejectedWriter;
 use crate::sink::rotated::{LogPosition, RotatedLog, Rotation};
 use crate::sink::summary::{RowCounts, Summary, SummaryInputs, TruckCounts};
 
+/// The most bytes of rejected rows a replay keeps in rejected.csv (beside `log.max_rejected_rows`); the
+/// rest are counted as `rows.rejected_not_kept`. The daemon keeps all, in rotated parts.
+pub const MAX_REJECTED_BYTES: u64 = 1 << 30;
+
 /// An output the engine could not write, with the file and the OS cause.
 #[derive(Debug, thiserror::Error)]
 #[error("cannot write {path}: {source}")]
@@ -177,6 +181,8 @@ pub struct Engine {
     finishing: Option<HashSet<u32>>,
     /// `log.max_rejected_rows`: rejected rows a replay keeps in rejected.csv (the rest are counted).
     max_rejected_rows: u64,
+    /// Bytes of rejected rows kept so far (replay stops keeping them at [`MAX_REJECTED_BYTES`]).
+    rejected_bytes_kept: u64,
 }
 
 /// The trucks `only` picks, as a set.
@@ -220,6 +226,7 @@ impl Engine {
             written_incidents: None,
             finishing: None,
             max_rejected_rows: config.log.max_rejected_rows,
+            rejected_bytes_kept: 0,
         }
     }
 
@@ -433,7 +440,12 @@ impl Engine {
         // A replay keeps the first `max_rejected_rows` (a gzip of one bad row repeated wrote an 8 GB
         // rejected.csv, #37); the daemon keeps every one, in rejected.csv's rotated parts (its restart
         // counts them from the file).
-        if !self.hold && self.rows.rejected > self.max_rejected_rows {
+        // and at most MAX_REJECTED_BYTES of them: rows of long fields are up to `log.max_record_bytes`
+        // each (a 1.3 MB gzip of 10,000 rows of one 60 kB field wrote 1.2 GB, found from outside).
+        if !self.hold
+            && (self.rows.rejected > self.max_rejected_rows
+                || self.rejected_bytes_kept >= MAX_REJECTED_BYTES)
+        {
             self.rows.rejected_not_kept += 1;
             return Ok(());
         }
@@ -441,6 +453,7 @@ impl Engine {
             .sinks
             .rejected
             .write(row)
+            .map(|bytes| self.rejected_bytes_kept += bytes)
             .map_err(out_err(&self.sinks.rejected_path));
         self.held("rejected", written)
     }

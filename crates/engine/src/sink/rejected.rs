@@ -83,14 +83,15 @@ impl RejectedWriter {
         Ok(Some(part))
     }
 
-    pub fn write(&mut self, r: &RejectedRow) -> std::io::Result<()> {
-        self.record(&[
-            &r.file,
-            &r.line.to_string(),
-            r.reason.code(),
-            &r.reason.to_string(),
-            &r.raw,
-        ])
+    /// One rejected row; returns the bytes it took (about: before quoting).
+    pub fn write(&mut self, r: &RejectedRow) -> std::io::Result<u64> {
+        let reason = r.reason.to_string();
+        // The reason quotes the field it is about, which the raw row holds whole already: a row of one
+        // 60 kB field was written twice over (found from outside on #37).
+        let reason = shortened(&reason, MAX_REASON_BYTES);
+        let line = r.line.to_string();
+        self.record(&[&r.file, &line, r.reason.code(), reason, &r.raw])?;
+        Ok((r.file.len() + line.len() + reason.len() + r.raw.len() + 24) as u64)
     }
 
     /// The row is held whole; a failure to hand held rows to the file shows at the next flush.
@@ -111,6 +112,21 @@ impl RejectedWriter {
         self.out.flush()?;
         self.out.file().sync_all()
     }
+}
+
+/// The longest reason sentence kept, bytes (a sentence names its value; the raw column has the row).
+const MAX_REASON_BYTES: usize = 512;
+
+/// `text` cut to at most `most` bytes, at a character boundary.
+fn shortened(text: &str, most: usize) -> &str {
+    if text.len() <= most {
+        return text;
+    }
+    let mut end = most;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    &text[..end]
 }
 
 /// One CSV field, quoted when it must be, in one pass over it.

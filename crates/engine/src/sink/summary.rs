@@ -276,7 +276,7 @@ impl Summary {
         if r.rejected_not_kept > 0 {
             let _ = writeln!(
                 s,
-                "rejected rows not kept in rejected.csv: {} (beyond log.max_rejected_rows, {} kept)",
+                "rejected rows not kept in rejected.csv: {} (beyond log.max_rejected_rows or 1 GiB, {} kept)",
                 r.rejected_not_kept,
                 r.rejected - r.rejected_not_kept
             );
