@@ -28,7 +28,7 @@ struct LearnArgs {
     /// Log files (CSV, as replay reads them); a folder stands for the .csv files in it.
     #[arg(required = true)]
     logs: Vec<PathBuf>,
-    /// The site file to write; if it exists, it is the previous network (unless --previous or --fresh).
+    /// The site file to write; if it exists as a file, it is the previous network (unless --previous or --fresh).
     #[arg(long)]
     out: PathBuf,
     /// The previous network, when it is another file than --out.
@@ -58,7 +58,12 @@ impl LearnArgs {
         let logs = haulmon_ingest::merge::expand_folders(&self.logs)?;
         let previous_path = match (&self.previous, self.fresh) {
             (Some(p), _) => Some(p.clone()),
-            (None, false) if self.out.exists() => Some(self.out.clone()),
+            // Only a file (or a link to one) is a previous network: a FIFO or a device in --out's
+            // place is where the network goes, and reading it first blocked for good (found from
+            // outside on #37).
+            (None, false) if std::fs::metadata(&self.out).is_ok_and(|m| m.is_file()) => {
+                Some(self.out.clone())
+            }
             _ => None,
         };
         let previous = previous_path

@@ -915,6 +915,20 @@ fn a_fifo_read_while_written_gets_the_whole_file() {
         !o.status.success() && err.contains("a FIFO that nobody reads"),
         "{err}"
     );
+    // `site learn --out FIFO` without --fresh took the FIFO for the previous network and blocked
+    // reading it (found from outside on this fixes): a FIFO is where the network goes.
+    let reading = fifo.clone();
+    let reader = std::thread::spawn(move || std::fs::read_to_string(reading).unwrap());
+    let o = haulmon(&[
+        "site",
+        "learn",
+        "--out",
+        fifo.to_str().unwrap(),
+        sample.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = reader.join().unwrap();
+    assert!(text.contains("[[roads]]"), "{text}");
 }
 
 /// #37 item 5: one far-future row poisons nothing but itself. On 0bddbb9 a truck's first row dated 2150
