@@ -1053,3 +1053,35 @@ fn a_rejected_rows_reason_is_short_and_its_raw_row_whole() {
     );
     assert_eq!(raw, wide, "the raw row is whole");
 }
+
+/// Replay's streamed outputs (alerts, rejected rows, incidents, the recording) linked to /dev/null are
+/// written through and the run ends well: the final sync of a device answered EINVAL and the replay
+/// failed after writing everything (found from outside on this fixes).
+#[test]
+fn streamed_outputs_write_through_to_dev_null() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    std::fs::create_dir(&out).unwrap();
+    let names = [
+        "alerts.jsonl",
+        "rejected.csv",
+        "incidents.jsonl",
+        "recording.mcap",
+    ];
+    for name in names {
+        std::os::unix::fs::symlink("/dev/null", out.join(name)).unwrap();
+    }
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let o = haulmon(&[
+        "replay",
+        "--out",
+        out.to_str().unwrap(),
+        sample.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("summary.json").is_file());
+    for name in names {
+        let meta = std::fs::symlink_metadata(out.join(name)).unwrap();
+        assert!(meta.file_type().is_symlink(), "{name} is still the link");
+    }
+}

@@ -118,3 +118,21 @@ pub fn sync_dir(path: &Path) -> std::io::Result<()> {
     };
     std::fs::File::open(dir)?.sync_all()
 }
+
+/// Make what was written to `f` durable: `fsync` (`data_only`: `fdatasync`). A FIFO, a socket or a
+/// device in an output's place (`/dev/null`, a pipe to another program) has nothing to make durable and
+/// answers EINVAL: that is no failure (found from outside on #37: a replay whose alerts.jsonl was a link
+/// to /dev/null wrote everything and then failed with "Invalid argument").
+pub fn sync_file(f: &std::fs::File, data_only: bool) -> std::io::Result<()> {
+    let synced = if data_only {
+        f.sync_data()
+    } else {
+        f.sync_all()
+    };
+    match synced {
+        Err(e) if e.kind() == std::io::ErrorKind::InvalidInput && !f.metadata()?.is_file() => {
+            Ok(())
+        }
+        other => other,
+    }
+}

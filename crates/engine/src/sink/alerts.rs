@@ -216,6 +216,6 @@ impl AlertWriter {
 
     pub fn finish(mut self) -> std::io::Result<()> {
         self.out.flush()?;
-        self.out.file().sync_all()
+        crate::durable::sync_file(self.out.file(), false)
     }
 }

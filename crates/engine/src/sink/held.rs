@@ -76,7 +76,7 @@ impl HeldFile {
     /// Flush, then make the file durable.
     pub fn sync(&mut self) -> std::io::Result<()> {
         self.flush()?;
-        self.file.sync_data()
+        crate::durable::sync_file(&self.file, true)
     }
 
     /// Bytes still held (not yet in the file).

@@ -373,7 +373,8 @@ impl Recorder {
             &[("summary_json".to_string(), summary_json.to_string())],
         )?;
         let file = self.writer.finish()?;
-        file.into_inner().map_err(|e| e.into_error())?.sync_all()
+        let file = file.into_inner().map_err(|e| e.into_error())?;
+        crate::durable::sync_file(&file, false)
     }
 }
 

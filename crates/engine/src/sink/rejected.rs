@@ -110,7 +110,7 @@ impl RejectedWriter {
 
     pub fn finish(mut self) -> std::io::Result<()> {
         self.out.flush()?;
-        self.out.file().sync_all()
+        crate::durable::sync_file(self.out.file(), false)
     }
 }
 
