@@ -697,6 +697,7 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
     let sweep = format!("wearing-e={}", values.join(","));
     let sweep_payload = values.join(",");
     let confining = values.join(",");
+    let fe_sweep = format!("payload={}", values[..11].join(","));
     let cases: Vec<Vec<&str>> = vec![
         vec!["simulate", "--length-m", "1e9"],
         vec!["simulate", "--length-m", "1e308"],
@@ -750,6 +751,8 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
             "120",
         ],
         vec!["road", "--sweep", &sweep],
+        // 50 fine-mesh Mohr-Coulomb solves took 84 s (found from outside on this fixes).
+        vec!["road", "--method", "fe-mc", "--sweep", &fe_sweep],
         vec!["simulate", "--sweep-payload", &sweep_payload],
         vec!["synth", "--days", "100000", "--out", out],
         vec!["gen-log", "--days", "100000", "--out", out],

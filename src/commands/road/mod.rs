@@ -121,6 +121,10 @@ pub struct RoadArgs {
     json: bool,
 }
 
+/// The most values of a `--sweep` with a finite-element method (layered elastic theory takes the
+/// commands' 50).
+const MAX_FE_SWEEP_VALUES: usize = 10;
+
 impl RoadArgs {
     pub fn run(self) -> anyhow::Result<()> {
         anyhow::ensure!(
@@ -178,6 +182,11 @@ impl RoadArgs {
             anyhow::ensure!(
                 self.vtu.is_none(),
                 "--vtu writes one field; leave it out of a --sweep"
+            );
+            // Each value is a finite-element solve: 50 on the fine mesh took 84 s (found from outside).
+            anyhow::ensure!(
+                self.method == Method::Layered || sweep.values.len() <= MAX_FE_SWEEP_VALUES,
+                "--sweep with a finite-element method: at most {MAX_FE_SWEEP_VALUES} values (each is a solve)"
             );
             let rows = analysis::sweep(&config, &options, sweep.name.into(), &sweep.values)?;
             if self.json {
