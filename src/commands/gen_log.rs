@@ -46,6 +46,15 @@ impl GenLogArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let config = self.config.load()?;
         let ids = super::fleet_ids(&config, self.ids, self.trucks)?;
+        // Named as the options they are (the generator's own check says "the bad-row rate").
+        anyhow::ensure!(
+            self.hours > 0.0 && self.hours <= 24.0,
+            "--hours must be in (0, 24]"
+        );
+        anyhow::ensure!(
+            (0.0..1.0).contains(&self.bad_row_rate),
+            "--bad-row-rate must be in [0, 1)"
+        );
         let spec = GenSpec::for_fleet(
             &config,
             &ids,
