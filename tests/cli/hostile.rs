@@ -644,6 +644,21 @@ fn config_check_refuses_what_replay_could_not_run() {
             "segments.max_distance_m",
         ),
         ("[roads]\nblur_m = 1e20\n".to_string(), "roads.blur_m"),
+        // The second outside attack on this fixes: 1e-9 days divided by zero in replay's
+        // learning; 1,000 m of smoothing on 1.35 m cells took 59 s; 1e-300 traversals made every
+        // touched cell road (site learn 100 s).
+        (
+            "[segments]\nsite = \"learn\"\n[roads]\nrelearn_days = 1e-9\n".to_string(),
+            "roads.relearn_days",
+        ),
+        (
+            "[roads]\nblur_m = 1000.0\ncell_m = 1.35\n".to_string(),
+            "roads.blur_m",
+        ),
+        (
+            "[roads]\nmin_traversals = 1e-300\n".to_string(),
+            "roads.min_traversals",
+        ),
         (
             "[roads]\nhalf_width_m = 1.7976931348623157e308\n".to_string(),
             "roads.half_width_m",
@@ -1087,4 +1102,55 @@ fn streamed_outputs_write_through_to_dev_null() {
         let meta = std::fs::symlink_metadata(out.join(name)).unwrap();
         assert!(meta.file_type().is_symlink(), "{name} is still the link");
     }
+}
+
+/// Rejected rows of a long field are held in bounded memory on their way to rejected.csv: rows of a
+/// 1 MB equipment id were queued and handed on 1,024 and 2,048 at a time, 2.9 GB for a 1.5 MB gzip (the
+/// second outside attack on this fixes).
+#[test]
+fn rejected_rows_of_a_long_field_are_held_in_bounded_memory() {
+    use std::io::Write as _;
+    warm_calibration_cache();
+    let dir = tempfile::tempdir().unwrap();
+    let sample = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv"),
+    )
+    .unwrap();
+    let lines: Vec<&str> = sample.lines().collect();
+    let mut fields: Vec<String> = lines[1].split(',').map(String::from).collect();
+    fields[2] = "Q".repeat(1_000_000);
+    let wide = fields.join(",") + "\n";
+    let gz = dir.path().join("wide.csv.gz");
+    let mut gzip = std::process::Command::new("gzip")
+        .arg("-1")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::fs::File::create(&gz).unwrap())
+        .spawn()
+        .unwrap();
+    {
+        let mut input = gzip.stdin.take().unwrap();
+        input
+            .write_all(format!("{}\n{}\n", lines[0], lines[1]).as_bytes())
+            .unwrap();
+        for _ in 0..300 {
+            input.write_all(wide.as_bytes()).unwrap();
+        }
+    }
+    assert!(gzip.wait().unwrap().success());
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "[log]\nmax_record_bytes = 1048576\n").unwrap();
+    let out = dir.path().join("o");
+    let (code, err, peak_mib) = run_measured(
+        &[
+            "replay",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            gz.to_str().unwrap(),
+        ],
+        std::process::Stdio::null(),
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(peak_mib < 64, "peak {peak_mib} MiB");
 }

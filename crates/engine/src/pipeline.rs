@@ -373,6 +373,9 @@ struct Chunk {
     bytes_read: u64,
 }
 
+/// The most bytes of rejected rows' text in one chunk (beside [`BATCH`] rows).
+const MAX_CHUNK_REJECTED_BYTES: usize = 4 << 20;
+
 /// Read the next chunk: full, or the last one (then `true`).
 fn read_chunk(merge: &mut LogMerge) -> Result<(Chunk, bool), LogError> {
     let mut chunk = Chunk {
@@ -380,14 +383,18 @@ fn read_chunk(merge: &mut LogMerge) -> Result<(Chunk, bool), LogError> {
         rejected: Vec::new(),
         bytes_read: 0,
     };
+    let mut rejected_bytes = 0;
     let last = loop {
         match merge.next_into(&mut chunk.samples)? {
             Some(Next::Accepted) if chunk.samples.len() == BATCH => break false,
             Some(Next::Accepted) => {}
             Some(Next::Rejected(r)) => {
+                rejected_bytes += r.raw.len();
                 chunk.rejected.push(r);
-                // A file of rejected rows holds no more of them in memory than of samples.
-                if chunk.rejected.len() == BATCH {
+                // A file of rejected rows holds no more of them in memory than of samples, and no
+                // more than some megabytes of their text (rows of a 1 MB field, 2,048 to a chunk and a
+                // few chunks in flight, took 2.9 GB: found from outside on #37).
+                if chunk.rejected.len() == BATCH || rejected_bytes >= MAX_CHUNK_REJECTED_BYTES {
                     break false;
                 }
             }

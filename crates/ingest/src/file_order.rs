@@ -25,11 +25,8 @@ use haulmon_core::time::format_utc_ms;
 /// its trucks; one whose first row has no other within this many rows is judged as it is).
 pub const MAX_READ_AHEAD_ROWS: usize = 1024;
 
-/// How many of a truck's next rows (or a file's) a first row is judged by: three of four that agree
-/// outvote it and one more misdated row (two misdated rows at a file's start are both rejected), while
-/// three rows that agree with it stand, as three rows make a jump real in the merge (so a real jump
-/// after a file's third row costs the two rows after it, not the rows before it).
-pub const WITNESSES: usize = 4;
+/// How many of a truck's next rows (or a file's) a first row is judged by ([`JudgedReader::contradicted`]).
+pub const WITNESSES: usize = 6;
 
 /// The most bytes of row text held while reading ahead (rows are kept with their text, for
 /// rejected.csv): 1024 rows of a log are some 100 KiB, and this keeps a file of very long rows bounded.
@@ -237,11 +234,11 @@ impl JudgedReader {
         Ok(next)
     }
 
-    /// A row at `time_ms` that `next` (at least two later rows) contradict: more than half of them
-    /// agree with each other (within the jump limit of their median) on a time beyond the jump limit
-    /// from it. So one or two misdated rows at a file's start are the ones rejected whichever way they
-    /// are dated, and later rows that do not agree among themselves (each a month apart) settle
-    /// nothing.
+    /// A row at `time_ms` that `next` (at least two later rows) contradict: their median lies beyond
+    /// the jump limit from it, and more of them agree with the median (within the jump limit) than with
+    /// it, by two or more. So one, two or three misdated rows at a file's start (agreeing or not) are
+    /// the ones rejected, later rows that do not agree among themselves (each a month apart) settle
+    /// nothing, and a real jump soon after a file's start costs no more than a row or two.
     fn contradicted(
         &self,
         time_ms: i64,
@@ -253,8 +250,9 @@ impl JudgedReader {
         let median = sorted[(sorted.len() - 1) / 2];
         let limit = self.max_jump_ms as i128;
         let apart = |a: i64, b: i64| (a as i128 - b as i128).abs();
-        let agreeing = next.iter().filter(|&&t| apart(t, median) <= limit).count();
-        if apart(time_ms, median) > limit && 2 * agreeing > next.len() {
+        let with_median = next.iter().filter(|&&t| apart(t, median) <= limit).count();
+        let with_it = next.iter().filter(|&&t| apart(t, time_ms) <= limit).count();
+        if apart(time_ms, median) > limit && with_median >= with_it + 2 {
             return Err(RejectReason::TimeApart {
                 against,
                 other: format_utc_ms(median),
@@ -417,25 +415,48 @@ mod tests {
     /// real, and the third says so (the merge passes it).
     #[test]
     fn a_jump_inside_a_file_is_judged_there_and_confirmed_by_three_rows() {
+        // Six rows before the jump: the first row's witnesses do not reach it.
+        let mut text = HEADER.to_string();
+        for k in 0..6 {
+            text.push_str(&row("HT101", "2019-07-01", k));
+        }
+        text.push_str(&row("HT101", "2150-01-01", 6));
+        text.push_str(&row("HT101", "2019-07-01", 7));
+        for k in 8..11 {
+            text.push_str(&row("HT101", "2019-07-20", k));
+        }
+        text.push_str(&row("HT101", "2019-07-20", 12));
+        let mut expected: Vec<String> = (2..14).map(|l| format!("{l}:ok")).collect();
+        for (line, verdict) in [
+            (8, "time_jump"),
+            (10, "time_jump"),
+            (11, "time_jump"),
+            (12, "jump"),
+        ] {
+            expected[line - 2] = format!("{line}:{verdict}");
+        }
+        assert_eq!(judge("inside.csv", &text).0, expected);
+
+        // A real jump within the first row's witnesses: the rows before it are outvoted instead of
+        // the two after it (here three rows either way).
         let mut text = format!(
             "{HEADER}{}{}",
             row("HT101", "2019-07-01", 0),
             row("HT101", "2150-01-01", 1)
         );
         text.push_str(&row("HT101", "2019-07-01", 2));
-        for k in 3..6 {
+        for k in 3..7 {
             text.push_str(&row("HT101", "2019-07-20", k));
         }
-        text.push_str(&row("HT101", "2019-07-20", 9));
         assert_eq!(
-            judge("inside.csv", &text).0,
+            judge("near-start.csv", &text).0,
             [
-                "2:ok",
+                "2:time_jump",
                 "3:time_jump",
-                "4:ok",
-                "5:time_jump",
-                "6:time_jump",
-                "7:jump",
+                "4:time_jump",
+                "5:ok",
+                "6:ok",
+                "7:ok",
                 "8:ok"
             ]
         );
@@ -563,5 +584,31 @@ mod tests {
         assert_eq!(rejected(&two, "two.csv"), ["2:time_jump", "3:time_jump"]);
         assert_eq!(rejected(&week, "week.csv"), ["2:time_jump", "3:time_jump"]);
         assert_eq!(rejected(&past, "past.csv"), ["2:time_jump"]);
+        // Three misdated rows that do not agree with each other (2150, 2160, 2170), and two pairs
+        // (the second outside attack): each is rejected.
+        let mut three = HEADER.to_string();
+        for (k, date) in ["2150-01-01", "2160-01-01", "2170-01-01"]
+            .iter()
+            .enumerate()
+        {
+            three.push_str(&row("HT101", date, k as u32));
+        }
+        good(&mut three, 3);
+        assert_eq!(
+            rejected(&three, "three.csv"),
+            ["2:time_jump", "3:time_jump", "4:time_jump"]
+        );
+        let mut pairs = HEADER.to_string();
+        for (k, date) in ["2150-01-01", "2150-01-01", "2160-01-01", "2160-01-01"]
+            .iter()
+            .enumerate()
+        {
+            pairs.push_str(&row("HT101", date, k as u32));
+        }
+        good(&mut pairs, 4);
+        assert_eq!(
+            rejected(&pairs, "pairs.csv"),
+            ["2:time_jump", "3:time_jump", "4:time_jump", "5:time_jump"]
+        );
     }
 }

@@ -49,6 +49,10 @@ pub enum Next {
 /// (#37: the queue took 1.8 GB before an abort).
 const MAX_QUEUED_REJECTS: usize = 1024;
 
+/// And at most this many bytes of their text: rows of a 1 MB field queued 1,024 at a time took 2.9 GB
+/// (found from outside on #37).
+const MAX_QUEUED_BYTES: usize = 4 << 20;
+
 /// A file none of whose rows is accepted (or of a truck outside the fleet) in this many bytes of text is
 /// not a log: its reading stops there (#37: `yes a`, /dev/urandom, a gzip of garbage read for good).
 pub const NOT_A_LOG_BYTES: u64 = 64 << 20;
@@ -73,6 +77,8 @@ pub struct LogMerge {
     one: Vec<StrutSample>,
     heap: BinaryHeap<Reverse<(i64, usize)>>,
     queue: VecDeque<RejectedRow>,
+    /// Bytes of the queued rows' text (bounded by [`MAX_QUEUED_BYTES`]).
+    queued_bytes: usize,
     /// The file whose reading up to its next accepted row was cut short to hand on its rejected rows:
     /// read on before anything else.
     resume: Option<usize>,
@@ -145,6 +151,7 @@ impl LogMerge {
             one: Vec::with_capacity(1),
             heap: BinaryHeap::new(),
             queue: VecDeque::new(),
+            queued_bytes: 0,
             resume: None,
             log_like: vec![false; paths.len()],
             rejected_rows: vec![(0, ""); paths.len()],
@@ -186,6 +193,7 @@ impl LogMerge {
     pub fn next_into(&mut self, batch: &mut Vec<StrutSample>) -> Result<Option<Next>, LogError> {
         loop {
             if let Some(r) = self.queue.pop_front() {
+                self.queued_bytes -= r.raw.len();
                 return Ok(Some(Next::Rejected(r)));
             }
             // Nothing else moves until that file has its next row (the order of the rows is as if it
@@ -284,12 +292,14 @@ impl LogMerge {
                         RejectReason::TimeJump { .. } | RejectReason::TimeApart { .. }
                     )
                     .then_some(*head);
+                    let raw = reader.raw();
+                    self.queued_bytes += raw.len();
                     self.queue.push_back(RejectedRow {
                         file: reader.reader().display_name().clone(),
                         line: row.line,
                         sample,
                         reason,
-                        raw: reader.raw(),
+                        raw,
                     });
                     if !self.log_like[idx] && reader.reader().bytes_decoded() >= NOT_A_LOG_BYTES {
                         let (rows, first) = self.rejected_rows[idx];
@@ -306,7 +316,9 @@ impl LogMerge {
                         }
                         break;
                     }
-                    if self.queue.len() >= MAX_QUEUED_REJECTS {
+                    if self.queue.len() >= MAX_QUEUED_REJECTS
+                        || self.queued_bytes >= MAX_QUEUED_BYTES
+                    {
                         // The heap is left as it is: nothing takes from it before this file reads on.
                         self.resume = Some(idx);
                         return Ok(());

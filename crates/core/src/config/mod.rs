@@ -1445,6 +1445,33 @@ impl Config {
                 return Err(bad(key, format!("must be at most {most}, got {v}")));
             }
         }
+        // A window of learning is at least an hour (1e-9 days divided by zero, found from outside),
+        // and the smoothing at most 50 m: a road is some tens of metres wide, and 1,000 m on 1.35 m
+        // cells took replay 59 s.
+        if r.relearn_days != 0.0 && r.relearn_days < 1.0 / 24.0 {
+            return Err(bad(
+                "roads.relearn_days",
+                format!(
+                    "must be 0 (learn once) or at least an hour (0.0417), got {}",
+                    r.relearn_days
+                ),
+            ));
+        }
+        if r.blur_m > 50.0 {
+            return Err(bad(
+                "roads.blur_m",
+                format!("must be at most 50 m, got {}", r.blur_m),
+            ));
+        }
+        if r.min_traversals < 0.5 {
+            return Err(bad(
+                "roads.min_traversals",
+                format!(
+                    "must be at least 0.5 (below it every cell a trace touched is road), got {}",
+                    r.min_traversals
+                ),
+            ));
+        }
         let m = &self.mlr;
         for (key, v) in [
             ("mlr.smoothing_s", m.smoothing_s),
