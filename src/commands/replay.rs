@@ -102,7 +102,7 @@ impl ReplayArgs {
         }
         for f in &outputs.summary.unusable_files {
             eprintln!(
-                "haulmon: warning: {} is not a usable log ({}); its lines are counted in the summary and kept in rejected.csv up to log.max_rejected_rows",
+                "haulmon: warning: {} is not a usable log ({}); its lines are counted in the summary and kept, up to log.max_rejected_rows, in rejected.csv",
                 super::escape_controls(&f.file),
                 super::escape_controls(&f.reason)
             );

@@ -164,17 +164,35 @@ fn a_side_file_beyond_16_mib_is_refused_with_one_line() {
 }
 
 /// The calibrations a replay builds once (the multibody rides, the FE surrogate: some 170 MB on a cold
-/// cache, then cached) made before a run whose memory is measured, so that it measures the reading.
+/// cache, then cached) made before a run whose memory is measured, so that it measures the reading. The
+/// measured runs keep a cache of their own, warmed once per test process before the first of them
+/// (other tests building the shared cache at the same moment left it incomplete for them: CI measured
+/// 176 MiB on a clean clone where a warm cache gives 15).
 fn warm_calibration_cache() {
-    let dir = tempfile::tempdir().unwrap();
-    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
-    let o = haulmon(&[
-        "replay",
-        "--out",
-        dir.path().join("o").to_str().unwrap(),
-        sample.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    measured_cache_home();
+}
+
+/// The XDG_CACHE_HOME of the measured runs, warmed by one replay of the sample the first time.
+fn measured_cache_home() -> &'static Path {
+    static HOME: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    HOME.get_or_init(|| {
+        let home = Path::new(env!("CARGO_TARGET_TMPDIR")).join("measured-cache-home");
+        std::fs::create_dir_all(&home).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+        let o = crate::common::command()
+            .env("XDG_CACHE_HOME", &home)
+            .args([
+                "replay",
+                "--out",
+                dir.path().join("o").to_str().unwrap(),
+                sample.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        home
+    })
 }
 
 /// What a run of `haulmon ARGS` with `stdin` ended with: its exit status, stderr and peak resident
@@ -184,6 +202,7 @@ fn warm_calibration_cache() {
 fn run_measured(args: &[&str], stdin: std::process::Stdio) -> (i32, String, u64) {
     use std::io::Read as _;
     let mut child = crate::common::command()
+        .env("XDG_CACHE_HOME", measured_cache_home())
         .args(args)
         .stdin(stdin)
         .stdout(std::process::Stdio::null())
