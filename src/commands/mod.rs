@@ -23,7 +23,7 @@ mod simulate;
 mod site;
 mod synth;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 /// Stdout could not be written.
@@ -145,6 +145,15 @@ impl PredictorFiles {
         }
         Ok(fitted)
     }
+}
+
+/// The logs a command reads, as inputs for [`haulmon_core::paths::refuse_inputs_as_outputs`] (streams
+/// left out: no write can destroy them).
+pub fn log_inputs(logs: &[PathBuf]) -> Vec<(String, &Path)> {
+    logs.iter()
+        .filter(|p| !haulmon_ingest::merge::is_stream(p))
+        .map(|p| (format!("the log {}", p.display()), p.as_path()))
+        .collect()
 }
 
 /// `text` with every control character escaped (`\n`, `\u{1b}`): an error is one line, also when a

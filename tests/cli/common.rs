@@ -71,6 +71,18 @@ pub fn replay_to(files: &[String], config: &Path, out: &Path, orders: Option<&Pa
     replay(files, &extra)
 }
 
+/// Every file in the replay output folder `out` is one that replay refuses a log to be
+/// (`haulmon_engine::pipeline::REPLAY_OUTPUT_FILES`): a new output must join that list.
+pub fn assert_only_replay_outputs(out: &Path) {
+    for entry in std::fs::read_dir(out).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
+        assert!(
+            haulmon_engine::pipeline::REPLAY_OUTPUT_FILES.contains(&name.as_str()),
+            "replay wrote {name}, which REPLAY_OUTPUT_FILES does not list"
+        );
+    }
+}
+
 /// Whether `python3 -c "import MODULE"` works. When it does not and the environment variable `require`
 /// is set (as `.ci/run` sets it after installing the package), the test fails instead of skipping.
 pub fn python_module(module: &str, require: &str, install: &str) -> bool {

@@ -438,6 +438,117 @@ fn whole_file_outputs_write_through_links_and_devices_or_refuse() {
     }
 }
 
+/// An output that is one of the command's inputs, or two outputs that are one file, is refused with one
+/// line before anything is written (found from outside: on a9ffb81 `replay --out DIR DIR/alerts.jsonl`
+/// truncated its own log and summed up an empty one; `fit --out LOG` replaced the log with the
+/// predictor; `site learn --out X --geojson X` left only the GeoJSON; `simulate --series F --profile F`
+/// kept only the series).
+#[test]
+fn an_output_that_is_an_input_or_another_output_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let at = |name: &str| dir.path().join(name);
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let original = std::fs::read(&sample).unwrap();
+    // The log sits where the replay writes alerts.jsonl; another is reached through a link.
+    std::fs::create_dir(at("out")).unwrap();
+    std::fs::write(at("out/alerts.jsonl"), &original).unwrap();
+    std::fs::write(at("log.csv"), &original).unwrap();
+    std::os::unix::fs::symlink(at("log.csv"), at("out/summary.json")).unwrap();
+    let s = |p: std::path::PathBuf| p.to_str().unwrap().to_string();
+    let refused = |args: &[String], words: &[&str]| {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = haulmon(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        for w in words {
+            assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+        }
+    };
+    let out = s(at("out"));
+    refused(
+        &[
+            "replay".into(),
+            "--out".into(),
+            out.clone(),
+            s(at("out/alerts.jsonl")),
+        ],
+        &["the log", "alerts.jsonl", "same file"],
+    );
+    refused(
+        &[
+            "replay".into(),
+            "--out".into(),
+            out.clone(),
+            s(at("log.csv")),
+        ],
+        &["summary.json", "same file"],
+    );
+    refused(
+        &[
+            "fit".into(),
+            "--model".into(),
+            "793F".into(),
+            "--state".into(),
+            "loaded".into(),
+            "--out".into(),
+            s(at("out/summary.json")),
+            s(at("log.csv")),
+        ],
+        &["--out", "same file"],
+    );
+    for (net, geojson) in [("n.toml", "./n.toml"), ("n.grid.geojson", "n.geojson")] {
+        refused(
+            &[
+                "site".into(),
+                "learn".into(),
+                "--out".into(),
+                s(at(net)),
+                "--geojson".into(),
+                s(at(geojson)),
+                s(at("log.csv")),
+            ],
+            &["--out", "--geojson", "same file"],
+        );
+    }
+    refused(
+        &[
+            "site".into(),
+            "learn".into(),
+            "--out".into(),
+            s(at("n.toml")),
+            "--geojson".into(),
+            s(at("log.csv")),
+            s(at("log.csv")),
+        ],
+        &["the log", "--geojson"],
+    );
+    refused(
+        &[
+            "simulate".into(),
+            "--length-m".into(),
+            "50".into(),
+            "--series".into(),
+            s(at("s.csv")),
+            "--profile".into(),
+            s(at("./s.csv")),
+        ],
+        &["--profile", "--series"],
+    );
+    // Nothing was written: the logs are whole and no output was made.
+    assert_eq!(std::fs::read(at("out/alerts.jsonl")).unwrap(), original);
+    assert_eq!(std::fs::read(at("log.csv")).unwrap(), original);
+    for made in [
+        "n.toml",
+        "n.geojson",
+        "n.grid.geojson",
+        "s.csv",
+        "out/rejected.csv",
+    ] {
+        assert!(!at(made).exists(), "{made} was written");
+    }
+}
+
 /// The same stream named twice — `- -`, or a FIFO and a link to it — is refused with one line before a
 /// row is read (on 0bddbb9 two readers split it: of 5,264 rows 593 were accepted, 4,671 discarded as
 /// "not a log", one row cut in two).

@@ -45,6 +45,7 @@ fn a_projected_mine_grid_writes_wgs84_geojson_that_proj_takes_back_to_the_grid()
         serde_json::from_str(&std::fs::read_to_string(out.join(name)).unwrap()).unwrap()
     };
     let (wgs84, grid) = (read("segments.geojson"), read("segments.grid.geojson"));
+    crate::common::assert_only_replay_outputs(&out);
     assert_eq!(wgs84["coordinate_units"], "deg");
     assert_eq!(grid["coordinate_units"], "m");
     assert_eq!(grid["grid_crs"]["name"], "Test pit grid");

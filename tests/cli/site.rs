@@ -327,6 +327,7 @@ fn replay_learns_the_network_of_a_mine_that_is_not_the_built_in_one() {
     assert!(on_roads > 50, "{on_roads} segments on learned roads");
     let learned = std::fs::read_to_string(out.join("site.learned.toml")).unwrap();
     assert!(out.join("site.learned.geojson").exists());
+    crate::common::assert_only_replay_outputs(&out);
     // Replayed again into the same folder, the network is the previous one: the same roads and ids.
     replay_to(&files, &config, &out, None);
     assert_eq!(

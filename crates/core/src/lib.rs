@@ -6,6 +6,7 @@
 pub mod config;
 pub mod fleet;
 pub mod geodesy;
+pub mod paths;
 pub mod sample;
 pub mod side_file;
 pub mod site;

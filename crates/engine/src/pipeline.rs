@@ -9,7 +9,7 @@
 //! samples into the very batches one thread would, so outputs do not depend on the threads.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::calibration_cache::CalibrationCache;
@@ -71,6 +71,45 @@ pub enum ReplayError {
          (docs/ROADS.md)"
     )]
     LearnOnlyInReplay,
+    /// A log that is also one of the files the replay writes (`--out DIR DIR/alerts.jsonl`).
+    #[error(transparent)]
+    SameFile(#[from] haulmon_core::paths::SameFile),
+}
+
+/// Every file a replay may write in its output folder (docs/OUTPUTS.md; a test checks that a replay
+/// writes no other). A log among them is refused before anything is written.
+pub const REPLAY_OUTPUT_FILES: &[&str] = &[
+    "alerts.jsonl",
+    "rejected.csv",
+    "incidents.jsonl",
+    "summary.json",
+    "recording.mcap",
+    "segments.json",
+    "segments.geojson",
+    "segments.grid.geojson",
+    "site.learned.toml",
+    "site.learned.geojson",
+    "site.learned.grid.geojson",
+    "road_changes.jsonl",
+];
+
+/// Refuse a log (a file, not a stream) that is one of [`REPLAY_OUTPUT_FILES`] in `out`: creating the
+/// outputs truncated it under its reader, and the replay reported an empty log (#37, from outside).
+fn refuse_logs_among_outputs(logs: &[PathBuf], out: &Path) -> Result<(), ReplayError> {
+    let inputs: Vec<(String, &Path)> = logs
+        .iter()
+        .filter(|p| !haulmon_ingest::merge::is_stream(p))
+        .map(|p| (format!("the log {}", p.display()), p.as_path()))
+        .collect();
+    let paths: Vec<PathBuf> = REPLAY_OUTPUT_FILES.iter().map(|n| out.join(n)).collect();
+    let outputs: Vec<(String, &Path)> = REPLAY_OUTPUT_FILES
+        .iter()
+        .zip(&paths)
+        .map(|(n, p)| (format!("the replay's output {n}"), p.as_path()))
+        .collect();
+    Ok(haulmon_core::paths::refuse_inputs_as_outputs(
+        &inputs, &outputs,
+    )?)
 }
 
 /// The `segments.site` value that learns the road network from the replayed logs.
@@ -253,6 +292,7 @@ pub fn replay(
         return Err(ReplayError::NoInput);
     }
     let _span = tracing::info_span!("replay", files = logs.len()).entered();
+    refuse_logs_among_outputs(logs, &opts.out_dir)?;
     let fleet = Arc::new(Fleet::from_config(config));
     let schema = Arc::new(RowSchema::new(config, fleet.clone()));
     let merge = LogMerge::open(logs, schema)?;

@@ -80,9 +80,18 @@ impl FitArgs {
             State::Loaded => LoadState::Loaded,
             State::Empty => LoadState::Empty,
         };
+        let logs = haulmon_ingest::merge::expand_folders(&self.logs)?;
+        let out = self.out.unwrap_or_else(|| {
+            PathBuf::from(format!("predictor-{}-{}.toml", self.model, state.as_str()))
+        });
+        // Before the logs are read: `--out` naming one of them replaced it after the fit (#37).
+        haulmon_core::paths::refuse_inputs_as_outputs(
+            &super::log_inputs(&logs),
+            &[("--out".to_string(), out.as_path())],
+        )?;
         let report = fit_logs(
             &config,
-            &haulmon_ingest::merge::expand_folders(&self.logs)?,
+            &logs,
             &FitOptions {
                 truck_model: self.model.clone(),
                 state,
@@ -94,9 +103,6 @@ impl FitArgs {
                 eliminate: !self.no_elimination,
             },
         )?;
-        let out = self.out.unwrap_or_else(|| {
-            PathBuf::from(format!("predictor-{}-{}.toml", self.model, state.as_str()))
-        });
         let file = PredictorFile {
             predictors: vec![report.predictor.clone()],
         };

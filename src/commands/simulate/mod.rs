@@ -171,6 +171,13 @@ impl SimulateArgs {
                 super::MAX_SWEEP_VALUES
             );
         }
+        if let (Some(series), Some(profile)) = (&self.series, &self.profile) {
+            // The series was written over the road (#37).
+            haulmon_core::paths::refuse_equal_outputs(&[
+                ("--profile".to_string(), profile.as_path()),
+                ("--series".to_string(), series.as_path()),
+            ])?;
+        }
         // The road is written once the run has checked the options.
         let write_profile = |opts: &SimulateOptions| -> anyhow::Result<()> {
             if let Some(path) = &self.profile {
