@@ -21,9 +21,15 @@ use super::reject::RejectReason;
 use haulmon_core::sample::StrutSample;
 use haulmon_core::time::format_utc_ms;
 
-/// The most rows read ahead of a truck's first row to find its next ones (a fleet file interleaves
-/// its trucks; one whose first row has no other within this many rows is judged as it is).
+/// The most accepted rows read ahead of a truck's first row to find its next ones (a fleet file
+/// interleaves its trucks; one whose first row has no other within this many rows is judged as it is).
 pub const MAX_READ_AHEAD_ROWS: usize = 1024;
+
+/// The most lines of any kind read ahead: rejected lines do not count in [`MAX_READ_AHEAD_ROWS`], so
+/// that a run of junk after a misdated first row does not use up the rows that judge it (found from
+/// outside on #37: 1,100 junk lines after a row dated 2150 let it stand), but they are held, so they
+/// are bounded too (with [`MAX_READ_AHEAD_BYTES`]: some 5 MB at most).
+pub const MAX_READ_AHEAD_LINES: usize = 16 * MAX_READ_AHEAD_ROWS;
 
 /// How many of a truck's next rows (or a file's) a first row is judged by ([`JudgedReader::contradicted`]).
 pub const WITNESSES: usize = 6;
@@ -72,6 +78,8 @@ pub struct JudgedReader {
     file_last_ms: i64,
     read_ahead: VecDeque<AheadRow>,
     read_ahead_bytes: usize,
+    /// Accepted rows in `read_ahead`.
+    read_ahead_rows: usize,
     reader_done: bool,
     /// The text of the row given last when the reader has moved past it (it came from `read_ahead`,
     /// or rows were read ahead to judge it).
@@ -91,6 +99,7 @@ impl JudgedReader {
             file_last_ms: i64::MIN,
             read_ahead: VecDeque::new(),
             read_ahead_bytes: 0,
+            read_ahead_rows: 0,
             reader_done: false,
             given_raw: None,
             current_line: 0,
@@ -120,6 +129,7 @@ impl JudgedReader {
                 self.given_raw = Some(row.raw);
                 match row.outcome {
                     Ok(s) => {
+                        self.read_ahead_rows -= 1;
                         *sample = s;
                         (row.line, Ok(()))
                     }
@@ -180,7 +190,7 @@ impl JudgedReader {
     /// file's other rows decide: it is rejected beyond the jump limit ahead of the file's latest row so
     /// far (a fleet file is in time order as a whole, and one row dated 2150 would otherwise hold all of
     /// it back in the merge), or, as the file's first row, when the file's next rows contradict it as
-    /// above. Else it is taken as it is. (A row behind the file's latest is no fault of its own: files
+    /// above from behind it. Else it is taken as it is. (A row behind the file's latest is no fault of its own: files
     /// joined truck after truck go back at each join.)
     #[cold]
     fn judge_first(&mut self, first: &StrutSample) -> Result<Result<bool, RejectReason>, LogError> {
@@ -194,6 +204,7 @@ impl JudgedReader {
                 first.time_ms,
                 &next,
                 "this truck's next rows in the file",
+                false,
             ));
         }
         if self.file_last_ms == i64::MIN {
@@ -201,7 +212,7 @@ impl JudgedReader {
             if next.len() < 2 {
                 return Ok(Ok(false));
             }
-            return Ok(self.contradicted(first.time_ms, &next, "the file's next rows"));
+            return Ok(self.contradicted(first.time_ms, &next, "the file's next rows", true));
         }
         let ahead_ms = first.time_ms as i128 - self.file_last_ms as i128;
         if ahead_ms > self.max_jump_ms as i128 {
@@ -239,11 +250,17 @@ impl JudgedReader {
     /// it, by two or more. So one, two or three misdated rows at a file's start (agreeing or not) are
     /// the ones rejected, later rows that do not agree among themselves (each a month apart) settle
     /// nothing, and a real jump soon after a file's start costs no more than a row or two.
+    ///
+    /// `ahead_only` (other trucks' rows judging): only a row ahead of them is rejected. One far ahead
+    /// would hold its file back in the merge; one behind harms no row (the merge takes it first, and
+    /// its truck's later rows are a jump the jump rule judges), and it may well be right: a truck's one
+    /// row at a fleet file's start, the rest of the file days later (found from outside on #37).
     fn contradicted(
         &self,
         time_ms: i64,
         next: &[i64],
         against: &'static str,
+        ahead_only: bool,
     ) -> Result<bool, RejectReason> {
         let mut sorted = next.to_vec();
         sorted.sort_unstable();
@@ -252,7 +269,10 @@ impl JudgedReader {
         let apart = |a: i64, b: i64| (a as i128 - b as i128).abs();
         let with_median = next.iter().filter(|&&t| apart(t, median) <= limit).count();
         let with_it = next.iter().filter(|&&t| apart(t, time_ms) <= limit).count();
-        if apart(time_ms, median) > limit && with_median >= with_it + 2 {
+        if apart(time_ms, median) > limit
+            && with_median >= with_it + 2
+            && (!ahead_only || time_ms > median)
+        {
             return Err(RejectReason::TimeApart {
                 against,
                 other: format_utc_ms(median),
@@ -266,7 +286,8 @@ impl JudgedReader {
     /// Read one more row into `read_ahead`; false at the end of the file or of the read-ahead bounds.
     fn read_one_ahead(&mut self) -> Result<bool, LogError> {
         if self.reader_done
-            || self.read_ahead.len() >= MAX_READ_AHEAD_ROWS
+            || self.read_ahead_rows >= MAX_READ_AHEAD_ROWS
+            || self.read_ahead.len() >= MAX_READ_AHEAD_LINES
             || self.read_ahead_bytes >= MAX_READ_AHEAD_BYTES
         {
             return Ok(false);
@@ -278,6 +299,7 @@ impl JudgedReader {
         };
         let raw = self.reader.raw();
         self.read_ahead_bytes += raw.len();
+        self.read_ahead_rows += usize::from(row.outcome.is_ok());
         self.read_ahead.push_back(AheadRow {
             line: row.line,
             outcome: row.outcome.map(|()| s),
@@ -542,6 +564,56 @@ mod tests {
         }
         let all_ok: Vec<String> = (2..11).map(|l| format!("{l}:ok")).collect();
         assert_eq!(judge("joined.csv", &text).0, all_ok);
+    }
+
+    /// Found from outside on the third fix: a truck's one row at a fleet file's start, the file's other
+    /// trucks ten days on, was rejected as contradicted by them; only a row *ahead* of other trucks'
+    /// rows is judged by them (one behind holds nothing back). A row dated 2150 there still is.
+    #[test]
+    fn other_trucks_rows_reject_a_row_ahead_of_them_not_one_behind() {
+        let mut text = format!("{HEADER}{}", row("HT101", "2019-07-01", 0));
+        for k in 1..5 {
+            text.push_str(&row("HT201", "2019-07-11", k));
+        }
+        assert_eq!(
+            judge("behind.csv", &text).0,
+            ["2:ok", "3:ok", "4:ok", "5:ok", "6:ok"]
+        );
+        let mut text = format!("{HEADER}{}", row("HT101", "2150-01-01", 0));
+        for k in 1..5 {
+            text.push_str(&row("HT201", "2019-07-11", k));
+        }
+        assert_eq!(judge("ahead.csv", &text).0[0], "2:time_jump");
+    }
+
+    /// Found from outside on the third fix: 1,100 junk lines after a first row dated 2150 used up the
+    /// 1,024 rows read ahead, and it stood (its truck's rows then all `time_backwards` in the merge).
+    /// Rejected lines no longer count against the rows read ahead, only against the lines.
+    #[test]
+    fn junk_lines_do_not_use_up_the_rows_that_judge_a_first_row() {
+        let mut text = format!("{HEADER}{}", row("HT101", "2150-01-01", 0));
+        for _ in 0..1100 {
+            text.push_str("junk\n");
+        }
+        for k in 1..8 {
+            text.push_str(&row("HT101", "2019-07-01", k));
+        }
+        let seen = judge("junk.csv", &text).0;
+        assert_eq!(seen[0], "2:time_jump");
+        assert!(
+            seen[1101..].iter().all(|s| s.ends_with(":ok")),
+            "{:?}",
+            &seen[1101..]
+        );
+        // Beyond the lines' bound the first row is judged as it is (memory stays bounded).
+        let mut text = format!("{HEADER}{}", row("HT101", "2150-01-01", 0));
+        for _ in 0..super::MAX_READ_AHEAD_LINES + 10 {
+            text.push_str("junk\n");
+        }
+        for k in 1..8 {
+            text.push_str(&row("HT101", "2019-07-01", k));
+        }
+        assert_eq!(judge("much-junk.csv", &text).0[0], "2:ok");
     }
 
     /// Found from outside on the first fix, which judged a first row by the next two alone: two rows
