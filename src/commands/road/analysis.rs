@@ -102,7 +102,7 @@ pub enum PatchShape {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum SolverChoice {
-    /// Cholesky up to AUTO_PCG_ABOVE_EQUATIONS equations, conjugate gradients above.
+    /// Cholesky up to AUTO_PCG_ABOVE_EQUATIONS (150,000) equations, conjugate gradients above.
     Auto,
     Cholesky,
     Pcg,
@@ -173,9 +173,12 @@ pub struct FeOptions {
 }
 
 /// Above this many equations `auto` takes conjugate gradients instead of the sparse Cholesky factor,
-/// whose fill in 3-D grows as about n^(4/3): measured 338 M factor values (2.7 GB) at 296 k equations on
-/// the uniform mesh, so about 1.5 G values (12 GB) at 0.9 M, half of this machine's 24 GiB.
-pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 900_000;
+/// whose fill in 3-D grows as about n^(4/3): measured 338 M factor values (2.7 GB, 3.0 GB peak) at
+/// 296 k equations on the uniform mesh, so about 137 M values (1.1 GB) at 150 k, which keeps every
+/// block the options allow under 2 GB (#37; it was 900 k, about 12 GB). The uniform mesh is thus
+/// solved iteratively by default: fe-elastic 8.6 s and 355 MiB, fe-mc 92 s and 357 MiB (Cholesky 21 s
+/// and 31 s at 3 GB, `--solver cholesky`).
+pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 150_000;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct RoadOptions {
@@ -433,6 +436,18 @@ pub fn fe_problem(section: &RoadSection, o: &RoadOptions, load_kn: f64) -> FePro
     }
 }
 
+/// The linear solver for a mesh of `nodes`: the one asked for, or with `auto` the factor while it stays small
+/// ([`AUTO_PCG_ABOVE_EQUATIONS`]).
+fn linear_solver(choice: SolverChoice, nodes: usize) -> SolverKind {
+    let equations_estimate = 3 * nodes;
+    match choice {
+        SolverChoice::Cholesky => SolverKind::Cholesky,
+        SolverChoice::Pcg => SolverKind::Pcg,
+        SolverChoice::Auto if equations_estimate > AUTO_PCG_ABOVE_EQUATIONS => SolverKind::Pcg,
+        SolverChoice::Auto => SolverKind::Cholesky,
+    }
+}
+
 fn fe_layers(
     section: &RoadSection,
     o: &RoadOptions,
@@ -447,13 +462,7 @@ fn fe_layers(
             elements: mesh.element_count(),
         });
     }
-    let equations_estimate = 3 * mesh.node_count();
-    p.solver = match o.fe.solver {
-        SolverChoice::Cholesky => SolverKind::Cholesky,
-        SolverChoice::Pcg => SolverKind::Pcg,
-        SolverChoice::Auto if equations_estimate > AUTO_PCG_ABOVE_EQUATIONS => SolverKind::Pcg,
-        SolverChoice::Auto => SolverKind::Cholesky,
-    };
+    p.solver = linear_solver(o.fe.solver, mesh.node_count());
     let t = std::time::Instant::now();
     let s = fe::solve(&p)?;
     let solve_seconds = t.elapsed().as_secs_f64();
@@ -840,4 +849,63 @@ pub fn parse_layers(spec: &str) -> Result<RoadSection, RoadError> {
         // `--category` applies.
         category: "II".to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(mesh: MeshLevel, length_m: f64, width_m: f64) -> RoadOptions {
+        RoadOptions {
+            section: "seed".into(),
+            load_kn: Some(1024.83),
+            dfc: 1.0,
+            truck: "797F".into(),
+            inflation_kpa: 820.0,
+            dual_spacing_m: None,
+            category: Category::II,
+            rigid_bottom: false,
+            method: Method::FeElastic,
+            fe: FeOptions {
+                mesh,
+                length_m,
+                width_m,
+                sides: SideSupport::Fixed,
+                bottom: SideSupport::Fixed,
+                patch: PatchShape::Circle,
+                solver: SolverChoice::Auto,
+                ordering: OrderingChoice::NestedDissection,
+            },
+        }
+    }
+
+    /// `auto` factors the meshes whose factor stays near a gigabyte and solves the rest by conjugate
+    /// gradients (found from outside on #37: `road --mesh uniform` took 3.08 GB with the factor, and
+    /// blocks the options allowed up to 0.9 M equations would have been factored, about 12 GB).
+    #[test]
+    fn auto_factors_only_meshes_whose_factor_stays_small() {
+        let config = Config::default();
+        let section = &config.road_sections["seed"];
+        for (mesh, length_m, width_m, factored) in [
+            (MeshLevel::Fine, 100.0, 15.0, true),
+            (MeshLevel::Uniform, 100.0, 15.0, false),
+            (MeshLevel::Fine, 500.0, 500.0, false),
+            (MeshLevel::Medium, 500.0, 100.0, true),
+        ] {
+            let o = options(mesh, length_m, width_m);
+            let m = fe::build_mesh(&fe_problem(section, &o, 1024.83));
+            let solver = linear_solver(SolverChoice::Auto, m.node_count());
+            assert_eq!(
+                matches!(solver, SolverKind::Cholesky),
+                factored,
+                "{mesh:?} {length_m} x {width_m} m: {} nodes",
+                m.node_count()
+            );
+            // Asked for, the factor is given whatever the size.
+            assert!(matches!(
+                linear_solver(SolverChoice::Cholesky, m.node_count()),
+                SolverKind::Cholesky
+            ));
+        }
+    }
 }
