@@ -6,6 +6,19 @@ use std::path::Path;
 
 use crate::common::haulmon;
 
+/// `dir`/site.toml holding `site`, and `dir`/c.toml naming it as `segments.site`; returns the config's path.
+fn config_naming_site(dir: &Path, site: &str) -> std::path::PathBuf {
+    let site_path = dir.join("site.toml");
+    std::fs::write(&site_path, site).unwrap();
+    let config = dir.join("c.toml");
+    std::fs::write(
+        &config,
+        format!("[segments]\nsite = {:?}\n", site_path.display().to_string()),
+    )
+    .unwrap();
+    config
+}
+
 /// A site that would cut into millions of segments is refused before replay reads a sample (found from
 /// outside: a route point typed 1e9 m out took replay past 17 GB, and `config check` had passed it).
 #[test]
@@ -23,14 +36,7 @@ fn a_site_of_millions_of_segments_is_refused() {
         ),
     ] {
         assert_ne!(text, builtin, "{what}");
-        let site = dir.path().join("site.toml");
-        std::fs::write(&site, text).unwrap();
-        let config = dir.path().join("c.toml");
-        std::fs::write(
-            &config,
-            format!("[segments]\nsite = {:?}\n", site.display().to_string()),
-        )
-        .unwrap();
+        let config = config_naming_site(dir.path(), &text);
         for args in [
             vec!["config", "check", config.to_str().unwrap()],
             vec![
@@ -67,14 +73,7 @@ fn a_site_spread_over_a_continent_is_refused() {
     let text = format!(
         "{builtin}\n[[roads]]\nid = \"R0001\"\nsegments = 61\npoints = [[1000.0, 500.0, 1420.0], [1.4e9, 500.0, 1420.0]]\n"
     );
-    let site = dir.path().join("site.toml");
-    std::fs::write(&site, text).unwrap();
-    let config = dir.path().join("c.toml");
-    std::fs::write(
-        &config,
-        format!("[segments]\nsite = {:?}\n", site.display().to_string()),
-    )
-    .unwrap();
+    let config = config_naming_site(dir.path(), &text);
     let o = haulmon(&["config", "check", config.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "accepted");

@@ -157,10 +157,10 @@ impl JudgedReader {
             }));
         }
         let slot = self.slot(sample.truck);
-        let state = self.trucks[slot];
-        let outcome = if state.last_ms == i64::MIN {
+        let last_ms = self.trucks[slot].last_ms;
+        let outcome = if last_ms == i64::MIN {
             self.judge_first(sample)?
-        } else if sample.time_ms < state.last_ms {
+        } else if sample.time_ms < last_ms {
             // Back in time within its file: the merge's order rule judges it (and says against what).
             return Ok(Some(JudgedRow {
                 line,
