@@ -534,6 +534,28 @@ fn an_output_that_is_an_input_or_another_output_is_refused() {
         ],
         &["--profile", "--series"],
     );
+    refused(
+        &[
+            "replay".into(),
+            "--out".into(),
+            s(at("o2")),
+            "--orders".into(),
+            s(at("o2/summary.json")),
+            s(at("log.csv")),
+        ],
+        &["--orders", "summary.json", "same file"],
+    );
+    refused(
+        &[
+            "replay".into(),
+            "--out".into(),
+            s(at("o2")),
+            "--orders".into(),
+            s(at("log.csv")),
+            s(at("log.csv")),
+        ],
+        &["--orders", "the log"],
+    );
     // Nothing was written: the logs are whole and no output was made.
     assert_eq!(std::fs::read(at("out/alerts.jsonl")).unwrap(), original);
     assert_eq!(std::fs::read(at("log.csv")).unwrap(), original);
