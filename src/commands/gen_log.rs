@@ -45,6 +45,9 @@ pub struct GenLogArgs {
 impl GenLogArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let config = self.config.load()?;
+        super::Inputs::default()
+            .config(&self.config, &config)
+            .refuse_in_folder(&self.out)?;
         let ids = super::fleet_ids(&config, self.ids, self.trucks)?;
         // Named as the options they are (the generator's own check says "the bad-row rate").
         anyhow::ensure!(

@@ -147,13 +147,81 @@ impl PredictorFiles {
     }
 }
 
-/// The logs a command reads, as inputs for [`haulmon_core::paths::refuse_inputs_as_outputs`] (streams
-/// left out: no write can destroy them).
-pub fn log_inputs(logs: &[PathBuf]) -> Vec<(String, &Path)> {
-    logs.iter()
-        .filter(|p| !haulmon_ingest::merge::is_stream(p))
-        .map(|p| (format!("the log {}", p.display()), p.as_path()))
-        .collect()
+/// What a command reads, each with its role in words, so that none of its outputs is written over one
+/// (#37, found from outside: `fit --out c.toml --config c.toml`, `replay --out o --config o/summary.json`,
+/// `fit - --out /dev/stdin < log.csv` each replaced their input and exited 0).
+#[derive(Default)]
+pub struct Inputs(Vec<(String, PathBuf)>);
+
+impl Inputs {
+    /// The logs (`-`: standard input, which may be a file).
+    pub fn logs(mut self, logs: &[PathBuf]) -> Inputs {
+        for p in logs {
+            let path = haulmon_core::paths::input_path(p).to_path_buf();
+            self.0.push((format!("the log {}", p.display()), path));
+        }
+        self
+    }
+
+    /// `--config` and the site file it names (`segments.site`), read or not by this command: both are
+    /// the user's files.
+    pub fn config(mut self, file: &ConfigFile, config: &Config) -> Inputs {
+        if let Some(p) = &file.config {
+            self.0
+                .push((format!("--config {}", p.display()), p.clone()));
+        }
+        let site = &config.segments.site;
+        if !site.is_empty() && site != haulmon_engine::pipeline::LEARN_SITE {
+            self.0
+                .push((format!("segments.site {site}"), PathBuf::from(site)));
+        }
+        self
+    }
+
+    /// `--predictors`.
+    pub fn predictors(mut self, files: &PredictorFiles) -> Inputs {
+        for p in &files.predictors {
+            self.0
+                .push((format!("--predictors {}", p.display()), p.clone()));
+        }
+        self
+    }
+
+    /// Another input file, e.g. `--site` or `--previous`.
+    pub fn file(mut self, role: &str, path: Option<&Path>) -> Inputs {
+        if let Some(p) = path {
+            self.0
+                .push((format!("{role} {}", p.display()), p.to_path_buf()));
+        }
+        self
+    }
+
+    fn roles(&self) -> Vec<(String, &Path)> {
+        self.0
+            .iter()
+            .map(|(r, p)| (r.clone(), p.as_path()))
+            .collect()
+    }
+
+    /// Refuse an output that is one of the inputs, and two outputs that are one file.
+    pub fn refuse_outputs(&self, outputs: &[(String, &Path)]) -> anyhow::Result<()> {
+        haulmon_core::paths::refuse_inputs_as_outputs(&self.roles(), outputs)?;
+        haulmon_core::paths::refuse_equal_outputs(outputs)?;
+        Ok(())
+    }
+
+    /// Refuse an input in the folder a generator fills.
+    pub fn refuse_in_folder(&self, folder: &Path) -> anyhow::Result<()> {
+        Ok(haulmon_core::paths::refuse_inputs_in_folder(
+            &self.roles(),
+            folder,
+        )?)
+    }
+}
+
+/// (`role`, `path`) for an output option that was given.
+pub fn output<'a>(role: &str, path: Option<&'a Path>) -> Option<(String, &'a Path)> {
+    path.map(|p| (role.to_string(), p))
 }
 
 /// `text` with every control character escaped (`\n`, `\u{1b}`): an error is one line, also when a

@@ -38,10 +38,19 @@ impl ReplayArgs {
         let config = self.config.load()?;
         let out_dir = self.out.unwrap_or_else(default_out_dir);
         let logs = haulmon_ingest::merge::expand_folders(&self.logs)?;
-        if let Some(db) = &self.orders {
-            // Refused now, not after the replay (a month of it) when the database is opened.
-            refuse_orders_among_files(db, &logs, &out_dir)?;
-        }
+        // Refused now, before a file is written (the orders database not only when it is opened, after
+        // a month of replay).
+        let files = haulmon_engine::pipeline::output_files(&out_dir);
+        let mut outputs: Vec<(String, &std::path::Path)> = files
+            .iter()
+            .map(|(r, p)| (r.clone(), p.as_path()))
+            .collect();
+        outputs.extend(super::output("--orders", self.orders.as_deref()));
+        super::Inputs::default()
+            .logs(&logs)
+            .config(&self.config, &config)
+            .predictors(&self.predictors)
+            .refuse_outputs(&outputs)?;
         let outputs = replay(
             &config,
             &logs,
@@ -114,30 +123,6 @@ impl ReplayArgs {
         }
         Ok(())
     }
-}
-
-/// `--orders` naming a log or one of the replay's outputs (#37's family of an input that is an output).
-fn refuse_orders_among_files(
-    db: &std::path::Path,
-    logs: &[PathBuf],
-    out_dir: &std::path::Path,
-) -> anyhow::Result<()> {
-    let orders = [("--orders".to_string(), db)];
-    haulmon_core::paths::refuse_inputs_as_outputs(&super::log_inputs(logs), &orders)?;
-    let files: Vec<PathBuf> = haulmon_engine::pipeline::REPLAY_OUTPUT_FILES
-        .iter()
-        .map(|n| out_dir.join(n))
-        .collect();
-    for (name, file) in haulmon_engine::pipeline::REPLAY_OUTPUT_FILES
-        .iter()
-        .zip(&files)
-    {
-        haulmon_core::paths::refuse_equal_outputs(&[
-            (format!("the replay's output {name}"), file.as_path()),
-            orders[0].clone(),
-        ])?;
-    }
-    Ok(())
 }
 
 fn default_out_dir() -> PathBuf {

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use clap::{Args, Subcommand};
+use haulmon_core::config::Config;
 use haulmon_core::site::Site;
 use haulmon_engine::learn;
 
@@ -56,8 +57,7 @@ impl LearnArgs {
     /// Refuse outputs that are one file (`--out X --geojson X` left only the GeoJSON, which the next
     /// learn could not read as the previous network) or one of the logs, and `--geojson` over the
     /// `--previous` network (#37, found from outside). `--out` over `--previous` is the usual update.
-    fn refuse_clashing_paths(&self, logs: &[PathBuf]) -> anyhow::Result<()> {
-        use haulmon_core::paths::{refuse_equal_outputs, refuse_inputs_as_outputs};
+    fn refuse_clashing_paths(&self, logs: &[PathBuf], config: &Config) -> anyhow::Result<()> {
         let grid = self.geojson.as_deref().map(learn::grid_path);
         let mut outputs = vec![("--out".to_string(), self.out.as_path())];
         if let (Some(g), Some(grid)) = (&self.geojson, &grid) {
@@ -67,21 +67,19 @@ impl LearnArgs {
                 grid.as_path(),
             ));
         }
-        refuse_equal_outputs(&outputs)?;
-        refuse_inputs_as_outputs(&super::log_inputs(logs), &outputs)?;
-        if let Some(previous) = &self.previous {
-            refuse_inputs_as_outputs(
-                &[("--previous".to_string(), previous.as_path())],
-                &outputs[1..],
-            )?;
-        }
-        Ok(())
+        super::Inputs::default()
+            .logs(logs)
+            .config(&self.config, config)
+            .refuse_outputs(&outputs)?;
+        super::Inputs::default()
+            .file("--previous", self.previous.as_deref())
+            .refuse_outputs(&outputs[1..])
     }
 
     fn run(self) -> anyhow::Result<()> {
         let config = self.config.load()?;
         let logs = haulmon_ingest::merge::expand_folders(&self.logs)?;
-        self.refuse_clashing_paths(&logs)?;
+        self.refuse_clashing_paths(&logs, &config)?;
         let previous_path = match (&self.previous, self.fresh) {
             (Some(p), _) => Some(p.clone()),
             // Only a file (or a link to one) is a previous network: a FIFO or a device in --out's

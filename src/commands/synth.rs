@@ -43,6 +43,10 @@ pub struct SynthArgs {
 impl SynthArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let config = self.config.load()?;
+        super::Inputs::default()
+            .config(&self.config, &config)
+            .file("--site", self.site.as_deref())
+            .refuse_in_folder(&self.out)?;
         let mut site = match &self.site {
             None => Site::default_site(),
             Some(p) => {

@@ -570,6 +570,202 @@ fn an_output_that_is_an_input_or_another_output_is_refused() {
     }
 }
 
+/// The third outside attack on the fixes above: an output over a side file (the config, its site file,
+/// a predictor file), over standard input when it is a file, over a generator's input, or over another
+/// output through a link (also one to nothing yet). Each exited 0 having replaced the file, on ea05ace.
+#[test]
+fn an_output_over_a_side_file_stdin_or_another_output_through_a_link_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let at = |name: &str| dir.path().join(name);
+    let s = |name: &str| at(name).to_str().unwrap().to_string();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let log = sample.to_str().unwrap().to_string();
+    let original = std::fs::read(&sample).unwrap();
+    std::fs::write(at("stdin.csv"), &original).unwrap();
+    std::fs::write(at("c.toml"), "").unwrap();
+    std::fs::write(at("p.toml"), "predictors = []\n").unwrap();
+    let site = include_str!("../../config/site.toml");
+    std::fs::write(at("site.toml"), site).unwrap();
+    std::fs::write(
+        at("c-site.toml"),
+        format!("[segments]\nsite = {:?}\n", s("site.toml")),
+    )
+    .unwrap();
+    for d in ["o", "links", "gen"] {
+        std::fs::create_dir(at(d)).unwrap();
+    }
+    std::fs::write(at("o/summary.json"), "").unwrap();
+    std::os::unix::fs::symlink("segments.json", at("links/summary.json")).unwrap();
+    std::fs::write(at("gen/c.toml"), "").unwrap();
+    std::os::unix::fs::symlink("x.csv", at("xl.csv")).unwrap();
+    let run = |args: &[String], stdin: Option<&Path>, words: &[&str]| {
+        let mut c = crate::common::command();
+        c.args(args);
+        if let Some(f) = stdin {
+            c.stdin(std::fs::File::open(f).unwrap());
+        }
+        let o = c.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        for w in words {
+            assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+        }
+    };
+    let fit = |out: &str, extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = ["fit", "--model", "793B", "--state", "loaded", "--out", out]
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+        a.extend(extra.iter().map(|x| x.to_string()));
+        a
+    };
+    let v = |a: &[&str]| -> Vec<String> { a.iter().map(|x| x.to_string()).collect() };
+    run(
+        &fit("/dev/stdin", &["-"]),
+        Some(&at("stdin.csv")),
+        &["the log -", "--out"],
+    );
+    run(
+        &fit(&s("c.toml"), &["--config", &s("c.toml"), &log]),
+        None,
+        &["--config"],
+    );
+    run(
+        &v(&[
+            "site",
+            "learn",
+            "-",
+            "--out",
+            &s("n.toml"),
+            "--geojson",
+            "/proc/self/fd/0",
+        ]),
+        Some(&at("stdin.csv")),
+        &["the log -", "--geojson"],
+    );
+    run(
+        &v(&[
+            "site",
+            "learn",
+            "--fresh",
+            "--out",
+            &s("c.toml"),
+            "--config",
+            &s("c.toml"),
+            &log,
+        ]),
+        None,
+        &["--config", "--out"],
+    );
+    run(
+        &v(&[
+            "simulate",
+            "--length-m",
+            "50",
+            "--series",
+            &s("site.toml"),
+            "--config",
+            &s("c-site.toml"),
+        ]),
+        None,
+        &["segments.site", "--series"],
+    );
+    run(
+        &v(&[
+            "road",
+            "--method",
+            "fe-elastic",
+            "--mesh",
+            "coarse",
+            "--vtu",
+            &s("c.toml"),
+            "--config",
+            &s("c.toml"),
+        ]),
+        None,
+        &["--config", "--vtu"],
+    );
+    run(
+        &v(&[
+            "replay",
+            &log,
+            "--out",
+            &s("o"),
+            "--config",
+            &s("o/summary.json"),
+        ]),
+        None,
+        &["--config", "summary.json"],
+    );
+    run(
+        &v(&[
+            "replay",
+            &log,
+            "--out",
+            &s("o"),
+            "--predictors",
+            &s("o/summary.json"),
+        ]),
+        None,
+        &["--predictors", "summary.json"],
+    );
+    run(
+        &v(&["replay", &log, "--out", &s("links")]),
+        None,
+        &["summary.json", "segments.json", "same file"],
+    );
+    run(
+        &v(&[
+            "simulate",
+            "--length-m",
+            "50",
+            "--series",
+            &s("x.csv"),
+            "--profile",
+            &s("xl.csv"),
+        ]),
+        None,
+        &["--profile", "--series"],
+    );
+    run(
+        &v(&[
+            "gen-log",
+            "--days",
+            "1",
+            "--hours",
+            "0.1",
+            "--out",
+            &s("gen"),
+            "--config",
+            &s("gen/c.toml"),
+        ]),
+        None,
+        &["--config", "output folder"],
+    );
+    run(
+        &v(&[
+            "synth",
+            "--days",
+            "1",
+            "--out",
+            &s("gen"),
+            "--site",
+            &s("gen/c.toml"),
+        ]),
+        None,
+        &["--site", "output folder"],
+    );
+    assert_eq!(std::fs::read(at("stdin.csv")).unwrap(), original);
+    assert_eq!(std::fs::read_to_string(at("c.toml")).unwrap(), "");
+    assert_eq!(std::fs::read_to_string(at("site.toml")).unwrap(), site);
+    assert_eq!(std::fs::read_to_string(at("o/summary.json")).unwrap(), "");
+    for made in ["x.csv", "n.toml", "links/segments.json", "o/alerts.jsonl"] {
+        assert!(!at(made).exists(), "{made} was written");
+    }
+    assert_eq!(std::fs::read_dir(at("gen")).unwrap().count(), 1);
+}
+
 /// The same stream named twice — `- -`, or a FIFO and a link to it — is refused with one line before a
 /// row is read (on 0bddbb9 two readers split it: of 5,264 rows 593 were accepted, 4,671 discarded as
 /// "not a log", one row cut in two).

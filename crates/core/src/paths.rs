@@ -24,6 +24,9 @@ fn place(path: &Path) -> Place {
             ino: m.ino(),
         };
     }
+    // A link to nothing yet: the file would be made where it points (found from outside: `--series
+    // x.csv --profile xl.csv`, xl.csv a link to the absent x.csv, kept only one of them).
+    let path = &follow_links(path);
     let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
     let resolved = match (absolute.parent(), absolute.file_name()) {
         (Some(dir), Some(name)) => std::fs::canonicalize(dir)
@@ -32,6 +35,65 @@ fn place(path: &Path) -> Place {
         _ => absolute.clone(),
     };
     Place::Absent(resolved)
+}
+
+/// `path` with the links it ends in followed, also to nothing (at most 40, as the kernel's ELOOP).
+fn follow_links(path: &Path) -> PathBuf {
+    let mut p = path.to_path_buf();
+    for _ in 0..40 {
+        match std::fs::read_link(&p) {
+            Ok(to) => {
+                p = match p.parent() {
+                    Some(dir) if to.is_relative() => dir.join(to),
+                    _ => to,
+                }
+            }
+            Err(_) => break,
+        }
+    }
+    p
+}
+
+/// The path a command reads a log from: `-` is the process's standard input, which may be a file (`<
+/// log.csv`) that an output named `/dev/stdin` would otherwise overwrite (found from outside).
+pub fn input_path(log: &Path) -> &Path {
+    if log.as_os_str() == "-" {
+        Path::new("/dev/stdin")
+    } else {
+        log
+    }
+}
+
+/// Refuse an input that lies in the folder a generator fills (`gen-log --out DIR`, `synth --out DIR`):
+/// the files it makes there are named by truck and day, and one of them may be the input (found from
+/// outside: `gen-log --out g --config g/HT101_2019-07-01.csv` wrote the log over its config).
+pub fn refuse_inputs_in_folder(
+    inputs: &[(String, &Path)],
+    folder: &Path,
+) -> Result<(), InOutputFolder> {
+    let Ok(canonical) = std::fs::canonicalize(folder) else {
+        // Not made yet: nothing is in it.
+        return Ok(());
+    };
+    for (role, p) in inputs {
+        if std::fs::canonicalize(p).is_ok_and(|p| p.starts_with(&canonical)) {
+            return Err(InOutputFolder {
+                input: role.clone(),
+                folder: folder.display().to_string(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// An input inside a generator's output folder.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error(
+    "{input} lies in the output folder {folder}, where the files made could be written over it: keep inputs outside it"
+)]
+pub struct InOutputFolder {
+    pub input: String,
+    pub folder: String,
 }
 
 /// Whether `a` and `b` name the same file (or would, once made).
@@ -54,8 +116,7 @@ pub struct SameFile {
 }
 
 /// Refuse an output that is one of the inputs: it would be truncated or replaced while (or after) it is
-/// read. Inputs that are streams (`-`, a pipe) are nothing a write can destroy and are passed over by
-/// the caller. Each item is (its role in words, its path).
+/// read. Each item is (its role in words, its path; `-` given as [`input_path`]).
 pub fn refuse_inputs_as_outputs(
     inputs: &[(String, &Path)],
     outputs: &[(String, &Path)],
@@ -129,6 +190,14 @@ mod tests {
             &d.join("sub").join("..").join("new.toml")
         ));
         assert!(!same_file(&d.join("new.toml"), &d.join("new.geojson")));
+        // A link to nothing yet is where it points.
+        std::os::unix::fs::symlink("new.csv", d.join("to-new.csv")).unwrap();
+        assert!(same_file(&d.join("new.csv"), &d.join("to-new.csv")));
+        // An input in a generator's folder, not one beside it.
+        let inputs = [("--config c.toml".to_string(), f.as_path())];
+        assert!(refuse_inputs_in_folder(&inputs, &d).is_err());
+        assert!(refuse_inputs_in_folder(&inputs, &d.join("sub")).is_ok());
+        assert!(refuse_inputs_in_folder(&inputs, &d.join("absent")).is_ok());
         std::fs::remove_dir_all(&d).unwrap();
     }
 

@@ -93,23 +93,32 @@ pub const REPLAY_OUTPUT_FILES: &[&str] = &[
     "road_changes.jsonl",
 ];
 
-/// Refuse a log (a file, not a stream) that is one of [`REPLAY_OUTPUT_FILES`] in `out`: creating the
-/// outputs truncated it under its reader, and the replay reported an empty log (#37, from outside).
+/// [`REPLAY_OUTPUT_FILES`] in `out`, each with its role in words.
+pub fn output_files(out: &Path) -> Vec<(String, PathBuf)> {
+    REPLAY_OUTPUT_FILES
+        .iter()
+        .map(|n| (format!("the replay's output {n}"), out.join(n)))
+        .collect()
+}
+
+/// Refuse a log that is one of [`REPLAY_OUTPUT_FILES`] in `out` (creating the outputs truncated it
+/// under its reader, and the replay reported an empty log), and two outputs that are one file (links
+/// in the folder: `summary.json` a link to `segments.json`, a hard link between alerts.jsonl and
+/// rejected.csv, `site.learned.toml` a link to `segments.json` lost the learned network). #37, found
+/// from outside. The command line adds its other inputs (the config, the predictor files).
 fn refuse_logs_among_outputs(logs: &[PathBuf], out: &Path) -> Result<(), ReplayError> {
+    use haulmon_core::paths::{input_path, refuse_equal_outputs, refuse_inputs_as_outputs};
     let inputs: Vec<(String, &Path)> = logs
         .iter()
-        .filter(|p| !haulmon_ingest::merge::is_stream(p))
-        .map(|p| (format!("the log {}", p.display()), p.as_path()))
+        .map(|p| (format!("the log {}", p.display()), input_path(p)))
         .collect();
-    let paths: Vec<PathBuf> = REPLAY_OUTPUT_FILES.iter().map(|n| out.join(n)).collect();
-    let outputs: Vec<(String, &Path)> = REPLAY_OUTPUT_FILES
+    let files = output_files(out);
+    let outputs: Vec<(String, &Path)> = files
         .iter()
-        .zip(&paths)
-        .map(|(n, p)| (format!("the replay's output {n}"), p.as_path()))
+        .map(|(r, p)| (r.clone(), p.as_path()))
         .collect();
-    Ok(haulmon_core::paths::refuse_inputs_as_outputs(
-        &inputs, &outputs,
-    )?)
+    refuse_inputs_as_outputs(&inputs, &outputs)?;
+    Ok(refuse_equal_outputs(&outputs)?)
 }
 
 /// The `segments.site` value that learns the road network from the replayed logs.

@@ -84,11 +84,11 @@ impl FitArgs {
         let out = self.out.unwrap_or_else(|| {
             PathBuf::from(format!("predictor-{}-{}.toml", self.model, state.as_str()))
         });
-        // Before the logs are read: `--out` naming one of them replaced it after the fit (#37).
-        haulmon_core::paths::refuse_inputs_as_outputs(
-            &super::log_inputs(&logs),
-            &[("--out".to_string(), out.as_path())],
-        )?;
+        // Before the logs are read: `--out` naming one of them (or the config) replaced it after the fit (#37).
+        super::Inputs::default()
+            .logs(&logs)
+            .config(&self.config, &config)
+            .refuse_outputs(&[("--out".to_string(), out.as_path())])?;
         let report = fit_logs(
             &config,
             &logs,

@@ -132,6 +132,13 @@ impl RoadArgs {
             "--vtu needs a finite-element method (fe-elastic or fe-mc)"
         );
         let mut config = self.config.load()?;
+        super::Inputs::default()
+            .config(&self.config, &config)
+            .refuse_outputs(
+                &super::output("--vtu", self.vtu.as_deref())
+                    .into_iter()
+                    .collect::<Vec<_>>(),
+            )?;
         let mut section = self.section;
         if let Some(spec) = &self.layers {
             let custom = analysis::parse_layers(spec)?;

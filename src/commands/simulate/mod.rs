@@ -171,13 +171,17 @@ impl SimulateArgs {
                 super::MAX_SWEEP_VALUES
             );
         }
-        if let (Some(series), Some(profile)) = (&self.series, &self.profile) {
-            // The series was written over the road (#37).
-            haulmon_core::paths::refuse_equal_outputs(&[
-                ("--profile".to_string(), profile.as_path()),
-                ("--series".to_string(), series.as_path()),
-            ])?;
-        }
+        // The series was written over the road, or over the config (#37).
+        let outputs: Vec<(String, &std::path::Path)> = [
+            super::output("--profile", self.profile.as_deref()),
+            super::output("--series", self.series.as_deref()),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        super::Inputs::default()
+            .config(&self.config, &config)
+            .refuse_outputs(&outputs)?;
         // The road is written once the run has checked the options.
         let write_profile = |opts: &SimulateOptions| -> anyhow::Result<()> {
             if let Some(path) = &self.profile {
