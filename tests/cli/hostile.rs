@@ -1501,3 +1501,43 @@ fn rejected_rows_of_a_long_field_are_held_in_bounded_memory() {
     assert_eq!(code, 0, "{err}");
     assert!(peak_mib < 64, "peak {peak_mib} MiB");
 }
+
+/// Many files each with one long line, and many files each with megabytes of junk after their first
+/// row, are read in memory bounded across the files (found from outside: 350 files of one 1 MiB line of
+/// commas aborted within 2 GB, 2.26 GB uncapped, each reader keeping its longest line's room; 350 files
+/// of 4 MB of junk held 1.6 GB read ahead). Now a long line's room is given back after it and the files
+/// of one merge read ahead at most 64 MiB together: 116 MB for the 350 files of a long line.
+#[test]
+fn many_files_of_long_lines_or_junk_are_read_in_memory_bounded_across_them() {
+    use std::io::Write as _;
+    let dir = tempfile::tempdir().unwrap();
+    let sample = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv"),
+    )
+    .unwrap();
+    let lines: Vec<&str> = sample.lines().collect();
+    let commas = ",".repeat((1 << 20) - 10);
+    let junk = format!("{}\n", "x".repeat(1000)).repeat(4000);
+    for (folder, filler, files) in [("long", &commas, 60), ("junk", &junk, 40)] {
+        let at = dir.path().join(folder);
+        std::fs::create_dir(&at).unwrap();
+        for k in 0..files {
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(at.join(format!("f{k:03}.csv"))).unwrap(),
+            );
+            writeln!(f, "{}\n{}\n{}", lines[0], lines[1], filler.trim_end()).unwrap();
+            for l in &lines[2..40] {
+                writeln!(f, "{l}").unwrap();
+            }
+        }
+        let out = dir.path().join(format!("o-{folder}"));
+        let (code, err, peak_mib) = run_measured(
+            &["replay", "--out", out.to_str().unwrap(), at.to_str().unwrap()],
+            std::process::Stdio::null(),
+        );
+        assert_eq!(code, 0, "{folder}: {err}");
+        // 60 files' 256 KiB read buffers and one long line's room; 40 files' buffers and 64 MiB read ahead.
+        let limit = if folder == "long" { 96 } else { 160 };
+        assert!(peak_mib < limit, "{folder}: peak {peak_mib} MiB");
+    }
+}

@@ -38,6 +38,30 @@ pub const WITNESSES: usize = 6;
 /// rejected.csv): 1024 rows of a log are some 100 KiB, and this keeps a file of very long rows bounded.
 pub const MAX_READ_AHEAD_BYTES: usize = 4 << 20;
 
+/// The most bytes of row text all the files of one merge hold read ahead together: a merge keeps
+/// every open file's reader, and each may read ahead [`MAX_READ_AHEAD_BYTES`] (found from outside on
+/// #37: 350 files of 4 MB of junk after a first row held 1.6 GB). Files beyond it judge their first row
+/// by what they have read ahead so far, as at the bounds of one file.
+pub const MAX_MERGE_READ_AHEAD_BYTES: usize = 64 << 20;
+
+/// The read-ahead bytes the readers of one merge hold, shared among them.
+#[derive(Clone, Default)]
+pub struct ReadAheadBudget(std::sync::Arc<std::sync::atomic::AtomicUsize>);
+
+impl ReadAheadBudget {
+    fn held(&self) -> usize {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    fn take(&self, bytes: usize) {
+        self.0
+            .fetch_add(bytes, std::sync::atomic::Ordering::Relaxed);
+    }
+    fn give(&self, bytes: usize) {
+        self.0
+            .fetch_sub(bytes, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// One row read from a file and judged against the file's own rows.
 #[derive(Debug)]
 pub struct JudgedRow {
@@ -78,6 +102,8 @@ pub struct JudgedReader {
     file_last_ms: i64,
     read_ahead: VecDeque<AheadRow>,
     read_ahead_bytes: usize,
+    /// What all the readers of this one's merge hold read ahead.
+    budget: ReadAheadBudget,
     /// Accepted rows in `read_ahead`.
     read_ahead_rows: usize,
     reader_done: bool,
@@ -89,8 +115,10 @@ pub struct JudgedReader {
 }
 
 impl JudgedReader {
-    pub fn new(reader: LogReader, max_jump_ms: i64) -> JudgedReader {
+    /// A reader whose read-ahead counts in `budget` (shared by the readers of one merge).
+    pub fn new(reader: LogReader, max_jump_ms: i64, budget: ReadAheadBudget) -> JudgedReader {
         JudgedReader {
+            budget,
             reader,
             max_jump_ms,
             trucks: Vec::new(),
@@ -126,6 +154,7 @@ impl JudgedReader {
         let (line, outcome) = match self.read_ahead.pop_front() {
             Some(row) => {
                 self.read_ahead_bytes -= row.raw.len();
+                self.budget.give(row.raw.len());
                 self.given_raw = Some(row.raw);
                 match row.outcome {
                     Ok(s) => {
@@ -289,6 +318,7 @@ impl JudgedReader {
             || self.read_ahead_rows >= MAX_READ_AHEAD_ROWS
             || self.read_ahead.len() >= MAX_READ_AHEAD_LINES
             || self.read_ahead_bytes >= MAX_READ_AHEAD_BYTES
+            || self.budget.held() >= MAX_MERGE_READ_AHEAD_BYTES
         {
             return Ok(false);
         }
@@ -299,6 +329,7 @@ impl JudgedReader {
         };
         let raw = self.reader.raw();
         self.read_ahead_bytes += raw.len();
+        self.budget.take(raw.len());
         self.read_ahead_rows += usize::from(row.outcome.is_ok());
         self.read_ahead.push_back(AheadRow {
             line: row.line,
@@ -336,9 +367,16 @@ impl JudgedReader {
     }
 }
 
+impl Drop for JudgedReader {
+    fn drop(&mut self) {
+        // A file given up (not a log) or ended by an error gives back what it held.
+        self.budget.give(self.read_ahead_bytes);
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{JudgedReader, LogReader};
+    use super::{JudgedReader, LogReader, ReadAheadBudget};
     use crate::csv::RowSchema;
     use haulmon_core::config::Config;
     use haulmon_core::fleet::Fleet;
@@ -370,7 +408,11 @@ mod tests {
             Arc::new(Fleet::from_config(&config)),
         ));
         let jump_ms = schema.limits().max_forward_jump_ms;
-        let mut r = JudgedReader::new(LogReader::open(&path, schema).unwrap(), jump_ms);
+        let mut r = JudgedReader::new(
+            LogReader::open(&path, schema).unwrap(),
+            jump_ms,
+            ReadAheadBudget::default(),
+        );
         let (mut seen, mut raws) = (Vec::new(), Vec::new());
         let mut s = StrutSample::default();
         while let Some(row) = r.next_row(&mut s).unwrap() {

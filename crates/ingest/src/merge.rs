@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use super::check::TruckOrder;
 use super::csv::{LogError, LogReader, RowSchema};
-use super::file_order::JudgedReader;
+use super::file_order::{JudgedReader, ReadAheadBudget};
 use super::reject::RejectReason;
 use haulmon_core::sample::StrutSample;
 
@@ -77,6 +77,8 @@ pub struct LogMerge {
     one: Vec<StrutSample>,
     heap: BinaryHeap<Reverse<(i64, usize)>>,
     queue: VecDeque<RejectedRow>,
+    /// The read-ahead of all open files ([`crate::file_order::MAX_MERGE_READ_AHEAD_BYTES`]).
+    read_ahead: ReadAheadBudget,
     /// Bytes of the queued rows' text (bounded by [`MAX_QUEUED_BYTES`]).
     queued_bytes: usize,
     /// The file whose reading up to its next accepted row was cut short to hand on its rejected rows:
@@ -117,7 +119,11 @@ impl LogMerge {
             let reader = LogReader::open(path, schema.clone())?;
             total_bytes += reader.file_len();
             let has_header = reader.header_problem().is_none();
-            let mut r = JudgedReader::new(reader, schema.limits().max_forward_jump_ms);
+            let mut r = JudgedReader::new(
+                reader,
+                schema.limits().max_forward_jump_ms,
+                ReadAheadBudget::default(),
+            );
             let mut first_ms = i64::MIN;
             if has_header {
                 let mut s = StrutSample::default();
@@ -151,6 +157,7 @@ impl LogMerge {
             one: Vec::with_capacity(1),
             heap: BinaryHeap::new(),
             queue: VecDeque::new(),
+            read_ahead: ReadAheadBudget::default(),
             queued_bytes: 0,
             resume: None,
             log_like: vec![false; paths.len()],
@@ -213,7 +220,8 @@ impl LogMerge {
                             .push((reader.display_name().to_string(), why.to_string()));
                     }
                     let jump_ms = self.schema.limits().max_forward_jump_ms;
-                    self.readers[p.order] = Some(JudgedReader::new(reader, jump_ms));
+                    self.readers[p.order] =
+                        Some(JudgedReader::new(reader, jump_ms, self.read_ahead.clone()));
                     self.advance(p.order)?;
                     continue;
                 }

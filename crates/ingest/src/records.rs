@@ -17,6 +17,10 @@ use std::io::{self, Read};
 /// limit).
 const CHUNK: usize = 256 * 1024;
 
+/// Field spans kept between records (a VIMS row has some 15 fields; a row of a million delimiters grows
+/// the spans to 16 MB, given back after it).
+const KEPT_FIELDS: usize = 4096;
+
 /// Bytes of an over-long record kept, for rejected.csv (a quarter of the record limit when that is
 /// less: what the reader surely holds when it sees the limit passed, however the input arrives).
 pub const OVERLONG_KEPT: usize = 1024;
@@ -276,6 +280,7 @@ impl<R: Read> Records<R> {
                 return Ok(false);
             }
         }
+        self.release_room();
         self.record_line = self.next_line;
         self.overlong = None;
         self.resume = None;
@@ -503,6 +508,36 @@ impl<R: Read> Records<R> {
     /// How much of an over-long record is kept.
     fn kept_bytes(&self) -> usize {
         OVERLONG_KEPT.min(self.max_record / 4)
+    }
+
+    /// Give back the room a long record grew (the buffer, the field spans, csv_core's output) once it
+    /// is done: a merge keeps every file's reader, and each kept the room of its longest line (found
+    /// from outside on #37: 350 files with one 1 MiB line of commas each aborted within 2 GB, 16 bytes
+    /// of spans per field). Only when the room is well beyond a usual row's, so this costs a few
+    /// compares a row.
+    #[inline]
+    fn release_room(&mut self) {
+        if self.buf.len() > CHUNK && self.len - self.pos <= CHUNK {
+            self.shrink_buffer();
+        }
+        if self.fields.capacity() > KEPT_FIELDS {
+            self.fields = Vec::with_capacity(32);
+        }
+        if self.unquoted.len() > CHUNK || self.unquoted_ends.len() > KEPT_FIELDS {
+            self.unquoted = vec![0; 1024];
+            self.unquoted_ends = vec![0; 64];
+        }
+    }
+
+    /// The unconsumed bytes moved to the front of a buffer of [`CHUNK`] again.
+    #[cold]
+    fn shrink_buffer(&mut self) {
+        self.buf.copy_within(self.pos..self.len, 0);
+        self.offset += self.pos as u64;
+        self.len -= self.pos;
+        self.pos = 0;
+        self.buf.truncate(CHUNK);
+        self.buf.shrink_to_fit();
     }
 
     /// Move the unconsumed bytes to the front and read more after them (growing the buffer when one row
