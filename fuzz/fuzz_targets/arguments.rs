@@ -8,7 +8,7 @@
 //! panic or an abort. A run whose work the options make long (more time steps or road harmonics, a
 //! bigger finite-element block, more truck-hours than a fuzz input should take) is parsed but not run:
 //! the limits that bound those are the command's own (`simulate` refuses more than 1e7 steps before any
-//! work, `road` more than 400,000 elements) and are tested in tests/cli/hostile.rs.
+//! work, `road` more than 120,000 elements) and are tested in tests/cli/hostile.rs.
 #![no_main]
 
 use std::path::PathBuf;

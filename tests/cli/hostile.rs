@@ -1116,6 +1116,31 @@ fn numeric_options_out_of_range_are_refused_in_one_line() {
         // 50 fine-mesh Mohr-Coulomb solves took 84 s (found from outside on this fixes).
         vec!["road", "--method", "fe-mc", "--sweep", &fe_sweep],
         vec!["simulate", "--sweep-payload", &sweep_payload],
+        // Products of options each in range (found from outside on this fixes): 65 s, 112 s
+        // and more than 120 s.
+        vec!["simulate", "--length-m", "10000", "--harmonics", "100000"],
+        vec![
+            "simulate",
+            "--model",
+            "full",
+            "--length-m",
+            "10000",
+            "--speed-kmh",
+            "3.6",
+            "--dt",
+            "0.001",
+            "--sweep-payload",
+            "0,10,20,30,40,50,60,70,80,90,100,110,120,130,140,150,160,170,180,190,200",
+        ],
+        vec![
+            "road",
+            "--method",
+            "fe-mc",
+            "--mesh",
+            "uniform",
+            "--length-m",
+            "395",
+        ],
         vec!["synth", "--days", "100000", "--out", out],
         vec!["gen-log", "--days", "100000", "--out", out],
         // 1e300 ran and printed 300-digit stresses; 2,000 values took 14 s (10,000 would take 70).
@@ -1532,7 +1557,12 @@ fn many_files_of_long_lines_or_junk_are_read_in_memory_bounded_across_them() {
         }
         let out = dir.path().join(format!("o-{folder}"));
         let (code, err, peak_mib) = run_measured(
-            &["replay", "--out", out.to_str().unwrap(), at.to_str().unwrap()],
+            &[
+                "replay",
+                "--out",
+                out.to_str().unwrap(),
+                at.to_str().unwrap(),
+            ],
             std::process::Stdio::null(),
         );
         assert_eq!(code, 0, "{folder}: {err}");

@@ -14,10 +14,12 @@ use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::mbd::trucks::max_static_tire_load_n;
 use haulmon_models::pavement::{layered_system, lvs_microstrain, RoadLayer, RoadSection};
 
-/// The most elements of a road block `road` solves, for 2 GB: 384,000 (a 100 x 60 m uniform block)
-/// took 1.44 GB and 920,000 aborted out of memory (#37's outside attack). The seed's uniform mesh is
-/// 100,200.
-pub const MAX_FE_ELEMENTS: usize = 400_000;
+/// The most elements of a road block `road` solves: the seed's uniform mesh (100,200) and the finer
+/// graded levels of a convergence study fit, with room. It was 400,000 (for 2 GB: 384,000 took 1.44 GB),
+/// but a uniform block of 396,000 took 54 s elastic and more than 120 s with Mohr-Coulomb (found from
+/// outside on #37); at 120,000 fe-elastic takes some 11 s and 430 MB, fe-mc about 110 s (the uniform
+/// mesh's 92 s, which #39 is to speed up).
+pub const MAX_FE_ELEMENTS: usize = 120_000;
 
 /// Why a road analysis could not run.
 #[derive(Debug, thiserror::Error)]

@@ -82,7 +82,7 @@ pub struct RoadArgs {
     /// away from it) or uniform (0.3 m everywhere, as the seed's own mesh).
     #[arg(long, value_enum, default_value_t = MeshLevel::Medium)]
     mesh: MeshLevel,
-    /// Finite elements: the road block modelled, length along the road and width, m.
+    /// Finite elements: the road block modelled, length along the road and width, m (at most 120,000 elements).
     #[arg(long, default_value_t = 100.0, value_parser = within(1.0, 500.0))]
     length_m: f64,
     #[arg(long, default_value_t = 15.0, value_parser = within(1.0, 500.0))]

@@ -40,8 +40,17 @@ impl From<RoadClassArg> for RoadClass {
     }
 }
 
-/// The most time steps a simulation may take (some minutes of the full truck).
+/// The most time steps a simulation may take (some seconds of the full truck).
 const MAX_STEPS: f64 = 1e7;
+
+/// The most harmonic terms summed for a run's road profile (harmonics × samples on its 0.05 m grid):
+/// 100,000 harmonics over 10 km, 2e10, took 65 s (found from outside on #37); 2e9 takes some 6 s.
+const MAX_PROFILE_TERMS: f64 = 2e9;
+
+/// The most time steps, and profile terms twice over, of a whole `--sweep-payload` (each value is a
+/// run): 21 values of 1e7 steps of the full truck took 112 s (found from outside on #37); 5e7 steps take
+/// some 27 s.
+const MAX_SWEEP_STEPS: f64 = 5e7;
 
 #[derive(Args)]
 pub struct SimulateArgs {
@@ -78,7 +87,7 @@ pub struct SimulateArgs {
     dt: f64,
     #[arg(long, default_value = "seed")]
     road_section: String,
-    /// Harmonics of the road profile (1 to 100,000).
+    /// Harmonics of the road profile (1 to 100,000, and at most 2e9 terms: harmonics x length / 0.05 m).
     #[arg(long, default_value_t = 2000, value_parser = count_within(1, 100_000))]
     harmonics: u64,
     /// Write a time series (CSV, every 10 steps) to this file.
@@ -164,11 +173,25 @@ impl SimulateArgs {
             steps <= MAX_STEPS,
             "--length-m / (--speed-kmh / 3.6) / --dt is {steps:.3e} time steps; at most {MAX_STEPS:e}"
         );
+        let terms = self.harmonics as f64 * (self.length_m / 0.05);
+        anyhow::ensure!(
+            terms <= MAX_PROFILE_TERMS,
+            "--harmonics × --length-m / 0.05 m is {terms:.3e} terms of the road profile; at most {MAX_PROFILE_TERMS:e}"
+        );
         if let Some(List(p)) = &self.sweep_payload {
             anyhow::ensure!(
                 p.iter().all(|v| (0.0..=200.0).contains(v)) && p.len() <= super::MAX_SWEEP_VALUES,
                 "--sweep-payload: at most {} percentages, each 0 to 200",
                 super::MAX_SWEEP_VALUES
+            );
+            let runs = p.len() as f64;
+            anyhow::ensure!(
+                steps * runs <= MAX_SWEEP_STEPS && terms * runs <= 2.0 * MAX_PROFILE_TERMS,
+                "--sweep-payload of {} values is {:.3e} time steps and {:.3e} profile terms in all; at most {MAX_SWEEP_STEPS:e} and {:e} (fewer values, a shorter --length-m or fewer --harmonics)",
+                p.len(),
+                steps * runs,
+                terms * runs,
+                2.0 * MAX_PROFILE_TERMS
             );
         }
         // The series was written over the road, or over the config (#37).
