@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use clap::Args;
 use haulmon_synth::gen_log::{generate, GenSpec, Schedule};
 
@@ -71,7 +72,10 @@ impl GenLogArgs {
             self.bad_row_rate,
             !self.single_file,
         )?;
-        let (files, rows) = generate(&spec, &self.out)?;
+        // The folder named: the io error alone said "No space left on device" or "File exists" without
+        // where (found from outside on #37).
+        let (files, rows) = generate(&spec, &self.out)
+            .with_context(|| format!("cannot write the logs in {}", self.out.display()))?;
         eprintln!(
             "wrote {rows} rows in {} files to {}",
             files.len(),

@@ -766,6 +766,85 @@ fn an_output_over_a_side_file_stdin_or_another_output_through_a_link_is_refused(
     assert_eq!(std::fs::read_dir(at("gen")).unwrap().count(), 1);
 }
 
+/// A predictor file's errors name it as one (they said "config"), a type error quoting 1e300 for a
+/// count stays short (serde wrote all 301 digits), gen-log's folder errors name the folder. Found from
+/// outside on this fixes.
+#[test]
+fn errors_name_the_predictor_file_and_the_folder_and_quote_a_huge_count_short() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("p1.toml");
+    std::fs::write(&p, "x = 1\n").unwrap();
+    let out = dir.path().join("o");
+    let log = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let o = haulmon(&[
+        "replay",
+        "--predictors",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        log.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.starts_with("haulmon: predictor file ") && err.contains("p1.toml"),
+        "{err}"
+    );
+    let c = dir.path().join("c.toml");
+    std::fs::write(&c, "[thresholds]\nbaseline_warmup_samples = 1e300\n").unwrap();
+    let o = haulmon(&["config", "check", c.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(err.len() < 400 && err.contains("1e300"), "{err}");
+    // gen-log's folder errors name the folder (they said "No such file or directory" alone).
+    let o = haulmon(&[
+        "gen-log",
+        "--days",
+        "1",
+        "--hours",
+        "0.1",
+        "--out",
+        "/proc/none/x",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("/proc/none/x"), "{err}");
+}
+
+/// A file named twice — `LOG LOG`, a folder and a file in it, `- /dev/stdin` with the file as standard
+/// input — is refused as a stream is (found from outside on this fixes: each copy's rows were
+/// read again, every one a `duplicate_row`).
+#[test]
+fn a_file_given_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data");
+    let sample = folder.join("HT101_2019-07-01.csv");
+    let out = dir.path().join("o");
+    let (out, log) = (out.to_str().unwrap(), sample.to_str().unwrap());
+    for (args, stdin) in [
+        (vec!["replay", "--out", out, log, log], None),
+        (
+            vec!["replay", "--out", out, folder.to_str().unwrap(), log],
+            None,
+        ),
+        (
+            vec!["replay", "--out", out, "-", "/dev/stdin"],
+            Some(&sample),
+        ),
+    ] {
+        let stdin = match stdin {
+            Some(f) => std::process::Stdio::from(std::fs::File::open(f).unwrap()),
+            None => std::process::Stdio::null(),
+        };
+        let (code, err, _) = run_measured(&args, stdin);
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(
+            err.contains("same file") && err.trim_end().lines().count() == 1,
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!Path::new(out).exists());
+}
+
 /// The same stream named twice — `- -`, or a FIFO and a link to it — is refused with one line before a
 /// row is read (on 0bddbb9 two readers split it: of 5,264 rows 593 were accepted, 4,671 discarded as
 /// "not a log", one row cut in two).

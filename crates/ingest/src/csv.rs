@@ -33,11 +33,15 @@ pub enum LogError {
         #[source]
         source: std::io::Error,
     },
-    /// A stream can be read once: given twice, two readers would split its rows between them.
-    #[error(
-        "log {path} is the same stream as {first}: a stream can be read only once, give it once"
-    )]
-    StreamTwice { path: String, first: String },
+    /// A stream can be read once: given twice, two readers would split its rows between them. A file
+    /// given twice would be read twice.
+    #[error("log {path} is the same {what} as {first}: {why}, give it once")]
+    StreamTwice {
+        path: String,
+        first: String,
+        what: &'static str,
+        why: &'static str,
+    },
 }
 
 /// Everything a reader needs to turn fields into SI samples, shared by all readers of a run.

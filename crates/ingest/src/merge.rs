@@ -393,10 +393,12 @@ pub fn is_stream(path: &std::path::Path) -> bool {
 
 /// The same stream named twice (`- -`, one FIFO under two names) is refused: two readers would each
 /// take part of its rows (#37: of 5,264 rows, 593 accepted and 4,671 taken for "not a log").
+/// A file named twice is refused as well (found from outside on #37: `replay LOG LOG`, or `- /dev/stdin`
+/// with a file as standard input, made every row of the second reading a `duplicate_row`).
 fn refuse_a_stream_twice(paths: &[PathBuf]) -> Result<(), LogError> {
     use std::os::unix::fs::MetadataExt as _;
     let mut seen: Vec<((u64, u64), &PathBuf)> = Vec::new();
-    for p in paths.iter().filter(|p| is_stream(p)) {
+    for p in paths {
         // Standard input by what it is, so that `-` and /dev/stdin (or the FIFO it is) meet too.
         let meta = if p.as_os_str() == "-" {
             std::fs::metadata("/dev/stdin")
@@ -406,9 +408,16 @@ fn refuse_a_stream_twice(paths: &[PathBuf]) -> Result<(), LogError> {
         let Ok(m) = meta else { continue };
         let id = (m.dev(), m.ino());
         if let Some((_, first)) = seen.iter().find(|(known, _)| *known == id) {
+            let stream = is_stream(p);
             return Err(LogError::StreamTwice {
                 path: p.display().to_string(),
                 first: first.display().to_string(),
+                what: if stream { "stream" } else { "file" },
+                why: if stream {
+                    "a stream can be read only once"
+                } else {
+                    "its rows would all be read twice"
+                },
             });
         }
         seen.push((id, p));

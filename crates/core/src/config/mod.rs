@@ -36,6 +36,21 @@ pub enum ConfigError {
     },
     #[error("config {origin}: {message}")]
     Parse { origin: String, message: String },
+    /// Another file the config's rules read (a predictor file), said as what it is (#37: its errors
+    /// said "config").
+    #[error("{what} {origin}: {message}")]
+    FileParse {
+        what: &'static str,
+        origin: String,
+        message: String,
+    },
+    #[error("{what} {origin}: key `{key}`: {message}")]
+    FileInvalid {
+        what: &'static str,
+        origin: String,
+        key: String,
+        message: String,
+    },
     #[error("config {origin}: key `{key}`: {message}")]
     Invalid {
         origin: String,
@@ -747,7 +762,7 @@ impl Config {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
         let parse_err = |e: toml::de::Error| ConfigError::Parse {
             origin: origin.to_string(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: toml_message(&e),
         };
         let user: toml::Table = toml::from_str(text).map_err(parse_err)?;
         let mut merged: toml::Table =
@@ -787,18 +802,26 @@ pub fn parse_predictor_file(
 ) -> Result<Vec<haulmon_models::predictor::Predictor>, ConfigError> {
     let origin = origin.to_string();
     let file: haulmon_models::predictor::PredictorFile =
-        toml::from_str(text).map_err(|e| ConfigError::Parse {
+        toml::from_str(text).map_err(|e| ConfigError::FileParse {
+            what: "predictor file",
             origin: origin.clone(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: toml_message(&e),
         })?;
     for (i, p) in file.predictors.iter().enumerate() {
-        p.check().map_err(|e| ConfigError::Invalid {
+        p.check().map_err(|e| ConfigError::FileInvalid {
+            what: "predictor file",
             origin: origin.clone(),
             key: format!("predictors[{i}]"),
             message: e.to_string(),
         })?;
     }
     Ok(file.predictors)
+}
+
+/// A TOML error on one line, its numbers short (serde's text quotes a 1e300 given for an integer key
+/// with all its 301 digits: found from outside on #37).
+fn toml_message(e: &toml::de::Error) -> String {
+    crate::text::short_numbers(&e.to_string().trim_end().replace('\n', " "))
 }
 
 /// Lay `user` over `base`: nested tables merge, other values replace.
