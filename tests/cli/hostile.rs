@@ -1008,6 +1008,9 @@ fn config_check_refuses_what_replay_could_not_run() {
         ("tire_kg", "1e300"),
         ("front_track_m", "1e300"),
         ("rear_elements_per_side", "1000000000"),
+        // Found from outside on this fixes: accepted, against the documented ranges.
+        ("front_axle_kg", "0"),
+        ("rear_axle_kg", "0"),
     ] {
         for model in ["793B", "797F"] {
             cases.push((
@@ -1015,6 +1018,20 @@ fn config_check_refuses_what_replay_could_not_run() {
                 format!("dynamics.{model}.{field}"),
             ));
         }
+    }
+    // Found from outside on this fixes: each passed, and a front share of 5e-324 gave a front
+    // DFC of -1.8e308; the validation limits at 1e-300 rejected every row of a log.
+    for (key, v) in [
+        ("truck_models.797F.front_share", "5e-324"),
+        ("validation.max_forward_jump_s", "1e-300"),
+        ("validation.max_speed_kmh", "1e-300"),
+        ("validation.max_strut_kpa", "5e-324"),
+        ("validation.max_payload_factor", "1e-300"),
+        ("validation.max_grid_coordinate_m", "1e-300"),
+        ("validation.max_service_hours", "1e-300"),
+    ] {
+        let (table, field) = key.rsplit_once('.').unwrap();
+        cases.push((format!("[{table}]\n{field} = {v}\n"), key.to_string()));
     }
     for (text, key) in [
         (

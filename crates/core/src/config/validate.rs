@@ -118,6 +118,39 @@ impl Config {
                 return Err(bad(key, format!("must be a positive number, got {v}")));
             }
         }
+        // Limits below these reject every row of a real log (found from outside on #37: 1e-300 for
+        // any of them passed and then rejected all 5,264 rows of a sample file): the least a site could
+        // mean — a crawl, the rated payload, a strut's lowest working pressure, a minute, a new truck's
+        // meter, a small pit.
+        let v_limits = &self.validation;
+        for (key, v, least) in [
+            ("validation.max_speed_kmh", v_limits.max_speed_kmh, 1.0),
+            (
+                "validation.max_payload_factor",
+                v_limits.max_payload_factor,
+                1.0,
+            ),
+            ("validation.max_strut_kpa", v_limits.max_strut_kpa, 1000.0),
+            (
+                "validation.max_forward_jump_s",
+                v_limits.max_forward_jump_s,
+                60.0,
+            ),
+            (
+                "validation.max_service_hours",
+                v_limits.max_service_hours,
+                100.0,
+            ),
+            (
+                "validation.max_grid_coordinate_m",
+                v_limits.max_grid_coordinate_m,
+                1000.0,
+            ),
+        ] {
+            if v < least {
+                return Err(bad(key, format!("must be at least {least}, got {v}")));
+            }
+        }
         if !(t.min_event_duration_s.is_finite() && t.min_event_duration_s >= 0.0) {
             return Err(bad(
                 "thresholds.min_event_duration_s",
@@ -454,8 +487,13 @@ impl Config {
                     ));
                 }
             }
-            if !(m.front_share > 0.0 && m.front_share < 1.0) {
-                return Err(bad(&key("front_share"), "must be between 0 and 1".into()));
+            // A mine truck's front axle carries a third to a half of it; 5e-324 passed "between 0
+            // and 1" and gave a front DFC of -1.8e308 (found from outside on #37).
+            if !(0.05..=0.95).contains(&m.front_share) {
+                return Err(bad(
+                    &key("front_share"),
+                    format!("must be 0.05 to 0.95, got {}", m.front_share),
+                ));
             }
             if m.rated_payload_t >= m.gmw_t {
                 return Err(bad(
@@ -778,8 +816,9 @@ impl Config {
                 ("body_kg", d.body_kg, 100.0, 1e7),
                 ("chassis_kg", d.chassis_kg, 100.0, 1e7),
                 ("tire_kg", d.tire_kg, 10.0, 1e5),
-                ("front_axle_kg", d.front_axle_kg, 0.0, 1e6),
-                ("rear_axle_kg", d.rear_axle_kg, 0.0, 1e6),
+                // (0 kg passed, against "a factor of 100 around": found from outside on #37.)
+                ("front_axle_kg", d.front_axle_kg, 10.0, 1e6),
+                ("rear_axle_kg", d.rear_axle_kg, 10.0, 1e6),
                 ("wheelbase_m", d.wheelbase_m, 1.0, 30.0),
                 ("front_track_m", d.front_track_m, 0.5, 20.0),
                 ("rear_track_m", d.rear_track_m, 0.5, 20.0),
