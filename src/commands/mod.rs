@@ -203,11 +203,40 @@ impl Inputs {
             .collect()
     }
 
-    /// Refuse an output that is one of the inputs, and two outputs that are one file.
+    /// Refuse an output that is one of the inputs (also by the name of the temporary file a whole
+    /// file is written through, which the write unlinks: found from outside on #37), and two outputs
+    /// that are one file.
     pub fn refuse_outputs(&self, outputs: &[(String, &Path)]) -> anyhow::Result<()> {
-        haulmon_core::paths::refuse_inputs_as_outputs(&self.roles(), outputs)?;
+        let temporaries: Vec<(String, PathBuf)> = outputs
+            .iter()
+            .map(|(role, p)| {
+                let tmp = haulmon_engine::durable::temporary_path(p);
+                (format!("{role}'s temporary file {}", tmp.display()), tmp)
+            })
+            .collect();
+        let mut all = outputs.to_vec();
+        all.extend(temporaries.iter().map(|(r, p)| (r.clone(), p.as_path())));
+        haulmon_core::paths::refuse_inputs_as_outputs(&self.roles(), &all)?;
         haulmon_core::paths::refuse_equal_outputs(outputs)?;
         Ok(())
+    }
+
+    /// Refuse an input in the calibration cache's folder (or reached from it by another name): the
+    /// cache replaces an entry it cannot use, and a log named as one was replaced (found from outside on
+    /// #37). `daemon_dir`: the daemon's folder, where the cache is by default.
+    pub fn refuse_in_calibration_cache(
+        &self,
+        config: &Config,
+        daemon_dir: Option<&Path>,
+    ) -> anyhow::Result<()> {
+        let cache = haulmon_engine::calibration_cache::CalibrationCache::from_config(
+            &config.calibration_cache,
+            daemon_dir,
+        );
+        match cache.dir() {
+            Some(dir) => self.refuse_in_folder(dir),
+            None => Ok(()),
+        }
     }
 
     /// Refuse an input in the folder a generator fills.
@@ -217,6 +246,19 @@ impl Inputs {
             folder,
         )?)
     }
+}
+
+/// A work-order database and the files SQLite makes beside it (`-journal`, `-wal`, `-shm`), which it
+/// creates and then unlinks: a log of such a name was deleted (found from outside on #37).
+pub fn database_files(db: &Path) -> Vec<(String, PathBuf)> {
+    let mut files = vec![(format!("--orders {}", db.display()), db.to_path_buf())];
+    for suffix in ["-journal", "-wal", "-shm"] {
+        let mut p = db.as_os_str().to_owned();
+        p.push(suffix);
+        let p = PathBuf::from(p);
+        files.push((format!("the database's {}", p.display()), p));
+    }
+    files
 }
 
 /// (`role`, `path`) for an output option that was given.

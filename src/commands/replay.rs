@@ -40,17 +40,20 @@ impl ReplayArgs {
         let logs = haulmon_ingest::merge::expand_folders(&self.logs)?;
         // Refused now, before a file is written (the orders database not only when it is opened, after
         // a month of replay).
-        let files = haulmon_engine::pipeline::output_files(&out_dir);
-        let mut outputs: Vec<(String, &std::path::Path)> = files
+        let mut files = haulmon_engine::pipeline::output_files(&out_dir);
+        if let Some(db) = &self.orders {
+            files.extend(super::database_files(db));
+        }
+        let outputs: Vec<(String, &std::path::Path)> = files
             .iter()
             .map(|(r, p)| (r.clone(), p.as_path()))
             .collect();
-        outputs.extend(super::output("--orders", self.orders.as_deref()));
-        super::Inputs::default()
+        let inputs = super::Inputs::default()
             .logs(&logs)
             .config(&self.config, &config)
-            .predictors(&self.predictors)
-            .refuse_outputs(&outputs)?;
+            .predictors(&self.predictors);
+        inputs.refuse_outputs(&outputs)?;
+        inputs.refuse_in_calibration_cache(&config, None)?;
         let outputs = replay(
             &config,
             &logs,

@@ -27,6 +27,22 @@ pub struct RunArgs {
 impl RunArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let config = self.config.load()?;
+        let inputs = super::Inputs::default()
+            .config(&self.config, &config)
+            .predictors(&self.predictors);
+        if let Some(db) = &self.orders {
+            let files = super::database_files(db);
+            let outputs: Vec<(String, &std::path::Path)> = files
+                .iter()
+                .map(|(r, p)| (r.clone(), p.as_path()))
+                .collect();
+            inputs.refuse_outputs(&outputs)?;
+        }
+        let folder = self
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(&config.live.out_dir));
+        inputs.refuse_in_calibration_cache(&config, Some(&folder))?;
         let report = daemon::run(
             &config,
             &RunOptions {

@@ -766,6 +766,125 @@ fn an_output_over_a_side_file_stdin_or_another_output_through_a_link_is_refused(
     assert_eq!(std::fs::read_dir(at("gen")).unwrap().count(), 1);
 }
 
+/// The fourth outside attack on these fixes: inputs named as the files a command makes beside its
+/// outputs — SQLite's `DB-journal`, the `NAME.tmp` a whole file is written through, the calibration
+/// cache's entries — or reached from a generator's folder by a hard link; each was destroyed with exit 0
+/// on 7b482e1. A temporary that is a link to another file is replaced, not written through; two outputs
+/// to /dev/null are no clash.
+#[test]
+fn inputs_named_as_side_outputs_or_linked_into_a_folder_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let at = |name: &str| dir.path().join(name);
+    let s = |name: &str| at(name).to_str().unwrap().to_string();
+    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay-data/HT101_2019-07-01.csv");
+    let original = std::fs::read(&sample).unwrap();
+    for name in [
+        "db-journal",
+        "ou/summary.json.tmp",
+        "net.toml.tmp",
+        "cc/entry.bin",
+        "a.csv",
+    ] {
+        if let Some(parent) = at(name).parent() {
+            std::fs::create_dir_all(parent).unwrap();
+        }
+        std::fs::write(at(name), &original).unwrap();
+    }
+    std::fs::write(at("cfg.toml"), "site_id = \"KUC\"\n").unwrap();
+    std::fs::create_dir(at("gl")).unwrap();
+    std::fs::hard_link(at("cfg.toml"), at("gl/HT101_2019-07-01.csv")).unwrap();
+    std::fs::write(
+        at("cal.toml"),
+        format!("[calibration_cache]\ndir = {:?}\n", s("cc")),
+    )
+    .unwrap();
+    let v = |a: &[&str]| -> Vec<String> { a.iter().map(|x| x.to_string()).collect() };
+    for (args, words) in [
+        (
+            v(&[
+                "replay",
+                &s("db-journal"),
+                "--orders",
+                &s("db"),
+                "--out",
+                &s("o1"),
+            ]),
+            vec!["the log", "db-journal"],
+        ),
+        (
+            v(&["replay", &s("ou/summary.json.tmp"), "--out", &s("ou")]),
+            vec!["the log", "temporary file"],
+        ),
+        (
+            v(&["site", "learn", &s("net.toml.tmp"), "--out", &s("net.toml")]),
+            vec!["the log", "temporary file"],
+        ),
+        (
+            v(&[
+                "replay",
+                &s("cc/entry.bin"),
+                "--config",
+                &s("cal.toml"),
+                "--out",
+                &s("o2"),
+            ]),
+            vec!["the log", "cc"],
+        ),
+        (
+            v(&[
+                "gen-log",
+                "--days",
+                "1",
+                "--hours",
+                "0.1",
+                "--out",
+                &s("gl"),
+                "--config",
+                &s("cfg.toml"),
+            ]),
+            vec!["--config", "output folder"],
+        ),
+    ] {
+        let o = haulmon(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        for w in words {
+            assert!(err.contains(w), "{args:?}: {w:?} not in {err}");
+        }
+    }
+    for name in [
+        "db-journal",
+        "ou/summary.json.tmp",
+        "net.toml.tmp",
+        "cc/entry.bin",
+    ] {
+        assert_eq!(std::fs::read(at(name)).unwrap(), original, "{name}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(at("cfg.toml")).unwrap(),
+        "site_id = \"KUC\"\n"
+    );
+    // A temporary name linked to another file: the link is replaced, the file it named kept.
+    std::fs::create_dir(at("ou2")).unwrap();
+    std::os::unix::fs::symlink(at("a.csv"), at("ou2/segments.json.tmp")).unwrap();
+    let o = haulmon(&["replay", sample.to_str().unwrap(), "--out", &s("ou2")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read(at("a.csv")).unwrap(), original);
+    assert!(at("ou2/segments.json").is_file());
+    // Two outputs to /dev/null write through it, replacing nothing.
+    let o = haulmon(&[
+        "simulate",
+        "--length-m",
+        "10",
+        "--series",
+        "/dev/null",
+        "--profile",
+        "/dev/null",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// A predictor file's errors name it as one (they said "config"), a type error quoting 1e300 for a
 /// count stays short (serde wrote all 301 digits), gen-log's folder errors name the folder. Found from
 /// outside on this fixes.

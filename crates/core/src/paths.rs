@@ -75,16 +75,49 @@ pub fn refuse_inputs_in_folder(
         // Not made yet: nothing is in it.
         return Ok(());
     };
-    for (role, p) in inputs {
+    let places: Vec<Place> = inputs.iter().map(|(_, p)| place(p)).collect();
+    let refused = |i: usize| InOutputFolder {
+        input: inputs[i].0.clone(),
+        folder: folder.display().to_string(),
+    };
+    for (i, (_, p)) in inputs.iter().enumerate() {
         if std::fs::canonicalize(p).is_ok_and(|p| p.starts_with(&canonical)) {
-            return Err(InOutputFolder {
-                input: role.clone(),
-                folder: folder.display().to_string(),
-            });
+            return Err(refused(i));
+        }
+    }
+    // An input reached from the folder by another name — a hard link, a link to it — is as much in
+    // it (found from outside on #37: `gen-log --out g --config c.toml` with g/HT101_2019-07-01.csv a
+    // hard link to c.toml wrote the log over the config). The generators' folders are a few levels
+    // deep (`truth/`); the walk is bounded.
+    let mut folders = vec![(canonical, 0)];
+    let mut seen = 0usize;
+    while let Some((dir, depth)) = folders.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            seen += 1;
+            if seen > MAX_FOLDER_ENTRIES {
+                return Ok(());
+            }
+            let path = entry.path();
+            let here = place(&path);
+            if let Some(i) = places
+                .iter()
+                .position(|p| matches!(p, Place::File { .. }) && *p == here)
+            {
+                return Err(refused(i));
+            }
+            if depth < 3 && entry.file_type().is_ok_and(|t| t.is_dir()) {
+                folders.push((path, depth + 1));
+            }
         }
     }
     Ok(())
 }
+
+/// The most entries of an output folder looked at for inputs reached from it by other names.
+const MAX_FOLDER_ENTRIES: usize = 100_000;
 
 /// An input inside a generator's output folder.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -141,10 +174,15 @@ pub fn refuse_inputs_as_outputs(
     Ok(())
 }
 
-/// Refuse two outputs that are one file: the second would replace the first.
+/// Refuse two outputs that are one file: the second would replace the first. A device, FIFO or socket
+/// is written through, not replaced: two outputs to `/dev/null` are fine (found from outside on #37).
 pub fn refuse_equal_outputs(outputs: &[(String, &Path)]) -> Result<(), SameFile> {
     let places: Vec<Place> = outputs.iter().map(|(_, p)| place(p)).collect();
+    let stream = |p: &Path| std::fs::metadata(p).is_ok_and(|m| !m.is_file() && !m.is_dir());
     for (i, a) in places.iter().enumerate() {
+        if stream(outputs[i].1) {
+            continue;
+        }
         if let Some(j) = places[i + 1..].iter().position(|b| b == a) {
             let (second, path) = &outputs[i + 1 + j];
             return Err(SameFile {
@@ -198,6 +236,18 @@ mod tests {
         assert!(refuse_inputs_in_folder(&inputs, &d).is_err());
         assert!(refuse_inputs_in_folder(&inputs, &d.join("sub")).is_ok());
         assert!(refuse_inputs_in_folder(&inputs, &d.join("absent")).is_ok());
+        // Reached from the folder by a hard link or a symlink to it.
+        for (name, link) in [("hard", true), ("soft", false)] {
+            let g = d.join(name);
+            std::fs::create_dir_all(g.join("truth")).unwrap();
+            let at = g.join("truth").join("HT101_2019-07-01.csv");
+            if link {
+                std::fs::hard_link(&f, &at).unwrap();
+            } else {
+                std::os::unix::fs::symlink(&f, &at).unwrap();
+            }
+            assert!(refuse_inputs_in_folder(&inputs, &g).is_err(), "{name}");
+        }
         std::fs::remove_dir_all(&d).unwrap();
     }
 

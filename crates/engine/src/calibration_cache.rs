@@ -48,6 +48,8 @@ enum EntryError {
     Io(#[from] std::io::Error),
     #[error("not a calibration cache entry (bad magic)")]
     Magic,
+    #[error("larger than any calibration cache entry")]
+    TooLarge,
     #[error("truncated or of the wrong length")]
     Length,
     #[error("its checksum does not match (torn or altered)")]
@@ -211,8 +213,19 @@ fn decode(key: &[u8; DIGEST], bytes: &[u8]) -> Result<Vec<f64>, EntryError> {
         .collect())
 }
 
+/// The most bytes an entry is read to: the largest calibration (an FE table) is some megabytes.
+const MAX_ENTRY_BYTES: u64 = 64 << 20;
+
 fn read_entry<T: Cached>(path: &Path, key: &[u8; DIGEST]) -> Result<T, EntryError> {
-    let values = decode(key, &std::fs::read(path)?)?;
+    use std::io::Read as _;
+    let mut bytes = Vec::new();
+    crate::durable::open_regular(path)?
+        .take(MAX_ENTRY_BYTES + 1)
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > MAX_ENTRY_BYTES {
+        return Err(EntryError::TooLarge);
+    }
+    let values = decode(key, &bytes)?;
     T::from_values(&values).ok_or(EntryError::Shape(T::KIND))
 }
 

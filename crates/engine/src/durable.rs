@@ -44,19 +44,38 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
             return f.write_all(bytes).and_then(|()| f.flush());
         }
     }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    let written = std::fs::File::create(&tmp).and_then(|mut f| {
-        f.write_all(bytes)?;
-        f.sync_all()
-    });
+    let tmp = temporary_path(path);
+    // A stale temporary (a crash between create and rename) is unlinked, and the new one made only if
+    // nothing is there: `create` followed a link or a second name put in its place and truncated what
+    // it named (found from outside on #37: OUT/segments.json.tmp linked to a log overwrote the log).
+    match std::fs::remove_file(&tmp) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    let written = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .and_then(|mut f| {
+            f.write_all(bytes)?;
+            f.sync_all()
+        });
     if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
         // A full disk: the half-written temporary file would only take the room the retry needs.
         let _ = std::fs::remove_file(&tmp);
         return Err(e);
     }
     sync_dir(path)
+}
+
+/// The temporary file [`write_atomically`] writes `path` through (`path` with its links followed,
+/// + ".tmp"): a command refuses an input by that name too, which the write would unlink.
+pub fn temporary_path(path: &Path) -> PathBuf {
+    let mut tmp = resolve_links(path)
+        .unwrap_or_else(|_| path.to_path_buf())
+        .into_os_string();
+    tmp.push(".tmp");
+    PathBuf::from(tmp)
 }
 
 /// `path` with the symlinks it ends in followed (those of its folders are the folder's business: a

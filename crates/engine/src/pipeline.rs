@@ -117,8 +117,20 @@ fn refuse_logs_among_outputs(logs: &[PathBuf], out: &Path) -> Result<(), ReplayE
         .iter()
         .map(|(r, p)| (r.clone(), p.as_path()))
         .collect();
-    refuse_inputs_as_outputs(&inputs, &outputs)?;
-    Ok(refuse_equal_outputs(&outputs)?)
+    refuse_equal_outputs(&outputs)?;
+    // And by the temporary files whole outputs are written through (the write unlinks one).
+    let temporaries: Vec<(String, PathBuf)> = files
+        .iter()
+        .map(|(r, p)| {
+            (
+                format!("{r}'s temporary file"),
+                crate::durable::temporary_path(p),
+            )
+        })
+        .collect();
+    let mut all = outputs;
+    all.extend(temporaries.iter().map(|(r, p)| (r.clone(), p.as_path())));
+    Ok(refuse_inputs_as_outputs(&inputs, &all)?)
 }
 
 /// The `segments.site` value that learns the road network from the replayed logs.

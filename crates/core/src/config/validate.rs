@@ -867,7 +867,7 @@ impl Config {
             if !(1..=16).contains(&d.rear_elements_per_side) {
                 return Err(bad(
                     &format!("dynamics.{name}.rear_elements_per_side"),
-                    "must be 1 to 16".into(),
+                    format!("must be 1 to 16, got {}", d.rear_elements_per_side),
                 ));
             }
         }
