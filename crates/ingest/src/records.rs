@@ -17,6 +17,11 @@ use std::io::{self, Read};
 /// limit).
 const CHUNK: usize = 256 * 1024;
 
+/// The read buffer of a file after a long record: smaller than [`CHUNK`], because the shrink copies
+/// into it and so makes all of it resident (a fresh buffer's untouched pages are not), and a merge may
+/// hold a thousand such files open (1,000 files of one 1 MiB row took 670 MB with a CHUNK each).
+const AFTER_LONG: usize = 64 * 1024;
+
 /// Field spans kept between records (a VIMS row has some 15 fields; a row of a million delimiters grows
 /// the spans to 16 MB, given back after it).
 const KEPT_FIELDS: usize = 4096;
@@ -517,7 +522,7 @@ impl<R: Read> Records<R> {
     /// compares a row.
     #[inline]
     fn release_room(&mut self) {
-        if self.buf.len() > CHUNK && self.len - self.pos <= CHUNK {
+        if self.buf.len() > CHUNK && self.len - self.pos <= AFTER_LONG {
             self.shrink_buffer();
         }
         if self.fields.capacity() > KEPT_FIELDS {
@@ -529,14 +534,14 @@ impl<R: Read> Records<R> {
         }
     }
 
-    /// The unconsumed bytes moved to the front of a buffer of [`CHUNK`] again.
+    /// The unconsumed bytes moved to the front of a buffer of [`AFTER_LONG`].
     #[cold]
     fn shrink_buffer(&mut self) {
         self.buf.copy_within(self.pos..self.len, 0);
         self.offset += self.pos as u64;
         self.len -= self.pos;
         self.pos = 0;
-        self.buf.truncate(CHUNK);
+        self.buf.truncate(AFTER_LONG);
         self.buf.shrink_to_fit();
     }
 
