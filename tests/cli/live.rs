@@ -387,6 +387,36 @@ fn a_killed_publisher_is_cleaned_up_and_a_new_one_carries_on() {
     assert_same_alerts(&out, &replay_alerts(dir.path()));
     // The resent samples are no clock jump: the incidents are the replay's.
     assert_same_incidents(&out, &dir.path().join("replay"));
+    assert_same_minutes(&out, &dir.path().join("replay"));
+}
+
+/// The daemon's per-minute aggregates (minutes.jsonl across its rotated parts) are the replay's in
+/// `replay_out`, and no line was written twice: a restart skips the minutes it wrote before its kill
+/// and writes the ones it had open again, the same (#36). A truck's minute written again (its stream
+/// ended within it and went on) supersedes the earlier line, as docs/OUTPUTS.md says: the last line
+/// of each truck and minute is compared.
+fn assert_same_minutes(daemon_out: &Path, replay_out: &Path) {
+    let got = log_lines(daemon_out, "minutes", "jsonl");
+    let unique: BTreeSet<&String> = got.iter().collect();
+    assert_eq!(unique.len(), got.len(), "a minute's line was written twice");
+    let mut last: std::collections::BTreeMap<String, &String> = Default::default();
+    for l in &got {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        last.insert(
+            format!("{}@{}", v["truck"].as_str().unwrap(), v["minute_ms"]),
+            l,
+        );
+    }
+    let want = lines(&replay_out.join("minutes.jsonl"));
+    assert!(want.len() > 100, "the sample has minutes to compare");
+    let got: BTreeSet<&String> = last.values().copied().collect();
+    let want: BTreeSet<&String> = want.iter().collect();
+    let missing: Vec<_> = want.difference(&got).take(2).collect();
+    let extra: Vec<_> = got.difference(&want).take(2).collect();
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "missing {missing:?}\nextra {extra:?}"
+    );
 }
 
 #[test]
@@ -439,6 +469,7 @@ fn daemon_crashes_lose_and_duplicate_no_alert() {
     third.stop();
     assert_same_alerts(&out, &replay_alerts(dir.path()));
     assert_same_incidents(&out, &dir.path().join("replay"));
+    assert_same_minutes(&out, &dir.path().join("replay"));
 }
 
 /// The daemon's recordings (`recording-*.mcap`) in `out`, in the order it wrote them.
@@ -552,6 +583,7 @@ fn assert_each_sample_once(run: &serde_json::Value, dir: &Path, out: &Path) {
     assert_eq!(run["dropped_samples"], 0, "{run}");
     assert_same_alerts(out, &replay_alerts(dir));
     assert_same_incidents(out, &dir.join("replay"));
+    assert_same_minutes(out, &dir.join("replay"));
 }
 
 /// Acknowledged delivery (docs/LIVE.md, "Delivery"): the daemon is killed with -9 and later stopped with
@@ -866,6 +898,7 @@ fn a_full_disk_stops_nothing_and_loses_nothing() {
     );
     assert_same_alerts(&out, &replay_alerts(dir.path()));
     assert_same_incidents(&out, &dir.path().join("replay"));
+    assert_same_minutes(&out, &dir.path().join("replay"));
 }
 
 /// An alert is published (the feed's event stream, `haulmon_alerts_total`) only once alerts.jsonl holds

@@ -95,13 +95,16 @@ pub struct Sinks {
     /// incidents.jsonl (docs/INCIDENTS.md).
     pub incidents: AlertWriter,
     pub incidents_path: PathBuf,
+    /// minutes.jsonl: the per-minute aggregates per truck (docs/OUTPUTS.md).
+    pub minutes: AlertWriter,
+    pub minutes_path: PathBuf,
     /// The recording; `None` with `recording.enabled = false` (or until the daemon has rebuilt its state,
     /// see [`Engine::replace_recording`]).
     pub recording: Option<Recording>,
 }
 
-/// Where alerts.jsonl, rejected.csv and incidents.jsonl end, in that order.
-pub type LogEnds = (LogPosition, LogPosition, LogPosition);
+/// Where alerts.jsonl, rejected.csv, incidents.jsonl and minutes.jsonl end, in that order.
+pub type LogEnds = (LogPosition, LogPosition, LogPosition, LogPosition);
 
 /// How [`Sinks::in_folder`] opens alerts.jsonl and rejected.csv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -118,19 +121,24 @@ impl Sinks {
         let alerts_path = out.join("alerts.jsonl");
         let rejected_path = out.join("rejected.csv");
         let incidents_path = out.join("incidents.jsonl");
-        let (alerts, rejected, incidents) = match mode {
+        let minutes_path = out.join("minutes.jsonl");
+        let (alerts, rejected, incidents, minutes) = match mode {
             OpenMode::Create => (
                 AlertWriter::create(&alerts_path),
                 RejectedWriter::create(&rejected_path),
                 AlertWriter::create(&incidents_path),
+                AlertWriter::create(&minutes_path),
             ),
             OpenMode::Append => (
                 AlertWriter::append(&alerts_path),
                 RejectedWriter::append(&rejected_path),
                 AlertWriter::append(&incidents_path),
+                AlertWriter::append(&minutes_path),
             ),
         };
         Ok(Sinks {
+            minutes: minutes.map_err(out_err(&minutes_path))?,
+            minutes_path,
             incidents: incidents.map_err(out_err(&incidents_path))?,
             incidents_path,
             alerts: alerts.map_err(out_err(&alerts_path))?,
@@ -177,6 +185,10 @@ pub struct Engine {
     stopped_recording: Option<StoppedRecording>,
     /// Incident record keys (`id#seq`) already in incidents.jsonl (a restarted daemon).
     written_incidents: Option<HashSet<String>>,
+    /// Minute records (`truck@minute_ms#samples`) already in minutes.jsonl (a restarted daemon).
+    written_minutes: Option<HashSet<String>>,
+    /// Each truck's id as a JSON string, for minutes.jsonl.
+    minute_names: Vec<String>,
     /// The trucks whose input is ending, while `finish` / `finish_trucks` emits.
     finishing: Option<HashSet<u32>>,
     /// `log.max_rejected_rows`: rejected rows a replay keeps in rejected.csv (the rest are counted).
@@ -224,6 +236,8 @@ impl Engine {
             faults: Vec::new(),
             stopped_recording: None,
             written_incidents: None,
+            written_minutes: None,
+            minute_names: Vec::new(),
             finishing: None,
             max_rejected_rows: config.log.max_rejected_rows,
             rejected_bytes_kept: 0,
@@ -265,6 +279,7 @@ impl Engine {
         self.sinks.alerts.held_bytes()
             + self.sinks.rejected.held_bytes()
             + self.sinks.incidents.held_bytes()
+            + self.sinks.minutes.held_bytes()
     }
 
     /// Hand alerts.jsonl and rejected.csv what they hold; the first that fails, with the rest still
@@ -281,7 +296,9 @@ impl Engine {
         let rejected = rejected.map_err(|e| fault("rejected", &self.sinks.rejected_path, e));
         let incidents = self.sinks.incidents.flush();
         let incidents = incidents.map_err(|e| fault("incidents", &self.sinks.incidents_path, e));
-        alerts.and(rejected).and(incidents)
+        let minutes = self.sinks.minutes.flush();
+        let minutes = minutes.map_err(|e| fault("minutes", &self.sinks.minutes_path, e));
+        alerts.and(rejected).and(incidents).and(minutes)
     }
 
     /// In the daemon's mode, a failed write of `file` becomes a fault to report; otherwise the error.
@@ -497,6 +514,7 @@ impl Engine {
     fn emit(&mut self) -> Result<(), EngineError> {
         self.new_alerts.clear();
         self.judge_incidents()?;
+        self.write_minutes()?;
         if self.events.is_empty() {
             return Ok(());
         }
@@ -534,6 +552,40 @@ impl Engine {
             .flush()
             .map_err(out_err(&self.sinks.alerts_path));
         self.held("alerts", flushed)
+    }
+
+    /// Write the minutes the batch closed to minutes.jsonl (a restarted daemon skips those it wrote
+    /// before its kill: the journal after the snapshot closes them again, the same).
+    fn write_minutes(&mut self) -> Result<(), EngineError> {
+        if !self.analyzers.minutes.any_closed() {
+            return Ok(());
+        }
+        if self.minute_names.len() != self.fleet.len() {
+            // Each truck's id as a JSON string, once.
+            self.minute_names = (0..self.fleet.len() as u32)
+                .map(|t| serde_json::to_string(self.fleet.name_of(t)).expect("a string serialises"))
+                .collect();
+        }
+        let g_ref = self.analyzers.minutes.g_ref;
+        for m in self.analyzers.minutes.take_closed() {
+            let truck = self.fleet.name_of(m.truck);
+            if let Some(keys) = &mut self.written_minutes {
+                let key = crate::analyze::minutes::record_key(truck, m.minute_ms(), m.samples());
+                if !keys.insert(key) {
+                    continue;
+                }
+            }
+            let name = &self.minute_names[m.truck as usize];
+            self.sinks
+                .minutes
+                .write_line(|buf| m.write_json(name, g_ref, buf));
+        }
+        let flushed = self
+            .sinks
+            .minutes
+            .flush()
+            .map_err(out_err(&self.sinks.minutes_path));
+        self.held("minutes", flushed)
     }
 
     /// Give the batch's events, sensor findings, static-bias runs and judged cycles to the incident
@@ -613,6 +665,12 @@ impl Engine {
         self.written_incidents = Some(keys);
     }
 
+    /// Minute records already in minutes.jsonl (a restart), as `truck@minute_ms#samples`: not written
+    /// again.
+    pub fn skip_written_minutes(&mut self, keys: HashSet<String>) {
+        self.written_minutes = Some(keys);
+    }
+
     /// The alerts written by the last [`Engine::accept`] or [`Engine::finish`].
     pub fn new_alerts(&self) -> &[AlertRecord] {
         &self.new_alerts
@@ -663,6 +721,13 @@ impl Engine {
         {
             rotated.push(RotatedLog::at(&s.incidents_path).part_path(n));
         }
+        if let Some(n) = s
+            .minutes
+            .rotate_if(&s.minutes_path, when)
+            .map_err(out_err(&s.minutes_path))?
+        {
+            rotated.push(RotatedLog::at(&s.minutes_path).part_path(n));
+        }
         Ok(rotated)
     }
 
@@ -682,7 +747,11 @@ impl Engine {
             &s.incidents_path,
             s.incidents.sync().and_then(|()| s.incidents.bytes()),
         )?;
-        Ok((alerts, rejected, incidents))
+        let minutes = log_end(
+            &s.minutes_path,
+            s.minutes.sync().and_then(|()| s.minutes.bytes()),
+        )?;
+        Ok((alerts, rejected, incidents, minutes))
     }
 
     /// A warning for each truck whose moving samples mostly match no road of the site
@@ -815,7 +884,7 @@ impl Engine {
         })
     }
 
-    /// Close the files: alerts.jsonl and rejected.csv flushed, the recording finished with the summary in
+    /// Close the files: alerts.jsonl, rejected.csv, incidents.jsonl and minutes.jsonl flushed, the recording finished with the summary in
     /// its metadata.
     pub fn close(self, summary_text: &str) -> Result<(), EngineError> {
         let Sinks {
@@ -825,9 +894,12 @@ impl Engine {
             rejected_path,
             incidents,
             incidents_path,
+            minutes,
+            minutes_path,
             recording,
         } = self.sinks;
         incidents.finish().map_err(out_err(&incidents_path))?;
+        minutes.finish().map_err(out_err(&minutes_path))?;
         alerts.finish().map_err(out_err(&alerts_path))?;
         rejected.finish().map_err(out_err(&rejected_path))?;
         if let Some(r) = recording {
@@ -893,6 +965,8 @@ mod tests {
                 rejected_path,
                 incidents: AlertWriter::create(&dir.join("incidents.jsonl")).unwrap(),
                 incidents_path: dir.join("incidents.jsonl"),
+                minutes: AlertWriter::create(&dir.join("minutes.jsonl")).unwrap(),
+                minutes_path: dir.join("minutes.jsonl"),
                 recording: None,
             },
         )

@@ -82,6 +82,7 @@ pub const REPLAY_OUTPUT_FILES: &[&str] = &[
     "alerts.jsonl",
     "rejected.csv",
     "incidents.jsonl",
+    "minutes.jsonl",
     "summary.json",
     "recording.mcap",
     "segments.json",

@@ -9,6 +9,7 @@ pub mod exceedance;
 pub mod fe_surrogate;
 pub mod fe_table;
 pub mod frame_fatigue;
+pub mod minutes;
 pub mod mlr;
 pub mod payload;
 pub mod rough_road;
@@ -45,6 +46,8 @@ pub struct Analyzers {
     pub bias: static_bias::StaticBias,
     /// Frame fatigue per truck and segment; None with `frame_fatigue.enabled = false`.
     pub frame_fatigue: Option<frame_fatigue::FrameFatigue>,
+    /// Per-minute aggregates per truck (minutes.jsonl).
+    pub minutes: minutes::Minutes,
     /// The latest sample time fed (the data clock of the incident layer's timers), ms.
     pub clock_ms: i64,
     derived: Vec<Derived>,
@@ -80,6 +83,7 @@ impl Analyzers {
                 fleet.len(),
             ),
             frame_fatigue: frame_fatigue::FrameFatigue::new(config, fleet.len()),
+            minutes: minutes::Minutes::new(fleet.len()),
             clock_ms: i64::MIN,
             fleet,
             derived: Vec::new(),
@@ -117,6 +121,8 @@ impl Analyzers {
                 .map_or(&[][..], |s| s.batch_segments());
             ff.feed(batch, &self.derived, segs);
         }
+        let on = self.segments.as_ref().map_or(&[][..], |s| s.batch_on());
+        self.minutes.feed(batch, &self.derived, on);
         &self.derived
     }
 
@@ -139,6 +145,7 @@ impl Analyzers {
         if let Some(ff) = &self.frame_fatigue {
             ff.save_state(out);
         }
+        self.minutes.save_state(out);
     }
 
     /// Analyzers built from the same config and fleet take the state [`Analyzers::save_state`] wrote.
@@ -163,12 +170,15 @@ impl Analyzers {
         }
         let had_fatigue: bool = Snap::load(r)?;
         match (&mut self.frame_fatigue, had_fatigue) {
-            (Some(ff), true) => ff.load_state(r),
-            (None, false) => Ok(()),
-            _ => Err(SnapError(
-                "frame fatigue was on in one and off in the other".into(),
-            )),
+            (Some(ff), true) => ff.load_state(r)?,
+            (None, false) => {}
+            _ => {
+                return Err(SnapError(
+                    "frame fatigue was on in one and off in the other".into(),
+                ))
+            }
         }
+        self.minutes.load_state(r)
     }
 
     /// End of the input of the trucks `only` picks (every truck, at the end of a replay): close their
@@ -190,5 +200,6 @@ impl Analyzers {
         if let Some(ff) = &mut self.frame_fatigue {
             ff.finish(only);
         }
+        self.minutes.finish(only);
     }
 }

@@ -23,6 +23,7 @@ use serde::Serialize;
 use super::calibrate;
 use super::event::{Event, EventKind};
 use super::fe_surrogate::FeSurrogate;
+use super::minutes::OnSegment;
 use super::structure::{TransferFunction, UnitStrains};
 use super::Derived;
 use crate::calibration_cache::CalibrationCache;
@@ -567,6 +568,9 @@ pub struct SegmentAnalyzer {
     /// The segment of each sample of the last batch (`u32::MAX`: none), for the analyses that
     /// attribute per-sample quantities to segments (frame fatigue).
     batch_segments: Vec<u32>,
+    /// Each sample of the last batch on its segment, with its roughness ratio and whether it began a
+    /// pass (None: on none), for the per-minute aggregates.
+    batch_on: Vec<Option<OnSegment>>,
 }
 
 /// A segment where a work order became due (docs/SEGMENTS.md "Work orders"): the lower confidence bound
@@ -713,6 +717,7 @@ impl SegmentAnalyzer {
             g_ref: response::reference_g(),
             crossings: Vec::new(),
             batch_segments: Vec::new(),
+            batch_on: Vec::new(),
         }
     }
 
@@ -740,6 +745,11 @@ impl SegmentAnalyzer {
     }
 
     /// The segment of each sample of the last batch fed (`u32::MAX` where none), in batch order.
+    /// Each sample of the last batch on its segment (see `batch_on`).
+    pub fn batch_on(&self) -> &[Option<OnSegment>] {
+        &self.batch_on
+    }
+
     pub fn batch_segments(&self) -> &[u32] {
         &self.batch_segments
     }
@@ -1003,9 +1013,11 @@ impl SegmentAnalyzer {
         closing.sort_unstable();
         let mut counted = vec![false; events.len()];
         self.batch_segments.clear();
+        self.batch_on.clear();
         for (s, d) in batch.iter().zip(derived) {
-            let seg = self.sample(s, d, fleet);
-            self.batch_segments.push(seg.map_or(u32::MAX, |g| g as u32));
+            let on = self.sample(s, d, fleet);
+            self.batch_segments.push(on.map_or(u32::MAX, |o| o.segment));
+            self.batch_on.push(on);
             let first = closing.partition_point(|c| (c.0, c.1) < (s.truck, s.time_ms));
             for &(_, _, i) in closing[first..]
                 .iter()
@@ -1025,8 +1037,8 @@ impl SegmentAnalyzer {
         self.take_due();
     }
 
-    /// One sample; returns its segment.
-    fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) -> Option<usize> {
+    /// One sample; returns its segment, its roughness ratio and whether it began a pass there.
+    fn sample(&mut self, s: &StrutSample, d: &Derived, fleet: &Fleet) -> Option<OnSegment> {
         let t = s.truck as usize;
         // Mine-grid positions as they are, geodetic ones in the site's plane.
         let position = plane_position(s, self.map.plane.as_ref());
@@ -1118,7 +1130,11 @@ impl SegmentAnalyzer {
         }
         self.rule
             .sample(t, s.time_ms, Some(seg), ratio, &mut self.due);
-        Some(seg)
+        Some(OnSegment {
+            segment: seg as u32,
+            ratio: ratio.map_or(f32::NAN, |r| r as f32),
+            new_pass,
+        })
     }
 
     /// Count an event against the segment where it happened; `_at_ms` is when it became known (the

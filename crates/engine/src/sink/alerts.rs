@@ -196,6 +196,19 @@ impl AlertWriter {
         Ok(())
     }
 
+    /// One line that `write` puts into the buffer itself (a record written by hand, minutes.jsonl);
+    /// the newline is added here.
+    pub fn write_line(&mut self, write: impl FnOnce(&mut Vec<u8>)) {
+        let buf = self.out.buffer();
+        write(buf);
+        buf.push(b'\n');
+        self.written += 1;
+        if self.written.is_multiple_of(2048) {
+            super::write_back::start_write_back(self.out.file(), 0);
+        }
+        self.out.record_done();
+    }
+
     /// Bytes in the file, after handing it what is buffered.
     pub fn bytes(&mut self) -> std::io::Result<u64> {
         self.out.flush()?;

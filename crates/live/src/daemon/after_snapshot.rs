@@ -69,6 +69,23 @@ pub(super) fn existing_incident_keys(
     })
 }
 
+/// The keys (`truck@minute_ms#samples`) of the minute records written after `from` (the snapshot's place in
+/// minutes.jsonl): the journal after the snapshot closes those minutes again, and they are not
+/// written twice.
+pub(super) fn existing_minute_keys(
+    log: &RotatedLog,
+    from: Option<LogPosition>,
+) -> Result<HashSet<String>, LiveError> {
+    existing_keys(log, from, "minutes", &|v| {
+        let truck = v.get("truck")?.as_str()?;
+        let minute = v.get("minute_ms")?.as_i64()?;
+        let samples = u32::try_from(v.get("samples")?.as_u64()?).ok()?;
+        Some(haulmon_engine::analyze::minutes::record_key(
+            truck, minute, samples,
+        ))
+    })
+}
+
 /// The keys `key` takes from each record of a JSON Lines log written after `from`, cutting off a last
 /// line that a crash left half-written in the active file.
 fn existing_keys(

@@ -60,6 +60,7 @@ impl Housekeeping {
                     RotatedLog::at(&out.join("alerts.jsonl")),
                     RotatedLog::at(&out.join("rejected.csv")),
                     RotatedLog::at(&out.join("incidents.jsonl")),
+                    RotatedLog::at(&out.join("minutes.jsonl")),
                     RotatedLog::at(&gaps_path),
                 ],
             ),
@@ -144,7 +145,7 @@ impl Housekeeping {
         Ok(())
     }
 
-    /// Hand alerts.jsonl, rejected.csv, incidents.jsonl and ingest_gaps.jsonl what they hold, and fsync
+    /// Hand alerts.jsonl, rejected.csv, incidents.jsonl, minutes.jsonl and ingest_gaps.jsonl what they hold, and fsync
     /// alerts.jsonl.
     fn sync_outputs(&mut self, st: &mut State) {
         match st.engine.retry_writes() {
@@ -152,6 +153,7 @@ impl Housekeeping {
                 st.writes.succeeded("alerts");
                 st.writes.succeeded("rejected");
                 st.writes.succeeded("incidents");
+                st.writes.succeeded("minutes");
             }
             Err(f) => {
                 let problem = format!("{}: {}", f.path.display(), f.error);
@@ -267,10 +269,10 @@ struct Snapshots {
     retry_at: Option<Instant>,
 }
 
-/// The rotation of alerts.jsonl, rejected.csv and ingest_gaps.jsonl (`live.log_rotate_mb`,
+/// The rotation of alerts.jsonl, rejected.csv, incidents.jsonl, minutes.jsonl and ingest_gaps.jsonl (`live.log_rotate_mb`,
 /// `live.log_keep_days`): a new file at each new UTC day and past the size, old parts deleted.
 struct LogRotation {
-    logs: [RotatedLog; 4],
+    logs: [RotatedLog; 5],
     max_bytes: u64,
     keep: Duration,
     /// The UTC day (days since the epoch) the active files began in, as far as known.
@@ -283,7 +285,7 @@ fn utc_day(t: std::time::SystemTime) -> i64 {
 }
 
 impl LogRotation {
-    fn new(config: &Config, logs: [RotatedLog; 4]) -> LogRotation {
+    fn new(config: &Config, logs: [RotatedLog; 5]) -> LogRotation {
         // A file last written on an earlier day than today is rotated at the first look.
         let day = logs
             .iter()

@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use super::after_snapshot::{existing_alert_ids, existing_incident_keys, rejected_counts};
+use super::after_snapshot::{
+    existing_alert_ids, existing_incident_keys, existing_minute_keys, rejected_counts,
+};
 use super::delivery::{Expect, PublisherBook, Runs};
 use super::state::State;
 use super::write_faults::WriteFaults;
@@ -196,6 +198,10 @@ pub(super) fn restore(start: &Start, analysis_key: u64) -> Result<Restored, Live
         &RotatedLog::at(&out.join("incidents.jsonl")),
         logs_at.map(|l| l.2),
     )?);
+    st.engine.skip_written_minutes(existing_minute_keys(
+        &RotatedLog::at(&out.join("minutes.jsonl")),
+        logs_at.map(|l| l.3),
+    )?);
     let (rejected_total, rejected_by_reason) = rejected_counts(
         &RotatedLog::at(&out.join("rejected.csv")),
         logs_at.map(|l| l.1),
@@ -339,7 +345,7 @@ fn record_journal_faults(path: &Path, faults: &[(PathBuf, Fault)]) -> Result<(),
 impl State {
     /// The whole analysis state, for a snapshot: the engine's, the order checks, each publisher's
     /// expected sequence and the trucks its stream carried, and `journal_samples` (all ever journaled).
-    /// `logs` is where alerts.jsonl, rejected.csv and incidents.jsonl end ([`Engine::log_positions`]).
+    /// `logs` is where alerts.jsonl, rejected.csv, incidents.jsonl and minutes.jsonl end ([`Engine::log_positions`]).
     pub(super) fn save_state(&self, journal_samples: u64, logs: LogEnds) -> Vec<u8> {
         let mut out = Vec::new();
         // First, so that a restart can build the engine on the network in force before loading it.
@@ -364,7 +370,7 @@ impl State {
         trucks.sort_unstable();
         trucks.save(&mut out);
         journal_samples.save(&mut out);
-        for at in [logs.0, logs.1, logs.2] {
+        for at in [logs.0, logs.1, logs.2, logs.3] {
             (at.part, at.offset).save(&mut out);
         }
         if let Some(l) = &self.roads {
@@ -406,7 +412,7 @@ impl State {
             let (part, offset) = Snap::load(&mut r)?;
             Ok(LogPosition { part, offset })
         };
-        let logs = (at()?, at()?, at()?);
+        let logs = (at()?, at()?, at()?, at()?);
         if let Some(l) = &mut self.roads {
             l.load_state(&mut r)?;
         }

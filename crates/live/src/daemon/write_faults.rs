@@ -31,6 +31,7 @@ impl WriteFaults {
             "alerts",
             "rejected",
             "incidents",
+            "minutes",
             "ingest_gaps",
             "recording",
             "reports",
