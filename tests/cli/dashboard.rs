@@ -554,6 +554,172 @@ pub(crate) fn drive_grader_view(addr: &str, name: &str) {
     assert_eq!(browser.console_errors(), Vec::<String>::new());
 }
 
+/// The charts on the sample (#36): the truck health charts of the first truck drawn from
+/// minutes.jsonl (their largest rack is the file's, to the rounding), another truck's on a tap of its
+/// row, the segment card's G(n0) chart with its grading marked and the before/after of it once the
+/// order is graded; no console error, nothing off loopback, screenshots at both sizes.
+#[test]
+fn the_charts_on_the_sample() {
+    if !browser_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    // The file's own extremes, per truck.
+    let text = std::fs::read_to_string(out.join("minutes.jsonl")).unwrap();
+    let mut rack_max: std::collections::BTreeMap<String, f64> = Default::default();
+    for line in text.lines() {
+        let v: Value = serde_json::from_str(line).unwrap();
+        let m = rack_max
+            .entry(v["truck"].as_str().unwrap().to_string())
+            .or_insert(f64::MIN);
+        *m = m.max(v["max_kpa"][0].as_f64().unwrap());
+    }
+    assert!(rack_max.len() >= 2, "{rack_max:?}");
+    let browser = Browser::start();
+    browser.viewport(1500, 1000);
+    browser.go(&format!("http://{addr}/"));
+    let run = |script: &str| browser.run(script);
+    let points = |id: &str| {
+        run(&format!(
+            "const e = document.getElementById('{id}'); return e ? Number(e.dataset.points || 0) : 0"
+        ))
+        .as_u64()
+        .unwrap()
+    };
+    wait_for("the truck charts", || {
+        ["chart-torsion", "chart-bias", "chart-payload"]
+            .iter()
+            .all(|id| points(id) > 0)
+    });
+    let largest = |id: &str, series: usize| {
+        run(&format!(
+            "return Math.max(...charts.get('{id}').data[{series}].filter((v) => v !== null))"
+        ))
+        .as_f64()
+        .unwrap()
+    };
+    let first = run("return healthTruck").as_str().unwrap().to_string();
+    assert_eq!(largest("chart-torsion", 1), rack_max[&first], "{first}");
+    assert_eq!(
+        run("return document.querySelectorAll('#chart-torsion canvas').length"),
+        json!(1)
+    );
+    // Another truck from its row of the fleet table.
+    let other = rack_max.keys().find(|t| **t != first).unwrap().clone();
+    browser.click(&format!("#trucks tr[data-truck=\"{other}\"]"));
+    wait_for("the other truck's charts", || {
+        run("return healthTruck") == json!(other)
+            && run("return document.getElementById('health-note').textContent")
+                .as_str()
+                .unwrap_or("")
+                .contains("minutes")
+            && (largest("chart-torsion", 1) - rack_max[&other]).abs() < 1e-9
+    });
+    assert_eq!(
+        run("return document.getElementById('truck-pick').value"),
+        json!(other)
+    );
+    // The last 12 hours: the other truck's second shift only, in finer buckets.
+    let whole = run("return charts.get('chart-torsion').data[0].length")
+        .as_u64()
+        .unwrap();
+    let minutes_all = get(&addr, &format!("/api/series/truck?truck={other}"))["minutes"]
+        .as_u64()
+        .unwrap();
+    run("const s = document.getElementById('health-span'); s.value = '43200000'; s.dispatchEvent(new Event('change'));");
+    let last12 = get(
+        &addr,
+        &format!("/api/series/truck?truck={other}&span_ms=43200000"),
+    );
+    let minutes_12h = last12["minutes"].as_u64().unwrap();
+    assert!(
+        minutes_12h > 0 && minutes_12h < minutes_all,
+        "{minutes_12h} of {minutes_all}"
+    );
+    wait_for("the last 12 h", || {
+        run("return document.getElementById('health-note').textContent")
+            .as_str()
+            .unwrap_or("")
+            .starts_with(&format!("— {minutes_12h} minutes"))
+    });
+    assert!(whole > 0);
+    browser.run("document.getElementById('health').scrollIntoView()");
+    browser.screenshot(&shots_dir().join("health-1500x1000.png"));
+
+    // The card of the segment of the top order: its G(n0) chart; graded, the grading is marked and
+    // compared.
+    let orders = get(&addr, "/api/orders");
+    let top = orders
+        .as_array()
+        .unwrap()
+        .iter()
+        .max_by(|a, b| {
+            a["priority"]
+                .as_f64()
+                .unwrap()
+                .total_cmp(&b["priority"].as_f64().unwrap())
+        })
+        .unwrap()
+        .clone();
+    let (id, segment) = (
+        top["id"].as_i64().unwrap(),
+        top["segment"].as_i64().unwrap(),
+    );
+    browser.run("window.scrollTo(0, 0)");
+    browser.click(&format!("#orders tr[data-id=\"{id}\"] td.segment"));
+    wait_for("the segment chart", || points("chart-segment") > 0);
+    let series = get(&addr, &format!("/api/series/segment?segment={segment}"));
+    assert!(series["passes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|p| p.as_u64().unwrap() > 0));
+    assert!(
+        run("return document.getElementById('chart-segment-note').textContent")
+            .as_str()
+            .unwrap()
+            .contains("not graded")
+    );
+    // Graded five minutes after it opened: passes before it and after it.
+    let graded_ms = top["opened_ms"].as_i64().unwrap() + 300_000;
+    let (status, body) = http(
+        &addr,
+        "POST",
+        &format!("/api/orders/{id}/done"),
+        &[],
+        Some(&format!("{{\"at_ms\": {graded_ms}}}")),
+    );
+    assert_eq!(status, 200, "{body}");
+    wait_for("the grading on the card", || {
+        run("return document.getElementById('chart-segment-note').textContent")
+            .as_str()
+            .unwrap_or("")
+            .contains("before")
+    });
+    let after = get(&addr, &format!("/api/series/segment?segment={segment}"));
+    assert_eq!(after["gradings"], json!([graded_ms]));
+    assert_eq!(after["last_grading"]["graded_ms"], json!(graded_ms));
+    assert!(after["last_grading"]["before"]["passes"].as_u64().unwrap() > 0);
+    browser.screenshot(&shots_dir().join("segment-card-1500x1000.png"));
+    browser.viewport(1024, 768);
+    wait_for("the card at 1024 px", || points("chart-segment") > 0);
+    browser.screenshot(&shots_dir().join("segment-card-1024x768.png"));
+    browser.run("document.getElementById('health').scrollIntoView()");
+    browser.screenshot(&shots_dir().join("health-1024x768.png"));
+
+    let urls = run("return [location.href].concat(performance.getEntriesByType('resource').map((e) => e.name))");
+    let prefix = format!("http://{addr}/");
+    for u in urls.as_array().unwrap() {
+        assert!(
+            u.as_str().unwrap().starts_with(&prefix),
+            "{u} left the feed"
+        );
+    }
+    assert_eq!(browser.console_errors(), Vec::<String>::new());
+}
+
 /// `feed.units = "us"` and the site's `time_zone` on the page: alert times in Perth's time, peaks in
 /// psi, the fleet table's payload in short tons and the torsion limit in psi; `GET /api/view` says so.
 #[test]
@@ -572,7 +738,8 @@ fn the_dashboard_shows_the_configured_units_and_time_zone() {
     let (_server, addr) = serve(&out, &db, &["--config", shown.to_str().unwrap()]);
     assert_eq!(
         get(&addr, "/api/view"),
-        json!({"units": "us", "time_zone": "Australia/Perth", "torsion_kpa": 8500.0})
+        json!({"units": "us", "time_zone": "Australia/Perth", "torsion_kpa": 8500.0,
+            "grading_g_n0_e6_m3": 2048.0, "compare_passes": 20})
     );
     let browser = Browser::start();
     browser.go(&format!("http://{addr}/"));

@@ -1815,3 +1815,145 @@ fn the_feed_serves_frame_fatigue_as_the_summary_has_it() {
         std::thread::sleep(Duration::from_millis(100));
     }
 }
+
+/// The series routes (#36): a truck's and a segment's buckets from minutes.jsonl, with every
+/// parameter checked (400 naming it), a truck or segment without minutes 404; a line a writer is
+/// still writing is taken once it is whole; a minutes.jsonl written anew (a replay run again into the
+/// folder) is read anew.
+#[test]
+fn the_series_routes_answer_from_minutes_jsonl_and_refuse_bad_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let get = |path: &str| {
+        let (status, body) = http(&addr, "GET", path, &[], None);
+        (
+            status,
+            serde_json::from_str::<Value>(&body).unwrap_or(Value::Null),
+        )
+    };
+    let text = std::fs::read_to_string(out.join("minutes.jsonl")).unwrap();
+    let ht101: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .filter(|v| v["truck"] == "HT101")
+        .collect();
+    let (status, a) = get("/api/series/truck?truck=HT101&buckets=5000");
+    assert_eq!(status, 200, "{a}");
+    // One bucket a minute: the file's minutes as they are.
+    assert_eq!(a["bucket_ms"], 60_000);
+    assert_eq!(a["minutes"], ht101.len());
+    assert_eq!(a["t"].as_array().unwrap().len(), ht101.len());
+    for (k, m) in ht101.iter().enumerate() {
+        assert_eq!(a["t"][k], m["minute_ms"]);
+        assert_eq!(a["samples"][k], m["samples"]);
+        assert_eq!(a["roll_min_kpa"][k].as_f64(), m["min_kpa"][2].as_f64());
+        assert_eq!(a["dfc_max"][k].as_f64(), m["dfc_max"].as_f64());
+    }
+    let (status, s) = get("/api/series/segment?segment=47&buckets=10");
+    assert_eq!(status, 200, "{s}");
+    assert!(s["t"].as_array().unwrap().len() <= 10);
+    let passes: u64 = s["passes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_u64().unwrap())
+        .sum();
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("segments.json")).unwrap()).unwrap();
+    let seg47 = report
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["segment"] == 47)
+        .unwrap();
+    assert_eq!(
+        passes,
+        seg47["passes"].as_u64().unwrap(),
+        "passes as the segment report counts them"
+    );
+    assert_eq!(s["gradings"], json!([]));
+    assert_eq!(s["last_grading"], Value::Null);
+
+    for (path, status, says) in [
+        ("/api/series/truck?truck=HT999", 404, "no minutes of truck"),
+        ("/api/series/truck", 400, "`truck` is needed"),
+        ("/api/series/truck?truck=HT101&buckets=0", 400, "`buckets`"),
+        (
+            "/api/series/truck?truck=HT101&buckets=5001",
+            400,
+            "`buckets`",
+        ),
+        (
+            "/api/series/truck?truck=HT101&buckets=1e3",
+            400,
+            "`buckets`",
+        ),
+        (
+            "/api/series/truck?truck=HT101&from_ms=soon",
+            400,
+            "`from_ms`",
+        ),
+        (
+            "/api/series/truck?truck=HT101&from_ms=99999999999999999",
+            400,
+            "`from_ms`",
+        ),
+        (
+            "/api/series/truck?truck=HT101&from_ms=2000&to_ms=1000",
+            400,
+            "after",
+        ),
+        ("/api/series/truck?truck=HT101&span_ms=5", 400, "`span_ms`"),
+        (
+            "/api/series/truck?truck=HT101&span_ms=60000&from_ms=0",
+            400,
+            "not both",
+        ),
+        (
+            "/api/series/truck?truck=HT101&truck=HT102",
+            400,
+            "more than once",
+        ),
+        (
+            "/api/series/truck?truck=HT101&segment=4",
+            400,
+            "unknown parameter",
+        ),
+        ("/api/series/segment?segment=-1", 400, "segment number"),
+        (
+            "/api/series/segment?segment=99999",
+            404,
+            "no minutes of segment",
+        ),
+    ] {
+        let (got, body) = get(path);
+        assert_eq!(got, status, "{path}: {body}");
+        assert!(
+            body["error"].as_str().unwrap().contains(says),
+            "{path}: {body}"
+        );
+    }
+
+    // Half a line, then its end: taken once whole. Then the file written anew: read anew.
+    let path = out.join("minutes.jsonl");
+    let mut line = text.lines().next().unwrap().replace("HT101", "HT777");
+    let rest = line.split_off(40);
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(&path)
+        .unwrap()
+        .write_all(line.as_bytes())
+        .unwrap();
+    assert_eq!(get("/api/series/truck?truck=HT777").0, 404);
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&path)
+        .unwrap();
+    f.write_all(format!("{rest}\n").as_bytes()).unwrap();
+    assert_eq!(get("/api/series/truck?truck=HT777").0, 200);
+    std::fs::write(&path, text.lines().next().unwrap().to_string() + "\n").unwrap();
+    let (status, a) = get("/api/series/truck?truck=HT101");
+    assert_eq!((status, a["minutes"].clone()), (200, json!(1)));
+    assert_eq!(get("/api/series/truck?truck=HT777").0, 404);
+}

@@ -269,9 +269,16 @@ function showCard(n) {
     const th = document.createElement("th"); th.textContent = k; tr.appendChild(th);
     tr.insertCell().textContent = v;
   }
-  $("card-body").replaceChildren(h, t);
+  const chart = document.createElement("div");
+  chart.id = "chart-segment";
+  chart.className = "chart";
+  const note = document.createElement("div");
+  note.id = "chart-segment-note";
+  note.className = "chart-note";
+  $("card-body").replaceChildren(h, t, chart, note);
   card.dataset.segment = n;
   card.hidden = false;
+  segmentChart(n);
 }
 
 $("card-close").onclick = () => { if (selected !== null) { select(selected); } else { $("card").hidden = true; } };
@@ -434,6 +441,8 @@ function drawTrucks() {
   for (const t of [...fleet.trucks].sort(cmp)) {
     const tr = document.createElement("tr");
     tr.dataset.truck = t.truck;
+    tr.onclick = () => pickTruck(t.truck);
+    if (t.truck === healthTruck) { tr.classList.add("selected"); }
     for (const [, get, show, bad] of TRUCK_COLUMNS) {
       const td = document.createElement("td");
       const v = get(t);
@@ -448,7 +457,145 @@ function drawTrucks() {
     `— fleet: ${fleet.fleet_payload.cycles} cycles, ${(100 * fleet.fleet_payload.over_110_share).toFixed(1)} % over 110 %, policy ${fleet.fleet_payload.policy_ok ? "kept" : "not kept"}` : "")
     : `— ${fleet.reason}`;
 }
-const refreshFleet = () => api("/api/fleet").then((f) => { fleet = f; drawTrucks(); });
+const refreshFleet = () => api("/api/fleet").then((f) => { fleet = f; drawTrucks(); fillTruckPick(); });
+
+// Charts (uPlot, vendored and served by the feed as /uplot.js). Each is drawn from a series route
+// (GET /api/series/truck, /api/series/segment: minutes.jsonl merged by the server into about one bucket
+// per 2 px of the chart), in the view's units and the site's time zone.
+const charts = new Map();
+const RACK = "#0d47a1", PITCH = "#e65100", ROLL = "#6a1b9a";
+const chartWidth = (el) => Math.max(260, Math.floor(el.getBoundingClientRect().width || 600));
+// The buckets as uPlot's columns (seconds on x), with a break (null) where buckets are missing: a
+// line must not join two shifts across the night between them.
+function columns(a, cols) {
+  const out = [[]].concat(cols.map(() => []));
+  for (let i = 0; i < a.t.length; i++) {
+    if (i > 0 && a.t[i] - a.t[i - 1] > 1.5 * a.bucket_ms) {
+      out[0].push((a.t[i - 1] + a.bucket_ms) / 1000);
+      cols.forEach((_, k) => out[k + 1].push(null));
+    }
+    out[0].push(a.t[i] / 1000);
+    cols.forEach((c, k) => out[k + 1].push(c(i)));
+  }
+  return out;
+}
+function plot(id, opts, data) {
+  const el = $(id);
+  if (!el) { return; }
+  if (charts.has(id)) { charts.get(id).destroy(); charts.delete(id); }
+  el.replaceChildren();
+  el.dataset.points = data[0].length;
+  if (!data[0].length) { el.textContent = "no minutes in minutes.jsonl yet"; return; }
+  const tz = view.time_zone;
+  const base = { width: chartWidth(el), height: 220, tzDate: (ts) => uPlot.tzDate(new Date(ts * 1e3), tz),
+    legend: { live: true }, cursor: { drag: { x: true, y: false } } };
+  charts.set(id, new uPlot(Object.assign(base, opts), data, el));
+}
+const line = (label, stroke, extra) => Object.assign({ label, stroke, width: 2, spanGaps: false }, extra || {});
+const dashed = (label, stroke) => line(label, stroke, { dash: [6, 4], width: 1.5 });
+const bucketWords = (ms) => ms < 3600000 ? `${ms / 60000} min` : `${(ms / 3600000).toFixed(ms % 3600000 ? 1 : 0)} h`;
+const buckets = (el) => Math.max(50, Math.min(2000, Math.floor(chartWidth(el) / 2)));
+
+// A segment's card chart: G(n0) per bucket with ± one standard error, the grading level, and each
+// grading (a green line); the last grading's before and after below it.
+let segmentChartAt = null;
+function segmentChart(n) {
+  const el = $("chart-segment");
+  // Fetched again at most every 10 s while the same segment's card stays open (draw() runs on each event).
+  if (segmentChartAt && segmentChartAt.n === n && Date.now() - segmentChartAt.ms < 10000 && segmentChartAt.data) {
+    drawSegmentChart(segmentChartAt.data);
+    return;
+  }
+  segmentChartAt = { n, ms: Date.now(), data: null };
+  api(`/api/series/segment?segment=${n}&buckets=${buckets(el)}`).then((a) => {
+    segmentChartAt.data = a;
+    if ($("card").dataset.segment === String(n)) { drawSegmentChart(a); }
+  }).catch((e) => { if ($("chart-segment")) { $("chart-segment").textContent = e.message.includes("404") ? "no minutes for this segment yet" : e.message; } });
+}
+function drawSegmentChart(a) {
+  const g = (i) => a.g_n0_e6_m3[i];
+  const se = (k) => (i) => a.g_n0_e6_m3[i] === null ? null : a.g_n0_e6_m3[i] + k * a.g_n0_se_e6_m3[i];
+  const level = () => view.grading_g_n0_e6_m3;
+  const gradings = a.gradings.map((ms) => ms / 1000);
+  plot("chart-segment", {
+    height: 200,
+    series: [{}, line("G(n0) 1e-6 m³", "#111"), dashed("+1 s.e.", "#555"), dashed("−1 s.e.", "#555"),
+      line("grading level", "#c62828", { width: 2 })],
+    axes: [{}, { label: "G(n0), 1e-6 m³", size: 60 }],
+    hooks: { draw: [(u) => {
+      const c = u.ctx;
+      c.save();
+      c.strokeStyle = "#2e7d32";
+      c.lineWidth = 3;
+      for (const x of gradings) {
+        const px = u.valToPos(x, "x", true);
+        if (px < u.bbox.left || px > u.bbox.left + u.bbox.width) { continue; }
+        c.beginPath(); c.moveTo(px, u.bbox.top); c.lineTo(px, u.bbox.top + u.bbox.height); c.stroke();
+      }
+      c.restore();
+    }] },
+  }, columns(a, [g, se(1), se(-1), level]));
+  const last = a.last_grading;
+  const stat = (s) => s.g_n0_e6_m3 === null ? `no estimate (${s.passes} passes)` :
+    `${s.g_n0_e6_m3.toFixed(0)} ± ${s.g_n0_se_e6_m3.toFixed(0)} (${s.passes} passes)`;
+  $("chart-segment-note").textContent = `${bucketWords(a.bucket_ms)} buckets; ` + (last ?
+    `graded ${localTime(new Date(last.graded_ms).toISOString())}: G(n0) before ${stat(last.before)}, after ${stat(last.after)} (1e-6 m³, ${last.passes_compared} passes each side at most)`
+    : "not graded (no done work order on it)");
+}
+
+// Truck health: the picked truck's charts.
+let healthTruck = null;
+function fillTruckPick() {
+  const pick = $("truck-pick");
+  const names = fleet.trucks.map((t) => t.truck);
+  if (pick.options.length !== names.length || names.some((n, i) => pick.options[i].value !== n)) {
+    pick.replaceChildren(...names.map((n) => { const o = document.createElement("option"); o.value = n; o.textContent = n; return o; }));
+  }
+  if (!healthTruck || !names.includes(healthTruck)) { healthTruck = names[0] || null; }
+  if (healthTruck) { pick.value = healthTruck; truckCharts(); }
+}
+$("truck-pick").onchange = () => pickTruck($("truck-pick").value);
+// The range of the truck charts: the whole log, or its last days or hours (to its last minute).
+$("health-span").onchange = () => truckCharts();
+function pickTruck(name) {
+  healthTruck = name;
+  $("truck-pick").value = name;
+  drawTrucks();
+  truckCharts();
+}
+function truckCharts() {
+  const name = healthTruck;
+  if (!name) { return; }
+  const el = $("chart-torsion");
+  const span = $("health-span").value;
+  api(`/api/series/truck?truck=${encodeURIComponent(name)}&buckets=${buckets(el)}${span ? `&span_ms=${span}` : ""}`).then((a) => {
+    if (name !== healthTruck) { return; }
+    const p = (col) => (i) => a[col][i] === null ? null : pressure(a[col][i]);
+    const limit = (k) => () => k * pressure(view.torsion_kpa);
+    const axis = { label: pressureUnit(), size: 60 };
+    plot("chart-torsion", {
+      series: [{}, line("rack max", RACK), dashed("rack min", RACK), line("pitch max", PITCH), dashed("pitch min", PITCH),
+        line("roll max", ROLL), dashed("roll min", ROLL), line("+limit", "#757575", { width: 1 }), line("−limit", "#757575", { width: 1 })],
+      axes: [{}, axis],
+    }, columns(a, [p("rack_max_kpa"), p("rack_min_kpa"), p("pitch_max_kpa"), p("pitch_min_kpa"), p("roll_max_kpa"),
+      p("roll_min_kpa"), limit(1), limit(-1)]));
+    plot("chart-bias", {
+      series: [{}, line("rack loaded", RACK), line("pitch loaded", PITCH), line("roll loaded", ROLL),
+        dashed("rack empty", RACK), dashed("pitch empty", PITCH), dashed("roll empty", ROLL)],
+      axes: [{}, axis],
+    }, columns(a, [p("moving_loaded_rack_kpa"), p("moving_loaded_pitch_kpa"), p("moving_loaded_roll_kpa"),
+      p("moving_empty_rack_kpa"), p("moving_empty_pitch_kpa"), p("moving_empty_roll_kpa")]));
+    const t = fleet.trucks.find((x) => x.truck === name);
+    const rated = t && t.payload ? t.payload.rated_payload_t : null;
+    const share = (k) => () => rated === null ? null : mass(k * rated);
+    plot("chart-payload", {
+      series: [{}, line(`payload ${massUnit()}`, "#111", { scale: "t" }), line("110 % of rated", "#f9a825", { scale: "t", width: 1.5 }),
+        line("120 % of rated", "#c62828", { scale: "t", width: 1.5 }), line("DFC max", "#1565c0", { scale: "dfc", width: 1 })],
+      axes: [{}, { scale: "t", label: massUnit(), size: 60 }, { scale: "dfc", side: 1, label: "DFC", grid: { show: false } }],
+    }, columns(a, [(i) => a.payload_t[i] === null ? null : mass(a.payload_t[i]), share(1.1), share(1.2), (i) => a.dfc_max[i]]));
+    $("health-note").textContent = `— ${a.minutes} minutes, ${bucketWords(a.bucket_ms)} buckets`;
+  }).catch((e) => { $("health-note").textContent = `— ${e.message}`; });
+}
 
 function addAlert(a, top) {
   const body = document.querySelector("#alerts tbody");
@@ -506,12 +653,14 @@ api("/api/view").then((v) => { view = v; }).catch((e) => status(e.message)).then
   // The browser reconnects by itself and sends Last-Event-ID; the server sends what was missed, or
   // `resync` when that is no longer held, and then everything is fetched again.
   const es = new EventSource("/api/events");
-  es.addEventListener("orders", (e) => { orders = JSON.parse(e.data); draw(); live(); });
+  // A grading changes the card's chart: fetched again.
+  es.addEventListener("orders", (e) => { orders = JSON.parse(e.data); segmentChartAt = null; draw(); live(); });
   es.addEventListener("alert", (e) => addAlert(JSON.parse(e.data), true));
   es.addEventListener("incident", incidentsChanged);
   es.addEventListener("incident_action", incidentsChanged);
   // A new report: its segments, and the summary written with it.
-  es.addEventListener("segments", () => Promise.all([refreshSegments(), refreshFleet()]).then(live));
+  // (refreshFleet draws the truck charts again: the minutes since.)
+  es.addEventListener("segments", () => { segmentChartAt = null; return Promise.all([refreshSegments(), refreshFleet()]).then(live); });
   es.addEventListener("roads", () => refreshRoads().catch((e) => status(e.message)));
   es.addEventListener("resync", () => load().catch((e) => status(e.message)));
   es.onopen = live;

@@ -16,6 +16,7 @@ pub mod fatigue;
 pub mod fleet;
 pub mod guard;
 pub mod routes;
+pub mod series;
 pub mod server;
 
 use std::net::SocketAddr;
@@ -101,6 +102,11 @@ pub struct Feed {
     fleet: RwLock<Arc<str>>,
     /// `GET /api/view`'s answer: how the dashboard shows units and times ([`View`]).
     view: RwLock<Arc<str>>,
+    /// The per-minute series of the folder's minutes.jsonl (`GET /api/series/...`).
+    pub(crate) series: series::Series,
+    /// How many passes either side of a grading the segment chart compares
+    /// (`segments.verify_passes`, from the view).
+    pub(crate) compare_passes: std::sync::atomic::AtomicU64,
     /// Wakes the order watcher at once (after a change made here) instead of at its next look.
     poke: Mutex<mpsc::Sender<()>>,
 }
@@ -130,9 +136,22 @@ impl Feed {
             fatigue: RwLock::new(Arc::from(fatigue::unavailable("no summary yet"))),
             fleet: RwLock::new(Arc::from(fleet::unavailable("no summary yet"))),
             view: RwLock::new(Arc::from(View::default().json())),
+            series: series::Series::new(out_dir),
+            compare_passes: std::sync::atomic::AtomicU64::new(View::default().compare_passes),
             poke: Mutex::new(tx),
         });
         feed.reload_summary();
+        // The series read once now, off the caller's thread (a month's minutes.jsonl takes a second
+        // or two), so that the first chart does not wait for it; each request then reads what came.
+        let warm = Arc::downgrade(&feed);
+        std::thread::Builder::new()
+            .name("feed-series".into())
+            .spawn(move || {
+                if let Some(feed) = warm.upgrade() {
+                    feed.series.catch_up();
+                }
+            })
+            .map_err(FeedError::Runtime)?;
         let weak = Arc::downgrade(&feed);
         std::thread::Builder::new()
             .name("feed-orders".into())
@@ -206,6 +225,8 @@ impl Feed {
     /// How the dashboard shows units and times (from the config of `haulmon serve` or the daemon).
     pub fn set_view(&self, view: &View) {
         *self.view.write().unwrap_or_else(PoisonError::into_inner) = Arc::from(view.json());
+        self.compare_passes
+            .store(view.compare_passes, std::sync::atomic::Ordering::Relaxed);
     }
 
     pub(crate) fn view(&self) -> Arc<str> {
@@ -441,6 +462,10 @@ pub struct View {
     pub units: &'static str,
     pub time_zone: String,
     pub torsion_kpa: f64,
+    /// The grading level G(n0) (`segments.grading_g_n0_m3`), 1e-6 m³: a line on the segment chart.
+    pub grading_g_n0_e6_m3: f64,
+    /// Passes either side of the last grading the segment card compares (`segments.verify_passes`).
+    pub compare_passes: u64,
 }
 
 impl Default for View {
@@ -459,6 +484,8 @@ impl View {
             },
             time_zone: config.time_zone.clone(),
             torsion_kpa: config.thresholds.torsion_kpa,
+            grading_g_n0_e6_m3: config.segments.grading_g_n0_m3 * 1e6,
+            compare_passes: config.segments.verify_passes,
         }
     }
 

@@ -18,6 +18,7 @@ use tokio::sync::{watch, OwnedSemaphorePermit, Semaphore};
 use crate::alert_log::AlertQuery;
 use crate::bus::{At, Resume};
 use crate::guard::{Guard, Proof};
+use crate::series;
 use crate::server::Limits;
 use crate::Feed;
 use haulmon_engine::incident_store::{
@@ -32,6 +33,11 @@ pub const DASHBOARD_JS: &str = include_str!("dashboard.js");
 pub const DASHBOARD_CSS: &str = include_str!("dashboard.css");
 /// The dashboard's icon (without one a browser asks for /favicon.ico and logs the 404 as an error).
 pub const DASHBOARD_ICON: &str = include_str!("favicon.svg");
+/// uPlot, the charts' library, vendored (crates/feed/src/vendor/uplot/README.md): served by the feed,
+/// so that the page needs nothing from the internet.
+pub const UPLOT_JS: &str = include_str!("vendor/uplot/uPlot.iife.min.js");
+pub const UPLOT_CSS: &str = include_str!("vendor/uplot/uPlot.min.css");
+pub const UPLOT_LICENSE: &str = include_str!("vendor/uplot/LICENSE");
 
 /// What a page of the feed may load and who may frame it: only the feed's own files, no inline script
 /// or style, no frame anywhere (clickjacking).
@@ -150,6 +156,18 @@ async fn dashboard_css() -> Response {
 
 async fn dashboard_icon() -> Response {
     file(DASHBOARD_ICON, "image/svg+xml")
+}
+
+async fn uplot_js() -> Response {
+    file(UPLOT_JS, "text/javascript; charset=utf-8")
+}
+
+async fn uplot_css() -> Response {
+    file(UPLOT_CSS, "text/css; charset=utf-8")
+}
+
+async fn uplot_license() -> Response {
+    file(UPLOT_LICENSE, "text/plain; charset=utf-8")
 }
 
 async fn segments(State(app): State<App>) -> Response {
@@ -325,6 +343,144 @@ async fn view(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
 /// `GET /api/fleet`: the fleet table of the newest summary (crate::fleet); no parameter but the token.
 async fn fleet(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
     fixed_answer(raw.as_deref(), || app.feed.fleet())
+}
+
+/// The parameters of `GET /api/series/truck` and `/api/series/segment`: the series' `key` (`truck`
+/// or `segment`), `from_ms`, `to_ms`, `span_ms` and `buckets`.
+fn series_query(raw: Option<&str>, key: &str) -> Result<(String, series::Range), Response> {
+    let mut name = None;
+    let mut range = series::Range {
+        from_ms: None,
+        to_ms: None,
+        span_ms: None,
+        buckets: series::DEFAULT_BUCKETS,
+    };
+    let time = |v: &str, k: &str| {
+        v.parse::<i64>()
+            .ok()
+            .filter(|t| haulmon_engine::orders::check_time(*t).is_ok())
+            .ok_or_else(|| {
+                error(
+                    400,
+                    &format!(
+                        "`{k}` must be a time in milliseconds since 1970-01-01 UTC, within the \
+                         years the work orders take"
+                    ),
+                )
+            })
+    };
+    for (k, v) in query_pairs(raw)? {
+        match k.as_str() {
+            k2 if k2 == key => name = Some(v),
+            "from_ms" => range.from_ms = Some(time(&v, "from_ms")?),
+            "to_ms" => range.to_ms = Some(time(&v, "to_ms")?),
+            "span_ms" => {
+                range.span_ms = Some(
+                    v.parse::<i64>()
+                        .ok()
+                        .filter(|s| (60_000..=series::MAX_SPAN_MS).contains(s))
+                        .ok_or_else(|| {
+                            error(
+                                400,
+                                &format!(
+                                    "`span_ms` must be 60000 to {} (one minute to 20 years, ms)",
+                                    series::MAX_SPAN_MS
+                                ),
+                            )
+                        })?,
+                )
+            }
+            "buckets" => {
+                let max = series::MAX_BUCKETS;
+                range.buckets = v
+                    .parse()
+                    .ok()
+                    .filter(|n| (1..=max).contains(n))
+                    .ok_or_else(|| error(400, &format!("`buckets` must be 1 to {max}")))?
+            }
+            "token" => {}
+            other => return Err(unknown_parameter(other)),
+        }
+    }
+    if let (Some(a), Some(b)) = (range.from_ms, range.to_ms) {
+        if b <= a {
+            return Err(error(400, "`to_ms` must be after `from_ms`"));
+        }
+    }
+    if range.from_ms.is_some() && range.span_ms.is_some() {
+        return Err(error(400, "give `from_ms` or `span_ms`, not both"));
+    }
+    let name = name.ok_or_else(|| error(400, &format!("`{key}` is needed")))?;
+    Ok((name, range))
+}
+
+/// `GET /api/series/truck?truck=ID`: a truck's rack, pitch and roll (minimum and maximum), the mean
+/// of its moving samples by load state (the static bias's trend), its largest DFC, payload and speed,
+/// per bucket (docs/FEED.md).
+async fn series_truck(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let (truck, range) = match series_query(raw.as_deref(), "truck") {
+        Ok(q) => q,
+        Err(r) => return r,
+    };
+    let feed = app.feed.clone();
+    let answer = blocking(move || {
+        feed.series.catch_up();
+        feed.series.truck(&truck, range).ok_or_else(|| {
+            error(
+                404,
+                &format!("no minutes of truck {} (minutes.jsonl)", named(&truck)),
+            )
+        })
+    })
+    .await;
+    match answer {
+        Ok(text) => json(200, text),
+        Err(r) => r,
+    }
+}
+
+/// `GET /api/series/segment?segment=N`: a segment's passes, tonnage and G(n0) with its standard
+/// error per bucket, when it was graded, and the last grading's before and after (docs/FEED.md).
+async fn series_segment(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
+    let (segment, range) = match series_query(raw.as_deref(), "segment") {
+        Ok(q) => q,
+        Err(r) => return r,
+    };
+    let Some(segment) = segment.parse::<u32>().ok() else {
+        return error(
+            400,
+            "`segment` must be a segment number (segments.json's `segment`)",
+        );
+    };
+    let feed = app.feed.clone();
+    let answer = blocking(move || {
+        feed.series.catch_up();
+        let orders = Store::open(&feed.orders_db)
+            .and_then(|s| s.all())
+            .map_err(order_error)?;
+        let mut gradings: Vec<i64> = orders
+            .iter()
+            .filter(|o| o.segment == segment as usize)
+            .filter_map(|o| o.graded_ms)
+            .collect();
+        gradings.sort_unstable();
+        let passes = feed
+            .compare_passes
+            .load(std::sync::atomic::Ordering::Relaxed);
+        feed.series
+            .segment(segment, range, &gradings, passes)
+            .ok_or_else(|| {
+                error(
+                    404,
+                    &format!("no minutes of segment {segment} (minutes.jsonl)"),
+                )
+            })
+    })
+    .await;
+    match answer {
+        Ok(text) => json(200, text),
+        Err(r) => r,
+    }
 }
 
 /// What a crew action's body takes: the work orders' actions need `at_ms` in any body; the incidents'
@@ -826,6 +982,9 @@ pub fn router(
         .route("/dashboard.js", get(dashboard_js))
         .route("/dashboard.css", get(dashboard_css))
         .route("/favicon.svg", get(dashboard_icon))
+        .route("/uplot.js", get(uplot_js))
+        .route("/uplot.css", get(uplot_css))
+        .route("/uplot.LICENSE.txt", get(uplot_license))
         .route("/api/segments", get(segments))
         .route("/api/segments.geojson", get(segments_geojson))
         .route("/api/roads.geojson", get(roads_geojson))
@@ -834,6 +993,8 @@ pub fn router(
         .route("/api/fatigue", get(fatigue))
         .route("/api/fleet", get(fleet))
         .route("/api/view", get(view))
+        .route("/api/series/truck", get(series_truck))
+        .route("/api/series/segment", get(series_segment))
         .route("/api/orders/{id}/{action}", post(act))
         .route("/api/incidents", get(incidents))
         .route("/api/incidents/{id}", get(incident))
