@@ -905,6 +905,28 @@ impl StopSignals {
 mod tests {
     use super::*;
 
+    /// The vendored uPlot is the release its README names (version, licence), and the page loads it
+    /// from the feed before its own script.
+    #[test]
+    fn the_vendored_uplot_is_the_release_its_readme_names() {
+        let readme = include_str!("vendor/uplot/README.md");
+        assert!(routes::UPLOT_JS.starts_with("/*! https://github.com/leeoniya/uPlot (v1.6.32) */"));
+        assert!(readme.contains("Version 1.6.32"));
+        assert!(routes::UPLOT_LICENSE.starts_with("The MIT License (MIT)"));
+        let html = routes::DASHBOARD_HTML;
+        let (ours, theirs) = (
+            html.find("/dashboard.js").unwrap(),
+            html.find("/uplot.js").unwrap(),
+        );
+        assert!(theirs < ours, "uPlot loads before the page's script");
+        // Nothing from elsewhere: no address but the SVG namespace's (a name, never fetched).
+        let addresses = html.matches("http").count();
+        assert_eq!(
+            addresses,
+            html.matches("\"http://www.w3.org/2000/svg\"").count()
+        );
+    }
+
     #[test]
     fn token_rule() {
         let local: SocketAddr = "127.0.0.1:8642".parse().unwrap();
