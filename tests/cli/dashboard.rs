@@ -709,6 +709,18 @@ fn the_charts_on_the_sample() {
     browser.run("document.getElementById('health').scrollIntoView()");
     browser.screenshot(&shots_dir().join("health-1024x768.png"));
 
+    // A truck without minutes (a folder of an older replay, a truck not yet heard from): no other
+    // truck's lines stay on its charts (found from outside), and no console error.
+    run("pickTruck('HT999')");
+    wait_for("the empty charts", || {
+        points("chart-torsion") == 0
+            && run("return document.querySelectorAll('#chart-torsion canvas').length") == json!(0)
+    });
+    assert!(run("return document.getElementById('chart-torsion').textContent")
+        .as_str()
+        .unwrap()
+        .contains("no minutes"));
+
     let urls = run("return [location.href].concat(performance.getEntriesByType('resource').map((e) => e.name))");
     let prefix = format!("http://{addr}/");
     for u in urls.as_array().unwrap() {

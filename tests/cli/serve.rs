@@ -1025,7 +1025,19 @@ fn every_answer_forbids_framing_inline_script_and_caching() {
     assert_guarded_head("/", &head, false);
     assert!(page.contains(r#"<script src="/dashboard.js"></script>"#));
     assert!(page.contains(r#"<link rel="stylesheet" href="/dashboard.css">"#));
-    assert_eq!(page.matches("<script").count(), 1, "one script, a file");
+    // Two scripts, each a file of the feed's own with nothing inline: the vendored charts library and
+    // the page's script (#36 added the first).
+    assert!(page.contains(r#"<script src="/uplot.js"></script>"#));
+    assert_eq!(
+        page.matches("<script").count(),
+        2,
+        "two scripts, both files"
+    );
+    assert_eq!(
+        page.matches("<script src=\"/").count(),
+        page.matches("></script>").count(),
+        "every script a file of the feed, with an empty body"
+    );
     assert!(
         !page.contains("<style")
             && !page.contains("style=")
@@ -1042,6 +1054,9 @@ fn every_answer_forbids_framing_inline_script_and_caching() {
         ),
         ("/dashboard.css", "text/css; charset=utf-8", "#map"),
         ("/favicon.svg", "image/svg+xml", "<svg"),
+        ("/uplot.js", "text/javascript; charset=utf-8", "uPlot"),
+        ("/uplot.css", "text/css; charset=utf-8", ".uplot"),
+        ("/uplot.LICENSE.txt", "text/plain; charset=utf-8", "MIT"),
     ] {
         let (status, head, body) = http_full(&addr, "GET", path, &[], None);
         assert_eq!(status, 200, "{path}");
@@ -1876,8 +1891,13 @@ fn the_series_routes_answer_from_minutes_jsonl_and_refuse_bad_parameters() {
     assert_eq!(s["last_grading"], Value::Null);
 
     for (path, status, says) in [
-        ("/api/series/truck?truck=HT999", 404, "no minutes of truck"),
         ("/api/series/truck", 400, "`truck` is needed"),
+        ("/api/series/truck?truck=HT101&buckets=+5", 400, "`buckets`"),
+        (
+            "/api/series/truck?truck=HT101&from_ms=+1561982640000",
+            400,
+            "`from_ms`",
+        ),
         ("/api/series/truck?truck=HT101&buckets=0", 400, "`buckets`"),
         (
             "/api/series/truck?truck=HT101&buckets=5001",
@@ -1921,11 +1941,7 @@ fn the_series_routes_answer_from_minutes_jsonl_and_refuse_bad_parameters() {
             "unknown parameter",
         ),
         ("/api/series/segment?segment=-1", 400, "segment number"),
-        (
-            "/api/series/segment?segment=99999",
-            404,
-            "no minutes of segment",
-        ),
+        ("/api/series/segment?segment=+47", 400, "segment number"),
     ] {
         let (got, body) = get(path);
         assert_eq!(got, status, "{path}: {body}");
@@ -1935,25 +1951,117 @@ fn the_series_routes_answer_from_minutes_jsonl_and_refuse_bad_parameters() {
         );
     }
 
-    // Half a line, then its end: taken once whole. Then the file written anew: read anew.
+    // A truck or segment without minutes: empty columns (the page says so; a 404 would be a console
+    // error on a folder of an older replay).
+    let (status, none) = get("/api/series/truck?truck=HT999");
+    assert_eq!(
+        (status, none["minutes"].clone(), none["t"].clone()),
+        (200, json!(0), json!([]))
+    );
+    let (status, none) = get("/api/series/segment?segment=99999");
+    assert_eq!((status, none["minutes"].clone()), (200, json!(0)));
+
+    // Buckets on whole minutes whatever the range's ends (found from outside: span_ms=90000 drew a
+    // minute 30 s early); the minute a range begins in is in it.
+    let minutes = |a: &Value| -> Vec<i64> {
+        a["t"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_i64().unwrap())
+            .collect()
+    };
+    let last = ht101.last().unwrap()["minute_ms"].as_i64().unwrap();
+    for q in [
+        "span_ms=90000".to_string(),
+        "span_ms=60001&buckets=1".to_string(),
+        format!("span_ms=7200000&to_ms={}", last + 123),
+        format!("from_ms={}&to_ms={}", last - 600_000 + 500, last + 500),
+    ] {
+        let (status, a) = get(&format!("/api/series/truck?truck=HT101&{q}"));
+        assert_eq!(status, 200, "{q}: {a}");
+        assert_eq!(a["bucket_ms"].as_i64().unwrap() % 60_000, 0, "{q}: {a}");
+        assert_eq!(a["from_ms"].as_i64().unwrap() % 60_000, 0, "{q}: {a}");
+        assert!(minutes(&a).iter().all(|t| t % 60_000 == 0), "{q}: {a}");
+        let ts = minutes(&a);
+        let width = a["bucket_ms"].as_i64().unwrap();
+        assert!(
+            *ts.last().unwrap() + width > last,
+            "{q}: the last minute is in: {a}"
+        );
+    }
+    let (_, a) = get(&format!(
+        "/api/series/truck?truck=HT101&from_ms={}&to_ms={}&buckets=5000",
+        last - 600_000 + 500,
+        last + 500
+    ));
+    assert_eq!(minutes(&a).first(), Some(&(last - 600_000)), "{a}");
+    // A span longer than the log is as long as asked, not cut to the log (found from outside: 30
+    // days gave 3-minute buckets).
+    let (_, a) = get("/api/series/truck?truck=HT101&span_ms=2592000000&buckets=600");
+    assert_eq!(a["bucket_ms"], 72 * 60_000);
+    assert_eq!(
+        a["to_ms"].as_i64().unwrap() - a["from_ms"].as_i64().unwrap(),
+        2_592_000_000
+    );
+
+    // A line with values beyond any truck's (1e308 would read as infinite and blank its bucket) is
+    // left out, and the bucket's maximum is the other minutes'.
     let path = out.join("minutes.jsonl");
-    let mut line = text.lines().next().unwrap().replace("HT101", "HT777");
-    let rest = line.split_off(40);
+    let mut huge = ht101[0].clone();
+    huge["truck"] = json!("HT555");
+    huge["max_kpa"] = json!([1e308, 1e307, 1.7e308]);
+    let mut second = ht101[1].clone();
+    second["truck"] = json!("HT555");
     std::fs::OpenOptions::new()
         .append(true)
         .open(&path)
         .unwrap()
-        .write_all(line.as_bytes())
+        .write_all(format!("{huge}\n{second}\n").as_bytes())
         .unwrap();
-    assert_eq!(get("/api/series/truck?truck=HT777").0, 404);
-    let mut f = std::fs::OpenOptions::new()
-        .append(true)
-        .open(&path)
-        .unwrap();
-    f.write_all(format!("{rest}\n").as_bytes()).unwrap();
-    assert_eq!(get("/api/series/truck?truck=HT777").0, 200);
+    let (_, a) = get("/api/series/truck?truck=HT555&buckets=1");
+    assert_eq!(a["minutes"], 1, "{a}");
+    assert_eq!(a["rack_max_kpa"][0].as_f64(), second["max_kpa"][0].as_f64());
+
+    // Half a line, then its end: taken once whole.
+    let mut line = text.lines().next().unwrap().replace("HT101", "HT777");
+    let rest = line.split_off(40);
+    let append = |bytes: &[u8]| {
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .unwrap()
+            .write_all(bytes)
+            .unwrap()
+    };
+    append(line.as_bytes());
+    assert_eq!(get("/api/series/truck?truck=HT777").1["minutes"], 0);
+    append(format!("{rest}\n").as_bytes());
+    assert_eq!(get("/api/series/truck?truck=HT777").1["minutes"], 1);
+
+    // Written anew in place, longer than before (a replay run again into the folder: found from
+    // outside, the feed read on from its old offset), then replaced by a file of the same size:
+    // read anew each time.
+    let renamed = text.replace("\"HT101\"", "\"HT606\"");
+    std::fs::write(&path, format!("{renamed}{renamed}")).unwrap();
+    assert_eq!(get("/api/series/truck?truck=HT101").1["minutes"], 0);
+    assert_eq!(get("/api/series/truck?truck=HT777").1["minutes"], 0);
+    assert_eq!(
+        get("/api/series/truck?truck=HT606").1["minutes"],
+        ht101.len()
+    );
+    let same_size = format!("{renamed}{renamed}").replace("\"HT606\"", "\"HT707\"");
+    let moved = out.join("minutes.new");
+    std::fs::write(&moved, &same_size).unwrap();
+    std::fs::rename(&moved, &path).unwrap();
+    assert_eq!(get("/api/series/truck?truck=HT606").1["minutes"], 0);
+    assert_eq!(
+        get("/api/series/truck?truck=HT707").1["minutes"],
+        ht101.len()
+    );
+    // Written anew shorter: read anew.
     std::fs::write(&path, text.lines().next().unwrap().to_string() + "\n").unwrap();
     let (status, a) = get("/api/series/truck?truck=HT101");
     assert_eq!((status, a["minutes"].clone()), (200, json!(1)));
-    assert_eq!(get("/api/series/truck?truck=HT777").0, 404);
+    assert_eq!(get("/api/series/truck?truck=HT707").1["minutes"], 0);
 }

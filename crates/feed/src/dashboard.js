@@ -491,6 +491,28 @@ function plot(id, opts, data) {
     legend: { live: true }, cursor: { drag: { x: true, y: false } } };
   charts.set(id, new uPlot(Object.assign(base, opts), data, el));
 }
+// Reference levels (the torsion limit, 110 % and 120 % of rated, the grading level) as lines across
+// the whole plot, drawn after the series: as series of their own they would break with the data.
+const levels = (list) => ({ hooks: { draw: [(u) => {
+  const c = u.ctx;
+  for (const { value, scale, stroke } of list()) {
+    if (value === null || !Number.isFinite(value)) { continue; }
+    const y = u.valToPos(value, scale || "y", true);
+    if (y < u.bbox.top || y > u.bbox.top + u.bbox.height) { continue; }
+    c.save();
+    c.strokeStyle = stroke;
+    c.lineWidth = 2;
+    c.setLineDash([8, 4]);
+    c.beginPath(); c.moveTo(u.bbox.left, y); c.lineTo(u.bbox.left + u.bbox.width, y); c.stroke();
+    c.restore();
+  }
+}] } });
+// Empties a chart (a truck or segment whose series could not be had): no other truck's lines stay.
+function unplot(id, why) {
+  if (charts.has(id)) { charts.get(id).destroy(); charts.delete(id); }
+  const el = $(id);
+  if (el) { el.replaceChildren(); el.textContent = why; el.dataset.points = 0; }
+}
 const line = (label, stroke, extra) => Object.assign({ label, stroke, width: 2, spanGaps: false }, extra || {});
 const dashed = (label, stroke) => line(label, stroke, { dash: [6, 4], width: 1.5 });
 const bucketWords = (ms) => ms < 3600000 ? `${ms / 60000} min` : `${(ms / 3600000).toFixed(ms % 3600000 ? 1 : 0)} h`;
@@ -510,19 +532,18 @@ function segmentChart(n) {
   api(`/api/series/segment?segment=${n}&buckets=${buckets(el)}`).then((a) => {
     segmentChartAt.data = a;
     if ($("card").dataset.segment === String(n)) { drawSegmentChart(a); }
-  }).catch((e) => { if ($("chart-segment")) { $("chart-segment").textContent = e.message.includes("404") ? "no minutes for this segment yet" : e.message; } });
+  }).catch((e) => unplot("chart-segment", e.message));
 }
 function drawSegmentChart(a) {
   const g = (i) => a.g_n0_e6_m3[i];
   const se = (k) => (i) => a.g_n0_e6_m3[i] === null ? null : a.g_n0_e6_m3[i] + k * a.g_n0_se_e6_m3[i];
-  const level = () => view.grading_g_n0_e6_m3;
   const gradings = a.gradings.map((ms) => ms / 1000);
+  const grading = levels(() => [{ value: view.grading_g_n0_e6_m3, stroke: "#c62828" }]).hooks.draw[0];
   plot("chart-segment", {
     height: 200,
-    series: [{}, line("G(n0) 1e-6 m³", "#111"), dashed("+1 s.e.", "#555"), dashed("−1 s.e.", "#555"),
-      line("grading level", "#c62828", { width: 2 })],
+    series: [{}, line("G(n0) 1e-6 m³", "#111"), dashed("+1 s.e.", "#555"), dashed("−1 s.e.", "#555")],
     axes: [{}, { label: "G(n0), 1e-6 m³", size: 60 }],
-    hooks: { draw: [(u) => {
+    hooks: { draw: [grading, (u) => {
       const c = u.ctx;
       c.save();
       c.strokeStyle = "#2e7d32";
@@ -534,7 +555,7 @@ function drawSegmentChart(a) {
       }
       c.restore();
     }] },
-  }, columns(a, [g, se(1), se(-1), level]));
+  }, columns(a, [g, se(1), se(-1)]));
   const last = a.last_grading;
   const stat = (s) => s.g_n0_e6_m3 === null ? `no estimate (${s.passes} passes)` :
     `${s.g_n0_e6_m3.toFixed(0)} ± ${s.g_n0_se_e6_m3.toFixed(0)} (${s.passes} passes)`;
@@ -571,14 +592,15 @@ function truckCharts() {
   api(`/api/series/truck?truck=${encodeURIComponent(name)}&buckets=${buckets(el)}${span ? `&span_ms=${span}` : ""}`).then((a) => {
     if (name !== healthTruck) { return; }
     const p = (col) => (i) => a[col][i] === null ? null : pressure(a[col][i]);
-    const limit = (k) => () => k * pressure(view.torsion_kpa);
+    const limit = pressure(view.torsion_kpa);
     const axis = { label: pressureUnit(), size: 60 };
-    plot("chart-torsion", {
+    plot("chart-torsion", Object.assign({
       series: [{}, line("rack max", RACK), dashed("rack min", RACK), line("pitch max", PITCH), dashed("pitch min", PITCH),
-        line("roll max", ROLL), dashed("roll min", ROLL), line("+limit", "#757575", { width: 1 }), line("−limit", "#757575", { width: 1 })],
+        line("roll max", ROLL), dashed("roll min", ROLL)],
       axes: [{}, axis],
-    }, columns(a, [p("rack_max_kpa"), p("rack_min_kpa"), p("pitch_max_kpa"), p("pitch_min_kpa"), p("roll_max_kpa"),
-      p("roll_min_kpa"), limit(1), limit(-1)]));
+    }, levels(() => [{ value: limit, stroke: "#424242" }, { value: -limit, stroke: "#424242" }])),
+    columns(a, [p("rack_max_kpa"), p("rack_min_kpa"), p("pitch_max_kpa"), p("pitch_min_kpa"), p("roll_max_kpa"),
+      p("roll_min_kpa")]));
     plot("chart-bias", {
       series: [{}, line("rack loaded", RACK), line("pitch loaded", PITCH), line("roll loaded", ROLL),
         dashed("rack empty", RACK), dashed("pitch empty", PITCH), dashed("roll empty", ROLL)],
@@ -587,14 +609,19 @@ function truckCharts() {
       p("moving_empty_rack_kpa"), p("moving_empty_pitch_kpa"), p("moving_empty_roll_kpa")]));
     const t = fleet.trucks.find((x) => x.truck === name);
     const rated = t && t.payload ? t.payload.rated_payload_t : null;
-    const share = (k) => () => rated === null ? null : mass(k * rated);
-    plot("chart-payload", {
-      series: [{}, line(`payload ${massUnit()}`, "#111", { scale: "t" }), line("110 % of rated", "#f9a825", { scale: "t", width: 1.5 }),
-        line("120 % of rated", "#c62828", { scale: "t", width: 1.5 }), line("DFC max", "#1565c0", { scale: "dfc", width: 1 })],
+    const share = (k) => rated === null ? null : mass(k * rated);
+    plot("chart-payload", Object.assign({
+      series: [{}, line(`payload ${massUnit()}`, "#111", { scale: "t" }), line("DFC max", "#1565c0", { scale: "dfc", width: 1 })],
       axes: [{}, { scale: "t", label: massUnit(), size: 60 }, { scale: "dfc", side: 1, label: "DFC", grid: { show: false } }],
-    }, columns(a, [(i) => a.payload_t[i] === null ? null : mass(a.payload_t[i]), share(1.1), share(1.2), (i) => a.dfc_max[i]]));
+      // The policy's lines inside the chart: the payload scale reaches 125 % of rated at least.
+      scales: { t: { range: (u, lo, hi) => [Math.min(lo ?? 0, share(0.8) ?? lo), Math.max(hi ?? 1, share(1.25) ?? hi)] } },
+    }, levels(() => [{ value: share(1.1), scale: "t", stroke: "#f9a825" }, { value: share(1.2), scale: "t", stroke: "#c62828" }])),
+    columns(a, [(i) => a.payload_t[i] === null ? null : mass(a.payload_t[i]), (i) => a.dfc_max[i]]));
     $("health-note").textContent = `— ${a.minutes} minutes, ${bucketWords(a.bucket_ms)} buckets`;
-  }).catch((e) => { $("health-note").textContent = `— ${e.message}`; });
+  }).catch((e) => {
+    $("health-note").textContent = `— ${e.message}`;
+    for (const id of ["chart-torsion", "chart-bias", "chart-payload"]) { unplot(id, "no series"); }
+  });
 }
 
 function addAlert(a, top) {

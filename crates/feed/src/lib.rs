@@ -111,6 +111,8 @@ pub struct Feed {
     poke: Mutex<mpsc::Sender<()>>,
 }
 
+/// How often the series are read up to the end of minutes.jsonl without a request.
+const SERIES_EVERY: Duration = Duration::from_secs(5);
 /// How often the order watcher looks at the database for changes made by other processes.
 const ORDERS_EVERY: Duration = Duration::from_millis(250);
 const EMPTY_GEOJSON: &str = r#"{"type":"FeatureCollection","features":[]}"#;
@@ -141,15 +143,17 @@ impl Feed {
             poke: Mutex::new(tx),
         });
         feed.reload_summary();
-        // The series read once now, off the caller's thread (a month's minutes.jsonl takes a second
-        // or two), so that the first chart does not wait for it; each request then reads what came.
+        // The series read now and then every few seconds, off the requests' threads (a month's
+        // minutes.jsonl takes a second or two at first), so that a chart does not wait for what the
+        // file gained while nobody asked; each request reads what came since the last look.
         let warm = Arc::downgrade(&feed);
         std::thread::Builder::new()
             .name("feed-series".into())
-            .spawn(move || {
-                if let Some(feed) = warm.upgrade() {
-                    feed.series.catch_up();
-                }
+            .spawn(move || loop {
+                let Some(feed) = warm.upgrade() else { return };
+                feed.series.catch_up();
+                drop(feed);
+                std::thread::sleep(SERIES_EVERY);
             })
             .map_err(FeedError::Runtime)?;
         let weak = Arc::downgrade(&feed);

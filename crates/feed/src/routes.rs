@@ -345,6 +345,11 @@ async fn fleet(State(app): State<App>, RawQuery(raw): RawQuery) -> Response {
     fixed_answer(raw.as_deref(), || app.feed.fleet())
 }
 
+/// A number as a series route takes it: decimal digits only (Rust's parser also takes `+5`).
+fn digits(v: &str) -> Option<&str> {
+    (!v.is_empty() && v.len() <= 20 && v.bytes().all(|b| b.is_ascii_digit())).then_some(v)
+}
+
 /// The parameters of `GET /api/series/truck` and `/api/series/segment`: the series' `key` (`truck`
 /// or `segment`), `from_ms`, `to_ms`, `span_ms` and `buckets`.
 fn series_query(raw: Option<&str>, key: &str) -> Result<(String, series::Range), Response> {
@@ -356,8 +361,8 @@ fn series_query(raw: Option<&str>, key: &str) -> Result<(String, series::Range),
         buckets: series::DEFAULT_BUCKETS,
     };
     let time = |v: &str, k: &str| {
-        v.parse::<i64>()
-            .ok()
+        digits(v)
+            .and_then(|v| v.parse::<i64>().ok())
             .filter(|t| haulmon_engine::orders::check_time(*t).is_ok())
             .ok_or_else(|| {
                 error(
@@ -376,8 +381,8 @@ fn series_query(raw: Option<&str>, key: &str) -> Result<(String, series::Range),
             "to_ms" => range.to_ms = Some(time(&v, "to_ms")?),
             "span_ms" => {
                 range.span_ms = Some(
-                    v.parse::<i64>()
-                        .ok()
+                    digits(&v)
+                        .and_then(|v| v.parse::<i64>().ok())
                         .filter(|s| (60_000..=series::MAX_SPAN_MS).contains(s))
                         .ok_or_else(|| {
                             error(
@@ -392,9 +397,8 @@ fn series_query(raw: Option<&str>, key: &str) -> Result<(String, series::Range),
             }
             "buckets" => {
                 let max = series::MAX_BUCKETS;
-                range.buckets = v
-                    .parse()
-                    .ok()
+                range.buckets = digits(&v)
+                    .and_then(|v| v.parse().ok())
                     .filter(|n| (1..=max).contains(n))
                     .ok_or_else(|| error(400, &format!("`buckets` must be 1 to {max}")))?
             }
@@ -425,12 +429,7 @@ async fn series_truck(State(app): State<App>, RawQuery(raw): RawQuery) -> Respon
     let feed = app.feed.clone();
     let answer = blocking(move || {
         feed.series.catch_up();
-        feed.series.truck(&truck, range).ok_or_else(|| {
-            error(
-                404,
-                &format!("no minutes of truck {} (minutes.jsonl)", named(&truck)),
-            )
-        })
+        Ok(feed.series.truck(&truck, range))
     })
     .await;
     match answer {
@@ -446,7 +445,7 @@ async fn series_segment(State(app): State<App>, RawQuery(raw): RawQuery) -> Resp
         Ok(q) => q,
         Err(r) => return r,
     };
-    let Some(segment) = segment.parse::<u32>().ok() else {
+    let Some(segment) = digits(&segment).and_then(|s| s.parse::<u32>().ok()) else {
         return error(
             400,
             "`segment` must be a segment number (segments.json's `segment`)",
@@ -467,14 +466,7 @@ async fn series_segment(State(app): State<App>, RawQuery(raw): RawQuery) -> Resp
         let passes = feed
             .compare_passes
             .load(std::sync::atomic::Ordering::Relaxed);
-        feed.series
-            .segment(segment, range, &gradings, passes)
-            .ok_or_else(|| {
-                error(
-                    404,
-                    &format!("no minutes of segment {segment} (minutes.jsonl)"),
-                )
-            })
+        Ok(feed.series.segment(segment, range, &gradings, passes))
     })
     .await;
     match answer {

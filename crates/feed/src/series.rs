@@ -29,6 +29,9 @@ pub const MAX_SPAN_MS: i64 = 20 * 366 * 86_400_000;
 /// Bytes read from the file per step; a line longer than this is no record of ours.
 const BLOCK: usize = 8 << 20;
 const MINUTE_MS: i64 = 60_000;
+/// The largest magnitude a value of a line may have (kPa, t, km/h, 1e-6 m³): far beyond any truck's,
+/// far within f32's range.
+const MAX_VALUE: f64 = 1e9;
 /// The last minute of 9999-12-31, ms.
 const MAX_MINUTE_MS: i64 = 253_402_300_740_000;
 
@@ -86,11 +89,42 @@ struct Line<'a> {
 /// tonnage_t]` (docs/OUTPUTS.md).
 type SegmentEntry = (u32, u32, u32, u32, Option<f64>, Option<f64>, f64);
 
-/// Where the follower stands in the rotated log: part and byte offset.
+/// Where the follower stands in the rotated log: part and byte offset, with the first and the last
+/// bytes it read of that part (up to [`PRINT`] each), by which a look sees that the file was written
+/// anew in place (a replay run again into the folder) or replaced by another of any length.
 struct Tail {
     log: RotatedLog,
     part: u64,
     offset: u64,
+    head: Vec<u8>,
+    before: Vec<u8>,
+}
+
+/// Bytes compared at the start of the part and before the offset.
+const PRINT: usize = 4096;
+
+impl Tail {
+    fn at_start(log: RotatedLog) -> Tail {
+        let part = log.parts().ok().and_then(|p| p.first().map(|p| p.number));
+        Tail {
+            log,
+            part: part.unwrap_or(1),
+            offset: 0,
+            head: Vec::new(),
+            before: Vec::new(),
+        }
+    }
+}
+
+/// `n` bytes of `f` from `at` (fewer at its end).
+fn bytes_at(f: &mut std::fs::File, at: u64, n: usize) -> Vec<u8> {
+    let mut buf = vec![0u8; n];
+    if f.seek(SeekFrom::Start(at)).is_err() {
+        return Vec::new();
+    }
+    let got = read_full(f, &mut buf).unwrap_or(0);
+    buf.truncate(got);
+    buf
 }
 
 #[derive(Default)]
@@ -141,6 +175,29 @@ impl Held {
             || l.minute_ms.rem_euclid(MINUTE_MS) != 0
             || l.truck.is_empty()
             || l.truck.len() > 256
+        {
+            self.refused += 1;
+            return;
+        }
+        // Values no truck gives (beyond f32's range they would read as infinite, and one such
+        // minute would blank its bucket): the line is refused.
+        let plausible = |v: f64| v.abs() <= MAX_VALUE;
+        let triples = [
+            Some(l.min_kpa),
+            Some(l.max_kpa),
+            l.moving_empty_mean_kpa,
+            l.moving_loaded_mean_kpa,
+        ];
+        let scalars = [l.dfc_max, l.payload_t.unwrap_or(0.0), l.speed_kmh];
+        let segments_plausible = l.segments.iter().all(|e| {
+            e.3 <= e.1
+                && plausible(e.4.unwrap_or(0.0))
+                && plausible(e.5.unwrap_or(0.0))
+                && plausible(e.6)
+        });
+        if !(triples.iter().flatten().flatten().all(|&v| plausible(v))
+            && scalars.iter().all(|&v| plausible(v))
+            && segments_plausible)
         {
             self.refused += 1;
             return;
@@ -238,16 +295,8 @@ pub struct Series {
 impl Series {
     pub fn new(out_dir: &Path) -> Series {
         let log = RotatedLog::at(&out_dir.join("minutes.jsonl"));
-        let part = log.parts().ok().and_then(|p| p.first().map(|p| p.number));
         Series {
-            state: Mutex::new((
-                Tail {
-                    log,
-                    part: part.unwrap_or(1),
-                    offset: 0,
-                },
-                Held::default(),
-            )),
+            state: Mutex::new((Tail::at_start(log), Held::default())),
         }
     }
 
@@ -255,17 +304,26 @@ impl Series {
     pub fn catch_up(&self) {
         let mut guard = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         let (tail, held) = &mut *guard;
+        let refused = held.refused;
         read_appended(tail, held);
+        if held.refused > refused {
+            tracing::warn!(
+                file = %tail.log.active_path().display(),
+                lines = held.refused - refused,
+                "feed: lines of minutes.jsonl that are no minute record (damaged, cut short, or \
+                 values beyond any truck's) were left out of the charts"
+            );
+        }
     }
 
-    /// `GET /api/series/truck`'s answer, or None when the truck has no minutes.
-    pub fn truck(&self, truck: &str, range: Range) -> Option<String> {
+    /// `GET /api/series/truck`'s answer; a truck without minutes has none in any bucket.
+    pub fn truck(&self, truck: &str, range: Range) -> String {
         let guard = self.state.lock().unwrap_or_else(PoisonError::into_inner);
-        let list = guard.1.trucks.get(truck)?;
-        Some(truck_answer(truck, list, range))
+        let list = guard.1.trucks.get(truck).map_or(&[][..], Vec::as_slice);
+        truck_answer(truck, list, range)
     }
 
-    /// `GET /api/series/segment`'s answer, or None when the segment has no minutes. `gradings`:
+    /// `GET /api/series/segment`'s answer (a segment without minutes has none in any bucket). `gradings`:
     /// when the segment was graded (its work orders' `graded_ms`), in time order; the last one is
     /// compared over `compare_passes` passes either side.
     pub fn segment(
@@ -274,16 +332,14 @@ impl Series {
         range: Range,
         gradings: &[i64],
         compare_passes: u64,
-    ) -> Option<String> {
+    ) -> String {
         let guard = self.state.lock().unwrap_or_else(PoisonError::into_inner);
-        let list = guard.1.segments.get(&segment)?;
-        Some(segment_answer(
-            segment,
-            list,
-            range,
-            gradings,
-            compare_passes,
-        ))
+        let list = guard
+            .1
+            .segments
+            .get(&segment)
+            .map_or(&[][..], Vec::as_slice);
+        segment_answer(segment, list, range, gradings, compare_passes)
     }
 
     /// The trucks and segments held, and the lines refused, unheld and let go since the start.
@@ -300,9 +356,14 @@ impl Series {
     }
 }
 
-/// Whole lines appended to the log since `tail`, a block at a time, into `held`. A part shorter than
-/// where the tail stood is a new file (a replay run again into the folder): everything is read anew.
+/// Whole lines appended to the log since `tail`, a block at a time, into `held`. A part whose first
+/// or last read bytes are no longer where they were is another file (a replay run again into the
+/// folder, a file moved over it): everything is read anew, from the log's first part.
 fn read_appended(tail: &mut Tail, held: &mut Held) {
+    if tail.offset > 0 && !still_the_same(tail) {
+        *held = Held::default();
+        *tail = Tail::at_start(RotatedLog::at(&tail.log.active_path()));
+    }
     let Ok(parts) = tail.log.parts() else { return };
     // The part the tail stood in was deleted (kept too briefly): on from the oldest left.
     if !parts.iter().any(|p| p.number == tail.part) {
@@ -319,11 +380,8 @@ fn read_appended(tail: &mut Tail, held: &mut Held) {
             continue;
         };
         let len = file.metadata().map_or(0, |m| m.len());
-        if len < tail.offset {
-            *held = Held::default();
-            tail.offset = 0;
-        }
         let mut buf = vec![0u8; BLOCK];
+        let start = tail.offset;
         while tail.offset < len {
             if file.seek(SeekFrom::Start(tail.offset)).is_err() {
                 break;
@@ -352,7 +410,30 @@ fn read_appended(tail: &mut Tail, held: &mut Held) {
                 None => break,
             }
         }
+        if tail.offset != start || tail.head.is_empty() {
+            tail.head = bytes_at(&mut file, 0, PRINT.min(tail.offset as usize));
+            let from = tail.offset.saturating_sub(PRINT as u64);
+            tail.before = bytes_at(&mut file, from, (tail.offset - from) as usize);
+        }
     }
+}
+
+/// Whether the part the tail stands in still begins, and still reads up to the offset, as it did.
+fn still_the_same(tail: &Tail) -> bool {
+    let Ok(Some(mut file)) = tail
+        .log
+        .open_part(tail.part, tail.log.active_number().ok() == Some(tail.part))
+    else {
+        // Gone (rotated away and deleted): the parts after it are read on.
+        return true;
+    };
+    let len = file.metadata().map_or(0, |m| m.len());
+    if len < tail.offset {
+        return false;
+    }
+    let from = tail.offset - tail.before.len() as u64;
+    bytes_at(&mut file, 0, tail.head.len()) == tail.head
+        && bytes_at(&mut file, from, tail.before.len()) == tail.before
 }
 
 fn read_full(f: &mut std::fs::File, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -386,17 +467,28 @@ fn bucket_ms(from: i64, to: i64, buckets: usize) -> i64 {
     (minutes.max(1) * MINUTE_MS as i128).min(i64::MAX as i128 / 2) as i64
 }
 
+fn ceil_minute(ms: i64) -> i64 {
+    ms.div_euclid(MINUTE_MS) * MINUTE_MS
+        + if ms.rem_euclid(MINUTE_MS) > 0 {
+            MINUTE_MS
+        } else {
+            0
+        }
+}
+
 /// The part of a time-ordered list within the range, the range's bounds and the bucket width.
 fn window<T>(list: &[T], r: Range, minute: impl Fn(&T) -> i64) -> (&[T], i64, i64, i64) {
     let first = list.first().map_or(0, &minute);
     let last = list.last().map_or(0, &minute) + MINUTE_MS;
-    let to = r.to_ms.unwrap_or(last);
+    // On whole minutes: `from` down to its minute (the minute it falls in is in the range), `to` up
+    // to the next (a minute that begins before it is in). A range that ends before it begins is empty.
+    let to = ceil_minute(r.to_ms.unwrap_or(last));
     let from = match (r.from_ms, r.span_ms) {
         (Some(f), _) => f,
-        (None, Some(span)) => to.saturating_sub(span).max(first.min(to)),
+        (None, Some(span)) => to.saturating_sub(span),
         (None, None) => first,
     };
-    let to = to.max(from);
+    let from = from.div_euclid(MINUTE_MS) * MINUTE_MS;
     let a = list.partition_point(|x| minute(x) < from);
     let b = list.partition_point(|x| minute(x) < to);
     (&list[a..b.max(a)], from, to, bucket_ms(from, to, r.buckets))
