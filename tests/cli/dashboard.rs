@@ -716,10 +716,12 @@ fn the_charts_on_the_sample() {
         points("chart-torsion") == 0
             && run("return document.querySelectorAll('#chart-torsion canvas').length") == json!(0)
     });
-    assert!(run("return document.getElementById('chart-torsion').textContent")
-        .as_str()
-        .unwrap()
-        .contains("no minutes"));
+    assert!(
+        run("return document.getElementById('chart-torsion').textContent")
+            .as_str()
+            .unwrap()
+            .contains("no minutes")
+    );
 
     let urls = run("return [location.href].concat(performance.getEntriesByType('resource').map((e) => e.name))");
     let prefix = format!("http://{addr}/");

@@ -279,16 +279,7 @@ pub fn generate(spec: &GenSpec, dir: &Path) -> std::io::Result<(Vec<PathBuf>, u6
 
 pub fn civil_add_days((y, m, d): (i32, u32, u32), add: u32) -> (i32, u32, u32) {
     let days = haulmon_core::time::days_from_civil(y as i64, m as i64, d as i64) + add as i64;
-    // Inverse of days_from_civil (H. Hinnant's civil_from_days).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + if month <= 2 { 1 } else { 0 };
+    let (year, month, day) = haulmon_core::time::civil_from_days(days);
     (year as i32, month as u32, day as u32)
 }
 

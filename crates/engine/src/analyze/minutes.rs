@@ -185,19 +185,11 @@ pub struct OnSegment {
 }
 
 /// `2019-07-01T12:05:00.000Z` for a minute's start: the form of `format_utc_ms`, without its
-/// formatter's cost on every line (H. Hinnant's `civil_from_days`).
+/// formatter's cost on every line.
 fn write_minute_utc(buf: &mut Vec<u8>, minute_ms: i64) {
     let secs = minute_ms.div_euclid(1000);
     let (days, in_day) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
+    let (y, m, d) = haulmon_core::time::civil_from_days(days);
     if !(0..=9999).contains(&y) {
         buf.extend_from_slice(format_utc_ms(minute_ms).as_bytes());
         return;
@@ -218,6 +210,35 @@ fn write_minute_utc(buf: &mut Vec<u8>, minute_ms: i64) {
     buf.push(b':');
     two(buf, in_day % 60);
     buf.extend_from_slice(b".000Z");
+}
+
+/// `v` with one decimal (`decimals` 1) or three (3), as `write_fixed` writes it, in one integer
+/// conversion: the lines' numbers are most of their cost.
+fn fixed(buf: &mut Vec<u8>, v: f64, decimals: u32) {
+    let scale = if decimals == 3 { 1000.0 } else { 10.0 };
+    let n = (v * scale).round();
+    if !n.is_finite() || n.abs() >= 9.0e15 {
+        write_fixed(buf, v, decimals);
+        return;
+    }
+    let n = n as i64;
+    if n < 0 {
+        buf.push(b'-');
+    }
+    let m = n.unsigned_abs();
+    if decimals == 3 {
+        buf.extend_from_slice(itoa::Buffer::new().format(m / 1000).as_bytes());
+        let f = m % 1000;
+        buf.extend_from_slice(&[
+            b'.',
+            b'0' + (f / 100) as u8,
+            b'0' + (f / 10 % 10) as u8,
+            b'0' + (f % 10) as u8,
+        ]);
+    } else {
+        buf.extend_from_slice(itoa::Buffer::new().format(m / 10).as_bytes());
+        buf.extend_from_slice(&[b'.', b'0' + (m % 10) as u8]);
+    }
 }
 
 /// A minute closed, for the engine to write (one line of minutes.jsonl, docs/OUTPUTS.md).
@@ -241,6 +262,7 @@ impl ClosedMinute {
     /// took 8,000 instructions a line, 5 % of the synth week's replay.
     pub fn write_json(&self, truck_json: &str, g_ref: f64, buf: &mut Vec<u8>) {
         let o = &self.agg;
+        buf.reserve(512 + 48 * o.segments.len());
         let int = |buf: &mut Vec<u8>, v: i64| {
             buf.extend_from_slice(itoa::Buffer::new().format(v).as_bytes())
         };
@@ -250,7 +272,7 @@ impl ClosedMinute {
                 if k > 0 {
                     buf.push(b',');
                 }
-                write_fixed(buf, *x, 1);
+                fixed(buf, *x, 1);
             }
             buf.push(b']');
         };
@@ -282,17 +304,17 @@ impl ClosedMinute {
         buf.extend_from_slice(b",\"moving_loaded_mean_kpa\":");
         mean(buf, o.moving[1], &o.moving_sum_kpa[1]);
         buf.extend_from_slice(b",\"dfc_max\":");
-        write_fixed(buf, o.dfc_max as f64, 3);
+        fixed(buf, o.dfc_max as f64, 3);
         buf.extend_from_slice(b",\"loaded\":");
         int(buf, o.loaded as i64);
         buf.extend_from_slice(b",\"payload_t\":");
         if o.loaded == 0 {
             buf.extend_from_slice(b"null");
         } else {
-            write_fixed(buf, o.payload_sum_t / o.loaded as f64, 1);
+            fixed(buf, o.payload_sum_t / o.loaded as f64, 1);
         }
         buf.extend_from_slice(b",\"speed_kmh\":");
-        write_fixed(buf, o.speed_sum_mps * 3.6 / o.samples.max(1) as f64, 1);
+        fixed(buf, o.speed_sum_mps * 3.6 / o.samples.max(1) as f64, 1);
         buf.extend_from_slice(b",\"segments\":[");
         for (i, m) in o.segments.iter().enumerate() {
             if i > 0 {
@@ -309,12 +331,12 @@ impl ClosedMinute {
                 let n = m.ratio_n as f64;
                 let mean = m.ratio_sum / n;
                 let sd = (m.ratio_sq_sum / n - mean * mean).max(0.0).sqrt();
-                write_fixed(buf, g_ref * mean * 1e6, 3);
+                fixed(buf, g_ref * mean * 1e6, 3);
                 buf.push(b',');
-                write_fixed(buf, g_ref * sd * 1e6, 3);
+                fixed(buf, g_ref * sd * 1e6, 3);
                 buf.push(b',');
             }
-            write_fixed(buf, m.tonnage_t, 1);
+            fixed(buf, m.tonnage_t, 1);
             buf.push(b']');
         }
         buf.push(b']');
@@ -568,6 +590,39 @@ mod tests {
             .collect();
         // Written at the stream's end with 10 samples, then again whole with 30: the later supersedes.
         assert_eq!(samples, vec![(600_000, 10), (600_000, 30)]);
+    }
+
+    #[test]
+    fn a_number_is_written_as_write_fixed_writes_it() {
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.04,
+            -0.04,
+            0.05,
+            -0.05,
+            0.0005,
+            1e15,
+            -1e15,
+            1e300,
+            f64::NAN,
+        ];
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let scale = 10f64.powi((x % 12) as i32 - 3);
+            values.push(((x >> 12) as f64 / (1u64 << 52) as f64 - 0.5) * scale);
+        }
+        for v in values {
+            for d in [1, 3] {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                fixed(&mut a, v, d);
+                write_fixed(&mut b, v, d);
+                assert_eq!(a, b, "{v} to {d}");
+            }
+        }
     }
 
     #[test]
