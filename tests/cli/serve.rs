@@ -3,6 +3,7 @@
 //! part needs Debian's `chromium` and `chromium-driver`; `.ci/run` installs them and sets
 //! HAULMON_REQUIRE_BROWSER=1 so that their absence fails the test there instead of skipping it.
 
+use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::path::Path;
@@ -2064,4 +2065,99 @@ fn the_series_routes_answer_from_minutes_jsonl_and_refuse_bad_parameters() {
     let (status, a) = get("/api/series/truck?truck=HT101");
     assert_eq!((status, a["minutes"].clone()), (200, json!(1)));
     assert_eq!(get("/api/series/truck?truck=HT707").1["minutes"], 0);
+}
+
+/// A replay run again into the folder `serve` follows rewrites alerts.jsonl in place: the stream
+/// carries the new file's alerts, each whole (found from outside on #36: after a shorter replay and a
+/// longer one, the stream sent half a line, which the page threw on, and never the alerts before the
+/// old offset).
+#[test]
+fn a_replay_run_again_into_the_folder_streams_its_alerts_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, db) = prepared(dir.path());
+    let (_server, addr) = serve(&out, &db, &[]);
+    let mut s = stream(&addr, None);
+    let mut seen = String::new();
+    // Read on until `done` holds of what the stream sent so far.
+    let mut read_until = |seen: &mut String, done: &dyn Fn(&str) -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let mut buf = [0u8; 65536];
+        while !done(seen) {
+            assert!(Instant::now() < deadline, "the stream stopped short");
+            if let Ok(n) = s.read(&mut buf) {
+                assert!(n > 0, "the stream closed");
+                seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        }
+    };
+    read_until(&mut seen, &|seen| dechunk(seen).contains("event: orders"));
+    let config = dir.path().join("c.toml");
+    let logs = sample_logs(".csv");
+    let ids_of = |out: &Path| -> BTreeSet<String> {
+        std::fs::read_to_string(out.join("alerts.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                serde_json::from_str::<Value>(l).unwrap()["id"]
+                    .as_str()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect()
+    };
+    // A shorter file first (its alerts are the news), then the longer one again.
+    for files in [&logs[..1], &logs[..]] {
+        replay_to(files, &config, &out, None);
+        let ids = ids_of(&out);
+        let before = event_data(&seen, "alert").len();
+        read_until(&mut seen, &|seen| {
+            let news: BTreeSet<String> = event_data(seen, "alert")[before..]
+                .iter()
+                .filter_map(|d| serde_json::from_str::<Value>(d).ok())
+                .filter_map(|v| v["id"].as_str().map(str::to_string))
+                .collect();
+            ids.iter().all(|id| news.contains(id))
+        });
+    }
+    for data in event_data(&seen, "alert") {
+        let v: Value = serde_json::from_str(&data)
+            .unwrap_or_else(|e| panic!("an alert event that is not JSON ({e}): {data}"));
+        assert!(v["id"].is_string(), "{data}");
+    }
+}
+
+/// The body of a chunked HTTP answer as read so far (its head dropped, its chunks joined; a chunk
+/// not read whole yet is left out).
+fn dechunk(seen: &str) -> String {
+    let Some(start) = seen.find("\r\n\r\n") else {
+        return String::new();
+    };
+    let (mut rest, mut body) = (&seen[start + 4..], String::new());
+    while let Some(eol) = rest.find("\r\n") {
+        let Ok(n) = usize::from_str_radix(rest[..eol].trim(), 16) else {
+            break;
+        };
+        let from = eol + 2;
+        if rest.len() < from + n + 2 {
+            break;
+        }
+        body.push_str(&rest[from..from + n]);
+        rest = &rest[from + n + 2..];
+    }
+    body
+}
+
+/// The `data:` of each `event: KIND` of a stream as read so far.
+fn event_data(seen: &str, kind: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let body = dechunk(seen);
+    let mut lines = body.lines();
+    while let Some(l) = lines.next() {
+        if l == format!("event: {kind}") {
+            if let Some(d) = lines.next().and_then(|d| d.strip_prefix("data: ")) {
+                out.push(d.to_string());
+            }
+        }
+    }
+    out
 }

@@ -479,7 +479,10 @@ function columns(a, cols) {
   }
   return out;
 }
-function plot(id, opts, data) {
+// A chart over the answer `a`'s range (the range asked: "last 24 h" spans 24 h whatever the data
+// covers), its cursor's time in the site's zone with the zone's abbreviation (the hour a fall-back
+// repeats reads MDT, then MST).
+function plot(id, opts, data, a) {
   const el = $(id);
   if (!el) { return; }
   if (charts.has(id)) { charts.get(id).destroy(); charts.delete(id); }
@@ -489,7 +492,10 @@ function plot(id, opts, data) {
   const tz = view.time_zone;
   const base = { width: chartWidth(el), height: 220, tzDate: (ts) => uPlot.tzDate(new Date(ts * 1e3), tz),
     legend: { live: true }, cursor: { drag: { x: true, y: false } } };
-  charts.set(id, new uPlot(Object.assign(base, opts), data, el));
+  const o = Object.assign(base, opts);
+  o.scales = Object.assign({ x: { time: true, range: () => [a.from_ms / 1000, a.to_ms / 1000] } }, o.scales || {});
+  o.series = [{ value: (u, v) => v === null ? "--" : localTime(new Date(v * 1000).toISOString()) }].concat(o.series.slice(1));
+  charts.set(id, new uPlot(o, data, el));
 }
 // Reference levels (the torsion limit, 110 % and 120 % of rated, the grading level) as lines across
 // the whole plot, drawn after the series: as series of their own they would break with the data.
@@ -555,7 +561,7 @@ function drawSegmentChart(a) {
       }
       c.restore();
     }] },
-  }, columns(a, [g, se(1), se(-1)]));
+  }, columns(a, [g, se(1), se(-1)]), a);
   const last = a.last_grading;
   const stat = (s) => s.g_n0_e6_m3 === null ? `no estimate (${s.passes} passes)` :
     `${s.g_n0_e6_m3.toFixed(0)} ± ${s.g_n0_se_e6_m3.toFixed(0)} (${s.passes} passes)`;
@@ -600,13 +606,13 @@ function truckCharts() {
       axes: [{}, axis],
     }, levels(() => [{ value: limit, stroke: "#424242" }, { value: -limit, stroke: "#424242" }])),
     columns(a, [p("rack_max_kpa"), p("rack_min_kpa"), p("pitch_max_kpa"), p("pitch_min_kpa"), p("roll_max_kpa"),
-      p("roll_min_kpa")]));
+      p("roll_min_kpa")]), a);
     plot("chart-bias", {
       series: [{}, line("rack loaded", RACK), line("pitch loaded", PITCH), line("roll loaded", ROLL),
         dashed("rack empty", RACK), dashed("pitch empty", PITCH), dashed("roll empty", ROLL)],
       axes: [{}, axis],
     }, columns(a, [p("moving_loaded_rack_kpa"), p("moving_loaded_pitch_kpa"), p("moving_loaded_roll_kpa"),
-      p("moving_empty_rack_kpa"), p("moving_empty_pitch_kpa"), p("moving_empty_roll_kpa")]));
+      p("moving_empty_rack_kpa"), p("moving_empty_pitch_kpa"), p("moving_empty_roll_kpa")]), a);
     const t = fleet.trucks.find((x) => x.truck === name);
     const rated = t && t.payload ? t.payload.rated_payload_t : null;
     const share = (k) => rated === null ? null : mass(k * rated);
@@ -616,7 +622,7 @@ function truckCharts() {
       // The policy's lines inside the chart: the payload scale reaches 125 % of rated at least.
       scales: { t: { range: (u, lo, hi) => [Math.min(lo ?? 0, share(0.8) ?? lo), Math.max(hi ?? 1, share(1.25) ?? hi)] } },
     }, levels(() => [{ value: share(1.1), scale: "t", stroke: "#f9a825" }, { value: share(1.2), scale: "t", stroke: "#c62828" }])),
-    columns(a, [(i) => a.payload_t[i] === null ? null : mass(a.payload_t[i]), (i) => a.dfc_max[i]]));
+    columns(a, [(i) => a.payload_t[i] === null ? null : mass(a.payload_t[i]), (i) => a.dfc_max[i]]), a);
     $("health-note").textContent = `— ${a.minutes} minutes, ${bucketWords(a.bucket_ms)} buckets`;
   }).catch((e) => {
     $("health-note").textContent = `— ${e.message}`;
@@ -681,8 +687,11 @@ api("/api/view").then((v) => { view = v; }).catch((e) => status(e.message)).then
   // `resync` when that is no longer held, and then everything is fetched again.
   const es = new EventSource("/api/events");
   // A grading changes the card's chart: fetched again.
-  es.addEventListener("orders", (e) => { orders = JSON.parse(e.data); segmentChartAt = null; draw(); live(); });
-  es.addEventListener("alert", (e) => addAlert(JSON.parse(e.data), true));
+  // An event that is not JSON (never, but a folder's file can be anything) is skipped with a word in
+  // the status line, not thrown: the page goes on with the next.
+  const parsed = (e) => { try { return JSON.parse(e.data); } catch (_) { status(`an ${e.type} event that is not JSON was skipped`); return null; } };
+  es.addEventListener("orders", (e) => { const o = parsed(e); if (o) { orders = o; segmentChartAt = null; draw(); live(); } });
+  es.addEventListener("alert", (e) => { const a = parsed(e); if (a) { addAlert(a, true); } });
   es.addEventListener("incident", incidentsChanged);
   es.addEventListener("incident_action", incidentsChanged);
   // A new report: its segments, and the summary written with it.

@@ -13,6 +13,7 @@
 pub mod alert_log;
 pub mod bus;
 pub mod fatigue;
+mod fingerprint;
 pub mod fleet;
 pub mod guard;
 pub mod routes;
@@ -31,6 +32,8 @@ use haulmon_engine::incident_store::{self, IncidentError, IncidentStore, Lines};
 use haulmon_engine::orders::{OrderError, Store};
 use haulmon_engine::sink::alerts::AlertRecord;
 use haulmon_engine::sink::rotated::RotatedLog;
+
+use crate::fingerprint::Fingerprint;
 
 pub use routes::DASHBOARD_HTML;
 pub use server::Limits;
@@ -518,6 +521,10 @@ struct Follow {
     /// Lines before `at.1` in part `at.0`, so that news names its line numbers (counted only where
     /// asked: incidents.jsonl, whose refused lines are logged by number).
     lines: Option<u64>,
+    /// What was read of part `at.0`: a file written anew in place or moved over it (a replay run
+    /// again into the folder) is read from its start, not from the old offset (found from outside:
+    /// the stream carried half a line, and missed the alerts before the old offset).
+    print: Fingerprint,
 }
 
 /// The whole lines one part of a followed log gained: its file, the number of the first (from 1) when
@@ -535,7 +542,15 @@ impl Follow {
         let end = complete_len(path);
         let lines = count_lines.then(|| lines_before(path, end));
         let at = (log.active_number().unwrap_or(1), end);
-        Follow { log, at, lines }
+        let print = haulmon_engine::durable::open_regular(path)
+            .map(|mut f| Fingerprint::take(&mut f, end))
+            .unwrap_or_default();
+        Follow {
+            log,
+            at,
+            lines,
+            print,
+        }
     }
 
     /// The whole lines appended since the last look, by part.
@@ -547,10 +562,16 @@ impl Follow {
             } else {
                 (0, self.lines.map(|_| 0))
             };
-            let Ok(Some(file)) = self.log.open_part(part.number, part.active) else {
+            let Ok(Some(mut file)) = self.log.open_part(part.number, part.active) else {
                 continue;
             };
-            if let Ok((bytes, fresh)) = read_from(file, &mut offset) {
+            let anew =
+                part.number == self.at.0 && offset > 0 && !self.print.holds(&mut file, offset);
+            if anew {
+                offset = 0;
+                before = before.map(|_| 0);
+            }
+            if let Ok((bytes, fresh)) = read_from(&mut file, &mut offset) {
                 if fresh {
                     before = before.map(|_| 0);
                 }
@@ -566,6 +587,9 @@ impl Follow {
                         lines,
                     });
                 }
+            }
+            if (part.number, offset) != self.at {
+                self.print = Fingerprint::take(&mut file, offset);
             }
             self.at = (part.number, offset);
             self.lines = before;
@@ -741,7 +765,7 @@ fn complete_len(path: &Path) -> u64 {
 
 /// Whole lines appended to `f` after `offset`, and whether the file is a new one (shorter than
 /// `offset`: read from its start); moves `offset` past them.
-fn read_from(mut f: std::fs::File, offset: &mut u64) -> std::io::Result<(Vec<u8>, bool)> {
+fn read_from(f: &mut std::fs::File, offset: &mut u64) -> std::io::Result<(Vec<u8>, bool)> {
     use std::io::{Read, Seek};
     let len = f.metadata()?.len();
     let fresh = len < *offset;

@@ -12,6 +12,7 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 use std::sync::{Mutex, PoisonError};
 
+use crate::fingerprint::Fingerprint;
 use haulmon_engine::sink::rotated::RotatedLog;
 use serde::Deserialize;
 
@@ -32,6 +33,8 @@ const MINUTE_MS: i64 = 60_000;
 /// The largest magnitude a value of a line may have (kPa, t, km/h, 1e-6 m³): far beyond any truck's,
 /// far within f32's range.
 const MAX_VALUE: f64 = 1e9;
+/// The most samples a line's minute may have.
+const MAX_COUNT: u32 = 1_000_000;
 /// The last minute of 9999-12-31, ms.
 const MAX_MINUTE_MS: i64 = 253_402_300_740_000;
 
@@ -89,19 +92,14 @@ struct Line<'a> {
 /// tonnage_t]` (docs/OUTPUTS.md).
 type SegmentEntry = (u32, u32, u32, u32, Option<f64>, Option<f64>, f64);
 
-/// Where the follower stands in the rotated log: part and byte offset, with the first and the last
-/// bytes it read of that part (up to [`PRINT`] each), by which a look sees that the file was written
-/// anew in place (a replay run again into the folder) or replaced by another of any length.
+/// Where the follower stands in the rotated log: part and byte offset, and what it read of that
+/// part (to see it written anew or replaced).
 struct Tail {
     log: RotatedLog,
     part: u64,
     offset: u64,
-    head: Vec<u8>,
-    before: Vec<u8>,
+    print: Fingerprint,
 }
-
-/// Bytes compared at the start of the part and before the offset.
-const PRINT: usize = 4096;
 
 impl Tail {
     fn at_start(log: RotatedLog) -> Tail {
@@ -110,21 +108,9 @@ impl Tail {
             log,
             part: part.unwrap_or(1),
             offset: 0,
-            head: Vec::new(),
-            before: Vec::new(),
+            print: Fingerprint::default(),
         }
     }
-}
-
-/// `n` bytes of `f` from `at` (fewer at its end).
-fn bytes_at(f: &mut std::fs::File, at: u64, n: usize) -> Vec<u8> {
-    let mut buf = vec![0u8; n];
-    if f.seek(SeekFrom::Start(at)).is_err() {
-        return Vec::new();
-    }
-    let got = read_full(f, &mut buf).unwrap_or(0);
-    buf.truncate(got);
-    buf
 }
 
 #[derive(Default)]
@@ -132,8 +118,9 @@ struct Held {
     trucks: HashMap<String, Vec<TruckMinute>>,
     segments: HashMap<u32, Vec<SegmentMinute>>,
     points: usize,
-    /// Lines that were no record (damaged, cut, of another program), lines of series past
-    /// [`MAX_SERIES`], and points let go past [`MAX_POINTS`], since the start.
+    /// Lines that were no record (damaged, cut, of another program), minutes of series past
+    /// [`MAX_SERIES`], and points let go past [`MAX_POINTS`], since the start (the first two logged
+    /// by each look that adds to them, the last by each letting go).
     refused: u64,
     unheld: u64,
     let_go: u64,
@@ -189,13 +176,22 @@ impl Held {
             l.moving_loaded_mean_kpa,
         ];
         let scalars = [l.dfc_max, l.payload_t.unwrap_or(0.0), l.speed_kmh];
+        // Counts: a minute of a truck has at most MAX_COUNT samples (a log at 1 kHz has 60,000);
+        // one of 4e9 would own its bucket's means.
+        let counts = [l.samples, l.moving_empty, l.moving_loaded, l.loaded];
+        let counted = counts.iter().all(|&n| n <= MAX_COUNT)
+            && l.moving_empty.saturating_add(l.moving_loaded) <= l.samples
+            && l.loaded <= l.samples;
         let segments_plausible = l.segments.iter().all(|e| {
-            e.3 <= e.1
+            e.1 <= l.samples
+                && e.2 <= e.1
+                && e.3 <= e.1
                 && plausible(e.4.unwrap_or(0.0))
                 && plausible(e.5.unwrap_or(0.0))
                 && plausible(e.6)
         });
-        if !(triples.iter().flatten().flatten().all(|&v| plausible(v))
+        if !(counted
+            && triples.iter().flatten().flatten().all(|&v| plausible(v))
             && scalars.iter().all(|&v| plausible(v))
             && segments_plausible)
         {
@@ -304,8 +300,15 @@ impl Series {
     pub fn catch_up(&self) {
         let mut guard = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         let (tail, held) = &mut *guard;
-        let refused = held.refused;
+        let (refused, unheld) = (held.refused, held.unheld);
         read_appended(tail, held);
+        if held.unheld > unheld {
+            tracing::warn!(
+                file = %tail.log.active_path().display(),
+                minutes = held.unheld - unheld,
+                "feed: minutes of trucks or segments past the {MAX_SERIES} the series hold were left out"
+            );
+        }
         if held.refused > refused {
             tracing::warn!(
                 file = %tail.log.active_path().display(),
@@ -340,19 +343,6 @@ impl Series {
             .get(&segment)
             .map_or(&[][..], Vec::as_slice);
         segment_answer(segment, list, range, gradings, compare_passes)
-    }
-
-    /// The trucks and segments held, and the lines refused, unheld and let go since the start.
-    pub fn counts(&self) -> (usize, usize, u64, u64, u64) {
-        let guard = self.state.lock().unwrap_or_else(PoisonError::into_inner);
-        let h = &guard.1;
-        (
-            h.trucks.len(),
-            h.segments.len(),
-            h.refused,
-            h.unheld,
-            h.let_go,
-        )
     }
 }
 
@@ -410,30 +400,20 @@ fn read_appended(tail: &mut Tail, held: &mut Held) {
                 None => break,
             }
         }
-        if tail.offset != start || tail.head.is_empty() {
-            tail.head = bytes_at(&mut file, 0, PRINT.min(tail.offset as usize));
-            let from = tail.offset.saturating_sub(PRINT as u64);
-            tail.before = bytes_at(&mut file, from, (tail.offset - from) as usize);
+        if tail.offset != start {
+            tail.print = Fingerprint::take(&mut file, tail.offset);
         }
     }
 }
 
-/// Whether the part the tail stands in still begins, and still reads up to the offset, as it did.
+/// Whether the part the tail stands in is still the file it read up to its offset.
 fn still_the_same(tail: &Tail) -> bool {
-    let Ok(Some(mut file)) = tail
-        .log
-        .open_part(tail.part, tail.log.active_number().ok() == Some(tail.part))
-    else {
+    let active = tail.log.active_number().ok() == Some(tail.part);
+    match tail.log.open_part(tail.part, active) {
+        Ok(Some(mut file)) => tail.print.holds(&mut file, tail.offset),
         // Gone (rotated away and deleted): the parts after it are read on.
-        return true;
-    };
-    let len = file.metadata().map_or(0, |m| m.len());
-    if len < tail.offset {
-        return false;
+        _ => true,
     }
-    let from = tail.offset - tail.before.len() as u64;
-    bytes_at(&mut file, 0, tail.head.len()) == tail.head
-        && bytes_at(&mut file, from, tail.before.len()) == tail.before
 }
 
 fn read_full(f: &mut std::fs::File, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -485,7 +465,8 @@ fn window<T>(list: &[T], r: Range, minute: impl Fn(&T) -> i64) -> (&[T], i64, i6
     let to = ceil_minute(r.to_ms.unwrap_or(last));
     let from = match (r.from_ms, r.span_ms) {
         (Some(f), _) => f,
-        (None, Some(span)) => to.saturating_sub(span),
+        // Not before 1970: the calendar the times are taken in.
+        (None, Some(span)) => to.saturating_sub(span).max(0),
         (None, None) => first,
     };
     let from = from.div_euclid(MINUTE_MS) * MINUTE_MS;
