@@ -601,6 +601,38 @@ fn the_charts_on_the_sample() {
         .unwrap()
     };
     let first = run("return healthTruck").as_str().unwrap().to_string();
+    // The truck's open incidents beside its charts (truck, sensor and load): as the API has them.
+    let open_of = |truck: &str| {
+        ["view=maintenance", "cause=load"]
+            .iter()
+            .flat_map(|q| {
+                get(&addr, &format!("/api/incidents?{q}"))["incidents"]
+                    .as_array()
+                    .unwrap()
+                    .clone()
+            })
+            .filter(|i| i["truck"] == truck)
+            .map(|i| i["kind"].as_str().unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    let kinds = open_of(&first);
+    wait_for("the truck's incidents", || {
+        let items = run("return [...document.querySelectorAll('#health-incidents li')].map((l) => l.textContent)");
+        let items: Vec<String> = items
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect();
+        if kinds.is_empty() {
+            items == ["no open incident"]
+        } else {
+            items.len() == kinds.len()
+                && kinds
+                    .iter()
+                    .all(|k| items.iter().any(|i| i.contains(k.as_str())))
+        }
+    });
     assert_eq!(largest("chart-torsion", 1), rack_max[&first], "{first}");
     assert_eq!(
         run("return document.querySelectorAll('#chart-torsion canvas').length"),
@@ -670,6 +702,30 @@ fn the_charts_on_the_sample() {
     browser.run("window.scrollTo(0, 0)");
     browser.click(&format!("#orders tr[data-id=\"{id}\"] td.segment"));
     wait_for("the segment chart", || points("chart-segment") > 0);
+    // Frame damage per pass from /api/fatigue, and the passes and tonnage of the series.
+    let fatigue = get(&addr, "/api/fatigue");
+    let ranked = fatigue["segments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["segment"] == segment)
+        .cloned();
+    let card = run("return document.getElementById('card-body').textContent")
+        .as_str()
+        .unwrap()
+        .to_string();
+    if let Some(r) = ranked {
+        // JavaScript's toExponential(2) and Rust's {:.2e} write the same: 1.06e-7.
+        let shown = format!("{:.2e}", r["damage_per_pass"].as_f64().unwrap());
+        assert!(card.contains("frame damage per pass"), "{card}");
+        assert!(card.contains(&shown), "{shown} in {card}");
+    }
+    wait_for("the passes and tonnage", || {
+        run("return document.getElementById('chart-segment-note').textContent")
+            .as_str()
+            .unwrap_or("")
+            .contains("hauled over it")
+    });
     let series = get(&addr, &format!("/api/series/segment?segment={segment}"));
     assert!(series["passes"]
         .as_array()

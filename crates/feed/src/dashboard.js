@@ -261,6 +261,9 @@ function showCard(n) {
     if (o.evidence) { rows.push(["evidence", text(o.evidence)]); }
   }
   for (const inc of roadIncidents.filter((i) => i.segment === n)) { rows.push([`${inc.severity} incident`, inc.reason]); }
+  // Frame damage per pass (GET /api/fatigue: the segments the frames use up fastest, ranked).
+  const ff = fatigue && fatigue.available ? (fatigue.segments || []).find((s) => s.segment === n) : null;
+  if (ff) { rows.push(["frame damage per pass", `${ff.damage_per_pass.toExponential(2)} (${ff.vs_network.toFixed(2)} × the network's)`]); }
   const h = document.createElement("strong");
   h.textContent = `segment ${p.segment}`;
   const t = document.createElement("table");
@@ -377,6 +380,7 @@ function drawIncidents(road, maintenance, load) {
   }
   maintenanceIncidents = maintenance;
   drawTrucks();
+  drawHealthIncidents();
   const mb = document.querySelector("#maintenance tbody");
   mb.replaceChildren();
   for (const i of maintenance) {
@@ -457,7 +461,14 @@ function drawTrucks() {
     `— fleet: ${fleet.fleet_payload.cycles} cycles, ${(100 * fleet.fleet_payload.over_110_share).toFixed(1)} % over 110 %, policy ${fleet.fleet_payload.policy_ok ? "kept" : "not kept"}` : "")
     : `— ${fleet.reason}`;
 }
-const refreshFleet = () => api("/api/fleet").then((f) => { fleet = f; drawTrucks(); fillTruckPick(); });
+const refreshFleet = () => Promise.all([api("/api/fleet"), api("/api/fatigue")]).then(([f, ff]) => {
+  fleet = f;
+  fatigue = ff;
+  drawTrucks();
+  fillTruckPick();
+});
+// GET /api/fatigue, with the summary the fleet table comes from.
+let fatigue = null;
 
 // Charts (uPlot, vendored and served by the feed as /uplot.js). Each is drawn from a series route
 // (GET /api/series/truck, /api/series/segment: minutes.jsonl merged by the server into about one bucket
@@ -565,7 +576,9 @@ function drawSegmentChart(a) {
   const last = a.last_grading;
   const stat = (s) => s.g_n0_e6_m3 === null ? `no estimate (${s.passes} passes)` :
     `${s.g_n0_e6_m3.toFixed(0)} ± ${s.g_n0_se_e6_m3.toFixed(0)} (${s.passes} passes)`;
-  $("chart-segment-note").textContent = `${bucketWords(a.bucket_ms)} buckets; ` + (last ?
+  const tonnage = a.tonnage_t.reduce((x, y) => x + (y || 0), 0);
+  $("chart-segment-note").textContent = `${bucketWords(a.bucket_ms)} buckets; ${a.passes.reduce((x, y) => x + y, 0)} passes, `
+    + `${Math.round(mass(tonnage)).toLocaleString("en-US")} ${massUnit()} hauled over it; ` + (last ?
     `graded ${localTime(new Date(last.graded_ms).toISOString())}: G(n0) before ${stat(last.before)}, after ${stat(last.after)} (1e-6 m³, ${last.passes_compared} passes each side at most)`
     : "not graded (no done work order on it)");
 }
@@ -590,8 +603,21 @@ function pickTruck(name) {
   drawTrucks();
   truckCharts();
 }
+// The picked truck's open incidents of every cause but the road's (truck, sensor, load).
+function drawHealthIncidents() {
+  const list = $("health-incidents");
+  list.replaceChildren();
+  const mine = maintenanceIncidents.concat(loadIncidents).filter((i) => i.truck === healthTruck);
+  for (const i of mine) {
+    const li = document.createElement("li");
+    li.textContent = `${i.severity}, ${i.cause} ${i.kind} since ${localTime(i.opened)}: ${i.reason}`;
+    list.appendChild(li);
+  }
+  if (!mine.length && healthTruck) { const li = document.createElement("li"); li.textContent = "no open incident"; list.appendChild(li); }
+}
 function truckCharts() {
   const name = healthTruck;
+  drawHealthIncidents();
   if (!name) { return; }
   const el = $("chart-torsion");
   const span = $("health-span").value;
