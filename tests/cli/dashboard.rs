@@ -563,8 +563,18 @@ fn the_charts_on_the_sample() {
     if !browser_available() {
         return;
     }
+    // The built-in default config: the sample's own orders (the planted rough segment 47 first), no
+    // threshold lowered to make orders appear.
     let dir = tempfile::tempdir().unwrap();
-    let (out, db) = prepared(dir.path());
+    let (out, db) = (dir.path().join("out"), dir.path().join("orders.sqlite"));
+    let config = dir.path().join("default.toml");
+    std::fs::write(&config, "").unwrap();
+    crate::common::replay_to(
+        &crate::common::sample_logs(".csv"),
+        &config,
+        &out,
+        Some(&db),
+    );
     let (_server, addr) = serve(&out, &db, &[]);
     // The file's own extremes, per truck.
     let text = std::fs::read_to_string(out.join("minutes.jsonl")).unwrap();
@@ -698,6 +708,10 @@ fn the_charts_on_the_sample() {
     let (id, segment) = (
         top["id"].as_i64().unwrap(),
         top["segment"].as_i64().unwrap(),
+    );
+    assert_eq!(
+        segment, 47,
+        "the sample's planted rough segment tops the queue: {orders}"
     );
     browser.run("window.scrollTo(0, 0)");
     browser.click(&format!("#orders tr[data-id=\"{id}\"] td.segment"));
