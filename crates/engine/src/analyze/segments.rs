@@ -744,12 +744,12 @@ impl SegmentAnalyzer {
         &self.map.defs[segment]
     }
 
-    /// The segment of each sample of the last batch fed (`u32::MAX` where none), in batch order.
     /// Each sample of the last batch on its segment (see `batch_on`).
     pub fn batch_on(&self) -> &[Option<OnSegment>] {
         &self.batch_on
     }
 
+    /// The segment of each sample of the last batch fed (`u32::MAX` where none), in batch order.
     pub fn batch_segments(&self) -> &[u32] {
         &self.batch_segments
     }
