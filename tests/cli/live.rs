@@ -227,8 +227,16 @@ fn assert_same_alerts(daemon_out: &Path, expected: &[String]) {
         .collect();
     let unique: BTreeSet<&String> = ids.iter().collect();
     assert_eq!(unique.len(), ids.len(), "an alert id was written twice");
-    let got: BTreeSet<&String> = got.iter().collect();
-    let want: BTreeSet<&String> = expected.iter().collect();
+    assert_same_lines(got.iter(), expected.iter());
+}
+
+/// The daemon's lines `got` are the replay's `want` as sets; else the first few of each side's own.
+fn assert_same_lines<'a>(
+    got: impl Iterator<Item = &'a String>,
+    want: impl Iterator<Item = &'a String>,
+) {
+    let got: BTreeSet<&String> = got.collect();
+    let want: BTreeSet<&String> = want.collect();
     let missing: Vec<_> = want.difference(&got).take(3).collect();
     let extra: Vec<_> = got.difference(&want).take(3).collect();
     assert!(
@@ -257,14 +265,7 @@ fn assert_same_incidents(daemon_out: &Path, replay_out: &Path) {
     );
     let want = lines(&replay_out.join("incidents.jsonl"));
     assert!(!want.is_empty(), "the sample has incidents to compare");
-    let got: BTreeSet<&String> = got.iter().collect();
-    let want: BTreeSet<&String> = want.iter().collect();
-    let missing: Vec<_> = want.difference(&got).take(2).collect();
-    let extra: Vec<_> = got.difference(&want).take(2).collect();
-    assert!(
-        missing.is_empty() && extra.is_empty(),
-        "missing {missing:?}\nextra {extra:?}"
-    );
+    assert_same_lines(got.iter(), want.iter());
 }
 
 #[test]
@@ -409,14 +410,7 @@ fn assert_same_minutes(daemon_out: &Path, replay_out: &Path) {
     }
     let want = lines(&replay_out.join("minutes.jsonl"));
     assert!(want.len() > 100, "the sample has minutes to compare");
-    let got: BTreeSet<&String> = last.values().copied().collect();
-    let want: BTreeSet<&String> = want.iter().collect();
-    let missing: Vec<_> = want.difference(&got).take(2).collect();
-    let extra: Vec<_> = got.difference(&want).take(2).collect();
-    assert!(
-        missing.is_empty() && extra.is_empty(),
-        "missing {missing:?}\nextra {extra:?}"
-    );
+    assert_same_lines(last.values().copied(), want.iter());
 }
 
 #[test]

@@ -216,6 +216,10 @@ impl Engine {
         if let Some(seg) = &analyzers.segments {
             incidents.set_segment_names(seg.segment_names());
         }
+        // Each truck's id as a JSON string, once, for minutes.jsonl.
+        let minute_names = (0..fleet.len() as u32)
+            .map(|t| serde_json::to_string(fleet.name_of(t)).expect("a string serialises"))
+            .collect();
         Engine {
             site_id: config.site_id.clone(),
             analyzers,
@@ -237,7 +241,7 @@ impl Engine {
             stopped_recording: None,
             written_incidents: None,
             written_minutes: None,
-            minute_names: Vec::new(),
+            minute_names,
             finishing: None,
             max_rejected_rows: config.log.max_rejected_rows,
             rejected_bytes_kept: 0,
@@ -559,12 +563,6 @@ impl Engine {
     fn write_minutes(&mut self) -> Result<(), EngineError> {
         if !self.analyzers.minutes.any_closed() {
             return Ok(());
-        }
-        if self.minute_names.len() != self.fleet.len() {
-            // Each truck's id as a JSON string, once.
-            self.minute_names = (0..self.fleet.len() as u32)
-                .map(|t| serde_json::to_string(self.fleet.name_of(t)).expect("a string serialises"))
-                .collect();
         }
         let g_ref = self.analyzers.minutes.g_ref;
         for m in self.analyzers.minutes.take_closed() {
