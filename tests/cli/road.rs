@@ -228,3 +228,29 @@ fn triaxial_tests_each_layer_against_the_closed_form() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("no Mohr-Coulomb strength"));
 }
+
+/// An ill-conditioned section stops at the solve's Newton budget and says so (#37: Poisson's ratio
+/// 0.4999999 in two layers cut back for 1,823 iterations and 82 s on the fine mesh).
+#[test]
+fn an_ill_conditioned_section_stops_at_the_newton_budget_and_says_so() {
+    let layers = "0.5:150:0.4999999:1800:47:52:26,1.5:250:0.4999999:2000:40:48:24,\
+                  1.5:150:0.3:2200:40:43:21.5,3.5:41:0.3:2500:23:35:17.5";
+    let o = road(&[
+        "--method",
+        "fe-mc",
+        "--mesh",
+        "coarse",
+        "--load-kn",
+        "1000",
+        "--layers",
+        layers,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains(
+            "NOT converged to the full load: stopped at the budget of 600 Newton iterations"
+        ),
+        "{text}"
+    );
+}

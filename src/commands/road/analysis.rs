@@ -620,7 +620,14 @@ impl RoadReport {
                 f.cutbacks,
                 f.newton_iterations,
                 f.load_factor,
-                if f.converged { "" } else { " (NOT converged to the full load)" },
+                match (f.converged, f.newton_iterations >= fe::StepControl::default().max_total_iterations) {
+                    (true, _) => String::new(),
+                    (false, false) => " (NOT converged to the full load)".to_string(),
+                    (false, true) => format!(
+                        " (NOT converged to the full load: stopped at the budget of {} Newton iterations)",
+                        fe::StepControl::default().max_total_iterations
+                    ),
+                },
                 f.plastic_gauss_points,
                 f.reaction_quarter_kn,
                 f.applied_quarter_kn,

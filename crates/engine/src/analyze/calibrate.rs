@@ -57,14 +57,17 @@ impl Cached for UnitStrains {
 /// Stored as the loads, then the yielded volumes.
 impl Cached for FeSurrogate {
     const KIND: &'static str = "fe-surrogate";
+    /// The loads, the volumes, then the first load not carried (NaN: every load was).
     fn to_values(&self) -> Vec<f64> {
         self.loads_kn
             .iter()
             .chain(&self.yielded_m3)
             .copied()
+            .chain([self.not_carried_kn.unwrap_or(f64::NAN)])
             .collect()
     }
     fn from_values(v: &[f64]) -> Option<FeSurrogate> {
+        let (&last, v) = v.split_last()?;
         if !v.len().is_multiple_of(2) {
             return None;
         }
@@ -72,6 +75,7 @@ impl Cached for FeSurrogate {
         Some(FeSurrogate {
             loads_kn: loads.to_vec(),
             yielded_m3: yielded.to_vec(),
+            not_carried_kn: (!last.is_nan()).then_some(last),
         })
     }
 }
@@ -172,9 +176,17 @@ mod tests {
         let f = FeSurrogate {
             loads_kn: vec![500.0, 1000.0],
             yielded_m3: vec![0.0, 0.125],
+            not_carried_kn: None,
         };
         assert_eq!(FeSurrogate::from_values(&f.to_values()), Some(f));
-        assert_eq!(FeSurrogate::from_values(&[1.0, 2.0, 3.0]), None);
+        let g = FeSurrogate {
+            loads_kn: vec![500.0],
+            yielded_m3: vec![0.25],
+            not_carried_kn: Some(1000.0),
+        };
+        assert_eq!(FeSurrogate::from_values(&g.to_values()), Some(g));
+        assert_eq!(FeSurrogate::from_values(&[1.0, 2.0]), None);
+        assert_eq!(FeSurrogate::from_values(&[]), None);
     }
 
     /// A warm cache gives the unit strains a cold build gives, and another section is another entry.

@@ -24,9 +24,21 @@ pub const SURROGATE_MESH: &str = "fine";
 /// linearly in load.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FeSurrogate {
+    /// The grid loads the FE road carried, ascending.
     pub loads_kn: Vec<f64>,
     pub yielded_m3: Vec<f64>,
+    /// The first grid load the FE road did not carry within the Newton budget (the section collapses
+    /// under it, or its solve is too ill-conditioned to say): no yielded volume is given from the last
+    /// carried load up. `None` when every grid load was carried.
+    pub not_carried_kn: Option<f64>,
 }
+
+/// Newton iterations for the whole grid of one surrogate (every load's geostatic step and increments).
+/// The built-in sections take 150-170 (the seed section at 700-820 kPa over 500-3,000 kN on the fine
+/// mesh), so this leaves room for sections four times as hard; an ill-conditioned or collapsing section
+/// stops here instead of cutting back for minutes per load (#37: a replay's set-up took over 120 s), which
+/// bounds a surrogate to about 600 iterations of 45-90 ms each on two cores.
+pub const SURROGATE_NEWTON_BUDGET: usize = 600;
 
 impl FeSurrogate {
     pub fn build(
@@ -40,6 +52,8 @@ impl FeSurrogate {
         let mut loads: Vec<f64> = loads_kn.to_vec();
         loads.sort_by(f64::total_cmp);
         let mut yielded = Vec::with_capacity(loads.len());
+        let mut spent = 0;
+        let mut not_carried_kn = None;
         for &f in &loads {
             let p = FeProblem {
                 layers: section.layers.clone(),
@@ -58,36 +72,63 @@ impl FeSurrogate {
                 plastic: true,
                 solver: fe::sparse::SolverKind::Cholesky,
                 ordering: fe::Ordering::NestedDissection,
-                steps: StepControl::default(),
+                steps: StepControl {
+                    max_total_iterations: SURROGATE_NEWTON_BUDGET.saturating_sub(spent),
+                    ..StepControl::default()
+                },
             };
-            let s = fe::solve(&p)?;
+            let s = match fe::solve(&p) {
+                Ok(s) => s,
+                // The geostatic step is the same for every load: after the first load's, it fails
+                // only for want of the iterations left.
+                Err(FeError::Geostatic) if !yielded.is_empty() => {
+                    not_carried_kn = Some(f);
+                    break;
+                }
+                Err(e) => return Err(e),
+            };
+            spent += s.increments.iter().map(|i| i.iterations).sum::<usize>();
+            // A larger load would not be carried either, and the yielded volume at a partial load
+            // factor would understate the road's (#37).
+            if s.load_factor < 1.0 {
+                not_carried_kn = Some(f);
+                break;
+            }
             let v: f64 = (0..s.mesh.element_count())
                 .map(|e| s.yielded_volume_m3(e))
                 .sum();
             yielded.push(v);
         }
+        loads.truncate(yielded.len());
         Ok(FeSurrogate {
             loads_kn: loads,
             yielded_m3: yielded,
+            not_carried_kn,
         })
     }
 
-    /// Yielded volume at a tire load (0 below the grid's first load, held at the last above it).
-    pub fn yielded_at(&self, load_kn: f64) -> f64 {
+    /// Yielded volume at a tire load (0 below the grid's first load, held at the last above it); `None`
+    /// above the last carried load of a section that did not carry the whole grid.
+    pub fn yielded_at(&self, load_kn: f64) -> Option<f64> {
         let (l, v) = (&self.loads_kn, &self.yielded_m3);
-        if l.is_empty() || load_kn <= 0.0 {
-            return 0.0;
+        if load_kn <= 0.0 {
+            return Some(0.0);
         }
-        if load_kn <= l[0] {
-            return v[0] * load_kn / l[0];
+        if let Some(&first) = l.first() {
+            if load_kn <= first {
+                return Some(v[0] * load_kn / first);
+            }
         }
         for i in 1..l.len() {
             if load_kn <= l[i] {
                 let t = (load_kn - l[i - 1]) / (l[i] - l[i - 1]);
-                return v[i - 1] + t * (v[i] - v[i - 1]);
+                return Some(v[i - 1] + t * (v[i] - v[i - 1]));
             }
         }
-        *v.last().unwrap_or(&0.0)
+        if self.not_carried_kn.is_some() {
+            return None;
+        }
+        Some(*v.last().unwrap_or(&0.0))
     }
 }
 
@@ -108,11 +149,29 @@ mod tests {
         .unwrap();
         assert_eq!(s.loads_kn, vec![500.0, 1000.0, 2000.0]);
         assert!(s.yielded_m3[2] > s.yielded_m3[0], "{:?}", s.yielded_m3);
-        let mid = s.yielded_at(1500.0);
+        let mid = s.yielded_at(1500.0).unwrap();
         assert!(
             mid >= s.yielded_m3[1].min(s.yielded_m3[2])
                 && mid <= s.yielded_m3[1].max(s.yielded_m3[2])
         );
-        assert_eq!(s.yielded_at(5000.0), s.yielded_m3[2]);
+        assert_eq!(s.yielded_at(5000.0), Some(s.yielded_m3[2]));
+        assert_eq!(s.not_carried_kn, None);
+    }
+
+    /// A section that does not carry the grid's loads ends the grid there, within the budget, and gives
+    /// no volume above its last carried load (#37: Poisson's ratio 0.4999999 set a replay's FE road up for
+    /// over 120 s, and the volume at a partial load factor was taken for the load's).
+    #[test]
+    fn a_section_that_does_not_carry_a_load_ends_the_grid_there() {
+        let mut section = Config::default().road_sections["seed"].clone();
+        for l in &mut section.layers[..2] {
+            l.poisson = 0.4999999;
+        }
+        let s = FeSurrogate::build(&section, &[500.0, 1000.0, 2000.0], 820.0, "coarse").unwrap();
+        let carried = s.loads_kn.len();
+        assert!(carried < 3, "{s:?}");
+        assert_eq!(s.not_carried_kn, Some([500.0, 1000.0, 2000.0][carried]));
+        assert_eq!(s.yielded_m3.len(), carried);
+        assert_eq!(s.yielded_at(2000.0), None);
     }
 }

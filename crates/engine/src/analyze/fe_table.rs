@@ -79,6 +79,7 @@ pub fn lookup(section: &RoadSection, loads_kn: &[f64], pressure_kpa: f64) -> Opt
         .map(|e| FeSurrogate {
             loads_kn: e.loads_kn.clone(),
             yielded_m3: e.yielded_m3.clone(),
+            not_carried_kn: None,
         })
 }
 
@@ -101,6 +102,12 @@ pub fn build(config: &Config) -> Result<FeTable, FeError> {
                 pressure_kpa,
                 SURROGATE_MESH,
             )?;
+            // The table holds whole grids only (`lookup` matches the grid asked for).
+            if let Some(kn) = s.not_carried_kn {
+                return Err(FeError::Invalid(format!(
+                    "a built-in road section does not carry {kn} kN at {pressure_kpa} kPa on the {SURROGATE_MESH} mesh"
+                )));
+            }
             entries.push(FeTableEntry {
                 layers: section.layers.clone(),
                 pressure_kpa,

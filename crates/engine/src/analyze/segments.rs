@@ -917,6 +917,18 @@ impl SegmentAnalyzer {
     ) {
         match job.join() {
             Ok(Ok(s)) => {
+                if let Some(kn) = s.not_carried_kn {
+                    let given = match s.loads_kn.last() {
+                        Some(last) => format!("gives no yielded volume above {last} kN on it"),
+                        None => "gives no yielded volume on it".to_string(),
+                    };
+                    tracing::warn!(
+                        section = %section,
+                        "the finite-element road does not carry a {kn} kN tire (it collapses, or does not \
+                         converge within {} Newton iterations): segments.json {given}",
+                        super::fe_surrogate::SURROGATE_NEWTON_BUDGET,
+                    );
+                }
                 self.fe_done.insert(section, s);
             }
             Ok(Err(e)) => tracing::warn!(section = %section, "finite-element surrogate: {e}"),
@@ -1184,8 +1196,8 @@ impl SegmentAnalyzer {
             damage: all.damage,
             damage_per_day: rate,
             remaining_life_days: (rate > 0.0).then(|| ((1.0 - all.damage) / rate).max(0.0)),
-            yielded_volume_m3_at_max: surrogate.map(|s| s.yielded_at(all.peak_load_max_kn)),
-            yielded_volume_m3_at_mean: surrogate.map(|s| s.yielded_at(mean_load)),
+            yielded_volume_m3_at_max: surrogate.and_then(|s| s.yielded_at(all.peak_load_max_kn)),
+            yielded_volume_m3_at_mean: surrogate.and_then(|s| s.yielded_at(mean_load)),
         })
     }
 

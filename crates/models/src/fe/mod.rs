@@ -152,6 +152,12 @@ pub struct StepControl {
     /// Convergence: out-of-balance force norm / applied force norm.
     pub tolerance: f64,
     pub max_iterations: usize,
+    /// Newton iterations of the whole solve (the geostatic step and every increment together); the load
+    /// path stops where it is when they are spent. A road that converges takes far fewer (the seed section
+    /// at 3,000 kN on the fine mesh: 78), so this changes no converged answer; without it an
+    /// ill-conditioned or collapsing section (Poisson's ratio 0.4999999, a 1 MPa subgrade under a 1,000 kN
+    /// tire) cut back for 1,800-3,200 iterations and 80-180 s on the fine mesh before it gave up (#37).
+    pub max_total_iterations: usize,
 }
 
 impl Default for StepControl {
@@ -161,6 +167,7 @@ impl Default for StepControl {
             min_increment: 1.0 / 256.0,
             tolerance: 1e-4,
             max_iterations: 200,
+            max_total_iterations: 600,
         }
     }
 }
@@ -709,6 +716,11 @@ impl State<'_> {
             1.0
         };
         while lambda < 1.0 - 1e-12 {
+            let spent: usize = log.iter().map(|i| i.iterations).sum();
+            let budget = steps.max_total_iterations.saturating_sub(spent);
+            if budget == 0 {
+                return Ok(lambda);
+            }
             let target = (lambda + dl).min(1.0);
             let mut u = self.u.clone();
             let mut converged = false;
@@ -720,7 +732,7 @@ impl State<'_> {
             // scales the step; convergence is still judged on the true out-of-balance force.
             let mut omega = 1.0;
             let mut previous: Option<Vec<f64>> = None;
-            for it in 0..steps.max_iterations {
+            for it in 0..steps.max_iterations.min(budget) {
                 let (stress, alpha, f_int, pp, my) = self.trial(&u);
                 let mut r = vec![0.0; self.dofs.count];
                 for &(d, e) in &free {
@@ -772,7 +784,9 @@ impl State<'_> {
                 }
             } else {
                 dl /= 2.0;
-                if dl < steps.min_increment {
+                // With nothing added a smaller step is the same problem again from the same start (it
+                // was run up to nine times, 181 s on a 30 m deep section that cannot stand, #37).
+                if dl < steps.min_increment || norm(extra) == 0.0 {
                     return Ok(lambda);
                 }
             }

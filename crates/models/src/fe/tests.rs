@@ -255,3 +255,40 @@ fn sides_and_bottom_supports_are_independent() {
     assert!(roller_sides < rollers && roller_bottom < rollers);
     assert!(roller_sides != roller_bottom);
 }
+
+/// A section that cannot converge stops at the Newton budget of the whole solve (#37: an ill-conditioned
+/// section cut back for 1,800-3,200 iterations, 80-180 s on the fine mesh).
+#[test]
+fn a_solve_that_cannot_converge_stops_at_its_newton_budget() {
+    let mut p = problem(20.0, 10.0, 0.6, true);
+    for l in &mut p.layers[..2] {
+        l.poisson = 0.4999999;
+    }
+    p.steps.max_total_iterations = 150;
+    let s = solve(&p).unwrap();
+    let spent: usize = s.increments.iter().map(|i| i.iterations).sum();
+    assert!(s.load_factor < 1.0, "load factor {}", s.load_factor);
+    assert!(spent <= 150, "{spent} Newton iterations");
+
+    // No strength at all: the block stands (shallow), but carries no tire; the default budget ends it.
+    let mut p = problem(20.0, 10.0, 0.6, true);
+    for l in &mut p.layers {
+        l.cohesion_kpa = 0.0;
+        l.friction_deg = 0.0;
+        l.dilation_deg = 0.0;
+        l.e_mpa = 1.0;
+    }
+    let s = solve(&p).unwrap();
+    let spent: usize = s.increments.iter().map(|i| i.iterations).sum();
+    assert_eq!(s.load_factor, 0.0);
+    assert_eq!(spent, StepControl::default().max_total_iterations);
+
+    // The seed section converges well inside the default budget: it changes no converged answer.
+    let s = solve(&problem(20.0, 10.0, 0.6, true)).unwrap();
+    let spent: usize = s.increments.iter().map(|i| i.iterations).sum();
+    assert_eq!(s.load_factor, 1.0);
+    assert!(
+        spent * 4 < StepControl::default().max_total_iterations,
+        "{spent}"
+    );
+}
