@@ -318,6 +318,8 @@ impl LogReader {
                 Err(e) => (Err(e), true),
             }
         };
+        // A row of many more fields than the header's is counted, not split (`set_max_fields`).
+        records.set_max_fields((2 * records.len()).clamp(64, 4096));
         // One slot per column; rows with another field count are rejected before conversion.
         let last_numbers = vec![LastNumber::NONE; layout.as_ref().map_or(0, |l| l.n_fields)];
         Ok(LogReader {
@@ -415,8 +417,12 @@ impl LogReader {
                 }))
             }
         };
-        if self.records.len() != layout.n_fields {
-            let (expected, found) = (layout.n_fields, self.records.len());
+        let found = self
+            .records
+            .too_many_fields()
+            .unwrap_or_else(|| self.records.len());
+        if found != layout.n_fields {
+            let expected = layout.n_fields;
             let reason = if !self.records.terminated() && found < expected {
                 RejectReason::TruncatedLastLine { expected, found }
             } else {

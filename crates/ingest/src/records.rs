@@ -129,6 +129,12 @@ pub struct Records<R> {
     /// The current record was longer than `max_record`: its length in bytes (its one field is then its
     /// start, at most [`OVERLONG_KEPT`] bytes).
     overlong: Option<u64>,
+    /// Most field spans a record holds; a record with more is counted, not split (see
+    /// [`Records::too_many_fields`]).
+    max_fields: usize,
+    /// The current record had more than `max_fields` fields: how many (its one field is then its
+    /// start, as for an over-long record).
+    too_many_fields: Option<usize>,
     /// Where the scan of a row not yet ended in the buffer stopped (the next byte to look at, and the
     /// start of the field it is in): after a refill it goes on from there instead of from the row's
     /// start, so a long row arriving a pipe's 64 KiB at a time is scanned once (#37: from its start
@@ -178,6 +184,8 @@ impl<R: Read> Records<R> {
             terminated: true,
             max_record: usize::MAX,
             overlong: None,
+            max_fields: usize::MAX,
+            too_many_fields: None,
             resume: None,
             #[cfg(test)]
             scanned: 0,
@@ -193,6 +201,20 @@ impl<R: Read> Records<R> {
     /// The current record's length in bytes when it was longer than the limit (and not kept whole).
     pub fn overlong(&self) -> Option<u64> {
         self.overlong
+    }
+
+    /// Records with more than `n` fields are not split: their fields are counted and only their start
+    /// is kept, as for an over-long record. A reader that knows the layout sets this after the header
+    /// (a longer row cannot be accepted anyway), so that no row allocates megabytes of field spans: a
+    /// merge keeps every file's reader open, and what the allocator keeps of such room stayed (#37:
+    /// 1,000 files of one 1 MiB quoted row each held 360 MB after it).
+    pub fn set_max_fields(&mut self, n: usize) {
+        self.max_fields = n.max(1);
+    }
+
+    /// The current record's field count when it had more than the limit (and was not split).
+    pub fn too_many_fields(&self) -> Option<usize> {
+        self.too_many_fields
     }
 
     /// Number of fields in the current record.
@@ -288,6 +310,7 @@ impl<R: Read> Records<R> {
         self.release_room();
         self.record_line = self.next_line;
         self.overlong = None;
+        self.too_many_fields = None;
         self.resume = None;
         loop {
             match self.split_in_place() {
@@ -317,6 +340,7 @@ impl<R: Read> Records<R> {
     /// (going on from where the last scan of this row stopped, if it had to wait for more input).
     fn split_in_place(&mut self) -> Scan {
         let delimiter = self.delimiter;
+        let max_fields = self.max_fields;
         let buf = &self.buf[..self.len];
         let fields = &mut self.fields;
         let (mut i, mut field_start) = match self.resume.take() {
@@ -349,10 +373,17 @@ impl<R: Read> Records<R> {
                 }
                 return self.finish_row(field_start, i + stop_at);
             }
+            // More fields than a row may hold: csv_core counts them (a compare per 16 bytes).
+            if fields.len() > max_fields {
+                return Scan::Quoted;
+            }
             i += 16;
         }
         while let Some(&b) = buf.get(i) {
             if b == delimiter {
+                if fields.len() > max_fields {
+                    return Scan::Quoted;
+                }
                 fields.push((field_start, i));
                 field_start = i + 1;
             } else if matches!(b, b'\n' | b'\r' | b'"') {
@@ -417,6 +448,8 @@ impl<R: Read> Records<R> {
     fn read_quoted(&mut self) -> io::Result<bool> {
         use csv_core::ReadRecordResult as R;
         let (mut nout, mut nends) = (0, 0);
+        // Field ends dropped, past the field limit.
+        let mut dropped_ends = 0;
         let start = self.byte_position();
         let mut kept: Option<Vec<u8>> = None;
         loop {
@@ -447,14 +480,21 @@ impl<R: Read> Records<R> {
                 }
                 // Past the limit the output is dropped as it comes.
                 R::OutputFull if kept.is_some() => nout = 0,
-                R::OutputEndsFull if kept.is_some() => nends = 0,
                 R::OutputFull => {
                     let n = self.unquoted.len() * 2;
                     self.unquoted.resize(n, 0);
                 }
-                R::OutputEndsFull => {
+                R::OutputEndsFull if kept.is_none() && nends <= self.max_fields => {
                     let n = self.unquoted_ends.len() * 2;
                     self.unquoted_ends.resize(n, 0);
+                }
+                // Past a limit the ends are only counted.
+                R::OutputEndsFull => {
+                    if kept.is_none() {
+                        kept = Some(self.joined_prefix(nout, nends));
+                    }
+                    dropped_ends += nends;
+                    nends = 0;
                 }
                 R::Record => break,
                 R::End => return Ok(false),
@@ -472,8 +512,14 @@ impl<R: Read> Records<R> {
         }
         self.fields.clear();
         self.backing = Backing::Unquoted;
+        // csv_core ends a row's last field too: its ends are the row's field count.
+        let field_count = dropped_ends + nends;
         if let Some(kept) = kept {
-            self.overlong = Some(length);
+            if length > self.max_record as u64 {
+                self.overlong = Some(length);
+            } else {
+                self.too_many_fields = Some(field_count);
+            }
             self.unquoted[..kept.len()].copy_from_slice(&kept);
             self.fields.push((0, kept.len()));
             return Ok(true);
@@ -639,6 +685,54 @@ mod tests {
         assert!(!r.read().unwrap());
         let len = input.len() as u64;
         assert!(r.scanned <= 2 * len, "scanned {} bytes of {len}", r.scanned);
+    }
+
+    /// A row of more fields than the limit is counted, not split, quoted or not and however it
+    /// arrives: its spans stay within the limit (#37: a 1 MiB row of commas took 16 MB of spans, and
+    /// 1,000 files open at once of one such quoted row each held 360 MB after it). The rows after it
+    /// read as before.
+    #[test]
+    fn a_row_of_too_many_fields_is_counted_not_split() {
+        let fields = 100_000;
+        for quote in [false, true] {
+            for chunk in [7, 4096, 1 << 20] {
+                let mut input = b"a,b\n".to_vec();
+                for _ in 0..fields - 1 {
+                    input.extend_from_slice(if quote { b"\"x\"," } else { b"x," });
+                }
+                input.extend_from_slice(b"end\n7,8\n1,2,3\n");
+                let mut r = Records::new(Trickle(&input, chunk), b',').max_record(1 << 20);
+                assert!(r.read().unwrap());
+                r.set_max_fields(64);
+                assert!(r.read().unwrap());
+                let what = format!("quote {quote}, chunk {chunk}");
+                assert_eq!(r.too_many_fields(), Some(fields), "{what}");
+                assert_eq!((r.line(), r.overlong()), (2, None), "{what}");
+                assert!(
+                    r.fields.capacity() <= 256,
+                    "{what}: {}",
+                    r.fields.capacity()
+                );
+                assert!(
+                    r.unquoted_ends.len() <= 256,
+                    "{what}: {}",
+                    r.unquoted_ends.len()
+                );
+                // Its start is kept, for rejected.csv.
+                assert!(r.joined().starts_with(b"x,x,x"), "{what}");
+                assert!(r.joined().len() <= super::OVERLONG_KEPT, "{what}");
+                assert!(r.read().unwrap());
+                assert_eq!((r.len(), r.field(1), r.line()), (2, &b"8"[..], 3), "{what}");
+                assert_eq!(r.too_many_fields(), None, "{what}");
+                // Within the limit, more fields than the header's are split as before.
+                assert!(r.read().unwrap());
+                assert_eq!(
+                    (r.len(), r.field(2), r.too_many_fields()),
+                    (3, &b"3"[..], None)
+                );
+                assert!(!r.read().unwrap());
+            }
+        }
     }
 
     /// Every record as fields, with its line and whether it was terminated.
