@@ -1179,6 +1179,11 @@ fn config_check_refuses_what_replay_could_not_run() {
         ),
         (layers(80, 0.1), "road_sections.seed.layers"),
         (layers(4, 1e6), "road_sections.seed.layers"),
+        // Dilation above friction: the FE road refuses it, so the section lost its surrogate.
+        (
+            layers(4, 1.0).replace("dilation_deg = 20.0", "dilation_deg = 50.0"),
+            "road_sections.seed.layers[0]",
+        ),
         (format!("[fleet]\n{fleet}"), "fleet"),
         // From the outside attack on this first fixes: 30 FE loads ran past a minute, and a
         // record limit of 2^30 aborted on a 700 MB line.

@@ -406,8 +406,12 @@ impl<R: Read> Records<R> {
 
     /// The row's terminator or quote is at `stop`.
     fn finish_row(&mut self, field_start: usize, stop: usize) -> Scan {
-        // A quote, or a row longer than the limit: csv_core reads it, from the row's start at `pos`.
-        if self.buf[stop] == b'"' || stop - self.pos > self.max_record {
+        // A quote, a row longer than the limit or of more fields: csv_core reads it, from the row's
+        // start at `pos`.
+        if self.buf[stop] == b'"'
+            || stop - self.pos > self.max_record
+            || self.fields.len() >= self.max_fields
+        {
             return Scan::Quoted;
         }
         self.fields.push((field_start, stop));
@@ -507,7 +511,7 @@ impl<R: Read> Records<R> {
             self.terminated = self.len > 0 && matches!(self.buf[self.len - 1], b'\n' | b'\r');
         }
         let length = self.byte_position() - start;
-        if kept.is_none() && length > self.max_record as u64 {
+        if kept.is_none() && (length > self.max_record as u64 || nends > self.max_fields) {
             kept = Some(self.joined_prefix(nout, nends));
         }
         self.fields.clear();
@@ -732,6 +736,28 @@ mod tests {
                 );
                 assert!(!r.read().unwrap());
             }
+        }
+        // At the limit a row is split; one field more and it is counted, its start kept.
+        for quote in [false, true] {
+            let field = if quote { "\"x\"" } else { "x" };
+            let row = |n: usize| vec![field; n].join(",");
+            let input = format!("a,b\n{}\n{}\n", row(64), row(65));
+            let mut r = Records::new(Trickle(input.as_bytes(), 4096), b',');
+            assert!(r.read().unwrap());
+            r.set_max_fields(64);
+            assert!(r.read().unwrap());
+            assert_eq!((r.len(), r.too_many_fields()), (64, None), "quote {quote}");
+            assert!(r.read().unwrap());
+            assert_eq!(
+                (r.len(), r.too_many_fields()),
+                (1, Some(65)),
+                "quote {quote}"
+            );
+            assert_eq!(
+                r.joined(),
+                vec!["x"; 65].join(",").into_bytes(),
+                "quote {quote}"
+            );
         }
     }
 

@@ -920,6 +920,17 @@ impl Config {
                             .into(),
                     ));
                 }
+                // The Mohr-Coulomb road is non-associated with dilation at most friction (seed Tables
+                // 5.4-5.5 give half); the FE road refuses more, so replay lost the section's surrogate.
+                if l.dilation_deg > l.friction_deg {
+                    return Err(bad(
+                        &key,
+                        format!(
+                            "dilation_deg must be at most friction_deg, got {} and {}",
+                            l.dilation_deg, l.friction_deg
+                        ),
+                    ));
+                }
                 if !(0.0..0.5).contains(&l.poisson) {
                     return Err(bad(&key, "poisson must be in [0, 0.5)".into()));
                 }

@@ -33,12 +33,19 @@ pub struct FeSurrogate {
     pub not_carried_kn: Option<f64>,
 }
 
-/// Newton iterations for the whole grid of one surrogate (every load's geostatic step and increments).
-/// The built-in sections take 150-170 (the seed section at 700-820 kPa over 500-3,000 kN on the fine
-/// mesh), so this leaves room for sections four times as hard; an ill-conditioned or collapsing section
-/// stops here instead of cutting back for minutes per load (#37: a replay's set-up took over 120 s), which
-/// bounds a surrogate to about 600 iterations of 45-90 ms each on two cores.
-pub const SURROGATE_NEWTON_BUDGET: usize = 600;
+/// The work one surrogate's whole grid may take, in Newton iterations times mesh elements (an iteration's
+/// cost grows with the mesh): 600 iterations of the seed section's fine mesh (8,736 elements). The seed
+/// section's grid takes 150-170 (700-820 kPa, 500-3,000 kN), so this leaves room for sections four times
+/// as hard; an ill-conditioned or collapsing section stops here instead of cutting back for minutes per
+/// load (#37: a replay's set-up took over 120 s), and so does a section of many layers, whose mesh grades
+/// toward every interface (eight 3.75 m layers: 32,256 elements, 162 iterations). At 5-10 µs per element
+/// and iteration on two cores, a grid costs at most about 30-50 s.
+pub const SURROGATE_WORK: usize = 600 * 8_736;
+
+/// One surrogate computed at a time in a process: each holds its mesh's factor (up to some 1.5 GB for the
+/// largest section the limits allow), and the sections of a site start theirs together (#37: two such
+/// sections took 2.9 GB at once).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl FeSurrogate {
     pub fn build(
@@ -54,6 +61,8 @@ impl FeSurrogate {
         let mut yielded = Vec::with_capacity(loads.len());
         let mut spent = 0;
         let mut not_carried_kn = None;
+        // A poisoned lock only means another surrogate's thread panicked; its solve is over.
+        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         for &f in &loads {
             let p = FeProblem {
                 layers: section.layers.clone(),
@@ -72,10 +81,17 @@ impl FeSurrogate {
                 plastic: true,
                 solver: fe::sparse::SolverKind::Cholesky,
                 ordering: fe::Ordering::NestedDissection,
+                steps: StepControl::default(),
+            };
+            let elements = fe::build_mesh(&p).element_count().max(1);
+            let iterations = SURROGATE_WORK.saturating_sub(spent) / elements;
+            let p = FeProblem {
                 steps: StepControl {
-                    max_total_iterations: SURROGATE_NEWTON_BUDGET.saturating_sub(spent),
+                    max_total_iterations: iterations
+                        .min(StepControl::default().max_total_iterations),
                     ..StepControl::default()
                 },
+                ..p
             };
             let s = match fe::solve(&p) {
                 Ok(s) => s,
@@ -87,7 +103,7 @@ impl FeSurrogate {
                 }
                 Err(e) => return Err(e),
             };
-            spent += s.increments.iter().map(|i| i.iterations).sum::<usize>();
+            spent += elements * s.increments.iter().map(|i| i.iterations).sum::<usize>();
             // A larger load would not be carried either, and the yielded volume at a partial load
             // factor would understate the road's (#37).
             if s.load_factor < 1.0 {

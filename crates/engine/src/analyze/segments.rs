@@ -925,8 +925,8 @@ impl SegmentAnalyzer {
                     tracing::warn!(
                         section = %section,
                         "the finite-element road does not carry a {kn} kN tire (it collapses, or does not \
-                         converge within {} Newton iterations): segments.json {given}",
-                        super::fe_surrogate::SURROGATE_NEWTON_BUDGET,
+                         converge within the surrogate's budget of 600 Newton iterations of the seed \
+                         section's mesh): segments.json {given}"
                     );
                 }
                 self.fe_done.insert(section, s);
