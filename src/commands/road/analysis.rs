@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use haulmon_core::config::Config;
+use haulmon_engine::analyze::fe_surrogate::{newton_iterations_for, SURROGATE_WORK};
 use haulmon_models::fe::sparse::SolverKind;
 use haulmon_models::fe::{
     self, FeError, FeProblem, FeSolution, MeshSpec, Ordering, Patch, StepControl, Support, TireLoad,
@@ -234,6 +235,9 @@ pub struct FeRunReport {
     /// Load increments (including the gravity step) and the modified-Newton iterations they took.
     pub increments: usize,
     pub newton_iterations: usize,
+    /// Newton iterations the solve may take in all: 600 on meshes up to the seed section's fine mesh
+    /// (8,736 elements), fewer in proportion on a larger one.
+    pub newton_budget: usize,
     pub cutbacks: usize,
     /// Tire load factor carried (1 = the full load converged).
     pub load_factor: f64,
@@ -465,6 +469,10 @@ fn fe_layers(
         });
     }
     p.solver = linear_solver(o.fe.solver, mesh.node_count());
+    // The segment surrogate's work for one solve: 600 iterations on the seed section's fine mesh, fewer
+    // in proportion on a larger one (#37: a section that does not converge spent 600 iterations of some
+    // 5 s each on the uniform mesh, which converges the seed section in 18).
+    p.steps.max_total_iterations = newton_iterations_for(SURROGATE_WORK, mesh.element_count());
     let t = std::time::Instant::now();
     let s = fe::solve(&p)?;
     let solve_seconds = t.elapsed().as_secs_f64();
@@ -531,6 +539,7 @@ fn fe_layers(
         factor_seconds: s.factor_seconds,
         increments: s.increments.len(),
         newton_iterations: s.increments.iter().map(|i| i.iterations).sum(),
+        newton_budget: p.steps.max_total_iterations,
         cutbacks: s.increments.iter().filter(|i| !i.converged).count(),
         load_factor: s.load_factor,
         converged: s.load_factor >= 1.0,
@@ -620,12 +629,12 @@ impl RoadReport {
                 f.cutbacks,
                 f.newton_iterations,
                 f.load_factor,
-                match (f.converged, f.newton_iterations >= fe::StepControl::default().max_total_iterations) {
+                match (f.converged, f.newton_iterations >= f.newton_budget) {
                     (true, _) => String::new(),
                     (false, false) => " (NOT converged to the full load)".to_string(),
                     (false, true) => format!(
                         " (NOT converged to the full load: stopped at the budget of {} Newton iterations)",
-                        fe::StepControl::default().max_total_iterations
+                        f.newton_budget
                     ),
                 },
                 f.plastic_gauss_points,

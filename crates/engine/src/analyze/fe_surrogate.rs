@@ -40,7 +40,13 @@ pub struct FeSurrogate {
 /// load (#37: a replay's set-up took over 120 s), and so does a section of many layers, whose mesh grades
 /// toward every interface (eight 3.75 m layers: 32,256 elements, 162 iterations). At 5-10 µs per element
 /// and iteration on two cores, a grid costs at most about 30-50 s.
+/// `haulmon road` gives one solve the same work.
 pub const SURROGATE_WORK: usize = 600 * 8_736;
+
+/// The Newton iterations `work` buys on a mesh of `elements` (at most the FE road's default budget).
+pub fn newton_iterations_for(work: usize, elements: usize) -> usize {
+    (work / elements.max(1)).min(StepControl::default().max_total_iterations)
+}
 
 /// One surrogate computed at a time in a process: each holds its mesh's factor (up to some 1.5 GB for the
 /// largest section the limits allow), and the sections of a site start theirs together (#37: two such
@@ -84,11 +90,12 @@ impl FeSurrogate {
                 steps: StepControl::default(),
             };
             let elements = fe::build_mesh(&p).element_count().max(1);
-            let iterations = SURROGATE_WORK.saturating_sub(spent) / elements;
             let p = FeProblem {
                 steps: StepControl {
-                    max_total_iterations: iterations
-                        .min(StepControl::default().max_total_iterations),
+                    max_total_iterations: newton_iterations_for(
+                        SURROGATE_WORK.saturating_sub(spent),
+                        elements,
+                    ),
                     ..StepControl::default()
                 },
                 ..p
