@@ -41,7 +41,10 @@ pub struct FeSurrogate {
 /// toward every interface (eight 3.75 m layers: 32,256 elements, 162 iterations). At 5-10 µs per element
 /// and iteration on two cores, a grid costs at most about 30-50 s.
 /// `haulmon road` gives one solve the same work.
-pub const SURROGATE_WORK: usize = 600 * 8_736;
+pub const SURROGATE_WORK: usize = SURROGATE_SEED_ITERATIONS * 8_736;
+
+/// [`SURROGATE_WORK`] in Newton iterations of the seed section's fine mesh (for messages).
+pub const SURROGATE_SEED_ITERATIONS: usize = 600;
 
 /// The Newton iterations `work` buys on a mesh of `elements` (at most the FE road's default budget).
 pub fn newton_iterations_for(work: usize, elements: usize) -> usize {
@@ -70,7 +73,7 @@ impl FeSurrogate {
         // A poisoned lock only means another surrogate's thread panicked; its solve is over.
         let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         for &f in &loads {
-            let p = FeProblem {
+            let mut p = FeProblem {
                 layers: section.layers.clone(),
                 // The seed's road block (Table 5.6).
                 length_m: 100.0,
@@ -90,16 +93,8 @@ impl FeSurrogate {
                 steps: StepControl::default(),
             };
             let elements = fe::build_mesh(&p).element_count().max(1);
-            let p = FeProblem {
-                steps: StepControl {
-                    max_total_iterations: newton_iterations_for(
-                        SURROGATE_WORK.saturating_sub(spent),
-                        elements,
-                    ),
-                    ..StepControl::default()
-                },
-                ..p
-            };
+            p.steps.max_total_iterations =
+                newton_iterations_for(SURROGATE_WORK.saturating_sub(spent), elements);
             let s = match fe::solve(&p) {
                 Ok(s) => s,
                 // The geostatic step is the same for every load: after the first load's, it fails

@@ -925,8 +925,9 @@ impl SegmentAnalyzer {
                     tracing::warn!(
                         section = %section,
                         "the finite-element road does not carry a {kn} kN tire (it collapses, or does not \
-                         converge within the surrogate's budget of 600 Newton iterations of the seed \
-                         section's mesh): segments.json {given}"
+                         converge within the surrogate's budget of {} Newton iterations of the seed \
+                         section's mesh): segments.json {given}",
+                        super::fe_surrogate::SURROGATE_SEED_ITERATIONS
                     );
                 }
                 self.fe_done.insert(section, s);
