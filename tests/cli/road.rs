@@ -254,3 +254,48 @@ fn an_ill_conditioned_section_stops_at_the_newton_budget_and_says_so() {
         "{text}"
     );
 }
+
+/// #37: conjugate gradients on a nearly incompressible section ran one linear solve to 20 × its
+/// equations (more than 400 s on the uniform mesh, 110 s here on the medium one). A solve now stops at
+/// its cap, the report says so and names the solver that does not depend on the conditioning, and that
+/// solver carries the same section.
+#[test]
+fn conjugate_gradients_stop_at_their_cap_on_an_ill_conditioned_section_and_say_so() {
+    let layers = "0.5:150:0.4999999,1.5:250:0.4999999,1.5:150:0.3,3.5:41:0.3";
+    let args = |solver| {
+        [
+            "--method",
+            "fe-elastic",
+            "--mesh",
+            "medium",
+            "--solver",
+            solver,
+            "--layers",
+            layers,
+        ]
+    };
+    let o = road(&[&args("pcg")[..], &["--json"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let fe = &r["fe"];
+    assert_eq!(fe["stopped_by"], "cg_limit", "{fe}");
+    assert_eq!(fe["converged"], false, "{fe}");
+    let cap = fe["cg_iteration_cap"].as_u64().unwrap();
+    let equations = fe["equations"].as_u64().unwrap();
+    assert!(
+        cap < 20 * equations / 4,
+        "cap {cap} for {equations} equations"
+    );
+    assert_eq!(fe["cg_iterations"].as_u64(), Some(cap), "{fe}");
+    let text = String::from_utf8_lossy(&road(&args("pcg")).stdout).into_owned();
+    assert!(
+        text.contains(&format!(
+            "NOT converged to the full load: conjugate gradients did not converge in {cap} iterations"
+        )) && text.contains("--solver cholesky"),
+        "{text}"
+    );
+    let o = road(&[&args("cholesky")[..], &["--json"]].concat());
+    let r: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["fe"]["converged"], true, "{}", r["fe"]);
+    assert!(r["fe"].get("stopped_by").is_none(), "{}", r["fe"]);
+}

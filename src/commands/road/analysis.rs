@@ -9,7 +9,8 @@ use haulmon_core::config::Config;
 use haulmon_engine::analyze::fe_surrogate::{newton_iterations_for, SURROGATE_WORK};
 use haulmon_models::fe::sparse::SolverKind;
 use haulmon_models::fe::{
-    self, FeError, FeProblem, FeSolution, MeshSpec, Ordering, Patch, StepControl, Support, TireLoad,
+    self, FeError, FeProblem, FeSolution, MeshSpec, Ordering, Patch, Shortfall, StepControl,
+    Support, TireLoad,
 };
 use haulmon_models::layered::{Bottom, CircularLoad, LayeredError, Solver};
 use haulmon_models::mbd::trucks::max_static_tire_load_n;
@@ -238,6 +239,17 @@ pub struct FeRunReport {
     /// Newton iterations the solve may take in all: 600 on meshes up to the seed section's fine mesh
     /// (8,736 elements), fewer in proportion on a larger one.
     pub newton_budget: usize,
+    /// Conjugate-gradient iterations of all the linear solves, and the most one solve may take (64 ∛n
+    /// for n equations, or up to 20 n where that is cheap: see ROAD.md); both absent for the direct solver.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cg_iterations: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cg_iteration_cap: Option<usize>,
+    /// Why the load factor stopped below 1: `cutback` (an increment failed and a smaller one would be
+    /// below 1/256 of the load), `newton_budget` or `cg_limit` (a conjugate-gradient solve did not
+    /// converge within its cap: an ill-conditioned section, which `--solver cholesky` solves directly).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stopped_by: Option<&'static str>,
     pub cutbacks: usize,
     /// Tire load factor carried (1 = the full load converged).
     pub load_factor: f64,
@@ -474,7 +486,7 @@ fn fe_layers(
     // 5 s each on the uniform mesh, which converges the seed section in 18).
     p.steps.max_total_iterations = newton_iterations_for(SURROGATE_WORK, mesh.element_count());
     let t = std::time::Instant::now();
-    let s = fe::solve(&p)?;
+    let s = fe::solve_on(&p, mesh)?;
     let solve_seconds = t.elapsed().as_secs_f64();
     let m = &s.mesh;
     let nz = m.zs.len();
@@ -538,8 +550,16 @@ fn fe_layers(
         factor_nonzeros: s.factor_nonzeros,
         factor_seconds: s.factor_seconds,
         increments: s.increments.len(),
-        newton_iterations: s.increments.iter().map(|i| i.iterations).sum(),
+        newton_iterations: s.newton_iterations(),
         newton_budget: p.steps.max_total_iterations,
+        cg_iterations: (p.solver == SolverKind::Pcg).then_some(s.solver_iterations),
+        cg_iteration_cap: (p.solver == SolverKind::Pcg)
+            .then(|| fe::sparse::pcg_iteration_cap(s.dofs, s.nonzeros)),
+        stopped_by: s.shortfall.map(|r| match r {
+            Shortfall::Cutback => "cutback",
+            Shortfall::NewtonBudget => "newton_budget",
+            Shortfall::LinearSolver { .. } => "cg_limit",
+        }),
         cutbacks: s.increments.iter().filter(|i| !i.converged).count(),
         load_factor: s.load_factor,
         converged: s.load_factor >= 1.0,
@@ -629,13 +649,18 @@ impl RoadReport {
                 f.cutbacks,
                 f.newton_iterations,
                 f.load_factor,
-                match (f.converged, f.newton_iterations >= f.newton_budget) {
-                    (true, _) => String::new(),
-                    (false, false) => " (NOT converged to the full load)".to_string(),
-                    (false, true) => format!(
+                match f.stopped_by {
+                    None => String::new(),
+                    Some("newton_budget") => format!(
                         " (NOT converged to the full load: stopped at the budget of {} Newton iterations)",
                         f.newton_budget
                     ),
+                    Some("cg_limit") => format!(
+                        " (NOT converged to the full load: conjugate gradients did not converge in {} \
+                         iterations, an ill-conditioned section; --solver cholesky solves it directly)",
+                        f.cg_iteration_cap.unwrap_or_default()
+                    ),
+                    Some(_) => " (NOT converged to the full load)".to_string(),
                 },
                 f.plastic_gauss_points,
                 f.reaction_quarter_kn,

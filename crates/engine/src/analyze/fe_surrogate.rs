@@ -92,10 +92,11 @@ impl FeSurrogate {
                 ordering: fe::Ordering::NestedDissection,
                 steps: StepControl::default(),
             };
-            let elements = fe::build_mesh(&p).element_count().max(1);
+            let mesh = fe::build_mesh(&p);
+            let elements = mesh.element_count().max(1);
             p.steps.max_total_iterations =
                 newton_iterations_for(SURROGATE_WORK.saturating_sub(spent), elements);
-            let s = match fe::solve(&p) {
+            let s = match fe::solve_on(&p, mesh) {
                 Ok(s) => s,
                 // The geostatic step is the same for every load: after the first load's, it fails
                 // only for want of the iterations left.
@@ -105,7 +106,7 @@ impl FeSurrogate {
                 }
                 Err(e) => return Err(e),
             };
-            spent += elements * s.increments.iter().map(|i| i.iterations).sum::<usize>();
+            spent += elements * s.newton_iterations();
             // A larger load would not be carried either, and the yielded volume at a partial load
             // factor would understate the road's (#37).
             if s.load_factor < 1.0 {

@@ -18,7 +18,7 @@ use crate::pavement::RoadLayer;
 use brick::{elasticity, point_strain, BrickKinematics};
 use mesh::{graded_axis, layered_depth_axis, BrickMesh};
 use mohr_coulomb::MohrCoulomb;
-use sparse::{Dofs, LinearSolver, SolverKind, UpperMatrix};
+use sparse::{CgLimit, Dofs, LinearSolver, SolverKind, UpperMatrix};
 
 const GRAVITY: f64 = 9.806_65;
 
@@ -201,6 +201,17 @@ pub enum Ordering {
     Amd,
 }
 
+/// Why the load path stopped short of the full load.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Shortfall {
+    /// An increment failed to converge and the next, half as large, would be below `min_increment`.
+    Cutback,
+    /// The Newton budget (`StepControl.max_total_iterations`) was spent.
+    NewtonBudget,
+    /// A conjugate-gradient solve did not converge within its cap (`sparse::pcg_iteration_cap`).
+    LinearSolver { iterations: usize },
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Increment {
     /// Tire load factor reached (0 for the gravity step).
@@ -235,6 +246,8 @@ pub struct FeSolution {
     pub increments: Vec<Increment>,
     /// The tire load factor reached (1 when the full load was carried).
     pub load_factor: f64,
+    /// Why the load factor stopped below 1 (None when the full load was carried).
+    pub shortfall: Option<Shortfall>,
     /// Vertical load of the tire(s) on the quarter block, and the vertical reactions it causes, kN.
     pub applied_kn: f64,
     pub reaction_kn: f64,
@@ -246,6 +259,11 @@ pub struct FeSolution {
 }
 
 impl FeSolution {
+    /// Newton iterations of the whole solve (the geostatic step and every increment).
+    pub fn newton_iterations(&self) -> usize {
+        self.increments.iter().map(|i| i.iterations).sum()
+    }
+
     pub fn node_displacement(&self, i: usize, j: usize, k: usize) -> [f64; 3] {
         self.displacement[self.mesh.node(i, j, k)]
     }
@@ -379,8 +397,14 @@ fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Result<Vec<(usize, f64)>, F
 
 /// Solve a problem. Errors: invalid input, a singular stiffness, a linear solver failure.
 pub fn solve(p: &FeProblem) -> Result<FeSolution, FeError> {
+    // Validated before the mesh is built from it (and again in `solve_on`, microseconds).
     validate(p)?;
-    let mesh = build_mesh(p);
+    solve_on(p, build_mesh(p))
+}
+
+/// `solve` on a mesh already built by `build_mesh(p)` (callers that size a budget by the mesh build it once).
+pub fn solve_on(p: &FeProblem, mesh: BrickMesh) -> Result<FeSolution, FeError> {
+    validate(p)?;
     let [nx, ny, nz] = mesh.nodes_per_axis();
     let (sides, bottom) = (p.sides, p.bottom);
     let dofs = Dofs::new(mesh.node_count(), |n, c| {
@@ -503,9 +527,15 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, FeError> {
         }
     }
     let zero = vec![0.0; 3 * nn];
-    let reached = state.load_path(&solver, &gravity, &zero, steps, &mut increments)?;
+    let (reached, shortfall) = state.load_path(&solver, &gravity, &zero, steps, &mut increments);
     if reached < 1.0 {
-        return Err(FeError::Geostatic);
+        return Err(match shortfall {
+            Some(Shortfall::LinearSolver { iterations }) => FeError::Solver(format!(
+                "conjugate gradients did not converge in {iterations} iterations in the gravity step \
+                 (an ill-conditioned section; a direct solver does not depend on its conditioning)"
+            )),
+            _ => FeError::Geostatic,
+        });
     }
     for inc in increments.iter_mut() {
         inc.load_factor = 0.0;
@@ -515,7 +545,8 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, FeError> {
     let f_int_geo = state.internal_force_all();
 
     // The tire, in increments on top of gravity.
-    let load_factor = state.load_path(&solver, &gravity, &tire, steps, &mut increments)?;
+    let (load_factor, shortfall) =
+        state.load_path(&solver, &gravity, &tire, steps, &mut increments);
     let f_int = state.internal_force_all();
 
     // Outputs.
@@ -575,6 +606,7 @@ pub fn solve(p: &FeProblem) -> Result<FeSolution, FeError> {
         max_yield_value_kpa: state.max_yield,
         increments,
         load_factor,
+        shortfall,
         applied_kn,
         reaction_kn,
         solver_iterations: solver.iterations(),
@@ -684,7 +716,8 @@ impl State<'_> {
     }
 
     /// Apply `base + λ extra` with the load factor λ of `extra` ramped from 0 to 1 (the converged state
-    /// carries `base`), in increments with cut-back. Returns the load factor reached (1 on success).
+    /// carries `base`), in increments with cut-back. Returns the load factor reached (1 on success) and,
+    /// below 1, why it stopped there.
     fn load_path(
         &mut self,
         solver: &LinearSolver,
@@ -692,7 +725,7 @@ impl State<'_> {
         extra: &[f64],
         steps: StepControl,
         log: &mut Vec<Increment>,
-    ) -> Result<f64, FeError> {
+    ) -> (f64, Option<Shortfall>) {
         let free: Vec<(usize, usize)> = self
             .dofs
             .equation
@@ -719,7 +752,7 @@ impl State<'_> {
             let spent: usize = log.iter().map(|i| i.iterations).sum();
             let budget = steps.max_total_iterations.saturating_sub(spent);
             if budget == 0 {
-                return Ok(lambda);
+                return (lambda, Some(Shortfall::NewtonBudget));
             }
             let target = (lambda + dl).min(1.0);
             let mut u = self.u.clone();
@@ -727,6 +760,7 @@ impl State<'_> {
             let mut residual = f64::INFINITY;
             let mut iterations = 0;
             let mut result = None;
+            let mut cg_limit = None;
             // Aitken relaxation of the modified-Newton fixed point u ← u + ω K0⁻¹ r(u) (Irons & Tuck
             // 1969; Küttler & Wall 2008): ω from the last two corrections, kept in [0.5, 4]. It only
             // scales the step; convergence is still judged on the true out-of-balance force.
@@ -748,7 +782,10 @@ impl State<'_> {
                 if !residual.is_finite() {
                     break;
                 }
-                solver.solve(&mut r)?;
+                if let Err(CgLimit { iterations }) = solver.solve(&mut r) {
+                    cg_limit = Some(Shortfall::LinearSolver { iterations });
+                    break;
+                }
                 if let Some(prev) = &previous {
                     let (mut num, mut den) = (0.0, 0.0);
                     for (a, b) in prev.iter().zip(&r) {
@@ -771,6 +808,10 @@ impl State<'_> {
                 residual,
                 converged,
             });
+            if cg_limit.is_some() {
+                // The same matrix would limit a smaller step too.
+                return (lambda, cg_limit);
+            }
             if let Some((stress, alpha, pp, my)) = result {
                 self.u = u;
                 self.stress = stress;
@@ -787,11 +828,11 @@ impl State<'_> {
                 // With nothing added a smaller step is the same problem again from the same start (it
                 // was run up to nine times, 181 s on a 30 m deep section that cannot stand, #37).
                 if dl < steps.min_increment || norm(extra) == 0.0 {
-                    return Ok(lambda);
+                    return (lambda, Some(Shortfall::Cutback));
                 }
             }
         }
-        Ok(1.0)
+        (1.0, None)
     }
 }
 

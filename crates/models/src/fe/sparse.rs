@@ -293,6 +293,34 @@ impl CholeskyFactor {
     }
 }
 
+/// Stored-nonzero products one conjugate-gradient solve may always take, whatever its conditioning:
+/// about 15 s of iterations on this project's two-core reference machine (0.67e9 per second measured on
+/// the uniform mesh). On small meshes this keeps the old cap of 20 n, which a coarse mesh of Poisson's
+/// ratio 0.4999999 needs (about 40 n iterations' worth in 4.5 s).
+pub const CG_ALWAYS_AFFORDABLE_WORK: f64 = 1e10;
+
+/// Conjugate-gradient iterations one linear solve may take on `n` equations with `nonzeros` stored
+/// (upper-triangle) values: what a well-posed section could need (64 ∛n) or what is cheap anyway
+/// (`CG_ALWAYS_AFFORDABLE_WORK`), whichever is more, and never more than 20 n.
+///
+/// Jacobi-preconditioned CG on these 3-D brick meshes needs a count that grows with the elements along a
+/// side (∛n) and the square root of the section's stiffness contrast. Measured on the uniform mesh
+/// (295,992 equations, ∛n = 66.6, 64 ∛n = 4,262): the seed section 554 per solve, Poisson's ratio 0.49 in
+/// every layer 1,773, the widest modulus contrast the config allows (1 to 1e6 MPa) 3,172. Before, the cap
+/// was 20 n alone, six million on that mesh: a section of Poisson's ratio 0.4999999 ran for more than
+/// 400 s in one solve (#37). A solve that does not converge within the cap stops the load path there.
+pub fn pcg_iteration_cap(n: usize, nonzeros: usize) -> usize {
+    let conditioning = (64.0 * (n as f64).cbrt()).ceil() as usize;
+    let affordable = (CG_ALWAYS_AFFORDABLE_WORK / nonzeros.max(1) as f64) as usize;
+    conditioning.max(affordable).min(20 * n.max(100))
+}
+
+/// A conjugate-gradient solve that did not reach its tolerance within `pcg_iteration_cap`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CgLimit {
+    pub iterations: usize,
+}
+
 /// A prepared solver for one matrix (factored once; every modified-Newton iteration reuses it).
 pub enum LinearSolver {
     Cholesky(CholeskyFactor),
@@ -300,6 +328,8 @@ pub enum LinearSolver {
         matrix: UpperMatrix,
         inv_diag: Vec<f64>,
         tolerance: f64,
+        /// Iterations one solve may take (`pcg_iteration_cap`).
+        max_iterations: usize,
         iterations: std::cell::Cell<usize>,
     },
 }
@@ -314,8 +344,9 @@ impl LinearSolver {
         match kind {
             SolverKind::Cholesky => Ok(LinearSolver::Cholesky(CholeskyFactor::new(a, order)?)),
             SolverKind::Pcg => {
-                let inv_diag = a.diagonal().iter().map(|d| 1.0 / d).collect();
+                let inv_diag: Vec<f64> = a.diagonal().iter().map(|d| 1.0 / d).collect();
                 Ok(LinearSolver::Pcg {
+                    max_iterations: pcg_iteration_cap(inv_diag.len(), a.nnz()),
                     matrix: a,
                     inv_diag,
                     tolerance: 1e-10,
@@ -325,8 +356,9 @@ impl LinearSolver {
         }
     }
 
-    /// Solve A x = b in place (b becomes x).
-    pub fn solve(&self, b: &mut [f64]) -> Result<(), FeError> {
+    /// Solve A x = b in place (b becomes x). Conjugate gradients that do not reach their tolerance within
+    /// their cap (or break down on a non-finite residual) leave b unspecified and say so.
+    pub fn solve(&self, b: &mut [f64]) -> Result<(), CgLimit> {
         match self {
             LinearSolver::Cholesky(f) => {
                 f.solve(b);
@@ -336,6 +368,7 @@ impl LinearSolver {
                 matrix,
                 inv_diag,
                 tolerance,
+                max_iterations,
                 iterations,
             } => {
                 let n = b.len();
@@ -350,8 +383,7 @@ impl LinearSolver {
                 let mut p = z.clone();
                 let mut ap = vec![0.0; n];
                 let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
-                let max_iter = 20 * n.max(100);
-                for it in 0..max_iter {
+                for it in 0..*max_iterations {
                     matrix.mul(&p, &mut ap);
                     let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
                     let alpha = rz / pap;
@@ -365,6 +397,10 @@ impl LinearSolver {
                         b.copy_from_slice(&x);
                         return Ok(());
                     }
+                    if !rnorm.is_finite() {
+                        iterations.set(iterations.get() + it + 1);
+                        return Err(CgLimit { iterations: it + 1 });
+                    }
                     for i in 0..n {
                         z[i] = r[i] * inv_diag[i];
                     }
@@ -375,9 +411,10 @@ impl LinearSolver {
                         p[i] = z[i] + beta * p[i];
                     }
                 }
-                Err(FeError::Solver(format!(
-                    "conjugate gradients did not converge in {max_iter} iterations"
-                )))
+                iterations.set(iterations.get() + max_iterations);
+                Err(CgLimit {
+                    iterations: *max_iterations,
+                })
             }
         }
     }

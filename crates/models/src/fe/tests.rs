@@ -160,6 +160,7 @@ fn conjugate_gradients_equal_cholesky_and_dual_sets_work() {
     p.solver = SolverKind::Pcg;
     let pcg = solve(&p).unwrap();
     assert!(pcg.solver_iterations > 0);
+    assert_eq!(pcg.shortfall, None);
     let max_diff = direct
         .displacement
         .iter()
@@ -266,9 +267,17 @@ fn a_solve_that_cannot_converge_stops_at_its_newton_budget() {
     }
     p.steps.max_total_iterations = 150;
     let s = solve(&p).unwrap();
-    let spent: usize = s.increments.iter().map(|i| i.iterations).sum();
+    let spent = s.newton_iterations();
     assert!(s.load_factor < 1.0, "load factor {}", s.load_factor);
     assert!(spent <= 150, "{spent} Newton iterations");
+    assert!(
+        matches!(
+            s.shortfall,
+            Some(Shortfall::NewtonBudget | Shortfall::Cutback)
+        ),
+        "{:?}",
+        s.shortfall
+    );
 
     // No strength at all: the block stands (shallow), but carries no tire; the default budget ends it.
     let mut p = problem(20.0, 10.0, 0.6, true);
@@ -279,16 +288,28 @@ fn a_solve_that_cannot_converge_stops_at_its_newton_budget() {
         l.e_mpa = 1.0;
     }
     let s = solve(&p).unwrap();
-    let spent: usize = s.increments.iter().map(|i| i.iterations).sum();
+    let spent = s.newton_iterations();
     assert_eq!(s.load_factor, 0.0);
     assert_eq!(spent, StepControl::default().max_total_iterations);
+    assert_eq!(s.shortfall, Some(Shortfall::NewtonBudget));
 
     // The seed section converges well inside the default budget: it changes no converged answer.
     let s = solve(&problem(20.0, 10.0, 0.6, true)).unwrap();
-    let spent: usize = s.increments.iter().map(|i| i.iterations).sum();
+    let spent = s.newton_iterations();
     assert_eq!(s.load_factor, 1.0);
+    assert_eq!(s.shortfall, None);
     assert!(
         spent * 4 < StepControl::default().max_total_iterations,
         "{spent}"
     );
+}
+
+/// The conjugate-gradient cap: 20 n where that is cheap (a coarse mesh), 64 ∛n on the uniform mesh's
+/// size, where 20 n was six million iterations of one solve (#37).
+#[test]
+fn the_conjugate_gradient_cap_is_twenty_n_only_where_that_is_cheap() {
+    use super::sparse::pcg_iteration_cap;
+    assert_eq!(pcg_iteration_cap(2_817, 90_896), 20 * 2_817);
+    assert_eq!(pcg_iteration_cap(295_992, 11_402_561), 4_266);
+    assert!(pcg_iteration_cap(295_992, 11_402_561) < 20 * 295_992 / 1_000);
 }
