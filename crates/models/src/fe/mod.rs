@@ -782,7 +782,11 @@ impl State<'_> {
                 if !residual.is_finite() {
                     break;
                 }
-                if let Err(CgLimit { iterations }) = solver.solve(&mut r) {
+                // Inexact Newton: a correction solved to a thousandth of the out-of-balance force the
+                // iterations accept adds nothing the convergence test would see (for conjugate
+                // gradients: 6,713 iterations to 1e-10 on the uniform mesh's seed section before).
+                let enough = 1e-3 * steps.tolerance * norm_ref;
+                if let Err(CgLimit { iterations }) = solver.solve(&mut r, enough) {
                     cg_limit = Some(Shortfall::LinearSolver { iterations });
                     break;
                 }

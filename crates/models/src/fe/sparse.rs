@@ -107,24 +107,6 @@ impl UpperMatrix {
         }
     }
 
-    /// y = A x for the symmetric matrix whose upper triangle this is.
-    pub fn mul(&self, x: &[f64], y: &mut [f64]) {
-        y.iter_mut().for_each(|v| *v = 0.0);
-        for c in 0..self.n {
-            let xc = x[c];
-            let mut acc = 0.0;
-            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[p];
-                let v = self.values[p];
-                y[r] += v * xc;
-                if r != c {
-                    acc += v * x[r];
-                }
-            }
-            y[c] += acc;
-        }
-    }
-
     pub fn diagonal(&self) -> Vec<f64> {
         (0..self.n)
             .map(|c| {
@@ -321,11 +303,111 @@ pub struct CgLimit {
     pub iterations: usize,
 }
 
+/// Stored nonzeros from which a product is split over threads: below, spawning them costs more than the
+/// product (a coarse mesh's 90,896 take about 0.1 ms).
+const CG_PARALLEL_NONZEROS: usize = 1_000_000;
+
+/// The stored upper triangle as conjugate gradients use it: 32-bit row indices, because each iteration
+/// streams the whole matrix once and is bound by memory (12 bytes a value instead of 16), and its columns
+/// cut into one contiguous range per thread of about equal nonzeros.
+pub struct CgMatrix {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<u32>,
+    values: Vec<f64>,
+    /// Column ranges, one per thread (one range: the product runs in the calling thread).
+    chunks: Vec<std::ops::Range<usize>>,
+}
+
+impl CgMatrix {
+    fn new(a: UpperMatrix, threads: usize) -> Result<CgMatrix, FeError> {
+        let row_idx = a
+            .row_idx
+            .iter()
+            .map(|&r| u32::try_from(r))
+            .collect::<Result<Vec<u32>, _>>()
+            .map_err(|_| {
+                FeError::Solver(format!(
+                    "{} equations are more than conjugate gradients' 32-bit indices hold",
+                    a.n
+                ))
+            })?;
+        let threads = if a.nnz() < CG_PARALLEL_NONZEROS {
+            1
+        } else {
+            threads.clamp(1, 64)
+        };
+        let mut chunks = Vec::with_capacity(threads);
+        let mut start = 0;
+        for t in 1..=threads {
+            let target = a.nnz() * t / threads;
+            let end = if t == threads {
+                a.n
+            } else {
+                start + a.col_ptr[start..=a.n].partition_point(|&p| p < target)
+            }
+            .min(a.n);
+            chunks.push(start..end);
+            start = end;
+        }
+        Ok(CgMatrix {
+            n: a.n,
+            col_ptr: a.col_ptr,
+            row_idx,
+            values: a.values,
+            chunks,
+        })
+    }
+
+    /// y = A x over the columns `cols`, into `y` (rows 0..cols.end; the caller zeroes it).
+    fn mul_columns(&self, cols: std::ops::Range<usize>, x: &[f64], y: &mut [f64]) {
+        for c in cols {
+            let xc = x[c];
+            let mut acc = 0.0;
+            let (lo, hi) = (self.col_ptr[c], self.col_ptr[c + 1]);
+            for (&r, &v) in self.row_idx[lo..hi].iter().zip(&self.values[lo..hi]) {
+                let r = r as usize;
+                y[r] += v * xc;
+                if r != c {
+                    acc += v * x[r];
+                }
+            }
+            y[c] += acc;
+        }
+    }
+
+    /// y = A x for the symmetric matrix. With several column ranges each thread adds into its own
+    /// buffer and the buffers are summed in range order, so the result is the same on every run with
+    /// the same thread count.
+    fn mul(&self, x: &[f64], y: &mut [f64], buffers: &mut [Vec<f64>]) {
+        y.iter_mut().for_each(|v| *v = 0.0);
+        if self.chunks.len() == 1 {
+            self.mul_columns(0..self.n, x, y);
+            return;
+        }
+        std::thread::scope(|scope| {
+            for (cols, buf) in self.chunks.iter().zip(buffers.iter_mut()) {
+                let cols = cols.clone();
+                scope.spawn(move || {
+                    buf.clear();
+                    buf.resize(cols.end, 0.0);
+                    self.mul_columns(cols, x, buf);
+                });
+            }
+        });
+        for buf in buffers.iter() {
+            for (yi, bi) in y.iter_mut().zip(buf) {
+                *yi += bi;
+            }
+        }
+    }
+}
+
 /// A prepared solver for one matrix (factored once; every modified-Newton iteration reuses it).
 pub enum LinearSolver {
     Cholesky(CholeskyFactor),
     Pcg {
-        matrix: UpperMatrix,
+        matrix: CgMatrix,
         inv_diag: Vec<f64>,
         tolerance: f64,
         /// Iterations one solve may take (`pcg_iteration_cap`).
@@ -347,7 +429,7 @@ impl LinearSolver {
                 let inv_diag: Vec<f64> = a.diagonal().iter().map(|d| 1.0 / d).collect();
                 Ok(LinearSolver::Pcg {
                     max_iterations: pcg_iteration_cap(inv_diag.len(), a.nnz()),
-                    matrix: a,
+                    matrix: CgMatrix::new(a, crate::parallel::threads())?,
                     inv_diag,
                     tolerance: 1e-10,
                     iterations: std::cell::Cell::new(0),
@@ -356,9 +438,12 @@ impl LinearSolver {
         }
     }
 
-    /// Solve A x = b in place (b becomes x). Conjugate gradients that do not reach their tolerance within
-    /// their cap (or break down on a non-finite residual) leave b unspecified and say so.
-    pub fn solve(&self, b: &mut [f64]) -> Result<(), CgLimit> {
+    /// Solve A x = b in place (b becomes x). Conjugate gradients stop at a residual of 1e-10 ‖b‖ or
+    /// `enough`, whichever is larger (the caller's absolute need: a Newton iteration's correction needs
+    /// no more accuracy than a small part of the out-of-balance force it will accept). Conjugate
+    /// gradients that do not get there within their cap (or break down on a non-finite residual) leave b
+    /// unspecified and say so.
+    pub fn solve(&self, b: &mut [f64], enough: f64) -> Result<(), CgLimit> {
         match self {
             LinearSolver::Cholesky(f) => {
                 f.solve(b);
@@ -382,9 +467,10 @@ impl LinearSolver {
                 let mut z: Vec<f64> = r.iter().zip(inv_diag).map(|(r, d)| r * d).collect();
                 let mut p = z.clone();
                 let mut ap = vec![0.0; n];
+                let mut buffers = vec![Vec::new(); matrix.chunks.len()];
                 let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
                 for it in 0..*max_iterations {
-                    matrix.mul(&p, &mut ap);
+                    matrix.mul(&p, &mut ap, &mut buffers);
                     let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
                     let alpha = rz / pap;
                     for i in 0..n {
@@ -392,7 +478,7 @@ impl LinearSolver {
                         r[i] -= alpha * ap[i];
                     }
                     let rnorm = r.iter().map(|v| v * v).sum::<f64>().sqrt();
-                    if rnorm <= tolerance * bnorm {
+                    if rnorm <= (tolerance * bnorm).max(enough) {
                         iterations.set(iterations.get() + it + 1);
                         b.copy_from_slice(&x);
                         return Ok(());
@@ -424,6 +510,47 @@ impl LinearSolver {
         match self {
             LinearSolver::Cholesky(_) => 0,
             LinearSolver::Pcg { iterations, .. } => iterations.get(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The product split over threads is the one-thread product up to the order of its sums, and the
+    /// same on every run with the same thread count.
+    #[test]
+    fn the_threaded_product_is_the_serial_one() {
+        let axis = |n: usize| (0..=n).map(|i| i as f64 * 0.3).collect::<Vec<_>>();
+        let mesh = BrickMesh::new(axis(30), axis(30), axis(14), &[0.0]);
+        let dofs = Dofs::new(mesh.node_count(), |n, _| mesh.node_ijk(n)[2] == 14);
+        let mut a = UpperMatrix::pattern(&mesh, &dofs);
+        for (i, v) in a.values.iter_mut().enumerate() {
+            *v = ((i * 7919) % 1009) as f64 / 1009.0 - 0.5;
+        }
+        assert!(a.nnz() > CG_PARALLEL_NONZEROS, "{}", a.nnz());
+        let x: Vec<f64> = (0..a.n).map(|i| ((i * 31) % 97) as f64 - 48.0).collect();
+        let product = |threads: usize| {
+            let m = CgMatrix::new(a.clone(), threads).unwrap();
+            assert_eq!(m.chunks.len(), threads);
+            assert_eq!(m.chunks.last().unwrap().end, a.n);
+            let mut y = vec![f64::NAN; a.n];
+            let mut buffers = vec![Vec::new(); threads];
+            m.mul(&x, &mut y, &mut buffers);
+            y
+        };
+        let one = product(1);
+        let scale = one.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for threads in [2, 3, 7] {
+            let many = product(threads);
+            for (a, b) in one.iter().zip(&many) {
+                assert!(
+                    (a - b).abs() <= 1e-12 * scale,
+                    "{a} vs {b} on {threads} threads"
+                );
+            }
+            assert_eq!(many, product(threads));
         }
     }
 }
