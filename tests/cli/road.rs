@@ -253,14 +253,32 @@ fn an_ill_conditioned_section_stops_at_the_newton_budget_and_says_so() {
         ),
         "{text}"
     );
+    // A sweep's row of a load not carried says so (#37: rows of zeros said nothing).
+    let o = road(&[
+        "--method",
+        "fe-mc",
+        "--mesh",
+        "coarse",
+        "--load-kn",
+        "1000",
+        "--layers",
+        layers,
+        "--sweep",
+        "wearing-e=150",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("NOT converged: load factor") && text.contains("(newton_budget)"),
+        "{text}"
+    );
 }
 
 /// #37: conjugate gradients on a nearly incompressible section ran one linear solve to 20 × its
-/// equations (more than 400 s on the uniform mesh, 110 s here on the medium one). A solve now stops at
-/// its cap, the report says so and names the solver that does not depend on the conditioning, and that
-/// solver carries the same section.
+/// equations (more than 400 s on the uniform mesh, 110 s here on the medium one). The solve now stops
+/// when its CG budget is spent, the report says so (the text and the strain check) and names the solver
+/// that does not depend on the conditioning, and that solver carries the same section.
 #[test]
-fn conjugate_gradients_stop_at_their_cap_on_an_ill_conditioned_section_and_say_so() {
+fn conjugate_gradients_stop_at_their_budget_on_an_ill_conditioned_section_and_say_so() {
     let layers = "0.5:150:0.4999999,1.5:250:0.4999999,1.5:150:0.3,3.5:41:0.3";
     let args = |solver| {
         [
@@ -278,9 +296,10 @@ fn conjugate_gradients_stop_at_their_cap_on_an_ill_conditioned_section_and_say_s
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: Value = serde_json::from_slice(&o.stdout).unwrap();
     let fe = &r["fe"];
-    assert_eq!(fe["stopped_by"], "cg_limit", "{fe}");
+    assert_eq!(fe["stopped_by"], "cg_budget", "{fe}");
     assert_eq!(fe["converged"], false, "{fe}");
-    let cap = fe["cg_iteration_cap"].as_u64().unwrap();
+    // Stopped at the budget, which is far below the 20 n of one linear solve before.
+    let cap = fe["cg_iteration_budget"].as_u64().unwrap();
     let equations = fe["equations"].as_u64().unwrap();
     assert!(
         cap < 20 * equations / 4,
@@ -290,10 +309,12 @@ fn conjugate_gradients_stop_at_their_cap_on_an_ill_conditioned_section_and_say_s
     let text = String::from_utf8_lossy(&road(&args("pcg")).stdout).into_owned();
     assert!(
         text.contains(&format!(
-            "NOT converged to the full load: conjugate gradients did not converge in {cap} iterations"
-        )) && text.contains("--solver cholesky"),
+            "NOT converged to the full load: conjugate gradients spent their budget of {cap} iterations"
+        )) && text.contains("--solver cholesky")
+            && text.contains("NO CHECK: the finite elements carried 0.000 of the load"),
         "{text}"
     );
+    assert!(!text.contains("EXCEEDS"), "{text}");
     let o = road(&[&args("cholesky")[..], &["--json"]].concat());
     let r: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["fe"]["converged"], true, "{}", r["fe"]);

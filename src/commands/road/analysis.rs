@@ -106,7 +106,7 @@ pub enum PatchShape {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum SolverChoice {
-    /// Cholesky up to AUTO_PCG_ABOVE_EQUATIONS (150,000) equations, conjugate gradients above.
+    /// Cholesky up to 150,000 node unknowns (3 per node, the fixed ones counted), conjugate gradients above.
     Auto,
     Cholesky,
     Pcg,
@@ -180,8 +180,11 @@ pub struct FeOptions {
 /// whose fill in 3-D grows as about n^(4/3): measured 338 M factor values (2.7 GB, 3.0 GB peak) at
 /// 296 k equations on the uniform mesh, so about 137 M values (1.1 GB) at 150 k, which keeps every
 /// block the options allow under 2 GB (#37; it was 900 k, about 12 GB). The uniform mesh is thus
-/// solved iteratively by default: fe-elastic 8.6 s and 355 MiB, fe-mc 92 s and 357 MiB (Cholesky 21 s
-/// and 31 s at 3 GB, `--solver cholesky`).
+/// solved iteratively by default: fe-elastic 5.7 s and 315 MiB, fe-mc 36 s and 321 MiB (Cholesky 21 s
+/// and 31 s at 3 GB, `--solver cholesky`). Counted as 3 unknowns per node before the supports fix
+/// some (the choice is made before the equations are numbered), so a block of 146,808 equations already
+/// takes conjugate gradients; measured below the line with the factor, 118,392 equations 1.11 GB and
+/// 149,221 equations 1.72 GB (the fill depends on the block's shape, not only its size).
 pub const AUTO_PCG_ABOVE_EQUATIONS: usize = 150_000;
 
 #[derive(Debug, Clone, Serialize)]
@@ -239,15 +242,16 @@ pub struct FeRunReport {
     /// Newton iterations the solve may take in all: 600 on meshes up to the seed section's fine mesh
     /// (8,736 elements), fewer in proportion on a larger one.
     pub newton_budget: usize,
-    /// Conjugate-gradient iterations of all the linear solves, and the most one solve may take (64 ∛n
-    /// for n equations, or up to 20 n where that is cheap: see ROAD.md); both absent for the direct solver.
+    /// Conjugate-gradient iterations of all the linear solves, and the most they may take together
+    /// (64 ∛n for n equations, or up to 20 n where that is cheap: see ROAD.md); both absent for the
+    /// direct solver.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cg_iterations: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub cg_iteration_cap: Option<usize>,
+    pub cg_iteration_budget: Option<usize>,
     /// Why the load factor stopped below 1: `cutback` (an increment failed and a smaller one would be
-    /// below 1/256 of the load), `newton_budget` or `cg_limit` (a conjugate-gradient solve did not
-    /// converge within its cap: an ill-conditioned section, which `--solver cholesky` solves directly).
+    /// below 1/256 of the load), `newton_budget` or `cg_budget` (conjugate gradients spent their budget:
+    /// an ill-conditioned section or a long load path, which `--solver cholesky` does not depend on).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stopped_by: Option<&'static str>,
     pub cutbacks: usize,
@@ -553,14 +557,23 @@ fn fe_layers(
         newton_iterations: s.newton_iterations(),
         newton_budget: p.steps.max_total_iterations,
         cg_iterations: (p.solver == SolverKind::Pcg).then_some(s.solver_iterations),
-        cg_iteration_cap: (p.solver == SolverKind::Pcg)
-            .then(|| fe::sparse::pcg_iteration_cap(s.dofs, s.nonzeros)),
+        cg_iteration_budget: (p.solver == SolverKind::Pcg)
+            .then(|| fe::sparse::pcg_iteration_budget(s.dofs, s.nonzeros)),
         stopped_by: s.shortfall.map(|r| match r {
             Shortfall::Cutback => "cutback",
             Shortfall::NewtonBudget => "newton_budget",
-            Shortfall::LinearSolver { .. } => "cg_limit",
+            Shortfall::LinearSolver { .. } => "cg_budget",
         }),
-        cutbacks: s.increments.iter().filter(|i| !i.converged).count(),
+        // The increment the CG budget ended is not a cut-back.
+        cutbacks: s
+            .increments
+            .iter()
+            .filter(|i| !i.converged)
+            .count()
+            .saturating_sub(usize::from(matches!(
+                s.shortfall,
+                Some(Shortfall::LinearSolver { .. })
+            ))),
         load_factor: s.load_factor,
         converged: s.load_factor >= 1.0,
         plastic_gauss_points: s.plastic_points,
@@ -655,10 +668,11 @@ impl RoadReport {
                         " (NOT converged to the full load: stopped at the budget of {} Newton iterations)",
                         f.newton_budget
                     ),
-                    Some("cg_limit") => format!(
-                        " (NOT converged to the full load: conjugate gradients did not converge in {} \
-                         iterations, an ill-conditioned section; --solver cholesky solves it directly)",
-                        f.cg_iteration_cap.unwrap_or_default()
+                    Some("cg_budget") => format!(
+                        " (NOT converged to the full load: conjugate gradients spent their budget of {} \
+                         iterations, an ill-conditioned section or a long load path; --solver cholesky \
+                         does not depend on the conditioning)",
+                        f.cg_iteration_budget.unwrap_or_default()
                     ),
                     Some(_) => " (NOT converged to the full load)".to_string(),
                 },
@@ -674,10 +688,15 @@ impl RoadReport {
             self.options.category,
             self.lvs_microstrain,
             self.strain_ratio,
-            if self.strain_ratio > 1.0 {
-                "  -> EXCEEDS the limit"
-            } else {
-                ""
+            match &self.fe {
+                // A load the road did not carry is no check of it (#37: a table of zeros and a ratio
+                // of -0.00 read as a pass).
+                Some(f) if !f.converged => format!(
+                    "  -> NO CHECK: the finite elements carried {:.3} of the load, not all of it",
+                    f.load_factor
+                ),
+                _ if self.strain_ratio > 1.0 => "  -> EXCEEDS the limit".to_string(),
+                _ => String::new(),
             }
         );
         s
@@ -819,6 +838,17 @@ pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
             plastic.map_or("-".to_string(), |p| format!("{p:.0}")),
             volume.map_or("-".to_string(), |v| format!("{v:.2}"))
         );
+        // The row of a solve that did not carry the load says so and why (#37: the sweep's rows of
+        // zeros said nothing).
+        if let Some(f) = r.report.fe.as_ref().filter(|f| !f.converged) {
+            s.pop();
+            let _ = writeln!(
+                s,
+                "  NOT converged: load factor {:.3} ({})",
+                f.load_factor,
+                f.stopped_by.unwrap_or("stopped")
+            );
+        }
     }
     s
 }

@@ -12,7 +12,7 @@ pub mod mesh;
 pub mod mohr_coulomb;
 pub mod sparse;
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 use crate::pavement::RoadLayer;
 use brick::{elasticity, point_strain, BrickKinematics};
@@ -208,7 +208,8 @@ pub enum Shortfall {
     Cutback,
     /// The Newton budget (`StepControl.max_total_iterations`) was spent.
     NewtonBudget,
-    /// A conjugate-gradient solve did not converge within its cap (`sparse::pcg_iteration_cap`).
+    /// Conjugate gradients spent the solve's budget (`sparse::pcg_iteration_budget`) before a linear
+    /// solve converged.
     LinearSolver { iterations: usize },
 }
 
@@ -353,7 +354,9 @@ fn validate(p: &FeProblem) -> Result<(), FeError> {
 /// exactly the quarter block's share of the tire force (the patch outline is resolved by sampling each
 /// surface face on a 10 x 10 grid).
 fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Result<Vec<(usize, f64)>, FeError> {
-    let mut f: HashMap<usize, f64> = HashMap::new();
+    // Ordered by node, so the total below is summed in the same order on every run (a HashMap's order
+    // changes from process to process, and with it the last bits of every result: #39).
+    let mut f: BTreeMap<usize, f64> = BTreeMap::new();
     let [ex, ey, _] = mesh.elements_per_axis();
     const S: usize = 10;
     for j in 0..ey {
@@ -390,9 +393,7 @@ fn tire_forces(mesh: &BrickMesh, load: &TireLoad) -> Result<Vec<(usize, f64)>, F
         )));
     }
     let scale = load.quarter_force_kn() / total;
-    let mut out: Vec<(usize, f64)> = f.into_iter().map(|(n, v)| (n, v * scale)).collect();
-    out.sort_by_key(|&(n, _)| n);
-    Ok(out)
+    Ok(f.into_iter().map(|(n, v)| (n, v * scale)).collect())
 }
 
 /// Solve a problem. Errors: invalid input, a singular stiffness, a linear solver failure.
@@ -531,7 +532,7 @@ pub fn solve_on(p: &FeProblem, mesh: BrickMesh) -> Result<FeSolution, FeError> {
     if reached < 1.0 {
         return Err(match shortfall {
             Some(Shortfall::LinearSolver { iterations }) => FeError::Solver(format!(
-                "conjugate gradients did not converge in {iterations} iterations in the gravity step \
+                "conjugate gradients spent their budget of {iterations} iterations in the gravity step \
                  (an ill-conditioned section; a direct solver does not depend on its conditioning)"
             )),
             _ => FeError::Geostatic,
@@ -813,7 +814,7 @@ impl State<'_> {
                 converged,
             });
             if cg_limit.is_some() {
-                // The same matrix would limit a smaller step too.
+                // Nothing is left for a smaller step.
                 return (lambda, cg_limit);
             }
             if let Some((stress, alpha, pp, my)) = result {

@@ -275,29 +275,32 @@ impl CholeskyFactor {
     }
 }
 
-/// Stored-nonzero products one conjugate-gradient solve may always take, whatever its conditioning:
-/// about 15 s of iterations on this project's two-core reference machine (0.67e9 per second measured on
-/// the uniform mesh). On small meshes this keeps the old cap of 20 n, which a coarse mesh of Poisson's
-/// ratio 0.4999999 needs (about 40 n iterations' worth in 4.5 s).
+/// Stored-nonzero products the conjugate gradients of one FE solve may always take, whatever the
+/// conditioning: about 15 s of iterations on this project's two-core reference machine (0.67e9 per second
+/// measured on the uniform mesh). On small meshes this keeps the old cap of 20 n, which a coarse mesh of
+/// Poisson's ratio 0.4999999 needs (29,239 iterations, 4 s).
 pub const CG_ALWAYS_AFFORDABLE_WORK: f64 = 1e10;
 
-/// Conjugate-gradient iterations one linear solve may take on `n` equations with `nonzeros` stored
-/// (upper-triangle) values: what a well-posed section could need (64 ∛n) or what is cheap anyway
-/// (`CG_ALWAYS_AFFORDABLE_WORK`), whichever is more, and never more than 20 n.
+/// Conjugate-gradient iterations all the linear solves of one FE solve may take together, on `n`
+/// equations with `nonzeros` stored (upper-triangle) values: 64 ∛n or what is cheap anyway
+/// (`CG_ALWAYS_AFFORDABLE_WORK`), whichever is more, and never more than 20 n (one solve's cap before).
 ///
-/// Jacobi-preconditioned CG on these 3-D brick meshes needs a count that grows with the elements along a
-/// side (∛n) and the square root of the section's stiffness contrast. Measured on the uniform mesh
-/// (295,992 equations, ∛n = 66.6, 64 ∛n = 4,262): the seed section 554 per solve, Poisson's ratio 0.49 in
-/// every layer 1,773, the widest modulus contrast the config allows (1 to 1e6 MPa) 3,172. Before, the cap
-/// was 20 n alone, six million on that mesh: a section of Poisson's ratio 0.4999999 ran for more than
-/// 400 s in one solve (#37). A solve that does not converge within the cap stops the load path there.
-pub fn pcg_iteration_cap(n: usize, nonzeros: usize) -> usize {
+/// Jacobi-preconditioned CG on these 3-D brick meshes needs a count per solve that grows with the
+/// elements along a side (∛n) and the square root of the section's stiffness contrast. Measured on the
+/// uniform mesh (295,992 equations, ∛n = 66.6, 64 ∛n = 4,266) with the inexact Newton corrections: the
+/// seed section's fe-mc 2,517 in all (18 Newton iterations), fe-elastic 397; Poisson's ratio 0.49 in every
+/// layer 1,306 and the widest modulus contrast the config allows (1 to 1e6 MPa) 2,839, both fe-elastic.
+/// Before, a solve's cap was 20 n, six million on that mesh: a section of Poisson's ratio 0.4999999 ran
+/// for more than 400 s in one solve; with a cap per solve only, fe-mc with the 1e6 contrast ran past
+/// 180 s (#37). When the budget is spent the load path stops at the last converged load.
+pub fn pcg_iteration_budget(n: usize, nonzeros: usize) -> usize {
     let conditioning = (64.0 * (n as f64).cbrt()).ceil() as usize;
     let affordable = (CG_ALWAYS_AFFORDABLE_WORK / nonzeros.max(1) as f64) as usize;
     conditioning.max(affordable).min(20 * n.max(100))
 }
 
-/// A conjugate-gradient solve that did not reach its tolerance within `pcg_iteration_cap`.
+/// Conjugate gradients that spent the solve's `pcg_iteration_budget` (or broke down) before a solve
+/// reached its tolerance; `iterations`: all the solve's CG iterations so far.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CgLimit {
     pub iterations: usize,
@@ -410,8 +413,8 @@ pub enum LinearSolver {
         matrix: CgMatrix,
         inv_diag: Vec<f64>,
         tolerance: f64,
-        /// Iterations one solve may take (`pcg_iteration_cap`).
-        max_iterations: usize,
+        /// Iterations all the solves may take together (`pcg_iteration_budget`).
+        budget: usize,
         iterations: std::cell::Cell<usize>,
     },
 }
@@ -428,7 +431,7 @@ impl LinearSolver {
             SolverKind::Pcg => {
                 let inv_diag: Vec<f64> = a.diagonal().iter().map(|d| 1.0 / d).collect();
                 Ok(LinearSolver::Pcg {
-                    max_iterations: pcg_iteration_cap(inv_diag.len(), a.nnz()),
+                    budget: pcg_iteration_budget(inv_diag.len(), a.nnz()),
                     matrix: CgMatrix::new(a, crate::parallel::threads())?,
                     inv_diag,
                     tolerance: 1e-10,
@@ -441,8 +444,8 @@ impl LinearSolver {
     /// Solve A x = b in place (b becomes x). Conjugate gradients stop at a residual of 1e-10 ‖b‖ or
     /// `enough`, whichever is larger (the caller's absolute need: a Newton iteration's correction needs
     /// no more accuracy than a small part of the out-of-balance force it will accept). Conjugate
-    /// gradients that do not get there within their cap (or break down on a non-finite residual) leave b
-    /// unspecified and say so.
+    /// gradients that do not get there within what is left of their budget (or break down on a
+    /// non-finite residual) leave b unspecified and say so.
     pub fn solve(&self, b: &mut [f64], enough: f64) -> Result<(), CgLimit> {
         match self {
             LinearSolver::Cholesky(f) => {
@@ -453,7 +456,7 @@ impl LinearSolver {
                 matrix,
                 inv_diag,
                 tolerance,
-                max_iterations,
+                budget,
                 iterations,
             } => {
                 let n = b.len();
@@ -469,7 +472,9 @@ impl LinearSolver {
                 let mut ap = vec![0.0; n];
                 let mut buffers = vec![Vec::new(); matrix.chunks.len()];
                 let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
-                for it in 0..*max_iterations {
+                let spent = iterations.get();
+                let max_iterations = budget.saturating_sub(spent);
+                for it in 0..max_iterations {
                     matrix.mul(&p, &mut ap, &mut buffers);
                     let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
                     let alpha = rz / pap;
@@ -479,13 +484,15 @@ impl LinearSolver {
                     }
                     let rnorm = r.iter().map(|v| v * v).sum::<f64>().sqrt();
                     if rnorm <= (tolerance * bnorm).max(enough) {
-                        iterations.set(iterations.get() + it + 1);
+                        iterations.set(spent + it + 1);
                         b.copy_from_slice(&x);
                         return Ok(());
                     }
                     if !rnorm.is_finite() {
-                        iterations.set(iterations.get() + it + 1);
-                        return Err(CgLimit { iterations: it + 1 });
+                        iterations.set(spent + it + 1);
+                        return Err(CgLimit {
+                            iterations: spent + it + 1,
+                        });
                     }
                     for i in 0..n {
                         z[i] = r[i] * inv_diag[i];
@@ -497,9 +504,9 @@ impl LinearSolver {
                         p[i] = z[i] + beta * p[i];
                     }
                 }
-                iterations.set(iterations.get() + max_iterations);
+                iterations.set(spent + max_iterations);
                 Err(CgLimit {
-                    iterations: *max_iterations,
+                    iterations: spent + max_iterations,
                 })
             }
         }
