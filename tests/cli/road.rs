@@ -235,7 +235,7 @@ fn triaxial_tests_each_layer_against_the_closed_form() {
 fn an_ill_conditioned_section_stops_at_the_newton_budget_and_says_so() {
     let layers = "0.5:150:0.4999999:1800:47:52:26,1.5:250:0.4999999:2000:40:48:24,\
                   1.5:150:0.3:2200:40:43:21.5,3.5:41:0.3:2500:23:35:17.5";
-    let o = road(&[
+    let args = [
         "--method",
         "fe-mc",
         "--mesh",
@@ -244,7 +244,8 @@ fn an_ill_conditioned_section_stops_at_the_newton_budget_and_says_so() {
         "1000",
         "--layers",
         layers,
-    ]);
+    ];
+    let o = road(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -254,18 +255,7 @@ fn an_ill_conditioned_section_stops_at_the_newton_budget_and_says_so() {
         "{text}"
     );
     // A sweep's row of a load not carried says so (#37: rows of zeros said nothing).
-    let o = road(&[
-        "--method",
-        "fe-mc",
-        "--mesh",
-        "coarse",
-        "--load-kn",
-        "1000",
-        "--layers",
-        layers,
-        "--sweep",
-        "wearing-e=150",
-    ]);
+    let o = road(&[&args[..], &["--sweep", "wearing-e=150"]].concat());
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
         text.contains("NOT converged: load factor") && text.contains("(newton_budget)"),
@@ -305,11 +295,14 @@ fn conjugate_gradients_stop_at_their_budget_on_an_ill_conditioned_section_and_sa
         cap < 20 * equations / 4,
         "cap {cap} for {equations} equations"
     );
-    assert_eq!(fe["cg_iterations"].as_u64(), Some(cap), "{fe}");
+    // The rest of the budget went to the two stress updates, charged as the CG iterations they cost.
+    let cg = fe["cg_iterations"].as_u64().unwrap();
+    assert!(cg <= cap && cg * 10 > cap * 9, "{fe}");
     let text = String::from_utf8_lossy(&road(&args("pcg")).stdout).into_owned();
     assert!(
         text.contains(&format!(
-            "NOT converged to the full load: conjugate gradients spent their budget of {cap} iterations"
+            "NOT converged to the full load: conjugate gradients spent the solve's budget of {cap} \
+             iterations, the stress updates counted in, after {cg} of their own"
         )) && text.contains("--solver cholesky")
             && text.contains("NO CHECK: the finite elements carried 0.000 of the load"),
         "{text}"

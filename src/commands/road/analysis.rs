@@ -242,9 +242,10 @@ pub struct FeRunReport {
     /// Newton iterations the solve may take in all: 600 on meshes up to the seed section's fine mesh
     /// (8,736 elements), fewer in proportion on a larger one.
     pub newton_budget: usize,
-    /// Conjugate-gradient iterations of all the linear solves, and the most they may take together
-    /// (64 ∛n for n equations, or up to 20 n where that is cheap: see ROAD.md); both absent for the
-    /// direct solver.
+    /// Conjugate-gradient iterations of all the linear solves, and the most they and the Newton
+    /// iterations' stress updates (each charged as the CG iterations it costs) may take together (56 ∛n
+    /// for n equations, or up to 20 n where that is cheap: see ROAD.md); both absent for the direct
+    /// solver.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cg_iterations: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -669,10 +670,12 @@ impl RoadReport {
                         f.newton_budget
                     ),
                     Some("cg_budget") => format!(
-                        " (NOT converged to the full load: conjugate gradients spent their budget of {} \
-                         iterations, an ill-conditioned section or a long load path; --solver cholesky \
-                         does not depend on the conditioning)",
-                        f.cg_iteration_budget.unwrap_or_default()
+                        " (NOT converged to the full load: conjugate gradients spent the solve's budget \
+                         of {} iterations, the stress updates counted in, after {} of their own: an \
+                         ill-conditioned section or a long load path; --solver cholesky does not depend \
+                         on the conditioning)",
+                        f.cg_iteration_budget.unwrap_or_default(),
+                        f.cg_iterations.unwrap_or_default()
                     ),
                     Some(_) => " (NOT converged to the full load)".to_string(),
                 },

@@ -532,8 +532,9 @@ pub fn solve_on(p: &FeProblem, mesh: BrickMesh) -> Result<FeSolution, FeError> {
     if reached < 1.0 {
         return Err(match shortfall {
             Some(Shortfall::LinearSolver { iterations }) => FeError::Solver(format!(
-                "conjugate gradients spent their budget of {iterations} iterations in the gravity step \
-                 (an ill-conditioned section; a direct solver does not depend on its conditioning)"
+                "conjugate gradients spent the solve's budget in the gravity step, after {iterations} \
+                 iterations (an ill-conditioned section; a direct solver does not depend on its \
+                 conditioning)"
             )),
             _ => FeError::Geostatic,
         });
@@ -768,6 +769,7 @@ impl State<'_> {
             let mut omega = 1.0;
             let mut previous: Option<Vec<f64>> = None;
             for it in 0..steps.max_iterations.min(budget) {
+                solver.charge_stress_update(self.mesh.element_count());
                 let (stress, alpha, f_int, pp, my) = self.trial(&u);
                 let mut r = vec![0.0; self.dofs.count];
                 for &(d, e) in &free {

@@ -281,23 +281,30 @@ impl CholeskyFactor {
 /// Poisson's ratio 0.4999999 needs (29,239 iterations, 4 s).
 pub const CG_ALWAYS_AFFORDABLE_WORK: f64 = 1e10;
 
-/// Conjugate-gradient iterations all the linear solves of one FE solve may take together, on `n`
-/// equations with `nonzeros` stored (upper-triangle) values: 64 ∛n or what is cheap anyway
+/// Conjugate-gradient iterations all the linear solves of one FE solve may take together, the Newton
+/// iterations' stress updates charged in (`STRESS_UPDATE_NONZEROS_PER_ELEMENT`), on `n` equations with
+/// `nonzeros` stored (upper-triangle) values: 56 ∛n or what is cheap anyway
 /// (`CG_ALWAYS_AFFORDABLE_WORK`), whichever is more, and never more than 20 n (one solve's cap before).
 ///
 /// Jacobi-preconditioned CG on these 3-D brick meshes needs a count per solve that grows with the
 /// elements along a side (∛n) and the square root of the section's stiffness contrast. Measured on the
-/// uniform mesh (295,992 equations, ∛n = 66.6, 64 ∛n = 4,266) with the inexact Newton corrections: the
-/// seed section's fe-mc 2,517 in all (18 Newton iterations), fe-elastic 397; Poisson's ratio 0.49 in every
-/// layer 1,306 and the widest modulus contrast the config allows (1 to 1e6 MPa) 2,839, both fe-elastic.
-/// Before, a solve's cap was 20 n, six million on that mesh: a section of Poisson's ratio 0.4999999 ran
-/// for more than 400 s in one solve; with a cap per solve only, fe-mc with the 1e6 contrast ran past
-/// 180 s (#37). When the budget is spent the load path stops at the last converged load.
+/// uniform mesh (295,992 equations, ∛n = 66.6, 56 ∛n = 3,733) with the inexact Newton corrections: the
+/// seed section's fe-mc 2,517 in all and 18 Newton iterations (3,165 with their charge), fe-elastic 397;
+/// Poisson's ratio 0.49 in every layer 1,306 and the widest modulus contrast the config allows (1 to 1e6
+/// MPa) 2,839, both fe-elastic. Before, a solve's cap was 20 n, six million on that mesh: a section of
+/// Poisson's ratio 0.4999999 ran for more than 400 s in one solve; with a cap per solve only, fe-mc with
+/// the 1e6 contrast ran past 180 s; with 64 ∛n and the Newton iterations not charged, a 119 m block at
+/// 5,000 kN 74 s (#37). When the budget is spent the load path stops at the last converged load.
 pub fn pcg_iteration_budget(n: usize, nonzeros: usize) -> usize {
-    let conditioning = (64.0 * (n as f64).cbrt()).ceil() as usize;
+    let conditioning = (56.0 * (n as f64).cbrt()).ceil() as usize;
     let affordable = (CG_ALWAYS_AFFORDABLE_WORK / nonzeros.max(1) as f64) as usize;
     conditioning.max(affordable).min(20 * n.max(100))
 }
+
+/// The cost of one Newton iteration's stress update (the Mohr-Coulomb returns and internal forces of every
+/// element) in stored-nonzero products of a CG iteration: measured on the uniform mesh, 0.37 s against
+/// 11 ms for a CG iteration over its 11.4 M values, so 100,200 elements cost about 35 CG iterations.
+pub const STRESS_UPDATE_NONZEROS_PER_ELEMENT: usize = 4_000;
 
 /// Conjugate gradients that spent the solve's `pcg_iteration_budget` (or broke down) before a solve
 /// reached its tolerance; `iterations`: all the solve's CG iterations so far.
@@ -416,6 +423,8 @@ pub enum LinearSolver {
         /// Iterations all the solves may take together (`pcg_iteration_budget`).
         budget: usize,
         iterations: std::cell::Cell<usize>,
+        /// Of the budget, what the Newton iterations' stress updates cost (`charge_stress_update`).
+        charged: std::cell::Cell<usize>,
     },
 }
 
@@ -436,6 +445,7 @@ impl LinearSolver {
                     inv_diag,
                     tolerance: 1e-10,
                     iterations: std::cell::Cell::new(0),
+                    charged: std::cell::Cell::new(0),
                 })
             }
         }
@@ -458,6 +468,7 @@ impl LinearSolver {
                 tolerance,
                 budget,
                 iterations,
+                charged,
             } => {
                 let n = b.len();
                 let bnorm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -473,7 +484,7 @@ impl LinearSolver {
                 let mut buffers = vec![Vec::new(); matrix.chunks.len()];
                 let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
                 let spent = iterations.get();
-                let max_iterations = budget.saturating_sub(spent);
+                let max_iterations = budget.saturating_sub(spent + charged.get());
                 for it in 0..max_iterations {
                     matrix.mul(&p, &mut ap, &mut buffers);
                     let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
@@ -509,6 +520,20 @@ impl LinearSolver {
                     iterations: spent + max_iterations,
                 })
             }
+        }
+    }
+
+    /// Charge a Newton iteration's stress update of `elements` to the CG budget, so that the budget bounds
+    /// the solve's time whatever its mix of Newton and CG iterations (nothing for the direct solver,
+    /// whose time the Newton budget bounds).
+    pub fn charge_stress_update(&self, elements: usize) {
+        if let LinearSolver::Pcg {
+            matrix, charged, ..
+        } = self
+        {
+            let cost = (STRESS_UPDATE_NONZEROS_PER_ELEMENT * elements)
+                .div_ceil(matrix.values.len().max(1));
+            charged.set(charged.get() + cost);
         }
     }
 

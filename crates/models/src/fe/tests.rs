@@ -304,12 +304,12 @@ fn a_solve_that_cannot_converge_stops_at_its_newton_budget() {
     );
 }
 
-/// The conjugate-gradient budget of a solve: 20 n where that is cheap (a coarse mesh), 64 ∛n on the
+/// The conjugate-gradient budget of a solve: 20 n where that is cheap (a coarse mesh), 56 ∛n on the
 /// uniform mesh's size, where 20 n was six million iterations of one linear solve (#37).
 #[test]
 fn the_conjugate_gradient_budget_is_twenty_n_only_where_that_is_cheap() {
     use super::sparse::pcg_iteration_budget;
     assert_eq!(pcg_iteration_budget(2_817, 90_896), 20 * 2_817);
-    assert_eq!(pcg_iteration_budget(295_992, 11_402_561), 4_266);
+    assert_eq!(pcg_iteration_budget(295_992, 11_402_561), 3_733);
     assert!(pcg_iteration_budget(295_992, 11_402_561) < 20 * 295_992 / 1_000);
 }
