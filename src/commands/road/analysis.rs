@@ -224,6 +224,34 @@ pub struct LayerReport {
     pub plastic_volume_m3: Option<f64>,
 }
 
+/// Why a finite-element solve stopped short of the full load (`fe::Shortfall` as the report names it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StoppedBy {
+    Cutback,
+    NewtonBudget,
+    CgBudget,
+}
+
+impl StoppedBy {
+    fn of(s: Shortfall) -> StoppedBy {
+        match s {
+            Shortfall::Cutback => StoppedBy::Cutback,
+            Shortfall::NewtonBudget => StoppedBy::NewtonBudget,
+            Shortfall::LinearSolver { .. } => StoppedBy::CgBudget,
+        }
+    }
+
+    /// The name in the JSON report, for the text.
+    fn name(self) -> &'static str {
+        match self {
+            StoppedBy::Cutback => "cutback",
+            StoppedBy::NewtonBudget => "newton_budget",
+            StoppedBy::CgBudget => "cg_budget",
+        }
+    }
+}
+
 /// How a finite-element solve went.
 #[derive(Debug, Clone, Serialize)]
 pub struct FeRunReport {
@@ -254,7 +282,7 @@ pub struct FeRunReport {
     /// below 1/256 of the load), `newton_budget` or `cg_budget` (conjugate gradients spent their budget:
     /// an ill-conditioned section or a long load path, which `--solver cholesky` does not depend on).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub stopped_by: Option<&'static str>,
+    pub stopped_by: Option<StoppedBy>,
     pub cutbacks: usize,
     /// Tire load factor carried (1 = the full load converged).
     pub load_factor: f64,
@@ -560,11 +588,7 @@ fn fe_layers(
         cg_iterations: (p.solver == SolverKind::Pcg).then_some(s.solver_iterations),
         cg_iteration_budget: (p.solver == SolverKind::Pcg)
             .then(|| fe::sparse::pcg_iteration_budget(s.dofs, s.nonzeros)),
-        stopped_by: s.shortfall.map(|r| match r {
-            Shortfall::Cutback => "cutback",
-            Shortfall::NewtonBudget => "newton_budget",
-            Shortfall::LinearSolver { .. } => "cg_budget",
-        }),
+        stopped_by: s.shortfall.map(StoppedBy::of),
         // The increment the CG budget ended is not a cut-back.
         cutbacks: s
             .increments
@@ -665,11 +689,11 @@ impl RoadReport {
                 f.load_factor,
                 match f.stopped_by {
                     None => String::new(),
-                    Some("newton_budget") => format!(
+                    Some(StoppedBy::NewtonBudget) => format!(
                         " (NOT converged to the full load: stopped at the budget of {} Newton iterations)",
                         f.newton_budget
                     ),
-                    Some("cg_budget") => format!(
+                    Some(StoppedBy::CgBudget) => format!(
                         " (NOT converged to the full load: conjugate gradients spent the solve's budget \
                          of {} iterations, the stress updates counted in, after {} of their own: an \
                          ill-conditioned section or a long load path; --solver cholesky does not depend \
@@ -677,7 +701,7 @@ impl RoadReport {
                         f.cg_iteration_budget.unwrap_or_default(),
                         f.cg_iterations.unwrap_or_default()
                     ),
-                    Some(_) => " (NOT converged to the full load)".to_string(),
+                    Some(StoppedBy::Cutback) => " (NOT converged to the full load)".to_string(),
                 },
                 f.plastic_gauss_points,
                 f.reaction_quarter_kn,
@@ -834,7 +858,7 @@ pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
             .filter_map(|l| l.max_plastic_strain_microstrain)
             .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
         let volume: Option<f64> = r.report.layers.iter().map(|l| l.plastic_volume_m3).sum();
-        let _ = writeln!(
+        let _ = write!(
             s,
             " {:>8.2} {:>12} {:>14}",
             r.report.strain_ratio,
@@ -844,14 +868,14 @@ pub fn sweep_table(name: &str, rows: &[SweepRow]) -> String {
         // The row of a solve that did not carry the load says so and why (#37: the sweep's rows of
         // zeros said nothing).
         if let Some(f) = r.report.fe.as_ref().filter(|f| !f.converged) {
-            s.pop();
-            let _ = writeln!(
+            let _ = write!(
                 s,
                 "  NOT converged: load factor {:.3} ({})",
                 f.load_factor,
-                f.stopped_by.unwrap_or("stopped")
+                f.stopped_by.map_or("stopped", StoppedBy::name)
             );
         }
+        s.push('\n');
     }
     s
 }
