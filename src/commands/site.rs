@@ -107,10 +107,11 @@ impl LearnArgs {
         learn::write(&outcome, logs.len(), &self.out, self.geojson.as_deref())?;
         let site = &outcome.merged.site;
         let active = site.roads.iter().filter(|r| !r.retired);
+        // Folded from +0: a sum of no f64 is -0, which printed "-0.0 km" (found from outside on #38).
         let length_km: f64 = active
             .clone()
             .map(|r| haulmon_core::site::polyline_length_m(&r.points))
-            .sum::<f64>()
+            .fold(0.0, |a, b| a + b)
             / 1000.0;
         say!(
             "{}: {} roads ({:.1} km) in use, {} retired, {} nodes, {} areas; from {} samples ({} moving \
@@ -139,6 +140,9 @@ impl LearnArgs {
         }
         for change in &outcome.merged.changes {
             say!("  {change}\n")?;
+        }
+        for note in outcome.notes() {
+            say!("  {note}\n")?;
         }
         Ok(())
     }

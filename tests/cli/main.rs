@@ -15,6 +15,7 @@ mod orders;
 mod projection;
 mod replay;
 mod road;
+mod road_traces;
 mod serve;
 mod simulate;
 mod site;

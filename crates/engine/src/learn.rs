@@ -41,12 +41,15 @@ pub struct Outcome {
     pub moving_with_position: u64,
     /// Log time of the first and last sample with a position, ms.
     pub span_ms: (i64, i64),
+    /// The windows too thin to judge the network by, each of which kept the one before it, in words
+    /// (`roads.min_window_hours`, `min_window_samples`; docs/ROADS.md).
+    pub thin_windows: Vec<String>,
 }
 
 impl Outcome {
     /// The comment lines on top of the written file.
     pub fn header(&self, logs: usize) -> Vec<String> {
-        vec![
+        let mut lines = vec![
             "Road network learned by `haulmon site learn` (docs/ROADS.md) from the trucks' positions:".into(),
             format!(
                 "{logs} log file(s), {} samples ({} moving with a position), {} to {}.",
@@ -62,7 +65,25 @@ impl Outcome {
                 self.merged.site.nodes.len(),
                 self.merged.site.areas.len()
             ),
-        ]
+        ];
+        lines.extend(self.notes());
+        lines
+    }
+
+    /// What was kept for want of evidence: thin windows and roads whose ends no traffic reached.
+    pub fn notes(&self) -> Vec<String> {
+        let mut notes: Vec<String> = self
+            .thin_windows
+            .iter()
+            .map(|w| format!("{w}: the network before it was kept."))
+            .collect();
+        if !self.merged.unseen.is_empty() {
+            notes.push(format!(
+                "Not driven, and no traffic reached their ends, so kept as they were: {}.",
+                self.merged.unseen.join(", ")
+            ));
+        }
+        notes
     }
 }
 
@@ -89,8 +110,10 @@ pub struct Step {
 
 /// Learn from consecutive windows of `window_ms` of log time (from the first sample's), each merged
 /// into the network before it, so that a replay of a month sees each week's roads; `None`: one window.
-/// A window that shows no road (no or too few moving positioned samples) keeps the network before it
-/// (no step, a warning); when no window shows one, the error says why.
+/// A window that shows no road (no or too few moving positioned samples), or that is too thin to judge
+/// a network by ([`haulmon_roads::judge`]) when there is one before it, keeps the network before it (no
+/// step, a warning; the last step's `thin_windows` lists the thin ones). When only thin windows follow
+/// `previous`, the one step is `previous` as it was; when no window shows a network, the error says why.
 pub fn learn_by_window(
     config: &Config,
     logs: &[PathBuf],
@@ -113,8 +136,37 @@ pub fn learn_by_window(
     // A window that shows no road (too few moving samples) keeps the network before it; only when no
     // window shows one is it an error.
     let mut problem: Option<haulmon_roads::TraceError> = None;
+    let mut thin: Vec<String> = Vec::new();
+    let mut kept: Option<Step> = None;
     let mut close = |start_ms: i64, traces: Traces, steps: &mut Vec<Step>| {
         if traces.moving_with_position == 0 {
+            return;
+        }
+        let before = steps.last().map(|s| &s.outcome.merged.site).or(previous);
+        if let (Some(before), Err(p)) = (before, haulmon_roads::judge(&traces, &config.roads)) {
+            tracing::warn!(
+                from = %format_utc_ms(start_ms),
+                problem = %p,
+                "this window does not judge the road network; the one before it stays"
+            );
+            thin.push(format!("The window from {}: {p}", format_utc_ms(start_ms)));
+            if steps.is_empty() && kept.is_none() {
+                kept = Some(Step {
+                    from_ms: start_ms,
+                    outcome: Outcome {
+                        merged: Merged {
+                            unchanged: before.roads.len(),
+                            site: before.clone(),
+                            changes: Vec::new(),
+                            unseen: Vec::new(),
+                        },
+                        samples: traces.samples,
+                        moving_with_position: traces.moving_with_position,
+                        span_ms: traces.span_ms.expect("moving samples have positions"),
+                        thin_windows: Vec::new(),
+                    },
+                });
+            }
             return;
         }
         let learned = match haulmon_roads::learn(&traces, &config.roads) {
@@ -130,7 +182,6 @@ pub fn learn_by_window(
             }
         };
         let span_ms = traces.span_ms.expect("moving samples have positions");
-        let before = steps.last().map(|s| &s.outcome.merged.site).or(previous);
         let merged = network::merge_learned(
             before,
             base,
@@ -145,6 +196,13 @@ pub fn learn_by_window(
             changes = merged.changes.len(),
             "road network learned"
         );
+        if !merged.unseen.is_empty() {
+            tracing::warn!(
+                from = %format_utc_ms(start_ms),
+                roads = %merged.unseen.join(", "),
+                "roads not driven in this window, and no traffic reached their ends: kept as they were"
+            );
+        }
         steps.push(Step {
             from_ms: start_ms,
             outcome: Outcome {
@@ -152,6 +210,7 @@ pub fn learn_by_window(
                 samples: traces.samples,
                 moving_with_position: traces.moving_with_position,
                 span_ms,
+                thin_windows: Vec::new(),
             },
         });
     };
@@ -190,6 +249,12 @@ pub fn learn_by_window(
             file.escape_debug(),
             why.escape_debug()
         );
+    }
+    if steps.is_empty() {
+        steps.extend(kept);
+    }
+    if let Some(last) = steps.last_mut() {
+        last.outcome.thin_windows = thin;
     }
     if steps.is_empty() {
         return Err(LearnError::Traces {

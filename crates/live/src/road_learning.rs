@@ -327,6 +327,10 @@ impl RoadLearning {
             .name("road-learning".into())
             .spawn(move || {
                 let started = std::time::Instant::now();
+                // A window too thin to judge keeps the network in force (docs/ROADS.md).
+                if previous.is_some() {
+                    haulmon_roads::judge(&traces, &roads)?;
+                }
                 let learned = haulmon_roads::learn(&traces, &roads)?;
                 let span = traces.span_ms.expect("moving samples have positions");
                 let merged = network::merge_learned(
@@ -368,6 +372,14 @@ impl RoadLearning {
                     cells = job.traces.cells.len(),
                     "road network learned"
                 );
+                if !merged.unseen.is_empty() {
+                    tracing::warn!(
+                        due = %format_utc_ms(job.due_ms),
+                        roads = %merged.unseen.join(", "),
+                        "roads not driven in this window, and no traffic reached their ends: kept as \
+                         they were"
+                    );
+                }
                 self.keep(index, &job, merged, take)
             }
             Ok(Err(problem)) => Err(problem.into()),
@@ -395,7 +407,7 @@ impl RoadLearning {
     ) -> Result<Taken, RoadLearningError> {
         std::fs::create_dir_all(&self.dir).map_err(io_err(&self.dir))?;
         let span = job.traces.span_ms.unwrap_or_default();
-        let header = vec![
+        let mut header = vec![
             "Road network learned by `haulmon run` (docs/ROADS.md) from the trucks' positions:".into(),
             format!(
                 "{} samples ({} moving with a position), {} to {}; in force from journaled sample {index}.",
@@ -405,6 +417,12 @@ impl RoadLearning {
                 format_utc_ms(span.1)
             ),
         ];
+        if !merged.unseen.is_empty() {
+            header.push(format!(
+                "Not driven, and no traffic reached their ends, so kept as they were: {}.",
+                merged.unseen.join(", ")
+            ));
+        }
         let text = network::site_toml(&merged.site, &header);
         let path = self.dir.join(format!("n{index:016}-d{}.toml", job.due_ms));
         let site = Site::parse(&text, &path.display().to_string())?;
@@ -614,5 +632,73 @@ mod tests {
         assert!(cut
             .load_state(&mut Reader::new(&bytes[..bytes.len() - 3]))
             .is_err());
+    }
+
+    /// The learn under way, waited for (at most 30 s).
+    fn finished(
+        l: &mut RoadLearning,
+        index: u64,
+        taken: &mut Vec<Site>,
+    ) -> Result<Taken, RoadLearningError> {
+        for _ in 0..3000 {
+            let mut take = |s: &Site| {
+                taken.push(s.clone());
+                Ok(())
+            };
+            if let Some(outcome) = l.poll(index, &mut take) {
+                return outcome;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        panic!("no learn finished in 30 s");
+    }
+
+    /// Seven hours of trucks on a 1 km road, then a day with 40 minutes of them: that day's window is
+    /// too thin to judge the network by, and the network in force stays (before, a window that thin
+    /// retired the roads it did not show; found from outside on #38).
+    #[test]
+    fn a_window_too_thin_to_judge_keeps_the_network_in_force() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = Config::default();
+        config.roads.relearn_days = 1.0;
+        let mut l = RoadLearning::new(&config, dir.path()).unwrap();
+        l.go_live();
+        let along = |from_ms: i64, seconds: i64| -> Vec<StrutSample> {
+            (0..seconds)
+                .map(|k| moving(from_ms + k * 1000, (k % 100) as f64 * 10.0))
+                .collect()
+        };
+        let mut taken = Vec::new();
+        // The first network, from the first hour.
+        l.observe(&along(DAY0_MS + 12 * HOUR_MS, 3600));
+        l.observe(&along(DAY0_MS + 13 * HOUR_MS, 1));
+        let first = finished(&mut l, 1, &mut taken).unwrap();
+        assert_eq!(open_roads(&first.site), 1);
+        // The rest of the day, and the day's window closes: seven hours judge the network.
+        l.observe(&along(DAY0_MS + 13 * HOUR_MS + 1000, 6 * 3600));
+        l.observe(&along(DAY0_MS + 24 * HOUR_MS + 1000, 180));
+        let day = finished(&mut l, 2, &mut taken).unwrap();
+        assert!(day.changes.is_empty(), "{:?}", day.changes);
+        // The next day's window holds 40 minutes on the road's first 400 m (it learned that stretch and
+        // retired the road, covered 40 %): not taken, the network in force stays.
+        let stretch: Vec<StrutSample> = (0..2400)
+            .map(|k| {
+                moving(
+                    DAY0_MS + 24 * HOUR_MS + 200_000 + k * 1000,
+                    (k % 40) as f64 * 10.0,
+                )
+            })
+            .collect();
+        l.observe(&stretch);
+        l.observe(&along(DAY0_MS + 48 * HOUR_MS + 1000, 1));
+        let thin = finished(&mut l, 3, &mut taken)
+            .err()
+            .expect("a thin window is refused");
+        assert!(
+            matches!(thin, RoadLearningError::Learn(TraceError::TooThin { .. })),
+            "{thin}"
+        );
+        assert_eq!(taken.len(), 2);
+        assert_eq!(l.roads_in_force(), 1);
     }
 }

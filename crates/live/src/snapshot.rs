@@ -30,8 +30,9 @@ const HEADER: usize = 40;
 /// 4: the road network in force and the learning's traces (`segments.site = "learn"`); 5: a pass keeps its
 /// two largest tire loads (the second is its peak); 6: the largest front and rear strut forces per truck
 /// apart (the tire-load estimate needs both); 7: the learning traces' geodetic origin; 8: the incident
-/// layer's alert evidence as (truck, kind, start) instead of alert ids.
-pub const STATE_VERSION: u64 = 8;
+/// layer's alert evidence as (truck, kind, start) instead of alert ids; 9: the learning traces' sampling
+/// intervals per truck and the last sample's speed.
+pub const STATE_VERSION: u64 = 9;
 
 /// The snapshot of generation `gen` in the daemon's folder.
 pub fn snapshot_path(out: &Path, gen: u64) -> PathBuf {

@@ -54,9 +54,61 @@ pub struct Learned {
     pub areas: Vec<LearnedArea>,
 }
 
+/// Whether a window of traces is enough to judge a network by (`roads.min_window_hours` and
+/// `min_window_samples`): the last 43 s of a log (107 samples) retired every road of a network that
+/// six hours of the same traffic had learned, because they were not in it (found from outside on #38).
+/// A window that is not keeps the network before it.
+pub fn judge(traces: &Traces, params: &LearnParams) -> Result<(), TraceError> {
+    let span_ms = traces.span_ms.map_or(0, |(a, b)| b - a);
+    if traces.moving_with_position < params.min_window_samples
+        || (span_ms as f64) < params.min_window_hours * 3_600_000.0
+    {
+        return Err(TraceError::TooThin {
+            moving: traces.moving_with_position,
+            span_ms,
+            min_samples: params.min_window_samples,
+            min_hours: params.min_window_hours,
+        });
+    }
+    Ok(())
+}
+
+/// A span of log time in words: seconds, minutes or hours.
+fn span_words(ms: i64) -> String {
+    let s = ms as f64 / 1000.0;
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.0} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
+}
+
 /// Learn the road network from accumulated traces. Roads that end at a loading or dump area end at its
 /// centre.
 pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, TraceError> {
+    learn_network(traces, params).map_err(|e| match (e, traces.sampling_interval_s()) {
+        // Fixes sparser than the joining adapts to draw no lines: say which setting joins them.
+        (
+            TraceError::NoPositions
+            | TraceError::TooFewTraversals { .. }
+            | TraceError::NoRoad { .. },
+            Some(interval_s),
+        ) if traces.moving_with_position > 0
+            && interval_s > traces::MAX_ADAPTED_INTERVAL_S
+            && interval_s > params.max_gap_s =>
+        {
+            TraceError::TooSparse {
+                interval_s: interval_s / 2f64.sqrt(),
+                max_gap_s: params.max_gap_s,
+            }
+        }
+        (e, _) => e,
+    })
+}
+
+fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, TraceError> {
     let cell = params.cell_m;
     let sigma = params.blur_m / cell;
     let margin = (3.0 * sigma).ceil() as usize + 2;
@@ -129,6 +181,13 @@ pub fn learn(traces: &Traces, params: &LearnParams) -> Result<Learned, TraceErro
             }
         }
         roads.push(LearnedRoad { points });
+    }
+    // Trucks that moved and left no road are a finding, not an empty network written with success.
+    if roads.is_empty() {
+        return Err(TraceError::NoRoad {
+            min_new_road_m: params.min_new_road_m,
+            min_traversals: params.min_traversals,
+        });
     }
     Ok(Learned { roads, areas })
 }
@@ -292,6 +351,16 @@ mod tests {
         cycles: usize,
         position: impl Fn(StrutSample) -> StrutSample,
     ) -> Traces {
+        traces_every(paths, cycles, 1.0, position)
+    }
+
+    /// [`traces_along`] with a fix every `every_s` seconds (one stopped at each end at least).
+    fn traces_every(
+        paths: &[&[[f64; 3]]],
+        cycles: usize,
+        every_s: f64,
+        position: impl Fn(StrutSample) -> StrutSample,
+    ) -> Traces {
         let mut t = Traces::new(TraceParams::from(&LearnParams::default()));
         let mut noise = Noise(0x9e37_79b9_7f4a_7c15);
         let mut time_ms = 0i64;
@@ -314,15 +383,15 @@ mod tests {
                         position_kind: PositionKind::Grid as u8,
                         ..Default::default()
                     }));
-                    time_ms += 1000;
+                    time_ms += (every_s * 1000.0) as i64;
                 };
                 // Stopped at the start, where the payload flips.
-                for _ in 0..5 {
+                for _ in 0..(5.0 / every_s).ceil() as usize {
                     drive(pts[0][0], pts[0][1], pts[0][2], 0.0, &mut t);
                 }
                 for w in pts.windows(2) {
                     let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                    let n = (len / 8.33).ceil() as usize;
+                    let n = (len / (8.33 * every_s)).ceil() as usize;
                     for k in 0..n {
                         let f = k as f64 / n as f64;
                         let p = [0, 1, 2].map(|i| w[0][i] + f * (w[1][i] - w[0][i]));
@@ -638,5 +707,122 @@ mod tests {
             .collect();
         assert_eq!(retired, ["R0002"], "{:?}", closed.changes);
         assert_eq!(closed.site.roads.len(), both.site.roads.len());
+    }
+
+    /// One straight 1 km road between two areas, driven `cycles` times there and back.
+    fn straight(cycles: usize, every_s: f64) -> Traces {
+        let road = [[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
+        traces_every(&[&road], cycles, every_s, |s| s)
+    }
+
+    /// The last 43 s of a log (107 samples) retired every road that the six hours before had learned
+    /// (found from outside on #38): a window that thin is not judged.
+    #[test]
+    fn a_window_too_thin_to_judge_is_refused_and_one_of_a_shift_is_not() {
+        let params = LearnParams::default();
+        let mut tail = Traces::new(TraceParams::from(&params));
+        for k in 0..107 {
+            tail.add(&StrutSample {
+                time_ms: k * 405,
+                pos_a: k as f64 * 3.3,
+                speed_mps: 8.0,
+                position_kind: PositionKind::Grid as u8,
+                ..Default::default()
+            });
+        }
+        let why = judge(&tail, &params).unwrap_err();
+        assert!(
+            matches!(why, TraceError::TooThin { moving: 107, .. }),
+            "{why:?}"
+        );
+        let text = why.to_string();
+        assert!(
+            text.contains("43 s") && text.contains("roads.min_window_hours"),
+            "{text}"
+        );
+        // Six hours of trucks on the road (a pass there and back is about 250 s and two stops).
+        let shift = straight(90, 1.0);
+        let hours = shift.span_ms.map_or(0, |(a, b)| b - a) as f64 / 3.6e6;
+        assert!(hours >= 6.0, "{hours} h");
+        judge(&shift, &params).unwrap();
+    }
+
+    /// Two separate roads (a mine of two pits, say), then a day of traffic on one of them only: the other
+    /// is kept, for no traffic reached its ends; before, it was retired for not being in the window. A
+    /// road whose junction the traffic passed is retired (`learning_again_keeps_ids_...` above).
+    #[test]
+    fn a_road_whose_ends_no_traffic_reached_is_kept_and_one_left_at_its_junction_retires() {
+        let params = LearnParams::default();
+        let base = Site::default_site();
+        let north = [[0.0, 2000.0, 100.0], [1000.0, 2000.0, 100.0]];
+        let south = [[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
+        let both = learn(&traces_along(&[&north, &south], 120, |s| s), &params).unwrap();
+        let first = network::merge(None, &base, &both, &params, ("day 1", "day 1")).site;
+        assert_eq!(first.roads.len(), 2, "{:?}", first.roads);
+        // A day of traffic: enough to judge by.
+        let day = traces_along(&[&south], 340, |s| s);
+        judge(&day, &params).unwrap();
+        let south_only = learn(&day, &params).unwrap();
+        let merged = network::merge(
+            Some(&first),
+            &base,
+            &south_only,
+            &params,
+            ("day 2", "day 2"),
+        );
+        assert!(merged.changes.is_empty(), "{:?}", merged.changes);
+        assert!(merged.site.roads.iter().all(|r| !r.retired));
+        let north_id = first
+            .roads
+            .iter()
+            .find(|r| r.points[0][1] > 1000.0)
+            .map(|r| r.id.clone())
+            .unwrap();
+        assert_eq!(merged.unseen, [north_id]);
+    }
+
+    /// Fixes every 30 s (250 m apart at 30 km/h) learned no road with the default max_step_m of 60 m
+    /// (found from outside on #38): the joining adapts to each truck's sampling interval.
+    #[test]
+    fn fixes_every_30_s_learn_the_t_with_the_defaults() {
+        let params = LearnParams::default();
+        let a = [[0.0, 0.0, 100.0], [500.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
+        let b = [
+            [0.0, 0.0, 100.0],
+            [500.0, 0.0, 100.0],
+            [500.0, 600.0, 130.0],
+        ];
+        let traces = traces_every(&[&a, &b], 60, 30.0, |s| s);
+        let interval = traces.sampling_interval_s().unwrap();
+        assert!((22.0..=32.0).contains(&interval), "{interval} s");
+        let learned = learn(&traces, &params).unwrap();
+        assert_eq!(learned.roads.len(), 3, "{:?}", learned.roads);
+        for truth in [
+            [[0.0, 0.0], [500.0, 0.0]],
+            [[500.0, 0.0], [1000.0, 0.0]],
+            [[500.0, 0.0], [500.0, 600.0]],
+        ] {
+            let best = learned
+                .roads
+                .iter()
+                .map(|r| deviation(&r.points, &truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
+        }
+        // Sparser than the learner adapts to: one line naming the settings, not an empty network.
+        let sparse = traces_every(&[&a, &b], 60, 90.0, |s| s);
+        let why = learn(&sparse, &params).unwrap_err();
+        assert!(matches!(why, TraceError::TooSparse { .. }), "{why:?}");
+        assert!(why.to_string().contains("roads.max_gap_s"), "{why}");
+    }
+
+    /// Trucks that move and leave no road long enough to keep: an error saying so, not an empty network
+    /// written with success ("0 roads (-0.0 km)", found from outside on #38).
+    #[test]
+    fn moving_trucks_that_leave_no_road_are_an_error() {
+        let params = LearnParams::default();
+        let stub = [[0.0, 0.0, 100.0], [30.0, 0.0, 100.0]];
+        let why = learn(&traces_along(&[&stub], 200, |s| s), &params).unwrap_err();
+        assert!(matches!(why, TraceError::NoRoad { .. }), "{why:?}");
     }
 }

@@ -74,6 +74,9 @@ pub struct Merged {
     pub changes: Vec<Change>,
     /// Previous roads kept as they were.
     pub unchanged: usize,
+    /// Previous roads the window did not drive and whose ends its traffic never reached: kept as they
+    /// were (counted in `unchanged`), for want of evidence that their traffic went elsewhere.
+    pub unseen: Vec<String>,
 }
 
 /// A polyline with z, for matching.
@@ -215,6 +218,7 @@ pub fn merge(
     let learned_lines: Vec<Line> = learned_roads.iter().map(|p| Line { points: p }).collect();
     let mut changes = Vec::new();
     let mut unchanged = 0;
+    let mut unseen = Vec::new();
     let mut roads: Vec<RoadSpec> = Vec::new();
     for old in previous.map_or(&[][..], |s| &s.roads[..]) {
         let mut road = old.clone();
@@ -256,6 +260,11 @@ pub fn merge(
             } else if !old.retired {
                 unchanged += 1;
             }
+        } else if !old.retired && !reached(&old.points, &learned_lines, params.match_m) {
+            // No traffic of the window reached either end: no evidence that it went elsewhere (the
+            // trucks of that part of the mine may not have reported), so the road stays.
+            unseen.push(old.id.clone());
+            unchanged += 1;
         } else if !old.retired {
             road.retired = true;
             road.retired_at = Some(span.1.to_string());
@@ -381,7 +390,17 @@ pub fn merge(
         site,
         changes,
         unchanged,
+        unseen,
     }
+}
+
+/// Whether the learned network passes within `within_m` of either end of a road: the window's traffic
+/// reached it there, so a road it did not drive is one its traffic left for another.
+fn reached(points: &[[f64; 3]], learned: &[Line<'_>], within_m: f64) -> bool {
+    [points.first(), points.last()]
+        .into_iter()
+        .flatten()
+        .any(|e| closest(learned, [e[0], e[1]]).is_some_and(|(_, d)| d <= within_m))
 }
 
 /// The longest stretch, in probe steps, at a learned road's end that still counts as its own when another

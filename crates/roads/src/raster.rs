@@ -34,6 +34,33 @@ pub enum TraceError {
         max = MAX_CELLS
     )]
     TooLarge { x_km: f64, y_km: f64, cell_m: f64 },
+    #[error(
+        "too thin to judge the roads by: {moving} moving samples with a position over {span} of log \
+         time, fewer than roads.min_window_samples ({min_samples}) or roads.min_window_hours \
+         ({min_hours} h)",
+        span = crate::span_words(*span_ms)
+    )]
+    TooThin {
+        moving: u64,
+        span_ms: i64,
+        min_samples: u64,
+        min_hours: f64,
+    },
+    #[error(
+        "the trucks' positions come more than {interval_s:.0} s apart (the median), sparser than the \
+         {adapted:.0} s the learner adapts to and than roads.max_gap_s ({max_gap_s} s): raise \
+         roads.max_gap_s and roads.max_step_m to join them",
+        adapted = crate::traces::MAX_ADAPTED_INTERVAL_S
+    )]
+    TooSparse { interval_s: f64, max_gap_s: f64 },
+    #[error(
+        "the traces show no road of roads.min_new_road_m ({min_new_road_m} m) or longer: too few \
+         traversals of any one place (roads.min_traversals {min_traversals})"
+    )]
+    NoRoad {
+        min_new_road_m: f64,
+        min_traversals: f64,
+    },
 }
 
 impl Raster {

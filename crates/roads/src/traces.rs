@@ -71,7 +71,37 @@ struct LastPoint {
     time_ms: i64,
     moving: bool,
     load: LoadState,
+    speed_mps: f32,
 }
+
+/// Bins of the intervals between a truck's consecutive samples: upper edges 2^(k/2) s, from 1 s to
+/// 128 s, and one above.
+const INTERVAL_BINS: usize = 16;
+
+/// The upper edges of the bins but the last, ms: 1000 × 2^(k/2), rounded.
+const INTERVAL_EDGES_MS: [i64; INTERVAL_BINS - 1] = [
+    1000, 1414, 2000, 2828, 4000, 5657, 8000, 11314, 16000, 22627, 32000, 45255, 64000, 90510,
+    128000,
+];
+
+/// The bin of an interval of `ms` milliseconds.
+fn interval_bin(ms: i64) -> usize {
+    INTERVAL_EDGES_MS.partition_point(|&edge| edge < ms)
+}
+
+/// The upper edge of bin `k` but the last, s.
+fn interval_edge_s(k: usize) -> f64 {
+    INTERVAL_EDGES_MS[k] as f64 / 1000.0
+}
+
+/// The longest sampling interval the joining adapts to, s: sparser logs keep `roads.max_gap_s` as it is.
+pub const MAX_ADAPTED_INTERVAL_S: f64 = 64.0;
+
+/// Consecutive samples are joined across at most this many of their truck's sampling intervals.
+const GAP_INTERVALS: f64 = 2.0;
+
+/// ... and over at most this many times the distance their speeds cover in the time between them.
+const STEP_SPEED_FACTOR: f64 = 1.5;
 
 /// Traces of a fleet, fed sample by sample (in each truck's time order).
 #[derive(Debug, Clone)]
@@ -80,6 +110,9 @@ pub struct Traces {
     pub cells: HashMap<(i32, i32), Cell>,
     pub flips: Vec<FlipEvent>,
     last: Vec<Option<LastPoint>>,
+    /// Per truck, how many intervals between its consecutive samples fell in each bin
+    /// ([`interval_bin`]): its sampling interval is their median.
+    intervals: Vec<[u32; INTERVAL_BINS]>,
     /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of [`Traces::origin`]) that
     /// were moving.
     pub samples: u64,
@@ -110,6 +143,7 @@ impl Traces {
             cells: HashMap::new(),
             flips: Vec::new(),
             last: Vec::new(),
+            intervals: Vec::new(),
             samples: 0,
             moving_with_position: 0,
             span_ms: None,
@@ -140,6 +174,7 @@ impl Traces {
         let t = s.truck as usize;
         if self.last.len() <= t {
             self.last.resize(t + 1, None);
+            self.intervals.resize(t + 1, [0; INTERVAL_BINS]);
         }
         self.span_ms = Some(self.span_ms.map_or((s.time_ms, s.time_ms), |(a, b)| {
             (a.min(s.time_ms), b.max(s.time_ms))
@@ -158,16 +193,32 @@ impl Traces {
                 });
             }
         }
+        if let Some(p) = prev.filter(|p| s.time_ms > p.time_ms) {
+            let bin = &mut self.intervals[t][interval_bin(s.time_ms - p.time_ms)];
+            *bin = bin.saturating_add(1);
+        }
         if moving {
             self.moving_with_position += 1;
             match prev {
-                Some(p)
-                    if p.moving
-                        && s.time_ms >= p.time_ms
-                        && s.time_ms - p.time_ms <= self.params.max_gap_ms
-                        && (x - p.x).hypot(y - p.y) <= self.params.max_step_m =>
-                {
-                    self.draw([p.x, p.y, p.z], [x, y, z]);
+                Some(p) if p.moving && s.time_ms >= p.time_ms => {
+                    // Joined when the time between them is within the longer of max_gap_s and two of
+                    // the truck's sampling intervals, and the step within the longer of max_step_m and
+                    // what its speeds cover, with a margin, in that time (at most two intervals): fixes
+                    // every 30 s are 250 m apart at 30 km/h, and learned nothing with the defaults
+                    // (found from outside on #38). At 1 Hz both are max_gap_s and max_step_m.
+                    let dt_ms = s.time_ms - p.time_ms;
+                    let sampling_gap_ms = self
+                        .interval_ms(t)
+                        .map_or(0.0, |i| GAP_INTERVALS * i as f64);
+                    let gap_ms = sampling_gap_ms.max(self.params.max_gap_ms as f64);
+                    let step_m = (STEP_SPEED_FACTOR
+                        * p.speed_mps.max(s.speed_mps) as f64
+                        * (dt_ms as f64).min(sampling_gap_ms)
+                        / 1000.0)
+                        .max(self.params.max_step_m);
+                    if dt_ms as f64 <= gap_ms && (x - p.x).hypot(y - p.y) <= step_m {
+                        self.draw([p.x, p.y, p.z], [x, y, z]);
+                    }
                 }
                 // A lone sample (after a gap or a jump) is no line: it draws nothing.
                 _ => {}
@@ -180,7 +231,32 @@ impl Traces {
             time_ms: s.time_ms,
             moving,
             load,
+            speed_mps: if s.speed_mps.is_finite() {
+                s.speed_mps
+            } else {
+                0.0
+            },
         });
+    }
+
+    /// Truck `t`'s sampling interval, ms: the upper edge of the bin that holds the median of the
+    /// intervals between its consecutive samples; None before it has one, or when it is sparser than
+    /// [`MAX_ADAPTED_INTERVAL_S`].
+    fn interval_ms(&self, t: usize) -> Option<i64> {
+        median_edge_s(&self.intervals[t])
+            .filter(|&s| s <= MAX_ADAPTED_INTERVAL_S)
+            .map(|s| (s * 1000.0).round() as i64)
+    }
+
+    /// The fleet's sampling interval, s: the median bin's upper edge over every truck's intervals.
+    pub fn sampling_interval_s(&self) -> Option<f64> {
+        let mut all = [0u32; INTERVAL_BINS];
+        for truck in &self.intervals {
+            for (a, b) in all.iter_mut().zip(truck) {
+                *a = a.saturating_add(*b);
+            }
+        }
+        median_edge_s(&all)
     }
 
     /// Draw the line a → b: each cell it crosses gets the length inside it, in cells (the line is cut
@@ -227,6 +303,26 @@ impl Traces {
     }
 }
 
+/// The upper edge of the bin that holds the median count, s (the last bin's is infinite).
+fn median_edge_s(bins: &[u32; INTERVAL_BINS]) -> Option<f64> {
+    let total: u64 = bins.iter().map(|&c| c as u64).sum();
+    if total == 0 {
+        return None;
+    }
+    let mut seen = 0u64;
+    for (k, &c) in bins.iter().enumerate() {
+        seen += c as u64;
+        if 2 * seen >= total {
+            return Some(if k + 1 == INTERVAL_BINS {
+                f64::INFINITY
+            } else {
+                interval_edge_s(k)
+            });
+        }
+    }
+    unreachable!("the counts add up to the total")
+}
+
 snapshot_fields!(Cell {
     weight,
     z_sum,
@@ -245,7 +341,8 @@ snapshot_fields!(LastPoint {
     z,
     time_ms,
     moving,
-    load
+    load,
+    speed_mps
 });
 
 /// Traces go into the live daemon's snapshots (the window it is learning from), so that a restart
@@ -263,6 +360,7 @@ impl Traces {
         }
         self.flips.save(out);
         self.last.save(out);
+        self.intervals.save(out);
         self.samples.save(out);
         self.moving_with_position.save(out);
         self.span_ms.save(out);
@@ -287,6 +385,7 @@ impl Traces {
             cells,
             flips: Snap::load(r)?,
             last: Snap::load(r)?,
+            intervals: Snap::load(r)?,
             samples: Snap::load(r)?,
             moving_with_position: Snap::load(r)?,
             span_ms: Snap::load(r)?,

@@ -624,6 +624,10 @@ pub struct Roads {
     pub relearn_days: f64,
     /// The daemon without a network yet tries the traces so far every this many hours of log time.
     pub first_learn_hours: f64,
+    /// A window of traces spanning fewer hours of log time, or holding fewer moving samples with a
+    /// position, is too thin to judge the network by: the network before it stays as it was.
+    pub min_window_hours: f64,
+    pub min_window_samples: u64,
 }
 
 impl Default for Roads {

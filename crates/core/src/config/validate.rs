@@ -682,6 +682,7 @@ impl Config {
             ("roads.move_m", r.move_m),
             ("roads.ramp_grade", r.ramp_grade),
             ("roads.relearn_days", r.relearn_days),
+            ("roads.min_window_hours", r.min_window_hours),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(
@@ -724,6 +725,8 @@ impl Config {
             ("roads.min_traversals", r.min_traversals, 1e6),
             ("roads.first_learn_hours", r.first_learn_hours, 8784.0),
             ("roads.relearn_days", r.relearn_days, 366.0),
+            ("roads.min_window_hours", r.min_window_hours, 8784.0),
+            ("roads.min_window_samples", r.min_window_samples as f64, 1e9),
         ] {
             if v > most {
                 return Err(bad(key, format!("must be at most {most}, got {v}")));
