@@ -161,15 +161,16 @@ impl Graph {
     }
 
     /// Remove spurs (an edge to a dead end shorter than `spur_m`, unless `keep_end` says the end is a
-    /// real one: a loading or dump area), fragments shorter than `min_fragment_m`, edges shorter than
-    /// `collapse_m` between two junctions (their nodes merge), and join edges through nodes that are
-    /// left with two.
+    /// real one: a loading or dump area), fragments shorter than `min_fragment_m`, edges `light` says
+    /// are driven too little, edges shorter than `collapse_m` between two junctions (their nodes
+    /// merge), and join edges through nodes that are left with two.
     pub fn prune(
         &mut self,
         spur_m: f64,
         min_fragment_m: f64,
         collapse_m: f64,
         keep_end: &dyn Fn([f64; 2]) -> bool,
+        light: &dyn Fn(&Edge) -> bool,
     ) {
         loop {
             let before = (self.edges.len(), self.nodes.len());
@@ -183,7 +184,8 @@ impl Graph {
                 let self_loop = e.a == e.b;
                 remove[k] = (spur && len < spur_m)
                     || (fragment && len < min_fragment_m)
-                    || (self_loop && len < spur_m.max(collapse_m * 4.0));
+                    || (self_loop && len < spur_m.max(collapse_m * 4.0))
+                    || light(e);
             }
             let mut k = 0;
             self.edges.retain(|_| {
@@ -663,7 +665,7 @@ mod tests {
     #[test]
     fn a_t_of_three_lines_gives_one_junction_and_three_edges() {
         let mut g = skeleton_with_stem(2..20);
-        g.prune(10.0, 10.0, 6.0, &|_| false);
+        g.prune(10.0, 10.0, 6.0, &|_| false, &|_| false);
         assert_eq!(g.edges.len(), 3, "{:?}", g.edges);
         let d = g.degrees();
         assert_eq!(d.iter().filter(|v| **v == 3).count(), 1);
@@ -675,7 +677,7 @@ mod tests {
     #[test]
     fn a_short_spur_goes_and_its_edges_join() {
         let mut g = skeleton_with_stem(21..24);
-        g.prune(40.0, 10.0, 6.0, &|_| false);
+        g.prune(40.0, 10.0, 6.0, &|_| false, &|_| false);
         assert_eq!(g.edges.len(), 1, "{:?}", g.edges);
         assert!((g.edges[0].length_m() - 55.0 * 4.0).abs() < 1.0);
     }

@@ -112,37 +112,60 @@ fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, Trace
     let cell = params.cell_m;
     let sigma = params.blur_m / cell;
     let margin = (3.0 * sigma).ceil() as usize + 2;
-    let road = params.min_traversals as f32;
-    let weights = Raster::from_traces(traces, margin, false, road)?;
-    let heights = Raster::from_traces(traces, margin, true, road)?;
+    let road = road_density(params);
+    let too_few = |e: TraceError| match e {
+        TraceError::TooFewTraversals { .. } => TraceError::TooFewTraversals {
+            min_traversals: params.min_traversals as f32,
+        },
+        e => e,
+    };
+    // The raster spans the cells more than one pass crossed (one weighs at most the square root of
+    // 2, crossing a cell corner to corner), so a stray fix kilometres away cannot blow it up.
+    let span = road.max(SINGLE_PASS_MAX_WEIGHT);
+    let weights = Raster::from_traces(traces, margin, false, span).map_err(too_few)?;
+    let heights = Raster::from_traces(traces, margin, true, span).map_err(too_few)?;
     let density = weights.blurred(sigma);
 
     let areas = areas(traces, params);
-    let mut mask = Mask::threshold(&density, params.min_traversals as f32);
+    let mut mask = Mask::threshold(&density, road);
     let width_cells = (2.0 * params.half_width_m / cell).ceil() as usize;
     mask.clean(
         width_cells * width_cells,
         ((params.min_new_road_m / cell).ceil() as usize) * 2,
     );
+    // Turning and queueing traffic makes blobs in the loading and dump areas: their skeleton is cut
+    // out, and the roads end at their rim. An area that is a stop on a road (the road through it covers
+    // little of it) is a place on the road, not a hole in it: stops 100 m apart on a through road cut
+    // 200 m of it out (found from outside on #38).
+    let widths = raster::half_widths(&mask);
     mask.thin();
-    // Turning and queueing traffic makes blobs in the loading and dump areas: the roads end at their rim.
+    let blobs: Vec<&LearnedArea> = areas
+        .iter()
+        .filter(|a| is_blob(&mask, &widths, &weights, a))
+        .collect();
     for iy in 0..mask.ny {
         for ix in 0..mask.nx {
             let p = weights.centre(ix, iy);
-            if areas.iter().any(|a| inside(a, p, 0.0)) {
+            if blobs.iter().any(|a| inside(a, p, 0.0)) {
                 mask.on[iy * mask.nx + ix] = false;
             }
         }
     }
     let mut g = Graph::from_skeleton(&mask, &weights);
     let keep_end = |p: [f64; 2]| areas.iter().any(|a| inside(a, p, 3.0 * cell));
+    // A stretch driven fewer than min_traversals times (less half a pass for the noise of the
+    // count) is a detour, not a road.
+    let light = |e: &graph::Edge| {
+        passes_along(&weights, &e.points, params.half_width_m) < params.min_traversals - 0.5
+    };
     g.prune(
         params.spur_m,
         params.min_new_road_m,
         params.half_width_m,
         &keep_end,
+        &light,
     );
-    let floor = 0.5 * params.min_traversals as f32;
+    let floor = 0.5 * road;
     let mut lines: Vec<Vec<[f64; 2]>> = g
         .edges
         .iter()
@@ -154,23 +177,35 @@ fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, Trace
         .collect();
     graph::refine_junctions(&mut lines, params.half_width_m, params.half_width_m);
     let mut roads = Vec::with_capacity(lines.len());
-    for line in &lines {
+    // A line's end that another line ends at, or runs past, is a junction.
+    let at_a_junction = |k: usize, end: [f64; 2]| {
+        lines.iter().enumerate().any(|(other, l)| {
+            other != k
+                && l.windows(2)
+                    .any(|w| graph::distance_to_piece(end, w[0], w[1]) <= 2.0 * cell)
+        })
+    };
+    for (k, line) in lines.iter().enumerate() {
         let mut points: Vec<[f64; 3]> = line
             .iter()
             .map(|p| [p[0], p[1], height_near(&heights, *p)])
             .collect();
         // A road that ends at a loading or dump area runs on to its centre, where the trucks load or
-        // dump, as a surveyed route does: the area's traffic is on the road's last segments.
+        // dump, as a surveyed route does: the area's traffic is on the road's last segments. Into a
+        // blob every road does (the area is their node); into an area on the road only a dead end
+        // does, so a junction by a stop stays where its roads meet (the area pulled it 15 m to its
+        // centre and kinked the crossing roads, found from outside on #38).
         for at_start in [true, false] {
             let end = if at_start {
                 points[0]
             } else {
                 points[points.len() - 1]
             };
-            if let Some(a) = areas
-                .iter()
-                .find(|a| inside(a, [end[0], end[1]], 3.0 * cell))
-            {
+            if let Some(a) = areas.iter().find(|a| {
+                inside(a, [end[0], end[1]], 3.0 * cell)
+                    && (blobs.iter().any(|b| std::ptr::eq(*b, *a))
+                        || !at_a_junction(k, [end[0], end[1]]))
+            }) {
                 if (a.centre[0] - end[0]).hypot(a.centre[1] - end[1]) > cell {
                     if at_start {
                         points.insert(0, a.centre);
@@ -190,6 +225,89 @@ fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, Trace
         });
     }
     Ok(Learned { roads, areas })
+}
+
+/// The smoothed density the road mask is cut at, for roads driven `min_traversals` times: this share of
+/// what that many passes give at their centre line without noise (a pass deposits one traversal per
+/// cell along it, spread by the Gaussian of `blur_m`). GNSS noise spreads the passes further: with 3 m
+/// of it a pass peaks at 0.8 of the noise-free value (blur_m 4 m), and 5 m 0.62, so 3 passes clear
+/// the cut with 3 m of noise and nearly with 5 m. What the mask takes in that is lighter than
+/// min_traversals, the pass count along each edge ([`passes_along`]) prunes.
+const ROAD_DENSITY_SHARE: f64 = 0.6;
+
+/// More than one pass deposits in a cell (a pass at most the square root of 2, corner to corner).
+const SINGLE_PASS_MAX_WEIGHT: f32 = 1.5;
+
+fn road_density(params: &LearnParams) -> f32 {
+    let sigma_cells = params.blur_m / params.cell_m;
+    let one_pass = if sigma_cells > 0.0 {
+        (1.0 / ((2.0 * std::f64::consts::PI).sqrt() * sigma_cells)).min(1.0)
+    } else {
+        1.0
+    };
+    (ROAD_DENSITY_SHARE * params.min_traversals * one_pass) as f32
+}
+
+/// How many times the stretch `points` was driven: the median, over points every 10 m along it, of the
+/// traversal weight within `radius_m` of the point over what one pass through the disc deposits (its
+/// diameter in cells). Noise-free: a pass off the centre by the GNSS noise has nearly the same chord.
+fn passes_along(weights: &Raster, points: &[[f64; 2]], radius_m: f64) -> f64 {
+    let probe = graph::resample(points, 10.0);
+    let r_cells = (radius_m / weights.cell_m).ceil() as i64;
+    let mut passes: Vec<f64> = probe
+        .iter()
+        .map(|p| {
+            let cx = (p[0] / weights.cell_m).floor() as i64 - weights.origin.0 as i64;
+            let cy = (p[1] / weights.cell_m).floor() as i64 - weights.origin.1 as i64;
+            let mut sum = 0.0f64;
+            for iy in (cy - r_cells).max(0)..=(cy + r_cells).min(weights.ny as i64 - 1) {
+                for ix in (cx - r_cells).max(0)..=(cx + r_cells).min(weights.nx as i64 - 1) {
+                    let c = weights.centre(ix as usize, iy as usize);
+                    if (c[0] - p[0]).hypot(c[1] - p[1]) <= radius_m {
+                        sum += weights.data[iy as usize * weights.nx + ix as usize] as f64;
+                    }
+                }
+            }
+            sum * weights.cell_m / (2.0 * radius_m)
+        })
+        .collect();
+    passes.sort_by(f64::total_cmp);
+    passes.get(passes.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// An area is a blob of turning and queueing traffic when the road mask inside it is wider than the
+/// roads that reach it: its widest place (the largest disc inside the mask) more than this many times
+/// the median half width of the skeleton around it (between one and two radii from its centre), and a
+/// cell more. A road through the area, or a junction of roads in it (a cross is 1.41 times as wide at
+/// its centre), is not a blob.
+const BLOB_WIDTH: f32 = 1.5;
+
+/// Whether an area's skeleton is a blob to cut out (see [`BLOB_WIDTH`]); `half_widths` from
+/// [`raster::half_widths`] of the mask before thinning, `skeleton` the thinned mask. An area no skeleton
+/// reaches (nothing around it) is cut, as every area was before.
+fn is_blob(skeleton: &Mask, half_widths: &[f32], grid: &Raster, a: &LearnedArea) -> bool {
+    let (mut widest, mut around) = (0f32, Vec::new());
+    let r_cells = (2.0 * a.radius_m / grid.cell_m).ceil() as i64 + 1;
+    let cx = (a.centre[0] / grid.cell_m).floor() as i64 - grid.origin.0 as i64;
+    let cy = (a.centre[1] / grid.cell_m).floor() as i64 - grid.origin.1 as i64;
+    for iy in (cy - r_cells).max(0)..=(cy + r_cells).min(skeleton.ny as i64 - 1) {
+        for ix in (cx - r_cells).max(0)..=(cx + r_cells).min(skeleton.nx as i64 - 1) {
+            let (ix, iy) = (ix as usize, iy as usize);
+            let p = grid.centre(ix, iy);
+            let d = (p[0] - a.centre[0]).hypot(p[1] - a.centre[1]);
+            let i = iy * skeleton.nx + ix;
+            if d <= a.radius_m {
+                widest = widest.max(half_widths[i]);
+            } else if d <= 2.0 * a.radius_m && skeleton.on[i] {
+                around.push(half_widths[i]);
+            }
+        }
+    }
+    if around.is_empty() {
+        return true;
+    }
+    around.sort_by(f32::total_cmp);
+    widest > BLOB_WIDTH * around[around.len() / 2] + 1.0
 }
 
 fn inside(a: &LearnedArea, p: [f64; 2], slack_m: f64) -> bool {
@@ -814,6 +932,256 @@ mod tests {
         let why = learn(&sparse, &params).unwrap_err();
         assert!(matches!(why, TraceError::TooSparse { .. }), "{why:?}");
         assert!(why.to_string().contains("roads.max_gap_s"), "{why}");
+    }
+
+    /// One straight 1 km road, six trucks end to end for six hours at 1 Hz and 30 km/h with 3 m of noise,
+    /// each pass stopping two minutes at one of `stops` (x, m) in turn and flipping its payload there.
+    fn stops_on_a_through_road(stops: [f64; 3]) -> Traces {
+        let mut t = Traces::new(TraceParams::from(&LearnParams::default()));
+        let mut noise = Noise(0x2545_f491_4f6c_dd1d);
+        for truck in 0..6u32 {
+            let (mut time_ms, mut pass, mut loaded) =
+                (truck as i64 * 40_000, truck as usize, false);
+            while time_ms < 6 * 3_600_000 {
+                let forward = pass % 2 == 0;
+                let stop = stops[pass % 3];
+                let mut stopped = false;
+                for k in 0..=120 {
+                    let along = k as f64 * 1000.0 / 120.0;
+                    let x = if forward { along } else { 1000.0 - along };
+                    let at_stop = !stopped && (x - stop).abs() < 1000.0 / 240.0;
+                    let dwell = if at_stop { 120 } else { 1 };
+                    for d in 0..dwell {
+                        if at_stop && d == 60 {
+                            loaded = !loaded;
+                        }
+                        t.add(&StrutSample {
+                            time_ms,
+                            pos_a: x + 3.0 * noise.normal(),
+                            pos_b: 3.0 * noise.normal(),
+                            pos_c: 100.0,
+                            speed_mps: if at_stop { 0.0 } else { 30.0 / 3.6 },
+                            truck,
+                            load_state: loaded as u8,
+                            position_kind: PositionKind::Grid as u8,
+                            ..Default::default()
+                        });
+                        time_ms += 1000;
+                    }
+                    stopped |= at_stop;
+                }
+                pass += 1;
+            }
+        }
+        t
+    }
+
+    /// Loading and dump areas close together on a through road cut the road between them out: stops at
+    /// 400, 500 and 600 m left 6-400 m and 600-994 m learned and 200 m missing, and at 440, 500 and
+    /// 560 m 119 m (found from outside on #38). The road runs through its areas.
+    #[test]
+    fn stops_close_together_on_a_through_road_keep_the_road_through_them() {
+        let params = LearnParams::default();
+        for stops in [
+            [400.0, 500.0, 600.0],
+            [440.0, 500.0, 560.0],
+            [350.0, 500.0, 650.0],
+        ] {
+            let learned = learn(&stops_on_a_through_road(stops), &params).unwrap();
+            assert!(learned.areas.len() >= 3, "{stops:?}: {:?}", learned.areas);
+            let mut covered = 0;
+            for k in 1..100 {
+                let x = k as f64 * 10.0;
+                let on = learned.roads.iter().any(|r| {
+                    r.points.windows(2).any(|w| {
+                        graph::distance_to_piece([x, 0.0], [w[0][0], w[0][1]], [w[1][0], w[1][1]])
+                            < 8.0
+                    })
+                });
+                covered += on as usize;
+            }
+            assert!(
+                covered >= 97,
+                "{stops:?}: {covered} of 99 points of the road learned"
+            );
+        }
+    }
+
+    /// The T of [`t_traces`] with a turning loop of 20 m radius at each end (trucks drive round it
+    /// between the stop and the road): blobs of turning traffic, cut out of the skeleton.
+    #[test]
+    fn turning_loops_at_the_areas_are_cut_out_and_leave_the_t() {
+        let params = LearnParams::default();
+        let with_loops = |path: &[[f64; 3]]| -> Vec<[f64; 3]> {
+            let looped = |end: [f64; 3], next: [f64; 3]| -> Vec<[f64; 3]> {
+                let (dx, dy) = (next[0] - end[0], next[1] - end[1]);
+                let len = dx.hypot(dy);
+                let (ux, uy) = (-dx / len, -dy / len);
+                let centre = [end[0] + 20.0 * ux, end[1] + 20.0 * uy];
+                (0..=24)
+                    .map(|k| {
+                        let a = (uy.atan2(ux) + std::f64::consts::PI)
+                            + k as f64 * std::f64::consts::TAU / 24.0;
+                        [
+                            centre[0] + 20.0 * a.cos(),
+                            centre[1] + 20.0 * a.sin(),
+                            end[2],
+                        ]
+                    })
+                    .collect()
+            };
+            let n = path.len();
+            let mut out = looped(path[0], path[1]);
+            out.extend_from_slice(&path[1..n - 1]);
+            out.extend(looped(path[n - 1], path[n - 2]).into_iter().rev());
+            out
+        };
+        let a = with_loops(&[[0.0, 0.0, 100.0], [500.0, 0.0, 100.0], [1000.0, 0.0, 100.0]]);
+        let b = with_loops(&[
+            [0.0, 0.0, 100.0],
+            [500.0, 0.0, 100.0],
+            [500.0, 600.0, 130.0],
+        ]);
+        let learned = learn(&traces_along(&[&a, &b], 60, |s| s), &params).unwrap();
+        assert_eq!(learned.roads.len(), 3, "{:?}", learned.roads);
+        assert_eq!(learned.areas.len(), 3, "{:?}", learned.areas);
+        for truth in [
+            [[0.0, 0.0], [500.0, 0.0]],
+            [[500.0, 0.0], [1000.0, 0.0]],
+            [[500.0, 0.0], [500.0, 600.0]],
+        ] {
+            let best = learned
+                .roads
+                .iter()
+                .map(|r| deviation(&r.points, &truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
+        }
+    }
+
+    /// A loading area at a 4-way junction (trucks stop and flip their payload just by the crossing):
+    /// the area pulled the junction towards its centre and kinked the crossing roads on real traces
+    /// (found from outside on #38). The junction stays where the roads meet, and the roads run straight.
+    #[test]
+    fn an_area_at_a_crossing_leaves_the_junction_where_the_roads_meet() {
+        let params = LearnParams::default();
+        let j = [0.0, 0.0, 100.0];
+        let arms = [
+            [600.0, 0.0, 100.0],
+            [0.0, 600.0, 100.0],
+            [-600.0, 0.0, 100.0],
+            [0.0, -600.0, 100.0],
+        ];
+        // The trucks stop 15 m east of the crossing, on the east arm.
+        let stop = [15.0, 0.0, 100.0];
+        let paths: Vec<Vec<[f64; 3]>> = arms
+            .iter()
+            .map(|&e| {
+                if e[0] > 0.0 {
+                    vec![stop, e]
+                } else {
+                    vec![stop, j, e]
+                }
+            })
+            .collect();
+        let refs: Vec<&[[f64; 3]]> = paths.iter().map(|p| &p[..]).collect();
+        let learned = learn(&traces_along(&refs, 120, |s| s), &params).unwrap();
+        assert!(
+            learned
+                .areas
+                .iter()
+                .any(|a| (a.centre[0] - stop[0]).hypot(a.centre[1]) < 5.0),
+            "{:?}",
+            learned.areas
+        );
+        let merged = network::merge(None, &Site::default_site(), &learned, &params, ("a", "b"));
+        let junction = only_junction(&merged.site);
+        let off = junction.point[0].hypot(junction.point[1]);
+        assert!(off < 3.0, "the junction is {off:.1} m off: {junction:?}");
+        for e in arms {
+            let truth = [[0.0, 0.0], [e[0], e[1]]];
+            let best = merged
+                .site
+                .roads
+                .iter()
+                .map(|r| deviation(&r.points, &truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 5.0, "{truth:?}: nearest road deviates {best:.1} m");
+        }
+    }
+
+    /// One pass along `path` by `truck` from `time_ms`, at 30 km/h and 1 Hz with 3 m of noise; returns the
+    /// time after it.
+    fn one_pass(
+        t: &mut Traces,
+        noise: &mut Noise,
+        path: &[[f64; 3]],
+        truck: u32,
+        mut time_ms: i64,
+    ) -> i64 {
+        for w in path.windows(2) {
+            let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+            let n = (len / 8.33).ceil() as usize;
+            for k in 0..=n {
+                let f = k as f64 / n as f64;
+                t.add(&StrutSample {
+                    time_ms,
+                    pos_a: w[0][0] + f * (w[1][0] - w[0][0]) + 3.0 * noise.normal(),
+                    pos_b: w[0][1] + f * (w[1][1] - w[0][1]) + 3.0 * noise.normal(),
+                    pos_c: 100.0,
+                    speed_mps: 30.0 / 3.6,
+                    truck,
+                    position_kind: PositionKind::Grid as u8,
+                    ..Default::default()
+                });
+                time_ms += 1000;
+            }
+        }
+        time_ms
+    }
+
+    /// A haul road that carries a few trucks is a road: a branch driven 5 times was not learned, one
+    /// driven 8 times was (found from outside on #38). Driven 3 times in the whole window it is; a
+    /// detour driven once or twice is not.
+    #[test]
+    fn a_road_driven_three_times_is_learned_and_a_detour_driven_twice_is_not() {
+        let params = LearnParams::default();
+        let trunk = [[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
+        let branch = [[500.0, 0.0, 100.0], [500.0, 600.0, 100.0]];
+        let detour = [
+            [200.0, 0.0, 100.0],
+            [250.0, 120.0, 100.0],
+            [350.0, 120.0, 100.0],
+            [400.0, 0.0, 100.0],
+        ];
+        let mut t = traces_along(&[&trunk], 60, |s| s);
+        let mut noise = Noise(0x5851_f42d_4c95_7f2d);
+        let mut time_ms = 1_000_000_000;
+        for k in 0..3 {
+            time_ms = one_pass(&mut t, &mut noise, &branch, 10 + k, time_ms) + 60_000;
+        }
+        for k in 0..2 {
+            time_ms = one_pass(&mut t, &mut noise, &detour, 20 + k, time_ms) + 60_000;
+        }
+        let learned = learn(&t, &params).unwrap();
+        let near = |truth: [[f64; 2]; 2]| {
+            learned
+                .roads
+                .iter()
+                .map(|r| deviation(&r.points, &truth))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let b = near([[500.0, 0.0], [500.0, 600.0]]);
+        assert!(
+            b < 8.0,
+            "the branch driven 3 times: nearest road {b:.1} m off"
+        );
+        let off_trunk = learned
+            .roads
+            .iter()
+            .filter(|r| r.points.iter().any(|p| p[1] > 60.0 && p[0] < 450.0))
+            .count();
+        assert_eq!(off_trunk, 0, "the detour was learned: {:?}", learned.roads);
     }
 
     /// Trucks that move and leave no road long enough to keep: an error saying so, not an empty network

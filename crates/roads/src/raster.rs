@@ -205,6 +205,49 @@ pub struct Mask {
     pub on: Vec<bool>,
 }
 
+/// Each cell's distance to the nearest cell off the mask, in cells (0 off it): the half width of the
+/// mask there. Chamfer distances 3-4 in two passes (Borgefors 1986, CVGIP 34(3)), within 8 % of the
+/// Euclidean distance.
+pub fn half_widths(mask: &Mask) -> Vec<f32> {
+    let (nx, ny) = (mask.nx, mask.ny);
+    let big = u32::MAX / 2;
+    let mut d: Vec<u32> = mask.on.iter().map(|&on| if on { big } else { 0 }).collect();
+    let at = |d: &[u32], x: isize, y: isize| -> u32 {
+        if x < 0 || y < 0 || x as usize >= nx || y as usize >= ny {
+            0
+        } else {
+            d[y as usize * nx + x as usize]
+        }
+    };
+    for y in 0..ny as isize {
+        for x in 0..nx as isize {
+            let i = y as usize * nx + x as usize;
+            if d[i] == 0 {
+                continue;
+            }
+            let v = (at(&d, x - 1, y) + 3)
+                .min(at(&d, x, y - 1) + 3)
+                .min(at(&d, x - 1, y - 1) + 4)
+                .min(at(&d, x + 1, y - 1) + 4);
+            d[i] = d[i].min(v);
+        }
+    }
+    for y in (0..ny as isize).rev() {
+        for x in (0..nx as isize).rev() {
+            let i = y as usize * nx + x as usize;
+            if d[i] == 0 {
+                continue;
+            }
+            let v = (at(&d, x + 1, y) + 3)
+                .min(at(&d, x, y + 1) + 3)
+                .min(at(&d, x + 1, y + 1) + 4)
+                .min(at(&d, x - 1, y + 1) + 4);
+            d[i] = d[i].min(v);
+        }
+    }
+    d.into_iter().map(|v| v as f32 / 3.0).collect()
+}
+
 /// The eight neighbours in the order P2..P9 of Zhang and Suen (N, NE, E, SE, S, SW, W, NW), with y up.
 pub const NEIGHBOURS: [(isize, isize); 8] = [
     (0, 1),
