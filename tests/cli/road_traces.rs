@@ -83,6 +83,14 @@ fn thinned(files: &[String], every_s: i64, to: &Path) -> Vec<String> {
         .collect()
 }
 
+/// `haulmon site learn FILES --out OUT`.
+fn site_learn(files: &[String], out: &Path) -> std::process::Output {
+    let mut args = vec!["site", "learn"];
+    args.extend(files.iter().map(|s| s.as_str()));
+    args.extend(["--out", out.to_str().unwrap()]);
+    haulmon(&args)
+}
+
 fn read_site(path: &Path) -> Site {
     Site::parse(&std::fs::read_to_string(path).unwrap(), "learned").unwrap()
 }
@@ -178,10 +186,7 @@ fn fixes_every_30_s_learn_their_road_with_the_defaults_and_every_90_s_are_refuse
     let files = straight_road_logs(dir.path());
     let sparse = thinned(&files, 30, &dir.path().join("every30"));
     let out = dir.path().join("site30.toml");
-    let mut args = vec!["site", "learn"];
-    args.extend(sparse.iter().map(|s| s.as_str()));
-    args.extend(["--out", out.to_str().unwrap()]);
-    let said = ok(&haulmon(&args));
+    let said = ok(&site_learn(&sparse, &out));
     let site = read_site(&out);
     let (worst, covered) = against_the_straight_road(&site);
     assert!(covered >= 0.95, "{covered} of the road learned: {said}");
@@ -189,10 +194,7 @@ fn fixes_every_30_s_learn_their_road_with_the_defaults_and_every_90_s_are_refuse
 
     let sparser = thinned(&files, 90, &dir.path().join("every90"));
     let out = dir.path().join("site90.toml");
-    let mut args = vec!["site", "learn"];
-    args.extend(sparser.iter().map(|s| s.as_str()));
-    args.extend(["--out", out.to_str().unwrap()]);
-    let o = haulmon(&args);
+    let o = site_learn(&sparser, &out);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{stderr}");
     assert!(stderr.contains("roads.max_gap_s"), "{stderr}");

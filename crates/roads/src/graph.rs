@@ -439,6 +439,18 @@ pub fn refine_junctions(lines: &mut [Vec<[f64; 2]>], near_m: f64, join_m: f64) {
             continue;
         };
         let Some(mut x) = least_squares_meet(&fits) else {
+            // Nearly parallel: a fork at a shallow angle, whose branches' traces stay one blob until
+            // they are a road's width apart (a 15 degree fork 104 m beyond where it splits, found from
+            // outside on #38), meets where the branches' lines do, on the trunk behind the junction.
+            if let Some((meet, trunk, along)) =
+                fork_on_a_trunk(&from_junction, &fits, ends[a].2, near_m)
+            {
+                for (k, &b) in group.iter().enumerate() {
+                    // The branches run straight from the fork to where their lines were fitted.
+                    let cut = if k == trunk { along } else { FORK_FIT_M.0 };
+                    moves.push((ends[b].0, ends[b].1, meet, cut));
+                }
+            }
             continue;
         };
         // Each road runs straight to the junction from where its direction was fitted.
@@ -512,6 +524,63 @@ fn meeting_on_a_trunk(
         (dx * u[1] - dy * u[0]).abs() <= tolerance
     });
     passes_near.then_some((x, along))
+}
+
+/// How far behind the junction the skeleton put a shallow fork may lie, m: its branches' traces part a
+/// road's width (twice `half_width_m`, 30 m) 115 m past the fork at 15 degrees, 230 m at 7.5.
+const FORK_MAX_M: f64 = 250.0;
+
+/// Where along the branches of a shallow fork, from the junction the skeleton put, their lines are
+/// fitted, m.
+const FORK_FIT_M: (f64, f64) = (50.0, 150.0);
+
+/// A fork at a shallow angle (see `refine_junctions`): of three roads from the junction at `j` (`roads`
+/// as they run from it, `fits` their lines fitted beyond it), two leave it in directions within 30
+/// degrees (the branches) and the third the other way (the trunk); the branches' lines meet at `x`,
+/// at least 5 degrees apart. Kept when `x` lies within `near_m / 4` of the trunk, between `near_m` and
+/// `FORK_MAX_M` along it. Returns the meeting, the trunk's index and how far along it the meeting lies.
+fn fork_on_a_trunk(
+    roads: &[Vec<[f64; 2]>],
+    fits: &[([f64; 2], [f64; 2])],
+    j: [f64; 2],
+    near_m: f64,
+) -> Option<([f64; 2], usize, f64)> {
+    if roads.len() != 3 {
+        return None;
+    }
+    // Each fitted line's direction away from the junction.
+    let away: Vec<[f64; 2]> = fits
+        .iter()
+        .map(|(c, u)| {
+            let s = (c[0] - j[0]) * u[0] + (c[1] - j[1]) * u[1];
+            if s < 0.0 {
+                [-u[0], -u[1]]
+            } else {
+                *u
+            }
+        })
+        .collect();
+    let dot = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
+    let trunk = (0..3).find(|&t| {
+        let (b1, b2) = ((t + 1) % 3, (t + 2) % 3);
+        dot(away[b1], away[b2]) >= 30f64.to_radians().cos()
+            && dot(away[t], away[b1]) < -(30f64.to_radians().cos())
+            && dot(away[t], away[b2]) < -(30f64.to_radians().cos())
+    })?;
+    let (b1, b2) = ((trunk + 1) % 3, (trunk + 2) % 3);
+    // The branches' lines fitted further out, where they are well apart: near the junction each is
+    // pulled towards the other (their densities overlap across half_width_m).
+    let far = |road: &[[f64; 2]]| direction_between(road, FORK_FIT_M.0, FORK_FIT_M.1);
+    let ((c1, u1), (c2, u2)) = (far(&roads[b1])?, far(&roads[b2])?);
+    let cross = u1[0] * u2[1] - u1[1] * u2[0];
+    if cross.abs() < 5f64.to_radians().sin() {
+        return None;
+    }
+    // c1 + s u1 = c2 + t u2.
+    let s = ((c2[0] - c1[0]) * u2[1] - (c2[1] - c1[1]) * u2[0]) / cross;
+    let x = [c1[0] + s * u1[0], c1[1] + s * u1[1]];
+    let (along, off) = nearest_along(&roads[trunk], x)?;
+    (off <= 0.25 * near_m && along >= near_m && along <= FORK_MAX_M).then_some((x, trunk, along))
 }
 
 /// How far along a polyline its point nearest to `p` lies, and how far that point is from `p`.

@@ -546,24 +546,28 @@ mod tests {
             .fold(0.0, f64::max)
     }
 
+    /// Each road of the T of [`t_traces`] has a learned road within 8 m of it all along.
+    fn assert_the_t(learned: &Learned) {
+        for truth in [
+            [[0.0, 0.0], [500.0, 0.0]],
+            [[500.0, 0.0], [1000.0, 0.0]],
+            [[500.0, 0.0], [500.0, 600.0]],
+        ] {
+            let best = learned
+                .roads
+                .iter()
+                .map(|r| deviation(&r.points, &truth))
+                .fold(f64::INFINITY, f64::min);
+            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
+        }
+    }
+
     #[test]
     fn a_t_junction_is_learned_with_its_areas_and_a_ramp() {
         let params = LearnParams::default();
         let learned = learn(&t_traces(60, true), &params).unwrap();
         assert_eq!(learned.roads.len(), 3, "{:?}", learned.roads);
-        let truths = [
-            [[0.0, 0.0], [500.0, 0.0]],
-            [[500.0, 0.0], [1000.0, 0.0]],
-            [[500.0, 0.0], [500.0, 600.0]],
-        ];
-        for truth in &truths {
-            let best = learned
-                .roads
-                .iter()
-                .map(|r| deviation(&r.points, truth))
-                .fold(f64::INFINITY, f64::min);
-            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
-        }
+        assert_the_t(&learned);
         assert_eq!(
             learned
                 .areas
@@ -915,18 +919,7 @@ mod tests {
         assert!((22.0..=32.0).contains(&interval), "{interval} s");
         let learned = learn(&traces, &params).unwrap();
         assert_eq!(learned.roads.len(), 3, "{:?}", learned.roads);
-        for truth in [
-            [[0.0, 0.0], [500.0, 0.0]],
-            [[500.0, 0.0], [1000.0, 0.0]],
-            [[500.0, 0.0], [500.0, 600.0]],
-        ] {
-            let best = learned
-                .roads
-                .iter()
-                .map(|r| deviation(&r.points, &truth))
-                .fold(f64::INFINITY, f64::min);
-            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
-        }
+        assert_the_t(&learned);
         // Sparser than the learner adapts to: one line naming the settings, not an empty network.
         let sparse = traces_every(&[&a, &b], 60, 90.0, |s| s);
         let why = learn(&sparse, &params).unwrap_err();
@@ -1045,18 +1038,7 @@ mod tests {
         let learned = learn(&traces_along(&[&a, &b], 60, |s| s), &params).unwrap();
         assert_eq!(learned.roads.len(), 3, "{:?}", learned.roads);
         assert_eq!(learned.areas.len(), 3, "{:?}", learned.areas);
-        for truth in [
-            [[0.0, 0.0], [500.0, 0.0]],
-            [[500.0, 0.0], [1000.0, 0.0]],
-            [[500.0, 0.0], [500.0, 600.0]],
-        ] {
-            let best = learned
-                .roads
-                .iter()
-                .map(|r| deviation(&r.points, &truth))
-                .fold(f64::INFINITY, f64::min);
-            assert!(best < 8.0, "{truth:?}: nearest road deviates {best:.1} m");
-        }
+        assert_the_t(&learned);
     }
 
     /// A loading area at a 4-way junction (trucks stop and flip their payload just by the crossing):
@@ -1182,6 +1164,34 @@ mod tests {
             .filter(|r| r.points.iter().any(|p| p[1] > 60.0 && p[0] < 450.0))
             .count();
         assert_eq!(off_trunk, 0, "the detour was learned: {:?}", learned.roads);
+    }
+
+    /// A fork at 15 degrees: the branches' traces stay one blob for about 110 m past the split, and the
+    /// skeleton forked there, 104 m off (found from outside on #38: real forks 70-110 m off). The fork
+    /// is placed within 20 m of where the roads split, the branches either side of the trunk's line or
+    /// one of them straight on.
+    #[test]
+    fn a_fork_at_15_degrees_is_placed_where_the_roads_split() {
+        let params = LearnParams::default();
+        let split = [500.0, 0.0, 100.0];
+        let towards = |deg: f64| {
+            let a = deg.to_radians();
+            [500.0 + 600.0 * a.cos(), 600.0 * a.sin(), 100.0]
+        };
+        for (left, right) in [(7.5, -7.5), (15.0, 0.0)] {
+            let one = [[0.0, 0.0, 100.0], split, towards(left)];
+            let other = [[0.0, 0.0, 100.0], split, towards(right)];
+            let learned = learn(&traces_along(&[&one, &other], 120, |s| s), &params).unwrap();
+            let merged = network::merge(None, &Site::default_site(), &learned, &params, ("a", "b"));
+            assert_eq!(merged.site.roads.len(), 3, "{:?}", merged.site.roads);
+            let junction = only_junction(&merged.site);
+            let off = (junction.point[0] - split[0]).hypot(junction.point[1] - split[1]);
+            eprintln!("branches at {left} and {right} degrees: the fork {off:.1} m off");
+            assert!(
+                off < 20.0,
+                "branches at {left} and {right} degrees: the fork is {off:.1} m off: {junction:?}"
+            );
+        }
     }
 
     /// Trucks that move and leave no road long enough to keep: an error saying so, not an empty network
