@@ -147,7 +147,7 @@ pub fn learn_by_window(
             tracing::warn!(
                 from = %format_utc_ms(start_ms),
                 problem = %p,
-                "this window does not judge the road network; the one before it stays"
+                "this window is too thin to judge the road network by; the one before it stays"
             );
             thin.push(format!("The window from {}: {p}", format_utc_ms(start_ms)));
             if steps.is_empty() && kept.is_none() {

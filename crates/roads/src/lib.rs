@@ -59,7 +59,7 @@ pub struct Learned {
 /// six hours of the same traffic had learned, because they were not in it (found from outside on #38).
 /// A window that is not keeps the network before it.
 pub fn judge(traces: &Traces, params: &LearnParams) -> Result<(), TraceError> {
-    let span_ms = traces.span_ms.map_or(0, |(a, b)| b - a);
+    let span_ms = traces.moving_span_ms.map_or(0, |(a, b)| b - a);
     if traces.moving_with_position < params.min_window_samples
         || (span_ms as f64) < params.min_window_hours * 3_600_000.0
     {
@@ -134,9 +134,9 @@ fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, Trace
         ((params.min_new_road_m / cell).ceil() as usize) * 2,
     );
     // Turning and queueing traffic makes blobs in the loading and dump areas: their skeleton is cut
-    // out, and the roads end at their rim. An area that is a stop on a road (the road through it covers
-    // little of it) is a place on the road, not a hole in it: stops 100 m apart on a through road cut
-    // 200 m of it out (found from outside on #38).
+    // out, and the roads end at their rim. An area that is a stop on a road (the mask in it no wider
+    // than the roads that reach it, [`is_blob`]) is a place on the road, not a hole in it: stops 100 m
+    // apart on a through road cut 200 m of it out (found from outside on #38).
     let widths = raster::half_widths(&mask);
     mask.thin();
     let blobs: Vec<&LearnedArea> = areas
@@ -859,8 +859,32 @@ mod tests {
         );
         let text = why.to_string();
         assert!(
-            text.contains("43 s") && text.contains("roads.min_window_hours"),
+            text.contains("43 s") && text.contains("fewer than roads.min_window_samples (1000)"),
             "{text}"
+        );
+        // Enough samples over 25 minutes of driving, and a parked truck's row two hours later: the
+        // moving traces are what is judged (the parked row made the window look long, found from
+        // outside on #38).
+        let mut short = Traces::new(TraceParams::from(&params));
+        for k in 0..1500 {
+            short.add(&StrutSample {
+                time_ms: k * 1000,
+                pos_a: (k % 100) as f64 * 8.0,
+                speed_mps: 8.0,
+                position_kind: PositionKind::Grid as u8,
+                ..Default::default()
+            });
+        }
+        short.add(&StrutSample {
+            time_ms: 2 * 3_600_000,
+            truck: 1,
+            position_kind: PositionKind::Grid as u8,
+            ..Default::default()
+        });
+        let why = judge(&short, &params).unwrap_err().to_string();
+        assert!(
+            why.contains("25 min") && why.contains("less than roads.min_window_hours (2 h)"),
+            "{why}"
         );
         // Six hours of trucks on the road (a pass there and back is about 250 s and two stops).
         let shift = straight(90, 1.0);
@@ -901,6 +925,14 @@ mod tests {
             .map(|r| r.id.clone())
             .unwrap();
         assert_eq!(merged.unseen, [north_id]);
+        // Its areas stay with it (they went, found from outside on #38).
+        assert_eq!(
+            merged.site.areas.len(),
+            first.areas.len(),
+            "{:?}",
+            merged.site.areas
+        );
+        assert_eq!(first.areas.len(), 4);
     }
 
     /// Fixes every 30 s (250 m apart at 30 km/h) learned no road with the default max_step_m of 60 m
@@ -1169,16 +1201,17 @@ mod tests {
     /// A fork at 15 degrees: the branches' traces stay one blob for about 110 m past the split, and the
     /// skeleton forked there, 104 m off (found from outside on #38: real forks 70-110 m off). The fork
     /// is placed within 20 m of where the roads split, the branches either side of the trunk's line or
-    /// one of them straight on.
+    /// one of them straight on; at 10 degrees too, without a second junction where the branches part
+    /// (83 m past the split, found from outside on the first form of this).
     #[test]
-    fn a_fork_at_15_degrees_is_placed_where_the_roads_split() {
+    fn a_fork_at_10_to_15_degrees_is_placed_where_the_roads_split() {
         let params = LearnParams::default();
         let split = [500.0, 0.0, 100.0];
         let towards = |deg: f64| {
             let a = deg.to_radians();
             [500.0 + 600.0 * a.cos(), 600.0 * a.sin(), 100.0]
         };
-        for (left, right) in [(7.5, -7.5), (15.0, 0.0)] {
+        for (left, right) in [(7.5, -7.5), (15.0, 0.0), (5.0, -5.0), (10.0, 0.0)] {
             let one = [[0.0, 0.0, 100.0], split, towards(left)];
             let other = [[0.0, 0.0, 100.0], split, towards(right)];
             let learned = learn(&traces_along(&[&one, &other], 120, |s| s), &params).unwrap();

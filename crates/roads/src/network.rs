@@ -378,7 +378,12 @@ pub fn merge(
     }
 
     let nodes = nodes(&mut roads, params.match_m);
-    let areas = match_areas(previous, learned, params);
+    let unseen_lines: Vec<&[[f64; 3]]> = roads
+        .iter()
+        .filter(|r| unseen.contains(&r.id))
+        .map(|r| &r.points[..])
+        .collect();
+    let areas = match_areas(previous, learned, params, &unseen_lines);
     let site = Site {
         routes: previous.map_or_else(Vec::new, |p| p.routes.clone()),
         roads,
@@ -404,8 +409,10 @@ fn reached(points: &[[f64; 3]], learned: &[Line<'_>], within_m: f64) -> bool {
 }
 
 /// The longest stretch, in probe steps, at a learned road's end that still counts as its own when another
-/// road explains it (`merge`): four times the default match_m.
-const SHALLOW_JOIN_STEPS: usize = (60.0 / STEP_M) as usize;
+/// road explains it (`merge`): 120 m, where branches 7° apart are `match_m` (15 m) apart. It was 60 m,
+/// and a fork of 10° left its branch joined 83 m past the split, a second junction (found from outside
+/// on #38).
+const SHALLOW_JOIN_STEPS: usize = (120.0 / STEP_M) as usize;
 
 /// The end of an active line nearest to `q` within `within_m`, else `q`. A new stretch that leaves a
 /// road near its end meets it there: without this, a road learned after the others at a junction was
@@ -494,7 +501,15 @@ fn nodes(roads: &mut [RoadSpec], join_m: f64) -> Vec<NodeSpec> {
 }
 
 /// Learned areas, keeping the id of the previous area of the same kind nearest within `area_join_m`.
-fn match_areas(previous: Option<&Site>, learned: &Learned, params: &LearnParams) -> Vec<AreaSpec> {
+/// The learned areas with the ids of the previous ones they match; a previous area that no learned one
+/// matches stays when a road kept unseen ends in it (`unseen`: such roads' points), for it was no more
+/// seen than its road (found from outside on #38: the road stayed and its areas went).
+fn match_areas(
+    previous: Option<&Site>,
+    learned: &Learned,
+    params: &LearnParams,
+    unseen: &[&[[f64; 3]]],
+) -> Vec<AreaSpec> {
     let old = previous.map_or(&[][..], |s| &s.areas[..]);
     let mut taken = vec![false; old.len()];
     let prefix = |k: AreaKind| if k == AreaKind::Loading { 'L' } else { 'D' };
@@ -536,6 +551,19 @@ fn match_areas(previous: Option<&Site>, learned: &Learned, params: &LearnParams)
             radius_m: a.radius_m.round(),
             events: a.events,
         });
+    }
+    for (k, o) in old.iter().enumerate() {
+        let ends_in_it = |points: &&[[f64; 3]]| {
+            [points.first(), points.last()]
+                .into_iter()
+                .flatten()
+                .any(|e| {
+                    (e[0] - o.centre[0]).hypot(e[1] - o.centre[1]) <= o.radius_m + params.match_m
+                })
+        };
+        if !taken[k] && unseen.iter().any(ends_in_it) {
+            out.push(o.clone());
+        }
     }
     out.sort_by(|a, b| a.id.cmp(&b.id));
     out

@@ -36,9 +36,13 @@ pub enum TraceError {
     TooLarge { x_km: f64, y_km: f64, cell_m: f64 },
     #[error(
         "too thin to judge the roads by: {moving} moving samples with a position over {span} of log \
-         time, fewer than roads.min_window_samples ({min_samples}) or roads.min_window_hours \
-         ({min_hours} h)",
-        span = crate::span_words(*span_ms)
+         time, {short}",
+        span = crate::span_words(*span_ms),
+        short = if *moving < *min_samples {
+            format!("fewer than roads.min_window_samples ({min_samples})")
+        } else {
+            format!("less than roads.min_window_hours ({min_hours} h)")
+        }
     )]
     TooThin {
         moving: u64,

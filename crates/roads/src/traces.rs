@@ -110,7 +110,7 @@ pub struct Traces {
     pub cells: HashMap<(i32, i32), Cell>,
     pub flips: Vec<FlipEvent>,
     last: Vec<Option<LastPoint>>,
-    /// Per truck, how many intervals between its consecutive samples fell in each bin
+    /// Per truck, how many intervals between its consecutive moving samples fell in each bin
     /// ([`interval_bin`]): its sampling interval is their median.
     intervals: Vec<[u32; INTERVAL_BINS]>,
     /// Samples seen, and those with a position (mine-grid, or geodetic in the plane of [`Traces::origin`]) that
@@ -119,6 +119,10 @@ pub struct Traces {
     pub moving_with_position: u64,
     /// Log time of the first and last sample with a position, ms.
     pub span_ms: Option<(i64, i64)>,
+    /// ... and of the first and last moving one: what a window of traces is judged by (a parked
+    /// truck's rows two hours after 25 minutes of driving made that window look long, found from
+    /// outside on #38).
+    pub moving_span_ms: Option<(i64, i64)>,
     /// The plane geodetic positions are drawn in: given (the network's), or set near the first
     /// geodetic sample ([`Traces::origin`]).
     plane: Option<LocalPlane>,
@@ -147,6 +151,7 @@ impl Traces {
             samples: 0,
             moving_with_position: 0,
             span_ms: None,
+            moving_span_ms: None,
         }
     }
 
@@ -193,12 +198,20 @@ impl Traces {
                 });
             }
         }
-        if let Some(p) = prev.filter(|p| s.time_ms > p.time_ms) {
+        // The interval between moving fixes: a log may keep a parked truck's rows every second and
+        // its moving ones every 30 s (found from outside on #38).
+        if let Some(p) = prev.filter(|p| moving && p.moving && s.time_ms > p.time_ms) {
             let bin = &mut self.intervals[t][interval_bin(s.time_ms - p.time_ms)];
             *bin = bin.saturating_add(1);
         }
         if moving {
             self.moving_with_position += 1;
+            self.moving_span_ms = Some(
+                self.moving_span_ms
+                    .map_or((s.time_ms, s.time_ms), |(a, b)| {
+                        (a.min(s.time_ms), b.max(s.time_ms))
+                    }),
+            );
             match prev {
                 Some(p) if p.moving && s.time_ms >= p.time_ms => {
                     // Joined when the time between them is within the longer of max_gap_s and two of
@@ -364,6 +377,7 @@ impl Traces {
         self.samples.save(out);
         self.moving_with_position.save(out);
         self.span_ms.save(out);
+        self.moving_span_ms.save(out);
         self.origin().map(|o| (o.lat_deg, o.lon_deg)).save(out);
     }
 
@@ -389,6 +403,7 @@ impl Traces {
             samples: Snap::load(r)?,
             moving_with_position: Snap::load(r)?,
             span_ms: Snap::load(r)?,
+            moving_span_ms: Snap::load(r)?,
             plane: Option::<(f64, f64)>::load(r)?
                 .map(|(lat_deg, lon_deg)| LocalPlane::new(GeodeticOrigin { lat_deg, lon_deg })),
         })
@@ -465,6 +480,36 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A log that keeps a parked truck's rows every second and its moving ones every 30 s: the
+    /// interval is that of the moving fixes, and they are joined (before, the parked rows made it 1 s
+    /// and 30 s fixes 250 m apart were not joined: a fifth of a road learned, found from outside on #38).
+    #[test]
+    fn the_sampling_interval_is_that_of_the_moving_fixes() {
+        let mut t = Traces::new(TraceParams::default());
+        let mut time_s = 0;
+        for pass in 0..4 {
+            for _ in 0..120 {
+                t.add(&sample(0, time_s, 0.0, 0.0, 0.0, pass % 2 == 0));
+                time_s += 1;
+            }
+            for k in 0..5 {
+                t.add(&sample(
+                    0,
+                    time_s,
+                    k as f64 * 250.0,
+                    0.0,
+                    30.0,
+                    pass % 2 == 0,
+                ));
+                time_s += 30;
+            }
+        }
+        let interval = t.sampling_interval_s().unwrap();
+        assert!((22.0..=32.0).contains(&interval), "{interval} s");
+        let drawn: f32 = t.cells.values().map(|c| c.weight).sum();
+        assert!(drawn > 3.0 * 1000.0 / 4.0, "{drawn} cells' worth drawn");
     }
 
     #[test]
