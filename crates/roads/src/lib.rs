@@ -176,6 +176,9 @@ fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, Trace
         .filter(|line| graph::length(line) >= params.min_new_road_m.min(params.spur_m))
         .collect();
     graph::refine_junctions(&mut lines, params.half_width_m, params.half_width_m);
+    for a in &blobs {
+        while join_through(&mut lines, a, params.half_width_m, cell) {}
+    }
     let mut roads = Vec::with_capacity(lines.len());
     // A line's end that another line ends at, or runs past, is a junction.
     let at_a_junction = |k: usize, end: [f64; 2]| {
@@ -225,6 +228,77 @@ fn learn_network(traces: &Traces, params: &LearnParams) -> Result<Learned, Trace
         });
     }
     Ok(Learned { roads, areas })
+}
+
+/// A road that runs past a blob (a loading bay's turning loop beside it) rather than into it: two lines
+/// that end at the blob from opposite sides (their directions 20-60 m back within 25 degrees of
+/// opposite) and whose ends, cut back to `half_width_m` beyond the blob's rim, are joined by a chord
+/// that passes more than `half_width_m` from its centre. They become one line, straight across; the
+/// blob's cut had taken the road's stretch and both halves ran to the bay's centre, 34 m off the road
+/// (found from outside on #38). Returns whether it joined two.
+fn join_through(
+    lines: &mut Vec<Vec<[f64; 2]>>,
+    a: &LearnedArea,
+    half_width_m: f64,
+    cell: f64,
+) -> bool {
+    // Each line ending at the blob, as points every 2 m running into it.
+    let mut into: Vec<(usize, Vec<[f64; 2]>)> = Vec::new();
+    for (k, l) in lines.iter().enumerate() {
+        for at_start in [true, false] {
+            let end = if at_start { l[0] } else { l[l.len() - 1] };
+            if inside(a, end, 3.0 * cell) {
+                let mut pts = graph::resample(l, 2.0);
+                if at_start {
+                    pts.reverse();
+                }
+                into.push((k, pts));
+            }
+        }
+    }
+    let back = |pts: &[[f64; 2]], m: f64| pts[pts.len().saturating_sub(1 + (m / 2.0) as usize)];
+    let heading = |pts: &[[f64; 2]]| {
+        let (p, q) = (back(pts, 60.0), back(pts, 20.0));
+        let len = (q[0] - p[0]).hypot(q[1] - p[1]);
+        (len > 0.0).then(|| [(q[0] - p[0]) / len, (q[1] - p[1]) / len])
+    };
+    let reach = a.radius_m + half_width_m;
+    let outside = |pts: &[[f64; 2]]| -> Vec<[f64; 2]> {
+        let keep = pts
+            .iter()
+            .rposition(|p| (p[0] - a.centre[0]).hypot(p[1] - a.centre[1]) > reach)
+            .map_or(0, |k| k + 1);
+        pts[..keep].to_vec()
+    };
+    for x in 0..into.len() {
+        for y in x + 1..into.len() {
+            let ((i, pi), (j, pj)) = (&into[x], &into[y]);
+            if i == j {
+                continue;
+            }
+            let (Some(hi), Some(hj)) = (heading(pi), heading(pj)) else {
+                continue;
+            };
+            if hi[0] * hj[0] + hi[1] * hj[1] > -(25f64.to_radians().cos()) {
+                continue;
+            }
+            let (ci, cj) = (outside(pi), outside(pj));
+            let (Some(&ei), Some(&ej)) = (ci.last(), cj.last()) else {
+                continue;
+            };
+            if graph::distance_to_piece([a.centre[0], a.centre[1]], ei, ej) <= half_width_m {
+                continue;
+            }
+            let mut joined = ci;
+            joined.extend(cj.into_iter().rev());
+            let joined = graph::simplify(&joined, 0.5);
+            let (i, j) = (*i, *j);
+            lines[i] = joined;
+            lines.remove(j);
+            return true;
+        }
+    }
+    false
 }
 
 /// The smoothed density the road mask is cut at, for roads driven `min_traversals` times: this share of
@@ -1225,6 +1299,47 @@ mod tests {
                 "branches at {left} and {right} degrees: the fork is {off:.1} m off: {junction:?}"
             );
         }
+    }
+
+    /// A loading bay with a turning loop 30 m beside a through road: the bay is a blob, and its cut took
+    /// the through road's stretch with it; both halves ran to the bay's centre, 34 m off the road (found
+    /// from outside on #38). The through road stays straight.
+    #[test]
+    fn a_bay_beside_a_through_road_leaves_the_road_straight() {
+        let params = LearnParams::default();
+        let through = [[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]];
+        // The bay: a loop of 20 m radius about (500, 30), 10 m from the road at its south; trucks stop
+        // at its east point (the loading area), drive round it once and a half, and leave by its west
+        // point to the road at x = 460 and on west.
+        let mut bay = vec![];
+        for k in 0..=36 {
+            let a = k as f64 * std::f64::consts::TAU / 24.0;
+            bay.push([500.0 + 20.0 * a.cos(), 30.0 + 20.0 * a.sin(), 100.0]);
+        }
+        bay.extend([[460.0, 0.0, 100.0], [0.0, 0.0, 100.0]]);
+        let learned = learn(
+            &traces_along(&[&through, &through, &bay], 90, |s| s),
+            &params,
+        )
+        .unwrap();
+        let mut worst: f64 = 0.0;
+        let mut covered = 0;
+        for k in 1..100 {
+            let x = k as f64 * 10.0;
+            let near = learned
+                .roads
+                .iter()
+                .flat_map(|r| r.points.windows(2))
+                .map(|w| graph::distance_to_piece([x, 0.0], [w[0][0], w[0][1]], [w[1][0], w[1][1]]))
+                .fold(f64::INFINITY, f64::min);
+            covered += (near < 8.0) as usize;
+            worst = worst.max(near);
+        }
+        assert!(
+            covered >= 97,
+            "{covered} of 99 points of the through road learned, worst {worst:.1} m: {:?}",
+            learned.roads
+        );
     }
 
     /// Trucks that move and leave no road long enough to keep: an error saying so, not an empty network
