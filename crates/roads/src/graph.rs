@@ -384,7 +384,8 @@ pub fn centre_on_traces(
 /// junction below it, so that segments were cut in other places than the surveyed ones and the passes
 /// next to the junction fell on the neighbouring road (docs/ROADS.md). The roads' own lines, away from
 /// the blob, meet where the traffic turns. A junction whose roads run nearly parallel (no well-defined
-/// intersection) stays where it is.
+/// intersection) stays where it is, unless it is a shallow fork ([`fork_on_a_trunk`]): then it moves to
+/// where the branches' lines meet on the trunk.
 ///
 /// Where two of a junction's roads meet nearly straight (the road from a loading area joining the ramp
 /// 22° off its line on that mine), their traces stay one blob well past the junction and the skeleton

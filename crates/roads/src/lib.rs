@@ -1342,6 +1342,49 @@ mod tests {
         );
     }
 
+    /// A loop ramp's curve of 100 m radius (a half circle between two straights, 1 Hz) is learned as a
+    /// curve, within 5 m of it all along (#38's bound; real ramps came out as zig-zag pieces, found from
+    /// outside on #38, on sparser and noisier traces than these).
+    #[test]
+    fn a_curve_of_100_m_radius_is_learned_as_a_curve() {
+        let params = LearnParams::default();
+        let mut ramp = vec![[0.0, 0.0, 100.0], [400.0, 0.0, 100.0]];
+        for k in 1..=36 {
+            let a = std::f64::consts::PI * k as f64 / 36.0;
+            ramp.push([
+                400.0 + 100.0 * a.sin(),
+                100.0 - 100.0 * a.cos(),
+                100.0 + 0.3 * k as f64,
+            ]);
+        }
+        ramp.push([0.0, 200.0, 110.8]);
+        let learned = learn(&traces_along(&[&ramp], 120, |s| s), &params).unwrap();
+        assert_eq!(learned.roads.len(), 1, "{:?}", learned.roads);
+        let off = |p: [f64; 2], line: &[[f64; 3]]| {
+            line.windows(2)
+                .map(|w| graph::distance_to_piece(p, [w[0][0], w[0][1]], [w[1][0], w[1][1]]))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let learned_line = &learned.roads[0].points;
+        let worst = graph::resample_xyz(learned_line, 2.0)
+            .iter()
+            .map(|p| off([p[0], p[1]], &ramp))
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 5.0,
+            "the learned curve strays {worst:.1} m from the ramp"
+        );
+        // ... and the curve is all there: every point of it within 5 m of the learned line.
+        let missed = graph::resample_xyz(&ramp, 2.0)
+            .iter()
+            .map(|p| off([p[0], p[1]], learned_line))
+            .fold(0.0, f64::max);
+        assert!(
+            missed <= 5.0,
+            "a point of the ramp lies {missed:.1} m from the learned line"
+        );
+    }
+
     /// Trucks that move and leave no road long enough to keep: an error saying so, not an empty network
     /// written with success ("0 roads (-0.0 km)", found from outside on #38).
     #[test]
